@@ -1,0 +1,99 @@
+"""A simulation problem in numbers: what the kernel needs, nothing about files.
+
+:class:`Problem` is the resolved, numeric form of a scenario: plant constants,
+the controller's design model and gains, saturation, step, conventions and
+the initial state. Build one with :func:`twrctl.sim.setup.problem_from_scenario`
+or by hand in a notebook.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..models import cartpole, twr
+
+
+@dataclass(frozen=True)
+class Criterion:
+    """When a run counts as stabilised (MODEL_NOTES, "Judging stabilised")."""
+
+    window: float = 1.0  # s, the final stretch that is judged
+    pitch_tol_deg: float = 0.5
+    rate_tol_deg_s: float = 5.0
+    bound: float = 1e8  # any state beyond this (or non-finite) = diverged
+
+
+@dataclass(frozen=True)
+class Conventions:
+    """Thesis-code conventions; each can be switched off (clean textbook loop)."""
+
+    gain_lag: bool = True  # K1..K4 from the previous step's state (A.6.9)
+    thesis_integral: bool = True  # x5 by trapezoid; integral of -x1 lagged one step
+    clamp_pitch: bool = True  # pitch limited to +-90 deg after each step
+
+    @classmethod
+    def thesis(cls) -> "Conventions":
+        return cls()
+
+    @classmethod
+    def clean(cls) -> "Conventions":
+        return cls(gain_lag=False, thesis_integral=False, clamp_pitch=False)
+
+
+@dataclass(frozen=True)
+class Problem:
+    system: str  # "twr" | "cartpole"
+    plant_const: np.ndarray  # constants of the simulated plant
+    design_const: np.ndarray  # constants the controller is designed on
+    form: str  # model form for the controller (A, B, C, AB; SDC for the cart-pole)
+    switch_deg: float  # Model AB switch angle
+    controller: str  # "lqr" | "lqr-sdc-b" | "freezing"
+    Q: np.ndarray
+    R: np.ndarray
+    K: np.ndarray  # fixed gain (LQR); zeros otherwise
+    P_lin: np.ndarray  # CARE solution of the linearised design model
+    saturation: str  # "none" | "hard"
+    vmax: float
+    dt: float
+    duration: float
+    integrator: str  # "euler" | "rk4"
+    conventions: Conventions
+    pitch_deg: float  # initial pitch [deg]
+    rate_deg_s: float = 0.0  # initial pitch rate [deg/s]
+    wheel_follows_pitch: bool = True  # TWR: x1(0) = x3(0), as the thesis sets it
+    position0: float = 0.0  # x1(0) when it does not follow the pitch [rad or m]
+    criterion: Criterion = field(default_factory=Criterion)
+    solver: str = "fast"  # "fast" (tracked Newton) | "scipy" (every step)
+    record_every: int = 1
+    care_tol: float = 1e-11
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.duration / self.dt))
+
+    @property
+    def n_states(self) -> int:
+        return twr.N_STATES if self.system == "twr" else cartpole.N_STATES
+
+    @property
+    def x0(self) -> np.ndarray:
+        x = np.zeros(self.n_states)
+        x[2] = math.radians(self.pitch_deg)
+        x[3] = math.radians(self.rate_deg_s)
+        follows = self.system == "twr" and self.wheel_follows_pitch
+        x[0] = x[2] if follows else self.position0
+        return x
+
+    @property
+    def n_inputs(self) -> int:
+        return self.K.shape[0]
+
+    def with_pitch(self, pitch_deg: float) -> "Problem":
+        """The same problem from another initial pitch (for sweeps)."""
+        return replace(self, pitch_deg=float(pitch_deg))
+
+    def sdc(self, x):
+        mod = twr if self.system == "twr" else cartpole
+        return mod.sdc_matrices(x, self.design_const, self.form, self.switch_deg)
