@@ -1,0 +1,62 @@
+"""Run independent jobs on every core: a process pool by default.
+
+Results come back in submission order and do not depend on the number of
+jobs. ``jobs=1`` runs in-process (no pool). On Linux the pool forks, so the
+workers inherit the already compiled kernels.
+"""
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from concurrent.futures import Executor, ProcessPoolExecutor
+from typing import Any, Callable, Iterable, Iterator
+
+_POOL: ProcessPoolExecutor | None = None
+_POOL_JOBS = 0
+
+
+def default_jobs() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _context():
+    return mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
+
+
+def shared_pool(jobs: int) -> ProcessPoolExecutor:
+    """A process pool kept for the life of the process (sweeps reuse it)."""
+    global _POOL, _POOL_JOBS
+    if _POOL is None or _POOL_JOBS != jobs:
+        if _POOL is not None:
+            _POOL.shutdown(cancel_futures=True)
+        _POOL = ProcessPoolExecutor(max_workers=jobs, mp_context=_context())
+        _POOL_JOBS = jobs
+    return _POOL
+
+
+def shutdown_pool() -> None:
+    global _POOL
+    if _POOL is not None:
+        _POOL.shutdown(cancel_futures=True)
+        _POOL = None
+
+
+def _star(args):
+    fn, a = args
+    return fn(*a)
+
+
+def map_jobs(fn: Callable, arglist: Iterable[tuple], *, jobs: int | None = None,
+             executor: Executor | None = None) -> Iterator[Any]:
+    """``fn(*args)`` for each args tuple, in order, on ``jobs`` processes."""
+    arglist = list(arglist)
+    if not arglist:
+        return iter(())
+    jobs = default_jobs() if jobs is None else max(1, int(jobs))
+    if executor is None and (jobs == 1 or len(arglist) == 1):
+        return (fn(*a) for a in arglist)
+    ex = executor or shared_pool(jobs)
+    return ex.map(_star, [(fn, a) for a in arglist])

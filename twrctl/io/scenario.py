@@ -1,0 +1,462 @@
+"""Scenario files: the YAML schema, loading, ``--set`` overrides and clear errors.
+
+A scenario says *what* to run (plant, model form, controller, saturation,
+initial state, step); :func:`twrctl.sim.setup.problem_from_scenario` turns it
+into numbers. Angles are degrees unless a unit says otherwise (``"0.5 rad"``,
+``"30 deg/s"``). Every user mistake surfaces as :class:`ScenarioError` naming
+the file, the field path and what was expected.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import re
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+import numpy as np
+import yaml
+from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field, ValidationError,
+                      field_validator, model_validator)
+
+from ..models.params import (CARTPOLE_PRESETS, MOTORS, TWR_PRESETS, CartPoleParams, TWRParams,
+                             field_names)
+
+
+class ScenarioError(ValueError):
+    """A scenario (or override) is invalid; ``str()`` is the message for the user."""
+
+    def __init__(self, message: str, *, source: str | None = None, field: str | None = None):
+        self.source = source
+        self.field = field
+        where = ": ".join(x for x in (source, field) if x)
+        super().__init__(f"{where}: {message}" if where else message)
+
+
+# ------------------------------------------------------------------ units
+
+_UNIT = re.compile(r"^\s*([-+]?[0-9.]+(?:[eE][-+]?[0-9]+)?)\s*([a-zA-Z/°]*)\s*$")
+_ANGLE = {"": 1.0, "deg": 1.0, "°": 1.0, "degree": 1.0, "degrees": 1.0, "rad": 180 / math.pi}
+_RATE = {"": 1.0, "deg/s": 1.0, "°/s": 1.0, "rad/s": 180 / math.pi}
+
+
+def _with_unit(table: dict, what: str):
+    def parse(v: Any) -> float:
+        if isinstance(v, bool):
+            raise ValueError(f"expected {what}, got a boolean")
+        if isinstance(v, (int, float)):
+            return float(v)
+        if isinstance(v, str):
+            mt = _UNIT.match(v)
+            if mt and mt.group(2) in table:
+                return float(mt.group(1)) * table[mt.group(2)]
+            raise ValueError(f"expected {what} such as 30 or '30 {list(table)[1]}' "
+                             f"(units: {', '.join(k for k in table if k)}), got {v!r}")
+        raise ValueError(f"expected {what}, got {type(v).__name__}")
+    return parse
+
+
+Degrees = Annotated[float, BeforeValidator(_with_unit(_ANGLE, "an angle in degrees"))]
+DegPerSec = Annotated[float, BeforeValidator(_with_unit(_RATE, "a rate in deg/s"))]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_default=True)
+
+
+# ------------------------------------------------------------------ sections
+
+class ParamsSpec(_Strict):
+    """A preset plus overrides of any of its fields (SI units)."""
+
+    model_config = ConfigDict(extra="allow")
+    preset: str = "ev3"
+
+
+class MotorSpec(_Strict):
+    model_config = ConfigDict(extra="allow")
+    preset: str | None = "ev3-large"
+
+
+def _as_preset(v: Any) -> Any:
+    return {"preset": v} if isinstance(v, str) else v
+
+
+class PlantSpec(_Strict):
+    system: Literal["twr", "cartpole"]
+    params: Annotated[ParamsSpec, BeforeValidator(_as_preset)] = None  # type: ignore
+    motor: Annotated[MotorSpec, BeforeValidator(_as_preset)] = None  # type: ignore
+
+    @model_validator(mode="before")
+    @classmethod
+    def _defaults(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            data = dict(data)
+            system = data.get("system")
+            if data.get("params") is None:
+                data["params"] = "thesis" if system == "cartpole" else "ev3"
+            if data.get("motor") is None:
+                data["motor"] = {"preset": "ev3-large" if system != "cartpole" else None}
+        return data
+
+    @model_validator(mode="after")
+    def _check(self) -> "PlantSpec":
+        presets = TWR_PRESETS if self.system == "twr" else CARTPOLE_PRESETS
+        cls = TWRParams if self.system == "twr" else CartPoleParams
+        if self.params.preset not in presets:
+            raise ValueError(f"params.preset: unknown preset {self.params.preset!r} for "
+                             f"{self.system} (known: {', '.join(presets)})")
+        _check_fields("params", self.params.model_extra or {}, field_names(cls))
+        if self.system == "twr":
+            mp = self.motor.preset
+            extra = self.motor.model_extra or {}
+            if mp is not None and mp not in MOTORS:
+                raise ValueError(f"motor.preset: unknown motor {mp!r} (known: "
+                                 f"{', '.join(MOTORS)}; or give preset: null and all of "
+                                 "Jm, Rm, Kb, Kt, vmax)")
+            mfields = ["Jm", "Rm", "Kb", "Kt", "vmax", "fm", "n", "body_mass_delta"]
+            _check_fields("motor", extra, mfields)
+            if mp is None:
+                missing = [k for k in ("Jm", "Rm", "Kb", "Kt", "vmax") if k not in extra]
+                if missing:
+                    raise ValueError(f"motor: a custom motor needs {', '.join(missing)}")
+        elif self.motor.preset is not None or self.motor.model_extra:
+            raise ValueError("motor: the cart-pole has no motor model (remove 'motor')")
+        return self
+
+
+_MAY_BE_ZERO = {"fw", "fm", "body_mass_delta", "Jm"}
+
+
+def _check_fields(section: str, values: dict, allowed: list[str]) -> None:
+    for k, v in values.items():
+        if k not in allowed:
+            raise ValueError(f"{section}.{k}: unknown field (allowed: {', '.join(allowed)})")
+        if v is None:
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ValueError(f"{section}.{k}: expected a number, got {v!r}")
+        if not math.isfinite(v):
+            raise ValueError(f"{section}.{k}: expected a finite number, got {v!r}")
+        if k in _MAY_BE_ZERO:
+            if v < 0:
+                raise ValueError(f"{section}.{k}: must be >= 0 (non-physical), got {v!r}")
+        elif v <= 0:
+            raise ValueError(f"{section}.{k}: must be > 0 (non-physical), got {v!r}")
+
+
+class DesignSpec(_Strict):
+    """The model the controller is designed on, when it differs from the plant."""
+
+    params: Annotated[ParamsSpec, BeforeValidator(_as_preset)] | None = None
+    motor: Annotated[MotorSpec, BeforeValidator(_as_preset)] | None = None
+
+
+class ModelSpec(_Strict):
+    form: Literal["A", "B", "C", "AB", "SDC"] = "A"
+    switch_angle: Degrees = 10.0  # Model AB: Model A inside |pitch| <= this
+
+    @field_validator("switch_angle")
+    @classmethod
+    def _pos(cls, v: float) -> float:
+        if not 0 < v <= 90:
+            raise ValueError("must be in (0, 90] degrees")
+        return v
+
+
+Matrix = Union[list[float], list[list[float]]]
+
+
+class ControllerSpec(_Strict):
+    kind: Literal["lqr", "freezing"]
+    Q: Matrix
+    R: Matrix
+    solver: Literal["fast", "scipy"] = "fast"
+    # cart-pole LQR: the thesis's closed loop uses the state-dependent B(x) in the gain
+    gain_input_matrix: Literal["linear", "sdc"] = "linear"
+
+
+class SaturationSpec(_Strict):
+    kind: Literal["none", "hard"] = "none"
+    vmax: float | None = Field(default=None, description="V (TWR) or N (cart-pole)")
+
+    @field_validator("vmax")
+    @classmethod
+    def _pos(cls, v):
+        if v is not None and not v > 0:
+            raise ValueError("must be > 0")
+        return v
+
+
+class InitialSpec(_Strict):
+    pitch: Degrees
+    pitch_rate: DegPerSec = 0.0
+    wheel: Union[Literal["pitch"], Degrees] = "pitch"  # TWR: x1(0) = x3(0) (thesis)
+    position: float = 0.0  # cart-pole: cart position [m]
+
+    @field_validator("pitch")
+    @classmethod
+    def _range(cls, v: float) -> float:
+        if not -90 <= v <= 90:
+            raise ValueError("must be within [-90, 90] degrees")
+        return v
+
+
+class ConventionsSpec(_Strict):
+    gain_lag: bool = True
+    thesis_integral: bool = True
+    clamp_pitch: bool = True
+
+
+def _conventions(v: Any) -> Any:
+    if v == "thesis":
+        return {}
+    if v == "clean":
+        return {"gain_lag": False, "thesis_integral": False, "clamp_pitch": False}
+    if isinstance(v, str):
+        raise ValueError("expected 'thesis', 'clean' or a mapping of gain_lag, "
+                         f"thesis_integral, clamp_pitch; got {v!r}")
+    return v
+
+
+class SimulationSpec(_Strict):
+    dt: float = 1e-4
+    duration: float = 10.0
+    integrator: Literal["euler", "rk4"] = "euler"
+    conventions: Annotated[ConventionsSpec, BeforeValidator(_conventions)] = "thesis"  # type: ignore
+    record_every: int = 1
+
+    @field_validator("dt", "duration")
+    @classmethod
+    def _pos(cls, v: float) -> float:
+        if not (v > 0 and math.isfinite(v)):
+            raise ValueError("must be > 0")
+        return v
+
+    @field_validator("record_every")
+    @classmethod
+    def _rec(cls, v: int) -> int:
+        if v < 1:
+            raise ValueError("must be >= 1")
+        return v
+
+
+class CriterionSpec(_Strict):
+    window: float = 1.0
+    pitch_tol: Degrees = 0.5
+    rate_tol: DegPerSec = 5.0
+    bound: float = 1e8
+
+    @field_validator("window", "pitch_tol", "rate_tol", "bound")
+    @classmethod
+    def _pos(cls, v: float) -> float:
+        if not v > 0:
+            raise ValueError("must be > 0")
+        return v
+
+
+class SweepSpec(_Strict):
+    lo: Degrees = 0.0
+    hi: Degrees = 90.0
+    tol: Degrees = 0.1
+    coarse_step: Degrees = 5.0
+
+
+class ReferenceSpec(_Strict):
+    """What the thesis reports for this case (used by tests and studies)."""
+
+    max_angle_deg: float | None = None
+    source: str = ""
+    note: str = ""
+
+
+class Scenario(_Strict):
+    name: str
+    description: str = ""
+    plant: PlantSpec
+    design: DesignSpec | None = None
+    model: Annotated[ModelSpec, BeforeValidator(lambda v: {"form": v} if isinstance(v, str) else v)] = None  # type: ignore
+    controller: ControllerSpec
+    saturation: SaturationSpec = SaturationSpec()
+    initial: InitialSpec
+    simulation: SimulationSpec = SimulationSpec()
+    criterion: CriterionSpec = CriterionSpec()
+    sweep: SweepSpec = SweepSpec()
+    reference: ReferenceSpec = ReferenceSpec()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _model_default(cls, data: Any) -> Any:
+        if isinstance(data, dict) and data.get("model") is None:
+            data = dict(data)
+            sysname = (data.get("plant") or {}).get("system") if isinstance(
+                data.get("plant"), dict) else None
+            data["model"] = "SDC" if sysname == "cartpole" else "A"
+        return data
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "Scenario":
+        n = 5 if self.plant.system == "twr" else 4
+        m = 2 if self.plant.system == "twr" else 1
+        if self.plant.system == "twr" and self.model.form == "SDC":
+            raise ValueError("model: the two-wheeled robot has forms A, B, C, AB")
+        if self.plant.system == "cartpole" and self.model.form != "SDC":
+            raise ValueError("model: the cart-pole has one SDC form (eq. 4.10); use SDC")
+        _square("controller.Q", self.controller.Q, n, psd=True)
+        _square("controller.R", self.controller.R, m, pd=True)
+        if self.criterion.window >= self.simulation.duration:
+            raise ValueError(f"simulation.duration: {self.simulation.duration:g} s is not "
+                             f"longer than the settling window criterion.window = "
+                             f"{self.criterion.window:g} s")
+        if self.simulation.dt * 10 > self.simulation.duration:
+            raise ValueError("simulation.dt: must be far smaller than the duration")
+        if self.controller.gain_input_matrix == "sdc" and (
+                self.plant.system != "cartpole" or self.controller.kind != "lqr"):
+            raise ValueError("controller.gain_input_matrix: 'sdc' applies to the cart-pole "
+                             "LQR only")
+        sw = self.sweep
+        if not sw.lo < sw.hi:
+            raise ValueError(f"sweep: lo ({sw.lo:g}) must be below hi ({sw.hi:g})")
+        if not 0 < sw.tol < sw.hi - sw.lo:
+            raise ValueError("sweep.tol: must be > 0 and smaller than hi - lo")
+        return self
+
+
+def _square(name: str, v, n: int, psd: bool = False, pd: bool = False) -> np.ndarray:
+    a = np.asarray(v, dtype=float)
+    if a.ndim == 1:
+        if a.shape[0] != n:
+            raise ValueError(f"{name}: expected {n} diagonal entries or a {n}x{n} matrix, "
+                             f"got {a.shape[0]} entries")
+        a = np.diag(a)
+    elif a.shape != (n, n):
+        raise ValueError(f"{name}: expected a {n}x{n} matrix, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name}: entries must be finite")
+    if not np.allclose(a, a.T, rtol=1e-12, atol=1e-12):
+        raise ValueError(f"{name}: must be symmetric")
+    ev = np.linalg.eigvalsh(a)
+    if pd and ev.min() <= 0:
+        raise ValueError(f"{name}: must be positive definite (smallest eigenvalue "
+                         f"{ev.min():.3g})")
+    if psd and ev.min() < -1e-12 * max(1.0, abs(ev.max())):
+        raise ValueError(f"{name}: must be positive semi-definite (smallest eigenvalue "
+                         f"{ev.min():.3g})")
+    return a
+
+
+def as_matrix(v, n: int) -> np.ndarray:
+    a = np.asarray(v, dtype=float)
+    return np.diag(a) if a.ndim == 1 else a
+
+
+# ------------------------------------------------------------------ loading
+
+def _fmt_loc(loc: tuple) -> str:
+    out = []
+    for part in loc:
+        if isinstance(part, int):
+            out.append(f"[{part}]")
+        elif str(part).startswith(("function-", "literal[", "union[", "list[", "float",
+                                   "int", "str", "bool", "tagged-union")):
+            continue
+        else:
+            out.append(("." if out else "") + str(part))
+    return "".join(out)
+
+
+def validate(raw: Any, source: str = "<scenario>") -> Scenario:
+    if not isinstance(raw, dict):
+        raise ScenarioError("expected a mapping of scenario fields at the top level",
+                            source=source)
+    try:
+        return Scenario.model_validate(raw)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = _fmt_loc(err["loc"])
+        msg = err["msg"]
+        if msg.startswith("Value error, "):
+            msg = msg[len("Value error, "):]
+        # messages that carry their own field path ("params.M: ...") are joined to it
+        mt = re.match(r"^([A-Za-z_][\w.\[\]]*): (.*)$", msg)
+        if mt and not msg.startswith(("expected", "must")):
+            sub, msg = mt.group(1), mt.group(2)
+            loc = f"{loc}.{sub}" if loc and not sub.startswith(loc) else sub
+        if err["type"] == "extra_forbidden":
+            msg = "unknown field (misspelt?)"
+        elif err["type"] == "missing":
+            msg = "required field is missing"
+        more = f" (and {len(exc.errors()) - 1} more problem(s))" if len(exc.errors()) > 1 else ""
+        raise ScenarioError(msg + more, source=source, field=loc or None) from None
+
+
+def read_raw(path: str | Path) -> dict:
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise ScenarioError("file not found", source=str(p)) from None
+    except OSError as exc:
+        raise ScenarioError(f"cannot read: {exc.strerror}", source=str(p)) from None
+    try:
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise ScenarioError(f"not valid YAML{where}: {getattr(exc, 'problem', exc)}",
+                            source=str(p)) from None
+    if not isinstance(raw, dict):
+        raise ScenarioError("expected a mapping of scenario fields at the top level",
+                            source=str(p))
+    return raw
+
+
+_PRESET_SHORTHAND = {("plant", "params"), ("plant", "motor"), ("design", "params"),
+                     ("design", "motor")}
+
+
+def apply_override(raw: dict, assignment: str, source: str = "--set") -> dict:
+    """Apply ``path.to.field=value`` (value parsed as YAML) to a raw scenario dict."""
+    if "=" not in assignment:
+        raise ScenarioError(f"expected path=value, got {assignment!r}", source=source)
+    path, _, text = assignment.partition("=")
+    keys = [k for k in path.strip().split(".") if k]
+    if not keys:
+        raise ScenarioError(f"empty field path in {assignment!r}", source=source)
+    try:
+        value = yaml.safe_load(text) if text.strip() else None
+    except yaml.YAMLError:
+        value = text
+    return set_path(raw, keys, value, source=source)
+
+
+def set_path(raw: dict, keys: list[str], value: Any, source: str = "--set") -> dict:
+    out = copy.deepcopy(raw)
+    node = out
+    for depth, k in enumerate(keys[:-1]):
+        nxt = node.get(k) if isinstance(node, dict) else None
+        if isinstance(nxt, str) and (tuple(keys[:depth + 1][-2:]) in _PRESET_SHORTHAND
+                                     or k == "model"):
+            nxt = {"preset": nxt} if k != "model" else {"form": nxt}
+        if nxt is None:
+            nxt = {}
+        if not isinstance(nxt, dict):
+            raise ScenarioError(f"{'.'.join(keys[:depth + 1])} is not a mapping",
+                                source=source, field=".".join(keys))
+        node[k] = nxt
+        node = nxt
+    node[keys[-1]] = value
+    return out
+
+
+def load(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+    """Read, override and validate a scenario file."""
+    raw = read_raw(path)
+    for ov in overrides:
+        raw = apply_override(raw, ov)
+    return validate(raw, source=str(path))
+
+
+def resolved_dict(sc: Scenario) -> dict:
+    """The scenario with every default filled in (stored with traces)."""
+    return sc.model_dump(mode="json")
