@@ -1,5 +1,5 @@
 name: TWR EV3, freezing control, Model A, no saturation
-description: Thesis section 6.5.1 / Table 6.6 - maximum initial pitch 87.2 deg.
+description: "Thesis section 6.5.1 / Table 6.6 - maximum initial pitch 87.2 deg."
 plant:
   system: twr          # twr | cartpole
   params: ev3          # preset; any field can be overridden

@@ -10,6 +10,8 @@ reported as non-monotone verdicts. Every tried angle and its verdict is kept.
 from __future__ import annotations
 
 import math
+
+import numpy as np
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -54,7 +56,7 @@ def judge(problem: Problem, angle_deg: float) -> tuple[float, str, float | None]
 
 
 def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float = 0.1,
-              coarse_step: float = 5.0, jobs: int | None = None,
+              coarse_step: float = 10.0, jobs: int | None = None,
               progress: Callable[[int, int], None] | None = None,
               executor=None) -> SweepResult:
     """Largest stabilisable initial pitch on the ``tol`` grid below the first boundary."""
@@ -84,6 +86,10 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
             if progress:
                 progress(done[0], max(est, done[0]))
 
+    if not np.any(problem.with_pitch(angle(0)).x0):
+        # x0 = 0 is the equilibrium: f(0, 0) = 0 and u(0) = 0, so it stays there exactly
+        verdicts[0] = "stabilised"
+        trials.append(Trial(angle(0), "stabilised", 0.0, "equilibrium"))
     run(coarse, "coarse")
     ok = {k: verdicts[k] == "stabilised" for k in coarse}
     first_bad = next((k for k in coarse if not ok[k]), None)

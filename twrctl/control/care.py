@@ -6,12 +6,12 @@ solved at every step of a freezing (SDRE) simulation. Two solvers:
 * :func:`care` -- scipy's Schur-based ``solve_continuous_are``, the reference.
 * :func:`track` -- compiled Newton-Kleinman continuation for a *sequence* of
   slowly varying CAREs. It starts from the previous steps' solutions
-  (linear extrapolation), applies chord/Newton corrections
+  (quadratic extrapolation), applies chord/Newton corrections
   ``P <- P + L^-1(-Res(P))`` where ``L(X) = Acl'X + X Acl`` is the Lyapunov
   operator of the closed loop ``Acl = A - G P`` (factorised once and reused
   while it still contracts), and stops when the correction is below ``tol``
   relative to P. Acceptance requires Cholesky factorisations of P and of
-  ``Q + P G P``: then ``Acl'P + P Acl = -(Q + PGP) < 0`` with ``P > 0`` proves
+  ``Q + P G P`` (the latter is implied when Q > 0): then ``Acl'P + P Acl = -(Q + PGP) < 0`` with ``P > 0`` proves
   the closed loop Hurwitz, so the answer is the stabilising solution. Anything
   else returns a status asking the caller for the robust solver; it never
   returns an unverified gain.
@@ -55,31 +55,46 @@ OK = 0
 NEED_ROBUST = 1
 
 # meta fields of a tracker
-M_NHIST, M_LU, M_FACT, M_ITER, M_ROBUST, M_READY, M_CALLS = range(7)
-N_META = 7
+M_NHIST, M_LU, M_FACT, M_ITER, M_ROBUST, M_READY, M_CALLS, M_QPD = range(8)
+N_META = 8
 
 
-def new_tracker(n: int):
-    """Workspace of one tracked CARE of size n (plain arrays, compiled-code friendly)."""
+def new_tracker(n: int, Q=None):
+    """Workspace of one tracked CARE of size n (plain arrays, compiled-code friendly).
+
+    Give the weight Q if it is fixed: when it is positive definite the
+    stabilising certificate needs one Cholesky test instead of two.
+    """
     m = n * (n + 1) // 2
+    meta = np.zeros(N_META, dtype=np.int64)
+    if Q is not None:
+        meta[M_QPD] = int(np.linalg.eigvalsh(0.5 * (Q + Q.T)).min() > 0)
     return (
-        np.zeros((3, n, n)),  # P history: [0] current, [1] previous, [2] before
-        np.zeros((m, m)),  # LU factors of the Lyapunov operator
+        np.zeros((4, n, n)),  # P history: [0] current, [1..3] previous steps, newest first
+        np.zeros((2, m, m)),  # [0] LU factors of the Lyapunov operator, [1] its inverse^T
         np.zeros(m, dtype=np.int64),  # pivots
-        np.zeros(N_META, dtype=np.int64),  # counters and flags
+        meta,  # counters and flags
         np.zeros((5, n, n)),  # scratch matrices
-        np.zeros(m),  # scratch vector
+        np.zeros((2, m)),  # scratch vectors
     )
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"reassoc", "contract", "arcp"})
+def _copy(dst, src):
+    n = src.shape[0]
+    for i in range(n):
+        for j in range(n):
+            dst[i, j] = src[i, j]
+
+
+@njit(cache=True, fastmath={"reassoc", "contract", "arcp"})
 def _pidx(i, j, n):
     if i > j:
         i, j = j, i
     return i * n - (i * (i - 1)) // 2 + (j - i)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"reassoc", "contract", "arcp"})
 def lyap_operator(Acl, L):
     """Matrix of X -> Acl'X + X Acl on the packed upper triangle of symmetric X."""
     n = Acl.shape[0]
@@ -92,9 +107,9 @@ def lyap_operator(Acl, L):
                 L[e, _pidx(i, k, n)] += Acl[k, j]
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"reassoc", "contract", "arcp"})
 def lu_factor(L, piv):
-    """In-place LU with partial pivoting; returns False if singular."""
+    """In-place LU with partial pivoting (diagonal stored inverted); False if singular."""
     m = L.shape[0]
     for k in range(m):
         p = k
@@ -113,6 +128,7 @@ def lu_factor(L, piv):
                 L[k, c] = L[p, c]
                 L[p, c] = t
         inv = 1.0 / L[k, k]
+        L[k, k] = inv  # the diagonal holds 1/U[k, k] for lu_solve
         for r in range(k + 1, m):
             L[r, k] *= inv
             lrk = L[r, k]
@@ -122,7 +138,7 @@ def lu_factor(L, piv):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"reassoc", "contract", "arcp"})
 def lu_solve(L, piv, b):
     m = L.shape[0]
     for k in range(m):
@@ -140,10 +156,10 @@ def lu_solve(L, piv, b):
         s = b[r]
         for c in range(r + 1, m):
             s -= L[r, c] * b[c]
-        b[r] = s / L[r, r]
+        b[r] = s * L[r, r]
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"reassoc", "contract", "arcp"})
 def _is_pd(S, Lc):
     """Cholesky test of a symmetric matrix; Lc is scratch of the same shape."""
     n = S.shape[0]
@@ -162,26 +178,68 @@ def _is_pd(S, Lc):
     return True
 
 
-@njit(cache=True)
-def residual(A, G, Q, P, GP, Res):
-    """Res = A'P + PA - P G P + Q; also leaves GP = G P."""
+@njit(cache=True, fastmath={"reassoc", "contract", "arcp"})
+def residual(A, G, Q, P, GP, Res, M):
+    """Res = A'P + PA - P G P + Q (eq. 5.5); also GP = G P. M is scratch.
+
+    Loops run with the contiguous index innermost and skip the zeros of A and
+    G, so the small products vectorise and exploit the plants' sparsity.
+    """
     n = A.shape[0]
     for i in range(n):
         for j in range(n):
-            s = 0.0
-            for k in range(n):
-                s += G[i, k] * P[k, j]
-            GP[i, j] = s
+            M[i, j] = 0.0
+    for k in range(n):  # M = A'P
+        for i in range(n):
+            a = A[k, i]
+            if a != 0.0:
+                for j in range(n):
+                    M[i, j] += a * P[k, j]
+    _gp(G, P, GP)
     for i in range(n):
-        for j in range(i, n):
-            s = Q[i, j]
-            for k in range(n):
-                s += A[k, i] * P[k, j] + P[i, k] * A[k, j] - P[i, k] * GP[k, j]
-            Res[i, j] = s
-            Res[j, i] = s
+        for j in range(n):
+            Res[i, j] = Q[i, j] + M[i, j] + M[j, i]
+    for k in range(n):  # Res -= P G P, using only the nonzero rows of GP
+        nz = False
+        for j in range(n):
+            if GP[k, j] != 0.0:
+                nz = True
+                break
+        if nz:
+            for i in range(n):
+                p = P[i, k]
+                for j in range(n):
+                    Res[i, j] -= p * GP[k, j]
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"reassoc", "contract", "arcp"})
+def _gp(G, P, GP):
+    """GP = G P, skipping the zeros of G."""
+    n = G.shape[0]
+    for i in range(n):
+        for j in range(n):
+            GP[i, j] = 0.0
+        for k in range(n):
+            g = G[i, k]
+            if g != 0.0:
+                for j in range(n):
+                    GP[i, j] += g * P[k, j]
+
+
+@njit(cache=True, fastmath={"reassoc", "contract", "arcp"})
+def _invert(LU, piv, Linv, col):
+    """Linv^T (row f = column f of L^-1) from the LU factors."""
+    m = LU.shape[0]
+    for f in range(m):
+        for e in range(m):
+            col[e] = 0.0
+        col[f] = 1.0
+        lu_solve(LU, piv, col)
+        for e in range(m):
+            Linv[f, e] = col[e]
+
+
+@njit(cache=True, fastmath={"reassoc", "contract", "arcp"})
 def track(A, G, Q, trk, tol, maxit):
     """Advance a tracked CARE to the new (A, G, Q); the result is ``trk[0][0]``.
 
@@ -190,7 +248,11 @@ def track(A, G, Q, trk, tol, maxit):
     ``trk[3][M_READY] == 1`` the caller has already placed a robust solution in
     ``trk[0][0]``: it is accepted as is and the history restarts from it.
     """
-    Ph, LU, piv, meta, scr, rhs = trk
+    Ph, LUs, piv, meta, scr, vec = trk
+    LU = LUs[0]
+    Linv = LUs[1]
+    rhs = vec[0]
+    dlt = vec[1]
     n = A.shape[0]
     m = n * (n + 1) // 2
     meta[M_CALLS] += 1
@@ -198,20 +260,23 @@ def track(A, G, Q, trk, tol, maxit):
     if meta[M_READY] == 1:
         meta[M_READY] = 0
         meta[M_ROBUST] += 1
-        Ph[2, :, :] = P
-        Ph[1, :, :] = P
+        _copy(Ph[1], P)
         meta[M_NHIST] = 1
         meta[M_LU] = 0
         return OK
     nh = meta[M_NHIST]
     if nh == 0:
         return NEED_ROBUST
-    if nh >= 2:
+    if nh >= 3:  # quadratic extrapolation of the last three solutions
+        for i in range(n):
+            for j in range(n):
+                P[i, j] = 3.0 * (Ph[1, i, j] - Ph[2, i, j]) + Ph[3, i, j]
+    elif nh == 2:  # linear
         for i in range(n):
             for j in range(n):
                 P[i, j] = 2.0 * Ph[1, i, j] - Ph[2, i, j]
     else:
-        P[:, :] = Ph[1]
+        _copy(P, Ph[1])
     GP = scr[0]
     Res = scr[1]
     Acl = scr[2]
@@ -219,7 +284,7 @@ def track(A, G, Q, trk, tol, maxit):
     converged = False
     for it in range(maxit):
         meta[M_ITER] += 1
-        residual(A, G, Q, P, GP, Res)
+        residual(A, G, Q, P, GP, Res, scr[4])
         if meta[M_LU] == 0:
             for i in range(n):
                 for j in range(n):
@@ -228,6 +293,7 @@ def track(A, G, Q, trk, tol, maxit):
             if not lu_factor(LU, piv):
                 meta[M_LU] = 0
                 break
+            _invert(LU, piv, Linv, dlt)
             meta[M_LU] = 1
             meta[M_FACT] += 1
         k = 0
@@ -235,15 +301,20 @@ def track(A, G, Q, trk, tol, maxit):
             for j in range(i, n):
                 rhs[k] = -Res[i, j]
                 k += 1
-        lu_solve(LU, piv, rhs)
+        for e in range(m):
+            dlt[e] = 0.0
+        for f in range(m):  # correction = L^-1 (-Res), as a dense mat-vec
+            r = rhs[f]
+            for e in range(m):
+                dlt[e] += Linv[f, e] * r
         dmax = 0.0
         pmax = 0.0
         k = 0
         for i in range(n):
             for j in range(i, n):
-                P[i, j] += rhs[k]
+                P[i, j] += dlt[k]
                 P[j, i] = P[i, j]
-                a = abs(rhs[k])
+                a = abs(dlt[k])
                 if a > dmax:
                     dmax = a
                 b = abs(P[i, j])
@@ -264,25 +335,29 @@ def track(A, G, Q, trk, tol, maxit):
         meta[M_NHIST] = 0
         return NEED_ROBUST
     # stabilising certificate: P > 0 and Q + P G P > 0  =>  Acl Hurwitz
-    S = scr[3]
-    residual(A, G, Q, P, GP, Res)
-    for i in range(n):
-        for j in range(n):
-            s = Q[i, j]
-            for k in range(n):
-                s += P[i, k] * GP[k, j]
-            S[i, j] = s
-    for i in range(n):
-        for j in range(i + 1, n):
-            v = 0.5 * (S[i, j] + S[j, i])
-            S[i, j] = v
-            S[j, i] = v
-    if not (_is_pd(P, scr[4]) and _is_pd(S, scr[4])):
+    # stabilising certificate. With Q > 0 (meta[M_QPD], checked by the caller)
+    # Q + P G P > 0 holds for any P, so only P > 0 needs checking.
+    ok = _is_pd(P, scr[4])
+    if ok and meta[M_QPD] == 0:
+        S = scr[3]
+        _gp(G, P, GP)  # at the accepted P
+        for i in range(n):  # S = Q + P G P
+            for j in range(n):
+                S[i, j] = Q[i, j]
+        for k in range(n):
+            for i in range(n):
+                p = P[i, k]
+                if p != 0.0:
+                    for j in range(n):
+                        S[i, j] += p * GP[k, j]
+        ok = _is_pd(S, scr[4])
+    if not ok:
         meta[M_LU] = 0
         meta[M_NHIST] = 0
         return NEED_ROBUST
-    Ph[2, :, :] = Ph[1]
-    Ph[1, :, :] = P
-    if nh < 2:
+    _copy(Ph[3], Ph[2])
+    _copy(Ph[2], Ph[1])
+    _copy(Ph[1], P)
+    if nh < 3:
         meta[M_NHIST] = nh + 1
     return OK

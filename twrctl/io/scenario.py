@@ -19,6 +19,7 @@ import yaml
 from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field, ValidationError,
                       field_validator, model_validator)
 
+from .implementation import ImplementationSpec
 from ..models.params import (CARTPOLE_PRESETS, MOTORS, TWR_PRESETS, CartPoleParams, TWRParams,
                              field_names)
 
@@ -259,7 +260,7 @@ class SweepSpec(_Strict):
     lo: Degrees = 0.0
     hi: Degrees = 90.0
     tol: Degrees = 0.1
-    coarse_step: Degrees = 5.0
+    coarse_step: Degrees = 10.0
 
 
 class ReferenceSpec(_Strict):
@@ -283,6 +284,8 @@ class Scenario(_Strict):
     criterion: CriterionSpec = CriterionSpec()
     sweep: SweepSpec = SweepSpec()
     reference: ReferenceSpec = ReferenceSpec()
+    # the controller as it will run on the robot (sampled, table-driven); None = exact
+    implementation: ImplementationSpec | None = None
 
     @model_validator(mode="before")
     @classmethod

@@ -67,7 +67,7 @@ class Problem:
     criterion: Criterion = field(default_factory=Criterion)
     solver: str = "fast"  # "fast" (tracked Newton) | "scipy" (every step)
     record_every: int = 1
-    care_tol: float = 1e-11
+    care_tol: float = 1e-10
 
     @property
     def n_steps(self) -> int:

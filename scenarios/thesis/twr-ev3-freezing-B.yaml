@@ -1,0 +1,24 @@
+name: TWR EV3, freezing control, Model B, no saturation
+description: "Freezing (SDRE) on Model B (eq. 6.34)."
+plant:
+  system: twr
+  params: ev3
+  motor: ev3-large
+model: B
+controller:
+  kind: freezing
+  Q: [20, 1, 1, 1, 5]
+  R: [10, 10]
+saturation:
+  kind: none
+  vmax: 8.3
+initial:
+  pitch: 10
+simulation:
+  dt: 1.0e-4
+  duration: 10
+  integrator: euler
+  conventions: thesis
+reference:
+  max_angle_deg: 90
+  source: thesis section 6.5.1

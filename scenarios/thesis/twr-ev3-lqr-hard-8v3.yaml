@@ -1,0 +1,24 @@
+name: TWR EV3, LQR, hard 8.3 V
+description: "LQR with the voltage clamped to +-8.3 V (eq. 5.10)."
+plant:
+  system: twr
+  params: ev3
+  motor: ev3-large
+model: A
+controller:
+  kind: lqr
+  Q: [20, 1, 1, 1, 5]
+  R: [10, 10]
+saturation:
+  kind: hard
+  vmax: 8.3
+initial:
+  pitch: 10
+simulation:
+  dt: 1.0e-4
+  duration: 10
+  integrator: euler
+  conventions: thesis
+reference:
+  max_angle_deg: 20.9
+  source: thesis Table 6.1

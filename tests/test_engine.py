@@ -1,0 +1,72 @@
+"""Engine: fast and scipy paths agree step by step; verdicts; failures are verdicts."""
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from twrctl.io.scenario import load, validate
+from twrctl.sim.engine import simulate
+from twrctl.sim.problem import Conventions
+from twrctl.sim.setup import problem_from_scenario
+
+THESIS = Path(__file__).resolve().parents[1] / "scenarios" / "thesis"
+
+
+def _short(problem, steps):
+    return replace(problem, duration=steps * problem.dt,
+                   criterion=replace(problem.criterion, window=steps * problem.dt / 2))
+
+
+@pytest.mark.parametrize("name,angle", [("twr-ev3-freezing-A.yaml", 87.2),
+                                        ("twr-ev3-freezing-AB.yaml", 60.0),
+                                        ("cartpole-freezing.yaml", 80.5)])
+def test_fast_and_scipy_paths_give_the_same_trajectory(name, angle):
+    prob = _short(problem_from_scenario(load(THESIS / name)).with_pitch(angle), 1500)
+    fast = simulate(prob)
+    ref = simulate(replace(prob, solver="scipy"))
+    assert ref.solver_stats["care_robust_solves"] == 1501
+    np.testing.assert_allclose(fast.K, ref.K, rtol=1e-8, atol=1e-8 * np.abs(ref.K).max())
+    # the violent first second amplifies 1e-12 differences of P: agreement to 1e-6
+    np.testing.assert_allclose(fast.x, ref.x, rtol=1e-6, atol=1e-9)
+    assert fast.verdict.outcome == ref.verdict.outcome
+
+
+def test_verdicts_and_metrics():
+    prob = problem_from_scenario(load(THESIS / "twr-ev3-lqr-hard-8v3.yaml"))
+    ok = simulate(prob.with_pitch(20.9))
+    assert ok.verdict.outcome == "stabilised"
+    assert ok.metrics["peak_u"] == pytest.approx(8.3)
+    assert ok.metrics["peak_u_cmd"] > 8.3
+    assert 0 < ok.metrics["settling_time_s"] < 9
+    bad = simulate(prob.with_pitch(21.0))
+    assert bad.verdict.outcome == "diverged"
+    assert 0 < bad.verdict.time < 10
+    assert len(bad.t) < len(ok.t)  # the trace up to the divergence is kept
+
+
+def test_riccati_failure_is_a_verdict_not_a_crash():
+    raw = {"name": "Model C", "plant": {"system": "twr"}, "model": "C",
+           "controller": {"kind": "freezing", "Q": [20, 1, 1, 1, 5], "R": [10, 10]},
+           "initial": {"pitch": 10}}
+    res = simulate(problem_from_scenario(validate(raw)))
+    assert res.verdict.outcome == "controller failure"
+    assert res.verdict.time == 0.0
+    assert res.verdict.state is not None and "CARE" in res.verdict.reason
+
+
+def test_rk4_and_clean_conventions_run_and_agree_near_the_upright():
+    prob = problem_from_scenario(load(THESIS / "twr-ev3-freezing-A.yaml")).with_pitch(5)
+    e = simulate(prob)
+    r = simulate(replace(prob, integrator="rk4", conventions=Conventions.clean()))
+    assert e.verdict.stabilised and r.verdict.stabilised
+    # same physics: the pitch histories agree to a small fraction of the initial pitch
+    assert np.abs(np.degrees(e.x[:, 2] - r.x[:, 2])).max() < 0.1
+
+
+def test_decimated_recording():
+    prob = replace(problem_from_scenario(load(THESIS / "twr-ev3-lqr.yaml")).with_pitch(10),
+                   record_every=100)
+    res = simulate(prob)
+    assert len(res.t) == 1001
+    assert res.t[1] == pytest.approx(0.01)
