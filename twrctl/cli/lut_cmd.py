@@ -1,4 +1,127 @@
-"""CLI commands (registered on the shared typer app). Placeholder until implemented."""
+"""``twrctl lut``: tabulate a scenario's gains for the robot (thesis appendix A.6.14-15)."""
 from __future__ import annotations
 
-from .main import app  # noqa: F401
+import json
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+from rich.table import Table
+
+from .main import SetOpt, UserError, app, console, guarded, load_scenario
+
+FLASH_BUDGET = 5 * 1024 * 1024  # bytes free for files on the EV3 (MODEL_NOTES)
+RAM_BUDGET = 64 * 1024 * 1024  # the brick's RAM
+
+
+def axis_option(text: str | None, name: str, default=None):
+    """``--x3``/``--x4`` text -> (lo, hi, step), or ``default`` when not given."""
+    from ..io.lut import parse_axis
+
+    if text is None:
+        return default
+    try:
+        return parse_axis(text, f"--{name}")
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+
+
+def _sizes(table, dtype: str) -> dict[str, int]:
+    from ..io import lut as io
+
+    return {"csv": len(io.to_csv(table).encode()), "json": len(io.to_json(table).encode()),
+            "bin": len(io.to_bin(table, dtype)), "c": len(io.to_c(table, dtype).encode())}
+
+
+@app.command("lut")
+@guarded
+def lut(
+    scenario: Path = typer.Argument(..., help="Scenario YAML file."),
+    x3: Optional[str] = typer.Option(None, "--x3", help="Pitch grid lo:hi:step [deg] "
+                                     "(default: implementation.grid, else -20:20:1)."),
+    x4: Optional[str] = typer.Option(None, "--x4", help="Pitch-rate grid lo:hi:step "
+                                     "[deg/s] (default: implementation.grid, else "
+                                     "-130:130:5)."),
+    fmt: Optional[str] = typer.Option(None, "--format", "-f",
+                                      help="csv (thesis 165 x 54 layout) | json | bin | c "
+                                           "(default: from -o, else json)."),
+    output: Optional[Path] = typer.Option(None, "-o", "--output",
+                                          help="Table file (default results/<scenario>.lut."
+                                               "<ext>)."),
+    what: str = typer.Option("gains", "--what", help="gains (K1..K4) | ekf-row (P31..P34)."),
+    k5: bool = typer.Option(False, "--k5", help="Also tabulate K5 (the thesis keeps it "
+                                                "fixed at the linear design's value)."),
+    dtype: str = typer.Option("float64", "--dtype", help="float64 | float32 (bin and c)."),
+    sets: Optional[List[str]] = SetOpt,
+    as_json: bool = typer.Option(False, "--json", help="Print a machine-readable summary."),
+):
+    """Tabulate K1..K4 (or K5, or the EKF's P row) over a pitch x pitch-rate grid."""
+    from ..analysis.lut import THESIS_X3, THESIS_X4, TableBuildError, build_table
+    from ..analysis.lut import interpolation_error
+    from ..io import lut as io
+    from ..sim.setup import problem_from_scenario
+
+    if fmt is not None and fmt not in io.FORMATS:
+        raise UserError(f"--format must be one of {', '.join(io.FORMATS)}, got {fmt!r}")
+    if what not in ("gains", "ekf-row"):
+        raise UserError(f"--what must be gains or ekf-row, got {what!r}")
+    if dtype not in ("float64", "float32"):
+        raise UserError(f"--dtype must be float64 or float32, got {dtype!r}")
+    if k5 and what != "gains":
+        raise UserError("--k5 applies to --what gains")
+    if output is not None and fmt is None:
+        try:
+            fmt = io.format_from_suffix(output)
+        except io.LutError as exc:
+            raise UserError(str(exc)) from None
+    fmt = fmt or "json"
+    sc = load_scenario(scenario, sets)
+    impl = sc.implementation
+    g3, g4 = impl.grid.as_tuples() if impl is not None else (THESIS_X3, THESIS_X4)
+    g3, g4 = axis_option(x3, "x3", g3), axis_option(x4, "x4", g4)
+    try:
+        table = build_table(sc, g3, g4, include_k5=k5, what=what, source=str(scenario))
+    except TableBuildError as exc:
+        raise UserError(f"{scenario}: {exc}") from None
+    except io.LutError as exc:
+        raise UserError(f"{scenario}: {exc}") from None
+    out = output or Path("results") / f"{scenario.stem}.lut.{io.EXTENSIONS[fmt]}"
+    io.write(out, table, fmt, dtype=dtype)
+    size = out.stat().st_size
+    ram = io.ram_bytes_python(table)
+    err = interpolation_error(table, problem_from_scenario(sc, source=str(scenario)), what)
+    summary = {"scenario": sc.name, "output": str(out), "format": fmt,
+               "shape": list(table.shape), "gains": table.gain_names, "K5": table.K5,
+               "grid": {"x3_deg": list(g3), "x4_deg_s": list(g4)},
+               "bytes": size, "flash_budget_bytes": FLASH_BUDGET,
+               "ram_bytes_python": ram, "ram_budget_bytes": RAM_BUDGET,
+               "sizes_by_format": _sizes(table, dtype), "sha256": table.sha256(),
+               "interpolation_error": err}
+    if as_json:
+        print(json.dumps(summary))
+        return
+    n3, n4, g = table.shape
+    console.print(f"[bold]{sc.name}[/]: {what} of {table.meta['controller']} on model "
+                  f"{table.meta['model']}, {n3} pitches x {n4} rates x {g} "
+                  f"({', '.join(table.gain_names)})"
+                  + (f", K5 fixed at {table.K5:.6g} V/(rad s)" if table.K5 is not None else ""),
+                  highlight=False)
+    console.print(f"wrote {out} ({fmt}, {size:,} bytes = {100 * size / FLASH_BUDGET:.2f} % of "
+                  f"the EV3's ~5 MB free flash; as Python lists about {ram / 1024:,.0f} KiB "
+                  f"= {100 * ram / RAM_BUDGET:.2f} % of its 64 MB RAM)", highlight=False)
+    console.print("other formats: " + ", ".join(f"{k} {v:,} B" for k, v in
+                                                summary["sizes_by_format"].items()),
+                  highlight=False)
+    t = Table(title=f"worst lookup error at {err['points']} grid midpoints (vs exact; % of "
+                    "the gain's largest magnitude)", title_justify="left", box=None)
+    for col in ("gain", "nearest", "at deg, deg/s", "bilinear", "at deg, deg/s"):
+        t.add_column(col, no_wrap=True)
+    for a, b in zip(err["nearest"], err["bilinear"]):
+        t.add_row(a["gain"], f"{a['max_abs']:.3g} = {a['max_rel_pct']:.2g} %",
+                  f"{a['x3_deg']:g}, {a['x4_deg_s']:g}",
+                  f"{b['max_abs']:.3g} = {b['max_rel_pct']:.2g} %",
+                  f"{b['x3_deg']:g}, {b['x4_deg_s']:g}")
+    console.print(t)
+    if err["skipped_points"]:
+        console.print(f"[yellow]note:[/] {err['skipped_points']} midpoints have no exact "
+                      "value (no stabilising CARE solution) and were skipped")

@@ -76,6 +76,7 @@ def new_tracker(n: int, Q=None):
         meta,  # counters and flags
         np.zeros((5, n, n)),  # scratch matrices
         np.zeros((2, m)),  # scratch vectors
+        np.zeros(2),  # [0]: largest lower bound of cond(P) seen (Cholesky diagonal ratio^2)
     )
 
 
@@ -248,7 +249,7 @@ def track(A, G, Q, trk, tol, maxit):
     ``trk[3][M_READY] == 1`` the caller has already placed a robust solution in
     ``trk[0][0]``: it is accepted as is and the history restarts from it.
     """
-    Ph, LUs, piv, meta, scr, vec = trk
+    Ph, LUs, piv, meta, scr, vec, fst = trk
     LU = LUs[0]
     Linv = LUs[1]
     rhs = vec[0]
@@ -338,6 +339,16 @@ def track(A, G, Q, trk, tol, maxit):
     # stabilising certificate. With Q > 0 (meta[M_QPD], checked by the caller)
     # Q + P G P > 0 holds for any P, so only P > 0 needs checking.
     ok = _is_pd(P, scr[4])
+    if ok:  # cond(P) >= (max L_ii / min L_ii)^2 for the Cholesky factor L
+        Lc = scr[4]
+        lo = Lc[0, 0]
+        hi = Lc[0, 0]
+        for i in range(1, n):
+            lo = min(lo, Lc[i, i])
+            hi = max(hi, Lc[i, i])
+        cnd = (hi / lo) ** 2
+        if cnd > fst[0]:
+            fst[0] = cnd
     if ok and meta[M_QPD] == 0:
         S = scr[3]
         _gp(G, P, GP)  # at the accepted P

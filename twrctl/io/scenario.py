@@ -116,8 +116,21 @@ class PlantSpec(_Strict):
                                  f"{', '.join(MOTORS)}; or give preset: null and all of "
                                  "Jm, Rm, Kb, Kt, vmax)")
             mfields = ["Jm", "Rm", "Kb", "Kt", "vmax", "fm", "n", "body_mass_delta"]
-            _check_fields("motor", extra, mfields)
-            if mp is None:
+            ds = extra.get("datasheet")
+            _check_fields("motor", {k: v for k, v in extra.items() if k != "datasheet"},
+                          mfields + ["datasheet"])
+            if ds is not None:
+                need = ["terminal_resistance_ohm", "torque_constant_mNm_per_A",
+                        "rotor_inertia_g_cm2", "nominal_voltage_V"]
+                if not isinstance(ds, dict):
+                    raise ValueError("motor.datasheet: expected a mapping of " + ", ".join(need))
+                _check_fields("motor.datasheet", ds, need)
+                missing = [k for k in need if k not in ds]
+                if missing:
+                    raise ValueError(f"motor.datasheet: missing {', '.join(missing)}")
+                if mp is not None:
+                    raise ValueError("motor.preset: give preset: null with a datasheet")
+            elif mp is None:
                 missing = [k for k in ("Jm", "Rm", "Kb", "Kt", "vmax") if k not in extra]
                 if missing:
                     raise ValueError(f"motor: a custom motor needs {', '.join(missing)}")
@@ -169,17 +182,45 @@ Matrix = Union[list[float], list[list[float]]]
 
 
 class ControllerSpec(_Strict):
-    kind: Literal["lqr", "freezing"]
+    kind: Literal["lqr", "lqg", "freezing", "freezing-ekf", "iteration"]
     Q: Matrix
     R: Matrix
     solver: Literal["fast", "scipy"] = "fast"
     # cart-pole LQR: the thesis's closed loop uses the state-dependent B(x) in the gain
     gain_input_matrix: Literal["linear", "sdc"] = "linear"
+    iteration: IterationSpec | None = None  # options of kind: iteration
+
+
+class IterationSpec(_Strict):
+    """Iteration scheme options (thesis 6.3)."""
+
+    iterations: int = 40
+    variant: Literal["forward", "backward"] = "forward"  # forward = the thesis script
+    F: Matrix = [1, 1, 1, 1]  # terminal / initial Riccati weight
+
+    @field_validator("iterations")
+    @classmethod
+    def _n(cls, v):
+        if not 1 <= v <= 10000:
+            raise ValueError("must be between 1 and 10000")
+        return v
 
 
 class SaturationSpec(_Strict):
-    kind: Literal["none", "hard"] = "none"
+    kind: Literal["none", "hard", "soft"] = "none"
     vmax: float | None = Field(default=None, description="V (TWR) or N (cart-pole)")
+    # soft constraint (eq. 6.7-6.18): phi(x6) = Vmax sin(pi x6 / 2 Vmax) or clamp(x6);
+    # K5 from the thesis's helper CARE (phi = clamp) or from the same CARE
+    phi: Literal["sine", "clamp"] = "sine"
+    k5: Literal["thesis", "same"] = "thesis"
+    Ra: float = 0.001
+
+    @field_validator("Ra")
+    @classmethod
+    def _ra(cls, v):
+        if not v > 0:
+            raise ValueError("must be > 0")
+        return v
 
     @field_validator("vmax")
     @classmethod
@@ -187,6 +228,54 @@ class SaturationSpec(_Strict):
         if v is not None and not v > 0:
             raise ValueError("must be > 0")
         return v
+
+
+_STATE_INDEX = {"wheel_angle": 0, "wheel_rate": 1, "pitch": 2, "pitch_rate": 3,
+                "cart_position": 0, "cart_velocity": 1}
+
+
+class NoiseSpec(_Strict):
+    kind: Literal["uniform", "gaussian"] = "uniform"
+    spread: float  # half-width (uniform) or standard deviation (gaussian), deg or deg/s
+    every: int = 1  # on every n-th step (the thesis: every other step)
+    seed: int = 0
+
+    @field_validator("spread")
+    @classmethod
+    def _spread(cls, v):
+        if not v >= 0:
+            raise ValueError("must be >= 0 (a spread cannot be negative)")
+        return v
+
+    @field_validator("every")
+    @classmethod
+    def _every(cls, v):
+        if v < 1:
+            raise ValueError("must be >= 1")
+        return v
+
+
+class SensorSpec(_Strict):
+    """An error on what the controller sees of one state (angles in deg, rates deg/s)."""
+
+    state: Literal["pitch", "pitch_rate", "wheel_angle", "wheel_rate", "cart_position",
+                   "cart_velocity"] = "pitch"
+    drift: DegPerSec = 0.0  # ramp [deg/s] (gyro drift; thesis: 0.25)
+    bias: Degrees = 0.0
+    noise: NoiseSpec | None = None
+
+
+class EstimatorSpec(_Strict):
+    """Kalman filter / EKF on the 4 physical states, C = I4 (eq. 5.11-5.16, 6.19-6.24)."""
+
+    Qk: Matrix = [1, 1, 1, 1]
+    Rk: Matrix = [0.2, 0.2, 0.2, 0.2]
+    replace: list[Literal["wheel_angle", "wheel_rate", "pitch", "pitch_rate"]] = ["pitch"]
+    linearise_at: Literal["true", "estimate"] = "true"  # thesis: at the true state
+    model: Literal["plant", "design"] = "plant"  # thesis: the plant's (real) parameters
+    # thesis: Pk from lqr(A4, C', Qk, Rk) as the thesis code does (it reproduces the
+    # printed Pk); dual: the textbook filter Riccati equation A P + P A' - ...
+    riccati: Literal["thesis", "dual"] = "thesis"
 
 
 class InitialSpec(_Strict):
@@ -207,13 +296,15 @@ class ConventionsSpec(_Strict):
     gain_lag: bool = True
     thesis_integral: bool = True
     clamp_pitch: bool = True
+    gain_at_true_state: bool = True
 
 
 def _conventions(v: Any) -> Any:
     if v == "thesis":
         return {}
     if v == "clean":
-        return {"gain_lag": False, "thesis_integral": False, "clamp_pitch": False}
+        return {"gain_lag": False, "thesis_integral": False, "clamp_pitch": False,
+                "gain_at_true_state": False}
     if isinstance(v, str):
         raise ValueError("expected 'thesis', 'clean' or a mapping of gain_lag, "
                          f"thesis_integral, clamp_pitch; got {v!r}")
@@ -268,7 +359,15 @@ class ReferenceSpec(_Strict):
 
     max_angle_deg: float | None = None
     source: str = ""
+    # what twrctl gives where it differs from the thesis; ``note`` must say why
+    twrctl_deg: float | None = None
     note: str = ""
+
+    @model_validator(mode="after")
+    def _explained(self) -> "ReferenceSpec":
+        if self.twrctl_deg is not None and not self.note.strip():
+            raise ValueError("reference.note: explain why twrctl_deg differs from the thesis")
+        return self
 
 
 class Scenario(_Strict):
@@ -279,6 +378,8 @@ class Scenario(_Strict):
     model: Annotated[ModelSpec, BeforeValidator(lambda v: {"form": v} if isinstance(v, str) else v)] = None  # type: ignore
     controller: ControllerSpec
     saturation: SaturationSpec = SaturationSpec()
+    estimator: EstimatorSpec | None = None
+    sensors: list[SensorSpec] = []
     initial: InitialSpec
     simulation: SimulationSpec = SimulationSpec()
     criterion: CriterionSpec = CriterionSpec()
@@ -317,6 +418,34 @@ class Scenario(_Strict):
                 self.plant.system != "cartpole" or self.controller.kind != "lqr"):
             raise ValueError("controller.gain_input_matrix: 'sdc' applies to the cart-pole "
                              "LQR only")
+        kind = self.controller.kind
+        twr = self.plant.system == "twr"
+        if self.saturation.kind == "soft" and not (twr and kind in ("freezing",
+                                                                    "freezing-ekf")):
+            raise ValueError("saturation.kind: 'soft' applies to the freezing controllers "
+                             "of the two-wheeled robot (eq. 6.7-6.18)")
+        if kind in ("lqg", "freezing-ekf") and not twr:
+            raise ValueError(f"controller.kind: '{kind}' needs a measurement model; the "
+                             "cart-pole has none here (use lqr or freezing)")
+        if self.estimator is not None and kind not in ("lqg", "freezing-ekf"):
+            raise ValueError("estimator: only the lqg and freezing-ekf controllers use a "
+                             "filter")
+        if kind == "iteration" and twr:
+            raise ValueError("controller.kind: the iteration scheme is implemented for the "
+                             "cart-pole (thesis 6.3)")
+        if kind == "iteration" and self.saturation.kind != "none":
+            raise ValueError("saturation.kind: the iteration scheme runs unconstrained")
+        if self.controller.iteration is not None and kind != "iteration":
+            raise ValueError("controller.iteration: only for kind: iteration")
+        if self.controller.iteration is not None:
+            _square("controller.iteration.F", self.controller.iteration.F, 4, psd=True)
+        for k, sen in enumerate(self.sensors):
+            if twr != (sen.state not in ("cart_position", "cart_velocity")):
+                raise ValueError(f"sensors[{k}].state: {sen.state!r} is not a state of the "
+                                 f"{self.plant.system}")
+        if self.estimator is not None:
+            _square("estimator.Qk", self.estimator.Qk, 4, psd=True)
+            _square("estimator.Rk", self.estimator.Rk, 4, pd=True)
         sw = self.sweep
         if not sw.lo < sw.hi:
             raise ValueError(f"sweep: lo ({sw.lo:g}) must be below hi ({sw.hi:g})")

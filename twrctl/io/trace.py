@@ -3,7 +3,10 @@
 Layout (every dataset has ``units`` and ``description`` attributes)::
 
     /time                      (N,)        s
-    /states/<name>             (N,)        rad, rad/s, rad s (TWR) / m, m/s (cart)
+    /states/<name>             (N,)        rad, rad/s, rad s (TWR) / m, m/s (cart);
+                                           soft_input_state (x6, V) with the soft constraint
+    /measured/<name>, /estimated/<name>    the first 4 states as the controller saw them,
+                                           and as the filter estimated them (if any)
     /inputs/commanded          (N, m)      V (TWR) or N (cart-pole), before saturation
     /inputs/applied            (N, m)      after saturation
     /gains/K                   (N, m, n)   gain used at each sample (u = -K x)
@@ -32,6 +35,8 @@ TWR_STATES = [
     ("pitch_rate", "rad/s", "x4: body pitch rate psi_dot"),
     ("wheel_integral", "rad s", "x5: integral of the wheel angle"),
 ]
+SOFT_STATE = ("soft_input_state", "V",
+              "x6: the soft constraint's input state; the applied voltage is phi(x6)")
 CARTPOLE_STATES = [
     ("cart_position", "m", "x1: cart position"),
     ("cart_velocity", "m/s", "x2: cart velocity"),
@@ -40,8 +45,12 @@ CARTPOLE_STATES = [
 ]
 
 
-def state_table(system: str):
-    return TWR_STATES if system == "twr" else CARTPOLE_STATES
+def state_table(system: str, n: int | None = None):
+    """(name, units, description) of each simulated state (6 with the soft constraint)."""
+    table = TWR_STATES if system == "twr" else CARTPOLE_STATES
+    if system == "twr" and n == 6:
+        table = TWR_STATES + [SOFT_STATE]
+    return table
 
 
 def input_units(system: str) -> str:
@@ -85,8 +94,17 @@ def write_trace(path: str | Path, result, scenario: dict | None = None,
                 h5.attrs[k] = v
             _dataset(h5, "time", result.t, "s", "simulation time of each sample")
             g = h5.create_group("states")
-            for j, (name, units, desc) in enumerate(state_table(system)):
+            for j, (name, units, desc) in enumerate(state_table(system, result.x.shape[1])):
                 _dataset(g, name, result.x[:, j], units, desc)
+            for attr, group, what in (("y", "measured", "as the controller saw it (sensor "
+                                                       "models applied)"),
+                                      ("xhat", "estimated", "estimated by the filter")):
+                arr = getattr(result, attr, None)
+                if arr is None:
+                    continue
+                g2 = h5.create_group(group)
+                for j, (name, units, desc) in enumerate(state_table(system)[:4]):
+                    _dataset(g2, name, arr[:, j], units, f"{desc}, {what}")
             g = h5.create_group("inputs")
             _dataset(g, "commanded", result.u_cmd, iu,
                      "controller output before saturation, one column per input")
@@ -101,7 +119,7 @@ def read_trace(path: str | Path) -> dict:
     """Read a trace back as plain arrays (``time``, ``x``, ``u``, ``u_cmd``, ``K``, attrs)."""
     with h5py.File(path, "r") as h5:
         system = str(h5.attrs["system"])
-        names = [n for n, _, _ in state_table(system)]
+        names = [n for n, _, _ in state_table(system, 6) if n in h5["states"]]
         out = {
             "system": system,
             "time": h5["time"][()],
@@ -111,6 +129,9 @@ def read_trace(path: str | Path) -> dict:
             "K": h5["gains/K"][()],
             "attrs": {k: h5.attrs[k] for k in h5.attrs},
         }
+        for group in ("measured", "estimated"):
+            if group in h5:
+                out[group] = np.column_stack([h5[group][n][()] for n in names[:4]])
         if "scenario" in h5.attrs:
             out["scenario"] = yaml.safe_load(h5.attrs["scenario"])
     return out

@@ -21,6 +21,7 @@ STABILISED = "stabilised"
 NOT_SETTLED = "not settled"
 DIVERGED = "diverged"
 CONTROLLER_FAILURE = "controller failure"
+ESTIMATOR_FAILURE = "estimator failure"
 
 
 @dataclass
@@ -46,6 +47,8 @@ class SimResult:
     verdict: Verdict
     metrics: dict = field(default_factory=dict)
     solver_stats: dict = field(default_factory=dict)
+    xhat: np.ndarray | None = None  # estimated physical states (when there is a filter)
+    y: np.ndarray | None = None  # the 4 states as the controller saw them
 
 
 def _metrics_dict(met: np.ndarray, dt: float) -> dict:
@@ -63,66 +66,177 @@ def _metrics_dict(met: np.ndarray, dt: float) -> dict:
     }
 
 
+def _metrics_from_trace(p: Problem, t, x, u_cmd, u):
+    """Metrics and verdict of a full-rate trajectory computed outside the kernel."""
+    crit = p.criterion
+    fin = np.all(np.isfinite(x), axis=1)
+    xs = x[fin]
+    pt, rt = math.radians(crit.pitch_tol_deg), math.radians(crit.rate_tol_deg_s)
+    unsettled = np.nonzero((np.abs(xs[:, 2]) >= pt) | (np.abs(xs[:, 3]) >= rt))[0]
+    win = t[fin] >= p.duration - crit.window - 1e-12
+    metrics = {
+        "peak_pitch_deg": math.degrees(np.abs(xs[:, 2]).max()),
+        "peak_pitch_rate_deg_s": math.degrees(np.abs(xs[:, 3]).max()),
+        "peak_position": float(np.abs(xs[:, 0]).max()),
+        "peak_u_cmd": float(np.nanmax(np.abs(u_cmd))),
+        "peak_u": float(np.nanmax(np.abs(u))),
+        "settling_time_s": float(t[unsettled[-1] + 1]) if len(unsettled) else 0.0,
+        "final_window_peak_pitch_deg": math.degrees(np.abs(xs[win, 2]).max()) if win.any()
+        else float("nan"),
+        "final_window_peak_rate_deg_s": math.degrees(np.abs(xs[win, 3]).max()) if win.any()
+        else float("nan"),
+        "steps_run": int(fin.sum()) - 1,
+    }
+    ok = fin.all() and metrics["final_window_peak_pitch_deg"] < crit.pitch_tol_deg and \
+        metrics["final_window_peak_rate_deg_s"] < crit.rate_tol_deg_s
+    verdict = (Verdict(STABILISED, metrics["settling_time_s"], "inside the settling band "
+                       "over the judged window") if ok else
+               Verdict(NOT_SETTLED, p.duration, "outside the settling band in the judged "
+                       "window"))
+    return metrics, verdict
+
+
+def measurement_errors(problem: Problem) -> np.ndarray:
+    """Additive errors on the 4 measured states at every step (sensor models)."""
+    n = problem.n_steps + 1
+    err = np.zeros((n, 4))
+    t = np.arange(n) * problem.dt
+    for s in problem.sensors:
+        col = err[:, s.state]
+        col += s.bias + s.drift * t
+        if s.noise != "none" and s.spread > 0:
+            rng = np.random.default_rng(s.seed)
+            draw = (rng.uniform(-s.spread, s.spread, n) if s.noise == "uniform"
+                    else rng.normal(0.0, s.spread, n))
+            mask = (np.arange(n) % max(1, s.every)) == 0
+            col += np.where(mask, draw, 0.0)
+    return err
+
+
+def _request(n, m):
+    return (np.zeros((n, n)), np.zeros((n, m)), np.zeros((n, n)), np.zeros((m, m)))
+
+
 def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False) -> SimResult:
     """Simulate one problem. ``stop_early`` ends the run as soon as the verdict
     can no longer be "stabilised" (used by sweeps; the trace is then partial)."""
     p = problem
-    n, m = p.n_states, p.n_inputs
+    if p.implementation is not None:  # sampled, table-driven: the robot's controller
+        from .sampled import simulate_sampled
+        impl, table = p.implementation
+        return simulate_sampled(p, impl, table, record=record, stop_early=stop_early)
+    if p.controller == "iteration":
+        from .iteration import simulate_iteration
+        return simulate_iteration(p, record=record, stop_early=stop_early)
+    nx, mc, mp = p.n_states, p.n_inputs, p.n_plant_inputs
     n_steps = p.n_steps
     crit = p.criterion
     rec_every = max(1, int(p.record_every))
     n_rec = (n_steps // rec_every + 1) if record else 0
     t_rec = np.zeros(n_rec)
-    X_rec = np.zeros((n_rec, n))
-    Uc_rec = np.zeros((n_rec, m))
-    Ua_rec = np.zeros((n_rec, m))
-    K_rec = np.zeros((n_rec, m, n))
-    rec_every_k = rec_every if record else n_steps + 1
+    X_rec = np.zeros((n_rec, nx))
+    Uc_rec = np.zeros((n_rec, mc))
+    Ua_rec = np.zeros((n_rec, mp))
+    K_rec = np.zeros((n_rec, mc, nx))
+    Xh_rec = np.zeros((n_rec, 4))
+    Y_rec = np.zeros((n_rec, 4))
 
-    plant_code = C.PLANT_TWR if p.system == "twr" else C.PLANT_CARTPOLE
-    ctrl_code = {"lqr": C.CTRL_LQR, "lqr-sdc-b": C.CTRL_LQR_SDC_B,
-                 "freezing": C.CTRL_FREEZING}[p.controller]
-    from ..models import twr
-    form_code = twr.FORMS.get(p.form, 0) if p.system == "twr" else 0
-    sat_code = C.SAT_HARD if p.saturation == "hard" else C.SAT_NONE
-    integ = C.INTEG_EULER if p.integrator == "euler" else C.INTEG_RK4
-    conv = p.conventions
     is_twr = p.system == "twr"
-    x = p.x0.astype(float).copy()
-    cstate = np.zeros(3)
-    Klag = np.zeros((m, n))
-    trk = care_mod.new_tracker(n, Q=np.asarray(p.Q, float))
-    Abuf = np.zeros((n, n))
-    Bbuf = np.zeros((n, m))
+    conv = p.conventions
+    est = p.estimator
+    ci = np.zeros(C.N_CI, dtype=np.int64)
+    ci[C.CI_PLANT] = C.PLANT_TWR if is_twr else C.PLANT_CARTPOLE
+    ci[C.CI_CTRL] = {"lqr": C.CTRL_LQR, "lqr-sdc-b": C.CTRL_LQR_SDC_B,
+                     "freezing": C.CTRL_FREEZING}[p.controller]
+    from ..models import twr
+    ci[C.CI_FORM] = twr.FORMS.get(p.form, 0) if is_twr else 0
+    ci[C.CI_SAT] = C.SAT_HARD if p.saturation == "hard" else C.SAT_NONE
+    ci[C.CI_INTEG] = C.INTEG_EULER if p.integrator == "euler" else C.INTEG_RK4
+    ci[C.CI_GAIN_LAG] = int(conv.gain_lag and is_twr)
+    ci[C.CI_THESIS_INT] = int(conv.thesis_integral and is_twr)
+    ci[C.CI_CLAMP] = int(conv.clamp_pitch)
+    ci[C.CI_ROBUST_ONLY] = int(p.solver == "scipy")
+    ci[C.CI_STOP_EARLY] = int(stop_early)
+    ci[C.CI_SOFT] = int(p.is_soft)
+    ci[C.CI_PHI_VAR] = 1 if p.soft.phi == "clamp" else 0
+    ci[C.CI_K5_MODE] = 1 if p.soft.k5 == "thesis" else 0
+    ci[C.CI_EST] = {"none": C.EST_NONE, "kalman": C.EST_KALMAN, "ekf": C.EST_EKF}[est.kind]
+    ci[C.CI_EST_AT_TRUE] = int(est.linearise_at == "true")
+    ci[C.CI_REC_EVERY] = rec_every if record else n_steps + 1
+    ci[C.CI_N_STEPS] = n_steps
+    ci[C.CI_I_WIN] = int(math.ceil((p.duration - crit.window) / p.dt - 1e-9))
+    ci[C.CI_MAXIT] = 8
+    ci[C.CI_GAIN_AT_TRUE] = int(p.gain_at_true_state)
+    ci[C.CI_EST_DUAL] = int(est.riccati == "dual")
+    cf = np.zeros(C.N_CF)
+    cf[C.CF_SWITCH] = math.radians(p.switch_deg)
+    cf[C.CF_VMAX] = float(p.vmax)
+    cf[C.CF_DT] = float(p.dt)
+    cf[C.CF_TOL] = float(p.care_tol)
+    cf[C.CF_PITCH_TOL] = math.radians(crit.pitch_tol_deg)
+    cf[C.CF_RATE_TOL] = math.radians(crit.rate_tol_deg_s)
+    cf[C.CF_BOUND] = float(crit.bound)
+    cf[C.CF_RA] = float(p.soft.Ra)
+    cf[C.CF_R11] = float(np.atleast_2d(p.R)[0, 0])
+
+    x = np.zeros(nx)
+    x[:len(p.x0)] = p.x0
+    cs = np.zeros(4)
+    Klag = np.zeros((mc, nx))
+    merr = measurement_errors(p)
+    v = x[:4] + merr[0]
+    xhat = x[:4].copy()
+    fbmask = np.zeros(4, dtype=np.int64)
+    if est.kind != "none":
+        fbmask[list(est.replace)] = 1
+        v[fbmask == 1] = xhat[fbmask == 1]
+    dxh = np.zeros(4)
+    Q = np.ascontiguousarray(p.Q, dtype=float)
+    R = np.atleast_2d(p.R)
+    Rinv = np.linalg.inv(R)
+    nk = 6 if p.is_soft else len(p.x0)
+    trk = care_mod.new_tracker(nk, Q=None if p.is_soft else Q)
+    trk5 = care_mod.new_tracker(6)
+    Vinv = np.linalg.inv(est.Rk)
+    trkf = care_mod.new_tracker(4, Q=est.Qk)
+    mreq = 1 if p.is_soft else R.shape[0]
+    req = (_request(nk, mreq), _request(6, 1), _request(4, 4))
+    Kfix = np.zeros((mc, nk))
+    if p.controller == "lqr":
+        Kfix = np.ascontiguousarray(p.K, float)
+    Kf_fix = np.zeros((4, 4)) if est.Kf is None else np.ascontiguousarray(est.Kf, float)
+    ce = p.plant_const if est.model_const is None else est.model_const
     met = np.zeros(C.N_METRICS)
     met[C.MET_LAST_UNSETTLED] = -1
-    i_win = int(math.ceil((p.duration - crit.window) / p.dt - 1e-9))
-    Rinv = np.linalg.inv(np.atleast_2d(p.R))
-    Q = np.ascontiguousarray(p.Q, dtype=float)
-    pitch_tol = math.radians(crit.pitch_tol_deg)
-    rate_tol = math.radians(crit.rate_tol_deg_s)
-    robust_only = p.solver == "scipy"
+    trackers = {C.ST_NEED_CARE: (trk, 0), C.ST_NEED_K5: (trk5, 1),
+                C.ST_NEED_KALMAN: (trkf, 2)}
 
     i = 0
     verdict = None
     while True:
-        i, status = run(plant_code, p.plant_const, p.design_const, form_code,
-                        math.radians(p.switch_deg), ctrl_code, np.ascontiguousarray(p.K, float),
-                        np.ascontiguousarray(p.P_lin, float), Q, Rinv, sat_code, float(p.vmax),
-                        float(p.dt), n_steps, integ, bool(conv.gain_lag and is_twr),
-                        bool(conv.thesis_integral and is_twr), bool(conv.clamp_pitch),
-                        x, cstate, Klag, trk, float(p.care_tol), 8, robust_only, Abuf, Bbuf,
-                        rec_every_k, t_rec, X_rec, Uc_rec, Ua_rec, K_rec,
-                        met, i_win, pitch_tol, rate_tol, float(crit.bound), stop_early, i)
-        if status == C.ST_NEED_CARE:
+        i, status = run(ci, cf, p.plant_const, p.design_const, ce, Kfix,
+                        np.ascontiguousarray(p.P_lin, float), Q, Rinv, Kf_fix,
+                        np.ascontiguousarray(est.Qk, float), Vinv, fbmask, merr,
+                        x, cs, Klag, v, xhat, dxh, trk, trk5, trkf, req,
+                        t_rec, X_rec, Uc_rec, Ua_rec, K_rec, Xh_rec, Y_rec, met, i)
+        if status in trackers:
+            t, k = trackers[status]
+            rA, rB, rQ, rR = req[k]
             try:
-                P = care_mod.care(Abuf, Bbuf, Q, np.atleast_2d(p.R))
+                P = care_mod.care(rA, rB, rQ, rR)
             except care_mod.CareError as exc:
-                verdict = Verdict(CONTROLLER_FAILURE, i * p.dt,
-                                  f"CARE has no stabilising solution: {exc}", x.tolist())
+                what = {0: "controller", 1: "K5-helper", 2: "Kalman-filter"}[k]
+                outcome = ESTIMATOR_FAILURE if k == 2 else CONTROLLER_FAILURE
+                extra = f"; x6 = {x[5]:.3g} V" if p.is_soft else ""
+                cond = t[6][0]
+                verdict = Verdict(outcome, i * p.dt,
+                                  f"the {what} CARE: the tracker could not certify a "
+                                  f"solution and scipy's Schur solver failed ({exc}); the "
+                                  f"largest cond(P) seen so far was >= {cond:.2g}{extra}",
+                                  x.tolist())
                 break
-            trk[0][0][:, :] = P
-            trk[3][care_mod.M_READY] = 1
+            t[0][0][:, :] = P
+            t[3][care_mod.M_READY] = 1
             continue
         if status == C.ST_DIVERGED:
             verdict = Verdict(DIVERGED, i * p.dt,
@@ -134,6 +248,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
         break
 
     metrics = _metrics_dict(met, p.dt)
+    pitch_tol, rate_tol = cf[C.CF_PITCH_TOL], cf[C.CF_RATE_TOL]
     if verdict is None:
         ok = (met[C.MET_WIN_PITCH] < pitch_tol) and (met[C.MET_WIN_RATE] < rate_tol)
         if ok:
@@ -144,11 +259,23 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
                               f"over the last {crit.window:g} s |pitch| reached "
                               f"{metrics['final_window_peak_pitch_deg']:.3g} deg and |rate| "
                               f"{metrics['final_window_peak_rate_deg_s']:.3g} deg/s")
-    n_done = min(n_rec, i // rec_every_k + 1) if record else 0
-    meta = trk[3]
-    stats = {"care_calls": int(meta[care_mod.M_CALLS]),
-             "care_factorisations": int(meta[care_mod.M_FACT]),
-             "care_iterations": int(meta[care_mod.M_ITER]),
-             "care_robust_solves": int(meta[care_mod.M_ROBUST])}
-    return SimResult(p, t_rec[:n_done], X_rec[:n_done], Uc_rec[:n_done], Ua_rec[:n_done],
-                     K_rec[:n_done], verdict, metrics, stats)
+    rec_k = ci[C.CI_REC_EVERY]
+    n_done = min(n_rec, i // rec_k + 1) if record else 0
+    stats = {}
+    for name, t in (("care", trk), ("k5_care", trk5), ("kalman_care", trkf)):
+        meta = t[3]
+        if meta[care_mod.M_CALLS] == 0:
+            continue
+        stats.update({f"{name}_calls": int(meta[care_mod.M_CALLS]),
+                      f"{name}_factorisations": int(meta[care_mod.M_FACT]),
+                      f"{name}_iterations": int(meta[care_mod.M_ITER]),
+                      f"{name}_robust_solves": int(meta[care_mod.M_ROBUST]),
+                      f"{name}_max_cond_P": float(t[6][0])})
+    if p.is_soft:
+        metrics["peak_x6"] = float(max(met[C.MET_PEAK_X6], abs(x[5])))
+    res = SimResult(p, t_rec[:n_done], X_rec[:n_done], Uc_rec[:n_done], Ua_rec[:n_done],
+                    K_rec[:n_done], verdict, metrics, stats)
+    if est.kind != "none" or p.sensors:
+        res.xhat = Xh_rec[:n_done]
+        res.y = Y_rec[:n_done]
+    return res

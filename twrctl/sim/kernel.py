@@ -16,6 +16,7 @@ from numba import njit
 
 from ..control import care as _care
 from ..models import cartpole as _cp
+from ..models import soft as _soft
 from ..models import twr as _twr
 from . import codes as K_
 
@@ -108,107 +109,310 @@ def _G(B, Rinv, G):
 
 
 @njit(cache=True)
-def run(plant, cp, cd, form, switch, ctrl, Kfix, Plin, Q, Rinv,
-        sat, vmax, dt, n_steps, integ, gain_lag, thesis_int, clamp,
-        x, cstate, Klag, trk, tol, maxit, robust_only, Abuf, Bbuf,
-        rec_every, t_rec, X_rec, Uc_rec, Ua_rec, K_rec,
-        metrics, i_win, pitch_tol, rate_tol, bound, stop_early, i0):
-    """Advance the closed loop from step i0; returns (step, status code).
+def _controller_gain(ci, cf, x3, x4, x6, cd, Kfix, Plin, Q, Rinv, trk, trk5, req,
+                     A, B, Aa, Ba, Qa, G, Ga, K, K5):
+    """Gain K(x) (rows = controller outputs) and the integral gain K5 at (x3, x4[, x6]).
 
-    ``cstate`` = [integral of -x1 (thesis), previous -x1, steps done];
-    ``metrics`` see :data:`codes.METRICS`.
+    Returns 0, or 1 / 2 when the controller / K5-helper CARE needs the robust solver
+    (its A, B, Q, R are left in ``req``).
     """
-    n = x.shape[0]
-    m = Kfix.shape[0]
-    A = np.zeros((n, n))
-    B = np.zeros((n, m))
-    G = np.zeros((n, n))
-    K = np.zeros((m, n))
-    u = np.zeros(m)
-    ua = np.zeros(m)
-    xn = np.zeros(n)
-    work = np.zeros((5, n))
-    for i in range(i0, n_steps + 1):
-        # ---- gain at x_i
-        if ctrl == K_.CTRL_LQR:
-            K[:, :] = Kfix
-        elif ctrl == K_.CTRL_LQR_SDC_B:
-            plant_sdc(plant, x[2], x[3], cd, form, switch, A, B)
-            _gain_from_P(Rinv, B, Plin, K)
-        else:  # freezing: CARE for the frozen A(x), B(x)
-            plant_sdc(plant, x[2], x[3], cd, form, switch, A, B)
-            _G(B, Rinv, G)
-            if robust_only and trk[3][_care.M_READY] == 0:
+    plant = ci[K_.CI_PLANT]
+    ctrl = ci[K_.CI_CTRL]
+    form = ci[K_.CI_FORM]
+    switch = cf[K_.CF_SWITCH]
+    robust_only = ci[K_.CI_ROBUST_ONLY] == 1
+    tol = cf[K_.CF_TOL]
+    maxit = ci[K_.CI_MAXIT]
+    mc = K.shape[0]
+    nk = K.shape[1]
+    if ctrl == K_.CTRL_LQR:
+        for a in range(mc):
+            for j in range(nk):
+                K[a, j] = Kfix[a, j]
+    elif ctrl == K_.CTRL_LQR_SDC_B:  # K(x) = R^-1 B(x)' P_lin (A.5.3)
+        plant_sdc(plant, x3, x4, cd, form, switch, A, B)
+        _gain_from_P(Rinv, B, Plin, K)
+    elif ci[K_.CI_SOFT] == 0:  # freezing: CARE for the frozen A(x), B(x) (eq. 6.4)
+        plant_sdc(plant, x3, x4, cd, form, switch, A, B)
+        _G(B, Rinv, G)
+        if robust_only and trk[3][_care.M_READY] == 0:
+            st = _care.NEED_ROBUST
+        else:
+            st = _care.track(A, G, Q, trk, tol, maxit)
+        if st != _care.OK:
+            _fill_req(req[0], A, B, Q, Rinv)
+            return 1
+        _gain_from_P(Rinv, B, trk[0][0], K)
+    else:  # freezing with the soft constraint: 6-state augmented CARE (eq. 6.7-6.18)
+        plant_sdc(plant, x3, x4, cd, form, switch, A, B)
+        vmax = cf[K_.CF_VMAX]
+        for variant in range(2):
+            if variant == 1 and ci[K_.CI_K5_MODE] == 0:
+                break
+            pv = ci[K_.CI_PHI_VAR] if variant == 0 else _soft.PHI_CLAMP
+            _soft.augment(A, B, x6, vmax, pv, Aa, Ba)
+            ph = _soft.phi(x6 if x6 != 0.0 else _soft.TINY, vmax, pv)
+            for i in range(6):
+                for j in range(6):
+                    Qa[i, j] = Q[i, j] if (i < 5 and j < 5) else 0.0
+            Qa[5, 5] = 2.0 * ph * ph * cf[K_.CF_R11]  # Q_a = diag(Q, 2 phi^2 R11)
+            rinv = np.empty((1, 1))
+            rinv[0, 0] = 1.0 / cf[K_.CF_RA]
+            _G(Ba, rinv, Ga)
+            t = trk if variant == 0 else trk5
+            if robust_only and t[3][_care.M_READY] == 0:
                 st = _care.NEED_ROBUST
             else:
-                st = _care.track(A, G, Q, trk, tol, maxit)
+                st = _care.track(Aa, Ga, Qa, t, tol, maxit)
             if st != _care.OK:
-                Abuf[:, :] = A
-                Bbuf[:, :] = B
-                return i, K_.ST_NEED_CARE
-            _gain_from_P(Rinv, B, trk[0][0], K)
+                _fill_req(req[variant], Aa, Ba, Qa, rinv)
+                return 1 + variant
+            if variant == 0:
+                _gain_from_P(rinv, Ba, t[0][0], K)
+            else:
+                P5 = t[0][0]
+                K5[0] = P5[5, 4] * rinv[0, 0]  # column 5 of R_a^-1 B_a' P (thesis K5 helper)
+    if ci[K_.CI_SOFT] == 0 or ci[K_.CI_K5_MODE] == 0:
+        if plant == K_.PLANT_TWR:
+            for a in range(mc):
+                K5[a] = K[a, 4]
+    return 0
+
+
+@njit(cache=True)
+def _fill_req(r, A, B, Q, Rinv):
+    rA, rB, rQ, rR = r
+    n = A.shape[0]
+    m = B.shape[1]
+    for i in range(n):
+        for j in range(n):
+            rA[i, j] = A[i, j]
+            rQ[i, j] = Q[i, j]
+        for j in range(m):
+            rB[i, j] = B[i, j]
+    R = np.linalg.inv(Rinv)
+    for i in range(m):
+        for j in range(m):
+            rR[i, j] = R[i, j]
+
+
+@njit(cache=True)
+def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
+        x, cs, Klag, v, xhat, dxh, trk, trk5, trkf, req,
+        t_rec, X_rec, Uc_rec, Ua_rec, K_rec, Xh_rec, Y_rec, metrics, i0):
+    """Advance the closed loop from step i0; returns (step, status code).
+
+    ``ci``/``cf``: integer / float configuration (indices in :mod:`.codes`).
+    ``x``: true state (5 for the TWR, 6 with the soft constraint's x6, 4 cart-pole).
+    ``v``: the 4 physical states as the controller sees them (measured, or estimated
+    where ``fbmask`` says so); ``xhat``/``dxh``: estimator state and its last
+    derivative; ``merr[i]``: additive measurement error at step i (sensor models).
+    ``cs`` = [integral of -x1 (thesis), previous -x1, steps done].
+    """
+    plant = ci[K_.CI_PLANT]
+    form = ci[K_.CI_FORM]
+    switch = cf[K_.CF_SWITCH]
+    sat = ci[K_.CI_SAT]
+    soft = ci[K_.CI_SOFT] == 1
+    est = ci[K_.CI_EST]
+    gain_lag = ci[K_.CI_GAIN_LAG] == 1
+    thesis_int = ci[K_.CI_THESIS_INT] == 1
+    clamp = ci[K_.CI_CLAMP] == 1
+    at_true = ci[K_.CI_GAIN_AT_TRUE] == 1
+    est_at_true = ci[K_.CI_EST_AT_TRUE] == 1
+    n_steps = ci[K_.CI_N_STEPS]
+    rec_every = ci[K_.CI_REC_EVERY]
+    i_win = ci[K_.CI_I_WIN]
+    stop_early = ci[K_.CI_STOP_EARLY] == 1
+    dt = cf[K_.CF_DT]
+    vmax = cf[K_.CF_VMAX]
+    bound = cf[K_.CF_BOUND]
+    pitch_tol = cf[K_.CF_PITCH_TOL]
+    rate_tol = cf[K_.CF_RATE_TOL]
+    nx = x.shape[0]
+    npl = 5 if plant == K_.PLANT_TWR else 4  # states the plant model integrates
+    mc = Kfix.shape[0]  # controller outputs
+    mp = 2 if plant == K_.PLANT_TWR else 1  # plant inputs
+    A = np.zeros((npl, npl))
+    B = np.zeros((npl, mp))
+    Aa = np.zeros((6, 6))
+    Ba = np.zeros((6, 1))
+    Qa = np.zeros((6, 6))
+    G = np.zeros((npl, npl))
+    Ga = np.zeros((6, 6))
+    K = np.zeros((mc, nx))
+    K5 = np.zeros(mc)
+    u = np.zeros(mc)
+    ua = np.zeros(mp)
+    xn = np.zeros(nx)
+    y = np.zeros(4)
+    work = np.zeros((5, npl))
+    A4t = np.zeros((4, 4))
+    Ae = np.zeros((npl, npl))
+    Be = np.zeros((npl, mp))
+    Kf = np.zeros((4, 4))
+    dxn = np.zeros(4)
+    for i in range(i0, n_steps + 1):
+        # ---- gain at x_i (true state, as the thesis code does, or the controller's view)
+        x3g = x[2] if at_true else v[2]
+        x4g = x[3] if at_true else v[3]
+        x6 = x[5] if soft else 0.0
+        st = _controller_gain(ci, cf, x3g, x4g, x6, cd, Kfix, Plin, Q, Rinv, trk, trk5, req,
+                              A, B, Aa, Ba, Qa, G, Ga, K, K5)
+        if st != 0:
+            return i, K_.ST_NEED_CARE + 10 * (st - 1)
+        # ---- estimator model at x_i (before the step: A.6.10 evaluates it with x_4s)
+        if est != K_.EST_NONE and i < n_steps:
+            x3e = x[2] if est_at_true else xhat[2]
+            x4e = x[3] if est_at_true else xhat[3]
+            plant_sdc(plant, x3e, x4e, ce, form, switch, Ae, Be)
+            if est == K_.EST_EKF:  # Kalman CARE for A4(x) (eq. 6.19-6.24)
+                # the filter CARE is A P + P A' - P V^-1 P + W = 0 (dual); the thesis code
+                # calls lqr(A4, C', W, V), i.e. A' P + P A - ...: both are offered
+                dual = ci[K_.CI_EST_DUAL] == 1
+                for r_ in range(4):
+                    for c_ in range(4):
+                        A4t[r_, c_] = Ae[c_, r_] if dual else Ae[r_, c_]
+                if ci[K_.CI_ROBUST_ONLY] == 1 and trkf[3][_care.M_READY] == 0:
+                    stf = _care.NEED_ROBUST
+                else:
+                    stf = _care.track(A4t, Vinv, Wk, trkf, cf[K_.CF_TOL], ci[K_.CI_MAXIT])
+                if stf != _care.OK:
+                    rA, rB, rQ, rR = req[2]
+                    for r_ in range(4):
+                        for c_ in range(4):
+                            rA[r_, c_] = A4t[r_, c_]
+                            rB[r_, c_] = 1.0 if r_ == c_ else 0.0  # C' = I
+                            rQ[r_, c_] = Wk[r_, c_]
+                    Vm = np.linalg.inv(Vinv)
+                    for r_ in range(4):
+                        for c_ in range(4):
+                            rR[r_, c_] = Vm[r_, c_]
+                    return i, K_.ST_NEED_KALMAN
+                Pk = trkf[0][0]
+                for r_ in range(4):  # Kf = Pk C' V^-1 (C = I)
+                    for c_ in range(4):
+                        s = 0.0
+                        for k in range(4):
+                            s += Pk[r_, k] * Vinv[k, c_]
+                        Kf[r_, c_] = s
+            else:
+                for r_ in range(4):
+                    for c_ in range(4):
+                        Kf[r_, c_] = Kf_fix[r_, c_]
         # ---- control law
         if plant == K_.PLANT_TWR:
             if thesis_int:
                 e_new = -x[0]
-                cstate[0] += 0.5 * dt * (cstate[1] + e_new)  # x1_err_int (A.6.9)
-                cstate[1] = e_new
-                z = -cstate[0]
+                cs[0] += 0.5 * dt * (cs[1] + e_new)  # x1_err_int by trapezoid (A.6.9)
+                cs[1] = e_new
+                z = -cs[0]
             else:
                 z = x[4]
-            for a in range(m):
-                s = K[a, 4] * z
-                if gain_lag:
-                    if cstate[2] > 0:
+            for a in range(mc):
+                s = K5[a] * z
+                if gain_lag:  # K1..K4 (and K6) of the previous step (A.6.9)
+                    if cs[2] > 0:
                         for j in range(4):
-                            s += Klag[a, j] * x[j]
+                            s += Klag[a, j] * v[j]
+                        if soft:
+                            s += Klag[a, 5] * x[5]
                 else:
                     for j in range(4):
-                        s += K[a, j] * x[j]
+                        s += K[a, j] * v[j]
+                    if soft:
+                        s += K[a, 5] * x[5]
                 u[a] = -s
             if gain_lag:
-                Klag[:, :] = K
+                for a in range(mc):
+                    for j in range(nx):
+                        Klag[a, j] = K[a, j]
         else:
-            for a in range(m):
+            for a in range(mc):
                 s = 0.0
-                for j in range(n):
-                    s += K[a, j] * x[j]
+                for j in range(4):
+                    s += K[a, j] * v[j]
                 u[a] = -s
-        cstate[2] += 1
-        # ---- input saturation (eq. 5.10)
-        for a in range(m):
-            v = u[a]
-            if sat == K_.SAT_HARD:
-                if v > vmax:
-                    v = vmax
-                elif v < -vmax:
-                    v = -vmax
-            ua[a] = v
+        cs[2] += 1
+        # ---- the input applied to the plant
+        if soft:  # phi(x6) on both motors (eq. 6.7)
+            ph = _soft.phi(x[5], vmax, ci[K_.CI_PHI_VAR])
+            for a in range(mp):
+                ua[a] = ph
+        else:
+            for a in range(mp):
+                val = u[a]
+                if sat == K_.SAT_HARD:  # eq. 5.10
+                    if val > vmax:
+                        val = vmax
+                    elif val < -vmax:
+                        val = -vmax
+                ua[a] = val
         # ---- record and judge x_i
         if i % rec_every == 0:
             r = i // rec_every
             if r < t_rec.shape[0]:
                 t_rec[r] = i * dt
-                X_rec[r, :] = x
-                Uc_rec[r, :] = u
-                Ua_rec[r, :] = ua
-                K_rec[r, :, :] = K
+                for j in range(nx):
+                    X_rec[r, j] = x[j]
+                for a in range(mc):
+                    Uc_rec[r, a] = u[a]
+                    for j in range(nx):
+                        K_rec[r, a, j] = K[a, j]
+                for a in range(mp):
+                    Ua_rec[r, a] = ua[a]
+                for j in range(4):
+                    Xh_rec[r, j] = xhat[j]
+                    Y_rec[r, j] = v[j]
         _update_metrics(metrics, i, x, u, ua, i_win, pitch_tol, rate_tol)
         if stop_early and i >= i_win and (abs(x[2]) >= pitch_tol or abs(x[3]) >= rate_tol):
             return i, K_.ST_UNSETTLED
         if i == n_steps:
             break
         # ---- plant step
-        step_plant(plant, x, ua, cp, dt, integ, thesis_int, clamp, work, xn)
+        if soft:
+            step_plant(plant, x[:5], ua, cp, dt, ci[K_.CI_INTEG], thesis_int, clamp, work,
+                       xn[:5])
+            xn[5] = x[5] + dt * u[0]  # x6_dot = w
+        else:
+            step_plant(plant, x, ua, cp, dt, ci[K_.CI_INTEG], thesis_int, clamp, work, xn)
         ok = True
-        for j in range(n):
-            v = xn[j]
-            if not (abs(v) <= bound):  # also catches NaN
+        for j in range(nx):
+            val = xn[j]
+            if not (abs(val) <= bound):  # also catches NaN
                 ok = False
-            x[j] = v
+            x[j] = val
         if not ok:
             metrics[K_.MET_DIVERGED_STEP] = i + 1
             return i + 1, K_.ST_DIVERGED
+        # ---- measurement of x_{i+1}, estimator update, the controller's view
+        for j in range(4):
+            y[j] = x[j] + merr[i + 1, j]
+        if est != K_.EST_NONE:
+            for r_ in range(4):  # xhat_dot = A xhat + B u + Kf (y - C xhat) (eq. 5.11)
+                s = 0.0
+                for c_ in range(4):
+                    s += Ae[r_, c_] * xhat[c_] + Kf[r_, c_] * (y[c_] - xhat[c_])
+                for a in range(mp):
+                    s += Be[r_, a] * ua[a]
+                dxn[r_] = s
+            for r_ in range(4):
+                if thesis_int:  # trapezoid on xhat_dot as the thesis code integrates it
+                    xhat[r_] += 0.5 * dt * (dxh[r_] + dxn[r_])
+                else:
+                    xhat[r_] += dt * dxn[r_]
+                dxh[r_] = dxn[r_]
+            if clamp:
+                lim = 0.5 * math.pi
+                if xhat[2] > lim:
+                    xhat[2] = lim
+                elif xhat[2] < -lim:
+                    xhat[2] = -lim
+            for j in range(4):
+                v[j] = xhat[j] if fbmask[j] == 1 else y[j]
+        else:
+            for j in range(4):
+                v[j] = y[j]
     return n_steps, K_.ST_DONE
 
 
@@ -236,3 +440,5 @@ def _update_metrics(metrics, i, x, u, ua, i_win, pitch_tol, rate_tol):
         if r > metrics[K_.MET_WIN_RATE]:
             metrics[K_.MET_WIN_RATE] = r
     metrics[K_.MET_LAST_STEP] = i
+    if x.shape[0] > 5 and abs(x[5]) > metrics[K_.MET_PEAK_X6]:
+        metrics[K_.MET_PEAK_X6] = abs(x[5])

@@ -43,6 +43,59 @@ class Conventions:
 
 
 @dataclass(frozen=True)
+class SensorEffect:
+    """An additive error on one measured state (what the controller sees).
+
+    ``drift``: a ramp [state unit / s] (the thesis's gyro drift is 0.25 deg/s on
+    the pitch); ``bias``: a constant; ``noise``: "uniform" (half-width ``spread``)
+    or "gaussian" (standard deviation ``spread``) on every ``every``-th step,
+    drawn from a generator seeded with ``seed`` (reproducible).
+    """
+
+    state: int  # index 0..3 of the physical state measured
+    drift: float = 0.0
+    bias: float = 0.0
+    noise: str = "none"  # none | uniform | gaussian
+    spread: float = 0.0
+    every: int = 1
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class Estimator:
+    """A Kalman filter on the 4 physical states (eq. 5.11-5.16; EKF eq. 6.19-6.24)."""
+
+    kind: str = "none"  # none | kalman (fixed gain, LQG) | ekf (re-solved every step)
+    Qk: np.ndarray = field(default_factory=lambda: np.eye(4))
+    Rk: np.ndarray = field(default_factory=lambda: 0.2 * np.eye(4))
+    replace: tuple = (2,)  # states whose estimate replaces the measurement in the feedback
+    linearise_at: str = "true"  # "true" state (thesis code) | "estimate" (realisable)
+    # "thesis": Pk from lqr(A4, C', Qk, Rk) as the thesis code calls it (the control-form
+    # CARE A'P + PA - ...); "dual": the textbook filter CARE A P + P A' - ...
+    riccati: str = "thesis"
+    model_const: np.ndarray | None = None  # constants of the filter's model (None: plant's)
+    Kf: np.ndarray | None = None  # fixed filter gain (kind "kalman")
+
+
+@dataclass(frozen=True)
+class SoftConstraint:
+    """Soft input constraint options (eq. 6.7-6.18)."""
+
+    phi: str = "sine"  # sine (thesis) | clamp
+    k5: str = "thesis"  # thesis: K5 from a second CARE with phi = clamp(x6) | same
+    Ra: float = 0.001
+
+
+@dataclass(frozen=True)
+class IterationOptions:
+    """The iteration scheme (thesis 6.3, A.6.8): 40 iterations, F = I by default."""
+
+    n_iter: int = 40
+    variant: str = "forward"  # forward (thesis script) | backward (textbook Riccati sweep)
+    F: np.ndarray = field(default_factory=lambda: np.eye(4))
+
+
+@dataclass(frozen=True)
 class Problem:
     system: str  # "twr" | "cartpole"
     plant_const: np.ndarray  # constants of the simulated plant
@@ -66,6 +119,13 @@ class Problem:
     position0: float = 0.0  # x1(0) when it does not follow the pitch [rad or m]
     criterion: Criterion = field(default_factory=Criterion)
     solver: str = "fast"  # "fast" (tracked Newton) | "scipy" (every step)
+    estimator: Estimator = field(default_factory=Estimator)
+    sensors: tuple = ()  # SensorEffect, ...
+    soft: SoftConstraint = field(default_factory=SoftConstraint)
+    gain_at_true_state: bool = True  # thesis: K(x) at the true state, not the measured one
+    iteration: IterationOptions = field(default_factory=IterationOptions)
+    # the controller as the robot runs it: (ImplementationSpec, LookupTable | None), or None
+    implementation: tuple | None = None
     record_every: int = 1
     care_tol: float = 1e-10
 
@@ -74,8 +134,19 @@ class Problem:
         return int(round(self.duration / self.dt))
 
     @property
+    def is_soft(self) -> bool:
+        return self.saturation == "soft"
+
+    @property
     def n_states(self) -> int:
-        return twr.N_STATES if self.system == "twr" else cartpole.N_STATES
+        """States simulated: 5 for the TWR (6 with the soft constraint's x6), 4 cart-pole."""
+        if self.system == "twr":
+            return twr.N_STATES + (1 if self.is_soft else 0)
+        return cartpole.N_STATES
+
+    @property
+    def n_plant_inputs(self) -> int:
+        return twr.N_INPUTS if self.system == "twr" else cartpole.N_INPUTS
 
     @property
     def x0(self) -> np.ndarray:
@@ -88,7 +159,8 @@ class Problem:
 
     @property
     def n_inputs(self) -> int:
-        return self.K.shape[0]
+        """Controller outputs: the voltages, or the soft constraint's single w."""
+        return 1 if self.is_soft else self.K.shape[0]
 
     def with_pitch(self, pitch_deg: float) -> "Problem":
         """The same problem from another initial pitch (for sweeps)."""

@@ -9,7 +9,8 @@ from ..control.care import CareError, lqr
 from ..io.scenario import MotorSpec, ParamsSpec, Scenario, ScenarioError, as_matrix
 from ..models import cartpole, twr
 from ..models.params import CARTPOLE_PRESETS, MOTORS, TWR_PRESETS, Motor
-from .problem import Conventions, Criterion, Problem
+from .problem import (Conventions, Criterion, Estimator, IterationOptions, Problem,
+                      SensorEffect, SoftConstraint)
 
 
 def resolve_body(system: str, spec: ParamsSpec):
@@ -20,6 +21,10 @@ def resolve_body(system: str, spec: ParamsSpec):
 
 def resolve_motor(spec: MotorSpec) -> Motor:
     extra = {k: v for k, v in (spec.model_extra or {}).items() if v is not None}
+    ds = extra.pop("datasheet", None)
+    if ds is not None:  # datasheet units -> SI in Motor.from_datasheet
+        m = Motor.from_datasheet("custom", **ds)
+        return replace(m, **extra)
     if spec.preset is None:
         return Motor(name="custom", **extra)
     return replace(MOTORS[spec.preset], **extra)
@@ -53,10 +58,19 @@ def problem_from_scenario(sc: Scenario, source: str | None = None) -> Problem:
                             f"for this Q and R ({exc})", source=source,
                             field="controller") from None
     kind = sc.controller.kind
+    est = Estimator()
+    if kind in ("lqg", "freezing-ekf"):
+        est = _estimator(sc, A0, cd, source)
+        kind = "lqr" if kind == "lqg" else "freezing"
     if kind == "lqr" and sc.controller.gain_input_matrix == "sdc":
         kind = "lqr-sdc-b"
-    if kind != "lqr":
-        K = np.zeros_like(K) if kind == "freezing" else K
+    if kind in ("freezing", "iteration"):
+        K = np.zeros_like(K)
+    itopt = IterationOptions()
+    if sc.controller.iteration is not None:
+        io_ = sc.controller.iteration
+        itopt = IterationOptions(n_iter=io_.iterations, variant=io_.variant,
+                                 F=as_matrix(io_.F, 4))
     if system == "twr":
         motor = resolve_motor(sc.plant.motor)
         vmax = sc.saturation.vmax if sc.saturation.vmax is not None else motor.vmax
@@ -67,6 +81,9 @@ def problem_from_scenario(sc: Scenario, source: str | None = None) -> Problem:
                 raise ScenarioError("the cart-pole has no motor: give the force limit in N",
                                     source=source, field="saturation.vmax")
             vmax = float("inf")
+    sat = sc.saturation
+    soft = SoftConstraint(phi=sat.phi, k5=sat.k5, Ra=sat.Ra)
+    sensors = tuple(_sensor(x) for x in sc.sensors)
     cv = sc.simulation.conventions
     init = sc.initial
     wheel_follows = init.wheel == "pitch"
@@ -77,7 +94,7 @@ def problem_from_scenario(sc: Scenario, source: str | None = None) -> Problem:
         wheel_follows = False
         position0 = init.position
     cr = sc.criterion
-    return Problem(
+    prob = Problem(
         system=system, plant_const=cp, design_const=cd, form=sc.model.form,
         switch_deg=sc.model.switch_angle, controller=kind, Q=Q, R=R, K=K, P_lin=P,
         saturation=sc.saturation.kind, vmax=float(vmax), dt=sc.simulation.dt,
@@ -87,4 +104,55 @@ def problem_from_scenario(sc: Scenario, source: str | None = None) -> Problem:
         position0=position0,
         criterion=Criterion(cr.window, cr.pitch_tol, cr.rate_tol, cr.bound),
         solver=sc.controller.solver, record_every=sc.simulation.record_every,
+        estimator=est, sensors=sensors, soft=soft, gain_at_true_state=cv.gain_at_true_state,
+        iteration=itopt,
     )
+    if sc.implementation is not None:
+        from .sampled import resolve_table
+        prob = replace(prob, implementation=(sc.implementation,
+                                             resolve_table(sc, prob, source)))
+    return prob
+
+
+_INDEX = {"wheel_angle": 0, "wheel_rate": 1, "pitch": 2, "pitch_rate": 3,
+          "cart_position": 0, "cart_velocity": 1}
+
+
+def _sensor(spec) -> SensorEffect:
+    """Scenario units (deg, deg/s) -> SI (rad, rad/s)."""
+    k = _INDEX[spec.state]
+    scale = np.pi / 180.0
+    nz = spec.noise
+    return SensorEffect(state=k, drift=spec.drift * scale, bias=spec.bias * scale,
+                        noise=nz.kind if nz else "none", spread=nz.spread * scale if nz else 0,
+                        every=nz.every if nz else 1, seed=nz.seed if nz else 0)
+
+
+def kalman_gain(A4, Qk, Rk, riccati: str = "thesis"):
+    """Kf = Pk C' Rk^-1 with C = I4 (eq. 5.14-5.16).
+
+    ``riccati="dual"``: Pk from the filter CARE A P + P A' - P Rk^-1 P + Qk = 0;
+    ``"thesis"``: from lqr(A4, C', Qk, Rk) as the thesis code calls it, which solves
+    A'P + PA - ... and reproduces the Pk printed in appendix A.5.7.
+    """
+    from ..control.care import care
+    Pk = care(A4.T if riccati == "dual" else A4, np.eye(4), Qk, Rk)
+    return Pk @ np.linalg.inv(Rk), Pk
+
+
+def _estimator(sc: Scenario, A0, cd, source) -> Estimator:
+    spec = sc.estimator or type(sc).model_fields["estimator"].annotation.__args__[0]()
+    Qk = as_matrix(spec.Qk, 4)
+    Rk = as_matrix(spec.Rk, 4)
+    kind = "kalman" if sc.controller.kind == "lqg" else "ekf"
+    Kf = None
+    if kind == "kalman":
+        try:
+            Kf, _ = kalman_gain(A0[:4, :4], Qk, Rk, spec.riccati)
+        except CareError as exc:
+            raise ScenarioError(f"no stabilising Kalman gain for this Qk, Rk ({exc})",
+                                source=source, field="estimator") from None
+    return Estimator(kind=kind, Qk=Qk, Rk=Rk,
+                     replace=tuple(_INDEX[s] for s in spec.replace),
+                     linearise_at=spec.linearise_at, riccati=spec.riccati,
+                     model_const=cd if spec.model == "design" else None, Kf=Kf)

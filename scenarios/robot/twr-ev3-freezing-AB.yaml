@@ -1,0 +1,42 @@
+name: TWR EV3 robot, freezing Model AB, 4 ms lookup table, EV3 sensors, hard 8.3 V
+description: >-
+  What the robot will do with the thesis's freezing controller on Model AB (section 6.6,
+  appendix A.6.14): gains K1..K4 from a lookup table over pitch -20..20 deg
+  (1 deg) x pitch rate -130..130 deg/s (5 deg/s), nearest neighbour, K5
+  fixed, run every 4 ms with EV3 sensor and duty quantisation.
+plant:
+  system: twr
+  params: ev3
+  motor: ev3-large
+model: AB            # Model A within 10 deg of the upright, Model B beyond
+controller:
+  kind: freezing
+  Q: [20, 1, 1, 1, 5]
+  R: [10, 10]
+saturation:
+  kind: hard
+  vmax: 8.3
+initial:
+  pitch: 15
+simulation:
+  dt: 1.0e-4
+  duration: 10
+  integrator: euler
+implementation:
+  period: 4 ms
+  table: build         # or the path of a file written by `twrctl lut`
+  grid:
+    x3: {lo: -20, hi: 20, step: 1}       # pitch [deg]
+    x4: {lo: -130, hi: 130, step: 5}     # pitch rate [deg/s]
+  lookup: nearest      # nearest | bilinear
+  quantisation: {gyro: 1, encoder: 1, duty: 1, speed: 1}
+  battery: 8.3
+  pitch: gyro          # pitch integrated from the gyro rate, as on the robot
+  wheel_rate: speed    # the motors' tacho speed (1 deg/s) + the gyro rate
+sweep:
+  lo: 0
+  hi: 40
+  coarse_step: 2
+reference:
+  max_angle_deg: 20
+  source: thesis Table 6.6, LEGO EV3 implementation with the EKF (simulation with hard 8.3 V - 20.8 deg, soft with EKF - 14.3 deg)

@@ -1,0 +1,26 @@
+name: Cart-pole, iteration scheme (thesis script, forward-marching Riccati)
+description: "Appendix A.6.8: 40 LTV iterations along the previous iterate, F = I, Ts = 0.05 ms; P marched forward from F as the thesis script does."
+plant:
+  system: cartpole
+  params: thesis
+model: SDC
+controller:
+  kind: iteration
+  Q: [1, 1, 100, 1]
+  R: [0.01]
+  iteration:
+    iterations: 40
+    variant: forward
+    F: [1, 1, 1, 1]
+saturation:
+  kind: none
+initial:
+  pitch: 60
+simulation:
+  dt: 5.0e-5
+  duration: 10
+  integrator: euler
+  conventions: thesis
+reference:
+  max_angle_deg: 61.3
+  source: thesis section 6.4 (appendix A.6.8)

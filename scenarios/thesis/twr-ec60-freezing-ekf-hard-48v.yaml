@@ -1,0 +1,31 @@
+name: TWR with Maxon EC60 flat 48 V, freezing + EKF, hard 48 V
+description: Table 6.5, row 4.
+plant:
+  system: twr
+  params: ev3
+  motor: maxon-ec60-48v
+model: A
+controller:
+  kind: freezing-ekf
+  Q:
+  - 20
+  - 1
+  - 1
+  - 1
+  - 5
+  R:
+  - 10
+  - 10
+saturation:
+  kind: hard
+  vmax: 48
+initial:
+  pitch: 10
+simulation:
+  dt: 0.0001
+  duration: 10
+  integrator: euler
+  conventions: thesis
+reference:
+  max_angle_deg: 90
+  source: thesis Table 6.5

@@ -1,0 +1,38 @@
+name: TWR with Maxon EC60 flat 48 V, freezing, soft 48 V
+description: Table 6.5, row 5.
+plant:
+  system: twr
+  params: ev3
+  motor: maxon-ec60-48v
+model: A
+controller:
+  kind: freezing
+  Q:
+  - 20
+  - 1
+  - 1
+  - 1
+  - 5
+  R:
+  - 10
+  - 10
+saturation:
+  kind: soft
+  vmax: 48
+initial:
+  pitch: 10
+simulation:
+  dt: 0.0001
+  duration: 10
+  integrator: euler
+  conventions: thesis
+reference:
+  max_angle_deg: 88.0
+  source: thesis Table 6.5
+  twrctl_deg: 86.5
+  note: 'The soft-constrained CARE loses stabilisability as |x6| grows past Vmax (the coupling
+    phi(x6)/x6 ~ Vmax/|x6|): cond(P) passes 1e11 at the EV3 boundary, so the P of any double-precision
+    solver is dominated by rounding there and the maximum angle is the solver''s, not the dynamics''.
+    With scipy''s Schur solver as the fallback every run above the value given here ends in
+    ''controller failure'' (no finite solution) at x6 ~ 5e6 V within 0.07 s; the thesis''s MATLAB
+    kept solving (x6 up to 2.3e18, Fig. 6.45).'

@@ -1,0 +1,38 @@
+name: TWR EV3, freezing Model A, soft 8.3 V
+description: Soft input constraint, the 6-state augmented system (eq. 6.7-6.18, A.6.11).
+plant:
+  system: twr
+  params: ev3
+  motor: ev3-large
+model: A
+controller:
+  kind: freezing
+  Q:
+  - 20
+  - 1
+  - 1
+  - 1
+  - 5
+  R:
+  - 10
+  - 10
+saturation:
+  kind: soft
+  vmax: 8.3
+initial:
+  pitch: 10
+simulation:
+  dt: 0.0001
+  duration: 10
+  integrator: euler
+  conventions: thesis
+reference:
+  max_angle_deg: 16.8
+  source: thesis Table 6.1
+  twrctl_deg: 14.6
+  note: 'The soft-constrained CARE loses stabilisability as |x6| grows past Vmax (the coupling
+    phi(x6)/x6 ~ Vmax/|x6|): cond(P) passes 1e11 at 14.1 deg and 5e15 at 14.6 deg, so the P
+    of any double-precision solver is dominated by rounding there and the maximum angle is the
+    solver''s, not the dynamics''. With scipy''s Schur solver as the fallback every run above
+    the value given here ends in ''controller failure'' (no finite solution) at x6 ~ 5e6 V within
+    0.07 s; the thesis''s MATLAB kept solving (x6 up to 2.3e18, Fig. 6.45).'

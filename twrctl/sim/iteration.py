@@ -1,0 +1,176 @@
+"""The iteration scheme (Banks & McCaffrey; thesis 6.3, appendix A.6.8), cart-pole.
+
+Each iteration k solves a linear time-varying LQ problem along the previous
+iterate's trajectory x^{k-1}(t): the closed loop
+``x_dot = (A(x^{k-1}(t)) - B R^-1 B' P(t)) x`` with A, B frozen on the previous
+iterate (iteration 1: frozen at x0). Two ways to get P(t):
+
+* ``"backward"`` (textbook): the Riccati ODE
+  ``-P_dot = Q + PA + A'P - P B R^-1 B' P`` integrated backward from
+  ``P(tf) = F`` along x^{k-1}, then the state forward with that P(t);
+* ``"forward"`` (the thesis script): the same right-hand side marched
+  *forward* from ``P(0) = F`` together with the state,
+  ``P <- P + (Q + PA + A'P - PBR^-1B'P) Ts``.
+
+The last iterate is judged like any run; ``convergence[k]`` is
+``max_t |x^k(t) - x^{k-1}(t)|`` (inf-norm over the 4 states).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ..models import cartpole
+
+
+@njit(cache=True)
+def _riccati_rhs(P, A, B, Q, Rinv, out):
+    """out = Q + PA + A'P - P B R^-1 B' P (single input)."""
+    n = P.shape[0]
+    pb = out[n]  # scratch row (out has n + 1 rows)
+    for i in range(n):
+        s = 0.0
+        for k in range(n):
+            s += P[i, k] * B[k, 0]
+        pb[i] = s
+    for i in range(n):
+        for j in range(n):
+            s = Q[i, j]
+            for k in range(n):
+                s += P[i, k] * A[k, j] + A[k, i] * P[k, j]
+            out[i, j] = s - pb[i] * pb[j] * Rinv
+
+
+@njit(cache=True)
+def _frozen(c, k, traj, i, x0, A, B):
+    if k == 0:
+        cartpole.sdc(x0[2], x0[3], c, 0, 0.0, A, B)
+    else:
+        cartpole.sdc(traj[i, 2], traj[i, 3], c, 0, 0.0, A, B)
+
+
+@njit(cache=True)
+def iterate(c, x0, Q, Rinv, F, dt, n_steps, n_iter, backward, clamp, bound, traj_out,
+            u_out, k_out, conv):
+    """Run ``n_iter`` iterations; ``traj_out``/``u_out`` hold the last iterate.
+
+    Returns the number of iterations done (fewer if an iterate diverged).
+    """
+    n = 4
+    prev = np.zeros((n_steps + 1, n))
+    cur = np.zeros((n_steps + 1, n))
+    ucur = np.zeros(n_steps + 1)
+    kcur = np.zeros((n_steps + 1, n))
+    A = np.zeros((n, n))
+    B = np.zeros((n, 1))
+    P = np.zeros((n, n))
+    dP = np.zeros((n + 1, n))  # the Riccati right-hand side plus a scratch row
+    Ps = np.zeros((n_steps + 1, n, n)) if backward else np.zeros((1, n, n))
+    x = np.zeros(n)
+    xn = np.zeros(n)
+    done = 0
+    for k in range(n_iter):
+        if backward:  # -P_dot = Q + PA + A'P - PBR^-1B'P from P(tf) = F, along x^{k-1}
+            P[:, :] = F
+            Ps[n_steps] = P
+            for i in range(n_steps, 0, -1):
+                _frozen(c, k, prev, i, x0, A, B)
+                _riccati_rhs(P, A, B, Q, Rinv, dP)
+                for a in range(n):
+                    for b in range(n):
+                        P[a, b] += dt * dP[a, b]
+                Ps[i - 1] = P
+        else:
+            P[:, :] = F
+        x[:] = x0
+        ok = True
+        for i in range(n_steps + 1):
+            _frozen(c, k, prev, i, x0, A, B)
+            if backward:
+                P[:, :] = Ps[i]
+            else:  # the thesis's forward march of the same right-hand side
+                _riccati_rhs(P, A, B, Q, Rinv, dP)
+                for a in range(n):
+                    for b in range(n):
+                        P[a, b] += dt * dP[a, b]
+            u = 0.0
+            for j in range(n):
+                s = 0.0
+                for m in range(n):
+                    s += B[m, 0] * P[m, j]
+                kcur[i, j] = Rinv * s  # K(t) = R^-1 B' P(t)
+                u -= Rinv * s * x[j]
+            for j in range(n):
+                cur[i, j] = x[j]
+            ucur[i] = u
+            if i == n_steps:
+                break
+            for a in range(n):  # x_dot = A x + B u with A, B frozen on x^{k-1}
+                s = B[a, 0] * u
+                for b in range(n):
+                    s += A[a, b] * x[b]
+                xn[a] = x[a] + dt * s
+            if clamp:
+                lim = 0.5 * math.pi
+                xn[2] = min(max(xn[2], -lim), lim)
+            for a in range(n):  # intermediate iterates may grow large: only inf/nan stop
+                if not np.isfinite(xn[a]):
+                    ok = False
+                x[a] = xn[a]
+            if not ok:
+                for r in range(i + 1, n_steps + 1):
+                    for a in range(n):
+                        cur[r, a] = np.nan
+                    ucur[r] = np.nan
+                break
+        d = 0.0
+        if k > 0:
+            for i in range(n_steps + 1):
+                for a in range(n):
+                    e = abs(cur[i, a] - prev[i, a])
+                    if e > d or e != e:
+                        d = e
+        conv[k] = d if k > 0 else np.nan
+        prev[:, :] = cur
+        done = k + 1
+        if not ok:
+            break
+    traj_out[:, :] = prev
+    u_out[:] = ucur
+    k_out[:, :] = kcur
+    return done
+
+
+def simulate_iteration(problem, *, record: bool = True, stop_early: bool = False):
+    """Run the iteration scheme for a cart-pole problem; the last iterate is judged."""
+    from .engine import (DIVERGED, NOT_SETTLED, STABILISED, SimResult, Verdict,
+                         _metrics_from_trace)
+    p = problem
+    it = p.iteration
+    n = p.n_steps
+    traj = np.zeros((n + 1, 4))
+    u = np.zeros(n + 1)
+    K = np.zeros((n + 1, 4))
+    conv = np.full(it.n_iter, np.nan)
+    Rinv = float(1.0 / np.atleast_2d(p.R)[0, 0])
+    done = iterate(p.design_const, p.x0.astype(float), np.ascontiguousarray(p.Q, float), Rinv,
+                   np.ascontiguousarray(it.F, float), float(p.dt), n, int(it.n_iter),
+                   it.variant == "backward", bool(p.conventions.clamp_pitch),
+                   float(p.criterion.bound), traj, u, K, conv)
+    t = np.arange(n + 1) * p.dt
+    bad = ~np.all(np.isfinite(traj) & (np.abs(traj) <= p.criterion.bound), axis=1)
+    metrics, verdict = _metrics_from_trace(p, t, traj, u[:, None], u[:, None])
+    if bad.any():
+        k = int(np.argmax(bad))
+        verdict = Verdict(DIVERGED, float(t[k]), f"iterate {done} left the bound "
+                          f"{p.criterion.bound:g} or became non-finite",
+                          traj[max(k - 1, 0)].tolist())
+    metrics["iterations"] = done
+    metrics["convergence"] = [None if not np.isfinite(c) else float(c) for c in conv[:done]]
+    step = p.record_every if record else n + 1
+    sel = slice(0, n + 1, step)
+    res = SimResult(p, t[sel], traj[sel], u[sel, None], u[sel, None], K[sel, None, :],
+                    verdict, metrics, {"iterations": done})
+    return res
