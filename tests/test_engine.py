@@ -70,3 +70,28 @@ def test_decimated_recording():
     res = simulate(prob)
     assert len(res.t) == 1001
     assert res.t[1] == pytest.approx(0.01)
+
+
+def test_sweep_results_do_not_depend_on_the_number_of_jobs():
+    from twrctl.analysis.sweep import max_angle
+    prob = problem_from_scenario(load(THESIS / "twr-ev3-lqr-hard-8v3.yaml"))
+    one = max_angle(prob, jobs=1)
+    two = max_angle(prob, jobs=2)
+    assert one.max_angle_deg == two.max_angle_deg == 20.9
+    assert sorted((t.angle_deg, t.outcome) for t in one.trials) == \
+        sorted((t.angle_deg, t.outcome) for t in two.trials)
+
+
+def test_sweep_reports_non_monotone_verdicts(monkeypatch):
+    """The sweep logic against a synthetic stable set that is not an interval
+    ([0, 33.3] and [61.0, 70.0]); the simulation is replaced by that oracle only here."""
+    import twrctl.analysis.sweep as sw
+    def oracle(problem, angle):
+        ok = angle <= 33.3 + 1e-9 or 61.0 - 1e-9 <= angle <= 70.0 + 1e-9
+        return angle, "stabilised" if ok else "diverged", 1.0
+    monkeypatch.setattr(sw, "judge", oracle)
+    prob = problem_from_scenario(load(THESIS / "cartpole-lqr.yaml"))
+    res = sw.max_angle(prob, lo=0, hi=90, tol=0.1, coarse_step=10, jobs=1)
+    assert res.max_angle_deg == pytest.approx(33.3)
+    assert res.first_unstable_deg == pytest.approx(33.4)
+    assert not res.monotone and "not monotone" in res.note and "70" in res.note

@@ -1,26 +1,45 @@
 name: Cart-pole, iteration scheme (thesis script, forward-marching Riccati)
-description: "Appendix A.6.8: 40 LTV iterations along the previous iterate, F = I, Ts = 0.05 ms; P marched forward from F as the thesis script does."
+description: 'Appendix A.6.8: 40 LTV iterations along the previous iterate, F = I, Ts = 0.05
+  ms; P marched forward from F as the thesis script does.'
 plant:
   system: cartpole
   params: thesis
 model: SDC
 controller:
   kind: iteration
-  Q: [1, 1, 100, 1]
-  R: [0.01]
+  Q:
+  - 1
+  - 1
+  - 100
+  - 1
+  R:
+  - 0.01
   iteration:
     iterations: 40
     variant: forward
-    F: [1, 1, 1, 1]
+    F:
+    - 1
+    - 1
+    - 1
+    - 1
 saturation:
   kind: none
 initial:
   pitch: 60
 simulation:
-  dt: 5.0e-5
+  dt: 5.0e-05
   duration: 10
   integrator: euler
   conventions: thesis
 reference:
   max_angle_deg: 61.3
   source: thesis section 6.4 (appendix A.6.8)
+  note: 'The sweep range is narrowed to 55-65 deg to keep the test suite short (each run is
+    40 LTV iterations of 200,000 steps); `twrctl sweep-angle` with --lo 0 --hi 90 gives the
+    same answer. The textbook variant (controller.iteration.variant: backward, Riccati ODE integrated
+    backward from tf) stabilises every angle up to at least 65 deg.'
+sweep:
+  lo: 55
+  hi: 65
+  tol: 0.1
+  coarse_step: 5

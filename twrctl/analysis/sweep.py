@@ -17,7 +17,7 @@ from typing import Callable
 
 from ..sim.engine import simulate
 from ..sim.problem import Problem
-from .parallel import default_jobs, map_jobs
+from .parallel import map_jobs
 
 
 @dataclass
@@ -58,8 +58,12 @@ def judge(problem: Problem, angle_deg: float) -> tuple[float, str, float | None]
 def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float = 0.1,
               coarse_step: float = 10.0, jobs: int | None = None,
               progress: Callable[[int, int], None] | None = None,
-              executor=None) -> SweepResult:
-    """Largest stabilisable initial pitch on the ``tol`` grid below the first boundary."""
+              executor=None, points_per_round: int = 2) -> SweepResult:
+    """Largest stabilisable initial pitch on the ``tol`` grid below the first boundary.
+
+    The angles tried depend only on the verdicts, never on ``jobs``: each narrowing
+    round evaluates ``points_per_round`` interior points (in parallel when it can).
+    """
     n_grid = int(round((hi - lo) / tol))
     if n_grid < 1:
         raise ValueError("sweep range is narrower than its tolerance")
@@ -104,8 +108,8 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
         return res
     good = max(k for k in coarse if k < first_bad)
     bad = first_bad
-    width = default_jobs() if jobs is None else max(1, int(jobs))
-    while bad - good > 1:  # k-section: `width` points per round, evaluated in parallel
+    width = max(1, int(points_per_round))
+    while bad - good > 1:  # k-section: the same points for any number of jobs
         span = bad - good
         n_pts = min(width, span - 1)
         pts = sorted({good + min(span - 1, max(1, round(span * (j + 1) / (n_pts + 1))))

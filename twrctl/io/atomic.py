@@ -20,6 +20,9 @@ def atomic_path(target: str | Path, suffix: str | None = None):
                                dir=target.parent)
     os.close(fd)
     tmp_path = Path(tmp)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp_path, 0o666 & ~umask)  # mkstemp makes 0600; give a normal file's mode
     try:
         yield tmp_path
         with open(tmp_path, "rb") as fh:

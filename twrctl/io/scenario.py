@@ -16,7 +16,8 @@ from typing import Annotated, Any, Literal, Union
 
 import numpy as np
 import yaml
-from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field, ValidationError,
+from pydantic import (AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field,
+                      ValidationError,
                       field_validator, model_validator)
 
 from .implementation import ImplementationSpec
@@ -59,6 +60,24 @@ def _with_unit(table: dict, what: str):
 
 Degrees = Annotated[float, BeforeValidator(_with_unit(_ANGLE, "an angle in degrees"))]
 DegPerSec = Annotated[float, BeforeValidator(_with_unit(_RATE, "a rate in deg/s"))]
+
+
+def _positive(v: float) -> float:
+    if not (v > 0 and math.isfinite(v)):
+        raise ValueError("must be > 0")
+    return v
+
+
+def _at_least_one(v: int) -> int:
+    if v < 1:
+        raise ValueError("must be >= 1")
+    return v
+
+
+Positive = Annotated[float, AfterValidator(_positive)]
+PositiveDeg = Annotated[Degrees, AfterValidator(_positive)]
+PositiveRate = Annotated[DegPerSec, AfterValidator(_positive)]
+Count = Annotated[int, AfterValidator(_at_least_one)]
 
 
 class _Strict(BaseModel):
@@ -213,14 +232,7 @@ class SaturationSpec(_Strict):
     # K5 from the thesis's helper CARE (phi = clamp) or from the same CARE
     phi: Literal["sine", "clamp"] = "sine"
     k5: Literal["thesis", "same"] = "thesis"
-    Ra: float = 0.001
-
-    @field_validator("Ra")
-    @classmethod
-    def _ra(cls, v):
-        if not v > 0:
-            raise ValueError("must be > 0")
-        return v
+    Ra: Positive = 0.001
 
     @field_validator("vmax")
     @classmethod
@@ -237,7 +249,7 @@ _STATE_INDEX = {"wheel_angle": 0, "wheel_rate": 1, "pitch": 2, "pitch_rate": 3,
 class NoiseSpec(_Strict):
     kind: Literal["uniform", "gaussian"] = "uniform"
     spread: float  # half-width (uniform) or standard deviation (gaussian), deg or deg/s
-    every: int = 1  # on every n-th step (the thesis: every other step)
+    every: Count = 1  # on every n-th step (the thesis: every other step)
     seed: int = 0
 
     @field_validator("spread")
@@ -245,13 +257,6 @@ class NoiseSpec(_Strict):
     def _spread(cls, v):
         if not v >= 0:
             raise ValueError("must be >= 0 (a spread cannot be negative)")
-        return v
-
-    @field_validator("every")
-    @classmethod
-    def _every(cls, v):
-        if v < 1:
-            raise ValueError("must be >= 1")
         return v
 
 
@@ -312,39 +317,18 @@ def _conventions(v: Any) -> Any:
 
 
 class SimulationSpec(_Strict):
-    dt: float = 1e-4
-    duration: float = 10.0
+    dt: Positive = 1e-4
+    duration: Positive = 10.0
     integrator: Literal["euler", "rk4"] = "euler"
     conventions: Annotated[ConventionsSpec, BeforeValidator(_conventions)] = "thesis"  # type: ignore
-    record_every: int = 1
-
-    @field_validator("dt", "duration")
-    @classmethod
-    def _pos(cls, v: float) -> float:
-        if not (v > 0 and math.isfinite(v)):
-            raise ValueError("must be > 0")
-        return v
-
-    @field_validator("record_every")
-    @classmethod
-    def _rec(cls, v: int) -> int:
-        if v < 1:
-            raise ValueError("must be >= 1")
-        return v
+    record_every: Count = 1
 
 
 class CriterionSpec(_Strict):
-    window: float = 1.0
-    pitch_tol: Degrees = 0.5
-    rate_tol: DegPerSec = 5.0
-    bound: float = 1e8
-
-    @field_validator("window", "pitch_tol", "rate_tol", "bound")
-    @classmethod
-    def _pos(cls, v: float) -> float:
-        if not v > 0:
-            raise ValueError("must be > 0")
-        return v
+    window: Positive = 1.0
+    pitch_tol: PositiveDeg = 0.5
+    rate_tol: PositiveRate = 5.0
+    bound: Positive = 1e8
 
 
 class SweepSpec(_Strict):

@@ -105,6 +105,15 @@ def write_trace(path: str | Path, result, scenario: dict | None = None,
                 g2 = h5.create_group(group)
                 for j, (name, units, desc) in enumerate(state_table(system)[:4]):
                     _dataset(g2, name, arr[:, j], units, f"{desc}, {what}")
+            its = getattr(result, "iterates", None)
+            if its is not None:
+                g3 = h5.create_group("iterations")
+                _dataset(g3, "trajectories", its, "m, m/s, rad, rad/s",
+                         "every iterate of the iteration scheme at the recorded samples "
+                         "(iteration, sample, state)")
+                conv = [np.nan if c is None else c for c in result.metrics["convergence"]]
+                _dataset(g3, "convergence", np.asarray(conv, float), "mixed (max norm)",
+                         "max over time and states of |x^k - x^(k-1)|")
             g = h5.create_group("inputs")
             _dataset(g, "commanded", result.u_cmd, iu,
                      "controller output before saturation, one column per input")

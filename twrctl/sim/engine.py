@@ -49,6 +49,7 @@ class SimResult:
     solver_stats: dict = field(default_factory=dict)
     xhat: np.ndarray | None = None  # estimated physical states (when there is a filter)
     y: np.ndarray | None = None  # the 4 states as the controller saw them
+    iterates: np.ndarray | None = None  # iteration scheme: (iteration, sample, state)
 
 
 def _metrics_dict(met: np.ndarray, dt: float) -> dict:
@@ -80,7 +81,7 @@ def _metrics_from_trace(p: Problem, t, x, u_cmd, u):
         "peak_position": float(np.abs(xs[:, 0]).max()),
         "peak_u_cmd": float(np.nanmax(np.abs(u_cmd))),
         "peak_u": float(np.nanmax(np.abs(u))),
-        "settling_time_s": float(t[unsettled[-1] + 1]) if len(unsettled) else 0.0,
+        "settling_time_s": float((unsettled[-1] + 1) * p.dt) if len(unsettled) else 0.0,
         "final_window_peak_pitch_deg": math.degrees(np.abs(xs[win, 2]).max()) if win.any()
         else float("nan"),
         "final_window_peak_rate_deg_s": math.degrees(np.abs(xs[win, 3]).max()) if win.any()

@@ -53,7 +53,7 @@ def _frozen(c, k, traj, i, x0, A, B):
 
 @njit(cache=True)
 def iterate(c, x0, Q, Rinv, F, dt, n_steps, n_iter, backward, clamp, bound, traj_out,
-            u_out, k_out, conv):
+            u_out, k_out, conv, hist, hist_every):
     """Run ``n_iter`` iterations; ``traj_out``/``u_out`` hold the last iterate.
 
     Returns the number of iterations done (fewer if an iterate diverged).
@@ -133,9 +133,20 @@ def iterate(c, x0, Q, Rinv, F, dt, n_steps, n_iter, backward, clamp, bound, traj
                     if e > d or e != e:
                         d = e
         conv[k] = d if k > 0 else np.nan
+        if hist.shape[0] > k:  # every iterate's trajectory, decimated
+            for r in range(hist.shape[1]):
+                for a in range(n):
+                    hist[k, r, a] = cur[r * hist_every, a]
         prev[:, :] = cur
         done = k + 1
         if not ok:
+            break
+        if k > 0 and d == 0.0:  # a fixed point to the last bit: later iterates are identical
+            for r in range(k + 1, n_iter):
+                conv[r] = 0.0
+                if hist.shape[0] > r:
+                    hist[r] = hist[k]
+            done = n_iter
             break
     traj_out[:, :] = prev
     u_out[:] = ucur
@@ -155,10 +166,13 @@ def simulate_iteration(problem, *, record: bool = True, stop_early: bool = False
     K = np.zeros((n + 1, 4))
     conv = np.full(it.n_iter, np.nan)
     Rinv = float(1.0 / np.atleast_2d(p.R)[0, 0])
+    step = p.record_every if record else n + 1
+    n_hist = n // step + 1
+    hist = np.full((it.n_iter if record else 0, n_hist, 4), np.nan)
     done = iterate(p.design_const, p.x0.astype(float), np.ascontiguousarray(p.Q, float), Rinv,
                    np.ascontiguousarray(it.F, float), float(p.dt), n, int(it.n_iter),
                    it.variant == "backward", bool(p.conventions.clamp_pitch),
-                   float(p.criterion.bound), traj, u, K, conv)
+                   float(p.criterion.bound), traj, u, K, conv, hist, step)
     t = np.arange(n + 1) * p.dt
     bad = ~np.all(np.isfinite(traj) & (np.abs(traj) <= p.criterion.bound), axis=1)
     metrics, verdict = _metrics_from_trace(p, t, traj, u[:, None], u[:, None])
@@ -169,8 +183,8 @@ def simulate_iteration(problem, *, record: bool = True, stop_early: bool = False
                           traj[max(k - 1, 0)].tolist())
     metrics["iterations"] = done
     metrics["convergence"] = [None if not np.isfinite(c) else float(c) for c in conv[:done]]
-    step = p.record_every if record else n + 1
     sel = slice(0, n + 1, step)
     res = SimResult(p, t[sel], traj[sel], u[sel, None], u[sel, None], K[sel, None, :],
                     verdict, metrics, {"iterations": done})
+    res.iterates = hist[:done] if record else None
     return res
