@@ -1,0 +1,386 @@
+"""``twrctl deploy ev3``: a gain table and the on-robot program to an ev3dev brick.
+
+On the brick, under the deploy folder (default ``~/twrctl``)::
+
+    versions/<UTC time>-<sha8>/  twrbalance.py (755), controller.py, ev3io.py, lut.py,
+                                 table.json, config.json, VERSION.json, SHA256SUMS
+    current  -> versions/<id>    what ``--run`` starts
+    previous -> versions/<id>    what ``--rollback`` returns to
+    logs/                        run logs (``latest`` -> the newest), twrbalance.pid
+
+A deploy uploads into ``versions/.incoming-<id>``, checks every file by
+sha256 on the brick and runs the program's own ``--check`` with the brick's
+Python, renames the folder into place and only then switches ``current``
+(one atomic rename). A failure at any step leaves ``current`` as it was.
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib
+import importlib.resources
+import json
+import posixpath
+import shlex
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from .. import __version__
+from . import DeployError
+
+PROGRAM = "twrbalance.py"
+MODULES = ("twrbalance.py", "controller.py", "ev3io.py", "lut.py")
+SUMS = "SHA256SUMS"
+EV3_MAX_VOLTS = 10.0  # 6 AA cells or the 7.4 V pack: a higher vmax was not designed for it
+PLANT_MOTOR = "ev3-large"
+Progress = Callable[[str], None]
+
+
+def robot(name: str):
+    """A module of the on-robot program (pure stdlib; importable on the host too)."""
+    return importlib.import_module(f"{__package__}.robot.{name}")
+
+
+def exit_meaning(rc: int) -> str:
+    return robot("twrbalance").EXIT_MEANING.get(rc, f"exit code {rc}")
+
+
+# ------------------------------------------------------------------ what is sent
+
+@dataclass(frozen=True)
+class File:
+    name: str
+    data: bytes
+    mode: int
+
+    @property
+    def sha256(self) -> str:
+        return hashlib.sha256(self.data).hexdigest()
+
+
+def as_file(name: str, data: bytes) -> File:
+    """LF line endings; mode 755 for a script (``#!``), else 644."""
+    data = data.replace(b"\r\n", b"\n")
+    return File(name, data, 0o755 if data.startswith(b"#!") else 0o644)
+
+
+def program_files() -> list[File]:
+    pkg = importlib.resources.files(f"{__package__}.robot")
+    return [as_file(n, (pkg / n).read_bytes()) for n in MODULES]
+
+
+def check_table(doc: dict, source: str):
+    """The table as the robot will read it (same code), or DeployError naming the field."""
+    lut = robot("lut")
+    try:
+        table = lut.Table(doc, source)
+    except lut.TableError as exc:
+        raise DeployError(str(exc)) from None
+    if table.vmax > EV3_MAX_VOLTS:
+        raise DeployError(f"{source}: vmax: the table saturates at {table.vmax:g} V, but the "
+                          f"EV3's battery gives at most about {EV3_MAX_VOLTS:g} V: it was "
+                          "designed for other motors")
+    return table
+
+
+def check_config(settings: dict) -> dict:
+    tb = robot("twrbalance")
+    try:
+        return tb.check_config(settings, "robot settings")
+    except tb.Stop as exc:
+        raise DeployError(exc.message) from None
+
+
+@dataclass
+class Bundle:
+    version: str
+    files: list[File]
+    table: dict  # summary of the table (robot lut.Table.summary())
+    content_sha256: str
+
+    @property
+    def sums(self) -> File:
+        text = "".join(f"{f.sha256}  {f.name}\n" for f in sorted(self.files,
+                                                                   key=lambda f: f.name))
+        return File(SUMS, text.encode(), 0o644)
+
+    @property
+    def all_files(self) -> list[File]:
+        return self.files + [self.sums]
+
+    @property
+    def size(self) -> int:
+        return sum(len(f.data) for f in self.all_files)
+
+
+def make_bundle(table_doc: dict, settings: dict, source: str, now: float | None = None) -> Bundle:
+    """Program + table + config (+ VERSION.json); the version id is time + content hash."""
+    table = check_table(table_doc, source)
+    cfg = check_config(settings)
+    files = program_files() + [
+        as_file("table.json", (json.dumps(table_doc, separators=(",", ":")) + "\n").encode()),
+        as_file("config.json", (json.dumps(cfg, indent=1, sort_keys=True) + "\n").encode())]
+    content = hashlib.sha256("".join(f"{f.sha256} {f.name}\n" for f in files).encode())
+    content_sha = content.hexdigest()
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(now))
+    version = f"{stamp}-{content_sha[:8]}"
+    meta = {"version": version, "created_utc": stamp, "twrctl_version": __version__,
+            "source": source, "table_sha256": table.sha256, "content_sha256": content_sha}
+    files.append(as_file("VERSION.json", (json.dumps(meta, indent=1) + "\n").encode()))
+    return Bundle(version, files, table.summary(), content_sha)
+
+
+# ------------------------------------------------------------------ where it goes
+
+@dataclass(frozen=True)
+class Layout:
+    root: str  # absolute path on the brick
+
+    @property
+    def versions(self) -> str:
+        return posixpath.join(self.root, "versions")
+
+    @property
+    def current(self) -> str:
+        return posixpath.join(self.root, "current")
+
+    @property
+    def previous(self) -> str:
+        return posixpath.join(self.root, "previous")
+
+    @property
+    def logs(self) -> str:
+        return posixpath.join(self.root, "logs")
+
+    @property
+    def pidfile(self) -> str:
+        return posixpath.join(self.logs, "twrbalance.pid")
+
+    def version(self, vid: str) -> str:
+        return posixpath.join(self.versions, vid)
+
+    def incoming(self, vid: str) -> str:
+        return posixpath.join(self.versions, f".incoming-{vid}")
+
+    @staticmethod
+    def link_target(vid: str) -> str:
+        return posixpath.join("versions", vid)
+
+
+def resolve_root(home: str, folder: str) -> str:
+    """The deploy folder as an absolute path (relative ones are under the login's home)."""
+    return posixpath.normpath(folder if folder.startswith("/") else posixpath.join(home, folder))
+
+
+def plan(bundle: Bundle, layout: Layout, target: str) -> list[str]:
+    """What a deploy would do, line by line (for --dry-run)."""
+    inc = layout.incoming(bundle.version)
+    lines = [f"connect to {target}", f"create {layout.versions} and {layout.logs} if missing",
+             f"upload {len(bundle.all_files)} files ({bundle.size:,} bytes) to {inc}:"]
+    lines += [f"  {f.name:<14} {len(f.data):>8,} B  mode {f.mode:o}  sha256 {f.sha256[:16]}"
+              for f in bundle.all_files]
+    lines += [f"verify on the brick: sha256sum -c {SUMS}; python3 {PROGRAM} --check",
+              f"rename to {layout.version(bundle.version)}",
+              f"previous -> the version current points to now (kept for --rollback)",
+              f"current -> {layout.link_target(bundle.version)} (atomic rename)"]
+    return lines
+
+
+# ------------------------------------------------------------------ remote steps
+
+def _vid(link: str | None) -> str | None:
+    return posixpath.basename(link.rstrip("/")) if link else None
+
+
+@dataclass
+class Report:
+    version: str
+    previous: str | None
+    unchanged: bool = False
+    removed: list[str] = field(default_factory=list)
+    checked: dict = field(default_factory=dict)
+
+
+def _free_kib(sess, path: str) -> int | None:
+    res = sess.run(f"df -Pk {shlex.quote(path)}", timeout=30)
+    lines = res.out.strip().splitlines()
+    if res.rc != 0 or len(lines) < 2:
+        return None
+    try:
+        return int(lines[-1].split()[3])
+    except (IndexError, ValueError):
+        return None
+
+
+def read_version(sess, folder: str) -> dict | None:
+    try:
+        return json.loads(sess.read_bytes(posixpath.join(folder, "VERSION.json")))
+    except (DeployError, ValueError):
+        return None
+
+
+_CHECKED = "--- sums ok ---"
+
+
+def verify(sess, folder: str, bundle: Bundle | None = None) -> dict:
+    """Checksums and the program's own --check, run on the brick; returns its summary."""
+    if bundle is not None:
+        mode = sess.mode(posixpath.join(folder, PROGRAM))
+        if mode is None or mode & 0o777 != 0o755:
+            raise DeployError(f"{PROGRAM} on the brick has mode {oct((mode or 0) & 0o777)}, "
+                              "not 755")
+    res = sess.run(f"cd {shlex.quote(folder)} && sha256sum -c --quiet {SUMS} && "
+                   f"echo '{_CHECKED}' && python3 {PROGRAM} --check", timeout=120)
+    out = res.out.strip().splitlines()
+    if _CHECKED not in out:
+        bad = [ln for ln in (res.out + res.err).splitlines() if ln.strip()]
+        raise DeployError(f"checksum check on the brick failed in {folder}: "
+                          + ("; ".join(bad[:5]) or f"exit {res.rc}"))
+    if res.rc == 127:
+        raise DeployError("python3 not found on the brick (is this ev3dev?)")
+    try:
+        summary = json.loads(out[-1])
+    except ValueError:
+        raise DeployError(f"the program's self-check failed on the brick (exit {res.rc}): "
+                          f"{res.err.strip() or out[-1]}") from None
+    if bundle is not None and summary["table"]["sha256"] != bundle.table["sha256"]:
+        raise DeployError("the brick reads a different table than the one sent "
+                          f"({summary['table']['sha256'][:12]} vs "
+                          f"{bundle.table['sha256'][:12]})")
+    return summary
+
+
+def deploy(sess, bundle: Bundle, layout: Layout, keep: int = 5,
+           progress: Progress | None = None) -> Report:
+    """Upload, verify, switch ``current``; the old current becomes ``previous``."""
+    say = progress or (lambda msg: None)
+    sess.mkdir_p(layout.versions)
+    sess.mkdir_p(layout.logs)
+    cur = _vid(sess.readlink(layout.current))
+    if cur and (read_version(sess, layout.version(cur)) or {}).get(
+            "content_sha256") == bundle.content_sha256:
+        say(f"{cur} on the brick is identical: nothing to upload")
+        return Report(cur, _vid(sess.readlink(layout.previous)), unchanged=True)
+    free = _free_kib(sess, layout.versions)
+    need = bundle.size // 1024 + 256
+    if free is not None and free < need:
+        raise DeployError(f"not enough space on the brick: {free:,} KiB free in "
+                          f"{layout.versions}, the upload needs about {need:,} KiB; "
+                          "delete old logs or versions")
+    vid = bundle.version
+    final = layout.version(vid)
+    if sess.mode(final) is not None:
+        vid = f"{vid}-{int(time.time() * 1000) % 100000:05d}"
+        final = layout.version(vid)
+    inc = layout.incoming(vid)
+    try:
+        if sess.mode(inc) is not None:
+            sess.remove_tree(inc)
+        sess.mkdir_p(inc)
+        for f in bundle.all_files:
+            sess.put_bytes(f.data, posixpath.join(inc, f.name), f.mode)
+            say(f"uploaded {f.name} ({len(f.data):,} B)")
+        checked = verify(sess, inc, bundle)
+        say(f"verified on the brick (Python {checked['python']}, table "
+            f"{checked['table']['sha256'][:12]})")
+        sess.rename(inc, final)
+    except BaseException:
+        try:  # best effort: the connection may be gone
+            sess.remove_tree(inc)
+        except Exception:
+            pass
+        raise
+    if cur:
+        sess.link(Layout.link_target(cur), layout.previous)
+    sess.link(Layout.link_target(vid), layout.current)
+    say(f"current -> {vid}" + (f" (previous: {cur})" if cur else ""))
+    removed = prune(sess, layout, keep)
+    return Report(vid, cur, removed=removed, checked=checked)
+
+
+def versions(sess, layout: Layout) -> list[str]:
+    return [v for v in sess.listdir(layout.versions) if not v.startswith(".")]
+
+
+def prune(sess, layout: Layout, keep: int) -> list[str]:
+    """Remove all but the newest ``keep`` versions (never current or previous) and leftovers
+    of failed uploads."""
+    protect = {_vid(sess.readlink(layout.current)), _vid(sess.readlink(layout.previous))}
+    names = sess.listdir(layout.versions)
+    done = [v for v in names if not v.startswith(".")]
+    stale = [v for v in names if v.startswith(".incoming-")]
+    old = [v for v in done[:max(0, len(done) - keep)] if v not in protect]
+    if old or stale:
+        sess.remove_tree(*[layout.version(v) for v in old + stale])
+    return old
+
+
+def rollback(sess, layout: Layout, progress: Progress | None = None) -> tuple[str | None, str]:
+    """current -> previous (checked first); previous -> the next older version, if any."""
+    say = progress or (lambda msg: None)
+    cur = _vid(sess.readlink(layout.current))
+    prev = _vid(sess.readlink(layout.previous))
+    if not prev:
+        raise DeployError(f"no previous version in {layout.root} to roll back to"
+                          + (f" (current: {cur})" if cur else " (nothing deployed)"))
+    if not sess.is_dir(layout.version(prev)):
+        raise DeployError(f"the previous version {prev} is missing on the brick")
+    verify(sess, layout.version(prev))
+    sess.link(Layout.link_target(prev), layout.current)
+    older = [v for v in versions(sess, layout) if v < prev and v != cur]
+    if older:
+        sess.link(Layout.link_target(older[-1]), layout.previous)
+    else:
+        sess.remove(layout.previous)
+    say(f"current -> {prev} (was {cur}); previous -> {older[-1] if older else 'none'}")
+    return cur, prev
+
+
+def status(sess, layout: Layout) -> dict:
+    pid = sess.run(f"cat {shlex.quote(layout.pidfile)} 2>/dev/null", timeout=30).out.strip()
+    return {"root": layout.root, "current": _vid(sess.readlink(layout.current)),
+            "previous": _vid(sess.readlink(layout.previous)),
+            "versions": versions(sess, layout),
+            "latest_log": sess.readlink(posixpath.join(layout.logs, "latest")),
+            "running_pid": int(pid) if pid.isdigit() else None}
+
+
+# ------------------------------------------------------------------ run, stop, logs
+
+def run_command(layout: Layout, folder: str, args: list[str]) -> str:
+    extra = "".join(" " + shlex.quote(a) for a in args)
+    return (f"brickrun -r --directory={shlex.quote(folder)} -- ./{PROGRAM}{extra}")
+
+
+def run(sess, layout: Layout, args: list[str], on_output=None,
+        timeout: float = float("inf")) -> int:
+    """Start the current version with brickrun and wait for it; returns its exit code."""
+    cur = _vid(sess.readlink(layout.current))
+    if not cur:
+        raise DeployError(f"nothing deployed in {layout.root}: deploy a table first")
+    rc = sess.run("command -v brickrun >/dev/null || exit 127; "
+                  + run_command(layout, layout.version(cur), args), timeout=timeout,
+                  on_output=on_output).rc
+    if rc == 127:
+        raise DeployError("brickrun not found on the brick (is this ev3dev stretch?)")
+    return rc
+
+
+def stop(sess, layout: Layout) -> bool:
+    """Send SIGINT to a running controller (it stops its motors); False if none runs."""
+    q = shlex.quote(layout.pidfile)
+    res = sess.run(f'p=$(cat {q} 2>/dev/null) && [ -n "$p" ] && kill -INT "$p"', timeout=30)
+    return res.rc == 0
+
+
+def fetch_log(sess, layout: Layout, dest: Path, name: str | None = None) -> Path:
+    """Copy a run log (default: the latest) to ``dest`` (a folder); returns the local path."""
+    from ..io.atomic import write_bytes
+
+    name = name or sess.readlink(posixpath.join(layout.logs, "latest"))
+    if not name:
+        raise DeployError(f"no run log in {layout.logs} yet: run the program first (--run)")
+    local = Path(dest) / posixpath.basename(name)
+    write_bytes(local, sess.read_bytes(posixpath.join(layout.logs, posixpath.basename(name))))
+    return local

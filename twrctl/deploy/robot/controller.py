@@ -1,0 +1,86 @@
+"""State estimate and control law of the balancing program (pure standard library).
+
+State ``x = [theta, theta_dot, psi, psi_dot, x5]`` in SI as in the thesis
+model: mean wheel angle, its rate, pitch, pitch rate and the integral of the
+wheel angle. This is the estimate ``twrctl.sim.sampled`` simulates, step for
+step: the gyro gives psi_dot, the pitch is its integral over the measured
+tick interval; the encoders measure the wheel relative to the body, so
+theta = encoder + psi; theta_dot = the motors' tacho ``speed`` (relative to
+the body) + psi_dot, or (``difference``) theta differenced over a window of
+ticks; x5 is the trapezoid integral of theta.
+
+Differencing is there for comparison only: with the thesis's gains the
+positive feedback through K2 on the fast wheel mode (pole near -277 rad/s)
+must be cancelled by K4, which needs theta_dot as current as psi_dot, and a
+1-count encoder step is 250 deg/s at 4 ms.
+"""
+import collections
+import math
+
+WHEEL_RATES = ("speed", "difference")
+
+
+def clamp(v, lim):
+    return lim if v > lim else (-lim if v < -lim else v)
+
+
+def voltage(k, x):
+    """u = -(K1 x1 + K2 x2 + K3 x3 + K4 x4 + K5 x5) [V] on both motors (u = -K x)."""
+    return -(k[0] * x[0] + k[1] * x[1] + k[2] * x[2] + k[3] * x[3] + k[4] * x[4])
+
+
+def duty(u, vbat):
+    """Motor duty cycle [%] for a voltage: PWM% = V * 100 / V_battery (thesis 6.6)."""
+    return clamp(u * 100.0 / vbat, 100.0)
+
+
+class Estimator(object):
+    """x from gyro rate, mean encoder angle and tacho speed, with the measured dt.
+
+    ``offset``: the gyro's still reading [deg/s]; ``sign`` maps the gyro axis
+    onto the model's pitch; ``pitch0_deg``: the pitch at the first tick (the
+    wheels turn with the body, x1 = x3, as the thesis starts its runs);
+    ``drift_tau`` [s] (0 = off) lets the offset follow the mean reading,
+    which is zero while the robot balances.
+    """
+
+    def __init__(self, offset, pitch0_deg=0.0, sign=1.0, wheel_rate="speed", window=5,
+                 drift_tau=0.0):
+        if wheel_rate not in WHEEL_RATES:
+            raise ValueError("wheel_rate must be one of %s" % ", ".join(WHEEL_RATES))
+        self.offset = float(offset)
+        self.sign = float(sign)
+        self.by_speed = wheel_rate == "speed"
+        self.drift_tau = float(drift_tau)
+        self.x = [0.0, 0.0, math.radians(pitch0_deg), 0.0, 0.0]
+        self._hist = collections.deque(maxlen=int(window) + 1)
+        self._t = None
+        self._enc0 = 0.0
+
+    def update(self, t, rate_raw_deg_s, enc_deg, speed_deg_s=0.0):
+        """Advance to time t [s]; returns (x, dt)."""
+        x = self.x
+        rate = math.radians(self.sign * (rate_raw_deg_s - self.offset))
+        first = self._t is None
+        if first:
+            self._enc0 = enc_deg
+            dt = 0.0
+        else:
+            dt = t - self._t
+            x[2] += rate * dt  # the pitch, integrated as twrctl.sim.sampled does
+        self._t = t
+        x[3] = rate
+        theta = math.radians(enc_deg - self._enc0) + x[2]
+        if not first:
+            x[4] += 0.5 * dt * (theta + x[0])  # x5 = integral of theta (trapezoid)
+        hist = self._hist
+        hist.append((t, theta))
+        if self.by_speed:
+            x[1] = math.radians(speed_deg_s) + rate
+        else:
+            t_old, theta_old = hist[0]
+            x[1] = (theta - theta_old) / (t - t_old) if t > t_old else 0.0
+        x[0] = theta
+        if self.drift_tau > 0.0 and dt > 0.0:
+            self.offset += min(1.0, dt / self.drift_tau) * (rate_raw_deg_s - self.offset)
+        return x, dt

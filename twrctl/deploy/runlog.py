@@ -1,0 +1,99 @@
+"""Run logs of the on-robot program: read them and plot them.
+
+A log is CSV: ``# twrctl-ev3-log 1 {header json}``, the column names, one row
+per loop (t, dt, late, busy [s]; pitch [deg], rate [deg/s], wheel [deg],
+wheel rate [deg/s], x5 [rad s], u [V], duty [%], battery [V], raw gyro
+[deg/s]), and ``# stop {json}`` with the reason the run ended.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import DeployError
+
+MAGIC = "# twrctl-ev3-log 1 "
+
+
+@dataclass
+class RunLog:
+    path: Path
+    header: dict
+    data: dict[str, np.ndarray]
+    stop: dict | None
+
+    @property
+    def reason(self) -> str:
+        return (self.stop or {}).get("reason", "unknown (the log has no stop line)")
+
+    def summary(self) -> dict:
+        d = self.data
+        n = len(d["t"])
+        dt = d["dt"][1:] if n > 1 else np.zeros(0)
+        return {"log": str(self.path), "loops": n, "duration_s": float(d["t"][-1]) if n else 0.0,
+                "stop": self.stop, "table_sha256": self.header.get("table_sha256"),
+                "period_s": self.header.get("period_s"),
+                "dt_mean_ms": float(dt.mean() * 1e3) if dt.size else None,
+                "dt_max_ms": float(dt.max() * 1e3) if dt.size else None,
+                "busy_mean_ms": float(d["busy"].mean() * 1e3) if n else None,
+                "busy_max_ms": float(d["busy"].max() * 1e3) if n else None,
+                "peak_pitch_deg": float(np.abs(d["pitch_deg"]).max()) if n else None}
+
+
+def read_log(path: str | Path) -> RunLog:
+    path = Path(path)
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as exc:
+        raise DeployError(f"{path}: cannot read the run log ({exc.strerror})") from None
+    if not lines or not lines[0].startswith(MAGIC):
+        raise DeployError(f"{path}: not a twrbalance run log")
+    header = json.loads(lines[0][len(MAGIC):])
+    cols = lines[1].split(",")
+    stop = None
+    rows = []
+    for ln in lines[2:]:
+        if ln.startswith("# stop "):
+            stop = json.loads(ln[len("# stop "):])
+        elif ln and not ln.startswith("#"):
+            rows.append([float(v) for v in ln.split(",")])
+    arr = np.array(rows, dtype=float).reshape(-1, len(cols))
+    return RunLog(path, header, {c: arr[:, k] for k, c in enumerate(cols)}, stop)
+
+
+def plot_log(log: RunLog, png: str | Path) -> Path:
+    """States, voltage and loop timing of one run, as a PNG."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..io.atomic import atomic_path
+
+    d = log.data
+    t = d["t"]
+    fig, ax = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
+    ax[0].plot(t, d["pitch_deg"], label="pitch [deg]")
+    ax[0].plot(t, d["rate_deg_s"] / 10, label="pitch rate [10 deg/s]", lw=0.8)
+    ax[1].plot(t, d["wheel_deg"], label="wheel [deg]")
+    ax[1].plot(t, d["wheel_rate_deg_s"] / 10, label="wheel rate [10 deg/s]", lw=0.8)
+    ax[2].plot(t, d["u_v"], label="u [V]")
+    ax[2].plot(t, d["battery_v"], label="battery [V]")
+    ax[3].plot(t, d["dt"] * 1e3, label="dt [ms]", lw=0.8)
+    ax[3].plot(t, d["busy"] * 1e3, label="busy [ms]", lw=0.8)
+    if log.header.get("period_s"):
+        ax[3].axhline(log.header["period_s"] * 1e3, color="k", ls=":", label="period")
+    for a in ax:
+        a.legend(loc="upper right", fontsize=8)
+        a.grid(alpha=0.3)
+    ax[-1].set_xlabel("time [s]")
+    sha = str(log.header.get("table_sha256", ""))[:12]
+    fig.suptitle(f"{log.path.name}: table {sha}, stop: {log.reason}", fontsize=10)
+    fig.tight_layout()
+    png = Path(png)
+    with atomic_path(png, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+    plt.close(fig)
+    return png
