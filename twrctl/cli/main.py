@@ -199,4 +199,6 @@ from . import deploy_cmd, lut_cmd, maps_cmd, plot_cmd, study_cmd  # noqa: E402,F
 
 
 if __name__ == "__main__":  # pragma: no cover
-    app()
+    # run the package's app (the one the command modules registered on), not this copy
+    from twrctl.cli.main import app as _app
+    _app()

@@ -1,0 +1,3 @@
+from twrctl.cli.main import app
+
+app()

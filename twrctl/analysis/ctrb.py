@@ -1,0 +1,818 @@
+"""Controllability and observability maps of the SDC models (thesis 6.4, appendix A.6.1-A.6.6).
+
+For every cell of a grid over pitch x3 [deg], pitch rate x4 [deg/s] (and the
+soft-constraint state x6 [V] of the 6-state system) the frozen pair
+A(x), B(x) is tested the way the thesis's MATLAB does it, and then asked
+*why* a test fails:
+
+* ``rank``: rank of the Krylov matrix ``[B AB ... A^(n-1)B]`` (eq. 5.7) or of
+  ``[C; CA; ...; CA^(n-1)]`` (eq. 5.17) with MATLAB's ``rank`` rule, singular
+  values above ``tol = max(size) * eps(sigma_max)`` (or ``rtol * sigma_max``).
+* ``sigma_ratio``: sigma_n / sigma_1 of that matrix, a degree of controllability;
+  the rule calls the cell rank deficient when it is below ``max(size) * eps``.
+* ``rank_exact``: the rank over the rationals of the same Krylov matrix built
+  from the floating-point A(x), B(x) without rounding (modular arithmetic
+  over two 29-bit primes: a lower bound that is exact with overwhelming
+  probability). No tolerance is involved.
+* ``rank_structural``: the generic rank of the zero pattern of A(x), B(x): no
+  values of the nonzero entries can give more (structural controllability).
+
+A cell is ``full`` when ``rank == n``; otherwise ``structural`` when the zero
+pattern forbids full rank, ``exact`` when the matrices are exactly singular
+although the pattern allows full rank, and ``numerical`` when the exact rank is
+full and only the tolerance, swamped by the size of A(x), loses it.
+
+The systems: cart-pole 4 states (eq. 4.10), TWR 5 states (eq. 4.61/6.34/6.35,
+as appendix A.6.2 maps them) or 4 (without the wheel integral x5), and the
+soft-constrained TWR with 6 states (eq. 6.13, A.6.3): A_a = [[A5, B5 phi/x6],
+[0]], B_a = e6. Observability uses C = I (A.6.4-A.6.6) unless outputs are given.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from ..models import cartpole, soft, twr
+
+FULL, NUMERICAL, STRUCTURAL, EXACT, UNDEFINED = range(5)
+CLASS_NAMES = ("full", "numerical", "structural", "exact", "undefined")
+CLASS_HELP = {
+    "full": "rank = n by the tolerance rule",
+    "numerical": "exactly full rank; the tolerance, swamped by the size of A(x), loses it",
+    "structural": "the zero pattern of the matrices allows no full rank",
+    "exact": "exactly singular at this point although the zero pattern allows full rank",
+    "undefined": "A(x) or B(x) is not finite here",
+}
+#: two primes below 2^29: products of residues fit in int64 with room for a 6-term sum
+PRIMES = (536870909, 536870879)
+_EPS = np.finfo(float).eps
+#: bytes held per grid cell (ranks int8 x4, sigma ratio, sigma max, tolerance f8)
+BYTES_PER_CELL = 4 + 3 * 8
+#: measured cost of one cell with a 50-entry test matrix (5x10 Krylov, all tests)
+SECONDS_PER_CELL = 1.2e-5
+CHUNK = 32768
+
+
+# ------------------------------------------------------------------ grids
+
+@dataclass(frozen=True)
+class Axis:
+    """A uniform grid ``lo:hi:n`` of one state, in display units (deg, deg/s, V)."""
+
+    name: str  # "x3" | "x4" | "x6"
+    lo: float
+    hi: float
+    n: int
+    units: str
+
+    def values(self) -> np.ndarray:
+        if self.n == 1:
+            return np.array([self.lo])
+        v = self.lo + (self.hi - self.lo) * np.arange(self.n) / (self.n - 1)
+        v[np.abs(v) < 1e-12 * (self.hi - self.lo)] = 0.0  # hit 0 exactly (Model B's pole)
+        return v
+
+    @property
+    def step(self) -> float:
+        return (self.hi - self.lo) / (self.n - 1) if self.n > 1 else 0.0
+
+    def text(self) -> str:
+        return f"{self.lo:g}:{self.hi:g}:{self.n}"
+
+
+LABELS = {"x3": "x3 pitch", "x4": "x4 pitch rate", "x6": "x6 soft-constraint state"}
+
+
+def parse_axis(text: str, name: str, units: str) -> Axis:
+    """``"lo:hi:n"`` -> :class:`Axis`; ValueError with a message for the user."""
+    parts = text.split(":")
+    if len(parts) != 3:
+        raise ValueError(f"--{name}: expected lo:hi:n (e.g. -90:90:401), got {text!r}")
+    try:
+        lo, hi = float(parts[0]), float(parts[1])
+        nf = float(parts[2])
+    except ValueError:
+        raise ValueError(f"--{name}: expected numbers in lo:hi:n, got {text!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise ValueError(f"--{name}: lo and hi must be finite, got {text!r}")
+    if nf != int(nf) or nf < 1:
+        raise ValueError(f"--{name}: n must be a whole number >= 1 (an empty grid has no "
+                         f"cells), got {parts[2]!r}")
+    n = int(nf)
+    if hi < lo:
+        raise ValueError(f"--{name}: inverted range, lo ({lo:g} {units}) is above hi "
+                         f"({hi:g} {units}); write {hi:g}:{lo:g}:{n}")
+    if n == 1 and hi != lo:
+        raise ValueError(f"--{name}: one point needs lo == hi (a slice), got {text!r}")
+    if n > 1 and hi == lo:
+        raise ValueError(f"--{name}: empty range {lo:g}:{hi:g} for {n} points")
+    return Axis(name, lo, hi, n, units)
+
+
+# default grids: the thesis's ranges (appendix A.6.1-A.6.6), 401 points (61 in 3-D)
+_DEFAULTS = {
+    ("cartpole", 4, "ctrb"): ((-90, 90), (-3e7, 3e7), None),   # A.6.1
+    ("cartpole", 4, "obsv"): ((-90, 90), (-3e8, 3e8), None),   # A.6.4
+    ("twr", 4, "ctrb"): ((-90, 90), (-1e5, 1e5), None),
+    ("twr", 4, "obsv"): ((-90, 90), (-1e6, 1e6), None),
+    ("twr", 5, "ctrb"): ((-90, 90), (-1e5, 1e5), None),        # A.6.2
+    ("twr", 5, "obsv"): ((-90, 90), (-1e6, 1e6), None),        # A.6.5
+    ("twr", 6, "ctrb"): ((-90, 90), (-200, 200), (-1e16, 1e16)),  # A.6.3 (Fig. 6.9)
+    ("twr", 6, "obsv"): ((-90, 90), (-1e5, 1e5), (-1e20, 1e20)),  # A.6.6
+}
+
+
+def default_axes(system: str, n_states: int, kind: str, n2: int = 401,
+                 n3: int = 61) -> list[Axis]:
+    r3, r4, r6 = _DEFAULTS[(system, n_states, kind)]
+    n = n2 if r6 is None else n3
+    axes = [Axis("x3", *r3, n, "deg"), Axis("x4", *r4, n, "deg/s")]
+    if r6 is not None:
+        axes.append(Axis("x6", *r6, n, "V"))
+    return axes
+
+
+# ------------------------------------------------------------------ the system mapped
+
+@dataclass(frozen=True)
+class MapSpec:
+    """Which matrices a map tests (numbers only; build with :func:`spec_from_problem`)."""
+
+    system: str  # "twr" | "cartpole"
+    const: np.ndarray  # model constants (the design model the controller sees)
+    form: str  # A | B | C | AB | SDC
+    switch_deg: float = 10.0
+    n_states: int = 5  # cart-pole 4; TWR 4 (no x5), 5, or 6 (soft constraint)
+    kind: str = "ctrb"  # "ctrb" | "obsv"
+    outputs: tuple[int, ...] | None = None  # measured states (0-based) for obsv; None: C = I
+    vmax: float = 8.3  # soft constraint: phi saturates at +-vmax [V]
+    phi_variant: str = "sine"  # "sine" (eq. 6.7) | "clamp" (the thesis's K5 helper)
+    rtol: float | None = None  # None: MATLAB's max(size) * eps(sigma_max)
+
+    @property
+    def n_inputs(self) -> int:
+        return 1 if self.n_states == 6 or self.system == "cartpole" else 2
+
+    @property
+    def dims(self) -> int:
+        return 3 if self.n_states == 6 else 2
+
+    def C(self) -> np.ndarray:
+        rows = range(self.n_states) if self.outputs is None else self.outputs
+        return np.eye(self.n_states)[list(rows)]
+
+    def matrix_shape(self) -> tuple[int, int]:
+        n = self.n_states
+        if self.kind == "ctrb":
+            return n, n * (2 if self.n_inputs == 2 else 1)
+        return n * len(self.C()), n
+
+    def tolerance_rule(self) -> str:
+        r, c = self.matrix_shape()
+        if self.rtol is None:
+            return (f"MATLAB rank: singular values above max(size) * eps(sigma_max) = "
+                    f"{max(r, c)} * eps(sigma_max), i.e. sigma ratio <= {max(r, c) * _EPS:.3g}"
+                    " is rank deficient")
+        return f"singular values above rtol * sigma_max, rtol = {self.rtol:g}"
+
+    def relative_tolerance(self) -> float:
+        return self.rtol if self.rtol is not None else max(self.matrix_shape()) * _EPS
+
+    def describe(self) -> str:
+        what = "controllability" if self.kind == "ctrb" else "observability"
+        plant = "cart-pole" if self.system == "cartpole" else "TWR"
+        model = "SDC eq. 4.10" if self.form == "SDC" else f"Model {self.form}"
+        if self.form == "AB":
+            model += f" (A inside |pitch| <= {self.switch_deg:g} deg)"
+        extra = ""
+        if self.n_states == 6:
+            extra = f", soft constraint phi = {self.phi_variant}, Vmax {self.vmax:g} V"
+        elif self.system == "twr" and self.n_states == 4:
+            extra = ", without the wheel integral x5"
+        out = ""
+        if self.kind == "obsv":
+            out = (", C = I" if self.outputs is None else
+                   ", y = " + ", ".join(f"x{i + 1}" for i in self.outputs))
+        return f"{what} of the {self.n_states}-state {plant}, {model}{extra}{out}"
+
+
+def spec_from_problem(problem, *, kind: str = "ctrb", n_states: int | None = None,
+                      outputs: tuple[int, ...] | None = None,
+                      rtol: float | None = None) -> MapSpec:
+    """The map of a scenario's design model (the pair its freezing controller solves)."""
+    soft_sat = getattr(problem, "saturation", "none") == "soft"
+    if n_states is None:
+        n_states = 6 if soft_sat else (5 if problem.system == "twr" else 4)
+    allowed = (4,) if problem.system == "cartpole" else (4, 5, 6)
+    if n_states not in allowed:
+        raise ValueError(f"--states: the {problem.system} maps have "
+                         f"{' or '.join(map(str, allowed))} states, got {n_states}")
+    if outputs is not None:
+        bad = [i + 1 for i in outputs if not 0 <= i < n_states]
+        if bad or not outputs:
+            raise ValueError(f"--outputs: states are numbered 1..{n_states}, got "
+                             f"{', '.join(map(str, bad)) or 'none'}")
+        if kind != "obsv":
+            raise ValueError("--outputs: applies to --observability maps only")
+    vmax = problem.vmax if math.isfinite(problem.vmax) else 8.3
+    return MapSpec(system=problem.system, const=np.asarray(problem.design_const, float),
+                   form=problem.form, switch_deg=problem.switch_deg, n_states=n_states,
+                   kind=kind, outputs=outputs, vmax=vmax,
+                   phi_variant=getattr(getattr(problem, "soft", None), "phi", "sine"),
+                   rtol=rtol)
+
+
+# ------------------------------------------------------------------ matrices
+
+def augment_grid(A5, B5, x6, vmax: float, variant: str = "sine"):
+    """Vectorised soft-constraint augmentation (eq. 6.13, A.6.3): A_a, B_a over cells.
+
+    ``x6`` broadcasts against the leading axes of ``A5``; phi(x6)/x6 comes from
+    :func:`twrctl.models.soft.phi_over_x6` (1e-20 for an exact zero).
+    """
+    code = soft.PHI_CLAMP if variant == "clamp" else soft.PHI_SINE
+    x6 = np.asarray(x6, dtype=float)
+    uniq, inv = np.unique(x6, return_inverse=True)
+    r = np.array([soft.phi_over_x6(float(v), float(vmax), code) for v in uniq])[inv]
+    r = r.reshape(x6.shape)
+    lead = np.broadcast_shapes(A5.shape[:-2], x6.shape)
+    Aa = np.zeros(lead + (6, 6))
+    Aa[..., :5, :5] = A5
+    Aa[..., :5, 5] = B5.sum(axis=-1) * r[..., None]  # B5 [phi, phi]' / x6
+    Ba = np.zeros(lead + (6, 1))
+    Ba[..., 5, 0] = 1.0
+    return Aa, Ba
+
+
+def plane_matrices(spec: MapSpec, x3_rad, x4_rad):
+    """A(x), B(x) of the 4/5-state model (the 6-state one is augmented per x6)."""
+    if spec.system == "cartpole":
+        return cartpole.sdc_grid(x3_rad, x4_rad, spec.const)
+    A, B = twr.sdc_grid(x3_rad, x4_rad, spec.const, spec.form, spec.switch_deg)
+    if spec.n_states == 4:
+        return A[..., :4, :4], B[..., :4, :]
+    return A, B
+
+
+def ctrb(A, B) -> np.ndarray:
+    """``[B AB ... A^(n-1)B]`` over stacked matrices (eq. 5.7)."""
+    blocks = [B]
+    for _ in range(A.shape[-1] - 1):
+        blocks.append(A @ blocks[-1])
+    return np.concatenate(blocks, axis=-1)
+
+
+def obsv(A, C) -> np.ndarray:
+    """``[C; CA; ...; CA^(n-1)]`` over stacked matrices (eq. 5.17)."""
+    C = np.broadcast_to(C, A.shape[:-2] + C.shape[-2:])
+    blocks = [C]
+    for _ in range(A.shape[-1] - 1):
+        blocks.append(blocks[-1] @ A)
+    return np.concatenate(blocks, axis=-2)
+
+
+def svd_rank(M, rtol: float | None = None):
+    """(rank, sigma_n / sigma_1, sigma_1, tol) of stacked matrices, MATLAB's rule by default."""
+    s = np.linalg.svd(M, compute_uv=False)
+    smax = s[..., 0]
+    if rtol is None:
+        tol = max(M.shape[-2:]) * np.spacing(smax)  # MATLAB: max(size(A)) * eps(norm(A))
+    else:
+        tol = rtol * smax
+    rank = (s > tol[..., None]).sum(axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = np.where(smax > 0, s[..., -1] / np.where(smax > 0, smax, 1.0), 0.0)
+    return rank, ratio, smax, tol
+
+
+# ------------------------------------------------------------------ exact rank, GF(p)
+
+@njit(cache=True)
+def _residues(X, p, pow2, out):
+    """X times the power of two that makes it an integer matrix, mod p.
+
+    A float is m 2^(e-53) with m a 53-bit integer, so X 2^(53 - min e) is an
+    exact integer matrix; a positive factor per matrix leaves every rank
+    unchanged. ``pow2[k] = 2^k mod p``.
+    """
+    emin = 1 << 30
+    for i in range(X.shape[0]):
+        for j in range(X.shape[1]):
+            if X[i, j] != 0.0:
+                emin = min(emin, math.frexp(X[i, j])[1])
+    for i in range(X.shape[0]):
+        for j in range(X.shape[1]):
+            v = X[i, j]
+            if v == 0.0:
+                out[i, j] = 0
+            else:
+                m, e = math.frexp(v)
+                r = np.int64(m * 9007199254740992.0) % p  # m 2^53 is an exact integer
+                if r < 0:
+                    r += p
+                out[i, j] = r * pow2[e - emin] % p
+
+
+@njit(cache=True)
+def _rank_rows(M, p):
+    """Rank over GF(p) of an integer matrix (Gaussian elimination in place)."""
+    R, n = M.shape
+    r = 0
+    for j in range(n):
+        piv = -1
+        for i in range(r, R):
+            if M[i, j] != 0:
+                piv = i
+                break
+        if piv < 0:
+            continue
+        for c in range(n):
+            t = M[r, c]
+            M[r, c] = M[piv, c]
+            M[piv, c] = t
+        pv = M[r, j]
+        for i in range(r + 1, R):  # fraction-free: row_i <- pv row_i - f row_r
+            f = M[i, j]
+            if f != 0:
+                f = p - f
+                for c in range(j, n):
+                    M[i, c] = (M[i, c] * pv + f * M[r, c]) % p
+        r += 1
+        if r == R:
+            break
+    return r
+
+
+@njit(cache=True)
+def _gf_ranks(Ar, Xr, p, out):
+    """Rank of [X AX ... A^(n-1)X] over GF(p) from residues, for each stacked pair."""
+    N, n, _ = Ar.shape
+    m = Xr.shape[2]
+    M = np.zeros((n * m, n), dtype=np.int64)  # rows: (A^k x_j)'
+    v = np.zeros((n, m), dtype=np.int64)
+    w = np.zeros((n, m), dtype=np.int64)
+    for c in range(N):
+        v[:, :] = Xr[c]
+        for k in range(n):
+            for j in range(m):
+                for i in range(n):
+                    M[k * m + j, i] = v[i, j]
+            for i in range(n):
+                for j in range(m):
+                    s = 0  # <= n products below p^2 < 2^58: no overflow
+                    for l in range(n):
+                        s += Ar[c, i, l] * v[l, j]
+                    w[i, j] = s % p
+            v[:, :] = w
+        out[c] = _rank_rows(M, p)
+
+
+@njit(cache=True)
+def _all_residues(X, p, pow2, out):
+    for c in range(X.shape[0]):
+        _residues(X[c], p, pow2, out[c])
+
+
+def _pow2_table(p: int) -> np.ndarray:
+    """2^k mod p for every exponent gap of two doubles (k < 2200)."""
+    t = np.empty(2200, dtype=np.int64)
+    v = 1
+    for k in range(2200):
+        t[k] = v
+        v = v * 2 % p
+    return t
+
+
+_POW2 = {p: _pow2_table(p) for p in PRIMES}
+
+
+def _ranks_modp(Ar, Xr, kind: str, p: int) -> np.ndarray:
+    """GF(p) ranks; observability by duality, rank obsv(A, C) = rank ctrb(A', C')."""
+    if kind != "ctrb":
+        Ar = np.ascontiguousarray(np.swapaxes(Ar, -1, -2))
+        Xr = np.ascontiguousarray(np.swapaxes(Xr, -1, -2))
+    out = np.zeros(len(Ar), dtype=np.int64)
+    _gf_ranks(Ar, Xr, p, out)
+    return out
+
+
+def to_modp(X, p: int) -> np.ndarray:
+    """Residues mod p of each stacked float matrix scaled to an exact integer matrix."""
+    X = np.ascontiguousarray(X, dtype=float)
+    out = np.zeros(X.shape, dtype=np.int64)
+    _all_residues(X.reshape((-1,) + X.shape[-2:]), p, _POW2[p],
+                  out.reshape((-1,) + X.shape[-2:]))
+    return out
+
+
+def exact_rank(A, BC, kind: str = "ctrb") -> np.ndarray:
+    """Rank over the rationals of the test matrix of the floating-point pair (no tolerance).
+
+    GF(p) ranks never exceed the rational rank; two primes make a shortfall
+    (p dividing every minor of the full size) practically impossible.
+    """
+    best = None
+    for p in PRIMES:
+        r = _ranks_modp(to_modp(A, p), to_modp(BC, p), kind, p)
+        best = r if best is None else np.maximum(best, r)
+    return best
+
+
+def structural_rank(A, BC, kind: str = "ctrb", seed: int = 0) -> np.ndarray:
+    """Generic rank of the zero pattern: random values in place of the nonzero entries."""
+    N = len(A)
+    pat = np.concatenate([(A != 0).reshape(N, -1), (BC != 0).reshape(N, -1)], axis=1)
+    uniq, first, inv = np.unique(np.packbits(pat, axis=1), axis=0, return_index=True,
+                                 return_inverse=True)
+    mA, mB = A[first] != 0, BC[first] != 0
+    rng = np.random.default_rng(seed)
+    best = np.zeros(len(uniq), dtype=np.int64)
+    for p in PRIMES:
+        rA = np.where(mA, rng.integers(1, p, size=mA.shape), 0).astype(np.int64)
+        rB = np.where(mB, rng.integers(1, p, size=mB.shape), 0).astype(np.int64)
+        best = np.maximum(best, _ranks_modp(rA, rB, kind, p))
+    return best[inv.ravel()]
+
+
+# ------------------------------------------------------------------ evaluation
+
+FIELDS = ("rank", "rank_exact", "rank_structural", "sigma_ratio", "sigma_max", "tolerance",
+          "cls")
+
+
+def classify(rank, rank_exact, rank_structural, n, finite) -> np.ndarray:
+    cls = np.full(np.shape(rank), NUMERICAL, dtype=np.int8)
+    cls[rank_exact < n] = EXACT
+    cls[rank_structural < n] = STRUCTURAL
+    cls[rank >= n] = FULL
+    cls[~finite] = UNDEFINED
+    return cls
+
+
+def evaluate_pairs(spec: MapSpec, A, B) -> dict:
+    """All tests for flat stacks of (A, B); returns per-cell arrays named as :data:`FIELDS`."""
+    n = spec.n_states
+    finite = np.isfinite(A).all(axis=(-2, -1)) & np.isfinite(B).all(axis=(-2, -1))
+    if not finite.all():  # keep the tests finite; those cells are reported undefined
+        A = np.where(finite[:, None, None], A, 0.0)
+        B = np.where(finite[:, None, None], B, 0.0)
+    if spec.kind == "ctrb":
+        BC = B
+        if B.shape[-1] == 2 and np.array_equal(B[..., 0], B[..., 1]):
+            BC = B[..., :1]  # equal columns (vl = vr) add nothing to any rank
+        with np.errstate(over="ignore", invalid="ignore"):
+            M = ctrb(A, B)
+    else:
+        BC = np.broadcast_to(spec.C(), A.shape[:-2] + spec.C().shape).copy()
+        with np.errstate(over="ignore", invalid="ignore"):
+            M = obsv(A, BC)
+    big = ~np.isfinite(M).all(axis=(-2, -1))
+    finite &= ~big
+    M = np.where(finite[:, None, None], M, 0.0)
+    rank, ratio, smax, tol = svd_rank(M, spec.rtol)
+    r_exact = exact_rank(A, BC, spec.kind)
+    r_struct = structural_rank(A, BC, spec.kind)
+    out = {"rank": rank, "rank_exact": r_exact, "rank_structural": r_struct,
+           "sigma_ratio": ratio, "sigma_max": smax, "tolerance": tol}
+    out["cls"] = classify(rank, r_exact, r_struct, n, finite)
+    for k in ("rank", "rank_exact", "rank_structural"):
+        out[k] = np.where(finite, out[k], -1).astype(np.int8)
+    for k in ("sigma_ratio", "sigma_max", "tolerance"):
+        out[k] = np.where(finite, out[k], np.nan)
+    return out
+
+
+def evaluate_points(spec: MapSpec, x3_deg, x4_deg, x6=None) -> dict:
+    """The tests at arbitrary states (e.g. a trajectory's samples), chunked."""
+    x3 = np.radians(np.asarray(x3_deg, float)).ravel()
+    x4 = np.radians(np.asarray(x4_deg, float)).ravel()
+    if spec.n_states == 6:
+        if x6 is None:
+            raise ValueError("the 6-state map needs x6 at every point")
+        x6 = np.asarray(x6, float).ravel()
+    parts = []
+    for s in range(0, len(x3), CHUNK):
+        sl = slice(s, s + CHUNK)
+        A, B = plane_matrices(spec, x3[sl], x4[sl])
+        if spec.n_states == 6:
+            A, B = augment_grid(A, B, x6[sl], spec.vmax, spec.phi_variant)
+        parts.append(evaluate_pairs(spec, A, B))
+    if not parts:
+        return {k: np.zeros(0) for k in FIELDS}
+    return {k: np.concatenate([p[k] for p in parts]) for k in FIELDS}
+
+
+@dataclass
+class MapResult:
+    spec: MapSpec
+    axes: list[Axis]
+    data: dict  # FIELDS -> arrays of shape (n3, n4[, n6])
+    seconds: float = 0.0
+    overlay: dict | None = None
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(a.n for a in self.axes)
+
+    def counts(self) -> dict:
+        """Cells per class (names of :data:`CLASS_NAMES`)."""
+        cls = self.data["cls"]
+        return {name: int((cls == i).sum()) for i, name in enumerate(CLASS_NAMES)}
+
+    def rank_counts(self) -> dict:
+        r, c = np.unique(self.data["rank"], return_counts=True)
+        return {int(k): int(v) for k, v in zip(r, c)}
+
+    def summary(self) -> dict:
+        n = self.data["rank"].size
+        counts = self.counts()
+        ratio = self.data["sigma_ratio"]
+        return {
+            "map": self.spec.describe(), "cells": n, "shape": list(self.shape),
+            "axes": {a.name: {"lo": a.lo, "hi": a.hi, "n": a.n, "units": a.units}
+                     for a in self.axes},
+            "full_rank": self.spec.n_states, "rank_counts": self.rank_counts(),
+            "classes": counts, "fraction_full": counts["full"] / n if n else 0.0,
+            "tolerance_rule": self.spec.tolerance_rule(),
+            "relative_tolerance": self.spec.relative_tolerance(),
+            "sigma_ratio_range": [float(np.nanmin(ratio)), float(np.nanmax(ratio))]
+            if np.isfinite(ratio).any() else None,
+            "upright_rank": int(self.data["rank"][self.nearest_origin()]),
+            "min_abs_x4_deficient": self.min_abs_deficient("x4"),
+            "seconds": round(self.seconds, 3),
+        }
+
+    def nearest_origin(self) -> tuple[int, ...]:
+        """Index of the cell nearest the upright (every mapped state 0)."""
+        return tuple(int(np.argmin(np.abs(a.values()))) for a in self.axes)
+
+    def min_abs_deficient(self, name: str) -> float | None:
+        """Smallest |value| of one axis over the rank-deficient cells (None: none)."""
+        k = [a.name for a in self.axes].index(name)
+        bad = self.data["cls"] != FULL
+        if not bad.any():
+            return None
+        v = np.abs(self.axes[k].values())
+        shape = [1] * len(self.axes)
+        shape[k] = -1
+        return float(np.broadcast_to(v.reshape(shape), bad.shape)[bad].min())
+
+
+def estimate(spec: MapSpec, axes: list[Axis]) -> tuple[int, int, float]:
+    """(cells, bytes held, seconds) a map would take."""
+    cells = int(np.prod([a.n for a in axes], dtype=object))
+    r, c = spec.matrix_shape()
+    per_cell = SECONDS_PER_CELL * (r * c) / 50.0
+    return cells, cells * BYTES_PER_CELL, cells * per_cell
+
+
+def available_memory() -> int:
+    """Bytes of memory available now (Linux /proc/meminfo; else physical memory)."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_AVPHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return 4 << 30
+
+
+def human_bytes(b: float) -> str:
+    for unit in ("B", "kB", "MB", "GB", "TB", "PB"):
+        if b < 1024 or unit == "PB":
+            return f"{b:.1f} {unit}" if unit != "B" else f"{int(b)} B"
+        b /= 1024
+    return f"{b:.1f} PB"
+
+
+def check_size(spec: MapSpec, axes: list[Axis], memory: int | None = None,
+               fraction: float = 0.5) -> tuple[int, int, float]:
+    """Refuse a grid whose results would not fit in ``fraction`` of the free memory."""
+    cells, need, secs = estimate(spec, axes)
+    memory = available_memory() if memory is None else memory
+    if need > fraction * memory:
+        dims = " x ".join(str(a.n) for a in axes)
+        raise ValueError(
+            f"grid too large: {dims} = {cells:.3g} cells would need about "
+            f"{human_bytes(need)} of memory ({BYTES_PER_CELL} B per cell; "
+            f"{human_bytes(memory)} available, at most half of it is used) and about "
+            f"{_duration(secs)}; use fewer points per axis")
+    return cells, need, secs
+
+
+def _duration(s: float) -> str:
+    if s < 120:
+        return f"{s:.0f} s"
+    if s < 7200:
+        return f"{s / 60:.0f} min"
+    return f"{s / 3600:.1f} h"
+
+
+def compute_map(spec: MapSpec, axes: list[Axis], progress=None) -> MapResult:
+    """Evaluate every cell of the grid (x3 [deg], x4 [deg/s][, x6 [V]]), in chunks."""
+    import time
+
+    t0 = time.perf_counter()
+    if [a.name for a in axes] != (["x3", "x4", "x6"] if spec.dims == 3 else ["x3", "x4"]):
+        raise ValueError("axes must be x3, x4 (and x6 for the 6-state system)")
+    v3, v4 = (np.radians(a.values()) for a in axes[:2])
+    n4 = len(v4)
+    n_plane = len(v3) * n4
+    shape = tuple(a.n for a in axes)
+    data = {k: np.empty(int(np.prod(shape)), dtype=np.int8 if k.startswith(("rank", "cls"))
+                        else float) for k in FIELDS}
+    x6s = axes[2].values() if spec.dims == 3 else [None]
+    done, total = 0, n_plane * len(x6s)
+    for s in range(0, n_plane, CHUNK):
+        i = np.arange(s, min(s + CHUNK, n_plane))  # cells of the (x3, x4) plane, x4 fastest
+        A5, B5 = plane_matrices(spec, v3[i // n4], v4[i % n4])
+        for k, v6 in enumerate(x6s):
+            if v6 is None:
+                A, B = A5, B5
+            else:
+                A, B = augment_grid(A5, B5, np.full(len(A5), v6), spec.vmax,
+                                    spec.phi_variant)
+            res = evaluate_pairs(spec, A, B)
+            # flat index of (i3, i4, i6) with x6 fastest
+            idx = i * len(x6s) + k
+            for name in FIELDS:
+                data[name][idx] = res[name]
+            done += len(A5)
+            if progress is not None:
+                progress(done, total)
+    data = {k: v.reshape(shape) for k, v in data.items()}
+    return MapResult(spec, list(axes), data, seconds=time.perf_counter() - t0)
+
+
+# ------------------------------------------------------------------ trajectories
+
+def locate(result: MapResult, coords: list[np.ndarray]):
+    """Nearest grid cell of each sample; (index tuple, inside mask)."""
+    idx, inside = [], np.ones(len(coords[0]), dtype=bool)
+    for ax, v in zip(result.axes, coords):
+        v = np.asarray(v, float)
+        if ax.n == 1:
+            i = np.zeros(len(v), dtype=np.int64)
+            inside &= np.isclose(v, ax.lo)
+        else:
+            f = (v - ax.lo) / ax.step
+            inside &= np.isfinite(f) & (f >= -0.5) & (f <= ax.n - 0.5)
+            i = np.clip(np.rint(np.nan_to_num(f)), 0, ax.n - 1).astype(np.int64)
+        idx.append(i)
+    return tuple(idx), inside
+
+
+def overlay_stats(result: MapResult, t, x3_deg, x4_deg, x6=None, label: str = "") -> dict:
+    """Fraction of a trajectory's samples in rank-deficient cells (and at the samples)."""
+    coords = [np.asarray(x3_deg, float), np.asarray(x4_deg, float)]
+    if result.spec.dims == 3:
+        if x6 is None:
+            raise ValueError("the 6-state map needs the trajectory's x6; the trace has none")
+        coords.append(np.asarray(x6, float))
+    idx, inside = locate(result, coords)
+    cls = result.data["cls"][idx]
+    deficient = inside & (cls != FULL)
+    n_in = int(inside.sum())
+    by_class = {name: int((inside & (cls == i)).sum()) for i, name in enumerate(CLASS_NAMES)}
+    pts = evaluate_points(result.spec, *coords)
+    pts_def = pts["cls"] != FULL
+    return {
+        "label": label, "samples": len(coords[0]), "inside": n_in,
+        "outside": len(coords[0]) - n_in,
+        "deficient_cells": int(deficient.sum()),
+        "fraction_deficient": (int(deficient.sum()) / n_in) if n_in else float("nan"),
+        "cells_by_class": by_class,
+        "fraction_deficient_at_samples": float(pts_def.mean()) if len(pts_def) else
+        float("nan"),
+        "first_deficient_time": float(np.asarray(t)[np.argmax(pts_def)])
+        if pts_def.any() else None,
+        "t": np.asarray(t, float), "coords": coords, "deficient": pts_def,
+    }
+
+
+# ------------------------------------------------------------------ files
+
+_UNITS = {"rank": "1", "rank_exact": "1", "rank_structural": "1", "sigma_ratio": "1",
+          "sigma_max": "state units of the test matrix", "tolerance": "as sigma_max",
+          "cls": "class code"}
+_DESC = {
+    "rank": "rank by the tolerance rule (attribute tolerance_rule), as MATLAB rank(ctrb(A,B))",
+    "rank_exact": "rank over the rationals of the test matrix of the floating-point A(x), "
+                  "B(x) (GF(p) arithmetic, no tolerance)",
+    "rank_structural": "generic rank of the zero pattern of A(x), B(x) (and C)",
+    "sigma_ratio": "smallest over largest singular value of the test matrix",
+    "sigma_max": "largest singular value of the test matrix",
+    "tolerance": "absolute tolerance used by the rank rule",
+    "cls": "0 full, 1 numerical, 2 structural, 3 exact, 4 undefined (attribute classes)",
+}
+
+
+def save(path, result: MapResult, attrs: dict | None = None) -> Path:
+    """Write a map to HDF5 atomically: /grid/<axis>, one dataset per field, /overlay."""
+    import h5py
+
+    from .. import __version__
+    from ..io.atomic import atomic_path
+
+    path = Path(path)
+    spec = result.spec
+    with atomic_path(path, suffix=".h5.tmp") as tmp, h5py.File(tmp, "w") as h5:
+        h5.attrs.update({
+            "twrctl_version": __version__,
+            "created": _dt.datetime.now(_dt.timezone.utc).isoformat(),
+            "kind": spec.kind, "system": spec.system, "model_form": spec.form,
+            "switch_angle_deg": spec.switch_deg, "n_states": spec.n_states,
+            "full_rank": spec.n_states, "description": spec.describe(),
+            "tolerance_rule": spec.tolerance_rule(),
+            "relative_tolerance": spec.relative_tolerance(),
+            "rtol": np.nan if spec.rtol is None else spec.rtol,
+            "outputs": json.dumps(None if spec.outputs is None
+                                  else [i + 1 for i in spec.outputs]),
+            "C": spec.C() if spec.kind == "obsv" else np.zeros((0, spec.n_states)),
+            "vmax": spec.vmax, "phi_variant": spec.phi_variant,
+            "model_constants": spec.const,
+            "classes": json.dumps(dict(enumerate(CLASS_NAMES))),
+            "class_help": json.dumps(CLASS_HELP),
+            "summary": json.dumps(result.summary()),
+        })
+        for k, v in (attrs or {}).items():
+            h5.attrs[k] = v
+        g = h5.create_group("grid")
+        for ax in result.axes:
+            ds = g.create_dataset(ax.name, data=ax.values())
+            ds.attrs["units"] = ax.units
+            ds.attrs["description"] = LABELS[ax.name] + f" ({ax.text()})"
+        for k in FIELDS:
+            name = "class" if k == "cls" else k
+            ds = h5.create_dataset(name, data=result.data[k], compression="gzip",
+                                   compression_opts=4, shuffle=True)
+            ds.attrs["units"] = _UNITS[k]
+            ds.attrs["description"] = _DESC[k]
+            ds.attrs["dims"] = ",".join(a.name for a in result.axes)
+        if result.overlay is not None:
+            ov = result.overlay
+            go = h5.create_group("overlay")
+            for k, v in ov.items():
+                if k in ("t", "coords", "deficient"):
+                    continue
+                go.attrs[k] = json.dumps(v) if isinstance(v, dict) else (
+                    np.nan if v is None else v)
+            ds = go.create_dataset("time", data=ov["t"])
+            ds.attrs["units"] = "s"
+            for ax, v in zip(result.axes, ov["coords"]):
+                ds = go.create_dataset(ax.name, data=v)
+                ds.attrs["units"] = ax.units
+            ds = go.create_dataset("deficient", data=ov["deficient"].astype(np.int8))
+            ds.attrs["units"] = "1"
+            ds.attrs["description"] = "1 where the pair at the sample itself is rank deficient"
+    return path
+
+
+def load(path) -> MapResult:
+    """Read a map written by :func:`save` (the spec's numbers, grid and fields)."""
+    import h5py
+
+    with h5py.File(path, "r") as h5:
+        a = h5.attrs
+        outputs = json.loads(a["outputs"])
+        rtol = float(a["rtol"])
+        spec = MapSpec(system=str(a["system"]), const=np.asarray(a["model_constants"]),
+                       form=str(a["model_form"]), switch_deg=float(a["switch_angle_deg"]),
+                       n_states=int(a["n_states"]), kind=str(a["kind"]),
+                       outputs=None if outputs is None else tuple(i - 1 for i in outputs),
+                       vmax=float(a["vmax"]), phi_variant=str(a["phi_variant"]),
+                       rtol=None if math.isnan(rtol) else rtol)
+        axes = []
+        for name in ("x3", "x4", "x6"):
+            if name in h5["grid"]:
+                v = h5["grid"][name][()]
+                axes.append(Axis(name, float(v[0]), float(v[-1]), len(v),
+                                 str(h5["grid"][name].attrs["units"])))
+        data = {k: h5["class" if k == "cls" else k][()] for k in FIELDS}
+        overlay = None
+        if "overlay" in h5:
+            go = h5["overlay"]
+            overlay = {k: go.attrs[k] for k in go.attrs}
+            overlay["t"] = go["time"][()]
+            overlay["coords"] = [go[ax.name][()] for ax in axes if ax.name in go]
+            overlay["deficient"] = go["deficient"][()].astype(bool)
+        meta = {k: a[k] for k in a}
+    return MapResult(spec, axes, data, overlay=overlay, meta=meta)
+
+
+__all__ = ["Axis", "MapSpec", "MapResult", "parse_axis", "default_axes", "spec_from_problem",
+           "ctrb", "obsv", "svd_rank", "exact_rank", "structural_rank", "augment_grid",
+           "compute_map", "evaluate_points", "overlay_stats", "check_size", "save", "load",
+           "CLASS_NAMES"]
