@@ -34,3 +34,14 @@ def test_variants_differ_and_frozen_first_iterate():
     assert np.abs(fwd.x - bwd.x).max() > 1e-3
     # iteration 1 is the LTV problem frozen at x0: the trajectory is that of a linear system
     assert fwd.metrics["iterations"] == 1
+
+
+def test_the_thesis_angle_is_an_island_above_the_first_boundary():
+    """61.3 deg (the thesis's maximum) is stabilised, 61.2 and 61.4 are not: the stable
+    set is not an interval, and twrctl's 60.9 is the largest angle below its first gap."""
+    from twrctl.analysis.parallel import map_jobs
+    from twrctl.analysis.sweep import judge
+    prob = problem_from_scenario(load(SC))
+    got = {a: o for a, o, _ in map_jobs(judge, [(prob, a) for a in (60.9, 61.0, 61.3, 61.4)])}
+    assert got == {60.9: "stabilised", 61.0: "diverged", 61.3: "stabilised",
+                   61.4: "diverged"}

@@ -34,10 +34,13 @@ simulation:
 reference:
   max_angle_deg: 61.3
   source: thesis section 6.4 (appendix A.6.8)
-  note: 'The sweep range is narrowed to 55-65 deg to keep the test suite short (each run is
-    40 LTV iterations of 200,000 steps); `twrctl sweep-angle` with --lo 0 --hi 90 gives the
-    same answer. The textbook variant (controller.iteration.variant: backward, Riccati ODE integrated
-    backward from tf) stabilises every angle up to at least 65 deg.'
+  note: 'The verdicts are not monotone here: 60.0-60.9 deg are stabilised, 61.0-61.2 diverge
+    (a late iterate leaves the bound), 61.3 is stabilised again and 61.4 diverges (tests/test_iteration.py).
+    The thesis''s 61.3 is the top of that island; twrctl reports the largest angle below the
+    first boundary, 60.9. The sweep range is narrowed to 55-65 deg to keep the test suite short
+    (each run is 40 LTV iterations of 200,000 steps). The textbook variant (controller.iteration.variant:
+    backward) stabilises up to 89.8 deg.'
+  twrctl_deg: 60.9
 sweep:
   lo: 55
   hi: 65

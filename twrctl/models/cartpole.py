@@ -11,6 +11,7 @@ import math
 import numpy as np
 from numba import njit
 
+from .grid import evaluate_grid
 from .params import CartPoleParams
 
 N_STATES = 4
@@ -83,13 +84,8 @@ def _sdc_grid(x3, x4, c, form, switch, A, B):
 
 
 def sdc_grid(x3, x4, c, form: str = "SDC", switch_deg: float = 0.0):
-    x3, x4 = np.broadcast_arrays(np.asarray(x3, dtype=float), np.asarray(x4, dtype=float))
-    shape = x3.shape
-    A = np.zeros((x3.size, N_STATES, N_STATES))
-    B = np.zeros((x3.size, N_STATES, N_INPUTS))
-    _sdc_grid(np.ascontiguousarray(x3).ravel(), np.ascontiguousarray(x4).ravel(), c, 0, 0.0,
-              A, B)
-    return A.reshape(shape + (N_STATES, N_STATES)), B.reshape(shape + (N_STATES, N_INPUTS))
+    """A(x), B(x) over arrays of pitch x3 and rate x4 [rad, rad/s] (compiled loop)."""
+    return evaluate_grid(_sdc_grid, N_STATES, N_INPUTS, x3, x4, c, 0, 0.0)
 
 
 def linearised(c):

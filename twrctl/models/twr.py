@@ -18,6 +18,7 @@ from dataclasses import replace
 import numpy as np
 from numba import njit
 
+from .grid import evaluate_grid
 from .params import Motor, TWRParams
 
 N_STATES = 5
@@ -177,18 +178,9 @@ def _sdc_grid(x3, x4, c, form, switch, A, B):
 
 
 def sdc_grid(x3, x4, c, form: str = "A", switch_deg: float = 10.0):
-    """A(x), B(x) over arrays of pitch x3 and rate x4 [rad, rad/s] (compiled loop).
-
-    Returns arrays of shape ``broadcast(x3, x4).shape + (5, 5)`` and ``+ (5, 2)``.
-    """
-    x3, x4 = np.broadcast_arrays(np.asarray(x3, dtype=float), np.asarray(x4, dtype=float))
-    shape = x3.shape
-    n = x3.size
-    A = np.zeros((n, N_STATES, N_STATES))
-    B = np.zeros((n, N_STATES, N_INPUTS))
-    _sdc_grid(np.ascontiguousarray(x3).ravel(), np.ascontiguousarray(x4).ravel(), c,
-              FORMS[form], math.radians(switch_deg), A, B)
-    return A.reshape(shape + (N_STATES, N_STATES)), B.reshape(shape + (N_STATES, N_INPUTS))
+    """A(x), B(x) over arrays of pitch x3 and rate x4 [rad, rad/s] (compiled loop)."""
+    return evaluate_grid(_sdc_grid, N_STATES, N_INPUTS, x3, x4, c, FORMS[form],
+                         math.radians(switch_deg))
 
 
 def linearised(c):

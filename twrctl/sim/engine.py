@@ -125,6 +125,8 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     if p.implementation is not None:  # sampled, table-driven: the robot's controller
         from .sampled import simulate_sampled
         impl, table = p.implementation
+        if isinstance(table, Exception):
+            raise table
         return simulate_sampled(p, impl, table, record=record, stop_early=stop_early)
     if p.controller == "iteration":
         from .iteration import simulate_iteration

@@ -38,6 +38,13 @@ def plant_sdc(plant, x3, x4, c, form, switch, A, B):
 
 
 @njit(cache=True)
+def clamp_pitch(v):
+    """The thesis code limits the pitch to +-90 deg after every step."""
+    lim = 0.5 * math.pi
+    return lim if v > lim else (-lim if v < -lim else v)
+
+
+@njit(cache=True)
 def step_plant(plant, x, u, c, dt, integ, trap_x5, clamp, work, xn):
     """One fixed step of the plant with the input held (ZOH); result in xn.
 
@@ -69,11 +76,7 @@ def step_plant(plant, x, u, c, dt, integ, trap_x5, clamp, work, xn):
     if trap_x5 and plant == K_.PLANT_TWR:
         xn[4] = x[4] + 0.5 * dt * (x[0] + xn[0])  # x5 by the trapezoid rule
     if clamp:
-        lim = 0.5 * math.pi
-        if xn[2] > lim:
-            xn[2] = lim
-        elif xn[2] < -lim:
-            xn[2] = -lim
+        xn[2] = clamp_pitch(xn[2])
 
 
 @njit(cache=True)
@@ -403,11 +406,7 @@ def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
                     xhat[r_] += dt * dxn[r_]
                 dxh[r_] = dxn[r_]
             if clamp:
-                lim = 0.5 * math.pi
-                if xhat[2] > lim:
-                    xhat[2] = lim
-                elif xhat[2] < -lim:
-                    xhat[2] = -lim
+                xhat[2] = clamp_pitch(xhat[2])
             for j in range(4):
                 v[j] = xhat[j] if fbmask[j] == 1 else y[j]
         else:

@@ -109,8 +109,11 @@ def problem_from_scenario(sc: Scenario, source: str | None = None) -> Problem:
     )
     if sc.implementation is not None:
         from .sampled import resolve_table
-        prob = replace(prob, implementation=(sc.implementation,
-                                             resolve_table(sc, prob, source)))
+        try:
+            table = resolve_table(sc, prob, source)
+        except ScenarioError as exc:  # e.g. no gain at some cells: raised when simulated,
+            table = exc  # so that `twrctl lut` can still report the cells on this problem
+        prob = replace(prob, implementation=(sc.implementation, table))
     return prob
 
 
