@@ -240,7 +240,7 @@ def _invert(LU, piv, Linv, col):
             Linv[f, e] = col[e]
 
 
-@njit(cache=True, fastmath={"reassoc", "contract", "arcp"})
+@njit(cache=True, fastmath={"reassoc", "contract", "arcp"}, inline="always")
 def track(A, G, Q, trk, tol, maxit):
     """Advance a tracked CARE to the new (A, G, Q); the result is ``trk[0][0]``.
 

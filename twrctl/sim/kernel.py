@@ -21,7 +21,7 @@ from ..models import twr as _twr
 from . import codes as K_
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def plant_f(plant, x, u, c, out):
     if plant == K_.PLANT_TWR:
         _twr.f(x, u, c, out)
@@ -29,7 +29,7 @@ def plant_f(plant, x, u, c, out):
         _cp.f(x, u, c, out)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def plant_sdc(plant, x3, x4, c, form, switch, A, B):
     if plant == K_.PLANT_TWR:
         _twr.sdc(x3, x4, c, form, switch, A, B)
@@ -37,14 +37,14 @@ def plant_sdc(plant, x3, x4, c, form, switch, A, B):
         _cp.sdc(x3, x4, c, form, switch, A, B)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def clamp_pitch(v):
     """The thesis code limits the pitch to +-90 deg after every step."""
     lim = 0.5 * math.pi
     return lim if v > lim else (-lim if v < -lim else v)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def step_plant(plant, x, u, c, dt, integ, trap_x5, clamp, work, xn):
     """One fixed step of the plant with the input held (ZOH); result in xn.
 
@@ -79,7 +79,7 @@ def step_plant(plant, x, u, c, dt, integ, trap_x5, clamp, work, xn):
         xn[2] = clamp_pitch(xn[2])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _gain_from_P(Rinv, B, P, K):
     """K = R^-1 B' P."""
     m = K.shape[0]
@@ -95,7 +95,7 @@ def _gain_from_P(Rinv, B, P, K):
             K[a, j] = s
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _G(B, Rinv, G):
     """G = B R^-1 B'."""
     n = B.shape[0]
@@ -112,73 +112,41 @@ def _G(B, Rinv, G):
 
 
 @njit(cache=True)
-def _controller_gain(ci, cf, x3, x4, x6, cd, Kfix, Plin, Q, Rinv, trk, trk5, req,
-                     A, B, Aa, Ba, Qa, G, Ga, K, K5):
-    """Gain K(x) (rows = controller outputs) and the integral gain K5 at (x3, x4[, x6]).
+def _soft_gain(ci, cf, x3, x4, x6, cd, Q, trk, trk5, req, A, B, Aa, Ba, Qa, Ga, K, K5):
+    """Gain of the soft-constrained 6-state augmented CARE (eq. 6.7-6.18); with the
+    thesis's K5 helper, K5 from a second CARE with phi = clamp(x6) (A.6.11).
 
-    Returns 0, or 1 / 2 when the controller / K5-helper CARE needs the robust solver
-    (its A, B, Q, R are left in ``req``).
+    Returns 0, or 1 / 2 when the main / K5-helper CARE needs the robust solver (its
+    A, B, Q, R are left in ``req``).
     """
-    plant = ci[K_.CI_PLANT]
-    ctrl = ci[K_.CI_CTRL]
-    form = ci[K_.CI_FORM]
-    switch = cf[K_.CF_SWITCH]
+    plant_sdc(ci[K_.CI_PLANT], x3, x4, cd, ci[K_.CI_FORM], cf[K_.CF_SWITCH], A, B)
+    vmax = cf[K_.CF_VMAX]
     robust_only = ci[K_.CI_ROBUST_ONLY] == 1
-    tol = cf[K_.CF_TOL]
-    maxit = ci[K_.CI_MAXIT]
-    mc = K.shape[0]
-    nk = K.shape[1]
-    if ctrl == K_.CTRL_LQR:
-        for a in range(mc):
-            for j in range(nk):
-                K[a, j] = Kfix[a, j]
-    elif ctrl == K_.CTRL_LQR_SDC_B:  # K(x) = R^-1 B(x)' P_lin (A.5.3)
-        plant_sdc(plant, x3, x4, cd, form, switch, A, B)
-        _gain_from_P(Rinv, B, Plin, K)
-    elif ci[K_.CI_SOFT] == 0:  # freezing: CARE for the frozen A(x), B(x) (eq. 6.4)
-        plant_sdc(plant, x3, x4, cd, form, switch, A, B)
-        _G(B, Rinv, G)
-        if robust_only and trk[3][_care.M_READY] == 0:
+    rinv = np.empty((1, 1))
+    rinv[0, 0] = 1.0 / cf[K_.CF_RA]
+    for variant in range(2):
+        if variant == 1 and ci[K_.CI_K5_MODE] == 0:
+            break
+        pv = ci[K_.CI_PHI_VAR] if variant == 0 else _soft.PHI_CLAMP
+        _soft.augment(A, B, x6, vmax, pv, Aa, Ba)
+        ph = _soft.phi(x6 if x6 != 0.0 else _soft.TINY, vmax, pv)
+        for i in range(6):
+            for j in range(6):
+                Qa[i, j] = Q[i, j] if (i < 5 and j < 5) else 0.0
+        Qa[5, 5] = 2.0 * ph * ph * cf[K_.CF_R11]  # Q_a = diag(Q, 2 phi^2 R11)
+        _G(Ba, rinv, Ga)
+        t = trk if variant == 0 else trk5
+        if robust_only and t[3][_care.M_READY] == 0:
             st = _care.NEED_ROBUST
         else:
-            st = _care.track(A, G, Q, trk, tol, maxit)
+            st = _care.track(Aa, Ga, Qa, t, cf[K_.CF_TOL], ci[K_.CI_MAXIT])
         if st != _care.OK:
-            _fill_req(req[0], A, B, Q, Rinv)
-            return 1
-        _gain_from_P(Rinv, B, trk[0][0], K)
-    else:  # freezing with the soft constraint: 6-state augmented CARE (eq. 6.7-6.18)
-        plant_sdc(plant, x3, x4, cd, form, switch, A, B)
-        vmax = cf[K_.CF_VMAX]
-        for variant in range(2):
-            if variant == 1 and ci[K_.CI_K5_MODE] == 0:
-                break
-            pv = ci[K_.CI_PHI_VAR] if variant == 0 else _soft.PHI_CLAMP
-            _soft.augment(A, B, x6, vmax, pv, Aa, Ba)
-            ph = _soft.phi(x6 if x6 != 0.0 else _soft.TINY, vmax, pv)
-            for i in range(6):
-                for j in range(6):
-                    Qa[i, j] = Q[i, j] if (i < 5 and j < 5) else 0.0
-            Qa[5, 5] = 2.0 * ph * ph * cf[K_.CF_R11]  # Q_a = diag(Q, 2 phi^2 R11)
-            rinv = np.empty((1, 1))
-            rinv[0, 0] = 1.0 / cf[K_.CF_RA]
-            _G(Ba, rinv, Ga)
-            t = trk if variant == 0 else trk5
-            if robust_only and t[3][_care.M_READY] == 0:
-                st = _care.NEED_ROBUST
-            else:
-                st = _care.track(Aa, Ga, Qa, t, tol, maxit)
-            if st != _care.OK:
-                _fill_req(req[variant], Aa, Ba, Qa, rinv)
-                return 1 + variant
-            if variant == 0:
-                _gain_from_P(rinv, Ba, t[0][0], K)
-            else:
-                P5 = t[0][0]
-                K5[0] = P5[5, 4] * rinv[0, 0]  # column 5 of R_a^-1 B_a' P (thesis K5 helper)
-    if ci[K_.CI_SOFT] == 0 or ci[K_.CI_K5_MODE] == 0:
-        if plant == K_.PLANT_TWR:
-            for a in range(mc):
-                K5[a] = K[a, 4]
+            _fill_req(req[variant], Aa, Ba, Qa, rinv)
+            return 1 + variant
+        if variant == 0:
+            _gain_from_P(rinv, Ba, t[0][0], K)
+        else:
+            K5[0] = t[0][0][5, 4] * rinv[0, 0]  # column 5 of R_a^-1 B_a' P (K5 helper)
     return 0
 
 
@@ -213,8 +181,12 @@ def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
     ``cs`` = [integral of -x1 (thesis), previous -x1, steps done].
     """
     plant = ci[K_.CI_PLANT]
+    ctrl = ci[K_.CI_CTRL]
     form = ci[K_.CI_FORM]
     switch = cf[K_.CF_SWITCH]
+    robust_only = ci[K_.CI_ROBUST_ONLY] == 1
+    tol = cf[K_.CF_TOL]
+    maxit = ci[K_.CI_MAXIT]
     sat = ci[K_.CI_SAT]
     soft = ci[K_.CI_SOFT] == 1
     est = ci[K_.CI_EST]
@@ -260,8 +232,34 @@ def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
         x3g = x[2] if at_true else v[2]
         x4g = x[3] if at_true else v[3]
         x6 = x[5] if soft else 0.0
-        st = _controller_gain(ci, cf, x3g, x4g, x6, cd, Kfix, Plin, Q, Rinv, trk, trk5, req,
-                              A, B, Aa, Ba, Qa, G, Ga, K, K5)
+        # (kept inline: a call passing the trackers' arrays costs more than the LQR step)
+        st = 0
+        if ctrl == K_.CTRL_LQR:
+            if i == i0:
+                for a in range(mc):
+                    for j in range(nx):
+                        K[a, j] = Kfix[a, j]
+        elif ctrl == K_.CTRL_LQR_SDC_B:  # K(x) = R^-1 B(x)' P_lin (A.5.3)
+            plant_sdc(plant, x3g, x4g, cd, form, switch, A, B)
+            _gain_from_P(Rinv, B, Plin, K)
+        elif not soft:  # freezing: CARE for the frozen A(x), B(x) (eq. 6.4)
+            plant_sdc(plant, x3g, x4g, cd, form, switch, A, B)
+            _G(B, Rinv, G)
+            if robust_only and trk[3][_care.M_READY] == 0:
+                stc = _care.NEED_ROBUST
+            else:
+                stc = _care.track(A, G, Q, trk, tol, maxit)
+            if stc != _care.OK:
+                _fill_req(req[0], A, B, Q, Rinv)
+                st = 1
+            else:
+                _gain_from_P(Rinv, B, trk[0][0], K)
+        else:
+            st = _soft_gain(ci, cf, x3g, x4g, x6, cd, Q, trk, trk5, req, A, B, Aa, Ba, Qa, Ga,
+                            K, K5)
+        if plant == K_.PLANT_TWR and not (soft and ci[K_.CI_K5_MODE] == 1):
+            for a in range(mc):
+                K5[a] = K[a, 4]
         if st != 0:
             return i, K_.ST_NEED_CARE + 10 * (st - 1)
         # ---- estimator model at x_i (before the step: A.6.10 evaluates it with x_4s)
@@ -415,7 +413,7 @@ def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
     return n_steps, K_.ST_DONE
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _update_metrics(metrics, i, x, u, ua, i_win, pitch_tol, rate_tol):
     p = abs(x[2])
     r = abs(x[3])
