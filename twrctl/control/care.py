@@ -80,7 +80,7 @@ def new_tracker(n: int, Q=None):
     )
 
 
-@njit(cache=True, fastmath={"reassoc", "contract", "arcp"})
+@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract", "arcp"})
 def _copy(dst, src):
     n = src.shape[0]
     for i in range(n):
@@ -88,14 +88,14 @@ def _copy(dst, src):
             dst[i, j] = src[i, j]
 
 
-@njit(cache=True, fastmath={"reassoc", "contract", "arcp"})
+@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract", "arcp"})
 def _pidx(i, j, n):
     if i > j:
         i, j = j, i
     return i * n - (i * (i - 1)) // 2 + (j - i)
 
 
-@njit(cache=True, fastmath={"reassoc", "contract", "arcp"})
+@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract", "arcp"})
 def lyap_operator(Acl, L):
     """Matrix of X -> Acl'X + X Acl on the packed upper triangle of symmetric X."""
     n = Acl.shape[0]
@@ -108,7 +108,7 @@ def lyap_operator(Acl, L):
                 L[e, _pidx(i, k, n)] += Acl[k, j]
 
 
-@njit(cache=True, fastmath={"reassoc", "contract", "arcp"})
+@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract", "arcp"})
 def lu_factor(L, piv):
     """In-place LU with partial pivoting (diagonal stored inverted); False if singular."""
     m = L.shape[0]
@@ -139,7 +139,7 @@ def lu_factor(L, piv):
     return True
 
 
-@njit(cache=True, fastmath={"reassoc", "contract", "arcp"})
+@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract", "arcp"})
 def lu_solve(L, piv, b):
     m = L.shape[0]
     for k in range(m):
@@ -160,7 +160,7 @@ def lu_solve(L, piv, b):
         b[r] = s * L[r, r]
 
 
-@njit(cache=True, fastmath={"reassoc", "contract", "arcp"})
+@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract", "arcp"})
 def _is_pd(S, Lc):
     """Cholesky test of a symmetric matrix; Lc is scratch of the same shape."""
     n = S.shape[0]
@@ -179,7 +179,7 @@ def _is_pd(S, Lc):
     return True
 
 
-@njit(cache=True, fastmath={"reassoc", "contract", "arcp"})
+@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract", "arcp"})
 def residual(A, G, Q, P, GP, Res, M):
     """Res = A'P + PA - P G P + Q (eq. 5.5); also GP = G P. M is scratch.
 
@@ -213,7 +213,7 @@ def residual(A, G, Q, P, GP, Res, M):
                     Res[i, j] -= p * GP[k, j]
 
 
-@njit(cache=True, fastmath={"reassoc", "contract", "arcp"})
+@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract", "arcp"})
 def _gp(G, P, GP):
     """GP = G P, skipping the zeros of G."""
     n = G.shape[0]
@@ -227,7 +227,7 @@ def _gp(G, P, GP):
                     GP[i, j] += g * P[k, j]
 
 
-@njit(cache=True, fastmath={"reassoc", "contract", "arcp"})
+@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract", "arcp"})
 def _invert(LU, piv, Linv, col):
     """Linv^T (row f = column f of L^-1) from the LU factors."""
     m = LU.shape[0]
@@ -240,7 +240,7 @@ def _invert(LU, piv, Linv, col):
             Linv[f, e] = col[e]
 
 
-@njit(cache=True, fastmath={"reassoc", "contract", "arcp"}, inline="always")
+@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract", "arcp"}, inline="always")
 def track(A, G, Q, trk, tol, maxit):
     """Advance a tracked CARE to the new (A, G, Q); the result is ``trk[0][0]``.
 

@@ -24,12 +24,12 @@ def constants(p: CartPoleParams) -> np.ndarray:
     return np.array([p.m1, p.m2, p.r, p.g], dtype=float)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _sinc(x):
     return math.sin(x) / x if x != 0.0 else 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def accel(x3, x4, u, c):
     """(cart acceleration, angular acceleration), eq. 4.9."""
     m1, m2, r, g = c[0], c[1], c[2], c[3]
@@ -41,7 +41,7 @@ def accel(x3, x4, u, c):
     return xdd, pdd
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def f(x, u, c, out):
     xdd, pdd = accel(x[2], x[3], u[0], c)
     out[0] = x[1]
@@ -50,7 +50,7 @@ def f(x, u, c, out):
     out[3] = pdd
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sdc(x3, x4, c, form, switch, A, B):
     """A(x), B(x) of eq. 4.10 (the form of Xu's book chapter used by the thesis)."""
     m1, m2, r, g = c[0], c[1], c[2], c[3]
@@ -77,7 +77,7 @@ def sdc_matrices(x, c, form: str = "SDC", switch_deg: float = 0.0):
     return A, B
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _sdc_grid(x3, x4, c, form, switch, A, B):
     for i in range(x3.shape[0]):
         sdc(x3[i], x4[i], c, form, switch, A[i], B[i])

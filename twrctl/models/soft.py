@@ -20,7 +20,7 @@ PHI_SINE = 0
 PHI_CLAMP = 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def phi(x6, vmax, variant):
     """Applied voltage for the artificial input state x6 (eq. 6.7)."""
     if x6 > vmax:
@@ -32,14 +32,14 @@ def phi(x6, vmax, variant):
     return vmax * math.sin(math.pi * x6 / (2.0 * vmax))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def phi_over_x6(x6, vmax, variant):
     """phi(x6)/x6 with the thesis's 1e-20 for an exact zero (-> pi/2 or 1)."""
     z = x6 if x6 != 0.0 else TINY
     return phi(z, vmax, variant) / z
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def augment(A5, B5, x6, vmax, variant, Aa, Ba):
     """Fill the 6x6 A_a and 6x1 B_a from the 5-state A5(x), B5(x) (A.6.11)."""
     Aa[:, :] = 0.0

@@ -63,17 +63,17 @@ def constants(body: TWRParams, motor: Motor) -> np.ndarray:
     return c
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _sinc(x):
     return math.sin(x) / x if x != 0.0 else 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _nz(v):
     return v if v != 0.0 else TINY
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _coeffs(x3, x4, c):
     """Rows 2 and 4 of the dynamics at pitch x3, rate x4 (eq. 4.30-4.55).
 
@@ -102,7 +102,7 @@ def _coeffs(x3, x4, c):
     return d, em22, e23_x3, em24, em42, e43_x3, em44, fm2, fm4
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def accel(x2, x3, x4, vsum, c):
     """(theta_ddot, psi_ddot) of the nonlinear model; vsum = v_left + v_right."""
     d, em22, e23_x3, em24, em42, e43_x3, em44, fm2, fm4 = _coeffs(x3, x4, c)
@@ -111,7 +111,7 @@ def accel(x2, x3, x4, vsum, c):
     return td, pd
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def f(x, u, c, out):
     """xdot = f(x, u) for the 5-state robot (x5dot = theta)."""
     td, pd = accel(x[1], x[2], x[3], u[0] + u[1], c)
@@ -122,7 +122,7 @@ def f(x, u, c, out):
     out[4] = x[0]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def resolve_form(form, x3, switch):
     """Model AB is Model A inside |x3| <= switch [rad], Model B outside."""
     if form == 3:
@@ -130,7 +130,7 @@ def resolve_form(form, x3, switch):
     return form
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sdc(x3, x4, c, form, switch, A, B):
     """Fill the 5x5 A(x) and 5x2 B(x) of a model form (eq. 4.61, 6.34, 6.35).
 
@@ -171,7 +171,7 @@ def sdc_matrices(x, c, form: str = "A", switch_deg: float = 10.0):
     return A, B
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _sdc_grid(x3, x4, c, form, switch, A, B):
     for i in range(x3.shape[0]):
         sdc(x3[i], x4[i], c, form, switch, A[i], B[i])

@@ -21,7 +21,7 @@ from ..models import twr as _twr
 from . import codes as K_
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def plant_f(plant, x, u, c, out):
     if plant == K_.PLANT_TWR:
         _twr.f(x, u, c, out)
@@ -29,7 +29,7 @@ def plant_f(plant, x, u, c, out):
         _cp.f(x, u, c, out)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def plant_sdc(plant, x3, x4, c, form, switch, A, B):
     if plant == K_.PLANT_TWR:
         _twr.sdc(x3, x4, c, form, switch, A, B)
@@ -37,14 +37,14 @@ def plant_sdc(plant, x3, x4, c, form, switch, A, B):
         _cp.sdc(x3, x4, c, form, switch, A, B)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def clamp_pitch(v):
     """The thesis code limits the pitch to +-90 deg after every step."""
     lim = 0.5 * math.pi
     return lim if v > lim else (-lim if v < -lim else v)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def step_plant(plant, x, u, c, dt, integ, trap_x5, clamp, work, xn):
     """One fixed step of the plant with the input held (ZOH); result in xn.
 
@@ -79,7 +79,7 @@ def step_plant(plant, x, u, c, dt, integ, trap_x5, clamp, work, xn):
         xn[2] = clamp_pitch(xn[2])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _gain_from_P(Rinv, B, P, K):
     """K = R^-1 B' P."""
     m = K.shape[0]
@@ -95,7 +95,7 @@ def _gain_from_P(Rinv, B, P, K):
             K[a, j] = s
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _G(B, Rinv, G):
     """G = B R^-1 B'."""
     n = B.shape[0]
@@ -111,7 +111,7 @@ def _G(B, Rinv, G):
             G[i, j] = s
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _soft_gain(ci, cf, x3, x4, x6, cd, Q, trk, trk5, req, A, B, Aa, Ba, Qa, Ga, K, K5):
     """Gain of the soft-constrained 6-state augmented CARE (eq. 6.7-6.18); with the
     thesis's K5 helper, K5 from a second CARE with phi = clamp(x6) (A.6.11).
@@ -150,7 +150,7 @@ def _soft_gain(ci, cf, x3, x4, x6, cd, Q, trk, trk5, req, A, B, Aa, Ba, Qa, Ga, 
     return 0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _fill_req(r, A, B, Q, Rinv):
     rA, rB, rQ, rR = r
     n = A.shape[0]
@@ -167,7 +167,7 @@ def _fill_req(r, A, B, Q, Rinv):
             rR[i, j] = R[i, j]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
         x, cs, Klag, v, xhat, dxh, trk, trk5, trkf, req,
         t_rec, X_rec, Uc_rec, Ua_rec, K_rec, Xh_rec, Y_rec, metrics, i0):
@@ -413,7 +413,7 @@ def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
     return n_steps, K_.ST_DONE
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _update_metrics(metrics, i, x, u, ua, i_win, pitch_tol, rate_tol):
     p = abs(x[2])
     r = abs(x[3])
