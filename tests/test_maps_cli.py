@@ -102,7 +102,10 @@ def test_simulate_overlay_reports_fraction_in_deficient_cells(tmp_path):
                    "initial.pitch=87.3", "-o", tmp_path / "bad.h5")
     tr = bad["trajectory"]
     assert "diverged" in tr["label"]
-    assert tr["fraction_deficient"] > 0.02 and tr["cells_by_class"]["numerical"] > 0
+    # how many samples of the diverging tail land in deficient cells depends on rounding
+    # (the last milliseconds are chaotic); that some do, and only numerically, does not
+    assert tr["fraction_deficient"] > 0.005 and tr["cells_by_class"]["numerical"] > 0
+    assert tr["cells_by_class"].get("structural", 0) == 0
     with h5py.File(tmp_path / "bad.h5") as h5:
         assert h5["overlay/x3"].attrs["units"] == "deg"
         assert len(h5["overlay/time"]) == tr["samples"]

@@ -102,12 +102,12 @@ class Problem:
     design_const: np.ndarray  # constants the controller is designed on
     form: str  # model form for the controller (A, B, C, AB; SDC for the cart-pole)
     switch_deg: float  # Model AB switch angle
-    controller: str  # "lqr" | "lqr-sdc-b" | "freezing"
+    controller: str  # "lqr" | "lqr-sdc-b" | "freezing" | "iteration" (+ estimator: LQG, EKF)
     Q: np.ndarray
     R: np.ndarray
     K: np.ndarray  # fixed gain (LQR); zeros otherwise
     P_lin: np.ndarray  # CARE solution of the linearised design model
-    saturation: str  # "none" | "hard"
+    saturation: str  # "none" | "hard" | "soft"
     vmax: float
     dt: float
     duration: float
