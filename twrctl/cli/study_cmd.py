@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import shlex
 import sys
 from pathlib import Path
 from typing import List, Optional
@@ -166,7 +167,10 @@ def roa(
                                                                       total=t)))
     if len(maps) == 2 and maps[0].name == maps[1].name:
         maps[1].name += f" ({compare.stem})"
-    write_roa(out, maps)
+    cmd = ["twrctl", "roa", str(scenario)] + (["--compare", str(compare)] if compare else [])
+    cmd += [x for s in (sets or []) for x in ("--set", s)]
+    cmd += ["--pitch", pitch, "--rate", rate, "-o", str(out)]
+    write_roa(out, maps, command=shlex.join(cmd))
     plot_roa(png, maps)
     for m in maps:
         if m.failed:

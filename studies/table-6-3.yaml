@@ -1,0 +1,75 @@
+name: Thesis Table 6.3 - maximum initial pitch with the Maxon EC 32 flat 15 W motors
+description: >
+  Model A with the EV3 body and the Maxon EC 32 flat 15 W motors of Table 6.2 (12, 24
+  and 48 V; Kb = Kt = the torque constant in SI, rotor inertia 35 g cm^2), each supplied
+  at its nominal voltage. Body mass: the text says the robot's mass is kept, but the
+  thesis's numbers are reproduced (every LQR and freezing cell, to 0.1 deg) only with
+  the mass bookkeeping of its EC 60 script (appendix A.5.4) applied to these motors:
+  M = 0.64 + 2 x 0.057 (two EC 32) - 0.160 (two LEGO motors) = 0.594 kg. With M = 0.64
+  kg every cell comes out 0.7 deg lower (LQR hard: 27.7, 29.1, 28.9 deg); run
+  `twrctl study studies/table-6-3.yaml --set plant.params.M=0.64 -o
+  results/studies/table-6-3-mass-0.64` to see that table.
+base: bases/twr-ev3.yaml
+set:
+  saturation.vmax: null          # each motor's own nominal voltage
+  plant.params.M: 0.594          # kg: 0.64 + 2 x 0.057 - 0.160, as the EC 60 script does
+output: results/tables/table-6-3
+compute:
+  kind: max_angle
+axes:
+  - name: controller
+    cases:
+      - label: LQR, hard
+        set: {controller.kind: lqr, saturation.kind: hard}
+      - label: LQG, hard
+        set: {controller.kind: lqg, saturation.kind: hard}
+      - label: Freezing, hard
+        set: {controller.kind: freezing, saturation.kind: hard}
+      - label: Freezing with EKF, hard
+        set: {controller.kind: freezing-ekf, saturation.kind: hard}
+      - label: Freezing, soft
+        set: {controller.kind: freezing, saturation.kind: soft}
+      - label: Freezing with EKF, soft
+        set: {controller.kind: freezing-ekf, saturation.kind: soft}
+  - name: motor
+    path: plant.motor
+    values: [maxon-ec32-12v, maxon-ec32-24v, maxon-ec32-48v]
+    labels: [EC32 12V, EC32 24V, EC32 48V]
+table:
+  columns: motor
+reference:
+  source: thesis Table 6.3 (section 6.5.2)
+  unit: deg
+  tolerance: 0.1
+  cells:
+    - {at: {controller: "LQR, hard", motor: EC32 12V}, value: 28.4}
+    - {at: {controller: "LQR, hard", motor: EC32 24V}, value: 29.8}
+    - {at: {controller: "LQR, hard", motor: EC32 48V}, value: 29.6}
+    - {at: {controller: "LQG, hard", motor: EC32 12V}, value: 28.4}
+    - {at: {controller: "LQG, hard", motor: EC32 24V}, value: 29.8}
+    - {at: {controller: "LQG, hard", motor: EC32 48V}, value: 29.6}
+    - {at: {controller: "Freezing, hard", motor: EC32 12V}, value: 28.7}
+    - {at: {controller: "Freezing, hard", motor: EC32 24V}, value: 29.9}
+    - {at: {controller: "Freezing, hard", motor: EC32 48V}, value: 29.6}
+    - {at: {controller: "Freezing with EKF, hard", motor: EC32 12V}, value: 28.7}
+    - {at: {controller: "Freezing with EKF, hard", motor: EC32 24V}, value: 29.9}
+    - {at: {controller: "Freezing with EKF, hard", motor: EC32 48V}, value: 29.6}
+    - {at: {controller: "Freezing, soft", motor: EC32 12V}, value: 22.9,
+       note: &soft "soft constraint: every twrctl run above its limit ends in a Riccati (CARE)
+         failure of the 6-state augmented model once the constraint state x6 has grown
+         past about 1e6 V (within 0.1 s of the start), not in the robot falling; the
+         thesis's MATLAB kept solving with x6 near 2.3e18 (Fig. 6.45). This limit is set
+         by the solver, not by the dynamics (for Model A at 8.3 V the thesis's own script
+         stops at 13.8 deg in Octave, an independent scipy implementation at 16.2 deg,
+         the thesis prints 16.8 deg), so soft-constraint cells are not reproducible to
+         0.1 deg"}
+    - {at: {controller: "Freezing, soft", motor: EC32 24V}, value: 22.1,
+       note: *soft}
+    - {at: {controller: "Freezing, soft", motor: EC32 48V}, value: 20.7,
+       note: *soft}
+    - {at: {controller: "Freezing with EKF, soft", motor: EC32 12V}, value: 20.0,
+       note: *soft}
+    - {at: {controller: "Freezing with EKF, soft", motor: EC32 24V}, value: 19.6,
+       note: *soft}
+    - {at: {controller: "Freezing with EKF, soft", motor: EC32 48V}, value: 18.9,
+       note: *soft}

@@ -1,0 +1,115 @@
+name: Thesis Table 6.6 - maximum initial pitch, simulation columns
+description: >
+  The EV3 robot with its own motor: no input constraint, hard and soft constraints at
+  8.3 V; Models A, B and AB; and the model-uncertainty test of section 6.5.3 (the plant
+  has M = 0.70 kg and H = 0.23 m, 10 % more than the nominal 0.64 kg and 0.21 m the
+  controllers are designed on; the text of 6.5.3 gives 12.5 deg for Models A and B with the
+  EKF, and 12.6 deg a paragraph later). The LEGO EV3 column of the thesis is hardware and is not
+  simulated here. Rows marked "not in the thesis" are twrctl's additions.
+base: bases/twr-ev3.yaml
+output: results/tables/table-6-6
+compute:
+  kind: max_angle
+axes:
+  - name: controller
+    cases:
+      - label: LQR
+        set: {controller.kind: lqr, model: A}
+      - label: LQG
+        set: {controller.kind: lqg, model: A}
+      - label: Freezing (Model A)
+        set: {controller.kind: freezing, model: A}
+      - label: Freezing with EKF (Model A)
+        set: {controller.kind: freezing-ekf, model: A}
+      - label: Freezing (Model B)
+        set: {controller.kind: freezing, model: B}
+      - label: Freezing with EKF (Model B)
+        set: {controller.kind: freezing-ekf, model: B}
+      - label: Freezing (Model AB)
+        set: {controller.kind: freezing, model: AB}
+      - label: Freezing with EKF (Model AB)
+        set: {controller.kind: freezing-ekf, model: AB}
+      - label: "+10% M, H: LQG"
+        set: {controller.kind: lqg, model: A, plant.params: {preset: ev3, M: 0.70, H: 0.23},
+              design.params: ev3}
+      - label: "+10% M, H: Freezing with EKF (Model A)"
+        set: {controller.kind: freezing-ekf, model: A,
+              plant.params: {preset: ev3, M: 0.70, H: 0.23}, design.params: ev3}
+      - label: "+10% M, H: Freezing with EKF (Model B)"
+        set: {controller.kind: freezing-ekf, model: B,
+              plant.params: {preset: ev3, M: 0.70, H: 0.23}, design.params: ev3}
+      - label: "+10% M, H: Freezing with EKF (Model AB)"
+        set: {controller.kind: freezing-ekf, model: AB,
+              plant.params: {preset: ev3, M: 0.70, H: 0.23}, design.params: ev3}
+      - label: "+10% M, H: LQR (not in the thesis)"
+        set: {controller.kind: lqr, model: A, plant.params: {preset: ev3, M: 0.70, H: 0.23},
+              design.params: ev3}
+      - label: "+10% M, H: Freezing (Model A) (not in the thesis)"
+        set: {controller.kind: freezing, model: A,
+              plant.params: {preset: ev3, M: 0.70, H: 0.23}, design.params: ev3}
+      - label: "+10% M, H: Freezing (Model AB) (not in the thesis)"
+        set: {controller.kind: freezing, model: AB,
+              plant.params: {preset: ev3, M: 0.70, H: 0.23}, design.params: ev3}
+  - name: constraint
+    cases:
+      - label: unconstrained
+        set: {saturation.kind: none}
+      - label: hard 8.3 V
+        set: {saturation.kind: hard, saturation.vmax: 8.3}
+      - label: soft 8.3 V
+        set: {saturation.kind: soft, saturation.vmax: 8.3}
+table:
+  columns: constraint
+reference:
+  source: thesis Table 6.6 (section 6.6; values from sections 6.5.1-6.5.3)
+  unit: deg
+  tolerance: 0.1
+  cells:
+    - {at: {controller: LQR, constraint: unconstrained}, value: 65.7}
+    - {at: {controller: LQR, constraint: hard 8.3 V}, value: 20.9}
+    - {at: {controller: LQR, constraint: soft 8.3 V}, text: Incapable, skip: true,
+       note: &incapable "the soft constraint (eq. 6.7-6.18) augments the freezing
+              design with a sixth state; the thesis (and twrctl) apply it to the freezing
+              controllers only"}
+    - {at: {controller: LQG, constraint: unconstrained}, value: 65.7}
+    - {at: {controller: LQG, constraint: hard 8.3 V}, value: 20.9}
+    - {at: {controller: LQG, constraint: soft 8.3 V}, text: Incapable, skip: true,
+       note: *incapable}
+    - {at: {controller: Freezing (Model A), constraint: unconstrained}, value: 87.2}
+    - {at: {controller: Freezing (Model A), constraint: hard 8.3 V}, value: 20.9}
+    - {at: {controller: Freezing (Model A), constraint: soft 8.3 V}, value: 16.8,
+       note: &soft "soft constraint: every twrctl run above its limit ends in a Riccati (CARE)
+         failure of the 6-state augmented model once the constraint state x6 has grown
+         past about 1e6 V (within 0.1 s of the start), not in the robot falling; the
+         thesis's MATLAB kept solving with x6 near 2.3e18 (Fig. 6.45). This limit is set
+         by the solver, not by the dynamics (for Model A at 8.3 V the thesis's own script
+         stops at 13.8 deg in Octave, an independent scipy implementation at 16.2 deg,
+         the thesis prints 16.8 deg), so soft-constraint cells are not reproducible to
+         0.1 deg"}
+    - {at: {controller: Freezing with EKF (Model A), constraint: unconstrained}, value: 87.2}
+    - {at: {controller: Freezing with EKF (Model A), constraint: hard 8.3 V}, value: 20.9}
+    - {at: {controller: Freezing with EKF (Model A), constraint: soft 8.3 V}, value: 14.1,
+       note: *soft}
+    - {at: {controller: Freezing (Model B), constraint: unconstrained}, value: 90}
+    - {at: {controller: Freezing (Model B), constraint: hard 8.3 V}, value: 20.8}
+    - {at: {controller: Freezing with EKF (Model B), constraint: unconstrained}, value: 90}
+    - {at: {controller: Freezing with EKF (Model B), constraint: hard 8.3 V}, value: 20.8}
+    - {at: {controller: Freezing with EKF (Model B), constraint: soft 8.3 V}, value: 14.1,
+       note: *soft}
+    - {at: {controller: Freezing (Model AB), constraint: unconstrained}, value: 90}
+    - {at: {controller: Freezing (Model AB), constraint: hard 8.3 V}, value: 20.8}
+    - {at: {controller: Freezing with EKF (Model AB), constraint: unconstrained}, value: 90}
+    - {at: {controller: Freezing with EKF (Model AB), constraint: hard 8.3 V}, value: 20.8}
+    - {at: {controller: Freezing with EKF (Model AB), constraint: soft 8.3 V}, value: 14.3,
+       note: *soft}
+    - {at: {controller: "+10% M, H: LQG", constraint: hard 8.3 V}, value: 19.7}
+    - {at: {controller: "+10% M, H: LQG", constraint: soft 8.3 V}, text: Incapable,
+       skip: true, note: *incapable}
+    - {at: {controller: "+10% M, H: Freezing with EKF (Model A)", constraint: soft 8.3 V},
+       value: 12.5, note: *soft}
+    - {at: {controller: "+10% M, H: Freezing with EKF (Model B)", constraint: soft 8.3 V},
+       value: 12.5, note: *soft}
+    - {at: {controller: "+10% M, H: Freezing with EKF (Model AB)", constraint: soft 8.3 V},
+       value: 13.0, note: *soft}
+    - {at: {controller: "+10% M, H: LQR (not in the thesis)", constraint: soft 8.3 V},
+       text: "—", skip: true, note: *incapable}

@@ -1,0 +1,876 @@
+"""Studies: a base scenario, axes over any of its fields, one result per cell.
+
+A study file (YAML) names a base scenario, the overrides that make it the
+study's starting point, the axes (lists, ranges, or labelled cases that set
+several fields at once), what to compute per cell (the maximum stabilisable
+initial pitch, or one simulation's metrics) and, optionally, reference values
+(the thesis's) to print beside twrctl's. Every mistake in the file is reported
+before any work starts; a cell whose scenario does not validate is recorded as
+an error (with the message) and the study goes on. Cells are cached by
+:mod:`twrctl.analysis.cache`, so an interrupted or extended study resumes.
+"""
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import re
+import time
+import typing
+from dataclasses import dataclass, fields as dc_fields
+from pathlib import Path
+from typing import Any, Callable, Literal, Union
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from ..io.scenario import (MotorSpec, ParamsSpec, Scenario, ScenarioError, _fmt_loc, read_raw,
+                           resolved_dict, set_path, validate)
+from ..models.params import CartPoleParams, Motor, TWRParams, field_names
+from .cache import cell_key, code_version
+from .executors import TaskFailure, blocks
+
+#: product of axes allowed without ``--force``
+MAX_CELLS = 10_000
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+# ------------------------------------------------------------------ schema
+
+_SPAN = re.compile(r"^\s*([^:]+):([^:]+):([^:]+)\s*$")
+
+
+def linspace_spec(text: str, what: str = "range") -> list[float]:
+    """``"lo:hi:n"`` -> n evenly spaced values from lo to hi inclusive."""
+    mt = _SPAN.match(str(text))
+    if not mt:
+        raise ValueError(f"expected {what} as lo:hi:n (e.g. -30:30:13), got {text!r}")
+    try:
+        lo, hi, n = float(mt.group(1)), float(mt.group(2)), float(mt.group(3))
+    except ValueError:
+        raise ValueError(f"expected numbers in lo:hi:n, got {text!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi)) or n != int(n):
+        raise ValueError(f"expected finite lo, hi and a whole count n in {text!r}")
+    n = int(n)
+    if n < 1:
+        raise ValueError(f"{what} {text!r} has no values (n = {n})")
+    if n == 1:
+        if lo != hi:
+            raise ValueError(f"{what} {text!r}: one value needs lo == hi")
+        return [lo]
+    return [round(lo + (hi - lo) * k / (n - 1), 12) for k in range(n)]
+
+
+class RangeSpec(_Strict):
+    """``start`` to ``stop`` inclusive, in ``num`` values or ``step`` increments."""
+
+    start: float
+    stop: float
+    num: int | None = None
+    step: float | None = None
+
+    @model_validator(mode="after")
+    def _one(self) -> "RangeSpec":
+        if (self.num is None) == (self.step is None):
+            raise ValueError("give exactly one of num and step")
+        return self
+
+    def values(self) -> list[float]:
+        if self.num is not None:
+            return linspace_spec(f"{self.start}:{self.stop}:{self.num}")
+        if self.step == 0 or (self.stop - self.start) * self.step < 0:
+            return [] if self.start != self.stop else [self.start]
+        n = int(math.floor((self.stop - self.start) / self.step + 1e-9)) + 1
+        return [round(self.start + k * self.step, 12) for k in range(n)]
+
+
+class CaseSpec(_Strict):
+    label: str
+    set: dict[str, Any] = Field(default_factory=dict)
+
+
+class AxisSpec(_Strict):
+    """One axis: a field ``path`` with ``values`` or a ``range``; or labelled ``cases``."""
+
+    name: str | None = None
+    path: str | None = None
+    values: list[Any] | None = None
+    range: Union[str, RangeSpec, None] = None
+    labels: list[str] | None = None
+    unit: str = ""
+    cases: list[CaseSpec] | None = None
+
+    @model_validator(mode="after")
+    def _shape(self) -> "AxisSpec":
+        if self.cases is not None:
+            if self.path or self.values is not None or self.range is not None:
+                raise ValueError("an axis has either cases or path with values/range")
+            if self.name is None:
+                raise ValueError("an axis of cases needs a name")
+            return self
+        if not self.path:
+            raise ValueError("an axis needs a path (a scenario field such as "
+                             "controller.kind) or cases")
+        if (self.values is None) == (self.range is None):
+            raise ValueError("give exactly one of values and range")
+        return self
+
+
+class ComputeSpec(_Strict):
+    """What each cell computes. Sweep bounds default to the cell's ``sweep`` section."""
+
+    kind: Literal["max_angle", "simulate"] = "max_angle"
+    lo: float | None = None
+    hi: float | None = None
+    tol: float | None = None
+    coarse_step: float | None = None
+    value: str = "peak_pitch_deg"  # simulate: the metric shown in the table
+
+    @model_validator(mode="after")
+    def _bounds(self) -> "ComputeSpec":
+        for name in ("tol", "coarse_step"):
+            v = getattr(self, name)
+            if v is not None and not v > 0:
+                raise ValueError(f"{name}: must be > 0 deg, got {v:g}")
+        if self.lo is not None and self.hi is not None and not self.lo < self.hi:
+            raise ValueError(f"lo ({self.lo:g}) must be below hi ({self.hi:g})")
+        if self.kind == "simulate" and self.value not in metric_names():
+            raise ValueError(f"value: unknown metric {self.value!r} (metrics: "
+                             f"{', '.join(metric_names())})")
+        return self
+
+
+def metric_names() -> list[str]:
+    """The metrics a simulation reports (the keys of ``SimResult.metrics``)."""
+    import numpy as np
+
+    from ..sim import codes
+    from ..sim.engine import _metrics_dict
+
+    return list(_metrics_dict(np.zeros(codes.N_METRICS), 1e-4))
+
+
+class RefCell(_Strict):
+    at: dict[str, Any]
+    value: float | None = None
+    text: str = ""  # shown instead of a number ("Incapable", "not given")
+    note: str = ""  # why twrctl differs or cannot run this cell
+    skip: bool = False  # do not compute (e.g. the thesis says the method cannot)
+
+
+class StudyReference(_Strict):
+    source: str = ""
+    unit: str = "deg"
+    tolerance: float = 0.1
+    cells: list[RefCell] = Field(default_factory=list)
+
+
+class TableSpec(_Strict):
+    columns: str | None = None  # axis whose values become columns (default: the last)
+    digits: int = 1
+
+
+class StudyFile(_Strict):
+    name: str
+    description: str = ""
+    base: Union[str, dict[str, Any]]
+    set: dict[str, Any] = Field(default_factory=dict)
+    compute: ComputeSpec = Field(default_factory=ComputeSpec)
+    axes: list[AxisSpec]
+    reference: StudyReference = Field(default_factory=StudyReference)
+    table: TableSpec = Field(default_factory=TableSpec)
+    output: str | None = None  # path stem of the outputs, relative to the working dir
+
+    @field_validator("axes")
+    @classmethod
+    def _some(cls, v):
+        if not v:
+            raise ValueError("a study needs at least one axis")
+        return v
+
+
+# ------------------------------------------------------------------ field paths
+
+def _submodel(annotation) -> type[BaseModel] | None:
+    """The pydantic model inside an annotation (unwrapping Optional/Annotated)."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    for arg in typing.get_args(annotation):
+        m = _submodel(arg)
+        if m is not None:
+            return m
+    return None
+
+
+MOTOR_FIELDS = [f.name for f in dc_fields(Motor) if f.name not in ("name", "source")]
+
+
+def check_field_path(path: str, system: str) -> str | None:
+    """None if ``path`` names a scenario field, else what is wrong with it."""
+    keys = [k for k in path.split(".")]
+    if not all(keys):
+        return f"{path!r} is not a dotted field path"
+    model: type[BaseModel] | None = Scenario
+    for i, k in enumerate(keys):
+        here = ".".join(keys[:i]) or "the scenario"
+        if model is None:
+            return f"{here} is a value, it has no field {k!r}"
+        if k not in model.model_fields:
+            extra: list[str] = []
+            if model is ParamsSpec:
+                extra = field_names(TWRParams if system == "twr" else CartPoleParams)
+            elif model is MotorSpec:
+                extra = MOTOR_FIELDS if system == "twr" else []
+            if k in extra and i == len(keys) - 1:
+                return None
+            known = list(model.model_fields) + extra
+            return f"{here} has no field {k!r} (fields: {', '.join(known)})"
+        model = _submodel(model.model_fields[k].annotation)
+    return None
+
+
+# ------------------------------------------------------------------ expansion
+
+def _label(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:g}"
+    if isinstance(v, (dict, list)):
+        return json.dumps(v, separators=(",", ":"))
+    return "null" if v is None else str(v)
+
+
+@dataclass
+class Axis:
+    name: str
+    path: str | None  # None for an axis of cases
+    labels: list[str]
+    settings: list[dict[str, Any]]  # per value: dotted path -> value
+    unit: str = ""
+
+    @property
+    def numeric(self) -> list[float] | None:
+        """The values as numbers, when this is a path axis over numbers."""
+        if self.path is None:
+            return None
+        vals = [s[self.path] for s in self.settings]
+        if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
+            return [float(v) for v in vals]
+        return None
+
+
+@dataclass
+class Cell:
+    index: tuple[int, ...]
+    labels: tuple[str, ...]
+    resolved: dict | None  # None when the cell's scenario is invalid
+    compute: dict | None  # the computation, bounds filled in
+    key: str | None
+    error: str | None = None
+    reference: RefCell | None = None
+
+
+@dataclass
+class Study:
+    spec: StudyFile
+    source: str
+    text: str  # the study file as written (stored with results)
+    axes: list[Axis]
+    cells: list[Cell]
+    base_resolved: dict
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(len(a.labels) for a in self.axes)
+
+    @property
+    def output_stem(self) -> Path:
+        if self.spec.output:
+            return Path(self.spec.output)
+        return Path("results") / "studies" / Path(self.source).stem
+
+    def command(self) -> str:
+        return f"twrctl study {self.source}"
+
+
+def _err(source: str, field_: str | None, msg: str) -> ScenarioError:
+    return ScenarioError(msg, source=source, field=field_)
+
+
+def _parse_spec(raw: dict, source: str) -> StudyFile:
+    try:
+        return StudyFile.model_validate(raw)
+    except ValidationError as exc:
+        e = exc.errors()[0]
+        msg = e["msg"].removeprefix("Value error, ")
+        loc = _fmt_loc(e["loc"])
+        mt = re.match(r"^([A-Za-z_]\w*): (.*)$", msg)  # "value: unknown metric" -> field
+        if mt:
+            loc, msg = f"{loc}.{mt.group(1)}" if loc else mt.group(1), mt.group(2)
+        if e["type"] == "extra_forbidden":
+            msg = "unknown field (misspelt?)"
+        elif e["type"] == "missing":
+            msg = "required field is missing"
+        raise _err(source, loc or None, msg) from None
+
+
+def _apply(raw: dict, settings: dict[str, Any], source: str) -> dict:
+    for path, value in settings.items():
+        raw = set_path(raw, [k for k in str(path).split(".") if k], value, source=source)
+    return raw
+
+
+def _expand_axis(i: int, ax: AxisSpec, system: str, source: str) -> Axis:
+    where = f"axes[{i}]"
+    if ax.cases is not None:
+        if not ax.cases:
+            raise _err(source, f"{where}.cases", "an axis of cases has no cases")
+        for j, case in enumerate(ax.cases):
+            for path in case.set:
+                bad = check_field_path(str(path), system)
+                if bad:
+                    raise _err(source, f"{where}.cases[{j}].set.{path}",
+                               f"not a scenario field: {bad}")
+        labels = [c.label for c in ax.cases]
+        settings = [dict(c.set) for c in ax.cases]
+        name = ax.name
+    else:
+        bad = check_field_path(ax.path, system)
+        if bad:
+            raise _err(source, f"{where}.path", f"{ax.path!r} is not a scenario field: {bad}")
+        if ax.values is not None:
+            values = list(ax.values)
+        elif isinstance(ax.range, str):
+            try:
+                values = linspace_spec(ax.range)
+            except ValueError as exc:
+                raise _err(source, f"{where}.range", str(exc)) from None
+        else:
+            values = ax.range.values()
+        if not values:
+            raise _err(source, f"{where}.values" if ax.values is not None else f"{where}.range",
+                       f"the axis over {ax.path} has no values")
+        if ax.labels is not None and len(ax.labels) != len(values):
+            raise _err(source, f"{where}.labels", f"{len(ax.labels)} labels for "
+                                                  f"{len(values)} values")
+        labels = ax.labels or [_label(v) for v in values]
+        settings = [{ax.path: v} for v in values]
+        name = ax.name or ax.path
+    if len(set(labels)) != len(labels):
+        dup = next(lb for lb in labels if labels.count(lb) > 1)
+        raise _err(source, where, f"label {dup!r} appears twice on axis {name!r}")
+    return Axis(name, ax.path if ax.cases is None else None, labels, settings, ax.unit)
+
+
+def _match_refs(spec: StudyFile, axes: list[Axis], source: str) -> None:
+    names = [a.name for a in axes]
+    for j, rc in enumerate(spec.reference.cells):
+        for k, v in rc.at.items():
+            if k not in names:
+                raise _err(source, f"reference.cells[{j}].at.{k}",
+                           f"no axis named {k!r} (axes: {', '.join(names)})")
+            labels = axes[names.index(k)].labels
+            if _label(v) not in labels:
+                raise _err(source, f"reference.cells[{j}].at.{k}",
+                           f"axis {k!r} has no value labelled {_label(v)!r} "
+                           f"(labels: {', '.join(labels)})")
+
+
+def _reference_for(spec: StudyFile, axes: list[Axis], labels: tuple[str, ...],
+                   source: str) -> RefCell | None:
+    names = [a.name for a in axes]
+    hits = [(j, rc) for j, rc in enumerate(spec.reference.cells)
+            if all(labels[names.index(k)] == _label(v) for k, v in rc.at.items())]
+    if len(hits) > 1:
+        raise _err(source, f"reference.cells[{hits[1][0]}]",
+                   f"cell {dict(zip(names, labels))} is matched by reference.cells"
+                   f"[{hits[0][0]}] too")
+    return hits[0][1] if hits else None
+
+
+def compute_for(spec: ComputeSpec, sc: Scenario) -> dict:
+    """The computation of one cell with every bound filled in (part of its cache key)."""
+    if spec.kind == "max_angle":
+        sw = sc.sweep
+        return {"kind": "max_angle",
+                "lo": sw.lo if spec.lo is None else spec.lo,
+                "hi": sw.hi if spec.hi is None else spec.hi,
+                "tol": sw.tol if spec.tol is None else spec.tol,
+                "coarse_step": sw.coarse_step if spec.coarse_step is None else spec.coarse_step}
+    return {"kind": "simulate"}
+
+
+#: scenario fields a computation does not read (left out of its cache key)
+IGNORED = {"max_angle": ("initial.pitch", "sweep", "simulation.record_every"),
+           "simulate": ("simulation.record_every", "sweep")}
+
+
+def load_study(path: str | Path, sets: list[str] | tuple[str, ...] = (), *,
+               force: bool = False, max_cells: int = MAX_CELLS) -> Study:
+    """Read, check and expand a study file; no simulation runs here."""
+    from ..io.scenario import apply_override
+
+    source = str(path)
+    p = Path(path)
+    raw = read_raw(p)
+    text = p.read_text()
+    spec = _parse_spec(raw, source)
+    if isinstance(spec.base, str):
+        base_path = (p.parent / spec.base)
+        base_raw = read_raw(base_path)
+        base_src = str(base_path)
+    else:
+        base_raw, base_src = dict(spec.base), f"{source}: base"
+    for path_, _ in spec.set.items():
+        system = (base_raw.get("plant") or {}).get("system", "twr") if isinstance(
+            base_raw.get("plant"), dict) else "twr"
+        bad = check_field_path(str(path_), system)
+        if bad:
+            raise _err(source, f"set.{path_}", f"not a scenario field: {bad}")
+    base_raw = _apply(base_raw, spec.set, source)
+    for ov in sets:
+        base_raw = apply_override(base_raw, ov)
+    base_sc = validate(base_raw, source=base_src + (" (with the study's set)" if spec.set
+                                                    or sets else ""))
+    system = base_sc.plant.system
+    axes = [_expand_axis(i, ax, system, source) for i, ax in enumerate(spec.axes)]
+    names = [a.name for a in axes]
+    if len(set(names)) != len(names):
+        raise _err(source, "axes", f"two axes are named {[n for n in names if names.count(n) > 1][0]!r}")
+    if spec.table.columns is not None and spec.table.columns not in names:
+        raise _err(source, "table.columns", f"no axis named {spec.table.columns!r} "
+                                            f"(axes: {', '.join(names)})")
+    n_cells = math.prod(len(a.labels) for a in axes)
+    if n_cells > max_cells and not force:
+        raise _err(source, "axes", f"{' x '.join(str(len(a.labels)) for a in axes)} = "
+                                   f"{n_cells} cells is beyond the limit of {max_cells}; "
+                                   "narrow the axes or pass --force")
+    _match_refs(spec, axes, source)
+    cells = []
+    for idx in itertools.product(*(range(len(a.labels)) for a in axes)):
+        labels = tuple(a.labels[i] for a, i in zip(axes, idx))
+        cell_raw = base_raw
+        for a, i in zip(axes, idx):
+            cell_raw = _apply(cell_raw, a.settings[i], source)
+        ref = _reference_for(spec, axes, labels, source)
+        try:
+            sc = validate(cell_raw, source="cell")
+        except ScenarioError as exc:
+            cells.append(Cell(idx, labels, None, None, None, error=str(exc).removeprefix(
+                "cell: "), reference=ref))
+            continue
+        res = resolved_dict(sc)
+        comp = compute_for(spec.compute, sc)
+        key = cell_key(res, comp, ignore=IGNORED[comp["kind"]])
+        cells.append(Cell(idx, labels, res, comp, key, reference=ref))
+    return Study(spec, source, text, axes, cells, resolved_dict(base_sc))
+
+
+# ------------------------------------------------------------------ per-cell work
+
+def _error(msg: str) -> dict:
+    return {"status": "error", "message": msg, "twrctl_version": code_version()}
+
+
+def compute_cell(resolved: dict, compute: dict, value_metric: str = "peak_pitch_deg") -> dict:
+    """One cell's result record (runs on a worker; errors become records)."""
+    from ..sim.engine import simulate
+    from ..sim.setup import problem_from_scenario
+    from .sweep import max_angle
+
+    t0 = time.perf_counter()
+    try:
+        sc = validate(resolved, source="cell")
+        problem = problem_from_scenario(sc, source="cell")
+    except ScenarioError as exc:
+        return _error(str(exc).removeprefix("cell: "))
+    try:
+        if compute["kind"] == "max_angle":
+            r = max_angle(problem, lo=compute["lo"], hi=compute["hi"], tol=compute["tol"],
+                          coarse_step=compute["coarse_step"], jobs=1)
+            out = {"value": r.max_angle_deg, "first_unstable_deg": r.first_unstable_deg,
+                   "monotone": r.monotone, "note": r.note, "runs": len(r.trials),
+                   "trials": [[t.angle_deg, t.outcome] for t in
+                              sorted(r.trials, key=lambda t: t.angle_deg)]}
+        else:
+            r = simulate(problem, record=False)
+            out = {"verdict": r.verdict.outcome, "verdict_time": r.verdict.time,
+                   "reason": r.verdict.reason, "metrics": r.metrics,
+                   "value": r.metrics.get(value_metric)}
+    except (ValueError, ArithmeticError) as exc:
+        return _error(f"{type(exc).__name__}: {exc}")
+    return {"status": "ok", **out, "elapsed_s": round(time.perf_counter() - t0, 4),
+            "twrctl_version": code_version()}
+
+
+def compute_cells(jobs: list[tuple[dict, dict]], value_metric: str) -> list[dict]:
+    """A coarse task: several cells, one after the other."""
+    return [compute_cell(res, comp, value_metric) for res, comp in jobs]
+
+
+@dataclass
+class StudyRun:
+    records: list[dict | None]  # aligned with study.cells
+    computed: int = 0
+    cached: int = 0
+    failed: int = 0
+    wall_s: float = 0.0
+    executor: str = "local"
+    workers: int = 1
+    cells_per_task: int = 1
+
+
+def run_study(study: Study, executor, cache, *,
+              progress: Callable[[int, int, int], None] | None = None) -> StudyRun:
+    """Compute every cell not in ``cache``; results are cached as they arrive.
+
+    ``progress(done, total, cached)`` is called after each finished task."""
+    t0 = time.perf_counter()
+    cells = study.cells
+    records: list[dict | None] = [None] * len(cells)
+    keys = [c.key for c in cells]
+    hit = cache.get_many(k for k in keys if k)
+    todo: list[int] = []
+    for i, c in enumerate(cells):
+        if c.reference is not None and c.reference.skip:
+            records[i] = {"status": "skipped",
+                          "message": c.reference.text or "not computed (skip)"}
+        elif c.error is not None:
+            records[i] = _error(c.error)
+        elif c.key in hit:
+            records[i] = {**hit[c.key], "cached": True}
+        else:
+            todo.append(i)
+    run = StudyRun(records, cached=sum(c.key in hit for c in cells), executor=executor.name,
+                   workers=executor.workers)
+    # a bisection is one task; cheap single simulations go in blocks
+    if study.spec.compute.kind == "max_angle":
+        groups = [[i] for i in todo]
+    else:
+        groups = [[todo[j] for j in r] for r in blocks(len(todo), executor.workers)]
+    run.cells_per_task = max((len(g) for g in groups), default=1)
+    metric = study.spec.compute.value
+    args = [([(cells[i].resolved, cells[i].compute) for i in g], metric) for g in groups]
+    done = 0
+    if progress:
+        progress(0, len(todo), run.cached)
+    for gi, res in executor.run(compute_cells, args):
+        group = groups[gi]
+        if isinstance(res, TaskFailure):
+            res = [_error(f"task failed on the {executor.name} executor: {res.error}")] * len(group)
+            run.failed += len(group)
+        for i, rec in zip(group, res):
+            if rec.get("twrctl_version") != code_version():
+                rec = _error(f"the worker runs twrctl {rec.get('twrctl_version')}, this "
+                             f"client {code_version()}: results would not match the cache key")
+            records[i] = rec
+        cache.put_many((cells[i].key, records[i]) for i in group)
+        run.computed += len(group)
+        done += len(group)
+        if progress:
+            progress(done, len(todo), run.cached)
+    run.wall_s = time.perf_counter() - t0
+    return run
+
+
+# ------------------------------------------------------------------ tables
+
+@dataclass
+class Row:
+    """One cell as it is rendered."""
+
+    labels: tuple[str, ...]
+    status: str  # ok | error | skipped
+    value: float | None
+    shown: str  # twrctl's value as printed
+    reference: float | None
+    reference_shown: str
+    difference: float | None
+    matches: bool | None  # None: nothing to compare
+    notes: list[str]  # the explanations printed for the cell (the author's first)
+    message: str = ""
+
+
+def _fmt(v: float | None, digits: int) -> str:
+    return "—" if v is None else f"{v:.{digits}f}"
+
+
+def render_rows(study: Study, run: StudyRun) -> list[Row]:
+    spec = study.spec
+    tol = spec.reference.tolerance
+    digits = spec.table.digits
+    out = []
+    for c, rec in zip(study.cells, run.records):
+        rec = rec or _error("not computed")
+        ref = c.reference
+        rv = ref.value if ref else None
+        rshown = (ref.text or _fmt(rv, digits)) if ref and (ref.text or rv is not None) \
+            else "—"
+        status = rec["status"]
+        value = rec.get("value") if status == "ok" else None
+        if status == "ok":
+            if spec.compute.kind == "max_angle" and value is None:
+                shown = f"< {c.compute['lo'] + c.compute['tol']:g}"
+            else:
+                shown = _fmt(value, digits)
+                if spec.compute.kind == "simulate" and rec.get("verdict") != "stabilised":
+                    shown += f" ({rec.get('verdict')})"
+        else:
+            shown = status
+        diff = None if (value is None or rv is None) else round(value - rv, 10)
+        matches = None if diff is None else abs(diff) <= tol + 1e-9
+        auto = []  # what the run itself says
+        if status == "error":
+            auto.append(rec.get("message", ""))
+        elif status == "ok" and rec.get("note"):
+            auto.append(rec["note"])
+        need = status != "ok" or matches is False
+        if need and status == "ok" and rec.get("first_unstable_deg") is not None:
+            first = rec["first_unstable_deg"]
+            how = next((o for a, o in rec.get("trials", []) if a == first), "failed")
+            auto.append(f"twrctl's first failing pitch, {first:g} deg, ended in {how}")
+        notes = [n for n in [ref.note if ref else ""] + auto if n]
+        if need and not (ref and ref.note):
+            notes.insert(0, "could not run" if status == "error" else
+                         "differs; no explanation recorded" if matches is False else "")
+        out.append(Row(c.labels, status, value, shown, rv, rshown, diff, matches,
+                       [n for n in notes if n], rec.get("message", "")))
+    return out
+
+
+def _column_axis(study: Study) -> int | None:
+    if len(study.axes) < 2:
+        return None
+    names = [a.name for a in study.axes]
+    return names.index(study.spec.table.columns) if study.spec.table.columns else len(names) - 1
+
+
+def markdown(study: Study, run: StudyRun, rows: list[Row]) -> str:
+    spec = study.spec
+    unit = spec.reference.unit if spec.compute.kind == "max_angle" else ""
+    has_ref = any(r.reference is not None or r.reference_shown != "—" for r in rows)
+    col = _column_axis(study)
+    row_axes = [i for i in range(len(study.axes)) if i != col]
+    col_labels = study.axes[col].labels if col is not None else [""]
+    notes: list[str] = []
+
+    def cell_text(r: Row) -> list[str]:
+        shown = r.shown
+        for n in r.notes:  # the same explanation keeps one number
+            if n not in notes:
+                notes.append(n)
+        if r.notes:
+            shown += f" [{', '.join(str(notes.index(n) + 1) for n in r.notes)}]"
+        if not has_ref:
+            return [shown]
+        d = "—" if r.difference is None else f"{r.difference:+.{spec.table.digits}f}"
+        if r.matches is True:
+            d += " ✓"
+        return [r.reference_shown, shown, d]
+
+    sub = ["thesis", "twrctl", "Δ"] if has_ref else [spec.compute.value
+                                                     if spec.compute.kind == "simulate"
+                                                     else "max angle"]
+    head = [study.axes[i].name for i in row_axes]
+    for cl in col_labels:
+        u = study.axes[col].unit if col is not None else ""
+        prefix = f"{cl} {u}".strip() + " " if col is not None else ""
+        head += [f"{prefix}{s}" for s in sub]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    by_labels = {r.labels: r for r in rows}
+    for idx in itertools.product(*(range(len(study.axes[i].labels)) for i in row_axes)):
+        cells = [study.axes[i].labels[j] for i, j in zip(row_axes, idx)]
+        for k in range(len(col_labels)):
+            full = list(idx)
+            if col is not None:
+                full.insert(col, k)
+            labels = tuple(study.axes[a].labels[j] for a, j in enumerate(full))
+            cells += cell_text(by_labels[labels])
+        lines.append("| " + " | ".join(cells) + " |")
+    n_ref = sum(r.matches is not None for r in rows)
+    n_ok = sum(r.matches is True for r in rows)
+    n_err = sum(r.status == "error" for r in rows)
+    n_skip = sum(r.status == "skipped" for r in rows)
+    total_cpu = sum((rec or {}).get("elapsed_s", 0.0) for rec in run.records)
+    head_lines = [f"# {spec.name}", ""]
+    if spec.description:
+        head_lines += [spec.description.strip(), ""]
+    what = ("maximum stabilisable initial pitch [deg]" if spec.compute.kind == "max_angle"
+            else f"{spec.compute.value} of one simulation")
+    head_lines += [
+        f"Regenerate with: `{study.command()}`", "",
+        f"Each cell: {what}." + (f" Thesis values from {spec.reference.source}; Δ = twrctl − "
+                                 f"thesis; ✓ = within {spec.reference.tolerance:g} {unit}."
+                                 if has_ref else ""), "",
+        f"{len(rows)} cells: {n_ok} of {n_ref} compared match the thesis, "
+        f"{n_ref - n_ok} differ, {n_err} could not run, {n_skip} not computed. "
+        f"twrctl {code_version()}; cell compute time {total_cpu:.0f} s "
+        f"({run.computed} computed in this run in {run.wall_s:.0f} s wall on "
+        f"{run.workers} {run.executor} worker(s), {run.cached} from the cache).", ""]
+    tail = ["", "Notes:", ""] + [f"{i}. {n}" for i, n in enumerate(notes, 1)] if notes else []
+    return "\n".join(head_lines + lines + tail) + "\n"
+
+
+def csv_text(study: Study, rows: list[Row]) -> str:
+    import csv
+    import io
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow([a.name for a in study.axes] + ["status", "twrctl", "reference",
+                                              "reference_text", "difference", "matches",
+                                              "note"])
+    for r in rows:
+        ref_text = r.reference_shown if r.reference is None and r.reference_shown != "—" else ""
+        w.writerow(list(r.labels) + [
+            r.status, "" if r.value is None else repr(r.value),
+            "" if r.reference is None else repr(r.reference), ref_text,
+            "" if r.difference is None else f"{r.difference:.6g}",
+            "" if r.matches is None else str(r.matches).lower(), " — ".join(r.notes)])
+    return buf.getvalue()
+
+
+def value_units(study: Study) -> str:
+    if study.spec.compute.kind == "max_angle":
+        return "deg"
+    m = study.spec.compute.value
+    if m.endswith("_deg_s"):
+        return "deg/s"
+    if m.endswith("_deg"):
+        return "deg"
+    if m.endswith("_s"):
+        return "s"
+    if m.startswith("peak_u"):
+        return "V" if study.base_resolved["plant"]["system"] == "twr" else "N"
+    return "rad" if study.base_resolved["plant"]["system"] == "twr" else "m"
+
+
+def write_hdf5(path: Path, study: Study, run: StudyRun, rows: list[Row]) -> None:
+    import datetime as _dt
+
+    import h5py
+    import numpy as np
+
+    from ..io.atomic import atomic_path
+
+    shape = study.shape
+    nan = float("nan")
+
+    def arr(vals, dtype=float):
+        return np.array(vals, dtype=dtype).reshape(shape)
+
+    s = h5py.string_dtype()
+    with atomic_path(path, suffix=".h5.tmp") as tmp, h5py.File(tmp, "w") as f:
+        d = f.create_dataset("value", data=arr([nan if r.value is None else r.value
+                                                for r in rows]))
+        d.attrs["units"] = value_units(study)
+        d.attrs["description"] = ("maximum stabilisable initial pitch" if
+                                  study.spec.compute.kind == "max_angle"
+                                  else study.spec.compute.value) + "; NaN = no value"
+        d = f.create_dataset("reference", data=arr([nan if r.reference is None else r.reference
+                                                    for r in rows]))
+        d.attrs["units"] = study.spec.reference.unit
+        d.attrs["description"] = f"reference value ({study.spec.reference.source}); NaN = none"
+        d = f.create_dataset("difference", data=arr([nan if r.difference is None
+                                                     else r.difference for r in rows]))
+        d.attrs["units"] = study.spec.reference.unit
+        for name, vals in (("status", [r.status for r in rows]),
+                           ("note", [" — ".join(r.notes) for r in rows]),
+                           ("record", [json.dumps(rec) for rec in run.records])):
+            f.create_dataset(name, data=np.array(vals, dtype=object).reshape(shape), dtype=s)
+        g = f.create_group("axes")
+        for i, a in enumerate(study.axes):
+            ga = g.create_group(f"{i}")
+            ga.attrs["name"] = a.name
+            ga.attrs["path"] = a.path or ""
+            ga.attrs["units"] = a.unit
+            ga.create_dataset("labels", data=np.array(a.labels, dtype=object), dtype=s)
+            ga.create_dataset("settings", data=np.array([json.dumps(x) for x in a.settings],
+                                                        dtype=object), dtype=s)
+        f.attrs.update({"study": study.text, "study_name": study.spec.name,
+                        "command": study.command(), "twrctl_version": code_version(),
+                        "compute": json.dumps(study.spec.compute.model_dump()),
+                        "base_scenario": yaml.safe_dump(study.base_resolved, sort_keys=False),
+                        "created": _dt.datetime.now(_dt.timezone.utc).isoformat()})
+
+
+def plot(path: Path, study: Study, rows: list[Row]) -> None:
+    """Heat map for two numeric axes, otherwise grouped bars with the reference marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from ..io.atomic import atomic_path
+
+    units = value_units(study)
+    label = ("max. initial pitch" if study.spec.compute.kind == "max_angle"
+             else study.spec.compute.value) + f" [{units}]"
+    by = {r.labels: r for r in rows}
+    num = [a.numeric for a in study.axes]
+    if len(study.axes) == 2 and all(n and len(n) > 1 for n in num):
+        ay, ax_ = study.axes
+        z = np.array([[np.nan if by[(ly, lx)].value is None else by[(ly, lx)].value
+                       for lx in ax_.labels] for ly in ay.labels])
+        fig, axp = plt.subplots(figsize=(7, 5))
+        m = axp.pcolormesh(num[1], num[0], z, shading="nearest", cmap="viridis")
+        fig.colorbar(m, ax=axp, label=label)
+        for (iy, ix), v in np.ndenumerate(z):
+            if np.isfinite(v):
+                axp.text(num[1][ix], num[0][iy], f"{v:.{study.spec.table.digits}f}",
+                         ha="center", va="center", fontsize=7, color="w")
+        axp.set_xlabel(f"{ax_.name} [{ax_.unit}]" if ax_.unit else ax_.name)
+        axp.set_ylabel(f"{ay.name} [{ay.unit}]" if ay.unit else ay.name)
+    else:
+        col = _column_axis(study)
+        row_axes = [i for i in range(len(study.axes)) if i != col]
+        groups = list(itertools.product(*(range(len(study.axes[i].labels)) for i in row_axes)))
+        series = study.axes[col].labels if col is not None else [""]
+        fig, axp = plt.subplots(figsize=(8, 0.5 + 0.45 * len(groups) * max(1, len(series)) ** 0.6))
+        h = 0.8 / len(series)
+        for k, sl in enumerate(series):
+            ys, vs, refs = [], [], []
+            for gi, g in enumerate(groups):
+                full = list(g)
+                if col is not None:
+                    full.insert(col, k)
+                r = by[tuple(study.axes[a].labels[j] for a, j in enumerate(full))]
+                ys.append(gi + (k - (len(series) - 1) / 2) * h)
+                vs.append(np.nan if r.value is None else r.value)
+                if r.value is None:
+                    axp.text(0, ys[-1], f" {r.shown}", va="center", fontsize=7, color="0.4")
+                refs.append(np.nan if r.reference is None else r.reference)
+            u = study.axes[col].unit if col is not None else ""
+            axp.barh(ys, vs, height=h * 0.9, label=f"{sl} {u}".strip() or "twrctl")
+            axp.plot(refs, ys, "k|", markersize=12, mew=2,
+                     label="thesis" if k == 0 and any(np.isfinite(refs)) else None)
+        axp.set_yticks(range(len(groups)))
+        axp.set_yticklabels([", ".join(study.axes[i].labels[j] for i, j in zip(row_axes, g))
+                             for g in groups], fontsize=8)
+        axp.invert_yaxis()
+        axp.set_xlabel(label)
+        axp.legend(fontsize=8, loc="best")
+        axp.grid(axis="x", alpha=0.3)
+    axp.set_title(study.spec.name, fontsize=10)
+    fig.tight_layout()
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+
+
+def write_outputs(study: Study, run: StudyRun, stem: Path | None = None) -> dict[str, Path]:
+    """HDF5, Markdown, CSV and PNG next to each other (each written atomically)."""
+    from ..io.atomic import write_text
+
+    stem = Path(stem) if stem is not None else study.output_stem
+    rows = render_rows(study, run)
+    out = {k: stem.with_name(stem.name + ext) for k, ext in
+           (("hdf5", ".h5"), ("markdown", ".md"), ("csv", ".csv"), ("plot", ".png"))}
+    write_hdf5(out["hdf5"], study, run, rows)
+    write_text(out["markdown"], markdown(study, run, rows))
+    write_text(out["csv"], csv_text(study, rows))
+    plot(out["plot"], study, rows)
+    return out
