@@ -158,7 +158,8 @@ class PlantSpec(_Strict):
         return self
 
 
-_MAY_BE_ZERO = {"fw", "fm", "body_mass_delta", "Jm"}
+_MAY_BE_ZERO = {"fw", "fm", "Jm"}
+_ANY_SIGN = {"body_mass_delta"}  # a lighter motor than the EV3's lowers the body mass
 
 
 def _check_fields(section: str, values: dict, allowed: list[str]) -> None:
@@ -171,6 +172,8 @@ def _check_fields(section: str, values: dict, allowed: list[str]) -> None:
             raise ValueError(f"{section}.{k}: expected a number, got {v!r}")
         if not math.isfinite(v):
             raise ValueError(f"{section}.{k}: expected a finite number, got {v!r}")
+        if k in _ANY_SIGN:
+            continue
         if k in _MAY_BE_ZERO:
             if v < 0:
                 raise ValueError(f"{section}.{k}: must be >= 0 (non-physical), got {v!r}")

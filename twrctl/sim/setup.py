@@ -30,20 +30,26 @@ def resolve_motor(spec: MotorSpec) -> Motor:
     return replace(MOTORS[spec.preset], **extra)
 
 
-def plant_constants(system: str, params: ParamsSpec, motor: MotorSpec | None) -> np.ndarray:
+def plant_constants(system: str, params: ParamsSpec, motor: MotorSpec | None,
+                    source: str | None = None) -> np.ndarray:
     body = resolve_body(system, params)
     if system == "twr":
-        return twr.constants(body, resolve_motor(motor))
+        mot = resolve_motor(motor)
+        if body.M + mot.body_mass_delta <= 0:
+            raise ScenarioError(f"the body mass with this motor is {body.M:g} + "
+                                f"{mot.body_mass_delta:g} kg, not positive", source=source,
+                                field="plant.motor.body_mass_delta")
+        return twr.constants(body, mot)
     return cartpole.constants(body)
 
 
 def problem_from_scenario(sc: Scenario, source: str | None = None) -> Problem:
     system = sc.plant.system
-    cp = plant_constants(system, sc.plant.params, sc.plant.motor)
+    cp = plant_constants(system, sc.plant.params, sc.plant.motor, source)
     if sc.design is not None:
         dparams = sc.design.params or sc.plant.params
         dmotor = sc.design.motor or sc.plant.motor
-        cd = plant_constants(system, dparams, dmotor)
+        cd = plant_constants(system, dparams, dmotor, source)
     else:
         cd = cp
     n, m = (5, 2) if system == "twr" else (4, 1)
