@@ -101,3 +101,20 @@ def test_atomic_write_keeps_the_old_file_on_interrupt(tmp_path):
             raise KeyboardInterrupt
     assert target.read_text() == "old"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["f.txt"]
+
+
+def test_ctrl_c_during_a_sweep_keeps_the_verdicts_so_far(tmp_path):
+    out = tmp_path / "sweep.json"
+    p = subprocess.Popen([sys.executable, "-m", "twrctl", "sweep-angle",
+                          str(THESIS / "twr-ev3-freezing-A.yaml"), "-j", "1", "-o", str(out),
+                          "--set", "controller.solver=scipy", "--set", "simulation.duration=0.3",
+                          "--set", "criterion.window=0.1"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # the scipy path takes ~4 s per 0.3 s run here: a few verdicts arrive, then Ctrl-C
+    time.sleep(14)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    data = json.loads(out.read_text())
+    assert data["interrupted"] is True
+    assert len([t for t in data["trials"] if t["phase"] == "coarse"]) >= 1

@@ -58,11 +58,14 @@ def judge(problem: Problem, angle_deg: float) -> tuple[float, str, float | None]
 def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float = 0.1,
               coarse_step: float = 10.0, jobs: int | None = None,
               progress: Callable[[int, int], None] | None = None,
-              executor=None, points_per_round: int = 2) -> SweepResult:
+              executor=None, points_per_round: int = 2,
+              trials: list | None = None) -> SweepResult:
     """Largest stabilisable initial pitch on the ``tol`` grid below the first boundary.
 
     The angles tried depend only on the verdicts, never on ``jobs``: each narrowing
     round evaluates ``points_per_round`` interior points (in parallel when it can).
+    Pass a list as ``trials`` to see every verdict as it arrives (it survives an
+    interrupted sweep).
     """
     n_grid = int(round((hi - lo) / tol))
     if n_grid < 1:
@@ -74,7 +77,7 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
     stride = max(1, int(round(coarse_step / tol)))
     coarse = sorted(set(list(range(0, n_grid + 1, stride)) + [n_grid]))
     verdicts: dict[int, str] = {}
-    trials: list[Trial] = []
+    trials = [] if trials is None else trials
     done = [0]
     # a rough total for the progress bar: coarse points + bisection rounds
     est = len(coarse) + max(1, int(math.ceil(math.log2(max(stride, 2)))))

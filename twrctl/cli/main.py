@@ -176,12 +176,22 @@ def sweep_angle(
                   TimeElapsedColumn(), console=err_console, disable=quiet,
                   transient=True) as prog:
         task = prog.add_task("sweep", total=None)
-        res = max_angle(problem, lo=lo, hi=hi, tol=tol, coarse_step=coarse_step, jobs=jobs,
-                        progress=lambda d, tot: prog.update(task, completed=d, total=tot))
+        tried: list = []
+        out = output or Path("results") / f"{scenario.stem}.sweep.json"
+        try:
+            res = max_angle(problem, lo=lo, hi=hi, tol=tol, coarse_step=coarse_step,
+                            jobs=jobs, trials=tried,
+                            progress=lambda d, tot: prog.update(task, completed=d, total=tot))
+        except KeyboardInterrupt:  # keep the verdicts already paid for
+            partial = {"scenario": sc.name, "interrupted": True, "max_angle_deg": None,
+                       "trials": [t.__dict__ for t in sorted(tried,
+                                                             key=lambda t: t.angle_deg)]}
+            write_text(out, json.dumps(partial, indent=2))
+            err_console.print(f"interrupted: the {len(tried)} verdicts so far are in {out}")
+            raise typer.Exit(130)
     data = {"scenario": sc.name, **res.as_dict()}
     if sc.reference.max_angle_deg is not None:
         data["thesis_max_angle_deg"] = sc.reference.max_angle_deg
-    out = output or Path("results") / f"{scenario.stem}.sweep.json"
     write_text(out, json.dumps(data, indent=2))
     if plot is not None:
         from ..analysis.plots import plot_sweep
