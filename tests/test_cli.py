@@ -76,18 +76,23 @@ def test_sweep_angle_bad_options(tmp_path):
     assert r.returncode == 2 and "--lo" in r.stderr
 
 
+def interrupted(*args, after: float) -> str:
+    """Run twrctl, send it Ctrl-C (SIGINT) after ``after`` s; check exit 130; stderr."""
+    p = subprocess.Popen([sys.executable, "-m", "twrctl", *map(str, args)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(after)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    assert "Traceback" not in err
+    return err
+
+
 def test_ctrl_c_leaves_no_partial_file(tmp_path):
     out = tmp_path / "slow.h5"
     # the scipy reference path is slow enough to interrupt mid-run
-    p = subprocess.Popen([sys.executable, "-m", "twrctl.cli.main", "simulate",
-                          str(THESIS / "twr-ev3-freezing-A.yaml"), "-o", str(out),
-                          "--set", "controller.solver=scipy"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(4)
-    p.send_signal(signal.SIGINT)
-    _, err = p.communicate(timeout=60)
-    assert p.returncode == 130, err
-    assert "Traceback" not in err
+    interrupted("simulate", THESIS / "twr-ev3-freezing-A.yaml", "-o", out,
+                "--set", "controller.solver=scipy", after=4)
     assert not out.exists() and not list(tmp_path.iterdir())
 
 
@@ -105,16 +110,10 @@ def test_atomic_write_keeps_the_old_file_on_interrupt(tmp_path):
 
 def test_ctrl_c_during_a_sweep_keeps_the_verdicts_so_far(tmp_path):
     out = tmp_path / "sweep.json"
-    p = subprocess.Popen([sys.executable, "-m", "twrctl", "sweep-angle",
-                          str(THESIS / "twr-ev3-freezing-A.yaml"), "-j", "1", "-o", str(out),
-                          "--set", "controller.solver=scipy", "--set", "simulation.duration=0.3",
-                          "--set", "criterion.window=0.1"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     # the scipy path takes ~4 s per 0.3 s run here: a few verdicts arrive, then Ctrl-C
-    time.sleep(14)
-    p.send_signal(signal.SIGINT)
-    _, err = p.communicate(timeout=120)
-    assert p.returncode == 130, err
+    interrupted("sweep-angle", THESIS / "twr-ev3-freezing-A.yaml", "-j", "1", "-o", out,
+                "--set", "controller.solver=scipy", "--set", "simulation.duration=0.3",
+                "--set", "criterion.window=0.1", after=14)
     data = json.loads(out.read_text())
     assert data["interrupted"] is True
     assert len([t for t in data["trials"] if t["phase"] == "coarse"]) >= 1
