@@ -101,6 +101,16 @@ def main() -> None:
     print(f"sweep-angle freezing Model A: {res.max_angle_deg} deg in {t_sweep:.2f} s wall "
           f"({len(res.trials)} runs, {jobs} jobs)")
     out["sweep_freezing_A_s"] = t_sweep
+    core = ["twr-ev3-lqr", "twr-ev3-lqr-hard-8v3", "twr-ev3-freezing-A", "twr-ev3-freezing-B",
+            "twr-ev3-freezing-AB", "twr-ev3-freezing-A-hard-8v3", "twr-ec60-lqr-hard-48v",
+            "twr-ec60-freezing-hard-48v", "cartpole-lqr", "cartpole-freezing"]
+    probs = [problem_from_scenario(load(SC / f"{n}.yaml")) for n in core]
+    t0 = time.perf_counter()
+    got = [max_angle(pr, jobs=jobs).max_angle_deg for pr in probs]
+    t_core = time.perf_counter() - t0
+    print(f"the {len(core)} cases of the core table (issue 2) swept in {t_core:.1f} s wall: "
+          f"{dict(zip(core, got))}")
+    out["sweep_core_s"] = t_core
     if not args.quick:
         t0 = time.perf_counter()
         got = {}
