@@ -245,7 +245,8 @@ class SaturationSpec(_Strict):
         return v
 
 
-_STATE_INDEX = {"wheel_angle": 0, "wheel_rate": 1, "pitch": 2, "pitch_rate": 3,
+#: the index of each measurable state in the state vector
+STATE_INDEX = {"wheel_angle": 0, "wheel_rate": 1, "pitch": 2, "pitch_rate": 3,
                 "cart_position": 0, "cart_velocity": 1}
 
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..control import care as care_mod
+from ..models import twr
 from . import codes as C
 from .kernel import run
 from .problem import Problem
@@ -151,7 +152,6 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     ci[C.CI_PLANT] = C.PLANT_TWR if is_twr else C.PLANT_CARTPOLE
     ci[C.CI_CTRL] = {"lqr": C.CTRL_LQR, "lqr-sdc-b": C.CTRL_LQR_SDC_B,
                      "freezing": C.CTRL_FREEZING}[p.controller]
-    from ..models import twr
     ci[C.CI_FORM] = twr.FORMS.get(p.form, 0) if is_twr else 0
     ci[C.CI_SAT] = C.SAT_HARD if p.saturation == "hard" else C.SAT_NONE
     ci[C.CI_INTEG] = C.INTEG_EULER if p.integrator == "euler" else C.INTEG_RK4
@@ -209,6 +209,8 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
         Kfix = np.ascontiguousarray(p.K, float)
     Kf_fix = np.zeros((4, 4)) if est.Kf is None else np.ascontiguousarray(est.Kf, float)
     ce = p.plant_const if est.model_const is None else est.model_const
+    Plin = np.ascontiguousarray(p.P_lin, float)
+    Qk = np.ascontiguousarray(est.Qk, float)
     met = np.zeros(C.N_METRICS)
     met[C.MET_LAST_UNSETTLED] = -1
     trackers = {C.ST_NEED_CARE: (trk, 0), C.ST_NEED_K5: (trk5, 1),
@@ -217,9 +219,8 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     i = 0
     verdict = None
     while True:
-        i, status = run(ci, cf, p.plant_const, p.design_const, ce, Kfix,
-                        np.ascontiguousarray(p.P_lin, float), Q, Rinv, Kf_fix,
-                        np.ascontiguousarray(est.Qk, float), Vinv, fbmask, merr,
+        i, status = run(ci, cf, p.plant_const, p.design_const, ce, Kfix, Plin, Q, Rinv,
+                        Kf_fix, Qk, Vinv, fbmask, merr,
                         x, cs, Klag, v, xhat, dxh, trk, trk5, trkf, req,
                         t_rec, X_rec, Uc_rec, Ua_rec, K_rec, Xh_rec, Y_rec, met, i)
         if status in trackers:

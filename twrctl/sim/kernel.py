@@ -225,7 +225,8 @@ def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
     A4t = np.zeros((4, 4))
     Ae = np.zeros((npl, npl))
     Be = np.zeros((npl, mp))
-    Kf = np.zeros((4, 4))
+    Kf = Kf_fix.copy()  # the fixed filter gain (LQG); the EKF overwrites it every step
+    I4 = np.eye(4)
     dxn = np.zeros(4)
     for i in range(i0, n_steps + 1):
         # ---- gain at x_i (true state, as the thesis code does, or the controller's view)
@@ -279,16 +280,7 @@ def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
                 else:
                     stf = _care.track(A4t, Vinv, Wk, trkf, cf[K_.CF_TOL], ci[K_.CI_MAXIT])
                 if stf != _care.OK:
-                    rA, rB, rQ, rR = req[2]
-                    for r_ in range(4):
-                        for c_ in range(4):
-                            rA[r_, c_] = A4t[r_, c_]
-                            rB[r_, c_] = 1.0 if r_ == c_ else 0.0  # C' = I
-                            rQ[r_, c_] = Wk[r_, c_]
-                    Vm = np.linalg.inv(Vinv)
-                    for r_ in range(4):
-                        for c_ in range(4):
-                            rR[r_, c_] = Vm[r_, c_]
+                    _fill_req(req[2], A4t, I4, Wk, Vinv)  # B = C' = I, R = V
                     return i, K_.ST_NEED_KALMAN
                 Pk = trkf[0][0]
                 for r_ in range(4):  # Kf = Pk C' V^-1 (C = I)
@@ -297,10 +289,6 @@ def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
                         for k in range(4):
                             s += Pk[r_, k] * Vinv[k, c_]
                         Kf[r_, c_] = s
-            else:
-                for r_ in range(4):
-                    for c_ in range(4):
-                        Kf[r_, c_] = Kf_fix[r_, c_]
         # ---- control law
         if plant == K_.PLANT_TWR:
             if thesis_int:

@@ -1,12 +1,14 @@
 """Scenario -> Problem: resolve presets, design the fixed gains, fill the numbers."""
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
 
-from ..control.care import CareError, lqr
-from ..io.scenario import MotorSpec, ParamsSpec, Scenario, ScenarioError, as_matrix
+from ..control.care import CareError, care, lqr
+from ..io.scenario import (STATE_INDEX, EstimatorSpec, MotorSpec, ParamsSpec, Scenario,
+                           ScenarioError, as_matrix)
 from ..models import cartpole, twr
 from ..models.params import CARTPOLE_PRESETS, MOTORS, TWR_PRESETS, Motor
 from .problem import (Conventions, Criterion, Estimator, IterationOptions, Problem,
@@ -95,7 +97,7 @@ def problem_from_scenario(sc: Scenario, source: str | None = None) -> Problem:
     wheel_follows = init.wheel == "pitch"
     position0 = 0.0
     if system == "twr" and not wheel_follows:
-        position0 = np.radians(float(init.wheel))
+        position0 = math.radians(float(init.wheel))
     elif system == "cartpole":
         wheel_follows = False
         position0 = init.position
@@ -123,17 +125,14 @@ def problem_from_scenario(sc: Scenario, source: str | None = None) -> Problem:
     return prob
 
 
-_INDEX = {"wheel_angle": 0, "wheel_rate": 1, "pitch": 2, "pitch_rate": 3,
-          "cart_position": 0, "cart_velocity": 1}
-
 
 def _sensor(spec) -> SensorEffect:
     """Scenario units (deg, deg/s) -> SI (rad, rad/s)."""
-    k = _INDEX[spec.state]
-    scale = np.pi / 180.0
+    k = STATE_INDEX[spec.state]
     nz = spec.noise
-    return SensorEffect(state=k, drift=spec.drift * scale, bias=spec.bias * scale,
-                        noise=nz.kind if nz else "none", spread=nz.spread * scale if nz else 0,
+    return SensorEffect(state=k, drift=math.radians(spec.drift), bias=math.radians(spec.bias),
+                        noise=nz.kind if nz else "none",
+                        spread=math.radians(nz.spread) if nz else 0.0,
                         every=nz.every if nz else 1, seed=nz.seed if nz else 0)
 
 
@@ -144,13 +143,12 @@ def kalman_gain(A4, Qk, Rk, riccati: str = "thesis"):
     ``"thesis"``: from lqr(A4, C', Qk, Rk) as the thesis code calls it, which solves
     A'P + PA - ... and reproduces the Pk printed in appendix A.5.7.
     """
-    from ..control.care import care
     Pk = care(A4.T if riccati == "dual" else A4, np.eye(4), Qk, Rk)
     return Pk @ np.linalg.inv(Rk), Pk
 
 
 def _estimator(sc: Scenario, A0, cd, source) -> Estimator:
-    spec = sc.estimator or type(sc).model_fields["estimator"].annotation.__args__[0]()
+    spec = sc.estimator or EstimatorSpec()
     Qk = as_matrix(spec.Qk, 4)
     Rk = as_matrix(spec.Rk, 4)
     kind = "kalman" if sc.controller.kind == "lqg" else "ekf"
@@ -162,6 +160,6 @@ def _estimator(sc: Scenario, A0, cd, source) -> Estimator:
             raise ScenarioError(f"no stabilising Kalman gain for this Qk, Rk ({exc})",
                                 source=source, field="estimator") from None
     return Estimator(kind=kind, Qk=Qk, Rk=Rk,
-                     replace=tuple(_INDEX[s] for s in spec.replace),
+                     replace=tuple(STATE_INDEX[s] for s in spec.replace),
                      linearise_at=spec.linearise_at, riccati=spec.riccati,
                      model_const=cd if spec.model == "design" else None, Kf=Kf)
