@@ -78,20 +78,18 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
     coarse = sorted(set(list(range(0, n_grid + 1, stride)) + [n_grid]))
     verdicts: dict[int, str] = {}
     trials = [] if trials is None else trials
-    done = [0]
     # a rough total for the progress bar: coarse points + bisection rounds
     est = len(coarse) + max(1, int(math.ceil(math.log2(max(stride, 2)))))
 
     def run(ks: list[int], phase: str) -> None:
         todo = [k for k in ks if k not in verdicts]
-        for a, outcome, t in map_jobs(judge, [(problem, angle(k)) for k in todo], jobs=jobs,
-                                      executor=executor):
-            k = int(round((a - lo) / tol))
+        results = map_jobs(judge, [(problem, angle(k)) for k in todo], jobs=jobs,
+                           executor=executor)
+        for k, (a, outcome, t) in zip(todo, results):  # results come back in order
             verdicts[k] = outcome
             trials.append(Trial(a, outcome, t, phase))
-            done[0] += 1
             if progress:
-                progress(done[0], max(est, done[0]))
+                progress(len(trials), max(est, len(trials)))
 
     if not np.any(problem.with_pitch(angle(0)).x0):
         # x0 = 0 is the equilibrium: f(0, 0) = 0 and u(0) = 0, so it stays there exactly
