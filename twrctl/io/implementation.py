@@ -17,6 +17,7 @@ import math
 import re
 from typing import Annotated, Any, Literal
 
+from .fields import non_negative
 from pydantic import BaseModel, BeforeValidator, ConfigDict, field_validator, model_validator
 
 
@@ -56,6 +57,7 @@ def _seconds(v: Any) -> float:
 
 
 Seconds = Annotated[float, BeforeValidator(_seconds)]
+Resolution = Annotated[float, non_negative("(0 = no quantisation)")]
 
 
 class _Strict(BaseModel):
@@ -111,17 +113,10 @@ class GridSpec(_Strict):
 class QuantisationSpec(_Strict):
     """Resolution of what the controller reads and writes; 0 switches one off."""
 
-    gyro: float = 1.0  # gyro rate [deg/s] (EV3 gyro: integer deg/s)
-    encoder: float = 1.0  # motor encoders [deg] (EV3 large motor: 360 counts/rev)
-    duty: float = 1.0  # motor duty cycle [% of the battery voltage]
-    speed: float = 1.0  # motor tacho speed [deg/s] (ev3dev `speed`: counts/s)
-
-    @field_validator("gyro", "encoder", "duty", "speed")
-    @classmethod
-    def _nonneg(cls, v: float) -> float:
-        if not (v >= 0 and math.isfinite(v)):
-            raise ValueError("must be >= 0 (0 = no quantisation)")
-        return v
+    gyro: Resolution = 1.0  # gyro rate [deg/s] (EV3 gyro: integer deg/s)
+    encoder: Resolution = 1.0  # motor encoders [deg] (EV3 large motor: 360 counts/rev)
+    duty: Resolution = 1.0  # motor duty cycle [% of the battery voltage]
+    speed: Resolution = 1.0  # motor tacho speed [deg/s] (ev3dev `speed`: counts/s)
 
 
 class JitterSpec(_Strict):
@@ -129,15 +124,8 @@ class JitterSpec(_Strict):
 
     kind: Literal["none", "uniform", "normal", "late"] = "none"
     # uniform: e in [-a, a]; normal: standard deviation a (clipped at 4a); late: e in [0, a]
-    amplitude: Seconds = 0.0
+    amplitude: Annotated[Seconds, non_negative("seconds")] = 0.0
     seed: int = 0
-
-    @field_validator("amplitude")
-    @classmethod
-    def _nonneg(cls, v: float) -> float:
-        if not (v >= 0 and math.isfinite(v)):
-            raise ValueError("must be >= 0 seconds")
-        return v
 
 
 class ImplementationSpec(_Strict):

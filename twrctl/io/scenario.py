@@ -16,10 +16,11 @@ from typing import Annotated, Any, Literal, Union
 
 import numpy as np
 import yaml
-from pydantic import (AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field,
+from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field,
                       ValidationError,
                       field_validator, model_validator)
 
+from .fields import POSITIVE, Count, Positive, non_negative
 from .implementation import ImplementationSpec
 from ..models.params import (CARTPOLE_PRESETS, MOTORS, TWR_PRESETS, CartPoleParams, TWRParams,
                              field_names)
@@ -62,22 +63,8 @@ Degrees = Annotated[float, BeforeValidator(_with_unit(_ANGLE, "an angle in degre
 DegPerSec = Annotated[float, BeforeValidator(_with_unit(_RATE, "a rate in deg/s"))]
 
 
-def _positive(v: float) -> float:
-    if not (v > 0 and math.isfinite(v)):
-        raise ValueError("must be > 0")
-    return v
-
-
-def _at_least_one(v: int) -> int:
-    if v < 1:
-        raise ValueError("must be >= 1")
-    return v
-
-
-Positive = Annotated[float, AfterValidator(_positive)]
-PositiveDeg = Annotated[Degrees, AfterValidator(_positive)]
-PositiveRate = Annotated[DegPerSec, AfterValidator(_positive)]
-Count = Annotated[int, AfterValidator(_at_least_one)]
+PositiveDeg = Annotated[Degrees, POSITIVE]
+PositiveRate = Annotated[DegPerSec, POSITIVE]
 
 
 class _Strict(BaseModel):
@@ -252,16 +239,10 @@ STATE_INDEX = {"wheel_angle": 0, "wheel_rate": 1, "pitch": 2, "pitch_rate": 3,
 
 class NoiseSpec(_Strict):
     kind: Literal["uniform", "gaussian"] = "uniform"
-    spread: float  # half-width (uniform) or standard deviation (gaussian), deg or deg/s
+    # half-width (uniform) or standard deviation (gaussian), deg or deg/s
+    spread: Annotated[float, non_negative("(a spread cannot be negative)")]
     every: Count = 1  # on every n-th step (the thesis: every other step)
     seed: int = 0
-
-    @field_validator("spread")
-    @classmethod
-    def _spread(cls, v):
-        if not v >= 0:
-            raise ValueError("must be >= 0 (a spread cannot be negative)")
-        return v
 
 
 class SensorSpec(_Strict):

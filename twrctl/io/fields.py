@@ -1,0 +1,33 @@
+"""Annotated field types shared by the scenario schemas (range checks with clear messages)."""
+from __future__ import annotations
+
+import math
+from typing import Annotated
+
+from pydantic import AfterValidator
+
+
+def _positive(v: float) -> float:
+    if not (v > 0 and math.isfinite(v)):
+        raise ValueError("must be > 0")
+    return v
+
+
+def _at_least_one(v: int) -> int:
+    if v < 1:
+        raise ValueError("must be >= 1")
+    return v
+
+
+def non_negative(note: str = ""):
+    """A validator for finite values >= 0; ``note`` is appended to the message."""
+    def check(v: float) -> float:
+        if not (v >= 0 and math.isfinite(v)):
+            raise ValueError("must be >= 0" + (f" {note}" if note else ""))
+        return v
+    return AfterValidator(check)
+
+
+Positive = Annotated[float, AfterValidator(_positive)]
+Count = Annotated[int, AfterValidator(_at_least_one)]
+POSITIVE = AfterValidator(_positive)
