@@ -424,13 +424,12 @@ class Scenario(_Strict):
 
 
 def _square(name: str, v, n: int, psd: bool = False, pd: bool = False) -> np.ndarray:
-    a = np.asarray(v, dtype=float)
-    if a.ndim == 1:
-        if a.shape[0] != n:
-            raise ValueError(f"{name}: expected {n} diagonal entries or a {n}x{n} matrix, "
-                             f"got {a.shape[0]} entries")
-        a = np.diag(a)
-    elif a.shape != (n, n):
+    raw = np.asarray(v, dtype=float)
+    if raw.ndim == 1 and raw.shape[0] != n:
+        raise ValueError(f"{name}: expected {n} diagonal entries or a {n}x{n} matrix, "
+                         f"got {raw.shape[0]} entries")
+    a = as_matrix(raw, n)
+    if a.shape != (n, n):
         raise ValueError(f"{name}: expected a {n}x{n} matrix, got shape {a.shape}")
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{name}: entries must be finite")
@@ -447,6 +446,7 @@ def _square(name: str, v, n: int, psd: bool = False, pd: bool = False) -> np.nda
 
 
 def as_matrix(v, n: int) -> np.ndarray:
+    """A weight given as its diagonal or as a full matrix, as a matrix."""
     a = np.asarray(v, dtype=float)
     return np.diag(a) if a.ndim == 1 else a
 
