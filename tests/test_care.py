@@ -16,8 +16,7 @@ def _advance(trk, A, B):
     G = B @ RINV @ B.T
     st = C.track(A, G, Q, trk, 1e-10, 8)
     if st != C.OK:
-        trk[0][0][:] = C.care(A, B, Q, R)
-        trk[3][C.M_READY] = 1
+        C.place(trk, C.care(A, B, Q, R))
         assert C.track(A, G, Q, trk, 1e-10, 8) == C.OK
     return st
 
@@ -33,12 +32,12 @@ def test_tracker_follows_scipy_along_a_path(form):
         if i % 97 == 0:
             P = C.care(A, B, Q, R)
             K_ref = RINV @ B.T @ P
-            K = RINV @ B.T @ trk[0][0]
+            K = RINV @ B.T @ trk[C.T_P]
             worst = max(worst, np.abs(K - K_ref).max() / np.abs(K_ref).max())
     assert worst < 1e-8
-    meta = trk[3]
-    assert meta[C.M_ROBUST] < 10  # the tracker, not scipy, did the work
-    assert meta[C.M_CALLS] - meta[C.M_ROBUST] > 2900
+    st = C.stats(trk)
+    assert st["robust_solves"] < 10  # the tracker, not scipy, did the work
+    assert st["calls"] - st["robust_solves"] > 2900
 
 
 def test_tracker_asks_for_the_robust_solver_without_history():
@@ -57,7 +56,7 @@ def test_tracker_refuses_a_jump_it_cannot_certify():
     A2, B2 = twr.sdc_matrices([0, 0, 1.5, 60.0, 0], C_EV3, "B")
     st = C.track(A2, B2 @ RINV @ B2.T, Q, trk, 1e-10, 8)
     if st == C.OK:
-        np.testing.assert_allclose(trk[0][0], C.care(A2, B2, Q, R), rtol=1e-7)
+        np.testing.assert_allclose(trk[C.T_P], C.care(A2, B2, Q, R), rtol=1e-7)
     else:
         assert st == C.NEED_ROBUST
 

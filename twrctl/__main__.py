@@ -1,3 +1,3 @@
-from twrctl.cli.main import app
+from twrctl.cli.main import main
 
-app()
+main()

@@ -29,7 +29,7 @@ simulation:
 reference:
   max_angle_deg: 88.0
   source: thesis Table 6.5
-  twrctl_deg: 86.6
+  twrctl_deg: 86.5
   note: 'The soft-constrained CARE loses stabilisability as |x6| grows past Vmax (the coupling
     phi(x6)/x6 ~ Vmax/|x6|): cond(P) passes 1e11 at the EV3 boundary, so the P of any double-precision
     solver is dominated by rounding there and the maximum angle is the solver''s, not the dynamics''.
@@ -37,4 +37,6 @@ reference:
     ''controller failure'' (no finite solution) at x6 ~ 5e6 V within 0.07 s; the thesis''s MATLAB
     kept solving (x6 up to 2.3e18, Fig. 6.45). Near this numerical boundary the verdicts are
     not monotone (a run can fail at one angle and succeed 0.1 deg above), so the value depends
-    on the angles the sweep tries; it is the first boundary found from the default sweep.'
+    on the angles the sweep tries and on rounding (a change of summation order in the gain moved
+    it from 86.6 to 86.5); it is the first boundary found from the default sweep. The scipy-only
+    reference path (solver: scipy) already ends in ''controller failure'' at 86.5 deg after 0.02 s.'

@@ -141,7 +141,7 @@ def _march(A, G, Q, order, trk, tol, maxit, P_out, start):
         c = order[s]
         if _care_track(A[c], G[c], Q, trk, tol, maxit) != 0:
             return s
-        P_out[c] = trk[0][0]
+        P_out[c] = trk[care_mod.T_P]
     return order.shape[0]
 
 
@@ -202,10 +202,9 @@ def solve_grid(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
         Pc, why = _robust(Af[c], Bf[c], Q, R, form)
         if Pc is None:
             failed[c] = why
-            trk[3][care_mod.M_NHIST] = 0
+            care_mod.forget(trk)
         else:
-            trk[0][0][:, :] = Pc
-            trk[3][care_mod.M_READY] = 1
+            care_mod.place(trk, Pc)
             care_mod.track(Af[c], G[c], Q, trk, tol, maxit)  # accepts and restarts history
             P[c] = Pc
         s += 1

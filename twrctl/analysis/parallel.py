@@ -26,13 +26,24 @@ def _context():
     return mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
 
 
+def _worker_init() -> None:
+    """One BLAS thread per worker: the solves are small, and idle BLAS threads
+    spin on the cores the other workers need (measured: 1.7x slower runs)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - a declared dependency
+        return
+    threadpool_limits(1)
+
+
 def shared_pool(jobs: int) -> ProcessPoolExecutor:
     """A process pool kept for the life of the process (sweeps reuse it)."""
     global _POOL, _POOL_JOBS
     if _POOL is None or _POOL_JOBS != jobs:
         if _POOL is not None:
             _POOL.shutdown(cancel_futures=True)
-        _POOL = ProcessPoolExecutor(max_workers=jobs, mp_context=_context())
+        _POOL = ProcessPoolExecutor(max_workers=jobs, mp_context=_context(),
+                                    initializer=_worker_init)
         _POOL_JOBS = jobs
     return _POOL
 

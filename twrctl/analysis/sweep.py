@@ -1,23 +1,32 @@
-"""Maximum stabilisable initial pitch: a coarse scan, then bisection of the first boundary.
+"""Maximum stabilisable initial pitch: a coarse scan, then k-section of the first boundary.
 
 The stable set is not assumed to be an interval. All angles live on the grid
-``lo + k * tol``; the scan evaluates every coarse point (in parallel), the
-first coarse failure brackets the boundary with the stable point before it,
-and the bracket is then narrowed by k-section (k = number of workers) to one
-grid step. Coarse points that are stable again above the first failure are
-reported as non-monotone verdicts. Every tried angle and its verdict is kept.
+``lo + k * tol``. Every coarse point is judged; the first coarse failure brackets
+the boundary with the coarse point below it, and the bracket is then narrowed by
+bisection (or k-section, ``points_per_round`` points a round) to one grid step. Coarse points
+that are stable again above the first failure are reported as non-monotone.
+
+What is judged depends only on verdicts, never on the number of workers: the
+rounds are a pure function of the verdicts (:class:`_Plan`). Workers are kept
+busy by starting the bisection as soon as the likely bracket is known (as if the
+coarse points still running were stable), with the coarse points as fillers and
+the next bisection points for either verdict as speculation; a verdict the answer
+does not rest on is dropped, so ``trials`` is the same for any ``jobs``.
 """
 from __future__ import annotations
 
 import math
-
-import numpy as np
+from concurrent.futures import FIRST_COMPLETED, wait
 from dataclasses import dataclass, field
 from typing import Callable
 
+import numpy as np
+
 from ..sim.engine import simulate
 from ..sim.problem import Problem
-from .parallel import map_jobs
+from .parallel import default_jobs, shared_pool
+
+STABLE = "stabilised"
 
 
 @dataclass
@@ -25,7 +34,7 @@ class Trial:
     angle_deg: float
     outcome: str
     time: float | None
-    phase: str  # "coarse" | "bisect"
+    phase: str  # "coarse" | "bisect" | "equilibrium"
 
 
 @dataclass
@@ -55,17 +64,105 @@ def judge(problem: Problem, angle_deg: float) -> tuple[float, str, float | None]
     return angle_deg, r.verdict.outcome, r.verdict.time
 
 
+class _Plan:
+    """The search as a function of the verdicts known so far (grid indices k)."""
+
+    def __init__(self, n_grid: int, stride: int, width: int):
+        self.coarse = sorted(set(range(0, n_grid + 1, stride)) | {n_grid})
+        self.width = max(1, int(width))
+        self.ok: dict[int, bool] = {}  # k -> stabilised?
+
+    def _points(self, good: int, bad: int) -> list[int]:
+        span = bad - good
+        n_pts = min(self.width, span - 1)
+        return sorted({good + min(span - 1, max(1, round(span * (j + 1) / (n_pts + 1))))
+                       for j in range(n_pts)})
+
+    def rounds(self, assume_stable: bool = False):
+        """Walk the k-section from the coarse bracket as far as the verdicts allow.
+
+        Returns ``(bracket, used, frontier)``: the bracket (good, bad) reached (None
+        before the coarse scan decides it), the points the answer rests on so far,
+        and the unknown points of the next undecided round. ``assume_stable``: take
+        unknown coarse points as stable (to plan ahead).
+        """
+        ok = self.ok
+        used = [k for k in self.coarse if k in ok]
+        first_bad = None
+        for k in self.coarse:
+            if k not in ok and not assume_stable:
+                return None, used, []
+            if not ok.get(k, True):
+                first_bad = k
+                break
+        if first_bad is None or first_bad == self.coarse[0]:
+            return (None, first_bad), used, []
+        good = max(k for k in self.coarse if k < first_bad)
+        bad = first_bad
+        if assume_stable and good not in ok:  # plan ahead only from a known-stable point
+            return None, used, []
+        while bad - good > 1:
+            pts = self._points(good, bad)
+            for k in pts:  # a round is decided by its lowest failure (or all stable)
+                if k not in ok:
+                    return (good, bad), used, [q for q in pts if q not in ok]
+                used.append(k)
+                if not ok[k]:
+                    bad = k
+                    break
+                good = k
+        return (good, bad), used, []
+
+    def _children(self, bracket, frontier, levels: int = 2) -> list[int]:
+        """Bisection points of the next ``levels`` rounds for either verdict of the
+        frontier point (width 1), nearest round first."""
+        if self.width != 1 or bracket is None or len(frontier) != 1:
+            return []
+        out, level = [], [(bracket[0], frontier[0], bracket[1])]
+        for _ in range(levels):
+            nxt = []
+            for good, mid, bad in level:
+                for lo_, hi_ in ((mid, bad), (good, mid)):  # mid stable / mid fails
+                    if hi_ - lo_ > 1:
+                        c = self._points(lo_, hi_)[0]
+                        out.append(c)
+                        nxt.append((lo_, c, hi_))
+            level = nxt
+        return out
+
+    def wanted(self, ahead: bool = True) -> list[int]:
+        """Unknown points in order of priority. Without ``ahead`` (one worker): the
+        decided next round, then the coarse points upwards. With it: the decided round,
+        the round planned as if the unjudged coarse points were stable (the critical
+        path), the coarse points from the top (certainly needed), then the next
+        bisection rounds for either verdict (speculation)."""
+        bracket, _, now = self.rounds()
+        out = list(now)
+        plan_b, _, planned = self.rounds(assume_stable=True) if ahead else (None, None, [])
+        out += [k for k in planned if k not in out]
+        rest = [k for k in self.coarse if k not in self.ok and k not in out]
+        out += rest[::-1] if ahead else rest
+        if ahead:
+            spec = self._children(bracket, now) or self._children(plan_b, planned)
+            out += [k for k in spec if k not in self.ok and k not in out]
+        return out
+
+    def finished(self) -> bool:
+        bracket, _, frontier = self.rounds()
+        return bracket is not None and not frontier and all(k in self.ok for k in self.coarse)
+
+
 def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float = 0.1,
               coarse_step: float = 10.0, jobs: int | None = None,
               progress: Callable[[int, int], None] | None = None,
-              executor=None, points_per_round: int = 2,
+              executor=None, points_per_round: int = 1,
               trials: list | None = None) -> SweepResult:
     """Largest stabilisable initial pitch on the ``tol`` grid below the first boundary.
 
-    The angles tried depend only on the verdicts, never on ``jobs``: each narrowing
-    round evaluates ``points_per_round`` interior points (in parallel when it can).
-    Pass a list as ``trials`` to see every verdict as it arrives (it survives an
-    interrupted sweep).
+    The angles the answer rests on depend only on the verdicts, never on ``jobs``
+    (each narrowing round has ``points_per_round`` points: 1 is bisection). ``executor``: a
+    ``concurrent.futures`` executor to use instead of the local pool. Pass a list as
+    ``trials`` to see every verdict as it arrives (it survives an interrupted sweep).
     """
     n_grid = int(round((hi - lo) / tol))
     if n_grid < 1:
@@ -75,52 +172,62 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
         return round(lo + k * tol, 10)
 
     stride = max(1, int(round(coarse_step / tol)))
-    coarse = sorted(set(list(range(0, n_grid + 1, stride)) + [n_grid]))
-    verdicts: dict[int, str] = {}
+    plan = _Plan(n_grid, stride, points_per_round)
+    seen: dict[int, Trial] = {}
     trials = [] if trials is None else trials
-    # a rough total for the progress bar: coarse points + bisection rounds
-    est = len(coarse) + max(1, int(math.ceil(math.log2(max(stride, 2)))))
+    est = len(plan.coarse) + max(1, int(math.ceil(math.log2(max(stride, 2)))))
+    coarse_set = set(plan.coarse)
 
-    def run(ks: list[int], phase: str) -> None:
-        todo = [k for k in ks if k not in verdicts]
-        results = map_jobs(judge, [(problem, angle(k)) for k in todo], jobs=jobs,
-                           executor=executor)
-        for k, (a, outcome, t) in zip(todo, results):  # results come back in order
-            verdicts[k] = outcome
-            trials.append(Trial(a, outcome, t, phase))
-            if progress:
-                progress(len(trials), max(est, len(trials)))
+    def record(k: int, outcome: str, t) -> None:
+        plan.ok[k] = outcome == STABLE
+        seen[k] = Trial(angle(k), outcome, t, "coarse" if k in coarse_set else "bisect")
+        trials.append(seen[k])
+        if progress:
+            progress(len(trials), max(est, len(trials)))
 
     if not np.any(problem.with_pitch(angle(0)).x0):
         # x0 = 0 is the equilibrium: f(0, 0) = 0 and u(0) = 0, so it stays there exactly
-        verdicts[0] = "stabilised"
-        trials.append(Trial(angle(0), "stabilised", 0.0, "equilibrium"))
-    run(coarse, "coarse")
-    ok = {k: verdicts[k] == "stabilised" for k in coarse}
-    first_bad = next((k for k in coarse if not ok[k]), None)
-    res = SweepResult(None, None, lo, hi, tol, trials)
-    if first_bad is None:
-        res.max_angle_deg = angle(n_grid)
+        plan.ok[0] = True
+        seen[0] = Trial(angle(0), STABLE, 0.0, "equilibrium")
+        trials.append(seen[0])
+    jobs = default_jobs() if jobs is None else max(1, int(jobs))
+    if executor is None and jobs == 1:
+        while not plan.finished():
+            k = plan.wanted(ahead=False)[0]
+            record(k, *judge(problem, angle(k))[1:])
+    else:
+        ex = executor or shared_pool(jobs)
+        slots = getattr(ex, "_max_workers", jobs)
+        running: dict = {}
+        try:
+            while not plan.finished():
+                busy = set(running.values())
+                for k in [q for q in plan.wanted() if q not in busy][:slots - len(running)]:
+                    running[ex.submit(judge, problem, angle(k))] = k
+                done, _ = wait(running, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    record(running.pop(fut), *fut.result()[1:])
+        finally:
+            for fut in running:  # speculations nobody needs any more
+                fut.cancel()
+    return _result(plan, seen, lo, hi, tol, angle)
+
+
+def _result(plan: _Plan, seen: dict, lo, hi, tol, angle) -> SweepResult:
+    bracket, used, _ = plan.rounds()
+    res = SweepResult(None, None, lo, hi, tol, [seen[k] for k in sorted(set(used))])
+    good, bad = bracket
+    if bad is None:
+        res.max_angle_deg = angle(plan.coarse[-1])
         res.note = "every tried angle was stabilised: the maximum is at least hi"
         return res
-    if first_bad == 0:
-        res.first_unstable_deg = angle(0)
+    if good is None:
+        res.first_unstable_deg = angle(bad)
         res.note = "the lowest angle already fails"
         return res
-    good = max(k for k in coarse if k < first_bad)
-    bad = first_bad
-    width = max(1, int(points_per_round))
-    while bad - good > 1:  # k-section: the same points for any number of jobs
-        span = bad - good
-        n_pts = min(width, span - 1)
-        pts = sorted({good + min(span - 1, max(1, round(span * (j + 1) / (n_pts + 1))))
-                      for j in range(n_pts)})
-        run(pts, "bisect")
-        bad = min([k for k in pts if verdicts[k] != "stabilised"] + [bad])
-        good = max([k for k in pts if verdicts[k] == "stabilised" and k < bad] + [good])
     res.max_angle_deg = angle(good)
     res.first_unstable_deg = angle(bad)
-    above = [angle(k) for k, v in sorted(verdicts.items()) if k > bad and v == "stabilised"]
+    above = [angle(k) for k in plan.coarse if k > bad and plan.ok[k]]
     if above:
         res.monotone = False
         res.note = (f"verdicts are not monotone: stabilised again at "

@@ -216,7 +216,31 @@ def sweep_angle(
 from . import deploy_cmd, lut_cmd, maps_cmd, plot_cmd, study_cmd  # noqa: E402,F401
 
 
+def main() -> None:
+    """Console entry point: run the app, then exit without the interpreter's teardown.
+
+    Every result file is written and closed before a command returns; tearing down
+    numba, scipy and the worker pool module by module only costs the user ~0.2 s.
+    """
+    import os
+
+    try:
+        app()
+        code = 0
+    except SystemExit as exc:
+        code = exc.code
+    if code is not None and not isinstance(code, int):
+        print(code, file=sys.stderr)
+        code = 1
+    from ..analysis.parallel import shutdown_pool
+
+    shutdown_pool()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code or 0)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    # run the package's app (the one the command modules registered on), not this copy
-    from twrctl.cli.main import app as _app
-    _app()
+    # run the package's entry (the app the command modules registered on), not this copy
+    from twrctl.cli.main import main as _main
+    _main()

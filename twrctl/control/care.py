@@ -38,6 +38,33 @@ def care(A, B, Q, R) -> np.ndarray:
     return P
 
 
+def care_schur(A, G, Q):
+    """Laub's Schur method on the Hamiltonian ``[[A, -G], [-Q, -A']]`` (eq. 5.5): the
+    stable invariant subspace ``[U1; U2]`` gives ``P = U2 U1^-1``. Ten times faster
+    than :func:`care` (one LAPACK call, no balancing): a candidate for the tracker to
+    refine and certify (:func:`offer`), or None.
+    """
+    n = A.shape[0]
+    H = np.block([[A, -G], [-Q, -A.T]])
+    T, sdim, wr, wi, Z, work, info = _gees(_lhp, H, sort_t=1)
+    if info != 0 or sdim != n:
+        return None
+    U1, U2 = Z[:n, :n], Z[n:, :n]
+    try:
+        P = np.linalg.solve(U1.T, U2.T).T
+    except np.linalg.LinAlgError:
+        return None
+    P = 0.5 * (P + P.T)
+    return P if np.all(np.isfinite(P)) else None
+
+
+def _lhp(wr, wi):
+    return wr < 0.0
+
+
+_gees = scipy.linalg.lapack.get_lapack_funcs("gees", (np.zeros((1, 1)),))
+
+
 def lqr(A, B, Q, R):
     """Continuous LQR: ``K = R^-1 B' P`` with P the stabilising CARE solution.
 
@@ -55,37 +82,79 @@ OK = 0
 NEED_ROBUST = 1
 
 # meta fields of a tracker
-M_NHIST, M_LU, M_FACT, M_ITER, M_ROBUST, M_READY, M_CALLS, M_QPD = range(8)
-N_META = 8
+(M_NHIST, M_LU, M_FACT, M_ITER, M_ROBUST, M_READY, M_CALLS, M_QPD, M_HEAD, M_RESCUE,
+ M_NO_RESCUE, M_OFFERED) = range(12)
+N_META = 12
+READY_TRUSTED, READY_OFFERED = 1, 2  # meta[M_READY]: a reference solution / a candidate
+RESCUE_IT = 40  # exact Newton steps of a rescue
+# a rescued solution must be well-conditioned, otherwise the reference solver decides
+RESCUE_MAX_COND = 1e10
+# positions in the tracker tuple that callers use
+T_P, T_META, T_STAT = 0, 5, 13
 
 
-def new_tracker(n: int, Q=None):
+def new_tracker(n: int, Q=None, rescue: bool = True):
     """Workspace of one tracked CARE of size n (plain arrays, compiled-code friendly).
 
-    Give the weight Q if it is fixed: when it is positive definite the
-    stabilising certificate needs one Cholesky test instead of two.
+    ``trk[T_P]`` is the current solution P. Give the weight Q if it is fixed: when it
+    is positive definite the stabilising certificate needs one Cholesky test, not two.
+    ``rescue=False``: every step the tracker cannot certify goes to the robust solver
+    (for CAREs that become ill-conditioned, where the reference solver should decide).
+    Every array is its own tuple element (no slices in the compiled loop).
     """
     m = n * (n + 1) // 2
     meta = np.zeros(N_META, dtype=np.int64)
+    meta[M_NO_RESCUE] = int(not rescue)
     if Q is not None:
         meta[M_QPD] = int(np.linalg.eigvalsh(0.5 * (Q + Q.T)).min() > 0)
     return (
-        np.zeros((4, n, n)),  # P history: [0] current, [1..3] previous steps, newest first
-        np.zeros((2, m, m)),  # [0] LU factors of the Lyapunov operator, [1] its inverse^T
+        np.zeros((n, n)),  # P, the current solution
+        np.zeros((3, n, n)),  # the last three accepted solutions (ring, newest at M_HEAD)
+        np.zeros((m, m)),  # LU factors of the Lyapunov operator
+        np.zeros((m, m)),  # its inverse, transposed
         np.zeros(m, dtype=np.int64),  # pivots
         meta,  # counters and flags
-        np.zeros((5, n, n)),  # scratch matrices
-        np.zeros((2, m)),  # scratch vectors
-        np.zeros(2),  # [0]: largest lower bound of cond(P) seen (Cholesky diagonal ratio^2)
+        np.zeros((n, n)),  # scratch: G P
+        np.zeros((n, n)),  # scratch: A' P
+        np.zeros((n, n)),  # scratch: closed loop A - G P
+        np.zeros((n, n)),  # scratch: Q + P G P
+        np.zeros((n, n)),  # scratch: Cholesky factor
+        np.zeros(m),  # scratch: -Res(P), packed
+        np.zeros(m),  # scratch: the correction, packed
+        np.zeros(2),  # lower bounds of cond(P) (Cholesky diagonal ratio^2): [0] max, [1] last
     )
 
 
-@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract", "arcp"})
-def _copy(dst, src):
-    n = src.shape[0]
-    for i in range(n):
-        for j in range(n):
-            dst[i, j] = src[i, j]
+def place(trk, P) -> None:
+    """Hand the tracker a reference solution; its next call accepts it and restarts."""
+    trk[T_P][:, :] = P
+    trk[T_META][M_READY] = READY_TRUSTED
+
+
+def offer(trk, P) -> None:
+    """Hand the tracker a candidate (e.g. from :func:`care_schur`); its next call
+    refines and certifies it like a rescue, or asks for the reference solver."""
+    trk[T_P][:, :] = P
+    trk[T_META][M_READY] = READY_OFFERED
+
+
+def forget(trk) -> None:
+    """Drop the history (the next call asks for the robust solver)."""
+    trk[T_META][M_NHIST] = 0
+
+
+def max_cond(trk) -> float:
+    """The largest lower bound of cond(P) the tracker has certified so far."""
+    return float(trk[T_STAT][0])
+
+
+def stats(trk) -> dict:
+    """Counters of one tracker: calls, factorisations, iterations, robust solves."""
+    meta = trk[T_META]
+    return {"calls": int(meta[M_CALLS]), "factorisations": int(meta[M_FACT]),
+            "iterations": int(meta[M_ITER]), "rescues": int(meta[M_RESCUE]),
+            "schur_solves": int(meta[M_OFFERED]), "robust_solves": int(meta[M_ROBUST]),
+            "max_cond_P": max_cond(trk)}
 
 
 @njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract", "arcp"})
@@ -161,73 +230,6 @@ def lu_solve(L, piv, b):
 
 
 @njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract", "arcp"})
-def _is_pd(S, Lc):
-    """Cholesky test of a symmetric matrix; Lc is scratch of the same shape."""
-    n = S.shape[0]
-    for j in range(n):
-        s = S[j, j]
-        for k in range(j):
-            s -= Lc[j, k] * Lc[j, k]
-        if not (s > 0.0):
-            return False
-        Lc[j, j] = np.sqrt(s)
-        for i in range(j + 1, n):
-            t = S[i, j]
-            for k in range(j):
-                t -= Lc[i, k] * Lc[j, k]
-            Lc[i, j] = t / Lc[j, j]
-    return True
-
-
-@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract", "arcp"})
-def residual(A, G, Q, P, GP, Res, M):
-    """Res = A'P + PA - P G P + Q (eq. 5.5); also GP = G P. M is scratch.
-
-    Loops run with the contiguous index innermost and skip the zeros of A and
-    G, so the small products vectorise and exploit the plants' sparsity.
-    """
-    n = A.shape[0]
-    for i in range(n):
-        for j in range(n):
-            M[i, j] = 0.0
-    for k in range(n):  # M = A'P
-        for i in range(n):
-            a = A[k, i]
-            if a != 0.0:
-                for j in range(n):
-                    M[i, j] += a * P[k, j]
-    _gp(G, P, GP)
-    for i in range(n):
-        for j in range(n):
-            Res[i, j] = Q[i, j] + M[i, j] + M[j, i]
-    for k in range(n):  # Res -= P G P, using only the nonzero rows of GP
-        nz = False
-        for j in range(n):
-            if GP[k, j] != 0.0:
-                nz = True
-                break
-        if nz:
-            for i in range(n):
-                p = P[i, k]
-                for j in range(n):
-                    Res[i, j] -= p * GP[k, j]
-
-
-@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract", "arcp"})
-def _gp(G, P, GP):
-    """GP = G P, skipping the zeros of G."""
-    n = G.shape[0]
-    for i in range(n):
-        for j in range(n):
-            GP[i, j] = 0.0
-        for k in range(n):
-            g = G[i, k]
-            if g != 0.0:
-                for j in range(n):
-                    GP[i, j] += g * P[k, j]
-
-
-@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract", "arcp"})
 def _invert(LU, piv, Linv, col):
     """Linv^T (row f = column f of L^-1) from the LU factors."""
     m = LU.shape[0]
@@ -240,135 +242,240 @@ def _invert(LU, piv, Linv, col):
             Linv[f, e] = col[e]
 
 
-@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract", "arcp"}, inline="always")
-def track(A, G, Q, trk, tol, maxit):
-    """Advance a tracked CARE to the new (A, G, Q); the result is ``trk[0][0]``.
+_FM = {"reassoc", "contract", "arcp"}
+SIZES = (4, 5, 6)  # the CARE sizes the tracker is compiled for (cart-pole/Kalman, TWR, soft)
 
-    Returns OK, or NEED_ROBUST when there is no history to start from, the
-    corrections do not converge, or the stabilising certificate fails. With
-    ``trk[3][M_READY] == 1`` the caller has already placed a robust solution in
-    ``trk[0][0]``: it is accepted as is and the history restarts from it.
+
+def _specialise(n: int):
+    """The tracker for CAREs of size n, compiled with n fixed (its small loops unroll).
+
+    Everything on the per-step path is here; factorising the Lyapunov operator (the
+    rare path) is size-generic.
     """
-    Ph, LUs, piv, meta, scr, vec, fst = trk
-    LU = LUs[0]
-    Linv = LUs[1]
-    rhs = vec[0]
-    dlt = vec[1]
-    n = A.shape[0]
     m = n * (n + 1) // 2
-    meta[M_CALLS] += 1
-    P = Ph[0]
-    if meta[M_READY] == 1:
-        meta[M_READY] = 0
-        meta[M_ROBUST] += 1
-        _copy(Ph[1], P)
-        meta[M_NHIST] = 1
+
+    @njit(error_model="numpy", fastmath=_FM, inline="always")
+    def is_pd(X, Lc):
+        """Cholesky factorisation of a symmetric X into Lc; False if X is not > 0."""
+        for j in range(n):
+            s = X[j, j]
+            for k in range(j):
+                s -= Lc[j, k] * Lc[j, k]
+            if not (s > 0.0):
+                return False
+            d = np.sqrt(s)
+            Lc[j, j] = d
+            inv = 1.0 / d
+            for i in range(j + 1, n):
+                t = X[i, j]
+                for k in range(j):
+                    t -= Lc[i, k] * Lc[j, k]
+                Lc[i, j] = t * inv
+        return True
+
+    @njit(error_model="numpy", fastmath=_FM, inline="always")
+    def cond_bound(P, Lc, fst):
+        """cond(P) >= (max L_ii / min L_ii)^2 for the Cholesky factor L of P (inf when P
+        is not positive definite); kept as the last and the largest seen in ``fst``."""
+        cnd = np.inf
+        if is_pd(P, Lc):
+            lo = Lc[0, 0]
+            hi = Lc[0, 0]
+            for i in range(1, n):
+                lo = min(lo, Lc[i, i])
+                hi = max(hi, Lc[i, i])
+            cnd = (hi / lo) ** 2
+            if cnd > fst[0]:
+                fst[0] = cnd
+        fst[1] = cnd
+        return cnd
+
+    @njit(error_model="numpy", fastmath=_FM, inline="always")
+    def neg_residual(A, G, Q, P, GP, M, rhs):
+        """rhs = -Res(P) = -(A'P + PA - P G P + Q) packed (eq. 5.5); GP = G P, M = A'P."""
+        for i in range(n):
+            for j in range(n):
+                s = 0.0
+                t = 0.0
+                for k in range(n):
+                    s += G[i, k] * P[k, j]
+                    t += A[k, i] * P[k, j]
+                GP[i, j] = s
+                M[i, j] = t
+        e = 0
+        for i in range(n):
+            for j in range(i, n):
+                s = Q[i, j] + M[i, j] + M[j, i]
+                for k in range(n):
+                    s -= P[i, k] * GP[k, j]
+                rhs[e] = -s
+                e += 1
+
+    @njit(error_model="numpy", fastmath=_FM, inline="always")
+    def iterate(A, G, Q, trk, tol, maxit, exact):
+        """Newton corrections ``P <- P + L^-1(-Res(P))`` from the P in ``trk[T_P]``.
+
+        The Lyapunov operator of ``A - G P`` is factorised when there is none, when a
+        correction contracts by less than 8x (chord steps reuse it), or every step
+        (``exact``: Newton-Kleinman). True when the last correction is below ``tol``
+        relative to P.
+        """
+        P, H, LU, Linv, piv, meta, GP, M, Acl, S, Lc, rhs, dlt, fst = trk
+        last = np.inf
+        for it in range(maxit):
+            meta[M_ITER] += 1
+            neg_residual(A, G, Q, P, GP, M, rhs)
+            if meta[M_LU] == 0 or exact:
+                for i in range(n):
+                    for j in range(n):
+                        Acl[i, j] = A[i, j] - GP[i, j]
+                lyap_operator(Acl, LU)
+                if not lu_factor(LU, piv):
+                    meta[M_LU] = 0
+                    return False
+                _invert(LU, piv, Linv, dlt)
+                meta[M_LU] = 1
+                meta[M_FACT] += 1
+            for e in range(m):  # correction = L^-1 (-Res), as a dense mat-vec
+                s = 0.0
+                for f in range(m):
+                    s += Linv[f, e] * rhs[f]
+                dlt[e] = s
+            dmax = 0.0
+            pmax = 0.0
+            e = 0
+            for i in range(n):
+                for j in range(i, n):
+                    v = P[i, j] + dlt[e]
+                    P[i, j] = v
+                    P[j, i] = v
+                    dmax = max(dmax, abs(dlt[e]))
+                    pmax = max(pmax, abs(v))
+                    e += 1
+            if not np.isfinite(dmax):
+                return False
+            if dmax <= tol * pmax:
+                return True
+            if dmax > 0.125 * last:  # a stale factorisation that no longer contracts well
+                meta[M_LU] = 0
+            last = dmax
+        return False
+
+    @njit(error_model="numpy", fastmath=_FM, inline="always")
+    def certified(G, Q, trk):
+        """The stabilising certificate of ``trk[T_P]``: P > 0 and Q + P G P > 0 imply
+        ``Acl'P + P Acl < 0``, so Acl = A - G P is Hurwitz. With Q > 0 (meta[M_QPD])
+        only P > 0 needs checking. Records the cond(P) lower bound it sees."""
+        P, H, LU, Linv, piv, meta, GP, M, Acl, S, Lc, rhs, dlt, fst = trk
+        if not cond_bound(P, Lc, fst) < np.inf:
+            return False
+        if meta[M_QPD] == 1:
+            return True
+        for i in range(n):  # S = Q + P G P at the accepted P
+            for j in range(n):
+                s = 0.0
+                for k in range(n):
+                    s += G[i, k] * P[k, j]
+                GP[i, j] = s
+        for i in range(n):
+            for j in range(n):
+                s = Q[i, j]
+                for k in range(n):
+                    s += P[i, k] * GP[k, j]
+                S[i, j] = s
+        return is_pd(S, Lc)
+
+    @njit(error_model="numpy", fastmath=_FM, inline="always")
+    def accept_rescued(G, Q, trk):
+        """A rescued solution must be certified and well-conditioned (else scipy decides)."""
+        return certified(G, Q, trk) and trk[T_STAT][1] < RESCUE_MAX_COND
+
+    @njit(cache=True, error_model="numpy", fastmath=_FM, _nrt=False)
+    def rescue(A, G, Q, trk, tol):
+        """Exact Newton-Kleinman from the last accepted solution, certified (the rare
+        path); declined when the caller asked for no rescue."""
+        P, H, LU, Linv, piv, meta, GP, M, Acl, S, Lc, rhs, dlt, fst = trk
+        if meta[M_NO_RESCUE] == 1:
+            return False
+        meta[M_RESCUE] += 1
+        h0 = meta[M_HEAD]
+        for i in range(n):
+            for j in range(n):
+                P[i, j] = H[h0, i, j]
         meta[M_LU] = 0
-        return OK
-    nh = meta[M_NHIST]
-    if nh == 0:
-        return NEED_ROBUST
-    if nh >= 3:  # quadratic extrapolation of the last three solutions
-        for i in range(n):
-            for j in range(n):
-                P[i, j] = 3.0 * (Ph[1, i, j] - Ph[2, i, j]) + Ph[3, i, j]
-    elif nh == 2:  # linear
-        for i in range(n):
-            for j in range(n):
-                P[i, j] = 2.0 * Ph[1, i, j] - Ph[2, i, j]
-    else:
-        _copy(P, Ph[1])
-    GP = scr[0]
-    Res = scr[1]
-    Acl = scr[2]
-    last = np.inf
-    converged = False
-    for it in range(maxit):
-        meta[M_ITER] += 1
-        residual(A, G, Q, P, GP, Res, scr[4])
-        if meta[M_LU] == 0:
+        return iterate(A, G, Q, trk, tol, RESCUE_IT, True) and accept_rescued(G, Q, trk)
+
+    @njit(cache=True, error_model="numpy", fastmath=_FM, _nrt=False)
+    def track_n(A, G, Q, trk, tol, maxit):
+        P, H, LU, Linv, piv, meta, GP, M, Acl, S, Lc, rhs, dlt, fst = trk
+        meta[M_CALLS] += 1
+        h0 = meta[M_HEAD]
+        nh = meta[M_NHIST]
+        if meta[M_READY] == READY_TRUSTED:
+            meta[M_READY] = 0
+            meta[M_ROBUST] += 1
+            meta[M_LU] = 0
+            nh = 0
+            cond_bound(P, Lc, fst)
+        elif meta[M_READY] == READY_OFFERED:  # a candidate: refined and certified
+            meta[M_READY] = 0
+            meta[M_LU] = 0
+            nh = 0
+            if not (iterate(A, G, Q, trk, tol, RESCUE_IT, True)
+                    and accept_rescued(G, Q, trk)):
+                meta[M_NHIST] = 0
+                return NEED_ROBUST
+            meta[M_OFFERED] += 1
+        elif nh == 0:
+            return NEED_ROBUST
+        else:
+            h1 = (h0 + 2) % 3
+            h2 = (h0 + 1) % 3
             for i in range(n):
                 for j in range(n):
-                    Acl[i, j] = A[i, j] - GP[i, j]
-            lyap_operator(Acl, LU)
-            if not lu_factor(LU, piv):
-                meta[M_LU] = 0
-                break
-            _invert(LU, piv, Linv, dlt)
-            meta[M_LU] = 1
-            meta[M_FACT] += 1
-        k = 0
+                    if nh >= 3:  # quadratic extrapolation of the last three solutions
+                        P[i, j] = 3.0 * (H[h0, i, j] - H[h1, i, j]) + H[h2, i, j]
+                    elif nh == 2:  # linear
+                        P[i, j] = 2.0 * H[h0, i, j] - H[h1, i, j]
+                    else:
+                        P[i, j] = H[h0, i, j]
+            if not (iterate(A, G, Q, trk, tol, maxit, False) and certified(G, Q, trk)):
+                if not rescue(A, G, Q, trk, tol):
+                    meta[M_LU] = 0
+                    meta[M_NHIST] = 0
+                    return NEED_ROBUST
+        h0 = (h0 + 1) % 3  # the accepted solution becomes the newest of the history
         for i in range(n):
-            for j in range(i, n):
-                rhs[k] = -Res[i, j]
-                k += 1
-        for e in range(m):
-            dlt[e] = 0.0
-        for f in range(m):  # correction = L^-1 (-Res), as a dense mat-vec
-            r = rhs[f]
-            for e in range(m):
-                dlt[e] += Linv[f, e] * r
-        dmax = 0.0
-        pmax = 0.0
-        k = 0
-        for i in range(n):
-            for j in range(i, n):
-                P[i, j] += dlt[k]
-                P[j, i] = P[i, j]
-                a = abs(dlt[k])
-                if a > dmax:
-                    dmax = a
-                b = abs(P[i, j])
-                if b > pmax:
-                    pmax = b
-                k += 1
-        if not np.isfinite(dmax):
-            break
-        if dmax <= tol * pmax:
-            converged = True
-            break
-        # a stale factorisation that no longer contracts well is refreshed
-        if dmax > 0.125 * last:
-            meta[M_LU] = 0
-        last = dmax
-    if not converged:
-        meta[M_LU] = 0
-        meta[M_NHIST] = 0
-        return NEED_ROBUST
-    # stabilising certificate: P > 0 and Q + P G P > 0  =>  Acl Hurwitz
-    # stabilising certificate. With Q > 0 (meta[M_QPD], checked by the caller)
-    # Q + P G P > 0 holds for any P, so only P > 0 needs checking.
-    ok = _is_pd(P, scr[4])
-    if ok:  # cond(P) >= (max L_ii / min L_ii)^2 for the Cholesky factor L
-        Lc = scr[4]
-        lo = Lc[0, 0]
-        hi = Lc[0, 0]
-        for i in range(1, n):
-            lo = min(lo, Lc[i, i])
-            hi = max(hi, Lc[i, i])
-        cnd = (hi / lo) ** 2
-        if cnd > fst[0]:
-            fst[0] = cnd
-    if ok and meta[M_QPD] == 0:
-        S = scr[3]
-        _gp(G, P, GP)  # at the accepted P
-        for i in range(n):  # S = Q + P G P
             for j in range(n):
-                S[i, j] = Q[i, j]
-        for k in range(n):
-            for i in range(n):
-                p = P[i, k]
-                if p != 0.0:
-                    for j in range(n):
-                        S[i, j] += p * GP[k, j]
-        ok = _is_pd(S, scr[4])
-    if not ok:
-        meta[M_LU] = 0
-        meta[M_NHIST] = 0
-        return NEED_ROBUST
-    _copy(Ph[3], Ph[2])
-    _copy(Ph[2], Ph[1])
-    _copy(Ph[1], P)
-    if nh < 3:
-        meta[M_NHIST] = nh + 1
-    return OK
+                H[h0, i, j] = P[i, j]
+        meta[M_HEAD] = h0
+        meta[M_NHIST] = min(nh + 1, 3)
+        return OK
+
+    return track_n
+
+
+_track4, _track5, _track6 = (_specialise(n) for n in SIZES)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def track(A, G, Q, trk, tol, maxit):
+    """Advance a tracked CARE to the new (A, G, Q); the result is ``trk[T_P]``.
+
+    Predicts P from the last three solutions (quadratic extrapolation), corrects it
+    by chord/Newton steps and certifies it. When that fails, an exact
+    Newton-Kleinman rescue from the last accepted solution is tried, certified the
+    same way. Returns OK, or NEED_ROBUST when there is no history, or neither
+    converges to a certified stabilising solution: it never returns an unverified
+    gain. With ``meta[M_READY] == 1`` the caller has placed a robust solution in
+    ``trk[T_P]`` (:func:`place`): it is accepted and the history restarts from it.
+    Sizes other than :data:`SIZES` always ask for the robust solver.
+    """
+    n = A.shape[0]
+    if n == 5:
+        return _track5(A, G, Q, trk, tol, maxit)
+    if n == 4:
+        return _track4(A, G, Q, trk, tol, maxit)
+    if n == 6:
+        return _track6(A, G, Q, trk, tol, maxit)
+    return NEED_ROBUST

@@ -15,7 +15,7 @@ import numpy as np
 from ..control import care as care_mod
 from ..models import twr
 from . import codes as C
-from .kernel import run
+from .kernel import run, workspace
 from .problem import Problem
 
 STABILISED = "stabilised"
@@ -115,8 +115,10 @@ def measurement_errors(problem: Problem) -> np.ndarray:
     return err
 
 
-def _request(n, m):
-    return (np.zeros((n, n)), np.zeros((n, m)), np.zeros((n, n)), np.zeros((m, m)))
+def _request(n, m, R):
+    """(A, B, Q, R) of a CARE the kernel hands back to the robust solver."""
+    return (np.zeros((n, n)), np.zeros((n, m)), np.zeros((n, n)),
+            np.array(np.atleast_2d(R), dtype=float).reshape(m, m))
 
 
 def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False) -> SimResult:
@@ -198,12 +200,16 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     R = np.atleast_2d(p.R)
     Rinv = np.linalg.inv(R)
     nk = 6 if p.is_soft else len(p.x0)
-    trk = care_mod.new_tracker(nk, Q=None if p.is_soft else Q)
-    trk5 = care_mod.new_tracker(6)
+    # the soft constraint's CARE grows ill-conditioned (cond(P) -> 1e15): scipy, the
+    # reference, decides every step the tracker cannot certify
+    trk = care_mod.new_tracker(nk, Q=None if p.is_soft else Q, rescue=not p.is_soft)
+    trk5 = care_mod.new_tracker(6, rescue=False)
     Vinv = np.linalg.inv(est.Rk)
     trkf = care_mod.new_tracker(4, Q=est.Qk)
     mreq = 1 if p.is_soft else R.shape[0]
-    req = (_request(nk, mreq), _request(6, 1), _request(4, 4))
+    Ra = [[float(p.soft.Ra)]]
+    req = (_request(nk, mreq, Ra if p.is_soft else R), _request(6, 1, Ra),
+           _request(4, 4, est.Rk))
     Kfix = np.zeros((mc, nk))
     if p.controller == "lqr":
         Kfix = np.ascontiguousarray(p.K, float)
@@ -216,31 +222,39 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     trackers = {C.ST_NEED_CARE: (trk, 0), C.ST_NEED_K5: (trk5, 1),
                 C.ST_NEED_KALMAN: (trkf, 2)}
 
+    ws = workspace(nx, 5 if is_twr else 4, mp, mc, Kf_fix)
+    robust_only = p.solver == "scipy"
+    offered: dict[int, int] = {}  # tracker -> step of its last fast candidate
     i = 0
     verdict = None
     while True:
         i, status = run(ci, cf, p.plant_const, p.design_const, ce, Kfix, Plin, Q, Rinv,
                         Kf_fix, Qk, Vinv, fbmask, merr,
                         x, cs, Klag, v, xhat, dxh, trk, trk5, trkf, req,
-                        t_rec, X_rec, Uc_rec, Ua_rec, K_rec, Xh_rec, Y_rec, met, i)
+                        t_rec, X_rec, Uc_rec, Ua_rec, K_rec, Xh_rec, Y_rec, met, ws, i)
         if status in trackers:
             t, k = trackers[status]
             rA, rB, rQ, rR = req[k]
-            try:
+            if offered.get(k) != i and not robust_only:  # first a fast candidate ...
+                offered[k] = i
+                P = care_mod.care_schur(rA, rB @ np.linalg.solve(rR, rB.T), rQ)
+                if P is not None:
+                    care_mod.offer(t, P)
+                    continue
+            try:  # ... then (or when it is not certified) the reference solver
                 P = care_mod.care(rA, rB, rQ, rR)
             except care_mod.CareError as exc:
                 what = {0: "controller", 1: "K5-helper", 2: "Kalman-filter"}[k]
                 outcome = ESTIMATOR_FAILURE if k == 2 else CONTROLLER_FAILURE
                 extra = f"; x6 = {x[5]:.3g} V" if p.is_soft else ""
-                cond = t[6][0]
+                cond = care_mod.max_cond(t)
                 verdict = Verdict(outcome, i * p.dt,
                                   f"the {what} CARE: the tracker could not certify a "
                                   f"solution and scipy's Schur solver failed ({exc}); the "
                                   f"largest cond(P) seen so far was >= {cond:.2g}{extra}",
                                   x.tolist())
                 break
-            t[0][0][:, :] = P
-            t[3][care_mod.M_READY] = 1
+            care_mod.place(t, P)
             continue
         if status == C.ST_DIVERGED:
             verdict = Verdict(DIVERGED, i * p.dt,
@@ -267,14 +281,9 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     n_done = min(n_rec, i // rec_k + 1) if record else 0
     stats = {}
     for name, t in (("care", trk), ("k5_care", trk5), ("kalman_care", trkf)):
-        meta = t[3]
-        if meta[care_mod.M_CALLS] == 0:
-            continue
-        stats.update({f"{name}_calls": int(meta[care_mod.M_CALLS]),
-                      f"{name}_factorisations": int(meta[care_mod.M_FACT]),
-                      f"{name}_iterations": int(meta[care_mod.M_ITER]),
-                      f"{name}_robust_solves": int(meta[care_mod.M_ROBUST]),
-                      f"{name}_max_cond_P": float(t[6][0])})
+        st = care_mod.stats(t)
+        if st["calls"]:
+            stats.update({f"{name}_{k}": v for k, v in st.items()})
     if p.is_soft:
         metrics["peak_x6"] = float(max(met[C.MET_PEAK_X6], abs(x[5])))
     res = SimResult(p, t_rec[:n_done], X_rec[:n_done], Uc_rec[:n_done], Ua_rec[:n_done],

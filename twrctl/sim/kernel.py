@@ -81,38 +81,45 @@ def step_plant(plant, x, u, c, dt, integ, trap_x5, clamp, work, xn):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _gain_from_P(Rinv, B, P, K):
-    """K = R^-1 B' P."""
+    """K = R^-1 B' P, using only the nonzero entries of B (eq. 5.6)."""
     m = K.shape[0]
     n = K.shape[1]
     for a in range(m):
         for j in range(n):
-            s = 0.0
-            for b in range(m):
-                bp = 0.0
-                for k in range(n):
-                    bp += B[k, b] * P[k, j]
-                s += Rinv[a, b] * bp
-            K[a, j] = s
+            K[a, j] = 0.0
+    for b in range(m):
+        for k in range(n):
+            bk = B[k, b]
+            if bk != 0.0:
+                for a in range(m):
+                    w = Rinv[a, b] * bk
+                    for j in range(n):
+                        K[a, j] += w * P[k, j]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _G(B, Rinv, G):
-    """G = B R^-1 B'."""
+    """G = B R^-1 B' (symmetric), using only the nonzero entries of B."""
     n = B.shape[0]
     m = B.shape[1]
     for i in range(n):
         for j in range(n):
-            s = 0.0
-            for a in range(m):
-                if B[i, a] == 0.0:
-                    continue
+            G[i, j] = 0.0
+    for i in range(n):
+        for a in range(m):
+            bia = B[i, a]
+            if bia != 0.0:
                 for b in range(m):
-                    s += B[i, a] * Rinv[a, b] * B[j, b]
-            G[i, j] = s
+                    w = bia * Rinv[a, b]
+                    for j in range(i, n):
+                        G[i, j] += w * B[j, b]
+    for i in range(n):
+        for j in range(i + 1, n):
+            G[j, i] = G[i, j]
 
 
-@njit(cache=True, error_model="numpy")
-def _soft_gain(ci, cf, x3, x4, x6, cd, Q, trk, trk5, req, A, B, Aa, Ba, Qa, Ga, K, K5):
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _soft_gain(ci, cf, x3, x4, x6, cd, Q, trk, trk5, req, A, B, Aa, Ba, Qa, Ga, K, K5, rinv):
     """Gain of the soft-constrained 6-state augmented CARE (eq. 6.7-6.18); with the
     thesis's K5 helper, K5 from a second CARE with phi = clamp(x6) (A.6.11).
 
@@ -122,7 +129,6 @@ def _soft_gain(ci, cf, x3, x4, x6, cd, Q, trk, trk5, req, A, B, Aa, Ba, Qa, Ga, 
     plant_sdc(ci[K_.CI_PLANT], x3, x4, cd, ci[K_.CI_FORM], cf[K_.CF_SWITCH], A, B)
     vmax = cf[K_.CF_VMAX]
     robust_only = ci[K_.CI_ROBUST_ONLY] == 1
-    rinv = np.empty((1, 1))
     rinv[0, 0] = 1.0 / cf[K_.CF_RA]
     for variant in range(2):
         if variant == 1 and ci[K_.CI_K5_MODE] == 0:
@@ -136,22 +142,24 @@ def _soft_gain(ci, cf, x3, x4, x6, cd, Q, trk, trk5, req, A, B, Aa, Ba, Qa, Ga, 
         Qa[5, 5] = 2.0 * ph * ph * cf[K_.CF_R11]  # Q_a = diag(Q, 2 phi^2 R11)
         _G(Ba, rinv, Ga)
         t = trk if variant == 0 else trk5
-        if robust_only and t[3][_care.M_READY] == 0:
+        if robust_only and t[_care.T_META][_care.M_READY] == 0:
             st = _care.NEED_ROBUST
         else:
             st = _care.track(Aa, Ga, Qa, t, cf[K_.CF_TOL], ci[K_.CI_MAXIT])
         if st != _care.OK:
-            _fill_req(req[variant], Aa, Ba, Qa, rinv)
+            _fill_req(req[variant], Aa, Ba, Qa)
             return 1 + variant
         if variant == 0:
-            _gain_from_P(rinv, Ba, t[0][0], K)
+            _gain_from_P(rinv, Ba, t[_care.T_P], K)
         else:
-            K5[0] = t[0][0][5, 4] * rinv[0, 0]  # column 5 of R_a^-1 B_a' P (K5 helper)
+            K5[0] = t[_care.T_P][5, 4] * rinv[0, 0]  # column 5 of R_a^-1 B_a' P (K5 helper)
     return 0
 
 
-@njit(cache=True, error_model="numpy")
-def _fill_req(r, A, B, Q, Rinv):
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _fill_req(r, A, B, Q):
+    """Copy the CARE the tracker could not certify to the robust-solver request
+    (its R is constant and filled once by the driver)."""
     rA, rB, rQ, rR = r
     n = A.shape[0]
     m = B.shape[1]
@@ -161,16 +169,23 @@ def _fill_req(r, A, B, Q, Rinv):
             rQ[i, j] = Q[i, j]
         for j in range(m):
             rB[i, j] = B[i, j]
-    R = np.linalg.inv(Rinv)
-    for i in range(m):
-        for j in range(m):
-            rR[i, j] = R[i, j]
 
 
-@njit(cache=True, error_model="numpy")
+def workspace(nx: int, npl: int, mp: int, mc: int, Kf_fix: np.ndarray) -> tuple:
+    """The loop's scratch arrays, allocated once per run outside compiled code (the loop
+    is compiled without reference counting, which costs more than an LQR step)."""
+    z = np.zeros
+    return (z((npl, npl)), z((npl, mp)), z((6, 6)), z((6, 1)), z((6, 6)), z((npl, npl)),
+            z((6, 6)), z((mc, nx)), z(mc), z(mc), z(mp), z(nx), z(4), z((5, npl)), z((4, 4)),
+            z((npl, npl)), z((npl, mp)),
+            Kf_fix.copy(),  # the fixed filter gain (LQG); the EKF overwrites it every step
+            np.eye(4), z(4), z((1, 1)))
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
 def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
         x, cs, Klag, v, xhat, dxh, trk, trk5, trkf, req,
-        t_rec, X_rec, Uc_rec, Ua_rec, K_rec, Xh_rec, Y_rec, metrics, i0):
+        t_rec, X_rec, Uc_rec, Ua_rec, K_rec, Xh_rec, Y_rec, metrics, ws, i0):
     """Advance the closed loop from step i0; returns (step, status code).
 
     ``ci``/``cf``: integer / float configuration (indices in :mod:`.codes`).
@@ -178,7 +193,8 @@ def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
     ``v``: the 4 physical states as the controller sees them (measured, or estimated
     where ``fbmask`` says so); ``xhat``/``dxh``: estimator state and its last
     derivative; ``merr[i]``: additive measurement error at step i (sensor models).
-    ``cs`` = [integral of -x1 (thesis), previous -x1, steps done].
+    ``cs`` = [integral of -x1 (thesis), previous -x1, steps done]; ``ws``: scratch
+    arrays from :func:`workspace`.
     """
     plant = ci[K_.CI_PLANT]
     ctrl = ci[K_.CI_CTRL]
@@ -208,26 +224,7 @@ def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
     npl = 5 if plant == K_.PLANT_TWR else 4  # states the plant model integrates
     mc = Kfix.shape[0]  # controller outputs
     mp = 2 if plant == K_.PLANT_TWR else 1  # plant inputs
-    A = np.zeros((npl, npl))
-    B = np.zeros((npl, mp))
-    Aa = np.zeros((6, 6))
-    Ba = np.zeros((6, 1))
-    Qa = np.zeros((6, 6))
-    G = np.zeros((npl, npl))
-    Ga = np.zeros((6, 6))
-    K = np.zeros((mc, nx))
-    K5 = np.zeros(mc)
-    u = np.zeros(mc)
-    ua = np.zeros(mp)
-    xn = np.zeros(nx)
-    y = np.zeros(4)
-    work = np.zeros((5, npl))
-    A4t = np.zeros((4, 4))
-    Ae = np.zeros((npl, npl))
-    Be = np.zeros((npl, mp))
-    Kf = Kf_fix.copy()  # the fixed filter gain (LQG); the EKF overwrites it every step
-    I4 = np.eye(4)
-    dxn = np.zeros(4)
+    A, B, Aa, Ba, Qa, G, Ga, K, K5, u, ua, xn, y, work, A4t, Ae, Be, Kf, I4, dxn, rinv = ws
     for i in range(i0, n_steps + 1):
         # ---- gain at x_i (true state, as the thesis code does, or the controller's view)
         x3g = x[2] if at_true else v[2]
@@ -246,18 +243,18 @@ def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
         elif not soft:  # freezing: CARE for the frozen A(x), B(x) (eq. 6.4)
             plant_sdc(plant, x3g, x4g, cd, form, switch, A, B)
             _G(B, Rinv, G)
-            if robust_only and trk[3][_care.M_READY] == 0:
+            if robust_only and trk[_care.T_META][_care.M_READY] == 0:
                 stc = _care.NEED_ROBUST
             else:
                 stc = _care.track(A, G, Q, trk, tol, maxit)
             if stc != _care.OK:
-                _fill_req(req[0], A, B, Q, Rinv)
+                _fill_req(req[0], A, B, Q)
                 st = 1
             else:
-                _gain_from_P(Rinv, B, trk[0][0], K)
+                _gain_from_P(Rinv, B, trk[_care.T_P], K)
         else:
             st = _soft_gain(ci, cf, x3g, x4g, x6, cd, Q, trk, trk5, req, A, B, Aa, Ba, Qa, Ga,
-                            K, K5)
+                            K, K5, rinv)
         if plant == K_.PLANT_TWR and not (soft and ci[K_.CI_K5_MODE] == 1):
             for a in range(mc):
                 K5[a] = K[a, 4]
@@ -275,14 +272,14 @@ def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
                 for r_ in range(4):
                     for c_ in range(4):
                         A4t[r_, c_] = Ae[c_, r_] if dual else Ae[r_, c_]
-                if ci[K_.CI_ROBUST_ONLY] == 1 and trkf[3][_care.M_READY] == 0:
+                if ci[K_.CI_ROBUST_ONLY] == 1 and trkf[_care.T_META][_care.M_READY] == 0:
                     stf = _care.NEED_ROBUST
                 else:
                     stf = _care.track(A4t, Vinv, Wk, trkf, cf[K_.CF_TOL], ci[K_.CI_MAXIT])
                 if stf != _care.OK:
-                    _fill_req(req[2], A4t, I4, Wk, Vinv)  # B = C' = I, R = V
+                    _fill_req(req[2], A4t, I4, Wk)  # B = C' = I, R = V
                     return i, K_.ST_NEED_KALMAN
-                Pk = trkf[0][0]
+                Pk = trkf[_care.T_P]
                 for r_ in range(4):  # Kf = Pk C' V^-1 (C = I)
                     for c_ in range(4):
                         s = 0.0

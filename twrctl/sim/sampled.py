@@ -150,7 +150,7 @@ def run_sampled(plant, cp, cd, form, switch, mode, Kfix, Q, Rinv,
                     Abuf[:, :] = A
                     Bbuf[:, :] = B
                     return i, C.ST_NEED_CARE
-                _gain_from_P(Rinv, B, trk[0][0], K)
+                _gain_from_P(Rinv, B, trk[care_mod.T_P], K)
             cst[CS_PENDING] = 0.0
             for a in range(m):
                 s = 0.0
@@ -305,21 +305,19 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTa
             float(crit.bound), stop_early, i)
         if status == C.ST_NEED_CARE:
             try:
-                trk[0][0][:, :] = care_mod.care(Abuf, Bbuf, Q, np.atleast_2d(p.R))
+                care_mod.place(trk, care_mod.care(Abuf, Bbuf, Q, np.atleast_2d(p.R)))
             except care_mod.CareError as exc:
                 verdict = Verdict(CONTROLLER_FAILURE, i * p.dt,
                                   f"CARE has no stabilising solution: {exc}", x.tolist())
                 break
-            trk[3][care_mod.M_READY] = 1
             continue
         break
     metrics = _metrics_dict(met, p.dt)
     metrics["controller_ticks"] = int(cst[CS_NTICK])
     verdict = verdict or _verdict(status, i, p, met, metrics)
     n_done = min(n_rec, i // rec_k + 1) if record else 0
-    meta = trk[3]
-    stats = {"care_calls": int(meta[care_mod.M_CALLS]),
-             "care_robust_solves": int(meta[care_mod.M_ROBUST])}
+    st = care_mod.stats(trk)
+    stats = {"care_calls": st["calls"], "care_robust_solves": st["robust_solves"]}
     res = SimResult(p, t_rec[:n_done], X_rec[:n_done], Uc_rec[:n_done], Ua_rec[:n_done],
                     K_rec[:n_done], verdict, metrics, stats)
     res.y = Y_rec[:n_done]  # SimResult.y: the states as the controller saw them
