@@ -8,7 +8,10 @@ NumPy and calls scipy's ``solve_continuous_are`` at every step (Euler, dt =
     python benchmarks/bench_engine.py            # all paths + sweeps
     python benchmarks/bench_engine.py --quick    # fewer repeats, no thesis-set sweep
 
-Prints a table and writes ``results/benchmarks.json``.
+Prints a table and writes ``results/benchmarks.json``. The sweep timings are
+in-process (kernels already loaded) and, for the target of issue 5, the wall time
+of the command itself (``python -m twrctl sweep-angle ...``: interpreter start,
+imports, numba's start-up and the sweep) in fresh processes.
 """
 from __future__ import annotations
 
@@ -18,7 +21,10 @@ import json
 import math
 import os
 import platform
+import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -31,7 +37,7 @@ sys.path.insert(0, str(ROOT))
 from twrctl.analysis.parallel import default_jobs, shutdown_pool  # noqa: E402
 from twrctl.analysis.sweep import max_angle  # noqa: E402
 from twrctl.io.scenario import load  # noqa: E402
-from twrctl.models import twr  # noqa: E402
+from twrctl.models import soft, twr  # noqa: E402
 from twrctl.sim.engine import simulate  # noqa: E402
 from twrctl.sim.setup import problem_from_scenario  # noqa: E402
 
@@ -54,6 +60,46 @@ def naive_freezing_steps(problem, n_steps: int) -> float:
     return (time.perf_counter() - t0) / n_steps
 
 
+def naive_soft_steps(problem, n_steps: int) -> float:
+    """The same naive loop for the soft constraint: the 6-state augmented CARE and the
+    thesis's K5-helper CARE (phi = clamp(x6)) with scipy at every step."""
+    c, Q, R11, vmax = problem.design_const, problem.Q, float(np.atleast_2d(problem.R)[0, 0]), \
+        problem.vmax
+    Ra = problem.soft.Ra
+    x = np.zeros(6)
+    x[:5] = problem.x0[:5]
+    t0 = time.perf_counter()
+    for _ in range(n_steps):
+        A, B = twr.sdc_matrices(x[:5], c, problem.form, problem.switch_deg)
+        gains = []
+        for variant in ("sine", "clamp"):
+            Aa, Ba = soft.augmented(A, B, x[5], vmax, variant)
+            Qa, Raa = soft.augmented_weights(Q, R11, x[5], vmax, variant, Ra)
+            gains.append((Ba.T @ scipy.linalg.solve_continuous_are(Aa, Ba, Qa, Raa)) / Ra)
+        K = gains[0][0].copy()
+        K[4] = gains[1][0][4]  # K5 from the helper CARE (A.6.11)
+        w = -K @ x
+        v = soft.phi(x[5], vmax, soft.PHI_SINE)
+        xn = x.copy()
+        xn[:5] = x[:5] + problem.dt * twr.dynamics(x[:5], np.array([v, v]), problem.plant_const)
+        xn[5] = x[5] + problem.dt * w
+        x = xn
+    return (time.perf_counter() - t0) / n_steps
+
+
+def cli_sweep_wall(scenario: Path, repeats: int) -> list[float]:
+    """Wall time of ``python -m twrctl sweep-angle <scenario>`` in fresh processes."""
+    out = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "twrctl", "sweep-angle", str(scenario),
+                            "-o", str(Path(tmp) / "s.json"), "--json"], check=True,
+                           capture_output=True, cwd=ROOT)
+            out.append(time.perf_counter() - t0)
+    return out
+
+
 def best_of(fn, repeats: int) -> float:
     best = math.inf
     for _ in range(repeats):
@@ -72,7 +118,9 @@ def main() -> None:
 
     frz = problem_from_scenario(load(SC / "twr-ev3-freezing-A.yaml")).with_pitch(30)
     lqr = problem_from_scenario(load(SC / "twr-ev3-lqr.yaml")).with_pitch(30)
+    sft = problem_from_scenario(load(SC / "twr-ev3-freezing-A-soft-8v3.yaml")).with_pitch(10)
     simulate(frz.with_pitch(5))  # compile outside the timings
+    simulate(sft.with_pitch(5))
     naive = naive_freezing_steps(frz, args.naive_steps)
     rows = [("naive: Python loop + scipy CARE every step (baseline)", naive)]
     n = frz.n_steps
@@ -85,14 +133,22 @@ def main() -> None:
     rows.append(("freezing A at 87.2 deg (violent), fast path",
                  best_of(lambda: simulate(frz.with_pitch(87.2), record=False), reps) / n))
     rows.append(("LQR (fixed gain), recorded trace", best_of(lambda: simulate(lqr), reps) / n))
+    rows.append(("LQR (fixed gain), no trace",
+                 best_of(lambda: simulate(lqr, record=False), reps) / n))
+    naive_soft = naive_soft_steps(sft, max(200, args.naive_steps // 6))
+    soft_rows = [("naive soft: 6-state CARE + K5-helper CARE with scipy (baseline)", naive_soft),
+                 ("soft freezing A at 10 deg, fast path, no trace",
+                  best_of(lambda: simulate(sft, record=False), reps) / sft.n_steps)]
 
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}")
-    print(f"{'path':58s} {'steps/s':>12s} {'x naive':>9s}")
+    print(f"{'path':66s} {'steps/s':>12s} {'x naive':>9s}")
     out = {"machine": platform.platform(), "cores": os.cpu_count(), "paths": []}
-    for name, sec in rows:
-        print(f"{name:58s} {1 / sec:12,.0f} {naive / sec:9.1f}")
-        out["paths"].append({"path": name, "steps_per_s": 1 / sec, "ratio_to_naive": naive / sec})
+    for base, group in ((naive, rows), (naive_soft, soft_rows)):
+        for name, sec in group:
+            print(f"{name:66s} {1 / sec:12,.0f} {base / sec:9.1f}")
+            out["paths"].append({"path": name, "steps_per_s": 1 / sec,
+                                 "ratio_to_naive": base / sec})
 
     jobs = default_jobs()
     t0 = time.perf_counter()
@@ -101,6 +157,11 @@ def main() -> None:
     print(f"sweep-angle freezing Model A: {res.max_angle_deg} deg in {t_sweep:.2f} s wall "
           f"({len(res.trials)} runs, {jobs} jobs)")
     out["sweep_freezing_A_s"] = t_sweep
+    walls = cli_sweep_wall(SC / "twr-ev3-freezing-A.yaml", 3 if args.quick else 7)
+    print(f"twrctl sweep-angle twr-ev3-freezing-A.yaml, whole command, fresh processes: "
+          f"median {statistics.median(walls):.2f} s, best {min(walls):.2f} s, "
+          f"worst {max(walls):.2f} s wall ({len(walls)} runs)")
+    out["cli_sweep_freezing_A_s"] = walls
     core = ["twr-ev3-lqr", "twr-ev3-lqr-hard-8v3", "twr-ev3-freezing-A", "twr-ev3-freezing-B",
             "twr-ev3-freezing-AB", "twr-ev3-freezing-A-hard-8v3", "twr-ec60-lqr-hard-48v",
             "twr-ec60-freezing-hard-48v", "cartpole-lqr", "cartpole-freezing"]

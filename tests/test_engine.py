@@ -95,3 +95,37 @@ def test_sweep_reports_non_monotone_verdicts(monkeypatch):
     assert res.max_angle_deg == pytest.approx(33.3)
     assert res.first_unstable_deg == pytest.approx(33.4)
     assert not res.monotone and "not monotone" in res.note and "70" in res.note
+
+
+@pytest.mark.parametrize("stable_set,expected", [
+    ([(0.0, 87.2)], 87.2),                  # the freezing Model A case
+    ([(0.0, 20.9)], 20.9),                  # a low boundary: most coarse points fail
+    ([(0.0, 33.3), (61.0, 70.0)], 33.3),    # not an interval: an island above
+    ([(0.0, 44.4), (44.6, 90.0)], 90.0),    # a hole no coarse point sees
+    ([(0.0, 44.4), (44.6, 49.9)], 49.9),    # a hole in the bracket: bisection finds a
+                                            # boundary of it (here the upper one)
+    ([], 0.0),                              # nothing stable but the equilibrium
+])
+def test_pipelined_sweep_equals_the_sequential_one(monkeypatch, stable_set, expected):
+    """Workers finish in random order and run speculative points; the answer and the
+    trials it rests on are still those of the one-worker sweep (real threads here,
+    the simulation replaced by an oracle of the stable set)."""
+    import random
+    import time as _time
+    from concurrent.futures import ThreadPoolExecutor
+
+    import twrctl.analysis.sweep as sw
+    rnd = random.Random(1)
+
+    def oracle(problem, angle):
+        _time.sleep(rnd.random() * 2e-3)
+        ok = any(a - 1e-9 <= angle <= b + 1e-9 for a, b in stable_set)
+        return angle, "stabilised" if ok else "diverged", 1.0
+    monkeypatch.setattr(sw, "judge", oracle)
+    prob = problem_from_scenario(load(THESIS / "cartpole-lqr.yaml"))
+    one = sw.max_angle(prob, jobs=1)
+    for workers in (2, 3, 5):
+        with ThreadPoolExecutor(workers) as ex:
+            par = sw.max_angle(prob, executor=ex)
+        assert par.as_dict() == one.as_dict()
+    assert one.max_angle_deg == pytest.approx(expected)

@@ -337,10 +337,11 @@ def _specialise(n: int):
                 meta[M_LU] = 1
                 meta[M_FACT] += 1
             for e in range(m):  # correction = L^-1 (-Res), as a dense mat-vec
-                s = 0.0
-                for f in range(m):
-                    s += Linv[f, e] * rhs[f]
-                dlt[e] = s
+                dlt[e] = 0.0
+            for f in range(m):
+                r = rhs[f]
+                for e in range(m):
+                    dlt[e] += Linv[f, e] * r
             dmax = 0.0
             pmax = 0.0
             e = 0
