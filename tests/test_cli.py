@@ -114,10 +114,11 @@ def test_ctrl_c_during_a_sweep_keeps_the_verdicts_so_far(tmp_path):
     assert twrctl("simulate", THESIS / "twr-ev3-freezing-A.yaml", "--no-trace",
                   "--set", "simulation.duration=0.2", "--set", "criterion.window=0.1",
                   timeout=600).returncode == 0
-    # the scipy path takes ~4 s per 0.3 s run here: a few verdicts arrive, then Ctrl-C
+    # the scipy path takes ~7 s per 0.6 s run here and the sweep a dozen runs: a few
+    # verdicts arrive, then Ctrl-C, long before the sweep could end by itself
     interrupted("sweep-angle", THESIS / "twr-ev3-freezing-A.yaml", "-j", "1", "-o", out,
-                "--set", "controller.solver=scipy", "--set", "simulation.duration=0.3",
-                "--set", "criterion.window=0.1", after=30)
+                "--set", "controller.solver=scipy", "--set", "simulation.duration=0.6",
+                "--set", "criterion.window=0.1", after=25)
     data = json.loads(out.read_text())
     assert data["interrupted"] is True
     assert len([t for t in data["trials"] if t["phase"] == "coarse"]) >= 1

@@ -203,11 +203,14 @@ def test_estimator_integrates_with_the_measured_dt():
 # ------------------------------------------------------------------ the host side
 
 def test_bundle_files_modes_line_endings_and_version():
-    b = dep.make_bundle(lqr_table(), {}, "t.json", now=0)
+    b = dep.make_bundle(lqr_table(), {}, "t.json", now=0.25)
     by = {f.name: f for f in b.all_files}
     assert by["twrbalance.py"].mode == 0o755 and by["lut.py"].mode == 0o644
     assert all(b"\r\n" not in f.data for f in b.all_files)
-    assert b.version.startswith("19700101T000000Z-")
+    assert b.version.startswith("19700101T000000.250Z-")
+    # two deploys within one second still sort in the order they were made
+    later = dep.make_bundle(lqr_table(period=0.005), {}, "t.json", now=0.75)
+    assert sorted([later.version, b.version]) == [b.version, later.version]
     sums = dict(reversed(ln.split("  ")) for ln in by["SHA256SUMS"].data.decode().splitlines())
     assert sums == {f.name: f.sha256 for f in b.files}
     assert dep.as_file("x.py", b"#!/bin/sh\r\necho\r\n") == dep.File("x.py",

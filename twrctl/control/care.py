@@ -78,6 +78,96 @@ def lqr(A, B, Q, R):
 
 # ---------------------------------------------------------------- compiled core
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _gain_any(Rinv, B, P, K):
+    """K = R^-1 B' P, using only the nonzero entries of B (eq. 5.6)."""
+    m = K.shape[0]
+    n = K.shape[1]
+    for a in range(m):
+        for j in range(n):
+            K[a, j] = 0.0
+    for b in range(m):
+        for k in range(n):
+            bk = B[k, b]
+            if bk != 0.0:
+                for a in range(m):
+                    w = Rinv[a, b] * bk
+                    for j in range(n):
+                        K[a, j] += w * P[k, j]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _gram_any(B, Rinv, G):
+    """G = B R^-1 B' (symmetric), using only the nonzero entries of B."""
+    n = B.shape[0]
+    m = B.shape[1]
+    for i in range(n):
+        for j in range(n):
+            G[i, j] = 0.0
+    for i in range(n):
+        for a in range(m):
+            bia = B[i, a]
+            if bia != 0.0:
+                for b in range(m):
+                    w = bia * Rinv[a, b]
+                    for j in range(i, n):
+                        G[i, j] += w * B[j, b]
+    for i in range(n):
+        for j in range(i + 1, n):
+            G[j, i] = G[i, j]
+
+
+def _specialise_gain(n: int, m: int):
+    """G and K for n states and m inputs, compiled with the sizes fixed (unrolled)."""
+
+    @njit(error_model="numpy", inline="always")
+    def gram_nm(B, Rinv, G):
+        for i in range(n):
+            for j in range(i, n):
+                s = 0.0
+                for a in range(m):
+                    for b in range(m):
+                        s += B[i, a] * Rinv[a, b] * B[j, b]
+                G[i, j] = s
+                G[j, i] = s
+
+    @njit(error_model="numpy", inline="always")
+    def gain_nm(Rinv, B, P, K):
+        for a in range(m):
+            for j in range(n):
+                s = 0.0
+                for b in range(m):
+                    t = 0.0
+                    for k in range(n):
+                        t += B[k, b] * P[k, j]
+                    s += Rinv[a, b] * t
+                K[a, j] = s
+
+    return gram_nm, gain_nm
+
+
+_gram52, _gain52 = _specialise_gain(5, 2)  # the two-wheeled robot
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def gram(B, Rinv, G):
+    """G = B R^-1 B' of the CARE (eq. 5.5)."""
+    if B.shape[0] == 5 and B.shape[1] == 2:
+        _gram52(B, Rinv, G)
+    else:
+        _gram_any(B, Rinv, G)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def gain(Rinv, B, P, K):
+    """The LQR / freezing gain K = R^-1 B' P (eq. 5.6)."""
+    if B.shape[0] == 5 and B.shape[1] == 2:
+        _gain52(Rinv, B, P, K)
+    else:
+        _gain_any(Rinv, B, P, K)
+
+
+
 OK = 0
 NEED_ROBUST = 1
 

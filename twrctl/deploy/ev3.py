@@ -115,7 +115,7 @@ class Bundle:
 
 
 def make_bundle(table_doc: dict, settings: dict, source: str, now: float | None = None) -> Bundle:
-    """Program + table + config (+ VERSION.json); the version id is time + content hash."""
+    """Program + table + config (+ VERSION.json); the version id is UTC time (ms) + content hash."""
     table = check_table(table_doc, source)
     cfg = check_config(settings)
     files = program_files() + [
@@ -123,7 +123,9 @@ def make_bundle(table_doc: dict, settings: dict, source: str, now: float | None 
         as_file("config.json", (json.dumps(cfg, indent=1, sort_keys=True) + "\n").encode())]
     content = hashlib.sha256("".join(f"{f.sha256} {f.name}\n" for f in files).encode())
     content_sha = content.hexdigest()
-    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(now))
+    now = time.time() if now is None else now
+    # millisecond stamp: versions made within one second still sort in the order made
+    stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime(now)) + ".%03dZ" % (int(now * 1000) % 1000)
     version = f"{stamp}-{content_sha[:8]}"
     meta = {"version": version, "created_utc": stamp, "twrctl_version": __version__,
             "source": source, "table_sha256": table.sha256, "content_sha256": content_sha}

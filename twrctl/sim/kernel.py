@@ -79,45 +79,6 @@ def step_plant(plant, x, u, c, dt, integ, trap_x5, clamp, work, xn):
         xn[2] = clamp_pitch(xn[2])
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _gain_from_P(Rinv, B, P, K):
-    """K = R^-1 B' P, using only the nonzero entries of B (eq. 5.6)."""
-    m = K.shape[0]
-    n = K.shape[1]
-    for a in range(m):
-        for j in range(n):
-            K[a, j] = 0.0
-    for b in range(m):
-        for k in range(n):
-            bk = B[k, b]
-            if bk != 0.0:
-                for a in range(m):
-                    w = Rinv[a, b] * bk
-                    for j in range(n):
-                        K[a, j] += w * P[k, j]
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _G(B, Rinv, G):
-    """G = B R^-1 B' (symmetric), using only the nonzero entries of B."""
-    n = B.shape[0]
-    m = B.shape[1]
-    for i in range(n):
-        for j in range(n):
-            G[i, j] = 0.0
-    for i in range(n):
-        for a in range(m):
-            bia = B[i, a]
-            if bia != 0.0:
-                for b in range(m):
-                    w = bia * Rinv[a, b]
-                    for j in range(i, n):
-                        G[i, j] += w * B[j, b]
-    for i in range(n):
-        for j in range(i + 1, n):
-            G[j, i] = G[i, j]
-
-
 @njit(cache=True, error_model="numpy", _nrt=False)
 def _soft_gain(ci, cf, x3, x4, x6, cd, Q, trk, trk5, req, A, B, Aa, Ba, Qa, Ga, K, K5, rinv):
     """Gain of the soft-constrained 6-state augmented CARE (eq. 6.7-6.18); with the
@@ -140,7 +101,7 @@ def _soft_gain(ci, cf, x3, x4, x6, cd, Q, trk, trk5, req, A, B, Aa, Ba, Qa, Ga, 
             for j in range(6):
                 Qa[i, j] = Q[i, j] if (i < 5 and j < 5) else 0.0
         Qa[5, 5] = 2.0 * ph * ph * cf[K_.CF_R11]  # Q_a = diag(Q, 2 phi^2 R11)
-        _G(Ba, rinv, Ga)
+        _care.gram(Ba, rinv, Ga)
         t = trk if variant == 0 else trk5
         if robust_only and t[_care.T_META][_care.M_READY] == 0:
             st = _care.NEED_ROBUST
@@ -150,7 +111,7 @@ def _soft_gain(ci, cf, x3, x4, x6, cd, Q, trk, trk5, req, A, B, Aa, Ba, Qa, Ga, 
             _fill_req(req[variant], Aa, Ba, Qa)
             return 1 + variant
         if variant == 0:
-            _gain_from_P(rinv, Ba, t[_care.T_P], K)
+            _care.gain(rinv, Ba, t[_care.T_P], K)
         else:
             K5[0] = t[_care.T_P][5, 4] * rinv[0, 0]  # column 5 of R_a^-1 B_a' P (K5 helper)
     return 0
@@ -239,10 +200,10 @@ def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
                         K[a, j] = Kfix[a, j]
         elif ctrl == K_.CTRL_LQR_SDC_B:  # K(x) = R^-1 B(x)' P_lin (A.5.3)
             plant_sdc(plant, x3g, x4g, cd, form, switch, A, B)
-            _gain_from_P(Rinv, B, Plin, K)
+            _care.gain(Rinv, B, Plin, K)
         elif not soft:  # freezing: CARE for the frozen A(x), B(x) (eq. 6.4)
             plant_sdc(plant, x3g, x4g, cd, form, switch, A, B)
-            _G(B, Rinv, G)
+            _care.gram(B, Rinv, G)
             if robust_only and trk[_care.T_META][_care.M_READY] == 0:
                 stc = _care.NEED_ROBUST
             else:
@@ -251,7 +212,7 @@ def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
                 _fill_req(req[0], A, B, Q)
                 st = 1
             else:
-                _gain_from_P(Rinv, B, trk[_care.T_P], K)
+                _care.gain(Rinv, B, trk[_care.T_P], K)
         else:
             st = _soft_gain(ci, cf, x3g, x4g, x6, cd, Q, trk, trk5, req, A, B, Aa, Ba, Qa, Ga,
                             K, K5, rinv)

@@ -43,7 +43,7 @@ from ..io.scenario import ScenarioError
 from . import codes as C
 from .engine import (CONTROLLER_FAILURE, DIVERGED, NOT_SETTLED, STABILISED, SimResult,
                      Verdict, _metrics_dict)
-from .kernel import _G, _gain_from_P, _update_metrics, plant_sdc, step_plant
+from .kernel import _update_metrics, plant_sdc, step_plant
 from .problem import Problem
 
 MODE_FIXED = 0  # LQR: the fixed gain
@@ -145,12 +145,12 @@ def run_sampled(plant, cp, cd, form, switch, mode, Kfix, Q, Rinv,
                 _table_gain(tab, lo3, st3, lo4, st4, bilinear, k5, xm, gk, K)
             else:
                 plant_sdc(plant, xm[2], xm[3], cd, form, switch, A, B)
-                _G(B, Rinv, G)
+                care_mod.gram(B, Rinv, G)
                 if care_mod.track(A, G, Q, trk, tol, maxit) != care_mod.OK:
                     Abuf[:, :] = A
                     Bbuf[:, :] = B
                     return i, C.ST_NEED_CARE
-                _gain_from_P(Rinv, B, trk[care_mod.T_P], K)
+                care_mod.gain(Rinv, B, trk[care_mod.T_P], K)
             cst[CS_PENDING] = 0.0
             for a in range(m):
                 s = 0.0
