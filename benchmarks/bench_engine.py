@@ -100,6 +100,17 @@ def cli_sweep_wall(scenario: Path, repeats: int) -> list[float]:
     return out
 
 
+def cpu_name() -> str:
+    """The processor's model name (Linux), else the machine type."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return f"{line.split(':', 1)[1].strip()} ({platform.machine()})"
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def best_of(fn, repeats: int) -> float:
     best = math.inf
     for _ in range(repeats):
@@ -140,10 +151,10 @@ def main() -> None:
                  ("soft freezing A at 10 deg, fast path, no trace",
                   best_of(lambda: simulate(sft, record=False), reps) / sft.n_steps)]
 
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-          f"Python {platform.python_version()}")
+    print(f"machine: {cpu_name()}, {os.cpu_count()} cores, Python {platform.python_version()}")
     print(f"{'path':66s} {'steps/s':>12s} {'x naive':>9s}")
-    out = {"machine": platform.platform(), "cores": os.cpu_count(), "paths": []}
+    out = {"machine": platform.platform(), "cpu": cpu_name(), "cores": os.cpu_count(),
+           "paths": []}
     for base, group in ((naive, rows), (naive_soft, soft_rows)):
         for name, sec in group:
             print(f"{name:66s} {1 / sec:12,.0f} {base / sec:9.1f}")

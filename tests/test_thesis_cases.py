@@ -1,4 +1,5 @@
 """The thesis's tables: each shipped scenario gives the thesis's maximum angle to 0.1 deg."""
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -59,3 +60,52 @@ def test_fast_gains_equal_scipy_along_the_boundary_trajectories(name):
             K_ref = Rinv @ B.T @ P
             worst = max(worst, np.abs(res.K[k] - K_ref).max() / np.abs(K_ref).max())
         assert worst < 1e-8, (a, worst)
+
+
+# one reference scenario per engine path: 5-state, 5-state with scipy fallbacks (Model B),
+# 6-state soft constraint (scipy decides every uncertified step); the 4-state tracker is
+# checked against scipy in test_care.py (each case here costs 20-40 s of scipy path)
+REFERENCE_PATH = {"twr-ev3-freezing-A.yaml": 1e-6, "twr-ev3-freezing-B.yaml": 1e-6,
+                  "twr-ev3-freezing-A-soft-8v3.yaml": 1e-3}
+
+
+@pytest.mark.parametrize("name", sorted(REFERENCE_PATH))
+def test_scipy_reference_path_decides_the_boundary_the_same_way(name):
+    """No loss of exactness, on the verdicts: with scipy's CARE at every step
+    (``solver: scipy``) the angle just above the maximum fails the same way at the same
+    time, and at the maximum the reference trajectory follows the fast one (to 1e-6
+    relative; the soft constraint's ill-conditioned CARE: 1e-3) into the settling band
+    and 0.2 s beyond. (The stretch after that, where the state is already in the band,
+    is covered by the gain check above; a full 10 s scipy run would take a minute.)"""
+    sc = load(THESIS / name)
+    prob = problem_from_scenario(sc)
+    ref = sc.reference.twrctl_deg or sc.reference.max_angle_deg
+    fast = simulate(prob.with_pitch(ref))
+    assert fast.verdict.outcome == "stabilised"
+    cut = min(prob.duration, fast.verdict.time + 0.2)
+    slow = simulate(replace(prob.with_pitch(ref), solver="scipy", duration=cut))
+    n = len(slow.t)
+    scale = np.maximum(np.abs(fast.x[:n]).max(axis=0), 1e-12)
+    assert (np.abs(slow.x - fast.x[:n]).max(axis=0) / scale).max() < REFERENCE_PATH[name]
+    last = slow.x[-int(0.2 / prob.dt):]
+    assert np.all(np.abs(last[:, 2]) < np.radians(prob.criterion.pitch_tol_deg))
+    assert np.all(np.abs(last[:, 3]) < np.radians(prob.criterion.rate_tol_deg_s))
+    if ref < 90:
+        above_fast = simulate(prob.with_pitch(ref + 0.1), record=False)
+        above_slow = simulate(replace(prob.with_pitch(ref + 0.1), solver="scipy"),
+                              record=False)
+        assert above_fast.verdict.outcome == above_slow.verdict.outcome != "stabilised"
+        assert above_slow.verdict.time == pytest.approx(above_fast.verdict.time, abs=2e-3)
+
+
+def test_where_scipy_fails_the_fast_path_has_a_certified_solution():
+    """The documented exception (twr-ec60-freezing-soft-48v, see its reference note):
+    at 86.5 deg scipy's solver finds no finite solution after 0.02 s, so the reference
+    path ends in 'controller failure'; the fast path refines a Schur candidate there,
+    certifies it (P > 0, Q + PGP > 0) and balances. Its angle is the fast path's."""
+    sc = load(THESIS / "twr-ec60-freezing-soft-48v.yaml")
+    prob = problem_from_scenario(sc).with_pitch(sc.reference.twrctl_deg)
+    slow = simulate(replace(prob, solver="scipy", duration=0.2), record=False)
+    assert slow.verdict.outcome == "controller failure" and slow.verdict.time < 0.05
+    fast = simulate(prob, record=False)
+    assert fast.verdict.outcome == "stabilised"

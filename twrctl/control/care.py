@@ -12,9 +12,12 @@ solved at every step of a freezing (SDRE) simulation. Two solvers:
   while it still contracts), and stops when the correction is below ``tol``
   relative to P. Acceptance requires Cholesky factorisations of P and of
   ``Q + P G P`` (the latter is implied when Q > 0): then ``Acl'P + P Acl = -(Q + PGP) < 0`` with ``P > 0`` proves
-  the closed loop Hurwitz, so the answer is the stabilising solution. Anything
-  else returns a status asking the caller for the robust solver; it never
-  returns an unverified gain.
+  the closed loop Hurwitz, so the answer is the stabilising solution. When the
+  continuation stalls, a *rescue* runs exact Newton-Kleinman from the last
+  accepted P (accepted only if certified and cond(P) < 1e10). Anything else
+  returns a status asking the caller for a solution: the caller first
+  offers (:func:`offer`) a :func:`care_schur` candidate, which the tracker refines and
+  certifies the same way, then scipy's. It never returns an unverified gain.
 """
 from __future__ import annotations
 

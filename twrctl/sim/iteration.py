@@ -25,25 +25,40 @@ from numba import njit
 from ..models import cartpole
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _riccati_rhs(P, A, B, Q, Rinv, out):
-    """out = Q + PA + A'P - P B R^-1 B' P (single input)."""
+    """out = Q + PA + A'P - P B R^-1 B' P (single input, P symmetric; thesis 6.3, A.6.8).
+
+    Only the upper triangle is computed, and A's zeros are skipped: the cart-pole's
+    A(x) has 6 nonzeros of 16. The sums keep the dense loop's order, so the result is
+    the same to the last bit (P stays exactly symmetric), at a quarter of the cost.
+    """
     n = P.shape[0]
-    pb = out[n]  # scratch row (out has n + 1 rows)
+    pb = out[n]  # scratch row (out has n + 1 rows): P B
     for i in range(n):
         s = 0.0
         for k in range(n):
             s += P[i, k] * B[k, 0]
         pb[i] = s
     for i in range(n):
-        for j in range(n):
+        for j in range(i, n):
             s = Q[i, j]
             for k in range(n):
-                s += P[i, k] * A[k, j] + A[k, i] * P[k, j]
-            out[i, j] = s - pb[i] * pb[j] * Rinv
+                akj = A[k, j]
+                aki = A[k, i]
+                if akj != 0.0:
+                    if aki != 0.0:
+                        s += P[i, k] * akj + aki * P[k, j]
+                    else:
+                        s += P[i, k] * akj
+                elif aki != 0.0:
+                    s += aki * P[k, j]
+            v = s - pb[i] * pb[j] * Rinv
+            out[i, j] = v
+            out[j, i] = v
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _frozen(c, k, traj, i, x0, A, B):
     if k == 0:
         cartpole.sdc(x0[2], x0[3], c, 0, 0.0, A, B)
@@ -51,45 +66,60 @@ def _frozen(c, k, traj, i, x0, A, B):
         cartpole.sdc(traj[i, 2], traj[i, 3], c, 0, 0.0, A, B)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
+def _copy(src, dst):
+    """dst[:] = src for 1-D arrays (a loop: no temporary, so no NRT)."""
+    for i in range(src.shape[0]):
+        dst[i] = src[i]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _copy2(src, dst):
+    """dst[:, :] = src for 2-D arrays."""
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[i, j] = src[i, j]
+
+
+def workspace(n_steps: int, backward: bool) -> tuple:
+    """Scratch arrays of :func:`iterate` (allocated here: the kernel allocates nothing)."""
+    n = 4
+    return (np.zeros((n_steps + 1, n)), np.zeros((n_steps + 1, n)), np.zeros(n_steps + 1),
+            np.zeros((n_steps + 1, n)), np.zeros((n, n)), np.zeros((n, 1)), np.zeros((n, n)),
+            np.zeros((n + 1, n)),  # the Riccati right-hand side plus a scratch row
+            np.zeros((n_steps + 1 if backward else 1, n, n)), np.zeros(n), np.zeros(n))
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
 def iterate(c, x0, Q, Rinv, F, dt, n_steps, n_iter, backward, clamp, bound, traj_out,
-            u_out, k_out, conv, hist, hist_every):
+            u_out, k_out, conv, hist, hist_every, ws):
     """Run ``n_iter`` iterations; ``traj_out``/``u_out`` hold the last iterate.
 
-    Returns the number of iterations done (fewer if an iterate diverged).
+    ``ws`` is :func:`workspace`. Returns the number of iterations done (fewer if an
+    iterate diverged).
     """
     n = 4
-    prev = np.zeros((n_steps + 1, n))
-    cur = np.zeros((n_steps + 1, n))
-    ucur = np.zeros(n_steps + 1)
-    kcur = np.zeros((n_steps + 1, n))
-    A = np.zeros((n, n))
-    B = np.zeros((n, 1))
-    P = np.zeros((n, n))
-    dP = np.zeros((n + 1, n))  # the Riccati right-hand side plus a scratch row
-    Ps = np.zeros((n_steps + 1, n, n)) if backward else np.zeros((1, n, n))
-    x = np.zeros(n)
-    xn = np.zeros(n)
+    prev, cur, ucur, kcur, A, B, P, dP, Ps, x, xn = ws
     done = 0
     for k in range(n_iter):
         if backward:  # -P_dot = Q + PA + A'P - PBR^-1B'P from P(tf) = F, along x^{k-1}
-            P[:, :] = F
-            Ps[n_steps] = P
+            _copy2(F, P)
+            _copy2(P, Ps[n_steps])
             for i in range(n_steps, 0, -1):
                 _frozen(c, k, prev, i, x0, A, B)
                 _riccati_rhs(P, A, B, Q, Rinv, dP)
                 for a in range(n):
                     for b in range(n):
                         P[a, b] += dt * dP[a, b]
-                Ps[i - 1] = P
+                _copy2(P, Ps[i - 1])
         else:
-            P[:, :] = F
-        x[:] = x0
+            _copy2(F, P)
+        _copy(x0, x)
         ok = True
         for i in range(n_steps + 1):
             _frozen(c, k, prev, i, x0, A, B)
             if backward:
-                P[:, :] = Ps[i]
+                _copy2(Ps[i], P)
             else:  # the thesis's forward march of the same right-hand side
                 _riccati_rhs(P, A, B, Q, Rinv, dP)
                 for a in range(n):
@@ -122,8 +152,8 @@ def iterate(c, x0, Q, Rinv, F, dt, n_steps, n_iter, backward, clamp, bound, traj
             if not ok:
                 for r in range(i + 1, n_steps + 1):
                     for a in range(n):
-                        cur[r, a] = np.nan
-                    ucur[r] = np.nan
+                        cur[r, a] = math.nan
+                    ucur[r] = math.nan
                 break
         d = 0.0
         if k > 0:
@@ -132,12 +162,12 @@ def iterate(c, x0, Q, Rinv, F, dt, n_steps, n_iter, backward, clamp, bound, traj
                     e = abs(cur[i, a] - prev[i, a])
                     if e > d or e != e:
                         d = e
-        conv[k] = d if k > 0 else np.nan
+        conv[k] = d if k > 0 else math.nan
         if hist.shape[0] > k:  # every iterate's trajectory, decimated
             for r in range(hist.shape[1]):
                 for a in range(n):
                     hist[k, r, a] = cur[r * hist_every, a]
-        prev[:, :] = cur
+        _copy2(cur, prev)
         done = k + 1
         if not ok:
             break
@@ -145,12 +175,12 @@ def iterate(c, x0, Q, Rinv, F, dt, n_steps, n_iter, backward, clamp, bound, traj
             for r in range(k + 1, n_iter):
                 conv[r] = 0.0
                 if hist.shape[0] > r:
-                    hist[r] = hist[k]
+                    _copy2(hist[k], hist[r])
             done = n_iter
             break
-    traj_out[:, :] = prev
-    u_out[:] = ucur
-    k_out[:, :] = kcur
+    _copy2(prev, traj_out)
+    _copy(ucur, u_out)
+    _copy2(kcur, k_out)
     return done
 
 
@@ -172,7 +202,8 @@ def simulate_iteration(problem, *, record: bool = True, stop_early: bool = False
     done = iterate(p.design_const, p.x0.astype(float), np.ascontiguousarray(p.Q, float), Rinv,
                    np.ascontiguousarray(it.F, float), float(p.dt), n, int(it.n_iter),
                    it.variant == "backward", bool(p.conventions.clamp_pitch),
-                   float(p.criterion.bound), traj, u, K, conv, hist, step)
+                   float(p.criterion.bound), traj, u, K, conv, hist, step,
+                   workspace(n, it.variant == "backward"))
     t = np.arange(n + 1) * p.dt
     bad = ~np.all(np.isfinite(traj) & (np.abs(traj) <= p.criterion.bound), axis=1)
     metrics, verdict = _metrics_from_trace(p, t, traj, u[:, None], u[:, None])
