@@ -35,3 +35,13 @@ def test_max_angle_exact_vs_4ms_table():
         # the robot's controller still balances 15 deg and gains nothing over the exact one
         assert 15 <= r["sampled_max_angle_deg"] <= r["exact_max_angle_deg"] + 0.5, stem
         assert r["reference_deg"] in (16, 18, 20) and r["period_s"] == pytest.approx(0.004)
+
+
+def test_the_exact_side_ignores_the_implementation():
+    """The exact column is the scenario without its implementation: a 100 ms controller
+    cannot even hold 10 deg, while the exact gains at 0.1 ms still reach the thesis's 20.9."""
+    r = compare_exact_sampled(ROBOT / "twr-ev3-freezing-A.yaml", jobs=1,
+                              overrides=["implementation.period=0.1", *SWEEP])
+    assert r["exact_max_angle_deg"] == pytest.approx(20.9, abs=1e-9)
+    assert r["sampled_max_angle_deg"] is None or r["sampled_max_angle_deg"] < 10
+    assert r["drop_deg"] is None or r["drop_deg"] > 10

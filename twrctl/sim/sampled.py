@@ -28,6 +28,7 @@ integral (conventions) belong to its exact simulation and are not used here.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -391,77 +392,24 @@ def simulate_implementation(scenario, problem: Problem, source: str | None = Non
         raise
 
 
-# ------------------------------------------------------------------ maximum angle
-
-def judge_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTable | None,
-                  angle_deg: float) -> tuple[float, str, float | None]:
-    """Verdict of one initial pitch in the sampled mode (the analogue of sweep.judge)."""
-    r = simulate_sampled(problem.with_pitch(angle_deg), impl, table, record=False,
-                         stop_early=True)
-    return angle_deg, r.verdict.outcome, r.verdict.time
-
-
-def max_angle_sampled(scenario, problem: Problem, *, lo: float = 0.0, hi: float = 90.0,
-                      tol: float = 0.1, coarse_step: float = 5.0, jobs: int | None = None,
-                      source: str | None = None, table: LookupTable | None = None):
-    """Largest stabilisable initial pitch of the sampled controller on the ``tol`` grid.
-
-    A coarse scan (in parallel), then bisection between the last stable coarse
-    angle before the first failure and that failure. Returns a
-    :class:`twrctl.analysis.sweep.SweepResult`.
-    """
-    from ..analysis.parallel import map_jobs
-    from ..analysis.sweep import SweepResult, Trial
-
-    impl = scenario.implementation
-    table = table if table is not None else resolve_table(scenario, problem, source)
-    n = int(round((hi - lo) / tol))
-    stride = max(1, int(round(coarse_step / tol)))
-    ok: dict[int, bool] = {}
-    res = SweepResult(None, None, lo, hi, tol)
-
-    def run(ks, phase, jobs_=jobs):
-        args = [(problem, impl, table, round(lo + k * tol, 10)) for k in ks]
-        for k, (a, outcome, t) in zip(ks, map_jobs(judge_sampled, args, jobs=jobs_)):
-            ok[k] = outcome == STABILISED
-            res.trials.append(Trial(a, outcome, t, phase))
-
-    coarse = sorted(set(range(0, n + 1, stride)) | {n})
-    run(coarse, "coarse")
-    bad = next((k for k in coarse if not ok[k]), None)
-    if bad is None or bad == 0:
-        res.max_angle_deg, res.first_unstable_deg = (hi, None) if bad is None else (None, lo)
-        res.note = ("every tried angle was stabilised: the maximum is at least hi"
-                    if bad is None else "the lowest angle already fails")
-        return res
-    good = max(k for k in coarse if k < bad)
-    while bad - good > 1:
-        mid = (good + bad) // 2
-        run([mid], "bisect", 1)
-        good, bad = (mid, bad) if ok[mid] else (good, mid)
-    res.max_angle_deg = round(lo + good * tol, 10)
-    res.first_unstable_deg = round(lo + bad * tol, 10)
-    above = sorted(k for k in ok if k > bad and ok[k])
-    if above:
-        res.monotone = False
-        res.note = (f"verdicts are not monotone: stabilised again at "
-                    f"{', '.join(f'{lo + k * tol:g}' for k in above[:5])} deg above the first "
-                    f"failure")
-    return res
-
+# ------------------------------------------------------------------ exact vs sampled
 
 def compare_exact_sampled(path: str | Path, *, overrides=(), jobs: int | None = None) -> dict:
-    """Maximum initial pitch of a scenario's exact simulation and of its implementation."""
+    """Maximum initial pitch of a scenario's exact simulation (its ``implementation:``
+    set aside: exact gains, the plant's step) and of its implementation."""
     from ..analysis.sweep import max_angle
     from ..io.scenario import load
     from .setup import problem_from_scenario
 
     sc = load(path, list(overrides))
     problem = problem_from_scenario(sc, source=str(path))
+    if problem.implementation is None:
+        raise ScenarioError("the scenario has no implementation: section", source=str(path),
+                            field="implementation")
     sw = sc.sweep
     kw = dict(lo=sw.lo, hi=sw.hi, tol=sw.tol, coarse_step=sw.coarse_step, jobs=jobs)
-    exact = max_angle(problem, **kw)
-    sampled = max_angle_sampled(sc, problem, source=str(path), **kw)
+    exact = max_angle(replace(problem, implementation=None), **kw)
+    sampled = max_angle(problem, **kw)  # the engine runs the problem's implementation
     return {"scenario": sc.name, "exact_max_angle_deg": exact.max_angle_deg,
             "sampled_max_angle_deg": sampled.max_angle_deg,
             "drop_deg": (None if None in (exact.max_angle_deg, sampled.max_angle_deg)
