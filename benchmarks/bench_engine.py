@@ -3,7 +3,11 @@
 The baseline is measured in the same process on the same scenario: the thesis's
 algorithm written the obvious way, a Python loop that builds A(x), B(x) with
 NumPy and calls scipy's ``solve_continuous_are`` at every step (Euler, dt =
-1e-4). Each engine path is then timed on a full 10 s run. Run:
+1e-4). Each engine path is then timed on a full 10 s run. The soft constraint, the
+freezing + EKF loop and the iteration scheme have their own baselines (the first row
+of their group): the same naive loop with the soft constraint's two CAREs, the
+engine's scipy path on the EKF scenario, and the iteration's inner step in NumPy.
+Run:
 
     python benchmarks/bench_engine.py            # all paths + sweeps
     python benchmarks/bench_engine.py --quick    # fewer repeats, no thesis-set sweep
@@ -26,10 +30,16 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
-import scipy.linalg
+# one BLAS thread, as the CLI runs (twrctl/cli/__init__.py): the baseline's small LAPACK
+# calls gain nothing from more, and spinning BLAS threads would slow it under load
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+import scipy.linalg  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -37,8 +47,9 @@ sys.path.insert(0, str(ROOT))
 from twrctl.analysis.parallel import default_jobs, shutdown_pool  # noqa: E402
 from twrctl.analysis.sweep import max_angle  # noqa: E402
 from twrctl.io.scenario import load  # noqa: E402
-from twrctl.models import soft, twr  # noqa: E402
+from twrctl.models import cartpole, soft, twr  # noqa: E402
 from twrctl.sim.engine import simulate  # noqa: E402
+from twrctl.sim.iteration import simulate_iteration  # noqa: E402
 from twrctl.sim.setup import problem_from_scenario  # noqa: E402
 
 SC = ROOT / "scenarios" / "thesis"
@@ -84,6 +95,22 @@ def naive_soft_steps(problem, n_steps: int) -> float:
         xn[:5] = x[:5] + problem.dt * twr.dynamics(x[:5], np.array([v, v]), problem.plant_const)
         xn[5] = x[5] + problem.dt * w
         x = xn
+    return (time.perf_counter() - t0) / n_steps
+
+
+def naive_iteration_steps(problem, n_steps: int) -> float:
+    """The iteration scheme's inner step written the obvious way (Python + NumPy): A, B
+    frozen on the previous iterate, P marched forward (A.6.8), the state stepped."""
+    c, Q, F = problem.design_const, problem.Q, problem.iteration.F
+    Rinv = 1.0 / float(np.atleast_2d(problem.R)[0, 0])
+    x, P, dt = problem.x0.copy(), F.copy(), problem.dt
+    prev = np.tile(x, (n_steps + 1, 1))  # the previous iterate (here: the first, frozen at x0)
+    t0 = time.perf_counter()
+    for i in range(n_steps):
+        A, B = cartpole.sdc_matrices(prev[i], c)
+        P = P + dt * (Q + P @ A + A.T @ P - (P @ B) @ (B.T @ P) * Rinv)
+        u = -(Rinv * B.T @ P) @ x
+        x = x + dt * (A @ x + B @ u)
     return (time.perf_counter() - t0) / n_steps
 
 
@@ -150,12 +177,29 @@ def main() -> None:
     soft_rows = [("naive soft: 6-state CARE + K5-helper CARE with scipy (baseline)", naive_soft),
                  ("soft freezing A at 10 deg, fast path, no trace",
                   best_of(lambda: simulate(sft, record=False), reps) / sft.n_steps)]
+    # freezing + EKF: the control CARE and the filter's CARE at every step; baseline: the
+    # engine's scipy path on the same scenario (scipy for both)
+    ekf = problem_from_scenario(load(SC / "twr-ev3-freezing-ekf-A.yaml")).with_pitch(30)
+    simulate(ekf.with_pitch(5))
+    ekf_rows = [("freezing + EKF A, scipy path (both CAREs; baseline, 2,000 steps)",
+                 best_of(lambda: simulate(_short(ekf, 2000, "scipy"), record=False), 1) / 2000),
+                ("freezing + EKF A, fast path, no trace",
+                 best_of(lambda: simulate(ekf, record=False), reps) / ekf.n_steps)]
+    # the iteration scheme (cart-pole): per LTV step of an iteration (40 x 200,000 per run)
+    itp = problem_from_scenario(load(SC / "cartpole-iteration.yaml"))
+    simulate_iteration(replace(itp, duration=0.01), record=False)
+    it_steps = itp.n_steps * itp.iteration.n_iter
+    it_rows = [("naive iteration step: Python + NumPy (baseline)",
+                naive_iteration_steps(itp, args.naive_steps * 5)),
+               ("iteration scheme at 60 deg, compiled, 40 iterations, no trace",
+                best_of(lambda: simulate_iteration(itp, record=False), 2) / it_steps)]
 
     print(f"machine: {cpu_name()}, {os.cpu_count()} cores, Python {platform.python_version()}")
     print(f"{'path':66s} {'steps/s':>12s} {'x naive':>9s}")
     out = {"machine": platform.platform(), "cpu": cpu_name(), "cores": os.cpu_count(),
            "paths": []}
-    for base, group in ((naive, rows), (naive_soft, soft_rows)):
+    for group in (rows, soft_rows, ekf_rows, it_rows):
+        base = group[0][1]
         for name, sec in group:
             print(f"{name:66s} {1 / sec:12,.0f} {base / sec:9.1f}")
             out["paths"].append({"path": name, "steps_per_s": 1 / sec,
@@ -199,7 +243,6 @@ def main() -> None:
 
 
 def _short(problem, steps, solver):
-    from dataclasses import replace
     return replace(problem, duration=steps * problem.dt, solver=solver,
                    criterion=replace(problem.criterion, window=steps * problem.dt / 2))
 
