@@ -129,3 +129,30 @@ def test_pipelined_sweep_equals_the_sequential_one(monkeypatch, stable_set, expe
             par = sw.max_angle(prob, executor=ex)
         assert par.as_dict() == one.as_dict()
     assert one.max_angle_deg == pytest.approx(expected)
+
+
+def test_a_full_rate_10_s_run_holds_arrays_not_python_objects(tmp_path):
+    """Issue 5, memory: 100,001 recorded steps are a few NumPy arrays (no Python object
+    per step), and the trace on disk is chunked and compressed."""
+    import gc
+
+    import h5py
+
+    from twrctl.io.trace import write_trace
+    prob = problem_from_scenario(load(THESIS / "twr-ev3-freezing-A.yaml")).with_pitch(30)
+    simulate(prob.with_pitch(5))  # compile and warm up first
+    gc.collect()
+    before = len(gc.get_objects())
+    res = simulate(prob)
+    grown = len(gc.get_objects()) - before
+    assert len(res.t) == prob.n_steps + 1 == 100_001
+    assert grown < 1_000, grown  # vs > 100,000 for one object per step
+    for a in (res.t, res.x, res.u, res.K):
+        assert isinstance(a, np.ndarray) and a.dtype == np.float64
+    out = tmp_path / "run.h5"
+    write_trace(out, res)
+    with h5py.File(out) as h5:
+        ds = h5["states/pitch"]
+        assert ds.chunks is not None and ds.chunks[0] < len(ds)
+        assert ds.compression == "gzip"
+        assert out.stat().st_size < 0.5 * sum(a.nbytes for a in (res.t, res.x, res.u, res.K))
