@@ -156,3 +156,14 @@ def test_a_full_rate_10_s_run_holds_arrays_not_python_objects(tmp_path):
         assert ds.chunks is not None and ds.chunks[0] < len(ds)
         assert ds.compression == "gzip"
         assert out.stat().st_size < 0.5 * sum(a.nbytes for a in (res.t, res.x, res.u, res.K))
+
+
+def test_the_compile_announcement_can_read_numbas_cache():
+    """`twrctl` says when a run must compile first; that reads numba's cache index, which
+    after one run holds the kernel for this CPU (if numba's internals moved, this fails
+    rather than the announcement going quiet unnoticed)."""
+    from twrctl.sim import kernel
+    simulate(problem_from_scenario(load(THESIS / "twr-ev3-lqr.yaml")).with_pitch(5))
+    magic = kernel.run.targetctx.codegen().magic_tuple()
+    assert any(key[1] == magic for key in kernel.run._cache._cache_file._load_index())
+    assert kernel.is_cached()

@@ -53,6 +53,16 @@ def load_scenario(path: Path, sets: list[str] | None):
     return load(path, sets or [])
 
 
+def announce_compile() -> None:
+    """Say so when this run has to compile the kernels first (a silent minute looks
+    like a hang)."""
+    from ..sim.kernel import is_cached
+    if not is_cached():
+        err_console.print("compiling the simulation kernels for this CPU (the first run "
+                          "after an install or upgrade; about a minute, cached afterwards)",
+                          highlight=False)
+
+
 def _version_cb(value: bool):
     if value:
         console.print(f"twrctl {__version__}")
@@ -89,6 +99,7 @@ def simulate(
         sets = list(sets or []) + [f"simulation.record_every={record_every}"]
     sc = load_scenario(scenario, sets)
     problem = problem_from_scenario(sc, source=str(scenario))
+    announce_compile()
     result = run_sim(problem)
     out = None
     if not no_trace:
@@ -171,6 +182,7 @@ def sweep_angle(
     if jobs is not None and jobs < 1:
         raise UserError("--jobs must be >= 1")
     problem = problem_from_scenario(sc, source=str(scenario))
+    announce_compile()
     quiet = as_json or not sys.stderr.isatty()
     with Progress(TextColumn("[bold]sweep"), BarColumn(), TextColumn("{task.completed} runs"),
                   TimeElapsedColumn(), console=err_console, disable=quiet,

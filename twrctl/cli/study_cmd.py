@@ -10,7 +10,8 @@ from typing import List, Optional
 
 import typer
 
-from .main import SetOpt, UserError, app, console, err_console, guarded, load_scenario
+from .main import (SetOpt, UserError, announce_compile, app, console, err_console, guarded,
+                   load_scenario)
 
 ExecutorOpt = typer.Option("local", "--executor", help="local (process pool) or dask "
                                                        "(a distributed cluster).")
@@ -89,6 +90,7 @@ def study(
             console.print(f"  {', '.join(c.labels)}: {state}", highlight=False)
         return
     quiet = not sys.stderr.isatty()
+    announce_compile()
     with _resources(executor, jobs, scheduler, scheduler_file, cache_dir, no_cache) as (ex, cache):
         with _progress("study", quiet) as prog:
             task = prog.add_task("cells", total=n)
@@ -157,6 +159,7 @@ def roa(
     out = output or Path("results") / f"{scenario.stem}.roa.h5"
     png = plot or out.with_suffix(".png")
     quiet = not sys.stderr.isatty()
+    announce_compile()
     maps = []
     with _resources(executor, jobs, scheduler, scheduler_file, cache_dir, no_cache) as (ex, cache):
         for path, sc in scs:
