@@ -100,12 +100,15 @@ def test_scipy_reference_path_decides_the_boundary_the_same_way(name):
 
 def test_where_scipy_fails_the_fast_path_has_a_certified_solution():
     """The documented exception (twr-ec60-freezing-soft-48v, see its reference note):
-    at 86.5 deg scipy's solver finds no finite solution after 0.02 s, so the reference
-    path ends in 'controller failure'; the fast path refines a Schur candidate there,
-    certifies it (P > 0, Q + PGP > 0) and balances. Its angle is the fast path's."""
+    at 86.5 deg scipy's balanced QZ reordering fails after 0.02 s, so the reference path
+    ends in 'controller failure' (its sweep gives 86.3). Up to that moment the fast path
+    has certified every solution with cond(P) < 1e10, and it goes on and balances."""
     sc = load(THESIS / "twr-ec60-freezing-soft-48v.yaml")
     prob = problem_from_scenario(sc).with_pitch(sc.reference.twrctl_deg)
     slow = simulate(replace(prob, solver="scipy", duration=0.2), record=False)
     assert slow.verdict.outcome == "controller failure" and slow.verdict.time < 0.05
+    assert "Reordering" in slow.verdict.reason
+    early = simulate(replace(prob, duration=slow.verdict.time + 0.005), record=False)
+    assert early.solver_stats["care_max_cond_P"] < 1e10
     fast = simulate(prob, record=False)
     assert fast.verdict.outcome == "stabilised"

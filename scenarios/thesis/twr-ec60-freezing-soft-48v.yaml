@@ -39,4 +39,6 @@ reference:
     not monotone (a run can fail at one angle and succeed 0.1 deg above), so the value depends
     on the angles the sweep tries and on rounding (a change of summation order in the gain moved
     it from 86.6 to 86.5); it is the first boundary found from the default sweep. The scipy-only
-    reference path (solver: scipy) already ends in ''controller failure'' at 86.5 deg after 0.02 s.'
+    reference path (solver: scipy) gives 86.3 deg: from 86.4 deg scipy''s balanced QZ reordering
+    fails after 0.02 s (x6 ~ 1.2e4 V) at states where the fast path''s certified solution has
+    cond(P) ~ 3e8 and scipy''s own unbalanced solve succeeds; the fast path goes on to 86.5.'
