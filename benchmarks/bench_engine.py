@@ -33,18 +33,13 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-# one BLAS thread, as the CLI runs (twrctl/cli/__init__.py): the baseline's small LAPACK
-# calls gain nothing from more, and spinning BLAS threads would slow it under load
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-
-import numpy as np  # noqa: E402
-import scipy.linalg  # noqa: E402
+import numpy as np
+import scipy.linalg
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from twrctl.analysis.parallel import default_jobs, shutdown_pool  # noqa: E402
+from twrctl.analysis.parallel import default_jobs, shutdown_pool, single_blas_thread  # noqa: E402
 from twrctl.analysis.sweep import max_angle  # noqa: E402
 from twrctl.io.scenario import load  # noqa: E402
 from twrctl.models import cartpole, soft, twr  # noqa: E402
@@ -148,6 +143,7 @@ def best_of(fn, repeats: int) -> float:
 
 
 def main() -> None:
+    single_blas_thread()  # as the CLI runs: the baseline's small LAPACK calls gain nothing
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--naive-steps", type=int, default=3000)

@@ -26,13 +26,14 @@ def _context():
     return mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
 
 
-def _worker_init() -> None:
-    """One BLAS thread per worker: the solves are small, and idle BLAS threads
-    spin on the cores the other workers need (measured: 1.7x slower runs)."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # pragma: no cover - a declared dependency
-        return
+def single_blas_thread() -> None:
+    """One BLAS thread in this process: the solves are 4x4 to 15x15, and idle BLAS
+    threads spin on the cores other processes need (measured: 1.7x slower runs). The
+    command line sets the environment before NumPy loads (twrctl/cli/__init__.py); this
+    limits the libraries already loaded (pool workers, tests, benchmarks)."""
+    import numpy  # noqa: F401  - load both BLAS libraries (each wheel ships its own)
+    import scipy.linalg  # noqa: F401
+    from threadpoolctl import threadpool_limits
     threadpool_limits(1)
 
 
@@ -43,7 +44,7 @@ def shared_pool(jobs: int) -> ProcessPoolExecutor:
         if _POOL is not None:
             _POOL.shutdown(cancel_futures=True)
         _POOL = ProcessPoolExecutor(max_workers=jobs, mp_context=_context(),
-                                    initializer=_worker_init)
+                                    initializer=single_blas_thread)
         _POOL_JOBS = jobs
     return _POOL
 

@@ -20,8 +20,6 @@ from concurrent.futures import FIRST_COMPLETED, wait
 from dataclasses import dataclass, field
 from typing import Callable
 
-import numpy as np
-
 from ..sim.engine import simulate
 from ..sim.problem import Problem
 from .parallel import default_jobs, shared_pool
@@ -185,10 +183,7 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
         if progress:
             progress(len(trials), max(est, len(trials)))
 
-    if (not np.any(problem.with_pitch(angle(0)).x0) and not problem.sensors
-            and problem.implementation is None):
-        # x0 = 0 is the equilibrium: f(0, 0) = 0 and, measured exactly, u(0) = 0, so it
-        # stays there exactly (sensor errors or the robot's sampled sensors would move it)
+    if problem.with_pitch(angle(0)).at_rest:  # the equilibrium: nothing to simulate
         plan.ok[0] = True
         seen[0] = Trial(angle(0), STABLE, 0.0, "equilibrium")
         trials.append(seen[0])

@@ -170,7 +170,6 @@ def gain(Rinv, B, P, K):
         _gain_any(Rinv, B, P, K)
 
 
-
 OK = 0
 NEED_ROBUST = 1
 

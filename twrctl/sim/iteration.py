@@ -186,8 +186,7 @@ def iterate(c, x0, Q, Rinv, F, dt, n_steps, n_iter, backward, clamp, bound, traj
 
 def simulate_iteration(problem, *, record: bool = True, stop_early: bool = False):
     """Run the iteration scheme for a cart-pole problem; the last iterate is judged."""
-    from .engine import (DIVERGED, NOT_SETTLED, STABILISED, SimResult, Verdict,
-                         _metrics_from_trace)
+    from .engine import DIVERGED, SimResult, Verdict, _metrics_from_trace
     p = problem
     it = p.iteration
     n = p.n_steps

@@ -182,7 +182,6 @@ def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
     pitch_tol = cf[K_.CF_PITCH_TOL]
     rate_tol = cf[K_.CF_RATE_TOL]
     nx = x.shape[0]
-    npl = 5 if plant == K_.PLANT_TWR else 4  # states the plant model integrates
     mc = Kfix.shape[0]  # controller outputs
     mp = 2 if plant == K_.PLANT_TWR else 1  # plant inputs
     A, B, Aa, Ba, Qa, G, Ga, K, K5, u, ua, xn, y, work, A4t, Ae, Be, Kf, I4, dxn, rinv = ws

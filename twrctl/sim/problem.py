@@ -162,6 +162,12 @@ class Problem:
         """Controller outputs: the voltages, or the soft constraint's single w."""
         return 1 if self.is_soft else self.K.shape[0]
 
+    @property
+    def at_rest(self) -> bool:
+        """x0 = 0 measured exactly: f(0, 0) = 0 and u(0) = 0, so the closed loop stays
+        there exactly (sensor errors or the robot's sampled sensors would move it)."""
+        return not np.any(self.x0) and not self.sensors and self.implementation is None
+
     def with_pitch(self, pitch_deg: float) -> "Problem":
         """The same problem from another initial pitch (for sweeps)."""
         return replace(self, pitch_deg=float(pitch_deg))
