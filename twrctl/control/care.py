@@ -175,28 +175,38 @@ NEED_ROBUST = 1
 
 # meta fields of a tracker
 (M_NHIST, M_LU, M_FACT, M_ITER, M_ROBUST, M_READY, M_CALLS, M_QPD, M_HEAD, M_RESCUE,
- M_NO_RESCUE, M_OFFERED) = range(12)
-N_META = 12
+ M_NO_RESCUE, M_OFFERED, M_COND_CAP) = range(13)
+N_META = 13
 READY_TRUSTED, READY_OFFERED = 1, 2  # meta[M_READY]: a reference solution / a candidate
 RESCUE_IT = 40  # exact Newton steps of a rescue
 # a rescued solution must be well-conditioned, otherwise the reference solver decides
 RESCUE_MAX_COND = 1e10
+# a double-precision certificate (Cholesky factors in double) is trusted only below this
+# cond(P): beyond it the smallest eigenvalues of P are within 1e3 roundings of the largest
+COND_DOUBLE = 1e13
 # positions in the tracker tuple that callers use
-T_P, T_META, T_STAT = 0, 5, 13
+T_P, T_H, T_META, T_STAT = 0, 1, 5, 13  # T_H: the last three accepted (ring)
+# T_STAT fields: cond(P) lower bounds (Cholesky diagonal ratio^2), largest and last;
+# the true cond(P) = lambda_max / lambda_min, largest over the accepted solutions and of
+# the current P (NaN until computed)
+S_LB_MAX, S_LB_LAST, S_COND_MAX, S_COND = range(4)
 
 
-def new_tracker(n: int, Q=None, rescue: bool = True):
+def new_tracker(n: int, Q=None, rescue: bool = True, cond_cap: bool = False):
     """Workspace of one tracked CARE of size n (plain arrays, compiled-code friendly).
 
     ``trk[T_P]`` is the current solution P. Give the weight Q if it is fixed: when it
     is positive definite the stabilising certificate needs one Cholesky test, not two.
     ``rescue=False``: every step the tracker cannot certify goes to the robust solver
     (for CAREs that become ill-conditioned, where the reference solver should decide).
-    Every array is its own tuple element (no slices in the compiled loop).
+    ``cond_cap``: refuse solutions with cond(P) >= :data:`COND_DOUBLE` (the caller
+    decides those steps in extended precision). Every array is its own tuple element
+    (no slices in the compiled loop).
     """
     m = n * (n + 1) // 2
     meta = np.zeros(N_META, dtype=np.int64)
     meta[M_NO_RESCUE] = int(not rescue)
+    meta[M_COND_CAP] = int(cond_cap)
     if Q is not None:
         meta[M_QPD] = int(np.linalg.eigvalsh(0.5 * (Q + Q.T)).min() > 0)
     return (
@@ -213,14 +223,20 @@ def new_tracker(n: int, Q=None, rescue: bool = True):
         np.zeros((n, n)),  # scratch: Cholesky factor
         np.zeros(m),  # scratch: -Res(P), packed
         np.zeros(m),  # scratch: the correction, packed
-        np.zeros(2),  # lower bounds of cond(P) (Cholesky diagonal ratio^2): [0] max, [1] last
+        np.array([0.0, 0.0, 0.0, np.nan]),  # cond(P): S_LB_MAX, S_LB_LAST, S_COND_MAX, S_COND
+        np.zeros((n, n)),  # scratch: Cholesky factor of P
+        np.ones((3, n)) / np.sqrt(n),  # eigenvectors of lambda_max, lambda_min; scratch
     )
 
 
-def place(trk, P) -> None:
-    """Hand the tracker a reference solution; its next call accepts it and restarts."""
+def place(trk, P, cond: float = np.nan) -> None:
+    """Hand the tracker a reference solution; its next call accepts it and restarts.
+    ``cond``: its cond(P) when the caller computed it (e.g. in extended precision)."""
     trk[T_P][:, :] = P
     trk[T_META][M_READY] = READY_TRUSTED
+    trk[T_STAT][S_COND] = cond
+    if cond > trk[T_STAT][S_COND_MAX]:
+        trk[T_STAT][S_COND_MAX] = cond
 
 
 def offer(trk, P) -> None:
@@ -236,8 +252,15 @@ def forget(trk) -> None:
 
 
 def max_cond(trk) -> float:
-    """The largest lower bound of cond(P) the tracker has certified so far."""
-    return float(trk[T_STAT][0])
+    """The largest cond(P) (lambda_max / lambda_min) of the solutions accepted so far."""
+    return float(trk[T_STAT][S_COND_MAX])
+
+
+def last_cond(trk) -> float:
+    """cond(P) of the last accepted solution (computed now if it was not yet)."""
+    if np.isnan(trk[T_STAT][S_COND]) and trk[T_META][M_CALLS] > 0:
+        cond_now(trk)
+    return float(trk[T_STAT][S_COND])
 
 
 def stats(trk) -> dict:
@@ -247,6 +270,86 @@ def stats(trk) -> dict:
             "iterations": int(meta[M_ITER]), "rescues": int(meta[M_RESCUE]),
             "schur_solves": int(meta[M_OFFERED]), "robust_solves": int(meta[M_ROBUST]),
             "max_cond_P": max_cond(trk)}
+
+
+@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract", "arcp"})
+def _chol(X, Lc):
+    """Cholesky factorisation of a symmetric X into Lc; False if X is not > 0."""
+    n = X.shape[0]
+    for j in range(n):
+        s = X[j, j]
+        for k in range(j):
+            s -= Lc[j, k] * Lc[j, k]
+        if not (s > 0.0):
+            return False
+        d = np.sqrt(s)
+        Lc[j, j] = d
+        inv = 1.0 / d
+        for i in range(j + 1, n):
+            t = X[i, j]
+            for k in range(j):
+                t -= Lc[i, k] * Lc[j, k]
+            Lc[i, j] = t * inv
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _cond_spd(P, Lp, ev):
+    """lambda_max / lambda_min of P > 0 (Lp: its Cholesky factor): power iteration on P
+    and inverse iteration through Lp, warm-started from the eigenvectors in ``ev[0]``,
+    ``ev[1]`` (the last call's), to 1e-13 relative in the Rayleigh quotients."""
+    n = P.shape[0]
+    y = ev[2]
+    res = 1.0
+    for which in range(2):
+        v = ev[which]
+        old = 0.0
+        rq = 0.0
+        for it in range(500):
+            if which == 0:
+                for i in range(n):
+                    s = 0.0
+                    for j in range(n):
+                        s += P[i, j] * v[j]
+                    y[i] = s
+            else:  # y = P^-1 v = Lp^-T Lp^-1 v
+                for i in range(n):
+                    s = v[i]
+                    for k in range(i):
+                        s -= Lp[i, k] * y[k]
+                    y[i] = s / Lp[i, i]
+                for i in range(n - 1, -1, -1):
+                    s = y[i]
+                    for k in range(i + 1, n):
+                        s -= Lp[k, i] * y[k]
+                    y[i] = s / Lp[i, i]
+            rq = 0.0
+            nrm = 0.0
+            for i in range(n):
+                rq += v[i] * y[i]
+                nrm += y[i] * y[i]
+            nrm = np.sqrt(nrm)
+            if not (nrm > 0.0 and nrm < np.inf):
+                return np.nan
+            for i in range(n):
+                v[i] = y[i] / nrm
+            if abs(rq - old) <= 1e-13 * abs(rq):
+                break
+            old = rq
+        res *= rq  # lambda_max, then 1 / lambda_min
+    return res
+
+
+@njit(cache=True, error_model="numpy")
+def cond_now(trk):
+    """cond(P) = lambda_max / lambda_min of the current solution (NaN if it is not > 0
+    in double precision); kept as the tracker's current and, if larger, largest."""
+    P, H, LU, Linv, piv, meta, GP, M, Acl, S, Lc, rhs, dlt, fst, Lp, ev = trk
+    c = _cond_spd(P, Lp, ev) if _chol(P, Lp) else np.nan
+    fst[S_COND] = c
+    if c > fst[S_COND_MAX]:
+        fst[S_COND_MAX] = c
+    return c
 
 
 @njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract", "arcp"})
@@ -377,10 +480,46 @@ def _specialise(n: int):
                 lo = min(lo, Lc[i, i])
                 hi = max(hi, Lc[i, i])
             cnd = (hi / lo) ** 2
-            if cnd > fst[0]:
-                fst[0] = cnd
-        fst[1] = cnd
+            if cnd > fst[S_LB_MAX]:
+                fst[S_LB_MAX] = cnd
+        fst[S_LB_LAST] = cnd
         return cnd
+
+    @njit(error_model="numpy", fastmath=_FM, inline="always")
+    def cond_upper(P, Lp, y):
+        """cond(P) <= ||P||_F ||P^-1||_F <= ||P||_F ||Lp^-1||_F^2 (Lp: Cholesky factor)."""
+        pf = 0.0
+        for i in range(n):
+            for j in range(n):
+                pf += P[i, j] * P[i, j]
+        li = 0.0
+        for c in range(n):  # column c of Lp^-1 by forward substitution
+            for i in range(c, n):
+                t = 1.0 if i == c else 0.0
+                for k in range(c, i):
+                    t -= Lp[i, k] * y[k]
+                y[i] = t / Lp[i, i]
+                li += y[i] * y[i]
+        return np.sqrt(pf) * li
+
+    @njit(error_model="numpy", fastmath=_FM, inline="always")
+    def resolved(P, Lp, fst, ev, cap):
+        """cond(P) of a P > 0 (Lp: its Cholesky factor) as far as it is needed: exact
+        (:func:`_cond_spd`) when the upper bound allows more than the largest so far or,
+        with ``cap``, more than :data:`COND_DOUBLE`; otherwise NaN (not needed: the
+        largest stays exact without an eigenvalue solve per step). False when ``cap``
+        and cond(P) >= COND_DOUBLE: double precision does not resolve this P."""
+        ub = cond_upper(P, Lp, ev[2])
+        fst[S_COND] = np.nan
+        if ub > fst[S_COND_MAX] or (cap and ub >= COND_DOUBLE):
+            fst[S_COND] = _cond_spd(P, Lp, ev)
+        return not (cap and fst[S_COND] >= COND_DOUBLE)
+
+    @njit(error_model="numpy", fastmath=_FM, inline="always")
+    def note_cond(fst):
+        """An accepted solution's cond(P) into the largest."""
+        if fst[S_COND] > fst[S_COND_MAX]:
+            fst[S_COND_MAX] = fst[S_COND]
 
     @njit(error_model="numpy", fastmath=_FM, inline="always")
     def neg_residual(A, G, Q, P, GP, M, rhs):
@@ -412,7 +551,7 @@ def _specialise(n: int):
         (``exact``: Newton-Kleinman). True when the last correction is below ``tol``
         relative to P.
         """
-        P, H, LU, Linv, piv, meta, GP, M, Acl, S, Lc, rhs, dlt, fst = trk
+        P, H, LU, Linv, piv, meta, GP, M, Acl, S, Lc, rhs, dlt, fst, Lp, ev = trk
         last = np.inf
         for it in range(maxit):
             meta[M_ITER] += 1
@@ -459,8 +598,10 @@ def _specialise(n: int):
         """The stabilising certificate of ``trk[T_P]``: P > 0 and Q + P G P > 0 imply
         ``Acl'P + P Acl < 0``, so Acl = A - G P is Hurwitz. With Q > 0 (meta[M_QPD])
         only P > 0 needs checking. Records the cond(P) lower bound it sees."""
-        P, H, LU, Linv, piv, meta, GP, M, Acl, S, Lc, rhs, dlt, fst = trk
-        if not cond_bound(P, Lc, fst) < np.inf:
+        P, H, LU, Linv, piv, meta, GP, M, Acl, S, Lc, rhs, dlt, fst, Lp, ev = trk
+        if not cond_bound(P, Lp, fst) < np.inf:
+            return False
+        if not resolved(P, Lp, fst, ev, meta[M_COND_CAP] == 1):
             return False
         if meta[M_QPD] == 1:
             return True
@@ -487,7 +628,7 @@ def _specialise(n: int):
     def rescue(A, G, Q, trk, tol):
         """Exact Newton-Kleinman from the last accepted solution, certified (the rare
         path); declined when the caller asked for no rescue."""
-        P, H, LU, Linv, piv, meta, GP, M, Acl, S, Lc, rhs, dlt, fst = trk
+        P, H, LU, Linv, piv, meta, GP, M, Acl, S, Lc, rhs, dlt, fst, Lp, ev = trk
         if meta[M_NO_RESCUE] == 1:
             return False
         meta[M_RESCUE] += 1
@@ -500,7 +641,7 @@ def _specialise(n: int):
 
     @njit(cache=True, error_model="numpy", fastmath=_FM, _nrt=False)
     def track_n(A, G, Q, trk, tol, maxit):
-        P, H, LU, Linv, piv, meta, GP, M, Acl, S, Lc, rhs, dlt, fst = trk
+        P, H, LU, Linv, piv, meta, GP, M, Acl, S, Lc, rhs, dlt, fst, Lp, ev = trk
         meta[M_CALLS] += 1
         h0 = meta[M_HEAD]
         nh = meta[M_NHIST]
@@ -509,7 +650,9 @@ def _specialise(n: int):
             meta[M_ROBUST] += 1
             meta[M_LU] = 0
             nh = 0
-            cond_bound(P, Lc, fst)
+            if np.isnan(fst[S_COND]) and cond_bound(P, Lp, fst) < np.inf:
+                resolved(P, Lp, fst, ev, False)  # (a cond given with the solution is kept)
+            note_cond(fst)
         elif meta[M_READY] == READY_OFFERED:  # a candidate: refined and certified
             meta[M_READY] = 0
             meta[M_LU] = 0
@@ -519,6 +662,7 @@ def _specialise(n: int):
                 meta[M_NHIST] = 0
                 return NEED_ROBUST
             meta[M_OFFERED] += 1
+            note_cond(fst)
         elif nh == 0:
             return NEED_ROBUST
         else:
@@ -537,6 +681,7 @@ def _specialise(n: int):
                     meta[M_LU] = 0
                     meta[M_NHIST] = 0
                     return NEED_ROBUST
+            note_cond(fst)  # certified: Lp is the Cholesky factor of P
         h0 = (h0 + 1) % 3  # the accepted solution becomes the newest of the history
         for i in range(n):
             for j in range(n):

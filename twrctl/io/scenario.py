@@ -195,6 +195,9 @@ class ControllerSpec(_Strict):
     Q: Matrix
     R: Matrix
     solver: Literal["fast", "scipy"] = "fast"
+    # a step no double-precision solver certifies is solved and certified in extended
+    # precision (control/care_ext.py); "double": never (the failure ends the run)
+    precision: Literal["extended", "double"] = "extended"
     # cart-pole LQR: the thesis's closed loop uses the state-dependent B(x) in the gain
     gain_input_matrix: Literal["linear", "sdc"] = "linear"
     iteration: IterationSpec | None = None  # options of kind: iteration
@@ -313,7 +316,9 @@ class CriterionSpec(_Strict):
     window: Positive = 1.0
     pitch_tol: PositiveDeg = 0.5
     rate_tol: PositiveRate = 5.0
-    bound: Positive = 1e8
+    bound: Positive = 1e8  # the physical states (x1..x5)
+    # the soft constraint's internal state x6 [V]: null = only required finite
+    x6_bound: Positive | None = None
 
 
 class SweepSpec(_Strict):

@@ -37,5 +37,5 @@ EST_EKF = 2  # gain re-solved for A4(x) at every step (eq. 6.19-6.24)
 N_CI = 21
 # float configuration
 (CF_SWITCH, CF_VMAX, CF_DT, CF_TOL, CF_PITCH_TOL, CF_RATE_TOL, CF_BOUND, CF_RA,
- CF_R11) = range(9)
-N_CF = 9
+ CF_R11, CF_X6_BOUND) = range(10)
+N_CF = 10

@@ -8,11 +8,13 @@ every step with ``solver="scipy"``, the reference path).
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..control import care as care_mod
+from ..control import care_ext
 from ..models import twr
 from . import codes as C
 from .kernel import run, workspace
@@ -51,6 +53,7 @@ class SimResult:
     xhat: np.ndarray | None = None  # estimated physical states (when there is a filter)
     y: np.ndarray | None = None  # the 4 states as the controller saw them
     iterates: np.ndarray | None = None  # iteration scheme: (iteration, sample, state)
+    cond_P: np.ndarray | None = None  # freezing: cond(P) of the control CARE per sample
 
 
 def _metrics_dict(met: np.ndarray, dt: float) -> dict:
@@ -121,6 +124,52 @@ def _request(n, m, R):
             np.array(np.atleast_2d(R), dtype=float).reshape(m, m))
 
 
+def _cond(P) -> float:
+    """cond(P) = lambda_max / lambda_min (inf unless P > 0) in double precision."""
+    ev = np.linalg.eigvalsh(0.5 * (P + P.T))
+    return float(ev[-1] / ev[0]) if ev[0] > 0 else math.inf
+
+
+class _Extended:
+    """The steps solved in extended precision (:mod:`twrctl.control.care_ext`): warm
+    starts from the previous steps' solutions, counts for the statistics."""
+
+    def __init__(self):
+        self.steps = 0
+        self.first = None
+        self.max_cond = 0.0
+        self.seconds = 0.0
+        self.hist: dict[int, tuple[int, list]] = {}  # tracker -> (step, mp solutions)
+
+    def solve(self, trk, k: int, i: int, A, B, Q, R) -> bool:
+        t0 = time.perf_counter()
+        step, hist = self.hist.get(k, (-2, []))
+        if step != i - 1:  # not consecutive: start from the tracker's last solution
+            hist = []
+        start = care_ext.extrapolate(hist) if hist else \
+            trk[care_mod.T_H][trk[care_mod.T_META][care_mod.M_HEAD]]
+        sol = care_ext.solve(A, B, Q, R, start)
+        if sol is None and hist:  # the extrapolation misled: from the last solution
+            sol = care_ext.solve(A, B, Q, R, hist[-1])
+        self.seconds += time.perf_counter() - t0
+        if sol is None:
+            self.hist.pop(k, None)
+            return False
+        self.hist[k] = (i, (hist + [sol.P_mp])[-3:])
+        care_mod.place(trk, sol.P, sol.cond)
+        self.steps += 1
+        self.first = i if self.first is None else self.first
+        self.max_cond = max(self.max_cond, sol.cond)
+        return True
+
+    def stats(self) -> dict:
+        if not self.steps:
+            return {}
+        return {"care_extended_solves": self.steps,
+                "care_extended_seconds": round(self.seconds, 3),
+                "care_extended_max_cond_P": self.max_cond}
+
+
 def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False) -> SimResult:
     """Simulate one problem. ``stop_early`` ends the run as soon as the verdict
     can no longer be "stabilised" (used by sweeps; the trace is then partial)."""
@@ -146,6 +195,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     K_rec = np.zeros((n_rec, mc, nx))
     Xh_rec = np.zeros((n_rec, 4))
     Y_rec = np.zeros((n_rec, 4))
+    C_rec = np.full(n_rec, np.nan)
 
     is_twr = p.system == "twr"
     conv = p.conventions
@@ -181,6 +231,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     cf[C.CF_PITCH_TOL] = math.radians(crit.pitch_tol_deg)
     cf[C.CF_RATE_TOL] = math.radians(crit.rate_tol_deg_s)
     cf[C.CF_BOUND] = float(crit.bound)
+    cf[C.CF_X6_BOUND] = math.inf if crit.x6_bound is None else float(crit.x6_bound)
     cf[C.CF_RA] = float(p.soft.Ra)
     cf[C.CF_R11] = float(np.atleast_2d(p.R)[0, 0])
 
@@ -202,6 +253,10 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     nk = 6 if p.is_soft else len(p.x0)
     # the soft constraint's CARE grows ill-conditioned (cond(P) -> 1e15): scipy, the
     # reference, decides every step the tracker cannot certify
+    extended = p.precision == "extended"
+    # (the tracker keeps certifying in double wherever its Cholesky certificate holds;
+    # cond_cap=True would send every step with cond(P) >= 1e13 to extended precision,
+    # about 15x more extended steps near the soft limit: measured, not the default)
     trk = care_mod.new_tracker(nk, Q=None if p.is_soft else Q, rescue=not p.is_soft)
     trk5 = care_mod.new_tracker(6, rescue=False)
     Vinv = np.linalg.inv(est.Rk)
@@ -224,6 +279,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
 
     ws = workspace(nx, 5 if is_twr else 4, mp, mc, Kf_fix)
     robust_only = p.solver == "scipy"
+    ext = _Extended()
     offered: dict[int, int] = {}  # tracker -> step of its last fast candidate
     i = 0
     verdict = None
@@ -231,7 +287,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
         i, status = run(ci, cf, p.plant_const, p.design_const, ce, Kfix, Plin, Q, Rinv,
                         Kf_fix, Qk, Vinv, fbmask, merr,
                         x, cs, Klag, v, xhat, dxh, trk, trk5, trkf, req,
-                        t_rec, X_rec, Uc_rec, Ua_rec, K_rec, Xh_rec, Y_rec, met, ws, i)
+                        t_rec, X_rec, Uc_rec, Ua_rec, K_rec, Xh_rec, Y_rec, C_rec, met, ws, i)
         if status in trackers:
             t, k = trackers[status]
             rA, rB, rQ, rR = req[k]
@@ -241,25 +297,41 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
                 if P is not None:
                     care_mod.offer(t, P)
                     continue
-            try:  # ... then (or when it is not certified) the reference solver
+            # ... then the reference solver, or, where double precision cannot resolve
+            # the solution (or scipy fails), extended precision
+            beyond = extended and care_mod.last_cond(t) >= care_mod.COND_DOUBLE
+            if beyond and ext.solve(t, k, i, rA, rB, rQ, rR):
+                continue
+            try:
                 P = care_mod.care(rA, rB, rQ, rR)
             except care_mod.CareError as exc:
+                if extended and not beyond and ext.solve(t, k, i, rA, rB, rQ, rR):
+                    continue
                 what = {0: "controller", 1: "K5-helper", 2: "Kalman-filter"}[k]
                 outcome = ESTIMATOR_FAILURE if k == 2 else CONTROLLER_FAILURE
                 extra = f"; x6 = {x[5]:.3g} V" if p.is_soft else ""
-                cond = care_mod.max_cond(t)
+                cond = care_mod.last_cond(t)
+                how = (f"neither scipy's Schur solver ({exc}) nor extended precision "
+                       f"({care_ext.DPS} digits) found a certified stabilising solution"
+                       if extended else f"scipy's Schur solver failed ({exc})")
                 verdict = Verdict(outcome, i * p.dt,
                                   f"the {what} CARE: the tracker could not certify a "
-                                  f"solution and scipy's Schur solver failed ({exc}); the "
-                                  f"largest cond(P) seen so far was >= {cond:.2g}{extra}",
-                                  x.tolist())
+                                  f"solution and {how}; cond(P) of the last accepted "
+                                  f"solution {cond:.2g}{extra}", x.tolist())
                 break
+            if extended and _cond(P) >= care_mod.COND_DOUBLE and \
+                    ext.solve(t, k, i, rA, rB, rQ, rR):  # scipy's P is not resolved
+                continue
             care_mod.place(t, P)
             continue
         if status == C.ST_DIVERGED:
-            verdict = Verdict(DIVERGED, i * p.dt,
-                              f"a state left the bound {crit.bound:g} or became non-finite",
-                              x.tolist())
+            if p.is_soft and np.all(np.abs(x[:5]) <= crit.bound):
+                why = (f"the constraint state x6 = {x[5]:.3g} V left its bound "
+                       f"criterion.x6_bound = {crit.x6_bound:g} V" if np.isfinite(x[5])
+                       else "the constraint state x6 became non-finite")
+            else:
+                why = f"a state of the robot left the bound {crit.bound:g} or became non-finite"
+            verdict = Verdict(DIVERGED, i * p.dt, why, x.tolist())
         elif status == C.ST_UNSETTLED:
             verdict = Verdict(NOT_SETTLED, i * p.dt, "left the settling band inside the "
                               "judged window (stopped early)")
@@ -284,10 +356,17 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
         st = care_mod.stats(t)
         if st["calls"]:
             stats.update({f"{name}_{k}": v for k, v in st.items()})
+    stats.update(ext.stats())
+    if ext.steps and verdict.outcome != CONTROLLER_FAILURE:
+        verdict.reason += (f"; {ext.steps} steps needed extended precision "
+                           f"({care_ext.DPS} digits, from t = {ext.first * p.dt:.4g} s), "
+                           f"largest cond(P) {ext.max_cond:.2g}")
     if p.is_soft:
         metrics["peak_x6"] = float(max(met[C.MET_PEAK_X6], abs(x[5])))
     res = SimResult(p, t_rec[:n_done], X_rec[:n_done], Uc_rec[:n_done], Ua_rec[:n_done],
                     K_rec[:n_done], verdict, metrics, stats)
+    if p.controller == "freezing":
+        res.cond_P = C_rec[:n_done]
     if est.kind != "none" or p.sensors:
         res.xhat = Xh_rec[:n_done]
         res.y = Y_rec[:n_done]

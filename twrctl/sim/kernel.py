@@ -146,7 +146,7 @@ def workspace(nx: int, npl: int, mp: int, mc: int, Kf_fix: np.ndarray) -> tuple:
 @njit(cache=True, error_model="numpy", _nrt=False)
 def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
         x, cs, Klag, v, xhat, dxh, trk, trk5, trkf, req,
-        t_rec, X_rec, Uc_rec, Ua_rec, K_rec, Xh_rec, Y_rec, metrics, ws, i0):
+        t_rec, X_rec, Uc_rec, Ua_rec, K_rec, Xh_rec, Y_rec, C_rec, metrics, ws, i0):
     """Advance the closed loop from step i0; returns (step, status code).
 
     ``ci``/``cf``: integer / float configuration (indices in :mod:`.codes`).
@@ -155,7 +155,8 @@ def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
     where ``fbmask`` says so); ``xhat``/``dxh``: estimator state and its last
     derivative; ``merr[i]``: additive measurement error at step i (sensor models).
     ``cs`` = [integral of -x1 (thesis), previous -x1, steps done]; ``ws``: scratch
-    arrays from :func:`workspace`.
+    arrays from :func:`workspace`. ``C_rec``: cond(P) of the control CARE's solution at
+    each recorded sample (freezing; NaN otherwise).
     """
     plant = ci[K_.CI_PLANT]
     ctrl = ci[K_.CI_CTRL]
@@ -179,9 +180,11 @@ def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
     dt = cf[K_.CF_DT]
     vmax = cf[K_.CF_VMAX]
     bound = cf[K_.CF_BOUND]
+    x6_bound = cf[K_.CF_X6_BOUND]  # x6 is the controller's state: its own bound
     pitch_tol = cf[K_.CF_PITCH_TOL]
     rate_tol = cf[K_.CF_RATE_TOL]
     nx = x.shape[0]
+    n_phys = 5 if soft else nx
     mc = Kfix.shape[0]  # controller outputs
     mp = 2 if plant == K_.PLANT_TWR else 1  # plant inputs
     A, B, Aa, Ba, Qa, G, Ga, K, K5, u, ua, xn, y, work, A4t, Ae, Be, Kf, I4, dxn, rinv = ws
@@ -310,6 +313,11 @@ def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
                 for j in range(4):
                     Xh_rec[r, j] = xhat[j]
                     Y_rec[r, j] = v[j]
+                if ctrl == K_.CTRL_FREEZING:
+                    c_ = trk[_care.T_STAT][_care.S_COND]
+                    C_rec[r] = _care.cond_now(trk) if np.isnan(c_) else c_
+                else:
+                    C_rec[r] = np.nan
         _update_metrics(metrics, i, x, u, ua, i_win, pitch_tol, rate_tol)
         if stop_early and i >= i_win and (abs(x[2]) >= pitch_tol or abs(x[3]) >= rate_tol):
             return i, K_.ST_UNSETTLED
@@ -323,11 +331,15 @@ def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
         else:
             step_plant(plant, x, ua, cp, dt, ci[K_.CI_INTEG], thesis_int, clamp, work, xn)
         ok = True
-        for j in range(nx):
+        for j in range(n_phys):
             val = xn[j]
             if not (abs(val) <= bound):  # also catches NaN
                 ok = False
             x[j] = val
+        if soft:
+            x[5] = xn[5]
+            if not (abs(xn[5]) <= x6_bound):
+                ok = False
         if not ok:
             metrics[K_.MET_DIVERGED_STEP] = i + 1
             return i + 1, K_.ST_DIVERGED

@@ -22,7 +22,10 @@ class Criterion:
     window: float = 1.0  # s, the final stretch that is judged
     pitch_tol_deg: float = 0.5
     rate_tol_deg_s: float = 5.0
-    bound: float = 1e8  # any state beyond this (or non-finite) = diverged
+    bound: float = 1e8  # a physical state beyond this (or non-finite) = diverged
+    # the soft constraint's x6 is the controller's state, not the robot's: its own bound
+    # [V] (None: only required finite)
+    x6_bound: float | None = None
 
 
 @dataclass(frozen=True)
@@ -119,6 +122,7 @@ class Problem:
     position0: float = 0.0  # x1(0) when it does not follow the pitch [rad or m]
     criterion: Criterion = field(default_factory=Criterion)
     solver: str = "fast"  # "fast" (tracked Newton) | "scipy" (every step)
+    precision: str = "extended"  # "extended": uncertifiable steps in mpmath | "double"
     estimator: Estimator = field(default_factory=Estimator)
     sensors: tuple = ()  # SensorEffect, ...
     soft: SoftConstraint = field(default_factory=SoftConstraint)

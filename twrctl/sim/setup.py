@@ -110,8 +110,9 @@ def problem_from_scenario(sc: Scenario, source: str | None = None) -> Problem:
         conventions=Conventions(cv.gain_lag, cv.thesis_integral, cv.clamp_pitch),
         pitch_deg=init.pitch, rate_deg_s=init.pitch_rate, wheel_follows_pitch=wheel_follows,
         position0=position0,
-        criterion=Criterion(cr.window, cr.pitch_tol, cr.rate_tol, cr.bound),
-        solver=sc.controller.solver, record_every=sc.simulation.record_every,
+        criterion=Criterion(cr.window, cr.pitch_tol, cr.rate_tol, cr.bound, cr.x6_bound),
+        solver=sc.controller.solver, precision=sc.controller.precision,
+        record_every=sc.simulation.record_every,
         estimator=est, sensors=sensors, soft=soft, gain_at_true_state=cv.gain_at_true_state,
         iteration=itopt,
     )
