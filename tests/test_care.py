@@ -135,3 +135,74 @@ def test_every_compiled_size_follows_scipy():
             Ak = A + 1e-3 * k * np.eye(n)
             assert C.track(Ak, B @ B.T, Qn, trk, 1e-10, 8) == C.OK
         np.testing.assert_allclose(trk[C.T_P], C.care(Ak, B, Qn, Rn), rtol=1e-9)
+
+
+# ------------------------------------------------------------ true cond(P), extended precision
+
+def test_the_tracker_reports_the_true_cond_of_its_solutions():
+    """cond(P) in the statistics is lambda_max / lambda_min of the accepted solutions (the
+    largest over them), not the Cholesky-diagonal lower bound."""
+    trk = C.new_tracker(5, Q)
+    conds = []
+    for i in range(400):
+        A, B = twr.sdc_matrices([0, 0, np.radians(60 - 0.1 * i), np.radians(-200 + i), 0],
+                                C_EV3, "A")
+        _advance(trk, A, B)
+        ev = np.linalg.eigvalsh(trk[C.T_P])
+        conds.append(ev[-1] / ev[0])
+        assert C.last_cond(trk) == pytest.approx(conds[-1], rel=1e-8)
+    assert C.max_cond(trk) == pytest.approx(max(conds), rel=1e-8)
+    assert trk[C.T_STAT][C.S_LB_MAX] < 0.5 * max(conds)  # the old figure was a bound below
+
+
+def _soft_care(x6, pitch_deg=14.0, rate_deg_s=-200.0):
+    from twrctl.models import soft
+    A5, B5 = twr.sdc_matrices([0, 0, np.radians(pitch_deg), np.radians(rate_deg_s), 0],
+                              C_EV3, "A")
+    Aa, Ba = soft.augmented(A5, B5, x6, 8.3)
+    Qa, Ra = soft.augmented_weights(Q, 10.0, x6, 8.3)
+    return Aa, Ba, Qa, Ra
+
+
+def test_extended_precision_agrees_with_scipy_where_double_resolves_the_care():
+    from twrctl.control import care_ext
+    A, B, Qa, Ra = _soft_care(50.0)
+    P = C.care(A, B, Qa, Ra)
+    sol = care_ext.solve(A, B, Qa, Ra, P * (1 + 1e-4))  # a perturbed start
+    assert sol is not None
+    np.testing.assert_allclose(sol.P, P, rtol=1e-9, atol=1e-9 * np.abs(P).max())
+    ev = np.linalg.eigvalsh(P)
+    assert sol.cond == pytest.approx(ev[-1] / ev[0], rel=1e-6)
+
+
+def test_extended_precision_certifies_where_double_cannot():
+    """At x6 = 1e8 V cond(P) is beyond 1e16: the double-precision Cholesky certificate of
+    the rounded solution fails (or scipy fails), the extended one holds, and the gain from
+    the rounded P equals the extended-precision gain to double precision."""
+    from twrctl.control import care_ext
+    P = None
+    x6s = np.geomspace(50.0, 1e8, 120)  # continuation from a solution double resolves
+    A, B, Qa, Ra = _soft_care(x6s[0])
+    start = C.care(A, B, Qa, Ra)
+    for x6 in x6s:
+        A, B, Qa, Ra = _soft_care(x6)
+        sol = care_ext.solve(A, B, Qa, Ra, start)
+        assert sol is not None, x6
+        start = sol.P_fx
+    assert sol.cond > 1e17
+    K_mp = [v / care_ext.ONE / Ra[0, 0] for v in sol.P_fx[5]]
+    np.testing.assert_allclose(sol.P[5] / Ra[0, 0], K_mp, rtol=1e-15)
+    try:
+        P = C.care(A, B, Qa, Ra)
+    except C.CareError:
+        P = None
+    if P is not None:  # scipy returns something: it is not certifiably the solution
+        assert np.linalg.eigvalsh(P)[0] <= 0 or \
+            np.abs(P - sol.P).max() > 1e-6 * np.abs(sol.P).max()
+
+
+def test_extended_precision_refuses_an_unstabilisable_care():
+    from twrctl.control import care_ext
+    A = np.diag([1.0, 2.0])  # the second mode is unstable and B does not reach it
+    B = np.array([[1.0], [0.0]])
+    assert care_ext.solve(A, B, np.eye(2), np.eye(1), np.eye(2)) is None

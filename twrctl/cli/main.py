@@ -130,7 +130,7 @@ def simulate(
                   f"{result.metrics['peak_u_cmd']:.3f} / {result.metrics['peak_u']:.3f} {unit}")
     cond = result.solver_stats.get("care_max_cond_P")
     if cond is not None:
-        t.add_row("largest cond(P) (lower bound)", f"{cond:.3g}")
+        t.add_row("largest cond(P)", f"{cond:.3g}")
     t.add_row("settling time", f"{result.metrics['settling_time_s']:.3f} s")
     pos_unit = "deg" if problem.system == "twr" else "m"
     pos = result.metrics["peak_position"]

@@ -8,29 +8,35 @@ solver returns rounding noise or fails. The gain ``K = R^-1 B' P`` is still well
 determined; what is missing is precision to *decide* and *certify* the solution.
 
 :func:`solve` does that in mixed precision: Newton corrections
-``P <- P + L^-1(-Res(P))`` with the residual ``Res(P)`` evaluated in mpmath at
-``dps`` digits and the Lyapunov operator ``L(X) = Acl'X + X Acl`` of the closed
-loop factorised in double (iterative refinement: each correction removes the
-error up to cond(L) eps, so P converges to the working precision). The
-solution is accepted only with a certificate computed in the same precision:
-Cholesky factorisations of P and of ``-(Acl'P + P Acl)``, which prove the
-closed loop Hurwitz (Lyapunov), so it is the stabilising solution. cond(P) is
-then the true one, ``lambda_max / lambda_min`` of the certified P.
+``P <- P + L^-1(-Res(P))`` with the residual ``Res(P)`` evaluated exactly in
+fixed-point integer arithmetic (``FRAC_BITS`` = 256 fractional bits, about 77
+decimal digits, Python integers: no bound on the integer part) and the Lyapunov
+operator ``L(X) = Acl'X + X Acl`` of the closed loop factorised in double
+(iterative refinement: each correction removes the error up to cond(L) eps, so P
+converges to the working precision). Every double input is exact in this format.
+The solution is accepted only with a certificate computed in the same arithmetic:
+LDL' factorisations of P and of ``-(Acl'P + P Acl) = Q + PGP - Res(P)`` with
+positive pivots, which prove the closed loop ``Acl = A - G P`` Hurwitz
+(Lyapunov), so it is the stabilising solution. cond(P) is then the true one:
+``lambda_max(P) lambda_max(P^-1)``, both resolved in double once P^-1 is formed
+in the fixed-point arithmetic.
+
+Measured against mpmath (60 digits) on the same steps: the integer version takes
+about 1 ms a step, mpmath 10-20 ms (see results/soft-limits/README.md).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 
-import mpmath
 import numpy as np
 import scipy.linalg
 
 from .care import lyap_operator
 
-DPS = 60  # working digits: covers cond(P) up to ~1e40 with 20 digits to spare
+FRAC_BITS = 256  # fractional bits of the fixed-point arithmetic (~77 digits)
+ONE = 1 << FRAC_BITS
 MAXIT = 40
-_CTX = mpmath.MPContext()  # its own context: the global mpmath.mp is left alone
 
 
 @dataclass
@@ -38,15 +44,27 @@ class ExtendedSolution:
     """A certified stabilising solution found in extended precision."""
 
     P: np.ndarray  # rounded to double (what the gain is computed from)
-    P_mp: object  # the solution at working precision (warm start of the next step)
+    P_fx: list  # the solution in fixed point (warm start of the next step)
     cond: float  # cond(P) = lambda_max / lambda_min of the certified solution
     iterations: int
-    dps: int
+    digits: int  # decimal digits of the arithmetic
 
 
-def _mp(ctx, X) -> list:
-    """A double matrix as rows of exact mpf values."""
-    return [[ctx.mpf(float(v)) for v in row] for row in np.atleast_2d(X)]
+def _fx(x: float) -> int:
+    """A double in fixed point, exactly (scaling by a power of two)."""
+    return int(math.ldexp(float(x), FRAC_BITS))
+
+
+def _fl(a: int) -> float:
+    return a / ONE  # int / int: correctly rounded
+
+
+def _fxm(X) -> list:
+    return [[_fx(v) for v in row] for row in np.atleast_2d(X)]
+
+
+def _flm(X) -> np.ndarray:
+    return np.array([[_fl(v) for v in row] for row in X])
 
 
 def _sparse_cols(X, n) -> list:
@@ -54,56 +72,58 @@ def _sparse_cols(X, n) -> list:
     return [[(k, X[k][j]) for k in range(n) if X[k][j] != 0] for j in range(n)]
 
 
-def _residual(ctx, Acols, Gcols, Q, P, n):
-    """Res(P) = A'P + PA - P G P + Q (eq. 5.5), its upper triangle, and G P."""
-    GP = [[ctx.fsum(g * P[k][j] for k, g in Gcols[i]) if Gcols[i] else ctx.zero
-           for j in range(n)] for i in range(n)]  # (G symmetric: column i = row i)
-    AtP = [[ctx.fsum(a * P[k][j] for k, a in Acols[i]) if Acols[i] else ctx.zero
-            for j in range(n)] for i in range(n)]
-    res = [[None] * n for _ in range(n)]
+def _residual(Acols, Gcols, Q, P, n):
+    """Res(P) = A'P + PA - P G P + Q (eq. 5.5, symmetric) and G P, in fixed point (each
+    sum of products exact, one rounding)."""
+    F = FRAC_BITS
+    GP = [[sum(g * P[k][j] for k, g in Gcols[i]) >> F for j in range(n)] for i in range(n)]
+    AtP = [[sum(a * P[k][j] for k, a in Acols[i]) for j in range(n)] for i in range(n)]
+    res = [[0] * n for _ in range(n)]
     for i in range(n):
+        Pi = P[i]
         for j in range(i, n):
-            v = Q[i][j] + AtP[i][j] + AtP[j][i] - ctx.fdot(P[i], [GP[k][j] for k in range(n)])
-            res[i][j] = res[j][i] = v
+            v = (AtP[i][j] + AtP[j][i] - sum(Pi[k] * GP[k][j] for k in range(n))) >> F
+            res[i][j] = res[j][i] = Q[i][j] + v
     return res, GP
 
 
-def _chol(ctx, X, n):
-    """Cholesky factor (rows) of symmetric X, or None unless X > 0."""
-    L = [[ctx.zero] * n for _ in range(n)]
+def _ldl(X, n):
+    """Unit lower L and pivots D of X = L D L' in fixed point; None unless every pivot
+    is positive (X > 0)."""
+    F = FRAC_BITS
+    L = [[0] * n for _ in range(n)]
+    D = [0] * n
     for j in range(n):
-        s = X[j][j] - ctx.fdot(L[j][:j], L[j][:j])
-        if not s > 0:
+        d = X[j][j] - (sum(L[j][k] * L[j][k] * D[k] for k in range(j)) >> (2 * F))
+        if d <= 0:
             return None
-        d = ctx.sqrt(s)
-        L[j][j] = d
+        D[j] = d
+        L[j][j] = ONE
         for i in range(j + 1, n):
-            L[i][j] = (X[i][j] - ctx.fdot(L[i][:j], L[j][:j])) / d
-    return L
+            num = X[i][j] - (sum(L[i][k] * L[j][k] * D[k] for k in range(j)) >> (2 * F))
+            L[i][j] = (num << F) // d
+    return L, D
 
 
-def _lambda_min(ctx, L, n, v0) -> object:
-    """Smallest eigenvalue of L L' by inverse iteration (Rayleigh quotient to 1e-10)."""
-    v = [ctx.mpf(float(c)) for c in v0]
-    old = None
-    for _ in range(60):
-        y = [ctx.zero] * n
-        for i in range(n):  # L y = v
-            y[i] = (v[i] - ctx.fdot(L[i][:i], y[:i])) / L[i][i]
-        for i in range(n - 1, -1, -1):  # L' z = y
-            y[i] = (y[i] - ctx.fdot([L[k][i] for k in range(i + 1, n)], y[i + 1:])) / L[i][i]
-        rq = ctx.fdot(v, y)  # 1 / lambda_min
-        nrm = ctx.sqrt(ctx.fdot(y, y))
-        v = [c / nrm for c in y]
-        if old is not None and abs(rq - old) <= 1e-10 * abs(rq):
-            break
-        old = rq
-    return 1 / rq
+def _inverse(L, D, n) -> np.ndarray:
+    """P^-1 = L^-T D^-1 L^-1 from the fixed-point LDL' factors, rounded to double."""
+    F = FRAC_BITS
+    cols = []
+    for c in range(n):  # column c of P^-1: solve L y = e_c, y /= D, L' z = y
+        y = [0] * n
+        for i in range(n):
+            y[i] = (ONE if i == c else 0) - (sum(L[i][k] * y[k] for k in range(i)) >> F)
+        y = [(y[i] << F) // D[i] for i in range(n)]
+        for i in range(n - 1, -1, -1):
+            y[i] = y[i] - (sum(L[k][i] * y[k] for k in range(i + 1, n)) >> F)
+        cols.append([_fl(v) for v in y])
+    Pinv = np.array(cols).T
+    return 0.5 * (Pinv + Pinv.T)
 
 
 def extrapolate(history):
-    """Quadratic (linear, constant) extrapolation of the last three (two, one) mp
-    solutions of consecutive steps, oldest first."""
+    """Quadratic (linear, constant) extrapolation of the last three (two, one)
+    fixed-point solutions of consecutive steps, oldest first."""
     n = len(history[-1])
     if len(history) >= 3:
         a, b, c = history[-3:]
@@ -111,56 +131,84 @@ def extrapolate(history):
     if len(history) == 2:
         b, c = history[-2:]
         return [[2 * c[i][j] - b[i][j] for j in range(n)] for i in range(n)]
-    return history[-1]
+    return [list(r) for r in history[-1]]
 
 
-def solve(A, B, Q, R, P0, *, dps: int = DPS, maxit: int = MAXIT) -> ExtendedSolution | None:
+def solve(A, B, Q, R, P0, *, cond_hint: float = 1e16, maxit: int = MAXIT
+          ) -> ExtendedSolution | None:
     """Stabilising solution of the CARE (eq. 5.5) from the start ``P0`` (a double array,
-    or the mp rows of a previous solve), certified at ``dps`` digits; None when the
-    iteration does not converge or the certificate fails."""
-    ctx = _CTX
-    ctx.dps = dps
+    or the fixed-point rows of a previous solve), certified in extended precision; None
+    when the iteration does not converge or the certificate fails.
+
+    The iteration stops when every entry's correction is below 2^-56 of the entry (the
+    rounded P, and its gain, are then the double precision rounding of the iterate) and
+    the certificate holds; while it does not, it converges further (by 1e-8 at a time)
+    down to what the arithmetic resolves. The Lyapunov operator is factorised at the
+    start and again only when a correction contracts by less than 1e-3 (chord steps).
+    ``cond_hint`` is not needed for that and only kept for callers' statistics."""
     n = A.shape[0]
     G = np.atleast_2d(B) @ np.linalg.solve(np.atleast_2d(R), np.atleast_2d(B).T)
-    Am, Gm, Qm = _mp(ctx, A), _mp(ctx, 0.5 * (G + G.T)), _mp(ctx, Q)
-    Acols, Gcols = _sparse_cols(Am, n), _sparse_cols(Gm, n)
-    P = _mp(ctx, P0) if isinstance(P0, np.ndarray) else [list(r) for r in P0]
+    Am, Qm = _fxm(A), _fxm(Q)
+    Acols, Gcols = _sparse_cols(Am, n), _sparse_cols(_fxm(0.5 * (G + G.T)), n)
+    P = _fxm(P0) if isinstance(P0, np.ndarray) else [list(r) for r in P0]
     L = np.zeros((n * (n + 1) // 2,) * 2)
-    tol = 10.0 ** (-(dps - 12))
+    floor = 2.0 ** -(FRAC_BITS - 40)  # what the arithmetic resolves (relative)
+    tol = 2.0 ** -56
     last = math.inf
-    for it in range(1, maxit + 1):
-        res, GP = _residual(ctx, Acols, Gcols, Qm, P, n)
-        Acl = np.array([[float(Am[i][j] - GP[i][j]) for j in range(n)] for i in range(n)])
-        lyap_operator(Acl, L)
-        try:
-            d = scipy.linalg.lu_solve(scipy.linalg.lu_factor(L), np.array(
-                [-float(res[i][j]) for i in range(n) for j in range(i, n)]))
-        except (ValueError, np.linalg.LinAlgError):
-            return None
+    lu = None
+    it = 0
+    while it < maxit:
+        it += 1
+        res, GP = _residual(Acols, Gcols, Qm, P, n)
+        if lu is None:
+            Acl = np.array([[_fl(Am[i][j] - GP[i][j]) for j in range(n)] for i in range(n)])
+            lyap_operator(Acl, L)
+            try:
+                lu = scipy.linalg.lu_factor(L)
+            except (ValueError, np.linalg.LinAlgError):
+                return None
+        d = scipy.linalg.lu_solve(lu, np.array(
+            [-_fl(res[i][j]) for i in range(n) for j in range(i, n)]), check_finite=False)
         if not np.all(np.isfinite(d)):
             return None
         e = 0
+        big = 0.0  # the largest correction relative to its entry
+        pmax = 0.0
         for i in range(n):
             for j in range(i, n):
-                P[i][j] = P[j][i] = P[i][j] + ctx.mpf(float(d[e]))
+                v = P[i][j] + _fx(d[e])
+                P[i][j] = P[j][i] = v
+                fv = abs(_fl(v))
+                pmax = max(pmax, fv)
+                big = max(big, abs(d[e]) / fv if fv > 0 else math.inf)
                 e += 1
         dmax = float(np.abs(d).max())
-        if dmax <= tol * max(abs(float(v)) for row in P for v in row):
-            break
         if it > 4 and dmax > 0.5 * last:  # no longer contracting
             return None
+        if dmax > 1e-3 * last:
+            lu = None  # a stale factorisation: refactorise at the new P
         last = dmax
-    else:
-        return None
-    # the certificate: P > 0 and -(Acl'P + P Acl) > 0 prove Acl = A - G P Hurwitz
-    res, GP = _residual(ctx, Acols, Gcols, Qm, P, n)
-    # Acl'P + P Acl = A'P + PA - 2 PGP = Res(P) - Q - PGP
-    S = [[Qm[i][j] + ctx.fdot(P[i], [GP[k][j] for k in range(n)]) - res[i][j]
+        if big > tol and dmax > floor * pmax:
+            continue
+        cert = _certify(Acols, Gcols, Qm, P, n)
+        if cert is not None:
+            return ExtendedSolution(_flm(P), P, cert, it, int(FRAC_BITS * math.log10(2)))
+        if tol <= floor or dmax <= floor * pmax:
+            return None
+        tol = max(tol * 1e-8, floor)  # not yet: converge further and try again
+    return None
+
+
+def _certify(Acols, Gcols, Qm, P, n) -> float | None:
+    """cond(P) if P > 0 and -(Acl'P + P Acl) = Q + PGP - Res(P) > 0 (Acl = A - G P is
+    then Hurwitz: P is the stabilising solution), else None."""
+    F = FRAC_BITS
+    res, GP = _residual(Acols, Gcols, Qm, P, n)
+    S = [[Qm[i][j] + (sum(P[i][k] * GP[k][j] for k in range(n)) >> F) - res[i][j]
           for j in range(n)] for i in range(n)]
-    Lp = _chol(ctx, P, n)
-    if Lp is None or _chol(ctx, S, n) is None:
+    fac = _ldl(P, n)
+    if fac is None or _ldl(S, n) is None:
         return None
-    Pd = np.array([[float(v) for v in row] for row in P])
-    w, V = np.linalg.eigh(Pd)  # lambda_max is resolved in double; lambda_min is not
-    cond = float(w[-1] / _lambda_min(ctx, Lp, n, V[:, 0]))
-    return ExtendedSolution(Pd, P, cond, it, dps)
+    lam_max = np.linalg.eigvalsh(_flm(P))[-1]  # the largest eigenvalues are resolved in
+    inv_max = np.linalg.eigvalsh(_inverse(*fac, n))[-1]  # double, of P and of P^-1
+    return float(lam_max * inv_max)

@@ -10,6 +10,7 @@ Layout (every dataset has ``units`` and ``description`` attributes)::
     /inputs/commanded          (N, m)      V (TWR) or N (cart-pole), before saturation
     /inputs/applied            (N, m)      after saturation
     /gains/K                   (N, m, n)   gain used at each sample (u = -K x)
+    /gains/cond_P              (N,)        freezing: cond(P) of the CARE solution behind K
     attrs: twrctl_version, scenario (YAML, all defaults filled in), verdict,
            verdict_time, metrics (JSON), created
 
@@ -121,6 +122,10 @@ def write_trace(path: str | Path, result, scenario: dict | None = None,
             g = h5.create_group("gains")
             _dataset(g, "K", result.K, f"{iu} per state unit",
                      "feedback gain used at each sample, u = -K x")
+            if getattr(result, "cond_P", None) is not None:
+                _dataset(g, "cond_P", result.cond_P, "1",
+                         "cond(P) = lambda_max / lambda_min of the control CARE's solution "
+                         "at each sample (NaN where double precision does not resolve it)")
     return path
 
 

@@ -138,8 +138,11 @@ class _Extended:
         self.steps = 0
         self.first = None
         self.max_cond = 0.0
+        self.digits = 0
         self.seconds = 0.0
         self.hist: dict[int, tuple[int, list]] = {}  # tracker -> (step, mp solutions)
+        self.last_cond: dict[int, float] = {}  # tracker -> cond(P) of its last solve
+        self.failed: dict[int, int] = {}  # tracker -> step of its last failed attempt
 
     def solve(self, trk, k: int, i: int, A, B, Q, R) -> bool:
         t0 = time.perf_counter()
@@ -148,18 +151,23 @@ class _Extended:
             hist = []
         start = care_ext.extrapolate(hist) if hist else \
             trk[care_mod.T_H][trk[care_mod.T_META][care_mod.M_HEAD]]
-        sol = care_ext.solve(A, B, Q, R, start)
+        hint = max(self.last_cond.get(k, 0.0), care_mod.last_cond(trk) if not hist else 0.0,
+                   care_mod.COND_DOUBLE)
+        sol = care_ext.solve(A, B, Q, R, start, cond_hint=hint)
         if sol is None and hist:  # the extrapolation misled: from the last solution
-            sol = care_ext.solve(A, B, Q, R, hist[-1])
+            sol = care_ext.solve(A, B, Q, R, hist[-1], cond_hint=hint)
         self.seconds += time.perf_counter() - t0
         if sol is None:
             self.hist.pop(k, None)
+            self.failed[k] = i
             return False
-        self.hist[k] = (i, (hist + [sol.P_mp])[-3:])
+        self.hist[k] = (i, (hist + [sol.P_fx])[-3:])
+        self.last_cond[k] = sol.cond
         care_mod.place(trk, sol.P, sol.cond)
         self.steps += 1
         self.first = i if self.first is None else self.first
         self.max_cond = max(self.max_cond, sol.cond)
+        self.digits = max(self.digits, sol.digits)
         return True
 
     def stats(self) -> dict:
@@ -291,36 +299,37 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
         if status in trackers:
             t, k = trackers[status]
             rA, rB, rQ, rR = req[k]
-            if offered.get(k) != i and not robust_only:  # first a fast candidate ...
+            # where double precision does not resolve the last solution, extended
+            # precision first; otherwise a fast double candidate, then the reference
+            beyond = extended and care_mod.last_cond(t) >= care_mod.COND_DOUBLE
+            if beyond and ext.failed.get(k) != i:
+                if ext.solve(t, k, i, rA, rB, rQ, rR):
+                    continue
+            if offered.get(k) != i and not robust_only:
                 offered[k] = i
                 P = care_mod.care_schur(rA, rB @ np.linalg.solve(rR, rB.T), rQ)
                 if P is not None:
                     care_mod.offer(t, P)
                     continue
-            # ... then the reference solver, or, where double precision cannot resolve
-            # the solution (or scipy fails), extended precision
-            beyond = extended and care_mod.last_cond(t) >= care_mod.COND_DOUBLE
-            if beyond and ext.solve(t, k, i, rA, rB, rQ, rR):
-                continue
             try:
                 P = care_mod.care(rA, rB, rQ, rR)
             except care_mod.CareError as exc:
-                if extended and not beyond and ext.solve(t, k, i, rA, rB, rQ, rR):
+                if extended and ext.failed.get(k) != i and ext.solve(t, k, i, rA, rB, rQ, rR):
                     continue
                 what = {0: "controller", 1: "K5-helper", 2: "Kalman-filter"}[k]
                 outcome = ESTIMATOR_FAILURE if k == 2 else CONTROLLER_FAILURE
                 extra = f"; x6 = {x[5]:.3g} V" if p.is_soft else ""
                 cond = care_mod.last_cond(t)
                 how = (f"neither scipy's Schur solver ({exc}) nor extended precision "
-                       f"({care_ext.DPS} digits) found a certified stabilising solution"
+                       f"({care_ext.FRAC_BITS}-bit fixed point) found a certified stabilising solution"
                        if extended else f"scipy's Schur solver failed ({exc})")
                 verdict = Verdict(outcome, i * p.dt,
                                   f"the {what} CARE: the tracker could not certify a "
                                   f"solution and {how}; cond(P) of the last accepted "
                                   f"solution {cond:.2g}{extra}", x.tolist())
                 break
-            if extended and _cond(P) >= care_mod.COND_DOUBLE and \
-                    ext.solve(t, k, i, rA, rB, rQ, rR):  # scipy's P is not resolved
+            if extended and ext.failed.get(k) != i and _cond(P) >= care_mod.COND_DOUBLE \
+                    and ext.solve(t, k, i, rA, rB, rQ, rR):  # scipy's P is not resolved
                 continue
             care_mod.place(t, P)
             continue
@@ -359,7 +368,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     stats.update(ext.stats())
     if ext.steps and verdict.outcome != CONTROLLER_FAILURE:
         verdict.reason += (f"; {ext.steps} steps needed extended precision "
-                           f"({care_ext.DPS} digits, from t = {ext.first * p.dt:.4g} s), "
+                           f"({ext.digits} digits, from t = {ext.first * p.dt:.4g} s), "
                            f"largest cond(P) {ext.max_cond:.2g}")
     if p.is_soft:
         metrics["peak_x6"] = float(max(met[C.MET_PEAK_X6], abs(x[5])))
