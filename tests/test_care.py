@@ -180,17 +180,18 @@ def test_extended_precision_certifies_where_double_cannot():
     the rounded solution fails (or scipy fails), the extended one holds, and the gain from
     the rounded P equals the extended-precision gain to double precision."""
     from twrctl.control import care_ext
-    P = None
+    sol = None
     x6s = np.geomspace(50.0, 1e8, 120)  # continuation from a solution double resolves
     A, B, Qa, Ra = _soft_care(x6s[0])
     start = C.care(A, B, Qa, Ra)
     for x6 in x6s:
         A, B, Qa, Ra = _soft_care(x6)
-        sol = care_ext.solve(A, B, Qa, Ra, start)
+        sol = care_ext.solve(A, B, Qa, Ra, start, cond_hint=1e16 if sol is None else sol.cond)
         assert sol is not None, x6
-        start = sol.P_fx
+        start = [sol.P_fx]
     assert sol.cond > 1e17
-    K_mp = [v / care_ext.ONE / Ra[0, 0] for v in sol.P_fx[5]]
+    rows, bits = sol.P_fx
+    K_mp = [v / (1 << bits) / Ra[0, 0] for v in rows[5]]
     np.testing.assert_allclose(sol.P[5] / Ra[0, 0], K_mp, rtol=1e-15)
     try:
         P = C.care(A, B, Qa, Ra)

@@ -149,13 +149,12 @@ class _Extended:
         step, hist = self.hist.get(k, (-2, []))
         if step != i - 1:  # not consecutive: start from the tracker's last solution
             hist = []
-        start = care_ext.extrapolate(hist) if hist else \
-            trk[care_mod.T_H][trk[care_mod.T_META][care_mod.M_HEAD]]
-        hint = max(self.last_cond.get(k, 0.0), care_mod.last_cond(trk) if not hist else 0.0,
-                   care_mod.COND_DOUBLE)
+        start = hist if hist else trk[care_mod.T_H][trk[care_mod.T_META][care_mod.M_HEAD]]
+        hint = self.last_cond.get(k, 0.0) if hist else care_mod.last_cond(trk)
+        hint = hint if hint > care_mod.COND_DOUBLE else care_mod.COND_DOUBLE  # (NaN too)
         sol = care_ext.solve(A, B, Q, R, start, cond_hint=hint)
-        if sol is None and hist:  # the extrapolation misled: from the last solution
-            sol = care_ext.solve(A, B, Q, R, hist[-1], cond_hint=hint)
+        if sol is None and len(hist) > 1:  # the extrapolation misled: from the last one
+            sol = care_ext.solve(A, B, Q, R, hist[-1:], cond_hint=hint)
         self.seconds += time.perf_counter() - t0
         if sol is None:
             self.hist.pop(k, None)
@@ -321,7 +320,9 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
                 extra = f"; x6 = {x[5]:.3g} V" if p.is_soft else ""
                 cond = care_mod.last_cond(t)
                 how = (f"neither scipy's Schur solver ({exc}) nor extended precision "
-                       f"({care_ext.FRAC_BITS}-bit fixed point) found a certified stabilising solution"
+                       f"(fixed point, {care_ext.bits_for(care_mod.last_cond(t))} bits, "
+                       f"with the Newton correction in double) found a certified "
+                       f"stabilising solution"
                        if extended else f"scipy's Schur solver failed ({exc})")
                 verdict = Verdict(outcome, i * p.dt,
                                   f"the {what} CARE: the tracker could not certify a "
