@@ -35,13 +35,13 @@ reference:
     - {at: {controller: "Freezing, hard"}, value: 90}
     - {at: {controller: "Freezing with EKF, hard"}, value: 90}
     - {at: {controller: "Freezing, soft"}, value: 88.0,
-       note: &soft "soft constraint: every twrctl run above its limit ends in a Riccati (CARE)
-         failure of the 6-state augmented model once the constraint state x6 has grown
-         past about 1e6 V (within 0.1 s of the start), not in the robot falling; the
-         thesis's MATLAB kept solving with x6 near 2.3e18 (Fig. 6.45). This limit is set
-         by the solver, not by the dynamics (for Model A at 8.3 V the thesis's own script
-         stops at 13.8 deg in Octave, an independent scipy implementation at 16.2 deg,
-         the thesis prints 16.8 deg), so soft-constraint cells are not reproducible to
-         0.1 deg"}
+       note: &soft "soft constraint: twrctl solves and certifies in extended precision
+         (fixed point, control/care_ext.py) every step of the 6-state augmented CARE that
+         double precision cannot decide (cond(P) grows about as x6^2, past 1e30), so this
+         limit is no longer where a double-precision solver gives up (14.6 deg for Model A
+         at 8.3 V); results/soft-limits/soft-limits.md gives, per cell, the double-precision
+         limit, the independent figures and what decides the limit (the verdict at the first
+         failing angle). The thesis's MATLAB solved in double precision (x6 up to 2.3e18,
+         Fig. 6.45), so its soft-constraint numbers are not reproducible to 0.1 deg"}
     - {at: {controller: "Freezing with EKF, soft"}, value: 86.2,
        note: *soft}

@@ -91,16 +91,39 @@ def test_soft_constraint_trace_records_x6_and_the_applied_voltage():
     assert np.abs(res.u).max() <= 8.3
 
 
-def test_soft_constraint_failures_are_explained():
-    """Above twrctl's soft-constraint maximum every run ends in a CARE failure at a huge
-    x6, after passing through states where cond(P) exceeds double precision."""
-    sc = load(THESIS / "twr-ev3-freezing-A-soft-8v3.yaml", ["initial.pitch=14.7"])
-    res = simulate(problem_from_scenario(sc))
-    assert res.verdict.outcome == "controller failure"
-    assert res.verdict.time < 0.1
-    assert abs(res.verdict.state[5]) > 1e6
-    assert "x6" in res.verdict.reason
-    assert res.solver_stats["care_max_cond_P"] > 1e15
-    ok = simulate(problem_from_scenario(load(THESIS / "twr-ev3-freezing-A-soft-8v3.yaml",
-                                              ["initial.pitch=14.1"])))
-    assert ok.solver_stats["care_max_cond_P"] > 1e10
+def test_soft_constraint_steps_beyond_double_precision_are_decided_in_extended():
+    """At 14.7 deg the soft constraint's CARE passes cond(P) 1e19 (x6 ~ 5e6 V): in double
+    precision only (the engine before issue 17) the run ends in a CARE failure within
+    0.1 s; the default engine solves and certifies those steps in extended precision, says
+    so in the verdict, and the robot balances."""
+    sc = THESIS / "twr-ev3-freezing-A-soft-8v3.yaml"
+    dbl = simulate(problem_from_scenario(load(sc, ["initial.pitch=14.7",
+                                                   "controller.precision=double"])),
+                   record=False)
+    assert dbl.verdict.outcome == "controller failure"
+    assert dbl.verdict.time < 0.1
+    assert abs(dbl.verdict.state[5]) > 1e6
+    assert "x6" in dbl.verdict.reason
+    assert "care_extended_solves" not in dbl.solver_stats
+    ext = simulate(problem_from_scenario(load(sc, ["initial.pitch=14.7"])), record=False)
+    assert ext.verdict.outcome == "stabilised"
+    assert "extended precision" in ext.verdict.reason
+    assert 100 < ext.solver_stats["care_extended_solves"] < 5000
+    assert 1e18 < ext.solver_stats["care_extended_max_cond_P"] < 1e21
+    assert ext.metrics["peak_x6"] > 1e6
+
+
+def test_the_constraint_state_has_its_own_bound():
+    """x6 is the controller's state, not the robot's: criterion.x6_bound judges it (off by
+    default); the robot's states keep criterion.bound."""
+    sc = THESIS / "twr-ev3-freezing-A-soft-8v3.yaml"
+    ok = simulate(problem_from_scenario(load(sc, ["initial.pitch=14.0"])), record=False)
+    assert ok.verdict.outcome == "stabilised" and ok.metrics["peak_x6"] > 4e4
+    cut = simulate(problem_from_scenario(load(sc, ["initial.pitch=14.0",
+                                                   "criterion.x6_bound=1e4"])), record=False)
+    assert cut.verdict.outcome == "diverged"
+    assert "x6" in cut.verdict.reason and "x6_bound" in cut.verdict.reason
+    assert 1e4 < abs(cut.verdict.state[5]) < 1.01e4
+    assert cut.verdict.time < 0.1
+    with pytest.raises(ScenarioError, match="x6_bound"):
+        load(sc, ["criterion.x6_bound=-1"])

@@ -1,18 +1,64 @@
-"""The thesis's tables: each shipped scenario gives the thesis's maximum angle to 0.1 deg."""
+"""The thesis's tables: each shipped scenario gives the thesis's maximum angle to 0.1 deg,
+and the committed tables (results/tables/) hold what the code computes."""
+import functools
+import math
 from dataclasses import replace
 from pathlib import Path
 
+import h5py
 import numpy as np
 import pytest
 
-from twrctl.analysis.sweep import max_angle
+from twrctl.analysis.cache import canonical_json, code_version, scenario_part
+from twrctl.analysis.study import IGNORED, load_study
+from twrctl.analysis.sweep import judge, max_angle
 from twrctl.control.care import care
-from twrctl.io.scenario import load
+from twrctl.io.scenario import load, resolved_dict
 from twrctl.sim.engine import simulate
 from twrctl.sim.setup import problem_from_scenario
 
-THESIS = Path(__file__).resolve().parents[1] / "scenarios" / "thesis"
+ROOT = Path(__file__).resolve().parents[1]
+THESIS = ROOT / "scenarios" / "thesis"
 CASES = sorted(p.name for p in THESIS.glob("*.yaml"))
+TABLES = sorted((ROOT / "results" / "tables").glob("table-6-*.h5"))
+
+
+def _physics(resolved: dict) -> str:
+    """What a maximum-angle search reads of a scenario (its cache identity)."""
+    return canonical_json(scenario_part(resolved, IGNORED["max_angle"]))
+
+
+@functools.lru_cache(maxsize=1)
+def committed_cells() -> dict:
+    """Every committed table cell: scenario physics -> [(table, labels, value)]."""
+    out: dict = {}
+    for h5path in TABLES:
+        st = load_study(ROOT / "studies" / f"{h5path.stem}.yaml")
+        with h5py.File(h5path) as f:
+            values = f["value"][()]
+        for c in st.cells:
+            if c.resolved is not None:
+                out.setdefault(_physics(c.resolved), []).append(
+                    (h5path.stem, c.labels, float(values[c.index])))
+    return out
+
+
+def test_committed_tables_are_what_the_current_code_computes():
+    """Each table carries the hash of the numerical source it was computed with: a table
+    not regenerated after a change of models/, control/, sim/, ... fails here (regenerate
+    with the commands in results/tables/README.md)."""
+    assert len(TABLES) == 4
+    for h5path in TABLES:
+        with h5py.File(h5path) as f:
+            assert f.attrs["twrctl_version"] == code_version(), h5path.name
+        assert code_version() in h5path.with_suffix(".md").read_text(), h5path.name
+
+
+def test_the_thesis_cases_cover_committed_table_cells():
+    """The cells test_thesis_maximum_angle checks against the committed tables."""
+    found = [n for n in CASES if _physics(resolved_dict(load(THESIS / n))) in
+             committed_cells()]
+    assert len(found) >= 12, found
 
 
 def test_every_case_of_the_issue_has_a_scenario():
@@ -31,10 +77,23 @@ def test_thesis_maximum_angle(name):
         pytest.skip("no thesis value recorded")
     if sc.reference.twrctl_deg is not None:  # differs from the thesis, with a reason
         ref = sc.reference.twrctl_deg
-    res = max_angle(problem_from_scenario(sc), lo=sc.sweep.lo, hi=sc.sweep.hi,
-                    tol=sc.sweep.tol, coarse_step=sc.sweep.coarse_step, jobs=1)
-    assert res.max_angle_deg == pytest.approx(ref, abs=1e-9), res.as_dict()
-    assert res.monotone
+    prob = problem_from_scenario(sc)
+    if prob.is_soft:
+        # near the soft limit a run needs thousands of extended-precision steps (5-30 s):
+        # the boundary here, the whole search in the committed table (source-hash check)
+        assert judge(prob, ref)[1] == "stabilised"
+        if ref < sc.sweep.hi:
+            assert judge(prob, round(ref + sc.sweep.tol, 9))[1] != "stabilised"
+        found = ref
+    else:
+        res = max_angle(prob, lo=sc.sweep.lo, hi=sc.sweep.hi, tol=sc.sweep.tol,
+                        coarse_step=sc.sweep.coarse_step, jobs=1)
+        assert res.max_angle_deg == pytest.approx(ref, abs=1e-9), res.as_dict()
+        assert res.monotone
+        found = res.max_angle_deg
+    for table, labels, value in committed_cells().get(_physics(resolved_dict(sc)), []):
+        assert value == pytest.approx(found, abs=1e-9) or (
+            math.isnan(value) and found is None), (table, labels, value)
 
 
 FREEZING = [n for n in CASES if "freezing" in n and "soft" not in n]
@@ -63,10 +122,12 @@ def test_fast_gains_equal_scipy_along_the_boundary_trajectories(name):
 
 
 # one reference scenario per engine path: 5-state, 5-state with scipy fallbacks (Model B),
-# 6-state soft constraint (scipy decides every uncertified step); the 4-state tracker is
+# 6-state soft constraint in double precision (scipy decides every uncertified step; at
+# its double-precision limit, 14.6 deg, results/soft-limits/); the 4-state tracker is
 # checked against scipy in test_care.py (each case here costs 20-40 s of scipy path)
 REFERENCE_PATH = {"twr-ev3-freezing-A.yaml": 1e-6, "twr-ev3-freezing-B.yaml": 1e-6,
                   "twr-ev3-freezing-A-soft-8v3.yaml": 1e-3}
+DOUBLE_ONLY = {"twr-ev3-freezing-A-soft-8v3.yaml": 14.6}
 
 
 @pytest.mark.parametrize("name", sorted(REFERENCE_PATH))
@@ -80,6 +141,8 @@ def test_scipy_reference_path_decides_the_boundary_the_same_way(name):
     sc = load(THESIS / name)
     prob = problem_from_scenario(sc)
     ref = sc.reference.twrctl_deg or sc.reference.max_angle_deg
+    if name in DOUBLE_ONLY:  # beyond it only the extended-precision path decides
+        prob, ref = replace(prob, precision="double"), DOUBLE_ONLY[name]
     fast = simulate(prob.with_pitch(ref))
     assert fast.verdict.outcome == "stabilised"
     cut = min(prob.duration, fast.verdict.time + 0.2)
@@ -101,11 +164,13 @@ def test_scipy_reference_path_decides_the_boundary_the_same_way(name):
 def test_where_scipy_fails_the_fast_path_has_a_certified_solution():
     """The documented exception (twr-ec60-freezing-soft-48v, see its reference note):
     at 86.5 deg scipy's balanced QZ reordering fails after 0.02 s, so the reference path
-    ends in 'controller failure' (its sweep gives 86.3). Up to that moment the fast path
-    has certified every solution with cond(P) < 1e10, and it goes on and balances."""
+    in double precision ends in 'controller failure' (its sweep gives 86.3). Up to that
+    moment the fast path has certified every solution with cond(P) < 1e10, and it goes on
+    and balances."""
     sc = load(THESIS / "twr-ec60-freezing-soft-48v.yaml")
-    prob = problem_from_scenario(sc).with_pitch(sc.reference.twrctl_deg)
-    slow = simulate(replace(prob, solver="scipy", duration=0.2), record=False)
+    prob = problem_from_scenario(sc).with_pitch(86.5)
+    slow = simulate(replace(prob, solver="scipy", precision="double", duration=0.2),
+                    record=False)
     assert slow.verdict.outcome == "controller failure" and slow.verdict.time < 0.05
     assert "Reordering" in slow.verdict.reason
     early = simulate(replace(prob, duration=slow.verdict.time + 0.005), record=False)

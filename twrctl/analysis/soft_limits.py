@@ -33,7 +33,7 @@ from ..sim.engine import simulate
 from ..sim.setup import problem_from_scenario
 from .cache import code_version, open_cache
 from .executors import make_executor
-from .study import compute_cell, load_study, run_study
+from .study import load_study, run_study
 
 STUDIES = ("studies/table-6-1.yaml", "studies/table-6-3.yaml", "studies/table-6-5.yaml",
            "studies/table-6-6.yaml")
@@ -66,6 +66,14 @@ def soft_cells(path: str):
             yield st, table, c
 
 
+def _outcome_at(record: dict, angle: float | None) -> str:
+    """The search's verdict at ``angle`` (from its trials)."""
+    for a, outcome in record.get("trials", []):
+        if angle is not None and abs(a - angle) < 1e-9:
+            return outcome
+    return ""
+
+
 def _first_failure(resolved: dict, angle: float | None):
     """Verdict and solver statistics at the first failing angle (early stop, as a sweep)."""
     if angle is None:
@@ -75,22 +83,32 @@ def _first_failure(resolved: dict, angle: float | None):
 
 
 def run(studies=STUDIES, out: Path = Path("results/soft-limits"), jobs: int = 2,
-        log=print) -> dict:
+        detail: bool = False, log=print) -> dict:
+    """``detail``: also rerun the first failing angle for its verdict's reason (x6, cond,
+    the extended-precision steps); otherwise the outcomes come from the searches."""
     t0 = time.perf_counter()
     cache = open_cache(None)
+    ex = make_executor("local", jobs=jobs)
+    try:
+        rows = _rows(studies, ex, cache, detail, log)
+    finally:
+        ex.close()
+        cache.close()
+    write_outputs(rows, out, time.perf_counter() - t0)
+    return {"rows": rows}
+
+
+def _rows(studies, ex, cache, detail: bool, log) -> list[dict]:
     rows = []
     for path in studies:
         st = load_study(path)
-        with make_executor("local", jobs=jobs) as ex:
-            rec = run_study(st, ex, cache).records  # the default engine, from the cache
-        by_key = {c.key: r for c, r in zip(st.cells, rec)}
+        st_d = load_study(path, ["controller.precision=double"])
+        rec = run_study(st, ex, cache).records  # the default engine, from the cache
+        rec_d = run_study(st_d, ex, cache).records  # double precision only
+        by_index = {c.index: (r or {}, rd or {}) for c, r, rd in zip(st.cells, rec, rec_d)}
         for _, table, c in soft_cells(path):
-            r = by_key[c.key] or {}
-            dbl_res = {**c.resolved, "controller": {**c.resolved["controller"],
-                                                    "precision": "double"}}
-            dbl = compute_cell(dbl_res, c.compute)
-            fail = _first_failure(c.resolved, r.get("first_unstable_deg"))
-            dfail = _first_failure(dbl_res, dbl.get("first_unstable_deg"))
+            r, dbl = by_index[c.index]
+            fail = _first_failure(c.resolved, r.get("first_unstable_deg")) if detail else None
             lab = tuple(c.labels)
             ref = c.reference
             row = {
@@ -100,19 +118,18 @@ def run(studies=STUDIES, out: Path = Path("results/soft-limits"), jobs: int = 2,
                 "double_deg": dbl.get("value"),
                 "independent": INDEPENDENT.get((table, *lab), ""),
                 "first_failing_deg": r.get("first_unstable_deg"),
-                "decided_by": "" if fail is None else fail.verdict.outcome,
+                "decided_by": _outcome_at(r, r.get("first_unstable_deg")),
                 "reason": "" if fail is None else fail.verdict.reason,
                 "extended_steps_at_failure": 0 if fail is None else
                 fail.solver_stats.get("care_extended_solves", 0),
                 "peak_x6_at_failure_V": None if fail is None else fail.metrics.get("peak_x6"),
                 "double_first_failing_deg": dbl.get("first_unstable_deg"),
-                "double_decided_by": "" if dfail is None else dfail.verdict.outcome,
+                "double_decided_by": _outcome_at(dbl, dbl.get("first_unstable_deg")),
             }
             rows.append(row)
             log(f"{table} {row['cell']}: thesis {row['thesis_deg']}, twrctl "
                 f"{row['twrctl_deg']}, double {row['double_deg']} -> {row['decided_by']}")
-    write_outputs(rows, out, time.perf_counter() - t0)
-    return {"rows": rows}
+    return rows
 
 
 def _f(v) -> str:
@@ -165,10 +182,11 @@ def write_outputs(rows: list[dict], out: Path, seconds: float) -> None:
         lines.append(f"| {r['table']} | {r['cell']} | {_f(r['thesis_deg'])} | "
                      f"{_f(r['twrctl_deg'])} | {_f(r['double_deg'])} | "
                      f"{r['independent'] or '-'} | {_note(r)} |")
-    lines += ["", "Verdicts at the first failing angle:", ""]
-    for r in rows:
-        lines.append(f"- {r['table']} {r['cell']}, {_f(r['first_failing_deg'])} deg: "
-                     f"{r['decided_by']}: {r['reason']}")
+    if any(r["reason"] for r in rows):
+        lines += ["", "Verdicts at the first failing angle:", ""]
+        for r in rows:
+            lines.append(f"- {r['table']} {r['cell']}, {_f(r['first_failing_deg'])} deg: "
+                         f"{r['decided_by']}: {r['reason']}")
     write_text(out / "soft-limits.md", "\n".join(lines) + "\n")
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=list(rows[0]) if rows else ["table"])
@@ -184,8 +202,10 @@ def main(argv=None) -> int:
     ap.add_argument("studies", nargs="*", default=list(STUDIES))
     ap.add_argument("-o", "--out", default="results/soft-limits")
     ap.add_argument("-j", "--jobs", type=int, default=2)
+    ap.add_argument("--detail", action="store_true",
+                    help="rerun each first failing angle for its verdict's reason")
     a = ap.parse_args(argv)
-    run(a.studies, Path(a.out), a.jobs)
+    run(a.studies, Path(a.out), a.jobs, a.detail)
     return 0
 
 

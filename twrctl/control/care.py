@@ -257,10 +257,10 @@ def max_cond(trk) -> float:
 
 
 def last_cond(trk) -> float:
-    """cond(P) of the last accepted solution (computed now if it was not yet)."""
-    if np.isnan(trk[T_STAT][S_COND]) and trk[T_META][M_CALLS] > 0:
-        cond_now(trk)
-    return float(trk[T_STAT][S_COND])
+    """cond(P) of the last accepted solution, in double precision (inf unless it is > 0
+    there): the same whether or not the run records (a decision rests on it)."""
+    ev = np.linalg.eigvalsh(trk[T_H][trk[T_META][M_HEAD]])
+    return float(ev[-1] / ev[0]) if ev[0] > 0 else np.inf
 
 
 def stats(trk) -> dict:

@@ -151,7 +151,9 @@ class _Extended:
             hist = []
         start = hist if hist else trk[care_mod.T_H][trk[care_mod.T_META][care_mod.M_HEAD]]
         hint = self.last_cond.get(k, 0.0) if hist else care_mod.last_cond(trk)
-        hint = hint if hint > care_mod.COND_DOUBLE else care_mod.COND_DOUBLE  # (NaN too)
+        if not math.isfinite(hint):  # not resolved in double: the last extended solve's
+            hint = self.last_cond.get(k, 0.0)
+        hint = max(hint, care_mod.COND_DOUBLE)
         sol = care_ext.solve(A, B, Q, R, start, cond_hint=hint)
         if sol is None and len(hist) > 1:  # the extrapolation misled: from the last one
             sol = care_ext.solve(A, B, Q, R, hist[-1:], cond_hint=hint)
