@@ -21,6 +21,8 @@ solved at every step of a freezing (SDRE) simulation. Two solvers:
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import scipy.linalg
 from numba import njit
@@ -77,6 +79,15 @@ def lqr(A, B, Q, R):
     P = care(A, B, Q, R)
     K = np.linalg.solve(np.atleast_2d(R), B.T @ P)
     return K, P
+
+
+def stable_name(disp, name: str):
+    """Give a dispatcher made in a factory a fixed identity. numba's on-disk cache keys a
+    closure by its cell contents, and a dispatcher pickles with a random per-process id:
+    without this, every new process misses the cache of a closure that calls another
+    one (and writes one more entry)."""
+    disp._set_uuid(f"twrctl:{name}")
+    return disp
 
 
 # ---------------------------------------------------------------- compiled core
@@ -150,6 +161,14 @@ def _specialise_gain(n: int, m: int):
 
 
 _gram52, _gain52 = _specialise_gain(5, 2)  # the two-wheeled robot
+for _f, _name in ((_gram52, "gram52"), (_gain52, "gain52"), (_gram_any, "gram_any"),
+                  (_gain_any, "gain_any")):
+    stable_name(_f, f"care.{_name}")
+
+
+def gram_gain(n: int, m: int):
+    """(gram, gain) for B of n x m, chosen outside compiled code (see :func:`gram`)."""
+    return (_gram52, _gain52) if (n, m) == (5, 2) else (_gram_any, _gain_any)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -441,6 +460,13 @@ _FM = {"reassoc", "contract", "arcp"}
 SIZES = (4, 5, 6)  # the CARE sizes the tracker is compiled for (cart-pole/Kalman, TWR, soft)
 
 
+@functools.lru_cache(maxsize=None)
+def tracker(n: int):
+    """The compiled tracker for CAREs of size n (made, and compiled, only when a run
+    needs that size): ``tracker(n)(A, G, Q, trk, tol, maxit)`` as :func:`track`."""
+    return _specialise(n)
+
+
 def _specialise(n: int):
     """The tracker for CAREs of size n, compiled with n fixed (its small loops unroll).
 
@@ -468,7 +494,7 @@ def _specialise(n: int):
                 Lc[i, j] = t * inv
         return True
 
-    @njit(error_model="numpy", fastmath=_FM, inline="always")
+    @njit(error_model="numpy", fastmath=_FM)
     def cond_bound(P, Lc, fst):
         """cond(P) >= (max L_ii / min L_ii)^2 for the Cholesky factor L of P (inf when P
         is not positive definite); kept as the last and the largest seen in ``fst``."""
@@ -485,7 +511,7 @@ def _specialise(n: int):
         fst[S_LB_LAST] = cnd
         return cnd
 
-    @njit(error_model="numpy", fastmath=_FM, inline="always")
+    @njit(error_model="numpy", fastmath=_FM)
     def cond_upper(P, Lp, y):
         """cond(P) <= ||P||_F ||P^-1||_F <= ||P||_F ||Lp^-1||_F^2 (Lp: Cholesky factor)."""
         pf = 0.0
@@ -502,7 +528,7 @@ def _specialise(n: int):
                 li += y[i] * y[i]
         return np.sqrt(pf) * li
 
-    @njit(error_model="numpy", fastmath=_FM, inline="always")
+    @njit(error_model="numpy", fastmath=_FM)
     def resolved(P, Lp, fst, ev, cap):
         """cond(P) of a P > 0 (Lp: its Cholesky factor) as far as it is needed: exact
         (:func:`_cond_spd`) when the upper bound allows more than the largest so far or,
@@ -542,7 +568,6 @@ def _specialise(n: int):
                 rhs[e] = -s
                 e += 1
 
-    @njit(error_model="numpy", fastmath=_FM, inline="always")
     def iterate(A, G, Q, trk, tol, maxit, exact):
         """Newton corrections ``P <- P + L^-1(-Res(P))`` from the P in ``trk[T_P]``.
 
@@ -593,7 +618,6 @@ def _specialise(n: int):
             last = dmax
         return False
 
-    @njit(error_model="numpy", fastmath=_FM, inline="always")
     def certified(G, Q, trk):
         """The stabilising certificate of ``trk[T_P]``: P > 0 and Q + P G P > 0 imply
         ``Acl'P + P Acl < 0``, so Acl = A - G P is Hurwitz. With Q > 0 (meta[M_QPD])
@@ -619,10 +643,19 @@ def _specialise(n: int):
                 S[i, j] = s
         return is_pd(S, Lc)
 
-    @njit(error_model="numpy", fastmath=_FM, inline="always")
-    def accept_rescued(G, Q, trk):
-        """A rescued solution must be certified and well-conditioned (else scipy decides)."""
-        return certified(G, Q, trk) and trk[T_STAT][1] < RESCUE_MAX_COND
+    # the per-step path inlines them; the rare paths (rescue, a candidate) call one
+    # separately compiled copy
+    iterate_cold = njit(error_model="numpy", fastmath=_FM)(iterate)
+    certified_cold = njit(error_model="numpy", fastmath=_FM)(certified)
+    iterate = njit(error_model="numpy", fastmath=_FM, inline="always")(iterate)
+    certified = njit(error_model="numpy", fastmath=_FM, inline="always")(certified)
+
+    @njit(error_model="numpy", fastmath=_FM)
+    def exact_newton(A, G, Q, trk, tol):
+        """Exact Newton-Kleinman from ``trk[T_P]``; the result must be certified and
+        well-conditioned (else scipy decides)."""
+        return (iterate_cold(A, G, Q, trk, tol, RESCUE_IT, True)
+                and certified_cold(G, Q, trk) and trk[T_STAT][1] < RESCUE_MAX_COND)
 
     @njit(cache=True, error_model="numpy", fastmath=_FM, _nrt=False)
     def rescue(A, G, Q, trk, tol):
@@ -637,7 +670,7 @@ def _specialise(n: int):
             for j in range(n):
                 P[i, j] = H[h0, i, j]
         meta[M_LU] = 0
-        return iterate(A, G, Q, trk, tol, RESCUE_IT, True) and accept_rescued(G, Q, trk)
+        return exact_newton(A, G, Q, trk, tol)
 
     @njit(cache=True, error_model="numpy", fastmath=_FM, _nrt=False)
     def track_n(A, G, Q, trk, tol, maxit):
@@ -651,14 +684,13 @@ def _specialise(n: int):
             meta[M_LU] = 0
             nh = 0
             if np.isnan(fst[S_COND]) and cond_bound(P, Lp, fst) < np.inf:
-                resolved(P, Lp, fst, ev, False)  # (a cond given with the solution is kept)
+                resolved(P, Lp, fst, ev, np.bool_(False))  # (a cond given is kept)
             note_cond(fst)
         elif meta[M_READY] == READY_OFFERED:  # a candidate: refined and certified
             meta[M_READY] = 0
             meta[M_LU] = 0
             nh = 0
-            if not (iterate(A, G, Q, trk, tol, RESCUE_IT, True)
-                    and accept_rescued(G, Q, trk)):
+            if not exact_newton(A, G, Q, trk, tol):
                 meta[M_NHIST] = 0
                 return NEED_ROBUST
             meta[M_OFFERED] += 1
@@ -690,10 +722,17 @@ def _specialise(n: int):
         meta[M_NHIST] = min(nh + 1, 3)
         return OK
 
+    for name, f in (("is_pd", is_pd), ("cond_bound", cond_bound), ("cond_upper", cond_upper),
+                    ("resolved", resolved), ("note_cond", note_cond),
+                    ("neg_residual", neg_residual), ("iterate", iterate),
+                    ("iterate_cold", iterate_cold), ("certified", certified),
+                    ("certified_cold", certified_cold), ("exact_newton", exact_newton),
+                    ("rescue", rescue), ("track_n", track_n)):
+        stable_name(f, f"care.{name}.{n}")
     return track_n
 
 
-_track4, _track5, _track6 = (_specialise(n) for n in SIZES)
+_track4, _track5, _track6 = (tracker(n) for n in SIZES)  # made here, compiled when called
 
 
 @njit(cache=True, error_model="numpy", inline="always")

@@ -17,7 +17,7 @@ from ..control import care as care_mod
 from ..control import care_ext
 from ..models import twr
 from . import codes as C
-from .kernel import run, workspace
+from .kernel import Spec, kernel, workspace
 from .problem import Problem
 
 STABILISED = "stabilised"
@@ -287,6 +287,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
                 C.ST_NEED_KALMAN: (trkf, 2)}
 
     ws = workspace(nx, 5 if is_twr else 4, mp, mc, Kf_fix)
+    run = kernel(Spec.of(ci))  # the loop compiled for this plant / controller / estimator
     robust_only = p.solver == "scipy"
     ext = _Extended()
     offered: dict[int, int] = {}  # tracker -> step of its last fast candidate

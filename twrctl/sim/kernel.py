@@ -9,7 +9,9 @@ compiles with numba; the meaning of each code lives in :mod:`.codes`.
 """
 from __future__ import annotations
 
+import functools
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -21,20 +23,65 @@ from ..models import twr as _twr
 from . import codes as K_
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def plant_f(plant, x, u, c, out):
-    if plant == K_.PLANT_TWR:
-        _twr.f(x, u, c, out)
-    else:
-        _cp.f(x, u, c, out)
+def _plant_functions(which: int):
+    """``plant_f``, ``plant_sdc`` and ``step_plant`` for one plant (``which``: a PLANT_
+    code; the others are never compiled), or for both (-1: the ``plant`` argument picks)."""
+    TWR = which == K_.PLANT_TWR
+    CART = which == K_.PLANT_CARTPOLE
+    ANY = which < 0
+    tag = "any" if ANY else str(which)
 
+    @njit(cache=True, error_model="numpy", inline="always")
+    def plant_f(plant, x, u, c, out):
+        if TWR or (ANY and plant == K_.PLANT_TWR):
+            _twr.f(x, u, c, out)
+        elif CART or ANY:
+            _cp.f(x, u, c, out)
 
-@njit(cache=True, error_model="numpy", inline="always")
-def plant_sdc(plant, x3, x4, c, form, switch, A, B):
-    if plant == K_.PLANT_TWR:
-        _twr.sdc(x3, x4, c, form, switch, A, B)
-    else:
-        _cp.sdc(x3, x4, c, form, switch, A, B)
+    @njit(cache=True, error_model="numpy", inline="always")
+    def plant_sdc(plant, x3, x4, c, form, switch, A, B):
+        if TWR or (ANY and plant == K_.PLANT_TWR):
+            _twr.sdc(x3, x4, c, form, switch, A, B)
+        elif CART or ANY:
+            _cp.sdc(x3, x4, c, form, switch, A, B)
+
+    @njit(cache=True, error_model="numpy", inline="never" if not ANY else "always")
+    def step_plant(plant, x, u, c, dt, integ, trap_x5, clamp, work, xn):
+        """One fixed step of the plant with the input held (ZOH); result in xn.
+
+        ``trap_x5``: x5 (TWR) is the trapezoid integral of x1 as in the thesis code;
+        ``clamp``: pitch limited to +-90 deg after the step (thesis code).
+        """
+        n = x.shape[0]
+        k1 = work[0]
+        plant_f(plant, x, u, c, k1)
+        if integ == K_.INTEG_EULER:
+            for j in range(n):
+                xn[j] = x[j] + dt * k1[j]
+        else:  # classical RK4
+            k2 = work[1]
+            k3 = work[2]
+            k4 = work[3]
+            xt = work[4]
+            for j in range(n):
+                xt[j] = x[j] + 0.5 * dt * k1[j]
+            plant_f(plant, xt, u, c, k2)
+            for j in range(n):
+                xt[j] = x[j] + 0.5 * dt * k2[j]
+            plant_f(plant, xt, u, c, k3)
+            for j in range(n):
+                xt[j] = x[j] + dt * k3[j]
+            plant_f(plant, xt, u, c, k4)
+            for j in range(n):
+                xn[j] = x[j] + dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        if trap_x5 and plant == K_.PLANT_TWR:
+            xn[4] = x[4] + 0.5 * dt * (x[0] + xn[0])  # x5 by the trapezoid rule
+        if clamp:
+            xn[2] = clamp_pitch(xn[2])
+
+    for fn in (plant_f, plant_sdc, step_plant):
+        _care.stable_name(fn, f"kernel.{fn.py_func.__name__}.{tag}")
+    return plant_f, plant_sdc, step_plant
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -44,77 +91,7 @@ def clamp_pitch(v):
     return lim if v > lim else (-lim if v < -lim else v)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def step_plant(plant, x, u, c, dt, integ, trap_x5, clamp, work, xn):
-    """One fixed step of the plant with the input held (ZOH); result in xn.
-
-    ``trap_x5``: x5 (TWR) is the trapezoid integral of x1 as in the thesis code;
-    ``clamp``: pitch limited to +-90 deg after the step (thesis code).
-    """
-    n = x.shape[0]
-    k1 = work[0]
-    plant_f(plant, x, u, c, k1)
-    if integ == K_.INTEG_EULER:
-        for j in range(n):
-            xn[j] = x[j] + dt * k1[j]
-    else:  # classical RK4
-        k2 = work[1]
-        k3 = work[2]
-        k4 = work[3]
-        xt = work[4]
-        for j in range(n):
-            xt[j] = x[j] + 0.5 * dt * k1[j]
-        plant_f(plant, xt, u, c, k2)
-        for j in range(n):
-            xt[j] = x[j] + 0.5 * dt * k2[j]
-        plant_f(plant, xt, u, c, k3)
-        for j in range(n):
-            xt[j] = x[j] + dt * k3[j]
-        plant_f(plant, xt, u, c, k4)
-        for j in range(n):
-            xn[j] = x[j] + dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-    if trap_x5 and plant == K_.PLANT_TWR:
-        xn[4] = x[4] + 0.5 * dt * (x[0] + xn[0])  # x5 by the trapezoid rule
-    if clamp:
-        xn[2] = clamp_pitch(xn[2])
-
-
-@njit(cache=True, error_model="numpy", _nrt=False)
-def _soft_gain(ci, cf, x3, x4, x6, cd, Q, trk, trk5, req, A, B, Aa, Ba, Qa, Ga, K, K5, rinv):
-    """Gain of the soft-constrained 6-state augmented CARE (eq. 6.7-6.18); with the
-    thesis's K5 helper, K5 from a second CARE with phi = clamp(x6) (A.6.11).
-
-    Returns 0, or 1 / 2 when the main / K5-helper CARE needs the robust solver (its
-    A, B, Q, R are left in ``req``).
-    """
-    plant_sdc(ci[K_.CI_PLANT], x3, x4, cd, ci[K_.CI_FORM], cf[K_.CF_SWITCH], A, B)
-    vmax = cf[K_.CF_VMAX]
-    robust_only = ci[K_.CI_ROBUST_ONLY] == 1
-    rinv[0, 0] = 1.0 / cf[K_.CF_RA]
-    for variant in range(2):
-        if variant == 1 and ci[K_.CI_K5_MODE] == 0:
-            break
-        pv = ci[K_.CI_PHI_VAR] if variant == 0 else _soft.PHI_CLAMP
-        _soft.augment(A, B, x6, vmax, pv, Aa, Ba)
-        ph = _soft.phi(x6 if x6 != 0.0 else _soft.TINY, vmax, pv)
-        for i in range(6):
-            for j in range(6):
-                Qa[i, j] = Q[i, j] if (i < 5 and j < 5) else 0.0
-        Qa[5, 5] = 2.0 * ph * ph * cf[K_.CF_R11]  # Q_a = diag(Q, 2 phi^2 R11)
-        _care.gram(Ba, rinv, Ga)
-        t = trk if variant == 0 else trk5
-        if robust_only and t[_care.T_META][_care.M_READY] == 0:
-            st = _care.NEED_ROBUST
-        else:
-            st = _care.track(Aa, Ga, Qa, t, cf[K_.CF_TOL], ci[K_.CI_MAXIT])
-        if st != _care.OK:
-            _fill_req(req[variant], Aa, Ba, Qa)
-            return 1 + variant
-        if variant == 0:
-            _care.gain(rinv, Ba, t[_care.T_P], K)
-        else:
-            K5[0] = t[_care.T_P][5, 4] * rinv[0, 0]  # column 5 of R_a^-1 B_a' P (K5 helper)
-    return 0
+plant_f, plant_sdc, step_plant = _plant_functions(-1)  # both plants (sampled.py, tests)
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -143,231 +120,323 @@ def workspace(nx: int, npl: int, mp: int, mc: int, Kf_fix: np.ndarray) -> tuple:
             np.eye(4), z(4), z((1, 1)))
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
-def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
-        x, cs, Klag, v, xhat, dxh, trk, trk5, trkf, req,
-        t_rec, X_rec, Uc_rec, Ua_rec, K_rec, Xh_rec, Y_rec, C_rec, metrics, ws, i0):
-    """Advance the closed loop from step i0; returns (step, status code).
+class Spec(NamedTuple):
+    """What selects the compiled code of a run: plant, controller, soft constraint,
+    estimator (codes of :mod:`.codes`). One kernel per spec, compiled when first needed:
+    freezing Model A never compiles the soft constraint's, the EKF's or the cart-pole's
+    code (each kernel also names only the tracker sizes it calls)."""
+    plant: int
+    ctrl: int
+    soft: bool
+    est: int
 
-    ``ci``/``cf``: integer / float configuration (indices in :mod:`.codes`).
-    ``x``: true state (5 for the TWR, 6 with the soft constraint's x6, 4 cart-pole).
-    ``v``: the 4 physical states as the controller sees them (measured, or estimated
-    where ``fbmask`` says so); ``xhat``/``dxh``: estimator state and its last
-    derivative; ``merr[i]``: additive measurement error at step i (sensor models).
-    ``cs`` = [integral of -x1 (thesis), previous -x1, steps done]; ``ws``: scratch
-    arrays from :func:`workspace`. ``C_rec``: cond(P) of the control CARE's solution at
-    each recorded sample (freezing; NaN otherwise).
-    """
-    plant = ci[K_.CI_PLANT]
-    ctrl = ci[K_.CI_CTRL]
-    form = ci[K_.CI_FORM]
-    switch = cf[K_.CF_SWITCH]
-    robust_only = ci[K_.CI_ROBUST_ONLY] == 1
-    tol = cf[K_.CF_TOL]
-    maxit = ci[K_.CI_MAXIT]
-    sat = ci[K_.CI_SAT]
-    soft = ci[K_.CI_SOFT] == 1
-    est = ci[K_.CI_EST]
-    gain_lag = ci[K_.CI_GAIN_LAG] == 1
-    thesis_int = ci[K_.CI_THESIS_INT] == 1
-    clamp = ci[K_.CI_CLAMP] == 1
-    at_true = ci[K_.CI_GAIN_AT_TRUE] == 1
-    est_at_true = ci[K_.CI_EST_AT_TRUE] == 1
-    n_steps = ci[K_.CI_N_STEPS]
-    rec_every = ci[K_.CI_REC_EVERY]
-    i_win = ci[K_.CI_I_WIN]
-    stop_early = ci[K_.CI_STOP_EARLY] == 1
-    dt = cf[K_.CF_DT]
-    vmax = cf[K_.CF_VMAX]
-    bound = cf[K_.CF_BOUND]
-    x6_bound = cf[K_.CF_X6_BOUND]  # x6 is the controller's state: its own bound
-    pitch_tol = cf[K_.CF_PITCH_TOL]
-    rate_tol = cf[K_.CF_RATE_TOL]
-    nx = x.shape[0]
-    n_phys = 5 if soft else nx
-    mc = Kfix.shape[0]  # controller outputs
-    mp = 2 if plant == K_.PLANT_TWR else 1  # plant inputs
-    A, B, Aa, Ba, Qa, G, Ga, K, K5, u, ua, xn, y, work, A4t, Ae, Be, Kf, I4, dxn, rinv = ws
-    for i in range(i0, n_steps + 1):
-        # ---- gain at x_i (true state, as the thesis code does, or the controller's view)
-        x3g = x[2] if at_true else v[2]
-        x4g = x[3] if at_true else v[3]
-        x6 = x[5] if soft else 0.0
-        # (kept inline: a call passing the trackers' arrays costs more than the LQR step)
-        st = 0
-        if ctrl == K_.CTRL_LQR:
-            if i == i0:
+    @classmethod
+    def of(cls, ci: np.ndarray) -> "Spec":
+        return cls(int(ci[K_.CI_PLANT]), int(ci[K_.CI_CTRL]), bool(ci[K_.CI_SOFT]),
+                   int(ci[K_.CI_EST]))
+
+    @property
+    def tag(self) -> str:
+        return f"{self.plant}{self.ctrl}{int(self.soft)}{self.est}"
+
+    @property
+    def n_care(self) -> int:
+        """Size of the control CARE (its tracker)."""
+        return 6 if self.soft else (5 if self.plant == K_.PLANT_TWR else 4)
+
+
+@functools.lru_cache(maxsize=None)
+def kernel(spec: Spec):
+    """The compiled loop for one :class:`Spec` (see :func:`_build`)."""
+    return _build(*spec)
+
+
+def _build(plant: int, ctrl: int, soft: bool, est: int):
+    """``run`` with the spec as compile-time constants: numba prunes the branches of
+    the other controllers, estimators and plants before typing, so their code (and the
+    trackers they call) is never compiled."""
+    PLANT = plant
+    TWR = plant == K_.PLANT_TWR
+    LQR = ctrl == K_.CTRL_LQR
+    SDC_B = ctrl == K_.CTRL_LQR_SDC_B
+    FREEZING = ctrl == K_.CTRL_FREEZING
+    SOFT = bool(soft) and TWR
+    EST = est != K_.EST_NONE
+    EKF = est == K_.EST_EKF
+    plant_f, plant_sdc, step_plant = _plant_functions(plant)
+    track_c = _care.tracker(6 if SOFT else (5 if TWR else 4))
+    gram_c, gain_c = _care.gram_gain(5 if TWR else 4, 2 if TWR else 1)
+    gram_s, gain_s = _care.gram_gain(6, 1)
+    track4 = _care.tracker(4)
+    track6 = _care.tracker(6)
+
+    @njit(cache=True, error_model="numpy", _nrt=False)
+    def soft_gain(ci, cf, x3, x4, x6, cd, Q, trk, trk5, req, A, B, Aa, Ba, Qa, Ga, K, K5, rinv):
+        """Gain of the soft-constrained 6-state augmented CARE (eq. 6.7-6.18); with the
+        thesis's K5 helper, K5 from a second CARE with phi = clamp(x6) (A.6.11).
+
+        Returns 0, or 1 / 2 when the main / K5-helper CARE needs the robust solver (its
+        A, B, Q, R are left in ``req``).
+        """
+        plant_sdc(K_.PLANT_TWR, x3, x4, cd, ci[K_.CI_FORM], cf[K_.CF_SWITCH], A, B)
+        vmax = cf[K_.CF_VMAX]
+        robust_only = ci[K_.CI_ROBUST_ONLY] == 1
+        rinv[0, 0] = 1.0 / cf[K_.CF_RA]
+        for variant in range(2):
+            if variant == 1 and ci[K_.CI_K5_MODE] == 0:
+                break
+            pv = ci[K_.CI_PHI_VAR] if variant == 0 else _soft.PHI_CLAMP
+            _soft.augment(A, B, x6, vmax, pv, Aa, Ba)
+            ph = _soft.phi(x6 if x6 != 0.0 else _soft.TINY, vmax, pv)
+            for i in range(6):
+                for j in range(6):
+                    Qa[i, j] = Q[i, j] if (i < 5 and j < 5) else 0.0
+            Qa[5, 5] = 2.0 * ph * ph * cf[K_.CF_R11]  # Q_a = diag(Q, 2 phi^2 R11)
+            gram_s(Ba, rinv, Ga)
+            t = trk if variant == 0 else trk5
+            if robust_only and t[_care.T_META][_care.M_READY] == 0:
+                st = _care.NEED_ROBUST
+            else:
+                st = track6(Aa, Ga, Qa, t, cf[K_.CF_TOL], ci[K_.CI_MAXIT])
+            if st != _care.OK:
+                _fill_req(req[variant], Aa, Ba, Qa)
+                return 1 + variant
+            if variant == 0:
+                gain_s(rinv, Ba, t[_care.T_P], K)
+            else:
+                K5[0] = t[_care.T_P][5, 4] * rinv[0, 0]  # column 5 of R_a^-1 B_a' P (K5 helper)
+        return 0
+
+
+
+    @njit(cache=True, error_model="numpy", _nrt=False)
+    def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
+            x, cs, Klag, v, xhat, dxh, trk, trk5, trkf, req,
+            t_rec, X_rec, Uc_rec, Ua_rec, K_rec, Xh_rec, Y_rec, C_rec, metrics, ws, i0):
+        """Advance the closed loop from step i0; returns (step, status code).
+
+        ``ci``/``cf``: integer / float configuration (indices in :mod:`.codes`).
+        ``x``: true state (5 for the TWR, 6 with the soft constraint's x6, 4 cart-pole).
+        ``v``: the 4 physical states as the controller sees them (measured, or estimated
+        where ``fbmask`` says so); ``xhat``/``dxh``: estimator state and its last
+        derivative; ``merr[i]``: additive measurement error at step i (sensor models).
+        ``cs`` = [integral of -x1 (thesis), previous -x1, steps done]; ``ws``: scratch
+        arrays from :func:`workspace`. ``C_rec``: cond(P) of the control CARE's solution at
+        each recorded sample (freezing; NaN otherwise).
+        """
+        plant = PLANT
+        form = ci[K_.CI_FORM]
+        switch = cf[K_.CF_SWITCH]
+        robust_only = ci[K_.CI_ROBUST_ONLY] == 1
+        tol = cf[K_.CF_TOL]
+        maxit = ci[K_.CI_MAXIT]
+        sat = ci[K_.CI_SAT]
+        gain_lag = ci[K_.CI_GAIN_LAG] == 1
+        thesis_int = ci[K_.CI_THESIS_INT] == 1
+        clamp = ci[K_.CI_CLAMP] == 1
+        at_true = ci[K_.CI_GAIN_AT_TRUE] == 1
+        est_at_true = ci[K_.CI_EST_AT_TRUE] == 1
+        n_steps = ci[K_.CI_N_STEPS]
+        rec_every = ci[K_.CI_REC_EVERY]
+        i_win = ci[K_.CI_I_WIN]
+        stop_early = ci[K_.CI_STOP_EARLY] == 1
+        dt = cf[K_.CF_DT]
+        vmax = cf[K_.CF_VMAX]
+        bound = cf[K_.CF_BOUND]
+        x6_bound = cf[K_.CF_X6_BOUND]  # x6 is the controller's state: its own bound
+        pitch_tol = cf[K_.CF_PITCH_TOL]
+        rate_tol = cf[K_.CF_RATE_TOL]
+        nx = x.shape[0]
+        n_phys = 5 if SOFT else nx
+        mc = Kfix.shape[0]  # controller outputs
+        mp = 2 if TWR else 1  # plant inputs
+        A, B, Aa, Ba, Qa, G, Ga, K, K5, u, ua, xn, y, work, A4t, Ae, Be, Kf, I4, dxn, rinv = ws
+        for i in range(i0, n_steps + 1):
+            # ---- gain at x_i (true state, as the thesis code does, or the controller's view)
+            x3g = x[2] if at_true else v[2]
+            x4g = x[3] if at_true else v[3]
+            x6 = x[5] if SOFT else 0.0
+            # (kept inline: a call passing the trackers' arrays costs more than the LQR step)
+            st = 0
+            if LQR:
+                if i == i0:
+                    for a in range(mc):
+                        for j in range(nx):
+                            K[a, j] = Kfix[a, j]
+            elif SDC_B:  # K(x) = R^-1 B(x)' P_lin (A.5.3)
+                plant_sdc(plant, x3g, x4g, cd, form, switch, A, B)
+                gain_c(Rinv, B, Plin, K)
+            elif not SOFT:  # freezing: CARE for the frozen A(x), B(x) (eq. 6.4)
+                plant_sdc(plant, x3g, x4g, cd, form, switch, A, B)
+                gram_c(B, Rinv, G)
+                if robust_only and trk[_care.T_META][_care.M_READY] == 0:
+                    stc = _care.NEED_ROBUST
+                else:
+                    stc = track_c(A, G, Q, trk, tol, maxit)
+                if stc != _care.OK:
+                    _fill_req(req[0], A, B, Q)
+                    st = 1
+                else:
+                    gain_c(Rinv, B, trk[_care.T_P], K)
+            else:
+                st = soft_gain(ci, cf, x3g, x4g, x6, cd, Q, trk, trk5, req, A, B, Aa, Ba, Qa, Ga,
+                                K, K5, rinv)
+            if TWR and not (SOFT and ci[K_.CI_K5_MODE] == 1):
                 for a in range(mc):
-                    for j in range(nx):
-                        K[a, j] = Kfix[a, j]
-        elif ctrl == K_.CTRL_LQR_SDC_B:  # K(x) = R^-1 B(x)' P_lin (A.5.3)
-            plant_sdc(plant, x3g, x4g, cd, form, switch, A, B)
-            _care.gain(Rinv, B, Plin, K)
-        elif not soft:  # freezing: CARE for the frozen A(x), B(x) (eq. 6.4)
-            plant_sdc(plant, x3g, x4g, cd, form, switch, A, B)
-            _care.gram(B, Rinv, G)
-            if robust_only and trk[_care.T_META][_care.M_READY] == 0:
-                stc = _care.NEED_ROBUST
-            else:
-                stc = _care.track(A, G, Q, trk, tol, maxit)
-            if stc != _care.OK:
-                _fill_req(req[0], A, B, Q)
-                st = 1
-            else:
-                _care.gain(Rinv, B, trk[_care.T_P], K)
-        else:
-            st = _soft_gain(ci, cf, x3g, x4g, x6, cd, Q, trk, trk5, req, A, B, Aa, Ba, Qa, Ga,
-                            K, K5, rinv)
-        if plant == K_.PLANT_TWR and not (soft and ci[K_.CI_K5_MODE] == 1):
-            for a in range(mc):
-                K5[a] = K[a, 4]
-        if st != 0:
-            return i, K_.ST_NEED_CARE + 10 * (st - 1)
-        # ---- estimator model at x_i (before the step: A.6.10 evaluates it with x_4s)
-        if est != K_.EST_NONE and i < n_steps:
-            x3e = x[2] if est_at_true else xhat[2]
-            x4e = x[3] if est_at_true else xhat[3]
-            plant_sdc(plant, x3e, x4e, ce, form, switch, Ae, Be)
-            if est == K_.EST_EKF:  # Kalman CARE for A4(x) (eq. 6.19-6.24)
-                # the filter CARE is A P + P A' - P V^-1 P + W = 0 (dual); the thesis code
-                # calls lqr(A4, C', W, V), i.e. A' P + P A - ...: both are offered
-                dual = ci[K_.CI_EST_DUAL] == 1
-                for r_ in range(4):
-                    for c_ in range(4):
-                        A4t[r_, c_] = Ae[c_, r_] if dual else Ae[r_, c_]
-                if ci[K_.CI_ROBUST_ONLY] == 1 and trkf[_care.T_META][_care.M_READY] == 0:
-                    stf = _care.NEED_ROBUST
+                    K5[a] = K[a, 4]
+            if st != 0:
+                return i, K_.ST_NEED_CARE + 10 * (st - 1)
+            # ---- estimator model at x_i (before the step: A.6.10 evaluates it with x_4s)
+            if EST and i < n_steps:
+                x3e = x[2] if est_at_true else xhat[2]
+                x4e = x[3] if est_at_true else xhat[3]
+                plant_sdc(plant, x3e, x4e, ce, form, switch, Ae, Be)
+                if EKF:  # Kalman CARE for A4(x) (eq. 6.19-6.24)
+                    # the filter CARE is A P + P A' - P V^-1 P + W = 0 (dual); the thesis code
+                    # calls lqr(A4, C', W, V), i.e. A' P + P A - ...: both are offered
+                    dual = ci[K_.CI_EST_DUAL] == 1
+                    for r_ in range(4):
+                        for c_ in range(4):
+                            A4t[r_, c_] = Ae[c_, r_] if dual else Ae[r_, c_]
+                    if ci[K_.CI_ROBUST_ONLY] == 1 and trkf[_care.T_META][_care.M_READY] == 0:
+                        stf = _care.NEED_ROBUST
+                    else:
+                        stf = track4(A4t, Vinv, Wk, trkf, cf[K_.CF_TOL], ci[K_.CI_MAXIT])
+                    if stf != _care.OK:
+                        _fill_req(req[2], A4t, I4, Wk)  # B = C' = I, R = V
+                        return i, K_.ST_NEED_KALMAN
+                    Pk = trkf[_care.T_P]
+                    for r_ in range(4):  # Kf = Pk C' V^-1 (C = I)
+                        for c_ in range(4):
+                            s = 0.0
+                            for k in range(4):
+                                s += Pk[r_, k] * Vinv[k, c_]
+                            Kf[r_, c_] = s
+            # ---- control law
+            if TWR:
+                if thesis_int:
+                    e_new = -x[0]
+                    cs[0] += 0.5 * dt * (cs[1] + e_new)  # x1_err_int by trapezoid (A.6.9)
+                    cs[1] = e_new
+                    z = -cs[0]
                 else:
-                    stf = _care.track(A4t, Vinv, Wk, trkf, cf[K_.CF_TOL], ci[K_.CI_MAXIT])
-                if stf != _care.OK:
-                    _fill_req(req[2], A4t, I4, Wk)  # B = C' = I, R = V
-                    return i, K_.ST_NEED_KALMAN
-                Pk = trkf[_care.T_P]
-                for r_ in range(4):  # Kf = Pk C' V^-1 (C = I)
-                    for c_ in range(4):
-                        s = 0.0
-                        for k in range(4):
-                            s += Pk[r_, k] * Vinv[k, c_]
-                        Kf[r_, c_] = s
-        # ---- control law
-        if plant == K_.PLANT_TWR:
-            if thesis_int:
-                e_new = -x[0]
-                cs[0] += 0.5 * dt * (cs[1] + e_new)  # x1_err_int by trapezoid (A.6.9)
-                cs[1] = e_new
-                z = -cs[0]
-            else:
-                z = x[4]
-            for a in range(mc):
-                s = K5[a] * z
-                if gain_lag:  # K1..K4 (and K6) of the previous step (A.6.9)
-                    if cs[2] > 0:
+                    z = x[4]
+                for a in range(mc):
+                    s = K5[a] * z
+                    if gain_lag:  # K1..K4 (and K6) of the previous step (A.6.9)
+                        if cs[2] > 0:
+                            for j in range(4):
+                                s += Klag[a, j] * v[j]
+                            if SOFT:
+                                s += Klag[a, 5] * x[5]
+                    else:
                         for j in range(4):
-                            s += Klag[a, j] * v[j]
-                        if soft:
-                            s += Klag[a, 5] * x[5]
-                else:
+                            s += K[a, j] * v[j]
+                        if SOFT:
+                            s += K[a, 5] * x[5]
+                    u[a] = -s
+                if gain_lag:
+                    for a in range(mc):
+                        for j in range(nx):
+                            Klag[a, j] = K[a, j]
+            else:
+                for a in range(mc):
+                    s = 0.0
                     for j in range(4):
                         s += K[a, j] * v[j]
-                    if soft:
-                        s += K[a, 5] * x[5]
-                u[a] = -s
-            if gain_lag:
-                for a in range(mc):
-                    for j in range(nx):
-                        Klag[a, j] = K[a, j]
-        else:
-            for a in range(mc):
-                s = 0.0
-                for j in range(4):
-                    s += K[a, j] * v[j]
-                u[a] = -s
-        cs[2] += 1
-        # ---- the input applied to the plant
-        if soft:  # phi(x6) on both motors (eq. 6.7)
-            ph = _soft.phi(x[5], vmax, ci[K_.CI_PHI_VAR])
-            for a in range(mp):
-                ua[a] = ph
-        else:
-            for a in range(mp):
-                val = u[a]
-                if sat == K_.SAT_HARD:  # eq. 5.10
-                    if val > vmax:
-                        val = vmax
-                    elif val < -vmax:
-                        val = -vmax
-                ua[a] = val
-        # ---- record and judge x_i
-        if i % rec_every == 0:
-            r = i // rec_every
-            if r < t_rec.shape[0]:
-                t_rec[r] = i * dt
-                for j in range(nx):
-                    X_rec[r, j] = x[j]
-                for a in range(mc):
-                    Uc_rec[r, a] = u[a]
-                    for j in range(nx):
-                        K_rec[r, a, j] = K[a, j]
+                    u[a] = -s
+            cs[2] += 1
+            # ---- the input applied to the plant
+            if SOFT:  # phi(x6) on both motors (eq. 6.7)
+                ph = _soft.phi(x[5], vmax, ci[K_.CI_PHI_VAR])
                 for a in range(mp):
-                    Ua_rec[r, a] = ua[a]
-                for j in range(4):
-                    Xh_rec[r, j] = xhat[j]
-                    Y_rec[r, j] = v[j]
-                if ctrl == K_.CTRL_FREEZING:
-                    c_ = trk[_care.T_STAT][_care.S_COND]
-                    C_rec[r] = _care.cond_now(trk) if np.isnan(c_) else c_
-                else:
-                    C_rec[r] = np.nan
-        _update_metrics(metrics, i, x, u, ua, i_win, pitch_tol, rate_tol)
-        if stop_early and i >= i_win and (abs(x[2]) >= pitch_tol or abs(x[3]) >= rate_tol):
-            return i, K_.ST_UNSETTLED
-        if i == n_steps:
-            break
-        # ---- plant step
-        if soft:
-            step_plant(plant, x[:5], ua, cp, dt, ci[K_.CI_INTEG], thesis_int, clamp, work,
-                       xn[:5])
-            xn[5] = x[5] + dt * u[0]  # x6_dot = w
-        else:
-            step_plant(plant, x, ua, cp, dt, ci[K_.CI_INTEG], thesis_int, clamp, work, xn)
-        ok = True
-        for j in range(n_phys):
-            val = xn[j]
-            if not (abs(val) <= bound):  # also catches NaN
-                ok = False
-            x[j] = val
-        if soft:
-            x[5] = xn[5]
-            if not (abs(xn[5]) <= x6_bound):
-                ok = False
-        if not ok:
-            metrics[K_.MET_DIVERGED_STEP] = i + 1
-            return i + 1, K_.ST_DIVERGED
-        # ---- measurement of x_{i+1}, estimator update, the controller's view
-        for j in range(4):
-            y[j] = x[j] + merr[i + 1, j]
-        if est != K_.EST_NONE:
-            for r_ in range(4):  # xhat_dot = A xhat + B u + Kf (y - C xhat) (eq. 5.11)
-                s = 0.0
-                for c_ in range(4):
-                    s += Ae[r_, c_] * xhat[c_] + Kf[r_, c_] * (y[c_] - xhat[c_])
+                    ua[a] = ph
+            else:
                 for a in range(mp):
-                    s += Be[r_, a] * ua[a]
-                dxn[r_] = s
-            for r_ in range(4):
-                if thesis_int:  # trapezoid on xhat_dot as the thesis code integrates it
-                    xhat[r_] += 0.5 * dt * (dxh[r_] + dxn[r_])
-                else:
-                    xhat[r_] += dt * dxn[r_]
-                dxh[r_] = dxn[r_]
-            if clamp:
-                xhat[2] = clamp_pitch(xhat[2])
+                    val = u[a]
+                    if sat == K_.SAT_HARD:  # eq. 5.10
+                        if val > vmax:
+                            val = vmax
+                        elif val < -vmax:
+                            val = -vmax
+                    ua[a] = val
+            # ---- record and judge x_i
+            if i % rec_every == 0:
+                r = i // rec_every
+                if r < t_rec.shape[0]:
+                    t_rec[r] = i * dt
+                    for j in range(nx):
+                        X_rec[r, j] = x[j]
+                    for a in range(mc):
+                        Uc_rec[r, a] = u[a]
+                        for j in range(nx):
+                            K_rec[r, a, j] = K[a, j]
+                    for a in range(mp):
+                        Ua_rec[r, a] = ua[a]
+                    for j in range(4):
+                        Xh_rec[r, j] = xhat[j]
+                        Y_rec[r, j] = v[j]
+                    if FREEZING:
+                        c_ = trk[_care.T_STAT][_care.S_COND]
+                        C_rec[r] = _care.cond_now(trk) if np.isnan(c_) else c_
+                    else:
+                        C_rec[r] = np.nan
+            _update_metrics(metrics, i, x, u, ua, i_win, pitch_tol, rate_tol)
+            if stop_early and i >= i_win and (abs(x[2]) >= pitch_tol or abs(x[3]) >= rate_tol):
+                return i, K_.ST_UNSETTLED
+            if i == n_steps:
+                break
+            # ---- plant step
+            if SOFT:
+                step_plant(plant, x[:5], ua, cp, dt, ci[K_.CI_INTEG], thesis_int, clamp, work,
+                           xn[:5])
+                xn[5] = x[5] + dt * u[0]  # x6_dot = w
+            else:
+                step_plant(plant, x, ua, cp, dt, ci[K_.CI_INTEG], thesis_int, clamp, work, xn)
+            ok = True
+            for j in range(n_phys):
+                val = xn[j]
+                if not (abs(val) <= bound):  # also catches NaN
+                    ok = False
+                x[j] = val
+            if SOFT:
+                x[5] = xn[5]
+                if not (abs(xn[5]) <= x6_bound):
+                    ok = False
+            if not ok:
+                metrics[K_.MET_DIVERGED_STEP] = i + 1
+                return i + 1, K_.ST_DIVERGED
+            # ---- measurement of x_{i+1}, estimator update, the controller's view
             for j in range(4):
-                v[j] = xhat[j] if fbmask[j] == 1 else y[j]
-        else:
-            for j in range(4):
-                v[j] = y[j]
-    return n_steps, K_.ST_DONE
+                y[j] = x[j] + merr[i + 1, j]
+            if EST:
+                for r_ in range(4):  # xhat_dot = A xhat + B u + Kf (y - C xhat) (eq. 5.11)
+                    s = 0.0
+                    for c_ in range(4):
+                        s += Ae[r_, c_] * xhat[c_] + Kf[r_, c_] * (y[c_] - xhat[c_])
+                    for a in range(mp):
+                        s += Be[r_, a] * ua[a]
+                    dxn[r_] = s
+                for r_ in range(4):
+                    if thesis_int:  # trapezoid on xhat_dot as the thesis code integrates it
+                        xhat[r_] += 0.5 * dt * (dxh[r_] + dxn[r_])
+                    else:
+                        xhat[r_] += dt * dxn[r_]
+                    dxh[r_] = dxn[r_]
+                if clamp:
+                    xhat[2] = clamp_pitch(xhat[2])
+                for j in range(4):
+                    v[j] = xhat[j] if fbmask[j] == 1 else y[j]
+            else:
+                for j in range(4):
+                    v[j] = y[j]
+        return n_steps, K_.ST_DONE
+
+
+
+    tag = Spec(plant, ctrl, SOFT, est).tag
+    _care.stable_name(soft_gain, f"kernel.soft_gain.{tag}")
+    return _care.stable_name(run, f"kernel.run.{tag}")
 
 
 @njit(cache=True, error_model="numpy", inline="always")

@@ -1,0 +1,181 @@
+"""Compile what a run needs before it starts: one kernel at a time, saying how long.
+
+A run needs its CARE trackers (one per CARE size it solves) and the closed loop
+compiled for its plant / controller / estimator (:class:`~.kernel.Spec`); numba keeps
+them in its on-disk cache. :func:`plan` lists the ones missing from that cache with an
+estimate of their compile time on this machine: the wall time of their last compile
+here (recorded next to numba's cache), or a reference time, each scaled by a short
+calibration loop timed now against the one timed then (the load of a shared machine
+shows in both). :func:`compile_all` compiles them in order (a sweep's worker processes
+then fork with everything compiled) and records the times.
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+from numba import typeof
+
+from ..control import care as care_mod
+from . import codes as C
+from .kernel import Spec, kernel
+from .problem import Problem
+
+RECORD = "twrctl-compile-times.json"
+# wall seconds of each compile on the reference machine (2-core Xeon of the README's
+# Speed section, idle), with the calibration loop's time there
+REFERENCE = {"tracker-4": 3.0, "tracker-5": 3.5, "tracker-6": 4.0, "loop": 6.0}
+REFERENCE_CALIBRATION = 0.02
+
+
+@dataclass
+class Job:
+    """One kernel to compile: its name (key of the records), what it is, the estimate."""
+    name: str
+    label: str
+    estimate_s: float
+    compile: Callable[[], None]
+
+
+def calibration() -> float:
+    """Wall seconds of a fixed pure-Python loop (about 20 ms here): the speed of this
+    machine now, for scaling recorded compile times."""
+    t0 = time.perf_counter()
+    s = 0
+    for i in range(300_000):
+        s += i % 7
+    return time.perf_counter() - t0
+
+
+def _in_cache(disp) -> bool:
+    """Whether numba's on-disk cache holds ``disp`` (this code, these closure constants)
+    for this CPU. True when the index cannot be read (nothing to announce then)."""
+    try:
+        cache = disp._cache
+        want = cache._index_key(None, disp.targetctx.codegen())[1:]
+        return any(key[1:] == want for key in cache._cache_file._load_index())
+    except Exception:  # numba internals moved: no announcement rather than a crash
+        return True
+
+
+def _record_path(disp) -> Path | None:
+    try:
+        return Path(disp._cache._cache_path) / RECORD
+    except Exception:
+        return None
+
+
+def _tracker_job(n: int, label: str, est: float) -> Job:
+    def go():
+        a = typeof(np.zeros((n, n)))
+        care_mod.tracker(n).compile((a, a, a, typeof(care_mod.new_tracker(n)), typeof(1e-10),
+                                     typeof(8)))
+    return Job(f"tracker-{n}", label, est, go)
+
+
+def _short(problem: Problem) -> Problem:
+    """Two steps of the problem (enough to compile its loop)."""
+    d = 2 * problem.dt
+    return replace(problem, duration=d, criterion=replace(problem.criterion, window=d))
+
+
+def _uses_engine(problem: Problem) -> bool:
+    return problem.implementation is None and problem.controller != "iteration"
+
+
+def spec_of(problem: Problem) -> Spec:
+    ctrl = {"lqr": C.CTRL_LQR, "lqr-sdc-b": C.CTRL_LQR_SDC_B,
+            "freezing": C.CTRL_FREEZING}[problem.controller]
+    est = {"none": C.EST_NONE, "kalman": C.EST_KALMAN, "ekf": C.EST_EKF}[
+        problem.estimator.kind]
+    plant = C.PLANT_TWR if problem.system == "twr" else C.PLANT_CARTPOLE
+    return Spec(plant, ctrl, bool(problem.is_soft), est)
+
+
+def plan(problems: list[Problem]) -> list[Job]:
+    """The kernels these problems need that numba's cache does not hold, in compile
+    order (trackers before the loops that call them), with estimated wall seconds."""
+    from .engine import simulate
+    jobs: dict[str, Job] = {}
+    rec, scale = _records()
+    for p in problems:
+        if not _uses_engine(p):
+            continue
+        spec = spec_of(p)
+        loop = kernel(spec)
+        if _in_cache(loop):
+            continue
+        sizes = []
+        if spec.ctrl == C.CTRL_FREEZING:
+            sizes.append(spec.n_care)
+        if spec.est == C.EST_EKF:
+            sizes.append(4)
+        for n in sizes:
+            name = f"tracker-{n}"
+            if name not in jobs and not _in_cache(care_mod.tracker(n)):
+                jobs[name] = _tracker_job(n, f"CARE tracker, {n} states",
+                                          scale * rec.get(name, REFERENCE[name]))
+        what = (f"{p.system}, {p.controller}" + (", soft constraint" if spec.soft else "")
+                + (f", {p.estimator.kind}" if spec.est != C.EST_NONE else ""))
+        name = f"loop-{spec.tag}"
+        if name not in jobs:
+            short = _short(p)
+            jobs[name] = Job(name, f"closed loop ({what})",
+                             scale * rec.get(name, REFERENCE["loop"]),
+                             lambda short=short: simulate(short, record=False))
+    return sorted(jobs.values(), key=lambda j: not j.name.startswith("tracker"))
+
+
+def _records() -> tuple[dict, float]:
+    """Recorded compile times on this machine and the factor to scale them by now."""
+    now = calibration()
+    path = _record_path(kernel(Spec(C.PLANT_TWR, C.CTRL_FREEZING, False, C.EST_NONE)))
+    try:
+        data = json.loads(path.read_text())
+        return data["seconds"], now / data["calibration"]
+    except Exception:  # nothing recorded yet (or unreadable): the reference times
+        return {}, now / REFERENCE_CALIBRATION
+
+
+def _save(times: dict[str, float]) -> None:
+    path = _record_path(kernel(Spec(C.PLANT_TWR, C.CTRL_FREEZING, False, C.EST_NONE)))
+    if path is None or not times:
+        return
+    try:
+        try:
+            data = json.loads(path.read_text())
+        except Exception:
+            data = {"seconds": {}}
+        cal = calibration()
+        # store times as if measured at the calibration stored (one scale per file)
+        old = data.get("calibration", cal)
+        data["seconds"].update({k: v * old / cal for k, v in times.items()})
+        data["calibration"] = old
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(data, indent=1))
+        os.replace(tmp, path)
+    except OSError:  # a read-only cache folder: nothing recorded, nothing lost
+        pass
+
+
+def compile_all(jobs: list[Job],
+                progress: Callable[[int, int, Job, float | None], None] | None = None
+                ) -> dict[str, float]:
+    """Compile the jobs in order; ``progress(i, n, job, None)`` before each and
+    ``progress(i, n, job, seconds)`` after. Returns and records the wall seconds."""
+    times = {}
+    for i, job in enumerate(jobs, 1):
+        if progress:
+            progress(i, len(jobs), job, None)
+        t0 = time.perf_counter()
+        job.compile()
+        times[job.name] = time.perf_counter() - t0
+        if progress:
+            progress(i, len(jobs), job, times[job.name])
+    _save(times)
+    return times
