@@ -1,4 +1,6 @@
 """Engine: fast and scipy paths agree step by step; verdicts; failures are verdicts."""
+import json
+import re
 from dataclasses import replace
 from pathlib import Path
 
@@ -158,15 +160,30 @@ def test_a_full_rate_10_s_run_holds_arrays_not_python_objects(tmp_path):
         assert out.stat().st_size < 0.5 * sum(a.nbytes for a in (res.t, res.x, res.u, res.K))
 
 
-def test_the_compile_announcement_can_read_numbas_cache():
-    """`twrctl` says when a run must compile first; that reads numba's cache index, which
-    after one run holds the kernel for this CPU (if numba's internals moved, this fails
-    rather than the announcement going quiet unnoticed)."""
-    from twrctl.sim import kernel
-    simulate(problem_from_scenario(load(THESIS / "twr-ev3-lqr.yaml")).with_pitch(5))
-    magic = kernel.run.targetctx.codegen().magic_tuple()
-    assert any(key[1] == magic for key in kernel.run._cache._cache_file._load_index())
-    assert kernel.is_cached()
+def test_a_run_compiles_only_its_kernels_and_says_how_long(tmp_path):
+    """From an empty numba cache (a fresh folder), `twrctl simulate` of the fixed-gain LQR
+    compiles its one kernel (no CARE tracker: it solves none), announcing an estimate and
+    the kernel; a second run finds it in the cache and says nothing. The compile time is
+    recorded for the next estimate."""
+    import os
+    import subprocess
+    import sys
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "nb")}
+    cmd = [sys.executable, "-m", "twrctl", "simulate", str(THESIS / "twr-ev3-lqr.yaml"),
+           "--no-trace", "--json", "--set", "simulation.duration=0.5"]
+    first = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+    assert re.search(r"compiling 1 simulation kernel for this CPU .*about \d+ s on this "
+                     r"machine", first.stderr), first.stderr
+    assert re.search(r"\[1/1\] closed loop \(twr, lqr\): compiled in \d+\.\d s", first.stderr)
+    assert "tracker" not in first.stderr
+    names = [p.name for p in (tmp_path / "nb").rglob("*.nbi")]
+    assert any("_build.locals.run" in n for n in names)
+    assert not any("track_n" in n or "soft_gain" in n for n in names), names
+    rec = list((tmp_path / "nb").rglob("twrctl-compile-times.json"))
+    assert rec and "loop-0000" in json.loads(rec[0].read_text())["seconds"]
+    second = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+    assert "compiling" not in second.stderr, second.stderr
+    assert json.loads(second.stdout)["verdict"] == json.loads(first.stdout)["verdict"]
 
 
 def test_the_trace_carries_the_true_cond_of_every_gains_care(tmp_path):

@@ -53,14 +53,34 @@ def load_scenario(path: Path, sets: list[str] | None):
     return load(path, sets or [])
 
 
-def announce_compile() -> None:
-    """Say so when this run has to compile the kernels first (a silent minute looks
-    like a hang)."""
-    from ..sim.kernel import is_cached
-    if not is_cached():
-        err_console.print("compiling the simulation kernels for this CPU (the first run "
-                          "after an install or upgrade; about a minute, cached afterwards)",
-                          highlight=False)
+def announce_compile(*problems) -> None:
+    """Compile the kernels these problems need before the work starts (a sweep's workers
+    then fork with them compiled), saying how long it will take on this machine and
+    showing each kernel; silent when numba's cache holds them. Without problems, only
+    says so when the default kernel is missing (the work compiles what it needs)."""
+    from ..sim import warmup
+    if not problems:
+        if warmup.default_missing():
+            err_console.print("compiling the simulation kernels for this CPU (the first run "
+                              "after an install or upgrade; cached afterwards)",
+                              highlight=False)
+        return
+    jobs = warmup.plan(list(problems))
+    if not jobs:
+        return
+    total = sum(j.estimate_s for j in jobs)
+    err_console.print(f"compiling {len(jobs)} simulation kernel{'s' * (len(jobs) > 1)} for "
+                      f"this CPU (the first run after an install or upgrade; about "
+                      f"{total:.0f} s on this machine, cached afterwards)", highlight=False)
+
+    def progress(i, n, job, seconds):
+        if seconds is None:
+            err_console.print(f"  [{i}/{n}] {job.label}: compiling (about "
+                              f"{job.estimate_s:.0f} s)", highlight=False, markup=False)
+        else:
+            err_console.print(f"  [{i}/{n}] {job.label}: compiled in {seconds:.1f} s",
+                              highlight=False, markup=False)
+    warmup.compile_all(jobs, progress)
 
 
 def _version_cb(value: bool):
@@ -99,7 +119,7 @@ def simulate(
         sets = list(sets or []) + [f"simulation.record_every={record_every}"]
     sc = load_scenario(scenario, sets)
     problem = problem_from_scenario(sc, source=str(scenario))
-    announce_compile()
+    announce_compile(problem)
     result = run_sim(problem)
     out = None
     if not no_trace:
@@ -182,7 +202,7 @@ def sweep_angle(
     if jobs is not None and jobs < 1:
         raise UserError("--jobs must be >= 1")
     problem = problem_from_scenario(sc, source=str(scenario))
-    announce_compile()
+    announce_compile(problem)
     quiet = as_json or not sys.stderr.isatty()
     with Progress(TextColumn("[bold]sweep"), BarColumn(), TextColumn("{task.completed} runs"),
                   TimeElapsedColumn(), console=err_console, disable=quiet,

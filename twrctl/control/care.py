@@ -90,7 +90,20 @@ def stable_name(disp, name: str):
     return disp
 
 
+def stable_names(namespace: dict, prefix: str) -> None:
+    """:func:`stable_name` for every dispatcher of a module not named yet (a closure
+    that calls a module-level dispatcher pickles it too)."""
+    from numba.core.dispatcher import Dispatcher
+    for name, obj in list(namespace.items()):
+        if isinstance(obj, Dispatcher) and getattr(obj, "_MemoMixin__uuid", None) is None:
+            stable_name(obj, f"{prefix}.{name}")
+
+
 # ---------------------------------------------------------------- compiled core
+
+# fast-math flags as a dict, not a set: a set pickles in per-process hash order, and a
+# closure's cache key pickles the options of every dispatcher it calls
+_FM = {"reassoc": True, "contract": True, "arcp": True}
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _gain_any(Rinv, B, P, K):
@@ -291,7 +304,7 @@ def stats(trk) -> dict:
             "max_cond_P": max_cond(trk)}
 
 
-@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract", "arcp"})
+@njit(cache=True, error_model="numpy", fastmath=_FM)
 def _chol(X, Lc):
     """Cholesky factorisation of a symmetric X into Lc; False if X is not > 0."""
     n = X.shape[0]
@@ -371,14 +384,14 @@ def cond_now(trk):
     return c
 
 
-@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract", "arcp"})
+@njit(cache=True, error_model="numpy", fastmath=_FM)
 def _pidx(i, j, n):
     if i > j:
         i, j = j, i
     return i * n - (i * (i - 1)) // 2 + (j - i)
 
 
-@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract", "arcp"})
+@njit(cache=True, error_model="numpy", fastmath=_FM)
 def lyap_operator(Acl, L):
     """Matrix of X -> Acl'X + X Acl on the packed upper triangle of symmetric X."""
     n = Acl.shape[0]
@@ -391,7 +404,7 @@ def lyap_operator(Acl, L):
                 L[e, _pidx(i, k, n)] += Acl[k, j]
 
 
-@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract", "arcp"})
+@njit(cache=True, error_model="numpy", fastmath=_FM)
 def lu_factor(L, piv):
     """In-place LU with partial pivoting (diagonal stored inverted); False if singular."""
     m = L.shape[0]
@@ -422,7 +435,7 @@ def lu_factor(L, piv):
     return True
 
 
-@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract", "arcp"})
+@njit(cache=True, error_model="numpy", fastmath=_FM)
 def lu_solve(L, piv, b):
     m = L.shape[0]
     for k in range(m):
@@ -443,7 +456,7 @@ def lu_solve(L, piv, b):
         b[r] = s * L[r, r]
 
 
-@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract", "arcp"})
+@njit(cache=True, error_model="numpy", fastmath=_FM)
 def _invert(LU, piv, Linv, col):
     """Linv^T (row f = column f of L^-1) from the LU factors."""
     m = LU.shape[0]
@@ -456,7 +469,6 @@ def _invert(LU, piv, Linv, col):
             Linv[f, e] = col[e]
 
 
-_FM = {"reassoc", "contract", "arcp"}
 SIZES = (4, 5, 6)  # the CARE sizes the tracker is compiled for (cart-pole/Kalman, TWR, soft)
 
 
@@ -756,3 +768,6 @@ def track(A, G, Q, trk, tol, maxit):
     if n == 6:
         return _track6(A, G, Q, trk, tol, maxit)
     return NEED_ROBUST
+
+
+stable_names(globals(), "care")

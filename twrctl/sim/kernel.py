@@ -467,12 +467,4 @@ def _update_metrics(metrics, i, x, u, ua, i_win, pitch_tol, rate_tol):
         metrics[K_.MET_PEAK_X6] = abs(x[5])
 
 
-def is_cached() -> bool:
-    """Whether numba's on-disk cache holds :func:`run` compiled for this CPU. If not,
-    the first simulation compiles it (about a minute; cached afterwards). Reads numba's
-    cache index; when that cannot be read, says True (nothing to announce)."""
-    try:
-        magic = run.targetctx.codegen().magic_tuple()
-        return any(key[1] == magic for key in run._cache._cache_file._load_index())
-    except Exception:  # numba internals changed: no announcement rather than a crash
-        return True
+_care.stable_names(globals(), "kernel")

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import os
 import time
+import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
@@ -27,10 +28,12 @@ from .kernel import Spec, kernel
 from .problem import Problem
 
 RECORD = "twrctl-compile-times.json"
-# wall seconds of each compile on the reference machine (2-core Xeon of the README's
-# Speed section, idle), with the calibration loop's time there
-REFERENCE = {"tracker-4": 3.0, "tracker-5": 3.5, "tracker-6": 4.0, "loop": 6.0}
-REFERENCE_CALIBRATION = 0.02
+_DEFAULT = Spec(C.PLANT_TWR, C.CTRL_FREEZING, False, C.EST_NONE)
+# wall seconds of each compile measured on this 2-core machine (the first one includes
+# numba's own start-up), with the calibration loop's time there: the estimate before
+# anything was recorded
+REFERENCE = {"tracker-4": 6.0, "tracker-5": 7.0, "tracker-6": 8.0, "loop": 5.0}
+REFERENCE_CALIBRATION = 0.010
 
 
 @dataclass
@@ -84,6 +87,12 @@ def _short(problem: Problem) -> Problem:
     return replace(problem, duration=d, criterion=replace(problem.criterion, window=d))
 
 
+def _quietly(fn, *args, **kwargs):
+    with warnings.catch_warnings():  # two steps of a run: its numbers are not the point
+        warnings.simplefilter("ignore")
+        return fn(*args, **kwargs)
+
+
 def _uses_engine(problem: Problem) -> bool:
     return problem.implementation is None and problem.controller != "iteration"
 
@@ -127,14 +136,19 @@ def plan(problems: list[Problem]) -> list[Job]:
             short = _short(p)
             jobs[name] = Job(name, f"closed loop ({what})",
                              scale * rec.get(name, REFERENCE["loop"]),
-                             lambda short=short: simulate(short, record=False))
+                             lambda short=short: _quietly(simulate, short, record=False))
     return sorted(jobs.values(), key=lambda j: not j.name.startswith("tracker"))
+
+
+def default_missing() -> bool:
+    """Whether the most used loop (freezing, two-wheeled robot) is missing from the cache."""
+    return not _in_cache(kernel(_DEFAULT))
 
 
 def _records() -> tuple[dict, float]:
     """Recorded compile times on this machine and the factor to scale them by now."""
     now = calibration()
-    path = _record_path(kernel(Spec(C.PLANT_TWR, C.CTRL_FREEZING, False, C.EST_NONE)))
+    path = _record_path(kernel(_DEFAULT))
     try:
         data = json.loads(path.read_text())
         return data["seconds"], now / data["calibration"]
@@ -143,7 +157,7 @@ def _records() -> tuple[dict, float]:
 
 
 def _save(times: dict[str, float]) -> None:
-    path = _record_path(kernel(Spec(C.PLANT_TWR, C.CTRL_FREEZING, False, C.EST_NONE)))
+    path = _record_path(kernel(_DEFAULT))
     if path is None or not times:
         return
     try:
