@@ -150,6 +150,7 @@ def test_the_tracker_reports_the_true_cond_of_its_solutions():
         _advance(trk, A, B)
         ev = np.linalg.eigvalsh(trk[C.T_P])
         conds.append(ev[-1] / ev[0])
+        assert C.cond_now(trk) == pytest.approx(conds[-1], rel=1e-8)
         assert C.last_cond(trk) == pytest.approx(conds[-1], rel=1e-8)
     assert C.max_cond(trk) == pytest.approx(max(conds), rel=1e-8)
     assert trk[C.T_STAT][C.S_LB_MAX] < 0.5 * max(conds)  # the old figure was a bound below

@@ -169,24 +169,30 @@ def test_the_compile_announcement_can_read_numbas_cache():
     assert kernel.is_cached()
 
 
-def test_the_trace_carries_the_true_cond_of_every_gains_care(tmp_path):
-    """cond(P) per recorded sample is lambda_max / lambda_min of the CARE solution behind
-    that sample's gain (checked against scipy's P); the statistics' largest is the
-    largest over the run (here every step is recorded), and the HDF5 trace holds it."""
+def test_the_trace_carries_the_true_cond_of_the_soft_constraints_care(tmp_path):
+    """cond(P) per recorded sample is lambda_max / lambda_min of the soft constraint's
+    CARE solution behind that sample's gain (checked against scipy's P); the statistics'
+    largest is the largest over the run, and the HDF5 trace holds it. (Without the soft
+    constraint only the Cholesky lower bound is kept: the fast path pays nothing.)"""
     import h5py
 
     from twrctl.control.care import care
     from twrctl.io.trace import write_trace
-    prob = problem_from_scenario(load(THESIS / "twr-ev3-freezing-B.yaml"))
-    res = simulate(_short(prob.with_pitch(60.0), 3000))
-    assert res.cond_P.shape == (3001,) and np.all(np.isfinite(res.cond_P))
-    for k in range(0, 3001, 500):
-        A, B = prob.sdc(res.x[k])
-        ev = np.linalg.eigvalsh(care(A, B, prob.Q, prob.R))
+    from twrctl.models import soft
+    prob = problem_from_scenario(load(THESIS / "twr-ev3-freezing-A-soft-8v3.yaml"))
+    res = simulate(_short(prob.with_pitch(10.0), 2000))
+    assert res.cond_P.shape == (2001,) and np.all(np.isfinite(res.cond_P))
+    for k in range(0, 2001, 400):
+        A5, B5 = prob.sdc(res.x[k, :5])
+        Aa, Ba = soft.augmented(A5, B5, res.x[k, 5], prob.vmax)
+        Qa, Ra = soft.augmented_weights(prob.Q, prob.R[0, 0], res.x[k, 5], prob.vmax)
+        ev = np.linalg.eigvalsh(care(Aa, Ba, Qa, Ra))
         assert res.cond_P[k] == pytest.approx(ev[-1] / ev[0], rel=1e-6)
     assert res.solver_stats["care_max_cond_P"] == pytest.approx(res.cond_P.max(), rel=1e-9)
+    assert res.solver_stats["care_max_cond_P_lower_bound"] < res.cond_P.max()
     write_trace(tmp_path / "t.h5", res)
     with h5py.File(tmp_path / "t.h5") as h5:
         np.testing.assert_array_equal(h5["gains/cond_P"][:], res.cond_P)
-    lqr = simulate(_short(problem_from_scenario(load(THESIS / "twr-ev3-lqr.yaml")), 100))
-    assert lqr.cond_P is None and "care_max_cond_P" not in lqr.solver_stats
+    hard = simulate(_short(problem_from_scenario(load(THESIS / "twr-ev3-freezing-A.yaml")),
+                           100))
+    assert hard.cond_P is None and "care_max_cond_P" not in hard.solver_stats

@@ -175,14 +175,14 @@ NEED_ROBUST = 1
 
 # meta fields of a tracker
 (M_NHIST, M_LU, M_FACT, M_ITER, M_ROBUST, M_READY, M_CALLS, M_QPD, M_HEAD, M_RESCUE,
- M_NO_RESCUE, M_OFFERED, M_COND_CAP) = range(13)
-N_META = 13
+ M_NO_RESCUE, M_OFFERED) = range(12)
+N_META = 12
 READY_TRUSTED, READY_OFFERED = 1, 2  # meta[M_READY]: a reference solution / a candidate
 RESCUE_IT = 40  # exact Newton steps of a rescue
 # a rescued solution must be well-conditioned, otherwise the reference solver decides
 RESCUE_MAX_COND = 1e10
-# a double-precision certificate (Cholesky factors in double) is trusted only below this
-# cond(P): beyond it the smallest eigenvalues of P are within 1e3 roundings of the largest
+# a double-precision solution is trusted to be resolved only below this cond(P): beyond
+# it the smallest eigenvalues of P are within 1e3 roundings of the largest
 COND_DOUBLE = 1e13
 # positions in the tracker tuple that callers use
 T_P, T_H, T_META, T_STAT = 0, 1, 5, 13  # T_H: the last three accepted (ring)
@@ -192,21 +192,18 @@ T_P, T_H, T_META, T_STAT = 0, 1, 5, 13  # T_H: the last three accepted (ring)
 S_LB_MAX, S_LB_LAST, S_COND_MAX, S_COND = range(4)
 
 
-def new_tracker(n: int, Q=None, rescue: bool = True, cond_cap: bool = False):
+def new_tracker(n: int, Q=None, rescue: bool = True):
     """Workspace of one tracked CARE of size n (plain arrays, compiled-code friendly).
 
     ``trk[T_P]`` is the current solution P. Give the weight Q if it is fixed: when it
     is positive definite the stabilising certificate needs one Cholesky test, not two.
     ``rescue=False``: every step the tracker cannot certify goes to the robust solver
     (for CAREs that become ill-conditioned, where the reference solver should decide).
-    ``cond_cap``: refuse solutions with cond(P) >= :data:`COND_DOUBLE` (the caller
-    decides those steps in extended precision). Every array is its own tuple element
-    (no slices in the compiled loop).
+    Every array is its own tuple element (no slices in the compiled loop).
     """
     m = n * (n + 1) // 2
     meta = np.zeros(N_META, dtype=np.int64)
     meta[M_NO_RESCUE] = int(not rescue)
-    meta[M_COND_CAP] = int(cond_cap)
     if Q is not None:
         meta[M_QPD] = int(np.linalg.eigvalsh(0.5 * (Q + Q.T)).min() > 0)
     return (
@@ -252,14 +249,18 @@ def forget(trk) -> None:
 
 
 def max_cond(trk) -> float:
-    """The largest cond(P) (lambda_max / lambda_min) of the solutions accepted so far."""
+    """The largest cond(P) = lambda_max / lambda_min computed so far (:func:`cond_now`,
+    or given with a placed solution); 0 when none was computed."""
     return float(trk[T_STAT][S_COND_MAX])
 
 
 def last_cond(trk) -> float:
     """cond(P) of the last accepted solution, in double precision (inf unless it is > 0
     there): the same whether or not the run records (a decision rests on it)."""
-    ev = np.linalg.eigvalsh(trk[T_H][trk[T_META][M_HEAD]])
+    P = trk[T_H][trk[T_META][M_HEAD]]
+    if not P.any():  # nothing accepted yet
+        return 0.0
+    ev = np.linalg.eigvalsh(P)
     return float(ev[-1] / ev[0]) if ev[0] > 0 else np.inf
 
 
@@ -269,7 +270,8 @@ def stats(trk) -> dict:
     return {"calls": int(meta[M_CALLS]), "factorisations": int(meta[M_FACT]),
             "iterations": int(meta[M_ITER]), "rescues": int(meta[M_RESCUE]),
             "schur_solves": int(meta[M_OFFERED]), "robust_solves": int(meta[M_ROBUST]),
-            "max_cond_P": max_cond(trk)}
+            **({"max_cond_P": max_cond(trk)} if max_cond(trk) > 0 else {}),
+            "max_cond_P_lower_bound": float(trk[T_STAT][S_LB_MAX])}
 
 
 @njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract", "arcp"})
@@ -486,42 +488,6 @@ def _specialise(n: int):
         return cnd
 
     @njit(error_model="numpy", fastmath=_FM, inline="always")
-    def cond_upper(P, Lp, y):
-        """cond(P) <= ||P||_F ||P^-1||_F <= ||P||_F ||Lp^-1||_F^2 (Lp: Cholesky factor)."""
-        pf = 0.0
-        for i in range(n):
-            for j in range(n):
-                pf += P[i, j] * P[i, j]
-        li = 0.0
-        for c in range(n):  # column c of Lp^-1 by forward substitution
-            for i in range(c, n):
-                t = 1.0 if i == c else 0.0
-                for k in range(c, i):
-                    t -= Lp[i, k] * y[k]
-                y[i] = t / Lp[i, i]
-                li += y[i] * y[i]
-        return np.sqrt(pf) * li
-
-    @njit(error_model="numpy", fastmath=_FM, inline="always")
-    def resolved(P, Lp, fst, ev, cap):
-        """cond(P) of a P > 0 (Lp: its Cholesky factor) as far as it is needed: exact
-        (:func:`_cond_spd`) when the upper bound allows more than the largest so far or,
-        with ``cap``, more than :data:`COND_DOUBLE`; otherwise NaN (not needed: the
-        largest stays exact without an eigenvalue solve per step). False when ``cap``
-        and cond(P) >= COND_DOUBLE: double precision does not resolve this P."""
-        ub = cond_upper(P, Lp, ev[2])
-        fst[S_COND] = np.nan
-        if ub > fst[S_COND_MAX] or (cap and ub >= COND_DOUBLE):
-            fst[S_COND] = _cond_spd(P, Lp, ev)
-        return not (cap and fst[S_COND] >= COND_DOUBLE)
-
-    @njit(error_model="numpy", fastmath=_FM, inline="always")
-    def note_cond(fst):
-        """An accepted solution's cond(P) into the largest."""
-        if fst[S_COND] > fst[S_COND_MAX]:
-            fst[S_COND_MAX] = fst[S_COND]
-
-    @njit(error_model="numpy", fastmath=_FM, inline="always")
     def neg_residual(A, G, Q, P, GP, M, rhs):
         """rhs = -Res(P) = -(A'P + PA - P G P + Q) packed (eq. 5.5); GP = G P, M = A'P."""
         for i in range(n):
@@ -601,8 +567,6 @@ def _specialise(n: int):
         P, H, LU, Linv, piv, meta, GP, M, Acl, S, Lc, rhs, dlt, fst, Lp, ev = trk
         if not cond_bound(P, Lp, fst) < np.inf:
             return False
-        if not resolved(P, Lp, fst, ev, meta[M_COND_CAP] == 1):
-            return False
         if meta[M_QPD] == 1:
             return True
         for i in range(n):  # S = Q + P G P at the accepted P
@@ -650,9 +614,7 @@ def _specialise(n: int):
             meta[M_ROBUST] += 1
             meta[M_LU] = 0
             nh = 0
-            if np.isnan(fst[S_COND]) and cond_bound(P, Lp, fst) < np.inf:
-                resolved(P, Lp, fst, ev, False)  # (a cond given with the solution is kept)
-            note_cond(fst)
+            cond_bound(P, Lp, fst)  # (a cond given with the solution is kept in S_COND)
         elif meta[M_READY] == READY_OFFERED:  # a candidate: refined and certified
             meta[M_READY] = 0
             meta[M_LU] = 0
@@ -662,7 +624,7 @@ def _specialise(n: int):
                 meta[M_NHIST] = 0
                 return NEED_ROBUST
             meta[M_OFFERED] += 1
-            note_cond(fst)
+            fst[S_COND] = np.nan  # a new solution: its cond(P) is not known yet
         elif nh == 0:
             return NEED_ROBUST
         else:
@@ -681,7 +643,7 @@ def _specialise(n: int):
                     meta[M_LU] = 0
                     meta[M_NHIST] = 0
                     return NEED_ROBUST
-            note_cond(fst)  # certified: Lp is the Cholesky factor of P
+            fst[S_COND] = np.nan  # a new solution: its cond(P) is not known yet
         h0 = (h0 + 1) % 3  # the accepted solution becomes the newest of the history
         for i in range(n):
             for j in range(n):

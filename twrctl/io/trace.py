@@ -10,7 +10,7 @@ Layout (every dataset has ``units`` and ``description`` attributes)::
     /inputs/commanded          (N, m)      V (TWR) or N (cart-pole), before saturation
     /inputs/applied            (N, m)      after saturation
     /gains/K                   (N, m, n)   gain used at each sample (u = -K x)
-    /gains/cond_P              (N,)        freezing: cond(P) of the CARE solution behind K
+    /gains/cond_P              (N,)        soft constraint: cond(P) of the CARE behind K
     attrs: twrctl_version, scenario (YAML, all defaults filled in), verdict,
            verdict_time, metrics (JSON), created
 
@@ -124,8 +124,8 @@ def write_trace(path: str | Path, result, scenario: dict | None = None,
                      "feedback gain used at each sample, u = -K x")
             if getattr(result, "cond_P", None) is not None:
                 _dataset(g, "cond_P", result.cond_P, "1",
-                         "cond(P) = lambda_max / lambda_min of the control CARE's solution "
-                         "at each sample (NaN where double precision does not resolve it)")
+                         "cond(P) = lambda_max / lambda_min of the soft constraint's CARE "
+                         "solution at each sample (NaN: not resolved in double precision)")
     return path
 
 

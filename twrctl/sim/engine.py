@@ -53,7 +53,7 @@ class SimResult:
     xhat: np.ndarray | None = None  # estimated physical states (when there is a filter)
     y: np.ndarray | None = None  # the 4 states as the controller saw them
     iterates: np.ndarray | None = None  # iteration scheme: (iteration, sample, state)
-    cond_P: np.ndarray | None = None  # freezing: cond(P) of the control CARE per sample
+    cond_P: np.ndarray | None = None  # soft constraint: cond(P) of its CARE per sample
 
 
 def _metrics_dict(met: np.ndarray, dt: float) -> dict:
@@ -377,7 +377,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
         metrics["peak_x6"] = float(max(met[C.MET_PEAK_X6], abs(x[5])))
     res = SimResult(p, t_rec[:n_done], X_rec[:n_done], Uc_rec[:n_done], Ua_rec[:n_done],
                     K_rec[:n_done], verdict, metrics, stats)
-    if p.controller == "freezing":
+    if p.is_soft:
         res.cond_P = C_rec[:n_done]
     if est.kind != "none" or p.sensors:
         res.xhat = Xh_rec[:n_done]

@@ -155,8 +155,9 @@ def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
     where ``fbmask`` says so); ``xhat``/``dxh``: estimator state and its last
     derivative; ``merr[i]``: additive measurement error at step i (sensor models).
     ``cs`` = [integral of -x1 (thesis), previous -x1, steps done]; ``ws``: scratch
-    arrays from :func:`workspace`. ``C_rec``: cond(P) of the control CARE's solution at
-    each recorded sample (freezing; NaN otherwise).
+    arrays from :func:`workspace`. ``C_rec``: cond(P) of the soft constraint's CARE
+    solution at each recorded sample (NaN where it is not resolved in double and was not
+    solved in extended precision, and without the soft constraint).
     """
     plant = ci[K_.CI_PLANT]
     ctrl = ci[K_.CI_CTRL]
@@ -218,6 +219,8 @@ def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
         else:
             st = _soft_gain(ci, cf, x3g, x4g, x6, cd, Q, trk, trk5, req, A, B, Aa, Ba, Qa, Ga,
                             K, K5, rinv)
+            if st == 0 and np.isnan(trk[_care.T_STAT][_care.S_COND]):
+                _care.cond_now(trk)  # the true cond(P) of every accepted soft solution
         if plant == K_.PLANT_TWR and not (soft and ci[K_.CI_K5_MODE] == 1):
             for a in range(mc):
                 K5[a] = K[a, 4]
@@ -313,11 +316,7 @@ def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
                 for j in range(4):
                     Xh_rec[r, j] = xhat[j]
                     Y_rec[r, j] = v[j]
-                if ctrl == K_.CTRL_FREEZING:
-                    c_ = trk[_care.T_STAT][_care.S_COND]
-                    C_rec[r] = _care.cond_now(trk) if np.isnan(c_) else c_
-                else:
-                    C_rec[r] = np.nan
+                C_rec[r] = trk[_care.T_STAT][_care.S_COND] if soft else np.nan
         _update_metrics(metrics, i, x, u, ua, i_win, pitch_tol, rate_tol)
         if stop_early and i >= i_win and (abs(x[2]) >= pitch_tol or abs(x[3]) >= rate_tol):
             return i, K_.ST_UNSETTLED
