@@ -159,7 +159,6 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
     TWR = plant == K_.PLANT_TWR
     LQR = ctrl == K_.CTRL_LQR
     SDC_B = ctrl == K_.CTRL_LQR_SDC_B
-    FREEZING = ctrl == K_.CTRL_FREEZING
     SOFT = bool(soft) and TWR
     EST = est != K_.EST_NONE
     EKF = est == K_.EST_EKF
@@ -221,8 +220,9 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
         where ``fbmask`` says so); ``xhat``/``dxh``: estimator state and its last
         derivative; ``merr[i]``: additive measurement error at step i (sensor models).
         ``cs`` = [integral of -x1 (thesis), previous -x1, steps done]; ``ws``: scratch
-        arrays from :func:`workspace`. ``C_rec``: cond(P) of the control CARE's solution at
-        each recorded sample (freezing; NaN otherwise).
+        arrays from :func:`workspace`. ``C_rec``: cond(P) of the soft constraint's CARE
+        solution at each recorded sample (NaN where it is not resolved in double and was
+        not solved in extended precision, and without the soft constraint).
         """
         plant = PLANT
         form = ci[K_.CI_FORM]
@@ -280,7 +280,9 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                     gain_c(Rinv, B, trk[_care.T_P], K)
             else:
                 st = soft_gain(ci, cf, x3g, x4g, x6, cd, Q, trk, trk5, req, A, B, Aa, Ba, Qa, Ga,
-                                K, K5, rinv)
+                               K, K5, rinv)
+                if st == 0 and np.isnan(trk[_care.T_STAT][_care.S_COND]):
+                    _care.cond_now(trk)  # the true cond(P) of every accepted soft solution
             if TWR and not (SOFT and ci[K_.CI_K5_MODE] == 1):
                 for a in range(mc):
                     K5[a] = K[a, 4]
@@ -376,11 +378,7 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                     for j in range(4):
                         Xh_rec[r, j] = xhat[j]
                         Y_rec[r, j] = v[j]
-                    if FREEZING:
-                        c_ = trk[_care.T_STAT][_care.S_COND]
-                        C_rec[r] = _care.cond_now(trk) if np.isnan(c_) else c_
-                    else:
-                        C_rec[r] = np.nan
+                    C_rec[r] = trk[_care.T_STAT][_care.S_COND] if SOFT else np.nan
             _update_metrics(metrics, i, x, u, ua, i_win, pitch_tol, rate_tol)
             if stop_early and i >= i_win and (abs(x[2]) >= pitch_tol or abs(x[3]) >= rate_tol):
                 return i, K_.ST_UNSETTLED
