@@ -170,7 +170,7 @@ def test_a_run_compiles_only_its_kernels_and_says_how_long(tmp_path):
     import sys
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "nb")}
     cmd = [sys.executable, "-m", "twrctl", "simulate", str(THESIS / "twr-ev3-lqr.yaml"),
-           "--no-trace", "--json", "--set", "simulation.duration=0.5"]
+           "--no-trace", "--json", "--set", "simulation.duration=2"]
     first = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
     assert re.search(r"compiling 1 simulation kernel for this CPU .*about \d+ s on this "
                      r"machine", first.stderr), first.stderr

@@ -71,15 +71,17 @@ def announce_compile(*problems) -> None:
     total = sum(j.estimate_s for j in jobs)
     err_console.print(f"compiling {len(jobs)} simulation kernel{'s' * (len(jobs) > 1)} for "
                       f"this CPU (the first run after an install or upgrade; about "
-                      f"{total:.0f} s on this machine, cached afterwards)", highlight=False)
+                      f"{total:.0f} s on this machine, cached afterwards)", highlight=False,
+                      soft_wrap=True)
 
     def progress(i, n, job, seconds):
         if seconds is None:
             err_console.print(f"  [{i}/{n}] {job.label}: compiling (about "
-                              f"{job.estimate_s:.0f} s)", highlight=False, markup=False)
+                              f"{job.estimate_s:.0f} s)", highlight=False, markup=False,
+                              soft_wrap=True)
         else:
             err_console.print(f"  [{i}/{n}] {job.label}: compiled in {seconds:.1f} s",
-                              highlight=False, markup=False)
+                              highlight=False, markup=False, soft_wrap=True)
     warmup.compile_all(jobs, progress)
 
 

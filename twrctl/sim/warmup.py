@@ -46,13 +46,16 @@ class Job:
 
 
 def calibration() -> float:
-    """Wall seconds of a fixed pure-Python loop (about 20 ms here): the speed of this
+    """Wall seconds of a fixed pure-Python loop (about 10 ms here): the speed of this
     machine now, for scaling recorded compile times."""
-    t0 = time.perf_counter()
-    s = 0
-    for i in range(300_000):
-        s += i % 7
-    return time.perf_counter() - t0
+    best = float("inf")
+    for _ in range(3):  # the best of three: a moment's preemption is not the machine
+        t0 = time.perf_counter()
+        s = 0
+        for i in range(300_000):
+            s += i % 7
+        best = min(best, time.perf_counter() - t0)
+    return best
 
 
 def _in_cache(disp) -> bool:
