@@ -168,7 +168,8 @@ def test_a_run_compiles_only_its_kernels_and_says_how_long(tmp_path):
     import os
     import subprocess
     import sys
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "nb")}
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "nb"),
+           "XDG_CACHE_HOME": str(tmp_path / "user")}
     cmd = [sys.executable, "-m", "twrctl", "simulate", str(THESIS / "twr-ev3-lqr.yaml"),
            "--no-trace", "--json", "--set", "simulation.duration=2"]
     first = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
@@ -179,8 +180,8 @@ def test_a_run_compiles_only_its_kernels_and_says_how_long(tmp_path):
     names = [p.name for p in (tmp_path / "nb").rglob("*.nbi")]
     assert any("_build.locals.run" in n for n in names)
     assert not any("track_n" in n or "soft_gain" in n for n in names), names
-    rec = list((tmp_path / "nb").rglob("twrctl-compile-times.json"))
-    assert rec and "loop-0000" in json.loads(rec[0].read_text())["seconds"]
+    rec = tmp_path / "user" / "twrctl" / "twrctl-compile-times.json"
+    assert "loop-0000" in json.loads(rec.read_text())["seconds"]
     second = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
     assert "compiling" not in second.stderr, second.stderr
     assert json.loads(second.stdout)["verdict"] == json.loads(first.stdout)["verdict"]

@@ -4,7 +4,7 @@ A run needs its CARE trackers (one per CARE size it solves) and the closed loop
 compiled for its plant / controller / estimator (:class:`~.kernel.Spec`); numba keeps
 them in its on-disk cache. :func:`plan` lists the ones missing from that cache with an
 estimate of their compile time on this machine: the wall time of their last compile
-here (recorded next to numba's cache), or a reference time, each scaled by a short
+here (recorded in the user's cache folder, ``~/.cache/twrctl``), or a reference time, each scaled by a short
 calibration loop timed now against the one timed then (the load of a shared machine
 shows in both). :func:`compile_all` compiles them in order (a sweep's worker processes
 then fork with everything compiled) and records the times.
@@ -69,11 +69,11 @@ def _in_cache(disp) -> bool:
         return True
 
 
-def _record_path(disp) -> Path | None:
-    try:
-        return Path(disp._cache._cache_path) / RECORD
-    except Exception:
-        return None
+def _record_path() -> Path:
+    """Where this machine's compile times are kept: the user's cache folder, so a new
+    install (an empty numba cache) still has them."""
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "twrctl" / RECORD
 
 
 def _tracker_job(n: int, label: str, est: float) -> Job:
@@ -151,19 +151,19 @@ def default_missing() -> bool:
 def _records() -> tuple[dict, float]:
     """Recorded compile times on this machine and the factor to scale them by now."""
     now = calibration()
-    path = _record_path(kernel(_DEFAULT))
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(_record_path().read_text())
         return data["seconds"], now / data["calibration"]
     except Exception:  # nothing recorded yet (or unreadable): the reference times
         return {}, now / REFERENCE_CALIBRATION
 
 
 def _save(times: dict[str, float]) -> None:
-    path = _record_path(kernel(_DEFAULT))
-    if path is None or not times:
+    if not times:
         return
+    path = _record_path()
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
         try:
             data = json.loads(path.read_text())
         except Exception:
