@@ -90,8 +90,14 @@ def study(
             console.print(f"  {', '.join(c.labels)}: {state}", highlight=False)
         return
     quiet = not sys.stderr.isatty()
-    announce_compile()
     with _resources(executor, jobs, scheduler, scheduler_file, cache_dir, no_cache) as (ex, cache):
+        if executor == "local":  # compiled here, the pool's workers fork with the kernels
+            from ..sim.warmup import problems_of
+            hit = cache.get_many(c.key for c in st.cells if c.key)
+            announce_compile(*problems_of(c.resolved for c in st.cells
+                                          if c.key and c.resolved and c.key not in hit))
+        else:
+            announce_compile()
         with _progress("study", quiet) as prog:
             task = prog.add_task("cells", total=n)
 
@@ -159,7 +165,11 @@ def roa(
     out = output or Path("results") / f"{scenario.stem}.roa.h5"
     png = plot or out.with_suffix(".png")
     quiet = not sys.stderr.isatty()
-    announce_compile()
+    if executor == "local":  # compiled here, the pool's workers fork with the kernels
+        from ..sim.setup import problem_from_scenario
+        announce_compile(*(problem_from_scenario(sc, source=str(path)) for path, sc in scs))
+    else:
+        announce_compile()
     maps = []
     with _resources(executor, jobs, scheduler, scheduler_file, cache_dir, no_cache) as (ex, cache):
         for path, sc in scs:

@@ -32,7 +32,8 @@ _DEFAULT = Spec(C.PLANT_TWR, C.CTRL_FREEZING, False, C.EST_NONE)
 # wall seconds of each compile measured on this 2-core machine (the first one includes
 # numba's own start-up), with the calibration loop's time there: the estimate before
 # anything was recorded
-REFERENCE = {"tracker-4": 6.0, "tracker-5": 7.0, "tracker-6": 8.0, "loop": 5.0}
+REFERENCE = {"tracker-4": 6.0, "tracker-5": 7.0, "tracker-6": 8.0,
+             "loop": 5.0}  # (+4 s with the soft constraint's gain, +2 s with the EKF)
 REFERENCE_CALIBRATION = 0.010
 
 
@@ -138,9 +139,28 @@ def plan(problems: list[Problem]) -> list[Job]:
         if name not in jobs:
             short = _short(p)
             jobs[name] = Job(name, f"closed loop ({what})",
-                             scale * rec.get(name, REFERENCE["loop"]),
+                             scale * rec.get(name, REFERENCE["loop"] + 4.0 * spec.soft
+                                             + 2.0 * (spec.est == C.EST_EKF)),
                              lambda short=short: _quietly(simulate, short, record=False))
     return sorted(jobs.values(), key=lambda j: not j.name.startswith("tracker"))
+
+
+def problems_of(resolved) -> list[Problem]:
+    """One problem per distinct kernel among scenario dicts (a study's cells): the first
+    cell that validates for each plant / controller / saturation / estimator."""
+    from ..io.scenario import ScenarioError, validate
+    from .setup import problem_from_scenario
+    seen: dict[str, Problem | None] = {}
+    for r in resolved:
+        key = json.dumps([r.get("plant", {}).get("system"), r.get("controller", {}).get("kind"),
+                          r.get("saturation", {}).get("kind"), r.get("estimator")],
+                         sort_keys=True, default=str)
+        if seen.get(key) is None:
+            try:
+                seen[key] = problem_from_scenario(validate(r, source="cell"), source="cell")
+            except (ScenarioError, ValueError):
+                seen[key] = None
+    return [p for p in seen.values() if p is not None]
 
 
 def default_missing() -> bool:
