@@ -29,10 +29,12 @@ simulation:
 reference:
   max_angle_deg: 16.8
   source: thesis Table 6.1
-  twrctl_deg: 14.6
+  twrctl_deg: 17.9
   note: 'The soft-constrained CARE loses stabilisability as |x6| grows past Vmax (the coupling
-    phi(x6)/x6 ~ Vmax/|x6|): cond(P) passes 1e11 at 14.1 deg and 5e15 at 14.6 deg, so the P
-    of any double-precision solver is dominated by rounding there and the maximum angle is the
-    solver''s, not the dynamics''. With scipy''s Schur solver as the fallback every run above
-    the value given here ends in ''controller failure'' (no finite solution) at x6 ~ 5e6 V within
-    0.07 s; the thesis''s MATLAB kept solving (x6 up to 2.3e18, Fig. 6.45).'
+    phi(x6)/x6 ~ Vmax/|x6|): cond(P) grows about as x6^2 (4e19 at 14.7 deg, 3e31 at 16.0
+    deg). In double precision only (controller.precision: double) every run above 14.6 deg
+    ends in ''controller failure''; twrctl solves and certifies those steps in extended
+    precision, and the limit moves to 17.9 deg: at 18.0 deg x6 reaches 8.8e28 V (cond(P)
+    2e62), where the double-precision Newton correction of the extended solver no longer
+    contracts and no precision the engine offers certifies a solution. The thesis''s MATLAB
+    solved in double precision (x6 up to 2.3e18, Fig. 6.45); see results/soft-limits/.'

@@ -160,6 +160,12 @@ def _note(r: dict) -> str:
 def write_outputs(rows: list[dict], out: Path, seconds: float) -> None:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    moved = [r["twrctl_deg"] - r["double_deg"] for r in rows
+             if r["twrctl_deg"] is not None and r["double_deg"] is not None]
+    decided = sorted({r["decided_by"] for r in rows})
+    summary = (f"Extended precision moves {sum(abs(d) > 1e-9 for d in moved)} of {len(moved)} "
+               f"limits, by {min(moved):+.1f} to {max(moved):+.1f} deg; the first failing "
+               f"angles end in: {', '.join(decided)}." if moved else "")
     lines = [
         "# The soft constraint's limits: what the dynamics set, what precision set",
         "",
@@ -168,12 +174,27 @@ def write_outputs(rows: list[dict], out: Path, seconds: float) -> None:
         "",
         f"twrctl {code_version()}; {len(rows)} soft-constraint cells; {seconds:.0f} s.",
         "",
+        summary,
+        "",
         "Columns: the thesis's maximum initial pitch [deg]; twrctl's with the default "
         "engine (a step the double-precision tracker and scipy cannot certify is solved "
         "and certified in extended precision, `controller.precision: extended`); twrctl "
         "in double precision only (`controller.precision: double`); the independent "
         "numpy + scipy implementation quoted in issue 17 (largest angle it stabilised); "
         "what decides the limit, from the verdict of the first failing angle.",
+        "",
+        "'No precision certifies' means: at that step neither the double-precision tracker, "
+        "scipy's solver, nor the extended-precision solver (fixed-point residual, at least "
+        "256 fractional bits and 150 more than cond(P) needs; Newton correction from the "
+        "closed loop's Lyapunov operator factorised in double) found a solution with a "
+        "Lyapunov certificate. In the case examined (Model A, 8.3 V, 18.0 deg) x6 grows to "
+        "8.8e28 V and cond(P) to 2e62; one mode of the closed loop comes within about 1e-13 "
+        "of the imaginary axis, the Lyapunov operator's cond passes 1e16 and the "
+        "double-precision correction stops contracting. A solver with the Lyapunov solve in extended precision too would "
+        "go further; what then ends the run (the robot falling, or x6 without bound) is not "
+        "measured here. The independent implementation's figures are those quoted in issue 17 "
+        "(it also stabilised the three EC 32 motors beyond twrctl's double-precision limits, "
+        "without figures).",
         "",
         "| table | cell | thesis | twrctl | double only | independent | note |",
         "|---|---|---|---|---|---|---|",
