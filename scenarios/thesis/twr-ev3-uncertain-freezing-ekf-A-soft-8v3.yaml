@@ -35,10 +35,11 @@ design:
 reference:
   max_angle_deg: 12.5
   source: thesis Table 6.6 (model uncertainty)
-  twrctl_deg: 13.1
-  note: 'The soft-constrained CARE loses stabilisability as |x6| grows past Vmax (the coupling
-    phi(x6)/x6 ~ Vmax/|x6|): cond(P) passes 1e11 at 14.1 deg and 5e15 at 14.6 deg, so the P
-    of any double-precision solver is dominated by rounding there and the maximum angle is the
-    solver''s, not the dynamics''. With scipy''s Schur solver as the fallback every run above
-    the value given here ends in ''controller failure'' (no finite solution) at x6 ~ 5e6 V within
-    0.07 s; the thesis''s MATLAB kept solving (x6 up to 2.3e18, Fig. 6.45).'
+  twrctl_deg: 16.5
+  note: 'The soft constraint (see twr-ev3-freezing-A-soft-8v3.yaml): the CARE of the augmented
+    6-state model grows ill-conditioned as |x6| passes Vmax (cond(P) about as x6^2). twrctl
+    solves and certifies the steps double precision cannot decide in extended precision; the
+    limit is where a step no precision the engine offers certifies ends the run (0.1 deg
+    above it). In double precision only (controller.precision: double) the limit is lower;
+    results/soft-limits/soft-limits.md gives both, beside the thesis''s. The thesis''s MATLAB
+    solved in double precision (x6 up to 2.3e18, Fig. 6.45).'
