@@ -1,24 +1,39 @@
 """A simulated EV3 brick for the deploy tests: a fake ev3dev sysfs tree driven by the plant.
 
-``FakeBrick`` lays out ``tacho-motor/``, ``lego-sensor/`` and ``power_supply/``
-as ev3dev does (indices scrambled, distractor devices present, so that the
-program must match by address and driver). ``LockstepSim`` owns the clock of
+``FakeBrick`` lays out ``tacho-motor/``, ``lego-sensor/``, ``power_supply/`` and
+``leds/`` as ev3dev does (indices scrambled, distractor devices present, so that
+the program must match by address and driver). ``LockstepSim`` owns the clock of
 a ``twrbalance`` run in lock-step mode: on every sleep request it advances
 twrctl's TWR model (``twrctl.sim.kernel.step_plant``, RK4, 1e-4 s sub-steps)
-with the voltages the program's duty cycles command, writes the gyro rate
-(integer deg/s), encoder counts and battery microvolts, and answers with the
-new time. ``table_json`` makes a twrctl-lut JSON table for the tests.
+with the voltages the program's duty cycles command, writes the gyro rate,
+encoder counts, tacho speed and battery microvolts, and answers with the new
+time. It fails where a brick would:
+
+* time costs what the timing profile says (``twrctl/data/timing``): the
+  program's sysfs reads and writes are counted as they happen (inotify on
+  the attribute files), each costs the profile's read or write time, each
+  loop its arithmetic, and every wake-up is late by the profile's jitter and
+  its rare spikes; the duty a loop writes acts when the loop's work is done;
+* polarity as ev3dev applies it: ``inversed`` flips the duty and the tacho
+  (position and speed) together; a motor can be mounted mirrored (a wiring
+  or building mistake the program must be told about);
+* the gyro: integer deg/s, clamped to +-440 deg/s, an offset (``bias``),
+  noise, an offset step after calibration (``drift``), mounted reversed;
+* the battery in microvolts; the person's hand (``hold``: the pitch while
+  the motors are off) and lifted wheels (``lifted``: they spin free).
 """
 from __future__ import annotations
 
+import ctypes
 import json
 import math
 import os
 import socket
+import struct
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -30,22 +45,40 @@ from twrctl.sim.kernel import step_plant
 
 ROBOT_DIR = Path(__file__).resolve().parents[1] / "twrctl" / "deploy" / "robot"
 EV3 = twr.constants(TWRParams(), MOTORS["ev3-large"])
+PERIOD = 0.010  # s: what the default timing profile holds with margin (9 ms), rounded up
+
+
+def ev3_constants(body_mass_scale: float = 1.0) -> np.ndarray:
+    """The EV3 robot's model constants, the body mass (and so its inertia) scaled."""
+    body = TWRParams()
+    return twr.constants(replace(body, M=body.M * body_mass_scale), MOTORS["ev3-large"])
 
 
 # ------------------------------------------------------------------ tables
 
-def lqr_table(x3=(-20, 20, 1), x4=(-130, 130, 5), period=0.004, vmax=8.3, lookup="nearest",
-              system="twr", c=EV3, Q=(20, 1, 1, 1, 5), R=(10, 10)):
-    """The thesis LQR gain replicated over a grid, as a twrctl-lut JSON dict."""
+def lqr_table(x3=(-20, 20, 1), x4=(-130, 130, 5), period=PERIOD, vmax=8.3, lookup="nearest",
+              system="twr", c=EV3, Q=(20, 1, 1, 1, 5), R=(10, 10), design="dlqr"):
+    """The LQR gain replicated over a grid, as a twrctl-lut JSON dict: ``dlqr`` on the
+    zero-order-hold model at ``period`` (what a brick's period needs), or the thesis's
+    continuous ``lqr``."""
+    from scipy.linalg import solve_discrete_are
+    from scipy.signal import cont2discrete
+
     from twrctl.control.care import lqr
     from twrctl.io.lut import LookupTable, grid_axis, to_json
 
     A, B = twr.linearised(c)
-    K, _ = lqr(A, B, np.diag(Q), np.diag(R))
+    Qm, Rm = np.diag(Q).astype(float), np.diag(R).astype(float)
+    if design == "dlqr":
+        Ad, Bd, *_ = cont2discrete((A, B, np.eye(5), np.zeros((5, 2))), period, "zoh")
+        P = solve_discrete_are(Ad, Bd, Qm, Rm)
+        K = np.linalg.solve(Rm + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
+    else:
+        K, _ = lqr(A, B, Qm, Rm)
     a3, a4 = grid_axis(*x3), grid_axis(*x4)
     gains = np.broadcast_to(K[0, :4], (len(a3), len(a4), 4)).copy()
     meta = {"system": system, "controller": "lqr", "model": "A", "period_s": period,
-            "vmax": vmax, "lookup": lookup, "scenario": "test LQR"}
+            "vmax": vmax, "lookup": lookup, "scenario": f"test {design}"}
     return json.loads(to_json(LookupTable(a3, a4, gains, ["K1", "K2", "K3", "K4"],
                                           float(K[0, 4]), meta)))
 
@@ -65,6 +98,8 @@ class FakeBrick:
     gyro: bool = True
     gyro_port: str = "in2"
     battery_v: float = 8.0
+    mirrored: tuple = ()  # ports whose motor is mounted the other way round
+    gyro_reversed: bool = False  # the gyro mounted upside down: it reads -rate
     motors: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -94,6 +129,10 @@ class FakeBrick:
                               ("mode", mode), ("modes", modes), ("value0", "0"),
                               ("decimals", "0"), ("num_values", "1"), ("units", "d/s")):
                 _write(d / name, val)
+        for k, colour in enumerate(("green", "red", "green", "red")):
+            d = r / "leds" / f"led{k // 2}:{colour}:brick-status"
+            _write(d / "brightness", "0")
+            _write(d / "max_brightness", "255")
         _write(r / "power_supply" / "usb0" / "type", "USB")
         bat = r / "power_supply" / "lego-ev3-battery"
         _write(bat / "type", "Battery")
@@ -125,25 +164,78 @@ class FakeBrick:
     def attr(self, port: str, name: str) -> str:
         return self.read(self.motors[port] / name)
 
-    def running(self) -> bool:
-        return all(self.attr(p, "command") == "run-direct" for p in ("outA", "outD"))
+    def running(self, port: str | None = None) -> bool:
+        return all(self.attr(p, "command") == "run-direct" for p in
+                   ((port,) if port else ("outA", "outD")))
+
+    def sign(self, port: str) -> int:
+        """+1 if a positive duty drives this wheel forward (and its tacho counts forward):
+        ``inversed`` polarity flips both, as ev3dev does; so does a mirrored mounting."""
+        s = -1 if port in self.mirrored else 1
+        return -s if self.attr(port, "polarity") == "inversed" else s
+
+    def led(self, colour: str) -> bool:
+        return all(int(self.read(p / "brightness") or 0) > 0 for p in
+                   (Path(self.root) / "leds").glob(f"*:{colour}:*"))
 
     def voltages(self) -> np.ndarray:
-        """[v_left, v_right]: the duty cycles of outD, outA while in run-direct."""
+        """[v_left, v_right] on the wheels (model frame): outD, outA while in run-direct."""
         out = np.zeros(2)
         for k, port in enumerate(("outD", "outA")):
             if self.attr(port, "command") == "run-direct":
                 txt = self.attr(port, "duty_cycle_sp")
                 duty = max(-100, min(100, int(txt or 0)))
-                out[k] = duty / 100.0 * self.battery_v
+                out[k] = self.sign(port) * duty / 100.0 * self.battery_v
         return out
 
-    def set_sensors(self, rate_reading: int, counts: int, speed: int) -> None:
+    def set_sensors(self, rate_reading: int, rel_deg: dict, speed_deg_s: dict) -> None:
+        """Gyro reading; per motor port the wheel angle and rate relative to the body."""
         if self.gyro_dir is not None:
             self.poke(self.gyro_dir / "value0", str(rate_reading))
         for port in ("outA", "outD"):
-            self.poke(self.motors[port] / "position", str(counts))
-            self.poke(self.motors[port] / "speed", str(speed))
+            s = self.sign(port)
+            self.poke(self.motors[port] / "position", str(int(round(s * rel_deg[port]))))
+            self.poke(self.motors[port] / "speed", str(int(round(s * speed_deg_s[port]))))
+
+
+# ------------------------------------------------------------------ counting sysfs access
+
+IN_ACCESS, IN_MODIFY, IN_NONBLOCK, IN_CLOEXEC = 0x1, 0x2, os.O_NONBLOCK, os.O_CLOEXEC
+_libc = ctypes.CDLL(None, use_errno=True)
+
+
+class OpCounter:
+    """The program's reads and writes of attribute files, counted by inotify as they happen
+    (the simulator's own pokes of sensor files and peeks at duty files are not watched)."""
+
+    def __init__(self, reads: list[Path], writes: list[Path]):
+        self.fd = _libc.inotify_init1(IN_NONBLOCK | IN_CLOEXEC)
+        if self.fd < 0:
+            raise OSError(ctypes.get_errno(), "inotify_init1")
+        self.kind = {}
+        for paths, mask, kind in ((reads, IN_ACCESS, 0), (writes, IN_MODIFY, 1)):
+            for p in paths:
+                wd = _libc.inotify_add_watch(self.fd, str(p).encode(), mask)
+                if wd < 0:
+                    raise OSError(ctypes.get_errno(), f"inotify_add_watch {p}")
+                self.kind[wd] = kind
+
+    def drain(self) -> tuple[int, int]:
+        n = [0, 0]
+        while True:
+            try:
+                data = os.read(self.fd, 65536)
+            except BlockingIOError:
+                return n[0], n[1]
+            off = 0
+            while off < len(data):
+                wd, _mask, _cookie, ln = struct.unpack_from("iIII", data, off)
+                off += 16 + ln
+                if wd in self.kind:
+                    n[self.kind[wd]] += 1
+
+    def close(self):
+        os.close(self.fd)
 
 
 # ------------------------------------------------------------------ lock-step simulation
@@ -161,31 +253,81 @@ class Run:
 class LockstepSim:
     """Serve one twrbalance run: its clock, its sensors, its plant.
 
-    ``pitch_deg``: the pose the robot is held in until the motors start;
-    ``bias``: the gyro's still reading [deg/s]; ``noise``: std of the gyro
+    ``pitch_deg``: the pose the robot is held in until the motors start (or
+    ``hold(t)`` [deg], t from the start of the simulation); ``lifted(t)``:
+    the wheels are off the ground (they spin free, the body stays in the
+    hand); ``bias``: the gyro's still reading [deg/s]; ``drift``: (time after
+    the motors start [s], offset step [deg/s]); ``noise``: std of the gyro
     noise [deg/s]; ``shake``: amplitude [deg/s] of a hand shaking the robot
     while it is held; ``push``: (time after start [s], pitch-rate kick
     [deg/s]); ``late``: f(t) -> extra wake-up delay [s]; ``corrupt_at``: time
-    after start at which the encoder file gets garbage.
+    after start at which the encoder file gets garbage; ``stall``: (time after
+    start, real seconds) the simulator stops answering, as a stuck read
+    blocks the program; ``profile``: the timing profile (a TimingProfile,
+    ``"default"`` or None for free, instant I/O).
     """
 
     def __init__(self, brick: FakeBrick, pitch_deg=10.0, bias=1.0, noise=0.3, shake=0.0,
                  push=None, late=None, corrupt_at=None, delay=5e-4, seed=1, c=EV3,
-                 signal_at=None):
+                 signal_at=None, profile="default", drift=None, hold=None, lifted=None,
+                 stall=None, load=None):
+        from twrctl.io.timing import load_profile
+
         self.brick = brick
         self.c = c
         self.x = np.array([math.radians(pitch_deg), 0, math.radians(pitch_deg), 0, 0.0])
         self.bias, self.noise, self.shake = bias, noise, shake
         self.push, self.late, self.corrupt_at, self.delay = push, late, corrupt_at, delay
-        self.signal_at = signal_at
+        self.signal_at, self.drift, self.hold, self.lifted = signal_at, drift, hold, lifted
+        self.stall, self.stall_stopped_after = stall, None
+        self.load = load
+        self.profile = load_profile() if profile == "default" else profile
         self.rng = np.random.default_rng(seed)
         self.t = 0.0
+        self.t_busy = 0.0  # when the program's current loop has done its work
+        self._computed = False
         self.t_start = None  # when the motors went to run-direct
+        self.led_at_start = None
         self.work = np.zeros((5, 5))
         self.xn = np.zeros(5)
         self.u_prev = np.zeros(2)
+        self.free = {"outA": [0.0, 0.0], "outD": [0.0, 0.0]}  # lifted wheels: angle, rate
         self.rec_t, self.rec_x, self.rec_v, self.rec_run = [], [], [], []
+        self.ops = None
+        if self.profile is not None:
+            m = brick.motors
+            reads = [m[p] / a for p in ("outA", "outD") for a in ("position", "speed")]
+            reads.append(Path(brick.root) / "power_supply" / "lego-ev3-battery" / "voltage_now")
+            if brick.gyro_dir is not None:
+                reads.append(brick.gyro_dir / "value0")
+            writes = [m[p] / a for p in ("outA", "outD") for a in ("duty_cycle_sp", "command")]
+            self.ops = OpCounter(reads, writes)
         self._sensors()
+
+    # -- time
+    def _charge(self):
+        """Add the cost of what the program did since the last request to its busy time."""
+        if self.ops is None:
+            return
+        p = self.profile
+        reads, writes = self.ops.drain()
+        cost = reads * p.sysfs_read_s + writes * p.sysfs_write_s
+        if not self._computed:  # the loop's arithmetic, once per wake-up
+            cost += p.compute_s
+            if self.load and self.t_start is not None and self.t - self.t_start >= self.load[0]:
+                cost += self.load[1]
+            self._computed = True
+        self.t_busy += cost
+
+    def _overshoot(self, span):
+        """How late a sleep wakes up: |normal(0, jitter)| plus, now and then, a spike."""
+        p = self.profile
+        if p is None:
+            return 0.0
+        e = abs(self.rng.normal(0.0, p.jitter_sd_s)) if p.jitter_sd_s else 0.0
+        if p.spike_rate_hz and self.rng.random() < p.spike_rate_hz * max(span, 0.0):
+            e += self.rng.uniform(0.0, p.spike_s)
+        return e
 
     # -- plant
     def _integrate(self, span, u):
@@ -198,20 +340,44 @@ class LockstepSim:
                        self.work, self.xn)
             self.x[:] = self.xn
 
+    def _spin_free(self, span):
+        """Lifted wheels: each motor's wheel, relative to the body, as a first-order motor
+        (no-load speed 1/Kb rad/s per volt, 50 ms time constant); the body is in the hand."""
+        m = MOTORS["ev3-large"]
+        for k, port in enumerate(("outD", "outA")):
+            ang, rate = self.free[port]
+            v = 0.0
+            if self.brick.running(port):
+                duty = max(-100, min(100, int(self.brick.attr(port, "duty_cycle_sp") or 0)))
+                v = self.brick.sign(port) * duty / 100.0 * self.brick.battery_v
+            target = v / m.Kb
+            a = math.exp(-span / 0.05)
+            new = target + (rate - target) * a
+            self.free[port] = [ang + 0.5 * (rate + new) * span, new]
+
     def _advance(self, t_new):
         running = self.brick.running()
         if running and self.t_start is None:
             self.t_start = self.t
+            self.led_at_start = "green" if self.brick.led("green") and not self.brick.led(
+                "red") else "other"
         u = self.brick.voltages()
         self.rec_t.append(self.t)
         self.rec_x.append(self.x.copy())
         self.rec_v.append(u)
         self.rec_run.append(running)
-        if running:  # released: the plant moves; the new duty acts after a short delay
-            d = min(self.delay, t_new - self.t)
+        lifted = self.lifted is not None and self.lifted(self.t)
+        if lifted:
+            self._spin_free(t_new - self.t)
+        if running and not lifted:  # released: the plant moves; the new duty acts late
+            d = min(max(self.delay, self.t_busy - self.t), t_new - self.t)
             self._integrate(d, self.u_prev)
             self._integrate(t_new - self.t - d, u)
-            self.u_prev = u
+        elif self.hold is not None:  # in the hand: the pose it is given
+            p0 = self.x[2]
+            self.x[2] = math.radians(self.hold(t_new))
+            self.x[3] = (self.x[2] - p0) / (t_new - self.t) if t_new > self.t else 0.0
+        self.u_prev = u
         self.t = t_new
         if self.push and self.t_start is not None and self.t - self.t_start >= self.push[0]:
             self.x[3] += math.radians(self.push[1])
@@ -219,17 +385,24 @@ class LockstepSim:
 
     def _sensors(self):
         held = self.t_start is None
-        rate = math.degrees(self.x[3]) + self.bias + self.noise * self.rng.standard_normal()
+        bias = self.bias
+        if self.drift and self.t_start is not None and self.t - self.t_start >= self.drift[0]:
+            bias += self.drift[1]
+        true_rate = math.degrees(self.x[3]) * (-1 if self.brick.gyro_reversed else 1)
+        rate = true_rate + bias + self.noise * self.rng.standard_normal()
         if held and self.shake:
             rate += self.shake * math.sin(2 * math.pi * 3.0 * self.t)
-        reading = int(round(max(-440.0, min(440.0, rate))))
-        # the motors measure the wheel relative to the body (360 counts per turn)
-        counts = int(round(math.degrees(self.x[0] - self.x[2])))
-        speed = int(round(math.degrees(self.x[1] - self.x[3])))
-        self.brick.set_sensors(reading, counts, speed)
+        reading = int(round(max(-440.0, min(440.0, rate))))  # GYRO-RATE: integer, +-440
+        # the motors measure the wheel relative to the body
+        rel = math.degrees(self.x[0] - self.x[2])
+        rel_rate = math.degrees(self.x[1] - self.x[3])
+        self.brick.set_sensors(reading, {p: rel + math.degrees(self.free[p][0]) for p in self.free},
+                               {p: rel_rate + math.degrees(self.free[p][1]) for p in self.free})
         if (self.corrupt_at is not None and self.t_start is not None
                 and self.t - self.t_start >= self.corrupt_at):
             self.brick.poke(self.brick.motors["outA"] / "position", "garbage")
+        if self.ops is not None:
+            self.ops.drain()  # our own writes are not the program's
 
     # -- protocol
     def serve(self, cmd, env, timeout=60.0, cwd=None) -> Run:
@@ -240,13 +413,15 @@ class LockstepSim:
                                 stderr=subprocess.PIPE, text=True)
         try:
             self.serve_one(srv, lambda: proc.poll() is None, timeout, proc)
-            _, err = proc.communicate(timeout=timeout)
+            out, err = proc.communicate(timeout=timeout)
         finally:
             if proc.poll() is None:
                 proc.kill()
                 proc.wait()
             srv.close()
-        return self.result(proc.returncode, err)
+        res = self.result(proc.returncode, err)
+        res.stdout = out
+        return res
 
     def listen(self, sock_path: str | None = None):
         sock_path = sock_path or str(Path(self.brick.root) / "lockstep.sock")
@@ -278,21 +453,42 @@ class LockstepSim:
         rx = conn.makefile("rb")
         for line in _lines(rx):
             parts = line.split()
+            now = self.t
+            self._charge()
             if parts[0] == b"S":
-                want = max(float(parts[1]), self.t)
+                want = max(float(parts[1]), self.t, self.t_busy)
+                want += self._overshoot(want - self.t)
                 if self.late is not None and self.t_start is not None:
                     want += self.late(self.t - self.t_start)
                 self._advance(want)
                 self._sensors()
+                self.t_busy, self._computed = self.t, False
+                now = self.t
                 if (self.signal_at is not None and self.t_start is not None
                         and self.t - self.t_start >= self.signal_at[0]):
-                    proc.send_signal(self.signal_at[1])
+                    for sig in np.atleast_1d(self.signal_at[1]):
+                        proc.send_signal(int(sig))
                     self.signal_at = None
+                if (self.stall is not None and self.t_start is not None
+                        and self.t - self.t_start >= self.stall[0]):
+                    self._stall(self.stall[1])
+            elif parts[0] == b"N":
+                now = max(self.t_busy, self.t)
             try:
-                conn.sendall(b"T %.9f\n" % self.t)
-            except BrokenPipeError:  # the program stopped (signal, fall) meanwhile
+                conn.sendall(b"T %.9f\n" % now)
+            except (BrokenPipeError, ConnectionResetError):  # the program stopped meanwhile
                 break
         rx.close()
+
+    def _stall(self, seconds):
+        """Answer nothing for ``seconds`` (real time); note when the motors were stopped."""
+        self.stall = None
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < seconds:
+            if not self.brick.running("outA") and not self.brick.running("outD"):
+                self.stall_stopped_after = time.monotonic() - t0
+                return
+            time.sleep(0.002)
 
     def result(self, rc, err) -> Run:
         """What happened (call once the program has ended)."""
@@ -301,6 +497,8 @@ class LockstepSim:
         self.rec_v.append(self.brick.voltages())
         self.rec_run.append(self.brick.running())
         self.brick.close()
+        if self.ops is not None:
+            self.ops.close()
         return Run(rc, err, np.array(self.rec_t), np.array(self.rec_x), np.array(self.rec_v),
                    np.array(self.rec_run))
 

@@ -19,30 +19,38 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ev3_fakebrick import FakeBrick, LockstepSim, lqr_table, robot_cmd
+from ev3_fakebrick import PERIOD, FakeBrick, LockstepSim, lqr_table, robot_cmd
 
 from twrctl.deploy import ev3 as dep
+from twrctl.deploy.robot import twrbalance
 
 DEG = 180 / math.pi
-FAST = {"calibration_s": 0.2, "calibration_settle_s": 0.02}
+# quick calibration and start; the start window holds the test's initial poses; the
+# watchdog (real time) is generous: the lock-step simulation may be slowed by the machine
+FAST = {"calibration_s": 0.2, "calibration_settle_s": 0.02, "start_countdown_s": 0.1,
+        "start_within_deg": 15.0, "timing_loops": 20, "watchdog_s": 5.0}
 
 
-def install(folder: Path, table: dict | None = None, **settings) -> Path:
-    """The bundle deploy would send, written to a folder (as on the brick)."""
+def install(folder: Path, table: dict | None = None, robot: Path | None = None,
+            **settings) -> Path:
+    """The bundle deploy would send, written to a folder (as on the brick); ``robot``: a
+    folder whose program files replace the shipped ones (a mutated copy)."""
     b = dep.make_bundle(table or lqr_table(), {**FAST, **settings}, "test")
     folder.mkdir(parents=True)
     for f in b.all_files:
-        (folder / f.name).write_bytes(f.data)
+        src = Path(robot) / f.name if robot and (Path(robot) / f.name).exists() else None
+        (folder / f.name).write_bytes(src.read_bytes() if src else f.data)
         (folder / f.name).chmod(f.mode)
     return folder
 
 
-def run(tmp_path, sim_kw=None, table=None, args=(), brick_kw=None, **settings):
-    prog = install(tmp_path / "prog", table, **settings)
+def run(tmp_path, sim_kw=None, table=None, args=(), brick_kw=None, robot=None, **settings):
+    prog = install(tmp_path / "prog", table, robot, **settings)
     brick = FakeBrick(tmp_path / "sys", **(brick_kw or {}))
     sim = LockstepSim(brick, **(sim_kw or {}))
-    res = sim.serve(robot_cmd(prog, *args), dict(os.environ), timeout=60)
+    res = sim.serve(robot_cmd(prog, *args), dict(os.environ), timeout=120)
     res.brick = brick
+    res.led_at_start = sim.led_at_start
     res.logs = sorted((prog / "logs").glob("run-*.csv")) if (prog / "logs").exists() else []
     return res
 
@@ -74,9 +82,19 @@ def test_balances_from_10_degrees(tmp_path):
     assert stop["reason"] == "duration"
     # the program's estimate followed the true pitch (gyro offset calibrated away)
     assert abs(rows["pitch_deg"][-1] - pitch[-1]) < 0.5
-    assert np.allclose(rows["dt"][1:], 0.004)
+    # the brick's timing: every loop costs the profile's ~5.8 ms, wake-ups jitter
+    dt = rows["dt"][1:]
+    assert abs(dt.mean() / PERIOD - 1) < 0.05 and dt.std() > 1e-4
+    # 5 reads, the arithmetic and 2 duty writes: 5.8 ms; 2.8 ms when the duty is unchanged
+    assert rows["busy"].max() == pytest.approx(0.0058, abs=2e-4)
+    assert 0.003 < rows["busy"].mean() < 0.0058
     offset = float(re.search(r"gyro offset (\S+) deg/s", r.stderr).group(1))
-    assert offset == pytest.approx(1.4, abs=0.1)
+    assert offset == pytest.approx(1.4, abs=0.2)  # 40 integer readings, noise 0.3 deg/s
+    # the start cue: said on the screen, green LEDs when the motors started
+    assert "calibrated: hold the robot upright" in r.stdout and "starting in 1" in r.stdout
+    assert "live t=" in r.stdout and "battery=8.00 V" in r.stdout
+    sim_led = r.led_at_start
+    assert sim_led == "green"
 
 
 def test_same_trajectory_as_the_sampled_simulation(tmp_path):
@@ -92,9 +110,11 @@ def test_same_trajectory_as_the_sampled_simulation(tmp_path):
     sc = load(path, sets)
     table = build_table(sc, *sc.implementation.grid.as_tuples())
     sim = simulate_sampled(problem_from_scenario(sc), sc.implementation, table)
-    r = run(tmp_path, {"pitch_deg": 12.0, "bias": 0.0, "noise": 0.0, "delay": 0.0},
+    # free, instant I/O and no drift observer: what the sampled simulation models
+    r = run(tmp_path, {"pitch_deg": 12.0, "bias": 0.0, "noise": 0.0, "delay": 0.0,
+                       "profile": None},
             table=json.loads(to_json(table)), brick_kw={"battery_v": 8.3},
-            initial_pitch_deg=12, duration_s=2)
+            initial_pitch_deg=12, duration_s=2, gyro_drift_tau_s=0)
     assert r.rc == 0, r.stderr
     t_hil = r.t[r.running] - r.t[r.running][0]
     p_hil = r.x[r.running][:, 2] * DEG
@@ -103,18 +123,37 @@ def test_same_trajectory_as_the_sampled_simulation(tmp_path):
     assert abs(p_sim[-1]) < 0.5
 
 
+def test_a_table_faster_than_the_brick_is_refused_before_the_motors_start(tmp_path):
+    r = run(tmp_path, {"pitch_deg": 0.0}, table=lqr_table(period=0.004))
+    assert r.rc == 8, r.stderr
+    assert "not the table's 4 ms" in r.stderr and "holds a period of 9 ms" in r.stderr
+    assert 'twrctl deploy ev3 SCENARIO.yaml --set "implementation.period=9 ms"' in r.stderr
+    assert not r.running.any() and stopped(r.brick)
+
+
 def test_a_push_past_the_fall_limit_stops_the_motors(tmp_path):
     r = run(tmp_path, {"pitch_deg": 0.0, "push": (1.0, 250.0)}, fall_limit_deg=35,
             duration_s=5)
     assert r.rc == 5, r.stderr
-    assert "fell over" in r.stderr and "motors stopped" in r.stderr
+    assert "fell over: pitch" in r.stderr and "motors stopped" in r.stderr
     assert stopped(r.brick)
     rows, stop = log_rows(r.logs[0])
     assert stop["reason"] == "fell" and abs(rows["pitch_deg"][-1]) > 35.0
     assert rows["duty"][-1] == 0 and abs(rows["duty"][-40:-1]).max() == 100  # it fought
     pitch = abs(r.x[:, 2]) * DEG
-    assert abs(pitch[-1] - 35.0) < 1.5  # where the robot really was when it stopped
+    assert abs(pitch[-1] - 35.0) < 3.0  # where the robot really was when it stopped
     assert abs(r.v[-2]).max() > 7.0 and r.v[-1].tolist() == [0.0, 0.0]  # fought, then off
+
+
+def test_a_duty_saturated_for_over_a_second_is_a_fall(tmp_path):
+    """Held in the hand at 12 deg after the start (pitch inside the limit), wheels free."""
+    r = run(tmp_path, {"pitch_deg": 12.0, "hold": lambda t: 12.0, "lifted": lambda t: True,
+                       "noise": 0.0, "bias": 0.0}, initial_pitch_deg=12, duration_s=5,
+            gyro_drift_tau_s=0)
+    assert r.rc == 5, r.stderr
+    assert "saturated at" in r.stderr and stopped(r.brick)
+    rows, stop = log_rows(r.logs[0])
+    assert 1.0 < rows["t"][-1] < 1.2 and abs(rows["pitch_deg"]).max() < 13
 
 
 def test_no_gyro_a_clear_message_and_no_motor_motion(tmp_path):
@@ -140,6 +179,38 @@ def test_a_robot_moving_during_calibration_is_refused(tmp_path):
     assert not r.running.any() and stopped(r.brick)
 
 
+def test_the_motors_start_only_once_held_upright_and_still(tmp_path):
+    # tilted, then brought upright over a second (22 deg/s), upright at 2 s
+    pose = lambda t: 25.0 if t < 1.0 else max(3.0, 25.0 - 22.0 * (t - 1.0))
+    r = run(tmp_path, {"pitch_deg": 25.0, "hold": pose}, initial_pitch_deg=25,
+            fall_limit_deg=40, start_within_deg=5, start_countdown_s=1.0, duration_s=1)
+    assert r.rc == 0, r.stderr
+    t_on = r.t[r.running][0]
+    assert 3.0 <= t_on < 3.2  # upright at 2 s, then the 1 s countdown
+    assert r.stdout.count("starting in 1") == 1
+    never = run(tmp_path / "b", {"pitch_deg": 25.0}, initial_pitch_deg=25,
+                start_within_deg=5, start_wait_s=1.0)
+    assert never.rc == 4 and "not held upright" in never.stderr and not never.running.any()
+
+
+def test_leftover_motor_state_is_reset_at_start(tmp_path):
+    """A killed run left the motors in run-direct at 60 % and inversed."""
+    prog = install(tmp_path / "prog")
+    brick = FakeBrick(tmp_path / "sys")
+    for p in ("outA", "outD"):
+        for name, val in (("command", "run-direct"), ("duty_cycle_sp", "60"),
+                          ("polarity", "inversed")):
+            (brick.motors[p] / name).write_text(val + "\n")
+    assert brick.running() and abs(brick.voltages()).min() > 4
+    sim = LockstepSim(brick, pitch_deg=2.0)
+    r = sim.serve(robot_cmd(prog, "--initial-pitch", "2", "--duration", "1"), dict(os.environ))
+    assert r.rc == 0, r.stderr
+    first = r.running.argmax()
+    assert first > 10 and not r.running[:first].any()  # stopped through calibration
+    assert (brick.motors["outA"] / "polarity").read_text().strip() == "normal"
+    assert abs(r.x[-1, 2]) * DEG < 1.0
+
+
 def test_loops_that_overrun_for_too_long_stop_the_motors(tmp_path):
     late = lambda t: 0.012 if t > 0.5 else 0.0  # the brick cannot keep up after 0.5 s
     r = run(tmp_path, {"pitch_deg": 2.0, "late": late}, initial_pitch_deg=2, duration_s=5)
@@ -149,15 +220,59 @@ def test_loops_that_overrun_for_too_long_stop_the_motors(tmp_path):
     assert stop["reason"] == "overrun" and 0.7 < rows["t"][-1] < 0.9
 
 
+def test_a_mean_period_off_the_design_is_logged_then_stopped(tmp_path):
+    """Another process takes CPU time every loop after 0.5 s: no single loop is late by
+    half a period, yet the mean period is off the design."""
+    r = run(tmp_path, {"pitch_deg": 2.0, "load": (0.5, 0.0065)}, initial_pitch_deg=2,
+            duration_s=4)
+    assert r.rc == 0, r.stderr
+    assert "off the table's 10 ms" in r.stderr
+    notes = [json.loads(ln[7:]) for ln in r.logs[0].read_text().splitlines()
+             if ln.startswith("# note ")]
+    assert len(notes) >= 2 and all(0.1 < n["off"] < 0.25 for n in notes), notes
+    r = run(tmp_path / "b", {"pitch_deg": 2.0, "load": (0.5, 0.009)}, initial_pitch_deg=2,
+            duration_s=5)
+    assert r.rc == 6 and "limit 25 %" in r.stderr and stopped(r.brick)
+    rows, _ = log_rows(r.logs[0])
+    assert rows["t"][-1] < 1.6
+
+
 def test_jitter_is_absorbed_by_the_measured_dt(tmp_path):
     rng = np.random.default_rng(3)
-    late = lambda t: float(rng.uniform(0, 0.0015))
-    r = run(tmp_path, {"pitch_deg": 8.0, "late": late}, initial_pitch_deg=8, duration_s=3)
+    late = lambda t: float(rng.uniform(0, 0.003))
+    r = run(tmp_path, {"pitch_deg": 8.0, "late": late}, initial_pitch_deg=8, duration_s=3,
+            gyro_drift_tau_s=0)
     assert r.rc == 0, r.stderr
     rows, _ = log_rows(r.logs[0])
-    assert rows["dt"][1:].std() > 2e-4  # the loop really jittered
+    assert rows["dt"][1:].std() > 5e-4  # the loop really jittered
     assert abs(r.x[-1, 2]) * DEG < 0.5
     assert abs(rows["pitch_deg"][-1] - r.x[-1, 2] * DEG) < 0.3
+
+
+DRIFT_BOUND_DEG = 2.5  # asserted bound [deg] for a +0.5 deg/s offset step (measured: 2.17)
+
+
+def test_gyro_drift_after_calibration_is_tracked(tmp_path):
+    """+0.5 deg/s offset step 1 s after the start, 120 s of simulated time."""
+    r = run(tmp_path, {"pitch_deg": 0.0, "drift": (1.0, 0.5)}, duration_s=120, log_every=10)
+    assert r.rc == 0, r.stderr  # no false fall
+    rows, stop = log_rows(r.logs[0])
+    assert stop["reason"] == "duration"
+    t_true = r.t[r.running] - r.t[r.running][0]
+    true = np.interp(rows["t"], t_true, r.x[r.running][:, 2] * DEG)
+    err = abs(rows["pitch_deg"] - true)
+    print(f"drift +0.5 deg/s: max |pitch estimate - true| = {err.max():.2f} deg, "
+          f"final offset {rows['gyro_offset'][-1]:.2f} deg/s")
+    assert err.max() < DRIFT_BOUND_DEG
+    assert rows["gyro_offset"][-1] == pytest.approx(1.5, abs=0.1)  # 1.0 + the 0.5 step
+    assert abs(true[rows["t"] > 100]).max() < 2.0
+    # without tracking the estimate ramps at 0.5 deg/s: past the bound within seconds
+    off = run(tmp_path / "off", {"pitch_deg": 0.0, "drift": (1.0, 0.5)}, duration_s=15,
+              log_every=10, gyro_drift_tau_s=0)
+    rows, _ = log_rows(off.logs[0])
+    true = np.interp(rows["t"], off.t[off.running] - off.t[off.running][0],
+                     off.x[off.running][:, 2] * DEG)
+    assert abs(rows["pitch_deg"] - true).max() > 3 * DRIFT_BOUND_DEG
 
 
 def test_any_exception_stops_the_motors(tmp_path):
@@ -167,28 +282,71 @@ def test_any_exception_stops_the_motors(tmp_path):
     assert stopped(r.brick) and r.running[:-1].any()
 
 
-@pytest.mark.parametrize("sig, name", [(signal.SIGTERM, "SIGTERM"), (signal.SIGINT, "SIGINT")])
-def test_signals_stop_the_motors(tmp_path, sig, name):
-    r = run(tmp_path, {"pitch_deg": 3.0, "signal_at": (0.5, sig)}, initial_pitch_deg=3)
-    assert r.rc == 0 and f"stopped by {name}" in r.stderr
-    assert stopped(r.brick)
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM", "SIGHUP", "SIGQUIT", "SIGUSR1",
+                                 "SIGUSR2", "SIGPIPE", "SIGALRM"])
+def test_signals_stop_the_motors(tmp_path, sig):
+    r = run(tmp_path, {"pitch_deg": 3.0, "signal_at": (0.3, getattr(signal, sig))},
+            initial_pitch_deg=3)
+    assert r.rc == 0 and f"stopped by {sig}" in r.stderr, r.stderr
+    assert stopped(r.brick) and r.running[:-1].any()
     _, stop = log_rows(r.logs[0])
     assert stop["reason"] == "stopped"
+
+
+def test_a_burst_of_signals_cannot_skip_the_stop(tmp_path):
+    burst = [int(s) for s in twrbalance.CATCH if s not in (signal.SIGTSTP, signal.SIGTTIN,
+                                                             signal.SIGTTOU)] * 20
+    r = run(tmp_path, {"pitch_deg": 3.0, "signal_at": (0.3, burst)}, initial_pitch_deg=3)
+    assert r.rc == 0, r.stderr
+    assert r.stderr.count("stopped by") == 1 and stopped(r.brick)
+
+
+def test_every_catchable_terminating_signal_is_handled():
+    names = {n for n in ("SIGINT", "SIGTERM", "SIGHUP", "SIGQUIT", "SIGUSR1", "SIGUSR2",
+                         "SIGPIPE", "SIGALRM", "SIGVTALRM", "SIGPROF", "SIGXCPU", "SIGXFSZ",
+                         "SIGPWR", "SIGTSTP")}
+    assert names <= {s.name for s in map(signal.Signals, twrbalance.CATCH)}
+    # the handler: the first signal ends the run, any later one cannot interrupt the stop
+    twrbalance._STATE.update(stopping=False, fired=None)
+    with pytest.raises(twrbalance.Stop, match="stopped by SIGHUP"):
+        twrbalance._on_signal(signal.SIGHUP, None)
+    assert twrbalance._on_signal(signal.SIGTERM, None) is None
+
+
+def test_a_blocked_loop_is_stopped_by_the_watchdog(tmp_path):
+    """The simulator stops answering mid-run, as a stuck sysfs read blocks the loop."""
+    limit = 0.25
+    prog = install(tmp_path / "prog", watchdog_s=limit, initial_pitch_deg=3)
+    brick = FakeBrick(tmp_path / "sys")
+    sim = LockstepSim(brick, pitch_deg=3.0, stall=(0.5, 10.0))
+    r = sim.serve(robot_cmd(prog), dict(os.environ))
+    assert r.rc == 6, r.stderr
+    assert "the watchdog stopped the motors" in r.stderr and stopped(brick)
+    print(f"watchdog: motors stopped {sim.stall_stopped_after:.3f} s into the stall")
+    assert sim.stall_stopped_after is not None and sim.stall_stopped_after < limit + 0.25
 
 
 def test_one_controller_at_a_time(tmp_path):
     prog = install(tmp_path / "prog")
     (prog / "logs").mkdir()
-    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    # a live process that is this program (its command line names twrbalance.py)
+    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)",
+                              str(prog / "twrbalance.py")])
+    sleeper = subprocess.Popen(["sleep", "30"])  # alive, but not a controller
     try:
         (prog / "logs" / "twrbalance.pid").write_text(f"{other.pid}\n")
         FakeBrick(tmp_path / "sys").close()
         env = dict(os.environ, TWRCTL_SYSFS_ROOT=str(tmp_path / "sys"))
         r = subprocess.run(robot_cmd(prog), env=env, capture_output=True, text=True, timeout=30)
+        assert r.returncode == 7 and f"pid {other.pid}" in r.stderr
+        (prog / "logs" / "twrbalance.pid").write_text(f"{sleeper.pid}\n")
+        env["TWRCTL_SYSFS_ROOT"] = str(tmp_path / "none")
+        r = subprocess.run(robot_cmd(prog), env=env, capture_output=True, text=True, timeout=30)
+        assert r.returncode == 3 and "stale pid file" in r.stderr
     finally:
-        other.kill()
-        other.wait()
-    assert r.returncode == 7 and f"pid {other.pid}" in r.stderr
+        for p in (other, sleeper):
+            p.kill()
+            p.wait()
 
 
 def test_low_battery_refuses_to_start(tmp_path):

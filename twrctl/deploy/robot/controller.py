@@ -40,8 +40,12 @@ class Estimator(object):
     ``offset``: the gyro's still reading [deg/s]; ``sign`` maps the gyro axis
     onto the model's pitch; ``pitch0_deg``: the pitch at the first tick (the
     wheels turn with the body, x1 = x3, as the thesis starts its runs);
-    ``drift_tau`` [s] (0 = off) lets the offset follow the mean reading,
-    which is zero while the robot balances.
+    ``drift_tau`` [s] (0 = off): while balancing, a second-order observer
+    pulls the pitch estimate towards the upright and moves the gyro offset
+    by the same evidence (gains 2/tau and 1/tau^2, critically damped), so a
+    step d in the gyro's offset gives a pitch error of at most d*tau/e that
+    decays; a balancing robot's mean pitch is its balance point (0 in the
+    model). ``track`` switches it on (off while the robot is held).
     """
 
     def __init__(self, offset, pitch0_deg=0.0, sign=1.0, wheel_rate="speed", window=5,
@@ -52,6 +56,7 @@ class Estimator(object):
         self.sign = float(sign)
         self.by_speed = wheel_rate == "speed"
         self.drift_tau = float(drift_tau)
+        self.track = False
         self.x = [0.0, 0.0, math.radians(pitch0_deg), 0.0, 0.0]
         self._hist = collections.deque(maxlen=int(window) + 1)
         self._t = None
@@ -68,6 +73,11 @@ class Estimator(object):
         else:
             dt = t - self._t
             x[2] += rate * dt  # the pitch, integrated as twrctl.sim.sampled does
+            if self.track and self.drift_tau > 0.0:
+                tau = self.drift_tau
+                e = x[2]
+                x[2] -= 2.0 / tau * e * dt
+                self.offset += self.sign * math.degrees(e / (tau * tau)) * dt
         self._t = t
         x[3] = rate
         theta = math.radians(enc_deg - self._enc0) + x[2]
@@ -81,6 +91,8 @@ class Estimator(object):
             t_old, theta_old = hist[0]
             x[1] = (theta - theta_old) / (t - t_old) if t > t_old else 0.0
         x[0] = theta
-        if self.drift_tau > 0.0 and dt > 0.0:
-            self.offset += min(1.0, dt / self.drift_tau) * (rate_raw_deg_s - self.offset)
         return x, dt
+
+    def restart_wheels(self):
+        """Zero the wheel integral x5 (the motors start now)."""
+        self.x[4] = 0.0

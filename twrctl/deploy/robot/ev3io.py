@@ -7,6 +7,7 @@ read with seek + read, duty cycles written with seek + truncate + write.
 """
 import glob
 import os
+import sys
 
 ROOT_ENV = "TWRCTL_SYSFS_ROOT"
 DEFAULT_ROOT = "/sys/class"
@@ -123,11 +124,15 @@ class Motor(object):
         self._pos = self._speed = self._duty = None
 
     def setup(self, polarity, stop_action):
+        """Reset (whatever a crashed run left: run-direct at its last duty), then set up."""
+        write_attr(self._cmd, "reset")
         write_attr(os.path.join(self.path, "polarity"), polarity)
         write_attr(os.path.join(self.path, "stop_action"), stop_action)
         self._pos = IntReader(os.path.join(self.path, "position"))
         self._speed = IntReader(os.path.join(self.path, "speed"))
         self._duty = Writer(os.path.join(self.path, "duty_cycle_sp"))
+        self._duty.write("0")
+        write_attr(self._cmd, "stop")
 
     def position_deg(self):
         return self._pos.read() * 360.0 / self.count_per_rot
@@ -140,7 +145,9 @@ class Motor(object):
         self._duty.write("0")
         write_attr(self._cmd, "run-direct")
 
-    def duty(self, percent):
+    def duty(self, percent, force=False):
+        if force:
+            self._duty._last = None
         self._duty.write(str(int(round(percent))))
 
     def stop(self):
@@ -211,3 +218,82 @@ class Battery(object):
 
     def close(self):
         self._v.close()
+
+
+class Stopper(object):
+    """Its own handles on the motors' duty and command files, for a watchdog thread."""
+
+    def __init__(self, motors):
+        self._files = [(open(os.path.join(m.path, "duty_cycle_sp"), "wb", 0),
+                        open(os.path.join(m.path, "command"), "wb", 0)) for m in motors]
+
+    def stop(self):
+        errors = []
+        for duty, cmd in self._files:
+            for fh, text in ((duty, b"0"), (cmd, b"stop")):
+                try:
+                    fh.seek(0)
+                    fh.truncate(0)
+                    fh.write(text)
+                except Exception as exc:
+                    errors.append(exc)
+        return errors
+
+    def close(self):
+        for pair in self._files:
+            for fh in pair:
+                fh.close()
+
+
+class Cue(object):
+    """What the person holding the robot sees and hears: the brick's LEDs, a tone, the screen.
+
+    LEDs are ``leds/*:green:brick-status`` and ``*:red:brick-status`` (ev3dev
+    stretch names); the tone is ev3dev's ``beep`` if it is installed. Every
+    step is best effort: a missing LED or speaker never stops the program.
+    """
+
+    COLOURS = {"off": (0, 0), "green": (1, 0), "red": (0, 1), "amber": (1, 1)}
+
+    def __init__(self, say):
+        self.say = say
+        self.leds = {"green": [], "red": []}
+        for path in sorted(glob.glob(os.path.join(sysfs_root(), "leds", "*"))):
+            name = os.path.basename(path)
+            for colour in ("green", "red"):
+                if ":%s:" % colour in name and os.path.exists(os.path.join(path, "brightness")):
+                    self.leds[colour].append(path)
+        self.beeper = None
+        for d in ("/usr/bin", "/bin", "/usr/local/bin"):
+            if os.path.exists(os.path.join(d, "beep")):
+                self.beeper = os.path.join(d, "beep")
+                break
+
+    def led(self, colour):
+        g, r = self.COLOURS[colour]
+        for paths, on in ((self.leds["green"], g), (self.leds["red"], r)):
+            for p in paths:
+                try:
+                    mx = read_attr(os.path.join(p, "max_brightness")) if os.path.exists(
+                        os.path.join(p, "max_brightness")) else "255"
+                    write_attr(os.path.join(p, "brightness"), mx if on else "0")
+                except (IOError, OSError):
+                    pass
+
+    def tone(self, hz=880, ms=80):
+        if self.beeper is None:
+            return
+        import subprocess
+        try:
+            subprocess.Popen([self.beeper, "-f", str(int(hz)), "-l", str(int(ms))],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        except OSError:
+            self.beeper = None
+
+    def show(self, msg):
+        """The screen: brickrun shows the program's stdout on the brick (or, with -r, here)."""
+        try:
+            sys.stdout.write(msg + "\n")
+            sys.stdout.flush()
+        except (IOError, OSError):
+            pass

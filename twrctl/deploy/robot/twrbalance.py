@@ -4,20 +4,31 @@
 Pure standard library, Python 3.5 (ev3dev stretch). ``twrctl deploy ev3``
 copies it to the brick with ``table.json`` and ``config.json``; start it
 with ``brickrun -r -- ./twrbalance.py``. Sequence: load and verify the
-table, find the motors, gyro and battery in sysfs, calibrate the gyro while
-the robot is held still (refuse if it moves), then run ``u = -K(x) x`` at
-the table's period with the measured dt, logging every loop to a CSV file.
+table, find the motors (reset and stopped), gyro and battery in sysfs,
+calibrate the gyro while the robot is held still (refuse if it moves), say
+so (LEDs, a tone, the screen), run the loop with the motors off until the
+robot is held upright and still for a countdown, measuring the loop's own
+cost (refuse, naming the period it can hold, if the table's is shorter),
+then run ``u = -K(x) x`` at the table's period with the measured dt,
+tracking the gyro's drift, logging every loop to a CSV file.
 
-The motors stop on a fall (pitch beyond ``fall_limit_deg``), on any error,
-on SIGINT/SIGTERM, and when the loop has run late for ``overrun_limit_s``.
+The motors stop on a fall (pitch beyond ``fall_limit_deg``, or the duty
+saturated for ``saturation_fall_s``), on any error, on every catchable
+terminating signal (a second signal cannot interrupt the stop), when the
+loop has run late for ``overrun_limit_s`` or its mean period is more than
+``period_stop`` off the table's, when a watchdog thread sees the loop
+blocked (a stuck sysfs read) for ``watchdog_s``, and (``--heartbeat``) when
+the host has not been heard from. brickrun's stop (back) button sends
+SIGKILL, which no program can catch: brickrun then resets the motors.
 
 Exit codes: 0 stopped on request or after the duration; 1 unexpected error;
-2 bad table or config; 3 device missing; 4 calibration refused; 5 fell;
-6 loop overrun; 7 another instance is running.
+2 bad table or config; 3 device missing; 4 calibration or start refused;
+5 fell; 6 loop overrun or stalled; 7 another instance is running; 8 the
+brick cannot hold the table's period; 9 the host's connection was lost.
 
 Test mode only: with ``TWRCTL_LOCKSTEP=<unix socket>`` a simulator owns the
-clock (every sleep is a request it answers with the new time); nothing else
-changes.
+clock (every sleep and every reading of the clock is a request it answers
+with the time); nothing else changes.
 """
 import argparse
 import gc
@@ -27,6 +38,7 @@ import os
 import signal
 import socket
 import sys
+import threading
 import time
 
 if __package__:
@@ -46,8 +58,11 @@ DEFAULTS = {
     "gyro_port": None,             # None: the only EV3 gyro
     "gyro_sign": 1,                # +1 or -1: maps the gyro axis onto the model's pitch
     "polarity": "normal",          # tacho-motor polarity: normal | inversed
+    "left_polarity": None,         # per motor (a brick profile's); None: polarity
+    "right_polarity": None,
     "stop_action": "coast",
-    "fall_limit_deg": 40.0,
+    "fall_limit_deg": 40.0,        # 0 < limit <= MAX_FALL_LIMIT_DEG
+    "saturation_fall_s": 1.0,      # duty at +-100 % this long = fallen (as Gyro Boy)
     "initial_pitch_deg": 0.0,      # the pitch the robot is held at while calibrating
     "calibration_s": 1.0,
     "calibration_dt_s": 0.005,
@@ -55,22 +70,41 @@ DEFAULTS = {
     "calibration_spread_deg_s": 2.0,
     "calibration_attempts": 3,
     "max_gyro_offset_deg_s": 10.0,
-    "gyro_drift_tau_s": 0.0,       # 0 = off; else the offset tracks the mean reading
+    "gyro_drift_tau_s": 10.0,      # drift observer time constant; 0 = off
     "wheel_rate": "speed",         # x2 from the tacho speed (or "difference": encoders)
     "wheel_rate_window": 5,        # ticks, for "difference"
     "battery_refresh_s": 0.5,
     "min_battery_v": 5.5,
     "overrun_limit_s": 0.25,
+    "watchdog_s": None,            # loop blocked this long: motors off; None: overrun_limit_s
+    "period_margin": 1.5,          # loop cost x margin must fit in the period
+    "period_warn": 0.10,           # mean period this far off the table's: say so
+    "period_stop": 0.25,           # ... this far off: stop
+    "period_window_s": 1.0,        # the mean period is judged over this window
+    "timing_loops": 50,            # loops timed before the motors start
+    "start_within_deg": 5.0,       # the start: held this close to upright ...
+    "start_still_deg_s": 15.0,     # ... this still ...
+    "start_countdown_s": 3.0,      # ... for this countdown
+    "start_wait_s": 60.0,          # give up waiting for that after this
+    "live_every_s": 0.5,           # a status line on stdout this often (0 = never)
     "duration_s": None,            # None: until stopped
     "log_dir": "logs",             # relative to the program's folder
     "log_every": 1,
 }
 
 EXIT = {"stopped": 0, "duration": 0, "error": 1, "config": 2, "device": 3,
-        "calibration": 4, "fell": 5, "overrun": 6, "busy": 7}
+        "calibration": 4, "fell": 5, "overrun": 6, "busy": 7, "period": 8, "lost": 9}
 EXIT_MEANING = {0: "ended normally", 1: "unexpected error", 2: "bad table or settings",
-                3: "device missing or unusable", 4: "gyro calibration refused",
-                5: "the robot fell", 6: "loop overrun", 7: "another controller is running"}
+                3: "device missing or unusable", 4: "gyro calibration or start refused",
+                5: "the robot fell", 6: "loop overrun or stalled",
+                7: "another controller is running",
+                8: "the brick cannot hold the table's period",
+                9: "the host's connection was lost"}
+MAX_FALL_LIMIT_DEG = 60.0  # beyond this the robot lies on the floor with the motors on
+CATCH = tuple(getattr(signal, n) for n in (
+    "SIGINT", "SIGTERM", "SIGHUP", "SIGQUIT", "SIGUSR1", "SIGUSR2", "SIGPIPE", "SIGALRM",
+    "SIGVTALRM", "SIGPROF", "SIGXCPU", "SIGXFSZ", "SIGPWR", "SIGTSTP", "SIGTTIN", "SIGTTOU")
+    if hasattr(signal, n))
 
 
 class Stop(Exception):
@@ -120,12 +154,28 @@ def check_config(settings, path="config"):
             raise Stop("config", "%s: %s must be a number, got %r" % (path, key, v))
     for key in ("fall_limit_deg", "calibration_s", "calibration_dt_s", "calibration_attempts",
                 "calibration_spread_deg_s", "max_gyro_offset_deg_s", "battery_refresh_s",
-                "overrun_limit_s", "log_every", "wheel_rate_window"):
+                "overrun_limit_s", "log_every", "wheel_rate_window", "saturation_fall_s",
+                "period_warn", "period_stop", "period_window_s", "timing_loops",
+                "start_within_deg", "start_still_deg_s", "start_wait_s"):
         if not cfg[key] > 0:
             raise Stop("config", "%s: %s must be > 0, got %r" % (path, key, cfg[key]))
-    for key in ("calibration_settle_s", "gyro_drift_tau_s", "min_battery_v"):
+    for key in ("calibration_settle_s", "gyro_drift_tau_s", "min_battery_v",
+                "start_countdown_s", "live_every_s"):
         if cfg[key] < 0:
             raise Stop("config", "%s: %s must be >= 0, got %r" % (path, key, cfg[key]))
+    if not cfg["fall_limit_deg"] <= MAX_FALL_LIMIT_DEG:
+        raise Stop("config", "%s: fall_limit_deg must be in (0, %g] deg, got %r: beyond it "
+                   "the robot lies on the floor with its motors driving"
+                   % (path, MAX_FALL_LIMIT_DEG, cfg["fall_limit_deg"]))
+    if not cfg["period_margin"] >= 1:
+        raise Stop("config", "%s: period_margin must be >= 1, got %r" % (path,
+                                                                        cfg["period_margin"]))
+    if not cfg["period_warn"] < cfg["period_stop"]:
+        raise Stop("config", "%s: period_warn (%g) must be below period_stop (%g)"
+                   % (path, cfg["period_warn"], cfg["period_stop"]))
+    w = cfg["watchdog_s"]
+    if w is not None and not (_num(w) and w > 0):
+        raise Stop("config", "%s: watchdog_s must be > 0 s or null, got %r" % (path, w))
     if not abs(cfg["initial_pitch_deg"]) < cfg["fall_limit_deg"]:
         raise Stop("config", "%s: initial_pitch_deg (%g) must lie inside the fall limit (%g)"
                    % (path, cfg["initial_pitch_deg"], cfg["fall_limit_deg"]))
@@ -135,8 +185,10 @@ def check_config(settings, path="config"):
         raise Stop("config", "%s: stop_action must be coast, brake or hold" % path)
     if cfg["gyro_sign"] not in (1, -1):
         raise Stop("config", "%s: gyro_sign must be 1 or -1" % path)
-    if cfg["polarity"] not in ("normal", "inversed"):
-        raise Stop("config", "%s: polarity must be normal or inversed" % path)
+    for key in ("polarity", "left_polarity", "right_polarity"):
+        if cfg[key] not in ("normal", "inversed") and not (key != "polarity"
+                                                           and cfg[key] is None):
+            raise Stop("config", "%s: %s must be normal or inversed" % (path, key))
     if cfg["wheel_rate"] not in controller.WHEEL_RATES:
         raise Stop("config", "%s: wheel_rate must be one of %s"
                    % (path, ", ".join(controller.WHEEL_RATES)))
@@ -168,7 +220,8 @@ class RealClock(object):
 
 
 class LockstepClock(object):
-    """Test mode: a simulator at a unix socket answers ``S <t>`` with ``T <now>``."""
+    """Test mode: a simulator at a unix socket answers ``S <t>`` (sleep until t) and ``N``
+    (the time now) with ``T <now>``."""
 
     def __init__(self, path):
         self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
@@ -184,6 +237,7 @@ class LockstepClock(object):
         return float(line[1])
 
     def now(self):
+        self.t = self._ask("N")
         return self.t
 
     def sleep_until(self, t):
@@ -212,8 +266,9 @@ class Devices(object):
             self.battery = ev3io.Battery()
             self.gyro = ev3io.Gyro(gyro)
             self.motors = [ev3io.Motor(left, "left"), ev3io.Motor(right, "right")]
-            for m in self.motors:
-                m.setup(cfg["polarity"], cfg["stop_action"])
+            for m in self.motors:  # reset first: a killed run may have left them driving
+                m.setup(cfg[m.name + "_polarity"] or cfg["polarity"], cfg["stop_action"])
+            self.stopper = ev3io.Stopper(self.motors)
         except (IOError, OSError) as exc:
             raise Stop("device", "cannot use a device: %s" % exc)
         except ev3io.DeviceError as exc:
@@ -234,7 +289,7 @@ class Devices(object):
         return problems
 
     def close(self):
-        for d in self.motors + [self.gyro, self.battery]:
+        for d in self.motors + [self.gyro, self.battery, getattr(self, "stopper", None)]:
             if d is not None:
                 try:
                     d.close()
@@ -245,7 +300,7 @@ class Devices(object):
 # ------------------------------------------------------------------ log
 
 COLUMNS = ("t", "dt", "late", "busy", "pitch_deg", "rate_deg_s", "wheel_deg",
-           "wheel_rate_deg_s", "x5", "u_v", "duty", "battery_v", "gyro_raw")
+           "wheel_rate_deg_s", "x5", "u_v", "duty", "battery_v", "gyro_raw", "gyro_offset")
 
 
 class Log(object):
@@ -263,10 +318,13 @@ class Log(object):
         os.symlink(os.path.basename(self.path), tmp)
         os.replace(tmp, os.path.join(folder, "latest"))
         self._fmt = ",".join(["%.6f"] * 4 + ["%.4f"] * 4 + ["%.6g", "%.4f", "%d", "%.3f",
-                                                             "%.6g"]) + "\n"
+                                                             "%.6g", "%.4f"]) + "\n"
 
     def row(self, values):
         self._fh.write(self._fmt % values)
+
+    def note(self, doc):
+        self._fh.write("# note %s\n" % json.dumps(doc, sort_keys=True))
 
     def close(self, stop):
         self._fh.write("# stop %s\n" % json.dumps(stop, sort_keys=True))
@@ -285,8 +343,11 @@ class PidFile(object):
                 pid = int(fh.read().strip() or 0)
         except (IOError, OSError, ValueError):
             pid = 0
-        if pid and pid != os.getpid() and _alive(pid):
+        if pid and pid != os.getpid() and is_controller(pid):
             raise Stop("busy", "another twrbalance is running (pid %d); stop it first" % pid)
+        if pid and pid != os.getpid():
+            say("a stale pid file (pid %d is not a twrbalance): the last run was killed, e.g. "
+                "by the brick's stop button" % pid)
         with open(self.path, "w") as fh:
             fh.write("%d\n" % os.getpid())
 
@@ -297,12 +358,14 @@ class PidFile(object):
             pass
 
 
-def _alive(pid):
+def is_controller(pid):
+    """Whether ``pid`` is alive and is this program (its /proc/PID/cmdline names it)."""
     try:
-        os.kill(pid, 0)
-    except OSError as exc:
-        return exc.errno == 1  # EPERM: it exists
-    return True
+        with open("/proc/%d/cmdline" % pid, "rb") as fh:
+            argv = fh.read().split(b"\0")
+    except (IOError, OSError):
+        return False
+    return any(os.path.basename(a) == b"twrbalance.py" for a in argv)
 
 
 # ------------------------------------------------------------------ phases
@@ -338,59 +401,252 @@ def calibrate(gyro, clock, cfg):
                                   cfg["initial_pitch_deg"]))
 
 
-def balance(table, dev, clock, cfg, log):
+class Watchdog(object):
+    """A thread that stops the motors when the loop stops beating or the host goes quiet.
+
+    ``beat()`` is called every loop. Armed (the motors running), no beat for
+    ``limit`` s means the loop is blocked (a stuck sysfs read): the thread
+    writes duty 0 and ``stop`` through its own file handles, then interrupts
+    the main thread (SIGALRM, which breaks a blocking call) with the reason;
+    if the main thread still does not return it ends the process. With a
+    heartbeat, every line the host sends on stdin counts as a sign of life;
+    silence for ``heartbeat`` s, or end of input, is a lost connection.
+    """
+
+    def __init__(self, heartbeat=None):
+        self.limit = None
+        self.stopper = None
+        self.heartbeat = heartbeat
+        self.beat_t = self.host_t = time.monotonic()
+        self.fired = None
+        self.done = False
+        self._main = threading.current_thread().ident
+        self._thread = threading.Thread(target=self._run, name="watchdog")
+        self._thread.daemon = True
+        self._thread.start()
+        if heartbeat is not None:
+            reader = threading.Thread(target=self._listen, name="heartbeat")
+            reader.daemon = True
+            reader.start()
+
+    def arm(self, stopper, limit):
+        self.stopper, self.limit = stopper, limit
+        self.beat_t = time.monotonic()
+
+    def beat(self):
+        self.beat_t = time.monotonic()
+
+    def close(self):
+        self.done = True
+
+    def _listen(self):
+        stream = getattr(sys.stdin, "buffer", sys.stdin)
+        try:
+            while stream.readline():
+                self.host_t = time.monotonic()
+        except (IOError, OSError, ValueError):
+            pass
+        self.host_t = float("-inf")  # end of input: the host is gone
+
+    def _run(self):
+        while not self.done:
+            time.sleep(0.01 if self.limit is None else min(0.02, self.limit / 5.0))
+            now = time.monotonic()
+            reason = None
+            if self.heartbeat is not None and now - self.host_t > self.heartbeat:
+                gap = now - self.host_t
+                reason = Stop("lost", "lost the host: %s; motors stopped" % (
+                    "its connection closed" if gap == float("inf") else
+                    "no word from it for %.1f s (limit %g s)" % (gap, self.heartbeat)))
+            elif self.limit is not None and now - self.beat_t > self.limit:
+                reason = Stop("overrun", "the control loop was blocked for %.2f s (a stuck "
+                              "read?): the watchdog stopped the motors (limit %g s)"
+                              % (now - self.beat_t, self.limit))
+            if reason is None or self.done:
+                continue
+            self.fired = reason
+            if self.stopper is not None:
+                self.stopper.stop()
+            _STATE["fired"] = reason
+            try:
+                signal.pthread_kill(self._main, signal.SIGALRM)
+            except (OSError, ValueError):
+                pass
+            grace = time.monotonic() + 2.0 + 2 * (self.limit or 0.0)
+            while not self.done and time.monotonic() < grace:
+                time.sleep(0.01)
+            if not self.done:  # the main thread is stuck for good: the motors are off
+                if self.stopper is not None:
+                    self.stopper.stop()
+                say(reason.message + "; the main loop did not return, exiting")
+                os._exit(EXIT[reason.reason])
+            return
+
+
+def _loop_io(dev, table, est, vbat, vmax, t):
+    """One loop's reads and arithmetic: (x, dt, pitch, rate, u, duty, raw)."""
+    raw = dev.gyro.rate()
+    x, dt = est.update(t, raw, dev.encoders_deg(), dev.speed())
+    pitch = math.degrees(x[2])
+    rate = math.degrees(x[3])
+    gains = table.gains(pitch, rate)
+    u = controller.clamp(controller.voltage(gains, x), vmax)
+    return x, dt, pitch, rate, u, int(round(controller.duty(u, vbat))), raw
+
+
+def holdable_ms(cost, margin):
+    """The shortest period (whole ms) a loop of mean ``cost`` [s] holds with ``margin``."""
+    return int(math.ceil(cost * margin * 1e3 - 1e-9))
+
+
+def rebuild_hint(table, ms):
+    scen = table.meta.get("scenario") or "your scenario"
+    return ("rebuild the table for %d ms or more: twrctl deploy ev3 SCENARIO.yaml --set "
+            "\"implementation.period=%d ms\" (scenario: %s)" % (ms, ms, scen))
+
+
+def wait_for_start(table, dev, clock, cfg, est, cue, wd):
+    """The loop with the motors off until the robot is held upright and still for the
+    countdown; meanwhile its cost is measured (reads, arithmetic, real duty writes).
+    Returns (mean cost [s], mean period [s]) or raises Stop("period"/"calibration")."""
+    period = table.period
+    vbat = dev.battery.volts()
+    left, right = dev.motors
+    within, still = cfg["start_within_deg"], cfg["start_still_deg_s"]
+    countdown = cfg["start_countdown_s"]
+    need = int(cfg["timing_loops"])
+    cue.led("amber")
+    cue.tone(660, 150)
+    cue.show("calibrated: hold the robot upright (within %g deg) and still; the motors start "
+             "after a %g s countdown" % (within, countdown))
+    t = clock.now()
+    t_end = t + cfg["start_wait_s"]
+    deadline = t
+    costs = []
+    since = None
+    shown = None
+    t_first = t
+    while True:
+        wd.beat()
+        x, dt, pitch, rate, u, d, raw = _loop_io(dev, table, est, vbat, table.vmax, t)
+        left.duty(d, force=True)  # the motors are stopped: duty_cycle_sp acts in run-direct
+        right.duty(d, force=True)
+        costs.append(clock.now() - t)
+        if abs(pitch) <= within and abs(rate) <= still:
+            if since is None:
+                since = t
+            left_s = countdown - (t - since)
+            n = int(math.ceil(left_s)) if left_s > 0 else 0
+            if n != shown and n > 0:
+                cue.tone(880, 60)
+                cue.show("starting in %d" % n)
+                shown = n
+            if left_s <= 0 and len(costs) >= need:
+                break
+        elif since is not None:
+            cue.show("moved (pitch %.1f deg, rate %.0f deg/s): hold it upright and still"
+                     % (pitch, rate))
+            since = shown = None
+        if t > t_end:
+            raise Stop("calibration", "the robot was not held upright (within %g deg) and "
+                       "still (%g deg/s) for %g s within %g s: not starting"
+                       % (within, still, countdown, cfg["start_wait_s"]))
+        deadline += period
+        woke = clock.sleep_until(deadline)
+        if woke - deadline > period:
+            deadline = woke
+        t = woke
+    n = min(len(costs), max(need, 10))
+    cost = sum(costs[-n:]) / n
+    mean_period = (t - t_first) / max(1, len(costs) - 1)
+    if cost * cfg["period_margin"] > period:
+        ms = holdable_ms(cost, cfg["period_margin"])
+        raise Stop("period", "the loop takes %.2f ms on this brick (mean of %d loops: reads, "
+                   "arithmetic, duty writes), so with a margin of %g it holds a period of "
+                   "%d ms, not the table's %g ms: not starting; %s"
+                   % (cost * 1e3, n, cfg["period_margin"], ms, period * 1e3,
+                      rebuild_hint(table, ms)))
+    return cost, mean_period
+
+
+def balance(table, dev, clock, cfg, log, est, wd):
     """The control loop; returns only by raising Stop."""
     period = table.period
     vmax = table.vmax
     fall = cfg["fall_limit_deg"]
+    sat_limit = cfg["saturation_fall_s"]
     refresh = cfg["battery_refresh_s"]
     every = max(1, int(cfg["log_every"]))
     duration = cfg["duration_s"]
     limit = cfg["overrun_limit_s"]
+    live = cfg["live_every_s"]
     tolerance = 0.5 * period  # later than this = an overrun tick
-    est = controller.Estimator(dev.offset, cfg["initial_pitch_deg"], cfg["gyro_sign"],
-                               cfg["wheel_rate"], cfg["wheel_rate_window"],
-                               cfg["gyro_drift_tau_s"])
-    speed = dev.speed_deg_s if cfg["wheel_rate"] == "speed" else lambda: 0.0
-    gyro, battery = dev.gyro, dev.battery
+    window = max(10, int(round(cfg["period_window_s"] / period)))
+    warn, stop_off = cfg["period_warn"], cfg["period_stop"]
+    battery = dev.battery
     left, right = dev.motors
-    perf = time.perf_counter
-    deg = math.degrees
     vbat = battery.volts()
+    est.restart_wheels()
+    est.track = cfg["gyro_drift_tau_s"] > 0
     for m in dev.motors:
         m.run_direct()
-    t0 = clock.now()
-    t_bat = t0
+    wd.arm(dev.stopper, cfg["watchdog_s"] or limit)
+    t = t0 = clock.now()
+    t_bat = t_live = t_win = t0
     deadline = t0
-    late_since = None
+    late_since = sat_since = None
     late = 0.0
     k = 0
     while True:
-        t = clock.now()
-        b0 = perf()
-        raw = gyro.rate()
-        x, dt = est.update(t, raw, dev.encoders_deg(), speed())
-        pitch = deg(x[2])
-        rate = deg(x[3])
-        if t - t_bat >= refresh:
-            vbat = 0.8 * vbat + 0.2 * battery.volts()  # sags under load: low-pass
-            t_bat = t
-        fell = abs(pitch) > fall
+        wd.beat()
+        x, dt, pitch, rate, u, d, raw = _loop_io(dev, table, est, vbat, vmax, t)
+        fell = None
+        if abs(pitch) > fall:
+            fell = "pitch %.1f deg beyond the limit %g deg" % (pitch, fall)
+        elif abs(d) >= 100:
+            if sat_since is None:
+                sat_since = t
+            if t - sat_since > sat_limit:
+                fell = "the duty was saturated at %d %% for %.2f s (limit %g s)" % (
+                    d, t - sat_since, sat_limit)
+        else:
+            sat_since = None
         if fell:  # no new duty: the motors are stopped below
             u, d = 0.0, 0
         else:
-            gains = table.gains(pitch, rate)
-            u = controller.clamp(controller.voltage(gains, x), vmax)
-            d = int(round(controller.duty(u, vbat)))
             left.duty(d)
             right.duty(d)
+        busy = clock.now() - t
         if k % every == 0 or fell:
-            log.row((t - t0, dt, late, perf() - b0, pitch, rate, deg(x[0]), deg(x[1]), x[4],
-                     u, d, vbat, raw))
+            log.row((t - t0, dt, late, busy, pitch, rate, math.degrees(x[0]),
+                     math.degrees(x[1]), x[4], u, d, vbat, raw, est.offset))
         if fell:
-            raise Stop("fell", "fell over: pitch %.1f deg beyond the limit %g deg at t = %.2f s"
-                       % (pitch, fall, t - t0))
+            raise Stop("fell", "fell over: %s at t = %.2f s" % (fell, t - t0))
+        if t - t_bat >= refresh:
+            vbat = 0.8 * vbat + 0.2 * battery.volts()  # sags under load: low-pass
+            t_bat = t
         k += 1
+        if k % window == 0:
+            mean = (t - t_win) / window
+            off = mean / period - 1.0
+            t_win = t
+            if abs(off) > warn:
+                msg = ("the loop period averaged %.2f ms over the last %d loops, %+.0f %% off "
+                       "the table's %g ms" % (mean * 1e3, window, off * 100, period * 1e3))
+                log.note({"t": t - t0, "mean_period_s": mean, "off": off, "warn": msg})
+                if abs(off) > stop_off:
+                    raise Stop("overrun", "%s (limit %.0f %%): the brick cannot keep up; %s"
+                               % (msg, stop_off * 100, rebuild_hint(
+                                   table, int(math.ceil(mean * 1e3)))))
+                say(msg)
+        if live and t - t_live >= live:
+            t_live = t
+            try:
+                sys.stdout.write("live t=%.1f s period=%.2f ms pitch=%+.1f deg battery=%.2f V\n"
+                                 % (t - t0, (t - t0) / k * 1e3, pitch, vbat))
+                sys.stdout.flush()
+            except (IOError, OSError) as exc:
+                raise Stop("lost", "cannot write to the host (%s)" % exc)
         if duration is not None and t - t0 >= duration:
             raise Stop("duration", "ran for the requested %g s" % duration)
         deadline += period
@@ -406,6 +662,7 @@ def balance(table, dev, clock, cfg, log):
             deadline = woke
         else:
             late_since = None
+        t = woke
 
 
 # ------------------------------------------------------------------ main
@@ -419,14 +676,33 @@ def parse_args(argv):
     ap.add_argument("--initial-pitch", type=float, dest="initial_pitch_deg",
                     help="pitch [deg] the robot is held at while calibrating")
     ap.add_argument("--log-dir", dest="log_dir")
+    ap.add_argument("--heartbeat", type=float, metavar="S",
+                    help="stop the motors when stdin has been silent for S seconds (the host "
+                         "sends a line every second)")
     ap.add_argument("--check", action="store_true",
                     help="verify the table and config, print a JSON summary, touch nothing")
     return ap.parse_args(argv)
 
 
-def _raise_stop(signum, frame):
-    name = {signal.SIGINT: "SIGINT", signal.SIGTERM: "SIGTERM"}.get(signum, str(signum))
-    raise Stop("stopped", "stopped by %s" % name)
+_STATE = {"stopping": False, "fired": None}
+
+
+def _signame(signum):
+    for n in dir(signal):
+        if n.startswith("SIG") and not n.startswith("SIG_") and getattr(signal, n) == signum:
+            return n
+    return "signal %d" % signum
+
+
+def _on_signal(signum, frame):
+    """The first signal ends the run (Stop); any later one is ignored, so it cannot
+    interrupt the motor stop."""
+    if _STATE["stopping"]:
+        return
+    _STATE["stopping"] = True
+    if _STATE["fired"] is not None:  # the watchdog's: it has stopped the motors
+        raise _STATE["fired"]
+    raise Stop("stopped", "stopped by %s" % _signame(signum))
 
 
 def run(argv=None):
@@ -436,6 +712,8 @@ def run(argv=None):
     try:
         cfg = load_config(args.config, overrides)
         table = lut.load(args.table)
+        if args.heartbeat is not None and not args.heartbeat > 0:
+            raise Stop("config", "--heartbeat must be > 0 seconds")
     except lut.TableError as exc:
         say(str(exc))
         return EXIT["config"]
@@ -447,21 +725,41 @@ def run(argv=None):
                           "python": "%d.%d.%d" % sys.version_info[:3],
                           "table": table.summary(), "config": cfg}, sort_keys=True))
         return 0
-    return run_controller(table, cfg)
+    return run_controller(table, cfg, args.heartbeat)
 
 
-def run_controller(table, cfg):
+def run_controller(table, cfg, heartbeat=None):
+    """The run; a signal landing in the stop itself is caught here and the stop redone."""
+    state = {}
+    _STATE["stopping"] = False
+    _STATE["fired"] = None
+    for sig in CATCH:
+        signal.signal(sig, _on_signal)
+    try:
+        return _run_controller(table, cfg, heartbeat, state)
+    except Stop as exc:
+        _STATE["stopping"] = True
+        dev = state.get("dev")
+        problems = dev.stop() if dev is not None else []
+        for p in problems:
+            say("problem while stopping: %s" % p)
+        say(exc.message + " (interrupted while stopping; motors stopped again)")
+        return EXIT[exc.reason]
+
+
+def _run_controller(table, cfg, heartbeat, state):
     log_dir = os.path.normpath(os.path.join(HERE, cfg["log_dir"]))  # relative: to HERE
-    signal.signal(signal.SIGINT, _raise_stop)
-    signal.signal(signal.SIGTERM, _raise_stop)
-    dev = clock = log = pid = None
+    dev = clock = log = pid = wd = None
     outcome = Stop("error", "not started")
     t_start = time.monotonic()
     try:
+        wd = Watchdog(heartbeat)
         pid = PidFile(log_dir)
         lockstep = os.environ.get(LOCKSTEP_ENV)
         clock = LockstepClock(lockstep) if lockstep else RealClock()
-        dev = Devices(cfg)
+        dev = state["dev"] = Devices(cfg)
+        cue = ev3io.Cue(say)
+        cue.led("red")
         say("table %s: %s, period %g s, vmax %g V, %s lookup"
             % (table.sha256[:12], table.meta.get("controller"), table.period, table.vmax,
                table.lookup))
@@ -472,26 +770,43 @@ def run_controller(table, cfg):
         say("battery %.2f V; calibrating the gyro: hold the robot still at %g deg"
             % (v, cfg["initial_pitch_deg"]))
         dev.offset, spread = calibrate(dev.gyro, clock, cfg)
+        say("gyro offset %.2f deg/s" % dev.offset)
+        est = controller.Estimator(dev.offset, cfg["initial_pitch_deg"], cfg["gyro_sign"],
+                                   cfg["wheel_rate"], cfg["wheel_rate_window"],
+                                   cfg["gyro_drift_tau_s"])
+        dev.speed = dev.speed_deg_s if cfg["wheel_rate"] == "speed" else lambda: 0.0
+        gc.collect()
+        gc.disable()  # no collector pauses inside the loops
+        cost, achieved = wait_for_start(table, dev, clock, cfg, est, cue, wd)
         header = {"table_sha256": table.sha256, "period_s": table.period, "vmax": table.vmax,
                   "lookup": table.lookup, "controller": table.meta.get("controller"),
                   "scenario": table.meta.get("scenario"), "gyro_offset_deg_s": dev.offset,
                   "gyro_spread_deg_s": spread, "battery_v": v, "config": cfg,
+                  "loop_cost_s": cost, "start_period_s": achieved,
+                  "start_pitch_deg": math.degrees(est.x[2]),
+                  "start_rate_deg_s": math.degrees(est.x[3]),
                   "python": "%d.%d.%d" % sys.version_info[:3],
                   "program_version": PROGRAM_VERSION, "folder": HERE}
         log = Log(log_dir, header)
-        say("gyro offset %.2f deg/s; balancing (log %s)" % (dev.offset, log.path))
-        gc.collect()
-        gc.disable()  # no collector pauses inside the loop
-        balance(table, dev, clock, cfg, log)
+        cue.led("green")
+        cue.tone(1320, 200)
+        cue.show("balancing (loop %.1f ms of the %g ms period; log %s)"
+                 % (cost * 1e3, table.period * 1e3, log.path))
+        say("loop cost %.2f ms; balancing (log %s)" % (cost * 1e3, log.path))
+        balance(table, dev, clock, cfg, log, est, wd)
     except Stop as exc:
         outcome = exc
     except Exception as exc:  # any error: the motors must stop
         outcome = Stop("error", "unexpected error: %s: %s" % (type(exc).__name__, exc))
     finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        gc.enable()
+        _STATE["stopping"] = True  # from here on a signal is ignored
+        if wd is not None and wd.fired is not None and outcome.reason not in ("lost",
+                                                                              "overrun"):
+            outcome = wd.fired
         problems = dev.stop() if dev is not None else []
+        if wd is not None:
+            wd.close()
+        gc.enable()
         if dev is not None:
             dev.close()
         try:
@@ -508,6 +823,10 @@ def run_controller(table, cfg):
     for p in problems:
         say("problem while stopping: %s" % p)
     say(outcome.message + (" (motors stopped)" if dev is not None else " (motors untouched)"))
+    try:
+        ev3io.Cue(say).led("off" if outcome.reason in ("stopped", "duration") else "red")
+    except Exception:
+        pass
     return EXIT[outcome.reason]
 
 
