@@ -234,7 +234,7 @@ def test_a_mean_period_off_the_design_is_logged_then_stopped(tmp_path):
             duration_s=5)
     assert r.rc == 6 and "limit 25 %" in r.stderr and stopped(r.brick)
     rows, _ = log_rows(r.logs[0])
-    assert rows["t"][-1] < 1.6
+    assert rows["t"][-1] < 0.5 + 2 * 1.3  # within two 1 s windows of the load
 
 
 def test_jitter_is_absorbed_by_the_measured_dt(tmp_path):
