@@ -287,6 +287,7 @@ class LockstepSim:
         self.t_busy = 0.0  # when the program's current loop has done its work
         self._computed = False
         self.t_start = None  # when the motors went to run-direct
+        self.t_release = None  # the program's first clock reading with the motors on
         self.led_at_start = None
         self.work = np.zeros((5, 5))
         self.xn = np.zeros(5)
@@ -358,6 +359,8 @@ class LockstepSim:
     def _advance(self, t_new):
         running = self.brick.running()
         if running and self.t_start is None:
+            # the hand lets go when the program, its motors on, starts its first loop
+            self.t = max(self.t, self.t_release or self.t)
             self.t_start = self.t
             self.led_at_start = "green" if self.brick.led("green") and not self.brick.led(
                 "red") else "other"
@@ -474,6 +477,8 @@ class LockstepSim:
                     self._stall(self.stall[1])
             elif parts[0] == b"N":
                 now = max(self.t_busy, self.t)
+                if self.t_release is None and self.brick.running():
+                    self.t_release = now
             try:
                 conn.sendall(b"T %.9f\n" % now)
             except (BrokenPipeError, ConnectionResetError):  # the program stopped meanwhile

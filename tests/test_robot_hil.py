@@ -367,3 +367,35 @@ def test_check_mode_verifies_the_table_and_touches_nothing(tmp_path):
     (prog / "table.json").write_text(json.dumps(doc))
     r = subprocess.run(robot_cmd(prog, "--check"), capture_output=True, text=True)
     assert r.returncode == 2 and "checksum mismatch" in r.stderr and "sha256" in r.stderr
+
+
+REPLAY_RMS_PITCH_DEG = 0.06  # tolerance [deg]; measured 0.033-0.040 over seeds 1-3
+
+
+def _replayed(tmp_path, c=None, seed=1):
+    """A run from 14 deg (the duty saturates: open loop, where a model error shows), 0.8 s,
+    the drift observer off (the sampled simulation does not model it), replayed."""
+    from ev3_fakebrick import ev3_constants
+    from twrctl.deploy.replay import replay_log
+    from twrctl.deploy.runlog import read_log
+
+    table = lqr_table()
+    r = run(tmp_path, {"pitch_deg": 14.0, "seed": seed,
+                       "c": c if c is not None else ev3_constants(1.0)}, table=table,
+            initial_pitch_deg=14, start_within_deg=16, duration_s=0.8, gyro_drift_tau_s=0,
+            calibration_s=1.0)
+    assert r.rc == 0, r.stderr
+    (tmp_path / "t.json").write_text(json.dumps(table))
+    return replay_log(read_log(r.logs[0]), tmp_path / "t.json", png=tmp_path / "replay.png")
+
+
+def test_replay_matches_the_run_and_sees_a_heavier_body(tmp_path):
+    from ev3_fakebrick import ev3_constants
+
+    nominal = _replayed(tmp_path / "nominal")
+    heavy = _replayed(tmp_path / "heavy", ev3_constants(1.2))  # +20 % body mass
+    print("replay RMS nominal:", nominal.rms, "heavy:", heavy.rms)
+    assert nominal.rms["pitch_deg"] < REPLAY_RMS_PITCH_DEG  # measured 0.033
+    assert heavy.rms["pitch_deg"] > 2.5 * nominal.rms["pitch_deg"]  # measured 0.143
+    assert heavy.rms["wheel_deg"] > 2 * nominal.rms["wheel_deg"]
+    assert nominal.png.read_bytes()[:4] == b"\x89PNG"

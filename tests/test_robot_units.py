@@ -169,6 +169,12 @@ def test_duty_writer_keeps_the_file_open_and_rewrites_it(tmp_path, monkeypatch):
     ({"initial_pitch_deg": 50}, "inside the fall limit"),
     ({"wheel_rate": "exact"}, "wheel_rate must be one of speed, difference"),
     ({"overrun_limit_s": 0}, "overrun_limit_s must be > 0"),
+    ({"fall_limit_deg": 1e9}, "fall_limit_deg must be in (0, 60] deg"),
+    ({"fall_limit_deg": -5}, "fall_limit_deg must be > 0"),
+    ({"left_polarity": "backwards"}, "left_polarity must be normal or inversed"),
+    ({"period_warn": 0.3}, "period_warn (0.3) must be below period_stop (0.25)"),
+    ({"watchdog_s": 0}, "watchdog_s must be > 0 s or null"),
+    ({"period_margin": 0.5}, "period_margin must be >= 1"),
 ])
 def test_bad_settings_are_refused_before_anything_is_sent(settings, words):
     with pytest.raises(DeployError, match=re_escape(words)):
@@ -185,6 +191,20 @@ def test_control_law_and_duty():
     x = [0.1, 0.2, 0.05, -0.3, 0.01]
     assert controller.voltage(k, x) == pytest.approx(-float(np.dot(k, x)))
     assert controller.duty(4.0, 8.0) == 50.0 and controller.duty(-20.0, 8.0) == -100.0
+
+
+def test_drift_observer_bounds_the_pitch_error_of_an_offset_step():
+    """A still robot (true rate 0), offset +0.5 deg/s after calibration: the error peaks
+    near step * tau / e and decays; without the observer it ramps."""
+    tau = 10.0
+    for drift_tau, check in ((tau, lambda e: 0.5 * tau / math.e * 0.9 < max(e) <
+                              0.5 * tau / math.e * 1.1 and abs(e[-1]) < 0.1),
+                             (0.0, lambda e: e[-1] == pytest.approx(0.5 * 59.99, rel=1e-3))):
+        est = controller.Estimator(offset=1.0, drift_tau=drift_tau)
+        est.track = True
+        err = [math.degrees(est.update(k * 0.01, 1.5, 0.0)[0][2]) for k in range(12000)]
+        assert check(err[:6000] if drift_tau == 0 else err), max(err)
+    assert est.offset == 1.0  # off: the offset never moves
 
 
 def test_estimator_integrates_with_the_measured_dt():
@@ -242,7 +262,8 @@ def test_run_log_reads_back(tmp_path):
     p = tmp_path / "run.csv"
     p.write_text("# twrctl-ev3-log 1 {\"period_s\": 0.004, \"table_sha256\": \"ab\"}\n"
                  + ",".join(twrbalance.COLUMNS) + "\n"
-                 + "0.0,0,0,0.001,1,2,3,4,0,0.5,6,8.1,3\n0.004,0.004,0,0.002,1,2,3,4,0,0.5,6,8.1,3\n"
+                 + "0.0,0,0,0.001,1,2,3,4,0,0.5,6,8.1,3,1\n"
+                 + "0.004,0.004,0,0.002,1,2,3,4,0,0.5,6,8.1,3,1\n"
                  + "# stop {\"reason\": \"fell\"}\n")
     log = read_log(p)
     s = log.summary()

@@ -77,12 +77,31 @@ def ev3(
     ask_password: bool = typer.Option(
         False, "--ask-password",
         help=f"Prompt for the password (else ${PASSWORD_ENV}, else keys and the agent)."),
-    timeout: float = typer.Option(15.0, "--timeout", help="Connect timeout (s)."),
+    timeout: float = typer.Option(15.0, "--timeout",
+                                  help="Timeout (s) of the connection and of every remote "
+                                       "operation; with --run, the robot stops its motors "
+                                       "when it has not heard from this computer for as "
+                                       "long."),
     run: bool = typer.Option(False, "--run", help="Start the deployed program with brickrun "
                                                   "and wait for it to stop."),
+    probe: bool = typer.Option(False, "--probe",
+                               help="Measure the brick (loop period, battery, motor "
+                                    "polarity, gyro sign: follow the instructions) and keep "
+                                    "its profile for later deploys."),
+    probe_option: Optional[List[str]] = typer.Option(
+        None, "--probe-option", help="A probe.py option KEY=VALUE, e.g. tilt-wait=60 "
+                                     "(repeatable)."),
+    profile: Optional[Path] = typer.Option(
+        None, "--profile", help="Brick profile to use (default: the one --probe kept for "
+                                "this host, if any)."),
+    no_profile: bool = typer.Option(False, "--no-profile",
+                                    help="Ignore the brick profile kept for this host."),
     duration: Optional[float] = typer.Option(None, "--duration",
                                              help="With --run: stop after this many seconds."),
     fetch_log: bool = typer.Option(False, "--fetch-log", help="Copy the latest run log here."),
+    replay: bool = typer.Option(False, "--replay",
+                                help="With --fetch-log: re-simulate the run and compare "
+                                     "(see `twrctl replay`)."),
     log_dir: Path = typer.Option(Path("results/ev3"), "--log-dir",
                                  help="Where --fetch-log puts logs."),
     plot: Optional[Path] = typer.Option(None, "--plot", help="With --fetch-log: also a PNG."),
@@ -129,9 +148,16 @@ def ev3(
 
     if source is not None and rollback:
         raise UserError("give either a table/scenario to deploy or --rollback, not both")
-    if source is None and not (run or rollback or fetch_log or show_status or stop_program):
-        raise UserError("nothing to do: give a scenario or table, or --run, --rollback, "
-                        "--fetch-log, --status or --stop")
+    if source is None and not (run or rollback or fetch_log or show_status or stop_program
+                               or probe):
+        raise UserError("nothing to do: give a scenario or table, or --probe, --run, "
+                        "--rollback, --fetch-log, --status or --stop")
+    if replay and not fetch_log:
+        raise UserError("--replay needs --fetch-log")
+    if not timeout > 0:
+        raise UserError("--timeout must be > 0 seconds")
+    if probe and source is not None:
+        raise UserError("--probe measures the brick; deploy a table in a second command")
     if keep < 1:
         raise UserError("--keep must be >= 1")
     if duration is not None and not duration > 0:
@@ -142,6 +168,9 @@ def ev3(
     say = (lambda msg: None) if quiet else (lambda msg: err_console.print(msg, highlight=False))
     summary: dict = {"host": host, "dir": folder}
     bundle = None
+    brick = _brick_profile(host, profile, no_profile, probe)
+    if brick is not None:
+        summary["profile"] = str(brick[0])
     if source is not None:
         from ..deploy.tables import load_source
 
@@ -149,6 +178,20 @@ def ev3(
         for note in src.notes:
             say(f"[yellow]note:[/] {note}")
         settings = dict(src.settings)
+        if brick is not None:
+            from ..deploy.profile import check_period
+
+            check_period(brick[1], float(src.doc.get("period_s") or 0), str(brick[0]),
+                         src.label)
+            settings.update(brick[1].settings())
+            if gyro_sign is None and polarity is None:
+                say(f"brick profile {brick[0]}: gyro sign {brick[1].brick.gyro_sign:+d}, "
+                    f"polarity left {brick[1].brick.left_polarity}, right "
+                    f"{brick[1].brick.right_polarity}; holds {brick[1].brick.period_s * 1e3:g}"
+                    " ms")
+            if polarity is not None:  # an explicit --polarity is for both motors
+                settings.pop("left_polarity")
+                settings.pop("right_polarity")
         settings.update(_settings({"left_motor": left, "right_motor": right, "gyro_port": gyro,
                                    "gyro_sign": gyro_sign, "polarity": polarity,
                                    "fall_limit_deg": fall_limit,
@@ -209,13 +252,20 @@ def ev3(
             summary.update(rolled_back_from=was, current=now)
             if not quiet:
                 console.print(f"[green]rolled back[/] to {now} (was {was})", highlight=False)
+        if probe:
+            _probe(sess, layout, host, profile, probe_option or [], quiet, summary, dep)
         if stop_program:
-            stopped = dep.stop(sess, layout)
-            summary["stopped"] = stopped
-            say("sent SIGINT to the controller" if stopped else "no controller was running")
+            state = dep.stop(sess, layout)
+            summary["stopped"] = state == "stopped"
+            say({"stopped": "sent SIGINT to the controller (it stops its motors)",
+                 "stale": "no controller is running (a stale pid file: the last run was "
+                          "killed, e.g. by the brick's stop button)",
+                 "none": "no controller was running"}[state])
         if run:
-            rc = _run(sess, layout, duration, quiet, dep)
-            summary.update(exit_code=rc, stop=dep.exit_meaning(rc))
+            outcome = _run(sess, layout, duration, quiet, dep, timeout)
+            rc = outcome.rc
+            summary.update(exit_code=rc, stop=outcome.meaning,
+                           stop_button=outcome.stop_button)
         if fetch_log:
             from ..deploy.runlog import plot_log, read_log
 
@@ -224,6 +274,14 @@ def ev3(
             summary["log"] = log.summary()
             if plot is not None:
                 summary["plot"] = str(plot_log(log, plot))
+            if replay:
+                from ..deploy.replay import replay_log
+
+                table_path = dep.fetch_table(sess, layout, log, path)
+                rep = replay_log(log, table_path, png=path.with_suffix(".replay.png"))
+                summary["replay"] = rep.summary()
+                if not quiet:
+                    console.print(rep.line(), highlight=False)
             if not quiet:
                 s = log.summary()
                 console.print(f"log {path}: {s['loops']} loops over {s['duration_s']:.2f} s, "
@@ -237,25 +295,123 @@ def ev3(
             if not quiet:
                 for k, v in st.items():
                     console.print(f"{k:>12}: {v}", highlight=False)
+                if st["stale_pid"]:
+                    console.print(f"no controller is running: pid {st['stale_pid']} in the pid "
+                                  "file is gone or not twrbalance (the last run was killed, "
+                                  "e.g. by the brick's stop button)", highlight=False)
     if as_json:
         print(json.dumps(summary))
     if rc != 0:
         raise typer.Exit(1)
 
 
-def _run(sess, layout, duration, quiet, dep) -> int:
-    args = ["--duration", f"{duration:g}"] if duration else []
+def _brick_profile(host: str, path: Path | None, ignore: bool, probing: bool):
+    """(path, BrickProfile) to use, or None."""
+    from ..deploy.profile import default_path, load
+
+    if probing or ignore:
+        return None
+    if path is not None:
+        return path, load(path)
+    p = default_path(host)
+    return (p, load(p)) if p.exists() else None
+
+
+def _probe(sess, layout, host, path, options, quiet, summary, dep) -> None:
+    from ..deploy.profile import default_path, parse
+    from ..io.atomic import write_bytes
+
+    args = []
+    for item in options:
+        key, sep, val = item.partition("=")
+        if not sep or not key.strip():
+            raise UserError(f"--probe-option expects KEY=VALUE, got {item!r}")
+        args += [f"--{key.strip().lstrip('-')}", val]
     out = (lambda stream, text: None) if quiet else (
         lambda stream, text: err_console.print(text.rstrip("\n"), highlight=False,
                                                markup=False))
-    timeout = duration + 60 if duration else float("inf")
+    data = dep.probe(sess, layout, args, on_output=out)
+    prof = parse(data.decode(), f"{host}:{layout.root}/{dep.PROFILE_NAME}")
+    dest = path or default_path(host)
+    write_bytes(Path(dest), data)
+    b = prof.brick
+    summary["probe"] = {"profile": str(dest), "period_s": b.period_s,
+                        "loop_period_s": b.loop_period_s, "gyro_sign": b.gyro_sign,
+                        "left_polarity": b.left_polarity, "right_polarity": b.right_polarity,
+                        "battery_v": b.battery_v}
+    if not quiet:
+        console.print(f"[green]probed[/] {host}: loop {b.loop_period_s * 1e3:.2f} ms, holds "
+                      f"{b.period_s * 1e3:g} ms; battery {b.battery_v:.2f} V; gyro sign "
+                      f"{b.gyro_sign:+d}; polarity left {b.left_polarity}, right "
+                      f"{b.right_polarity}; kept in {dest} (later deploys to {host} use it)",
+                      highlight=False)
+
+
+def _run(sess, layout, duration, quiet, dep, timeout):
+    """Run with a heartbeat; live lines on one status line; Ctrl-C stops the robot."""
+    args = ["--duration", f"{duration:g}"] if duration else []
+    buf = [""]
+    tty = err_console.is_terminal
+    count = [0]
+
+    def out(stream, text):
+        if quiet:
+            return
+        if stream == "err":
+            err_console.print(text.rstrip("\n"), highlight=False, markup=False)
+            return
+        buf[0] += text
+        *lines, buf[0] = buf[0].split("\n")
+        for ln in lines:
+            if ln.startswith("live "):
+                count[0] += 1
+                if tty:
+                    err_console.file.write("\r" + ln[5:].ljust(70))
+                    err_console.file.flush()
+                elif count[0] % 10 == 1:
+                    err_console.print(ln, highlight=False, markup=False)
+            elif ln:
+                err_console.print(("\n" if tty and count[0] else "") + ln, highlight=False,
+                                  markup=False)
+
+    wait = duration + 120 if duration else float("inf")
     try:
-        rc = dep.run(sess, layout, args, on_output=out, timeout=timeout)
+        outcome = dep.run(sess, layout, args, on_output=out, timeout=wait, heartbeat=timeout)
     except KeyboardInterrupt:
+        err_console.print("\ninterrupted: stopping the robot", highlight=False)
         dep.stop(sess, layout)  # the program stops its motors on SIGINT
         raise
     if not quiet:
-        meaning = dep.exit_meaning(rc)
-        colour = "green" if rc == 0 else "red"
-        console.print(f"the program ended: [{colour}]{meaning}[/] (exit {rc})", highlight=False)
-    return rc
+        colour = "green" if outcome.rc == 0 else "red"
+        console.print(f"the program ended: [{colour}]{outcome.meaning}[/] (exit {outcome.rc})",
+                      highlight=False)
+    return outcome
+
+
+@app.command("replay")
+@guarded
+@_user_errors
+def replay_cmd(
+    log: Path = typer.Argument(..., help="A run log fetched with `twrctl deploy ev3 "
+                                          "--fetch-log`."),
+    table: Optional[Path] = typer.Option(None, "--table",
+                                         help="The table the run used (default: "
+                                              "<log>.table.json beside the log)."),
+    output: Optional[Path] = typer.Option(None, "-o", "--output",
+                                          help="Plot PNG (default: <log>.replay.png)."),
+    as_json: bool = typer.Option(False, "--json", help="Print a machine-readable summary."),
+):
+    """Re-simulate a robot run with its logged dt, battery and start; compare measured
+    and predicted pitch, wheel angle and duty (RMS difference) and plot them."""
+    from ..deploy.replay import replay_log
+    from ..deploy.runlog import read_log
+
+    run_log = read_log(log)
+    table = table or log.with_suffix(".table.json")
+    if not table.exists():
+        raise UserError(f"{table}: no such table (give the run's table with --table)")
+    rep = replay_log(run_log, table, png=output or log.with_suffix(".replay.png"))
+    if as_json:
+        print(json.dumps(rep.summary()))
+    else:
+        console.print(rep.line(), highlight=False)

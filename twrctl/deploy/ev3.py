@@ -31,6 +31,9 @@ from . import DeployError
 
 PROGRAM = "twrbalance.py"
 MODULES = ("twrbalance.py", "controller.py", "ev3io.py", "lut.py")
+PROBE = "probe.py"  # sent by --probe with MODULES (it reuses them), not with a table
+PROFILE_NAME = "brick-profile.json"
+STOP_BUTTON_TEXT = "Program ended by stop button"  # brickrun's words (src/brickrun.vala)
 SUMS = "SHA256SUMS"
 EV3_MAX_VOLTS = 10.0  # 6 AA cells or the 7.4 V pack: a higher vmax was not designed for it
 PLANT_MOTOR = "ev3-large"
@@ -65,9 +68,9 @@ def as_file(name: str, data: bytes) -> File:
     return File(name, data, 0o755 if data.startswith(b"#!") else 0o644)
 
 
-def program_files() -> list[File]:
+def program_files(names=MODULES) -> list[File]:
     pkg = importlib.resources.files(f"{__package__}.robot")
-    return [as_file(n, (pkg / n).read_bytes()) for n in MODULES]
+    return [as_file(n, (pkg / n).read_bytes()) for n in names]
 
 
 def check_table(doc: dict, source: str):
@@ -158,6 +161,10 @@ class Layout:
     @property
     def pidfile(self) -> str:
         return posixpath.join(self.logs, "twrbalance.pid")
+
+    @property
+    def probe(self) -> str:
+        return posixpath.join(self.root, "probe")
 
     def version(self, vid: str) -> str:
         return posixpath.join(self.versions, vid)
@@ -339,41 +346,127 @@ def rollback(sess, layout: Layout, progress: Progress | None = None) -> tuple[st
     return cur, prev
 
 
+def _pid_state(sess, layout: Layout) -> tuple[str, int | None]:
+    """("running" | "stale" | "none", pid): a pid file counts only if its process is alive
+    and is twrbalance.py (its /proc/PID/cmdline says so)."""
+    q = shlex.quote(layout.pidfile)
+    res = sess.run(f'p=$(cat {q} 2>/dev/null); case "$p" in ""|*[!0-9]*) echo none; exit;; '
+                   f'esac; if tr "\\000" "\\n" < /proc/$p/cmdline 2>/dev/null | '
+                   f'grep -q "{PROGRAM}$"; then echo "running $p"; else echo "stale $p"; fi',
+                   timeout=30)
+    words = res.out.split()
+    if len(words) == 2 and words[0] in ("running", "stale") and words[1].isdigit():
+        return words[0], int(words[1])
+    return "none", None
+
+
 def status(sess, layout: Layout) -> dict:
-    pid = sess.run(f"cat {shlex.quote(layout.pidfile)} 2>/dev/null", timeout=30).out.strip()
+    state, pid = _pid_state(sess, layout)
     return {"root": layout.root, "current": _vid(sess.readlink(layout.current)),
             "previous": _vid(sess.readlink(layout.previous)),
             "versions": versions(sess, layout),
             "latest_log": sess.readlink(posixpath.join(layout.logs, "latest")),
-            "running_pid": int(pid) if pid.isdigit() else None}
+            "running_pid": pid if state == "running" else None,
+            "stale_pid": pid if state == "stale" else None}
 
 
 # ------------------------------------------------------------------ run, stop, logs
 
-def run_command(layout: Layout, folder: str, args: list[str]) -> str:
+def run_command(layout: Layout, folder: str, args: list[str], program: str = PROGRAM) -> str:
     extra = "".join(" " + shlex.quote(a) for a in args)
-    return (f"brickrun -r --directory={shlex.quote(folder)} -- ./{PROGRAM}{extra}")
+    return (f"brickrun -r --directory={shlex.quote(folder)} -- ./{program}{extra}")
+
+
+@dataclass
+class RunOutcome:
+    rc: int
+    output: str
+
+    @property
+    def stop_button(self) -> bool:
+        """Ended by the brick's stop (back) button: brickrun SIGKILLed the program."""
+        return STOP_BUTTON_TEXT in self.output
+
+    @property
+    def meaning(self) -> str:
+        if self.stop_button:
+            return ("stopped by the brick's stop (back) button: brickrun killed the program "
+                    "(SIGKILL: no handler runs, the log has no stop line) and reset the motors")
+        if self.rc in (137, -9):
+            return "killed (SIGKILL): nothing stopped the motors"
+        return exit_meaning(self.rc)
 
 
 def run(sess, layout: Layout, args: list[str], on_output=None,
-        timeout: float = float("inf")) -> int:
-    """Start the current version with brickrun and wait for it; returns its exit code."""
+        timeout: float = float("inf"), heartbeat: float | None = None) -> RunOutcome:
+    """Start the current version with brickrun and wait for it.
+
+    ``heartbeat`` [s]: the program stops its motors when the host is silent this long;
+    the host sends a line every second and gives up (DeployError) when the brick has
+    been silent as long (the program prints a live line every half second)."""
     cur = _vid(sess.readlink(layout.current))
     if not cur:
         raise DeployError(f"nothing deployed in {layout.root}: deploy a table first")
-    rc = sess.run("command -v brickrun >/dev/null || exit 127; "
-                  + run_command(layout, layout.version(cur), args), timeout=timeout,
-                  on_output=on_output).rc
-    if rc == 127:
+    if heartbeat is not None:
+        args = list(args) + ["--heartbeat", f"{heartbeat:g}"]
+    seen = []
+
+    def tee(stream, text):
+        seen.append(text)
+        if on_output:
+            on_output(stream, text)
+
+    res = sess.run("command -v brickrun >/dev/null || exit 127; "
+                   + run_command(layout, layout.version(cur), args), timeout=timeout,
+                   on_output=tee, heartbeat=1.0 if heartbeat else None, silence=heartbeat)
+    if res.rc == 127:
         raise DeployError("brickrun not found on the brick (is this ev3dev stretch?)")
-    return rc
+    return RunOutcome(res.rc, "".join(seen))
 
 
-def stop(sess, layout: Layout) -> bool:
-    """Send SIGINT to a running controller (it stops its motors); False if none runs."""
-    q = shlex.quote(layout.pidfile)
-    res = sess.run(f'p=$(cat {q} 2>/dev/null) && [ -n "$p" ] && kill -INT "$p"', timeout=30)
-    return res.rc == 0
+def stop(sess, layout: Layout) -> str:
+    """SIGINT to a running controller (it stops its motors): "stopped", "none" or "stale"
+    (a pid file whose process is gone or is not twrbalance: nothing is signalled)."""
+    state, pid = _pid_state(sess, layout)
+    if state != "running":
+        return state
+    res = sess.run(f"kill -INT {pid}", timeout=30)
+    return "stopped" if res.rc == 0 else "none"
+
+
+def probe(sess, layout: Layout, args: list[str], on_output=None,
+          timeout: float = 600.0) -> bytes:
+    """Upload the probe (with the program it reuses) to <dir>/probe, run it with brickrun,
+    return the brick profile it wrote."""
+    folder = layout.probe
+    sess.mkdir_p(folder)
+    for f in program_files(MODULES + (PROBE,)):
+        sess.put_bytes(f.data, posixpath.join(folder, f.name), f.mode)
+    out = posixpath.join(layout.root, PROFILE_NAME)
+    sess.remove(out)
+    res = sess.run("command -v brickrun >/dev/null || exit 127; "
+                   + run_command(layout, folder, ["--out", out] + list(args), PROBE),
+                   timeout=timeout, on_output=on_output)
+    if res.rc == 127:
+        raise DeployError("brickrun not found on the brick (is this ev3dev stretch?)")
+    if res.rc != 0:
+        last = [ln for ln in (res.out + res.err).splitlines() if ln.startswith("probe: ")]
+        raise DeployError(f"the probe failed on the brick (exit {res.rc}): "
+                          + (last[-1][len("probe: "):] if last else res.err.strip()[-300:]))
+    return sess.read_bytes(out)
+
+
+def fetch_table(sess, layout: Layout, log, local_log: Path) -> Path:
+    """The table the logged run used (its version folder on the brick), saved beside the
+    local log as ``<log>.table.json``."""
+    from ..io.atomic import write_bytes
+
+    folder = log.header.get("folder")
+    if not folder:
+        raise DeployError(f"{local_log}: the log does not say which version ran")
+    local = Path(local_log).with_suffix(".table.json")
+    write_bytes(local, sess.read_bytes(posixpath.join(folder, "table.json")))
+    return local
 
 
 def fetch_log(sess, layout: Layout, dest: Path, name: str | None = None) -> Path:

@@ -44,7 +44,8 @@ class Target:
     password: str | None = field(default=None, repr=False)
     use_agent: bool = True
     use_default_keys: bool = True
-    timeout: float = 15.0
+    timeout: float = 15.0  # connect, and every remote operation (SFTP, exec) [s]
+    keepalive: float = 2.0  # SSH keepalive interval [s]
 
     @property
     def where(self) -> str:
@@ -120,7 +121,9 @@ class Session:
                            key_filename=keys or None, allow_agent=target.use_agent,
                            look_for_keys=target.use_default_keys, timeout=target.timeout,
                            banner_timeout=target.timeout, auth_timeout=target.timeout)
+            client.get_transport().set_keepalive(max(1, int(round(target.keepalive))))
             sftp = client.open_sftp()
+            sftp.get_channel().settimeout(target.timeout)  # no SFTP call waits forever
         except BaseException as exc:
             client.close()
             if isinstance(exc, DeployError) or not isinstance(exc, Exception):
@@ -141,15 +144,25 @@ class Session:
 
     # ---------------------------------------------------------------- commands
     def run(self, command: str, timeout: float = 60.0,
-            on_output: Callable[[str, str], None] | None = None) -> Result:
-        """Run a shell command; ``on_output(stream, text)`` sees output as it arrives."""
+            on_output: Callable[[str, str], None] | None = None,
+            heartbeat: float | None = None, silence: float | None = None) -> Result:
+        """Run a shell command; ``on_output(stream, text)`` sees output as it arrives.
+
+        ``heartbeat``: send a line on the command's stdin this often [s] (the robot
+        program stops its motors when they stop coming); ``silence``: no output for
+        this long [s] means the connection is gone (DeployError)."""
         try:
             chan = self.client.get_transport().open_session(timeout=self.target.timeout)
             chan.exec_command(command)
             out, err = io.StringIO(), io.StringIO()
             deadline = time.monotonic() + timeout
+            heard = beat = time.monotonic()
             while True:
                 busy = False
+                now = time.monotonic()
+                if heartbeat is not None and now - beat >= heartbeat and chan.send_ready():
+                    chan.send(b"\n")
+                    beat = now
                 for ready, recv, buf, name in ((chan.recv_ready, chan.recv, out, "out"),
                                                (chan.recv_stderr_ready, chan.recv_stderr,
                                                 err, "err")):
@@ -159,6 +172,7 @@ class Session:
                         if on_output:
                             on_output(name, text)
                         busy = True
+                        heard = time.monotonic()
                 if not busy:
                     if chan.exit_status_ready() and not (chan.recv_ready()
                                                          or chan.recv_stderr_ready()):
@@ -169,6 +183,15 @@ class Session:
                     if time.monotonic() > deadline:
                         chan.close()
                         raise DeployError(f"no answer from the brick within {timeout:g} s "
+                                          f"while running: {command}")
+                    if silence is not None and time.monotonic() - heard > silence:
+                        chan.close()
+                        raise DeployError(
+                            f"lost the connection to {self.target.where}: nothing heard for "
+                            f"{silence:g} s (Wi-Fi dropped?); the program on the brick stops "
+                            "its motors when the host's heartbeat stops")
+                    if not self.client.get_transport().is_active():
+                        raise DeployError(f"the connection to {self.target.where} broke "
                                           f"while running: {command}")
                     time.sleep(0.01)
             rc = chan.recv_exit_status()

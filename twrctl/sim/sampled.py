@@ -234,8 +234,11 @@ def tick_steps(impl: ImplementationSpec, dt: float, n_steps: int) -> np.ndarray:
 
 
 def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTable | None,
-                     *, record: bool = True, stop_early: bool = False) -> SimResult:
-    """Simulate the sampled controller; ``table=None`` means fixed (LQR) or exact gains."""
+                     *, record: bool = True, stop_early: bool = False,
+                     ticks: np.ndarray | None = None) -> SimResult:
+    """Simulate the sampled controller; ``table=None`` means fixed (LQR) or exact gains;
+    ``ticks``: plant steps between the controller's ticks (e.g. a run log's), instead of
+    the period and jitter of ``impl``."""
     p = problem
     if p.system != "twr":
         raise ScenarioError("the implementation mode models the EV3 robot's sensors and "
@@ -273,7 +276,8 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTa
         tab, lo3, st3, lo4, st4, k5 = np.zeros((1, 1, 4)), 0.0, 1.0, 0.0, 1.0, 0.0
     from ..models import twr
     q = impl.quantisation
-    ticks = tick_steps(impl, p.dt, n_steps)
+    ticks = (tick_steps(impl, p.dt, n_steps) if ticks is None
+             else np.maximum(1, np.asarray(ticks, dtype=np.int64)))
     delay = _steps(impl.delay, p.dt, "delay")
     x = p.x0.astype(float).copy()
     cst = np.zeros(N_CST)

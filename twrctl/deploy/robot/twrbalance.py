@@ -591,7 +591,7 @@ def balance(table, dev, clock, cfg, log, est, wd):
     for m in dev.motors:
         m.run_direct()
     wd.arm(dev.stopper, cfg["watchdog_s"] or limit)
-    t = t0 = clock.now()
+    t = t0 = clock.sleep_until(clock.now())  # loop 0 starts like every other loop
     t_bat = t_live = t_win = t0
     deadline = t0
     late_since = sat_since = None
