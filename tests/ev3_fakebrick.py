@@ -206,7 +206,9 @@ _libc = ctypes.CDLL(None, use_errno=True)
 
 class OpCounter:
     """The program's reads and writes of attribute files, counted by inotify as they happen
-    (the simulator's own pokes of sensor files and peeks at duty files are not watched)."""
+    (the simulator's own pokes of sensor files and peeks at duty files are not watched).
+    inotify merges an event identical to the one before it: two accesses of the same file
+    with nothing between them (within one request) count once, as a truncate + write does."""
 
     def __init__(self, reads: list[Path], writes: list[Path]):
         self.fd = _libc.inotify_init1(IN_NONBLOCK | IN_CLOEXEC)

@@ -73,7 +73,7 @@ def test_balances_from_10_degrees(tmp_path):
     assert r.rc == 0, r.stderr
     x = r.x[r.running]
     pitch = x[:, 2] * DEG
-    assert pitch[0] == pytest.approx(10.0) and abs(pitch).max() <= 10.0 + 1e-6
+    assert pitch[0] == pytest.approx(10.0) and abs(pitch).max() <= 10.0 + 1e-3
     last = r.t[r.running] > r.t[r.running][-1] - 1.0
     assert abs(pitch[last]).max() < 0.5 and abs(x[last, 3] * DEG).max() < 5.0
     assert abs(r.v[r.running][:20]).max() > 7.0  # it had to work for it

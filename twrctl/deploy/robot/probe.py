@@ -89,17 +89,20 @@ def _mean_sd(v):
 
 def time_loop(dev, clock, est, args):
     """Costs [s] of one read, one write, the arithmetic; the flat-out loop's periods."""
-    gyro, left, right = dev.gyro, dev.motors[0], dev.motors[1]
+    left, right = dev.motors[0], dev.motors[1]
     n = 100
+    readers = [dev.gyro.rate, left.position_deg, right.position_deg, left.speed_deg_s,
+               right.speed_deg_s]  # the loop's five reads, in turn
     t0 = clock.now()
-    for _ in range(n):
-        gyro.rate()
+    for k in range(n):
+        readers[k % 5]()
     read_s = (clock.now() - t0) / n
     t0 = clock.now()
     for k in range(n):
-        left.duty(k % 2, force=True)  # stopped motors: the duty does nothing
+        (left, right)[k % 2].duty(k // 2 % 2, force=True)  # stopped: the duty does nothing
     write_s = (clock.now() - t0) / n
     left.duty(0, force=True)
+    right.duty(0, force=True)
     table = synthetic_table()
     costs = []
     for k in range(n):
@@ -214,7 +217,7 @@ def run(argv=None):
         quiet = [p for p in periods if p <= cut]
         period_q, sd_q = _mean_sd(quiet)
         span = sum(periods)
-        held_ms = twrbalance.holdable_ms(period_q + (sum(spikes) / span) * period_q, args.margin)
+        held_ms = twrbalance.holdable_ms(period_q, args.margin)
         say("loop: %.2f ms (sd %.2f ms, %d spikes); read %.3f ms, write %.3f ms, arithmetic "
             "%.2f ms: the brick holds a %d ms period" % (period_q * 1e3, sd_q * 1e3,
                                                         len(spikes), read_s * 1e3,
