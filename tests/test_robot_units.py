@@ -226,7 +226,7 @@ def test_robot_scenario_sets_the_robot_like_its_simulation(tmp_path):
     src = load_source(Path("scenarios/robot/twr-ev3-lqr.yaml"))
     assert src.settings == {"wheel_rate": "speed", "wheel_rate_window": 5}
     t = lut.Table(src.doc)
-    assert (t.period, t.vmax, t.lookup) == (0.004, 8.3, "nearest")
+    assert (t.period, t.vmax, t.lookup) == (0.015, 8.3, "nearest")
     scen = tmp_path / "s.yaml"
     text = Path("scenarios/robot/twr-ev3-lqr.yaml").read_text()
     scen.write_text(text.replace("wheel_rate: speed", "wheel_rate: exact"))

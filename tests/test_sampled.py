@@ -10,6 +10,7 @@ import pytest
 from twrctl.analysis.lut import build_table
 from twrctl.io import lut as io
 from twrctl.io.scenario import ScenarioError, load
+from twrctl.io.timing import DEFAULT_PERIOD_S, load_profile
 from twrctl.io.trace import read_trace, write_trace
 from twrctl.sim.engine import simulate
 from twrctl.sim.sampled import simulate_implementation, tick_steps
@@ -22,6 +23,7 @@ FRZ_A = ROBOT / "twr-ev3-freezing-A.yaml"
 IDEAL = ["implementation.quantisation={gyro: 0, encoder: 0, duty: 0, speed: 0}",
          "implementation.pitch=exact", "implementation.wheel_rate=exact",
          "implementation.battery=null"]
+AT_4MS = ["implementation.period=4 ms"]  # the thesis's period (the robot scenarios: 15 ms)
 
 
 def run(path, sets=(), **kw):
@@ -29,12 +31,12 @@ def run(path, sets=(), **kw):
     return simulate_implementation(sc, problem_from_scenario(sc, str(path)), str(path), **kw)
 
 
-def test_lqr_at_4ms_stabilises_15_deg(tmp_path):
+def test_lqr_at_the_robot_period_stabilises_15_deg(tmp_path):
     r = run(LQR)
     assert r.verdict.outcome == "stabilised", r.verdict
-    assert r.metrics["controller_ticks"] == 2501  # 10 s / 4 ms + the tick at t = 0
+    assert r.metrics["controller_ticks"] == 667  # ticks at 0, 15 ms, ..., 9.990 s
     steps = np.flatnonzero(np.any(np.diff(r.u, axis=0) != 0, axis=1)) + 1
-    assert len(steps) > 100 and np.all(steps % 40 == 0)  # voltage changes only at ticks
+    assert len(steps) > 100 and np.all(steps % 150 == 0)  # voltage changes only at ticks
     duty = r.u[:, 0] / 8.3 * 100  # duty cycle in whole percent of the battery
     np.testing.assert_allclose(duty, np.round(duty), atol=1e-9)
     assert np.abs(r.u).max() <= 8.3 + 1e-12 and r.metrics["peak_u_cmd"] > 8.3
@@ -68,7 +70,7 @@ def test_table_file_equals_build(tmp_path):
 
 def test_table_gains_are_used():
     """The table drives the run: doubling K3 in the file changes the trajectory."""
-    r = run(FRZ_A, ["initial.pitch=10"])
+    r = run(FRZ_A, ["initial.pitch=15"])
     K = r.K[:, 0, :]
     assert np.allclose(K[:, 4], -0.5) and np.ptp(K[:, 2]) > 0.5  # K3 varies, K5 fixed
     # nearest lookup: every K3 used is a table entry
@@ -113,21 +115,22 @@ def test_period_must_fit_the_plant_step():
 
 
 def test_jitter_is_seeded():
-    sc = load(LQR, ["implementation.jitter={kind: uniform, amplitude: 1 ms, seed: 3}"])
+    sc = load(LQR, AT_4MS + ["implementation.jitter={kind: uniform, amplitude: 1 ms, seed: 3}"])
     t1 = tick_steps(sc.implementation, 1e-4, 100000)
     assert t1.min() >= 30 and t1.max() <= 50 and len(set(t1)) > 10
     np.testing.assert_array_equal(t1, tick_steps(sc.implementation, 1e-4, 100000))
-    late = load(LQR, ["implementation.jitter={kind: late, amplitude: 2 ms}"]).implementation
+    late = load(LQR, AT_4MS + ["implementation.jitter={kind: late, amplitude: 2 ms}"])
+    late = late.implementation
     assert tick_steps(late, 1e-4, 1000).min() >= 40
-    a = run(LQR, ["implementation.jitter={kind: normal, amplitude: 0.5 ms, seed: 1}"])
-    b = run(LQR, ["implementation.jitter={kind: normal, amplitude: 0.5 ms, seed: 2}"])
+    a = run(LQR, AT_4MS + ["implementation.jitter={kind: normal, amplitude: 0.5 ms, seed: 1}"])
+    b = run(LQR, AT_4MS + ["implementation.jitter={kind: normal, amplitude: 0.5 ms, seed: 2}"])
     assert a.verdict.stabilised and not np.array_equal(a.x, b.x)
-    assert a.metrics["controller_ticks"] != 2501
+    assert a.metrics["controller_ticks"] != 2501  # 10 s / 4 ms + the tick at t = 0
 
 
 def test_delay_holds_the_old_voltage():
-    a = run(LQR, ["simulation.duration=2"])
-    b = run(LQR, ["simulation.duration=2", "implementation.delay=2 ms"])
+    a = run(LQR, AT_4MS + ["simulation.duration=2"])
+    b = run(LQR, AT_4MS + ["simulation.duration=2", "implementation.delay=2 ms"])
     ua, ub = a.u[:, 0], b.u[:, 0]
     # the new voltage of the tick at step 40 arrives 20 steps late
     assert ub[40] == ub[59] == ua[0] and ub[60] == pytest.approx(ua[40])
@@ -137,13 +140,13 @@ def test_sensors_the_controller_sees():
     """y holds the measured states. The pitch is the integral of the gyro rate: a gyro
     offset (0.25 deg/s, the thesis's drift, A.6.10) becomes a 2.5 deg error in 10 s, and
     rounding the rate to 1 deg/s alone loses about a degree of slow motion."""
-    r = run(LQR, ["initial.pitch=5"])
+    r = run(LQR, AT_4MS + ["initial.pitch=5"])
     y = np.degrees(r.y)
     assert r.y.shape == (len(r.t), 4)
     np.testing.assert_allclose(y[:, 3], np.round(y[:, 3]), atol=1e-9)  # gyro: 1 deg/s
     err = y[:, 2] - np.degrees(r.x[:, 2])
     assert 0.3 < np.abs(err).max() < 2.0
-    exact = ["initial.pitch=5", "implementation.quantisation.gyro=0"]
+    exact = AT_4MS + ["initial.pitch=5", "implementation.quantisation.gyro=0"]
     r = run(LQR, exact)
     assert np.abs(np.degrees(r.y[-1, 2] - r.x[-1, 2])) < 0.01
     d = run(LQR, exact + ["implementation.gyro_bias=0.25"])
@@ -156,9 +159,9 @@ def test_encoder_difference_at_4ms_destabilises():
     spectral radius 1.02); at 2 ms it does, and so does the tacho speed at 4 ms."""
     diff = ["implementation.wheel_rate=difference", "implementation.wheel_rate_window=1",
             "implementation.quantisation.encoder=0"]
-    assert run(LQR, diff).verdict.outcome == "not settled"
+    assert run(LQR, AT_4MS + diff).verdict.outcome == "not settled"
     assert run(LQR, diff + ["implementation.period=2 ms"]).verdict.stabilised
-    assert run(LQR).verdict.stabilised
+    assert run(LQR, AT_4MS).verdict.stabilised
 
 
 def test_unsupported_setups_are_refused():
@@ -177,7 +180,8 @@ def test_robot_scenarios_load():
     for path in sorted(ROBOT.glob("*.yaml")):
         sc = load(path)
         impl = sc.implementation
-        assert impl.period == pytest.approx(0.004) and sc.saturation.kind == "hard"
+        assert impl.period == pytest.approx(DEFAULT_PERIOD_S) and sc.saturation.kind == "hard"
+        assert load_profile().holds(impl.period)
         assert sc.saturation.vmax == impl.battery == 8.3
         assert impl.grid.as_tuples() == ((-20, 20, 1), (-130, 130, 5))
         assert sc.reference.max_angle_deg in (16, 18, 20)

@@ -2,7 +2,7 @@
 
 For the robot scenarios (LQR, freezing Model A, freezing Model AB; hard 8.3 V) the
 maximum stabilisable initial pitch of the exact simulation (0.1 ms, exact gains) is
-set against the sampled one (4 ms, lookup table, EV3 quantisation), next to what the
+set against the sampled one (the robot's 15 ms, lookup table, EV3 quantisation), next to what the
 thesis measured on the robot (Table 6.6). Run with ``-s`` to see the table. The
 hardware numbers are reported, not asserted.
 """
@@ -21,10 +21,10 @@ SWEEP = ["sweep.lo=12", "sweep.hi=28", "sweep.coarse_step=4"]  # brackets every 
 
 
 @pytest.mark.slow
-def test_max_angle_exact_vs_4ms_table():
+def test_max_angle_exact_vs_robot_table():
     rows = {stem: compare_exact_sampled(ROBOT / f"{stem}.yaml", overrides=SWEEP, jobs=1)
             for stem in THESIS_SIM}
-    print("\n%-22s %8s %10s %6s %10s" % ("scenario", "exact", "4 ms LUT", "drop", "hardware"))
+    print("\n%-22s %8s %10s %6s %10s" % ("scenario", "exact", "15 ms LUT", "drop", "hardware"))
     for stem, r in rows.items():
         print("%-22s %8.1f %10.1f %6.1f %10.0f" % (stem, r["exact_max_angle_deg"],
                                                     r["sampled_max_angle_deg"], r["drop_deg"],
@@ -34,7 +34,7 @@ def test_max_angle_exact_vs_4ms_table():
         assert r["exact_max_angle_deg"] == pytest.approx(THESIS_SIM[stem], abs=0.05), stem
         # the robot's controller still balances 15 deg and gains nothing over the exact one
         assert 15 <= r["sampled_max_angle_deg"] <= r["exact_max_angle_deg"] + 0.5, stem
-        assert r["reference_deg"] in (16, 18, 20) and r["period_s"] == pytest.approx(0.004)
+        assert r["reference_deg"] in (16, 18, 20) and r["period_s"] == pytest.approx(0.015)
 
 
 def test_the_exact_side_ignores_the_implementation():

@@ -1,9 +1,9 @@
-name: TWR EV3 robot, freezing Model A, 4 ms lookup table, EV3 sensors, hard 8.3 V
+name: TWR EV3 robot, freezing Model A, 15 ms lookup table, EV3 sensors, hard 8.3 V
 description: >-
   What the robot will do with the thesis's freezing controller (section 6.6,
   appendix A.6.14): gains K1..K4 from a lookup table over pitch -20..20 deg
   (1 deg) x pitch rate -130..130 deg/s (5 deg/s), nearest neighbour, K5
-  fixed, run every 4 ms with EV3 sensor and duty quantisation.
+  fixed, run every 15 ms with EV3 sensor and duty quantisation.
 plant:
   system: twr
   params: ev3
@@ -23,7 +23,7 @@ simulation:
   duration: 10
   integrator: euler
 implementation:
-  period: 4 ms
+  period: 15 ms        # what ev3dev's Python 3.5 holds with margin (thesis: 4 ms)
   table: build         # or the path of a file written by `twrctl lut`
   grid:
     x3: {lo: -20, hi: 20, step: 1}       # pitch [deg]
@@ -39,4 +39,7 @@ sweep:
   coarse_step: 2
 reference:
   max_angle_deg: 18
-  source: thesis Table 6.6, LEGO EV3 implementation (simulation with hard 8.3 V - 20.9 deg, soft - 16.8 deg)
+  # the thesis's robot ran its table at 4 ms on LEGO's firmware from Simulink (thesis 3.3);
+  # ev3dev's CPython 3.5 holds 9 ms at the shortest (twrctl/data/timing/ev3dev-stretch-py35.json),
+  # so this scenario runs at 15 ms (Pybricks' Gyro Boy period); results/period/ compares periods
+  source: thesis Table 6.6, LEGO EV3 implementation at 4 ms (simulation with hard 8.3 V - 20.9 deg, soft - 16.8 deg)

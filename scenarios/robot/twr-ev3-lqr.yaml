@@ -1,7 +1,7 @@
-name: TWR EV3 robot, LQR, 4 ms, EV3 sensors, hard 8.3 V
+name: TWR EV3 robot, LQR, 15 ms, EV3 sensors, hard 8.3 V
 description: >-
   What the robot will do with the thesis's LQR (section 6.6): the fixed gain
-  run every 4 ms with a zero-order hold, gyro rate in 1 deg/s steps integrated
+  run every 15 ms with a zero-order hold, gyro rate in 1 deg/s steps integrated
   to pitch, encoders in 1 deg steps, duty cycle in 1 % steps of an 8.3 V
   battery. Without implementation: it is the exact 0.1 ms simulation
   (thesis: 20.9 deg with hard 8.3 V saturation).
@@ -24,7 +24,7 @@ simulation:
   duration: 10
   integrator: euler
 implementation:
-  period: 4 ms         # controller period (thesis EV3 program)
+  period: 15 ms        # controller period: what ev3dev's Python 3.5 holds (thesis: 4 ms)
   table: build         # LQR: the fixed gain (a table would be constant)
   quantisation: {gyro: 1, encoder: 1, duty: 1, speed: 1}   # deg/s, deg, % of battery, deg/s
   battery: 8.3         # V
@@ -36,4 +36,7 @@ sweep:
   coarse_step: 2
 reference:
   max_angle_deg: 16
-  source: thesis Table 6.6, LEGO EV3 implementation (simulation with hard 8.3 V, 0.1 ms exact gains - 20.9 deg)
+  # the thesis's robot ran its table at 4 ms on LEGO's firmware from Simulink (thesis 3.3);
+  # ev3dev's CPython 3.5 holds 9 ms at the shortest (twrctl/data/timing/ev3dev-stretch-py35.json),
+  # so this scenario runs at 15 ms (Pybricks' Gyro Boy period); results/period/ compares periods
+  source: thesis Table 6.6, LEGO EV3 implementation at 4 ms (simulation with hard 8.3 V, 0.1 ms exact gains - 20.9 deg)

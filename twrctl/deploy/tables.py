@@ -13,9 +13,10 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..io.timing import DEFAULT_PERIOD_S
 from . import DeployError
 
-THESIS_PERIOD_S = 0.004  # appendix A.6.14
+THESIS_PERIOD_S = 0.004  # appendix A.6.14 (the robot's default is DEFAULT_PERIOD_S)
 SCENARIO_SUFFIXES = (".yaml", ".yml")
 
 
@@ -71,7 +72,7 @@ def from_scenario(path: Path, sets: list[str], x3=None, x4=None) -> Source:
     notes, settings = [], {}
     if impl is None:
         notes.append(f"the scenario has no implementation section: period "
-                     f"{THESIS_PERIOD_S * 1e3:g} ms, thesis grid, nearest lookup, wheel rate "
+                     f"{DEFAULT_PERIOD_S * 1e3:g} ms, thesis grid, nearest lookup, wheel rate "
                      "from the tacho speed")
         grid = (THESIS_X3, THESIS_X4)
     else:
@@ -102,7 +103,7 @@ def from_scenario(path: Path, sets: list[str], x3=None, x4=None) -> Source:
     except LutError as exc:
         raise DeployError(str(exc) if exc.source else f"{src}: {exc}") from None
     if table.meta.get("period_s") is None:
-        table.meta["period_s"] = THESIS_PERIOD_S
+        table.meta["period_s"] = DEFAULT_PERIOD_S
     if table.meta.get("vmax") is None:
         table.meta["vmax"] = problem.vmax if sc.saturation.kind == "hard" else 8.3
         if sc.saturation.kind != "hard":

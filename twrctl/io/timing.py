@@ -16,6 +16,10 @@ from pathlib import Path
 from pydantic import BaseModel, ConfigDict, Field
 
 DEFAULT_PROFILE = "ev3dev-stretch-py35"
+# the robot's default controller period [s]: the default profile holds 9 ms with margin;
+# 15 ms leaves 2.6x the loop cost (Pybricks' Gyro Boy runs at 15 ms on ev3dev), and the
+# period study (results/period/) loses no stabilisable angle against 10 ms
+DEFAULT_PERIOD_S = 0.015
 
 
 class TimingProfile(BaseModel):
