@@ -399,4 +399,5 @@ def test_balance_end_to_end_over_ssh_in_lock_step(tmp_path):
     assert out["log"]["stop"]["reason"] == "duration"
     run = sim.result(0, "")
     pitch = abs(run.x[run.running][:, 2]) * 57.29577951308232
-    assert pitch[0] > 9.9 and pitch[-250:].max() < 0.5  # upright over the last second
+    t = run.t[run.running]
+    assert pitch[0] > 9.9 and pitch[t > t[-1] - 1.0].max() < 0.5  # upright over the last second

@@ -25,7 +25,8 @@ runner = CliRunner()
 
 
 def table_for(form: str, what: str = "gains", **kw) -> io.LookupTable:
-    sc = load(ROBOT_A, [f"model={form}"])
+    # the thesis's tables (B3.x) are the continuous design's (the robot scenarios: discrete)
+    sc = load(ROBOT_A, [f"model={form}", "implementation.design=continuous"])
     return alut.build_table(sc, what=what, **kw)
 
 
@@ -255,7 +256,7 @@ def test_lookup_rules(model_a):
 
 
 def test_interpolation_error(model_a):
-    pr = problem_from_scenario(load(ROBOT_A))
+    pr = problem_from_scenario(load(ROBOT_A, ["implementation.design=continuous"]))
     e = alut.interpolation_error(model_a, pr)
     assert e["points"] == 81 * 105 - 41 * 53 and e["skipped_points"] == 0
     for near, bil in zip(e["nearest"], e["bilinear"]):

@@ -88,7 +88,8 @@ def test_same_trajectory_as_the_sampled_simulation(tmp_path):
     from twrctl.sim.setup import problem_from_scenario
 
     path = "scenarios/robot/twr-ev3-freezing-A.yaml"
-    sets = ["initial.pitch=12", "simulation.duration=2", "simulation.integrator=rk4"]
+    sets = ["initial.pitch=12", "simulation.duration=2", "simulation.integrator=rk4",
+            "implementation.timing=none"]  # the fake brick here keeps ideal time
     sc = load(path, sets)
     table = build_table(sc, *sc.implementation.grid.as_tuples())
     sim = simulate_sampled(problem_from_scenario(sc), sc.implementation, table)

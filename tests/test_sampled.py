@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twrctl.analysis.lut import build_table
+from twrctl.analysis.lut import build_table, linear_gain
 from twrctl.io import lut as io
 from twrctl.io.scenario import ScenarioError, load
 from twrctl.io.timing import DEFAULT_PERIOD_S, load_profile
@@ -21,9 +21,12 @@ ROBOT = ROOT / "scenarios" / "robot"
 LQR = ROBOT / "twr-ev3-lqr.yaml"
 FRZ_A = ROBOT / "twr-ev3-freezing-A.yaml"
 IDEAL = ["implementation.quantisation={gyro: 0, encoder: 0, duty: 0, speed: 0}",
+         "implementation.timing=none", "implementation.design=continuous",
          "implementation.pitch=exact", "implementation.wheel_rate=exact",
          "implementation.battery=null"]
-AT_4MS = ["implementation.period=4 ms"]  # the thesis's period (the robot scenarios: 15 ms)
+NO_TIMING = ["implementation.timing=none"]  # ideal ticks: no jitter, no computation delay
+# the thesis's period on ideal timing (the robot scenarios: 15 ms on the brick's profile)
+AT_4MS = ["implementation.period=4 ms", *NO_TIMING]
 
 
 def run(path, sets=(), **kw):
@@ -32,7 +35,7 @@ def run(path, sets=(), **kw):
 
 
 def test_lqr_at_the_robot_period_stabilises_15_deg(tmp_path):
-    r = run(LQR)
+    r = run(LQR, NO_TIMING)
     assert r.verdict.outcome == "stabilised", r.verdict
     assert r.metrics["controller_ticks"] == 667  # ticks at 0, 15 ms, ..., 9.990 s
     steps = np.flatnonzero(np.any(np.diff(r.u, axis=0) != 0, axis=1)) + 1
@@ -72,7 +75,8 @@ def test_table_gains_are_used():
     """The table drives the run: doubling K3 in the file changes the trajectory."""
     r = run(FRZ_A, ["initial.pitch=15"])
     K = r.K[:, 0, :]
-    assert np.allclose(K[:, 4], -0.5) and np.ptp(K[:, 2]) > 0.5  # K3 varies, K5 fixed
+    k5 = linear_gain(problem_from_scenario(load(FRZ_A)))[0, 4]  # dlqr's at 15 ms
+    assert np.allclose(K[:, 4], k5) and np.ptp(K[:, 2]) > 0.5  # K3 varies, K5 fixed
     # nearest lookup: every K3 used is a table entry
     t = build_table(load(FRZ_A))
     assert np.all(np.isin(np.round(K[:, 2], 12), np.round(t.gains[..., 2], 12)))
@@ -110,7 +114,7 @@ def test_wrong_gain_count_and_csv_without_checksum(tmp_path):
 
 def test_period_must_fit_the_plant_step():
     with pytest.raises(ScenarioError, match="multiple of simulation.dt") as ei:
-        run(LQR, ["implementation.period=0.00425"])
+        run(LQR, NO_TIMING + ["implementation.period=0.00425"])
     assert ei.value.field == "implementation.period"
 
 
@@ -160,7 +164,7 @@ def test_encoder_difference_at_4ms_destabilises():
     diff = ["implementation.wheel_rate=difference", "implementation.wheel_rate_window=1",
             "implementation.quantisation.encoder=0"]
     assert run(LQR, AT_4MS + diff).verdict.outcome == "not settled"
-    assert run(LQR, diff + ["implementation.period=2 ms"]).verdict.stabilised
+    assert run(LQR, NO_TIMING + diff + ["implementation.period=2 ms"]).verdict.stabilised
     assert run(LQR, AT_4MS).verdict.stabilised
 
 

@@ -24,6 +24,8 @@ simulation:
   integrator: euler
 implementation:
   period: 15 ms        # what ev3dev's Python 3.5 holds with margin (thesis: 4 ms)
+  timing: ev3dev-stretch-py35   # the brick's loop cost, jitter and spikes (delay = its reads, arithmetic, writes)
+  design: discrete     # gains for the zero-order hold at the period (dlqr; DARE per table cell)
   table: build         # or the path of a file written by `twrctl lut`
   grid:
     x3: {lo: -20, hi: 20, step: 1}       # pitch [deg]

@@ -25,6 +25,8 @@ simulation:
   integrator: euler
 implementation:
   period: 15 ms        # controller period: what ev3dev's Python 3.5 holds (thesis: 4 ms)
+  timing: ev3dev-stretch-py35   # the brick's loop cost, jitter and spikes (delay = its reads, arithmetic, writes)
+  design: discrete     # gains for the zero-order hold at the period (dlqr; DARE per table cell)
   table: build         # LQR: the fixed gain (a table would be constant)
   quantisation: {gyro: 1, encoder: 1, duty: 1, speed: 1}   # deg/s, deg, % of battery, deg/s
   battery: 8.3         # V

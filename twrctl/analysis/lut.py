@@ -31,6 +31,7 @@ import numpy as np
 from numba import njit
 
 from ..control import care as care_mod
+from ..control import discrete
 from ..control.care import track as _care_track
 from ..io.lut import (CARTPOLE_UNITS, GAIN_UNITS, LookupTable, LutError, check_axis,
                       default_meta, grid_axis)
@@ -211,6 +212,52 @@ def solve_grid(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
     return P.reshape(n3, n4, n, n), failed
 
 
+def _robust_discrete(A, Ad, Bd, Q, R, form: str = "") -> tuple[np.ndarray | None, str]:
+    """The stabilising DARE solution of one cell's sampled model, verified, or a reason."""
+    if np.max(np.abs(A)) > _HUGE or not np.all(np.isfinite(Ad)):
+        why = _UNBOUNDED.get("B" if form == "AB" else form, "a factor divides by a 0 state")
+        return None, f"A(x) is unbounded: {why}"
+    try:
+        P = discrete.dare(Ad, Bd, Q, R)
+    except discrete.DareError as exc:
+        return None, f"the DARE has no stabilising solution ({exc})"
+    K = discrete.dgain(Ad, Bd, R, P)
+    Acl = Ad - Bd @ K
+    res = Ad.T @ P @ Acl + Q - P
+    scale = np.abs(Ad.T @ P @ Ad).max() + np.abs(P).max() + np.abs(Q).max()
+    if not np.abs(res).max() <= 1e-8 * scale:
+        return None, "the DARE solver returned an inaccurate solution (ill-conditioned)"
+    return P, ""
+
+
+def solve_grid_discrete(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
+                        T: float, form: str = "") -> tuple[np.ndarray, dict[int, str]]:
+    """Discrete gains of the zero-order holds at period T [s] of the models A[c], B[c] on a
+    (n3, n4) grid: K (n3, n4, m, n) from each cell's DARE, NaN at failed cells, and
+    {flat index: reason}."""
+    n3, n4, n, m = A.shape[0], A.shape[1], A.shape[2], B.shape[-1]
+    Af = A.reshape(-1, n, n)
+    Bf = B.reshape(-1, n, m)
+    bounded = np.all(np.abs(Af) <= _HUGE, axis=(1, 2))
+    Ad = np.full_like(Af, np.nan)
+    Bd = np.full_like(Bf, np.nan)
+    K = np.full((n3 * n4, m, n), np.nan)
+    if bounded.any():
+        Ad[bounded], Bd[bounded] = discrete.zoh(Af[bounded], Bf[bounded], T)
+        P, conv = discrete.dare_doubling(Ad[bounded], Bd[bounded], Q, R)
+        ok, Kb, _ = discrete.verify(Ad[bounded], Bd[bounded], Q, R, P)
+        ok &= conv
+        K[np.flatnonzero(bounded)[ok]] = Kb[ok]
+    failed: dict[int, str] = {}
+    for c in np.flatnonzero(~np.all(np.isfinite(K), axis=(1, 2))):  # scipy decides these
+        P, why = _robust_discrete(Af[c], Ad[c], Bd[c], Q, R, form)
+        if P is None:
+            failed[int(c)] = why
+        else:
+            K[c] = discrete.dgain(Ad[c], Bd[c], R, P)
+    return K.reshape(n3, n4, m, n), failed
+
+
 def _models(problem: Problem, x3_deg: np.ndarray, x4_deg_s: np.ndarray):
     mod = twr if problem.system == "twr" else cartpole
     X3, X4 = np.meshgrid(np.radians(x3_deg), np.radians(x4_deg_s), indexing="ij")
@@ -221,6 +268,9 @@ def linear_gain(problem: Problem) -> np.ndarray:
     """K of the linearised design model (the fixed LQR gain; its K5 is the table's K5)."""
     mod = twr if problem.system == "twr" else cartpole
     A0, B0 = mod.linearised(problem.design_const)
+    if problem.design == "discrete":  # dlqr on the zero-order hold at the period
+        return discrete.same_rows(
+            discrete.lqr_sampled(A0, B0, problem.Q, problem.R, problem.design_period_s)[0])
     return care_mod.lqr(A0, B0, problem.Q, problem.R)[0]
 
 
@@ -257,6 +307,10 @@ def exact_values(problem: Problem, x3_deg: np.ndarray, x4_deg_s: np.ndarray,
         if kind == "fixed":
             K = np.broadcast_to(linear_gain(problem)[0], (n3, n4, A.shape[-1])).copy()
             return K, {}
+        if kind == "freezing" and problem.design == "discrete":  # the DARE of every cell
+            K, failed = solve_grid_discrete(A, B, problem.Q, problem.R,
+                                            problem.design_period_s, form=problem.form)
+            return K[:, :, 0, :], {divmod(c, n4): why for c, why in failed.items()}
         if kind == "sdc-b":
             P, failed = np.broadcast_to(problem.P_lin, A.shape), {}
         else:
@@ -281,6 +335,8 @@ def design_sha256(problem: Problem, what: str = "gains") -> str:
     if what == "gains":
         doc["Q"] = np.asarray(problem.Q, float).round(12).tolist()
         doc["R"] = np.asarray(problem.R, float).round(12).tolist()
+        if problem.design == "discrete":  # (continuous tables keep their old checksum)
+            doc["design"] = {"discrete_period_s": float(f"{problem.design_period_s:.12g}")}
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
 
@@ -312,6 +368,8 @@ def table_from_problem(problem: Problem, x3=THESIS_X3, x4=THESIS_X4, *,
         switch_angle_deg=problem.switch_deg if problem.form == "AB" else None, scenario=name,
         scenario_sha256=design_sha256(problem, what), period_s=period_s,
         vmax=problem.vmax if math.isfinite(problem.vmax) else None, lookup=lookup,
+        design=problem.design if what == "gains" else None,
+        design_period_s=problem.design_period_s if problem.design == "discrete" else None,
         what=what, units={n: (GAIN_UNITS if is_twr else CARTPOLE_UNITS)[n]
                           for n in names + (["K5"] if k5 is not None else [])})
     table = LookupTable(x3g, x4g, np.ascontiguousarray(vals), names, k5, meta)
@@ -413,9 +471,11 @@ def check_table(table: LookupTable, problem: Problem, *, grid=None, what: str = 
     h = table.meta.get("scenario_sha256")
     if h:
         if h != design_sha256(problem, what):
+            dT = problem.design_period_s if problem.design == "discrete" else None
             diffs = [f"{k} {table.meta.get(k)!r} (scenario: {v!r})" for k, v in
-                     (("model", problem.form), ("controller", problem.controller))
-                     if table.meta.get(k) not in (None, v)]
+                     (("model", problem.form), ("controller", problem.controller),
+                      ("design", problem.design), ("design_period_s", dT))
+                     if table.meta.get(k, v) != v and (k != "design" or what == "gains")]
             why = "; ".join(diffs) if diffs else "the design parameters, Q or R differ"
             bad(f"the table was built for another design ({why}); rebuild it with "
                 "`twrctl lut` for this scenario", "scenario_sha256")

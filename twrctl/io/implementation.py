@@ -8,8 +8,13 @@ a path reads one written by ``twrctl lut``, ``exact`` solves the Riccati
 equation at every tick); it sees quantised sensors (gyro rate, encoders), a
 pitch integrated from the gyro, a wheel rate differenced from the encoders,
 and drives the motors with a duty cycle quantised in steps of the battery
-voltage; its ticks can jitter. Units: seconds (``"4 ms"`` accepted), degrees,
-deg/s, volts, percent.
+voltage; its ticks can jitter. ``timing`` names the brick's timing profile
+(:mod:`twrctl.io.timing`): it then gives the jitter (its deadline scheduler,
+normal jitter, Poisson spikes) and the delay from sampling to the new duty (the
+loop's reads, arithmetic and writes), and a period the brick cannot hold is
+refused. ``design`` chooses gains for the continuous plant or for its
+zero-order hold at the period (:mod:`twrctl.control.discrete`). Units: seconds
+(``"4 ms"`` accepted), degrees, deg/s, volts, percent.
 """
 from __future__ import annotations
 
@@ -120,9 +125,11 @@ class QuantisationSpec(_Strict):
 
 
 class JitterSpec(_Strict):
-    """Loop-time jitter: each tick's period is ``period + e``, e drawn per tick."""
+    """Loop-time jitter: each tick's period is ``period + e``, e drawn per tick; or
+    (``profile``, the default) the timing profile's: the program's deadline scheduler
+    with normal jitter and Poisson spikes (none without ``implementation.timing``)."""
 
-    kind: Literal["none", "uniform", "normal", "late"] = "none"
+    kind: Literal["profile", "none", "uniform", "normal", "late"] = "profile"
     # uniform: e in [-a, a]; normal: standard deviation a (clipped at 4a); late: e in [0, a]
     amplitude: Annotated[Seconds, non_negative("seconds")] = 0.0
     seed: int = 0
@@ -136,7 +143,15 @@ class ImplementationSpec(_Strict):
     quantisation: QuantisationSpec = QuantisationSpec()
     battery: float | None = 8.3  # V: duty % = 100 V / battery; null = ideal voltage source
     jitter: JitterSpec = JitterSpec()
-    delay: Seconds = 0.0  # from sampling the sensors to the new duty cycle [s]
+    # from sampling the sensors to the new duty cycle [s]; null: the timing profile's
+    # (its reads, arithmetic and writes; 0 without a profile)
+    delay: Seconds | None = None
+    # the brick's timing profile: a packaged name (twrctl/data/timing/), the path of a
+    # profile JSON (e.g. written by `twrctl deploy ev3 --probe`), or none (ideal timing)
+    timing: str = "none"
+    # gains designed for the continuous plant (the thesis) or for its zero-order hold at
+    # `period` (dlqr; tables from the DARE of each cell's sampled model)
+    design: Literal["continuous", "discrete"] = "continuous"
     pitch: Literal["gyro", "exact"] = "gyro"  # pitch integrated from the gyro rate, or exact
     # x2 from the motors' tacho speed (ev3dev `speed`, counts/s, relative to the body, plus
     # the gyro rate), from differencing the encoders over `wheel_rate_window` ticks (at 4 ms
@@ -173,13 +188,28 @@ class ImplementationSpec(_Strict):
             raise ValueError("expected 'build', 'exact' or the path of a table file")
         return v
 
+    @field_validator("timing")
+    @classmethod
+    def _timing_name(cls, v: str) -> str:
+        if not v.strip():
+            raise ValueError("expected none, a timing profile's name or the path of one")
+        return v.strip()
+
+    @property
+    def has_timing(self) -> bool:
+        return self.timing.lower() != "none"
+
     @model_validator(mode="after")
     def _timing(self) -> "ImplementationSpec":
-        if not 0 <= self.delay < self.period:
+        if self.delay is not None and not 0 <= self.delay < self.period:
             raise ValueError(f"delay: must be >= 0 and below the period ({self.period:g} s)")
         j = self.jitter
-        reach = {"none": 0.0, "uniform": j.amplitude, "normal": 4 * j.amplitude,
-                 "late": 0.0}[j.kind]
+        if j.kind == "profile" and j.amplitude:
+            raise ValueError("jitter.amplitude: the profile's jitter has no amplitude (it "
+                             "comes from implementation.timing); use kind uniform, normal "
+                             "or late for an amplitude of your own")
+        reach = {"none": 0.0, "profile": 0.0, "uniform": j.amplitude,
+                 "normal": 4 * j.amplitude, "late": 0.0}[j.kind]
         if reach >= self.period:
             raise ValueError(f"jitter.amplitude: {j.amplitude:g} s lets a period reach 0 "
                              f"(period {self.period:g} s)")

@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 DEFAULT_PROFILE = "ev3dev-stretch-py35"
 # the robot's default controller period [s]: the default profile holds 9 ms with margin;
@@ -55,13 +56,102 @@ class TimingProfile(BaseModel):
         """The shortest period held with margin, rounded up to whole milliseconds [s]."""
         return math.ceil(self.loop_cost_s() * self.margin * 1e3 - 1e-9) * 1e-3
 
+    def actuation_delay_s(self) -> float:
+        """Computation delay of one loop [s]: from the mean sampling instant (the middle of
+        the reads) to the mean instant the duty writes land (the program reads every
+        sensor, computes, then writes the motors one after the other)."""
+        w = self.writes_per_loop
+        return (0.5 * self.reads_per_loop * self.sysfs_read_s + self.compute_s
+                + (0.5 * (w + 1) * self.sysfs_write_s if w else 0.0))
+
+    def period_check(self, period_s: float) -> "PeriodCheck":
+        """Whether this brick runs a loop at ``period_s``, with or without margin."""
+        return PeriodCheck(self.name, float(period_s), self.loop_cost_s(), self.min_period_s(),
+                           self.margin)
+
+
+@dataclass(frozen=True)
+class PeriodCheck:
+    """A controller period against a timing profile (all times in seconds)."""
+
+    profile: str
+    period_s: float
+    loop_cost_s: float
+    min_period_s: float
+    margin: float
+
+    @property
+    def runs(self) -> bool:
+        """The loop fits in the period at all (below it, every tick overruns)."""
+        return self.loop_cost_s <= self.period_s
+
+    @property
+    def holds(self) -> bool:
+        """The loop fits with the profile's margin (jitter, spikes, a busy brick)."""
+        return self.min_period_s <= self.period_s + 1e-12
+
+    def describe(self) -> str:
+        p, c, mn = self.period_s * 1e3, self.loop_cost_s * 1e3, self.min_period_s * 1e3
+        head = f"period {p:g} ms against timing profile {self.profile} (loop cost {c:.2g} ms"
+        if self.holds:
+            return f"{head}, {self.period_s / self.loop_cost_s:.2g}x): held with margin"
+        if self.runs:
+            return (f"{head}): runs without the {self.margin:g}x margin; the shortest period "
+                    f"it holds with margin is {mn:g} ms")
+        return (f"{head}): the brick cannot hold it, every tick would overrun; the shortest "
+                f"period it holds is {mn:g} ms")
+
+    def as_dict(self) -> dict:
+        return {"profile": self.profile, "period_s": self.period_s,
+                "loop_cost_s": self.loop_cost_s, "min_period_s": self.min_period_s,
+                "runs": self.runs, "holds": self.holds}
+
+
+# The brick's memory (ev3dev-notes, "Hardware": TI Sitara AM1808, 64 MB RAM, 16 MB flash,
+# microSD; zram swap because 64 MB "can run out of RAM rather quickly"). ev3dev boots and
+# runs from the microSD card, so a table's file size is not the constraint (the 5 MB of
+# free flash is the stock LEGO firmware's); the program's RAM is.
+BRICK_RAM_BYTES = 64 * 1024 * 1024
+STORAGE_NOTE = "ev3dev runs from the SD card: storage is not the constraint"
+
+
+class TimingProfileError(ValueError):
+    """A profile that cannot be found or read, in one line."""
+
+
+def packaged_profiles() -> list[str]:
+    """Names of the profiles shipped in twrctl/data/timing/."""
+    d = resources.files("twrctl") / "data" / "timing"
+    return sorted(f.name[:-5] for f in d.iterdir() if f.name.endswith(".json"))
+
 
 def load_profile(name_or_path: str | Path = DEFAULT_PROFILE) -> TimingProfile:
-    """A packaged profile by name, or a profile JSON file by path."""
+    """A packaged profile by name, or a profile JSON file by path.
+
+    Raises :class:`TimingProfileError` (a ValueError) with one line saying what is wrong.
+    """
     p = Path(name_or_path)
-    if p.suffix == ".json" or p.exists():
-        text = p.read_text(encoding="utf-8")
-    else:
-        text = (resources.files("twrctl") / "data" / "timing" / f"{name_or_path}.json").read_text(
-            encoding="utf-8")
-    return TimingProfile.model_validate(json.loads(text))
+    where = str(p)
+    try:
+        if p.suffix == ".json" or p.exists():
+            text = p.read_text(encoding="utf-8")
+        else:
+            f = resources.files("twrctl") / "data" / "timing" / f"{name_or_path}.json"
+            if not f.is_file():
+                raise TimingProfileError(
+                    f"no timing profile {str(name_or_path)!r}: give a profile JSON file or one "
+                    f"of {', '.join(packaged_profiles())}")
+            where = f"profile {name_or_path}"
+            text = f.read_text(encoding="utf-8")
+        return TimingProfile.model_validate(json.loads(text))
+    except TimingProfileError:
+        raise
+    except OSError as exc:
+        raise TimingProfileError(f"{where}: cannot read the timing profile "
+                                 f"({exc.strerror or exc})") from None
+    except json.JSONDecodeError as exc:
+        raise TimingProfileError(f"{where}: not JSON ({exc.msg}, line {exc.lineno})") from None
+    except ValidationError as exc:
+        e = exc.errors()[0]
+        loc = ".".join(str(x) for x in e["loc"]) or "(top level)"
+        raise TimingProfileError(f"{where}: {loc}: {e['msg']}") from None

@@ -126,6 +126,10 @@ class Problem:
     iteration: IterationOptions = field(default_factory=IterationOptions)
     # the controller as the robot runs it: (ImplementationSpec, LookupTable | None), or None
     implementation: tuple | None = None
+    # what the gains are designed for: the continuous plant, or (discrete) its zero-order
+    # hold at design_period_s (dlqr / DARE tables, twrctl.control.discrete)
+    design: str = "continuous"
+    design_period_s: float = 0.0
     record_every: int = 1
     care_tol: float = 1e-10
 

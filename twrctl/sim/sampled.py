@@ -28,6 +28,7 @@ integral (conventions) belong to its exact simulation and are not used here.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -41,6 +42,7 @@ from ..io.implementation import ImplementationSpec
 from ..io.lut import LookupTable, LutError
 from ..io.lut import read as read_table
 from ..io.scenario import ScenarioError
+from ..io.timing import TimingProfile, TimingProfileError, load_profile
 from . import codes as C
 from .engine import (CONTROLLER_FAILURE, DIVERGED, NOT_SETTLED, STABILISED, SimResult,
                      Verdict, _metrics_dict)
@@ -212,7 +214,39 @@ def _steps(seconds: float, dt: float, what: str) -> int:
     return int(round(k))
 
 
-def tick_steps(impl: ImplementationSpec, dt: float, n_steps: int) -> np.ndarray:
+def deadline_ticks(profile: TimingProfile, period: float, dt: float, n_steps: int,
+                   seed: int = 0) -> np.ndarray:
+    """Plant steps between ticks of the robot program's scheduler under a timing profile.
+
+    The program wakes at deadlines ``d[k+1] = d[k] + period``; a tick starts at its
+    deadline plus normal jitter (the profile's standard deviation, clipped at 4 sd),
+    never sooner than one loop cost after the previous tick (a late loop catches up
+    back to back), plus a spike of ``spike_s`` with the Poisson probability
+    ``1 - exp(-spike_rate_hz period)``; a tick later than half a period restarts the
+    schedule from itself (twrbalance.py does not catch up an overrun).
+    """
+    rng = np.random.default_rng(seed)
+    n = int(n_steps * dt / period) + 3
+    sd = profile.jitter_sd_s
+    e = np.clip(rng.normal(0.0, sd, n), -4 * sd, 4 * sd) if sd > 0 else np.zeros(n)
+    spikes = rng.random(n) < -math.expm1(-profile.spike_rate_hz * period)
+    cost = profile.loop_cost_s()
+    times = np.empty(n)
+    d, prev = 0.0, -math.inf
+    for k in range(n):
+        a = 0.0 if k == 0 else max(d + e[k], prev + cost)
+        if spikes[k] and k:
+            a += profile.spike_s
+        if a - d > 0.5 * period:
+            d = a
+        times[k] = prev = a
+        d += period
+    steps = np.round(times / dt).astype(np.int64)
+    return np.maximum(1, np.diff(steps))
+
+
+def tick_steps(impl: ImplementationSpec, dt: float, n_steps: int,
+               profile: TimingProfile | None = None) -> np.ndarray:
     """Plant steps between successive controller ticks (period plus jitter, >= 1)."""
     base = _steps(impl.period, dt, "period")
     if base < 1:
@@ -220,6 +254,10 @@ def tick_steps(impl: ImplementationSpec, dt: float, n_steps: int) -> np.ndarray:
                             field="implementation.period")
     j = impl.jitter
     n = n_steps // max(1, base // 2) + 2
+    if j.kind == "profile":
+        if profile is None or not (profile.jitter_sd_s or profile.spike_rate_hz):
+            return np.full(n, base, dtype=np.int64)
+        return deadline_ticks(profile, impl.period, dt, n_steps, j.seed)
     if j.kind == "none" or j.amplitude == 0:
         return np.full(n, base, dtype=np.int64)
     rng = np.random.default_rng(j.seed)
@@ -252,6 +290,10 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTa
         mode = MODE_FIXED
     elif p.controller.startswith("freezing") or table is not None:
         mode = MODE_TABLE if table is not None else MODE_EXACT
+        if mode == MODE_EXACT and p.design == "discrete":
+            raise ScenarioError("table: exact solves the continuous Riccati equation at "
+                                "every tick; with design: discrete use table: build (the "
+                                "DARE of every cell)", field="implementation.table")
     else:
         raise ScenarioError(f"controller kind {p.controller!r} is not supported in the "
                             "implementation mode", field="controller.kind")
@@ -273,8 +315,15 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTa
         tab, lo3, st3, lo4, st4, k5 = np.zeros((1, 1, 4)), 0.0, 1.0, 0.0, 1.0, 0.0
     from ..models import twr
     q = impl.quantisation
-    ticks = tick_steps(impl, p.dt, n_steps)
-    delay = _steps(impl.delay, p.dt, "delay")
+    profile = timing_profile(impl)
+    if profile is not None and not profile.period_check(impl.period).runs:
+        raise ScenarioError(profile.period_check(impl.period).describe(),
+                            field="implementation.period")
+    ticks = tick_steps(impl, p.dt, n_steps, profile)
+    if impl.delay is not None:
+        delay = _steps(impl.delay, p.dt, "delay")
+    else:  # the profile's computation delay, on the plant's step grid
+        delay = int(round(profile.actuation_delay_s() / p.dt)) if profile is not None else 0
     x = p.x0.astype(float).copy()
     cst = np.zeros(N_CST)
     cst[CS_APPLY] = -1
@@ -345,6 +394,46 @@ def _verdict(status: int, i: int, p: Problem, met: np.ndarray, metrics: dict) ->
 
 
 # ------------------------------------------------------------------ from a scenario
+
+class TimingWarning(UserWarning):
+    """The period runs on the brick, but without the timing profile's margin."""
+
+
+def timing_profile(impl: ImplementationSpec) -> TimingProfile | None:
+    """The implementation's timing profile (None: ideal timing)."""
+    if not impl.has_timing:
+        return None
+    try:
+        return load_profile(impl.timing)
+    except TimingProfileError as exc:
+        raise ScenarioError(str(exc), field="implementation.timing") from None
+
+
+def resolve_timing(scenario, source: str | None = None):
+    """The scenario with its timing profile found (a path beside the scenario file made
+    absolute) and its period checked: refused if the brick cannot run it at all, a
+    :class:`TimingWarning` if it runs without the profile's margin."""
+    impl = scenario.implementation
+    if impl is None or not impl.has_timing:
+        return scenario
+    spec = impl.timing
+    path = _table_path(spec, source)
+    if path.exists():
+        spec = str(path.resolve())
+    impl = impl.model_copy(update={"timing": spec})
+    try:
+        profile = load_profile(spec)
+    except TimingProfileError as exc:
+        raise ScenarioError(str(exc), source=source, field="implementation.timing") from None
+    chk = profile.period_check(impl.period)
+    if not chk.runs:
+        raise ScenarioError(f"{chk.describe()} (rebuild the table with --set "
+                            f"implementation.period='{chk.min_period_s * 1e3:g} ms')",
+                            source=source, field="implementation.period")
+    if not chk.holds:
+        warnings.warn(chk.describe(), TimingWarning, stacklevel=2)
+    return scenario.model_copy(update={"implementation": impl})
+
 
 def _table_path(spec: str, source: str | None) -> Path:
     p = Path(spec).expanduser()

@@ -7,6 +7,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..control.care import CareError, care, lqr
+from ..control.discrete import DareError, lqr_sampled, same_rows
 from ..io.scenario import (STATE_INDEX, EstimatorSpec, MotorSpec, ParamsSpec, Scenario,
                            ScenarioError, as_matrix)
 from ..models import cartpole, twr
@@ -65,6 +66,17 @@ def problem_from_scenario(sc: Scenario, source: str | None = None) -> Problem:
         raise ScenarioError(f"the linearised design model has no stabilising LQR gain "
                             f"for this Q and R ({exc})", source=source,
                             field="controller") from None
+    design, design_T = "continuous", 0.0
+    impl = sc.implementation
+    if impl is not None and impl.design == "discrete":
+        design, design_T = "discrete", impl.period
+        try:
+            K = same_rows(lqr_sampled(A0, B0, Q, R, design_T)[0])
+        except DareError as exc:
+            raise ScenarioError(f"the zero-order hold of the linearised design model at "
+                                f"{design_T * 1e3:g} ms has no stabilising discrete LQR gain "
+                                f"for this Q and R ({exc})", source=source,
+                                field="implementation.design") from None
     kind = sc.controller.kind
     est = Estimator()
     if kind in ("lqg", "freezing-ekf"):
@@ -113,10 +125,11 @@ def problem_from_scenario(sc: Scenario, source: str | None = None) -> Problem:
         criterion=Criterion(cr.window, cr.pitch_tol, cr.rate_tol, cr.bound),
         solver=sc.controller.solver, record_every=sc.simulation.record_every,
         estimator=est, sensors=sensors, soft=soft, gain_at_true_state=cv.gain_at_true_state,
-        iteration=itopt,
+        iteration=itopt, design=design, design_period_s=design_T,
     )
     if sc.implementation is not None:
-        from .sampled import resolve_table
+        from .sampled import resolve_table, resolve_timing
+        sc = resolve_timing(sc, source)
         try:
             table = resolve_table(sc, prob, source)
         except ScenarioError as exc:  # e.g. no gain at some cells: raised when simulated,
