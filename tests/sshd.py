@@ -5,7 +5,9 @@ writes an sshd_config (free port, ``StrictModes no``, ``UsePAM no``,
 ``Subsystem sftp internal-sftp``, the session environment through
 ``SetEnv``) and starts ``sshd -D -e``. A fake ``brickrun`` on the session's
 PATH stands in for ev3dev's launcher: it runs the program in the folder it
-is given. Tests skip when no sshd is installed (``.ci/run`` installs it).
+is given, in its own process group, and models the brick's stop button
+(``BRICKRUN_STOP_BUTTON``). Tests skip when no sshd is installed (``.ci/run``
+installs it).
 """
 from __future__ import annotations
 
@@ -24,18 +26,42 @@ import pytest
 
 SSHD = shutil.which("sshd") or "/usr/sbin/sshd"
 
-BRICKRUN = """#!/bin/sh
+BRICKRUN = """#!/usr/bin/env python3
 # stands in for ev3dev's brickrun: brickrun [-r] [--directory=DIR] [--] COMMAND [ARGS]
-dir=.
-while [ $# -gt 0 ]; do
-  case "$1" in
-    -r|--redirect) shift ;;
-    --directory=*) dir="${1#--directory=}"; shift ;;
-    --) shift; break ;;
-    *) break ;;
-  esac
-done
-cd "$dir" && exec "$@"
+# The program runs in its own process group, SIGINT/SIGTERM/SIGHUP are forwarded to it.
+# The stop (back) button, as brickrun 1.2 (src/brickrun.vala): when the file named by
+# $BRICKRUN_STOP_BUTTON appears, the group gets SIGKILL, "Program ended by stop button"
+# is printed, every tacho motor is set to reset, and brickrun exits 1.
+import glob, os, signal, subprocess, sys, time
+args, d = sys.argv[1:], "."
+while args:
+    if args[0] in ("-r", "--redirect"):
+        args.pop(0)
+    elif args[0].startswith("--directory="):
+        d = args.pop(0).split("=", 1)[1]
+    elif args[0] == "--":
+        args.pop(0)
+        break
+    else:
+        break
+proc = subprocess.Popen(args, cwd=d, start_new_session=True)
+for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+    signal.signal(s, lambda sig, frame: proc.send_signal(sig))
+button = os.environ.get("BRICKRUN_STOP_BUTTON")
+while proc.poll() is None:
+    if button and os.path.exists(button):
+        os.remove(button)
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        sys.stderr.write("Program ended by stop button\\n")
+        sys.stderr.flush()
+        root = os.environ.get("TWRCTL_SYSFS_ROOT", "/sys/class")
+        for cmd in glob.glob(os.path.join(root, "tacho-motor", "*", "command")):
+            with open(cmd, "w") as fh:
+                fh.write("reset")
+        sys.exit(1)
+    time.sleep(0.02)
+sys.exit(proc.returncode if proc.returncode >= 0 else 128 - proc.returncode)
 """
 
 

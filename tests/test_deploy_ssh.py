@@ -29,15 +29,18 @@ from twrctl.deploy import DeployError
 from twrctl.deploy import ev3 as dep
 from twrctl.deploy.ssh import Session, Target
 
-FAST_CAL = ["--setting", "calibration_s=0.1", "--setting", "calibration_settle_s=0"]
+FAST_CAL = ["--setting", "calibration_s=0.1", "--setting", "calibration_settle_s=0",
+            "--setting", "start_countdown_s=0.2"]
 
 
 @pytest.fixture(scope="module")
 def brick(tmp_path_factory):
     root = tmp_path_factory.mktemp("brick")
     FakeBrick(root / "sys").close()
-    server = start_sshd(root / "sshd", env={"TWRCTL_SYSFS_ROOT": str(root / "sys")})
+    server = start_sshd(root / "sshd", env={"TWRCTL_SYSFS_ROOT": str(root / "sys"),
+                                             "BRICKRUN_STOP_BUTTON": str(root / "button")})
     server.sys = root / "sys"
+    server.button = root / "button"
     yield server
     server.stop()
 
@@ -291,9 +294,10 @@ def test_a_full_disk_leaves_the_previous_version(brick, tmp_path):
     try:
         first = _deployed(server, home)
         old = resource.prlimit(server.proc.pid, resource.RLIMIT_FSIZE)
-        # new sessions inherit the limit: no file beyond 16 KiB can be written, as when the
-        # brick's storage is full
-        resource.prlimit(server.proc.pid, resource.RLIMIT_FSIZE, (16384, old[1]))
+        # new sessions inherit the limit: no file beyond the program's can be written (the
+        # table is bigger), as when the brick's storage is full
+        limit = max(len(f.data) for f in dep.program_files()) + 1024
+        resource.prlimit(server.proc.pid, resource.RLIMIT_FSIZE, (limit, old[1]))
         with pytest.raises(DeployError) as exc:
             with Session.open(target(server)) as s:
                 dep.deploy(s, _bundle(tmp_path, period=0.007), dep.Layout(str(home)))
@@ -320,10 +324,11 @@ def test_run_and_fetch_log_over_ssh(brick, tmp_path):
     assert r.exit_code == 0, r.output
     out = json.loads(r.stdout.splitlines()[-1])
     assert out["exit_code"] == 0 and out["stop"] == "ended normally"
+    assert not out["stop_button"]
     log = out["log"]
     assert log["stop"]["reason"] == "duration" and log["loops"] > 20
     assert log["table_sha256"] == lqr_table()["sha256"]
-    assert 3.5 < log["dt_mean_ms"] < 12  # the real clock, period 4 ms
+    assert 9.5 < log["dt_mean_ms"] < 15  # the real clock, period 10 ms
     fetched = Path(log["log"])
     assert fetched.parent == logs and fetched.exists()
     assert (tmp_path / "r.png").read_bytes()[:4] == b"\x89PNG"
@@ -341,7 +346,7 @@ def test_stop_interrupts_a_running_controller(brick, tmp_path):
 
     def runner():
         with Session.open(target(brick)) as s:
-            done["rc"] = dep.run(s, dep.Layout(str(home)), [], timeout=60)
+            done["rc"] = dep.run(s, dep.Layout(str(home)), [], timeout=60).rc
 
     th = threading.Thread(target=runner)
     th.start()
@@ -388,7 +393,8 @@ def test_balance_end_to_end_over_ssh_in_lock_step(tmp_path):
         th.start()
         home = tmp_path / "home"
         r = cli("deploy", "ev3", "scenarios/robot/twr-ev3-lqr.yaml", *server.args(home),
-                "--initial-pitch", "10", "--run", "--duration", "3", "--fetch-log",
+                "--initial-pitch", "10", "--setting", "start_within_deg=15", "--setting",
+                "start_countdown_s=0.2", "--run", "--duration", "3", "--fetch-log",
                 "--log-dir", tmp_path / "logs", "--json")
         th.join(60)
     finally:
@@ -401,3 +407,169 @@ def test_balance_end_to_end_over_ssh_in_lock_step(tmp_path):
     pitch = abs(run.x[run.running][:, 2]) * 57.29577951308232
     t = run.t[run.running]
     assert pitch[0] > 9.9 and pitch[t > t[-1] - 1.0].max() < 0.5  # upright over the last second
+
+
+
+# ------------------------------------------------------------------ the robot's side of a run
+
+def _wait_for(pred, timeout=20.0):
+    deadline = time.monotonic() + timeout
+    while not pred() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return pred()
+
+
+def _balancing(home):
+    latest = home / "logs" / "latest"
+    return latest.exists() and len(latest.read_text().splitlines()) > 5
+
+
+def _motors(sys_root) -> set[str]:
+    return {(sys_root / "tacho-motor" / m / "command").read_text().strip()
+            for m in ("motor4", "motor7")}
+
+
+def test_the_stop_button_is_reported_as_such(brick, tmp_path):
+    home = tmp_path / "home"
+    assert cli("deploy", "ev3", table_file(tmp_path), *brick.args(home),
+               *FAST_CAL).exit_code == 0
+    res = {}
+    th = threading.Thread(target=lambda: res.update(r=cli(
+        "deploy", "ev3", *brick.args(home), "--run", "--json")))
+    th.start()
+    assert _wait_for(lambda: _balancing(home))
+    brick.button.write_text("")  # the person presses the back button
+    th.join(30)
+    out = json.loads(res["r"].stdout.splitlines()[-1])
+    assert out["exit_code"] == 1 and out["stop_button"]
+    assert "stop (back) button" in out["stop"] and "SIGKILL" in out["stop"]
+    assert "unexpected error" not in res["r"].output
+    assert _motors(brick.sys) == {"reset"}  # brickrun reset them; the program could not
+    log = (home / "logs" / os.readlink(home / "logs" / "latest")).read_text()
+    assert "# stop " not in log  # killed: no handler ran
+    st = cli("deploy", "ev3", *brick.args(home), "--status")
+    assert "no controller is running" in st.output and "stale" not in st.output.split(
+        "running_pid")[0]
+    stop = cli("deploy", "ev3", *brick.args(home), "--stop", "--json")
+    out = json.loads(stop.stdout.splitlines()[-1])
+    assert out["stopped"] is False and out["pid_file"] == "stale"
+
+
+class Proxy:
+    """A TCP relay to the brick's sshd; ``freeze()`` drops every byte from then on without
+    closing anything (a silent Wi-Fi drop); ``close()`` ends it."""
+
+    def __init__(self, port: int):
+        self.up = port
+        self.srv = socket.socket()
+        self.srv.bind(("127.0.0.1", 0))
+        self.srv.listen(4)
+        self.port = self.srv.getsockname()[1]
+        self.frozen = False
+        self.socks = []
+        threading.Thread(target=self._accept, daemon=True).start()
+
+    def _accept(self):
+        while True:
+            try:
+                a, _ = self.srv.accept()
+            except OSError:
+                return
+            b = socket.create_connection(("127.0.0.1", self.up))
+            self.socks += [a, b]
+            for src, dst in ((a, b), (b, a)):
+                threading.Thread(target=self._pump, args=(src, dst), daemon=True).start()
+
+    def _pump(self, src, dst):
+        while True:
+            try:
+                data = src.recv(65536)
+                if not data:
+                    break
+                if not self.frozen:
+                    dst.sendall(data)
+            except OSError:
+                break
+
+    def freeze(self):
+        self.frozen = True
+
+    def close(self):
+        for s in self.socks + [self.srv]:
+            try:
+                s.close()
+            except OSError:
+                pass
+
+
+def test_a_dropped_connection_is_reported_in_time_and_stops_the_robot(brick, tmp_path):
+    home = tmp_path / "home"
+    assert cli("deploy", "ev3", table_file(tmp_path), *brick.args(home),
+               *FAST_CAL).exit_code == 0
+    proxy = Proxy(brick.port)
+    args = brick.args(home)
+    args[args.index("--port") + 1] = str(proxy.port)
+    kh = brick.known_hosts(tmp_path / "kh")
+    kh.write_text(f"[127.0.0.1]:{proxy.port} {brick.host_pub}\n")
+    args[args.index("--known-hosts") + 1] = str(kh)
+    res = {}
+    th = threading.Thread(target=lambda: res.update(r=cli(
+        "deploy", "ev3", *args, "--run", "--timeout", "3")))
+    try:
+        th.start()
+        assert _wait_for(lambda: _balancing(home))
+        assert _motors(brick.sys) == {"run-direct"}
+        t_cut = time.monotonic()
+        proxy.freeze()
+        th.join(30)
+        took = time.monotonic() - t_cut
+        r = res["r"]
+        assert r.exit_code == 2 and "lost the connection" in r.output, r.output
+        assert "nothing heard for 3 s" in r.output and "Traceback" not in r.output
+        assert took < 3 + 3, took  # within the timeout (and a poll)
+        latest = home / "logs" / "latest"
+        assert _wait_for(lambda: "# stop " in latest.read_text(), 15)
+        stop = json.loads(latest.read_text().splitlines()[-1][len("# stop "):])
+        assert stop["reason"] == "lost" and "no word from it" in stop["message"]
+        assert _motors(brick.sys) == {"stop"}
+        assert "live t=" in r.output  # the live line ran until the drop
+    finally:
+        proxy.close()
+
+
+def test_probe_over_ssh_keeps_the_profile_and_later_deploys_use_it(tmp_path):
+    from test_robot_probe import QUICK, tilt
+
+    fake = FakeBrick(tmp_path / "sys", mirrored=("outD",), gyro_reversed=True)
+    sim = LockstepSim(fake, pitch_deg=0.0, hold=tilt, lifted=lambda t: t < 6.5)
+    sock = str(tmp_path / "ls.sock")
+    srv, _ = sim.listen(sock)
+    server = start_sshd(tmp_path / "sshd", env={"TWRCTL_SYSFS_ROOT": str(fake.root),
+                                                 "TWRCTL_LOCKSTEP": sock})
+    home, prof = tmp_path / "home", tmp_path / "config" / "bricks" / "b.json"
+    opts = [x for k, v in zip(QUICK[::2], QUICK[1::2])
+            for x in ("--probe-option", f"{k[2:]}={v}")]
+    try:
+        th = threading.Thread(target=sim.serve_one, args=(srv,), kwargs={"timeout": 60})
+        th.start()
+        r = cli("deploy", "ev3", *server.args(home), "--probe", *opts, "--profile", prof,
+                "--json")
+        th.join(60)
+    finally:
+        server.stop()
+        srv.close()
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout.splitlines()[-1])["probe"]
+    assert (out["gyro_sign"], out["left_polarity"], out["right_polarity"]) == \
+        (-1, "inversed", "normal")
+    assert json.loads(prof.read_text())["brick"]["gyro_sign"] == -1
+    # a later deploy: the wiring goes into the robot's settings, a faster table is refused
+    args = ["--host", "127.0.0.1", "--port", "1", "--profile", prof, "--dry-run"]
+    r = cli("deploy", "ev3", table_file(tmp_path, period=0.004), *args)
+    assert r.exit_code == 2 and "holds" in r.output and "implementation.period=" in r.output
+    b = dep.make_bundle(lqr_table(), {"gyro_sign": -1, "left_polarity": "inversed"}, "t")
+    cfg = json.loads([f for f in b.files if f.name == "config.json"][0].data)
+    assert cfg["left_polarity"] == "inversed" and cfg["right_polarity"] is None
+    r = cli("deploy", "ev3", table_file(tmp_path, "ok.json"), *args, "--json")
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout.splitlines()[-1])["profile"] == str(prof)

@@ -256,7 +256,7 @@ def ev3(
             _probe(sess, layout, host, profile, probe_option or [], quiet, summary, dep)
         if stop_program:
             state = dep.stop(sess, layout)
-            summary["stopped"] = state == "stopped"
+            summary.update(stopped=state == "stopped", pid_file=state)
             say({"stopped": "sent SIGINT to the controller (it stops its motors)",
                  "stale": "no controller is running (a stale pid file: the last run was "
                           "killed, e.g. by the brick's stop button)",

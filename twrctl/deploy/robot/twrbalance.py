@@ -440,11 +440,13 @@ class Watchdog(object):
         self.done = True
 
     def _listen(self):
-        stream = getattr(sys.stdin, "buffer", sys.stdin)
+        # the raw descriptor, not sys.stdin: a daemon thread blocked in a buffered read
+        # would abort the interpreter's shutdown (it holds the buffer's lock)
         try:
-            while stream.readline():
+            fd = sys.stdin.fileno()
+            while os.read(fd, 4096):
                 self.host_t = time.monotonic()
-        except (IOError, OSError, ValueError):
+        except (IOError, OSError, ValueError, AttributeError):
             pass
         self.host_t = float("-inf")  # end of input: the host is gone
 
