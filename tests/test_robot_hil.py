@@ -44,8 +44,11 @@ def install(folder: Path, table: dict | None = None, robot: Path | None = None,
     return folder
 
 
+MUTANT = None  # a folder of mutated program files every run() uses (tests/test_robot_mutants)
+
+
 def run(tmp_path, sim_kw=None, table=None, args=(), brick_kw=None, robot=None, **settings):
-    prog = install(tmp_path / "prog", table, robot, **settings)
+    prog = install(tmp_path / "prog", table, robot or MUTANT, **settings)
     brick = FakeBrick(tmp_path / "sys", **(brick_kw or {}))
     sim = LockstepSim(brick, **(sim_kw or {}))
     res = sim.serve(robot_cmd(prog, *args), dict(os.environ), timeout=120)
@@ -224,13 +227,17 @@ def test_loops_that_overrun_for_too_long_stop_the_motors(tmp_path):
 def test_a_mean_period_off_the_design_is_logged_then_stopped(tmp_path):
     """Another process takes CPU time every loop after 0.5 s: no single loop is late by
     half a period, yet the mean period is off the design."""
-    r = run(tmp_path, {"pitch_deg": 2.0, "load": (0.5, 0.0065)}, initial_pitch_deg=2,
-            duration_s=4)
+    r = run(tmp_path, {"pitch_deg": 8.0, "load": (0.0, 0.0065)}, initial_pitch_deg=8,
+            duration_s=3.5)
     assert r.rc == 0, r.stderr
     assert "off the table's 10 ms" in r.stderr
     notes = [json.loads(ln[7:]) for ln in r.logs[0].read_text().splitlines()
              if ln.startswith("# note ")]
     assert len(notes) >= 2 and all(0.1 < n["off"] < 0.25 for n in notes), notes
+    # the pitch is integrated with the measured dt: the estimate follows the truth
+    rows, _ = log_rows(r.logs[0])
+    true = np.interp(rows["t"], r.t[r.running] - r.t[r.running][0], r.x[r.running][:, 2] * DEG)
+    assert abs(rows["pitch_deg"] - true).max() < 0.5
     r = run(tmp_path / "b", {"pitch_deg": 2.0, "load": (0.5, 0.009)}, initial_pitch_deg=2,
             duration_s=5)
     assert r.rc == 6 and "limit 25 %" in r.stderr and stopped(r.brick)
