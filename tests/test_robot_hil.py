@@ -234,10 +234,12 @@ def test_a_mean_period_off_the_design_is_logged_then_stopped(tmp_path):
     notes = [json.loads(ln[7:]) for ln in r.logs[0].read_text().splitlines()
              if ln.startswith("# note ")]
     assert len(notes) >= 2 and all(0.1 < n["off"] < 0.25 for n in notes), notes
-    # the pitch is integrated with the measured dt: the estimate follows the truth
+    # the pitch is integrated with the measured dt: the estimate follows the truth (within
+    # the rectangle rule's error while recovering at ~150 deg/s: measured 0.66 deg; with
+    # the nominal 10 ms instead of the real ~11.5 ms: 2.8 deg)
     rows, _ = log_rows(r.logs[0])
     true = np.interp(rows["t"], r.t[r.running] - r.t[r.running][0], r.x[r.running][:, 2] * DEG)
-    assert abs(rows["pitch_deg"] - true).max() < 0.5
+    assert abs(rows["pitch_deg"] - true).max() < 1.2
     r = run(tmp_path / "b", {"pitch_deg": 2.0, "load": (0.5, 0.009)}, initial_pitch_deg=2,
             duration_s=5)
     assert r.rc == 6 and "limit 25 %" in r.stderr and stopped(r.brick)
