@@ -395,7 +395,7 @@ def test_balance_end_to_end_over_ssh_in_lock_step(tmp_path):
         r = cli("deploy", "ev3", "scenarios/robot/twr-ev3-lqr.yaml", *server.args(home),
                 "--initial-pitch", "10", "--setting", "start_within_deg=15", "--setting",
                 "start_countdown_s=0.2", "--run", "--duration", "3", "--fetch-log",
-                "--log-dir", tmp_path / "logs", "--json")
+                "--replay", "--log-dir", tmp_path / "logs", "--json")
         th.join(60)
     finally:
         server.stop()
@@ -403,6 +403,9 @@ def test_balance_end_to_end_over_ssh_in_lock_step(tmp_path):
     assert r.exit_code == 0, r.output
     out = json.loads(r.stdout.splitlines()[-1])
     assert out["log"]["stop"]["reason"] == "duration"
+    rep = out["replay"]  # the run's table fetched from its version folder, re-simulated
+    assert rep["loops"] > 150 and rep["rms_pitch_deg"] < 1.0
+    assert Path(rep["plot"]).read_bytes()[:4] == b"\x89PNG"
     run = sim.result(0, "")
     pitch = abs(run.x[run.running][:, 2]) * 57.29577951308232
     t = run.t[run.running]
@@ -573,3 +576,28 @@ def test_probe_over_ssh_keeps_the_profile_and_later_deploys_use_it(tmp_path):
     r = cli("deploy", "ev3", table_file(tmp_path, "ok.json"), *args, "--json")
     assert r.exit_code == 0, r.output
     assert json.loads(r.stdout.splitlines()[-1])["profile"] == str(prof)
+
+
+
+def test_ctrl_c_on_the_laptop_stops_the_robot(brick, tmp_path):
+    import signal
+
+    home = tmp_path / "home"
+    assert cli("deploy", "ev3", table_file(tmp_path), *brick.args(home),
+               *FAST_CAL).exit_code == 0
+    code = "from twrctl.cli.main import app; app()"
+    p = subprocess.Popen([sys.executable, "-c", code, "deploy", "ev3", *brick.args(home),
+                          "--run"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert _wait_for(lambda: _balancing(home))
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert "stopping the robot" in err and "Traceback" not in err
+    latest = home / "logs" / "latest"
+    assert _wait_for(lambda: "# stop " in latest.read_text(), 10)
+    stop = json.loads(latest.read_text().splitlines()[-1][len("# stop "):])
+    assert stop["reason"] == "stopped" and "SIGINT" in stop["message"]
+    assert _motors(brick.sys) == {"stop"}

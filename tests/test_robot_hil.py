@@ -409,3 +409,18 @@ def test_replay_matches_the_run_and_sees_a_heavier_body(tmp_path):
     assert heavy.rms["pitch_deg"] > 2.5 * nominal.rms["pitch_deg"]  # measured 0.143
     assert heavy.rms["wheel_deg"] > 2 * nominal.rms["wheel_deg"]
     assert nominal.png.read_bytes()[:4] == b"\x89PNG"
+    # the command: the same numbers; a missing or a foreign table is one clear line
+    from typer.testing import CliRunner
+    from twrctl.cli.main import app
+
+    log = nominal.log.path
+    r = CliRunner().invoke(app, ["replay", str(log), "--table", str(tmp_path / "nominal" /
+                                                                     "t.json"), "--json"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["rms_pitch_deg"] == pytest.approx(nominal.rms["pitch_deg"])
+    r = CliRunner().invoke(app, ["replay", str(log)])
+    assert r.exit_code == 2 and "give the run's table with --table" in r.output
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps(lqr_table(period=0.012)))
+    r = CliRunner().invoke(app, ["replay", str(log), "--table", str(other)])
+    assert r.exit_code == 2 and "not the table of the run" in r.output
