@@ -207,7 +207,9 @@ def ev3(
         shown = dep.Layout(folder if folder.startswith("/") else f"~/{folder}")
         lines = (dep.plan(bundle, shown, where) if bundle is not None else
                  [f"connect to {where}"])
-        lines += (["switch current to previous"] if rollback else []) + \
+        lines += ([f"upload probe.py (with the program) to {folder}/probe and run it: "
+                   "follow its instructions"] if probe else []) + \
+                 (["switch current to previous"] if rollback else []) + \
                  ([f"stop the running controller"] if stop_program else []) + \
                  ([f"run: brickrun -r --directory={folder}/versions/<current> -- "
                    f"./{dep.PROGRAM}"] if run else []) + \
@@ -366,7 +368,7 @@ def _run(sess, layout, duration, quiet, dep, timeout):
             if ln.startswith("live "):
                 count[0] += 1
                 if tty:
-                    err_console.file.write("\r" + ln[5:].ljust(70))
+                    err_console.file.write("\r" + ln[5:].ljust(78))
                     err_console.file.flush()
                 elif count[0] % 10 == 1:
                     err_console.print(ln, highlight=False, markup=False)

@@ -527,7 +527,7 @@ def wait_for_start(table, dev, clock, cfg, est, cue, wd):
     costs = []
     since = None
     shown = None
-    t_first = t
+    t_first = t_live = t
     while True:
         wd.beat()
         x, dt, pitch, rate, u, d, raw = _loop_io(dev, table, est, vbat, table.vmax, t)
@@ -549,6 +549,10 @@ def wait_for_start(table, dev, clock, cfg, est, cue, wd):
             cue.show("moved (pitch %.1f deg, rate %.0f deg/s): hold it upright and still"
                      % (pitch, rate))
             since = shown = None
+        if cfg["live_every_s"] and t - t_live >= cfg["live_every_s"]:
+            t_live = t
+            cue.show("live waiting for the start: pitch=%+.1f deg rate=%+.0f deg/s battery="
+                     "%.2f V" % (pitch, rate, vbat))
         if t > t_end:
             raise Stop("calibration", "the robot was not held upright (within %g deg) and "
                        "still (%g deg/s) for %g s within %g s: not starting"
