@@ -424,3 +424,43 @@ def test_replay_matches_the_run_and_sees_a_heavier_body(tmp_path):
     other.write_text(json.dumps(lqr_table(period=0.012)))
     r = CliRunner().invoke(app, ["replay", str(log), "--table", str(other)])
     assert r.exit_code == 2 and "not the table of the run" in r.output
+
+
+def test_a_signal_inside_the_stop_cannot_skip_it(tmp_path, monkeypatch):
+    """In-process: each motor's stop is hit by a SIGTERM as it starts; both motors must
+    still end stopped (the first signal of a run ends it, no later one can interrupt)."""
+    import threading
+    import time
+
+    from twrctl.deploy.robot import ev3io, lut as robot_lut
+
+    brick = FakeBrick(tmp_path / "sys")
+    sim = LockstepSim(brick, pitch_deg=2.0)
+    srv, sock = sim.listen()
+    th = threading.Thread(target=sim.serve_one, args=(srv,), kwargs={"timeout": 60})
+    th.start()
+    monkeypatch.setenv("TWRCTL_SYSFS_ROOT", str(brick.root))
+    monkeypatch.setenv("TWRCTL_LOCKSTEP", sock)
+    real_stop = ev3io.Motor.stop
+    hits = []
+
+    def stop_hit_by_a_signal(self):
+        hits.append(self.name)
+        os.kill(os.getpid(), signal.SIGTERM)  # delivered before the stop's first line
+        time.sleep(0.005)
+        return real_stop(self)
+
+    monkeypatch.setattr(ev3io.Motor, "stop", stop_hit_by_a_signal)
+    cfg = twrbalance.check_config({**FAST, "initial_pitch_deg": 2, "duration_s": 0.5,
+                                   "log_dir": str(tmp_path / "logs")})
+    table = robot_lut.Table(lqr_table())
+    saved = {s: signal.getsignal(s) for s in twrbalance.CATCH}
+    try:
+        rc = twrbalance.run_controller(table, cfg)
+    finally:
+        for s, h in saved.items():
+            signal.signal(s, h)
+        th.join(30)
+        srv.close()
+    assert rc == 0 and hits[:2] == ["left", "right"]
+    assert stopped(brick)

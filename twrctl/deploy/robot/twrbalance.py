@@ -745,6 +745,8 @@ def run_controller(table, cfg, heartbeat=None):
         return _run_controller(table, cfg, heartbeat, state)
     except Stop as exc:
         _STATE["stopping"] = True
+        if state.get("wd") is not None:
+            state["wd"].close()
         dev = state.get("dev")
         problems = dev.stop() if dev is not None else []
         for p in problems:
@@ -759,7 +761,7 @@ def _run_controller(table, cfg, heartbeat, state):
     outcome = Stop("error", "not started")
     t_start = time.monotonic()
     try:
-        wd = Watchdog(heartbeat)
+        wd = state["wd"] = Watchdog(heartbeat)
         pid = PidFile(log_dir)
         lockstep = os.environ.get(LOCKSTEP_ENV)
         clock = LockstepClock(lockstep) if lockstep else RealClock()
