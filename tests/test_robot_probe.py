@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from ev3_fakebrick import FakeBrick, LockstepSim, lqr_table
+from ev3_fakebrick import FakeBrick, LockstepSim
 from test_robot_hil import run
 
 from twrctl.deploy import ev3 as dep

@@ -135,13 +135,10 @@ def replay_log(log: RunLog, table_path: str | Path, png: str | Path | None = Non
 
 def plot_replay(rep: Replay, png: str | Path) -> Path:
     """Measured against predicted pitch, wheel angle and duty, with their RMS difference."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from ..analysis.plots import _figure, _save
 
-    from ..io.atomic import atomic_path
-
-    fig, ax = plt.subplots(len(COMPARED), 1, figsize=(8, 7.5), sharex=True)
+    fig = _figure(8, 7.5)
+    ax = fig.subplots(len(COMPARED), 1, sharex=True)
     for a, (key, label) in zip(ax, COMPARED):
         a.plot(rep.t, rep.measured[key], label="measured (robot)", lw=1.0)
         a.plot(rep.t, rep.predicted[key], label="predicted (replay)", lw=1.0, ls="--")
@@ -152,9 +149,4 @@ def plot_replay(rep: Replay, png: str | Path) -> Path:
     ax[-1].set_xlabel("time since the motors started [s]")
     fig.suptitle(f"{rep.log.path.name}: measured vs replayed (logged dt, battery, start)",
                  fontsize=10)
-    fig.tight_layout()
-    png = Path(png)
-    with atomic_path(png, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=100, format="png")
-    plt.close(fig)
-    return png
+    return _save(fig, png)

@@ -66,15 +66,12 @@ def read_log(path: str | Path) -> RunLog:
 
 def plot_log(log: RunLog, png: str | Path) -> Path:
     """States, voltage and loop timing of one run, as a PNG."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from ..io.atomic import atomic_path
+    from ..analysis.plots import _figure, _save
 
     d = log.data
     t = d["t"]
-    fig, ax = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
+    fig = _figure(8, 9)
+    ax = fig.subplots(4, 1, sharex=True)
     ax[0].plot(t, d["pitch_deg"], label="pitch [deg]")
     ax[0].plot(t, d["rate_deg_s"] / 10, label="pitch rate [10 deg/s]", lw=0.8)
     ax[1].plot(t, d["wheel_deg"], label="wheel [deg]")
@@ -91,9 +88,4 @@ def plot_log(log: RunLog, png: str | Path) -> Path:
     ax[-1].set_xlabel("time [s]")
     sha = str(log.header.get("table_sha256", ""))[:12]
     fig.suptitle(f"{log.path.name}: table {sha}, stop: {log.reason}", fontsize=10)
-    fig.tight_layout()
-    png = Path(png)
-    with atomic_path(png, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=100, format="png")
-    plt.close(fig)
-    return png
+    return _save(fig, png)
