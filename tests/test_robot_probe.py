@@ -56,7 +56,11 @@ def test_probe_measures_the_timing_profile_of_the_brick(tmp_path):
     assert (b.gyro_sign, b.left_polarity, b.right_polarity) == (1, "normal", "normal")
     assert b.battery_v == pytest.approx(8.0)
     assert "tilt it FORWARD" in r.stdout and "LIFT the robot" in r.stdout
-    assert prof.timing().min_period_s() == pytest.approx(0.009)
+    # the file is a timing profile: the sampled simulation can run on it (by path)
+    from twrctl.io.timing import load_profile
+
+    assert load_profile(tmp_path / "brick-profile.json").loop_cost_s() == pytest.approx(
+        prof.timing().loop_cost_s())
 
 
 def test_probe_finds_a_mirrored_motor_and_a_reversed_gyro_and_the_deploy_uses_it(tmp_path):

@@ -38,6 +38,8 @@ class BrickInfo(BaseModel):
 
 
 class BrickProfile(TimingProfile):
+    """A timing profile with a required, checked ``brick`` section."""
+
     brick: BrickInfo
 
     def timing(self) -> TimingProfile:

@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from typing import Optional
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -41,6 +42,9 @@ class TimingProfile(BaseModel):
     writes_per_loop: int = Field(2, ge=0)
     margin: float = Field(1.5, ge=1, allow_inf_nan=False)
     sources: dict[str, str] = {}
+    # a brick profile's wiring and measured period (`deploy ev3 --probe`; checked by
+    # twrctl.deploy.profile.BrickProfile); the timing above is all a simulation reads
+    brick: Optional[dict] = None
 
     def loop_cost_s(self, reads: int | None = None, writes: int | None = None) -> float:
         """Mean cost of one loop: its reads, its writes and the arithmetic [s]."""
