@@ -178,7 +178,9 @@ def ev3(
         for note in src.notes:
             say(f"[yellow]note:[/] {note}")
         settings = dict(src.settings)
-        if brick is not None:
+        if brick is None:
+            _note_default_timing(float(src.doc.get("period_s") or 0), say)
+        else:
             from ..deploy.profile import check_period
 
             check_period(brick[1], float(src.doc.get("period_s") or 0), str(brick[0]),
@@ -305,6 +307,17 @@ def ev3(
         print(json.dumps(summary))
     if rc != 0:
         raise typer.Exit(1)
+
+
+def _note_default_timing(period_s: float, say) -> None:
+    """No brick profile: say when the default timing profile does not hold the period."""
+    from ..io.timing import load_profile
+
+    prof = load_profile()
+    check = prof.period_check(period_s)
+    if not check.holds:
+        say(f"[yellow]note:[/] {check.describe()}: on such a brick the program refuses to "
+            "start it (it times its own loop first); `--probe` the brick to know")
 
 
 def _brick_profile(host: str, path: Path | None, ignore: bool, probing: bool):

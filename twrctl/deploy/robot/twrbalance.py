@@ -48,7 +48,7 @@ else:  # run as a script on the brick
     import ev3io
     import lut
 
-PROGRAM_VERSION = 1
+PROGRAM_VERSION = 2  # 2: start cue, loop timing, watchdog, --heartbeat
 HERE = os.path.dirname(os.path.realpath(__file__))
 LOCKSTEP_ENV = "TWRCTL_LOCKSTEP"
 
