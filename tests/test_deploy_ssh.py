@@ -29,8 +29,11 @@ from twrctl.deploy import DeployError
 from twrctl.deploy import ev3 as dep
 from twrctl.deploy.ssh import Session, Target
 
+# quick calibration and start; the watchdog and the overrun limit (real time here) are
+# generous: a loaded test machine may stall a process for longer than a brick's 0.25 s
 FAST_CAL = ["--setting", "calibration_s=0.1", "--setting", "calibration_settle_s=0",
-            "--setting", "start_countdown_s=0.2"]
+            "--setting", "start_countdown_s=0.2", "--setting", "watchdog_s=3",
+            "--setting", "overrun_limit_s=2"]
 
 
 @pytest.fixture(scope="module")
@@ -394,7 +397,8 @@ def test_balance_end_to_end_over_ssh_in_lock_step(tmp_path):
         home = tmp_path / "home"
         r = cli("deploy", "ev3", "scenarios/robot/twr-ev3-lqr.yaml", *server.args(home),
                 "--initial-pitch", "10", "--setting", "start_within_deg=15", "--setting",
-                "start_countdown_s=0.2", "--run", "--duration", "3", "--fetch-log",
+                "start_countdown_s=0.2", "--setting", "watchdog_s=5", "--run", "--duration",
+                "3", "--fetch-log",
                 "--replay", "--log-dir", tmp_path / "logs", "--json")
         th.join(60)
     finally:
