@@ -605,3 +605,31 @@ def test_ctrl_c_on_the_laptop_stops_the_robot(brick, tmp_path):
     stop = json.loads(latest.read_text().splitlines()[-1][len("# stop "):])
     assert stop["reason"] == "stopped" and "SIGINT" in stop["message"]
     assert _motors(brick.sys) == {"stop"}
+
+
+def test_a_silent_drop_during_an_upload_times_out_and_switches_nothing(brick, tmp_path):
+    home = tmp_path / "home"
+    first = _deployed(brick, home)
+    proxy = Proxy(brick.port)
+    kh = tmp_path / "kh"
+    kh.write_text(f"[127.0.0.1]:{proxy.port} {brick.host_pub}\n")
+    t = Target(host=brick.host, port=proxy.port, user=brick.user, known_hosts=kh,
+               identities=(brick.client_key,), use_default_keys=False, use_agent=False,
+               timeout=2.0)
+
+    def drop(msg):
+        if msg.startswith("uploaded twrbalance.py"):
+            proxy.freeze()
+            drop.t = time.monotonic()
+
+    try:
+        with pytest.raises(DeployError) as exc:
+            with Session.open(t) as s:
+                dep.deploy(s, _bundle(tmp_path, period=0.011), dep.Layout(str(home)),
+                           progress=drop)
+        took = time.monotonic() - drop.t
+    finally:
+        proxy.close()
+    print(f"silent drop: {took:.2f} s to: {exc.value}")
+    assert "no answer within the timeout" in str(exc.value) and took < 2.0 + 3.0, took
+    assert current(home) == f"versions/{first}"

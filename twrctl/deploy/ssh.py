@@ -306,6 +306,8 @@ def describe(exc: BaseException) -> str:
 
     if isinstance(exc, OSError) and exc.errno == 28:
         return "no space left on the brick"
+    if isinstance(exc, (socket.timeout, TimeoutError)):
+        return "no answer within the timeout: the connection dropped (Wi-Fi?)"
     if isinstance(exc, (EOFError, paramiko.SSHException, ConnectionError, TimeoutError)):
         text = str(exc) or type(exc).__name__
         return f"the connection broke ({text})"
