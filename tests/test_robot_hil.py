@@ -259,7 +259,7 @@ def test_jitter_is_absorbed_by_the_measured_dt(tmp_path):
     assert abs(rows["pitch_deg"][-1] - r.x[-1, 2] * DEG) < 0.3
 
 
-DRIFT_BOUND_DEG = 2.5  # asserted bound [deg] for a +0.5 deg/s offset step (measured: 2.17)
+DRIFT_BOUND_DEG = 2.5  # asserted bound [deg] for a +0.5 deg/s offset step (measured: 2.14)
 
 
 def test_gyro_drift_after_calibration_is_tracked(tmp_path):
@@ -325,15 +325,15 @@ def test_every_catchable_terminating_signal_is_handled():
 
 def test_a_blocked_loop_is_stopped_by_the_watchdog(tmp_path):
     """The simulator stops answering mid-run, as a stuck sysfs read blocks the loop."""
-    limit = 0.25
-    prog = install(tmp_path / "prog", watchdog_s=limit, initial_pitch_deg=3)
+    limit = 0.25  # overrun_limit_s; the watchdog's default is 0.8 of it
+    prog = install(tmp_path / "prog", watchdog_s=None, initial_pitch_deg=3)
     brick = FakeBrick(tmp_path / "sys")
     sim = LockstepSim(brick, pitch_deg=3.0, stall=(0.5, 10.0))
     r = sim.serve(robot_cmd(prog), dict(os.environ))
     assert r.rc == 6, r.stderr
     assert "the watchdog stopped the motors" in r.stderr and stopped(brick)
     print(f"watchdog: motors stopped {sim.stall_stopped_after:.3f} s into the stall")
-    assert sim.stall_stopped_after is not None and sim.stall_stopped_after < limit + 0.25
+    assert sim.stall_stopped_after is not None and sim.stall_stopped_after < limit
 
 
 def test_one_controller_at_a_time(tmp_path):

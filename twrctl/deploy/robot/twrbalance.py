@@ -76,7 +76,7 @@ DEFAULTS = {
     "battery_refresh_s": 0.5,
     "min_battery_v": 5.5,
     "overrun_limit_s": 0.25,
-    "watchdog_s": None,            # loop blocked this long: motors off; None: overrun_limit_s
+    "watchdog_s": None,            # loop blocked this long: motors off; None: 0.8 x overrun
     "period_margin": 1.5,          # loop cost x margin must fit in the period
     "period_warn": 0.10,           # mean period this far off the table's: say so
     "period_stop": 0.25,           # ... this far off: stop
@@ -452,7 +452,7 @@ class Watchdog(object):
 
     def _run(self):
         while not self.done:
-            time.sleep(0.01 if self.limit is None else min(0.02, self.limit / 5.0))
+            time.sleep(0.05 if self.limit is None else min(0.01, self.limit / 10.0))
             now = time.monotonic()
             reason = None
             if self.heartbeat is not None and now - self.host_t > self.heartbeat:
@@ -596,7 +596,7 @@ def balance(table, dev, clock, cfg, log, est, wd):
     est.track = cfg["gyro_drift_tau_s"] > 0
     for m in dev.motors:
         m.run_direct()
-    wd.arm(dev.stopper, cfg["watchdog_s"] or limit)
+    wd.arm(dev.stopper, cfg["watchdog_s"] or 0.8 * limit)  # stopped within the limit
     t = t0 = clock.sleep_until(clock.now())  # loop 0 starts like every other loop
     t_bat = t_live = t_win = t0
     deadline = t0
