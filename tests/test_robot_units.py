@@ -264,11 +264,11 @@ def test_run_log_reads_back(tmp_path):
                  + ",".join(twrbalance.COLUMNS) + "\n"
                  + "0.0,0,0,0.001,1,2,3,4,0,0.5,6,8.1,3,1\n"
                  + "0.004,0.004,0,0.002,1,2,3,4,0,0.5,6,8.1,3,1\n"
-                 + "# stop {\"reason\": \"fell\"}\n")
+                 + "# note {\"off\": 0.15}\n# stop {\"reason\": \"fell\"}\n")
     log = read_log(p)
     s = log.summary()
     assert s["loops"] == 2 and s["dt_mean_ms"] == pytest.approx(4.0) and log.reason == "fell"
-    assert s["busy_max_ms"] == pytest.approx(2.0)
+    assert s["busy_max_ms"] == pytest.approx(2.0) and s["period_warnings"] == 1
     with pytest.raises(DeployError, match="not a twrbalance run log"):
         read_log(Path(__file__))
 

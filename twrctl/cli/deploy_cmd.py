@@ -291,8 +291,10 @@ def ev3(
                 console.print(f"log {path}: {s['loops']} loops over {s['duration_s']:.2f} s, "
                               f"dt mean {s['dt_mean_ms'] or 0:.2f} ms (max "
                               f"{s['dt_max_ms'] or 0:.2f}), busy mean "
-                              f"{s['busy_mean_ms'] or 0:.2f} ms; stop: {log.reason}",
-                              highlight=False)
+                              f"{s['busy_mean_ms'] or 0:.2f} ms; stop: {log.reason}"
+                              + (f"; the mean period was off the design "
+                                 f"{s['period_warnings']} time(s)" if s["period_warnings"]
+                                 else ""), highlight=False)
         if show_status:
             st = dep.status(sess, layout)
             summary["status"] = st

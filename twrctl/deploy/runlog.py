@@ -3,12 +3,14 @@
 A log is CSV: ``# twrctl-ev3-log 1 {header json}``, the column names, one row
 per loop (t, dt, late, busy [s]; pitch [deg], rate [deg/s], wheel [deg],
 wheel rate [deg/s], x5 [rad s], u [V], duty [%], battery [V], raw gyro
-[deg/s]), and ``# stop {json}`` with the reason the run ended.
+[deg/s], tracked gyro offset [deg/s]), ``# note {json}`` lines (a mean period
+off the design) and ``# stop {json}`` with the reason the run ended (none
+when the run was killed: brickrun's stop button sends SIGKILL).
 """
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +26,7 @@ class RunLog:
     header: dict
     data: dict[str, np.ndarray]
     stop: dict | None
+    notes: list[dict] = field(default_factory=list)
 
     @property
     def reason(self) -> str:
@@ -40,7 +43,8 @@ class RunLog:
                 "dt_max_ms": float(dt.max() * 1e3) if dt.size else None,
                 "busy_mean_ms": float(d["busy"].mean() * 1e3) if n else None,
                 "busy_max_ms": float(d["busy"].max() * 1e3) if n else None,
-                "peak_pitch_deg": float(np.abs(d["pitch_deg"]).max()) if n else None}
+                "peak_pitch_deg": float(np.abs(d["pitch_deg"]).max()) if n else None,
+                "period_warnings": len(self.notes)}
 
 
 def read_log(path: str | Path) -> RunLog:
@@ -54,14 +58,16 @@ def read_log(path: str | Path) -> RunLog:
     header = json.loads(lines[0][len(MAGIC):])
     cols = lines[1].split(",")
     stop = None
-    rows = []
+    rows, notes = [], []
     for ln in lines[2:]:
         if ln.startswith("# stop "):
             stop = json.loads(ln[len("# stop "):])
+        elif ln.startswith("# note "):
+            notes.append(json.loads(ln[len("# note "):]))
         elif ln and not ln.startswith("#"):
             rows.append([float(v) for v in ln.split(",")])
     arr = np.array(rows, dtype=float).reshape(-1, len(cols))
-    return RunLog(path, header, {c: arr[:, k] for k, c in enumerate(cols)}, stop)
+    return RunLog(path, header, {c: arr[:, k] for k, c in enumerate(cols)}, stop, notes)
 
 
 def plot_log(log: RunLog, png: str | Path) -> Path:
