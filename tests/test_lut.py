@@ -291,7 +291,9 @@ def test_cli_writes_and_reports(tmp_path):
     assert r.exit_code == 0, r.output
     s = json.loads(r.stdout)
     assert s["shape"] == [41, 53, 4] and s["bytes"] == out.stat().st_size
-    assert s["bytes"] < s["flash_budget_bytes"] and s["ram_bytes_python"] < s["ram_budget_bytes"]
+    assert s["ram_bytes_python"] < s["ram_budget_bytes"] == 64 * 1024 * 1024
+    assert "SD card" in s["storage"] and s["design"] == "discrete"
+    assert s["period"]["period_s"] == 0.015 and s["period"]["holds"]
     assert set(s["sizes_by_format"]) == {"csv", "json", "bin", "c"}
     assert s["interpolation_error"]["bilinear"][2]["max_abs"] < \
         s["interpolation_error"]["nearest"][2]["max_abs"]
@@ -299,7 +301,7 @@ def test_cli_writes_and_reports(tmp_path):
     r = runner.invoke(app, ["lut", str(ROBOT_A), "-o", str(tmp_path / "k.csv"), "--k5",
                             "--x3", "-4:4:2", "--x4", "-10:10:5"])
     assert r.exit_code == 0, r.output
-    assert "wrote" in r.stdout and "5 MB" in r.stdout
+    assert "wrote" in r.stdout and "SD card" in r.stdout and "flash" not in r.stdout
     assert len((tmp_path / "k.csv").read_text().splitlines()) == 1 + 5 * 5
 
 

@@ -27,7 +27,7 @@ from .. import __version__
 DEFAULT_DIR = Path("results") / ".cache"
 #: the parts of the package whose source decides a computed number
 NUMERIC_SOURCES = ("models", "control", "sim", "io/scenario.py", "io/implementation.py",
-                   "analysis/sweep.py")
+                   "io/timing.py", "data/timing", "analysis/sweep.py", "analysis/lut.py")
 
 
 @functools.lru_cache(maxsize=1)
@@ -39,7 +39,7 @@ def code_version() -> str:
     h = hashlib.sha256()
     for part in NUMERIC_SOURCES:
         p = root / part
-        for f in sorted(p.rglob("*.py")) if p.is_dir() else [p]:
+        for f in sorted([*p.rglob("*.py"), *p.rglob("*.json")]) if p.is_dir() else [p]:
             if f.exists():
                 h.update(f.relative_to(root).as_posix().encode())
                 h.update(f.read_bytes())

@@ -797,7 +797,9 @@ def write_hdf5(path: Path, study: Study, run: StudyRun, rows: list[Row]) -> None
 
 
 def plot(path: Path, study: Study, rows: list[Row]) -> None:
-    """Heat map for two numeric axes, otherwise grouped bars with the reference marked."""
+    """Heat map for two numeric axes; lines over a numeric column axis of 3 or more values
+    (one per combination of the other axes; a cell without a value is a gap); otherwise
+    grouped bars with the reference marked."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -824,6 +826,31 @@ def plot(path: Path, study: Study, rows: list[Row]) -> None:
                          ha="center", va="center", fontsize=7, color="w")
         axp.set_xlabel(f"{ax_.name} [{ax_.unit}]" if ax_.unit else ax_.name)
         axp.set_ylabel(f"{ay.name} [{ay.unit}]" if ay.unit else ay.name)
+    elif (col := _column_axis(study)) is not None and num[col] and len(num[col]) > 2:
+        # a numeric column axis with 3 or more values: one line per combination of the others
+        row_axes = [i for i in range(len(study.axes)) if i != col]
+        groups = list(itertools.product(*(range(len(study.axes[i].labels)) for i in row_axes)))
+        cax = study.axes[col]
+        fig, axp = plt.subplots(figsize=(8, 5))
+        styles = itertools.cycle([(ls, mk) for ls in ("-", "--", ":", "-.")
+                                  for mk in ("o", "s", "^", "v", "D")])
+        for g in groups:
+            vs, refs = [], []
+            for k in range(len(cax.labels)):
+                full = list(g)
+                full.insert(col, k)
+                r = by[tuple(study.axes[a].labels[j] for a, j in enumerate(full))]
+                vs.append(np.nan if r.value is None else r.value)
+                refs.append(np.nan if r.reference is None else r.reference)
+            ls, mk = next(styles)
+            axp.plot(num[col], vs, ls=ls, marker=mk, ms=4,
+                     label=", ".join(study.axes[i].labels[j] for i, j in zip(row_axes, g)))
+            if any(np.isfinite(refs)):
+                axp.plot(num[col], refs, "kx", ms=7)
+        axp.set_xlabel(f"{cax.name} [{cax.unit}]" if cax.unit else cax.name)
+        axp.set_ylabel(label)
+        axp.legend(fontsize=7, loc="best")
+        axp.grid(alpha=0.3)
     else:
         col = _column_axis(study)
         row_axes = [i for i in range(len(study.axes)) if i != col]

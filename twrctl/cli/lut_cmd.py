@@ -10,8 +10,6 @@ from rich.table import Table
 
 from .main import SetOpt, UserError, app, console, guarded, load_scenario
 
-FLASH_BUDGET = 5 * 1024 * 1024  # bytes free for files on the EV3 (MODEL_NOTES)
-RAM_BUDGET = 64 * 1024 * 1024  # the brick's RAM
 
 
 def axis_option(text: str | None, name: str, default=None):
@@ -59,6 +57,7 @@ def lut(
     from ..analysis.lut import THESIS_X3, THESIS_X4, TableBuildError, build_table
     from ..analysis.lut import interpolation_error
     from ..io import lut as io
+    from ..io.timing import BRICK_RAM_BYTES, STORAGE_NOTE, TimingProfileError, period_report
     from ..sim.setup import problem_from_scenario
 
     if fmt is not None and fmt not in io.FORMATS:
@@ -90,11 +89,17 @@ def lut(
     size = out.stat().st_size
     ram = io.ram_bytes_python(table)
     err = interpolation_error(table, problem_from_scenario(sc, source=str(scenario)), what)
+    try:
+        period = period_report(table.meta.get("period_s"),
+                               impl.timing if impl is not None else "none", scenario)
+    except TimingProfileError as exc:
+        raise UserError(f"{scenario}: implementation.timing: {exc}") from None
     summary = {"scenario": sc.name, "output": str(out), "format": fmt,
                "shape": list(table.shape), "gains": table.gain_names, "K5": table.K5,
                "grid": {"x3_deg": list(g3), "x4_deg_s": list(g4)},
-               "bytes": size, "flash_budget_bytes": FLASH_BUDGET,
-               "ram_bytes_python": ram, "ram_budget_bytes": RAM_BUDGET,
+               "design": table.meta.get("design"), "period": period.as_dict(),
+               "bytes": size, "storage": STORAGE_NOTE,
+               "ram_bytes_python": ram, "ram_budget_bytes": BRICK_RAM_BYTES,
                "sizes_by_format": _sizes(table, dtype), "sha256": table.sha256(),
                "interpolation_error": err}
     if as_json:
@@ -106,9 +111,11 @@ def lut(
                   f"({', '.join(table.gain_names)})"
                   + (f", K5 fixed at {table.K5:.6g} V/(rad s)" if table.K5 is not None else ""),
                   highlight=False)
-    console.print(f"wrote {out} ({fmt}, {size:,} bytes = {100 * size / FLASH_BUDGET:.2f} % of "
-                  f"the EV3's ~5 MB free flash; as Python lists about {ram / 1024:,.0f} KiB "
-                  f"= {100 * ram / RAM_BUDGET:.2f} % of its 64 MB RAM)", highlight=False)
+    console.print(f"wrote {out} ({fmt}, {size:,} bytes; {STORAGE_NOTE}; as Python lists "
+                  f"about {ram / 1024:,.0f} KiB = {100 * ram / BRICK_RAM_BYTES:.2f} % of the "
+                  f"brick's 64 MB RAM)", highlight=False)
+    console.print(f"{table.meta.get('design') or 'continuous'} design; {period.describe()}",
+                  highlight=False)
     console.print("other formats: " + ", ".join(f"{k} {v:,} B" for k, v in
                                                 summary["sizes_by_format"].items()),
                   highlight=False)

@@ -54,7 +54,7 @@ class TimingProfile(BaseModel):
 
     def min_period_s(self) -> float:
         """The shortest period held with margin, rounded up to whole milliseconds [s]."""
-        return math.ceil(self.loop_cost_s() * self.margin * 1e3 - 1e-9) * 1e-3
+        return round(math.ceil(self.loop_cost_s() * self.margin * 1e3 - 1e-9) * 1e-3, 9)
 
     def actuation_delay_s(self) -> float:
         """Computation delay of one loop [s]: from the mean sampling instant (the middle of
@@ -155,3 +155,15 @@ def load_profile(name_or_path: str | Path = DEFAULT_PROFILE) -> TimingProfile:
         e = exc.errors()[0]
         loc = ".".join(str(x) for x in e["loc"]) or "(top level)"
         raise TimingProfileError(f"{where}: {loc}: {e['msg']}") from None
+
+
+def period_report(period_s: float | None, timing: str = "none",
+                  source: str | Path | None = None) -> PeriodCheck:
+    """A table's period against a timing profile: the named or given one (a path relative
+    to ``source``'s folder is found there), else the default profile; a table without a
+    period is taken at :data:`DEFAULT_PERIOD_S`. Raises :class:`TimingProfileError`."""
+    spec: str | Path = DEFAULT_PROFILE if timing.strip().lower() == "none" else timing
+    if source is not None and not Path(spec).is_absolute():
+        beside = Path(source).parent / spec
+        spec = beside if beside.exists() else spec
+    return load_profile(spec).period_check(DEFAULT_PERIOD_S if period_s is None else period_s)

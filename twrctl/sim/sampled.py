@@ -399,6 +399,18 @@ class TimingWarning(UserWarning):
     """The period runs on the brick, but without the timing profile's margin."""
 
 
+_formatwarning = warnings.formatwarning
+
+
+def _one_line(message, category, *args, **kw):  # a user's message, not a code location
+    if issubclass(category, TimingWarning):
+        return f"warning: {message}\n"
+    return _formatwarning(message, category, *args, **kw)
+
+
+warnings.formatwarning = _one_line
+
+
 def timing_profile(impl: ImplementationSpec) -> TimingProfile | None:
     """The implementation's timing profile (None: ideal timing)."""
     if not impl.has_timing:
@@ -471,9 +483,11 @@ def simulate_implementation(scenario, problem: Problem, source: str | None = Non
                             field="implementation")
     if table is None:
         table = resolve_table(scenario, problem, source)
+    # the problem's implementation has its timing profile found (beside the scenario)
+    impl = (problem.implementation[0] if problem.implementation is not None
+            else resolve_timing(scenario, source).implementation)
     try:
-        return simulate_sampled(problem, scenario.implementation, table, record=record,
-                                stop_early=stop_early)
+        return simulate_sampled(problem, impl, table, record=record, stop_early=stop_early)
     except ScenarioError as exc:
         if exc.source is None:
             raise ScenarioError(str(exc).split(": ", 1)[-1], source=source,

@@ -1,0 +1,125 @@
+"""Design for the period: zero-order hold, DARE, dlqr, and the discrete freezing tables."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.linalg
+import scipy.signal
+
+from twrctl.analysis import lut as alut
+from twrctl.control import care, discrete
+from twrctl.io.scenario import ScenarioError, load
+from twrctl.models import twr
+from twrctl.sim.engine import simulate
+from twrctl.sim.sampled import simulate_implementation
+from twrctl.sim.setup import problem_from_scenario
+
+ROBOT = Path(__file__).resolve().parents[1] / "scenarios" / "robot"
+LQR, FRZ_A = ROBOT / "twr-ev3-lqr.yaml", ROBOT / "twr-ev3-freezing-A.yaml"
+
+
+@pytest.fixture(scope="module")
+def ev3():
+    pr = problem_from_scenario(load(LQR, ["implementation.design=continuous"]))
+    A, B = twr.linearised(pr.design_const)
+    return A, B, pr.Q, pr.R
+
+
+def test_zoh_is_scipy_cont2discrete(ev3):
+    A, B, _, _ = ev3
+    Ad, Bd = discrete.zoh(A, B, 0.015)
+    ref = scipy.signal.cont2discrete((A, B, np.eye(5), np.zeros((5, 2))), 0.015, "zoh")
+    np.testing.assert_allclose(Ad, ref[0], rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(Bd, ref[1], rtol=1e-12, atol=1e-14)
+    # batched over a grid of models, as the tables use it
+    Ab, Bb = discrete.zoh(np.stack([A, 2 * A]), np.stack([B, B]), 0.015)
+    np.testing.assert_array_equal(Ab[0], Ad)
+    np.testing.assert_allclose(Ab[1], scipy.linalg.expm(2 * A * 0.015), rtol=1e-12)
+
+
+def test_dlqr_is_the_gain_of_scipys_dare(ev3):
+    A, B, Q, R = ev3
+    for T in (0.004, 0.015, 0.03):
+        Ad, Bd = discrete.zoh(A, B, T)
+        K, P = discrete.dlqr(Ad, Bd, Q, R)
+        Ps = scipy.linalg.solve_discrete_are(Ad, Bd, Q, R)
+        Ks = np.linalg.solve(R + Bd.T @ Ps @ Bd, Bd.T @ Ps @ Ad)
+        np.testing.assert_allclose(K, Ks, rtol=1e-9)
+        assert discrete.spectral_radius(Ad - Bd @ K) < 1
+        # the batched doubling solver gives the same P
+        Pb, ok = discrete.dare_doubling(Ad[None], Bd[None], Q, R)
+        assert ok[0]
+        np.testing.assert_allclose(Pb[0], Ps, rtol=1e-9)
+
+
+def test_discrete_gains_tend_to_the_continuous_ones(ev3):
+    A, B, Q, R = ev3
+    Kc = care.lqr(A, B, Q, R)[0]
+    errs = [np.abs(discrete.lqr_sampled(A, B, Q, R, T)[0] - Kc).max() / np.abs(Kc).max()
+            for T in (0.03, 0.01, 0.001, 1e-4)]
+    assert all(a > b for a, b in zip(errs, errs[1:]))  # monotone in the period
+    assert errs[-1] < 2e-3 and errs[0] > 0.1  # first order in T; 30 ms is 18 % off
+    assert errs[2] / errs[3] == pytest.approx(10, rel=0.1)
+
+
+def test_a_dare_without_stabilising_solution_is_refused():
+    Ad, Bd = np.diag([2.0, 0.5]), np.array([[0.0], [1.0]])  # unstable mode not reachable
+    with pytest.raises(discrete.DareError):
+        discrete.dlqr(Ad, Bd, np.eye(2), np.eye(1))
+    P, ok = discrete.dare_doubling(Ad[None], Bd[None], np.eye(2), np.eye(1))
+    assert not (ok[0] and discrete.verify(Ad[None], Bd[None], np.eye(2), np.eye(1), P)[0][0])
+
+
+def test_discrete_table_is_each_cells_dlqr():
+    """Each cell of a discrete table is dlqr of the zero-order hold of that cell's SDC
+    model at the period; K5 is the linear design's dlqr K5; Model B still fails at 0."""
+    sc = load(FRZ_A, ["implementation.period=30 ms"])
+    pr = problem_from_scenario(sc)
+    t = alut.build_table(sc, (-20, 20, 5), (-130, 130, 65))
+    assert t.meta["design"] == "discrete" and t.meta["design_period_s"] == 0.03
+    for i, j in [(0, 0), (4, 2), (8, 4), (2, 3)]:
+        A, B = twr.sdc_matrices(np.radians([0, 0, t.x3_deg[i], t.x4_deg_s[j], 0]),
+                                pr.design_const, "A", pr.switch_deg)
+        K = discrete.lqr_sampled(A, B, pr.Q, pr.R, 0.03)[0]
+        np.testing.assert_allclose(t.gains[i, j], K[0, :4], rtol=1e-8)
+    assert t.K5 == pytest.approx(alut.linear_gain(pr)[0, 4], rel=1e-12)
+    c = alut.build_table(load(FRZ_A, ["implementation.design=continuous"]),
+                         (-20, 20, 5), (-130, 130, 65))
+    assert np.abs(t.gains[4, 2] - c.gains[4, 2]).max() > 1  # 30 ms: K3 differs by > 1 V/rad
+    with pytest.raises(alut.TableBuildError, match="Model B divides by the pitch") as ei:
+        alut.build_table(load(FRZ_A, ["model=B"]), (-20, 20, 5), (-130, 130, 65))
+    assert {f.x3_deg for f in ei.value.failures} == {0.0}
+
+
+def test_a_table_of_another_period_is_refused(tmp_path):
+    from twrctl.io import lut as io
+    path = io.write(tmp_path / "t.json", alut.build_table(load(FRZ_A)))  # 15 ms
+    sc = load(FRZ_A, ["implementation.period=20 ms", f"implementation.table={path}"])
+    with pytest.raises(ScenarioError, match="design_period_s 0.015"):
+        simulate(problem_from_scenario(sc))
+    sc = load(FRZ_A, ["implementation.design=continuous", f"implementation.table={path}"])
+    with pytest.raises(ScenarioError, match="design 'discrete'"):
+        simulate(problem_from_scenario(sc))
+
+
+def test_exact_gains_need_the_continuous_design():
+    sc = load(FRZ_A, ["implementation.table=exact", "simulation.duration=1.5"])
+    with pytest.raises(ScenarioError, match="design: discrete use table: build"):
+        simulate_implementation(sc, problem_from_scenario(sc))
+
+
+def test_past_40_ms_only_the_discrete_design_settles():
+    """results/period/: up to 40 ms both designs reach about 20 deg; at 60 ms the
+    continuous design leaves a wobble above the settling band (|rate| 6.3 deg/s from
+    1.7 deg) where the discrete one settles (2.6 deg/s)."""
+    base = ["implementation.timing=none", "implementation.period=60 ms", "initial.pitch=1.7"]
+    out = {}
+    for design in ("continuous", "discrete"):
+        sc = load(LQR, base + [f"implementation.design={design}"])
+        out[design] = simulate_implementation(sc, problem_from_scenario(sc))
+    assert out["continuous"].verdict.outcome == "not settled"
+    assert out["continuous"].metrics["final_window_peak_rate_deg_s"] > 5
+    assert out["discrete"].verdict.stabilised
+    assert out["discrete"].metrics["final_window_peak_rate_deg_s"] < 4
