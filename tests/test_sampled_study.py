@@ -41,7 +41,8 @@ def test_the_exact_side_ignores_the_implementation():
     """The exact column is the scenario without its implementation: a 100 ms controller
     cannot even hold 10 deg, while the exact gains at 0.1 ms still reach the thesis's 20.9."""
     r = compare_exact_sampled(ROBOT / "twr-ev3-freezing-A.yaml", jobs=1,
-                              overrides=["implementation.period=0.1", *SWEEP])
+                              overrides=["implementation.period=0.1",
+                                         "implementation.design=continuous", *SWEEP])
     assert r["exact_max_angle_deg"] == pytest.approx(20.9, abs=1e-9)
     assert r["sampled_max_angle_deg"] is None or r["sampled_max_angle_deg"] < 10
     assert r["drop_deg"] is None or r["drop_deg"] > 10

@@ -130,3 +130,33 @@ def test_lut_reports_the_period_against_the_profile(tmp_path):
     # a table without a scenario's profile is judged against the default profile
     assert period_report(None).period_s == DEFAULT_PERIOD_S
     assert not period_report(0.004).runs
+
+
+def test_the_period_study_file_and_a_small_copy_of_it(tmp_path):
+    """studies/period.yaml is valid (80 cells); a 3 s copy over three periods computes,
+    refuses the 4 ms cells on the brick's profile and draws one line per case."""
+    import yaml
+
+    from twrctl.analysis import study as st
+
+    spec = ROOT / "studies" / "period.yaml"
+    assert int(np.prod(st.load_study(spec).shape)) == 80
+    doc = yaml.safe_load(spec.read_text())
+    doc["base"] = str(LQR)
+    doc["output"] = str(tmp_path / "out" / "p")
+    doc["set"] = {"simulation.duration": 3, "initial.pitch": 10}
+    doc["compute"] = {"kind": "simulate", "value": "final_window_peak_rate_deg_s"}
+    doc["axes"] = [doc["axes"][1], doc["axes"][2],
+                   {"name": "period", "path": "implementation.period",
+                    "values": [0.004, 0.010, 0.040], "unit": "s"}]
+    p = tmp_path / "small.yaml"
+    p.write_text(yaml.safe_dump(doc, sort_keys=False))
+    r = runner.invoke(app, ["study", str(p), "--cache", str(tmp_path / "c"), "-j", "1"])
+    assert r.exit_code == 0, r.output
+    md = (tmp_path / "out" / "p.md").read_text()
+    rows = [ln for ln in md.splitlines() if ln.startswith("| continuous") or
+            ln.startswith("| discrete")]
+    assert len(rows) == 4
+    assert all(("error" in ln) == ("ev3dev" in ln) for ln in rows)  # 4 ms on the brick
+    assert "the brick cannot hold it" in md
+    assert (tmp_path / "out" / "p.png").read_bytes()[:4] == b"\x89PNG"

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -511,7 +510,10 @@ def compare_exact_sampled(path: str | Path, *, overrides=(), jobs: int | None = 
                             field="implementation")
     sw = sc.sweep
     kw = dict(lo=sw.lo, hi=sw.hi, tol=sw.tol, coarse_step=sw.coarse_step, jobs=jobs)
-    exact = max_angle(replace(problem, implementation=None), **kw)
+    # the exact side: the scenario without its implementation (continuous design, exact gains)
+    exact_problem = problem_from_scenario(sc.model_copy(update={"implementation": None}),
+                                          source=str(path))
+    exact = max_angle(exact_problem, **kw)
     sampled = max_angle(problem, **kw)  # the engine runs the problem's implementation
     return {"scenario": sc.name, "exact_max_angle_deg": exact.max_angle_deg,
             "sampled_max_angle_deg": sampled.max_angle_deg,
