@@ -158,11 +158,15 @@ _UNBOUNDED = {"B": "Model B divides by the pitch x3 (eq. 6.34), which is 0 here"
               "C": "Model C divides by the pitch rate x4 (eq. 6.35), which is 0 here"}
 
 
+def _unbounded(form: str) -> str:
+    why = _UNBOUNDED.get("B" if form == "AB" else form, "a factor divides by a 0 state")
+    return f"A(x) is unbounded: {why}"
+
+
 def _robust(A, B, Q, R, form: str = "") -> tuple[np.ndarray | None, str]:
     """scipy's stabilising CARE solution, verified (residual, closed loop), or a reason."""
     if np.max(np.abs(A)) > _HUGE:
-        why = _UNBOUNDED.get("B" if form == "AB" else form, "a factor divides by a 0 state")
-        return None, f"A(x) is unbounded: {why}"
+        return None, _unbounded(form)
     try:
         P = care_mod.care(A, B, Q, R)
     except care_mod.CareError as exc:
@@ -215,17 +219,12 @@ def solve_grid(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
 def _robust_discrete(A, Ad, Bd, Q, R, form: str = "") -> tuple[np.ndarray | None, str]:
     """The stabilising DARE solution of one cell's sampled model, verified, or a reason."""
     if np.max(np.abs(A)) > _HUGE or not np.all(np.isfinite(Ad)):
-        why = _UNBOUNDED.get("B" if form == "AB" else form, "a factor divides by a 0 state")
-        return None, f"A(x) is unbounded: {why}"
+        return None, _unbounded(form)
     try:
-        P = discrete.dare(Ad, Bd, Q, R)
+        P = discrete.dare(Ad, Bd, Q, R)  # closed loop checked Schur stable
     except discrete.DareError as exc:
         return None, f"the DARE has no stabilising solution ({exc})"
-    K = discrete.dgain(Ad, Bd, R, P)
-    Acl = Ad - Bd @ K
-    res = Ad.T @ P @ Acl + Q - P
-    scale = np.abs(Ad.T @ P @ Ad).max() + np.abs(P).max() + np.abs(Q).max()
-    if not np.abs(res).max() <= 1e-8 * scale:
+    if not discrete.verify(Ad[None], Bd[None], Q, R, P[None])[0][0]:
         return None, "the DARE solver returned an inaccurate solution (ill-conditioned)"
     return P, ""
 
