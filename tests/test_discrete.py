@@ -123,3 +123,15 @@ def test_past_40_ms_only_the_discrete_design_settles():
     assert out["continuous"].metrics["final_window_peak_rate_deg_s"] > 5
     assert out["discrete"].verdict.stabilised
     assert out["discrete"].metrics["final_window_peak_rate_deg_s"] < 4
+
+
+def test_at_30_ms_on_the_brick_the_discrete_design_holds_20_2_deg():
+    """results/period/, LQR at 30 ms on the ev3dev profile (seed 0): the continuous
+    design's maximum is 20.1 deg, the discrete design's 20.2 (the difference is small:
+    the 8.3 V limit sets the angle)."""
+    out = {}
+    for design in ("continuous", "discrete"):
+        sc = load(LQR, ["implementation.period=30 ms", f"implementation.design={design}",
+                        "initial.pitch=20.2"])
+        out[design] = simulate_implementation(sc, problem_from_scenario(sc)).verdict
+    assert out["continuous"].outcome == "diverged" and out["discrete"].stabilised
