@@ -135,3 +135,17 @@ def test_at_30_ms_on_the_brick_the_discrete_design_holds_20_2_deg():
                         "initial.pitch=20.2"])
         out[design] = simulate_implementation(sc, problem_from_scenario(sc)).verdict
     assert out["continuous"].outcome == "diverged" and out["discrete"].stabilised
+
+
+def test_an_older_continuous_table_is_named_as_such(tmp_path):
+    from twrctl.io import lut as io
+    t = alut.build_table(load(FRZ_A, ["implementation.design=continuous"]))
+    for k in ("design", "design_period_s"):
+        t.meta.pop(k)  # as a table written before the discrete design
+    path = io.write(tmp_path / "old.json", t)
+    sc = load(FRZ_A, [f"implementation.table={path}"])
+    with pytest.raises(ScenarioError, match="design 'continuous' \\(scenario: 'discrete'\\)"):
+        simulate(problem_from_scenario(sc))
+    sc = load(FRZ_A, [f"implementation.table={path}", "implementation.design=continuous",
+                      "simulation.duration=1.5"])
+    assert simulate(problem_from_scenario(sc)).verdict.outcome != "controller failure"

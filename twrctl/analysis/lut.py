@@ -471,10 +471,13 @@ def check_table(table: LookupTable, problem: Problem, *, grid=None, what: str = 
     if h:
         if h != design_sha256(problem, what):
             dT = problem.design_period_s if problem.design == "discrete" else None
-            diffs = [f"{k} {table.meta.get(k)!r} (scenario: {v!r})" for k, v in
-                     (("model", problem.form), ("controller", problem.controller),
-                      ("design", problem.design), ("design_period_s", dT))
-                     if table.meta.get(k, v) != v and (k != "design" or what == "gains")]
+            have = {"design": "continuous", "design_period_s": None,  # older tables
+                    **{k: v for k, v in table.meta.items() if v is not None}}
+            want = {"model": problem.form, "controller": problem.controller}
+            if what == "gains":
+                want.update(design=problem.design, design_period_s=dT)
+            diffs = [f"{k} {have[k]!r} (scenario: {v!r})" for k, v in want.items()
+                     if k in have and have[k] != v]
             why = "; ".join(diffs) if diffs else "the design parameters, Q or R differ"
             bad(f"the table was built for another design ({why}); rebuild it with "
                 "`twrctl lut` for this scenario", "scenario_sha256")
