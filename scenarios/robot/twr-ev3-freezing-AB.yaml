@@ -3,7 +3,9 @@ description: >-
   What the robot will do with the thesis's freezing controller on Model AB (section 6.6,
   appendix A.6.14): gains K1..K4 from a lookup table over pitch -20..20 deg
   (1 deg) x pitch rate -130..130 deg/s (5 deg/s), nearest neighbour, K5
-  fixed, run every 15 ms with EV3 sensor and duty quantisation.
+  fixed, run every 15 ms with EV3 sensor and duty quantisation. The gains are
+  designed for the sampled plant (the DARE of each cell's zero-order hold at
+  15 ms) and the ticks and delay are the ev3dev brick's timing profile.
 plant:
   system: twr
   params: ev3

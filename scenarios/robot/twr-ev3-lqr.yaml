@@ -3,8 +3,9 @@ description: >-
   What the robot will do with the thesis's LQR (section 6.6): the fixed gain
   run every 15 ms with a zero-order hold, gyro rate in 1 deg/s steps integrated
   to pitch, encoders in 1 deg steps, duty cycle in 1 % steps of an 8.3 V
-  battery. Without implementation: it is the exact 0.1 ms simulation
-  (thesis: 20.9 deg with hard 8.3 V saturation).
+  battery; the gain is dlqr's for the zero-order hold at 15 ms, and the ticks
+  and delay are the ev3dev brick's timing profile. Without implementation: it is
+  the exact 0.1 ms simulation (thesis: 20.9 deg with hard 8.3 V saturation).
 plant:
   system: twr
   params: ev3
