@@ -161,16 +161,3 @@ def test_the_period_study_file_and_a_small_copy_of_it(tmp_path):
     assert "the brick cannot hold it" in md
     assert (tmp_path / "out" / "p.png").read_bytes()[:4] == b"\x89PNG"
 
-
-def test_deploy_reports_the_tables_period_against_the_profile(tmp_path):
-    table = tmp_path / "t4.json"
-    r = runner.invoke(app, ["lut", str(LQR.with_name("twr-ev3-freezing-A.yaml")), "--set",
-                            "implementation.period=4 ms", "--set", "implementation.timing=none",
-                            "-o", str(table), "--json"])
-    assert r.exit_code == 0, r.output
-    r = runner.invoke(app, ["deploy", "ev3", str(table), "--dry-run", "--json"])
-    assert r.exit_code == 0, r.output
-    chk = json.loads(r.stdout.splitlines()[-1])["period_check"]
-    assert chk["period_s"] == 0.004 and not chk["runs"]
-    r = runner.invoke(app, ["deploy", "ev3", str(table), "--dry-run"])
-    assert "warning: period 4 ms" in " ".join(r.output.split()) and "cannot hold" in r.output

@@ -159,10 +159,6 @@ def ev3(
         summary.update(version=bundle.version, table=t, bytes=bundle.size)
         say(f"table {t['sha256'][:12]}: {t['controller']} on model {t['model']}, period "
             f"{t['period_s'] * 1e3:g} ms, vmax {t['vmax']:g} V, {t['lookup']} lookup")
-        from ..io.timing import period_report
-        chk = period_report(t["period_s"])  # against the default brick timing profile
-        summary["period_check"] = chk.as_dict()
-        say(("" if chk.holds else "[yellow]warning:[/] ") + chk.describe())
     if dry_run:
         where = f"{user}@{host}:{port}"
         shown = dep.Layout(folder if folder.startswith("/") else f"~/{folder}")
