@@ -104,10 +104,20 @@ def test_a_table_of_another_period_is_refused(tmp_path):
         simulate(problem_from_scenario(sc))
 
 
-def test_exact_gains_need_the_continuous_design():
-    sc = load(FRZ_A, ["implementation.table=exact", "simulation.duration=1.5"])
-    with pytest.raises(ScenarioError, match="design: discrete use table: build"):
-        simulate_implementation(sc, problem_from_scenario(sc))
+def test_exact_discrete_gains_are_each_ticks_dlqr():
+    """table: exact with the discrete design solves the DARE of the measured state's frozen
+    model at every tick: its gains are that model's dlqr, and the run follows the table's."""
+    sets = ["simulation.duration=2", "initial.pitch=12", "implementation.timing=none"]
+    sc = load(FRZ_A, sets + ["implementation.table=exact"])
+    pr = problem_from_scenario(sc)
+    r = simulate_implementation(sc, pr)
+    assert r.verdict.outcome != "controller failure", r.verdict
+    k = 150 * 5  # the 6th tick
+    A, B = twr.sdc_matrices(np.r_[0, 0, r.y[k, 2], r.y[k, 3], 0], pr.design_const, "A")
+    np.testing.assert_allclose(r.K[k], discrete.lqr_sampled(A, B, pr.Q, pr.R, 0.015)[0],
+                               rtol=1e-9)
+    tab = simulate_implementation(load(FRZ_A, sets), problem_from_scenario(load(FRZ_A, sets)))
+    assert np.abs(np.degrees(r.x[:, 2] - tab.x[:, 2])).max() < 0.5  # table error only
 
 
 def test_past_40_ms_only_the_discrete_design_settles():

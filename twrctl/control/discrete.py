@@ -42,8 +42,15 @@ def zoh(A, B, T: float):
 
 
 def dare(Ad, Bd, Q, R) -> np.ndarray:
-    """Stabilising solution P of the discrete algebraic Riccati equation (scipy), verified:
-    finite, and the closed loop ``Ad - Bd K`` has its eigenvalues inside the unit circle."""
+    """Stabilising solution P of the discrete algebraic Riccati equation, verified: the
+    doubling algorithm (:func:`dare_doubling`) if it converges to a verified solution,
+    else scipy's ``solve_discrete_are``; finite, with the closed loop ``Ad - Bd K``
+    inside the unit circle."""
+    Ad, Bd = np.asarray(Ad, dtype=float), np.asarray(Bd, dtype=float)
+    with np.errstate(all="ignore"):
+        P, conv = dare_doubling(Ad[None], Bd[None], Q, R)
+    if conv[0] and verify(Ad[None], Bd[None], Q, R, P)[0][0]:
+        return P[0]
     try:
         P = scipy.linalg.solve_discrete_are(Ad, Bd, Q, np.atleast_2d(R))
     except (np.linalg.LinAlgError, ValueError) as exc:

@@ -19,7 +19,8 @@ after the tick. At a tick it sees what the EV3 sees:
 
 Gains: the fixed LQR gain, a lookup table (nearest or bilinear, clamped to
 the table's range, K5 fixed) or the exact frozen-model gain solved at each
-tick (``table: exact``). The voltage u = -K x is clamped by the scenario's
+tick (``table: exact``: the CARE; with ``design: discrete`` the DARE of the
+frozen model's zero-order hold at the period, solved by the driver). The voltage u = -K x is clamped by the scenario's
 saturation, then written as a duty cycle ``100 u / battery`` rounded to
 ``quantisation.duty`` % and clamped to +-100 %, so the motors get
 ``duty * battery / 100`` volts. The thesis's one-step gain lag and lagged
@@ -37,6 +38,7 @@ from numba import njit
 from ..analysis.lut import check_table, linear_gain, lookup_bilinear, lookup_nearest
 from ..analysis.lut import table_from_problem
 from ..control import care as care_mod
+from ..control import discrete
 from ..io.implementation import ImplementationSpec
 from ..io.lut import LookupTable, LutError
 from ..io.lut import read as read_table
@@ -51,12 +53,15 @@ from .problem import Problem
 MODE_FIXED = 0  # LQR: the fixed gain
 MODE_TABLE = 1  # gains from a lookup table
 MODE_EXACT = 2  # frozen-model CARE solved at every tick
+MODE_EXACT_DISCRETE = 3  # the DARE of the frozen model's zero-order hold, every tick
+ST_NEED_DARE = 101  # the kernel asks the driver for a tick's discrete gain
 RATE_DIFFERENCE, RATE_SPEED, RATE_EXACT = 0, 1, 2  # where the wheel rate x2 comes from
 _RATE = {"difference": RATE_DIFFERENCE, "speed": RATE_SPEED, "exact": RATE_EXACT}
 
 # controller state (cst) fields
-(CS_NEXT, CS_NTICK, CS_LAST, CS_PITCH, CS_THETA, CS_Z, CS_PENDING, CS_APPLY) = range(8)
-N_CST = 8
+(CS_NEXT, CS_NTICK, CS_LAST, CS_PITCH, CS_THETA, CS_Z, CS_PENDING, CS_APPLY,
+ CS_KREADY) = range(9)
+N_CST = 9
 
 
 @njit(cache=True)
@@ -145,6 +150,11 @@ def run_sampled(plant, cp, cd, form, switch, mode, Kfix, Q, Rinv,
                 K[:, :] = Kfix
             elif mode == MODE_TABLE:
                 _table_gain(tab, lo3, st3, lo4, st4, bilinear, k5, xm, gk, K)
+            elif mode == MODE_EXACT_DISCRETE:
+                if cst[CS_KREADY] == 0.0:  # the driver solves this tick's DARE into K
+                    plant_sdc(plant, xm[2], xm[3], cd, form, switch, Abuf, Bbuf)
+                    return i, ST_NEED_DARE
+                cst[CS_KREADY] = 0.0
             else:
                 plant_sdc(plant, xm[2], xm[3], cd, form, switch, A, B)
                 care_mod.gram(B, Rinv, G)
@@ -290,9 +300,7 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTa
     elif p.controller.startswith("freezing") or table is not None:
         mode = MODE_TABLE if table is not None else MODE_EXACT
         if mode == MODE_EXACT and p.design == "discrete":
-            raise ScenarioError("table: exact solves the continuous Riccati equation at "
-                                "every tick; with design: discrete use table: build (the "
-                                "DARE of every cell)", field="implementation.table")
+            mode = MODE_EXACT_DISCRETE
     else:
         raise ScenarioError(f"controller kind {p.controller!r} is not supported in the "
                             "implementation mode", field="controller.kind")
@@ -359,6 +367,17 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTa
                 verdict = Verdict(CONTROLLER_FAILURE, i * p.dt,
                                   f"CARE has no stabilising solution: {exc}", x.tolist())
                 break
+            continue
+        if status == ST_NEED_DARE:
+            try:
+                with np.errstate(all="ignore"):
+                    Ad, Bd = discrete.zoh(Abuf, Bbuf, impl.period)
+                K[:, :] = discrete.same_rows(discrete.dlqr(Ad, Bd, Q, p.R)[0])
+            except (discrete.DareError, ValueError) as exc:
+                verdict = Verdict(CONTROLLER_FAILURE, i * p.dt,
+                                  f"DARE has no stabilising solution: {exc}", x.tolist())
+                break
+            cst[CS_KREADY] = 1.0
             continue
         break
     metrics = _metrics_dict(met, p.dt)
