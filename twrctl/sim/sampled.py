@@ -19,7 +19,8 @@ after the tick. At a tick it sees what the EV3 sees:
 
 Gains: the fixed LQR gain, a lookup table (nearest or bilinear, clamped to
 the table's range, K5 fixed) or the exact frozen-model gain solved at each
-tick (``table: exact``). The voltage u = -K x is clamped by the scenario's
+tick (``table: exact``: the CARE; with ``design: discrete`` the DARE of the
+frozen model's zero-order hold at the period, solved by the driver). The voltage u = -K x is clamped by the scenario's
 saturation, then written as a duty cycle ``100 u / battery`` rounded to
 ``quantisation.duty`` % and clamped to +-100 %, so the motors get
 ``duty * battery / 100`` volts. The thesis's one-step gain lag and lagged
@@ -29,7 +30,6 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +38,7 @@ from numba import njit
 from ..analysis.lut import check_table, linear_gain, lookup_bilinear, lookup_nearest
 from ..analysis.lut import table_from_problem
 from ..control import care as care_mod
+from ..control import discrete
 from ..io.implementation import ImplementationSpec
 from ..io.lut import LookupTable, LutError
 from ..io.lut import read as read_table
@@ -52,12 +53,15 @@ from .problem import Problem
 MODE_FIXED = 0  # LQR: the fixed gain
 MODE_TABLE = 1  # gains from a lookup table
 MODE_EXACT = 2  # frozen-model CARE solved at every tick
+MODE_EXACT_DISCRETE = 3  # the DARE of the frozen model's zero-order hold, every tick
+ST_NEED_DARE = 101  # the kernel asks the driver for a tick's discrete gain
 RATE_DIFFERENCE, RATE_SPEED, RATE_EXACT = 0, 1, 2  # where the wheel rate x2 comes from
 _RATE = {"difference": RATE_DIFFERENCE, "speed": RATE_SPEED, "exact": RATE_EXACT}
 
 # controller state (cst) fields
-(CS_NEXT, CS_NTICK, CS_LAST, CS_PITCH, CS_THETA, CS_Z, CS_PENDING, CS_APPLY) = range(8)
-N_CST = 8
+(CS_NEXT, CS_NTICK, CS_LAST, CS_PITCH, CS_THETA, CS_Z, CS_PENDING, CS_APPLY,
+ CS_KREADY) = range(9)
+N_CST = 9
 
 
 @njit(cache=True)
@@ -146,6 +150,11 @@ def run_sampled(plant, cp, cd, form, switch, mode, Kfix, Q, Rinv,
                 K[:, :] = Kfix
             elif mode == MODE_TABLE:
                 _table_gain(tab, lo3, st3, lo4, st4, bilinear, k5, xm, gk, K)
+            elif mode == MODE_EXACT_DISCRETE:
+                if cst[CS_KREADY] == 0.0:  # the driver solves this tick's DARE into K
+                    plant_sdc(plant, xm[2], xm[3], cd, form, switch, Abuf, Bbuf)
+                    return i, ST_NEED_DARE
+                cst[CS_KREADY] = 0.0
             else:
                 plant_sdc(plant, xm[2], xm[3], cd, form, switch, A, B)
                 care_mod.gram(B, Rinv, G)
@@ -294,9 +303,7 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTa
     elif p.controller.startswith("freezing") or table is not None:
         mode = MODE_TABLE if table is not None else MODE_EXACT
         if mode == MODE_EXACT and p.design == "discrete":
-            raise ScenarioError("table: exact solves the continuous Riccati equation at "
-                                "every tick; with design: discrete use table: build (the "
-                                "DARE of every cell)", field="implementation.table")
+            mode = MODE_EXACT_DISCRETE
     else:
         raise ScenarioError(f"controller kind {p.controller!r} is not supported in the "
                             "implementation mode", field="controller.kind")
@@ -365,6 +372,17 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTa
                                   f"CARE has no stabilising solution: {exc}", x.tolist())
                 break
             continue
+        if status == ST_NEED_DARE:
+            try:
+                with np.errstate(all="ignore"):
+                    Ad, Bd = discrete.zoh(Abuf, Bbuf, impl.period)
+                K[:, :] = discrete.same_rows(discrete.dlqr(Ad, Bd, Q, p.R)[0])
+            except (discrete.DareError, ValueError) as exc:
+                verdict = Verdict(CONTROLLER_FAILURE, i * p.dt,
+                                  f"DARE has no stabilising solution: {exc}", x.tolist())
+                break
+            cst[CS_KREADY] = 1.0
+            continue
         break
     metrics = _metrics_dict(met, p.dt)
     metrics["controller_ticks"] = int(cst[CS_NTICK])
@@ -401,6 +419,18 @@ def _verdict(status: int, i: int, p: Problem, met: np.ndarray, metrics: dict) ->
 
 class TimingWarning(UserWarning):
     """The period runs on the brick, but without the timing profile's margin."""
+
+
+_formatwarning = warnings.formatwarning
+
+
+def _one_line(message, category, *args, **kw):  # a user's message, not a code location
+    if issubclass(category, TimingWarning):
+        return f"warning: {message}\n"
+    return _formatwarning(message, category, *args, **kw)
+
+
+warnings.formatwarning = _one_line
 
 
 def timing_profile(impl: ImplementationSpec) -> TimingProfile | None:
@@ -475,9 +505,11 @@ def simulate_implementation(scenario, problem: Problem, source: str | None = Non
                             field="implementation")
     if table is None:
         table = resolve_table(scenario, problem, source)
+    # the problem's implementation has its timing profile found (beside the scenario)
+    impl = (problem.implementation[0] if problem.implementation is not None
+            else resolve_timing(scenario, source).implementation)
     try:
-        return simulate_sampled(problem, scenario.implementation, table, record=record,
-                                stop_early=stop_early)
+        return simulate_sampled(problem, impl, table, record=record, stop_early=stop_early)
     except ScenarioError as exc:
         if exc.source is None:
             raise ScenarioError(str(exc).split(": ", 1)[-1], source=source,
@@ -501,7 +533,10 @@ def compare_exact_sampled(path: str | Path, *, overrides=(), jobs: int | None = 
                             field="implementation")
     sw = sc.sweep
     kw = dict(lo=sw.lo, hi=sw.hi, tol=sw.tol, coarse_step=sw.coarse_step, jobs=jobs)
-    exact = max_angle(replace(problem, implementation=None), **kw)
+    # the exact side: the scenario without its implementation (continuous design, exact gains)
+    exact_problem = problem_from_scenario(sc.model_copy(update={"implementation": None}),
+                                          source=str(path))
+    exact = max_angle(exact_problem, **kw)
     sampled = max_angle(problem, **kw)  # the engine runs the problem's implementation
     return {"scenario": sc.name, "exact_max_angle_deg": exact.max_angle_deg,
             "sampled_max_angle_deg": sampled.max_angle_deg,
