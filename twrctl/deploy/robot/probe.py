@@ -282,6 +282,8 @@ def run(argv=None):
             dev.close()
         if clock is not None:
             clock.close()
+        for sig in twrbalance.CATCH:  # late signals: ignored through the shutdown
+            signal.signal(sig, signal.SIG_IGN)
     return rc
 
 

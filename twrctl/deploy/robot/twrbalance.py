@@ -753,6 +753,12 @@ def run_controller(table, cfg, heartbeat=None):
             say("problem while stopping: %s" % p)
         say(exc.message + " (interrupted while stopping; motors stopped again)")
         return EXIT[exc.reason]
+    finally:
+        # ignored, not our handler: the interpreter's shutdown restores the default
+        # action of Python handlers, and a late signal would then kill the process and
+        # replace its exit code
+        for sig in CATCH:
+            signal.signal(sig, signal.SIG_IGN)
 
 
 def _run_controller(table, cfg, heartbeat, state):
