@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from ev3_fakebrick import FakeBrick, LockstepSim
+from ev3_fakebrick import FakeBrick, LockstepSim, lqr_table
 from test_robot_hil import run
 
 from twrctl.deploy import ev3 as dep
@@ -106,3 +106,29 @@ def test_a_table_faster_than_the_probed_brick_is_refused(tmp_path):
         check_period(prof, 0.004, "b.json", "s.yaml")
     assert prof.settings() == {"gyro_sign": -1, "left_polarity": "inversed",
                                "right_polarity": "normal"}
+
+
+def test_a_bad_brick_profile_is_one_clear_line(tmp_path):
+    from typer.testing import CliRunner
+
+    from twrctl.cli.main import app
+
+    table = tmp_path / "t.json"
+    table.write_text(json.dumps(lqr_table()))
+    for text, words in (("{not json", "not a brick profile"),
+                        (json.dumps({"schema": "twrctl-timing-profile/1", "name": "x",
+                                     "sysfs_read_s": 6e-5, "sysfs_write_s": 1e-3,
+                                     "compute_s": 2e-3}), "brick: Field required"),
+                        (json.dumps({"schema": "twrctl-timing-profile/1", "name": "x",
+                                     "sysfs_read_s": 6e-5, "sysfs_write_s": 1e-3,
+                                     "compute_s": 2e-3, "brick": {
+                                         "loop_period_s": 0.006, "period_s": 0.009,
+                                         "battery_v": 8, "gyro_sign": 2,
+                                         "left_polarity": "normal",
+                                         "right_polarity": "normal"}}), "brick.gyro_sign")):
+        bad = tmp_path / "bad.json"
+        bad.write_text(text)
+        r = CliRunner().invoke(app, ["deploy", "ev3", str(table), "--profile", str(bad),
+                                     "--dry-run"])
+        assert r.exit_code == 2 and words in r.output and str(bad) in r.output, r.output
+        assert "Traceback" not in r.output
