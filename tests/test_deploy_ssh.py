@@ -633,3 +633,9 @@ def test_a_silent_drop_during_an_upload_times_out_and_switches_nothing(brick, tm
     print(f"silent drop: {took:.2f} s to: {exc.value}")
     assert "no answer within the timeout" in str(exc.value) and took < 2.0 + 3.0, took
     assert current(home) == f"versions/{first}"
+
+
+def test_sessions_keep_alive_and_time_out_sftp(brick):
+    with Session.open(target(brick, timeout=4.0, keepalive=3.0)) as s:
+        assert s.client.get_transport().packetizer._Packetizer__keepalive_interval == 3
+        assert s.sftp.get_channel().gettimeout() == 4.0
