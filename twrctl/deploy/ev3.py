@@ -7,11 +7,15 @@ On the brick, under the deploy folder (default ``~/twrctl``)::
     current  -> versions/<id>    what ``--run`` starts
     previous -> versions/<id>    what ``--rollback`` returns to
     logs/                        run logs (``latest`` -> the newest), twrbalance.pid
+    probe/                       probe.py with the modules it reuses (``--probe``)
+    brick-profile.json           what the probe measured (copied to the host)
 
 A deploy uploads into ``versions/.incoming-<id>``, checks every file by
 sha256 on the brick and runs the program's own ``--check`` with the brick's
 Python, renames the folder into place and only then switches ``current``
 (one atomic rename). A failure at any step leaves ``current`` as it was.
+``run`` starts ``current`` with brickrun and a heartbeat, and tells a run
+ended by brickrun's stop button (SIGKILL) from the program's own exit codes.
 """
 from __future__ import annotations
 
