@@ -5,9 +5,9 @@ Present, it turns a scenario into the "what will the robot do" mode
 zero-order hold while the plant is integrated at ``simulation.dt``; its gains
 come from a lookup table (``table: build`` makes one on the fly over ``grid``,
 a path reads one written by ``twrctl lut``, ``exact`` solves the Riccati
-equation, continuous or discrete, at every tick); it sees quantised sensors (gyro rate, encoders), a
-pitch integrated from the gyro, a wheel rate differenced from the encoders,
-and drives the motors with a duty cycle quantised in steps of the battery
+equation, continuous or discrete, at every tick); it sees quantised sensors
+(gyro rate, encoders), a pitch integrated from the gyro, a wheel rate
+differenced from the encoders, and drives the motors with a duty cycle quantised in steps of the battery
 voltage; its ticks can jitter. ``timing`` names the brick's timing profile
 (:mod:`twrctl.io.timing`): it then gives the jitter (its deadline scheduler,
 normal jitter, Poisson spikes) and the delay from sampling to the new duty (the

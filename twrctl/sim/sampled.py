@@ -20,10 +20,10 @@ after the tick. At a tick it sees what the EV3 sees:
 Gains: the fixed LQR gain, a lookup table (nearest or bilinear, clamped to
 the table's range, K5 fixed) or the exact frozen-model gain solved at each
 tick (``table: exact``: the CARE; with ``design: discrete`` the DARE of the
-frozen model's zero-order hold at the period, solved by the driver). The voltage u = -K x is clamped by the scenario's
-saturation, then written as a duty cycle ``100 u / battery`` rounded to
-``quantisation.duty`` % and clamped to +-100 %, so the motors get
-``duty * battery / 100`` volts. The thesis's one-step gain lag and lagged
+frozen model's zero-order hold at the period, solved by the driver). The
+voltage u = -K x is clamped by the scenario's saturation, then written as a
+duty cycle ``100 u / battery`` rounded to ``quantisation.duty`` % and clamped
+to +-100 %, so the motors get ``duty * battery / 100`` volts. The thesis's one-step gain lag and lagged
 integral (conventions) belong to its exact simulation and are not used here.
 """
 from __future__ import annotations
@@ -323,9 +323,8 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTa
     from ..models import twr
     q = impl.quantisation
     profile = timing_profile(impl)
-    if profile is not None and not profile.period_check(impl.period).runs:
-        raise ScenarioError(profile.period_check(impl.period).describe(),
-                            field="implementation.period")
+    if profile is not None and not (chk := profile.period_check(impl.period)).runs:
+        raise ScenarioError(chk.describe(), field="implementation.period")
     ticks = tick_steps(impl, p.dt, n_steps, profile)
     if impl.delay is not None:
         delay = _steps(impl.delay, p.dt, "delay")
