@@ -323,8 +323,9 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTa
     from ..models import twr
     q = impl.quantisation
     profile = timing_profile(impl)
-    if profile is not None and not (chk := profile.period_check(impl.period)).runs:
-        raise ScenarioError(chk.describe(), field="implementation.period")
+    if profile is not None and not profile.period_check(impl.period).runs:
+        raise ScenarioError(profile.period_check(impl.period).describe(),
+                            field="implementation.period")
     ticks = tick_steps(impl, p.dt, n_steps, profile)
     if impl.delay is not None:
         delay = _steps(impl.delay, p.dt, "delay")
