@@ -7,8 +7,8 @@ come from a lookup table (``table: build`` makes one on the fly over ``grid``,
 a path reads one written by ``twrctl lut``, ``exact`` solves the Riccati
 equation, continuous or discrete, at every tick); it sees quantised sensors
 (gyro rate, encoders), a pitch integrated from the gyro, a wheel rate
-differenced from the encoders, and drives the motors with a duty cycle quantised in steps of the battery
-voltage; its ticks can jitter. ``timing`` names the brick's timing profile
+differenced from the encoders, and drives the motors with a duty cycle
+quantised in steps of the battery voltage; its ticks can jitter. ``timing`` names the brick's timing profile
 (:mod:`twrctl.io.timing`): it then gives the jitter (its deadline scheduler,
 normal jitter, Poisson spikes) and the delay from sampling to the new duty (the
 loop's reads, arithmetic and writes), and a period the brick cannot hold is
