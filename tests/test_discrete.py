@@ -159,3 +159,21 @@ def test_an_older_continuous_table_is_named_as_such(tmp_path):
     sc = load(FRZ_A, [f"implementation.table={path}", "implementation.design=continuous",
                       "simulation.duration=1.5"])
     assert simulate(problem_from_scenario(sc)).verdict.outcome != "controller failure"
+
+
+def test_doubling_agrees_with_scipy_on_random_systems():
+    """The batched doubling DARE (the tables' solver) against scipy on random sampled
+    systems (some open-loop unstable), 40 at once: same P where scipy finds one."""
+    rng = np.random.default_rng(7)
+    n, m, N = 5, 2, 40
+    A = rng.normal(0, 1.0, (N, n, n))
+    B = rng.normal(0, 1.0, (N, n, m))
+    Ad, Bd = discrete.zoh(A, B, 0.05)
+    Q, R = np.diag([20.0, 1, 1, 1, 5]), 10 * np.eye(m)
+    P, conv = discrete.dare_doubling(Ad, Bd, Q, R)
+    ok, _, rho = discrete.verify(Ad, Bd, Q, R, P)
+    assert (conv & ok).sum() >= 35 and np.all(rho[ok] < 1)
+    assert any(discrete.spectral_radius(a) > 1 for a in Ad[ok])  # unstable ones included
+    for c in np.flatnonzero(conv & ok):
+        Ps = scipy.linalg.solve_discrete_are(Ad[c], Bd[c], Q, R)
+        np.testing.assert_allclose(P[c], Ps, rtol=1e-7, atol=1e-9 * np.abs(Ps).max())
