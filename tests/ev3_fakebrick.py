@@ -100,6 +100,7 @@ class FakeBrick:
     battery_v: float = 8.0
     mirrored: tuple = ()  # ports whose motor is mounted the other way round
     gyro_reversed: bool = False  # the gyro mounted upside down: it reads -rate
+    tacho_faulty: tuple = ()  # ports whose tacho counts against the drive (a fault)
     motors: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -193,7 +194,7 @@ class FakeBrick:
         if self.gyro_dir is not None:
             self.poke(self.gyro_dir / "value0", str(rate_reading))
         for port in ("outA", "outD"):
-            s = self.sign(port)
+            s = self.sign(port) * (-1 if port in self.tacho_faulty else 1)
             self.poke(self.motors[port] / "position", str(int(round(s * rel_deg[port]))))
             self.poke(self.motors[port] / "speed", str(int(round(s * speed_deg_s[port]))))
 

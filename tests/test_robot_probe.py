@@ -94,6 +94,13 @@ def test_probe_without_a_tilt_writes_no_profile_and_stops_the_motors(tmp_path):
     assert not brick.running("outA") and not brick.running("outD")
 
 
+def test_probe_refuses_a_tacho_counting_against_its_drive(tmp_path):
+    r, prof = probe(tmp_path, tacho_faulty=("outA",))
+    assert r.rc == 4 and prof is None
+    assert "right motor (ev3-ports:outA) turned" in r.stdout
+    assert "no polarity setting can fix" in r.stdout
+
+
 def test_a_table_faster_than_the_probed_brick_is_refused(tmp_path):
     doc = json.loads(json.dumps({
         "schema": "twrctl-timing-profile/1", "name": "b", "sysfs_read_s": 6e-5,

@@ -13,7 +13,8 @@ holds. Steps, with the person at the table:
 2. the loop is timed: reads, duty writes (the motors are stopped, so a duty
    does nothing), the arithmetic, and the whole loop run flat out;
 3. wheels lifted: each motor in turn runs at a low duty for a moment; its
-   tacho must follow the duty (a motor that does not turn is reported);
+   tacho must follow the duty (a motor that does not turn, or whose tacho
+   counts against its drive, is reported: no polarity setting fixes that);
 4. wheels on the table: the person tilts the robot forward (the way it
    should drive); the gyro's sign and, from the encoders (the body turns
    over the standing wheels), each motor's polarity follow.
@@ -161,10 +162,14 @@ def spin_motors(dev, clock, args):
         sign = 1 if moved > 0 else -1
         if sign * sum(speeds) <= 0:
             raise Stop("calibration", "the %s motor's speed and position disagree" % m.name)
+        if sign < 0:  # ev3dev's polarity flips duty and tacho together: it cannot fix this
+            raise Stop("calibration", "the %s motor (%s) turned %.0f deg against its +%d %% "
+                       "duty: its tacho counts against its drive, which no polarity setting "
+                       "can fix (a faulty motor, encoder or cable?)"
+                       % (m.name, m.address, moved, args.spin_duty))
         out[m.name] = {"turned_deg": moved, "encoder_sign": sign}
-        say("%s motor (%s): +%d %% duty turned it %+.0f deg: its tacho %s the duty"
-            % (m.name, m.address, args.spin_duty, moved,
-               "follows" if sign > 0 else "runs AGAINST"))
+        say("%s motor (%s): +%d %% duty turned it %+.0f deg: its tacho follows the duty"
+            % (m.name, m.address, args.spin_duty, moved))
     return out
 
 
