@@ -178,13 +178,14 @@ def ev3(
         for note in src.notes:
             say(f"[yellow]note:[/] {note}")
         settings = dict(src.settings)
+        period = src.doc.get("period_s")
         if brick is None:
-            _note_default_timing(float(src.doc.get("period_s") or 0), say)
+            if isinstance(period, (int, float)) and period > 0:
+                _note_default_timing(float(period), say)
         else:
             from ..deploy.profile import check_period
 
-            check_period(brick[1], float(src.doc.get("period_s") or 0), str(brick[0]),
-                         src.label)
+            check_period(brick[1], float(period or 0), str(brick[0]), src.label)
             settings.update(brick[1].settings())
             if gyro_sign is None and polarity is None:
                 say(f"brick profile {brick[0]}: gyro sign {brick[1].brick.gyro_sign:+d}, "
