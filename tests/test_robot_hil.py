@@ -96,8 +96,7 @@ def test_balances_from_10_degrees(tmp_path):
     # the start cue: said on the screen, green LEDs when the motors started
     assert "calibrated: hold the robot upright" in r.stdout and "starting in 1" in r.stdout
     assert "live t=" in r.stdout and "battery=8.00 V" in r.stdout
-    sim_led = r.led_at_start
-    assert sim_led == "green"
+    assert r.led_at_start == "green"
 
 
 def test_same_trajectory_as_the_sampled_simulation(tmp_path):
