@@ -565,6 +565,7 @@ def test_probe_over_ssh_keeps_the_profile_and_later_deploys_use_it(tmp_path):
     finally:
         server.stop()
         srv.close()
+        sim.result(0, "")  # closes the brick and its inotify watch
     assert r.exit_code == 0, r.output
     out = json.loads(r.stdout.splitlines()[-1])["probe"]
     assert (out["gyro_sign"], out["left_polarity"], out["right_polarity"]) == \

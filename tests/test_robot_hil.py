@@ -461,5 +461,6 @@ def test_a_signal_inside_the_stop_cannot_skip_it(tmp_path, monkeypatch):
             signal.signal(s, h)
         th.join(30)
         srv.close()
-    assert rc == 0 and hits[:2] == ["left", "right"]
     assert stopped(brick)
+    sim.result(rc, "")  # closes the brick and its inotify watch
+    assert rc == 0 and hits[:2] == ["left", "right"]
