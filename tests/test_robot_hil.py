@@ -464,3 +464,24 @@ def test_a_signal_inside_the_stop_cannot_skip_it(tmp_path, monkeypatch):
     assert stopped(brick)
     sim.result(rc, "")  # closes the brick and its inotify watch
     assert rc == 0 and hits[:2] == ["left", "right"]
+
+
+def test_without_the_start_check_a_4ms_table_overruns_on_the_fake_brick(tmp_path):
+    """The fake brick's clock is the timing profile's: a 4 ms loop that costs 5.8 ms runs
+    late, as on a brick (the start check, removed from a copy here, would refuse it)."""
+    import shutil
+
+    from ev3_fakebrick import ROBOT_DIR
+
+    robot = tmp_path / "robot"
+    shutil.copytree(ROBOT_DIR, robot, ignore=shutil.ignore_patterns("__pycache__"))
+    src = (robot / "twrbalance.py").read_text()
+    check = 'if cost * cfg["period_margin"] > period:'
+    assert src.count(check) == 1
+    (robot / "twrbalance.py").write_text(src.replace(check, "if False:"))
+    r = run(tmp_path / "r", {"pitch_deg": 2.0}, table=lqr_table(period=0.004), robot=robot,
+            initial_pitch_deg=2, duration_s=5)
+    assert r.rc == 6 and "off the table's 4 ms" in r.stderr, r.stderr
+    rows, _ = log_rows(r.logs[0])
+    assert rows["dt"][1:].mean() > 0.005  # ~5.3 ms: the loop's cost (2.8-5.8 ms), not 4 ms
+    assert stopped(r.brick)
