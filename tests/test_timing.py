@@ -46,6 +46,9 @@ def test_profile_errors_are_one_line(tmp_path):
     bad.write_text("{")
     with pytest.raises(TimingProfileError, match="not JSON"):
         load_profile(bad)
+    bad.write_bytes(b"\xff\xfe\x00")
+    with pytest.raises(TimingProfileError, match="not a text"):
+        load_profile(bad)
 
 
 def test_a_period_the_brick_cannot_run_is_refused():

@@ -151,6 +151,8 @@ def load_profile(name_or_path: str | Path = DEFAULT_PROFILE) -> TimingProfile:
                                  f"({exc.strerror or exc})") from None
     except json.JSONDecodeError as exc:
         raise TimingProfileError(f"{where}: not JSON ({exc.msg}, line {exc.lineno})") from None
+    except UnicodeDecodeError:
+        raise TimingProfileError(f"{where}: not a text (UTF-8 JSON) file") from None
     except ValidationError as exc:
         e = exc.errors()[0]
         loc = ".".join(str(x) for x in e["loc"]) or "(top level)"
