@@ -24,9 +24,11 @@ from typing import Any, Callable, Literal, Union
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from ..io.scenario import (MotorSpec, ParamsSpec, Scenario, ScenarioError, _fmt_loc, read_raw,
+from ..io.scenario import (MotorSpec, ParamsSpec, Scenario, ScenarioError, explain, read_raw,
                            resolved_dict, set_path, validate)
 from ..models.params import CartPoleParams, Motor, TWRParams, field_names
+from ..io.messages import brief
+from ..io.yamlload import YamlError, read_text as _read_text
 from .cache import cell_key, code_version
 from .executors import TaskFailure, blocks
 
@@ -35,7 +37,7 @@ MAX_CELLS = 10_000
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 # ------------------------------------------------------------------ schema
@@ -47,19 +49,19 @@ def linspace_spec(text: str, what: str = "range") -> list[float]:
     """``"lo:hi:n"`` -> n evenly spaced values from lo to hi inclusive."""
     mt = _SPAN.match(str(text))
     if not mt:
-        raise ValueError(f"expected {what} as lo:hi:n (e.g. -30:30:13), got {text!r}")
+        raise ValueError(f"expected {what} as lo:hi:n (e.g. -30:30:13), got {brief(text)}")
     try:
         lo, hi, n = float(mt.group(1)), float(mt.group(2)), float(mt.group(3))
     except ValueError:
-        raise ValueError(f"expected numbers in lo:hi:n, got {text!r}") from None
+        raise ValueError(f"expected numbers in lo:hi:n, got {brief(text)}") from None
     if not (math.isfinite(lo) and math.isfinite(hi)) or n != int(n):
-        raise ValueError(f"expected finite lo, hi and a whole count n in {text!r}")
+        raise ValueError(f"expected finite lo, hi and a whole count n in {brief(text)}")
     n = int(n)
     if n < 1:
-        raise ValueError(f"{what} {text!r} has no values (n = {n})")
+        raise ValueError(f"{what} {brief(text)} has no values (n = {n})")
     if n == 1:
         if lo != hi:
-            raise ValueError(f"{what} {text!r}: one value needs lo == hi")
+            raise ValueError(f"{what} {brief(text)}: one value needs lo == hi")
         return [lo]
     return [round(lo + (hi - lo) * k / (n - 1), 12) for k in range(n)]
 
@@ -138,7 +140,7 @@ class ComputeSpec(_Strict):
         if self.lo is not None and self.hi is not None and not self.lo < self.hi:
             raise ValueError(f"lo ({self.lo:g}) must be below hi ({self.hi:g})")
         if self.kind == "simulate" and self.value not in metric_names():
-            raise ValueError(f"value: unknown metric {self.value!r} (metrics: "
+            raise ValueError(f"value: unknown metric {brief(self.value)} (metrics: "
                              f"{', '.join(metric_names())})")
         return self
 
@@ -212,12 +214,12 @@ def check_field_path(path: str, system: str) -> str | None:
     """None if ``path`` names a scenario field, else what is wrong with it."""
     keys = [k for k in path.split(".")]
     if not all(keys):
-        return f"{path!r} is not a dotted field path"
+        return f"{brief(path)} is not a dotted field path"
     model: type[BaseModel] | None = Scenario
     for i, k in enumerate(keys):
         here = ".".join(keys[:i]) or "the scenario"
         if model is None:
-            return f"{here} is a value, it has no field {k!r}"
+            return f"{here} is a value, it has no field {brief(k)}"
         if k not in model.model_fields:
             extra: list[str] = []
             if model is ParamsSpec:
@@ -227,7 +229,7 @@ def check_field_path(path: str, system: str) -> str | None:
             if k in extra and i == len(keys) - 1:
                 return None
             known = list(model.model_fields) + extra
-            return f"{here} has no field {k!r} (fields: {', '.join(known)})"
+            return f"{here} has no field {brief(k)} (fields: {', '.join(known)})"
         model = _submodel(model.model_fields[k].annotation)
     return None
 
@@ -303,17 +305,8 @@ def _parse_spec(raw: dict, source: str) -> StudyFile:
     try:
         return StudyFile.model_validate(raw)
     except ValidationError as exc:
-        e = exc.errors()[0]
-        msg = e["msg"].removeprefix("Value error, ")
-        loc = _fmt_loc(e["loc"])
-        mt = re.match(r"^([A-Za-z_]\w*): (.*)$", msg)  # "value: unknown metric" -> field
-        if mt:
-            loc, msg = f"{loc}.{mt.group(1)}" if loc else mt.group(1), mt.group(2)
-        if e["type"] == "extra_forbidden":
-            msg = "unknown field (misspelt?)"
-        elif e["type"] == "missing":
-            msg = "required field is missing"
-        raise _err(source, loc or None, msg) from None
+        loc, msg = explain(exc)
+        raise _err(source, loc, msg) from None
 
 
 def _apply(raw: dict, settings: dict[str, Any], source: str) -> dict:
@@ -339,7 +332,7 @@ def _expand_axis(i: int, ax: AxisSpec, system: str, source: str) -> Axis:
     else:
         bad = check_field_path(ax.path, system)
         if bad:
-            raise _err(source, f"{where}.path", f"{ax.path!r} is not a scenario field: {bad}")
+            raise _err(source, f"{where}.path", f"{brief(ax.path)} is not a scenario field: {bad}")
         if ax.values is not None:
             values = list(ax.values)
         elif isinstance(ax.range, str):
@@ -360,7 +353,7 @@ def _expand_axis(i: int, ax: AxisSpec, system: str, source: str) -> Axis:
         name = ax.name or ax.path
     if len(set(labels)) != len(labels):
         dup = next(lb for lb in labels if labels.count(lb) > 1)
-        raise _err(source, where, f"label {dup!r} appears twice on axis {name!r}")
+        raise _err(source, where, f"label {brief(dup)} appears twice on axis {brief(name)}")
     return Axis(name, ax.path if ax.cases is None else None, labels, settings, ax.unit)
 
 
@@ -370,11 +363,11 @@ def _match_refs(spec: StudyFile, axes: list[Axis], source: str) -> None:
         for k, v in rc.at.items():
             if k not in names:
                 raise _err(source, f"reference.cells[{j}].at.{k}",
-                           f"no axis named {k!r} (axes: {', '.join(names)})")
+                           f"no axis named {brief(k)} (axes: {', '.join(names)})")
             labels = axes[names.index(k)].labels
             if _label(v) not in labels:
                 raise _err(source, f"reference.cells[{j}].at.{k}",
-                           f"axis {k!r} has no value labelled {_label(v)!r} "
+                           f"axis {brief(k)} has no value labelled {brief(_label(v))} "
                            f"(labels: {', '.join(labels)})")
 
 
@@ -407,6 +400,13 @@ IGNORED = {"max_angle": ("initial.pitch", "sweep", "simulation.record_every"),
            "simulate": ("simulation.record_every", "sweep")}
 
 
+def read_text(path: Path, what: str) -> str:
+    try:
+        return _read_text(path, what)
+    except YamlError as exc:
+        raise ScenarioError(str(exc)) from None
+
+
 def load_study(path: str | Path, sets: list[str] | tuple[str, ...] = (), *,
                force: bool = False, max_cells: int = MAX_CELLS) -> Study:
     """Read, check and expand a study file; no simulation runs here."""
@@ -414,12 +414,12 @@ def load_study(path: str | Path, sets: list[str] | tuple[str, ...] = (), *,
 
     source = str(path)
     p = Path(path)
-    raw = read_raw(p)
-    text = p.read_text()
+    text = read_text(p, "study (YAML)")
+    raw = read_raw(p, what="study")
     spec = _parse_spec(raw, source)
     if isinstance(spec.base, str):
         base_path = (p.parent / spec.base)
-        base_raw = read_raw(base_path)
+        base_raw = read_raw(base_path, what="base scenario")
         base_src = str(base_path)
     else:
         base_raw, base_src = dict(spec.base), f"{source}: base"
@@ -440,7 +440,7 @@ def load_study(path: str | Path, sets: list[str] | tuple[str, ...] = (), *,
     if len(set(names)) != len(names):
         raise _err(source, "axes", f"two axes are named {[n for n in names if names.count(n) > 1][0]!r}")
     if spec.table.columns is not None and spec.table.columns not in names:
-        raise _err(source, "table.columns", f"no axis named {spec.table.columns!r} "
+        raise _err(source, "table.columns", f"no axis named {brief(spec.table.columns)} "
                                             f"(axes: {', '.join(names)})")
     n_cells = math.prod(len(a.labels) for a in axes)
     if n_cells > max_cells and not force:

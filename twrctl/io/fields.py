@@ -4,7 +4,14 @@ from __future__ import annotations
 import math
 from typing import Annotated
 
-from pydantic import AfterValidator
+from pydantic import AfterValidator, BaseModel, ConfigDict
+
+
+class StrictModel(BaseModel):
+    """Base of every schema section: unknown fields refused, defaults validated, and no
+    infinite or NaN number wherever a float is meant (YAML's ``.inf`` and ``.nan``)."""
+
+    model_config = ConfigDict(extra="forbid", validate_default=True, allow_inf_nan=False)
 
 
 def _positive(v: float) -> float:

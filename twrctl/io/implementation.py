@@ -17,7 +17,8 @@ import math
 import re
 from typing import Annotated, Any, Literal
 
-from .fields import non_negative
+from .fields import StrictModel, non_negative
+from .messages import brief
 from pydantic import BaseModel, BeforeValidator, ConfigDict, field_validator, model_validator
 
 
@@ -53,22 +54,21 @@ def _seconds(v: Any) -> float:
         mt = _TIME.match(v)
         if mt:
             return float(mt.group(1)) * _SCALE[mt.group(2)]
-    raise ValueError(f"expected a time such as 0.004 or '4 ms', got {v!r}")
+    raise ValueError(f"expected a time such as 0.004 or '4 ms', got {brief(v)}")
 
 
 Seconds = Annotated[float, BeforeValidator(_seconds)]
 Resolution = Annotated[float, non_negative("(0 = no quantisation)")]
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_default=True)
+_Strict = StrictModel
 
 
 def _axis_in(v: Any) -> Any:
     if isinstance(v, str):
         parts = v.split(":")
         if len(parts) != 3:
-            raise ValueError(f"expected lo:hi:step such as -20:20:1, got {v!r}")
+            raise ValueError(f"expected lo:hi:step such as -20:20:1, got {brief(v)}")
         return dict(zip(("lo", "hi", "step"), parts))
     if isinstance(v, (list, tuple)):
         if len(v) != 3:
@@ -76,7 +76,7 @@ def _axis_in(v: Any) -> Any:
         return dict(zip(("lo", "hi", "step"), v))
     if isinstance(v, (int, float)) and not isinstance(v, bool):
         raise ValueError(f"expected [lo, hi, step], a mapping or a quoted 'lo:hi:step', got "
-                         f"the number {v!r} (YAML reads an unquoted -20:20:1 as a base-60 "
+                         f"the number {brief(v)} (YAML reads an unquoted -20:20:1 as a base-60 "
                          "number: quote it)")
     return v
 

@@ -15,25 +15,27 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
 import numpy as np
-import yaml
 from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field,
                       ValidationError,
                       field_validator, model_validator)
 
-from .fields import POSITIVE, Count, Positive, non_negative
+from .fields import POSITIVE, Count, Positive, StrictModel, non_negative
+from .limits import LimitError, check_sweep
+from .messages import InputError, brief, one_line
+from .yamlload import YamlError, load_file, parse_value
 from .implementation import ImplementationSpec
 from ..models.params import (CARTPOLE_PRESETS, MOTORS, TWR_PRESETS, CartPoleParams, TWRParams,
                              field_names)
 
 
-class ScenarioError(ValueError):
+class ScenarioError(InputError):
     """A scenario (or override) is invalid; ``str()`` is the message for the user."""
 
     def __init__(self, message: str, *, source: str | None = None, field: str | None = None):
         self.source = source
         self.field = field
         where = ": ".join(x for x in (source, field) if x)
-        super().__init__(f"{where}: {message}" if where else message)
+        super().__init__(one_line(f"{where}: {message}" if where else message))
 
 
 # ------------------------------------------------------------------ units
@@ -54,7 +56,7 @@ def _with_unit(table: dict, what: str):
             if mt and mt.group(2) in table:
                 return float(mt.group(1)) * table[mt.group(2)]
             raise ValueError(f"expected {what} such as 30 or '30 {list(table)[1]}' "
-                             f"(units: {', '.join(k for k in table if k)}), got {v!r}")
+                             f"(units: {', '.join(k for k in table if k)}), got {brief(v)}")
         raise ValueError(f"expected {what}, got {type(v).__name__}")
     return parse
 
@@ -67,8 +69,7 @@ PositiveDeg = Annotated[Degrees, POSITIVE]
 PositiveRate = Annotated[DegPerSec, POSITIVE]
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_default=True)
+_Strict = StrictModel
 
 
 # ------------------------------------------------------------------ sections
@@ -111,14 +112,14 @@ class PlantSpec(_Strict):
         presets = TWR_PRESETS if self.system == "twr" else CARTPOLE_PRESETS
         cls = TWRParams if self.system == "twr" else CartPoleParams
         if self.params.preset not in presets:
-            raise ValueError(f"params.preset: unknown preset {self.params.preset!r} for "
+            raise ValueError(f"params.preset: unknown preset {brief(self.params.preset)} for "
                              f"{self.system} (known: {', '.join(presets)})")
         _check_fields("params", self.params.model_extra or {}, field_names(cls))
         if self.system == "twr":
             mp = self.motor.preset
             extra = self.motor.model_extra or {}
             if mp is not None and mp not in MOTORS:
-                raise ValueError(f"motor.preset: unknown motor {mp!r} (known: "
+                raise ValueError(f"motor.preset: unknown motor {brief(mp)} (known: "
                                  f"{', '.join(MOTORS)}; or give preset: null and all of "
                                  "Jm, Rm, Kb, Kt, vmax)")
             mfields = ["Jm", "Rm", "Kb", "Kt", "vmax", "fm", "n", "body_mass_delta"]
@@ -156,16 +157,16 @@ def _check_fields(section: str, values: dict, allowed: list[str]) -> None:
         if v is None:
             continue
         if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise ValueError(f"{section}.{k}: expected a number, got {v!r}")
+            raise ValueError(f"{section}.{k}: expected a number, got {brief(v)}")
         if not math.isfinite(v):
-            raise ValueError(f"{section}.{k}: expected a finite number, got {v!r}")
+            raise ValueError(f"{section}.{k}: expected a finite number, got {brief(v)}")
         if k in _ANY_SIGN:
             continue
         if k in _MAY_BE_ZERO:
             if v < 0:
-                raise ValueError(f"{section}.{k}: must be >= 0 (non-physical), got {v!r}")
+                raise ValueError(f"{section}.{k}: must be >= 0 (non-physical), got {brief(v)}")
         elif v <= 0:
-            raise ValueError(f"{section}.{k}: must be > 0 (non-physical), got {v!r}")
+            raise ValueError(f"{section}.{k}: must be > 0 (non-physical), got {brief(v)}")
 
 
 class DesignSpec(_Strict):
@@ -297,7 +298,7 @@ def _conventions(v: Any) -> Any:
                 "gain_at_true_state": False}
     if isinstance(v, str):
         raise ValueError("expected 'thesis', 'clean' or a mapping of gain_lag, "
-                         f"thesis_integral, clamp_pitch; got {v!r}")
+                         f"thesis_integral, clamp_pitch; got {brief(v)}")
     return v
 
 
@@ -410,21 +411,26 @@ class Scenario(_Strict):
             _square("controller.iteration.F", self.controller.iteration.F, 4, psd=True)
         for k, sen in enumerate(self.sensors):
             if twr != (sen.state not in ("cart_position", "cart_velocity")):
-                raise ValueError(f"sensors[{k}].state: {sen.state!r} is not a state of the "
+                raise ValueError(f"sensors[{k}].state: {brief(sen.state)} is not a state of the "
                                  f"{self.plant.system}")
         if self.estimator is not None:
             _square("estimator.Qk", self.estimator.Qk, 4, psd=True)
             _square("estimator.Rk", self.estimator.Rk, 4, pd=True)
         sw = self.sweep
-        if not sw.lo < sw.hi:
-            raise ValueError(f"sweep: lo ({sw.lo:g}) must be below hi ({sw.hi:g})")
-        if not 0 < sw.tol < sw.hi - sw.lo:
-            raise ValueError("sweep.tol: must be > 0 and smaller than hi - lo")
+        try:  # the search's own rules; its size is checked where it runs (with --force)
+            check_sweep(sw.lo, sw.hi, sw.tol, sw.coarse_step, force=True,
+                        names=("sweep.lo", "sweep.hi", "sweep.tol", "sweep.coarse_step"))
+        except LimitError as exc:
+            raise ValueError(str(exc)) from None
         return self
 
 
 def _square(name: str, v, n: int, psd: bool = False, pd: bool = False) -> np.ndarray:
-    raw = np.asarray(v, dtype=float)
+    try:
+        raw = np.asarray(v, dtype=float)
+    except (ValueError, TypeError, OverflowError):
+        raise ValueError(f"{name}: expected {n} diagonal entries or {n} rows of {n} numbers "
+                         "each (the rows differ in length)") from None
     if raw.ndim == 1 and raw.shape[0] != n:
         raise ValueError(f"{name}: expected {n} diagonal entries or a {n}x{n} matrix, "
                          f"got {raw.shape[0]} entries")
@@ -466,6 +472,28 @@ def _fmt_loc(loc: tuple) -> str:
     return "".join(out)
 
 
+def explain(exc: ValidationError) -> tuple[str | None, str]:
+    """(field path, message) of a pydantic error, in the words of this project: the
+    first problem, what was expected and (briefly) what was given."""
+    errors = exc.errors()
+    err = errors[0]
+    loc = _fmt_loc(err["loc"])
+    msg = err["msg"].removeprefix("Value error, ")
+    # messages that carry their own field path ("params.M: ...") are joined to it
+    mt = re.match(r"^([A-Za-z_][\w.\[\]]*): (.*)$", msg)
+    if mt and not msg.startswith(("expected", "must")):
+        sub, msg = mt.group(1), mt.group(2)
+        loc = f"{loc}.{sub}" if loc and not sub.startswith(loc) else sub
+    if err["type"] == "extra_forbidden":
+        msg = "unknown field (misspelt?)"
+    elif err["type"] == "missing":
+        msg = "required field is missing"
+    elif err["type"] not in ("value_error", "assertion_error"):
+        msg = re.sub(r"^Input should be", "expected", msg) + f", got {brief(err.get('input'))}"
+    more = f" (and {len(errors) - 1} more problem(s))" if len(errors) > 1 else ""
+    return loc or None, msg + more
+
+
 def validate(raw: Any, source: str = "<scenario>") -> Scenario:
     if not isinstance(raw, dict):
         raise ScenarioError("expected a mapping of scenario fields at the top level",
@@ -473,43 +501,28 @@ def validate(raw: Any, source: str = "<scenario>") -> Scenario:
     try:
         return Scenario.model_validate(raw)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        loc = _fmt_loc(err["loc"])
-        msg = err["msg"]
-        if msg.startswith("Value error, "):
-            msg = msg[len("Value error, "):]
-        # messages that carry their own field path ("params.M: ...") are joined to it
-        mt = re.match(r"^([A-Za-z_][\w.\[\]]*): (.*)$", msg)
-        if mt and not msg.startswith(("expected", "must")):
-            sub, msg = mt.group(1), mt.group(2)
-            loc = f"{loc}.{sub}" if loc and not sub.startswith(loc) else sub
-        if err["type"] == "extra_forbidden":
-            msg = "unknown field (misspelt?)"
-        elif err["type"] == "missing":
-            msg = "required field is missing"
-        more = f" (and {len(exc.errors()) - 1} more problem(s))" if len(exc.errors()) > 1 else ""
-        raise ScenarioError(msg + more, source=source, field=loc or None) from None
+        loc, msg = explain(exc)
+        raise ScenarioError(msg, source=source, field=loc) from None
+    except RecursionError:
+        raise ScenarioError("nested too deeply", source=source) from None
 
 
-def read_raw(path: str | Path) -> dict:
+def read_raw(path: str | Path, what: str = "scenario") -> dict:
+    """A YAML file as a mapping, with the checks of :mod:`twrctl.io.yamlload` (UTF-8 text,
+    bounded size, depth and aliases, no duplicate keys)."""
     p = Path(path)
     try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise ScenarioError("file not found", source=str(p)) from None
-    except OSError as exc:
-        raise ScenarioError(f"cannot read: {exc.strerror}", source=str(p)) from None
-    try:
-        raw = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ScenarioError(f"not valid YAML{where}: {getattr(exc, 'problem', exc)}",
-                            source=str(p)) from None
+        raw = load_file(p, what=f"{what} (YAML)")
+    except YamlError as exc:
+        raise ScenarioError(str(exc)) from None
     if not isinstance(raw, dict):
-        raise ScenarioError("expected a mapping of scenario fields at the top level",
-                            source=str(p))
+        raise ScenarioError(f"expected a mapping of {what} fields at the top level, got "
+                            f"{_kind(raw)}", source=str(p))
     return raw
+
+
+def _kind(v: Any) -> str:
+    return "nothing (an empty file)" if v is None else f"a {type(v).__name__}"
 
 
 _PRESET_SHORTHAND = {("plant", "params"), ("plant", "motor"), ("design", "params"),
@@ -519,15 +532,15 @@ _PRESET_SHORTHAND = {("plant", "params"), ("plant", "motor"), ("design", "params
 def apply_override(raw: dict, assignment: str, source: str = "--set") -> dict:
     """Apply ``path.to.field=value`` (value parsed as YAML) to a raw scenario dict."""
     if "=" not in assignment:
-        raise ScenarioError(f"expected path=value, got {assignment!r}", source=source)
+        raise ScenarioError(f"expected path=value, got {brief(assignment)}", source=source)
     path, _, text = assignment.partition("=")
     keys = [k for k in path.strip().split(".") if k]
     if not keys:
-        raise ScenarioError(f"empty field path in {assignment!r}", source=source)
+        raise ScenarioError(f"empty field path in {brief(assignment)}", source=source)
     try:
-        value = yaml.safe_load(text) if text.strip() else None
-    except yaml.YAMLError:
-        value = text
+        value = parse_value(text) if text.strip() else None
+    except YamlError as exc:
+        raise ScenarioError(str(exc), source=source, field=".".join(keys)) from None
     return set_path(raw, keys, value, source=source)
 
 
