@@ -1,3 +1,3 @@
-from twrctl.cli.main import main
+from twrctl.cli.entry import main
 
 main()

@@ -37,6 +37,13 @@ def single_blas_thread() -> None:
     threadpool_limits(1)
 
 
+def _worker_init() -> None:
+    from ..io.interrupts import reset_in_child
+
+    reset_in_child()  # Ctrl-C is the parent's: it stops the pool (no worker tracebacks)
+    single_blas_thread()
+
+
 def shared_pool(jobs: int) -> ProcessPoolExecutor:
     """A process pool kept for the life of the process (sweeps reuse it)."""
     global _POOL, _POOL_JOBS
@@ -44,15 +51,21 @@ def shared_pool(jobs: int) -> ProcessPoolExecutor:
         if _POOL is not None:
             _POOL.shutdown(cancel_futures=True)
         _POOL = ProcessPoolExecutor(max_workers=jobs, mp_context=_context(),
-                                    initializer=single_blas_thread)
+                                    initializer=_worker_init)
         _POOL_JOBS = jobs
     return _POOL
 
 
-def shutdown_pool() -> None:
+def shutdown_pool(interrupted: bool = False) -> None:
+    """Stop the shared pool; ``interrupted``: end the workers' tasks now (SIGTERM) instead
+    of waiting for them."""
     global _POOL
     if _POOL is not None:
-        _POOL.shutdown(cancel_futures=True)
+        if interrupted:
+            for proc in list(getattr(_POOL, "_processes", {}).values()):
+                if proc.is_alive():
+                    proc.terminate()
+        _POOL.shutdown(wait=not interrupted, cancel_futures=True)
         _POOL = None
 
 

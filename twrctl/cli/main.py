@@ -12,40 +12,76 @@ from typing import List, Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
+from rich.text import Text
 
 from .. import __version__
-from ..io.scenario import ScenarioError, load, resolved_dict
+from ..io import interrupts
+from ..io.atomic import WRITTEN, written_since
+from ..io.limits import check_run
+from ..io.messages import InputError, one_line
+from ..io.scenario import load, resolved_dict
+from ..io.targets import check_output, check_outputs
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Design, simulate and deploy controllers for two-wheeled robots "
                        "and inverted pendulums (thesis reproduction and beyond).")
-console = Console()
-err_console = Console(stderr=True)
+# user text (names, paths, labels) is escaped where it meets markup; never emoji codes
+console = Console(emoji=False)
+err_console = Console(stderr=True, emoji=False)
+
+#: what a force-able limit says (see twrctl.io.limits)
+ForceOpt = typer.Option(False, "--force", help="Run beyond the resource limits "
+                                               "(steps, memory, grid cells, sweep runs).")
 
 
-class UserError(Exception):
+class UserError(InputError):
     """Raised by commands for a mistake the user can fix; printed without traceback."""
 
 
 def fail(message: str, code: int = 2) -> None:
-    err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    """One line on stderr (never read as markup), then exit with ``code``."""
+    err_console.print(Text.assemble(("error:", "bold red"), " ", one_line(message)),
+                      highlight=False, soft_wrap=True)
     raise typer.Exit(code)
 
 
+def report_interrupt(exc: KeyboardInterrupt, written: list[Path]) -> int:
+    """Say what an interrupted command left behind (exactly); the exit code."""
+    term = isinstance(exc, interrupts.Terminated)
+    what = "terminated (SIGTERM)" if term else "interrupted"
+    if written:
+        files = ", ".join(str(p) for p in written)
+        msg = f"{what}: these outputs were written completely: {files}; nothing else was written"
+    else:
+        msg = f"{what}: no output was written"
+    err_console.print(Text(one_line(msg)), highlight=False, soft_wrap=True)
+    return 143 if term else 130
+
+
 def guarded(fn):
-    """Turn user errors into one clear message and exit code 2; Ctrl-C into 130."""
+    """Turn user errors into one clear message and exit code 2; Ctrl-C into 130,
+    SIGTERM into 143, each saying exactly which outputs were written."""
     import functools
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
+        mark = len(WRITTEN)
+        interrupts.set_mode("raise")
         try:
-            return fn(*args, **kwargs)
-        except (ScenarioError, UserError) as exc:
+            out = fn(*args, **kwargs)
+            interrupts.check()  # interrupted, but a library swallowed it: still say so
+            return out
+        except InputError as exc:
             fail(str(exc))
-        except KeyboardInterrupt:
-            err_console.print("interrupted: no partial output was written")
-            raise typer.Exit(130)
+        except KeyboardInterrupt as exc:
+            raise typer.Exit(report_interrupt(exc, written_since(mark))) from None
+        except MemoryError:
+            fail("out of memory (a limit of twrctl.io.limits was passed with --force?)", 1)
+        except OSError as exc:  # disk full, file vanished, ...: not a traceback either
+            where = f"{exc.filename}: " if exc.filename else ""
+            fail(f"{where}{exc.strerror or exc}", 1)
     return wrapper
 
 
@@ -89,6 +125,7 @@ def simulate(
     as_json: bool = typer.Option(False, "--json", help="Print a machine-readable summary."),
     no_trace: bool = typer.Option(False, "--no-trace", help="Do not write a trace file."),
     record_every: Optional[int] = typer.Option(None, help="Record every N-th step."),
+    force: bool = ForceOpt,
 ):
     """Simulate one scenario, print a summary and write an HDF5 trace."""
     from ..io.trace import write_trace
@@ -97,13 +134,13 @@ def simulate(
 
     if record_every is not None:
         sets = list(sets or []) + [f"simulation.record_every={record_every}"]
+    out = None if no_trace else check_output(output or Path("results") / f"{scenario.stem}.h5")
     sc = load_scenario(scenario, sets)
+    check_run(resolved_dict(sc), record=not no_trace, force=force, source=str(scenario))
     problem = problem_from_scenario(sc, source=str(scenario))
     announce_compile()
-    result = run_sim(problem)
-    out = None
-    if not no_trace:
-        out = output or Path("results") / f"{scenario.stem}.h5"
+    result = run_sim(problem, record=not no_trace)
+    if out is not None:
         write_trace(out, result, resolved_dict(sc))
     summary = {"scenario": sc.name, "verdict": result.verdict.outcome,
                "verdict_time_s": result.verdict.time, "reason": result.verdict.reason,
@@ -113,12 +150,12 @@ def simulate(
         print(json.dumps(summary))
         return
     unit = "V" if problem.system == "twr" else "N"
-    t = Table(title=sc.name, show_header=False)
+    t = Table(title=escape(sc.name), show_header=False)
     colour = "green" if result.verdict.stabilised else "red"
     t.add_row("verdict", f"[{colour}]{result.verdict.outcome}[/] "
               f"(t = {result.verdict.time:.4g} s)" if result.verdict.time is not None
               else result.verdict.outcome)
-    t.add_row("", result.verdict.reason)
+    t.add_row("", escape(result.verdict.reason))
     t.add_row("peak pitch", f"{result.metrics['peak_pitch_deg']:.3f} deg")
     t.add_row("peak pitch rate", f"{result.metrics['peak_pitch_rate_deg_s']:.1f} deg/s")
     if problem.is_soft:  # the controller commands w = dx6/dt; the motors get phi(x6)
@@ -140,7 +177,7 @@ def simulate(
     t.add_row("wheel excursion" if problem.system == "twr" else "cart excursion",
               f"{pos:.3f} {pos_unit}")
     if out:
-        t.add_row("trace", str(out))
+        t.add_row("trace", escape(str(out)))
     console.print(t)
 
 
@@ -161,6 +198,7 @@ def sweep_angle(
                                                "(default results/<scenario>.sweep.json)."),
     plot: Optional[Path] = typer.Option(None, "--plot", help="Also write a PNG of the "
                                                              "tried angles."),
+    force: bool = ForceOpt,
 ):
     """Find the maximum stabilisable initial pitch (coarse scan, then bisection)."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -169,16 +207,17 @@ def sweep_angle(
     from ..io.atomic import write_text
     from ..sim.setup import problem_from_scenario
 
+    from ..io.limits import check_sweep
+
+    out = output or Path("results") / f"{scenario.stem}.sweep.json"
+    check_outputs({"-o": out, "--plot": plot})
     sc = load_scenario(scenario, sets)
     sw = sc.sweep
-    lo = sw.lo if lo is None else lo
-    hi = sw.hi if hi is None else hi
-    tol = sw.tol if tol is None else tol
-    coarse_step = sw.coarse_step if coarse_step is None else coarse_step
-    if not lo < hi:
-        raise UserError(f"--lo ({lo:g}) must be below --hi ({hi:g})")
-    if not 0 < tol < hi - lo:
-        raise UserError(f"--tol must be > 0 and below hi - lo, got {tol:g}")
+    lo, hi, tol, coarse_step = check_sweep(
+        sw.lo if lo is None else lo, sw.hi if hi is None else hi,
+        sw.tol if tol is None else tol, sw.coarse_step if coarse_step is None else coarse_step,
+        force=force)
+    check_run(resolved_dict(sc), record=False, force=force, source=str(scenario))
     if jobs is not None and jobs < 1:
         raise UserError("--jobs must be >= 1")
     problem = problem_from_scenario(sc, source=str(scenario))
@@ -189,18 +228,19 @@ def sweep_angle(
                   transient=True) as prog:
         task = prog.add_task("sweep", total=None)
         tried: list = []
-        out = output or Path("results") / f"{scenario.stem}.sweep.json"
         try:
             res = max_angle(problem, lo=lo, hi=hi, tol=tol, coarse_step=coarse_step,
                             jobs=jobs, trials=tried,
                             progress=lambda d, tot: prog.update(task, completed=d, total=tot))
         except KeyboardInterrupt:  # keep the verdicts already paid for
+            interrupts.acknowledge()
             partial = {"scenario": sc.name, "interrupted": True, "max_angle_deg": None,
                        "trials": [t.__dict__ for t in sorted(tried,
                                                              key=lambda t: t.angle_deg)]}
             write_text(out, json.dumps(partial, indent=2))
-            err_console.print(f"interrupted: the {len(tried)} verdicts so far are in {out}")
-            raise typer.Exit(130)
+            err_console.print(f"the {len(tried)} verdicts so far are in {escape(str(out))}",
+                              highlight=False)
+            raise
     data = {"scenario": sc.name, **res.as_dict()}
     if sc.reference.max_angle_deg is not None:
         data["thesis_max_angle_deg"] = sc.reference.max_angle_deg
@@ -215,8 +255,8 @@ def sweep_angle(
         mark = "[green]ok[/]" if tr.outcome == "stabilised" else f"[red]{tr.outcome}[/]"
         console.print(f"  {tr.angle_deg:7.2f} deg  {mark}", highlight=False)
     if res.note:
-        console.print(f"[yellow]note:[/] {res.note}")
-    console.print(f"tried angles saved to {out}")
+        console.print(f"[yellow]note:[/] {escape(res.note)}")
+    console.print(f"tried angles saved to {escape(str(out))}", highlight=False)
     ans = "none (the lowest angle fails)" if res.max_angle_deg is None else \
         f"{res.max_angle_deg:g} deg"
     ref = (f"  (thesis: {sc.reference.max_angle_deg:g} deg)"
@@ -237,16 +277,23 @@ def main() -> None:
     import os
 
     try:
-        app()
-        code = 0
-    except SystemExit as exc:
-        code = exc.code
+        try:
+            app()
+            code = 0
+        except SystemExit as exc:
+            code = exc.code
+        finally:  # from here a signal just ends the process (the work is done or undone)
+            interrupts.set_mode("exit", "interrupted while exiting (the command had ended)")
+    except KeyboardInterrupt as exc:  # outside a command (option parsing): nothing written
+        code = report_interrupt(exc, [])
+    if interrupts.STATE.received is not None and code in (0, 1, None):
+        code = interrupts.exit_code(interrupts.STATE.received)  # click's "Aborted!" is 1
     if code is not None and not isinstance(code, int):
         print(code, file=sys.stderr)
         code = 1
     from ..analysis.parallel import shutdown_pool
 
-    shutdown_pool()
+    shutdown_pool(interrupted=interrupts.STATE.received is not None)
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(code or 0)
@@ -254,5 +301,5 @@ def main() -> None:
 
 if __name__ == "__main__":  # pragma: no cover
     # run the package's entry (the app the command modules registered on), not this copy
-    from twrctl.cli.main import main as _main
+    from twrctl.cli.entry import main as _main
     _main()

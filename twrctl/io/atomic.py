@@ -1,37 +1,106 @@
 """Atomic output files: write to a temporary sibling, then rename over the target.
 
-A reader never sees a half-written file, and an interrupted write (Ctrl-C
-included) leaves the previous file, if any, untouched.
+A reader never sees a half-written file. The write is a deferred-signal block
+(:func:`twrctl.io.interrupts.deferred`): Ctrl-C or SIGTERM during it discards
+the temporary file, leaves the target as it was (absent or whole) and is raised
+once the block ends. Temporary files are named ``.<target>.<pid>.<random><suffix>``;
+a later write next to the same target removes those whose process is gone (a
+SIGKILL leaves them behind). Every target written by this process is listed in
+:data:`WRITTEN`, so an interrupted command can say exactly what it wrote.
 """
 from __future__ import annotations
 
 import contextlib
 import os
+import re
+import stat
 import tempfile
 from pathlib import Path
+
+from .interrupts import check, deferred, pending
+from .targets import TargetError
+
+#: targets completed by this process, in order (see :func:`written_since`)
+WRITTEN: list[Path] = []
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def stale_temporaries(target: Path) -> list[Path]:
+    """Temporary siblings of ``target`` left by a process that no longer runs."""
+    pat = re.compile(r"^\." + re.escape(target.name) + r"\.(\d+)\.[A-Za-z0-9_]{6,}\S*$")
+    out = []
+    try:
+        names = os.listdir(target.parent)
+    except OSError:
+        return out
+    for name in names:
+        mt = pat.match(name)
+        if mt and not _alive(int(mt.group(1))):
+            out.append(target.parent / name)
+    return out
+
+
+def remove_stale(target: Path) -> int:
+    n = 0
+    for p in stale_temporaries(target):
+        with contextlib.suppress(OSError):
+            if stat.S_ISREG(os.lstat(p).st_mode):
+                p.unlink()
+                n += 1
+    return n
 
 
 @contextlib.contextmanager
 def atomic_path(target: str | Path, suffix: str | None = None):
     """Yield a temporary path next to ``target``; on success it replaces ``target``."""
     target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix or ".tmp",
-                               dir=target.parent)
-    os.close(fd)
-    tmp_path = Path(tmp)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp_path, 0o666 & ~umask)  # mkstemp makes 0600; give a normal file's mode
+    check()  # an interrupt that some library swallowed still stops the write
     try:
-        yield tmp_path
-        with open(tmp_path, "rb") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp_path, target)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            tmp_path.unlink()
-        raise
+        st = os.stat(target)
+    except OSError:
+        st = None
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        raise TargetError(f"{target}: is not a regular file (a folder, device, pipe or "
+                          "socket); it is never replaced")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale(target)
+    with deferred():
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.{os.getpid()}.",
+                                   suffix=suffix or ".tmp", dir=target.parent)
+        os.close(fd)
+        tmp_path = Path(tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp_path, 0o666 & ~umask)  # mkstemp makes 0600; give a normal file's mode
+        try:
+            yield tmp_path
+            if pending():  # interrupted while writing: keep the old target, raise below
+                tmp_path.unlink()
+                return
+            with open(tmp_path, "rb") as fh:
+                os.fsync(fh.fileno())
+            os.replace(tmp_path, target)
+            WRITTEN.append(target)
+        except BaseException:
+            with contextlib.suppress(FileNotFoundError):
+                tmp_path.unlink()
+            raise
+
+
+def written_since(mark: int) -> list[Path]:
+    """Targets completed since ``mark = len(WRITTEN)`` (each listed once)."""
+    return list(dict.fromkeys(WRITTEN[mark:]))
 
 
 def write_text(target: str | Path, text: str) -> None:
