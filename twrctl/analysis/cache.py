@@ -8,19 +8,37 @@ twrctl version (with a hash of the numeric source, :func:`code_version`). The st
 default): each record is committed as it arrives, so an interrupted study keeps
 every cell finished before the interrupt, and several readers/writers can share
 it. Errors are never cached (they are cheap to recompute and may be fixed).
+
+Damage is detected, reported once and repaired, never used: every record carries
+a SHA-256 checksum of its key and text, and callers may check its fields
+(:func:`get_many`'s ``check``); a record that is not a JSON object, fails its
+checksum or its check is moved to the ``damaged`` table and recomputed. A
+database file that SQLite cannot read (truncated, zeroed, garbage) is renamed
+``cells.sqlite.damaged-<time>`` and a new one started.
+
+Runs sharing a cache share the work (:func:`share`): a cell is *claimed*
+(``claims`` table: owner, pid, host, heartbeat) before it is computed, another
+run waits for it instead of computing it again, and the claim of a run that
+died (its pid is gone, or no heartbeat for :data:`STALE_S`) is taken over.
 """
 from __future__ import annotations
 
+import contextlib
 import copy
 import functools
 import hashlib
 import json
 import math
 import os
+import socket
 import sqlite3
+import threading
 import time
+import uuid
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable
+
+from ..io.messages import InputError, clip
 
 from .. import __version__
 
@@ -94,58 +112,307 @@ def cell_key(resolved: dict, compute: dict, *, ignore: Iterable[str] = (),
     return hashlib.sha256(canonical_json(doc).encode()).hexdigest()
 
 
+#: a claim whose owner sent no heartbeat for this long is taken over
+STALE_S = 30.0
+HEARTBEAT_S = 5.0
+HOST = socket.gethostname()
+
+
+class CacheError(InputError):
+    """The cache cannot be used at all (e.g. its folder is read-only)."""
+
+
+def checksum(key: str, text: str) -> str:
+    return hashlib.sha256(f"{key}\n{text}".encode()).hexdigest()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):
+        return True
+    return True
+
+
+_SCHEMA = ("CREATE TABLE IF NOT EXISTS cells (key TEXT PRIMARY KEY, record TEXT NOT NULL, "
+           "created REAL NOT NULL, checksum TEXT)",
+           "CREATE TABLE IF NOT EXISTS damaged (key TEXT, record TEXT, reason TEXT, "
+           "moved REAL)",
+           "CREATE TABLE IF NOT EXISTS claims (key TEXT PRIMARY KEY, owner TEXT NOT NULL, "
+           "pid INTEGER, host TEXT, heartbeat REAL NOT NULL)")
+
+
+def _is_damage(exc: sqlite3.Error) -> bool:
+    """A database error that means the file is unusable (not a lock held by another run)."""
+    text = str(exc).lower()
+    return isinstance(exc, sqlite3.DatabaseError) and not (
+        "locked" in text or "busy" in text)
+
+
 class CellCache:
-    """A key -> JSON record store in one SQLite file (WAL, one commit per batch)."""
+    """A key -> JSON record store in one SQLite file (WAL, one commit per batch), with
+    checksums, damage recovery and claims (see the module's docstring)."""
 
-    def __init__(self, directory: str | Path = DEFAULT_DIR):
+    def __init__(self, directory: str | Path = DEFAULT_DIR, *,
+                 report: Callable[[str], None] | None = None):
         self.path = Path(directory) / "cells.sqlite"
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._db = sqlite3.connect(self.path, timeout=60, isolation_level=None)
-        self._db.execute("PRAGMA journal_mode=WAL")
-        self._db.execute("PRAGMA synchronous=NORMAL")
-        self._db.execute("CREATE TABLE IF NOT EXISTS cells (key TEXT PRIMARY KEY, "
-                         "record TEXT NOT NULL, created REAL NOT NULL)")
-
-    def get(self, key: str) -> dict | None:
-        row = self._db.execute("SELECT record FROM cells WHERE key = ?", (key,)).fetchone()
-        if row is None:
-            return None
+        self.report = report  # called once per kind of damage found
+        self.reported: list[str] = []  # every damage message, in order
+        self.damaged = 0  # records moved aside by this process
+        self.owner = f"{HOST}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
         try:
-            return json.loads(row[0])
-        except ValueError:  # a damaged record is a miss, recomputed and replaced
-            return None
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise CacheError(f"--cache {self.path.parent}: cannot create the folder: "
+                             f"{exc.strerror}") from None
+        self._db = None
+        self._open()
 
-    def get_many(self, keys: Iterable[str]) -> dict[str, dict]:
+    # ---------------------------------------------------------------- the file
+
+    def _connect(self) -> sqlite3.Connection:
+        db = sqlite3.connect(self.path, timeout=60, isolation_level=None)
+        try:
+            db.execute("PRAGMA journal_mode=WAL")
+            db.execute("PRAGMA synchronous=NORMAL")
+            for stmt in _SCHEMA:
+                db.execute(stmt)
+            cols = [r[1] for r in db.execute("PRAGMA table_info(cells)")]
+            if "checksum" not in cols:  # written by an older twrctl: no record verifies
+                db.execute("ALTER TABLE cells ADD COLUMN checksum TEXT")
+            ok = db.execute("PRAGMA quick_check").fetchone()
+            if not ok or ok[0] != "ok":
+                raise sqlite3.DatabaseError(f"quick_check: {ok[0] if ok else 'no answer'}")
+        except BaseException:
+            db.close()
+            raise
+        return db
+
+    def _open(self) -> None:
+        try:
+            self._db = self._connect()
+        except sqlite3.Error as exc:
+            if not _is_damage(exc):
+                raise CacheError(f"cache {self.path}: {exc}") from None
+            self._move_aside(exc)
+            try:
+                self._db = self._connect()
+            except sqlite3.Error as exc2:
+                raise CacheError(f"cache {self.path}: cannot start a new database: "
+                                 f"{exc2}") from None
+
+    def _move_aside(self, exc: BaseException) -> None:
+        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+        aside = self.path.with_name(f"{self.path.name}.damaged-{stamp}-{os.getpid()}")
+        if self._db is not None:
+            with contextlib.suppress(sqlite3.Error):
+                self._db.close()
+            self._db = None
+        try:
+            os.replace(self.path, aside)
+        except FileNotFoundError:
+            pass
+        except OSError as err:
+            raise CacheError(f"cache {self.path}: damaged ({clip(exc, 100)}) and cannot be "
+                             f"moved aside: {err.strerror}") from None
+        for ext in ("-wal", "-shm"):
+            with contextlib.suppress(OSError):
+                os.replace(f"{self.path}{ext}", f"{aside}{ext}")
+        self._say(f"cache {self.path}: the database file is damaged ({clip(exc, 100)}); "
+                  f"moved aside to {aside.name}, its cells will be recomputed")
+
+    def _say(self, message: str) -> None:
+        self.reported.append(message)
+        if self.report is not None:
+            self.report(message)
+
+    def _run(self, fn: Callable[[sqlite3.Connection], Any]) -> Any:
+        """``fn(db)``; a damaged file is moved aside once and ``fn`` retried on a new one."""
+        try:
+            return fn(self._db)
+        except sqlite3.Error as exc:
+            if not _is_damage(exc):
+                raise CacheError(f"cache {self.path}: {exc}") from None
+            self._move_aside(exc)
+            self._open()
+            return fn(self._db)
+
+    # ---------------------------------------------------------------- records
+
+    def get(self, key: str, check: Callable[[dict], str | None] | None = None) -> dict | None:
+        return self.get_many([key], check).get(key)
+
+    def get_many(self, keys: Iterable[str],
+                 check: Callable[[dict], str | None] | None = None) -> dict[str, dict]:
+        """The intact records of ``keys``. A damaged one (not a JSON object, wrong
+        checksum, or refused by ``check``, which returns what is wrong or None) is
+        moved to the ``damaged`` table, reported, and left out (so it is recomputed)."""
         keys = list(dict.fromkeys(keys))
+        rows: list[tuple[str, str, str | None]] = []
+
+        def read(db):
+            rows.clear()
+            for i in range(0, len(keys), 500):
+                chunk = keys[i:i + 500]
+                q = (f"SELECT key, record, checksum FROM cells WHERE key IN "
+                     f"({','.join('?' * len(chunk))})")
+                rows.extend(db.execute(q, chunk))
+        self._run(read)
         out: dict[str, dict] = {}
-        for i in range(0, len(keys), 500):
-            chunk = keys[i:i + 500]
-            q = f"SELECT key, record FROM cells WHERE key IN ({','.join('?' * len(chunk))})"
-            for k, rec in self._db.execute(q, chunk):
+        bad: list[tuple[str, str, str]] = []
+        for k, text, digest in rows:
+            why = None
+            rec = None
+            if not isinstance(text, str):
+                why = "not text"
+            elif digest != checksum(k, text):
+                why = "checksum mismatch (edited or damaged)" if digest else "no checksum"
+            else:
                 try:
-                    out[k] = json.loads(rec)
-                except ValueError:
-                    pass
+                    rec = json.loads(text)
+                except (ValueError, RecursionError):
+                    why = "not JSON"
+            if why is None and not (isinstance(rec, dict) and rec.get("status") == "ok"):
+                why = "not a result record"
+            if why is None and check is not None:
+                why = check(rec)
+            if why is None:
+                out[k] = rec
+            else:
+                bad.append((k, text if isinstance(text, str) else repr(text), why))
+        if bad:
+            self._quarantine(bad)
         return out
 
+    def _quarantine(self, bad: list[tuple[str, str, str]]) -> None:
+        now = time.time()
+
+        def move(db):
+            with db:
+                db.execute("BEGIN IMMEDIATE")
+                db.executemany("INSERT INTO damaged VALUES (?, ?, ?, ?)",
+                               [(k, t, why, now) for k, t, why in bad])
+                db.executemany("DELETE FROM cells WHERE key = ?", [(k,) for k, _, _ in bad])
+        self._run(move)
+        self.damaged += len(bad)
+        self._say(f"cache {self.path}: {len(bad)} damaged record(s) moved to its 'damaged' "
+                  f"table and recomputed (first: {bad[0][2]})")
+
     def put_many(self, items: Iterable[tuple[str, dict]]) -> int:
-        """Store records (errors are skipped); one transaction, so all or nothing."""
-        rows = [(k, json.dumps(r, allow_nan=True), time.time()) for k, r in items
-                if r.get("status") == "ok"]
+        """Store records (errors are skipped); one transaction, so all or nothing. The
+        claims on the stored keys end with it."""
+        rows = []
+        for k, r in items:
+            if r.get("status") != "ok":
+                continue
+            text = json.dumps(r, allow_nan=True)
+            rows.append((k, text, time.time(), checksum(k, text)))
         if rows:
-            with self._db:
-                self._db.execute("BEGIN IMMEDIATE")
-                self._db.executemany("INSERT OR REPLACE INTO cells VALUES (?, ?, ?)", rows)
+            def write(db):
+                with db:
+                    db.execute("BEGIN IMMEDIATE")
+                    db.executemany("INSERT OR REPLACE INTO cells (key, record, created, "
+                                   "checksum) VALUES (?, ?, ?, ?)", rows)
+                    db.executemany("DELETE FROM claims WHERE key = ?",
+                                   [(r[0],) for r in rows])
+            self._run(write)
         return len(rows)
 
     def put(self, key: str, record: dict) -> bool:
         return self.put_many([(key, record)]) == 1
 
     def __len__(self) -> int:
-        return int(self._db.execute("SELECT COUNT(*) FROM cells").fetchone()[0])
+        return int(self._run(lambda db: db.execute("SELECT COUNT(*) FROM cells").fetchone()[0]))
+
+    # ---------------------------------------------------------------- claims
+
+    def claim(self, keys: Iterable[str]) -> set[str]:
+        """Claim the keys that have no record and no live claim of another run; the keys
+        this run now computes."""
+        keys = list(dict.fromkeys(keys))
+        now = time.time()
+        mine: set[str] = set()
+
+        def take(db):
+            mine.clear()
+            with db:
+                db.execute("BEGIN IMMEDIATE")
+                for i in range(0, len(keys), 500):
+                    chunk = keys[i:i + 500]
+                    marks = ",".join("?" * len(chunk))
+                    done = {r[0] for r in db.execute(
+                        f"SELECT key FROM cells WHERE key IN ({marks})", chunk)}
+                    held = {r[0]: r[1:] for r in db.execute(
+                        f"SELECT key, owner, pid, host, heartbeat FROM claims WHERE key IN "
+                        f"({marks})", chunk)}
+                    rows = []
+                    for k in chunk:
+                        if k in done:
+                            continue
+                        c = held.get(k)
+                        if c is None or c[0] == self.owner or self._stale(c, now):
+                            rows.append((k, self.owner, os.getpid(), HOST, now))
+                            mine.add(k)
+                    db.executemany("INSERT OR REPLACE INTO claims VALUES (?, ?, ?, ?, ?)",
+                                   rows)
+        self._run(take)
+        return mine
+
+    @staticmethod
+    def _stale(claim: tuple, now: float) -> bool:
+        owner, pid, host, beat = claim
+        if now - float(beat or 0) > STALE_S:
+            return True
+        return host == HOST and pid is not None and not _alive(int(pid))
+
+    def release(self, keys: Iterable[str] | None = None) -> None:
+        """End this run's claims on ``keys`` (default: all of them): done, failed or
+        abandoned."""
+        if keys is None:
+            self._run(lambda db: db.execute("DELETE FROM claims WHERE owner = ?",
+                                            (self.owner,)))
+            return
+        rows = [(k, self.owner) for k in keys]
+        self._run(lambda db: db.executemany("DELETE FROM claims WHERE key = ? AND owner = ?",
+                                            rows))
+
+    def heartbeat(self, db: sqlite3.Connection | None = None) -> None:
+        (db or self._db).execute("UPDATE claims SET heartbeat = ? WHERE owner = ?",
+                                 (time.time(), self.owner))
+
+    @contextlib.contextmanager
+    def heartbeats(self, every: float = HEARTBEAT_S):
+        """Keep this run's claims alive from a thread (its own connection) while the block
+        runs; release them at the end, however it ends."""
+        stop = threading.Event()
+
+        def beat():
+            try:
+                db = sqlite3.connect(self.path, timeout=60, isolation_level=None)
+            except sqlite3.Error:
+                return
+            try:
+                while not stop.wait(every):
+                    with contextlib.suppress(sqlite3.Error):
+                        self.heartbeat(db)
+            finally:
+                db.close()
+        th = threading.Thread(target=beat, name="twrctl-cache-heartbeat", daemon=True)
+        th.start()
+        try:
+            yield self
+        finally:
+            stop.set()
+            th.join(timeout=2)
+            with contextlib.suppress(CacheError, sqlite3.Error):
+                self.release()
 
     def close(self) -> None:
-        self._db.close()
+        if self._db is not None:
+            self._db.close()
+            self._db = None
 
     def __enter__(self) -> "CellCache":
         return self
@@ -158,11 +425,13 @@ class NoCache:
     """Stand-in when caching is switched off (``--no-cache``)."""
 
     path = None
+    reported: list = []
+    damaged = 0
 
-    def get(self, key: str) -> None:
+    def get(self, key: str, check=None) -> None:
         return None
 
-    def get_many(self, keys) -> dict:
+    def get_many(self, keys, check=None) -> dict:
         return {}
 
     def put_many(self, items) -> int:
@@ -170,6 +439,16 @@ class NoCache:
 
     def put(self, key, record) -> bool:
         return False
+
+    def claim(self, keys) -> set[str]:
+        return set(keys)
+
+    def release(self, keys=None) -> None:
+        pass
+
+    @contextlib.contextmanager
+    def heartbeats(self, every: float = HEARTBEAT_S):
+        yield self
 
     def __len__(self) -> int:
         return 0
@@ -184,9 +463,42 @@ class NoCache:
         pass
 
 
-def open_cache(directory: str | Path | None = None, enabled: bool = True):
+def share(cache, keys: Iterable[str], compute: Callable[[list[str]], None],
+          found: Callable[[dict[str, dict]], None], *,
+          check: Callable[[dict], str | None] | None = None, poll: float = 0.25) -> int:
+    """Compute the missing ``keys`` together with any other run on the same cache.
+
+    ``compute(keys)`` computes and stores the cells this run claimed; ``found(records)``
+    receives those another run finished meanwhile. A claim another run still holds is
+    waited for; one whose owner died is taken over. Returns how many keys another run
+    computed."""
+    pending = list(dict.fromkeys(keys))
+    shared = 0
+    with cache.heartbeats():
+        while pending:
+            mine = cache.claim(pending)
+            if mine:
+                try:
+                    compute([k for k in pending if k in mine])
+                finally:  # cells that ended in an error are not stored: free them
+                    cache.release(mine)
+            rest = [k for k in pending if k not in mine]
+            if not rest:
+                break
+            got = cache.get_many(rest, check)
+            if got:
+                shared += len(got)
+                found(got)
+            pending = [k for k in rest if k not in got]
+            if pending and not mine and not got:
+                time.sleep(poll)
+    return shared
+
+
+def open_cache(directory: str | Path | None = None, enabled: bool = True,
+               report: Callable[[str], None] | None = None):
     """The cell cache at ``directory`` (default ``$TWRCTL_CACHE`` or results/.cache)."""
     if not enabled:
         return NoCache()
     directory = directory or os.environ.get("TWRCTL_CACHE") or DEFAULT_DIR
-    return CellCache(directory)
+    return CellCache(directory, report=report)

@@ -10,6 +10,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import matplotlib
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import BoundaryNorm, ListedColormap
 from matplotlib.figure import Figure
@@ -20,6 +21,7 @@ from ..io.atomic import atomic_path
 from . import ctrb as cm
 
 DPI = 110
+matplotlib.rcParams["text.parse_math"] = False  # names and labels are user text, not TeX
 #: longest axis drawn cell by cell; finer maps are shown by blocks (worst cell wins)
 MAX_CELLS_PER_AXIS = 1000
 #: points per line in trace plots (min/max decimation keeps every peak)

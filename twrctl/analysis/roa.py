@@ -19,7 +19,7 @@ from typing import Callable
 import numpy as np
 
 from ..io.scenario import Scenario, resolved_dict
-from .cache import cell_key, code_version
+from .cache import cell_key, code_version, share
 from .executors import TaskFailure, blocks
 
 #: verdict codes stored in the map (-1: the cell could not be computed)
@@ -69,6 +69,17 @@ def roa_block(problem, cells: list[tuple[float, float]]) -> dict:
     return {"twrctl_version": code_version(), "cells": out}
 
 
+def record_problem(rec: dict) -> str | None:
+    """What is wrong with a cached verdict record (None: it may be used)."""
+    code, t = rec.get("code"), rec.get("time")
+    if isinstance(code, bool) or not isinstance(code, int) or code not in NAMES or code == ERROR:
+        return "code is not a verdict code"
+    if t is not None and (isinstance(t, bool) or not isinstance(t, (int, float))
+                          or not math.isfinite(t)):
+        return "time is not a number"
+    return None
+
+
 def _cell_keys(base: dict, pitches, rates) -> list[list[str]]:
     keys = []
     for r in rates:
@@ -96,42 +107,60 @@ def roa_map(sc: Scenario, pitches, rates, executor, cache, *, source: str = "",
     flat = [(i, j) for i in range(len(rates)) for j in range(len(pitches))]
     verdict = np.full((len(rates), len(pitches)), ERROR, dtype=np.int8)
     tdec = np.full(verdict.shape, np.nan)
-    hit = cache.get_many(k for row in keys for k in row)
-    todo = []
+    check = record_problem
+    hit = cache.get_many((k for row in keys for k in row), check)
+    todo: dict[str, list[tuple[int, int]]] = {}  # key -> its cells
     for i, j in flat:
         rec = hit.get(keys[i][j])
         if rec is not None:
             verdict[i, j] = rec["code"]
             tdec[i, j] = np.nan if rec["time"] is None else rec["time"]
         else:
-            todo.append((i, j))
-    groups = [[todo[k] for k in r] for r in blocks(len(todo), executor.workers)]
-    args = [(problem, [(pitches[j], rates[i]) for i, j in g]) for g in groups]
-    done = failed = 0
-    failure = ""
+            todo.setdefault(keys[i][j], []).append((i, j))
+    n_todo = sum(len(v) for v in todo.values())
+    count = {"done": 0, "failed": 0, "failure": ""}
     if progress:
-        progress(0, len(todo))
-    for gi, res in executor.run(roa_block, args):
-        g = groups[gi]
-        bad = res.error if isinstance(res, TaskFailure) else (
-            "" if res.get("twrctl_version") == code_version() else
-            f"the worker runs twrctl {res.get('twrctl_version')}, this client {code_version()}")
-        if bad:  # left as ERROR, not cached
-            failed += len(g)
-            failure = failure or bad
-            done += len(g)
-        else:
-            items = []
-            for (i, j), (code, t) in zip(g, res["cells"]):
-                verdict[i, j] = code
-                tdec[i, j] = np.nan if t is None else t
-                items.append((keys[i][j], {"status": "ok", "code": int(code), "time": t}))
-            cache.put_many(items)
-            done += len(g)
+        progress(0, n_todo)
+
+    def fill(key: str, code: int, t) -> None:
+        for i, j in todo[key]:
+            verdict[i, j] = code
+            tdec[i, j] = np.nan if t is None else t
+            count["done"] += 1
+
+    def compute(ks: list[str]) -> None:
+        cells = [todo[k][0] for k in ks]
+        groups = [[cells[k] for k in r] for r in blocks(len(cells), executor.workers)]
+        args = [(problem, [(pitches[j], rates[i]) for i, j in g]) for g in groups]
+        for gi, res in executor.run(roa_block, args):
+            g = groups[gi]
+            bad = res.error if isinstance(res, TaskFailure) else (
+                "" if res.get("twrctl_version") == code_version() else
+                f"the worker runs twrctl {res.get('twrctl_version')}, this client "
+                f"{code_version()}")
+            if bad:  # left as ERROR, not cached
+                count["failed"] += len(g)
+                count["failure"] = count["failure"] or bad
+                count["done"] += len(g)
+            else:
+                items = []
+                for (i, j), (code, t) in zip(g, res["cells"]):
+                    fill(keys[i][j], code, t)
+                    items.append((keys[i][j], {"status": "ok", "code": int(code), "time": t}))
+                cache.put_many(items)
+            if progress:
+                progress(count["done"], n_todo)
+
+    def found(got: dict[str, dict]) -> None:
+        for k, rec in got.items():
+            fill(k, rec["code"], rec["time"])
         if progress:
-            progress(done, len(todo))
+            progress(count["done"], n_todo)
+
+    shared = share(cache, list(todo), compute, found, check=check)
+    failed, failure = count["failed"], count["failure"]
     return RoaMap(sc.name, source, pitches, rates, verdict, tdec, base,
-                  computed=len(todo), cached=len(flat) - len(todo), failed=failed,
+                  computed=n_todo - shared, cached=len(flat) - n_todo + shared, failed=failed,
                   failure=failure, wall_s=time.perf_counter() - t0)
 
 
@@ -220,6 +249,7 @@ def plot_roa(path: Path, maps: list[RoaMap], title: str | None = None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
+    matplotlib.rcParams["text.parse_math"] = False  # names and labels are user text
     import matplotlib.pyplot as plt
     from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.patches import Patch

@@ -27,6 +27,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from ..io.scenario import (MotorSpec, ParamsSpec, Scenario, ScenarioError, explain, read_raw,
                            resolved_dict, set_path, validate)
 from ..models.params import CartPoleParams, Motor, TWRParams, field_names
+from ..io.limits import LimitError, check_run, check_sweep
 from ..io.messages import brief
 from ..io.yamlload import YamlError, read_text as _read_text
 from .cache import cell_key, code_version
@@ -463,9 +464,24 @@ def load_study(path: str | Path, sets: list[str] | tuple[str, ...] = (), *,
             continue
         res = resolved_dict(sc)
         comp = compute_for(spec.compute, sc)
+        _check_cell_cost(res, comp, labels, source, force)
         key = cell_key(res, comp, ignore=IGNORED[comp["kind"]])
         cells.append(Cell(idx, labels, res, comp, key, reference=ref))
     return Study(spec, source, text, axes, cells, resolved_dict(base_sc))
+
+
+def _check_cell_cost(resolved: dict, comp: dict, labels: tuple[str, ...], source: str,
+                     force: bool) -> None:
+    """A cell beyond a resource limit refuses the whole study before any work starts."""
+    where = f"{source}: cell ({', '.join(labels)})"
+    try:
+        check_run(resolved, record=False, force=force, source=where)
+        if comp["kind"] == "max_angle":
+            check_sweep(comp["lo"], comp["hi"], comp["tol"], comp["coarse_step"], force=force,
+                        names=("compute.lo", "compute.hi", "compute.tol",
+                               "compute.coarse_step"), source=where)
+    except LimitError as exc:
+        raise ScenarioError(str(exc)) from None
 
 
 # ------------------------------------------------------------------ per-cell work
@@ -520,19 +536,55 @@ class StudyRun:
     executor: str = "local"
     workers: int = 1
     cells_per_task: int = 1
+    shared: int = 0  # cells another run on the same cache computed meanwhile
+
+
+def _number(v, finite_only: bool = True) -> bool:
+    return (isinstance(v, (int, float)) and not isinstance(v, bool)
+            and (math.isfinite(v) or not finite_only))
+
+
+def record_problem(kind: str) -> Callable[[dict], str | None]:
+    """What is wrong with a cached record of a ``kind`` cell (None: it may be used)."""
+    def check(rec: dict) -> str | None:
+        if rec.get("twrctl_version") != code_version():
+            return "written by another twrctl version"
+        v = rec.get("value")
+        if kind == "max_angle":
+            if v is not None and not (_number(v) and -90 <= v <= 90):
+                return f"value {brief(v, 40)} is not an angle"
+            fu = rec.get("first_unstable_deg")
+            if fu is not None and not _number(fu):
+                return "first_unstable_deg is not a number"
+            tr = rec.get("trials", [])
+            if not (isinstance(tr, list) and all(
+                    isinstance(t, list) and len(t) == 2 and _number(t[0])
+                    and isinstance(t[1], str) for t in tr)):
+                return "trials are not [angle, outcome] pairs"
+        else:
+            if v is not None and not _number(v, finite_only=False):
+                return f"value {brief(v, 40)} is not a number"
+            if not isinstance(rec.get("metrics"), dict) or not isinstance(
+                    rec.get("verdict"), str):
+                return "no metrics or verdict"
+        return None
+    return check
 
 
 def run_study(study: Study, executor, cache, *,
               progress: Callable[[int, int, int], None] | None = None) -> StudyRun:
-    """Compute every cell not in ``cache``; results are cached as they arrive.
+    """Compute every cell not in ``cache``; results are cached as they arrive, and runs
+    sharing the cache share the work (:func:`twrctl.analysis.cache.share`).
 
     ``progress(done, total, cached)`` is called after each finished task."""
+    from .cache import share
+
     t0 = time.perf_counter()
     cells = study.cells
     records: list[dict | None] = [None] * len(cells)
-    keys = [c.key for c in cells]
-    hit = cache.get_many(k for k in keys if k)
-    todo: list[int] = []
+    check = record_problem(study.spec.compute.kind)
+    hit = cache.get_many((c.key for c in cells if c.key), check)
+    todo: dict[str, list[int]] = {}  # key -> the cells it decides
     for i, c in enumerate(cells):
         if c.reference is not None and c.reference.skip:
             records[i] = {"status": "skipped",
@@ -542,35 +594,50 @@ def run_study(study: Study, executor, cache, *,
         elif c.key in hit:
             records[i] = {**hit[c.key], "cached": True}
         else:
-            todo.append(i)
+            todo.setdefault(c.key, []).append(i)
+    n_todo = sum(len(v) for v in todo.values())
     run = StudyRun(records, cached=sum(c.key in hit for c in cells), executor=executor.name,
                    workers=executor.workers)
-    # a bisection is one task; cheap single simulations go in blocks
-    if study.spec.compute.kind == "max_angle":
-        groups = [[i] for i in todo]
-    else:
-        groups = [[todo[j] for j in r] for r in blocks(len(todo), executor.workers)]
-    run.cells_per_task = max((len(g) for g in groups), default=1)
     metric = study.spec.compute.value
-    args = [([(cells[i].resolved, cells[i].compute) for i in g], metric) for g in groups]
-    done = 0
     if progress:
-        progress(0, len(todo), run.cached)
-    for gi, res in executor.run(compute_cells, args):
-        group = groups[gi]
-        if isinstance(res, TaskFailure):
-            res = [_error(f"task failed on the {executor.name} executor: {res.error}")] * len(group)
-            run.failed += len(group)
-        for i, rec in zip(group, res):
-            if rec.get("twrctl_version") != code_version():
-                rec = _error(f"the worker runs twrctl {rec.get('twrctl_version')}, this "
-                             f"client {code_version()}: results would not match the cache key")
-            records[i] = rec
-        cache.put_many((cells[i].key, records[i]) for i in group)
-        run.computed += len(group)
-        done += len(group)
+        progress(0, n_todo, run.cached)
+
+    def compute(keys: list[str]) -> None:
+        first = [todo[k][0] for k in keys]
+        # a bisection is one task; cheap single simulations go in blocks
+        if study.spec.compute.kind == "max_angle":
+            groups = [[i] for i in first]
+        else:
+            groups = [[first[j] for j in r] for r in blocks(len(first), executor.workers)]
+        run.cells_per_task = max([run.cells_per_task] + [len(g) for g in groups])
+        args = [([(cells[i].resolved, cells[i].compute) for i in g], metric) for g in groups]
+        for gi, res in executor.run(compute_cells, args):
+            group = groups[gi]
+            if isinstance(res, TaskFailure):
+                res = [_error(f"task failed on the {executor.name} executor: "
+                              f"{res.error}")] * len(group)
+                run.failed += len(group)
+            for i, rec in zip(group, res):
+                if rec.get("twrctl_version") != code_version():
+                    rec = _error(f"the worker runs twrctl {rec.get('twrctl_version')}, this "
+                                 f"client {code_version()}: results would not match the "
+                                 "cache key")
+                for k in todo[cells[i].key]:
+                    records[k] = rec
+                    run.computed += 1
+            cache.put_many((cells[i].key, records[i]) for i in group)
+            if progress:
+                progress(run.computed, n_todo, run.cached + run.shared)
+
+    def found(got: dict[str, dict]) -> None:
+        for key, rec in got.items():
+            for k in todo[key]:
+                records[k] = {**rec, "cached": True}
+                run.shared += 1
         if progress:
-            progress(done, len(todo), run.cached)
+            progress(run.computed, n_todo, run.cached + run.shared)
+
+    share(cache, list(todo), compute, found, check=check)
     run.wall_s = time.perf_counter() - t0
     return run
 
@@ -801,6 +868,7 @@ def plot(path: Path, study: Study, rows: list[Row]) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
+    matplotlib.rcParams["text.parse_math"] = False  # names and labels are user text
     import matplotlib.pyplot as plt
     import numpy as np
 
@@ -861,14 +929,19 @@ def plot(path: Path, study: Study, rows: list[Row]) -> None:
     plt.close(fig)
 
 
+def output_paths(study: Study, stem: Path | None = None) -> dict[str, Path]:
+    """The four outputs of a study: HDF5, Markdown, CSV and PNG next to each other."""
+    stem = Path(stem) if stem is not None else study.output_stem
+    return {k: stem.with_name(stem.name + ext) for k, ext in
+            (("hdf5", ".h5"), ("markdown", ".md"), ("csv", ".csv"), ("plot", ".png"))}
+
+
 def write_outputs(study: Study, run: StudyRun, stem: Path | None = None) -> dict[str, Path]:
     """HDF5, Markdown, CSV and PNG next to each other (each written atomically)."""
     from ..io.atomic import write_text
 
-    stem = Path(stem) if stem is not None else study.output_stem
     rows = render_rows(study, run)
-    out = {k: stem.with_name(stem.name + ext) for k, ext in
-           (("hdf5", ".h5"), ("markdown", ".md"), ("csv", ".csv"), ("plot", ".png"))}
+    out = output_paths(study, stem)
     write_hdf5(out["hdf5"], study, run, rows)
     write_text(out["markdown"], markdown(study, run, rows))
     write_text(out["csv"], csv_text(study, rows))

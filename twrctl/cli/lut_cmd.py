@@ -8,7 +8,9 @@ from typing import List, Optional
 import typer
 from rich.table import Table
 
-from .main import SetOpt, UserError, app, console, guarded, load_scenario
+from rich.markup import escape
+
+from .main import ForceOpt, SetOpt, UserError, app, console, guarded, load_scenario
 
 FLASH_BUDGET = 5 * 1024 * 1024  # bytes free for files on the EV3 (MODEL_NOTES)
 RAM_BUDGET = 64 * 1024 * 1024  # the brick's RAM
@@ -54,6 +56,7 @@ def lut(
     dtype: str = typer.Option("float64", "--dtype", help="float64 | float32 (bin and c)."),
     sets: Optional[List[str]] = SetOpt,
     as_json: bool = typer.Option(False, "--json", help="Print a machine-readable summary."),
+    force: bool = ForceOpt,
 ):
     """Tabulate K1..K4 (or K5, or the EKF's P row) over a pitch x pitch-rate grid."""
     from ..analysis.lut import THESIS_X3, THESIS_X4, TableBuildError, build_table
@@ -75,17 +78,22 @@ def lut(
         except io.LutError as exc:
             raise UserError(str(exc)) from None
     fmt = fmt or "json"
+    from ..io.limits import MAX_TABLE_CELLS, check_cells
+    from ..io.targets import check_output
+
+    out = check_output(output or Path("results") / f"{scenario.stem}.lut.{io.EXTENSIONS[fmt]}")
     sc = load_scenario(scenario, sets)
     impl = sc.implementation
     g3, g4 = impl.grid.as_tuples() if impl is not None else (THESIS_X3, THESIS_X4)
     g3, g4 = axis_option(x3, "x3", g3), axis_option(x4, "x4", g4)
+    check_cells([round((g[1] - g[0]) / g[2]) + 1 for g in (g3, g4)], "--x3 x --x4",
+                MAX_TABLE_CELLS, force=force)
     try:
         table = build_table(sc, g3, g4, include_k5=k5, what=what, source=str(scenario))
     except TableBuildError as exc:
         raise UserError(f"{scenario}: {exc}") from None
     except io.LutError as exc:
         raise UserError(f"{scenario}: {exc}") from None
-    out = output or Path("results") / f"{scenario.stem}.lut.{io.EXTENSIONS[fmt]}"
     io.write(out, table, fmt, dtype=dtype)
     size = out.stat().st_size
     ram = io.ram_bytes_python(table)
@@ -101,12 +109,12 @@ def lut(
         print(json.dumps(summary))
         return
     n3, n4, g = table.shape
-    console.print(f"[bold]{sc.name}[/]: {what} of {table.meta['controller']} on model "
+    console.print(f"[bold]{escape(sc.name)}[/]: {what} of {table.meta['controller']} on model "
                   f"{table.meta['model']}, {n3} pitches x {n4} rates x {g} "
                   f"({', '.join(table.gain_names)})"
                   + (f", K5 fixed at {table.K5:.6g} V/(rad s)" if table.K5 is not None else ""),
                   highlight=False)
-    console.print(f"wrote {out} ({fmt}, {size:,} bytes = {100 * size / FLASH_BUDGET:.2f} % of "
+    console.print(f"wrote {escape(str(out))} ({fmt}, {size:,} bytes = {100 * size / FLASH_BUDGET:.2f} % of "
                   f"the EV3's ~5 MB free flash; as Python lists about {ram / 1024:,.0f} KiB "
                   f"= {100 * ram / RAM_BUDGET:.2f} % of its 64 MB RAM)", highlight=False)
     console.print("other formats: " + ", ".join(f"{k} {v:,} B" for k, v in

@@ -9,9 +9,10 @@ from typing import List, Optional
 
 import numpy as np
 import typer
+from rich.markup import escape
 from rich.table import Table
 
-from .main import SetOpt, UserError, app, console, err_console, guarded, load_scenario
+from .main import ForceOpt, SetOpt, UserError, app, console, err_console, guarded, load_scenario
 
 
 def parse_outputs(text: str | None) -> tuple[int, ...] | None:
@@ -62,8 +63,9 @@ def _trajectory_from_trace(path: Path, sc) -> tuple:
         tr = read_trace(path)
     except FileNotFoundError:
         raise UserError(f"{path}: file not found") from None
-    except (OSError, KeyError) as exc:
-        raise UserError(f"{path}: not a twrctl HDF5 trace ({exc})") from None
+    except (OSError, KeyError, ValueError) as exc:
+        raise UserError(f"{path}: not a twrctl HDF5 trace ({type(exc).__name__}: "
+                        f"{exc})") from None
     check_trace(tr, sc, path)
     label = (tr.get("scenario") or {}).get("name") or path.stem
     return tr["time"], tr["x"], label
@@ -124,7 +126,7 @@ def _print(result, files, stats) -> None:
         t.add_row("sigma ratio", f"{lo:.3g} .. {hi:.3g}")
     if stats is not None:
         frac = stats["fraction_deficient"]
-        t.add_row("trajectory", f"{stats['label']}: {_pct(stats['deficient_cells'], stats['inside'])}"
+        t.add_row("trajectory", f"{escape(str(stats['label']))}: {_pct(stats['deficient_cells'], stats['inside'])}"
                   f" of the samples inside the map lie in rank-deficient cells"
                   + (f"; {stats['outside']} of {stats['samples']} samples are outside the map"
                      if stats["outside"] else ""))
@@ -137,7 +139,7 @@ def _print(result, files, stats) -> None:
                      if stats["first_deficient_time"] is not None else ""))
         if math.isnan(frac):
             t.add_row("", "[yellow]no sample lies inside the map: widen the grid[/]")
-    t.add_row("files", ", ".join(str(f) for f in files))
+    t.add_row("files", escape(", ".join(str(f) for f in files)))
     console.print(t)
 
 
@@ -179,6 +181,7 @@ def controllability_map(
     no_png: bool = typer.Option(False, "--no-png", help="Do not draw the PNG."),
     sets: Optional[List[str]] = SetOpt,
     as_json: bool = typer.Option(False, "--json", help="Print a machine-readable summary."),
+    force: bool = ForceOpt,
 ):
     """Rank of the controllability (or observability) matrix of A(x), B(x) over a grid.
 
@@ -208,10 +211,14 @@ def controllability_map(
     except ValueError as exc:
         raise UserError(str(exc)) from None
     axes = _axes(spec, x3, x4, x6)
+    from ..io.limits import MAX_MAP_CELLS, check_cells
+
     try:
         cm.check_size(spec, axes)
     except ValueError as exc:
         raise UserError(str(exc)) from None
+    check_cells([a.n for a in axes], " x ".join(f"--{a.name}" for a in axes), MAX_MAP_CELLS,
+                force=force)
     traj = None
     if overlay is not None:
         traj = _trajectory_from_trace(overlay, sc)
@@ -219,6 +226,9 @@ def controllability_map(
     suffix = kind if spec.n_states == own else f"{kind}-{spec.n_states}state"
     out = output or Path("results") / f"{scenario.stem}.{suffix}.h5"
     out_png = png or out.with_suffix(".png")
+    from ..io.targets import check_outputs
+
+    check_outputs({"-o": out, "--png": None if no_png else out_png})
     quiet = as_json or not sys.stderr.isatty()
     with Progress(TextColumn("[bold]map"), BarColumn(), TextColumn("{task.percentage:>3.0f} %"),
                   TimeElapsedColumn(), console=err_console, disable=quiet,

@@ -6,6 +6,8 @@ from typing import List, Optional
 
 import typer
 
+from rich.markup import escape
+
 from .main import UserError, app, console, guarded
 
 
@@ -13,8 +15,9 @@ def file_kind(path: Path) -> str:
     """"trace" or "map" for a twrctl HDF5 file; UserError for anything else."""
     import h5py
 
-    if not path.exists():
-        raise UserError(f"{path}: file not found")
+    from ..io.targets import check_input
+
+    check_input(path, "trace or map (HDF5)")
     try:
         with h5py.File(path, "r") as h5:
             if h5.attrs.get("kind") in ("ctrb", "obsv") and "grid" in h5:
@@ -54,15 +57,17 @@ def plot(
     """
     from ..analysis.plots import plot_map, plot_traces
 
+    from ..io.targets import check_output
+
+    out = check_output(output or default_output(files))
     kinds = [file_kind(p) for p in files]
-    out = output or default_output(files)
     if "map" in kinds:
         if len(files) > 1:
             raise UserError("a map is plotted on its own: give one map file, or traces only")
         from ..analysis import ctrb as cm
 
         plot_map(cm.load(files[0]), out, title=title)
-        console.print(f"map drawn to {out}")
+        console.print(f"map drawn to {escape(str(out))}", highlight=False)
         return
     if labels and len(labels) != len(files):
         raise UserError(f"--label: {len(labels)} labels for {len(files)} traces")
@@ -72,8 +77,9 @@ def plot(
     for p in files:
         try:
             tr = read_trace(p)
-        except (OSError, KeyError) as exc:
-            raise UserError(f"{p}: cannot read the trace ({exc})") from None
+        except (OSError, KeyError, ValueError) as exc:
+            raise UserError(f"{p}: cannot read the trace ({type(exc).__name__}: "
+                            f"{exc})") from None
         tr["path"] = str(p)
         traces.append(tr)
     systems = {tr["system"] for tr in traces}
@@ -81,4 +87,4 @@ def plot(
         which = ", ".join(f"{p} ({tr['system']})" for p, tr in zip(files, traces))
         raise UserError(f"traces of different plants cannot share axes: {which}")
     plot_traces(traces, out, labels=labels or None, title=title)
-    console.print(f"{len(traces)} trace(s) plotted to {out}")
+    console.print(f"{len(traces)} trace(s) plotted to {escape(str(out))}", highlight=False)

@@ -9,9 +9,10 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
+from rich.markup import escape
 
-from .main import (SetOpt, UserError, announce_compile, app, console, err_console, guarded,
-                   load_scenario)
+from .main import (ForceOpt, SetOpt, UserError, announce_compile, app, console, err_console,
+                   guarded, load_scenario)
 
 ExecutorOpt = typer.Option("local", "--executor", help="local (process pool) or dask "
                                                        "(a distributed cluster).")
@@ -23,7 +24,10 @@ JobsOpt = typer.Option(None, "--jobs", "-j", help="Local worker processes "
 CacheOpt = typer.Option(None, "--cache", help="Cell cache directory "
                                               "(default $TWRCTL_CACHE or results/.cache).")
 NoCacheOpt = typer.Option(False, "--no-cache", help="Neither read nor write the cell cache.")
-ForceOpt = typer.Option(False, "--force", help="Run grids beyond the cell limit.")
+
+
+def _warn(message: str) -> None:
+    err_console.print(f"[yellow]warning:[/] {escape(message)}", highlight=False, soft_wrap=True)
 
 
 @contextlib.contextmanager
@@ -31,14 +35,25 @@ def _resources(executor: str, jobs, scheduler, scheduler_file, cache_dir, no_cac
     from ..analysis.cache import open_cache
     from ..analysis.executors import ExecutorError, make_executor
 
+    from ..io.targets import check_folder
+
     if jobs is not None and jobs < 1:
         raise UserError("--jobs must be >= 1")
+    if not no_cache:
+        import os
+
+        from ..analysis.cache import DEFAULT_DIR
+        check_folder(cache_dir or os.environ.get("TWRCTL_CACHE") or DEFAULT_DIR, "--cache")
     try:
         ex = make_executor(executor, jobs=jobs, scheduler=scheduler,
                            scheduler_file=str(scheduler_file) if scheduler_file else None)
     except ExecutorError as exc:
         raise UserError(str(exc)) from None
-    cache = open_cache(cache_dir, enabled=not no_cache)
+    try:
+        cache = open_cache(cache_dir, enabled=not no_cache, report=_warn)
+    except BaseException:
+        ex.close()
+        raise
     try:
         yield ex, cache
     finally:
@@ -49,7 +64,7 @@ def _resources(executor: str, jobs, scheduler, scheduler_file, cache_dir, no_cac
 def _progress(label: str, quiet: bool):
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    return Progress(TextColumn(f"[bold]{label}"), BarColumn(),
+    return Progress(TextColumn(f"[bold]{escape(label)}"), BarColumn(),
                     TextColumn("{task.completed}/{task.total} {task.description}"),
                     TimeElapsedColumn(), console=err_console, disable=quiet, transient=True)
 
@@ -70,24 +85,29 @@ def study(
                                                           "cells; compute nothing."),
 ):
     """Run a study: every cell of the product of its axes, then a table and a plot."""
-    from ..analysis.study import load_study, render_rows, run_study, write_outputs
+    from ..analysis.study import (load_study, output_paths, record_problem, render_rows,
+                                  run_study, write_outputs)
+    from ..io.targets import check_outputs
 
     st = load_study(study_file, sets or [], force=force)
+    if not dry_run:
+        check_outputs({f"-o ({k})": p for k, p in output_paths(st, output).items()})
     bad = [c for c in st.cells if c.error and not (c.reference and c.reference.skip)]
     n = len(st.cells)
     dims = " x ".join(str(len(a.labels)) for a in st.axes)
-    console.print(f"[bold]{st.spec.name}[/]: " + (f"{dims} = " if len(st.axes) > 1 else "")
-                  + f"{n} cells", highlight=False)
+    console.print(f"[bold]{escape(st.spec.name)}[/]: " + (f"{dims} = " if len(st.axes) > 1
+                                                          else "") + f"{n} cells",
+                  highlight=False)
     if bad:
-        err_console.print(f"[yellow]warning:[/] {len(bad)} of {n} cells do not validate and "
-                          f"will be recorded as errors; first: {bad[0].labels}: {bad[0].error}",
-                          highlight=False, soft_wrap=True)
+        _warn(f"{len(bad)} of {n} cells do not validate and will be recorded as errors; "
+              f"first: {bad[0].labels}: {bad[0].error}")
     if dry_run:
         with _resources("local", 1, None, None, cache_dir, no_cache) as (_, cache):
-            hit = cache.get_many(c.key for c in st.cells if c.key)
+            hit = cache.get_many((c.key for c in st.cells if c.key),
+                                 record_problem(st.spec.compute.kind))
         for c in st.cells:
             state = "error" if c.error else ("cached" if c.key in hit else "to compute")
-            console.print(f"  {', '.join(c.labels)}: {state}", highlight=False)
+            console.print(escape(f"  {', '.join(c.labels)}: {state}"), highlight=False)
         return
     quiet = not sys.stderr.isatty()
     announce_compile()
@@ -104,24 +124,29 @@ def study(
     n_err = sum(r.status == "error" for r in rows)
     n_cmp = sum(r.matches is not None for r in rows)
     n_ok = sum(r.matches is True for r in rows)
+    shared = f", {run.shared} computed by another run on the same cache" if run.shared else ""
     console.print(f"{run.computed} cells computed in {run.wall_s:.1f} s on {run.workers} "
-                  f"{run.executor} worker(s), {run.cached} from the cache, {n_err} errors",
-                  highlight=False)
+                  f"{run.executor} worker(s), {run.cached} from the cache{shared}, {n_err} "
+                  "errors", highlight=False)
     if n_cmp:
         console.print(f"{n_ok} of {n_cmp} cells match the reference within "
                       f"{st.spec.reference.tolerance:g} {st.spec.reference.unit}",
                       highlight=False)
-    console.print(f"table: {out['markdown']}  csv: {out['csv']}  data: {out['hdf5']}  "
-                  f"plot: {out['plot']}", highlight=False)
+    console.print(escape(f"table: {out['markdown']}  csv: {out['csv']}  data: {out['hdf5']}  "
+                         f"plot: {out['plot']}"), highlight=False)
 
 
 def _grid(text: str, option: str):
     from ..analysis.study import linspace_spec
 
     try:
-        return linspace_spec(text, option)
+        values = linspace_spec(text, option)
     except ValueError as exc:
         raise UserError(f"{option}: {exc}") from None
+    if len(values) > 1 and not values[0] < values[-1]:
+        raise UserError(f"{option}: lo must be below hi in lo:hi:n, got {text!r} (write "
+                        "the grid from low to high)")
+    return values
 
 
 @app.command("roa")
@@ -158,6 +183,9 @@ def roa(
         scs.append((compare, load_scenario(compare, sets)))
     out = output or Path("results") / f"{scenario.stem}.roa.h5"
     png = plot or out.with_suffix(".png")
+    from ..io.targets import check_outputs
+
+    check_outputs({"-o": out, "--plot": png})
     quiet = not sys.stderr.isatty()
     announce_compile()
     maps = []
@@ -177,14 +205,13 @@ def roa(
     plot_roa(png, maps)
     for m in maps:
         if m.failed:
-            err_console.print(f"[yellow]warning:[/] {m.failed} cells of {m.name} could not be "
-                              f"computed (shown as 'error'): {m.failure}", highlight=False,
-                              soft_wrap=True)
+            _warn(f"{m.failed} cells of {m.name} could not be computed (shown as 'error'): "
+                  f"{m.failure}")
         lo, hi = m.boundary()
         i0 = int(np.argmin(np.abs(m.rate_deg_s)))
         at0 = "none" if np.isnan(hi[i0]) else f"{lo[i0]:g} .. {hi[i0]:g} deg"
-        console.print(f"[bold]{m.name}[/]: {m.stabilised.mean() * 100:.1f}% of "
+        console.print(f"[bold]{escape(m.name)}[/]: {m.stabilised.mean() * 100:.1f}% of "
                       f"{m.verdict.size} cells stabilised; at rate {m.rate_deg_s[i0]:g} deg/s "
                       f"the stabilised pitches are {at0} ({m.computed} computed, "
                       f"{m.cached} cached, {m.wall_s:.1f} s)", highlight=False)
-    console.print(f"map: {out}  picture: {png}", highlight=False)
+    console.print(escape(f"map: {out}  picture: {png}"), highlight=False)

@@ -112,3 +112,23 @@ def check_folder(path: str | Path, option: str) -> Path:
         raise TargetError(f"{option} {shown}: is a file; expected a folder")
     _folder_ok(p, shown, option)
     return p
+
+
+def check_input(path: str | Path, what: str = "file") -> os.stat_result:
+    """``path`` as an existing regular file to read (never a folder, device or pipe, which
+    could block or never end); its ``stat``. :class:`TargetError` otherwise."""
+    src = os.fspath(path)
+    try:
+        st = os.stat(src)
+    except FileNotFoundError:
+        raise TargetError(f"{src}: file not found") from None
+    except NotADirectoryError:
+        raise TargetError(f"{src}: file not found (a parent is not a folder)") from None
+    except OSError as exc:
+        raise TargetError(f"{src}: cannot read: {exc.strerror}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise TargetError(f"{src}: is a folder; expected a {what}")
+    if not stat.S_ISREG(st.st_mode):
+        raise TargetError(f"{src}: not a regular file (a device, pipe or socket); expected "
+                          f"a {what}")
+    return st

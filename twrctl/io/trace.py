@@ -27,6 +27,7 @@ import yaml
 
 from .. import __version__
 from .atomic import atomic_path
+from .targets import check_input
 
 TWR_STATES = [
     ("wheel_angle", "rad", "x1: mean wheel angle theta"),
@@ -126,9 +127,19 @@ def write_trace(path: str | Path, result, scenario: dict | None = None,
 
 def read_trace(path: str | Path) -> dict:
     """Read a trace back as plain arrays (``time``, ``x``, ``u``, ``u_cmd``, ``K``, attrs)."""
-    with h5py.File(path, "r") as h5:
+    from .tracecheck import TraceError, check_file, stored_scenario
+
+    check_input(path, "trace (HDF5)")
+    try:
+        h5 = h5py.File(path, "r")
+    except OSError:
+        raise TraceError(f"{path}: not an HDF5 file (damaged, or not written by twrctl)") from None
+    with h5:
+        check_file(h5, str(path))
         system = str(h5.attrs["system"])
         names = [n for n, _, _ in state_table(system, 6) if n in h5["states"]]
+        if "pitch" not in names:
+            raise TraceError(f"{path}: no states/pitch signal (not a twrctl trace?)")
         out = {
             "system": system,
             "time": h5["time"][()],
@@ -142,5 +153,5 @@ def read_trace(path: str | Path) -> dict:
             if group in h5:
                 out[group] = np.column_stack([h5[group][n][()] for n in names[:4]])
         if "scenario" in h5.attrs:
-            out["scenario"] = yaml.safe_load(h5.attrs["scenario"])
+            out["scenario"] = stored_scenario(h5.attrs["scenario"], str(path))
     return out

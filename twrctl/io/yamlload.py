@@ -13,14 +13,13 @@ a trace. Before any value is built it refuses
 """
 from __future__ import annotations
 
-import os
-import stat
 from pathlib import Path
 from typing import Any
 
 import yaml
 
 from .messages import InputError, brief, clip
+from .targets import TargetError, check_input
 
 #: largest YAML file read (a scenario is ~2 kB, the largest study ~20 kB)
 MAX_FILE_BYTES = 4 * 1024 * 1024
@@ -161,18 +160,9 @@ def read_text(path: str | Path, what: str = "file") -> str:
     p = Path(path)
     src = str(p)
     try:
-        st = os.stat(p)
-    except FileNotFoundError:
-        raise YamlError(f"{src}: file not found") from None
-    except NotADirectoryError:
-        raise YamlError(f"{src}: file not found (a parent is not a folder)") from None
-    except OSError as exc:
-        raise YamlError(f"{src}: cannot read: {exc.strerror}") from None
-    if stat.S_ISDIR(st.st_mode):
-        raise YamlError(f"{src}: is a folder; expected a {what}")
-    if not stat.S_ISREG(st.st_mode):
-        raise YamlError(f"{src}: not a regular file (a device, pipe or socket); expected "
-                        f"a {what}")
+        st = check_input(p, what)
+    except TargetError as exc:
+        raise YamlError(str(exc)) from None
     if st.st_size > MAX_FILE_BYTES:
         raise YamlError(f"{src}: {st.st_size:,} bytes is too large for a {what} (at most "
                         f"{MAX_FILE_BYTES:,})")

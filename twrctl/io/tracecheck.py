@@ -1,0 +1,91 @@
+"""Checks on an HDF5 trace given to ``plot`` or ``--overlay``, before reading its data.
+
+A trace from another tool, a damaged or hand-edited one, or one far larger than
+memory is refused with one line naming the file and the dataset or attribute:
+unknown plant, missing ``time``, datasets that are not numbers, signals whose
+length differs from ``time``'s, more than :data:`MAX_TRACE_BYTES` of signals,
+or a stored scenario that is not a YAML mapping.
+"""
+from __future__ import annotations
+
+from .messages import InputError, brief
+from .yamlload import YamlError, parse
+
+SYSTEMS = ("twr", "cartpole")
+#: groups whose datasets are signals over the samples of /time
+SIGNAL_GROUPS = ("states", "measured", "estimated", "inputs", "gains")
+#: largest trace read (what `plot` loads into memory)
+MAX_TRACE_BYTES = 1 << 30
+#: sections of the stored scenario read as mappings (labels, line styles)
+MAPPING_SECTIONS = ("plant", "controller", "saturation", "initial", "simulation")
+
+
+class TraceError(InputError):
+    """Not a usable twrctl trace; ``str()`` names the file and what is wrong."""
+
+
+def check_file(h5, source: str) -> None:
+    """Refuse an open ``h5py.File`` that is not a well-formed trace (reads no data)."""
+    import h5py
+    import numpy as np
+
+    system = h5.attrs.get("system")
+    if isinstance(system, bytes):
+        system = system.decode("utf-8", "replace")
+    if system not in SYSTEMS:
+        raise TraceError(f"{source}: attribute 'system' is {brief(system, 60)}; expected one "
+                         f"of {', '.join(SYSTEMS)} (not a twrctl trace?)")
+    time = h5.get("time")
+    if not isinstance(time, h5py.Dataset) or time.ndim != 1:
+        raise TraceError(f"{source}: no 1-D dataset 'time' (not a twrctl trace?)")
+    n = time.shape[0]
+    datasets = [("time", time)]
+    for g in SIGNAL_GROUPS:
+        grp = h5.get(g)
+        if grp is None:
+            continue
+        if not isinstance(grp, h5py.Group):
+            raise TraceError(f"{source}: '{g}' is not a group of signals")
+        datasets += [(f"{g}/{k}", v) for k, v in grp.items()]
+    if not isinstance(h5.get("states"), h5py.Group) or not len(h5["states"]):
+        raise TraceError(f"{source}: no group 'states' of signals (not a twrctl trace?)")
+    total = 0
+    for name, ds in datasets:
+        if not isinstance(ds, h5py.Dataset):
+            raise TraceError(f"{source}: '{name}' is not a dataset")
+        if ds.dtype.kind not in "fiu":
+            raise TraceError(f"{source}: dataset '{name}' holds {ds.dtype} values; expected "
+                             "numbers")
+        if ds.ndim == 0 or ds.shape[0] != n:
+            got = "a scalar" if ds.ndim == 0 else f"{ds.shape[0]:,} samples"
+            raise TraceError(f"{source}: dataset '{name}' has {got} but 'time' has {n:,}; "
+                             "the signals must have one sample per time")
+        total += int(np.prod(ds.shape, dtype=np.int64)) * 8
+    if total > MAX_TRACE_BYTES:
+        raise TraceError(f"{source}: its signals take {total / 2**20:,.0f} MiB, beyond the "
+                         f"limit of {MAX_TRACE_BYTES / 2**20:,.0f} MiB for a trace to plot")
+
+
+def stored_scenario(text, source: str) -> dict:
+    """The scenario stored in a trace's attributes as a mapping (never executed, bounded
+    like any YAML a user wrote)."""
+    if isinstance(text, bytes):
+        text = text.decode("utf-8", "replace")
+    if not isinstance(text, str):
+        raise TraceError(f"{source}: attribute 'scenario' is {type(text).__name__}, expected "
+                         "YAML text")
+    try:
+        sc = parse(text)
+    except YamlError as exc:
+        raise TraceError(f"{source}: attribute 'scenario': {exc}") from None
+    if not isinstance(sc, dict):
+        raise TraceError(f"{source}: attribute 'scenario' is not a mapping of scenario "
+                         f"fields (got {brief(sc, 60)})")
+    for key in MAPPING_SECTIONS:
+        if key in sc and sc[key] is not None and not isinstance(sc[key], dict):
+            raise TraceError(f"{source}: attribute 'scenario': '{key}' is "
+                             f"{brief(sc[key], 60)}, expected a mapping")
+    name = sc.get("name")
+    if name is not None and not isinstance(name, str):
+        sc["name"] = str(name)
+    return sc
