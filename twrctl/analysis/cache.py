@@ -328,9 +328,9 @@ class CellCache:
 
     # ---------------------------------------------------------------- claims
 
-    def claim(self, keys: Iterable[str]) -> set[str]:
-        """Claim the keys that have no record and no live claim of another run; the keys
-        this run now computes."""
+    def claim(self, keys: Iterable[str], limit: int | None = None) -> set[str]:
+        """Claim (at most ``limit`` of) the keys that have no record and no live claim of
+        another run; the keys this run now computes."""
         keys = list(dict.fromkeys(keys))
         now = time.time()
         mine: set[str] = set()
@@ -349,7 +349,7 @@ class CellCache:
                         f"({marks})", chunk)}
                     rows = []
                     for k in chunk:
-                        if k in done:
+                        if k in done or (limit is not None and len(mine) >= limit):
                             continue
                         c = held.get(k)
                         if c is None or c[0] == self.owner or self._stale(c, now):
@@ -440,8 +440,9 @@ class NoCache:
     def put(self, key, record) -> bool:
         return False
 
-    def claim(self, keys) -> set[str]:
-        return set(keys)
+    def claim(self, keys, limit=None) -> set[str]:
+        keys = list(keys)
+        return set(keys if limit is None else keys[:limit])
 
     def release(self, keys=None) -> None:
         pass
@@ -465,10 +466,12 @@ class NoCache:
 
 def share(cache, keys: Iterable[str], compute: Callable[[list[str]], None],
           found: Callable[[dict[str, dict]], None], *,
-          check: Callable[[dict], str | None] | None = None, poll: float = 0.25) -> int:
+          check: Callable[[dict], str | None] | None = None, batch: int | None = None,
+          poll: float = 0.25) -> int:
     """Compute the missing ``keys`` together with any other run on the same cache.
 
-    ``compute(keys)`` computes and stores the cells this run claimed; ``found(records)``
+    ``compute(keys)`` computes and stores the cells this run claimed, ``batch`` at a time
+    (so a run that starts later takes its share of the rest); ``found(records)``
     receives those another run finished meanwhile. A claim another run still holds is
     waited for; one whose owner died is taken over. Returns how many keys another run
     computed."""
@@ -476,7 +479,7 @@ def share(cache, keys: Iterable[str], compute: Callable[[list[str]], None],
     shared = 0
     with cache.heartbeats():
         while pending:
-            mine = cache.claim(pending)
+            mine = cache.claim(pending, batch)
             if mine:
                 try:
                     compute([k for k in pending if k in mine])

@@ -157,7 +157,8 @@ def roa_map(sc: Scenario, pitches, rates, executor, cache, *, source: str = "",
         if progress:
             progress(count["done"], n_todo)
 
-    shared = share(cache, list(todo), compute, found, check=check)
+    shared = share(cache, list(todo), compute, found, check=check,
+                   batch=max(2, 2 * executor.workers) * 64)
     failed, failure = count["failed"], count["failure"]
     return RoaMap(sc.name, source, pitches, rates, verdict, tdec, base,
                   computed=n_todo - shared, cached=len(flat) - n_todo + shared, failed=failed,

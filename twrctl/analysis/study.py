@@ -637,7 +637,10 @@ def run_study(study: Study, executor, cache, *,
         if progress:
             progress(run.computed, n_todo, run.cached + run.shared)
 
-    share(cache, list(todo), compute, found, check=check)
+    # a batch of claims keeps the pool busy and leaves the rest to a concurrent run
+    per_task = 1 if study.spec.compute.kind == "max_angle" else 32
+    share(cache, list(todo), compute, found, check=check,
+          batch=max(2, 2 * executor.workers) * per_task)
     run.wall_s = time.perf_counter() - t0
     return run
 
