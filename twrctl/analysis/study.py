@@ -935,6 +935,9 @@ def plot(path: Path, study: Study, rows: list[Row]) -> None:
 def output_paths(study: Study, stem: Path | None = None) -> dict[str, Path]:
     """The four outputs of a study: HDF5, Markdown, CSV and PNG next to each other."""
     stem = Path(stem) if stem is not None else study.output_stem
+    if not stem.name or stem.name in (".", ".."):
+        from ..io.targets import TargetError
+        raise TargetError(f"-o {stem}: expected a path stem such as results/studies/name")
     return {k: stem.with_name(stem.name + ext) for k, ext in
             (("hdf5", ".h5"), ("markdown", ".md"), ("csv", ".csv"), ("plot", ".png"))}
 

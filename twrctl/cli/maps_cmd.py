@@ -12,6 +12,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
+from ..io.messages import InputError
 from .main import ForceOpt, SetOpt, UserError, app, console, err_console, guarded, load_scenario
 
 
@@ -63,6 +64,8 @@ def _trajectory_from_trace(path: Path, sc) -> tuple:
         tr = read_trace(path)
     except FileNotFoundError:
         raise UserError(f"{path}: file not found") from None
+    except InputError:
+        raise
     except (OSError, KeyError, ValueError) as exc:
         raise UserError(f"{path}: not a twrctl HDF5 trace ({type(exc).__name__}: "
                         f"{exc})") from None
@@ -224,9 +227,10 @@ def controllability_map(
         traj = _trajectory_from_trace(overlay, sc)
     own = cm.spec_from_problem(problem).n_states  # the scenario's own system size
     suffix = kind if spec.n_states == own else f"{kind}-{spec.n_states}state"
-    out = output or Path("results") / f"{scenario.stem}.{suffix}.h5"
+    from ..io.targets import check_output, check_outputs
+
+    out = check_output(output or Path("results") / f"{scenario.stem}.{suffix}.h5")
     out_png = png or out.with_suffix(".png")
-    from ..io.targets import check_outputs
 
     check_outputs({"-o": out, "--png": None if no_png else out_png})
     quiet = as_json or not sys.stderr.isatty()

@@ -8,6 +8,7 @@ import typer
 
 from rich.markup import escape
 
+from ..io.messages import InputError
 from .main import UserError, app, console, guarded
 
 
@@ -77,6 +78,8 @@ def plot(
     for p in files:
         try:
             tr = read_trace(p)
+        except InputError:
+            raise
         except (OSError, KeyError, ValueError) as exc:
             raise UserError(f"{p}: cannot read the trace ({type(exc).__name__}: "
                             f"{exc})") from None

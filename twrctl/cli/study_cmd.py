@@ -181,10 +181,10 @@ def roa(
     scs = [(scenario, load_scenario(scenario, sets))]
     if compare is not None:
         scs.append((compare, load_scenario(compare, sets)))
-    out = output or Path("results") / f"{scenario.stem}.roa.h5"
-    png = plot or out.with_suffix(".png")
-    from ..io.targets import check_outputs
+    from ..io.targets import check_output, check_outputs
 
+    out = check_output(output or Path("results") / f"{scenario.stem}.roa.h5")
+    png = plot or out.with_suffix(".png")
     check_outputs({"-o": out, "--plot": png})
     quiet = not sys.stderr.isatty()
     announce_compile()

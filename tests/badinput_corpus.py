@@ -1,0 +1,475 @@
+"""A corpus of bad inputs for every command, and the rule each must meet.
+
+Used by ``tests/test_bad_input.py`` (every case, in process) and by
+``benchmarks/bad_inputs.py`` (the figures of the README's "what bad input gets"
+table). Each case is one command line, run in process with typer's runner in
+a fresh working folder; the rule for ``expect="refused"``: exit code 2, exactly
+one line on stderr that starts with ``error:``, at most 700 characters, no
+traceback, and no file written anywhere in the working folder. For
+``expect="any"`` (mutations that may well be valid) a normal run (exit 0) is
+also fine, but never a traceback.
+"""
+from __future__ import annotations
+
+import json
+import os
+import stat
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import h5py
+import numpy as np
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+THESIS = ROOT / "scenarios" / "thesis"
+BASE = THESIS / "twr-ev3-freezing-A.yaml"
+ROBOT = ROOT / "scenarios" / "robot" / "twr-ev3-freezing-A.yaml"
+STUDY_BASE = ROOT / "studies" / "bases" / "twr-ev3.yaml"
+#: a fast, valid run of the base scenario (1.5 s of simulated time)
+FAST = ["--set", "simulation.duration=1.5"]
+MAX_LINE = 700
+
+
+@dataclass
+class Case:
+    cls: str  # the class of bad input (a row of the README table)
+    label: str
+    argv: list[str]
+    expect: str = "refused"  # "refused" | "any"
+
+
+@dataclass
+class Outcome:
+    ok: bool
+    code: int
+    line: str
+    why: str = ""
+
+
+def snapshot(folder: Path) -> dict[str, float]:
+    out = {}
+    for dirpath, dirnames, files in os.walk(folder):
+        for name in files + dirnames:
+            p = Path(dirpath) / name
+            try:
+                out[str(p)] = os.lstat(p).st_mtime_ns
+            except OSError:
+                pass
+    return out
+
+
+def judge(case: Case, code: int, stderr: str, before: dict, after: dict) -> Outcome:
+    lines = [ln for ln in stderr.splitlines() if ln.strip()]
+    line = lines[-1] if lines else ""
+    if "Traceback" in stderr:
+        return Outcome(False, code, line, "traceback")
+    if case.expect == "any" and code == 0:
+        return Outcome(True, code, line)
+    if code != 2:
+        return Outcome(False, code, line, f"exit code {code}")
+    if len(lines) != 1 or not lines[0].startswith("error:"):
+        return Outcome(False, code, line, f"{len(lines)} stderr lines")
+    if len(lines[0]) > MAX_LINE:
+        return Outcome(False, code, line[:200], f"a {len(lines[0])}-character line")
+    written = sorted(set(after) - set(before))
+    changed = sorted(k for k in before if k in after and after[k] != before[k])
+    if written or changed:
+        return Outcome(False, code, line, f"wrote {(written + changed)[:3]}")
+    return Outcome(True, code, line)
+
+
+def run_case(case: Case, work: Path, invoke: Callable[[list[str]], tuple[int, str]]) -> Outcome:
+    """Run one case in ``work`` (the cwd) with ``invoke(argv) -> (exit code, stderr)``."""
+    before = snapshot(work)
+    code, err = invoke(case.argv)
+    return judge(case, code, err, before, snapshot(work))
+
+
+def cli_invoke(argv: list[str]) -> tuple[int, str]:
+    """typer's runner over the real app (stderr apart); exit code and stderr."""
+    from typer.testing import CliRunner
+
+    from twrctl.cli.main import app
+
+    r = CliRunner().invoke(app, argv)
+    err = r.stderr
+    if r.exception is not None and not isinstance(r.exception, SystemExit):
+        import traceback
+        err += "".join(traceback.format_exception(r.exception))
+    return r.exit_code, err
+
+
+# ------------------------------------------------------------------ building the corpus
+
+def _float_leaves(d, prefix=""):
+    """Dotted paths of the float fields of a resolved scenario (lists: their first entry)."""
+    out = []
+    for k, v in d.items():
+        p = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out += _float_leaves(v, p + ".")
+        elif isinstance(v, float):
+            out.append((p, None))
+        elif isinstance(v, list) and v and all(isinstance(x, float) for x in v):
+            out.append((p, v))
+    return out
+
+
+def _bomb(levels: int = 9) -> str:
+    lines = ['a0: &a0 ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]']
+    for i in range(1, levels):
+        lines.append(f"a{i}: &a{i} [" + ",".join([f"*a{i - 1}"] * 9) + "]")
+    return "\n".join(lines) + f"\nname: *a{levels - 1}\n"
+
+
+def _write_trace_like(p: Path, *, system="twr", n=50, lengths=None, string=False,
+                      huge=False, scenario: str | None = "name: x\n", no_time=False):
+    with h5py.File(p, "w") as h5:
+        h5.attrs["system"] = system
+        if scenario is not None:
+            h5.attrs["scenario"] = scenario
+        if huge == "all":
+            n = 2 ** 31
+            h5.create_dataset("time", shape=(n,), dtype="f8", chunks=(1 << 16,))
+        elif not no_time:
+            h5.create_dataset("time", data=np.linspace(0, 1, n))
+        g = h5.create_group("states")
+        for j, name in enumerate(["wheel_angle", "wheel_rate", "pitch", "pitch_rate",
+                                  "wheel_integral"]):
+            m = (lengths or {}).get(name, n)
+            if huge == "all":
+                g.create_dataset(name, shape=(n,), dtype="f8", chunks=(1 << 16,))
+            elif huge and name == "pitch":
+                g.create_dataset(name, shape=(2 ** 34,), dtype="f8", chunks=(1 << 16,))
+            elif string and name == "pitch":
+                g.create_dataset(name, data=np.array(["a"] * m, dtype=object),
+                                 dtype=h5py.string_dtype())
+            else:
+                g.create_dataset(name, data=np.zeros(m))
+        gi = h5.create_group("inputs")
+        for name, shape in (("commanded", (n, 2)), ("applied", (n, 2)), ("K", (n, 2, 5))):
+            grp = h5.require_group("gains" if name == "K" else "inputs")
+            if huge == "all":
+                grp.create_dataset(name, shape=shape, dtype="f8", chunks=(1 << 14,) + shape[1:])
+            else:
+                grp.create_dataset(name, data=np.zeros(shape))
+
+
+def build(work: Path) -> list[Case]:
+    """Create the input files under ``work/in`` and return every case (outputs would go to
+    ``work/out``, which must stay empty)."""
+    from twrctl.io.scenario import load, resolved_dict
+
+    inp = work / "in"
+    inp.mkdir(parents=True, exist_ok=True)
+    out = work / "out"
+    out.mkdir(exist_ok=True)
+    base_text = BASE.read_text()
+    cases: list[Case] = []
+
+    def f(name: str, data: bytes | str) -> str:
+        p = inp / name
+        p.write_bytes(data.encode() if isinstance(data, str) else data)
+        return str(p)
+
+    o = str(out / "x.h5")
+
+    # ---- encoding and YAML structure: every YAML a user gives (scenario, study, its base)
+    study = {"name": "corpus study", "base": str(STUDY_BASE),
+             "set": {"controller.kind": "lqr", "simulation.duration": 1.5},
+             "compute": {"kind": "simulate", "value": "peak_pitch_deg"},
+             "axes": [{"path": "saturation.vmax", "values": [8.3, 12]}]}
+    study_text = yaml.safe_dump(study, sort_keys=False)
+    texts = {"scenario": base_text, "study": study_text}
+    variants = {
+        "latin-1": lambda t: t.replace("name: ", "name: café ", 1).encode("latin-1"),
+        "utf-16": lambda t: t.encode("utf-16"),
+        "utf-16-be": lambda t: t.encode("utf-16-be"),
+        "utf-32": lambda t: t.encode("utf-32"),
+        "binary": lambda t: bytes(range(256)) * 4,
+        "nul byte": lambda t: t.encode() + b"\x00",
+        "deep list": lambda t: ("x: " + "[" * 5000 + "]" * 5000 + "\n" + t).encode(),
+        "deep map": lambda t: ("x:\n" + "".join(" " * i + f"k{i}:\n" for i in range(1, 300))
+                               + " " * 300 + "v: 1\n" + t).encode(),
+        "deep flow map": lambda t: ("x: " + "{a: " * 2000 + "1" + "}" * 2000 + "\n" + t).encode(),
+        "alias bomb": lambda t: _bomb().encode(),
+        "alias bomb, small": lambda t: (t + "\n" + _bomb(7).replace("name:", "descr:")).encode(),
+        "recursive alias": lambda t: b"a: &a [*a]\n" + t.encode(),
+        "duplicate top key": lambda t: (t + "\nname: again\n").encode(),
+        "duplicate nested key": lambda t: t.replace("plant:\n", "plant:\n  system: twr\n", 1)
+        .encode() if "plant:\n" in t else (t.replace("compute:", "compute: {}\ncompute:", 1)
+                                           .encode()),
+        "empty": lambda t: b"",
+        "only a comment": lambda t: b"# nothing\n",
+        "a list": lambda t: b"- 1\n- 2\n",
+        "a scalar": lambda t: b"42\n",
+        "not YAML": lambda t: b"name: [unclosed\n",
+        "tab indentation": lambda t: b"name: x\nplant:\n\tsystem: twr\n",
+        "python tag": lambda t: b"name: !!python/object/apply:os.system ['true']\n",
+        "5000-digit int": lambda t: (t + "\nx: " + "9" * 5000 + "\n").encode(),
+        "huge file": lambda t: t.encode() + b"#" * (5 * 1024 * 1024),
+        "undefined alias": lambda t: (t + "\nx: *nowhere\n").encode(),
+    }
+    for what, text in texts.items():
+        for vname, make in variants.items():
+            p = f(f"{what}-{vname.replace(' ', '_')}.yaml", make(text))
+            argv = (["simulate", p, "-o", o] if what == "scenario"
+                    else ["study", p, "-o", str(out / "st"), "--cache", str(out / "c")])
+            cases.append(Case("YAML and encoding", f"{what}: {vname}", argv))
+    # a study whose base is damaged
+    for vname in ("utf-16", "alias bomb", "duplicate top key", "binary"):
+        bp = f(f"base-{vname.replace(' ', '_')}.yaml", variants[vname](base_text))
+        sp = f(f"study-with-base-{vname.replace(' ', '_')}.yaml",
+               yaml.safe_dump({**study, "base": bp}))
+        cases.append(Case("YAML and encoding", f"study base: {vname}",
+                          ["study", sp, "--dry-run", "--cache", str(out / "c")]))
+    for v in ("*a", "&a [*a]", "[" * 3000 + "]" * 3000):
+        cases.append(Case("YAML and encoding", f"--set value {v[:12]}",
+                          ["simulate", str(BASE), "--set", f"initial.pitch={v}", "-o", o]))
+    cases.append(Case("YAML and encoding", "scenario is a folder", ["simulate", str(inp), "-o", o]))
+    cases.append(Case("YAML and encoding", "scenario is a device",
+                      ["simulate", "/dev/zero", "-o", o]))
+    cases.append(Case("YAML and encoding", "scenario missing",
+                      ["simulate", str(inp / "nope.yaml"), "-o", o]))
+
+    # ---- non-finite numbers wherever a float is meant: every float field of three scenarios
+    for scen in (BASE, ROBOT, THESIS / "twr-ev3-freezing-ekf-A-hard-8v3.yaml"):
+        res = resolved_dict(load(scen))
+        for path, lst in _float_leaves(res):
+            for bad in (".inf", "-.inf", ".nan", "'1e999'"):
+                val = f"[{bad}" + ", 1" * (len(lst) - 1) + "]" if lst else bad
+                cases.append(Case("non-finite numbers", f"{scen.stem}: {path}={bad}",
+                                  ["simulate", str(scen), "--set", f"{path}={val}", "-o", o]))
+    for path in ("plant.params.M", "plant.motor.Kt", "design.params.H"):
+        cases.append(Case("non-finite numbers", f"{path}=.inf",
+                          ["simulate", str(BASE), "--set", f"{path}=.inf", "-o", o]))
+    for opt in ("--lo", "--hi", "--tol", "--coarse-step"):
+        for bad in ("inf", "-inf", "nan"):
+            cases.append(Case("non-finite numbers", f"sweep-angle {opt} {bad}",
+                              ["sweep-angle", str(BASE), opt, bad, "-o", str(out / "s.json")]))
+    for key in ("lo", "hi", "tol", "coarse_step"):
+        sp = f(f"study-compute-{key}.yaml", yaml.safe_dump(
+            {**study, "compute": {"kind": "max_angle", key: float("inf")}}))
+        cases.append(Case("non-finite numbers", f"study compute.{key}: .inf",
+                          ["study", sp, "--dry-run", "--cache", str(out / "c")]))
+    sp = f("study-range-inf.yaml", yaml.safe_dump(
+        {**study, "axes": [{"path": "saturation.vmax",
+                            "range": {"start": 1, "stop": float("inf"), "num": 3}}]}))
+    cases.append(Case("non-finite numbers", "study range stop .inf",
+                      ["study", sp, "--dry-run", "--cache", str(out / "c")]))
+    sp = f("study-tolerance-nan.yaml", yaml.safe_dump(
+        {**study, "reference": {"tolerance": float("nan")}}))
+    cases.append(Case("non-finite numbers", "study reference.tolerance .nan",
+                      ["study", sp, "--dry-run", "--cache", str(out / "c")]))
+    for opt, val in (("--x3", "-20:inf:1"), ("--x4", "nan:130:5")):
+        cases.append(Case("non-finite numbers", f"lut {opt} {val}",
+                          ["lut", str(BASE), opt, val, "-o", str(out / "t.json")]))
+    for opt, val in (("--pitch", "-10:inf:3"), ("--rate", "nan:1:3")):
+        other = ["--rate", "0:0:1"] if opt == "--pitch" else ["--pitch", "0:0:1"]
+        cases.append(Case("non-finite numbers", f"roa {opt} {val}",
+                          ["roa", str(BASE), opt, val, *other, "-o", str(out / "r.h5"),
+                           "--cache", str(out / "c")]))
+
+    # ---- resources: refused before allocating, with --force as the override
+    for sets, label in ((["simulation.duration=1e6"], "duration 1e6 s"),
+                        (["simulation.dt=1e-9", "simulation.duration=10"], "dt 1e-9 s"),
+                        (["simulation.duration=1000"], "1000 s recorded (memory)"),
+                        (["simulation.dt=1e-12", "simulation.duration=1e6"], "1e18 steps")):
+        argv = ["simulate", str(BASE), "-o", o]
+        for s in sets:
+            argv += ["--set", s]
+        cases.append(Case("resources", f"simulate {label}", argv))
+    cases.append(Case("resources", "simulate --no-trace 1e9 steps",
+                      ["simulate", str(BASE), "--no-trace", "--set", "simulation.duration=1e5"]))
+    cases.append(Case("resources", "sweep-angle over 1e9 steps per run",
+                      ["sweep-angle", str(BASE), "--set", "simulation.dt=1e-8",
+                       "-o", str(out / "s.json")]))
+    sweep_bad = [(["--tol", "1e-7", "--coarse-step", "1e-7"], "tol and coarse step 1e-7"),
+                 (["--tol", "1e-7"], "tol 1e-7"), (["--coarse-step", "0"], "coarse step 0"),
+                 (["--coarse-step", "-5"], "coarse step -5"), (["--tol", "0"], "tol 0"),
+                 (["--tol", "-1"], "tol -1"), (["--coarse-step", "0.01"], "coarse below tol"),
+                 (["--tol", "0.001", "--coarse-step", "0.001"], "90,000 runs"),
+                 (["--lo", "-200", "--hi", "200"], "range -200..200"),
+                 (["--hi", "91"], "hi 91"), (["--lo", "-90.5"], "lo -90.5"),
+                 (["--lo", "50", "--hi", "10"], "lo above hi"), (["--lo", "10", "--hi", "10"], "lo = hi"),
+                 (["--hi", "1e308"], "hi 1e308"), (["--tol", "100"], "tol beyond the range"),
+                 (["-j", "0"], "jobs 0")]
+    for args, label in sweep_bad:
+        cases.append(Case("resources", f"sweep-angle {label}",
+                          ["sweep-angle", str(BASE), *args, "-o", str(out / "s.json")]))
+    for sets, label in ((["sweep.coarse_step=0"], "sweep.coarse_step 0"),
+                        (["sweep.hi=120"], "sweep.hi 120"), (["sweep.tol=-0.1"], "sweep.tol < 0")):
+        cases.append(Case("resources", f"scenario {label}",
+                          ["sweep-angle", str(BASE), "--set", sets[0], "-o", str(out / "s.json")]))
+    for args, label in ((["--x3", "-90:90:0.01"], "x3 step 0.01 (18,001 x 53)"),
+                        (["--x3", "-20:20:0.001", "--x4", "-130:130:0.01"], "40 million cells"),
+                        (["--x3", "-20:20:0"], "x3 step 0"), (["--x3", "20:-20:1"], "x3 inverted"),
+                        (["--x3", "1:20:1"], "no upright"), (["--x3", "a:b:c"], "not numbers")):
+        cases.append(Case("resources", f"lut {label}",
+                          ["lut", str(BASE), *args, "-o", str(out / "t.json")]))
+    for args, label in ((["--x3", "-90:90:3000", "--x4", "-1e5:1e5:3000"], "9 million cells"),
+                        (["--x3", "-90:90:0"], "n 0"), (["--x3", "90:-90:10"], "inverted")):
+        cases.append(Case("resources", f"controllability-map {label}",
+                          ["controllability-map", str(BASE), *args, "-o", str(out / "m.h5")]))
+    for p_, r_, label in (("10:-10:5", "0:0:1", "pitch 10:-10:5"),
+                          ("-100:100:5", "0:0:1", "pitch beyond 90"),
+                          ("-90:90:1000", "-600:600:1000", "a million cells"),
+                          ("0:0:0", "0:0:1", "no values"), ("0:1", "0:0:1", "two fields"),
+                          ("-10:10:3", "5:-5:3", "rate inverted")):
+        cases.append(Case("resources", f"roa {label}",
+                          ["roa", str(BASE), "--pitch", p_, "--rate", r_, "-o", str(out / "r.h5"),
+                           "--cache", str(out / "c")]))
+    big = {**study, "axes": [{"path": "saturation.vmax", "range": "1:12:200"},
+                             {"path": "initial.pitch", "range": "0:30:100"}]}
+    cases.append(Case("resources", "study of 20,000 cells",
+                      ["study", f("study-big.yaml", yaml.safe_dump(big)), "--dry-run",
+                       "--cache", str(out / "c")]))
+    cases.append(Case("resources", "study cell of 1e9 steps",
+                      ["study", f("study-long.yaml", yaml.safe_dump(
+                          {**study, "set": {"simulation.duration": 1e5}})), "--dry-run",
+                       "--cache", str(out / "c")]))
+    cases.append(Case("resources", "study compute.tol 1e-7",
+                      ["study", f("study-tol.yaml", yaml.safe_dump(
+                          {**study, "compute": {"kind": "max_angle", "tol": 1e-7,
+                                                "coarse_step": 1e-7}})),
+                       "--dry-run", "--cache", str(out / "c")]))
+
+    # ---- output targets, for every command that writes
+    ro = Path("/proc/self") if os.geteuid() == 0 else inp / "readonly"
+    if os.geteuid() != 0:
+        ro.mkdir(exist_ok=True)
+        ro.chmod(stat.S_IRUSR | stat.S_IXUSR)
+    afile = f("a-file.txt", "not a folder\n")
+    trace = inp / "good.h5"
+    _write_trace_like(trace)
+    targets = {"a folder": str(out), "a path under a file": f"{afile}/x.h5",
+               "an unwritable folder": str(ro / "x.h5"), "a device": "/dev/null",
+               "an empty name": "",
+               "a 300-byte name": str(out / ("n" * 300 + ".h5"))}
+    commands = {
+        "simulate": lambda t: ["simulate", str(BASE), "-o", t, *FAST],
+        "sweep-angle": lambda t: ["sweep-angle", str(BASE), "-o", t],
+        "sweep-angle --plot": lambda t: ["sweep-angle", str(BASE), "-o", str(out / "s.json"),
+                                         "--plot", t],
+        "lut": lambda t: ["lut", str(BASE), "-o", t, "-f", "json"],
+        "controllability-map": lambda t: ["controllability-map", str(BASE), "-o", t],
+        "controllability-map --png": lambda t: ["controllability-map", str(BASE), "-o",
+                                                str(out / "m.h5"), "--png", t],
+        "roa": lambda t: ["roa", str(BASE), "--pitch", "0:0:1", "--rate", "0:0:1", "-o", t,
+                          "--cache", str(out / "c")],
+        "study": lambda t: ["study", f("study-ok.yaml", study_text), "-o", t,
+                            "--cache", str(out / "c")],
+        "plot": lambda t: ["plot", str(trace), "-o", t],
+    }
+    for cname, make in commands.items():
+        for tname, t in targets.items():
+            if cname == "study" and tname in ("a folder", "a device"):
+                continue  # the study's -o is a stem (-o out writes out.h5, out.md, ...)
+            cases.append(Case("output targets", f"{cname} -o {tname}", make(t)))
+    (out / "taken.md").mkdir(exist_ok=True)
+    cases.append(Case("output targets", "study -o STEM where STEM.md is a folder",
+                      commands["study"](str(out / "taken"))))
+    (out / "dev").mkdir(exist_ok=True)
+    os.symlink("/dev/null", out / "dev" / "st.h5") if not (out / "dev" / "st.h5").exists() \
+        else None
+    cases.append(Case("output targets", "study -o STEM where STEM.h5 is a device",
+                      commands["study"](str(out / "dev" / "st"))))
+    for tname, t in (("a file", afile), ("a path under a file", f"{afile}/c"),
+                     ("an unwritable folder", str(ro / "c")), ("a device", "/dev/null")):
+        cases.append(Case("output targets", f"study --cache {tname}",
+                          ["study", f("study-ok.yaml", study_text), "--cache", t,
+                           "-o", str(out / "st")]))
+        cases.append(Case("output targets", f"roa --cache {tname}",
+                          ["roa", str(BASE), "--pitch", "0:0:1", "--rate", "0:0:1", "--cache", t,
+                           "-o", str(out / "r.h5")]))
+    cases.append(Case("output targets", "roa -o and --plot the same file",
+                      ["roa", str(BASE), "--pitch", "0:0:1", "--rate", "0:0:1", "-o",
+                       str(out / "r.png"), "--plot", str(out / "r.png"),
+                       "--cache", str(out / "c")]))
+
+    # ---- traces given to plot and --overlay
+    bad_traces = {
+        "mismatched lengths": dict(lengths={"pitch": 49}),
+        "unknown system": dict(system="hovercraft"),
+        "a string dataset": dict(string=True),
+        "a 16-GiB dataset": dict(huge=True),
+        "2^31 samples (300 GiB)": dict(huge="all"),
+        "no time": dict(no_time=True),
+        "stored scenario not YAML": dict(scenario="name: [unclosed"),
+        "stored scenario a list": dict(scenario="- 1\n- 2\n"),
+        "stored scenario an alias bomb": dict(scenario=_bomb()),
+        "stored scenario initial a string": dict(scenario="name: x\ninitial: up\n"),
+    }
+    for tname, kw in bad_traces.items():
+        p = inp / f"trace-{tname.replace(' ', '_')}.h5"
+        _write_trace_like(p, **kw)
+        cases.append(Case("traces", f"plot: {tname}", ["plot", str(p), "-o", str(out / "p.png")]))
+        cases.append(Case("traces", f"plot overlaid: {tname}",
+                          ["plot", str(trace), str(p), "-o", str(out / "p.png")]))
+        cases.append(Case("traces", f"--overlay: {tname}",
+                          ["controllability-map", str(BASE), "--overlay", str(p),
+                           "--x3", "-10:10:5", "--x4", "-10:10:5", "-o", str(out / "m.h5")]))
+    for tname, data in (("not HDF5", b"just text\n"), ("empty", b""),
+                        ("truncated HDF5", trace.read_bytes()[:2000])):
+        p = f(f"trace-{tname.replace(' ', '_')}.h5", data)
+        cases.append(Case("traces", f"plot: {tname}", ["plot", p, "-o", str(out / "p.png")]))
+        cases.append(Case("traces", f"--overlay: {tname}",
+                          ["controllability-map", str(BASE), "--overlay", p,
+                           "--x3", "-10:10:5", "--x4", "-10:10:5", "-o", str(out / "m.h5")]))
+    cases.append(Case("traces", "plot: a folder", ["plot", str(inp), "-o", str(out / "p.png")]))
+    cases.append(Case("traces", "plot: a device", ["plot", "/dev/zero", "-o", str(out / "p.png")]))
+
+    # ---- messages: user text is never markup; ragged matrices name the field
+    for text in ("[/]", "[bold]x", "[red]", "a:b:c", ":smile:", "[link=x]y[/link]", "$x^$"):
+        safe = text.replace("/", "_")
+        p = inp / f"missing {safe}.yaml"
+        cases.append(Case("messages", f"missing file {text}", ["simulate", str(p), "-o", o]))
+        cases.append(Case("messages", f"--set value {text}",
+                          ["simulate", str(BASE), "--set", f"model={text}", "-o", o]))
+        cases.append(Case("messages", f"unknown field {text}",
+                          ["simulate", str(BASE), "--set", f"initial.x{text}=1", "-o", o]))
+        cases.append(Case("messages", f"-o under a file {text}",
+                          ["simulate", str(BASE), "-o", f"{afile}/{text}.h5"]))
+    for path, val in (("controller.Q", "[[1,2],[3]]"), ("controller.R", "[[1],[2,3]]"),
+                      ("controller.Q", "[[1,2,3,4,5],[1,2,3,4,5],[1],[1,2,3,4,5],[1,2,3,4,5]]"),
+                      ("controller.Q", "[1,2,3]"), ("controller.Q", "[a, b]"),
+                      ("controller.Q", "[[1,2],[2]]")):
+        cases.append(Case("messages", f"ragged {path} {val[:20]}",
+                          ["simulate", str(BASE), "--set", f"{path}={val}", "-o", o]))
+    ekf = THESIS / "twr-ev3-freezing-ekf-A.yaml"
+    for path in ("estimator.Qk", "estimator.Rk"):
+        cases.append(Case("messages", f"ragged {path}",
+                          ["simulate", str(ekf), "--set", f"{path}=[[1,2],[3]]", "-o", o]))
+    return cases
+
+
+def check_line_names_what(case: Case, line: str) -> str | None:
+    """Extra rules for some classes: the literal user text survives (no markup)."""
+    if case.cls == "messages" and case.label.startswith(("missing file", "-o under")):
+        text = case.label.split(" ", 2)[-1].split("file ", 1)[-1]
+        text = case.label.rsplit(" ", 1)[-1]
+        if text.replace("/", "_") not in line and text not in line:
+            return f"the message lost the text {text!r}"
+    if case.label.startswith("ragged") and case.label.split()[1] not in line:
+        return "the message does not name the field"
+    return None
+
+
+def summary(results: list[tuple[Case, Outcome]]) -> dict:
+    by: dict[str, dict] = {}
+    for case, res in results:
+        row = by.setdefault(case.cls, {"tried": 0, "refused": 0, "ran": 0, "failed": []})
+        row["tried"] += 1
+        if res.ok and res.code == 2:
+            row["refused"] += 1
+        elif res.ok:
+            row["ran"] += 1
+        else:
+            row["failed"].append(f"{case.label}: {res.why}: {res.line[:160]}")
+    return by
+
+
+if __name__ == "__main__":  # pragma: no cover
+    print(json.dumps({"see": "benchmarks/bad_inputs.py"}))
