@@ -1,0 +1,137 @@
+"""Ctrl-C and SIGTERM at any moment: exit 130 / 143, no traceback, the target absent or
+whole, no temporary file left; a SIGKILL's leftovers removed by the next run."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+BASE = ROOT / "scenarios" / "thesis" / "twr-ev3-freezing-A.yaml"
+CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}
+
+
+def spawn(*args, cwd=None) -> subprocess.Popen:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.Popen([sys.executable, "-m", "twrctl", *map(str, args)], cwd=cwd,
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def handlers_installed(pid: int) -> bool:
+    """twrctl's own SIGTERM handler is in place (SigCgt of /proc/PID/status)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    mask = int(next(ln for ln in status.splitlines() if ln.startswith("SigCgt")).split()[1], 16)
+    return bool(mask & (1 << (signal.SIGTERM - 1)))
+
+
+def wait_for(cond, timeout=120.0, what=""):
+    t0 = time.monotonic()
+    while not cond():
+        if time.monotonic() - t0 > timeout:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.005)
+
+
+def temporaries(folder: Path) -> list[Path]:
+    return [p for p in folder.iterdir() if p.name.startswith(".")]
+
+
+def finish(p: subprocess.Popen, sig) -> str:
+    p.send_signal(sig)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == CODES[sig], err
+    assert "Traceback" not in err and "Exception ignored" not in err, err
+    return err
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_during_start_up_imports(tmp_path, sig):
+    out = tmp_path / "t.h5"
+    p = spawn("simulate", BASE, "-o", out)
+    wait_for(lambda: handlers_installed(p.pid) or p.poll() is not None, what="start-up")
+    err = finish(p, sig)  # lands in the imports (or at the latest in the run)
+    assert "no output was written" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_during_the_hdf5_write_keeps_the_old_file(tmp_path, sig):
+    out = tmp_path / "t.h5"
+    old = spawn("simulate", BASE, "-o", out, "--set", "simulation.duration=1.5")
+    assert old.wait(timeout=300) == 0, old.stderr.read()
+    before = out.read_bytes()
+    p = spawn("simulate", BASE, "-o", out, "--set", "simulation.duration=40")
+    wait_for(lambda: temporaries(tmp_path) or p.poll() is not None, what="the temporary file")
+    assert p.poll() is None, "the write ended before the signal"
+    err = finish(p, sig)
+    assert "no output was written" in err
+    assert out.read_bytes() == before  # whole: the previous file, untouched
+    assert temporaries(tmp_path) == []
+
+
+def test_sigkill_leftovers_are_removed_by_the_next_run(tmp_path):
+    out = tmp_path / "t.h5"
+    p = spawn("simulate", BASE, "-o", out, "--set", "simulation.duration=40")
+    wait_for(lambda: temporaries(tmp_path) or p.poll() is not None, what="the temporary file")
+    p.kill()
+    p.wait()
+    left = temporaries(tmp_path)
+    assert left and not out.exists()
+    q = spawn("simulate", BASE, "-o", out, "--set", "simulation.duration=1.5")
+    assert q.wait(timeout=300) == 0, q.stderr.read()
+    assert temporaries(tmp_path) == []
+    with h5py.File(out) as h5:
+        assert h5["time"].shape[0] == 15001
+
+
+def test_sigterm_during_a_parallel_sweep_keeps_the_verdicts(tmp_path):
+    out = tmp_path / "s.json"
+    p = spawn("sweep-angle", BASE, "-j", "2", "-o", out, "--set",
+              "controller.solver=scipy", "--set", "simulation.duration=3")
+    wait_for(lambda: handlers_installed(p.pid), what="start-up")
+    time.sleep(4.0)  # inside the sweep: the scipy path is slow
+    err = finish(p, signal.SIGTERM)
+    assert "terminated (SIGTERM): these outputs were written completely" in err
+    data = json.loads(out.read_text())
+    assert data["interrupted"] is True
+    assert temporaries(tmp_path) == []
+
+
+def test_study_interrupted_while_writing_says_which_outputs_exist(tmp_path, monkeypatch):
+    """The interrupt lands while the picture (the last output) is drawn."""
+    from typer.testing import CliRunner
+
+    import badinput_corpus as bc
+    from twrctl.analysis import study as st
+    from twrctl.cli.main import app
+
+    def interrupted_plot(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(st, "plot", interrupted_plot)
+    import yaml
+    spec = {"name": "int", "base": str(bc.STUDY_BASE),
+            "set": {"controller.kind": "lqr", "simulation.duration": 1.5},
+            "compute": {"kind": "simulate", "value": "peak_pitch_deg"},
+            "axes": [{"path": "saturation.vmax", "values": [8.3]}]}
+    sp = tmp_path / "s.yaml"
+    sp.write_text(yaml.safe_dump(spec))
+    r = CliRunner().invoke(app, ["study", str(sp), "-o", str(tmp_path / "o"), "--cache",
+                                 str(tmp_path / "c")])
+    assert r.exit_code == 130
+    written = sorted(p.name for p in tmp_path.iterdir() if p.name.startswith("o."))
+    assert written == ["o.csv", "o.h5", "o.md"]
+    line = r.stderr.strip().splitlines()[-1]
+    for name in written:
+        assert name in line
+    assert "o.png" not in line and "nothing else was written" in line
