@@ -11,7 +11,6 @@ also fine, but never a traceback.
 """
 from __future__ import annotations
 
-import json
 import os
 import stat
 from dataclasses import dataclass, field
@@ -471,5 +470,40 @@ def summary(results: list[tuple[Case, Outcome]]) -> dict:
     return by
 
 
-if __name__ == "__main__":  # pragma: no cover
-    print(json.dumps({"see": "benchmarks/bad_inputs.py"}))
+# ------------------------------------------------------------------ interrupts (processes)
+
+def spawn(*args, cwd=None):
+    """``python -m twrctl ARGS`` as a child process (this worktree's code)."""
+    import subprocess
+    import sys
+
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.Popen([sys.executable, "-m", "twrctl", *map(str, args)], cwd=cwd,
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def handlers_installed(pid: int) -> bool:
+    """twrctl's own SIGTERM handler is in place (SigCgt of /proc/PID/status)."""
+    import signal
+
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    mask = int(next(ln for ln in status.splitlines() if ln.startswith("SigCgt")).split()[1], 16)
+    return bool(mask & (1 << (signal.SIGTERM - 1)))
+
+
+def wait_for(cond, timeout: float = 120.0, what: str = "") -> None:
+    import time
+
+    t0 = time.monotonic()
+    while not cond():
+        if time.monotonic() - t0 > timeout:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.005)
+
+
+def temporaries(folder: Path) -> list[Path]:
+    """Hidden files next to the outputs (an atomic write's temporaries)."""
+    return [p for p in folder.iterdir() if p.name.startswith(".")]

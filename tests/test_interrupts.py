@@ -3,50 +3,21 @@ whole, no temporary file left; a SIGKILL's leftovers removed by the next run."""
 from __future__ import annotations
 
 import json
-import os
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import h5py
 import pytest
 
+from badinput_corpus import handlers_installed, spawn, temporaries, wait_for
+
 ROOT = Path(__file__).resolve().parents[1]
 BASE = ROOT / "scenarios" / "thesis" / "twr-ev3-freezing-A.yaml"
 CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
 
-def spawn(*args, cwd=None) -> subprocess.Popen:
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.Popen([sys.executable, "-m", "twrctl", *map(str, args)], cwd=cwd,
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def handlers_installed(pid: int) -> bool:
-    """twrctl's own SIGTERM handler is in place (SigCgt of /proc/PID/status)."""
-    try:
-        status = Path(f"/proc/{pid}/status").read_text()
-    except OSError:
-        return False
-    mask = int(next(ln for ln in status.splitlines() if ln.startswith("SigCgt")).split()[1], 16)
-    return bool(mask & (1 << (signal.SIGTERM - 1)))
-
-
-def wait_for(cond, timeout=120.0, what=""):
-    t0 = time.monotonic()
-    while not cond():
-        if time.monotonic() - t0 > timeout:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.005)
-
-
-def temporaries(folder: Path) -> list[Path]:
-    return [p for p in folder.iterdir() if p.name.startswith(".")]
-
-
-def finish(p: subprocess.Popen, sig) -> str:
+def finish(p, sig) -> str:
     p.send_signal(sig)
     _, err = p.communicate(timeout=120)
     assert p.returncode == CODES[sig], err
