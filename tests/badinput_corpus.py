@@ -233,6 +233,17 @@ def build(work: Path) -> list[Case]:
     cases.append(Case("YAML and encoding", "scenario missing",
                       ["simulate", str(inp / "nope.yaml"), "-o", o]))
 
+    # ---- other input files: tables named by a scenario, deploy sources
+    garbage = f("garbage.json", b"garbage\x00\xff")
+    utf16 = f("table-utf16.json", '{"a": 1}'.encode("utf-16"))
+    for tname, t in (("a device", "/dev/zero"), ("a folder", str(inp)), ("garbage", garbage),
+                     ("UTF-16", utf16), ("missing", str(inp / "none.json"))):
+        cases.append(Case("YAML and encoding", f"implementation.table {tname}",
+                          ["simulate", str(ROBOT), "--set", f"implementation.table={t}",
+                           "-o", o]))
+        cases.append(Case("YAML and encoding", f"deploy source {tname}",
+                          ["deploy", "ev3", t, "--dry-run"]))
+
     # ---- non-finite numbers wherever a float is meant: every float field of three scenarios
     for scen in (BASE, ROBOT, THESIS / "twr-ev3-freezing-ekf-A-hard-8v3.yaml"):
         res = resolved_dict(load(scen))
@@ -262,6 +273,9 @@ def build(work: Path) -> list[Case]:
         {**study, "reference": {"tolerance": float("nan")}}))
     cases.append(Case("non-finite numbers", "study reference.tolerance .nan",
                       ["study", sp, "--dry-run", "--cache", str(out / "c")]))
+    for opt in ("--fall-limit", "--initial-pitch", "--duration", "--timeout"):
+        cases.append(Case("non-finite numbers", f"deploy {opt} inf",
+                          ["deploy", "ev3", str(ROBOT), "--dry-run", opt, "inf"]))
     for opt, val in (("--x3", "-20:inf:1"), ("--x4", "nan:130:5")):
         cases.append(Case("non-finite numbers", f"lut {opt} {val}",
                           ["lut", str(BASE), opt, val, "-o", str(out / "t.json")]))

@@ -134,6 +134,14 @@ def ev3(
                         "--fetch-log, --status or --stop")
     if keep < 1:
         raise UserError("--keep must be >= 1")
+    from ..io.limits import finite
+
+    for name, v in (("--timeout", timeout), ("--duration", duration),
+                    ("--fall-limit", fall_limit), ("--initial-pitch", initial_pitch)):
+        if v is not None:
+            finite(v, name)
+    if not timeout > 0:
+        raise UserError("--timeout must be > 0 seconds")
     if duration is not None and not duration > 0:
         raise UserError("--duration must be > 0 seconds")
     if plot is not None and not fetch_log:

@@ -292,14 +292,25 @@ static void twr_lut_bilinear(double x3, double x4, REAL *out) {
 
 # ------------------------------------------------------------------ reading
 
+#: largest table file read (the thesis's table is 80 kB as JSON)
+MAX_TABLE_BYTES = 256 * 2**20
+
+
 def read(path: str | Path) -> LookupTable:
     """Read a table in any of the four formats (detected from the content)."""
+    from .targets import TargetError, check_input
+
     path = Path(path)
     src = str(path)
     try:
+        if check_input(path, "table").st_size > MAX_TABLE_BYTES:
+            raise LutError(f"larger than {MAX_TABLE_BYTES // 2**20} MiB: not a table",
+                           source=src)
         data = path.read_bytes()
-    except FileNotFoundError:
-        raise LutError("table file not found", source=src) from None
+    except TargetError as exc:
+        msg = str(exc).removeprefix(f"{src}: ")
+        raise LutError("table file not found" if msg == "file not found" else msg,
+                       source=src) from None
     except OSError as exc:
         raise LutError(f"cannot read: {exc.strerror}", source=src) from None
     if data.startswith(_MAGIC[:6]):
