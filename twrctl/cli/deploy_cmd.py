@@ -146,6 +146,19 @@ def ev3(
         raise UserError("--duration must be > 0 seconds")
     if plot is not None and not fetch_log:
         raise UserError("--plot needs --fetch-log")
+    if fetch_log:
+        from ..io.targets import check_folder, check_output
+
+        check_folder(log_dir, "--log-dir")
+        if plot is not None:
+            check_output(plot, "--plot")
+    if x3 is not None or x4 is not None:
+        from ..analysis.lut import THESIS_X3, THESIS_X4
+        from ..io.limits import MAX_TABLE_CELLS, check_cells
+
+        g3, g4 = axis_option(x3, "x3", THESIS_X3), axis_option(x4, "x4", THESIS_X4)
+        check_cells([round((g[1] - g[0]) / g[2]) + 1 for g in (g3, g4)], "--x3 x --x4",
+                    MAX_TABLE_CELLS, overridable=False)
     quiet = as_json
     say = (lambda msg: None) if quiet else (lambda msg: err_console.print(msg, highlight=False))
     summary: dict = {"host": host, "dir": folder}

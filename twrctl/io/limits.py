@@ -112,13 +112,14 @@ def _count(ax: dict) -> int:
 # ------------------------------------------------------------------ grids
 
 def check_cells(sizes: list[int], what: str, limit: int, *, force: bool = False,
-                source: str | None = None) -> int:
+                source: str | None = None, overridable: bool = True) -> int:
     """The product of ``sizes``, refused beyond ``limit`` unless ``force``."""
     n = math.prod(int(s) for s in sizes)
     if n > limit and not force:
         pre = f"{source}: " if source else ""
         raise LimitError(f"{pre}{what}: {' x '.join(f'{s:,}' for s in sizes)} = {n:,} cells "
-                         f"is beyond the limit of {limit:,}; use a coarser grid or {FORCE}")
+                         f"is beyond the limit of {limit:,}; use a coarser grid"
+                         + (f" or {FORCE}" if overridable else ""))
     return n
 
 
