@@ -106,3 +106,23 @@ def test_study_interrupted_while_writing_says_which_outputs_exist(tmp_path, monk
     for name in written:
         assert name in line
     assert "o.png" not in line and "nothing else was written" in line
+
+
+def test_library_write_holds_a_signal_then_raises_keeping_the_old_file(tmp_path):
+    import os
+
+    from twrctl.io.atomic import atomic_path, write_text
+
+    target = tmp_path / "f.txt"
+    target.write_text("old")
+    seen = []
+    with pytest.raises(KeyboardInterrupt):
+        with atomic_path(target) as tmp:
+            tmp.write_text("new")
+            os.kill(os.getpid(), signal.SIGINT)
+            seen.append("the block ran to its end")
+    assert seen and target.read_text() == "old"
+    assert temporaries(tmp_path) == []
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    write_text(target, "later")  # the process goes on writing normally
+    assert target.read_text() == "later"

@@ -68,6 +68,7 @@ def guarded(fn):
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         mark = len(WRITTEN)
+        interrupts.acknowledge()
         interrupts.set_mode("raise")
         try:
             out = fn(*args, **kwargs)

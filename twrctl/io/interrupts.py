@@ -130,7 +130,7 @@ def _leave(previous: dict) -> int | None:
     for s, h in previous.items():
         signal.signal(s, h)
     signum, STATE.pending = STATE.pending, None
-    if signum is not None:
+    if signum is not None and STATE.installed:
         STATE.raised = signum
     return signum
 
