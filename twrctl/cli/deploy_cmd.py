@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
+from rich.markup import escape
 
 from .lut_cmd import axis_option  # --x3/--x4, shared with `twrctl lut`
 from .main import SetOpt, UserError, app, console, err_console, guarded
@@ -168,7 +169,7 @@ def ev3(
 
         src = load_source(source, sets, axis_option(x3, "x3"), axis_option(x4, "x4"))
         for note in src.notes:
-            say(f"[yellow]note:[/] {note}")
+            say(f"[yellow]note:[/] {escape(note)}")
         settings = dict(src.settings)
         settings.update(_settings({"left_motor": left, "right_motor": right, "gyro_port": gyro,
                                    "gyro_sign": gyro_sign, "polarity": polarity,
@@ -201,7 +202,7 @@ def ev3(
     target = Target(host=host, port=port, user=user, known_hosts=known_hosts,
                     accept_new_host_key=accept_new_host_key, identities=tuple(identity or ()),
                     password=_password(ask_password), timeout=timeout)
-    say(f"connecting to {target.where} ...")
+    say(escape(f"connecting to {target.where} ..."))
     try:
         sess = Session.open(target)
     except AuthError:
@@ -221,15 +222,16 @@ def ev3(
             summary.update(version=rep.version, previous=rep.previous, unchanged=rep.unchanged,
                            removed=rep.removed)
             if not quiet:
-                console.print(f"[green]deployed[/] {rep.version} to {target.where}:"
-                              f"{layout.root}" + (" (unchanged)" if rep.unchanged else "")
-                              + (f"; previous: {rep.previous}" if rep.previous else ""),
-                              highlight=False)
+                console.print("[green]deployed[/] " + escape(
+                    f"{rep.version} to {target.where}:{layout.root}"
+                    + (" (unchanged)" if rep.unchanged else "")
+                    + (f"; previous: {rep.previous}" if rep.previous else "")), highlight=False)
         if rollback:
             was, now = dep.rollback(sess, layout, progress=say)
             summary.update(rolled_back_from=was, current=now)
             if not quiet:
-                console.print(f"[green]rolled back[/] to {now} (was {was})", highlight=False)
+                console.print("[green]rolled back[/] " + escape(f"to {now} (was {was})"),
+                              highlight=False)
         if stop_program:
             stopped = dep.stop(sess, layout)
             summary["stopped"] = stopped
@@ -247,17 +249,17 @@ def ev3(
                 summary["plot"] = str(plot_log(log, plot))
             if not quiet:
                 s = log.summary()
-                console.print(f"log {path}: {s['loops']} loops over {s['duration_s']:.2f} s, "
+                console.print(escape(f"log {path}: {s['loops']} loops over {s['duration_s']:.2f} s, "
                               f"dt mean {s['dt_mean_ms'] or 0:.2f} ms (max "
                               f"{s['dt_max_ms'] or 0:.2f}), busy mean "
-                              f"{s['busy_mean_ms'] or 0:.2f} ms; stop: {log.reason}",
+                              f"{s['busy_mean_ms'] or 0:.2f} ms; stop: {log.reason}"),
                               highlight=False)
         if show_status:
             st = dep.status(sess, layout)
             summary["status"] = st
             if not quiet:
                 for k, v in st.items():
-                    console.print(f"{k:>12}: {v}", highlight=False)
+                    console.print(escape(f"{k:>12}: {v}"), highlight=False)
     if as_json:
         print(json.dumps(summary))
     if rc != 0:

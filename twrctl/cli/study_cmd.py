@@ -130,7 +130,7 @@ def study(
                   "errors", highlight=False)
     if n_cmp:
         console.print(f"{n_ok} of {n_cmp} cells match the reference within "
-                      f"{st.spec.reference.tolerance:g} {st.spec.reference.unit}",
+                      f"{st.spec.reference.tolerance:g} {escape(st.spec.reference.unit)}",
                       highlight=False)
     console.print(escape(f"table: {out['markdown']}  csv: {out['csv']}  data: {out['hdf5']}  "
                          f"plot: {out['plot']}"), highlight=False)
