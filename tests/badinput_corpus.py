@@ -264,6 +264,14 @@ def build(work: Path) -> list[Case]:
             {**study, "compute": {"kind": "max_angle", key: float("inf")}}))
         cases.append(Case("non-finite numbers", f"study compute.{key}: .inf",
                           ["study", sp, "--dry-run", "--cache", str(out / "c")]))
+    for where, doc in (("axis value", {**study, "axes": [{"path": "saturation.vmax",
+                                                           "values": [8.3, float("inf")]}]}),
+                       ("set", {**study, "set": {"saturation.vmax": float("nan")}}),
+                       ("case", {**study, "axes": [{"name": "c", "cases": [
+                           {"label": "a", "set": {"initial.pitch": float("-inf")}}]}]})):
+        sp = f(f"study-{where.replace(' ', '_')}-inf.yaml", yaml.safe_dump(doc))
+        cases.append(Case("non-finite numbers", f"study {where} non-finite",
+                          ["study", sp, "--dry-run", "--cache", str(out / "c")]))
     sp = f("study-range-inf.yaml", yaml.safe_dump(
         {**study, "axes": [{"path": "saturation.vmax",
                             "range": {"start": 1, "stop": float("inf"), "num": 3}}]}))

@@ -29,7 +29,7 @@ from ..io.scenario import (MotorSpec, ParamsSpec, Scenario, ScenarioError, expla
 from ..models.params import CartPoleParams, Motor, TWRParams, field_names
 from ..io.limits import LimitError, check_run, check_sweep
 from ..io.messages import brief
-from ..io.yamlload import YamlError, read_text as _read_text
+from ..io.yamlload import YamlError, first_non_finite, read_text as _read_text
 from .cache import cell_key, code_version
 from .executors import TaskFailure, blocks
 
@@ -417,6 +417,9 @@ def load_study(path: str | Path, sets: list[str] | tuple[str, ...] = (), *,
     p = Path(path)
     text = read_text(p, "study (YAML)")
     raw = read_raw(p, what="study")
+    bad = first_non_finite(raw)
+    if bad:  # in an axis, a case or set: a study of non-finite values is a typo
+        raise _err(source, bad[0], f"expected a finite number, got {bad[1]}")
     spec = _parse_spec(raw, source)
     if isinstance(spec.base, str):
         base_path = (p.parent / spec.base)

@@ -13,6 +13,7 @@ a trace. Before any value is built it refuses
 """
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -96,6 +97,20 @@ class _Loader(yaml.SafeLoader):
                                    f"{first.start_mark.line + 1}); give each key once",
                                    key_node.start_mark)
         return super().construct_mapping(node, deep=deep)
+
+
+def first_non_finite(value: Any, path: str = "") -> tuple[str, float] | None:
+    """(dotted path, value) of the first infinite or NaN number in a parsed document."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return path, value
+    items = (value.items() if isinstance(value, dict) else
+             enumerate(value) if isinstance(value, list) else ())
+    for k, v in items:
+        sub = f"{path}[{k}]" if isinstance(k, int) else (f"{path}.{k}" if path else str(k))
+        hit = first_non_finite(v, sub)
+        if hit:
+            return hit
+    return None
 
 
 def _where(exc: yaml.YAMLError) -> str:
