@@ -340,6 +340,8 @@ class CellCache:
             with db:
                 db.execute("BEGIN IMMEDIATE")
                 for i in range(0, len(keys), 500):
+                    if limit is not None and len(mine) >= limit:
+                        break
                     chunk = keys[i:i + 500]
                     marks = ",".join("?" * len(chunk))
                     done = {r[0] for r in db.execute(
@@ -485,15 +487,15 @@ def share(cache, keys: Iterable[str], compute: Callable[[list[str]], None],
                     compute([k for k in pending if k in mine])
                 finally:  # cells that ended in an error are not stored: free them
                     cache.release(mine)
-            rest = [k for k in pending if k not in mine]
-            if not rest:
-                break
-            got = cache.get_many(rest, check)
+                pending = [k for k in pending if k not in mine]
+                continue
+            # nothing left to claim: the rest is done or being done by other runs
+            got = cache.get_many(pending, check)
             if got:
                 shared += len(got)
                 found(got)
-            pending = [k for k in rest if k not in got]
-            if pending and not mine and not got:
+                pending = [k for k in pending if k not in got]
+            elif pending:
                 time.sleep(poll)
     return shared
 
