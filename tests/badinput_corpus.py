@@ -316,7 +316,7 @@ def build(work: Path) -> list[Case]:
                  (["--hi", "91"], "hi 91"), (["--lo", "-90.5"], "lo -90.5"),
                  (["--lo", "50", "--hi", "10"], "lo above hi"), (["--lo", "10", "--hi", "10"], "lo = hi"),
                  (["--hi", "1e308"], "hi 1e308"), (["--tol", "100"], "tol beyond the range"),
-                 (["-j", "0"], "jobs 0")]
+                 (["-j", "0"], "jobs 0"), (["-j", "100000"], "100,000 jobs")]
     for args, label in sweep_bad:
         cases.append(Case("resources", f"sweep-angle {label}",
                           ["sweep-angle", str(BASE), *args, "-o", str(out / "s.json")]))
@@ -342,6 +342,14 @@ def build(work: Path) -> list[Case]:
         cases.append(Case("resources", f"roa {label}",
                           ["roa", str(BASE), "--pitch", p_, "--rate", r_, "-o", str(out / "r.h5"),
                            "--cache", str(out / "c")]))
+    for jobs in ("0", "-3", "100000"):
+        label = f"-j {jobs}"
+        cases.append(Case("resources", f"study {label}",
+                          ["study", f("study-ok.yaml", study_text), "-j", jobs,
+                           "-o", str(out / "st"), "--cache", str(out / "c")]))
+        cases.append(Case("resources", f"roa {label}",
+                          ["roa", str(BASE), "--pitch", "0:0:1", "--rate", "0:0:1", "-j", jobs,
+                           "-o", str(out / "r.h5"), "--cache", str(out / "c")]))
     big = {**study, "axes": [{"path": "saturation.vmax", "range": "1:12:200"},
                              {"path": "initial.pitch", "range": "0:30:100"}]}
     cases.append(Case("resources", "study of 20,000 cells",

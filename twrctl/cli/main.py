@@ -219,8 +219,9 @@ def sweep_angle(
         sw.tol if tol is None else tol, sw.coarse_step if coarse_step is None else coarse_step,
         force=force)
     check_run(resolved_dict(sc), record=False, force=force, source=str(scenario))
-    if jobs is not None and jobs < 1:
-        raise UserError("--jobs must be >= 1")
+    from ..io.limits import check_jobs
+
+    check_jobs(jobs)
     problem = problem_from_scenario(sc, source=str(scenario))
     announce_compile()
     quiet = as_json or not sys.stderr.isatty()

@@ -37,8 +37,9 @@ def _resources(executor: str, jobs, scheduler, scheduler_file, cache_dir, no_cac
 
     from ..io.targets import check_folder
 
-    if jobs is not None and jobs < 1:
-        raise UserError("--jobs must be >= 1")
+    from ..io.limits import check_jobs
+
+    check_jobs(jobs)
     if not no_cache:
         import os
 

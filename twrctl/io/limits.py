@@ -10,6 +10,7 @@ limit.
 resource               default limit
 =====================  =====================================================
 simulation steps       10,000,000 per run (100x the thesis's 10 s at 0.1 ms)
+local worker processes 4 per core (no override: a pool forks them all at once)
 run memory             1 GiB per run (recorded trace and per-step arrays)
 sweep                  2,000 simulations, 1,000,000 points on the tol grid
 lookup-table grid      250,000 cells (the thesis's table: 8,910)
@@ -121,6 +122,25 @@ def check_cells(sizes: list[int], what: str, limit: int, *, force: bool = False,
                          f"is beyond the limit of {limit:,}; use a coarser grid"
                          + (f" or {FORCE}" if overridable else ""))
     return n
+
+
+# ------------------------------------------------------------------ processes
+
+def max_jobs() -> int:
+    """Most local worker processes: 4 per core (a pool forks all of them at once)."""
+    import os
+
+    return 4 * (os.cpu_count() or 1)
+
+
+def check_jobs(jobs: int | None, option: str = "--jobs") -> None:
+    if jobs is None:
+        return
+    if jobs < 1:
+        raise LimitError(f"{option} must be >= 1, got {jobs}")
+    if jobs > max_jobs():
+        raise LimitError(f"{option} {jobs}: more worker processes than 4 per core "
+                         f"({max_jobs()} on this machine)")
 
 
 # ------------------------------------------------------------------ sweeps
