@@ -161,6 +161,7 @@ class CellCache:
         self.report = report  # called once per kind of damage found
         self.reported: list[str] = []  # every damage message, in order
         self.damaged = 0  # records moved aside by this process
+        self._told: set[str] = set()
         self.owner = f"{HOST}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -221,11 +222,13 @@ class CellCache:
             with contextlib.suppress(OSError):
                 os.replace(f"{self.path}{ext}", f"{aside}{ext}")
         self._say(f"cache {self.path}: the database file is damaged ({clip(exc, 100)}); "
-                  f"moved aside to {aside.name}, its cells will be recomputed")
+                  f"moved aside to {aside.name}, its cells will be recomputed", "file")
 
-    def _say(self, message: str) -> None:
+    def _say(self, message: str, kind: str) -> None:
+        """Tell the user, once per kind of damage in this run (all are in ``reported``)."""
         self.reported.append(message)
-        if self.report is not None:
+        if self.report is not None and kind not in self._told:
+            self._told.add(kind)
             self.report(message)
 
     def _run(self, fn: Callable[[sqlite3.Connection], Any]) -> Any:
@@ -298,7 +301,7 @@ class CellCache:
         self._run(move)
         self.damaged += len(bad)
         self._say(f"cache {self.path}: {len(bad)} damaged record(s) moved to its 'damaged' "
-                  f"table and recomputed (first: {bad[0][2]})")
+                  f"table and recomputed (first: {bad[0][2]})", "records")
 
     def put_many(self, items: Iterable[tuple[str, dict]]) -> int:
         """Store records (errors are skipped); one transaction, so all or nothing. The

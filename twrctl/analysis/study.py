@@ -540,6 +540,7 @@ class StudyRun:
     workers: int = 1
     cells_per_task: int = 1
     shared: int = 0  # cells another run on the same cache computed meanwhile
+    repaired: int = 0  # damaged cache records moved aside and recomputed
 
 
 def _number(v, finite_only: bool = True) -> bool:
@@ -644,6 +645,7 @@ def run_study(study: Study, executor, cache, *,
     per_task = 1 if study.spec.compute.kind == "max_angle" else 32
     share(cache, list(todo), compute, found, check=check,
           batch=max(2, 2 * executor.workers) * per_task)
+    run.repaired = cache.damaged
     run.wall_s = time.perf_counter() - t0
     return run
 

@@ -126,6 +126,8 @@ def study(
     n_cmp = sum(r.matches is not None for r in rows)
     n_ok = sum(r.matches is True for r in rows)
     shared = f", {run.shared} computed by another run on the same cache" if run.shared else ""
+    if run.repaired:
+        shared += f" ({run.repaired} damaged cache records recomputed)"
     console.print(f"{run.computed} cells computed in {run.wall_s:.1f} s on {run.workers} "
                   f"{run.executor} worker(s), {run.cached} from the cache{shared}, {n_err} "
                   "errors", highlight=False)
