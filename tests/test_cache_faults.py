@@ -174,3 +174,27 @@ def test_two_studies_on_one_cache_share_the_cells(tmp_path):
     with CellCache(tmp_path / "c") as cache:
         assert len(cache) == 6
         assert cache._db.execute("SELECT COUNT(*) FROM claims").fetchone()[0] == 0
+
+
+def test_the_command_reports_damage_once_and_recomputes(tmp_path):
+    from typer.testing import CliRunner
+
+    from twrctl.cli.main import app
+
+    sp = study_file(tmp_path)
+    args = ["study", str(sp), "-j", "1", "--cache", str(tmp_path / "c"), "-o",
+            str(tmp_path / "o")]
+    first = CliRunner().invoke(app, args)
+    assert first.exit_code == 0, first.stderr
+    csv = (tmp_path / "o.csv").read_text()
+    con = sqlite3.connect(tmp_path / "c" / "cells.sqlite")
+    con.execute("UPDATE cells SET record = 'null'")  # every record damaged
+    con.commit()
+    con.close()
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 0, r.stderr
+    warnings = [ln for ln in r.stderr.splitlines() if ln.startswith("warning:")]
+    assert len(warnings) == 1 and "3 damaged record(s)" in warnings[0]
+    said = " ".join(r.stdout.split())
+    assert "3 cells computed" in said and "3 damaged cache records recomputed" in said
+    assert (tmp_path / "o.csv").read_text() == csv
