@@ -180,3 +180,15 @@ def test_device_is_never_replaced_by_the_writer(tmp_path):
     with pytest.raises(TargetError):
         write_text(link, "data")
     assert Path("/dev/null").is_char_device() and link.is_symlink()
+
+
+def test_pictures_draw_user_text_literally(tmp_path):
+    """TeX-like text (unbalanced $) in a name, label or title is drawn, not parsed."""
+    trace = tmp_path / "$x[/].h5"
+    code, err = bc.cli_invoke(["simulate", str(bc.BASE), *bc.FAST, "--set",
+                               r"name=$\alpha [/] {x", "-o", str(trace)])
+    assert code == 0, err
+    code, err = bc.cli_invoke(["plot", str(trace), "--title", r"$^\frac", "--label", "$_",
+                               "-o", str(tmp_path / "p.png")])
+    assert code == 0, err
+    assert (tmp_path / "p.png").stat().st_size > 10_000

@@ -109,11 +109,11 @@ def test_mutated_scenarios_load_and_set_up_or_refuse_in_one_line(tmp_path_factor
 
 
 @FUZZ
-@given(case=mutated(RAW), key=hs.sampled_from(["initial.pitch", "controller.Q", "plant.params",
+@given(key=hs.sampled_from(["initial.pitch", "controller.Q", "plant.params",
                                                 "saturation.vmax", "simulation.dt", "model",
                                                 "sensors", "initial"]),
        value=values)
-def test_set_overrides_refuse_in_one_line(case, key, value):
+def test_set_overrides_refuse_in_one_line(key, value):
     """--set with any YAML value, on a valid scenario file."""
     from twrctl.io.scenario import apply_override, validate
 
