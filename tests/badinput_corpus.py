@@ -350,6 +350,13 @@ def build(work: Path) -> list[Case]:
         cases.append(Case("resources", f"roa {label}",
                           ["roa", str(BASE), "--pitch", "0:0:1", "--rate", "0:0:1", "-j", jobs,
                            "-o", str(out / "r.h5"), "--cache", str(out / "c")]))
+    cases.append(Case("resources", "roa cells of 1e9 steps",
+                      ["roa", str(BASE), "--pitch", "0:0:1", "--rate", "0:0:1", "--set",
+                       "simulation.duration=1e5", "-o", str(out / "r.h5"),
+                       "--cache", str(out / "c")]))
+    cases.append(Case("resources", "controllability-map --simulate 1e9 steps",
+                      ["controllability-map", str(BASE), "--simulate", "--set",
+                       "simulation.duration=1e5", "-o", str(out / "m.h5")]))
     big = {**study, "axes": [{"path": "saturation.vmax", "range": "1:12:200"},
                              {"path": "initial.pitch", "range": "0:30:100"}]}
     cases.append(Case("resources", "study of 20,000 cells",

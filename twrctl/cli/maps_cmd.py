@@ -206,6 +206,10 @@ def controllability_map(
     if x6 is not None and states is None:
         states = 6
     sc = load_scenario(scenario, sets)
+    if simulate:
+        from ..io.limits import check_run
+
+        check_run(resolved_dict(sc), record=True, force=force, source=str(scenario))
     problem = problem_from_scenario(sc, source=str(scenario))
     kind = "obsv" if observability else "ctrb"
     try:

@@ -181,9 +181,14 @@ def roa(
     why = grid_cells_ok(np.array(pitches), np.array(rates), force=force)
     if why:
         raise UserError(why)
+    from ..io.limits import check_run
+    from ..io.scenario import resolved_dict
+
     scs = [(scenario, load_scenario(scenario, sets))]
     if compare is not None:
         scs.append((compare, load_scenario(compare, sets)))
+    for path, sc in scs:
+        check_run(resolved_dict(sc), record=False, force=force, source=str(path))
     from ..io.targets import check_output, check_outputs
 
     out = check_output(output or Path("results") / f"{scenario.stem}.roa.h5")
