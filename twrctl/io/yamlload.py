@@ -50,11 +50,13 @@ class _Loader(yaml.SafeLoader):
         super().__init__(stream)
         self._depth = 0
         self._size: dict[int, int] = {}  # id(node) -> nodes with aliases expanded
+        self._aliases = 0
 
     def compose_node(self, parent, index):
         if self.check_event(yaml.AliasEvent):
             event = self.peek_event()
             node = self.anchors.get(event.anchor)
+            self._aliases += 1
             if node is not None and id(node) not in self._size:
                 raise _Refused(f"the alias *{clip(event.anchor, 40)} refers to the node that "
                                "contains it (a recursive alias)", event.start_mark)
@@ -76,7 +78,9 @@ class _Loader(yaml.SafeLoader):
             size = 1
         if size > MAX_NODES:
             raise _Refused(f"aliases expand this document beyond {MAX_NODES:,} values "
-                           "(an alias bomb?); write the values out", node.start_mark)
+                           "(an alias bomb?); write the values out" if self._aliases else
+                           f"more than {MAX_NODES:,} values in one document",
+                           node.start_mark)
         self._size[id(node)] = size
         return node
 
