@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import signal
+import sys
 import time
 from pathlib import Path
 
@@ -25,10 +26,26 @@ def finish(p, sig) -> str:
     return err
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_signal_during_start_up_imports(tmp_path, sig):
+SCRIPT = Path(sys.executable).parent / "twrctl"
+
+
+@pytest.mark.parametrize("sig, how", [(signal.SIGINT, "-m"), (signal.SIGTERM, "-m"),
+                                      (signal.SIGINT, "script")])
+def test_signal_during_start_up_imports(tmp_path, sig, how):
+    """``python -m twrctl``, and the console script (whatever entry point it was made
+    from; it runs this worktree's code through PYTHONPATH)."""
+    import os
+    import subprocess
+
     out = tmp_path / "t.h5"
-    p = spawn("simulate", BASE, "-o", out)
+    if how == "-m":
+        p = spawn("simulate", BASE, "-o", out)
+    elif not SCRIPT.exists():
+        pytest.skip("no twrctl console script next to this Python")
+    else:
+        p = subprocess.Popen([str(SCRIPT), "simulate", str(BASE), "-o", str(out)],
+                             env=dict(os.environ, PYTHONPATH=str(ROOT)),
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     wait_for(lambda: handlers_installed(p.pid) or p.poll() is not None, what="start-up")
     err = finish(p, sig)  # lands in the imports (or at the latest in the run)
     assert "no output was written" in err

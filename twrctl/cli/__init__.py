@@ -5,3 +5,13 @@ import os as _os
 
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     _os.environ.setdefault(_var, "1")
+
+# A console script made from an older entry point (``twrctl.cli.main:main``) imports the
+# whole command line before calling it; catch Ctrl-C / SIGTERM from here on, as
+# twrctl.cli.entry does (a signal before any work exits 130 / 143, no traceback).
+import sys as _sys
+
+if _os.path.basename(_sys.argv[0] if _sys.argv else "") == "twrctl":
+    from ..io import interrupts as _interrupts
+
+    _interrupts.install("exit")
