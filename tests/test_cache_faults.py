@@ -198,3 +198,20 @@ def test_the_command_reports_damage_once_and_recomputes(tmp_path):
     said = " ".join(r.stdout.split())
     assert "3 cells computed" in said and "3 damaged cache records recomputed" in said
     assert (tmp_path / "o.csv").read_text() == csv
+
+
+def test_a_cache_of_an_older_twrctl_is_upgraded_not_discarded(tmp_path):
+    """No checksum column: the column is added; its records (unverifiable) are recomputed."""
+    (tmp_path / "c").mkdir()
+    con = sqlite3.connect(tmp_path / "c" / "cells.sqlite")
+    con.execute("CREATE TABLE cells (key TEXT PRIMARY KEY, record TEXT NOT NULL, "
+                "created REAL NOT NULL)")
+    con.execute("INSERT INTO cells VALUES ('k', '{\"status\": \"ok\", \"value\": 1}', 0)")
+    con.commit()
+    con.close()
+    reports: list[str] = []
+    with CellCache(tmp_path / "c", report=reports.append) as cache:
+        assert cache.get("k") is None and cache.damaged == 1
+        cache.put("k", {"status": "ok", "value": 2})
+        assert cache.get("k")["value"] == 2
+    assert not any(p.name.startswith("cells.sqlite.damaged") for p in (tmp_path / "c").iterdir())

@@ -182,7 +182,11 @@ class CellCache:
                 db.execute(stmt)
             cols = [r[1] for r in db.execute("PRAGMA table_info(cells)")]
             if "checksum" not in cols:  # written by an older twrctl: no record verifies
-                db.execute("ALTER TABLE cells ADD COLUMN checksum TEXT")
+                try:
+                    db.execute("ALTER TABLE cells ADD COLUMN checksum TEXT")
+                except sqlite3.OperationalError as exc:  # another run added it just now
+                    if "duplicate column" not in str(exc):
+                        raise
             ok = db.execute("PRAGMA quick_check").fetchone()
             if not ok or ok[0] != "ok":
                 raise sqlite3.DatabaseError(f"quick_check: {ok[0] if ok else 'no answer'}")
