@@ -454,6 +454,15 @@ def build(work: Path) -> list[Case]:
         cases.append(Case("traces", f"--overlay: {tname}",
                           ["controllability-map", str(BASE), "--overlay", p,
                            "--x3", "-10:10:5", "--x4", "-10:10:5", "-o", str(out / "m.h5")]))
+    for mname, strings in (("map without attributes", False), ("map of strings", True)):
+        p = inp / f"{mname.replace(' ', '_')}.h5"
+        with h5py.File(p, "w") as h5:
+            h5.attrs["kind"] = "ctrb"
+            g = h5.create_group("grid")
+            if strings:
+                g.create_dataset("x3", data=np.array(["a", "b"], dtype=object),
+                                 dtype=h5py.string_dtype())
+        cases.append(Case("traces", f"plot: {mname}", ["plot", str(p), "-o", str(out / "p.png")]))
     cases.append(Case("traces", "plot: a folder", ["plot", str(inp), "-o", str(out / "p.png")]))
     cases.append(Case("traces", "plot: a device", ["plot", "/dev/zero", "-o", str(out / "p.png")]))
 

@@ -66,8 +66,15 @@ def plot(
         if len(files) > 1:
             raise UserError("a map is plotted on its own: give one map file, or traces only")
         from ..analysis import ctrb as cm
+        from ..io.tracecheck import check_map_file
 
-        plot_map(cm.load(files[0]), out, title=title)
+        check_map_file(files[0], str(files[0]))
+        try:
+            result = cm.load(files[0])
+        except (KeyError, ValueError, TypeError, IndexError, OSError) as exc:
+            raise UserError(f"{files[0]}: not a complete twrctl map ({type(exc).__name__}: "
+                            f"{exc})") from None
+        plot_map(result, out, title=title)
         console.print(f"map drawn to {escape(str(out))}", highlight=False)
         return
     if labels and len(labels) != len(files):

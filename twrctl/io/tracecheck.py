@@ -66,6 +66,31 @@ def check_file(h5, source: str) -> None:
                          f"limit of {MAX_TRACE_BYTES / 2**20:,.0f} MiB for a trace to plot")
 
 
+def check_map_file(path, source: str) -> None:
+    """Refuse a map file (``controllability-map``'s HDF5) whose datasets are not numbers
+    or would take more than :data:`MAX_TRACE_BYTES` to read."""
+    import h5py
+    import numpy as np
+
+    total = 0
+    bad: list[str] = []
+
+    def visit(name, obj):
+        nonlocal total
+        if isinstance(obj, h5py.Dataset):
+            if obj.dtype.kind not in "fiub":
+                bad.append(f"{name} ({obj.dtype})")
+            total += int(np.prod(obj.shape, dtype=np.int64)) * max(1, obj.dtype.itemsize)
+
+    with h5py.File(path, "r") as h5:
+        h5.visititems(visit)
+    if bad:
+        raise TraceError(f"{source}: dataset {bad[0]} does not hold numbers (not a twrctl map?)")
+    if total > MAX_TRACE_BYTES:
+        raise TraceError(f"{source}: its datasets take {total / 2**20:,.0f} MiB, beyond the "
+                         f"limit of {MAX_TRACE_BYTES / 2**20:,.0f} MiB for a map to plot")
+
+
 def stored_scenario(text, source: str) -> dict:
     """The scenario stored in a trace's attributes as a mapping (never executed, bounded
     like any YAML a user wrote)."""
