@@ -3,16 +3,20 @@
 A reader never sees a half-written file. The write is a deferred-signal block
 (:func:`twrctl.io.interrupts.deferred`): Ctrl-C or SIGTERM during it discards
 the temporary file, leaves the target as it was (absent or whole) and is raised
-once the block ends. Temporary files are named ``.<target>.<pid>.<random><suffix>``;
-a later write next to the same target removes those whose process is gone (a
-SIGKILL leaves them behind). Every target written by this process is listed in
-:data:`WRITTEN`, so an interrupted command can say exactly what it wrote.
+once the block ends. Temporary files are named
+``.<target>.<host>-<pid>.<random><suffix>``; a later write next to the same
+target removes those whose process is gone (a SIGKILL leaves them behind; the
+host tag keeps a shared file system's other hosts' files). Every target written
+by this process is listed in :data:`WRITTEN`, so an interrupted command can say
+exactly what it wrote.
 """
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import re
+import socket
 import stat
 import tempfile
 from pathlib import Path
@@ -22,6 +26,8 @@ from .targets import TargetError
 
 #: targets completed by this process, in order (see :func:`written_since`)
 WRITTEN: list[Path] = []
+#: this host in temporary names (8 hex digits of its name's SHA-256)
+HOST_TAG = hashlib.sha256(socket.gethostname().encode()).hexdigest()[:8]
 
 
 def _alive(pid: int) -> bool:
@@ -38,7 +44,8 @@ def _alive(pid: int) -> bool:
 
 def stale_temporaries(target: Path) -> list[Path]:
     """Temporary siblings of ``target`` left by a process that no longer runs."""
-    pat = re.compile(r"^\." + re.escape(target.name) + r"\.(\d+)\.[A-Za-z0-9_]{6,}\S*$")
+    pat = re.compile(r"^\." + re.escape(target.name) + r"\." + HOST_TAG
+                     + r"-(\d+)\.[A-Za-z0-9_]{6,}\S*$")
     out = []
     try:
         names = os.listdir(target.parent)
@@ -76,7 +83,7 @@ def atomic_path(target: str | Path, suffix: str | None = None):
     target.parent.mkdir(parents=True, exist_ok=True)
     remove_stale(target)
     with deferred():
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.{os.getpid()}.",
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.{HOST_TAG}-{os.getpid()}.",
                                    suffix=suffix or ".tmp", dir=target.parent)
         os.close(fd)
         tmp_path = Path(tmp)
