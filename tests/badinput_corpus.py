@@ -357,6 +357,17 @@ def build(work: Path) -> list[Case]:
     cases.append(Case("resources", "controllability-map --simulate 1e9 steps",
                       ["controllability-map", str(BASE), "--simulate", "--set",
                        "simulation.duration=1e5", "-o", str(out / "m.h5")]))
+    for rng, label in (("0:1:100000000", "1e8 values"),
+                       ({"start": 0, "stop": 1, "step": 1e-9}, "step 1e-9"),
+                       ({"start": 0, "stop": 1, "num": 0}, "num 0")):
+        cases.append(Case("resources", f"study axis range {label}",
+                          ["study", f(f"study-range-{label.replace(' ', '_')}.yaml",
+                                      yaml.safe_dump({**study, "axes": [
+                                          {"path": "saturation.vmax", "range": rng}]})),
+                           "--dry-run", "--cache", str(out / "c")]))
+    cases.append(Case("resources", "roa --pitch of 1e8 values",
+                      ["roa", str(BASE), "--pitch", "-10:10:100000000", "--rate", "0:0:1",
+                       "-o", str(out / "r.h5"), "--cache", str(out / "c")]))
     big = {**study, "axes": [{"path": "saturation.vmax", "range": "1:12:200"},
                              {"path": "initial.pitch", "range": "0:30:100"}]}
     cases.append(Case("resources", "study of 20,000 cells",

@@ -35,6 +35,8 @@ from .executors import TaskFailure, blocks
 
 #: product of axes allowed without ``--force``
 MAX_CELLS = 10_000
+#: values on one axis, ever (the list is built before the cells are counted)
+MAX_AXIS_VALUES = 1_000_000
 
 
 class _Strict(BaseModel):
@@ -60,6 +62,9 @@ def linspace_spec(text: str, what: str = "range") -> list[float]:
     n = int(n)
     if n < 1:
         raise ValueError(f"{what} {brief(text)} has no values (n = {n})")
+    if n > MAX_AXIS_VALUES:
+        raise ValueError(f"{what} {brief(text)}: {n:,} values, more than {MAX_AXIS_VALUES:,} "
+                         "on one axis")
     if n == 1:
         if lo != hi:
             raise ValueError(f"{what} {brief(text)}: one value needs lo == hi")
@@ -87,6 +92,9 @@ class RangeSpec(_Strict):
         if self.step == 0 or (self.stop - self.start) * self.step < 0:
             return [] if self.start != self.stop else [self.start]
         n = int(math.floor((self.stop - self.start) / self.step + 1e-9)) + 1
+        if n > MAX_AXIS_VALUES:
+            raise ValueError(f"range: step {self.step:g} from {self.start:g} to {self.stop:g} "
+                             f"is {n:,} values, more than {MAX_AXIS_VALUES:,} on one axis")
         return [round(self.start + k * self.step, 12) for k in range(n)]
 
 
@@ -336,13 +344,12 @@ def _expand_axis(i: int, ax: AxisSpec, system: str, source: str) -> Axis:
             raise _err(source, f"{where}.path", f"{brief(ax.path)} is not a scenario field: {bad}")
         if ax.values is not None:
             values = list(ax.values)
-        elif isinstance(ax.range, str):
+        else:
             try:
-                values = linspace_spec(ax.range)
+                values = (linspace_spec(ax.range) if isinstance(ax.range, str)
+                          else ax.range.values())
             except ValueError as exc:
                 raise _err(source, f"{where}.range", str(exc)) from None
-        else:
-            values = ax.range.values()
         if not values:
             raise _err(source, f"{where}.values" if ax.values is not None else f"{where}.range",
                        f"the axis over {ax.path} has no values")
