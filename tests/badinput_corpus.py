@@ -365,6 +365,9 @@ def build(work: Path) -> list[Case]:
                                       yaml.safe_dump({**study, "axes": [
                                           {"path": "saturation.vmax", "range": rng}]})),
                            "--dry-run", "--cache", str(out / "c")]))
+    cases.append(Case("resources", "implementation.grid of 2 million cells",
+                      ["simulate", str(ROBOT), "--set", "implementation.grid.x3='-20:20:0.001'",
+                       "-o", o]))
     cases.append(Case("resources", "roa --pitch of 1e8 values",
                       ["roa", str(BASE), "--pitch", "-10:10:100000000", "--rate", "0:0:1",
                        "-o", str(out / "r.h5"), "--cache", str(out / "c")]))
