@@ -44,7 +44,9 @@ def _resources(executor: str, jobs, scheduler, scheduler_file, cache_dir, no_cac
         import os
 
         from ..analysis.cache import DEFAULT_DIR
-        check_folder(cache_dir or os.environ.get("TWRCTL_CACHE") or DEFAULT_DIR, "--cache")
+        env = os.environ.get("TWRCTL_CACHE")
+        check_folder(cache_dir or env or DEFAULT_DIR,
+                     "$TWRCTL_CACHE" if env and not cache_dir else "--cache")
     try:
         ex = make_executor(executor, jobs=jobs, scheduler=scheduler,
                            scheduler_file=str(scheduler_file) if scheduler_file else None)
