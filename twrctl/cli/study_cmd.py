@@ -30,23 +30,28 @@ def _warn(message: str) -> None:
     err_console.print(f"[yellow]warning:[/] {escape(message)}", highlight=False, soft_wrap=True)
 
 
+def check_cache(cache_dir, no_cache: bool) -> None:
+    """The cache folder (``--cache``, ``$TWRCTL_CACHE`` or the default) can be written."""
+    if no_cache:
+        return
+    import os
+
+    from ..analysis.cache import DEFAULT_DIR
+    from ..io.targets import check_folder
+
+    env = os.environ.get("TWRCTL_CACHE")
+    check_folder(cache_dir or env or DEFAULT_DIR,
+                 "$TWRCTL_CACHE" if env and not cache_dir else "--cache")
+
+
 @contextlib.contextmanager
 def _resources(executor: str, jobs, scheduler, scheduler_file, cache_dir, no_cache):
     from ..analysis.cache import open_cache
     from ..analysis.executors import ExecutorError, make_executor
-
-    from ..io.targets import check_folder
-
     from ..io.limits import check_jobs
 
     check_jobs(jobs)
-    if not no_cache:
-        import os
-
-        from ..analysis.cache import DEFAULT_DIR
-        env = os.environ.get("TWRCTL_CACHE")
-        check_folder(cache_dir or env or DEFAULT_DIR,
-                     "$TWRCTL_CACHE" if env and not cache_dir else "--cache")
+    check_cache(cache_dir, no_cache)
     try:
         ex = make_executor(executor, jobs=jobs, scheduler=scheduler,
                            scheduler_file=str(scheduler_file) if scheduler_file else None)
@@ -92,6 +97,7 @@ def study(
                                   run_study, write_outputs)
     from ..io.targets import check_outputs
 
+    check_cache(cache_dir, no_cache)
     st = load_study(study_file, sets or [], force=force)
     if not dry_run:
         check_outputs({f"-o ({k})": p for k, p in output_paths(st, output).items()})
@@ -178,6 +184,7 @@ def roa(
 
     from ..analysis.roa import grid_cells_ok, plot_roa, roa_map, write_roa
 
+    check_cache(cache_dir, no_cache)
     pitches = _grid(pitch, "--pitch")
     rates = _grid(rate, "--rate")
     why = grid_cells_ok(np.array(pitches), np.array(rates), force=force)
