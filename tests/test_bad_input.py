@@ -192,3 +192,23 @@ def test_pictures_draw_user_text_literally(tmp_path):
                                "-o", str(tmp_path / "p.png")])
     assert code == 0, err
     assert (tmp_path / "p.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("record", [False, True])
+def test_the_memory_estimate_matches_what_a_run_allocates(record):
+    """The limit is on an estimate: it must be the engine's real peak (tracemalloc)."""
+    import tracemalloc
+
+    from twrctl.io.scenario import resolved_dict
+    from twrctl.sim.engine import simulate
+    from twrctl.sim.setup import problem_from_scenario
+
+    sc = load(bc.BASE, ["simulation.duration=20"])
+    problem = problem_from_scenario(sc)
+    simulate(problem, record=record)  # kernels loaded
+    tracemalloc.start()
+    simulate(problem, record=record)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    estimate = limits.run_cost(resolved_dict(sc), record)[1]
+    assert 0.75 * peak <= estimate <= 1.25 * peak + 1e6, (estimate, peak)

@@ -67,7 +67,10 @@ def run_cost(resolved: dict, record: bool = True) -> tuple[int, int]:
     m = 2 if twr else 1
     every = max(1, int(sim.get("record_every") or 1))
     ctrl = resolved["controller"]
-    per_step = 32 if resolved.get("sensors") else 0  # the sensor error of every step
+    # the engine's sensor errors and time vector of every step (sim/engine.py), and per
+    # noisy sensor its draws, mask and sum; the sampled loop has no per-step arrays
+    noisy = sum(1 for s in resolved.get("sensors") or [] if (s or {}).get("noise"))
+    per_step = 0 if resolved.get("implementation") else 40 + 40 * noisy
     total = steps
     if ctrl["kind"] == "iteration":
         it = ctrl.get("iteration") or {}
