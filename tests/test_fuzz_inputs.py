@@ -148,3 +148,45 @@ def test_mutated_studies_dry_run_or_exit_2_with_one_line(tmp_path_factory, case)
         lines = r.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("error:") and len(lines[0]) <= 700
     assert sorted(p.name for p in d.iterdir()) in (["study.yaml"], ["c", "study.yaml"])
+
+
+@settings(max_examples=25, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(what=hs.sampled_from(["delete", "shorten", "strings", "attr", "scenario", "scalar",
+                             "flat"]),
+       which=hs.sampled_from(["time", "states/pitch", "states/wheel_rate", "inputs/applied",
+                              "gains/K", "states"]),
+       value=scalars)
+def test_mutated_traces_plot_or_exit_2_with_one_line(tmp_path_factory, what, which, value):
+    import h5py
+    import numpy as np
+    from typer.testing import CliRunner
+
+    import badinput_corpus as bc
+    from twrctl.cli.main import app
+
+    d = tmp_path_factory.mktemp("ft")
+    p = d / "t.h5"
+    bc._write_trace_like(p, n=40)
+    with h5py.File(p, "a") as h5:
+        if what == "delete":
+            del h5[which]
+        elif what in ("shorten", "strings", "scalar", "flat") and isinstance(h5[which],
+                                                                             h5py.Dataset):
+            del h5[which]
+            data = {"shorten": np.zeros(7), "scalar": np.float64(1.0), "flat": np.zeros(40),
+                    "strings": np.array([str(value)] * 40, dtype=object)}[what]
+            h5.create_dataset(which, data=data, dtype=h5py.string_dtype()
+                              if what == "strings" else None)
+        elif what == "attr":
+            h5.attrs["system"] = str(value)
+        else:
+            h5.attrs["scenario"] = yaml.safe_dump({"name": value, "initial": value})
+    r = CliRunner().invoke(app, ["plot", str(p), "-o", str(d / "p.png")])
+    if r.exception is not None and not isinstance(r.exception, SystemExit):
+        raise r.exception
+    assert r.exit_code in (0, 2), r.stderr
+    if r.exit_code == 2:
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error:"), r.stderr
+        assert not (d / "p.png").exists()

@@ -138,8 +138,16 @@ def read_trace(path: str | Path) -> dict:
         check_file(h5, str(path))
         system = str(h5.attrs["system"])
         names = [n for n, _, _ in state_table(system, 6) if n in h5["states"]]
-        if "pitch" not in names:
-            raise TraceError(f"{path}: no states/pitch signal (not a twrctl trace?)")
+        need = [f"states/{n}" for n, _, _ in state_table(system)] + [
+            "inputs/commanded", "inputs/applied", "gains/K"]
+        missing = [n for n in need if n not in h5]
+        if missing:
+            raise TraceError(f"{path}: no {missing[0]} signal (a trace of the {system} has "
+                             f"{', '.join(need)})")
+        for name, ndim in (("inputs/commanded", 2), ("inputs/applied", 2), ("gains/K", 3)):
+            if h5[name].ndim != ndim:
+                raise TraceError(f"{path}: dataset '{name}' has {h5[name].ndim} dimensions, "
+                                 f"expected {ndim} (sample, input{', state' if ndim == 3 else ''})")
         out = {
             "system": system,
             "time": h5["time"][()],
