@@ -175,7 +175,8 @@ def test_mutated_traces_plot_or_exit_2_with_one_line(tmp_path_factory, what, whi
                                                                              h5py.Dataset):
             del h5[which]
             data = {"shorten": np.zeros(7), "scalar": np.float64(1.0), "flat": np.zeros(40),
-                    "strings": np.array([str(value)] * 40, dtype=object)}[what]
+                    "strings": np.array([str(value).replace("\x00", "")] * 40,
+                                        dtype=object)}[what]
             h5.create_dataset(which, data=data, dtype=h5py.string_dtype()
                               if what == "strings" else None)
         elif what == "attr":
