@@ -160,7 +160,8 @@ def cache_faults(work: Path) -> tuple[int, list[str]]:
     which fails if a value differs from a fresh run's, or on any traceback."""
     import pytest
 
-    code = pytest.main(["-q", "-p", "no:cacheprovider", str(ROOT / "tests" / "test_cache_faults.py"),
+    code = pytest.main(["-q", "-p", "no:cacheprovider",
+                        str(ROOT / "tests" / "test_cache_faults.py"),
                         "-k", "damaged or refused or waits or taken_over or command", "--basetemp",
                         str(work / "pt")], plugins=[_Count()])
     return _Count.n, [f"{n}" for n in _Count.failed] + ([] if code == 0 else

@@ -227,7 +227,8 @@ def build(work: Path) -> list[Case]:
     for v in ("*a", "&a [*a]", "[" * 3000 + "]" * 3000):
         cases.append(Case("YAML and encoding", f"--set value {v[:12]}",
                           ["simulate", str(BASE), "--set", f"initial.pitch={v}", "-o", o]))
-    cases.append(Case("YAML and encoding", "scenario is a folder", ["simulate", str(inp), "-o", o]))
+    cases.append(Case("YAML and encoding", "scenario is a folder",
+                      ["simulate", str(inp), "-o", o]))
     cases.append(Case("YAML and encoding", "scenario is a device",
                       ["simulate", "/dev/zero", "-o", o]))
     cases.append(Case("YAML and encoding", "scenario missing",
@@ -314,7 +315,8 @@ def build(work: Path) -> list[Case]:
                  (["--tol", "0.001", "--coarse-step", "0.001"], "90,000 runs"),
                  (["--lo", "-200", "--hi", "200"], "range -200..200"),
                  (["--hi", "91"], "hi 91"), (["--lo", "-90.5"], "lo -90.5"),
-                 (["--lo", "50", "--hi", "10"], "lo above hi"), (["--lo", "10", "--hi", "10"], "lo = hi"),
+                 (["--lo", "50", "--hi", "10"], "lo above hi"),
+                 (["--lo", "10", "--hi", "10"], "lo = hi"),
                  (["--hi", "1e308"], "hi 1e308"), (["--tol", "100"], "tol beyond the range"),
                  (["-j", "0"], "jobs 0"), (["-j", "100000"], "100,000 jobs")]
     for args, label in sweep_bad:

@@ -117,7 +117,7 @@ def test_limits_have_an_override(tmp_path):
     with pytest.raises(limits.LimitError, match="--force"):
         limits.check_run(res)
     limits.check_run(res, force=True)
-    limits.check_run(res, record=False)  # 5 M steps without a trace (1.2 GiB recorded): only steps count
+    limits.check_run(res, record=False)  # 5 M steps, no trace (it would be 1.2 GiB)
     with pytest.raises(limits.LimitError, match="steps"):
         limits.check_run(resolved_dict(load(bc.BASE, ["simulation.duration=1e4"])),
                          record=False)

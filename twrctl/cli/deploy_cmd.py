@@ -249,7 +249,8 @@ def ev3(
                 summary["plot"] = str(plot_log(log, plot))
             if not quiet:
                 s = log.summary()
-                console.print(escape(f"log {path}: {s['loops']} loops over {s['duration_s']:.2f} s, "
+                console.print(escape(f"log {path}: {s['loops']} loops over "
+                                     f"{s['duration_s']:.2f} s, "
                               f"dt mean {s['dt_mean_ms'] or 0:.2f} ms (max "
                               f"{s['dt_max_ms'] or 0:.2f}), busy mean "
                               f"{s['busy_mean_ms'] or 0:.2f} ms; stop: {log.reason}"),

@@ -114,7 +114,8 @@ def lut(
                   f"({', '.join(table.gain_names)})"
                   + (f", K5 fixed at {table.K5:.6g} V/(rad s)" if table.K5 is not None else ""),
                   highlight=False)
-    console.print(f"wrote {escape(str(out))} ({fmt}, {size:,} bytes = {100 * size / FLASH_BUDGET:.2f} % of "
+    console.print(f"wrote {escape(str(out))} ({fmt}, {size:,} bytes = "
+                  f"{100 * size / FLASH_BUDGET:.2f} % of "
                   f"the EV3's ~5 MB free flash; as Python lists about {ram / 1024:,.0f} KiB "
                   f"= {100 * ram / RAM_BUDGET:.2f} % of its 64 MB RAM)", highlight=False)
     console.print("other formats: " + ", ".join(f"{k} {v:,} B" for k, v in

@@ -129,7 +129,8 @@ def _print(result, files, stats) -> None:
         t.add_row("sigma ratio", f"{lo:.3g} .. {hi:.3g}")
     if stats is not None:
         frac = stats["fraction_deficient"]
-        t.add_row("trajectory", f"{escape(str(stats['label']))}: {_pct(stats['deficient_cells'], stats['inside'])}"
+        t.add_row("trajectory", f"{escape(str(stats['label']))}: "
+                  f"{_pct(stats['deficient_cells'], stats['inside'])}"
                   f" of the samples inside the map lie in rank-deficient cells"
                   + (f"; {stats['outside']} of {stats['samples']} samples are outside the map"
                      if stats["outside"] else ""))

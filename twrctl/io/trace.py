@@ -146,8 +146,9 @@ def read_trace(path: str | Path) -> dict:
                              f"{', '.join(need)})")
         for name, ndim in (("inputs/commanded", 2), ("inputs/applied", 2), ("gains/K", 3)):
             if h5[name].ndim != ndim:
+                axes = "sample, input, state" if ndim == 3 else "sample, input"
                 raise TraceError(f"{path}: dataset '{name}' has {h5[name].ndim} dimensions, "
-                                 f"expected {ndim} (sample, input{', state' if ndim == 3 else ''})")
+                                 f"expected {ndim} ({axes})")
         out = {
             "system": system,
             "time": h5["time"][()],
