@@ -212,3 +212,16 @@ def test_the_memory_estimate_matches_what_a_run_allocates(record):
     tracemalloc.stop()
     estimate = limits.run_cost(resolved_dict(sc), record)[1]
     assert 0.75 * peak <= estimate <= 1.25 * peak + 1e6, (estimate, peak)
+
+
+def test_usage_mistakes_are_one_line_too(tmp_path):
+    """Option parsing (click's errors) speaks like every other refusal."""
+    for args, words in ((["simulate", bc.BASE, "--bogus"], "No such option: --bogus"),
+                        (["sweep-angle", bc.BASE, "--lo", "abc"], "Invalid value for '--lo'"),
+                        (["simulate"], "Missing argument"), (["nosuch"], "No such command")):
+        p = bc.spawn(*args, cwd=tmp_path)
+        _, err = p.communicate(timeout=120)
+        lines = err.strip().splitlines()
+        assert p.returncode == 2 and len(lines) == 1, err
+        assert lines[0].startswith("error:") and words in lines[0] and "--help" in lines[0]
+    assert list(tmp_path.iterdir()) == []

@@ -143,3 +143,4 @@ def test_library_write_holds_a_signal_then_raises_keeping_the_old_file(tmp_path)
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     write_text(target, "later")  # the process goes on writing normally
     assert target.read_text() == "later"
+

@@ -270,6 +270,29 @@ def sweep_angle(
 from . import deploy_cmd, lut_cmd, maps_cmd, plot_cmd, study_cmd  # noqa: E402,F401
 
 
+def run_app(args: list[str] | None = None) -> int:
+    """The app, with a usage mistake (unknown option, a value of the wrong type, a
+    missing argument) reported like every other bad input: one line, exit code 2."""
+    try:
+        code = app(args=args, standalone_mode=False)
+    except typer.Abort:
+        return 1
+    except typer.TyperException as exc:  # click's exceptions (typer vendors click)
+        if type(exc).__name__ == "NoArgsIsHelpError":  # a bare ``twrctl``: the help
+            exc.show()
+            return int(exc.exit_code)
+        ctx = getattr(exc, "ctx", None)
+        where = ctx.command_path if ctx is not None else "twrctl"
+        usage = any(c.__name__ == "UsageError" for c in type(exc).__mro__)
+        hint = f" (see {where} --help)" if usage else ""
+        message = exc.format_message() if hasattr(exc, "format_message") else str(exc)
+        err_console.print(Text.assemble(("error:", "bold red"), " ",
+                                        one_line(f"{where}: {message}{hint}")),
+                          highlight=False, soft_wrap=True)
+        return int(getattr(exc, "exit_code", 2))
+    return code if isinstance(code, int) else 0
+
+
 def main() -> None:
     """Console entry point: run the app, then exit without the interpreter's teardown.
 
@@ -280,8 +303,7 @@ def main() -> None:
 
     try:
         try:
-            app()
-            code = 0
+            code = run_app()
         except SystemExit as exc:
             code = exc.code
         finally:  # from here a signal just ends the process (the work is done or undone)
