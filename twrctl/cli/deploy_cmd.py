@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
+from rich.markup import escape
 
 from .lut_cmd import axis_option  # --x3/--x4, shared with `twrctl lut`
 from .main import SetOpt, UserError, app, console, err_console, guarded
@@ -160,10 +161,29 @@ def ev3(
         raise UserError("--probe measures the brick; deploy a table in a second command")
     if keep < 1:
         raise UserError("--keep must be >= 1")
+    from ..io.limits import finite
+
+    for name, v in (("--timeout", timeout), ("--duration", duration),
+                    ("--fall-limit", fall_limit), ("--initial-pitch", initial_pitch)):
+        if v is not None:
+            finite(v, name)
     if duration is not None and not duration > 0:
         raise UserError("--duration must be > 0 seconds")
     if plot is not None and not fetch_log:
         raise UserError("--plot needs --fetch-log")
+    if fetch_log:
+        from ..io.targets import check_folder, check_output
+
+        check_folder(log_dir, "--log-dir")
+        if plot is not None:
+            check_output(plot, "--plot")
+    if x3 is not None or x4 is not None:
+        from ..analysis.lut import THESIS_X3, THESIS_X4
+        from ..io.limits import MAX_TABLE_CELLS, check_cells
+
+        g3, g4 = axis_option(x3, "x3", THESIS_X3), axis_option(x4, "x4", THESIS_X4)
+        check_cells([round((g[1] - g[0]) / g[2]) + 1 for g in (g3, g4)], "--x3 x --x4",
+                    MAX_TABLE_CELLS, overridable=False)
     quiet = as_json
     say = (lambda msg: None) if quiet else (lambda msg: err_console.print(msg, highlight=False))
     summary: dict = {"host": host, "dir": folder}
@@ -176,7 +196,7 @@ def ev3(
 
         src = load_source(source, sets, axis_option(x3, "x3"), axis_option(x4, "x4"))
         for note in src.notes:
-            say(f"[yellow]note:[/] {note}")
+            say(f"[yellow]note:[/] {escape(note)}")
         settings = dict(src.settings)
         period = src.doc.get("period_s")
         if brick is None:
@@ -228,7 +248,7 @@ def ev3(
     target = Target(host=host, port=port, user=user, known_hosts=known_hosts,
                     accept_new_host_key=accept_new_host_key, identities=tuple(identity or ()),
                     password=_password(ask_password), timeout=timeout)
-    say(f"connecting to {target.where} ...")
+    say(escape(f"connecting to {target.where} ..."))
     try:
         sess = Session.open(target)
     except AuthError:
@@ -248,15 +268,16 @@ def ev3(
             summary.update(version=rep.version, previous=rep.previous, unchanged=rep.unchanged,
                            removed=rep.removed)
             if not quiet:
-                console.print(f"[green]deployed[/] {rep.version} to {target.where}:"
-                              f"{layout.root}" + (" (unchanged)" if rep.unchanged else "")
-                              + (f"; previous: {rep.previous}" if rep.previous else ""),
-                              highlight=False)
+                console.print("[green]deployed[/] " + escape(
+                    f"{rep.version} to {target.where}:{layout.root}"
+                    + (" (unchanged)" if rep.unchanged else "")
+                    + (f"; previous: {rep.previous}" if rep.previous else "")), highlight=False)
         if rollback:
             was, now = dep.rollback(sess, layout, progress=say)
             summary.update(rolled_back_from=was, current=now)
             if not quiet:
-                console.print(f"[green]rolled back[/] to {now} (was {was})", highlight=False)
+                console.print("[green]rolled back[/] " + escape(f"to {now} (was {was})"),
+                              highlight=False)
         if probe:
             _probe(sess, layout, host, profile, probe_option or [], quiet, summary, dep)
         if stop_program:
@@ -289,19 +310,20 @@ def ev3(
                     console.print(rep.line(), highlight=False)
             if not quiet:
                 s = log.summary()
-                console.print(f"log {path}: {s['loops']} loops over {s['duration_s']:.2f} s, "
+                console.print(escape(f"log {path}: {s['loops']} loops over "
+                                     f"{s['duration_s']:.2f} s, "
                               f"dt mean {s['dt_mean_ms'] or 0:.2f} ms (max "
                               f"{s['dt_max_ms'] or 0:.2f}), busy mean "
                               f"{s['busy_mean_ms'] or 0:.2f} ms; stop: {log.reason}"
                               + (f"; the mean period was off the design "
                                  f"{s['period_warnings']} time(s)" if s["period_warnings"]
-                                 else ""), highlight=False)
+                                 else "")), highlight=False)
         if show_status:
             st = dep.status(sess, layout)
             summary["status"] = st
             if not quiet:
                 for k, v in st.items():
-                    console.print(f"{k:>12}: {v}", highlight=False)
+                    console.print(escape(f"{k:>12}: {v}"), highlight=False)
                 if st["stale_pid"]:
                     console.print(f"no controller is running: pid {st['stale_pid']} in the pid "
                                   "file is gone or not twrbalance (the last run was killed, "
