@@ -25,7 +25,8 @@ runner = CliRunner()
 
 
 def table_for(form: str, what: str = "gains", **kw) -> io.LookupTable:
-    sc = load(ROBOT_A, [f"model={form}"])
+    # the thesis's tables (B3.x) are the continuous design's (the robot scenarios: discrete)
+    sc = load(ROBOT_A, [f"model={form}", "implementation.design=continuous"])
     return alut.build_table(sc, what=what, **kw)
 
 
@@ -255,7 +256,7 @@ def test_lookup_rules(model_a):
 
 
 def test_interpolation_error(model_a):
-    pr = problem_from_scenario(load(ROBOT_A))
+    pr = problem_from_scenario(load(ROBOT_A, ["implementation.design=continuous"]))
     e = alut.interpolation_error(model_a, pr)
     assert e["points"] == 81 * 105 - 41 * 53 and e["skipped_points"] == 0
     for near, bil in zip(e["nearest"], e["bilinear"]):
@@ -290,7 +291,9 @@ def test_cli_writes_and_reports(tmp_path):
     assert r.exit_code == 0, r.output
     s = json.loads(r.stdout)
     assert s["shape"] == [41, 53, 4] and s["bytes"] == out.stat().st_size
-    assert s["bytes"] < s["flash_budget_bytes"] and s["ram_bytes_python"] < s["ram_budget_bytes"]
+    assert s["ram_bytes_python"] < s["ram_budget_bytes"] == 64 * 1024 * 1024
+    assert "SD card" in s["storage"] and s["design"] == "discrete"
+    assert s["period"]["period_s"] == 0.015 and s["period"]["holds"]
     assert set(s["sizes_by_format"]) == {"csv", "json", "bin", "c"}
     assert s["interpolation_error"]["bilinear"][2]["max_abs"] < \
         s["interpolation_error"]["nearest"][2]["max_abs"]
@@ -298,7 +301,7 @@ def test_cli_writes_and_reports(tmp_path):
     r = runner.invoke(app, ["lut", str(ROBOT_A), "-o", str(tmp_path / "k.csv"), "--k5",
                             "--x3", "-4:4:2", "--x4", "-10:10:5"])
     assert r.exit_code == 0, r.output
-    assert "wrote" in r.stdout and "5 MB" in r.stdout
+    assert "wrote" in r.stdout and "SD card" in r.stdout and "flash" not in r.stdout
     assert len((tmp_path / "k.csv").read_text().splitlines()) == 1 + 5 * 5
 
 
