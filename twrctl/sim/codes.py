@@ -6,6 +6,7 @@ PLANT_CARTPOLE = 1
 CTRL_LQR = 0  # fixed gain
 CTRL_LQR_SDC_B = 1  # K(x) = R^-1 B(x)' P_lin (the thesis's cart-pole LQR closed loop)
 CTRL_FREEZING = 2  # SDRE: CARE for A(x), B(x) at every step
+CTRL = {"lqr": CTRL_LQR, "lqr-sdc-b": CTRL_LQR_SDC_B, "freezing": CTRL_FREEZING}
 
 SAT_NONE = 0
 SAT_HARD = 1
@@ -29,6 +30,7 @@ ST_NEED_KALMAN = 4
 EST_NONE = 0
 EST_KALMAN = 1  # fixed gain from the linearised model (LQG, eq. 5.11-5.16)
 EST_EKF = 2  # gain re-solved for A4(x) at every step (eq. 6.19-6.24)
+EST = {"none": EST_NONE, "kalman": EST_KALMAN, "ekf": EST_EKF}
 
 # integer configuration of the kernel
 (CI_PLANT, CI_CTRL, CI_FORM, CI_SAT, CI_INTEG, CI_GAIN_LAG, CI_THESIS_INT, CI_CLAMP,

@@ -211,8 +211,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     est = p.estimator
     ci = np.zeros(C.N_CI, dtype=np.int64)
     ci[C.CI_PLANT] = C.PLANT_TWR if is_twr else C.PLANT_CARTPOLE
-    ci[C.CI_CTRL] = {"lqr": C.CTRL_LQR, "lqr-sdc-b": C.CTRL_LQR_SDC_B,
-                     "freezing": C.CTRL_FREEZING}[p.controller]
+    ci[C.CI_CTRL] = C.CTRL[p.controller]
     ci[C.CI_FORM] = twr.FORMS.get(p.form, 0) if is_twr else 0
     ci[C.CI_SAT] = C.SAT_HARD if p.saturation == "hard" else C.SAT_NONE
     ci[C.CI_INTEG] = C.INTEG_EULER if p.integrator == "euler" else C.INTEG_RK4
@@ -224,7 +223,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     ci[C.CI_SOFT] = int(p.is_soft)
     ci[C.CI_PHI_VAR] = 1 if p.soft.phi == "clamp" else 0
     ci[C.CI_K5_MODE] = 1 if p.soft.k5 == "thesis" else 0
-    ci[C.CI_EST] = {"none": C.EST_NONE, "kalman": C.EST_KALMAN, "ekf": C.EST_EKF}[est.kind]
+    ci[C.CI_EST] = C.EST[est.kind]
     ci[C.CI_EST_AT_TRUE] = int(est.linearise_at == "true")
     ci[C.CI_REC_EVERY] = rec_every if record else n_steps + 1
     ci[C.CI_N_STEPS] = n_steps

@@ -102,12 +102,10 @@ def _uses_engine(problem: Problem) -> bool:
 
 
 def spec_of(problem: Problem) -> Spec:
-    ctrl = {"lqr": C.CTRL_LQR, "lqr-sdc-b": C.CTRL_LQR_SDC_B,
-            "freezing": C.CTRL_FREEZING}[problem.controller]
-    est = {"none": C.EST_NONE, "kalman": C.EST_KALMAN, "ekf": C.EST_EKF}[
-        problem.estimator.kind]
+    """The kernel a problem runs on (as :func:`~.engine.simulate` configures it)."""
     plant = C.PLANT_TWR if problem.system == "twr" else C.PLANT_CARTPOLE
-    return Spec(plant, ctrl, bool(problem.is_soft), est)
+    return Spec(plant, C.CTRL[problem.controller], bool(problem.is_soft),
+                C.EST[problem.estimator.kind])
 
 
 def plan(problems: list[Problem]) -> list[Job]:
