@@ -167,7 +167,7 @@ def write_outputs(rows: list[dict], out: Path, seconds: float) -> None:
                f"limits, by {min(moved):+.1f} to {max(moved):+.1f} deg; the first failing "
                f"angles end in: {', '.join(decided)}." if moved else "")
     lines = [
-        "# The soft constraint's limits: what the dynamics set, what precision set",
+        "# The soft constraint's limits and what decides them",
         "",
         "Regenerate with: `python -m twrctl.analysis.soft_limits` (after `twrctl study "
         "studies/table-6-*.yaml`, whose cached cells it reuses).",
