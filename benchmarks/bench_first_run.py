@@ -4,8 +4,9 @@ Each trial points ``NUMBA_CACHE_DIR`` at a new folder (as after ``pip install``)
 runs ``python -m twrctl sweep-angle scenarios/thesis/twr-ev3-freezing-A.yaml`` in a
 fresh process: the wall time to its answer, the CPU time of the process (user + sys,
 the honest figure on a loaded machine), the estimate the announce line gave, each
-kernel's compile time (from its progress lines) and the cache entries written. A second
-run on that cache gives the warm command.
+kernel's compile time (from its progress lines) and the cache entries written. Runs on
+that cache give the warm command, timed in pairs with the import floor
+(``python -c "import numpy, scipy.linalg, numba, h5py, pydantic"``).
 
 Per-step speed is measured in the same run, in fresh processes on the same machine, for
 this tree and for the engine before issue 16 (``--against``, a git revision exported
@@ -26,6 +27,7 @@ import json
 import os
 import re
 import resource
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -35,6 +37,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = "scenarios/thesis/twr-ev3-freezing-A.yaml"
 BEFORE = "23fc907"  # the engine before issue 16 (issue 17's extended precision merged)
+FLOOR = "import numpy, scipy.linalg, numba, h5py, pydantic"
 PATHS = ("freezing A 30 deg, no trace", "freezing A 30 deg, recorded trace",
          "freezing A 87.2 deg, no trace", "LQR 30 deg, no trace",
          "soft freezing A 10 deg, no trace", "freezing + EKF A 30 deg, no trace")
@@ -138,6 +141,16 @@ def main() -> None:
         warm = run_command(Path(tmp) / "numba-0", Path(tmp) / "s.json")
         res["warm_wall_s"] = warm["wall_s"]
         print(f"warm: {warm['wall_s']:.2f} s wall, {warm['cpu_s']:.2f} s CPU")
+        floor, cmd = [], []
+        for _ in range(3 if args.quick else 7):  # pairwise: the load hits both alike
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-c", FLOOR], check=True)
+            floor.append(time.perf_counter() - t0)
+            cmd.append(run_command(Path(tmp) / "numba-0", Path(tmp) / "s.json")["wall_s"])
+        f, c = statistics.median(floor), statistics.median(cmd)
+        res.update(import_floor_s=floor, warm_command_s=cmd)
+        print(f"warm command {c:.2f} s vs import floor ({FLOOR!r}) {f:.2f} s wall, medians "
+              f"of {len(cmd)} pairs: {c / f:.2f}x")
 
     sys.path.insert(0, str(ROOT / "benchmarks"))
     sys.path.insert(0, str(ROOT))
