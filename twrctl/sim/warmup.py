@@ -113,7 +113,7 @@ def plan(problems: list[Problem]) -> list[Job]:
     order (trackers before the loops that call them), with estimated wall seconds."""
     from .engine import simulate
     jobs: dict[str, Job] = {}
-    rec, scale = _records()
+    rec, scale = None, 1.0
     for p in problems:
         if not _uses_engine(p):
             continue
@@ -121,6 +121,8 @@ def plan(problems: list[Problem]) -> list[Job]:
         loop = kernel(spec)
         if _in_cache(loop):
             continue
+        if rec is None:  # something to compile: the times to estimate it by
+            rec, scale = _records()
         sizes = []
         if spec.ctrl == C.CTRL_FREEZING:
             sizes.append(spec.n_care)
