@@ -45,7 +45,7 @@ def _plant_functions(which: int):
         elif CART or ANY:
             _cp.sdc(x3, x4, c, form, switch, A, B)
 
-    @njit(cache=True, error_model="numpy", inline="never" if not ANY else "always")
+    @njit(cache=True, error_model="numpy", inline="always")
     def step_plant(plant, x, u, c, dt, integ, trap_x5, clamp, work, xn):
         """One fixed step of the plant with the input held (ZOH); result in xn.
 
