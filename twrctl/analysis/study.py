@@ -24,18 +24,23 @@ from typing import Any, Callable, Literal, Union
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from ..io.scenario import (MotorSpec, ParamsSpec, Scenario, ScenarioError, _fmt_loc, read_raw,
+from ..io.scenario import (MotorSpec, ParamsSpec, Scenario, ScenarioError, explain, read_raw,
                            resolved_dict, set_path, validate)
 from ..models.params import CartPoleParams, Motor, TWRParams, field_names
+from ..io.limits import LimitError, check_run, check_sweep
+from ..io.messages import brief
+from ..io.yamlload import YamlError, first_non_finite, read_text as _read_text
 from .cache import cell_key, code_version
 from .executors import TaskFailure, blocks
 
 #: product of axes allowed without ``--force``
 MAX_CELLS = 10_000
+#: values on one axis, ever (the list is built before the cells are counted)
+MAX_AXIS_VALUES = 1_000_000
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 # ------------------------------------------------------------------ schema
@@ -47,19 +52,22 @@ def linspace_spec(text: str, what: str = "range") -> list[float]:
     """``"lo:hi:n"`` -> n evenly spaced values from lo to hi inclusive."""
     mt = _SPAN.match(str(text))
     if not mt:
-        raise ValueError(f"expected {what} as lo:hi:n (e.g. -30:30:13), got {text!r}")
+        raise ValueError(f"expected {what} as lo:hi:n (e.g. -30:30:13), got {brief(text)}")
     try:
         lo, hi, n = float(mt.group(1)), float(mt.group(2)), float(mt.group(3))
     except ValueError:
-        raise ValueError(f"expected numbers in lo:hi:n, got {text!r}") from None
+        raise ValueError(f"expected numbers in lo:hi:n, got {brief(text)}") from None
     if not (math.isfinite(lo) and math.isfinite(hi)) or n != int(n):
-        raise ValueError(f"expected finite lo, hi and a whole count n in {text!r}")
+        raise ValueError(f"expected finite lo, hi and a whole count n in {brief(text)}")
     n = int(n)
     if n < 1:
-        raise ValueError(f"{what} {text!r} has no values (n = {n})")
+        raise ValueError(f"{what} {brief(text)} has no values (n = {n})")
+    if n > MAX_AXIS_VALUES:
+        raise ValueError(f"{what} {brief(text)}: {n:,} values, more than {MAX_AXIS_VALUES:,} "
+                         "on one axis")
     if n == 1:
         if lo != hi:
-            raise ValueError(f"{what} {text!r}: one value needs lo == hi")
+            raise ValueError(f"{what} {brief(text)}: one value needs lo == hi")
         return [lo]
     return [round(lo + (hi - lo) * k / (n - 1), 12) for k in range(n)]
 
@@ -84,6 +92,9 @@ class RangeSpec(_Strict):
         if self.step == 0 or (self.stop - self.start) * self.step < 0:
             return [] if self.start != self.stop else [self.start]
         n = int(math.floor((self.stop - self.start) / self.step + 1e-9)) + 1
+        if n > MAX_AXIS_VALUES:
+            raise ValueError(f"range: step {self.step:g} from {self.start:g} to {self.stop:g} "
+                             f"is {n:,} values, more than {MAX_AXIS_VALUES:,} on one axis")
         return [round(self.start + k * self.step, 12) for k in range(n)]
 
 
@@ -138,7 +149,7 @@ class ComputeSpec(_Strict):
         if self.lo is not None and self.hi is not None and not self.lo < self.hi:
             raise ValueError(f"lo ({self.lo:g}) must be below hi ({self.hi:g})")
         if self.kind == "simulate" and self.value not in metric_names():
-            raise ValueError(f"value: unknown metric {self.value!r} (metrics: "
+            raise ValueError(f"value: unknown metric {brief(self.value)} (metrics: "
                              f"{', '.join(metric_names())})")
         return self
 
@@ -212,12 +223,12 @@ def check_field_path(path: str, system: str) -> str | None:
     """None if ``path`` names a scenario field, else what is wrong with it."""
     keys = [k for k in path.split(".")]
     if not all(keys):
-        return f"{path!r} is not a dotted field path"
+        return f"{brief(path)} is not a dotted field path"
     model: type[BaseModel] | None = Scenario
     for i, k in enumerate(keys):
         here = ".".join(keys[:i]) or "the scenario"
         if model is None:
-            return f"{here} is a value, it has no field {k!r}"
+            return f"{here} is a value, it has no field {brief(k)}"
         if k not in model.model_fields:
             extra: list[str] = []
             if model is ParamsSpec:
@@ -227,7 +238,7 @@ def check_field_path(path: str, system: str) -> str | None:
             if k in extra and i == len(keys) - 1:
                 return None
             known = list(model.model_fields) + extra
-            return f"{here} has no field {k!r} (fields: {', '.join(known)})"
+            return f"{here} has no field {brief(k)} (fields: {', '.join(known)})"
         model = _submodel(model.model_fields[k].annotation)
     return None
 
@@ -303,17 +314,8 @@ def _parse_spec(raw: dict, source: str) -> StudyFile:
     try:
         return StudyFile.model_validate(raw)
     except ValidationError as exc:
-        e = exc.errors()[0]
-        msg = e["msg"].removeprefix("Value error, ")
-        loc = _fmt_loc(e["loc"])
-        mt = re.match(r"^([A-Za-z_]\w*): (.*)$", msg)  # "value: unknown metric" -> field
-        if mt:
-            loc, msg = f"{loc}.{mt.group(1)}" if loc else mt.group(1), mt.group(2)
-        if e["type"] == "extra_forbidden":
-            msg = "unknown field (misspelt?)"
-        elif e["type"] == "missing":
-            msg = "required field is missing"
-        raise _err(source, loc or None, msg) from None
+        loc, msg = explain(exc)
+        raise _err(source, loc, msg) from None
 
 
 def _apply(raw: dict, settings: dict[str, Any], source: str) -> dict:
@@ -339,16 +341,15 @@ def _expand_axis(i: int, ax: AxisSpec, system: str, source: str) -> Axis:
     else:
         bad = check_field_path(ax.path, system)
         if bad:
-            raise _err(source, f"{where}.path", f"{ax.path!r} is not a scenario field: {bad}")
+            raise _err(source, f"{where}.path", f"{brief(ax.path)} is not a scenario field: {bad}")
         if ax.values is not None:
             values = list(ax.values)
-        elif isinstance(ax.range, str):
+        else:
             try:
-                values = linspace_spec(ax.range)
+                values = (linspace_spec(ax.range) if isinstance(ax.range, str)
+                          else ax.range.values())
             except ValueError as exc:
                 raise _err(source, f"{where}.range", str(exc)) from None
-        else:
-            values = ax.range.values()
         if not values:
             raise _err(source, f"{where}.values" if ax.values is not None else f"{where}.range",
                        f"the axis over {ax.path} has no values")
@@ -360,7 +361,7 @@ def _expand_axis(i: int, ax: AxisSpec, system: str, source: str) -> Axis:
         name = ax.name or ax.path
     if len(set(labels)) != len(labels):
         dup = next(lb for lb in labels if labels.count(lb) > 1)
-        raise _err(source, where, f"label {dup!r} appears twice on axis {name!r}")
+        raise _err(source, where, f"label {brief(dup)} appears twice on axis {brief(name)}")
     return Axis(name, ax.path if ax.cases is None else None, labels, settings, ax.unit)
 
 
@@ -370,11 +371,11 @@ def _match_refs(spec: StudyFile, axes: list[Axis], source: str) -> None:
         for k, v in rc.at.items():
             if k not in names:
                 raise _err(source, f"reference.cells[{j}].at.{k}",
-                           f"no axis named {k!r} (axes: {', '.join(names)})")
+                           f"no axis named {brief(k)} (axes: {', '.join(names)})")
             labels = axes[names.index(k)].labels
             if _label(v) not in labels:
                 raise _err(source, f"reference.cells[{j}].at.{k}",
-                           f"axis {k!r} has no value labelled {_label(v)!r} "
+                           f"axis {brief(k)} has no value labelled {brief(_label(v))} "
                            f"(labels: {', '.join(labels)})")
 
 
@@ -407,6 +408,13 @@ IGNORED = {"max_angle": ("initial.pitch", "sweep", "simulation.record_every"),
            "simulate": ("simulation.record_every", "sweep")}
 
 
+def read_text(path: Path, what: str) -> str:
+    try:
+        return _read_text(path, what)
+    except YamlError as exc:
+        raise ScenarioError(str(exc)) from None
+
+
 def load_study(path: str | Path, sets: list[str] | tuple[str, ...] = (), *,
                force: bool = False, max_cells: int = MAX_CELLS) -> Study:
     """Read, check and expand a study file; no simulation runs here."""
@@ -414,12 +422,15 @@ def load_study(path: str | Path, sets: list[str] | tuple[str, ...] = (), *,
 
     source = str(path)
     p = Path(path)
-    raw = read_raw(p)
-    text = p.read_text()
+    text = read_text(p, "study (YAML)")
+    raw = read_raw(p, what="study")
+    bad = first_non_finite(raw)
+    if bad:  # in an axis, a case or set: a study of non-finite values is a typo
+        raise _err(source, bad[0], f"expected a finite number, got {bad[1]}")
     spec = _parse_spec(raw, source)
     if isinstance(spec.base, str):
         base_path = (p.parent / spec.base)
-        base_raw = read_raw(base_path)
+        base_raw = read_raw(base_path, what="base scenario")
         base_src = str(base_path)
     else:
         base_raw, base_src = dict(spec.base), f"{source}: base"
@@ -440,7 +451,7 @@ def load_study(path: str | Path, sets: list[str] | tuple[str, ...] = (), *,
     if len(set(names)) != len(names):
         raise _err(source, "axes", f"two axes are named {[n for n in names if names.count(n) > 1][0]!r}")
     if spec.table.columns is not None and spec.table.columns not in names:
-        raise _err(source, "table.columns", f"no axis named {spec.table.columns!r} "
+        raise _err(source, "table.columns", f"no axis named {brief(spec.table.columns)} "
                                             f"(axes: {', '.join(names)})")
     n_cells = math.prod(len(a.labels) for a in axes)
     if n_cells > max_cells and not force:
@@ -463,9 +474,24 @@ def load_study(path: str | Path, sets: list[str] | tuple[str, ...] = (), *,
             continue
         res = resolved_dict(sc)
         comp = compute_for(spec.compute, sc)
+        _check_cell_cost(res, comp, labels, source, force)
         key = cell_key(res, comp, ignore=IGNORED[comp["kind"]])
         cells.append(Cell(idx, labels, res, comp, key, reference=ref))
     return Study(spec, source, text, axes, cells, resolved_dict(base_sc))
+
+
+def _check_cell_cost(resolved: dict, comp: dict, labels: tuple[str, ...], source: str,
+                     force: bool) -> None:
+    """A cell beyond a resource limit refuses the whole study before any work starts."""
+    where = f"{source}: cell ({', '.join(labels)})"
+    try:
+        check_run(resolved, record=False, force=force, source=where)
+        if comp["kind"] == "max_angle":
+            check_sweep(comp["lo"], comp["hi"], comp["tol"], comp["coarse_step"], force=force,
+                        names=("compute.lo", "compute.hi", "compute.tol",
+                               "compute.coarse_step"), source=where)
+    except LimitError as exc:
+        raise ScenarioError(str(exc)) from None
 
 
 # ------------------------------------------------------------------ per-cell work
@@ -520,19 +546,56 @@ class StudyRun:
     executor: str = "local"
     workers: int = 1
     cells_per_task: int = 1
+    shared: int = 0  # cells another run on the same cache computed meanwhile
+    repaired: int = 0  # damaged cache records moved aside and recomputed
+
+
+def _number(v, finite_only: bool = True) -> bool:
+    return (isinstance(v, (int, float)) and not isinstance(v, bool)
+            and (math.isfinite(v) or not finite_only))
+
+
+def record_problem(kind: str) -> Callable[[dict], str | None]:
+    """What is wrong with a cached record of a ``kind`` cell (None: it may be used)."""
+    def check(rec: dict) -> str | None:
+        if rec.get("twrctl_version") != code_version():
+            return "written by another twrctl version"
+        v = rec.get("value")
+        if kind == "max_angle":
+            if v is not None and not (_number(v) and -90 <= v <= 90):
+                return f"value {brief(v, 40)} is not an angle"
+            fu = rec.get("first_unstable_deg")
+            if fu is not None and not _number(fu):
+                return "first_unstable_deg is not a number"
+            tr = rec.get("trials", [])
+            if not (isinstance(tr, list) and all(
+                    isinstance(t, list) and len(t) == 2 and _number(t[0])
+                    and isinstance(t[1], str) for t in tr)):
+                return "trials are not [angle, outcome] pairs"
+        else:
+            if v is not None and not _number(v, finite_only=False):
+                return f"value {brief(v, 40)} is not a number"
+            if not isinstance(rec.get("metrics"), dict) or not isinstance(
+                    rec.get("verdict"), str):
+                return "no metrics or verdict"
+        return None
+    return check
 
 
 def run_study(study: Study, executor, cache, *,
               progress: Callable[[int, int, int], None] | None = None) -> StudyRun:
-    """Compute every cell not in ``cache``; results are cached as they arrive.
+    """Compute every cell not in ``cache``; results are cached as they arrive, and runs
+    sharing the cache share the work (:func:`twrctl.analysis.cache.share`).
 
     ``progress(done, total, cached)`` is called after each finished task."""
+    from .cache import share
+
     t0 = time.perf_counter()
     cells = study.cells
     records: list[dict | None] = [None] * len(cells)
-    keys = [c.key for c in cells]
-    hit = cache.get_many(k for k in keys if k)
-    todo: list[int] = []
+    check = record_problem(study.spec.compute.kind)
+    hit = cache.get_many((c.key for c in cells if c.key), check)
+    todo: dict[str, list[int]] = {}  # key -> the cells it decides
     for i, c in enumerate(cells):
         if c.reference is not None and c.reference.skip:
             records[i] = {"status": "skipped",
@@ -542,35 +605,54 @@ def run_study(study: Study, executor, cache, *,
         elif c.key in hit:
             records[i] = {**hit[c.key], "cached": True}
         else:
-            todo.append(i)
+            todo.setdefault(c.key, []).append(i)
+    n_todo = sum(len(v) for v in todo.values())
     run = StudyRun(records, cached=sum(c.key in hit for c in cells), executor=executor.name,
                    workers=executor.workers)
-    # a bisection is one task; cheap single simulations go in blocks
-    if study.spec.compute.kind == "max_angle":
-        groups = [[i] for i in todo]
-    else:
-        groups = [[todo[j] for j in r] for r in blocks(len(todo), executor.workers)]
-    run.cells_per_task = max((len(g) for g in groups), default=1)
     metric = study.spec.compute.value
-    args = [([(cells[i].resolved, cells[i].compute) for i in g], metric) for g in groups]
-    done = 0
     if progress:
-        progress(0, len(todo), run.cached)
-    for gi, res in executor.run(compute_cells, args):
-        group = groups[gi]
-        if isinstance(res, TaskFailure):
-            res = [_error(f"task failed on the {executor.name} executor: {res.error}")] * len(group)
-            run.failed += len(group)
-        for i, rec in zip(group, res):
-            if rec.get("twrctl_version") != code_version():
-                rec = _error(f"the worker runs twrctl {rec.get('twrctl_version')}, this "
-                             f"client {code_version()}: results would not match the cache key")
-            records[i] = rec
-        cache.put_many((cells[i].key, records[i]) for i in group)
-        run.computed += len(group)
-        done += len(group)
+        progress(0, n_todo, run.cached)
+
+    def compute(keys: list[str]) -> None:
+        first = [todo[k][0] for k in keys]
+        # a bisection is one task; cheap single simulations go in blocks
+        if study.spec.compute.kind == "max_angle":
+            groups = [[i] for i in first]
+        else:
+            groups = [[first[j] for j in r] for r in blocks(len(first), executor.workers)]
+        run.cells_per_task = max([run.cells_per_task] + [len(g) for g in groups])
+        args = [([(cells[i].resolved, cells[i].compute) for i in g], metric) for g in groups]
+        for gi, res in executor.run(compute_cells, args):
+            group = groups[gi]
+            if isinstance(res, TaskFailure):
+                res = [_error(f"task failed on the {executor.name} executor: "
+                              f"{res.error}")] * len(group)
+                run.failed += len(group)
+            for i, rec in zip(group, res):
+                if rec.get("twrctl_version") != code_version():
+                    rec = _error(f"the worker runs twrctl {rec.get('twrctl_version')}, this "
+                                 f"client {code_version()}: results would not match the "
+                                 "cache key")
+                for k in todo[cells[i].key]:
+                    records[k] = rec
+                    run.computed += 1
+            cache.put_many((cells[i].key, records[i]) for i in group)
+            if progress:
+                progress(run.computed, n_todo, run.cached + run.shared)
+
+    def found(got: dict[str, dict]) -> None:
+        for key, rec in got.items():
+            for k in todo[key]:
+                records[k] = {**rec, "cached": True}
+                run.shared += 1
         if progress:
-            progress(done, len(todo), run.cached)
+            progress(run.computed, n_todo, run.cached + run.shared)
+
+    # a batch of claims keeps the pool busy and leaves the rest to a concurrent run
+    per_task = 1 if study.spec.compute.kind == "max_angle" else 32
+    share(cache, list(todo), compute, found, check=check,
+          batch=max(2, 2 * executor.workers) * per_task)
+    run.repaired = cache.damaged
     run.wall_s = time.perf_counter() - t0
     return run
 
@@ -797,10 +879,13 @@ def write_hdf5(path: Path, study: Study, run: StudyRun, rows: list[Row]) -> None
 
 
 def plot(path: Path, study: Study, rows: list[Row]) -> None:
-    """Heat map for two numeric axes, otherwise grouped bars with the reference marked."""
+    """Heat map for two numeric axes; lines over a numeric column axis of 3 or more values
+    (one per combination of the other axes; a cell without a value is a gap); otherwise
+    grouped bars with the reference marked."""
     import matplotlib
 
     matplotlib.use("Agg")
+    matplotlib.rcParams["text.parse_math"] = False  # names and labels are user text
     import matplotlib.pyplot as plt
     import numpy as np
 
@@ -824,6 +909,31 @@ def plot(path: Path, study: Study, rows: list[Row]) -> None:
                          ha="center", va="center", fontsize=7, color="w")
         axp.set_xlabel(f"{ax_.name} [{ax_.unit}]" if ax_.unit else ax_.name)
         axp.set_ylabel(f"{ay.name} [{ay.unit}]" if ay.unit else ay.name)
+    elif (col := _column_axis(study)) is not None and num[col] and len(num[col]) > 2:
+        # a numeric column axis with 3 or more values: one line per combination of the others
+        row_axes = [i for i in range(len(study.axes)) if i != col]
+        groups = list(itertools.product(*(range(len(study.axes[i].labels)) for i in row_axes)))
+        cax = study.axes[col]
+        fig, axp = plt.subplots(figsize=(8, 5))
+        styles = itertools.cycle([(ls, mk) for ls in ("-", "--", ":", "-.")
+                                  for mk in ("o", "s", "^", "v", "D")])
+        for g in groups:
+            vs, refs = [], []
+            for k in range(len(cax.labels)):
+                full = list(g)
+                full.insert(col, k)
+                r = by[tuple(study.axes[a].labels[j] for a, j in enumerate(full))]
+                vs.append(np.nan if r.value is None else r.value)
+                refs.append(np.nan if r.reference is None else r.reference)
+            ls, mk = next(styles)
+            axp.plot(num[col], vs, ls=ls, marker=mk, ms=4,
+                     label=", ".join(study.axes[i].labels[j] for i, j in zip(row_axes, g)))
+            if any(np.isfinite(refs)):
+                axp.plot(num[col], refs, "kx", ms=7)
+        axp.set_xlabel(f"{cax.name} [{cax.unit}]" if cax.unit else cax.name)
+        axp.set_ylabel(label)
+        axp.legend(fontsize=7, loc="best")
+        axp.grid(alpha=0.3)
     else:
         col = _column_axis(study)
         row_axes = [i for i in range(len(study.axes)) if i != col]
@@ -861,14 +971,22 @@ def plot(path: Path, study: Study, rows: list[Row]) -> None:
     plt.close(fig)
 
 
+def output_paths(study: Study, stem: Path | None = None) -> dict[str, Path]:
+    """The four outputs of a study: HDF5, Markdown, CSV and PNG next to each other."""
+    stem = Path(stem) if stem is not None else study.output_stem
+    if not stem.name or stem.name in (".", ".."):
+        from ..io.targets import TargetError
+        raise TargetError(f"-o {stem}: expected a path stem such as results/studies/name")
+    return {k: stem.with_name(stem.name + ext) for k, ext in
+            (("hdf5", ".h5"), ("markdown", ".md"), ("csv", ".csv"), ("plot", ".png"))}
+
+
 def write_outputs(study: Study, run: StudyRun, stem: Path | None = None) -> dict[str, Path]:
     """HDF5, Markdown, CSV and PNG next to each other (each written atomically)."""
     from ..io.atomic import write_text
 
-    stem = Path(stem) if stem is not None else study.output_stem
     rows = render_rows(study, run)
-    out = {k: stem.with_name(stem.name + ext) for k, ext in
-           (("hdf5", ".h5"), ("markdown", ".md"), ("csv", ".csv"), ("plot", ".png"))}
+    out = output_paths(study, stem)
     write_hdf5(out["hdf5"], study, run, rows)
     write_text(out["markdown"], markdown(study, run, rows))
     write_text(out["csv"], csv_text(study, rows))
