@@ -9,7 +9,7 @@ constraint's 6-state CARE of Model A at 8.3 V from x6 = 50 V to 1e8 V (cond(P) f
 Double-double arithmetic (about 32 digits) is not an option for these steps: the
 soft constraint's limits are decided at cond(P) of 1e30 to 1e60 (results/soft-limits/).
 
-    python benchmarks/bench_care_ext.py
+    python benchmarks/bench_care_ext.py      # needs mpmath (pip install mpmath)
 """
 from __future__ import annotations
 
@@ -17,7 +17,6 @@ import sys
 import time
 from pathlib import Path
 
-import mpmath
 import numpy as np
 import scipy.linalg
 
@@ -42,6 +41,7 @@ def soft_care(x6):
 
 def mp_solve(A, B, Q, R, P, maxit=40):
     """The same iteration and certificate in mpmath (P: mp matrix or array)."""
+    import mpmath  # only this comparison needs it (pip install mpmath)
     mp = mpmath.mp
     mp.dps = MP_DIGITS
     n = A.shape[0]
