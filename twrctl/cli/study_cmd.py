@@ -97,6 +97,9 @@ def study(
                                   run_study, write_outputs)
     from ..io.targets import check_outputs
 
+    from ..io.limits import check_jobs
+
+    check_jobs(jobs)
     check_cache(cache_dir, no_cache)
     st = load_study(study_file, sets or [], force=force)
     if not dry_run:
@@ -184,6 +187,9 @@ def roa(
 
     from ..analysis.roa import grid_cells_ok, plot_roa, roa_map, write_roa
 
+    from ..io.limits import check_jobs
+
+    check_jobs(jobs)
     check_cache(cache_dir, no_cache)
     pitches = _grid(pitch, "--pitch")
     rates = _grid(rate, "--rate")
