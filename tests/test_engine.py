@@ -36,8 +36,8 @@ def test_verdicts_and_metrics():
     prob = problem_from_scenario(load(THESIS / "twr-ev3-lqr-hard-8v3.yaml"))
     ok = simulate(prob.with_pitch(20.9))
     assert ok.verdict.outcome == "stabilised"
-    assert ok.metrics["peak_u"] == pytest.approx(8.3)
-    assert ok.metrics["peak_u_cmd"] > 8.3
+    assert ok.metrics["peak_u_V"] == pytest.approx(8.3)
+    assert ok.metrics["peak_u_cmd_V"] > 8.3
     assert 0 < ok.metrics["settling_time_s"] < 9
     bad = simulate(prob.with_pitch(21.0))
     assert bad.verdict.outcome == "diverged"

@@ -84,7 +84,7 @@ def test_soft_constraint_trace_records_x6_and_the_applied_voltage():
     res = simulate(problem_from_scenario(sc))
     assert res.verdict.stabilised
     assert res.x.shape[1] == 6
-    assert 7.5e4 < res.metrics["peak_x6"] < 8.8e4  # Fig. 6.41: about 8.1e4
+    assert 7.5e4 < res.metrics["peak_x6_V"] < 8.8e4  # Fig. 6.41: about 8.1e4
     ph = 8.3 * np.sin(np.pi * np.clip(res.x[:, 5], -8.3, 8.3) / (2 * 8.3))
     ph = np.where(np.abs(res.x[:, 5]) > 8.3, 8.3 * np.sign(res.x[:, 5]), ph)
     np.testing.assert_allclose(res.u[:, 0], ph, atol=1e-12)

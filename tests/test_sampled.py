@@ -37,7 +37,7 @@ def test_lqr_at_4ms_stabilises_15_deg(tmp_path):
     assert len(steps) > 100 and np.all(steps % 40 == 0)  # voltage changes only at ticks
     duty = r.u[:, 0] / 8.3 * 100  # duty cycle in whole percent of the battery
     np.testing.assert_allclose(duty, np.round(duty), atol=1e-9)
-    assert np.abs(r.u).max() <= 8.3 + 1e-12 and r.metrics["peak_u_cmd"] > 8.3
+    assert np.abs(r.u).max() <= 8.3 + 1e-12 and r.metrics["peak_u_cmd_V"] > 8.3
     assert np.all(r.K[:, 0, :] == r.K[:, 1, :])  # both motors, one gain
     out = write_trace(tmp_path / "t.h5", r)  # the engine's trace writer takes it
     assert read_trace(out)["x"].shape == r.x.shape

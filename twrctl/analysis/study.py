@@ -145,12 +145,9 @@ class ComputeSpec(_Strict):
 
 def metric_names() -> list[str]:
     """The metrics a simulation reports (the keys of ``SimResult.metrics``)."""
-    import numpy as np
+    from ..sim.engine import metric_names as names
 
-    from ..sim import codes
-    from ..sim.engine import _metrics_dict
-
-    return list(_metrics_dict(np.zeros(codes.N_METRICS), 1e-4))
+    return [n for n in names() if n != "convergence"]
 
 
 class RefCell(_Strict):
@@ -735,16 +732,9 @@ def csv_text(study: Study, rows: list[Row]) -> str:
 def value_units(study: Study) -> str:
     if study.spec.compute.kind == "max_angle":
         return "deg"
-    m = study.spec.compute.value
-    if m.endswith("_deg_s"):
-        return "deg/s"
-    if m.endswith("_deg"):
-        return "deg"
-    if m.endswith("_s"):
-        return "s"
-    if m.startswith("peak_u"):
-        return "V" if study.base_resolved["plant"]["system"] == "twr" else "N"
-    return "rad" if study.base_resolved["plant"]["system"] == "twr" else "m"
+    from ..sim.engine import metric_units
+
+    return metric_units(study.spec.compute.value)
 
 
 def write_hdf5(path: Path, study: Study, run: StudyRun, rows: list[Row]) -> None:

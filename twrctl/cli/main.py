@@ -92,6 +92,7 @@ def simulate(
 ):
     """Simulate one scenario, print a summary and write an HDF5 trace."""
     from ..io.trace import write_trace
+    from ..sim.engine import metric_keys
     from ..sim.engine import simulate as run_sim
     from ..sim.setup import problem_from_scenario
 
@@ -121,19 +122,21 @@ def simulate(
     t.add_row("", result.verdict.reason)
     t.add_row("peak pitch", f"{result.metrics['peak_pitch_deg']:.3f} deg")
     t.add_row("peak pitch rate", f"{result.metrics['peak_pitch_rate_deg_s']:.1f} deg/s")
+    keys = metric_keys(problem.system, problem.is_soft)
     if problem.is_soft:  # the controller commands w = dx6/dt; the motors get phi(x6)
-        t.add_row("peak applied voltage", f"{result.metrics['peak_u']:.3f} V")
-        t.add_row("peak x6 / peak w", f"{result.metrics['peak_x6']:.4g} V / "
-                  f"{result.metrics['peak_u_cmd']:.4g} V/s")
+        t.add_row("peak applied voltage", f"{result.metrics[keys['u']]:.3f} V")
+        t.add_row("peak x6 / peak w", f"{result.metrics['peak_x6_V']:.4g} V / "
+                  f"{result.metrics[keys['u_cmd']]:.4g} V/s")
     else:
         t.add_row("peak input (commanded / applied)",
-                  f"{result.metrics['peak_u_cmd']:.3f} / {result.metrics['peak_u']:.3f} {unit}")
+                  f"{result.metrics[keys['u_cmd']]:.3f} / {result.metrics[keys['u']]:.3f} "
+                  f"{unit}")
     cond = result.solver_stats.get("care_max_cond_P")
     if cond is not None:
         t.add_row("largest cond(P) (lower bound)", f"{cond:.3g}")
     t.add_row("settling time", f"{result.metrics['settling_time_s']:.3f} s")
     pos_unit = "deg" if problem.system == "twr" else "m"
-    pos = result.metrics["peak_position"]
+    pos = result.metrics[keys["position"]]
     if problem.system == "twr":
         import math
         pos = math.degrees(pos)

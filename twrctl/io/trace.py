@@ -2,16 +2,27 @@
 
 Layout (every dataset has ``units`` and ``description`` attributes)::
 
-    /time                      (N,)        s
+    /time                      (N,)        s, an HDF5 dimension scale
     /states/<name>             (N,)        rad, rad/s, rad s (TWR) / m, m/s (cart);
                                            soft_input_state (x6, V) with the soft constraint
     /measured/<name>, /estimated/<name>    the first 4 states as the controller saw them,
                                            and as the filter estimated them (if any)
     /inputs/commanded          (N, m)      V (TWR) or N (cart-pole), before saturation
     /inputs/applied            (N, m)      after saturation
+    /inputs/input              (m,)        column labels (left_motor, right_motor | cart_force)
     /gains/K                   (N, m, n)   gain used at each sample (u = -K x)
-    attrs: twrctl_version, scenario (YAML, all defaults filled in), verdict,
-           verdict_time, metrics (JSON), created
+    /gains/input, /gains/state (m,), (n,)  labels of K's rows and columns
+    attrs: twrctl_version, scenario (YAML, all defaults filled in), scenario_json
+           (the same as JSON, for MATLAB's jsondecode), verdict, verdict_time,
+           metrics (JSON), created, time_units
+
+Every group holds ``time`` (a hard link to ``/time``, no copy) and every signal
+has it attached as the dimension scale of its first axis; the other axes carry
+string label scales. So ``xarray.open_dataset(f, engine="h5netcdf",
+group="states")`` gives each signal with ``time`` as its coordinate, and
+MATLAB's ``h5read(f, '/states/pitch')`` / ``h5readatt(f, '/', 'scenario_json')``
+read the same file. Traces written before the scales existed read back the same
+way through :func:`read_trace`.
 
 Datasets are chunked and gzip-compressed. The file is written atomically.
 """
@@ -57,7 +68,37 @@ def input_units(system: str) -> str:
     return "V" if system == "twr" else "N"
 
 
-def _dataset(group, name, data, units, description):
+INPUT_LABELS = {"twr": ["left_motor", "right_motor"], "cartpole": ["cart_force"]}
+
+
+def input_labels(system: str, m: int) -> list[str]:
+    labels = INPUT_LABELS.get(system, [])
+    return labels if len(labels) == m else [f"u{k + 1}" for k in range(m)]
+
+
+def _labels(group, name: str, labels, description: str):
+    """A string dimension scale ``group/name`` (column labels of a multi-column signal)."""
+    ds = group.create_dataset(name, data=np.array(list(labels), dtype=h5py.string_dtype()))
+    ds.make_scale(name)
+    ds.attrs["units"] = "1"
+    ds.attrs["description"] = description
+    return ds
+
+
+def _group(h5, name: str, time):
+    """A signal group holding ``time`` as a hard link to the root's scale."""
+    g = h5.create_group(name)
+    g["time"] = time
+    return g
+
+
+def _attach(ds, *scales) -> None:
+    for axis, scale in enumerate(scales):
+        if scale is not None:
+            ds.dims[axis].attach_scale(scale)
+
+
+def _dataset(group, name, data, units, description, dims=None):
     data = np.asarray(data)
     chunks = None
     if data.size:
@@ -68,6 +109,8 @@ def _dataset(group, name, data, units, description):
                               shuffle=bool(data.size))
     ds.attrs["units"] = units
     ds.attrs["description"] = description
+    if dims is not None:
+        _attach(ds, *dims)
     return ds
 
 
@@ -90,37 +133,57 @@ def write_trace(path: str | Path, result, scenario: dict | None = None,
             h5.attrs["solver_stats"] = json.dumps(result.solver_stats)
             if scenario is not None:
                 h5.attrs["scenario"] = yaml.safe_dump(scenario, sort_keys=False)
+                h5.attrs["scenario_json"] = json.dumps(scenario, default=str)
+            h5.attrs["time_units"] = "s"
             for k, v in (extra or {}).items():
                 h5.attrs[k] = v
-            _dataset(h5, "time", result.t, "s", "simulation time of each sample")
-            g = h5.create_group("states")
-            for j, (name, units, desc) in enumerate(state_table(system, result.x.shape[1])):
-                _dataset(g, name, result.x[:, j], units, desc)
+            time = _dataset(h5, "time", result.t, "s", "simulation time of each sample")
+            time.make_scale("time")
+            table = state_table(system, result.x.shape[1])
+            g = _group(h5, "states", time)
+            for j, (name, units, desc) in enumerate(table):
+                _dataset(g, name, result.x[:, j], units, desc, dims=(time,))
             for attr, group, what in (("y", "measured", "as the controller saw it (sensor "
                                                        "models applied)"),
                                       ("xhat", "estimated", "estimated by the filter")):
                 arr = getattr(result, attr, None)
                 if arr is None:
                     continue
-                g2 = h5.create_group(group)
+                g2 = _group(h5, group, time)
                 for j, (name, units, desc) in enumerate(state_table(system)[:4]):
-                    _dataset(g2, name, arr[:, j], units, f"{desc}, {what}")
+                    _dataset(g2, name, arr[:, j], units, f"{desc}, {what}", dims=(time,))
             its = getattr(result, "iterates", None)
             if its is not None:
-                g3 = h5.create_group("iterations")
-                _dataset(g3, "trajectories", its, "m, m/s, rad, rad/s",
+                g3 = _group(h5, "iterations", time)
+                it = g3.create_dataset("iteration", data=np.arange(1, its.shape[0] + 1))
+                it.make_scale("iteration")
+                it.attrs["units"] = "1"
+                it.attrs["description"] = "iterate number k of the iteration scheme"
+                st = _labels(g3, "state", [n for n, _, _ in table][:its.shape[2]],
+                             "state of each column")
+                units = ", ".join(u for _, u, _ in table[:its.shape[2]])
+                _dataset(g3, "trajectories", its, units,
                          "every iterate of the iteration scheme at the recorded samples "
-                         "(iteration, sample, state)")
+                         "(iteration, sample, state)",
+                         dims=(it, time if its.shape[1] == len(result.t) else None, st))
                 conv = [np.nan if c is None else c for c in result.metrics["convergence"]]
                 _dataset(g3, "convergence", np.asarray(conv, float), "mixed (max norm)",
-                         "max over time and states of |x^k - x^(k-1)|")
-            g = h5.create_group("inputs")
+                         "max over time and states of |x^k - x^(k-1)|", dims=(it,))
+            m = np.asarray(result.u).reshape(len(result.t), -1).shape[1]
+            g = _group(h5, "inputs", time)
+            lab = _labels(g, "input", input_labels(system, m), "input of each column")
             _dataset(g, "commanded", result.u_cmd, iu,
-                     "controller output before saturation, one column per input")
-            _dataset(g, "applied", result.u, iu, "input applied to the plant")
-            g = h5.create_group("gains")
-            _dataset(g, "K", result.K, f"{iu} per state unit",
-                     "feedback gain used at each sample, u = -K x")
+                     "controller output before saturation, one column per input",
+                     dims=(time, lab))
+            _dataset(g, "applied", result.u, iu, "input applied to the plant",
+                     dims=(time, lab))
+            g = _group(h5, "gains", time)
+            lab = _labels(g, "input", input_labels(system, m), "input of each row of K")
+            st = _labels(g, "state", [n for n, _, _ in table][:np.shape(result.K)[-1]],
+                         "state of each column of K")
+            K = _dataset(g, "K", result.K, f"{iu} per state unit",
+                         "feedback gain used at each sample, u = -K x", dims=(time, lab, st))
+            K.attrs["units_by_state"] = [f"{iu}/({u})" for _, u, _ in table][:K.shape[-1]]
     return path
 
 

@@ -53,14 +53,45 @@ class SimResult:
     iterates: np.ndarray | None = None  # iteration scheme: (iteration, sample, state)
 
 
-def _metrics_dict(met: np.ndarray, dt: float) -> dict:
+def metric_keys(system: str = "twr", soft: bool = False) -> dict[str, str]:
+    """The unit-suffixed names of the peaks whose unit depends on the plant:
+    ``position`` (wheel angle in rad, or cart position in m), ``u`` (applied input,
+    V or N) and ``u_cmd`` (commanded input; with the soft constraint the command is
+    w = dx6/dt in V/s)."""
+    u = "V" if system == "twr" else "N"
+    return {"position": "peak_position_" + ("rad" if system == "twr" else "m"),
+            "u": f"peak_u_{u}", "u_cmd": "peak_u_cmd_" + ("V_s" if soft else u)}
+
+
+def metric_names() -> list[str]:
+    """Every key a simulation's ``metrics`` can have, over all plants."""
+    keys = ["peak_pitch_deg", "peak_pitch_rate_deg_s", "settling_time_s",
+            "final_window_peak_pitch_deg", "final_window_peak_rate_deg_s", "steps_run",
+            "peak_x6_V", "controller_ticks", "iterations", "convergence"]
+    for system, soft in (("twr", False), ("twr", True), ("cartpole", False)):
+        keys += [k for k in metric_keys(system, soft).values() if k not in keys]
+    return keys
+
+
+def metric_units(name: str) -> str:
+    """The unit a metric's name ends with (``peak_u_cmd_V_s`` -> ``V/s``)."""
+    for suffix, unit in (("_deg_s", "deg/s"), ("_V_s", "V/s"), ("_deg", "deg"),
+                         ("_rad", "rad"), ("_V", "V"), ("_N", "N"), ("_m", "m"),
+                         ("_s", "s")):
+        if name.endswith(suffix):
+            return unit
+    return "1"
+
+
+def _metrics_dict(met: np.ndarray, dt: float, p: Problem | None = None) -> dict:
     last = int(met[C.MET_LAST_UNSETTLED])
+    names = metric_keys(p.system if p else "twr", bool(p and p.is_soft))
     return {
         "peak_pitch_deg": math.degrees(met[C.MET_PEAK_PITCH]),
         "peak_pitch_rate_deg_s": math.degrees(met[C.MET_PEAK_RATE]),
-        "peak_position": float(met[C.MET_PEAK_POS]),
-        "peak_u_cmd": float(met[C.MET_PEAK_UCMD]),
-        "peak_u": float(met[C.MET_PEAK_UAPP]),
+        names["position"]: float(met[C.MET_PEAK_POS]),
+        names["u_cmd"]: float(met[C.MET_PEAK_UCMD]),
+        names["u"]: float(met[C.MET_PEAK_UAPP]),
         "settling_time_s": (last + 1) * dt if last >= 0 else 0.0,
         "final_window_peak_pitch_deg": math.degrees(met[C.MET_WIN_PITCH]),
         "final_window_peak_rate_deg_s": math.degrees(met[C.MET_WIN_RATE]),
@@ -76,12 +107,13 @@ def _metrics_from_trace(p: Problem, t, x, u_cmd, u):
     pt, rt = math.radians(crit.pitch_tol_deg), math.radians(crit.rate_tol_deg_s)
     unsettled = np.nonzero((np.abs(xs[:, 2]) >= pt) | (np.abs(xs[:, 3]) >= rt))[0]
     win = t[fin] >= p.duration - crit.window - 1e-12
+    names = metric_keys(p.system, p.is_soft)
     metrics = {
         "peak_pitch_deg": math.degrees(np.abs(xs[:, 2]).max()),
         "peak_pitch_rate_deg_s": math.degrees(np.abs(xs[:, 3]).max()),
-        "peak_position": float(np.abs(xs[:, 0]).max()),
-        "peak_u_cmd": float(np.nanmax(np.abs(u_cmd))),
-        "peak_u": float(np.nanmax(np.abs(u))),
+        names["position"]: float(np.abs(xs[:, 0]).max()),
+        names["u_cmd"]: float(np.nanmax(np.abs(u_cmd))),
+        names["u"]: float(np.nanmax(np.abs(u))),
         "settling_time_s": float((unsettled[-1] + 1) * p.dt) if len(unsettled) else 0.0,
         "final_window_peak_pitch_deg": math.degrees(np.abs(xs[win, 2]).max()) if win.any()
         else float("nan"),
@@ -265,7 +297,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
                               "judged window (stopped early)")
         break
 
-    metrics = _metrics_dict(met, p.dt)
+    metrics = _metrics_dict(met, p.dt, p)
     pitch_tol, rate_tol = cf[C.CF_PITCH_TOL], cf[C.CF_RATE_TOL]
     if verdict is None:
         ok = (met[C.MET_WIN_PITCH] < pitch_tol) and (met[C.MET_WIN_RATE] < rate_tol)
@@ -285,7 +317,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
         if st["calls"]:
             stats.update({f"{name}_{k}": v for k, v in st.items()})
     if p.is_soft:
-        metrics["peak_x6"] = float(max(met[C.MET_PEAK_X6], abs(x[5])))
+        metrics["peak_x6_V"] = float(max(met[C.MET_PEAK_X6], abs(x[5])))
     res = SimResult(p, t_rec[:n_done], X_rec[:n_done], Uc_rec[:n_done], Ua_rec[:n_done],
                     K_rec[:n_done], verdict, metrics, stats)
     if est.kind != "none" or p.sensors:

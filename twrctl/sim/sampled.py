@@ -313,7 +313,7 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTa
                 break
             continue
         break
-    metrics = _metrics_dict(met, p.dt)
+    metrics = _metrics_dict(met, p.dt, p)
     metrics["controller_ticks"] = int(cst[CS_NTICK])
     verdict = verdict or _verdict(status, i, p, met, metrics)
     n_done = min(n_rec, i // rec_k + 1) if record else 0
