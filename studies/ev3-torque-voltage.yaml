@@ -13,9 +13,9 @@ compute:
 axes:
   - name: Kt
     path: plant.motor.Kt
-    range: "0.2:0.4:5"
+    range: "0.2:0.4:5n"
     unit: N m/A
   - name: supply
     path: saturation.vmax
-    range: "6:12:5"
+    range: "6:12:5n"
     unit: V

@@ -259,13 +259,13 @@ def test_interpolation_error(model_a):
     e = alut.interpolation_error(model_a, pr)
     assert e["points"] == 81 * 105 - 41 * 53 and e["skipped_points"] == 0
     for near, bil in zip(e["nearest"], e["bilinear"]):
-        assert 0 < bil["max_abs"] < near["max_abs"]
+        assert 0 < bil["max_abs_si"] < near["max_abs_si"]
     k3 = e["nearest"][2]
-    assert 0.05 < k3["max_abs"] < 0.5 and abs(k3["x3_deg"]) == 19.5  # where K3 varies most
+    assert 0.05 < k3["max_abs_si"] < 0.5 and abs(k3["x3_deg"]) == 19.5  # where K3 varies most
     # Model AB: the switch at 10 deg is a jump no lookup can follow
     ab = alut.build_table(load(ROBOT_AB))
     eab = alut.interpolation_error(ab, problem_from_scenario(load(ROBOT_AB)))
-    assert abs(eab["nearest"][2]["x3_deg"]) == 10.5 and eab["nearest"][2]["max_abs"] > 5
+    assert abs(eab["nearest"][2]["x3_deg"]) == 10.5 and eab["nearest"][2]["max_abs_si"] > 5
 
 
 # ------------------------------------------------------------------ bad input
@@ -292,8 +292,8 @@ def test_cli_writes_and_reports(tmp_path):
     assert s["shape"] == [41, 53, 4] and s["bytes"] == out.stat().st_size
     assert s["bytes"] < s["flash_budget_bytes"] and s["ram_bytes_python"] < s["ram_budget_bytes"]
     assert set(s["sizes_by_format"]) == {"csv", "json", "bin", "c"}
-    assert s["interpolation_error"]["bilinear"][2]["max_abs"] < \
-        s["interpolation_error"]["nearest"][2]["max_abs"]
+    assert s["interpolation_error"]["bilinear"][2]["max_abs_si"] < \
+        s["interpolation_error"]["nearest"][2]["max_abs_si"]
     assert io.read(out).sha256() == s["sha256"]
     r = runner.invoke(app, ["lut", str(ROBOT_A), "-o", str(tmp_path / "k.csv"), "--k5",
                             "--x3", "-4:4:2", "--x4", "-10:10:5"])

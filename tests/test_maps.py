@@ -325,7 +325,7 @@ def test_overlay_counts_samples_in_deficient_cells():
     assert st["deficient_cells"] == 2 and st["fraction_deficient"] == 0.5
     assert st["cells_by_class"]["numerical"] == 2
     assert st["deficient"].tolist() == [False, False, True, True, True, False]
-    assert st["first_deficient_time"] == 2.0
+    assert st["first_deficient_time_s"] == 2.0
 
 
 def test_save_and_load_round_trip(tmp_path):

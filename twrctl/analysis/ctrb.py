@@ -64,7 +64,7 @@ CHUNK = 32768
 
 @dataclass(frozen=True)
 class Axis:
-    """A uniform grid ``lo:hi:n`` of one state, in display units (deg, deg/s, V)."""
+    """A uniform grid of ``n`` values of one state, in display units (deg, deg/s, V)."""
 
     name: str  # "x3" | "x4" | "x6"
     lo: float
@@ -84,36 +84,24 @@ class Axis:
         return (self.hi - self.lo) / (self.n - 1) if self.n > 1 else 0.0
 
     def text(self) -> str:
-        return f"{self.lo:g}:{self.hi:g}:{self.n}"
+        return f"{self.lo:g}:{self.hi:g}:{self.n}n"
+
+
+def axis_key(a: "Axis") -> str:
+    """The JSON key of an axis, with its unit: x3_deg, x4_deg_s, x6_V."""
+    return f"{a.name}_{a.units.replace('/', '_')}"
 
 
 LABELS = {"x3": "x3 pitch", "x4": "x4 pitch rate", "x6": "x6 soft-constraint state"}
 
 
 def parse_axis(text: str, name: str, units: str) -> Axis:
-    """``"lo:hi:n"`` -> :class:`Axis`; ValueError with a message for the user."""
-    parts = text.split(":")
-    if len(parts) != 3:
-        raise ValueError(f"--{name}: expected lo:hi:n (e.g. -90:90:401), got {text!r}")
-    try:
-        lo, hi = float(parts[0]), float(parts[1])
-        nf = float(parts[2])
-    except ValueError:
-        raise ValueError(f"--{name}: expected numbers in lo:hi:n, got {text!r}") from None
-    if not (math.isfinite(lo) and math.isfinite(hi)):
-        raise ValueError(f"--{name}: lo and hi must be finite, got {text!r}")
-    if nf != int(nf) or nf < 1:
-        raise ValueError(f"--{name}: n must be a whole number >= 1 (an empty grid has no "
-                         f"cells), got {parts[2]!r}")
-    n = int(nf)
-    if hi < lo:
-        raise ValueError(f"--{name}: inverted range, lo ({lo:g} {units}) is above hi "
-                         f"({hi:g} {units}); write {hi:g}:{lo:g}:{n}")
-    if n == 1 and hi != lo:
-        raise ValueError(f"--{name}: one point needs lo == hi (a slice), got {text!r}")
-    if n > 1 and hi == lo:
-        raise ValueError(f"--{name}: empty range {lo:g}:{hi:g} for {n} points")
-    return Axis(name, lo, hi, n, units)
+    """``"lo:hi:step"`` or ``"lo:hi:Nn"`` (:mod:`twrctl.io.ranges`) -> :class:`Axis`;
+    ValueError with a message for the user."""
+    from ..io.ranges import parse_range
+
+    r = parse_range(text, f"--{name}", units)
+    return Axis(name, r.lo, r.hi, r.n, units)
 
 
 # default grids: the thesis's ranges (appendix A.6.1-A.6.6), 401 points (61 in 3-D)
@@ -537,7 +525,7 @@ class MapResult:
         ratio = self.data["sigma_ratio"]
         return {
             "map": self.spec.describe(), "cells": n, "shape": list(self.shape),
-            "axes": {a.name: {"lo": a.lo, "hi": a.hi, "n": a.n, "units": a.units}
+            "grid": {axis_key(a): {"lo": a.lo, "hi": a.hi, "step": a.step}
                      for a in self.axes},
             "full_rank": self.spec.n_states, "rank_counts": self.rank_counts(),
             "classes": counts, "fraction_full": counts["full"] / n if n else 0.0,
@@ -546,8 +534,8 @@ class MapResult:
             "sigma_ratio_range": [float(np.nanmin(ratio)), float(np.nanmax(ratio))]
             if np.isfinite(ratio).any() else None,
             "upright_rank": int(self.data["rank"][self.nearest_origin()]),
-            "min_abs_x4_deficient": self.min_abs_deficient("x4"),
-            "seconds": round(self.seconds, 3),
+            "min_abs_x4_deficient_deg_s": self.min_abs_deficient("x4"),
+            "wall_time_s": round(self.seconds, 3),
         }
 
     def nearest_origin(self) -> tuple[int, ...]:
@@ -696,7 +684,7 @@ def overlay_stats(result: MapResult, t, x3_deg, x4_deg, x6=None, label: str = ""
         "cells_by_class": by_class,
         "fraction_deficient_at_samples": float(pts_def.mean()) if len(pts_def) else
         float("nan"),
-        "first_deficient_time": float(np.asarray(t)[np.argmax(pts_def)])
+        "first_deficient_time_s": float(np.asarray(t)[np.argmax(pts_def)])
         if pts_def.any() else None,
         "t": np.asarray(t, float), "coords": coords, "deficient": pts_def,
     }

@@ -372,13 +372,15 @@ def interpolation_error(table: LookupTable, problem: Problem, what: str | None =
         mid[i, j] = False
     X3, X4 = np.meshgrid(f3, f4, indexing="ij")
     scale = np.nanmax(np.abs(table.gains), axis=(0, 1))
+    units = table.meta.get("units") or {}
     out = {"points": int(mid.sum()), "skipped_points": len(failed), "gains": table.gain_names}
     for method in ("nearest", "bilinear"):
         approx = lookup(table, X3[mid], X4[mid], method)
         err = np.abs(approx - exact[mid])
         worst = np.nanargmax(np.where(np.isfinite(err), err, -1), axis=0)
         out[method] = [
-            {"gain": table.gain_names[k], "max_abs": float(err[worst[k], k]),
+            {"gain": table.gain_names[k], "units": units.get(table.gain_names[k], ""),
+             "max_abs_si": float(err[worst[k], k]),
              "max_rel_pct": float(100 * err[worst[k], k] / scale[k]) if scale[k] else 0.0,
              "x3_deg": float(X3[mid][worst[k]]), "x4_deg_s": float(X4[mid][worst[k]])}
             for k in range(g)]

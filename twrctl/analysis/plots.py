@@ -1,12 +1,16 @@
 """Pictures: traces (the thesis's 2x3 panel), controllability maps, sweeps (matplotlib, Agg).
 
-Every function takes data and an output path and writes one PNG atomically;
-no global pyplot state is touched (figures are built on their own Agg canvas),
-so they are safe in workers and tests.
+Every function takes data and an output path and writes one picture atomically,
+in the format the path's suffix names (``.png``, ``.pdf``, ``.svg``; anything else
+is refused before any work, see :func:`figure_format`). No global pyplot state is
+touched (figures are built on their own Agg canvas), so they are safe in workers
+and tests. Legends sit outside the data areas and titles are wrapped to at most
+two lines (:func:`fit_text`), so neither covers data nor runs off the figure.
 """
 from __future__ import annotations
 
 import math
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -33,17 +37,81 @@ OUTCOME_COLOURS = {"stabilised": "#1a9850", "not settled": "#fdae61", "diverged"
                    "controller failure": "#542788"}
 
 
-def _figure(w: float, h: float) -> Figure:
+#: picture formats by suffix (matplotlib's names)
+FIGURE_FORMATS = {".png": "png", ".pdf": "pdf", ".svg": "svg"}
+
+
+class FigureFormatError(ValueError):
+    """A picture path whose suffix names no supported format."""
+
+
+def figure_format(path) -> str:
+    """``"png"``, ``"pdf"`` or ``"svg"`` from the path's suffix; FigureFormatError else."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in FIGURE_FORMATS:
+        raise FigureFormatError(
+            f"{path}: cannot tell the picture format from the suffix {suffix or '(none)'!r}; "
+            f"use {', '.join(FIGURE_FORMATS)}")
+    return FIGURE_FORMATS[suffix]
+
+
+def new_figure(w: float, h: float) -> Figure:
+    """A figure on its own Agg canvas with constrained layout (legends outside the axes
+    get room)."""
     fig = Figure(figsize=(w, h), dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
     return fig
 
 
-def _save(fig: Figure, out_png) -> Path:
-    out_png = Path(out_png)
-    with atomic_path(out_png, suffix=".png.tmp") as tmp:
-        fig.savefig(tmp, format="png", dpi=DPI)
-    return out_png
+_figure = new_figure
+
+
+def save_figure(fig: Figure, path, dpi: int = DPI) -> Path:
+    """Write ``fig`` atomically in the format of ``path``'s suffix."""
+    path = Path(path)
+    fmt = figure_format(path)
+    with atomic_path(path, suffix=f".{fmt}.tmp") as tmp:
+        fig.savefig(tmp, format=fmt, dpi=dpi)
+    return path
+
+
+_save = save_figure
+
+
+def fit_text(text: str, width_in: float, fontsize: float, max_lines: int = 2) -> str:
+    """``text`` wrapped to a width of ``width_in`` inches at ``fontsize`` points, at most
+    ``max_lines`` lines (the rest is cut with an ellipsis)."""
+    chars = max(20, int(width_in * 72 / (0.58 * fontsize)))
+    lines = [ln for part in str(text).split("\n")
+             for ln in (textwrap.wrap(part, chars) or [""])]
+    if len(lines) > max_lines:
+        lines = lines[:max_lines]
+        lines[-1] = textwrap.shorten(lines[-1] + " ...", chars - 1, placeholder="") + "\u2026"
+    return "\n".join(lines)
+
+
+def suptitle(fig: Figure, text: str, fontsize: float = 11) -> None:
+    """The figure's title, wrapped to its width, at most two lines."""
+    fig.suptitle(fit_text(text, fig.get_figwidth() * 0.95, fontsize), fontsize=fontsize)
+
+
+def footnote(fig: Figure, text: str, fontsize: float = 9) -> None:
+    """Secondary information below the axes (at most two lines)."""
+    fig.supxlabel(fit_text(text, fig.get_figwidth() * 0.95, fontsize), fontsize=fontsize)
+
+
+def legend_below(axp, **kw):
+    """An axes legend under its axes, never over its data."""
+    kw.setdefault("fontsize", 8)
+    return axp.legend(loc="upper center", bbox_to_anchor=(0.5, 0.0), frameon=False,
+                      borderaxespad=kw.pop("borderaxespad", 5.0), ncol=kw.pop("ncol", 3), **kw)
+
+
+def legend_right(axp, **kw):
+    """An axes legend to the right of its axes, never over its data."""
+    kw.setdefault("fontsize", 8)
+    return axp.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
+                      **kw)
 
 
 # ------------------------------------------------------------------ maps
@@ -129,15 +197,15 @@ def _panel(fig, axp, xa: cm.Axis, ya: cm.Axis, field2d: np.ndarray, kind: str,
         if len(x) > 1 and len(y) > 1 and lo < tol < hi:
             axp.contour(x, y, lz, levels=[tol], colors="cyan", linewidths=1.2)
         axp.plot([], [], color="cyan", label=f"tolerance {spec.relative_tolerance():.2g}")
-        axp.legend(loc="upper right", fontsize=8, framealpha=0.8)
+        legend_below(axp)
     else:
         cmap, norm = _class_cmap()
         axp.pcolormesh(xe, ye, z, cmap=cmap, norm=norm, rasterized=True)
         present = sorted(set(np.unique(z).astype(int)))
         handles = [Patch(facecolor=CLASS_COLOURS[cm.CLASS_NAMES[i]], edgecolor="k",
                          label=cm.CLASS_NAMES[i]) for i in present]
-        axp.legend(handles=handles, loc="upper right", fontsize=8, framealpha=0.9,
-                   title="rank loss", title_fontsize=8)
+        legend_below(axp, handles=handles, title="rank loss", title_fontsize=8,
+                     ncol=len(handles))
     axp.set_xlabel(_label(xa))
     axp.set_ylabel(_label(ya))
     axp.set_title(title, fontsize=10)
@@ -200,7 +268,7 @@ def map_figure(result: cm.MapResult, title: str | None = None) -> Figure:
         if ov is not None:
             for a in axs:
                 _draw_path(a, ov["coords"][0], ov["coords"][1], ov.get("deficient"))
-            axs[0].legend(loc="lower left", fontsize=8, framealpha=0.8)
+            legend_below(axs[0])
     else:
         fig = _figure(22, 10)
         axs = fig.subplots(2, 4)
@@ -219,11 +287,14 @@ def map_figure(result: cm.MapResult, title: str | None = None) -> Figure:
                 c = dict(zip(names, ov["coords"]))
                 for row in (0, 1):
                     _draw_path(axs[row, col], c[keep[0].name], c[keep[1].name])
+    foot = f"tolerance: {spec.tolerance_rule()}"
     if ov is not None:
-        head += (f"\ntrajectory {ov.get('label', '')}: {100 * ov['fraction_deficient']:.1f} % of "
-                 f"{ov['inside']} samples in rank-deficient cells"
-                 + (f" ({ov['outside']} outside the map)" if ov["outside"] else ""))
-    fig.suptitle(head + f"\ntolerance: {spec.tolerance_rule()}", fontsize=11)
+        foot = (f"trajectory {ov.get('label', '')}: {100 * ov['fraction_deficient']:.1f} % of "
+                f"{ov['inside']} samples in rank-deficient cells"
+                + (f" ({ov['outside']} outside the map)" if ov["outside"] else "")
+                + "; " + foot)
+    suptitle(fig, head)
+    footnote(fig, foot)
     return fig
 
 
@@ -259,7 +330,7 @@ def _volume(ax3, result: cm.MapResult):
     ax3.view_init(elev=25, azim=-60)
     handles = [Patch(facecolor=cmap(norm(i)), label=f"rank {i}")
                for i in sorted(set(np.unique(rank).astype(int)) - {-1})]
-    ax3.legend(handles=handles, loc="upper left", fontsize=7)
+    legend_below(ax3, handles=handles, fontsize=7)
 
 
 def _class_bars(axp, result: cm.MapResult):
@@ -419,8 +490,8 @@ def traces_figure(paths_or_traces, labels=None, title: str | None = None) -> Fig
     plant = "two-wheeled robot" if system == "twr" else "inverted pendulum on a cart"
     if same:
         plant += f" from an initial pitch of {pitches.pop():g} deg"
-    fig.suptitle(title or plant + (f", {len(traces)} traces" if len(traces) > 1 else ""),
-                 fontsize=12)
+    suptitle(fig, title or plant + (f", {len(traces)} traces" if len(traces) > 1 else ""),
+             fontsize=12)
     return fig
 
 
@@ -479,9 +550,9 @@ def sweep_figure(sweep_result, title: str | None = None) -> Figure:
         if fu is not None:
             line(fu, color=OUTCOME_COLOURS["diverged"], lw=1.2, ls="--",
                  label=f"first failure {fu:g} deg")
-    a1.legend(loc="center left", fontsize=8, framealpha=0.9)
+    legend_below(a1)
     head = title or "maximum stabilisable initial pitch"
     res = "none (the lowest angle fails)" if mx is None else f"{mx:g} deg"
     note = f"\n{sweep_result.note}" if getattr(sweep_result, "note", "") else ""
-    fig.suptitle(f"{head}: {res} (resolution {sweep_result.tol:g} deg){note}", fontsize=11)
+    suptitle(fig, f"{head}: {res} (resolution {sweep_result.tol:g} deg){note}")
     return fig

@@ -217,20 +217,24 @@ def saturation_text(scenario: dict) -> str:
 
 def plot_roa(path: Path, maps: list[RoaMap], title: str | None = None) -> None:
     """The first map's verdicts as coloured cells; every map's boundary on top."""
-    import matplotlib
+    from .plots import save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    save_figure(roa_figure(maps, title), path)
+
+
+def roa_figure(maps: list[RoaMap], title: str | None = None):
+    """The figure of :func:`plot_roa` (legend below the map, title at most two lines)."""
     from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.patches import Patch
 
-    from ..io.atomic import atomic_path
+    from .plots import fit_text, legend_below, new_figure
 
     m0 = maps[0]
     order = [ERROR, 0, 1, 2, 3]
     cmap = ListedColormap([COLOURS[c] for c in order])
     norm = BoundaryNorm([c - 0.5 for c in order] + [order[-1] + 0.5], cmap.N)
-    fig, ax = plt.subplots(figsize=(7.5, 6.2))
+    fig = new_figure(7.5, 6.6)
+    ax = fig.subplots()
     ax.pcolormesh(m0.pitch_deg, m0.rate_deg_s, m0.verdict, cmap=cmap, norm=norm,
                   shading="nearest", alpha=0.85)
     handles = [Patch(color=COLOURS[c], label=f"{NAMES[c]} ({m0.name})" if c == 0
@@ -247,15 +251,12 @@ def plot_roa(path: Path, maps: list[RoaMap], title: str | None = None) -> None:
                     label=f"boundary: {m.name} (none inside the grid)")
     ax.set_xlabel("initial pitch x3(0) [deg]")
     ax.set_ylabel("initial pitch rate x4(0) [deg/s]")
-    ax.set_title(title or f"Region of attraction: {m0.name}, {saturation_text(m0.scenario)}",
+    ax.set_title(fit_text(title or f"Region of attraction: {m0.name}, "
+                          f"{saturation_text(m0.scenario)}", fig.get_figwidth() * 0.85, 10),
                  fontsize=10)
     line_handles, _ = ax.get_legend_handles_labels()
-    ax.legend(handles=handles + line_handles, fontsize=7, loc="upper center",
-              bbox_to_anchor=(0.5, -0.11), ncol=2, frameon=False)
-    fig.tight_layout()
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    legend_below(ax, handles=handles + line_handles, fontsize=7, ncol=2)
+    return fig
 
 
 def grid_cells_ok(pitches, rates, max_cells: int = MAX_CELLS, force: bool = False) -> str | None:

@@ -40,28 +40,13 @@ class _Strict(BaseModel):
 
 # ------------------------------------------------------------------ schema
 
-_SPAN = re.compile(r"^\s*([^:]+):([^:]+):([^:]+)\s*$")
 
 
 def linspace_spec(text: str, what: str = "range") -> list[float]:
-    """``"lo:hi:n"`` -> n evenly spaced values from lo to hi inclusive."""
-    mt = _SPAN.match(str(text))
-    if not mt:
-        raise ValueError(f"expected {what} as lo:hi:n (e.g. -30:30:13), got {text!r}")
-    try:
-        lo, hi, n = float(mt.group(1)), float(mt.group(2)), float(mt.group(3))
-    except ValueError:
-        raise ValueError(f"expected numbers in lo:hi:n, got {text!r}") from None
-    if not (math.isfinite(lo) and math.isfinite(hi)) or n != int(n):
-        raise ValueError(f"expected finite lo, hi and a whole count n in {text!r}")
-    n = int(n)
-    if n < 1:
-        raise ValueError(f"{what} {text!r} has no values (n = {n})")
-    if n == 1:
-        if lo != hi:
-            raise ValueError(f"{what} {text!r}: one value needs lo == hi")
-        return [lo]
-    return [round(lo + (hi - lo) * k / (n - 1), 12) for k in range(n)]
+    """``"lo:hi:step"`` or ``"lo:hi:Nn"`` (:mod:`twrctl.io.ranges`) -> the values."""
+    from ..io.ranges import parse_range
+
+    return parse_range(text, what).values()
 
 
 class RangeSpec(_Strict):
@@ -80,7 +65,7 @@ class RangeSpec(_Strict):
 
     def values(self) -> list[float]:
         if self.num is not None:
-            return linspace_spec(f"{self.start}:{self.stop}:{self.num}")
+            return linspace_spec(f"{self.start}:{self.stop}:{self.num}n")
         if self.step == 0 or (self.stop - self.start) * self.step < 0:
             return [] if self.start != self.stop else [self.start]
         n = int(math.floor((self.stop - self.start) / self.step + 1e-9)) + 1
@@ -788,13 +773,16 @@ def write_hdf5(path: Path, study: Study, run: StudyRun, rows: list[Row]) -> None
 
 def plot(path: Path, study: Study, rows: list[Row]) -> None:
     """Heat map for two numeric axes, otherwise grouped bars with the reference marked."""
-    import matplotlib
+    from .plots import save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    save_figure(study_figure(study, rows), path)
+
+
+def study_figure(study: Study, rows: list[Row]):
+    """The figure of :func:`plot` (legend beside the bars, title at most two lines)."""
     import numpy as np
 
-    from ..io.atomic import atomic_path
+    from .plots import fit_text, legend_right, new_figure
 
     units = value_units(study)
     label = ("max. initial pitch" if study.spec.compute.kind == "max_angle"
@@ -805,7 +793,8 @@ def plot(path: Path, study: Study, rows: list[Row]) -> None:
         ay, ax_ = study.axes
         z = np.array([[np.nan if by[(ly, lx)].value is None else by[(ly, lx)].value
                        for lx in ax_.labels] for ly in ay.labels])
-        fig, axp = plt.subplots(figsize=(7, 5))
+        fig = new_figure(7, 5)
+        axp = fig.subplots()
         m = axp.pcolormesh(num[1], num[0], z, shading="nearest", cmap="viridis")
         fig.colorbar(m, ax=axp, label=label)
         for (iy, ix), v in np.ndenumerate(z):
@@ -819,7 +808,8 @@ def plot(path: Path, study: Study, rows: list[Row]) -> None:
         row_axes = [i for i in range(len(study.axes)) if i != col]
         groups = list(itertools.product(*(range(len(study.axes[i].labels)) for i in row_axes)))
         series = study.axes[col].labels if col is not None else [""]
-        fig, axp = plt.subplots(figsize=(8, 0.5 + 0.45 * len(groups) * max(1, len(series)) ** 0.6))
+        fig = new_figure(9.5, 1.2 + 0.45 * len(groups) * max(1, len(series)) ** 0.6)
+        axp = fig.subplots()
         h = 0.8 / len(series)
         for k, sl in enumerate(series):
             ys, vs, refs = [], [], []
@@ -842,13 +832,10 @@ def plot(path: Path, study: Study, rows: list[Row]) -> None:
                              for g in groups], fontsize=8)
         axp.invert_yaxis()
         axp.set_xlabel(label)
-        axp.legend(fontsize=8, loc="best")
+        legend_right(axp)
         axp.grid(axis="x", alpha=0.3)
-    axp.set_title(study.spec.name, fontsize=10)
-    fig.tight_layout()
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    axp.set_title(fit_text(study.spec.name, fig.get_figwidth() * 0.7, 10), fontsize=10)
+    return fig
 
 
 def write_outputs(study: Study, run: StudyRun, stem: Path | None = None) -> dict[str, Path]:

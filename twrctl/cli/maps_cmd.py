@@ -105,7 +105,7 @@ def _print(result, files, stats) -> None:
     n = s["cells"]
     t = Table(title=result.spec.describe(), show_header=False, title_justify="left")
     t.add_row("grid", ", ".join(f"{a.name} {a.text()} {a.units}" for a in result.axes)
-              + f"  ({n} cells, {s['seconds']:.2f} s)")
+              + f"  ({n} cells, {s['wall_time_s']:.2f} s)")
     t.add_row("tolerance", s["tolerance_rule"])
     t.add_row("rank", ", ".join(f"{k}: {_pct(v, n)}" for k, v in
                                 sorted(s["rank_counts"].items(), reverse=True)))
@@ -117,8 +117,8 @@ def _print(result, files, stats) -> None:
     at = ", ".join(f"{a.name} = {a.values()[i]:.3g}" for a, i in
                    zip(result.axes, result.nearest_origin()))
     t.add_row("upright", f"rank {s['upright_rank']} at {at}")
-    if s["min_abs_x4_deficient"] is not None:
-        t.add_row("", f"rank first lost at |x4| = {s['min_abs_x4_deficient']:.4g} deg/s")
+    if s["min_abs_x4_deficient_deg_s"] is not None:
+        t.add_row("", f"rank first lost at |x4| = {s['min_abs_x4_deficient_deg_s']:.4g} deg/s")
     if s["sigma_ratio_range"]:
         lo, hi = s["sigma_ratio_range"]
         t.add_row("sigma ratio", f"{lo:.3g} .. {hi:.3g}")
@@ -133,8 +133,8 @@ def _print(result, files, stats) -> None:
             t.add_row("", "by cause: " + ", ".join(f"{k} {v}" for k, v in by.items()))
         t.add_row("", f"at the samples themselves: "
                   f"{100 * stats['fraction_deficient_at_samples']:.1f} % rank deficient"
-                  + (f", first at t = {stats['first_deficient_time']:.4g} s"
-                     if stats["first_deficient_time"] is not None else ""))
+                  + (f", first at t = {stats['first_deficient_time_s']:.4g} s"
+                     if stats["first_deficient_time_s"] is not None else ""))
         if math.isnan(frac):
             t.add_row("", "[yellow]no sample lies inside the map: widen the grid[/]")
     t.add_row("files", ", ".join(str(f) for f in files))

@@ -487,14 +487,12 @@ def from_c(text: str, src: str = "<c>") -> LookupTable:
 # ------------------------------------------------------------------ grids
 
 def parse_axis(text: str, name: str = "axis") -> tuple[float, float, float]:
-    """``"lo:hi:step"`` -> (lo, hi, step), checked with :func:`check_axis`."""
-    parts = str(text).split(":")
-    try:
-        if len(parts) != 3:
-            raise ValueError
-        lo, hi, step = (float(p) for p in parts)
-    except ValueError:
-        raise ValueError(f"{name}: expected lo:hi:step such as -20:20:1, got {text!r}") from None
+    """``"lo:hi:step"`` or ``"lo:hi:Nn"`` (:mod:`twrctl.io.ranges`) -> (lo, hi, step),
+    checked with :func:`check_axis`."""
+    from .ranges import parse_range
+
+    r = parse_range(text, name)
+    lo, hi, step = r.lo, r.hi, round(r.step, 12)
     check_axis(lo, hi, step, name)
     return lo, hi, step
 

@@ -1,0 +1,106 @@
+"""The command line's shared vocabulary: option types, choices, progress bars.
+
+Every command follows the same rules:
+
+- ``-o/--output`` is the command's main product (a trace, a map, a table, ...);
+- ``--figure PATH`` is its picture, in the format the suffix names (.png, .pdf,
+  .svg); the older names (``--png``, ``--plot``) still work, hidden, with a
+  deprecation warning;
+- grids are ``LO:HI:STEP`` (a step) or ``LO:HI:Nn`` (N values), see
+  :mod:`twrctl.io.ranges`;
+- choices are enums (shown as ``[a|b|c]`` in ``--help``, anything else refused
+  before any work);
+- progress bars show the elapsed and the remaining time; ``twrctl --quiet``
+  silences them and every note on stderr (errors still print).
+"""
+from __future__ import annotations
+
+import enum
+from pathlib import Path
+
+import typer
+
+from ..io.ranges import SYNTAX as RANGE_SYNTAX  # noqa: F401 - re-exported for help texts
+
+RANGE_METAVAR = "LO:HI:STEP|LO:HI:Nn"
+
+#: set by ``twrctl --quiet`` (the app callback)
+state = {"quiet": False}
+
+
+class Executor(str, enum.Enum):
+    local = "local"
+    dask = "dask"
+
+
+class LutFormat(str, enum.Enum):
+    csv = "csv"
+    tidy = "tidy"
+    json = "json"
+    bin = "bin"
+    c = "c"
+    mat = "mat"
+
+
+class LutWhat(str, enum.Enum):
+    gains = "gains"
+    ekf_row = "ekf-row"
+
+
+class Dtype(str, enum.Enum):
+    float64 = "float64"
+    float32 = "float32"
+
+
+def FigureOpt(default_help: str):
+    return typer.Option(None, "--figure", metavar="PATH",
+                        help=f"Picture: .png, .pdf or .svg by its suffix ({default_help}).")
+
+
+def HiddenAlias(name: str):
+    """A deprecated option name kept working (hidden from --help)."""
+    return typer.Option(None, name, hidden=True)
+
+
+def alias(new_value, old_value, old: str, new: str):
+    """The value of ``new``, or of its deprecated alias ``old`` (with a warning)."""
+    from .main import UserError, warn
+
+    if old_value is None or old_value is False:
+        return new_value
+    if new_value not in (None, False):
+        raise UserError(f"{old} is the old name of {new}: give one of them")
+    warn(f"{old} is deprecated, use {new}")
+    return old_value
+
+
+def check_figure(path: Path | None, option: str = "--figure") -> Path | None:
+    """Refuse a picture path whose suffix names no format, before any work."""
+    from ..analysis.plots import FigureFormatError, figure_format
+    from .main import UserError
+
+    if path is not None:
+        try:
+            figure_format(path)
+        except FigureFormatError as exc:
+            raise UserError(f"{option}: {exc}") from None
+    return path
+
+
+def quiet(*also: bool) -> bool:
+    """No progress bars: ``--quiet``, a machine-readable run, or stderr not a terminal."""
+    import sys
+
+    return state["quiet"] or any(also) or not sys.stderr.isatty()
+
+
+def progress(label: str, disable: bool, counter: str = "{task.completed}/{task.total}"):
+    """A transient stderr progress bar with the elapsed and the remaining time."""
+    from rich.progress import (BarColumn, Progress, TextColumn, TimeElapsedColumn,
+                               TimeRemainingColumn)
+
+    from .main import err_console
+
+    return Progress(TextColumn(f"[bold]{label}"), BarColumn(), TextColumn(counter),
+                    TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(),
+                    console=err_console, disable=disable, transient=True)
