@@ -34,6 +34,10 @@ class Trial:
     time: float | None
     phase: str  # "coarse" | "bisect" | "equilibrium"
 
+    def as_dict(self) -> dict:
+        return {"angle_deg": self.angle_deg, "outcome": self.outcome, "time_s": self.time,
+                "phase": self.phase}
+
 
 @dataclass
 class SweepResult:
@@ -52,7 +56,7 @@ class SweepResult:
             "first_unstable_deg": self.first_unstable_deg,
             "lo_deg": self.lo, "hi_deg": self.hi, "tol_deg": self.tol,
             "monotone": self.monotone, "note": self.note,
-            "trials": [t.__dict__ for t in sorted(self.trials, key=lambda t: t.angle_deg)],
+            "trials": [t.as_dict() for t in sorted(self.trials, key=lambda t: t.angle_deg)],
         }
 
 

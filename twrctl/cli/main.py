@@ -16,10 +16,17 @@ from rich.table import Table
 
 from .. import __version__
 from ..io.scenario import ScenarioError, load, resolved_dict
+from .contract import dumps, emit
+from .options import FigureOpt, HiddenAlias, alias, check_figure, progress, quiet
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+app = typer.Typer(add_completion=True, no_args_is_help=True,
                   help="Design, simulate and deploy controllers for two-wheeled robots "
-                       "and inverted pendulums (thesis reproduction and beyond).")
+                       "and inverted pendulums (thesis reproduction and beyond).\n\n"
+                       "Every command: -o/--output is its main product, --figure its "
+                       "picture (.png, .pdf or .svg by the suffix), --json a document of "
+                       "the versioned contract (twrctl schema COMMAND). Grids are "
+                       "LO:HI:STEP (a step, e.g. -20:20:1) or LO:HI:Nn (N values, e.g. "
+                       "-90:90:401n).")
 console = Console()
 err_console = Console(stderr=True)
 
@@ -53,11 +60,24 @@ def load_scenario(path: Path, sets: list[str] | None):
     return load(path, sets or [])
 
 
+def note(message: str) -> None:
+    """An informational line on stderr (silenced by ``twrctl --quiet``)."""
+    from .options import state
+
+    if not state["quiet"]:
+        err_console.print(message, highlight=False, soft_wrap=True)
+
+
+def warn(message: str) -> None:
+    note(f"[yellow]warning:[/] {message}")
+
+
 def announce_compile() -> None:
     """Say so when this run has to compile the kernels first (a silent minute looks
     like a hang)."""
     from ..sim.kernel import is_cached
-    if not is_cached():
+    from .options import state
+    if not is_cached() and not state["quiet"]:
         err_console.print("compiling the simulation kernels for this CPU (the first run "
                           "after an install or upgrade; about a minute, cached afterwards)",
                           highlight=False)
@@ -71,8 +91,13 @@ def _version_cb(value: bool):
 
 @app.callback()
 def main(version: bool = typer.Option(False, "--version", callback=_version_cb,
-                                      is_eager=True, help="Print the version and exit.")):
-    pass
+                                      is_eager=True, help="Print the version and exit."),
+         quiet: bool = typer.Option(False, "--quiet", "-q",
+                                    help="No progress bars or notes on stderr (errors and "
+                                         "results still print).")):
+    from .options import state
+
+    state["quiet"] = quiet
 
 
 SetOpt = typer.Option(None, "--set", help="Override a scenario field: path=value "
@@ -86,7 +111,8 @@ def simulate(
     output: Optional[Path] = typer.Option(None, "-o", "--output",
                                           help="HDF5 trace (default results/<scenario>.h5)."),
     sets: Optional[List[str]] = SetOpt,
-    as_json: bool = typer.Option(False, "--json", help="Print a machine-readable summary."),
+    as_json: bool = typer.Option(False, "--json", help="Print a JSON document (twrctl "
+                                                       "schema simulate)."),
     no_trace: bool = typer.Option(False, "--no-trace", help="Do not write a trace file."),
     record_every: Optional[int] = typer.Option(None, help="Record every N-th step."),
 ):
@@ -111,7 +137,7 @@ def simulate(
                **result.metrics, "solver": result.solver_stats,
                "trace": str(out) if out else None}
     if as_json:
-        print(json.dumps(summary))
+        emit("simulate", summary)
         return
     unit = "V" if problem.system == "twr" else "N"
     t = Table(title=sc.name, show_header=False)
@@ -158,20 +184,20 @@ def sweep_angle(
     jobs: Optional[int] = typer.Option(None, "--jobs", "-j",
                                        help="Worker processes (default: all cores)."),
     sets: Optional[List[str]] = SetOpt,
-    as_json: bool = typer.Option(False, "--json", help="Print a machine-readable result."),
+    as_json: bool = typer.Option(False, "--json", help="Print the JSON document "
+                                                       "(twrctl schema sweep-angle)."),
     output: Optional[Path] = typer.Option(None, "-o", "--output",
                                           help="JSON file of every tried angle "
                                                "(default results/<scenario>.sweep.json)."),
-    plot: Optional[Path] = typer.Option(None, "--plot", help="Also write a PNG of the "
-                                                             "tried angles."),
+    figure: Optional[Path] = FigureOpt("none unless given"),
+    plot: Optional[Path] = HiddenAlias("--plot"),
 ):
     """Find the maximum stabilisable initial pitch (coarse scan, then bisection)."""
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
     from ..analysis.sweep import max_angle
     from ..io.atomic import write_text
     from ..sim.setup import problem_from_scenario
 
+    figure = check_figure(alias(figure, plot, "--plot", "--figure"))
     sc = load_scenario(scenario, sets)
     sw = sc.sweep
     lo = sw.lo if lo is None else lo
@@ -186,10 +212,7 @@ def sweep_angle(
         raise UserError("--jobs must be >= 1")
     problem = problem_from_scenario(sc, source=str(scenario))
     announce_compile()
-    quiet = as_json or not sys.stderr.isatty()
-    with Progress(TextColumn("[bold]sweep"), BarColumn(), TextColumn("{task.completed} runs"),
-                  TimeElapsedColumn(), console=err_console, disable=quiet,
-                  transient=True) as prog:
+    with progress("sweep", quiet(as_json), "{task.completed} runs") as prog:
         task = prog.add_task("sweep", total=None)
         tried: list = []
         out = output or Path("results") / f"{scenario.stem}.sweep.json"
@@ -199,27 +222,29 @@ def sweep_angle(
                             progress=lambda d, tot: prog.update(task, completed=d, total=tot))
         except KeyboardInterrupt:  # keep the verdicts already paid for
             partial = {"scenario": sc.name, "interrupted": True, "max_angle_deg": None,
-                       "trials": [t.__dict__ for t in sorted(tried,
+                       "trials": [t.as_dict() for t in sorted(tried,
                                                              key=lambda t: t.angle_deg)]}
-            write_text(out, json.dumps(partial, indent=2))
+            write_text(out, dumps("sweep-angle", partial, indent=2))
             err_console.print(f"interrupted: the {len(tried)} verdicts so far are in {out}")
             raise typer.Exit(130)
     data = {"scenario": sc.name, **res.as_dict()}
     if sc.reference.max_angle_deg is not None:
         data["thesis_max_angle_deg"] = sc.reference.max_angle_deg
-    write_text(out, json.dumps(data, indent=2))
-    if plot is not None:
+    data["output"] = str(out)
+    if figure is not None:
         from ..analysis.plots import plot_sweep
-        plot_sweep(res, plot, title=sc.name)
+        plot_sweep(res, figure, title=sc.name)
+        data["figure"] = str(figure)
+    write_text(out, dumps("sweep-angle", data, indent=2))
     if as_json:
-        print(json.dumps(data))
+        emit("sweep-angle", data)
         return
     for tr in sorted(res.trials, key=lambda t: t.angle_deg):
         mark = "[green]ok[/]" if tr.outcome == "stabilised" else f"[red]{tr.outcome}[/]"
         console.print(f"  {tr.angle_deg:7.2f} deg  {mark}", highlight=False)
     if res.note:
         console.print(f"[yellow]note:[/] {res.note}")
-    console.print(f"tried angles saved to {out}")
+    console.print(f"tried angles saved to {out}" + (f", picture {figure}" if figure else ""))
     ans = "none (the lowest angle fails)" if res.max_angle_deg is None else \
         f"{res.max_angle_deg:g} deg"
     ref = (f"  (thesis: {sc.reference.max_angle_deg:g} deg)"
@@ -228,7 +253,8 @@ def sweep_angle(
 
 
 # commands defined in their own modules register themselves on `app`
-from . import deploy_cmd, lut_cmd, maps_cmd, plot_cmd, study_cmd  # noqa: E402,F401
+from . import (deploy_cmd, design_cmd, export_cmd, lut_cmd, maps_cmd,  # noqa: E402,F401
+               plot_cmd, schema_cmd, study_cmd)
 
 
 def main() -> None:

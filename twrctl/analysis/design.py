@@ -1,0 +1,120 @@
+"""One LQR design as ``control.lqr`` reports it: the model (A, B) it is computed on,
+Q, R, the gain K (u = -K x), the CARE solution P and the closed-loop poles.
+
+The model is the scenario's *design* model (``design:`` parameters when given):
+
+- LQR / LQG: the linearisation at the upright (eq. 4.66); ``at`` moves only the
+  frozen model the fixed gain is checked against (its poles are those of
+  A(x) - B(x) K at that state);
+- freezing (SDRE): the state-dependent coefficients A(x), B(x) of the model form
+  at the state ``at`` (pitch, pitch rate; x6 with the soft constraint, eq. 6.18),
+  and K(x), P(x) from the CARE there (eq. 5.5), as the controller computes them at
+  each step.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..control.care import CareError, lqr
+from ..io.trace import input_labels, input_units, state_table
+from ..sim.problem import Problem
+
+
+class DesignError(ValueError):
+    """No stabilising design at this state (the message says why)."""
+
+
+@dataclass
+class Design:
+    linearisation: str
+    at: dict
+    states: list[str]
+    state_units: list[str]
+    inputs: list[str]
+    input_units: str
+    A: np.ndarray
+    B: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    K: np.ndarray
+    P: np.ndarray
+    poles: np.ndarray
+
+    def as_dict(self) -> dict:
+        return {"linearisation": self.linearisation, "at": self.at, "states": self.states,
+                "state_units": self.state_units, "inputs": self.inputs,
+                "input_units": self.input_units,
+                **{f"{k}_si": np.asarray(getattr(self, k), float).tolist()
+                   for k in ("A", "B", "Q", "R", "K", "P")},
+                "closed_loop_poles": [{"real_per_s": float(p.real), "imag_rad_s": float(p.imag)}
+                                      for p in self.poles]}
+
+
+def _state(problem: Problem, pitch_deg: float, rate_deg_s: float) -> np.ndarray:
+    x = np.zeros(5 if problem.system == "twr" else 4)
+    x[2], x[3] = math.radians(pitch_deg), math.radians(rate_deg_s)
+    return x
+
+
+def design(problem: Problem, pitch_deg: float = 0.0, rate_deg_s: float = 0.0,
+           x6_V: float | None = None) -> Design:
+    """The design of ``problem``'s controller at (pitch, rate[, x6]); DesignError if
+    the CARE has no stabilising solution there."""
+    from ..models import soft
+
+    at = {"pitch_deg": float(pitch_deg), "pitch_rate_deg_s": float(rate_deg_s)}
+    soft_on = problem.is_soft and problem.controller.startswith("freezing")
+    if x6_V is not None and not soft_on:
+        raise DesignError("x6 applies to a freezing controller with the soft constraint "
+                          "(saturation.kind: soft)")
+    upright = (pitch_deg, rate_deg_s) == (0, 0)
+    linear = problem.controller in ("lqr", "lqr-sdc-b")
+    A, B = (linearised(problem) if linear and upright else
+            problem.sdc(_state(problem, pitch_deg, rate_deg_s)))
+    Q, R = np.asarray(problem.Q, float), np.asarray(problem.R, float)
+    where = f"pitch {pitch_deg:g} deg, pitch rate {rate_deg_s:g} deg/s"
+    if problem.controller.startswith("freezing"):
+        what = f"SDC model {problem.form} at {where} (freezing control, eq. 5.5)"
+        if soft_on:
+            x6 = 0.0 if x6_V is None else float(x6_V)
+            at["x6_V"] = x6
+            variant = problem.soft.phi
+            A, B = soft.augmented(A, B, x6, problem.vmax, variant)
+            Q, R = soft.augmented_weights(Q, R[0, 0], x6, problem.vmax, variant,
+                                          problem.soft.Ra)
+            what += f", soft constraint at x6 = {x6:g} V (eq. 6.18)"
+        try:
+            K, P = lqr(A, B, Q, R)
+        except CareError as exc:
+            raise DesignError(f"no stabilising CARE solution at {where}: {exc}") from None
+    elif linear:
+        K, P = np.asarray(problem.K, float), np.asarray(problem.P_lin, float)
+        what = ("linearised model at the upright (eq. 4.66), the fixed LQR gain"
+                + ("" if upright else f"; A, B and the poles: SDC model {problem.form} at "
+                                      f"{where}"))
+        if problem.controller == "lqr-sdc-b":  # u = -R^-1 B(x)' P x (the thesis script)
+            K = np.linalg.solve(R, B.T @ P)
+            what += "; K = R^-1 B(x)' P with B of the SDC model"
+    else:
+        raise DesignError(f"controller kind {problem.controller!r} has no single LQR "
+                          "design to print (lqr, lqg and freezing kinds do)")
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+        raise DesignError(f"the model is not defined at {where} (a division by zero of "
+                          f"model form {problem.form}); choose another state")
+    poles = np.linalg.eigvals(A - B @ K)
+    poles = poles[np.lexsort((poles.imag, poles.real))]
+    table = state_table(problem.system, A.shape[0])
+    inputs = ["w (x6 rate)"] if soft_on else input_labels(problem.system, B.shape[1])
+    return Design(what, at, [n for n, _, _ in table], [u for _, u, _ in table], inputs,
+                  "V/s" if soft_on else input_units(problem.system), A, B, Q, R, K, P, poles)
+
+
+def linearised(problem: Problem):
+    """(A, B) of the design model linearised at the upright (eq. 4.66)."""
+    from ..models import cartpole, twr
+
+    mod = twr if problem.system == "twr" else cartpole
+    return mod.linearised(problem.design_const)

@@ -1,0 +1,417 @@
+"""The JSON contract of every command's ``--json`` output (one pydantic model each).
+
+Every document is one JSON object on stdout with ``schema_version`` (an integer,
+raised on any incompatible change: a key removed, renamed or given another
+meaning or unit; added keys do not raise it) and ``command``. Rules:
+
+- every numeric key names its unit as a suffix (``_deg``, ``_deg_s``, ``_rad``,
+  ``_s``, ``_V``, ``_N``, ``_m``, ``_V_s``, ``_bytes``, ``_pct``, ``_si`` for a
+  matrix or gain in SI units of the states listed beside it); counts, ranks,
+  fractions and condition numbers are dimensionless and carry none; a study's
+  ``value``/``reference``/``difference`` are in the document's ``value_units``;
+- grids are ``{lo, hi, step}`` in the unit of their key (``x3_deg``,
+  ``x4_deg_s``, ``pitch_deg`` ...), as in twrctl's table files;
+- non-finite numbers are ``null`` (JSON has no NaN);
+- paths of written files are strings (``output``: the main product,
+  ``figure``: the picture).
+
+``twrctl schema [COMMAND]`` prints the JSON Schema; ``README.md`` has the table
+of keys (generated from these models by :func:`markdown_table`).
+"""
+from __future__ import annotations
+
+import json
+import math
+from typing import Any, Literal, Optional, Union
+
+from pydantic import BaseModel, ConfigDict, Field
+
+SCHEMA_VERSION = 1
+
+#: unit -> the suffix a key in that unit ends with
+UNIT_SUFFIX = {"deg": "_deg", "deg/s": "_deg_s", "rad": "_rad", "s": "_s", "V": "_V",
+               "N": "_N", "m": "_m", "V/s": "_V_s", "bytes": "_bytes", "%": "_pct",
+               "SI": "_si", "V/(rad s)": "_V_per_rad_s", "1/s": "_per_s",
+               "rad/s": "_rad_s"}
+DIMENSIONLESS = "1"
+STUDY_UNIT = "value_units"  # the unit named by the document's value_units key
+
+
+def F(unit: str | None = None, description: str = "", default: Any = ..., **kw):
+    """A field with its unit (``None``: not a number) in the schema."""
+    extra = {"unit": unit} if unit is not None else {}
+    return Field(default, description=description, json_schema_extra=extra or None, **kw)
+
+
+class _Doc(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class Grid(_Doc):
+    lo: float = F("key", "first value, in the unit of the grid's key")
+    hi: float = F("key", "last value (inclusive)")
+    step: float = F("key", "spacing (0 for a single value)")
+
+
+class Head(_Doc):
+    schema_version: Literal[1] = F(None, "version of this contract")
+    command: str = F(None, "the twrctl command that wrote the document")
+
+
+Outcome = Literal["stabilised", "not settled", "diverged", "controller failure",
+                  "estimator failure"]
+
+
+# ------------------------------------------------------------------ simulate
+
+class Simulate(Head):
+    command: Literal["simulate"]
+    scenario: str = F(None, "scenario name")
+    verdict: Outcome = F(None, "how the run ended")
+    verdict_time_s: Optional[float] = F("s", "time the verdict was decided")
+    reason: str = F(None, "why, in words")
+    peak_pitch_deg: Optional[float] = F("deg", "largest |pitch|")
+    peak_pitch_rate_deg_s: Optional[float] = F("deg/s", "largest |pitch rate|")
+    peak_position_rad: Optional[float] = F("rad", "TWR: largest |wheel angle|", None)
+    peak_position_m: Optional[float] = F("m", "cart-pole: largest |cart position|", None)
+    peak_u_V: Optional[float] = F("V", "TWR: largest applied |voltage|", None)
+    peak_u_N: Optional[float] = F("N", "cart-pole: largest applied |force|", None)
+    peak_u_cmd_V: Optional[float] = F("V", "TWR: largest commanded |voltage| (before "
+                                           "saturation)", None)
+    peak_u_cmd_N: Optional[float] = F("N", "cart-pole: largest commanded |force|", None)
+    peak_u_cmd_V_s: Optional[float] = F("V/s", "soft constraint: largest |w| = |dx6/dt|",
+                                        None)
+    peak_x6_V: Optional[float] = F("V", "soft constraint: largest |x6|", None)
+    settling_time_s: Optional[float] = F("s", "last time outside the settling band")
+    final_window_peak_pitch_deg: Optional[float] = F("deg", "largest |pitch| in the judged "
+                                                            "window")
+    final_window_peak_rate_deg_s: Optional[float] = F("deg/s", "largest |pitch rate| in "
+                                                               "the judged window")
+    steps_run: int = F(DIMENSIONLESS, "integration steps run")
+    controller_ticks: Optional[int] = F(DIMENSIONLESS, "sampled controller: periods run",
+                                        None)
+    iterations: Optional[int] = F(DIMENSIONLESS, "iteration scheme: iterates run", None)
+    convergence: Optional[list[Optional[float]]] = F(
+        DIMENSIONLESS, "iteration scheme: max |x^k - x^(k-1)| per iterate (max norm over "
+                       "states of mixed units m, m/s, rad, rad/s)", None)
+    solver: dict[str, float] = F(DIMENSIONLESS, "solver statistics: call counts and the "
+                                                "largest cond(P) (lower bound)")
+    trace: Optional[str] = F(None, "the HDF5 trace written (null with --no-trace)")
+
+
+# ------------------------------------------------------------------ sweep-angle
+
+class Trial(_Doc):
+    angle_deg: float = F("deg", "initial pitch tried")
+    outcome: Outcome = F(None, "its verdict")
+    time_s: Optional[float] = F("s", "when the verdict was decided")
+    phase: Literal["coarse", "bisect", "equilibrium"] = F(None, "search phase")
+
+
+class SweepAngle(Head):
+    command: Literal["sweep-angle"]
+    scenario: str = F(None, "scenario name")
+    max_angle_deg: Optional[float] = F("deg", "maximum stabilisable initial pitch (null: "
+                                              "the lowest angle fails)")
+    first_unstable_deg: Optional[float] = F("deg", "smallest angle above it that fails")
+    lo_deg: float = F("deg", "search range, low end")
+    hi_deg: float = F("deg", "search range, high end")
+    tol_deg: float = F("deg", "resolution")
+    monotone: bool = F(None, "no stabilised angle above a failure was seen")
+    note: str = F(None, "remark on the search (islands ...)")
+    trials: list[Trial] = F(None, "every tried angle, ascending")
+    thesis_max_angle_deg: Optional[float] = F("deg", "the thesis's value", None)
+    output: str = F(None, "JSON file of the tried angles (this document)")
+    figure: Optional[str] = F(None, "picture of the tried angles", None)
+
+
+# ------------------------------------------------------------------ controllability-map
+
+class MapTrajectory(_Doc):
+    label: str = F(None, "trajectory name")
+    samples: int = F(DIMENSIONLESS, "samples of the trajectory")
+    inside: int = F(DIMENSIONLESS, "samples inside the map")
+    outside: int = F(DIMENSIONLESS, "samples outside the map")
+    deficient_cells: int = F(DIMENSIONLESS, "samples in rank-deficient cells")
+    fraction_deficient: Optional[float] = F(DIMENSIONLESS, "their fraction of `inside`")
+    cells_by_class: dict[str, int] = F(DIMENSIONLESS, "samples per loss-of-rank class")
+    fraction_deficient_at_samples: Optional[float] = F(DIMENSIONLESS, "fraction rank "
+                                                       "deficient at the samples themselves")
+    first_deficient_time_s: Optional[float] = F("s", "first time at a deficient sample")
+
+
+class ControllabilityMap(Head):
+    command: Literal["controllability-map"]
+    map: str = F(None, "what is mapped")
+    cells: int = F(DIMENSIONLESS, "grid cells")
+    shape: list[int] = F(DIMENSIONLESS, "cells per axis")
+    grid: dict[str, Grid] = F(None, "x3_deg, x4_deg_s (and x6_V): {lo, hi, step}")
+    full_rank: int = F(DIMENSIONLESS, "rank of a full-rank cell")
+    rank_counts: dict[str, int] = F(DIMENSIONLESS, "cells per rank")
+    classes: dict[str, int] = F(DIMENSIONLESS, "cells per class (full, numerical, "
+                                               "structural, exact, undefined)")
+    fraction_full: float = F(DIMENSIONLESS, "fraction of full-rank cells")
+    tolerance_rule: str = F(None, "rank tolerance rule")
+    relative_tolerance: float = F(DIMENSIONLESS, "tolerance relative to sigma_max")
+    sigma_ratio_range: Optional[list[float]] = F(DIMENSIONLESS, "[min, max] of "
+                                                 "sigma_min/sigma_max")
+    upright_rank: int = F(DIMENSIONLESS, "rank at the cell nearest the upright")
+    min_abs_x4_deficient_deg_s: Optional[float] = F("deg/s", "smallest |x4| of a "
+                                                    "rank-deficient cell")
+    wall_time_s: float = F("s", "time to compute the map")
+    output: str = F(None, "HDF5 map")
+    figure: Optional[str] = F(None, "picture (null with --no-figure)")
+    trajectory: Optional[MapTrajectory] = F(None, "with --overlay or --simulate", None)
+
+
+# ------------------------------------------------------------------ lut
+
+class LookupError_(_Doc):
+    gain: str = F(None, "gain name")
+    units: str = F(None, "its SI unit")
+    max_abs_si: float = F("SI", "largest |lookup - exact| at the midpoints, in `units`")
+    max_rel_pct: float = F("%", "the same, as % of the gain's largest |value|")
+    x3_deg: float = F("deg", "pitch where it occurs")
+    x4_deg_s: float = F("deg/s", "pitch rate where it occurs")
+
+
+class InterpolationError(_Doc):
+    points: int = F(DIMENSIONLESS, "midpoints compared")
+    skipped_points: int = F(DIMENSIONLESS, "midpoints without an exact value")
+    gains: list[str] = F(None, "gain names")
+    nearest: list[LookupError_] = F(None, "nearest-neighbour lookup, per gain")
+    bilinear: list[LookupError_] = F(None, "bilinear lookup, per gain")
+
+
+class Lut(Head):
+    command: Literal["lut"]
+    scenario: str = F(None, "scenario name")
+    output: str = F(None, "table file")
+    format: Literal["csv", "tidy", "json", "bin", "c", "mat"] = F(None, "its format")
+    shape: list[int] = F(DIMENSIONLESS, "[pitches, rates, gains]")
+    gains: list[str] = F(None, "gain names (K1..K4 [K5], or P31..P34)")
+    gain_units: dict[str, str] = F(None, "SI unit of each gain")
+    K5_V_per_rad_s: Optional[float] = F("V/(rad s)", "the fixed K5 used with a K1..K4 table")
+    grid: dict[str, Grid] = F(None, "x3_deg and x4_deg_s: {lo, hi, step}")
+    size_bytes: int = F("bytes", "size of the file written")
+    flash_budget_bytes: int = F("bytes", "the EV3's free flash")
+    ram_python_bytes: int = F("bytes", "estimated RAM as Python lists on the brick")
+    ram_budget_bytes: int = F("bytes", "the EV3's RAM")
+    sizes_by_format_bytes: dict[str, int] = F("bytes", "file size in every format")
+    sha256: str = F(None, "checksum of the gains (float64 little-endian, C order)")
+    interpolation_error: InterpolationError = F(None, "worst lookup errors")
+
+
+# ------------------------------------------------------------------ study
+
+class StudyRow(_Doc):
+    labels: dict[str, str] = F(None, "axis name -> label of the cell")
+    status: str = F(None, "ok | error | skipped | ...")
+    value: Optional[float] = F(STUDY_UNIT, "twrctl's value")
+    reference: Optional[float] = F(STUDY_UNIT, "the reference (thesis) value")
+    difference: Optional[float] = F(STUDY_UNIT, "value - reference")
+    matches: Optional[bool] = F(None, "within the reference tolerance")
+    notes: list[str] = F(None, "why a cell differs or was not computed")
+
+
+class Study(Head):
+    command: Literal["study"]
+    study: str = F(None, "study name")
+    quantity: str = F(None, "what each cell holds (max_angle or a simulate metric)")
+    value_units: str = F(None, "unit of value, reference, difference and tolerance")
+    cells: int = F(DIMENSIONLESS, "cells in the study")
+    computed: int = F(DIMENSIONLESS, "cells computed in this run")
+    cached: int = F(DIMENSIONLESS, "cells read from the cache")
+    errors: int = F(DIMENSIONLESS, "cells that failed")
+    compared: int = F(DIMENSIONLESS, "cells with a reference")
+    matching: int = F(DIMENSIONLESS, "of those, cells within the tolerance")
+    tolerance: Optional[float] = F(STUDY_UNIT, "the reference tolerance")
+    workers: int = F(DIMENSIONLESS, "workers used")
+    executor: Literal["local", "dask"] = F(None, "where the cells ran")
+    wall_time_s: float = F("s", "wall time of the run")
+    rows: list[StudyRow] = F(None, "every cell")
+    output: str = F(None, "HDF5 data (the table as arrays)")
+    markdown: str = F(None, "Markdown table")
+    csv: str = F(None, "CSV table")
+    figure: str = F(None, "picture")
+
+
+# ------------------------------------------------------------------ roa
+
+class RoaBand(_Doc):
+    rate_deg_s: float = F("deg/s", "initial pitch rate of the row")
+    pitch_lo_deg: Optional[float] = F("deg", "lowest stabilised initial pitch (null: none)")
+    pitch_hi_deg: Optional[float] = F("deg", "highest stabilised initial pitch")
+
+
+class RoaMap(_Doc):
+    name: str = F(None, "controller (scenario) name")
+    scenario_file: str = F(None, "scenario file")
+    cells: int = F(DIMENSIONLESS, "grid cells")
+    stabilised: int = F(DIMENSIONLESS, "cells stabilised")
+    stabilised_fraction: float = F(DIMENSIONLESS, "their fraction")
+    computed: int = F(DIMENSIONLESS, "cells computed in this run")
+    cached: int = F(DIMENSIONLESS, "cells from the cache")
+    failed: int = F(DIMENSIONLESS, "cells that could not be computed")
+    wall_time_s: float = F("s", "wall time")
+    boundary: list[RoaBand] = F(None, "stabilised pitch band at each rate")
+
+
+class Roa(Head):
+    command: Literal["roa"]
+    grid: dict[str, Grid] = F(None, "pitch_deg and rate_deg_s: {lo, hi, step}")
+    maps: list[RoaMap] = F(None, "one per scenario (the second from --compare)")
+    output: str = F(None, "HDF5 map")
+    figure: str = F(None, "picture")
+
+
+# ------------------------------------------------------------------ design
+
+class Pole(_Doc):
+    real_per_s: float = F("1/s", "real part")
+    imag_rad_s: float = F("rad/s", "imaginary part")
+
+
+class Design(Head):
+    command: Literal["design"]
+    scenario: str = F(None, "scenario name")
+    system: Literal["twr", "cartpole"] = F(None, "plant")
+    controller: str = F(None, "controller kind")
+    linearisation: str = F(None, "the model A, B come from, in words")
+    at: dict[str, float] = F(None, "state of the linearisation: pitch_deg, pitch_rate_deg_s "
+                                   "(x6_V)")
+    states: list[str] = F(None, "state names, in order")
+    state_units: list[str] = F(None, "SI unit of each state")
+    inputs: list[str] = F(None, "input names")
+    input_units: str = F(None, "unit of the inputs")
+    A_si: list[list[float]] = F("SI", "state matrix (n x n)")
+    B_si: list[list[float]] = F("SI", "input matrix (n x m)")
+    Q_si: list[list[float]] = F("SI", "state weight")
+    R_si: list[list[float]] = F("SI", "input weight")
+    K_si: list[list[float]] = F("SI", "gain, u = -K x (m x n), as control.lqr")
+    P_si: list[list[float]] = F("SI", "stabilising CARE solution (n x n)")
+    closed_loop_poles: list[Pole] = F(None, "eigenvalues of A - B K")
+    output: Optional[str] = F(None, "file written with -o (.json or .mat)", None)
+
+
+# ------------------------------------------------------------------ export
+
+class Export(Head):
+    command: Literal["export"]
+    input: str = F(None, "file read")
+    output: str = F(None, "file written")
+    format: Literal["mat"] = F(None, "its format")
+    variables: list[str] = F(None, "top-level variables in the file")
+
+
+# ------------------------------------------------------------------ deploy
+
+class Deploy(Head):
+    """``deploy ev3 --json``: the keys depend on the action (see its --help)."""
+
+    model_config = ConfigDict(extra="allow")
+    command: Literal["deploy ev3"]
+    host: str = F(None, "the brick")
+    dir: str = F(None, "deploy folder on the brick")
+
+
+MODELS: dict[str, type[Head]] = {m.model_fields["command"].annotation.__args__[0]: m
+                                 for m in (Simulate, SweepAngle, ControllabilityMap, Lut,
+                                           Study, Roa, Design, Export, Deploy)}
+
+
+def finite(obj):
+    """NaN and infinities -> None (JSON has no NaN), recursively."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [finite(v) for v in obj]
+    if hasattr(obj, "item") and hasattr(obj, "dtype"):  # numpy scalar
+        return finite(obj.item())
+    return obj
+
+
+def document(command: str, data: dict) -> dict:
+    """``data`` as a contract document: schema_version and command first, finite numbers."""
+    return finite({"schema_version": SCHEMA_VERSION, "command": command, **data})
+
+
+def dumps(command: str, data: dict, **kw) -> str:
+    return json.dumps(document(command, data), allow_nan=False, **kw)
+
+
+def emit(command: str, data: dict) -> None:
+    """Print the document on stdout (one line)."""
+    print(dumps(command, data))
+
+
+def validate(doc: dict) -> Head:
+    """Check a document against its command's model (ValueError naming the problem)."""
+    cmd = doc.get("command")
+    if cmd not in MODELS:
+        raise ValueError(f"unknown command {cmd!r} (known: {', '.join(MODELS)})")
+    return MODELS[cmd].model_validate(doc)
+
+
+def json_schema(command: str) -> dict:
+    schema = MODELS[command].model_json_schema()
+    schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
+    schema["$id"] = f"twrctl/{command.replace(' ', '-')}/v{SCHEMA_VERSION}"
+    return schema
+
+
+def _fields(model: type[BaseModel], prefix: str = ""):
+    """(dotted key, unit, description, type text) of every field, nested models unrolled."""
+    for name, f in model.model_fields.items():
+        extra = f.json_schema_extra or {}
+        unit = extra.get("unit") if isinstance(extra, dict) else None
+        yield prefix + name, unit, f.description or "", f.annotation
+        for sub in _submodels(f.annotation):
+            yield from _fields(sub, prefix + name + ("[]." if _is_list(f.annotation) else
+                                                     "{}." if _is_dict(f.annotation) else "."))
+
+
+def _args(tp):
+    return getattr(tp, "__args__", ()) or ()
+
+
+def _is_list(tp) -> bool:
+    return getattr(tp, "__origin__", None) is list or any(_is_list(a) for a in _args(tp)
+                                                          if a is not type(None))
+
+
+def _is_dict(tp) -> bool:
+    return getattr(tp, "__origin__", None) is dict or any(_is_dict(a) for a in _args(tp)
+                                                          if a is not type(None))
+
+
+def _submodels(tp):
+    if isinstance(tp, type) and issubclass(tp, BaseModel):
+        return [tp]
+    out = []
+    for a in _args(tp):
+        out += _submodels(a)
+    return out
+
+
+def fields(command: str):
+    return list(_fields(MODELS[command]))
+
+
+def markdown_table() -> str:
+    """The README's table: command, key, unit, meaning."""
+    lines = ["| command | key | unit | meaning |", "|---|---|---|---|"]
+    for cmd, model in MODELS.items():
+        for key, unit, desc, _ in _fields(model):
+            if key in ("schema_version", "command"):
+                continue
+            u = {None: "", DIMENSIONLESS: "1", STUDY_UNIT: "value_units",
+                 "key": "of the key"}.get(unit, unit)
+            lines.append(f"| `{cmd}` | `{key}` | {u} | {desc} |")
+    return "\n".join(lines) + "\n"
+
+
+__all__ = ["SCHEMA_VERSION", "MODELS", "document", "dumps", "emit", "validate",
+           "json_schema", "markdown_table", "fields", "Union"]

@@ -1,0 +1,99 @@
+"""``twrctl design``: K, P, the closed-loop poles and the model they come from, as
+``control.lqr`` reports them."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import List, Optional
+
+import numpy as np
+import typer
+
+from .contract import document, emit
+from .main import SetOpt, UserError, app, console, guarded, load_scenario
+
+_AT_KEYS = {"pitch": "pitch_deg", "rate": "rate_deg_s", "x6": "x6_V"}
+
+
+def parse_at(text: str | None) -> dict[str, float]:
+    """``"pitch=10,rate=-30"`` (deg, deg/s; ``x6=`` in V) -> keyword arguments."""
+    out: dict[str, float] = {}
+    for item in (text or "").replace(" ", "").split(","):
+        if not item:
+            continue
+        key, sep, val = item.partition("=")
+        if not sep or key not in _AT_KEYS:
+            raise UserError(f"--at: expected pitch=DEG,rate=DEG_S (and x6=V), got {item!r}")
+        try:
+            v = float(val)
+        except ValueError:
+            raise UserError(f"--at: {key} must be a number, got {val!r}") from None
+        if not np.isfinite(v):
+            raise UserError(f"--at: {key} must be finite, got {val!r}")
+        out[_AT_KEYS[key]] = v
+    return out
+
+
+def _matrix(name: str, M, unit: str = "") -> str:
+    body = np.array2string(np.asarray(M), precision=6, suppress_small=False,
+                           max_line_width=140, separator="  ")
+    return f"{name}{(' [' + unit + ']') if unit else ''} =\n{body}"
+
+
+@app.command("design")
+@guarded
+def design_cmd(
+    scenario: Path = typer.Argument(..., help="Scenario YAML file."),
+    at: Optional[str] = typer.Option(None, "--at", metavar="pitch=DEG,rate=DEG_S",
+                                     help="State of the frozen model (default the "
+                                          "upright); x6=V with the soft constraint."),
+    sets: Optional[List[str]] = SetOpt,
+    output: Optional[Path] = typer.Option(None, "-o", "--output",
+                                          help="Also write the design: .json (the --json "
+                                               "document) or .mat (MATLAB)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the JSON document (twrctl "
+                                                       "schema design)."),
+):
+    """Print the LQR design (K, P, closed-loop poles) and the linearisation (A, B) it
+    uses, as control.lqr would: u = -K x, x in SI units."""
+    from ..analysis.design import DesignError, design
+    from ..io.atomic import write_text
+    from ..sim.setup import problem_from_scenario
+
+    kw = parse_at(at)
+    if output is not None and output.suffix.lower() not in (".json", ".mat"):
+        raise UserError(f"-o {output}: expected a .json or .mat file")
+    sc = load_scenario(scenario, sets)
+    problem = problem_from_scenario(sc, source=str(scenario))
+    try:
+        d = design(problem, kw.get("pitch_deg", 0.0), kw.get("rate_deg_s", 0.0),
+                   kw.get("x6_V"))
+    except DesignError as exc:
+        raise UserError(f"{scenario}: {exc}") from None
+    data = {"scenario": sc.name, "system": problem.system,
+            "controller": sc.controller.kind, **d.as_dict()}
+    if output is not None:
+        data["output"] = str(output)
+        if output.suffix.lower() == ".mat":
+            from ..io.matlab import save_mat
+
+            mat = {k: v for k, v in data.items() if k not in ("closed_loop_poles", "output")}
+            mat["closed_loop_poles"] = d.poles.astype(complex)
+            save_mat(output, mat)
+        else:
+            import json
+
+            write_text(output, json.dumps(document("design", data), indent=2) + "\n")
+    if as_json:
+        emit("design", data)
+        return
+    console.print(f"[bold]{sc.name}[/] ({sc.controller.kind})", highlight=False)
+    console.print(f"linearisation: {d.linearisation}", highlight=False)
+    console.print(f"states: {', '.join(f'{n} [{u}]' for n, u in zip(d.states, d.state_units))}"
+                  f"; inputs: {', '.join(d.inputs)} [{d.input_units}]", highlight=False)
+    for name, M in (("A", d.A), ("B", d.B), ("Q", d.Q), ("R", d.R), ("K", d.K), ("P", d.P)):
+        console.print(_matrix(name, M), highlight=False)
+    poles = ", ".join(f"{p.real:.6g}" + (f" {'+' if p.imag >= 0 else '-'} {abs(p.imag):.6g}j"
+                                         if p.imag else "") for p in d.poles)
+    console.print(f"closed-loop poles (eig(A - B K)) [1/s]: {poles}", highlight=False)
+    if output is not None:
+        console.print(f"design written to {output}", highlight=False)

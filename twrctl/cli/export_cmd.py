@@ -1,0 +1,55 @@
+"""``twrctl export``: a trace (or a gain table) as a MATLAB .mat file."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from .contract import emit
+from .main import UserError, app, console, guarded
+
+
+def _variables(path: Path) -> dict:
+    from ..io.matlab import table_variables, trace_variables
+    from .plot_cmd import file_kind
+
+    if path.suffix.lower() in (".h5", ".hdf5"):
+        if file_kind(path) != "trace":
+            raise UserError(f"{path}: a map, not a trace; maps are HDF5 that MATLAB reads "
+                            "with h5read directly")
+        try:
+            return trace_variables(path)
+        except (OSError, KeyError) as exc:
+            raise UserError(f"{path}: cannot read the trace ({exc})") from None
+    from ..io import lut as io
+
+    return table_variables(io.read(path))  # LutError is a user error: one line
+
+
+@app.command("export")
+@guarded
+def export(
+    source: Path = typer.Argument(..., help="A trace (.h5, from 'twrctl simulate') or a "
+                                            "gain table (from 'twrctl lut')."),
+    output: Optional[Path] = typer.Option(None, "-o", "--output",
+                                          help="The .mat file (default: SOURCE with .mat)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the JSON document (twrctl "
+                                                       "schema export)."),
+):
+    """Write a trace or a table as a MATLAB .mat file (scipy.io, v5): load('x.mat')."""
+    from ..io.matlab import save_mat
+
+    out = output or source.with_suffix(".mat")
+    if out.suffix.lower() != ".mat":
+        raise UserError(f"-o {out}: expected a .mat file")
+    if not source.exists():
+        raise UserError(f"{source}: file not found")
+    variables = _variables(source)
+    save_mat(out, variables)
+    data = {"input": str(source), "output": str(out), "format": "mat",
+            "variables": list(variables)}
+    if as_json:
+        emit("export", data)
+        return
+    console.print(f"wrote {out}: {', '.join(variables)}", highlight=False)
