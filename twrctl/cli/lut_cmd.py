@@ -1,14 +1,15 @@
 """``twrctl lut``: tabulate a scenario's gains for the robot (thesis appendix A.6.14-15)."""
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import List, Optional
 
 import typer
 from rich.table import Table
 
+from .contract import emit
 from .main import SetOpt, UserError, app, console, guarded, load_scenario
+from .options import RANGE_METAVAR, Dtype, LutFormat, LutWhat
 
 FLASH_BUDGET = 5 * 1024 * 1024  # bytes free for files on the EV3 (MODEL_NOTES)
 RAM_BUDGET = 64 * 1024 * 1024  # the brick's RAM
@@ -29,31 +30,41 @@ def axis_option(text: str | None, name: str, default=None):
 def _sizes(table, dtype: str) -> dict[str, int]:
     from ..io import lut as io
 
-    return {"csv": len(io.to_csv(table).encode()), "json": len(io.to_json(table).encode()),
-            "bin": len(io.to_bin(table, dtype)), "c": len(io.to_c(table, dtype).encode())}
+    return {"csv": len(io.to_csv(table).encode()), "tidy": len(io.to_tidy(table).encode()),
+            "json": len(io.to_json(table).encode()), "bin": len(io.to_bin(table, dtype)),
+            "c": len(io.to_c(table, dtype).encode())}
 
 
 @app.command("lut")
 @guarded
 def lut(
     scenario: Path = typer.Argument(..., help="Scenario YAML file."),
-    x3: Optional[str] = typer.Option(None, "--x3", help="Pitch grid lo:hi:step [deg] "
-                                     "(default: implementation.grid, else -20:20:1)."),
-    x4: Optional[str] = typer.Option(None, "--x4", help="Pitch-rate grid lo:hi:step "
-                                     "[deg/s] (default: implementation.grid, else "
-                                     "-130:130:5)."),
-    fmt: Optional[str] = typer.Option(None, "--format", "-f",
-                                      help="csv (thesis 165 x 54 layout) | json | bin | c "
-                                           "(default: from -o, else json)."),
+    x3: Optional[str] = typer.Option(None, "--x3", metavar=RANGE_METAVAR,
+                                     help="Pitch grid [deg] (default: implementation.grid, "
+                                          "else -20:20:1)."),
+    x4: Optional[str] = typer.Option(None, "--x4", metavar=RANGE_METAVAR,
+                                     help="Pitch-rate grid [deg/s] (default: "
+                                          "implementation.grid, else -130:130:5)."),
+    fmt: Optional[LutFormat] = typer.Option(None, "--format", "-f",
+                                            help="csv: the thesis's 165 x 54 layout; tidy: "
+                                                 "one row per cell; json; bin; c (C89 "
+                                                 "header); mat (MATLAB). Default: from -o, "
+                                                 "else json."),
     output: Optional[Path] = typer.Option(None, "-o", "--output",
                                           help="Table file (default results/<scenario>.lut."
                                                "<ext>)."),
-    what: str = typer.Option("gains", "--what", help="gains (K1..K4) | ekf-row (P31..P34)."),
+    what: LutWhat = typer.Option(LutWhat.gains, "--what",
+                                 help="gains (K1..K4) or ekf-row (P31..P34)."),
     k5: bool = typer.Option(False, "--k5", help="Also tabulate K5 (the thesis keeps it "
                                                 "fixed at the linear design's value)."),
-    dtype: str = typer.Option("float64", "--dtype", help="float64 | float32 (bin and c)."),
+    dtype: Dtype = typer.Option(Dtype.float64, "--dtype", help="Stored precision (bin "
+                                                                "and c)."),
+    prefix: str = typer.Option("twr_lut", "--prefix", help="C header: prefix of every "
+                                                           "name (a C identifier), so that "
+                                                           "several tables share a program."),
     sets: Optional[List[str]] = SetOpt,
-    as_json: bool = typer.Option(False, "--json", help="Print a machine-readable summary."),
+    as_json: bool = typer.Option(False, "--json", help="Print the JSON document (twrctl "
+                                                       "schema lut)."),
 ):
     """Tabulate K1..K4 (or K5, or the EKF's P row) over a pitch x pitch-rate grid."""
     from ..analysis.lut import THESIS_X3, THESIS_X4, TableBuildError, build_table
@@ -61,12 +72,12 @@ def lut(
     from ..io import lut as io
     from ..sim.setup import problem_from_scenario
 
-    if fmt is not None and fmt not in io.FORMATS:
-        raise UserError(f"--format must be one of {', '.join(io.FORMATS)}, got {fmt!r}")
-    if what not in ("gains", "ekf-row"):
-        raise UserError(f"--what must be gains or ekf-row, got {what!r}")
-    if dtype not in ("float64", "float32"):
-        raise UserError(f"--dtype must be float64 or float32, got {dtype!r}")
+    fmt = fmt.value if fmt is not None else None
+    what, dtype = what.value, dtype.value
+    try:
+        io.check_prefix(prefix)
+    except io.LutError as exc:
+        raise UserError(f"--prefix: {exc}") from None
     if k5 and what != "gains":
         raise UserError("--k5 applies to --what gains")
     if output is not None and fmt is None:
@@ -86,19 +97,20 @@ def lut(
     except io.LutError as exc:
         raise UserError(f"{scenario}: {exc}") from None
     out = output or Path("results") / f"{scenario.stem}.lut.{io.EXTENSIONS[fmt]}"
-    io.write(out, table, fmt, dtype=dtype)
+    io.write(out, table, fmt, dtype=dtype, prefix=prefix)
     size = out.stat().st_size
     ram = io.ram_bytes_python(table)
     err = interpolation_error(table, problem_from_scenario(sc, source=str(scenario)), what)
     summary = {"scenario": sc.name, "output": str(out), "format": fmt,
-               "shape": list(table.shape), "gains": table.gain_names, "K5": table.K5,
-               "grid": {"x3_deg": list(g3), "x4_deg_s": list(g4)},
-               "bytes": size, "flash_budget_bytes": FLASH_BUDGET,
-               "ram_bytes_python": ram, "ram_budget_bytes": RAM_BUDGET,
-               "sizes_by_format": _sizes(table, dtype), "sha256": table.sha256(),
+               "shape": list(table.shape), "gains": table.gain_names,
+               "gain_units": io.gain_units(table), "K5_V_per_rad_s": table.K5,
+               "grid": io.grid_dict(table),
+               "size_bytes": size, "flash_budget_bytes": FLASH_BUDGET,
+               "ram_python_bytes": ram, "ram_budget_bytes": RAM_BUDGET,
+               "sizes_by_format_bytes": _sizes(table, dtype), "sha256": table.sha256(),
                "interpolation_error": err}
     if as_json:
-        print(json.dumps(summary))
+        emit("lut", summary)
         return
     n3, n4, g = table.shape
     console.print(f"[bold]{sc.name}[/]: {what} of {table.meta['controller']} on model "
@@ -110,16 +122,16 @@ def lut(
                   f"the EV3's ~5 MB free flash; as Python lists about {ram / 1024:,.0f} KiB "
                   f"= {100 * ram / RAM_BUDGET:.2f} % of its 64 MB RAM)", highlight=False)
     console.print("other formats: " + ", ".join(f"{k} {v:,} B" for k, v in
-                                                summary["sizes_by_format"].items()),
+                                                summary["sizes_by_format_bytes"].items()),
                   highlight=False)
     t = Table(title=f"worst lookup error at {err['points']} grid midpoints (vs exact; % of "
                     "the gain's largest magnitude)", title_justify="left", box=None)
     for col in ("gain", "nearest", "at deg, deg/s", "bilinear", "at deg, deg/s"):
         t.add_column(col, no_wrap=True)
     for a, b in zip(err["nearest"], err["bilinear"]):
-        t.add_row(a["gain"], f"{a['max_abs']:.3g} = {a['max_rel_pct']:.2g} %",
+        t.add_row(a["gain"], f"{a['max_abs_si']:.3g} = {a['max_rel_pct']:.2g} %",
                   f"{a['x3_deg']:g}, {a['x4_deg_s']:g}",
-                  f"{b['max_abs']:.3g} = {b['max_rel_pct']:.2g} %",
+                  f"{b['max_abs_si']:.3g} = {b['max_rel_pct']:.2g} %",
                   f"{b['x3_deg']:g}, {b['x4_deg_s']:g}")
     console.print(t)
     if err["skipped_points"]:

@@ -20,9 +20,18 @@ the same voltage). Formats (``write(path, table, fmt)``, ``read(path)`` detects)
 ``bin`` -- magic ``TWRLUT``, a fixed little-endian header (version, dtype,
     gain count, grid, K5, sha256), a short JSON of the remaining metadata,
     then the gains, C order ``[x3][x4][gain]``, float64 or float32.
-``c`` -- a C99 header: grid macros, the table as a ``static const`` array and
-    nearest / bilinear lookup functions; its metadata rides in a comment so
-    that it reads back.
+``tidy`` -- one row per cell (pandas' and R's "tidy" layout):
+    ``pitch [deg],pitch_rate [deg/s],K1 [V/rad],...``, pitch-major, 17
+    significant digits; the units are in the header; reads back.
+``c`` -- a C header, clean under ``gcc -std=c89 -pedantic -Wall -Wextra -Werror``:
+    grid macros, the table as a ``const`` array and nearest / bilinear lookup
+    functions, every name under a chosen prefix (``prefix="twr_lut"``:
+    ``twr_lut_table``, ``twr_lut_nearest``, ``TWR_LUT_N3``, ...) so that several
+    tables live in one program. Include it (definitions) in one .c file; other
+    files define ``<PREFIX>_DECLARATIONS_ONLY`` first. Its metadata rides in a
+    comment so that it reads back.
+``mat`` -- MATLAB v5 (scipy.io.savemat): ``gains`` (n3 x n4 x g), ``x3_deg``,
+    ``x4_deg_s``, ``gain_names``, ``units``, ``sha256``; written, not read.
 
 The checksum (``sha256``) is over the float64 little-endian C-order bytes of
 the gains *as stored* (after any rounding to float32), so every format with a
@@ -47,8 +56,11 @@ from .scenario import ScenarioError
 
 FORMAT = "twrctl-lut"
 VERSION = 1
-FORMATS = ("csv", "json", "bin", "c")
-EXTENSIONS = {"csv": "csv", "json": "json", "bin": "bin", "c": "h"}
+FORMATS = ("csv", "tidy", "json", "bin", "c", "mat")
+EXTENSIONS = {"csv": "csv", "tidy": "tidy.csv", "json": "json", "bin": "bin", "c": "h",
+              "mat": "mat"}
+C_PREFIX = "twr_lut"
+_C_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 #: SI units of each gain of the robot (u = -K x, x in rad, rad/s, x5 in rad s)
 GAIN_UNITS = {"K1": "V/rad", "K2": "V/(rad/s)", "K3": "V/rad", "K4": "V/(rad/s)",
               "K5": "V/(rad s)", "P31": "rad^2", "P32": "rad^2/s", "P33": "rad^2",
@@ -111,7 +123,7 @@ def default_meta(**kw) -> dict:
 # ------------------------------------------------------------------ writing
 
 def write(path: str | Path, table: LookupTable, fmt: str | None = None, *,
-          dtype: str = "float64") -> Path:
+          dtype: str = "float64", prefix: str = C_PREFIX) -> Path:
     """Write ``table`` atomically; ``fmt`` from the extension when None."""
     path = Path(path)
     fmt = fmt or format_from_suffix(path)
@@ -122,12 +134,18 @@ def write(path: str | Path, table: LookupTable, fmt: str | None = None, *,
         table = replace(table, gains=table.gains.astype("<f4").astype("<f8"))
     if fmt == "csv":
         write_text(path, to_csv(table))
+    elif fmt == "tidy":
+        write_text(path, to_tidy(table))
+    elif fmt == "mat":
+        from .matlab import save_mat, table_variables
+
+        save_mat(path, table_variables(table))
     elif fmt == "json":
         write_text(path, to_json(table))
     elif fmt == "bin":
         write_bytes(path, to_bin(table, dtype))
     elif fmt == "c":
-        write_text(path, to_c(table, dtype, guard=path.name))
+        write_text(path, to_c(table, dtype, prefix=prefix))
     else:
         raise LutError(f"unknown format {fmt!r} (known: {', '.join(FORMATS)})")
     return path
@@ -138,12 +156,24 @@ def write_json(path: str | Path, table: LookupTable) -> Path:
 
 
 def format_from_suffix(path: Path) -> str:
+    if path.name.lower().endswith(".tidy.csv"):
+        return "tidy"
     suf = path.suffix.lower().lstrip(".")
     for fmt, ext in EXTENSIONS.items():
         if suf in (fmt, ext):
             return fmt
     raise LutError(f"cannot tell the table format from the extension {path.suffix!r} "
-                   f"(use .csv, .json, .bin or .h, or give the format)", source=str(path))
+                   f"(use .csv, .tidy.csv, .json, .bin, .h or .mat, or give the format)",
+                   source=str(path))
+
+
+def check_prefix(prefix: str) -> str:
+    """A C identifier for the header's names (LutError otherwise)."""
+    if not _C_IDENT.match(prefix or "") or len(prefix) > 31:
+        raise LutError(f"C prefix must be a C identifier of at most 31 characters "
+                       f"(letters, digits, _; not starting with a digit), got {prefix!r}",
+                       field="prefix")
+    return prefix
 
 
 def check_finite(table: LookupTable) -> None:
@@ -163,6 +193,17 @@ def _meta_out(table: LookupTable) -> dict:
     names = table.gain_names + (["K5"] if table.K5 is not None else [])
     meta["units"] = {n: units.get(n) or GAIN_UNITS.get(n, "") for n in names}
     return meta
+
+
+def gain_units(table: LookupTable) -> dict[str, str]:
+    """SI unit of each gain (and K5) of the table."""
+    return _meta_out(table)["units"]
+
+
+def grid_dict(table: LookupTable) -> dict:
+    """``{"x3_deg": {lo, hi, step}, "x4_deg_s": {...}}``: the grid in every twrctl file
+    and JSON document."""
+    return _grid_dict(table)
 
 
 def _grid_dict(table: LookupTable) -> dict:
@@ -199,6 +240,51 @@ def _num(v: float) -> str:
     return repr(float(v))
 
 
+def to_tidy(table: LookupTable) -> str:
+    """One row per cell: pitch, rate, the gains; the units in the header."""
+    units = gain_units(table)
+    head = ["pitch [deg]", "pitch_rate [deg/s]"] + [f"{n} [{units.get(n) or '1'}]"
+                                                    for n in table.gain_names]
+    n3, n4, g = table.shape
+    rows = [",".join(head)]
+    for i in range(n3):
+        for j in range(n4):
+            rows.append(",".join([_num(table.x3_deg[i]), _num(table.x4_deg_s[j])]
+                                 + [repr(float(v)) for v in table.gains[i, j]]))
+    return "\n".join(rows) + "\n"
+
+
+_TIDY_HEAD = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*(?:\[(.*)\])?\s*$")
+
+
+def from_tidy(text: str, src: str = "<tidy>") -> LookupTable:
+    lines = [ln for ln in text.splitlines() if ln.strip()]
+    cols = [_TIDY_HEAD.match(c) for c in lines[0].split(",")]
+    if len(cols) < 3 or not all(cols) or [c.group(1) for c in cols[:2]] != ["pitch",
+                                                                              "pitch_rate"]:
+        raise LutError("not a tidy table: the header must be pitch [deg],pitch_rate [deg/s],"
+                       "then one column per gain", source=src)
+    try:
+        M = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])
+    except ValueError:
+        raise LutError("tidy table: every row after the header must be numbers",
+                       source=src) from None
+    names = [c.group(1) for c in cols[2:]]
+    if M.ndim != 2 or M.shape[1] != len(cols):
+        raise LutError(f"tidy table: expected {len(cols)} numbers per row", source=src)
+    x3, x4 = np.unique(M[:, 0]), np.unique(M[:, 1])
+    if len(M) != len(x3) * len(x4) or not (np.array_equal(M[:, 0], np.repeat(x3, len(x4)))
+                                           and np.array_equal(M[:, 1], np.tile(x4, len(x3)))):
+        raise LutError("tidy table: expected one row per (pitch, rate) cell, pitch-major "
+                       "with the rates ascending", source=src)
+    for name, a in (("pitch", x3), ("pitch_rate", x4)):
+        _check_uniform(a, name, src)
+    gains = M[:, 2:].reshape(len(x3), len(x4), len(names))
+    meta = default_meta(units={c.group(1): c.group(2) or "" for c in cols[2:]},
+                        _read_as="tidy")
+    return LookupTable(np.round(x3, 9), np.round(x4, 9), gains, names, None, meta)
+
+
 def to_bin(table: LookupTable, dtype: str = "float64") -> bytes:
     code = 1 if dtype == "float32" else 2
     n3, n4, g = table.shape
@@ -214,12 +300,10 @@ def to_bin(table: LookupTable, dtype: str = "float64") -> bytes:
     return head + mj + payload
 
 
-def _c_ident(name: str) -> str:
-    s = re.sub(r"[^A-Za-z0-9]+", "_", name).strip("_").upper()
-    return s if s and not s[0].isdigit() else "T_" + s
-
-
-def to_c(table: LookupTable, dtype: str = "float64", guard: str = "twrctl_lut.h") -> str:
+def to_c(table: LookupTable, dtype: str = "float64", prefix: str = C_PREFIX) -> str:
+    """The C89 header (see the module docstring); every name under ``prefix``."""
+    p = check_prefix(prefix)
+    P = p.upper()
     ctype = "float" if dtype == "float32" else "double"
     fmt = "{:.9g}f" if dtype == "float32" else "{:.17g}"
     n3, n4, g = table.shape
@@ -228,21 +312,36 @@ def to_c(table: LookupTable, dtype: str = "float64", guard: str = "twrctl_lut.h"
     meta = _meta_out(table)
     meta["gains"] = list(table.gain_names)
     meta["K5"] = table.K5
-    G = _c_ident(guard)
-    k5 = "NAN" if table.K5 is None else repr(float(table.K5))
+    meta["c_prefix"] = p
+    meta["c_type"] = ctype
     meta_json = json.dumps(meta, separators=(",", ":")).replace("*/", "*\\/")  # JSON escape
+    dims = f"[{P}_N3][{P}_N4][{P}_NG]"
     lines = [
         f"/* Gain lookup table written by twrctl {__version__}: u = -K x, x in rad, rad/s.",
         f" * {g} gains ({', '.join(table.gain_names)}) over pitch {lo3:g}..{hi3:g} deg "
         f"(step {st3:g}) x pitch rate {lo4:g}..{hi4:g} deg/s (step {st4:g}).",
-        " * Lookups clamp to the table's range. */",
+        " * Lookups clamp to the table's range. C89. Include this file in one .c file;",
+        f" * in any other, #define {P}_DECLARATIONS_ONLY before including it. */",
         f"/* twrctl-lut-meta: {meta_json} */",
-        f"#ifndef {G}", f"#define {G}", "#include <math.h>", "",
-        f"#define TWR_LUT_N3 {n3}", f"#define TWR_LUT_N4 {n4}", f"#define TWR_LUT_NG {g}",
-        f"#define TWR_LUT_X3_LO_DEG ({lo3!r})", f"#define TWR_LUT_X3_STEP_DEG ({st3!r})",
-        f"#define TWR_LUT_X4_LO_DEG_S ({lo4!r})", f"#define TWR_LUT_X4_STEP_DEG_S ({st4!r})",
-        f"#define TWR_LUT_K5 ({k5})", f'#define TWR_LUT_SHA256 "{table.sha256()}"', "",
-        f"static const {ctype} twr_lut[TWR_LUT_N3][TWR_LUT_N4][TWR_LUT_NG] = {{",
+        f"#ifndef {P}_H", f"#define {P}_H", "",
+        f"#define {P}_N3 {n3}", f"#define {P}_N4 {n4}", f"#define {P}_NG {g}",
+        f"#define {P}_X3_LO_DEG ({lo3!r})", f"#define {P}_X3_STEP_DEG ({st3!r})",
+        f"#define {P}_X4_LO_DEG_S ({lo4!r})", f"#define {P}_X4_STEP_DEG_S ({st4!r})",
+        f"#define {P}_HAS_K5 {0 if table.K5 is None else 1}",
+    ]
+    if table.K5 is not None:
+        lines.append(f"#define {P}_K5 ({float(table.K5)!r})")
+    lines += [
+        f'#define {P}_SHA256 "{table.sha256()}"', "",
+        f"extern const {ctype} {p}_table{dims};",
+        f"/* K1.. at pitch x3 [deg], rate x4 [deg/s]: nearest neighbour (ties up, thesis "
+        "A.6.14) */",
+        f"void {p}_nearest(double x3, double x4, {ctype} *out);",
+        "/* ... and bilinear inside the clamped range */",
+        f"void {p}_bilinear(double x3, double x4, {ctype} *out);", "",
+        f"#ifndef {P}_DECLARATIONS_ONLY",
+        "#include <math.h>", "",
+        f"const {ctype} {p}_table{dims} = {{",
     ]
     for i in range(n3):
         lines.append(f"  /* pitch {table.x3_deg[i]:g} deg */ {{")
@@ -250,23 +349,24 @@ def to_c(table: LookupTable, dtype: str = "float64", guard: str = "twrctl_lut.h"
             vals = ", ".join(fmt.format(v) for v in table.gains[i, j])
             lines.append(f"    {{{vals}}},")
         lines.append("  },")
-    lines += ["};", "", _C_LOOKUP.replace("REAL", ctype), f"#endif /* {G} */", ""]
+    lines += ["};", "", _C_LOOKUP.replace("REAL", ctype).replace("PFX", p).replace("UPX", P),
+              f"#endif /* {P}_DECLARATIONS_ONLY */", f"#endif /* {P}_H */", ""]
     return "\n".join(lines)
 
 
-_C_LOOKUP = """static int twr_lut_index(double x, double lo, double step, int n) {
-  int k = (int)floor((x - lo) / step + 0.5); /* nearest, ties up (thesis A.6.14) */
+_C_LOOKUP = """static int PFX_index(double x, double lo, double step, int n) {
+  int k = (int)floor((x - lo) / step + 0.5);
   return k < 0 ? 0 : (k > n - 1 ? n - 1 : k);
 }
 
-/* K1.. at pitch x3 [deg], rate x4 [deg/s], nearest neighbour. */
-static void twr_lut_nearest(double x3, double x4, REAL *out) {
-  int i = twr_lut_index(x3, TWR_LUT_X3_LO_DEG, TWR_LUT_X3_STEP_DEG, TWR_LUT_N3);
-  int j = twr_lut_index(x4, TWR_LUT_X4_LO_DEG_S, TWR_LUT_X4_STEP_DEG_S, TWR_LUT_N4);
-  for (int k = 0; k < TWR_LUT_NG; ++k) out[k] = twr_lut[i][j][k];
+void PFX_nearest(double x3, double x4, REAL *out) {
+  int i = PFX_index(x3, UPX_X3_LO_DEG, UPX_X3_STEP_DEG, UPX_N3);
+  int j = PFX_index(x4, UPX_X4_LO_DEG_S, UPX_X4_STEP_DEG_S, UPX_N4);
+  int k;
+  for (k = 0; k < UPX_NG; ++k) out[k] = PFX_table[i][j][k];
 }
 
-static void twr_lut_cell(double x, double lo, double step, int n, int *i, double *f) {
+static void PFX_cell(double x, double lo, double step, int n, int *i, double *f) {
   double s = (x - lo) / step;
   if (s < 0) s = 0;
   if (s > n - 1) s = n - 1;
@@ -276,16 +376,16 @@ static void twr_lut_cell(double x, double lo, double step, int n, int *i, double
   *f = n > 1 ? s - *i : 0.0;
 }
 
-/* K1.. at pitch x3 [deg], rate x4 [deg/s], bilinear inside the clamped range. */
-static void twr_lut_bilinear(double x3, double x4, REAL *out) {
-  int i, j;
+void PFX_bilinear(double x3, double x4, REAL *out) {
+  int i, j, i1, j1, k;
   double a, b;
-  twr_lut_cell(x3, TWR_LUT_X3_LO_DEG, TWR_LUT_X3_STEP_DEG, TWR_LUT_N3, &i, &a);
-  twr_lut_cell(x4, TWR_LUT_X4_LO_DEG_S, TWR_LUT_X4_STEP_DEG_S, TWR_LUT_N4, &j, &b);
-  int i1 = TWR_LUT_N3 > 1 ? i + 1 : i, j1 = TWR_LUT_N4 > 1 ? j + 1 : j;
-  for (int k = 0; k < TWR_LUT_NG; ++k)
-    out[k] = (REAL)((1 - a) * ((1 - b) * twr_lut[i][j][k] + b * twr_lut[i][j1][k])
-                    + a * ((1 - b) * twr_lut[i1][j][k] + b * twr_lut[i1][j1][k]));
+  PFX_cell(x3, UPX_X3_LO_DEG, UPX_X3_STEP_DEG, UPX_N3, &i, &a);
+  PFX_cell(x4, UPX_X4_LO_DEG_S, UPX_X4_STEP_DEG_S, UPX_N4, &j, &b);
+  i1 = UPX_N3 > 1 ? i + 1 : i;
+  j1 = UPX_N4 > 1 ? j + 1 : j;
+  for (k = 0; k < UPX_NG; ++k)
+    out[k] = (REAL)((1 - a) * ((1 - b) * PFX_table[i][j][k] + b * PFX_table[i][j1][k])
+                    + a * ((1 - b) * PFX_table[i1][j][k] + b * PFX_table[i1][j1][k]));
 }
 """
 
@@ -314,6 +414,8 @@ def read(path: str | Path) -> LookupTable:
         return from_json(text, src)
     if "twrctl-lut-meta:" in text[:4096]:
         return from_c(text, src)
+    if text.lstrip()[:5] == "pitch":
+        return from_tidy(text, src)
     return from_csv(text, src)
 
 
@@ -451,37 +553,40 @@ def from_bin(data: bytes, src: str = "<bin>") -> LookupTable:
 
 
 _C_META = re.compile(r"/\* twrctl-lut-meta: (\{.*?\}) \*/")
-_C_BODY = re.compile(r"twr_lut\[TWR_LUT_N3\]\[TWR_LUT_N4\]\[TWR_LUT_NG\] = \{(.*?)\n\};",
-                     re.S)
 _C_NUM = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
 
 
 def from_c(text: str, src: str = "<c>") -> LookupTable:
     mm = _C_META.search(text)
-    body = _C_BODY.search(text)
-    if not (mm and body):
-        raise LutError("not a twrctl C header (metadata comment or table missing)",
-                       source=src)
+    if not mm:
+        raise LutError("not a twrctl C header (metadata comment missing)", source=src)
     meta = json.loads(mm.group(1))
+    p = meta.pop("c_prefix", C_PREFIX)
+    meta.pop("c_type", None)
+    P = p.upper()
     names = meta.pop("gains")
     k5 = meta.pop("K5", None)
-    defs = {k: v.strip("()") for k, v in re.findall(r"#define (TWR_LUT_\w+) (\S+)", text)}
-    n3, n4 = int(defs["TWR_LUT_N3"]), int(defs["TWR_LUT_N4"])
+    body = re.search(rf"{p}_table\[{P}_N3\]\[{P}_N4\]\[{P}_NG\] = \{{(.*?)\n\}};", text,
+                     re.S) or re.search(r"twr_lut\[TWR_LUT_N3\]\[TWR_LUT_N4\]\[TWR_LUT_NG\] = "
+                                        r"\{(.*?)\n\};", text, re.S)  # before prefixes
+    if not body:
+        raise LutError("not a twrctl C header (table missing)", source=src)
+    defs = {k[len(P) + 1:]: v.strip("()") for k, v in
+            re.findall(rf"#define ({P}_\w+) (\S+)", text)}
+    n3, n4 = int(defs["N3"]), int(defs["N4"])
     inner = re.sub(r"/\*.*?\*/", "", body.group(1), flags=re.S)
     vals = np.array([float(v) for v in _C_NUM.findall(inner)])
-    if "static const float twr_lut" in text:  # 9 digits give back the float32 exactly
+    if re.search(rf"const float ({p}_table|twr_lut)\[", text):  # 9 digits: float32 exactly
         vals = vals.astype("<f4").astype(float)
     if vals.size != n3 * n4 * len(names):
         raise LutError(f"C table has {vals.size} numbers, its macros say "
                        f"{n3} x {n4} x {len(names)}", source=src)
-    x3 = np.round(float(defs["TWR_LUT_X3_LO_DEG"]) +
-                  float(defs["TWR_LUT_X3_STEP_DEG"]) * np.arange(n3), 9)
-    x4 = np.round(float(defs["TWR_LUT_X4_LO_DEG_S"]) +
-                  float(defs["TWR_LUT_X4_STEP_DEG_S"]) * np.arange(n4), 9)
+    x3 = np.round(float(defs["X3_LO_DEG"]) + float(defs["X3_STEP_DEG"]) * np.arange(n3), 9)
+    x4 = np.round(float(defs["X4_LO_DEG_S"]) + float(defs["X4_STEP_DEG_S"]) * np.arange(n4), 9)
     meta["_read_as"] = "c"
     table = LookupTable(x3, x4, vals.reshape(n3, n4, len(names)), names,
                         None if k5 is None else float(k5), meta)
-    return _verify(table, defs.get("TWR_LUT_SHA256", "").strip('"') or None, src)
+    return _verify(table, defs.get("SHA256", "").strip('"') or None, src)
 
 
 # ------------------------------------------------------------------ grids
