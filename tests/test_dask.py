@@ -2,6 +2,7 @@
 lost workers and failing tasks are retried, and a bad scheduler is one message."""
 from __future__ import annotations
 
+import json
 import os
 import signal
 import sys
@@ -145,6 +146,22 @@ def test_unreachable_scheduler_is_one_message(tmp_path):
         DaskExecutor("tcp://127.0.0.1:9", timeout=2)
     with pytest.raises(ExecutorError, match="does not exist"):
         DaskExecutor(scheduler_file=str(tmp_path / "nope.json"))
-    res = CliRunner().invoke(app, ["roa", str(SCEN), "--pitch", "0:10:2", "--rate", "0:0:1",
-                                   "--executor", "dask"])
-    assert res.exit_code == 2 and "--scheduler" in res.output
+    res = CliRunner().invoke(app, ["roa", str(SCEN), "--pitch", "0:10:10", "--rate", "0:0:1",
+                                   "--executor", "dask", "--scheduler", "tcp://127.0.0.1:9",
+                                   "-j", "2"])
+    assert res.exit_code == 2 and "-j/--jobs sizes a local cluster" in res.output
+    res = CliRunner().invoke(app, ["roa", str(SCEN), "--pitch", "0:1:1", "--executor", "foo",
+                                   "--rate", "0:0:1"])
+    assert res.exit_code == 2 and "'foo' is not one of" in res.output
+
+
+def test_dask_without_a_scheduler_starts_a_local_cluster_of_j_workers(tmp_path):
+    out = tmp_path / "r.h5"
+    res = CliRunner().invoke(app, ["roa", str(SCEN), "--pitch", "0:10:10", "--rate", "0:0:1",
+                                   "--executor", "dask", "-j", "2", "-o", str(out),
+                                   "--no-cache", "--json"])
+    assert res.exit_code == 0, res.output
+    assert "started a local Dask cluster of 2 worker process(es) at tcp://127.0.0.1:" \
+        in res.output
+    doc = json.loads(res.stdout.strip().splitlines()[-1])
+    assert doc["maps"][0]["computed"] == 2 and out.exists()

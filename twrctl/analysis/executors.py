@@ -99,12 +99,15 @@ class LocalExecutor:
 
 class DaskExecutor:
     """A ``distributed`` cluster reached at ``scheduler`` (tcp://HOST:8786) or through
-    a scheduler file; or an existing ``client``."""
+    a scheduler file; or an existing ``client``; with none of these, a ``LocalCluster``
+    of ``jobs`` single-threaded worker processes on this machine, started here and shut
+    down by :meth:`close`."""
 
     name = "dask"
 
     def __init__(self, scheduler: str | None = None, scheduler_file: str | None = None, *,
-                 retries: int = 2, timeout: float = 30.0, client=None):
+                 retries: int = 2, timeout: float = 30.0, client=None,
+                 jobs: int | None = None, announce: Callable[[str], None] | None = None):
         try:
             import distributed
         except ImportError:
@@ -113,12 +116,25 @@ class DaskExecutor:
         self._distributed = distributed
         self.retries = retries
         self._own = client is None
+        self._cluster = None
+        if client is None and scheduler is None and scheduler_file is None:
+            n = default_jobs() if jobs is None else max(1, int(jobs))
+            try:
+                self._cluster = distributed.LocalCluster(
+                    n_workers=n, threads_per_worker=1, processes=True,
+                    dashboard_address=None, host="127.0.0.1")
+                client = distributed.Client(self._cluster, set_as_default=False)
+            except (OSError, TimeoutError, ValueError, RuntimeError) as exc:
+                if self._cluster is not None:
+                    self._cluster.close()
+                raise ExecutorError(f"cannot start a local Dask cluster: "
+                                    f"{_describe(exc)}") from None
+            if announce is not None:
+                announce(f"started a local Dask cluster of {n} worker process(es) at "
+                         f"{self._cluster.scheduler_address} (no --scheduler given)")
         if client is None:
             if scheduler_file is not None and not os.path.exists(scheduler_file):
                 raise ExecutorError(f"scheduler file {scheduler_file} does not exist")
-            if scheduler is None and scheduler_file is None:
-                raise ExecutorError("the dask executor needs --scheduler tcp://HOST:8786 "
-                                    "or --scheduler-file FILE")
             try:
                 client = distributed.Client(address=scheduler, scheduler_file=scheduler_file,
                                             timeout=timeout, set_as_default=False)
@@ -158,18 +174,26 @@ class DaskExecutor:
     def close(self) -> None:
         if self._own:
             self.client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+            self._cluster = None
 
 
 def make_executor(kind: str = "local", *, jobs: int | None = None,
                   scheduler: str | None = None, scheduler_file: str | None = None,
-                  retries: int = 2):
-    """``local`` (process pool of ``jobs``) or ``dask`` (a distributed cluster)."""
+                  retries: int = 2, announce: Callable[[str], None] | None = None):
+    """``local`` (process pool of ``jobs``) or ``dask`` (a distributed cluster; without
+    a scheduler, a local one of ``jobs`` workers)."""
     if kind == "local":
         if scheduler or scheduler_file:
             raise ExecutorError("--scheduler/--scheduler-file need --executor dask")
         return LocalExecutor(jobs, retries=retries)
     if kind == "dask":
-        return DaskExecutor(scheduler, scheduler_file, retries=retries)
+        if jobs is not None and (scheduler or scheduler_file):
+            raise ExecutorError("-j/--jobs sizes a local cluster; the cluster at "
+                                "--scheduler/--scheduler-file has its own workers")
+        return DaskExecutor(scheduler, scheduler_file, retries=retries, jobs=jobs,
+                            announce=announce)
     raise ExecutorError(f"unknown executor {kind!r} (local or dask)")
 
 

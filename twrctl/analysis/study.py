@@ -838,16 +838,20 @@ def study_figure(study: Study, rows: list[Row]):
     return fig
 
 
-def write_outputs(study: Study, run: StudyRun, stem: Path | None = None) -> dict[str, Path]:
-    """HDF5, Markdown, CSV and PNG next to each other (each written atomically)."""
+def write_outputs(study: Study, run: StudyRun, stem: Path | None = None,
+                  figure: Path | None = None) -> dict[str, Path]:
+    """HDF5, Markdown, CSV and a picture (PNG unless ``figure`` names another path) next
+    to each other (each written atomically)."""
     from ..io.atomic import write_text
 
     stem = Path(stem) if stem is not None else study.output_stem
     rows = render_rows(study, run)
     out = {k: stem.with_name(stem.name + ext) for k, ext in
-           (("hdf5", ".h5"), ("markdown", ".md"), ("csv", ".csv"), ("plot", ".png"))}
+           (("hdf5", ".h5"), ("markdown", ".md"), ("csv", ".csv"), ("figure", ".png"))}
+    if figure is not None:
+        out["figure"] = Path(figure)
     write_hdf5(out["hdf5"], study, run, rows)
     write_text(out["markdown"], markdown(study, run, rows))
     write_text(out["csv"], csv_text(study, rows))
-    plot(out["plot"], study, rows)
+    plot(out["figure"], study, rows)
     return out

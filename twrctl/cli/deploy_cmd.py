@@ -13,7 +13,9 @@ from typing import List, Optional
 import typer
 
 from .lut_cmd import axis_option  # --x3/--x4, shared with `twrctl lut`
+from .contract import emit
 from .main import SetOpt, UserError, app, console, err_console, guarded
+from .options import alias, check_figure
 
 deploy_app = typer.Typer(no_args_is_help=True, help="Deploy a controller to a robot.")
 app.add_typer(deploy_app, name="deploy")
@@ -85,7 +87,10 @@ def ev3(
     fetch_log: bool = typer.Option(False, "--fetch-log", help="Copy the latest run log here."),
     log_dir: Path = typer.Option(Path("results/ev3"), "--log-dir",
                                  help="Where --fetch-log puts logs."),
-    plot: Optional[Path] = typer.Option(None, "--plot", help="With --fetch-log: also a PNG."),
+    figure: Optional[Path] = typer.Option(None, "--figure", metavar="PATH",
+                                          help="With --fetch-log: also a picture (.png, "
+                                               ".pdf or .svg)."),
+    plot: Optional[Path] = typer.Option(None, "--plot", hidden=True),
     rollback: bool = typer.Option(False, "--rollback",
                                   help="Switch back to the previous version."),
     show_status: bool = typer.Option(False, "--status", help="Show the versions on the brick."),
@@ -127,6 +132,7 @@ def ev3(
     from ..deploy import ev3 as dep
     from ..deploy.ssh import Session, Target
 
+    plot = check_figure(alias(figure, plot, "--plot", "--figure"))
     if source is not None and rollback:
         raise UserError("give either a table/scenario to deploy or --rollback, not both")
     if source is None and not (run or rollback or fetch_log or show_status or stop_program):
@@ -171,7 +177,7 @@ def ev3(
                  ([f"copy the latest log to {log_dir}"] if fetch_log else [])
         summary["plan"] = lines
         if as_json:
-            print(json.dumps(summary))
+            emit("deploy ev3", summary)
         else:
             console.print("[bold]dry run[/]: nothing is sent", highlight=False)
             for ln in lines:
@@ -223,7 +229,7 @@ def ev3(
             log = read_log(path)
             summary["log"] = log.summary()
             if plot is not None:
-                summary["plot"] = str(plot_log(log, plot))
+                summary["figure"] = str(plot_log(log, plot))
             if not quiet:
                 s = log.summary()
                 console.print(f"log {path}: {s['loops']} loops over {s['duration_s']:.2f} s, "
@@ -238,7 +244,7 @@ def ev3(
                 for k, v in st.items():
                     console.print(f"{k:>12}: {v}", highlight=False)
     if as_json:
-        print(json.dumps(summary))
+        emit("deploy ev3", summary)
     if rc != 0:
         raise typer.Exit(1)
 

@@ -53,8 +53,9 @@ def design_cmd(
     as_json: bool = typer.Option(False, "--json", help="Print the JSON document (twrctl "
                                                        "schema design)."),
 ):
-    """Print the LQR design (K, P, closed-loop poles) and the linearisation (A, B) it
-    uses, as control.lqr would: u = -K x, x in SI units."""
+    """Print K, P, the closed-loop poles and the model (A, B) of the LQR design.
+
+    As control.lqr reports it: u = -K x, x in SI units (rad, rad/s, m, m/s)."""
     from ..analysis.design import DesignError, design
     from ..io.atomic import write_text
     from ..sim.setup import problem_from_scenario

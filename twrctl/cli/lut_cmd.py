@@ -40,10 +40,10 @@ def _sizes(table, dtype: str) -> dict[str, int]:
 def lut(
     scenario: Path = typer.Argument(..., help="Scenario YAML file."),
     x3: Optional[str] = typer.Option(None, "--x3", metavar=RANGE_METAVAR,
-                                     help="Pitch grid [deg] (default: implementation.grid, "
+                                     help="Pitch grid in deg (default: implementation.grid, "
                                           "else -20:20:1)."),
     x4: Optional[str] = typer.Option(None, "--x4", metavar=RANGE_METAVAR,
-                                     help="Pitch-rate grid [deg/s] (default: "
+                                     help="Pitch-rate grid in deg/s (default: "
                                           "implementation.grid, else -130:130:5)."),
     fmt: Optional[LutFormat] = typer.Option(None, "--format", "-f",
                                             help="csv: the thesis's 165 x 54 layout; tidy: "

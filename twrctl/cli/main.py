@@ -177,10 +177,10 @@ def simulate(
 @guarded
 def sweep_angle(
     scenario: Path = typer.Argument(..., help="Scenario YAML file."),
-    lo: Optional[float] = typer.Option(None, help="Lowest pitch [deg] (default sweep.lo)."),
-    hi: Optional[float] = typer.Option(None, help="Highest pitch [deg] (default sweep.hi)."),
-    tol: Optional[float] = typer.Option(None, help="Resolution [deg] (default sweep.tol)."),
-    coarse_step: Optional[float] = typer.Option(None, help="Coarse scan step [deg]."),
+    lo: Optional[float] = typer.Option(None, help="Lowest pitch in deg (default sweep.lo)."),
+    hi: Optional[float] = typer.Option(None, help="Highest pitch in deg (default sweep.hi)."),
+    tol: Optional[float] = typer.Option(None, help="Resolution in deg (default sweep.tol)."),
+    coarse_step: Optional[float] = typer.Option(None, help="Coarse scan step in deg."),
     jobs: Optional[int] = typer.Option(None, "--jobs", "-j",
                                        help="Worker processes (default: all cores)."),
     sets: Optional[List[str]] = SetOpt,

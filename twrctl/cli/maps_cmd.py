@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 from pathlib import Path
 from typing import List, Optional
 
@@ -11,7 +10,10 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from .main import SetOpt, UserError, app, console, err_console, guarded, load_scenario
+from .contract import emit
+from .main import SetOpt, UserError, app, console, guarded, load_scenario
+from .options import (RANGE_METAVAR, FigureOpt, HiddenAlias, alias, check_figure, progress,
+                      quiet)
 
 
 def parse_outputs(text: str | None) -> tuple[int, ...] | None:
@@ -145,15 +147,16 @@ def _print(result, files, stats) -> None:
 @guarded
 def controllability_map(
     scenario: Path = typer.Argument(..., help="Scenario YAML file (plant and model form)."),
-    x3: Optional[str] = typer.Option(None, "--x3", metavar="LO:HI:N",
-                                     help="Pitch grid in deg (default -90:90:401; 61 points "
+    x3: Optional[str] = typer.Option(None, "--x3", metavar=RANGE_METAVAR,
+                                     help="Pitch grid in deg (default -90:90:401n; 61 values "
                                           "for 6 states)."),
-    x4: Optional[str] = typer.Option(None, "--x4", metavar="LO:HI:N",
+    x4: Optional[str] = typer.Option(None, "--x4", metavar=RANGE_METAVAR,
                                      help="Pitch-rate grid in deg/s (default: the thesis's "
-                                          "range, e.g. -1e5:1e5:401 for the TWR)."),
-    x6: Optional[str] = typer.Option(None, "--x6", metavar="LO:HI:N",
+                                          "range, e.g. -1e5:1e5:401n for the TWR)."),
+    x6: Optional[str] = typer.Option(None, "--x6", metavar=RANGE_METAVAR,
                                      help="Soft-constraint state grid in V of the 6-state "
-                                          "system (default -1e16:1e16:61); implies --states 6."),
+                                          "system (default -1e16:1e16:61n); implies --states "
+                                          "6."),
     observability: bool = typer.Option(False, "--observability",
                                        help="Map the observability matrix [C; CA; ...] "
                                             "(C = I as the thesis, or --outputs)."),
@@ -174,11 +177,13 @@ def controllability_map(
     output: Optional[Path] = typer.Option(None, "-o", "--output",
                                           help="HDF5 file (default results/<scenario>.ctrb.h5"
                                                " or .obsv.h5)."),
-    png: Optional[Path] = typer.Option(None, "--png", help="PNG file (default: the HDF5 "
-                                                           "path with .png)."),
-    no_png: bool = typer.Option(False, "--no-png", help="Do not draw the PNG."),
+    figure: Optional[Path] = FigureOpt("default: the HDF5 path with .png"),
+    no_figure: bool = typer.Option(False, "--no-figure", help="Do not draw the picture."),
+    png: Optional[Path] = HiddenAlias("--png"),
+    no_png: bool = typer.Option(False, "--no-png", hidden=True),
     sets: Optional[List[str]] = SetOpt,
-    as_json: bool = typer.Option(False, "--json", help="Print a machine-readable summary."),
+    as_json: bool = typer.Option(False, "--json", help="Print the JSON document (twrctl "
+                                                       "schema controllability-map)."),
 ):
     """Rank of the controllability (or observability) matrix of A(x), B(x) over a grid.
 
@@ -186,13 +191,13 @@ def controllability_map(
     exact rank and the rank the zero pattern allows, so a loss of rank is told
     apart as numerical (tolerance swamped by the size of A(x)) or structural.
     """
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
     from ..analysis import ctrb as cm
     from ..analysis.plots import plot_map
     from ..io.scenario import resolved_dict
     from ..sim.setup import problem_from_scenario
 
+    figure = check_figure(alias(figure, png, "--png", "--figure"))
+    no_figure = alias(no_figure, no_png, "--no-png", "--no-figure")
     if overlay is not None and simulate:
         raise UserError("--overlay and --simulate: give one trajectory, not both")
     if rtol is not None and not 0 < rtol < 1:
@@ -218,11 +223,8 @@ def controllability_map(
     own = cm.spec_from_problem(problem).n_states  # the scenario's own system size
     suffix = kind if spec.n_states == own else f"{kind}-{spec.n_states}state"
     out = output or Path("results") / f"{scenario.stem}.{suffix}.h5"
-    out_png = png or out.with_suffix(".png")
-    quiet = as_json or not sys.stderr.isatty()
-    with Progress(TextColumn("[bold]map"), BarColumn(), TextColumn("{task.percentage:>3.0f} %"),
-                  TimeElapsedColumn(), console=err_console, disable=quiet,
-                  transient=True) as prog:
+    out_png = figure or out.with_suffix(".png")
+    with progress("map", quiet(as_json), "{task.percentage:>3.0f} %") as prog:
         task = prog.add_task("map", total=None)
         result = cm.compute_map(spec, axes,
                                 progress=lambda d, tot: prog.update(task, completed=d,
@@ -244,15 +246,16 @@ def controllability_map(
     cm.save(out, result, attrs={"scenario": yaml.safe_dump(resolved_dict(sc), sort_keys=False),
                                 "scenario_name": sc.name, "scenario_file": str(scenario)})
     files = [out]
-    if not no_png:
+    if not no_figure:
         plot_map(result, out_png, title=f"{sc.name}: {spec.describe()}")
         files.append(out_png)
     if as_json:
         summary = result.summary()
-        summary["files"] = [str(f) for f in files]
+        summary["output"] = str(out)
+        summary["figure"] = None if no_figure else str(out_png)
         if stats is not None:
             summary["trajectory"] = {k: v for k, v in stats.items()
                                      if k not in ("t", "coords", "deficient")}
-        print(json.dumps(summary))
+        emit("controllability-map", summary)
         return
     _print(result, files, stats)

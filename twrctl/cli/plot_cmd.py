@@ -39,8 +39,9 @@ def default_output(paths: list[Path]) -> Path:
 def plot(
     files: List[Path] = typer.Argument(..., help="HDF5 traces from 'twrctl simulate' "
                                                  "(overlaid), or one map file."),
-    output: Optional[Path] = typer.Option(None, "-o", "--output",
-                                          help="PNG file (default results/<first>.plot.png)."),
+    output: Optional[Path] = typer.Option(None, "-o", "--output", "--figure",
+                                          help="The picture: .png, .pdf or .svg by its "
+                                               "suffix (default results/<first>.plot.png)."),
     labels: Optional[List[str]] = typer.Option(None, "--label",
                                                help="Legend label of each trace, in order "
                                                     "(repeat the option)."),
@@ -53,7 +54,9 @@ def plot(
     constraint appears on a symmetric-log axis.
     """
     from ..analysis.plots import plot_map, plot_traces
+    from .options import check_figure
 
+    check_figure(output, "-o")
     kinds = [file_kind(p) for p in files]
     out = output or default_output(files)
     if "map" in kinds:

@@ -4,22 +4,27 @@ from __future__ import annotations
 
 import contextlib
 import shlex
-import sys
 from pathlib import Path
 from typing import List, Optional
 
 import typer
 
-from .main import (SetOpt, UserError, announce_compile, app, console, err_console, guarded,
-                   load_scenario)
+from .contract import emit
+from .main import (SetOpt, UserError, announce_compile, app, console, guarded, load_scenario,
+                   note, warn)
+from .options import (RANGE_METAVAR, Executor, FigureOpt, HiddenAlias, alias, check_figure,
+                      progress, quiet)
 
-ExecutorOpt = typer.Option("local", "--executor", help="local (process pool) or dask "
-                                                       "(a distributed cluster).")
+ExecutorOpt = typer.Option(Executor.local, "--executor",
+                           help="local: the process pool of -j workers; dask: the cluster "
+                                "at --scheduler/--scheduler-file, or without either a local "
+                                "Dask cluster of -j workers.")
 SchedulerOpt = typer.Option(None, "--scheduler", help="Dask scheduler address, "
                                                       "e.g. tcp://HOST:8786.")
 SchedulerFileOpt = typer.Option(None, "--scheduler-file", help="Dask scheduler file.")
-JobsOpt = typer.Option(None, "--jobs", "-j", help="Local worker processes "
-                                                  "(default: all cores).")
+JobsOpt = typer.Option(None, "--jobs", "-j", help="Worker processes of the local pool, "
+                                                  "or of the local Dask cluster (default: "
+                                                  "all cores).")
 CacheOpt = typer.Option(None, "--cache", help="Cell cache directory "
                                               "(default $TWRCTL_CACHE or results/.cache).")
 NoCacheOpt = typer.Option(False, "--no-cache", help="Neither read nor write the cell cache.")
@@ -27,15 +32,16 @@ ForceOpt = typer.Option(False, "--force", help="Run grids beyond the cell limit.
 
 
 @contextlib.contextmanager
-def _resources(executor: str, jobs, scheduler, scheduler_file, cache_dir, no_cache):
+def _resources(executor, jobs, scheduler, scheduler_file, cache_dir, no_cache):
     from ..analysis.cache import open_cache
     from ..analysis.executors import ExecutorError, make_executor
 
     if jobs is not None and jobs < 1:
         raise UserError("--jobs must be >= 1")
     try:
-        ex = make_executor(executor, jobs=jobs, scheduler=scheduler,
-                           scheduler_file=str(scheduler_file) if scheduler_file else None)
+        ex = make_executor(Executor(executor).value, jobs=jobs, scheduler=scheduler,
+                           scheduler_file=str(scheduler_file) if scheduler_file else None,
+                           announce=note)
     except ExecutorError as exc:
         raise UserError(str(exc)) from None
     cache = open_cache(cache_dir, enabled=not no_cache)
@@ -46,42 +52,63 @@ def _resources(executor: str, jobs, scheduler, scheduler_file, cache_dir, no_cac
         ex.close()
 
 
-def _progress(label: str, quiet: bool):
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+def _progress(label: str, disable: bool):
+    return progress(label, disable, "{task.completed}/{task.total} {task.description}")
 
-    return Progress(TextColumn(f"[bold]{label}"), BarColumn(),
-                    TextColumn("{task.completed}/{task.total} {task.description}"),
-                    TimeElapsedColumn(), console=err_console, disable=quiet, transient=True)
+
+def _study_stem(output: Path | None) -> Path | None:
+    """``-o X.h5`` -> stem X (the .md, .csv and picture go beside it); a path without
+    .h5 is the older stem form (still accepted, with a warning)."""
+    if output is None:
+        return None
+    if output.suffix.lower() == ".h5":
+        return output.with_suffix("")
+    warn(f"-o {output}: give the HDF5 file (-o {output}.h5); a bare path stem is deprecated")
+    return output
+
+
+def _row_json(st, r) -> dict:
+    return {"labels": {a.name: lab for a, lab in zip(st.axes, r.labels)},
+            "status": r.status, "value": r.value, "reference": r.reference,
+            "difference": r.difference, "matches": r.matches, "notes": list(r.notes)}
 
 
 @app.command("study")
 @guarded
 def study(
     study_file: Path = typer.Argument(..., help="Study YAML file (base scenario + axes)."),
-    output: Optional[Path] = typer.Option(None, "-o", "--output", help="Output path stem: "
-                                          "writes STEM.h5, .md, .csv, .png (default: the "
-                                          "study's output, or results/studies/<name>)."),
+    output: Optional[Path] = typer.Option(None, "-o", "--output",
+                                          help="HDF5 results STEM.h5; the Markdown and CSV "
+                                               "tables STEM.md, STEM.csv go beside it "
+                                               "(default: the study's output, or "
+                                               "results/studies/<name>.h5)."),
+    figure: Optional[Path] = FigureOpt("default STEM.png"),
     sets: Optional[List[str]] = SetOpt,
-    executor: str = ExecutorOpt, scheduler: Optional[str] = SchedulerOpt,
+    executor: Executor = ExecutorOpt, scheduler: Optional[str] = SchedulerOpt,
     scheduler_file: Optional[Path] = SchedulerFileOpt, jobs: Optional[int] = JobsOpt,
     cache_dir: Optional[Path] = CacheOpt, no_cache: bool = NoCacheOpt,
     force: bool = ForceOpt,
     dry_run: bool = typer.Option(False, "--dry-run", help="Check the file and list the "
                                                           "cells; compute nothing."),
+    as_json: bool = typer.Option(False, "--json", help="Print the JSON document (twrctl "
+                                                       "schema study)."),
 ):
-    """Run a study: every cell of the product of its axes, then a table and a plot."""
-    from ..analysis.study import load_study, render_rows, run_study, write_outputs
+    """Run a study: every cell of the product of its axes, then a table and a picture."""
+    from ..analysis.study import (load_study, render_rows, run_study, value_units,
+                                  write_outputs)
 
+    check_figure(figure)
+    stem = _study_stem(output)
     st = load_study(study_file, sets or [], force=force)
     bad = [c for c in st.cells if c.error and not (c.reference and c.reference.skip)]
     n = len(st.cells)
     dims = " x ".join(str(len(a.labels)) for a in st.axes)
-    console.print(f"[bold]{st.spec.name}[/]: " + (f"{dims} = " if len(st.axes) > 1 else "")
-                  + f"{n} cells", highlight=False)
+    if not as_json:
+        console.print(f"[bold]{st.spec.name}[/]: " + (f"{dims} = " if len(st.axes) > 1 else "")
+                      + f"{n} cells", highlight=False)
     if bad:
-        err_console.print(f"[yellow]warning:[/] {len(bad)} of {n} cells do not validate and "
-                          f"will be recorded as errors; first: {bad[0].labels}: {bad[0].error}",
-                          highlight=False, soft_wrap=True)
+        warn(f"{len(bad)} of {n} cells do not validate and will be recorded as errors; "
+             f"first: {bad[0].labels}: {bad[0].error}")
     if dry_run:
         with _resources("local", 1, None, None, cache_dir, no_cache) as (_, cache):
             hit = cache.get_many(c.key for c in st.cells if c.key)
@@ -89,21 +116,32 @@ def study(
             state = "error" if c.error else ("cached" if c.key in hit else "to compute")
             console.print(f"  {', '.join(c.labels)}: {state}", highlight=False)
         return
-    quiet = not sys.stderr.isatty()
     announce_compile()
     with _resources(executor, jobs, scheduler, scheduler_file, cache_dir, no_cache) as (ex, cache):
-        with _progress("study", quiet) as prog:
+        with _progress("study", quiet(as_json)) as prog:
             task = prog.add_task("cells", total=n)
 
             def progress(done, total, cached):
                 prog.update(task, completed=done + cached, total=n,
                             description=f"cells ({cached} cached)")
             run = run_study(st, ex, cache, progress=progress)
-    out = write_outputs(st, run, output)
+    out = write_outputs(st, run, stem, figure)
     rows = render_rows(st, run)
     n_err = sum(r.status == "error" for r in rows)
     n_cmp = sum(r.matches is not None for r in rows)
     n_ok = sum(r.matches is True for r in rows)
+    if as_json:
+        emit("study", {
+            "study": st.spec.name, "quantity": st.spec.compute.kind if
+            st.spec.compute.kind == "max_angle" else st.spec.compute.value,
+            "value_units": value_units(st), "cells": n, "computed": run.computed,
+            "cached": run.cached, "errors": n_err, "compared": n_cmp, "matching": n_ok,
+            "tolerance": st.spec.reference.tolerance if n_cmp else None,
+            "workers": run.workers, "executor": run.executor,
+            "wall_time_s": round(run.wall_s, 3), "rows": [_row_json(st, r) for r in rows],
+            "output": str(out["hdf5"]), "markdown": str(out["markdown"]),
+            "csv": str(out["csv"]), "figure": str(out["figure"])})
+        return
     console.print(f"{run.computed} cells computed in {run.wall_s:.1f} s on {run.workers} "
                   f"{run.executor} worker(s), {run.cached} from the cache, {n_err} errors",
                   highlight=False)
@@ -112,33 +150,37 @@ def study(
                       f"{st.spec.reference.tolerance:g} {st.spec.reference.unit}",
                       highlight=False)
     console.print(f"table: {out['markdown']}  csv: {out['csv']}  data: {out['hdf5']}  "
-                  f"plot: {out['plot']}", highlight=False)
+                  f"figure: {out['figure']}", highlight=False)
 
 
 def _grid(text: str, option: str):
-    from ..analysis.study import linspace_spec
+    from ..io.ranges import parse_range
 
     try:
-        return linspace_spec(text, option)
+        return parse_range(text, option)
     except ValueError as exc:
-        raise UserError(f"{option}: {exc}") from None
+        raise UserError(str(exc)) from None
 
 
 @app.command("roa")
 @guarded
 def roa(
     scenario: Path = typer.Argument(..., help="Scenario YAML file."),
-    pitch: str = typer.Option(..., "--pitch", help="Initial pitch grid lo:hi:n [deg]."),
-    rate: str = typer.Option(..., "--rate", help="Initial pitch-rate grid lo:hi:n [deg/s]."),
+    pitch: str = typer.Option(..., "--pitch", metavar=RANGE_METAVAR,
+                              help="Initial pitch grid in deg, e.g. -90:90:5 or -90:90:37n."),
+    rate: str = typer.Option(..., "--rate", metavar=RANGE_METAVAR,
+                             help="Initial pitch-rate grid in deg/s, e.g. -600:600:50."),
     compare: Optional[Path] = typer.Option(None, "--compare", help="A second scenario "
                                            "(another controller) on the same grid and "
                                            "picture."),
     sets: Optional[List[str]] = SetOpt,
     output: Optional[Path] = typer.Option(None, "-o", "--output", help="HDF5 map (default "
                                           "results/<scenario>.roa.h5)."),
-    plot: Optional[Path] = typer.Option(None, "--plot", help="PNG picture (default: the "
-                                        "output with .png)."),
-    executor: str = ExecutorOpt, scheduler: Optional[str] = SchedulerOpt,
+    figure: Optional[Path] = FigureOpt("default: the output with .png"),
+    plot: Optional[Path] = HiddenAlias("--plot"),
+    as_json: bool = typer.Option(False, "--json", help="Print the JSON document (twrctl "
+                                                       "schema roa)."),
+    executor: Executor = ExecutorOpt, scheduler: Optional[str] = SchedulerOpt,
     scheduler_file: Optional[Path] = SchedulerFileOpt, jobs: Optional[int] = JobsOpt,
     cache_dir: Optional[Path] = CacheOpt, no_cache: bool = NoCacheOpt,
     force: bool = ForceOpt,
@@ -148,8 +190,9 @@ def roa(
 
     from ..analysis.roa import grid_cells_ok, plot_roa, roa_map, write_roa
 
-    pitches = _grid(pitch, "--pitch")
-    rates = _grid(rate, "--rate")
+    figure = check_figure(alias(figure, plot, "--plot", "--figure"))
+    pitch_grid, rate_grid = _grid(pitch, "--pitch"), _grid(rate, "--rate")
+    pitches, rates = pitch_grid.values(), rate_grid.values()
     why = grid_cells_ok(np.array(pitches), np.array(rates), force=force)
     if why:
         raise UserError(why)
@@ -157,13 +200,12 @@ def roa(
     if compare is not None:
         scs.append((compare, load_scenario(compare, sets)))
     out = output or Path("results") / f"{scenario.stem}.roa.h5"
-    png = plot or out.with_suffix(".png")
-    quiet = not sys.stderr.isatty()
+    png = figure or out.with_suffix(".png")
     announce_compile()
     maps = []
     with _resources(executor, jobs, scheduler, scheduler_file, cache_dir, no_cache) as (ex, cache):
         for path, sc in scs:
-            with _progress(f"roa {path.stem}", quiet) as prog:
+            with _progress(f"roa {path.stem}", quiet(as_json)) as prog:
                 task = prog.add_task("cells", total=len(pitches) * len(rates))
                 maps.append(roa_map(sc, pitches, rates, ex, cache, source=str(path),
                                     progress=lambda d, t: prog.update(task, completed=d,
@@ -177,9 +219,15 @@ def roa(
     plot_roa(png, maps)
     for m in maps:
         if m.failed:
-            err_console.print(f"[yellow]warning:[/] {m.failed} cells of {m.name} could not be "
-                              f"computed (shown as 'error'): {m.failure}", highlight=False,
-                              soft_wrap=True)
+            warn(f"{m.failed} cells of {m.name} could not be computed (shown as 'error'): "
+                 f"{m.failure}")
+    if as_json:
+        emit("roa", {"grid": {"pitch_deg": pitch_grid.as_dict(),
+                              "rate_deg_s": rate_grid.as_dict()},
+                     "maps": [_roa_json(m, p) for m, (p, _) in zip(maps, scs)],
+                     "output": str(out), "figure": str(png)})
+        return
+    for m in maps:
         lo, hi = m.boundary()
         i0 = int(np.argmin(np.abs(m.rate_deg_s)))
         at0 = "none" if np.isnan(hi[i0]) else f"{lo[i0]:g} .. {hi[i0]:g} deg"
@@ -188,3 +236,17 @@ def roa(
                       f"the stabilised pitches are {at0} ({m.computed} computed, "
                       f"{m.cached} cached, {m.wall_s:.1f} s)", highlight=False)
     console.print(f"map: {out}  picture: {png}", highlight=False)
+
+
+def _roa_json(m, path: Path) -> dict:
+    import math
+
+    lo, hi = m.boundary()
+    none = [math.isnan(v) for v in hi]
+    return {"name": m.name, "scenario_file": str(path), "cells": int(m.verdict.size),
+            "stabilised": int(m.stabilised.sum()),
+            "stabilised_fraction": float(m.stabilised.mean()), "computed": m.computed,
+            "cached": m.cached, "failed": m.failed, "wall_time_s": round(m.wall_s, 3),
+            "boundary": [{"rate_deg_s": float(r), "pitch_lo_deg": None if n else float(a),
+                          "pitch_hi_deg": None if n else float(b)}
+                         for r, a, b, n in zip(m.rate_deg_s, lo, hi, none)]}

@@ -70,7 +70,6 @@ def plot_log(log: RunLog, png: str | Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..io.atomic import atomic_path
 
     d = log.data
     t = d["t"]
@@ -92,8 +91,8 @@ def plot_log(log: RunLog, png: str | Path) -> Path:
     sha = str(log.header.get("table_sha256", ""))[:12]
     fig.suptitle(f"{log.path.name}: table {sha}, stop: {log.reason}", fontsize=10)
     fig.tight_layout()
-    png = Path(png)
-    with atomic_path(png, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=100, format="png")
+    from ..analysis.plots import save_figure
+
+    save_figure(fig, png, dpi=100)  # in the format of the suffix
     plt.close(fig)
-    return png
+    return Path(png)
