@@ -138,7 +138,7 @@ def test_csv_is_the_thesis_165_by_54_layout(model_a, tmp_path):
     assert M[3, 1] == pytest.approx(-61.36, abs=0.005)
 
 
-@pytest.mark.parametrize("fmt", io.FORMATS)
+@pytest.mark.parametrize("fmt", io.READABLE)
 def test_round_trip(model_a, tmp_path, fmt):
     path = io.write(tmp_path / f"k.{io.EXTENSIONS[fmt]}", model_a, fmt)
     back = io.read(path)
@@ -146,7 +146,10 @@ def test_round_trip(model_a, tmp_path, fmt):
     np.testing.assert_array_equal(back.x3_deg, model_a.x3_deg)
     np.testing.assert_array_equal(back.x4_deg_s, model_a.x4_deg_s)
     assert back.gain_names == model_a.gain_names
-    if fmt != "csv":  # the numeric thesis layout carries no metadata
+    if fmt == "tidy":  # one row per cell, the units in the header
+        assert back.meta["units"] == {k: v for k, v in model_a.meta["units"].items()
+                                      if k != "K5"}
+    if fmt not in ("csv", "tidy"):  # the numeric layouts carry no metadata
         assert back.K5 == model_a.K5
         for k in ("system", "controller", "model", "scenario_sha256", "period_s", "units"):
             assert back.meta[k] == model_a.meta[k], k
@@ -272,7 +275,7 @@ def test_interpolation_error(model_a):
 
 @pytest.mark.parametrize("text,msg", [("1:20:1", "does not include 0"),
                                       ("-130:130:7", "does not divide"),
-                                      ("20:-20:1", "must be below"), ("-20:20", "lo:hi:step"),
+                                      ("20:-20:1", "inverted"), ("-20:20", "LO:HI:STEP"),
                                       ("-20:20:0", "step must be > 0")])
 def test_parse_axis_errors(text, msg):
     with pytest.raises(ValueError, match=msg):
@@ -289,9 +292,12 @@ def test_cli_writes_and_reports(tmp_path):
     r = runner.invoke(app, ["lut", str(ROBOT_A), "-o", str(out), "--json"])
     assert r.exit_code == 0, r.output
     s = json.loads(r.stdout)
-    assert s["shape"] == [41, 53, 4] and s["bytes"] == out.stat().st_size
-    assert s["bytes"] < s["flash_budget_bytes"] and s["ram_bytes_python"] < s["ram_budget_bytes"]
-    assert set(s["sizes_by_format"]) == {"csv", "json", "bin", "c"}
+    assert s["shape"] == [41, 53, 4] and s["size_bytes"] == out.stat().st_size
+    assert s["size_bytes"] < s["flash_budget_bytes"]
+    assert s["ram_python_bytes"] < s["ram_budget_bytes"]
+    assert set(s["sizes_by_format_bytes"]) == {"csv", "tidy", "json", "bin", "c"}
+    assert s["grid"] == {"x3_deg": {"lo": -20.0, "hi": 20.0, "step": 1.0},
+                         "x4_deg_s": {"lo": -130.0, "hi": 130.0, "step": 5.0}}
     assert s["interpolation_error"]["bilinear"][2]["max_abs_si"] < \
         s["interpolation_error"]["nearest"][2]["max_abs_si"]
     assert io.read(out).sha256() == s["sha256"]

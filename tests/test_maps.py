@@ -283,9 +283,9 @@ def test_six_state_model_AB_loses_rank_only_inside_the_switch_band():
 # ------------------------------------------------------------------ grids, sizes, files
 
 @pytest.mark.parametrize("text, msg", [
-    ("-90:90:0", "empty grid"), ("90:-90:11", "inverted"), ("5:5:3", "empty range"),
-    ("1:2", "lo:hi:n"), ("a:2:3", "numbers"), ("0:1:2.5", "whole number"),
-    ("0:inf:3", "finite"), ("1:2:1", "slice"),
+    ("-90:90:0n", "whole number >= 1"), ("90:-90:11n", "inverted"), ("5:5:3n", "empty range"),
+    ("1:2", "LO:HI:STEP"), ("a:2:3", "numbers"), ("0:1:2.5n", "whole number"),
+    ("0:inf:3", "finite"), ("1:2:1n", "one value needs lo == hi"), ("0:1:0.3", "does not divide"),
 ])
 def test_parse_axis_refuses_bad_grids(text, msg):
     with pytest.raises(ValueError, match=msg):
@@ -294,8 +294,11 @@ def test_parse_axis_refuses_bad_grids(text, msg):
 
 def test_parse_axis_accepts_slices_and_hits_zero():
     assert cm.parse_axis("0:0:1", "x6", "V").values().tolist() == [0.0]
-    ax = cm.parse_axis("-1e5:1e5:401", "x4", "deg/s")
+    ax = cm.parse_axis("-1e5:1e5:401n", "x4", "deg/s")
     assert ax.n == 401 and 0.0 in ax.values()
+    ax = cm.parse_axis("-90:90:0.5", "x3", "deg")  # a step: the same grid either way
+    assert ax.n == 361 and ax.values().tolist() == cm.parse_axis("-90:90:361n", "x3",
+                                                                  "deg").values().tolist()
 
 
 def test_enormous_grid_refused_with_the_size_it_would_take():

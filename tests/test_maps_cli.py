@@ -16,7 +16,7 @@ from test_plots import png_stats
 ROOT = Path(__file__).resolve().parents[1]
 THESIS = ROOT / "scenarios" / "thesis"
 TWR_A = THESIS / "twr-ev3-freezing-A.yaml"
-SMALL = ["--x3", "-90:90:61", "--x4=-1e5:1e5:61"]
+SMALL = ["--x3", "-90:90:61n", "--x4=-1e5:1e5:61n"]
 
 
 def cli(*args):
@@ -53,7 +53,7 @@ def test_map_writes_hdf5_and_png_with_the_structure(tmp_path):
     s = cli_json("controllability-map", TWR_A, *SMALL, "-o", out)
     assert s["cells"] == 61 * 61 and s["upright_rank"] == 5
     assert s["classes"]["numerical"] > 0 and s["classes"]["structural"] == 0
-    assert s["files"] == [str(out), str(out.with_suffix(".png"))]
+    assert (s["output"], s["figure"]) == (str(out), str(out.with_suffix(".png")))
     with h5py.File(out) as h5:
         assert h5["grid/x3"].attrs["units"] == "deg" and h5["grid/x4"][0] == -1e5
         assert h5["rank"].shape == (61, 61)
@@ -67,8 +67,8 @@ def test_map_writes_hdf5_and_png_with_the_structure(tmp_path):
 
 def test_default_output_names_and_observability(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    code, out, err = cli("controllability-map", TWR_A, "--observability", "--x3", "-90:90:21",
-                         "--x4=-1e6:1e6:21")
+    code, out, err = cli("controllability-map", TWR_A, "--observability", "--x3", "-90:90:21n",
+                         "--x4=-1e6:1e6:21n")
     assert code == 0, err
     h5path = tmp_path / "results" / "twr-ev3-freezing-A.obsv.h5"
     assert h5path.with_suffix(".png").exists()
@@ -77,8 +77,8 @@ def test_default_output_names_and_observability(tmp_path, monkeypatch):
         assert (h5["rank_exact"][()] == 5).all()  # C = I: exactly observable everywhere
         assert h5.attrs["C"].shape == (5, 5)
         assert (h5["rank"][()] < 5).any()  # ... yet the tolerance loses rank at 1e6 deg/s
-    code, out, err = cli("controllability-map", TWR_A, "--states", "4", "--x3", "-90:90:5",
-                         "--x4=-1:1:5", "--no-png")
+    code, out, err = cli("controllability-map", TWR_A, "--states", "4", "--x3", "-90:90:5n",
+                         "--x4=-1:1:5n", "--no-figure")
     assert code == 0 and (tmp_path / "results" / "twr-ev3-freezing-A.ctrb-4state.h5").exists()
 
 
@@ -87,7 +87,7 @@ def test_structural_and_numerical_losses_reported(tmp_path):
                  "--set", "model=C", "-o", tmp_path / "c.h5", "--no-png")
     assert c["classes"]["structural"] == 61 * 61 and c["rank_counts"].get("5") is None
     code, out, err = cli("controllability-map", TWR_A, *SMALL, "-o", tmp_path / "a.h5",
-                         "--no-png")
+                         "--no-figure")
     assert code == 0
     assert "numerical" in out and "rank first lost at |x4|" in out
 
@@ -128,10 +128,13 @@ def test_overlay_of_another_model_or_plant_is_refused(traces, tmp_path, key, msg
 
 
 @pytest.mark.parametrize("args, msg", [
-    (["--x3", "-90:90:0"], "empty grid"),
-    (["--x3", "90:-90:11"], "inverted"),
-    (["--x4=-1:1:3000000", "--x3", "-90:90:3000000"], "would need about"),
-    (["--x6", "-1:1:3", "--states", "5"], "--x6"),
+    (["--x3", "-90:90:0n"], "whole number >= 1"),
+    (["--x3", "-90:90:0"], "step must be > 0"),
+    (["--x3", "-90:90:7"], "for 7 values write -90:90:7n"),
+    (["--x3", "90:-90:11n"], "inverted"),
+    (["--x4=-1:1:3000000n", "--x3", "-90:90:3000000n"], "would need about"),
+    (["--x6", "-1:1:3n", "--states", "5"], "--x6"),
+    (["--figure", "m.jpg"], "use .png, .pdf, .svg"),
     (["--overlay", "x.h5", "--simulate"], "not both"),
     (["--outputs", "1,9", "--observability"], "--outputs"),
     (["--outputs", "1,4"], "--observability maps only"),
@@ -147,8 +150,8 @@ def test_bad_input_is_refused_with_a_message(tmp_path, args, msg):
 
 def test_six_state_map_from_the_command_line(tmp_path):
     out = tmp_path / "six.h5"
-    s = cli_json("controllability-map", TWR_A, "--x3", "-90:90:7", "--x4=-200:200:7",
-                 "--x6=-2e16:2e16:9", "-o", out)
+    s = cli_json("controllability-map", TWR_A, "--x3", "-90:90:7n", "--x4=-200:200:7n",
+                 "--x6=-2e16:2e16:9n", "-o", out)
     assert s["shape"] == [7, 7, 9] and s["full_rank"] == 6
     with h5py.File(out) as h5:
         assert h5["grid/x6"].attrs["units"] == "V" and h5.attrs["n_states"] == 6
@@ -159,8 +162,8 @@ def test_six_state_map_from_the_command_line(tmp_path):
 
 def test_soft_scenario_maps_six_states_and_overlays_its_simulation(tmp_path):
     s = cli_json("controllability-map", TWR_A, "--set", "saturation.kind=soft", "--set",
-                 "initial.pitch=10", "--set", "simulation.duration=1.5", "--x3", "-90:90:7",
-                 "--x4=-200:200:7", "--x6=-1e16:1e16:5", "--simulate", "-o", tmp_path / "s.h5")
+                 "initial.pitch=10", "--set", "simulation.duration=1.5", "--x3", "-90:90:30",
+                 "--x4=-200:200:7n", "--x6=-1e16:1e16:5n", "--simulate", "-o", tmp_path / "s.h5")
     assert s["full_rank"] == 6 and s["trajectory"]["fraction_deficient"] == 0.0
 
 
@@ -180,8 +183,8 @@ def test_plot_command_traces_map_and_errors(traces, tmp_path):
     code, o, e = cli("plot", bogus, "-o", tmp_path / "z.png")
     assert code == 2 and "not an HDF5 file" in e
     m = tmp_path / "m.h5"
-    cli_json("controllability-map", TWR_A, "--x3", "-90:90:11", "--x4=-1e5:1e5:11", "-o", m,
-             "--no-png")
+    cli_json("controllability-map", TWR_A, "--x3", "-90:90:18", "--x4=-1e5:1e5:11n", "-o", m,
+             "--no-figure")
     code, o, e = cli("plot", m, "-o", tmp_path / "m.png")
     assert code == 0 and png_stats(tmp_path / "m.png")[2] > 0.3
     assert not (tmp_path / "x.png").exists() and not (tmp_path / "z.png").exists()
@@ -191,8 +194,9 @@ def test_sweep_angle_plot_option(tmp_path):
     png = tmp_path / "sweep.png"
     code, o, e = cli("sweep-angle", THESIS / "cartpole-lqr.yaml", "--lo", "41", "--hi", "44",
                      "--tol", "0.5", "--coarse-step", "1", "-j", "1", "-o",
-                     tmp_path / "s.json", "--plot", png)
+                     tmp_path / "s.json", "--plot", png)  # the deprecated name still works
     assert code == 0, e
+    assert "--plot is deprecated, use --figure" in e
     w, h, ink, _ = png_stats(png)
     assert (w, h) == (1540, 528) and ink > 0.02
 
@@ -201,7 +205,7 @@ def test_real_entry_point_exit_code_and_no_traceback(tmp_path):
     # (the console script's entry point: `python -m twrctl.cli.main` runs main.py as
     # __main__, whose app lacks the commands registered by the command modules)
     r = subprocess.run([sys.executable, "-c", "from twrctl.cli.main import app; app()",
-                        "controllability-map", str(TWR_A), "--x4", "5:1:10", "-o",
+                        "controllability-map", str(TWR_A), "--x4", "5:1:10n", "-o",
                         str(tmp_path / "n.h5")], capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert "inverted range" in r.stderr

@@ -132,8 +132,9 @@ def test_map_figure_panels_axes_and_colour_bars(tmp_path):
     bars = [a for a in fig.get_axes() if not a.get_xlabel()]
     assert any("rank" in b.get_ylabel() for b in bars)
     assert any("sigma" in b.get_ylabel() for b in bars)
-    title = fig._suptitle.get_text()
-    assert "Model A" in title and "max(size) * eps(sigma_max)" in title and "probe" in title
+    title, foot = fig._suptitle.get_text(), fig._supxlabel.get_text()
+    assert "Model A" in title  # the details go below the panels, not into the title
+    assert "max(size) * eps(sigma_max)" in foot and "probe" in foot
     out = plots.plot_map(res, tmp_path / "a.png")
     w, h, ink, colours = png_stats(out)
     assert (w, h) == (1980, 616) and ink > 0.3 and colours > 100

@@ -26,10 +26,12 @@ runner = CliRunner()
 
 
 def test_linspace_spec():
-    assert linspace_spec("-30:30:5") == [-30, -15, 0, 15, 30]
-    assert linspace_spec("2:2:1") == [2.0]
-    for bad, words in (("0:10:0", "no values"), ("0:10", "lo:hi:n"), ("a:b:3", "numbers"),
-                       ("0:10:2.5", "whole"), ("0:1:1", "lo == hi")):
+    assert linspace_spec("-30:30:5n") == [-30, -15, 0, 15, 30]
+    assert linspace_spec("-30:30:15") == [-30, -15, 0, 15, 30]  # a step
+    assert linspace_spec("2:2:1") == linspace_spec("2:2:1n") == [2.0]
+    for bad, words in (("0:10:0n", "whole number >= 1"), ("0:10", "LO:HI:STEP"),
+                       ("a:b:3", "numbers"), ("0:10:2.5n", "whole"), ("0:1:1n", "lo == hi"),
+                       ("0:10:3", "for 3 values write 0:10:3n")):
         with pytest.raises(ValueError, match=words):
             linspace_spec(bad)
 
@@ -71,7 +73,7 @@ def test_cli_roa_compare_writes_map_and_picture(tmp_path):
     other = tmp_path / "lqr.yaml"
     other.write_text(SCEN.read_text().replace("kind: freezing", "kind: lqr")
                      .replace("name: TWR EV3, freezing control", "name: TWR EV3, LQR"))
-    args = ["roa", str(SCEN), "--pitch", "-30:30:5", "--rate", "-200:200:5",
+    args = ["roa", str(SCEN), "--pitch", "-30:30:15", "--rate", "-200:200:5n",
             "--compare", str(other), "-o", str(out), "--cache", str(tmp_path / "c")]
     for s in SHORT:
         args += ["--set", s]
@@ -99,10 +101,13 @@ def test_cli_roa_compare_writes_map_and_picture(tmp_path):
 
 @pytest.mark.parametrize("args, words", [
     (["--pitch", "0:10:0", "--rate", "0:0:1"], "--pitch"),
-    (["--pitch", "-100:0:3", "--rate", "0:0:1"], "within [-90, 90]"),
-    (["--pitch", "0:10:300", "--rate", "0:10:300"], "--force"),
-    (["--pitch", "0:10:3", "--rate", "0:10:3", "--executor", "spark"], "unknown executor"),
-    (["--pitch", "0:10:3", "--rate", "0:10:3", "--scheduler", "tcp://127.0.0.1:1"],
+    (["--pitch", "-100:0:3n", "--rate", "0:0:1"], "within [-90, 90]"),
+    (["--pitch", "0:10:300n", "--rate", "0:10:300n"], "--force"),
+    (["--pitch", "0:10:5", "--rate", "0:10:5", "--executor", "spark"], "is not one of"),
+    (["--pitch", "0:10:5", "--rate", "0:10:5", "--executor", "spark", "--json"],
+     "is not one of"),
+    (["--pitch", "0:10:5", "--rate", "0:10:5", "--figure", "m.gif"], "use .png, .pdf, .svg"),
+    (["--pitch", "0:10:5", "--rate", "0:10:5", "--scheduler", "tcp://127.0.0.1:1"],
      "need --executor dask"),
 ])
 def test_cli_roa_bad_grid(tmp_path, args, words):

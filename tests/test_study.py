@@ -49,10 +49,11 @@ def run(study, tmp_path, jobs=1):
     ([{"path": "plant.params.mass", "values": [0.7]}], "axes[0].path", "has no field 'mass'"),
     ([{"path": "saturation.vmax.x", "values": [1]}], "axes[0].path", "is a value"),
     ([{"path": "saturation.vmax", "values": []}], "axes[0].values", "has no values"),
-    ([{"path": "saturation.vmax", "range": "8:12:0"}], "axes[0].range", "no values"),
+    ([{"path": "saturation.vmax", "range": "8:12:0n"}], "axes[0].range", "whole number"),
+    ([{"path": "saturation.vmax", "range": "8:12:5"}], "axes[0].range", "8:12:5n"),
     ([{"path": "saturation.vmax", "range": {"start": 12, "stop": 8, "step": 1}}],
      "axes[0].range", "no values"),
-    ([{"path": "saturation.vmax", "range": "8:12"}], "axes[0].range", "lo:hi:n"),
+    ([{"path": "saturation.vmax", "range": "8:12"}], "axes[0].range", "LO:HI:STEP"),
     ([{"name": "c", "cases": [{"label": "x", "set": {"controller.knd": "lqr"}}]}],
      "axes[0].cases[0].set.controller.knd", "has no field 'knd'"),
     ([{"path": "saturation.vmax", "values": [8, 8.0]}], "axes[0]", "appears twice"),
@@ -92,8 +93,8 @@ def test_bad_compute(tmp_path, compute, field, words):
 
 
 def test_cell_limit_needs_force(tmp_path):
-    axes = [{"path": "saturation.vmax", "range": "1:12:101"},
-            {"path": "initial.pitch", "range": "0:10:101"}]
+    axes = [{"path": "saturation.vmax", "range": "1:12:101n"},
+            {"path": "initial.pitch", "range": "0:10:101n"}]
     p = write_study(tmp_path, axes=axes)
     with pytest.raises(ScenarioError, match=r"101 x 101 = 10201 cells .* --force"):
         st.load_study(p)

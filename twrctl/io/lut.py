@@ -59,6 +59,7 @@ VERSION = 1
 FORMATS = ("csv", "tidy", "json", "bin", "c", "mat")
 EXTENSIONS = {"csv": "csv", "tidy": "tidy.csv", "json": "json", "bin": "bin", "c": "h",
               "mat": "mat"}
+READABLE = ("csv", "tidy", "json", "bin", "c")  # mat is written for MATLAB, not read back
 C_PREFIX = "twr_lut"
 _C_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 #: SI units of each gain of the robot (u = -K x, x in rad, rad/s, x5 in rad s)
