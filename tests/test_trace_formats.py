@@ -149,7 +149,8 @@ def test_export_trace_to_mat(traces, tmp_path):
     assert list(np.atleast_1d(m["inputs"]["input"])) == ["cart_force"]
     raw = scipy.io.loadmat(out)  # unsqueezed, as MATLAB sees it
     assert raw["gains"]["K"][0, 0].shape == tr["K"].shape == (len(tr["time"]), 1, 4)
-    assert m["metrics"]["peak_position_m"] == pytest.approx(np.abs(tr["x"][:, 0]).max())
+    recorded = np.abs(tr["x"][:, 0]).max()  # every 20th step: the full-rate peak is higher
+    assert recorded <= m["metrics"]["peak_position_m"] == pytest.approx(recorded, rel=1e-3)
     assert json.loads(m["scenario_json"])["plant"]["system"] == "cartpole"
     # a user mistake: one line, exit 2, nothing written
     r = runner.invoke(app, ["export", str(traces["cart"]), "-o", str(tmp_path / "x.csv")])
