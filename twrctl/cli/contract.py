@@ -272,14 +272,19 @@ class Pole(_Doc):
     imag_rad_s: float = F("rad/s", "imaginary part")
 
 
+class DesignAt(_Doc):
+    pitch_deg: float = F("deg", "pitch of the frozen model")
+    pitch_rate_deg_s: float = F("deg/s", "pitch rate of the frozen model")
+    x6_V: Optional[float] = F("V", "soft constraint: x6 of the frozen model", None)
+
+
 class Design(Head):
     command: Literal["design"]
     scenario: str = F(None, "scenario name")
     system: Literal["twr", "cartpole"] = F(None, "plant")
     controller: str = F(None, "controller kind")
     linearisation: str = F(None, "the model A, B come from, in words")
-    at: dict[str, float] = F(None, "state of the linearisation: pitch_deg, pitch_rate_deg_s "
-                                   "(x6_V)")
+    at: DesignAt = F(None, "state of the linearisation")
     states: list[str] = F(None, "state names, in order")
     state_units: list[str] = F(None, "SI unit of each state")
     inputs: list[str] = F(None, "input names")
