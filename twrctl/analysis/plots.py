@@ -100,11 +100,20 @@ def footnote(fig: Figure, text: str, fontsize: float = 9) -> None:
     fig.supxlabel(fit_text(text, fig.get_figwidth() * 0.95, fontsize), fontsize=fontsize)
 
 
-def legend_below(axp, **kw):
-    """An axes legend under its axes, never over its data."""
-    kw.setdefault("fontsize", 8)
-    return axp.legend(loc="upper center", bbox_to_anchor=(0.5, 0.0), frameon=False,
-                      borderaxespad=kw.pop("borderaxespad", 5.0), ncol=kw.pop("ncol", 3), **kw)
+def legend_below(axp, handles=None, ncol: int = 3, fontsize: float = 8, **kw):
+    """An axes legend under its axes, never over its data; labels are wrapped so the
+    legend is no wider than its axes."""
+    if handles is None:
+        handles, labels = axp.get_legend_handles_labels()
+    else:
+        labels = [h.get_label() for h in handles]
+    ncol = max(1, min(ncol, len(labels)))
+    width_in = axp.get_position().width * axp.figure.get_figwidth()
+    chars = max(12, int(width_in * 72 / (0.6 * fontsize) / ncol) - 4)
+    labels = [textwrap.fill(str(lab), chars) for lab in labels]
+    return axp.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.0),
+                      frameon=False, borderaxespad=kw.pop("borderaxespad", 5.0), ncol=ncol,
+                      fontsize=fontsize, **kw)
 
 
 def legend_right(axp, **kw):
