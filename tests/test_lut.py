@@ -199,6 +199,78 @@ def test_c_header_compiles_and_looks_up(model_a, tmp_path):
     assert got[1] == pytest.approx(cell(model_a, 1, 5)[2])  # ties go up, as the thesis
 
 
+C89 = ["-std=c89", "-pedantic", "-Wall", "-Wextra", "-Werror"]
+
+
+def test_two_c89_tables_in_one_program(model_a, tmp_path):
+    """Model A (float64) and Model AB (float32, another grid) with their own prefixes,
+    defined in one translation unit and called from another, under -std=c89 -pedantic."""
+    cc = shutil.which("gcc") or shutil.which("cc")
+    if cc is None:
+        pytest.skip("no C compiler")
+    ab = alut.build_table(load(ROBOT_AB), x3=(-10, 10, 2), x4=(-100, 100, 10))
+    io.write(tmp_path / "a.h", model_a, "c", prefix="ev3_a")
+    io.write(tmp_path / "ab.h", ab, "c", prefix="ev3_ab", dtype="float32")
+    (tmp_path / "tables.c").write_text('#include "a.h"\n#include "ab.h"\n')
+    (tmp_path / "main.c").write_text(
+        "#include <stdio.h>\n#define EV3_A_DECLARATIONS_ONLY\n#define EV3_AB_DECLARATIONS_ONLY\n"
+        '#include "a.h"\n#include "ab.h"\n'
+        "int main(void) {\n  double ka[EV3_A_NG]; float kb[EV3_AB_NG];\n"
+        "  ev3_a_nearest(0.5, 2.5, ka); ev3_ab_bilinear(3.0, -25.0, kb);\n"
+        '  printf("%.10f %.10f %d %d\\n", ka[2], (double)kb[2], EV3_A_N3, EV3_AB_N3);\n'
+        "  return 0;\n}\n")
+    subprocess.run([cc, *C89, "-o", "m", "main.c", "tables.c", "-lm"], check=True,
+                   cwd=tmp_path, capture_output=True)
+    out = subprocess.run([str(tmp_path / "m")], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert float(out[0]) == pytest.approx(alut.lookup(model_a, 0.5, 2.5)[2], abs=1e-9)
+    ab32 = io.read(tmp_path / "ab.h")
+    assert float(out[1]) == pytest.approx(alut.lookup(ab32, 3.0, -25.0, "bilinear")[2],
+                                          rel=1e-6)
+    assert out[2:] == ["41", "11"]
+    # the old, fixed-prefix C99 header failed exactly these flags: keep them biting
+    bad = (tmp_path / "a.h").read_text().replace("  int k;\n", "").replace(
+        "for (k = 0;", "for (int k = 0;", 1)
+    (tmp_path / "bad.h").write_text(bad)
+    (tmp_path / "b.c").write_text('#include "bad.h"\n')
+    r = subprocess.run([cc, *C89, "-c", "b.c"], cwd=tmp_path, capture_output=True, text=True)
+    assert r.returncode != 0 and "for" in r.stderr
+
+
+def test_tidy_csv_reads_in_pandas_with_units_in_the_header(model_a, tmp_path):
+    pd = pytest.importorskip("pandas")
+    path = io.write(tmp_path / "k.tidy.csv", model_a)  # the format from the suffix
+    df = pd.read_csv(path)
+    assert df.shape == (41 * 53, 6) == (2173, 6)  # README: 2173 x 6
+    assert list(df.columns) == ["pitch [deg]", "pitch_rate [deg/s]", "K1 [V/rad]",
+                                "K2 [V/(rad/s)]", "K3 [V/rad]", "K4 [V/(rad/s)]"]
+    row = df[(df["pitch [deg]"] == 1) & (df["pitch_rate [deg/s]"] == 5)]
+    np.testing.assert_array_equal(row.iloc[0, 2:].to_numpy(float), cell(model_a, 1, 5))
+    thesis = pd.read_csv(io.write(tmp_path / "k.csv", model_a), header=None)
+    assert thesis.shape == (165, 54)  # the thesis's layout stays beside it
+
+
+def test_mat_table(model_a, tmp_path):
+    sio = pytest.importorskip("scipy.io")
+    r = runner.invoke(app, ["lut", str(ROBOT_A), "-f", "mat", "-o", str(tmp_path / "k.mat"),
+                            "--json"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["format"] == "mat"
+    m = sio.loadmat(tmp_path / "k.mat", simplify_cells=True)
+    np.testing.assert_array_equal(m["gains"], model_a.gains)
+    np.testing.assert_array_equal(m["x4_deg_s"], model_a.x4_deg_s)
+    assert list(m["gain_names"]) == ["K1", "K2", "K3", "K4"] and m["units"]["K3"] == "V/rad"
+    assert m["sha256"] == model_a.sha256() and m["K5"] == pytest.approx(model_a.K5)
+
+
+@pytest.mark.parametrize("prefix", ["9lut", "my-lut", "", "a" * 40])
+def test_bad_c_prefix_is_refused(tmp_path, prefix):
+    r = runner.invoke(app, ["lut", str(ROBOT_A), "-o", str(tmp_path / "k.h"), "--prefix",
+                            prefix])
+    assert r.exit_code == 2 and "C identifier" in r.output
+    assert not list(tmp_path.iterdir())
+
+
 @pytest.mark.parametrize("fmt", ["json", "bin", "c"])
 def test_corrupt_file_is_refused(model_a, tmp_path, fmt):
     path = io.write(tmp_path / f"k.{io.EXTENSIONS[fmt]}", model_a, fmt)
