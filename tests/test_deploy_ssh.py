@@ -315,7 +315,7 @@ def test_run_and_fetch_log_over_ssh(brick, tmp_path):
     home = tmp_path / "home"
     logs = tmp_path / "logs"
     r = cli("deploy", "ev3", table_file(tmp_path), *brick.args(home), *FAST_CAL, "--run",
-            "--duration", "0.3", "--fetch-log", "--log-dir", logs, "--plot", tmp_path / "r.png",
+            "--duration", "0.3", "--fetch-log", "--log-dir", logs, "--figure", tmp_path / "r.png",
             "--json")
     assert r.exit_code == 0, r.output
     out = json.loads(r.stdout.splitlines()[-1])
