@@ -9,7 +9,7 @@ from rich.table import Table
 
 from .contract import emit
 from .main import SetOpt, UserError, app, console, guarded, load_scenario
-from .options import RANGE_METAVAR, Dtype, LutFormat, LutWhat
+from .options import Dtype, GridOpt, LutFormat, LutWhat
 
 FLASH_BUDGET = 5 * 1024 * 1024  # bytes free for files on the EV3 (MODEL_NOTES)
 RAM_BUDGET = 64 * 1024 * 1024  # the brick's RAM
@@ -39,12 +39,10 @@ def _sizes(table, dtype: str) -> dict[str, int]:
 @guarded
 def lut(
     scenario: Path = typer.Argument(..., help="Scenario YAML file."),
-    x3: Optional[str] = typer.Option(None, "--x3", metavar=RANGE_METAVAR,
-                                     help="Pitch grid in deg (default: implementation.grid, "
-                                          "else -20:20:1)."),
-    x4: Optional[str] = typer.Option(None, "--x4", metavar=RANGE_METAVAR,
-                                     help="Pitch-rate grid in deg/s (default: "
-                                          "implementation.grid, else -130:130:5)."),
+    x3: Optional[str] = GridOpt("--x3", "Pitch grid in deg (default: implementation.grid, "
+                                        "else -20:20:1)."),
+    x4: Optional[str] = GridOpt("--x4", "Pitch-rate grid in deg/s (default: "
+                                        "implementation.grid, else -130:130:5)."),
     fmt: Optional[LutFormat] = typer.Option(None, "--format", "-f",
                                             help="csv: the thesis's 165 x 54 layout; tidy: "
                                                  "one row per cell; json; bin; c (C89 "

@@ -12,8 +12,7 @@ from rich.table import Table
 
 from .contract import emit
 from .main import SetOpt, UserError, app, console, guarded, load_scenario
-from .options import (RANGE_METAVAR, FigureOpt, HiddenAlias, alias, check_figure, progress,
-                      quiet)
+from .options import FigureOpt, GridOpt, HiddenAlias, alias, check_figure, progress, quiet
 
 
 def parse_outputs(text: str | None) -> tuple[int, ...] | None:
@@ -147,16 +146,12 @@ def _print(result, files, stats) -> None:
 @guarded
 def controllability_map(
     scenario: Path = typer.Argument(..., help="Scenario YAML file (plant and model form)."),
-    x3: Optional[str] = typer.Option(None, "--x3", metavar=RANGE_METAVAR,
-                                     help="Pitch grid in deg (default -90:90:401n; 61 values "
-                                          "for 6 states)."),
-    x4: Optional[str] = typer.Option(None, "--x4", metavar=RANGE_METAVAR,
-                                     help="Pitch-rate grid in deg/s (default: the thesis's "
-                                          "range, e.g. -1e5:1e5:401n for the TWR)."),
-    x6: Optional[str] = typer.Option(None, "--x6", metavar=RANGE_METAVAR,
-                                     help="Soft-constraint state grid in V of the 6-state "
-                                          "system (default -1e16:1e16:61n); implies --states "
-                                          "6."),
+    x3: Optional[str] = GridOpt("--x3", "Pitch grid in deg (default -90:90:401n; 61 values "
+                                        "for 6 states)."),
+    x4: Optional[str] = GridOpt("--x4", "Pitch-rate grid in deg/s (default: the thesis's "
+                                        "range, e.g. -1e5:1e5:401n for the TWR)."),
+    x6: Optional[str] = GridOpt("--x6", "Soft-constraint state grid in V of the 6-state "
+                                        "system (default -1e16:1e16:61n); implies --states 6."),
     observability: bool = typer.Option(False, "--observability",
                                        help="Map the observability matrix [C; CA; ...] "
                                             "(C = I as the thesis, or --outputs)."),

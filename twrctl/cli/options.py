@@ -20,8 +20,6 @@ from pathlib import Path
 
 import typer
 
-from ..io.ranges import SYNTAX as RANGE_SYNTAX  # noqa: F401 - re-exported for help texts
-
 RANGE_METAVAR = "LO:HI:STEP|LO:HI:Nn"
 
 #: set by ``twrctl --quiet`` (the app callback)
@@ -50,6 +48,11 @@ class LutWhat(str, enum.Enum):
 class Dtype(str, enum.Enum):
     float64 = "float64"
     float32 = "float32"
+
+
+def GridOpt(flag: str, help: str, default=None):
+    """A grid option: LO:HI:STEP or LO:HI:Nn (``...`` as ``default``: required)."""
+    return typer.Option(default, flag, metavar=RANGE_METAVAR, help=help)
 
 
 def FigureOpt(default_help: str):

@@ -12,7 +12,7 @@ import typer
 from .contract import emit
 from .main import (SetOpt, UserError, announce_compile, app, console, guarded, load_scenario,
                    note, warn)
-from .options import (RANGE_METAVAR, Executor, FigureOpt, HiddenAlias, alias, check_figure,
+from .options import (Executor, FigureOpt, GridOpt, HiddenAlias, alias, check_figure,
                       progress, quiet)
 
 ExecutorOpt = typer.Option(Executor.local, "--executor",
@@ -166,10 +166,9 @@ def _grid(text: str, option: str):
 @guarded
 def roa(
     scenario: Path = typer.Argument(..., help="Scenario YAML file."),
-    pitch: str = typer.Option(..., "--pitch", metavar=RANGE_METAVAR,
-                              help="Initial pitch grid in deg, e.g. -90:90:5 or -90:90:37n."),
-    rate: str = typer.Option(..., "--rate", metavar=RANGE_METAVAR,
-                             help="Initial pitch-rate grid in deg/s, e.g. -600:600:50."),
+    pitch: str = GridOpt("--pitch", "Initial pitch grid in deg, e.g. -90:90:5 or -90:90:37n.",
+                         ...),
+    rate: str = GridOpt("--rate", "Initial pitch-rate grid in deg/s, e.g. -600:600:50.", ...),
     compare: Optional[Path] = typer.Option(None, "--compare", help="A second scenario "
                                            "(another controller) on the same grid and "
                                            "picture."),
