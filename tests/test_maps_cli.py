@@ -61,6 +61,11 @@ def test_map_writes_hdf5_and_png_with_the_structure(tmp_path):
         assert h5.attrs["model_form"] == "A" and h5.attrs["kind"] == "ctrb"
         assert h5.attrs["scenario_name"] == "TWR EV3, freezing control, Model A, no saturation"
         assert "tolerance" in h5 and h5["sigma_ratio"].attrs["units"] == "1"
+    import xarray as xr  # the grid is each field's coordinates, as xarray users expect
+
+    with xr.open_dataset(out, engine="h5netcdf") as ds:
+        assert ds["rank"].dims == ("x3", "x4") and ds["x4"].attrs["units"] == "deg/s"
+        assert int(ds["rank"].sel(x3=0, x4=0)) == 5
     w, h, ink, colours = png_stats(out.with_suffix(".png"))
     assert w > 1500 and h > 500 and ink > 0.3 and colours > 100
 

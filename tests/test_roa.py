@@ -97,6 +97,13 @@ def test_cli_roa_compare_writes_map_and_picture(tmp_path):
             assert hi[2] == 15  # at rate 0: 15 deg is inside, 30 outside (hard 8.3 V)
             assert f[f"maps/{k}/boundary/pitch_max_deg"].attrs["units"] == "deg"
     assert out.with_suffix(".png").read_bytes()[:4] == b"\x89PNG"
+    import xarray as xr  # the grid is the maps' coordinates, as xarray users expect
+
+    with xr.open_dataset(out, engine="h5netcdf", group="maps/0") as ds:
+        assert ds["verdict"].dims == ("rate_deg_s", "pitch_deg")
+        assert int(ds["verdict"].sel(pitch_deg=0, rate_deg_s=0)) == 0
+    with xr.open_dataset(out, engine="h5netcdf", group="maps/0/boundary") as ds:
+        assert ds["pitch_max_deg"].dims == ("rate_deg_s",)
 
 
 @pytest.mark.parametrize("args, words", [

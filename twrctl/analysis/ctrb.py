@@ -738,10 +738,14 @@ def save(path, result: MapResult, attrs: dict | None = None) -> Path:
         for k, v in (attrs or {}).items():
             h5.attrs[k] = v
         g = h5.create_group("grid")
+        scales = []
         for ax in result.axes:
             ds = g.create_dataset(ax.name, data=ax.values())
             ds.attrs["units"] = ax.units
             ds.attrs["description"] = LABELS[ax.name] + f" ({ax.text()})"
+            ds.make_scale(ax.name)  # xarray (h5netcdf): the fields' coordinates
+            h5[ax.name] = ds  # a hard link beside the fields, no copy
+            scales.append(ds)
         for k in FIELDS:
             name = "class" if k == "cls" else k
             ds = h5.create_dataset(name, data=result.data[k], compression="gzip",
@@ -749,6 +753,8 @@ def save(path, result: MapResult, attrs: dict | None = None) -> Path:
             ds.attrs["units"] = _UNITS[k]
             ds.attrs["description"] = _DESC[k]
             ds.attrs["dims"] = ",".join(a.name for a in result.axes)
+            for i, sc in enumerate(scales):
+                ds.dims[i].attach_scale(sc)
         if result.overlay is not None:
             ov = result.overlay
             go = h5.create_group("overlay")

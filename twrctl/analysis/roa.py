@@ -177,28 +177,37 @@ def write_roa(path: Path, maps: list[RoaMap], command: str = "") -> None:
 
     m0 = maps[0]
     with atomic_path(path, suffix=".h5.tmp") as tmp, h5py.File(tmp, "w") as f:
-        d = f.create_dataset("pitch_deg", data=m0.pitch_deg)
-        d.attrs.update(units="deg", description="initial body pitch x3(0), columns")
-        d = f.create_dataset("rate_deg_s", data=m0.rate_deg_s)
-        d.attrs.update(units="deg/s", description="initial pitch rate x4(0), rows")
+        pitch = f.create_dataset("pitch_deg", data=m0.pitch_deg)
+        pitch.attrs.update(units="deg", description="initial body pitch x3(0), columns")
+        rate = f.create_dataset("rate_deg_s", data=m0.rate_deg_s)
+        rate.attrs.update(units="deg/s", description="initial pitch rate x4(0), rows")
+        pitch.make_scale("pitch_deg")  # xarray (h5netcdf): the maps' coordinates
+        rate.make_scale("rate_deg_s")
         f.attrs.update(codes=json.dumps({str(k): v for k, v in NAMES.items()}),
                        twrctl_version=code_version(), command=command,
                        created=_dt.datetime.now(_dt.timezone.utc).isoformat())
         for k, m in enumerate(maps):
             g = f.create_group(f"maps/{k}")
+            g["pitch_deg"], g["rate_deg_s"] = pitch, rate  # hard links, no copies
             g.attrs.update(name=m.name, source=m.source,
                            scenario=yaml.safe_dump(m.scenario, sort_keys=False),
                            stabilised_fraction=float(m.stabilised.mean()))
             d = g.create_dataset("verdict", data=m.verdict, compression="gzip")
             d.attrs.update(units="1", description="verdict code per (rate, pitch); codes "
                                                   "in the file attribute 'codes'")
+            d.dims[0].attach_scale(rate)
+            d.dims[1].attach_scale(pitch)
             d = g.create_dataset("verdict_time", data=m.time_s, compression="gzip")
             d.attrs.update(units="s", description="when the verdict was decided")
+            d.dims[0].attach_scale(rate)
+            d.dims[1].attach_scale(pitch)
+            g["boundary/rate_deg_s"] = rate
             lo, hi = m.boundary()
             for name, v in (("pitch_min_deg", lo), ("pitch_max_deg", hi)):
                 d = g.create_dataset(f"boundary/{name}", data=v)
                 d.attrs.update(units="deg", description="per rate: the edge of the "
                                "stabilised run of pitches around 0 (NaN: none)")
+                d.dims[0].attach_scale(rate)
             for c, line in enumerate(m.contours()):
                 d = g.create_dataset(f"boundary/contour/{c}", data=line)
                 d.attrs.update(units="deg, deg/s", description="0.5 contour of the "

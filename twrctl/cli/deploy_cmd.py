@@ -15,7 +15,7 @@ import typer
 from .lut_cmd import axis_option  # --x3/--x4, shared with `twrctl lut`
 from .contract import emit
 from .main import SetOpt, UserError, app, console, err_console, guarded
-from .options import alias, check_figure
+from .options import GridOpt, alias, check_figure
 
 deploy_app = typer.Typer(no_args_is_help=True, help="Deploy a controller to a robot.")
 app.add_typer(deploy_app, name="deploy")
@@ -98,9 +98,8 @@ def ev3(
     dry_run: bool = typer.Option(False, "--dry-run",
                                  help="List what would be sent; connect to nothing."),
     keep: int = typer.Option(5, "--keep", help="Versions to keep on the brick."),
-    x3: Optional[str] = typer.Option(None, "--x3", help="Pitch grid lo:hi:step in deg "
-                                                        "(scenario source)."),
-    x4: Optional[str] = typer.Option(None, "--x4", help="Pitch-rate grid lo:hi:step (deg/s)."),
+    x3: Optional[str] = GridOpt("--x3", "Pitch grid in deg (scenario source)."),
+    x4: Optional[str] = GridOpt("--x4", "Pitch-rate grid in deg/s (scenario source)."),
     sets: Optional[List[str]] = SetOpt,
     left: Optional[str] = typer.Option(None, "--left-port", help="Left motor (default outD)."),
     right: Optional[str] = typer.Option(None, "--right-port",

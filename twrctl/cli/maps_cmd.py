@@ -12,7 +12,8 @@ from rich.table import Table
 
 from .contract import emit
 from .main import SetOpt, UserError, app, console, guarded, load_scenario
-from .options import FigureOpt, GridOpt, HiddenAlias, alias, check_figure, progress, quiet
+from .options import (FigureOpt, GridOpt, HiddenAlias, MapStates, alias, check_figure,
+                      progress, quiet)
 
 
 def parse_outputs(text: str | None) -> tuple[int, ...] | None:
@@ -158,7 +159,7 @@ def controllability_map(
     outputs: Optional[str] = typer.Option(None, "--outputs", metavar="I,J",
                                           help="Measured states for --observability, e.g. "
                                                "1,4 (wheel encoder and gyro)."),
-    states: Optional[int] = typer.Option(None, "--states",
+    states: Optional[MapStates] = typer.Option(None, "--states",
                                          help="TWR system: 5 (thesis), 4 (without x5) or 6 "
                                               "(soft constraint; the default when "
                                               "saturation.kind is soft)."),
@@ -197,6 +198,7 @@ def controllability_map(
         raise UserError("--overlay and --simulate: give one trajectory, not both")
     if rtol is not None and not 0 < rtol < 1:
         raise UserError(f"--rtol: must be in (0, 1), got {rtol:g}")
+    states = None if states is None else int(MapStates(states).value)
     if x6 is not None and states is None:
         states = 6
     sc = load_scenario(scenario, sets)

@@ -31,6 +31,14 @@ class Executor(str, enum.Enum):
     dask = "dask"
 
 
+class MapStates(str, enum.Enum):
+    """State count of the TWR's map: 4 (without x5), 5 (thesis), 6 (soft constraint)."""
+
+    four = "4"
+    five = "5"
+    six = "6"
+
+
 class LutFormat(str, enum.Enum):
     csv = "csv"
     tidy = "tidy"
