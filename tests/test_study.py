@@ -229,6 +229,11 @@ def test_outputs_table_csv_hdf5_png(tmp_path):
         assert json.loads(f["record"][0])["status"] == "ok"
         assert list(f["axes/0/labels"].asstr()[:]) == ["8.3", "12"]
         assert "saturation.vmax" in f.attrs["study"]
+    import xarray as xr  # the axes' labels are the cells' coordinates
+
+    with xr.open_dataset(tmp_path / "out" / "t.h5", engine="h5netcdf") as ds:
+        assert ds["value"].dims == ("saturation.vmax",)
+        assert float(ds["reference"].sel({"saturation.vmax": "8.3"})) == 1.0
     png = (tmp_path / "out" / "t.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
     res = runner.invoke(app, ["study", str(p), "--cache", str(tmp_path / "c")])

@@ -128,6 +128,11 @@ def test_old_traces_still_read_plot_and_export(traces, tmp_path):
     assert back["scenario"] == new["scenario"]
     fig = plots.traces_figure([old, traces["lqg"]])
     assert len(fig.get_axes()[1].get_lines()) == 2
+    r = runner.invoke(app, ["controllability-map", str(THESIS / "twr-ev3-lqg.yaml"),
+                            "--overlay", str(old), "--x3", "-90:90:10", "--x4=-1e5:1e5:5n",
+                            "-o", str(tmp_path / "m.h5"), "--no-figure", "--json"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["trajectory"]["samples"] == len(back["time"])
     r = runner.invoke(app, ["export", str(old), "-o", str(tmp_path / "old.mat")])
     assert r.exit_code == 0, r.output
     m = scipy.io.loadmat(tmp_path / "old.mat", simplify_cells=True)

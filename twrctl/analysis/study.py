@@ -722,6 +722,27 @@ def value_units(study: Study) -> str:
     return metric_units(study.spec.compute.value)
 
 
+_CELL_FIELDS = ("value", "reference", "difference", "status", "note", "record")
+
+
+def _label_scales(f, study: Study, string_dtype) -> None:
+    """Each axis's labels as a dimension scale of every per-cell dataset, so that
+    ``xarray.open_dataset(f, engine="h5netcdf").value.sel(supply="12")`` works."""
+    import numpy as np
+
+    taken = set(_CELL_FIELDS) | {"axes"}
+    for i, a in enumerate(study.axes):
+        name = a.name.replace("/", "_") or f"axis_{i}"
+        name = f"axis_{name}" if name in taken else name
+        taken.add(name)
+        d = f.create_dataset(name, data=np.array(a.labels, dtype=object), dtype=string_dtype)
+        d.attrs["units"] = a.unit or "1"
+        d.attrs["description"] = f"labels of axis {i} ({a.path or 'cases'})"
+        d.make_scale(name)
+        for k in _CELL_FIELDS:
+            f[k].dims[i].attach_scale(d)
+
+
 def write_hdf5(path: Path, study: Study, run: StudyRun, rows: list[Row]) -> None:
     import datetime as _dt
 
@@ -755,6 +776,7 @@ def write_hdf5(path: Path, study: Study, run: StudyRun, rows: list[Row]) -> None
                            ("note", [" — ".join(r.notes) for r in rows]),
                            ("record", [json.dumps(rec) for rec in run.records])):
             f.create_dataset(name, data=np.array(vals, dtype=object).reshape(shape), dtype=s)
+        _label_scales(f, study, s)
         g = f.create_group("axes")
         for i, a in enumerate(study.axes):
             ga = g.create_group(f"{i}")
