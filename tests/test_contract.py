@@ -176,6 +176,17 @@ def test_choices_completion_quiet():
     assert "--install-completion" in top and "--quiet" in top and "LO:HI:Nn" in top
 
 
+@pytest.mark.parametrize("words, cword, want", [
+    ("twrctl stu", 1, ["study"]),
+    ("twrctl lut x.yaml --format ", 4, ["csv", "tidy", "json", "bin", "c", "mat"]),
+    ("twrctl roa x.yaml --executor ", 4, ["local", "dask"]),
+])
+def test_shell_completion_completes_commands_and_choices(words, cword, want):
+    env = {"_TWRCTL_COMPLETE": "complete_bash", "COMP_WORDS": words, "COMP_CWORD": str(cword)}
+    r = runner.invoke(app, [], env=env, prog_name="twrctl")
+    assert r.exit_code == 0 and r.stdout.split() == want
+
+
 def test_unknown_executor_is_refused_before_any_work(tmp_path):
     r = runner.invoke(app, ["study", str(_study(tmp_path)), "--executor", "foo", "--dry-run"])
     assert r.exit_code == 2 and "'foo' is not one of 'local'," in r.output
