@@ -110,6 +110,8 @@ def test_documents_carry_units_and_one_grid_format(documents):
     st = documents["study"]
     assert st["value_units"] == "V" and st["quantity"] == "peak_u_V" and st["compared"] == 1
     assert [r["labels"] for r in st["rows"]] == [{"supply": "8.3"}, {"supply": "12"}]
+    assert [Path(st[k]).name for k in ("output", "markdown", "csv", "figure")] == \
+        ["st.h5", "st.md", "st.csv", "st.png"]  # -o is the HDF5 file, the rest beside it
     assert st["rows"][0]["value"] == pytest.approx(st["rows"][0]["difference"] + 1.0)
     band = documents["roa"]["maps"][0]["boundary"]
     assert band == [{"rate_deg_s": 0.0, "pitch_lo_deg": 0.0, "pitch_hi_deg": 0.0}]
@@ -185,6 +187,12 @@ def test_shell_completion_completes_commands_and_choices(words, cword, want):
     env = {"_TWRCTL_COMPLETE": "complete_bash", "COMP_WORDS": words, "COMP_CWORD": str(cword)}
     r = runner.invoke(app, [], env=env, prog_name="twrctl")
     assert r.exit_code == 0 and r.stdout.split() == want
+
+
+def test_study_output_is_its_hdf5_file(tmp_path):
+    r = runner.invoke(app, ["study", str(_study(tmp_path)), "-o", str(tmp_path / "t.csv")])
+    assert r.exit_code == 2 and "-o is the study's HDF5 file" in r.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.yaml"]
 
 
 def test_unknown_executor_is_refused_before_any_work(tmp_path):

@@ -63,6 +63,9 @@ def _study_stem(output: Path | None) -> Path | None:
         return None
     if output.suffix.lower() == ".h5":
         return output.with_suffix("")
+    if output.suffix.lower() in (".md", ".csv", ".png", ".pdf", ".svg", ".hdf5", ".json"):
+        raise UserError(f"-o {output}: -o is the study's HDF5 file (X.h5; X.md and X.csv go "
+                        "beside it, the picture is --figure)")
     warn(f"-o {output}: give the HDF5 file (-o {output}.h5); a bare path stem is deprecated")
     return output
 
