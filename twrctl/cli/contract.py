@@ -20,13 +20,11 @@ of keys (generated from these models by :func:`markdown_table`).
 """
 from __future__ import annotations
 
-import json
-import math
 from typing import Any, Literal, Optional, Union
 
 from pydantic import BaseModel, ConfigDict, Field
 
-SCHEMA_VERSION = 1
+from .jsondoc import SCHEMA_VERSION, document, dumps, emit  # noqa: F401 - the writers
 
 #: unit -> the suffix a key in that unit ends with
 UNIT_SUFFIX = {"deg": "_deg", "deg/s": "_deg_s", "rad": "_rad", "s": "_s", "V": "_V",
@@ -323,33 +321,6 @@ class Deploy(Head):
 MODELS: dict[str, type[Head]] = {m.model_fields["command"].annotation.__args__[0]: m
                                  for m in (Simulate, SweepAngle, ControllabilityMap, Lut,
                                            Study, Roa, Design, Export, Deploy)}
-
-
-def finite(obj):
-    """NaN and infinities -> None (JSON has no NaN), recursively."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [finite(v) for v in obj]
-    if hasattr(obj, "item") and hasattr(obj, "dtype"):  # numpy scalar
-        return finite(obj.item())
-    return obj
-
-
-def document(command: str, data: dict) -> dict:
-    """``data`` as a contract document: schema_version and command first, finite numbers."""
-    return finite({"schema_version": SCHEMA_VERSION, "command": command, **data})
-
-
-def dumps(command: str, data: dict, **kw) -> str:
-    return json.dumps(document(command, data), allow_nan=False, **kw)
-
-
-def emit(command: str, data: dict) -> None:
-    """Print the document on stdout (one line)."""
-    print(dumps(command, data))
 
 
 def validate(doc: dict) -> Head:

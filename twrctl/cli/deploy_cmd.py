@@ -13,7 +13,7 @@ from typing import List, Optional
 import typer
 
 from .lut_cmd import axis_option  # --x3/--x4, shared with `twrctl lut`
-from .contract import emit
+from .jsondoc import emit
 from .main import SetOpt, UserError, app, console, err_console, guarded
 from .options import GridOpt, alias, check_figure
 

@@ -8,7 +8,7 @@ from typing import List, Optional
 import numpy as np
 import typer
 
-from .contract import document, emit
+from .jsondoc import document, emit
 from .main import SetOpt, UserError, app, console, guarded, load_scenario
 
 _AT_KEYS = {"pitch": "pitch_deg", "rate": "rate_deg_s", "x6": "x6_V"}

@@ -6,7 +6,7 @@ from typing import Optional
 
 import typer
 
-from .contract import emit
+from .jsondoc import emit
 from .main import UserError, app, console, guarded
 
 

@@ -7,7 +7,7 @@ from typing import List, Optional
 import typer
 from rich.table import Table
 
-from .contract import emit
+from .jsondoc import emit
 from .main import SetOpt, UserError, app, console, guarded, load_scenario
 from .options import Dtype, GridOpt, LutFormat, LutWhat
 

@@ -16,7 +16,7 @@ from rich.table import Table
 
 from .. import __version__
 from ..io.scenario import ScenarioError, load, resolved_dict
-from .contract import dumps, emit
+from .jsondoc import dumps, emit
 from .options import FigureOpt, HiddenAlias, alias, check_figure, progress, quiet
 
 app = typer.Typer(add_completion=True, no_args_is_help=True,

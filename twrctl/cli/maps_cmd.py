@@ -10,7 +10,7 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from .contract import emit
+from .jsondoc import emit
 from .main import SetOpt, UserError, app, console, guarded, load_scenario
 from .options import (FigureOpt, GridOpt, HiddenAlias, MapStates, alias, check_figure,
                       progress, quiet)

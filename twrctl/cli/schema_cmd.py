@@ -6,19 +6,21 @@ from typing import Optional
 
 import typer
 
-from .contract import MODELS, json_schema, markdown_table
 from .main import UserError, app, guarded
 
 
 @app.command("schema")
 @guarded
 def schema(
-    command: Optional[str] = typer.Argument(None, help=f"One of: {', '.join(MODELS)} "
+    command: Optional[str] = typer.Argument(None, help="A command with --json, e.g. "
+                                                       "simulate, lut, 'deploy ev3' "
                                                        "(default: all)."),
     markdown: bool = typer.Option(False, "--markdown", help="The table of keys with units "
                                                             "(as in README.md) instead."),
 ):
     """Print the JSON Schema of a command's --json output (the versioned contract)."""
+    from .contract import MODELS, json_schema, markdown_table
+
     if markdown:
         print(markdown_table(), end="")
         return

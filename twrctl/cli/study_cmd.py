@@ -9,7 +9,7 @@ from typing import List, Optional
 
 import typer
 
-from .contract import emit
+from .jsondoc import emit
 from .main import (SetOpt, UserError, announce_compile, app, console, guarded, load_scenario,
                    note, warn)
 from .options import (Executor, FigureOpt, GridOpt, HiddenAlias, alias, check_figure,
