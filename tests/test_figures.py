@@ -184,3 +184,18 @@ def test_roa_figure_legend_and_title(tmp_path):
     _legends_clear(fig)
     aroa.plot_roa(tmp_path / "r.pdf", maps)
     assert (tmp_path / "r.pdf").read_bytes()[:5] == b"%PDF-"
+
+
+def test_robot_log_figure_legends_beside_the_axes(tmp_path):
+    from twrctl.deploy.runlog import RunLog, log_figure, plot_log
+
+    t = np.arange(0, 2, 0.004)
+    data = {"t": t, "pitch_deg": 3 * np.sin(7 * t), "rate_deg_s": 20 * np.cos(7 * t),
+            "wheel_deg": 40 * t, "wheel_rate_deg_s": 40 + 0 * t, "u_v": 2 * np.sin(5 * t),
+            "battery_v": 8 + 0 * t, "dt": 0.004 + 0 * t, "busy": 0.0012 + 0 * t}
+    log = RunLog(tmp_path / "run-1.csv", {"period_s": 0.004, "table_sha256": "ab" * 32}, data,
+                 {"reason": "duration " + LONG})
+    fig = log_figure(log)
+    _texts_ok(fig)
+    _legends_clear(fig)
+    assert plot_log(log, tmp_path / "r.svg").read_bytes()[:5] == b"<?xml"

@@ -65,15 +65,20 @@ def read_log(path: str | Path) -> RunLog:
 
 
 def plot_log(log: RunLog, png: str | Path) -> Path:
-    """States, voltage and loop timing of one run, as a PNG."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    """States, voltage and loop timing of one run, as a picture (format from the suffix)."""
+    from ..analysis.plots import save_figure
 
+    return save_figure(log_figure(log), png, dpi=100)
+
+
+def log_figure(log: RunLog):
+    """The figure of :func:`plot_log` (legends beside the axes, never over the data)."""
+    from ..analysis.plots import legend_right, new_figure, suptitle
 
     d = log.data
     t = d["t"]
-    fig, ax = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
+    fig = new_figure(9.5, 9)
+    ax = fig.subplots(4, 1, sharex=True)
     ax[0].plot(t, d["pitch_deg"], label="pitch [deg]")
     ax[0].plot(t, d["rate_deg_s"] / 10, label="pitch rate [10 deg/s]", lw=0.8)
     ax[1].plot(t, d["wheel_deg"], label="wheel [deg]")
@@ -85,14 +90,9 @@ def plot_log(log: RunLog, png: str | Path) -> Path:
     if log.header.get("period_s"):
         ax[3].axhline(log.header["period_s"] * 1e3, color="k", ls=":", label="period")
     for a in ax:
-        a.legend(loc="upper right", fontsize=8)
+        legend_right(a)
         a.grid(alpha=0.3)
     ax[-1].set_xlabel("time [s]")
     sha = str(log.header.get("table_sha256", ""))[:12]
-    fig.suptitle(f"{log.path.name}: table {sha}, stop: {log.reason}", fontsize=10)
-    fig.tight_layout()
-    from ..analysis.plots import save_figure
-
-    save_figure(fig, png, dpi=100)  # in the format of the suffix
-    plt.close(fig)
-    return Path(png)
+    suptitle(fig, f"{log.path.name}: table {sha}, stop: {log.reason}", fontsize=10)
+    return fig
