@@ -161,3 +161,20 @@ def test_export_trace_to_mat(traces, tmp_path):
     r = runner.invoke(app, ["export", str(traces["cart"]), "-o", str(tmp_path / "x.csv")])
     assert r.exit_code == 2 and "expected a .mat file" in r.output
     assert not (tmp_path / "x.csv").exists()
+
+
+def test_export_a_map_to_mat(tmp_path):
+    m = tmp_path / "m.h5"
+    r = runner.invoke(app, ["controllability-map", str(THESIS / "twr-ev3-freezing-A.yaml"),
+                            "--x3", "-90:90:30", "--x4=-1e5:1e5:5n", "-o", str(m),
+                            "--no-figure"])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["export", str(m), "--json"])
+    assert r.exit_code == 0, r.output
+    out = Path(json.loads(r.stdout)["output"])
+    assert out == m.with_suffix(".mat")
+    mat = scipy.io.loadmat(out, simplify_cells=True)
+    with h5py.File(m, "r") as h5:
+        np.testing.assert_array_equal(mat["rank"], h5["rank"][()])
+        np.testing.assert_array_equal(mat["grid"]["x3"], h5["grid/x3"][()])
+    assert mat["grid"]["units"]["x4"] == "deg/s" and mat["attrs"]["kind"] == "ctrb"

@@ -11,17 +11,17 @@ from .main import UserError, app, console, guarded
 
 
 def _variables(path: Path) -> dict:
-    from ..io.matlab import table_variables, trace_variables
-    from .plot_cmd import file_kind
+    from ..io.matlab import hdf5_variables, table_variables, trace_variables
 
     if path.suffix.lower() in (".h5", ".hdf5"):
-        if file_kind(path) != "trace":
-            raise UserError(f"{path}: a map, not a trace; maps are HDF5 that MATLAB reads "
-                            "with h5read directly")
+        import h5py
+
         try:
-            return trace_variables(path)
+            with h5py.File(path, "r") as h5:
+                is_trace = "system" in h5.attrs and "states" in h5 and "time" in h5
+            return trace_variables(path) if is_trace else hdf5_variables(path)
         except (OSError, KeyError) as exc:
-            raise UserError(f"{path}: cannot read the trace ({exc})") from None
+            raise UserError(f"{path}: cannot read this HDF5 file ({exc})") from None
     from ..io import lut as io
 
     return table_variables(io.read(path))  # LutError is a user error: one line
@@ -30,14 +30,15 @@ def _variables(path: Path) -> dict:
 @app.command("export")
 @guarded
 def export(
-    source: Path = typer.Argument(..., help="A trace (.h5, from 'twrctl simulate') or a "
-                                            "gain table (from 'twrctl lut')."),
+    source: Path = typer.Argument(..., help="A trace (.h5, from 'twrctl simulate'), a gain "
+                                            "table (from 'twrctl lut'), or a map, region of "
+                                            "attraction or study (.h5)."),
     output: Optional[Path] = typer.Option(None, "-o", "--output",
                                           help="The .mat file (default: SOURCE with .mat)."),
     as_json: bool = typer.Option(False, "--json", help="Print the JSON document (twrctl "
                                                        "schema export)."),
 ):
-    """Write a trace or a table as a MATLAB .mat file (scipy.io, v5): load('x.mat')."""
+    """Write a trace, a table, a map or a study as a MATLAB .mat file (scipy.io, v5)."""
     from ..io.matlab import save_mat
 
     out = output or source.with_suffix(".mat")

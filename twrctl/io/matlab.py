@@ -87,6 +87,55 @@ def trace_variables(path: str | Path) -> dict:
     return out
 
 
+def _field(name: str, taken: set) -> str:
+    """A MATLAB field name for an HDF5 name (letters, digits, _; a letter first)."""
+    import re
+
+    f = re.sub(r"[^A-Za-z0-9_]", "_", name)
+    f = f if f[:1].isalpha() else f"x{f}"
+    while f in taken:
+        f += "_"
+    taken.add(f)
+    return f[:63]
+
+
+def _attr(v):
+    if isinstance(v, bytes):
+        return v.decode("utf-8", "replace")
+    if isinstance(v, np.ndarray) and v.dtype.kind in "OS":
+        return [x.decode() if isinstance(x, bytes) else str(x) for x in v]
+    return v
+
+
+def hdf5_variables(path: str | Path) -> dict:
+    """Any twrctl HDF5 file (a map, a region of attraction, a study) as nested structs:
+    groups become structs, datasets arrays, and each struct's ``units`` and ``attrs``
+    hold the datasets' units and the group's attributes."""
+    import h5py
+
+    def walk(group) -> dict:
+        out, units, taken = {}, {}, {"units", "attrs"}
+        for name, obj in group.items():
+            key = _field(name, taken)
+            if isinstance(obj, h5py.Group):
+                out[key] = walk(obj)
+                continue
+            data = obj[()]
+            if getattr(data, "dtype", None) is not None and data.dtype.kind in "OS":
+                data = [_attr(v) if isinstance(v, bytes) else str(v) for v in np.ravel(data)]
+            out[key] = data
+            units[key] = str(_attr(obj.attrs.get("units", "")))
+        if units:
+            out["units"] = units
+        attrs = {_field(k, set()): _attr(v) for k, v in group.attrs.items()}
+        if attrs:
+            out["attrs"] = attrs
+        return out
+
+    with h5py.File(path, "r") as h5:
+        return walk(h5)
+
+
 def table_variables(table) -> dict:
     """A :class:`~twrctl.io.lut.LookupTable` as MATLAB variables: ``K`` (n3 x n4 x g, in
     the gains' SI units), the grids and their units."""
