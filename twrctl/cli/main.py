@@ -5,7 +5,6 @@ mistakes (bad scenario, bad option) print one message and exit with code 2.
 """
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 from typing import List, Optional
@@ -76,11 +75,9 @@ def announce_compile() -> None:
     """Say so when this run has to compile the kernels first (a silent minute looks
     like a hang)."""
     from ..sim.kernel import is_cached
-    from .options import state
-    if not is_cached() and not state["quiet"]:
-        err_console.print("compiling the simulation kernels for this CPU (the first run "
-                          "after an install or upgrade; about a minute, cached afterwards)",
-                          highlight=False)
+    if not is_cached():
+        note("compiling the simulation kernels for this CPU (the first run after an install "
+             "or upgrade; about a minute, cached afterwards)")
 
 
 def _version_cb(value: bool):
