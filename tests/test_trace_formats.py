@@ -67,17 +67,24 @@ def test_xarray_opens_every_group_with_time_as_its_coordinate(traces, which):
     gains = xr.open_dataset(path, engine="h5netcdf", group="gains")
     try:
         labels = ["left_motor", "right_motor"] if which != "cart" else ["cart_force"]
+        assert list(inp["input"].values) == labels and inp["applied"].dims == ("time", "input")
+        rows = "input"
         if which == "soft":  # the motors get phi(x6); the controller commands one w
-            assert inp["applied"].dims == ("time", "input")
-        else:
-            assert list(inp["input"].values) == labels
-        assert gains["K"].dims == ("time", "input", "state")
+            rows = "command"
+            assert inp["commanded"].dims == ("time", "command")
+            assert list(inp["command"].values) == ["w"]
+            assert inp["commanded"].attrs["units"] == "V/s" != inp["applied"].attrs["units"]
+        assert gains["K"].dims == ("time", rows, "state")
+        with h5py.File(path, "r") as h5:  # what xarray reads is what is stored
+            for grp, ds in (("inputs", inp), ("gains", gains)):
+                for name, var in ds.data_vars.items():
+                    np.testing.assert_array_equal(var.values, h5[f"{grp}/{name}"][()])
         n = 6 if which == "soft" else (4 if which == "cart" else 5)
         assert len(gains["state"]) == n
         assert list(gains["state"].values)[2] == "pitch"
         assert len(gains["K"].attrs["units_by_state"]) == n
         # select by label, as xarray users do
-        k3 = gains["K"].sel(state="pitch").isel(input=0)
+        k3 = gains["K"].sel(state="pitch").isel({rows: 0})
         assert k3.dims == ("time",) and np.isfinite(k3.values).all()
     finally:
         inp.close()

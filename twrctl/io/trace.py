@@ -10,6 +10,8 @@ Layout (every dataset has ``units`` and ``description`` attributes)::
     /inputs/commanded          (N, m)      V (TWR) or N (cart-pole), before saturation
     /inputs/applied            (N, m)      after saturation
     /inputs/input              (m,)        column labels (left_motor, right_motor | cart_force)
+    /inputs/command            (1,)        soft constraint: the label of the one command w
+                                           (dx6/dt, V/s), which differs from the m inputs
     /gains/K                   (N, m, n)   gain used at each sample (u = -K x)
     /gains/input, /gains/state (m,), (n,)  labels of K's rows and columns
     attrs: twrctl_version, scenario (YAML, all defaults filled in), scenario_json
@@ -169,21 +171,34 @@ def write_trace(path: str | Path, result, scenario: dict | None = None,
                 conv = [np.nan if c is None else c for c in result.metrics["convergence"]]
                 _dataset(g3, "convergence", np.asarray(conv, float), "mixed (max norm)",
                          "max over time and states of |x^k - x^(k-1)|", dims=(it,))
-            m = np.asarray(result.u).reshape(len(result.t), -1).shape[1]
+            n_t = len(result.t)
+            m = np.asarray(result.u).reshape(n_t, -1).shape[1]
+            m_cmd = np.asarray(result.u_cmd).reshape(n_t, -1).shape[1]
+            soft = bool(getattr(result.problem, "is_soft", False)) and m_cmd != m
+            cu = "V/s" if soft else iu  # the soft constraint commands w = dx6/dt
             g = _group(h5, "inputs", time)
             lab = _labels(g, "input", input_labels(system, m), "input of each column")
-            _dataset(g, "commanded", result.u_cmd, iu,
-                     "controller output before saturation, one column per input",
-                     dims=(time, lab))
+            cmd = lab if m_cmd == m else _labels(
+                g, "command", ["w"] if soft else [f"c{k + 1}" for k in range(m_cmd)],
+                "controller output of each column" + (" (w = dx6/dt, the soft constraint's "
+                                                      "input)" if soft else ""))
+            _dataset(g, "commanded", result.u_cmd, cu,
+                     "controller output before saturation, one column per output"
+                     + (" (w = dx6/dt; the motors get phi(x6))" if soft else ""),
+                     dims=(time, cmd))
             _dataset(g, "applied", result.u, iu, "input applied to the plant",
                      dims=(time, lab))
             g = _group(h5, "gains", time)
-            lab = _labels(g, "input", input_labels(system, m), "input of each row of K")
+            rows = np.shape(result.K)[1] if np.ndim(result.K) == 3 else m
+            klab = (_labels(g, "input", input_labels(system, m), "input of each row of K")
+                    if rows == m else
+                    _labels(g, "command", ["w"] if soft else [f"c{k + 1}" for k in range(rows)],
+                            "controller output of each row of K"))
             st = _labels(g, "state", [n for n, _, _ in table][:np.shape(result.K)[-1]],
                          "state of each column of K")
-            K = _dataset(g, "K", result.K, f"{iu} per state unit",
-                         "feedback gain used at each sample, u = -K x", dims=(time, lab, st))
-            K.attrs["units_by_state"] = [f"{iu}/({u})" for _, u, _ in table][:K.shape[-1]]
+            K = _dataset(g, "K", result.K, f"{cu} per state unit",
+                         "feedback gain used at each sample, u = -K x", dims=(time, klab, st))
+            K.attrs["units_by_state"] = [f"{cu}/({u})" for _, u, _ in table][:K.shape[-1]]
     return path
 
 
