@@ -7,6 +7,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+import yaml
 from typer.testing import CliRunner
 
 from twrctl.cli.main import app
@@ -61,6 +62,7 @@ def test_map_writes_hdf5_and_png_with_the_structure(tmp_path):
         assert h5.attrs["model_form"] == "A" and h5.attrs["kind"] == "ctrb"
         assert h5.attrs["scenario_name"] == "TWR EV3, freezing control, Model A, no saturation"
         assert "tolerance" in h5 and h5["sigma_ratio"].attrs["units"] == "1"
+        assert json.loads(h5.attrs["scenario_json"]) == yaml.safe_load(h5.attrs["scenario"])
     import xarray as xr  # the grid is each field's coordinates, as xarray users expect
 
     with xr.open_dataset(out, engine="h5netcdf") as ds:

@@ -88,6 +88,7 @@ def test_cli_roa_compare_writes_map_and_picture(tmp_path):
         codes = json.loads(f.attrs["codes"])
         assert codes["0"] == "stabilised"
         names = [f[f"maps/{k}"].attrs["name"] for k in ("0", "1")]
+        assert json.loads(f["maps/0"].attrs["scenario_json"])["controller"]["kind"] == "freezing"
         assert "LQR" in names[1] and "freezing" in names[0]
         for k in ("0", "1"):
             v = f[f"maps/{k}/verdict"][:]

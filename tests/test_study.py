@@ -229,6 +229,7 @@ def test_outputs_table_csv_hdf5_png(tmp_path):
         assert json.loads(f["record"][0])["status"] == "ok"
         assert list(f["axes/0/labels"].asstr()[:]) == ["8.3", "12"]
         assert "saturation.vmax" in f.attrs["study"]
+        assert json.loads(f.attrs["base_scenario_json"])["controller"]["kind"] == "lqr"
     import xarray as xr  # the axes' labels are the cells' coordinates
 
     with xr.open_dataset(tmp_path / "out" / "t.h5", engine="h5netcdf") as ds:

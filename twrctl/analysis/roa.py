@@ -191,6 +191,7 @@ def write_roa(path: Path, maps: list[RoaMap], command: str = "") -> None:
             g["pitch_deg"], g["rate_deg_s"] = pitch, rate  # hard links, no copies
             g.attrs.update(name=m.name, source=m.source,
                            scenario=yaml.safe_dump(m.scenario, sort_keys=False),
+                           scenario_json=json.dumps(m.scenario, default=str),
                            stabilised_fraction=float(m.stabilised.mean()))
             d = g.create_dataset("verdict", data=m.verdict, compression="gzip")
             d.attrs.update(units="1", description="verdict code per (rate, pitch); codes "

@@ -790,6 +790,7 @@ def write_hdf5(path: Path, study: Study, run: StudyRun, rows: list[Row]) -> None
                         "command": study.command(), "twrctl_version": code_version(),
                         "compute": json.dumps(study.spec.compute.model_dump()),
                         "base_scenario": yaml.safe_dump(study.base_resolved, sort_keys=False),
+                        "base_scenario_json": json.dumps(study.base_resolved, default=str),
                         "created": _dt.datetime.now(_dt.timezone.utc).isoformat()})
 
 

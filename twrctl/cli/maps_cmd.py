@@ -240,7 +240,9 @@ def controllability_map(
         result.overlay = stats
     import yaml
 
-    cm.save(out, result, attrs={"scenario": yaml.safe_dump(resolved_dict(sc), sort_keys=False),
+    resolved = resolved_dict(sc)
+    cm.save(out, result, attrs={"scenario": yaml.safe_dump(resolved, sort_keys=False),
+                                "scenario_json": json.dumps(resolved, default=str),
                                 "scenario_name": sc.name, "scenario_file": str(scenario)})
     files = [out]
     if not no_figure:
