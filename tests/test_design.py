@@ -75,6 +75,13 @@ def test_soft_design_is_six_states_and_writes_mat(tmp_path):
     assert m["closed_loop_poles"].dtype.kind == "c" and len(m["closed_loop_poles"]) == 6
 
 
+def test_design_uses_the_design_parameters():
+    d = design(THESIS / "twr-ev3-uncertain-lqg-hard-8v3.yaml")
+    nominal = design(THESIS / "twr-ev3-lqg-hard-8v3.yaml")
+    assert "on the design parameters (design:)" in d["linearisation"]
+    assert d["K_si"] == nominal["K_si"]  # designed on the nominal robot, run on +10 %
+
+
 def test_cartpole_and_json_file(tmp_path):
     out = tmp_path / "d.json"
     d = design(THESIS / "cartpole-lqr.yaml", "-o", out)

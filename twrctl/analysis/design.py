@@ -104,6 +104,8 @@ def design(problem: Problem, pitch_deg: float = 0.0, rate_deg_s: float = 0.0,
     if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
         raise DesignError(f"the model is not defined at {where} (a division by zero of "
                           f"model form {problem.form}); choose another state")
+    if not np.array_equal(np.asarray(problem.plant_const), np.asarray(problem.design_const)):
+        what += "; on the design parameters (design:), not the simulated plant's"
     poles = np.linalg.eigvals(A - B @ K)
     poles = poles[np.lexsort((poles.imag, poles.real))]
     table = state_table(problem.system, A.shape[0])
