@@ -75,6 +75,17 @@ def test_soft_design_is_six_states_and_writes_mat(tmp_path):
     assert m["closed_loop_poles"].dtype.kind == "c" and len(m["closed_loop_poles"]) == 6
 
 
+def test_lqg_design_prints_the_kalman_filter_with_the_thesis_pk():
+    from test_estimation import PK_EV3
+
+    d = design(THESIS / "twr-ev3-lqg.yaml")
+    e = d["estimator"]
+    np.testing.assert_allclose(e["Pk_si"], PK_EV3, atol=6e-5)  # appendix A.5.7
+    np.testing.assert_allclose(e["L_si"], np.array(e["Pk_si"]) @ np.linalg.inv(e["Rk_si"]))
+    assert all(p["real_per_s"] < 0 for p in e["poles"])
+    assert design(THESIS / "twr-ev3-lqr.yaml")["estimator"] is None
+
+
 def test_design_uses_the_design_parameters():
     d = design(THESIS / "twr-ev3-uncertain-lqg-hard-8v3.yaml")
     nominal = design(THESIS / "twr-ev3-lqg-hard-8v3.yaml")

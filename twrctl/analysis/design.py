@@ -42,6 +42,7 @@ class Design:
     K: np.ndarray
     P: np.ndarray
     poles: np.ndarray
+    estimator: dict | None = None  # LQG: the Kalman filter, as control.lqe reports it
 
     def as_dict(self) -> dict:
         return {"linearisation": self.linearisation, "at": self.at, "states": self.states,
@@ -49,8 +50,30 @@ class Design:
                 "input_units": self.input_units,
                 **{f"{k}_si": np.asarray(getattr(self, k), float).tolist()
                    for k in ("A", "B", "Q", "R", "K", "P")},
-                "closed_loop_poles": [{"real_per_s": float(p.real), "imag_rad_s": float(p.imag)}
-                                      for p in self.poles]}
+                "closed_loop_poles": _poles(self.poles), "estimator": self.estimator}
+
+
+def _poles(p: np.ndarray) -> list[dict]:
+    p = p[np.lexsort((p.imag, p.real))]
+    return [{"real_per_s": float(z.real), "imag_rad_s": float(z.imag)} for z in p]
+
+
+def kalman(problem: Problem) -> dict | None:
+    """The LQG's fixed Kalman filter on x1..x4 (C = I, eq. 5.11-5.16): the gain L, the
+    Riccati solution Pk and the filter's poles eig(A4 - L C); None without one."""
+    from ..sim.setup import kalman_gain
+
+    est = problem.estimator
+    if est.kind != "kalman":
+        return None
+    A4 = linearised(problem)[0][:4, :4]
+    L, Pk = kalman_gain(A4, est.Qk, est.Rk, est.riccati)
+    conv = ("thesis: Pk from lqr(A4, C', Qk, Rk), the control-form CARE"
+            if est.riccati == "thesis" else "dual: the filter CARE A P + P A' - ...")
+    return {"kind": "kalman", "riccati": conv, "Qk_si": np.asarray(est.Qk).tolist(),
+            "Rk_si": np.asarray(est.Rk).tolist(), "L_si": np.asarray(L).tolist(),
+            "Pk_si": np.asarray(Pk).tolist(),
+            "poles": _poles(np.linalg.eigvals(A4 - L))}
 
 
 def _state(problem: Problem, pitch_deg: float, rate_deg_s: float) -> np.ndarray:
@@ -108,10 +131,12 @@ def design(problem: Problem, pitch_deg: float = 0.0, rate_deg_s: float = 0.0,
         what += "; on the design parameters (design:), not the simulated plant's"
     poles = np.linalg.eigvals(A - B @ K)
     poles = poles[np.lexsort((poles.imag, poles.real))]
+    est = kalman(problem)
     table = state_table(problem.system, A.shape[0])
     inputs = ["w (x6 rate)"] if soft_on else input_labels(problem.system, B.shape[1])
     return Design(what, at, [n for n, _, _ in table], [u for _, u, _ in table], inputs,
-                  "V/s" if soft_on else input_units(problem.system), A, B, Q, R, K, P, poles)
+                  "V/s" if soft_on else input_units(problem.system), A, B, Q, R, K, P, poles,
+                  est)
 
 
 def linearised(problem: Problem):

@@ -276,6 +276,16 @@ class DesignAt(_Doc):
     x6_V: Optional[float] = F("V", "soft constraint: x6 of the frozen model", None)
 
 
+class DesignEstimator(_Doc):
+    kind: Literal["kalman"] = F(None, "the LQG's fixed-gain filter on x1..x4 (C = I)")
+    riccati: str = F(None, "which Riccati equation gives Pk (the thesis's or the dual)")
+    Qk_si: list[list[float]] = F("SI", "process noise weight")
+    Rk_si: list[list[float]] = F("SI", "measurement noise weight")
+    L_si: list[list[float]] = F("SI", "filter gain, xhat' = A xhat + B u + L (y - xhat)")
+    Pk_si: list[list[float]] = F("SI", "its Riccati solution")
+    poles: list[Pole] = F(None, "eigenvalues of A4 - L")
+
+
 class Design(Head):
     command: Literal["design"]
     scenario: str = F(None, "scenario name")
@@ -294,6 +304,8 @@ class Design(Head):
     K_si: list[list[float]] = F("SI", "gain, u = -K x (m x n), as control.lqr")
     P_si: list[list[float]] = F("SI", "stabilising CARE solution (n x n)")
     closed_loop_poles: list[Pole] = F(None, "eigenvalues of A - B K")
+    estimator: Optional[DesignEstimator] = F(None, "LQG: the Kalman filter, as control.lqe "
+                                                   "reports it", None)
     output: Optional[str] = F(None, "file written with -o (.json or .mat)", None)
 
 

@@ -39,6 +39,11 @@ def _matrix(name: str, M, unit: str = "") -> str:
     return f"{name}{(' [' + unit + ']') if unit else ''} =\n{body}"
 
 
+def _poles(z) -> str:
+    return ", ".join(f"{p.real:.6g}" + (f" {'+' if p.imag >= 0 else '-'} {abs(p.imag):.6g}j"
+                                        if p.imag else "") for p in z)
+
+
 @app.command("design")
 @guarded
 def design_cmd(
@@ -77,7 +82,10 @@ def design_cmd(
         if output.suffix.lower() == ".mat":
             from ..io.matlab import save_mat
 
-            mat = {k: v for k, v in data.items() if k not in ("closed_loop_poles", "output")}
+            mat = {k: v for k, v in data.items()
+                   if k not in ("closed_loop_poles", "output", "estimator")}
+            if d.estimator is not None:
+                mat["estimator"] = {k: v for k, v in d.estimator.items() if k != "poles"}
             mat["closed_loop_poles"] = d.poles.astype(complex)
             save_mat(output, mat)
         else:
@@ -93,8 +101,14 @@ def design_cmd(
                   f"; inputs: {', '.join(d.inputs)} [{d.input_units}]", highlight=False)
     for name, M in (("A", d.A), ("B", d.B), ("Q", d.Q), ("R", d.R), ("K", d.K), ("P", d.P)):
         console.print(_matrix(name, M), highlight=False)
-    poles = ", ".join(f"{p.real:.6g}" + (f" {'+' if p.imag >= 0 else '-'} {abs(p.imag):.6g}j"
-                                         if p.imag else "") for p in d.poles)
-    console.print(f"closed-loop poles (eig(A - B K)) [1/s]: {poles}", highlight=False)
+    console.print(f"closed-loop poles (eig(A - B K)) [1/s]: {_poles(d.poles)}",
+                  highlight=False)
+    if d.estimator is not None:
+        e = d.estimator
+        console.print(f"Kalman filter on x1..x4, C = I ({e['riccati']}):", highlight=False)
+        for name in ("Qk", "Rk", "L", "Pk"):
+            console.print(_matrix(name, e[f"{name}_si"]), highlight=False)
+        z = np.array([complex(p["real_per_s"], p["imag_rad_s"]) for p in e["poles"]])
+        console.print(f"filter poles (eig(A4 - L)) [1/s]: {_poles(z)}", highlight=False)
     if output is not None:
         console.print(f"design written to {output}", highlight=False)
