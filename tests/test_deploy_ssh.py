@@ -24,6 +24,7 @@ from typer.testing import CliRunner
 from ev3_fakebrick import FakeBrick, LockstepSim, lqr_table
 from sshd import keygen, start_sshd
 
+from twrctl.cli import contract
 from twrctl.cli.main import app
 from twrctl.deploy import DeployError
 from twrctl.deploy import ev3 as dep
@@ -70,6 +71,8 @@ def test_deploy_uploads_verifies_and_switches_current(brick, tmp_path):
     res = cli("deploy", "ev3", table_file(tmp_path), *brick.args(home), "--json")
     assert res.exit_code == 0, res.output
     out = json.loads(res.stdout.strip().splitlines()[-1])
+    contract.validate(out)  # the --json contract
+    assert out["table"]["grid"]["x3_deg"].keys() == {"lo", "hi", "step"}
     vid = out["version"]
     assert current(home) == f"versions/{vid}" and not (home / "previous").exists()
     folder = home / "versions" / vid
@@ -108,8 +111,10 @@ def test_redeploy_keeps_previous_and_rollback_restores_it(brick, tmp_path):
     assert current(home) == f"versions/{vb}" and os.readlink(home / "previous") == \
         f"versions/{va}"
     assert json.loads((home / "current" / "config.json").read_text())["fall_limit_deg"] == 30
-    r = cli("deploy", "ev3", *brick.args(home), "--rollback")
+    r = cli("deploy", "ev3", *brick.args(home), "--rollback", "--status", "--json")
     assert r.exit_code == 0, r.output
+    doc = contract.validate(json.loads(r.stdout.splitlines()[-1]))
+    assert doc.current == va and doc.status.current == va and va in doc.status.versions
     assert current(home) == f"versions/{va}" and not (home / "previous").exists()
     assert json.loads((home / "current" / "table.json").read_text())["lookup"] == "nearest"
     again = cli("deploy", "ev3", *brick.args(home), "--rollback")
@@ -319,6 +324,7 @@ def test_run_and_fetch_log_over_ssh(brick, tmp_path):
             "--json")
     assert r.exit_code == 0, r.output
     out = json.loads(r.stdout.splitlines()[-1])
+    contract.validate(out)
     assert out["exit_code"] == 0 and out["stop"] == "ended normally"
     log = out["log"]
     assert log["stop"]["reason"] == "duration" and log["loops"] > 20
@@ -355,6 +361,7 @@ def test_stop_interrupts_a_running_controller(brick, tmp_path):
             tmp_path / "logs", "--json")
     th.join(30)
     assert r.exit_code == 0, r.output
+    assert contract.validate(json.loads(r.stdout.splitlines()[-1])).stopped is True
     assert done["rc"] == 0
     text = (home / "logs" / os.readlink(home / "logs" / "latest")).read_text()
     assert '"reason": "stopped"' in text and "SIGINT" in text

@@ -30,7 +30,7 @@ from .jsondoc import SCHEMA_VERSION, document, dumps, emit  # noqa: F401 - the w
 UNIT_SUFFIX = {"deg": "_deg", "deg/s": "_deg_s", "rad": "_rad", "s": "_s", "V": "_V",
                "N": "_N", "m": "_m", "V/s": "_V_s", "bytes": "_bytes", "%": "_pct",
                "SI": "_si", "V/(rad s)": "_V_per_rad_s", "1/s": "_per_s",
-               "rad/s": "_rad_s"}
+               "rad/s": "_rad_s", "ms": "_ms"}
 DIMENSIONLESS = "1"
 STUDY_UNIT = "value_units"  # the unit named by the document's value_units key
 
@@ -321,13 +321,63 @@ class Export(Head):
 
 # ------------------------------------------------------------------ deploy
 
-class Deploy(Head):
-    """``deploy ev3 --json``: the keys depend on the action (see its --help)."""
+class DeployTable(_Doc):
+    sha256: str = F(None, "checksum of the gains")
+    period_s: Optional[float] = F("s", "controller period")
+    vmax_V: Optional[float] = F("V", "voltage limit")
+    lookup: str = F(None, "nearest | bilinear")
+    gain_count: int = F(DIMENSIONLESS, "gains per cell")
+    K5_V_per_rad_s: Optional[float] = F("V/(rad s)", "the fixed K5")
+    grid: dict[str, Grid] = F(None, "x3_deg and x4_deg_s: {lo, hi, step}")
+    controller: Optional[str] = F(None, "controller kind")
+    model: Optional[str] = F(None, "model form")
+    scenario: Optional[str] = F(None, "scenario name")
 
-    model_config = ConfigDict(extra="allow")
+
+class DeployLog(_Doc):
+    log: str = F(None, "the fetched log file")
+    loops: int = F(DIMENSIONLESS, "control loops logged")
+    duration_s: float = F("s", "length of the run")
+    stop: Optional[dict[str, Any]] = F(None, "the program's stop record (reason, ...)")
+    table_sha256: Optional[str] = F(None, "table the run used")
+    period_s: Optional[float] = F("s", "controller period")
+    dt_mean_ms: Optional[float] = F("ms", "mean loop period")
+    dt_max_ms: Optional[float] = F("ms", "longest loop period")
+    busy_mean_ms: Optional[float] = F("ms", "mean computing time per loop")
+    busy_max_ms: Optional[float] = F("ms", "longest computing time")
+    peak_pitch_deg: Optional[float] = F("deg", "largest |pitch|")
+
+
+class DeployStatus(_Doc):
+    root: str = F(None, "deploy folder on the brick")
+    current: Optional[str] = F(None, "current version")
+    previous: Optional[str] = F(None, "previous version")
+    versions: list[str] = F(None, "versions on the brick")
+    latest_log: Optional[str] = F(None, "latest run log")
+    running_pid: Optional[int] = F(DIMENSIONLESS, "pid of a running controller")
+
+
+class Deploy(Head):
+    """``deploy ev3 --json``: the keys present depend on the actions asked for."""
+
     command: Literal["deploy ev3"]
     host: str = F(None, "the brick")
     dir: str = F(None, "deploy folder on the brick")
+    version: Optional[str] = F(None, "the version deployed", None)
+    table: Optional[DeployTable] = F(None, "the table sent", None)
+    size_bytes: Optional[int] = F("bytes", "bytes sent", None)
+    plan: Optional[list[str]] = F(None, "--dry-run: what would be done", None)
+    previous: Optional[str] = F(None, "the version before", None)
+    unchanged: Optional[bool] = F(None, "the same bundle was already current", None)
+    removed: Optional[list[str]] = F(None, "old versions pruned (--keep)", None)
+    rolled_back_from: Optional[str] = F(None, "--rollback: the version left", None)
+    current: Optional[str] = F(None, "--rollback: the version now current", None)
+    stopped: Optional[bool] = F(None, "--stop: a controller was running", None)
+    exit_code: Optional[int] = F(DIMENSIONLESS, "--run: the program's exit code", None)
+    stop: Optional[str] = F(None, "--run: what the exit code means", None)
+    log: Optional[DeployLog] = F(None, "--fetch-log: the log's summary", None)
+    figure: Optional[str] = F(None, "--figure: the picture of the log", None)
+    status: Optional[DeployStatus] = F(None, "--status", None)
 
 
 MODELS: dict[str, type[Head]] = {m.model_fields["command"].annotation.__args__[0]: m

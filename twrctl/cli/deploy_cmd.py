@@ -50,6 +50,17 @@ def _user_errors(fn):
     return wrapper
 
 
+def _table_json(t: dict) -> dict:
+    """The brick table's summary in the --json contract's terms (units in the keys, the
+    grid as {lo, hi, step})."""
+    (lo3, hi3, st3), (lo4, hi4, st4) = t["grid"]
+    return {"sha256": t["sha256"], "period_s": t["period_s"], "vmax_V": t["vmax"],
+            "lookup": t["lookup"], "gain_count": t["gains"], "K5_V_per_rad_s": t["K5"],
+            "grid": {"x3_deg": {"lo": lo3, "hi": hi3, "step": st3},
+                     "x4_deg_s": {"lo": lo4, "hi": hi4, "step": st4}},
+            "controller": t["controller"], "model": t["model"], "scenario": t["scenario"]}
+
+
 def _password(ask: bool) -> str | None:
     if ask:
         return getpass.getpass("password for the brick: ")
@@ -142,7 +153,7 @@ def ev3(
     if duration is not None and not duration > 0:
         raise UserError("--duration must be > 0 seconds")
     if plot is not None and not fetch_log:
-        raise UserError("--plot needs --fetch-log")
+        raise UserError("--figure needs --fetch-log")
     quiet = as_json
     say = (lambda msg: None) if quiet else (lambda msg: err_console.print(msg, highlight=False))
     summary: dict = {"host": host, "dir": folder}
@@ -161,7 +172,7 @@ def ev3(
         settings.setdefault("log_dir", "../../logs")  # versions/<id>/ -> <dir>/logs
         bundle = dep.make_bundle(src.doc, settings, src.label)
         t = bundle.table
-        summary.update(version=bundle.version, table=t, bytes=bundle.size)
+        summary.update(version=bundle.version, table=_table_json(t), size_bytes=bundle.size)
         say(f"table {t['sha256'][:12]}: {t['controller']} on model {t['model']}, period "
             f"{t['period_s'] * 1e3:g} ms, vmax {t['vmax']:g} V, {t['lookup']} lookup")
     if dry_run:
