@@ -137,6 +137,16 @@ def test_map_figure_legends_and_titles():
     _legends_clear(fig)
 
 
+def test_six_state_map_figure_titles():
+    sc = load(THESIS / "twr-ev3-freezing-A-soft-8v3.yaml")
+    spec = cm.spec_from_problem(problem_from_scenario(sc), n_states=6)
+    axes = [cm.parse_axis("-90:90:7n", "x3", "deg"), cm.parse_axis("-200:200:7n", "x4", "deg/s"),
+            cm.parse_axis("-1e16:1e16:5n", "x6", "V")]
+    fig = plots.map_figure(cm.compute_map(spec, axes), title=f"{sc.name}: {spec.describe()}")
+    _texts_ok(fig)
+    _legends_clear(fig)
+
+
 def test_sweep_figure_legend_and_title():
     trials = [Trial(a, "stabilised" if a <= 42.9 else "diverged", 1.0, ph) for a, ph in
               ((0, "coarse"), (10, "coarse"), (20, "coarse"), (30, "coarse"), (40, "coarse"),
