@@ -121,6 +121,8 @@ class SweepAngle(Head):
     thesis_max_angle_deg: Optional[float] = F("deg", "the thesis's value", None)
     output: str = F(None, "JSON file of the tried angles (this document)")
     figure: Optional[str] = F(None, "picture of the tried angles", None)
+    interrupted: Optional[bool] = F(None, "the file of a sweep stopped by Ctrl-C: the "
+                                          "verdicts so far, no answer", None)
 
 
 # ------------------------------------------------------------------ controllability-map

@@ -219,8 +219,11 @@ def sweep_angle(
                             progress=lambda d, tot: prog.update(task, completed=d, total=tot))
         except KeyboardInterrupt:  # keep the verdicts already paid for
             partial = {"scenario": sc.name, "interrupted": True, "max_angle_deg": None,
+                       "first_unstable_deg": None, "lo_deg": lo, "hi_deg": hi, "tol_deg": tol,
+                       "monotone": True, "note": "interrupted before the search ended",
                        "trials": [t.as_dict() for t in sorted(tried,
-                                                             key=lambda t: t.angle_deg)]}
+                                                             key=lambda t: t.angle_deg)],
+                       "output": str(out)}
             write_text(out, dumps("sweep-angle", partial, indent=2))
             err_console.print(f"interrupted: the {len(tried)} verdicts so far are in {out}")
             raise typer.Exit(130)
