@@ -54,6 +54,7 @@ def _commands(tmp: Path):
                                 "--set", "simulation.duration=2", "-o", tmp / "m.h5"],
         "lut": ["lut", ROBOT_A, "-o", tmp / "k.json"],
         "study": ["study", _study(tmp), "-o", tmp / "st.h5", "-j", "1", "--no-cache"],
+        "study --dry-run": ["study", _study(tmp), "--dry-run", "--no-cache"],
         "roa": ["roa", THESIS / "twr-ev3-lqr-hard-8v3.yaml", "--pitch", "0:30:30", "--rate",
                 "0:0:1", "--set", "simulation.duration=3", "-j", "1", "--no-cache",
                 "-o", tmp / "r.h5"],
@@ -79,8 +80,8 @@ def test_every_command_has_a_model_and_a_document(documents):
 
 
 @pytest.mark.parametrize("name", ["simulate", "simulate soft", "sweep-angle",
-                                  "controllability-map", "lut", "study", "roa", "design",
-                                  "export", "deploy ev3"])
+                                  "controllability-map", "lut", "study", "study --dry-run",
+                                  "roa", "design", "export", "deploy ev3"])
 def test_document_validates_against_its_model(documents, name):
     doc = documents[name]
     assert doc["schema_version"] == contract.SCHEMA_VERSION == 1

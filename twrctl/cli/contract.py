@@ -20,6 +20,7 @@ of keys (generated from these models by :func:`markdown_table`).
 """
 from __future__ import annotations
 
+import re
 from typing import Any, Literal, Optional, Union
 
 from pydantic import BaseModel, ConfigDict, Field
@@ -236,6 +237,19 @@ class Study(Head):
     figure: str = F(None, "picture")
 
 
+class PlannedCell(_Doc):
+    labels: dict[str, str] = F(None, "axis name -> label of the cell")
+    status: Literal["cached", "to compute", "error"] = F(None, "what a run would do")
+    error: Optional[str] = F(None, "why the cell does not validate")
+
+
+class StudyPlan(Head):
+    command: Literal["study --dry-run"]
+    study: str = F(None, "study name")
+    cells: int = F(DIMENSIONLESS, "cells in the study")
+    rows: list[PlannedCell] = F(None, "every cell")
+
+
 # ------------------------------------------------------------------ roa
 
 class RoaBand(_Doc):
@@ -384,7 +398,7 @@ class Deploy(Head):
 
 MODELS: dict[str, type[Head]] = {m.model_fields["command"].annotation.__args__[0]: m
                                  for m in (Simulate, SweepAngle, ControllabilityMap, Lut,
-                                           Study, Roa, Design, Export, Deploy)}
+                                           Study, StudyPlan, Roa, Design, Export, Deploy)}
 
 
 def validate(doc: dict) -> Head:
@@ -398,7 +412,8 @@ def validate(doc: dict) -> Head:
 def json_schema(command: str) -> dict:
     schema = MODELS[command].model_json_schema()
     schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
-    schema["$id"] = f"twrctl/{command.replace(' ', '-')}/v{SCHEMA_VERSION}"
+    slug = re.sub(r"[^a-z0-9]+", "-", command).strip("-")
+    schema["$id"] = f"twrctl/{slug}/v{SCHEMA_VERSION}"
     return schema
 
 

@@ -115,8 +115,16 @@ def study(
     if dry_run:
         with _resources("local", 1, None, None, cache_dir, no_cache) as (_, cache):
             hit = cache.get_many(c.key for c in st.cells if c.key)
-        for c in st.cells:
-            state = "error" if c.error else ("cached" if c.key in hit else "to compute")
+        states = ["error" if c.error else ("cached" if c.key in hit else "to compute")
+                  for c in st.cells]
+        if as_json:
+            emit("study --dry-run", {
+                "study": st.spec.name, "cells": n,
+                "rows": [{"labels": {a.name: lab for a, lab in zip(st.axes, c.labels)},
+                          "status": state, "error": c.error or None}
+                         for c, state in zip(st.cells, states)]})
+            return
+        for c, state in zip(st.cells, states):
             console.print(f"  {', '.join(c.labels)}: {state}", highlight=False)
         return
     announce_compile()
