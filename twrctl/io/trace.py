@@ -13,7 +13,8 @@ Layout (every dataset has ``units`` and ``description`` attributes)::
     /inputs/command            (1,)        soft constraint: the label of the one command w
                                            (dx6/dt, V/s), which differs from the m inputs
     /gains/K                   (N, m, n)   gain used at each sample (u = -K x)
-    /gains/input, /gains/state (m,), (n,)  labels of K's rows and columns
+    /gains/input, /gains/state (m,), (n,)  labels of K's rows and columns (gains/command
+                                           with the soft constraint's single row)
     attrs: twrctl_version, scenario (YAML, all defaults filled in), scenario_json
            (the same as JSON, for MATLAB's jsondecode), verdict, verdict_time,
            metrics (JSON), created, time_units
