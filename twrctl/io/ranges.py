@@ -16,7 +16,7 @@ import re
 from dataclasses import dataclass
 
 SYNTAX = "LO:HI:STEP (a step) or LO:HI:Nn (N values, e.g. -90:90:401n)"
-_RANGE = re.compile(r"^\s*([^:]+):([^:]+):([^:]+?)(n?)\s*$")
+_RANGE = re.compile(r"^\s*([^:]+):([^:]+):([^:]+?)([nN]?)\s*$")
 
 
 @dataclass(frozen=True)
