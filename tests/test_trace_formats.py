@@ -60,7 +60,7 @@ def test_xarray_opens_every_group_with_time_as_its_coordinate(traces, which):
             assert "time" in ds.coords and np.array_equal(ds["time"].values, t)
             for name, var in ds.data_vars.items():
                 assert var.dims[0] == "time", (g, name)
-                assert var.attrs["units"], (g, name)
+                assert var.attrs["units"] and var.attrs["long_name"], (g, name)
         finally:
             ds.close()
     inp = xr.open_dataset(path, engine="h5netcdf", group="inputs")

@@ -112,6 +112,7 @@ def _dataset(group, name, data, units, description, dims=None):
                               shuffle=bool(data.size))
     ds.attrs["units"] = units
     ds.attrs["description"] = description
+    ds.attrs["long_name"] = description.split(",")[0]  # xarray's (CF) plot label
     if dims is not None:
         _attach(ds, *dims)
     return ds
