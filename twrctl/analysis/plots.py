@@ -63,9 +63,6 @@ def new_figure(w: float, h: float) -> Figure:
     return fig
 
 
-_figure = new_figure
-
-
 def save_figure(fig: Figure, path, dpi: int = DPI) -> Path:
     """Write ``fig`` atomically in the format of ``path``'s suffix."""
     path = Path(path)
@@ -73,9 +70,6 @@ def save_figure(fig: Figure, path, dpi: int = DPI) -> Path:
     with atomic_path(path, suffix=f".{fmt}.tmp") as tmp:
         fig.savefig(tmp, format=fmt, dpi=dpi)
     return path
-
-
-_save = save_figure
 
 
 def fit_text(text: str, width_in: float, fontsize: float, max_lines: int = 2) -> str:
@@ -254,7 +248,7 @@ def _section(result: cm.MapResult, fixed: str):
 
 def plot_map(result: cm.MapResult, out_png, title: str | None = None) -> Path:
     """Rank, sigma ratio and loss-of-rank class of a map; a trajectory when overlaid."""
-    return _save(map_figure(result, title), out_png)
+    return save_figure(map_figure(result, title), out_png)
 
 
 def map_figure(result: cm.MapResult, title: str | None = None) -> Figure:
@@ -263,7 +257,7 @@ def map_figure(result: cm.MapResult, title: str | None = None) -> Figure:
     spec = result.spec
     head = title or spec.describe()
     if result.spec.dims == 2:
-        fig = _figure(18, 5.6)
+        fig = new_figure(18, 5.6)
         axs = fig.subplots(1, 3)
         xa, ya = result.axes
         d = result.data
@@ -279,7 +273,7 @@ def map_figure(result: cm.MapResult, title: str | None = None) -> Figure:
                 _draw_path(a, ov["coords"][0], ov["coords"][1], ov.get("deficient"))
             legend_below(axs[0])
     else:
-        fig = _figure(22, 10)
+        fig = new_figure(22, 10)
         axs = fig.subplots(2, 4)
         fig.delaxes(axs[0, 0])
         vol = fig.add_subplot(2, 4, 1, projection="3d")
@@ -432,7 +426,7 @@ def plot_traces(paths_or_traces, out_png, labels=None, title: str | None = None)
     Linear controllers (LQR, LQG) are drawn dashed as in the thesis; x6 of a
     soft-constrained run gets its own panel on a symmetric-log axis.
     """
-    return _save(traces_figure(paths_or_traces, labels, title), out_png)
+    return save_figure(traces_figure(paths_or_traces, labels, title), out_png)
 
 
 def traces_figure(paths_or_traces, labels=None, title: str | None = None) -> Figure:
@@ -458,7 +452,7 @@ def traces_figure(paths_or_traces, labels=None, title: str | None = None) -> Fig
                       for lab, tr in zip(labels, traces)]
     labels = list(labels)
     has_x6 = system == "twr" and any(tr["x"].shape[1] >= 6 for tr in traces)
-    fig = _figure(16, 9.5 if has_x6 else 7.5)
+    fig = new_figure(16, 9.5 if has_x6 else 7.5)
     if has_x6:
         gs = fig.add_gridspec(3, 3, height_ratios=[1, 1, 0.8])
         axs = [fig.add_subplot(gs[r, c]) for r in range(2) for c in range(3)]
@@ -516,7 +510,7 @@ def _trace_vmax(traces) -> float:
 
 def plot_sweep(sweep_result, out_png, title: str | None = None) -> Path:
     """Every tried initial pitch: verdict against angle, and the order they were tried."""
-    return _save(sweep_figure(sweep_result, title), out_png)
+    return save_figure(sweep_figure(sweep_result, title), out_png)
 
 
 def sweep_figure(sweep_result, title: str | None = None) -> Figure:
@@ -525,7 +519,7 @@ def sweep_figure(sweep_result, title: str | None = None) -> Figure:
     outcomes = [o for o in OUTCOME_COLOURS if any(t.outcome == o for t in trials)]
     outcomes += sorted({t.outcome for t in trials} - set(outcomes))
     row = {o: i for i, o in enumerate(outcomes)}
-    fig = _figure(14, 4.8)
+    fig = new_figure(14, 4.8)
     a1, a2 = fig.subplots(1, 2, width_ratios=[1.6, 1])
     for phase, marker in (("coarse", "o"), ("bisect", "^")):
         sel = [t for t in trials if t.phase == phase]
