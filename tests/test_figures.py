@@ -115,8 +115,10 @@ def _legends_clear(fig) -> None:
                 assert not lb.overlaps(d), f"a legend covers a {kind}"
 
 
-def test_trace_figure_legend_and_long_title(trace):
-    fig = plots.traces_figure([trace, trace], labels=["one", "two"], title=LONG + LONG)
+@pytest.mark.parametrize("n", [2, 6])
+def test_trace_figure_legend_and_long_title(trace, n):
+    labels = ["one", "two"] if n == 2 else [f"{k}: {LONG[:90]}" for k in range(n)]
+    fig = plots.traces_figure([trace] * n, labels=labels, title=LONG + LONG)
     _texts_ok(fig)
     _legends_clear(fig)
     assert fig._suptitle.get_text().endswith("\u2026")  # cut, not run off the figure

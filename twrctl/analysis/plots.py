@@ -488,8 +488,10 @@ def traces_figure(paths_or_traces, labels=None, title: str | None = None) -> Fig
         ax6.grid(True, alpha=0.3)
     handles = [Line2D([], [], color=c, ls="--" if _is_linear(tr) else "-", lw=1.5)
                for tr, c in zip(traces, colours)]
-    fig.legend(handles, labels, loc="outside lower center", ncol=min(4, len(labels)),
-               fontsize=9, frameon=False)
+    ncol = min(4, len(labels))
+    chars = max(16, int(fig.get_figwidth() * 72 / (0.6 * 9) / ncol) - 8)
+    fig.legend(handles, [textwrap.fill(lab, chars) for lab in labels],
+               loc="outside lower center", ncol=ncol, fontsize=9, frameon=False)
     plant = "two-wheeled robot" if system == "twr" else "inverted pendulum on a cart"
     if same:
         plant += f" from an initial pitch of {pitches.pop():g} deg"
