@@ -12,8 +12,8 @@ meaning or unit; added keys do not raise it) and ``command``. Rules:
 - grids are ``{lo, hi, step}`` in the unit of their key (``x3_deg``,
   ``x4_deg_s``, ``pitch_deg`` ...), as in twrctl's table files;
 - non-finite numbers are ``null`` (JSON has no NaN);
-- paths of written files are strings (``output``: the main product,
-  ``figure``: the picture).
+- paths of written files are strings: ``output`` the main product (``trace`` for
+  ``simulate``, null with ``--no-trace``), ``figure`` the picture.
 
 ``twrctl schema [COMMAND]`` prints the JSON Schema; ``README.md`` has the table
 of keys (generated from these models by :func:`markdown_table`).
