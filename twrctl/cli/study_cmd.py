@@ -70,8 +70,12 @@ def _study_stem(output: Path | None) -> Path | None:
     return output
 
 
+def _labels(st, labels) -> dict:
+    return {a.name: lab for a, lab in zip(st.axes, labels)}
+
+
 def _row_json(st, r) -> dict:
-    return {"labels": {a.name: lab for a, lab in zip(st.axes, r.labels)},
+    return {"labels": _labels(st, r.labels),
             "status": r.status, "value": r.value, "reference": r.reference,
             "difference": r.difference, "matches": r.matches, "notes": list(r.notes)}
 
@@ -120,7 +124,7 @@ def study(
         if as_json:
             emit("study --dry-run", {
                 "study": st.spec.name, "cells": n,
-                "rows": [{"labels": {a.name: lab for a, lab in zip(st.axes, c.labels)},
+                "rows": [{"labels": _labels(st, c.labels),
                           "status": state, "error": c.error or None}
                          for c, state in zip(st.cells, states)]})
             return
