@@ -26,36 +26,16 @@ RANGE_METAVAR = "LO:HI:STEP|LO:HI:Nn"
 state = {"quiet": False}
 
 
-class Executor(str, enum.Enum):
-    local = "local"
-    dask = "dask"
+def choices(name: str, *values: str) -> type[enum.Enum]:
+    """A str enum of ``values`` (typer shows it as ``<a|b|c>`` and refuses the rest)."""
+    return enum.Enum(name, {v.replace("-", "_"): v for v in values}, type=str)
 
 
-class MapStates(str, enum.Enum):
-    """State count of the TWR's map: 4 (without x5), 5 (thesis), 6 (soft constraint)."""
-
-    four = "4"
-    five = "5"
-    six = "6"
-
-
-class LutFormat(str, enum.Enum):
-    csv = "csv"
-    tidy = "tidy"
-    json = "json"
-    bin = "bin"
-    c = "c"
-    mat = "mat"
-
-
-class LutWhat(str, enum.Enum):
-    gains = "gains"
-    ekf_row = "ekf-row"
-
-
-class Dtype(str, enum.Enum):
-    float64 = "float64"
-    float32 = "float32"
+Executor = choices("Executor", "local", "dask")
+MapStates = choices("MapStates", "4", "5", "6")  # TWR map: without x5, thesis, soft
+LutFormat = choices("LutFormat", "csv", "tidy", "json", "bin", "c", "mat")
+LutWhat = choices("LutWhat", "gains", "ekf-row")
+Dtype = choices("Dtype", "float64", "float32")
 
 
 def GridOpt(flag: str, help: str, default=None):
