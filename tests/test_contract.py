@@ -71,7 +71,9 @@ def documents(tmp_path_factory):
     for name, args in _commands(tmp).items():  # in order: export reads simulate's trace
         r = runner.invoke(app, [str(a) for a in args] + ["--json"])
         assert r.exit_code == 0, (name, r.output)
-        docs[name] = _strict(r.stdout.strip().splitlines()[-1])
+        lines = r.stdout.strip().splitlines()
+        assert len(lines) == 1, (name, r.stdout)  # stdout is the document, nothing else
+        docs[name] = _strict(lines[0])
     return docs
 
 
