@@ -184,6 +184,15 @@ class InterpolationError(_Doc):
     bilinear: list[LookupError_] = F(None, "bilinear lookup, per gain")
 
 
+class LutPeriod(_Doc):
+    profile: Optional[str] = F(None, "the brick timing profile used")
+    period_s: Optional[float] = F("s", "the controller's period")
+    loop_cost_s: Optional[float] = F("s", "one loop's cost on the brick")
+    min_period_s: Optional[float] = F("s", "the shortest period it holds with margin")
+    runs: Optional[bool] = F(None, "the loop fits in the period")
+    holds: Optional[bool] = F(None, "it fits with the profile's margin")
+
+
 class Lut(Head):
     command: Literal["lut"]
     scenario: str = F(None, "scenario name")
@@ -194,8 +203,10 @@ class Lut(Head):
     gain_units: dict[str, str] = F(None, "SI unit of each gain")
     K5_V_per_rad_s: Optional[float] = F("V/(rad s)", "the fixed K5 used with a K1..K4 table")
     grid: dict[str, Grid] = F(None, "x3_deg and x4_deg_s: {lo, hi, step}")
+    design: Optional[str] = F(None, "continuous, or the discrete design the table holds")
+    period: Optional[LutPeriod] = F(None, "can the brick hold the controller's period")
     size_bytes: int = F("bytes", "size of the file written")
-    flash_budget_bytes: int = F("bytes", "the EV3's free flash")
+    storage: str = F(None, "what limits a table on the brick (not its file size)")
     ram_python_bytes: int = F("bytes", "estimated RAM as Python lists on the brick")
     ram_budget_bytes: int = F("bytes", "the EV3's RAM")
     sizes_by_format_bytes: dict[str, int] = F("bytes", "file size in every format")
@@ -362,6 +373,8 @@ class DeployLog(_Doc):
     busy_mean_ms: Optional[float] = F("ms", "mean computing time per loop")
     busy_max_ms: Optional[float] = F("ms", "longest computing time")
     peak_pitch_deg: Optional[float] = F("deg", "largest |pitch|")
+    period_warnings: Optional[int] = F(DIMENSIONLESS, "times the mean period was off the "
+                                                      "design", None)
 
 
 class DeployStatus(_Doc):
@@ -371,6 +384,7 @@ class DeployStatus(_Doc):
     versions: list[str] = F(None, "versions on the brick")
     latest_log: Optional[str] = F(None, "latest run log")
     running_pid: Optional[int] = F(DIMENSIONLESS, "pid of a running controller")
+    stale_pid: Optional[int] = F(DIMENSIONLESS, "pid in a stale pid file", None)
 
 
 class Deploy(Head):
@@ -394,6 +408,12 @@ class Deploy(Head):
     log: Optional[DeployLog] = F(None, "--fetch-log: the log's summary", None)
     figure: Optional[str] = F(None, "--figure: the picture of the log", None)
     status: Optional[DeployStatus] = F(None, "--status", None)
+    profile: Optional[str] = F(None, "the brick timing profile used", None)
+    pid_file: Optional[str] = F(None, "--stop: stopped | stale | none", None)
+    stop_button: Optional[Any] = F(None, "--run: the brick's stop button ended the run", None)
+    replay: Optional[dict[str, Any]] = F(None, "--replay: the log replayed in simulation "
+                                               "(log, loops, rms_*, simulated, plot)", None)
+    probe: Optional[dict[str, Any]] = F(None, "--probe: the measured brick profile", None)
 
 
 MODELS: dict[str, type[Head]] = {m.model_fields["command"].annotation.__args__[0]: m

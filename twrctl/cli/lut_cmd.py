@@ -5,14 +5,12 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
+from rich.markup import escape
 from rich.table import Table
 
 from .jsondoc import emit
-from .main import SetOpt, UserError, app, console, guarded, load_scenario
+from .main import ForceOpt, SetOpt, UserError, app, console, guarded, load_scenario
 from .options import Dtype, GridOpt, LutFormat, LutWhat
-
-FLASH_BUDGET = 5 * 1024 * 1024  # bytes free for files on the EV3 (MODEL_NOTES)
-RAM_BUDGET = 64 * 1024 * 1024  # the brick's RAM
 
 
 def axis_option(text: str | None, name: str, default=None):
@@ -63,11 +61,13 @@ def lut(
     sets: Optional[List[str]] = SetOpt,
     as_json: bool = typer.Option(False, "--json", help="Print the JSON document (twrctl "
                                                        "schema lut)."),
+    force: bool = ForceOpt,
 ):
     """Tabulate K1..K4 (or K5, or the EKF's P row) over a pitch x pitch-rate grid."""
     from ..analysis.lut import THESIS_X3, THESIS_X4, TableBuildError, build_table
     from ..analysis.lut import interpolation_error
     from ..io import lut as io
+    from ..io.timing import BRICK_RAM_BYTES, STORAGE_NOTE, TimingProfileError, period_report
     from ..sim.setup import problem_from_scenario
 
     fmt = fmt.value if fmt is not None else None
@@ -84,41 +84,54 @@ def lut(
         except io.LutError as exc:
             raise UserError(str(exc)) from None
     fmt = fmt or "json"
+    from ..io.limits import MAX_TABLE_CELLS, check_cells
+    from ..io.targets import check_output
+
+    out = check_output(output or Path("results") / f"{scenario.stem}.lut.{io.EXTENSIONS[fmt]}")
     sc = load_scenario(scenario, sets)
     impl = sc.implementation
     g3, g4 = impl.grid.as_tuples() if impl is not None else (THESIS_X3, THESIS_X4)
     g3, g4 = axis_option(x3, "x3", g3), axis_option(x4, "x4", g4)
+    check_cells([round((g[1] - g[0]) / g[2]) + 1 for g in (g3, g4)], "--x3 x --x4",
+                MAX_TABLE_CELLS, force=force)
     try:
         table = build_table(sc, g3, g4, include_k5=k5, what=what, source=str(scenario))
     except TableBuildError as exc:
         raise UserError(f"{scenario}: {exc}") from None
     except io.LutError as exc:
         raise UserError(f"{scenario}: {exc}") from None
-    out = output or Path("results") / f"{scenario.stem}.lut.{io.EXTENSIONS[fmt]}"
     io.write(out, table, fmt, dtype=dtype, prefix=prefix)
     size = out.stat().st_size
     ram = io.ram_bytes_python(table)
     err = interpolation_error(table, problem_from_scenario(sc, source=str(scenario)), what)
+    try:
+        period = period_report(table.meta.get("period_s"),
+                               impl.timing if impl is not None else "none", scenario)
+    except TimingProfileError as exc:
+        raise UserError(f"{scenario}: implementation.timing: {exc}") from None
     summary = {"scenario": sc.name, "output": str(out), "format": fmt,
                "shape": list(table.shape), "gains": table.gain_names,
                "gain_units": io.gain_units(table), "K5_V_per_rad_s": table.K5,
                "grid": io.grid_dict(table),
-               "size_bytes": size, "flash_budget_bytes": FLASH_BUDGET,
-               "ram_python_bytes": ram, "ram_budget_bytes": RAM_BUDGET,
+               "design": table.meta.get("design"), "period": period.as_dict(),
+               "size_bytes": size, "storage": STORAGE_NOTE,
+               "ram_python_bytes": ram, "ram_budget_bytes": BRICK_RAM_BYTES,
                "sizes_by_format_bytes": _sizes(table, dtype), "sha256": table.sha256(),
                "interpolation_error": err}
     if as_json:
         emit("lut", summary)
         return
     n3, n4, g = table.shape
-    console.print(f"[bold]{sc.name}[/]: {what} of {table.meta['controller']} on model "
+    console.print(f"[bold]{escape(sc.name)}[/]: {what} of {table.meta['controller']} on model "
                   f"{table.meta['model']}, {n3} pitches x {n4} rates x {g} "
                   f"({', '.join(table.gain_names)})"
                   + (f", K5 fixed at {table.K5:.6g} V/(rad s)" if table.K5 is not None else ""),
                   highlight=False)
-    console.print(f"wrote {out} ({fmt}, {size:,} bytes = {100 * size / FLASH_BUDGET:.2f} % of "
-                  f"the EV3's ~5 MB free flash; as Python lists about {ram / 1024:,.0f} KiB "
-                  f"= {100 * ram / RAM_BUDGET:.2f} % of its 64 MB RAM)", highlight=False)
+    console.print(f"wrote {escape(str(out))} ({fmt}, {size:,} bytes; {STORAGE_NOTE}; as Python "
+                  f"lists about {ram / 1024:,.0f} KiB = {100 * ram / BRICK_RAM_BYTES:.2f} % of the "
+                  f"brick's 64 MB RAM)", highlight=False)
+    console.print(f"{table.meta.get('design') or 'continuous'} design; {period.describe()}",
+                  highlight=False)
     console.print("other formats: " + ", ".join(f"{k} {v:,} B" for k, v in
                                                 summary["sizes_by_format_bytes"].items()),
                   highlight=False)

@@ -11,10 +11,17 @@ from typing import List, Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
+from rich.text import Text
 
 from .. import __version__
-from ..io.scenario import ScenarioError, load, resolved_dict
+from ..io import interrupts
+from ..io.atomic import WRITTEN, written_since
+from ..io.limits import check_run
+from ..io.messages import InputError, one_line
+from ..io.scenario import load, resolved_dict
+from ..io.targets import check_output, check_outputs
 from .jsondoc import dumps, emit
 from .options import FigureOpt, HiddenAlias, alias, check_figure, progress, quiet
 
@@ -26,32 +33,62 @@ app = typer.Typer(add_completion=True, no_args_is_help=True,
                        "the versioned contract (twrctl schema COMMAND). Grids are "
                        "LO:HI:STEP (a step, e.g. -20:20:1) or LO:HI:Nn (N values, e.g. "
                        "-90:90:401n).")
-console = Console()
-err_console = Console(stderr=True)
+# user text (names, paths, labels) is escaped where it meets markup; never emoji codes
+console = Console(emoji=False)
+err_console = Console(stderr=True, emoji=False)
+
+#: what a force-able limit says (see twrctl.io.limits)
+ForceOpt = typer.Option(False, "--force", help="Run beyond the resource limits "
+                                               "(steps, memory, grid cells, sweep runs).")
 
 
-class UserError(Exception):
+class UserError(InputError):
     """Raised by commands for a mistake the user can fix; printed without traceback."""
 
 
 def fail(message: str, code: int = 2) -> None:
-    err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    """One line on stderr (never read as markup), then exit with ``code``."""
+    err_console.print(Text.assemble(("error:", "bold red"), " ", one_line(message)),
+                      highlight=False, soft_wrap=True)
     raise typer.Exit(code)
 
 
+def report_interrupt(exc: KeyboardInterrupt, written: list[Path]) -> int:
+    """Say what an interrupted command left behind (exactly); the exit code."""
+    term = isinstance(exc, interrupts.Terminated)
+    what = "terminated (SIGTERM)" if term else "interrupted"
+    if written:
+        files = ", ".join(str(p) for p in written)
+        msg = f"{what}: these outputs were written completely: {files}; nothing else was written"
+    else:
+        msg = f"{what}: no output was written"
+    err_console.print(Text(one_line(msg)), highlight=False, soft_wrap=True)
+    return 143 if term else 130
+
+
 def guarded(fn):
-    """Turn user errors into one clear message and exit code 2; Ctrl-C into 130."""
+    """Turn user errors into one clear message and exit code 2; Ctrl-C into 130,
+    SIGTERM into 143, each saying exactly which outputs were written."""
     import functools
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
+        mark = len(WRITTEN)
+        interrupts.acknowledge()
+        interrupts.set_mode("raise")
         try:
-            return fn(*args, **kwargs)
-        except (ScenarioError, UserError) as exc:
+            out = fn(*args, **kwargs)
+            interrupts.check()  # interrupted, but a library swallowed it: still say so
+            return out
+        except InputError as exc:
             fail(str(exc))
-        except KeyboardInterrupt:
-            err_console.print("interrupted: no partial output was written")
-            raise typer.Exit(130)
+        except KeyboardInterrupt as exc:
+            raise typer.Exit(report_interrupt(exc, written_since(mark))) from None
+        except MemoryError:
+            fail("out of memory (a limit of twrctl.io.limits was passed with --force?)", 1)
+        except OSError as exc:  # disk full, file vanished, ...: not a traceback either
+            where = f"{exc.filename}: " if exc.filename else ""
+            fail(f"{where}{exc.strerror or exc}", 1)
     return wrapper
 
 
@@ -64,11 +101,16 @@ def note(message: str) -> None:
     from .options import state
 
     if not state["quiet"]:
-        err_console.print(message, highlight=False, soft_wrap=True)
+        err_console.print(message, markup=False, highlight=False, soft_wrap=True)
 
 
 def warn(message: str) -> None:
-    note(f"[yellow]warning:[/] {message}")
+    """A warning line on stderr (user text in it is not markup; --quiet silences it)."""
+    from .options import state
+
+    if not state["quiet"]:
+        err_console.print(Text.assemble(("warning:", "yellow"), " ", message),
+                          highlight=False, soft_wrap=True)
 
 
 def announce_compile() -> None:
@@ -112,6 +154,7 @@ def simulate(
                                                        "schema simulate)."),
     no_trace: bool = typer.Option(False, "--no-trace", help="Do not write a trace file."),
     record_every: Optional[int] = typer.Option(None, help="Record every N-th step."),
+    force: bool = ForceOpt,
 ):
     """Simulate one scenario, print a summary and write an HDF5 trace."""
     from ..io.trace import write_trace
@@ -121,13 +164,13 @@ def simulate(
 
     if record_every is not None:
         sets = list(sets or []) + [f"simulation.record_every={record_every}"]
+    out = None if no_trace else check_output(output or Path("results") / f"{scenario.stem}.h5")
     sc = load_scenario(scenario, sets)
+    check_run(resolved_dict(sc), record=not no_trace, force=force, source=str(scenario))
     problem = problem_from_scenario(sc, source=str(scenario))
     announce_compile()
-    result = run_sim(problem)
-    out = None
-    if not no_trace:
-        out = output or Path("results") / f"{scenario.stem}.h5"
+    result = run_sim(problem, record=not no_trace)
+    if out is not None:
         write_trace(out, result, resolved_dict(sc))
     summary = {"scenario": sc.name, "verdict": result.verdict.outcome,
                "verdict_time_s": result.verdict.time, "reason": result.verdict.reason,
@@ -137,12 +180,12 @@ def simulate(
         emit("simulate", summary)
         return
     unit = "V" if problem.system == "twr" else "N"
-    t = Table(title=sc.name, show_header=False)
+    t = Table(title=escape(sc.name), show_header=False)
     colour = "green" if result.verdict.stabilised else "red"
     t.add_row("verdict", f"[{colour}]{result.verdict.outcome}[/] "
               f"(t = {result.verdict.time:.4g} s)" if result.verdict.time is not None
               else result.verdict.outcome)
-    t.add_row("", result.verdict.reason)
+    t.add_row("", escape(result.verdict.reason))
     t.add_row("peak pitch", f"{result.metrics['peak_pitch_deg']:.3f} deg")
     t.add_row("peak pitch rate", f"{result.metrics['peak_pitch_rate_deg_s']:.1f} deg/s")
     keys = metric_keys(problem.system, problem.is_soft)
@@ -166,7 +209,7 @@ def simulate(
     t.add_row("wheel excursion" if problem.system == "twr" else "cart excursion",
               f"{pos:.3f} {pos_unit}")
     if out:
-        t.add_row("trace", str(out))
+        t.add_row("trace", escape(str(out)))
     console.print(t)
 
 
@@ -188,36 +231,39 @@ def sweep_angle(
                                                "(default results/<scenario>.sweep.json)."),
     figure: Optional[Path] = FigureOpt("none unless given"),
     plot: Optional[Path] = HiddenAlias("--plot"),
+    force: bool = ForceOpt,
 ):
     """Find the maximum stabilisable initial pitch (coarse scan, then bisection)."""
     from ..analysis.sweep import max_angle
     from ..io.atomic import write_text
     from ..sim.setup import problem_from_scenario
 
+    from ..io.limits import check_sweep
+
     figure = check_figure(alias(figure, plot, "--plot", "--figure"))
+    out = output or Path("results") / f"{scenario.stem}.sweep.json"
+    check_outputs({"-o": out, "--figure": figure})
     sc = load_scenario(scenario, sets)
     sw = sc.sweep
-    lo = sw.lo if lo is None else lo
-    hi = sw.hi if hi is None else hi
-    tol = sw.tol if tol is None else tol
-    coarse_step = sw.coarse_step if coarse_step is None else coarse_step
-    if not lo < hi:
-        raise UserError(f"--lo ({lo:g}) must be below --hi ({hi:g})")
-    if not 0 < tol < hi - lo:
-        raise UserError(f"--tol must be > 0 and below hi - lo, got {tol:g}")
-    if jobs is not None and jobs < 1:
-        raise UserError("--jobs must be >= 1")
+    lo, hi, tol, coarse_step = check_sweep(
+        sw.lo if lo is None else lo, sw.hi if hi is None else hi,
+        sw.tol if tol is None else tol, sw.coarse_step if coarse_step is None else coarse_step,
+        force=force)
+    check_run(resolved_dict(sc), record=False, force=force, source=str(scenario))
+    from ..io.limits import check_jobs
+
+    check_jobs(jobs)
     problem = problem_from_scenario(sc, source=str(scenario))
     announce_compile()
     with progress("sweep", quiet(as_json), "{task.completed} runs") as prog:
         task = prog.add_task("sweep", total=None)
         tried: list = []
-        out = output or Path("results") / f"{scenario.stem}.sweep.json"
         try:
             res = max_angle(problem, lo=lo, hi=hi, tol=tol, coarse_step=coarse_step,
                             jobs=jobs, trials=tried,
                             progress=lambda d, tot: prog.update(task, completed=d, total=tot))
         except KeyboardInterrupt:  # keep the verdicts already paid for
+            interrupts.acknowledge()
             partial = {"scenario": sc.name, "interrupted": True, "max_angle_deg": None,
                        "first_unstable_deg": None, "lo_deg": lo, "hi_deg": hi, "tol_deg": tol,
                        "monotone": True, "note": "interrupted before the search ended",
@@ -225,8 +271,9 @@ def sweep_angle(
                                                              key=lambda t: t.angle_deg)],
                        "output": str(out)}
             write_text(out, dumps("sweep-angle", partial, indent=2))
-            err_console.print(f"interrupted: the {len(tried)} verdicts so far are in {out}")
-            raise typer.Exit(130)
+            err_console.print(f"the {len(tried)} verdicts so far are in {escape(str(out))}",
+                              highlight=False)
+            raise
     data = {"scenario": sc.name, **res.as_dict()}
     if sc.reference.max_angle_deg is not None:
         data["thesis_max_angle_deg"] = sc.reference.max_angle_deg
@@ -243,8 +290,9 @@ def sweep_angle(
         mark = "[green]ok[/]" if tr.outcome == "stabilised" else f"[red]{tr.outcome}[/]"
         console.print(f"  {tr.angle_deg:7.2f} deg  {mark}", highlight=False)
     if res.note:
-        console.print(f"[yellow]note:[/] {res.note}")
-    console.print(f"tried angles saved to {out}" + (f", picture {figure}" if figure else ""))
+        console.print(f"[yellow]note:[/] {escape(res.note)}")
+    console.print(f"tried angles saved to {escape(str(out))}"
+                  + (f", picture {escape(str(figure))}" if figure else ""), highlight=False)
     ans = "none (the lowest angle fails)" if res.max_angle_deg is None else \
         f"{res.max_angle_deg:g} deg"
     ref = (f"  (thesis: {sc.reference.max_angle_deg:g} deg)"
@@ -257,6 +305,29 @@ from . import (deploy_cmd, design_cmd, export_cmd, lut_cmd, maps_cmd,  # noqa: E
                plot_cmd, schema_cmd, study_cmd)
 
 
+def run_app(args: list[str] | None = None) -> int:
+    """The app, with a usage mistake (unknown option, a value of the wrong type, a
+    missing argument) reported like every other bad input: one line, exit code 2."""
+    try:
+        code = app(args=args, standalone_mode=False)
+    except typer.Abort:
+        return 1
+    except typer.TyperException as exc:  # click's exceptions (typer vendors click)
+        if type(exc).__name__ == "NoArgsIsHelpError":  # a bare ``twrctl``: the help
+            exc.show()
+            return int(exc.exit_code)
+        ctx = getattr(exc, "ctx", None)
+        where = ctx.command_path if ctx is not None else "twrctl"
+        usage = any(c.__name__ == "UsageError" for c in type(exc).__mro__)
+        hint = f" (see {where} --help)" if usage else ""
+        message = exc.format_message() if hasattr(exc, "format_message") else str(exc)
+        err_console.print(Text.assemble(("error:", "bold red"), " ",
+                                        one_line(f"{where}: {message}{hint}")),
+                          highlight=False, soft_wrap=True)
+        return int(getattr(exc, "exit_code", 2))
+    return code if isinstance(code, int) else 0
+
+
 def main() -> None:
     """Console entry point: run the app, then exit without the interpreter's teardown.
 
@@ -266,16 +337,22 @@ def main() -> None:
     import os
 
     try:
-        app()
-        code = 0
-    except SystemExit as exc:
-        code = exc.code
+        try:
+            code = run_app()
+        except SystemExit as exc:
+            code = exc.code
+        finally:  # from here a signal just ends the process (the work is done or undone)
+            interrupts.set_mode("exit", "interrupted while exiting (the command had ended)")
+    except KeyboardInterrupt as exc:  # outside a command (option parsing): nothing written
+        code = report_interrupt(exc, [])
+    if interrupts.STATE.received is not None and code in (0, 1, None):
+        code = interrupts.exit_code(interrupts.STATE.received)  # click's "Aborted!" is 1
     if code is not None and not isinstance(code, int):
         print(code, file=sys.stderr)
         code = 1
     from ..analysis.parallel import shutdown_pool
 
-    shutdown_pool()
+    shutdown_pool(interrupted=interrupts.STATE.received is not None)
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(code or 0)
@@ -283,5 +360,5 @@ def main() -> None:
 
 if __name__ == "__main__":  # pragma: no cover
     # run the package's entry (the app the command modules registered on), not this copy
-    from twrctl.cli.main import main as _main
+    from twrctl.cli.entry import main as _main
     _main()

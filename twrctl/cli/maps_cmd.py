@@ -8,10 +8,12 @@ from typing import List, Optional
 
 import numpy as np
 import typer
+from rich.markup import escape
 from rich.table import Table
 
+from ..io.messages import InputError
 from .jsondoc import emit
-from .main import SetOpt, UserError, app, console, guarded, load_scenario
+from .main import ForceOpt, SetOpt, UserError, app, console, guarded, load_scenario
 from .options import (FigureOpt, GridOpt, HiddenAlias, MapStates, alias, check_figure,
                       progress, quiet)
 
@@ -64,8 +66,11 @@ def _trajectory_from_trace(path: Path, sc) -> tuple:
         tr = read_trace(path)
     except FileNotFoundError:
         raise UserError(f"{path}: file not found") from None
-    except (OSError, KeyError) as exc:
-        raise UserError(f"{path}: not a twrctl HDF5 trace ({exc})") from None
+    except InputError:
+        raise
+    except (OSError, KeyError, ValueError) as exc:
+        raise UserError(f"{path}: not a twrctl HDF5 trace ({type(exc).__name__}: "
+                        f"{exc})") from None
     check_trace(tr, sc, path)
     label = (tr.get("scenario") or {}).get("name") or path.stem
     return tr["time"], tr["x"], label
@@ -126,7 +131,8 @@ def _print(result, files, stats) -> None:
         t.add_row("sigma ratio", f"{lo:.3g} .. {hi:.3g}")
     if stats is not None:
         frac = stats["fraction_deficient"]
-        t.add_row("trajectory", f"{stats['label']}: {_pct(stats['deficient_cells'], stats['inside'])}"
+        t.add_row("trajectory", f"{escape(str(stats['label']))}: "
+                  f"{_pct(stats['deficient_cells'], stats['inside'])}"
                   f" of the samples inside the map lie in rank-deficient cells"
                   + (f"; {stats['outside']} of {stats['samples']} samples are outside the map"
                      if stats["outside"] else ""))
@@ -139,7 +145,7 @@ def _print(result, files, stats) -> None:
                      if stats["first_deficient_time_s"] is not None else ""))
         if math.isnan(frac):
             t.add_row("", "[yellow]no sample lies inside the map: widen the grid[/]")
-    t.add_row("files", ", ".join(str(f) for f in files))
+    t.add_row("files", escape(", ".join(str(f) for f in files)))
     console.print(t)
 
 
@@ -180,6 +186,7 @@ def controllability_map(
     sets: Optional[List[str]] = SetOpt,
     as_json: bool = typer.Option(False, "--json", help="Print the JSON document (twrctl "
                                                        "schema controllability-map)."),
+    force: bool = ForceOpt,
 ):
     """Rank of the controllability (or observability) matrix of A(x), B(x) over a grid.
 
@@ -202,6 +209,10 @@ def controllability_map(
     if x6 is not None and states is None:
         states = 6
     sc = load_scenario(scenario, sets)
+    if simulate:
+        from ..io.limits import check_run
+
+        check_run(resolved_dict(sc), record=True, force=force, source=str(scenario))
     problem = problem_from_scenario(sc, source=str(scenario))
     kind = "obsv" if observability else "ctrb"
     try:
@@ -210,17 +221,25 @@ def controllability_map(
     except ValueError as exc:
         raise UserError(str(exc)) from None
     axes = _axes(spec, x3, x4, x6)
+    from ..io.limits import MAX_MAP_CELLS, check_cells
+
     try:
         cm.check_size(spec, axes)
     except ValueError as exc:
         raise UserError(str(exc)) from None
+    check_cells([a.n for a in axes], " x ".join(f"--{a.name}" for a in axes), MAX_MAP_CELLS,
+                force=force)
     traj = None
     if overlay is not None:
         traj = _trajectory_from_trace(overlay, sc)
     own = cm.spec_from_problem(problem).n_states  # the scenario's own system size
     suffix = kind if spec.n_states == own else f"{kind}-{spec.n_states}state"
-    out = output or Path("results") / f"{scenario.stem}.{suffix}.h5"
+    from ..io.targets import check_output, check_outputs
+
+    out = check_output(output or Path("results") / f"{scenario.stem}.{suffix}.h5")
     out_png = figure or out.with_suffix(".png")
+
+    check_outputs({"-o": out, "--figure": None if no_figure else out_png})
     with progress("map", quiet(as_json), "{task.percentage:>3.0f} %") as prog:
         task = prog.add_task("map", total=None)
         result = cm.compute_map(spec, axes,

@@ -8,10 +8,11 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
+from rich.markup import escape
 
 from .jsondoc import emit
-from .main import (SetOpt, UserError, announce_compile, app, console, guarded, load_scenario,
-                   note, warn)
+from .main import (ForceOpt, SetOpt, UserError, announce_compile, app, console, guarded,
+                   load_scenario, note, warn)
 from .options import (Executor, FigureOpt, GridOpt, HiddenAlias, alias, check_figure,
                       progress, quiet)
 
@@ -28,23 +29,41 @@ JobsOpt = typer.Option(None, "--jobs", "-j", help="Worker processes of the local
 CacheOpt = typer.Option(None, "--cache", help="Cell cache directory "
                                               "(default $TWRCTL_CACHE or results/.cache).")
 NoCacheOpt = typer.Option(False, "--no-cache", help="Neither read nor write the cell cache.")
-ForceOpt = typer.Option(False, "--force", help="Run grids beyond the cell limit.")
+
+
+def check_cache(cache_dir, no_cache: bool) -> None:
+    """The cache folder (``--cache``, ``$TWRCTL_CACHE`` or the default) can be written."""
+    if no_cache:
+        return
+    import os
+
+    from ..analysis.cache import DEFAULT_DIR
+    from ..io.targets import check_folder
+
+    env = os.environ.get("TWRCTL_CACHE")
+    check_folder(cache_dir or env or DEFAULT_DIR,
+                 "$TWRCTL_CACHE" if env and not cache_dir else "--cache")
 
 
 @contextlib.contextmanager
 def _resources(executor, jobs, scheduler, scheduler_file, cache_dir, no_cache):
     from ..analysis.cache import open_cache
     from ..analysis.executors import ExecutorError, make_executor
+    from ..io.limits import check_jobs
 
-    if jobs is not None and jobs < 1:
-        raise UserError("--jobs must be >= 1")
+    check_jobs(jobs)
+    check_cache(cache_dir, no_cache)
     try:
         ex = make_executor(Executor(executor).value, jobs=jobs, scheduler=scheduler,
                            scheduler_file=str(scheduler_file) if scheduler_file else None,
                            announce=note)
     except ExecutorError as exc:
         raise UserError(str(exc)) from None
-    cache = open_cache(cache_dir, enabled=not no_cache)
+    try:
+        cache = open_cache(cache_dir, enabled=not no_cache, report=warn)
+    except BaseException:
+        ex.close()
+        raise
     try:
         yield ex, cache
     finally:
@@ -101,24 +120,31 @@ def study(
                                                        "schema study)."),
 ):
     """Run a study: every cell of the product of its axes, then a table and a picture."""
-    from ..analysis.study import (load_study, render_rows, run_study, value_units,
-                                  write_outputs)
+    from ..analysis.study import (load_study, output_paths, record_problem, render_rows,
+                                  run_study, value_units, write_outputs)
+    from ..io.targets import check_outputs
 
     check_figure(figure)
     stem = _study_stem(output)
+    check_cache(cache_dir, no_cache)
     st = load_study(study_file, sets or [], force=force)
+    if not dry_run:
+        check_outputs({(f"-o ({k})" if k != "figure" or figure is None else "--figure"): p
+                       for k, p in output_paths(st, stem, figure).items()})
     bad = [c for c in st.cells if c.error and not (c.reference and c.reference.skip)]
     n = len(st.cells)
     dims = " x ".join(str(len(a.labels)) for a in st.axes)
     if not as_json:
-        console.print(f"[bold]{st.spec.name}[/]: " + (f"{dims} = " if len(st.axes) > 1 else "")
-                      + f"{n} cells", highlight=False)
+        console.print(f"[bold]{escape(st.spec.name)}[/]: " + (f"{dims} = " if len(st.axes) > 1
+                                                              else "") + f"{n} cells",
+                      highlight=False)
     if bad:
         warn(f"{len(bad)} of {n} cells do not validate and will be recorded as errors; "
              f"first: {bad[0].labels}: {bad[0].error}")
     if dry_run:
         with _resources("local", 1, None, None, cache_dir, no_cache) as (_, cache):
-            hit = cache.get_many(c.key for c in st.cells if c.key)
+            hit = cache.get_many((c.key for c in st.cells if c.key),
+                                 record_problem(st.spec.compute.kind))
         states = ["error" if c.error else ("cached" if c.key in hit else "to compute")
                   for c in st.cells]
         if as_json:
@@ -129,7 +155,7 @@ def study(
                          for c, state in zip(st.cells, states)]})
             return
         for c, state in zip(st.cells, states):
-            console.print(f"  {', '.join(c.labels)}: {state}", highlight=False)
+            console.print(escape(f"  {', '.join(c.labels)}: {state}"), highlight=False)
         return
     announce_compile()
     with _resources(executor, jobs, scheduler, scheduler_file, cache_dir, no_cache) as (ex, cache):
@@ -157,15 +183,18 @@ def study(
             "output": str(out["hdf5"]), "markdown": str(out["markdown"]),
             "csv": str(out["csv"]), "figure": str(out["figure"])})
         return
+    shared = f", {run.shared} computed by another run on the same cache" if run.shared else ""
+    if run.repaired:
+        shared += f" ({run.repaired} damaged cache records recomputed)"
     console.print(f"{run.computed} cells computed in {run.wall_s:.1f} s on {run.workers} "
-                  f"{run.executor} worker(s), {run.cached} from the cache, {n_err} errors",
-                  highlight=False)
+                  f"{run.executor} worker(s), {run.cached} from the cache{shared}, {n_err} "
+                  "errors", highlight=False)
     if n_cmp:
         console.print(f"{n_ok} of {n_cmp} cells match the reference within "
-                      f"{st.spec.reference.tolerance:g} {st.spec.reference.unit}",
+                      f"{st.spec.reference.tolerance:g} {escape(st.spec.reference.unit)}",
                       highlight=False)
-    console.print(f"table: {out['markdown']}  csv: {out['csv']}  data: {out['hdf5']}  "
-                  f"figure: {out['figure']}", highlight=False)
+    console.print(escape(f"table: {out['markdown']}  csv: {out['csv']}  data: {out['hdf5']}  "
+                         f"figure: {out['figure']}"), highlight=False)
 
 
 def _grid(text: str, option: str):
@@ -205,16 +234,25 @@ def roa(
     from ..analysis.roa import grid_cells_ok, plot_roa, roa_map, write_roa
 
     figure = check_figure(alias(figure, plot, "--plot", "--figure"))
+    check_cache(cache_dir, no_cache)
     pitch_grid, rate_grid = _grid(pitch, "--pitch"), _grid(rate, "--rate")
     pitches, rates = pitch_grid.values(), rate_grid.values()
     why = grid_cells_ok(np.array(pitches), np.array(rates), force=force)
     if why:
         raise UserError(why)
+    from ..io.limits import check_run
+    from ..io.scenario import resolved_dict
+
     scs = [(scenario, load_scenario(scenario, sets))]
     if compare is not None:
         scs.append((compare, load_scenario(compare, sets)))
-    out = output or Path("results") / f"{scenario.stem}.roa.h5"
+    for path, sc in scs:
+        check_run(resolved_dict(sc), record=False, force=force, source=str(path))
+    from ..io.targets import check_output, check_outputs
+
+    out = check_output(output or Path("results") / f"{scenario.stem}.roa.h5")
     png = figure or out.with_suffix(".png")
+    check_outputs({"-o": out, "--figure": png})
     announce_compile()
     maps = []
     with _resources(executor, jobs, scheduler, scheduler_file, cache_dir, no_cache) as (ex, cache):
@@ -245,11 +283,11 @@ def roa(
         lo, hi = m.boundary()
         i0 = int(np.argmin(np.abs(m.rate_deg_s)))
         at0 = "none" if np.isnan(hi[i0]) else f"{lo[i0]:g} .. {hi[i0]:g} deg"
-        console.print(f"[bold]{m.name}[/]: {m.stabilised.mean() * 100:.1f}% of "
+        console.print(f"[bold]{escape(m.name)}[/]: {m.stabilised.mean() * 100:.1f}% of "
                       f"{m.verdict.size} cells stabilised; at rate {m.rate_deg_s[i0]:g} deg/s "
                       f"the stabilised pitches are {at0} ({m.computed} computed, "
                       f"{m.cached} cached, {m.wall_s:.1f} s)", highlight=False)
-    console.print(f"map: {out}  picture: {png}", highlight=False)
+    console.print(escape(f"map: {out}  picture: {png}"), highlight=False)
 
 
 def _roa_json(m, path: Path) -> dict:

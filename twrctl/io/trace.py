@@ -41,6 +41,7 @@ import yaml
 
 from .. import __version__
 from .atomic import atomic_path
+from .targets import check_input
 
 TWR_STATES = [
     ("wheel_angle", "rad", "x1: mean wheel angle theta"),
@@ -206,9 +207,28 @@ def write_trace(path: str | Path, result, scenario: dict | None = None,
 
 def read_trace(path: str | Path) -> dict:
     """Read a trace back as plain arrays (``time``, ``x``, ``u``, ``u_cmd``, ``K``, attrs)."""
-    with h5py.File(path, "r") as h5:
+    from .tracecheck import TraceError, check_file, stored_scenario
+
+    check_input(path, "trace (HDF5)")
+    try:
+        h5 = h5py.File(path, "r")
+    except OSError:
+        raise TraceError(f"{path}: not an HDF5 file (damaged, or not written by twrctl)") from None
+    with h5:
+        check_file(h5, str(path))
         system = str(h5.attrs["system"])
         names = [n for n, _, _ in state_table(system, 6) if n in h5["states"]]
+        need = [f"states/{n}" for n, _, _ in state_table(system)] + [
+            "inputs/commanded", "inputs/applied", "gains/K"]
+        missing = [n for n in need if n not in h5]
+        if missing:
+            raise TraceError(f"{path}: no {missing[0]} signal (a trace of the {system} has "
+                             f"{', '.join(need)})")
+        for name, ndim in (("inputs/commanded", 2), ("inputs/applied", 2), ("gains/K", 3)):
+            if h5[name].ndim != ndim:
+                axes = "sample, input, state" if ndim == 3 else "sample, input"
+                raise TraceError(f"{path}: dataset '{name}' has {h5[name].ndim} dimensions, "
+                                 f"expected {ndim} ({axes})")
         out = {
             "system": system,
             "time": h5["time"][()],
@@ -222,5 +242,5 @@ def read_trace(path: str | Path) -> dict:
             if group in h5:
                 out[group] = np.column_stack([h5[group][n][()] for n in names[:4]])
         if "scenario" in h5.attrs:
-            out["scenario"] = yaml.safe_load(h5.attrs["scenario"])
+            out["scenario"] = stored_scenario(h5.attrs["scenario"], str(path))
     return out

@@ -19,16 +19,17 @@ after the tick. At a tick it sees what the EV3 sees:
 
 Gains: the fixed LQR gain, a lookup table (nearest or bilinear, clamped to
 the table's range, K5 fixed) or the exact frozen-model gain solved at each
-tick (``table: exact``). The voltage u = -K x is clamped by the scenario's
-saturation, then written as a duty cycle ``100 u / battery`` rounded to
-``quantisation.duty`` % and clamped to +-100 %, so the motors get
-``duty * battery / 100`` volts. The thesis's one-step gain lag and lagged
+tick (``table: exact``: the CARE; with ``design: discrete`` the DARE of the
+frozen model's zero-order hold at the period, solved by the driver). The
+voltage u = -K x is clamped by the scenario's saturation, then written as a
+duty cycle ``100 u / battery`` rounded to ``quantisation.duty`` % and clamped
+to +-100 %, so the motors get ``duty * battery / 100`` volts. The thesis's one-step gain lag and lagged
 integral (conventions) belong to its exact simulation and are not used here.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -37,10 +38,12 @@ from numba import njit
 from ..analysis.lut import check_table, linear_gain, lookup_bilinear, lookup_nearest
 from ..analysis.lut import table_from_problem
 from ..control import care as care_mod
+from ..control import discrete
 from ..io.implementation import ImplementationSpec
 from ..io.lut import LookupTable, LutError
 from ..io.lut import read as read_table
 from ..io.scenario import ScenarioError
+from ..io.timing import TimingProfile, TimingProfileError, load_profile
 from . import codes as C
 from .engine import (CONTROLLER_FAILURE, DIVERGED, NOT_SETTLED, STABILISED, SimResult,
                      Verdict, _metrics_dict)
@@ -50,12 +53,15 @@ from .problem import Problem
 MODE_FIXED = 0  # LQR: the fixed gain
 MODE_TABLE = 1  # gains from a lookup table
 MODE_EXACT = 2  # frozen-model CARE solved at every tick
+MODE_EXACT_DISCRETE = 3  # the DARE of the frozen model's zero-order hold, every tick
+ST_NEED_DARE = 101  # the kernel asks the driver for a tick's discrete gain
 RATE_DIFFERENCE, RATE_SPEED, RATE_EXACT = 0, 1, 2  # where the wheel rate x2 comes from
 _RATE = {"difference": RATE_DIFFERENCE, "speed": RATE_SPEED, "exact": RATE_EXACT}
 
 # controller state (cst) fields
-(CS_NEXT, CS_NTICK, CS_LAST, CS_PITCH, CS_THETA, CS_Z, CS_PENDING, CS_APPLY) = range(8)
-N_CST = 8
+(CS_NEXT, CS_NTICK, CS_LAST, CS_PITCH, CS_THETA, CS_Z, CS_PENDING, CS_APPLY,
+ CS_KREADY) = range(9)
+N_CST = 9
 
 
 @njit(cache=True)
@@ -144,6 +150,11 @@ def run_sampled(plant, cp, cd, form, switch, mode, Kfix, Q, Rinv,
                 K[:, :] = Kfix
             elif mode == MODE_TABLE:
                 _table_gain(tab, lo3, st3, lo4, st4, bilinear, k5, xm, gk, K)
+            elif mode == MODE_EXACT_DISCRETE:
+                if cst[CS_KREADY] == 0.0:  # the driver solves this tick's DARE into K
+                    plant_sdc(plant, xm[2], xm[3], cd, form, switch, Abuf, Bbuf)
+                    return i, ST_NEED_DARE
+                cst[CS_KREADY] = 0.0
             else:
                 plant_sdc(plant, xm[2], xm[3], cd, form, switch, A, B)
                 care_mod.gram(B, Rinv, G)
@@ -212,7 +223,39 @@ def _steps(seconds: float, dt: float, what: str) -> int:
     return int(round(k))
 
 
-def tick_steps(impl: ImplementationSpec, dt: float, n_steps: int) -> np.ndarray:
+def deadline_ticks(profile: TimingProfile, period: float, dt: float, n_steps: int,
+                   seed: int = 0) -> np.ndarray:
+    """Plant steps between ticks of the robot program's scheduler under a timing profile.
+
+    The program wakes at deadlines ``d[k+1] = d[k] + period``; a tick starts at its
+    deadline plus normal jitter (the profile's standard deviation, clipped at 4 sd),
+    never sooner than one loop cost after the previous tick (a late loop catches up
+    back to back), plus a spike of ``spike_s`` with the Poisson probability
+    ``1 - exp(-spike_rate_hz period)``; a tick later than half a period restarts the
+    schedule from itself (twrbalance.py does not catch up an overrun).
+    """
+    rng = np.random.default_rng(seed)
+    n = int(n_steps * dt / period) + 3
+    sd = profile.jitter_sd_s
+    e = np.clip(rng.normal(0.0, sd, n), -4 * sd, 4 * sd) if sd > 0 else np.zeros(n)
+    spikes = rng.random(n) < -math.expm1(-profile.spike_rate_hz * period)
+    cost = profile.loop_cost_s()
+    times = np.empty(n)
+    d, prev = 0.0, -math.inf
+    for k in range(n):
+        a = 0.0 if k == 0 else max(d + e[k], prev + cost)
+        if spikes[k] and k:
+            a += profile.spike_s
+        if a - d > 0.5 * period:
+            d = a
+        times[k] = prev = a
+        d += period
+    steps = np.round(times / dt).astype(np.int64)
+    return np.maximum(1, np.diff(steps))
+
+
+def tick_steps(impl: ImplementationSpec, dt: float, n_steps: int,
+               profile: TimingProfile | None = None) -> np.ndarray:
     """Plant steps between successive controller ticks (period plus jitter, >= 1)."""
     base = _steps(impl.period, dt, "period")
     if base < 1:
@@ -220,6 +263,10 @@ def tick_steps(impl: ImplementationSpec, dt: float, n_steps: int) -> np.ndarray:
                             field="implementation.period")
     j = impl.jitter
     n = n_steps // max(1, base // 2) + 2
+    if j.kind == "profile":
+        if profile is None or not (profile.jitter_sd_s or profile.spike_rate_hz):
+            return np.full(n, base, dtype=np.int64)
+        return deadline_ticks(profile, impl.period, dt, n_steps, j.seed)
     if j.kind == "none" or j.amplitude == 0:
         return np.full(n, base, dtype=np.int64)
     rng = np.random.default_rng(j.seed)
@@ -234,8 +281,11 @@ def tick_steps(impl: ImplementationSpec, dt: float, n_steps: int) -> np.ndarray:
 
 
 def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTable | None,
-                     *, record: bool = True, stop_early: bool = False) -> SimResult:
-    """Simulate the sampled controller; ``table=None`` means fixed (LQR) or exact gains."""
+                     *, record: bool = True, stop_early: bool = False,
+                     ticks: np.ndarray | None = None) -> SimResult:
+    """Simulate the sampled controller; ``table=None`` means fixed (LQR) or exact gains;
+    ``ticks``: plant steps between the controller's ticks (e.g. a run log's), instead of
+    the period and jitter of ``impl``."""
     p = problem
     if p.system != "twr":
         raise ScenarioError("the implementation mode models the EV3 robot's sensors and "
@@ -252,6 +302,8 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTa
         mode = MODE_FIXED
     elif p.controller.startswith("freezing") or table is not None:
         mode = MODE_TABLE if table is not None else MODE_EXACT
+        if mode == MODE_EXACT and p.design == "discrete":
+            mode = MODE_EXACT_DISCRETE
     else:
         raise ScenarioError(f"controller kind {p.controller!r} is not supported in the "
                             "implementation mode", field="controller.kind")
@@ -273,8 +325,16 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTa
         tab, lo3, st3, lo4, st4, k5 = np.zeros((1, 1, 4)), 0.0, 1.0, 0.0, 1.0, 0.0
     from ..models import twr
     q = impl.quantisation
-    ticks = tick_steps(impl, p.dt, n_steps)
-    delay = _steps(impl.delay, p.dt, "delay")
+    profile = timing_profile(impl)
+    if profile is not None and not profile.period_check(impl.period).runs:
+        raise ScenarioError(profile.period_check(impl.period).describe(),
+                            field="implementation.period")
+    ticks = (tick_steps(impl, p.dt, n_steps, profile) if ticks is None
+             else np.maximum(1, np.asarray(ticks, dtype=np.int64)))
+    if impl.delay is not None:
+        delay = _steps(impl.delay, p.dt, "delay")
+    else:  # the profile's computation delay, on the plant's step grid
+        delay = int(round(profile.actuation_delay_s() / p.dt)) if profile is not None else 0
     x = p.x0.astype(float).copy()
     cst = np.zeros(N_CST)
     cst[CS_APPLY] = -1
@@ -312,6 +372,17 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTa
                                   f"CARE has no stabilising solution: {exc}", x.tolist())
                 break
             continue
+        if status == ST_NEED_DARE:
+            try:
+                with np.errstate(all="ignore"):
+                    Ad, Bd = discrete.zoh(Abuf, Bbuf, impl.period)
+                K[:, :] = discrete.same_rows(discrete.dlqr(Ad, Bd, Q, p.R)[0])
+            except (discrete.DareError, ValueError) as exc:
+                verdict = Verdict(CONTROLLER_FAILURE, i * p.dt,
+                                  f"DARE has no stabilising solution: {exc}", x.tolist())
+                break
+            cst[CS_KREADY] = 1.0
+            continue
         break
     metrics = _metrics_dict(met, p.dt, p)
     metrics["controller_ticks"] = int(cst[CS_NTICK])
@@ -345,6 +416,58 @@ def _verdict(status: int, i: int, p: Problem, met: np.ndarray, metrics: dict) ->
 
 
 # ------------------------------------------------------------------ from a scenario
+
+class TimingWarning(UserWarning):
+    """The period runs on the brick, but without the timing profile's margin."""
+
+
+_formatwarning = warnings.formatwarning
+
+
+def _one_line(message, category, *args, **kw):  # a user's message, not a code location
+    if issubclass(category, TimingWarning):
+        return f"warning: {message}\n"
+    return _formatwarning(message, category, *args, **kw)
+
+
+warnings.formatwarning = _one_line
+
+
+def timing_profile(impl: ImplementationSpec) -> TimingProfile | None:
+    """The implementation's timing profile (None: ideal timing)."""
+    if not impl.has_timing:
+        return None
+    try:
+        return load_profile(impl.timing)
+    except TimingProfileError as exc:
+        raise ScenarioError(str(exc), field="implementation.timing") from None
+
+
+def resolve_timing(scenario, source: str | None = None):
+    """The scenario with its timing profile found (a path beside the scenario file made
+    absolute) and its period checked: refused if the brick cannot run it at all, a
+    :class:`TimingWarning` if it runs without the profile's margin."""
+    impl = scenario.implementation
+    if impl is None or not impl.has_timing:
+        return scenario
+    spec = impl.timing
+    path = _table_path(spec, source)
+    if path.exists():
+        spec = str(path.resolve())
+    impl = impl.model_copy(update={"timing": spec})
+    try:
+        profile = load_profile(spec)
+    except TimingProfileError as exc:
+        raise ScenarioError(str(exc), source=source, field="implementation.timing") from None
+    chk = profile.period_check(impl.period)
+    if not chk.runs:
+        raise ScenarioError(f"{chk.describe()} (rebuild the table with --set "
+                            f"implementation.period='{chk.min_period_s * 1e3:g} ms')",
+                            source=source, field="implementation.period")
+    if not chk.holds:
+        warnings.warn(chk.describe(), TimingWarning, stacklevel=2)
+    return scenario.model_copy(update={"implementation": impl})
+
 
 def _table_path(spec: str, source: str | None) -> Path:
     p = Path(spec).expanduser()
@@ -382,9 +505,11 @@ def simulate_implementation(scenario, problem: Problem, source: str | None = Non
                             field="implementation")
     if table is None:
         table = resolve_table(scenario, problem, source)
+    # the problem's implementation has its timing profile found (beside the scenario)
+    impl = (problem.implementation[0] if problem.implementation is not None
+            else resolve_timing(scenario, source).implementation)
     try:
-        return simulate_sampled(problem, scenario.implementation, table, record=record,
-                                stop_early=stop_early)
+        return simulate_sampled(problem, impl, table, record=record, stop_early=stop_early)
     except ScenarioError as exc:
         if exc.source is None:
             raise ScenarioError(str(exc).split(": ", 1)[-1], source=source,
@@ -408,7 +533,10 @@ def compare_exact_sampled(path: str | Path, *, overrides=(), jobs: int | None = 
                             field="implementation")
     sw = sc.sweep
     kw = dict(lo=sw.lo, hi=sw.hi, tol=sw.tol, coarse_step=sw.coarse_step, jobs=jobs)
-    exact = max_angle(replace(problem, implementation=None), **kw)
+    # the exact side: the scenario without its implementation (continuous design, exact gains)
+    exact_problem = problem_from_scenario(sc.model_copy(update={"implementation": None}),
+                                          source=str(path))
+    exact = max_angle(exact_problem, **kw)
     sampled = max_angle(problem, **kw)  # the engine runs the problem's implementation
     return {"scenario": sc.name, "exact_max_angle_deg": exact.max_angle_deg,
             "sampled_max_angle_deg": sampled.max_angle_deg,
