@@ -160,14 +160,15 @@ def test_sweep_figure_legend_and_title():
     _legends_clear(fig)
 
 
-def test_study_figure_legend_does_not_cover_a_bar(tmp_path):
+@pytest.mark.parametrize("supplies", [[8.3, 12], [6, 8.3, 12]])  # bars; lines
+def test_study_figure_legend_does_not_cover_a_bar(tmp_path, supplies):
     p = tmp_path / "s.yaml"
     p.write_text(yaml.safe_dump({
         "name": "bars: " + LONG, "base": str(ROOT / "studies" / "bases" / "twr-ev3.yaml"),
         "set": {"controller.kind": "lqr", "simulation.duration": 2, "initial.pitch": 5},
         "compute": {"kind": "simulate", "value": "peak_pitch_rate_deg_s"},
         "axes": [{"name": "model", "path": "model", "values": ["A", "AB"]},
-                 {"name": "supply", "path": "saturation.vmax", "values": [6, 8.3, 12],
+                 {"name": "supply", "path": "saturation.vmax", "values": supplies,
                   "unit": "V"}],
         "reference": {"unit": "deg/s", "cells": [{"at": {"model": "A", "supply": "12"},
                                                   "value": 80.0}]}}))
@@ -175,7 +176,8 @@ def test_study_figure_legend_does_not_cover_a_bar(tmp_path):
     cache = open_cache(None, enabled=False)
     run = st.run_study(study, LocalExecutor(1), cache)
     fig = st.study_figure(study, st.render_rows(study, run))
-    assert any(a.patches for a in fig.get_axes())
+    drawn = [a.patches if len(supplies) == 2 else a.get_lines() for a in fig.get_axes()]
+    assert any(drawn)
     _texts_ok(fig)
     _legends_clear(fig)
     st.plot(tmp_path / "s.svg", study, st.render_rows(study, run))

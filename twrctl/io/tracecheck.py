@@ -24,6 +24,11 @@ class TraceError(InputError):
     """Not a usable twrctl trace; ``str()`` names the file and what is wrong."""
 
 
+def _is_scale(ds) -> bool:
+    """A dimension scale (``time`` in a group, the label datasets of io/trace.py)."""
+    return ds.attrs.get("CLASS") in (b"DIMENSION_SCALE", "DIMENSION_SCALE")
+
+
 def check_file(h5, source: str) -> None:
     """Refuse an open ``h5py.File`` that is not a well-formed trace (reads no data)."""
     import h5py
@@ -46,7 +51,9 @@ def check_file(h5, source: str) -> None:
             continue
         if not isinstance(grp, h5py.Group):
             raise TraceError(f"{source}: '{g}' is not a group of signals")
-        datasets += [(f"{g}/{k}", v) for k, v in grp.items()]
+        # dimension scales are not signals: the time link and the column labels
+        datasets += [(f"{g}/{k}", v) for k, v in grp.items()
+                     if not (isinstance(v, h5py.Dataset) and _is_scale(v))]
     if not isinstance(h5.get("states"), h5py.Group) or not len(h5["states"]):
         raise TraceError(f"{source}: no group 'states' of signals (not a twrctl trace?)")
     total = 0
