@@ -76,8 +76,8 @@ def _progress(label: str, disable: bool):
 
 
 def _study_stem(output: Path | None) -> Path | None:
-    """``-o X.h5`` -> stem X (the .md, .csv and picture go beside it); a path without
-    .h5 is the older stem form (still accepted, with a warning)."""
+    """``-o X.h5`` -> stem X (the .md, .csv and picture go beside it); a path without a
+    suffix is the older stem form, still accepted."""
     if output is None:
         return None
     if output.suffix.lower() == ".h5":
@@ -85,8 +85,7 @@ def _study_stem(output: Path | None) -> Path | None:
     if output.suffix.lower() in (".md", ".csv", ".png", ".pdf", ".svg", ".hdf5", ".json"):
         raise UserError(f"-o {output}: -o is the study's HDF5 file (X.h5; X.md and X.csv go "
                         "beside it, the picture is --figure)")
-    warn(f"-o {output}: give the HDF5 file (-o {output}.h5); a bare path stem is deprecated")
-    return output
+    return output  # a bare stem (the older form) still works
 
 
 def _labels(st, labels) -> dict:
