@@ -403,12 +403,12 @@ def build(work: Path) -> list[Case]:
     commands = {
         "simulate": lambda t: ["simulate", str(BASE), "-o", t, *FAST],
         "sweep-angle": lambda t: ["sweep-angle", str(BASE), "-o", t],
-        "sweep-angle --plot": lambda t: ["sweep-angle", str(BASE), "-o", str(out / "s.json"),
-                                         "--plot", t],
+        "sweep-angle --figure": lambda t: ["sweep-angle", str(BASE), "-o",
+                                           str(out / "s.json"), "--figure", t],
         "lut": lambda t: ["lut", str(BASE), "-o", t, "-f", "json"],
         "controllability-map": lambda t: ["controllability-map", str(BASE), "-o", t],
-        "controllability-map --png": lambda t: ["controllability-map", str(BASE), "-o",
-                                                str(out / "m.h5"), "--png", t],
+        "controllability-map --figure": lambda t: ["controllability-map", str(BASE), "-o",
+                                                   str(out / "m.h5"), "--figure", t],
         "roa": lambda t: ["roa", str(BASE), "--pitch", "0:0:1", "--rate", "0:0:1", "-o", t,
                           "--cache", str(out / "c")],
         "study": lambda t: ["study", f("study-ok.yaml", study_text), "-o", t,
@@ -436,9 +436,9 @@ def build(work: Path) -> list[Case]:
         cases.append(Case("output targets", f"roa --cache {tname}",
                           ["roa", str(BASE), "--pitch", "0:0:1", "--rate", "0:0:1", "--cache", t,
                            "-o", str(out / "r.h5")]))
-    cases.append(Case("output targets", "roa -o and --plot the same file",
+    cases.append(Case("output targets", "roa -o and --figure the same file",
                       ["roa", str(BASE), "--pitch", "0:0:1", "--rate", "0:0:1", "-o",
-                       str(out / "r.png"), "--plot", str(out / "r.png"),
+                       str(out / "r.png"), "--figure", str(out / "r.png"),
                        "--cache", str(out / "c")]))
 
     # ---- traces given to plot and --overlay
