@@ -139,7 +139,7 @@ def test_csv_is_the_thesis_165_by_54_layout(model_a, tmp_path):
     assert M[3, 1] == pytest.approx(-61.36, abs=0.005)
 
 
-@pytest.mark.parametrize("fmt", io.FORMATS)
+@pytest.mark.parametrize("fmt", io.READABLE)
 def test_round_trip(model_a, tmp_path, fmt):
     path = io.write(tmp_path / f"k.{io.EXTENSIONS[fmt]}", model_a, fmt)
     back = io.read(path)
@@ -147,7 +147,10 @@ def test_round_trip(model_a, tmp_path, fmt):
     np.testing.assert_array_equal(back.x3_deg, model_a.x3_deg)
     np.testing.assert_array_equal(back.x4_deg_s, model_a.x4_deg_s)
     assert back.gain_names == model_a.gain_names
-    if fmt != "csv":  # the numeric thesis layout carries no metadata
+    if fmt == "tidy":  # one row per cell, the units in the header
+        assert back.meta["units"] == {k: v for k, v in model_a.meta["units"].items()
+                                      if k != "K5"}
+    if fmt not in ("csv", "tidy"):  # the numeric layouts carry no metadata
         assert back.K5 == model_a.K5
         for k in ("system", "controller", "model", "scenario_sha256", "period_s", "units"):
             assert back.meta[k] == model_a.meta[k], k
@@ -195,6 +198,81 @@ def test_c_header_compiles_and_looks_up(model_a, tmp_path):
             alut.lookup(model_a, -19.5, -127.5, "bilinear")[2]]
     assert got == pytest.approx(want, abs=1e-9)
     assert got[1] == pytest.approx(cell(model_a, 1, 5)[2])  # ties go up, as the thesis
+
+
+C89 = ["-std=c89", "-pedantic", "-Wall", "-Wextra", "-Werror"]
+
+
+def test_two_c89_tables_in_one_program(model_a, tmp_path):
+    """Model A (float64) and Model AB (float32, another grid) with their own prefixes,
+    defined in one translation unit and called from another, under -std=c89 -pedantic."""
+    cc = shutil.which("gcc") or shutil.which("cc")
+    if cc is None:
+        pytest.skip("no C compiler")
+    ab = alut.build_table(load(ROBOT_AB), x3=(-10, 10, 2), x4=(-100, 100, 10))
+    io.write(tmp_path / "a.h", model_a, "c", prefix="ev3_a")
+    io.write(tmp_path / "ab.h", ab, "c", prefix="ev3_ab", dtype="float32")
+    (tmp_path / "tables.c").write_text('#include "a.h"\n#include "ab.h"\n')
+    (tmp_path / "main.c").write_text(
+        "#include <stdio.h>\n#define EV3_A_DECLARATIONS_ONLY\n#define EV3_AB_DECLARATIONS_ONLY\n"
+        '#include "a.h"\n#include "ab.h"\n'
+        "int main(void) {\n  double ka[EV3_A_NG]; float kb[EV3_AB_NG];\n"
+        "  ev3_a_nearest(0.5, 2.5, ka); ev3_ab_bilinear(3.0, -25.0, kb);\n"
+        '  printf("%.10f %.10f %d %d\\n", ka[2], (double)kb[2], EV3_A_N3, EV3_AB_N3);\n'
+        "  return 0;\n}\n")
+    subprocess.run([cc, *C89, "-o", "m", "main.c", "tables.c", "-lm"], check=True,
+                   cwd=tmp_path, capture_output=True)
+    out = subprocess.run([str(tmp_path / "m")], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert float(out[0]) == pytest.approx(alut.lookup(model_a, 0.5, 2.5)[2], abs=1e-9)
+    ab32 = io.read(tmp_path / "ab.h")
+    assert float(out[1]) == pytest.approx(alut.lookup(ab32, 3.0, -25.0, "bilinear")[2],
+                                          rel=1e-6)
+    assert out[2:] == ["41", "11"]
+    # the old, fixed-prefix C99 header failed exactly these flags: keep them biting
+    bad = (tmp_path / "a.h").read_text().replace("  int k;\n", "").replace(
+        "for (k = 0;", "for (int k = 0;", 1)
+    (tmp_path / "bad.h").write_text(bad)
+    (tmp_path / "b.c").write_text('#include "bad.h"\n')
+    r = subprocess.run([cc, *C89, "-c", "b.c"], cwd=tmp_path, capture_output=True, text=True)
+    assert r.returncode != 0 and "for" in r.stderr
+
+
+def test_tidy_csv_reads_in_pandas_with_units_in_the_header(model_a, tmp_path):
+    pd = pytest.importorskip("pandas")
+    path = io.write(tmp_path / "k.tidy.csv", model_a)  # the format from the suffix
+    df = pd.read_csv(path)
+    assert df.shape == (41 * 53, 6) == (2173, 6)  # README: 2173 x 6
+    assert list(df.columns) == ["pitch [deg]", "pitch_rate [deg/s]", "K1 [V/rad]",
+                                "K2 [V/(rad/s)]", "K3 [V/rad]", "K4 [V/(rad/s)]"]
+    row = df[(df["pitch [deg]"] == 1) & (df["pitch_rate [deg/s]"] == 5)]
+    np.testing.assert_array_equal(row.iloc[0, 2:].to_numpy(float), cell(model_a, 1, 5))
+    thesis = pd.read_csv(io.write(tmp_path / "k.csv", model_a), header=None)
+    assert thesis.shape == (165, 54)  # the thesis's layout stays beside it
+
+
+def test_mat_table(model_a, tmp_path):
+    sio = pytest.importorskip("scipy.io")
+    r = runner.invoke(app, ["lut", str(ROBOT_A), "-f", "mat", "-o", str(tmp_path / "k.mat"),
+                            "--json"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["format"] == "mat"
+    m = sio.loadmat(tmp_path / "k.mat", simplify_cells=True)
+    r = runner.invoke(app, ["lut", str(ROBOT_A), "-o", str(tmp_path / "k.json")])
+    assert r.exit_code == 0, r.output
+    ref = io.read(tmp_path / "k.json")  # the same table, read back from JSON
+    np.testing.assert_array_equal(m["gains"], ref.gains)
+    np.testing.assert_array_equal(m["x4_deg_s"], ref.x4_deg_s)
+    assert list(m["gain_names"]) == ["K1", "K2", "K3", "K4"] and m["units"]["K3"] == "V/rad"
+    assert m["sha256"] == ref.sha256() and m["K5"] == pytest.approx(ref.K5)
+
+
+@pytest.mark.parametrize("prefix", ["9lut", "my-lut", "", "a" * 40])
+def test_bad_c_prefix_is_refused(tmp_path, prefix):
+    r = runner.invoke(app, ["lut", str(ROBOT_A), "-o", str(tmp_path / "k.h"), "--prefix",
+                            prefix])
+    assert r.exit_code == 2 and "C identifier" in r.output
+    assert not list(tmp_path.iterdir())
 
 
 @pytest.mark.parametrize("fmt", ["json", "bin", "c"])
@@ -260,20 +338,20 @@ def test_interpolation_error(model_a):
     e = alut.interpolation_error(model_a, pr)
     assert e["points"] == 81 * 105 - 41 * 53 and e["skipped_points"] == 0
     for near, bil in zip(e["nearest"], e["bilinear"]):
-        assert 0 < bil["max_abs"] < near["max_abs"]
+        assert 0 < bil["max_abs_si"] < near["max_abs_si"]
     k3 = e["nearest"][2]
-    assert 0.05 < k3["max_abs"] < 0.5 and abs(k3["x3_deg"]) == 19.5  # where K3 varies most
+    assert 0.05 < k3["max_abs_si"] < 0.5 and abs(k3["x3_deg"]) == 19.5  # where K3 varies most
     # Model AB: the switch at 10 deg is a jump no lookup can follow
     ab = alut.build_table(load(ROBOT_AB))
     eab = alut.interpolation_error(ab, problem_from_scenario(load(ROBOT_AB)))
-    assert abs(eab["nearest"][2]["x3_deg"]) == 10.5 and eab["nearest"][2]["max_abs"] > 5
+    assert abs(eab["nearest"][2]["x3_deg"]) == 10.5 and eab["nearest"][2]["max_abs_si"] > 5
 
 
 # ------------------------------------------------------------------ bad input
 
 @pytest.mark.parametrize("text,msg", [("1:20:1", "does not include 0"),
                                       ("-130:130:7", "does not divide"),
-                                      ("20:-20:1", "must be below"), ("-20:20", "lo:hi:step"),
+                                      ("20:-20:1", "inverted"), ("-20:20", "LO:HI:STEP"),
                                       ("-20:20:0", "step must be > 0")])
 def test_parse_axis_errors(text, msg):
     with pytest.raises(ValueError, match=msg):
@@ -290,13 +368,15 @@ def test_cli_writes_and_reports(tmp_path):
     r = runner.invoke(app, ["lut", str(ROBOT_A), "-o", str(out), "--json"])
     assert r.exit_code == 0, r.output
     s = json.loads(r.stdout)
-    assert s["shape"] == [41, 53, 4] and s["bytes"] == out.stat().st_size
-    assert s["ram_bytes_python"] < s["ram_budget_bytes"] == 64 * 1024 * 1024
+    assert s["shape"] == [41, 53, 4] and s["size_bytes"] == out.stat().st_size
+    assert s["ram_python_bytes"] < s["ram_budget_bytes"] == 64 * 1024 * 1024
     assert "SD card" in s["storage"] and s["design"] == "discrete"
     assert s["period"]["period_s"] == 0.015 and s["period"]["holds"]
-    assert set(s["sizes_by_format"]) == {"csv", "json", "bin", "c"}
-    assert s["interpolation_error"]["bilinear"][2]["max_abs"] < \
-        s["interpolation_error"]["nearest"][2]["max_abs"]
+    assert set(s["sizes_by_format_bytes"]) == {"csv", "tidy", "json", "bin", "c"}
+    assert s["grid"] == {"x3_deg": {"lo": -20.0, "hi": 20.0, "step": 1.0},
+                         "x4_deg_s": {"lo": -130.0, "hi": 130.0, "step": 5.0}}
+    assert s["interpolation_error"]["bilinear"][2]["max_abs_si"] < \
+        s["interpolation_error"]["nearest"][2]["max_abs_si"]
     assert io.read(out).sha256() == s["sha256"]
     r = runner.invoke(app, ["lut", str(ROBOT_A), "-o", str(tmp_path / "k.csv"), "--k5",
                             "--x3", "-4:4:2", "--x4", "-10:10:5"])

@@ -45,31 +45,17 @@ class _Strict(BaseModel):
 
 # ------------------------------------------------------------------ schema
 
-_SPAN = re.compile(r"^\s*([^:]+):([^:]+):([^:]+)\s*$")
 
 
 def linspace_spec(text: str, what: str = "range") -> list[float]:
-    """``"lo:hi:n"`` -> n evenly spaced values from lo to hi inclusive."""
-    mt = _SPAN.match(str(text))
-    if not mt:
-        raise ValueError(f"expected {what} as lo:hi:n (e.g. -30:30:13), got {brief(text)}")
-    try:
-        lo, hi, n = float(mt.group(1)), float(mt.group(2)), float(mt.group(3))
-    except ValueError:
-        raise ValueError(f"expected numbers in lo:hi:n, got {brief(text)}") from None
-    if not (math.isfinite(lo) and math.isfinite(hi)) or n != int(n):
-        raise ValueError(f"expected finite lo, hi and a whole count n in {brief(text)}")
-    n = int(n)
-    if n < 1:
-        raise ValueError(f"{what} {brief(text)} has no values (n = {n})")
-    if n > MAX_AXIS_VALUES:
-        raise ValueError(f"{what} {brief(text)}: {n:,} values, more than {MAX_AXIS_VALUES:,} "
-                         "on one axis")
-    if n == 1:
-        if lo != hi:
-            raise ValueError(f"{what} {brief(text)}: one value needs lo == hi")
-        return [lo]
-    return [round(lo + (hi - lo) * k / (n - 1), 12) for k in range(n)]
+    """``"lo:hi:step"`` or ``"lo:hi:Nn"`` (:mod:`twrctl.io.ranges`) -> the values."""
+    from ..io.ranges import parse_range
+
+    r = parse_range(text, what)
+    if r.n > MAX_AXIS_VALUES:
+        raise ValueError(f"{what} {brief(text)}: {r.n:,} values, more than "
+                         f"{MAX_AXIS_VALUES:,} on one axis")
+    return r.values()
 
 
 class RangeSpec(_Strict):
@@ -88,7 +74,7 @@ class RangeSpec(_Strict):
 
     def values(self) -> list[float]:
         if self.num is not None:
-            return linspace_spec(f"{self.start}:{self.stop}:{self.num}")
+            return linspace_spec(f"{self.start}:{self.stop}:{self.num}n")
         if self.step == 0 or (self.stop - self.start) * self.step < 0:
             return [] if self.start != self.stop else [self.start]
         n = int(math.floor((self.stop - self.start) / self.step + 1e-9)) + 1
@@ -156,12 +142,9 @@ class ComputeSpec(_Strict):
 
 def metric_names() -> list[str]:
     """The metrics a simulation reports (the keys of ``SimResult.metrics``)."""
-    import numpy as np
+    from ..sim.engine import metric_names as names
 
-    from ..sim import codes
-    from ..sim.engine import _metrics_dict
-
-    return list(_metrics_dict(np.zeros(codes.N_METRICS), 1e-4))
+    return [n for n in names() if n != "convergence"]
 
 
 class RefCell(_Strict):
@@ -817,16 +800,30 @@ def csv_text(study: Study, rows: list[Row]) -> str:
 def value_units(study: Study) -> str:
     if study.spec.compute.kind == "max_angle":
         return "deg"
-    m = study.spec.compute.value
-    if m.endswith("_deg_s"):
-        return "deg/s"
-    if m.endswith("_deg"):
-        return "deg"
-    if m.endswith("_s"):
-        return "s"
-    if m.startswith("peak_u"):
-        return "V" if study.base_resolved["plant"]["system"] == "twr" else "N"
-    return "rad" if study.base_resolved["plant"]["system"] == "twr" else "m"
+    from ..sim.engine import metric_units
+
+    return metric_units(study.spec.compute.value)
+
+
+_CELL_FIELDS = ("value", "reference", "difference", "status", "note", "record")
+
+
+def _label_scales(f, study: Study, string_dtype) -> None:
+    """Each axis's labels as a dimension scale of every per-cell dataset, so that
+    ``xarray.open_dataset(f, engine="h5netcdf").value.sel(supply="12")`` works."""
+    import numpy as np
+
+    taken = set(_CELL_FIELDS) | {"axes"}
+    for i, a in enumerate(study.axes):
+        name = a.name.replace("/", "_") or f"axis_{i}"
+        name = f"axis_{name}" if name in taken else name
+        taken.add(name)
+        d = f.create_dataset(name, data=np.array(a.labels, dtype=object), dtype=string_dtype)
+        d.attrs["units"] = a.unit or "1"
+        d.attrs["description"] = f"labels of axis {i} ({a.path or 'cases'})"
+        d.make_scale(name)
+        for k in _CELL_FIELDS:
+            f[k].dims[i].attach_scale(d)
 
 
 def write_hdf5(path: Path, study: Study, run: StudyRun, rows: list[Row]) -> None:
@@ -862,6 +859,7 @@ def write_hdf5(path: Path, study: Study, run: StudyRun, rows: list[Row]) -> None
                            ("note", [" — ".join(r.notes) for r in rows]),
                            ("record", [json.dumps(rec) for rec in run.records])):
             f.create_dataset(name, data=np.array(vals, dtype=object).reshape(shape), dtype=s)
+        _label_scales(f, study, s)
         g = f.create_group("axes")
         for i, a in enumerate(study.axes):
             ga = g.create_group(f"{i}")
@@ -875,21 +873,27 @@ def write_hdf5(path: Path, study: Study, run: StudyRun, rows: list[Row]) -> None
                         "command": study.command(), "twrctl_version": code_version(),
                         "compute": json.dumps(study.spec.compute.model_dump()),
                         "base_scenario": yaml.safe_dump(study.base_resolved, sort_keys=False),
+                        "base_scenario_json": json.dumps(study.base_resolved, default=str),
                         "created": _dt.datetime.now(_dt.timezone.utc).isoformat()})
 
 
 def plot(path: Path, study: Study, rows: list[Row]) -> None:
     """Heat map for two numeric axes; lines over a numeric column axis of 3 or more values
     (one per combination of the other axes; a cell without a value is a gap); otherwise
-    grouped bars with the reference marked."""
+    grouped bars with the reference marked. In the format of ``path``'s suffix."""
+    from .plots import save_figure
+
+    save_figure(study_figure(study, rows), path)
+
+
+def study_figure(study: Study, rows: list[Row]):
+    """The figure of :func:`plot` (legends beside the data, title at most two lines)."""
     import matplotlib
 
-    matplotlib.use("Agg")
     matplotlib.rcParams["text.parse_math"] = False  # names and labels are user text
-    import matplotlib.pyplot as plt
     import numpy as np
 
-    from ..io.atomic import atomic_path
+    from .plots import fit_text, legend_right, new_figure
 
     units = value_units(study)
     label = ("max. initial pitch" if study.spec.compute.kind == "max_angle"
@@ -900,7 +904,8 @@ def plot(path: Path, study: Study, rows: list[Row]) -> None:
         ay, ax_ = study.axes
         z = np.array([[np.nan if by[(ly, lx)].value is None else by[(ly, lx)].value
                        for lx in ax_.labels] for ly in ay.labels])
-        fig, axp = plt.subplots(figsize=(7, 5))
+        fig = new_figure(7, 5)
+        axp = fig.subplots()
         m = axp.pcolormesh(num[1], num[0], z, shading="nearest", cmap="viridis")
         fig.colorbar(m, ax=axp, label=label)
         for (iy, ix), v in np.ndenumerate(z):
@@ -914,7 +919,8 @@ def plot(path: Path, study: Study, rows: list[Row]) -> None:
         row_axes = [i for i in range(len(study.axes)) if i != col]
         groups = list(itertools.product(*(range(len(study.axes[i].labels)) for i in row_axes)))
         cax = study.axes[col]
-        fig, axp = plt.subplots(figsize=(8, 5))
+        fig = new_figure(9.5, 5)
+        axp = fig.subplots()
         styles = itertools.cycle([(ls, mk) for ls in ("-", "--", ":", "-.")
                                   for mk in ("o", "s", "^", "v", "D")])
         for g in groups:
@@ -932,14 +938,15 @@ def plot(path: Path, study: Study, rows: list[Row]) -> None:
                 axp.plot(num[col], refs, "kx", ms=7)
         axp.set_xlabel(f"{cax.name} [{cax.unit}]" if cax.unit else cax.name)
         axp.set_ylabel(label)
-        axp.legend(fontsize=7, loc="best")
+        legend_right(axp, fontsize=7)
         axp.grid(alpha=0.3)
     else:
         col = _column_axis(study)
         row_axes = [i for i in range(len(study.axes)) if i != col]
         groups = list(itertools.product(*(range(len(study.axes[i].labels)) for i in row_axes)))
         series = study.axes[col].labels if col is not None else [""]
-        fig, axp = plt.subplots(figsize=(8, 0.5 + 0.45 * len(groups) * max(1, len(series)) ** 0.6))
+        fig = new_figure(9.5, 1.2 + 0.45 * len(groups) * max(1, len(series)) ** 0.6)
+        axp = fig.subplots()
         h = 0.8 / len(series)
         for k, sl in enumerate(series):
             ys, vs, refs = [], [], []
@@ -962,33 +969,36 @@ def plot(path: Path, study: Study, rows: list[Row]) -> None:
                              for g in groups], fontsize=8)
         axp.invert_yaxis()
         axp.set_xlabel(label)
-        axp.legend(fontsize=8, loc="best")
+        legend_right(axp)
         axp.grid(axis="x", alpha=0.3)
-    axp.set_title(study.spec.name, fontsize=10)
-    fig.tight_layout()
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    axp.set_title(fit_text(study.spec.name, fig.get_figwidth() * 0.7, 10), fontsize=10)
+    return fig
 
 
-def output_paths(study: Study, stem: Path | None = None) -> dict[str, Path]:
-    """The four outputs of a study: HDF5, Markdown, CSV and PNG next to each other."""
+def output_paths(study: Study, stem: Path | None = None,
+                 figure: Path | None = None) -> dict[str, Path]:
+    """The four outputs of a study: HDF5, Markdown, CSV and a picture (PNG unless
+    ``figure`` names another path) next to each other."""
     stem = Path(stem) if stem is not None else study.output_stem
     if not stem.name or stem.name in (".", ".."):
         from ..io.targets import TargetError
         raise TargetError(f"-o {stem}: expected a path stem such as results/studies/name")
-    return {k: stem.with_name(stem.name + ext) for k, ext in
-            (("hdf5", ".h5"), ("markdown", ".md"), ("csv", ".csv"), ("plot", ".png"))}
+    out = {k: stem.with_name(stem.name + ext) for k, ext in
+           (("hdf5", ".h5"), ("markdown", ".md"), ("csv", ".csv"), ("figure", ".png"))}
+    if figure is not None:
+        out["figure"] = Path(figure)
+    return out
 
 
-def write_outputs(study: Study, run: StudyRun, stem: Path | None = None) -> dict[str, Path]:
-    """HDF5, Markdown, CSV and PNG next to each other (each written atomically)."""
+def write_outputs(study: Study, run: StudyRun, stem: Path | None = None,
+                  figure: Path | None = None) -> dict[str, Path]:
+    """HDF5, Markdown, CSV and the picture next to each other (each written atomically)."""
     from ..io.atomic import write_text
 
     rows = render_rows(study, run)
-    out = output_paths(study, stem)
+    out = output_paths(study, stem, figure)
     write_hdf5(out["hdf5"], study, run, rows)
     write_text(out["markdown"], markdown(study, run, rows))
     write_text(out["csv"], csv_text(study, rows))
-    plot(out["plot"], study, rows)
+    plot(out["figure"], study, rows)
     return out

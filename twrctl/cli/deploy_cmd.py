@@ -14,7 +14,9 @@ import typer
 from rich.markup import escape
 
 from .lut_cmd import axis_option  # --x3/--x4, shared with `twrctl lut`
+from .jsondoc import emit
 from .main import SetOpt, UserError, app, console, err_console, guarded
+from .options import GridOpt, alias, check_figure
 
 deploy_app = typer.Typer(no_args_is_help=True, help="Deploy a controller to a robot.")
 app.add_typer(deploy_app, name="deploy")
@@ -47,6 +49,17 @@ def _user_errors(fn):
         except DeployError as exc:
             raise UserError(str(exc)) from None
     return wrapper
+
+
+def _table_json(t: dict) -> dict:
+    """The brick table's summary in the --json contract's terms (units in the keys, the
+    grid as {lo, hi, step})."""
+    (lo3, hi3, st3), (lo4, hi4, st4) = t["grid"]
+    return {"sha256": t["sha256"], "period_s": t["period_s"], "vmax_V": t["vmax"],
+            "lookup": t["lookup"], "gain_count": t["gains"], "K5_V_per_rad_s": t["K5"],
+            "grid": {"x3_deg": {"lo": lo3, "hi": hi3, "step": st3},
+                     "x4_deg_s": {"lo": lo4, "hi": hi4, "step": st4}},
+            "controller": t["controller"], "model": t["model"], "scenario": t["scenario"]}
 
 
 def _password(ask: bool) -> str | None:
@@ -105,7 +118,10 @@ def ev3(
                                      "(see `twrctl replay`)."),
     log_dir: Path = typer.Option(Path("results/ev3"), "--log-dir",
                                  help="Where --fetch-log puts logs."),
-    plot: Optional[Path] = typer.Option(None, "--plot", help="With --fetch-log: also a PNG."),
+    figure: Optional[Path] = typer.Option(None, "--figure", metavar="PATH",
+                                          help="With --fetch-log: also a picture (.png, "
+                                               ".pdf or .svg)."),
+    plot: Optional[Path] = typer.Option(None, "--plot", hidden=True),
     rollback: bool = typer.Option(False, "--rollback",
                                   help="Switch back to the previous version."),
     show_status: bool = typer.Option(False, "--status", help="Show the versions on the brick."),
@@ -113,9 +129,8 @@ def ev3(
     dry_run: bool = typer.Option(False, "--dry-run",
                                  help="List what would be sent; connect to nothing."),
     keep: int = typer.Option(5, "--keep", help="Versions to keep on the brick."),
-    x3: Optional[str] = typer.Option(None, "--x3", help="Pitch grid lo:hi:step in deg "
-                                                        "(scenario source)."),
-    x4: Optional[str] = typer.Option(None, "--x4", help="Pitch-rate grid lo:hi:step (deg/s)."),
+    x3: Optional[str] = GridOpt("--x3", "Pitch grid in deg (scenario source)."),
+    x4: Optional[str] = GridOpt("--x4", "Pitch-rate grid in deg/s (scenario source)."),
     sets: Optional[List[str]] = SetOpt,
     left: Optional[str] = typer.Option(None, "--left-port", help="Left motor (default outD)."),
     right: Optional[str] = typer.Option(None, "--right-port",
@@ -147,6 +162,7 @@ def ev3(
     from ..deploy import ev3 as dep
     from ..deploy.ssh import Session, Target
 
+    plot = check_figure(alias(figure, plot, "--plot", "--figure"))
     if source is not None and rollback:
         raise UserError("give either a table/scenario to deploy or --rollback, not both")
     if source is None and not (run or rollback or fetch_log or show_status or stop_program
@@ -170,13 +186,13 @@ def ev3(
     if duration is not None and not duration > 0:
         raise UserError("--duration must be > 0 seconds")
     if plot is not None and not fetch_log:
-        raise UserError("--plot needs --fetch-log")
+        raise UserError("--figure needs --fetch-log")
     if fetch_log:
         from ..io.targets import check_folder, check_output
 
         check_folder(log_dir, "--log-dir")
         if plot is not None:
-            check_output(plot, "--plot")
+            check_output(plot, "--figure")
     if x3 is not None or x4 is not None:
         from ..analysis.lut import THESIS_X3, THESIS_X4
         from ..io.limits import MAX_TABLE_CELLS, check_cells
@@ -222,7 +238,7 @@ def ev3(
         settings.setdefault("log_dir", "../../logs")  # versions/<id>/ -> <dir>/logs
         bundle = dep.make_bundle(src.doc, settings, src.label)
         t = bundle.table
-        summary.update(version=bundle.version, table=t, bytes=bundle.size)
+        summary.update(version=bundle.version, table=_table_json(t), size_bytes=bundle.size)
         say(f"table {t['sha256'][:12]}: {t['controller']} on model {t['model']}, period "
             f"{t['period_s'] * 1e3:g} ms, vmax {t['vmax']:g} V, {t['lookup']} lookup")
     if dry_run:
@@ -239,7 +255,7 @@ def ev3(
                  ([f"copy the latest log to {log_dir}"] if fetch_log else [])
         summary["plan"] = lines
         if as_json:
-            print(json.dumps(summary))
+            emit("deploy ev3", summary)
         else:
             console.print("[bold]dry run[/]: nothing is sent", highlight=False)
             for ln in lines:
@@ -299,7 +315,7 @@ def ev3(
             log = read_log(path)
             summary["log"] = log.summary()
             if plot is not None:
-                summary["plot"] = str(plot_log(log, plot))
+                summary["figure"] = str(plot_log(log, plot))
             if replay:
                 from ..deploy.replay import replay_log
 
@@ -329,7 +345,7 @@ def ev3(
                                   "file is gone or not twrbalance (the last run was killed, "
                                   "e.g. by the brick's stop button)", highlight=False)
     if as_json:
-        print(json.dumps(summary))
+        emit("deploy ev3", summary)
     if rc != 0:
         raise typer.Exit(1)
 

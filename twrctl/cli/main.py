@@ -5,7 +5,6 @@ mistakes (bad scenario, bad option) print one message and exit with code 2.
 """
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 from typing import List, Optional
@@ -23,10 +22,17 @@ from ..io.limits import check_run
 from ..io.messages import InputError, one_line
 from ..io.scenario import load, resolved_dict
 from ..io.targets import check_output, check_outputs
+from .jsondoc import dumps, emit
+from .options import FigureOpt, HiddenAlias, alias, check_figure, progress, quiet
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+app = typer.Typer(add_completion=True, no_args_is_help=True,
                   help="Design, simulate and deploy controllers for two-wheeled robots "
-                       "and inverted pendulums (thesis reproduction and beyond).")
+                       "and inverted pendulums (thesis reproduction and beyond).\n\n"
+                       "Every command: -o/--output is its main product, --figure its "
+                       "picture (.png, .pdf or .svg by the suffix), --json a document of "
+                       "the versioned contract (twrctl schema COMMAND). Grids are "
+                       "LO:HI:STEP (a step, e.g. -20:20:1) or LO:HI:Nn (N values, e.g. "
+                       "-90:90:401n).")
 # user text (names, paths, labels) is escaped where it meets markup; never emoji codes
 console = Console(emoji=False)
 err_console = Console(stderr=True, emoji=False)
@@ -90,6 +96,23 @@ def load_scenario(path: Path, sets: list[str] | None):
     return load(path, sets or [])
 
 
+def note(message: str) -> None:
+    """An informational line on stderr (silenced by ``twrctl --quiet``)."""
+    from .options import state
+
+    if not state["quiet"]:
+        err_console.print(message, markup=False, highlight=False, soft_wrap=True)
+
+
+def warn(message: str) -> None:
+    """A warning line on stderr (user text in it is not markup; --quiet silences it)."""
+    from .options import state
+
+    if not state["quiet"]:
+        err_console.print(Text.assemble(("warning:", "yellow"), " ", message),
+                          highlight=False, soft_wrap=True)
+
+
 def announce_compile(*problems) -> None:
     """Compile the kernels these problems need before the work starts (a sweep's workers
     then fork with them compiled), saying how long it will take on this machine and
@@ -98,27 +121,22 @@ def announce_compile(*problems) -> None:
     from ..sim import warmup
     if not problems:
         if warmup.default_missing():
-            err_console.print("compiling the simulation kernels for this CPU (the first run "
-                              "after an install or upgrade; cached afterwards)",
-                              highlight=False)
+            note("compiling the simulation kernels for this CPU (the first run after an "
+                 "install or upgrade; cached afterwards)")
         return
     jobs = warmup.plan(list(problems))
     if not jobs:
         return
     total = sum(j.estimate_s for j in jobs)
-    err_console.print(f"compiling {len(jobs)} simulation kernel{'s' * (len(jobs) > 1)} for "
-                      f"this CPU (the first run after an install or upgrade; about "
-                      f"{total:.0f} s on this machine, cached afterwards)", highlight=False,
-                      soft_wrap=True)
+    note(f"compiling {len(jobs)} simulation kernel{'s' * (len(jobs) > 1)} for this CPU (the "
+         f"first run after an install or upgrade; about {total:.0f} s on this machine, cached "
+         "afterwards)")
 
     def progress(i, n, job, seconds):
         if seconds is None:
-            err_console.print(f"  [{i}/{n}] {job.label}: compiling (about "
-                              f"{job.estimate_s:.0f} s)", highlight=False, markup=False,
-                              soft_wrap=True)
+            note(f"  [{i}/{n}] {job.label}: compiling (about {job.estimate_s:.0f} s)")
         else:
-            err_console.print(f"  [{i}/{n}] {job.label}: compiled in {seconds:.1f} s",
-                              highlight=False, markup=False, soft_wrap=True)
+            note(f"  [{i}/{n}] {job.label}: compiled in {seconds:.1f} s")
     warmup.compile_all(jobs, progress)
 
 
@@ -130,8 +148,13 @@ def _version_cb(value: bool):
 
 @app.callback()
 def main(version: bool = typer.Option(False, "--version", callback=_version_cb,
-                                      is_eager=True, help="Print the version and exit.")):
-    pass
+                                      is_eager=True, help="Print the version and exit."),
+         quiet: bool = typer.Option(False, "--quiet", "-q",
+                                    help="No progress bars or notes on stderr (errors and "
+                                         "results still print).")):
+    from .options import state
+
+    state["quiet"] = quiet
 
 
 SetOpt = typer.Option(None, "--set", help="Override a scenario field: path=value "
@@ -145,13 +168,15 @@ def simulate(
     output: Optional[Path] = typer.Option(None, "-o", "--output",
                                           help="HDF5 trace (default results/<scenario>.h5)."),
     sets: Optional[List[str]] = SetOpt,
-    as_json: bool = typer.Option(False, "--json", help="Print a machine-readable summary."),
+    as_json: bool = typer.Option(False, "--json", help="Print a JSON document (twrctl "
+                                                       "schema simulate)."),
     no_trace: bool = typer.Option(False, "--no-trace", help="Do not write a trace file."),
     record_every: Optional[int] = typer.Option(None, help="Record every N-th step."),
     force: bool = ForceOpt,
 ):
     """Simulate one scenario, print a summary and write an HDF5 trace."""
     from ..io.trace import write_trace
+    from ..sim.engine import metric_keys
     from ..sim.engine import simulate as run_sim
     from ..sim.setup import problem_from_scenario
 
@@ -170,7 +195,7 @@ def simulate(
                **result.metrics, "solver": result.solver_stats,
                "trace": str(out) if out else None}
     if as_json:
-        print(json.dumps(summary))
+        emit("simulate", summary)
         return
     unit = "V" if problem.system == "twr" else "N"
     t = Table(title=escape(sc.name), show_header=False)
@@ -181,19 +206,21 @@ def simulate(
     t.add_row("", escape(result.verdict.reason))
     t.add_row("peak pitch", f"{result.metrics['peak_pitch_deg']:.3f} deg")
     t.add_row("peak pitch rate", f"{result.metrics['peak_pitch_rate_deg_s']:.1f} deg/s")
+    keys = metric_keys(problem.system, problem.is_soft)
     if problem.is_soft:  # the controller commands w = dx6/dt; the motors get phi(x6)
-        t.add_row("peak applied voltage", f"{result.metrics['peak_u']:.3f} V")
-        t.add_row("peak x6 / peak w", f"{result.metrics['peak_x6']:.4g} V / "
-                  f"{result.metrics['peak_u_cmd']:.4g} V/s")
+        t.add_row("peak applied voltage", f"{result.metrics[keys['u']]:.3f} V")
+        t.add_row("peak x6 / peak w", f"{result.metrics['peak_x6_V']:.4g} V / "
+                  f"{result.metrics[keys['u_cmd']]:.4g} V/s")
     else:
         t.add_row("peak input (commanded / applied)",
-                  f"{result.metrics['peak_u_cmd']:.3f} / {result.metrics['peak_u']:.3f} {unit}")
+                  f"{result.metrics[keys['u_cmd']]:.3f} / {result.metrics[keys['u']]:.3f} "
+                  f"{unit}")
     cond = result.solver_stats.get("care_max_cond_P")
     if cond is not None:
         t.add_row("largest cond(P)", f"{cond:.3g}")
     t.add_row("settling time", f"{result.metrics['settling_time_s']:.3f} s")
     pos_unit = "deg" if problem.system == "twr" else "m"
-    pos = result.metrics["peak_position"]
+    pos = result.metrics[keys["position"]]
     if problem.system == "twr":
         import math
         pos = math.degrees(pos)
@@ -208,32 +235,32 @@ def simulate(
 @guarded
 def sweep_angle(
     scenario: Path = typer.Argument(..., help="Scenario YAML file."),
-    lo: Optional[float] = typer.Option(None, help="Lowest pitch [deg] (default sweep.lo)."),
-    hi: Optional[float] = typer.Option(None, help="Highest pitch [deg] (default sweep.hi)."),
-    tol: Optional[float] = typer.Option(None, help="Resolution [deg] (default sweep.tol)."),
-    coarse_step: Optional[float] = typer.Option(None, help="Coarse scan step [deg]."),
+    lo: Optional[float] = typer.Option(None, help="Lowest pitch in deg (default sweep.lo)."),
+    hi: Optional[float] = typer.Option(None, help="Highest pitch in deg (default sweep.hi)."),
+    tol: Optional[float] = typer.Option(None, help="Resolution in deg (default sweep.tol)."),
+    coarse_step: Optional[float] = typer.Option(None, help="Coarse scan step in deg."),
     jobs: Optional[int] = typer.Option(None, "--jobs", "-j",
                                        help="Worker processes (default: all cores)."),
     sets: Optional[List[str]] = SetOpt,
-    as_json: bool = typer.Option(False, "--json", help="Print a machine-readable result."),
+    as_json: bool = typer.Option(False, "--json", help="Print the JSON document "
+                                                       "(twrctl schema sweep-angle)."),
     output: Optional[Path] = typer.Option(None, "-o", "--output",
                                           help="JSON file of every tried angle "
                                                "(default results/<scenario>.sweep.json)."),
-    plot: Optional[Path] = typer.Option(None, "--plot", help="Also write a PNG of the "
-                                                             "tried angles."),
+    figure: Optional[Path] = FigureOpt("none unless given"),
+    plot: Optional[Path] = HiddenAlias("--plot"),
     force: bool = ForceOpt,
 ):
     """Find the maximum stabilisable initial pitch (coarse scan, then bisection)."""
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
     from ..analysis.sweep import max_angle
     from ..io.atomic import write_text
     from ..sim.setup import problem_from_scenario
 
     from ..io.limits import check_sweep
 
+    figure = check_figure(alias(figure, plot, "--plot", "--figure"))
     out = output or Path("results") / f"{scenario.stem}.sweep.json"
-    check_outputs({"-o": out, "--plot": plot})
+    check_outputs({"-o": out, "--figure": figure})
     sc = load_scenario(scenario, sets)
     sw = sc.sweep
     lo, hi, tol, coarse_step = check_sweep(
@@ -246,10 +273,7 @@ def sweep_angle(
     check_jobs(jobs)
     problem = problem_from_scenario(sc, source=str(scenario))
     announce_compile(problem)
-    quiet = as_json or not sys.stderr.isatty()
-    with Progress(TextColumn("[bold]sweep"), BarColumn(), TextColumn("{task.completed} runs"),
-                  TimeElapsedColumn(), console=err_console, disable=quiet,
-                  transient=True) as prog:
+    with progress("sweep", quiet(as_json), "{task.completed} runs") as prog:
         task = prog.add_task("sweep", total=None)
         tried: list = []
         try:
@@ -259,28 +283,34 @@ def sweep_angle(
         except KeyboardInterrupt:  # keep the verdicts already paid for
             interrupts.acknowledge()
             partial = {"scenario": sc.name, "interrupted": True, "max_angle_deg": None,
-                       "trials": [t.__dict__ for t in sorted(tried,
-                                                             key=lambda t: t.angle_deg)]}
-            write_text(out, json.dumps(partial, indent=2))
+                       "first_unstable_deg": None, "lo_deg": lo, "hi_deg": hi, "tol_deg": tol,
+                       "monotone": True, "note": "interrupted before the search ended",
+                       "trials": [t.as_dict() for t in sorted(tried,
+                                                             key=lambda t: t.angle_deg)],
+                       "output": str(out)}
+            write_text(out, dumps("sweep-angle", partial, indent=2))
             err_console.print(f"the {len(tried)} verdicts so far are in {escape(str(out))}",
                               highlight=False)
             raise
     data = {"scenario": sc.name, **res.as_dict()}
     if sc.reference.max_angle_deg is not None:
         data["thesis_max_angle_deg"] = sc.reference.max_angle_deg
-    write_text(out, json.dumps(data, indent=2))
-    if plot is not None:
+    data["output"] = str(out)
+    if figure is not None:
         from ..analysis.plots import plot_sweep
-        plot_sweep(res, plot, title=sc.name)
+        plot_sweep(res, figure, title=sc.name)
+        data["figure"] = str(figure)
+    write_text(out, dumps("sweep-angle", data, indent=2))
     if as_json:
-        print(json.dumps(data))
+        emit("sweep-angle", data)
         return
     for tr in sorted(res.trials, key=lambda t: t.angle_deg):
         mark = "[green]ok[/]" if tr.outcome == "stabilised" else f"[red]{tr.outcome}[/]"
         console.print(f"  {tr.angle_deg:7.2f} deg  {mark}", highlight=False)
     if res.note:
         console.print(f"[yellow]note:[/] {escape(res.note)}")
-    console.print(f"tried angles saved to {escape(str(out))}", highlight=False)
+    console.print(f"tried angles saved to {escape(str(out))}"
+                  + (f", picture {escape(str(figure))}" if figure else ""), highlight=False)
     ans = "none (the lowest angle fails)" if res.max_angle_deg is None else \
         f"{res.max_angle_deg:g} deg"
     ref = (f"  (thesis: {sc.reference.max_angle_deg:g} deg)"
@@ -289,7 +319,8 @@ def sweep_angle(
 
 
 # commands defined in their own modules register themselves on `app`
-from . import deploy_cmd, lut_cmd, maps_cmd, plot_cmd, study_cmd  # noqa: E402,F401
+from . import (deploy_cmd, design_cmd, export_cmd, lut_cmd, maps_cmd,  # noqa: E402,F401
+               plot_cmd, schema_cmd, study_cmd)
 
 
 def run_app(args: list[str] | None = None) -> int:

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 from pathlib import Path
 from typing import List, Optional
 
@@ -13,7 +12,10 @@ from rich.markup import escape
 from rich.table import Table
 
 from ..io.messages import InputError
-from .main import ForceOpt, SetOpt, UserError, app, console, err_console, guarded, load_scenario
+from .jsondoc import emit
+from .main import ForceOpt, SetOpt, UserError, app, console, guarded, load_scenario
+from .options import (FigureOpt, GridOpt, HiddenAlias, MapStates, alias, check_figure,
+                      progress, quiet)
 
 
 def parse_outputs(text: str | None) -> tuple[int, ...] | None:
@@ -110,7 +112,7 @@ def _print(result, files, stats) -> None:
     n = s["cells"]
     t = Table(title=result.spec.describe(), show_header=False, title_justify="left")
     t.add_row("grid", ", ".join(f"{a.name} {a.text()} {a.units}" for a in result.axes)
-              + f"  ({n} cells, {s['seconds']:.2f} s)")
+              + f"  ({n} cells, {s['wall_time_s']:.2f} s)")
     t.add_row("tolerance", s["tolerance_rule"])
     t.add_row("rank", ", ".join(f"{k}: {_pct(v, n)}" for k, v in
                                 sorted(s["rank_counts"].items(), reverse=True)))
@@ -122,8 +124,8 @@ def _print(result, files, stats) -> None:
     at = ", ".join(f"{a.name} = {a.values()[i]:.3g}" for a, i in
                    zip(result.axes, result.nearest_origin()))
     t.add_row("upright", f"rank {s['upright_rank']} at {at}")
-    if s["min_abs_x4_deficient"] is not None:
-        t.add_row("", f"rank first lost at |x4| = {s['min_abs_x4_deficient']:.4g} deg/s")
+    if s["min_abs_x4_deficient_deg_s"] is not None:
+        t.add_row("", f"rank first lost at |x4| = {s['min_abs_x4_deficient_deg_s']:.4g} deg/s")
     if s["sigma_ratio_range"]:
         lo, hi = s["sigma_ratio_range"]
         t.add_row("sigma ratio", f"{lo:.3g} .. {hi:.3g}")
@@ -139,8 +141,8 @@ def _print(result, files, stats) -> None:
             t.add_row("", "by cause: " + ", ".join(f"{k} {v}" for k, v in by.items()))
         t.add_row("", f"at the samples themselves: "
                   f"{100 * stats['fraction_deficient_at_samples']:.1f} % rank deficient"
-                  + (f", first at t = {stats['first_deficient_time']:.4g} s"
-                     if stats["first_deficient_time"] is not None else ""))
+                  + (f", first at t = {stats['first_deficient_time_s']:.4g} s"
+                     if stats["first_deficient_time_s"] is not None else ""))
         if math.isnan(frac):
             t.add_row("", "[yellow]no sample lies inside the map: widen the grid[/]")
     t.add_row("files", escape(", ".join(str(f) for f in files)))
@@ -151,22 +153,19 @@ def _print(result, files, stats) -> None:
 @guarded
 def controllability_map(
     scenario: Path = typer.Argument(..., help="Scenario YAML file (plant and model form)."),
-    x3: Optional[str] = typer.Option(None, "--x3", metavar="LO:HI:N",
-                                     help="Pitch grid in deg (default -90:90:401; 61 points "
-                                          "for 6 states)."),
-    x4: Optional[str] = typer.Option(None, "--x4", metavar="LO:HI:N",
-                                     help="Pitch-rate grid in deg/s (default: the thesis's "
-                                          "range, e.g. -1e5:1e5:401 for the TWR)."),
-    x6: Optional[str] = typer.Option(None, "--x6", metavar="LO:HI:N",
-                                     help="Soft-constraint state grid in V of the 6-state "
-                                          "system (default -1e16:1e16:61); implies --states 6."),
+    x3: Optional[str] = GridOpt("--x3", "Pitch grid in deg (default -90:90:401n; 61 values "
+                                        "for 6 states)."),
+    x4: Optional[str] = GridOpt("--x4", "Pitch-rate grid in deg/s (default: the thesis's "
+                                        "range, e.g. -1e5:1e5:401n for the TWR)."),
+    x6: Optional[str] = GridOpt("--x6", "Soft-constraint state grid in V of the 6-state "
+                                        "system (default -1e16:1e16:61n); implies --states 6."),
     observability: bool = typer.Option(False, "--observability",
                                        help="Map the observability matrix [C; CA; ...] "
                                             "(C = I as the thesis, or --outputs)."),
     outputs: Optional[str] = typer.Option(None, "--outputs", metavar="I,J",
                                           help="Measured states for --observability, e.g. "
                                                "1,4 (wheel encoder and gyro)."),
-    states: Optional[int] = typer.Option(None, "--states",
+    states: Optional[MapStates] = typer.Option(None, "--states",
                                          help="TWR system: 5 (thesis), 4 (without x5) or 6 "
                                               "(soft constraint; the default when "
                                               "saturation.kind is soft)."),
@@ -180,11 +179,13 @@ def controllability_map(
     output: Optional[Path] = typer.Option(None, "-o", "--output",
                                           help="HDF5 file (default results/<scenario>.ctrb.h5"
                                                " or .obsv.h5)."),
-    png: Optional[Path] = typer.Option(None, "--png", help="PNG file (default: the HDF5 "
-                                                           "path with .png)."),
-    no_png: bool = typer.Option(False, "--no-png", help="Do not draw the PNG."),
+    figure: Optional[Path] = FigureOpt("default: the HDF5 path with .png"),
+    no_figure: bool = typer.Option(False, "--no-figure", help="Do not draw the picture."),
+    png: Optional[Path] = HiddenAlias("--png"),
+    no_png: bool = typer.Option(False, "--no-png", hidden=True),
     sets: Optional[List[str]] = SetOpt,
-    as_json: bool = typer.Option(False, "--json", help="Print a machine-readable summary."),
+    as_json: bool = typer.Option(False, "--json", help="Print the JSON document (twrctl "
+                                                       "schema controllability-map)."),
     force: bool = ForceOpt,
 ):
     """Rank of the controllability (or observability) matrix of A(x), B(x) over a grid.
@@ -193,17 +194,18 @@ def controllability_map(
     exact rank and the rank the zero pattern allows, so a loss of rank is told
     apart as numerical (tolerance swamped by the size of A(x)) or structural.
     """
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
     from ..analysis import ctrb as cm
     from ..analysis.plots import plot_map
     from ..io.scenario import resolved_dict
     from ..sim.setup import problem_from_scenario
 
+    figure = check_figure(alias(figure, png, "--png", "--figure"))
+    no_figure = alias(no_figure, no_png, "--no-png", "--no-figure")
     if overlay is not None and simulate:
         raise UserError("--overlay and --simulate: give one trajectory, not both")
     if rtol is not None and not 0 < rtol < 1:
         raise UserError(f"--rtol: must be in (0, 1), got {rtol:g}")
+    states = None if states is None else int(MapStates(states).value)
     if x6 is not None and states is None:
         states = 6
     sc = load_scenario(scenario, sets)
@@ -235,13 +237,10 @@ def controllability_map(
     from ..io.targets import check_output, check_outputs
 
     out = check_output(output or Path("results") / f"{scenario.stem}.{suffix}.h5")
-    out_png = png or out.with_suffix(".png")
+    out_png = figure or out.with_suffix(".png")
 
-    check_outputs({"-o": out, "--png": None if no_png else out_png})
-    quiet = as_json or not sys.stderr.isatty()
-    with Progress(TextColumn("[bold]map"), BarColumn(), TextColumn("{task.percentage:>3.0f} %"),
-                  TimeElapsedColumn(), console=err_console, disable=quiet,
-                  transient=True) as prog:
+    check_outputs({"-o": out, "--figure": None if no_figure else out_png})
+    with progress("map", quiet(as_json), "{task.percentage:>3.0f} %") as prog:
         task = prog.add_task("map", total=None)
         result = cm.compute_map(spec, axes,
                                 progress=lambda d, tot: prog.update(task, completed=d,
@@ -260,18 +259,21 @@ def controllability_map(
         result.overlay = stats
     import yaml
 
-    cm.save(out, result, attrs={"scenario": yaml.safe_dump(resolved_dict(sc), sort_keys=False),
+    resolved = resolved_dict(sc)
+    cm.save(out, result, attrs={"scenario": yaml.safe_dump(resolved, sort_keys=False),
+                                "scenario_json": json.dumps(resolved, default=str),
                                 "scenario_name": sc.name, "scenario_file": str(scenario)})
     files = [out]
-    if not no_png:
+    if not no_figure:
         plot_map(result, out_png, title=f"{sc.name}: {spec.describe()}")
         files.append(out_png)
     if as_json:
         summary = result.summary()
-        summary["files"] = [str(f) for f in files]
+        summary["output"] = str(out)
+        summary["figure"] = None if no_figure else str(out_png)
         if stats is not None:
             summary["trajectory"] = {k: v for k, v in stats.items()
                                      if k not in ("t", "coords", "deficient")}
-        print(json.dumps(summary))
+        emit("controllability-map", summary)
         return
     _print(result, files, stats)

@@ -43,8 +43,9 @@ def default_output(paths: list[Path]) -> Path:
 def plot(
     files: List[Path] = typer.Argument(..., help="HDF5 traces from 'twrctl simulate' "
                                                  "(overlaid), or one map file."),
-    output: Optional[Path] = typer.Option(None, "-o", "--output",
-                                          help="PNG file (default results/<first>.plot.png)."),
+    output: Optional[Path] = typer.Option(None, "-o", "--output", "--figure",
+                                          help="The picture: .png, .pdf or .svg by its "
+                                               "suffix (default results/<first>.plot.png)."),
     labels: Optional[List[str]] = typer.Option(None, "--label",
                                                help="Legend label of each trace, in order "
                                                     "(repeat the option)."),
@@ -57,9 +58,11 @@ def plot(
     constraint appears on a symmetric-log axis.
     """
     from ..analysis.plots import plot_map, plot_traces
+    from .options import check_figure
 
     from ..io.targets import check_output
 
+    check_figure(output, "-o")
     out = check_output(output or default_output(files))
     kinds = [file_kind(p) for p in files]
     if "map" in kinds:

@@ -135,9 +135,9 @@ def replay_log(log: RunLog, table_path: str | Path, png: str | Path | None = Non
 
 def plot_replay(rep: Replay, png: str | Path) -> Path:
     """Measured against predicted pitch, wheel angle and duty, with their RMS difference."""
-    from ..analysis.plots import _figure, _save
+    from ..analysis.plots import legend_right, new_figure, save_figure, suptitle
 
-    fig = _figure(8, 7.5)
+    fig = new_figure(9.5, 7.5)
     ax = fig.subplots(len(COMPARED), 1, sharex=True)
     for a, (key, label) in zip(ax, COMPARED):
         a.plot(rep.t, rep.measured[key], label="measured (robot)", lw=1.0)
@@ -145,8 +145,8 @@ def plot_replay(rep: Replay, png: str | Path) -> Path:
         a.set_ylabel(label)
         a.set_title(f"RMS difference {rep.rms[key]:.3g}", fontsize=9, loc="right")
         a.grid(alpha=0.3)
-        a.legend(loc="upper right", fontsize=8)
+        legend_right(a)  # beside the axes, never over the data
     ax[-1].set_xlabel("time since the motors started [s]")
-    fig.suptitle(f"{rep.log.path.name}: measured vs replayed (logged dt, battery, start)",
-                 fontsize=10)
-    return _save(fig, png)
+    suptitle(fig, f"{rep.log.path.name}: measured vs replayed (logged dt, battery, start)",
+             fontsize=10)
+    return save_figure(fig, png)
