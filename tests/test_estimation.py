@@ -110,7 +110,7 @@ def test_soft_constraint_steps_beyond_double_precision_are_decided_in_extended()
     assert "extended precision" in ext.verdict.reason
     assert 100 < ext.solver_stats["care_extended_solves"] < 5000
     assert 1e18 < ext.solver_stats["care_extended_max_cond_P"] < 1e21
-    assert ext.metrics["peak_x6"] > 1e6
+    assert ext.metrics["peak_x6_V"] > 1e6
 
 
 def test_the_constraint_state_has_its_own_bound():
@@ -118,7 +118,7 @@ def test_the_constraint_state_has_its_own_bound():
     default); the robot's states keep criterion.bound."""
     sc = THESIS / "twr-ev3-freezing-A-soft-8v3.yaml"
     ok = simulate(problem_from_scenario(load(sc, ["initial.pitch=14.0"])), record=False)
-    assert ok.verdict.outcome == "stabilised" and ok.metrics["peak_x6"] > 4e4
+    assert ok.verdict.outcome == "stabilised" and ok.metrics["peak_x6_V"] > 4e4
     cut = simulate(problem_from_scenario(load(sc, ["initial.pitch=14.0",
                                                    "criterion.x6_bound=1e4"])), record=False)
     assert cut.verdict.outcome == "diverged"

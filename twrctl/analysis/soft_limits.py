@@ -122,7 +122,7 @@ def _rows(studies, ex, cache, detail: bool, log) -> list[dict]:
                 "reason": "" if fail is None else fail.verdict.reason,
                 "extended_steps_at_failure": 0 if fail is None else
                 fail.solver_stats.get("care_extended_solves", 0),
-                "peak_x6_at_failure_V": None if fail is None else fail.metrics.get("peak_x6"),
+                "peak_x6_at_failure_V": None if fail is None else fail.metrics.get("peak_x6_V"),
                 "double_first_failing_deg": dbl.get("first_unstable_deg"),
                 "double_decided_by": _outcome_at(dbl, dbl.get("first_unstable_deg")),
             }
