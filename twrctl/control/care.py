@@ -286,14 +286,18 @@ def max_cond(trk) -> float:
     return float(trk[T_STAT][S_COND_MAX])
 
 
-def last_cond(trk) -> float:
-    """cond(P) of the last accepted solution, in double precision (inf unless it is > 0
-    there): the same whether or not the run records (a decision rests on it)."""
-    P = trk[T_H][trk[T_META][M_HEAD]]
-    if not P.any():  # nothing accepted yet
-        return 0.0
+def cond(P) -> float:
+    """cond(P) = lambda_max / lambda_min of a symmetric P in double precision (inf unless
+    P > 0 there)."""
     ev = np.linalg.eigvalsh(P)
     return float(ev[-1] / ev[0]) if ev[0] > 0 else np.inf
+
+
+def last_cond(trk) -> float:
+    """cond(P) of the last accepted solution (:func:`cond`; 0 before any): the same
+    whether or not the run records (a decision rests on it)."""
+    P = trk[T_H][trk[T_META][M_HEAD]]
+    return cond(P) if P.any() else 0.0
 
 
 def stats(trk) -> dict:

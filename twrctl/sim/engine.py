@@ -156,12 +156,6 @@ def _request(n, m, R):
             np.array(np.atleast_2d(R), dtype=float).reshape(m, m))
 
 
-def _cond(P) -> float:
-    """cond(P) = lambda_max / lambda_min (inf unless P > 0) in double precision."""
-    ev = np.linalg.eigvalsh(0.5 * (P + P.T))
-    return float(ev[-1] / ev[0]) if ev[0] > 0 else math.inf
-
-
 class _Extended:
     """The steps solved in extended precision (:mod:`twrctl.control.care_ext`): warm
     starts from the previous steps' solutions, counts for the statistics."""
@@ -177,6 +171,10 @@ class _Extended:
         self.failed: dict[int, int] = {}  # tracker -> step of its last failed attempt
 
     def solve(self, trk, k: int, i: int, A, B, Q, R) -> bool:
+        """Solve tracker ``k``'s CARE at step ``i`` and place it; False (at once, if this
+        step already failed) when no extended-precision solution is certified."""
+        if self.failed.get(k) == i:
+            return False
         t0 = time.perf_counter()
         step, hist = self.hist.get(k, (-2, []))
         if step != i - 1:  # not consecutive: start from the tracker's last solution
@@ -291,8 +289,8 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     R = np.atleast_2d(p.R)
     Rinv = np.linalg.inv(R)
     nk = 6 if p.is_soft else len(p.x0)
-    # the soft constraint's CARE grows ill-conditioned (cond(P) -> 1e15): scipy, the
-    # reference, decides every step the tracker cannot certify
+    # steps the tracker cannot certify and double precision does not resolve are solved
+    # in extended precision (the soft constraint's CARE: cond(P) far beyond 1e16)
     extended = p.precision == "extended"
     # (the tracker keeps certifying in double wherever its Cholesky certificate holds;
     # cond_cap=True would send every step with cond(P) >= 1e13 to extended precision,
@@ -335,9 +333,8 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
             # where double precision does not resolve the last solution, extended
             # precision first; otherwise a fast double candidate, then the reference
             beyond = extended and care_mod.last_cond(t) >= care_mod.COND_DOUBLE
-            if beyond and ext.failed.get(k) != i:
-                if ext.solve(t, k, i, rA, rB, rQ, rR):
-                    continue
+            if beyond and ext.solve(t, k, i, rA, rB, rQ, rR):
+                continue
             if offered.get(k) != i and not robust_only:
                 offered[k] = i
                 P = care_mod.care_schur(rA, rB @ np.linalg.solve(rR, rB.T), rQ)
@@ -347,14 +344,14 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
             try:
                 P = care_mod.care(rA, rB, rQ, rR)
             except care_mod.CareError as exc:
-                if extended and ext.failed.get(k) != i and ext.solve(t, k, i, rA, rB, rQ, rR):
+                if extended and ext.solve(t, k, i, rA, rB, rQ, rR):
                     continue
                 what = {0: "controller", 1: "K5-helper", 2: "Kalman-filter"}[k]
                 outcome = ESTIMATOR_FAILURE if k == 2 else CONTROLLER_FAILURE
                 extra = f"; x6 = {x[5]:.3g} V" if p.is_soft else ""
                 cond = care_mod.last_cond(t)
                 how = (f"neither scipy's Schur solver ({exc}) nor extended precision "
-                       f"(fixed point, {care_ext.bits_for(care_mod.last_cond(t))} bits, "
+                       f"(fixed point, {care_ext.bits_for(cond)} bits, "
                        f"with the Newton correction in double) found a certified "
                        f"stabilising solution"
                        if extended else f"scipy's Schur solver failed ({exc})")
@@ -363,7 +360,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
                                   f"solution and {how}; cond(P) of the last accepted "
                                   f"solution {cond:.2g}{extra}", x.tolist())
                 break
-            if extended and ext.failed.get(k) != i and _cond(P) >= care_mod.COND_DOUBLE \
+            if extended and care_mod.cond(0.5 * (P + P.T)) >= care_mod.COND_DOUBLE \
                     and ext.solve(t, k, i, rA, rB, rQ, rR):  # scipy's P is not resolved
                 continue
             care_mod.place(t, P)
