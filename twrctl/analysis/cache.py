@@ -38,6 +38,7 @@ import uuid
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
+from ..io.atomic import pid_alive
 from ..io.messages import InputError, clip
 
 from .. import __version__
@@ -124,16 +125,6 @@ class CacheError(InputError):
 
 def checksum(key: str, text: str) -> str:
     return hashlib.sha256(f"{key}\n{text}".encode()).hexdigest()
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except (PermissionError, OverflowError):
-        return True
-    return True
 
 
 _SCHEMA = ("CREATE TABLE IF NOT EXISTS cells (key TEXT PRIMARY KEY, record TEXT NOT NULL, "
@@ -374,7 +365,7 @@ class CellCache:
         owner, pid, host, beat = claim
         if now - float(beat or 0) > STALE_S:
             return True
-        return host == HOST and pid is not None and not _alive(int(pid))
+        return host == HOST and pid is not None and not pid_alive(int(pid))
 
     def release(self, keys: Iterable[str] | None = None) -> None:
         """End this run's claims on ``keys`` (default: all of them): done, failed or

@@ -30,14 +30,14 @@ WRITTEN: list[Path] = []
 HOST_TAG = hashlib.sha256(socket.gethostname().encode()).hexdigest()[:8]
 
 
-def _alive(pid: int) -> bool:
-    if pid == os.getpid():
-        return True
+def pid_alive(pid: int) -> bool:
+    """Whether a process ``pid`` exists on this host (another user's counts; a pid too
+    large for the kernel is taken as alive, so nothing of it is removed)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    except PermissionError:
+    except (PermissionError, OverflowError):
         return True
     return True
 
@@ -53,7 +53,7 @@ def stale_temporaries(target: Path) -> list[Path]:
         return out
     for name in names:
         mt = pat.match(name)
-        if mt and not _alive(int(mt.group(1))):
+        if mt and not pid_alive(int(mt.group(1))):
             out.append(target.parent / name)
     return out
 
