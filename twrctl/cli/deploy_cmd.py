@@ -24,16 +24,22 @@ app.add_typer(deploy_app, name="deploy")
 PASSWORD_ENV = "TWRCTL_SSH_PASSWORD"
 
 
-def _settings(options: dict, raw: list[str]) -> dict:
-    out = {k: v for k, v in options.items() if v is not None}
-    for item in raw:
+def _key_values(items: list[str], option: str, expected: str = "KEY=VALUE"):
+    """``KEY=VALUE`` option values -> (key, value) pairs; a malformed one is a UserError."""
+    for item in items:
         key, sep, val = item.partition("=")
         if not sep or not key.strip():
-            raise UserError(f"--setting expects KEY=VALUE (VALUE in JSON), got {item!r}")
+            raise UserError(f"{option} expects {expected}, got {item!r}")
+        yield key.strip(), val
+
+
+def _settings(options: dict, raw: list[str]) -> dict:
+    out = {k: v for k, v in options.items() if v is not None}
+    for key, val in _key_values(raw, "--setting", "KEY=VALUE (VALUE in JSON)"):
         try:
-            out[key.strip()] = json.loads(val)
+            out[key] = json.loads(val)
         except ValueError:
-            out[key.strip()] = val
+            out[key] = val
     if out.get("gyro_port") == "auto":
         out["gyro_port"] = None
     return out
@@ -378,11 +384,8 @@ def _probe(sess, layout, host, path, options, quiet, summary, dep) -> None:
     from ..io.atomic import write_bytes
 
     args = []
-    for item in options:
-        key, sep, val = item.partition("=")
-        if not sep or not key.strip():
-            raise UserError(f"--probe-option expects KEY=VALUE, got {item!r}")
-        args += [f"--{key.strip().lstrip('-')}", val]
+    for key, val in _key_values(options, "--probe-option"):
+        args += [f"--{key.lstrip('-')}", val]
     out = (lambda stream, text: None) if quiet else (
         lambda stream, text: err_console.print(text.rstrip("\n"), highlight=False,
                                                markup=False))
