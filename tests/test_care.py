@@ -32,7 +32,7 @@ def test_tracker_follows_scipy_along_a_path(form):
         if i % 97 == 0:
             P = C.care(A, B, Q, R)
             K_ref = RINV @ B.T @ P
-            K = RINV @ B.T @ trk[C.T_P]
+            K = RINV @ B.T @ trk.P
             worst = max(worst, np.abs(K - K_ref).max() / np.abs(K_ref).max())
     assert worst < 1e-8
     st = C.stats(trk)
@@ -56,7 +56,7 @@ def test_tracker_refuses_a_jump_it_cannot_certify():
     A2, B2 = twr.sdc_matrices([0, 0, 1.5, 60.0, 0], C_EV3, "B")
     st = C.track(A2, B2 @ RINV @ B2.T, Q, trk, 1e-10, 8)
     if st == C.OK:
-        np.testing.assert_allclose(trk[C.T_P], C.care(A2, B2, Q, R), rtol=1e-7)
+        np.testing.assert_allclose(trk.P, C.care(A2, B2, Q, R), rtol=1e-7)
     else:
         assert st == C.NEED_ROBUST
 
@@ -86,7 +86,7 @@ def test_a_schur_candidate_is_refined_and_certified():
     C.offer(trk, P)
     assert C.track(A, G, Q, trk, 1e-10, 8) == C.OK
     assert C.stats(trk)["schur_solves"] == 1 and C.stats(trk)["robust_solves"] == 0
-    np.testing.assert_allclose(trk[C.T_P], C.care(A, B, Q, R), rtol=1e-10)
+    np.testing.assert_allclose(trk.P, C.care(A, B, Q, R), rtol=1e-10)
 
 
 def test_a_non_stabilising_candidate_is_refused():
@@ -99,7 +99,7 @@ def test_a_non_stabilising_candidate_is_refused():
     C.offer(trk, bad)
     st = C.track(A, G, Q, trk, 1e-10, 8)
     if st == C.OK:  # refined from there, it may only have reached the stabilising one
-        np.testing.assert_allclose(trk[C.T_P], C.care(A, B, Q, R), rtol=1e-8)
+        np.testing.assert_allclose(trk.P, C.care(A, B, Q, R), rtol=1e-8)
     else:
         assert st == C.NEED_ROBUST
 
@@ -117,7 +117,7 @@ def test_rescue_recovers_a_jump_and_can_be_declined():
         st = C.track(A2, B2 @ RINV @ B2.T, Q, trk, 1e-10, 1)  # one chord step only
         if rescue:
             assert st == C.OK and C.stats(trk)["rescues"] >= 1
-            np.testing.assert_allclose(trk[C.T_P], C.care(A2, B2, Q, R), rtol=1e-9)
+            np.testing.assert_allclose(trk.P, C.care(A2, B2, Q, R), rtol=1e-9)
         else:
             assert st == C.NEED_ROBUST and C.stats(trk)["rescues"] == 0
 
@@ -134,7 +134,7 @@ def test_every_compiled_size_follows_scipy():
         for k in range(1, 20):  # a slowly varying A
             Ak = A + 1e-3 * k * np.eye(n)
             assert C.track(Ak, B @ B.T, Qn, trk, 1e-10, 8) == C.OK
-        np.testing.assert_allclose(trk[C.T_P], C.care(Ak, B, Qn, Rn), rtol=1e-9)
+        np.testing.assert_allclose(trk.P, C.care(Ak, B, Qn, Rn), rtol=1e-9)
 
 
 # ------------------------------------------------------------ true cond(P), extended precision
@@ -148,12 +148,12 @@ def test_the_tracker_reports_the_true_cond_of_its_solutions():
         A, B = twr.sdc_matrices([0, 0, np.radians(60 - 0.1 * i), np.radians(-200 + i), 0],
                                 C_EV3, "A")
         _advance(trk, A, B)
-        ev = np.linalg.eigvalsh(trk[C.T_P])
+        ev = np.linalg.eigvalsh(trk.P)
         conds.append(ev[-1] / ev[0])
         assert C.cond_now(trk) == pytest.approx(conds[-1], rel=1e-8)
         assert C.last_cond(trk) == pytest.approx(conds[-1], rel=1e-8)
     assert C.max_cond(trk) == pytest.approx(max(conds), rel=1e-8)
-    assert trk[C.T_STAT][C.S_LB_MAX] < 0.5 * max(conds)  # the old figure was a bound below
+    assert trk.stat[C.S_LB_MAX] < 0.5 * max(conds)  # the old figure was a bound below
 
 
 def _soft_care(x6, pitch_deg=14.0, rate_deg_s=-200.0):

@@ -123,3 +123,25 @@ def test_cli_roa_bad_grid(tmp_path, args, words):
     assert res.exit_code == 2
     assert words in res.output
     assert not (tmp_path / "m.h5").exists()
+
+
+def test_every_verdict_has_a_code_a_name_and_a_colour():
+    from twrctl.sim.result import Verdict
+    assert sorted(roa.CODES.values()) == list(range(len(Verdict)))
+    for v in Verdict:
+        assert roa.NAMES[roa.CODES[v]] == v.value and roa.CODES[v.value] == roa.CODES[v]
+        assert roa.CODES[v] in roa.COLOURS and roa.record_problem({"code": roa.CODES[v]}) is None
+
+
+def test_ekf_map_with_an_estimator_failure_cell(tmp_path):
+    """A filter weight Rk of 1e-9 makes the EKF's explicit Euler step unstable: the
+    estimate leaves every bound in a few steps while the hard-saturated robot does not,
+    so the run ends in the Kalman filter's CARE (estimator failure), a cell the map
+    must code (the old table had no code for it: a KeyError)."""
+    sc = load(ROOT / "scenarios" / "thesis" / "twr-ev3-freezing-ekf-A-hard-8v3.yaml",
+              ["simulation.duration=2", "estimator.linearise_at=estimate",
+               "estimator.Rk=[1e-9, 1e-9, 1e-9, 1e-9]"])
+    with CellCache(tmp_path / "c") as cache:
+        m = roa.roa_map(sc, [10.0], [0.0], LocalExecutor(1), cache)
+    assert roa.NAMES[int(m.verdict[0, 0])] == "estimator failure"
+    assert m.failed == 0 and 0 < m.time_s[0, 0] < 0.01

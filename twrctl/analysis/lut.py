@@ -142,7 +142,7 @@ def _march(A, G, Q, order, trk, tol, maxit, P_out, start):
         c = order[s]
         if _care_track(A[c], G[c], Q, trk, tol, maxit) != 0:
             return s
-        P_out[c] = trk[care_mod.T_P]
+        P_out[c] = trk.P
     return order.shape[0]
 
 

@@ -19,14 +19,19 @@ from typing import Callable
 import numpy as np
 
 from ..io.scenario import Scenario, resolved_dict
+from ..sim.result import VERDICT_CODES, Verdict
 from .cache import cell_key, code_version, share
 from .executors import TaskFailure, blocks
 
-#: verdict codes stored in the map (-1: the cell could not be computed)
-CODES = {"stabilised": 0, "not settled": 1, "diverged": 2, "controller failure": 3}
+#: verdict codes stored in the map, one per :class:`Verdict` (-1: the cell could not be
+#: computed)
+CODES = VERDICT_CODES
 ERROR = -1
-NAMES = {v: k for k, v in CODES.items()} | {ERROR: "error"}
-COLOURS = {0: "#4daf4a", 1: "#ffd92f", 2: "#e41a1c", 3: "#984ea3", ERROR: "#999999"}
+NAMES = {v: str(k) for k, v in CODES.items()} | {ERROR: "error"}
+_COLOUR = {Verdict.STABILISED: "#4daf4a", Verdict.NOT_SETTLED: "#ffd92f",
+           Verdict.DIVERGED: "#e41a1c", Verdict.CONTROLLER_FAILURE: "#984ea3",
+           Verdict.ESTIMATOR_FAILURE: "#ff7f00"}
+COLOURS = {CODES[v]: _COLOUR[v] for v in Verdict} | {ERROR: "#999999"}
 #: largest grid without --force
 MAX_CELLS = 40_000
 
@@ -48,7 +53,7 @@ class RoaMap:
 
     @property
     def stabilised(self) -> np.ndarray:
-        return self.verdict == CODES["stabilised"]
+        return self.verdict == CODES[Verdict.STABILISED]
 
     def boundary(self) -> tuple[np.ndarray, np.ndarray]:
         return pitch_band(self.pitch_deg, self.stabilised)

@@ -30,6 +30,7 @@ from pathlib import Path
 from ..io.atomic import write_text
 from ..io.scenario import validate
 from ..sim.engine import simulate
+from ..sim.result import Verdict
 from ..sim.setup import problem_from_scenario
 from .cache import code_version, open_cache
 from .executors import make_executor
@@ -48,11 +49,11 @@ INDEPENDENT = {
 }
 
 DECIDES = {
-    "not settled": "the robot: it does not return to upright (falls)",
-    "diverged": "a state past its bound",
-    "controller failure": "no precision certifies a stabilising CARE solution",
-    "estimator failure": "the Kalman filter's CARE",
-    "stabilised": "non-monotone: stabilised again above",
+    Verdict.NOT_SETTLED: "the robot: it does not return to upright (falls)",
+    Verdict.DIVERGED: "a state past its bound",
+    Verdict.CONTROLLER_FAILURE: "no precision certifies a stabilising CARE solution",
+    Verdict.ESTIMATOR_FAILURE: "the Kalman filter's CARE",
+    Verdict.STABILISED: "non-monotone: stabilised again above",
 }
 
 

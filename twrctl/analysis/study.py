@@ -30,6 +30,7 @@ from ..models.params import CartPoleParams, Motor, TWRParams, field_names
 from ..io.limits import LimitError, check_run, check_sweep
 from ..io.messages import brief
 from ..io.yamlload import YamlError, first_non_finite, read_text as _read_text
+from ..sim.result import Verdict
 from .cache import cell_key, code_version
 from .executors import TaskFailure, blocks
 
@@ -680,7 +681,7 @@ def render_rows(study: Study, run: StudyRun) -> list[Row]:
                 shown = f"< {c.compute['lo'] + c.compute['tol']:g}"
             else:
                 shown = _fmt(value, digits)
-                if spec.compute.kind == "simulate" and rec.get("verdict") != "stabilised":
+                if spec.compute.kind == "simulate" and rec.get("verdict") != Verdict.STABILISED:
                     shown += f" ({rec.get('verdict')})"
         else:
             shown = status

@@ -22,15 +22,16 @@ from typing import Callable
 
 from ..sim.engine import simulate
 from ..sim.problem import Problem
+from ..sim.result import Verdict
 from .parallel import default_jobs, shared_pool
 
-STABLE = "stabilised"
+STABLE = Verdict.STABILISED
 
 
 @dataclass
 class Trial:
     angle_deg: float
-    outcome: str
+    outcome: Verdict
     time: float | None
     phase: str  # "coarse" | "bisect" | "equilibrium"
 
@@ -60,8 +61,9 @@ class SweepResult:
         }
 
 
-def judge(problem: Problem, angle_deg: float) -> tuple[float, str, float | None]:
-    """Verdict of one initial pitch (early stop: only the verdict matters here)."""
+def judge(problem: Problem, angle_deg: float) -> tuple[float, Verdict, float | None]:
+    """Verdict of one initial pitch (early stop: only the verdict matters here; the
+    judgement itself is :func:`twrctl.sim.result.judge`'s)."""
     r = simulate(problem.with_pitch(angle_deg), record=False, stop_early=True)
     return angle_deg, r.verdict.outcome, r.verdict.time
 
@@ -180,7 +182,7 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
     est = len(plan.coarse) + max(1, int(math.ceil(math.log2(max(stride, 2)))))
     coarse_set = set(plan.coarse)
 
-    def record(k: int, outcome: str, t) -> None:
+    def record(k: int, outcome: Verdict, t) -> None:
         plan.ok[k] = outcome == STABLE
         seen[k] = Trial(angle(k), outcome, t, "coarse" if k in coarse_set else "bisect")
         trials.append(seen[k])

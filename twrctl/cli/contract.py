@@ -25,6 +25,7 @@ from typing import Any, Literal, Optional, Union
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from ..sim.result import Verdict
 from .jsondoc import SCHEMA_VERSION, document, dumps, emit  # noqa: F401 - the writers
 
 #: unit -> the suffix a key in that unit ends with
@@ -57,8 +58,8 @@ class Head(_Doc):
     command: str = F(None, "the twrctl command that wrote the document")
 
 
-Outcome = Literal["stabilised", "not settled", "diverged", "controller failure",
-                  "estimator failure"]
+#: every :class:`~twrctl.sim.result.Verdict`, as the text the documents carry
+Outcome = Literal[tuple(v.value for v in Verdict)]
 
 
 # ------------------------------------------------------------------ simulate

@@ -21,6 +21,7 @@ from ..io.atomic import WRITTEN, written_since
 from ..io.limits import check_run
 from ..io.messages import InputError, one_line
 from ..io.scenario import load, resolved_dict
+from ..sim.result import Verdict
 from ..io.targets import check_output, check_outputs
 from .jsondoc import dumps, emit
 from .options import FigureOpt, HiddenAlias, alias, check_figure, progress, quiet
@@ -305,7 +306,7 @@ def sweep_angle(
         emit("sweep-angle", data)
         return
     for tr in sorted(res.trials, key=lambda t: t.angle_deg):
-        mark = "[green]ok[/]" if tr.outcome == "stabilised" else f"[red]{tr.outcome}[/]"
+        mark = "[green]ok[/]" if tr.outcome == Verdict.STABILISED else f"[red]{tr.outcome}[/]"
         console.print(f"  {tr.angle_deg:7.2f} deg  {mark}", highlight=False)
     if res.note:
         console.print(f"[yellow]note:[/] {escape(res.note)}")

@@ -22,6 +22,7 @@ solved at every step of a freezing (SDRE) simulation. Two solvers:
 from __future__ import annotations
 
 import functools
+from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg
@@ -216,74 +217,80 @@ RESCUE_MAX_COND = 1e10
 # a double-precision solution is trusted to be resolved only below this cond(P): beyond
 # it the smallest eigenvalues of P are within 1e3 roundings of the largest
 COND_DOUBLE = 1e13
-# positions in the tracker tuple that callers use
-T_P, T_H, T_META, T_STAT = 0, 1, 5, 13  # T_H: the last three accepted (ring)
-# T_STAT fields: cond(P) lower bounds (Cholesky diagonal ratio^2), largest and last;
+# Tracker.stat fields: cond(P) lower bounds (Cholesky diagonal ratio^2), largest and last;
 # the true cond(P) = lambda_max / lambda_min, largest over the accepted solutions and of
 # the current P (NaN until computed)
 S_LB_MAX, S_LB_LAST, S_COND_MAX, S_COND = range(4)
 
 
-def new_tracker(n: int, Q=None, rescue: bool = True):
+class Tracker(NamedTuple):
+    """Workspace of one tracked CARE of size n (m = n(n+1)/2 packed entries): plain
+    arrays, so compiled code takes it as it is (:func:`new_tracker` makes one)."""
+    P: np.ndarray  # (n, n) the current solution
+    H: np.ndarray  # (3, n, n) the last three accepted solutions (ring, newest at M_HEAD)
+    LU: np.ndarray  # (m, m) LU factors of the Lyapunov operator
+    Linv: np.ndarray  # (m, m) its inverse, transposed
+    piv: np.ndarray  # (m,) int pivots
+    meta: np.ndarray  # (N_META,) int counters and flags (M_*)
+    GP: np.ndarray  # (n, n) scratch: G P
+    M: np.ndarray  # (n, n) scratch: A' P
+    Acl: np.ndarray  # (n, n) scratch: closed loop A - G P
+    S: np.ndarray  # (n, n) scratch: Q + P G P
+    Lc: np.ndarray  # (n, n) scratch: Cholesky factor
+    rhs: np.ndarray  # (m,) scratch: -Res(P), packed
+    dlt: np.ndarray  # (m,) scratch: the correction, packed
+    stat: np.ndarray  # (4,) cond(P): S_LB_MAX, S_LB_LAST, S_COND_MAX, S_COND
+    Lp: np.ndarray  # (n, n) scratch: Cholesky factor of P
+    ev: np.ndarray  # (3, n) eigenvectors of lambda_max, lambda_min; scratch
+
+
+def new_tracker(n: int, Q=None, rescue: bool = True) -> Tracker:
     """Workspace of one tracked CARE of size n (plain arrays, compiled-code friendly).
 
-    ``trk[T_P]`` is the current solution P. Give the weight Q if it is fixed: when it
+    ``trk.P`` is the current solution P. Give the weight Q if it is fixed: when it
     is positive definite the stabilising certificate needs one Cholesky test, not two.
     ``rescue=False``: every step the tracker cannot certify goes to the robust solver
     (for CAREs that become ill-conditioned, where the reference solver should decide).
-    Every array is its own tuple element (no slices in the compiled loop).
     """
     m = n * (n + 1) // 2
     meta = np.zeros(N_META, dtype=np.int64)
     meta[M_NO_RESCUE] = int(not rescue)
     if Q is not None:
         meta[M_QPD] = int(np.linalg.eigvalsh(0.5 * (Q + Q.T)).min() > 0)
-    return (
-        np.zeros((n, n)),  # P, the current solution
-        np.zeros((3, n, n)),  # the last three accepted solutions (ring, newest at M_HEAD)
-        np.zeros((m, m)),  # LU factors of the Lyapunov operator
-        np.zeros((m, m)),  # its inverse, transposed
-        np.zeros(m, dtype=np.int64),  # pivots
-        meta,  # counters and flags
-        np.zeros((n, n)),  # scratch: G P
-        np.zeros((n, n)),  # scratch: A' P
-        np.zeros((n, n)),  # scratch: closed loop A - G P
-        np.zeros((n, n)),  # scratch: Q + P G P
-        np.zeros((n, n)),  # scratch: Cholesky factor
-        np.zeros(m),  # scratch: -Res(P), packed
-        np.zeros(m),  # scratch: the correction, packed
-        np.array([0.0, 0.0, 0.0, np.nan]),  # cond(P): S_LB_MAX, S_LB_LAST, S_COND_MAX, S_COND
-        np.zeros((n, n)),  # scratch: Cholesky factor of P
-        np.ones((3, n)) / np.sqrt(n),  # eigenvectors of lambda_max, lambda_min; scratch
-    )
+    z = np.zeros
+    return Tracker(P=z((n, n)), H=z((3, n, n)), LU=z((m, m)), Linv=z((m, m)),
+                   piv=z(m, dtype=np.int64), meta=meta, GP=z((n, n)), M=z((n, n)),
+                   Acl=z((n, n)), S=z((n, n)), Lc=z((n, n)), rhs=z(m), dlt=z(m),
+                   stat=np.array([0.0, 0.0, 0.0, np.nan]), Lp=z((n, n)),
+                   ev=np.ones((3, n)) / np.sqrt(n))
 
 
 def place(trk, P, cond: float = np.nan) -> None:
     """Hand the tracker a reference solution; its next call accepts it and restarts.
     ``cond``: its cond(P) when the caller computed it (e.g. in extended precision)."""
-    trk[T_P][:, :] = P
-    trk[T_META][M_READY] = READY_TRUSTED
-    trk[T_STAT][S_COND] = cond
-    if cond > trk[T_STAT][S_COND_MAX]:
-        trk[T_STAT][S_COND_MAX] = cond
+    trk.P[:, :] = P
+    trk.meta[M_READY] = READY_TRUSTED
+    trk.stat[S_COND] = cond
+    if cond > trk.stat[S_COND_MAX]:
+        trk.stat[S_COND_MAX] = cond
 
 
 def offer(trk, P) -> None:
     """Hand the tracker a candidate (e.g. from :func:`care_schur`); its next call
     refines and certifies it like a rescue, or asks for the reference solver."""
-    trk[T_P][:, :] = P
-    trk[T_META][M_READY] = READY_OFFERED
+    trk.P[:, :] = P
+    trk.meta[M_READY] = READY_OFFERED
 
 
 def forget(trk) -> None:
     """Drop the history (the next call asks for the robust solver)."""
-    trk[T_META][M_NHIST] = 0
+    trk.meta[M_NHIST] = 0
 
 
 def max_cond(trk) -> float:
     """The largest cond(P) = lambda_max / lambda_min computed so far (:func:`cond_now`,
     or given with a placed solution); 0 when none was computed."""
-    return float(trk[T_STAT][S_COND_MAX])
+    return float(trk.stat[S_COND_MAX])
 
 
 def cond(P) -> float:
@@ -296,18 +303,18 @@ def cond(P) -> float:
 def last_cond(trk) -> float:
     """cond(P) of the last accepted solution (:func:`cond`; 0 before any): the same
     whether or not the run records (a decision rests on it)."""
-    P = trk[T_H][trk[T_META][M_HEAD]]
+    P = trk.H[trk.meta[M_HEAD]]
     return cond(P) if P.any() else 0.0
 
 
 def stats(trk) -> dict:
     """Counters of one tracker: calls, factorisations, iterations, robust solves."""
-    meta = trk[T_META]
+    meta = trk.meta
     return {"calls": int(meta[M_CALLS]), "factorisations": int(meta[M_FACT]),
             "iterations": int(meta[M_ITER]), "rescues": int(meta[M_RESCUE]),
             "schur_solves": int(meta[M_OFFERED]), "robust_solves": int(meta[M_ROBUST]),
             **({"max_cond_P": max_cond(trk)} if max_cond(trk) > 0 else {}),
-            "max_cond_P_lower_bound": float(trk[T_STAT][S_LB_MAX])}
+            "max_cond_P_lower_bound": float(trk.stat[S_LB_MAX])}
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FM)
@@ -382,7 +389,7 @@ def _cond_spd(P, Lp, ev):
 def cond_now(trk):
     """cond(P) = lambda_max / lambda_min of the current solution (NaN if it is not > 0
     in double precision); kept as the tracker's current and, if larger, largest."""
-    P, H, LU, Linv, piv, meta, GP, M, Acl, S, Lc, rhs, dlt, fst, Lp, ev = trk
+    P, fst, Lp, ev = trk.P, trk.stat, trk.Lp, trk.ev
     c = _cond_spd(P, Lp, ev) if _chol(P, Lp) else np.nan
     fst[S_COND] = c
     if c > fst[S_COND_MAX]:
@@ -551,14 +558,15 @@ def _specialise(n: int):
                 e += 1
 
     def iterate(A, G, Q, trk, tol, maxit, exact):
-        """Newton corrections ``P <- P + L^-1(-Res(P))`` from the P in ``trk[T_P]``.
+        """Newton corrections ``P <- P + L^-1(-Res(P))`` from the P in ``trk.P``.
 
         The Lyapunov operator of ``A - G P`` is factorised when there is none, when a
         correction contracts by less than 8x (chord steps reuse it), or every step
         (``exact``: Newton-Kleinman). True when the last correction is below ``tol``
         relative to P.
         """
-        P, H, LU, Linv, piv, meta, GP, M, Acl, S, Lc, rhs, dlt, fst, Lp, ev = trk
+        P, LU, Linv, piv, meta = trk.P, trk.LU, trk.Linv, trk.piv, trk.meta
+        GP, M, Acl, rhs, dlt = trk.GP, trk.M, trk.Acl, trk.rhs, trk.dlt
         last = np.inf
         for it in range(maxit):
             meta[M_ITER] += 1
@@ -601,10 +609,10 @@ def _specialise(n: int):
         return False
 
     def certified(G, Q, trk):
-        """The stabilising certificate of ``trk[T_P]``: P > 0 and Q + P G P > 0 imply
+        """The stabilising certificate of ``trk.P``: P > 0 and Q + P G P > 0 imply
         ``Acl'P + P Acl < 0``, so Acl = A - G P is Hurwitz. With Q > 0 (meta[M_QPD])
         only P > 0 needs checking. Records the cond(P) lower bound it sees."""
-        P, H, LU, Linv, piv, meta, GP, M, Acl, S, Lc, rhs, dlt, fst, Lp, ev = trk
+        P, meta, GP, S, Lc, fst, Lp = trk.P, trk.meta, trk.GP, trk.S, trk.Lc, trk.stat, trk.Lp
         if not cond_bound(P, Lp, fst) < np.inf:
             return False
         if meta[M_QPD] == 1:
@@ -632,16 +640,16 @@ def _specialise(n: int):
 
     @njit(error_model="numpy", fastmath=_FM)
     def exact_newton(A, G, Q, trk, tol):
-        """Exact Newton-Kleinman from ``trk[T_P]``; the result must be certified and
+        """Exact Newton-Kleinman from ``trk.P``; the result must be certified and
         well-conditioned (else scipy decides)."""
         return (iterate_cold(A, G, Q, trk, tol, RESCUE_IT, True)
-                and certified_cold(G, Q, trk) and trk[T_STAT][1] < RESCUE_MAX_COND)
+                and certified_cold(G, Q, trk) and trk.stat[S_LB_LAST] < RESCUE_MAX_COND)
 
     @njit(cache=True, error_model="numpy", fastmath=_FM, _nrt=False)
     def rescue(A, G, Q, trk, tol):
         """Exact Newton-Kleinman from the last accepted solution, certified (the rare
         path); declined when the caller asked for no rescue."""
-        P, H, LU, Linv, piv, meta, GP, M, Acl, S, Lc, rhs, dlt, fst, Lp, ev = trk
+        P, H, meta = trk.P, trk.H, trk.meta
         if meta[M_NO_RESCUE] == 1:
             return False
         meta[M_RESCUE] += 1
@@ -654,7 +662,7 @@ def _specialise(n: int):
 
     @njit(cache=True, error_model="numpy", fastmath=_FM, _nrt=False)
     def track_n(A, G, Q, trk, tol, maxit):
-        P, H, LU, Linv, piv, meta, GP, M, Acl, S, Lc, rhs, dlt, fst, Lp, ev = trk
+        P, H, meta, fst, Lp = trk.P, trk.H, trk.meta, trk.stat, trk.Lp
         meta[M_CALLS] += 1
         h0 = meta[M_HEAD]
         nh = meta[M_NHIST]
@@ -714,7 +722,7 @@ _track4, _track5, _track6 = (tracker(n) for n in SIZES)  # made here, compiled w
 
 @njit(cache=True, error_model="numpy", inline="always")
 def track(A, G, Q, trk, tol, maxit):
-    """Advance a tracked CARE to the new (A, G, Q); the result is ``trk[T_P]``.
+    """Advance a tracked CARE to the new (A, G, Q); the result is ``trk.P``.
 
     Predicts P from the last three solutions (quadratic extrapolation), corrects it
     by chord/Newton steps and certifies it. When that fails, an exact
@@ -722,7 +730,7 @@ def track(A, G, Q, trk, tol, maxit):
     same way. Returns OK, or NEED_ROBUST when there is no history, or neither
     converges to a certified stabilising solution: it never returns an unverified
     gain. With ``meta[M_READY] == 1`` the caller has placed a robust solution in
-    ``trk[T_P]`` (:func:`place`): it is accepted and the history restarts from it.
+    ``trk.P`` (:func:`place`): it is accepted and the history restarts from it.
     Sizes other than :data:`SIZES` always ask for the robust solver.
     """
     n = A.shape[0]

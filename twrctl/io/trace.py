@@ -131,7 +131,7 @@ def write_trace(path: str | Path, result, scenario: dict | None = None,
             h5.attrs["twrctl_version"] = __version__
             h5.attrs["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat()
             h5.attrs["system"] = system
-            h5.attrs["verdict"] = result.verdict.outcome
+            h5.attrs["verdict"] = str(result.verdict.outcome)
             h5.attrs["verdict_time"] = (np.nan if result.verdict.time is None
                                         else float(result.verdict.time))
             h5.attrs["verdict_reason"] = result.verdict.reason

@@ -1,7 +1,8 @@
 """Run a :class:`~twrctl.sim.problem.Problem`: drive the kernel, judge the run.
 
-``simulate(problem)`` returns a :class:`SimResult` with the recorded trace
-(plain NumPy arrays), summary metrics and a :class:`Verdict`. The robust
+``simulate(problem)`` returns a :class:`~.result.SimResult` with the recorded trace
+(plain NumPy arrays), summary metrics and a :class:`~.result.Judgement` (its
+:class:`~.result.Verdict`, when and why). The robust
 scipy CARE is called here whenever the compiled tracker asks for it (and at
 every step with ``solver="scipy"``, the reference path).
 """
@@ -9,51 +10,18 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..control import care as care_mod
 from ..control import care_ext
+from ..models import soft as _soft
 from ..models import twr
 from . import codes as C
-from .kernel import Spec, kernel, workspace
+from .kernel import (Config, Model, Record, Request, Requests, Spec, State, Trackers, kernel,
+                     workspace)
 from .problem import Problem
-
-STABILISED = "stabilised"
-NOT_SETTLED = "not settled"
-DIVERGED = "diverged"
-CONTROLLER_FAILURE = "controller failure"
-ESTIMATOR_FAILURE = "estimator failure"
-
-
-@dataclass
-class Verdict:
-    outcome: str  # one of the four constants above
-    time: float | None  # when it was decided (divergence / failure / last unsettled)
-    reason: str = ""
-    state: list[float] | None = None  # the state at a failure
-
-    @property
-    def stabilised(self) -> bool:
-        return self.outcome == STABILISED
-
-
-@dataclass
-class SimResult:
-    problem: Problem
-    t: np.ndarray
-    x: np.ndarray  # (samples, states), SI (rad, rad/s, m)
-    u_cmd: np.ndarray  # commanded input before saturation
-    u: np.ndarray  # applied input
-    K: np.ndarray  # (samples, inputs, states) gain used at each sample
-    verdict: Verdict
-    metrics: dict = field(default_factory=dict)
-    solver_stats: dict = field(default_factory=dict)
-    xhat: np.ndarray | None = None  # estimated physical states (when there is a filter)
-    y: np.ndarray | None = None  # the 4 states as the controller saw them
-    iterates: np.ndarray | None = None  # iteration scheme: (iteration, sample, state)
-    cond_P: np.ndarray | None = None  # soft constraint: cond(P) of its CARE per sample
+from .result import Judgement, SimResult, Verdict, judge
 
 
 def metric_keys(system: str = "twr", soft: bool = False) -> dict[str, str]:
@@ -124,13 +92,10 @@ def _metrics_from_trace(p: Problem, t, x, u_cmd, u):
         else float("nan"),
         "steps_run": int(fin.sum()) - 1,
     }
-    ok = fin.all() and metrics["final_window_peak_pitch_deg"] < crit.pitch_tol_deg and \
-        metrics["final_window_peak_rate_deg_s"] < crit.rate_tol_deg_s
-    verdict = (Verdict(STABILISED, metrics["settling_time_s"], "inside the settling band "
-                       "over the judged window") if ok else
-               Verdict(NOT_SETTLED, p.duration, "outside the settling band in the judged "
-                       "window"))
-    return metrics, verdict
+    window = ((np.abs(xs[win, 2]).max(), np.abs(xs[win, 3]).max()) if win.any() and fin.all()
+              else (math.nan, math.nan))
+    return metrics, judge(C.ST_DONE, metrics, crit, time_s=p.duration, duration_s=p.duration,
+                          window_rad=window)
 
 
 def measurement_errors(problem: Problem) -> np.ndarray:
@@ -150,10 +115,10 @@ def measurement_errors(problem: Problem) -> np.ndarray:
     return err
 
 
-def _request(n, m, R):
+def _request(n, m, R) -> Request:
     """(A, B, Q, R) of a CARE the kernel hands back to the robust solver."""
-    return (np.zeros((n, n)), np.zeros((n, m)), np.zeros((n, n)),
-            np.array(np.atleast_2d(R), dtype=float).reshape(m, m))
+    return Request(np.zeros((n, n)), np.zeros((n, m)), np.zeros((n, n)),
+                   np.array(np.atleast_2d(R), dtype=float).reshape(m, m))
 
 
 class _Extended:
@@ -179,7 +144,7 @@ class _Extended:
         step, hist = self.hist.get(k, (-2, []))
         if step != i - 1:  # not consecutive: start from the tracker's last solution
             hist = []
-        start = hist if hist else trk[care_mod.T_H][trk[care_mod.T_META][care_mod.M_HEAD]]
+        start = hist if hist else trk.H[trk.meta[care_mod.M_HEAD]]
         hint = self.last_cond.get(k, 0.0) if hist else care_mod.last_cond(trk)
         if not math.isfinite(hint):  # not resolved in double: the last extended solve's
             hint = self.last_cond.get(k, 0.0)
@@ -227,56 +192,34 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     crit = p.criterion
     rec_every = max(1, int(p.record_every))
     n_rec = (n_steps // rec_every + 1) if record else 0
-    t_rec = np.zeros(n_rec)
-    X_rec = np.zeros((n_rec, nx))
-    Uc_rec = np.zeros((n_rec, mc))
-    Ua_rec = np.zeros((n_rec, mp))
-    K_rec = np.zeros((n_rec, mc, nx))
-    Xh_rec = np.zeros((n_rec, 4))
-    Y_rec = np.zeros((n_rec, 4))
-    C_rec = np.full(n_rec, np.nan)
-
+    rec = Record(t=np.zeros(n_rec), X=np.zeros((n_rec, nx)), Uc=np.zeros((n_rec, mc)),
+                 Ua=np.zeros((n_rec, mp)), K=np.zeros((n_rec, mc, nx)),
+                 Xh=np.zeros((n_rec, 4)), Y=np.zeros((n_rec, 4)), C=np.full(n_rec, np.nan))
     is_twr = p.system == "twr"
     conv = p.conventions
     est = p.estimator
-    ci = np.zeros(C.N_CI, dtype=np.int64)
-    ci[C.CI_PLANT] = C.PLANT_TWR if is_twr else C.PLANT_CARTPOLE
-    ci[C.CI_CTRL] = C.CTRL[p.controller]
-    ci[C.CI_FORM] = twr.FORMS.get(p.form, 0) if is_twr else 0
-    ci[C.CI_SAT] = C.SAT_HARD if p.saturation == "hard" else C.SAT_NONE
-    ci[C.CI_INTEG] = C.INTEG_EULER if p.integrator == "euler" else C.INTEG_RK4
-    ci[C.CI_GAIN_LAG] = int(conv.gain_lag and is_twr)
-    ci[C.CI_THESIS_INT] = int(conv.thesis_integral and is_twr)
-    ci[C.CI_CLAMP] = int(conv.clamp_pitch)
-    ci[C.CI_ROBUST_ONLY] = int(p.solver == "scipy")
-    ci[C.CI_STOP_EARLY] = int(stop_early)
-    ci[C.CI_SOFT] = int(p.is_soft)
-    ci[C.CI_PHI_VAR] = 1 if p.soft.phi == "clamp" else 0
-    ci[C.CI_K5_MODE] = 1 if p.soft.k5 == "thesis" else 0
-    ci[C.CI_EST] = C.EST[est.kind]
-    ci[C.CI_EST_AT_TRUE] = int(est.linearise_at == "true")
-    ci[C.CI_REC_EVERY] = rec_every if record else n_steps + 1
-    ci[C.CI_N_STEPS] = n_steps
-    ci[C.CI_I_WIN] = int(math.ceil((p.duration - crit.window) / p.dt - 1e-9))
-    ci[C.CI_MAXIT] = 8
-    ci[C.CI_GAIN_AT_TRUE] = int(p.gain_at_true_state)
-    ci[C.CI_EST_DUAL] = int(est.riccati == "dual")
-    cf = np.zeros(C.N_CF)
-    cf[C.CF_SWITCH] = math.radians(p.switch_deg)
-    cf[C.CF_VMAX] = float(p.vmax)
-    cf[C.CF_DT] = float(p.dt)
-    cf[C.CF_TOL] = float(p.care_tol)
-    cf[C.CF_PITCH_TOL] = math.radians(crit.pitch_tol_deg)
-    cf[C.CF_RATE_TOL] = math.radians(crit.rate_tol_deg_s)
-    cf[C.CF_BOUND] = float(crit.bound)
-    cf[C.CF_X6_BOUND] = math.inf if crit.x6_bound is None else float(crit.x6_bound)
-    cf[C.CF_RA] = float(p.soft.Ra)
-    cf[C.CF_R11] = float(np.atleast_2d(p.R)[0, 0])
+    cfg = Config(
+        plant=C.PLANT_TWR if is_twr else C.PLANT_CARTPOLE, ctrl=C.CTRL[p.controller],
+        soft=bool(p.is_soft), est=C.EST[est.kind],
+        form=int(twr.FORMS.get(p.form, 0) if is_twr else 0),
+        sat=C.SAT_HARD if p.saturation == "hard" else C.SAT_NONE,
+        integ=C.INTEG_EULER if p.integrator == "euler" else C.INTEG_RK4,
+        gain_lag=bool(conv.gain_lag and is_twr), thesis_int=bool(conv.thesis_integral and is_twr),
+        clamp=bool(conv.clamp_pitch), gain_at_true=bool(p.gain_at_true_state),
+        robust_only=p.solver == "scipy", stop_early=bool(stop_early),
+        phi_var=_soft.PHI_CLAMP if p.soft.phi == "clamp" else _soft.PHI_SINE,
+        k5_thesis=p.soft.k5 == "thesis", est_at_true=est.linearise_at == "true",
+        est_dual=est.riccati == "dual",
+        n_steps=int(n_steps), rec_every=int(rec_every if record else n_steps + 1),
+        i_win=int(math.ceil((p.duration - crit.window) / p.dt - 1e-9)), maxit=8,
+        dt=float(p.dt), switch=math.radians(p.switch_deg), vmax=float(p.vmax),
+        tol=float(p.care_tol), pitch_tol=math.radians(crit.pitch_tol_deg),
+        rate_tol=math.radians(crit.rate_tol_deg_s), bound=float(crit.bound),
+        x6_bound=math.inf if crit.x6_bound is None else float(crit.x6_bound),
+        Ra=float(p.soft.Ra), R11=float(np.atleast_2d(p.R)[0, 0]))
 
     x = np.zeros(nx)
     x[:len(p.x0)] = p.x0
-    cs = np.zeros(4)
-    Klag = np.zeros((mc, nx))
     merr = measurement_errors(p)
     v = x[:4] + merr[0]
     xhat = x[:4].copy()
@@ -284,10 +227,9 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     if est.kind != "none":
         fbmask[list(est.replace)] = 1
         v[fbmask == 1] = xhat[fbmask == 1]
-    dxh = np.zeros(4)
+    state = State(x=x, cs=np.zeros(3), Klag=np.zeros((mc, nx)), v=v, xhat=xhat, dxh=np.zeros(4))
     Q = np.ascontiguousarray(p.Q, dtype=float)
     R = np.atleast_2d(p.R)
-    Rinv = np.linalg.inv(R)
     nk = 6 if p.is_soft else len(p.x0)
     # steps the tracker cannot certify and double precision does not resolve are solved
     # in extended precision (the soft constraint's CARE: cond(P) far beyond 1e16)
@@ -295,59 +237,58 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     # (the tracker keeps certifying in double wherever its Cholesky certificate holds;
     # cond_cap=True would send every step with cond(P) >= 1e13 to extended precision,
     # about 15x more extended steps near the soft limit: measured, not the default)
-    trk = care_mod.new_tracker(nk, Q=None if p.is_soft else Q, rescue=not p.is_soft)
-    trk5 = care_mod.new_tracker(6, rescue=False)
-    Vinv = np.linalg.inv(est.Rk)
-    trkf = care_mod.new_tracker(4, Q=est.Qk)
+    trks = Trackers(ctrl=care_mod.new_tracker(nk, Q=None if p.is_soft else Q,
+                                              rescue=not p.is_soft),
+                    k5=care_mod.new_tracker(6, rescue=False),
+                    kalman=care_mod.new_tracker(4, Q=est.Qk))
     mreq = 1 if p.is_soft else R.shape[0]
     Ra = [[float(p.soft.Ra)]]
-    req = (_request(nk, mreq, Ra if p.is_soft else R), _request(6, 1, Ra),
-           _request(4, 4, est.Rk))
-    Kfix = np.zeros((mc, nk))
-    if p.controller == "lqr":
-        Kfix = np.ascontiguousarray(p.K, float)
+    req = Requests(ctrl=_request(nk, mreq, Ra if p.is_soft else R), k5=_request(6, 1, Ra),
+                   kalman=_request(4, 4, est.Rk))
     Kf_fix = np.zeros((4, 4)) if est.Kf is None else np.ascontiguousarray(est.Kf, float)
-    ce = p.plant_const if est.model_const is None else est.model_const
-    Plin = np.ascontiguousarray(p.P_lin, float)
-    Qk = np.ascontiguousarray(est.Qk, float)
+    mod = Model(cp=p.plant_const, cd=p.design_const,
+                ce=p.plant_const if est.model_const is None else est.model_const,
+                Kfix=(np.ascontiguousarray(p.K, float) if p.controller == "lqr"
+                      else np.zeros((mc, nk))),
+                Plin=np.ascontiguousarray(p.P_lin, float), Q=Q, Rinv=np.linalg.inv(R),
+                Kf_fix=Kf_fix, Wk=np.ascontiguousarray(est.Qk, float),
+                Vinv=np.linalg.inv(est.Rk), fbmask=fbmask, merr=merr)
     met = np.zeros(C.N_METRICS)
     met[C.MET_LAST_UNSETTLED] = -1
-    trackers = {C.ST_NEED_CARE: (trk, 0), C.ST_NEED_K5: (trk5, 1),
-                C.ST_NEED_KALMAN: (trkf, 2)}
+    # the tracker and request each "needs the robust solver" status names, and what fails
+    needs = {C.ST_NEED_CARE: (trks.ctrl, req.ctrl, "controller", Verdict.CONTROLLER_FAILURE),
+             C.ST_NEED_K5: (trks.k5, req.k5, "K5-helper", Verdict.CONTROLLER_FAILURE),
+             C.ST_NEED_KALMAN: (trks.kalman, req.kalman, "Kalman-filter",
+                                Verdict.ESTIMATOR_FAILURE)}
 
     ws = workspace(nx, 5 if is_twr else 4, mp, mc, Kf_fix)
-    run = kernel(Spec.of(ci))  # the loop compiled for this plant / controller / estimator
-    robust_only = p.solver == "scipy"
+    run = kernel(Spec.of(cfg))  # the loop compiled for this plant / controller / estimator
+    robust_only = cfg.robust_only
     ext = _Extended()
-    offered: dict[int, int] = {}  # tracker -> step of its last fast candidate
+    offered: dict[int, int] = {}  # status -> step of its tracker's last fast candidate
     i = 0
     verdict = None
     while True:
-        i, status = run(ci, cf, p.plant_const, p.design_const, ce, Kfix, Plin, Q, Rinv,
-                        Kf_fix, Qk, Vinv, fbmask, merr,
-                        x, cs, Klag, v, xhat, dxh, trk, trk5, trkf, req,
-                        t_rec, X_rec, Uc_rec, Ua_rec, K_rec, Xh_rec, Y_rec, C_rec, met, ws, i)
-        if status in trackers:
-            t, k = trackers[status]
-            rA, rB, rQ, rR = req[k]
+        i, status = run(cfg, mod, state, trks, req, rec, met, ws, i)
+        if status in needs:
+            t, r, what, failure = needs[status]
+            k = status
             # where double precision does not resolve the last solution, extended
             # precision first; otherwise a fast double candidate, then the reference
             beyond = extended and care_mod.last_cond(t) >= care_mod.COND_DOUBLE
-            if beyond and ext.solve(t, k, i, rA, rB, rQ, rR):
+            if beyond and ext.solve(t, k, i, r.A, r.B, r.Q, r.R):
                 continue
             if offered.get(k) != i and not robust_only:
                 offered[k] = i
-                P = care_mod.care_schur(rA, rB @ np.linalg.solve(rR, rB.T), rQ)
+                P = care_mod.care_schur(r.A, r.B @ np.linalg.solve(r.R, r.B.T), r.Q)
                 if P is not None:
                     care_mod.offer(t, P)
                     continue
             try:
-                P = care_mod.care(rA, rB, rQ, rR)
+                P = care_mod.care(r.A, r.B, r.Q, r.R)
             except care_mod.CareError as exc:
-                if extended and ext.solve(t, k, i, rA, rB, rQ, rR):
+                if extended and ext.solve(t, k, i, r.A, r.B, r.Q, r.R):
                     continue
-                what = {0: "controller", 1: "K5-helper", 2: "Kalman-filter"}[k]
-                outcome = ESTIMATOR_FAILURE if k == 2 else CONTROLLER_FAILURE
                 extra = f"; x6 = {x[5]:.3g} V" if p.is_soft else ""
                 cond = care_mod.last_cond(t)
                 how = (f"neither scipy's Schur solver ({exc}) nor extended precision "
@@ -355,16 +296,21 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
                        f"with the Newton correction in double) found a certified "
                        f"stabilising solution"
                        if extended else f"scipy's Schur solver failed ({exc})")
-                verdict = Verdict(outcome, i * p.dt,
-                                  f"the {what} CARE: the tracker could not certify a "
-                                  f"solution and {how}; cond(P) of the last accepted "
-                                  f"solution {cond:.2g}{extra}", x.tolist())
+                verdict = Judgement(failure, i * p.dt,
+                                    f"the {what} CARE: the tracker could not certify a "
+                                    f"solution and {how}; cond(P) of the last accepted "
+                                    f"solution {cond:.2g}{extra}", x.tolist())
                 break
             if extended and care_mod.cond(0.5 * (P + P.T)) >= care_mod.COND_DOUBLE \
-                    and ext.solve(t, k, i, rA, rB, rQ, rR):  # scipy's P is not resolved
+                    and ext.solve(t, k, i, r.A, r.B, r.Q, r.R):  # scipy's P is not resolved
                 continue
             care_mod.place(t, P)
             continue
+        break
+
+    metrics = _metrics_dict(met, p.dt, p)
+    if verdict is None:
+        why = ""
         if status == C.ST_DIVERGED:
             if p.is_soft and np.all(np.abs(x[:5]) <= crit.bound):
                 why = (f"the constraint state x6 = {x[5]:.3g} V left its bound "
@@ -372,43 +318,27 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
                        else "the constraint state x6 became non-finite")
             else:
                 why = f"a state of the robot left the bound {crit.bound:g} or became non-finite"
-            verdict = Verdict(DIVERGED, i * p.dt, why, x.tolist())
-        elif status == C.ST_UNSETTLED:
-            verdict = Verdict(NOT_SETTLED, i * p.dt, "left the settling band inside the "
-                              "judged window (stopped early)")
-        break
-
-    metrics = _metrics_dict(met, p.dt, p)
-    pitch_tol, rate_tol = cf[C.CF_PITCH_TOL], cf[C.CF_RATE_TOL]
-    if verdict is None:
-        ok = (met[C.MET_WIN_PITCH] < pitch_tol) and (met[C.MET_WIN_RATE] < rate_tol)
-        if ok:
-            verdict = Verdict(STABILISED, metrics["settling_time_s"],
-                              "inside the settling band over the judged window")
-        else:
-            verdict = Verdict(NOT_SETTLED, p.duration,
-                              f"over the last {crit.window:g} s |pitch| reached "
-                              f"{metrics['final_window_peak_pitch_deg']:.3g} deg and |rate| "
-                              f"{metrics['final_window_peak_rate_deg_s']:.3g} deg/s")
-    rec_k = ci[C.CI_REC_EVERY]
-    n_done = min(n_rec, i // rec_k + 1) if record else 0
+        verdict = judge(status, metrics, crit, time_s=i * p.dt, duration_s=p.duration,
+                        window_rad=(met[C.MET_WIN_PITCH], met[C.MET_WIN_RATE]), reason=why,
+                        state=x.tolist() if status == C.ST_DIVERGED else None)
+    n_done = min(n_rec, i // cfg.rec_every + 1) if record else 0
     stats = {}
-    for name, t in (("care", trk), ("k5_care", trk5), ("kalman_care", trkf)):
+    for name, t in (("care", trks.ctrl), ("k5_care", trks.k5), ("kalman_care", trks.kalman)):
         st = care_mod.stats(t)
         if st["calls"]:
             stats.update({f"{name}_{k}": v for k, v in st.items()})
     stats.update(ext.stats())
-    if ext.steps and verdict.outcome != CONTROLLER_FAILURE:
+    if ext.steps and verdict.outcome != Verdict.CONTROLLER_FAILURE:
         verdict.reason += (f"; {ext.steps} steps needed extended precision "
                            f"({ext.digits} digits, from t = {ext.first * p.dt:.4g} s), "
                            f"largest cond(P) {ext.max_cond:.2g}")
     if p.is_soft:
         metrics["peak_x6_V"] = float(max(met[C.MET_PEAK_X6], abs(x[5])))
-    res = SimResult(p, t_rec[:n_done], X_rec[:n_done], Uc_rec[:n_done], Ua_rec[:n_done],
-                    K_rec[:n_done], verdict, metrics, stats)
+    res = SimResult(p, rec.t[:n_done], rec.X[:n_done], rec.Uc[:n_done], rec.Ua[:n_done],
+                    rec.K[:n_done], verdict, metrics, stats)
     if p.is_soft:
-        res.cond_P = C_rec[:n_done]
+        res.cond_P = rec.C[:n_done]
     if est.kind != "none" or p.sensors:
-        res.xhat = Xh_rec[:n_done]
-        res.y = Y_rec[:n_done]
+        res.xhat = rec.Xh[:n_done]
+        res.y = rec.Y[:n_done]
     return res

@@ -186,7 +186,8 @@ def iterate(c, x0, Q, Rinv, F, dt, n_steps, n_iter, backward, clamp, bound, traj
 
 def simulate_iteration(problem, *, record: bool = True, stop_early: bool = False):
     """Run the iteration scheme for a cart-pole problem; the last iterate is judged."""
-    from .engine import DIVERGED, SimResult, Verdict, _metrics_from_trace
+    from .engine import _metrics_from_trace
+    from .result import Judgement, SimResult, Verdict
     p = problem
     it = p.iteration
     n = p.n_steps
@@ -208,9 +209,9 @@ def simulate_iteration(problem, *, record: bool = True, stop_early: bool = False
     metrics, verdict = _metrics_from_trace(p, t, traj, u[:, None], u[:, None])
     if bad.any():
         k = int(np.argmax(bad))
-        verdict = Verdict(DIVERGED, float(t[k]), f"iterate {done} left the bound "
-                          f"{p.criterion.bound:g} or became non-finite",
-                          traj[max(k - 1, 0)].tolist())
+        verdict = Judgement(Verdict.DIVERGED, float(t[k]), f"iterate {done} left the bound "
+                            f"{p.criterion.bound:g} or became non-finite",
+                            traj[max(k - 1, 0)].tolist())
     metrics["iterations"] = done
     metrics["convergence"] = [None if not np.isfinite(c) else float(c) for c in conv[:done]]
     sel = slice(0, n + 1, step)

@@ -4,8 +4,10 @@ One function, :func:`run`, advances plant + controller from step ``i0`` until
 the end, a divergence, or a point where it needs the robust Riccati solver
 (then it returns, the driver in :mod:`twrctl.sim.engine` solves with scipy,
 places the solution in the tracker and calls again: the loop resumes exactly
-where it stopped). Everything is plain arrays and integer codes so that it
-compiles with numba; the meaning of each code lives in :mod:`.codes`.
+where it stopped). Its arguments are named tuples of plain arrays and scalars (:class:`Config`,
+:class:`Model`, :class:`State`, :class:`Trackers`, :class:`Requests`, :class:`Record`,
+:class:`Workspace`), which numba compiles with attribute access by name; the integer
+codes (plant, controller, status ...) live in :mod:`.codes`.
 """
 from __future__ import annotations
 
@@ -98,26 +100,149 @@ plant_f, plant_sdc, step_plant = _plant_functions(-1)  # both plants (sampled.py
 def _fill_req(r, A, B, Q):
     """Copy the CARE the tracker could not certify to the robust-solver request
     (its R is constant and filled once by the driver)."""
-    rA, rB, rQ, rR = r
     n = A.shape[0]
     m = B.shape[1]
     for i in range(n):
         for j in range(n):
-            rA[i, j] = A[i, j]
-            rQ[i, j] = Q[i, j]
+            r.A[i, j] = A[i, j]
+            r.Q[i, j] = Q[i, j]
         for j in range(m):
-            rB[i, j] = B[i, j]
+            r.B[i, j] = B[i, j]
 
 
-def workspace(nx: int, npl: int, mp: int, mc: int, Kf_fix: np.ndarray) -> tuple:
+class Config(NamedTuple):
+    """How one run's loop is configured (scalars; :func:`twrctl.sim.engine.simulate`
+    fills it from the problem). Angles in rad, times in s, voltages in V."""
+    plant: int  # PLANT_*
+    ctrl: int  # CTRL_*
+    soft: bool  # the soft constraint's x6 (eq. 6.7)
+    est: int  # EST_*
+    form: int  # the model form (twr.FORMS)
+    sat: int  # SAT_*
+    integ: int  # INTEG_*
+    gain_lag: bool  # K1..K4 of the previous step (thesis convention)
+    thesis_int: bool  # integral of -x1 and xhat by the trapezoid rule, one step late
+    clamp: bool  # pitch clamped to +-90 deg after each step
+    gain_at_true: bool  # the gain at the true state, not the controller's view
+    robust_only: bool  # the reference solver at every step (solver: scipy)
+    stop_early: bool  # return as soon as the run can no longer be stabilised
+    phi_var: int  # the soft constraint's phi (models.soft.PHI_*)
+    k5_thesis: bool  # K5 from the thesis's helper CARE with phi = clamp(x6)
+    est_at_true: bool  # the estimator's model at the true state
+    est_dual: bool  # the textbook filter CARE (A P + P A' ...), not the thesis's
+    n_steps: int
+    rec_every: int  # record every n-th step (n_steps + 1: nothing recorded)
+    i_win: int  # first step of the judged window
+    maxit: int  # tracker iterations per step
+    dt: float
+    switch: float  # Model AB's switching pitch [rad]
+    vmax: float  # saturation [V]
+    tol: float  # tracker tolerance, relative to P
+    pitch_tol: float  # settling band [rad]
+    rate_tol: float  # [rad/s]
+    bound: float  # |state| beyond it: diverged
+    x6_bound: float  # |x6| beyond it: diverged [V] (inf: finite is enough)
+    Ra: float  # the soft constraint's R_a
+    R11: float  # R[0, 0]
+
+
+class Model(NamedTuple):
+    """The fixed numbers of a run: plant constants (true, design, estimator model),
+    gains and weights, the sensors' errors."""
+    cp: np.ndarray  # the plant's constants
+    cd: np.ndarray  # the constants the controller is designed on
+    ce: np.ndarray  # the estimator model's constants
+    Kfix: np.ndarray  # (mc, nk) fixed gain (LQR)
+    Plin: np.ndarray  # P of the linearised model (lqr-sdc-b)
+    Q: np.ndarray
+    Rinv: np.ndarray
+    Kf_fix: np.ndarray  # (4, 4) fixed filter gain (LQG)
+    Wk: np.ndarray  # (4, 4) filter weight Qk
+    Vinv: np.ndarray  # (4, 4) inverse of the filter weight Rk
+    fbmask: np.ndarray  # (4,) int: 1 where the estimate replaces the measurement
+    merr: np.ndarray  # (n_steps + 1, 4) additive measurement error per step
+
+
+class State(NamedTuple):
+    """What the loop carries from step to step (resumed where it stopped)."""
+    x: np.ndarray  # true state (5 TWR, 6 with x6, 4 cart-pole)
+    cs: np.ndarray  # (3,) integral of -x1 (thesis), previous -x1, steps done (CS_*)
+    Klag: np.ndarray  # (mc, nx) the previous step's gain
+    v: np.ndarray  # (4,) the physical states as the controller sees them
+    xhat: np.ndarray  # (4,) estimator state
+    dxh: np.ndarray  # (4,) its last derivative
+
+
+CS_X1_INT, CS_X1_PREV, CS_STEPS = range(3)  # State.cs
+
+
+class Trackers(NamedTuple):
+    """The tracked CAREs (:class:`twrctl.control.care.Tracker`)."""
+    ctrl: _care.Tracker  # the controller's
+    k5: _care.Tracker  # the soft constraint's K5 helper
+    kalman: _care.Tracker  # the Kalman filter's (EKF)
+
+
+class Request(NamedTuple):
+    """A CARE the tracker could not certify, for the robust solver (R filled once)."""
+    A: np.ndarray
+    B: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+
+
+class Requests(NamedTuple):
+    ctrl: Request
+    k5: Request
+    kalman: Request
+
+
+class Record(NamedTuple):
+    """The recorded trace (one row per recorded sample; length 0: nothing recorded)."""
+    t: np.ndarray
+    X: np.ndarray  # (n, nx) states
+    Uc: np.ndarray  # (n, mc) commanded input
+    Ua: np.ndarray  # (n, mp) applied input
+    K: np.ndarray  # (n, mc, nx) gain
+    Xh: np.ndarray  # (n, 4) estimate
+    Y: np.ndarray  # (n, 4) what the controller saw
+    C: np.ndarray  # (n,) cond(P) of the soft constraint's CARE solution (NaN elsewhere)
+
+
+class Workspace(NamedTuple):
+    """The loop's scratch arrays (:func:`workspace`)."""
+    A: np.ndarray  # (npl, npl) A(x) of the plant (SDC)
+    B: np.ndarray  # (npl, mp) B(x)
+    Aa: np.ndarray  # (6, 6) the soft constraint's augmented A_a
+    Ba: np.ndarray  # (6, 1) B_a
+    Qa: np.ndarray  # (6, 6) Q_a
+    G: np.ndarray  # (npl, npl) B R^-1 B'
+    Ga: np.ndarray  # (6, 6) B_a R_a^-1 B_a'
+    K: np.ndarray  # (mc, nx) the gain
+    K5: np.ndarray  # (mc,) the integral's gain
+    u: np.ndarray  # (mc,) commanded input
+    ua: np.ndarray  # (mp,) applied input
+    xn: np.ndarray  # (nx,) the next state
+    y: np.ndarray  # (4,) the measurement
+    work: np.ndarray  # (5, npl) the integrator's stages
+    A4t: np.ndarray  # (4, 4) the filter CARE's A
+    Ae: np.ndarray  # (npl, npl) the estimator's A(x)
+    Be: np.ndarray  # (npl, mp) its B(x)
+    Kf: np.ndarray  # (4, 4) the filter gain (LQG: fixed; the EKF overwrites it every step)
+    I4: np.ndarray  # (4, 4) identity (C' of the filter CARE)
+    dxn: np.ndarray  # (4,) the estimate's derivative
+    rinv: np.ndarray  # (1, 1) R_a^-1
+
+
+def workspace(nx: int, npl: int, mp: int, mc: int, Kf_fix: np.ndarray) -> Workspace:
     """The loop's scratch arrays, allocated once per run outside compiled code (the loop
     is compiled without reference counting, which costs more than an LQR step)."""
     z = np.zeros
-    return (z((npl, npl)), z((npl, mp)), z((6, 6)), z((6, 1)), z((6, 6)), z((npl, npl)),
-            z((6, 6)), z((mc, nx)), z(mc), z(mc), z(mp), z(nx), z(4), z((5, npl)), z((4, 4)),
-            z((npl, npl)), z((npl, mp)),
-            Kf_fix.copy(),  # the fixed filter gain (LQG); the EKF overwrites it every step
-            np.eye(4), z(4), z((1, 1)))
+    return Workspace(A=z((npl, npl)), B=z((npl, mp)), Aa=z((6, 6)), Ba=z((6, 1)),
+                     Qa=z((6, 6)), G=z((npl, npl)), Ga=z((6, 6)), K=z((mc, nx)), K5=z(mc),
+                     u=z(mc), ua=z(mp), xn=z(nx), y=z(4), work=z((5, npl)), A4t=z((4, 4)),
+                     Ae=z((npl, npl)), Be=z((npl, mp)), Kf=Kf_fix.copy(), I4=np.eye(4),
+                     dxn=z(4), rinv=z((1, 1)))
 
 
 class Spec(NamedTuple):
@@ -131,9 +256,8 @@ class Spec(NamedTuple):
     est: int
 
     @classmethod
-    def of(cls, ci: np.ndarray) -> "Spec":
-        return cls(int(ci[K_.CI_PLANT]), int(ci[K_.CI_CTRL]), bool(ci[K_.CI_SOFT]),
-                   int(ci[K_.CI_EST]))
+    def of(cls, cfg: Config) -> "Spec":
+        return cls(cfg.plant, cfg.ctrl, cfg.soft, cfg.est)
 
     @property
     def tag(self) -> str:
@@ -170,94 +294,100 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
     track6 = _care.tracker(6)
 
     @njit(cache=True, error_model="numpy", _nrt=False)
-    def soft_gain(ci, cf, x3, x4, x6, cd, Q, trk, trk5, req, A, B, Aa, Ba, Qa, Ga, K, K5, rinv):
-        """Gain of the soft-constrained 6-state augmented CARE (eq. 6.7-6.18); with the
-        thesis's K5 helper, K5 from a second CARE with phi = clamp(x6) (A.6.11).
+    def soft_gain(cfg, x3, x4, x6, cd, Q, trks, req, ws):
+        """Gain of the soft-constrained 6-state augmented CARE (eq. 6.7-6.18) into
+        ``ws.K``; with the thesis's K5 helper, K5 from a second CARE with phi = clamp(x6)
+        (A.6.11), into ``ws.K5``.
 
-        Returns 0, or 1 / 2 when the main / K5-helper CARE needs the robust solver (its
-        A, B, Q, R are left in ``req``).
+        Returns ST_CONTINUE, or ST_NEED_CARE / ST_NEED_K5 when the main / K5-helper CARE
+        needs the robust solver (its A, B, Q are left in ``req``).
         """
-        plant_sdc(K_.PLANT_TWR, x3, x4, cd, ci[K_.CI_FORM], cf[K_.CF_SWITCH], A, B)
-        vmax = cf[K_.CF_VMAX]
-        robust_only = ci[K_.CI_ROBUST_ONLY] == 1
-        rinv[0, 0] = 1.0 / cf[K_.CF_RA]
+        A, B, Aa, Ba, Qa, Ga, rinv = ws.A, ws.B, ws.Aa, ws.Ba, ws.Qa, ws.Ga, ws.rinv
+        plant_sdc(K_.PLANT_TWR, x3, x4, cd, cfg.form, cfg.switch, A, B)
+        vmax = cfg.vmax
+        rinv[0, 0] = 1.0 / cfg.Ra
         for variant in range(2):
-            if variant == 1 and ci[K_.CI_K5_MODE] == 0:
+            if variant == 1 and not cfg.k5_thesis:
                 break
-            pv = ci[K_.CI_PHI_VAR] if variant == 0 else _soft.PHI_CLAMP
+            pv = cfg.phi_var if variant == 0 else _soft.PHI_CLAMP
             _soft.augment(A, B, x6, vmax, pv, Aa, Ba)
             ph = _soft.phi(x6 if x6 != 0.0 else _soft.TINY, vmax, pv)
             for i in range(6):
                 for j in range(6):
                     Qa[i, j] = Q[i, j] if (i < 5 and j < 5) else 0.0
-            Qa[5, 5] = 2.0 * ph * ph * cf[K_.CF_R11]  # Q_a = diag(Q, 2 phi^2 R11)
+            Qa[5, 5] = 2.0 * ph * ph * cfg.R11  # Q_a = diag(Q, 2 phi^2 R11)
             gram_s(Ba, rinv, Ga)
-            t = trk if variant == 0 else trk5
-            if robust_only and t[_care.T_META][_care.M_READY] == 0:
+            t = trks.ctrl if variant == 0 else trks.k5
+            if cfg.robust_only and t.meta[_care.M_READY] == 0:
                 st = _care.NEED_ROBUST
             else:
-                st = track6(Aa, Ga, Qa, t, cf[K_.CF_TOL], ci[K_.CI_MAXIT])
+                st = track6(Aa, Ga, Qa, t, cfg.tol, cfg.maxit)
             if st != _care.OK:
-                _fill_req(req[variant], Aa, Ba, Qa)
-                return 1 + variant
+                if variant == 0:
+                    _fill_req(req.ctrl, Aa, Ba, Qa)
+                    return K_.ST_NEED_CARE
+                _fill_req(req.k5, Aa, Ba, Qa)
+                return K_.ST_NEED_K5
             if variant == 0:
-                gain_s(rinv, Ba, t[_care.T_P], K)
+                gain_s(rinv, Ba, t.P, ws.K)
             else:
-                K5[0] = t[_care.T_P][5, 4] * rinv[0, 0]  # column 5 of R_a^-1 B_a' P (K5 helper)
-        return 0
-
-
+                ws.K5[0] = t.P[5, 4] * rinv[0, 0]  # column 5 of R_a^-1 B_a' P (K5 helper)
+        return K_.ST_CONTINUE
 
     @njit(cache=True, error_model="numpy", _nrt=False)
-    def run(ci, cf, cp, cd, ce, Kfix, Plin, Q, Rinv, Kf_fix, Wk, Vinv, fbmask, merr,
-            x, cs, Klag, v, xhat, dxh, trk, trk5, trkf, req,
-            t_rec, X_rec, Uc_rec, Ua_rec, K_rec, Xh_rec, Y_rec, C_rec, metrics, ws, i0):
-        """Advance the closed loop from step i0; returns (step, status code).
+    def run(cfg, mod, state, trks, req, rec, metrics, ws, i0):
+        """Advance the closed loop from step i0; returns (step, status code ``ST_*``).
 
-        ``ci``/``cf``: integer / float configuration (indices in :mod:`.codes`).
-        ``x``: true state (5 for the TWR, 6 with the soft constraint's x6, 4 cart-pole).
-        ``v``: the 4 physical states as the controller sees them (measured, or estimated
-        where ``fbmask`` says so); ``xhat``/``dxh``: estimator state and its last
-        derivative; ``merr[i]``: additive measurement error at step i (sensor models).
-        ``cs`` = [integral of -x1 (thesis), previous -x1, steps done]; ``ws``: scratch
-        arrays from :func:`workspace`. ``C_rec``: cond(P) of the soft constraint's CARE
-        solution at each recorded sample (NaN where it is not resolved in double and was
-        not solved in extended precision, and without the soft constraint).
+        ``cfg``: :class:`Config`; ``mod``: :class:`Model` (``merr[i]``: additive
+        measurement error at step i, sensor models); ``state``: :class:`State`, resumed
+        where the last call stopped (``v``: the 4 physical states as the controller sees
+        them, measured or estimated where ``fbmask`` says so); ``trks``: the tracked
+        CAREs, ``req``: the CAREs handed back to the robust solver; ``rec``: the trace
+        (:class:`Record`; ``C``: cond(P) of the soft constraint's CARE solution at each
+        recorded sample, NaN where it is not resolved in double and was not solved in
+        extended precision, and without the soft constraint); ``metrics``: the run's
+        summary (``MET_*``); ``ws``: scratch arrays from :func:`workspace`.
         """
         plant = PLANT
-        form = ci[K_.CI_FORM]
-        switch = cf[K_.CF_SWITCH]
-        robust_only = ci[K_.CI_ROBUST_ONLY] == 1
-        tol = cf[K_.CF_TOL]
-        maxit = ci[K_.CI_MAXIT]
-        sat = ci[K_.CI_SAT]
-        gain_lag = ci[K_.CI_GAIN_LAG] == 1
-        thesis_int = ci[K_.CI_THESIS_INT] == 1
-        clamp = ci[K_.CI_CLAMP] == 1
-        at_true = ci[K_.CI_GAIN_AT_TRUE] == 1
-        est_at_true = ci[K_.CI_EST_AT_TRUE] == 1
-        n_steps = ci[K_.CI_N_STEPS]
-        rec_every = ci[K_.CI_REC_EVERY]
-        i_win = ci[K_.CI_I_WIN]
-        stop_early = ci[K_.CI_STOP_EARLY] == 1
-        dt = cf[K_.CF_DT]
-        vmax = cf[K_.CF_VMAX]
-        bound = cf[K_.CF_BOUND]
-        x6_bound = cf[K_.CF_X6_BOUND]  # x6 is the controller's state: its own bound
-        pitch_tol = cf[K_.CF_PITCH_TOL]
-        rate_tol = cf[K_.CF_RATE_TOL]
+        form = cfg.form
+        switch = cfg.switch
+        robust_only = cfg.robust_only
+        tol = cfg.tol
+        maxit = cfg.maxit
+        sat = cfg.sat
+        gain_lag = cfg.gain_lag
+        thesis_int = cfg.thesis_int
+        clamp = cfg.clamp
+        at_true = cfg.gain_at_true
+        est_at_true = cfg.est_at_true
+        n_steps = cfg.n_steps
+        rec_every = cfg.rec_every
+        i_win = cfg.i_win
+        stop_early = cfg.stop_early
+        dt = cfg.dt
+        vmax = cfg.vmax
+        bound = cfg.bound
+        x6_bound = cfg.x6_bound  # x6 is the controller's state: its own bound
+        pitch_tol = cfg.pitch_tol
+        rate_tol = cfg.rate_tol
+        cp, cd, ce, Kfix, Plin, Q = mod.cp, mod.cd, mod.ce, mod.Kfix, mod.Plin, mod.Q
+        Rinv, Wk, Vinv, fbmask, merr = mod.Rinv, mod.Wk, mod.Vinv, mod.fbmask, mod.merr
+        x, cs, Klag, v = state.x, state.cs, state.Klag, state.v
+        xhat, dxh = state.xhat, state.dxh
+        trk, trkf = trks.ctrl, trks.kalman
         nx = x.shape[0]
         n_phys = 5 if SOFT else nx
         mc = Kfix.shape[0]  # controller outputs
         mp = 2 if TWR else 1  # plant inputs
-        A, B, Aa, Ba, Qa, G, Ga, K, K5, u, ua, xn, y, work, A4t, Ae, Be, Kf, I4, dxn, rinv = ws
+        A, B, G, K, K5, u, ua, xn, y = ws.A, ws.B, ws.G, ws.K, ws.K5, ws.u, ws.ua, ws.xn, ws.y
+        work, A4t, Ae, Be, Kf, I4, dxn = ws.work, ws.A4t, ws.Ae, ws.Be, ws.Kf, ws.I4, ws.dxn
         for i in range(i0, n_steps + 1):
             # ---- gain at x_i (true state, as the thesis code does, or the controller's view)
             x3g = x[2] if at_true else v[2]
             x4g = x[3] if at_true else v[3]
             x6 = x[5] if SOFT else 0.0
             # (kept inline: a call passing the trackers' arrays costs more than the LQR step)
-            st = 0
+            st = K_.ST_CONTINUE
             if LQR:
                 if i == i0:
                     for a in range(mc):
@@ -269,25 +399,24 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
             elif not SOFT:  # freezing: CARE for the frozen A(x), B(x) (eq. 6.4)
                 plant_sdc(plant, x3g, x4g, cd, form, switch, A, B)
                 gram_c(B, Rinv, G)
-                if robust_only and trk[_care.T_META][_care.M_READY] == 0:
+                if robust_only and trk.meta[_care.M_READY] == 0:
                     stc = _care.NEED_ROBUST
                 else:
                     stc = track_c(A, G, Q, trk, tol, maxit)
                 if stc != _care.OK:
-                    _fill_req(req[0], A, B, Q)
-                    st = 1
+                    _fill_req(req.ctrl, A, B, Q)
+                    st = K_.ST_NEED_CARE
                 else:
-                    gain_c(Rinv, B, trk[_care.T_P], K)
+                    gain_c(Rinv, B, trk.P, K)
             else:
-                st = soft_gain(ci, cf, x3g, x4g, x6, cd, Q, trk, trk5, req, A, B, Aa, Ba, Qa, Ga,
-                               K, K5, rinv)
-                if st == 0 and np.isnan(trk[_care.T_STAT][_care.S_COND]):
+                st = soft_gain(cfg, x3g, x4g, x6, cd, Q, trks, req, ws)
+                if st == K_.ST_CONTINUE and np.isnan(trk.stat[_care.S_COND]):
                     _care.cond_now(trk)  # the true cond(P) of every accepted soft solution
-            if TWR and not (SOFT and ci[K_.CI_K5_MODE] == 1):
+            if TWR and not (SOFT and cfg.k5_thesis):
                 for a in range(mc):
                     K5[a] = K[a, 4]
-            if st != 0:
-                return i, K_.ST_NEED_CARE + 10 * (st - 1)
+            if st != K_.ST_CONTINUE:
+                return i, st
             # ---- estimator model at x_i (before the step: A.6.10 evaluates it with x_4s)
             if EST and i < n_steps:
                 x3e = x[2] if est_at_true else xhat[2]
@@ -296,18 +425,18 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                 if EKF:  # Kalman CARE for A4(x) (eq. 6.19-6.24)
                     # the filter CARE is A P + P A' - P V^-1 P + W = 0 (dual); the thesis code
                     # calls lqr(A4, C', W, V), i.e. A' P + P A - ...: both are offered
-                    dual = ci[K_.CI_EST_DUAL] == 1
+                    dual = cfg.est_dual
                     for r_ in range(4):
                         for c_ in range(4):
                             A4t[r_, c_] = Ae[c_, r_] if dual else Ae[r_, c_]
-                    if ci[K_.CI_ROBUST_ONLY] == 1 and trkf[_care.T_META][_care.M_READY] == 0:
+                    if robust_only and trkf.meta[_care.M_READY] == 0:
                         stf = _care.NEED_ROBUST
                     else:
-                        stf = track4(A4t, Vinv, Wk, trkf, cf[K_.CF_TOL], ci[K_.CI_MAXIT])
+                        stf = track4(A4t, Vinv, Wk, trkf, tol, maxit)
                     if stf != _care.OK:
-                        _fill_req(req[2], A4t, I4, Wk)  # B = C' = I, R = V
+                        _fill_req(req.kalman, A4t, I4, Wk)  # B = C' = I, R = V
                         return i, K_.ST_NEED_KALMAN
-                    Pk = trkf[_care.T_P]
+                    Pk = trkf.P
                     for r_ in range(4):  # Kf = Pk C' V^-1 (C = I)
                         for c_ in range(4):
                             s = 0.0
@@ -318,15 +447,15 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
             if TWR:
                 if thesis_int:
                     e_new = -x[0]
-                    cs[0] += 0.5 * dt * (cs[1] + e_new)  # x1_err_int by trapezoid (A.6.9)
-                    cs[1] = e_new
-                    z = -cs[0]
+                    cs[CS_X1_INT] += 0.5 * dt * (cs[CS_X1_PREV] + e_new)  # trapezoid (A.6.9)
+                    cs[CS_X1_PREV] = e_new
+                    z = -cs[CS_X1_INT]
                 else:
                     z = x[4]
                 for a in range(mc):
                     s = K5[a] * z
                     if gain_lag:  # K1..K4 (and K6) of the previous step (A.6.9)
-                        if cs[2] > 0:
+                        if cs[CS_STEPS] > 0:
                             for j in range(4):
                                 s += Klag[a, j] * v[j]
                             if SOFT:
@@ -347,10 +476,10 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                     for j in range(4):
                         s += K[a, j] * v[j]
                     u[a] = -s
-            cs[2] += 1
+            cs[CS_STEPS] += 1
             # ---- the input applied to the plant
             if SOFT:  # phi(x6) on both motors (eq. 6.7)
-                ph = _soft.phi(x[5], vmax, ci[K_.CI_PHI_VAR])
+                ph = _soft.phi(x[5], vmax, cfg.phi_var)
                 for a in range(mp):
                     ua[a] = ph
             else:
@@ -365,20 +494,20 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
             # ---- record and judge x_i
             if i % rec_every == 0:
                 r = i // rec_every
-                if r < t_rec.shape[0]:
-                    t_rec[r] = i * dt
+                if r < rec.t.shape[0]:
+                    rec.t[r] = i * dt
                     for j in range(nx):
-                        X_rec[r, j] = x[j]
+                        rec.X[r, j] = x[j]
                     for a in range(mc):
-                        Uc_rec[r, a] = u[a]
+                        rec.Uc[r, a] = u[a]
                         for j in range(nx):
-                            K_rec[r, a, j] = K[a, j]
+                            rec.K[r, a, j] = K[a, j]
                     for a in range(mp):
-                        Ua_rec[r, a] = ua[a]
+                        rec.Ua[r, a] = ua[a]
                     for j in range(4):
-                        Xh_rec[r, j] = xhat[j]
-                        Y_rec[r, j] = v[j]
-                    C_rec[r] = trk[_care.T_STAT][_care.S_COND] if SOFT else np.nan
+                        rec.Xh[r, j] = xhat[j]
+                        rec.Y[r, j] = v[j]
+                    rec.C[r] = trk.stat[_care.S_COND] if SOFT else np.nan
             _update_metrics(metrics, i, x, u, ua, i_win, pitch_tol, rate_tol)
             if stop_early and i >= i_win and (abs(x[2]) >= pitch_tol or abs(x[3]) >= rate_tol):
                 return i, K_.ST_UNSETTLED
@@ -386,11 +515,10 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                 break
             # ---- plant step
             if SOFT:
-                step_plant(plant, x[:5], ua, cp, dt, ci[K_.CI_INTEG], thesis_int, clamp, work,
-                           xn[:5])
+                step_plant(plant, x[:5], ua, cp, dt, cfg.integ, thesis_int, clamp, work, xn[:5])
                 xn[5] = x[5] + dt * u[0]  # x6_dot = w
             else:
-                step_plant(plant, x, ua, cp, dt, ci[K_.CI_INTEG], thesis_int, clamp, work, xn)
+                step_plant(plant, x, ua, cp, dt, cfg.integ, thesis_int, clamp, work, xn)
             ok = True
             for j in range(n_phys):
                 val = xn[j]

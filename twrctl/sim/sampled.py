@@ -45,16 +45,15 @@ from ..io.lut import read as read_table
 from ..io.scenario import ScenarioError
 from ..io.timing import TimingProfile, TimingProfileError, load_profile
 from . import codes as C
-from .engine import (CONTROLLER_FAILURE, DIVERGED, NOT_SETTLED, STABILISED, SimResult,
-                     Verdict, _metrics_dict)
+from .engine import _metrics_dict
 from .kernel import _update_metrics, plant_sdc, step_plant
 from .problem import Problem
+from .result import Judgement, SimResult, Verdict, judge
 
 MODE_FIXED = 0  # LQR: the fixed gain
 MODE_TABLE = 1  # gains from a lookup table
 MODE_EXACT = 2  # frozen-model CARE solved at every tick
 MODE_EXACT_DISCRETE = 3  # the DARE of the frozen model's zero-order hold, every tick
-ST_NEED_DARE = 101  # the kernel asks the driver for a tick's discrete gain
 RATE_DIFFERENCE, RATE_SPEED, RATE_EXACT = 0, 1, 2  # where the wheel rate x2 comes from
 _RATE = {"difference": RATE_DIFFERENCE, "speed": RATE_SPEED, "exact": RATE_EXACT}
 
@@ -153,7 +152,7 @@ def run_sampled(plant, cp, cd, form, switch, mode, Kfix, Q, Rinv,
             elif mode == MODE_EXACT_DISCRETE:
                 if cst[CS_KREADY] == 0.0:  # the driver solves this tick's DARE into K
                     plant_sdc(plant, xm[2], xm[3], cd, form, switch, Abuf, Bbuf)
-                    return i, ST_NEED_DARE
+                    return i, C.ST_NEED_DARE
                 cst[CS_KREADY] = 0.0
             else:
                 plant_sdc(plant, xm[2], xm[3], cd, form, switch, A, B)
@@ -162,7 +161,7 @@ def run_sampled(plant, cp, cd, form, switch, mode, Kfix, Q, Rinv,
                     Abuf[:, :] = A
                     Bbuf[:, :] = B
                     return i, C.ST_NEED_CARE
-                care_mod.gain(Rinv, B, trk[care_mod.T_P], K)
+                care_mod.gain(Rinv, B, trk.P, K)
             cst[CS_PENDING] = 0.0
             for a in range(m):
                 s = 0.0
@@ -368,25 +367,26 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTa
             try:
                 care_mod.place(trk, care_mod.care(Abuf, Bbuf, Q, np.atleast_2d(p.R)))
             except care_mod.CareError as exc:
-                verdict = Verdict(CONTROLLER_FAILURE, i * p.dt,
-                                  f"CARE has no stabilising solution: {exc}", x.tolist())
+                verdict = Judgement(Verdict.CONTROLLER_FAILURE, i * p.dt,
+                                    f"CARE has no stabilising solution: {exc}", x.tolist())
                 break
             continue
-        if status == ST_NEED_DARE:
+        if status == C.ST_NEED_DARE:
             try:
                 with np.errstate(all="ignore"):
                     Ad, Bd = discrete.zoh(Abuf, Bbuf, impl.period)
                 K[:, :] = discrete.same_rows(discrete.dlqr(Ad, Bd, Q, p.R)[0])
             except (discrete.DareError, ValueError) as exc:
-                verdict = Verdict(CONTROLLER_FAILURE, i * p.dt,
-                                  f"DARE has no stabilising solution: {exc}", x.tolist())
+                verdict = Judgement(Verdict.CONTROLLER_FAILURE, i * p.dt,
+                                    f"DARE has no stabilising solution: {exc}", x.tolist())
                 break
             cst[CS_KREADY] = 1.0
             continue
         break
     metrics = _metrics_dict(met, p.dt, p)
     metrics["controller_ticks"] = int(cst[CS_NTICK])
-    verdict = verdict or _verdict(status, i, p, met, metrics)
+    verdict = verdict or judge(status, metrics, crit, time_s=i * p.dt, duration_s=p.duration,
+                               window_rad=(met[C.MET_WIN_PITCH], met[C.MET_WIN_RATE]))
     n_done = min(n_rec, i // rec_k + 1) if record else 0
     st = care_mod.stats(trk)
     stats = {"care_calls": st["calls"], "care_robust_solves": st["robust_solves"]}
@@ -394,25 +394,6 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTa
                     K_rec[:n_done], verdict, metrics, stats)
     res.y = Y_rec[:n_done]  # SimResult.y: the states as the controller saw them
     return res
-
-
-def _verdict(status: int, i: int, p: Problem, met: np.ndarray, metrics: dict) -> Verdict:
-    """The same judgement as the exact engine (MODEL_NOTES, "Judging stabilised")."""
-    crit = p.criterion
-    if status == C.ST_DIVERGED:
-        return Verdict(DIVERGED, i * p.dt, f"a state left the bound {crit.bound:g} or became "
-                       "non-finite")
-    if status == C.ST_UNSETTLED:
-        return Verdict(NOT_SETTLED, i * p.dt, "left the settling band inside the judged "
-                       "window (stopped early)")
-    if (met[C.MET_WIN_PITCH] < math.radians(crit.pitch_tol_deg)
-            and met[C.MET_WIN_RATE] < math.radians(crit.rate_tol_deg_s)):
-        return Verdict(STABILISED, metrics["settling_time_s"],
-                       "inside the settling band over the judged window")
-    return Verdict(NOT_SETTLED, p.duration,
-                   f"over the last {crit.window:g} s |pitch| reached "
-                   f"{metrics['final_window_peak_pitch_deg']:.3g} deg and |rate| "
-                   f"{metrics['final_window_peak_rate_deg_s']:.3g} deg/s")
 
 
 # ------------------------------------------------------------------ from a scenario
