@@ -174,6 +174,35 @@ class _Extended:
                 "care_extended_max_cond_P": self.max_cond}
 
 
+def config(p: Problem, *, record: bool = True, stop_early: bool = False) -> Config:
+    """The kernel's :class:`~.kernel.Config` of a problem (SI units: angles in rad)."""
+    is_twr = p.system == "twr"
+    conv = p.conventions
+    est = p.estimator
+    crit = p.criterion
+    n_steps = p.n_steps
+    return Config(
+        plant=C.PLANT_TWR if is_twr else C.PLANT_CARTPOLE, ctrl=C.CTRL[p.controller],
+        soft=bool(p.is_soft), est=C.EST[est.kind],
+        form=int(twr.FORMS.get(p.form, 0) if is_twr else 0),
+        sat=C.SAT_HARD if p.saturation == "hard" else C.SAT_NONE,
+        integ=C.INTEG_EULER if p.integrator == "euler" else C.INTEG_RK4,
+        gain_lag=bool(conv.gain_lag and is_twr), thesis_int=bool(conv.thesis_integral and is_twr),
+        clamp=bool(conv.clamp_pitch), gain_at_true=bool(p.gain_at_true_state),
+        robust_only=p.solver == "scipy", stop_early=bool(stop_early),
+        phi_var=_soft.PHI_CLAMP if p.soft.phi == "clamp" else _soft.PHI_SINE,
+        k5_thesis=p.soft.k5 == "thesis", est_at_true=est.linearise_at == "true",
+        est_dual=est.riccati == "dual",
+        n_steps=int(n_steps),
+        rec_every=int(max(1, int(p.record_every)) if record else n_steps + 1),
+        i_win=int(math.ceil((p.duration - crit.window) / p.dt - 1e-9)), maxit=8,
+        dt=float(p.dt), switch=math.radians(p.switch_deg), vmax=float(p.vmax),
+        tol=float(p.care_tol), pitch_tol=math.radians(crit.pitch_tol_deg),
+        rate_tol=math.radians(crit.rate_tol_deg_s), bound=float(crit.bound),
+        x6_bound=math.inf if crit.x6_bound is None else float(crit.x6_bound),
+        Ra=float(p.soft.Ra), R11=float(np.atleast_2d(p.R)[0, 0]))
+
+
 def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False) -> SimResult:
     """Simulate one problem. ``stop_early`` ends the run as soon as the verdict
     can no longer be "stabilised" (used by sweeps; the trace is then partial)."""
@@ -196,27 +225,8 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
                  Ua=np.zeros((n_rec, mp)), K=np.zeros((n_rec, mc, nx)),
                  Xh=np.zeros((n_rec, 4)), Y=np.zeros((n_rec, 4)), C=np.full(n_rec, np.nan))
     is_twr = p.system == "twr"
-    conv = p.conventions
     est = p.estimator
-    cfg = Config(
-        plant=C.PLANT_TWR if is_twr else C.PLANT_CARTPOLE, ctrl=C.CTRL[p.controller],
-        soft=bool(p.is_soft), est=C.EST[est.kind],
-        form=int(twr.FORMS.get(p.form, 0) if is_twr else 0),
-        sat=C.SAT_HARD if p.saturation == "hard" else C.SAT_NONE,
-        integ=C.INTEG_EULER if p.integrator == "euler" else C.INTEG_RK4,
-        gain_lag=bool(conv.gain_lag and is_twr), thesis_int=bool(conv.thesis_integral and is_twr),
-        clamp=bool(conv.clamp_pitch), gain_at_true=bool(p.gain_at_true_state),
-        robust_only=p.solver == "scipy", stop_early=bool(stop_early),
-        phi_var=_soft.PHI_CLAMP if p.soft.phi == "clamp" else _soft.PHI_SINE,
-        k5_thesis=p.soft.k5 == "thesis", est_at_true=est.linearise_at == "true",
-        est_dual=est.riccati == "dual",
-        n_steps=int(n_steps), rec_every=int(rec_every if record else n_steps + 1),
-        i_win=int(math.ceil((p.duration - crit.window) / p.dt - 1e-9)), maxit=8,
-        dt=float(p.dt), switch=math.radians(p.switch_deg), vmax=float(p.vmax),
-        tol=float(p.care_tol), pitch_tol=math.radians(crit.pitch_tol_deg),
-        rate_tol=math.radians(crit.rate_tol_deg_s), bound=float(crit.bound),
-        x6_bound=math.inf if crit.x6_bound is None else float(crit.x6_bound),
-        Ra=float(p.soft.Ra), R11=float(np.atleast_2d(p.R)[0, 0]))
+    cfg = config(p, record=record, stop_early=stop_early)
 
     x = np.zeros(nx)
     x[:len(p.x0)] = p.x0

@@ -103,9 +103,8 @@ def _uses_engine(problem: Problem) -> bool:
 
 def spec_of(problem: Problem) -> Spec:
     """The kernel a problem runs on (as :func:`~.engine.simulate` configures it)."""
-    plant = C.PLANT_TWR if problem.system == "twr" else C.PLANT_CARTPOLE
-    return Spec(plant, C.CTRL[problem.controller], bool(problem.is_soft),
-                C.EST[problem.estimator.kind])
+    from .engine import config
+    return Spec.of(config(problem))
 
 
 def plan(problems: list[Problem]) -> list[Job]:
