@@ -34,6 +34,34 @@ def test_fast_and_scipy_paths_give_the_same_trajectory(name, angle):
     assert fast.verdict.outcome == ref.verdict.outcome
 
 
+def test_one_judge_for_every_loop():
+    """sim.result.judge decides "stabilised" for the exact engine, the sampled loop and
+    the iteration scheme: strictly inside the band over the window (a peak at the
+    tolerance, or no window at all, is not settled); the loop's status decides the rest."""
+    import math
+
+    from twrctl.cli.contract import Outcome
+    from twrctl.sim import codes as C
+    from twrctl.sim.result import Verdict, judge
+    crit = problem_from_scenario(load(THESIS / "twr-ev3-lqr.yaml")).criterion
+    m = {"settling_time_s": 1.5, "final_window_peak_pitch_deg": 0.1,
+         "final_window_peak_rate_deg_s": 1.0}
+    tol = (math.radians(crit.pitch_tol_deg), math.radians(crit.rate_tol_deg_s))
+
+    def run(status, window):
+        return judge(status, m, crit, time_s=2.0, duration_s=10.0, window_rad=window)
+    ok = run(C.ST_DONE, (0.5 * tol[0], 0.5 * tol[1]))
+    assert ok.outcome is Verdict.STABILISED and ok.time == 1.5 and ok.stabilised
+    for window in ((tol[0], 0.0), (0.0, tol[1]), (math.nan, math.nan)):
+        late = run(C.ST_DONE, window)
+        assert late.outcome == "not settled" and late.time == 10.0
+    assert run(C.ST_DIVERGED, (0.0, 0.0)).outcome is Verdict.DIVERGED
+    assert run(C.ST_UNSETTLED, (0.0, 0.0)).time == 2.0
+    with pytest.raises(ValueError):
+        run(C.ST_NEED_CARE, (0.0, 0.0))  # not an end of a run: the driver's business
+    assert list(Outcome.__args__) == [v.value for v in Verdict]  # the --json contract
+
+
 def test_verdicts_and_metrics():
     prob = problem_from_scenario(load(THESIS / "twr-ev3-lqr-hard-8v3.yaml"))
     ok = simulate(prob.with_pitch(20.9))
