@@ -24,12 +24,6 @@ ST_NEED_K5 = 5  # the soft constraint's K5-helper CARE needs the robust solver
 ST_NEED_KALMAN = 6  # the Kalman filter's CARE needs the robust solver
 ST_NEED_DARE = 7  # the sampled loop asks its driver for a tick's discrete gain
 
-# the run's summary (the kernel's metrics array)
-(MET_PEAK_PITCH, MET_PEAK_RATE, MET_PEAK_POS, MET_PEAK_UCMD, MET_PEAK_UAPP,
- MET_LAST_UNSETTLED, MET_WIN_PITCH, MET_WIN_RATE, MET_LAST_STEP, MET_DIVERGED_STEP,
- MET_PEAK_X6) = range(11)
-N_METRICS = 11
-
 EST_NONE = 0
 EST_KALMAN = 1  # fixed gain from the linearised model (LQG, eq. 5.11-5.16)
 EST_EKF = 2  # gain re-solved for A4(x) at every step (eq. 6.19-6.24)

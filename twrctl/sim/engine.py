@@ -19,7 +19,7 @@ from ..models import soft as _soft
 from ..models import twr
 from . import codes as C
 from .kernel import (Config, Model, Record, Request, Requests, Spec, State, Trackers, kernel,
-                     workspace)
+                     new_metrics, workspace)
 from .problem import Problem
 from .result import Judgement, SimResult, Verdict, judge
 
@@ -55,18 +55,19 @@ def metric_units(name: str) -> str:
 
 
 def _metrics_dict(met: np.ndarray, dt: float, p: Problem | None = None) -> dict:
-    last = int(met[C.MET_LAST_UNSETTLED])
+    m = met[0]
+    last = int(m["last_unsettled"])
     names = metric_keys(p.system if p else "twr", bool(p and p.is_soft))
     return {
-        "peak_pitch_deg": math.degrees(met[C.MET_PEAK_PITCH]),
-        "peak_pitch_rate_deg_s": math.degrees(met[C.MET_PEAK_RATE]),
-        names["position"]: float(met[C.MET_PEAK_POS]),
-        names["u_cmd"]: float(met[C.MET_PEAK_UCMD]),
-        names["u"]: float(met[C.MET_PEAK_UAPP]),
+        "peak_pitch_deg": math.degrees(m["peak_pitch"]),
+        "peak_pitch_rate_deg_s": math.degrees(m["peak_rate"]),
+        names["position"]: float(m["peak_pos"]),
+        names["u_cmd"]: float(m["peak_ucmd"]),
+        names["u"]: float(m["peak_uapp"]),
         "settling_time_s": (last + 1) * dt if last >= 0 else 0.0,
-        "final_window_peak_pitch_deg": math.degrees(met[C.MET_WIN_PITCH]),
-        "final_window_peak_rate_deg_s": math.degrees(met[C.MET_WIN_RATE]),
-        "steps_run": int(met[C.MET_LAST_STEP]),
+        "final_window_peak_pitch_deg": math.degrees(m["win_pitch"]),
+        "final_window_peak_rate_deg_s": math.degrees(m["win_rate"]),
+        "steps_run": int(m["last_step"]),
     }
 
 
@@ -263,8 +264,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
                 Plin=np.ascontiguousarray(p.P_lin, float), Q=Q, Rinv=np.linalg.inv(R),
                 Kf_fix=Kf_fix, Wk=np.ascontiguousarray(est.Qk, float),
                 Vinv=np.linalg.inv(est.Rk), fbmask=fbmask, merr=merr)
-    met = np.zeros(C.N_METRICS)
-    met[C.MET_LAST_UNSETTLED] = -1
+    met = new_metrics()
     # the tracker and request each "needs the robust solver" status names, and what fails
     needs = {C.ST_NEED_CARE: (trks.ctrl, req.ctrl, "controller", Verdict.CONTROLLER_FAILURE),
              C.ST_NEED_K5: (trks.k5, req.k5, "K5-helper", Verdict.CONTROLLER_FAILURE),
@@ -329,7 +329,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
             else:
                 why = f"a state of the robot left the bound {crit.bound:g} or became non-finite"
         verdict = judge(status, metrics, crit, time_s=i * p.dt, duration_s=p.duration,
-                        window_rad=(met[C.MET_WIN_PITCH], met[C.MET_WIN_RATE]), reason=why,
+                        window_rad=(met[0]["win_pitch"], met[0]["win_rate"]), reason=why,
                         state=x.tolist() if status == C.ST_DIVERGED else None)
     n_done = min(n_rec, i // cfg.rec_every + 1) if record else 0
     stats = {}
@@ -343,7 +343,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
                            f"({ext.digits} digits, from t = {ext.first * p.dt:.4g} s), "
                            f"largest cond(P) {ext.max_cond:.2g}")
     if p.is_soft:
-        metrics["peak_x6_V"] = float(max(met[C.MET_PEAK_X6], abs(x[5])))
+        metrics["peak_x6_V"] = float(max(met[0]["peak_x6"], abs(x[5])))
     res = SimResult(p, rec.t[:n_done], rec.X[:n_done], rec.Uc[:n_done], rec.Ua[:n_done],
                     rec.K[:n_done], verdict, metrics, stats)
     if p.is_soft:

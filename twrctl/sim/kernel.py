@@ -346,7 +346,7 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
         (:class:`Record`; ``C``: cond(P) of the soft constraint's CARE solution at each
         recorded sample, NaN where it is not resolved in double and was not solved in
         extended precision, and without the soft constraint); ``metrics``: the run's
-        summary (``MET_*``); ``ws``: scratch arrays from :func:`workspace`.
+        summary (a :data:`METRICS` record); ``ws``: scratch arrays from :func:`workspace`.
         """
         plant = PLANT
         form = cfg.form
@@ -530,7 +530,7 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                 if not (abs(xn[5]) <= x6_bound):
                     ok = False
             if not ok:
-                metrics[K_.MET_DIVERGED_STEP] = i + 1
+                metrics[0].diverged_step = i + 1
                 return i + 1, K_.ST_DIVERGED
             # ---- measurement of x_{i+1}, estimator update, the controller's view
             for j in range(4):
@@ -565,32 +565,50 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
     return _care.stable_name(run, f"kernel.run.{tag}")
 
 
+#: the run's summary as the loops accumulate it (one record; angles in rad, steps as
+#: floats): peaks of |pitch|, |pitch rate|, |wheel angle or cart position|, |commanded|
+#: and |applied input|, |x6|; the last step outside the settling band (-1: none), the
+#: peaks over the judged window, the last step run, the step a state left its bound
+METRICS = np.dtype([("peak_pitch", "f8"), ("peak_rate", "f8"), ("peak_pos", "f8"),
+                    ("peak_ucmd", "f8"), ("peak_uapp", "f8"), ("last_unsettled", "f8"),
+                    ("win_pitch", "f8"), ("win_rate", "f8"), ("last_step", "f8"),
+                    ("diverged_step", "f8"), ("peak_x6", "f8")], align=True)
+
+
+def new_metrics() -> np.ndarray:
+    """A zeroed :data:`METRICS` record (in an array of one, as compiled code takes it)."""
+    met = np.zeros(1, dtype=METRICS)
+    met["last_unsettled"] = -1
+    return met
+
+
 @njit(cache=True, error_model="numpy", inline="always")
 def _update_metrics(metrics, i, x, u, ua, i_win, pitch_tol, rate_tol):
+    m = metrics[0]
     p = abs(x[2])
     r = abs(x[3])
-    if p > metrics[K_.MET_PEAK_PITCH]:
-        metrics[K_.MET_PEAK_PITCH] = p
-    if r > metrics[K_.MET_PEAK_RATE]:
-        metrics[K_.MET_PEAK_RATE] = r
+    if p > m.peak_pitch:
+        m.peak_pitch = p
+    if r > m.peak_rate:
+        m.peak_rate = r
     w = abs(x[0])
-    if w > metrics[K_.MET_PEAK_POS]:
-        metrics[K_.MET_PEAK_POS] = w
+    if w > m.peak_pos:
+        m.peak_pos = w
     for a in range(u.shape[0]):
-        if abs(u[a]) > metrics[K_.MET_PEAK_UCMD]:
-            metrics[K_.MET_PEAK_UCMD] = abs(u[a])
-        if abs(ua[a]) > metrics[K_.MET_PEAK_UAPP]:
-            metrics[K_.MET_PEAK_UAPP] = abs(ua[a])
+        if abs(u[a]) > m.peak_ucmd:
+            m.peak_ucmd = abs(u[a])
+        if abs(ua[a]) > m.peak_uapp:
+            m.peak_uapp = abs(ua[a])
     if p >= pitch_tol or r >= rate_tol:
-        metrics[K_.MET_LAST_UNSETTLED] = i
+        m.last_unsettled = i
     if i >= i_win:
-        if p > metrics[K_.MET_WIN_PITCH]:
-            metrics[K_.MET_WIN_PITCH] = p
-        if r > metrics[K_.MET_WIN_RATE]:
-            metrics[K_.MET_WIN_RATE] = r
-    metrics[K_.MET_LAST_STEP] = i
-    if x.shape[0] > 5 and abs(x[5]) > metrics[K_.MET_PEAK_X6]:
-        metrics[K_.MET_PEAK_X6] = abs(x[5])
+        if p > m.win_pitch:
+            m.win_pitch = p
+        if r > m.win_rate:
+            m.win_rate = r
+    m.last_step = i
+    if x.shape[0] > 5 and abs(x[5]) > m.peak_x6:
+        m.peak_x6 = abs(x[5])
 
 
 _care.stable_names(globals(), "kernel")

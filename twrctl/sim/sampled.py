@@ -46,7 +46,7 @@ from ..io.scenario import ScenarioError
 from ..io.timing import TimingProfile, TimingProfileError, load_profile
 from . import codes as C
 from .engine import _metrics_dict
-from .kernel import _update_metrics, plant_sdc, step_plant
+from .kernel import _update_metrics, new_metrics, plant_sdc, step_plant
 from .problem import Problem
 from .result import Judgement, SimResult, Verdict, judge
 
@@ -207,7 +207,7 @@ def run_sampled(plant, cp, cd, form, switch, mode, Kfix, Q, Rinv,
                 ok = False
             x[j] = v
         if not ok:
-            metrics[C.MET_DIVERGED_STEP] = i + 1
+            metrics[0].diverged_step = i + 1
             return i + 1, C.ST_DIVERGED
     return n_steps, C.ST_DONE
 
@@ -343,8 +343,7 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTa
     Q = np.ascontiguousarray(p.Q, dtype=float)
     trk = care_mod.new_tracker(n, Q)
     Abuf, Bbuf = np.zeros((n, n)), np.zeros((n, m))
-    met = np.zeros(C.N_METRICS)
-    met[C.MET_LAST_UNSETTLED] = -1
+    met = new_metrics()
     i_win = int(math.ceil((p.duration - crit.window) / p.dt - 1e-9))
     Rinv = np.linalg.inv(np.atleast_2d(p.R))
     pitch_tol, rate_tol = math.radians(crit.pitch_tol_deg), math.radians(crit.rate_tol_deg_s)
@@ -386,7 +385,7 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTa
     metrics = _metrics_dict(met, p.dt, p)
     metrics["controller_ticks"] = int(cst[CS_NTICK])
     verdict = verdict or judge(status, metrics, crit, time_s=i * p.dt, duration_s=p.duration,
-                               window_rad=(met[C.MET_WIN_PITCH], met[C.MET_WIN_RATE]))
+                               window_rad=(met[0]["win_pitch"], met[0]["win_rate"]))
     n_done = min(n_rec, i // rec_k + 1) if record else 0
     st = care_mod.stats(trk)
     stats = {"care_calls": st["calls"], "care_robust_solves": st["robust_solves"]}
