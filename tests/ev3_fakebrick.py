@@ -65,7 +65,8 @@ def lqr_table(x3=(-20, 20, 1), x4=(-130, 130, 5), period=PERIOD, vmax=8.3, looku
     from scipy.signal import cont2discrete
 
     from twrctl.control.care import lqr
-    from twrctl.io.lut import LookupTable, grid_axis, to_json
+    from twrctl.tables.formats import to_json
+    from twrctl.tables.table import LookupTable, grid_axis
 
     A, B = twr.linearised(c)
     Qm, Rm = np.diag(Q).astype(float), np.diag(R).astype(float)

@@ -9,7 +9,7 @@ import pytest
 import scipy.io
 from typer.testing import CliRunner
 
-from twrctl.analysis import lut as alut
+from twrctl import tables
 from twrctl.cli.main import app
 from twrctl.io.scenario import load
 from twrctl.sim.setup import problem_from_scenario
@@ -56,7 +56,7 @@ def test_freezing_design_at_a_state_equals_the_tabulated_gain():
     assert d["at"] == {"pitch_deg": 30.0, "pitch_rate_deg_s": 100.0}
     assert "SDC model A at pitch 30 deg" in d["linearisation"]
     problem = problem_from_scenario(load(THESIS / "twr-ev3-freezing-A.yaml"))
-    vals, failed = alut.exact_values(problem, np.array([30.0]), np.array([100.0]))
+    vals, failed = tables.exact_values(problem, np.array([30.0]), np.array([100.0]))
     assert not failed
     np.testing.assert_allclose(np.array(d["K_si"])[0], vals[0, 0], rtol=1e-7)
     assert _care_residual(d) < 1e-9

@@ -8,13 +8,13 @@ import pytest
 import scipy.linalg
 import scipy.signal
 
-from twrctl.analysis import lut as alut
+from twrctl import tables
 from twrctl.control import care, discrete
 from twrctl.io.scenario import ScenarioError, load
 from twrctl.models import twr
 from twrctl.sim.engine import simulate
 from twrctl.sim.sampled import simulate_implementation
-from twrctl.sim.setup import problem_from_scenario
+from twrctl.sim.setup import build_table, problem_from_scenario
 
 ROBOT = Path(__file__).resolve().parents[1] / "scenarios" / "robot"
 LQR, FRZ_A = ROBOT / "twr-ev3-lqr.yaml", ROBOT / "twr-ev3-freezing-A.yaml"
@@ -77,25 +77,24 @@ def test_discrete_table_is_each_cells_dlqr():
     model at the period; K5 is the linear design's dlqr K5; Model B still fails at 0."""
     sc = load(FRZ_A, ["implementation.period=30 ms"])
     pr = problem_from_scenario(sc)
-    t = alut.build_table(sc, (-20, 20, 5), (-130, 130, 65))
+    t = build_table(sc, (-20, 20, 5), (-130, 130, 65))
     assert t.meta["design"] == "discrete" and t.meta["design_period_s"] == 0.03
     for i, j in [(0, 0), (4, 2), (8, 4), (2, 3)]:
         A, B = twr.sdc_matrices(np.radians([0, 0, t.x3_deg[i], t.x4_deg_s[j], 0]),
                                 pr.design_const, "A", pr.switch_deg)
         K = discrete.lqr_sampled(A, B, pr.Q, pr.R, 0.03)[0]
         np.testing.assert_allclose(t.gains[i, j], K[0, :4], rtol=1e-8)
-    assert t.K5 == pytest.approx(alut.linear_gain(pr)[0, 4], rel=1e-12)
-    c = alut.build_table(load(FRZ_A, ["implementation.design=continuous"]),
+    assert t.K5 == pytest.approx(tables.linear_gain(pr)[0, 4], rel=1e-12)
+    c = build_table(load(FRZ_A, ["implementation.design=continuous"]),
                          (-20, 20, 5), (-130, 130, 65))
     assert np.abs(t.gains[4, 2] - c.gains[4, 2]).max() > 1  # 30 ms: K3 differs by > 1 V/rad
-    with pytest.raises(alut.TableBuildError, match="Model B divides by the pitch") as ei:
-        alut.build_table(load(FRZ_A, ["model=B"]), (-20, 20, 5), (-130, 130, 65))
+    with pytest.raises(tables.TableBuildError, match="Model B divides by the pitch") as ei:
+        build_table(load(FRZ_A, ["model=B"]), (-20, 20, 5), (-130, 130, 65))
     assert {f.x3_deg for f in ei.value.failures} == {0.0}
 
 
 def test_a_table_of_another_period_is_refused(tmp_path):
-    from twrctl.io import lut as io
-    path = io.write(tmp_path / "t.json", alut.build_table(load(FRZ_A)))  # 15 ms
+    path = tables.write(tmp_path / "t.json", build_table(load(FRZ_A)))  # 15 ms
     sc = load(FRZ_A, ["implementation.period=20 ms", f"implementation.table={path}"])
     with pytest.raises(ScenarioError, match="design_period_s 0.015"):
         simulate(problem_from_scenario(sc))
@@ -148,11 +147,10 @@ def test_at_30_ms_on_the_brick_the_discrete_design_holds_20_2_deg():
 
 
 def test_an_older_continuous_table_is_named_as_such(tmp_path):
-    from twrctl.io import lut as io
-    t = alut.build_table(load(FRZ_A, ["implementation.design=continuous"]))
+    t = build_table(load(FRZ_A, ["implementation.design=continuous"]))
     for k in ("design", "design_period_s"):
         t.meta.pop(k)  # as a table written before the discrete design
-    path = io.write(tmp_path / "old.json", t)
+    path = tables.write(tmp_path / "old.json", t)
     sc = load(FRZ_A, [f"implementation.table={path}"])
     with pytest.raises(ScenarioError, match="design 'continuous' \\(scenario: 'discrete'\\)"):
         simulate(problem_from_scenario(sc))

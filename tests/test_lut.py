@@ -12,11 +12,10 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from twrctl.analysis import lut as alut
+from twrctl import tables
 from twrctl.cli.main import app
-from twrctl.io import lut as io
 from twrctl.io.scenario import load
-from twrctl.sim.setup import problem_from_scenario
+from twrctl.sim.setup import build_table, problem_from_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 ROBOT_A = ROOT / "scenarios" / "robot" / "twr-ev3-freezing-A.yaml"
@@ -24,10 +23,10 @@ ROBOT_AB = ROOT / "scenarios" / "robot" / "twr-ev3-freezing-AB.yaml"
 runner = CliRunner()
 
 
-def table_for(form: str, what: str = "gains", **kw) -> io.LookupTable:
+def table_for(form: str, what: str = "gains", **kw) -> tables.LookupTable:
     # the thesis's tables (B3.x) are the continuous design's (the robot scenarios: discrete)
     sc = load(ROBOT_A, [f"model={form}", "implementation.design=continuous"])
-    return alut.build_table(sc, what=what, **kw)
+    return build_table(sc, what=what, **kw)
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +34,7 @@ def model_a():
     return table_for("A")
 
 
-def cell(t: io.LookupTable, x3: float, x4: float) -> np.ndarray:
+def cell(t: tables.LookupTable, x3: float, x4: float) -> np.ndarray:
     i = int(np.flatnonzero(t.x3_deg == x3)[0])
     j = int(np.flatnonzero(t.x4_deg_s == x4)[0])
     return t.gains[i, j]
@@ -95,7 +94,7 @@ def test_table_b3_3_model_ab():
 def test_model_b_fails_exactly_at_pitch_zero():
     """Model B divides by x3 (eq. 6.34): no gain at pitch 0 unless the rate is 0 too
     (the thesis set that row to zero by hand, Table B3.2)."""
-    with pytest.raises(alut.TableBuildError) as ei:
+    with pytest.raises(tables.TableBuildError) as ei:
         table_for("B")
     bad = {(f.x3_deg, f.x4_deg_s) for f in ei.value.failures}
     assert bad == {(0.0, float(v)) for v in range(-130, 131, 5) if v != 0}
@@ -128,7 +127,7 @@ def test_table_b3_7_is_the_model_a_filter():
 # ------------------------------------------------------------------ formats
 
 def test_csv_is_the_thesis_165_by_54_layout(model_a, tmp_path):
-    out = io.write(tmp_path / "k.csv", model_a)
+    out = tables.write(tmp_path / "k.csv", model_a)
     rows = [line.split(",") for line in out.read_text().splitlines()]
     assert len(rows) == 165 and {len(r) for r in rows} == {54}
     M = np.array(rows, dtype=float)
@@ -139,10 +138,10 @@ def test_csv_is_the_thesis_165_by_54_layout(model_a, tmp_path):
     assert M[3, 1] == pytest.approx(-61.36, abs=0.005)
 
 
-@pytest.mark.parametrize("fmt", io.READABLE)
+@pytest.mark.parametrize("fmt", tables.READABLE)
 def test_round_trip(model_a, tmp_path, fmt):
-    path = io.write(tmp_path / f"k.{io.EXTENSIONS[fmt]}", model_a, fmt)
-    back = io.read(path)
+    path = tables.write(tmp_path / f"k.{tables.EXTENSIONS[fmt]}", model_a, fmt)
+    back = tables.read(path)
     np.testing.assert_array_equal(back.gains, model_a.gains)
     np.testing.assert_array_equal(back.x3_deg, model_a.x3_deg)
     np.testing.assert_array_equal(back.x4_deg_s, model_a.x4_deg_s)
@@ -159,8 +158,8 @@ def test_round_trip(model_a, tmp_path, fmt):
 
 @pytest.mark.parametrize("fmt", ["bin", "c"])
 def test_float32_round_trip(model_a, tmp_path, fmt):
-    path = io.write(tmp_path / f"k.{io.EXTENSIONS[fmt]}", model_a, fmt, dtype="float32")
-    back = io.read(path)
+    path = tables.write(tmp_path / f"k.{tables.EXTENSIONS[fmt]}", model_a, fmt, dtype="float32")
+    back = tables.read(path)
     np.testing.assert_allclose(back.gains, model_a.gains, rtol=1e-7)
     if fmt == "bin":
         assert path.stat().st_size < 40_000  # 41 x 53 x 4 x 4 bytes plus a small header
@@ -168,7 +167,7 @@ def test_float32_round_trip(model_a, tmp_path, fmt):
 
 def test_json_is_readable_without_numpy(model_a, tmp_path):
     """The on-robot program (Python 3.5, no numpy) can read and verify the JSON."""
-    doc = json.loads(io.write(tmp_path / "k.json", model_a).read_text())
+    doc = json.loads(tables.write(tmp_path / "k.json", model_a).read_text())
     assert doc["format"] == "twrctl-lut" and doc["version"] == 1
     assert doc["grid"] == {"x3_deg": {"lo": -20.0, "hi": 20.0, "step": 1.0},
                            "x4_deg_s": {"lo": -130.0, "hi": 130.0, "step": 5.0}}
@@ -184,7 +183,7 @@ def test_c_header_compiles_and_looks_up(model_a, tmp_path):
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc is None:
         pytest.skip("no C compiler")
-    io.write(tmp_path / "k.h", model_a, "c")
+    tables.write(tmp_path / "k.h", model_a, "c")
     (tmp_path / "m.c").write_text(
         '#include <stdio.h>\n#include "k.h"\nint main(void) { double k[TWR_LUT_NG];\n'
         "  twr_lut_nearest(-20.2, -131.0, k); printf(\"%.10f\\n\", k[2]);\n"
@@ -194,8 +193,8 @@ def test_c_header_compiles_and_looks_up(model_a, tmp_path):
                     str(tmp_path / "m.c"), "-lm"], check=True, cwd=tmp_path)
     got = [float(v) for v in subprocess.run([str(tmp_path / "m")], capture_output=True,
                                             text=True, check=True).stdout.split()]
-    want = [alut.lookup(model_a, -20.2, -131.0)[2], alut.lookup(model_a, 0.5, 2.5)[2],
-            alut.lookup(model_a, -19.5, -127.5, "bilinear")[2]]
+    want = [tables.lookup(model_a, -20.2, -131.0)[2], tables.lookup(model_a, 0.5, 2.5)[2],
+            tables.lookup(model_a, -19.5, -127.5, "bilinear")[2]]
     assert got == pytest.approx(want, abs=1e-9)
     assert got[1] == pytest.approx(cell(model_a, 1, 5)[2])  # ties go up, as the thesis
 
@@ -209,9 +208,9 @@ def test_two_c89_tables_in_one_program(model_a, tmp_path):
     cc = shutil.which("gcc") or shutil.which("cc")
     if cc is None:
         pytest.skip("no C compiler")
-    ab = alut.build_table(load(ROBOT_AB), x3=(-10, 10, 2), x4=(-100, 100, 10))
-    io.write(tmp_path / "a.h", model_a, "c", prefix="ev3_a")
-    io.write(tmp_path / "ab.h", ab, "c", prefix="ev3_ab", dtype="float32")
+    ab = build_table(load(ROBOT_AB), x3=(-10, 10, 2), x4=(-100, 100, 10))
+    tables.write(tmp_path / "a.h", model_a, "c", prefix="ev3_a")
+    tables.write(tmp_path / "ab.h", ab, "c", prefix="ev3_ab", dtype="float32")
     (tmp_path / "tables.c").write_text('#include "a.h"\n#include "ab.h"\n')
     (tmp_path / "main.c").write_text(
         "#include <stdio.h>\n#define EV3_A_DECLARATIONS_ONLY\n#define EV3_AB_DECLARATIONS_ONLY\n"
@@ -224,9 +223,9 @@ def test_two_c89_tables_in_one_program(model_a, tmp_path):
                    cwd=tmp_path, capture_output=True)
     out = subprocess.run([str(tmp_path / "m")], capture_output=True, text=True,
                          check=True).stdout.split()
-    assert float(out[0]) == pytest.approx(alut.lookup(model_a, 0.5, 2.5)[2], abs=1e-9)
-    ab32 = io.read(tmp_path / "ab.h")
-    assert float(out[1]) == pytest.approx(alut.lookup(ab32, 3.0, -25.0, "bilinear")[2],
+    assert float(out[0]) == pytest.approx(tables.lookup(model_a, 0.5, 2.5)[2], abs=1e-9)
+    ab32 = tables.read(tmp_path / "ab.h")
+    assert float(out[1]) == pytest.approx(tables.lookup(ab32, 3.0, -25.0, "bilinear")[2],
                                           rel=1e-6)
     assert out[2:] == ["41", "11"]
     # the old, fixed-prefix C99 header failed exactly these flags: keep them biting
@@ -240,14 +239,14 @@ def test_two_c89_tables_in_one_program(model_a, tmp_path):
 
 def test_tidy_csv_reads_in_pandas_with_units_in_the_header(model_a, tmp_path):
     pd = pytest.importorskip("pandas")
-    path = io.write(tmp_path / "k.tidy.csv", model_a)  # the format from the suffix
+    path = tables.write(tmp_path / "k.tidy.csv", model_a)  # the format from the suffix
     df = pd.read_csv(path)
     assert df.shape == (41 * 53, 6) == (2173, 6)  # README: 2173 x 6
     assert list(df.columns) == ["pitch [deg]", "pitch_rate [deg/s]", "K1 [V/rad]",
                                 "K2 [V/(rad/s)]", "K3 [V/rad]", "K4 [V/(rad/s)]"]
     row = df[(df["pitch [deg]"] == 1) & (df["pitch_rate [deg/s]"] == 5)]
     np.testing.assert_array_equal(row.iloc[0, 2:].to_numpy(float), cell(model_a, 1, 5))
-    thesis = pd.read_csv(io.write(tmp_path / "k.csv", model_a), header=None)
+    thesis = pd.read_csv(tables.write(tmp_path / "k.csv", model_a), header=None)
     assert thesis.shape == (165, 54)  # the thesis's layout stays beside it
 
 
@@ -260,7 +259,7 @@ def test_mat_table(model_a, tmp_path):
     m = sio.loadmat(tmp_path / "k.mat", simplify_cells=True)
     r = runner.invoke(app, ["lut", str(ROBOT_A), "-o", str(tmp_path / "k.json")])
     assert r.exit_code == 0, r.output
-    ref = io.read(tmp_path / "k.json")  # the same table, read back from JSON
+    ref = tables.read(tmp_path / "k.json")  # the same table, read back from JSON
     np.testing.assert_array_equal(m["gains"], ref.gains)
     np.testing.assert_array_equal(m["x4_deg_s"], ref.x4_deg_s)
     assert list(m["gain_names"]) == ["K1", "K2", "K3", "K4"] and m["units"]["K3"] == "V/rad"
@@ -277,7 +276,7 @@ def test_bad_c_prefix_is_refused(tmp_path, prefix):
 
 @pytest.mark.parametrize("fmt", ["json", "bin", "c"])
 def test_corrupt_file_is_refused(model_a, tmp_path, fmt):
-    path = io.write(tmp_path / f"k.{io.EXTENSIONS[fmt]}", model_a, fmt)
+    path = tables.write(tmp_path / f"k.{tables.EXTENSIONS[fmt]}", model_a, fmt)
     data = bytearray(path.read_bytes())
     if fmt == "bin":
         data[-3] ^= 0x40
@@ -286,31 +285,31 @@ def test_corrupt_file_is_refused(model_a, tmp_path, fmt):
         pos = text.index("-61.36")
         data = bytearray((text[:pos] + "-71.36" + text[pos + 6:]).encode())
     path.write_bytes(bytes(data))
-    with pytest.raises(io.LutError, match="checksum mismatch"):
-        io.read(path)
+    with pytest.raises(tables.LutError, match="checksum mismatch"):
+        tables.read(path)
 
 
 def test_truncated_and_foreign_files(model_a, tmp_path):
-    path = io.write(tmp_path / "k.bin", model_a)
+    path = tables.write(tmp_path / "k.bin", model_a)
     path.write_bytes(path.read_bytes()[:-8])
-    with pytest.raises(io.LutError, match="header says"):
-        io.read(path)
+    with pytest.raises(tables.LutError, match="header says"):
+        tables.read(path)
     (tmp_path / "x.json").write_text('{"format": "other"}')
-    with pytest.raises(io.LutError, match="not a twrctl table"):
-        io.read(tmp_path / "x.json")
+    with pytest.raises(tables.LutError, match="not a twrctl table"):
+        tables.read(tmp_path / "x.json")
     (tmp_path / "x.csv").write_text("0,1,2\n5,1\n")
-    with pytest.raises(io.LutError, match="rectangular"):
-        io.read(tmp_path / "x.csv")
-    with pytest.raises(io.LutError, match="not found"):
-        io.read(tmp_path / "missing.json")
+    with pytest.raises(tables.LutError, match="rectangular"):
+        tables.read(tmp_path / "x.csv")
+    with pytest.raises(tables.LutError, match="not found"):
+        tables.read(tmp_path / "missing.json")
 
 
 def test_non_finite_table_is_not_written(model_a, tmp_path):
-    bad = io.LookupTable(model_a.x3_deg, model_a.x4_deg_s, model_a.gains.copy(),
+    bad = tables.LookupTable(model_a.x3_deg, model_a.x4_deg_s, model_a.gains.copy(),
                          model_a.gain_names, model_a.K5, dict(model_a.meta))
     bad.gains[3, 7, 1] = np.nan
-    with pytest.raises(io.LutError, match=r"K2 at pitch -17 deg, rate -95 deg/s"):
-        io.write(tmp_path / "k.json", bad)
+    with pytest.raises(tables.LutError, match=r"K2 at pitch -17 deg, rate -95 deg/s"):
+        tables.write(tmp_path / "k.json", bad)
     assert not list(tmp_path.iterdir())
 
 
@@ -318,32 +317,32 @@ def test_non_finite_table_is_not_written(model_a, tmp_path):
 
 def test_lookup_rules(model_a):
     g = model_a.gains
-    assert alut.lookup(model_a, 0.49, 2.4) == pytest.approx(g[20, 26])
-    assert alut.lookup(model_a, 0.5, 2.5) == pytest.approx(g[21, 27])  # ties up
-    assert alut.lookup(model_a, 45.0, -400.0) == pytest.approx(g[40, 0])  # clamped
-    assert alut.lookup(model_a, 45.0, -400.0, "bilinear") == pytest.approx(g[40, 0])
+    assert tables.lookup(model_a, 0.49, 2.4) == pytest.approx(g[20, 26])
+    assert tables.lookup(model_a, 0.5, 2.5) == pytest.approx(g[21, 27])  # ties up
+    assert tables.lookup(model_a, 45.0, -400.0) == pytest.approx(g[40, 0])  # clamped
+    assert tables.lookup(model_a, 45.0, -400.0, "bilinear") == pytest.approx(g[40, 0])
     for i, j in ((0, 0), (17, 33), (40, 52)):  # bilinear hits the nodes
-        assert alut.lookup(model_a, model_a.x3_deg[i], model_a.x4_deg_s[j], "bilinear") == \
+        assert tables.lookup(model_a, model_a.x3_deg[i], model_a.x4_deg_s[j], "bilinear") == \
             pytest.approx(g[i, j], abs=1e-12)
     # and is exact on a bilinear function
     X3, X4 = np.meshgrid(model_a.x3_deg, model_a.x4_deg_s, indexing="ij")
-    f = io.LookupTable(model_a.x3_deg, model_a.x4_deg_s, (1 + 2 * X3 - X4 + 0.5 * X3 * X4)
+    f = tables.LookupTable(model_a.x3_deg, model_a.x4_deg_s, (1 + 2 * X3 - X4 + 0.5 * X3 * X4)
                        [..., None], ["K1"])
-    assert alut.lookup(f, 3.3, -41.0, "bilinear")[0] == pytest.approx(
+    assert tables.lookup(f, 3.3, -41.0, "bilinear")[0] == pytest.approx(
         1 + 6.6 + 41 + 0.5 * 3.3 * -41.0)
 
 
 def test_interpolation_error(model_a):
     pr = problem_from_scenario(load(ROBOT_A, ["implementation.design=continuous"]))
-    e = alut.interpolation_error(model_a, pr)
+    e = tables.interpolation_error(model_a, pr)
     assert e["points"] == 81 * 105 - 41 * 53 and e["skipped_points"] == 0
     for near, bil in zip(e["nearest"], e["bilinear"]):
         assert 0 < bil["max_abs_si"] < near["max_abs_si"]
     k3 = e["nearest"][2]
     assert 0.05 < k3["max_abs_si"] < 0.5 and abs(k3["x3_deg"]) == 19.5  # where K3 varies most
     # Model AB: the switch at 10 deg is a jump no lookup can follow
-    ab = alut.build_table(load(ROBOT_AB))
-    eab = alut.interpolation_error(ab, problem_from_scenario(load(ROBOT_AB)))
+    ab = build_table(load(ROBOT_AB))
+    eab = tables.interpolation_error(ab, problem_from_scenario(load(ROBOT_AB)))
     assert abs(eab["nearest"][2]["x3_deg"]) == 10.5 and eab["nearest"][2]["max_abs_si"] > 5
 
 
@@ -355,12 +354,12 @@ def test_interpolation_error(model_a):
                                       ("-20:20:0", "step must be > 0")])
 def test_parse_axis_errors(text, msg):
     with pytest.raises(ValueError, match=msg):
-        io.parse_axis(text, "--x3")
+        tables.parse_axis(text, "--x3")
 
 
 def test_build_rejects_grid_without_upright():
-    with pytest.raises(io.LutError, match="does not include 0"):
-        alut.build_table(load(ROBOT_A), x3=(-20.5, 19.5, 1.0))
+    with pytest.raises(tables.LutError, match="does not include 0"):
+        build_table(load(ROBOT_A), x3=(-20.5, 19.5, 1.0))
 
 
 def test_cli_writes_and_reports(tmp_path):
@@ -377,7 +376,7 @@ def test_cli_writes_and_reports(tmp_path):
                          "x4_deg_s": {"lo": -130.0, "hi": 130.0, "step": 5.0}}
     assert s["interpolation_error"]["bilinear"][2]["max_abs_si"] < \
         s["interpolation_error"]["nearest"][2]["max_abs_si"]
-    assert io.read(out).sha256() == s["sha256"]
+    assert tables.read(out).sha256() == s["sha256"]
     r = runner.invoke(app, ["lut", str(ROBOT_A), "-o", str(tmp_path / "k.csv"), "--k5",
                             "--x3", "-4:4:2", "--x4", "-10:10:5"])
     assert r.exit_code == 0, r.output

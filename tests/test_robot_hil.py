@@ -101,11 +101,10 @@ def test_balances_from_10_degrees(tmp_path):
 
 def test_same_trajectory_as_the_sampled_simulation(tmp_path):
     """The program on the brick is the one twrctl simulates (twrctl.sim.sampled)."""
-    from twrctl.analysis.lut import build_table
-    from twrctl.io.lut import to_json
+    from twrctl.tables.formats import to_json
     from twrctl.io.scenario import load
     from twrctl.sim.sampled import simulate_sampled
-    from twrctl.sim.setup import problem_from_scenario
+    from twrctl.sim.setup import build_table, problem_from_scenario
 
     path = "scenarios/robot/twr-ev3-freezing-A.yaml"
     sets = ["initial.pitch=12", "simulation.duration=2", "simulation.integrator=rk4",

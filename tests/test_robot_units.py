@@ -62,7 +62,8 @@ def test_robot_package_imports_only_the_standard_library():
 # ------------------------------------------------------------------ the table reader
 
 def _random_table(lookup="nearest"):
-    from twrctl.io.lut import LookupTable, grid_axis, to_json
+    from twrctl.tables.formats import to_json
+    from twrctl.tables.table import LookupTable, grid_axis
 
     rng = np.random.default_rng(0)
     a3, a4 = grid_axis(-20, 20, 1), grid_axis(-130, 130, 5)
@@ -74,7 +75,7 @@ def _random_table(lookup="nearest"):
 
 @pytest.mark.parametrize("method", ["nearest", "bilinear"])
 def test_lookup_matches_twrctl_and_clamps(method):
-    from twrctl.analysis.lut import lookup
+    from twrctl.tables.lookup import lookup
 
     table, doc = _random_table(method)
     robot = lut.Table(doc)

@@ -7,14 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twrctl.analysis.lut import build_table, linear_gain
-from twrctl.io import lut as io
+from twrctl import tables
+from twrctl.tables.design import linear_gain
 from twrctl.io.scenario import ScenarioError, load
 from twrctl.io.timing import DEFAULT_PERIOD_S, load_profile
 from twrctl.io.trace import read_trace, write_trace
 from twrctl.sim.engine import simulate
 from twrctl.sim.sampled import simulate_implementation, tick_steps
-from twrctl.sim.setup import problem_from_scenario
+from twrctl.sim.setup import build_table, problem_from_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 ROBOT = ROOT / "scenarios" / "robot"
@@ -63,7 +63,7 @@ def test_sampled_ideal_matches_exact_engine():
 
 def test_table_file_equals_build(tmp_path):
     sc = load(FRZ_A)
-    path = io.write(tmp_path / "a.lut.bin", build_table(sc))
+    path = tables.write(tmp_path / "a.lut.bin", build_table(sc))
     a = run(FRZ_A, ["initial.pitch=18"])
     b = run(FRZ_A, ["initial.pitch=18", f"implementation.table={path}"])
     np.testing.assert_array_equal(a.x, b.x)
@@ -88,7 +88,7 @@ def test_table_gains_are_used():
     (["controller.Q=[10, 1, 1, 1, 5]"], "implementation.table", "another design"),
 ])
 def test_table_mismatch_is_refused(tmp_path, sets, field, msg):
-    path = io.write(tmp_path / "a.json", build_table(load(FRZ_A)))
+    path = tables.write(tmp_path / "a.json", build_table(load(FRZ_A)))
     with pytest.raises(ScenarioError, match=msg) as ei:
         run(FRZ_A, sets + [f"implementation.table={path}"])
     assert ei.value.field == field
@@ -96,15 +96,15 @@ def test_table_mismatch_is_refused(tmp_path, sets, field, msg):
 
 def test_wrong_gain_count_and_csv_without_checksum(tmp_path):
     sc = load(FRZ_A)
-    ekf = io.write(tmp_path / "p.json", build_table(sc, what="ekf-row"))
+    ekf = tables.write(tmp_path / "p.json", build_table(sc, what="ekf-row"))
     with pytest.raises(ScenarioError, match="not feedback gains"):
         run(FRZ_A, [f"implementation.table={ekf}"])
     # the thesis layout carries no checksum: its upright cell is checked instead
     t = build_table(sc)
-    t2 = io.LookupTable(t.x3_deg, t.x4_deg_s, np.round(t.gains, 2), t.gain_names)
-    csv = io.write(tmp_path / "thesis.csv", t2)  # two decimals, as the thesis printed it
+    t2 = tables.LookupTable(t.x3_deg, t.x4_deg_s, np.round(t.gains, 2), t.gain_names)
+    csv = tables.write(tmp_path / "thesis.csv", t2)  # two decimals, as the thesis printed it
     assert run(FRZ_A, [f"implementation.table={csv}"]).verdict.stabilised
-    other = io.write(tmp_path / "other.csv",
+    other = tables.write(tmp_path / "other.csv",
                      build_table(load(FRZ_A, ["controller.R=[1, 1]"])))
     with pytest.raises(ScenarioError, match="upright cell"):
         run(FRZ_A, [f"implementation.table={other}"])

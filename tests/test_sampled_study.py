@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from twrctl.sim.sampled import compare_exact_sampled
+from twrctl.analysis.sampled import compare_exact_sampled
 
 ROBOT = Path(__file__).resolve().parents[1] / "scenarios" / "robot"
 # thesis Table 6.1 / 6.6: simulations with hard 8.3 V saturation, exact gains, 0.1 ms

@@ -45,8 +45,9 @@ from .. import __version__
 
 DEFAULT_DIR = Path("results") / ".cache"
 #: the parts of the package whose source decides a computed number
-NUMERIC_SOURCES = ("models", "control", "sim", "io/scenario.py", "io/implementation.py",
-                   "io/timing.py", "data/timing", "analysis/sweep.py", "analysis/lut.py")
+NUMERIC_SOURCES = ("models", "control", "sim", "tables", "io/scenario.py",
+                   "io/implementation.py", "io/paths.py", "io/timing.py", "data/timing",
+                   "analysis/sweep.py")
 
 
 @functools.lru_cache(maxsize=1)

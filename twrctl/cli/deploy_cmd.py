@@ -200,7 +200,7 @@ def ev3(
         if plot is not None:
             check_output(plot, "--figure")
     if x3 is not None or x4 is not None:
-        from ..analysis.lut import THESIS_X3, THESIS_X4
+        from ..tables.build import THESIS_X3, THESIS_X4
         from ..io.limits import MAX_TABLE_CELLS, check_cells
 
         g3, g4 = axis_option(x3, "x3", THESIS_X3), axis_option(x4, "x4", THESIS_X4)

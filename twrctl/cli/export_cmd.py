@@ -22,9 +22,9 @@ def _variables(path: Path) -> dict:
             return trace_variables(path) if is_trace else hdf5_variables(path)
         except (OSError, KeyError) as exc:
             raise UserError(f"{path}: cannot read this HDF5 file ({exc})") from None
-    from ..io import lut as io
+    from ..tables.formats import read
 
-    return table_variables(io.read(path))  # LutError is a user error: one line
+    return table_variables(read(path))  # LutError is a user error: one line
 
 
 @app.command("export")

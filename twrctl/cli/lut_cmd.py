@@ -15,7 +15,7 @@ from .options import Dtype, GridOpt, LutFormat, LutWhat
 
 def axis_option(text: str | None, name: str, default=None):
     """``--x3``/``--x4`` text -> (lo, hi, step), or ``default`` when not given."""
-    from ..io.lut import parse_axis
+    from ..tables.table import parse_axis
 
     if text is None:
         return default
@@ -23,14 +23,6 @@ def axis_option(text: str | None, name: str, default=None):
         return parse_axis(text, f"--{name}")
     except ValueError as exc:
         raise UserError(str(exc)) from None
-
-
-def _sizes(table, dtype: str) -> dict[str, int]:
-    from ..io import lut as io
-
-    return {"csv": len(io.to_csv(table).encode()), "tidy": len(io.to_tidy(table).encode()),
-            "json": len(io.to_json(table).encode()), "bin": len(io.to_bin(table, dtype)),
-            "c": len(io.to_c(table, dtype).encode())}
 
 
 @app.command("lut")
@@ -64,46 +56,47 @@ def lut(
     force: bool = ForceOpt,
 ):
     """Tabulate K1..K4 (or K5, or the EKF's P row) over a pitch x pitch-rate grid."""
-    from ..analysis.lut import THESIS_X3, THESIS_X4, TableBuildError, build_table
-    from ..analysis.lut import interpolation_error
-    from ..io import lut as io
-    from ..io.timing import BRICK_RAM_BYTES, STORAGE_NOTE, TimingProfileError, period_report
-    from ..sim.setup import problem_from_scenario
+    from ..io.timing import TimingProfileError, period_report
+    from ..sim.setup import problem_from_scenario, table_of
+    from ..tables import formats
+    from ..tables.budget import brick_budget
+    from ..tables.check import interpolation_error
+    from ..tables.table import LutError, gain_units, grid_dict
 
     fmt = fmt.value if fmt is not None else None
     what, dtype = what.value, dtype.value
     try:
-        io.check_prefix(prefix)
-    except io.LutError as exc:
+        formats.check_prefix(prefix)
+    except LutError as exc:
         raise UserError(f"--prefix: {exc}") from None
     if k5 and what != "gains":
         raise UserError("--k5 applies to --what gains")
     if output is not None and fmt is None:
         try:
-            fmt = io.format_from_suffix(output)
-        except io.LutError as exc:
+            fmt = formats.format_from_suffix(output)
+        except LutError as exc:
             raise UserError(str(exc)) from None
     fmt = fmt or "json"
     from ..io.limits import MAX_TABLE_CELLS, check_cells
+    from ..tables.build import THESIS_X3, THESIS_X4
     from ..io.targets import check_output
 
-    out = check_output(output or Path("results") / f"{scenario.stem}.lut.{io.EXTENSIONS[fmt]}")
+    out = check_output(output or Path("results") / f"{scenario.stem}.lut.{formats.EXTENSIONS[fmt]}")
     sc = load_scenario(scenario, sets)
     impl = sc.implementation
     g3, g4 = impl.grid.as_tuples() if impl is not None else (THESIS_X3, THESIS_X4)
     g3, g4 = axis_option(x3, "x3", g3), axis_option(x4, "x4", g4)
     check_cells([round((g[1] - g[0]) / g[2]) + 1 for g in (g3, g4)], "--x3 x --x4",
                 MAX_TABLE_CELLS, force=force)
-    try:
-        table = build_table(sc, g3, g4, include_k5=k5, what=what, source=str(scenario))
-    except TableBuildError as exc:
+    problem = problem_from_scenario(sc, source=str(scenario))
+    try:  # the problem's own table when it is the one asked for: one build per command
+        table = table_of(problem, sc, g3, g4, include_k5=k5, what=what)
+    except LutError as exc:
         raise UserError(f"{scenario}: {exc}") from None
-    except io.LutError as exc:
-        raise UserError(f"{scenario}: {exc}") from None
-    io.write(out, table, fmt, dtype=dtype, prefix=prefix)
+    formats.write(out, table, fmt, dtype=dtype, prefix=prefix)
     size = out.stat().st_size
-    ram = io.ram_bytes_python(table)
-    err = interpolation_error(table, problem_from_scenario(sc, source=str(scenario)), what)
+    budget = brick_budget(table, dtype)
+    err = interpolation_error(table, problem, what)
     try:
         period = period_report(table.meta.get("period_s"),
                                impl.timing if impl is not None else "none", scenario)
@@ -111,12 +104,13 @@ def lut(
         raise UserError(f"{scenario}: implementation.timing: {exc}") from None
     summary = {"scenario": sc.name, "output": str(out), "format": fmt,
                "shape": list(table.shape), "gains": table.gain_names,
-               "gain_units": io.gain_units(table), "K5_V_per_rad_s": table.K5,
-               "grid": io.grid_dict(table),
+               "gain_units": gain_units(table), "K5_V_per_rad_s": table.K5,
+               "grid": grid_dict(table),
                "design": table.meta.get("design"), "period": period.as_dict(),
-               "size_bytes": size, "storage": STORAGE_NOTE,
-               "ram_python_bytes": ram, "ram_budget_bytes": BRICK_RAM_BYTES,
-               "sizes_by_format_bytes": _sizes(table, dtype), "sha256": table.sha256(),
+               "size_bytes": size, "storage": budget.storage,
+               "ram_python_bytes": budget.ram_python_bytes,
+               "ram_budget_bytes": budget.ram_budget_bytes,
+               "sizes_by_format_bytes": budget.sizes_by_format_bytes, "sha256": table.sha256(),
                "interpolation_error": err}
     if as_json:
         emit("lut", summary)
@@ -127,9 +121,9 @@ def lut(
                   f"({', '.join(table.gain_names)})"
                   + (f", K5 fixed at {table.K5:.6g} V/(rad s)" if table.K5 is not None else ""),
                   highlight=False)
-    console.print(f"wrote {escape(str(out))} ({fmt}, {size:,} bytes; {STORAGE_NOTE}; as Python "
-                  f"lists about {ram / 1024:,.0f} KiB = {100 * ram / BRICK_RAM_BYTES:.2f} % of the "
-                  f"brick's 64 MB RAM)", highlight=False)
+    console.print(f"wrote {escape(str(out))} ({fmt}, {size:,} bytes; {budget.storage}; as "
+                  f"Python lists about {budget.ram_python_bytes / 1024:,.0f} KiB = "
+                  f"{budget.ram_pct:.2f} % of the brick's 64 MB RAM)", highlight=False)
     console.print(f"{table.meta.get('design') or 'continuous'} design; {period.describe()}",
                   highlight=False)
     console.print("other formats: " + ", ".join(f"{k} {v:,} B" for k, v in

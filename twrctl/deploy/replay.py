@@ -88,11 +88,11 @@ def log_ticks(t: np.ndarray) -> np.ndarray:
 
 
 def replay_log(log: RunLog, table_path: str | Path, png: str | Path | None = None) -> Replay:
-    from ..io.lut import LutError
-    from ..io.lut import read as read_table
     from ..io.scenario import ScenarioError, validate
     from ..sim.sampled import simulate_sampled
     from ..sim.setup import problem_from_scenario
+    from ..tables.formats import read as read_table
+    from ..tables.table import LutError
 
     d = log.data
     if d["t"].size < 3:

@@ -33,13 +33,14 @@ def is_scenario(path: Path) -> bool:
 
 
 def _doc(table) -> dict:
-    from ..io.lut import to_json
+    from ..tables.formats import to_json
     return json.loads(to_json(table))
 
 
 def from_table_file(path: Path) -> Source:
     """A table written by ``twrctl lut`` (any format it reads; JSON is what the robot gets)."""
-    from ..io.lut import LutError, read
+    from ..tables.formats import read
+    from ..tables.table import LutError
 
     try:
         table = read(path)
@@ -53,11 +54,13 @@ def from_table_file(path: Path) -> Source:
 
 
 def from_scenario(path: Path, sets: list[str], x3=None, x4=None) -> Source:
-    """Build the table of a scenario (``twrctl.analysis.lut.build_table``)."""
-    from ..analysis.lut import THESIS_X3, THESIS_X4, TableBuildError, build_table, check_table
-    from ..io.lut import LutError, read
+    """The table of a scenario: the one its simulation uses (built, or read from the file
+    ``implementation.table`` names, beside the scenario), on the ``--x3``/``--x4`` grid."""
     from ..io.scenario import load
     from ..sim.setup import problem_from_scenario
+    from ..tables.build import THESIS_X3, THESIS_X4, table_from_problem
+    from ..tables.source import TableHandle
+    from ..tables.table import LutError
 
     sc = load(path, sets)
     src = str(path)
@@ -89,17 +92,15 @@ def from_scenario(path: Path, sets: list[str], x3=None, x4=None) -> Source:
         grid = impl.grid.as_tuples()
     grid = (x3 or grid[0], x4 or grid[1])
     problem = problem_from_scenario(sc, source=src)
+    if problem.implementation is not None:  # the simulation's own table (built once)
+        handle = problem.implementation[1].with_grid(grid)
+    else:
+        handle = TableHandle(problem, "build", grid, name=sc.name, source=src)
     try:
-        if impl is not None and impl.table != "build":
-            tpath = Path(impl.table)
-            if not tpath.is_absolute():
-                tpath = path.parent / tpath
-            table = read(tpath)
-            check_table(table, problem, grid=grid, source=str(tpath))
-        else:
-            table = build_table(sc, grid[0], grid[1], source=src)
-    except TableBuildError as exc:
-        raise DeployError(f"{src}: {exc}") from None
+        table = handle.get(None)
+        if table is None:  # the LQR's fixed gain, as a table (the robot reads a table)
+            table = table_from_problem(problem, *grid, name=sc.name, lookup=handle.lookup,
+                                       period_s=handle.period_s)
     except LutError as exc:
         raise DeployError(str(exc) if exc.source else f"{src}: {exc}") from None
     if table.meta.get("period_s") is None:

@@ -32,15 +32,24 @@ def _clean(obj):
     return obj
 
 
-def save_mat(path: str | Path, variables: dict) -> Path:
-    """Write ``variables`` (name -> value) as a MATLAB v5 file, atomically."""
+def mat_bytes(variables: dict) -> bytes:
+    """``variables`` (name -> value) as the bytes of a MATLAB v5 file."""
+    import io
+
     import scipy.io
 
+    buf = io.BytesIO()
+    scipy.io.savemat(buf, _clean(variables), do_compression=True, long_field_names=True,
+                     oned_as="column")
+    return buf.getvalue()
+
+
+def save_mat(path: str | Path, variables: dict) -> Path:
+    """Write ``variables`` (name -> value) as a MATLAB v5 file, atomically."""
     path = Path(path)
+    data = mat_bytes(variables)
     with atomic_path(path, suffix=".mat.tmp") as tmp:
-        with open(tmp, "wb") as fh:
-            scipy.io.savemat(fh, _clean(variables), do_compression=True,
-                             long_field_names=True, oned_as="column")
+        tmp.write_bytes(data)
     return path
 
 
@@ -137,7 +146,7 @@ def hdf5_variables(path: str | Path) -> dict:
 
 
 def table_variables(table) -> dict:
-    """A :class:`~twrctl.io.lut.LookupTable` as MATLAB variables: ``K`` (n3 x n4 x g, in
+    """A :class:`~twrctl.tables.table.LookupTable` as MATLAB variables: ``K`` (n3 x n4 x g, in
     the gains' SI units), the grids and their units."""
     meta = {k: v for k, v in table.meta.items() if not k.startswith("_")}
     out = {"x3_deg": np.asarray(table.x3_deg, float),

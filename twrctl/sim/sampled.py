@@ -30,20 +30,21 @@ from __future__ import annotations
 
 import math
 import warnings
-from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
-from ..analysis.lut import check_table, linear_gain, lookup_bilinear, lookup_nearest
-from ..analysis.lut import table_from_problem
 from ..control import care as care_mod
 from ..control import discrete
 from ..io.implementation import ImplementationSpec
-from ..io.lut import LookupTable, LutError
-from ..io.lut import read as read_table
+from ..io.paths import beside
 from ..io.scenario import ScenarioError
 from ..io.timing import TimingProfile, TimingProfileError, load_profile
+from ..tables.design import linear_gain
+from ..tables.lookup import lookup_bilinear, lookup_nearest
+from ..tables.source import TableHandle
+from ..tables.table import LookupTable
 from . import codes as C
 from .engine import (CONTROLLER_FAILURE, DIVERGED, NOT_SETTLED, STABILISED, SimResult,
                      Verdict, _metrics_dict)
@@ -123,46 +124,131 @@ def _table_gain(tab, lo3, st3, lo4, st4, bilinear, k5, xm, gk, K):
         K[a, 4] = gk[4] if gk.shape[0] > 4 else k5
 
 
+# the robot's controller is a 5-state CARE: only that size's tracker is compiled (issue 16)
+_track5 = care_mod.tracker(5)
+_gram52, _gain52 = care_mod.gram_gain(5, 2)
+
+
+class Plant(NamedTuple):
+    """The simulated plant and its integration (codes of :mod:`.codes`)."""
+    plant: int  # C.PLANT_TWR
+    cp: np.ndarray  # plant constants
+    dt: float  # plant step [s]
+    integ: int  # C.INTEG_EULER | C.INTEG_RK4
+    trap_x5: bool  # thesis: x5 by trapezoid
+    clamp: bool  # thesis: pitch clamped to +-90 deg
+    bound: float  # a state beyond this (or non-finite): diverged
+
+
+class Gains(NamedTuple):
+    """Where the gains come from: the fixed gain, a table, or the frozen model's CARE."""
+    mode: int  # MODE_FIXED | MODE_TABLE | MODE_EXACT | MODE_EXACT_DISCRETE
+    Kfix: np.ndarray  # (m, n) fixed gain
+    cd: np.ndarray  # design model constants
+    form: int  # twr.FORMS code
+    switch: float  # Model AB switch [rad]
+    Q: np.ndarray
+    Rinv: np.ndarray
+    tol: float  # CARE tracker tolerance
+    maxit: int
+    tab: np.ndarray  # (n3, n4, g) table gains
+    lo3: float  # pitch grid start / step [deg]
+    st3: float
+    lo4: float  # rate grid start / step [deg/s]
+    st4: float
+    bilinear: bool
+    k5: float  # K5 of a K1..K4 table
+
+
+class Robot(NamedTuple):
+    """What the EV3 does to signals: sensors, duty cycle, saturation, tick times."""
+    sat: int  # C.SAT_HARD | C.SAT_NONE
+    vmax: float  # [V]
+    vbatt: float  # [V]; 0: ideal voltage source
+    q_gyro: float  # quantisation steps [rad/s, rad, %, rad/s]
+    q_enc: float
+    q_duty: float
+    q_speed: float
+    bias: float  # gyro bias [rad/s]
+    pitch_true: bool  # exact pitch instead of the integrated gyro
+    rate_mode: int  # RATE_*
+    ticks: np.ndarray  # plant steps between ticks
+    delay_steps: int  # sampling -> new duty [plant steps]
+
+
+class Loop(NamedTuple):
+    """The loop's state, kept between calls (the driver resumes after a robust solve)."""
+    x: np.ndarray  # plant state
+    cst: np.ndarray  # controller state (CS_*)
+    hist: np.ndarray  # measured x1 and step of recent ticks
+    xm: np.ndarray  # the state as measured at the last tick
+    K: np.ndarray  # current gain
+    u_cmd: np.ndarray
+    u_hold: np.ndarray
+    u_next: np.ndarray
+    trk: tuple  # the CARE tracker (care.new_tracker)
+    Abuf: np.ndarray  # the model handed to the driver's robust solver
+    Bbuf: np.ndarray
+
+
+class Record(NamedTuple):
+    """Trace buffers, every ``every`` steps (``every`` > n_steps: none)."""
+    every: int
+    t: np.ndarray
+    X: np.ndarray
+    Uc: np.ndarray
+    Ua: np.ndarray
+    K: np.ndarray
+    Y: np.ndarray
+
+
+class Judge(NamedTuple):
+    """How long to run and how the run is judged (MODEL_NOTES, "Judging stabilised")."""
+    n_steps: int
+    metrics: np.ndarray
+    i_win: int  # first step of the judged window
+    pitch_tol: float  # [rad]
+    rate_tol: float  # [rad/s]
+    stop_early: bool
+
+
 @njit(cache=True)
-def run_sampled(plant, cp, cd, form, switch, mode, Kfix, Q, Rinv,
-                tab, lo3, st3, lo4, st4, bilinear, k5,
-                sat, vmax, vbatt, q_gyro, q_enc, q_duty, q_speed, bias, pitch_true, rate_mode,
-                dt, n_steps, integ, trap_x5, clamp, ticks, delay_steps,
-                x, cst, hist, xm, K, u_cmd, u_hold, u_next, trk, tol, maxit, Abuf, Bbuf,
-                rec_every, t_rec, X_rec, Uc_rec, Ua_rec, K_rec, Y_rec,
-                metrics, i_win, pitch_tol, rate_tol, bound, stop_early, i0):
+def run_sampled(pl, g, rb, lp, rec, jd, i0):
     """Advance the sampled closed loop from step i0; returns (step, status code)."""
+    x, cst, hist, xm, K = lp.x, lp.cst, lp.hist, lp.xm, lp.K
+    u_cmd, u_hold, u_next = lp.u_cmd, lp.u_hold, lp.u_next
     n = x.shape[0]
     m = K.shape[0]
+    n_steps = jd.n_steps
     A = np.zeros((n, n))
     B = np.zeros((n, m))
     G = np.zeros((n, n))
-    gk = np.zeros(tab.shape[2])
+    gk = np.zeros(g.tab.shape[2])
     xn = np.zeros(n)
     work = np.zeros((5, n))
     for i in range(i0, n_steps + 1):
         if i == int(cst[CS_NEXT]):
             if cst[CS_PENDING] == 0.0:
-                _measure(x, xm, cst, hist, i, dt, q_gyro, q_enc, q_speed, bias, pitch_true,
-                         rate_mode)
+                _measure(x, xm, cst, hist, i, pl.dt, rb.q_gyro, rb.q_enc, rb.q_speed, rb.bias,
+                         rb.pitch_true, rb.rate_mode)
                 cst[CS_PENDING] = 1.0
-            if mode == MODE_FIXED:
-                K[:, :] = Kfix
-            elif mode == MODE_TABLE:
-                _table_gain(tab, lo3, st3, lo4, st4, bilinear, k5, xm, gk, K)
-            elif mode == MODE_EXACT_DISCRETE:
+            if g.mode == MODE_FIXED:
+                K[:, :] = g.Kfix
+            elif g.mode == MODE_TABLE:
+                _table_gain(g.tab, g.lo3, g.st3, g.lo4, g.st4, g.bilinear, g.k5, xm, gk, K)
+            elif g.mode == MODE_EXACT_DISCRETE:
                 if cst[CS_KREADY] == 0.0:  # the driver solves this tick's DARE into K
-                    plant_sdc(plant, xm[2], xm[3], cd, form, switch, Abuf, Bbuf)
+                    plant_sdc(pl.plant, xm[2], xm[3], g.cd, g.form, g.switch, lp.Abuf, lp.Bbuf)
                     return i, ST_NEED_DARE
                 cst[CS_KREADY] = 0.0
             else:
-                plant_sdc(plant, xm[2], xm[3], cd, form, switch, A, B)
-                care_mod.gram(B, Rinv, G)
-                if care_mod.track(A, G, Q, trk, tol, maxit) != care_mod.OK:
-                    Abuf[:, :] = A
-                    Bbuf[:, :] = B
+                plant_sdc(pl.plant, xm[2], xm[3], g.cd, g.form, g.switch, A, B)
+                _gram52(B, g.Rinv, G)
+                if _track5(A, G, g.Q, lp.trk, g.tol, g.maxit) != care_mod.OK:
+                    lp.Abuf[:, :] = A
+                    lp.Bbuf[:, :] = B
                     return i, C.ST_NEED_CARE
-                care_mod.gain(Rinv, B, trk[care_mod.T_P], K)
+                _gain52(g.Rinv, B, lp.trk[care_mod.T_P], K)
             cst[CS_PENDING] = 0.0
             for a in range(m):
                 s = 0.0
@@ -170,45 +256,46 @@ def run_sampled(plant, cp, cd, form, switch, mode, Kfix, Q, Rinv,
                     s += K[a, j] * xm[j]
                 v = -s
                 u_cmd[a] = v
-                if sat == C.SAT_HARD:  # eq. 5.10
-                    v = min(max(v, -vmax), vmax)
-                if vbatt > 0.0:  # duty cycle in % of the battery, clamped to +-100
-                    d = min(max(_quant(100.0 * v / vbatt, q_duty), -100.0), 100.0)
-                    v = d * vbatt / 100.0
+                if rb.sat == C.SAT_HARD:  # eq. 5.10
+                    v = min(max(v, -rb.vmax), rb.vmax)
+                if rb.vbatt > 0.0:  # duty cycle in % of the battery, clamped to +-100
+                    d = min(max(_quant(100.0 * v / rb.vbatt, rb.q_duty), -100.0), 100.0)
+                    v = d * rb.vbatt / 100.0
                 u_next[a] = v
-            if delay_steps == 0:
+            if rb.delay_steps == 0:
                 u_hold[:] = u_next
             else:
-                cst[CS_APPLY] = i + delay_steps
+                cst[CS_APPLY] = i + rb.delay_steps
             k = int(cst[CS_NTICK])
             cst[CS_LAST] = i
-            cst[CS_NEXT] = i + ticks[min(k, ticks.shape[0] - 1)]
+            cst[CS_NEXT] = i + rb.ticks[min(k, rb.ticks.shape[0] - 1)]
             cst[CS_NTICK] = k + 1
-        if delay_steps > 0 and i == int(cst[CS_APPLY]):
+        if rb.delay_steps > 0 and i == int(cst[CS_APPLY]):
             u_hold[:] = u_next
-        if i % rec_every == 0:
-            r = i // rec_every
-            if r < t_rec.shape[0]:
-                t_rec[r] = i * dt
-                X_rec[r, :] = x
-                Uc_rec[r, :] = u_cmd
-                Ua_rec[r, :] = u_hold
-                K_rec[r, :, :] = K
-                Y_rec[r, :] = xm[:4]
-        _update_metrics(metrics, i, x, u_cmd, u_hold, i_win, pitch_tol, rate_tol)
-        if stop_early and i >= i_win and (abs(x[2]) >= pitch_tol or abs(x[3]) >= rate_tol):
+        if i % rec.every == 0:
+            r = i // rec.every
+            if r < rec.t.shape[0]:
+                rec.t[r] = i * pl.dt
+                rec.X[r, :] = x
+                rec.Uc[r, :] = u_cmd
+                rec.Ua[r, :] = u_hold
+                rec.K[r, :, :] = K
+                rec.Y[r, :] = xm[:4]
+        _update_metrics(jd.metrics, i, x, u_cmd, u_hold, jd.i_win, jd.pitch_tol, jd.rate_tol)
+        if jd.stop_early and i >= jd.i_win and (abs(x[2]) >= jd.pitch_tol
+                                                or abs(x[3]) >= jd.rate_tol):
             return i, C.ST_UNSETTLED
         if i == n_steps:
             break
-        step_plant(plant, x, u_hold, cp, dt, integ, trap_x5, clamp, work, xn)
+        step_plant(pl.plant, x, u_hold, pl.cp, pl.dt, pl.integ, pl.trap_x5, pl.clamp, work, xn)
         ok = True
         for j in range(n):
             v = xn[j]
-            if not (abs(v) <= bound):
+            if not (abs(v) <= pl.bound):
                 ok = False
             x[j] = v
         if not ok:
-            metrics[C.MET_DIVERGED_STEP] = i + 1
+            jd.metrics[C.MET_DIVERGED_STEP] = i + 1
             return i + 1, C.ST_DIVERGED
     return n_steps, C.ST_DONE
 
@@ -280,13 +367,16 @@ def tick_steps(impl: ImplementationSpec, dt: float, n_steps: int,
     return np.maximum(1, np.round((impl.period + e) / dt)).astype(np.int64)
 
 
-def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTable | None,
-                     *, record: bool = True, stop_early: bool = False,
-                     ticks: np.ndarray | None = None) -> SimResult:
-    """Simulate the sampled controller; ``table=None`` means fixed (LQR) or exact gains;
-    ``ticks``: plant steps between the controller's ticks (e.g. a run log's), instead of
-    the period and jitter of ``impl``."""
+def simulate_sampled(problem: Problem, impl: ImplementationSpec,
+                     table: LookupTable | TableHandle | None, *, record: bool = True,
+                     stop_early: bool = False, ticks: np.ndarray | None = None) -> SimResult:
+    """Simulate the sampled controller; ``table=None`` means fixed (LQR) or exact gains
+    (a :class:`~twrctl.tables.source.TableHandle` is resolved first); ``ticks``: plant
+    steps between the controller's ticks (e.g. a run log's), instead of the period and
+    jitter of ``impl``."""
     p = problem
+    if isinstance(table, TableHandle):
+        table = table.get()
     if p.system != "twr":
         raise ScenarioError("the implementation mode models the EV3 robot's sensors and "
                             "motors: it needs plant.system twr", field="implementation")
@@ -349,21 +439,24 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTa
     i_win = int(math.ceil((p.duration - crit.window) / p.dt - 1e-9))
     Rinv = np.linalg.inv(np.atleast_2d(p.R))
     pitch_tol, rate_tol = math.radians(crit.pitch_tol_deg), math.radians(crit.rate_tol_deg_s)
+    plant = Plant(C.PLANT_TWR, p.plant_const, float(p.dt),
+                  C.INTEG_EULER if p.integrator == "euler" else C.INTEG_RK4,
+                  bool(p.conventions.thesis_integral), bool(p.conventions.clamp_pitch),
+                  float(crit.bound))
+    gains = Gains(mode, np.ascontiguousarray(p.K, float), p.design_const, twr.FORMS[p.form],
+                  math.radians(p.switch_deg), Q, Rinv, float(p.care_tol), 8, tab, float(lo3),
+                  float(st3 or 1.0), float(lo4), float(st4 or 1.0), impl.lookup == "bilinear",
+                  float(k5))
+    robot = Robot(C.SAT_HARD if p.saturation == "hard" else C.SAT_NONE, float(p.vmax),
+                  float(impl.battery or 0.0), math.radians(q.gyro), math.radians(q.encoder),
+                  float(q.duty), math.radians(q.speed), math.radians(impl.gyro_bias),
+                  impl.pitch == "exact", _RATE[impl.wheel_rate], ticks, int(delay))
+    loop = Loop(x, cst, hist, xm, K, u_cmd, u_hold, u_next, trk, Abuf, Bbuf)
+    rec = Record(int(rec_k), t_rec, X_rec, Uc_rec, Ua_rec, K_rec, Y_rec)
+    judge = Judge(int(n_steps), met, int(i_win), pitch_tol, rate_tol, bool(stop_early))
     i, verdict = 0, None
     while True:
-        i, status = run_sampled(
-            C.PLANT_TWR, p.plant_const, p.design_const, twr.FORMS[p.form],
-            math.radians(p.switch_deg), mode, np.ascontiguousarray(p.K, float), Q, Rinv,
-            tab, lo3, st3 or 1.0, lo4, st4 or 1.0, impl.lookup == "bilinear", float(k5),
-            C.SAT_HARD if p.saturation == "hard" else C.SAT_NONE, float(p.vmax),
-            float(impl.battery or 0.0), math.radians(q.gyro), math.radians(q.encoder),
-            float(q.duty), math.radians(q.speed), math.radians(impl.gyro_bias),
-            impl.pitch == "exact", _RATE[impl.wheel_rate], float(p.dt), n_steps,
-            C.INTEG_EULER if p.integrator == "euler" else C.INTEG_RK4,
-            bool(p.conventions.thesis_integral), bool(p.conventions.clamp_pitch), ticks, delay,
-            x, cst, hist, xm, K, u_cmd, u_hold, u_next, trk, float(p.care_tol), 8, Abuf, Bbuf,
-            rec_k, t_rec, X_rec, Uc_rec, Ua_rec, K_rec, Y_rec, met, i_win, pitch_tol, rate_tol,
-            float(crit.bound), stop_early, i)
+        i, status = run_sampled(plant, gains, robot, loop, rec, judge, i)
         if status == C.ST_NEED_CARE:
             try:
                 care_mod.place(trk, care_mod.care(Abuf, Bbuf, Q, np.atleast_2d(p.R)))
@@ -451,7 +544,7 @@ def resolve_timing(scenario, source: str | None = None):
     if impl is None or not impl.has_timing:
         return scenario
     spec = impl.timing
-    path = _table_path(spec, source)
+    path = beside(spec, source)  # a profile's path (one rule: beside the scenario) or a name
     if path.exists():
         spec = str(path.resolve())
     impl = impl.model_copy(update={"timing": spec})
@@ -469,33 +562,6 @@ def resolve_timing(scenario, source: str | None = None):
     return scenario.model_copy(update={"implementation": impl})
 
 
-def _table_path(spec: str, source: str | None) -> Path:
-    p = Path(spec).expanduser()
-    if p.is_absolute() or p.exists() or source is None:
-        return p
-    beside = Path(source).parent / p
-    return beside if beside.exists() else p
-
-
-def resolve_table(scenario, problem: Problem, source: str | None = None) -> LookupTable | None:
-    """The table a scenario's implementation uses (None: fixed LQR gain or exact gains)."""
-    impl = scenario.implementation
-    spec = impl.table.strip()
-    grid = impl.grid.as_tuples()
-    if spec == "exact" or (spec == "build" and problem.controller == "lqr"):
-        return None
-    try:
-        if spec == "build":
-            return table_from_problem(problem, *grid, name=scenario.name, lookup=impl.lookup,
-                                      period_s=impl.period)
-        path = _table_path(spec, source)
-        table = read_table(path)
-        check_table(table, problem, grid=grid, source=str(path))
-        return table
-    except LutError as exc:
-        raise ScenarioError(str(exc), source=source, field="implementation.table") from None
-
-
 def simulate_implementation(scenario, problem: Problem, source: str | None = None, *,
                             table: LookupTable | None = None, record: bool = True,
                             stop_early: bool = False) -> SimResult:
@@ -504,7 +570,8 @@ def simulate_implementation(scenario, problem: Problem, source: str | None = Non
         raise ScenarioError("the scenario has no implementation: section", source=source,
                             field="implementation")
     if table is None:
-        table = resolve_table(scenario, problem, source)
+        table = (problem.implementation[1] if problem.implementation is not None
+                 else TableHandle.of(problem, scenario.implementation, scenario.name, source))
     # the problem's implementation has its timing profile found (beside the scenario)
     impl = (problem.implementation[0] if problem.implementation is not None
             else resolve_timing(scenario, source).implementation)
@@ -515,32 +582,3 @@ def simulate_implementation(scenario, problem: Problem, source: str | None = Non
             raise ScenarioError(str(exc).split(": ", 1)[-1], source=source,
                                 field=exc.field) from None
         raise
-
-
-# ------------------------------------------------------------------ exact vs sampled
-
-def compare_exact_sampled(path: str | Path, *, overrides=(), jobs: int | None = None) -> dict:
-    """Maximum initial pitch of a scenario's exact simulation (its ``implementation:``
-    set aside: exact gains, the plant's step) and of its implementation."""
-    from ..analysis.sweep import max_angle
-    from ..io.scenario import load
-    from .setup import problem_from_scenario
-
-    sc = load(path, list(overrides))
-    problem = problem_from_scenario(sc, source=str(path))
-    if problem.implementation is None:
-        raise ScenarioError("the scenario has no implementation: section", source=str(path),
-                            field="implementation")
-    sw = sc.sweep
-    kw = dict(lo=sw.lo, hi=sw.hi, tol=sw.tol, coarse_step=sw.coarse_step, jobs=jobs)
-    # the exact side: the scenario without its implementation (continuous design, exact gains)
-    exact_problem = problem_from_scenario(sc.model_copy(update={"implementation": None}),
-                                          source=str(path))
-    exact = max_angle(exact_problem, **kw)
-    sampled = max_angle(problem, **kw)  # the engine runs the problem's implementation
-    return {"scenario": sc.name, "exact_max_angle_deg": exact.max_angle_deg,
-            "sampled_max_angle_deg": sampled.max_angle_deg,
-            "drop_deg": (None if None in (exact.max_angle_deg, sampled.max_angle_deg)
-                         else round(exact.max_angle_deg - sampled.max_angle_deg, 10)),
-            "reference_deg": sc.reference.max_angle_deg, "reference": sc.reference.source,
-            "period_s": sc.implementation.period, "sampled_note": sampled.note}

@@ -12,6 +12,9 @@ from ..io.scenario import (STATE_INDEX, EstimatorSpec, MotorSpec, ParamsSpec, Sc
                            ScenarioError, as_matrix)
 from ..models import cartpole, twr
 from ..models.params import CARTPOLE_PRESETS, MOTORS, TWR_PRESETS, Motor
+from ..tables.build import THESIS_X3, THESIS_X4, table_from_problem
+from ..tables.source import TableHandle
+from ..tables.table import LookupTable
 from .problem import (Conventions, Criterion, Estimator, IterationOptions, Problem,
                       SensorEffect, SoftConstraint)
 
@@ -129,14 +132,42 @@ def problem_from_scenario(sc: Scenario, source: str | None = None) -> Problem:
         iteration=itopt, design=design, design_period_s=design_T,
     )
     if sc.implementation is not None:
-        from .sampled import resolve_table, resolve_timing
+        from .sampled import resolve_timing
         sc = resolve_timing(sc, source)
-        try:
-            table = resolve_table(sc, prob, source)
-        except ScenarioError as exc:  # e.g. no gain at some cells: raised when simulated,
-            table = exc  # so that `twrctl lut` can still report the cells on this problem
+        # the table is built (or read) once, when first needed: by the simulator, or by
+        # `lut` / `deploy`, which reuse it (a failure is raised then, naming its cells)
+        table = TableHandle.of(prob, sc.implementation, sc.name, source)
         prob = replace(prob, implementation=(sc.implementation, table))
     return prob
+
+
+def build_table(scenario: Scenario, x3=THESIS_X3, x4=THESIS_X4, include_k5: bool = False,
+                what: str = "gains", *, source: str | None = None,
+                allow_failures: bool = False) -> LookupTable:
+    """Tabulate a scenario's controller over the grid
+    (:func:`twrctl.tables.build.table_from_problem` on the scenario's problem)."""
+    return table_of(problem_from_scenario(scenario, source=source), scenario, x3, x4,
+                    include_k5, what, allow_failures=allow_failures)
+
+
+def table_of(problem: Problem, scenario: Scenario, x3=None, x4=None,
+             include_k5: bool = False, what: str = "gains", *,
+             allow_failures: bool = False) -> LookupTable:
+    """The table of a scenario's problem over x3 x x4 (None: ``implementation.grid``,
+    else the thesis's): the problem's own (built once, shared with its simulation) when
+    the request is what the implementation builds, else one built for the request."""
+    impl = scenario.implementation
+    g3, g4 = impl.grid.as_tuples() if impl is not None else (THESIS_X3, THESIS_X4)
+    grid = (tuple(x3 or g3), tuple(x4 or g4))
+    handle = problem.implementation[1] if problem.implementation is not None else None
+    if (handle is not None and handle.spec.strip() == "build" and not include_k5
+            and what == "gains" and not allow_failures and problem.controller != "lqr"):
+        return handle.with_grid(grid).get(None)
+    return table_from_problem(problem, *grid, include_k5=include_k5, what=what,
+                              name=scenario.name,
+                              lookup=impl.lookup if impl is not None else "nearest",
+                              period_s=impl.period if impl is not None else None,
+                              allow_failures=allow_failures)
 
 
 

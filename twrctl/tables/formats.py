@@ -1,8 +1,10 @@
-"""Gain lookup tables on disk: the thesis's CSV layout, JSON, a compact binary, a C header.
+"""Gain tables on disk: one registry of formats (name, suffixes, writer, reader).
 
-A :class:`LookupTable` holds gains over a pitch x pitch-rate grid (degrees and
-deg/s on the axes, SI gains: ``u = -K x`` with x in rad, rad/s; both motors get
-the same voltage). Formats (``write(path, table, fmt)``, ``read(path)`` detects):
+:data:`REGISTRY` holds every format: its name, its file suffixes, how to write
+it and (all but ``mat``) how to read it back and how to recognise its content.
+``write(path, table, fmt)`` (``fmt`` from the suffix when omitted) and
+``read(path)`` (the format detected from the content) dispatch through it.
+The table type is :class:`twrctl.tables.table.LookupTable`. Formats:
 
 ``csv`` -- the thesis's layout (appendix A.6.14-15, Tables B3.1-B3.8, the
     Simulink matrix ``K_Riccati_2D_4s`` of 165 x 54). Row 1 is
@@ -32,140 +34,32 @@ the same voltage). Formats (``write(path, table, fmt)``, ``read(path)`` detects)
     comment so that it reads back.
 ``mat`` -- MATLAB v5 (scipy.io.savemat): ``gains`` (n3 x n4 x g), ``x3_deg``,
     ``x4_deg_s``, ``gain_names``, ``units``, ``sha256``; written, not read.
-
-The checksum (``sha256``) is over the float64 little-endian C-order bytes of
-the gains *as stored* (after any rounding to float32), so every format with a
-checksum verifies it the same way.
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import re
 import struct
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
 from .. import __version__
-from .atomic import write_bytes, write_text
-from .implementation import check_axis
-from .scenario import ScenarioError
+from ..io.atomic import write_bytes
+from .table import (FORMAT, GAIN_UNITS, VERSION, LookupTable, LutError, check_axis,
+                    check_finite, default_meta, gain_units, grid_axis, grid_dict, meta_out)
 
-FORMAT = "twrctl-lut"
-VERSION = 1
-FORMATS = ("csv", "tidy", "json", "bin", "c", "mat")
-EXTENSIONS = {"csv": "csv", "tidy": "tidy.csv", "json": "json", "bin": "bin", "c": "h",
-              "mat": "mat"}
-READABLE = ("csv", "tidy", "json", "bin", "c")  # mat is written for MATLAB, not read back
 C_PREFIX = "twr_lut"
 _C_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
-#: SI units of each gain of the robot (u = -K x, x in rad, rad/s, x5 in rad s)
-GAIN_UNITS = {"K1": "V/rad", "K2": "V/(rad/s)", "K3": "V/rad", "K4": "V/(rad/s)",
-              "K5": "V/(rad s)", "P31": "rad^2", "P32": "rad^2/s", "P33": "rad^2",
-              "P34": "rad^2/s"}
-#: the cart-pole's (force on the cart, x = [m, m/s, rad, rad/s])
-CARTPOLE_UNITS = {"K1": "N/m", "K2": "N/(m/s)", "K3": "N/rad", "K4": "N/(rad/s)"}
 _MAGIC = b"TWRLUT\x00\x01"
 # magic, version, dtype code, gain count, n3, n4, x3 lo/step, x4 lo/step, K5, sha256, meta bytes
 _HEAD = struct.Struct("<8sHBBHHdddddd32sI")
 _DTYPES = {1: np.dtype("<f4"), 2: np.dtype("<f8")}
-
-
-class LutError(ScenarioError):
-    """A table (file) is unreadable, inconsistent or not for this scenario; ``str()`` names
-    the file, the field and the problem."""
-
-
-@dataclass
-class LookupTable:
-    x3_deg: np.ndarray  # (n3,) pitch grid [deg]
-    x4_deg_s: np.ndarray  # (n4,) pitch-rate grid [deg/s]
-    gains: np.ndarray  # (n3, n4, g), SI
-    gain_names: list[str]  # ["K1".."K4"] (+ "K5") or ["P31".."P34"]
-    K5: float | None = None  # the fixed K5 used with a K1..K4 table [V/(rad s)]
-    meta: dict = field(default_factory=dict)
-
-    @property
-    def shape(self) -> tuple[int, int, int]:
-        return tuple(self.gains.shape)  # type: ignore[return-value]
-
-    def axis(self, name: str) -> tuple[float, float, float]:
-        """(lo, hi, step) of ``"x3"`` or ``"x4"``."""
-        a = self.x3_deg if name == "x3" else self.x4_deg_s
-        step = float(a[1] - a[0]) if len(a) > 1 else 0.0
-        return float(a[0]), float(a[-1]), step
-
-    def sha256(self) -> str:
-        return table_sha256(self.gains)
-
-
-def grid_axis(lo: float, hi: float, step: float) -> np.ndarray:
-    """``lo, lo+step, .., hi`` (count from the rounded ratio; see :func:`check_axis`)."""
-    n = int(round((hi - lo) / step)) + 1
-    return np.round(lo + step * np.arange(n), 9)
-
-
-def table_sha256(gains: np.ndarray) -> str:
-    return hashlib.sha256(np.ascontiguousarray(gains, dtype="<f8").tobytes()).hexdigest()
-
-
-def default_meta(**kw) -> dict:
-    meta = {"format": FORMAT, "version": VERSION, "system": None, "controller": None,
-            "model": None, "switch_angle_deg": None, "scenario": None,
-            "scenario_sha256": None, "period_s": None, "vmax": None, "lookup": "nearest",
-            "twrctl_version": __version__, "units": {}}
-    meta.update(kw)
-    return meta
-
-
-# ------------------------------------------------------------------ writing
-
-def write(path: str | Path, table: LookupTable, fmt: str | None = None, *,
-          dtype: str = "float64", prefix: str = C_PREFIX) -> Path:
-    """Write ``table`` atomically; ``fmt`` from the extension when None."""
-    path = Path(path)
-    fmt = fmt or format_from_suffix(path)
-    check_finite(table)
-    if dtype not in ("float64", "float32"):
-        raise LutError(f"dtype must be float64 or float32, got {dtype!r}")
-    if dtype == "float32":
-        table = replace(table, gains=table.gains.astype("<f4").astype("<f8"))
-    if fmt == "csv":
-        write_text(path, to_csv(table))
-    elif fmt == "tidy":
-        write_text(path, to_tidy(table))
-    elif fmt == "mat":
-        from .matlab import save_mat, table_variables
-
-        save_mat(path, table_variables(table))
-    elif fmt == "json":
-        write_text(path, to_json(table))
-    elif fmt == "bin":
-        write_bytes(path, to_bin(table, dtype))
-    elif fmt == "c":
-        write_text(path, to_c(table, dtype, prefix=prefix))
-    else:
-        raise LutError(f"unknown format {fmt!r} (known: {', '.join(FORMATS)})")
-    return path
-
-
-def write_json(path: str | Path, table: LookupTable) -> Path:
-    return write(path, table, "json")
-
-
-def format_from_suffix(path: Path) -> str:
-    if path.name.lower().endswith(".tidy.csv"):
-        return "tidy"
-    suf = path.suffix.lower().lstrip(".")
-    for fmt, ext in EXTENSIONS.items():
-        if suf in (fmt, ext):
-            return fmt
-    raise LutError(f"cannot tell the table format from the extension {path.suffix!r} "
-                   f"(use .csv, .tidy.csv, .json, .bin, .h or .mat, or give the format)",
-                   source=str(path))
+#: largest table file read (the thesis's table is 80 kB as JSON)
+MAX_TABLE_BYTES = 256 * 2**20
 
 
 def check_prefix(prefix: str) -> str:
@@ -177,48 +71,12 @@ def check_prefix(prefix: str) -> str:
     return prefix
 
 
-def check_finite(table: LookupTable) -> None:
-    bad = np.argwhere(~np.isfinite(table.gains))
-    if len(bad):
-        i, j, k = bad[0]
-        raise LutError(f"{len(bad)} non-finite entries, the first {table.gain_names[k]} at "
-                       f"pitch {table.x3_deg[i]:g} deg, rate {table.x4_deg_s[j]:g} deg/s: "
-                       "refusing to write")
-
-
-def _meta_out(table: LookupTable) -> dict:
-    meta = default_meta()
-    meta.update({k: v for k, v in table.meta.items()
-                 if k not in ("format", "version") and not k.startswith("_")})
-    units = dict(table.meta.get("units") or {})
-    names = table.gain_names + (["K5"] if table.K5 is not None else [])
-    meta["units"] = {n: units.get(n) or GAIN_UNITS.get(n, "") for n in names}
-    return meta
-
-
-def gain_units(table: LookupTable) -> dict[str, str]:
-    """SI unit of each gain (and K5) of the table."""
-    return _meta_out(table)["units"]
-
-
-def grid_dict(table: LookupTable) -> dict:
-    """``{"x3_deg": {lo, hi, step}, "x4_deg_s": {...}}``: the grid in every twrctl file
-    and JSON document."""
-    return _grid_dict(table)
-
-
-def _grid_dict(table: LookupTable) -> dict:
-    out = {}
-    for key, name in (("x3_deg", "x3"), ("x4_deg_s", "x4")):
-        lo, hi, step = table.axis(name)
-        out[key] = {"lo": lo, "hi": hi, "step": step}
-    return out
-
+# ------------------------------------------------------------------ writers
 
 def to_json(table: LookupTable) -> str:
     doc = {"format": FORMAT, "version": VERSION}
-    doc.update({k: v for k, v in _meta_out(table).items() if k not in doc})
-    doc["grid"] = _grid_dict(table)
+    doc.update({k: v for k, v in meta_out(table).items() if k not in doc})
+    doc["grid"] = grid_dict(table)
     doc["gains"] = list(table.gain_names)
     doc["K5"] = table.K5
     doc["table"] = table.gains.tolist()
@@ -289,7 +147,7 @@ def from_tidy(text: str, src: str = "<tidy>") -> LookupTable:
 def to_bin(table: LookupTable, dtype: str = "float64") -> bytes:
     code = 1 if dtype == "float32" else 2
     n3, n4, g = table.shape
-    meta = _meta_out(table)
+    meta = meta_out(table)
     meta["gains"] = list(table.gain_names)
     mj = json.dumps(meta, separators=(",", ":")).encode()
     lo3, _, st3 = table.axis("x3")
@@ -310,7 +168,7 @@ def to_c(table: LookupTable, dtype: str = "float64", prefix: str = C_PREFIX) -> 
     n3, n4, g = table.shape
     lo3, hi3, st3 = table.axis("x3")
     lo4, hi4, st4 = table.axis("x4")
-    meta = _meta_out(table)
+    meta = meta_out(table)
     meta["gains"] = list(table.gain_names)
     meta["K5"] = table.K5
     meta["c_prefix"] = p
@@ -391,52 +249,16 @@ void PFX_bilinear(double x3, double x4, REAL *out) {
 """
 
 
-# ------------------------------------------------------------------ reading
-
-#: largest table file read (the thesis's table is 80 kB as JSON)
-MAX_TABLE_BYTES = 256 * 2**20
 
 
-def read(path: str | Path) -> LookupTable:
-    """Read a table in any of the four formats (detected from the content)."""
-    from .targets import TargetError, check_input
+def to_mat(table: LookupTable) -> bytes:
+    """MATLAB v5 (scipy.io.savemat) bytes of :func:`twrctl.io.matlab.table_variables`."""
+    from ..io.matlab import mat_bytes, table_variables
 
-    path = Path(path)
-    src = str(path)
-    try:
-        if check_input(path, "table").st_size > MAX_TABLE_BYTES:
-            raise LutError(f"larger than {MAX_TABLE_BYTES // 2**20} MiB: not a table",
-                           source=src)
-        data = path.read_bytes()
-    except TargetError as exc:
-        msg = str(exc).removeprefix(f"{src}: ")
-        raise LutError("table file not found" if msg == "file not found" else msg,
-                       source=src) from None
-    except OSError as exc:
-        raise LutError(f"cannot read: {exc.strerror}", source=src) from None
-    if data.startswith(_MAGIC[:6]):
-        return from_bin(data, src)
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError:
-        raise LutError("not a twrctl table (neither text nor the TWRLUT binary)",
-                       source=src) from None
-    head = text.lstrip()[:1]
-    if head == "{":
-        return from_json(text, src)
-    if "twrctl-lut-meta:" in text[:4096]:
-        return from_c(text, src)
-    if text.lstrip()[:5] == "pitch":
-        return from_tidy(text, src)
-    return from_csv(text, src)
+    return mat_bytes(table_variables(table))
 
 
-def read_json(path: str | Path) -> LookupTable:
-    table = read(path)
-    if table.meta.get("_read_as") != "json":
-        raise LutError("not a JSON table", source=str(path))
-    return table
-
+# ------------------------------------------------------------------ readers
 
 def _axis_from_dict(d, name: str, src: str) -> np.ndarray:
     try:
@@ -601,21 +423,127 @@ def from_c(text: str, src: str = "<c>") -> LookupTable:
     return _verify(table, defs.get("SHA256", "").strip('"') or None, src)
 
 
-# ------------------------------------------------------------------ grids
-
-def parse_axis(text: str, name: str = "axis") -> tuple[float, float, float]:
-    """``"lo:hi:step"`` or ``"lo:hi:Nn"`` (:mod:`twrctl.io.ranges`) -> (lo, hi, step),
-    checked with :func:`check_axis`."""
-    from .ranges import parse_range
-
-    r = parse_range(text, name)
-    lo, hi, step = r.lo, r.hi, round(r.step, 12)
-    check_axis(lo, hi, step, name)
-    return lo, hi, step
+def _text(f: Callable[[str, str], LookupTable]) -> Callable[[bytes, str], LookupTable]:
+    def read_text(data: bytes, src: str) -> LookupTable:
+        return f(data.decode("utf-8"), src)
+    return read_text
 
 
-def ram_bytes_python(table: LookupTable) -> int:
-    """Estimated RAM of the table as nested Python lists of floats (the on-robot reader)."""
-    n3, n4, g = table.shape
-    float_obj, ptr, list_hdr = 24, 8, 56  # CPython 32/64-bit upper bound
-    return n3 * n4 * g * (float_obj + ptr) + n3 * n4 * list_hdr + n3 * (list_hdr + n4 * ptr)
+# ------------------------------------------------------------------ the registry
+
+@dataclass(frozen=True)
+class Format:
+    """One table format: ``writer(table, dtype, prefix) -> bytes``, ``reader(bytes, src)``
+    (None: written, not read), ``sniff(data, text)``: does this content look like it
+    (None: the fallback), and the file suffixes (the first is the default)."""
+
+    name: str
+    suffixes: tuple[str, ...]
+    writer: Callable[[LookupTable, str, str], bytes]
+    reader: Callable[[bytes, str], LookupTable] | None = None
+    sniff: Callable[[bytes, str | None], bool] | None = None
+
+    @property
+    def suffix(self) -> str:
+        return self.suffixes[0]
+
+
+def _utf8(s: str) -> bytes:
+    return s.encode("utf-8")
+
+
+#: every format, in the order ``read`` tries to recognise them (csv, numbers only, last)
+REGISTRY: dict[str, Format] = {f.name: f for f in (
+    Format("bin", ("bin",), lambda t, d, p: to_bin(t, d), from_bin,
+           lambda data, text: data.startswith(_MAGIC[:6])),
+    Format("json", ("json",), lambda t, d, p: _utf8(to_json(t)), _text(from_json),
+           lambda data, text: text is not None and text.lstrip()[:1] == "{"),
+    Format("c", ("h",), lambda t, d, p: _utf8(to_c(t, d, prefix=p)), _text(from_c),
+           lambda data, text: text is not None and "twrctl-lut-meta:" in text[:4096]),
+    Format("tidy", ("tidy.csv",), lambda t, d, p: _utf8(to_tidy(t)), _text(from_tidy),
+           lambda data, text: text is not None and text.lstrip()[:5] == "pitch"),
+    Format("csv", ("csv",), lambda t, d, p: _utf8(to_csv(t)), _text(from_csv)),
+    Format("mat", ("mat",), lambda t, d, p: to_mat(t)),
+)}
+#: the names, in the CLI's order
+FORMATS = ("csv", "tidy", "json", "bin", "c", "mat")
+EXTENSIONS = {name: REGISTRY[name].suffix for name in FORMATS}
+READABLE = tuple(n for n in FORMATS if REGISTRY[n].reader is not None)
+
+
+def format_from_suffix(path: str | Path) -> str:
+    """The format of a file name (the longest matching suffix, e.g. ``.tidy.csv``)."""
+    path = Path(path)
+    name = path.name.lower()
+    best = None
+    for fmt in REGISTRY.values():
+        for suf in fmt.suffixes + (fmt.name,):
+            if name.endswith("." + suf) and (best is None or len(suf) > len(best[1])):
+                best = (fmt.name, suf)
+    if best is None:
+        known = ["." + EXTENSIONS[n] for n in FORMATS]
+        raise LutError(f"cannot tell the table format from the extension {path.suffix!r} "
+                       f"(use {', '.join(known[:-1])} or {known[-1]}, or give the format)",
+                       source=str(path))
+    return best[0]
+
+
+def write(path: str | Path, table: LookupTable, fmt: str | None = None, *,
+          dtype: str = "float64", prefix: str = C_PREFIX) -> Path:
+    """Write ``table`` atomically in ``fmt`` (from the suffix when None)."""
+    path = Path(path)
+    fmt = fmt or format_from_suffix(path)
+    if fmt not in REGISTRY:
+        raise LutError(f"unknown format {fmt!r} (known: {', '.join(FORMATS)})")
+    check_finite(table)
+    if dtype not in ("float64", "float32"):
+        raise LutError(f"dtype must be float64 or float32, got {dtype!r}")
+    if dtype == "float32":
+        table = replace(table, gains=table.gains.astype("<f4").astype("<f8"))
+    data = REGISTRY[fmt].writer(table, dtype, prefix)
+    write_bytes(path, data)
+    return path
+
+
+def encode(table: LookupTable, fmt: str, dtype: str = "float64",
+           prefix: str = C_PREFIX) -> bytes:
+    """The bytes ``write`` would write (e.g. to compare the sizes of the formats)."""
+    return REGISTRY[fmt].writer(table, dtype, prefix)
+
+
+def parse(data: bytes, src: str = "<table>") -> LookupTable:
+    """A table from a file's bytes, its format recognised from the content."""
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        text = None
+    for fmt in REGISTRY.values():
+        if fmt.reader is None:
+            continue
+        if fmt.sniff is None:  # the fallback: a text format
+            if text is None:
+                break
+            return fmt.reader(data, src)
+        if fmt.sniff(data, text):
+            return fmt.reader(data, src)
+    raise LutError("not a twrctl table (neither text nor the TWRLUT binary)", source=src)
+
+
+def read(path: str | Path) -> LookupTable:
+    """Read a table in any readable format (detected from the content)."""
+    from ..io.targets import TargetError, check_input
+
+    path = Path(path)
+    src = str(path)
+    try:
+        if check_input(path, "table").st_size > MAX_TABLE_BYTES:
+            raise LutError(f"larger than {MAX_TABLE_BYTES // 2**20} MiB: not a table",
+                           source=src)
+        data = path.read_bytes()
+    except TargetError as exc:
+        msg = str(exc).removeprefix(f"{src}: ")
+        raise LutError("table file not found" if msg == "file not found" else msg,
+                       source=src) from None
+    except OSError as exc:
+        raise LutError(f"cannot read: {exc.strerror}", source=src) from None
+    return parse(data, src)

@@ -1,4 +1,4 @@
-"""Gain lookup tables: build them from a scenario, look gains up, measure the lookup error.
+"""Build a gain table: the exact gains of every grid cell.
 
 The EV3 cannot solve a Riccati equation, so the thesis tabulated the freezing
 gains K1..K4 over pitch x3 = -20..20 deg (1 deg) by pitch rate x4 =
@@ -22,8 +22,7 @@ hand) and B3.3 (Model AB) are reproduced to their printed two decimals.
 """
 from __future__ import annotations
 
-import hashlib
-import json
+import functools
 import math
 from dataclasses import dataclass
 
@@ -32,11 +31,10 @@ from numba import njit
 
 from ..control import care as care_mod
 from ..control import discrete
-from ..control.care import track as _care_track
-from ..io.lut import (CARTPOLE_UNITS, GAIN_UNITS, LookupTable, LutError, check_axis,
-                      default_meta, grid_axis)
-from ..models import cartpole, twr
-from ..sim.problem import Problem
+from .design import (Design, check_one_row, design_sha256, gain_kind, linear_gain,
+                     model_module)
+from .table import (CARTPOLE_UNITS, GAIN_UNITS, LookupTable, LutError, check_axis,
+                    default_meta, grid_axis)
 
 THESIS_X3 = (-20.0, 20.0, 1.0)  # deg (appendix A.6.14)
 THESIS_X4 = (-130.0, 130.0, 5.0)  # deg/s
@@ -62,89 +60,34 @@ class TableBuildError(LutError):
         self.table = table
 
 
-# ------------------------------------------------------------------ lookups (compiled)
-
-@njit(cache=True)
-def _nearest_index(x, lo, step, n):
-    k = int(math.floor((x - lo) / step + 0.5))  # ties up, as the thesis's [v-s/2, v+s/2)
-    if k < 0:
-        return 0
-    if k > n - 1:
-        return n - 1
-    return k
-
-
-@njit(cache=True)
-def lookup_nearest(gains, lo3, st3, lo4, st4, x3, x4, out):
-    """Nearest cell's gains at pitch x3 [deg], rate x4 [deg/s]; clamps to the range."""
-    i = _nearest_index(x3, lo3, st3, gains.shape[0])
-    j = _nearest_index(x4, lo4, st4, gains.shape[1])
-    for k in range(gains.shape[2]):
-        out[k] = gains[i, j, k]
-
-
-@njit(cache=True)
-def _cell(x, lo, step, n):
-    s = (x - lo) / step
-    if s < 0.0:
-        s = 0.0
-    if s > n - 1:
-        s = n - 1.0
-    i = int(math.floor(s))
-    if i > n - 2:
-        i = n - 2
-    if i < 0:
-        i = 0
-    return i, s - i
-
-
-@njit(cache=True)
-def lookup_bilinear(gains, lo3, st3, lo4, st4, x3, x4, out):
-    """Bilinear interpolation at (x3 [deg], x4 [deg/s]) clamped to the table's range."""
-    n3 = gains.shape[0]
-    n4 = gains.shape[1]
-    i, a = _cell(x3, lo3, st3, n3)
-    j, b = _cell(x4, lo4, st4, n4)
-    i1 = i + 1 if n3 > 1 else i
-    j1 = j + 1 if n4 > 1 else j
-    for k in range(gains.shape[2]):
-        out[k] = ((1.0 - a) * ((1.0 - b) * gains[i, j, k] + b * gains[i, j1, k])
-                  + a * ((1.0 - b) * gains[i1, j, k] + b * gains[i1, j1, k]))
-
-
-@njit(cache=True)
-def _lookup_many(gains, lo3, st3, lo4, st4, x3, x4, bilinear, out):
-    for p in range(x3.shape[0]):
-        if bilinear:
-            lookup_bilinear(gains, lo3, st3, lo4, st4, x3[p], x4[p], out[p])
-        else:
-            lookup_nearest(gains, lo3, st3, lo4, st4, x3[p], x4[p], out[p])
-
-
-def lookup(table: LookupTable, x3_deg, x4_deg_s, method: str = "nearest") -> np.ndarray:
-    """Gains at arrays of points (degrees, deg/s); shape ``broadcast + (g,)``."""
-    x3, x4 = np.broadcast_arrays(np.asarray(x3_deg, float), np.asarray(x4_deg_s, float))
-    out = np.empty((x3.size, table.gains.shape[2]))
-    lo3, _, st3 = table.axis("x3")
-    lo4, _, st4 = table.axis("x4")
-    _lookup_many(np.ascontiguousarray(table.gains, float), lo3, st3 or 1.0, lo4, st4 or 1.0,
-                 np.ascontiguousarray(x3).ravel(), np.ascontiguousarray(x4).ravel(),
-                 method == "bilinear", out)
-    return out.reshape(x3.shape + (table.gains.shape[2],))
-
-
 # ------------------------------------------------------------------ exact gains on a grid
 
-@njit(cache=True)
-def _march(A, G, Q, order, trk, tol, maxit, P_out, start):
-    """Track the CARE along ``order`` from position ``start``; stop where it needs scipy."""
-    for s in range(start, order.shape[0]):
-        c = order[s]
-        if _care_track(A[c], G[c], Q, trk, tol, maxit) != 0:
-            return s
-        P_out[c] = trk[care_mod.T_P]
-    return order.shape[0]
+def _untracked(A, G, Q, trk, tol, maxit, *rest):
+    """A size without a compiled tracker: every cell goes to scipy."""
+    return rest[-1] if rest else care_mod.NEED_ROBUST
 
+
+@functools.lru_cache(maxsize=None)
+def _marcher(n: int):
+    """(march, track) for CAREs of size n: only that size's tracker is compiled
+    (:func:`twrctl.control.care.tracker`); sizes without one go to scipy cell by cell."""
+    if n not in care_mod.SIZES:
+        return _untracked, _untracked
+    track_n = care_mod.tracker(n)
+    T_P = care_mod.T_P
+
+    @njit(cache=True)
+    def march(A, G, Q, order, trk, tol, maxit, P_out, start):
+        """Track the CARE along ``order`` from position ``start``; stop where it needs
+        scipy."""
+        for s in range(start, order.shape[0]):
+            c = order[s]
+            if track_n(A[c], G[c], Q, trk, tol, maxit) != 0:
+                return s
+            P_out[c] = trk[T_P]
+        return order.shape[0]
+
+    return care_mod.stable_name(march, f"tables.march.{n}"), track_n
 
 
 def _snake(n3: int, n4: int) -> np.ndarray:
@@ -197,10 +140,11 @@ def solve_grid(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
     P = np.full((n3 * n4, n, n), np.nan)
     order = _snake(n3, n4)
     trk = care_mod.new_tracker(n, Q)
+    march, track_n = _marcher(n)
     failed: dict[int, str] = {}
     s = 0
     while s < len(order):
-        s = _march(Af, G, Q, order, trk, tol, maxit, P, s)
+        s = march(Af, G, Q, order, trk, tol, maxit, P, s)
         if s == len(order):
             break
         c = int(order[s])
@@ -210,7 +154,7 @@ def solve_grid(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
             care_mod.forget(trk)
         else:
             care_mod.place(trk, Pc)
-            care_mod.track(Af[c], G[c], Q, trk, tol, maxit)  # accepts and restarts history
+            track_n(Af[c], G[c], Q, trk, tol, maxit)  # accepts and restarts history
             P[c] = Pc
         s += 1
     return P.reshape(n3, n4, n, n), failed
@@ -257,35 +201,13 @@ def solve_grid_discrete(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarr
     return K.reshape(n3, n4, m, n), failed
 
 
-def _models(problem: Problem, x3_deg: np.ndarray, x4_deg_s: np.ndarray):
-    mod = twr if problem.system == "twr" else cartpole
+def _models(problem: Design, x3_deg: np.ndarray, x4_deg_s: np.ndarray):
+    mod = model_module(problem)
     X3, X4 = np.meshgrid(np.radians(x3_deg), np.radians(x4_deg_s), indexing="ij")
     return mod.sdc_grid(X3, X4, problem.design_const, problem.form, problem.switch_deg)
 
 
-def linear_gain(problem: Problem) -> np.ndarray:
-    """K of the linearised design model (the fixed LQR gain; its K5 is the table's K5)."""
-    mod = twr if problem.system == "twr" else cartpole
-    A0, B0 = mod.linearised(problem.design_const)
-    if problem.design == "discrete":  # dlqr on the zero-order hold at the period
-        return discrete.same_rows(
-            discrete.lqr_sampled(A0, B0, problem.Q, problem.R, problem.design_period_s)[0])
-    return care_mod.lqr(A0, B0, problem.Q, problem.R)[0]
-
-
-def _kind(problem: Problem) -> str:
-    k = problem.controller
-    if k.startswith("freezing"):
-        return "freezing"
-    if k in ("lqr", "lqg"):
-        return "fixed"
-    if k == "lqr-sdc-b":
-        return "sdc-b"
-    raise LutError(f"controller kind {k!r} has no state-dependent gain to tabulate "
-                   "(lqr, lqg and freezing kinds do)")
-
-
-def exact_values(problem: Problem, x3_deg: np.ndarray, x4_deg_s: np.ndarray,
+def exact_values(problem: Design, x3_deg: np.ndarray, x4_deg_s: np.ndarray,
                  what: str = "gains") -> tuple[np.ndarray, dict[tuple[int, int], str]]:
     """Exact table values on the grid x3 x x4: (n3, n4, g) with g = n states
     (gains: the full row K1..Kn of u = -K x) or 4 (ekf-row: P31..P34)."""
@@ -302,7 +224,7 @@ def exact_values(problem: Problem, x3_deg: np.ndarray, x4_deg_s: np.ndarray,
         vals = P[:, :, 2, :]  # third row of Pk (A.6.15)
     else:
         Rinv = np.linalg.inv(problem.R)
-        kind = _kind(problem)
+        kind = gain_kind(problem)
         if kind == "fixed":
             K = np.broadcast_to(linear_gain(problem)[0], (n3, n4, A.shape[-1])).copy()
             return K, {}
@@ -318,28 +240,7 @@ def exact_values(problem: Problem, x3_deg: np.ndarray, x4_deg_s: np.ndarray,
     return vals, {divmod(c, n4): why for c, why in failed.items()}
 
 
-def _check_one_row(problem: Problem) -> None:
-    K = linear_gain(problem)
-    if K.shape[0] > 1 and not np.allclose(K, K[0], rtol=1e-9, atol=1e-12):
-        raise LutError("the table stores one gain row (both motors get the same voltage), "
-                       "but this R gives the two motors different gains; use R = r I")
-
-
-def design_sha256(problem: Problem, what: str = "gains") -> str:
-    """sha256 of what determines the tabulated numbers: design constants, form, Q, R."""
-    doc = {"system": problem.system, "what": what,
-           "design_const": [float(f"{v:.12g}") for v in np.ravel(problem.design_const)],
-           "form": problem.form, "controller": _kind(problem) if what == "gains" else "ekf",
-           "switch_deg": problem.switch_deg if problem.form == "AB" else None}
-    if what == "gains":
-        doc["Q"] = np.asarray(problem.Q, float).round(12).tolist()
-        doc["R"] = np.asarray(problem.R, float).round(12).tolist()
-        if problem.design == "discrete":  # (continuous tables keep their old checksum)
-            doc["design"] = {"discrete_period_s": float(f"{problem.design_period_s:.12g}")}
-    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
-
-
-def table_from_problem(problem: Problem, x3=THESIS_X3, x4=THESIS_X4, *,
+def table_from_problem(problem: Design, x3=THESIS_X3, x4=THESIS_X4, *,
                        include_k5: bool = False, what: str = "gains", name: str | None = None,
                        lookup: str = "nearest", period_s: float | None = None,
                        allow_failures: bool = False) -> LookupTable:
@@ -351,7 +252,7 @@ def table_from_problem(problem: Problem, x3=THESIS_X3, x4=THESIS_X4, *,
             raise LutError(str(exc), field=nm) from None
     x3g, x4g = grid_axis(*x3), grid_axis(*x4)
     if what == "gains":
-        _check_one_row(problem)
+        check_one_row(problem)
     vals, failed = exact_values(problem, x3g, x4g, what)
     is_twr = problem.system == "twr"
     if what == "ekf-row":
@@ -390,105 +291,3 @@ def _failure_message(fl: list[CellFailure], total: int) -> str:
         parts.append(f"{len(cells)} cell(s) at (pitch deg, rate deg/s) {pts}{more}: {why}")
     return (f"{len(fl)} of {total} cells have no valid gain; nothing was written. "
             + "; ".join(parts))
-
-
-def build_table(scenario, x3=THESIS_X3, x4=THESIS_X4, include_k5: bool = False,
-                what: str = "gains", *, source: str | None = None,
-                allow_failures: bool = False) -> LookupTable:
-    """Tabulate a scenario's controller over the grid (see :func:`table_from_problem`)."""
-    from ..sim.setup import problem_from_scenario
-
-    problem = problem_from_scenario(scenario, source=source)
-    impl = getattr(scenario, "implementation", None)
-    return table_from_problem(
-        problem, x3, x4, include_k5=include_k5, what=what, name=scenario.name,
-        lookup=impl.lookup if impl is not None else "nearest",
-        period_s=impl.period if impl is not None else None, allow_failures=allow_failures)
-
-
-# ------------------------------------------------------------------ interpolation error
-
-def interpolation_error(table: LookupTable, problem: Problem, what: str | None = None) -> dict:
-    """Worst lookup error against exact values at the midpoints of the grid.
-
-    The midpoints are every point of the half-step grid that is not a node (cell
-    centres and edge midpoints). Per gain: the largest absolute error, the same
-    as a percentage of the gain's largest magnitude in the table, and where.
-    """
-    what = what or table.meta.get("what", "gains")
-    lo3, hi3, st3 = table.axis("x3")
-    lo4, hi4, st4 = table.axis("x4")
-    f3 = grid_axis(lo3, hi3, st3 / 2)
-    f4 = grid_axis(lo4, hi4, st4 / 2)
-    exact, failed = exact_values(problem, f3, f4, what)
-    g = table.gains.shape[2]
-    exact = exact[:, :, :g]
-    mid = np.ones(exact.shape[:2], bool)
-    mid[::2, ::2] = False
-    for (i, j) in failed:
-        mid[i, j] = False
-    X3, X4 = np.meshgrid(f3, f4, indexing="ij")
-    scale = np.nanmax(np.abs(table.gains), axis=(0, 1))
-    units = table.meta.get("units") or {}
-    out = {"points": int(mid.sum()), "skipped_points": len(failed), "gains": table.gain_names}
-    for method in ("nearest", "bilinear"):
-        approx = lookup(table, X3[mid], X4[mid], method)
-        err = np.abs(approx - exact[mid])
-        worst = np.nanargmax(np.where(np.isfinite(err), err, -1), axis=0)
-        out[method] = [
-            {"gain": table.gain_names[k], "units": units.get(table.gain_names[k], ""),
-             "max_abs_si": float(err[worst[k], k]),
-             "max_rel_pct": float(100 * err[worst[k], k] / scale[k]) if scale[k] else 0.0,
-             "x3_deg": float(X3[mid][worst[k]]), "x4_deg_s": float(X4[mid][worst[k]])}
-            for k in range(g)]
-    return out
-
-
-# ------------------------------------------------------------------ a table for a scenario
-
-def check_table(table: LookupTable, problem: Problem, *, grid=None, what: str = "gains",
-                source: str | None = None) -> None:
-    """Refuse a table that was not made for this design (or this grid)."""
-    def bad(msg: str, fld: str | None = None):
-        raise LutError(msg, source=source, field=fld)
-
-    sysname = table.meta.get("system")
-    if sysname not in (None, problem.system):
-        bad(f"the table is for system {sysname!r}, the scenario simulates {problem.system!r}",
-            "system")
-    ng = table.gains.shape[2]
-    want = (4, 5) if what == "gains" and problem.system == "twr" else (4,)
-    if ng not in want:
-        bad(f"the table has {ng} gains per cell ({', '.join(table.gain_names)}); this "
-            f"controller needs {' or '.join(map(str, want))}", "gains")
-    if what == "gains" and not all(n.startswith("K") for n in table.gain_names):
-        bad(f"the table holds {', '.join(table.gain_names)}, not feedback gains K", "gains")
-    if grid is not None:
-        for name, (lo, hi, step) in zip(("x3", "x4"), grid):
-            tlo, thi, tst = table.axis(name)
-            if not np.allclose([tlo, thi, tst], [lo, hi, step], rtol=0, atol=1e-9):
-                bad(f"the table's {name} grid is {tlo:g}:{thi:g}:{tst:g}, the scenario's "
-                    f"implementation.grid.{name} is {lo:g}:{hi:g}:{step:g}", "grid")
-    h = table.meta.get("scenario_sha256")
-    if h:
-        if h != design_sha256(problem, what):
-            dT = problem.design_period_s if problem.design == "discrete" else None
-            have = {"design": "continuous", "design_period_s": None,  # older tables
-                    **{k: v for k, v in table.meta.items() if v is not None}}
-            want = {"model": problem.form, "controller": problem.controller}
-            if what == "gains":
-                want.update(design=problem.design, design_period_s=dT)
-            diffs = [f"{k} {have[k]!r} (scenario: {v!r})" for k, v in want.items()
-                     if k in have and have[k] != v]
-            why = "; ".join(diffs) if diffs else "the design parameters, Q or R differ"
-            bad(f"the table was built for another design ({why}); rebuild it with "
-                "`twrctl lut` for this scenario", "scenario_sha256")
-        return
-    # no design checksum (thesis CSV layout): check the upright cell against the design
-    i = int(np.argmin(np.abs(table.x3_deg)))
-    j = int(np.argmin(np.abs(table.x4_deg_s)))
-    exact, _ = exact_values(problem, table.x3_deg[i:i + 1], table.x4_deg_s[j:j + 1], what)
-    got, ref = table.gains[i, j, :4], exact[0, 0, :4]
-    if not np.allclose(got, ref, rtol=0.01, atol=0.01 * np.abs(ref).max()):
-        bad(f"the table carries no design checksum and its upright cell {np.round(got, 4)} "
-            f"differs from this design's gains {np.round(ref, 4)} by more than 1%", "table")

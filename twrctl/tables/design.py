@@ -1,0 +1,85 @@
+"""What a table is made for: the design it tabulates, and what identifies it.
+
+A table needs only the design part of a simulation problem: the plant, the
+design model's constants, form and switch angle, the controller kind, Q, R,
+the linear design's P, the design (continuous, or discrete at a period) and
+the voltage limit. :class:`Design` names those fields; the simulator's
+:class:`twrctl.sim.problem.Problem` has them (so does any object a notebook
+builds), and nothing here imports the simulator.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from typing import Protocol
+
+import numpy as np
+
+from ..control import care as care_mod
+from ..control import discrete
+from ..models import cartpole, twr
+from .table import LutError
+
+
+class Design(Protocol):
+    """The fields of a design that decide a table's numbers (see the module doc)."""
+
+    system: str  # "twr" | "cartpole"
+    design_const: np.ndarray  # constants of the design model
+    form: str  # model form (A, B, C, AB; SDC for the cart-pole)
+    switch_deg: float  # Model AB switch angle [deg]
+    controller: str  # "lqr" | "lqr-sdc-b" | "freezing" | ...
+    Q: np.ndarray
+    R: np.ndarray
+    P_lin: np.ndarray  # CARE solution of the linearised design model
+    design: str  # "continuous" | "discrete"
+    design_period_s: float  # the discrete design's period [s]
+    vmax: float  # hard saturation [V or N]
+
+
+def model_module(problem: Design):
+    """The plant module of a design (its linearisation and SDC forms)."""
+    return twr if problem.system == "twr" else cartpole
+
+
+def linear_gain(problem: Design) -> np.ndarray:
+    """K of the linearised design model (the fixed LQR gain; its K5 is the table's K5)."""
+    mod = model_module(problem)
+    A0, B0 = mod.linearised(problem.design_const)
+    if problem.design == "discrete":  # dlqr on the zero-order hold at the period
+        return discrete.same_rows(
+            discrete.lqr_sampled(A0, B0, problem.Q, problem.R, problem.design_period_s)[0])
+    return care_mod.lqr(A0, B0, problem.Q, problem.R)[0]
+
+
+def gain_kind(problem: Design) -> str:
+    k = problem.controller
+    if k.startswith("freezing"):
+        return "freezing"
+    if k in ("lqr", "lqg"):
+        return "fixed"
+    if k == "lqr-sdc-b":
+        return "sdc-b"
+    raise LutError(f"controller kind {k!r} has no state-dependent gain to tabulate "
+                   "(lqr, lqg and freezing kinds do)")
+
+
+def check_one_row(problem: Design) -> None:
+    K = linear_gain(problem)
+    if K.shape[0] > 1 and not np.allclose(K, K[0], rtol=1e-9, atol=1e-12):
+        raise LutError("the table stores one gain row (both motors get the same voltage), "
+                       "but this R gives the two motors different gains; use R = r I")
+
+
+def design_sha256(problem: Design, what: str = "gains") -> str:
+    """sha256 of what determines the tabulated numbers: design constants, form, Q, R."""
+    doc = {"system": problem.system, "what": what,
+           "design_const": [float(f"{v:.12g}") for v in np.ravel(problem.design_const)],
+           "form": problem.form, "controller": gain_kind(problem) if what == "gains" else "ekf",
+           "switch_deg": problem.switch_deg if problem.form == "AB" else None}
+    if what == "gains":
+        doc["Q"] = np.asarray(problem.Q, float).round(12).tolist()
+        doc["R"] = np.asarray(problem.R, float).round(12).tolist()
+        if problem.design == "discrete":  # (continuous tables keep their old checksum)
+            doc["design"] = {"discrete_period_s": float(f"{problem.design_period_s:.12g}")}
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
