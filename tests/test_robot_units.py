@@ -75,7 +75,7 @@ def _random_table(lookup="nearest"):
 
 @pytest.mark.parametrize("method", ["nearest", "bilinear"])
 def test_lookup_matches_twrctl_and_clamps(method):
-    from twrctl.tables.lookup import lookup
+    from twrctl.tables.lookups import lookup
 
     table, doc = _random_table(method)
     robot = lut.Table(doc)

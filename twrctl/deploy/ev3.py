@@ -77,7 +77,7 @@ def program_files(names=MODULES) -> list[File]:
     return [as_file(n, (pkg / n).read_bytes()) for n in names]
 
 
-def check_table(doc: dict, source: str):
+def robot_table(doc: dict, source: str):
     """The table as the robot will read it (same code), or DeployError naming the field."""
     lut = robot("lut")
     try:
@@ -123,7 +123,7 @@ class Bundle:
 
 def make_bundle(table_doc: dict, settings: dict, source: str, now: float | None = None) -> Bundle:
     """Program + table + config (+ VERSION.json); the version id is UTC time (ms) + content hash."""
-    table = check_table(table_doc, source)
+    table = robot_table(table_doc, source)
     cfg = check_config(settings)
     files = program_files() + [
         as_file("table.json", (json.dumps(table_doc, separators=(",", ":")) + "\n").encode()),

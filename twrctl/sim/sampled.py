@@ -42,7 +42,7 @@ from ..io.paths import beside
 from ..io.scenario import ScenarioError
 from ..io.timing import TimingProfile, TimingProfileError, load_profile
 from ..tables.design import linear_gain
-from ..tables.lookup import lookup_bilinear, lookup_nearest
+from ..tables.lookups import lookup_bilinear, lookup_nearest
 from ..tables.source import TableHandle
 from ..tables.table import LookupTable
 from . import codes as C

@@ -10,7 +10,7 @@ the CLI):
 ``build``   the exact gains of every cell (CARE / DARE on the grid), :func:`table_from_problem`
 ``check``   :func:`check_table` (is a table made for this design and grid),
             :func:`interpolation_error`
-``lookup``  compiled nearest / bilinear lookups, :func:`lookup` at arrays of points
+``lookups`` compiled nearest / bilinear lookups, :func:`lookup` at arrays of points
 ``formats`` csv, tidy, json, bin, c, mat behind one registry; :func:`read`, :func:`write`
 ``source``  the table a scenario names (build, exact or a file beside it), got once
 ``budget``  what a table costs on the EV3 brick
@@ -29,7 +29,7 @@ _NAMES = {
     "build": ("THESIS_X3", "THESIS_X4", "WHATS", "CellFailure", "TableBuildError",
               "solve_grid", "solve_grid_discrete", "exact_values", "table_from_problem"),
     "check": ("check_table", "interpolation_error"),
-    "lookup": ("lookup", "lookup_nearest", "lookup_bilinear"),
+    "lookups": ("lookup", "lookup_nearest", "lookup_bilinear"),
     "formats": ("REGISTRY", "FORMATS", "EXTENSIONS", "READABLE", "read", "write",
                 "format_from_suffix", "check_prefix"),
     "source": ("TableHandle", "resolve_table", "table_path"),

@@ -10,7 +10,7 @@ import numpy as np
 
 from . import build
 from .design import Design, design_sha256
-from .lookup import lookup
+from .lookups import lookup
 from .table import LookupTable, LutError, grid_axis
 
 

@@ -1,0 +1,104 @@
+"""The tables room: one rule for the path a scenario names, one table build per command."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from twrctl.analysis.sweep import max_angle
+from twrctl.cli.main import app
+from twrctl.deploy.tables import load_source
+from twrctl.io.scenario import load
+from twrctl.sim.engine import simulate
+from twrctl.sim.setup import build_table, problem_from_scenario
+from twrctl.tables import build, formats
+
+ROBOT_A = Path("scenarios/robot/twr-ev3-freezing-A.yaml").resolve()
+# a small grid keeps the builds short; the rule and the counts do not depend on its size
+GRID = ["implementation.grid.x3={lo: -10, hi: 10, step: 5}",
+        "implementation.grid.x4={lo: -100, hi: 100, step: 50}"]
+SMALL = (5, 5)  # cells of GRID
+
+
+def _scenario_naming(tmp_path: Path, table: str) -> Path:
+    """The robot scenario, copied to tmp_path/scen/ with ``implementation.table: table``
+    and the small grid."""
+    text = ROBOT_A.read_text()
+    assert "  table: build" in text
+    text = text.replace("  table: build", f"  table: {table}")
+    text = text.replace("x3: {lo: -20, hi: 20, step: 1}", "x3: {lo: -10, hi: 10, step: 5}")
+    text = text.replace("x4: {lo: -130, hi: 130, step: 5}", "x4: {lo: -100, hi: 100, step: 50}")
+    path = tmp_path / "scen" / "robot.yaml"
+    path.parent.mkdir()
+    path.write_text(text)
+    return path
+
+
+def test_the_simulator_and_deploy_read_the_same_file_for_a_relative_table_path(
+        tmp_path, monkeypatch):
+    """``implementation.table: tables/k.json`` is beside the scenario file for both, not in
+    the working directory (which holds a decoy with that name)."""
+    scen = _scenario_naming(tmp_path, "tables/k.json")
+    table = build_table(load(ROBOT_A, GRID), (-10, 10, 5), (-100, 100, 50))
+    beside = formats.write(scen.parent / "tables" / "k.json", table)
+    decoy = tmp_path / "cwd" / "tables" / "k.json"
+    decoy.parent.mkdir(parents=True)
+    decoy.write_text("not a table")
+    monkeypatch.chdir(decoy.parent.parent)
+
+    problem = problem_from_scenario(load(scen), source=str(scen))
+    handle = problem.implementation[1]
+    assert handle.get().sha256() == table.sha256()  # the simulator's table
+    assert simulate(problem, record=False).verdict.stabilised  # (pitch 15 deg)
+    src = load_source(scen)  # deploy's
+    assert src.doc["sha256"] == table.sha256()
+    assert beside.exists() and Path(src.label) == scen
+
+    beside.unlink()  # without the file beside the scenario, both refuse (not the decoy)
+    with pytest.raises(Exception, match=r"scen/tables/k.json: table file not found"):
+        simulate(problem_from_scenario(load(scen), source=str(scen)), record=False)
+    with pytest.raises(Exception, match=r"scen/tables/k.json: table file not found"):
+        load_source(scen)
+
+
+@pytest.fixture
+def builds(monkeypatch):
+    """Counts the table builds on the small grid: exact values solved on that grid."""
+    calls = []
+    exact = build.exact_values
+
+    def counting(problem, x3, x4, what="gains"):
+        if (len(x3), len(x4)) == SMALL:
+            calls.append(what)
+        return exact(problem, x3, x4, what)
+
+    monkeypatch.setattr(build, "exact_values", counting)
+    return calls
+
+
+def test_lut_builds_the_table_once(builds, tmp_path):
+    out = tmp_path / "k.json"
+    r = CliRunner().invoke(app, ["lut", str(ROBOT_A), "-o", str(out), "--json",
+                                 *[a for s in GRID for a in ("--set", s)]])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.output)["shape"] == [5, 5, 4]
+    assert builds == ["gains"]  # before the tables room: 3 (setup twice, lut once)
+
+
+def test_deploy_builds_the_table_once(builds):
+    src = load_source(ROBOT_A, GRID)
+    assert len(src.doc["table"]) == 5
+    assert builds == ["gains"]
+
+
+def test_a_sweep_builds_its_table_once(builds):
+    """Every run of a sweep shares the problem's table (in-process; a pool's workers get
+    it built)."""
+    sets = GRID + ["simulation.duration=1.5", "criterion.window=0.5"]
+    problem = problem_from_scenario(load(ROBOT_A, sets), source=str(ROBOT_A))
+    assert builds == []  # nothing built until something needs the table
+    res = max_angle(problem, lo=0, hi=30, tol=5, coarse_step=10, jobs=1)
+    assert res.max_angle_deg is not None
+    assert builds == ["gains"]
