@@ -4,7 +4,7 @@ Runs on the brick's Python 3.5 (no numpy) and on the host. A table holds
 K1..K4 (optionally K5) over a pitch x pitch-rate grid (deg, deg/s); lookups
 clamp to the grid, by nearest neighbour (ties up, thesis A.6.14) or bilinear.
 The checksum is the sha256 of the gains as float64 little-endian in C order
-[x3][x4][gain], the same as ``twrctl.io.lut.table_sha256``.
+[x3][x4][gain], the same as ``twrctl.tables.table.table_sha256``.
 """
 import hashlib
 import json
