@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import pickle
 from pathlib import Path
 
 import pytest
@@ -102,3 +103,7 @@ def test_a_sweep_builds_its_table_once(builds):
     res = max_angle(problem, lo=0, hi=30, tol=5, coarse_step=10, jobs=1)
     assert res.max_angle_deg is not None
     assert builds == ["gains"]
+    fresh = problem_from_scenario(load(ROBOT_A, sets), source=str(ROBOT_A))
+    sent = pickle.loads(pickle.dumps(fresh))  # what a pool's worker receives
+    assert sent.implementation[1].resolved and builds == ["gains", "gains"]
+    assert sent.implementation[1].get().sha256() == problem.implementation[1].get().sha256()

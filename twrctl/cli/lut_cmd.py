@@ -81,7 +81,8 @@ def lut(
     from ..tables.build import THESIS_X3, THESIS_X4
     from ..io.targets import check_output
 
-    out = check_output(output or Path("results") / f"{scenario.stem}.lut.{formats.EXTENSIONS[fmt]}")
+    suffix = formats.EXTENSIONS[fmt]
+    out = check_output(output or Path("results") / f"{scenario.stem}.lut.{suffix}")
     sc = load_scenario(scenario, sets)
     impl = sc.implementation
     g3, g4 = impl.grid.as_tuples() if impl is not None else (THESIS_X3, THESIS_X4)
