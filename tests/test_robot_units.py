@@ -242,7 +242,7 @@ def test_bundle_files_modes_line_endings_and_version():
 
 
 def test_robot_scenario_sets_the_robot_like_its_simulation(tmp_path):
-    from twrctl.deploy.tables import load_source
+    from twrctl.deploy.source import load_source
 
     src = load_source(Path("scenarios/robot/twr-ev3-lqr.yaml"))
     assert src.settings == {"wheel_rate": "speed", "wheel_rate_window": 5}

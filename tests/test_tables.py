@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 
 from twrctl.analysis.sweep import max_angle
 from twrctl.cli.main import app
-from twrctl.deploy.tables import load_source
+from twrctl.deploy.source import load_source
 from twrctl.io.scenario import load
 from twrctl.sim.engine import simulate
 from twrctl.sim.setup import build_table, problem_from_scenario

@@ -214,7 +214,7 @@ def ev3(
     if brick is not None:
         summary["profile"] = str(brick[0])
     if source is not None:
-        from ..deploy.tables import load_source
+        from ..deploy.source import load_source
 
         src = load_source(source, sets, axis_option(x3, "x3"), axis_option(x4, "x4"))
         for note in src.notes:

@@ -1,4 +1,4 @@
-"""The table to deploy: read a table file, or build one from a scenario.
+"""The table to deploy: a table file, or the table of a scenario (as its simulation uses it).
 
 Whatever the source, the result is the twrctl-lut JSON document the robot
 reads, checked against the EV3 robot: a two-wheeled robot with ev3-large
