@@ -175,7 +175,7 @@ def test_every_command_speaks_the_same_vocabulary(cmd):
 
 def test_choices_completion_quiet():
     assert "<local|dask>" in _help("study") and "<local|dask>" in _help("roa")
-    assert "<csv|tidy|json|bin|c|mat>" in _help("lut")
+    assert "<csv|tidy|json|bin|c|mat|h5>" in _help("lut")
     assert "<gains|ekf-row>" in _help("lut")
     top = _help()
     assert "--install-completion" in top and "--quiet" in top and "LO:HI:Nn" in top
@@ -183,7 +183,7 @@ def test_choices_completion_quiet():
 
 @pytest.mark.parametrize("words, cword, want", [
     ("twrctl stu", 1, ["study"]),
-    ("twrctl lut x.yaml --format ", 4, ["csv", "tidy", "json", "bin", "c", "mat"]),
+    ("twrctl lut x.yaml --format ", 4, ["csv", "tidy", "json", "bin", "c", "mat", "h5"]),
     ("twrctl roa x.yaml --executor ", 4, ["local", "dask"]),
 ])
 def test_shell_completion_completes_commands_and_choices(words, cword, want):

@@ -107,3 +107,19 @@ def test_a_sweep_builds_its_table_once(builds):
     sent = pickle.loads(pickle.dumps(fresh))  # what a pool's worker receives
     assert sent.implementation[1].resolved and builds == ["gains", "gains"]
     assert sent.implementation[1].get().sha256() == problem.implementation[1].get().sha256()
+
+
+def test_an_h5_table_opens_in_xarray_with_its_grid_and_units(tmp_path):
+    import xarray as xr
+
+    table = build_table(load(ROBOT_A, GRID), (-10, 10, 5), (-100, 100, 50))
+    path = formats.write(tmp_path / "k.h5", table, dtype="float32")
+    back = formats.read(path)
+    assert back.meta["_read_as"] == "h5" and back.K5 == table.K5
+    assert (back.gains == table.gains.astype("<f4")).all()  # as stored; sha256 verified
+    with xr.open_dataset(path, engine="h5netcdf") as ds:
+        assert ds["K3"].dims == ("x3_deg", "x4_deg_s") and ds["K3"].attrs["units"] == "V/rad"
+        assert float(ds["K3"].sel(x3_deg=5, x4_deg_s=-50)) == back.gains[3, 1, 2]
+    (tmp_path / "cut.h5").write_bytes(path.read_bytes()[:400])
+    with pytest.raises(formats.LutError, match="cut.h5: not a readable twrctl table"):
+        formats.read(tmp_path / "cut.h5")

@@ -197,7 +197,7 @@ class Lut(Head):
     command: Literal["lut"]
     scenario: str = F(None, "scenario name")
     output: str = F(None, "table file")
-    format: Literal["csv", "tidy", "json", "bin", "c", "mat"] = F(None, "its format")
+    format: Literal["csv", "tidy", "json", "bin", "c", "mat", "h5"] = F(None, "its format")
     shape: list[int] = F(DIMENSIONLESS, "[pitches, rates, gains]")
     gains: list[str] = F(None, "gain names (K1..K4 [K5], or P31..P34)")
     gain_units: dict[str, str] = F(None, "SI unit of each gain")

@@ -36,7 +36,8 @@ def lut(
     fmt: Optional[LutFormat] = typer.Option(None, "--format", "-f",
                                             help="csv: the thesis's 165 x 54 layout; tidy: "
                                                  "one row per cell; json; bin; c (C89 "
-                                                 "header); mat (MATLAB). Default: from -o, "
+                                                 "header); mat (MATLAB); h5 (HDF5, one "
+                                                 "dataset per gain). Default: from -o, "
                                                  "else json."),
     output: Optional[Path] = typer.Option(None, "-o", "--output",
                                           help="Table file (default results/<scenario>.lut."

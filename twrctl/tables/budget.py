@@ -10,8 +10,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ..io.timing import BRICK_RAM_BYTES, STORAGE_NOTE
-from .formats import FORMATS, READABLE, encode
+from .formats import encode
 from .table import LookupTable
+
+#: the formats whose sizes ``lut`` reports (the text and binary ones a program reads)
+SIZED = ("csv", "tidy", "json", "bin", "c")
 
 
 def ram_bytes_python(table: LookupTable) -> int:
@@ -37,6 +40,6 @@ class BrickBudget:
 
 
 def brick_budget(table: LookupTable, dtype: str = "float64") -> BrickBudget:
-    """The table's size in every format it reads back from, and its RAM on the brick."""
-    sizes = {f: len(encode(table, f, dtype)) for f in FORMATS if f in READABLE}
+    """The table's size in each of :data:`SIZED` formats, and its RAM on the brick."""
+    sizes = {f: len(encode(table, f, dtype)) for f in SIZED}
     return BrickBudget(sizes, ram_bytes_python(table))

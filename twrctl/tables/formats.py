@@ -34,6 +34,9 @@ The table type is :class:`twrctl.tables.table.LookupTable`. Formats:
     comment so that it reads back.
 ``mat`` -- MATLAB v5 (scipy.io.savemat): ``gains`` (n3 x n4 x g), ``x3_deg``,
     ``x4_deg_s``, ``gain_names``, ``units``, ``sha256``; written, not read.
+``h5`` -- HDF5 (:mod:`twrctl.io.table_h5`): one dataset per gain with its units over
+    the grid's dimension scales (xarray opens it with ``engine="h5netcdf"``), the
+    metadata and sha256 as attributes; reads back.
 """
 from __future__ import annotations
 
@@ -49,6 +52,7 @@ import numpy as np
 
 from .. import __version__
 from ..io.atomic import write_bytes
+from ..io.table_h5 import MAGIC as H5_MAGIC
 from .table import (FORMAT, GAIN_UNITS, VERSION, LookupTable, LutError, check_axis,
                     check_finite, default_meta, gain_units, grid_axis, grid_dict, meta_out)
 
@@ -258,6 +262,17 @@ def to_mat(table: LookupTable) -> bytes:
     return mat_bytes(table_variables(table))
 
 
+def to_h5(table: LookupTable, dtype: str = "float64") -> bytes:
+    from ..io.table_h5 import h5_bytes
+
+    meta = meta_out(table)
+    attrs = {"format": FORMAT, "version": VERSION, "gain_names": list(table.gain_names),
+             "K5": table.K5, "sha256": table.sha256(), "twrctl_version": __version__,
+             "meta_json": {k: v for k, v in meta.items() if k not in ("format", "version")}}
+    return h5_bytes(table.x3_deg, table.x4_deg_s, table.gains, list(table.gain_names),
+                    meta["units"], attrs, dtype)
+
+
 # ------------------------------------------------------------------ readers
 
 def _axis_from_dict(d, name: str, src: str) -> np.ndarray:
@@ -423,6 +438,38 @@ def from_c(text: str, src: str = "<c>") -> LookupTable:
     return _verify(table, defs.get("SHA256", "").strip('"') or None, src)
 
 
+def from_h5(data: bytes, src: str = "<h5>") -> LookupTable:
+    from ..io.table_h5 import h5_parts
+
+    try:
+        parts = h5_parts(data)
+    except (OSError, KeyError, ValueError, TypeError):
+        raise LutError("not a readable twrctl table in HDF5 (expected the datasets x3_deg, "
+                       "x4_deg_s and one per gain, and the attribute gain_names)",
+                       source=src) from None
+    attrs = parts["attrs"]
+    if attrs.get("format") != FORMAT:
+        raise LutError(f"not a twrctl table (expected the attribute format = {FORMAT})",
+                       source=src)
+    if attrs.get("version") != VERSION:
+        raise LutError(f"table version {attrs.get('version')!r} is not supported (this "
+                       f"twrctl reads version {VERSION})", source=src, field="version")
+    x3, x4 = parts["x3_deg"], parts["x4_deg_s"]
+    for name, a in (("x3_deg", x3), ("x4_deg_s", x4)):
+        _check_uniform(a, name, src)
+    gains = parts["gains"]
+    _check_shape(gains, len(x3), len(x4), len(parts["names"]), src)
+    try:
+        meta = json.loads(attrs.get("meta_json", "{}"))
+    except json.JSONDecodeError:
+        raise LutError("the metadata attribute meta_json is not JSON", source=src) from None
+    meta = {"format": FORMAT, "version": VERSION, **meta, "_read_as": "h5"}
+    k5 = attrs.get("K5")
+    table = LookupTable(np.round(x3, 9), np.round(x4, 9), gains, parts["names"],
+                        None if k5 is None else float(k5), meta)
+    return _verify(table, attrs.get("sha256"), src)
+
+
 def _text(f: Callable[[str, str], LookupTable]) -> Callable[[bytes, str], LookupTable]:
     def read_text(data: bytes, src: str) -> LookupTable:
         return f(data.decode("utf-8"), src)
@@ -456,6 +503,8 @@ def _utf8(s: str) -> bytes:
 REGISTRY: dict[str, Format] = {f.name: f for f in (
     Format("bin", ("bin",), lambda t, d, p: to_bin(t, d), from_bin,
            lambda data, text: data.startswith(_MAGIC[:6])),
+    Format("h5", ("h5",), lambda t, d, p: to_h5(t, d), from_h5,
+           lambda data, text: data.startswith(H5_MAGIC)),
     Format("json", ("json",), lambda t, d, p: _utf8(to_json(t)), _text(from_json),
            lambda data, text: text is not None and text.lstrip()[:1] == "{"),
     Format("c", ("h",), lambda t, d, p: _utf8(to_c(t, d, prefix=p)), _text(from_c),
@@ -466,7 +515,7 @@ REGISTRY: dict[str, Format] = {f.name: f for f in (
     Format("mat", ("mat",), lambda t, d, p: to_mat(t)),
 )}
 #: the names, in the CLI's order
-FORMATS = ("csv", "tidy", "json", "bin", "c", "mat")
+FORMATS = ("csv", "tidy", "json", "bin", "c", "mat", "h5")
 EXTENSIONS = {name: REGISTRY[name].suffix for name in FORMATS}
 READABLE = tuple(n for n in FORMATS if REGISTRY[n].reader is not None)
 
