@@ -16,7 +16,7 @@ import pytest
 import yaml
 
 from twrctl.analysis import study as st
-from twrctl.analysis.cache import HOST, CellCache, checksum
+from twrctl.analysis.cache import HOST, CellCache, checksum, code_version
 from twrctl.analysis.executors import LocalExecutor
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -93,7 +93,7 @@ def test_record_with_a_valid_checksum_but_a_wrong_type_is_refused(fresh, tmp_pat
     s, expected, _ = fresh
     with CellCache(tmp_path / "c") as cache:
         rec = {"status": "ok", "value": "12", "metrics": {}, "verdict": "stabilised",
-               "twrctl_version": st.code_version()}
+               "twrctl_version": code_version()}
         cache.put(s.cells[0].key, rec)
     r, reports, damaged = run(s, tmp_path / "c")
     assert values(r) == expected and damaged == 1 and len(reports) == 1
@@ -134,7 +134,7 @@ def test_a_run_waits_for_a_cell_another_run_is_computing(fresh, tmp_path):
     with CellCache(tmp_path / "c") as other:  # a live run (this pid) holds a claim
         assert other.claim([key]) == {key}
         rec = {"status": "ok", "value": expected[2], "metrics": {}, "verdict": "stabilised",
-               "twrctl_version": st.code_version()}
+               "twrctl_version": code_version()}
         threading.Timer(0.8, lambda: CellCache(tmp_path / "c").put(key, rec)).start()
         t0 = time.perf_counter()
         r, _, _ = run(s, tmp_path / "c")

@@ -10,7 +10,7 @@ import yaml
 from typer.testing import CliRunner
 
 from twrctl.analysis import ctrb as cm
-from twrctl.analysis import plots
+from twrctl.report import maps, sweep, traces
 from twrctl.analysis import roa as aroa
 from twrctl.analysis import study as st
 from twrctl.analysis.cache import open_cache
@@ -118,7 +118,7 @@ def _legends_clear(fig) -> None:
 @pytest.mark.parametrize("n", [2, 6])
 def test_trace_figure_legend_and_long_title(trace, n):
     labels = ["one", "two"] if n == 2 else [f"{k}: {LONG[:90]}" for k in range(n)]
-    fig = plots.traces_figure([trace] * n, labels=labels, title=LONG + LONG)
+    fig = traces.traces_figure([trace] * n, labels=labels, title=LONG + LONG)
     _texts_ok(fig)
     _legends_clear(fig)
     assert fig._suptitle.get_text().endswith("\u2026")  # cut, not run off the figure
@@ -134,7 +134,7 @@ def test_map_figure_legends_and_titles():
     sim = simulate(problem.with_pitch(60))
     res.overlay = cm.overlay_stats(res, sim.t, np.degrees(sim.x[:, 2]), np.degrees(sim.x[:, 3]),
                                    label=sc.name + ", 60 deg, a long trajectory label")
-    fig = plots.map_figure(res, title=f"{sc.name}: {spec.describe()}")
+    fig = maps.map_figure(res, title=f"{sc.name}: {spec.describe()}")
     _texts_ok(fig)
     _legends_clear(fig)
 
@@ -144,7 +144,7 @@ def test_six_state_map_figure_titles():
     spec = cm.spec_from_problem(problem_from_scenario(sc), n_states=6)
     axes = [cm.parse_axis("-90:90:7n", "x3", "deg"), cm.parse_axis("-200:200:7n", "x4", "deg/s"),
             cm.parse_axis("-1e16:1e16:5n", "x6", "V")]
-    fig = plots.map_figure(cm.compute_map(spec, axes), title=f"{sc.name}: {spec.describe()}")
+    fig = maps.map_figure(cm.compute_map(spec, axes), title=f"{sc.name}: {spec.describe()}")
     _texts_ok(fig)
     _legends_clear(fig)
 
@@ -155,7 +155,7 @@ def test_sweep_figure_legend_and_title():
                (50, "coarse"), (45, "bisect"), (42.5, "bisect"), (43.8, "bisect"),
                (42.9, "bisect"), (43.0, "bisect"))]
     res = SweepResult(42.9, 43.0, 0, 50, 0.1, trials, note="a note on islands " * 8)
-    fig = plots.sweep_figure(res, title=LONG)
+    fig = sweep.sweep_figure(res, title=LONG)
     _texts_ok(fig)
     _legends_clear(fig)
 
@@ -201,7 +201,8 @@ def test_roa_figure_legend_and_title(tmp_path):
 
 
 def test_robot_log_figure_legends_beside_the_axes(tmp_path):
-    from twrctl.deploy.runlog import RunLog, log_figure, plot_log
+    from twrctl.deploy.runlog import RunLog
+    from twrctl.report.runlog import log_figure, plot_log
 
     t = np.arange(0, 2, 0.004)
     data = {"t": t, "pitch_deg": 3 * np.sin(7 * t), "rate_deg_s": 20 * np.cos(7 * t),

@@ -100,13 +100,13 @@ def test_study_interrupted_while_writing_says_which_outputs_exist(tmp_path, monk
     from typer.testing import CliRunner
 
     import badinput_corpus as bc
-    from twrctl.analysis import study as st
+    from twrctl.analysis.study import report
     from twrctl.cli.main import app
 
     def interrupted_plot(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(st, "plot", interrupted_plot)
+    monkeypatch.setattr(report, "plot", interrupted_plot)
     import yaml
     spec = {"name": "int", "base": str(bc.STUDY_BASE),
             "set": {"controller.kind": "lqr", "simulation.duration": 1.5},

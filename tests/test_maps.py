@@ -22,7 +22,7 @@ C_CP = cartpole.constants(CARTPOLE_PRESETS["thesis"])
 
 def twr_map(form, x4=1e5, n=81, kind="ctrb", **kw):
     spec = cm.MapSpec("twr", C_TWR, form, kind=kind, **kw)
-    axes = [cm.Axis("x3", -90, 90, n, "deg"), cm.Axis("x4", -x4, x4, n, "deg/s")]
+    axes = [cm.GridAxis("x3", -90, 90, n, "deg"), cm.GridAxis("x4", -x4, x4, n, "deg/s")]
     return cm.compute_map(spec, axes)
 
 
@@ -271,8 +271,8 @@ def test_six_state_rank_lost_at_thesis_red_stars():
 def test_six_state_model_AB_loses_rank_only_inside_the_switch_band():
     # Fig. 6.13(a): the red stars move to (-10 deg, -8.4e15) and (-10 deg, 8.6e15)
     spec = cm.MapSpec("twr", C_TWR, "AB", n_states=6)
-    axes = [cm.Axis("x3", -90, 90, 19, "deg"), cm.Axis("x4", -200, 200, 5, "deg/s"),
-            cm.Axis("x6", -1e16, 1e16, 11, "V")]
+    axes = [cm.GridAxis("x3", -90, 90, 19, "deg"), cm.GridAxis("x4", -200, 200, 5, "deg/s"),
+            cm.GridAxis("x6", -1e16, 1e16, 11, "V")]
     res = cm.compute_map(spec, axes)
     v3, v6 = axes[0].values(), axes[2].values()
     lost = res.data["rank"] < 6
@@ -303,7 +303,7 @@ def test_parse_axis_accepts_slices_and_hits_zero():
 
 def test_enormous_grid_refused_with_the_size_it_would_take():
     spec = cm.MapSpec("twr", C_TWR, "A")
-    axes = [cm.Axis("x3", -90, 90, 100001, "deg"), cm.Axis("x4", -1, 1, 100001, "deg/s")]
+    axes = [cm.GridAxis("x3", -90, 90, 100001, "deg"), cm.GridAxis("x4", -1, 1, 100001, "deg/s")]
     with pytest.raises(ValueError, match=r"would need about 2[67]\d\.\d GB"):
         cm.check_size(spec, axes, memory=16 << 30)
     cells, need, secs = cm.check_size(spec, cm.default_axes("twr", 5, "ctrb"), memory=1 << 30)
@@ -336,7 +336,7 @@ def test_save_and_load_round_trip(tmp_path):
 
     res = twr_map("B", n=21)
     res.overlay = cm.overlay_stats(res, np.arange(3.0), np.zeros(3), np.array([0, 5e4, 9e4]))
-    path = cm.save(tmp_path / "m.h5", res, attrs={"scenario_name": "probe"})
+    path = cm.write_map(tmp_path / "m.h5", res, attrs={"scenario_name": "probe"})
     with h5py.File(path) as h5:
         assert h5["grid/x3"].attrs["units"] == "deg"
         assert h5["grid/x4"].attrs["units"] == "deg/s"
@@ -345,7 +345,7 @@ def test_save_and_load_round_trip(tmp_path):
         assert h5.attrs["relative_tolerance"] == pytest.approx(10 * np.finfo(float).eps)
         assert h5.attrs["model_form"] == "B" and h5.attrs["n_states"] == 5
         assert h5["overlay/x4"][1] == 5e4
-    back = cm.load(path)
+    back = cm.read_map(path)
     for k in cm.FIELDS:
         np.testing.assert_array_equal(back.data[k], res.data[k])
     assert back.spec.form == "B" and [a.n for a in back.axes] == [21, 21]

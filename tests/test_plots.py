@@ -6,7 +6,7 @@ import pytest
 from PIL import Image
 
 from twrctl.analysis import ctrb as cm
-from twrctl.analysis import plots
+from twrctl.report import maps, sweep, traces
 from twrctl.analysis.sweep import max_angle
 from twrctl.io.scenario import load, resolved_dict
 from twrctl.io.trace import read_trace, write_trace
@@ -49,7 +49,7 @@ def two_traces(tmp_path_factory):
 
 
 def test_trace_panel_has_six_labelled_axes_in_degrees(two_traces):
-    fig = plots.traces_figure(two_traces)
+    fig = traces.traces_figure(two_traces)
     axes = fig.get_axes()
     assert len(axes) == 6
     titles = [a.get_title() for a in axes]
@@ -72,7 +72,7 @@ def test_trace_panel_has_six_labelled_axes_in_degrees(two_traces):
 
 
 def test_trace_png_is_a_real_picture_with_both_traces(two_traces, tmp_path):
-    out = plots.plot_traces(two_traces, tmp_path / "cmp.png", labels=["LQR", "freezing"])
+    out = traces.plot_traces(two_traces, tmp_path / "cmp.png", labels=["LQR", "freezing"])
     w, h, ink, colours = png_stats(out)
     assert (w, h) == (1760, 825)
     assert 0.03 < ink < 0.6 and colours > 50
@@ -82,15 +82,15 @@ def test_trace_png_is_a_real_picture_with_both_traces(two_traces, tmp_path):
 
 def test_trace_labels_must_match_and_plants_must_agree(two_traces):
     with pytest.raises(ValueError, match="2 traces"):
-        plots.traces_figure(two_traces, labels=["only one"])
+        traces.traces_figure(two_traces, labels=["only one"])
     sc, cp = run("cartpole-lqr.yaml")
     with pytest.raises(ValueError, match="different plants"):
-        plots.traces_figure([two_traces[0], cp])
+        traces.traces_figure([two_traces[0], cp])
 
 
 def test_cartpole_panel_uses_metres_and_newtons(tmp_path):
     _, res = run("cartpole-lqr.yaml")
-    fig = plots.traces_figure([res])
+    fig = traces.traces_figure([res])
     units = [a.get_ylabel() for a in fig.get_axes()]
     assert units == ["x1 [m]", "x3 [deg]", "u [N]", "x2 [m/s]", "x4 [deg/s]", "u [N]"]
 
@@ -98,7 +98,7 @@ def test_cartpole_panel_uses_metres_and_newtons(tmp_path):
 def test_soft_constraint_x6_gets_a_symlog_panel():
     _, res = run("twr-ev3-freezing-A.yaml", "saturation.kind=soft", "initial.pitch=14")
     assert res.x.shape[1] == 6
-    fig = plots.traces_figure([res], labels=["soft 14 deg"])
+    fig = traces.traces_figure([res], labels=["soft 14 deg"])
     axes = fig.get_axes()
     assert len(axes) == 7
     assert axes[6].get_yscale() == "symlog" and axes[6].get_ylabel() == "x6 [V]"
@@ -110,7 +110,7 @@ def test_decimate_keeps_every_peak():
     y = np.sin(40 * t)
     y[123457] = 50.0
     y[7] = -9.0
-    td, yd = plots.decimate(t, y, 2000)
+    td, yd = traces.decimate(t, y, 2000)
     assert len(td) <= 2002 and yd.max() == 50.0 and yd.min() == -9.0
     assert np.all(np.diff(td) > 0)
 
@@ -125,7 +125,7 @@ def test_map_figure_panels_axes_and_colour_bars(tmp_path):
     res = small_map("A")
     res.overlay = cm.overlay_stats(res, np.arange(3.0), np.array([0.0, 50, 80]),
                                    np.array([0.0, 5e4, 9e4]), label="probe")
-    fig = plots.map_figure(res)
+    fig = maps.map_figure(res)
     main = [a for a in fig.get_axes() if a.get_xlabel()]
     assert [a.get_xlabel() for a in main] == ["x3 pitch [deg]"] * 3
     assert [a.get_ylabel() for a in main] == ["x4 pitch rate [deg/s]"] * 3
@@ -135,7 +135,7 @@ def test_map_figure_panels_axes_and_colour_bars(tmp_path):
     title, foot = fig._suptitle.get_text(), fig._supxlabel.get_text()
     assert "Model A" in title  # the details go below the panels, not into the title
     assert "max(size) * eps(sigma_max)" in foot and "probe" in foot
-    out = plots.plot_map(res, tmp_path / "a.png")
+    out = maps.plot_map(res, tmp_path / "a.png")
     w, h, ink, colours = png_stats(out)
     assert (w, h) == (1980, 616) and ink > 0.3 and colours > 100
     assert has_colour(out, (253, 231, 37))  # viridis yellow: full rank
@@ -144,37 +144,37 @@ def test_map_figure_panels_axes_and_colour_bars(tmp_path):
 
 
 CLASS_RGB = {k: tuple(int(v[i:i + 2], 16) for i in (1, 3, 5))
-             for k, v in plots.CLASS_COLOURS.items()}
+             for k, v in maps.CLASS_COLOURS.items()}
 
 
 def test_structural_loss_is_drawn_in_its_own_colour(tmp_path):
-    out = plots.plot_map(small_map("C", n=21), tmp_path / "c.png")
+    out = maps.plot_map(small_map("C", n=21), tmp_path / "c.png")
     assert has_colour(out, CLASS_RGB["structural"])
     assert not has_colour(out, CLASS_RGB["numerical"], tol=10)
 
 
 def test_six_state_map_figure_has_volume_and_sections(tmp_path):
     res = small_map("A", n_states=6)
-    fig = plots.map_figure(res)
+    fig = maps.map_figure(res)
     names = [a.name for a in fig.get_axes()]
     assert "3d" in names
     titles = " | ".join(a.get_title() for a in fig.get_axes())
     for s in ("rank at x4 = 0 deg/s", "rank at x3 = 0 deg", "rank at x6 = 0 V",
               "sigma ratio at x4 = 0 deg/s"):
         assert s in titles
-    w, h, ink, colours = png_stats(plots.plot_map(res, tmp_path / "m6.png"))
+    w, h, ink, colours = png_stats(maps.plot_map(res, tmp_path / "m6.png"))
     assert (w, h) == (2420, 1100) and ink > 0.2
 
 
 def test_huge_maps_are_drawn_by_blocks_keeping_the_worst_cell():
     a = np.full((2500, 30), 5, dtype=np.int8)
     a[1234, 7] = 1
-    small = plots._coarsen(a, "min")
-    assert small.shape[0] <= plots.MAX_CELLS_PER_AXIS and small.min() == 1
+    small = maps._coarsen(a, "min")
+    assert small.shape[0] <= maps.MAX_CELLS_PER_AXIS and small.min() == 1
     cls = np.zeros((2500, 30), dtype=np.int8)
     cls[10, 3] = cm.NUMERICAL
     cls[2000, 4] = cm.STRUCTURAL
-    out = plots._coarsen(cls, "class")
+    out = maps._coarsen(cls, "class")
     assert set(np.unique(out)) == {cm.FULL, cm.NUMERICAL, cm.STRUCTURAL}
 
 
@@ -182,12 +182,12 @@ def test_sweep_plot_of_a_real_sweep(tmp_path):
     sc = load(THESIS / "cartpole-lqr.yaml")
     res = max_angle(problem_from_scenario(sc), lo=40, hi=46, tol=0.5, coarse_step=2, jobs=1)
     assert res.max_angle_deg == pytest.approx(42.5)  # thesis 42.9 at 0.1 deg
-    fig = plots.sweep_figure(res, title=sc.name)
+    fig = sweep.sweep_figure(res, title=sc.name)
     a1, a2 = fig.get_axes()
     assert a1.get_xlabel() == "initial pitch [deg]" and a2.get_ylabel() == "initial pitch [deg]"
     assert "stabilised" in [t.get_text() for t in a1.get_yticklabels()]
     assert "42.5 deg" in fig._suptitle.get_text()
-    out = plots.plot_sweep(res, tmp_path / "sweep.png")
+    out = sweep.plot_sweep(res, tmp_path / "sweep.png")
     w, h, ink, colours = png_stats(out)
     assert (w, h) == (1540, 528) and ink > 0.02
     assert has_colour(out, (26, 152, 80), min_pixels=20)  # stabilised markers

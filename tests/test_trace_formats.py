@@ -13,7 +13,7 @@ import xarray as xr
 import yaml
 from typer.testing import CliRunner
 
-from twrctl.analysis import plots
+from twrctl.report.traces import traces_figure
 from twrctl.cli.main import app
 from twrctl.io.scenario import load, resolved_dict
 from twrctl.io.trace import read_trace, write_trace
@@ -133,7 +133,7 @@ def test_old_traces_still_read_plot_and_export(traces, tmp_path):
     for key in ("time", "x", "u", "u_cmd", "K", "measured", "estimated"):
         np.testing.assert_array_equal(new[key], back[key])
     assert back["scenario"] == new["scenario"]
-    fig = plots.traces_figure([old, traces["lqg"]])
+    fig = traces_figure([old, traces["lqg"]])
     assert len(fig.get_axes()[1].get_lines()) == 2
     r = runner.invoke(app, ["controllability-map", str(THESIS / "twr-ev3-lqg.yaml"),
                             "--overlay", str(old), "--x3", "-90:90:10", "--x4=-1e5:1e5:5n",

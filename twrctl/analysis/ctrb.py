@@ -39,10 +39,11 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
+from ..io import map_h5
+from ..io.map_h5 import CLASS_NAMES
 from ..models import cartpole, soft, twr
 
-FULL, NUMERICAL, STRUCTURAL, EXACT, UNDEFINED = range(5)
-CLASS_NAMES = ("full", "numerical", "structural", "exact", "undefined")
+FULL, NUMERICAL, STRUCTURAL, EXACT, UNDEFINED = range(5)  # the codes of map_h5.CLASS_NAMES
 CLASS_HELP = {
     "full": "rank = n by the tolerance rule",
     "numerical": "exactly full rank; the tolerance, swamped by the size of A(x), loses it",
@@ -63,7 +64,7 @@ CHUNK = 32768
 # ------------------------------------------------------------------ grids
 
 @dataclass(frozen=True)
-class Axis:
+class GridAxis:
     """A uniform grid of ``n`` values of one state, in display units (deg, deg/s, V)."""
 
     name: str  # "x3" | "x4" | "x6"
@@ -87,21 +88,18 @@ class Axis:
         return f"{self.lo:g}:{self.hi:g}:{self.n}n"
 
 
-def axis_key(a: "Axis") -> str:
+def axis_key(a: "GridAxis") -> str:
     """The JSON key of an axis, with its unit: x3_deg, x4_deg_s, x6_V."""
     return f"{a.name}_{a.units.replace('/', '_')}"
 
 
-LABELS = {"x3": "x3 pitch", "x4": "x4 pitch rate", "x6": "x6 soft-constraint state"}
-
-
-def parse_axis(text: str, name: str, units: str) -> Axis:
-    """``"lo:hi:step"`` or ``"lo:hi:Nn"`` (:mod:`twrctl.io.ranges`) -> :class:`Axis`;
+def parse_axis(text: str, name: str, units: str) -> GridAxis:
+    """``"lo:hi:step"`` or ``"lo:hi:Nn"`` (:mod:`twrctl.io.ranges`) -> :class:`GridAxis`;
     ValueError with a message for the user."""
     from ..io.ranges import parse_range
 
     r = parse_range(text, f"--{name}", units)
-    return Axis(name, r.lo, r.hi, r.n, units)
+    return GridAxis(name, r.lo, r.hi, r.n, units)
 
 
 # default grids: the thesis's ranges (appendix A.6.1-A.6.6), 401 points (61 in 3-D)
@@ -118,12 +116,12 @@ _DEFAULTS = {
 
 
 def default_axes(system: str, n_states: int, kind: str, n2: int = 401,
-                 n3: int = 61) -> list[Axis]:
+                 n3: int = 61) -> list[GridAxis]:
     r3, r4, r6 = _DEFAULTS[(system, n_states, kind)]
     n = n2 if r6 is None else n3
-    axes = [Axis("x3", *r3, n, "deg"), Axis("x4", *r4, n, "deg/s")]
+    axes = [GridAxis("x3", *r3, n, "deg"), GridAxis("x4", *r4, n, "deg/s")]
     if r6 is not None:
-        axes.append(Axis("x6", *r6, n, "V"))
+        axes.append(GridAxis("x6", *r6, n, "V"))
     return axes
 
 
@@ -500,7 +498,7 @@ def evaluate_points(spec: MapSpec, x3_deg, x4_deg, x6=None) -> dict:
 @dataclass
 class MapResult:
     spec: MapSpec
-    axes: list[Axis]
+    axes: list[GridAxis]
     data: dict  # FIELDS -> arrays of shape (n3, n4[, n6])
     seconds: float = 0.0
     overlay: dict | None = None
@@ -554,7 +552,7 @@ class MapResult:
         return float(np.broadcast_to(v.reshape(shape), bad.shape)[bad].min())
 
 
-def estimate(spec: MapSpec, axes: list[Axis]) -> tuple[int, int, float]:
+def estimate(spec: MapSpec, axes: list[GridAxis]) -> tuple[int, int, float]:
     """(cells, bytes held, seconds) a map would take."""
     cells = int(np.prod([a.n for a in axes], dtype=object))
     r, c = spec.matrix_shape()
@@ -585,7 +583,7 @@ def human_bytes(b: float) -> str:
     return f"{b:.1f} PB"
 
 
-def check_size(spec: MapSpec, axes: list[Axis], memory: int | None = None,
+def check_size(spec: MapSpec, axes: list[GridAxis], memory: int | None = None,
                fraction: float = 0.5) -> tuple[int, int, float]:
     """Refuse a grid whose results would not fit in ``fraction`` of the free memory."""
     cells, need, secs = estimate(spec, axes)
@@ -608,7 +606,7 @@ def _duration(s: float) -> str:
     return f"{s / 3600:.1f} h"
 
 
-def compute_map(spec: MapSpec, axes: list[Axis], progress=None) -> MapResult:
+def compute_map(spec: MapSpec, axes: list[GridAxis], progress=None) -> MapResult:
     """Evaluate every cell of the grid (x3 [deg], x4 [deg/s][, x6 [V]]), in chunks."""
     import time
 
@@ -692,121 +690,62 @@ def overlay_stats(result: MapResult, t, x3_deg, x4_deg, x6=None, label: str = ""
 
 # ------------------------------------------------------------------ files
 
-_UNITS = {"rank": "1", "rank_exact": "1", "rank_structural": "1", "sigma_ratio": "1",
-          "sigma_max": "state units of the test matrix", "tolerance": "as sigma_max",
-          "cls": "class code"}
-_DESC = {
-    "rank": "rank by the tolerance rule (attribute tolerance_rule), as MATLAB rank(ctrb(A,B))",
-    "rank_exact": "rank over the rationals of the test matrix of the floating-point A(x), "
-                  "B(x) (GF(p) arithmetic, no tolerance)",
-    "rank_structural": "generic rank of the zero pattern of A(x), B(x) (and C)",
-    "sigma_ratio": "smallest over largest singular value of the test matrix",
-    "sigma_max": "largest singular value of the test matrix",
-    "tolerance": "absolute tolerance used by the rank rule",
-    "cls": "0 full, 1 numerical, 2 structural, 3 exact, 4 undefined (attribute classes)",
-}
-
-
-def save(path, result: MapResult, attrs: dict | None = None) -> Path:
-    """Write a map to HDF5 atomically: /grid/<axis>, one dataset per field, /overlay."""
-    import h5py
-
+def write_map(path, result: MapResult, attrs: dict | None = None) -> Path:
+    """Write a map to HDF5 atomically (:mod:`twrctl.io.map_h5`): what was mapped and how,
+    the grid, one dataset per field, the overlay; ``attrs`` are added to the file's."""
     from .. import __version__
-    from ..io.atomic import atomic_path
 
-    path = Path(path)
     spec = result.spec
-    with atomic_path(path, suffix=".h5.tmp") as tmp, h5py.File(tmp, "w") as h5:
-        h5.attrs.update({
-            "twrctl_version": __version__,
-            "created": _dt.datetime.now(_dt.timezone.utc).isoformat(),
-            "kind": spec.kind, "system": spec.system, "model_form": spec.form,
-            "switch_angle_deg": spec.switch_deg, "n_states": spec.n_states,
-            "full_rank": spec.n_states, "description": spec.describe(),
-            "tolerance_rule": spec.tolerance_rule(),
-            "relative_tolerance": spec.relative_tolerance(),
-            "rtol": np.nan if spec.rtol is None else spec.rtol,
-            "outputs": json.dumps(None if spec.outputs is None
-                                  else [i + 1 for i in spec.outputs]),
-            "C": spec.C() if spec.kind == "obsv" else np.zeros((0, spec.n_states)),
-            "vmax": spec.vmax, "phi_variant": spec.phi_variant,
-            "model_constants": spec.const,
-            "classes": json.dumps(dict(enumerate(CLASS_NAMES))),
-            "class_help": json.dumps(CLASS_HELP),
-            "summary": json.dumps(result.summary()),
-        })
-        for k, v in (attrs or {}).items():
-            h5.attrs[k] = v
-        g = h5.create_group("grid")
-        scales = []
-        for ax in result.axes:
-            ds = g.create_dataset(ax.name, data=ax.values())
-            ds.attrs["units"] = ax.units
-            ds.attrs["description"] = LABELS[ax.name] + f" ({ax.text()})"
-            ds.make_scale(ax.name)  # xarray (h5netcdf): the fields' coordinates
-            h5[ax.name] = ds  # a hard link beside the fields, no copy
-            scales.append(ds)
-        for k in FIELDS:
-            name = "class" if k == "cls" else k
-            ds = h5.create_dataset(name, data=result.data[k], compression="gzip",
-                                   compression_opts=4, shuffle=True)
-            ds.attrs["units"] = _UNITS[k]
-            ds.attrs["description"] = _DESC[k]
-            ds.attrs["dims"] = ",".join(a.name for a in result.axes)
-            for i, sc in enumerate(scales):
-                ds.dims[i].attach_scale(sc)
-        if result.overlay is not None:
-            ov = result.overlay
-            go = h5.create_group("overlay")
-            for k, v in ov.items():
-                if k in ("t", "coords", "deficient"):
-                    continue
-                go.attrs[k] = json.dumps(v) if isinstance(v, dict) else (
-                    np.nan if v is None else v)
-            ds = go.create_dataset("time", data=ov["t"])
-            ds.attrs["units"] = "s"
-            for ax, v in zip(result.axes, ov["coords"]):
-                ds = go.create_dataset(ax.name, data=v)
-                ds.attrs["units"] = ax.units
-            ds = go.create_dataset("deficient", data=ov["deficient"].astype(np.int8))
-            ds.attrs["units"] = "1"
-            ds.attrs["description"] = "1 where the pair at the sample itself is rank deficient"
-    return path
+    head = {
+        "twrctl_version": __version__,
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(),
+        "kind": spec.kind, "system": spec.system, "model_form": spec.form,
+        "switch_angle_deg": spec.switch_deg, "n_states": spec.n_states,
+        "full_rank": spec.n_states, "description": spec.describe(),
+        "tolerance_rule": spec.tolerance_rule(),
+        "relative_tolerance": spec.relative_tolerance(),
+        "rtol": np.nan if spec.rtol is None else spec.rtol,
+        "outputs": json.dumps(None if spec.outputs is None
+                              else [i + 1 for i in spec.outputs]),
+        "C": spec.C() if spec.kind == "obsv" else np.zeros((0, spec.n_states)),
+        "vmax": spec.vmax, "phi_variant": spec.phi_variant,
+        "model_constants": spec.const,
+        "classes": json.dumps(dict(enumerate(CLASS_NAMES))),
+        "class_help": json.dumps(CLASS_HELP),
+        "summary": json.dumps(result.summary()),
+    }
+    return map_h5.write_map(path, {**head, **(attrs or {})},
+                            [(a.name, a.values(), a.units, a.text()) for a in result.axes],
+                            {k: result.data[k] for k in FIELDS}, result.overlay)
 
 
-def load(path) -> MapResult:
-    """Read a map written by :func:`save` (the spec's numbers, grid and fields)."""
-    import h5py
-
-    with h5py.File(path, "r") as h5:
-        a = h5.attrs
-        outputs = json.loads(a["outputs"])
-        rtol = float(a["rtol"])
-        spec = MapSpec(system=str(a["system"]), const=np.asarray(a["model_constants"]),
-                       form=str(a["model_form"]), switch_deg=float(a["switch_angle_deg"]),
-                       n_states=int(a["n_states"]), kind=str(a["kind"]),
-                       outputs=None if outputs is None else tuple(i - 1 for i in outputs),
-                       vmax=float(a["vmax"]), phi_variant=str(a["phi_variant"]),
-                       rtol=None if math.isnan(rtol) else rtol)
-        axes = []
-        for name in ("x3", "x4", "x6"):
-            if name in h5["grid"]:
-                v = h5["grid"][name][()]
-                axes.append(Axis(name, float(v[0]), float(v[-1]), len(v),
-                                 str(h5["grid"][name].attrs["units"])))
-        data = {k: h5["class" if k == "cls" else k][()] for k in FIELDS}
-        overlay = None
-        if "overlay" in h5:
-            go = h5["overlay"]
-            overlay = {k: go.attrs[k] for k in go.attrs}
-            overlay["t"] = go["time"][()]
-            overlay["coords"] = [go[ax.name][()] for ax in axes if ax.name in go]
-            overlay["deficient"] = go["deficient"][()].astype(bool)
-        meta = {k: a[k] for k in a}
-    return MapResult(spec, axes, data, overlay=overlay, meta=meta)
+def read_map(path) -> MapResult:
+    """Read a map written by :func:`write_map` (the spec's numbers, grid and fields);
+    an InputError naming the file when it is not a complete map."""
+    f = map_h5.read_map(path, FIELDS)
+    try:
+        return _map_result(f)
+    except (KeyError, ValueError, TypeError, IndexError) as exc:
+        raise map_h5.MapFileError(f"{path}: not a complete twrctl map "
+                                  f"({type(exc).__name__}: {exc})") from None
 
 
-__all__ = ["Axis", "MapSpec", "MapResult", "parse_axis", "default_axes", "spec_from_problem",
+def _map_result(f: dict) -> MapResult:
+    a = f["attrs"]
+    outputs = json.loads(a["outputs"])
+    rtol = float(a["rtol"])
+    spec = MapSpec(system=str(a["system"]), const=np.asarray(a["model_constants"]),
+                   form=str(a["model_form"]), switch_deg=float(a["switch_angle_deg"]),
+                   n_states=int(a["n_states"]), kind=str(a["kind"]),
+                   outputs=None if outputs is None else tuple(i - 1 for i in outputs),
+                   vmax=float(a["vmax"]), phi_variant=str(a["phi_variant"]),
+                   rtol=None if math.isnan(rtol) else rtol)
+    axes = [GridAxis(name, float(v[0]), float(v[-1]), len(v), units)
+            for name, v, units in f["grid"]]
+    return MapResult(spec, axes, f["fields"], overlay=f["overlay"], meta=a)
+
+
+__all__ = ["GridAxis", "MapSpec", "MapResult", "parse_axis", "default_axes", "spec_from_problem",
            "ctrb", "obsv", "svd_rank", "exact_rank", "structural_rank", "augment_grid",
-           "compute_map", "evaluate_points", "overlay_stats", "check_size", "save", "load",
+           "compute_map", "evaluate_points", "overlay_stats", "check_size", "write_map", "read_map",
            "CLASS_NAMES"]

@@ -196,110 +196,37 @@ def contour_lines(pitches, rates, stab) -> list[np.ndarray]:
 
 
 def write_roa(path: Path, maps: list[RoaMap], command: str = "") -> None:
-    """HDF5: the grid (with units), one group per map: verdict codes, decision times,
-    the boundary per rate and the contour polylines."""
+    """HDF5 (:mod:`twrctl.io.roa_h5`): the grid (with units), one group per map: verdict
+    codes, decision times, the boundary per rate and the contour polylines."""
     import datetime as _dt
 
-    import h5py
-    import yaml
-
-    from ..io.atomic import atomic_path
+    from ..io.roa_h5 import RoaMapData, write_roa as write
 
     m0 = maps[0]
-    with atomic_path(path, suffix=".h5.tmp") as tmp, h5py.File(tmp, "w") as f:
-        pitch = f.create_dataset("pitch_deg", data=m0.pitch_deg)
-        pitch.attrs.update(units="deg", description="initial body pitch x3(0), columns")
-        rate = f.create_dataset("rate_deg_s", data=m0.rate_deg_s)
-        rate.attrs.update(units="deg/s", description="initial pitch rate x4(0), rows")
-        pitch.make_scale("pitch_deg")  # xarray (h5netcdf): the maps' coordinates
-        rate.make_scale("rate_deg_s")
-        f.attrs.update(codes=json.dumps({str(k): v for k, v in NAMES.items()}),
-                       twrctl_version=code_version(), command=command,
-                       created=_dt.datetime.now(_dt.timezone.utc).isoformat())
-        for k, m in enumerate(maps):
-            g = f.create_group(f"maps/{k}")
-            g["pitch_deg"], g["rate_deg_s"] = pitch, rate  # hard links, no copies
-            g.attrs.update(name=m.name, source=m.source,
-                           scenario=yaml.safe_dump(m.scenario, sort_keys=False),
-                           scenario_json=json.dumps(m.scenario, default=str),
-                           stabilised_fraction=float(m.stabilised.mean()))
-            d = g.create_dataset("verdict", data=m.verdict, compression="gzip")
-            d.attrs.update(units="1", description="verdict code per (rate, pitch); codes "
-                                                  "in the file attribute 'codes'")
-            d.dims[0].attach_scale(rate)
-            d.dims[1].attach_scale(pitch)
-            d = g.create_dataset("verdict_time", data=m.time_s, compression="gzip")
-            d.attrs.update(units="s", description="when the verdict was decided")
-            d.dims[0].attach_scale(rate)
-            d.dims[1].attach_scale(pitch)
-            g["boundary/rate_deg_s"] = rate
-            lo, hi = m.boundary()
-            for name, v in (("pitch_min_deg", lo), ("pitch_max_deg", hi)):
-                d = g.create_dataset(f"boundary/{name}", data=v)
-                d.attrs.update(units="deg", description="per rate: the edge of the "
-                               "stabilised run of pitches around 0 (NaN: none)")
-                d.dims[0].attach_scale(rate)
-            for c, line in enumerate(m.contours()):
-                d = g.create_dataset(f"boundary/contour/{c}", data=line)
-                d.attrs.update(units="deg, deg/s", description="0.5 contour of the "
-                               "stabilised set: columns pitch, rate")
-
-
-def saturation_text(scenario: dict) -> str:
-    """"hard 8.3 V", "no input constraint" ... from a resolved scenario."""
-    sat = scenario.get("saturation") or {}
-    if sat.get("kind", "none") == "none":
-        return "no input constraint"
-    unit = "V" if scenario.get("plant", {}).get("system") == "twr" else "N"
-    vmax = sat.get("vmax")
-    return f"{sat['kind']} {vmax:g} {unit}" if vmax is not None else f"{sat['kind']} (motor's limit)"
+    data = []
+    for m in maps:
+        lo, hi = m.boundary()
+        data.append(RoaMapData(m.name, m.source, m.verdict, m.time_s, lo, hi, m.contours(),
+                               float(m.stabilised.mean()), m.scenario))
+    write(path, m0.pitch_deg, m0.rate_deg_s, data,
+          {"codes": json.dumps({str(k): v for k, v in NAMES.items()}),
+           "twrctl_version": code_version(), "command": command,
+           "created": _dt.datetime.now(_dt.timezone.utc).isoformat()})
 
 
 def plot_roa(path: Path, maps: list[RoaMap], title: str | None = None) -> None:
-    """The first map's verdicts as coloured cells; every map's boundary on top."""
-    from .plots import save_figure
+    """The first map's verdicts as coloured cells; every map's boundary on top
+    (:mod:`twrctl.report.roa`)."""
+    from ..report.roa import plot_roa as draw
 
-    save_figure(roa_figure(maps, title), path)
+    draw(path, maps, NAMES, COLOURS, title)
 
 
 def roa_figure(maps: list[RoaMap], title: str | None = None):
     """The figure of :func:`plot_roa` (legend below the map, title at most two lines)."""
-    import matplotlib
+    from ..report.roa import roa_figure as figure
 
-    matplotlib.rcParams["text.parse_math"] = False  # names and labels are user text
-    from matplotlib.colors import BoundaryNorm, ListedColormap
-    from matplotlib.patches import Patch
-
-    from .plots import fit_text, legend_below, new_figure
-
-    m0 = maps[0]
-    order = [ERROR, 0, 1, 2, 3]
-    cmap = ListedColormap([COLOURS[c] for c in order])
-    norm = BoundaryNorm([c - 0.5 for c in order] + [order[-1] + 0.5], cmap.N)
-    fig = new_figure(7.5, 6.6)
-    ax = fig.subplots()
-    ax.pcolormesh(m0.pitch_deg, m0.rate_deg_s, m0.verdict, cmap=cmap, norm=norm,
-                  shading="nearest", alpha=0.85)
-    handles = [Patch(color=COLOURS[c], label=f"{NAMES[c]} ({m0.name})" if c == 0
-                     else NAMES[c]) for c in order if (m0.verdict == c).any()]
-    styles = ["k-", "b--", "m-.", "c:"]
-    for k, m in enumerate(maps):
-        lines = m.contours()
-        for c, line in enumerate(lines):
-            ax.plot(line[:, 0], line[:, 1], styles[k % len(styles)], lw=2,
-                    label=f"boundary: {m.name}, {saturation_text(m.scenario)}"
-                    if c == 0 else None)
-        if not lines:
-            ax.plot([], [], styles[k % len(styles)], lw=2,
-                    label=f"boundary: {m.name} (none inside the grid)")
-    ax.set_xlabel("initial pitch x3(0) [deg]")
-    ax.set_ylabel("initial pitch rate x4(0) [deg/s]")
-    ax.set_title(fit_text(title or f"Region of attraction: {m0.name}, "
-                          f"{saturation_text(m0.scenario)}", fig.get_figwidth() * 0.85, 10),
-                 fontsize=10)
-    line_handles, _ = ax.get_legend_handles_labels()
-    legend_below(ax, handles=handles + line_handles, fontsize=7, ncol=2)
-    return fig
+    return figure(maps, NAMES, COLOURS, title)
 
 
 def grid_cells_ok(pitches, rates, max_cells: int = MAX_CELLS, force: bool = False) -> str | None:

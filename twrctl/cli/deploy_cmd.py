@@ -315,7 +315,8 @@ def ev3(
             summary.update(exit_code=rc, stop=outcome.meaning,
                            stop_button=outcome.stop_button)
         if fetch_log:
-            from ..deploy.runlog import plot_log, read_log
+            from ..deploy.runlog import read_log
+            from ..report.runlog import plot_log
 
             path = dep.fetch_log(sess, layout, log_dir)
             log = read_log(path)
@@ -369,14 +370,14 @@ def _note_default_timing(period_s: float, say) -> None:
 
 def _brick_profile(host: str, path: Path | None, ignore: bool, probing: bool):
     """(path, BrickProfile) to use, or None."""
-    from ..deploy.profile import default_path, load
+    from ..deploy.profile import default_path, read_profile
 
     if probing or ignore:
         return None
     if path is not None:
-        return path, load(path)
+        return path, read_profile(path)
     p = default_path(host)
-    return (p, load(p)) if p.exists() else None
+    return (p, read_profile(p)) if p.exists() else None
 
 
 def _probe(sess, layout, host, path, options, quiet, summary, dep) -> None:

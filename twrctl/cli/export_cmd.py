@@ -14,11 +14,10 @@ def _variables(path: Path) -> dict:
     from ..io.matlab import hdf5_variables, table_variables, trace_variables
 
     if path.suffix.lower() in (".h5", ".hdf5"):
-        import h5py
+        from ..io.h5kind import h5_kind
 
+        is_trace = h5_kind(path) == "trace"
         try:
-            with h5py.File(path, "r") as h5:
-                is_trace = "system" in h5.attrs and "states" in h5 and "time" in h5
             return trace_variables(path) if is_trace else hdf5_variables(path)
         except (OSError, KeyError) as exc:
             raise UserError(f"{path}: cannot read this HDF5 file ({exc})") from None

@@ -297,7 +297,7 @@ def sweep_angle(
         data["thesis_max_angle_deg"] = sc.reference.max_angle_deg
     data["output"] = str(out)
     if figure is not None:
-        from ..analysis.plots import plot_sweep
+        from ..report.sweep import plot_sweep
         plot_sweep(res, figure, title=sc.name)
         data["figure"] = str(figure)
     write_text(out, dumps("sweep-angle", data, indent=2))

@@ -11,7 +11,6 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from ..io.messages import InputError
 from .jsondoc import emit
 from .main import ForceOpt, SetOpt, UserError, app, console, guarded, load_scenario
 from .options import (FigureOpt, GridOpt, HiddenAlias, MapStates, alias, check_figure,
@@ -31,47 +30,11 @@ def parse_outputs(text: str | None) -> tuple[int, ...] | None:
     return out
 
 
-def _sections(d: dict | None, keys=("plant", "design", "model")) -> dict:
-    return {k: (d or {}).get(k) for k in keys}
-
-
-def check_trace(trace: dict, sc, path: Path) -> None:
-    """Refuse a trace of another plant or model form than the map's scenario."""
-    from ..io.scenario import ScenarioError, resolved_dict, validate
-
-    if trace["system"] != sc.plant.system:
-        raise UserError(f"{path}: the trace is of the {trace['system']} but the map is of the "
-                        f"{sc.plant.system}; overlay a trace of the same plant")
-    raw = trace.get("scenario")
-    if not isinstance(raw, dict):
-        raise UserError(f"{path}: the trace has no scenario attribute, so its plant and "
-                        "model cannot be checked against the map's")
-    try:
-        theirs = _sections(resolved_dict(validate(raw, source=str(path))))
-    except ScenarioError:
-        theirs = _sections(raw)  # written by another version: compare what is there
-    ours = _sections(resolved_dict(sc))
-    for key, what in (("model", "model form"), ("plant", "plant"), ("design", "design model")):
-        if theirs[key] != ours[key] and theirs[key] is not None:
-            raise UserError(
-                f"{path}: the trace's {what} differs from the map's ({key}: trace "
-                f"{json.dumps(theirs[key])}, map {json.dumps(ours[key])}); "
-                "map the trace's own scenario instead")
-
-
 def _trajectory_from_trace(path: Path, sc) -> tuple:
-    from ..io.trace import read_trace
+    from ..io.tracecheck import check_trace_matches, read_trace_file
 
-    try:
-        tr = read_trace(path)
-    except FileNotFoundError:
-        raise UserError(f"{path}: file not found") from None
-    except InputError:
-        raise
-    except (OSError, KeyError, ValueError) as exc:
-        raise UserError(f"{path}: not a twrctl HDF5 trace ({type(exc).__name__}: "
-                        f"{exc})") from None
-    check_trace(tr, sc, path)
+    tr = read_trace_file(path)
+    check_trace_matches(tr, sc, path)
     label = (tr.get("scenario") or {}).get("name") or path.stem
     return tr["time"], tr["x"], label
 
@@ -195,8 +158,8 @@ def controllability_map(
     apart as numerical (tolerance swamped by the size of A(x)) or structural.
     """
     from ..analysis import ctrb as cm
-    from ..analysis.plots import plot_map
     from ..io.scenario import resolved_dict
+    from ..report.maps import plot_map
     from ..sim.setup import problem_from_scenario
 
     figure = check_figure(alias(figure, png, "--png", "--figure"))
@@ -260,7 +223,7 @@ def controllability_map(
     import yaml
 
     resolved = resolved_dict(sc)
-    cm.save(out, result, attrs={"scenario": yaml.safe_dump(resolved, sort_keys=False),
+    cm.write_map(out, result, attrs={"scenario": yaml.safe_dump(resolved, sort_keys=False),
                                 "scenario_json": json.dumps(resolved, default=str),
                                 "scenario_name": sc.name, "scenario_file": str(scenario)})
     files = [out]

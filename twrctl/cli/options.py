@@ -67,7 +67,7 @@ def alias(new_value, old_value, old: str, new: str):
 
 def check_figure(path: Path | None, option: str = "--figure") -> Path | None:
     """Refuse a picture path whose suffix names no format, before any work."""
-    from ..analysis.plots import FigureFormatError, figure_format
+    from ..report.figures import FigureFormatError, figure_format
     from .main import UserError
 
     if path is not None:

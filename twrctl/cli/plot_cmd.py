@@ -8,27 +8,7 @@ import typer
 
 from rich.markup import escape
 
-from ..io.messages import InputError
 from .main import UserError, app, console, guarded
-
-
-def file_kind(path: Path) -> str:
-    """"trace" or "map" for a twrctl HDF5 file; UserError for anything else."""
-    import h5py
-
-    from ..io.targets import check_input
-
-    check_input(path, "trace or map (HDF5)")
-    try:
-        with h5py.File(path, "r") as h5:
-            if h5.attrs.get("kind") in ("ctrb", "obsv") and "grid" in h5:
-                return "map"
-            if "system" in h5.attrs and "states" in h5 and "time" in h5:
-                return "trace"
-    except OSError:
-        raise UserError(f"{path}: not an HDF5 file") from None
-    raise UserError(f"{path}: neither a trace (from 'twrctl simulate') nor a map (from "
-                    "'twrctl controllability-map')")
 
 
 def default_output(paths: list[Path]) -> Path:
@@ -57,47 +37,28 @@ def plot(
     (linear controllers dashed, as in thesis Figs. 6.34-6.37); x6 of a soft
     constraint appears on a symmetric-log axis.
     """
-    from ..analysis.plots import plot_map, plot_traces
-    from .options import check_figure
-
+    from ..io.h5kind import expect_kind
     from ..io.targets import check_output
+    from .options import check_figure
 
     check_figure(output, "-o")
     out = check_output(output or default_output(files))
-    kinds = [file_kind(p) for p in files]
+    kinds = [expect_kind(p, ("trace", "map")) for p in files]
     if "map" in kinds:
         if len(files) > 1:
             raise UserError("a map is plotted on its own: give one map file, or traces only")
-        from ..analysis import ctrb as cm
-        from ..io.tracecheck import check_map_file
+        from ..analysis.ctrb import read_map
+        from ..report.maps import plot_map
 
-        check_map_file(files[0], str(files[0]))
-        try:
-            result = cm.load(files[0])
-        except (KeyError, ValueError, TypeError, IndexError, OSError) as exc:
-            raise UserError(f"{files[0]}: not a complete twrctl map ({type(exc).__name__}: "
-                            f"{exc})") from None
-        plot_map(result, out, title=title)
+        plot_map(read_map(files[0]), out, title=title)
         console.print(f"map drawn to {escape(str(out))}", highlight=False)
         return
     if labels and len(labels) != len(files):
         raise UserError(f"--label: {len(labels)} labels for {len(files)} traces")
-    from ..io.trace import read_trace
+    from ..io.tracecheck import check_same_plant, read_trace_file
+    from ..report.traces import plot_traces
 
-    traces = []
-    for p in files:
-        try:
-            tr = read_trace(p)
-        except InputError:
-            raise
-        except (OSError, KeyError, ValueError) as exc:
-            raise UserError(f"{p}: cannot read the trace ({type(exc).__name__}: "
-                            f"{exc})") from None
-        tr["path"] = str(p)
-        traces.append(tr)
-    systems = {tr["system"] for tr in traces}
-    if len(systems) > 1:
-        which = ", ".join(f"{p} ({tr['system']})" for p, tr in zip(files, traces))
-        raise UserError(f"traces of different plants cannot share axes: {which}")
+    traces = [read_trace_file(p) for p in files]
+    check_same_plant(traces, files)
     plot_traces(traces, out, labels=labels or None, title=title)
     console.print(f"{len(traces)} trace(s) plotted to {escape(str(out))}", highlight=False)

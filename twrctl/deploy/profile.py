@@ -70,7 +70,8 @@ def parse(text: str, source: str) -> BrickProfile:
         raise DeployError(f"{source}: not a brick profile (not valid JSON: {exc})") from None
 
 
-def load(path: Path) -> BrickProfile:
+def read_profile(path: Path) -> BrickProfile:
+    """The brick profile in the JSON file at ``path``; DeployError naming the file."""
     try:
         text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:

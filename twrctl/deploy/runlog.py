@@ -1,4 +1,4 @@
-"""Run logs of the on-robot program: read them and plot them.
+"""Run logs of the on-robot program: read them (the figure is :mod:`twrctl.report.runlog`).
 
 A log is CSV: ``# twrctl-ev3-log 1 {header json}``, the column names, one row
 per loop (t, dt, late, busy [s]; pitch [deg], rate [deg/s], wheel [deg],
@@ -68,37 +68,3 @@ def read_log(path: str | Path) -> RunLog:
             rows.append([float(v) for v in ln.split(",")])
     arr = np.array(rows, dtype=float).reshape(-1, len(cols))
     return RunLog(path, header, {c: arr[:, k] for k, c in enumerate(cols)}, stop, notes)
-
-
-def plot_log(log: RunLog, png: str | Path) -> Path:
-    """States, voltage and loop timing of one run, as a picture (format from the suffix)."""
-    from ..analysis.plots import save_figure
-
-    return save_figure(log_figure(log), png, dpi=100)
-
-
-def log_figure(log: RunLog):
-    """The figure of :func:`plot_log` (legends beside the axes, never over the data)."""
-    from ..analysis.plots import legend_right, new_figure, suptitle
-
-    d = log.data
-    t = d["t"]
-    fig = new_figure(9.5, 9)
-    ax = fig.subplots(4, 1, sharex=True)
-    ax[0].plot(t, d["pitch_deg"], label="pitch [deg]")
-    ax[0].plot(t, d["rate_deg_s"] / 10, label="pitch rate [10 deg/s]", lw=0.8)
-    ax[1].plot(t, d["wheel_deg"], label="wheel [deg]")
-    ax[1].plot(t, d["wheel_rate_deg_s"] / 10, label="wheel rate [10 deg/s]", lw=0.8)
-    ax[2].plot(t, d["u_v"], label="u [V]")
-    ax[2].plot(t, d["battery_v"], label="battery [V]")
-    ax[3].plot(t, d["dt"] * 1e3, label="dt [ms]", lw=0.8)
-    ax[3].plot(t, d["busy"] * 1e3, label="busy [ms]", lw=0.8)
-    if log.header.get("period_s"):
-        ax[3].axhline(log.header["period_s"] * 1e3, color="k", ls=":", label="period")
-    for a in ax:
-        legend_right(a)
-        a.grid(alpha=0.3)
-    ax[-1].set_xlabel("time [s]")
-    sha = str(log.header.get("table_sha256", ""))[:12]
-    suptitle(fig, f"{log.path.name}: table {sha}, stop: {log.reason}", fontsize=10)
-    return fig

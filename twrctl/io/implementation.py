@@ -66,7 +66,6 @@ Seconds = Annotated[float, BeforeValidator(_seconds)]
 Resolution = Annotated[float, non_negative("(0 = no quantisation)")]
 
 
-_Strict = StrictModel
 
 
 def _axis_in(v: Any) -> Any:
@@ -86,7 +85,7 @@ def _axis_in(v: Any) -> Any:
     return v
 
 
-class AxisSpec(_Strict):
+class TableAxisSpec(StrictModel):
     """One table axis in degrees (pitch) or deg/s (pitch rate); must contain 0."""
 
     lo: float
@@ -94,7 +93,7 @@ class AxisSpec(_Strict):
     step: float
 
     @model_validator(mode="after")
-    def _check(self) -> "AxisSpec":
+    def _check(self) -> "TableAxisSpec":
         check_axis(self.lo, self.hi, self.step)
         return self
 
@@ -102,20 +101,20 @@ class AxisSpec(_Strict):
         return (self.lo, self.hi, self.step)
 
 
-Axis = Annotated[AxisSpec, BeforeValidator(_axis_in)]
+TableAxis = Annotated[TableAxisSpec, BeforeValidator(_axis_in)]
 
 
-class GridSpec(_Strict):
+class GridSpec(StrictModel):
     """The lookup-table grid; defaults to the thesis's (appendix A.6.14)."""
 
-    x3: Axis = AxisSpec(lo=-20, hi=20, step=1)  # pitch [deg]
-    x4: Axis = AxisSpec(lo=-130, hi=130, step=5)  # pitch rate [deg/s]
+    x3: TableAxis = TableAxisSpec(lo=-20, hi=20, step=1)  # pitch [deg]
+    x4: TableAxis = TableAxisSpec(lo=-130, hi=130, step=5)  # pitch rate [deg/s]
 
     def as_tuples(self):
         return self.x3.as_tuple(), self.x4.as_tuple()
 
 
-class QuantisationSpec(_Strict):
+class QuantisationSpec(StrictModel):
     """Resolution of what the controller reads and writes; 0 switches one off."""
 
     gyro: Resolution = 1.0  # gyro rate [deg/s] (EV3 gyro: integer deg/s)
@@ -124,7 +123,7 @@ class QuantisationSpec(_Strict):
     speed: Resolution = 1.0  # motor tacho speed [deg/s] (ev3dev `speed`: counts/s)
 
 
-class JitterSpec(_Strict):
+class JitterSpec(StrictModel):
     """Loop-time jitter: each tick's period is ``period + e``, e drawn per tick; or
     (``profile``, the default) the timing profile's: the program's deadline scheduler
     with normal jitter and Poisson spikes (none without ``implementation.timing``)."""
@@ -135,7 +134,7 @@ class JitterSpec(_Strict):
     seed: int = 0
 
 
-class ImplementationSpec(_Strict):
+class ImplementationSpec(StrictModel):
     period: Seconds = 0.004  # controller period [s] (thesis EV3: 4 ms)
     table: str = "build"  # "build" | "exact" | path of a table written by `twrctl lut`
     grid: GridSpec = GridSpec()

@@ -69,19 +69,18 @@ PositiveDeg = Annotated[Degrees, POSITIVE]
 PositiveRate = Annotated[DegPerSec, POSITIVE]
 
 
-_Strict = StrictModel
 
 
 # ------------------------------------------------------------------ sections
 
-class ParamsSpec(_Strict):
+class ParamsSpec(StrictModel):
     """A preset plus overrides of any of its fields (SI units)."""
 
     model_config = ConfigDict(extra="allow")
     preset: str = "ev3"
 
 
-class MotorSpec(_Strict):
+class MotorSpec(StrictModel):
     model_config = ConfigDict(extra="allow")
     preset: str | None = "ev3-large"
 
@@ -90,7 +89,7 @@ def _as_preset(v: Any) -> Any:
     return {"preset": v} if isinstance(v, str) else v
 
 
-class PlantSpec(_Strict):
+class PlantSpec(StrictModel):
     system: Literal["twr", "cartpole"]
     params: Annotated[ParamsSpec, BeforeValidator(_as_preset)] = None  # type: ignore
     motor: Annotated[MotorSpec, BeforeValidator(_as_preset)] = None  # type: ignore
@@ -169,14 +168,14 @@ def _check_fields(section: str, values: dict, allowed: list[str]) -> None:
             raise ValueError(f"{section}.{k}: must be > 0 (non-physical), got {brief(v)}")
 
 
-class DesignSpec(_Strict):
+class DesignSpec(StrictModel):
     """The model the controller is designed on, when it differs from the plant."""
 
     params: Annotated[ParamsSpec, BeforeValidator(_as_preset)] | None = None
     motor: Annotated[MotorSpec, BeforeValidator(_as_preset)] | None = None
 
 
-class ModelSpec(_Strict):
+class ModelSpec(StrictModel):
     form: Literal["A", "B", "C", "AB", "SDC"] = "A"
     switch_angle: Degrees = 10.0  # Model AB: Model A inside |pitch| <= this
 
@@ -191,7 +190,7 @@ class ModelSpec(_Strict):
 Matrix = Union[list[float], list[list[float]]]
 
 
-class ControllerSpec(_Strict):
+class ControllerSpec(StrictModel):
     kind: Literal["lqr", "lqg", "freezing", "freezing-ekf", "iteration"]
     Q: Matrix
     R: Matrix
@@ -204,7 +203,7 @@ class ControllerSpec(_Strict):
     iteration: IterationSpec | None = None  # options of kind: iteration
 
 
-class IterationSpec(_Strict):
+class IterationSpec(StrictModel):
     """Iteration scheme options (thesis 6.3)."""
 
     iterations: int = 40
@@ -219,7 +218,7 @@ class IterationSpec(_Strict):
         return v
 
 
-class SaturationSpec(_Strict):
+class SaturationSpec(StrictModel):
     kind: Literal["none", "hard", "soft"] = "none"
     vmax: float | None = Field(default=None, description="V (TWR) or N (cart-pole)")
     # soft constraint (eq. 6.7-6.18): phi(x6) = Vmax sin(pi x6 / 2 Vmax) or clamp(x6);
@@ -241,7 +240,7 @@ STATE_INDEX = {"wheel_angle": 0, "wheel_rate": 1, "pitch": 2, "pitch_rate": 3,
                 "cart_position": 0, "cart_velocity": 1}
 
 
-class NoiseSpec(_Strict):
+class NoiseSpec(StrictModel):
     kind: Literal["uniform", "gaussian"] = "uniform"
     # half-width (uniform) or standard deviation (gaussian), deg or deg/s
     spread: Annotated[float, non_negative("(a spread cannot be negative)")]
@@ -249,7 +248,7 @@ class NoiseSpec(_Strict):
     seed: int = 0
 
 
-class SensorSpec(_Strict):
+class SensorSpec(StrictModel):
     """An error on what the controller sees of one state (angles in deg, rates deg/s)."""
 
     state: Literal["pitch", "pitch_rate", "wheel_angle", "wheel_rate", "cart_position",
@@ -259,7 +258,7 @@ class SensorSpec(_Strict):
     noise: NoiseSpec | None = None
 
 
-class EstimatorSpec(_Strict):
+class EstimatorSpec(StrictModel):
     """Kalman filter / EKF on the 4 physical states, C = I4 (eq. 5.11-5.16, 6.19-6.24)."""
 
     Qk: Matrix = [1, 1, 1, 1]
@@ -272,7 +271,7 @@ class EstimatorSpec(_Strict):
     riccati: Literal["thesis", "dual"] = "thesis"
 
 
-class InitialSpec(_Strict):
+class InitialSpec(StrictModel):
     pitch: Degrees
     pitch_rate: DegPerSec = 0.0
     wheel: Union[Literal["pitch"], Degrees] = "pitch"  # TWR: x1(0) = x3(0) (thesis)
@@ -286,7 +285,7 @@ class InitialSpec(_Strict):
         return v
 
 
-class ConventionsSpec(_Strict):
+class ConventionsSpec(StrictModel):
     gain_lag: bool = True
     thesis_integral: bool = True
     clamp_pitch: bool = True
@@ -305,7 +304,7 @@ def _conventions(v: Any) -> Any:
     return v
 
 
-class SimulationSpec(_Strict):
+class SimulationSpec(StrictModel):
     dt: Positive = 1e-4
     duration: Positive = 10.0
     integrator: Literal["euler", "rk4"] = "euler"
@@ -313,7 +312,7 @@ class SimulationSpec(_Strict):
     record_every: Count = 1
 
 
-class CriterionSpec(_Strict):
+class CriterionSpec(StrictModel):
     window: Positive = 1.0
     pitch_tol: PositiveDeg = 0.5
     rate_tol: PositiveRate = 5.0
@@ -322,14 +321,14 @@ class CriterionSpec(_Strict):
     x6_bound: Positive | None = None
 
 
-class SweepSpec(_Strict):
+class SweepSpec(StrictModel):
     lo: Degrees = 0.0
     hi: Degrees = 90.0
     tol: Degrees = 0.1
     coarse_step: Degrees = 10.0
 
 
-class ReferenceSpec(_Strict):
+class ReferenceSpec(StrictModel):
     """What the thesis reports for this case (used by tests and studies)."""
 
     max_angle_deg: float | None = None
@@ -345,7 +344,7 @@ class ReferenceSpec(_Strict):
         return self
 
 
-class Scenario(_Strict):
+class Scenario(StrictModel):
     name: str
     description: str = ""
     plant: PlantSpec

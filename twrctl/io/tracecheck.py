@@ -1,4 +1,4 @@
-"""Checks on an HDF5 trace given to ``plot`` or ``--overlay``, before reading its data.
+"""Checks on an HDF5 trace given to ``plot`` or ``--overlay``, before and after reading it.
 
 A trace from another tool, a damaged or hand-edited one, or one far larger than
 memory is refused with one line naming the file and the dataset or attribute:
@@ -121,3 +121,59 @@ def stored_scenario(text, source: str) -> dict:
     if name is not None and not isinstance(name, str):
         sc["name"] = str(name)
     return sc
+
+
+def read_trace_file(path) -> dict:
+    """:func:`twrctl.io.trace.read_trace` with every way a file can fail as a TraceError
+    (one line naming the file): missing, not HDF5, not a trace, damaged."""
+    from .trace import read_trace
+
+    try:
+        tr = read_trace(path)
+    except FileNotFoundError:
+        raise TraceError(f"{path}: file not found") from None
+    except InputError:
+        raise
+    except (OSError, KeyError, ValueError) as exc:
+        raise TraceError(f"{path}: not a twrctl HDF5 trace ({type(exc).__name__}: "
+                         f"{exc})") from None
+    tr.setdefault("path", str(path))
+    return tr
+
+
+def check_same_plant(traces: list[dict], paths) -> None:
+    """Refuse traces of different plants (they cannot share axes)."""
+    if len({tr["system"] for tr in traces}) > 1:
+        which = ", ".join(f"{p} ({tr['system']})" for p, tr in zip(paths, traces))
+        raise TraceError(f"traces of different plants cannot share axes: {which}")
+
+
+def _sections(d: dict | None, keys=("plant", "design", "model")) -> dict:
+    return {k: (d or {}).get(k) for k in keys}
+
+
+def check_trace_matches(trace: dict, sc, path) -> None:
+    """Refuse a trace of another plant or model form than the scenario ``sc`` (a map's:
+    the trajectory drawn on a map must be of the system mapped)."""
+    import json
+
+    from .scenario import ScenarioError, resolved_dict, validate
+
+    if trace["system"] != sc.plant.system:
+        raise TraceError(f"{path}: the trace is of the {trace['system']} but the map is of the "
+                         f"{sc.plant.system}; overlay a trace of the same plant")
+    raw = trace.get("scenario")
+    if not isinstance(raw, dict):
+        raise TraceError(f"{path}: the trace has no scenario attribute, so its plant and "
+                         "model cannot be checked against the map's")
+    try:
+        theirs = _sections(resolved_dict(validate(raw, source=str(path))))
+    except ScenarioError:
+        theirs = _sections(raw)  # written by another version: compare what is there
+    ours = _sections(resolved_dict(sc))
+    for key, what in (("model", "model form"), ("plant", "plant"), ("design", "design model")):
+        if theirs[key] != ours[key] and theirs[key] is not None:
+            raise TraceError(
+                f"{path}: the trace's {what} differs from the map's ({key}: trace "
+                f"{json.dumps(theirs[key])}, map {json.dumps(ours[key])}); "
+                "map the trace's own scenario instead")
