@@ -119,8 +119,8 @@ def study(
                                                        "schema study)."),
 ):
     """Run a study: every cell of the product of its axes, then a table and a picture."""
-    from ..analysis.study import (load_study, output_paths, record_problem, render_rows,
-                                  run_study, value_units, write_outputs)
+    from ..analysis.study import (cell_states, load_study, output_paths, render_rows,
+                                  run_study, tally, value_units, write_outputs)
     from ..io.targets import check_outputs
 
     from ..io.limits import check_jobs
@@ -145,10 +145,7 @@ def study(
              f"first: {bad[0].labels}: {bad[0].error}")
     if dry_run:
         with _resources("local", 1, None, None, cache_dir, no_cache) as (_, cache):
-            hit = cache.get_many((c.key for c in st.cells if c.key),
-                                 record_problem(st.spec.compute.kind))
-        states = ["error" if c.error else ("cached" if c.key in hit else "to compute")
-                  for c in st.cells]
+            states = cell_states(st, cache)
         if as_json:
             emit("study --dry-run", {
                 "study": st.spec.name, "cells": n,
@@ -176,9 +173,8 @@ def study(
             run = run_study(st, ex, cache, progress=progress)
     out = write_outputs(st, run, stem, figure)
     rows = render_rows(st, run)
-    n_err = sum(r.status == "error" for r in rows)
-    n_cmp = sum(r.matches is not None for r in rows)
-    n_ok = sum(r.matches is True for r in rows)
+    counts = tally(rows)
+    n_err, n_cmp, n_ok = counts["errors"], counts["compared"], counts["matching"]
     if as_json:
         emit("study", {
             "study": st.spec.name, "quantity": st.spec.compute.kind if

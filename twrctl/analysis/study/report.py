@@ -80,6 +80,15 @@ def render_rows(study: Study, run: StudyRun) -> list[Row]:
     return out
 
 
+def tally(rows: list[Row]) -> dict[str, int]:
+    """Cells by what became of them: ``cells``, ``compared`` (with a reference value),
+    ``matching`` (within the tolerance), ``errors`` (could not run), ``skipped``."""
+    return {"cells": len(rows), "compared": sum(r.matches is not None for r in rows),
+            "matching": sum(r.matches is True for r in rows),
+            "errors": sum(r.status == "error" for r in rows),
+            "skipped": sum(r.status == "skipped" for r in rows)}
+
+
 def column_axis(study: Study) -> int | None:
     """The axis whose values are the table's columns (None: a single axis)."""
     if len(study.axes) < 2:
@@ -130,10 +139,8 @@ def markdown(study: Study, run: StudyRun, rows: list[Row]) -> str:
             labels = tuple(study.axes[a].labels[j] for a, j in enumerate(full))
             cells += cell_text(by_labels[labels])
         lines.append("| " + " | ".join(cells) + " |")
-    n_ref = sum(r.matches is not None for r in rows)
-    n_ok = sum(r.matches is True for r in rows)
-    n_err = sum(r.status == "error" for r in rows)
-    n_skip = sum(r.status == "skipped" for r in rows)
+    t = tally(rows)
+    n_ref, n_ok, n_err, n_skip = t["compared"], t["matching"], t["errors"], t["skipped"]
     total_cpu = sum((rec or {}).get("elapsed_s", 0.0) for rec in run.records)
     head_lines = [f"# {spec.name}", ""]
     if spec.description:

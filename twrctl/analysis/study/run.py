@@ -103,6 +103,15 @@ def record_problem(kind: str) -> Callable[[dict], str | None]:
     return check
 
 
+def cell_states(study: Study, cache) -> list[str]:
+    """What a run would do with each cell: ``error`` (its scenario does not validate),
+    ``cached`` (a usable record is in ``cache``) or ``to compute``; nothing is computed."""
+    hit = cache.get_many((c.key for c in study.cells if c.key),
+                         record_problem(study.spec.compute.kind))
+    return ["error" if c.error else ("cached" if c.key in hit else "to compute")
+            for c in study.cells]
+
+
 def run_study(study: Study, executor, cache, *,
               progress: Callable[[int, int, int], None] | None = None) -> StudyRun:
     """Compute every cell not in ``cache``; results are cached as they arrive, and runs
