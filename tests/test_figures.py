@@ -214,3 +214,20 @@ def test_robot_log_figure_legends_beside_the_axes(tmp_path):
     _texts_ok(fig)
     _legends_clear(fig)
     assert plot_log(log, tmp_path / "r.svg").read_bytes()[:5] == b"<?xml"
+
+
+def test_the_report_room_loads_matplotlib_only_to_draw():
+    """Importing every figure module (as the CLI's commands do) leaves matplotlib unloaded;
+    the first figure loads it."""
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "from twrctl.report import figures, maps, roa, runlog, study, sweep, traces\n"
+            "import twrctl.cli.options\n"
+            "assert 'matplotlib' not in sys.modules, 'imported at module level'\n"
+            "figures.new_figure(2, 2)\n"
+            "assert 'matplotlib' in sys.modules\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr

@@ -345,6 +345,9 @@ def test_save_and_load_round_trip(tmp_path):
         assert h5.attrs["relative_tolerance"] == pytest.approx(10 * np.finfo(float).eps)
         assert h5.attrs["model_form"] == "B" and h5.attrs["n_states"] == 5
         assert h5["overlay/x4"][1] == 5e4
+    from twrctl.io.h5kind import h5_kind
+
+    assert h5_kind(path) == "map"
     back = cm.read_map(path)
     for k in cm.FIELDS:
         np.testing.assert_array_equal(back.data[k], res.data[k])

@@ -80,6 +80,9 @@ def test_cli_roa_compare_writes_map_and_picture(tmp_path):
     res = runner.invoke(app, args)
     assert res.exit_code == 0, res.output
     assert "stabilised" in res.output
+    from twrctl.io.h5kind import h5_kind
+
+    assert h5_kind(out) == "roa"
     with h5py.File(out) as f:
         assert f["pitch_deg"].attrs["units"] == "deg"
         assert f["rate_deg_s"].attrs["units"] == "deg/s"

@@ -237,6 +237,9 @@ def test_outputs_table_csv_hdf5_png(tmp_path):
         assert float(ds["reference"].sel({"saturation.vmax": "8.3"})) == 1.0
     png = (tmp_path / "out" / "t.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    from twrctl.io.h5kind import h5_kind
+
+    assert h5_kind(tmp_path / "out" / "t.h5") == "study"
     res = runner.invoke(app, ["study", str(p), "--cache", str(tmp_path / "c")])
     assert "0 cells computed" in res.output and "2 from the cache" in res.output
 

@@ -185,3 +185,19 @@ def test_export_a_map_to_mat(tmp_path):
         np.testing.assert_array_equal(mat["rank"], h5["rank"][()])
         np.testing.assert_array_equal(mat["grid"]["x3"], h5["grid/x3"][()])
     assert mat["grid"]["units"]["x4"] == "deg/s" and mat["attrs"]["kind"] == "ctrb"
+
+
+def test_h5_kind_tells_a_trace_from_other_hdf5_and_from_text(traces, tmp_path):
+    from twrctl.io.h5kind import H5KindError, expect_kind, h5_kind
+
+    assert h5_kind(traces["lqg"]) == "trace"
+    other = tmp_path / "other.h5"
+    with h5py.File(other, "w") as f:
+        f["time"] = np.arange(3.0)  # HDF5, but no plant: not a twrctl file
+    assert h5_kind(other) is None
+    with pytest.raises(H5KindError, match="neither a trace .* nor a map"):
+        expect_kind(other, ("trace", "map"))
+    text = tmp_path / "text.h5"
+    text.write_text("name: not hdf5\n")
+    with pytest.raises(H5KindError, match="not an HDF5 file"):
+        h5_kind(text)

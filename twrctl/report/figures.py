@@ -35,19 +35,18 @@ def figure_format(path) -> str:
     return FIGURE_FORMATS[suffix]
 
 
-def matplotlib():
-    """matplotlib, imported on first use, with TeX parsing of text off (names and labels
-    are user text)."""
-    import matplotlib as mpl
+def _load_matplotlib() -> None:
+    """Import matplotlib on first use, with TeX parsing of text off (names and labels are
+    user text)."""
+    import matplotlib
 
-    mpl.rcParams["text.parse_math"] = False
-    return mpl
+    matplotlib.rcParams["text.parse_math"] = False
 
 
 def new_figure(w: float, h: float):
     """A figure on its own Agg canvas with constrained layout (legends outside the axes
     get room)."""
-    matplotlib()
+    _load_matplotlib()
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 

@@ -24,8 +24,9 @@ from ...io.scenario import (MotorSpec, ParamsSpec, Scenario, ScenarioError, read
 from ...io.yamlload import YamlError, first_non_finite, read_text as _read_text
 from ...models.params import CartPoleParams, Motor, TWRParams, field_names
 from ..cache import cell_key
-from .spec import (MAX_CELLS, ComputeSpec, RefCell, StudyAxisSpec, StudyFile, _err,
+from .spec import (MAX_CELLS, ComputeSpec, RefCell, StudyAxisSpec, StudyFile, study_error,
                    linspace_spec, parse_spec)
+
 
 def _submodel(annotation) -> type[BaseModel] | None:
     """The pydantic model inside an annotation (unwrapping Optional/Annotated)."""
@@ -138,12 +139,12 @@ def _expand_axis(i: int, ax: StudyAxisSpec, system: str, source: str) -> StudyAx
     where = f"axes[{i}]"
     if ax.cases is not None:
         if not ax.cases:
-            raise _err(source, f"{where}.cases", "an axis of cases has no cases")
+            raise study_error(source, f"{where}.cases", "an axis of cases has no cases")
         for j, case in enumerate(ax.cases):
             for path in case.set:
                 bad = check_field_path(str(path), system)
                 if bad:
-                    raise _err(source, f"{where}.cases[{j}].set.{path}",
+                    raise study_error(source, f"{where}.cases[{j}].set.{path}",
                                f"not a scenario field: {bad}")
         labels = [c.label for c in ax.cases]
         settings = [dict(c.set) for c in ax.cases]
@@ -151,7 +152,7 @@ def _expand_axis(i: int, ax: StudyAxisSpec, system: str, source: str) -> StudyAx
     else:
         bad = check_field_path(ax.path, system)
         if bad:
-            raise _err(source, f"{where}.path", f"{brief(ax.path)} is not a scenario field: {bad}")
+            raise study_error(source, f"{where}.path", f"{brief(ax.path)} is not a scenario field: {bad}")
         if ax.values is not None:
             values = list(ax.values)
         else:
@@ -159,19 +160,19 @@ def _expand_axis(i: int, ax: StudyAxisSpec, system: str, source: str) -> StudyAx
                 values = (linspace_spec(ax.range) if isinstance(ax.range, str)
                           else ax.range.values())
             except ValueError as exc:
-                raise _err(source, f"{where}.range", str(exc)) from None
+                raise study_error(source, f"{where}.range", str(exc)) from None
         if not values:
-            raise _err(source, f"{where}.values" if ax.values is not None else f"{where}.range",
+            raise study_error(source, f"{where}.values" if ax.values is not None else f"{where}.range",
                        f"the axis over {ax.path} has no values")
         if ax.labels is not None and len(ax.labels) != len(values):
-            raise _err(source, f"{where}.labels", f"{len(ax.labels)} labels for "
+            raise study_error(source, f"{where}.labels", f"{len(ax.labels)} labels for "
                                                   f"{len(values)} values")
         labels = ax.labels or [_label(v) for v in values]
         settings = [{ax.path: v} for v in values]
         name = ax.name or ax.path
     if len(set(labels)) != len(labels):
         dup = next(lb for lb in labels if labels.count(lb) > 1)
-        raise _err(source, where, f"label {brief(dup)} appears twice on axis {brief(name)}")
+        raise study_error(source, where, f"label {brief(dup)} appears twice on axis {brief(name)}")
     return StudyAxis(name, ax.path if ax.cases is None else None, labels, settings, ax.unit)
 
 
@@ -180,11 +181,11 @@ def _match_refs(spec: StudyFile, axes: list[StudyAxis], source: str) -> None:
     for j, rc in enumerate(spec.reference.cells):
         for k, v in rc.at.items():
             if k not in names:
-                raise _err(source, f"reference.cells[{j}].at.{k}",
+                raise study_error(source, f"reference.cells[{j}].at.{k}",
                            f"no axis named {brief(k)} (axes: {', '.join(names)})")
             labels = axes[names.index(k)].labels
             if _label(v) not in labels:
-                raise _err(source, f"reference.cells[{j}].at.{k}",
+                raise study_error(source, f"reference.cells[{j}].at.{k}",
                            f"axis {brief(k)} has no value labelled {brief(_label(v))} "
                            f"(labels: {', '.join(labels)})")
 
@@ -195,7 +196,7 @@ def _reference_for(spec: StudyFile, axes: list[StudyAxis], labels: tuple[str, ..
     hits = [(j, rc) for j, rc in enumerate(spec.reference.cells)
             if all(labels[names.index(k)] == _label(v) for k, v in rc.at.items())]
     if len(hits) > 1:
-        raise _err(source, f"reference.cells[{hits[1][0]}]",
+        raise study_error(source, f"reference.cells[{hits[1][0]}]",
                    f"cell {dict(zip(names, labels))} is matched by reference.cells"
                    f"[{hits[0][0]}] too")
     return hits[0][1] if hits else None
@@ -236,7 +237,7 @@ def load_study(path: str | Path, sets: list[str] | tuple[str, ...] = (), *,
     raw = read_raw(p, what="study")
     bad = first_non_finite(raw)
     if bad:  # in an axis, a case or set: a study of non-finite values is a typo
-        raise _err(source, bad[0], f"expected a finite number, got {bad[1]}")
+        raise study_error(source, bad[0], f"expected a finite number, got {bad[1]}")
     spec = parse_spec(raw, source)
     if isinstance(spec.base, str):
         base_path = (p.parent / spec.base)
@@ -249,7 +250,7 @@ def load_study(path: str | Path, sets: list[str] | tuple[str, ...] = (), *,
             base_raw.get("plant"), dict) else "twr"
         bad = check_field_path(str(path_), system)
         if bad:
-            raise _err(source, f"set.{path_}", f"not a scenario field: {bad}")
+            raise study_error(source, f"set.{path_}", f"not a scenario field: {bad}")
     base_raw = _apply(base_raw, spec.set, source)
     for ov in sets:
         base_raw = apply_override(base_raw, ov)
@@ -259,13 +260,13 @@ def load_study(path: str | Path, sets: list[str] | tuple[str, ...] = (), *,
     axes = [_expand_axis(i, ax, system, source) for i, ax in enumerate(spec.axes)]
     names = [a.name for a in axes]
     if len(set(names)) != len(names):
-        raise _err(source, "axes", f"two axes are named {[n for n in names if names.count(n) > 1][0]!r}")
+        raise study_error(source, "axes", f"two axes are named {[n for n in names if names.count(n) > 1][0]!r}")
     if spec.table.columns is not None and spec.table.columns not in names:
-        raise _err(source, "table.columns", f"no axis named {brief(spec.table.columns)} "
+        raise study_error(source, "table.columns", f"no axis named {brief(spec.table.columns)} "
                                             f"(axes: {', '.join(names)})")
     n_cells = math.prod(len(a.labels) for a in axes)
     if n_cells > max_cells and not force:
-        raise _err(source, "axes", f"{' x '.join(str(len(a.labels)) for a in axes)} = "
+        raise study_error(source, "axes", f"{' x '.join(str(len(a.labels)) for a in axes)} = "
                                    f"{n_cells} cells is beyond the limit of {max_cells}; "
                                    "narrow the axes or pass --force")
     _match_refs(spec, axes, source)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from ..cache import code_version
 from .expand import Study
-from .run import StudyRun, _error
+from .run import StudyRun, error_record
 
 
 @dataclass
@@ -43,7 +43,7 @@ def render_rows(study: Study, run: StudyRun) -> list[Row]:
     digits = spec.table.digits
     out = []
     for c, rec in zip(study.cells, run.records):
-        rec = rec or _error("not computed")
+        rec = rec or error_record("not computed")
         ref = c.reference
         rv = ref.value if ref else None
         rshown = (ref.text or _fmt(rv, digits)) if ref and (ref.text or rv is not None) \

@@ -17,7 +17,8 @@ from ..executors import TaskFailure, blocks
 from .expand import Study
 
 
-def _error(msg: str) -> dict:
+def error_record(msg: str) -> dict:
+    """The record of a cell that could not be computed, with the reason."""
     return {"status": "error", "message": msg, "twrctl_version": code_version()}
 
 
@@ -32,7 +33,7 @@ def compute_cell(resolved: dict, compute: dict, value_metric: str = "peak_pitch_
         sc = validate(resolved, source="cell")
         problem = problem_from_scenario(sc, source="cell")
     except ScenarioError as exc:
-        return _error(str(exc).removeprefix("cell: "))
+        return error_record(str(exc).removeprefix("cell: "))
     try:
         if compute["kind"] == "max_angle":
             r = max_angle(problem, lo=compute["lo"], hi=compute["hi"], tol=compute["tol"],
@@ -47,7 +48,7 @@ def compute_cell(resolved: dict, compute: dict, value_metric: str = "peak_pitch_
                    "reason": r.verdict.reason, "metrics": r.metrics,
                    "value": r.metrics.get(value_metric)}
     except (ValueError, ArithmeticError) as exc:
-        return _error(f"{type(exc).__name__}: {exc}")
+        return error_record(f"{type(exc).__name__}: {exc}")
     return {"status": "ok", **out, "elapsed_s": round(time.perf_counter() - t0, 4),
             "twrctl_version": code_version()}
 
@@ -131,7 +132,7 @@ def run_study(study: Study, executor, cache, *,
             records[i] = {"status": "skipped",
                           "message": c.reference.text or "not computed (skip)"}
         elif c.error is not None:
-            records[i] = _error(c.error)
+            records[i] = error_record(c.error)
         elif c.key in hit:
             records[i] = {**hit[c.key], "cached": True}
         else:
@@ -155,12 +156,12 @@ def run_study(study: Study, executor, cache, *,
         for gi, res in executor.run(compute_cells, args):
             group = groups[gi]
             if isinstance(res, TaskFailure):
-                res = [_error(f"task failed on the {executor.name} executor: "
+                res = [error_record(f"task failed on the {executor.name} executor: "
                               f"{res.error}")] * len(group)
                 run.failed += len(group)
             for i, rec in zip(group, res):
                 if rec.get("twrctl_version") != code_version():
-                    rec = _error(f"the worker runs twrctl {rec.get('twrctl_version')}, this "
+                    rec = error_record(f"the worker runs twrctl {rec.get('twrctl_version')}, this "
                                  f"client {code_version()}: results would not match the "
                                  "cache key")
                 for k in todo[cells[i].key]:

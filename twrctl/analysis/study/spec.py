@@ -163,7 +163,8 @@ class StudyFile(StrictModel):
         return v
 
 
-def _err(source: str, field_: str | None, msg: str) -> ScenarioError:
+def study_error(source: str, field_: str | None, msg: str) -> ScenarioError:
+    """A mistake in the study file ``source`` at ``field_`` (one line, exit 2)."""
     return ScenarioError(msg, source=source, field=field_)
 
 
@@ -172,4 +173,4 @@ def parse_spec(raw: dict, source: str) -> StudyFile:
         return StudyFile.model_validate(raw)
     except ValidationError as exc:
         loc, msg = explain(exc)
-        raise _err(source, loc, msg) from None
+        raise study_error(source, loc, msg) from None
