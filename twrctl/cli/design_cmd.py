@@ -9,7 +9,7 @@ import numpy as np
 import typer
 
 from .jsondoc import document, emit
-from .main import SetOpt, UserError, app, console, guarded, load_scenario
+from .app import SetOpt, UserError, app, console, guarded, load_scenario
 
 _AT_KEYS = {"pitch": "pitch_deg", "rate": "rate_deg_s", "x6": "x6_V"}
 

@@ -12,7 +12,7 @@ def main() -> None:
     from ..io import interrupts
 
     interrupts.install("exit")
-    from .main import main as run
+    from .app import run
 
     run()
 

@@ -7,7 +7,7 @@ from typing import Optional
 import typer
 
 from .jsondoc import emit
-from .main import UserError, app, console, guarded
+from .app import UserError, app, console, guarded
 
 
 def _variables(path: Path) -> dict:

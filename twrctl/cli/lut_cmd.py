@@ -9,7 +9,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from .jsondoc import emit
-from .main import ForceOpt, SetOpt, UserError, app, console, guarded, load_scenario
+from .app import ForceOpt, SetOpt, UserError, app, console, guarded, load_scenario
 from .options import Dtype, GridOpt, LutFormat, LutWhat
 
 

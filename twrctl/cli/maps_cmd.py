@@ -13,7 +13,7 @@ from rich.table import Table
 
 from ..io.messages import InputError
 from .jsondoc import emit
-from .main import ForceOpt, SetOpt, UserError, app, console, guarded, load_scenario
+from .app import ForceOpt, SetOpt, UserError, app, console, guarded, load_scenario
 from .options import (FigureOpt, GridOpt, HiddenAlias, MapStates, alias, check_figure,
                       progress, quiet)
 

@@ -55,7 +55,7 @@ def HiddenAlias(name: str):
 
 def alias(new_value, old_value, old: str, new: str):
     """The value of ``new``, or of its deprecated alias ``old`` (with a warning)."""
-    from .main import UserError, warn
+    from .app import UserError, warn
 
     if old_value is None or old_value is False:
         return new_value
@@ -67,10 +67,10 @@ def alias(new_value, old_value, old: str, new: str):
 
 def check_figure(path: Path | None, option: str = "--figure") -> Path | None:
     """Refuse a picture path whose suffix names no format, before any work."""
-    from ..analysis.plots import FigureFormatError, figure_format
-    from .main import UserError
+    if path is not None:  # matplotlib only when there is a picture to check
+        from ..analysis.plots import FigureFormatError, figure_format
+        from .app import UserError
 
-    if path is not None:
         try:
             figure_format(path)
         except FigureFormatError as exc:
@@ -90,7 +90,7 @@ def progress(label: str, disable: bool, counter: str = "{task.completed}/{task.t
     from rich.progress import (BarColumn, Progress, TextColumn, TimeElapsedColumn,
                                TimeRemainingColumn)
 
-    from .main import err_console
+    from .app import err_console
 
     return Progress(TextColumn(f"[bold]{label}"), BarColumn(), TextColumn(counter),
                     TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(),

@@ -9,7 +9,7 @@ import typer
 from rich.markup import escape
 
 from ..io.messages import InputError
-from .main import UserError, app, console, guarded
+from .app import UserError, app, console, guarded
 
 
 def file_kind(path: Path) -> str:

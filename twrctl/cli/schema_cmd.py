@@ -6,7 +6,7 @@ from typing import Optional
 
 import typer
 
-from .main import UserError, app, guarded
+from .app import UserError, app, guarded
 
 
 @app.command("schema")

@@ -11,7 +11,7 @@ import typer
 from rich.markup import escape
 
 from .jsondoc import emit
-from .main import (ForceOpt, SetOpt, UserError, announce_compile, app, console, guarded,
+from .app import (ForceOpt, SetOpt, UserError, announce_compile, app, console, guarded,
                    load_scenario, note, warn)
 from .options import (Executor, FigureOpt, GridOpt, HiddenAlias, alias, check_figure,
                       progress, quiet)

@@ -1,0 +1,257 @@
+"""The ``twrctl`` app: the typer app, the options every command shares, error printing.
+
+Each command lives in its own module (``simulate_cmd``, ``sweep_cmd``, ...) that
+imports this one and registers itself on :data:`app`. This module never imports
+them at module level: :data:`COMMANDS` names each command's module, and the app's
+group (:class:`LazyGroup`) imports a command's module only when that command is
+looked up, so ``twrctl sweep-angle`` loads the sweep and nothing of the other
+commands (``--help`` and shell completion look up, and so load, them all).
+
+User mistakes (bad scenario, bad option) print one message and exit with code 2.
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.text import Text
+from typer.core import TyperGroup
+
+from .. import __version__
+from ..io import interrupts
+from ..io.atomic import WRITTEN, written_since
+from ..io.messages import InputError, one_line
+
+#: command name -> module of twrctl.cli that registers it, in the order --help lists them
+COMMANDS = {
+    "simulate": "simulate_cmd",
+    "sweep-angle": "sweep_cmd",
+    "lut": "lut_cmd",
+    "replay": "deploy_cmd",
+    "design": "design_cmd",
+    "export": "export_cmd",
+    "controllability-map": "maps_cmd",
+    "plot": "plot_cmd",
+    "schema": "schema_cmd",
+    "study": "study_cmd",
+    "roa": "study_cmd",
+    "deploy": "deploy_cmd",
+}
+
+
+def load_commands(*names: str) -> None:
+    """Import the modules of these commands (all without names), which register them."""
+    for name in names or COMMANDS:
+        importlib.import_module(f"{__package__}.{COMMANDS[name]}")
+
+
+class LazyGroup(TyperGroup):
+    """The top-level group: every command of :data:`COMMANDS` is listed, and its module
+    is imported when the command is first looked up (to run it, or for its help)."""
+
+    def list_commands(self, ctx) -> list[str]:
+        return list(dict.fromkeys([*COMMANDS, *self.commands]))
+
+    def get_command(self, ctx, cmd_name: str):
+        if cmd_name not in self.commands and cmd_name in COMMANDS:
+            load_commands(cmd_name)
+            # the module registered on `app`: build its click command the way typer does
+            built = typer.main.get_group(app).commands
+            for name, command in built.items():
+                self.commands.setdefault(name, command)
+        return self.commands.get(cmd_name)
+
+
+app = typer.Typer(cls=LazyGroup, add_completion=True, no_args_is_help=True,
+                  help="Design, simulate and deploy controllers for two-wheeled robots "
+                       "and inverted pendulums (thesis reproduction and beyond).\n\n"
+                       "Every command: -o/--output is its main product, --figure its "
+                       "picture (.png, .pdf or .svg by the suffix), --json a document of "
+                       "the versioned contract (twrctl schema COMMAND). Grids are "
+                       "LO:HI:STEP (a step, e.g. -20:20:1) or LO:HI:Nn (N values, e.g. "
+                       "-90:90:401n).")
+# user text (names, paths, labels) is escaped where it meets markup; never emoji codes
+console = Console(emoji=False)
+err_console = Console(stderr=True, emoji=False)
+
+#: what a force-able limit says (see twrctl.io.limits)
+ForceOpt = typer.Option(False, "--force", help="Run beyond the resource limits "
+                                               "(steps, memory, grid cells, sweep runs).")
+SetOpt = typer.Option(None, "--set", help="Override a scenario field: path=value "
+                                          "(e.g. initial.pitch=87.2). Repeatable.")
+
+
+class UserError(InputError):
+    """Raised by commands for a mistake the user can fix; printed without traceback."""
+
+
+def fail(message: str, code: int = 2) -> None:
+    """One line on stderr (never read as markup), then exit with ``code``."""
+    err_console.print(Text.assemble(("error:", "bold red"), " ", one_line(message)),
+                      highlight=False, soft_wrap=True)
+    raise typer.Exit(code)
+
+
+def report_interrupt(exc: KeyboardInterrupt, written: list[Path]) -> int:
+    """Say what an interrupted command left behind (exactly); the exit code."""
+    term = isinstance(exc, interrupts.Terminated)
+    what = "terminated (SIGTERM)" if term else "interrupted"
+    if written:
+        files = ", ".join(str(p) for p in written)
+        msg = f"{what}: these outputs were written completely: {files}; nothing else was written"
+    else:
+        msg = f"{what}: no output was written"
+    err_console.print(Text(one_line(msg)), highlight=False, soft_wrap=True)
+    return 143 if term else 130
+
+
+def guarded(fn):
+    """Turn user errors into one clear message and exit code 2; Ctrl-C into 130,
+    SIGTERM into 143, each saying exactly which outputs were written."""
+    import functools
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        mark = len(WRITTEN)
+        interrupts.acknowledge()
+        interrupts.set_mode("raise")
+        try:
+            out = fn(*args, **kwargs)
+            interrupts.check()  # interrupted, but a library swallowed it: still say so
+            return out
+        except InputError as exc:
+            fail(str(exc))
+        except KeyboardInterrupt as exc:
+            raise typer.Exit(report_interrupt(exc, written_since(mark))) from None
+        except MemoryError:
+            fail("out of memory (a limit of twrctl.io.limits was passed with --force?)", 1)
+        except OSError as exc:  # disk full, file vanished, ...: not a traceback either
+            where = f"{exc.filename}: " if exc.filename else ""
+            fail(f"{where}{exc.strerror or exc}", 1)
+    return wrapper
+
+
+def load_scenario(path: Path, sets: list[str] | None):
+    """The scenario at ``path`` with the ``--set`` overrides."""
+    from ..io.scenario import load
+
+    return load(path, sets or [])
+
+
+def note(message: str) -> None:
+    """An informational line on stderr (silenced by ``twrctl --quiet``)."""
+    from .options import state
+
+    if not state["quiet"]:
+        err_console.print(message, markup=False, highlight=False, soft_wrap=True)
+
+
+def warn(message: str) -> None:
+    """A warning line on stderr (user text in it is not markup; --quiet silences it)."""
+    from .options import state
+
+    if not state["quiet"]:
+        err_console.print(Text.assemble(("warning:", "yellow"), " ", message),
+                          highlight=False, soft_wrap=True)
+
+
+def announce_compile(*problems) -> None:
+    """Compile the kernels these problems need before the work starts (a sweep's workers
+    then fork with them compiled), saying how long it will take on this machine and
+    showing each kernel; silent when numba's cache holds them. Without problems, only
+    says so when the default kernel is missing (the work compiles what it needs)."""
+    from ..sim import warmup
+    if not problems:
+        if warmup.default_missing():
+            note("compiling the simulation kernels for this CPU (the first run after an "
+                 "install or upgrade; cached afterwards)")
+        return
+    jobs = warmup.plan(list(problems))
+    if not jobs:
+        return
+    total = sum(j.estimate_s for j in jobs)
+    note(f"compiling {len(jobs)} simulation kernel{'s' * (len(jobs) > 1)} for this CPU (the "
+         f"first run after an install or upgrade; about {total:.0f} s on this machine, cached "
+         "afterwards)")
+
+    def progress(i, n, job, seconds):
+        if seconds is None:
+            note(f"  [{i}/{n}] {job.label}: compiling (about {job.estimate_s:.0f} s)")
+        else:
+            note(f"  [{i}/{n}] {job.label}: compiled in {seconds:.1f} s")
+    warmup.compile_all(jobs, progress)
+
+
+def _version_cb(value: bool):
+    if value:
+        console.print(f"twrctl {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def root(version: bool = typer.Option(False, "--version", callback=_version_cb,
+                                      is_eager=True, help="Print the version and exit."),
+         quiet: bool = typer.Option(False, "--quiet", "-q",
+                                    help="No progress bars or notes on stderr (errors and "
+                                         "results still print).")):
+    from .options import state
+
+    state["quiet"] = quiet
+
+
+def run_app(args: list[str] | None = None) -> int:
+    """The app, with a usage mistake (unknown option, a value of the wrong type, a
+    missing argument) reported like every other bad input: one line, exit code 2."""
+    try:
+        code = app(args=args, standalone_mode=False)
+    except typer.Abort:
+        return 1
+    except typer.TyperException as exc:  # click's exceptions (typer vendors click)
+        if type(exc).__name__ == "NoArgsIsHelpError":  # a bare ``twrctl``: the help
+            exc.show()
+            return int(exc.exit_code)
+        ctx = getattr(exc, "ctx", None)
+        where = ctx.command_path if ctx is not None else "twrctl"
+        usage = any(c.__name__ == "UsageError" for c in type(exc).__mro__)
+        hint = f" (see {where} --help)" if usage else ""
+        message = exc.format_message() if hasattr(exc, "format_message") else str(exc)
+        err_console.print(Text.assemble(("error:", "bold red"), " ",
+                                        one_line(f"{where}: {message}{hint}")),
+                          highlight=False, soft_wrap=True)
+        return int(getattr(exc, "exit_code", 2))
+    return code if isinstance(code, int) else 0
+
+
+def run() -> None:
+    """The process (console entry point): run the app, then exit without the
+    interpreter's teardown.
+
+    Every result file is written and closed before a command returns; tearing down
+    numba, scipy and the worker pool module by module only costs the user ~0.2 s.
+    """
+    import os
+
+    try:
+        try:
+            code = run_app()
+        except SystemExit as exc:
+            code = exc.code
+        finally:  # from here a signal just ends the process (the work is done or undone)
+            interrupts.set_mode("exit", "interrupted while exiting (the command had ended)")
+    except KeyboardInterrupt as exc:  # outside a command (option parsing): nothing written
+        code = report_interrupt(exc, [])
+    if interrupts.STATE.received is not None and code in (0, 1, None):
+        code = interrupts.exit_code(interrupts.STATE.received)  # click's "Aborted!" is 1
+    if code is not None and not isinstance(code, int):
+        print(code, file=sys.stderr)
+        code = 1
+    parallel = sys.modules.get("twrctl.analysis.parallel")  # a pool only if a command made one
+    if parallel is not None:
+        parallel.shutdown_pool(interrupted=interrupts.STATE.received is not None)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code or 0)
+

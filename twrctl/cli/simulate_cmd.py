@@ -1,0 +1,86 @@
+"""``twrctl simulate``: one run of a scenario, its summary and its HDF5 trace."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from ..io.targets import check_output
+from .app import ForceOpt, SetOpt, announce_compile, app, console, guarded, load_scenario
+from .jsondoc import emit
+
+
+@app.command("simulate")
+@guarded
+def simulate_cmd(
+    scenario: Path = typer.Argument(..., help="Scenario YAML file."),
+    output: Optional[Path] = typer.Option(None, "-o", "--output",
+                                          help="HDF5 trace (default results/<scenario>.h5)."),
+    sets: Optional[List[str]] = SetOpt,
+    as_json: bool = typer.Option(False, "--json", help="Print a JSON document (twrctl "
+                                                       "schema simulate)."),
+    no_trace: bool = typer.Option(False, "--no-trace", help="Do not write a trace file."),
+    record_every: Optional[int] = typer.Option(None, help="Record every N-th step."),
+    force: bool = ForceOpt,
+):
+    """Simulate one scenario, print a summary and write an HDF5 trace."""
+    from ..io.limits import check_run
+    from ..io.scenario import resolved_dict
+    from ..sim import engine
+    from ..sim.setup import problem_from_scenario
+
+    if record_every is not None:
+        sets = list(sets or []) + [f"simulation.record_every={record_every}"]
+    out = None if no_trace else check_output(output or Path("results") / f"{scenario.stem}.h5")
+    sc = load_scenario(scenario, sets)
+    check_run(resolved_dict(sc), record=not no_trace, force=force, source=str(scenario))
+    problem = problem_from_scenario(sc, source=str(scenario))
+    announce_compile(problem)
+    result = engine.simulate(problem, record=not no_trace)
+    if out is not None:  # h5py only for a trace
+        from ..io.trace import write_trace
+
+        write_trace(out, result, resolved_dict(sc))
+    summary = {"scenario": sc.name, "verdict": result.verdict.outcome,
+               "verdict_time_s": result.verdict.time, "reason": result.verdict.reason,
+               **result.metrics, "solver": result.solver_stats,
+               "trace": str(out) if out else None}
+    if as_json:
+        emit("simulate", summary)
+        return
+    from rich.markup import escape
+    from rich.table import Table
+
+    unit = "V" if problem.system == "twr" else "N"
+    t = Table(title=escape(sc.name), show_header=False)
+    colour = "green" if result.verdict.stabilised else "red"
+    t.add_row("verdict", f"[{colour}]{result.verdict.outcome}[/] "
+              f"(t = {result.verdict.time:.4g} s)" if result.verdict.time is not None
+              else result.verdict.outcome)
+    t.add_row("", escape(result.verdict.reason))
+    t.add_row("peak pitch", f"{result.metrics['peak_pitch_deg']:.3f} deg")
+    t.add_row("peak pitch rate", f"{result.metrics['peak_pitch_rate_deg_s']:.1f} deg/s")
+    keys = engine.metric_keys(problem.system, problem.is_soft)
+    if problem.is_soft:  # the controller commands w = dx6/dt; the motors get phi(x6)
+        t.add_row("peak applied voltage", f"{result.metrics[keys['u']]:.3f} V")
+        t.add_row("peak x6 / peak w", f"{result.metrics['peak_x6_V']:.4g} V / "
+                  f"{result.metrics[keys['u_cmd']]:.4g} V/s")
+    else:
+        t.add_row("peak input (commanded / applied)",
+                  f"{result.metrics[keys['u_cmd']]:.3f} / {result.metrics[keys['u']]:.3f} "
+                  f"{unit}")
+    cond = result.solver_stats.get("care_max_cond_P")
+    if cond is not None:
+        t.add_row("largest cond(P)", f"{cond:.3g}")
+    t.add_row("settling time", f"{result.metrics['settling_time_s']:.3f} s")
+    pos_unit = "deg" if problem.system == "twr" else "m"
+    pos = result.metrics[keys["position"]]
+    if problem.system == "twr":
+        import math
+        pos = math.degrees(pos)
+    t.add_row("wheel excursion" if problem.system == "twr" else "cart excursion",
+              f"{pos:.3f} {pos_unit}")
+    if out:
+        t.add_row("trace", escape(str(out)))
+    console.print(t)
