@@ -69,6 +69,8 @@ BAD = [
     ("controller.kind=pid", "controller.kind", "lqr"),
     ("plant.motor=ev4", "plant.motor.preset", "unknown motor"),
     ("saturation.vmax=-3", "saturation.vmax", "must be > 0"),
+    # a field whose name begins like a pydantic type tag ("int...") is still named
+    ("simulation.integrator=rk9", "simulation.integrator:", "'euler' or 'rk4'"),
 ]
 
 

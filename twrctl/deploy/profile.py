@@ -18,6 +18,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from ..io.messages import field_path
 from ..io.timing import TimingProfile
 from . import DeployError
 
@@ -64,7 +65,7 @@ def parse(text: str, source: str) -> BrickProfile:
     except ValueError as exc:
         if isinstance(exc, ValidationError):
             err = exc.errors()[0]
-            where = ".".join(str(p) for p in err["loc"])
+            where = field_path(err["loc"])
             raise DeployError(f"{source}: {where}: {err['msg']} (a brick profile written by "
                               "`twrctl deploy ev3 --probe`)") from None
         raise DeployError(f"{source}: not a brick profile (not valid JSON: {exc})") from None

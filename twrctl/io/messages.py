@@ -50,3 +50,21 @@ def brief(value: Any, limit: int = VALUE_CHARS) -> str:
 def one_line(message: str) -> str:
     """The message as printed: one line of at most :data:`LINE_CHARS` characters."""
     return clip(message, LINE_CHARS)
+
+
+#: how pydantic names a union member or a validator in an error's ``loc`` (not a field)
+_LOC_TAGS = {"float", "int", "str", "bool", "none", "list", "dict", "tuple"}
+
+
+def field_path(loc: tuple) -> str:
+    """A pydantic error's ``loc`` as the dotted field path a user writes
+    (``controller.Q[2]``), without pydantic's validator and union tags."""
+    out = []
+    for part in loc:
+        if isinstance(part, int):
+            out.append(f"[{part}]")
+        elif part in _LOC_TAGS or "[" in str(part) or str(part).startswith("function-"):
+            continue  # e.g. 'float', 'list[float]', "literal['a','b']", 'function-after[..]'
+        else:
+            out.append(("." if out else "") + str(part))
+    return "".join(out)

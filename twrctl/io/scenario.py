@@ -21,7 +21,7 @@ from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field,
 
 from .fields import POSITIVE, Count, Positive, StrictModel, non_negative
 from .limits import LimitError, check_sweep
-from .messages import InputError, brief, one_line
+from .messages import InputError, brief, field_path, one_line
 from .yamlload import YamlError, load_file, parse_value
 from .implementation import ImplementationSpec
 from ..models.params import (CARTPOLE_PRESETS, MOTORS, TWR_PRESETS, CartPoleParams, TWRParams,
@@ -464,25 +464,12 @@ def as_matrix(v, n: int) -> np.ndarray:
 
 # ------------------------------------------------------------------ loading
 
-def _fmt_loc(loc: tuple) -> str:
-    out = []
-    for part in loc:
-        if isinstance(part, int):
-            out.append(f"[{part}]")
-        elif str(part).startswith(("function-", "literal[", "union[", "list[", "float",
-                                   "int", "str", "bool", "tagged-union")):
-            continue
-        else:
-            out.append(("." if out else "") + str(part))
-    return "".join(out)
-
-
 def explain(exc: ValidationError) -> tuple[str | None, str]:
     """(field path, message) of a pydantic error, in the words of this project: the
     first problem, what was expected and (briefly) what was given."""
     errors = exc.errors()
     err = errors[0]
-    loc = _fmt_loc(err["loc"])
+    loc = field_path(err["loc"])
     msg = err["msg"].removeprefix("Value error, ")
     # messages that carry their own field path ("params.M: ...") are joined to it
     mt = re.match(r"^([A-Za-z_][\w.\[\]]*): (.*)$", msg)

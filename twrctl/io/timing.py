@@ -17,6 +17,8 @@ from typing import Optional
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from .messages import field_path
+
 DEFAULT_PROFILE = "ev3dev-stretch-py35"
 # the robot's default controller period [s]: the default profile holds 9 ms with margin;
 # 15 ms leaves 2.6x the loop cost (Pybricks' Gyro Boy runs at 15 ms on ev3dev), and the
@@ -159,7 +161,7 @@ def load_profile(name_or_path: str | Path = DEFAULT_PROFILE) -> TimingProfile:
         raise TimingProfileError(f"{where}: not a text (UTF-8 JSON) file") from None
     except ValidationError as exc:
         e = exc.errors()[0]
-        loc = ".".join(str(x) for x in e["loc"]) or "(top level)"
+        loc = field_path(e["loc"]) or "(top level)"
         raise TimingProfileError(f"{where}: {loc}: {e['msg']}") from None
 
 

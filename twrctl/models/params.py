@@ -5,7 +5,7 @@ single fields with :func:`dataclasses.replace`.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, fields, replace
 
 
 @dataclass(frozen=True)
@@ -126,14 +126,3 @@ CARTPOLE_PRESETS: dict[str, CartPoleParams] = {"thesis": CartPoleParams()}
 def field_names(cls) -> list[str]:
     return [f.name for f in fields(cls)]
 
-
-@dataclass(frozen=True)
-class TWRPlant:
-    """Body parameters plus the motor fitted to both wheels."""
-
-    body: TWRParams = field(default_factory=TWRParams)
-    motor: Motor = field(default_factory=lambda: MOTORS["ev3-large"])
-
-    @property
-    def total_body_mass(self) -> float:
-        return self.body.M + self.motor.body_mass_delta
