@@ -222,7 +222,7 @@ def test_every_progress_bar_shows_the_remaining_time():
 
     from twrctl.cli.options import progress
 
-    bar = progress("x", disable=True)
+    bar = progress("x", disable=False)  # built, not started: shows nothing here
     assert any(isinstance(c, TimeRemainingColumn) for c in bar.columns)
     import inspect
 

@@ -14,12 +14,34 @@ from typing import Any, Callable, Iterable, Iterator
 _POOL: ProcessPoolExecutor | None = None
 _POOL_JOBS = 0
 
+#: serial work [s] below which a pool of workers costs more than it saves (forking, each
+#: worker's start, the speculative runs of a bisection); `python benchmarks/bench_warm.py`
+POOL_WORTH_S = 0.5
+
 
 def default_jobs() -> int:
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not Linux
         return max(1, os.cpu_count() or 1)
+
+
+def free_cores() -> int:
+    """The cores of :func:`default_jobs` that other processes leave free (their 1-minute
+    load average; this process, working now, counts as free), at least 1."""
+    cores = default_jobs()
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):  # pragma: no cover - no load average
+        return cores
+    return max(1, min(cores, int(cores - load + 1.5)))
+
+
+def pool_size(serial_s: float, jobs: int) -> int:
+    """Workers worth starting for ``serial_s`` seconds of work left that ``jobs``
+    workers may share: 1 (stay in this process) when the work is cheap or the other
+    cores are busy."""
+    return 1 if serial_s < POOL_WORTH_S else min(jobs, free_cores())
 
 
 def _context():

@@ -16,13 +16,14 @@ does not rest on is dropped, so ``trials`` is the same for any ``jobs``.
 from __future__ import annotations
 
 import math
+import time
 from concurrent.futures import FIRST_COMPLETED, wait
 from dataclasses import dataclass, field
 from typing import Callable
 
 from ..sim.engine import simulate
 from ..sim.problem import Problem
-from .parallel import default_jobs, shared_pool
+from .parallel import default_jobs, pool_size, shared_pool
 
 STABLE = "stabilised"
 
@@ -163,7 +164,10 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
 
     The angles the answer rests on depend only on the verdicts, never on ``jobs``
     (each narrowing round has ``points_per_round`` points: 1 is bisection). ``executor``: a
-    ``concurrent.futures`` executor to use instead of the local pool. Pass a list as
+    ``concurrent.futures`` executor to use instead of the local pool. Without ``jobs`` or
+    ``executor`` the first runs are judged in this process, and the rest go to a pool
+    only when what they are likely to cost makes one pay (:func:`~.parallel.pool_size`).
+    Pass a list as
     ``trials`` to see every verdict as it arrives (it survives an interrupted sweep).
     """
     n_grid = int(round((hi - lo) / tol))
@@ -191,12 +195,22 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
         plan.ok[0] = True
         seen[0] = Trial(angle(0), STABLE, 0.0, "equilibrium")
         trials.append(seen[0])
+    auto = jobs is None and executor is None  # the pool only if it pays
     jobs = default_jobs() if jobs is None else max(1, int(jobs))
-    if executor is None and jobs == 1:
+    if executor is None and (jobs == 1 or auto):
+        judged, spent = 0, 0.0
         while not plan.finished():
+            if auto and jobs > 1 and judged >= 2:  # the runs so far price the rest
+                left = max(est - len(trials), 1) * spent / judged
+                jobs = pool_size(left, jobs)
+                if jobs > 1:
+                    break
             k = plan.wanted(ahead=False)[0]
+            t0 = time.perf_counter()
             record(k, *judge(problem, angle(k))[1:])
-    else:
+            judged, spent = judged + 1, spent + time.perf_counter() - t0
+            auto = auto and jobs > 1
+    if not plan.finished():
         ex = executor or shared_pool(jobs)
         slots = getattr(ex, "_max_workers", jobs)
         running: dict = {}

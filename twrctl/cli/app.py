@@ -11,7 +11,6 @@ User mistakes (bad scenario, bad option) print one message and exit with code 2.
 """
 from __future__ import annotations
 
-import importlib
 import sys
 from pathlib import Path
 
@@ -45,7 +44,9 @@ COMMANDS = {
 def load_commands(*names: str) -> None:
     """Import the modules of these commands (all without names), which register them."""
     for name in names or COMMANDS:
-        importlib.import_module(f"{__package__}.{COMMANDS[name]}")
+        # __import__, not importlib.import_module: the import statement's path, which
+        # `python -X importtime` reports
+        __import__(f"{__package__}.{COMMANDS[name]}")
 
 
 class LazyGroup(TyperGroup):
@@ -80,6 +81,9 @@ err_console = Console(stderr=True, emoji=False)
 #: what a force-able limit says (see twrctl.io.limits)
 ForceOpt = typer.Option(False, "--force", help="Run beyond the resource limits "
                                                "(steps, memory, grid cells, sweep runs).")
+#: set by ``twrctl --quiet`` (the app callback)
+state = {"quiet": False}
+
 SetOpt = typer.Option(None, "--set", help="Override a scenario field: path=value "
                                           "(e.g. initial.pitch=87.2). Repeatable.")
 
@@ -143,16 +147,12 @@ def load_scenario(path: Path, sets: list[str] | None):
 
 def note(message: str) -> None:
     """An informational line on stderr (silenced by ``twrctl --quiet``)."""
-    from .options import state
-
     if not state["quiet"]:
         err_console.print(message, markup=False, highlight=False, soft_wrap=True)
 
 
 def warn(message: str) -> None:
     """A warning line on stderr (user text in it is not markup; --quiet silences it)."""
-    from .options import state
-
     if not state["quiet"]:
         err_console.print(Text.assemble(("warning:", "yellow"), " ", message),
                           highlight=False, soft_wrap=True)
@@ -197,8 +197,6 @@ def root(version: bool = typer.Option(False, "--version", callback=_version_cb,
          quiet: bool = typer.Option(False, "--quiet", "-q",
                                     help="No progress bars or notes on stderr (errors and "
                                          "results still print).")):
-    from .options import state
-
     state["quiet"] = quiet
 
 

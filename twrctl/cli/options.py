@@ -20,10 +20,9 @@ from pathlib import Path
 
 import typer
 
-RANGE_METAVAR = "LO:HI:STEP|LO:HI:Nn"
+from .app import UserError, err_console, state, warn
 
-#: set by ``twrctl --quiet`` (the app callback)
-state = {"quiet": False}
+RANGE_METAVAR = "LO:HI:STEP|LO:HI:Nn"
 
 
 def choices(name: str, *values: str) -> type[enum.Enum]:
@@ -55,8 +54,6 @@ def HiddenAlias(name: str):
 
 def alias(new_value, old_value, old: str, new: str):
     """The value of ``new``, or of its deprecated alias ``old`` (with a warning)."""
-    from .app import UserError, warn
-
     if old_value is None or old_value is False:
         return new_value
     if new_value not in (None, False):
@@ -69,7 +66,6 @@ def check_figure(path: Path | None, option: str = "--figure") -> Path | None:
     """Refuse a picture path whose suffix names no format, before any work."""
     if path is not None:  # matplotlib only when there is a picture to check
         from ..analysis.plots import FigureFormatError, figure_format
-        from .app import UserError
 
         try:
             figure_format(path)
@@ -85,13 +81,30 @@ def quiet(*also: bool) -> bool:
     return state["quiet"] or any(also) or not sys.stderr.isatty()
 
 
+class _Silent:
+    """A progress bar that shows nothing (``--quiet``, ``--json``, stderr not a terminal),
+    without loading rich's progress machinery."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        return None
+
+    def add_task(self, *args, **kwargs) -> int:
+        return 0
+
+    def update(self, *args, **kwargs) -> None:
+        return None
+
+
 def progress(label: str, disable: bool, counter: str = "{task.completed}/{task.total}"):
     """A transient stderr progress bar with the elapsed and the remaining time."""
+    if disable:
+        return _Silent()
     from rich.progress import (BarColumn, Progress, TextColumn, TimeElapsedColumn,
                                TimeRemainingColumn)
 
-    from .app import err_console
-
     return Progress(TextColumn(f"[bold]{label}"), BarColumn(), TextColumn(counter),
                     TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(),
-                    console=err_console, disable=disable, transient=True)
+                    console=err_console, transient=True)

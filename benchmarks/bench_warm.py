@@ -1,0 +1,181 @@
+"""The warm command against the import floor, measured in pairs (issue 16, item 2).
+
+The README's main command on a filled numba cache,
+``python -m twrctl sweep-angle scenarios/thesis/twr-ev3-freezing-A.yaml``, and the
+import floor, ``python -c "import numpy, scipy.linalg, numba, h5py, pydantic"``, run
+alternately in fresh processes (the order swapped every round, so the machine's load
+hits both alike), with the same command at ``-j 1`` as a third contender; medians of
+``--rounds`` (at least 7) each, and the ratio. Then where the rest goes: the command's
+stages timed in one fresh process (imports beyond the floor, scenario -> problem with
+numba's runtime, the search), and ``python -X importtime`` of the command: its imports
+that the floor does not make, largest first, each with the module that pulled it in.
+
+    python benchmarks/bench_warm.py                # 7 rounds
+    python benchmarks/bench_warm.py --rounds 11
+
+Writes ``results/bench_warm.json``. Target (issue 16): the command within 1.5x the floor.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO = "scenarios/thesis/twr-ev3-freezing-A.yaml"
+FLOOR = "import numpy, scipy.linalg, numba, h5py, pydantic"
+TARGET = 1.5
+
+STAGES = r"""
+import json, os, sys, time
+t = [time.perf_counter()]
+def lap():
+    t.append(time.perf_counter())
+    return t[-1] - t[-2]
+for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(v, "1")   # as the command line does
+import numpy, scipy.linalg, numba, pydantic
+out = {"floor_imports_s": lap()}
+import twrctl.cli.app, twrctl.cli.sweep_cmd
+from twrctl.analysis.sweep import max_angle
+from twrctl.io.scenario import load
+from twrctl.sim.setup import problem_from_scenario
+out["twrctl_imports_s"] = lap()
+sc = load(sys.argv[1], [])
+problem = problem_from_scenario(sc, source=sys.argv[1])
+out["problem_s"] = lap()
+kw = dict(lo=sc.sweep.lo, hi=sc.sweep.hi, tol=sc.sweep.tol, coarse_step=sc.sweep.coarse_step)
+res = max_angle(problem, jobs=1, **kw)
+out["search_j1_s"] = lap()
+out["runs"] = len(res.trials)
+print(json.dumps(out))
+os._exit(0)
+"""
+
+
+def _child_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def timed(argv: list[str], env: dict) -> tuple[float, float]:
+    """Wall and CPU seconds of one fresh process."""
+    cpu0, t0 = _child_cpu(), time.perf_counter()
+    subprocess.run(argv, cwd=ROOT, env=env, check=True, stdout=subprocess.DEVNULL,
+                   stderr=subprocess.DEVNULL)
+    return time.perf_counter() - t0, _child_cpu() - cpu0
+
+
+def importtime(argv: list[str], env: dict) -> list[tuple[str, int, int]]:
+    """(module, self us, depth) of each import ``-X importtime`` reports, in its order
+    (a module's imports are listed before it, one level deeper)."""
+    p = subprocess.run([argv[0], "-X", "importtime", *argv[1:]], cwd=ROOT, env=env,
+                       check=True, capture_output=True, text=True)
+    rows = []
+    for line in p.stderr.splitlines():
+        if not line.startswith("import time:") or "cumulative" in line:
+            continue
+        own, _, name = line[len("import time:"):].split("|", 2)
+        rows.append((name.strip(), int(own), (len(name) - len(name.lstrip(" ")) - 1) // 2))
+    return rows
+
+
+def offenders(cmd_rows, floor_rows, top: int = 12) -> list[dict]:
+    """The command's imports that the floor does not make, by their own time plus that
+    of what they alone pull in (a module the floor imports counts nothing: the floor
+    pays it), largest first, each with the chain of modules that imported it."""
+    floor = {r[0] for r in floor_rows}
+    parent: dict[int, int] = {}
+    pending: dict[int, list[int]] = {}
+    for i, (_, _, depth) in enumerate(cmd_rows):
+        for child in pending.pop(depth + 1, []):
+            parent[child] = i
+        pending.setdefault(depth, []).append(i)
+    extra = [0] * len(cmd_rows)
+    for i, (name, own, _) in enumerate(cmd_rows):  # children come first
+        if name not in floor:
+            extra[i] += own
+            if i in parent:
+                extra[parent[i]] += extra[i]
+
+    def chain(i):
+        out = []
+        while i in parent:
+            i = parent[i]
+            out.append(cmd_rows[i][0])
+        return out
+
+    picked = []
+    for i, (name, _, _) in enumerate(cmd_rows):
+        up = chain(i)
+        if name in floor or (up and up[0] not in floor
+                             and up[0].split(".")[0] == name.split(".")[0]):
+            continue  # the floor's, or counted in its parent of the same package
+        picked.append((name, extra[i], up))
+    picked.sort(key=lambda r: -r[1])
+    return [{"module": n, "ms": c / 1000, "imported_by": up[:3]}
+            for n, c, up in picked[:top]]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--rounds", type=int, default=7)
+    ap.add_argument("--scenario", default=SCENARIO)
+    args = ap.parse_args()
+    rounds = max(7, args.rounds)
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = ROOT / "results" / "bench_warm.sweep.json"
+    out.parent.mkdir(exist_ok=True)
+    cmd = [sys.executable, "-m", "twrctl", "sweep-angle", args.scenario, "-o", str(out)]
+    contenders = {"floor": [sys.executable, "-c", FLOOR], "command": cmd,
+                  "command -j 1": cmd + ["-j", "1"]}
+    subprocess.run(cmd, cwd=ROOT, env=env, check=True, capture_output=True)  # fill cache
+    wall = {k: [] for k in contenders}
+    cpu = {k: [] for k in contenders}
+    for r in range(rounds):
+        order = list(contenders) if r % 2 == 0 else list(contenders)[::-1]
+        for name in order:
+            w, c = timed(contenders[name], env)
+            wall[name].append(w)
+            cpu[name].append(c)
+    med = {k: statistics.median(v) for k, v in wall.items()}
+    ratio = med["command"] / med["floor"]
+    pairs = statistics.median(c / f for c, f in zip(wall["command"], wall["floor"]))
+    load = os.getloadavg()[0]
+    print(f"machine: {os.cpu_count()} cores, load {load:.1f}; {rounds} rounds, fresh "
+          "processes, numba cache filled")
+    for name in contenders:
+        print(f"  {name:14s} median {med[name]:.3f} s wall (min {min(wall[name]):.3f}, "
+              f"max {max(wall[name]):.3f}), median CPU {statistics.median(cpu[name]):.3f} s")
+    print(f"warm command / import floor: {ratio:.2f}x (medians; median of the {rounds} "
+          f"pairwise ratios {pairs:.2f}x); -j 1: {med['command -j 1'] / med['floor']:.2f}x; "
+          f"target {TARGET}x: {'reached' if ratio <= TARGET else 'not reached'}")
+
+    p = subprocess.run([sys.executable, "-c", STAGES, args.scenario], cwd=ROOT, env=env,
+                       check=True, capture_output=True, text=True)
+    stages = json.loads(p.stdout)
+    print("stages of the command in one process: "
+          + ", ".join(f"{k.removesuffix('_s').replace('_', ' ')} {v:.3f} s"
+                      for k, v in stages.items() if k.endswith("_s"))
+          + f" ({stages['runs']} runs)")
+
+    top = offenders(importtime(cmd, env), importtime(contenders["floor"], env))
+    print("imports beyond the floor (-X importtime; own time plus what only they pull "
+          "in; largest first):")
+    for o in top:
+        print(f"  {o['ms']:7.1f} ms  {o['module']}"
+              + (f"  (from {' <- '.join(o['imported_by'])})" if o["imported_by"] else ""))
+    res = {"scenario": args.scenario, "floor": FLOOR, "load": load, "wall_s": wall,
+           "cpu_s": cpu, "medians_s": med, "ratio": ratio, "pairwise_ratio": pairs,
+           "target": TARGET, "stages": stages, "imports_beyond_floor": top}
+    (ROOT / "results" / "bench_warm.json").write_text(json.dumps(res, indent=2))
+
+
+if __name__ == "__main__":
+    main()

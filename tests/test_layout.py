@@ -1,0 +1,187 @@
+"""The package's rooms and the direction of their imports (README "Layout").
+
+Every module of ``twrctl`` is in one room (its first folder under ``twrctl/``), and a
+room imports only the rooms below it: ``cli`` > ``deploy`` > ``analysis`` > ``report``
+> ``sim`` > ``tables`` > ``io`` > ``models``, ``control``, with the narrower rules of
+the layout (``report`` draws plain data: it imports ``io`` only; ``io`` knows the
+plants' names and units, nothing else; ``models`` and ``control`` import nothing of
+twrctl; the robot's program, ``deploy/robot``, runs on the brick and imports nothing of
+twrctl). Every import counts, also one inside a function or under ``TYPE_CHECKING``:
+deferring an import changes when it runs, not what the module depends on. Each test
+reports every violation it finds in one message.
+"""
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parent.parent / "twrctl"
+
+#: room -> the rooms it may import (besides itself); the order of README "Layout"
+MAY_IMPORT = {
+    "cli": {"deploy", "analysis", "report", "sim", "tables", "io", "models", "control"},
+    "deploy": {"analysis", "report", "sim", "tables", "io", "models", "control"},
+    "deploy.robot": set(),
+    "analysis": {"report", "sim", "tables", "io", "models", "control"},
+    "report": {"io"},
+    "sim": {"tables", "io", "models", "control"},
+    "tables": {"io", "models", "control"},
+    "io": {"models"},
+    "models": set(),
+    "control": set(),
+}
+#: the package itself (``twrctl/__init__.py``, the public API) may import every room;
+#: a room may take only the version from it
+API = "twrctl"
+ENTRY = {"twrctl.__main__": "cli"}  # ``python -m twrctl``: the command line's entry
+
+
+def module_name(path: Path) -> str:
+    rel = path.relative_to(PACKAGE.parent).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def modules() -> dict[str, Path]:
+    return {module_name(p): p for p in sorted(PACKAGE.rglob("*.py"))}
+
+
+def room(name: str) -> str | None:
+    """The room of a module (None: the package itself, or a module in no room)."""
+    if name in ENTRY:
+        return ENTRY[name]
+    parts = name.split(".")
+    if parts[:3] == ["twrctl", "deploy", "robot"]:
+        return "deploy.robot"
+    if len(parts) >= 2 and parts[1] in MAY_IMPORT:
+        return parts[1]
+    return None
+
+
+def _resolve(importer: str, is_package: bool, node: ast.ImportFrom, known) -> list[tuple]:
+    """(module, name) targets of ``from X import a, b`` inside the package."""
+    if node.level:
+        base = importer.split(".")
+        base = base[:len(base) - node.level + (1 if is_package else 0)]
+        mod = ".".join(base + ([node.module] if node.module else []))
+    else:
+        mod = node.module or ""
+    if mod != API and not mod.startswith(API + "."):
+        return []
+    return [((f"{mod}.{a.name}" if f"{mod}.{a.name}" in known else mod), a.name)
+            for a in node.names]
+
+
+def imports(name: str, path: Path, known) -> list[tuple]:
+    """(line, target module, imported name) of every import of a twrctl module in
+    ``path``, at module level or inside a function."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out.extend((node.lineno, a.name, None) for a in node.names
+                       if a.name == API or a.name.startswith(API + "."))
+        elif isinstance(node, ast.ImportFrom):
+            out.extend((node.lineno, mod, what)
+                       for mod, what in _resolve(name, path.name == "__init__.py", node,
+                                                 known))
+    return out
+
+
+def violations() -> list[str]:
+    mods = modules()
+    found = []
+    for name, path in mods.items():
+        if name == API:
+            continue
+        src = room(name)
+        where = path.relative_to(PACKAGE.parent)
+        if src is None:
+            found.append(f"{where}: in no room of the layout (add its room to "
+                         "tests/test_layout.py and README 'Layout')")
+            continue
+        for line, target, what in sorted(set(imports(name, path, mods)), key=str):
+            dst = room(target)
+            if target == API:
+                if what == "__version__":
+                    continue
+                found.append(f"{where}:{line}: {src} imports the public API "
+                             f"(twrctl.{what or ''}), which sits above every room")
+            elif dst is None:
+                found.append(f"{where}:{line}: imports {target}, in no room")
+            elif dst != src and dst not in MAY_IMPORT[src]:
+                found.append(f"{where}:{line}: {src} imports {dst} ({target}): "
+                             f"{src} may import only "
+                             f"{', '.join(sorted(MAY_IMPORT[src])) or 'nothing of twrctl'}")
+    return list(dict.fromkeys(found))  # one line per import, not per imported name
+
+
+def cycles() -> list[list[str]]:
+    """Circles among the modules (strongly connected components of more than one
+    module, or a module importing itself); an import inside a function closes a
+    circle too (it only postpones it to the first call)."""
+    mods = modules()
+    graph = {n: sorted({t for _, t, _ in imports(n, p, mods) if t in mods and t != API})
+             for n, p in mods.items()}
+    index, low, stack, on, out = {}, {}, [], set(), []
+
+    def strong(v):  # Tarjan
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in graph[v]:
+            if w not in index:
+                strong(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1 or v in graph[v]:
+                out.append(sorted(comp))
+
+    for v in graph:
+        if v not in index:
+            strong(v)
+    return out
+
+
+@pytest.mark.xfail(reason="issue 13 in progress: sim/sampled.py imports analysis/lut.py and "
+                          "analysis/sweep.py (the tables engineer's part)", strict=False)
+def test_every_module_is_in_a_room_and_imports_only_rooms_below_it():
+    found = violations()
+    assert not found, (f"{len(found)} import(s) against the layout:\n  "
+                       + "\n  ".join(found))
+
+
+@pytest.mark.xfail(reason="issue 13 in progress: sim/sampled.py imports analysis/lut.py and "
+                          "analysis/sweep.py (the tables engineer's part)", strict=False)
+def test_no_import_circles():
+    found = cycles()
+    assert not found, ("modules that import each other:\n  "
+                       + "\n  ".join(" <-> ".join(c) for c in found))
+
+
+def test_the_checker_sees_a_wrong_arrow(tmp_path):
+    """The rules catch what they are meant to: an upward import inside a function,
+    a relative import, an import of the API, and a room importing nothing."""
+    mods = {"twrctl.sim.x": None, "twrctl.analysis.sweep": None, "twrctl.sim": None}
+    src = tmp_path / "x.py"
+    src.write_text("def f():\n    from ..analysis.sweep import max_angle\n"
+                   "from .. import simulate\nimport twrctl.models.twr\n")
+    found = imports("twrctl.sim.x", src, mods)
+    assert (2, "twrctl.analysis.sweep", "max_angle") in found
+    assert (3, "twrctl", "simulate") in found
+    assert (4, "twrctl.models.twr", None) in found
+    assert "analysis" not in MAY_IMPORT["sim"] and not MAY_IMPORT["models"]
+    assert room("twrctl.deploy.robot.lut") == "deploy.robot" and room("twrctl.foo") is None
