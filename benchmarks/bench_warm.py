@@ -4,7 +4,9 @@ The README's main command on a filled numba cache,
 ``python -m twrctl sweep-angle scenarios/thesis/twr-ev3-freezing-A.yaml``, and the
 import floor, ``python -c "import numpy, scipy.linalg, numba, h5py, pydantic"``, run
 alternately in fresh processes (the order swapped every round, so the machine's load
-hits both alike), with the same command at ``-j 1`` as a third contender; medians of
+hits both alike), with the same command at ``-j 1`` (in this process) and ``-j 2`` (a
+pool of two workers), and searching 0 to 0.2 deg (one run: everything but the search)
+as further contenders; medians of
 ``--rounds`` (at least 7) each, and the ratio. Then where the rest goes: the command's
 stages timed in one fresh process (imports beyond the floor, scenario -> problem with
 numba's runtime, the search), and ``python -X importtime`` of the command: its imports
@@ -134,7 +136,10 @@ def main() -> None:
     out.parent.mkdir(exist_ok=True)
     cmd = [sys.executable, "-m", "twrctl", "sweep-angle", args.scenario, "-o", str(out)]
     contenders = {"floor": [sys.executable, "-c", FLOOR], "command": cmd,
-                  "command -j 1": cmd + ["-j", "1"]}
+                  "command -j 1": cmd + ["-j", "1"], "command -j 2": cmd + ["-j", "2"],
+                  # all but the search: one run (0 deg is the equilibrium, not run)
+                  "one run": cmd + ["--lo", "0", "--hi", "0.2", "--tol", "0.1",
+                                    "--coarse-step", "0.2"]}
     subprocess.run(cmd, cwd=ROOT, env=env, check=True, capture_output=True)  # fill cache
     wall = {k: [] for k in contenders}
     cpu = {k: [] for k in contenders}
@@ -146,6 +151,7 @@ def main() -> None:
             cpu[name].append(c)
     med = {k: statistics.median(v) for k, v in wall.items()}
     ratio = med["command"] / med["floor"]
+    cpu_ratio = statistics.median(cpu["command"]) / statistics.median(cpu["floor"])
     pairs = statistics.median(c / f for c, f in zip(wall["command"], wall["floor"]))
     load = os.getloadavg()[0]
     print(f"machine: {os.cpu_count()} cores, load {load:.1f}; {rounds} rounds, fresh "
@@ -154,8 +160,11 @@ def main() -> None:
         print(f"  {name:14s} median {med[name]:.3f} s wall (min {min(wall[name]):.3f}, "
               f"max {max(wall[name]):.3f}), median CPU {statistics.median(cpu[name]):.3f} s")
     print(f"warm command / import floor: {ratio:.2f}x (medians; median of the {rounds} "
-          f"pairwise ratios {pairs:.2f}x); -j 1: {med['command -j 1'] / med['floor']:.2f}x; "
-          f"target {TARGET}x: {'reached' if ratio <= TARGET else 'not reached'}")
+          f"pairwise ratios {pairs:.2f}x); -j 1: {med['command -j 1'] / med['floor']:.2f}x, "
+          f"-j 2 (a pool): {med['command -j 2'] / med['floor']:.2f}x; target {TARGET}x: "
+          f"{'reached' if ratio <= TARGET else 'not reached'}; CPU time: {cpu_ratio:.2f}x; "
+          f"the command searching 0 to 0.2 deg (one run, all but the search): "
+          f"{med['one run'] / med['floor']:.2f}x")
 
     p = subprocess.run([sys.executable, "-c", STAGES, args.scenario], cwd=ROOT, env=env,
                        check=True, capture_output=True, text=True)
@@ -173,6 +182,7 @@ def main() -> None:
               + (f"  (from {' <- '.join(o['imported_by'])})" if o["imported_by"] else ""))
     res = {"scenario": args.scenario, "floor": FLOOR, "load": load, "wall_s": wall,
            "cpu_s": cpu, "medians_s": med, "ratio": ratio, "pairwise_ratio": pairs,
+           "cpu_ratio": cpu_ratio,
            "target": TARGET, "stages": stages, "imports_beyond_floor": top}
     (ROOT / "results" / "bench_warm.json").write_text(json.dumps(res, indent=2))
 

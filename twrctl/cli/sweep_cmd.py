@@ -24,7 +24,9 @@ def sweep_angle_cmd(
     tol: Optional[float] = typer.Option(None, help="Resolution in deg (default sweep.tol)."),
     coarse_step: Optional[float] = typer.Option(None, help="Coarse scan step in deg."),
     jobs: Optional[int] = typer.Option(None, "--jobs", "-j",
-                                       help="Worker processes (default: all cores)."),
+                                       help="Worker processes (default: the free cores, "
+                                            "once the first runs show that a pool "
+                                            "pays; else this process)."),
     sets: Optional[List[str]] = SetOpt,
     as_json: bool = typer.Option(False, "--json", help="Print the JSON document "
                                                        "(twrctl schema sweep-angle)."),
