@@ -17,7 +17,11 @@ ROOT = Path(__file__).resolve().parents[1]
 LQR = ROOT / "scenarios" / "thesis" / "twr-ev3-lqr.yaml"
 #: what no sweep or untraced simulation needs (figures, SSH, Dask, HDF5, a worker pool)
 HEAVY = ("matplotlib", "paramiko", "dask", "distributed", "h5py", "threadpoolctl",
-         "twrctl.analysis.plots", "rich.progress")
+         "twrctl.analysis.plots", "twrctl.report", "rich.progress")
+
+
+def heavy(mods: set[str]) -> list[str]:
+    return sorted(m for m in mods if any(m == h or m.startswith(h + ".") for h in HEAVY))
 
 
 def imported(*args) -> set[str]:
@@ -53,14 +57,14 @@ def test_a_sweep_imports_only_its_own_command(tmp_path):
     assert "twrctl.cli.sweep_cmd" in mods
     others = {f"twrctl.cli.{m}" for m in COMMANDS.values()} - {"twrctl.cli.sweep_cmd"}
     assert not mods & others
-    assert not [m for m in mods if m.split(".")[0] in HEAVY or m in HEAVY]
+    assert not heavy(mods)
 
 
 def test_an_untraced_simulation_does_not_load_h5py(tmp_path):
     mods = imported("simulate", LQR, "--no-trace", "--json",
                     "--set", "simulation.duration=2")
     assert "twrctl.cli.simulate_cmd" in mods and "twrctl.sim.engine" in mods
-    assert not [m for m in mods if m.split(".")[0] in HEAVY or m in HEAVY]
+    assert not heavy(mods)
 
 
 def test_a_cheap_sweep_stays_in_process():
