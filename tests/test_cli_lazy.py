@@ -71,3 +71,10 @@ def test_a_cheap_sweep_stays_in_process():
     assert pool_size(POOL_WORTH_S / 10, 8) == 1
     assert pool_size(100 * POOL_WORTH_S, 8) == min(8, free_cores()) >= 1
     assert pool_size(100 * POOL_WORTH_S, 1) == 1
+
+
+def test_a_misspelt_command_is_refused_with_a_suggestion():
+    r = subprocess.run([sys.executable, "-m", "twrctl", "sweep-angel", str(LQR)],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 2 and r.stdout == ""
+    assert "No such command 'sweep-angel'. Did you mean 'sweep-angle'?" in r.stderr

@@ -65,6 +65,12 @@ class LazyGroup(TyperGroup):
                 self.commands.setdefault(name, command)
         return self.commands.get(cmd_name)
 
+    def resolve_command(self, ctx, args):
+        if args and args[0] not in COMMANDS:  # a typo: load them all, for "Did you mean"
+            for name in COMMANDS:
+                self.get_command(ctx, name)
+        return super().resolve_command(ctx, args)
+
 
 app = typer.Typer(cls=LazyGroup, add_completion=True, no_args_is_help=True,
                   help="Design, simulate and deploy controllers for two-wheeled robots "
