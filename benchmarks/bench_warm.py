@@ -174,7 +174,12 @@ def main() -> None:
                       for k, v in stages.items() if k.endswith("_s"))
           + f" ({stages['runs']} runs)")
 
-    top = offenders(importtime(cmd, env), importtime(contenders["floor"], env))
+    cmd_rows, floor_rows = importtime(cmd, env), importtime(contenders["floor"], env)
+    sums = {k: (sum(r[1] for r in rows) / 1000, len(rows))
+            for k, rows in (("command", cmd_rows), ("floor", floor_rows))}
+    print("imports (-X importtime, the sum of every module's own time): "
+          + "; ".join(f"{k} {ms:.0f} ms in {n} modules" for k, (ms, n) in sums.items()))
+    top = offenders(cmd_rows, floor_rows)
     print("imports beyond the floor (-X importtime; own time plus what only they pull "
           "in; largest first):")
     for o in top:
@@ -183,7 +188,8 @@ def main() -> None:
     res = {"scenario": args.scenario, "floor": FLOOR, "load": load, "wall_s": wall,
            "cpu_s": cpu, "medians_s": med, "ratio": ratio, "pairwise_ratio": pairs,
            "cpu_ratio": cpu_ratio,
-           "target": TARGET, "stages": stages, "imports_beyond_floor": top}
+           "target": TARGET, "stages": stages, "import_sums_ms": sums,
+           "imports_beyond_floor": top}
     (ROOT / "results" / "bench_warm.json").write_text(json.dumps(res, indent=2))
 
 
