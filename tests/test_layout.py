@@ -1,10 +1,10 @@
 """The package's rooms and the direction of their imports (README "Layout").
 
 Every module of ``twrctl`` is in one room (its first folder under ``twrctl/``), and a
-room imports only the rooms below it: ``cli`` > ``deploy`` > ``analysis`` > ``report``
-> ``sim`` > ``tables`` > ``io`` > ``models``, ``control``, with the narrower rules of
-the layout (``report`` draws plain data: it imports ``io`` only; ``io`` knows the
-plants' names and units, nothing else; ``models`` and ``control`` import nothing of
+room imports only the rooms below it: ``cli`` > ``api`` > ``deploy`` > ``analysis`` >
+``report`` > ``sim`` > ``tables`` > ``io`` > ``models``, ``control``, with the narrower
+rules of the layout (``report`` draws plain data: it imports ``io`` only; ``io`` knows
+the plants' names and units, nothing else; ``models`` and ``control`` import nothing of
 twrctl; the robot's program, ``deploy/robot``, runs on the brick and imports nothing of
 twrctl). Every import counts, also one inside a function or under ``TYPE_CHECKING``:
 deferring an import changes when it runs, not what the module depends on. Each test
@@ -21,7 +21,10 @@ PACKAGE = Path(__file__).resolve().parent.parent / "twrctl"
 
 #: room -> the rooms it may import (besides itself); the order of README "Layout"
 MAY_IMPORT = {
-    "cli": {"deploy", "analysis", "report", "sim", "tables", "io", "models", "control"},
+    "cli": {"api", "deploy", "analysis", "report", "sim", "tables", "io", "models",
+            "control"},
+    # the public API's functions (twrctl/__init__.py re-exports them)
+    "api": {"deploy", "analysis", "report", "sim", "tables", "io", "models", "control"},
     "deploy": {"analysis", "report", "sim", "tables", "io", "models", "control"},
     "deploy.robot": set(),
     "analysis": {"report", "sim", "tables", "io", "models", "control"},
