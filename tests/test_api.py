@@ -1,0 +1,264 @@
+"""The public API (``import twrctl``): cheap to import, the CLI's numbers, labelled results."""
+from __future__ import annotations
+
+import doctest
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+import twrctl
+from twrctl.io.messages import InputError
+
+ROOT = Path(__file__).resolve().parents[1]
+THESIS = ROOT / "scenarios" / "thesis"
+xr = pytest.importorskip("xarray")
+pd = pytest.importorskip("pandas")
+
+
+def cli(*args) -> dict:
+    """``twrctl ... --json`` in a fresh process (as a user runs it); its JSON document."""
+    r = subprocess.run([sys.executable, "-m", "twrctl", *map(str, args), "--json"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+
+def open_h5(path, group=None):
+    return xr.load_dataset(path, engine="h5netcdf", group=group)
+
+
+def same_as_file(ours, theirs) -> None:
+    """Every variable and coordinate of ``ours`` is in the file with equal values,
+    dimensions and units."""
+    xr.testing.assert_equal(theirs[list(ours.data_vars)], ours)
+    for name in ours.variables:
+        assert ours[name].attrs.get("units") == theirs[name].attrs.get("units"), name
+
+
+# ------------------------------------------------------------------ the front door
+
+def test_import_twrctl_imports_no_engine():
+    code = ("import json, sys, twrctl; print(json.dumps(sorted(m for m in sys.modules if "
+            "m.split('.')[0] in ('numba', 'scipy', 'h5py', 'matplotlib', 'xarray', "
+            "'pandas') or m == 'twrctl.api')))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout) == []
+
+
+def test_public_names_are_listed_and_loaded_on_use():
+    from twrctl import api
+
+    assert sorted(twrctl.__all__) == sorted(api.__all__)
+    assert set(twrctl.__all__) <= set(dir(twrctl))
+    assert twrctl.simulate is api.simulate and twrctl.Simulation is api.Simulation
+    with pytest.raises(AttributeError, match="no attribute 'simulat'"):
+        twrctl.simulat  # noqa: B018
+    for name in ("load_scenario", "simulate", "max_angle", "controllability_map",
+                 "build_table", "run_study"):
+        doc = getattr(twrctl, name).__doc__
+        for part in ("Parameters\n", "Returns\n", "Raises\n", "Examples\n"):
+            assert part in doc, (name, part)
+
+
+def readme_example() -> str:
+    text = (ROOT / "README.md").read_text()
+    section = text.split("\n## From Python\n", 1)[1].split("\n## ", 1)[0]
+    return re.search(r"```python\n(.*?)```", section, re.S).group(1)
+
+
+def test_readme_example_runs_and_prints_what_it_says(monkeypatch):
+    monkeypatch.chdir(ROOT)  # the example's paths are the repository's
+    test = doctest.DocTestParser().get_doctest(readme_example(), {}, "README: From Python",
+                                               "README.md", 0)
+    assert len(test.examples) >= 10
+    runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS)
+    out: list[str] = []
+    runner.run(test, out=out.append)
+    assert runner.failures == 0, "".join(out)
+
+
+# ------------------------------------------------------------------ the CLI's numbers
+
+@pytest.mark.parametrize("scenario, sets, groups", [
+    # soft constraint: the one command w [V/s] and cond(P); LQG: measured and estimated
+    ("twr-ev3-freezing-A-soft-8v3.yaml", {"initial.pitch": 10, "simulation.duration": 2},
+     ("states", "inputs", "gains")),
+    ("twr-ev3-lqg-hard-8v3.yaml", {"initial.pitch": 15, "simulation.duration": 2},
+     ("states", "measured", "estimated", "inputs", "gains")),
+    ("cartpole-lqr.yaml", {"initial.pitch": 20, "simulation.duration": 2},
+     ("states", "inputs", "gains")),
+])
+def test_simulate_gives_the_cli_numbers_and_its_trace(tmp_path, scenario, sets, groups):
+    trace = tmp_path / "run.h5"
+    sets_cli = [a for k, v in sets.items() for a in ("--set", f"{k}={v}")]
+    doc = cli("simulate", THESIS / scenario, "-o", trace, *sets_cli)
+    sim = twrctl.simulate(THESIS / scenario, set=sets)
+    ours = sim.summary()
+    for key in ("verdict", "verdict_time_s", "reason", "scenario"):
+        assert ours[key] == doc[key]
+    for key in sim.metrics:
+        assert ours[key] == doc[key], key  # bit-identical
+    timing = [k for k in doc["solver"] if k.endswith("_seconds")]
+    assert {k: v for k, v in ours["solver"].items() if k not in timing} == \
+        {k: v for k, v in doc["solver"].items() if k not in timing}
+    for group in groups:
+        same_as_file(sim.to_xarray(group), open_h5(trace, group))
+    whole = sim.to_xarray()
+    assert whole.time.attrs["units"] == "s"
+    for name in sim.states:
+        assert whole[name].attrs["units"] == sim.states.units[name]
+    df = sim.to_pandas()
+    assert df.index.name == "time" and len(df) == len(sim.time)
+    assert np.array_equal(df["pitch"].to_numpy(), open_h5(trace, "states").pitch.values)
+    assert df.attrs["units"]["pitch"] == "rad"
+    for col in df.columns:
+        assert df.attrs["units"][col], col
+    named = sim.to_pandas("inputs", units_in_names=True)
+    unit = "N" if scenario.startswith("cartpole") else "V"
+    assert all(c.endswith(f" [{unit}]") or "[V/s]" in c for c in named.columns)
+
+
+def test_soft_constraint_names_its_command_and_lqg_its_estimates():
+    soft = twrctl.simulate(THESIS / "twr-ev3-freezing-A-soft-8v3.yaml", record_every=100,
+                           set={"initial.pitch": 10, "simulation.duration": 2})
+    assert soft.commanded.names == ["w"] and soft.commanded.units["w"] == "V/s"
+    assert soft.states.names[-1] == "soft_input_state" and soft.gains.rows == ["w"]
+    assert len(soft.time) == 2 * 10000 // 100 + 1
+    assert "cond_P" in soft.to_xarray("gains")
+    cart = twrctl.simulate(THESIS / "cartpole-lqr.yaml", record=False,
+                           set={"simulation.duration": 2})
+    assert cart.inputs.names == ["cart_force"] and len(cart.time) == 0
+    assert cart.states.units["cart_position"] == "m"
+
+
+def test_max_angle_gives_the_cli_search(tmp_path):
+    sc = THESIS / "twr-ev3-lqr-hard-8v3.yaml"
+    doc = cli("sweep-angle", sc, "--lo", 10, "--hi", 30, "--tol", 0.1, "--coarse-step", 5,
+              "-j", 1, "-o", tmp_path / "s.json")
+    res = twrctl.max_angle(sc, lo=10, hi=30, tol=0.1, coarse_step=5, jobs=1)
+    ours = res.as_dict()
+    for key in ("schema_version", "command", "output"):
+        doc.pop(key)
+    assert ours == doc
+    assert res.max_angle_deg == 20.9  # the thesis's Table 6.1 value
+    df = res.to_pandas()
+    assert df.index.name == "pitch" and df.attrs["index_units"] == "deg"
+    assert df.loc[20.9, "outcome"] == "stabilised" and df.loc[21.0, "outcome"] != "stabilised"
+    assert res.to_xarray().pitch.attrs["units"] == "deg"
+    # a Problem searches the same numbers
+    from twrctl.sim.setup import problem_from_scenario
+
+    again = twrctl.max_angle(problem_from_scenario(twrctl.load_scenario(sc)), lo=10, hi=30,
+                             coarse_step=5, jobs=1)
+    assert again.max_angle_deg == res.max_angle_deg
+
+
+def test_controllability_map_gives_the_cli_map(tmp_path):
+    sc = THESIS / "twr-ev3-freezing-B.yaml"
+    out = tmp_path / "m.h5"
+    doc = cli("controllability-map", sc, "--x3", "-90:90:21n", "--x4", "-1e5:1e5:31n",
+              "-o", out, "--no-figure")
+    m = twrctl.controllability_map(sc, x3="-90:90:21n", x4=(-1e5, 1e5, 2e5 / 30))
+    ours = m.summary()
+    for key in ("wall_time_s",):
+        ours.pop(key), doc.pop(key)
+    assert {k: v for k, v in doc.items() if k in ours} == json.loads(json.dumps(ours))
+    ds = m.to_xarray()
+    same_as_file(ds, open_h5(out))
+    assert ds.x3.attrs["units"] == "deg" and ds.x4.attrs["units"] == "deg/s"
+    assert int(ds["rank"].sel(x3=0, x4=0)) == 5
+    df = m.to_pandas()
+    assert df.index.names == ["x3", "x4"] and len(df) == 21 * 31
+    assert (df["rank"] < 5).sum() == sum(v for k, v in doc["rank_counts"].items() if int(k) < 5)
+
+
+def test_build_table_gives_the_cli_table(tmp_path):
+    from twrctl.io import lut as io
+
+    sc = ROOT / "scenarios" / "robot" / "twr-ev3-freezing-A.yaml"
+    out = tmp_path / "t.json"
+    doc = cli("lut", sc, "--x3", "-20:20:5", "--x4", "-130:130:65", "-o", out)
+    table = twrctl.build_table(sc, x3="-20:20:5", x4=(-130, 130, 65))
+    assert table.sha256() == doc["sha256"]
+    assert np.array_equal(io.read(out).gains, table.gains)
+    ds = table.to_xarray()
+    assert {n: ds[n].attrs["units"] for n in table.gain_names} == \
+        {n: doc["gain_units"][n] for n in table.gain_names}
+    assert ds.x3.attrs["units"] == "deg" and ds.x4.attrs["units"] == "deg/s"
+    assert float(ds.K3.sel(x3=5, x4=-65)) == table["K3"][5, 1]
+    assert ds.attrs["K5"] == doc["K5_V_per_rad_s"]
+    tidy = pd.read_csv(table.write(tmp_path / "t.tidy.csv"))  # the format from the suffix
+    ours = table.to_pandas(units_in_names=True).reset_index(drop=True)
+    assert list(ours.columns) == list(tidy.columns)[2:]
+    np.testing.assert_array_equal(ours.to_numpy(), tidy.iloc[:, 2:].to_numpy())
+
+
+def test_run_study_gives_the_cli_study(tmp_path):
+    study = tmp_path / "s.yaml"
+    study.write_text(yaml.safe_dump({
+        "name": "api study",
+        "base": str(ROOT / "studies" / "bases" / "twr-ev3.yaml"),
+        "set": {"controller.kind": "lqr", "simulation.duration": 2},
+        "compute": {"kind": "simulate", "value": "peak_u_V"},
+        "axes": [{"path": "saturation.vmax", "values": [8.3, 12], "unit": "V"},
+                 {"path": "initial.pitch", "values": [5, 15]}]}))
+    doc = cli("study", study, "-o", tmp_path / "cli.h5", "--no-cache", "-j", 1)
+    res = twrctl.run_study(study, jobs=1, cache=False)
+    df = res.to_pandas()
+    assert len(df) == doc["cells"] == 4
+    assert df["value"].tolist() == [r["value"] for r in doc["rows"]]
+    assert df["saturation.vmax"].tolist() == [8.3, 8.3, 12.0, 12.0]
+    assert df.attrs["units"]["value"] == doc["value_units"] == "V"
+    same_as_file(res.to_xarray(), open_h5(tmp_path / "cli.h5"))
+    written = res.write(tmp_path / "api.h5")
+    assert open_h5(written["hdf5"]).value.equals(open_h5(tmp_path / "cli.h5").value)
+
+
+# ------------------------------------------------------------------ inputs and errors
+
+def test_overrides_as_list_or_mapping_and_mistakes_name_the_field():
+    path = THESIS / "twr-ev3-lqr.yaml"
+    a = twrctl.load_scenario(path, set=["initial.pitch=12", "model=AB"])
+    b = twrctl.load_scenario(path, set={"initial.pitch": 12, "model": "AB"})
+    assert a == b and a.initial.pitch == 12 and a.model.form == "AB"
+    with pytest.raises(InputError, match=r"twr-ev3-lqr\.yaml.*plant\.params\.M"):
+        twrctl.simulate(path, set={"plant.params.M": -1})
+    with pytest.raises(InputError, match="twr-ev3-lqr.yaml: .*simulation.duration"):
+        twrctl.simulate(a, set={"simulation.duration": 1e7})  # too many steps
+    with pytest.raises(InputError, match="hi"):
+        twrctl.max_angle(path, lo=30, hi=10)
+    with pytest.raises(InputError, match="x3"):
+        twrctl.build_table(path, x3="-20:20:3")
+    with pytest.raises(TypeError, match="Scenario"):
+        twrctl.simulate(42)
+
+
+def test_without_pandas_or_xarray_the_error_names_the_package(monkeypatch):
+    sim = twrctl.simulate(THESIS / "cartpole-lqr.yaml", record_every=1000,
+                          set={"simulation.duration": 2})
+    monkeypatch.setitem(sys.modules, "pandas", None)  # import pandas -> ImportError
+    monkeypatch.setitem(sys.modules, "xarray", None)
+    with pytest.raises(ImportError, match="'pandas' package"):
+        sim.to_pandas()
+    with pytest.raises(ImportError, match="'xarray' package"):
+        sim.to_xarray()
+
+
+def test_docstring_examples_print_what_they_say(monkeypatch):
+    from twrctl import api
+
+    monkeypatch.chdir(ROOT)
+    runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS)
+    out: list[str] = []
+    tests = doctest.DocTestFinder().find(api, globs={"twrctl": twrctl})
+    for test in tests:
+        runner.run(test, out=out.append)
+    assert runner.tries >= 15 and runner.failures == 0, "".join(out)
