@@ -56,9 +56,11 @@ def test_import_twrctl_imports_no_engine():
 def test_public_names_are_listed_and_loaded_on_use():
     from twrctl import api
 
-    assert sorted(twrctl.__all__) == sorted(api.__all__)
-    assert set(twrctl.__all__) <= set(dir(twrctl))
+    assert set(api.__all__) <= set(twrctl.__all__) <= set(dir(twrctl))
+    for name in twrctl.__all__:
+        assert getattr(twrctl, name).__name__ == name
     assert twrctl.simulate is api.simulate and twrctl.Simulation is api.Simulation
+    assert issubclass(twrctl.InputError, ValueError)
     with pytest.raises(AttributeError, match="no attribute 'simulat'"):
         twrctl.simulat  # noqa: B018
     for name in ("load_scenario", "simulate", "max_angle", "controllability_map",
@@ -165,12 +167,14 @@ def test_controllability_map_gives_the_cli_map(tmp_path):
     sc = THESIS / "twr-ev3-freezing-B.yaml"
     out = tmp_path / "m.h5"
     doc = cli("controllability-map", sc, "--x3", "-90:90:21n", "--x4", "-1e5:1e5:31n",
-              "-o", out, "--no-figure")
+              "-o", out, "--no-figure", "--simulate", "--set", "simulation.duration=3")
     m = twrctl.controllability_map(sc, x3="-90:90:21n", x4=(-1e5, 1e5, 2e5 / 30))
     ours = m.summary()
     for key in ("wall_time_s",):
         ours.pop(key), doc.pop(key)
     assert {k: v for k, v in doc.items() if k in ours} == json.loads(json.dumps(ours))
+    path = m.overlay(twrctl.simulate(sc, set={"simulation.duration": 3}))
+    assert json.loads(json.dumps(path)) == doc["trajectory"]
     ds = m.to_xarray()
     same_as_file(ds, open_h5(out))
     assert ds.x3.attrs["units"] == "deg" and ds.x4.attrs["units"] == "deg/s"
@@ -253,12 +257,16 @@ def test_without_pandas_or_xarray_the_error_names_the_package(monkeypatch):
 
 
 def test_docstring_examples_print_what_they_say(monkeypatch):
+    import importlib
+    import pkgutil
+
     from twrctl import api
 
     monkeypatch.chdir(ROOT)
     runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS)
     out: list[str] = []
-    tests = doctest.DocTestFinder().find(api, globs={"twrctl": twrctl})
-    for test in tests:
-        runner.run(test, out=out.append)
+    for mod in [api] + [importlib.import_module(f"twrctl.api.{m.name}")
+                        for m in pkgutil.iter_modules(api.__path__)]:
+        for test in doctest.DocTestFinder().find(mod, globs={"twrctl": twrctl}):
+            runner.run(test, out=out.append)
     assert runner.tries >= 15 and runner.failures == 0, "".join(out)

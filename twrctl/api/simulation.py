@@ -1,0 +1,429 @@
+"""``simulate``: one run, its signals by name with their units (the HDF5 trace's names)."""
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from .inputs import Overrides, PathLike, assignments, data_frame, need_package, resolve_problem
+
+# ------------------------------------------------------------------ named signals
+
+class Signals(Mapping):
+    """Signals sharing one time axis, by name, each with its unit.
+
+    ``signals["pitch"]`` is a 1-D array (one value per sample), ``signals.units``
+    maps each name to its unit, ``signals.values`` is the 2-D array (sample,
+    signal) in the order of ``signals.names``.
+    """
+
+    def __init__(self, names: Sequence[str], values: np.ndarray, units: Sequence[str],
+                 descriptions: Sequence[str] | None = None):
+        values = np.asarray(values)
+        if values.ndim != 2 or values.shape[1] != len(names):
+            raise ValueError(f"{len(names)} names for values of shape {values.shape}")
+        self.names = list(names)
+        self.values = values
+        self.units = dict(zip(self.names, units))
+        self.descriptions = dict(zip(self.names, descriptions or [""] * len(self.names)))
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self.values[:, self.names.index(name)]
+        except ValueError:
+            raise KeyError(f"{name!r}: the signals are {', '.join(self.names)}") from None
+
+    def __iter__(self):
+        return iter(self.names)
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def __repr__(self) -> str:
+        inner = ", ".join(f"{n} [{self.units[n]}]" for n in self.names)
+        return f"Signals({inner}; {self.values.shape[0]} samples)"
+
+
+@dataclass(frozen=True)
+class GainTrace:
+    """The feedback gain used at each sample, ``u = -K x``.
+
+    ``K`` has shape (sample, row, state); ``rows`` names its rows (the inputs,
+    or the soft constraint's one command ``w``), ``states`` its columns, and
+    ``units[state]`` the unit of that column (e.g. ``"V/(rad)"``).
+    """
+
+    K: np.ndarray
+    rows: list[str]
+    states: list[str]
+    units: dict[str, str]
+
+    def __getitem__(self, key: tuple[str, str]) -> np.ndarray:
+        """``gains["left_motor", "pitch"]``: one entry of K over time."""
+        row, state = key
+        return self.K[:, self.rows.index(row), self.states.index(state)]
+
+
+@dataclass
+class _Var:
+    """One signal of a trace group: what the HDF5 trace stores under ``group/name``."""
+
+    name: str
+    dims: tuple[str, ...]
+    data: np.ndarray
+    units: str
+    description: str
+    extra: dict = field(default_factory=dict)
+
+
+def _trace_groups(raw) -> tuple[dict[str, list[_Var]], dict[str, tuple[list[str], str]]]:
+    """The groups of :func:`twrctl.io.trace.write_trace` (names, dims, units) as data, and
+    the label coordinates (dim -> (labels, description))."""
+    from ..io.trace import input_labels, input_units, state_table
+
+    system = raw.problem.system
+    table = state_table(system, raw.x.shape[1])
+    n_t = len(raw.t)
+    u, u_cmd = (a if a.ndim == 2 else a.reshape(n_t, -1)
+                for a in (np.asarray(raw.u), np.asarray(raw.u_cmd)))
+    m, m_cmd = u.shape[1], u_cmd.shape[1]
+    soft = bool(getattr(raw.problem, "is_soft", False)) and m_cmd != m
+    iu = input_units(system)
+    cu = "V/s" if soft else iu
+    labels = {"input": (input_labels(system, m), "input of each column")}
+    cmd_dim = "input" if m_cmd == m else "command"
+    if cmd_dim == "command":
+        labels["command"] = (["w"] if soft else [f"c{k + 1}" for k in range(m_cmd)],
+                             "controller output of each column")
+    groups: dict[str, list[_Var]] = {
+        "states": [_Var(name, ("time",), raw.x[:, j], units, desc)
+                   for j, (name, units, desc) in enumerate(table)]}
+    for attr, group, what in (("y", "measured", "as the controller saw it"),
+                              ("xhat", "estimated", "estimated by the filter")):
+        arr = getattr(raw, attr, None)
+        if arr is not None:
+            groups[group] = [_Var(name, ("time",), arr[:, j], units, f"{desc}, {what}")
+                             for j, (name, units, desc) in enumerate(state_table(system)[:4])]
+    groups["inputs"] = [
+        _Var("commanded", ("time", cmd_dim), u_cmd, cu, "controller output before saturation"),
+        _Var("applied", ("time", "input"), u, iu, "input applied to the plant")]
+    K = np.asarray(raw.K)
+    row_dim = "input" if K.shape[1] == m else "command"
+    if row_dim == "command" and "command" not in labels:
+        labels["command"] = ([f"c{k + 1}" for k in range(K.shape[1])],
+                             "controller output of each row of K")
+    names = [n for n, _, _ in table]
+    labels["state"] = (names[:K.shape[-1]], "state of each column of K")
+    groups["gains"] = [_Var("K", ("time", row_dim, "state"), K, f"{cu} per state unit",
+                            "feedback gain used at each sample, u = -K x",
+                            {"units_by_state": [f"{cu}/({un})" for _, un, _ in
+                                                table][:K.shape[-1]]})]
+    if getattr(raw, "cond_P", None) is not None:
+        groups["gains"].append(_Var("cond_P", ("time",), raw.cond_P, "1",
+                                    "cond(P) of the soft constraint's CARE at each sample"))
+    its = getattr(raw, "iterates", None)
+    if its is not None:
+        labels["iteration"] = (list(range(1, its.shape[0] + 1)), "iterate number k")
+        conv = [np.nan if c is None else c for c in raw.metrics.get("convergence", [])]
+        groups["iterations"] = [
+            _Var("trajectories", ("iteration", "time" if its.shape[1] == n_t else "sample",
+                                  "state"), its, ", ".join(un for _, un, _ in table),
+                 "every iterate of the iteration scheme at the recorded samples"),
+            _Var("convergence", ("iteration",), np.asarray(conv, float), "mixed (max norm)",
+                 "max over time and states of |x^k - x^(k-1)|")]
+    return groups, labels
+
+
+def _xr_dataset(xr, time, variables: Iterable[_Var], labels: dict, attrs: dict | None = None):
+    data_vars = {v.name: xr.Variable(v.dims, v.data, {"units": v.units,
+                                                        "description": v.description,
+                                                        **v.extra})
+                 for v in variables}
+    dims = {d for v in data_vars.values() for d in v.dims}
+    coords = {"time": ("time", time, {"units": "s",
+                                      "description": "simulation time of each sample"})}
+    for d, (labs, desc) in labels.items():
+        if d in dims:
+            coords[d] = (d, np.asarray(labs), {"units": "1", "description": desc})
+    return xr.Dataset(data_vars, coords={k: v for k, v in coords.items()
+                                         if k in dims}, attrs=attrs or {})
+
+
+# ------------------------------------------------------------------ simulate
+
+class Simulation:
+    """One simulated run: labelled signals, the verdict and the summary metrics.
+
+    Attributes
+    ----------
+    time : ndarray
+        Sample times [s].
+    states : Signals
+        The simulated states by name (``states["pitch"]`` in rad; units in
+        ``states.units``), in SI units.
+    inputs : Signals
+        The input applied to the plant, one signal per input (V for the
+        robot's motors, N for the cart).
+    commanded : Signals
+        The controller's output before saturation (with the soft constraint:
+        its one command ``w = dx6/dt`` in V/s).
+    measured, estimated : Signals or None
+        The first four states as the controller saw them (sensor models) and as
+        the filter estimated them, when there are sensors or a filter.
+    gains : GainTrace
+        The gain used at each sample.
+    verdict : Verdict
+        ``outcome`` (``"stabilised"``, ``"not settled"``, ``"diverged"``,
+        ``"controller failure"``, ``"estimator failure"``), ``time`` [s] when it
+        was decided, ``reason``.
+    metrics : dict
+        The summary of ``twrctl simulate --json`` (peak pitch, settling time,
+        ...); each key ends with its unit, listed in ``metric_units``.
+    problem : Problem
+        The numbers that were simulated.
+    scenario : Scenario or None
+        The scenario (None when a Problem was simulated).
+    raw : SimResult
+        The engine's result (plain arrays).
+    """
+
+    def __init__(self, raw, scenario=None, source: str | None = None):
+        from ..sim.engine import metric_units
+
+        self.raw = raw
+        self.scenario = scenario
+        self.source = source
+        self.problem = raw.problem
+        groups, labels = _trace_groups(raw)
+        self._groups, self._labels = groups, labels
+
+        def signals(group):
+            vs = groups.get(group)
+            if vs is None:
+                return None
+            return Signals([v.name for v in vs], np.column_stack([v.data for v in vs]),
+                           [v.units for v in vs], [v.description for v in vs])
+        self.states = signals("states")
+        self.measured = signals("measured")
+        self.estimated = signals("estimated")
+        cmd, app = groups["inputs"]
+        self.commanded = Signals(labels[cmd.dims[1]][0], cmd.data,
+                                 [cmd.units] * cmd.data.shape[1])
+        self.inputs = Signals(labels["input"][0], app.data, [app.units] * app.data.shape[1])
+        K = groups["gains"][0]
+        self.gains = GainTrace(K.data, list(labels[K.dims[1]][0]), list(labels["state"][0]),
+                               dict(zip(labels["state"][0], K.extra["units_by_state"])))
+        self.metric_units = {k: metric_units(k) for k in raw.metrics}
+
+    time = property(lambda self: self.raw.t, doc="Sample times [s].")
+    verdict = property(lambda self: self.raw.verdict, doc="The run's verdict.")
+    metrics = property(lambda self: self.raw.metrics, doc="Summary metrics (unit-suffixed).")
+    solver_stats = property(lambda self: self.raw.solver_stats,
+                            doc="Riccati solver statistics (calls, rescues, cond(P), ...).")
+
+    @property
+    def stabilised(self) -> bool:
+        """True when the verdict is ``"stabilised"``."""
+        return self.raw.verdict.outcome == "stabilised"
+
+    def __repr__(self) -> str:
+        name = self.scenario.name if self.scenario is not None else self.problem.system
+        v = self.raw.verdict
+        at = f" at t = {v.time:.4g} s" if v.time is not None else ""
+        return (f"<Simulation {name!r}: {v.outcome}{at}; {len(self.time)} samples, "
+                f"states {', '.join(self.states.names)}>")
+
+    def summary(self) -> dict:
+        """The document ``twrctl simulate --json`` prints (without its trace path)."""
+        v = self.raw.verdict
+        return {"scenario": self.scenario.name if self.scenario is not None else None,
+                "verdict": v.outcome, "verdict_time_s": v.time, "reason": v.reason,
+                **self.raw.metrics, "solver": self.raw.solver_stats}
+
+    def to_xarray(self, group: str | None = None):
+        """The run as an :class:`xarray.Dataset` with ``time`` as coordinate.
+
+        Parameters
+        ----------
+        group : {None, "states", "measured", "estimated", "inputs", "gains", "iterations"}
+            One group of the HDF5 trace, with the names, dimensions, label
+            coordinates and ``units`` attributes that
+            ``xarray.open_dataset(trace, engine="h5netcdf", group=group)`` gives
+            for the trace ``twrctl simulate`` writes. None (default): every group
+            in one Dataset, the states by name, the measured and estimated ones
+            as ``measured_<name>`` / ``estimated_<name>``.
+
+        Returns
+        -------
+        xarray.Dataset
+
+        Raises
+        ------
+        ImportError
+            If xarray is not installed.
+        KeyError
+            If the run has no such group.
+
+        Examples
+        --------
+        >>> sim = twrctl.simulate("scenarios/thesis/twr-ev3-freezing-A.yaml",
+        ...                       set={"simulation.duration": 3})
+        >>> ds = sim.to_xarray()
+        >>> ds.pitch.attrs["units"], ds.K.sel(input="left_motor", state="pitch").shape
+        ('rad', (30001,))
+        >>> sorted(sim.to_xarray("inputs").data_vars)
+        ['applied', 'commanded']
+        """
+        xr = need_package("xarray", "Simulation.to_xarray()")
+        attrs = {"system": self.problem.system, "verdict": self.raw.verdict.outcome,
+                 "verdict_reason": self.raw.verdict.reason,
+                 "metrics": json.dumps(self.raw.metrics)}
+        if group is not None:
+            if group not in self._groups:
+                raise KeyError(f"{group!r}: this run has the groups "
+                               f"{', '.join(self._groups)}")
+            return _xr_dataset(xr, self.time, self._groups[group], self._labels, attrs)
+        merged = []
+        for g, vs in self._groups.items():
+            for v in vs:
+                if g in ("measured", "estimated"):
+                    v = _Var(f"{g}_{v.name}", v.dims, v.data, v.units, v.description)
+                merged.append(v)
+        return _xr_dataset(xr, self.time, merged, self._labels, attrs)
+
+    def to_pandas(self, group: str | None = None, units_in_names: bool = False):
+        """The run as a :class:`pandas.DataFrame` indexed by ``time`` [s].
+
+        Parameters
+        ----------
+        group : {None, "states", "measured", "estimated", "inputs", "gains"}
+            One group (as in :meth:`to_xarray`), or None for all of them.
+        units_in_names : bool, default False
+            False: columns are the signal names (``pitch``, ``applied_left_motor``,
+            ``K_left_motor_pitch``) and ``df.attrs["units"]`` maps each to its
+            unit. True: the unit is in the column name (``"pitch [rad]"``).
+
+        Returns
+        -------
+        pandas.DataFrame
+            One row per sample; multi-column signals are flattened as
+            ``<signal>_<label>`` (``applied_left_motor``).
+
+        Raises
+        ------
+        ImportError
+            If pandas is not installed.
+
+        Examples
+        --------
+        >>> sim = twrctl.simulate("scenarios/thesis/cartpole-lqr.yaml",
+        ...                       set={"simulation.duration": 3})
+        >>> df = sim.to_pandas()
+        >>> df.attrs["units"]["cart_position"], df.index.name
+        ('m', 'time')
+        >>> list(sim.to_pandas("inputs", units_in_names=True).columns)
+        ['commanded_cart_force [N]', 'applied_cart_force [N]']
+        """
+        pd = need_package("pandas", "Simulation.to_pandas()")
+        groups = [g for g in self._groups if g != "iterations"]
+        if group is not None:
+            if group not in groups:
+                raise KeyError(f"{group!r}: the groups of a DataFrame are {', '.join(groups)}")
+            groups = [group]
+        cols: dict[str, np.ndarray] = {}
+        units: dict[str, str] = {}
+        for g in groups:
+            for v in self._groups[g]:
+                base = f"{g}_{v.name}" if g in ("measured", "estimated") else v.name
+                if v.data.ndim == 1:
+                    cols[base], units[base] = v.data, v.units
+                    continue
+                heads = [self._labels[d][0] for d in v.dims[1:]]
+                per = v.extra.get("units_by_state")
+                for idx in np.ndindex(*v.data.shape[1:]):
+                    key = "_".join([base] + [str(h[i]) for h, i in zip(heads, idx)])
+                    cols[key] = v.data[(slice(None),) + idx]
+                    units[key] = per[idx[-1]] if per else v.units
+        index = pd.Index(self.time, name="time")
+        return data_frame(pd, index, cols, units, units_in_names,
+                      {"time_units": "s", "verdict": self.raw.verdict.outcome})
+
+    def write_trace(self, path: PathLike) -> Path:
+        """Write the HDF5 trace ``twrctl simulate -o`` writes (atomically); its path."""
+        from ..io.scenario import resolved_dict
+        from ..io.trace import write_trace
+
+        return write_trace(path, self.raw,
+                           resolved_dict(self.scenario) if self.scenario is not None else None)
+
+
+def simulate(scenario, *, set: Overrides = None, record: bool = True,
+             record_every: int | None = None, force: bool = False) -> Simulation:
+    """Simulate one scenario: the closed loop from its initial state.
+
+    The same run as ``twrctl simulate SCENARIO``: same engine, same numbers.
+
+    Parameters
+    ----------
+    scenario : str, Path, Scenario or Problem
+        A scenario file, a scenario from :func:`load_scenario`, or the numeric
+        :class:`~twrctl.sim.problem.Problem` (``dataclasses.replace`` it to vary
+        a number).
+    set : list of str or dict, optional
+        Scenario field overrides, as ``--set`` (see :func:`load_scenario`).
+    record : bool, default True
+        Record the trajectory. False: only the verdict and the metrics (faster,
+        no memory for the trace; the signals are then empty).
+    record_every : int, optional
+        Record every N-th step (``simulation.record_every``).
+    force : bool, default False
+        Run beyond the resource limits (steps, memory), as ``--force``.
+
+    Returns
+    -------
+    Simulation
+        The labelled signals, the verdict and the metrics.
+
+    Raises
+    ------
+    ScenarioError
+        If the scenario or an override is invalid.
+    LimitError
+        If the run exceeds a resource limit and ``force`` is False.
+
+    See Also
+    --------
+    max_angle : the largest initial pitch that is still stabilised.
+
+    Examples
+    --------
+    >>> sim = twrctl.simulate("scenarios/thesis/twr-ev3-lqr-hard-8v3.yaml",
+    ...                       set={"initial.pitch": 21})
+    >>> sim.verdict.outcome
+    'diverged'
+    >>> round(float(sim.states["pitch"][0]), 6), sim.states.units["pitch"]
+    (0.366519, 'rad')
+    """
+    from dataclasses import replace
+
+    from ..io.limits import check_run
+    from ..io.scenario import resolved_dict
+    from ..sim.engine import simulate as run
+
+    if record_every is not None:
+        overrides = assignments(set) + [f"simulation.record_every={int(record_every)}"]
+    else:
+        overrides = set
+    from ..sim.problem import Problem
+
+    if isinstance(scenario, Problem) and record_every is not None:
+        problem, sc, source = replace(scenario, record_every=int(record_every)), None, None
+    else:
+        problem, sc, source = resolve_problem(scenario, overrides)
+    if sc is not None:
+        check_run(resolved_dict(sc), record=record, force=force, source=source)
+    return Simulation(run(problem, record=record), sc, source)

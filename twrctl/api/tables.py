@@ -1,0 +1,173 @@
+"""``build_table``: a scenario's gains over pitch x pitch rate, as the robot reads them."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .inputs import (Overrides, PathLike, data_frame, grid_text, input_errors, need_package,
+                     resolve_scenario)
+
+# ------------------------------------------------------------------ gain tables
+
+class GainTable:
+    """Gains tabulated over pitch x pitch rate, as the robot reads them.
+
+    Attributes
+    ----------
+    x3_deg, x4_deg_s : ndarray
+        The grid: pitch [deg] and pitch rate [deg/s].
+    gains : ndarray
+        (n3, n4, g), SI units (``u = -K x`` with x in rad, rad/s).
+    gain_names : list of str
+        ``K1..K4`` (``K5`` with ``k5=True``) or ``P31..P34``.
+    units : dict
+        The unit of each gain (``"V/rad"``, ``"V/(rad/s)"``, ...).
+    K5 : float or None
+        The fixed K5 used with a K1..K4 table [V/(rad s)].
+    raw : twrctl.io.lut.LookupTable
+    """
+
+    def __init__(self, raw, scenario=None):
+        from ..io.lut import gain_units
+
+        self.raw = raw
+        self.scenario = scenario
+        self.units = gain_units(raw)
+
+    x3_deg = property(lambda self: self.raw.x3_deg)
+    x4_deg_s = property(lambda self: self.raw.x4_deg_s)
+    gains = property(lambda self: self.raw.gains)
+    gain_names = property(lambda self: list(self.raw.gain_names))
+    K5 = property(lambda self: self.raw.K5)
+    meta = property(lambda self: self.raw.meta)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        """``table["K3"]``: one gain over the grid, (n3, n4)."""
+        return self.raw.gains[:, :, self.gain_names.index(name)]
+
+    def __repr__(self) -> str:
+        n3, n4, g = self.raw.shape
+        return f"<GainTable {', '.join(self.gain_names)} over {n3} pitches x {n4} rates>"
+
+    def sha256(self) -> str:
+        """The checksum every twrctl table format stores."""
+        return self.raw.sha256()
+
+    def lookup(self, pitch_deg, rate_deg_s, method: str = "nearest") -> np.ndarray:
+        """Gains at given pitches [deg] and rates [deg/s], as the robot looks them up
+        (``method`` ``"nearest"`` or ``"bilinear"``); shape (points, g)."""
+        from ..analysis.lut import lookup
+
+        return lookup(self.raw, np.atleast_1d(np.asarray(pitch_deg, float)),
+                      np.atleast_1d(np.asarray(rate_deg_s, float)), method)
+
+    def write(self, path: PathLike, fmt: str | None = None, **kw) -> Path:
+        """Write the table as ``twrctl lut -o`` does (format from the suffix, or ``fmt``:
+        csv, tidy, json, bin, c, mat; ``dtype=``, ``prefix=`` for bin/c)."""
+        from ..io import lut as io
+
+        return io.write(path, self.raw, fmt, **kw)
+
+    def to_xarray(self):
+        """The table as an :class:`xarray.Dataset`: one variable per gain over the
+        coordinates ``x3`` [deg] and ``x4`` [deg/s], each with its ``units``.
+
+        Raises
+        ------
+        ImportError
+            If xarray is not installed.
+        """
+        xr = need_package("xarray", "GainTable.to_xarray()")
+        attrs = {k: v for k, v in self.raw.meta.items()
+                 if isinstance(v, (str, int, float)) and not isinstance(v, bool)}
+        if self.K5 is not None:
+            attrs["K5"] = self.K5
+            attrs["K5_units"] = self.units.get("K5", "")
+        attrs["sha256"] = self.sha256()
+        return xr.Dataset(
+            {n: (("x3", "x4"), self[n], {"units": self.units.get(n, "")})
+             for n in self.gain_names},
+            coords={"x3": ("x3", self.x3_deg, {"units": "deg", "description": "pitch"}),
+                    "x4": ("x4", self.x4_deg_s, {"units": "deg/s",
+                                                 "description": "pitch rate"})},
+            attrs=attrs)
+
+    def to_pandas(self, units_in_names: bool = False):
+        """One row per cell (the tidy layout), indexed by (``x3``, ``x4``); units in
+        ``df.attrs["units"]`` or in the column names (``"K1 [V/rad]"``).
+
+        Raises
+        ------
+        ImportError
+            If pandas is not installed.
+        """
+        pd = need_package("pandas", "GainTable.to_pandas()")
+        index = pd.MultiIndex.from_product([self.x3_deg, self.x4_deg_s], names=["x3", "x4"])
+        df = data_frame(pd, index, {n: self[n].ravel() for n in self.gain_names},
+                    {n: self.units.get(n, "") for n in self.gain_names}, units_in_names,
+                    {"K5": self.K5})
+        df.attrs["index_units"] = {"x3": "deg", "x4": "deg/s"}
+        return df
+
+
+def build_table(scenario, *, set: Overrides = None, x3=None, x4=None, k5: bool = False,
+                what: str = "gains", force: bool = False) -> GainTable:
+    """Tabulate a scenario's gains (or the EKF's P row) for the robot.
+
+    The table of ``twrctl lut`` (thesis appendix A.6.14-15): the CARE of the
+    scenario's model at every cell, solved by the certified tracker marching
+    over the grid.
+
+    Parameters
+    ----------
+    scenario : str, Path or Scenario
+    set : list of str or dict, optional
+        Scenario field overrides, as ``--set``.
+    x3, x4 : str or (lo, hi, step), optional
+        Pitch [deg] and pitch-rate [deg/s] grids, ``"LO:HI:STEP"`` or
+        ``"LO:HI:Nn"`` or a tuple (default: ``implementation.grid``, else the
+        thesis's -20:20:1 x -130:130:5).
+    k5 : bool, default False
+        Also tabulate K5 (the thesis keeps it fixed at the linear design's).
+    what : {"gains", "ekf-row"}
+        K1..K4, or the third row of the EKF's P (P31..P34).
+    force : bool, default False
+        Build beyond the cell limit.
+
+    Returns
+    -------
+    GainTable
+
+    Raises
+    ------
+    ScenarioError
+        If the scenario or an override is invalid.
+    LutError
+        If a grid is invalid or a cell has no stabilising gain (the message
+        lists the cells; e.g. Model B at pitch 0).
+    LimitError
+        If the grid is beyond the cell limit and ``force`` is False.
+
+    Examples
+    --------
+    >>> table = twrctl.build_table("scenarios/robot/twr-ev3-freezing-A.yaml",
+    ...                            x3="-20:20:5", x4="-130:130:65")
+    >>> table.to_xarray().K3.sel(x3=0, x4=0).attrs["units"]
+    'V/rad'
+    """
+    from ..analysis.lut import THESIS_X3, THESIS_X4, build_table as build
+    from ..io import lut as io
+    from ..io.limits import MAX_TABLE_CELLS, check_cells
+
+    if k5 and what != "gains":
+        raise io.LutError("k5: applies to what='gains'")
+    sc, source = resolve_scenario(scenario, set)
+    impl = sc.implementation
+    g3, g4 = impl.grid.as_tuples() if impl is not None else (THESIS_X3, THESIS_X4)
+    with input_errors():
+        g3 = io.parse_axis(grid_text(x3), "x3") if x3 is not None else g3
+        g4 = io.parse_axis(grid_text(x4), "x4") if x4 is not None else g4
+    check_cells([round((g[1] - g[0]) / g[2]) + 1 for g in (g3, g4)], "x3 x x4",
+                MAX_TABLE_CELLS, force=force)
+    return GainTable(build(sc, g3, g4, include_k5=k5, what=what, source=source), sc)
