@@ -233,6 +233,9 @@ def test_overrides_as_list_or_mapping_and_mistakes_name_the_field():
     a = twrctl.load_scenario(path, set=["initial.pitch=12", "model=AB"])
     b = twrctl.load_scenario(path, set={"initial.pitch": 12, "model": "AB"})
     assert a == b and a.initial.pitch == 12 and a.model.form == "AB"
+    c = twrctl.load_scenario(path, set={"initial.pitch": np.int64(12), "model": "AB",
+                                        "controller.Q": np.array([20, 1, 1, 1, 5])})
+    assert c == b
     with pytest.raises(InputError, match=r"twr-ev3-lqr\.yaml.*plant\.params\.M"):
         twrctl.simulate(path, set={"plant.params.M": -1})
     with pytest.raises(InputError, match="twr-ev3-lqr.yaml: .*simulation.duration"):

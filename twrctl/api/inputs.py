@@ -40,8 +40,13 @@ def assignments(overrides: Overrides) -> list[str]:
     if isinstance(overrides, str):
         return [overrides]
     if isinstance(overrides, Mapping):
-        return [f"{k}={json.dumps(v, default=str)}" for k, v in overrides.items()]
+        return [f"{k}={json.dumps(v, default=_plain)}" for k, v in overrides.items()]
     return [str(s) for s in overrides]
+
+
+def _plain(v):
+    """NumPy numbers and arrays as Python ones (``np.int64(5)`` -> 5), anything else as text."""
+    return v.tolist() if hasattr(v, "tolist") else str(v)
 
 
 def load_scenario(path: PathLike, set: Overrides = None):

@@ -399,6 +399,13 @@ def simulate(scenario, *, set: Overrides = None, record: bool = True,
     --------
     max_angle : the largest initial pitch that is still stabilised.
 
+    Notes
+    -----
+    The first run of a plant and controller kind compiles its kernels for this
+    CPU (15-30 s); numba caches them next to the sources, so later runs (and
+    later sessions) start at once. The command line says so while it compiles;
+    the API compiles silently.
+
     Examples
     --------
     >>> sim = twrctl.simulate("scenarios/thesis/twr-ev3-lqr-hard-8v3.yaml",
