@@ -152,7 +152,7 @@ def test_max_angle_gives_the_cli_search(tmp_path):
     assert ours == doc
     assert res.max_angle_deg == 20.9  # the thesis's Table 6.1 value
     df = res.to_pandas()
-    assert df.index.name == "pitch" and df.attrs["index_units"] == "deg"
+    assert df.index.name == "pitch" and df.attrs["index_units"] == {"pitch": "deg"}
     assert df.loc[20.9, "outcome"] == "stabilised" and df.loc[21.0, "outcome"] != "stabilised"
     assert res.to_xarray().pitch.attrs["units"] == "deg"
     # a Problem searches the same numbers

@@ -67,7 +67,7 @@ class AngleSearch:
         angles, cols, units = self._columns()
         df = data_frame(pd, pd.Index(angles, name="pitch"), cols, units, units_in_names,
                     {"max_angle_deg": self.max_angle_deg})
-        df.attrs["index_units"] = "deg"
+        df.attrs["index_units"] = {"pitch": "deg"}
         return df
 
     def to_xarray(self):
