@@ -156,11 +156,14 @@ def grid_text(grid) -> str | None:
     return f"{float(lo)!r}:{float(hi)!r}:{float(step)!r}"
 
 def data_frame(pd, index, columns: dict[str, np.ndarray], units: dict[str, str],
-           units_in_names: bool, attrs: dict | None = None):
-    """A DataFrame whose units are in ``df.attrs["units"]`` (or in the column names)."""
+               units_in_names: bool, attrs: dict | None = None,
+               index_units: dict[str, str] | None = None):
+    """A DataFrame whose units are in ``df.attrs["units"]`` (or in the column names), and
+    its index's in ``df.attrs["index_units"]``."""
     if units_in_names:
         columns = {f"{k} [{units[k]}]": v for k, v in columns.items()}
     df = pd.DataFrame(columns, index=index)
     df.attrs.update(attrs or {})
     df.attrs["units"] = {} if units_in_names else dict(units)
+    df.attrs["index_units"] = dict(index_units or {})
     return df

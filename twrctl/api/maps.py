@@ -104,11 +104,10 @@ class ControllabilityMap:
         index = pd.MultiIndex.from_product([a.values() for a in self.axes],
                                            names=[a.name for a in self.axes])
         fields = self._fields()
-        df = data_frame(pd, index, {n: d.ravel() for n, d, _, _ in fields},
-                    {n: u for n, _, u, _ in fields}, units_in_names,
-                    {"description": self.spec.describe()})
-        df.attrs["index_units"] = {a.name: a.units for a in self.axes}
-        return df
+        return data_frame(pd, index, {n: d.ravel() for n, d, _, _ in fields},
+                          {n: u for n, _, u, _ in fields}, units_in_names,
+                          {"description": self.spec.describe()},
+                          {a.name: a.units for a in self.axes})
 
     def overlay(self, run) -> dict:
         """Where a simulated trajectory runs through the map (``--overlay``/``--simulate``).

@@ -350,7 +350,7 @@ class Simulation:
                     units[key] = per[idx[-1]] if per else v.units
         index = pd.Index(self.time, name="time")
         return data_frame(pd, index, cols, units, units_in_names,
-                      {"index_units": {"time": "s"}, "verdict": self.raw.verdict.outcome})
+                          {"verdict": str(self.raw.verdict.outcome)}, {"time": "s"})
 
     def write_trace(self, path: PathLike) -> Path:
         """Write the HDF5 trace ``twrctl simulate -o`` writes (atomically); its path."""

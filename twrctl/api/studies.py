@@ -88,9 +88,8 @@ class StudyResults:
             axes[a.name] = [values[r.labels[i]] for r in self.rows]
         data = {**axes, **cols, "matches": [r.matches for r in self.rows]}
         units = {**{a.name: a.unit or "1" for a in self.axes}, **units, "matches": "1"}
-        df = data_frame(pd, pd.RangeIndex(len(self.rows), name="cell"), data, units,
-                    units_in_names, {"study": self.name})
-        return df
+        return data_frame(pd, pd.RangeIndex(len(self.rows), name="cell"), data, units,
+                          units_in_names, {"study": self.name})
 
     def to_xarray(self):
         """The cells as an :class:`xarray.Dataset`, one dimension per axis with its

@@ -65,10 +65,8 @@ class AngleSearch:
         """
         pd = need_package("pandas", "AngleSearch.to_pandas()")
         angles, cols, units = self._columns()
-        df = data_frame(pd, pd.Index(angles, name="pitch"), cols, units, units_in_names,
-                    {"max_angle_deg": self.max_angle_deg})
-        df.attrs["index_units"] = {"pitch": "deg"}
-        return df
+        return data_frame(pd, pd.Index(angles, name="pitch"), cols, units, units_in_names,
+                          {"max_angle_deg": self.max_angle_deg}, {"pitch": "deg"})
 
     def to_xarray(self):
         """The verdicts over the ``pitch`` coordinate [deg] as an :class:`xarray.Dataset`.
@@ -80,14 +78,18 @@ class AngleSearch:
         """
         xr = need_package("xarray", "AngleSearch.to_xarray()")
         angles, cols, units = self._columns()
-        attrs = {k: v for k, v in self.raw.as_dict().items() if k != "trials"}
+        r = self.raw  # netCDF attributes: no None, no bool
+        attrs = {"max_angle_deg": np.nan if r.max_angle_deg is None else r.max_angle_deg,
+                 "first_unstable_deg": np.nan if r.first_unstable_deg is None
+                 else r.first_unstable_deg,
+                 "lo_deg": r.lo, "hi_deg": r.hi, "tol_deg": r.tol,
+                 "monotone": int(r.monotone), "note": r.note}
         return xr.Dataset(
             {k: ("pitch", v.astype(str) if v.dtype == object else v, {"units": units[k]})
              for k, v in cols.items()},
             coords={"pitch": ("pitch", np.asarray(angles, float),
                               {"units": "deg", "description": "initial pitch"})},
-            attrs={k: ("" if v is None else v) for k, v in attrs.items()
-                   if not isinstance(v, bool)} | {"monotone": int(self.monotone)})
+            attrs=attrs)
 
 
 def max_angle(scenario, *, set: Overrides = None, lo: float | None = None,

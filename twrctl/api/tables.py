@@ -104,11 +104,9 @@ class GainTable:
         """
         pd = need_package("pandas", "GainTable.to_pandas()")
         index = pd.MultiIndex.from_product([self.x3_deg, self.x4_deg_s], names=["x3", "x4"])
-        df = data_frame(pd, index, {n: self[n].ravel() for n in self.gain_names},
-                    {n: self.units.get(n, "") for n in self.gain_names}, units_in_names,
-                    {"K5": self.K5})
-        df.attrs["index_units"] = {"x3": "deg", "x4": "deg/s"}
-        return df
+        return data_frame(pd, index, {n: self[n].ravel() for n in self.gain_names},
+                          {n: self.units.get(n, "") for n in self.gain_names}, units_in_names,
+                          {"K5": self.K5}, {"x3": "deg", "x4": "deg/s"})
 
 
 def build_table(scenario, *, set: Overrides = None, x3=None, x4=None, k5: bool = False,
