@@ -279,7 +279,7 @@ class Simulation:
         ['applied', 'commanded']
         """
         xr = need_package("xarray", "Simulation.to_xarray()")
-        attrs = {"system": self.problem.system, "verdict": self.raw.verdict.outcome,
+        attrs = {"system": self.problem.system, "verdict": str(self.raw.verdict.outcome),
                  "verdict_reason": self.raw.verdict.reason,
                  "metrics": json.dumps(self.raw.metrics)}
         if group is not None:

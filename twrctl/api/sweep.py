@@ -50,7 +50,7 @@ class AngleSearch:
     def _columns(self):
         tr = self.trials
         return ([t.angle_deg for t in tr],
-                {"outcome": np.array([t.outcome for t in tr], dtype=object),
+                {"outcome": np.array([str(t.outcome) for t in tr], dtype=object),
                  "time": np.array([np.nan if t.time is None else t.time for t in tr], float),
                  "phase": np.array([t.phase for t in tr], dtype=object)},
                 {"outcome": "1", "time": "s", "phase": "1"})
