@@ -192,7 +192,7 @@ class Simulation:
     """
 
     def __init__(self, raw, scenario=None, source: str | None = None):
-        from ..sim.engine import metric_units
+        from ..sim.metrics import metric_units
 
         self.raw = raw
         self.scenario = scenario

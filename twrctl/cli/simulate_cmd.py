@@ -61,7 +61,8 @@ def simulate_cmd(
     t.add_row("", escape(result.verdict.reason))
     t.add_row("peak pitch", f"{result.metrics['peak_pitch_deg']:.3f} deg")
     t.add_row("peak pitch rate", f"{result.metrics['peak_pitch_rate_deg_s']:.1f} deg/s")
-    keys = engine.metric_keys(problem.system, problem.is_soft)
+    from ..sim.metrics import metric_keys
+    keys = metric_keys(problem.system, problem.is_soft)
     if problem.is_soft:  # the controller commands w = dx6/dt; the motors get phi(x6)
         t.add_row("peak applied voltage", f"{result.metrics[keys['u']]:.3f} V")
         t.add_row("peak x6 / peak w", f"{result.metrics['peak_x6_V']:.4g} V / "

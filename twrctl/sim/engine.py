@@ -21,82 +21,8 @@ from . import codes as C
 from .kernel import (Config, Model, Record, Request, Requests, Spec, State, Trackers, kernel,
                      new_metrics, workspace)
 from .problem import Problem
+from .metrics import metrics_dict
 from .result import Judgement, SimResult, Verdict, judge
-
-
-def metric_keys(system: str = "twr", soft: bool = False) -> dict[str, str]:
-    """The unit-suffixed names of the peaks whose unit depends on the plant:
-    ``position`` (wheel angle in rad, or cart position in m), ``u`` (applied input,
-    V or N) and ``u_cmd`` (commanded input; with the soft constraint the command is
-    w = dx6/dt in V/s)."""
-    u = "V" if system == "twr" else "N"
-    return {"position": "peak_position_" + ("rad" if system == "twr" else "m"),
-            "u": f"peak_u_{u}", "u_cmd": "peak_u_cmd_" + ("V_s" if soft else u)}
-
-
-def metric_names() -> list[str]:
-    """Every key a simulation's ``metrics`` can have, over all plants."""
-    keys = ["peak_pitch_deg", "peak_pitch_rate_deg_s", "settling_time_s",
-            "final_window_peak_pitch_deg", "final_window_peak_rate_deg_s", "steps_run",
-            "peak_x6_V", "controller_ticks", "iterations", "convergence"]
-    for system, soft in (("twr", False), ("twr", True), ("cartpole", False)):
-        keys += [k for k in metric_keys(system, soft).values() if k not in keys]
-    return keys
-
-
-def metric_units(name: str) -> str:
-    """The unit a metric's name ends with (``peak_u_cmd_V_s`` -> ``V/s``)."""
-    for suffix, unit in (("_deg_s", "deg/s"), ("_V_s", "V/s"), ("_deg", "deg"),
-                         ("_rad", "rad"), ("_V", "V"), ("_N", "N"), ("_m", "m"),
-                         ("_s", "s")):
-        if name.endswith(suffix):
-            return unit
-    return "1"
-
-
-def _metrics_dict(met: np.ndarray, dt: float, p: Problem | None = None) -> dict:
-    m = met[0]
-    last = int(m["last_unsettled"])
-    names = metric_keys(p.system if p else "twr", bool(p and p.is_soft))
-    return {
-        "peak_pitch_deg": math.degrees(m["peak_pitch"]),
-        "peak_pitch_rate_deg_s": math.degrees(m["peak_rate"]),
-        names["position"]: float(m["peak_pos"]),
-        names["u_cmd"]: float(m["peak_ucmd"]),
-        names["u"]: float(m["peak_uapp"]),
-        "settling_time_s": (last + 1) * dt if last >= 0 else 0.0,
-        "final_window_peak_pitch_deg": math.degrees(m["win_pitch"]),
-        "final_window_peak_rate_deg_s": math.degrees(m["win_rate"]),
-        "steps_run": int(m["last_step"]),
-    }
-
-
-def _metrics_from_trace(p: Problem, t, x, u_cmd, u):
-    """Metrics and verdict of a full-rate trajectory computed outside the kernel."""
-    crit = p.criterion
-    fin = np.all(np.isfinite(x), axis=1)
-    xs = x[fin]
-    pt, rt = math.radians(crit.pitch_tol_deg), math.radians(crit.rate_tol_deg_s)
-    unsettled = np.nonzero((np.abs(xs[:, 2]) >= pt) | (np.abs(xs[:, 3]) >= rt))[0]
-    win = t[fin] >= p.duration - crit.window - 1e-12
-    names = metric_keys(p.system, p.is_soft)
-    metrics = {
-        "peak_pitch_deg": math.degrees(np.abs(xs[:, 2]).max()),
-        "peak_pitch_rate_deg_s": math.degrees(np.abs(xs[:, 3]).max()),
-        names["position"]: float(np.abs(xs[:, 0]).max()),
-        names["u_cmd"]: float(np.nanmax(np.abs(u_cmd))),
-        names["u"]: float(np.nanmax(np.abs(u))),
-        "settling_time_s": float((unsettled[-1] + 1) * p.dt) if len(unsettled) else 0.0,
-        "final_window_peak_pitch_deg": math.degrees(np.abs(xs[win, 2]).max()) if win.any()
-        else float("nan"),
-        "final_window_peak_rate_deg_s": math.degrees(np.abs(xs[win, 3]).max()) if win.any()
-        else float("nan"),
-        "steps_run": int(fin.sum()) - 1,
-    }
-    window = ((np.abs(xs[win, 2]).max(), np.abs(xs[win, 3]).max()) if win.any() and fin.all()
-              else (math.nan, math.nan))
-    return metrics, judge(C.ST_DONE, metrics, crit, time_s=p.duration, duration_s=p.duration,
-                          window_rad=window)
 
 
 def measurement_errors(problem: Problem) -> np.ndarray:
@@ -318,7 +244,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
             continue
         break
 
-    metrics = _metrics_dict(met, p.dt, p)
+    metrics = metrics_dict(met, p.dt, p)
     if verdict is None:
         why = ""
         if status == C.ST_DIVERGED:

@@ -46,7 +46,7 @@ from ..tables.lookups import lookup_bilinear, lookup_nearest
 from ..tables.source import TableHandle
 from ..tables.table import LookupTable
 from . import codes as C
-from .engine import _metrics_dict
+from .metrics import metrics_dict
 from .kernel import _update_metrics, new_metrics, plant_sdc, step_plant
 from .problem import Problem
 from .result import Judgement, SimResult, Verdict, judge
@@ -475,7 +475,7 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec,
             cst[CS_KREADY] = 1.0
             continue
         break
-    metrics = _metrics_dict(met, p.dt, p)
+    metrics = metrics_dict(met, p.dt, p)
     metrics["controller_ticks"] = int(cst[CS_NTICK])
     verdict = verdict or judge(status, metrics, crit, time_s=i * p.dt, duration_s=p.duration,
                                window_rad=(met[0]["win_pitch"], met[0]["win_rate"]))

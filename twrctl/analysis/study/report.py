@@ -185,7 +185,7 @@ def value_units(study: Study) -> str:
     """The unit of the cells' values (and of the reference, difference and tolerance)."""
     if study.spec.compute.kind == "max_angle":
         return "deg"
-    from ...sim.engine import metric_units
+    from ...sim.metrics import metric_units
 
     return metric_units(study.spec.compute.value)
 

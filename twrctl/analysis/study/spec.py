@@ -119,7 +119,7 @@ class ComputeSpec(StrictModel):
 
 def metric_names() -> list[str]:
     """The metrics a simulation reports (the keys of ``SimResult.metrics``)."""
-    from ...sim.engine import metric_names as names
+    from ...sim.metrics import metric_names as names
 
     return [n for n in names() if n != "convergence"]
 
