@@ -6,11 +6,13 @@ import pickle
 from pathlib import Path
 
 import pytest
+import scipy.io
 from typer.testing import CliRunner
 
 from twrctl.analysis.sweep import max_angle
 from twrctl.cli.main import app
 from twrctl.deploy.source import load_source
+from twrctl.io.h5kind import h5_kind
 from twrctl.io.scenario import load
 from twrctl.sim.engine import simulate
 from twrctl.sim.setup import build_table, problem_from_scenario
@@ -120,6 +122,11 @@ def test_an_h5_table_opens_in_xarray_with_its_grid_and_units(tmp_path):
     with xr.open_dataset(path, engine="h5netcdf") as ds:
         assert ds["K3"].dims == ("x3_deg", "x4_deg_s") and ds["K3"].attrs["units"] == "V/rad"
         assert float(ds["K3"].sel(x3_deg=5, x4_deg_s=-50)) == back.gains[3, 1, 2]
+    assert h5_kind(path) == "table"
+    r = CliRunner().invoke(app, ["export", str(path), "-o", str(tmp_path / "k.mat"), "--json"])
+    assert r.exit_code == 0, r.output
+    mat = scipy.io.loadmat(tmp_path / "k.mat")
+    assert (mat["gains"] == back.gains).all() and mat["sha256"][0] == back.sha256()
     (tmp_path / "cut.h5").write_bytes(path.read_bytes()[:400])
     with pytest.raises(formats.LutError, match="cut.h5: not a readable twrctl table"):
         formats.read(tmp_path / "cut.h5")

@@ -16,7 +16,12 @@ def _variables(path: Path) -> dict:
     if path.suffix.lower() in (".h5", ".hdf5"):
         from ..io.h5kind import h5_kind
 
-        is_trace = h5_kind(path) == "trace"
+        kind = h5_kind(path)
+        is_trace = kind == "trace"
+        if kind == "table":  # `lut -f h5`: the table's variables, as from any table file
+            from ..tables.formats import read
+
+            return table_variables(read(path))
         try:
             return trace_variables(path) if is_trace else hdf5_variables(path)
         except (OSError, KeyError) as exc:

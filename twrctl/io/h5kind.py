@@ -6,7 +6,9 @@
   ``kind`` ``ctrb`` or ``obsv`` and the group ``grid``;
 * ``roa``: ``twrctl roa`` (:mod:`twrctl.io.roa_h5`): ``pitch_deg``, ``rate_deg_s``, ``maps``;
 * ``study``: ``twrctl study`` (:mod:`twrctl.io.study_h5`): attribute ``study``, ``value``
-  and ``axes``.
+  and ``axes``;
+* ``table``: ``twrctl lut -f h5`` (:mod:`twrctl.io.table_h5`): attributes ``format``
+  ``twrctl-lut`` and ``gain_names``, the grids ``x3_deg`` and ``x4_deg_s``.
 """
 from __future__ import annotations
 
@@ -14,14 +16,15 @@ from pathlib import Path
 
 from .messages import InputError
 
-KINDS = ("trace", "map", "roa", "study")
+KINDS = ("trace", "map", "roa", "study", "table")
 #: what makes each a twrctl file: attributes, top-level names
 _SIGNS = {"map": (("kind",), ("grid",)),
           "trace": (("system",), ("states", "time")),
           "roa": ((), ("pitch_deg", "rate_deg_s", "maps")),
-          "study": (("study",), ("value", "axes"))}
+          "study": (("study",), ("value", "axes")),
+          "table": (("format", "gain_names"), ("x3_deg", "x4_deg_s"))}
 _MADE_BY = {"trace": "'twrctl simulate'", "map": "'twrctl controllability-map'",
-            "roa": "'twrctl roa'", "study": "'twrctl study'"}
+            "roa": "'twrctl roa'", "study": "'twrctl study'", "table": "'twrctl lut -f h5'"}
 
 
 class H5KindError(InputError):
@@ -33,6 +36,8 @@ def kind_of(h5) -> str | None:
     for kind, (attrs, names) in _SIGNS.items():
         if all(a in h5.attrs for a in attrs) and all(n in h5 for n in names):
             if kind == "map" and h5.attrs.get("kind") not in ("ctrb", "obsv"):
+                continue
+            if kind == "table" and h5.attrs.get("format") != "twrctl-lut":
                 continue
             return kind
     return None

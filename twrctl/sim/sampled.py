@@ -185,7 +185,7 @@ class Loop(NamedTuple):
     u_cmd: np.ndarray
     u_hold: np.ndarray
     u_next: np.ndarray
-    trk: tuple  # the CARE tracker (care.new_tracker)
+    trk: care_mod.Tracker  # the CARE tracker (care.new_tracker)
     Abuf: np.ndarray  # the model handed to the driver's robust solver
     Bbuf: np.ndarray
 
