@@ -12,7 +12,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from .jsondoc import emit
-from .main import ForceOpt, SetOpt, UserError, app, console, guarded, load_scenario
+from .app import ForceOpt, SetOpt, UserError, app, console, guarded, load_scenario
 from .options import (FigureOpt, GridOpt, HiddenAlias, MapStates, alias, check_figure,
                       progress, quiet)
 

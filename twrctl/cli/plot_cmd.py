@@ -8,7 +8,7 @@ import typer
 
 from rich.markup import escape
 
-from .main import UserError, app, console, guarded
+from .app import UserError, app, console, guarded
 
 
 def default_output(paths: list[Path]) -> Path:
