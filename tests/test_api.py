@@ -185,7 +185,7 @@ def test_controllability_map_gives_the_cli_map(tmp_path):
 
 
 def test_build_table_gives_the_cli_table(tmp_path):
-    from twrctl.io import lut as io
+    from twrctl import tables as io
 
     sc = ROOT / "scenarios" / "robot" / "twr-ev3-freezing-A.yaml"
     out = tmp_path / "t.json"

@@ -25,11 +25,11 @@ class GainTable:
         The unit of each gain (``"V/rad"``, ``"V/(rad/s)"``, ...).
     K5 : float or None
         The fixed K5 used with a K1..K4 table [V/(rad s)].
-    raw : twrctl.io.lut.LookupTable
+    raw : twrctl.tables.LookupTable
     """
 
     def __init__(self, raw, scenario=None):
-        from ..io.lut import gain_units
+        from ..tables.table import gain_units
 
         self.raw = raw
         self.scenario = scenario
@@ -57,7 +57,7 @@ class GainTable:
     def lookup(self, pitch_deg, rate_deg_s, method: str = "nearest") -> np.ndarray:
         """Gains at given pitches [deg] and rates [deg/s], as the robot looks them up
         (``method`` ``"nearest"`` or ``"bilinear"``); shape (points, g)."""
-        from ..analysis.lut import lookup
+        from ..tables.lookups import lookup
 
         return lookup(self.raw, np.atleast_1d(np.asarray(pitch_deg, float)),
                       np.atleast_1d(np.asarray(rate_deg_s, float)), method)
@@ -65,7 +65,7 @@ class GainTable:
     def write(self, path: PathLike, fmt: str | None = None, **kw) -> Path:
         """Write the table as ``twrctl lut -o`` does (format from the suffix, or ``fmt``:
         csv, tidy, json, bin, c, mat; ``dtype=``, ``prefix=`` for bin/c)."""
-        from ..io import lut as io
+        from .. import tables as io
 
         return io.write(path, self.raw, fmt, **kw)
 
@@ -154,8 +154,9 @@ def build_table(scenario, *, set: Overrides = None, x3=None, x4=None, k5: bool =
     >>> table.to_xarray().K3.sel(x3=0, x4=0).attrs["units"]
     'V/rad'
     """
-    from ..analysis.lut import THESIS_X3, THESIS_X4, build_table as build
-    from ..io import lut as io
+    from .. import tables as io
+    from ..sim.setup import build_table as build
+    from ..tables.build import THESIS_X3, THESIS_X4
     from ..io.limits import MAX_TABLE_CELLS, check_cells
 
     if k5 and what != "gains":
