@@ -31,9 +31,10 @@ def parse_outputs(text: str | None) -> tuple[int, ...] | None:
 
 
 def _trajectory_from_trace(path: Path, sc) -> tuple:
-    from ..io.tracecheck import check_trace_matches, read_trace_file
+    from ..io.trace import read_trace
+    from ..io.tracecheck import check_trace_matches
 
-    tr = read_trace_file(path)
+    tr = read_trace(path)
     check_trace_matches(tr, sc, path)
     label = (tr.get("scenario") or {}).get("name") or path.stem
     return tr["time"], tr["x"], label

@@ -55,10 +55,11 @@ def plot(
         return
     if labels and len(labels) != len(files):
         raise UserError(f"--label: {len(labels)} labels for {len(files)} traces")
-    from ..io.tracecheck import check_same_plant, read_trace_file
+    from ..io.trace import read_trace
+    from ..io.tracecheck import check_same_plant
     from ..report.traces import plot_traces
 
-    traces = [read_trace_file(p) for p in files]
+    traces = [read_trace(p) for p in files]
     check_same_plant(traces, files)
     plot_traces(traces, out, labels=labels or None, title=title)
     console.print(f"{len(traces)} trace(s) plotted to {escape(str(out))}", highlight=False)

@@ -212,10 +212,27 @@ def write_trace(path: str | Path, result, scenario: dict | None = None,
 
 
 def read_trace(path: str | Path) -> dict:
-    """Read a trace back as plain arrays (``time``, ``x``, ``u``, ``u_cmd``, ``K``, attrs)."""
-    from .tracecheck import TraceError, check_file, stored_scenario
+    """Read a trace back as plain arrays (``time``, ``x``, ``u``, ``u_cmd``, ``K``, attrs,
+    ``path``). Every way a file can fail (missing, not HDF5, not a trace, damaged) is an
+    InputError naming the file (:class:`twrctl.io.tracecheck.TraceError` for the last three)."""
+    from .messages import InputError
+    from .tracecheck import TraceError
 
     check_input(path, "trace (HDF5)")
+    try:
+        tr = _read(path)
+    except InputError:
+        raise
+    except (OSError, KeyError, ValueError) as exc:
+        raise TraceError(f"{path}: not a twrctl HDF5 trace ({type(exc).__name__}: "
+                         f"{exc})") from None
+    tr.setdefault("path", str(path))
+    return tr
+
+
+def _read(path) -> dict:
+    from .tracecheck import TraceError, check_file, stored_scenario
+
     try:
         h5 = h5py.File(path, "r")
     except OSError:

@@ -123,24 +123,6 @@ def stored_scenario(text, source: str) -> dict:
     return sc
 
 
-def read_trace_file(path) -> dict:
-    """:func:`twrctl.io.trace.read_trace` with every way a file can fail as a TraceError
-    (one line naming the file): missing, not HDF5, not a trace, damaged."""
-    from .trace import read_trace
-
-    try:
-        tr = read_trace(path)
-    except FileNotFoundError:
-        raise TraceError(f"{path}: file not found") from None
-    except InputError:
-        raise
-    except (OSError, KeyError, ValueError) as exc:
-        raise TraceError(f"{path}: not a twrctl HDF5 trace ({type(exc).__name__}: "
-                         f"{exc})") from None
-    tr.setdefault("path", str(path))
-    return tr
-
-
 def check_same_plant(traces: list[dict], paths) -> None:
     """Refuse traces of different plants (they cannot share axes)."""
     if len({tr["system"] for tr in traces}) > 1:
