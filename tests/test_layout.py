@@ -159,16 +159,50 @@ def cycles() -> list[list[str]]:
     return out
 
 
-@pytest.mark.xfail(reason="issue 13 in progress: sim/sampled.py imports analysis/lut.py and "
-                          "analysis/sweep.py (the tables engineer's part)", strict=False)
+def private_uses() -> list[str]:
+    """``from twrctl.x import _name`` and ``x._name`` in another module: a private name
+    used across modules (make it public, in the room where it belongs)."""
+    mods = modules()
+    found = []
+    for name, path in mods.items():
+        tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
+        where = path.relative_to(PACKAGE.parent)
+        aliases = set()  # names bound to a twrctl module in this file
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                for mod, what in _resolve(name, path.name == "__init__.py", node, mods):
+                    private = what.startswith("_") and not what.startswith("__")
+                    if private and mod != name:
+                        found.append(f"{where}:{node.lineno}: {mod}.{what}")
+                    if f"{mod}.{what}" in mods or mod == f"{API}.{what}":
+                        aliases.add(next(a.asname or a.name for a in node.names
+                                         if a.name == what))
+            elif isinstance(node, ast.Import):
+                aliases |= {a.asname for a in node.names
+                            if a.asname and a.name.startswith(API + ".")}
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name)
+                    and node.value.id in aliases and node.attr.startswith("_")
+                    and not node.attr.startswith("__")):
+                found.append(f"{where}:{node.lineno}: {node.value.id}.{node.attr}")
+    return found
+
+
+def test_no_private_names_used_across_modules():
+    found = private_uses()
+    assert not found, ("private names used outside their module:\n  "
+                       + "\n  ".join(found))
+
+
 def test_every_module_is_in_a_room_and_imports_only_rooms_below_it():
     found = violations()
     assert not found, (f"{len(found)} import(s) against the layout:\n  "
                        + "\n  ".join(found))
 
 
-@pytest.mark.xfail(reason="issue 13 in progress: sim/sampled.py imports analysis/lut.py and "
-                          "analysis/sweep.py (the tables engineer's part)", strict=False)
+@pytest.mark.xfail(reason="issue 13 in progress: sim/engine.py dispatches to sim/sampled.py and "
+                          "sim/iteration.py, which import engine's metrics helpers (kernel)",
+                   strict=False)
 def test_no_import_circles():
     found = cycles()
     assert not found, ("modules that import each other:\n  "

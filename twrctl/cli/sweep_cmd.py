@@ -9,10 +9,10 @@ from rich.markup import escape
 
 from ..io import interrupts
 from ..io.targets import check_outputs
+from ..sim.result import Verdict
 from .app import (ForceOpt, SetOpt, announce_compile, app, console, err_console, guarded,
                   load_scenario)
 from .jsondoc import dumps, emit
-from ..sim.result import Verdict
 from .options import FigureOpt, HiddenAlias, alias, check_figure, progress, quiet
 
 

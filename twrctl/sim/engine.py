@@ -54,7 +54,7 @@ def metric_units(name: str) -> str:
     return "1"
 
 
-def _metrics_dict(met: np.ndarray, dt: float, p: Problem | None = None) -> dict:
+def metrics_dict(met: np.ndarray, dt: float, p: Problem | None = None) -> dict:
     last = int(met[C.MET_LAST_UNSETTLED])
     names = metric_keys(p.system if p else "twr", bool(p and p.is_soft))
     return {
@@ -70,7 +70,7 @@ def _metrics_dict(met: np.ndarray, dt: float, p: Problem | None = None) -> dict:
     }
 
 
-def _metrics_from_trace(p: Problem, t, x, u_cmd, u):
+def metrics_from_trace(p: Problem, t, x, u_cmd, u):
     """Metrics and verdict of a full-rate trajectory computed outside the kernel."""
     crit = p.criterion
     fin = np.all(np.isfinite(x), axis=1)
@@ -318,7 +318,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
             continue
         break
 
-    metrics = _metrics_dict(met, p.dt, p)
+    metrics = metrics_dict(met, p.dt, p)
     if verdict is None:
         why = ""
         if status == C.ST_DIVERGED:

@@ -186,7 +186,7 @@ def iterate(c, x0, Q, Rinv, F, dt, n_steps, n_iter, backward, clamp, bound, traj
 
 def simulate_iteration(problem, *, record: bool = True, stop_early: bool = False):
     """Run the iteration scheme for a cart-pole problem; the last iterate is judged."""
-    from .engine import _metrics_from_trace
+    from .engine import metrics_from_trace
     from .result import Judgement, SimResult, Verdict
     p = problem
     it = p.iteration
@@ -206,7 +206,7 @@ def simulate_iteration(problem, *, record: bool = True, stop_early: bool = False
                    workspace(n, it.variant == "backward"))
     t = np.arange(n + 1) * p.dt
     bad = ~np.all(np.isfinite(traj) & (np.abs(traj) <= p.criterion.bound), axis=1)
-    metrics, verdict = _metrics_from_trace(p, t, traj, u[:, None], u[:, None])
+    metrics, verdict = metrics_from_trace(p, t, traj, u[:, None], u[:, None])
     if bad.any():
         k = int(np.argmax(bad))
         verdict = Judgement(Verdict.DIVERGED, float(t[k]), f"iterate {done} left the bound "

@@ -508,7 +508,7 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                         rec.Xh[r, j] = xhat[j]
                         rec.Y[r, j] = v[j]
                     rec.C[r] = trk.stat[_care.S_COND] if SOFT else np.nan
-            _update_metrics(metrics, i, x, u, ua, i_win, pitch_tol, rate_tol)
+            update_metrics(metrics, i, x, u, ua, i_win, pitch_tol, rate_tol)
             if stop_early and i >= i_win and (abs(x[2]) >= pitch_tol or abs(x[3]) >= rate_tol):
                 return i, K_.ST_UNSETTLED
             if i == n_steps:
@@ -566,7 +566,7 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _update_metrics(metrics, i, x, u, ua, i_win, pitch_tol, rate_tol):
+def update_metrics(metrics, i, x, u, ua, i_win, pitch_tol, rate_tol):
     p = abs(x[2])
     r = abs(x[3])
     if p > metrics[K_.MET_PEAK_PITCH]:

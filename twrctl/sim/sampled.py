@@ -46,8 +46,8 @@ from ..tables.lookups import lookup_bilinear, lookup_nearest
 from ..tables.source import TableHandle
 from ..tables.table import LookupTable
 from . import codes as C
-from .engine import _metrics_dict
-from .kernel import _update_metrics, plant_sdc, step_plant
+from .engine import metrics_dict
+from .kernel import plant_sdc, step_plant, update_metrics
 from .problem import Problem
 from .result import Judgement, SimResult, Verdict, judge
 
@@ -280,7 +280,7 @@ def run_sampled(pl, g, rb, lp, rec, jd, i0):
                 rec.Ua[r, :] = u_hold
                 rec.K[r, :, :] = K
                 rec.Y[r, :] = xm[:4]
-        _update_metrics(jd.metrics, i, x, u_cmd, u_hold, jd.i_win, jd.pitch_tol, jd.rate_tol)
+        update_metrics(jd.metrics, i, x, u_cmd, u_hold, jd.i_win, jd.pitch_tol, jd.rate_tol)
         if jd.stop_early and i >= jd.i_win and (abs(x[2]) >= jd.pitch_tol
                                                 or abs(x[3]) >= jd.rate_tol):
             return i, C.ST_UNSETTLED
@@ -476,7 +476,7 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec,
             cst[CS_KREADY] = 1.0
             continue
         break
-    metrics = _metrics_dict(met, p.dt, p)
+    metrics = metrics_dict(met, p.dt, p)
     metrics["controller_ticks"] = int(cst[CS_NTICK])
     verdict = verdict or judge(status, metrics, crit, time_s=i * p.dt, duration_s=p.duration,
                                window_rad=(met[C.MET_WIN_PITCH], met[C.MET_WIN_RATE]))
