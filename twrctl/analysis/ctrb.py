@@ -93,12 +93,13 @@ def axis_key(a: "GridAxis") -> str:
     return f"{a.name}_{a.units.replace('/', '_')}"
 
 
-def parse_axis(text: str, name: str, units: str) -> GridAxis:
+def parse_axis(text: str, name: str, units: str, label: str | None = None) -> GridAxis:
     """``"lo:hi:step"`` or ``"lo:hi:Nn"`` (:mod:`twrctl.io.ranges`) -> :class:`GridAxis`;
-    ValueError with a message for the user."""
+    ValueError with a message for the user, naming the axis as ``label`` (default
+    ``name``; the CLI's flag)."""
     from ..io.ranges import parse_range
 
-    r = parse_range(text, f"--{name}", units)
+    r = parse_range(text, label or name, units)
     return GridAxis(name, r.lo, r.hi, r.n, units)
 
 
@@ -189,6 +190,15 @@ class MapSpec:
         return f"{what} of the {self.n_states}-state {plant}, {model}{extra}{out}"
 
 
+class MapSpecError(ValueError):
+    """A map :func:`spec_from_problem` cannot make; ``parameter`` names its argument at
+    fault (a front end says it in its own words: the CLI's ``--states``)."""
+
+    def __init__(self, parameter: str, message: str):
+        super().__init__(f"{parameter}: {message}")
+        self.parameter, self.message = parameter, message
+
+
 def spec_from_problem(problem, *, kind: str = "ctrb", n_states: int | None = None,
                       outputs: tuple[int, ...] | None = None,
                       rtol: float | None = None) -> MapSpec:
@@ -198,15 +208,15 @@ def spec_from_problem(problem, *, kind: str = "ctrb", n_states: int | None = Non
         n_states = 6 if soft_sat else (5 if problem.system == "twr" else 4)
     allowed = (4,) if problem.system == "cartpole" else (4, 5, 6)
     if n_states not in allowed:
-        raise ValueError(f"--states: the {problem.system} maps have "
+        raise MapSpecError("n_states", f"the {problem.system} maps have "
                          f"{' or '.join(map(str, allowed))} states, got {n_states}")
     if outputs is not None:
         bad = [i + 1 for i in outputs if not 0 <= i < n_states]
         if bad or not outputs:
-            raise ValueError(f"--outputs: states are numbered 1..{n_states}, got "
+            raise MapSpecError("outputs", f"states are numbered 1..{n_states}, got "
                              f"{', '.join(map(str, bad)) or 'none'}")
         if kind != "obsv":
-            raise ValueError("--outputs: applies to --observability maps only")
+            raise MapSpecError("outputs", "apply to observability maps only (kind='obsv')")
     vmax = problem.vmax if math.isfinite(problem.vmax) else 8.3
     return MapSpec(system=problem.system, const=np.asarray(problem.design_const, float),
                    form=problem.form, switch_deg=problem.switch_deg, n_states=n_states,

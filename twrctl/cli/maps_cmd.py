@@ -58,7 +58,8 @@ def _axes(spec, x3, x4, x6):
     for ax in axes:
         text, units = given[ax.name]
         try:
-            out.append(cm.parse_axis(text, ax.name, units) if text is not None else ax)
+            out.append(cm.parse_axis(text, ax.name, units, f"--{ax.name}") if text is not None
+                       else ax)
         except ValueError as exc:
             raise UserError(str(exc)) from None
     return out
@@ -178,9 +179,14 @@ def controllability_map(
         check_run(resolved_dict(sc), record=True, force=force, source=str(scenario))
     problem = problem_from_scenario(sc, source=str(scenario))
     kind = "obsv" if observability else "ctrb"
+    if outputs is not None and not observability:
+        raise UserError("--outputs: applies to --observability maps only")
     try:
         spec = cm.spec_from_problem(problem, kind=kind, n_states=states,
                                     outputs=parse_outputs(outputs), rtol=rtol)
+    except cm.MapSpecError as exc:  # the library names its parameter; the user, a flag
+        flag = {"n_states": "--states", "outputs": "--outputs"}.get(exc.parameter)
+        raise UserError(f"{flag}: {exc.message}" if flag else str(exc)) from None
     except ValueError as exc:
         raise UserError(str(exc)) from None
     axes = _axes(spec, x3, x4, x6)
