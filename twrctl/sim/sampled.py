@@ -47,7 +47,7 @@ from ..tables.source import TableHandle
 from ..tables.table import LookupTable
 from . import codes as C
 from .metrics import metrics_dict
-from .kernel import _update_metrics, new_metrics, plant_sdc, step_plant
+from .kernel import update_metrics, new_metrics, plant_sdc, step_plant
 from .problem import Problem
 from .result import Judgement, SimResult, Verdict, judge
 
@@ -280,7 +280,7 @@ def run_sampled(pl, g, rb, lp, rec, jd, i0):
                 rec.Ua[r, :] = u_hold
                 rec.K[r, :, :] = K
                 rec.Y[r, :] = xm[:4]
-        _update_metrics(jd.metrics, i, x, u_cmd, u_hold, jd.i_win, jd.pitch_tol, jd.rate_tol)
+        update_metrics(jd.metrics, i, x, u_cmd, u_hold, jd.i_win, jd.pitch_tol, jd.rate_tol)
         if jd.stop_early and i >= jd.i_win and (abs(x[2]) >= jd.pitch_tol
                                                 or abs(x[3]) >= jd.rate_tol):
             return i, C.ST_UNSETTLED
