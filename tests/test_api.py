@@ -185,20 +185,21 @@ def test_controllability_map_gives_the_cli_map(tmp_path):
 
 
 def test_build_table_gives_the_cli_table(tmp_path):
-    from twrctl.io import lut as io
+    from twrctl.tables import formats
 
     sc = ROOT / "scenarios" / "robot" / "twr-ev3-freezing-A.yaml"
     out = tmp_path / "t.json"
     doc = cli("lut", sc, "--x3", "-20:20:5", "--x4", "-130:130:65", "-o", out)
     table = twrctl.build_table(sc, x3="-20:20:5", x4=(-130, 130, 65))
     assert table.sha256() == doc["sha256"]
-    assert np.array_equal(io.read(out).gains, table.gains)
+    assert np.array_equal(formats.read(out).gains, table.gains)
     ds = table.to_xarray()
     assert {n: ds[n].attrs["units"] for n in table.gain_names} == \
         {n: doc["gain_units"][n] for n in table.gain_names}
     assert ds.x3.attrs["units"] == "deg" and ds.x4.attrs["units"] == "deg/s"
     assert float(ds.K3.sel(x3=5, x4=-65)) == table["K3"][5, 1]
     assert ds.attrs["K5"] == doc["K5_V_per_rad_s"]
+    assert table.interpolation_error() == doc["interpolation_error"]
     tidy = pd.read_csv(table.write(tmp_path / "t.tidy.csv"))  # the format from the suffix
     ours = table.to_pandas(units_in_names=True).reset_index(drop=True)
     assert list(ours.columns) == list(tidy.columns)[2:]

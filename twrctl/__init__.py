@@ -19,7 +19,8 @@ _API = ("load_scenario", "simulate", "max_angle", "controllability_map", "build_
 #: where each public name lives
 _HOMES = {**dict.fromkeys(_API, "twrctl.api"),
           "Scenario": "twrctl.io.scenario", "Problem": "twrctl.sim.problem",
-          "Verdict": "twrctl.sim.engine", "InputError": "twrctl.io.messages"}
+          "Verdict": "twrctl.sim.result", "Judgement": "twrctl.sim.result",
+          "InputError": "twrctl.io.messages"}
 __all__ = list(_HOMES)
 
 

@@ -8,8 +8,8 @@ with ``to_xarray()`` and ``to_pandas()`` where those packages are installed.
 >>> import twrctl
 >>> sim = twrctl.simulate("scenarios/thesis/twr-ev3-freezing-A.yaml",
 ...                       set={"initial.pitch": 30, "simulation.duration": 3})
->>> sim.verdict.outcome, sim.states.units["pitch"]
-('stabilised', 'rad')
+>>> print(sim.verdict.outcome, sim.states.units["pitch"])
+stabilised rad
 
 The functions take a scenario as a path, as a loaded :class:`Scenario`
 (:func:`load_scenario`) or, where only the numbers matter (:func:`simulate`,

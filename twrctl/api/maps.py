@@ -19,7 +19,7 @@ class ControllabilityMap:
 
     Attributes
     ----------
-    axes : list of Axis
+    axes : list of GridAxis
         The grid: ``x3`` pitch [deg], ``x4`` pitch rate [deg/s] (and ``x6`` [V]
         for the 6-state soft-constrained system); ``axis.values()``.
     data : dict of ndarray
@@ -49,9 +49,9 @@ class ControllabilityMap:
         return self.raw.summary()
 
     def _fields(self):
-        from ..analysis.ctrb import _DESC, _UNITS
+        from ..io.map_h5 import FIELD_DESCRIPTIONS, FIELD_UNITS
 
-        return [(_MAP_NAMES.get(k, k), self.raw.data[k], _UNITS[k], _DESC[k])
+        return [(_MAP_NAMES.get(k, k), self.raw.data[k], FIELD_UNITS[k], FIELD_DESCRIPTIONS[k])
                 for k in self.raw.data]
 
     def to_xarray(self):
@@ -75,12 +75,13 @@ class ControllabilityMap:
         >>> int(ds["rank"].sel(x3=0, x4=0)), ds.x4.attrs["units"]
         (5, 'deg/s')
         """
-        from ..analysis.ctrb import LABELS
+        from ..io.map_h5 import AXIS_LABELS
 
         xr = need_package("xarray", "ControllabilityMap.to_xarray()")
         dims = [a.name for a in self.axes]
-        coords = {a.name: (a.name, a.values(), {"units": a.units,
-                                                 "description": f"{LABELS[a.name]} ({a.text()})"})
+        coords = {a.name: (a.name, a.values(),
+                           {"units": a.units,
+                            "description": f"{AXIS_LABELS.get(a.name, a.name)} ({a.text()})"})
                   for a in self.axes}
         return xr.Dataset(
             {name: (dims, data, {"units": units, "description": desc})
@@ -161,7 +162,7 @@ class ControllabilityMap:
                      "scenario_json": json.dumps(resolved, default=str),
                      "scenario_name": self.scenario.name,
                      "scenario_file": self.source or ""}
-        return cm.save(path, self.raw, attrs=attrs)
+        return cm.write_map(path, self.raw, attrs=attrs)
 
 
 def controllability_map(scenario, *, set: Overrides = None, observability: bool = False,

@@ -176,10 +176,11 @@ class Simulation:
         the filter estimated them, when there are sensors or a filter.
     gains : GainTrace
         The gain used at each sample.
-    verdict : Verdict
-        ``outcome`` (``"stabilised"``, ``"not settled"``, ``"diverged"``,
-        ``"controller failure"``, ``"estimator failure"``), ``time`` [s] when it
-        was decided, ``reason``.
+    verdict : Judgement
+        ``outcome``, a :class:`~twrctl.sim.result.Verdict` (a ``str`` enum:
+        ``"stabilised"``, ``"not settled"``, ``"diverged"``, ``"controller
+        failure"``, ``"estimator failure"``), ``time`` [s] when it was decided,
+        ``reason``.
     metrics : dict
         The summary of ``twrctl simulate --json`` (peak pitch, settling time,
         ...); each key ends with its unit, listed in ``metric_units``.
@@ -228,7 +229,7 @@ class Simulation:
     @property
     def stabilised(self) -> bool:
         """True when the verdict is ``"stabilised"``."""
-        return self.raw.verdict.outcome == "stabilised"
+        return self.raw.verdict.stabilised
 
     def __repr__(self) -> str:
         name = self.scenario.name if self.scenario is not None else self.problem.system
@@ -410,8 +411,8 @@ def simulate(scenario, *, set: Overrides = None, record: bool = True,
     --------
     >>> sim = twrctl.simulate("scenarios/thesis/twr-ev3-lqr-hard-8v3.yaml",
     ...                       set={"initial.pitch": 21})
-    >>> sim.verdict.outcome
-    'diverged'
+    >>> print(sim.verdict.outcome)
+    diverged
     >>> round(float(sim.states["pitch"][0]), 6), sim.states.units["pitch"]
     (0.366519, 'rad')
     """

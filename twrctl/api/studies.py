@@ -10,6 +10,10 @@ from .inputs import Overrides, PathLike, assignments, data_frame, need_package
 
 # ------------------------------------------------------------------ studies
 
+#: the per-cell datasets of the study's HDF5 file (io/study_h5.py, analysis/study/report.py)
+_FILE_CELLS = ("value", "reference", "difference", "status", "note", "record")
+
+
 class StudyResults:
     """A study's cells: the value of each (a maximum angle or a metric), its reference.
 
@@ -60,15 +64,10 @@ class StudyResults:
 
     def _dims(self) -> list[str]:
         """Axis names as the study's HDF5 file names its label scales."""
-        from ..analysis.study import _CELL_FIELDS
+        from ..io.study_h5 import StudyAxisData, scale_names
 
-        taken, out = set(_CELL_FIELDS) | {"axes"}, []
-        for i, a in enumerate(self.axes):
-            name = a.name.replace("/", "_") or f"axis_{i}"
-            name = f"axis_{name}" if name in taken else name
-            taken.add(name)
-            out.append(name)
-        return out
+        return scale_names([StudyAxisData(a.name, a.path or "", a.unit, a.labels)
+                            for a in self.axes], set(_FILE_CELLS) | {"axes"})
 
     def to_pandas(self, units_in_names: bool = False):
         """One row per cell: a column per axis (its value, or the case's label), then ``status``,

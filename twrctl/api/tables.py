@@ -25,14 +25,17 @@ class GainTable:
         The unit of each gain (``"V/rad"``, ``"V/(rad/s)"``, ...).
     K5 : float or None
         The fixed K5 used with a K1..K4 table [V/(rad s)].
-    raw : twrctl.io.lut.LookupTable
+    problem : Problem
+        The design the table was built for.
+    raw : twrctl.tables.table.LookupTable
     """
 
-    def __init__(self, raw, scenario=None):
-        from ..io.lut import gain_units
+    def __init__(self, raw, scenario=None, problem=None):
+        from ..tables.table import gain_units
 
         self.raw = raw
         self.scenario = scenario
+        self.problem = problem
         self.units = gain_units(raw)
 
     x3_deg = property(lambda self: self.raw.x3_deg)
@@ -57,17 +60,25 @@ class GainTable:
     def lookup(self, pitch_deg, rate_deg_s, method: str = "nearest") -> np.ndarray:
         """Gains at given pitches [deg] and rates [deg/s], as the robot looks them up
         (``method`` ``"nearest"`` or ``"bilinear"``); shape (points, g)."""
-        from ..analysis.lut import lookup
+        from ..tables.lookups import lookup
 
         return lookup(self.raw, np.atleast_1d(np.asarray(pitch_deg, float)),
                       np.atleast_1d(np.asarray(rate_deg_s, float)), method)
 
     def write(self, path: PathLike, fmt: str | None = None, **kw) -> Path:
         """Write the table as ``twrctl lut -o`` does (format from the suffix, or ``fmt``:
-        csv, tidy, json, bin, c, mat; ``dtype=``, ``prefix=`` for bin/c)."""
-        from ..io import lut as io
+        csv, tidy, json, bin, c, mat, h5; ``dtype=``, ``prefix=`` for bin/c)."""
+        from ..tables import formats
 
-        return io.write(path, self.raw, fmt, **kw)
+        return formats.write(path, self.raw, fmt, **kw)
+
+    def interpolation_error(self) -> dict:
+        """The worst nearest and bilinear lookup error against the exact gains at the
+        grid's midpoints, per gain (what ``twrctl lut`` prints and its ``--json``
+        reports as ``interpolation_error``)."""
+        from ..tables.check import interpolation_error
+
+        return interpolation_error(self.raw, self.problem, self.raw.meta.get("what", "gains"))
 
     def to_xarray(self):
         """The table as an :class:`xarray.Dataset`: one variable per gain over the
@@ -142,8 +153,9 @@ def build_table(scenario, *, set: Overrides = None, x3=None, x4=None, k5: bool =
     ScenarioError
         If the scenario or an override is invalid.
     LutError
-        If a grid is invalid or a cell has no stabilising gain (the message
-        lists the cells; e.g. Model B at pitch 0).
+        If a grid is invalid; ``TableBuildError`` (a LutError) if a cell has no
+        stabilising gain: the message lists the cells (e.g. Model B at pitch 0),
+        ``.failures`` holds them and ``.table`` the table with NaN there.
     LimitError
         If the grid is beyond the cell limit and ``force`` is False.
 
@@ -154,18 +166,21 @@ def build_table(scenario, *, set: Overrides = None, x3=None, x4=None, k5: bool =
     >>> table.to_xarray().K3.sel(x3=0, x4=0).attrs["units"]
     'V/rad'
     """
-    from ..analysis.lut import THESIS_X3, THESIS_X4, build_table as build
-    from ..io import lut as io
     from ..io.limits import MAX_TABLE_CELLS, check_cells
+    from ..sim.setup import problem_from_scenario, table_of
+    from ..tables.build import THESIS_X3, THESIS_X4
+    from ..tables.table import LutError, parse_axis
 
     if k5 and what != "gains":
-        raise io.LutError("k5: applies to what='gains'")
+        raise LutError("k5: applies to what='gains'")
     sc, source = resolve_scenario(scenario, set)
     impl = sc.implementation
     g3, g4 = impl.grid.as_tuples() if impl is not None else (THESIS_X3, THESIS_X4)
     with input_errors():
-        g3 = io.parse_axis(grid_text(x3), "x3") if x3 is not None else g3
-        g4 = io.parse_axis(grid_text(x4), "x4") if x4 is not None else g4
+        g3 = parse_axis(grid_text(x3), "x3") if x3 is not None else g3
+        g4 = parse_axis(grid_text(x4), "x4") if x4 is not None else g4
     check_cells([round((g[1] - g[0]) / g[2]) + 1 for g in (g3, g4)], "x3 x x4",
                 MAX_TABLE_CELLS, force=force)
-    return GainTable(build(sc, g3, g4, include_k5=k5, what=what, source=source), sc)
+    problem = problem_from_scenario(sc, source=source)
+    # as lut: the problem's own table when it is the one asked for (one build)
+    return GainTable(table_of(problem, sc, g3, g4, include_k5=k5, what=what), sc, problem)

@@ -38,7 +38,7 @@ class StudyAxisData:
     settings: list[dict[str, Any]] = field(default_factory=list)  # per value: path -> value
 
 
-def _scale_names(axes: list[StudyAxisData], taken: set[str]) -> list[str]:
+def scale_names(axes: list[StudyAxisData], taken: set[str]) -> list[str]:
     """A dataset name per axis: its name ('/' -> '_'), prefixed when it would clash."""
     out = []
     for i, a in enumerate(axes):
@@ -70,7 +70,7 @@ def write_study(path, shape: tuple[int, ...], cells: dict[str, CellData],
                 d.attrs["units"] = c.units
             if c.description is not None:
                 d.attrs["description"] = c.description
-        for i, (a, name) in enumerate(zip(axes, _scale_names(axes, set(cells) | {"axes"}))):
+        for i, (a, name) in enumerate(zip(axes, scale_names(axes, set(cells) | {"axes"}))):
             d = f.create_dataset(name, data=np.array(a.labels, dtype=object), dtype=s)
             d.attrs["units"] = a.units or "1"
             d.attrs["description"] = f"labels of axis {i} ({a.path or 'cases'})"
