@@ -15,8 +15,6 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-import pytest
-
 PACKAGE = Path(__file__).resolve().parent.parent / "twrctl"
 
 #: room -> the rooms it may import (besides itself); the order of README "Layout"
@@ -124,12 +122,15 @@ def violations() -> list[str]:
 
 
 def cycles() -> list[list[str]]:
-    """Circles among the modules (strongly connected components of more than one
-    module, or a module importing itself); an import inside a function closes a
-    circle too (it only postpones it to the first call)."""
+    """Circles among the modules; an import inside a function closes a circle too (it
+    only postpones it to the first call)."""
     mods = modules()
-    graph = {n: sorted({t for _, t, _ in imports(n, p, mods) if t in mods and t != API})
-             for n, p in mods.items()}
+    return circles({n: sorted({t for _, t, _ in imports(n, p, mods)
+                               if t in mods and t != API}) for n, p in mods.items()})
+
+
+def circles(graph: dict[str, list[str]]) -> list[list[str]]:
+    """Strongly connected components of more than one node, or a node reaching itself."""
     index, low, stack, on, out = {}, {}, [], set(), []
 
     def strong(v):  # Tarjan
@@ -200,9 +201,6 @@ def test_every_module_is_in_a_room_and_imports_only_rooms_below_it():
                        + "\n  ".join(found))
 
 
-@pytest.mark.xfail(reason="issue 13 in progress: sim/engine.py dispatches to sim/sampled.py and "
-                          "sim/iteration.py, which import engine's metrics helpers (kernel)",
-                   strict=False)
 def test_no_import_circles():
     found = cycles()
     assert not found, ("modules that import each other:\n  "
@@ -221,4 +219,7 @@ def test_the_checker_sees_a_wrong_arrow(tmp_path):
     assert (3, "twrctl", "simulate") in found
     assert (4, "twrctl.models.twr", None) in found
     assert "analysis" not in MAY_IMPORT["sim"] and not MAY_IMPORT["models"]
+    assert circles({"a": ["b"], "b": ["c"], "c": ["a"], "d": ["a"], "e": ["e"]}) \
+        == [["a", "b", "c"], ["e"]]
+    assert circles({"a": ["b"], "b": []}) == []
     assert room("twrctl.deploy.robot.lut") == "deploy.robot" and room("twrctl.foo") is None
