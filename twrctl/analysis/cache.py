@@ -62,6 +62,10 @@ def code_version() -> str:
             if f.exists():
                 h.update(f.relative_to(root).as_posix().encode())
                 h.update(f.read_bytes())
+    from ..models.registry import plugin_files
+    for f in plugin_files():  # plants registered from outside the package (TWRCTL_PLANTS)
+        if os.path.isfile(f):
+            h.update(Path(f).read_bytes())
     return f"{__version__}+{h.hexdigest()[:12]}"
 #: top-level scenario fields that never change a computed number
 NON_COMPUTATIONAL = ("name", "description", "reference")

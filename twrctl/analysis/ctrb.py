@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from ..models import cartpole, soft, twr
+from ..models import registry, soft
 
 FULL, NUMERICAL, STRUCTURAL, EXACT, UNDEFINED = range(5)
 CLASS_NAMES = ("full", "numerical", "structural", "exact", "undefined")
@@ -104,22 +104,14 @@ def parse_axis(text: str, name: str, units: str) -> Axis:
     return Axis(name, r.lo, r.hi, r.n, units)
 
 
-# default grids: the thesis's ranges (appendix A.6.1-A.6.6), 401 points (61 in 3-D)
-_DEFAULTS = {
-    ("cartpole", 4, "ctrb"): ((-90, 90), (-3e7, 3e7), None),   # A.6.1
-    ("cartpole", 4, "obsv"): ((-90, 90), (-3e8, 3e8), None),   # A.6.4
-    ("twr", 4, "ctrb"): ((-90, 90), (-1e5, 1e5), None),
-    ("twr", 4, "obsv"): ((-90, 90), (-1e6, 1e6), None),
-    ("twr", 5, "ctrb"): ((-90, 90), (-1e5, 1e5), None),        # A.6.2
-    ("twr", 5, "obsv"): ((-90, 90), (-1e6, 1e6), None),        # A.6.5
-    ("twr", 6, "ctrb"): ((-90, 90), (-200, 200), (-1e16, 1e16)),  # A.6.3 (Fig. 6.9)
-    ("twr", 6, "obsv"): ((-90, 90), (-1e5, 1e5), (-1e20, 1e20)),  # A.6.6
-}
-
-
 def default_axes(system: str, n_states: int, kind: str, n2: int = 401,
                  n3: int = 61) -> list[Axis]:
-    r3, r4, r6 = _DEFAULTS[(system, n_states, kind)]
+    """The plant's default grid of a map (:attr:`Plant.map_defaults`; the thesis's ranges
+    of appendix A.6.1-A.6.6 for its plants), 401 points per axis (61 in 3-D)."""
+    try:
+        r3, r4, r6 = registry.get(system).map_defaults[(n_states, kind)]
+    except KeyError:
+        raise ValueError(f"the {system} has no {n_states}-state {kind} map") from None
     n = n2 if r6 is None else n3
     axes = [Axis("x3", *r3, n, "deg"), Axis("x4", *r4, n, "deg/s")]
     if r6 is not None:
@@ -133,11 +125,11 @@ def default_axes(system: str, n_states: int, kind: str, n2: int = 401,
 class MapSpec:
     """Which matrices a map tests (numbers only; build with :func:`spec_from_problem`)."""
 
-    system: str  # "twr" | "cartpole"
+    system: str  # a registered plant (models/registry.py)
     const: np.ndarray  # model constants (the design model the controller sees)
     form: str  # A | B | C | AB | SDC
     switch_deg: float = 10.0
-    n_states: int = 5  # cart-pole 4; TWR 4 (no x5), 5, or 6 (soft constraint)
+    n_states: int = 5  # the plant's, fewer (TWR 4: no x5), or one more (soft constraint)
     kind: str = "ctrb"  # "ctrb" | "obsv"
     outputs: tuple[int, ...] | None = None  # measured states (0-based) for obsv; None: C = I
     vmax: float = 8.3  # soft constraint: phi saturates at +-vmax [V]
@@ -145,12 +137,21 @@ class MapSpec:
     rtol: float | None = None  # None: MATLAB's max(size) * eps(sigma_max)
 
     @property
+    def plant(self) -> registry.Plant:
+        return registry.get(self.system)
+
+    @property
+    def soft(self) -> bool:
+        """The soft constraint's augmented system (one input state more)."""
+        return self.n_states == self.plant.n_states + 1
+
+    @property
     def n_inputs(self) -> int:
-        return 1 if self.n_states == 6 or self.system == "cartpole" else 2
+        return 1 if self.soft else self.plant.n_inputs
 
     @property
     def dims(self) -> int:
-        return 3 if self.n_states == 6 else 2
+        return 3 if self.soft else 2
 
     def C(self) -> np.ndarray:
         rows = range(self.n_states) if self.outputs is None else self.outputs
@@ -159,7 +160,7 @@ class MapSpec:
     def matrix_shape(self) -> tuple[int, int]:
         n = self.n_states
         if self.kind == "ctrb":
-            return n, n * (2 if self.n_inputs == 2 else 1)
+            return n, n * self.n_inputs
         return n * len(self.C()), n
 
     def tolerance_rule(self) -> str:
@@ -175,15 +176,17 @@ class MapSpec:
 
     def describe(self) -> str:
         what = "controllability" if self.kind == "ctrb" else "observability"
-        plant = "cart-pole" if self.system == "cartpole" else "TWR"
-        model = "SDC eq. 4.10" if self.form == "SDC" else f"Model {self.form}"
+        pl = self.plant
+        plant = pl.short
+        model = pl.form_labels.get(self.form, f"Model {self.form}" if len(pl.forms) > 1
+                                   else f"{self.form} form")
         if self.form == "AB":
             model += f" (A inside |pitch| <= {self.switch_deg:g} deg)"
         extra = ""
-        if self.n_states == 6:
+        if self.soft:
             extra = f", soft constraint phi = {self.phi_variant}, Vmax {self.vmax:g} V"
-        elif self.system == "twr" and self.n_states == 4:
-            extra = ", without the wheel integral x5"
+        elif self.n_states < pl.n_states:
+            extra = ", " + pl.map_help.get(self.n_states, f"states x1..x{self.n_states}")
         out = ""
         if self.kind == "obsv":
             out = (", C = I" if self.outputs is None else
@@ -196,9 +199,10 @@ def spec_from_problem(problem, *, kind: str = "ctrb", n_states: int | None = Non
                       rtol: float | None = None) -> MapSpec:
     """The map of a scenario's design model (the pair its freezing controller solves)."""
     soft_sat = getattr(problem, "saturation", "none") == "soft"
+    plant = registry.get(problem.system)
     if n_states is None:
-        n_states = 6 if soft_sat else (5 if problem.system == "twr" else 4)
-    allowed = (4,) if problem.system == "cartpole" else (4, 5, 6)
+        n_states = plant.n_states + (1 if soft_sat else 0)
+    allowed = tuple(sorted({n for n, _ in plant.map_defaults}))
     if n_states not in allowed:
         raise ValueError(f"--states: the {problem.system} maps have "
                          f"{' or '.join(map(str, allowed))} states, got {n_states}")
@@ -240,12 +244,12 @@ def augment_grid(A5, B5, x6, vmax: float, variant: str = "sine"):
 
 
 def plane_matrices(spec: MapSpec, x3_rad, x4_rad):
-    """A(x), B(x) of the 4/5-state model (the 6-state one is augmented per x6)."""
-    if spec.system == "cartpole":
-        return cartpole.sdc_grid(x3_rad, x4_rad, spec.const)
-    A, B = twr.sdc_grid(x3_rad, x4_rad, spec.const, spec.form, spec.switch_deg)
-    if spec.n_states == 4:
-        return A[..., :4, :4], B[..., :4, :]
+    """A(x), B(x) of the plant's model, or of its first ``n_states`` states (the TWR
+    without x5); the soft constraint's system is augmented per x6 afterwards."""
+    A, B = spec.plant.sdc_grid(x3_rad, x4_rad, spec.const, spec.form, spec.switch_deg)
+    n = spec.n_states
+    if n < A.shape[-1]:
+        return A[..., :n, :n], B[..., :n, :]
     return A, B
 
 
@@ -481,7 +485,7 @@ def evaluate_points(spec: MapSpec, x3_deg, x4_deg, x6=None) -> dict:
     """The tests at arbitrary states (e.g. a trajectory's samples), chunked."""
     x3 = np.radians(np.asarray(x3_deg, float)).ravel()
     x4 = np.radians(np.asarray(x4_deg, float)).ravel()
-    if spec.n_states == 6:
+    if spec.soft:
         if x6 is None:
             raise ValueError("the 6-state map needs x6 at every point")
         x6 = np.asarray(x6, float).ravel()
@@ -489,7 +493,7 @@ def evaluate_points(spec: MapSpec, x3_deg, x4_deg, x6=None) -> dict:
     for s in range(0, len(x3), CHUNK):
         sl = slice(s, s + CHUNK)
         A, B = plane_matrices(spec, x3[sl], x4[sl])
-        if spec.n_states == 6:
+        if spec.soft:
             A, B = augment_grid(A, B, x6[sl], spec.vmax, spec.phi_variant)
         parts.append(evaluate_pairs(spec, A, B))
     if not parts:

@@ -20,6 +20,7 @@ import numpy as np
 
 from ..control.care import CareError, lqr
 from ..io.trace import input_labels, input_units, state_table
+from ..models.kinds import LAWS
 from ..sim.problem import Problem
 
 
@@ -66,7 +67,8 @@ def kalman(problem: Problem) -> dict | None:
     est = problem.estimator
     if est.kind != "kalman":
         return None
-    A4 = linearised(problem)[0][:4, :4]
+    nv = problem.plant.measured
+    A4 = linearised(problem)[0][:nv, :nv]
     L, Pk = kalman_gain(A4, est.Qk, est.Rk, est.riccati)
     conv = ("thesis: Pk from lqr(A4, C', Qk, Rk), the control-form CARE"
             if est.riccati == "thesis" else "dual: the filter CARE A P + P A' - ...")
@@ -77,8 +79,9 @@ def kalman(problem: Problem) -> dict | None:
 
 
 def _state(problem: Problem, pitch_deg: float, rate_deg_s: float) -> np.ndarray:
-    x = np.zeros(5 if problem.system == "twr" else 4)
-    x[2], x[3] = math.radians(pitch_deg), math.radians(rate_deg_s)
+    pl = problem.plant
+    x = np.zeros(pl.n_states)
+    x[pl.pitch], x[pl.rate] = math.radians(pitch_deg), math.radians(rate_deg_s)
     return x
 
 
@@ -89,17 +92,18 @@ def design(problem: Problem, pitch_deg: float = 0.0, rate_deg_s: float = 0.0,
     from ..models import soft
 
     at = {"pitch_deg": float(pitch_deg), "pitch_rate_deg_s": float(rate_deg_s)}
-    soft_on = problem.is_soft and problem.controller.startswith("freezing")
+    freezing = LAWS[problem.controller].table == "freezing"  # the CARE of A(x), B(x)
+    soft_on = problem.is_soft and freezing
     if x6_V is not None and not soft_on:
         raise DesignError("x6 applies to a freezing controller with the soft constraint "
                           "(saturation.kind: soft)")
     upright = (pitch_deg, rate_deg_s) == (0, 0)
-    linear = problem.controller in ("lqr", "lqr-sdc-b")
+    linear = LAWS[problem.controller].linear_K
     A, B = (linearised(problem) if linear and upright else
             problem.sdc(_state(problem, pitch_deg, rate_deg_s)))
     Q, R = np.asarray(problem.Q, float), np.asarray(problem.R, float)
     where = f"pitch {pitch_deg:g} deg, pitch rate {rate_deg_s:g} deg/s"
-    if problem.controller.startswith("freezing"):
+    if freezing:
         what = f"SDC model {problem.form} at {where} (freezing control, eq. 5.5)"
         if soft_on:
             x6 = 0.0 if x6_V is None else float(x6_V)
@@ -141,7 +145,4 @@ def design(problem: Problem, pitch_deg: float = 0.0, rate_deg_s: float = 0.0,
 
 def linearised(problem: Problem):
     """(A, B) of the design model linearised at the upright (eq. 4.66)."""
-    from ..models import cartpole, twr
-
-    mod = twr if problem.system == "twr" else cartpole
-    return mod.linearised(problem.design_const)
+    return problem.plant.linearised(problem.design_const)

@@ -33,13 +33,12 @@ from numba import njit
 from ..control import care as care_mod
 from ..control import discrete
 from ..control.care import track as _care_track
-from ..io.lut import (CARTPOLE_UNITS, GAIN_UNITS, LookupTable, LutError, check_axis,
-                      default_meta, grid_axis)
-from ..models import cartpole, twr
+from ..io.lut import GAIN_UNITS, LookupTable, LutError, check_axis, default_meta, grid_axis
+from ..models import registry
+from ..models.kinds import LAWS
 from ..sim.problem import Problem
 
-THESIS_X3 = (-20.0, 20.0, 1.0)  # deg (appendix A.6.14)
-THESIS_X4 = (-130.0, 130.0, 5.0)  # deg/s
+THESIS_X3, THESIS_X4 = registry.get("twr").table_grid  # deg, deg/s (appendix A.6.14)
 EKF_QK = np.eye(4)  # Noise_W (A.6.15)
 EKF_RK = 0.2 * np.eye(4)  # Noise_V
 WHATS = ("gains", "ekf-row")
@@ -258,15 +257,14 @@ def solve_grid_discrete(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarr
 
 
 def _models(problem: Problem, x3_deg: np.ndarray, x4_deg_s: np.ndarray):
-    mod = twr if problem.system == "twr" else cartpole
     X3, X4 = np.meshgrid(np.radians(x3_deg), np.radians(x4_deg_s), indexing="ij")
-    return mod.sdc_grid(X3, X4, problem.design_const, problem.form, problem.switch_deg)
+    return problem.plant.sdc_grid(X3, X4, problem.design_const, problem.form,
+                                  problem.switch_deg)
 
 
 def linear_gain(problem: Problem) -> np.ndarray:
     """K of the linearised design model (the fixed LQR gain; its K5 is the table's K5)."""
-    mod = twr if problem.system == "twr" else cartpole
-    A0, B0 = mod.linearised(problem.design_const)
+    A0, B0 = problem.plant.linearised(problem.design_const)
     if problem.design == "discrete":  # dlqr on the zero-order hold at the period
         return discrete.same_rows(
             discrete.lqr_sampled(A0, B0, problem.Q, problem.R, problem.design_period_s)[0])
@@ -274,15 +272,13 @@ def linear_gain(problem: Problem) -> np.ndarray:
 
 
 def _kind(problem: Problem) -> str:
+    """What a table of the problem's control law holds: fixed | sdc-b | freezing."""
     k = problem.controller
-    if k.startswith("freezing"):
-        return "freezing"
-    if k in ("lqr", "lqg"):
-        return "fixed"
-    if k == "lqr-sdc-b":
-        return "sdc-b"
-    raise LutError(f"controller kind {k!r} has no state-dependent gain to tabulate "
-                   "(lqr, lqg and freezing kinds do)")
+    law = LAWS.get(k)
+    if law is None or law.table is None:
+        raise LutError(f"controller kind {k!r} has no state-dependent gain to tabulate "
+                       "(lqr, lqg and freezing kinds do)")
+    return law.table
 
 
 def exact_values(problem: Problem, x3_deg: np.ndarray, x4_deg_s: np.ndarray,
@@ -294,10 +290,11 @@ def exact_values(problem: Problem, x3_deg: np.ndarray, x4_deg_s: np.ndarray,
     A, B = _models(problem, np.asarray(x3_deg, float), np.asarray(x4_deg_s, float))
     n3, n4 = A.shape[:2]
     if what == "ekf-row":
-        if problem.system != "twr":
+        if not problem.plant.has(registry.ESTIMATOR):
             raise LutError("the EKF row (P31..P34) exists for the two-wheeled robot only")
-        A4 = A[..., :4, :4]
-        C = np.broadcast_to(np.eye(4), A4.shape)
+        nv = problem.plant.measured
+        A4 = A[..., :nv, :nv]
+        C = np.broadcast_to(np.eye(nv), A4.shape)
         P, failed = solve_grid(A4, C, EKF_QK, EKF_RK, form=problem.form)
         vals = P[:, :, 2, :]  # third row of Pk (A.6.15)
     else:
@@ -339,11 +336,15 @@ def design_sha256(problem: Problem, what: str = "gains") -> str:
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
 
-def table_from_problem(problem: Problem, x3=THESIS_X3, x4=THESIS_X4, *,
+def table_from_problem(problem: Problem, x3=None, x4=None, *,
                        include_k5: bool = False, what: str = "gains", name: str | None = None,
                        lookup: str = "nearest", period_s: float | None = None,
                        allow_failures: bool = False) -> LookupTable:
-    """Tabulate K1..K4 (or K1..K5, or P31..P34) of a problem over the grid."""
+    """Tabulate K1..K4 (or K1..K5, or P31..P34) of a problem over the grid (default: the
+    plant's :attr:`~twrctl.models.registry.Plant.table_grid`, the thesis's for the TWR)."""
+    plant = problem.plant
+    x3 = plant.table_grid[0] if x3 is None else x3
+    x4 = plant.table_grid[1] if x4 is None else x4
     for ax, nm in ((x3, "x3"), (x4, "x4")):
         try:
             check_axis(*map(float, ax), nm)
@@ -353,15 +354,18 @@ def table_from_problem(problem: Problem, x3=THESIS_X3, x4=THESIS_X4, *,
     if what == "gains":
         _check_one_row(problem)
     vals, failed = exact_values(problem, x3g, x4g, what)
-    is_twr = problem.system == "twr"
+    has_int = plant.integral is not None  # the integral's gain: fixed (K5) or tabulated
     if what == "ekf-row":
         names = ["P31", "P32", "P33", "P34"]
         k5 = None
+        units = {n: GAIN_UNITS[n] for n in names}
     else:
-        ng = 5 if (is_twr and include_k5) else 4
+        ng = plant.measured + (1 if (has_int and include_k5) else 0)
         names = [f"K{k + 1}" for k in range(ng)]
         vals = vals[:, :, :ng]
-        k5 = float(linear_gain(problem)[0, 4]) if is_twr else None
+        k5 = float(linear_gain(problem)[0, plant.integral]) if has_int else None
+        extra = [f"K{plant.integral + 1}"] if has_int and not include_k5 else []
+        units = {n: plant.gain_unit(int(n[1:]) - 1) for n in names + extra}
     meta = default_meta(
         system=problem.system, controller=problem.controller, model=problem.form,
         switch_angle_deg=problem.switch_deg if problem.form == "AB" else None, scenario=name,
@@ -369,8 +373,7 @@ def table_from_problem(problem: Problem, x3=THESIS_X3, x4=THESIS_X4, *,
         vmax=problem.vmax if math.isfinite(problem.vmax) else None, lookup=lookup,
         design=problem.design if what == "gains" else None,
         design_period_s=problem.design_period_s if problem.design == "discrete" else None,
-        what=what, units={n: (GAIN_UNITS if is_twr else CARTPOLE_UNITS)[n]
-                          for n in names + (["K5"] if k5 is not None else [])})
+        what=what, units=units)
     table = LookupTable(x3g, x4g, np.ascontiguousarray(vals), names, k5, meta)
     if failed and not allow_failures:
         fl = [CellFailure(float(x3g[i]), float(x4g[j]), why) for (i, j), why in
@@ -392,7 +395,7 @@ def _failure_message(fl: list[CellFailure], total: int) -> str:
             + "; ".join(parts))
 
 
-def build_table(scenario, x3=THESIS_X3, x4=THESIS_X4, include_k5: bool = False,
+def build_table(scenario, x3=None, x4=None, include_k5: bool = False,
                 what: str = "gains", *, source: str | None = None,
                 allow_failures: bool = False) -> LookupTable:
     """Tabulate a scenario's controller over the grid (see :func:`table_from_problem`)."""
@@ -457,7 +460,8 @@ def check_table(table: LookupTable, problem: Problem, *, grid=None, what: str = 
         bad(f"the table is for system {sysname!r}, the scenario simulates {problem.system!r}",
             "system")
     ng = table.gains.shape[2]
-    want = (4, 5) if what == "gains" and problem.system == "twr" else (4,)
+    nv = problem.plant.measured
+    want = (nv, nv + 1) if what == "gains" and problem.plant.integral is not None else (nv,)
     if ng not in want:
         bad(f"the table has {ng} gains per cell ({', '.join(table.gain_names)}); this "
             f"controller needs {' or '.join(map(str, want))}", "gains")

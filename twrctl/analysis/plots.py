@@ -22,6 +22,8 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
 from ..io.atomic import atomic_path
+from ..models import registry
+from ..models.kinds import KINDS, fixed_gain
 from . import ctrb as cm
 
 DPI = 110
@@ -386,7 +388,7 @@ def _initial_pitch(tr: dict) -> float | None:
 
 def _is_linear(tr: dict) -> bool:
     kind = ((tr.get("scenario") or {}).get("controller") or {}).get("kind", "")
-    return kind in ("lqr", "lqg")
+    return kind in KINDS and fixed_gain(kind)
 
 
 def decimate(t: np.ndarray, y: np.ndarray, max_points: int = MAX_POINTS):
@@ -411,15 +413,9 @@ def decimate(t: np.ndarray, y: np.ndarray, max_points: int = MAX_POINTS):
 
 
 def _panels(system: str):
-    """(title, unit, column or key, scale) of the six panels in the thesis's order."""
-    d = 180.0 / math.pi
-    if system == "twr":
-        return [("x1 wheel angle", "deg", 0, d), ("x3 pitch", "deg", 2, d),
-                ("x5 wheel integral", "deg s", 4, d), ("x2 wheel rate", "deg/s", 1, d),
-                ("x4 pitch rate", "deg/s", 3, d), ("u applied voltage", "V", "u", 1.0)]
-    return [("x1 cart position", "m", 0, 1.0), ("x3 pendulum angle", "deg", 2, d),
-            ("u commanded force", "N", "u_cmd", 1.0), ("x2 cart velocity", "m/s", 1, 1.0),
-            ("x4 angular rate", "deg/s", 3, d), ("u applied force", "N", "u", 1.0)]
+    """(title, unit, column or key, scale) of the panels, in the thesis's order for its
+    plants (the plant registry's trace panels)."""
+    return registry.get(system).trace_panels()
 
 
 def plot_traces(paths_or_traces, out_png, labels=None, title: str | None = None) -> Path:
@@ -453,14 +449,17 @@ def traces_figure(paths_or_traces, labels=None, title: str | None = None) -> Fig
                       f"{lab}, x3(0) = {_initial_pitch(tr):g} deg"
                       for lab, tr in zip(labels, traces)]
     labels = list(labels)
-    has_x6 = system == "twr" and any(tr["x"].shape[1] >= 6 for tr in traces)
+    pl = registry.get(system)
+    n6 = pl.n_states + 1  # the soft constraint's input state x6
+    has_x6 = pl.has(registry.SOFT) and any(tr["x"].shape[1] >= n6 for tr in traces)
     fig = new_figure(16, 9.5 if has_x6 else 7.5)
     if has_x6:
         gs = fig.add_gridspec(3, 3, height_ratios=[1, 1, 0.8])
         axs = [fig.add_subplot(gs[r, c]) for r in range(2) for c in range(3)]
         ax6 = fig.add_subplot(gs[2, :])
     else:
-        axs = list(fig.subplots(2, 3).ravel())
+        ncol = max(1, math.ceil(len(_panels(system)) / 2))
+        axs = list(np.atleast_1d(fig.subplots(2, ncol)).ravel())
         ax6 = None
     colours = [f"C{i % 10}" for i in range(len(traces))]
     for tr, lab, col in zip(traces, labels, colours):
@@ -470,9 +469,11 @@ def traces_figure(paths_or_traces, labels=None, title: str | None = None) -> Fig
             y = (np.asarray(tr[key])[:, 0] if isinstance(key, str)
                  else np.asarray(tr["x"])[:, key]) * scale
             axp.plot(*decimate(t, y), ls=ls, color=col, lw=1.2, label=lab)
-        if ax6 is not None and tr["x"].shape[1] >= 6:
-            ax6.plot(*decimate(t, np.asarray(tr["x"])[:, 5]), ls=ls, color=col, lw=1.2,
+        if ax6 is not None and tr["x"].shape[1] >= n6:
+            ax6.plot(*decimate(t, np.asarray(tr["x"])[:, n6 - 1]), ls=ls, color=col, lw=1.2,
                      label=lab)
+    for axp in axs[len(_panels(system)):]:
+        axp.set_visible(False)
     for axp, (name, unit, _, _) in zip(axs, _panels(system)):
         axp.set_title(name, fontsize=10)
         axp.set_ylabel(f"{name.split()[0]} [{unit}]")
@@ -494,7 +495,7 @@ def traces_figure(paths_or_traces, labels=None, title: str | None = None) -> Fig
     chars = max(16, int(fig.get_figwidth() * 72 / (0.6 * 9) / ncol) - 8)
     fig.legend(handles, [textwrap.fill(lab, chars) for lab in labels],
                loc="outside lower center", ncol=ncol, fontsize=9, frameon=False)
-    plant = "two-wheeled robot" if system == "twr" else "inverted pendulum on a cart"
+    plant = pl.title
     if same:
         plant += f" from an initial pitch of {pitches.pop():g} deg"
     suptitle(fig, title or plant + (f", {len(traces)} traces" if len(traces) > 1 else ""),

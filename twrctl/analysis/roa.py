@@ -250,7 +250,11 @@ def saturation_text(scenario: dict) -> str:
     sat = scenario.get("saturation") or {}
     if sat.get("kind", "none") == "none":
         return "no input constraint"
-    unit = "V" if scenario.get("plant", {}).get("system") == "twr" else "N"
+    from ..models import registry
+    try:
+        unit = registry.get(scenario.get("plant", {}).get("system")).input_unit
+    except (KeyError, registry.PlantError):
+        unit = ""
     vmax = sat.get("vmax")
     return f"{sat['kind']} {vmax:g} {unit}" if vmax is not None else f"{sat['kind']} (motor's limit)"
 

@@ -26,7 +26,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from ..io.scenario import (MotorSpec, ParamsSpec, Scenario, ScenarioError, explain, read_raw,
                            resolved_dict, set_path, validate)
-from ..models.params import CartPoleParams, Motor, TWRParams, field_names
+from ..models import registry
+from ..models.params import Motor, field_names
 from ..io.limits import LimitError, check_run, check_sweep
 from ..io.messages import brief
 from ..io.yamlload import YamlError, first_non_finite, read_text as _read_text
@@ -214,10 +215,14 @@ def check_field_path(path: str, system: str) -> str | None:
             return f"{here} is a value, it has no field {brief(k)}"
         if k not in model.model_fields:
             extra: list[str] = []
-            if model is ParamsSpec:
-                extra = field_names(TWRParams if system == "twr" else CartPoleParams)
-            elif model is MotorSpec:
-                extra = MOTOR_FIELDS if system == "twr" else []
+            try:
+                plant = registry.get(system)
+            except (KeyError, registry.PlantError):
+                plant = None  # the scenario's validation says so
+            if model is ParamsSpec and plant is not None:
+                extra = field_names(plant.params)
+            elif model is MotorSpec and plant is not None:
+                extra = MOTOR_FIELDS if plant.motor else []
             if k in extra and i == len(keys) - 1:
                 return None
             known = list(model.model_fields) + extra

@@ -316,7 +316,7 @@ class DesignEstimator(_Doc):
 class Design(Head):
     command: Literal["design"]
     scenario: str = F(None, "scenario name")
-    system: Literal["twr", "cartpole"] = F(None, "plant")
+    system: str = F(None, "plant (a registered plant: twr, cartpole, ...)")
     controller: str = F(None, "controller kind")
     linearisation: str = F(None, "the model A, B come from, in words")
     at: DesignAt = F(None, "state of the linearisation")

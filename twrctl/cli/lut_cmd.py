@@ -64,7 +64,7 @@ def lut(
     force: bool = ForceOpt,
 ):
     """Tabulate K1..K4 (or K5, or the EKF's P row) over a pitch x pitch-rate grid."""
-    from ..analysis.lut import THESIS_X3, THESIS_X4, TableBuildError, build_table
+    from ..analysis.lut import TableBuildError, build_table
     from ..analysis.lut import interpolation_error
     from ..io import lut as io
     from ..io.timing import BRICK_RAM_BYTES, STORAGE_NOTE, TimingProfileError, period_report
@@ -90,7 +90,7 @@ def lut(
     out = check_output(output or Path("results") / f"{scenario.stem}.lut.{io.EXTENSIONS[fmt]}")
     sc = load_scenario(scenario, sets)
     impl = sc.implementation
-    g3, g4 = impl.grid.as_tuples() if impl is not None else (THESIS_X3, THESIS_X4)
+    g3, g4 = impl.grid.as_tuples() if impl is not None else sc.plant.registered.table_grid
     g3, g4 = axis_option(x3, "x3", g3), axis_option(x4, "x4", g4)
     check_cells([round((g[1] - g[0]) / g[2]) + 1 for g in (g3, g4)], "--x3 x --x4",
                 MAX_TABLE_CELLS, force=force)

@@ -197,7 +197,8 @@ def simulate(
     if as_json:
         emit("simulate", summary)
         return
-    unit = "V" if problem.system == "twr" else "N"
+    plant = problem.plant
+    unit = plant.input_unit
     t = Table(title=escape(sc.name), show_header=False)
     colour = "green" if result.verdict.stabilised else "red"
     t.add_row("verdict", f"[{colour}]{result.verdict.outcome}[/] "
@@ -219,13 +220,12 @@ def simulate(
     if cond is not None:
         t.add_row("largest cond(P)", f"{cond:.3g}")
     t.add_row("settling time", f"{result.metrics['settling_time_s']:.3f} s")
-    pos_unit = "deg" if problem.system == "twr" else "m"
-    pos = result.metrics[keys["position"]]
-    if problem.system == "twr":
+    if keys["position"] is not None:  # the wheel's or the cart's excursion
         import math
-        pos = math.degrees(pos)
-    t.add_row("wheel excursion" if problem.system == "twr" else "cart excursion",
-              f"{pos:.3f} {pos_unit}")
+        ps = plant.states[plant.position]
+        pos = result.metrics[keys["position"]]
+        pos = math.degrees(pos) if ps.angle else pos
+        t.add_row(f"{ps.name.split('_')[0]} excursion", f"{pos:.3f} {plant.position_unit()}")
     if out:
         t.add_row("trace", escape(str(out)))
     console.print(t)

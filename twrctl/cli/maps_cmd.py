@@ -89,7 +89,7 @@ def _axes(spec, x3, x4, x6):
 
     axes = cm.default_axes(spec.system, spec.n_states, spec.kind)
     given = {"x3": (x3, "deg"), "x4": (x4, "deg/s"), "x6": (x6, "V")}
-    if x6 is not None and spec.n_states != 6:
+    if x6 is not None and spec.dims != 3:
         raise UserError("--x6: applies to the 6-state soft-constrained system (--states 6)")
     out = []
     for ax in axes:

@@ -57,11 +57,12 @@ def from_scenario(path: Path, sets: list[str], x3=None, x4=None) -> Source:
     from ..analysis.lut import THESIS_X3, THESIS_X4, TableBuildError, build_table, check_table
     from ..io.lut import LutError, read
     from ..io.scenario import load
+    from ..models.registry import EV3
     from ..sim.setup import problem_from_scenario
 
     sc = load(path, sets)
     src = str(path)
-    if sc.plant.system != "twr":
+    if not sc.plant.registered.has(EV3):
         raise DeployError(f"{src}: plant.system: the scenario is a {sc.plant.system}; the EV3 "
                           "robot is a two-wheeled robot (twr)")
     motor = sc.plant.motor.preset if sc.plant.motor is not None else None

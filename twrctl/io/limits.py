@@ -62,9 +62,10 @@ def run_cost(resolved: dict, record: bool = True) -> tuple[int, int]:
     what the engine will allocate, estimated from the schema alone."""
     sim = resolved["simulation"]
     steps = int(round(float(sim["duration"]) / float(sim["dt"])))
-    twr = resolved["plant"]["system"] == "twr"
-    nx = (6 if resolved["saturation"]["kind"] == "soft" else 5) if twr else 4
-    m = 2 if twr else 1
+    from ..models import registry
+    plant = registry.get(resolved["plant"]["system"])
+    nx = plant.n_states + (1 if resolved["saturation"]["kind"] == "soft" else 0)
+    m = plant.n_inputs
     every = max(1, int(sim.get("record_every") or 1))
     ctrl = resolved["controller"]
     # the engine's sensor errors and time vector of every step (sim/engine.py), and per

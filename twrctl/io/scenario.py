@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
 import numpy as np
-from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field,
+from pydantic import (BeforeValidator, ConfigDict, Field,
                       ValidationError,
                       field_validator, model_validator)
 
@@ -24,8 +24,9 @@ from .limits import LimitError, check_sweep
 from .messages import InputError, brief, one_line
 from .yamlload import YamlError, load_file, parse_value
 from .implementation import ImplementationSpec
-from ..models.params import (CARTPOLE_PRESETS, MOTORS, TWR_PRESETS, CartPoleParams, TWRParams,
-                             field_names)
+from ..models import registry
+from ..models.kinds import ESTIMATED, KINDS
+from ..models.params import MOTORS, field_names
 
 
 class ScenarioError(InputError):
@@ -90,8 +91,20 @@ def _as_preset(v: Any) -> Any:
     return {"preset": v} if isinstance(v, str) else v
 
 
+def plant_of(system: str) -> registry.Plant:
+    """The registered plant of a ``plant.system`` value; ValueError naming the known ones."""
+    try:
+        return registry.get(system)
+    except KeyError:
+        raise ValueError(f"unknown plant {brief(system)} (known: "
+                         f"{', '.join(registry.names())}; a plant module is registered "
+                         f"through {registry.ENV})") from None
+    except registry.PlantError as exc:
+        raise ValueError(str(exc)) from None
+
+
 class PlantSpec(_Strict):
-    system: Literal["twr", "cartpole"]
+    system: str
     params: Annotated[ParamsSpec, BeforeValidator(_as_preset)] = None  # type: ignore
     motor: Annotated[MotorSpec, BeforeValidator(_as_preset)] = None  # type: ignore
 
@@ -100,22 +113,37 @@ class PlantSpec(_Strict):
     def _defaults(cls, data: Any) -> Any:
         if isinstance(data, dict):
             data = dict(data)
-            system = data.get("system")
+            try:
+                plant = registry.get(data.get("system"))
+            except (KeyError, registry.PlantError):
+                return data  # the field validator says what is wrong
             if data.get("params") is None:
-                data["params"] = "thesis" if system == "cartpole" else "ev3"
+                data["params"] = plant.default_preset
             if data.get("motor") is None:
-                data["motor"] = {"preset": "ev3-large" if system != "cartpole" else None}
+                data["motor"] = {"preset": "ev3-large" if plant.motor else None}
         return data
+
+    @field_validator("system")
+    @classmethod
+    def _known(cls, v: str) -> str:
+        plant_of(v)
+        return v
+
+    @property
+    def registered(self) -> registry.Plant:
+        """The plant's description in the registry (states, dynamics, forms, grids)."""
+        return registry.get(self.system)
 
     @model_validator(mode="after")
     def _check(self) -> "PlantSpec":
-        presets = TWR_PRESETS if self.system == "twr" else CARTPOLE_PRESETS
-        cls = TWRParams if self.system == "twr" else CartPoleParams
+        plant = self.registered
+        presets = plant.presets
         if self.params.preset not in presets:
             raise ValueError(f"params.preset: unknown preset {brief(self.params.preset)} for "
                              f"{self.system} (known: {', '.join(presets)})")
-        _check_fields("params", self.params.model_extra or {}, field_names(cls))
-        if self.system == "twr":
+        _check_fields("params", self.params.model_extra or {}, field_names(plant.params),
+                      plant.may_be_zero)
+        if plant.motor:
             mp = self.motor.preset
             extra = self.motor.model_extra or {}
             if mp is not None and mp not in MOTORS:
@@ -142,15 +170,16 @@ class PlantSpec(_Strict):
                 if missing:
                     raise ValueError(f"motor: a custom motor needs {', '.join(missing)}")
         elif self.motor.preset is not None or self.motor.model_extra:
-            raise ValueError("motor: the cart-pole has no motor model (remove 'motor')")
+            raise ValueError(f"motor: the {plant.short} has no motor model (remove 'motor')")
         return self
 
 
-_MAY_BE_ZERO = {"fw", "fm", "Jm"}
+_MAY_BE_ZERO = {"fm", "Jm"}  # of the motor; a plant's own in Plant.may_be_zero
 _ANY_SIGN = {"body_mass_delta"}  # a lighter motor than the EV3's lowers the body mass
 
 
-def _check_fields(section: str, values: dict, allowed: list[str]) -> None:
+def _check_fields(section: str, values: dict, allowed: list[str],
+                  may_be_zero=frozenset()) -> None:
     for k, v in values.items():
         if k not in allowed:
             raise ValueError(f"{section}.{k}: unknown field (allowed: {', '.join(allowed)})")
@@ -162,7 +191,7 @@ def _check_fields(section: str, values: dict, allowed: list[str]) -> None:
             raise ValueError(f"{section}.{k}: expected a finite number, got {brief(v)}")
         if k in _ANY_SIGN:
             continue
-        if k in _MAY_BE_ZERO:
+        if k in _MAY_BE_ZERO or k in may_be_zero:
             if v < 0:
                 raise ValueError(f"{section}.{k}: must be >= 0 (non-physical), got {brief(v)}")
         elif v <= 0:
@@ -177,7 +206,7 @@ class DesignSpec(_Strict):
 
 
 class ModelSpec(_Strict):
-    form: Literal["A", "B", "C", "AB", "SDC"] = "A"
+    form: str = "A"  # one of the plant's forms (checked against it)
     switch_angle: Degrees = 10.0  # Model AB: Model A inside |pitch| <= this
 
     @field_validator("switch_angle")
@@ -192,7 +221,7 @@ Matrix = Union[list[float], list[list[float]]]
 
 
 class ControllerSpec(_Strict):
-    kind: Literal["lqr", "lqg", "freezing", "freezing-ekf", "iteration"]
+    kind: Literal[tuple(KINDS)]  # type: ignore[valid-type]  # models/kinds.py
     Q: Matrix
     R: Matrix
     solver: Literal["fast", "scipy"] = "fast"
@@ -236,11 +265,6 @@ class SaturationSpec(_Strict):
         return v
 
 
-#: the index of each measurable state in the state vector
-STATE_INDEX = {"wheel_angle": 0, "wheel_rate": 1, "pitch": 2, "pitch_rate": 3,
-                "cart_position": 0, "cart_velocity": 1}
-
-
 class NoiseSpec(_Strict):
     kind: Literal["uniform", "gaussian"] = "uniform"
     # half-width (uniform) or standard deviation (gaussian), deg or deg/s
@@ -252,8 +276,7 @@ class NoiseSpec(_Strict):
 class SensorSpec(_Strict):
     """An error on what the controller sees of one state (angles in deg, rates deg/s)."""
 
-    state: Literal["pitch", "pitch_rate", "wheel_angle", "wheel_rate", "cart_position",
-                   "cart_velocity"] = "pitch"
+    state: str = "pitch"  # a measured state of the plant (models/registry.py names)
     drift: DegPerSec = 0.0  # ramp [deg/s] (gyro drift; thesis: 0.25)
     bias: Degrees = 0.0
     noise: NoiseSpec | None = None
@@ -370,17 +393,22 @@ class Scenario(_Strict):
             data = dict(data)
             sysname = (data.get("plant") or {}).get("system") if isinstance(
                 data.get("plant"), dict) else None
-            data["model"] = "SDC" if sysname == "cartpole" else "A"
+            try:
+                data["model"] = registry.get(sysname).default_form
+            except (KeyError, registry.PlantError):
+                data["model"] = "A"
         return data
 
     @model_validator(mode="after")
     def _consistent(self) -> "Scenario":
-        n = 5 if self.plant.system == "twr" else 4
-        m = 2 if self.plant.system == "twr" else 1
-        if self.plant.system == "twr" and self.model.form == "SDC":
-            raise ValueError("model: the two-wheeled robot has forms A, B, C, AB")
-        if self.plant.system == "cartpole" and self.model.form != "SDC":
-            raise ValueError("model: the cart-pole has one SDC form (eq. 4.10); use SDC")
+        plant = self.plant.registered
+        n, m = plant.n_states, plant.n_inputs
+        if self.model.form not in plant.forms:
+            known = [f for n in registry.names() for f in registry.get(n).forms]
+            if self.model.form in known:  # another plant's form
+                raise ValueError(f"model: {plant.form_help or plant.title + ' forms: ' + ', '.join(plant.forms)}")
+            raise ValueError(f"model.form: expected one of {', '.join(map(repr, plant.forms))} "
+                             f"(the {plant.title}'s forms), got {brief(self.model.form)}")
         _square("controller.Q", self.controller.Q, n, psd=True)
         _square("controller.R", self.controller.R, m, pd=True)
         if self.criterion.window >= self.simulation.duration:
@@ -389,38 +417,40 @@ class Scenario(_Strict):
                              f"{self.criterion.window:g} s")
         if self.simulation.dt * 10 > self.simulation.duration:
             raise ValueError("simulation.dt: must be far smaller than the duration")
-        if self.controller.gain_input_matrix == "sdc" and (
-                self.plant.system != "cartpole" or self.controller.kind != "lqr"):
+        kind = self.controller.kind
+        spec = KINDS[kind]
+        if self.controller.gain_input_matrix == "sdc" and not (
+                plant.has(registry.SDC_GAIN) and spec.sdc_law):
             raise ValueError("controller.gain_input_matrix: 'sdc' applies to the cart-pole "
                              "LQR only")
-        kind = self.controller.kind
-        twr = self.plant.system == "twr"
-        if self.saturation.kind == "soft" and not (twr and kind in ("freezing",
-                                                                    "freezing-ekf")):
+        if self.saturation.kind == "soft" and not (plant.has(registry.SOFT) and spec.soft):
             raise ValueError("saturation.kind: 'soft' applies to the freezing controllers "
                              "of the two-wheeled robot (eq. 6.7-6.18)")
-        if kind in ("lqg", "freezing-ekf") and not twr:
+        if registry.ESTIMATOR in spec.needs and not plant.has(registry.ESTIMATOR):
             raise ValueError(f"controller.kind: '{kind}' needs a measurement model; the "
-                             "cart-pole has none here (use lqr or freezing)")
-        if self.estimator is not None and kind not in ("lqg", "freezing-ekf"):
+                             f"{plant.short} has none here (use lqr or freezing)")
+        if self.estimator is not None and kind not in ESTIMATED:
             raise ValueError("estimator: only the lqg and freezing-ekf controllers use a "
                              "filter")
-        if kind == "iteration" and twr:
+        if registry.ITERATION in spec.needs and not plant.has(registry.ITERATION):
             raise ValueError("controller.kind: the iteration scheme is implemented for the "
                              "cart-pole (thesis 6.3)")
-        if kind == "iteration" and self.saturation.kind != "none":
+        if not spec.saturation and self.saturation.kind != "none":
             raise ValueError("saturation.kind: the iteration scheme runs unconstrained")
         if self.controller.iteration is not None and kind != "iteration":
             raise ValueError("controller.iteration: only for kind: iteration")
         if self.controller.iteration is not None:
-            _square("controller.iteration.F", self.controller.iteration.F, 4, psd=True)
+            _square("controller.iteration.F", self.controller.iteration.F, plant.measured,
+                    psd=True)
+        names = plant.state_names()
         for k, sen in enumerate(self.sensors):
-            if twr != (sen.state not in ("cart_position", "cart_velocity")):
+            if sen.state not in names[:plant.measured]:
                 raise ValueError(f"sensors[{k}].state: {brief(sen.state)} is not a state of the "
-                                 f"{self.plant.system}")
+                                 f"{self.plant.system} (measured: "
+                                 f"{', '.join(names[:plant.measured])})")
         if self.estimator is not None:
-            _square("estimator.Qk", self.estimator.Qk, 4, psd=True)
-            _square("estimator.Rk", self.estimator.Rk, 4, pd=True)
+            _square("estimator.Qk", self.estimator.Qk, plant.measured, psd=True)
+            _square("estimator.Rk", self.estimator.Rk, plant.measured, pd=True)
         sw = self.sweep
         try:  # the search's own rules; its size is checked where it runs (with --force)
             check_sweep(sw.lo, sw.hi, sw.tol, sw.coarse_step, force=True,

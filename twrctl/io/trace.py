@@ -3,9 +3,11 @@
 Layout (every dataset has ``units`` and ``description`` attributes)::
 
     /time                      (N,)        s, an HDF5 dimension scale
-    /states/<name>             (N,)        rad, rad/s, rad s (TWR) / m, m/s (cart);
-                                           soft_input_state (x6, V) with the soft constraint
-    /measured/<name>, /estimated/<name>    the first 4 states as the controller saw them,
+    /states/<name>             (N,)        the plant's states with their units (the plant
+                                           registry, models/registry.py): rad, rad/s, rad s
+                                           (TWR) / m, m/s (cart); soft_input_state (x6, V)
+                                           with the soft constraint
+    /measured/<name>, /estimated/<name>    the measured states as the controller saw them,
                                            and as the filter estimated them (if any)
     /inputs/commanded          (N, m)      V (TWR) or N (cart-pole), before saturation
     /inputs/applied            (N, m)      after saturation
@@ -41,43 +43,22 @@ import numpy as np
 import yaml
 
 from .. import __version__
+from ..models import registry
 from .atomic import atomic_path
 from .targets import check_input
 
-TWR_STATES = [
-    ("wheel_angle", "rad", "x1: mean wheel angle theta"),
-    ("wheel_rate", "rad/s", "x2: mean wheel angular rate theta_dot"),
-    ("pitch", "rad", "x3: body pitch psi (0 = upright)"),
-    ("pitch_rate", "rad/s", "x4: body pitch rate psi_dot"),
-    ("wheel_integral", "rad s", "x5: integral of the wheel angle"),
-]
-SOFT_STATE = ("soft_input_state", "V",
-              "x6: the soft constraint's input state; the applied voltage is phi(x6)")
-CARTPOLE_STATES = [
-    ("cart_position", "m", "x1: cart position"),
-    ("cart_velocity", "m/s", "x2: cart velocity"),
-    ("pitch", "rad", "x3: pendulum angle from the upright"),
-    ("pitch_rate", "rad/s", "x4: pendulum angular rate"),
-]
-
-
 def state_table(system: str, n: int | None = None):
-    """(name, units, description) of each simulated state (6 with the soft constraint)."""
-    table = TWR_STATES if system == "twr" else CARTPOLE_STATES
-    if system == "twr" and n == 6:
-        table = TWR_STATES + [SOFT_STATE]
-    return table
+    """(name, units, description) of each simulated state of a registered plant (with the
+    soft constraint's x6 when ``n`` is one more than the plant's states)."""
+    return [(st.name, st.unit, st.description) for st in registry.get(system).state_table(n)]
 
 
 def input_units(system: str) -> str:
-    return "V" if system == "twr" else "N"
-
-
-INPUT_LABELS = {"twr": ["left_motor", "right_motor"], "cartpole": ["cart_force"]}
+    return registry.get(system).input_unit
 
 
 def input_labels(system: str, m: int) -> list[str]:
-    labels = INPUT_LABELS.get(system, [])
+    labels = [i.name for i in registry.get(system).inputs]
     return labels if len(labels) == m else [f"u{k + 1}" for k in range(m)]
 
 
@@ -156,7 +137,8 @@ def write_trace(path: str | Path, result, scenario: dict | None = None,
                 if arr is None:
                     continue
                 g2 = _group(h5, group, time)
-                for j, (name, units, desc) in enumerate(state_table(system)[:4]):
+                nv = registry.get(system).measured
+                for j, (name, units, desc) in enumerate(state_table(system)[:nv]):
                     _dataset(g2, name, arr[:, j], units, f"{desc}, {what}", dims=(time,))
             its = getattr(result, "iterates", None)
             if its is not None:
@@ -223,7 +205,9 @@ def read_trace(path: str | Path) -> dict:
     with h5:
         check_file(h5, str(path))
         system = str(h5.attrs["system"])
-        names = [n for n, _, _ in state_table(system, 6) if n in h5["states"]]
+        plant = registry.get(system)
+        names = [n for n, _, _ in state_table(system, plant.n_states + 1)
+                 if n in h5["states"]]
         need = [f"states/{n}" for n, _, _ in state_table(system)] + [
             "inputs/commanded", "inputs/applied", "gains/K"]
         missing = [n for n in need if n not in h5]
@@ -246,7 +230,8 @@ def read_trace(path: str | Path) -> dict:
         }
         for group in ("measured", "estimated"):
             if group in h5:
-                out[group] = np.column_stack([h5[group][n][()] for n in names[:4]])
+                out[group] = np.column_stack([h5[group][n][()]
+                                              for n in names[:plant.measured]])
         if "scenario" in h5.attrs:
             out["scenario"] = stored_scenario(h5.attrs["scenario"], str(path))
     return out

@@ -11,7 +11,6 @@ from __future__ import annotations
 from .messages import InputError, brief
 from .yamlload import YamlError, parse
 
-SYSTEMS = ("twr", "cartpole")
 #: groups whose datasets are signals over the samples of /time
 SIGNAL_GROUPS = ("states", "measured", "estimated", "inputs", "gains")
 #: largest trace read (what `plot` loads into memory)
@@ -37,9 +36,15 @@ def check_file(h5, source: str) -> None:
     system = h5.attrs.get("system")
     if isinstance(system, bytes):
         system = system.decode("utf-8", "replace")
-    if system not in SYSTEMS:
+    from ..models import registry
+    try:
+        systems = registry.names()
+    except registry.PlantError as exc:
+        raise TraceError(f"{source}: {exc}") from None
+    if system not in systems:
         raise TraceError(f"{source}: attribute 'system' is {brief(system, 60)}; expected one "
-                         f"of {', '.join(SYSTEMS)} (not a twrctl trace?)")
+                         f"of {', '.join(systems)} (not a twrctl trace? a plant of a module "
+                         f"that {registry.ENV} names?)")
     time = h5.get("time")
     if not isinstance(time, h5py.Dataset) or time.ndim != 1:
         raise TraceError(f"{source}: no 1-D dataset 'time' (not a twrctl trace?)")

@@ -12,7 +12,8 @@ import numpy as np
 from numba import njit
 
 from .grid import evaluate_grid
-from .params import CartPoleParams
+from .params import CARTPOLE_PRESETS, CartPoleParams
+from .registry import ITERATION, SDC_GAIN, Input, Plant, State, register
 
 N_STATES = 4
 N_INPUTS = 1
@@ -97,3 +98,26 @@ def dynamics(x, u, c) -> np.ndarray:
     out = np.empty(N_STATES)
     f(np.asarray(x, dtype=float), np.atleast_1d(np.asarray(u, dtype=float)), c, out)
     return out
+
+
+PLANT = register(Plant(
+    name="cartpole", title="inverted pendulum on a cart", short="cart-pole",
+    states=(State("cart_position", "m", "x1: cart position"),
+            State("cart_velocity", "m/s", "x2: cart velocity"),
+            State("pitch", "rad", "x3: pendulum angle from the upright", angle=True),
+            State("pitch_rate", "rad/s", "x4: pendulum angular rate", angle=True)),
+    inputs=(Input("cart_force", "N", "force on the cart"),),
+    f=f, sdc=sdc, sdc_grid=sdc_grid, linearised=linearised,
+    params=CartPoleParams, presets=CARTPOLE_PRESETS, default_preset="thesis",
+    constants=lambda p, motor=None: constants(p), forms=FORMS, default_form="SDC",
+    form_help="the cart-pole has one SDC form (eq. 4.10); use SDC",
+    form_labels={"SDC": "SDC eq. 4.10"},
+    pitch=2, rate=3, position=0, measured=4,
+    capabilities=frozenset({ITERATION, SDC_GAIN}),
+    map_defaults={(4, "ctrb"): ((-90, 90), (-3e7, 3e7), None),   # A.6.1
+                  (4, "obsv"): ((-90, 90), (-3e8, 3e8), None)},  # A.6.4
+    map_help={4: "the thesis's system"},
+    panels=(("x1 cart position", "m", 0), ("x3 pendulum angle", "deg", 2),
+            ("u commanded force", "N", "u_cmd"), ("x2 cart velocity", "m/s", 1),
+            ("x4 angular rate", "deg/s", 3), ("u applied force", "N", "u")),
+    input_noun="force", tag="1"))

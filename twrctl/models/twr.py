@@ -19,7 +19,8 @@ import numpy as np
 from numba import njit
 
 from .grid import evaluate_grid
-from .params import Motor, TWRParams
+from .params import TWR_PRESETS, Motor, TWRParams
+from .registry import EV3, ESTIMATOR, SOFT, Input, Plant, PlantError, State, register
 
 N_STATES = 5
 N_INPUTS = 2
@@ -193,3 +194,45 @@ def dynamics(x, u, c) -> np.ndarray:
     out = np.empty(N_STATES)
     f(np.asarray(x, dtype=float), np.asarray(u, dtype=float), c, out)
     return out
+
+
+def _constants(body: TWRParams, motor: Motor) -> np.ndarray:
+    if body.M + motor.body_mass_delta <= 0:
+        raise PlantError(f"the body mass with this motor is {body.M:g} + "
+                         f"{motor.body_mass_delta:g} kg, not positive",
+                         field="plant.motor.body_mass_delta")
+    return constants(body, motor)
+
+
+PLANT = register(Plant(
+    name="twr", title="two-wheeled robot", short="TWR",
+    states=(State("wheel_angle", "rad", "x1: mean wheel angle theta", angle=True),
+            State("wheel_rate", "rad/s", "x2: mean wheel angular rate theta_dot", angle=True),
+            State("pitch", "rad", "x3: body pitch psi (0 = upright)", angle=True),
+            State("pitch_rate", "rad/s", "x4: body pitch rate psi_dot", angle=True),
+            State("wheel_integral", "rad s", "x5: integral of the wheel angle")),
+    inputs=(Input("left_motor", "V", "left motor voltage"),
+            Input("right_motor", "V", "right motor voltage")),
+    f=f, sdc=sdc, sdc_grid=sdc_grid, linearised=linearised,
+    params=TWRParams, presets=TWR_PRESETS, default_preset="ev3",
+    constants=_constants, forms=FORMS, default_form="A",
+    form_help="the two-wheeled robot has forms A, B, C, AB",
+    pitch=2, rate=3, position=0, position_follows_pitch=True, measured=4, integral=4,
+    integrand=0, motor=True, may_be_zero=frozenset({"fw"}),
+    capabilities=frozenset({SOFT, ESTIMATOR, EV3}),
+    soft_state=State("soft_input_state", "V",
+                     "x6: the soft constraint's input state; the applied voltage is phi(x6)"),
+    # the thesis's ranges (appendix A.6.2, A.6.3, A.6.5, A.6.6)
+    map_defaults={(4, "ctrb"): ((-90, 90), (-1e5, 1e5), None),
+                  (4, "obsv"): ((-90, 90), (-1e6, 1e6), None),
+                  (5, "ctrb"): ((-90, 90), (-1e5, 1e5), None),
+                  (5, "obsv"): ((-90, 90), (-1e6, 1e6), None),
+                  (6, "ctrb"): ((-90, 90), (-200, 200), (-1e16, 1e16)),
+                  (6, "obsv"): ((-90, 90), (-1e5, 1e5), (-1e20, 1e20))},
+    map_help={4: "without the wheel integral x5", 5: "the thesis's system",
+              6: "the soft constraint's augmented system"},
+    table_grid=((-20.0, 20.0, 1.0), (-130.0, 130.0, 5.0)),  # appendix A.6.14
+    panels=(("x1 wheel angle", "deg", 0), ("x3 pitch", "deg", 2),
+            ("x5 wheel integral", "deg s", 4), ("x2 wheel rate", "deg/s", 1),
+            ("x4 pitch rate", "deg/s", 3), ("u applied voltage", "V", "u")),
+    input_noun="voltage", tag="0"))

@@ -1,5 +1,6 @@
 """Integer codes shared by the compiled kernel and its Python driver."""
 
+# the built-in plants' codes in the registry (models/registry.py: registry.code(name))
 PLANT_TWR = 0
 PLANT_CARTPOLE = 1
 

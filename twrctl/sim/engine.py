@@ -15,7 +15,7 @@ import numpy as np
 
 from ..control import care as care_mod
 from ..control import care_ext
-from ..models import twr
+from ..models import kinds, registry
 from . import codes as C
 from .kernel import Spec, kernel, workspace
 from .problem import Problem
@@ -58,12 +58,18 @@ class SimResult:
 
 def metric_keys(system: str = "twr", soft: bool = False) -> dict[str, str]:
     """The unit-suffixed names of the peaks whose unit depends on the plant:
-    ``position`` (wheel angle in rad, or cart position in m), ``u`` (applied input,
-    V or N) and ``u_cmd`` (commanded input; with the soft constraint the command is
-    w = dx6/dt in V/s)."""
-    u = "V" if system == "twr" else "N"
-    return {"position": "peak_position_" + ("rad" if system == "twr" else "m"),
-            "u": f"peak_u_{u}", "u_cmd": "peak_u_cmd_" + ("V_s" if soft else u)}
+    ``position`` (wheel angle in rad, or cart position in m; None for a plant without
+    one), ``u`` (applied input, V or N) and ``u_cmd`` (commanded input; with the soft
+    constraint the command is w = dx6/dt in V/s)."""
+    pl = registry.get(system)
+    u = _suffix(pl.input_unit)
+    pos = None if pl.position is None else "peak_position_" + _suffix(pl.states[pl.position].unit)
+    return {"position": pos, "u": f"peak_u_{u}",
+            "u_cmd": "peak_u_cmd_" + (f"{u}_s" if soft else u)}
+
+
+def _suffix(unit: str) -> str:
+    return unit.replace("/", "_").replace(" ", "_")
 
 
 def metric_names() -> list[str]:
@@ -71,8 +77,9 @@ def metric_names() -> list[str]:
     keys = ["peak_pitch_deg", "peak_pitch_rate_deg_s", "settling_time_s",
             "final_window_peak_pitch_deg", "final_window_peak_rate_deg_s", "steps_run",
             "peak_x6_V", "controller_ticks", "iterations", "convergence"]
-    for system, soft in (("twr", False), ("twr", True), ("cartpole", False)):
-        keys += [k for k in metric_keys(system, soft).values() if k not in keys]
+    for system in registry.names():
+        for soft in ((False, True) if registry.get(system).has(registry.SOFT) else (False,)):
+            keys += [k for k in metric_keys(system, soft).values() if k and k not in keys]
     return keys
 
 
@@ -89,7 +96,7 @@ def metric_units(name: str) -> str:
 def _metrics_dict(met: np.ndarray, dt: float, p: Problem | None = None) -> dict:
     last = int(met[C.MET_LAST_UNSETTLED])
     names = metric_keys(p.system if p else "twr", bool(p and p.is_soft))
-    return {
+    out = {
         "peak_pitch_deg": math.degrees(met[C.MET_PEAK_PITCH]),
         "peak_pitch_rate_deg_s": math.degrees(met[C.MET_PEAK_RATE]),
         names["position"]: float(met[C.MET_PEAK_POS]),
@@ -100,6 +107,8 @@ def _metrics_dict(met: np.ndarray, dt: float, p: Problem | None = None) -> dict:
         "final_window_peak_rate_deg_s": math.degrees(met[C.MET_WIN_RATE]),
         "steps_run": int(met[C.MET_LAST_STEP]),
     }
+    out.pop(None, None)  # a plant without a position
+    return out
 
 
 def _metrics_from_trace(p: Problem, t, x, u_cmd, u):
@@ -108,22 +117,25 @@ def _metrics_from_trace(p: Problem, t, x, u_cmd, u):
     fin = np.all(np.isfinite(x), axis=1)
     xs = x[fin]
     pt, rt = math.radians(crit.pitch_tol_deg), math.radians(crit.rate_tol_deg_s)
-    unsettled = np.nonzero((np.abs(xs[:, 2]) >= pt) | (np.abs(xs[:, 3]) >= rt))[0]
+    pl = p.plant
+    pi, ri = pl.pitch, pl.rate
+    unsettled = np.nonzero((np.abs(xs[:, pi]) >= pt) | (np.abs(xs[:, ri]) >= rt))[0]
     win = t[fin] >= p.duration - crit.window - 1e-12
     names = metric_keys(p.system, p.is_soft)
     metrics = {
-        "peak_pitch_deg": math.degrees(np.abs(xs[:, 2]).max()),
-        "peak_pitch_rate_deg_s": math.degrees(np.abs(xs[:, 3]).max()),
-        names["position"]: float(np.abs(xs[:, 0]).max()),
+        "peak_pitch_deg": math.degrees(np.abs(xs[:, pi]).max()),
+        "peak_pitch_rate_deg_s": math.degrees(np.abs(xs[:, ri]).max()),
+        names["position"]: float(np.abs(xs[:, pl.position or 0]).max()),
         names["u_cmd"]: float(np.nanmax(np.abs(u_cmd))),
         names["u"]: float(np.nanmax(np.abs(u))),
         "settling_time_s": float((unsettled[-1] + 1) * p.dt) if len(unsettled) else 0.0,
-        "final_window_peak_pitch_deg": math.degrees(np.abs(xs[win, 2]).max()) if win.any()
+        "final_window_peak_pitch_deg": math.degrees(np.abs(xs[win, pi]).max()) if win.any()
         else float("nan"),
-        "final_window_peak_rate_deg_s": math.degrees(np.abs(xs[win, 3]).max()) if win.any()
+        "final_window_peak_rate_deg_s": math.degrees(np.abs(xs[win, ri]).max()) if win.any()
         else float("nan"),
         "steps_run": int(fin.sum()) - 1,
     }
+    metrics.pop(None, None)
     ok = fin.all() and metrics["final_window_peak_pitch_deg"] < crit.pitch_tol_deg and \
         metrics["final_window_peak_rate_deg_s"] < crit.rate_tol_deg_s
     verdict = (Verdict(STABILISED, metrics["settling_time_s"], "inside the settling band "
@@ -134,9 +146,9 @@ def _metrics_from_trace(p: Problem, t, x, u_cmd, u):
 
 
 def measurement_errors(problem: Problem) -> np.ndarray:
-    """Additive errors on the 4 measured states at every step (sensor models)."""
+    """Additive errors on the measured states at every step (sensor models)."""
     n = problem.n_steps + 1
-    err = np.zeros((n, 4))
+    err = np.zeros((n, problem.plant.measured))
     t = np.arange(n) * problem.dt
     for s in problem.sensors:
         col = err[:, s.state]
@@ -219,10 +231,12 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
         if isinstance(table, Exception):
             raise table
         return simulate_sampled(p, impl, table, record=record, stop_early=stop_early)
-    if p.controller == "iteration":
+    if not kinds.LAWS[p.controller].engine:  # the iteration scheme runs its own loop
         from .iteration import simulate_iteration
         return simulate_iteration(p, record=record, stop_early=stop_early)
     nx, mc, mp = p.n_states, p.n_inputs, p.n_plant_inputs
+    pl = p.plant
+    nv = pl.measured
     n_steps = p.n_steps
     crit = p.criterion
     rec_every = max(1, int(p.record_every))
@@ -232,21 +246,21 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     Uc_rec = np.zeros((n_rec, mc))
     Ua_rec = np.zeros((n_rec, mp))
     K_rec = np.zeros((n_rec, mc, nx))
-    Xh_rec = np.zeros((n_rec, 4))
-    Y_rec = np.zeros((n_rec, 4))
+    Xh_rec = np.zeros((n_rec, nv))
+    Y_rec = np.zeros((n_rec, nv))
     C_rec = np.full(n_rec, np.nan)
 
-    is_twr = p.system == "twr"
+    has_int = pl.integral is not None  # the thesis's integral conventions apply
     conv = p.conventions
     est = p.estimator
     ci = np.zeros(C.N_CI, dtype=np.int64)
-    ci[C.CI_PLANT] = C.PLANT_TWR if is_twr else C.PLANT_CARTPOLE
+    ci[C.CI_PLANT] = registry.code(p.system)
     ci[C.CI_CTRL] = C.CTRL[p.controller]
-    ci[C.CI_FORM] = twr.FORMS.get(p.form, 0) if is_twr else 0
+    ci[C.CI_FORM] = pl.forms.get(p.form, 0)
     ci[C.CI_SAT] = C.SAT_HARD if p.saturation == "hard" else C.SAT_NONE
     ci[C.CI_INTEG] = C.INTEG_EULER if p.integrator == "euler" else C.INTEG_RK4
-    ci[C.CI_GAIN_LAG] = int(conv.gain_lag and is_twr)
-    ci[C.CI_THESIS_INT] = int(conv.thesis_integral and is_twr)
+    ci[C.CI_GAIN_LAG] = int(conv.gain_lag and has_int)
+    ci[C.CI_THESIS_INT] = int(conv.thesis_integral and has_int)
     ci[C.CI_CLAMP] = int(conv.clamp_pitch)
     ci[C.CI_ROBUST_ONLY] = int(p.solver == "scipy")
     ci[C.CI_STOP_EARLY] = int(stop_early)
@@ -278,13 +292,13 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     cs = np.zeros(4)
     Klag = np.zeros((mc, nx))
     merr = measurement_errors(p)
-    v = x[:4] + merr[0]
-    xhat = x[:4].copy()
-    fbmask = np.zeros(4, dtype=np.int64)
+    v = x[:nv] + merr[0]
+    xhat = x[:nv].copy()
+    fbmask = np.zeros(nv, dtype=np.int64)
     if est.kind != "none":
         fbmask[list(est.replace)] = 1
         v[fbmask == 1] = xhat[fbmask == 1]
-    dxh = np.zeros(4)
+    dxh = np.zeros(nv)
     Q = np.ascontiguousarray(p.Q, dtype=float)
     R = np.atleast_2d(p.R)
     Rinv = np.linalg.inv(R)
@@ -297,25 +311,25 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     # about 15x more extended steps near the soft limit: measured, not the default)
     trk = care_mod.new_tracker(nk, Q=None if p.is_soft else Q, rescue=not p.is_soft)
     trk5 = care_mod.new_tracker(6, rescue=False)
-    Vinv = np.linalg.inv(est.Rk)
-    trkf = care_mod.new_tracker(4, Q=est.Qk)
+    Vinv = np.linalg.inv(est.Rk if est.kind != "none" else np.eye(nv))
+    trkf = care_mod.new_tracker(nv, Q=est.Qk if est.kind != "none" else np.eye(nv))
     mreq = 1 if p.is_soft else R.shape[0]
     Ra = [[float(p.soft.Ra)]]
     req = (_request(nk, mreq, Ra if p.is_soft else R), _request(6, 1, Ra),
-           _request(4, 4, est.Rk))
+           _request(nv, nv, est.Rk if est.kind != "none" else np.eye(nv)))
     Kfix = np.zeros((mc, nk))
     if p.controller == "lqr":
         Kfix = np.ascontiguousarray(p.K, float)
-    Kf_fix = np.zeros((4, 4)) if est.Kf is None else np.ascontiguousarray(est.Kf, float)
+    Kf_fix = np.zeros((nv, nv)) if est.Kf is None else np.ascontiguousarray(est.Kf, float)
     ce = p.plant_const if est.model_const is None else est.model_const
     Plin = np.ascontiguousarray(p.P_lin, float)
-    Qk = np.ascontiguousarray(est.Qk, float)
+    Qk = np.ascontiguousarray(est.Qk if est.kind != "none" else np.eye(nv), float)
     met = np.zeros(C.N_METRICS)
     met[C.MET_LAST_UNSETTLED] = -1
     trackers = {C.ST_NEED_CARE: (trk, 0), C.ST_NEED_K5: (trk5, 1),
                 C.ST_NEED_KALMAN: (trkf, 2)}
 
-    ws = workspace(nx, 5 if is_twr else 4, mp, mc, Kf_fix)
+    ws = workspace(nx, pl.n_states, mp, mc, Kf_fix, nv)
     run = kernel(Spec.of(ci))  # the loop compiled for this plant / controller / estimator
     robust_only = p.solver == "scipy"
     ext = _Extended()

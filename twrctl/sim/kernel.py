@@ -17,40 +17,41 @@ import numpy as np
 from numba import njit
 
 from ..control import care as _care
-from ..models import cartpole as _cp
+from ..models import registry as _registry
 from ..models import soft as _soft
-from ..models import twr as _twr
 from . import codes as K_
 
 
-def _plant_functions(which: int):
-    """``plant_f``, ``plant_sdc`` and ``step_plant`` for one plant (``which``: a PLANT_
-    code; the others are never compiled), or for both (-1: the ``plant`` argument picks)."""
-    TWR = which == K_.PLANT_TWR
-    CART = which == K_.PLANT_CARTPOLE
-    ANY = which < 0
-    tag = "any" if ANY else str(which)
+def _plant_functions(plant):
+    """``plant_f``, ``plant_sdc`` and ``step_plant`` of one registered plant
+    (:class:`twrctl.models.registry.Plant`): its compiled ``f`` and ``sdc`` and its
+    facts (integral state, pitch index) are constants of the closures, so that numba
+    compiles only this plant's code. The ``plant`` argument of the three is unused
+    (kept for the callers' signatures)."""
+    F = plant.f
+    SDC = plant.sdc
+    _stable_tree(F)
+    _stable_tree(SDC)
+    INTEG = -1 if plant.integral is None else plant.integral  # x5 = integral of x1 (TWR)
+    INTEGRAND = plant.integrand
+    PITCH = plant.pitch
+    tag = plant.kernel_tag
 
     @njit(cache=True, error_model="numpy", inline="always")
     def plant_f(plant, x, u, c, out):
-        if TWR or (ANY and plant == K_.PLANT_TWR):
-            _twr.f(x, u, c, out)
-        elif CART or ANY:
-            _cp.f(x, u, c, out)
+        F(x, u, c, out)
 
     @njit(cache=True, error_model="numpy", inline="always")
     def plant_sdc(plant, x3, x4, c, form, switch, A, B):
-        if TWR or (ANY and plant == K_.PLANT_TWR):
-            _twr.sdc(x3, x4, c, form, switch, A, B)
-        elif CART or ANY:
-            _cp.sdc(x3, x4, c, form, switch, A, B)
+        SDC(x3, x4, c, form, switch, A, B)
 
     @njit(cache=True, error_model="numpy", inline="always")
     def step_plant(plant, x, u, c, dt, integ, trap_x5, clamp, work, xn):
         """One fixed step of the plant with the input held (ZOH); result in xn.
 
-        ``trap_x5``: x5 (TWR) is the trapezoid integral of x1 as in the thesis code;
-        ``clamp``: pitch limited to +-90 deg after the step (thesis code).
+        ``trap_x5``: the integral state (TWR x5) is the trapezoid integral of its
+        integrand as in the thesis code; ``clamp``: pitch limited to +-90 deg after the
+        step (thesis code).
         """
         n = x.shape[0]
         k1 = work[0]
@@ -74,14 +75,33 @@ def _plant_functions(which: int):
             plant_f(plant, xt, u, c, k4)
             for j in range(n):
                 xn[j] = x[j] + dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-        if trap_x5 and plant == K_.PLANT_TWR:
-            xn[4] = x[4] + 0.5 * dt * (x[0] + xn[0])  # x5 by the trapezoid rule
+        if trap_x5 and INTEG >= 0:  # the integral state by the trapezoid rule
+            xn[INTEG] = x[INTEG] + 0.5 * dt * (x[INTEGRAND] + xn[INTEGRAND])
         if clamp:
-            xn[2] = clamp_pitch(xn[2])
+            xn[PITCH] = clamp_pitch(xn[PITCH])
 
     for fn in (plant_f, plant_sdc, step_plant):
         _care.stable_name(fn, f"kernel.{fn.py_func.__name__}.{tag}")
     return plant_f, plant_sdc, step_plant
+
+
+def _stable_tree(disp) -> None:
+    """A fixed identity (its module and name) for a plant's compiled function and every
+    compiled function it calls: the closures below hold it as a constant, and numba's
+    cache key pickles a constant dispatcher with its globals (see care.stable_name)."""
+    from numba.core.dispatcher import Dispatcher
+    if not isinstance(disp, Dispatcher) or getattr(disp, "_MemoMixin__uuid", None) is not None:
+        return
+    fn = disp.py_func
+    _care.stable_name(disp, f"{fn.__module__}.{fn.__qualname__}")
+    for name in fn.__code__.co_names:
+        _stable_tree(fn.__globals__.get(name))
+
+
+@functools.lru_cache(maxsize=None)
+def plant_functions(code: int):
+    """:func:`_plant_functions` of the plant with this registry code, made once."""
+    return _plant_functions(_registry.by_code(code))
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -91,7 +111,8 @@ def clamp_pitch(v):
     return lim if v > lim else (-lim if v < -lim else v)
 
 
-plant_f, plant_sdc, step_plant = _plant_functions(-1)  # both plants (sampled.py, tests)
+# the two-wheeled robot's (the sampled EV3 loop in sampled.py, the fake brick of the tests)
+plant_f, plant_sdc, step_plant = plant_functions(_registry.code("twr"))
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -109,15 +130,16 @@ def _fill_req(r, A, B, Q):
             rB[i, j] = B[i, j]
 
 
-def workspace(nx: int, npl: int, mp: int, mc: int, Kf_fix: np.ndarray) -> tuple:
+def workspace(nx: int, npl: int, mp: int, mc: int, Kf_fix: np.ndarray, nv: int = 4) -> tuple:
     """The loop's scratch arrays, allocated once per run outside compiled code (the loop
-    is compiled without reference counting, which costs more than an LQR step)."""
+    is compiled without reference counting, which costs more than an LQR step); ``npl``
+    the plant's states, ``nv`` its measured ones."""
     z = np.zeros
     return (z((npl, npl)), z((npl, mp)), z((6, 6)), z((6, 1)), z((6, 6)), z((npl, npl)),
-            z((6, 6)), z((mc, nx)), z(mc), z(mc), z(mp), z(nx), z(4), z((5, npl)), z((4, 4)),
-            z((npl, npl)), z((npl, mp)),
+            z((6, 6)), z((mc, nx)), z(mc), z(mc), z(mp), z(nx), z(nv), z((5, npl)),
+            z((nv, nv)), z((npl, npl)), z((npl, mp)),
             Kf_fix.copy(),  # the fixed filter gain (LQG); the EKF overwrites it every step
-            np.eye(4), z(4), z((1, 1)))
+            np.eye(nv), z(nv), z((1, 1)))
 
 
 class Spec(NamedTuple):
@@ -137,12 +159,12 @@ class Spec(NamedTuple):
 
     @property
     def tag(self) -> str:
-        return f"{self.plant}{self.ctrl}{int(self.soft)}{self.est}"
+        return f"{_registry.by_code(self.plant).kernel_tag}{self.ctrl}{int(self.soft)}{self.est}"
 
     @property
     def n_care(self) -> int:
-        """Size of the control CARE (its tracker)."""
-        return 6 if self.soft else (5 if self.plant == K_.PLANT_TWR else 4)
+        """Size of the control CARE (its tracker): the plant's states (+ x6 if soft)."""
+        return _registry.by_code(self.plant).n_states + (1 if self.soft else 0)
 
 
 @functools.lru_cache(maxsize=None)
@@ -156,17 +178,24 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
     the other controllers, estimators and plants before typing, so their code (and the
     trackers they call) is never compiled."""
     PLANT = plant
-    TWR = plant == K_.PLANT_TWR
+    pl = _registry.by_code(plant)  # the plant's facts are compile-time constants
+    NP = pl.n_states  # its states (x6, the soft constraint's, is state NP)
+    NV = pl.measured  # measured and fed back: x[0 .. NV-1]
+    MP = pl.n_inputs
+    PI, RI = pl.pitch, pl.rate  # the gain-scheduling (and judged) pitch and rate
+    HAS_INT = pl.integral is not None
+    INTEG = pl.integral if HAS_INT else 0  # the integral state (TWR x5), gain K[:, INTEG]
     LQR = ctrl == K_.CTRL_LQR
     SDC_B = ctrl == K_.CTRL_LQR_SDC_B
-    SOFT = bool(soft) and TWR
+    SOFT = bool(soft) and pl.has(_registry.SOFT)
     EST = est != K_.EST_NONE
     EKF = est == K_.EST_EKF
-    plant_f, plant_sdc, step_plant = _plant_functions(plant)
-    track_c = _care.tracker(6 if SOFT else (5 if TWR else 4))
-    gram_c, gain_c = _care.gram_gain(5 if TWR else 4, 2 if TWR else 1)
+    plant_f, plant_sdc, step_plant = plant_functions(plant)
+    update_metrics = _metrics_updater(PI, RI, -1 if pl.position is None else pl.position, NP)
+    track_c = _care.tracker(NP + 1 if SOFT else NP)
+    gram_c, gain_c = _care.gram_gain(NP, MP)
     gram_s, gain_s = _care.gram_gain(6, 1)
-    track4 = _care.tracker(4)
+    track4 = _care.tracker(NV)
     track6 = _care.tracker(6)
 
     @njit(cache=True, error_model="numpy", _nrt=False)
@@ -177,7 +206,7 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
         Returns 0, or 1 / 2 when the main / K5-helper CARE needs the robust solver (its
         A, B, Q, R are left in ``req``).
         """
-        plant_sdc(K_.PLANT_TWR, x3, x4, cd, ci[K_.CI_FORM], cf[K_.CF_SWITCH], A, B)
+        plant_sdc(PLANT, x3, x4, cd, ci[K_.CI_FORM], cf[K_.CF_SWITCH], A, B)
         vmax = cf[K_.CF_VMAX]
         robust_only = ci[K_.CI_ROBUST_ONLY] == 1
         rinv[0, 0] = 1.0 / cf[K_.CF_RA]
@@ -247,15 +276,15 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
         pitch_tol = cf[K_.CF_PITCH_TOL]
         rate_tol = cf[K_.CF_RATE_TOL]
         nx = x.shape[0]
-        n_phys = 5 if SOFT else nx
+        n_phys = NP if SOFT else nx
         mc = Kfix.shape[0]  # controller outputs
-        mp = 2 if TWR else 1  # plant inputs
+        mp = MP  # plant inputs
         A, B, Aa, Ba, Qa, G, Ga, K, K5, u, ua, xn, y, work, A4t, Ae, Be, Kf, I4, dxn, rinv = ws
         for i in range(i0, n_steps + 1):
             # ---- gain at x_i (true state, as the thesis code does, or the controller's view)
-            x3g = x[2] if at_true else v[2]
-            x4g = x[3] if at_true else v[3]
-            x6 = x[5] if SOFT else 0.0
+            x3g = x[PI] if at_true else v[PI]
+            x4g = x[RI] if at_true else v[RI]
+            x6 = x[NP] if SOFT else 0.0
             # (kept inline: a call passing the trackers' arrays costs more than the LQR step)
             st = 0
             if LQR:
@@ -283,22 +312,22 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                                K, K5, rinv)
                 if st == 0 and np.isnan(trk[_care.T_STAT][_care.S_COND]):
                     _care.cond_now(trk)  # the true cond(P) of every accepted soft solution
-            if TWR and not (SOFT and ci[K_.CI_K5_MODE] == 1):
+            if HAS_INT and not (SOFT and ci[K_.CI_K5_MODE] == 1):
                 for a in range(mc):
-                    K5[a] = K[a, 4]
+                    K5[a] = K[a, INTEG]
             if st != 0:
                 return i, K_.ST_NEED_CARE + 10 * (st - 1)
             # ---- estimator model at x_i (before the step: A.6.10 evaluates it with x_4s)
             if EST and i < n_steps:
-                x3e = x[2] if est_at_true else xhat[2]
-                x4e = x[3] if est_at_true else xhat[3]
+                x3e = x[PI] if est_at_true else xhat[PI]
+                x4e = x[RI] if est_at_true else xhat[RI]
                 plant_sdc(plant, x3e, x4e, ce, form, switch, Ae, Be)
                 if EKF:  # Kalman CARE for A4(x) (eq. 6.19-6.24)
                     # the filter CARE is A P + P A' - P V^-1 P + W = 0 (dual); the thesis code
                     # calls lqr(A4, C', W, V), i.e. A' P + P A - ...: both are offered
                     dual = ci[K_.CI_EST_DUAL] == 1
-                    for r_ in range(4):
-                        for c_ in range(4):
+                    for r_ in range(NV):
+                        for c_ in range(NV):
                             A4t[r_, c_] = Ae[c_, r_] if dual else Ae[r_, c_]
                     if ci[K_.CI_ROBUST_ONLY] == 1 and trkf[_care.T_META][_care.M_READY] == 0:
                         stf = _care.NEED_ROBUST
@@ -308,34 +337,34 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                         _fill_req(req[2], A4t, I4, Wk)  # B = C' = I, R = V
                         return i, K_.ST_NEED_KALMAN
                     Pk = trkf[_care.T_P]
-                    for r_ in range(4):  # Kf = Pk C' V^-1 (C = I)
-                        for c_ in range(4):
+                    for r_ in range(NV):  # Kf = Pk C' V^-1 (C = I)
+                        for c_ in range(NV):
                             s = 0.0
-                            for k in range(4):
+                            for k in range(NV):
                                 s += Pk[r_, k] * Vinv[k, c_]
                             Kf[r_, c_] = s
             # ---- control law
-            if TWR:
+            if HAS_INT:
                 if thesis_int:
                     e_new = -x[0]
                     cs[0] += 0.5 * dt * (cs[1] + e_new)  # x1_err_int by trapezoid (A.6.9)
                     cs[1] = e_new
                     z = -cs[0]
                 else:
-                    z = x[4]
+                    z = x[INTEG]
                 for a in range(mc):
                     s = K5[a] * z
                     if gain_lag:  # K1..K4 (and K6) of the previous step (A.6.9)
                         if cs[2] > 0:
-                            for j in range(4):
+                            for j in range(NV):
                                 s += Klag[a, j] * v[j]
                             if SOFT:
-                                s += Klag[a, 5] * x[5]
+                                s += Klag[a, NP] * x[NP]
                     else:
-                        for j in range(4):
+                        for j in range(NV):
                             s += K[a, j] * v[j]
                         if SOFT:
-                            s += K[a, 5] * x[5]
+                            s += K[a, NP] * x[NP]
                     u[a] = -s
                 if gain_lag:
                     for a in range(mc):
@@ -344,13 +373,13 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
             else:
                 for a in range(mc):
                     s = 0.0
-                    for j in range(4):
+                    for j in range(NV):
                         s += K[a, j] * v[j]
                     u[a] = -s
             cs[2] += 1
             # ---- the input applied to the plant
             if SOFT:  # phi(x6) on both motors (eq. 6.7)
-                ph = _soft.phi(x[5], vmax, ci[K_.CI_PHI_VAR])
+                ph = _soft.phi(x[NP], vmax, ci[K_.CI_PHI_VAR])
                 for a in range(mp):
                     ua[a] = ph
             else:
@@ -375,20 +404,20 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                             K_rec[r, a, j] = K[a, j]
                     for a in range(mp):
                         Ua_rec[r, a] = ua[a]
-                    for j in range(4):
+                    for j in range(NV):
                         Xh_rec[r, j] = xhat[j]
                         Y_rec[r, j] = v[j]
                     C_rec[r] = trk[_care.T_STAT][_care.S_COND] if SOFT else np.nan
-            _update_metrics(metrics, i, x, u, ua, i_win, pitch_tol, rate_tol)
-            if stop_early and i >= i_win and (abs(x[2]) >= pitch_tol or abs(x[3]) >= rate_tol):
+            update_metrics(metrics, i, x, u, ua, i_win, pitch_tol, rate_tol)
+            if stop_early and i >= i_win and (abs(x[PI]) >= pitch_tol or abs(x[RI]) >= rate_tol):
                 return i, K_.ST_UNSETTLED
             if i == n_steps:
                 break
             # ---- plant step
             if SOFT:
-                step_plant(plant, x[:5], ua, cp, dt, ci[K_.CI_INTEG], thesis_int, clamp, work,
-                           xn[:5])
-                xn[5] = x[5] + dt * u[0]  # x6_dot = w
+                step_plant(plant, x[:NP], ua, cp, dt, ci[K_.CI_INTEG], thesis_int, clamp, work,
+                           xn[:NP])
+                xn[NP] = x[NP] + dt * u[0]  # x6_dot = w
             else:
                 step_plant(plant, x, ua, cp, dt, ci[K_.CI_INTEG], thesis_int, clamp, work, xn)
             ok = True
@@ -398,35 +427,35 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                     ok = False
                 x[j] = val
             if SOFT:
-                x[5] = xn[5]
-                if not (abs(xn[5]) <= x6_bound):
+                x[NP] = xn[NP]
+                if not (abs(xn[NP]) <= x6_bound):
                     ok = False
             if not ok:
                 metrics[K_.MET_DIVERGED_STEP] = i + 1
                 return i + 1, K_.ST_DIVERGED
             # ---- measurement of x_{i+1}, estimator update, the controller's view
-            for j in range(4):
+            for j in range(NV):
                 y[j] = x[j] + merr[i + 1, j]
             if EST:
-                for r_ in range(4):  # xhat_dot = A xhat + B u + Kf (y - C xhat) (eq. 5.11)
+                for r_ in range(NV):  # xhat_dot = A xhat + B u + Kf (y - C xhat) (eq. 5.11)
                     s = 0.0
-                    for c_ in range(4):
+                    for c_ in range(NV):
                         s += Ae[r_, c_] * xhat[c_] + Kf[r_, c_] * (y[c_] - xhat[c_])
                     for a in range(mp):
                         s += Be[r_, a] * ua[a]
                     dxn[r_] = s
-                for r_ in range(4):
+                for r_ in range(NV):
                     if thesis_int:  # trapezoid on xhat_dot as the thesis code integrates it
                         xhat[r_] += 0.5 * dt * (dxh[r_] + dxn[r_])
                     else:
                         xhat[r_] += dt * dxn[r_]
                     dxh[r_] = dxn[r_]
                 if clamp:
-                    xhat[2] = clamp_pitch(xhat[2])
-                for j in range(4):
+                    xhat[PI] = clamp_pitch(xhat[PI])
+                for j in range(NV):
                     v[j] = xhat[j] if fbmask[j] == 1 else y[j]
             else:
-                for j in range(4):
+                for j in range(NV):
                     v[j] = y[j]
         return n_steps, K_.ST_DONE
 
@@ -437,32 +466,42 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
     return _care.stable_name(run, f"kernel.run.{tag}")
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _update_metrics(metrics, i, x, u, ua, i_win, pitch_tol, rate_tol):
-    p = abs(x[2])
-    r = abs(x[3])
-    if p > metrics[K_.MET_PEAK_PITCH]:
-        metrics[K_.MET_PEAK_PITCH] = p
-    if r > metrics[K_.MET_PEAK_RATE]:
-        metrics[K_.MET_PEAK_RATE] = r
-    w = abs(x[0])
-    if w > metrics[K_.MET_PEAK_POS]:
-        metrics[K_.MET_PEAK_POS] = w
-    for a in range(u.shape[0]):
-        if abs(u[a]) > metrics[K_.MET_PEAK_UCMD]:
-            metrics[K_.MET_PEAK_UCMD] = abs(u[a])
-        if abs(ua[a]) > metrics[K_.MET_PEAK_UAPP]:
-            metrics[K_.MET_PEAK_UAPP] = abs(ua[a])
-    if p >= pitch_tol or r >= rate_tol:
-        metrics[K_.MET_LAST_UNSETTLED] = i
-    if i >= i_win:
-        if p > metrics[K_.MET_WIN_PITCH]:
-            metrics[K_.MET_WIN_PITCH] = p
-        if r > metrics[K_.MET_WIN_RATE]:
-            metrics[K_.MET_WIN_RATE] = r
-    metrics[K_.MET_LAST_STEP] = i
-    if x.shape[0] > 5 and abs(x[5]) > metrics[K_.MET_PEAK_X6]:
-        metrics[K_.MET_PEAK_X6] = abs(x[5])
+@functools.lru_cache(maxsize=None)
+def _metrics_updater(PI: int, RI: int, POS: int, X6: int):
+    """The per-step metrics update of a plant: pitch and rate at ``PI``/``RI``, the
+    excursion at ``POS`` (-1: none), the soft constraint's x6 at ``X6``."""
+    @njit(cache=True, error_model="numpy", inline="always")
+    def update_metrics(metrics, i, x, u, ua, i_win, pitch_tol, rate_tol):
+        p = abs(x[PI])
+        r = abs(x[RI])
+        if p > metrics[K_.MET_PEAK_PITCH]:
+            metrics[K_.MET_PEAK_PITCH] = p
+        if r > metrics[K_.MET_PEAK_RATE]:
+            metrics[K_.MET_PEAK_RATE] = r
+        if POS >= 0:
+            w = abs(x[POS])
+            if w > metrics[K_.MET_PEAK_POS]:
+                metrics[K_.MET_PEAK_POS] = w
+        for a in range(u.shape[0]):
+            if abs(u[a]) > metrics[K_.MET_PEAK_UCMD]:
+                metrics[K_.MET_PEAK_UCMD] = abs(u[a])
+            if abs(ua[a]) > metrics[K_.MET_PEAK_UAPP]:
+                metrics[K_.MET_PEAK_UAPP] = abs(ua[a])
+        if p >= pitch_tol or r >= rate_tol:
+            metrics[K_.MET_LAST_UNSETTLED] = i
+        if i >= i_win:
+            if p > metrics[K_.MET_WIN_PITCH]:
+                metrics[K_.MET_WIN_PITCH] = p
+            if r > metrics[K_.MET_WIN_RATE]:
+                metrics[K_.MET_WIN_RATE] = r
+        metrics[K_.MET_LAST_STEP] = i
+        if x.shape[0] > X6 and abs(x[X6]) > metrics[K_.MET_PEAK_X6]:
+            metrics[K_.MET_PEAK_X6] = abs(x[X6])
+
+    return _care.stable_name(update_metrics, f"kernel.update_metrics.{PI}{RI}{POS}{X6}")
+
+
+_update_metrics = _metrics_updater(2, 3, 0, 5)  # the two-wheeled robot's (sampled.py)
 
 
 _care.stable_names(globals(), "kernel")

@@ -7,12 +7,11 @@ or by hand in a notebook.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..models import cartpole, twr
+from ..models import registry
 
 
 @dataclass(frozen=True)
@@ -100,7 +99,7 @@ class IterationOptions:
 
 @dataclass(frozen=True)
 class Problem:
-    system: str  # "twr" | "cartpole"
+    system: str  # a registered plant's name (models/registry.py): "twr", "cartpole", ...
     plant_const: np.ndarray  # constants of the simulated plant
     design_const: np.ndarray  # constants the controller is designed on
     form: str  # model form for the controller (A, B, C, AB; SDC for the cart-pole)
@@ -118,7 +117,8 @@ class Problem:
     conventions: Conventions
     pitch_deg: float  # initial pitch [deg]
     rate_deg_s: float = 0.0  # initial pitch rate [deg/s]
-    wheel_follows_pitch: bool = True  # TWR: x1(0) = x3(0), as the thesis sets it
+    # x1(0) = x3(0), as the thesis sets it for the TWR (plants whose position follows it)
+    wheel_follows_pitch: bool = True
     position0: float = 0.0  # x1(0) when it does not follow the pitch [rad or m]
     criterion: Criterion = field(default_factory=Criterion)
     solver: str = "fast"  # "fast" (tracked Newton) | "scipy" (every step)
@@ -146,24 +146,26 @@ class Problem:
         return self.saturation == "soft"
 
     @property
+    def plant(self) -> registry.Plant:
+        """The plant's description (states, dynamics, forms) in the registry."""
+        return registry.get(self.system)
+
+    @property
     def n_states(self) -> int:
-        """States simulated: 5 for the TWR (6 with the soft constraint's x6), 4 cart-pole."""
-        if self.system == "twr":
-            return twr.N_STATES + (1 if self.is_soft else 0)
-        return cartpole.N_STATES
+        """States simulated: the plant's (5 for the TWR, 4 cart-pole), plus the soft
+        constraint's x6."""
+        return self.plant.n_states + (1 if self.is_soft else 0)
 
     @property
     def n_plant_inputs(self) -> int:
-        return twr.N_INPUTS if self.system == "twr" else cartpole.N_INPUTS
+        return self.plant.n_inputs
 
     @property
     def x0(self) -> np.ndarray:
-        x = np.zeros(self.n_states)
-        x[2] = math.radians(self.pitch_deg)
-        x[3] = math.radians(self.rate_deg_s)
-        follows = self.system == "twr" and self.wheel_follows_pitch
-        x[0] = x[2] if follows else self.position0
-        return x
+        pl = self.plant
+        follows = pl.position_follows_pitch and self.wheel_follows_pitch
+        return pl.initial_state(self.pitch_deg, self.rate_deg_s,
+                                None if follows else self.position0, self.n_states)
 
     @property
     def n_inputs(self) -> int:
@@ -181,5 +183,4 @@ class Problem:
         return replace(self, pitch_deg=float(pitch_deg))
 
     def sdc(self, x):
-        mod = twr if self.system == "twr" else cartpole
-        return mod.sdc_matrices(x, self.design_const, self.form, self.switch_deg)
+        return self.plant.sdc_matrices(x, self.design_const, self.form, self.switch_deg)

@@ -44,6 +44,8 @@ from ..io.lut import LookupTable, LutError
 from ..io.lut import read as read_table
 from ..io.scenario import ScenarioError
 from ..io.timing import TimingProfile, TimingProfileError, load_profile
+from ..models import registry
+from ..models.kinds import LAWS
 from . import codes as C
 from .engine import (CONTROLLER_FAILURE, DIVERGED, NOT_SETTLED, STABILISED, SimResult,
                      Verdict, _metrics_dict)
@@ -287,7 +289,7 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTa
     ``ticks``: plant steps between the controller's ticks (e.g. a run log's), instead of
     the period and jitter of ``impl``."""
     p = problem
-    if p.system != "twr":
+    if not p.plant.has(registry.EV3):
         raise ScenarioError("the implementation mode models the EV3 robot's sensors and "
                             "motors: it needs plant.system twr", field="implementation")
     unsupported = [what for what, on in (
@@ -300,7 +302,7 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTa
                             field="implementation")
     if p.controller == "lqr" and table is None:
         mode = MODE_FIXED
-    elif p.controller.startswith("freezing") or table is not None:
+    elif LAWS[p.controller].table == "freezing" or table is not None:
         mode = MODE_TABLE if table is not None else MODE_EXACT
         if mode == MODE_EXACT and p.design == "discrete":
             mode = MODE_EXACT_DISCRETE
@@ -323,7 +325,6 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTa
         k5 = table.K5 if table.K5 is not None else float(linear_gain(p)[0, 4])
     else:
         tab, lo3, st3, lo4, st4, k5 = np.zeros((1, 1, 4)), 0.0, 1.0, 0.0, 1.0, 0.0
-    from ..models import twr
     q = impl.quantisation
     profile = timing_profile(impl)
     if profile is not None and not profile.period_check(impl.period).runs:
@@ -352,7 +353,7 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTa
     i, verdict = 0, None
     while True:
         i, status = run_sampled(
-            C.PLANT_TWR, p.plant_const, p.design_const, twr.FORMS[p.form],
+            C.PLANT_TWR, p.plant_const, p.design_const, p.plant.forms[p.form],
             math.radians(p.switch_deg), mode, np.ascontiguousarray(p.K, float), Q, Rinv,
             tab, lo3, st3 or 1.0, lo4, st4 or 1.0, impl.lookup == "bilinear", float(k5),
             C.SAT_HARD if p.saturation == "hard" else C.SAT_NONE, float(p.vmax),

@@ -8,17 +8,17 @@ import numpy as np
 
 from ..control.care import CareError, care, lqr
 from ..control.discrete import DareError, lqr_sampled, same_rows
-from ..io.scenario import (STATE_INDEX, EstimatorSpec, MotorSpec, ParamsSpec, Scenario,
-                           ScenarioError, as_matrix)
-from ..models import cartpole, twr
-from ..models.params import CARTPOLE_PRESETS, MOTORS, TWR_PRESETS, Motor
+from ..io.scenario import EstimatorSpec, MotorSpec, ParamsSpec, Scenario, ScenarioError, as_matrix
+from ..models import registry
+from ..models.kinds import KINDS, LAWS, law_of
+from ..models.params import MOTORS, Motor
 from .problem import (Conventions, Criterion, Estimator, IterationOptions, Problem,
                       SensorEffect, SoftConstraint)
 
 
 def resolve_body(system: str, spec: ParamsSpec):
     extra = {k: v for k, v in (spec.model_extra or {}).items() if v is not None}
-    base = (TWR_PRESETS if system == "twr" else CARTPOLE_PRESETS)[spec.preset]
+    base = registry.get(system).presets[spec.preset]
     return replace(base, **extra)
 
 
@@ -35,15 +35,12 @@ def resolve_motor(spec: MotorSpec) -> Motor:
 
 def plant_constants(system: str, params: ParamsSpec, motor: MotorSpec | None,
                     source: str | None = None) -> np.ndarray:
+    plant = registry.get(system)
     body = resolve_body(system, params)
-    if system == "twr":
-        mot = resolve_motor(motor)
-        if body.M + mot.body_mass_delta <= 0:
-            raise ScenarioError(f"the body mass with this motor is {body.M:g} + "
-                                f"{mot.body_mass_delta:g} kg, not positive", source=source,
-                                field="plant.motor.body_mass_delta")
-        return twr.constants(body, mot)
-    return cartpole.constants(body)
+    try:
+        return plant.constants(body, resolve_motor(motor) if plant.motor else None)
+    except registry.PlantError as exc:
+        raise ScenarioError(str(exc), source=source, field=exc.field) from None
 
 
 def problem_from_scenario(sc: Scenario, source: str | None = None) -> Problem:
@@ -55,11 +52,11 @@ def problem_from_scenario(sc: Scenario, source: str | None = None) -> Problem:
         cd = plant_constants(system, dparams, dmotor, source)
     else:
         cd = cp
-    n, m = (5, 2) if system == "twr" else (4, 1)
+    plant = registry.get(system)
+    n, m = plant.n_states, plant.n_inputs
     Q = as_matrix(sc.controller.Q, n)
     R = as_matrix(sc.controller.R, m)
-    mod = twr if system == "twr" else cartpole
-    A0, B0 = mod.linearised(cd)
+    A0, B0 = plant.linearised(cd)
     try:
         K, P = lqr(A0, B0, Q, R)
     except CareError as exc:
@@ -77,41 +74,38 @@ def problem_from_scenario(sc: Scenario, source: str | None = None) -> Problem:
                                 f"{design_T * 1e3:g} ms has no stabilising discrete LQR gain "
                                 f"for this Q and R ({exc})", source=source,
                                 field="implementation.design") from None
-    kind = sc.controller.kind
     est = Estimator()
-    if kind in ("lqg", "freezing-ekf"):
+    if KINDS[sc.controller.kind].estimator != "none":
         est = _estimator(sc, A0, cd, source)
-        kind = "lqr" if kind == "lqg" else "freezing"
-    if kind == "lqr" and sc.controller.gain_input_matrix == "sdc":
-        kind = "lqr-sdc-b"
-    if kind in ("freezing", "iteration"):
+    kind = law_of(sc.controller.kind, sc.controller.gain_input_matrix)
+    if not LAWS[kind].linear_K:
         K = np.zeros_like(K)
     itopt = IterationOptions()
     if sc.controller.iteration is not None:
         io_ = sc.controller.iteration
         itopt = IterationOptions(n_iter=io_.iterations, variant=io_.variant,
-                                 F=as_matrix(io_.F, 4))
-    if system == "twr":
+                                 F=as_matrix(io_.F, plant.measured))
+    if plant.motor:
         motor = resolve_motor(sc.plant.motor)
         vmax = sc.saturation.vmax if sc.saturation.vmax is not None else motor.vmax
     else:
         vmax = sc.saturation.vmax
         if vmax is None:
             if sc.saturation.kind == "hard":
-                raise ScenarioError("the cart-pole has no motor: give the force limit in N",
+                raise ScenarioError(f"the {plant.short} has no motor: give the "
+                                    f"{plant.input_noun} limit in {plant.input_unit}",
                                     source=source, field="saturation.vmax")
             vmax = float("inf")
     sat = sc.saturation
     soft = SoftConstraint(phi=sat.phi, k5=sat.k5, Ra=sat.Ra)
-    sensors = tuple(_sensor(x) for x in sc.sensors)
+    sensors = tuple(_sensor(x, plant) for x in sc.sensors)
     cv = sc.simulation.conventions
     init = sc.initial
-    wheel_follows = init.wheel == "pitch"
+    wheel_follows = init.wheel == "pitch" and plant.position_follows_pitch
     position0 = 0.0
-    if system == "twr" and not wheel_follows:
+    if plant.position_follows_pitch and not wheel_follows:
         position0 = math.radians(float(init.wheel))
-    elif system == "cartpole":
-        wheel_follows = False
+    elif not plant.position_follows_pitch and plant.position is not None:
         position0 = init.position
     cr = sc.criterion
     prob = Problem(
@@ -140,9 +134,9 @@ def problem_from_scenario(sc: Scenario, source: str | None = None) -> Problem:
 
 
 
-def _sensor(spec) -> SensorEffect:
+def _sensor(spec, plant: registry.Plant) -> SensorEffect:
     """Scenario units (deg, deg/s) -> SI (rad, rad/s)."""
-    k = STATE_INDEX[spec.state]
+    k = plant.state_names().index(spec.state)
     nz = spec.noise
     return SensorEffect(state=k, drift=math.radians(spec.drift), bias=math.radians(spec.bias),
                         noise=nz.kind if nz else "none",
@@ -151,29 +145,31 @@ def _sensor(spec) -> SensorEffect:
 
 
 def kalman_gain(A4, Qk, Rk, riccati: str = "thesis"):
-    """Kf = Pk C' Rk^-1 with C = I4 (eq. 5.14-5.16).
+    """Kf = Pk C' Rk^-1 with C = I (eq. 5.14-5.16).
 
     ``riccati="dual"``: Pk from the filter CARE A P + P A' - P Rk^-1 P + Qk = 0;
     ``"thesis"``: from lqr(A4, C', Qk, Rk) as the thesis code calls it, which solves
     A'P + PA - ... and reproduces the Pk printed in appendix A.5.7.
     """
-    Pk = care(A4.T if riccati == "dual" else A4, np.eye(4), Qk, Rk)
+    Pk = care(A4.T if riccati == "dual" else A4, np.eye(len(A4)), Qk, Rk)
     return Pk @ np.linalg.inv(Rk), Pk
 
 
 def _estimator(sc: Scenario, A0, cd, source) -> Estimator:
     spec = sc.estimator or EstimatorSpec()
-    Qk = as_matrix(spec.Qk, 4)
-    Rk = as_matrix(spec.Rk, 4)
-    kind = "kalman" if sc.controller.kind == "lqg" else "ekf"
+    plant = sc.plant.registered
+    nm = plant.measured
+    Qk = as_matrix(spec.Qk, nm)
+    Rk = as_matrix(spec.Rk, nm)
+    kind = KINDS[sc.controller.kind].estimator
     Kf = None
     if kind == "kalman":
         try:
-            Kf, _ = kalman_gain(A0[:4, :4], Qk, Rk, spec.riccati)
+            Kf, _ = kalman_gain(A0[:nm, :nm], Qk, Rk, spec.riccati)
         except CareError as exc:
             raise ScenarioError(f"no stabilising Kalman gain for this Qk, Rk ({exc})",
                                 source=source, field="estimator") from None
     return Estimator(kind=kind, Qk=Qk, Rk=Rk,
-                     replace=tuple(STATE_INDEX[s] for s in spec.replace),
+                     replace=tuple(plant.state_names().index(s) for s in spec.replace),
                      linearise_at=spec.linearise_at, riccati=spec.riccati,
                      model_const=cd if spec.model == "design" else None, Kf=Kf)

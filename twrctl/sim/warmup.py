@@ -23,6 +23,8 @@ import numpy as np
 from numba import typeof
 
 from ..control import care as care_mod
+from ..models import registry
+from ..models.kinds import LAWS
 from . import codes as C
 from .kernel import Spec, kernel
 from .problem import Problem
@@ -98,13 +100,12 @@ def _quietly(fn, *args, **kwargs):
 
 
 def _uses_engine(problem: Problem) -> bool:
-    return problem.implementation is None and problem.controller != "iteration"
+    return problem.implementation is None and LAWS[problem.controller].engine
 
 
 def spec_of(problem: Problem) -> Spec:
     """The kernel a problem runs on (as :func:`~.engine.simulate` configures it)."""
-    plant = C.PLANT_TWR if problem.system == "twr" else C.PLANT_CARTPOLE
-    return Spec(plant, C.CTRL[problem.controller], bool(problem.is_soft),
+    return Spec(registry.code(problem.system), C.CTRL[problem.controller], bool(problem.is_soft),
                 C.EST[problem.estimator.kind])
 
 
@@ -127,12 +128,12 @@ def plan(problems: list[Problem]) -> list[Job]:
         if spec.ctrl == C.CTRL_FREEZING:
             sizes.append(spec.n_care)
         if spec.est == C.EST_EKF:
-            sizes.append(4)
+            sizes.append(p.plant.measured)
         for n in sizes:
             name = f"tracker-{n}"
             if name not in jobs and not _in_cache(care_mod.tracker(n)):
                 jobs[name] = _tracker_job(n, f"CARE tracker, {n} states",
-                                          scale * rec.get(name, REFERENCE[name]))
+                                          scale * rec.get(name, REFERENCE.get(name, REFERENCE["tracker-4"])))
         what = (f"{p.system}, {p.controller}" + (", soft constraint" if spec.soft else "")
                 + (f", {p.estimator.kind}" if spec.est != C.EST_NONE else ""))
         name = f"loop-{spec.tag}"
