@@ -92,7 +92,7 @@ def design(problem: Problem, pitch_deg: float = 0.0, rate_deg_s: float = 0.0,
     from ..models import soft
 
     at = {"pitch_deg": float(pitch_deg), "pitch_rate_deg_s": float(rate_deg_s)}
-    freezing = LAWS[problem.controller].table == "freezing"  # the CARE of A(x), B(x)
+    freezing = LAWS[problem.controller].sdre  # the CARE of A(x), B(x)
     soft_on = problem.is_soft and freezing
     if x6_V is not None and not soft_on:
         raise DesignError("x6 applies to a freezing controller with the soft constraint "
@@ -122,7 +122,7 @@ def design(problem: Problem, pitch_deg: float = 0.0, rate_deg_s: float = 0.0,
         what = ("linearised model at the upright (eq. 4.66), the fixed LQR gain"
                 + ("" if upright else f"; A, B and the poles: SDC model {problem.form} at "
                                       f"{where}"))
-        if problem.controller == "lqr-sdc-b":  # u = -R^-1 B(x)' P x (the thesis script)
+        if LAWS[problem.controller].sdc_b:  # u = -R^-1 B(x)' P x (the thesis script)
             K = np.linalg.solve(R, B.T @ P)
             what += "; K = R^-1 B(x)' P with B of the SDC model"
     else:

@@ -73,7 +73,8 @@ def run_cost(resolved: dict, record: bool = True) -> tuple[int, int]:
     noisy = sum(1 for s in resolved.get("sensors") or [] if (s or {}).get("noise"))
     per_step = 0 if resolved.get("implementation") else 40 + 40 * noisy
     total = steps
-    if ctrl["kind"] == "iteration":
+    from ..models.kinds import KINDS, LAWS
+    if not LAWS[KINDS[ctrl["kind"]].law].engine:  # the iteration scheme's own loop
         it = ctrl.get("iteration") or {}
         n_iter = int(it.get("iterations", 40))
         per_step = 176 + (128 if it.get("variant") == "backward" else 0)

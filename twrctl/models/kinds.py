@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .registry import ESTIMATOR, ITERATION, SDC_GAIN
+from .registry import ESTIMATOR, ITERATION
 
 
 @dataclass(frozen=True)
@@ -20,22 +20,29 @@ class Law:
     """A control law as the simulator runs it (``Problem.controller``)."""
 
     name: str
-    fixed_gain: bool  # one gain K of the linearised model (u = -K x)
-    linear_K: bool  # Problem.K holds the linearised model's LQR gain (else zeros)
-    table: str | None  # what a gain table of it holds: "fixed" | "sdc-b" | "freezing"
+    fixed_gain: bool = False  # one gain K of the linearised model (u = -K x)
+    linear_K: bool = False  # Problem.K holds the linearised model's LQR gain (else zeros)
+    sdre: bool = False  # the CARE of the frozen A(x), B(x) at every step (eq. 6.4)
+    sdc_b: bool = False  # K(x) = R^-1 B(x)' P_lin with the linear model's P (A.5.3)
     engine: bool = True  # runs in the compiled loop (the iteration scheme has its own)
     description: str = ""
 
+    @property
+    def table(self) -> str | None:
+        """What a gain table of it holds: "fixed" | "sdc-b" | "freezing" (None: no table)."""
+        return ("fixed" if self.fixed_gain else "sdc-b" if self.sdc_b
+                else "freezing" if self.sdre else None)
 
-LAWS: dict[str, Law] = {
-    "lqr": Law("lqr", True, True, "fixed", description="fixed LQR gain of the linearised model"),
-    "lqr-sdc-b": Law("lqr-sdc-b", False, True, "sdc-b",
-                     description="K(x) = R^-1 B(x)' P_lin (the thesis's cart-pole LQR, A.5.3)"),
-    "freezing": Law("freezing", False, False, "freezing",
-                    description="SDRE: the CARE of the frozen A(x), B(x) at every step (eq. 6.4)"),
-    "iteration": Law("iteration", False, False, None, engine=False,
-                     description="the iteration scheme (thesis 6.3)"),
-}
+
+LAWS: dict[str, Law] = {law.name: law for law in (
+    Law("lqr", fixed_gain=True, linear_K=True,
+        description="fixed LQR gain of the linearised model"),
+    Law("lqr-sdc-b", linear_K=True, sdc_b=True,
+        description="K(x) = R^-1 B(x)' P_lin (the thesis's cart-pole LQR, A.5.3)"),
+    Law("freezing", sdre=True,
+        description="SDRE: the CARE of the frozen A(x), B(x) at every step (eq. 6.4)"),
+    Law("iteration", engine=False, description="the iteration scheme (thesis 6.3)"),
+)}
 
 
 @dataclass(frozen=True)
@@ -78,4 +85,4 @@ def fixed_gain(kind_or_law: str) -> bool:
     return LAWS[law].fixed_gain
 
 
-__all__ = ["Law", "LAWS", "Kind", "KINDS", "ESTIMATED", "law_of", "fixed_gain", "SDC_GAIN"]
+__all__ = ["Law", "LAWS", "Kind", "KINDS", "ESTIMATED", "law_of", "fixed_gain"]

@@ -318,7 +318,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     req = (_request(nk, mreq, Ra if p.is_soft else R), _request(6, 1, Ra),
            _request(nv, nv, est.Rk if est.kind != "none" else np.eye(nv)))
     Kfix = np.zeros((mc, nk))
-    if p.controller == "lqr":
+    if kinds.LAWS[p.controller].fixed_gain:
         Kfix = np.ascontiguousarray(p.K, float)
     Kf_fix = np.zeros((nv, nv)) if est.Kf is None else np.ascontiguousarray(est.Kf, float)
     ce = p.plant_const if est.model_const is None else est.model_const

@@ -104,7 +104,8 @@ class Problem:
     design_const: np.ndarray  # constants the controller is designed on
     form: str  # model form for the controller (A, B, C, AB; SDC for the cart-pole)
     switch_deg: float  # Model AB switch angle
-    controller: str  # "lqr" | "lqr-sdc-b" | "freezing" | "iteration" (+ estimator: LQG, EKF)
+    controller: str  # the control law, a key of models/kinds.LAWS (lqr, lqr-sdc-b, freezing,
+    # iteration); the scenario's kind (lqg, freezing-ekf ...) is the law + the estimator
     Q: np.ndarray
     R: np.ndarray
     K: np.ndarray  # fixed gain (LQR); zeros otherwise

@@ -300,9 +300,9 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec, table: LookupTa
     if unsupported:
         raise ScenarioError(f"the implementation mode does not model {unsupported[0]} yet",
                             field="implementation")
-    if p.controller == "lqr" and table is None:
+    if LAWS[p.controller].fixed_gain and table is None:
         mode = MODE_FIXED
-    elif LAWS[p.controller].table == "freezing" or table is not None:
+    elif LAWS[p.controller].sdre or table is not None:
         mode = MODE_TABLE if table is not None else MODE_EXACT
         if mode == MODE_EXACT and p.design == "discrete":
             mode = MODE_EXACT_DISCRETE
@@ -483,7 +483,7 @@ def resolve_table(scenario, problem: Problem, source: str | None = None) -> Look
     impl = scenario.implementation
     spec = impl.table.strip()
     grid = impl.grid.as_tuples()
-    if spec == "exact" or (spec == "build" and problem.controller == "lqr"):
+    if spec == "exact" or (spec == "build" and LAWS[problem.controller].fixed_gain):
         return None
     try:
         if spec == "build":
