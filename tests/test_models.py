@@ -114,3 +114,53 @@ def test_motor_from_datasheet_units():
     m = MOTORS["maxon-ec32-24v"]
     assert m.Kt == pytest.approx(0.049) and m.Kb == m.Kt
     assert m.Jm == pytest.approx(3.5e-6) and m.Rm == 13.8 and m.vmax == 24
+
+
+# ---- the plant registry: what every registered plant declares holds of its functions
+
+from dataclasses import replace as _replace  # noqa: E402
+
+from twrctl.models import registry  # noqa: E402
+
+
+@pytest.mark.parametrize("name", registry.names())
+def test_a_registered_plant_is_consistent_with_its_functions(name):
+    """A(x) x + B(x) u = f(x, u) through the registry's description, A(0) is the
+    linearisation, and the declared sizes, indices and presets fit."""
+    pl = registry.get(name)
+    body = pl.presets[pl.default_preset]
+    c = pl.constants(body, MOTORS["ev3-large"] if pl.motor else None)
+    rng = np.random.default_rng(4)
+    for form in pl.forms:
+        for _ in range(50):
+            x = rng.uniform(-1, 1, pl.n_states)
+            u = rng.uniform(-1, 1, pl.n_inputs)
+            A, B = pl.sdc_matrices(x, c, form)
+            assert A.shape == (pl.n_states, pl.n_states) and B.shape == (pl.n_states,
+                                                                          pl.n_inputs)
+            np.testing.assert_allclose(A @ x + B @ u, pl.dynamics(x, u, c), rtol=1e-9,
+                                       atol=1e-9)
+    A0, B0 = pl.linearised(c)
+    Az, Bz = pl.sdc_matrices(np.zeros(pl.n_states), c, pl.default_form)
+    np.testing.assert_allclose(A0, Az) and np.testing.assert_allclose(B0, Bz)
+    Ag, Bg = pl.sdc_grid(np.zeros(3), np.zeros(3), c, pl.default_form, 10.0)
+    np.testing.assert_allclose(Ag[1], A0) and np.testing.assert_allclose(Bg[1], B0)
+    assert pl.states[pl.pitch].angle and pl.states[pl.rate].angle
+    assert all(n in (pl.n_states, pl.n_states - 1, pl.n_states + 1) for n, _ in pl.map_defaults)
+    assert registry.by_code(registry.code(name)) is pl
+
+
+def test_the_built_in_plants_keep_their_kernel_codes():
+    assert (registry.code("twr"), registry.code("cartpole")) == (0, 1)
+    assert registry.get("twr").gain_unit(4) == "V/(rad s)"
+    assert registry.get("cartpole").gain_unit(1) == "N/(m/s)"
+
+
+def test_a_plant_whose_indices_do_not_fit_is_refused():
+    pl = registry.get("cartpole")
+    with pytest.raises(ValueError, match="pitch index 7"):
+        registry.register(_replace(pl, name="broken", pitch=7))
+    with pytest.raises(ValueError, match="integral state must follow"):
+        registry.register(_replace(pl, name="broken", integral=1))
+    with pytest.raises(KeyError, match="unknown plant 'broken'"):
+        registry.get("broken")
