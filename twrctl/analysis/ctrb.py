@@ -95,6 +95,16 @@ def axis_key(a: "Axis") -> str:
 LABELS = {"x3": "x3 pitch", "x4": "x4 pitch rate", "x6": "x6 soft-constraint state"}
 
 
+def axis_label(system: str, name: str) -> str:
+    """What a map axis is for a plant: the axes x3 / x4 are its pitch and rate states
+    ("x3 pitch" for the TWR and the cart-pole), x6 the soft constraint's state."""
+    pl = registry.get(system)
+    k = {"x3": pl.pitch, "x4": pl.rate}.get(name)
+    if k is None:
+        return LABELS[name]
+    return f"x{k + 1} {pl.states[k].name.replace('_', ' ')}"
+
+
 def parse_axis(text: str, name: str, units: str) -> Axis:
     """``"lo:hi:step"`` or ``"lo:hi:Nn"`` (:mod:`twrctl.io.ranges`) -> :class:`Axis`;
     ValueError with a message for the user."""
@@ -746,7 +756,8 @@ def save(path, result: MapResult, attrs: dict | None = None) -> Path:
         for ax in result.axes:
             ds = g.create_dataset(ax.name, data=ax.values())
             ds.attrs["units"] = ax.units
-            ds.attrs["description"] = LABELS[ax.name] + f" ({ax.text()})"
+            ds.attrs["description"] = (axis_label(result.spec.system, ax.name)
+                                       + f" ({ax.text()})")
             ds.make_scale(ax.name)  # xarray (h5netcdf): the fields' coordinates
             h5[ax.name] = ds  # a hard link beside the fields, no copy
             scales.append(ds)

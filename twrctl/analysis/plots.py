@@ -173,8 +173,8 @@ def _log_ratio(r: np.ndarray) -> np.ndarray:
         return np.log10(np.where(r > 0, r, 1e-300))
 
 
-def _label(ax: cm.Axis) -> str:
-    return f"{cm.LABELS[ax.name]} [{ax.units}]"
+def _label(ax: cm.Axis, system: str) -> str:
+    return f"{cm.axis_label(system, ax.name)} [{ax.units}]"
 
 
 def _panel(fig, axp, xa: cm.Axis, ya: cm.Axis, field2d: np.ndarray, kind: str,
@@ -213,8 +213,8 @@ def _panel(fig, axp, xa: cm.Axis, ya: cm.Axis, field2d: np.ndarray, kind: str,
                          label=cm.CLASS_NAMES[i]) for i in present]
         legend_below(axp, handles=handles, title="rank loss", title_fontsize=8,
                      ncol=len(handles))
-    axp.set_xlabel(_label(xa))
-    axp.set_ylabel(_label(ya))
+    axp.set_xlabel(_label(xa, spec.system))
+    axp.set_ylabel(_label(ya, spec.system))
     axp.set_title(title, fontsize=10)
     axp.ticklabel_format(axis="both", style="sci", scilimits=(-3, 4), useMathText=True)
 
