@@ -20,6 +20,7 @@ import pytest
 import scipy.linalg
 
 import twrctl
+from twrctl.cli import contract
 
 PLANT_FILE = Path(__file__).parent / "plants" / "pivot_pendulum.py"
 ROOT = Path(twrctl.__file__).resolve().parents[1]  # the twrctl this test imports
@@ -52,7 +53,9 @@ def _run(cwd: Path, *args: str, plants: str | None = str(PLANT_FILE)):
 def _json(cwd: Path, *args: str) -> dict:
     r = _run(cwd, *args, "--json")
     assert r.returncode == 0, r.stderr
-    return json.loads(r.stdout.strip().splitlines()[-1])
+    doc = json.loads(r.stdout.strip().splitlines()[-1])
+    contract.validate(doc)  # the plant's own units name its keys (peak_u_N_m), documented
+    return doc
 
 
 @pytest.fixture(scope="module")

@@ -23,7 +23,7 @@ from __future__ import annotations
 import re
 from typing import Any, Literal, Optional, Union
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .jsondoc import SCHEMA_VERSION, document, dumps, emit  # noqa: F401 - the writers
 
@@ -63,7 +63,24 @@ Outcome = Literal["stabilised", "not settled", "diverged", "controller failure",
 
 # ------------------------------------------------------------------ simulate
 
+#: the peaks of a registered plant whose units the built-in keys do not name
+#: (``peak_u_N_m`` for a torque): allowed in ``simulate`` by this pattern
+PLANT_PEAK = re.compile(r"^peak_(position|u_cmd|u)_[A-Za-z][A-Za-z0-9_]*$")
+
+
 class Simulate(Head):
+    model_config = ConfigDict(extra="allow")  # only keys of PLANT_PEAK (checked below)
+
+    @model_validator(mode="after")
+    def _plant_peaks(self) -> "Simulate":
+        for k, v in (self.model_extra or {}).items():
+            if not PLANT_PEAK.match(k):
+                raise ValueError(f"{k}: unknown key (a plant's peaks are "
+                                 "peak_position_<unit>, peak_u_<unit>, peak_u_cmd_<unit>)")
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))):
+                raise ValueError(f"{k}: expected a number, got {type(v).__name__}")
+        return self
+
     command: Literal["simulate"]
     scenario: str = F(None, "scenario name")
     verdict: Outcome = F(None, "how the run ended")
