@@ -287,7 +287,7 @@ class EstimatorSpec(_Strict):
 
     Qk: Matrix = [1, 1, 1, 1]
     Rk: Matrix = [0.2, 0.2, 0.2, 0.2]
-    replace: list[Literal["wheel_angle", "wheel_rate", "pitch", "pitch_rate"]] = ["pitch"]
+    replace: list[str] = ["pitch"]  # measured states of the plant (checked against it)
     linearise_at: Literal["true", "estimate"] = "true"  # thesis: at the true state
     model: Literal["plant", "design"] = "plant"  # thesis: the plant's (real) parameters
     # thesis: Pk from lqr(A4, C', Qk, Rk) as the thesis code does (it reproduces the
@@ -449,6 +449,11 @@ class Scenario(_Strict):
                                  f"{self.plant.system} (measured: "
                                  f"{', '.join(names[:plant.measured])})")
         if self.estimator is not None:
+            for k, name in enumerate(self.estimator.replace):
+                if name not in names[:plant.measured]:
+                    raise ValueError(f"estimator.replace[{k}]: {brief(name)} is not a measured "
+                                     f"state of the {self.plant.system} (measured: "
+                                     f"{', '.join(names[:plant.measured])})")
             _square("estimator.Qk", self.estimator.Qk, plant.measured, psd=True)
             _square("estimator.Rk", self.estimator.Rk, plant.measured, pd=True)
         sw = self.sweep

@@ -223,6 +223,12 @@ def _check(p: Plant) -> None:
         raise ValueError(f"plant {p.name!r}: the integral state must follow the measured ones")
     if p.default_form not in p.forms:
         raise ValueError(f"plant {p.name!r}: default form {p.default_form!r} not in its forms")
+    if SOFT in p.capabilities and (p.n_states != 5 or p.soft_state is None):
+        raise ValueError(f"plant {p.name!r}: the soft constraint (models/soft.py) augments "
+                         "a 5-state plant and needs its soft_state")
+    if ITERATION in p.capabilities and p.name != "cartpole":
+        raise ValueError(f"plant {p.name!r}: the iteration scheme (sim/iteration.py) is "
+                         "written for the cart-pole's model only")
     if p.default_preset not in p.presets:
         raise ValueError(f"plant {p.name!r}: default preset {p.default_preset!r} unknown")
 
