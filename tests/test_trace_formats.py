@@ -13,7 +13,7 @@ import xarray as xr
 import yaml
 from typer.testing import CliRunner
 
-from twrctl.analysis import plots
+from twrctl.report.traces import traces_figure
 from twrctl.cli.main import app
 from twrctl.io.scenario import load, resolved_dict
 from twrctl.io.trace import read_trace, write_trace
@@ -133,7 +133,7 @@ def test_old_traces_still_read_plot_and_export(traces, tmp_path):
     for key in ("time", "x", "u", "u_cmd", "K", "measured", "estimated"):
         np.testing.assert_array_equal(new[key], back[key])
     assert back["scenario"] == new["scenario"]
-    fig = plots.traces_figure([old, traces["lqg"]])
+    fig = traces_figure([old, traces["lqg"]])
     assert len(fig.get_axes()[1].get_lines()) == 2
     r = runner.invoke(app, ["controllability-map", str(THESIS / "twr-ev3-lqg.yaml"),
                             "--overlay", str(old), "--x3", "-90:90:10", "--x4=-1e5:1e5:5n",
@@ -185,3 +185,19 @@ def test_export_a_map_to_mat(tmp_path):
         np.testing.assert_array_equal(mat["rank"], h5["rank"][()])
         np.testing.assert_array_equal(mat["grid"]["x3"], h5["grid/x3"][()])
     assert mat["grid"]["units"]["x4"] == "deg/s" and mat["attrs"]["kind"] == "ctrb"
+
+
+def test_h5_kind_tells_a_trace_from_other_hdf5_and_from_text(traces, tmp_path):
+    from twrctl.io.h5kind import H5KindError, expect_kind, h5_kind
+
+    assert h5_kind(traces["lqg"]) == "trace"
+    other = tmp_path / "other.h5"
+    with h5py.File(other, "w") as f:
+        f["time"] = np.arange(3.0)  # HDF5, but no plant: not a twrctl file
+    assert h5_kind(other) is None
+    with pytest.raises(H5KindError, match="neither a trace .* nor a map"):
+        expect_kind(other, ("trace", "map"))
+    text = tmp_path / "text.h5"
+    text.write_text("name: not hdf5\n")
+    with pytest.raises(H5KindError, match="not an HDF5 file"):
+        h5_kind(text)

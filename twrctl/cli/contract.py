@@ -25,6 +25,7 @@ from typing import Any, Literal, Optional, Union
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from ..sim.result import Verdict
 from .jsondoc import SCHEMA_VERSION, document, dumps, emit  # noqa: F401 - the writers
 
 #: unit -> the suffix a key in that unit ends with
@@ -57,8 +58,8 @@ class Head(_Doc):
     command: str = F(None, "the twrctl command that wrote the document")
 
 
-Outcome = Literal["stabilised", "not settled", "diverged", "controller failure",
-                  "estimator failure"]
+#: every :class:`~twrctl.sim.result.Verdict`, as the text the documents carry
+Outcome = Literal[tuple(v.value for v in Verdict)]
 
 
 # ------------------------------------------------------------------ simulate
@@ -214,7 +215,7 @@ class Lut(Head):
     command: Literal["lut"]
     scenario: str = F(None, "scenario name")
     output: str = F(None, "table file")
-    format: Literal["csv", "tidy", "json", "bin", "c", "mat"] = F(None, "its format")
+    format: Literal["csv", "tidy", "json", "bin", "c", "mat", "h5"] = F(None, "its format")
     shape: list[int] = F(DIMENSIONLESS, "[pitches, rates, gains]")
     gains: list[str] = F(None, "gain names (K1..K4 [K5], or P31..P34)")
     gain_units: dict[str, str] = F(None, "SI unit of each gain")

@@ -33,7 +33,7 @@ def choices(name: str, *values: str) -> type[enum.Enum]:
 
 Executor = choices("Executor", "local", "dask")
 MapStates = choices("MapStates", "4", "5", "6")  # TWR map: without x5, thesis, soft
-LutFormat = choices("LutFormat", "csv", "tidy", "json", "bin", "c", "mat")
+LutFormat = choices("LutFormat", "csv", "tidy", "json", "bin", "c", "mat", "h5")
 LutWhat = choices("LutWhat", "gains", "ekf-row")
 Dtype = choices("Dtype", "float64", "float32")
 
@@ -67,7 +67,7 @@ def alias(new_value, old_value, old: str, new: str):
 
 def check_figure(path: Path | None, option: str = "--figure") -> Path | None:
     """Refuse a picture path whose suffix names no format, before any work."""
-    from ..analysis.plots import FigureFormatError, figure_format
+    from ..report.figures import FigureFormatError, figure_format
     from .main import UserError
 
     if path is not None:

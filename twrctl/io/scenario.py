@@ -70,19 +70,18 @@ PositiveDeg = Annotated[Degrees, POSITIVE]
 PositiveRate = Annotated[DegPerSec, POSITIVE]
 
 
-_Strict = StrictModel
 
 
 # ------------------------------------------------------------------ sections
 
-class ParamsSpec(_Strict):
+class ParamsSpec(StrictModel):
     """A preset plus overrides of any of its fields (SI units)."""
 
     model_config = ConfigDict(extra="allow")
     preset: str = "ev3"
 
 
-class MotorSpec(_Strict):
+class MotorSpec(StrictModel):
     model_config = ConfigDict(extra="allow")
     preset: str | None = "ev3-large"
 
@@ -103,7 +102,7 @@ def plant_of(system: str) -> registry.Plant:
         raise ValueError(str(exc)) from None
 
 
-class PlantSpec(_Strict):
+class PlantSpec(StrictModel):
     system: str
     params: Annotated[ParamsSpec, BeforeValidator(_as_preset)] = None  # type: ignore
     motor: Annotated[MotorSpec, BeforeValidator(_as_preset)] = None  # type: ignore
@@ -198,14 +197,14 @@ def _check_fields(section: str, values: dict, allowed: list[str],
             raise ValueError(f"{section}.{k}: must be > 0 (non-physical), got {brief(v)}")
 
 
-class DesignSpec(_Strict):
+class DesignSpec(StrictModel):
     """The model the controller is designed on, when it differs from the plant."""
 
     params: Annotated[ParamsSpec, BeforeValidator(_as_preset)] | None = None
     motor: Annotated[MotorSpec, BeforeValidator(_as_preset)] | None = None
 
 
-class ModelSpec(_Strict):
+class ModelSpec(StrictModel):
     form: str = "A"  # one of the plant's forms (checked against it)
     switch_angle: Degrees = 10.0  # Model AB: Model A inside |pitch| <= this
 
@@ -220,7 +219,7 @@ class ModelSpec(_Strict):
 Matrix = Union[list[float], list[list[float]]]
 
 
-class ControllerSpec(_Strict):
+class ControllerSpec(StrictModel):
     kind: Literal[tuple(KINDS)]  # type: ignore[valid-type]  # models/kinds.py
     Q: Matrix
     R: Matrix
@@ -233,7 +232,7 @@ class ControllerSpec(_Strict):
     iteration: IterationSpec | None = None  # options of kind: iteration
 
 
-class IterationSpec(_Strict):
+class IterationSpec(StrictModel):
     """Iteration scheme options (thesis 6.3)."""
 
     iterations: int = 40
@@ -248,7 +247,7 @@ class IterationSpec(_Strict):
         return v
 
 
-class SaturationSpec(_Strict):
+class SaturationSpec(StrictModel):
     kind: Literal["none", "hard", "soft"] = "none"
     vmax: float | None = Field(default=None, description="V (TWR) or N (cart-pole)")
     # soft constraint (eq. 6.7-6.18): phi(x6) = Vmax sin(pi x6 / 2 Vmax) or clamp(x6);
@@ -265,7 +264,7 @@ class SaturationSpec(_Strict):
         return v
 
 
-class NoiseSpec(_Strict):
+class NoiseSpec(StrictModel):
     kind: Literal["uniform", "gaussian"] = "uniform"
     # half-width (uniform) or standard deviation (gaussian), deg or deg/s
     spread: Annotated[float, non_negative("(a spread cannot be negative)")]
@@ -273,7 +272,7 @@ class NoiseSpec(_Strict):
     seed: int = 0
 
 
-class SensorSpec(_Strict):
+class SensorSpec(StrictModel):
     """An error on what the controller sees of one state (angles in deg, rates deg/s)."""
 
     state: str = "pitch"  # a measured state of the plant (models/registry.py names)
@@ -282,7 +281,7 @@ class SensorSpec(_Strict):
     noise: NoiseSpec | None = None
 
 
-class EstimatorSpec(_Strict):
+class EstimatorSpec(StrictModel):
     """Kalman filter / EKF on the 4 physical states, C = I4 (eq. 5.11-5.16, 6.19-6.24)."""
 
     Qk: Matrix = [1, 1, 1, 1]
@@ -295,7 +294,7 @@ class EstimatorSpec(_Strict):
     riccati: Literal["thesis", "dual"] = "thesis"
 
 
-class InitialSpec(_Strict):
+class InitialSpec(StrictModel):
     pitch: Degrees
     pitch_rate: DegPerSec = 0.0
     wheel: Union[Literal["pitch"], Degrees] = "pitch"  # TWR: x1(0) = x3(0) (thesis)
@@ -309,7 +308,7 @@ class InitialSpec(_Strict):
         return v
 
 
-class ConventionsSpec(_Strict):
+class ConventionsSpec(StrictModel):
     gain_lag: bool = True
     thesis_integral: bool = True
     clamp_pitch: bool = True
@@ -328,7 +327,7 @@ def _conventions(v: Any) -> Any:
     return v
 
 
-class SimulationSpec(_Strict):
+class SimulationSpec(StrictModel):
     dt: Positive = 1e-4
     duration: Positive = 10.0
     integrator: Literal["euler", "rk4"] = "euler"
@@ -336,7 +335,7 @@ class SimulationSpec(_Strict):
     record_every: Count = 1
 
 
-class CriterionSpec(_Strict):
+class CriterionSpec(StrictModel):
     window: Positive = 1.0
     pitch_tol: PositiveDeg = 0.5
     rate_tol: PositiveRate = 5.0
@@ -345,14 +344,14 @@ class CriterionSpec(_Strict):
     x6_bound: Positive | None = None
 
 
-class SweepSpec(_Strict):
+class SweepSpec(StrictModel):
     lo: Degrees = 0.0
     hi: Degrees = 90.0
     tol: Degrees = 0.1
     coarse_step: Degrees = 10.0
 
 
-class ReferenceSpec(_Strict):
+class ReferenceSpec(StrictModel):
     """What the thesis reports for this case (used by tests and studies)."""
 
     max_angle_deg: float | None = None
@@ -368,7 +367,7 @@ class ReferenceSpec(_Strict):
         return self
 
 
-class Scenario(_Strict):
+class Scenario(StrictModel):
     name: str
     description: str = ""
     plant: PlantSpec

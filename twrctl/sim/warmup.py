@@ -23,7 +23,6 @@ import numpy as np
 from numba import typeof
 
 from ..control import care as care_mod
-from ..models import registry
 from ..models.kinds import LAWS
 from . import codes as C
 from .kernel import Spec, kernel
@@ -105,8 +104,8 @@ def _uses_engine(problem: Problem) -> bool:
 
 def spec_of(problem: Problem) -> Spec:
     """The kernel a problem runs on (as :func:`~.engine.simulate` configures it)."""
-    return Spec(registry.code(problem.system), C.CTRL[problem.controller], bool(problem.is_soft),
-                C.EST[problem.estimator.kind])
+    from .engine import config
+    return Spec.of(config(problem))
 
 
 def plan(problems: list[Problem]) -> list[Job]:
