@@ -16,11 +16,8 @@ def saturation_text(scenario: dict) -> str:
     sat = scenario.get("saturation") or {}
     if sat.get("kind", "none") == "none":
         return "no input constraint"
-    from ..models import registry
-    try:
-        unit = registry.get(scenario.get("plant", {}).get("system")).input_unit
-    except (KeyError, registry.PlantError):
-        unit = ""
+    from ..io.plants import input_unit
+    unit = input_unit(scenario.get("plant", {}).get("system"))
     vmax = sat.get("vmax")
     return f"{sat['kind']} {vmax:g} {unit}" if vmax is not None else f"{sat['kind']} (motor's limit)"
 

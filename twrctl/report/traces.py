@@ -11,8 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..models import registry
-from ..models.kinds import KINDS, fixed_gain
+from ..io.plants import figure_facts, is_fixed_gain
 from .figures import new_figure, save_figure, suptitle
 
 #: points per line in trace plots (min/max decimation keeps every peak)
@@ -51,7 +50,7 @@ def _initial_pitch(tr: dict) -> float | None:
 
 def _is_linear(tr: dict) -> bool:
     kind = ((tr.get("scenario") or {}).get("controller") or {}).get("kind", "")
-    return kind in KINDS and fixed_gain(kind)
+    return is_fixed_gain(kind)
 
 
 def decimate(t: np.ndarray, y: np.ndarray, max_points: int = MAX_POINTS):
@@ -78,7 +77,7 @@ def decimate(t: np.ndarray, y: np.ndarray, max_points: int = MAX_POINTS):
 def _panels(system: str):
     """(title, unit, column or key, scale) of the panels, in the thesis's order for its
     plants (the plant registry's trace panels)."""
-    return registry.get(system).trace_panels()
+    return figure_facts(system).panels
 
 
 def plot_traces(paths_or_traces, out_png, labels=None, title: str | None = None) -> Path:
@@ -112,9 +111,9 @@ def traces_figure(paths_or_traces, labels=None, title: str | None = None):
                       f"{lab}, x3(0) = {_initial_pitch(tr):g} deg"
                       for lab, tr in zip(labels, traces)]
     labels = list(labels)
-    pl = registry.get(system)
-    n6 = pl.n_states + 1  # the soft constraint's input state x6
-    has_x6 = pl.has(registry.SOFT) and any(tr["x"].shape[1] >= n6 for tr in traces)
+    facts = figure_facts(system)
+    n6 = None if facts.x6 is None else facts.x6 + 1  # columns with the input state x6
+    has_x6 = n6 is not None and any(tr["x"].shape[1] >= n6 for tr in traces)
     fig = new_figure(16, 9.5 if has_x6 else 7.5)
     if has_x6:
         gs = fig.add_gridspec(3, 3, height_ratios=[1, 1, 0.8])
@@ -160,7 +159,7 @@ def traces_figure(paths_or_traces, labels=None, title: str | None = None):
     chars = max(16, int(fig.get_figwidth() * 72 / (0.6 * 9) / ncol) - 8)
     fig.legend(handles, [textwrap.fill(lab, chars) for lab in labels],
                loc="outside lower center", ncol=ncol, fontsize=9, frameon=False)
-    plant = pl.title
+    plant = facts.title
     if same:
         plant += f" from an initial pitch of {pitches.pop():g} deg"
     suptitle(fig, title or plant + (f", {len(traces)} traces" if len(traces) > 1 else ""),
