@@ -116,6 +116,9 @@ def test_the_controllability_map_has_full_rank_everywhere(scenario):
                 "--observability", "--outputs", "2", "--x3", "-90:90:19n",
                 "--x4", "-100:100:5n", "--no-figure")
     assert obs["classes"]["full"] == 19 * 5
+    r = _run(scenario.parent, "controllability-map", str(scenario), "--states", "5",
+             "--no-figure", "-o", "x.h5")  # the plant offers 2 states only
+    assert r.returncode == 2 and "the pivot maps have 2 states, got 5" in r.stderr
 
 
 def test_the_table_holds_the_care_gains_of_the_sdc_form(scenario):

@@ -13,7 +13,7 @@ from rich.table import Table
 
 from .jsondoc import emit
 from .app import ForceOpt, SetOpt, UserError, app, console, guarded, load_scenario
-from .options import (FigureOpt, GridOpt, HiddenAlias, MapStates, alias, check_figure,
+from .options import (FigureOpt, GridOpt, HiddenAlias, alias, check_figure,
                       progress, quiet)
 
 
@@ -128,10 +128,11 @@ def controllability_map(
     outputs: Optional[str] = typer.Option(None, "--outputs", metavar="I,J",
                                           help="Measured states for --observability, e.g. "
                                                "1,4 (wheel encoder and gyro)."),
-    states: Optional[MapStates] = typer.Option(None, "--states",
-                                         help="TWR system: 5 (thesis), 4 (without x5) or 6 "
+    states: Optional[int] = typer.Option(None, "--states",
+                                         help="States of the system mapped, one the plant "
+                                              "offers: TWR 5 (thesis), 4 (without x5) or 6 "
                                               "(soft constraint; the default when "
-                                              "saturation.kind is soft)."),
+                                              "saturation.kind is soft); cart-pole 4."),
     rtol: Optional[float] = typer.Option(None, "--rtol",
                                          help="Relative rank tolerance (default MATLAB's "
                                               "max(size) * eps(sigma_max))."),
@@ -168,15 +169,14 @@ def controllability_map(
         raise UserError("--overlay and --simulate: give one trajectory, not both")
     if rtol is not None and not 0 < rtol < 1:
         raise UserError(f"--rtol: must be in (0, 1), got {rtol:g}")
-    states = None if states is None else int(MapStates(states).value)
-    if x6 is not None and states is None:
-        states = 6
     sc = load_scenario(scenario, sets)
     if simulate:
         from ..io.limits import check_run
 
         check_run(resolved_dict(sc), record=True, force=force, source=str(scenario))
     problem = problem_from_scenario(sc, source=str(scenario))
+    if x6 is not None and states is None:  # x6: the soft constraint's augmented system
+        states = problem.plant.n_states + 1
     kind = "obsv" if observability else "ctrb"
     try:
         spec = cm.spec_from_problem(problem, kind=kind, n_states=states,

@@ -31,7 +31,6 @@ def choices(name: str, *values: str) -> type[enum.Enum]:
 
 
 Executor = choices("Executor", "local", "dask")
-MapStates = choices("MapStates", "4", "5", "6")  # TWR map: without x5, thesis, soft
 LutFormat = choices("LutFormat", "csv", "tidy", "json", "bin", "c", "mat", "h5")
 LutWhat = choices("LutWhat", "gains", "ekf-row")
 Dtype = choices("Dtype", "float64", "float32")
