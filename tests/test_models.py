@@ -164,3 +164,20 @@ def test_a_plant_whose_indices_do_not_fit_is_refused():
         registry.register(_replace(pl, name="broken", integral=1))
     with pytest.raises(KeyError, match="unknown plant 'broken'"):
         registry.get("broken")
+
+
+def test_every_controller_kind_runs_a_law_the_loop_knows():
+    """The table of kinds is the one place a kind is defined: its law exists, a law that
+    runs in the compiled loop has the loop's code, and what it needs is a capability."""
+    from twrctl.models.kinds import KINDS, LAWS, law_of
+    from twrctl.sim import codes
+
+    caps = {registry.SOFT, registry.ESTIMATOR, registry.ITERATION, registry.SDC_GAIN,
+            registry.EV3}
+    assert {n for n, law in LAWS.items() if law.engine} == set(codes.CTRL)
+    for name, kind in KINDS.items():
+        assert kind.law in LAWS and kind.needs <= caps, name
+        assert law_of(name, "sdc") in LAWS
+    assert law_of("lqr", "sdc") == "lqr-sdc-b" and law_of("freezing", "sdc") == "freezing"
+    assert [LAWS[k].table for k in ("lqr", "lqr-sdc-b", "freezing", "iteration")] == [
+        "fixed", "sdc-b", "freezing", None]
