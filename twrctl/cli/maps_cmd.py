@@ -31,9 +31,10 @@ def parse_outputs(text: str | None) -> tuple[int, ...] | None:
 
 
 def _trajectory_from_trace(path: Path, sc) -> tuple:
-    from ..io.tracecheck import check_trace_matches, read_trace_file
+    from ..io.trace import read_trace
+    from ..io.tracecheck import check_trace_matches
 
-    tr = read_trace_file(path)
+    tr = read_trace(path)
     check_trace_matches(tr, sc, path)
     label = (tr.get("scenario") or {}).get("name") or path.stem
     return tr["time"], tr["x"], label
@@ -58,7 +59,8 @@ def _axes(spec, x3, x4, x6):
     for ax in axes:
         text, units = given[ax.name]
         try:
-            out.append(cm.parse_axis(text, ax.name, units) if text is not None else ax)
+            out.append(cm.parse_axis(text, ax.name, units, f"--{ax.name}") if text is not None
+                       else ax)
         except ValueError as exc:
             raise UserError(str(exc)) from None
     return out
@@ -178,9 +180,14 @@ def controllability_map(
     if x6 is not None and states is None:  # x6: the soft constraint's augmented system
         states = problem.plant.n_states + 1
     kind = "obsv" if observability else "ctrb"
+    if outputs is not None and not observability:
+        raise UserError("--outputs: applies to --observability maps only")
     try:
         spec = cm.spec_from_problem(problem, kind=kind, n_states=states,
                                     outputs=parse_outputs(outputs), rtol=rtol)
+    except cm.MapSpecError as exc:  # the library names its parameter; the user, a flag
+        flag = {"n_states": "--states", "outputs": "--outputs"}.get(exc.parameter)
+        raise UserError(f"{flag}: {exc.message}" if flag else str(exc)) from None
     except ValueError as exc:
         raise UserError(str(exc)) from None
     axes = _axes(spec, x3, x4, x6)

@@ -19,95 +19,10 @@ from ..models import soft as _soft
 from ..models import kinds, registry
 from . import codes as C
 from .kernel import (Config, Model, Record, Request, Requests, Spec, State, Trackers, kernel,
-                     workspace)
+                     new_metrics, workspace)
 from .problem import Problem
+from .metrics import metrics_dict
 from .result import Judgement, SimResult, Verdict, judge
-
-
-def metric_keys(system: str = "twr", soft: bool = False) -> dict[str, str]:
-    """The unit-suffixed names of the peaks whose unit depends on the plant:
-    ``position`` (wheel angle in rad, or cart position in m; None for a plant without
-    one), ``u`` (applied input, V or N) and ``u_cmd`` (commanded input; with the soft
-    constraint the command is w = dx6/dt in V/s)."""
-    pl = registry.get(system)
-    u = _suffix(pl.input_unit)
-    pos = None if pl.position is None else "peak_position_" + _suffix(pl.states[pl.position].unit)
-    return {"position": pos, "u": f"peak_u_{u}",
-            "u_cmd": "peak_u_cmd_" + (f"{u}_s" if soft else u)}
-
-
-def _suffix(unit: str) -> str:
-    return unit.replace("/", "_").replace(" ", "_")
-
-
-def metric_names() -> list[str]:
-    """Every key a simulation's ``metrics`` can have, over all plants."""
-    keys = ["peak_pitch_deg", "peak_pitch_rate_deg_s", "settling_time_s",
-            "final_window_peak_pitch_deg", "final_window_peak_rate_deg_s", "steps_run",
-            "peak_x6_V", "controller_ticks", "iterations", "convergence"]
-    for system in registry.names():
-        for soft in ((False, True) if registry.get(system).has(registry.SOFT) else (False,)):
-            keys += [k for k in metric_keys(system, soft).values() if k and k not in keys]
-    return keys
-
-
-def metric_units(name: str) -> str:
-    """The unit a metric's name ends with (``peak_u_cmd_V_s`` -> ``V/s``)."""
-    for suffix, unit in (("_deg_s", "deg/s"), ("_V_s", "V/s"), ("_deg", "deg"),
-                         ("_rad", "rad"), ("_V", "V"), ("_N", "N"), ("_m", "m"),
-                         ("_s", "s")):
-        if name.endswith(suffix):
-            return unit
-    return "1"
-
-
-def _metrics_dict(met: np.ndarray, dt: float, p: Problem | None = None) -> dict:
-    last = int(met[C.MET_LAST_UNSETTLED])
-    names = metric_keys(p.system if p else "twr", bool(p and p.is_soft))
-    out = {
-        "peak_pitch_deg": math.degrees(met[C.MET_PEAK_PITCH]),
-        "peak_pitch_rate_deg_s": math.degrees(met[C.MET_PEAK_RATE]),
-        names["position"]: float(met[C.MET_PEAK_POS]),
-        names["u_cmd"]: float(met[C.MET_PEAK_UCMD]),
-        names["u"]: float(met[C.MET_PEAK_UAPP]),
-        "settling_time_s": (last + 1) * dt if last >= 0 else 0.0,
-        "final_window_peak_pitch_deg": math.degrees(met[C.MET_WIN_PITCH]),
-        "final_window_peak_rate_deg_s": math.degrees(met[C.MET_WIN_RATE]),
-        "steps_run": int(met[C.MET_LAST_STEP]),
-    }
-    out.pop(None, None)  # a plant without a position
-    return out
-
-
-def _metrics_from_trace(p: Problem, t, x, u_cmd, u):
-    """Metrics and verdict of a full-rate trajectory computed outside the kernel."""
-    crit = p.criterion
-    fin = np.all(np.isfinite(x), axis=1)
-    xs = x[fin]
-    pt, rt = math.radians(crit.pitch_tol_deg), math.radians(crit.rate_tol_deg_s)
-    pl = p.plant
-    pi, ri = pl.pitch, pl.rate
-    unsettled = np.nonzero((np.abs(xs[:, pi]) >= pt) | (np.abs(xs[:, ri]) >= rt))[0]
-    win = t[fin] >= p.duration - crit.window - 1e-12
-    names = metric_keys(p.system, p.is_soft)
-    metrics = {
-        "peak_pitch_deg": math.degrees(np.abs(xs[:, pi]).max()),
-        "peak_pitch_rate_deg_s": math.degrees(np.abs(xs[:, ri]).max()),
-        names["position"]: float(np.abs(xs[:, pl.position or 0]).max()),
-        names["u_cmd"]: float(np.nanmax(np.abs(u_cmd))),
-        names["u"]: float(np.nanmax(np.abs(u))),
-        "settling_time_s": float((unsettled[-1] + 1) * p.dt) if len(unsettled) else 0.0,
-        "final_window_peak_pitch_deg": math.degrees(np.abs(xs[win, pi]).max()) if win.any()
-        else float("nan"),
-        "final_window_peak_rate_deg_s": math.degrees(np.abs(xs[win, ri]).max()) if win.any()
-        else float("nan"),
-        "steps_run": int(fin.sum()) - 1,
-    }
-    metrics.pop(None, None)
-    window = ((np.abs(xs[win, 2]).max(), np.abs(xs[win, 3]).max()) if win.any() and fin.all()
-              else (math.nan, math.nan))
-    return metrics, judge(C.ST_DONE, metrics, crit, time_s=p.duration, duration_s=p.duration,
-                          window_rad=window)
 
 
 def measurement_errors(problem: Problem) -> np.ndarray:
@@ -281,8 +196,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
                 Plin=np.ascontiguousarray(p.P_lin, float), Q=Q, Rinv=np.linalg.inv(R),
                 Kf_fix=Kf_fix, Wk=np.ascontiguousarray(Qk, float),
                 Vinv=np.linalg.inv(Rk), fbmask=fbmask, merr=merr)
-    met = np.zeros(C.N_METRICS)
-    met[C.MET_LAST_UNSETTLED] = -1
+    met = new_metrics()
     # the tracker and request each "needs the robust solver" status names, and what fails
     needs = {C.ST_NEED_CARE: (trks.ctrl, req.ctrl, "controller", Verdict.CONTROLLER_FAILURE),
              C.ST_NEED_K5: (trks.k5, req.k5, "K5-helper", Verdict.CONTROLLER_FAILURE),
@@ -336,7 +250,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
             continue
         break
 
-    metrics = _metrics_dict(met, p.dt, p)
+    metrics = metrics_dict(met, p.dt, p)
     if verdict is None:
         why = ""
         if status == C.ST_DIVERGED:
@@ -347,7 +261,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
             else:
                 why = f"a state of the robot left the bound {crit.bound:g} or became non-finite"
         verdict = judge(status, metrics, crit, time_s=i * p.dt, duration_s=p.duration,
-                        window_rad=(met[C.MET_WIN_PITCH], met[C.MET_WIN_RATE]), reason=why,
+                        window_rad=(met[0]["win_pitch"], met[0]["win_rate"]), reason=why,
                         state=x.tolist() if status == C.ST_DIVERGED else None)
     n_done = min(n_rec, i // cfg.rec_every + 1) if record else 0
     stats = {}
@@ -361,7 +275,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
                            f"({ext.digits} digits, from t = {ext.first * p.dt:.4g} s), "
                            f"largest cond(P) {ext.max_cond:.2g}")
     if p.is_soft:
-        metrics["peak_x6_V"] = float(max(met[C.MET_PEAK_X6], abs(x[5])))
+        metrics["peak_x6_V"] = float(max(met[0]["peak_x6"], abs(x[5])))
     res = SimResult(p, rec.t[:n_done], rec.X[:n_done], rec.Uc[:n_done], rec.Ua[:n_done],
                     rec.K[:n_done], verdict, metrics, stats)
     if p.is_soft:

@@ -48,8 +48,8 @@ from ..tables.lookups import lookup_bilinear, lookup_nearest
 from ..tables.source import TableHandle
 from ..tables.table import LookupTable
 from . import codes as C
-from .engine import _metrics_dict
-from .kernel import _update_metrics, plant_sdc, step_plant
+from .metrics import metrics_dict
+from .kernel import update_metrics, new_metrics, plant_sdc, step_plant
 from .problem import Problem
 from .result import Judgement, SimResult, Verdict, judge
 
@@ -187,7 +187,7 @@ class Loop(NamedTuple):
     u_cmd: np.ndarray
     u_hold: np.ndarray
     u_next: np.ndarray
-    trk: tuple  # the CARE tracker (care.new_tracker)
+    trk: care_mod.Tracker  # the CARE tracker (care.new_tracker)
     Abuf: np.ndarray  # the model handed to the driver's robust solver
     Bbuf: np.ndarray
 
@@ -282,7 +282,7 @@ def run_sampled(pl, g, rb, lp, rec, jd, i0):
                 rec.Ua[r, :] = u_hold
                 rec.K[r, :, :] = K
                 rec.Y[r, :] = xm[:4]
-        _update_metrics(jd.metrics, i, x, u_cmd, u_hold, jd.i_win, jd.pitch_tol, jd.rate_tol)
+        update_metrics(jd.metrics, i, x, u_cmd, u_hold, jd.i_win, jd.pitch_tol, jd.rate_tol)
         if jd.stop_early and i >= jd.i_win and (abs(x[2]) >= jd.pitch_tol
                                                 or abs(x[3]) >= jd.rate_tol):
             return i, C.ST_UNSETTLED
@@ -296,7 +296,7 @@ def run_sampled(pl, g, rb, lp, rec, jd, i0):
                 ok = False
             x[j] = v
         if not ok:
-            jd.metrics[C.MET_DIVERGED_STEP] = i + 1
+            jd.metrics[0].diverged_step = i + 1
             return i + 1, C.ST_DIVERGED
     return n_steps, C.ST_DONE
 
@@ -434,8 +434,7 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec,
     Q = np.ascontiguousarray(p.Q, dtype=float)
     trk = care_mod.new_tracker(n, Q)
     Abuf, Bbuf = np.zeros((n, n)), np.zeros((n, m))
-    met = np.zeros(C.N_METRICS)
-    met[C.MET_LAST_UNSETTLED] = -1
+    met = new_metrics()
     i_win = int(math.ceil((p.duration - crit.window) / p.dt - 1e-9))
     Rinv = np.linalg.inv(np.atleast_2d(p.R))
     pitch_tol, rate_tol = math.radians(crit.pitch_tol_deg), math.radians(crit.rate_tol_deg_s)
@@ -477,10 +476,10 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec,
             cst[CS_KREADY] = 1.0
             continue
         break
-    metrics = _metrics_dict(met, p.dt, p)
+    metrics = metrics_dict(met, p.dt, p)
     metrics["controller_ticks"] = int(cst[CS_NTICK])
     verdict = verdict or judge(status, metrics, crit, time_s=i * p.dt, duration_s=p.duration,
-                               window_rad=(met[C.MET_WIN_PITCH], met[C.MET_WIN_RATE]))
+                               window_rad=(met[0]["win_pitch"], met[0]["win_rate"]))
     n_done = min(n_rec, i // rec_k + 1) if record else 0
     st = care_mod.stats(trk)
     stats = {"care_calls": st["calls"], "care_robust_solves": st["robust_solves"]}
