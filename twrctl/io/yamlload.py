@@ -178,6 +178,8 @@ def read_text(path: str | Path, what: str = "file") -> str:
     :data:`MAX_FILE_BYTES`."""
     p = Path(path)
     src = str(p)
+    if "\x00" in src:  # the OS refuses such a name (ValueError, not OSError)
+        raise YamlError(f"{src!r}: not a usable path for a {what} (it contains a NUL byte)")
     try:
         st = check_input(p, what)
     except TargetError as exc:

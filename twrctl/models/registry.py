@@ -314,6 +314,8 @@ def get(name: str) -> Plant:
     """The plant registered as ``name``; KeyError naming the known ones (PlantError when a
     module named by ``TWRCTL_PLANTS`` cannot be imported)."""
     _builtins()
+    if not isinstance(name, str):
+        raise KeyError(f"a plant is named by a string, got {type(name).__name__}")
     if name in _PLANTS:  # (a built-in plant needs no plugin)
         return _PLANTS[name]
     load_plugins()
