@@ -107,7 +107,8 @@ def _trace_groups(raw) -> tuple[dict[str, list[_Var]], dict[str, tuple[list[str]
         arr = getattr(raw, attr, None)
         if arr is not None:
             groups[group] = [_Var(name, ("time",), arr[:, j], units, f"{desc}, {what}")
-                             for j, (name, units, desc) in enumerate(state_table(system)[:4])]
+                             for j, (name, units, desc) in enumerate(state_table(system))
+                             if j < arr.shape[1]]  # the measured states
     groups["inputs"] = [
         _Var("commanded", ("time", cmd_dim), u_cmd, cu, "controller output before saturation"),
         _Var("applied", ("time", "input"), u, iu, "input applied to the plant")]

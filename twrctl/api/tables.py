@@ -168,14 +168,13 @@ def build_table(scenario, *, set: Overrides = None, x3=None, x4=None, k5: bool =
     """
     from ..io.limits import MAX_TABLE_CELLS, check_cells
     from ..sim.setup import problem_from_scenario, table_of
-    from ..tables.build import THESIS_X3, THESIS_X4
     from ..tables.table import LutError, parse_axis
 
     if k5 and what != "gains":
         raise LutError("k5: applies to what='gains'")
     sc, source = resolve_scenario(scenario, set)
     impl = sc.implementation
-    g3, g4 = impl.grid.as_tuples() if impl is not None else (THESIS_X3, THESIS_X4)
+    g3, g4 = impl.grid.as_tuples() if impl is not None else sc.plant.registered.table_grid
     with input_errors():
         g3 = parse_axis(grid_text(x3), "x3") if x3 is not None else g3
         g4 = parse_axis(grid_text(x4), "x4") if x4 is not None else g4

@@ -79,14 +79,13 @@ def lut(
             raise UserError(str(exc)) from None
     fmt = fmt or "json"
     from ..io.limits import MAX_TABLE_CELLS, check_cells
-    from ..tables.build import THESIS_X3, THESIS_X4
     from ..io.targets import check_output
 
     suffix = formats.EXTENSIONS[fmt]
     out = check_output(output or Path("results") / f"{scenario.stem}.lut.{suffix}")
     sc = load_scenario(scenario, sets)
     impl = sc.implementation
-    g3, g4 = impl.grid.as_tuples() if impl is not None else (THESIS_X3, THESIS_X4)
+    g3, g4 = impl.grid.as_tuples() if impl is not None else sc.plant.registered.table_grid
     g3, g4 = axis_option(x3, "x3", g3), axis_option(x4, "x4", g4)
     check_cells([round((g[1] - g[0]) / g[2]) + 1 for g in (g3, g4)], "--x3 x --x4",
                 MAX_TABLE_CELLS, force=force)

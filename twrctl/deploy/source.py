@@ -57,6 +57,7 @@ def from_scenario(path: Path, sets: list[str], x3=None, x4=None) -> Source:
     """The table of a scenario: the one its simulation uses (built, or read from the file
     ``implementation.table`` names, beside the scenario), on the ``--x3``/``--x4`` grid."""
     from ..io.scenario import load
+    from ..models.registry import EV3
     from ..sim.setup import problem_from_scenario
     from ..tables.build import THESIS_X3, THESIS_X4, table_from_problem
     from ..tables.source import TableHandle
@@ -64,7 +65,7 @@ def from_scenario(path: Path, sets: list[str], x3=None, x4=None) -> Source:
 
     sc = load(path, sets)
     src = str(path)
-    if sc.plant.system != "twr":
+    if not sc.plant.registered.has(EV3):
         raise DeployError(f"{src}: plant.system: the scenario is a {sc.plant.system}; the EV3 "
                           "robot is a two-wheeled robot (twr)")
     motor = sc.plant.motor.preset if sc.plant.motor is not None else None

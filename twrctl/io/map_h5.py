@@ -23,6 +23,21 @@ CLASS_NAMES = ("full", "numerical", "structural", "exact", "undefined")
 #: what each mapped state is called on a figure and in the grid's descriptions
 AXIS_LABELS = {"x3": "x3 pitch", "x4": "x4 pitch rate", "x6": "x6 soft-constraint state"}
 
+
+def axis_label(system: str | None, name: str) -> str:
+    """What a map axis is for a plant: the axes x3 / x4 are its pitch and rate states
+    (the plant registry; "x3 pitch" for the TWR and the cart-pole), x6 the soft
+    constraint's state."""
+    from ..models import registry
+    try:
+        pl = registry.get(system)
+    except (KeyError, registry.PlantError):
+        return AXIS_LABELS.get(name, name)
+    k = {"x3": pl.pitch, "x4": pl.rate}.get(name)
+    if k is None:
+        return AXIS_LABELS.get(name, name)
+    return f"x{k + 1} {pl.states[k].name.replace('_', ' ')}"
+
 FIELD_UNITS = {"rank": "1", "rank_exact": "1", "rank_structural": "1", "sigma_ratio": "1",
                "sigma_max": "state units of the test matrix", "tolerance": "as sigma_max",
                "cls": "class code"}
@@ -67,7 +82,7 @@ def write_map(path, attrs: dict, grid: list[tuple[str, np.ndarray, str, str]],
         for name, values, units, text in grid:
             ds = g.create_dataset(name, data=values)
             ds.attrs["units"] = units
-            ds.attrs["description"] = AXIS_LABELS.get(name, name) + f" ({text})"
+            ds.attrs["description"] = axis_label(attrs.get("system"), name) + f" ({text})"
             ds.make_scale(name)  # xarray (h5netcdf): the fields' coordinates
             h5[name] = ds  # a hard link beside the fields, no copy
             scales.append(ds)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io.map_h5 import AXIS_LABELS, CLASS_NAMES
+from ..io.map_h5 import CLASS_NAMES, axis_label
 from .figures import footnote, legend_below, new_figure, save_figure, suptitle
 
 #: longest axis drawn cell by cell; finer maps are shown by blocks (worst cell wins)
@@ -76,8 +76,8 @@ def _log_ratio(r: np.ndarray) -> np.ndarray:
         return np.log10(np.where(r > 0, r, 1e-300))
 
 
-def _label(ax) -> str:
-    return f"{AXIS_LABELS.get(ax.name, ax.name)} [{ax.units}]"
+def _label(ax, system: str | None = None) -> str:
+    return f"{axis_label(system, ax.name)} [{ax.units}]"
 
 
 def _panel(fig, axp, xa, ya, field2d: np.ndarray, kind: str,
@@ -118,8 +118,8 @@ def _panel(fig, axp, xa, ya, field2d: np.ndarray, kind: str,
                          label=CLASS_NAMES[i]) for i in present]
         legend_below(axp, handles=handles, title="rank loss", title_fontsize=8,
                      ncol=len(handles))
-    axp.set_xlabel(_label(xa))
-    axp.set_ylabel(_label(ya))
+    axp.set_xlabel(_label(xa, spec.system))
+    axp.set_ylabel(_label(ya, spec.system))
     axp.set_title(title, fontsize=10)
     axp.ticklabel_format(axis="both", style="sci", scilimits=(-3, 4), useMathText=True)
 

@@ -16,7 +16,7 @@ import numpy as np
 from ..control import care as care_mod
 from ..control import care_ext
 from ..models import soft as _soft
-from ..models import twr
+from ..models import kinds, registry
 from . import codes as C
 from .kernel import (Config, Model, Record, Request, Requests, Spec, State, Trackers, kernel,
                      new_metrics, workspace)
@@ -28,7 +28,7 @@ from .result import Judgement, SimResult, Verdict, judge
 def measurement_errors(problem: Problem) -> np.ndarray:
     """Additive errors on the 4 measured states at every step (sensor models)."""
     n = problem.n_steps + 1
-    err = np.zeros((n, 4))
+    err = np.zeros((n, problem.plant.measured))
     t = np.arange(n) * problem.dt
     for s in problem.sensors:
         col = err[:, s.state]
@@ -103,18 +103,20 @@ class _Extended:
 
 def config(p: Problem, *, record: bool = True, stop_early: bool = False) -> Config:
     """The kernel's :class:`~.kernel.Config` of a problem (SI units: angles in rad)."""
-    is_twr = p.system == "twr"
+    pl = p.plant
+    has_int = pl.integral is not None  # the thesis's integral conventions apply
     conv = p.conventions
     est = p.estimator
     crit = p.criterion
     n_steps = p.n_steps
     return Config(
-        plant=C.PLANT_TWR if is_twr else C.PLANT_CARTPOLE, ctrl=C.CTRL[p.controller],
+        plant=registry.code(p.system), ctrl=C.CTRL[p.controller],
         soft=bool(p.is_soft), est=C.EST[est.kind],
-        form=int(twr.FORMS.get(p.form, 0) if is_twr else 0),
+        form=int(pl.forms.get(p.form, 0)),
         sat=C.SAT_HARD if p.saturation == "hard" else C.SAT_NONE,
         integ=C.INTEG_EULER if p.integrator == "euler" else C.INTEG_RK4,
-        gain_lag=bool(conv.gain_lag and is_twr), thesis_int=bool(conv.thesis_integral and is_twr),
+        gain_lag=bool(conv.gain_lag and has_int),
+        thesis_int=bool(conv.thesis_integral and has_int),
         clamp=bool(conv.clamp_pitch), gain_at_true=bool(p.gain_at_true_state),
         robust_only=p.solver == "scipy", stop_early=bool(stop_early),
         phi_var=_soft.PHI_CLAMP if p.soft.phi == "clamp" else _soft.PHI_SINE,
@@ -140,33 +142,36 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
         if isinstance(table, Exception):
             raise table
         return simulate_sampled(p, impl, table, record=record, stop_early=stop_early)
-    if p.controller == "iteration":
+    if not kinds.LAWS[p.controller].engine:  # the iteration scheme runs its own loop
         from .iteration import simulate_iteration
         return simulate_iteration(p, record=record, stop_early=stop_early)
     nx, mc, mp = p.n_states, p.n_inputs, p.n_plant_inputs
+    pl = p.plant
+    nv = pl.measured  # the states measured and fed back
     n_steps = p.n_steps
     crit = p.criterion
     rec_every = max(1, int(p.record_every))
     n_rec = (n_steps // rec_every + 1) if record else 0
     rec = Record(t=np.zeros(n_rec), X=np.zeros((n_rec, nx)), Uc=np.zeros((n_rec, mc)),
                  Ua=np.zeros((n_rec, mp)), K=np.zeros((n_rec, mc, nx)),
-                 Xh=np.zeros((n_rec, 4)), Y=np.zeros((n_rec, 4)), C=np.full(n_rec, np.nan))
-    is_twr = p.system == "twr"
+                 Xh=np.zeros((n_rec, nv)), Y=np.zeros((n_rec, nv)), C=np.full(n_rec, np.nan))
     est = p.estimator
     cfg = config(p, record=record, stop_early=stop_early)
 
     x = np.zeros(nx)
     x[:len(p.x0)] = p.x0
     merr = measurement_errors(p)
-    v = x[:4] + merr[0]
-    xhat = x[:4].copy()
-    fbmask = np.zeros(4, dtype=np.int64)
+    v = x[:nv] + merr[0]
+    xhat = x[:nv].copy()
+    fbmask = np.zeros(nv, dtype=np.int64)
     if est.kind != "none":
         fbmask[list(est.replace)] = 1
         v[fbmask == 1] = xhat[fbmask == 1]
-    state = State(x=x, cs=np.zeros(3), Klag=np.zeros((mc, nx)), v=v, xhat=xhat, dxh=np.zeros(4))
+    state = State(x=x, cs=np.zeros(3), Klag=np.zeros((mc, nx)), v=v, xhat=xhat, dxh=np.zeros(nv))
     Q = np.ascontiguousarray(p.Q, dtype=float)
     R = np.atleast_2d(p.R)
+    has_est = est.kind != "none"  # (a filter's weights are 4x4; the loop's are nv x nv)
+    Qk = est.Qk if has_est else np.eye(nv)
     nk = 6 if p.is_soft else len(p.x0)
     # steps the tracker cannot certify and double precision does not resolve are solved
     # in extended precision (the soft constraint's CARE: cond(P) far beyond 1e16)
@@ -177,19 +182,20 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     trks = Trackers(ctrl=care_mod.new_tracker(nk, Q=None if p.is_soft else Q,
                                               rescue=not p.is_soft),
                     k5=care_mod.new_tracker(6, rescue=False),
-                    kalman=care_mod.new_tracker(4, Q=est.Qk))
+                    kalman=care_mod.new_tracker(nv, Q=Qk))
     mreq = 1 if p.is_soft else R.shape[0]
+    Rk = est.Rk if has_est else np.eye(nv)
     Ra = [[float(p.soft.Ra)]]
     req = Requests(ctrl=_request(nk, mreq, Ra if p.is_soft else R), k5=_request(6, 1, Ra),
-                   kalman=_request(4, 4, est.Rk))
-    Kf_fix = np.zeros((4, 4)) if est.Kf is None else np.ascontiguousarray(est.Kf, float)
+                   kalman=_request(nv, nv, Rk))
+    Kf_fix = np.zeros((nv, nv)) if est.Kf is None else np.ascontiguousarray(est.Kf, float)
     mod = Model(cp=p.plant_const, cd=p.design_const,
                 ce=p.plant_const if est.model_const is None else est.model_const,
-                Kfix=(np.ascontiguousarray(p.K, float) if p.controller == "lqr"
+                Kfix=(np.ascontiguousarray(p.K, float) if kinds.LAWS[p.controller].fixed_gain
                       else np.zeros((mc, nk))),
                 Plin=np.ascontiguousarray(p.P_lin, float), Q=Q, Rinv=np.linalg.inv(R),
-                Kf_fix=Kf_fix, Wk=np.ascontiguousarray(est.Qk, float),
-                Vinv=np.linalg.inv(est.Rk), fbmask=fbmask, merr=merr)
+                Kf_fix=Kf_fix, Wk=np.ascontiguousarray(Qk, float),
+                Vinv=np.linalg.inv(Rk), fbmask=fbmask, merr=merr)
     met = new_metrics()
     # the tracker and request each "needs the robust solver" status names, and what fails
     needs = {C.ST_NEED_CARE: (trks.ctrl, req.ctrl, "controller", Verdict.CONTROLLER_FAILURE),
@@ -197,7 +203,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
              C.ST_NEED_KALMAN: (trks.kalman, req.kalman, "Kalman-filter",
                                 Verdict.ESTIMATOR_FAILURE)}
 
-    ws = workspace(nx, 5 if is_twr else 4, mp, mc, Kf_fix)
+    ws = workspace(nx, pl.n_states, mp, mc, Kf_fix, nv)
     run = kernel(Spec.of(cfg))  # the loop compiled for this plant / controller / estimator
     robust_only = cfg.robust_only
     ext = _Extended()

@@ -7,19 +7,27 @@ import math
 
 import numpy as np
 
+from ..models import registry
 from . import codes as C
 from .problem import Problem
 from .result import judge
 
 
 def metric_keys(system: str = "twr", soft: bool = False) -> dict[str, str]:
-    """The unit-suffixed names of the peaks whose unit depends on the plant:
-    ``position`` (wheel angle in rad, or cart position in m), ``u`` (applied input,
-    V or N) and ``u_cmd`` (commanded input; with the soft constraint the command is
-    w = dx6/dt in V/s)."""
-    u = "V" if system == "twr" else "N"
-    return {"position": "peak_position_" + ("rad" if system == "twr" else "m"),
-            "u": f"peak_u_{u}", "u_cmd": "peak_u_cmd_" + ("V_s" if soft else u)}
+    """The unit-suffixed names of the peaks whose unit depends on the plant (its
+    registry entry): ``position`` (wheel angle in rad, or cart position in m; None for a
+    plant without one), ``u`` (applied input, V or N) and ``u_cmd`` (commanded input;
+    with the soft constraint the command is w = dx6/dt in V/s)."""
+    pl = registry.get(system)
+    u = _suffix(pl.input_unit)
+    pos = (None if pl.position is None
+           else "peak_position_" + _suffix(pl.states[pl.position].unit))
+    return {"position": pos, "u": f"peak_u_{u}",
+            "u_cmd": "peak_u_cmd_" + (f"{u}_s" if soft else u)}
+
+
+def _suffix(unit: str) -> str:
+    return unit.replace("/", "_").replace(" ", "_")
 
 
 def metric_names() -> list[str]:
@@ -27,8 +35,9 @@ def metric_names() -> list[str]:
     keys = ["peak_pitch_deg", "peak_pitch_rate_deg_s", "settling_time_s",
             "final_window_peak_pitch_deg", "final_window_peak_rate_deg_s", "steps_run",
             "peak_x6_V", "controller_ticks", "iterations", "convergence"]
-    for system, soft in (("twr", False), ("twr", True), ("cartpole", False)):
-        keys += [k for k in metric_keys(system, soft).values() if k not in keys]
+    for system in registry.names():
+        for soft in ((False, True) if registry.get(system).has(registry.SOFT) else (False,)):
+            keys += [k for k in metric_keys(system, soft).values() if k and k not in keys]
     return keys
 
 
@@ -48,7 +57,7 @@ def metrics_dict(met: np.ndarray, dt: float, p: Problem | None = None) -> dict:
     m = met[0]
     last = int(m["last_unsettled"])
     names = metric_keys(p.system if p else "twr", bool(p and p.is_soft))
-    return {
+    out = {
         "peak_pitch_deg": math.degrees(m["peak_pitch"]),
         "peak_pitch_rate_deg_s": math.degrees(m["peak_rate"]),
         names["position"]: float(m["peak_pos"]),
@@ -59,6 +68,8 @@ def metrics_dict(met: np.ndarray, dt: float, p: Problem | None = None) -> dict:
         "final_window_peak_rate_deg_s": math.degrees(m["win_rate"]),
         "steps_run": int(m["last_step"]),
     }
+    out.pop(None, None)  # a plant without a position
+    return out
 
 
 def metrics_from_trace(p: Problem, t, x, u_cmd, u):
@@ -67,23 +78,26 @@ def metrics_from_trace(p: Problem, t, x, u_cmd, u):
     fin = np.all(np.isfinite(x), axis=1)
     xs = x[fin]
     pt, rt = math.radians(crit.pitch_tol_deg), math.radians(crit.rate_tol_deg_s)
-    unsettled = np.nonzero((np.abs(xs[:, 2]) >= pt) | (np.abs(xs[:, 3]) >= rt))[0]
+    pl = p.plant
+    pi, ri = pl.pitch, pl.rate
+    unsettled = np.nonzero((np.abs(xs[:, pi]) >= pt) | (np.abs(xs[:, ri]) >= rt))[0]
     win = t[fin] >= p.duration - crit.window - 1e-12
     names = metric_keys(p.system, p.is_soft)
     metrics = {
-        "peak_pitch_deg": math.degrees(np.abs(xs[:, 2]).max()),
-        "peak_pitch_rate_deg_s": math.degrees(np.abs(xs[:, 3]).max()),
-        names["position"]: float(np.abs(xs[:, 0]).max()),
+        "peak_pitch_deg": math.degrees(np.abs(xs[:, pi]).max()),
+        "peak_pitch_rate_deg_s": math.degrees(np.abs(xs[:, ri]).max()),
+        names["position"]: float(np.abs(xs[:, pl.position or 0]).max()),
         names["u_cmd"]: float(np.nanmax(np.abs(u_cmd))),
         names["u"]: float(np.nanmax(np.abs(u))),
         "settling_time_s": float((unsettled[-1] + 1) * p.dt) if len(unsettled) else 0.0,
-        "final_window_peak_pitch_deg": math.degrees(np.abs(xs[win, 2]).max()) if win.any()
+        "final_window_peak_pitch_deg": math.degrees(np.abs(xs[win, pi]).max()) if win.any()
         else float("nan"),
-        "final_window_peak_rate_deg_s": math.degrees(np.abs(xs[win, 3]).max()) if win.any()
+        "final_window_peak_rate_deg_s": math.degrees(np.abs(xs[win, ri]).max()) if win.any()
         else float("nan"),
         "steps_run": int(fin.sum()) - 1,
     }
-    window = ((np.abs(xs[win, 2]).max(), np.abs(xs[win, 3]).max()) if win.any() and fin.all()
+    metrics.pop(None, None)
+    window = ((np.abs(xs[win, pi]).max(), np.abs(xs[win, ri]).max()) if win.any() and fin.all()
               else (math.nan, math.nan))
     return metrics, judge(C.ST_DONE, metrics, crit, time_s=p.duration, duration_s=p.duration,
                           window_rad=window)

@@ -41,6 +41,8 @@ from ..io.implementation import ImplementationSpec
 from ..io.paths import beside
 from ..io.scenario import ScenarioError
 from ..io.timing import TimingProfile, TimingProfileError, load_profile
+from ..models import registry
+from ..models.kinds import LAWS
 from ..tables.design import linear_gain
 from ..tables.lookups import lookup_bilinear, lookup_nearest
 from ..tables.source import TableHandle
@@ -144,7 +146,7 @@ class Gains(NamedTuple):
     mode: int  # MODE_FIXED | MODE_TABLE | MODE_EXACT | MODE_EXACT_DISCRETE
     Kfix: np.ndarray  # (m, n) fixed gain
     cd: np.ndarray  # design model constants
-    form: int  # twr.FORMS code
+    form: int  # the plant's model form code (Plant.forms)
     switch: float  # Model AB switch [rad]
     Q: np.ndarray
     Rinv: np.ndarray
@@ -376,7 +378,7 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec,
     p = problem
     if isinstance(table, TableHandle):
         table = table.get()
-    if p.system != "twr":
+    if not p.plant.has(registry.EV3):
         raise ScenarioError("the implementation mode models the EV3 robot's sensors and "
                             "motors: it needs plant.system twr", field="implementation")
     unsupported = [what for what, on in (
@@ -387,9 +389,9 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec,
     if unsupported:
         raise ScenarioError(f"the implementation mode does not model {unsupported[0]} yet",
                             field="implementation")
-    if p.controller == "lqr" and table is None:
+    if LAWS[p.controller].fixed_gain and table is None:
         mode = MODE_FIXED
-    elif p.controller.startswith("freezing") or table is not None:
+    elif LAWS[p.controller].sdre or table is not None:
         mode = MODE_TABLE if table is not None else MODE_EXACT
         if mode == MODE_EXACT and p.design == "discrete":
             mode = MODE_EXACT_DISCRETE
@@ -412,7 +414,6 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec,
         k5 = table.K5 if table.K5 is not None else float(linear_gain(p)[0, 4])
     else:
         tab, lo3, st3, lo4, st4, k5 = np.zeros((1, 1, 4)), 0.0, 1.0, 0.0, 1.0, 0.0
-    from ..models import twr
     q = impl.quantisation
     profile = timing_profile(impl)
     if profile is not None and not profile.period_check(impl.period).runs:
@@ -441,7 +442,7 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec,
                   C.INTEG_EULER if p.integrator == "euler" else C.INTEG_RK4,
                   bool(p.conventions.thesis_integral), bool(p.conventions.clamp_pitch),
                   float(crit.bound))
-    gains = Gains(mode, np.ascontiguousarray(p.K, float), p.design_const, twr.FORMS[p.form],
+    gains = Gains(mode, np.ascontiguousarray(p.K, float), p.design_const, p.plant.forms[p.form],
                   math.radians(p.switch_deg), Q, Rinv, float(p.care_tol), 8, tab, float(lo3),
                   float(st3 or 1.0), float(lo4), float(st4 or 1.0), impl.lookup == "bilinear",
                   float(k5))

@@ -32,12 +32,12 @@ from numba import njit
 from ..control import care as care_mod
 from ..control import discrete
 from .design import (Design, check_one_row, design_sha256, gain_kind, linear_gain,
-                     model_module)
-from .table import (CARTPOLE_UNITS, GAIN_UNITS, LookupTable, LutError, check_axis,
+                     plant_of)
+from ..models import registry
+from .table import (GAIN_UNITS, LookupTable, LutError, check_axis,
                     default_meta, grid_axis)
 
-THESIS_X3 = (-20.0, 20.0, 1.0)  # deg (appendix A.6.14)
-THESIS_X4 = (-130.0, 130.0, 5.0)  # deg/s
+THESIS_X3, THESIS_X4 = registry.get("twr").table_grid  # deg, deg/s (appendix A.6.14)
 EKF_QK = np.eye(4)  # Noise_W (A.6.15)
 EKF_RK = 0.2 * np.eye(4)  # Noise_V
 WHATS = ("gains", "ekf-row")
@@ -201,9 +201,9 @@ def solve_grid_discrete(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarr
 
 
 def _models(problem: Design, x3_deg: np.ndarray, x4_deg_s: np.ndarray):
-    mod = model_module(problem)
     X3, X4 = np.meshgrid(np.radians(x3_deg), np.radians(x4_deg_s), indexing="ij")
-    return mod.sdc_grid(X3, X4, problem.design_const, problem.form, problem.switch_deg)
+    return plant_of(problem).sdc_grid(X3, X4, problem.design_const, problem.form,
+                                      problem.switch_deg)
 
 
 def exact_values(problem: Design, x3_deg: np.ndarray, x4_deg_s: np.ndarray,
@@ -215,10 +215,11 @@ def exact_values(problem: Design, x3_deg: np.ndarray, x4_deg_s: np.ndarray,
     A, B = _models(problem, np.asarray(x3_deg, float), np.asarray(x4_deg_s, float))
     n3, n4 = A.shape[:2]
     if what == "ekf-row":
-        if problem.system != "twr":
+        if not plant_of(problem).has(registry.ESTIMATOR):
             raise LutError("the EKF row (P31..P34) exists for the two-wheeled robot only")
-        A4 = A[..., :4, :4]
-        C = np.broadcast_to(np.eye(4), A4.shape)
+        nv = plant_of(problem).measured
+        A4 = A[..., :nv, :nv]
+        C = np.broadcast_to(np.eye(nv), A4.shape)
         P, failed = solve_grid(A4, C, EKF_QK, EKF_RK, form=problem.form)
         vals = P[:, :, 2, :]  # third row of Pk (A.6.15)
     else:
@@ -239,11 +240,15 @@ def exact_values(problem: Design, x3_deg: np.ndarray, x4_deg_s: np.ndarray,
     return vals, {divmod(c, n4): why for c, why in failed.items()}
 
 
-def table_from_problem(problem: Design, x3=THESIS_X3, x4=THESIS_X4, *,
+def table_from_problem(problem: Design, x3=None, x4=None, *,
                        include_k5: bool = False, what: str = "gains", name: str | None = None,
                        lookup: str = "nearest", period_s: float | None = None,
                        allow_failures: bool = False) -> LookupTable:
-    """Tabulate K1..K4 (or K1..K5, or P31..P34) of a problem over the grid."""
+    """Tabulate K1..K4 (or K1..K5, or P31..P34) of a problem over the grid (default: the
+    plant's :attr:`~twrctl.models.registry.Plant.table_grid`, the thesis's for the TWR)."""
+    plant = plant_of(problem)
+    x3 = plant.table_grid[0] if x3 is None else x3
+    x4 = plant.table_grid[1] if x4 is None else x4
     for ax, nm in ((x3, "x3"), (x4, "x4")):
         try:
             check_axis(*map(float, ax), nm)
@@ -253,15 +258,18 @@ def table_from_problem(problem: Design, x3=THESIS_X3, x4=THESIS_X4, *,
     if what == "gains":
         check_one_row(problem)
     vals, failed = exact_values(problem, x3g, x4g, what)
-    is_twr = problem.system == "twr"
+    has_int = plant.integral is not None  # the integral's gain: fixed (K5) or tabulated
     if what == "ekf-row":
         names = ["P31", "P32", "P33", "P34"]
         k5 = None
+        units = {n: GAIN_UNITS[n] for n in names}
     else:
-        ng = 5 if (is_twr and include_k5) else 4
+        ng = plant.measured + (1 if (has_int and include_k5) else 0)
         names = [f"K{k + 1}" for k in range(ng)]
         vals = vals[:, :, :ng]
-        k5 = float(linear_gain(problem)[0, 4]) if is_twr else None
+        k5 = float(linear_gain(problem)[0, plant.integral]) if has_int else None
+        extra = [f"K{plant.integral + 1}"] if has_int and not include_k5 else []
+        units = {n: plant.gain_unit(int(n[1:]) - 1) for n in names + extra}
     meta = default_meta(
         system=problem.system, controller=problem.controller, model=problem.form,
         switch_angle_deg=problem.switch_deg if problem.form == "AB" else None, scenario=name,
@@ -269,8 +277,7 @@ def table_from_problem(problem: Design, x3=THESIS_X3, x4=THESIS_X4, *,
         vmax=problem.vmax if math.isfinite(problem.vmax) else None, lookup=lookup,
         design=problem.design if what == "gains" else None,
         design_period_s=problem.design_period_s if problem.design == "discrete" else None,
-        what=what, units={n: (GAIN_UNITS if is_twr else CARTPOLE_UNITS)[n]
-                          for n in names + (["K5"] if k5 is not None else [])})
+        what=what, units=units)
     table = LookupTable(x3g, x4g, np.ascontiguousarray(vals), names, k5, meta)
     if failed and not allow_failures:
         fl = [CellFailure(float(x3g[i]), float(x4g[j]), why) for (i, j), why in

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import build
-from .design import Design, design_sha256
+from .design import Design, design_sha256, plant_of
 from .lookups import lookup
 from .table import LookupTable, LutError, grid_axis
 
@@ -61,7 +61,9 @@ def check_table(table: LookupTable, problem: Design, *, grid=None, what: str = "
         bad(f"the table is for system {sysname!r}, the scenario simulates {problem.system!r}",
             "system")
     ng = table.gains.shape[2]
-    want = (4, 5) if what == "gains" and problem.system == "twr" else (4,)
+    plant = plant_of(problem)
+    nv = plant.measured
+    want = (nv, nv + 1) if what == "gains" and plant.integral is not None else (nv,)
     if ng not in want:
         bad(f"the table has {ng} gains per cell ({', '.join(table.gain_names)}); this "
             f"controller needs {' or '.join(map(str, want))}", "gains")

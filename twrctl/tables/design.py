@@ -17,18 +17,19 @@ import numpy as np
 
 from ..control import care as care_mod
 from ..control import discrete
-from ..models import cartpole, twr
+from ..models import registry
+from ..models.kinds import LAWS
 from .table import LutError
 
 
 class Design(Protocol):
     """The fields of a design that decide a table's numbers (see the module doc)."""
 
-    system: str  # "twr" | "cartpole"
+    system: str  # a registered plant (models/registry.py): "twr", "cartpole", ...
     design_const: np.ndarray  # constants of the design model
     form: str  # model form (A, B, C, AB; SDC for the cart-pole)
     switch_deg: float  # Model AB switch angle [deg]
-    controller: str  # "lqr" | "lqr-sdc-b" | "freezing" | ...
+    controller: str  # the control law, a key of models/kinds.LAWS
     Q: np.ndarray
     R: np.ndarray
     P_lin: np.ndarray  # CARE solution of the linearised design model
@@ -37,15 +38,14 @@ class Design(Protocol):
     vmax: float  # hard saturation [V or N]
 
 
-def model_module(problem: Design):
-    """The plant module of a design (its linearisation and SDC forms)."""
-    return twr if problem.system == "twr" else cartpole
+def plant_of(problem: Design) -> registry.Plant:
+    """The registered plant of a design (its linearisation, SDC forms, states)."""
+    return registry.get(problem.system)
 
 
 def linear_gain(problem: Design) -> np.ndarray:
     """K of the linearised design model (the fixed LQR gain; its K5 is the table's K5)."""
-    mod = model_module(problem)
-    A0, B0 = mod.linearised(problem.design_const)
+    A0, B0 = plant_of(problem).linearised(problem.design_const)
     if problem.design == "discrete":  # dlqr on the zero-order hold at the period
         return discrete.same_rows(
             discrete.lqr_sampled(A0, B0, problem.Q, problem.R, problem.design_period_s)[0])
@@ -53,15 +53,13 @@ def linear_gain(problem: Design) -> np.ndarray:
 
 
 def gain_kind(problem: Design) -> str:
+    """What a table of the design's control law holds: fixed | sdc-b | freezing."""
     k = problem.controller
-    if k.startswith("freezing"):
-        return "freezing"
-    if k in ("lqr", "lqg"):
-        return "fixed"
-    if k == "lqr-sdc-b":
-        return "sdc-b"
-    raise LutError(f"controller kind {k!r} has no state-dependent gain to tabulate "
-                   "(lqr, lqg and freezing kinds do)")
+    law = LAWS.get(k)
+    if law is None or law.table is None:
+        raise LutError(f"controller kind {k!r} has no state-dependent gain to tabulate "
+                       "(lqr, lqg and freezing kinds do)")
+    return law.table
 
 
 def check_one_row(problem: Design) -> None:

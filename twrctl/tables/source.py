@@ -19,6 +19,7 @@ from ..io.paths import beside
 from ..io.scenario import ScenarioError
 from .build import table_from_problem
 from .check import check_table
+from ..models.kinds import LAWS
 from .design import Design
 from .formats import read
 from .table import LookupTable, LutError
@@ -35,7 +36,7 @@ def table_path(spec: str, source: str | None) -> Path:
 def needs_table(spec: str, controller: str) -> bool:
     """Does ``implementation.table: spec`` give this controller a table?"""
     spec = spec.strip()
-    return not (spec == "exact" or (spec == "build" and controller == "lqr"))
+    return not (spec == "exact" or (spec == "build" and LAWS[controller].fixed_gain))
 
 
 def resolve_table(problem: Design, spec: str, grid: Grid, *, lookup: str = "nearest",
