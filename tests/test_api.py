@@ -274,3 +274,45 @@ def test_docstring_examples_print_what_they_say(monkeypatch):
         for test in doctest.DocTestFinder().find(mod, globs={"twrctl": twrctl}):
             runner.run(test, out=out.append)
     assert runner.tries >= 15 and runner.failures == 0, "".join(out)
+
+
+# ------------------------------------------------------------------ a plant from tests/
+
+PIVOT = ROOT / "tests" / "plants" / "pivot_pendulum.py"
+PIVOT_SCENARIO = """\
+name: pivot pendulum
+plant: {system: pivot, params: {preset: default, m: 0.4, l: 0.35, b: 0.03}}
+controller: {kind: freezing, Q: [10, 1], R: [2]}
+saturation: {kind: hard, vmax: 0.5}
+initial: {pitch: 5}
+simulation: {dt: 0.001, duration: 5}
+"""
+
+
+def test_a_plant_defined_under_tests_runs_through_the_api(tmp_path, monkeypatch):
+    """The plant registry is all the API knows of a plant: names, units and grids come
+    from tests/plants/pivot_pendulum.py, and the numbers are the CLI's."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("twrctl_plant_pivot_pendulum", PIVOT)
+    monkeypatch.setitem(sys.modules, spec.name, importlib.util.module_from_spec(spec))
+    spec.loader.exec_module(sys.modules[spec.name])  # registers the plant "pivot"
+    sc = tmp_path / "pivot.yaml"
+    sc.write_text(PIVOT_SCENARIO)
+    monkeypatch.setenv("TWRCTL_PLANTS", str(PIVOT))  # for the CLI's processes
+    doc = cli("simulate", sc, "-o", tmp_path / "pivot.h5")
+    sim = twrctl.simulate(sc)
+    assert sim.states.names == ["angle", "rate"] and sim.states.units["angle"] == "rad"
+    assert sim.inputs.names == ["torque"] and sim.inputs.units["torque"] == "N m"
+    assert {k: doc[k] for k in sim.metrics} == sim.metrics
+    for group in ("states", "inputs", "gains"):
+        same_as_file(sim.to_xarray(group), open_h5(tmp_path / "pivot.h5", group))
+    assert sim.to_pandas().attrs["units"]["K_torque_rate"] == "N m/(rad/s)"
+    sweep = cli("sweep-angle", sc, "--coarse-step", 10, "-j", 1, "-o", tmp_path / "s.json")
+    assert twrctl.max_angle(sc, coarse_step=10, jobs=1).max_angle_deg == \
+        sweep["max_angle_deg"] is not None
+    m = twrctl.controllability_map(sc, x3="-90:90:19n", x4="-500:500:11n")
+    assert m.spec.n_states == 2 and (m.to_xarray()["rank"] == 2).all()
+    table = twrctl.build_table(sc, x3="-30:30:10", x4="-100:100:50")
+    assert table.gain_names == ["K1", "K2"] and table.units["K2"] == "N m/(rad/s)"
+    assert table.to_xarray().K1.attrs["units"] == "N m/rad"

@@ -136,15 +136,15 @@ class ControllabilityMap:
 
         from ..analysis import ctrb as cm
 
-        x = run.raw.x
+        x, plant = run.raw.x, run.problem.plant
         if not len(x):
             raise InputError("overlay: the run was not recorded (simulate(..., record=True))")
         label = f"{getattr(run.scenario, 'name', run.problem.system)}, " \
                 f"{run.problem.pitch_deg:g} deg ({run.verdict.outcome})"
         with input_errors():
-            stats = cm.overlay_stats(self.raw, run.time, np.degrees(x[:, 2]),
-                                     np.degrees(x[:, 3]), x[:, 5] if x.shape[1] >= 6 else None,
-                                     label=label)
+            x6 = x[:, plant.n_states] if x.shape[1] > plant.n_states else None
+            stats = cm.overlay_stats(self.raw, run.time, np.degrees(x[:, plant.pitch]),
+                                     np.degrees(x[:, plant.rate]), x6, label=label)
         return {k: v for k, v in stats.items() if k not in ("t", "coords", "deficient")}
 
     def save(self, path: PathLike) -> Path:
@@ -184,14 +184,16 @@ def controllability_map(scenario, *, set: Overrides = None, observability: bool 
         Scenario field overrides, as ``--set``.
     observability : bool, default False
         Map the observability matrix (C = I unless ``outputs``).
-    states : {None, 4, 5, 6}
-        The TWR system mapped: 5 (thesis), 4 (without x5) or 6 (soft
-        constraint; the default when ``saturation.kind`` is soft).
+    states : int, optional
+        The size of the system mapped, among those the plant offers (the TWR: 5
+        as the thesis, 4 without x5, or 6 with the soft constraint's x6, the
+        default when ``saturation.kind`` is soft).
     outputs : sequence of int, optional
         Measured states for observability, numbered like the thesis (1..n).
     x3, x4, x6 : str or (lo, hi, step), optional
         Grids in deg, deg/s and V: ``"LO:HI:STEP"``, ``"LO:HI:Nn"`` (N values)
-        or a tuple (lo, hi, step). Default: the thesis's ranges (401 x 401).
+        or a tuple (lo, hi, step). Default: the plant's map grid (for the
+        thesis's plants its ranges, 401 x 401).
     rtol : float, optional
         Relative rank tolerance in (0, 1) (default MATLAB's
         ``max(size) * eps(sigma_max)``).
@@ -226,17 +228,27 @@ def controllability_map(scenario, *, set: Overrides = None, observability: bool 
 
     if rtol is not None and not 0 < rtol < 1:
         raise InputError(f"rtol: must be in (0, 1), got {rtol:g}")
-    if x6 is not None and states is None:
-        states = 6
     problem, sc, source = resolve_problem(scenario, set)
-    with input_errors():
+    if x6 is not None and states is None:  # x6: the soft constraint's augmented system
+        states = problem.plant.n_states + 1
+    if outputs is not None:
+        if not observability:
+            raise InputError("outputs: applies to observability maps only "
+                             "(observability=True)")
+        outputs = tuple(int(i) - 1 for i in outputs)
+        if len(set(outputs)) != len(outputs):
+            raise InputError(f"outputs: a state is listed twice in {[i + 1 for i in outputs]}")
+    try:
         spec = cm.spec_from_problem(problem, kind="obsv" if observability else "ctrb",
-                                    n_states=states,
-                                    outputs=None if outputs is None else
-                                    tuple(int(i) - 1 for i in outputs), rtol=rtol)
+                                    n_states=states, outputs=outputs, rtol=rtol)
+    except cm.MapSpecError as exc:  # in this function's words
+        raise InputError(f"{ {'n_states': 'states'}.get(exc.parameter, exc.parameter)}: "
+                         f"{exc.message}") from None
+    with input_errors():
         given = {"x3": x3, "x4": x4, "x6": x6}
-        if x6 is not None and spec.n_states != 6:
-            raise InputError("x6: applies to the 6-state soft-constrained system (states=6)")
+        if x6 is not None and spec.dims != 3:
+            raise InputError(f"x6: applies to the soft-constrained system of "
+                             f"{problem.plant.n_states + 1} states")
         axes = [cm.parse_axis(grid_text(given[a.name]), a.name, a.units)
                 if given[a.name] is not None else a
                 for a in cm.default_axes(spec.system, spec.n_states, spec.kind)]

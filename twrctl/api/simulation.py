@@ -80,35 +80,36 @@ class _Var:
     extra: dict = field(default_factory=dict)
 
 
-def _trace_groups(raw) -> tuple[dict[str, list[_Var]], dict[str, tuple[list[str], str]]]:
+def _trace_groups(raw) -> tuple[dict[str, list[_Var]], dict[str, tuple[list, str]]]:
     """The groups of :func:`twrctl.io.trace.write_trace` (names, dims, units) as data, and
-    the label coordinates (dim -> (labels, description))."""
-    from ..io.trace import input_labels, input_units, state_table
-
-    system = raw.problem.system
-    table = state_table(system, raw.x.shape[1])
+    the label coordinates (dim -> (labels, description)); the names and units of the
+    states and inputs are the plant's (:mod:`twrctl.models.registry`)."""
+    plant = raw.problem.plant
+    states = plant.state_table(raw.x.shape[1])  # with the soft constraint's x6
     n_t = len(raw.t)
     u, u_cmd = (a if a.ndim == 2 else a.reshape(n_t, -1)
                 for a in (np.asarray(raw.u), np.asarray(raw.u_cmd)))
     m, m_cmd = u.shape[1], u_cmd.shape[1]
     soft = bool(getattr(raw.problem, "is_soft", False)) and m_cmd != m
-    iu = input_units(system)
-    cu = "V/s" if soft else iu
-    labels = {"input": (input_labels(system, m), "input of each column")}
+    iu = plant.input_unit
+    cu = "V/s" if soft else iu  # the soft constraint commands w = dx6/dt
+    inputs = [i.name for i in plant.inputs]
+    labels = {"input": (inputs if len(inputs) == m else [f"u{k + 1}" for k in range(m)],
+                        "input of each column")}
     cmd_dim = "input" if m_cmd == m else "command"
     if cmd_dim == "command":
         labels["command"] = (["w"] if soft else [f"c{k + 1}" for k in range(m_cmd)],
                              "controller output of each column")
     groups: dict[str, list[_Var]] = {
-        "states": [_Var(name, ("time",), raw.x[:, j], units, desc)
-                   for j, (name, units, desc) in enumerate(table)]}
+        "states": [_Var(st.name, ("time",), raw.x[:, j], st.unit, st.description)
+                   for j, st in enumerate(states)]}
     for attr, group, what in (("y", "measured", "as the controller saw it"),
                               ("xhat", "estimated", "estimated by the filter")):
         arr = getattr(raw, attr, None)
         if arr is not None:
-            groups[group] = [_Var(name, ("time",), arr[:, j], units, f"{desc}, {what}")
-                             for j, (name, units, desc) in enumerate(state_table(system))
-                             if j < arr.shape[1]]  # the measured states
+            groups[group] = [_Var(st.name, ("time",), arr[:, j], st.unit,
+                                  f"{st.description}, {what}")
+                             for j, st in enumerate(plant.states[:plant.measured])]
     groups["inputs"] = [
         _Var("commanded", ("time", cmd_dim), u_cmd, cu, "controller output before saturation"),
         _Var("applied", ("time", "input"), u, iu, "input applied to the plant")]
@@ -117,12 +118,11 @@ def _trace_groups(raw) -> tuple[dict[str, list[_Var]], dict[str, tuple[list[str]
     if row_dim == "command" and "command" not in labels:
         labels["command"] = ([f"c{k + 1}" for k in range(K.shape[1])],
                              "controller output of each row of K")
-    names = [n for n, _, _ in table]
-    labels["state"] = (names[:K.shape[-1]], "state of each column of K")
+    n_k = K.shape[-1]
+    labels["state"] = ([st.name for st in states[:n_k]], "state of each column")
     groups["gains"] = [_Var("K", ("time", row_dim, "state"), K, f"{cu} per state unit",
                             "feedback gain used at each sample, u = -K x",
-                            {"units_by_state": [f"{cu}/({un})" for _, un, _ in
-                                                table][:K.shape[-1]]})]
+                            {"units_by_state": [f"{cu}/({st.unit})" for st in states[:n_k]]})]
     if getattr(raw, "cond_P", None) is not None:
         groups["gains"].append(_Var("cond_P", ("time",), raw.cond_P, "1",
                                     "cond(P) of the soft constraint's CARE at each sample"))
@@ -132,7 +132,8 @@ def _trace_groups(raw) -> tuple[dict[str, list[_Var]], dict[str, tuple[list[str]
         conv = [np.nan if c is None else c for c in raw.metrics.get("convergence", [])]
         groups["iterations"] = [
             _Var("trajectories", ("iteration", "time" if its.shape[1] == n_t else "sample",
-                                  "state"), its, ", ".join(un for _, un, _ in table),
+                                  "state"), its, ", ".join(st.unit for st in
+                                                           states[:its.shape[2]]),
                  "every iterate of the iteration scheme at the recorded samples"),
             _Var("convergence", ("iteration",), np.asarray(conv, float), "mixed (max norm)",
                  "max over time and states of |x^k - x^(k-1)|")]

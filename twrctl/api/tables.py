@@ -136,7 +136,7 @@ def build_table(scenario, *, set: Overrides = None, x3=None, x4=None, k5: bool =
     x3, x4 : str or (lo, hi, step), optional
         Pitch [deg] and pitch-rate [deg/s] grids, ``"LO:HI:STEP"`` or
         ``"LO:HI:Nn"`` or a tuple (default: ``implementation.grid``, else the
-        thesis's -20:20:1 x -130:130:5).
+        plant's table grid: the thesis's -20:20:1 x -130:130:5 for the robot).
     k5 : bool, default False
         Also tabulate K5 (the thesis keeps it fixed at the linear design's).
     what : {"gains", "ekf-row"}
