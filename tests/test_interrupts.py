@@ -82,12 +82,22 @@ def test_sigkill_leftovers_are_removed_by_the_next_run(tmp_path):
         assert h5["time"].shape[0] == 15001
 
 
+def _children(pid: int) -> list[str]:
+    try:
+        return Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    except OSError:
+        return []
+
+
 def test_sigterm_during_a_parallel_sweep_keeps_the_verdicts(tmp_path):
     out = tmp_path / "s.json"
     p = spawn("sweep-angle", BASE, "-j", "2", "-o", out, "--set",
               "controller.solver=scipy", "--set", "simulation.duration=3")
     wait_for(lambda: handlers_installed(p.pid), what="start-up")
-    time.sleep(4.0)  # inside the sweep: the scipy path is slow
+    # inside the sweep: its pool's workers exist (start-up under load can take longer than
+    # any fixed sleep), then a moment into the runs (the scipy path is slow)
+    wait_for(lambda: _children(p.pid), timeout=300, what="the sweep's pool")
+    time.sleep(1.0)
     err = finish(p, signal.SIGTERM)
     assert "terminated (SIGTERM): these outputs were written completely" in err
     data = json.loads(out.read_text())
