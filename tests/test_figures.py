@@ -63,9 +63,14 @@ def test_unknown_suffix_is_refused_before_any_work(trace, tmp_path, name):
 # ------------------------------------------------------------------ layout checks
 
 def _texts_ok(fig) -> None:
-    """Titles at most two lines, inside the figure."""
+    """Titles at most two lines, inside the figure; every text (tick labels and their
+    offsets too) reads as plain text, as TeX parsing is off: no ``$\\mathdefault{..}$``."""
+    from matplotlib.text import Text
+
     fig.canvas.draw()
     r = fig.canvas.get_renderer()
+    for t in fig.findobj(Text):
+        assert "\\mathdefault" not in t.get_text() and "$" not in t.get_text(), t.get_text()
     box = fig.bbox
     titles = [t for t in (fig._suptitle, fig._supxlabel) if t is not None]
     titles += [a.title for a in fig.get_axes()]

@@ -121,7 +121,8 @@ def _panel(fig, axp, xa, ya, field2d: np.ndarray, kind: str,
     axp.set_xlabel(_label(xa, spec.system))
     axp.set_ylabel(_label(ya, spec.system))
     axp.set_title(title, fontsize=10)
-    axp.ticklabel_format(axis="both", style="sci", scilimits=(-3, 4), useMathText=True)
+    # plain tick text: figures draw with TeX parsing off (user text), so no mathtext here
+    axp.ticklabel_format(axis="both", style="sci", scilimits=(-3, 4), useMathText=False)
 
 
 def _draw_path(axp, xs, ys, deficient=None):

@@ -8,7 +8,7 @@ import numpy as np
 from .figures import legend_below, new_figure, save_figure, suptitle
 
 OUTCOME_COLOURS = {"stabilised": "#1a9850", "not settled": "#fdae61", "diverged": "#d73027",
-                   "controller failure": "#542788"}
+                   "controller failure": "#542788", "estimator failure": "#ff7f00"}
 
 
 def plot_sweep(sweep_result, out_png, title: str | None = None) -> Path:
