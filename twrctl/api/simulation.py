@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Iterable, Sequence
 
@@ -68,79 +68,7 @@ class GainTrace:
         return self.K[:, self.rows.index(row), self.states.index(state)]
 
 
-@dataclass
-class _Var:
-    """One signal of a trace group: what the HDF5 trace stores under ``group/name``."""
-
-    name: str
-    dims: tuple[str, ...]
-    data: np.ndarray
-    units: str
-    description: str
-    extra: dict = field(default_factory=dict)
-
-
-def _trace_groups(raw) -> tuple[dict[str, list[_Var]], dict[str, tuple[list, str]]]:
-    """The groups of :func:`twrctl.io.trace.write_trace` (names, dims, units) as data, and
-    the label coordinates (dim -> (labels, description)); the names and units of the
-    states and inputs are the plant's (:mod:`twrctl.models.registry`)."""
-    plant = raw.problem.plant
-    states = plant.state_table(raw.x.shape[1])  # with the soft constraint's x6
-    n_t = len(raw.t)
-    u, u_cmd = (a if a.ndim == 2 else a.reshape(n_t, -1)
-                for a in (np.asarray(raw.u), np.asarray(raw.u_cmd)))
-    m, m_cmd = u.shape[1], u_cmd.shape[1]
-    soft = bool(getattr(raw.problem, "is_soft", False)) and m_cmd != m
-    iu = plant.input_unit
-    cu = "V/s" if soft else iu  # the soft constraint commands w = dx6/dt
-    inputs = [i.name for i in plant.inputs]
-    labels = {"input": (inputs if len(inputs) == m else [f"u{k + 1}" for k in range(m)],
-                        "input of each column")}
-    cmd_dim = "input" if m_cmd == m else "command"
-    if cmd_dim == "command":
-        labels["command"] = (["w"] if soft else [f"c{k + 1}" for k in range(m_cmd)],
-                             "controller output of each column")
-    groups: dict[str, list[_Var]] = {
-        "states": [_Var(st.name, ("time",), raw.x[:, j], st.unit, st.description)
-                   for j, st in enumerate(states)]}
-    for attr, group, what in (("y", "measured", "as the controller saw it"),
-                              ("xhat", "estimated", "estimated by the filter")):
-        arr = getattr(raw, attr, None)
-        if arr is not None:
-            groups[group] = [_Var(st.name, ("time",), arr[:, j], st.unit,
-                                  f"{st.description}, {what}")
-                             for j, st in enumerate(plant.states[:plant.measured])]
-    groups["inputs"] = [
-        _Var("commanded", ("time", cmd_dim), u_cmd, cu, "controller output before saturation"),
-        _Var("applied", ("time", "input"), u, iu, "input applied to the plant")]
-    K = np.asarray(raw.K)
-    row_dim = "input" if K.shape[1] == m else "command"
-    if row_dim == "command" and "command" not in labels:
-        labels["command"] = ([f"c{k + 1}" for k in range(K.shape[1])],
-                             "controller output of each row of K")
-    n_k = K.shape[-1]
-    labels["state"] = ([st.name for st in states[:n_k]], "state of each column")
-    groups["gains"] = [_Var("K", ("time", row_dim, "state"), K, f"{cu} per state unit",
-                            "feedback gain used at each sample, u = -K x",
-                            {"units_by_state": [f"{cu}/({st.unit})" for st in states[:n_k]]})]
-    if getattr(raw, "cond_P", None) is not None:
-        groups["gains"].append(_Var("cond_P", ("time",), raw.cond_P, "1",
-                                    "cond(P) of the soft constraint's CARE at each sample"))
-    its = getattr(raw, "iterates", None)
-    if its is not None:
-        labels["iteration"] = (list(range(1, its.shape[0] + 1)), "iterate number k")
-        conv = [np.nan if c is None else c for c in raw.metrics.get("convergence", [])]
-        groups["iterations"] = [
-            _Var("trajectories", ("iteration", "time" if its.shape[1] == n_t else "sample",
-                                  "state"), its, ", ".join(st.unit for st in
-                                                           states[:its.shape[2]]),
-                 "every iterate of the iteration scheme at the recorded samples"),
-            _Var("convergence", ("iteration",), np.asarray(conv, float), "mixed (max norm)",
-                 "max over time and states of |x^k - x^(k-1)|")]
-    return groups, labels
-
-
-def _xr_dataset(xr, time, variables: Iterable[_Var], labels: dict, attrs: dict | None = None):
+def _xr_dataset(xr, time, variables: Iterable, labels: dict, attrs: dict | None = None):
     data_vars = {v.name: xr.Variable(v.dims, v.data, {"units": v.units,
                                                         "description": v.description,
                                                         **v.extra})
@@ -201,8 +129,11 @@ class Simulation:
         self.scenario = scenario
         self.source = source
         self.problem = raw.problem
-        groups, labels = _trace_groups(raw)
-        self._groups, self._labels = groups, labels
+        from ..io.trace import trace_layout
+
+        self._layout = trace_layout(raw)  # group -> (signals, label dims), as in the trace
+        groups = {g: vs for g, (vs, _) in self._layout.items()}
+        self._groups = groups
 
         def signals(group):
             vs = groups.get(group)
@@ -213,11 +144,11 @@ class Simulation:
         self.states = signals("states")
         self.measured = signals("measured")
         self.estimated = signals("estimated")
-        cmd, app = groups["inputs"]
+        (cmd, app), labels = self._layout["inputs"]
         self.commanded = Signals(labels[cmd.dims[1]][0], cmd.data,
                                  [cmd.units] * cmd.data.shape[1])
         self.inputs = Signals(labels["input"][0], app.data, [app.units] * app.data.shape[1])
-        K = groups["gains"][0]
+        (K, *_), labels = self._layout["gains"]
         self.gains = GainTrace(K.data, list(labels[K.dims[1]][0]), list(labels["state"][0]),
                                dict(zip(labels["state"][0], K.extra["units_by_state"])))
         self.metric_units = {k: metric_units(k) for k in raw.metrics}
@@ -289,14 +220,16 @@ class Simulation:
             if group not in self._groups:
                 raise KeyError(f"{group!r}: this run has the groups "
                                f"{', '.join(self._groups)}")
-            return _xr_dataset(xr, self.time, self._groups[group], self._labels, attrs)
-        merged = []
-        for g, vs in self._groups.items():
+            return _xr_dataset(xr, self.time, *self._layout[group], attrs)
+        merged, labels = [], {}
+        for g, (vs, labs) in self._layout.items():
             for v in vs:
                 if g in ("measured", "estimated"):
-                    v = _Var(f"{g}_{v.name}", v.dims, v.data, v.units, v.description)
+                    v = replace(v, name=f"{g}_{v.name}")
                 merged.append(v)
-        return _xr_dataset(xr, self.time, merged, self._labels, attrs)
+            for d, lab in labs.items():
+                labels.setdefault(d, lab)
+        return _xr_dataset(xr, self.time, merged, labels, attrs)
 
     def to_pandas(self, group: str | None = None, units_in_names: bool = False):
         """The run as a :class:`pandas.DataFrame` indexed by ``time`` [s].
@@ -345,7 +278,7 @@ class Simulation:
                 if v.data.ndim == 1:
                     cols[base], units[base] = v.data, v.units
                     continue
-                heads = [self._labels[d][0] for d in v.dims[1:]]
+                heads = [self._layout[g][1][d][0] for d in v.dims[1:]]
                 per = v.extra.get("units_by_state")
                 for idx in np.ndindex(*v.data.shape[1:]):
                     key = "_".join([base] + [str(h[i]) for h, i in zip(heads, idx)])

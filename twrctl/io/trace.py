@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import h5py
@@ -62,9 +63,96 @@ def input_labels(system: str, m: int) -> list[str]:
     return labels if len(labels) == m else [f"u{k + 1}" for k in range(m)]
 
 
+@dataclass
+class TraceVar:
+    """One signal of a trace group: the dataset ``group/name``, its dimensions (``time``,
+    a label dimension of the group, or ``sample`` for an axis without a scale), data,
+    ``units`` and ``description`` and any further attributes (``extra``)."""
+
+    name: str
+    dims: tuple[str, ...]
+    data: np.ndarray
+    units: str
+    description: str
+    extra: dict = field(default_factory=dict)
+
+
+def trace_layout(result) -> dict[str, tuple[list[TraceVar], dict[str, tuple[list, str]]]]:
+    """The groups of the trace of a :class:`~twrctl.sim.engine.SimResult` as data: group ->
+    (its signals, its label dimensions: dim -> (labels, description)). The one description
+    of the layout: :func:`write_trace` writes it, :class:`twrctl.api.Simulation` serves it."""
+    system = result.problem.system
+    plant = registry.get(system)
+    iu = plant.input_unit
+    table = state_table(system, result.x.shape[1])  # with the soft constraint's x6
+    n_t = len(result.t)
+    u, u_cmd = (a if a.ndim == 2 else a.reshape(n_t, -1)
+                for a in (np.asarray(result.u), np.asarray(result.u_cmd)))
+    m, m_cmd = u.shape[1], u_cmd.shape[1]
+    soft = bool(getattr(result.problem, "is_soft", False)) and m_cmd != m
+    cu = "V/s" if soft else iu  # the soft constraint commands w = dx6/dt
+    layout = {"states": ([TraceVar(name, ("time",), result.x[:, j], units, desc)
+                          for j, (name, units, desc) in enumerate(table)], {})}
+    for attr, group, what in (("y", "measured", "as the controller saw it (sensor "
+                                               "models applied)"),
+                              ("xhat", "estimated", "estimated by the filter")):
+        arr = getattr(result, attr, None)
+        if arr is not None:
+            layout[group] = ([TraceVar(name, ("time",), arr[:, j], units, f"{desc}, {what}")
+                              for j, (name, units, desc)
+                              in enumerate(state_table(system)[:plant.measured])], {})
+    labels = {"input": (input_labels(system, m), "input of each column")}
+    cmd_dim = "input" if m_cmd == m else "command"
+    if cmd_dim == "command":
+        labels["command"] = (["w"] if soft else [f"c{k + 1}" for k in range(m_cmd)],
+                             "controller output of each column" + (
+                                 " (w = dx6/dt, the soft constraint's input)" if soft else ""))
+    layout["inputs"] = ([
+        TraceVar("commanded", ("time", cmd_dim), u_cmd, cu,
+                 "controller output before saturation, one column per output"
+                 + (" (w = dx6/dt; the motors get phi(x6))" if soft else "")),
+        TraceVar("applied", ("time", "input"), u, iu, "input applied to the plant")], labels)
+    K = np.asarray(result.K)
+    rows = K.shape[1] if K.ndim == 3 else m
+    n_k = K.shape[-1]
+    labels = ({"input": (input_labels(system, m), "input of each row of K")} if rows == m
+              else {"command": (["w"] if soft else [f"c{k + 1}" for k in range(rows)],
+                                "controller output of each row of K")})
+    labels["state"] = ([n for n, _, _ in table][:n_k], "state of each column of K")
+    gains = [TraceVar("K", ("time", "input" if rows == m else "command", "state"), K,
+                      f"{cu} per state unit", "feedback gain used at each sample, u = -K x",
+                      {"units_by_state": [f"{cu}/({un})" for _, un, _ in table][:n_k]})]
+    if getattr(result, "cond_P", None) is not None:
+        gains.append(TraceVar("cond_P", ("time",), result.cond_P, "1",
+                              "cond(P) = lambda_max / lambda_min of the soft constraint's "
+                              "CARE solution at each sample (NaN: not resolved in double "
+                              "precision)"))
+    layout["gains"] = (gains, labels)
+    its = getattr(result, "iterates", None)
+    if its is not None:
+        conv = [np.nan if c is None else c for c in result.metrics["convergence"]]
+        layout["iterations"] = ([
+            TraceVar("trajectories", ("iteration", "time" if its.shape[1] == n_t else "sample",
+                                      "state"), its,
+                     ", ".join(un for _, un, _ in table[:its.shape[2]]),
+                     "every iterate of the iteration scheme at the recorded samples "
+                     "(iteration, sample, state)"),
+            TraceVar("convergence", ("iteration",), np.asarray(conv, float),
+                     "mixed (max norm)", "max over time and states of |x^k - x^(k-1)|")],
+            {"iteration": (np.arange(1, its.shape[0] + 1),
+                           "iterate number k of the iteration scheme"),
+             "state": ([n for n, _, _ in table][:its.shape[2]], "state of each column")})
+    return layout
+
+
 def _labels(group, name: str, labels, description: str):
-    """A string dimension scale ``group/name`` (column labels of a multi-column signal)."""
-    ds = group.create_dataset(name, data=np.array(list(labels), dtype=h5py.string_dtype()))
+    """A dimension scale ``group/name`` (column labels of a multi-column signal: strings,
+    or numbers such as the iterate numbers)."""
+    if isinstance(labels, np.ndarray) and labels.dtype.kind in "iuf":
+        data = labels
+    else:
+        data = np.array(list(labels), dtype=h5py.string_dtype())
+    ds = group.create_dataset(name, data=data)
     ds.make_scale(name)
     ds.attrs["units"] = "1"
     ds.attrs["description"] = description
@@ -103,10 +191,10 @@ def _dataset(group, name, data, units, description, dims=None):
 
 def write_trace(path: str | Path, result, scenario: dict | None = None,
                 extra: dict | None = None) -> Path:
-    """Write a :class:`~twrctl.sim.engine.SimResult` to ``path`` atomically."""
+    """Write a :class:`~twrctl.sim.engine.SimResult` to ``path`` atomically (the groups of
+    :func:`trace_layout`)."""
     path = Path(path)
     system = result.problem.system
-    iu = input_units(system)
     with atomic_path(path, suffix=".h5.tmp") as tmp:
         with h5py.File(tmp, "w") as h5:
             h5.attrs["twrctl_version"] = __version__
@@ -126,70 +214,16 @@ def write_trace(path: str | Path, result, scenario: dict | None = None,
                 h5.attrs[k] = v
             time = _dataset(h5, "time", result.t, "s", "simulation time of each sample")
             time.make_scale("time")
-            table = state_table(system, result.x.shape[1])
-            g = _group(h5, "states", time)
-            for j, (name, units, desc) in enumerate(table):
-                _dataset(g, name, result.x[:, j], units, desc, dims=(time,))
-            for attr, group, what in (("y", "measured", "as the controller saw it (sensor "
-                                                       "models applied)"),
-                                      ("xhat", "estimated", "estimated by the filter")):
-                arr = getattr(result, attr, None)
-                if arr is None:
-                    continue
-                g2 = _group(h5, group, time)
-                nv = registry.get(system).measured
-                for j, (name, units, desc) in enumerate(state_table(system)[:nv]):
-                    _dataset(g2, name, arr[:, j], units, f"{desc}, {what}", dims=(time,))
-            its = getattr(result, "iterates", None)
-            if its is not None:
-                g3 = _group(h5, "iterations", time)
-                it = g3.create_dataset("iteration", data=np.arange(1, its.shape[0] + 1))
-                it.make_scale("iteration")
-                it.attrs["units"] = "1"
-                it.attrs["description"] = "iterate number k of the iteration scheme"
-                st = _labels(g3, "state", [n for n, _, _ in table][:its.shape[2]],
-                             "state of each column")
-                units = ", ".join(u for _, u, _ in table[:its.shape[2]])
-                _dataset(g3, "trajectories", its, units,
-                         "every iterate of the iteration scheme at the recorded samples "
-                         "(iteration, sample, state)",
-                         dims=(it, time if its.shape[1] == len(result.t) else None, st))
-                conv = [np.nan if c is None else c for c in result.metrics["convergence"]]
-                _dataset(g3, "convergence", np.asarray(conv, float), "mixed (max norm)",
-                         "max over time and states of |x^k - x^(k-1)|", dims=(it,))
-            n_t = len(result.t)
-            m = np.asarray(result.u).reshape(n_t, -1).shape[1]
-            m_cmd = np.asarray(result.u_cmd).reshape(n_t, -1).shape[1]
-            soft = bool(getattr(result.problem, "is_soft", False)) and m_cmd != m
-            cu = "V/s" if soft else iu  # the soft constraint commands w = dx6/dt
-            g = _group(h5, "inputs", time)
-            lab = _labels(g, "input", input_labels(system, m), "input of each column")
-            cmd = lab if m_cmd == m else _labels(
-                g, "command", ["w"] if soft else [f"c{k + 1}" for k in range(m_cmd)],
-                "controller output of each column" + (" (w = dx6/dt, the soft constraint's "
-                                                      "input)" if soft else ""))
-            _dataset(g, "commanded", result.u_cmd, cu,
-                     "controller output before saturation, one column per output"
-                     + (" (w = dx6/dt; the motors get phi(x6))" if soft else ""),
-                     dims=(time, cmd))
-            _dataset(g, "applied", result.u, iu, "input applied to the plant",
-                     dims=(time, lab))
-            g = _group(h5, "gains", time)
-            rows = np.shape(result.K)[1] if np.ndim(result.K) == 3 else m
-            klab = (_labels(g, "input", input_labels(system, m), "input of each row of K")
-                    if rows == m else
-                    _labels(g, "command", ["w"] if soft else [f"c{k + 1}" for k in range(rows)],
-                            "controller output of each row of K"))
-            st = _labels(g, "state", [n for n, _, _ in table][:np.shape(result.K)[-1]],
-                         "state of each column of K")
-            K = _dataset(g, "K", result.K, f"{cu} per state unit",
-                         "feedback gain used at each sample, u = -K x", dims=(time, klab, st))
-            K.attrs["units_by_state"] = [f"{cu}/({u})" for _, u, _ in table][:K.shape[-1]]
-            if getattr(result, "cond_P", None) is not None:
-                _dataset(g, "cond_P", result.cond_P, "1",
-                         "cond(P) = lambda_max / lambda_min of the soft constraint's CARE "
-                         "solution at each sample (NaN: not resolved in double precision)",
-                         dims=(time,))
+            for name, (signals, labels) in trace_layout(result).items():
+                g = _group(h5, name, time)
+                scales = {"time": time, "sample": None}
+                for dim, (labs, desc) in labels.items():
+                    scales[dim] = _labels(g, dim, labs, desc)
+                for v in signals:
+                    ds = _dataset(g, v.name, v.data, v.units, v.description,
+                                  dims=tuple(scales[d] for d in v.dims))
+                    for k, val in v.extra.items():
+                        ds.attrs[k] = val
     return path
 
 
