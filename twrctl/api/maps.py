@@ -75,13 +75,13 @@ class ControllabilityMap:
         >>> int(ds["rank"].sel(x3=0, x4=0)), ds.x4.attrs["units"]
         (5, 'deg/s')
         """
-        from ..io.map_h5 import AXIS_LABELS
+        from ..io.map_h5 import axis_label
 
         xr = need_package("xarray", "ControllabilityMap.to_xarray()")
         dims = [a.name for a in self.axes]
         coords = {a.name: (a.name, a.values(),
                            {"units": a.units,
-                            "description": f"{AXIS_LABELS.get(a.name, a.name)} ({a.text()})"})
+                            "description": f"{axis_label(self.spec.system, a.name)} ({a.text()})"})
                   for a in self.axes}
         return xr.Dataset(
             {name: (dims, data, {"units": units, "description": desc})
