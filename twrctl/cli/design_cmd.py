@@ -8,7 +8,7 @@ from typing import List, Optional
 import numpy as np
 import typer
 
-from .jsondoc import document, emit
+from .jsondoc import dumps, emit
 from .app import SetOpt, UserError, app, console, guarded, load_scenario
 
 _AT_KEYS = {"pitch": "pitch_deg", "rate": "rate_deg_s", "x6": "x6_V"}
@@ -89,9 +89,7 @@ def design_cmd(
             mat["closed_loop_poles"] = d.poles.astype(complex)
             save_mat(output, mat)
         else:
-            import json
-
-            write_text(output, json.dumps(document("design", data), indent=2) + "\n")
+            write_text(output, dumps("design", data, indent=2) + "\n")
     if as_json:
         emit("design", data)
         return
