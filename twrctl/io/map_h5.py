@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_path
+from .h5common import attach
 from .messages import InputError
 
 #: the codes of the ``class`` dataset (why rank is lost), in order 0..4
@@ -93,8 +94,7 @@ def write_map(path, attrs: dict, grid: list[tuple[str, np.ndarray, str, str]],
             ds.attrs["units"] = FIELD_UNITS[k]
             ds.attrs["description"] = FIELD_DESCRIPTIONS[k]
             ds.attrs["dims"] = dims
-            for i, sc in enumerate(scales):
-                ds.dims[i].attach_scale(sc)
+            attach(ds, *scales)
         if overlay is not None:
             go = h5.create_group("overlay")
             for k, v in overlay.items():

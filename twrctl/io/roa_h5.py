@@ -9,7 +9,6 @@ contour polylines of the stabilised set (``boundary/contour/<c>``). Plain data i
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,9 +35,9 @@ def write_roa(path, pitch_deg, rate_deg_s, maps: list[RoaMapData],
               attrs: dict[str, Any]) -> Path:
     """Write regions of attraction over one grid atomically (see the module's layout)."""
     import h5py
-    import yaml
 
     from .atomic import atomic_path
+    from .h5common import attach, scenario_attrs
 
     path = Path(path)
     with atomic_path(path, suffix=".h5.tmp") as tmp, h5py.File(tmp, "w") as f:
@@ -52,26 +51,22 @@ def write_roa(path, pitch_deg, rate_deg_s, maps: list[RoaMapData],
         for k, m in enumerate(maps):
             g = f.create_group(f"maps/{k}")
             g["pitch_deg"], g["rate_deg_s"] = pitch, rate  # hard links, no copies
-            g.attrs.update(name=m.name, source=m.source,
-                           scenario=yaml.safe_dump(m.scenario, sort_keys=False),
-                           scenario_json=json.dumps(m.scenario, default=str),
+            g.attrs.update(name=m.name, source=m.source, **scenario_attrs(m.scenario),
                            stabilised_fraction=float(m.stabilised_fraction))
             d = g.create_dataset("verdict", data=m.verdict, compression="gzip")
             d.attrs.update(units="1", description="verdict code per (rate, pitch); codes "
                                                   "in the file attribute 'codes'")
-            d.dims[0].attach_scale(rate)
-            d.dims[1].attach_scale(pitch)
+            attach(d, rate, pitch)
             d = g.create_dataset("verdict_time", data=m.time_s, compression="gzip")
             d.attrs.update(units="s", description="when the verdict was decided")
-            d.dims[0].attach_scale(rate)
-            d.dims[1].attach_scale(pitch)
+            attach(d, rate, pitch)
             g["boundary/rate_deg_s"] = rate
             for name, v in (("pitch_min_deg", m.pitch_min_deg),
                             ("pitch_max_deg", m.pitch_max_deg)):
                 d = g.create_dataset(f"boundary/{name}", data=v)
                 d.attrs.update(units="deg", description="per rate: the edge of the "
                                "stabilised run of pitches around 0 (NaN: none)")
-                d.dims[0].attach_scale(rate)
+                attach(d, rate)
             for c, line in enumerate(m.contours):
                 d = g.create_dataset(f"boundary/contour/{c}", data=line)
                 d.attrs.update(units="deg, deg/s", description="0.5 contour of the "

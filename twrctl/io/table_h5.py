@@ -30,6 +30,8 @@ def h5_bytes(x3_deg: np.ndarray, x4_deg_s: np.ndarray, gains: np.ndarray, names:
     (dict and list values as JSON)."""
     import h5py
 
+    from .h5common import attach
+
     buf = io.BytesIO()
     with h5py.File(buf, "w") as f:
         scales = []
@@ -44,8 +46,7 @@ def h5_bytes(x3_deg: np.ndarray, x4_deg_s: np.ndarray, gains: np.ndarray, names:
             ds = f.create_dataset(name, data=np.asarray(gains[:, :, k], dtype=dtype))
             ds.attrs["units"] = units.get(name, "")
             ds.attrs["description"] = f"{name} of u = -K x at each (pitch, rate) cell"
-            for axis, sc in enumerate(scales):
-                ds.dims[axis].attach_scale(sc)
+            attach(ds, *scales)
         for key, value in attrs.items():
             if value is not None:
                 f.attrs[key] = json.dumps(value) if isinstance(value, (dict, list)) else value

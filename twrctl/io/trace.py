@@ -40,11 +40,11 @@ from pathlib import Path
 
 import h5py
 import numpy as np
-import yaml
 
 from .. import __version__
 from ..models import registry
 from .atomic import atomic_path
+from .h5common import attach, describe, scenario_attrs
 from .targets import check_input
 
 def state_table(system: str, n: int | None = None):
@@ -66,9 +66,7 @@ def _labels(group, name: str, labels, description: str):
     """A string dimension scale ``group/name`` (column labels of a multi-column signal)."""
     ds = group.create_dataset(name, data=np.array(list(labels), dtype=h5py.string_dtype()))
     ds.make_scale(name)
-    ds.attrs["units"] = "1"
-    ds.attrs["description"] = description
-    return ds
+    return describe(ds, "1", description)
 
 
 def _group(h5, name: str, time):
@@ -76,12 +74,6 @@ def _group(h5, name: str, time):
     g = h5.create_group(name)
     g["time"] = time
     return g
-
-
-def _attach(ds, *scales) -> None:
-    for axis, scale in enumerate(scales):
-        if scale is not None:
-            ds.dims[axis].attach_scale(scale)
 
 
 def _dataset(group, name, data, units, description, dims=None):
@@ -93,11 +85,10 @@ def _dataset(group, name, data, units, description, dims=None):
                               compression="gzip" if data.size else None,
                               compression_opts=4 if data.size else None,
                               shuffle=bool(data.size))
-    ds.attrs["units"] = units
-    ds.attrs["description"] = description
+    describe(ds, units, description)
     ds.attrs["long_name"] = description.split(",")[0]  # xarray's (CF) plot label
     if dims is not None:
-        _attach(ds, *dims)
+        attach(ds, *dims)
     return ds
 
 
@@ -119,8 +110,8 @@ def write_trace(path: str | Path, result, scenario: dict | None = None,
             h5.attrs["metrics"] = json.dumps(result.metrics)
             h5.attrs["solver_stats"] = json.dumps(result.solver_stats)
             if scenario is not None:
-                h5.attrs["scenario"] = yaml.safe_dump(scenario, sort_keys=False)
-                h5.attrs["scenario_json"] = json.dumps(scenario, default=str)
+                for k, v in scenario_attrs(scenario).items():
+                    h5.attrs[k] = v
             h5.attrs["time_units"] = "s"
             for k, v in (extra or {}).items():
                 h5.attrs[k] = v
@@ -145,8 +136,7 @@ def write_trace(path: str | Path, result, scenario: dict | None = None,
                 g3 = _group(h5, "iterations", time)
                 it = g3.create_dataset("iteration", data=np.arange(1, its.shape[0] + 1))
                 it.make_scale("iteration")
-                it.attrs["units"] = "1"
-                it.attrs["description"] = "iterate number k of the iteration scheme"
+                describe(it, "1", "iterate number k of the iteration scheme")
                 st = _labels(g3, "state", [n for n, _, _ in table][:its.shape[2]],
                              "state of each column")
                 units = ", ".join(u for _, u, _ in table[:its.shape[2]])
