@@ -18,6 +18,7 @@ from typing import Optional
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from .messages import field_path
+from .paths import beside
 
 DEFAULT_PROFILE = "ev3dev-stretch-py35"
 # the robot's default controller period [s]: the default profile holds 9 ms with margin;
@@ -171,7 +172,6 @@ def period_report(period_s: float | None, timing: str = "none",
     to ``source``'s folder is found there), else the default profile; a table without a
     period is taken at :data:`DEFAULT_PERIOD_S`. Raises :class:`TimingProfileError`."""
     spec: str | Path = DEFAULT_PROFILE if timing.strip().lower() == "none" else timing
-    if source is not None and not Path(spec).is_absolute():
-        beside = Path(source).parent / spec
-        spec = beside if beside.exists() else spec
+    path = beside(spec, source)  # a profile's path (the one rule for paths) or a name
+    spec = path if path.exists() else spec
     return load_profile(spec).period_check(DEFAULT_PERIOD_S if period_s is None else period_s)
