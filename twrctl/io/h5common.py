@@ -2,6 +2,7 @@
 
 * :func:`describe`: a dataset's ``units`` and ``description`` attributes;
 * :func:`attach`: dimension scales on a dataset's axes in order (``None`` skips one);
+* :func:`text_dataset`: a dataset of UTF-8 strings (labels, per-cell text);
 * :func:`scenario_attrs`: a resolved scenario as the attributes ``scenario`` (YAML) and
   ``scenario_json``.
 """
@@ -22,6 +23,17 @@ def attach(ds, *scales) -> None:
     for axis, scale in enumerate(scales):
         if scale is not None:
             ds.dims[axis].attach_scale(scale)
+
+
+def text_dataset(group, name: str, values, shape: tuple[int, ...] | None = None):
+    """A dataset ``group/name`` of variable-length UTF-8 strings (``values`` reshaped to
+    ``shape`` when given)."""
+    import h5py
+    import numpy as np
+
+    data = np.array(list(values), dtype=object)
+    return group.create_dataset(name, data=data if shape is None else data.reshape(shape),
+                                dtype=h5py.string_dtype())
 
 
 def scenario_attrs(scenario: dict) -> dict[str, str]:

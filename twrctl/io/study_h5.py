@@ -56,14 +56,13 @@ def write_study(path, shape: tuple[int, ...], cells: dict[str, CellData],
     import numpy as np
 
     from .atomic import atomic_path
+    from .h5common import describe, text_dataset
 
     path = Path(path)
-    s = h5py.string_dtype()
     with atomic_path(path, suffix=".h5.tmp") as tmp, h5py.File(tmp, "w") as f:
         for name, c in cells.items():
             if c.text:
-                d = f.create_dataset(name, data=np.array(c.values, dtype=object)
-                                     .reshape(shape), dtype=s)
+                d = text_dataset(f, name, c.values, shape)
             else:
                 d = f.create_dataset(name, data=np.array(c.values, dtype=float).reshape(shape))
             if c.units is not None:
@@ -71,9 +70,8 @@ def write_study(path, shape: tuple[int, ...], cells: dict[str, CellData],
             if c.description is not None:
                 d.attrs["description"] = c.description
         for i, (a, name) in enumerate(zip(axes, scale_names(axes, set(cells) | {"axes"}))):
-            d = f.create_dataset(name, data=np.array(a.labels, dtype=object), dtype=s)
-            d.attrs["units"] = a.units or "1"
-            d.attrs["description"] = f"labels of axis {i} ({a.path or 'cases'})"
+            d = describe(text_dataset(f, name, a.labels), a.units or "1",
+                         f"labels of axis {i} ({a.path or 'cases'})")
             d.make_scale(name)
             for k in cells:
                 f[k].dims[i].attach_scale(d)
@@ -83,8 +81,7 @@ def write_study(path, shape: tuple[int, ...], cells: dict[str, CellData],
             ga.attrs["name"] = a.name
             ga.attrs["path"] = a.path
             ga.attrs["units"] = a.units
-            ga.create_dataset("labels", data=np.array(a.labels, dtype=object), dtype=s)
-            ga.create_dataset("settings", data=np.array([json.dumps(x) for x in a.settings],
-                                                        dtype=object), dtype=s)
+            text_dataset(ga, "labels", a.labels)
+            text_dataset(ga, "settings", [json.dumps(x) for x in a.settings])
         f.attrs.update(attrs)
     return path

@@ -44,7 +44,7 @@ import numpy as np
 from .. import __version__
 from ..models import registry
 from .atomic import atomic_path
-from .h5common import attach, describe, scenario_attrs
+from .h5common import attach, describe, scenario_attrs, text_dataset
 from .targets import check_input
 
 def state_table(system: str, n: int | None = None):
@@ -64,7 +64,7 @@ def input_labels(system: str, m: int) -> list[str]:
 
 def _labels(group, name: str, labels, description: str):
     """A string dimension scale ``group/name`` (column labels of a multi-column signal)."""
-    ds = group.create_dataset(name, data=np.array(list(labels), dtype=h5py.string_dtype()))
+    ds = text_dataset(group, name, labels)
     ds.make_scale(name)
     return describe(ds, "1", description)
 
