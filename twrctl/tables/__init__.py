@@ -24,7 +24,7 @@ import importlib
 
 _NAMES = {
     "table": ("LookupTable", "LutError", "grid_axis", "parse_axis", "gain_units", "grid_dict",
-              "table_sha256", "GAIN_UNITS", "CARTPOLE_UNITS"),
+              "table_sha256", "GAIN_UNITS"),
     "design": ("Design", "linear_gain", "design_sha256"),
     "build": ("THESIS_X3", "THESIS_X4", "WHATS", "CellFailure", "TableBuildError",
               "solve_grid", "solve_grid_discrete", "exact_values", "table_from_problem"),

@@ -23,10 +23,8 @@ VERSION = 1
 GAIN_UNITS = {"K1": "V/rad", "K2": "V/(rad/s)", "K3": "V/rad", "K4": "V/(rad/s)",
               "K5": "V/(rad s)", "P31": "rad^2", "P32": "rad^2/s", "P33": "rad^2",
               "P34": "rad^2/s"}
-#: the cart-pole's (force on the cart, x = [m, m/s, rad, rad/s])
-CARTPOLE_UNITS = {"K1": "N/m", "K2": "N/(m/s)", "K3": "N/rad", "K4": "N/(rad/s)"}
 
-__all__ = ["FORMAT", "VERSION", "GAIN_UNITS", "CARTPOLE_UNITS", "LutError", "LookupTable",
+__all__ = ["FORMAT", "VERSION", "GAIN_UNITS", "LutError", "LookupTable",
            "check_axis", "grid_axis", "parse_axis", "table_sha256", "default_meta",
            "meta_out", "gain_units", "grid_dict", "check_finite"]
 
