@@ -37,7 +37,7 @@ def axis_label(system: str | None, name: str) -> str:
     k = {"x3": pl.pitch, "x4": pl.rate}.get(name)
     if k is None:
         return AXIS_LABELS.get(name, name)
-    return f"x{k + 1} {pl.states[k].name.replace('_', ' ')}"
+    return pl.state_label(k)
 
 FIELD_UNITS = {"rank": "1", "rank_exact": "1", "rank_structural": "1", "sigma_ratio": "1",
                "sigma_max": "state units of the test matrix", "tolerance": "as sigma_max",

@@ -145,6 +145,10 @@ class Plant:
             out.append(self.soft_state)
         return out
 
+    def state_label(self, j: int) -> str:
+        """How a figure or file names state ``j`` ("x3 pitch")."""
+        return f"x{j + 1} {self.states[j].name.replace('_', ' ')}"
+
     def gain_unit(self, j: int) -> str:
         """The unit of gain K_(j+1) of u = -K x: input unit / state unit ("V/(rad/s)")."""
         su = self.state_table(self.n_states + 1)[j].unit
@@ -158,7 +162,7 @@ class Plant:
         out = []
         for j, st in enumerate(self.states):
             unit = ("deg" + st.unit[3:]) if st.angle and st.unit.startswith("rad") else st.unit
-            out.append((f"x{j + 1} {st.name.replace('_', ' ')}", unit, j,
+            out.append((self.state_label(j), unit, j,
                         180.0 / math.pi if st.angle else 1.0))
         return out + [(f"u applied {self.inputs[0].name.replace('_', ' ')}", self.input_unit,
                        "u", 1.0)]
