@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_path
+from .h5common import attach
 from .messages import InputError
 
 #: the codes of the ``class`` dataset (why rank is lost), in order 0..4
@@ -36,7 +37,7 @@ def axis_label(system: str | None, name: str) -> str:
     k = {"x3": pl.pitch, "x4": pl.rate}.get(name)
     if k is None:
         return AXIS_LABELS.get(name, name)
-    return f"x{k + 1} {pl.states[k].name.replace('_', ' ')}"
+    return pl.state_label(k)
 
 FIELD_UNITS = {"rank": "1", "rank_exact": "1", "rank_structural": "1", "sigma_ratio": "1",
                "sigma_max": "state units of the test matrix", "tolerance": "as sigma_max",
@@ -93,8 +94,7 @@ def write_map(path, attrs: dict, grid: list[tuple[str, np.ndarray, str, str]],
             ds.attrs["units"] = FIELD_UNITS[k]
             ds.attrs["description"] = FIELD_DESCRIPTIONS[k]
             ds.attrs["dims"] = dims
-            for i, sc in enumerate(scales):
-                ds.dims[i].attach_scale(sc)
+            attach(ds, *scales)
         if overlay is not None:
             go = h5.create_group("overlay")
             for k, v in overlay.items():
