@@ -181,26 +181,9 @@ for _f, _name in ((_gram52, "gram52"), (_gain52, "gain52"), (_gram_any, "gram_an
 
 
 def gram_gain(n: int, m: int):
-    """(gram, gain) for B of n x m, chosen outside compiled code (see :func:`gram`)."""
+    """(gram, gain) for B of n x m, chosen outside compiled code: the
+    robot's 5 x 2 unrolled, any other size the generic loops over B's nonzero entries."""
     return (_gram52, _gain52) if (n, m) == (5, 2) else (_gram_any, _gain_any)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def gram(B, Rinv, G):
-    """G = B R^-1 B' of the CARE (eq. 5.5)."""
-    if B.shape[0] == 5 and B.shape[1] == 2:
-        _gram52(B, Rinv, G)
-    else:
-        _gram_any(B, Rinv, G)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def gain(Rinv, B, P, K):
-    """The LQR / freezing gain K = R^-1 B' P (eq. 5.6)."""
-    if B.shape[0] == 5 and B.shape[1] == 2:
-        _gain52(Rinv, B, P, K)
-    else:
-        _gain_any(Rinv, B, P, K)
 
 
 OK = 0
