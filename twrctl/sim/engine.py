@@ -167,7 +167,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     if est.kind != "none":
         fbmask[list(est.replace)] = 1
         v[fbmask == 1] = xhat[fbmask == 1]
-    state = State(x=x, cs=np.zeros(3), Klag=np.zeros((mc, nx)), v=v, xhat=xhat, dxh=np.zeros(nv))
+    state = State(x=x, cs=np.zeros(2), Klag=np.zeros((mc, nx)), v=v, xhat=xhat, dxh=np.zeros(nv))
     Q = np.ascontiguousarray(p.Q, dtype=float)
     R = np.atleast_2d(p.R)
     has_est = est.kind != "none"  # (a filter's weights are 4x4; the loop's are nv x nv)

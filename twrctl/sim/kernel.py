@@ -187,14 +187,14 @@ class Model(NamedTuple):
 class State(NamedTuple):
     """What the loop carries from step to step (resumed where it stopped)."""
     x: np.ndarray  # true state (5 TWR, 6 with x6, 4 cart-pole)
-    cs: np.ndarray  # (3,) integral of -x1 (thesis), previous -x1, steps done (CS_*)
+    cs: np.ndarray  # (2,) integral of -x1 (thesis), previous -x1 (CS_*)
     Klag: np.ndarray  # (mc, nx) the previous step's gain
     v: np.ndarray  # (4,) the physical states as the controller sees them
     xhat: np.ndarray  # (4,) estimator state
     dxh: np.ndarray  # (4,) its last derivative
 
 
-CS_X1_INT, CS_X1_PREV, CS_STEPS = range(3)  # State.cs
+CS_X1_INT, CS_X1_PREV = range(2)  # State.cs
 
 
 class Trackers(NamedTuple):
@@ -486,7 +486,7 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                 for a in range(mc):
                     s = K5[a] * z
                     if gain_lag:  # K1..K4 (and K6) of the previous step (A.6.9)
-                        if cs[CS_STEPS] > 0:
+                        if i > 0:  # step 0 has no previous gain
                             for j in range(NV):
                                 s += Klag[a, j] * v[j]
                             if SOFT:
@@ -507,7 +507,6 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                     for j in range(NV):
                         s += K[a, j] * v[j]
                     u[a] = -s
-            cs[CS_STEPS] += 1
             # ---- the input applied to the plant
             if SOFT:  # phi(x6) on both motors (eq. 6.7)
                 ph = _soft.phi(x[NP], vmax, cfg.phi_var)
