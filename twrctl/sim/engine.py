@@ -129,7 +129,7 @@ def config(p: Problem, *, record: bool = True, stop_early: bool = False) -> Conf
         tol=float(p.care_tol), pitch_tol=math.radians(crit.pitch_tol_deg),
         rate_tol=math.radians(crit.rate_tol_deg_s), bound=float(crit.bound),
         x6_bound=math.inf if crit.x6_bound is None else float(crit.x6_bound),
-        Ra=float(p.soft.Ra), R11=float(np.atleast_2d(p.R)[0, 0]))
+        R11=float(np.atleast_2d(p.R)[0, 0]))
 
 
 def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False) -> SimResult:
@@ -203,7 +203,8 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
              C.ST_NEED_KALMAN: (trks.kalman, req.kalman, "Kalman-filter",
                                 Verdict.ESTIMATOR_FAILURE)}
 
-    ws = workspace(nx, pl.n_states, mp, mc, Kf_fix, nv)
+    ws = workspace(nx, pl.n_states, mp, mc, Kf_fix, nv, soft_Q=Q if p.is_soft else None,
+                   Ra=float(p.soft.Ra))
     run = kernel(Spec.of(cfg))  # the loop compiled for this plant / controller / estimator
     robust_only = cfg.robust_only
     ext = _Extended()

@@ -163,7 +163,6 @@ class Config(NamedTuple):
     rate_tol: float  # [rad/s]
     bound: float  # |state| beyond it: diverged
     x6_bound: float  # |x6| beyond it: diverged [V] (inf: finite is enough)
-    Ra: float  # the soft constraint's R_a
     R11: float  # R[0, 0]
 
 
@@ -256,16 +255,21 @@ class Workspace(NamedTuple):
 
 
 def workspace(nx: int, npl: int, mp: int, mc: int, Kf_fix: np.ndarray,
-              nv: int = 4) -> Workspace:
+              nv: int = 4, soft_Q: np.ndarray | None = None, Ra: float = 1.0) -> Workspace:
     """The loop's scratch arrays, allocated once per run outside compiled code (the loop
     is compiled without reference counting, which costs more than an LQR step); ``npl``
-    the plant's states, ``nv`` its measured ones."""
+    the plant's states, ``nv`` its measured ones. With the soft constraint (``soft_Q``,
+    its Q), the constant parts of its CARE are filled here, not at every step: Q_a's
+    5 x 5 block Q and R_a^-1."""
     z = np.zeros
+    Qa = z((6, 6))
+    if soft_Q is not None:
+        Qa[:5, :5] = soft_Q[:5, :5]
     return Workspace(A=z((npl, npl)), B=z((npl, mp)), Aa=z((6, 6)), Ba=z((6, 1)),
-                     Qa=z((6, 6)), G=z((npl, npl)), Ga=z((6, 6)), K=z((mc, nx)), K5=z(mc),
+                     Qa=Qa, G=z((npl, npl)), Ga=z((6, 6)), K=z((mc, nx)), K5=z(mc),
                      u=z(mc), ua=z(mp), xn=z(nx), y=z(nv), work=z((5, npl)),
                      A4t=z((nv, nv)), Ae=z((npl, npl)), Be=z((npl, mp)), Kf=Kf_fix.copy(),
-                     I4=np.eye(nv), dxn=z(nv), rinv=z((1, 1)))
+                     I4=np.eye(nv), dxn=z(nv), rinv=np.full((1, 1), 1.0 / Ra))
 
 
 class Spec(NamedTuple):
@@ -325,7 +329,7 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
 
 
     @njit(cache=True, error_model="numpy", _nrt=False)
-    def soft_gain(cfg, x3, x4, x6, cd, Q, trks, req, ws):
+    def soft_gain(cfg, x3, x4, x6, cd, trks, req, ws):
         """Gain of the soft-constrained 6-state augmented CARE (eq. 6.7-6.18) into
         ``ws.K``; with the thesis's K5 helper, K5 from a second CARE with phi = clamp(x6)
         (A.6.11), into ``ws.K5``.
@@ -336,17 +340,13 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
         A, B, Aa, Ba, Qa, Ga, rinv = ws.A, ws.B, ws.Aa, ws.Ba, ws.Qa, ws.Ga, ws.rinv
         plant_sdc(PLANT, x3, x4, cd, cfg.form, cfg.switch, A, B)
         vmax = cfg.vmax
-        rinv[0, 0] = 1.0 / cfg.Ra
         for variant in range(2):
             if variant == 1 and not cfg.k5_thesis:
                 break
             pv = cfg.phi_var if variant == 0 else _soft.PHI_CLAMP
             _soft.augment(A, B, x6, vmax, pv, Aa, Ba)
             ph = _soft.phi(x6 if x6 != 0.0 else _soft.TINY, vmax, pv)
-            for i in range(6):
-                for j in range(6):
-                    Qa[i, j] = Q[i, j] if (i < 5 and j < 5) else 0.0
-            Qa[5, 5] = 2.0 * ph * ph * cfg.R11  # Q_a = diag(Q, 2 phi^2 R11)
+            Qa[5, 5] = 2.0 * ph * ph * cfg.R11  # Q_a = diag(Q, 2 phi^2 R11), Q from workspace()
             gram_s(Ba, rinv, Ga)
             t = trks.ctrl if variant == 0 else trks.k5
             if cfg.robust_only and t.meta[_care.M_READY] == 0:
@@ -440,7 +440,7 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                 else:
                     gain_c(Rinv, B, trk.P, K)
             else:
-                st = soft_gain(cfg, x3g, x4g, x6, cd, Q, trks, req, ws)
+                st = soft_gain(cfg, x3g, x4g, x6, cd, trks, req, ws)
                 if st == K_.ST_CONTINUE and np.isnan(trk.stat[_care.S_COND]):
                     _care.cond_now(trk)  # the true cond(P) of every accepted soft solution
             if HAS_INT and not (SOFT and cfg.k5_thesis):
