@@ -113,6 +113,18 @@ def clamp_pitch(v):
     return lim if v > lim else (-lim if v < -lim else v)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def accept_step(xn, x, n, bound):
+    """x[:n] = xn[:n]; False if one of them is beyond ``bound`` or NaN (diverged)."""
+    ok = True
+    for j in range(n):
+        val = xn[j]
+        if not (abs(val) <= bound):  # also catches NaN
+            ok = False
+        x[j] = val
+    return ok
+
+
 # the two-wheeled robot's (the sampled EV3 loop in sampled.py, the fake brick of the tests)
 plant_f, plant_sdc, step_plant = plant_functions(_registry.code("twr"))
 
@@ -550,12 +562,7 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                 xn[NP] = x[NP] + dt * u[0]  # x6_dot = w
             else:
                 step_plant(plant, x, ua, cp, dt, cfg.integ, thesis_int, clamp, work, xn)
-            ok = True
-            for j in range(n_phys):
-                val = xn[j]
-                if not (abs(val) <= bound):  # also catches NaN
-                    ok = False
-                x[j] = val
+            ok = accept_step(xn, x, n_phys, bound)
             if SOFT:
                 x[NP] = xn[NP]
                 if not (abs(xn[NP]) <= x6_bound):

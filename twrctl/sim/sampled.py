@@ -49,7 +49,7 @@ from ..tables.source import TableHandle
 from ..tables.table import LookupTable
 from . import codes as C
 from .metrics import metrics_dict
-from .kernel import update_metrics, new_metrics, plant_sdc, step_plant
+from .kernel import accept_step, update_metrics, new_metrics, plant_sdc, step_plant
 from .problem import Problem
 from .result import Judgement, SimResult, Verdict, judge
 
@@ -289,13 +289,7 @@ def run_sampled(pl, g, rb, lp, rec, jd, i0):
         if i == n_steps:
             break
         step_plant(pl.plant, x, u_hold, pl.cp, pl.dt, pl.integ, pl.trap_x5, pl.clamp, work, xn)
-        ok = True
-        for j in range(n):
-            v = xn[j]
-            if not (abs(v) <= pl.bound):
-                ok = False
-            x[j] = v
-        if not ok:
+        if not accept_step(xn, x, n, pl.bound):
             jd.metrics[0].diverged_step = i + 1
             return i + 1, C.ST_DIVERGED
     return n_steps, C.ST_DONE
