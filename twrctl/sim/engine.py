@@ -150,13 +150,12 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     nv = pl.measured  # the states measured and fed back
     n_steps = p.n_steps
     crit = p.criterion
-    rec_every = max(1, int(p.record_every))
-    n_rec = (n_steps // rec_every + 1) if record else 0
+    cfg = config(p, record=record, stop_early=stop_early)
+    n_rec = (n_steps // cfg.rec_every + 1) if record else 0
     rec = Record(t=np.zeros(n_rec), X=np.zeros((n_rec, nx)), Uc=np.zeros((n_rec, mc)),
                  Ua=np.zeros((n_rec, mp)), K=np.zeros((n_rec, mc, nx)),
                  Xh=np.zeros((n_rec, nv)), Y=np.zeros((n_rec, nv)), C=np.full(n_rec, np.nan))
     est = p.estimator
-    cfg = config(p, record=record, stop_early=stop_early)
 
     x = np.zeros(nx)
     x[:len(p.x0)] = p.x0
