@@ -129,7 +129,7 @@ def config(p: Problem, *, record: bool = True, stop_early: bool = False) -> Conf
         tol=float(p.care_tol), pitch_tol=math.radians(crit.pitch_tol_deg),
         rate_tol=math.radians(crit.rate_tol_deg_s), bound=float(crit.bound),
         x6_bound=math.inf if crit.x6_bound is None else float(crit.x6_bound),
-        Ra=float(p.soft.Ra), R11=float(np.atleast_2d(p.R)[0, 0]))
+        R11=float(np.atleast_2d(p.R)[0, 0]))
 
 
 def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False) -> SimResult:
@@ -150,13 +150,12 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     nv = pl.measured  # the states measured and fed back
     n_steps = p.n_steps
     crit = p.criterion
-    rec_every = max(1, int(p.record_every))
-    n_rec = (n_steps // rec_every + 1) if record else 0
+    cfg = config(p, record=record, stop_early=stop_early)
+    n_rec = (n_steps // cfg.rec_every + 1) if record else 0
     rec = Record(t=np.zeros(n_rec), X=np.zeros((n_rec, nx)), Uc=np.zeros((n_rec, mc)),
                  Ua=np.zeros((n_rec, mp)), K=np.zeros((n_rec, mc, nx)),
                  Xh=np.zeros((n_rec, nv)), Y=np.zeros((n_rec, nv)), C=np.full(n_rec, np.nan))
     est = p.estimator
-    cfg = config(p, record=record, stop_early=stop_early)
 
     x = np.zeros(nx)
     x[:len(p.x0)] = p.x0
@@ -167,7 +166,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     if est.kind != "none":
         fbmask[list(est.replace)] = 1
         v[fbmask == 1] = xhat[fbmask == 1]
-    state = State(x=x, cs=np.zeros(3), Klag=np.zeros((mc, nx)), v=v, xhat=xhat, dxh=np.zeros(nv))
+    state = State(x=x, cs=np.zeros(2), Klag=np.zeros((mc, nx)), v=v, xhat=xhat, dxh=np.zeros(nv))
     Q = np.ascontiguousarray(p.Q, dtype=float)
     R = np.atleast_2d(p.R)
     has_est = est.kind != "none"  # (a filter's weights are 4x4; the loop's are nv x nv)
@@ -203,7 +202,8 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
              C.ST_NEED_KALMAN: (trks.kalman, req.kalman, "Kalman-filter",
                                 Verdict.ESTIMATOR_FAILURE)}
 
-    ws = workspace(nx, pl.n_states, mp, mc, Kf_fix, nv)
+    ws = workspace(nx, pl.n_states, mp, mc, Kf_fix, nv, soft_Q=Q if p.is_soft else None,
+                   Ra=float(p.soft.Ra))
     run = kernel(Spec.of(cfg))  # the loop compiled for this plant / controller / estimator
     robust_only = cfg.robust_only
     ext = _Extended()
