@@ -21,10 +21,8 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import math
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 from ..io.atomic import write_text

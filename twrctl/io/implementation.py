@@ -24,7 +24,7 @@ from typing import Annotated, Any, Literal
 
 from .fields import StrictModel, non_negative
 from .messages import brief
-from pydantic import BaseModel, BeforeValidator, ConfigDict, field_validator, model_validator
+from pydantic import BeforeValidator, field_validator, model_validator
 
 
 def check_axis(lo: float, hi: float, step: float, name: str | None = None) -> None:
