@@ -151,25 +151,42 @@ def _specialise_gain(n: int, m: int):
     @njit(error_model="numpy", inline="always")
     def gram_nm(B, Rinv, G):
         for i in range(n):
-            for j in range(i, n):
-                s = 0.0
-                for a in range(m):
-                    for b in range(m):
-                        s += B[i, a] * Rinv[a, b] * B[j, b]
-                G[i, j] = s
-                G[j, i] = s
+            if m == 2:  # row i of B R^-1 in registers (m is a constant: one branch stays)
+                w0 = B[i, 0] * Rinv[0, 0] + B[i, 1] * Rinv[1, 0]
+                w1 = B[i, 0] * Rinv[0, 1] + B[i, 1] * Rinv[1, 1]
+                for j in range(i, n):
+                    s = w0 * B[j, 0] + w1 * B[j, 1]
+                    G[i, j] = s
+                    G[j, i] = s
+            else:
+                for j in range(i, n):
+                    s = 0.0
+                    for a in range(m):
+                        for b in range(m):
+                            s += B[i, a] * Rinv[a, b] * B[j, b]
+                    G[i, j] = s
+                    G[j, i] = s
 
     @njit(error_model="numpy", inline="always")
     def gain_nm(Rinv, B, P, K):
-        for a in range(m):
-            for j in range(n):
-                s = 0.0
-                for b in range(m):
-                    t = 0.0
-                    for k in range(n):
-                        t += B[k, b] * P[k, j]
-                    s += Rinv[a, b] * t
-                K[a, j] = s
+        for j in range(n):
+            if m == 2:  # column j of B'P in registers
+                t0 = 0.0
+                t1 = 0.0
+                for k in range(n):
+                    t0 += B[k, 0] * P[k, j]
+                    t1 += B[k, 1] * P[k, j]
+                K[0, j] = Rinv[0, 0] * t0 + Rinv[0, 1] * t1
+                K[1, j] = Rinv[1, 0] * t0 + Rinv[1, 1] * t1
+            else:
+                for a in range(m):
+                    s = 0.0
+                    for b in range(m):
+                        t = 0.0
+                        for k in range(n):
+                            t += B[k, b] * P[k, j]
+                        s += Rinv[a, b] * t
+                    K[a, j] = s
 
     return gram_nm, gain_nm
 
@@ -200,10 +217,12 @@ RESCUE_MAX_COND = 1e10
 # a double-precision solution is trusted to be resolved only below this cond(P): beyond
 # it the smallest eigenvalues of P are within 1e3 roundings of the largest
 COND_DOUBLE = 1e13
-# Tracker.stat fields: cond(P) lower bounds (Cholesky diagonal ratio^2), largest and last;
+# Tracker.stat fields: cond(P) lower bounds (Cholesky diagonal ratio^2), largest and last,
+# over the solutions whose P was factorised (a new anchor, a rescue, a placed solution);
 # the true cond(P) = lambda_max / lambda_min, largest over the accepted solutions and of
-# the current P (NaN until computed)
-S_LB_MAX, S_LB_LAST, S_COND_MAX, S_COND = range(4)
+# the current P (NaN until computed); S_MU: s > 0 with lambda_min(anchor) > s proven
+# (0: no anchor)
+S_LB_MAX, S_LB_LAST, S_COND_MAX, S_COND, S_MU = range(5)
 
 
 class Tracker(NamedTuple):
@@ -222,9 +241,11 @@ class Tracker(NamedTuple):
     Lc: np.ndarray  # (n, n) scratch: Cholesky factor
     rhs: np.ndarray  # (m,) scratch: -Res(P), packed
     dlt: np.ndarray  # (m,) scratch: the correction, packed
-    stat: np.ndarray  # (4,) cond(P): S_LB_MAX, S_LB_LAST, S_COND_MAX, S_COND
+    stat: np.ndarray  # (5,) cond(P): S_LB_MAX, S_LB_LAST, S_COND_MAX, S_COND; S_MU
     Lp: np.ndarray  # (n, n) scratch: Cholesky factor of P
     ev: np.ndarray  # (3, n) eigenvectors of lambda_max, lambda_min; scratch
+    anc: np.ndarray  # (n, n) the anchor: a P with lambda_min(P) > stat[S_MU] proven
+    wv: np.ndarray  # (2, n) the anchor's lambda_min eigenvector estimate; scratch
 
 
 def new_tracker(n: int, Q=None, rescue: bool = True) -> Tracker:
@@ -244,8 +265,9 @@ def new_tracker(n: int, Q=None, rescue: bool = True) -> Tracker:
     return Tracker(P=z((n, n)), H=z((3, n, n)), LU=z((m, m)), Linv=z((m, m)),
                    piv=z(m, dtype=np.int64), meta=meta, GP=z((n, n)), M=z((n, n)),
                    Acl=z((n, n)), S=z((n, n)), Lc=z((n, n)), rhs=z(m), dlt=z(m),
-                   stat=np.array([0.0, 0.0, 0.0, np.nan]), Lp=z((n, n)),
-                   ev=np.ones((3, n)) / np.sqrt(n))
+                   stat=np.array([0.0, 0.0, 0.0, np.nan, 0.0]), Lp=z((n, n)),
+                   ev=np.ones((3, n)) / np.sqrt(n), anc=z((n, n)),
+                   wv=np.ones((2, n)) / np.sqrt(n))
 
 
 def place(trk, P, cond: float = np.nan) -> None:
@@ -519,26 +541,122 @@ def _specialise(n: int):
         fst[S_LB_LAST] = cnd
         return cnd
 
+    @njit(error_model="numpy", fastmath=_FM)
+    def new_anchor(P, trk):
+        """P > 0 by its Cholesky factor (recording the cond(P) lower bound), then P as the
+        new anchor when a shift proves more: with s = 0.7 / |P^-1 v| from one inverse
+        iteration step on the last estimate v of lambda_min's eigenvector (|v| = 1, so
+        lambda_min <= 1 / |P^-1 v|: s is a guess), a Cholesky factor of P - s I proves
+        lambda_min(P) > s (tried with s / 4 if not; else no anchor, S_MU = 0). False if
+        P is not > 0."""
+        Lp, Lc, S, fst, wv, anc = trk.Lp, trk.Lc, trk.S, trk.stat, trk.wv, trk.anc
+        fst[S_MU] = 0.0
+        if not cond_bound(P, Lp, fst) < np.inf:
+            return False
+        v = wv[0]
+        y = wv[1]
+        for i in range(n):  # y = P^-1 v = Lp^-T Lp^-1 v
+            t = v[i]
+            for k in range(i):
+                t -= Lp[i, k] * y[k]
+            y[i] = t / Lp[i, i]
+        for i in range(n - 1, -1, -1):
+            t = y[i]
+            for k in range(i + 1, n):
+                t -= Lp[k, i] * y[k]
+            y[i] = t / Lp[i, i]
+        nrm = 0.0
+        for i in range(n):
+            nrm += y[i] * y[i]
+        nrm = np.sqrt(nrm)
+        if not (nrm > 0.0 and nrm < np.inf):
+            return True
+        for i in range(n):
+            v[i] = y[i] / nrm
+        sh = 0.7 / nrm
+        for attempt in range(2):
+            for i in range(n):
+                for j in range(n):
+                    S[i, j] = P[i, j]
+                S[i, i] -= sh
+            if is_pd(S, Lc):
+                for i in range(n):
+                    for j in range(n):
+                        anc[i, j] = P[i, j]
+                fst[S_MU] = sh
+                break
+            sh *= 0.25
+        return True
+
+    @njit(error_model="numpy", fastmath=_FM, inline="always")
+    def positive(P, trk):
+        """Proof that P > 0. Weyl: lambda_min(P) >= lambda_min(P_a) - |P - P_a|_2 and
+        |.|_2 <= |.|_F, so |P - P_a|_F < 0.8 s with lambda_min(P_a) > s proven for the
+        anchor P_a (:func:`new_anchor`) proves lambda_min(P) > 0.2 s without factorising
+        P (a margin that dwarfs the roundings of the norm). Otherwise P's own Cholesky
+        factor decides, and P may become the new anchor."""
+        anc = trk.anc
+        sh = trk.stat[S_MU]
+        d2 = 0.0
+        for i in range(n):
+            d = P[i, i] - anc[i, i]
+            d2 += d * d
+            for j in range(i + 1, n):
+                d = P[i, j] - anc[i, j]
+                d2 += 2.0 * d * d
+        if d2 < 0.64 * sh * sh:  # (False for NaN, and without an anchor, sh = 0)
+            return True
+        return new_anchor(P, trk)
+
+    # the products skip the zero entries of A and G: an SDC A(x) and G = B R^-1 B' are
+    # mostly zeros, in the same places at every step (the branches predict)
+    @njit(error_model="numpy", fastmath=_FM, inline="always")
+    def sparse_gp(G, P, GP):
+        """GP = G P; returns the bit mask of G's nonzero rows (GP's)."""
+        rows = 0
+        for i in range(n):
+            for j in range(n):
+                GP[i, j] = 0.0
+        for i in range(n):
+            for k in range(n):
+                g = G[i, k]
+                if g != 0.0:
+                    rows |= 1 << i
+                    for j in range(n):
+                        GP[i, j] += g * P[k, j]
+        return rows
+
+    @njit(error_model="numpy", fastmath=_FM, inline="always")
+    def sparse_atp(A, P, M):
+        """M = A'P."""
+        for i in range(n):
+            for j in range(n):
+                M[i, j] = 0.0
+        for k in range(n):
+            for i in range(n):
+                a = A[k, i]
+                if a != 0.0:
+                    for j in range(n):
+                        M[i, j] += a * P[k, j]
+
     @njit(error_model="numpy", fastmath=_FM, inline="always")
     def neg_residual(A, G, Q, P, GP, M, rhs):
         """rhs = -Res(P) = -(A'P + PA - P G P + Q) packed (eq. 5.5); GP = G P, M = A'P."""
-        for i in range(n):
-            for j in range(n):
-                s = 0.0
-                t = 0.0
-                for k in range(n):
-                    s += G[i, k] * P[k, j]
-                    t += A[k, i] * P[k, j]
-                GP[i, j] = s
-                M[i, j] = t
+        sparse_atp(A, P, M)
+        rows = sparse_gp(G, P, GP)
         e = 0
         for i in range(n):
             for j in range(i, n):
-                s = Q[i, j] + M[i, j] + M[j, i]
-                for k in range(n):
-                    s -= P[i, k] * GP[k, j]
-                rhs[e] = -s
+                rhs[e] = -(Q[i, j] + M[i, j] + M[j, i])
                 e += 1
+        for k in range(n):  # + P G P = sum over G's nonzero rows k of P[:, k] GP[k, :]
+            if rows & (1 << k):
+                e = 0
+                for i in range(n):
+                    pik = P[i, k]
+                    for j in range(i, n):
+                        rhs[e] += pik * GP[k, j]
+                        e += 1
 
     def iterate(A, G, Q, trk, tol, maxit, exact):
         """Newton corrections ``P <- P + L^-1(-Res(P))`` from the P in ``trk.P``.
@@ -591,27 +709,29 @@ def _specialise(n: int):
             last = dmax
         return False
 
-    def certified(G, Q, trk):
+    def certified(G, Q, trk, weyl):
         """The stabilising certificate of ``trk.P``: P > 0 and Q + P G P > 0 imply
         ``Acl'P + P Acl < 0``, so Acl = A - G P is Hurwitz. With Q > 0 (meta[M_QPD])
-        only P > 0 needs checking. Records the cond(P) lower bound it sees."""
+        only P > 0 needs checking. P > 0 by :func:`positive` (``weyl``: the per-step
+        path) or by its Cholesky factor, recording the cond(P) lower bound it sees."""
         P, meta, GP, S, Lc, fst, Lp = trk.P, trk.meta, trk.GP, trk.S, trk.Lc, trk.stat, trk.Lp
-        if not cond_bound(P, Lp, fst) < np.inf:
+        if weyl:
+            if not positive(P, trk):
+                return False
+        elif not cond_bound(P, Lp, fst) < np.inf:
             return False
         if meta[M_QPD] == 1:
             return True
-        for i in range(n):  # S = Q + P G P at the accepted P
-            for j in range(n):
-                s = 0.0
-                for k in range(n):
-                    s += G[i, k] * P[k, j]
-                GP[i, j] = s
+        rows = sparse_gp(G, P, GP)  # S = Q + P G P at the accepted P
         for i in range(n):
             for j in range(n):
-                s = Q[i, j]
-                for k in range(n):
-                    s += P[i, k] * GP[k, j]
-                S[i, j] = s
+                S[i, j] = Q[i, j]
+        for k in range(n):
+            if rows & (1 << k):
+                for i in range(n):
+                    pik = P[i, k]
+                    for j in range(n):
+                        S[i, j] += pik * GP[k, j]
         return is_pd(S, Lc)
 
     # the per-step path inlines them; the rare paths (rescue, a candidate) call one
@@ -626,7 +746,7 @@ def _specialise(n: int):
         """Exact Newton-Kleinman from ``trk.P``; the result must be certified and
         well-conditioned (else scipy decides)."""
         return (iterate_cold(A, G, Q, trk, tol, RESCUE_IT, True)
-                and certified_cold(G, Q, trk) and trk.stat[S_LB_LAST] < RESCUE_MAX_COND)
+                and certified_cold(G, Q, trk, False) and trk.stat[S_LB_LAST] < RESCUE_MAX_COND)
 
     @njit(cache=True, error_model="numpy", fastmath=_FM, _nrt=False)
     def rescue(A, G, Q, trk, tol):
@@ -677,7 +797,7 @@ def _specialise(n: int):
                         P[i, j] = 2.0 * H[h0, i, j] - H[h1, i, j]
                     else:
                         P[i, j] = H[h0, i, j]
-            if not (iterate(A, G, Q, trk, tol, maxit, False) and certified(G, Q, trk)):
+            if not (iterate(A, G, Q, trk, tol, maxit, False) and certified(G, Q, trk, True)):
                 if not rescue(A, G, Q, trk, tol):
                     meta[M_LU] = 0
                     meta[M_NHIST] = 0
@@ -691,7 +811,8 @@ def _specialise(n: int):
         meta[M_NHIST] = min(nh + 1, 3)
         return OK
 
-    for name, f in (("is_pd", is_pd), ("cond_bound", cond_bound),
+    for name, f in (("is_pd", is_pd), ("cond_bound", cond_bound), ("new_anchor", new_anchor),
+                    ("positive", positive), ("sparse_gp", sparse_gp), ("sparse_atp", sparse_atp),
                     ("neg_residual", neg_residual), ("iterate", iterate),
                     ("iterate_cold", iterate_cold), ("certified", certified),
                     ("certified_cold", certified_cold), ("exact_newton", exact_newton),
