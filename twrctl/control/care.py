@@ -212,6 +212,7 @@ NEED_ROBUST = 1
 N_META = 12
 READY_TRUSTED, READY_OFFERED = 1, 2  # meta[M_READY]: a reference solution / a candidate
 RESCUE_IT = 40  # exact Newton steps of a rescue
+MODE_STEP, MODE_OFFERED, MODE_RESCUE = range(3)  # what a tracker call is refining
 # a rescued solution must be well-conditioned, otherwise the reference solver decides
 RESCUE_MAX_COND = 1e10
 # a double-precision solution is trusted to be resolved only below this cond(P): beyond
@@ -547,8 +548,7 @@ def _specialise(n: int):
         new anchor when a shift proves more: with s = 0.7 / |P^-1 v| from one inverse
         iteration step on the last estimate v of lambda_min's eigenvector (|v| = 1, so
         lambda_min <= 1 / |P^-1 v|: s is a guess), a Cholesky factor of P - s I proves
-        lambda_min(P) > s (tried with s / 4 if not; else no anchor, S_MU = 0). False if
-        P is not > 0."""
+        lambda_min(P) > s (else no anchor, S_MU = 0). False if P is not > 0."""
         Lp, Lc, S, fst, wv, anc = trk.Lp, trk.Lc, trk.S, trk.stat, trk.wv, trk.anc
         fst[S_MU] = 0.0
         if not cond_bound(P, Lp, fst) < np.inf:
@@ -574,18 +574,15 @@ def _specialise(n: int):
         for i in range(n):
             v[i] = y[i] / nrm
         sh = 0.7 / nrm
-        for attempt in range(2):
+        for i in range(n):
+            for j in range(n):
+                S[i, j] = P[i, j]
+            S[i, i] -= sh
+        if is_pd(S, Lc):
             for i in range(n):
                 for j in range(n):
-                    S[i, j] = P[i, j]
-                S[i, i] -= sh
-            if is_pd(S, Lc):
-                for i in range(n):
-                    for j in range(n):
-                        anc[i, j] = P[i, j]
-                fst[S_MU] = sh
-                break
-            sh *= 0.25
+                    anc[i, j] = P[i, j]
+            fst[S_MU] = sh
         return True
 
     @njit(error_model="numpy", fastmath=_FM, inline="always")
@@ -614,11 +611,12 @@ def _specialise(n: int):
     def sparse_gp(G, P, GP):
         """GP = G P; returns the bit mask of G's nonzero rows (GP's)."""
         rows = 0
+        nr = P.shape[0]  # (= n; outer loops not unrolled: compact code, fast to compile)
         for i in range(n):
             for j in range(n):
                 GP[i, j] = 0.0
-        for i in range(n):
-            for k in range(n):
+        for i in range(nr):
+            for k in range(nr):
                 g = G[i, k]
                 if g != 0.0:
                     rows |= 1 << i
@@ -629,11 +627,12 @@ def _specialise(n: int):
     @njit(error_model="numpy", fastmath=_FM, inline="always")
     def sparse_atp(A, P, M):
         """M = A'P."""
+        nr = P.shape[0]  # (= n, see sparse_gp)
         for i in range(n):
             for j in range(n):
                 M[i, j] = 0.0
-        for k in range(n):
-            for i in range(n):
+        for k in range(nr):
+            for i in range(nr):
                 a = A[k, i]
                 if a != 0.0:
                     for j in range(n):
@@ -709,20 +708,13 @@ def _specialise(n: int):
             last = dmax
         return False
 
-    def certified(G, Q, trk, weyl):
-        """The stabilising certificate of ``trk.P``: P > 0 and Q + P G P > 0 imply
-        ``Acl'P + P Acl < 0``, so Acl = A - G P is Hurwitz. With Q > 0 (meta[M_QPD])
-        only P > 0 needs checking. P > 0 by :func:`positive` (``weyl``: the per-step
-        path) or by its Cholesky factor, recording the cond(P) lower bound it sees."""
-        P, meta, GP, S, Lc, fst, Lp = trk.P, trk.meta, trk.GP, trk.S, trk.Lc, trk.stat, trk.Lp
-        if weyl:
-            if not positive(P, trk):
-                return False
-        elif not cond_bound(P, Lp, fst) < np.inf:
-            return False
-        if meta[M_QPD] == 1:
+    @njit(error_model="numpy", fastmath=_FM, inline="always")
+    def qpgp_pd(G, Q, trk):
+        """Q + P G P > 0 at ``trk.P`` (implied when Q > 0, meta[M_QPD])."""
+        P, GP, S, Lc = trk.P, trk.GP, trk.S, trk.Lc
+        if trk.meta[M_QPD] == 1:
             return True
-        rows = sparse_gp(G, P, GP)  # S = Q + P G P at the accepted P
+        rows = sparse_gp(G, P, GP)
         for i in range(n):
             for j in range(n):
                 S[i, j] = Q[i, j]
@@ -734,34 +726,20 @@ def _specialise(n: int):
                         S[i, j] += pik * GP[k, j]
         return is_pd(S, Lc)
 
-    # the per-step path inlines them; the rare paths (rescue, a candidate) call one
-    # separately compiled copy
-    iterate_cold = njit(error_model="numpy", fastmath=_FM)(iterate)
-    certified_cold = njit(error_model="numpy", fastmath=_FM)(certified)
-    iterate = njit(error_model="numpy", fastmath=_FM, inline="always")(iterate)
-    certified = njit(error_model="numpy", fastmath=_FM, inline="always")(certified)
-
-    @njit(error_model="numpy", fastmath=_FM)
-    def exact_newton(A, G, Q, trk, tol):
-        """Exact Newton-Kleinman from ``trk.P``; the result must be certified and
-        well-conditioned (else scipy decides)."""
-        return (iterate_cold(A, G, Q, trk, tol, RESCUE_IT, True)
-                and certified_cold(G, Q, trk, False) and trk.stat[S_LB_LAST] < RESCUE_MAX_COND)
-
-    @njit(cache=True, error_model="numpy", fastmath=_FM, _nrt=False)
-    def rescue(A, G, Q, trk, tol):
-        """Exact Newton-Kleinman from the last accepted solution, certified (the rare
-        path); declined when the caller asked for no rescue."""
-        P, H, meta = trk.P, trk.H, trk.meta
-        if meta[M_NO_RESCUE] == 1:
+    @njit(error_model="numpy", fastmath=_FM, inline="always")
+    def certified(G, Q, trk, fresh):
+        """The stabilising certificate of ``trk.P``: P > 0 and Q + P G P > 0 imply
+        ``Acl'P + P Acl < 0``, so Acl = A - G P is Hurwitz. P > 0 by :func:`positive`
+        (the per-step path) or, ``fresh``, by P's own Cholesky factor, recording the
+        cond(P) lower bound it sees (a rescue, a candidate)."""
+        if fresh:
+            if not cond_bound(trk.P, trk.Lp, trk.stat) < np.inf:
+                return False
+        elif not positive(trk.P, trk):
             return False
-        meta[M_RESCUE] += 1
-        h0 = meta[M_HEAD]
-        for i in range(n):
-            for j in range(n):
-                P[i, j] = H[h0, i, j]
-        meta[M_LU] = 0
-        return exact_newton(A, G, Q, trk, tol)
+        return qpgp_pd(G, Q, trk)
+
+    iterate = njit(error_model="numpy", fastmath=_FM, inline="always")(iterate)
 
     @njit(cache=True, error_model="numpy", fastmath=_FM, _nrt=False)
     def track_n(A, G, Q, trk, tol, maxit):
@@ -775,33 +753,51 @@ def _specialise(n: int):
             meta[M_LU] = 0
             nh = 0
             cond_bound(P, Lp, fst)  # (a cond given with the solution is kept in S_COND)
-        elif meta[M_READY] == READY_OFFERED:  # a candidate: refined and certified
-            meta[M_READY] = 0
-            meta[M_LU] = 0
-            nh = 0
-            if not exact_newton(A, G, Q, trk, tol):
-                meta[M_NHIST] = 0
-                return NEED_ROBUST
-            meta[M_OFFERED] += 1
-            fst[S_COND] = np.nan  # a new solution: its cond(P) is not known yet
-        elif nh == 0:
-            return NEED_ROBUST
         else:
-            h1 = (h0 + 2) % 3
-            h2 = (h0 + 1) % 3
-            for i in range(n):
-                for j in range(n):
-                    if nh >= 3:  # quadratic extrapolation of the last three solutions
-                        P[i, j] = 3.0 * (H[h0, i, j] - H[h1, i, j]) + H[h2, i, j]
-                    elif nh == 2:  # linear
-                        P[i, j] = 2.0 * H[h0, i, j] - H[h1, i, j]
-                    else:
-                        P[i, j] = H[h0, i, j]
-            if not (iterate(A, G, Q, trk, tol, maxit, False) and certified(G, Q, trk, True)):
-                if not rescue(A, G, Q, trk, tol):
+            if meta[M_READY] == READY_OFFERED:  # a candidate: refined and certified
+                meta[M_READY] = 0
+                meta[M_LU] = 0
+                nh = 0
+                mode = MODE_OFFERED
+            elif nh == 0:
+                return NEED_ROBUST
+            else:
+                mode = MODE_STEP
+                h1 = (h0 + 2) % 3
+                h2 = (h0 + 1) % 3
+                for i in range(n):
+                    for j in range(n):
+                        if nh >= 3:  # quadratic extrapolation of the last three solutions
+                            P[i, j] = 3.0 * (H[h0, i, j] - H[h1, i, j]) + H[h2, i, j]
+                        elif nh == 2:  # linear
+                            P[i, j] = 2.0 * H[h0, i, j] - H[h1, i, j]
+                        else:
+                            P[i, j] = H[h0, i, j]
+            # one copy of the iteration and the certificate serves the step (chord
+            # steps) and the rare paths (exact Newton-Kleinman, RESCUE_IT steps, the
+            # result certified by P's Cholesky factor and well-conditioned, else scipy
+            # decides): a candidate, or a rescue from the last accepted solution
+            while True:
+                exact = mode != MODE_STEP
+                if (iterate(A, G, Q, trk, tol, RESCUE_IT if exact else maxit, exact)
+                        and certified(G, Q, trk, exact)
+                        and (not exact or fst[S_LB_LAST] < RESCUE_MAX_COND)):
+                    break
+                if mode == MODE_OFFERED:
+                    meta[M_NHIST] = 0
+                    return NEED_ROBUST
+                if mode == MODE_RESCUE or meta[M_NO_RESCUE] == 1:
                     meta[M_LU] = 0
                     meta[M_NHIST] = 0
                     return NEED_ROBUST
+                mode = MODE_RESCUE  # from the last accepted solution
+                meta[M_RESCUE] += 1
+                for i in range(n):
+                    for j in range(n):
+                        P[i, j] = H[h0, i, j]
+                meta[M_LU] = 0
+            if mode == MODE_OFFERED:
+                meta[M_OFFERED] += 1
             fst[S_COND] = np.nan  # a new solution: its cond(P) is not known yet
         h0 = (h0 + 1) % 3  # the accepted solution becomes the newest of the history
         for i in range(n):
@@ -813,10 +809,9 @@ def _specialise(n: int):
 
     for name, f in (("is_pd", is_pd), ("cond_bound", cond_bound), ("new_anchor", new_anchor),
                     ("positive", positive), ("sparse_gp", sparse_gp), ("sparse_atp", sparse_atp),
+                    ("qpgp_pd", qpgp_pd),
                     ("neg_residual", neg_residual), ("iterate", iterate),
-                    ("iterate_cold", iterate_cold), ("certified", certified),
-                    ("certified_cold", certified_cold), ("exact_newton", exact_newton),
-                    ("rescue", rescue), ("track_n", track_n)):
+                    ("certified", certified), ("track_n", track_n)):
         stable_name(f, f"care.{name}.{n}")
     return track_n
 
