@@ -611,12 +611,11 @@ def _specialise(n: int):
     def sparse_gp(G, P, GP):
         """GP = G P; returns the bit mask of G's nonzero rows (GP's)."""
         rows = 0
-        nr = P.shape[0]  # (= n; outer loops not unrolled: compact code, fast to compile)
         for i in range(n):
             for j in range(n):
                 GP[i, j] = 0.0
-        for i in range(nr):
-            for k in range(nr):
+        for i in range(n):
+            for k in range(n):
                 g = G[i, k]
                 if g != 0.0:
                     rows |= 1 << i
@@ -627,12 +626,11 @@ def _specialise(n: int):
     @njit(error_model="numpy", fastmath=_FM, inline="always")
     def sparse_atp(A, P, M):
         """M = A'P."""
-        nr = P.shape[0]  # (= n, see sparse_gp)
         for i in range(n):
             for j in range(n):
                 M[i, j] = 0.0
-        for k in range(nr):
-            for i in range(nr):
+        for k in range(n):
+            for i in range(n):
                 a = A[k, i]
                 if a != 0.0:
                     for j in range(n):
@@ -765,14 +763,16 @@ def _specialise(n: int):
                 mode = MODE_STEP
                 h1 = (h0 + 2) % 3
                 h2 = (h0 + 1) % 3
-                for i in range(n):
-                    for j in range(n):
+                for i in range(n):  # (the upper triangle, mirrored: P and H are symmetric)
+                    for j in range(i, n):
                         if nh >= 3:  # quadratic extrapolation of the last three solutions
-                            P[i, j] = 3.0 * (H[h0, i, j] - H[h1, i, j]) + H[h2, i, j]
+                            v = 3.0 * (H[h0, i, j] - H[h1, i, j]) + H[h2, i, j]
                         elif nh == 2:  # linear
-                            P[i, j] = 2.0 * H[h0, i, j] - H[h1, i, j]
+                            v = 2.0 * H[h0, i, j] - H[h1, i, j]
                         else:
-                            P[i, j] = H[h0, i, j]
+                            v = H[h0, i, j]
+                        P[i, j] = v
+                        P[j, i] = v
             # one copy of the iteration and the certificate serves the step (chord
             # steps) and the rare paths (exact Newton-Kleinman, RESCUE_IT steps, the
             # result certified by P's Cholesky factor and well-conditioned, else scipy
