@@ -10,8 +10,9 @@ solved at every step of a freezing (SDRE) simulation. Two solvers:
   ``P <- P + L^-1(-Res(P))`` where ``L(X) = Acl'X + X Acl`` is the Lyapunov
   operator of the closed loop ``Acl = A - G P`` (factorised once and reused
   while it still contracts), and stops when the correction is below ``tol``
-  relative to P. Acceptance requires Cholesky factorisations of P and of
-  ``Q + P G P`` (the latter is implied when Q > 0): then ``Acl'P + P Acl = -(Q + PGP) < 0`` with ``P > 0`` proves
+  relative to P. Acceptance requires proofs that P > 0 (a Cholesky factor of P, or
+  Weyl's bound against an anchor proven > 0 with a margin) and ``Q + P G P`` > 0 (its
+  Cholesky factor; implied when Q > 0): then ``Acl'P + P Acl = -(Q + PGP) < 0`` with ``P > 0`` proves
   the closed loop Hurwitz, so the answer is the stabilising solution. When the
   continuation stalls, a *rescue* runs exact Newton-Kleinman from the last
   accepted P (accepted only if certified and cond(P) < 1e10). Anything else
