@@ -208,3 +208,26 @@ def test_extended_precision_refuses_an_unstabilisable_care():
     A = np.diag([1.0, 2.0])  # the second mode is unstable and B does not reach it
     B = np.array([[1.0], [0.0]])
     assert care_ext.solve(A, B, np.eye(2), np.eye(1), np.eye(2)) is None
+
+
+def test_p_positive_by_weyl_rests_on_a_proven_anchor():
+    """Near the upright (a settled run) most steps prove P > 0 without factorising P
+    (Weyl): |P - P_a|_F < 0.8 s for an anchor P_a whose lambda_min > s was proven by a
+    Cholesky factor of P_a - s I. Along such a path the anchor's bound holds, every
+    accepted P is within the margin of its anchor (or is the anchor) and > 0, and new
+    anchors are the exception."""
+    trk = C.new_tracker(5, Q)
+    anchors, last = 0, None
+    for i in range(2000):
+        A, B = twr.sdc_matrices([0, 0, np.radians(2 - 1e-5 * i), np.radians(-0.2 + 1e-4 * i), 0],
+                                C_EV3, "A")
+        _advance(trk, A, B)
+        s = trk.stat[C.S_MU]
+        if i < 2:
+            continue
+        assert 0 < s < np.linalg.eigvalsh(trk.anc)[0]
+        assert np.linalg.norm(trk.P - trk.anc) < 0.8 * s or np.array_equal(trk.P, trk.anc)
+        assert np.linalg.eigvalsh(trk.P)[0] > 0
+        if last is None or not np.array_equal(trk.anc, last):
+            anchors, last = anchors + 1, trk.anc.copy()
+    assert anchors < 100
