@@ -345,6 +345,22 @@ def _chol(X, Lc):
     return True
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _chol_solve(Lp, v, y):
+    """y = P^-1 v = Lp^-T Lp^-1 v for the Cholesky factor Lp of P."""
+    n = Lp.shape[0]
+    for i in range(n):
+        s = v[i]
+        for k in range(i):
+            s -= Lp[i, k] * y[k]
+        y[i] = s / Lp[i, i]
+    for i in range(n - 1, -1, -1):
+        s = y[i]
+        for k in range(i + 1, n):
+            s -= Lp[k, i] * y[k]
+        y[i] = s / Lp[i, i]
+
+
 @njit(cache=True, error_model="numpy")
 def _cond_spd(P, Lp, ev):
     """lambda_max / lambda_min of P > 0 (Lp: its Cholesky factor): power iteration on P
@@ -364,17 +380,8 @@ def _cond_spd(P, Lp, ev):
                     for j in range(n):
                         s += P[i, j] * v[j]
                     y[i] = s
-            else:  # y = P^-1 v = Lp^-T Lp^-1 v
-                for i in range(n):
-                    s = v[i]
-                    for k in range(i):
-                        s -= Lp[i, k] * y[k]
-                    y[i] = s / Lp[i, i]
-                for i in range(n - 1, -1, -1):
-                    s = y[i]
-                    for k in range(i + 1, n):
-                        s -= Lp[k, i] * y[k]
-                    y[i] = s / Lp[i, i]
+            else:  # y = P^-1 v
+                _chol_solve(Lp, v, y)
             rq = 0.0
             nrm = 0.0
             for i in range(n):
@@ -556,16 +563,7 @@ def _specialise(n: int):
             return False
         v = wv[0]
         y = wv[1]
-        for i in range(n):  # y = P^-1 v = Lp^-T Lp^-1 v
-            t = v[i]
-            for k in range(i):
-                t -= Lp[i, k] * y[k]
-            y[i] = t / Lp[i, i]
-        for i in range(n - 1, -1, -1):
-            t = y[i]
-            for k in range(i + 1, n):
-                t -= Lp[k, i] * y[k]
-            y[i] = t / Lp[i, i]
+        _chol_solve(Lp, v, y)  # y = P^-1 v
         nrm = 0.0
         for i in range(n):
             nrm += y[i] * y[i]
@@ -606,42 +604,29 @@ def _specialise(n: int):
             return True
         return new_anchor(P, trk)
 
-    # the products skip the zero entries of A and G: an SDC A(x) and G = B R^-1 B' are
-    # mostly zeros, in the same places at every step (the branches predict)
     @njit(error_model="numpy", fastmath=_FM, inline="always")
-    def sparse_gp(G, P, GP):
-        """GP = G P; returns the bit mask of G's nonzero rows (GP's)."""
-        rows = 0
+    def sparse_tprod(X, P, out):
+        """out = X'P skipping the zero entries of X (an SDC A(x) and G = B R^-1 B' are
+        mostly zeros, in the same places at every step: the branches predict). Returns
+        the bit mask of X's nonzero columns (out's nonzero rows)."""
+        cols = 0
         for i in range(n):
             for j in range(n):
-                GP[i, j] = 0.0
-        for i in range(n):
-            for k in range(n):
-                g = G[i, k]
-                if g != 0.0:
-                    rows |= 1 << i
-                    for j in range(n):
-                        GP[i, j] += g * P[k, j]
-        return rows
-
-    @njit(error_model="numpy", fastmath=_FM, inline="always")
-    def sparse_atp(A, P, M):
-        """M = A'P."""
-        for i in range(n):
-            for j in range(n):
-                M[i, j] = 0.0
+                out[i, j] = 0.0
         for k in range(n):
             for i in range(n):
-                a = A[k, i]
-                if a != 0.0:
+                x = X[k, i]
+                if x != 0.0:
+                    cols |= 1 << i
                     for j in range(n):
-                        M[i, j] += a * P[k, j]
+                        out[i, j] += x * P[k, j]
+        return cols
 
     @njit(error_model="numpy", fastmath=_FM, inline="always")
     def neg_residual(A, G, Q, P, GP, M, rhs):
         """rhs = -Res(P) = -(A'P + PA - P G P + Q) packed (eq. 5.5); GP = G P, M = A'P."""
-        sparse_atp(A, P, M)
-        rows = sparse_gp(G, P, GP)
+        sparse_tprod(A, P, M)
+        rows = sparse_tprod(G, P, GP)  # G P = G'P (G symmetric)
         e = 0
         for i in range(n):
             for j in range(i, n):
@@ -713,7 +698,7 @@ def _specialise(n: int):
         P, GP, S, Lc = trk.P, trk.GP, trk.S, trk.Lc
         if trk.meta[M_QPD] == 1:
             return True
-        rows = sparse_gp(G, P, GP)
+        rows = sparse_tprod(G, P, GP)  # G P = G'P (G symmetric)
         for i in range(n):
             for j in range(n):
                 S[i, j] = Q[i, j]
@@ -809,7 +794,7 @@ def _specialise(n: int):
         return OK
 
     for name, f in (("is_pd", is_pd), ("cond_bound", cond_bound), ("new_anchor", new_anchor),
-                    ("positive", positive), ("sparse_gp", sparse_gp), ("sparse_atp", sparse_atp),
+                    ("positive", positive), ("sparse_tprod", sparse_tprod),
                     ("qpgp_pd", qpgp_pd),
                     ("neg_residual", neg_residual), ("iterate", iterate),
                     ("certified", certified), ("track_n", track_n)):
