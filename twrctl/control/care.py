@@ -254,7 +254,7 @@ def new_tracker(n: int, Q=None, rescue: bool = True) -> Tracker:
     """Workspace of one tracked CARE of size n (plain arrays, compiled-code friendly).
 
     ``trk.P`` is the current solution P. Give the weight Q if it is fixed: when it
-    is positive definite the stabilising certificate needs one Cholesky test, not two.
+    is positive definite the stabilising certificate needs only the proof that P > 0.
     ``rescue=False``: every step the tracker cannot certify goes to the robust solver
     (for CAREs that become ill-conditioned, where the reference solver should decide).
     """
