@@ -4,9 +4,9 @@ Every module of ``twrctl`` is in one room (its first folder under ``twrctl/``), 
 room imports only the rooms below it: ``cli`` > ``api`` > ``deploy`` > ``analysis`` >
 ``report`` > ``sim`` > ``tables`` > ``io`` > ``models``, ``control``, with the narrower
 rules of the layout (``report`` draws plain data: it imports ``io`` only; ``io`` knows
-the plants' names and units, nothing else; ``models`` and ``control`` import nothing of
-twrctl; the robot's program, ``deploy/robot``, runs on the brick and imports nothing of
-twrctl). Every import counts, also one inside a function or under ``TYPE_CHECKING``:
+the plants' names and units, nothing else; ``models`` and ``control`` import only
+``jit``, numba as the package uses it, which imports nothing of twrctl; the robot's
+program, ``deploy/robot``, runs on the brick and imports nothing of twrctl). Every import counts, also one inside a function or under ``TYPE_CHECKING``:
 deferring an import changes when it runs, not what the module depends on. Each test
 reports every violation it finds in one message.
 """
@@ -20,18 +20,19 @@ PACKAGE = Path(__file__).resolve().parent.parent / "twrctl"
 #: room -> the rooms it may import (besides itself); the order of README "Layout"
 MAY_IMPORT = {
     "cli": {"api", "deploy", "analysis", "report", "sim", "tables", "io", "models",
-            "control"},
+            "control", "jit"},
     # the public API's functions (twrctl/__init__.py re-exports them)
-    "api": {"deploy", "analysis", "report", "sim", "tables", "io", "models", "control"},
-    "deploy": {"analysis", "report", "sim", "tables", "io", "models", "control"},
+    "api": {"deploy", "analysis", "report", "sim", "tables", "io", "models", "control", "jit"},
+    "deploy": {"analysis", "report", "sim", "tables", "io", "models", "control", "jit"},
     "deploy.robot": set(),
-    "analysis": {"report", "sim", "tables", "io", "models", "control"},
+    "analysis": {"report", "sim", "tables", "io", "models", "control", "jit"},
     "report": {"io"},
-    "sim": {"tables", "io", "models", "control"},
-    "tables": {"io", "models", "control"},
+    "sim": {"tables", "io", "models", "control", "jit"},
+    "tables": {"io", "models", "control", "jit"},
     "io": {"models"},
-    "models": set(),
-    "control": set(),
+    "models": {"jit"},
+    "control": {"jit"},
+    "jit": set(),  # numba as the package uses it (every room with compiled code)
 }
 #: the package itself (``twrctl/__init__.py``, the public API) may import every room;
 #: a room may take only the version from it
@@ -218,7 +219,7 @@ def test_the_checker_sees_a_wrong_arrow(tmp_path):
     assert (2, "twrctl.analysis.sweep", "max_angle") in found
     assert (3, "twrctl", "simulate") in found
     assert (4, "twrctl.models.twr", None) in found
-    assert "analysis" not in MAY_IMPORT["sim"] and not MAY_IMPORT["models"]
+    assert "analysis" not in MAY_IMPORT["sim"] and MAY_IMPORT["models"] == {"jit"}
     assert circles({"a": ["b"], "b": ["c"], "c": ["a"], "d": ["a"], "e": ["e"]}) \
         == [["a", "b", "c"], ["e"]]
     assert circles({"a": ["b"], "b": []}) == []

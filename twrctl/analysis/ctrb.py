@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from numba import njit
+from ..jit import njit
 
 from ..io import map_h5
 from ..io.map_h5 import CLASS_NAMES

@@ -26,7 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg
-from numba import njit
+from ..jit import njit
 
 
 class CareError(RuntimeError):

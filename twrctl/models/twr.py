@@ -16,7 +16,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
-from numba import njit
+from ..jit import njit
 
 from .grid import evaluate_grid
 from .params import TWR_PRESETS, Motor, TWRParams

@@ -33,7 +33,7 @@ import warnings
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from ..jit import njit
 
 from ..control import care as care_mod
 from ..control import discrete

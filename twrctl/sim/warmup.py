@@ -20,9 +20,9 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
-from numba import typeof
 
 from ..control import care as care_mod
+from ..jit import in_cache, typeof
 from ..models.kinds import LAWS
 from . import codes as C
 from .kernel import Spec, kernel
@@ -58,17 +58,6 @@ def calibration() -> float:
             s += i % 7
         best = min(best, time.perf_counter() - t0)
     return best
-
-
-def _in_cache(disp) -> bool:
-    """Whether numba's on-disk cache holds ``disp`` (this code, these closure constants)
-    for this CPU. True when the index cannot be read (nothing to announce then)."""
-    try:
-        cache = disp._cache
-        want = cache._index_key(None, disp.targetctx.codegen())[1:]
-        return any(key[1:] == want for key in cache._cache_file._load_index())
-    except Exception:  # numba internals moved: no announcement rather than a crash
-        return True
 
 
 def _record_path() -> Path:
@@ -119,7 +108,7 @@ def plan(problems: list[Problem]) -> list[Job]:
             continue
         spec = spec_of(p)
         loop = kernel(spec)
-        if _in_cache(loop):
+        if in_cache(loop):
             continue
         if rec is None:  # something to compile: the times to estimate it by
             rec, scale = _records()
@@ -130,7 +119,7 @@ def plan(problems: list[Problem]) -> list[Job]:
             sizes.append(p.plant.measured)
         for n in sizes:
             name = f"tracker-{n}"
-            if name not in jobs and not _in_cache(care_mod.tracker(n)):
+            if name not in jobs and not in_cache(care_mod.tracker(n)):
                 jobs[name] = _tracker_job(n, f"CARE tracker, {n} states",
                                           scale * rec.get(name, REFERENCE.get(name, REFERENCE["tracker-4"])))
         what = (f"{p.system}, {p.controller}" + (", soft constraint" if spec.soft else "")
@@ -165,7 +154,7 @@ def problems_of(resolved) -> list[Problem]:
 
 def default_missing() -> bool:
     """Whether the most used loop (freezing, two-wheeled robot) is missing from the cache."""
-    return not _in_cache(kernel(_DEFAULT))
+    return not in_cache(kernel(_DEFAULT))
 
 
 def _records() -> tuple[dict, float]:
