@@ -4,13 +4,15 @@ The README's main command on a filled numba cache,
 ``python -m twrctl sweep-angle scenarios/thesis/twr-ev3-freezing-A.yaml``, and the
 import floor, ``python -c "import numpy, scipy.linalg, numba, h5py, pydantic"``, run
 alternately in fresh processes (the order swapped every round, so the machine's load
-hits both alike), with the same command at ``-j 1`` (in this process) and ``-j 2`` (a
-pool of two workers), and searching 0 to 0.2 deg (one run: everything but the search)
-as further contenders; medians of
-``--rounds`` (at least 7) each, and the ratio. Then where the rest goes: the command's
-stages timed in one fresh process (imports beyond the floor, scenario -> problem with
-numba's runtime, the search), and ``python -X importtime`` of the command: its imports
-that the floor does not make, largest first, each with the module that pulled it in.
+hits both alike), with the same command at ``-j 1`` (in this process) and ``-j 2`` (this
+process and one worker), searching 0 to 0.2 deg (one run: everything but the search),
+and with numba's standard cache load (``TWRCTL_NUMBA_FAST_LOAD=0``: what ``twrctl.jit``
+saves) as further contenders; medians of ``--rounds`` (at least 7) each, and the ratio.
+Then where the rest goes: the command's stages timed in one fresh process (numpy, numba
+and pydantic, twrctl's imports, scenario -> problem with the first kernel load, the
+search; and whether the floor's scipy and h5py were loaded at all), and ``python -X
+importtime`` of the command: its imports that the floor does not make, largest first,
+each with the module that pulled it in.
 
     python benchmarks/bench_warm.py                # 7 rounds
     python benchmarks/bench_warm.py --rounds 11
@@ -42,8 +44,8 @@ def lap():
     return t[-1] - t[-2]
 for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(v, "1")   # as the command line does
-import numpy, scipy.linalg, numba, pydantic
-out = {"floor_imports_s": lap()}
+import numpy, numba, pydantic
+out = {"numpy_numba_pydantic_imports_s": lap()}
 import twrctl.cli.app, twrctl.cli.sweep_cmd
 from twrctl.analysis.sweep import max_angle
 from twrctl.io.scenario import load
@@ -56,6 +58,7 @@ kw = dict(lo=sc.sweep.lo, hi=sc.sweep.hi, tol=sc.sweep.tol, coarse_step=sc.sweep
 res = max_angle(problem, jobs=1, **kw)
 out["search_j1_s"] = lap()
 out["runs"] = len(res.trials)
+out["scipy_h5py_loaded"] = sorted(m for m in ("scipy", "h5py") if m in sys.modules)
 print(json.dumps(out))
 os._exit(0)
 """
@@ -137,6 +140,8 @@ def main() -> None:
     cmd = [sys.executable, "-m", "twrctl", "sweep-angle", args.scenario, "-o", str(out)]
     contenders = {"floor": [sys.executable, "-c", FLOOR], "command": cmd,
                   "command -j 1": cmd + ["-j", "1"], "command -j 2": cmd + ["-j", "2"],
+                  # numba's standard cache load (its registry start-up): what twrctl.jit saves
+                  "standard load": ["env", "TWRCTL_NUMBA_FAST_LOAD=0", *cmd],
                   # all but the search: one run (0 deg is the equilibrium, not run)
                   "one run": cmd + ["--lo", "0", "--hi", "0.2", "--tol", "0.1",
                                     "--coarse-step", "0.2"]}
@@ -164,7 +169,8 @@ def main() -> None:
           f"-j 2 (a pool): {med['command -j 2'] / med['floor']:.2f}x; target {TARGET}x: "
           f"{'reached' if ratio <= TARGET else 'not reached'}; CPU time: {cpu_ratio:.2f}x; "
           f"the command searching 0 to 0.2 deg (one run, all but the search): "
-          f"{med['one run'] / med['floor']:.2f}x")
+          f"{med['one run'] / med['floor']:.2f}x; with numba's standard cache load: "
+          f"{med['standard load'] / med['floor']:.2f}x")
 
     p = subprocess.run([sys.executable, "-c", STAGES, args.scenario], cwd=ROOT, env=env,
                        check=True, capture_output=True, text=True)
@@ -172,7 +178,8 @@ def main() -> None:
     print("stages of the command in one process: "
           + ", ".join(f"{k.removesuffix('_s').replace('_', ' ')} {v:.3f} s"
                       for k, v in stages.items() if k.endswith("_s"))
-          + f" ({stages['runs']} runs)")
+          + f" ({stages['runs']} runs; loaded of the floor's scipy and h5py: "
+          f"{', '.join(stages['scipy_h5py_loaded']) or 'neither'})")
 
     cmd_rows, floor_rows = importtime(cmd, env), importtime(contenders["floor"], env)
     sums = {k: (sum(r[1] for r in rows) / 1000, len(rows))

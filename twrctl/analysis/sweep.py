@@ -213,17 +213,29 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
             judged, spent = judged + 1, spent + time.perf_counter() - t0
             auto = auto and jobs > 1
     if not plan.finished():
-        ex = executor or shared_pool(jobs)
+        # the local pool: this process judges too, beside jobs - 1 workers (one fork
+        # fewer, and its runs need no pickling); an executor given is used as it is
+        here = executor is None
+        ex = executor or shared_pool(jobs - 1)
         slots = getattr(ex, "_max_workers", jobs)
         running: dict = {}
+
+        def collect(done) -> None:
+            for fut in done:
+                record(running.pop(fut), *fut.result()[1:])
+
         try:
             while not plan.finished():
                 busy = set(running.values())
-                for k in [q for q in plan.wanted() if q not in busy][:slots - len(running)]:
+                want = [q for q in plan.wanted() if q not in busy]
+                for k in want[:slots - len(running)]:
                     running[ex.submit(judge, problem, angle(k))] = k
-                done, _ = wait(running, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    record(running.pop(fut), *fut.result()[1:])
+                want = [q for q in want if q not in set(running.values())]
+                if here and want:
+                    record(want[0], *judge(problem, angle(want[0]))[1:])
+                    collect([f for f in running if f.done()])
+                    continue
+                collect(wait(running, return_when=FIRST_COMPLETED)[0])
         finally:
             for fut in running:  # speculations nobody needs any more
                 fut.cancel()
