@@ -158,6 +158,15 @@ def test_pipelined_sweep_equals_the_sequential_one(monkeypatch, stable_set, expe
         with ThreadPoolExecutor(workers) as ex:
             par = sw.max_angle(prob, executor=ex)
         assert par.as_dict() == one.as_dict()
+    # the local pool: this process judges too, beside jobs - 1 workers
+    pools = []
+    monkeypatch.setattr(sw, "shared_pool", lambda n: pools.append(ThreadPoolExecutor(n))
+                        or pools[-1])
+    for jobs in (2, 3):
+        assert sw.max_angle(prob, jobs=jobs).as_dict() == one.as_dict()
+    assert [p._max_workers for p in pools] == [1, 2]
+    for p in pools:
+        p.shutdown()
     assert one.max_angle_deg == pytest.approx(expected)
 
 
