@@ -93,3 +93,84 @@ def test_a_cached_load_skips_numbas_registry_start_up():
         seen[fast] = p.stdout.strip().splitlines()[-1]
     assert seen["1"] == "[]"
     assert "numba.np.random.generator_methods" in seen["0"]
+
+
+def _closures():
+    """Compiled closures as the kernels are built: a callee made by another closure."""
+    from numba import njit
+
+    def make(scale, inner_code):
+        inner = njit(inner_code)
+        inner._set_uuid("twrctl-test:inner")  # a fixed identity, as care.stable_name gives
+
+        @njit
+        def outer(x):
+            return inner(x) * scale
+        return outer
+
+    def plus_one(x):
+        return x + 1.0
+
+    def plus_two(x):
+        return x + 2.0
+
+    return make, plus_one, plus_two
+
+
+def test_the_fingerprint_sees_constants_callees_and_globals():
+    from twrctl.jit.keys import fingerprint
+    make, plus_one, plus_two = _closures()
+    a = fingerprint(make(2.0, plus_one).py_func)
+    assert a is not None and a == fingerprint(make(2.0, plus_one).py_func)
+    assert fingerprint(make(3.0, plus_one).py_func) != a  # a captured constant
+    assert fingerprint(make(2.0, plus_two).py_func) != a  # the callee's code
+
+    def adding(k):
+        def add(x):
+            return x + k
+        return add
+    assert (fingerprint(make(2.0, adding(1.0)).py_func)  # the callee's own closure
+            != fingerprint(make(2.0, adding(2.0)).py_func))
+    g = {"K": 1.0}
+    callee = eval(compile("lambda x: x * K", "<x>", "eval"), g)
+    one = fingerprint(make(2.0, callee).py_func)
+    g["K"] = 2.0  # a global the callee reads
+    assert fingerprint(make(2.0, callee).py_func) != one
+    g["K"] = [1.0]  # a value it cannot describe: numba's own key then
+    assert fingerprint(make(2.0, callee).py_func) is None
+
+
+def test_the_recorded_key_is_numbas_own_and_a_damaged_record_is_ignored(tmp_path):
+    """A fresh process with no record computes numba's key (and records it); the next
+    reads the record; a damaged record file is ignored: each gives numba's key."""
+    code = ("import json, sys\n"
+            "from numba.core import caching\n"
+            "from twrctl.io.scenario import load\n"
+            "from twrctl.sim.setup import problem_from_scenario\n"
+            "from twrctl.sim.warmup import spec_of\n"
+            "from twrctl.sim.kernel import kernel\n"
+            "p = 'scenarios/thesis/twr-ev3-freezing-ekf-A.yaml'\n"
+            "k = kernel(spec_of(problem_from_scenario(load(p, []), source=p)))\n"
+            "cg = k.targetctx.codegen()\n"
+            "ours = k._cache._index_key(None, cg)\n"
+            "from twrctl import jit\n"
+            "own = jit.NUMBA_INDEX_KEY(k._cache, None, cg)\n"
+            "print(json.dumps([list(ours[2]), list(own[2]), ours[1] == own[1],"
+            " k._cache._cache_path]))\n")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path), "PYTHONPATH": str(ROOT)}
+
+    def run():
+        p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env,
+                           capture_output=True, text=True, timeout=300)
+        assert p.returncode == 0, p.stderr[-3000:]
+        return json.loads(p.stdout.splitlines()[-1])
+
+    ours, own, same_cpu, where = run()
+    assert ours == own and same_cpu
+    record = Path(where) / "twrctl-closure-keys.json"
+    assert json.loads(record.read_text()) and own[1] in json.loads(record.read_text()).values()
+    ours, own, _, _ = run()  # from the record
+    assert ours == own
+    record.write_text("{not json")
+    ours, own, _, _ = run()
+    assert ours == own

@@ -10,7 +10,9 @@ a *compile* needs and a cached load does not. On this machine that is 0.44 s of 
 command's 1.5 s, more than importing numba itself. :func:`install` makes a cache
 *hit* start only numba's runtime (the NRT functions compiled code calls), and leaves
 the rest to the first compile, which refreshes by itself (``compile_extra``); a cache
-miss therefore compiles exactly as before. Proof that nothing else is needed: the
+miss therefore compiles exactly as before. The runtime itself (35 ms of LLVM work) is
+started only for cached code that calls it (:func:`calls_runtime`): the simulation
+kernels, compiled without it, never do. Proof that nothing else is needed: the
 whole suite runs on it, and ``tests/test_jit.py`` shows runs of every engine path give
 bit-identical states and gains with the standard load (``TWRCTL_NUMBA_FAST_LOAD=0``).
 
@@ -18,22 +20,27 @@ It relies on numba's internals, so it is on only for the numba versions it was t
 with (:data:`TESTED`); ``TWRCTL_NUMBA_FAST_LOAD=1`` forces it on for another version,
 ``=0`` off.
 
-**The index key.** numba identifies a cached closure by pickling its cell contents
-(for our kernels: the compiled functions they call, serialised by value, ~20 ms a
-kernel); :func:`in_cache` (the first-run announcement) and the load itself then each
-pay it. The key of a closure whose cells hold only compiled functions and immutable
-scalars is kept for the life of the process, so it is computed once.
+**The index key** of a compiled closure (numba pickles its cells, ~35 ms a kernel in
+every process) comes from :mod:`.keys`: a cheaper fingerprint of the same cells,
+with numba's own key recorded for it on disk by the first process that computes it;
+in a process it is computed once (the first-run announcement's :func:`in_cache` and
+the load share it).
 """
 from __future__ import annotations
 
+import hashlib
 import os
 
 import numba
 from numba import njit, typeof  # noqa: F401  (re-exported: the package's one numba entry)
 
+from . import keys
+
 #: numba versions (major, minor) the fast load was tested with
 TESTED = {(0, 68)}
 ENV = "TWRCTL_NUMBA_FAST_LOAD"
+#: numba's own ``Cache._index_key`` (it pickles a closure's cells), as installed replaces it
+NUMBA_INDEX_KEY = None
 
 
 def version() -> tuple[int, int]:
@@ -49,12 +56,18 @@ def wanted() -> bool:
     return version() in TESTED
 
 
-def _immutable(v) -> bool:
-    from numba.core.dispatcher import Dispatcher
-
-    if isinstance(v, (Dispatcher, bool, int, float, complex, str, bytes, type(None))):
+def calls_runtime(data) -> bool:
+    """Whether a cached compile result calls numba's runtime (NRT): its object code or
+    its bitcode names an ``NRT_`` function (reference counts, allocation, boxing an
+    array). A result of unknown shape counts as calling it. The runtime's start is
+    35 ms of LLVM work a process; kernels compiled with ``_nrt=False`` never need it."""
+    try:
+        name, kind, (obj, bitcode) = data[0]
+    except (TypeError, ValueError, IndexError):
         return True
-    return isinstance(v, tuple) and all(_immutable(x) for x in v)
+    if kind != "object" or not isinstance(obj, bytes) or not isinstance(bitcode, bytes):
+        return True
+    return b"NRT_" in obj or b"NRT_" in bitcode
 
 
 def install() -> bool:
@@ -69,27 +82,34 @@ def install() -> bool:
     from numba.core.runtime import rtsys
 
     def load_overload(self, sig, target_context):
-        # numba's own first line is target_context.refresh(); a load needs only the
-        # runtime (compiled code calls its NRT functions)
-        rtsys.initialize(target_context)
+        # numba's own first line is target_context.refresh(); a load needs at most the
+        # runtime, and only when the cached code calls it (numba's _load_overload,
+        # with that one check before the rebuild)
+        if not self._enabled:
+            return None
         with self._guard_against_spurious_io_errors():
-            return self._load_overload(sig, target_context)
+            data = self._cache_file.load(self._index_key(sig, target_context.codegen()))
+            if data is None:
+                return None
+            if calls_runtime(data):
+                rtsys.initialize(target_context)
+            return self._impl.rebuild(target_context, data)
 
-    index_key = cache._index_key
+    global NUMBA_INDEX_KEY
+    index_key = NUMBA_INDEX_KEY = cache._index_key
 
     def _index_key(self, sig, codegen):
         closure = self._py_func.__closure__
-        if not closure:
+        if closure is None:
             return index_key(self, sig, codegen)
         cells = tuple(c.cell_contents for c in closure)
-        memo = self.__dict__.setdefault("_twrctl_keys", {})
         ids = tuple(id(c) for c in cells)
-        if ids in memo:
-            return (sig,) + memo[ids][0]
-        key = index_key(self, sig, codegen)  # (sig, the CPU's tuple, hashes of code, cells)
-        if isinstance(key, tuple) and len(key) == 3 and all(_immutable(c) for c in cells):
-            memo[ids] = (key[1:], cells)  # (the cells kept alive: their ids stay theirs)
-        return key
+        memo = self.__dict__.get("_twrctl_cells")
+        if memo is None or memo[0] != ids:  # (the cells kept alive: their ids stay theirs)
+            hexed = keys.cells_hash(self, lambda: index_key(self, sig, codegen)[2][1])
+            memo = self.__dict__["_twrctl_cells"] = (ids, hexed, cells)
+        code = hashlib.sha256(self._py_func.__code__.co_code).hexdigest()
+        return (sig, codegen.magic_tuple(), (code, memo[1]))  # numba's layout of the key
 
     load_overload.twrctl_fast = True
     cache.load_overload = load_overload

@@ -51,7 +51,7 @@ def f(x, u, c, out):
     out[3] = pdd
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)  # (fills arrays: no runtime)
 def sdc(x3, x4, c, form, switch, A, B):
     """A(x), B(x) of eq. 4.10 (the form of Xu's book chapter used by the thesis)."""
     m1, m2, r, g = c[0], c[1], c[2], c[3]

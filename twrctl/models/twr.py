@@ -131,7 +131,7 @@ def resolve_form(form, x3, switch):
     return form
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)  # (fills arrays: no runtime)
 def sdc(x3, x4, c, form, switch, A, B):
     """Fill the 5x5 A(x) and 5x2 B(x) of a model form (eq. 4.61, 6.34, 6.35).
 
