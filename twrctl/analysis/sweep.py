@@ -202,7 +202,7 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
     if executor is None and (jobs == 1 or auto):
         judged, spent = 0, 0.0
         while not plan.finished():
-            if auto and jobs > 1 and judged >= 2:  # the runs so far price the rest
+            if auto and jobs > 1 and judged >= 1:  # the first run prices the rest
                 left = max(est - len(trials), 1) * spent / judged
                 jobs = pool_size(left, jobs)
                 if jobs > 1:
