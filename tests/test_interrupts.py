@@ -3,6 +3,7 @@ whole, no temporary file left; a SIGKILL's leftovers removed by the next run."""
 from __future__ import annotations
 
 import json
+import os
 import signal
 import sys
 import time
@@ -89,15 +90,26 @@ def _children(pid: int) -> list[str]:
         return []
 
 
+def _cpu_s(pid: str) -> float:
+    """User + system CPU seconds of a process (0 when it is gone)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def test_sigterm_during_a_parallel_sweep_keeps_the_verdicts(tmp_path):
     out = tmp_path / "s.json"
     p = spawn("sweep-angle", BASE, "-j", "2", "-o", out, "--set",
               "controller.solver=scipy", "--set", "simulation.duration=3")
     wait_for(lambda: handlers_installed(p.pid), what="start-up")
-    # inside the sweep: its pool's workers exist (start-up under load can take longer than
-    # any fixed sleep), then a moment into the runs (the scipy path is slow)
-    wait_for(lambda: _children(p.pid), timeout=300, what="the sweep's pool")
-    time.sleep(1.0)
+    # inside the sweep: a worker of its pool is running a task (the workers start with
+    # the command and import for about a second of CPU time; a run of the scipy path
+    # costs seconds), then a moment into the runs
+    wait_for(lambda: any(_cpu_s(c) > 2.0 for c in _children(p.pid)), timeout=300,
+             what="a run in the sweep's pool")
+    time.sleep(0.5)
     err = finish(p, signal.SIGTERM)
     assert "terminated (SIGTERM): these outputs were written completely" in err
     data = json.loads(out.read_text())

@@ -13,6 +13,7 @@ from typing import Any, Callable, Iterable, Iterator
 
 _POOL: ProcessPoolExecutor | None = None
 _POOL_JOBS = 0
+_WARM: set = set()  # the no-op futures by which prestart() forks the workers
 
 #: serial work [s] below which a pool of workers costs more than it saves (forking, each
 #: worker's start, the speculative runs of a bisection); `python benchmarks/bench_warm.py`
@@ -59,36 +60,65 @@ def single_blas_thread() -> None:
     threadpool_limits(1)
 
 
-def _worker_init() -> None:
+def _worker_init(warm: bool = False) -> None:
     from ..io.interrupts import reset_in_child
 
     reset_in_child()  # Ctrl-C is the parent's: it stops the pool (no worker tracebacks)
     single_blas_thread()
+    if warm:  # a worker started ahead: its own start-up while the parent does the same
+        import scipy.linalg  # noqa: F401  - the reference CARE of a run's violent steps
+
+        from ..sim import engine  # noqa: F401  - the engine, its kernels' modules
 
 
-def shared_pool(jobs: int) -> ProcessPoolExecutor:
-    """A process pool kept for the life of the process (sweeps reuse it)."""
+def shared_pool(jobs: int, *, warm: bool = False) -> ProcessPoolExecutor:
+    """A process pool kept for the life of the process (sweeps reuse it); ``warm``: its
+    workers import the engine and scipy as they start (:func:`prestart`)."""
     global _POOL, _POOL_JOBS
     if _POOL is None or _POOL_JOBS != jobs:
         if _POOL is not None:
             _POOL.shutdown(cancel_futures=True)
         _POOL = ProcessPoolExecutor(max_workers=jobs, mp_context=_context(),
-                                    initializer=_worker_init)
+                                    initializer=_worker_init, initargs=(warm,))
         _POOL_JOBS = jobs
     return _POOL
 
 
+def prestart(jobs: int | None) -> int:
+    """Start the workers a search beside this process would use (``jobs`` - 1; with
+    ``jobs=None`` the free cores - 1) now, at the start of a command, so that their
+    start-up (NumPy, numba, the engine, scipy) runs on the other cores while this
+    process does its own (imports, the scenario, the problem, the first run). They
+    inherit nothing loaded later: a worker loads a kernel from numba's cache on its
+    first run. Returns the workers started (0: none, one core or ``-j 1``); a search
+    that finds a pool does not pay leaves them idle, and :func:`shutdown_pool` ends
+    them."""
+    if "fork" not in mp.get_all_start_methods():
+        return 0
+    n = (free_cores() if jobs is None else max(1, int(jobs))) - 1
+    if n < 1:
+        return 0
+    pool = shared_pool(n, warm=True)
+    for _ in range(n):  # the executor forks its workers on the first submission
+        _WARM.add(pool.submit(int))
+    return n
+
+
 def shutdown_pool(interrupted: bool = False) -> None:
     """Stop the shared pool; ``interrupted``: end the workers' tasks now (SIGTERM) instead
-    of waiting for them."""
+    of waiting for them. Idle workers (a :func:`prestart` the search did not use, or a
+    finished search) end at once, without waiting for a start-up of theirs to finish."""
     global _POOL
     if _POOL is not None:
-        if interrupted:
+        pending = getattr(_POOL, "_pending_work_items", {}) or {}
+        idle = all(w.future in _WARM for w in pending.values())
+        if interrupted or idle:
             for proc in list(getattr(_POOL, "_processes", {}).values()):
                 if proc.is_alive():
                     proc.terminate()
-        _POOL.shutdown(wait=not interrupted, cancel_futures=True)
+        _POOL.shutdown(wait=not (interrupted or idle), cancel_futures=True)
         _POOL = None
+        _WARM.clear()
 
 
 def _star(args):

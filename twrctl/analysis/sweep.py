@@ -232,7 +232,12 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
                     running[ex.submit(judge, problem, angle(k))] = k
                 want = [q for q in want if q not in set(running.values())]
                 if here and want:
-                    record(want[0], *judge(problem, angle(want[0]))[1:])
+                    # this process takes the lowest coarse point left (likely stable:
+                    # no violent steps for the reference solver), the workers the
+                    # critical path
+                    low = [q for q in want if q in coarse_set]
+                    k = min(low) if low else want[0]
+                    record(k, *judge(problem, angle(k))[1:])
                     collect([f for f in running if f.done()])
                     continue
                 collect(wait(running, return_when=FIRST_COMPLETED)[0])

@@ -39,9 +39,13 @@ def sweep_angle_cmd(
     force: bool = ForceOpt,
 ):
     """Find the maximum stabilisable initial pitch (coarse scan, then bisection)."""
+    from ..analysis.parallel import prestart
+    from ..io.limits import check_jobs
+    check_jobs(jobs)
+    prestart(jobs)  # the workers start up on the other cores while this process does
     from ..analysis.sweep import max_angle
     from ..io.atomic import write_text
-    from ..io.limits import check_jobs, check_run, check_sweep
+    from ..io.limits import check_run, check_sweep
     from ..io.scenario import resolved_dict
     from ..sim.setup import problem_from_scenario
 
@@ -55,7 +59,6 @@ def sweep_angle_cmd(
         sw.tol if tol is None else tol, sw.coarse_step if coarse_step is None else coarse_step,
         force=force)
     check_run(resolved_dict(sc), record=False, force=force, source=str(scenario))
-    check_jobs(jobs)
     problem = problem_from_scenario(sc, source=str(scenario))
     announce_compile(problem)
     with progress("sweep", quiet(as_json), "{task.completed} runs") as prog:
