@@ -251,3 +251,29 @@ def test_the_trace_carries_the_true_cond_of_the_soft_constraints_care(tmp_path):
     hard = simulate(_short(problem_from_scenario(load(THESIS / "twr-ev3-freezing-A.yaml")),
                            100))
     assert hard.cond_P is None and "care_max_cond_P" not in hard.solver_stats
+
+
+def test_prestarted_workers_warm_up_and_idle_ones_end_at_once(tmp_path):
+    """prestart forks the workers a search beside this process would use and runs their
+    warm-up in them; a pool nobody used ends without waiting for a warm-up."""
+    import os
+    import time as _time
+
+    from twrctl.analysis import parallel
+
+    def warm():
+        (tmp_path / f"warm-{os.getpid()}").write_text("x")
+        _time.sleep(30)  # a warm-up still going when the command ends
+
+    assert parallel.prestart(1, warm) == 0  # -j 1: this process alone
+    try:
+        assert parallel.prestart(3, warm) == 2
+        deadline = _time.monotonic() + 120
+        while len(list(tmp_path.glob("warm-*"))) < 2 and _time.monotonic() < deadline:
+            _time.sleep(0.05)
+        pids = {int(p.name.split("-")[1]) for p in tmp_path.glob("warm-*")}
+        assert len(pids) == 2 and os.getpid() not in pids
+    finally:
+        t0 = _time.monotonic()
+        parallel.shutdown_pool()
+        assert _time.monotonic() - t0 < 10  # not the 30 s of the warm-ups

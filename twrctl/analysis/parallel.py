@@ -60,7 +60,7 @@ def single_blas_thread() -> None:
     threadpool_limits(1)
 
 
-def _worker_init(warm: bool = False) -> None:
+def _worker_init(warm: bool | Callable[[], None] = False) -> None:
     from ..io.interrupts import reset_in_child
 
     reset_in_child()  # Ctrl-C is the parent's: it stops the pool (no worker tracebacks)
@@ -69,11 +69,21 @@ def _worker_init(warm: bool = False) -> None:
         import scipy.linalg  # noqa: F401  - the reference CARE of a run's violent steps
 
         from ..sim import engine  # noqa: F401  - the engine, its kernels' modules
+        if callable(warm):
+            import warnings
+            with warnings.catch_warnings():  # the parent says what is to be said
+                warnings.simplefilter("ignore")
+                try:
+                    warm()
+                except Exception:  # a head start only: the parent reports every problem
+                    pass
 
 
-def shared_pool(jobs: int, *, warm: bool = False) -> ProcessPoolExecutor:
+def shared_pool(jobs: int, *, warm: bool | Callable[[], None] = False
+                ) -> ProcessPoolExecutor:
     """A process pool kept for the life of the process (sweeps reuse it); ``warm``: its
-    workers import the engine and scipy as they start (:func:`prestart`)."""
+    workers import the engine and scipy as they start, then call ``warm`` if it is a
+    function (:func:`prestart`)."""
     global _POOL, _POOL_JOBS
     if _POOL is None or _POOL_JOBS != jobs:
         if _POOL is not None:
@@ -84,13 +94,14 @@ def shared_pool(jobs: int, *, warm: bool = False) -> ProcessPoolExecutor:
     return _POOL
 
 
-def prestart(jobs: int | None) -> int:
+def prestart(jobs: int | None, warm: Callable[[], None] | None = None) -> int:
     """Start the workers a search beside this process would use (``jobs`` - 1; with
     ``jobs=None`` the free cores - 1) now, at the start of a command, so that their
     start-up (NumPy, numba, the engine, scipy) runs on the other cores while this
     process does its own (imports, the scenario, the problem, the first run). They
-    inherit nothing loaded later: a worker loads a kernel from numba's cache on its
-    first run. Returns the workers started (0: none, one core or ``-j 1``); a search
+    inherit nothing loaded later; ``warm``, called in each as it starts, can load what
+    its runs will need (a kernel from numba's cache; its errors are ignored: the
+    parent meets and reports them). Returns the workers started (0: none, one core or ``-j 1``); a search
     that finds a pool does not pay leaves them idle, and :func:`shutdown_pool` ends
     them."""
     if "fork" not in mp.get_all_start_methods():
@@ -98,7 +109,7 @@ def prestart(jobs: int | None) -> int:
     n = (free_cores() if jobs is None else max(1, int(jobs))) - 1
     if n < 1:
         return 0
-    pool = shared_pool(n, warm=True)
+    pool = shared_pool(n, warm=warm or True)
     for _ in range(n):  # the executor forks its workers on the first submission
         _WARM.add(pool.submit(int))
     return n

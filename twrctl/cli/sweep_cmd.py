@@ -42,7 +42,13 @@ def sweep_angle_cmd(
     from ..analysis.parallel import prestart
     from ..io.limits import check_jobs
     check_jobs(jobs)
-    prestart(jobs)  # the workers start up on the other cores while this process does
+
+    def warm():  # in a worker started ahead: the kernel of this scenario, if cached
+        from ..io.scenario import load
+        from ..sim.setup import problem_from_scenario
+        from ..sim.warmup import preload
+        preload(problem_from_scenario(load(scenario, sets or []), source=str(scenario)))
+    prestart(jobs, warm)  # the workers start up on the other cores while this one does
     from ..analysis.sweep import max_angle
     from ..io.atomic import write_text
     from ..io.limits import check_run, check_sweep

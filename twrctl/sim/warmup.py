@@ -152,6 +152,17 @@ def problems_of(resolved) -> list[Problem]:
     return [p for p in seen.values() if p is not None]
 
 
+def preload(problem: Problem) -> bool:
+    """Load the kernel ``problem`` runs on from numba's cache (two steps of it), in a
+    process that will run such problems; never compile: False (nothing done) when the
+    cache does not hold it, or the problem does not run on the engine."""
+    if not _uses_engine(problem) or not in_cache(kernel(spec_of(problem))):
+        return False
+    from .engine import simulate
+    _quietly(simulate, _short(problem), record=False)
+    return True
+
+
 def default_missing() -> bool:
     """Whether the most used loop (freezing, two-wheeled robot) is missing from the cache."""
     return not in_cache(kernel(_DEFAULT))
