@@ -115,6 +115,11 @@ def prestart(jobs: int | None, warm: Callable[[], None] | None = None) -> int:
     return n
 
 
+def prestarted() -> int:
+    """The workers :func:`prestart` started that are still there (0: none)."""
+    return _POOL_JOBS if _POOL is not None and _WARM else 0
+
+
 def shutdown_pool(interrupted: bool = False) -> None:
     """Stop the shared pool; ``interrupted``: end the workers' tasks now (SIGTERM) instead
     of waiting for them. Idle workers (a :func:`prestart` the search did not use, or a

@@ -24,7 +24,7 @@ from typing import Callable
 from ..sim.engine import simulate
 from ..sim.problem import Problem
 from ..sim.result import Verdict
-from .parallel import default_jobs, pool_size, shared_pool
+from .parallel import default_jobs, pool_size, prestarted, shared_pool
 
 STABLE = Verdict.STABILISED
 
@@ -199,6 +199,8 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
         trials.append(seen[0])
     auto = jobs is None and executor is None  # the pool only if it pays
     jobs = default_jobs() if jobs is None else max(1, int(jobs))
+    if auto and prestarted():  # workers started with the command: theirs from the start
+        jobs, auto = prestarted() + 1, False
     if executor is None and (jobs == 1 or auto):
         judged, spent = 0, 0.0
         while not plan.finished():
