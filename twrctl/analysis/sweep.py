@@ -167,8 +167,11 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
     The angles the answer rests on depend only on the verdicts, never on ``jobs``
     (each narrowing round has ``points_per_round`` points: 1 is bisection). ``executor``: a
     ``concurrent.futures`` executor to use instead of the local pool. Without ``jobs`` or
-    ``executor`` the first runs are judged in this process, and the rest go to a pool
-    only when what they are likely to cost makes one pay (:func:`~.parallel.pool_size`).
+    ``executor`` the first run is judged in this process, and the rest go to a pool
+    only when what they are likely to cost makes one pay (:func:`~.parallel.pool_size`);
+    workers started with the command (:func:`~.parallel.prestart`) are used from the
+    start. With a local pool this process judges too (the lowest coarse points), beside
+    ``jobs`` - 1 workers.
     Pass a list as
     ``trials`` to see every verdict as it arrives (it survives an interrupted sweep).
     """
