@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import time
 from concurrent.futures import Executor, ProcessPoolExecutor
 from typing import Any, Callable, Iterable, Iterator
 
@@ -27,10 +28,31 @@ def default_jobs() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def _running_now() -> int | None:
+    """Runnable tasks on the machine now, this one included (the kernel's count in
+    /proc/loadavg; the least of a few looks 1 ms apart: a passing process is not
+    load), or None where there is no such count."""
+    seen = []
+    for i in range(4):
+        try:
+            with open("/proc/loadavg", encoding="ascii") as fh:
+                seen.append(int(fh.read().split()[3].split("/")[0]))
+        except (OSError, ValueError, IndexError):
+            return None
+        if i < 3:
+            time.sleep(0.001)
+    return min(seen)
+
+
 def free_cores() -> int:
-    """The cores of :func:`default_jobs` that other processes leave free (their 1-minute
-    load average; this process, working now, counts as free), at least 1."""
+    """The cores of :func:`default_jobs` that other processes leave free now, at least 1
+    (this process, working now, counts as free): the runnable tasks of this moment
+    where the system counts them, else the 1-minute load average (which also counts
+    the commands that ran in the last minute and have ended)."""
     cores = default_jobs()
+    running = _running_now()
+    if running is not None:
+        return max(1, min(cores, cores - running + 1))
     try:
         load = os.getloadavg()[0]
     except (AttributeError, OSError):  # pragma: no cover - no load average
