@@ -11,18 +11,18 @@ User mistakes (bad scenario, bad option) print one message and exit with code 2.
 """
 from __future__ import annotations
 
+import copy
 import sys
 from pathlib import Path
 
 import typer
-from rich.console import Console
-from rich.text import Text
 from typer.core import TyperGroup
 
 from .. import __version__
 from ..io import interrupts
 from ..io.atomic import WRITTEN, written_since
 from ..io.messages import InputError, one_line
+from .out import console, err_console, line  # noqa: F401 - the commands' consoles
 
 #: command name -> module of twrctl.cli that registers it, in the order --help lists them
 COMMANDS = {
@@ -49,9 +49,55 @@ def load_commands(*names: str) -> None:
         __import__(f"{__package__}.{COMMANDS[name]}")
 
 
+def _defer_coercion(params) -> None:
+    """Build typer's coercion of each parameter (a pydantic ``TypeAdapter``, with
+    pydantic's schema machinery behind it) when the parameter first gets a value: typer
+    builds one for every parameter the command line leaves at ``None`` too, whose
+    coercion is ``None`` (or ``()``) without it. Without typer's coercion layer (another
+    typer version), nothing changes."""
+    for param in params:
+        if getattr(param, "_runtime_param", False) is None and _Deferred is not None:
+            param._runtime_param = _Deferred(annotation=param.type_descriptor.annotation,
+                                             parameter_info=param.type_descriptor.parameter_info,
+                                             descriptor=param.type_descriptor)
+
+
+try:
+    from dataclasses import dataclass as _dataclass
+
+    from typer._coercion import RuntimeParam as _RuntimeParam
+    from typer._coercion import build_runtime_param as _build_runtime_param
+
+    @_dataclass(frozen=True)
+    class _Deferred(_RuntimeParam):
+        """typer's coercion, built on the first value that is not ``None`` (typer's
+        ``RuntimeParam.coerce`` answers ``None`` itself)."""
+
+        descriptor: object = None
+
+        def _coerce_value(self, value, param, ctx):
+            real = param._runtime_param = _build_runtime_param(self.descriptor)
+            return real._coerce_value(value, param=param, ctx=ctx)
+except (ImportError, TypeError):  # pragma: no cover - a typer without that layer
+    _Deferred = None
+
+
 class LazyGroup(TyperGroup):
     """The top-level group: every command of :data:`COMMANDS` is listed, and its module
     is imported when the command is first looked up (to run it, or for its help)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        for command in self.commands.values():
+            _defer_coercion(command.params)
+        # the typer CommandInfos / TyperInfos (sub-apps) whose click commands this group
+        # has (typer builds the group of everything registered so far)
+        self._built = set(map(id, app.registered_commands + app.registered_groups))
+
+    def parse_args(self, ctx, args):
+        # typer appends --install-completion after __init__; click makes --help on demand
+        _defer_coercion(self.get_params(ctx))
+        return super().parse_args(ctx, args)
 
     def list_commands(self, ctx) -> list[str]:
         return list(dict.fromkeys([*COMMANDS, *self.commands]))
@@ -59,9 +105,15 @@ class LazyGroup(TyperGroup):
     def get_command(self, ctx, cmd_name: str):
         if cmd_name not in self.commands and cmd_name in COMMANDS:
             load_commands(cmd_name)
-            # the module registered on `app`: build its click command the way typer does
-            built = typer.main.get_group(app).commands
-            for name, command in built.items():
+            # build the click commands of what it registered on `app`, the way typer
+            # does, and only those (not again every command loaded before)
+            new = copy.copy(app)
+            new.registered_commands, new.registered_groups = (
+                [c for c in registered if id(c) not in self._built]
+                for registered in (app.registered_commands, app.registered_groups))
+            self._built.update(map(id, new.registered_commands + new.registered_groups))
+            for name, command in typer.main.get_group(new).commands.items():
+                _defer_coercion(command.params)
                 self.commands.setdefault(name, command)
         return self.commands.get(cmd_name)
 
@@ -80,10 +132,6 @@ app = typer.Typer(cls=LazyGroup, add_completion=True, no_args_is_help=True,
                        "the versioned contract (twrctl schema COMMAND). Grids are "
                        "LO:HI:STEP (a step, e.g. -20:20:1) or LO:HI:Nn (N values, e.g. "
                        "-90:90:401n).")
-# user text (names, paths, labels) is escaped where it meets markup; never emoji codes
-console = Console(emoji=False)
-err_console = Console(stderr=True, emoji=False)
-
 #: what a force-able limit says (see twrctl.io.limits)
 ForceOpt = typer.Option(False, "--force", help="Run beyond the resource limits "
                                                "(steps, memory, grid cells, sweep runs).")
@@ -100,8 +148,7 @@ class UserError(InputError):
 
 def fail(message: str, code: int = 2) -> None:
     """One line on stderr (never read as markup), then exit with ``code``."""
-    err_console.print(Text.assemble(("error:", "bold red"), " ", one_line(message)),
-                      highlight=False, soft_wrap=True)
+    line(("error:", "bold red"), " ", one_line(message), err=True)
     raise typer.Exit(code)
 
 
@@ -114,7 +161,7 @@ def report_interrupt(exc: KeyboardInterrupt, written: list[Path]) -> int:
         msg = f"{what}: these outputs were written completely: {files}; nothing else was written"
     else:
         msg = f"{what}: no output was written"
-    err_console.print(Text(one_line(msg)), highlight=False, soft_wrap=True)
+    line(one_line(msg), err=True)
     return 143 if term else 130
 
 
@@ -154,14 +201,13 @@ def load_scenario(path: Path, sets: list[str] | None):
 def note(message: str) -> None:
     """An informational line on stderr (silenced by ``twrctl --quiet``)."""
     if not state["quiet"]:
-        err_console.print(message, markup=False, highlight=False, soft_wrap=True)
+        line(message, err=True)
 
 
 def warn(message: str) -> None:
     """A warning line on stderr (user text in it is not markup; --quiet silences it)."""
     if not state["quiet"]:
-        err_console.print(Text.assemble(("warning:", "yellow"), " ", message),
-                          highlight=False, soft_wrap=True)
+        line(("warning:", "yellow"), " ", message, err=True)
 
 
 def announce_compile(*problems) -> None:
@@ -193,7 +239,7 @@ def announce_compile(*problems) -> None:
 
 def _version_cb(value: bool):
     if value:
-        console.print(f"twrctl {__version__}")
+        line(f"twrctl {__version__}")
         raise typer.Exit()
 
 
@@ -222,9 +268,7 @@ def run_app(args: list[str] | None = None) -> int:
         usage = any(c.__name__ == "UsageError" for c in type(exc).__mro__)
         hint = f" (see {where} --help)" if usage else ""
         message = exc.format_message() if hasattr(exc, "format_message") else str(exc)
-        err_console.print(Text.assemble(("error:", "bold red"), " ",
-                                        one_line(f"{where}: {message}{hint}")),
-                          highlight=False, soft_wrap=True)
+        line(("error:", "bold red"), " ", one_line(f"{where}: {message}{hint}"), err=True)
         return int(getattr(exc, "exit_code", 2))
     return code if isinstance(code, int) else 0
 

@@ -11,11 +11,11 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
-from rich.markup import escape
 
 from .lut_cmd import axis_option  # --x3/--x4, shared with `twrctl lut`
 from .jsondoc import emit
 from .app import SetOpt, UserError, app, console, err_console, guarded
+from .out import escape
 from .options import GridOpt, alias, check_figure
 
 deploy_app = typer.Typer(no_args_is_help=True, help="Deploy a controller to a robot.")

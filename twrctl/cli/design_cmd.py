@@ -2,10 +2,10 @@
 ``control.lqr`` reports them."""
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import List, Optional
 
-import numpy as np
 import typer
 
 from .jsondoc import dumps, emit
@@ -27,13 +27,15 @@ def parse_at(text: str | None) -> dict[str, float]:
             v = float(val)
         except ValueError:
             raise UserError(f"--at: {key} must be a number, got {val!r}") from None
-        if not np.isfinite(v):
+        if not math.isfinite(v):
             raise UserError(f"--at: {key} must be finite, got {val!r}")
         out[_AT_KEYS[key]] = v
     return out
 
 
 def _matrix(name: str, M, unit: str = "") -> str:
+    import numpy as np
+
     body = np.array2string(np.asarray(M), precision=6, suppress_small=False,
                            max_line_width=140, separator="  ")
     return f"{name}{(' [' + unit + ']') if unit else ''} =\n{body}"
@@ -106,7 +108,7 @@ def design_cmd(
         console.print(f"Kalman filter on x1..x4, C = I ({e['riccati']}):", highlight=False)
         for name in ("Qk", "Rk", "L", "Pk"):
             console.print(_matrix(name, e[f"{name}_si"]), highlight=False)
-        z = np.array([complex(p["real_per_s"], p["imag_rad_s"]) for p in e["poles"]])
+        z = [complex(p["real_per_s"], p["imag_rad_s"]) for p in e["poles"]]
         console.print(f"filter poles (eig(A4 - L)) [1/s]: {_poles(z)}", highlight=False)
     if output is not None:
         console.print(f"design written to {output}", highlight=False)

@@ -5,11 +5,10 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
-from rich.markup import escape
-from rich.table import Table
 
 from .jsondoc import emit
 from .app import ForceOpt, SetOpt, UserError, app, console, guarded, load_scenario
+from .out import escape
 from .options import Dtype, GridOpt, LutFormat, LutWhat
 
 
@@ -57,6 +56,8 @@ def lut(
     force: bool = ForceOpt,
 ):
     """Tabulate K1..K4 (or K5, or the EKF's P row) over a pitch x pitch-rate grid."""
+    from rich.table import Table
+
     from ..io.timing import TimingProfileError, period_report
     from ..sim.setup import problem_from_scenario, table_of
     from ..tables import formats

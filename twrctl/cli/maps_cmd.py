@@ -6,13 +6,11 @@ import math
 from pathlib import Path
 from typing import List, Optional
 
-import numpy as np
 import typer
-from rich.markup import escape
-from rich.table import Table
 
 from .jsondoc import emit
 from .app import ForceOpt, SetOpt, UserError, app, console, guarded, load_scenario
+from .out import escape
 from .options import (FigureOpt, GridOpt, HiddenAlias, alias, check_figure,
                       progress, quiet)
 
@@ -71,6 +69,8 @@ def _pct(k: int, n: int) -> str:
 
 
 def _print(result, files, stats) -> None:
+    from rich.table import Table
+
     from ..analysis import ctrb as cm
 
     s = result.summary()
@@ -219,6 +219,8 @@ def controllability_map(
         traj = _trajectory_from_simulation(problem, sc)
     stats = None
     if traj is not None:
+        import numpy as np
+
         t, x, label = traj
         x6v = x[:, 5] if x.shape[1] >= 6 else None
         try:

@@ -106,4 +106,4 @@ def progress(label: str, disable: bool, counter: str = "{task.completed}/{task.t
 
     return Progress(TextColumn(f"[bold]{label}"), BarColumn(), TextColumn(counter),
                     TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(),
-                    console=err_console, transient=True)
+                    console=err_console.rich, transient=True)

@@ -6,9 +6,9 @@ from typing import List, Optional
 
 import typer
 
-from rich.markup import escape
 
 from .app import UserError, app, console, guarded
+from .out import escape
 
 
 def default_output(paths: list[Path]) -> Path:

@@ -8,11 +8,11 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
-from rich.markup import escape
 
 from .jsondoc import emit
 from .app import (ForceOpt, SetOpt, UserError, announce_compile, app, console, guarded,
                    load_scenario, note, warn)
+from .out import escape
 from .options import (Executor, FigureOpt, GridOpt, HiddenAlias, alias, check_figure,
                       progress, quiet)
 

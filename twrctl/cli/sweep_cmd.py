@@ -5,15 +5,14 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
-from rich.markup import escape
 
 from ..io import interrupts
 from ..io.targets import check_outputs
 from ..sim.result import Verdict
-from .app import (ForceOpt, SetOpt, announce_compile, app, console, err_console, guarded,
-                  load_scenario)
+from .app import ForceOpt, SetOpt, announce_compile, app, guarded, load_scenario
 from .jsondoc import dumps, emit
 from .options import FigureOpt, HiddenAlias, alias, check_figure, progress, quiet
+from .out import line
 
 
 @app.command("sweep-angle")
@@ -74,8 +73,7 @@ def sweep_angle_cmd(
                                                              key=lambda t: t.angle_deg)],
                        "output": str(out)}
             write_text(out, dumps("sweep-angle", partial, indent=2))
-            err_console.print(f"the {len(tried)} verdicts so far are in {escape(str(out))}",
-                              highlight=False)
+            line(f"the {len(tried)} verdicts so far are in {out}", err=True)
             raise
     data = {"scenario": sc.name, **res.as_dict()}
     if sc.reference.max_angle_deg is not None:
@@ -90,14 +88,13 @@ def sweep_angle_cmd(
         emit("sweep-angle", data)
         return
     for tr in sorted(res.trials, key=lambda t: t.angle_deg):
-        mark = "[green]ok[/]" if tr.outcome == Verdict.STABILISED else f"[red]{tr.outcome}[/]"
-        console.print(f"  {tr.angle_deg:7.2f} deg  {mark}", highlight=False)
+        ok = tr.outcome == Verdict.STABILISED
+        line(f"  {tr.angle_deg:7.2f} deg  ", ("ok", "green") if ok else (str(tr.outcome), "red"))
     if res.note:
-        console.print(f"[yellow]note:[/] {escape(res.note)}")
-    console.print(f"tried angles saved to {escape(str(out))}"
-                  + (f", picture {escape(str(figure))}" if figure else ""), highlight=False)
+        line(("note:", "yellow"), f" {res.note}")
+    line(f"tried angles saved to {out}" + (f", picture {figure}" if figure else ""))
     ans = "none (the lowest angle fails)" if res.max_angle_deg is None else \
         f"{res.max_angle_deg:g} deg"
     ref = (f"  (thesis: {sc.reference.max_angle_deg:g} deg)"
            if sc.reference.max_angle_deg is not None else "")
-    console.print(f"[bold]maximum stabilisable initial pitch: {ans}[/]{ref}")
+    line((f"maximum stabilisable initial pitch: {ans}", "bold"), ref)

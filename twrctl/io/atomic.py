@@ -13,12 +13,10 @@ exactly what it wrote.
 from __future__ import annotations
 
 import contextlib
-import hashlib
+import functools
 import os
 import re
-import socket
 import stat
-import tempfile
 from pathlib import Path
 
 from .interrupts import check, deferred, pending
@@ -26,8 +24,15 @@ from .targets import TargetError
 
 #: targets completed by this process, in order (see :func:`written_since`)
 WRITTEN: list[Path] = []
-#: this host in temporary names (8 hex digits of its name's SHA-256)
-HOST_TAG = hashlib.sha256(socket.gethostname().encode()).hexdigest()[:8]
+
+
+@functools.cache
+def host_tag() -> str:
+    """This host in temporary names: 8 hex digits of its name's SHA-256."""
+    import hashlib
+    import socket
+
+    return hashlib.sha256(socket.gethostname().encode()).hexdigest()[:8]
 
 
 def pid_alive(pid: int) -> bool:
@@ -44,7 +49,7 @@ def pid_alive(pid: int) -> bool:
 
 def stale_temporaries(target: Path) -> list[Path]:
     """Temporary siblings of ``target`` left by a process that no longer runs."""
-    pat = re.compile(r"^\." + re.escape(target.name) + r"\." + HOST_TAG
+    pat = re.compile(r"^\." + re.escape(target.name) + r"\." + host_tag()
                      + r"-(\d+)\.[A-Za-z0-9_]{6,}\S*$")
     out = []
     try:
@@ -82,8 +87,10 @@ def atomic_path(target: str | Path, suffix: str | None = None):
                           "socket); it is never replaced")
     target.parent.mkdir(parents=True, exist_ok=True)
     remove_stale(target)
+    import tempfile
+
     with deferred():
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.{HOST_TAG}-{os.getpid()}.",
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.{host_tag()}-{os.getpid()}.",
                                    suffix=suffix or ".tmp", dir=target.parent)
         os.close(fd)
         tmp_path = Path(tmp)
