@@ -88,8 +88,6 @@ class LazyGroup(TyperGroup):
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
-        for command in self.commands.values():
-            _defer_coercion(command.params)
         # the typer CommandInfos / TyperInfos (sub-apps) whose click commands this group
         # has (typer builds the group of everything registered so far)
         self._built = set(map(id, app.registered_commands + app.registered_groups))
@@ -113,9 +111,12 @@ class LazyGroup(TyperGroup):
                 for registered in (app.registered_commands, app.registered_groups))
             self._built.update(map(id, new.registered_commands + new.registered_groups))
             for name, command in typer.main.get_group(new).commands.items():
-                _defer_coercion(command.params)
                 self.commands.setdefault(name, command)
-        return self.commands.get(cmd_name)
+        command = self.commands.get(cmd_name)
+        if command is not None:
+            # with its --help option (click makes it for a context, then keeps it)
+            _defer_coercion(command.params if ctx is None else command.get_params(ctx))
+        return command
 
     def resolve_command(self, ctx, args):
         if args and args[0] not in COMMANDS:  # a typo: load them all, for "Did you mean"

@@ -8,7 +8,6 @@ import typer
 
 from ..io import interrupts
 from ..io.targets import check_outputs
-from ..sim.result import Verdict
 from .app import ForceOpt, SetOpt, announce_compile, app, guarded, load_scenario
 from .jsondoc import dumps, emit
 from .options import FigureOpt, HiddenAlias, alias, check_figure, progress, quiet
@@ -42,6 +41,7 @@ def sweep_angle_cmd(
     from ..io.atomic import write_text
     from ..io.limits import check_jobs, check_run, check_sweep
     from ..io.scenario import resolved_dict
+    from ..sim.result import Verdict
     from ..sim.setup import problem_from_scenario
 
     figure = check_figure(alias(figure, plot, "--plot", "--figure"))

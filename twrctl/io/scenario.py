@@ -219,19 +219,6 @@ class ModelSpec(StrictModel):
 Matrix = Union[list[float], list[list[float]]]
 
 
-class ControllerSpec(StrictModel):
-    kind: Literal[tuple(KINDS)]  # type: ignore[valid-type]  # models/kinds.py
-    Q: Matrix
-    R: Matrix
-    solver: Literal["fast", "scipy"] = "fast"
-    # a step no double-precision solver certifies is solved and certified in extended
-    # precision (control/care_ext.py); "double": never (the failure ends the run)
-    precision: Literal["extended", "double"] = "extended"
-    # cart-pole LQR: the thesis's closed loop uses the state-dependent B(x) in the gain
-    gain_input_matrix: Literal["linear", "sdc"] = "linear"
-    iteration: IterationSpec | None = None  # options of kind: iteration
-
-
 class IterationSpec(StrictModel):
     """Iteration scheme options (thesis 6.3)."""
 
@@ -245,6 +232,19 @@ class IterationSpec(StrictModel):
         if not 1 <= v <= 10000:
             raise ValueError("must be between 1 and 10000")
         return v
+
+
+class ControllerSpec(StrictModel):
+    kind: Literal[tuple(KINDS)]  # type: ignore[valid-type]  # models/kinds.py
+    Q: Matrix
+    R: Matrix
+    solver: Literal["fast", "scipy"] = "fast"
+    # a step no double-precision solver certifies is solved and certified in extended
+    # precision (control/care_ext.py); "double": never (the failure ends the run)
+    precision: Literal["extended", "double"] = "extended"
+    # cart-pole LQR: the thesis's closed loop uses the state-dependent B(x) in the gain
+    gain_input_matrix: Literal["linear", "sdc"] = "linear"
+    iteration: IterationSpec | None = None  # options of kind: iteration
 
 
 class SaturationSpec(StrictModel):
