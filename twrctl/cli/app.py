@@ -22,6 +22,7 @@ from .. import __version__
 from ..io import interrupts
 from ..io.atomic import WRITTEN, written_since
 from ..io.messages import InputError, one_line
+from .coercion import defer_coercion
 from .out import console, err_console, line  # noqa: F401 - the commands' consoles
 
 #: command name -> module of twrctl.cli that registers it, in the order --help lists them
@@ -49,39 +50,6 @@ def load_commands(*names: str) -> None:
         __import__(f"{__package__}.{COMMANDS[name]}")
 
 
-def _defer_coercion(params) -> None:
-    """Build typer's coercion of each parameter (a pydantic ``TypeAdapter``, with
-    pydantic's schema machinery behind it) when the parameter first gets a value: typer
-    builds one for every parameter the command line leaves at ``None`` too, whose
-    coercion is ``None`` (or ``()``) without it. Without typer's coercion layer (another
-    typer version), nothing changes."""
-    for param in params:
-        if getattr(param, "_runtime_param", False) is None and _Deferred is not None:
-            param._runtime_param = _Deferred(annotation=param.type_descriptor.annotation,
-                                             parameter_info=param.type_descriptor.parameter_info,
-                                             descriptor=param.type_descriptor)
-
-
-try:
-    from dataclasses import dataclass as _dataclass
-
-    from typer._coercion import RuntimeParam as _RuntimeParam
-    from typer._coercion import build_runtime_param as _build_runtime_param
-
-    @_dataclass(frozen=True)
-    class _Deferred(_RuntimeParam):
-        """typer's coercion, built on the first value that is not ``None`` (typer's
-        ``RuntimeParam.coerce`` answers ``None`` itself)."""
-
-        descriptor: object = None
-
-        def _coerce_value(self, value, param, ctx):
-            real = param._runtime_param = _build_runtime_param(self.descriptor)
-            return real._coerce_value(value, param=param, ctx=ctx)
-except (ImportError, TypeError):  # pragma: no cover - a typer without that layer
-    _Deferred = None
-
-
 class LazyGroup(TyperGroup):
     """The top-level group: every command of :data:`COMMANDS` is listed, and its module
     is imported when the command is first looked up (to run it, or for its help)."""
@@ -94,7 +62,7 @@ class LazyGroup(TyperGroup):
 
     def parse_args(self, ctx, args):
         # typer appends --install-completion after __init__; click makes --help on demand
-        _defer_coercion(self.get_params(ctx))
+        defer_coercion(self.get_params(ctx))
         return super().parse_args(ctx, args)
 
     def list_commands(self, ctx) -> list[str]:
@@ -115,7 +83,7 @@ class LazyGroup(TyperGroup):
         command = self.commands.get(cmd_name)
         if command is not None:
             # with its --help option (click makes it for a context, then keeps it)
-            _defer_coercion(command.params if ctx is None else command.get_params(ctx))
+            defer_coercion(command.params if ctx is None else command.get_params(ctx))
         return command
 
     def resolve_command(self, ctx, args):
