@@ -85,7 +85,7 @@ def test_a_schur_candidate_is_refined_and_certified():
     trk = C.new_tracker(5, Q)
     C.offer(trk, P)
     assert C.track(A, G, Q, trk, 1e-10, 8) == C.OK
-    assert C.stats(trk)["schur_solves"] == 1 and C.stats(trk)["robust_solves"] == 0
+    assert C.stats(trk)["candidate_solves"] == 1 and C.stats(trk)["robust_solves"] == 0
     np.testing.assert_allclose(trk.P, C.care(A, B, Q, R), rtol=1e-10)
 
 

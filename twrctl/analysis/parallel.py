@@ -48,14 +48,21 @@ def _context():
     return mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
 
 
+_BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
 def single_blas_thread() -> None:
     """One BLAS thread in this process: the solves are 4x4 to 15x15, and idle BLAS
     threads spin on the cores other processes need (measured: 1.7x slower runs). The
     command line sets the environment before NumPy loads (twrctl/cli/__init__.py); this
-    limits the libraries already loaded (pool workers, tests, benchmarks)."""
-    import numpy  # noqa: F401  - load both BLAS libraries (each wheel ships its own)
-    import scipy.linalg  # noqa: F401
+    limits the libraries already loaded (pool workers, tests, benchmarks): NumPy's, and
+    scipy's if scipy is loaded. scipy is not imported for this (a run whose CAREs the
+    numpy path certifies never needs it); one loaded later reads the environment set
+    here."""
+    import numpy  # noqa: F401  - NumPy's BLAS (scipy's wheel ships its own)
     from threadpoolctl import threadpool_limits
+    for var in _BLAS_THREADS:
+        os.environ[var] = "1"
     threadpool_limits(1)
 
 

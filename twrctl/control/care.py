@@ -1,9 +1,16 @@
-"""Continuous algebraic Riccati equation: the scipy reference and a fast tracker.
+"""Continuous algebraic Riccati equation: a certified numpy solver, the scipy
+reference and a fast tracker.
 
 The CARE ``A'P + PA - P G P + Q = 0`` with ``G = B R^-1 B'`` (eq. 5.5) is
-solved at every step of a freezing (SDRE) simulation. Two solvers:
+solved once for each linear design and at every step of a freezing (SDRE)
+simulation. The solvers:
 
-* :func:`care` -- scipy's Schur-based ``solve_continuous_are``, the reference.
+* :func:`care_fast` -- numpy only: a candidate from the Hamiltonian's stable
+  eigenvectors (:func:`care_eig`), refined by exact Newton-Kleinman and accepted
+  only with a Lyapunov certificate of the closed loop (:func:`certify`); else
+  scipy's :func:`care` decides. What :func:`lqr` and the problem's designs use.
+* :func:`care` -- scipy's Schur-based ``solve_continuous_are``, the reference
+  (scipy is imported only when it is called).
 * :func:`track` -- compiled Newton-Kleinman continuation for a *sequence* of
   slowly varying CAREs. It starts from the previous steps' solutions
   (quadratic extrapolation), applies chord/Newton corrections
@@ -16,7 +23,7 @@ solved at every step of a freezing (SDRE) simulation. Two solvers:
   continuation stalls, a *rescue* runs exact Newton-Kleinman from the last
   accepted P (accepted only if certified and cond(P) < 1e10). Anything else
   returns a status asking the caller for a solution: the caller first
-  offers (:func:`offer`) a :func:`care_schur` candidate, which the tracker refines and
+  offers (:func:`offer`) a :func:`care_eig` candidate, which the tracker refines and
   certifies the same way, then scipy's. It never returns an unverified gain.
 """
 from __future__ import annotations
@@ -25,7 +32,6 @@ import functools
 from typing import NamedTuple
 
 import numpy as np
-import scipy.linalg
 from numba import njit
 
 
@@ -33,10 +39,17 @@ class CareError(RuntimeError):
     """The CARE has no stabilising solution (or the solver failed)."""
 
 
+def scipy_linalg():
+    """scipy.linalg, imported when first needed: the reference and the fallback (about
+    0.14 s to import, which a run whose CAREs the numpy path certifies never pays)."""
+    import scipy.linalg
+    return scipy.linalg
+
+
 def care(A, B, Q, R) -> np.ndarray:
     """Stabilising solution P of the CARE (scipy reference, eq. 5.5)."""
     try:
-        P = scipy.linalg.solve_continuous_are(A, B, Q, R)
+        P = scipy_linalg().solve_continuous_are(A, B, Q, R)
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise CareError(str(exc)) from exc
     if not np.all(np.isfinite(P)):
@@ -44,40 +57,161 @@ def care(A, B, Q, R) -> np.ndarray:
     return P
 
 
-def care_schur(A, G, Q):
-    """Laub's Schur method on the Hamiltonian ``[[A, -G], [-Q, -A']]`` (eq. 5.5): the
-    stable invariant subspace ``[U1; U2]`` gives ``P = U2 U1^-1``. Ten times faster
-    than :func:`care` (one LAPACK call, no balancing): a candidate for the tracker to
-    refine and certify (:func:`offer`), or None.
-    """
-    n = A.shape[0]
-    H = np.block([[A, -G], [-Q, -A.T]])
-    T, sdim, wr, wi, Z, work, info = _gees(_lhp, H, sort_t=1)
-    if info != 0 or sdim != n:
-        return None
-    U1, U2 = Z[:n, :n], Z[n:, :n]
+def gram(B, R) -> np.ndarray:
+    """``G = B R^-1 B'`` (eq. 5.5), symmetric."""
+    B = np.atleast_2d(np.asarray(B, dtype=float))
+    G = B @ np.linalg.solve(np.atleast_2d(np.asarray(R, dtype=float)), B.T)
+    return 0.5 * (G + G.T)
+
+
+def _from_subspace(U, n):
+    """``P = U2 U1^-1`` of an invariant subspace ``[U1; U2]`` of the Hamiltonian,
+    symmetrised; None when U1 is singular or P not finite."""
     try:
-        P = np.linalg.solve(U1.T, U2.T).T
+        P = np.linalg.solve(U[:n].T, U[n:].T).T
     except np.linalg.LinAlgError:
         return None
     P = 0.5 * (P + P.T)
     return P if np.all(np.isfinite(P)) else None
 
 
+def care_eig(A, G, Q):
+    """A candidate for the stabilising CARE solution (eq. 5.5) from the eigenvectors of
+    the Hamiltonian ``[[A, -G], [-Q, -A']]`` (numpy's ``eig``, no scipy): the n of its
+    stable eigenvalues span ``[U1; U2]`` and ``P = Re(U2 U1^-1)``. Not verified: for a
+    caller to refine and certify (:func:`certify`, or the tracker's :func:`offer`);
+    None when the Hamiltonian does not have exactly n eigenvalues in the open left
+    half plane or U1 is singular."""
+    n = A.shape[0]
+    H = np.block([[A, -G], [-Q, -A.T]])
+    try:
+        w, V = np.linalg.eig(H)
+    except np.linalg.LinAlgError:
+        return None
+    stable = w.real < 0.0
+    if int(stable.sum()) != n:
+        return None
+    with np.errstate(all="ignore"):
+        P = _from_subspace(V[:, stable], n)
+    return None if P is None else np.ascontiguousarray(P.real)
+
+
+def care_schur(A, G, Q):
+    """Laub's Schur method on the Hamiltonian ``[[A, -G], [-Q, -A']]`` (eq. 5.5): the
+    stable invariant subspace ``[U1; U2]`` gives ``P = U2 U1^-1``. One LAPACK call
+    (scipy's ``gees``, no balancing): a candidate to refine and certify, or None.
+    """
+    n = A.shape[0]
+    H = np.block([[A, -G], [-Q, -A.T]])
+    T, sdim, wr, wi, Z, work, info = _gees()(_lhp, H, sort_t=1)
+    if info != 0 or sdim != n:
+        return None
+    return _from_subspace(Z[:, :n], n)
+
+
 def _lhp(wr, wi):
     return wr < 0.0
 
 
-_gees = scipy.linalg.lapack.get_lapack_funcs("gees", (np.zeros((1, 1)),))
+@functools.lru_cache(maxsize=None)
+def _gees():
+    return scipy_linalg().lapack.get_lapack_funcs("gees", (np.zeros((1, 1)),))
+
+
+def _lyapunov(Acl, C):
+    """X with ``Acl'X + X Acl = C`` (symmetric C), from the Kronecker form
+    ``(I (x) Acl' + Acl' (x) I) vec X = vec C``; None if that operator is singular."""
+    n = Acl.shape[0]
+    eye = np.eye(n)
+    L = np.kron(eye, Acl.T) + np.kron(Acl.T, eye)
+    try:
+        X = np.linalg.solve(L, C.reshape(-1, order="F")).reshape((n, n), order="F")
+    except np.linalg.LinAlgError:
+        return None
+    return 0.5 * (X + X.T)
+
+
+#: the largest CARE the numpy path solves (its Lyapunov operator is n^2 x n^2 dense);
+#: larger ones go to scipy
+NEWTON_MAX_N = 12
+#: relative size of the last Newton correction at which :func:`care_fast` stops
+FAST_TOL = 1e-13
+
+
+def newton(A, G, Q, P, tol: float = FAST_TOL, maxit: int = 40):
+    """Exact Newton-Kleinman from P: ``P <- P + D`` with ``Acl'D + D Acl = -Res(P)``,
+    ``Acl = A - G P`` (eq. 5.5), until ``max|D| <= tol max|P|``; None when it does
+    not get there in ``maxit`` steps (or a Lyapunov operator is singular)."""
+    P = np.array(P, dtype=float)
+    with np.errstate(all="ignore"):
+        for _ in range(maxit):
+            GP = G @ P
+            AtP = A.T @ P
+            res = AtP + AtP.T - P @ GP + Q
+            D = _lyapunov(A - GP, -0.5 * (res + res.T))
+            if D is None or not np.all(np.isfinite(D)):
+                return None
+            P = P + D
+            if np.abs(D).max() <= tol * np.abs(P).max():
+                return P
+    return None
+
+
+def certify(A, G, Q, P, max_cond: float | None = None) -> float | None:
+    """cond(P) if P is certified as the stabilising CARE solution, else None: P > 0 and
+    ``-(Acl'P + P Acl) > 0`` (Cholesky factorisations) for ``Acl = A - G P``, which
+    proves Acl Hurwitz (Lyapunov) whatever the residual; and cond(P) below ``max_cond``
+    (default :data:`RESCUE_MAX_COND`, the tracker's bar for a solution it found itself:
+    beyond it the reference solver decides)."""
+    Acl = A - G @ P
+    S = Acl.T @ P
+    S = -(S + S.T)
+    try:
+        np.linalg.cholesky(P)
+        np.linalg.cholesky(S)
+    except np.linalg.LinAlgError:
+        return None
+    c = cond(P)
+    return c if c < (RESCUE_MAX_COND if max_cond is None else max_cond) else None
+
+
+def care_certified(A, G, Q, P0=None, *, tol: float = FAST_TOL,
+                   max_cond: float | None = None):
+    """``(P, cond(P))``: the stabilising CARE solution (eq. 5.5) by numpy alone, from
+    the candidate ``P0`` (default :func:`care_eig`) refined by :func:`newton` to ``tol``
+    and accepted by :func:`certify` (``max_cond``); None when any of that fails (then
+    the reference decides)."""
+    A, G, Q = (np.asarray(X, dtype=float) for X in (A, G, Q))
+    if not (A.ndim == 2 and A.shape[0] <= NEWTON_MAX_N and np.all(np.isfinite(A))
+            and np.all(np.isfinite(G)) and np.all(np.isfinite(Q))):
+        return None
+    if P0 is None:
+        P0 = care_eig(A, G, Q)
+    P = None if P0 is None else newton(A, G, Q, P0, tol)
+    c = None if P is None else certify(A, G, Q, P, max_cond)
+    return None if c is None else (P, c)
+
+
+def care_fast(A, B, Q, R) -> np.ndarray:
+    """Stabilising solution P of the CARE (eq. 5.5) without scipy when numpy certifies
+    it (:func:`care_certified`); otherwise scipy's :func:`care` (the reference: its
+    answer, or its CareError). The same answer whether or not scipy is loaded."""
+    try:
+        G = gram(B, R)
+    except (np.linalg.LinAlgError, ValueError):
+        G = None
+    sol = None if G is None else care_certified(A, G, Q)
+    return sol[0] if sol is not None else care(A, B, Q, R)
 
 
 def lqr(A, B, Q, R):
-    """Continuous LQR: ``K = R^-1 B' P`` with P the stabilising CARE solution.
+    """Continuous LQR: ``K = R^-1 B' P`` with P the stabilising CARE solution
+    (:func:`care_fast`).
 
     Returns ``(K, P)`` for the control law ``u = -K x`` (MATLAB/python-control
     convention).
     """
-    P = care(A, B, Q, R)
+    P = care_fast(A, B, Q, R)
     K = np.linalg.solve(np.atleast_2d(R), B.T @ P)
     return K, P
 
@@ -259,7 +393,7 @@ def place(trk, P, cond: float = np.nan) -> None:
 
 
 def offer(trk, P) -> None:
-    """Hand the tracker a candidate (e.g. from :func:`care_schur`); its next call
+    """Hand the tracker a candidate (e.g. from :func:`care_eig`); its next call
     refines and certifies it like a rescue, or asks for the reference solver."""
     trk.P[:, :] = P
     trk.meta[M_READY] = READY_OFFERED
@@ -295,7 +429,7 @@ def stats(trk) -> dict:
     meta = trk.meta
     return {"calls": int(meta[M_CALLS]), "factorisations": int(meta[M_FACT]),
             "iterations": int(meta[M_ITER]), "rescues": int(meta[M_RESCUE]),
-            "schur_solves": int(meta[M_OFFERED]), "robust_solves": int(meta[M_ROBUST]),
+            "candidate_solves": int(meta[M_OFFERED]), "robust_solves": int(meta[M_ROBUST]),
             **({"max_cond_P": max_cond(trk)} if max_cond(trk) > 0 else {}),
             "max_cond_P_lower_bound": float(trk.stat[S_LB_MAX])}
 

@@ -14,9 +14,8 @@ LQR gain of the same Q and R (tested).
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
 
-from .care import CareError
+from .care import CareError, scipy_linalg
 
 
 class DareError(CareError):
@@ -37,7 +36,7 @@ def zoh(A, B, T: float):
     M = np.zeros(A.shape[:-2] + (n + m, n + m))
     M[..., :n, :n] = A * T
     M[..., :n, n:] = B * T
-    E = scipy.linalg.expm(M)
+    E = scipy_linalg().expm(M)
     return E[..., :n, :n], E[..., :n, n:]
 
 
@@ -52,7 +51,7 @@ def dare(Ad, Bd, Q, R) -> np.ndarray:
     if conv[0] and verify(Ad[None], Bd[None], Q, R, P)[0][0]:
         return P[0]
     try:
-        P = scipy.linalg.solve_discrete_are(Ad, Bd, Q, np.atleast_2d(R))
+        P = scipy_linalg().solve_discrete_are(Ad, Bd, Q, np.atleast_2d(R))
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise DareError(str(exc)) from exc
     if not np.all(np.isfinite(P)):

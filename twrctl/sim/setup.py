@@ -6,7 +6,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..control.care import CareError, care, lqr
+from ..control.care import CareError, care_fast, lqr
 from ..control.discrete import DareError, lqr_sampled, same_rows
 from ..io.scenario import EstimatorSpec, MotorSpec, ParamsSpec, Scenario, ScenarioError, as_matrix
 from ..models import registry
@@ -182,7 +182,7 @@ def kalman_gain(A4, Qk, Rk, riccati: str = "thesis"):
     ``"thesis"``: from lqr(A4, C', Qk, Rk) as the thesis code calls it, which solves
     A'P + PA - ... and reproduces the Pk printed in appendix A.5.7.
     """
-    Pk = care(A4.T if riccati == "dual" else A4, np.eye(len(A4)), Qk, Rk)
+    Pk = care_fast(A4.T if riccati == "dual" else A4, np.eye(len(A4)), Qk, Rk)
     return Pk @ np.linalg.inv(Rk), Pk
 
 
