@@ -77,10 +77,10 @@ def _anti_stabilising(A, G, Q):
     return np.real(U[n:] @ np.linalg.inv(U[:n]))
 
 
-def test_a_schur_candidate_is_refined_and_certified():
+def test_a_numpy_candidate_is_refined_and_certified():
     A, B = twr.sdc_matrices([0, 0, 0.6, 2.0, 0], C_EV3, "A")
     G = B @ RINV @ B.T
-    P = C.care_schur(A, G, Q)
+    P = C.care_eig(A, G, Q)
     np.testing.assert_allclose(P, C.care(A, B, Q, R), rtol=1e-10)
     trk = C.new_tracker(5, Q)
     C.offer(trk, P)

@@ -4,6 +4,7 @@ runs with scipy unavailable."""
 import json
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -90,9 +91,7 @@ def test_the_engine_falls_back_to_scipy_when_the_candidate_is_refused(monkeypatc
     anti-stabilising one): the run still starts from the stabilising solution and
     follows the normal run."""
     from twrctl.sim import engine
-    prob = problem_from_scenario(load(THESIS / "twr-ev3-freezing-A.yaml"))
-    prob = prob.with_pitch(30.0)
-    from dataclasses import replace
+    prob = problem_from_scenario(load(THESIS / "twr-ev3-freezing-A.yaml")).with_pitch(30.0)
     short = replace(prob, duration=0.2, criterion=replace(prob.criterion, window=0.1))
     good = engine.simulate(short)
     monkeypatch.setattr(C, "care_eig", lambda A, G, Q: _anti_stabilising(A, G, Q))
@@ -127,16 +126,22 @@ def _without_scipy(runs):
     return json.loads(lines[-1]), lines[:-1], proc.stderr
 
 
-def test_the_warm_simulate_path_needs_no_scipy():
+def test_the_warm_simulate_path_needs_no_scipy(tmp_path):
     """With scipy unavailable, full runs of freezing (with and without the EKF, hard
-    saturation), LQR and LQG on both plants complete with their usual results: nothing
-    on that path imports or calls scipy (numba alone loads it, for its own BLAS check,
-    when it is installed)."""
+    saturation), LQR and LQG on both plants, and the LQR scenario's sweep, complete with
+    their usual results: nothing on that path imports or calls scipy (numba alone loads
+    it, for its own BLAS check, when it is installed). (A freezing sweep still calls
+    scipy in its runs past the limit, as the robot falls through 90 deg: there no
+    certified solution exists in double precision and scipy's decides the divergence.)"""
     names = ["twr-ev3-freezing-A.yaml", "twr-ev3-freezing-ekf-A.yaml",
              "twr-ev3-freezing-A-hard-8v3.yaml", "twr-ev3-lqr.yaml", "twr-ev3-lqg-hard-8v3.yaml",
              "cartpole-freezing.yaml", "cartpole-lqr.yaml"]
-    codes, lines, err = _without_scipy(
-        [["simulate", str(THESIS / n), "--no-trace", "--json"] for n in names])
-    assert codes == [0] * len(names), err[-3000:]
+    sweep = tmp_path / "sweep.json"
+    runs = [["simulate", str(THESIS / n), "--no-trace", "--json"] for n in names]
+    runs.append(["sweep-angle", str(THESIS / "twr-ev3-lqr.yaml"), "-o", str(sweep)])
+    codes, lines, err = _without_scipy(runs)
+    assert codes == [0] * len(runs), err[-3000:]
     docs = [json.loads(line) for line in lines if line.startswith("{")]
     assert [d["verdict"] for d in docs] == ["stabilised"] * len(names), docs
+    thesis = load(THESIS / "twr-ev3-lqr.yaml").reference.max_angle_deg
+    assert json.loads(sweep.read_text())["max_angle_deg"] == pytest.approx(thesis, abs=0.1)

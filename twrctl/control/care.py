@@ -96,28 +96,6 @@ def care_eig(A, G, Q):
     return None if P is None else np.ascontiguousarray(P.real)
 
 
-def care_schur(A, G, Q):
-    """Laub's Schur method on the Hamiltonian ``[[A, -G], [-Q, -A']]`` (eq. 5.5): the
-    stable invariant subspace ``[U1; U2]`` gives ``P = U2 U1^-1``. One LAPACK call
-    (scipy's ``gees``, no balancing): a candidate to refine and certify, or None.
-    """
-    n = A.shape[0]
-    H = np.block([[A, -G], [-Q, -A.T]])
-    T, sdim, wr, wi, Z, work, info = _gees()(_lhp, H, sort_t=1)
-    if info != 0 or sdim != n:
-        return None
-    return _from_subspace(Z[:, :n], n)
-
-
-def _lhp(wr, wi):
-    return wr < 0.0
-
-
-@functools.lru_cache(maxsize=None)
-def _gees():
-    return scipy_linalg().lapack.get_lapack_funcs("gees", (np.zeros((1, 1)),))
-
-
 def _lyapunov(Acl, C):
     """X with ``Acl'X + X Acl = C`` (symmetric C), from the Kronecker form
     ``(I (x) Acl' + Acl' (x) I) vec X = vec C``; None if that operator is singular."""
@@ -157,12 +135,12 @@ def newton(A, G, Q, P, tol: float = FAST_TOL, maxit: int = 40):
     return None
 
 
-def certify(A, G, Q, P, max_cond: float | None = None) -> float | None:
+def certify(A, G, Q, P) -> float | None:
     """cond(P) if P is certified as the stabilising CARE solution, else None: P > 0 and
     ``-(Acl'P + P Acl) > 0`` (Cholesky factorisations) for ``Acl = A - G P``, which
-    proves Acl Hurwitz (Lyapunov) whatever the residual; and cond(P) below ``max_cond``
-    (default :data:`RESCUE_MAX_COND`, the tracker's bar for a solution it found itself:
-    beyond it the reference solver decides)."""
+    proves Acl Hurwitz (Lyapunov) whatever the residual; and cond(P) below
+    :data:`RESCUE_MAX_COND`, the tracker's bar for a solution it found itself (beyond it
+    the reference solver decides)."""
     Acl = A - G @ P
     S = Acl.T @ P
     S = -(S + S.T)
@@ -172,15 +150,14 @@ def certify(A, G, Q, P, max_cond: float | None = None) -> float | None:
     except np.linalg.LinAlgError:
         return None
     c = cond(P)
-    return c if c < (RESCUE_MAX_COND if max_cond is None else max_cond) else None
+    return c if c < RESCUE_MAX_COND else None
 
 
-def care_certified(A, G, Q, P0=None, *, tol: float = FAST_TOL,
-                   max_cond: float | None = None):
+def care_certified(A, G, Q, P0=None, *, tol: float = FAST_TOL):
     """``(P, cond(P))``: the stabilising CARE solution (eq. 5.5) by numpy alone, from
     the candidate ``P0`` (default :func:`care_eig`) refined by :func:`newton` to ``tol``
-    and accepted by :func:`certify` (``max_cond``); None when any of that fails (then
-    the reference decides)."""
+    and accepted by :func:`certify`; None when any of that fails (then the reference
+    decides)."""
     A, G, Q = (np.asarray(X, dtype=float) for X in (A, G, Q))
     if not (A.ndim == 2 and A.shape[0] <= NEWTON_MAX_N and np.all(np.isfinite(A))
             and np.all(np.isfinite(G)) and np.all(np.isfinite(Q))):
@@ -188,14 +165,16 @@ def care_certified(A, G, Q, P0=None, *, tol: float = FAST_TOL,
     if P0 is None:
         P0 = care_eig(A, G, Q)
     P = None if P0 is None else newton(A, G, Q, P0, tol)
-    c = None if P is None else certify(A, G, Q, P, max_cond)
+    c = None if P is None else certify(A, G, Q, P)
     return None if c is None else (P, c)
 
 
 def care_fast(A, B, Q, R) -> np.ndarray:
     """Stabilising solution P of the CARE (eq. 5.5) without scipy when numpy certifies
     it (:func:`care_certified`); otherwise scipy's :func:`care` (the reference: its
-    answer, or its CareError). The same answer whether or not scipy is loaded."""
+    answer, or its CareError). The same answer whether or not scipy is loaded. (A
+    design is solved before any kernel runs: not by the compiled tracker, so a run that
+    tracks no CARE, the fixed-gain LQR's, compiles none.)"""
     try:
         G = gram(B, R)
     except (np.linalg.LinAlgError, ValueError):

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .care import lyap_operator
+from .care import lyap_operator, scipy_linalg
 
 FRAC_BITS = 256  # fractional bits of the fixed-point arithmetic, at least (~77 digits)
 MAXIT = 40
@@ -156,10 +156,10 @@ def solve(A, B, Q, R, P0, *, cond_hint: float = 1e16, maxit: int = MAXIT
     (:func:`bits_for`). The iteration stops when every entry's correction is below
     2^-56 of the entry (the rounded P, and its gain, are then the double rounding of the
     iterate) and the certificate holds; while it does not, it converges further (by 1e-8
-    at a time) down to what the arithmetic resolves. The Lyapunov operator is formed
-    at the start and again only when a correction contracts by less than 1e-3 (solved
-    with numpy's LAPACK, no scipy)."""
+    at a time) down to what the arithmetic resolves. The Lyapunov operator is factorised
+    at the start and again only when a correction contracts by less than 1e-3."""
     n = A.shape[0]
+    linalg = scipy_linalg()  # (imported here: only steps double precision cannot decide)
     F = bits_for(cond_hint)
     G = np.atleast_2d(B) @ np.linalg.solve(np.atleast_2d(R), np.atleast_2d(B).T)
     Am, Qm = _fxm(A, F), _fxm(Q, F)
@@ -178,14 +178,12 @@ def solve(A, B, Q, R, P0, *, cond_hint: float = 1e16, maxit: int = MAXIT
             Acl = np.array([[_fl(Am[i][j] - GP[i][j], F) for j in range(n)]
                             for i in range(n)])
             lyap_operator(Acl, L)
-            if not np.all(np.isfinite(L)):
+            try:
+                lu = linalg.lu_factor(L)
+            except (ValueError, np.linalg.LinAlgError):
                 return None
-            lu = L.copy()  # the operator kept while it contracts (LAPACK's gesv solves)
-        try:
-            d = np.linalg.solve(lu, np.array(
-                [-_fl(res[i][j], F) for i in range(n) for j in range(i, n)]))
-        except np.linalg.LinAlgError:  # a singular operator
-            return None
+        d = linalg.lu_solve(lu, np.array(
+            [-_fl(res[i][j], F) for i in range(n) for j in range(i, n)]), check_finite=False)
         if not np.all(np.isfinite(d)):
             return None
         e = 0
@@ -203,7 +201,7 @@ def solve(A, B, Q, R, P0, *, cond_hint: float = 1e16, maxit: int = MAXIT
         if it > 4 and dmax > 0.5 * last:  # no longer contracting
             return None
         if dmax > 1e-3 * last:
-            lu = None  # a stale operator: form it again at the new P
+            lu = None  # a stale factorisation: refactorise at the new P
         last = dmax
         if big > tol and dmax > floor * pmax:
             continue

@@ -208,7 +208,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     run = kernel(Spec.of(cfg))  # the loop compiled for this plant / controller / estimator
     robust_only = cfg.robust_only
     ext = _Extended()
-    offered: dict[int, tuple] = {}  # status -> (step, G, candidate) of its last offer
+    offered: dict[int, int] = {}  # status -> step of its tracker's last fast candidate
     i = 0
     verdict = None
     while True:
@@ -217,28 +217,16 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
             t, r, what, failure = needs[status]
             k = status
             # where double precision does not resolve the last solution, extended
-            # precision first; otherwise a numpy candidate for the tracker to certify,
-            # then numpy's certified solution, extended precision, and the reference
+            # precision first; otherwise numpy's candidate for the tracker to refine and
+            # certify, then the reference (scipy, imported only then)
             beyond = extended and care_mod.last_cond(t) >= care_mod.COND_DOUBLE
             if beyond and ext.solve(t, k, i, r.A, r.B, r.Q, r.R):
                 continue
-            if not robust_only and offered.get(k, (None,))[0] != i:
-                G = care_mod.gram(r.B, r.R)
-                offered[k] = (i, G, care_mod.care_eig(r.A, G, r.Q))
-                if offered[k][2] is not None:
-                    care_mod.offer(t, offered[k][2])
-                    continue
-            if not robust_only and t.meta[care_mod.M_NO_RESCUE] == 0:
-                # the tracker's bar for a solution it finds is cond(P) < 1e10; numpy's
-                # certified one is taken up to the double bar, 1e13 (a tracker made
-                # without rescue, the soft constraint's, leaves these to the reference)
-                _, G, P0 = offered[k]
-                sol = None if P0 is None else care_mod.care_certified(
-                    r.A, G, r.Q, P0, tol=cfg.tol, max_cond=care_mod.COND_DOUBLE)
-                if sol is not None:
-                    care_mod.place(t, sol[0])
-                    continue
-                if extended and ext.solve(t, k, i, r.A, r.B, r.Q, r.R):
+            if offered.get(k) != i and not robust_only:
+                offered[k] = i
+                P = care_mod.care_eig(r.A, care_mod.gram(r.B, r.R), r.Q)
+                if P is not None:
+                    care_mod.offer(t, P)
                     continue
             try:
                 P = care_mod.care(r.A, r.B, r.Q, r.R)

@@ -1,0 +1,85 @@
+"""The CARE solvers of one step, per call, in one run: numpy's candidate
+(``care.care_eig``, what the engine offers the tracker when it asks for a starting
+solution), numpy's certified solution (``care.care_fast``: candidate, exact
+Newton-Kleinman, Lyapunov certificate; what the designs use) and scipy's
+``solve_continuous_are`` (``care.care``, the reference), on the freezing scenario's SDC
+models of both plants; and what importing scipy.linalg costs a fresh process that has
+NumPy and numba loaded (what the warm path no longer pays for its CAREs).
+
+    python benchmarks/bench_care_solvers.py [--repeat 200]
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from twrctl.analysis.parallel import single_blas_thread  # noqa: E402
+from twrctl.control import care as C  # noqa: E402
+from twrctl.io.scenario import load  # noqa: E402
+from twrctl.sim.setup import problem_from_scenario  # noqa: E402
+
+THESIS = ROOT / "scenarios" / "thesis"
+CASES = {"twr-ev3-freezing-A.yaml": [(0, 0), (30, -100), (87.2, 0)],
+         "cartpole-freezing.yaml": [(0, 0), (45, 50), (80.5, 0)]}
+
+
+def per_call(fn, repeat: int) -> float:
+    """Median seconds of one call over ``repeat`` calls (after one warm-up call)."""
+    fn()
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def import_cost(rounds: int = 5) -> float:
+    """Median seconds of ``import scipy.linalg`` in fresh processes with NumPy and numba
+    already imported."""
+    code = ("import time, numpy, numba; t = time.perf_counter(); import scipy.linalg; "
+            "print(time.perf_counter() - t)")
+    out = [float(subprocess.run([sys.executable, "-c", code], capture_output=True,
+                                text=True, check=True).stdout) for _ in range(rounds)]
+    return statistics.median(out)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=200)
+    args = ap.parse_args()
+    single_blas_thread()  # as the command line and the pool workers run
+    print(f"{'model':34s} {'care_eig':>10s} {'care_fast':>10s} {'scipy care':>11s}  "
+          f"scipy / fast   |P_fast - P_scipy| / |P|")
+    for name, states in CASES.items():
+        prob = problem_from_scenario(load(THESIS / name))
+        pl = prob.plant
+        for pitch, rate in states:
+            x = np.zeros(pl.n_states)
+            x[pl.pitch], x[pl.rate] = np.radians(pitch), np.radians(rate)
+            A, B = prob.sdc(x)
+            Q, R = prob.Q, prob.R
+            G = C.gram(B, R)
+            t_eig = per_call(lambda: C.care_eig(A, G, Q), args.repeat)
+            t_fast = per_call(lambda: C.care_fast(A, B, Q, R), args.repeat)
+            t_ref = per_call(lambda: C.care(A, B, Q, R), args.repeat)
+            ref = C.care(A, B, Q, R)
+            rel = np.abs(C.care_fast(A, B, Q, R) - ref).max() / np.abs(ref).max()
+            label = f"{pl.short} {pitch:g} deg, {rate:g} deg/s"
+            print(f"{label:34s} {t_eig * 1e6:8.1f}us {t_fast * 1e6:8.1f}us "
+                  f"{t_ref * 1e6:9.1f}us  {t_ref / t_fast:8.2f}x      {rel:.1e}")
+    print(f"import scipy.linalg in a fresh process (NumPy and numba loaded): "
+          f"{import_cost() * 1e3:.0f} ms (median of 5)")
+
+
+if __name__ == "__main__":
+    main()
