@@ -43,6 +43,13 @@ def per_call(fn, repeat: int) -> float:
     return statistics.median(times)
 
 
+def sdc_at(prob, pitch_deg: float, rate_deg_s: float):
+    """The design model's A(x), B(x) at this pitch and pitch rate, every other state 0."""
+    x = np.zeros(prob.plant.n_states)
+    x[[prob.plant.pitch, prob.plant.rate]] = np.radians([pitch_deg, rate_deg_s])
+    return prob.sdc(x)
+
+
 def import_cost(rounds: int = 5) -> float:
     """Median seconds of ``import scipy.linalg`` in fresh processes with NumPy and numba
     already imported."""
@@ -62,19 +69,16 @@ def main() -> None:
           f"scipy / fast   |P_fast - P_scipy| / |P|")
     for name, states in CASES.items():
         prob = problem_from_scenario(load(THESIS / name))
-        pl = prob.plant
+        Q, R = prob.Q, prob.R
         for pitch, rate in states:
-            x = np.zeros(pl.n_states)
-            x[pl.pitch], x[pl.rate] = np.radians(pitch), np.radians(rate)
-            A, B = prob.sdc(x)
-            Q, R = prob.Q, prob.R
+            A, B = sdc_at(prob, pitch, rate)
             G = C.gram(B, R)
             t_eig = per_call(lambda: C.care_eig(A, G, Q), args.repeat)
             t_fast = per_call(lambda: C.care_fast(A, B, Q, R), args.repeat)
             t_ref = per_call(lambda: C.care(A, B, Q, R), args.repeat)
             ref = C.care(A, B, Q, R)
             rel = np.abs(C.care_fast(A, B, Q, R) - ref).max() / np.abs(ref).max()
-            label = f"{pl.short} {pitch:g} deg, {rate:g} deg/s"
+            label = f"{prob.plant.short} {pitch:g} deg, {rate:g} deg/s"
             print(f"{label:34s} {t_eig * 1e6:8.1f}us {t_fast * 1e6:8.1f}us "
                   f"{t_ref * 1e6:9.1f}us  {t_ref / t_fast:8.2f}x      {rel:.1e}")
     print(f"import scipy.linalg in a fresh process (NumPy and numba loaded): "
