@@ -4,13 +4,18 @@ solution), numpy's certified solution (``care.care_fast``: candidate, exact
 Newton-Kleinman, Lyapunov certificate; what the designs use) and scipy's
 ``solve_continuous_are`` (``care.care``, the reference), on the freezing scenario's SDC
 models of both plants; and what importing scipy.linalg costs a fresh process that has
-NumPy and numba loaded (what the warm path no longer pays for its CAREs).
+NumPy and numba loaded (what the warm path no longer pays for its CAREs). ``--warm N``:
+also ``twrctl simulate`` of freezing Model A (no trace) in fresh processes, N rounds,
+alternately as it is and with scipy made unimportable (``sys.modules["scipy"] = None``:
+numba then skips the BLAS check that imports scipy.linalg, so this is the command
+once nothing loads scipy), medians and their ratio.
 
-    python benchmarks/bench_care_solvers.py [--repeat 200]
+    python benchmarks/bench_care_solvers.py [--repeat 200] [--warm 7]
 """
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import subprocess
 import sys
@@ -60,9 +65,34 @@ def import_cost(rounds: int = 5) -> float:
     return statistics.median(out)
 
 
+_RUN = ("import sys, time; t = time.perf_counter()\n{block}"
+        "from twrctl.cli.app import run_app\n"
+        "code = run_app(['--quiet', 'simulate', {scenario!r}, '--no-trace'])\n"
+        "print(time.perf_counter() - t, code)")
+
+
+def warm_pair(rounds: int) -> tuple[float, float]:
+    """Median wall seconds (from interpreter start to the result, in fresh processes) of
+    the freezing Model A simulate with scipy importable and without."""
+    scenario = str(THESIS / "twr-ev3-freezing-A.yaml")
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    codes = [_RUN.format(block="", scenario=scenario),
+             _RUN.format(block="sys.modules['scipy'] = None\n", scenario=scenario)]
+    times: list[list[float]] = [[], []]
+    for r in range(rounds):
+        for k in ((0, 1) if r % 2 == 0 else (1, 0)):
+            t0 = time.perf_counter()
+            out = subprocess.run([sys.executable, "-c", codes[k]], capture_output=True,
+                                 text=True, check=True, env=env).stdout.split()
+            assert out[-1] == "0", out
+            times[k].append(time.perf_counter() - t0)
+    return statistics.median(times[0]), statistics.median(times[1])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=200)
+    ap.add_argument("--warm", type=int, default=0, metavar="ROUNDS")
     args = ap.parse_args()
     single_blas_thread()  # as the command line and the pool workers run
     print(f"{'model':34s} {'care_eig':>10s} {'care_fast':>10s} {'scipy care':>11s}  "
@@ -83,6 +113,11 @@ def main() -> None:
                   f"{t_ref * 1e6:9.1f}us  {t_ref / t_fast:8.2f}x      {rel:.1e}")
     print(f"import scipy.linalg in a fresh process (NumPy and numba loaded): "
           f"{import_cost() * 1e3:.0f} ms (median of 5)")
+    if args.warm:
+        with_, without = warm_pair(args.warm)
+        print(f"twrctl simulate freezing A --no-trace, fresh processes, median of "
+              f"{args.warm}: {with_:.3f} s with scipy importable, {without:.3f} s without "
+              f"({with_ / without:.2f}x)")
 
 
 if __name__ == "__main__":
