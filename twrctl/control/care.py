@@ -32,7 +32,8 @@ import functools
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+
+from ..jit import njit
 
 
 class CareError(RuntimeError):
