@@ -129,10 +129,10 @@ def _without_scipy(runs):
 def test_the_warm_simulate_path_needs_no_scipy(tmp_path):
     """With scipy unavailable, full runs of freezing (with and without the EKF, hard
     saturation), LQR and LQG on both plants, and the LQR scenario's sweep, complete with
-    their usual results: nothing on that path imports or calls scipy (numba alone loads
-    it, for its own BLAS check, when it is installed). (A freezing sweep still calls
-    scipy in its runs past the limit, as the robot falls through 90 deg: there no
-    certified solution exists in double precision and scipy's decides the divergence.)"""
+    their usual results: nothing on that path imports or calls scipy. (A freezing sweep
+    still calls scipy in its runs past the limit, once the robot has fallen to 90 deg:
+    there no certified solution exists in double precision and scipy's decides the
+    divergence.)"""
     names = ["twr-ev3-freezing-A.yaml", "twr-ev3-freezing-ekf-A.yaml",
              "twr-ev3-freezing-A-hard-8v3.yaml", "twr-ev3-lqr.yaml", "twr-ev3-lqg-hard-8v3.yaml",
              "cartpole-freezing.yaml", "cartpole-lqr.yaml"]
