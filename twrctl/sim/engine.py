@@ -2,9 +2,10 @@
 
 ``simulate(problem)`` returns a :class:`~.result.SimResult` with the recorded trace
 (plain NumPy arrays), summary metrics and a :class:`~.result.Judgement` (its
-:class:`~.result.Verdict`, when and why). The robust
-scipy CARE is called here whenever the compiled tracker asks for it (and at
-every step with ``solver="scipy"``, the reference path).
+:class:`~.result.Verdict`, when and why). When the compiled tracker asks for a
+solution, it is offered a numpy candidate (:func:`~twrctl.control.care.care_eig`)
+to refine and certify; scipy's CARE (imported only then) is called when that
+fails, and at every step with ``solver="scipy"``, the reference path.
 """
 from __future__ import annotations
 
@@ -216,13 +217,14 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
             t, r, what, failure = needs[status]
             k = status
             # where double precision does not resolve the last solution, extended
-            # precision first; otherwise a fast double candidate, then the reference
+            # precision first; otherwise numpy's candidate for the tracker to refine and
+            # certify, then the reference (scipy, imported only then)
             beyond = extended and care_mod.last_cond(t) >= care_mod.COND_DOUBLE
             if beyond and ext.solve(t, k, i, r.A, r.B, r.Q, r.R):
                 continue
             if offered.get(k) != i and not robust_only:
                 offered[k] = i
-                P = care_mod.care_schur(r.A, r.B @ np.linalg.solve(r.R, r.B.T), r.Q)
+                P = care_mod.care_eig(r.A, care_mod.gram(r.B, r.R), r.Q)
                 if P is not None:
                     care_mod.offer(t, P)
                     continue
