@@ -17,6 +17,10 @@ each with the module that pulled it in.
     python benchmarks/bench_warm.py                # 7 rounds
     python benchmarks/bench_warm.py --rounds 11
 
+Both sides run with Python's bytecode cache, as after an install (twrctl's modules are
+compiled first, as pip compiles the floor's; without it each process compiles twrctl's
+sources again, about 50 ms here).
+
 Writes ``results/bench_warm.json``. Target (issue 16): the command within 1.5x the floor.
 """
 from __future__ import annotations
@@ -134,7 +138,13 @@ def main() -> None:
     ap.add_argument("--scenario", default=SCENARIO)
     args = ap.parse_args()
     rounds = max(7, args.rounds)
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    # Python's bytecode cache on, as after an install (pip compiles the floor's modules;
+    # this machine's environment sets PYTHONDONTWRITEBYTECODE=1, which would leave
+    # twrctl's modules to be compiled from source in every process): twrctl's first
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env["PYTHONPATH"] = str(ROOT)
+    subprocess.run([sys.executable, "-m", "compileall", "-q", str(ROOT / "twrctl")],
+                   env=env, check=True)
     out = ROOT / "results" / "bench_warm.sweep.json"
     out.parent.mkdir(exist_ok=True)
     cmd = [sys.executable, "-m", "twrctl", "sweep-angle", args.scenario, "-o", str(out)]
