@@ -15,7 +15,6 @@ import time
 import numpy as np
 
 from ..control import care as care_mod
-from ..control import care_ext
 from ..models import soft as _soft
 from ..models import kinds, registry
 from . import codes as C
@@ -77,6 +76,7 @@ class _Extended:
         if not math.isfinite(hint):  # not resolved in double: the last extended solve's
             hint = self.last_cond.get(k, 0.0)
         hint = max(hint, care_mod.COND_DOUBLE)
+        from ..control import care_ext  # (extended precision: the soft constraint's CAREs)
         sol = care_ext.solve(A, B, Q, R, start, cond_hint=hint)
         if sol is None and len(hist) > 1:  # the extrapolation misled: from the last one
             sol = care_ext.solve(A, B, Q, R, hist[-1:], cond_hint=hint)
@@ -131,6 +131,11 @@ def config(p: Problem, *, record: bool = True, stop_early: bool = False) -> Conf
         rate_tol=math.radians(crit.rate_tol_deg_s), bound=float(crit.bound),
         x6_bound=math.inf if crit.x6_bound is None else float(crit.x6_bound),
         R11=float(np.atleast_2d(p.R)[0, 0]))
+
+
+def _bits_for(cond: float) -> int:
+    from ..control import care_ext
+    return care_ext.bits_for(cond)
 
 
 def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False) -> SimResult:
@@ -236,7 +241,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
                 extra = f"; x6 = {x[5]:.3g} V" if p.is_soft else ""
                 cond = care_mod.last_cond(t)
                 how = (f"neither scipy's Schur solver ({exc}) nor extended precision "
-                       f"(fixed point, {care_ext.bits_for(cond)} bits, "
+                       f"(fixed point, {_bits_for(cond)} bits, "
                        f"with the Newton correction in double) found a certified "
                        f"stabilising solution"
                        if extended else f"scipy's Schur solver failed ({exc})")

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -12,11 +13,11 @@ from ..io.scenario import EstimatorSpec, MotorSpec, ParamsSpec, Scenario, Scenar
 from ..models import registry
 from ..models.kinds import KINDS, LAWS, law_of
 from ..models.params import MOTORS, Motor
-from ..tables.build import table_from_problem
-from ..tables.source import TableHandle
-from ..tables.table import LookupTable
 from .problem import (Conventions, Criterion, Estimator, IterationOptions, Problem,
                       SensorEffect, SoftConstraint)
+
+if TYPE_CHECKING:  # (the tables room loads only for a table-driven scenario)
+    from ..tables.table import LookupTable
 
 
 def resolve_body(system: str, spec: ParamsSpec):
@@ -130,6 +131,7 @@ def problem_from_scenario(sc: Scenario, source: str | None = None) -> Problem:
         sc = resolve_timing(sc, source)
         # the table is built (or read) once, when first needed: by the simulator, or by
         # `lut` / `deploy`, which reuse it (a failure is raised then, naming its cells)
+        from ..tables.source import TableHandle
         table = TableHandle.of(prob, sc.implementation, sc.name, source)
         prob = replace(prob, implementation=(sc.implementation, table))
     return prob
@@ -157,6 +159,7 @@ def table_of(problem: Problem, scenario: Scenario, x3=None, x4=None,
     if (handle is not None and handle.spec.strip() == "build" and not include_k5
             and what == "gains" and not allow_failures and not LAWS[problem.controller].fixed_gain):
         return handle.with_grid(grid).get(None)
+    from ..tables.build import table_from_problem
     return table_from_problem(problem, *grid, include_k5=include_k5, what=what,
                               name=scenario.name,
                               lookup=impl.lookup if impl is not None else "nearest",
