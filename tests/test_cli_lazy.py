@@ -11,7 +11,7 @@ from pathlib import Path
 
 import typer
 
-from twrctl.analysis.parallel import POOL_WORTH_S, free_cores, pool_size
+from twrctl.analysis.parallel import POOL_WORTH_S, default_jobs, free_cores, pool_size
 from twrctl.cli.app import COMMANDS, app, load_commands
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -138,7 +138,9 @@ def test_an_untraced_simulation_does_not_load_h5py(tmp_path):
 
 def test_a_cheap_sweep_stays_in_process():
     assert pool_size(POOL_WORTH_S / 10, 8) == 1
-    assert pool_size(100 * POOL_WORTH_S, 8) == min(8, free_cores()) >= 1
+    # (the free cores are counted at each call: the machine's load may change between)
+    assert 1 <= pool_size(100 * POOL_WORTH_S, 8) <= min(8, default_jobs())
+    assert 1 <= free_cores() <= default_jobs()
     assert pool_size(100 * POOL_WORTH_S, 1) == 1
 
 
