@@ -5,12 +5,12 @@ Newton-Kleinman, Lyapunov certificate; what the designs use) and scipy's
 ``solve_continuous_are`` (``care.care``, the reference), on the freezing scenario's SDC
 models of both plants; and what importing scipy.linalg costs a fresh process that has
 NumPy and numba loaded (what the warm path no longer pays for its CAREs). ``--warm N``:
-also ``twrctl simulate`` of freezing Model A (no trace) in fresh processes, N rounds,
-alternately as it is and with scipy made unimportable (``sys.modules["scipy"] = None``:
-numba then skips the BLAS check that imports scipy.linalg, so this is the command
-once nothing loads scipy), medians and their ratio.
+also ``twrctl simulate`` of freezing Model A (no trace, numba cache filled) in fresh
+processes, N rounds, alternately in this tree and in the tree of ``--against`` (a git
+revision, exported to ``~/.cache/twrctl-bench``), with the scipy modules each loaded:
+medians and their ratio.
 
-    python benchmarks/bench_care_solvers.py [--repeat 200] [--warm 7]
+    python benchmarks/bench_care_solvers.py [--repeat 200] [--warm 7 [--against main]]
 """
 from __future__ import annotations
 
@@ -65,34 +65,42 @@ def import_cost(rounds: int = 5) -> float:
     return statistics.median(out)
 
 
-_RUN = ("import sys, time; t = time.perf_counter()\n{block}"
+_RUN = ("import sys, time; t = time.perf_counter()\n"
         "from twrctl.cli.app import run_app\n"
         "code = run_app(['--quiet', 'simulate', {scenario!r}, '--no-trace'])\n"
-        "print(time.perf_counter() - t, code)")
+        "print(time.perf_counter() - t, code, len([m for m in sys.modules if m.startswith('scipy')]))")
 
 
-def warm_pair(rounds: int) -> tuple[float, float]:
-    """Median wall seconds (from interpreter start to the result, in fresh processes) of
-    the freezing Model A simulate with scipy importable and without."""
+def warm_pair(rounds: int, against: str) -> list[tuple[float, int]]:
+    """(median wall seconds from interpreter start to the result, scipy modules loaded)
+    of the freezing Model A simulate, in fresh processes, in this tree and in the tree of
+    git revision ``against``, alternately."""
+    from bench_first_run import _tree  # noqa: PLC2701  (the benchmarks' one tree export)
     scenario = str(THESIS / "twr-ev3-freezing-A.yaml")
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    codes = [_RUN.format(block="", scenario=scenario),
-             _RUN.format(block="sys.modules['scipy'] = None\n", scenario=scenario)]
+    code = _RUN.format(scenario=scenario)
+    trees = (ROOT, _tree(against))
+    envs = [{**os.environ, "PYTHONPATH": str(tree)} for tree in trees]
+    for tree, env in zip(trees, envs):  # fill each tree's numba cache (untimed)
+        subprocess.run([sys.executable, "-c", code], env=env, cwd=tree, capture_output=True,
+                       check=True)
     times: list[list[float]] = [[], []]
+    mods = [0, 0]
     for r in range(rounds):
         for k in ((0, 1) if r % 2 == 0 else (1, 0)):
             t0 = time.perf_counter()
-            out = subprocess.run([sys.executable, "-c", codes[k]], capture_output=True,
-                                 text=True, check=True, env=env).stdout.split()
-            assert out[-1] == "0", out
+            out = subprocess.run([sys.executable, "-c", code], capture_output=True,
+                                 text=True, check=True, env=envs[k], cwd=trees[k]).stdout.split()
+            assert out[-2] == "0", out
             times[k].append(time.perf_counter() - t0)
-    return statistics.median(times[0]), statistics.median(times[1])
+            mods[k] = int(out[-1])
+    return [(statistics.median(times[k]), mods[k]) for k in range(2)]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=200)
     ap.add_argument("--warm", type=int, default=0, metavar="ROUNDS")
+    ap.add_argument("--against", default="main", help="git revision to compare --warm with")
     args = ap.parse_args()
     single_blas_thread()  # as the command line and the pool workers run
     print(f"{'model':34s} {'care_eig':>10s} {'care_fast':>10s} {'scipy care':>11s}  "
@@ -114,10 +122,10 @@ def main() -> None:
     print(f"import scipy.linalg in a fresh process (NumPy and numba loaded): "
           f"{import_cost() * 1e3:.0f} ms (median of 5)")
     if args.warm:
-        with_, without = warm_pair(args.warm)
+        (new, n_new), (old, n_old) = warm_pair(args.warm, args.against)
         print(f"twrctl simulate freezing A --no-trace, fresh processes, median of "
-              f"{args.warm}: {with_:.3f} s with scipy importable, {without:.3f} s without "
-              f"({with_ / without:.2f}x)")
+              f"{args.warm}: this tree {new:.3f} s ({n_new} scipy modules), {args.against} "
+              f"{old:.3f} s ({n_old} scipy modules): new / old {new / old:.2f}x")
 
 
 if __name__ == "__main__":
