@@ -128,7 +128,8 @@ def _without_scipy(runs):
 
 def test_the_warm_simulate_path_needs_no_scipy(tmp_path):
     """With scipy unavailable, full runs of freezing (with and without the EKF, hard
-    saturation), LQR and LQG on both plants, and the LQR scenario's sweep, complete with
+    saturation), LQR and LQG on both plants, and the LQR scenario's sweep on a pool of
+    two (this process and a worker started ahead), complete with
     their usual results: nothing on that path imports or calls scipy. (A freezing sweep
     still calls scipy in its runs past the limit, once the robot has fallen to 90 deg:
     there no certified solution exists in double precision and scipy's decides the
@@ -138,7 +139,8 @@ def test_the_warm_simulate_path_needs_no_scipy(tmp_path):
              "cartpole-freezing.yaml", "cartpole-lqr.yaml"]
     sweep = tmp_path / "sweep.json"
     runs = [["simulate", str(THESIS / n), "--no-trace", "--json"] for n in names]
-    runs.append(["sweep-angle", str(THESIS / "twr-ev3-lqr.yaml"), "-o", str(sweep)])
+    # (-j 2: with a worker started ahead, whose start-up would import scipy)
+    runs.append(["sweep-angle", str(THESIS / "twr-ev3-lqr.yaml"), "-j", "2", "-o", str(sweep)])
     codes, lines, err = _without_scipy(runs)
     assert codes == [0] * len(runs), err[-3000:]
     docs = [json.loads(line) for line in lines if line.startswith("{")]

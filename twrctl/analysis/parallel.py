@@ -95,7 +95,10 @@ def _worker_init(warm: bool | Callable[[], None] = False) -> None:
     reset_in_child()  # Ctrl-C is the parent's: it stops the pool (no worker tracebacks)
     single_blas_thread()
     if warm:  # a worker started ahead: its own start-up while the parent does the same
-        import scipy.linalg  # noqa: F401  - the reference CARE of a run's violent steps
+        try:  # the reference CARE of a freezing run's violent steps (a head start only:
+            import scipy.linalg  # noqa: F401  - the runs themselves need no scipy)
+        except ImportError:
+            pass
 
         from ..sim import engine  # noqa: F401  - the engine, its kernels' modules
         if callable(warm):
