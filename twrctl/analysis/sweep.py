@@ -24,7 +24,7 @@ from typing import Callable
 from ..sim.engine import simulate
 from ..sim.problem import Problem
 from ..sim.result import Verdict
-from .parallel import default_jobs, pool_size, shared_pool
+from .parallel import default_jobs, pool_size, prestarted, shared_pool
 
 STABLE = Verdict.STABILISED
 
@@ -167,8 +167,11 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
     The angles the answer rests on depend only on the verdicts, never on ``jobs``
     (each narrowing round has ``points_per_round`` points: 1 is bisection). ``executor``: a
     ``concurrent.futures`` executor to use instead of the local pool. Without ``jobs`` or
-    ``executor`` the first runs are judged in this process, and the rest go to a pool
-    only when what they are likely to cost makes one pay (:func:`~.parallel.pool_size`).
+    ``executor`` the first run is judged in this process, and the rest go to a pool
+    only when what they are likely to cost makes one pay (:func:`~.parallel.pool_size`);
+    workers started with the command (:func:`~.parallel.prestart`) are used from the
+    start. With a local pool this process judges too (the lowest coarse points), beside
+    ``jobs`` - 1 workers.
     Pass a list as
     ``trials`` to see every verdict as it arrives (it survives an interrupted sweep).
     """
@@ -199,10 +202,12 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
         trials.append(seen[0])
     auto = jobs is None and executor is None  # the pool only if it pays
     jobs = default_jobs() if jobs is None else max(1, int(jobs))
+    if auto and prestarted():  # workers started with the command: theirs from the start
+        jobs, auto = prestarted() + 1, False
     if executor is None and (jobs == 1 or auto):
         judged, spent = 0, 0.0
         while not plan.finished():
-            if auto and jobs > 1 and judged >= 2:  # the runs so far price the rest
+            if auto and jobs > 1 and judged >= 1:  # the first run prices the rest
                 left = max(est - len(trials), 1) * spent / judged
                 jobs = pool_size(left, jobs)
                 if jobs > 1:
@@ -213,17 +218,34 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
             judged, spent = judged + 1, spent + time.perf_counter() - t0
             auto = auto and jobs > 1
     if not plan.finished():
-        ex = executor or shared_pool(jobs)
+        # the local pool: this process judges too, beside jobs - 1 workers (one fork
+        # fewer, and its runs need no pickling); an executor given is used as it is
+        here = executor is None
+        ex = executor or shared_pool(jobs - 1)
         slots = getattr(ex, "_max_workers", jobs)
         running: dict = {}
+
+        def collect(done) -> None:
+            for fut in done:
+                record(running.pop(fut), *fut.result()[1:])
+
         try:
             while not plan.finished():
                 busy = set(running.values())
-                for k in [q for q in plan.wanted() if q not in busy][:slots - len(running)]:
+                want = [q for q in plan.wanted() if q not in busy]
+                for k in want[:slots - len(running)]:
                     running[ex.submit(judge, problem, angle(k))] = k
-                done, _ = wait(running, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    record(running.pop(fut), *fut.result()[1:])
+                want = [q for q in want if q not in set(running.values())]
+                if here and want:
+                    # this process takes the lowest coarse point left (likely stable:
+                    # no violent steps for the reference solver), the workers the
+                    # critical path
+                    low = [q for q in want if q in coarse_set]
+                    k = min(low) if low else want[0]
+                    record(k, *judge(problem, angle(k))[1:])
+                    collect([f for f in running if f.done()])
+                    continue
+                collect(wait(running, return_when=FIRST_COMPLETED)[0])
         finally:
             for fut in running:  # speculations nobody needs any more
                 fut.cancel()

@@ -11,18 +11,19 @@ User mistakes (bad scenario, bad option) print one message and exit with code 2.
 """
 from __future__ import annotations
 
+import copy
 import sys
 from pathlib import Path
 
 import typer
-from rich.console import Console
-from rich.text import Text
 from typer.core import TyperGroup
 
 from .. import __version__
 from ..io import interrupts
 from ..io.atomic import WRITTEN, written_since
 from ..io.messages import InputError, one_line
+from .coercion import defer_coercion
+from .out import console, err_console, line  # noqa: F401 - the commands' consoles
 
 #: command name -> module of twrctl.cli that registers it, in the order --help lists them
 COMMANDS = {
@@ -53,17 +54,37 @@ class LazyGroup(TyperGroup):
     """The top-level group: every command of :data:`COMMANDS` is listed, and its module
     is imported when the command is first looked up (to run it, or for its help)."""
 
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        # the typer CommandInfos / TyperInfos (sub-apps) whose click commands this group
+        # has (typer builds the group of everything registered so far)
+        self._built = set(map(id, app.registered_commands + app.registered_groups))
+
+    def parse_args(self, ctx, args):
+        # typer appends --install-completion after __init__; click makes --help on demand
+        defer_coercion(self.get_params(ctx))
+        return super().parse_args(ctx, args)
+
     def list_commands(self, ctx) -> list[str]:
         return list(dict.fromkeys([*COMMANDS, *self.commands]))
 
     def get_command(self, ctx, cmd_name: str):
         if cmd_name not in self.commands and cmd_name in COMMANDS:
             load_commands(cmd_name)
-            # the module registered on `app`: build its click command the way typer does
-            built = typer.main.get_group(app).commands
-            for name, command in built.items():
+            # build the click commands of what it registered on `app`, the way typer
+            # does, and only those (not again every command loaded before)
+            new = copy.copy(app)
+            new.registered_commands, new.registered_groups = (
+                [c for c in registered if id(c) not in self._built]
+                for registered in (app.registered_commands, app.registered_groups))
+            self._built.update(map(id, new.registered_commands + new.registered_groups))
+            for name, command in typer.main.get_group(new).commands.items():
                 self.commands.setdefault(name, command)
-        return self.commands.get(cmd_name)
+        command = self.commands.get(cmd_name)
+        if command is not None:
+            # with its --help option (click makes it for a context, then keeps it)
+            defer_coercion(command.params if ctx is None else command.get_params(ctx))
+        return command
 
     def resolve_command(self, ctx, args):
         if args and args[0] not in COMMANDS:  # a typo: load them all, for "Did you mean"
@@ -80,10 +101,6 @@ app = typer.Typer(cls=LazyGroup, add_completion=True, no_args_is_help=True,
                        "the versioned contract (twrctl schema COMMAND). Grids are "
                        "LO:HI:STEP (a step, e.g. -20:20:1) or LO:HI:Nn (N values, e.g. "
                        "-90:90:401n).")
-# user text (names, paths, labels) is escaped where it meets markup; never emoji codes
-console = Console(emoji=False)
-err_console = Console(stderr=True, emoji=False)
-
 #: what a force-able limit says (see twrctl.io.limits)
 ForceOpt = typer.Option(False, "--force", help="Run beyond the resource limits "
                                                "(steps, memory, grid cells, sweep runs).")
@@ -100,8 +117,7 @@ class UserError(InputError):
 
 def fail(message: str, code: int = 2) -> None:
     """One line on stderr (never read as markup), then exit with ``code``."""
-    err_console.print(Text.assemble(("error:", "bold red"), " ", one_line(message)),
-                      highlight=False, soft_wrap=True)
+    line(("error:", "bold red"), " ", one_line(message), err=True)
     raise typer.Exit(code)
 
 
@@ -114,7 +130,7 @@ def report_interrupt(exc: KeyboardInterrupt, written: list[Path]) -> int:
         msg = f"{what}: these outputs were written completely: {files}; nothing else was written"
     else:
         msg = f"{what}: no output was written"
-    err_console.print(Text(one_line(msg)), highlight=False, soft_wrap=True)
+    line(one_line(msg), err=True)
     return 143 if term else 130
 
 
@@ -154,14 +170,13 @@ def load_scenario(path: Path, sets: list[str] | None):
 def note(message: str) -> None:
     """An informational line on stderr (silenced by ``twrctl --quiet``)."""
     if not state["quiet"]:
-        err_console.print(message, markup=False, highlight=False, soft_wrap=True)
+        line(message, err=True)
 
 
 def warn(message: str) -> None:
     """A warning line on stderr (user text in it is not markup; --quiet silences it)."""
     if not state["quiet"]:
-        err_console.print(Text.assemble(("warning:", "yellow"), " ", message),
-                          highlight=False, soft_wrap=True)
+        line(("warning:", "yellow"), " ", message, err=True)
 
 
 def announce_compile(*problems) -> None:
@@ -193,7 +208,7 @@ def announce_compile(*problems) -> None:
 
 def _version_cb(value: bool):
     if value:
-        console.print(f"twrctl {__version__}")
+        line(f"twrctl {__version__}")
         raise typer.Exit()
 
 
@@ -222,9 +237,7 @@ def run_app(args: list[str] | None = None) -> int:
         usage = any(c.__name__ == "UsageError" for c in type(exc).__mro__)
         hint = f" (see {where} --help)" if usage else ""
         message = exc.format_message() if hasattr(exc, "format_message") else str(exc)
-        err_console.print(Text.assemble(("error:", "bold red"), " ",
-                                        one_line(f"{where}: {message}{hint}")),
-                          highlight=False, soft_wrap=True)
+        line(("error:", "bold red"), " ", one_line(f"{where}: {message}{hint}"), err=True)
         return int(getattr(exc, "exit_code", 2))
     return code if isinstance(code, int) else 0
 

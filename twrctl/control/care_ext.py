@@ -31,9 +31,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
-from .care import lyap_operator
+from .care import lyap_operator, scipy_linalg
 
 FRAC_BITS = 256  # fractional bits of the fixed-point arithmetic, at least (~77 digits)
 MAXIT = 40
@@ -160,6 +159,7 @@ def solve(A, B, Q, R, P0, *, cond_hint: float = 1e16, maxit: int = MAXIT
     at a time) down to what the arithmetic resolves. The Lyapunov operator is factorised
     at the start and again only when a correction contracts by less than 1e-3."""
     n = A.shape[0]
+    linalg = scipy_linalg()  # (imported here: only steps double precision cannot decide)
     F = bits_for(cond_hint)
     G = np.atleast_2d(B) @ np.linalg.solve(np.atleast_2d(R), np.atleast_2d(B).T)
     Am, Qm = _fxm(A, F), _fxm(Q, F)
@@ -179,10 +179,10 @@ def solve(A, B, Q, R, P0, *, cond_hint: float = 1e16, maxit: int = MAXIT
                             for i in range(n)])
             lyap_operator(Acl, L)
             try:
-                lu = scipy.linalg.lu_factor(L)
+                lu = linalg.lu_factor(L)
             except (ValueError, np.linalg.LinAlgError):
                 return None
-        d = scipy.linalg.lu_solve(lu, np.array(
+        d = linalg.lu_solve(lu, np.array(
             [-_fl(res[i][j], F) for i in range(n) for j in range(i, n)]), check_finite=False)
         if not np.all(np.isfinite(d)):
             return None

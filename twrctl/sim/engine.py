@@ -2,9 +2,10 @@
 
 ``simulate(problem)`` returns a :class:`~.result.SimResult` with the recorded trace
 (plain NumPy arrays), summary metrics and a :class:`~.result.Judgement` (its
-:class:`~.result.Verdict`, when and why). The robust
-scipy CARE is called here whenever the compiled tracker asks for it (and at
-every step with ``solver="scipy"``, the reference path).
+:class:`~.result.Verdict`, when and why). When the compiled tracker asks for a
+solution, it is offered a numpy candidate (:func:`~twrctl.control.care.care_eig`)
+to refine and certify; scipy's CARE (imported only then) is called when that
+fails, and at every step with ``solver="scipy"``, the reference path.
 """
 from __future__ import annotations
 
@@ -14,7 +15,6 @@ import time
 import numpy as np
 
 from ..control import care as care_mod
-from ..control import care_ext
 from ..models import soft as _soft
 from ..models import kinds, registry
 from . import codes as C
@@ -76,6 +76,7 @@ class _Extended:
         if not math.isfinite(hint):  # not resolved in double: the last extended solve's
             hint = self.last_cond.get(k, 0.0)
         hint = max(hint, care_mod.COND_DOUBLE)
+        from ..control import care_ext  # (extended precision: the soft constraint's CAREs)
         sol = care_ext.solve(A, B, Q, R, start, cond_hint=hint)
         if sol is None and len(hist) > 1:  # the extrapolation misled: from the last one
             sol = care_ext.solve(A, B, Q, R, hist[-1:], cond_hint=hint)
@@ -130,6 +131,11 @@ def config(p: Problem, *, record: bool = True, stop_early: bool = False) -> Conf
         rate_tol=math.radians(crit.rate_tol_deg_s), bound=float(crit.bound),
         x6_bound=math.inf if crit.x6_bound is None else float(crit.x6_bound),
         R11=float(np.atleast_2d(p.R)[0, 0]))
+
+
+def _bits_for(cond: float) -> int:
+    from ..control import care_ext
+    return care_ext.bits_for(cond)
 
 
 def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False) -> SimResult:
@@ -216,13 +222,14 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
             t, r, what, failure = needs[status]
             k = status
             # where double precision does not resolve the last solution, extended
-            # precision first; otherwise a fast double candidate, then the reference
+            # precision first; otherwise numpy's candidate for the tracker to refine and
+            # certify, then the reference (scipy, imported only then)
             beyond = extended and care_mod.last_cond(t) >= care_mod.COND_DOUBLE
             if beyond and ext.solve(t, k, i, r.A, r.B, r.Q, r.R):
                 continue
             if offered.get(k) != i and not robust_only:
                 offered[k] = i
-                P = care_mod.care_schur(r.A, r.B @ np.linalg.solve(r.R, r.B.T), r.Q)
+                P = care_mod.care_eig(r.A, care_mod.gram(r.B, r.R), r.Q)
                 if P is not None:
                     care_mod.offer(t, P)
                     continue
@@ -234,7 +241,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
                 extra = f"; x6 = {x[5]:.3g} V" if p.is_soft else ""
                 cond = care_mod.last_cond(t)
                 how = (f"neither scipy's Schur solver ({exc}) nor extended precision "
-                       f"(fixed point, {care_ext.bits_for(cond)} bits, "
+                       f"(fixed point, {_bits_for(cond)} bits, "
                        f"with the Newton correction in double) found a certified "
                        f"stabilising solution"
                        if extended else f"scipy's Schur solver failed ({exc})")
