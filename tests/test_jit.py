@@ -140,37 +140,30 @@ def test_the_fingerprint_sees_constants_callees_and_globals():
     assert fingerprint(make(2.0, callee).py_func) is None
 
 
-def test_the_recorded_key_is_numbas_own_and_a_damaged_record_is_ignored(tmp_path):
-    """A fresh process with no record computes numba's key (and records it); the next
-    reads the record; a damaged record file is ignored: each gives numba's key."""
-    code = ("import json, sys\n"
-            "from numba.core import caching\n"
+def test_a_kernels_key_is_the_same_in_every_process_and_follows_its_callees(tmp_path):
+    """Fresh processes (different hash seeds, one with more imported) give a kernel the
+    same index key; a callee's edited code gives another key, so a compile."""
+    code = ("import json, os, sys\n"
+            "if os.environ.get('MORE'):\n"
+            "    import scipy.linalg, h5py\n"
             "from twrctl.io.scenario import load\n"
             "from twrctl.sim.setup import problem_from_scenario\n"
             "from twrctl.sim.warmup import spec_of\n"
             "from twrctl.sim.kernel import kernel\n"
+            "from twrctl.models import twr\n"
+            "if os.environ.get('EDIT'):  # the plant's compiled f, as if its source changed\n"
+            "    twr.f.py_func.__code__ = twr.f.py_func.__code__.replace(co_firstlineno=1)\n"
             "p = 'scenarios/thesis/twr-ev3-freezing-ekf-A.yaml'\n"
             "k = kernel(spec_of(problem_from_scenario(load(p, []), source=p)))\n"
-            "cg = k.targetctx.codegen()\n"
-            "ours = k._cache._index_key(None, cg)\n"
-            "from twrctl import jit\n"
-            "own = jit.NUMBA_INDEX_KEY(k._cache, None, cg)\n"
-            "print(json.dumps([list(ours[2]), list(own[2]), ours[1] == own[1],"
-            " k._cache._cache_path]))\n")
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path), "PYTHONPATH": str(ROOT)}
+            "print(json.dumps(list(k._cache._index_key(None, k.targetctx.codegen())[2])))\n")
 
-    def run():
+    def key(**extra):
+        env = {**os.environ, "PYTHONPATH": str(ROOT), **extra}
         p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env,
                            capture_output=True, text=True, timeout=300)
         assert p.returncode == 0, p.stderr[-3000:]
         return json.loads(p.stdout.splitlines()[-1])
 
-    ours, own, same_cpu, where = run()
-    assert ours == own and same_cpu
-    record = Path(where) / "twrctl-closure-keys.json"
-    assert json.loads(record.read_text()) and own[1] in json.loads(record.read_text()).values()
-    ours, own, _, _ = run()  # from the record
-    assert ours == own
-    record.write_text("{not json")
-    ours, own, _, _ = run()
-    assert ours == own
+    one = key(PYTHONHASHSEED="1")
+    assert key(PYTHONHASHSEED="2", MORE="1") == one
+    assert key(PYTHONHASHSEED="1", EDIT="1") != one

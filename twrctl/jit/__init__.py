@@ -21,10 +21,9 @@ with (:data:`TESTED`); ``TWRCTL_NUMBA_FAST_LOAD=1`` forces it on for another ver
 ``=0`` off.
 
 **The index key** of a compiled closure (numba pickles its cells, ~35 ms a kernel in
-every process) comes from :mod:`.keys`: a cheaper fingerprint of the same cells,
-with numba's own key recorded for it on disk by the first process that computes it;
-in a process it is computed once (the first-run announcement's :func:`in_cache` and
-the load share it).
+every process, and misses an edit of a module-level function they call) is a
+fingerprint of the same cells (:mod:`.keys`), computed once in a process (the
+first-run announcement's :func:`in_cache` and the load share it).
 """
 from __future__ import annotations
 
@@ -39,8 +38,6 @@ from . import keys
 #: numba versions (major, minor) the fast load was tested with
 TESTED = {(0, 68)}
 ENV = "TWRCTL_NUMBA_FAST_LOAD"
-#: numba's own ``Cache._index_key`` (it pickles a closure's cells), as installed replaces it
-NUMBA_INDEX_KEY = None
 
 
 def version() -> tuple[int, int]:
@@ -95,8 +92,7 @@ def install() -> bool:
                 rtsys.initialize(target_context)
             return self._impl.rebuild(target_context, data)
 
-    global NUMBA_INDEX_KEY
-    index_key = NUMBA_INDEX_KEY = cache._index_key
+    index_key = cache._index_key
 
     def _index_key(self, sig, codegen):
         closure = self._py_func.__closure__

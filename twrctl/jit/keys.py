@@ -4,33 +4,29 @@ numba files a cached closure under a hash of its pickled cell contents. For our 
 those are compiled functions made by other closures (the CARE trackers of each size,
 the metrics updater ...), which cloudpickle serialises *by value*, walking the bytecode
 of some fifty functions: about 35 ms in every process that loads a kernel, more than
-loading it. And the bytes depend on how the process was started (numba's own comment:
+loading it. The bytes also depend on how the process was started (numba's own comment:
 "cloudpickle serializes a function differently depending on how the process is
-launched"), so a notebook and the command line can each compile their own copy.
+launched"), so a notebook and the command line could each compile their own copy; and
+a compiled function the cells name by its module (a plant's ``f``) is pickled by name,
+so editing it did not change the key: a kernel compiled from the old code was loaded.
 
-:func:`fingerprint` describes the same cells more cheaply: every code object (its
-bytecode, constants, names, file and first line), every closure cell, every global
-each function names, recursively through the compiled functions it calls, the
-dispatchers' options and names. It sees at least what the pickle sees (functions by
-value where the pickle may take them by name), and refuses what it cannot describe
-(a mutable global, an object of unknown type): then numba's own key is used. The
-first process to compute numba's key for a fingerprint records it next to numba's
-index (``twrctl-closure-keys.json``); later processes read it there. A record that
-cannot be read is ignored, and one from another numba or Python is never looked at.
+:func:`fingerprint` describes the same cells, cheaply and completely: every code object
+(its bytecode, constants, names, file and first line), every closure cell, every global
+each function names, recursively through every compiled function it calls (by value,
+also those of a module), the dispatchers' options and names. It is the key (:func:`cells_hash`):
+an edit of any function a kernel calls gives a new key, and so a compile. What it cannot
+describe (a mutable global, an object of unknown type) makes it refuse, and then numba's
+own key is used.
 """
 from __future__ import annotations
 
 import hashlib
-import json
-import os
 import sys
 import types
 
 import numba
 import numpy as np
 
-RECORD = "twrctl-closure-keys.json"
-MAX_RECORDS = 512
 
 
 class Unknown(Exception):
@@ -135,41 +131,8 @@ def fingerprint(fn: types.FunctionType) -> str | None:
     return hashlib.sha256(repr(out).encode()).hexdigest()
 
 
-def _read(path: str) -> dict:
-    try:
-        with open(path, encoding="utf-8") as fh:
-            data = json.load(fh)
-        return data if isinstance(data, dict) else {}
-    except (OSError, ValueError):
-        return {}
-
-
-def _write(path: str, records: dict) -> None:
-    tmp = f"{path}.{os.getpid()}.tmp"
-    try:
-        os.makedirs(os.path.dirname(path), exist_ok=True)
-        with open(tmp, "w", encoding="utf-8") as fh:
-            json.dump(dict(list(records.items())[-MAX_RECORDS:]), fh)
-        os.replace(tmp, path)
-    except OSError:  # a read-only cache folder: numba's own key next time
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-
-
 def cells_hash(cache, compute) -> str:
-    """numba's hash of ``cache``'s closure cells: recorded for their fingerprint, or
-    ``compute()`` (numba's own) and recorded."""
+    """The hash of ``cache``'s closure cells in its index key: their fingerprint, or
+    ``compute()`` (numba's own) when there is none."""
     fp = fingerprint(cache._py_func)
-    if fp is None:
-        return compute()
-    path = os.path.join(cache._cache_path, RECORD)
-    known = _read(path).get(fp)
-    if isinstance(known, str) and len(known) == 64:
-        return known
-    value = compute()
-    records = _read(path)
-    records[fp] = value
-    _write(path, records)
-    return value
+    return compute() if fp is None else fp
