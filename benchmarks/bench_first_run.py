@@ -16,6 +16,8 @@ with ``git archive``; its kernels are compiled once into a cache kept in
 
     python benchmarks/bench_first_run.py              # 2 cold trials, speed x2 rounds
     python benchmarks/bench_first_run.py --quick      # 1 cold trial, 1 round
+    python benchmarks/bench_first_run.py --speed-only --rounds 6 --against main
+                                                      # per-step speed only
 
 Writes ``results/bench_first_run.json``.
 """
@@ -100,6 +102,8 @@ def step_times() -> dict:
 
 def _tree(rev: str) -> Path:
     """The source tree of a git revision, exported once (with its numba cache)."""
+    rev = subprocess.run(["git", "rev-parse", "--short", rev], cwd=ROOT, capture_output=True,
+                         text=True, check=True).stdout.strip()  # a branch moves: its commit
     dest = Path.home() / ".cache" / "twrctl-bench" / rev
     if not (dest / "twrctl").is_dir():
         dest.mkdir(parents=True, exist_ok=True)
@@ -122,13 +126,19 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--against", default=BEFORE, help="git revision to compare speed with")
     ap.add_argument("--steps-only", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--speed-only", action="store_true",
+                    help="only the per-step speed against --against (no cold runs)")
+    ap.add_argument("--rounds", type=int, default=None, help="alternating speed rounds")
     args = ap.parse_args()
     if args.steps_only:
         print(json.dumps(step_times()))
         return
-    trials = 1 if args.quick else 2
-    rounds = 1 if args.quick else 2
+    trials = 0 if args.speed_only else 1 if args.quick else 2
+    rounds = args.rounds or (1 if args.quick else 2)
     res = {"scenario": SCENARIO, "cold": [], "warm_wall_s": None}
+    if args.speed_only:
+        _speed(args, rounds, res)
+        return
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(trials):
             cache = Path(tmp) / f"numba-{k}"
@@ -152,6 +162,11 @@ def main() -> None:
         print(f"warm command {c:.2f} s vs import floor ({FLOOR!r}) {f:.2f} s wall, medians "
               f"of {len(cmd)} pairs: {c / f:.2f}x")
 
+    _speed(args, rounds, res)
+
+
+def _speed(args, rounds: int, res: dict) -> None:
+    """Per-step speed of this tree and of ``args.against``, alternating fresh processes."""
     sys.path.insert(0, str(ROOT / "benchmarks"))
     sys.path.insert(0, str(ROOT))
     from bench_engine import naive_freezing_steps, single_blas_thread
@@ -184,6 +199,8 @@ def main() -> None:
         res["per_step"].append({"path": name, "s_per_step": a, "before_s_per_step": b,
                                 "ratio_to_naive": naive / a, "speed_vs_before": b / a,
                                 "bit_identical": same})
+    if args.speed_only:  # (the full run's record is not overwritten by a part of it)
+        return
     (ROOT / "results").mkdir(exist_ok=True)
     (ROOT / "results" / "bench_first_run.json").write_text(json.dumps(res, indent=2))
 
