@@ -10,7 +10,8 @@ machine as on an idle one, unlike a clock); else, or with ``--wall``, timed (med
 - ``--help``, ``sweep-angle --help``;
 - ``complete command`` / ``complete option``: bash completion of ``twrctl sw`` and
   ``twrctl sweep-angle --co`` (as the console script ``twrctl`` is asked);
-- ``floor``: ``python -c "import numpy, scipy.linalg, numba, h5py, pydantic"``;
+- ``floor``: ``python -c "import numpy, scipy.linalg, numba, h5py, pydantic"`` (ended by
+  ``os._exit``, as the start-up contenders end, without the interpreter's teardown);
 - ``sweep start-up``: ``twrctl sweep-angle scenarios/thesis/twr-ev3-freezing-A.yaml``
   up to the point where it builds the problem (parsing, the scenario, every check),
   after the import floor and the modules of the search itself (``twrctl.sim.setup``,
@@ -67,7 +68,7 @@ def contenders(py: str) -> dict[str, tuple[list[str], dict]]:
             "sweep-angle --help": ([py, "-m", "twrctl", "sweep-angle", "--help"], {}),
             "complete command": complete("twrctl sw", 1),
             "complete option": complete("twrctl sweep-angle --co", 2),
-            "floor": ([py, "-c", FLOOR], {}),
+            "floor": ([py, "-c", f"import os\n{FLOOR}\nos._exit(0)"], {}),  # as the others end
             "search's modules": ([py, "-c", f"import os, twrctl.cli\n{FLOOR}\n{SEARCH}\n"
                                             "os._exit(0)"], {}),
             "sweep start-up": ([py, "-c", FRONT], {})}
