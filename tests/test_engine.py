@@ -158,6 +158,15 @@ def test_pipelined_sweep_equals_the_sequential_one(monkeypatch, stable_set, expe
         with ThreadPoolExecutor(workers) as ex:
             par = sw.max_angle(prob, executor=ex)
         assert par.as_dict() == one.as_dict()
+    # the local pool: this process judges too, beside jobs - 1 workers
+    pools = []
+    monkeypatch.setattr(sw, "shared_pool", lambda n: pools.append(ThreadPoolExecutor(n))
+                        or pools[-1])
+    for jobs in (2, 3):
+        assert sw.max_angle(prob, jobs=jobs).as_dict() == one.as_dict()
+    assert [p._max_workers for p in pools] == [1, 2]
+    for p in pools:
+        p.shutdown()
     assert one.max_angle_deg == pytest.approx(expected)
 
 
@@ -242,3 +251,29 @@ def test_the_trace_carries_the_true_cond_of_the_soft_constraints_care(tmp_path):
     hard = simulate(_short(problem_from_scenario(load(THESIS / "twr-ev3-freezing-A.yaml")),
                            100))
     assert hard.cond_P is None and "care_max_cond_P" not in hard.solver_stats
+
+
+def test_prestarted_workers_warm_up_and_idle_ones_end_at_once(tmp_path):
+    """prestart forks the workers a search beside this process would use and runs their
+    warm-up in them; a pool nobody used ends without waiting for a warm-up."""
+    import os
+    import time as _time
+
+    from twrctl.analysis import parallel
+
+    def warm():
+        (tmp_path / f"warm-{os.getpid()}").write_text("x")
+        _time.sleep(30)  # a warm-up still going when the command ends
+
+    assert parallel.prestart(1, warm) == 0  # -j 1: this process alone
+    try:
+        assert parallel.prestart(3, warm) == 2
+        deadline = _time.monotonic() + 120
+        while len(list(tmp_path.glob("warm-*"))) < 2 and _time.monotonic() < deadline:
+            _time.sleep(0.05)
+        pids = {int(p.name.split("-")[1]) for p in tmp_path.glob("warm-*")}
+        assert len(pids) == 2 and os.getpid() not in pids
+    finally:
+        t0 = _time.monotonic()
+        parallel.shutdown_pool()
+        assert _time.monotonic() - t0 < 10  # not the 30 s of the warm-ups

@@ -8,11 +8,13 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import time
 from concurrent.futures import Executor, ProcessPoolExecutor
 from typing import Any, Callable, Iterable, Iterator
 
 _POOL: ProcessPoolExecutor | None = None
 _POOL_JOBS = 0
+_WARM: set = set()  # the no-op futures by which prestart() forks the workers
 
 #: serial work [s] below which a pool of workers costs more than it saves (forking, each
 #: worker's start, the speculative runs of a bisection); `python benchmarks/bench_warm.py`
@@ -26,10 +28,31 @@ def default_jobs() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def _running_now() -> int | None:
+    """Runnable tasks on the machine now, this one included (the kernel's count in
+    /proc/loadavg; the least of a few looks 1 ms apart: a passing process is not
+    load), or None where there is no such count."""
+    seen = []
+    for i in range(4):
+        try:
+            with open("/proc/loadavg", encoding="ascii") as fh:
+                seen.append(int(fh.read().split()[3].split("/")[0]))
+        except (OSError, ValueError, IndexError):
+            return None
+        if i < 3:
+            time.sleep(0.001)
+    return min(seen)
+
+
 def free_cores() -> int:
-    """The cores of :func:`default_jobs` that other processes leave free (their 1-minute
-    load average; this process, working now, counts as free), at least 1."""
+    """The cores of :func:`default_jobs` that other processes leave free now, at least 1
+    (this process, working now, counts as free): the runnable tasks of this moment
+    where the system counts them, else the 1-minute load average (which also counts
+    the commands that ran in the last minute and have ended)."""
     cores = default_jobs()
+    running = _running_now()
+    if running is not None:
+        return max(1, min(cores, cores - running + 1))
     try:
         load = os.getloadavg()[0]
     except (AttributeError, OSError):  # pragma: no cover - no load average
@@ -48,47 +71,102 @@ def _context():
     return mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
 
 
+_BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
 def single_blas_thread() -> None:
     """One BLAS thread in this process: the solves are 4x4 to 15x15, and idle BLAS
     threads spin on the cores other processes need (measured: 1.7x slower runs). The
     command line sets the environment before NumPy loads (twrctl/cli/__init__.py); this
-    limits the libraries already loaded (pool workers, tests, benchmarks)."""
-    import numpy  # noqa: F401  - load both BLAS libraries (each wheel ships its own)
-    import scipy.linalg  # noqa: F401
+    limits the libraries already loaded (pool workers, tests, benchmarks): NumPy's, and
+    scipy's if scipy is loaded. scipy is not imported for this (a run whose CAREs the
+    numpy path certifies never needs it); one loaded later reads the environment set
+    here."""
+    import numpy  # noqa: F401  - NumPy's BLAS (scipy's wheel ships its own)
     from threadpoolctl import threadpool_limits
+    for var in _BLAS_THREADS:
+        os.environ[var] = "1"
     threadpool_limits(1)
 
 
-def _worker_init() -> None:
+def _worker_init(warm: bool | Callable[[], None] = False) -> None:
     from ..io.interrupts import reset_in_child
 
     reset_in_child()  # Ctrl-C is the parent's: it stops the pool (no worker tracebacks)
     single_blas_thread()
+    if warm:  # a worker started ahead: its own start-up while the parent does the same
+        try:  # the reference CARE of a freezing run's violent steps (a head start only:
+            import scipy.linalg  # noqa: F401  - the runs themselves need no scipy)
+        except ImportError:
+            pass
+
+        from ..sim import engine  # noqa: F401  - the engine, its kernels' modules
+        if callable(warm):
+            import warnings
+            with warnings.catch_warnings():  # the parent says what is to be said
+                warnings.simplefilter("ignore")
+                try:
+                    warm()
+                except Exception:  # a head start only: the parent reports every problem
+                    pass
 
 
-def shared_pool(jobs: int) -> ProcessPoolExecutor:
-    """A process pool kept for the life of the process (sweeps reuse it)."""
+def shared_pool(jobs: int, *, warm: bool | Callable[[], None] = False
+                ) -> ProcessPoolExecutor:
+    """A process pool kept for the life of the process (sweeps reuse it); ``warm``: its
+    workers import the engine and scipy as they start, then call ``warm`` if it is a
+    function (:func:`prestart`)."""
     global _POOL, _POOL_JOBS
     if _POOL is None or _POOL_JOBS != jobs:
         if _POOL is not None:
             _POOL.shutdown(cancel_futures=True)
         _POOL = ProcessPoolExecutor(max_workers=jobs, mp_context=_context(),
-                                    initializer=_worker_init)
+                                    initializer=_worker_init, initargs=(warm,))
         _POOL_JOBS = jobs
     return _POOL
 
 
+def prestart(jobs: int | None, warm: Callable[[], None] | None = None) -> int:
+    """Start the workers a search beside this process would use (``jobs`` - 1; with
+    ``jobs=None`` the free cores - 1) now, at the start of a command, so that their
+    start-up (NumPy, numba, the engine, scipy) runs on the other cores while this
+    process does its own (imports, the scenario, the problem, the first run). They
+    inherit nothing loaded later; ``warm``, called in each as it starts, can load what
+    its runs will need (a kernel from numba's cache; its errors are ignored: the
+    parent meets and reports them). Returns the workers started (0: none, one core or ``-j 1``); a search
+    that finds a pool does not pay leaves them idle, and :func:`shutdown_pool` ends
+    them."""
+    if "fork" not in mp.get_all_start_methods():
+        return 0
+    n = (free_cores() if jobs is None else max(1, int(jobs))) - 1
+    if n < 1:
+        return 0
+    pool = shared_pool(n, warm=warm or True)
+    for _ in range(n):  # the executor forks its workers on the first submission
+        _WARM.add(pool.submit(int))
+    return n
+
+
+def prestarted() -> int:
+    """The workers :func:`prestart` started that are still there (0: none)."""
+    return _POOL_JOBS if _POOL is not None and _WARM else 0
+
+
 def shutdown_pool(interrupted: bool = False) -> None:
     """Stop the shared pool; ``interrupted``: end the workers' tasks now (SIGTERM) instead
-    of waiting for them."""
+    of waiting for them. Idle workers (a :func:`prestart` the search did not use, or a
+    finished search) end at once, without waiting for a start-up of theirs to finish."""
     global _POOL
     if _POOL is not None:
-        if interrupted:
+        pending = getattr(_POOL, "_pending_work_items", {}) or {}
+        idle = all(w.future in _WARM for w in pending.values())
+        if interrupted or idle:
             for proc in list(getattr(_POOL, "_processes", {}).values()):
                 if proc.is_alive():
                     proc.terminate()
-        _POOL.shutdown(wait=not interrupted, cancel_futures=True)
+        _POOL.shutdown(wait=not (interrupted or idle), cancel_futures=True)
         _POOL = None
+        _WARM.clear()
 
 
 def _star(args):

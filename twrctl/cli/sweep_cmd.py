@@ -37,9 +37,19 @@ def sweep_angle_cmd(
     force: bool = ForceOpt,
 ):
     """Find the maximum stabilisable initial pitch (coarse scan, then bisection)."""
+    from ..analysis.parallel import prestart
+    from ..io.limits import check_jobs
+    check_jobs(jobs)
+
+    def warm():  # in a worker started ahead: the kernel of this scenario, if cached
+        from ..io.scenario import load
+        from ..sim.setup import problem_from_scenario
+        from ..sim.warmup import preload
+        preload(problem_from_scenario(load(scenario, sets or []), source=str(scenario)))
+    prestart(jobs, warm)  # the workers start up on the other cores while this one does
     from ..analysis.sweep import max_angle
     from ..io.atomic import write_text
-    from ..io.limits import check_jobs, check_run, check_sweep
+    from ..io.limits import check_run, check_sweep
     from ..io.scenario import resolved_dict
     from ..sim.result import Verdict
     from ..sim.setup import problem_from_scenario
@@ -54,7 +64,6 @@ def sweep_angle_cmd(
         sw.tol if tol is None else tol, sw.coarse_step if coarse_step is None else coarse_step,
         force=force)
     check_run(resolved_dict(sc), record=False, force=force, source=str(scenario))
-    check_jobs(jobs)
     problem = problem_from_scenario(sc, source=str(scenario))
     announce_compile(problem)
     with progress("sweep", quiet(as_json), "{task.completed} runs") as prog:

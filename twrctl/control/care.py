@@ -1,22 +1,30 @@
-"""Continuous algebraic Riccati equation: the scipy reference and a fast tracker.
+"""Continuous algebraic Riccati equation: a certified numpy solver, the scipy
+reference and a fast tracker.
 
 The CARE ``A'P + PA - P G P + Q = 0`` with ``G = B R^-1 B'`` (eq. 5.5) is
-solved at every step of a freezing (SDRE) simulation. Two solvers:
+solved once for each linear design and at every step of a freezing (SDRE)
+simulation. The solvers:
 
-* :func:`care` -- scipy's Schur-based ``solve_continuous_are``, the reference.
+* :func:`care_fast` -- numpy only: a candidate from the Hamiltonian's stable
+  eigenvectors (:func:`care_eig`), refined by exact Newton-Kleinman and accepted
+  only with a Lyapunov certificate of the closed loop (:func:`certify`); else
+  scipy's :func:`care` decides. What :func:`lqr` and the problem's designs use.
+* :func:`care` -- scipy's Schur-based ``solve_continuous_are``, the reference
+  (scipy is imported only when it is called).
 * :func:`track` -- compiled Newton-Kleinman continuation for a *sequence* of
   slowly varying CAREs. It starts from the previous steps' solutions
   (quadratic extrapolation), applies chord/Newton corrections
   ``P <- P + L^-1(-Res(P))`` where ``L(X) = Acl'X + X Acl`` is the Lyapunov
   operator of the closed loop ``Acl = A - G P`` (factorised once and reused
   while it still contracts), and stops when the correction is below ``tol``
-  relative to P. Acceptance requires Cholesky factorisations of P and of
-  ``Q + P G P`` (the latter is implied when Q > 0): then ``Acl'P + P Acl = -(Q + PGP) < 0`` with ``P > 0`` proves
+  relative to P. Acceptance requires proofs that P > 0 (a Cholesky factor of P, or
+  Weyl's bound against an anchor proven > 0 with a margin) and ``Q + P G P`` > 0 (its
+  Cholesky factor; implied when Q > 0): then ``Acl'P + P Acl = -(Q + PGP) < 0`` with ``P > 0`` proves
   the closed loop Hurwitz, so the answer is the stabilising solution. When the
   continuation stalls, a *rescue* runs exact Newton-Kleinman from the last
   accepted P (accepted only if certified and cond(P) < 1e10). Anything else
   returns a status asking the caller for a solution: the caller first
-  offers (:func:`offer`) a :func:`care_schur` candidate, which the tracker refines and
+  offers (:func:`offer`) a :func:`care_eig` candidate, which the tracker refines and
   certifies the same way, then scipy's. It never returns an unverified gain.
 """
 from __future__ import annotations
@@ -25,18 +33,25 @@ import functools
 from typing import NamedTuple
 
 import numpy as np
-import scipy.linalg
-from numba import njit
+
+from ..jit import njit
 
 
 class CareError(RuntimeError):
     """The CARE has no stabilising solution (or the solver failed)."""
 
 
+def scipy_linalg():
+    """scipy.linalg, imported when first needed: the reference and the fallback (about
+    0.14 s to import, which a run whose CAREs the numpy path certifies never pays)."""
+    import scipy.linalg
+    return scipy.linalg
+
+
 def care(A, B, Q, R) -> np.ndarray:
     """Stabilising solution P of the CARE (scipy reference, eq. 5.5)."""
     try:
-        P = scipy.linalg.solve_continuous_are(A, B, Q, R)
+        P = scipy_linalg().solve_continuous_are(A, B, Q, R)
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise CareError(str(exc)) from exc
     if not np.all(np.isfinite(P)):
@@ -44,40 +59,140 @@ def care(A, B, Q, R) -> np.ndarray:
     return P
 
 
-def care_schur(A, G, Q):
-    """Laub's Schur method on the Hamiltonian ``[[A, -G], [-Q, -A']]`` (eq. 5.5): the
-    stable invariant subspace ``[U1; U2]`` gives ``P = U2 U1^-1``. Ten times faster
-    than :func:`care` (one LAPACK call, no balancing): a candidate for the tracker to
-    refine and certify (:func:`offer`), or None.
-    """
-    n = A.shape[0]
-    H = np.block([[A, -G], [-Q, -A.T]])
-    T, sdim, wr, wi, Z, work, info = _gees(_lhp, H, sort_t=1)
-    if info != 0 or sdim != n:
-        return None
-    U1, U2 = Z[:n, :n], Z[n:, :n]
+def gram(B, R) -> np.ndarray:
+    """``G = B R^-1 B'`` (eq. 5.5), symmetric."""
+    B = np.atleast_2d(np.asarray(B, dtype=float))
+    G = B @ np.linalg.solve(np.atleast_2d(np.asarray(R, dtype=float)), B.T)
+    return 0.5 * (G + G.T)
+
+
+def _from_subspace(U, n):
+    """``P = U2 U1^-1`` of an invariant subspace ``[U1; U2]`` of the Hamiltonian,
+    symmetrised; None when U1 is singular or P not finite."""
     try:
-        P = np.linalg.solve(U1.T, U2.T).T
+        P = np.linalg.solve(U[:n].T, U[n:].T).T
     except np.linalg.LinAlgError:
         return None
     P = 0.5 * (P + P.T)
     return P if np.all(np.isfinite(P)) else None
 
 
-def _lhp(wr, wi):
-    return wr < 0.0
+def care_eig(A, G, Q):
+    """A candidate for the stabilising CARE solution (eq. 5.5) from the eigenvectors of
+    the Hamiltonian ``[[A, -G], [-Q, -A']]`` (numpy's ``eig``, no scipy): the n of its
+    stable eigenvalues span ``[U1; U2]`` and ``P = Re(U2 U1^-1)``. Not verified: for a
+    caller to refine and certify (:func:`certify`, or the tracker's :func:`offer`);
+    None when the Hamiltonian does not have exactly n eigenvalues in the open left
+    half plane or U1 is singular."""
+    n = A.shape[0]
+    H = np.block([[A, -G], [-Q, -A.T]])
+    try:
+        w, V = np.linalg.eig(H)
+    except np.linalg.LinAlgError:
+        return None
+    stable = w.real < 0.0
+    if int(stable.sum()) != n:
+        return None
+    with np.errstate(all="ignore"):
+        P = _from_subspace(V[:, stable], n)
+    return None if P is None else np.ascontiguousarray(P.real)
 
 
-_gees = scipy.linalg.lapack.get_lapack_funcs("gees", (np.zeros((1, 1)),))
+def _lyapunov(Acl, C):
+    """X with ``Acl'X + X Acl = C`` (symmetric C), from the Kronecker form
+    ``(I (x) Acl' + Acl' (x) I) vec X = vec C``; None if that operator is singular."""
+    n = Acl.shape[0]
+    eye = np.eye(n)
+    L = np.kron(eye, Acl.T) + np.kron(Acl.T, eye)
+    try:
+        X = np.linalg.solve(L, C.reshape(-1, order="F")).reshape((n, n), order="F")
+    except np.linalg.LinAlgError:
+        return None
+    return 0.5 * (X + X.T)
+
+
+#: the largest CARE the numpy path solves (its Lyapunov operator is n^2 x n^2 dense);
+#: larger ones go to scipy
+NEWTON_MAX_N = 12
+#: relative size of the last Newton correction at which :func:`care_fast` stops
+FAST_TOL = 1e-13
+
+
+def newton(A, G, Q, P, tol: float = FAST_TOL, maxit: int = 40):
+    """Exact Newton-Kleinman from P: ``P <- P + D`` with ``Acl'D + D Acl = -Res(P)``,
+    ``Acl = A - G P`` (eq. 5.5), until ``max|D| <= tol max|P|``; None when it does
+    not get there in ``maxit`` steps (or a Lyapunov operator is singular)."""
+    P = np.array(P, dtype=float)
+    with np.errstate(all="ignore"):
+        for _ in range(maxit):
+            GP = G @ P
+            AtP = A.T @ P
+            res = AtP + AtP.T - P @ GP + Q
+            D = _lyapunov(A - GP, -0.5 * (res + res.T))
+            if D is None or not np.all(np.isfinite(D)):
+                return None
+            P = P + D
+            if np.abs(D).max() <= tol * np.abs(P).max():
+                return P
+    return None
+
+
+def certify(A, G, Q, P) -> float | None:
+    """cond(P) if P is certified as the stabilising CARE solution, else None: P > 0 and
+    ``-(Acl'P + P Acl) > 0`` (Cholesky factorisations) for ``Acl = A - G P``, which
+    proves Acl Hurwitz (Lyapunov) whatever the residual; and cond(P) below
+    :data:`RESCUE_MAX_COND`, the tracker's bar for a solution it found itself (beyond it
+    the reference solver decides)."""
+    Acl = A - G @ P
+    S = Acl.T @ P
+    S = -(S + S.T)
+    try:
+        np.linalg.cholesky(P)
+        np.linalg.cholesky(S)
+    except np.linalg.LinAlgError:
+        return None
+    c = cond(P)
+    return c if c < RESCUE_MAX_COND else None
+
+
+def care_certified(A, G, Q, P0=None, *, tol: float = FAST_TOL):
+    """``(P, cond(P))``: the stabilising CARE solution (eq. 5.5) by numpy alone, from
+    the candidate ``P0`` (default :func:`care_eig`) refined by :func:`newton` to ``tol``
+    and accepted by :func:`certify`; None when any of that fails (then the reference
+    decides)."""
+    A, G, Q = (np.asarray(X, dtype=float) for X in (A, G, Q))
+    if not (A.ndim == 2 and A.shape[0] <= NEWTON_MAX_N and np.all(np.isfinite(A))
+            and np.all(np.isfinite(G)) and np.all(np.isfinite(Q))):
+        return None
+    if P0 is None:
+        P0 = care_eig(A, G, Q)
+    P = None if P0 is None else newton(A, G, Q, P0, tol)
+    c = None if P is None else certify(A, G, Q, P)
+    return None if c is None else (P, c)
+
+
+def care_fast(A, B, Q, R) -> np.ndarray:
+    """Stabilising solution P of the CARE (eq. 5.5) without scipy when numpy certifies
+    it (:func:`care_certified`); otherwise scipy's :func:`care` (the reference: its
+    answer, or its CareError). The same answer whether or not scipy is loaded. (A
+    design is solved before any kernel runs: not by the compiled tracker, so a run that
+    tracks no CARE, the fixed-gain LQR's, compiles none.)"""
+    try:
+        G = gram(B, R)
+    except (np.linalg.LinAlgError, ValueError):
+        G = None
+    sol = None if G is None else care_certified(A, G, Q)
+    return sol[0] if sol is not None else care(A, B, Q, R)
 
 
 def lqr(A, B, Q, R):
-    """Continuous LQR: ``K = R^-1 B' P`` with P the stabilising CARE solution.
+    """Continuous LQR: ``K = R^-1 B' P`` with P the stabilising CARE solution
+    (:func:`care_fast`).
 
     Returns ``(K, P)`` for the control law ``u = -K x`` (MATLAB/python-control
     convention).
     """
-    P = care(A, B, Q, R)
+    P = care_fast(A, B, Q, R)
     K = np.linalg.solve(np.atleast_2d(R), B.T @ P)
     return K, P
 
@@ -151,25 +266,42 @@ def _specialise_gain(n: int, m: int):
     @njit(error_model="numpy", inline="always")
     def gram_nm(B, Rinv, G):
         for i in range(n):
-            for j in range(i, n):
-                s = 0.0
-                for a in range(m):
-                    for b in range(m):
-                        s += B[i, a] * Rinv[a, b] * B[j, b]
-                G[i, j] = s
-                G[j, i] = s
+            if m == 2:  # row i of B R^-1 in registers (m is a constant: one branch stays)
+                w0 = B[i, 0] * Rinv[0, 0] + B[i, 1] * Rinv[1, 0]
+                w1 = B[i, 0] * Rinv[0, 1] + B[i, 1] * Rinv[1, 1]
+                for j in range(i, n):
+                    s = w0 * B[j, 0] + w1 * B[j, 1]
+                    G[i, j] = s
+                    G[j, i] = s
+            else:
+                for j in range(i, n):
+                    s = 0.0
+                    for a in range(m):
+                        for b in range(m):
+                            s += B[i, a] * Rinv[a, b] * B[j, b]
+                    G[i, j] = s
+                    G[j, i] = s
 
     @njit(error_model="numpy", inline="always")
     def gain_nm(Rinv, B, P, K):
-        for a in range(m):
-            for j in range(n):
-                s = 0.0
-                for b in range(m):
-                    t = 0.0
-                    for k in range(n):
-                        t += B[k, b] * P[k, j]
-                    s += Rinv[a, b] * t
-                K[a, j] = s
+        for j in range(n):
+            if m == 2:  # column j of B'P in registers
+                t0 = 0.0
+                t1 = 0.0
+                for k in range(n):
+                    t0 += B[k, 0] * P[k, j]
+                    t1 += B[k, 1] * P[k, j]
+                K[0, j] = Rinv[0, 0] * t0 + Rinv[0, 1] * t1
+                K[1, j] = Rinv[1, 0] * t0 + Rinv[1, 1] * t1
+            else:
+                for a in range(m):
+                    s = 0.0
+                    for b in range(m):
+                        t = 0.0
+                        for k in range(n):
+                            t += B[k, b] * P[k, j]
+                        s += Rinv[a, b] * t
+                    K[a, j] = s
 
     return gram_nm, gain_nm
 
@@ -195,15 +327,18 @@ NEED_ROBUST = 1
 N_META = 12
 READY_TRUSTED, READY_OFFERED = 1, 2  # meta[M_READY]: a reference solution / a candidate
 RESCUE_IT = 40  # exact Newton steps of a rescue
+MODE_STEP, MODE_OFFERED, MODE_RESCUE = range(3)  # what a tracker call is refining
 # a rescued solution must be well-conditioned, otherwise the reference solver decides
 RESCUE_MAX_COND = 1e10
 # a double-precision solution is trusted to be resolved only below this cond(P): beyond
 # it the smallest eigenvalues of P are within 1e3 roundings of the largest
 COND_DOUBLE = 1e13
-# Tracker.stat fields: cond(P) lower bounds (Cholesky diagonal ratio^2), largest and last;
+# Tracker.stat fields: cond(P) lower bounds (Cholesky diagonal ratio^2), largest and last,
+# over the solutions whose P was factorised (a new anchor, a rescue, a placed solution);
 # the true cond(P) = lambda_max / lambda_min, largest over the accepted solutions and of
-# the current P (NaN until computed)
-S_LB_MAX, S_LB_LAST, S_COND_MAX, S_COND = range(4)
+# the current P (NaN until computed); S_MU: s > 0 with lambda_min(anchor) > s proven
+# (0: no anchor)
+S_LB_MAX, S_LB_LAST, S_COND_MAX, S_COND, S_MU = range(5)
 
 
 class Tracker(NamedTuple):
@@ -222,9 +357,11 @@ class Tracker(NamedTuple):
     Lc: np.ndarray  # (n, n) scratch: Cholesky factor
     rhs: np.ndarray  # (m,) scratch: -Res(P), packed
     dlt: np.ndarray  # (m,) scratch: the correction, packed
-    stat: np.ndarray  # (4,) cond(P): S_LB_MAX, S_LB_LAST, S_COND_MAX, S_COND
+    stat: np.ndarray  # (5,) cond(P): S_LB_MAX, S_LB_LAST, S_COND_MAX, S_COND; S_MU
     Lp: np.ndarray  # (n, n) scratch: Cholesky factor of P
     ev: np.ndarray  # (3, n) eigenvectors of lambda_max, lambda_min; scratch
+    anc: np.ndarray  # (n, n) the anchor: a P with lambda_min(P) > stat[S_MU] proven
+    wv: np.ndarray  # (2, n) the anchor's lambda_min eigenvector estimate; scratch
 
 
 def new_tracker(n: int, Q=None, rescue: bool = True) -> Tracker:
@@ -244,8 +381,9 @@ def new_tracker(n: int, Q=None, rescue: bool = True) -> Tracker:
     return Tracker(P=z((n, n)), H=z((3, n, n)), LU=z((m, m)), Linv=z((m, m)),
                    piv=z(m, dtype=np.int64), meta=meta, GP=z((n, n)), M=z((n, n)),
                    Acl=z((n, n)), S=z((n, n)), Lc=z((n, n)), rhs=z(m), dlt=z(m),
-                   stat=np.array([0.0, 0.0, 0.0, np.nan]), Lp=z((n, n)),
-                   ev=np.ones((3, n)) / np.sqrt(n))
+                   stat=np.array([0.0, 0.0, 0.0, np.nan, 0.0]), Lp=z((n, n)),
+                   ev=np.ones((3, n)) / np.sqrt(n), anc=z((n, n)),
+                   wv=np.ones((2, n)) / np.sqrt(n))
 
 
 def place(trk, P, cond: float = np.nan) -> None:
@@ -259,7 +397,7 @@ def place(trk, P, cond: float = np.nan) -> None:
 
 
 def offer(trk, P) -> None:
-    """Hand the tracker a candidate (e.g. from :func:`care_schur`); its next call
+    """Hand the tracker a candidate (e.g. from :func:`care_eig`); its next call
     refines and certifies it like a rescue, or asks for the reference solver."""
     trk.P[:, :] = P
     trk.meta[M_READY] = READY_OFFERED
@@ -295,7 +433,7 @@ def stats(trk) -> dict:
     meta = trk.meta
     return {"calls": int(meta[M_CALLS]), "factorisations": int(meta[M_FACT]),
             "iterations": int(meta[M_ITER]), "rescues": int(meta[M_RESCUE]),
-            "schur_solves": int(meta[M_OFFERED]), "robust_solves": int(meta[M_ROBUST]),
+            "candidate_solves": int(meta[M_OFFERED]), "robust_solves": int(meta[M_ROBUST]),
             **({"max_cond_P": max_cond(trk)} if max_cond(trk) > 0 else {}),
             "max_cond_P_lower_bound": float(trk.stat[S_LB_MAX])}
 
@@ -519,26 +657,118 @@ def _specialise(n: int):
         fst[S_LB_LAST] = cnd
         return cnd
 
+    @njit(error_model="numpy", fastmath=_FM)
+    def new_anchor(P, trk):
+        """P > 0 by its Cholesky factor (recording the cond(P) lower bound), then P as the
+        new anchor when a shift proves more: with s = 0.7 / |P^-1 v| from one inverse
+        iteration step on the last estimate v of lambda_min's eigenvector (|v| = 1, so
+        lambda_min <= 1 / |P^-1 v|: s is a guess), a Cholesky factor of P - s I proves
+        lambda_min(P) > s (else no anchor, S_MU = 0). False if P is not > 0."""
+        Lp, Lc, S, fst, wv, anc = trk.Lp, trk.Lc, trk.S, trk.stat, trk.wv, trk.anc
+        fst[S_MU] = 0.0
+        if not cond_bound(P, Lp, fst) < np.inf:
+            return False
+        v = wv[0]
+        y = wv[1]
+        for i in range(n):  # y = P^-1 v = Lp^-T Lp^-1 v
+            t = v[i]
+            for k in range(i):
+                t -= Lp[i, k] * y[k]
+            y[i] = t / Lp[i, i]
+        for i in range(n - 1, -1, -1):
+            t = y[i]
+            for k in range(i + 1, n):
+                t -= Lp[k, i] * y[k]
+            y[i] = t / Lp[i, i]
+        nrm = 0.0
+        for i in range(n):
+            nrm += y[i] * y[i]
+        nrm = np.sqrt(nrm)
+        if not (nrm > 0.0 and nrm < np.inf):
+            return True
+        for i in range(n):
+            v[i] = y[i] / nrm
+        sh = 0.7 / nrm
+        for i in range(n):
+            for j in range(n):
+                S[i, j] = P[i, j]
+            S[i, i] -= sh
+        if is_pd(S, Lc):
+            for i in range(n):
+                for j in range(n):
+                    anc[i, j] = P[i, j]
+            fst[S_MU] = sh
+        return True
+
+    @njit(error_model="numpy", fastmath=_FM, inline="always")
+    def positive(P, trk):
+        """Proof that P > 0. Weyl: lambda_min(P) >= lambda_min(P_a) - |P - P_a|_2 and
+        |.|_2 <= |.|_F, so |P - P_a|_F < 0.8 s with lambda_min(P_a) > s proven for the
+        anchor P_a (:func:`new_anchor`) proves lambda_min(P) > 0.2 s without factorising
+        P (a margin that dwarfs the roundings of the norm). Otherwise P's own Cholesky
+        factor decides, and P may become the new anchor."""
+        anc = trk.anc
+        sh = trk.stat[S_MU]
+        d2 = 0.0
+        for i in range(n):
+            d = P[i, i] - anc[i, i]
+            d2 += d * d
+            for j in range(i + 1, n):
+                d = P[i, j] - anc[i, j]
+                d2 += 2.0 * d * d
+        if d2 < 0.64 * sh * sh:  # (False for NaN, and without an anchor, sh = 0)
+            return True
+        return new_anchor(P, trk)
+
+    # the products skip the zero entries of A and G: an SDC A(x) and G = B R^-1 B' are
+    # mostly zeros, in the same places at every step (the branches predict)
+    @njit(error_model="numpy", fastmath=_FM, inline="always")
+    def sparse_gp(G, P, GP):
+        """GP = G P; returns the bit mask of G's nonzero rows (GP's)."""
+        rows = 0
+        for i in range(n):
+            for j in range(n):
+                GP[i, j] = 0.0
+        for i in range(n):
+            for k in range(n):
+                g = G[i, k]
+                if g != 0.0:
+                    rows |= 1 << i
+                    for j in range(n):
+                        GP[i, j] += g * P[k, j]
+        return rows
+
+    @njit(error_model="numpy", fastmath=_FM, inline="always")
+    def sparse_atp(A, P, M):
+        """M = A'P."""
+        for i in range(n):
+            for j in range(n):
+                M[i, j] = 0.0
+        for k in range(n):
+            for i in range(n):
+                a = A[k, i]
+                if a != 0.0:
+                    for j in range(n):
+                        M[i, j] += a * P[k, j]
+
     @njit(error_model="numpy", fastmath=_FM, inline="always")
     def neg_residual(A, G, Q, P, GP, M, rhs):
         """rhs = -Res(P) = -(A'P + PA - P G P + Q) packed (eq. 5.5); GP = G P, M = A'P."""
-        for i in range(n):
-            for j in range(n):
-                s = 0.0
-                t = 0.0
-                for k in range(n):
-                    s += G[i, k] * P[k, j]
-                    t += A[k, i] * P[k, j]
-                GP[i, j] = s
-                M[i, j] = t
+        sparse_atp(A, P, M)
+        rows = sparse_gp(G, P, GP)
         e = 0
         for i in range(n):
             for j in range(i, n):
-                s = Q[i, j] + M[i, j] + M[j, i]
-                for k in range(n):
-                    s -= P[i, k] * GP[k, j]
-                rhs[e] = -s
+                rhs[e] = -(Q[i, j] + M[i, j] + M[j, i])
                 e += 1
+        for k in range(n):  # + P G P = sum over G's nonzero rows k of P[:, k] GP[k, :]
+            if rows & (1 << k):
+                e = 0
+                for i in range(n):
+                    pik = P[i, k]
+                    for j in range(i, n):
+                        rhs[e] += pik * GP[k, j]
+                        e += 1
 
     def iterate(A, G, Q, trk, tol, maxit, exact):
         """Newton corrections ``P <- P + L^-1(-Res(P))`` from the P in ``trk.P``.
@@ -591,57 +821,38 @@ def _specialise(n: int):
             last = dmax
         return False
 
-    def certified(G, Q, trk):
-        """The stabilising certificate of ``trk.P``: P > 0 and Q + P G P > 0 imply
-        ``Acl'P + P Acl < 0``, so Acl = A - G P is Hurwitz. With Q > 0 (meta[M_QPD])
-        only P > 0 needs checking. Records the cond(P) lower bound it sees."""
-        P, meta, GP, S, Lc, fst, Lp = trk.P, trk.meta, trk.GP, trk.S, trk.Lc, trk.stat, trk.Lp
-        if not cond_bound(P, Lp, fst) < np.inf:
-            return False
-        if meta[M_QPD] == 1:
+    @njit(error_model="numpy", fastmath=_FM, inline="always")
+    def qpgp_pd(G, Q, trk):
+        """Q + P G P > 0 at ``trk.P`` (implied when Q > 0, meta[M_QPD])."""
+        P, GP, S, Lc = trk.P, trk.GP, trk.S, trk.Lc
+        if trk.meta[M_QPD] == 1:
             return True
-        for i in range(n):  # S = Q + P G P at the accepted P
-            for j in range(n):
-                s = 0.0
-                for k in range(n):
-                    s += G[i, k] * P[k, j]
-                GP[i, j] = s
+        rows = sparse_gp(G, P, GP)
         for i in range(n):
             for j in range(n):
-                s = Q[i, j]
-                for k in range(n):
-                    s += P[i, k] * GP[k, j]
-                S[i, j] = s
+                S[i, j] = Q[i, j]
+        for k in range(n):
+            if rows & (1 << k):
+                for i in range(n):
+                    pik = P[i, k]
+                    for j in range(n):
+                        S[i, j] += pik * GP[k, j]
         return is_pd(S, Lc)
 
-    # the per-step path inlines them; the rare paths (rescue, a candidate) call one
-    # separately compiled copy
-    iterate_cold = njit(error_model="numpy", fastmath=_FM)(iterate)
-    certified_cold = njit(error_model="numpy", fastmath=_FM)(certified)
-    iterate = njit(error_model="numpy", fastmath=_FM, inline="always")(iterate)
-    certified = njit(error_model="numpy", fastmath=_FM, inline="always")(certified)
-
-    @njit(error_model="numpy", fastmath=_FM)
-    def exact_newton(A, G, Q, trk, tol):
-        """Exact Newton-Kleinman from ``trk.P``; the result must be certified and
-        well-conditioned (else scipy decides)."""
-        return (iterate_cold(A, G, Q, trk, tol, RESCUE_IT, True)
-                and certified_cold(G, Q, trk) and trk.stat[S_LB_LAST] < RESCUE_MAX_COND)
-
-    @njit(cache=True, error_model="numpy", fastmath=_FM, _nrt=False)
-    def rescue(A, G, Q, trk, tol):
-        """Exact Newton-Kleinman from the last accepted solution, certified (the rare
-        path); declined when the caller asked for no rescue."""
-        P, H, meta = trk.P, trk.H, trk.meta
-        if meta[M_NO_RESCUE] == 1:
+    @njit(error_model="numpy", fastmath=_FM, inline="always")
+    def certified(G, Q, trk, fresh):
+        """The stabilising certificate of ``trk.P``: P > 0 and Q + P G P > 0 imply
+        ``Acl'P + P Acl < 0``, so Acl = A - G P is Hurwitz. P > 0 by :func:`positive`
+        (the per-step path) or, ``fresh``, by P's own Cholesky factor, recording the
+        cond(P) lower bound it sees (a rescue, a candidate)."""
+        if fresh:
+            if not cond_bound(trk.P, trk.Lp, trk.stat) < np.inf:
+                return False
+        elif not positive(trk.P, trk):
             return False
-        meta[M_RESCUE] += 1
-        h0 = meta[M_HEAD]
-        for i in range(n):
-            for j in range(n):
-                P[i, j] = H[h0, i, j]
-        meta[M_LU] = 0
-        return exact_newton(A, G, Q, trk, tol)
+        return qpgp_pd(G, Q, trk)
+
+    iterate = njit(error_model="numpy", fastmath=_FM, inline="always")(iterate)
 
     @njit(cache=True, error_model="numpy", fastmath=_FM, _nrt=False)
     def track_n(A, G, Q, trk, tol, maxit):
@@ -655,33 +866,53 @@ def _specialise(n: int):
             meta[M_LU] = 0
             nh = 0
             cond_bound(P, Lp, fst)  # (a cond given with the solution is kept in S_COND)
-        elif meta[M_READY] == READY_OFFERED:  # a candidate: refined and certified
-            meta[M_READY] = 0
-            meta[M_LU] = 0
-            nh = 0
-            if not exact_newton(A, G, Q, trk, tol):
-                meta[M_NHIST] = 0
-                return NEED_ROBUST
-            meta[M_OFFERED] += 1
-            fst[S_COND] = np.nan  # a new solution: its cond(P) is not known yet
-        elif nh == 0:
-            return NEED_ROBUST
         else:
-            h1 = (h0 + 2) % 3
-            h2 = (h0 + 1) % 3
-            for i in range(n):
-                for j in range(n):
-                    if nh >= 3:  # quadratic extrapolation of the last three solutions
-                        P[i, j] = 3.0 * (H[h0, i, j] - H[h1, i, j]) + H[h2, i, j]
-                    elif nh == 2:  # linear
-                        P[i, j] = 2.0 * H[h0, i, j] - H[h1, i, j]
-                    else:
-                        P[i, j] = H[h0, i, j]
-            if not (iterate(A, G, Q, trk, tol, maxit, False) and certified(G, Q, trk)):
-                if not rescue(A, G, Q, trk, tol):
+            if meta[M_READY] == READY_OFFERED:  # a candidate: refined and certified
+                meta[M_READY] = 0
+                meta[M_LU] = 0
+                nh = 0
+                mode = MODE_OFFERED
+            elif nh == 0:
+                return NEED_ROBUST
+            else:
+                mode = MODE_STEP
+                h1 = (h0 + 2) % 3
+                h2 = (h0 + 1) % 3
+                for i in range(n):  # (the upper triangle, mirrored: P and H are symmetric)
+                    for j in range(i, n):
+                        if nh >= 3:  # quadratic extrapolation of the last three solutions
+                            v = 3.0 * (H[h0, i, j] - H[h1, i, j]) + H[h2, i, j]
+                        elif nh == 2:  # linear
+                            v = 2.0 * H[h0, i, j] - H[h1, i, j]
+                        else:
+                            v = H[h0, i, j]
+                        P[i, j] = v
+                        P[j, i] = v
+            # one copy of the iteration and the certificate serves the step (chord
+            # steps) and the rare paths (exact Newton-Kleinman, RESCUE_IT steps, the
+            # result certified by P's Cholesky factor and well-conditioned, else scipy
+            # decides): a candidate, or a rescue from the last accepted solution
+            while True:
+                exact = mode != MODE_STEP
+                if (iterate(A, G, Q, trk, tol, RESCUE_IT if exact else maxit, exact)
+                        and certified(G, Q, trk, exact)
+                        and (not exact or fst[S_LB_LAST] < RESCUE_MAX_COND)):
+                    break
+                if mode == MODE_OFFERED:
+                    meta[M_NHIST] = 0
+                    return NEED_ROBUST
+                if mode == MODE_RESCUE or meta[M_NO_RESCUE] == 1:
                     meta[M_LU] = 0
                     meta[M_NHIST] = 0
                     return NEED_ROBUST
+                mode = MODE_RESCUE  # from the last accepted solution
+                meta[M_RESCUE] += 1
+                for i in range(n):
+                    for j in range(n):
+                        P[i, j] = H[h0, i, j]
+                meta[M_LU] = 0
+            if mode == MODE_OFFERED:
+                meta[M_OFFERED] += 1
             fst[S_COND] = np.nan  # a new solution: its cond(P) is not known yet
         h0 = (h0 + 1) % 3  # the accepted solution becomes the newest of the history
         for i in range(n):
@@ -691,11 +922,11 @@ def _specialise(n: int):
         meta[M_NHIST] = min(nh + 1, 3)
         return OK
 
-    for name, f in (("is_pd", is_pd), ("cond_bound", cond_bound),
+    for name, f in (("is_pd", is_pd), ("cond_bound", cond_bound), ("new_anchor", new_anchor),
+                    ("positive", positive), ("sparse_gp", sparse_gp), ("sparse_atp", sparse_atp),
+                    ("qpgp_pd", qpgp_pd),
                     ("neg_residual", neg_residual), ("iterate", iterate),
-                    ("iterate_cold", iterate_cold), ("certified", certified),
-                    ("certified_cold", certified_cold), ("exact_newton", exact_newton),
-                    ("rescue", rescue), ("track_n", track_n)):
+                    ("certified", certified), ("track_n", track_n)):
         stable_name(f, f"care.{name}.{n}")
     return track_n
 

@@ -1,0 +1,131 @@
+"""numba as twrctl uses it: compiled kernels loaded from the on-disk cache quickly.
+
+Every module with compiled code imports numba's decorators from here, so that what
+this module installs is in place before the first kernel is loaded.
+
+**The fast load.** Before it loads anything from its cache, numba runs
+``target_context.refresh()``: it imports and registers every typing and lowering
+registry it has (its NumPy, random, cffi, typed-container ... implementations), which
+a *compile* needs and a cached load does not. On this machine that is 0.44 s of a warm
+command's 1.5 s, more than importing numba itself. :func:`install` makes a cache
+*hit* start only numba's runtime (the NRT functions compiled code calls), and leaves
+the rest to the first compile, which refreshes by itself (``compile_extra``); a cache
+miss therefore compiles exactly as before. The runtime itself (35 ms of LLVM work) is
+started only for cached code that calls it (:func:`calls_runtime`): the simulation
+kernels, compiled without it, never do. Proof that nothing else is needed: the
+whole suite runs on it, and ``tests/test_jit.py`` shows runs of every engine path give
+bit-identical states and gains with the standard load (``TWRCTL_NUMBA_FAST_LOAD=0``).
+
+It relies on numba's internals, so it is on only for the numba versions it was tested
+with (:data:`TESTED`); ``TWRCTL_NUMBA_FAST_LOAD=1`` forces it on for another version,
+``=0`` off.
+
+**The index key** of a compiled closure (numba pickles its cells, ~35 ms a kernel in
+every process) comes from :mod:`.keys`: a cheaper fingerprint of the same cells,
+with numba's own key recorded for it on disk by the first process that computes it;
+in a process it is computed once (the first-run announcement's :func:`in_cache` and
+the load share it).
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+
+import numba
+from numba import njit, typeof  # noqa: F401  (re-exported: the package's one numba entry)
+
+from . import keys
+
+#: numba versions (major, minor) the fast load was tested with
+TESTED = {(0, 68)}
+ENV = "TWRCTL_NUMBA_FAST_LOAD"
+#: numba's own ``Cache._index_key`` (it pickles a closure's cells), as installed replaces it
+NUMBA_INDEX_KEY = None
+
+
+def version() -> tuple[int, int]:
+    major, minor = numba.__version__.split(".")[:2]
+    return int(major), int(minor)
+
+
+def wanted() -> bool:
+    """Whether the fast load applies: the environment's choice, else a tested numba."""
+    choice = os.environ.get(ENV, "").strip()
+    if choice in ("0", "1"):
+        return choice == "1"
+    return version() in TESTED
+
+
+def calls_runtime(data) -> bool:
+    """Whether a cached compile result calls numba's runtime (NRT): its object code or
+    its bitcode names an ``NRT_`` function (reference counts, allocation, boxing an
+    array). A result of unknown shape counts as calling it. The runtime's start is
+    35 ms of LLVM work a process; kernels compiled with ``_nrt=False`` never need it."""
+    try:
+        name, kind, (obj, bitcode) = data[0]
+    except (TypeError, ValueError, IndexError):
+        return True
+    if kind != "object" or not isinstance(obj, bytes) or not isinstance(bitcode, bytes):
+        return True
+    return b"NRT_" in obj or b"NRT_" in bitcode
+
+
+def install() -> bool:
+    """Put the fast load in place (once); False when it does not apply here."""
+    from numba.core import caching
+
+    cache = caching.Cache
+    if getattr(cache.load_overload, "twrctl_fast", False):
+        return True
+    if not wanted():
+        return False
+    from numba.core.runtime import rtsys
+
+    def load_overload(self, sig, target_context):
+        # numba's own first line is target_context.refresh(); a load needs at most the
+        # runtime, and only when the cached code calls it (numba's _load_overload,
+        # with that one check before the rebuild)
+        if not self._enabled:
+            return None
+        with self._guard_against_spurious_io_errors():
+            data = self._cache_file.load(self._index_key(sig, target_context.codegen()))
+            if data is None:
+                return None
+            if calls_runtime(data):
+                rtsys.initialize(target_context)
+            return self._impl.rebuild(target_context, data)
+
+    global NUMBA_INDEX_KEY
+    index_key = NUMBA_INDEX_KEY = cache._index_key
+
+    def _index_key(self, sig, codegen):
+        closure = self._py_func.__closure__
+        if closure is None:
+            return index_key(self, sig, codegen)
+        cells = tuple(c.cell_contents for c in closure)
+        ids = tuple(id(c) for c in cells)
+        memo = self.__dict__.get("_twrctl_cells")
+        if memo is None or memo[0] != ids:  # (the cells kept alive: their ids stay theirs)
+            hexed = keys.cells_hash(self, lambda: index_key(self, sig, codegen)[2][1])
+            memo = self.__dict__["_twrctl_cells"] = (ids, hexed, cells)
+        code = hashlib.sha256(self._py_func.__code__.co_code).hexdigest()
+        return (sig, codegen.magic_tuple(), (code, memo[1]))  # numba's layout of the key
+
+    load_overload.twrctl_fast = True
+    cache.load_overload = load_overload
+    cache._index_key = _index_key
+    return True
+
+
+def in_cache(disp) -> bool:
+    """Whether numba's on-disk cache holds ``disp`` (this code, these closure constants)
+    for this CPU. True when the index cannot be read (nothing to announce then)."""
+    try:
+        cache = disp._cache
+        want = cache._index_key(None, disp.targetctx.codegen())[1:]
+        return any(key[1:] == want for key in cache._cache_file._load_index())
+    except Exception:  # numba internals moved: no announcement rather than a crash
+        return True
+
+
+FAST = install()
