@@ -13,7 +13,8 @@ machine as on an idle one, unlike a clock); else, or with ``--wall``, timed (med
 - ``floor``: ``python -c "import numpy, scipy.linalg, numba, h5py, pydantic"`` (ended by
   ``os._exit``, as the start-up contenders end, without the interpreter's teardown);
 - ``sweep start-up``: ``twrctl sweep-angle scenarios/thesis/twr-ev3-freezing-A.yaml``
-  up to the point where it builds the problem (parsing, the scenario, every check),
+  at ``-j 1`` (no workers started ahead: one process is counted) up to the point
+  where it builds the problem (parsing, the scenario, every check),
   after the import floor and the modules of the search itself (``twrctl.sim.setup``,
   ``twrctl.analysis.sweep``, ``twrctl.sim.warmup``), which ``search's modules``
   imports alone: the difference is the command line's own share. Both first import
@@ -47,7 +48,8 @@ import os, sys
 import twrctl.cli
 {FLOOR}
 {SEARCH}
-sys.argv = ["twrctl", "sweep-angle", {SCENARIO!r}, "-o", "results/bench_startup.sweep.json"]
+sys.argv = ["twrctl", "sweep-angle", {SCENARIO!r}, "-o", "results/bench_startup.sweep.json",
+            "-j", "1"]
 def stop(*args, **kwargs):
     sys.stdout.flush()
     os._exit(0)

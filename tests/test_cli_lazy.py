@@ -34,9 +34,11 @@ def run(*args, env=None, code=None) -> tuple[subprocess.CompletedProcess, set[st
     """``python -X importtime -m twrctl ARGS`` (or ``-c code``): the process, and the
     modules it imported."""
     how = ["-c", code] if code else ["-m", "twrctl"]
+    base = {k: v for k, v in os.environ.items()  # a CI's colour settings are not ours
+            if k not in ("FORCE_COLOR", "TTY_COMPATIBLE")}
     r = subprocess.run([sys.executable, "-X", "importtime", *how, *map(str, args)],
                        capture_output=True, text=True, cwd=ROOT, timeout=300,
-                       env=None if env is None else {**os.environ, **env})
+                       env={**base, **(env or {})})
     mods = {line.rsplit("|", 1)[1].strip() for line in r.stderr.splitlines()
             if line.startswith("import time:") and "cumulative" not in line}
     r.stderr = "\n".join(ln for ln in r.stderr.splitlines()
