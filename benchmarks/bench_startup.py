@@ -10,9 +10,11 @@ machine as on an idle one, unlike a clock); else, or with ``--wall``, timed (med
 - ``--help``, ``sweep-angle --help``;
 - ``complete command`` / ``complete option``: bash completion of ``twrctl sw`` and
   ``twrctl sweep-angle --co`` (as the console script ``twrctl`` is asked);
-- ``floor``: ``python -c "import numpy, scipy.linalg, numba, h5py, pydantic"``;
+- ``floor``: ``python -c "import numpy, scipy.linalg, numba, h5py, pydantic"`` (ended by
+  ``os._exit``, as the start-up contenders end, without the interpreter's teardown);
 - ``sweep start-up``: ``twrctl sweep-angle scenarios/thesis/twr-ev3-freezing-A.yaml``
-  up to the point where it builds the problem (parsing, the scenario, every check),
+  at ``-j 1`` (no workers started ahead: one process is counted) up to the point
+  where it builds the problem (parsing, the scenario, every check),
   after the import floor and the modules of the search itself (``twrctl.sim.setup``,
   ``twrctl.analysis.sweep``, ``twrctl.sim.warmup``), which ``search's modules``
   imports alone: the difference is the command line's own share. Both first import
@@ -46,7 +48,8 @@ import os, sys
 import twrctl.cli
 {FLOOR}
 {SEARCH}
-sys.argv = ["twrctl", "sweep-angle", {SCENARIO!r}, "-o", "results/bench_startup.sweep.json"]
+sys.argv = ["twrctl", "sweep-angle", {SCENARIO!r}, "-o", "results/bench_startup.sweep.json",
+            "-j", "1"]
 def stop(*args, **kwargs):
     sys.stdout.flush()
     os._exit(0)
@@ -67,7 +70,7 @@ def contenders(py: str) -> dict[str, tuple[list[str], dict]]:
             "sweep-angle --help": ([py, "-m", "twrctl", "sweep-angle", "--help"], {}),
             "complete command": complete("twrctl sw", 1),
             "complete option": complete("twrctl sweep-angle --co", 2),
-            "floor": ([py, "-c", FLOOR], {}),
+            "floor": ([py, "-c", f"import os\n{FLOOR}\nos._exit(0)"], {}),  # as the others end
             "search's modules": ([py, "-c", f"import os, twrctl.cli\n{FLOOR}\n{SEARCH}\n"
                                             "os._exit(0)"], {}),
             "sweep start-up": ([py, "-c", FRONT], {})}
