@@ -60,7 +60,7 @@ def code_version() -> str:
     for part in NUMERIC_SOURCES:
         p = root / part
         for f in sorted([*p.rglob("*.py"), *p.rglob("*.json")]) if p.is_dir() else [p]:
-            if f.exists():
+            if f.exists() and "__pycache__" not in f.parts:  # (sources, not caches)
                 h.update(f.relative_to(root).as_posix().encode())
                 h.update(f.read_bytes())
     from ..models.registry import plugin_files

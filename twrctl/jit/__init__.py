@@ -20,20 +20,17 @@ It relies on numba's internals, so it is on only for the numba versions it was t
 with (:data:`TESTED`); ``TWRCTL_NUMBA_FAST_LOAD=1`` forces it on for another version,
 ``=0`` off.
 
-**The index key** of a compiled closure (numba pickles its cells, ~35 ms a kernel in
-every process, and misses an edit of a module-level function they call) is a
-fingerprint of the same cells (:mod:`.keys`), computed once in a process (the
-first-run announcement's :func:`in_cache` and the load share it).
+**The index key** of a compiled closure is numba's own (it pickles the closure's cells,
+~35 ms a kernel), computed once in a process: the first-run announcement's
+:func:`in_cache` and the load share it.
 """
 from __future__ import annotations
 
-import hashlib
 import os
 
 import numba
 from numba import njit, typeof  # noqa: F401  (re-exported: the package's one numba entry)
 
-from . import keys
 
 #: numba versions (major, minor) the fast load was tested with
 TESTED = {(0, 68)}
@@ -102,10 +99,9 @@ def install() -> bool:
         ids = tuple(id(c) for c in cells)
         memo = self.__dict__.get("_twrctl_cells")
         if memo is None or memo[0] != ids:  # (the cells kept alive: their ids stay theirs)
-            hexed = keys.cells_hash(self, lambda: index_key(self, sig, codegen)[2][1])
-            memo = self.__dict__["_twrctl_cells"] = (ids, hexed, cells)
-        code = hashlib.sha256(self._py_func.__code__.co_code).hexdigest()
-        return (sig, codegen.magic_tuple(), (code, memo[1]))  # numba's layout of the key
+            memo = self.__dict__["_twrctl_cells"] = (ids, index_key(self, sig, codegen)[1:],
+                                                     cells)
+        return (sig,) + memo[1]  # numba's own key, computed once a process
 
     load_overload.twrctl_fast = True
     cache.load_overload = load_overload
