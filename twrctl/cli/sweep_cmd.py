@@ -46,7 +46,11 @@ def sweep_angle_cmd(
         from ..sim.setup import problem_from_scenario
         from ..sim.warmup import preload
         preload(problem_from_scenario(load(scenario, sets or []), source=str(scenario)))
-    prestart(jobs, warm)  # the workers start up on the other cores while this one does
+    if jobs is not None and jobs > 1:  # workers asked for: they start up on the other
+        prestart(jobs, warm)           # cores while this process does (the default
+        # judges its first run here and forks a pool only when the rest would pay for it:
+        # measured, workers started ahead for every sweep gained nothing on the main
+        # command and cost a short search its worker's start-up)
     from ..analysis.sweep import max_angle
     from ..io.atomic import write_text
     from ..io.limits import check_run, check_sweep
