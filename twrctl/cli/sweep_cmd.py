@@ -23,9 +23,10 @@ def sweep_angle_cmd(
     tol: Optional[float] = typer.Option(None, help="Resolution in deg (default sweep.tol)."),
     coarse_step: Optional[float] = typer.Option(None, help="Coarse scan step in deg."),
     jobs: Optional[int] = typer.Option(None, "--jobs", "-j",
-                                       help="Worker processes (default: the free cores, "
-                                            "once the first runs show that a pool "
-                                            "pays; else this process)."),
+                                       help="Processes judging runs: this one and N-1 "
+                                            "workers started with the command (default: "
+                                            "this one, and a pool of the free cores once "
+                                            "the first run shows that one pays)."),
     sets: Optional[List[str]] = SetOpt,
     as_json: bool = typer.Option(False, "--json", help="Print the JSON document "
                                                        "(twrctl schema sweep-angle)."),
