@@ -89,33 +89,32 @@ def single_blas_thread() -> None:
     threadpool_limits(1)
 
 
-def _worker_init(warm: bool | Callable[[], None] = False) -> None:
+def _worker_init(warm: Callable[[], None] | None = None) -> None:
     from ..io.interrupts import reset_in_child
 
     reset_in_child()  # Ctrl-C is the parent's: it stops the pool (no worker tracebacks)
     single_blas_thread()
-    if warm:  # a worker started ahead: its own start-up while the parent does the same
+    if warm is not None:  # a worker started ahead: its own start-up while the parent's runs
         try:  # the reference CARE of a freezing run's violent steps (a head start only:
             import scipy.linalg  # noqa: F401  - the runs themselves need no scipy)
         except ImportError:
             pass
 
         from ..sim import engine  # noqa: F401  - the engine, its kernels' modules
-        if callable(warm):
-            import warnings
-            with warnings.catch_warnings():  # the parent says what is to be said
-                warnings.simplefilter("ignore")
-                try:
-                    warm()
-                except Exception:  # a head start only: the parent reports every problem
-                    pass
+        import warnings
+        with warnings.catch_warnings():  # the parent says what is to be said
+            warnings.simplefilter("ignore")
+            try:
+                warm()
+            except Exception:  # a head start only: the parent reports every problem
+                pass
 
 
-def shared_pool(jobs: int, *, warm: bool | Callable[[], None] = False
+def shared_pool(jobs: int, *, warm: Callable[[], None] | None = None
                 ) -> ProcessPoolExecutor:
     """A process pool kept for the life of the process (sweeps reuse it); ``warm``: its
-    workers import the engine and scipy as they start, then call ``warm`` if it is a
-    function (:func:`prestart`)."""
+    workers import the engine and scipy as they start, then call it
+    (:func:`prestart`)."""
     global _POOL, _POOL_JOBS
     if _POOL is None or _POOL_JOBS != jobs:
         if _POOL is not None:
@@ -126,30 +125,21 @@ def shared_pool(jobs: int, *, warm: bool | Callable[[], None] = False
     return _POOL
 
 
-def prestart(jobs: int | None, warm: Callable[[], None] | None = None) -> int:
-    """Start the workers a search beside this process would use (``jobs`` - 1; with
-    ``jobs=None`` the free cores - 1) now, at the start of a command, so that their
-    start-up (NumPy, numba, the engine, scipy) runs on the other cores while this
-    process does its own (imports, the scenario, the problem, the first run). They
-    inherit nothing loaded later; ``warm``, called in each as it starts, can load what
-    its runs will need (a kernel from numba's cache; its errors are ignored: the
-    parent meets and reports them). Returns the workers started (0: none, one core or ``-j 1``); a search
-    that finds a pool does not pay leaves them idle, and :func:`shutdown_pool` ends
-    them."""
-    if "fork" not in mp.get_all_start_methods():
+def prestart(jobs: int, warm: Callable[[], None] | None = None) -> int:
+    """Start the ``jobs`` - 1 workers a search beside this process will use now, at the
+    start of a command, so that their start-up (NumPy, numba, the engine, scipy) runs on
+    the other cores while this process does its own (imports, the scenario, the
+    problem). They inherit nothing loaded later; ``warm``, called in each as it starts,
+    can load what its runs will need (a kernel from numba's cache; its errors are
+    ignored: the parent meets and reports them). Returns the workers started (0 with
+    ``jobs=1`` or without fork); :func:`shutdown_pool` ends idle ones at once."""
+    n = max(1, int(jobs)) - 1
+    if n < 1 or "fork" not in mp.get_all_start_methods():
         return 0
-    n = (free_cores() if jobs is None else max(1, int(jobs))) - 1
-    if n < 1:
-        return 0
-    pool = shared_pool(n, warm=warm or True)
+    pool = shared_pool(n, warm=warm or (lambda: None))
     for _ in range(n):  # the executor forks its workers on the first submission
         _WARM.add(pool.submit(int))
     return n
-
-
-def prestarted() -> int:
-    """The workers :func:`prestart` started that are still there (0: none)."""
-    return _POOL_JOBS if _POOL is not None and _WARM else 0
 
 
 def shutdown_pool(interrupted: bool = False) -> None:

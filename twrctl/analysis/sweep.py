@@ -24,7 +24,7 @@ from typing import Callable
 from ..sim.engine import simulate
 from ..sim.problem import Problem
 from ..sim.result import Verdict
-from .parallel import default_jobs, pool_size, prestarted, shared_pool
+from .parallel import default_jobs, pool_size, shared_pool
 
 STABLE = Verdict.STABILISED
 
@@ -168,10 +168,9 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
     (each narrowing round has ``points_per_round`` points: 1 is bisection). ``executor``: a
     ``concurrent.futures`` executor to use instead of the local pool. Without ``jobs`` or
     ``executor`` the first run is judged in this process, and the rest go to a pool
-    only when what they are likely to cost makes one pay (:func:`~.parallel.pool_size`);
-    workers started with the command (:func:`~.parallel.prestart`) are used from the
-    start. With a local pool this process judges too (the lowest coarse points), beside
-    ``jobs`` - 1 workers.
+    only when what they are likely to cost makes one pay (:func:`~.parallel.pool_size`).
+    With a local pool this process judges too (the lowest coarse points), beside
+    ``jobs`` - 1 workers (those :func:`~.parallel.prestart` started, if it did).
     Pass a list as
     ``trials`` to see every verdict as it arrives (it survives an interrupted sweep).
     """
@@ -202,8 +201,6 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
         trials.append(seen[0])
     auto = jobs is None and executor is None  # the pool only if it pays
     jobs = default_jobs() if jobs is None else max(1, int(jobs))
-    if auto and prestarted():  # workers started with the command: theirs from the start
-        jobs, auto = prestarted() + 1, False
     if executor is None and (jobs == 1 or auto):
         judged, spent = 0, 0.0
         while not plan.finished():
@@ -233,9 +230,10 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
             while not plan.finished():
                 busy = set(running.values())
                 want = [q for q in plan.wanted() if q not in busy]
-                for k in want[:slots - len(running)]:
+                free = max(0, slots - len(running))
+                for k in want[:free]:
                     running[ex.submit(judge, problem, angle(k))] = k
-                want = [q for q in want if q not in set(running.values())]
+                want = want[free:]
                 if here and want:
                     # this process takes the lowest coarse point left (likely stable:
                     # no violent steps for the reference solver), the workers the

@@ -42,16 +42,17 @@ def sweep_angle_cmd(
     from ..io.limits import check_jobs
     check_jobs(jobs)
 
-    def warm():  # in a worker started ahead: the kernel of this scenario, if cached
-        from ..io.scenario import load
-        from ..sim.setup import problem_from_scenario
-        from ..sim.warmup import preload
-        preload(problem_from_scenario(load(scenario, sets or []), source=str(scenario)))
-    if jobs is not None and jobs > 1:  # workers asked for: they start up on the other
-        prestart(jobs, warm)           # cores while this process does (the default
-        # judges its first run here and forks a pool only when the rest would pay for it:
-        # measured, workers started ahead for every sweep gained nothing on the main
-        # command and cost a short search its worker's start-up)
+    if jobs is not None and jobs > 1:
+        # workers asked for start up on the other cores while this process does (the
+        # default judges its first run here and forks a pool only when the rest would pay
+        # for it: measured, workers started ahead for every sweep gained nothing on the
+        # main command and cost a short search its worker's start-up)
+        def warm():  # in a worker: the kernel of this scenario, if cached
+            from ..io.scenario import load
+            from ..sim.setup import problem_from_scenario
+            from ..sim.warmup import preload
+            preload(problem_from_scenario(load(scenario, sets or []), source=str(scenario)))
+        prestart(jobs, warm)
     from ..analysis.sweep import max_angle
     from ..io.atomic import write_text
     from ..io.limits import check_run, check_sweep
