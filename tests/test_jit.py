@@ -93,3 +93,31 @@ def test_a_cached_load_skips_numbas_registry_start_up():
         seen[fast] = p.stdout.strip().splitlines()[-1]
     assert seen["1"] == "[]"
     assert "numba.np.random.generator_methods" in seen["0"]
+
+
+def _save_many(path: str, tag: str, n: int) -> None:
+    from numba.core.caching import IndexDataCacheFile
+
+    import twrctl.jit  # noqa: F401  - the locked save
+    f = IndexDataCacheFile(path, "f", "stamp")
+    for i in range(n):
+        f.save((tag, i), f"{tag}-{i}")
+
+
+def test_concurrent_cache_saves_keep_every_entry_with_its_own_data(tmp_path):
+    """Processes saving different entries of one function at once (a pool compiling,
+    parallel tests) each keep their entries, each under its own data file."""
+    import multiprocessing as mp
+
+    from numba.core.caching import IndexDataCacheFile
+    ctx = mp.get_context("fork")
+    procs = [ctx.Process(target=_save_many, args=(str(tmp_path), t, 30)) for t in "ab"]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(120)
+        assert p.exitcode == 0
+    f = IndexDataCacheFile(str(tmp_path), "f", "stamp")
+    for t in "ab":
+        for i in range(30):
+            assert f.load((t, i)) == f"{t}-{i}"

@@ -106,7 +106,23 @@ def install() -> bool:
     load_overload.twrctl_fast = True
     cache.load_overload = load_overload
     cache._index_key = _index_key
+    caching.IndexDataCacheFile.save = _locked(caching.IndexDataCacheFile.save)
     return True
+
+
+def _locked(save):
+    """numba's cache save under a lock on the cache folder. numba reads the index, takes
+    the first free data-file number and writes both: two processes compiling different
+    variants of one function at once (a pool, parallel tests) could take the same number,
+    and one index then named the other's code (a crash when it was loaded)."""
+    import fcntl
+
+    def locked_save(self, key, data):
+        os.makedirs(self._cache_path, exist_ok=True)
+        with open(os.path.join(self._cache_path, "twrctl-numba-cache.lock"), "a") as fh:
+            fcntl.flock(fh, fcntl.LOCK_EX)  # (released when the file closes)
+            return save(self, key, data)
+    return locked_save
 
 
 def in_cache(disp) -> bool:
