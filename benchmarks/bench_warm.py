@@ -16,6 +16,11 @@ each with the module that pulled it in.
 
     python benchmarks/bench_warm.py                # 7 rounds
     python benchmarks/bench_warm.py --rounds 11
+    python benchmarks/bench_warm.py --others       # and the other warm commands
+
+``--others`` then times the other commands a user runs warm, each against the floor in
+the same alternating rounds: ``simulate`` writing its HDF5 trace, ``simulate --no-trace``,
+``lut``, ``design``, and ``sweep-angle`` of the LQR, hard-saturation and Model B scenarios.
 
 Both sides run with Python's bytecode cache, as after an install (twrctl's modules are
 compiled first, as pip compiles the floor's; without it each process compiles twrctl's
@@ -132,10 +137,42 @@ def offenders(cmd_rows, floor_rows, top: int = 12) -> list[dict]:
             for n, c, up in picked[:top]]
 
 
+def others(rounds: int, env: dict) -> dict:
+    """The other warm commands against the floor, alternating, ``rounds`` each: name ->
+    (median wall [s], ratio of the medians, median of the pairwise ratios)."""
+    tmp = ROOT / "results" / "bench_warm.tmp"
+    tmp.mkdir(parents=True, exist_ok=True)
+    py = [sys.executable, "-m", "twrctl"]
+    sweep = [*py, "sweep-angle"]
+    cmds = {"floor": [sys.executable, "-c", FLOOR],
+            "simulate (HDF5 trace)": [*py, "simulate", SCENARIO, "-o", str(tmp / "t.h5")],
+            "simulate --no-trace": [*py, "simulate", SCENARIO, "--no-trace"],
+            "lut": [*py, "lut", SCENARIO, "-o", str(tmp / "lut.h5")],
+            "design": [*py, "design", SCENARIO],
+            "sweep-angle LQR": [*sweep, "scenarios/thesis/twr-ev3-lqr.yaml",
+                                "-o", str(tmp / "s1.json")],
+            "sweep-angle hard 8.3 V": [*sweep, "scenarios/thesis/twr-ev3-freezing-A-hard-8v3.yaml",
+                                       "-o", str(tmp / "s2.json")],
+            "sweep-angle Model B": [*sweep, "scenarios/thesis/twr-ev3-freezing-B.yaml",
+                                    "-o", str(tmp / "s3.json")]}
+    for argv in cmds.values():  # each kernel compiled and cached before the rounds
+        subprocess.run(argv, cwd=ROOT, env=env, check=True, capture_output=True)
+    wall = {k: [] for k in cmds}
+    for r in range(rounds):
+        for name in (list(cmds) if r % 2 == 0 else list(cmds)[::-1]):
+            wall[name].append(timed(cmds[name], env)[0])
+    fl = statistics.median(wall["floor"])
+    return {k: (statistics.median(v), statistics.median(v) / fl,
+                statistics.median(c / f for c, f in zip(v, wall["floor"])))
+            for k, v in wall.items() if k != "floor"}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--scenario", default=SCENARIO)
+    ap.add_argument("--others", action="store_true",
+                    help="also time the other warm commands against the floor")
     args = ap.parse_args()
     rounds = max(7, args.rounds)
     # Python's bytecode cache on, as after an install (pip compiles the floor's modules;
@@ -202,7 +239,15 @@ def main() -> None:
     for o in top:
         print(f"  {o['ms']:7.1f} ms  {o['module']}"
               + (f"  (from {' <- '.join(o['imported_by'])})" if o["imported_by"] else ""))
+    rest = {}
+    if args.others:
+        rest = others(rounds, env)
+        print(f"other warm commands against the floor ({rounds} alternating rounds):")
+        for name, (m, r, pr) in rest.items():
+            print(f"  {name:24s} median {m:.3f} s  {r:.2f}x (pairwise {pr:.2f}x)")
     res = {"scenario": args.scenario, "floor": FLOOR, "load": load, "wall_s": wall,
+           "others": {k: {"median_s": m, "ratio": r, "pairwise_ratio": pr}
+                      for k, (m, r, pr) in rest.items()},
            "cpu_s": cpu, "medians_s": med, "ratio": ratio, "pairwise_ratio": pairs,
            "cpu_ratio": cpu_ratio,
            "target": TARGET, "stages": stages, "import_sums_ms": sums,

@@ -201,3 +201,48 @@ def test_h5_kind_tells_a_trace_from_other_hdf5_and_from_text(traces, tmp_path):
     text.write_text("name: not hdf5\n")
     with pytest.raises(H5KindError, match="not an HDF5 file"):
         h5_kind(text)
+
+
+@pytest.mark.parametrize("shape,dtype", [((50,), "f8"), ((50, 3, 2), "f8"), ((3,), "f8"),
+                                         ((49, 2), "i8"), ((64,), "f4"), ((21, 4), "u1")])
+def test_chunks_compressed_here_are_what_hdf5s_filters_store(tmp_path, shape, dtype):
+    """compressed_dataset shuffles and deflates the chunks itself (on every core) and
+    writes them raw: the file must hold what HDF5's own shuffle + deflate pipeline
+    stores, chunk for chunk (edge chunks padded whole), and read back exactly."""
+    import zlib
+
+    from twrctl.io.h5common import compressed_dataset
+
+    rng = np.random.default_rng(7)
+    data = (rng.normal(size=shape) * 100).astype(dtype)
+    path = tmp_path / "c.h5"
+    with h5py.File(path, "w") as f:
+        ours = compressed_dataset(f, "ours", data, rows=8)
+        ref = f.create_dataset("ref", data=data, chunks=ours.chunks, compression="gzip",
+                               compression_opts=4, shuffle=True)
+        assert (ours.compression, ours.shuffle, ours.chunks) == ("gzip", True, ref.chunks)
+    with h5py.File(path, "r") as f:
+        ours, ref = f["ours"], f["ref"]
+        np.testing.assert_array_equal(ours[()], data)
+        assert ours.dtype == data.dtype
+        n = ours.id.get_num_chunks()
+        assert n == ref.id.get_num_chunks() == -(-shape[0] // min(8, shape[0]))
+        for k in range(n):
+            off = ours.id.get_chunk_info(k).chunk_offset
+            (m1, a), (m2, b) = ours.id.read_direct_chunk(off), ref.id.read_direct_chunk(off)
+            assert m1 == m2 == 0
+            assert zlib.decompress(a) == zlib.decompress(b)
+    ds = xr.open_dataset(path, engine="h5netcdf", phony_dims="sort")
+    np.testing.assert_array_equal(ds["ours"].values, data)
+
+
+def test_a_full_rate_trace_spans_chunks_and_reads_back_exactly(tmp_path):
+    sc = load(THESIS / "twr-ev3-lqr.yaml", ["simulation.duration=4", "initial.pitch=10"])
+    res = simulate(problem_from_scenario(sc, source="lqr"))
+    path = write_trace(tmp_path / "full.h5", res, resolved_dict(sc))
+    with h5py.File(path, "r") as f:
+        assert f["gains/K"].id.get_num_chunks() == 3  # 40,001 samples in 16,384-row chunks
+        np.testing.assert_array_equal(f["gains/K"][()], res.K)
+        np.testing.assert_array_equal(f["time"][()], res.t)
+    back = read_trace(path)
+    np.testing.assert_array_equal(np.asarray(back["x"]), res.x)
