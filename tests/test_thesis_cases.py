@@ -154,11 +154,29 @@ def test_scipy_reference_path_decides_the_boundary_the_same_way(name):
     assert np.all(np.abs(last[:, 2]) < np.radians(prob.criterion.pitch_tol_deg))
     assert np.all(np.abs(last[:, 3]) < np.radians(prob.criterion.rate_tol_deg_s))
     if ref < 90:
-        above_fast = simulate(prob.with_pitch(ref + 0.1), record=False)
-        above_slow = simulate(replace(prob.with_pitch(ref + 0.1), solver="scipy"),
-                              record=False)
+        above_fast = simulate(prob.with_pitch(ref + 0.1))
+        above_slow = simulate(replace(prob.with_pitch(ref + 0.1), solver="scipy"))
         assert above_fast.verdict.outcome == above_slow.verdict.outcome != "stabilised"
-        assert above_slow.verdict.time == pytest.approx(above_fast.verdict.time, abs=2e-3)
+        t_fast, t_slow = above_fast.verdict.time, above_slow.verdict.time
+        if abs(t_fast - t_slow) > 2e-3:
+            # a robot that has fallen (its pitch held at the +-90 deg clamp: cond(P) passes
+            # 1e13 and scipy's rounding decides the steps on both paths) diverges when that
+            # rounding lets a state pass 1e8, which moves with the LAPACK build (0.2724 s
+            # against 0.2207 s on 2026-12-21's wheels). What must agree is the way there:
+            # the same trajectory, to the reference tolerance, up to the same step of the fall
+            fall = [_first_clamp(r) for r in (above_fast, above_slow)]
+            assert fall[0] is not None and fall[0] == fall[1], fall
+            assert min(t_fast, t_slow) > above_fast.t[fall[0]]
+            k = fall[0] + 1
+            scale = np.maximum(np.abs(above_fast.x[:k]).max(axis=0), 1e-12)
+            assert (np.abs(above_slow.x[:k] - above_fast.x[:k]).max(axis=0)
+                    / scale).max() < REFERENCE_PATH[name]
+
+
+def _first_clamp(res):
+    """The first sample at which the pitch is held at the +-90 deg clamp (None if never)."""
+    at = np.nonzero(np.abs(res.x[:, 2]) >= np.pi / 2)[0]
+    return int(at[0]) if len(at) else None
 
 
 def test_where_scipy_fails_the_fast_path_has_a_certified_solution():

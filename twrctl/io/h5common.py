@@ -73,9 +73,9 @@ def compressed_dataset(group, name: str, data, *, rows: int = CHUNK_ROWS,
     trailing axes whole), HDF5's shuffle and deflate filters. The chunks are shuffled and
     deflated here, on up to every core (zlib releases the GIL), and written as they are
     stored (``write_direct_chunk``); the filters are recorded in the dataset, so every
-    HDF5 reader decodes it as if h5py had compressed it (measured on a 10 s trace: 0.29 s
-    through h5py's filter pipeline, 0.15 s here on 2 cores). An empty array is stored
-    contiguous, without filters."""
+    HDF5 reader decodes it as if h5py had compressed it (a 10 s trace on 2 cores: 1.6x
+    faster than h5py's filter pipeline, ``python benchmarks/bench_trace_write.py``). An
+    empty array is stored contiguous, without filters."""
     import numpy as np
 
     data = np.asarray(data)
