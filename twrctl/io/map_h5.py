@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_path
-from .h5common import attach, compressed_dataset
+from .h5common import attach
 from .messages import InputError
 
 #: the codes of the ``class`` dataset (why rank is lost), in order 0..4
@@ -89,7 +89,8 @@ def write_map(path, attrs: dict, grid: list[tuple[str, np.ndarray, str, str]],
             scales.append(ds)
         dims = ",".join(name for name, *_ in grid)
         for k, v in fields.items():
-            ds = compressed_dataset(h5, _dataset(k), v, rows=64)  # ~200 kB chunks
+            ds = h5.create_dataset(_dataset(k), data=v, compression="gzip",
+                                   compression_opts=4, shuffle=True)
             ds.attrs["units"] = FIELD_UNITS[k]
             ds.attrs["description"] = FIELD_DESCRIPTIONS[k]
             ds.attrs["dims"] = dims

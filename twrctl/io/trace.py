@@ -45,7 +45,7 @@ import numpy as np
 from .. import __version__
 from ..models import registry
 from .atomic import atomic_path
-from .h5common import attach, compressed_dataset, describe, scenario_attrs, text_dataset
+from .h5common import attach, describe, scenario_attrs, text_dataset
 from .targets import check_input
 
 def state_table(system: str, n: int | None = None):
@@ -164,7 +164,14 @@ def _group(h5, name: str, time):
 
 
 def _dataset(group, name, data, units, description, dims=None):
-    ds = compressed_dataset(group, name, data)
+    data = np.asarray(data)
+    chunks = None
+    if data.size:
+        chunks = (min(len(data), 16384),) + data.shape[1:]
+    ds = group.create_dataset(name, data=data, chunks=chunks,
+                              compression="gzip" if data.size else None,
+                              compression_opts=4 if data.size else None,
+                              shuffle=bool(data.size))
     describe(ds, units, description)
     ds.attrs["long_name"] = description.split(",")[0]  # xarray's (CF) plot label
     if dims is not None:
