@@ -137,6 +137,19 @@ def offenders(cmd_rows, floor_rows, top: int = 12) -> list[dict]:
             for n, c, up in picked[:top]]
 
 
+def alternate(contenders: dict, rounds: int, env: dict) -> tuple[dict, dict]:
+    """Wall and CPU seconds of each contender over ``rounds`` rounds, one fresh process
+    each, the order swapped every round (the machine's load hits all alike)."""
+    wall = {k: [] for k in contenders}
+    cpu = {k: [] for k in contenders}
+    for r in range(rounds):
+        for name in (list(contenders) if r % 2 == 0 else list(contenders)[::-1]):
+            w, c = timed(contenders[name], env)
+            wall[name].append(w)
+            cpu[name].append(c)
+    return wall, cpu
+
+
 def others(rounds: int, env: dict) -> dict:
     """The other warm commands against the floor, alternating, ``rounds`` each: name ->
     (median wall [s], ratio of the medians, median of the pairwise ratios)."""
@@ -157,10 +170,7 @@ def others(rounds: int, env: dict) -> dict:
                                     "-o", str(tmp / "s3.json")]}
     for argv in cmds.values():  # each kernel compiled and cached before the rounds
         subprocess.run(argv, cwd=ROOT, env=env, check=True, capture_output=True)
-    wall = {k: [] for k in cmds}
-    for r in range(rounds):
-        for name in (list(cmds) if r % 2 == 0 else list(cmds)[::-1]):
-            wall[name].append(timed(cmds[name], env)[0])
+    wall = alternate(cmds, rounds, env)[0]
     fl = statistics.median(wall["floor"])
     return {k: (statistics.median(v), statistics.median(v) / fl,
                 statistics.median(c / f for c, f in zip(v, wall["floor"])))
@@ -193,14 +203,7 @@ def main() -> None:
                   "one run": cmd + ["--lo", "0", "--hi", "0.2", "--tol", "0.1",
                                     "--coarse-step", "0.2"]}
     subprocess.run(cmd, cwd=ROOT, env=env, check=True, capture_output=True)  # fill cache
-    wall = {k: [] for k in contenders}
-    cpu = {k: [] for k in contenders}
-    for r in range(rounds):
-        order = list(contenders) if r % 2 == 0 else list(contenders)[::-1]
-        for name in order:
-            w, c = timed(contenders[name], env)
-            wall[name].append(w)
-            cpu[name].append(c)
+    wall, cpu = alternate(contenders, rounds, env)
     med = {k: statistics.median(v) for k, v in wall.items()}
     ratio = med["command"] / med["floor"]
     cpu_ratio = statistics.median(cpu["command"]) / statistics.median(cpu["floor"])

@@ -147,9 +147,7 @@ def test_scipy_reference_path_decides_the_boundary_the_same_way(name):
     assert fast.verdict.outcome == "stabilised"
     cut = min(prob.duration, fast.verdict.time + 0.2)
     slow = simulate(replace(prob.with_pitch(ref), solver="scipy", duration=cut))
-    n = len(slow.t)
-    scale = np.maximum(np.abs(fast.x[:n]).max(axis=0), 1e-12)
-    assert (np.abs(slow.x - fast.x[:n]).max(axis=0) / scale).max() < REFERENCE_PATH[name]
+    assert _deviation(slow.x, fast.x, len(slow.t)) < REFERENCE_PATH[name]
     last = slow.x[-int(0.2 / prob.dt):]
     assert np.all(np.abs(last[:, 2]) < np.radians(prob.criterion.pitch_tol_deg))
     assert np.all(np.abs(last[:, 3]) < np.radians(prob.criterion.rate_tol_deg_s))
@@ -164,18 +162,22 @@ def test_scipy_reference_path_decides_the_boundary_the_same_way(name):
             # rounding lets a state pass 1e8, which moves with the LAPACK build (0.2724 s
             # against 0.2207 s on 2026-12-21's wheels). What must agree is the way there:
             # the same trajectory, to the reference tolerance, up to the same step of the fall
-            fall = [_first_clamp(r) for r in (above_fast, above_slow)]
+            fall = [_first_clamp(r.x[:, prob.plant.pitch]) for r in (above_fast, above_slow)]
             assert fall[0] is not None and fall[0] == fall[1], fall
             assert min(t_fast, t_slow) > above_fast.t[fall[0]]
-            k = fall[0] + 1
-            scale = np.maximum(np.abs(above_fast.x[:k]).max(axis=0), 1e-12)
-            assert (np.abs(above_slow.x[:k] - above_fast.x[:k]).max(axis=0)
-                    / scale).max() < REFERENCE_PATH[name]
+            assert _deviation(above_slow.x, above_fast.x, fall[0] + 1) < REFERENCE_PATH[name]
 
 
-def _first_clamp(res):
+def _deviation(x, x_ref, n: int) -> float:
+    """The largest deviation of x from x_ref over their first n samples, relative to each
+    state's peak in x_ref."""
+    scale = np.maximum(np.abs(x_ref[:n]).max(axis=0), 1e-12)
+    return float((np.abs(x[:n] - x_ref[:n]).max(axis=0) / scale).max())
+
+
+def _first_clamp(pitch):
     """The first sample at which the pitch is held at the +-90 deg clamp (None if never)."""
-    at = np.nonzero(np.abs(res.x[:, 2]) >= np.pi / 2)[0]
+    at = np.nonzero(np.abs(pitch) >= np.pi / 2)[0]
     return int(at[0]) if len(at) else None
 
 

@@ -201,4 +201,3 @@ def test_h5_kind_tells_a_trace_from_other_hdf5_and_from_text(traces, tmp_path):
     text.write_text("name: not hdf5\n")
     with pytest.raises(H5KindError, match="not an HDF5 file"):
         h5_kind(text)
-
