@@ -16,11 +16,14 @@ does not rest on is dropped, so ``trials`` is the same for any ``jobs``.
 from __future__ import annotations
 
 import math
+import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, wait
 from dataclasses import dataclass, field
 from typing import Callable
 
+from ..control.care import scipy_linalg
+from ..models.kinds import fixed_gain
 from ..sim.engine import simulate
 from ..sim.problem import Problem
 from ..sim.result import Verdict
@@ -201,6 +204,12 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
         trials.append(seen[0])
     auto = jobs is None and executor is None  # the pool only if it pays
     jobs = default_jobs() if jobs is None else max(1, int(jobs))
+    scipy_ahead = None
+    if auto and jobs > 1 and _violent(problem) and not _loaded("scipy.linalg"):
+        # the reference CARE of a tracked run's violent steps, imported while the first
+        # run goes on (its kernel releases the GIL): a pool forked after it has it loaded
+        # (measured: the main command 0.89x the wall time, issue 16's notes)
+        scipy_ahead = in_thread(scipy_linalg)
     if executor is None and (jobs == 1 or auto):
         judged, spent = 0, 0.0
         while not plan.finished():
@@ -222,6 +231,8 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
         # run to end: the main command took 1.08x the wall time, issue 16's notes); an
         # executor given is used as it is
         here = executor is None
+        if scipy_ahead is not None:  # (a fork in the middle of an import: its lock held)
+            wait([scipy_ahead])
         ex = executor or shared_pool(jobs - 1)
         slots = getattr(ex, "_max_workers", jobs)
         running: dict = {}
@@ -249,6 +260,19 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
             for fut in running:  # speculations nobody needs any more
                 fut.cancel()
     return _result(plan, seen, lo, hi, tol, angle)
+
+
+def _loaded(module: str) -> bool:
+    return module in sys.modules
+
+
+def _violent(problem: Problem) -> bool:
+    """Whether a sweep's runs are likely to hand steps to the reference CARE: a tracked
+    law (not a fixed gain) without a hard input limit (a fallen robot's unbounded input
+    runs its wheel rate away and the frozen CARE out of the tracker's reach; the soft
+    constraint's extended precision uses scipy's LU). Measured: with hard saturation the
+    thesis's freezing runs, stabilised or diverging, hand it none."""
+    return not fixed_gain(problem.controller) and problem.saturation != "hard"
 
 
 def _result(plan: _Plan, seen: dict, lo, hi, tol, angle) -> SweepResult:
