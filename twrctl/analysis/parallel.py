@@ -171,7 +171,7 @@ def in_thread(fn: Callable, *args) -> Future:
             fut.set_result(fn(*args))
         except BaseException as exc:  # (KeyboardInterrupt is the main thread's)
             fut.set_exception(exc)
-    threading.Thread(target=target, daemon=True, name="twrctl-judge").start()
+    threading.Thread(target=target, daemon=True, name="twrctl-thread").start()
     return fut
 
 

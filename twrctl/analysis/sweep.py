@@ -205,7 +205,7 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
     auto = jobs is None and executor is None  # the pool only if it pays
     jobs = default_jobs() if jobs is None else max(1, int(jobs))
     scipy_ahead = None
-    if auto and jobs > 1 and _violent(problem) and not _loaded("scipy.linalg"):
+    if auto and jobs > 1 and _may_need_scipy(problem) and not _loaded("scipy.linalg"):
         # the reference CARE of a tracked run's violent steps, imported while the first
         # run goes on (its kernel releases the GIL): a pool forked after it has it loaded
         # (measured: the main command 0.89x the wall time, issue 16's notes)
@@ -266,7 +266,7 @@ def _loaded(module: str) -> bool:
     return module in sys.modules
 
 
-def _violent(problem: Problem) -> bool:
+def _may_need_scipy(problem: Problem) -> bool:
     """Whether a sweep's runs are likely to hand steps to the reference CARE: a tracked
     law (not a fixed gain) without a hard input limit (a fallen robot's unbounded input
     runs its wheel rate away and the frozen CARE out of the tracker's reach; the soft
