@@ -226,7 +226,6 @@ def test_scipy_is_imported_during_the_first_run_and_before_the_pool_forks(monkey
     monkeypatch.setattr(sw, "default_jobs", lambda: 2)
     monkeypatch.setattr(sw, "shared_pool", lambda n: forked_after.append(imported.is_set())
                         or ThreadPoolExecutor(n))
-    monkeypatch.setattr(sw, "_loaded", lambda module: False)
     freezing = problem_from_scenario(load(THESIS / "twr-ev3-freezing-A.yaml"))
     assert sw.max_angle(freezing).max_angle_deg == pytest.approx(87.2)
     assert forked_after == [True]

@@ -16,7 +16,6 @@ does not rest on is dropped, so ``trials`` is the same for any ``jobs``.
 from __future__ import annotations
 
 import math
-import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, wait
 from dataclasses import dataclass, field
@@ -205,7 +204,7 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
     auto = jobs is None and executor is None  # the pool only if it pays
     jobs = default_jobs() if jobs is None else max(1, int(jobs))
     scipy_ahead = None
-    if auto and jobs > 1 and _may_need_scipy(problem) and not _loaded("scipy.linalg"):
+    if auto and jobs > 1 and _may_need_scipy(problem):  # (loaded already: returns at once)
         # the reference CARE of a tracked run's violent steps, imported while the first
         # run goes on (its kernel releases the GIL): a pool forked after it has it loaded
         # (measured: the main command 0.89x the wall time, issue 16's notes)
@@ -254,16 +253,13 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
                     mine = in_thread(judge, problem, angle(k))
                     running[mine] = k
                 for fut in wait(running, return_when=FIRST_COMPLETED)[0]:
-                    mine = None if fut is mine else mine
+                    if fut is mine:
+                        mine = None
                     record(running.pop(fut), *fut.result()[1:])
         finally:
             for fut in running:  # speculations nobody needs any more
                 fut.cancel()
     return _result(plan, seen, lo, hi, tol, angle)
-
-
-def _loaded(module: str) -> bool:
-    return module in sys.modules
 
 
 def _may_need_scipy(problem: Problem) -> bool:
