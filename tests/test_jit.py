@@ -121,3 +121,59 @@ def test_concurrent_cache_saves_keep_every_entry_with_its_own_data(tmp_path):
     for t in "ab":
         for i in range(30):
             assert f.load((t, i)) == f"{t}-{i}"
+
+
+TRACKERS = r"""
+import json, sys
+import numpy as np
+from twrctl.control import care as C
+out = {}
+for n in map(int, sys.argv[1:]):
+    rng = np.random.default_rng(n)
+    A, B, Q, R = rng.normal(size=(n, n)), rng.normal(size=(n, 1)), np.eye(n), np.eye(1)
+    trk = C.new_tracker(n, Q)
+    C.place(trk, C.care(A, B, Q, R))
+    track = C.tracker(n)  # this size's closure alone (C.track compiles all three)
+    status = [int(track(A + 1e-3 * k * np.eye(n), B @ B.T, Q, trk, 1e-10, 8))
+              for k in range(20)]
+    out[n] = [status, trk.P.tolist(), C.stats(trk)]
+print(json.dumps(out))
+"""
+
+
+def _defined(nbc: Path) -> dict[str, str]:
+    """The functions a cached library defines, name -> LLVM IR (numba's data file: the
+    library's state first, its object code and linkable bitcode in it)."""
+    import pickle
+
+    import numba  # noqa: F401  - LLVM initialised
+    from llvmlite import binding as ll
+    _, kind, (_, bitcode) = pickle.loads(nbc.read_bytes())[0]
+    assert kind == "object"
+    return {f.name: str(f) for f in ll.parse_bitcode(bitcode).functions
+            if not f.is_declaration}
+
+
+def test_closure_variants_compiled_apart_keep_their_own_code_when_loaded_together(tmp_path):
+    """Two processes compile the 4- and the 5-state CARE tracker (one closure, another n)
+    into an empty cache: no symbol is defined by both with other code, and a process
+    that loads both, in either order, gets each one's own numbers. With numba's per-process symbol counter (numba#10486) both compiles gave
+    their functions the same names, and the tracker loaded second ran the first one's
+    ``cond_bound``: the 5-state one a wrong cond(P), the 4-state one failing every step
+    (5x5 loops over its 4x4 arrays, a heap overwrite: the suite's intermittent aborts)."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "nb"), "PYTHONPATH": str(ROOT),
+           "PYTHONHASHSEED": "0"}  # one compile order (numba walks sets) in every process
+
+    def run(*sizes):
+        p = subprocess.run([sys.executable, "-c", TRACKERS, *map(str, sizes)], env=env,
+                           capture_output=True, text=True, timeout=900)
+        assert p.returncode == 0, p.stderr[-3000:]
+        return json.loads(p.stdout.splitlines()[-1])
+
+    alone = {**run(4), **run(5)}  # each compiles its tracker
+    assert all(st == [0] * 20 for st, _, _ in alone.values())
+    four, five = (_defined(p) for p in sorted((tmp_path / "nb").rglob("*track_n*.nbc")))
+    clash = [name for name in set(four) & set(five) if four[name] != five[name]]
+    assert not clash, f"{len(clash)} symbols defined by both libraries with other code"
+    assert run(4, 5) == alone  # both loaded from the cache
+    assert run(5, 4) == alone

@@ -23,6 +23,19 @@ with (:data:`TESTED`); ``TWRCTL_NUMBA_FAST_LOAD=1`` forces it on for another ver
 **The index key** of a compiled closure is numba's own (it pickles the closure's cells,
 ~35 ms a kernel), computed once in a process: the first-run announcement's
 :func:`in_cache` and the load share it.
+
+**Unique symbols** (:func:`unique_symbols`, always on: a correctness fix, not a speed
+one). numba names a compiled function by its module, qualified name, argument types
+and a per-process counter, and marks the functions a library links in as weak
+(``linkonce_odr``). Every variant of a closure made by a factory (``tracker(4)`` and
+``tracker(5)``, one ``run`` per kernel spec) has the same qualified name, so two
+processes that compile different variants in the same order give them the same
+symbols, and their cached objects say so. A third process that loads both binds the
+second one's calls to the first one's code: the 5x5 tracker's ``cond_bound`` running
+over 4x4 arrays (a heap overwrite, then "Fatal Python error: Aborted" later and
+elsewhere). ``tests/test_jit.py`` shows it. The counter becomes a random 64-bit number
+per compiled function, so no two processes' symbols coincide (numba#10486), and cache
+entries compiled with the old counter are never loaded (:data:`SALT` in the key).
 """
 from __future__ import annotations
 
@@ -35,6 +48,8 @@ from numba import njit, typeof  # noqa: F401  (re-exported: the package's one nu
 #: numba versions (major, minor) the fast load was tested with
 TESTED = {(0, 68)}
 ENV = "TWRCTL_NUMBA_FAST_LOAD"
+#: in every cache key: entries compiled before :func:`unique_symbols` are not loaded
+SALT = "twrctl-unique-symbols-1"
 
 
 def version() -> tuple[int, int]:
@@ -136,4 +151,38 @@ def in_cache(disp) -> bool:
         return True
 
 
+class _RandomIds:
+    """numba's per-process function counter replaced by random 63-bit numbers: two
+    functions of one name and argument types share a symbol only if they draw the same
+    one, in one process or in two (forked ones too, which copy a counter's state)."""
+
+    def __iter__(self):
+        return self
+
+    def __next__(self) -> int:
+        return int.from_bytes(os.urandom(8), "little") | 1
+
+
+def unique_symbols() -> bool:
+    """Random numbers in numba's symbol names, and :data:`SALT` in its cache keys (see
+    the module's docstring); False when numba's internals moved (nothing patched)."""
+    from numba.core import bytecode, caching
+
+    ident = getattr(bytecode, "FunctionIdentity", None)
+    cache = caching.Cache
+    if ident is None or not hasattr(ident, "_unique_ids") or not hasattr(cache, "_index_key"):
+        return False
+    if isinstance(ident._unique_ids, _RandomIds):
+        return True
+    ident._unique_ids = _RandomIds()
+    index_key = cache._index_key
+
+    def salted(self, sig, codegen):
+        return index_key(self, sig, codegen) + (SALT,)
+
+    cache._index_key = salted
+    return True
+
+
+UNIQUE = unique_symbols()
 FAST = install()
