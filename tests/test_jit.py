@@ -141,22 +141,21 @@ print(json.dumps(out))
 """
 
 
-def _defined(nbc: Path) -> dict[str, str]:
-    """The functions a cached library defines, name -> LLVM IR (numba's data file: the
-    library's state first, its object code and linkable bitcode in it)."""
+def _defined(nbc: Path) -> set[str]:
+    """The functions a cached library defines (numba's data file: the library's state
+    first, its object code and linkable bitcode in it)."""
     import pickle
 
     import numba  # noqa: F401  - LLVM initialised
     from llvmlite import binding as ll
     _, kind, (_, bitcode) = pickle.loads(nbc.read_bytes())[0]
     assert kind == "object"
-    return {f.name: str(f) for f in ll.parse_bitcode(bitcode).functions
-            if not f.is_declaration}
+    return {f.name for f in ll.parse_bitcode(bitcode).functions if not f.is_declaration}
 
 
 def test_closure_variants_compiled_apart_keep_their_own_code_when_loaded_together(tmp_path):
     """Two processes compile the 4- and the 5-state CARE tracker (one closure, another n)
-    into an empty cache: no symbol is defined by both with other code, and a process
+    into an empty cache: none of the factory's symbols is defined by both, and a process
     that loads both, in either order, gets each one's own numbers. With numba's per-process symbol counter (numba#10486) both compiles gave
     their functions the same names, and the tracker loaded second ran the first one's
     ``cond_bound``: the 5-state one a wrong cond(P), the 4-state one failing every step
@@ -173,7 +172,7 @@ def test_closure_variants_compiled_apart_keep_their_own_code_when_loaded_togethe
     alone = {**run(4), **run(5)}  # each compiles its tracker
     assert all(st == [0] * 20 for st, _, _ in alone.values())
     four, five = (_defined(p) for p in sorted((tmp_path / "nb").rglob("*track_n*.nbc")))
-    clash = [name for name in set(four) & set(five) if four[name] != five[name]]
-    assert not clash, f"{len(clash)} symbols defined by both libraries with other code"
+    clash = [name for name in four & five if "_specialise" in name]  # the factory's code
+    assert not clash, f"{len(clash)} of the factory's symbols defined by both libraries"
     assert run(4, 5) == alone  # both loaded from the cache
     assert run(5, 4) == alone
