@@ -11,8 +11,8 @@ saves) as further contenders; medians of ``--rounds`` (at least 7) each, and the
 Then where the rest goes: the command's stages timed in one fresh process (numpy, numba
 and pydantic, twrctl's imports, scenario -> problem with the first kernel load, the
 search; and whether the floor's scipy and h5py were loaded at all), and ``python -X
-importtime`` of the command: its imports that the floor does not make, largest first,
-each with the module that pulled it in.
+importtime`` of the command at ``-j 1`` (one thread): its imports that the floor does not
+make, largest first, each with the module that pulled it in.
 
     python benchmarks/bench_warm.py                # 7 rounds
     python benchmarks/bench_warm.py --rounds 11
@@ -231,7 +231,10 @@ def main() -> None:
           + f" ({stages['runs']} runs; loaded of the floor's scipy and h5py: "
           f"{', '.join(stages['scipy_h5py_loaded']) or 'neither'})")
 
-    cmd_rows, floor_rows = importtime(cmd, env), importtime(contenders["floor"], env)
+    # at -j 1: the default imports scipy in a thread during its first run, and the two
+    # threads' lines would interleave in one import tree
+    cmd_rows = importtime(cmd + ["-j", "1"], env)
+    floor_rows = importtime(contenders["floor"], env)
     sums = {k: (sum(r[1] for r in rows) / 1000, len(rows))
             for k, rows in (("command", cmd_rows), ("floor", floor_rows))}
     print("imports (-X importtime, the sum of every module's own time): "

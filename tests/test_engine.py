@@ -170,6 +170,76 @@ def test_pipelined_sweep_equals_the_sequential_one(monkeypatch, stable_set, expe
     assert one.max_angle_deg == pytest.approx(expected)
 
 
+def test_this_process_judges_in_a_thread_and_keeps_the_workers_busy(monkeypatch):
+    """While this process's own run goes on, a worker that finishes gets its next point
+    at once (judged in the scheduling loop itself, a worker waited for that run to end).
+    The oracle makes this process's runs slow and the workers' fast; the kernels that
+    make this pay release the GIL."""
+    import threading
+    import time as _time
+    from concurrent.futures import ThreadPoolExecutor
+
+    import twrctl.analysis.sweep as sw
+    from twrctl.sim.kernel import Spec, kernel
+    from twrctl.sim.engine import config
+    spans = {"here": [], "pool": []}
+
+    def oracle(problem, angle):
+        here = not threading.current_thread().name.startswith("ThreadPoolExecutor")
+        t0 = _time.monotonic()
+        _time.sleep(0.3 if here else 0.01)
+        spans["here" if here else "pool"].append((t0, _time.monotonic()))
+        return angle, "stabilised" if angle <= 87.2 + 1e-9 else "diverged", 1.0
+    monkeypatch.setattr(sw, "judge", oracle)
+    monkeypatch.setattr(sw, "shared_pool", lambda n: ThreadPoolExecutor(n))
+    prob = problem_from_scenario(load(THESIS / "twr-ev3-freezing-A.yaml"))
+    assert sw.max_angle(prob, jobs=2).max_angle_deg == pytest.approx(87.2)
+    t0, t1 = spans["here"][0]  # the first of this process's runs
+    during = [s for s in spans["pool"] if t0 <= s[0] and s[1] <= t1]
+    assert len(during) >= 5, (len(during), spans)
+    assert kernel(Spec.of(config(prob))).targetoptions.get("nogil")
+
+
+def test_scipy_is_imported_during_the_first_run_and_before_the_pool_forks(monkeypatch):
+    """A tracked law's sweep imports scipy.linalg (the reference CARE its violent steps
+    need) in a thread while its first run goes on, and forks its pool only once that
+    import is done: a fork in the middle of an import would leave the import's lock held
+    in the workers. A fixed-gain law's sweep does not import it, nor a hard-saturated
+    one's (whose runs hand the reference no step)."""
+    import threading
+    import time as _time
+    from concurrent.futures import ThreadPoolExecutor
+
+    import twrctl.analysis.sweep as sw
+    imported, forked_after = threading.Event(), []
+
+    def slow_import():
+        _time.sleep(0.3)
+        imported.set()
+
+    def oracle(problem, angle):
+        _time.sleep(0.02)
+        return angle, "stabilised" if angle <= 87.2 + 1e-9 else "diverged", 1.0
+    monkeypatch.setattr(sw, "scipy_linalg", slow_import)
+    monkeypatch.setattr(sw, "judge", oracle)
+    monkeypatch.setattr(sw, "pool_size", lambda serial_s, jobs: jobs)
+    monkeypatch.setattr(sw, "default_jobs", lambda: 2)
+    monkeypatch.setattr(sw, "shared_pool", lambda n: forked_after.append(imported.is_set())
+                        or ThreadPoolExecutor(n))
+    freezing = problem_from_scenario(load(THESIS / "twr-ev3-freezing-A.yaml"))
+    assert sw.max_angle(freezing).max_angle_deg == pytest.approx(87.2)
+    assert forked_after == [True]
+    for name in ("twr-ev3-lqr.yaml", "twr-ev3-freezing-A-hard-8v3.yaml"):
+        imported.clear()
+        sw.max_angle(problem_from_scenario(load(THESIS / name)))
+        _time.sleep(0.4)
+        assert not imported.is_set(), name
+    hard = problem_from_scenario(load(THESIS / "twr-ev3-freezing-A-hard-8v3.yaml"))
+    for angle in (20.9, 30.0, 90.0):  # the premise: stabilised or diverging, no scipy
+        r = simulate(hard.with_pitch(angle), record=False, stop_early=True)
+        assert r.solver_stats.get("care_robust_solves") == 0, angle
+
+
 def test_a_full_rate_10_s_run_holds_arrays_not_python_objects(tmp_path):
     """Issue 5, memory: 100,001 recorded steps are a few NumPy arrays (no Python object
     per step), and the trace on disk is chunked and compressed."""

@@ -9,7 +9,8 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import time
-from concurrent.futures import Executor, ProcessPoolExecutor
+import threading
+from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from typing import Any, Callable, Iterable, Iterator
 
 _POOL: ProcessPoolExecutor | None = None
@@ -157,6 +158,21 @@ def shutdown_pool(interrupted: bool = False) -> None:
         _POOL.shutdown(wait=not (interrupted or idle), cancel_futures=True)
         _POOL = None
         _WARM.clear()
+
+
+def in_thread(fn: Callable, *args) -> Future:
+    """``fn(*args)`` in a daemon thread of this process, as a future (a compiled kernel
+    releases the GIL, so the caller goes on meanwhile; at exit nothing waits for it)."""
+    fut: Future = Future()
+    fut.set_running_or_notify_cancel()
+
+    def target():
+        try:
+            fut.set_result(fn(*args))
+        except BaseException as exc:  # (KeyboardInterrupt is the main thread's)
+            fut.set_exception(exc)
+    threading.Thread(target=target, daemon=True, name="twrctl-thread").start()
+    return fut
 
 
 def _star(args):

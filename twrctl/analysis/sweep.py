@@ -21,10 +21,12 @@ from concurrent.futures import FIRST_COMPLETED, wait
 from dataclasses import dataclass, field
 from typing import Callable
 
+from ..control.care import scipy_linalg
+from ..models.kinds import fixed_gain
 from ..sim.engine import simulate
 from ..sim.problem import Problem
 from ..sim.result import Verdict
-from .parallel import default_jobs, pool_size, shared_pool
+from .parallel import default_jobs, in_thread, pool_size, shared_pool
 
 STABLE = Verdict.STABILISED
 
@@ -169,10 +171,10 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
     ``concurrent.futures`` executor to use instead of the local pool. Without ``jobs`` or
     ``executor`` the first run is judged in this process, and the rest go to a pool
     only when what they are likely to cost makes one pay (:func:`~.parallel.pool_size`).
-    With a local pool this process judges too (the lowest coarse points), beside
-    ``jobs`` - 1 workers (those :func:`~.parallel.prestart` started, if it did).
-    Pass a list as
-    ``trials`` to see every verdict as it arrives (it survives an interrupted sweep).
+    With a local pool this process judges too (the lowest coarse points, in a thread,
+    so that it keeps the workers busy meanwhile), beside ``jobs`` - 1 workers (those
+    :func:`~.parallel.prestart` started, if it did). Pass a list as ``trials`` to see
+    every verdict as it arrives (it survives an interrupted sweep).
     """
     n_grid = int(round((hi - lo) / tol))
     if n_grid < 1:
@@ -201,6 +203,12 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
         trials.append(seen[0])
     auto = jobs is None and executor is None  # the pool only if it pays
     jobs = default_jobs() if jobs is None else max(1, int(jobs))
+    scipy_ahead = None
+    if auto and jobs > 1 and _may_need_scipy(problem):  # (loaded already: returns at once)
+        # the reference CARE of a tracked run's violent steps, imported while the first
+        # run goes on (its kernel releases the GIL): a pool forked after it has it loaded
+        # (measured: the main command 0.89x the wall time, issue 16's notes)
+        scipy_ahead = in_thread(scipy_linalg)
     if executor is None and (jobs == 1 or auto):
         judged, spent = 0, 0.0
         while not plan.finished():
@@ -216,38 +224,51 @@ def max_angle(problem: Problem, *, lo: float = 0.0, hi: float = 90.0, tol: float
             auto = auto and jobs > 1
     if not plan.finished():
         # the local pool: this process judges too, beside jobs - 1 workers (one fork
-        # fewer, and its runs need no pickling); an executor given is used as it is
+        # fewer, and its runs need no pickling), in a thread, so that the loop hands a
+        # worker that finished its next point while this process's own run goes on (the
+        # kernels release the GIL; judged in the loop itself, a worker waited for that
+        # run to end: the main command took 1.08x the wall time, issue 16's notes); an
+        # executor given is used as it is
         here = executor is None
+        if scipy_ahead is not None:  # (a fork in the middle of an import: its lock held)
+            wait([scipy_ahead])
         ex = executor or shared_pool(jobs - 1)
         slots = getattr(ex, "_max_workers", jobs)
         running: dict = {}
-
-        def collect(done) -> None:
-            for fut in done:
-                record(running.pop(fut), *fut.result()[1:])
-
+        mine = None  # this process's own run
         try:
             while not plan.finished():
                 busy = set(running.values())
                 want = [q for q in plan.wanted() if q not in busy]
-                free = max(0, slots - len(running))
+                free = max(0, slots - (len(running) - (mine is not None)))
                 for k in want[:free]:
                     running[ex.submit(judge, problem, angle(k))] = k
                 want = want[free:]
-                if here and want:
+                if here and mine is None and want:
                     # this process takes the lowest coarse point left (likely stable:
                     # no violent steps for the reference solver), the workers the
                     # critical path
                     low = [q for q in want if q in coarse_set]
                     k = min(low) if low else want[0]
-                    record(k, *judge(problem, angle(k))[1:])
-                    collect([f for f in running if f.done()])
-                    continue
-                collect(wait(running, return_when=FIRST_COMPLETED)[0])
+                    mine = in_thread(judge, problem, angle(k))
+                    running[mine] = k
+                for fut in wait(running, return_when=FIRST_COMPLETED)[0]:
+                    if fut is mine:
+                        mine = None
+                    record(running.pop(fut), *fut.result()[1:])
         finally:
             for fut in running:  # speculations nobody needs any more
                 fut.cancel()
     return _result(plan, seen, lo, hi, tol, angle)
+
+
+def _may_need_scipy(problem: Problem) -> bool:
+    """Whether a sweep's runs are likely to hand steps to the reference CARE: a tracked
+    law (not a fixed gain) without a hard input limit (a fallen robot's unbounded input
+    runs its wheel rate away and the frozen CARE out of the tracker's reach; the soft
+    constraint's extended precision uses scipy's LU). Measured: with hard saturation the
+    thesis's freezing runs, stabilised or diverging, hand it none."""
+    return not fixed_gain(problem.controller) and problem.saturation != "hard"
 
 
 def _result(plan: _Plan, seen: dict, lo, hi, tol, angle) -> SweepResult:

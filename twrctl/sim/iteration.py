@@ -90,7 +90,7 @@ def workspace(n_steps: int, backward: bool) -> tuple:
             np.zeros((n_steps + 1 if backward else 1, n, n)), np.zeros(n), np.zeros(n))
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@njit(cache=True, error_model="numpy", _nrt=False, nogil=True)
 def iterate(c, x0, Q, Rinv, F, dt, n_steps, n_iter, backward, clamp, bound, traj_out,
             u_out, k_out, conv, hist, hist_every, ws):
     """Run ``n_iter`` iterations; ``traj_out``/``u_out`` hold the last iterate.

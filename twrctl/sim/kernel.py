@@ -377,7 +377,7 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                 ws.K5[0] = t.P[5, 4] * rinv[0, 0]  # column 5 of R_a^-1 B_a' P (K5 helper)
         return K_.ST_CONTINUE
 
-    @njit(cache=True, error_model="numpy", _nrt=False)
+    @njit(cache=True, error_model="numpy", _nrt=False, nogil=True)
     def run(cfg, mod, state, trks, req, rec, metrics, ws, i0):
         """Advance the closed loop from step i0; returns (step, status code ``ST_*``).
 

@@ -213,7 +213,7 @@ class Judge(NamedTuple):
     stop_early: bool
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def run_sampled(pl, g, rb, lp, rec, jd, i0):
     """Advance the sampled closed loop from step i0; returns (step, status code)."""
     x, cst, hist, xm, K = lp.x, lp.cst, lp.hist, lp.xm, lp.K
