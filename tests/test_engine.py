@@ -1,5 +1,6 @@
 """Engine: fast and scipy paths agree step by step; verdicts; failures are verdicts."""
 import json
+import math
 import re
 from dataclasses import replace
 from pathlib import Path
@@ -12,7 +13,8 @@ from twrctl.sim.engine import simulate
 from twrctl.sim.problem import Conventions
 from twrctl.sim.setup import problem_from_scenario
 
-THESIS = Path(__file__).resolve().parents[1] / "scenarios" / "thesis"
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+THESIS = SCENARIOS / "thesis"
 
 
 def _short(problem, steps):
@@ -73,6 +75,26 @@ def test_verdicts_and_metrics():
     assert bad.verdict.outcome == "diverged"
     assert 0 < bad.verdict.time < 10
     assert len(bad.t) < len(ok.t)  # the trace up to the divergence is kept
+    # nothing past the end of the run: the judged window was never reached
+    assert math.isnan(bad.metrics["final_window_peak_pitch_deg"])
+    assert math.isnan(bad.metrics["final_window_peak_rate_deg_s"])
+
+
+@pytest.mark.parametrize("path", ["thesis/twr-ev3-lqr-hard-8v3.yaml",
+                                  "robot/twr-ev3-freezing-A.yaml"])  # the exact, sampled loop
+@pytest.mark.parametrize("every", [1, 7])
+def test_a_diverged_runs_trace_ends_at_the_last_state_acted_on(path, every):
+    """The loop records step i before the plant step, so the state that left the bound
+    (at the verdict's time) has no row: the trace ends one step before it, every row
+    filled (an unfilled last row read as t = 0 and a zero state in every diverged trace)."""
+    p = problem_from_scenario(load(SCENARIOS / path)).with_pitch(60.0)
+    res = simulate(replace(p, record_every=every))
+    assert res.verdict.outcome == "diverged"
+    last = round(res.verdict.time / p.dt) - 1  # the last step the controller acted on
+    assert len(res.t) == last // every + 1
+    np.testing.assert_allclose(res.t, np.arange(len(res.t)) * every * p.dt, atol=1e-12)
+    assert np.all(np.abs(res.x[:, 2]) > 0.5)  # a fallen robot's pitch, in every row
+    assert res.metrics.get("controller_ticks", 0) > 0 or "thesis" in path
 
 
 def test_riccati_failure_is_a_verdict_not_a_crash():
@@ -83,6 +105,7 @@ def test_riccati_failure_is_a_verdict_not_a_crash():
     assert res.verdict.outcome == "controller failure"
     assert res.verdict.time == 0.0
     assert res.verdict.state is not None and "CARE" in res.verdict.reason
+    assert len(res.t) == 0  # no gain at step 0: nothing was recorded
 
 
 def test_rk4_and_clean_conventions_run_and_agree_near_the_upright():

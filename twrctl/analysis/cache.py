@@ -47,7 +47,8 @@ DEFAULT_DIR = Path("results") / ".cache"
 #: the parts of the package whose source decides a computed number
 NUMERIC_SOURCES = ("models", "control", "sim", "tables", "io/scenario.py",
                    "io/implementation.py", "io/paths.py", "io/timing.py", "data/timing",
-                   "analysis/sweep.py")
+                   "analysis/sweep.py",
+                   "jit")  # which compiled code a process runs (its symbols, its loads)
 
 
 @functools.lru_cache(maxsize=1)

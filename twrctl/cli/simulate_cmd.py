@@ -75,7 +75,9 @@ def simulate_cmd(
     cond = result.solver_stats.get("care_max_cond_P")
     if cond is not None:
         t.add_row("largest cond(P)", f"{cond:.3g}")
-    t.add_row("settling time", f"{result.metrics['settling_time_s']:.3f} s")
+    settle = result.metrics["settling_time_s"]  # the last time outside the settling band
+    t.add_row("settling time", f"{settle:.3f} s" if result.verdict.stabilised else
+              f"not settled (outside the band at {settle:.3f} s)")
     if keys["position"] is not None:  # the wheel's or the cart's excursion
         import math
         ps = plant.states[plant.position]

@@ -22,7 +22,7 @@ from .kernel import (Config, Model, Record, Request, Requests, Spec, State, Trac
                      new_metrics, workspace)
 from .problem import Problem
 from .metrics import metrics_dict
-from .result import Judgement, SimResult, Verdict, judge
+from .result import Judgement, SimResult, Verdict, judge, recorded
 
 
 def measurement_errors(problem: Problem) -> np.ndarray:
@@ -125,7 +125,7 @@ def config(p: Problem, *, record: bool = True, stop_early: bool = False) -> Conf
         est_dual=est.riccati == "dual",
         n_steps=int(n_steps),
         rec_every=int(max(1, int(p.record_every)) if record else n_steps + 1),
-        i_win=int(math.ceil((p.duration - crit.window) / p.dt - 1e-9)), maxit=8,
+        i_win=p.window_start, maxit=8,
         dt=float(p.dt), switch=math.radians(p.switch_deg), vmax=float(p.vmax),
         tol=float(p.care_tol), pitch_tol=math.radians(crit.pitch_tol_deg),
         rate_tol=math.radians(crit.rate_tol_deg_s), bound=float(crit.bound),
@@ -270,7 +270,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
         verdict = judge(status, metrics, crit, time_s=i * p.dt, duration_s=p.duration,
                         window_rad=(met[0]["win_pitch"], met[0]["win_rate"]), reason=why,
                         state=x.tolist() if status == C.ST_DIVERGED else None)
-    n_done = min(n_rec, i // cfg.rec_every + 1) if record else 0
+    n_done = recorded(status, i, cfg.rec_every, n_rec)
     stats = {}
     for name, t in (("care", trks.ctrl), ("k5_care", trks.k5), ("kalman_care", trks.kalman)):
         st = care_mod.stats(t)

@@ -57,6 +57,8 @@ def metrics_dict(met: np.ndarray, dt: float, p: Problem | None = None) -> dict:
     m = met[0]
     last = int(m["last_unsettled"])
     names = metric_keys(p.system if p else "twr", bool(p and p.is_soft))
+    # a run that ended before the judged window has no peaks there (not zeros)
+    window = p is None or m["last_step"] >= p.window_start
     out = {
         "peak_pitch_deg": math.degrees(m["peak_pitch"]),
         "peak_pitch_rate_deg_s": math.degrees(m["peak_rate"]),
@@ -64,8 +66,8 @@ def metrics_dict(met: np.ndarray, dt: float, p: Problem | None = None) -> dict:
         names["u_cmd"]: float(m["peak_ucmd"]),
         names["u"]: float(m["peak_uapp"]),
         "settling_time_s": (last + 1) * dt if last >= 0 else 0.0,
-        "final_window_peak_pitch_deg": math.degrees(m["win_pitch"]),
-        "final_window_peak_rate_deg_s": math.degrees(m["win_rate"]),
+        "final_window_peak_pitch_deg": math.degrees(m["win_pitch"]) if window else math.nan,
+        "final_window_peak_rate_deg_s": math.degrees(m["win_rate"]) if window else math.nan,
         "steps_run": int(m["last_step"]),
     }
     out.pop(None, None)  # a plant without a position

@@ -7,6 +7,8 @@ or by hand in a notebook.
 """
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -141,6 +143,11 @@ class Problem:
     @property
     def n_steps(self) -> int:
         return int(round(self.duration / self.dt))
+
+    @property
+    def window_start(self) -> int:
+        """The first step of the judged window (the last ``criterion.window`` seconds)."""
+        return int(math.ceil((self.duration - self.criterion.window) / self.dt - 1e-9))
 
     @property
     def is_soft(self) -> bool:

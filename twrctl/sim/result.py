@@ -85,6 +85,15 @@ def judge(status: int, metrics: dict, criterion, *, time_s: float, duration_s: f
                      f"{metrics['final_window_peak_rate_deg_s']:.3g} deg/s")
 
 
+def recorded(status: int, i: int, every: int, capacity: int) -> int:
+    """The trace rows a loop filled when it returned ``(i, status)``. It records step i
+    before the plant step, so a run that diverged (``i``: the state that left the bound,
+    never acted on) or stopped at a gain it could not compute (before step i's record)
+    filled the rows up to step i - 1."""
+    last = i if status in (C.ST_DONE, C.ST_UNSETTLED) else i - 1
+    return max(0, min(capacity, last // every + 1)) if last >= 0 else 0
+
+
 @dataclass
 class SimResult:
     problem: Problem

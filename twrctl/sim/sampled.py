@@ -51,7 +51,7 @@ from . import codes as C
 from .metrics import metrics_dict
 from .kernel import accept_step, update_metrics, new_metrics, plant_sdc, step_plant
 from .problem import Problem
-from .result import Judgement, SimResult, Verdict, judge
+from .result import Judgement, SimResult, Verdict, judge, recorded
 
 MODE_FIXED = 0  # LQR: the fixed gain
 MODE_TABLE = 1  # gains from a lookup table
@@ -429,7 +429,7 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec,
     trk = care_mod.new_tracker(n, Q)
     Abuf, Bbuf = np.zeros((n, n)), np.zeros((n, m))
     met = new_metrics()
-    i_win = int(math.ceil((p.duration - crit.window) / p.dt - 1e-9))
+    i_win = p.window_start
     Rinv = np.linalg.inv(np.atleast_2d(p.R))
     pitch_tol, rate_tol = math.radians(crit.pitch_tol_deg), math.radians(crit.rate_tol_deg_s)
     plant = Plant(C.PLANT_TWR, p.plant_const, float(p.dt),
@@ -474,7 +474,7 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec,
     metrics["controller_ticks"] = int(cst[CS_NTICK])
     verdict = verdict or judge(status, metrics, crit, time_s=i * p.dt, duration_s=p.duration,
                                window_rad=(met[0]["win_pitch"], met[0]["win_rate"]))
-    n_done = min(n_rec, i // rec_k + 1) if record else 0
+    n_done = recorded(status, i, rec_k, n_rec)
     st = care_mod.stats(trk)
     stats = {"care_calls": st["calls"], "care_robust_solves": st["robust_solves"]}
     res = SimResult(p, t_rec[:n_done], X_rec[:n_done], Uc_rec[:n_done], Ua_rec[:n_done],
