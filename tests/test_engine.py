@@ -95,6 +95,11 @@ def test_a_diverged_runs_trace_ends_at_the_last_state_acted_on(path, every):
     np.testing.assert_allclose(res.t, np.arange(len(res.t)) * every * p.dt, atol=1e-12)
     assert np.all(np.abs(res.x[:, 2]) > 0.5)  # a fallen robot's pitch, in every row
     assert res.metrics.get("controller_ticks", 0) > 0 or "thesis" in path
+    # the reason names the state that ran away, and the fall behind it
+    assert re.fullmatch(r"wheel_rate reached 1\.\d+e\+08 rad/s \(the bound is 1e\+08\), with "
+                        r"the pitch at the \+90 deg clamp: fallen", res.verdict.reason)
+    state = np.array(res.verdict.state)
+    assert abs(state[1]) > 1e8 and state[2] == pytest.approx(math.pi / 2)
 
 
 def test_riccati_failure_is_a_verdict_not_a_crash():

@@ -22,7 +22,7 @@ from .kernel import (Config, Model, Record, Request, Requests, Spec, State, Trac
                      new_metrics, workspace)
 from .problem import Problem
 from .metrics import metrics_dict
-from .result import Judgement, SimResult, Verdict, judge, recorded
+from .result import Judgement, SimResult, Verdict, diverged_reason, judge, recorded
 
 
 def measurement_errors(problem: Problem) -> np.ndarray:
@@ -266,7 +266,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
                        f"criterion.x6_bound = {crit.x6_bound:g} V" if np.isfinite(x[5])
                        else "the constraint state x6 became non-finite")
             else:
-                why = f"a state of the robot left the bound {crit.bound:g} or became non-finite"
+                why = diverged_reason(p.plant, x, crit.bound, p.conventions.clamp_pitch)
         verdict = judge(status, metrics, crit, time_s=i * p.dt, duration_s=p.duration,
                         window_rad=(met[0]["win_pitch"], met[0]["win_rate"]), reason=why,
                         state=x.tolist() if status == C.ST_DIVERGED else None)

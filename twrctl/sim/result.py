@@ -85,6 +85,25 @@ def judge(status: int, metrics: dict, criterion, *, time_s: float, duration_s: f
                      f"{metrics['final_window_peak_rate_deg_s']:.3g} deg/s")
 
 
+def diverged_reason(plant, x, bound: float, clamp: bool) -> str:
+    """Why a run diverged, from its last state ``x`` (SI): the first of the plant's states
+    that left ``bound`` or became non-finite, and whether the pitch lay at the +-90 deg
+    clamp then (the thesis code's convention: the plant has fallen, its rates run away)."""
+    n = plant.n_states
+    bad = [j for j in range(n) if not abs(x[j]) <= bound]
+    if not bad:
+        return f"a state left the bound {bound:g} or became non-finite"
+    st = plant.states[bad[0]]
+    v = float(x[bad[0]])
+    why = (f"{st.name} became non-finite" if not math.isfinite(v) else
+           f"{st.name} reached {v:.3g} {st.unit} (the bound is {bound:g})")
+    pitch = float(x[plant.pitch])
+    if clamp and abs(abs(pitch) - 0.5 * math.pi) < 1e-12:
+        why += (f", with the {plant.states[plant.pitch].name} at the "
+                f"{'+' if pitch > 0 else '-'}90 deg clamp: fallen")
+    return why
+
+
 def recorded(status: int, i: int, every: int, capacity: int) -> int:
     """The trace rows a loop filled when it returned ``(i, status)``. It records step i
     before the plant step, so a run that diverged (``i``: the state that left the bound,

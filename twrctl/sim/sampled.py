@@ -51,7 +51,7 @@ from . import codes as C
 from .metrics import metrics_dict
 from .kernel import accept_step, update_metrics, new_metrics, plant_sdc, step_plant
 from .problem import Problem
-from .result import Judgement, SimResult, Verdict, judge, recorded
+from .result import Judgement, SimResult, Verdict, diverged_reason, judge, recorded
 
 MODE_FIXED = 0  # LQR: the fixed gain
 MODE_TABLE = 1  # gains from a lookup table
@@ -472,8 +472,12 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec,
         break
     metrics = metrics_dict(met, p.dt, p)
     metrics["controller_ticks"] = int(cst[CS_NTICK])
-    verdict = verdict or judge(status, metrics, crit, time_s=i * p.dt, duration_s=p.duration,
-                               window_rad=(met[0]["win_pitch"], met[0]["win_rate"]))
+    diverged = status == C.ST_DIVERGED
+    verdict = verdict or judge(
+        status, metrics, crit, time_s=i * p.dt, duration_s=p.duration,
+        window_rad=(met[0]["win_pitch"], met[0]["win_rate"]),
+        reason=diverged_reason(p.plant, x, crit.bound, p.conventions.clamp_pitch) if diverged
+        else "", state=x.tolist() if diverged else None)
     n_done = recorded(status, i, rec_k, n_rec)
     st = care_mod.stats(trk)
     stats = {"care_calls": st["calls"], "care_robust_solves": st["robust_solves"]}
