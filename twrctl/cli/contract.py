@@ -101,9 +101,11 @@ class Simulate(Head):
     peak_x6_V: Optional[float] = F("V", "soft constraint: largest |x6|", None)
     settling_time_s: Optional[float] = F("s", "last time outside the settling band")
     final_window_peak_pitch_deg: Optional[float] = F("deg", "largest |pitch| in the judged "
-                                                            "window")
+                                                            "window (null: the run ended "
+                                                            "before it)")
     final_window_peak_rate_deg_s: Optional[float] = F("deg/s", "largest |pitch rate| in "
-                                                               "the judged window")
+                                                               "the judged window (null: the "
+                                                               "run ended before it)")
     steps_run: int = F(DIMENSIONLESS, "integration steps run")
     controller_ticks: Optional[int] = F(DIMENSIONLESS, "sampled controller: periods run",
                                         None)
