@@ -73,7 +73,7 @@ def test_help_lists_every_command_with_its_help():
 
 def test_a_sweep_imports_only_its_own_command(tmp_path):
     mods = imported("sweep-angle", LQR, "--lo", "60", "--hi", "70", "--tol", "1",
-                    "--coarse-step", "5", "--json", "-o", tmp_path / "s.json")
+                    "--coarse-step", "5", "-j", "1", "--json", "-o", tmp_path / "s.json")
     assert "twrctl.cli.sweep_cmd" in mods
     others = {f"twrctl.cli.{m}" for m in COMMANDS.values()} - {"twrctl.cli.sweep_cmd"}
     assert not mods & others
@@ -81,9 +81,9 @@ def test_a_sweep_imports_only_its_own_command(tmp_path):
 
 
 def test_a_freezing_sweep_prints_plain_lines_without_rich(tmp_path):
-    # -j 1: a pool's forked workers would add their own imports (threadpoolctl) to the
-    # -X importtime tree on the same stderr; whether the default starts one depends on how
-    # busy the cores are at that moment
+    # -j 1 (and above): a pool's forked workers would add their own imports
+    # (threadpoolctl) to the -X importtime tree on the same stderr; whether the default
+    # starts one depends on how busy the cores are at that moment
     r, mods = run("sweep-angle", FREEZING_A, "--lo", "60", "--hi", "70", "--tol", "1",
                   "--coarse-step", "5", "-j", "1", "-o", tmp_path / "s.json")
     assert r.returncode == 0, r.stderr
