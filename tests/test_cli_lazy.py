@@ -81,7 +81,7 @@ def test_a_sweep_imports_only_its_own_command(tmp_path):
 
 
 def test_a_freezing_sweep_prints_plain_lines_without_rich(tmp_path):
-    # -j 1 (and above): a pool's forked workers would add their own imports
+    # -j 1 (here and in the test above): a pool's forked workers would add their own imports
     # (threadpoolctl) to the -X importtime tree on the same stderr; whether the default
     # starts one depends on how busy the cores are at that moment
     r, mods = run("sweep-angle", FREEZING_A, "--lo", "60", "--hi", "70", "--tol", "1",

@@ -156,8 +156,9 @@ def _defined(nbc: Path) -> set[str]:
 def test_closure_variants_compiled_apart_keep_their_own_code_when_loaded_together(tmp_path):
     """Two processes compile the 4- and the 5-state CARE tracker (one closure, another n)
     into an empty cache: none of the factory's symbols is defined by both, and a process
-    that loads both, in either order, gets each one's own numbers. With numba's per-process symbol counter (numba#10486) both compiles gave
-    their functions the same names, and the tracker loaded second ran the first one's
+    that loads both, in either order, gets each one's own numbers. With numba's
+    per-process symbol counter (numba#10486) both compiles gave their functions the same
+    names, and the tracker loaded second ran the first one's
     ``cond_bound``: the 5-state one a wrong cond(P), the 4-state one failing every step
     (5x5 loops over its 4x4 arrays, a heap overwrite: the suite's intermittent aborts)."""
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "nb"), "PYTHONPATH": str(ROOT),

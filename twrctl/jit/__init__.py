@@ -33,7 +33,7 @@ processes that compile different variants in the same order give them the same
 symbols, and their cached objects say so. A third process that loads both binds the
 second one's calls to the first one's code: the 5x5 tracker's ``cond_bound`` running
 over 4x4 arrays (a heap overwrite, then "Fatal Python error: Aborted" later and
-elsewhere). ``tests/test_jit.py`` shows it. The counter becomes a random 64-bit number
+elsewhere). ``tests/test_jit.py`` shows it. The counter becomes a random 63-bit number
 per compiled function, so no two processes' symbols coincide (numba#10486), and cache
 entries compiled with the old counter are never loaded (:data:`SALT` in the key).
 """

@@ -8,7 +8,6 @@ or by hand in a notebook.
 from __future__ import annotations
 
 import math
-
 from dataclasses import dataclass, field, replace
 
 import numpy as np

@@ -88,11 +88,11 @@ def judge(status: int, metrics: dict, criterion, *, time_s: float, duration_s: f
 def diverged_reason(plant, x, bound: float, clamp: bool) -> str:
     """Why a run diverged, from its last state ``x`` (SI): the first of the plant's states
     that left ``bound`` or became non-finite, and whether the pitch lay at the +-90 deg
-    clamp then (the thesis code's convention: the plant has fallen, its rates run away)."""
-    n = plant.n_states
-    bad = [j for j in range(n) if not abs(x[j]) <= bound]
+    clamp then (the thesis code's convention: the plant has fallen, its rates run away);
+    "" when no state is past the bound (:func:`judge`'s own reason then)."""
+    bad = [j for j in range(plant.n_states) if not abs(x[j]) <= bound]
     if not bad:
-        return f"a state left the bound {bound:g} or became non-finite"
+        return ""
     st = plant.states[bad[0]]
     v = float(x[bad[0]])
     why = (f"{st.name} became non-finite" if not math.isfinite(v) else
