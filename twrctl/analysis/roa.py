@@ -18,6 +18,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..io.fields import StrictModel
 from ..io.scenario import Scenario, resolved_dict
 from ..sim.result import VERDICT_CODES, Verdict
 from .cache import cell_key, code_version, share
@@ -245,3 +246,85 @@ def grid_cells_ok(pitches, rates, max_cells: int = MAX_CELLS, force: bool = Fals
     if not all(math.isfinite(float(v)) for v in list(pitches) + list(rates)):
         return "grid values must be finite"
     return None
+
+
+class RoaRecipe(StrictModel):
+    """A region-of-attraction run as a file: what ``twrctl roa`` takes on its command line
+    (scenario paths relative to the recipe's folder, ``output`` to the working folder)."""
+
+    name: str
+    description: str = ""
+    scenario: str
+    compare: str | None = None
+    set: list[str] = []
+    pitch: str  # LO:HI:STEP or LO:HI:Nn, deg
+    rate: str  # deg/s
+    output: str  # the .h5 map; its picture is the .png beside it
+
+
+def load_recipe(path: str | Path) -> RoaRecipe:
+    """Read and check a recipe file (one line naming the file and field when it is wrong)."""
+    from pydantic import ValidationError
+
+    from ..io.scenario import ScenarioError, explain, read_raw
+
+    raw = read_raw(path, what="region-of-attraction recipe")
+    try:
+        return RoaRecipe.model_validate(raw)
+    except ValidationError as exc:
+        loc, msg = explain(exc)
+        raise ScenarioError(msg, source=str(path), field=loc) from None
+
+
+def command_line(scenario: str, compare: str | None, sets, pitch: str, rate: str,
+                 output: str) -> str:
+    """The ``twrctl roa`` command that computes a map (stored in its ``command``)."""
+    import shlex
+
+    cmd = ["twrctl", "roa", scenario] + (["--compare", compare] if compare else [])
+    cmd += [x for s in (sets or []) for x in ("--set", s)]
+    return shlex.join(cmd + ["--pitch", pitch, "--rate", rate, "-o", output])
+
+
+def save_maps(out: Path, png: Path, maps: list[RoaMap], command: str,
+              compare_name: str = "") -> None:
+    """The HDF5 map and its picture (two maps of one name: the second says which file)."""
+    if len(maps) == 2 and maps[0].name == maps[1].name:
+        maps[1].name += f" ({compare_name})"
+    write_roa(out, maps, command=command)
+    plot_roa(png, maps)
+
+
+def run_recipe(path: str | Path, executor, cache, out: Path, *, root: Path | None = None,
+               progress: Callable[[int, int], None] | None = None) -> list[RoaMap]:
+    """Compute a recipe's maps and write them to ``out`` (.h5) and its .png; paths in the
+    stored command are relative to ``root`` (the repository) when given."""
+    from ..io.ranges import parse_range
+    from ..io.scenario import ScenarioError, load
+
+    path = Path(path)
+    rec = load_recipe(path)
+    shown = (lambda p: p.relative_to(root).as_posix()) if root else (lambda p: str(p))
+    files = [path.parent / rec.scenario] + ([path.parent / rec.compare] if rec.compare
+                                            else [])
+    scs = [(shown(f), load(f, rec.set)) for f in files]
+    try:
+        pitches = parse_range(rec.pitch, "pitch").values()
+        rates = parse_range(rec.rate, "rate").values()
+    except ValueError as exc:
+        raise ScenarioError(str(exc), source=str(path)) from None
+    why = grid_cells_ok(np.array(pitches), np.array(rates))
+    if why:
+        raise ScenarioError(why, source=str(path), field="pitch, rate")
+    n = len(pitches) * len(rates)
+    maps = []
+    for k, (src, sc) in enumerate(scs):
+        each = None if progress is None else (
+            lambda d, t, k=k: progress(k * n + d, len(scs) * n))
+        maps.append(roa_map(sc, pitches, rates, executor, cache, source=src, progress=each))
+    command = command_line(scs[0][0], scs[1][0] if rec.compare else None, rec.set,
+                           rec.pitch, rec.rate, rec.output)
+    out = Path(out)
+    save_maps(out, out.with_suffix(".png"), maps, command,
+              Path(files[-1]).stem if rec.compare else "")
+    return maps

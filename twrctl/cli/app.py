@@ -39,6 +39,7 @@ COMMANDS = {
     "study": "study_cmd",
     "roa": "study_cmd",
     "deploy": "deploy_cmd",
+    "reproduce": "reproduce_cmd",
 }
 
 

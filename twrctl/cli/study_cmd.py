@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import shlex
 from pathlib import Path
 from typing import List, Optional
 
@@ -235,7 +234,7 @@ def roa(
     """Region of attraction: the verdict over a grid of initial pitch and pitch rate."""
     import numpy as np
 
-    from ..analysis.roa import grid_cells_ok, plot_roa, roa_map, write_roa
+    from ..analysis.roa import command_line, grid_cells_ok, roa_map, save_maps
 
     from ..io.limits import check_jobs
 
@@ -273,13 +272,9 @@ def roa(
                 maps.append(roa_map(sc, pitches, rates, ex, cache, source=str(path),
                                     progress=lambda d, t: prog.update(task, completed=d,
                                                                       total=t)))
-    if len(maps) == 2 and maps[0].name == maps[1].name:
-        maps[1].name += f" ({compare.stem})"
-    cmd = ["twrctl", "roa", str(scenario)] + (["--compare", str(compare)] if compare else [])
-    cmd += [x for s in (sets or []) for x in ("--set", s)]
-    cmd += ["--pitch", pitch, "--rate", rate, "-o", str(out)]
-    write_roa(out, maps, command=shlex.join(cmd))
-    plot_roa(png, maps)
+    save_maps(out, png, maps, command_line(str(scenario), compare and str(compare), sets,
+                                           pitch, rate, str(out)),
+              compare.stem if compare else "")
     for m in maps:
         if m.failed:
             warn(f"{m.failed} cells of {m.name} could not be computed (shown as 'error'): "
