@@ -137,7 +137,7 @@ def reproduce_cmd(
                             prepare=lambda problems: announce_compile(*problems),
                             command=command)
         if not check:
-            line(f"reproduced {len(run.items)} items in {duration(run.wall_s)} into "
+            line(f"reproduced {len(run.items)} item(s) in {duration(run.wall_s)} into "
                  f"{out_dir}: " + ", ".join(f"{r.item} {duration(r.seconds)}"
                                             for r in run.items))
             return

@@ -171,7 +171,8 @@ def study_cells(path: Path, table: str) -> list[Cell]:
     out: list[Cell] = []
     for flat, idx in enumerate(np.ndindex(*[len(x) for x in labels])):
         labs = [labels[a][i] for a, i in enumerate(idx)]
-        row = ", ".join(lab for a, lab in enumerate(labs) if a != col) or "-"
+        row = ", ".join(f"{lab} {units[a]}".strip() for a, lab in enumerate(labs)
+                        if a != col) or "-"
         column = "" if col is None else f"{labs[col]} {units[col]}".strip()
         rec = records[flat] or {}
         val = rec.get("value_range") or (None if math.isnan(values[flat]) else

@@ -164,7 +164,7 @@ def page(manifest: Manifest, rows: list[Stamp], versions: dict[str, str]) -> str
         cmd = f"`{s.command}`" if s.command else "not recorded"
         secs = "" if s.seconds is None else f"{s.seconds:.0f} s"
         lines.append(f"| {s.item} | {outs} | {cmd} | {version} | {secs} |")
-    lines += ["", f"Libraries of the last run: {libs}" + (
+    lines += ["", f"Libraries of the run that wrote this page: {libs}" + (
         f" (not the pinned versions of {CONSTRAINTS} for: {', '.join(off)})" if off else
         (f" (as pinned in {CONSTRAINTS})" if pins else "") + "."), ""]
     blob = {"items": {s.item: {"command": s.command, "version": s.version,
