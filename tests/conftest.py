@@ -13,3 +13,14 @@ SCENARIOS = ROOT / "scenarios"
 @pytest.fixture
 def scenarios_dir() -> Path:
     return SCENARIOS
+
+
+def pytest_terminal_summary(terminalreporter):
+    """Show which committed cells the rotating reproduce sample recomputed
+    (tests/test_reproduce_sample.py; the property travels from an xdist worker)."""
+    for rep in terminalreporter.stats.get("passed", []) + terminalreporter.stats.get(
+            "failed", []):
+        for name, text in getattr(rep, "user_properties", []):
+            if name == "reproduce_sample" and rep.when == "call":
+                terminalreporter.write_sep("-", "reproduce sample")
+                terminalreporter.write_line(text)

@@ -275,3 +275,27 @@ def test_roa_compare_reads_every_map_cell(repo):
         "pitch 0 deg", "pitch 10 deg", "pitch 20 deg"}
     with h5py.File(repo / "results" / "tiny" / "map.h5") as f:
         assert np.asarray(f["maps/0/verdict"]).shape == (1, 3)
+
+
+def test_the_ci_sample_catches_a_wrong_committed_cell(repo):
+    """The rotating sample (tests/test_reproduce_sample.py) on the small repository: every
+    cell in one chunk; a committed value changed by hand is reported, the true one not."""
+    from twrctl.analysis.reproduce.sample import plan, recompute
+
+    m = load_manifest(repo / "results" / "manifest.yaml")
+    p = plan(m, 1000.0, 0)
+    assert len(p.chunks) == 1 and len(p.chosen) == 2 + 3
+    assert recompute(m, p.chosen)[0] == []
+    h5 = repo / "results" / "tiny" / "tiny.h5"
+    keep = h5.read_bytes()
+    try:
+        with h5py.File(h5, "a") as f:
+            recs = f["record"][()]
+            rec = json.loads(recs[0])
+            rec["value"] += 0.1
+            recs[0] = json.dumps(rec)
+            f["record"][...] = recs
+        diffs, compared = recompute(m, p.chosen)
+    finally:
+        h5.write_bytes(keep)
+    assert [d.what for d in diffs] == ["value"] and compared >= 5 * 1

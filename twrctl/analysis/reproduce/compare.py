@@ -144,49 +144,75 @@ def _text(v) -> str:
     return v.decode() if isinstance(v, bytes) else str(v)
 
 
-def study_cells(path: Path, table: str) -> list[Cell]:
-    """A study's HDF5 file (:mod:`twrctl.io.study_h5`) as cells: status, value, and for a
-    maximum-angle search the first failing angle and its verdict; for one simulation
-    its verdict. A record with ``value_range: [lo, hi]`` is a range."""
-    import h5py
-    import numpy as np
+@dataclass(frozen=True)
+class StudyLayout:
+    """How a study file's cells are named: its axes, which one is the column, what the
+    values are."""
+
+    labels: list[list[str]]
+    units: list[str]
+    column: int | None
+    kind: str  # max_angle | simulate
+    value_kind: str  # angle | printed:<digits>
+
+    def where(self, labels) -> tuple[str, str]:
+        """(row, column) of the cell with these labels."""
+        row = ", ".join(f"{lab} {self.units[a]}".strip() for a, lab in enumerate(labels)
+                        if a != self.column) or "-"
+        col = "" if self.column is None else \
+            f"{labels[self.column]} {self.units[self.column]}".strip()
+        return row, col
+
+
+def study_layout(f) -> StudyLayout:
+    """The layout of an open study file (:mod:`twrctl.io.study_h5`)."""
     import yaml
 
+    axes = [f["axes"][str(i)] for i in range(len(f["axes"]))]
+    names = [_text(a.attrs["name"]) for a in axes]
+    spec = yaml.safe_load(_text(f.attrs["study"]))
+    table = spec.get("table") or {}
+    col_name = table.get("columns") or (names[-1] if len(names) > 1 else None)
+    value_units = _text(f["value"].attrs.get("units", ""))
+    return StudyLayout([[_text(x) for x in a["labels"][()]] for a in axes],
+                       [_text(a.attrs["units"]) for a in axes],
+                       names.index(col_name) if col_name in names else None,
+                       (spec.get("compute") or {}).get("kind", "max_angle"),
+                       "angle" if value_units == "deg" else
+                       f"printed:{int(table.get('digits', 1))}")
+
+
+def record_cells(layout: StudyLayout, table: str, labels, rec: dict) -> list[Cell]:
+    """One study cell's record as the compared cells: status, value (a record with
+    ``value_range: [lo, hi]`` is a range), and for a maximum-angle search the first
+    failing angle and its verdict; for one simulation its verdict."""
+    row, column = layout.where(labels)
+    val = rec.get("value_range") or (rec.get("value") if rec.get("status") == "ok" else None)
+    cells = [("status", rec.get("status"), "exact"), ("value", parse_value(val),
+                                                      layout.value_kind)]
+    if layout.kind == "max_angle":
+        first = rec.get("first_unstable_deg")
+        how = next((o for a, o in rec.get("trials", []) if first is not None
+                    and abs(a - first) < 1e-9), None)
+        cells += [("first failing angle", parse_value(first), "angle"),
+                  ("verdict at the first failing angle", how, "exact")]
+    else:
+        cells.append(("verdict", rec.get("verdict"), "exact"))
+    return [Cell(table, row, column, what, v, k) for what, v, k in cells]
+
+
+def study_cells(path: Path, table: str) -> list[Cell]:
+    """A study's HDF5 file as cells (:func:`record_cells` of each cell's record)."""
+    import h5py
+    import numpy as np
+
     with h5py.File(path, "r") as f:
-        axes = [f["axes"][str(i)] for i in range(len(f["axes"]))]
-        names = [_text(a.attrs["name"]) for a in axes]
-        units = [_text(a.attrs["units"]) for a in axes]
-        labels = [[_text(x) for x in a["labels"][()]] for a in axes]
-        status = [_text(x) for x in np.asarray(f["status"][()]).ravel()]
-        records = [json.loads(_text(x)) for x in np.asarray(f["record"][()]).ravel()]
-        values = np.asarray(f["value"][()], float).ravel()
-        spec = yaml.safe_load(_text(f.attrs["study"]))
-        value_units = _text(f["value"].attrs.get("units", ""))
-    kind = (spec.get("compute") or {}).get("kind", "max_angle")
-    digits = int((spec.get("table") or {}).get("digits", 1))
-    col_name = (spec.get("table") or {}).get("columns") or (names[-1] if len(names) > 1
-                                                            else None)
-    col = names.index(col_name) if col_name in names else None
-    vkind = "angle" if value_units == "deg" else f"printed:{digits}"
+        layout = study_layout(f)
+        records = [json.loads(_text(x)) or {} for x in np.asarray(f["record"][()]).ravel()]
     out: list[Cell] = []
-    for flat, idx in enumerate(np.ndindex(*[len(x) for x in labels])):
-        labs = [labels[a][i] for a, i in enumerate(idx)]
-        row = ", ".join(f"{lab} {units[a]}".strip() for a, lab in enumerate(labs)
-                        if a != col) or "-"
-        column = "" if col is None else f"{labs[col]} {units[col]}".strip()
-        rec = records[flat] or {}
-        val = rec.get("value_range") or (None if math.isnan(values[flat]) else
-                                         float(values[flat]))
-        cells = [("status", status[flat], "exact"), ("value", parse_value(val), vkind)]
-        if kind == "max_angle":
-            first = rec.get("first_unstable_deg")
-            how = next((o for a, o in rec.get("trials", []) if first is not None
-                        and abs(a - first) < 1e-9), None)
-            cells += [("first failing angle", parse_value(first), "angle"),
-                      ("verdict at the first failing angle", how, "exact")]
-        else:
-            cells.append(("verdict", rec.get("verdict"), "exact"))
-        out += [Cell(table, row, column, what, v, k) for what, v, k in cells]
+    for rec, idx in zip(records, np.ndindex(*[len(x) for x in layout.labels])):
+        labs = [layout.labels[a][i] for a, i in enumerate(idx)]
+        out += record_cells(layout, table, labs, rec)
     return out
 
 
