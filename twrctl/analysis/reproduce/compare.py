@@ -182,12 +182,16 @@ def study_layout(f) -> StudyLayout:
                        f"printed:{int(table.get('digits', 1))}")
 
 
-def record_cells(layout: StudyLayout, table: str, labels, rec: dict) -> list[Cell]:
-    """One study cell's record as the compared cells: status, value (a record with
-    ``value_range: [lo, hi]`` is a range), and for a maximum-angle search the first
-    failing angle and its verdict; for one simulation its verdict."""
+def record_cells(layout: StudyLayout, table: str, labels, rec: dict,
+                 value: float | None = None) -> list[Cell]:
+    """One study cell's record as the compared cells: status, value (``value``: the
+    file's value dataset, else the record's; a record with ``value_range: [lo, hi]``
+    is a range), and for a maximum-angle search the first failing angle and its
+    verdict; for one simulation its verdict."""
     row, column = layout.where(labels)
-    val = rec.get("value_range") or (rec.get("value") if rec.get("status") == "ok" else None)
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        value = rec.get("value") if rec.get("status") == "ok" else None
+    val = rec.get("value_range") or value
     cells = [("status", rec.get("status"), "exact"), ("value", parse_value(val),
                                                       layout.value_kind)]
     if layout.kind == "max_angle":
@@ -209,10 +213,11 @@ def study_cells(path: Path, table: str) -> list[Cell]:
     with h5py.File(path, "r") as f:
         layout = study_layout(f)
         records = [json.loads(_text(x)) or {} for x in np.asarray(f["record"][()]).ravel()]
+        values = np.asarray(f["value"][()], float).ravel()
     out: list[Cell] = []
-    for rec, idx in zip(records, np.ndindex(*[len(x) for x in layout.labels])):
+    for rec, v, idx in zip(records, values, np.ndindex(*[len(x) for x in layout.labels])):
         labs = [layout.labels[a][i] for a, i in enumerate(idx)]
-        out += record_cells(layout, table, labs, rec)
+        out += record_cells(layout, table, labs, rec, float(v))
     return out
 
 
