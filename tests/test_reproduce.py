@@ -290,11 +290,9 @@ def test_the_ci_sample_catches_a_wrong_committed_cell(repo):
     keep = h5.read_bytes()
     try:
         with h5py.File(h5, "a") as f:
-            recs = f["record"][()]
-            rec = json.loads(recs[0])
-            rec["value"] += 0.1
-            recs[0] = json.dumps(rec)
-            f["record"][...] = recs
+            v = f["value"][()]
+            v[0] += 0.1
+            f["value"][...] = v
         diffs, compared = recompute(m, p.chosen)
     finally:
         h5.write_bytes(keep)
