@@ -91,7 +91,7 @@ class Manifest:
         names = [n.strip() for o in only for n in o.split(",") if n.strip()]
         unknown = [n for n in names if n not in self.names()]
         if unknown:
-            raise InputError(f"--only {brief(unknown[0])}: no such item in {self.path} "
+            raise InputError(f"--only {brief(unknown[0])}: no such item in {_shown(self.path)} "
                              f"(items: {', '.join(self.names())})")
         return [i for i in self.items if i.name in names]
 
@@ -104,6 +104,14 @@ class Manifest:
     def committed(self, rel: str) -> Path:
         """Where an output is committed (in the repository)."""
         return self.root / rel
+
+
+def _shown(path: Path) -> str:
+    """``path`` relative to the working folder when it is under it."""
+    try:
+        return Path(path).resolve().relative_to(Path.cwd().resolve()).as_posix()
+    except ValueError:
+        return str(path)
 
 
 def output_path(rel: str, out_dir: Path) -> Path:
