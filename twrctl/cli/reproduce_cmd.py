@@ -13,7 +13,7 @@ import typer
 from .app import UserError, announce_compile, app, guarded, note
 from .options import progress, quiet
 from .out import line
-from .study_cmd import CacheOpt, JobsOpt, NoCacheOpt, _resources
+from .study_cmd import CacheOpt, JobsOpt, resources
 
 
 def duration(seconds: float | None) -> str:
@@ -128,7 +128,7 @@ def reproduce_cmd(
     with _folder(cache_dir, no_cache, "twrctl-cache-") as cache_at, \
             _folder(output, check, "twrctl-reproduce-") as out_dir:
         out_dir = out_dir or manifest.root / "results"
-        with _resources("local", jobs, None, None, cache_at, False) as (ex, cache), \
+        with resources("local", jobs, None, None, cache_at, False) as (ex, cache), \
                 progress("reproduce", quiet(), "{task.completed}/{task.total} cells") as bar:
             lines = _Lines(bar, quiet())
             run = reproduce(manifest, items, out_dir, executor=ex, cache=cache,

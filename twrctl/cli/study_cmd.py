@@ -45,7 +45,7 @@ def check_cache(cache_dir, no_cache: bool) -> None:
 
 
 @contextlib.contextmanager
-def _resources(executor, jobs, scheduler, scheduler_file, cache_dir, no_cache):
+def resources(executor, jobs, scheduler, scheduler_file, cache_dir, no_cache):
     from ..analysis.cache import open_cache
     from ..analysis.executors import ExecutorError, make_executor
     from ..io.limits import check_jobs
@@ -143,7 +143,7 @@ def study(
         warn(f"{len(bad)} of {n} cells do not validate and will be recorded as errors; "
              f"first: {bad[0].labels}: {bad[0].error}")
     if dry_run:
-        with _resources("local", 1, None, None, cache_dir, no_cache) as (_, cache):
+        with resources("local", 1, None, None, cache_dir, no_cache) as (_, cache):
             states = cell_states(st, cache)
         if as_json:
             emit("study --dry-run", {
@@ -155,7 +155,7 @@ def study(
         for c, state in zip(st.cells, states):
             console.print(escape(f"  {', '.join(c.labels)}: {state}"), highlight=False)
         return
-    with _resources(executor, jobs, scheduler, scheduler_file, cache_dir, no_cache) as (ex, cache):
+    with resources(executor, jobs, scheduler, scheduler_file, cache_dir, no_cache) as (ex, cache):
         if executor == "local":  # compiled here, the pool's workers fork with the kernels
             from ..sim.warmup import problems_of
             hit = cache.get_many(c.key for c in st.cells if c.key)
@@ -265,7 +265,7 @@ def roa(
     else:
         announce_compile()
     maps = []
-    with _resources(executor, jobs, scheduler, scheduler_file, cache_dir, no_cache) as (ex, cache):
+    with resources(executor, jobs, scheduler, scheduler_file, cache_dir, no_cache) as (ex, cache):
         for path, sc in scs:
             with _progress(f"roa {path.stem}", quiet(as_json)) as prog:
                 task = prog.add_task("cells", total=len(pitches) * len(rates))
