@@ -4,6 +4,8 @@ description: >
   or at 12 V (the motor's rated voltage), hard (eq. 5.10) and soft (eq. 6.7-6.18) input
   constraints, Models A, B and AB.
 base: bases/twr-ev3.yaml
+set:
+  controller.on_solver_failure: stop  # compared with the thesis's MATLAB
 output: results/tables/table-6-1
 compute:
   kind: max_angle

@@ -11,6 +11,7 @@ description: >
   results/studies/table-6-3-mass-0.64` to see that table.
 base: bases/twr-ev3.yaml
 set:
+  controller.on_solver_failure: stop  # compared with the thesis's MATLAB
   saturation.vmax: null          # each motor's own nominal voltage
   plant.params.M: 0.594          # kg: 0.64 + 2 x 0.057 - 0.160, as the EC 60 script does
 output: results/tables/table-6-3

@@ -5,6 +5,7 @@ description: >
   48 V supply, hard and soft input constraints.
 base: bases/twr-ev3.yaml
 set:
+  controller.on_solver_failure: stop  # compared with the thesis's MATLAB
   plant.motor: maxon-ec60-48v
   saturation.vmax: null          # the motor's own 48 V
 output: results/tables/table-6-5

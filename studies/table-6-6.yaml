@@ -7,6 +7,8 @@ description: >
   EKF, and 12.6 deg a paragraph later). The LEGO EV3 column of the thesis is hardware and is not
   simulated here. Rows marked "not in the thesis" are twrctl's additions.
 base: bases/twr-ev3.yaml
+set:
+  controller.on_solver_failure: stop  # compared with the thesis's MATLAB
 output: results/tables/table-6-6
 compute:
   kind: max_angle

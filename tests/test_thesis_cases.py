@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from twrctl.analysis.cache import canonical_json, code_version, scenario_part
+from twrctl.analysis.soft_limits import PERTURBATION
 from twrctl.analysis.study import IGNORED, load_study
 from twrctl.analysis.sweep import judge, max_angle
 from twrctl.control.care import care
@@ -79,12 +80,19 @@ def test_thesis_maximum_angle(name):
         ref = sc.reference.twrctl_deg
     prob = problem_from_scenario(sc)
     if prob.is_soft:
-        # near the soft limit a run needs thousands of extended-precision steps (5-30 s):
-        # the boundary here, the whole search in the committed table (source-hash check)
-        assert judge(prob, ref)[1] == "stabilised"
-        if ref < sc.sweep.hi:
-            assert judge(prob, round(ref + sc.sweep.tol, 9))[1] != "stabilised"
-        found = ref
+        # the soft limit under on_solver_failure: stop is where a step's CARE finds no
+        # accepted solution; where rounding decides it, the reference states the range its
+        # probes span (analysis/soft_limits.py). Rounding-independent: from the start and
+        # from starts perturbed by 1e-12 relative, the low end stabilises and 0.1 deg above
+        # the high end does not (the whole search: the committed table, source-hash check)
+        assert prob.on_solver_failure == "stop" and prob.precision == "double"
+        lo, hi = sc.reference.twrctl_range_deg or (ref, ref)
+        for pert in PROBE_PERTURBATIONS:
+            p = replace(prob, x0_perturbation=pert)
+            assert judge(p, lo)[1] == "stabilised", pert
+            if hi < sc.sweep.hi:
+                assert judge(p, round(hi + sc.sweep.tol, 9))[1] != "stabilised", pert
+        found = lo
     else:
         res = max_angle(prob, lo=sc.sweep.lo, hi=sc.sweep.hi, tol=sc.sweep.tol,
                         coarse_step=sc.sweep.coarse_step, jobs=1)
@@ -97,6 +105,8 @@ def test_thesis_maximum_angle(name):
 
 
 FREEZING = [n for n in CASES if "freezing" in n and "soft" not in n]
+#: the rounding probes of a soft limit's premise (analysis/soft_limits.py PROBES)
+PROBE_PERTURBATIONS = (0.0, PERTURBATION, -PERTURBATION)
 
 
 @pytest.mark.parametrize("name", FREEZING)
@@ -122,12 +132,16 @@ def test_fast_gains_equal_scipy_along_the_boundary_trajectories(name):
 
 
 # one reference scenario per engine path: 5-state, 5-state with scipy fallbacks (Model B),
-# 6-state soft constraint in double precision (scipy decides every uncertified step; at
-# its double-precision limit, 14.6 deg, results/soft-limits/); the 4-state tracker is
+# 6-state soft constraint (double precision, on_solver_failure: stop); the 4-state tracker is
 # checked against scipy in test_care.py (each case here costs 20-40 s of scipy path)
 REFERENCE_PATH = {"twr-ev3-freezing-A.yaml": 1e-6, "twr-ev3-freezing-B.yaml": 1e-6,
                   "twr-ev3-freezing-A-soft-8v3.yaml": 1e-3}
-DOUBLE_ONLY = {"twr-ev3-freezing-A-soft-8v3.yaml": 14.6}
+# the soft constraint's reference path is compared this far below the fast path's limit:
+# scipy's Schur solver alone (no Newton rescue from the last accepted solution) stops
+# answering acceptably a few tenths of a degree below it (its QZ reordering fails on the
+# ill-conditioned augmented CARE; where, moves with the LAPACK build: 14.6 deg with
+# 2026-12-21's wheels, where the fast path's limit is 14.8 on every rounding probe)
+SOFT_BELOW_DEG = 1.0
 
 
 @pytest.mark.parametrize("name", sorted(REFERENCE_PATH))
@@ -137,16 +151,18 @@ def test_scipy_reference_path_decides_the_boundary_the_same_way(name):
     time, and at the maximum the reference trajectory follows the fast one (to 1e-6
     relative; the soft constraint's ill-conditioned CARE: 1e-3) into the settling band
     and 0.2 s beyond. (The stretch after that, where the state is already in the band,
-    is covered by the gain check above; a full 10 s scipy run would take a minute.)"""
+    is covered by the gain check above; a full 10 s scipy run would take a minute.) For
+    the soft constraint the trajectories are compared SOFT_BELOW_DEG below the maximum,
+    where both paths answer every step, and above the maximum neither stabilises (the
+    reference path has no solver the fast path lacks)."""
     sc = load(THESIS / name)
     prob = problem_from_scenario(sc)
     ref = sc.reference.twrctl_deg or sc.reference.max_angle_deg
-    if name in DOUBLE_ONLY:  # beyond it only the extended-precision path decides
-        prob, ref = replace(prob, precision="double"), DOUBLE_ONLY[name]
-    fast = simulate(prob.with_pitch(ref))
+    at = round(ref - SOFT_BELOW_DEG, 9) if prob.is_soft else ref
+    fast = simulate(prob.with_pitch(at))
     assert fast.verdict.outcome == "stabilised"
     cut = min(prob.duration, fast.verdict.time + 0.2)
-    slow = simulate(replace(prob.with_pitch(ref), solver="scipy", duration=cut))
+    slow = simulate(replace(prob.with_pitch(at), solver="scipy", duration=cut))
     assert _deviation(slow.x, fast.x, len(slow.t)) < REFERENCE_PATH[name]
     last = slow.x[-int(0.2 / prob.dt):]
     assert np.all(np.abs(last[:, 2]) < np.radians(prob.criterion.pitch_tol_deg))
@@ -154,6 +170,10 @@ def test_scipy_reference_path_decides_the_boundary_the_same_way(name):
     if ref < 90:
         above_fast = simulate(prob.with_pitch(ref + 0.1))
         above_slow = simulate(replace(prob.with_pitch(ref + 0.1), solver="scipy"))
+        if prob.is_soft:
+            assert "stabilised" != above_fast.verdict.outcome
+            assert "stabilised" != above_slow.verdict.outcome
+            return
         assert above_fast.verdict.outcome == above_slow.verdict.outcome != "stabilised"
         t_fast, t_slow = above_fast.verdict.time, above_slow.verdict.time
         if abs(t_fast - t_slow) > 2e-3:

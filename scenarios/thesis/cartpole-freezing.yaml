@@ -6,6 +6,7 @@ plant:
 model: SDC
 controller:
   kind: freezing
+  on_solver_failure: stop  # the thesis's MATLAB ends where lqr fails
   Q: [1, 1, 100, 1]
   R: [0.01]
 saturation:

@@ -7,6 +7,7 @@ plant:
 model: SDC
 controller:
   kind: iteration
+  on_solver_failure: stop  # the thesis's MATLAB ends where lqr fails
   Q:
   - 1
   - 1

@@ -9,6 +9,7 @@ plant:
 model: SDC
 controller:
   kind: lqr
+  on_solver_failure: stop  # the thesis's MATLAB ends where lqr fails
   Q: [1, 1, 100, 1]
   R: [0.01]
   gain_input_matrix: sdc

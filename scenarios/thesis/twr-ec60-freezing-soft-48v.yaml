@@ -7,6 +7,7 @@ plant:
 model: A
 controller:
   kind: freezing
+  on_solver_failure: stop  # the thesis's MATLAB ends where lqr fails
   Q:
   - 20
   - 1

@@ -7,6 +7,7 @@ plant:
 model: A               # A | B | C | AB for the twr
 controller:
   kind: freezing       # lqr | freezing
+  on_solver_failure: stop  # the thesis's MATLAB ends where lqr fails
   Q: [20, 1, 1, 1, 5]  # diagonal, or a full matrix
   R: [10, 10]
 saturation:

@@ -1,20 +1,25 @@
-"""The soft constraint's limits as the dynamics set them, cell by cell (issue 17).
+"""The soft constraint's limits, rounding-honest, under both solver-failure policies
+(issue 24).
 
-For every soft-constraint cell of the thesis's tables (studies/table-6-*.yaml) this
-puts side by side: the thesis's value, twrctl's maximum angle with the default
-engine (extended precision where double cannot decide a step), the same search in
-double precision only (``controller.precision: double``, what twrctl reported
-before), and the independent implementation's figures quoted in the issue; and it
-says what decides each limit, from the first failing angle's verdict: the robot
-not returning (``not settled``: it falls, the pitch is clamped at 90 deg), a state
-leaving its bound (``diverged``; x6 has its own ``criterion.x6_bound``, off by
-default), or a step no precision certifies (``controller failure``).
+For every soft-constraint cell of the thesis's tables (studies/table-6-*.yaml), in
+double precision:
 
-    python -m twrctl.analysis.soft_limits            # -> results/soft-limits/soft-limits.{md,csv}
+* the thesis's value;
+* the ``stop`` limit (``controller.on_solver_failure: stop``, the thesis's convention: a
+  step whose CARE no solver answers acceptably ends the run), measured from the
+  unperturbed start with 1 and 2 BLAS threads and from starts perturbed by
+  :data:`PERTURBATION` relative (both signs): where all agree the cell is a number, else
+  the range they span (:class:`Limit`), since then rounding, not the robot, decides it.
+  The unperturbed 1-thread limit is a full search (the first failure from below); each
+  other probe walks the 0.1 deg grid from it (up while its runs stabilise, down until one
+  does), which finds the same boundary for a fraction of the runs;
+* the ``hold`` limit (the last accepted gain kept: the robot's states decide), and what
+  ends its first failing run (its verdict and reason, and how long the gain was held).
 
-The default-engine limits come from the tables' own study cells (cached, so after
-``twrctl study studies/table-6-*.yaml`` this only computes the double-precision
-searches and one run per cell at its first failing angle).
+    python -m twrctl.analysis.soft_limits -o results/soft-limits   # -> soft-limits.{md,csv}
+
+:func:`compute` and :func:`write` (or :func:`soft_limits`, both) are the library entry
+points (``twrctl reproduce`` calls them). Cells with the same physics are computed once.
 """
 from __future__ import annotations
 
@@ -23,197 +28,304 @@ import csv
 import io
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 from ..io.atomic import write_text
 from ..io.scenario import validate
-from ..sim.engine import simulate
-from ..sim.result import Verdict
-from ..sim.setup import problem_from_scenario
-from .cache import code_version, open_cache
-from .executors import make_executor
-from .study import load_study, run_study
+from .cache import canonical_json, code_version, scenario_part
 
 STUDIES = ("studies/table-6-1.yaml", "studies/table-6-3.yaml", "studies/table-6-5.yaml",
            "studies/table-6-6.yaml")
 
-# the independent numpy + scipy implementation (warm-started Newton-Kleinman, written
-# separately), as quoted in issue 17: (table, labels) -> largest angle it stabilised
+#: the relative perturbation of the initial state that probes a limit for rounding
+PERTURBATION = 1e-12
+#: (relative perturbation of x0, BLAS threads) of the ``stop`` limit's probes
+PROBES = ((0.0, 1), (0.0, 2), (PERTURBATION, 1), (-PERTURBATION, 1))
+
+# the independent numpy + scipy implementation, as quoted in issue 24 (double precision,
+# Newton-Kleinman + scipy): (table, labels) -> (stop, hold)
 INDEPENDENT = {
-    ("6.1", "Freezing, soft, Model A", "8.3"): "stable at 16.1",
-    ("6.1", "Freezing, soft, Model A", "12"): "stable at 20.1",
-    ("6.6", "Freezing (Model A)", "soft 8.3 V"): "stable at 16.1",
-    ("6.5", "Freezing, soft"): "stable at 86.6",
-}
-
-DECIDES = {
-    Verdict.NOT_SETTLED: "the robot: it does not return to upright (falls)",
-    Verdict.DIVERGED: "a state past its bound",
-    Verdict.CONTROLLER_FAILURE: "no precision certifies a stabilising CARE solution",
-    Verdict.ESTIMATOR_FAILURE: "the Kalman filter's CARE",
-    Verdict.STABILISED: "non-monotone: stabilised again above",
+    ("6.1", "Freezing, soft, Model A", "8.3"): ("16.0 (16.1-16.2 rounding-decided)", "20.3"),
+    ("6.1", "Freezing, soft, Model A", "12"): ("", "28.3"),
+    ("6.6", "Freezing (Model A)", "soft 8.3 V"): ("16.0 (16.1-16.2 rounding-decided)", "20.3"),
 }
 
 
-def soft_cells(path: str):
-    """(table, labels, cell) of the soft-constraint cells of one study."""
-    st = load_study(path)
-    table = Path(path).stem.removeprefix("table-").replace("-", ".")
-    for c in st.cells:
-        if c.resolved is not None and c.resolved["saturation"]["kind"] == "soft" and \
-                not (c.reference is not None and c.reference.skip):
-            yield st, table, c
+@dataclass(frozen=True)
+class Limit:
+    """A maximum angle measured under rounding probes: the values each probe gave
+    (None: even the lowest angle fails). A number when all agree, else a range."""
+    values: tuple
+
+    @property
+    def known(self) -> list[float]:
+        return [v for v in self.values if v is not None]
+
+    @property
+    def lo(self) -> float | None:
+        return min(self.known) if self.known else None
+
+    @property
+    def hi(self) -> float | None:
+        return max(self.known) if self.known else None
+
+    @property
+    def is_number(self) -> bool:
+        """All probes gave the same grid angle (to well within the 0.1 deg grid)."""
+        return len(self.known) == len(self.values) and self.hi - self.lo < 0.05
+
+    def text(self) -> str:
+        if not self.known:
+            return "-"
+        return f"{self.lo:.1f}" if self.is_number else f"{self.lo:.1f}-{self.hi:.1f}"
+
+    def holds(self, value: float, tol: float = 1e-9) -> bool:
+        """``value`` lies in the range the probes span."""
+        return self.lo is not None and self.lo - tol <= value <= self.hi + tol
 
 
-def _outcome_at(record: dict, angle: float | None) -> str:
-    """The search's verdict at ``angle`` (from its trials)."""
-    for a, outcome in record.get("trials", []):
-        if angle is not None and abs(a - angle) < 1e-9:
-            return outcome
-    return ""
+@dataclass
+class Cell:
+    """One soft cell of a table and what was measured for it."""
+    table: str
+    labels: tuple
+    thesis: float | None
+    resolved: dict
+    stop: Limit | None = None
+    hold: float | None = None
+    hold_first_failing: float | None = None
+    hold_failure: str = ""
+    hold_reason: str = ""
+    hold_held_steps: int | None = None
+    hold_longest_s: float | None = None
+    extra: dict = field(default_factory=dict)
 
 
-def _first_failure(resolved: dict, angle: float | None):
-    """Verdict and solver statistics at the first failing angle (early stop, as a sweep)."""
-    if angle is None:
-        return None
-    p = problem_from_scenario(validate(resolved, source="cell")).with_pitch(angle)
-    return simulate(p, record=False, stop_early=True)
-
-
-def run(studies=STUDIES, out: Path = Path("results/soft-limits"), jobs: int = 2,
-        detail: bool = False, log=print) -> dict:
-    """``detail``: also rerun the first failing angle for its verdict's reason (x6, cond,
-    the extended-precision steps); otherwise the outcomes come from the searches."""
-    t0 = time.perf_counter()
-    cache = open_cache(None)
-    ex = make_executor("local", jobs=jobs)
-    try:
-        rows = _rows(studies, ex, cache, detail, log)
-    finally:
-        ex.close()
-        cache.close()
-    write_outputs(rows, out, time.perf_counter() - t0)
-    return {"rows": rows}
-
-
-def _rows(studies, ex, cache, detail: bool, log) -> list[dict]:
-    rows = []
+def soft_cells(studies=STUDIES) -> list[Cell]:
+    """The soft-constraint cells of the studies (skipped cells left out)."""
+    from .study import load_study
+    out = []
     for path in studies:
         st = load_study(path)
-        st_d = load_study(path, ["controller.precision=double"])
-        rec = run_study(st, ex, cache).records  # the default engine, from the cache
-        rec_d = run_study(st_d, ex, cache).records  # double precision only
-        by_index = {c.index: (r or {}, rd or {}) for c, r, rd in zip(st.cells, rec, rec_d)}
-        for _, table, c in soft_cells(path):
-            r, dbl = by_index[c.index]
-            fail = _first_failure(c.resolved, r.get("first_unstable_deg")) if detail else None
-            lab = tuple(c.labels)
-            ref = c.reference
-            row = {
-                "table": table, "cell": ", ".join(lab),
-                "thesis_deg": None if ref is None else ref.value,
-                "twrctl_deg": r.get("value"),
-                "double_deg": dbl.get("value"),
-                "independent": INDEPENDENT.get((table, *lab), ""),
-                "first_failing_deg": r.get("first_unstable_deg"),
-                "decided_by": _outcome_at(r, r.get("first_unstable_deg")),
-                "reason": "" if fail is None else fail.verdict.reason,
-                "extended_steps_at_failure": 0 if fail is None else
-                fail.solver_stats.get("care_extended_solves", 0),
-                "peak_x6_at_failure_V": None if fail is None else fail.metrics.get("peak_x6_V"),
-                "double_first_failing_deg": dbl.get("first_unstable_deg"),
-                "double_decided_by": _outcome_at(dbl, dbl.get("first_unstable_deg")),
-            }
-            rows.append(row)
-            log(f"{table} {row['cell']}: thesis {row['thesis_deg']}, twrctl "
-                f"{row['twrctl_deg']}, double {row['double_deg']} -> {row['decided_by']}")
-    return rows
+        table = Path(path).stem.removeprefix("table-").replace("-", ".")
+        for c in st.cells:
+            if c.resolved is None or c.resolved["saturation"]["kind"] != "soft":
+                continue
+            if c.reference is not None and c.reference.skip:
+                continue
+            out.append(Cell(table, tuple(c.labels),
+                            None if c.reference is None else c.reference.value, c.resolved))
+    return out
+
+
+def _physics(resolved: dict) -> str:
+    from .study import IGNORED
+    return canonical_json(scenario_part(resolved, IGNORED["max_angle"]))
+
+
+def probe(resolved: dict, policy: str, perturbation: float, threads: int,
+          start: float | None = None) -> dict:
+    """One maximum-angle search of a cell: ``policy`` (on_solver_failure), the initial
+    state scaled by 1 + ``perturbation``, ``threads`` BLAS threads; from ``start`` (a
+    limit found by a full search) a walk on the grid (:func:`walk`). With ``policy`` hold,
+    the first failing angle is run again for its verdict's reason and held steps."""
+    from dataclasses import replace
+
+    from threadpoolctl import threadpool_limits
+
+    from ..sim.engine import simulate
+    from ..sim.setup import problem_from_scenario
+    from .sweep import max_angle
+    sc = validate(resolved, source="soft cell")
+    p = replace(problem_from_scenario(sc), on_solver_failure=policy, precision="double",
+                x0_perturbation=perturbation)
+    sw = sc.sweep
+    t0 = time.perf_counter()
+    with threadpool_limits(threads):
+        if start is not None:
+            out = {"value": walk(p, start, sw.lo, sw.hi, sw.tol)}
+            out["seconds"] = time.perf_counter() - t0
+            return out
+        res = max_angle(p, lo=sw.lo, hi=sw.hi, tol=sw.tol, coarse_step=sw.coarse_step,
+                        jobs=1)
+        out = {"value": res.max_angle_deg, "first_failing": res.first_unstable_deg,
+               "monotone": res.monotone}
+        if policy == "hold" and res.first_unstable_deg is not None:
+            r = simulate(p.with_pitch(res.first_unstable_deg), record=False, stop_early=True)
+            out.update(verdict=str(r.verdict.outcome), reason=r.verdict.reason,
+                       held_steps=r.metrics.get("held_steps"),
+                       longest_hold_s=r.metrics.get("longest_hold_s"))
+    out["seconds"] = time.perf_counter() - t0
+    return out
+
+
+def walk(p, start: float, lo: float, hi: float, tol: float) -> float | None:
+    """The limit of problem ``p`` near ``start`` on the grid ``lo + k tol``: up from it while
+    the next angle stabilises, or down from it until one does (None: none down to lo)."""
+    from .sweep import STABLE, judge
+
+    def ok(a: float) -> bool:
+        return judge(p, a)[1] == STABLE
+
+    a = start
+    if ok(a):
+        while round(a + tol, 9) <= hi and ok(round(a + tol, 9)):
+            a = round(a + tol, 9)
+        return a
+    while round(a - tol, 9) >= lo:
+        a = round(a - tol, 9)
+        if ok(a):
+            return a
+    return None
+
+
+def compute(studies=STUDIES, jobs: int = 2, log: Callable[[str], None] = print,
+            probes=PROBES, hold: bool = True) -> list[Cell]:
+    """Measure every soft cell (each distinct physics once): the ``stop`` limit under
+    ``probes`` and, with ``hold``, the ``hold`` limit and its first failing run."""
+    from .executors import LocalExecutor
+    cells = soft_cells(studies)
+    unique: dict[str, dict] = {}
+    for c in cells:
+        unique.setdefault(_physics(c.resolved), c.resolved)
+    keys = list(unique)
+    full, walks = probes[0], probes[1:]  # the full search, then walks from its limit
+    results: dict[tuple, dict] = {}
+    t0 = time.perf_counter()
+    ex = LocalExecutor(jobs=jobs)
+    first = ([(k, "hold", 0.0, 1) for k in keys] if hold else []) + \
+        [(k, "stop", *full) for k in keys]  # (the longer searches first)
+    try:
+        _run(ex, first, unique, {}, results, log, t0)
+        second = [(k, "stop", pert, th) for k in keys for pert, th in walks]
+        _run(ex, second, unique, {k: results[(k, "stop", *full)]["value"] for k in keys},
+             results, log, t0)
+    finally:
+        ex.close()
+    for c in cells:
+        k = _physics(c.resolved)
+        c.stop = Limit(tuple(results[(k, "stop", pert, th)]["value"] for pert, th in probes))
+        if hold:
+            h = results[(k, "hold", 0.0, 1)]
+            c.hold, c.hold_first_failing = h["value"], h["first_failing"]
+            c.hold_failure, c.hold_reason = h.get("verdict", ""), h.get("reason", "")
+            c.hold_held_steps, c.hold_longest_s = h.get("held_steps"), h.get("longest_hold_s")
+    return cells
+
+
+def _run(ex, tasks, unique, starts, results, log, t0) -> None:
+    """Run the probe ``tasks`` (key, policy, perturbation, threads) into ``results``."""
+    from .executors import TaskFailure
+    args = [(unique[k], pol, pert, th, starts.get(k) if starts else None)
+            for k, pol, pert, th in tasks]
+    if starts:  # a cell whose full search found no limit has nothing to walk from
+        keep = [i for i, a in enumerate(args) if a[-1] is not None]
+        for i in set(range(len(tasks))) - set(keep):
+            results[tasks[i]] = {"value": None, "seconds": 0.0}
+        tasks, args = [tasks[i] for i in keep], [args[i] for i in keep]
+    for n, (i, res) in enumerate(ex.run(probe, args), 1):
+        if isinstance(res, TaskFailure):
+            raise RuntimeError(f"soft limit of a cell ({tasks[i][1:]}): {res.error}")
+        results[tasks[i]] = res
+        log(f"[{n}/{len(tasks)} {time.perf_counter() - t0:.0f} s] {tasks[i][1:]}: "
+            f"{res['value']} deg ({res['seconds']:.1f} s)")
 
 
 def _f(v) -> str:
     return "-" if v is None else f"{v:.1f}"
 
 
-def _note(r: dict) -> str:
-    what = DECIDES.get(r["decided_by"], r["decided_by"])
-    moved = (None if r["twrctl_deg"] is None or r["double_deg"] is None
-             else r["twrctl_deg"] - r["double_deg"])
-    text = f"decided by {what}"
-    if r["first_failing_deg"] is not None:
-        text += f" at {_f(r['first_failing_deg'])} deg"
-        if r["peak_x6_at_failure_V"] is not None:
-            text += f" (x6 up to {r['peak_x6_at_failure_V']:.2g} V"
-            text += (f", {r['extended_steps_at_failure']} extended-precision steps)"
-                     if r["extended_steps_at_failure"] else ")")
-    if moved is not None and abs(moved) > 1e-9:
-        text += (f"; extended precision moves the limit by {moved:+.1f} deg: in double the "
-                 f"search stops at {_f(r['double_first_failing_deg'])} deg with "
-                 f"'{r['double_decided_by']}' (a step double cannot certify)")
-    elif moved is not None:
-        text += ("; extended precision does not move it: the double-precision search fails "
-                 f"first at the same angle, with '{r['double_decided_by']}'")
+def rows(cells: list[Cell]) -> list[dict]:
+    """The table's rows (also the CSV's)."""
+    out = []
+    for c in cells:
+        ind = INDEPENDENT.get((c.table, *c.labels), ("", ""))
+        out.append({
+            "table": c.table, "cell": ", ".join(c.labels), "thesis_deg": c.thesis,
+            "stop_deg": c.stop.text() if c.stop else "-",
+            "stop_lo_deg": c.stop.lo if c.stop else None,
+            "stop_hi_deg": c.stop.hi if c.stop else None,
+            "stop_probes_deg": " ".join(_f(v) for v in c.stop.values) if c.stop else "",
+            "hold_deg": c.hold, "hold_first_failing_deg": c.hold_first_failing,
+            "hold_first_failure": c.hold_failure, "hold_reason": c.hold_reason,
+            "hold_held_steps": c.hold_held_steps, "hold_longest_s": c.hold_longest_s,
+            "independent_stop": ind[0], "independent_hold": ind[1]})
+    return out
+
+
+def _ends(r: dict) -> str:
+    if not r["hold_first_failure"]:
+        return "-"
+    text = f"{_f(r['hold_first_failing_deg'])} deg: {r['hold_first_failure']}"
+    if r["hold_held_steps"]:
+        text += (f", gain held {r['hold_held_steps']} steps (longest "
+                 f"{r['hold_longest_s']:.3g} s)")
+    else:
+        text += ", no step held"
     return text
 
 
-def write_outputs(rows: list[dict], out: Path, seconds: float) -> None:
+def write(cells: list[Cell], out: Path, seconds: float | None = None) -> list[Path]:
+    """``soft-limits.md`` and ``soft-limits.csv`` in ``out``; returns their paths."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    moved = [r["twrctl_deg"] - r["double_deg"] for r in rows
-             if r["twrctl_deg"] is not None and r["double_deg"] is not None]
-    decided = sorted({r["decided_by"] for r in rows})
-    summary = (f"Extended precision moves {sum(abs(d) > 1e-9 for d in moved)} of {len(moved)} "
-               f"limits, by {min(moved):+.1f} to {max(moved):+.1f} deg; the first failing "
-               f"angles end in: {', '.join(decided)}." if moved else "")
+    rs = rows(cells)
+    n_range = sum(1 for c in cells if c.stop and not c.stop.is_number)
+    probes = ", ".join(f"x0 x (1 {'+' if p >= 0 else '-'} {abs(p):g}), {t} BLAS thread"
+                       f"{'s' if t > 1 else ''}" if p else f"unperturbed, {t} BLAS thread"
+                       f"{'s' if t > 1 else ''}" for p, t in PROBES)
     lines = [
-        "# The soft constraint's limits and what decides them",
+        "# The soft constraint's limits, under both solver-failure policies",
         "",
-        "Regenerate with: `python -m twrctl.analysis.soft_limits` (after `twrctl study "
-        "studies/table-6-*.yaml`, whose cached cells it reuses).",
+        "Regenerate with: `python -m twrctl.analysis.soft_limits -o results/soft-limits`.",
         "",
-        f"twrctl {code_version()}; {len(rows)} soft-constraint cells; {seconds:.0f} s.",
+        f"twrctl {code_version()}; {len(cells)} soft-constraint cells"
+        + (f"; {seconds:.0f} s" if seconds is not None else "") + ". Double precision "
+        "(`controller.precision: double`, the thesis's MATLAB's).",
         "",
-        summary,
+        "Columns: the thesis's maximum initial pitch [deg]; twrctl's with "
+        "`controller.on_solver_failure: stop` (a step whose CARE no solver answers with a "
+        "solution the acceptance rule accepts ends the run, as the thesis's script ends "
+        f"where `lqr` fails), measured by {len(PROBES)} probes ({probes}): one number when "
+        "all agree, else the range they span (then rounding decides the limit, not the "
+        f"robot; {n_range} of {len(cells)} cells); twrctl's with `on_solver_failure: hold` "
+        "(the last accepted gain is kept, the robot's states decide); what ends the first "
+        "failing angle under `hold`; the independent implementation quoted in issue 24.",
         "",
-        "Columns: the thesis's maximum initial pitch [deg]; twrctl's with the default "
-        "engine (a step the double-precision tracker and scipy cannot certify is solved "
-        "and certified in extended precision, `controller.precision: extended`); twrctl "
-        "in double precision only (`controller.precision: double`); the independent "
-        "numpy + scipy implementation quoted in issue 17 (largest angle it stabilised); "
-        "what decides the limit, from the verdict of the first failing angle.",
-        "",
-        "'No precision certifies' means: at that step neither the double-precision tracker, "
-        "scipy's solver, nor the extended-precision solver (fixed-point residual, at least "
-        "256 fractional bits and 150 more than cond(P) needs; Newton correction from the "
-        "closed loop's Lyapunov operator factorised in double) found a solution with a "
-        "Lyapunov certificate. In the case examined (Model A, 8.3 V, 18.0 deg) x6 grows to "
-        "8.8e28 V and cond(P) to 2e62; one mode of the closed loop comes within about 1e-13 "
-        "of the imaginary axis, the Lyapunov operator's cond passes 1e16 and the "
-        "double-precision correction stops contracting. A solver with the Lyapunov solve in extended precision too would "
-        "go further; what then ends the run (the robot falling, or x6 without bound) is not "
-        "measured here. The independent implementation's figures are those quoted in issue 17 "
-        "(it also stabilised the three EC 32 motors beyond twrctl's double-precision limits, "
-        "without figures).",
-        "",
-        "| table | cell | thesis | twrctl | double only | independent | note |",
+        "| table | cell | thesis | stop | hold | first failure under hold | independent "
+        "(stop / hold) |",
         "|---|---|---|---|---|---|---|",
     ]
-    for i, r in enumerate(rows, 1):
-        lines.append(f"| {r['table']} | {r['cell']} | {_f(r['thesis_deg'])} | "
-                     f"{_f(r['twrctl_deg'])} | {_f(r['double_deg'])} | "
-                     f"{r['independent'] or '-'} | {_note(r)} |")
-    if any(r["reason"] for r in rows):
-        lines += ["", "Verdicts at the first failing angle:", ""]
-        for r in rows:
-            lines.append(f"- {r['table']} {r['cell']}, {_f(r['first_failing_deg'])} deg: "
-                         f"{r['decided_by']}: {r['reason']}")
-    write_text(out / "soft-limits.md", "\n".join(lines) + "\n")
+    for r in rs:
+        ind = " / ".join(x or "-" for x in (r["independent_stop"], r["independent_hold"]))
+        lines.append(f"| {r['table']} | {r['cell']} | {_f(r['thesis_deg'])} | {r['stop_deg']} "
+                     f"| {_f(r['hold_deg'])} | {_ends(r)} | {ind if ind != '- / -' else '-'} |")
+    if any(r["hold_reason"] for r in rs):
+        lines += ["", "The first failing run under `hold`, per cell:", ""]
+        for r in rs:
+            if r["hold_reason"]:
+                lines.append(f"- {r['table']} {r['cell']}, {_f(r['hold_first_failing_deg'])} "
+                             f"deg: {r['hold_first_failure']}: {r['hold_reason']}")
+    md, cs = out / "soft-limits.md", out / "soft-limits.csv"
+    write_text(md, "\n".join(lines) + "\n")
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(rows[0]) if rows else ["table"])
+    w = csv.DictWriter(buf, fieldnames=list(rs[0]) if rs else ["table"])
     w.writeheader()
-    for r in rows:
+    for r in rs:
         w.writerow(r)
-    write_text(out / "soft-limits.csv", buf.getvalue())
+    write_text(cs, buf.getvalue())
+    return [md, cs]
+
+
+def soft_limits(out: Path | str = "results/soft-limits", studies=STUDIES, jobs: int = 2,
+                log: Callable[[str], None] = print) -> list[Cell]:
+    """Compute every soft cell and write the page and its CSV into ``out``."""
+    t0 = time.perf_counter()
+    cells = compute(studies, jobs=jobs, log=log)
+    write(cells, Path(out), time.perf_counter() - t0)
+    return cells
 
 
 def main(argv=None) -> int:
@@ -222,10 +334,8 @@ def main(argv=None) -> int:
     ap.add_argument("studies", nargs="*", default=list(STUDIES))
     ap.add_argument("-o", "--out", default="results/soft-limits")
     ap.add_argument("-j", "--jobs", type=int, default=2)
-    ap.add_argument("--detail", action="store_true",
-                    help="rerun each first failing angle for its verdict's reason")
     a = ap.parse_args(argv)
-    run(a.studies, Path(a.out), a.jobs, a.detail)
+    soft_limits(a.out, a.studies, a.jobs)
     return 0
 
 

@@ -107,6 +107,13 @@ class Simulate(Head):
                                                                "the judged window (null: the "
                                                                "run ended before it)")
     steps_run: int = F(DIMENSIONLESS, "integration steps run")
+    held_steps: Optional[int] = F(DIMENSIONLESS, "steps (sampled loop: ticks) that kept the "
+                                                 "last accepted gain (controller."
+                                                 "on_solver_failure: hold)", None)
+    first_held_s: Optional[float] = F("s", "time of the first held step (null: none)", None)
+    longest_hold_steps: Optional[int] = F(DIMENSIONLESS, "longest run of consecutive held "
+                                                         "steps", None)
+    longest_hold_s: Optional[float] = F("s", "its duration", None)
     controller_ticks: Optional[int] = F(DIMENSIONLESS, "sampled controller: periods run",
                                         None)
     iterations: Optional[int] = F(DIMENSIONLESS, "iteration scheme: iterates run", None)

@@ -75,6 +75,10 @@ def simulate_cmd(
     cond = result.solver_stats.get("care_max_cond_P")
     if cond is not None:
         t.add_row("largest cond(P)", f"{cond:.3g}")
+    held = result.metrics.get("held_steps")
+    if held:  # on_solver_failure: hold
+        t.add_row("held gain", f"{held} steps, from t = {result.metrics['first_held_s']:.4g} s "
+                  f"(longest {result.metrics['longest_hold_s']:.4g} s)")
     settle = result.metrics["settling_time_s"]  # the last time outside the settling band
     t.add_row("settling time", f"{settle:.3f} s" if result.verdict.stabilised else
               f"not settled (outside the band at {settle:.3f} s)")

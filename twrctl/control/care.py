@@ -77,6 +77,36 @@ def _from_subspace(U, n):
     return P if np.all(np.isfinite(P)) else None
 
 
+#: The acceptance rule's margin (:func:`accepts`), in units of the rounding of the closed
+#: loop's eigenvalues
+HURWITZ_MARGIN = 10.0
+
+
+def hurwitz_margin(A, G, P) -> tuple[float, float]:
+    """``(abscissa, rounding)`` of the closed loop ``Acl = A - G P`` (eq. 5.6): its largest
+    eigenvalue real part, and the size of the rounding in its computed eigenvalues,
+    ``u ||Acl||_1`` (u the unit roundoff: the backward error of a computed eigenvalue,
+    before any conditioning; NaN/inf when P is not finite)."""
+    with np.errstate(all="ignore"):
+        Acl = np.asarray(A, float) - np.asarray(G, float) @ np.asarray(P, float)
+        if not np.all(np.isfinite(Acl)):
+            return np.inf, np.inf
+        ev = np.linalg.eigvals(Acl)
+    return float(ev.real.max()), float(np.finfo(float).eps * np.abs(Acl).sum(axis=0).max())
+
+
+def accepts(A, G, P) -> bool:
+    """THE ACCEPTANCE RULE of a step's CARE solution (docs/notes/issue-24a.md): P is the
+    stabilising solution when it is finite and the closed loop ``A - G P`` is Hurwitz by a
+    margin of :data:`HURWITZ_MARGIN` roundings of its eigenvalues (:func:`hurwitz_margin`).
+    "max Re(eig) < 0" alone would let the sign of rounding decide: near the soft limit the
+    slowest closed-loop mode sits at |Re| ~ 1e-7 while ``u ||Acl||`` is ~ 1e-5."""
+    if not np.all(np.isfinite(P)):
+        return False
+    abscissa, rounding = hurwitz_margin(A, G, P)
+    return bool(abscissa < -HURWITZ_MARGIN * rounding)
+
+
 def care_eig(A, G, Q):
     """A candidate for the stabilising CARE solution (eq. 5.5) from the eigenvectors of
     the Hamiltonian ``[[A, -G], [-Q, -A']]`` (numpy's ``eig``, no scipy): the n of its
@@ -103,7 +133,10 @@ def _lyapunov(Acl, C):
     ``(I (x) Acl' + Acl' (x) I) vec X = vec C``; None if that operator is singular."""
     n = Acl.shape[0]
     eye = np.eye(n)
-    L = np.kron(eye, Acl.T) + np.kron(Acl.T, eye)
+    At = Acl.T
+    # kron(I, At) + kron(At, I), built by broadcasting (np.kron's generic path is ~20x slower)
+    L = (eye[:, None, :, None] * At[None, :, None, :]
+         + At[:, None, :, None] * eye[None, :, None, :]).reshape(n * n, n * n)
     try:
         X = np.linalg.solve(L, C.reshape(-1, order="F")).reshape((n, n), order="F")
     except np.linalg.LinAlgError:
@@ -118,13 +151,16 @@ NEWTON_MAX_N = 12
 FAST_TOL = 1e-13
 
 
-def newton(A, G, Q, P, tol: float = FAST_TOL, maxit: int = 40):
+def newton(A, G, Q, P, tol: float = FAST_TOL, maxit: int = 40, give_up: bool = False):
     """Exact Newton-Kleinman from P: ``P <- P + D`` with ``Acl'D + D Acl = -Res(P)``,
     ``Acl = A - G P`` (eq. 5.5), until ``max|D| <= tol max|P|``; None when it does
-    not get there in ``maxit`` steps (or a Lyapunov operator is singular)."""
+    not get there in ``maxit`` steps (or a Lyapunov operator is singular). ``give_up``:
+    None as soon as a correction (after the second) is not below half the one before
+    (near a solution they shrink quadratically)."""
     P = np.array(P, dtype=float)
+    last = np.inf
     with np.errstate(all="ignore"):
-        for _ in range(maxit):
+        for it in range(maxit):
             GP = G @ P
             AtP = A.T @ P
             res = AtP + AtP.T - P @ GP + Q
@@ -132,8 +168,12 @@ def newton(A, G, Q, P, tol: float = FAST_TOL, maxit: int = 40):
             if D is None or not np.all(np.isfinite(D)):
                 return None
             P = P + D
-            if np.abs(D).max() <= tol * np.abs(P).max():
+            d = np.abs(D).max()
+            if d <= tol * np.abs(P).max():
                 return P
+            if give_up and it >= 2 and not d < 0.5 * last:
+                return None
+            last = d
     return None
 
 

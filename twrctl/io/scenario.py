@@ -239,9 +239,16 @@ class ControllerSpec(StrictModel):
     Q: Matrix
     R: Matrix
     solver: Literal["fast", "scipy"] = "fast"
-    # a step no double-precision solver certifies is solved and certified in extended
-    # precision (control/care_ext.py); "double": never (the failure ends the run)
-    precision: Literal["extended", "double"] = "extended"
+    # "double": every CARE in double precision (the thesis's MATLAB); "extended": a step
+    # the double-precision solvers cannot accept is solved and certified in extended
+    # precision too (control/care_ext.py; opt-in: slow, and it moves the limit only where
+    # rounding decides it). docs/notes/issue-24a.md
+    precision: Literal["double", "extended"] = "double"
+    # a step whose CARE no solver answers with an accepted solution (care.accepts):
+    # "stop" ends the run as 'controller failure' (the thesis's MATLAB ends where `lqr`
+    # fails); "hold" keeps the last accepted gain and goes on (an embedded SDRE
+    # controller), so the robot's states decide the verdict
+    on_solver_failure: Literal["hold", "stop"] = "hold"
     # cart-pole LQR: the thesis's closed loop uses the state-dependent B(x) in the gain
     gain_input_matrix: Literal["linear", "sdc"] = "linear"
     iteration: IterationSpec | None = None  # options of kind: iteration
@@ -358,6 +365,11 @@ class ReferenceSpec(StrictModel):
     source: str = ""
     # what twrctl gives where it differs from the thesis; ``note`` must say why
     twrctl_deg: float | None = None
+    # where rounding decides twrctl's limit: the range its rounding probes span
+    # (analysis/soft_limits.py; twrctl_deg then is its low end)
+    twrctl_range_deg: tuple[float, float] | None = None
+    # the limit with controller.on_solver_failure: hold (the robot's), where it differs
+    twrctl_hold_deg: float | None = None
     note: str = ""
 
     @model_validator(mode="after")

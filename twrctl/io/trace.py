@@ -16,6 +16,9 @@ Layout (every dataset has ``units`` and ``description`` attributes)::
                                            (dx6/dt, V/s), which differs from the m inputs
     /gains/K                   (N, m, n)   gain used at each sample (u = -K x)
     /gains/cond_P              (N,)        soft constraint: cond(P) of the CARE behind K
+    /gains/held                (N,)        1 where the sample kept the last accepted gain
+                                           (controller.on_solver_failure: hold; the
+                                           counts are in the metrics: held_steps, ...)
     /gains/input, /gains/state (m,), (n,)  labels of K's rows and columns (gains/command
                                            with the soft constraint's single row)
     attrs: twrctl_version, scenario (YAML, all defaults filled in), scenario_json
@@ -127,6 +130,11 @@ def trace_layout(result) -> dict[str, tuple[list[TraceVar], dict[str, tuple[list
                               "cond(P) = lambda_max / lambda_min of the soft constraint's "
                               "CARE solution at each sample (NaN: not resolved in double "
                               "precision)"))
+    if getattr(result, "held", None) is not None:
+        gains.append(TraceVar("held", ("time",), np.asarray(result.held, np.uint8), "1",
+                              "1 where the gain at the sample was the last accepted one, "
+                              "held because no solver's CARE solution was accepted "
+                              "(controller.on_solver_failure: hold)"))
     layout["gains"] = (gains, labels)
     its = getattr(result, "iterates", None)
     if its is not None:

@@ -18,10 +18,10 @@ from ..control import care as care_mod
 from ..models import soft as _soft
 from ..models import kinds, registry
 from . import codes as C
-from .kernel import (Config, Model, Record, Request, Requests, Spec, State, Trackers, kernel,
-                     new_metrics, workspace)
+from .kernel import (HOLD_CTRL, HOLD_K5, HOLD_KALMAN, Config, Model, Record, Request,
+                     Requests, Spec, State, Trackers, kernel, new_metrics, workspace)
 from .problem import Problem
-from .metrics import metrics_dict
+from .metrics import held_metrics, metrics_dict
 from .result import Judgement, SimResult, Verdict, diverged_reason, judge, recorded
 
 
@@ -102,6 +102,61 @@ class _Extended:
                 "care_extended_max_cond_P": self.max_cond}
 
 
+#: on_solver_failure: hold: after a failed solve the gain is held for 1, 2, 4 ... steps
+#: before the next attempt, at most HOLD_RETRY_MAX_S (a failing attempt costs a numpy
+#: candidate, a Newton rescue and a scipy call, 2-6 ms: held steps must not each pay
+#: one; an embedded controller re-solves at most once a period, the EV3's is 10 ms)
+HOLD_RETRY_MAX_S = 0.01
+
+
+class _Holds:
+    """The held CAREs of a run (on_solver_failure: hold): how long to hold each before
+    retrying (doubling while consecutive attempts fail), the attempts made."""
+
+    def __init__(self, dt: float):
+        self.most = max(1, int(round(HOLD_RETRY_MAX_S / dt)))
+        self.span: dict[int, int] = {}  # hold slot -> steps of its current hold
+        self.retry_at: dict[int, int] = {}  # hold slot -> step its hold ends
+        self.attempts = 0
+
+    def hold(self, held: np.ndarray, slot: int, i: int) -> None:
+        """Hold slot's gain from step i (``held``: the kernel's State.held)."""
+        n = self.span.get(slot, 0)
+        n = min(2 * n, self.most) if self.retry_at.get(slot) == i and n else 1
+        self.span[slot] = n
+        self.retry_at[slot] = i + n
+        held[slot] = n
+        self.attempts += 1
+
+
+def _accepted(A, B, R, P) -> bool:
+    """The acceptance rule (:func:`twrctl.control.care.accepts`) for a request's P."""
+    return care_mod.accepts(A, care_mod.gram(B, R), P)
+
+
+#: the driver's rescue (:func:`_rescue`): Newton-Kleinman steps, and the relative size of
+#: the last correction at which it has converged
+RESCUE_IT = 12
+RESCUE_TOL = 1e-12
+
+
+def _rescue(trk, r) -> bool:
+    """Exact Newton-Kleinman from the tracker's last accepted solution, placed when it
+    converges to a P the acceptance rule accepts (:func:`twrctl.control.care.accepts`).
+    For the trackers that do not rescue in compiled code (the soft constraint's CAREs):
+    their certificate needs a Cholesky factor of P, which fails once cond(P) passes 1e16,
+    where the closed loop can still be Hurwitz by a wide margin."""
+    P0 = trk.H[trk.meta[care_mod.M_HEAD]]
+    if not P0.any():
+        return False
+    G = care_mod.gram(r.B, r.R)
+    P = care_mod.newton(r.A, G, r.Q, P0, RESCUE_TOL, RESCUE_IT, give_up=True)
+    if P is None or not care_mod.accepts(r.A, G, P):
+        return False
+    care_mod.place(trk, P)
+    return True
+
+
 def config(p: Problem, *, record: bool = True, stop_early: bool = False) -> Config:
     """The kernel's :class:`~.kernel.Config` of a problem (SI units: angles in rad)."""
     pl = p.plant
@@ -160,11 +215,12 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     n_rec = (n_steps // cfg.rec_every + 1) if record else 0
     rec = Record(t=np.zeros(n_rec), X=np.zeros((n_rec, nx)), Uc=np.zeros((n_rec, mc)),
                  Ua=np.zeros((n_rec, mp)), K=np.zeros((n_rec, mc, nx)),
-                 Xh=np.zeros((n_rec, nv)), Y=np.zeros((n_rec, nv)), C=np.full(n_rec, np.nan))
+                 Xh=np.zeros((n_rec, nv)), Y=np.zeros((n_rec, nv)), C=np.full(n_rec, np.nan),
+                 H=np.zeros(n_rec))
     est = p.estimator
 
     x = np.zeros(nx)
-    x[:len(p.x0)] = p.x0
+    x[:len(p.x0)] = np.asarray(p.x0) * (1.0 + p.x0_perturbation)
     merr = measurement_errors(p)
     v = x[:nv] + merr[0]
     xhat = x[:nv].copy()
@@ -172,7 +228,8 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     if est.kind != "none":
         fbmask[list(est.replace)] = 1
         v[fbmask == 1] = xhat[fbmask == 1]
-    state = State(x=x, cs=np.zeros(2), Klag=np.zeros((mc, nx)), v=v, xhat=xhat, dxh=np.zeros(nv))
+    state = State(x=x, cs=np.zeros(2), Klag=np.zeros((mc, nx)), v=v, xhat=xhat, dxh=np.zeros(nv),
+                  held=np.zeros(3, dtype=np.int64))
     Q = np.ascontiguousarray(p.Q, dtype=float)
     R = np.atleast_2d(p.R)
     has_est = est.kind != "none"  # (a filter's weights are 4x4; the loop's are nv x nv)
@@ -207,6 +264,9 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
              C.ST_NEED_K5: (trks.k5, req.k5, "K5-helper", Verdict.CONTROLLER_FAILURE),
              C.ST_NEED_KALMAN: (trks.kalman, req.kalman, "Kalman-filter",
                                 Verdict.ESTIMATOR_FAILURE)}
+    slots = {C.ST_NEED_CARE: HOLD_CTRL, C.ST_NEED_K5: HOLD_K5, C.ST_NEED_KALMAN: HOLD_KALMAN}
+    hold = p.on_solver_failure == "hold"
+    holds = _Holds(p.dt)
 
     ws = workspace(nx, pl.n_states, mp, mc, Kf_fix, nv, soft_Q=Q if p.is_soft else None,
                    Ra=float(p.soft.Ra))
@@ -233,10 +293,21 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
                 if P is not None:
                     care_mod.offer(t, P)
                     continue
+            if not robust_only and t.meta[care_mod.M_NO_RESCUE] and _rescue(t, r):  # (soft)
+                continue
             try:
                 P = care_mod.care(r.A, r.B, r.Q, r.R)
+                if not _accepted(r.A, r.B, r.R, P):
+                    ab, rnd = care_mod.hurwitz_margin(r.A, care_mod.gram(r.B, r.R), P)
+                    raise care_mod.CareError(
+                        f"its solution is not accepted: the closed loop's largest Re(eig) "
+                        f"{ab:.3g} is not below -{care_mod.HURWITZ_MARGIN:g} x its rounding "
+                        f"{rnd:.2g}")
             except care_mod.CareError as exc:
                 if extended and ext.solve(t, k, i, r.A, r.B, r.Q, r.R):
+                    continue
+                if hold and t.H[t.meta[care_mod.M_HEAD]].any():  # a gain to keep
+                    holds.hold(state.held, slots[status], i)
                     continue
                 extra = f"; x6 = {x[5]:.3g} V" if p.is_soft else ""
                 cond = care_mod.last_cond(t)
@@ -244,7 +315,8 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
                        f"(fixed point, {_bits_for(cond)} bits, "
                        f"with the Newton correction in double) found a certified "
                        f"stabilising solution"
-                       if extended else f"scipy's Schur solver failed ({exc})")
+                       if extended else f"scipy's Schur solver gave no accepted solution "
+                       f"({exc})")
                 verdict = Judgement(failure, i * p.dt,
                                     f"the {what} CARE: the tracker could not certify a "
                                     f"solution and {how}; cond(P) of the last accepted "
@@ -283,10 +355,14 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
                            f"largest cond(P) {ext.max_cond:.2g}")
     if p.is_soft:
         metrics["peak_x6_V"] = float(max(met[0]["peak_x6"], abs(x[5])))
+    metrics.update(held_metrics(met, p.dt))
+    if holds.attempts:
+        stats["care_hold_attempts"] = holds.attempts
     res = SimResult(p, rec.t[:n_done], rec.X[:n_done], rec.Uc[:n_done], rec.Ua[:n_done],
                     rec.K[:n_done], verdict, metrics, stats)
     if p.is_soft:
         res.cond_P = rec.C[:n_done]
+    res.held = rec.H[:n_done].astype(bool)
     if est.kind != "none" or p.sensors:
         res.xhat = rec.Xh[:n_done]
         res.y = rec.Y[:n_done]

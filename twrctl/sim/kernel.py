@@ -203,9 +203,13 @@ class State(NamedTuple):
     v: np.ndarray  # (4,) the physical states as the controller sees them
     xhat: np.ndarray  # (4,) estimator state
     dxh: np.ndarray  # (4,) its last derivative
+    # (3,) int: steps left that keep the last accepted gain of the controller's CARE, the
+    # K5 helper's, the Kalman filter's (HOLD_*; on_solver_failure: hold, set by the driver)
+    held: np.ndarray
 
 
 CS_X1_INT, CS_X1_PREV = range(2)  # State.cs
+HOLD_CTRL, HOLD_K5, HOLD_KALMAN = range(3)  # State.held
 
 
 class Trackers(NamedTuple):
@@ -239,6 +243,7 @@ class Record(NamedTuple):
     Xh: np.ndarray  # (n, 4) estimate
     Y: np.ndarray  # (n, 4) what the controller saw
     C: np.ndarray  # (n,) cond(P) of the soft constraint's CARE solution (NaN elsewhere)
+    H: np.ndarray  # (n,) 1 where the step kept a held gain (on_solver_failure: hold)
 
 
 class Workspace(NamedTuple):
@@ -341,13 +346,14 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
 
 
     @njit(cache=True, error_model="numpy", _nrt=False)
-    def soft_gain(cfg, x3, x4, x6, cd, trks, req, ws):
+    def soft_gain(cfg, x3, x4, x6, cd, trks, req, ws, held):
         """Gain of the soft-constrained 6-state augmented CARE (eq. 6.7-6.18) into
         ``ws.K``; with the thesis's K5 helper, K5 from a second CARE with phi = clamp(x6)
         (A.6.11), into ``ws.K5``.
 
         Returns ST_CONTINUE, or ST_NEED_CARE / ST_NEED_K5 when the main / K5-helper CARE
-        needs the robust solver (its A, B, Q are left in ``req``).
+        needs the robust solver (its A, B, Q are left in ``req``). A CARE whose ``held``
+        count is positive is not solved: its last gain stays (on_solver_failure: hold).
         """
         A, B, Aa, Ba, Qa, Ga, rinv = ws.A, ws.B, ws.Aa, ws.Ba, ws.Qa, ws.Ga, ws.rinv
         plant_sdc(PLANT, x3, x4, cd, cfg.form, cfg.switch, A, B)
@@ -355,6 +361,8 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
         for variant in range(2):
             if variant == 1 and not cfg.k5_thesis:
                 break
+            if held[variant] > 0:  # (HOLD_CTRL, HOLD_K5) the last accepted gain stays
+                continue
             pv = cfg.phi_var if variant == 0 else _soft.PHI_CLAMP
             _soft.augment(A, B, x6, vmax, pv, Aa, Ba)
             ph = _soft.phi(x6 if x6 != 0.0 else _soft.TINY, vmax, pv)
@@ -416,6 +424,7 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
         cp, cd, ce, Kfix, Plin, Q = mod.cp, mod.cd, mod.ce, mod.Kfix, mod.Plin, mod.Q
         Rinv, Wk, Vinv, fbmask, merr = mod.Rinv, mod.Wk, mod.Vinv, mod.fbmask, mod.merr
         x, cs, Klag, v = state.x, state.cs, state.Klag, state.v
+        held = state.held
         xhat, dxh = state.xhat, state.dxh
         trk, trkf = trks.ctrl, trks.kalman
         nx = x.shape[0]
@@ -431,6 +440,7 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
             x6 = x[NP] if SOFT else 0.0
             # (kept inline: a call passing the trackers' arrays costs more than the LQR step)
             st = K_.ST_CONTINUE
+            hold_now = held[HOLD_CTRL] > 0 or held[HOLD_K5] > 0 or held[HOLD_KALMAN] > 0
             if LQR:
                 if i == i0:
                     for a in range(mc):
@@ -439,6 +449,8 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
             elif SDC_B:  # K(x) = R^-1 B(x)' P_lin (A.5.3)
                 plant_sdc(plant, x3g, x4g, cd, form, switch, A, B)
                 gain_c(Rinv, B, Plin, K)
+            elif not SOFT and held[HOLD_CTRL] > 0:
+                pass  # on_solver_failure: hold, the last accepted gain stays in K
             elif not SOFT:  # freezing: CARE for the frozen A(x), B(x) (eq. 6.4)
                 plant_sdc(plant, x3g, x4g, cd, form, switch, A, B)
                 gram_c(B, Rinv, G)
@@ -452,8 +464,9 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                 else:
                     gain_c(Rinv, B, trk.P, K)
             else:
-                st = soft_gain(cfg, x3g, x4g, x6, cd, trks, req, ws)
-                if st == K_.ST_CONTINUE and np.isnan(trk.stat[_care.S_COND]):
+                st = soft_gain(cfg, x3g, x4g, x6, cd, trks, req, ws, held)
+                if st == K_.ST_CONTINUE and held[HOLD_CTRL] == 0 and \
+                        np.isnan(trk.stat[_care.S_COND]):
                     _care.cond_now(trk)  # the true cond(P) of every accepted soft solution
             if HAS_INT and not (SOFT and cfg.k5_thesis):
                 for a in range(mc):
@@ -472,20 +485,30 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                     for r_ in range(NV):
                         for c_ in range(NV):
                             A4t[r_, c_] = Ae[c_, r_] if dual else Ae[r_, c_]
-                    if robust_only and trkf.meta[_care.M_READY] == 0:
+                    if held[HOLD_KALMAN] > 0:
+                        stf = -1  # on_solver_failure: hold, the last filter gain stays
+                    elif robust_only and trkf.meta[_care.M_READY] == 0:
                         stf = _care.NEED_ROBUST
                     else:
                         stf = track4(A4t, Vinv, Wk, trkf, tol, maxit)
-                    if stf != _care.OK:
+                    if stf != _care.OK and stf != -1:
                         _fill_req(req.kalman, A4t, I4, Wk)  # B = C' = I, R = V
                         return i, K_.ST_NEED_KALMAN
-                    Pk = trkf.P
-                    for r_ in range(NV):  # Kf = Pk C' V^-1 (C = I)
-                        for c_ in range(NV):
-                            s = 0.0
-                            for k in range(NV):
-                                s += Pk[r_, k] * Vinv[k, c_]
-                            Kf[r_, c_] = s
+                    if stf == _care.OK:
+                        Pk = trkf.P
+                        for r_ in range(NV):  # Kf = Pk C' V^-1 (C = I)
+                            for c_ in range(NV):
+                                s = 0.0
+                                for k in range(NV):
+                                    s += Pk[r_, k] * Vinv[k, c_]
+                                Kf[r_, c_] = s
+            # ---- the held steps (on_solver_failure: hold), counted once the step's gains
+            # are settled (a request above re-enters this step)
+            if hold_now:
+                for h in range(3):
+                    if held[h] > 0:
+                        held[h] -= 1
+            update_held(metrics, i, hold_now)
             # ---- control law
             if HAS_INT:
                 if thesis_int:
@@ -550,6 +573,7 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                         rec.Xh[r, j] = xhat[j]
                         rec.Y[r, j] = v[j]
                     rec.C[r] = trk.stat[_care.S_COND] if SOFT else np.nan
+                    rec.H[r] = 1.0 if hold_now else 0.0
             update_metrics(metrics, i, x, u, ua, i_win, pitch_tol, rate_tol)
             if stop_early and i >= i_win and (abs(x[PI]) >= pitch_tol or abs(x[RI]) >= rate_tol):
                 return i, K_.ST_UNSETTLED
@@ -606,18 +630,38 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
 #: the run's summary as the loops accumulate it (one record; angles in rad, steps as
 #: floats): peaks of |pitch|, |pitch rate|, |wheel angle or cart position|, |commanded|
 #: and |applied input|, |x6|; the last step outside the settling band (-1: none), the
-#: peaks over the judged window, the last step run, the step a state left its bound
+#: peaks over the judged window, the last step run, the step a state left its bound;
+#: the steps that kept a held gain (on_solver_failure: hold): their count, the first
+#: (-1: none), the longest run of consecutive ones and the current run
 METRICS = np.dtype([("peak_pitch", "f8"), ("peak_rate", "f8"), ("peak_pos", "f8"),
                     ("peak_ucmd", "f8"), ("peak_uapp", "f8"), ("last_unsettled", "f8"),
                     ("win_pitch", "f8"), ("win_rate", "f8"), ("last_step", "f8"),
-                    ("diverged_step", "f8"), ("peak_x6", "f8")], align=True)
+                    ("diverged_step", "f8"), ("peak_x6", "f8"),
+                    ("held_steps", "f8"), ("held_first", "f8"), ("held_longest", "f8"),
+                    ("held_run", "f8")], align=True)
 
 
 def new_metrics() -> np.ndarray:
     """A zeroed :data:`METRICS` record (in an array of one, as compiled code takes it)."""
     met = np.zeros(1, dtype=METRICS)
     met["last_unsettled"] = -1
+    met["held_first"] = -1
     return met
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def update_held(metrics, i, held):
+    """Count step ``i`` as held (it kept the last accepted gain) or not."""
+    m = metrics[0]
+    if held:
+        m.held_steps += 1.0
+        if m.held_first < 0:
+            m.held_first = i
+        m.held_run += 1.0
+        if m.held_run > m.held_longest:
+            m.held_longest = m.held_run
+    else:
+        m.held_run = 0.0
 
 
 @functools.lru_cache(maxsize=None)

@@ -74,6 +74,18 @@ def metrics_dict(met: np.ndarray, dt: float, p: Problem | None = None) -> dict:
     return out
 
 
+def held_metrics(met: np.ndarray, dt: float) -> dict:
+    """The held steps of a run (on_solver_failure: hold: steps that kept the last accepted
+    gain because no solver's answer was accepted): how many, the time of the first (None:
+    none), the longest run of consecutive ones in steps and in seconds."""
+    m = met[0]
+    first = int(m["held_first"])
+    return {"held_steps": int(m["held_steps"]),
+            "first_held_s": first * dt if first >= 0 else None,
+            "longest_hold_steps": int(m["held_longest"]),
+            "longest_hold_s": float(m["held_longest"]) * dt}
+
+
 def metrics_from_trace(p: Problem, t, x, u_cmd, u):
     """Metrics and verdict of a full-rate trajectory computed outside the kernel."""
     crit = p.criterion

@@ -124,7 +124,11 @@ class Problem:
     position0: float = 0.0  # x1(0) when it does not follow the pitch [rad or m]
     criterion: Criterion = field(default_factory=Criterion)
     solver: str = "fast"  # "fast" (tracked Newton) | "scipy" (every step)
-    precision: str = "extended"  # "extended": uncertifiable steps in mpmath | "double"
+    precision: str = "double"  # "double" | "extended": unaccepted steps in fixed point too
+    on_solver_failure: str = "hold"  # "hold": keep the last accepted gain | "stop"
+    # the initial state multiplied by (1 + x0_perturbation): a rounding-level probe of a
+    # limit (analysis/soft_limits.py), 0 for every scenario
+    x0_perturbation: float = 0.0
     estimator: Estimator = field(default_factory=Estimator)
     sensors: tuple = ()  # SensorEffect, ...
     soft: SoftConstraint = field(default_factory=SoftConstraint)

@@ -128,3 +128,5 @@ class SimResult:
     y: np.ndarray | None = None  # the 4 states as the controller saw them
     iterates: np.ndarray | None = None  # iteration scheme: (iteration, sample, state)
     cond_P: np.ndarray | None = None  # soft constraint: cond(P) of its CARE per sample
+    # per sample: the gain was held (on_solver_failure: hold; None: a loop that holds none)
+    held: np.ndarray | None = None

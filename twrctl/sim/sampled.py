@@ -242,6 +242,8 @@ def run_sampled(pl, g, rb, lp, rec, jd, i0):
                     plant_sdc(pl.plant, xm[2], xm[3], g.cd, g.form, g.switch, lp.Abuf, lp.Bbuf)
                     return i, C.ST_NEED_DARE
                 cst[CS_KREADY] = 0.0
+            elif cst[CS_KREADY] == 1.0:  # on_solver_failure: hold, the last gain stays in K
+                cst[CS_KREADY] = 0.0
             else:
                 plant_sdc(pl.plant, xm[2], xm[3], g.cd, g.form, g.switch, A, B)
                 _gram52(B, g.Rinv, G)
@@ -448,30 +450,47 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec,
     rec = Record(int(rec_k), t_rec, X_rec, Uc_rec, Ua_rec, K_rec, Y_rec)
     jd = Judge(int(n_steps), met, int(i_win), pitch_tol, rate_tol, bool(stop_early))
     i, verdict = 0, None
+    held = _HeldTicks()
+    hold = p.on_solver_failure == "hold"
     while True:
         i, status = run_sampled(plant, gains, robot, loop, rec, jd, i)
         if status == C.ST_NEED_CARE:
+            R = np.atleast_2d(p.R)
             try:
-                care_mod.place(trk, care_mod.care(Abuf, Bbuf, Q, np.atleast_2d(p.R)))
+                P = care_mod.care(Abuf, Bbuf, Q, R)
+                if not care_mod.accepts(Abuf, care_mod.gram(Bbuf, R), P):
+                    raise care_mod.CareError("its solution is not accepted (care.accepts)")
             except care_mod.CareError as exc:
+                if hold and K.any():  # the last accepted gain stays for this tick
+                    held.tick(int(cst[CS_NTICK]), i)
+                    cst[CS_KREADY] = 1.0
+                    continue
                 verdict = Judgement(Verdict.CONTROLLER_FAILURE, i * p.dt,
                                     f"CARE has no stabilising solution: {exc}", x.tolist())
                 break
+            held.solved()
+            care_mod.place(trk, P)
             continue
         if status == C.ST_NEED_DARE:
             try:
                 with np.errstate(all="ignore"):
                     Ad, Bd = discrete.zoh(Abuf, Bbuf, impl.period)
                 K[:, :] = discrete.same_rows(discrete.dlqr(Ad, Bd, Q, p.R)[0])
+                held.solved()
             except (discrete.DareError, ValueError) as exc:
-                verdict = Judgement(Verdict.CONTROLLER_FAILURE, i * p.dt,
-                                    f"DARE has no stabilising solution: {exc}", x.tolist())
-                break
+                if hold and K.any():  # K still holds the last tick's gain
+                    held.tick(int(cst[CS_NTICK]), i)
+                else:
+                    verdict = Judgement(Verdict.CONTROLLER_FAILURE, i * p.dt,
+                                        f"DARE has no stabilising solution: {exc}",
+                                        x.tolist())
+                    break
             cst[CS_KREADY] = 1.0
             continue
         break
     metrics = metrics_dict(met, p.dt, p)
     metrics["controller_ticks"] = int(cst[CS_NTICK])
+    metrics.update(held.metrics(p.dt))
     diverged = status == C.ST_DIVERGED
     verdict = verdict or judge(
         status, metrics, crit, time_s=i * p.dt, duration_s=p.duration,
@@ -485,6 +504,37 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec,
                     K_rec[:n_done], verdict, metrics, stats)
     res.y = Y_rec[:n_done]  # SimResult.y: the states as the controller saw them
     return res
+
+
+class _HeldTicks:
+    """The controller ticks that kept the last gain (on_solver_failure: hold): counted by
+    the driver, which sees every failed solve (a tick's gain is solved once). The
+    metrics are the exact loop's (sim/metrics.py held_metrics), in plant steps."""
+
+    def __init__(self):
+        self.count = 0
+        self.first = -1  # plant step of the first held tick
+        self.run = self.longest = 0  # consecutive held ticks, in plant steps
+        self.run_from = -1
+        self.last_tick = -2
+        self.step_of_tick: list[int] = []
+
+    def tick(self, k: int, i: int) -> None:
+        """Tick k (at plant step i) keeps the last gain."""
+        self.count += 1
+        self.first = i if self.first < 0 else self.first
+        if k != self.last_tick + 1:
+            self.run_from = i
+        self.last_tick = k
+        self.longest = max(self.longest, i - self.run_from + 1)
+
+    def solved(self) -> None:
+        self.last_tick = -2
+
+    def metrics(self, dt: float) -> dict:
+        return {"held_steps": self.count,
+                "first_held_s": self.first * dt if self.first >= 0 else None,
+                "longest_hold_steps": self.longest, "longest_hold_s": self.longest * dt}
 
 
 # ------------------------------------------------------------------ from a scenario

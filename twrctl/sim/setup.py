@@ -122,6 +122,7 @@ def problem_from_scenario(sc: Scenario, source: str | None = None) -> Problem:
         position0=position0,
         criterion=Criterion(cr.window, cr.pitch_tol, cr.rate_tol, cr.bound, cr.x6_bound),
         solver=sc.controller.solver, precision=sc.controller.precision,
+        on_solver_failure=sc.controller.on_solver_failure,
         record_every=sc.simulation.record_every,
         estimator=est, sensors=sensors, soft=soft, gain_at_true_state=cv.gain_at_true_state,
         iteration=itopt, design=design, design_period_s=design_T,
