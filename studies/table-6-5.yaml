@@ -36,13 +36,13 @@ reference:
     - {at: {controller: "Freezing, hard"}, value: 90}
     - {at: {controller: "Freezing with EKF, hard"}, value: 90}
     - {at: {controller: "Freezing, soft"}, value: 88.0,
-       note: &soft "soft constraint: twrctl solves and certifies in extended precision
-         (fixed point, control/care_ext.py) every step of the 6-state augmented CARE that
-         double precision cannot decide (cond(P) grows about as x6^2, past 1e30), so this
-         limit is no longer where a double-precision solver gives up (14.6 deg for Model A
-         at 8.3 V); results/soft-limits/soft-limits.md gives, per cell, the double-precision
-         limit, the independent figures and what decides the limit (the verdict at the first
-         failing angle). The thesis's MATLAB solved in double precision (x6 up to 2.3e18,
-         Fig. 6.45), so its soft-constraint numbers are not reproducible to 0.1 deg"}
+       note: &soft "soft constraint, on_solver_failure: stop, double precision (the thesis's
+         MATLAB's): the limit is where a step of the 6-state augmented CARE (cond(P) grows
+         about as x6^2, past 1e20) has no solution the acceptance rule accepts
+         (control/care.py accepts); results/soft-limits/soft-limits.md gives, per cell, this
+         limit measured from perturbed starts and with 1 and 2 BLAS threads (a range where
+         they differ), the limit with on_solver_failure: hold (the robot's: it falls) and
+         what ends its first failing run. The thesis's MATLAB accepted steps past ours, so
+         its soft-constraint numbers are not reproduced to 0.1 deg"}
     - {at: {controller: "Freezing with EKF, soft"}, value: 86.2,
        note: *soft}

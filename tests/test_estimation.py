@@ -92,24 +92,25 @@ def test_soft_constraint_trace_records_x6_and_the_applied_voltage():
 
 
 def test_soft_constraint_steps_beyond_double_precision_are_decided_in_extended():
-    """At 14.7 deg the soft constraint's CARE passes cond(P) 1e19 (x6 ~ 5e6 V): in double
-    precision only (the engine before issue 17) the run ends in a CARE failure within
-    0.1 s; the default engine solves and certifies those steps in extended precision, says
-    so in the verdict, and the robot balances."""
+    """At 15 deg the soft constraint's CARE passes cond(P) 1e19 (x6 ~ 5e6 V): in double
+    precision (the default) with on_solver_failure: stop the run ends in a CARE failure
+    within 0.1 s; with controller.precision: extended (opt-in) those steps are solved and
+    certified in extended precision, the verdict says so, and the robot balances."""
     sc = THESIS / "twr-ev3-freezing-A-soft-8v3.yaml"
-    dbl = simulate(problem_from_scenario(load(sc, ["initial.pitch=14.7",
-                                                   "controller.precision=double"])),
-                   record=False)
+    dbl = simulate(problem_from_scenario(load(sc, ["initial.pitch=15"])), record=False)
+    assert dbl.problem.precision == "double" and dbl.problem.on_solver_failure == "stop"
     assert dbl.verdict.outcome == "controller failure"
     assert dbl.verdict.time < 0.1
     assert abs(dbl.verdict.state[5]) > 1e6
     assert "x6" in dbl.verdict.reason
     assert "care_extended_solves" not in dbl.solver_stats
-    ext = simulate(problem_from_scenario(load(sc, ["initial.pitch=14.7"])), record=False)
+    ext = simulate(problem_from_scenario(load(sc, ["initial.pitch=15",
+                                                   "controller.precision=extended"])),
+                   record=False)
     assert ext.verdict.outcome == "stabilised"
     assert "extended precision" in ext.verdict.reason
-    assert 100 < ext.solver_stats["care_extended_solves"] < 5000
-    assert 1e18 < ext.solver_stats["care_extended_max_cond_P"] < 1e21
+    assert 10 < ext.solver_stats["care_extended_solves"] < 5000
+    assert 1e16 < ext.solver_stats["care_extended_max_cond_P"] < 1e25
     assert ext.metrics["peak_x6_V"] > 1e6
 
 

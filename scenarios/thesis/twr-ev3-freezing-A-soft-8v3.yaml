@@ -30,12 +30,16 @@ simulation:
 reference:
   max_angle_deg: 16.8
   source: thesis Table 6.1
-  twrctl_deg: 17.9
+  twrctl_deg: 14.8
+  twrctl_hold_deg: 20.2
   note: 'The soft-constrained CARE loses stabilisability as |x6| grows past Vmax (the coupling
     phi(x6)/x6 ~ Vmax/|x6|): cond(P) grows about as x6^2 (4e19 at 14.7 deg, 3e31 at 16.0
-    deg). In double precision only (controller.precision: double) every run above 14.6 deg
-    ends in ''controller failure''; twrctl solves and certifies those steps in extended
-    precision, and the limit moves to 17.9 deg: at 18.0 deg x6 reaches 8.8e28 V (cond(P)
-    2e62), where the double-precision Newton correction of the extended solver no longer
-    contracts and no precision the engine offers certifies a solution. The thesis''s MATLAB
-    solved in double precision (x6 up to 2.3e18, Fig. 6.45); see results/soft-limits/.'
+    deg). With on_solver_failure: stop (the thesis''s convention) in double precision (the
+    thesis''s MATLAB''s) the limit is where a step''s CARE has no solution the acceptance
+    rule accepts (control/care.py accepts: the closed loop Hurwitz by 10 roundings of its
+    eigenvalues): 14.8 deg, the same from starts perturbed by 1e-12 relative and with 1 or 2
+    BLAS threads (analysis/soft_limits.py); at 14.9 deg neither the Newton rescue nor scipy
+    gives an accepted solution at 0.0585 s (x6 = 1.4e7 V). With on_solver_failure: hold the
+    robot decides: 20.2 deg (20.3 falls after 2.06 s); the hard constraint gives 20.9.
+    The thesis''s MATLAB (lqr, double precision) went on to 16.8 deg; which solutions its
+    lqr accepted there is not known. See results/soft-limits/.'
