@@ -36,11 +36,13 @@ design:
 reference:
   max_angle_deg: 12.5
   source: thesis Table 6.6 (model uncertainty)
-  twrctl_deg: 12.9
+  twrctl_deg: 12.7
   note: 'The soft constraint (see twr-ev3-freezing-A-soft-8v3.yaml): the CARE of the augmented
-    6-state model grows ill-conditioned as |x6| passes Vmax (cond(P) about as x6^2). twrctl
-    solves and certifies the steps double precision cannot decide in extended precision; the
-    limit is where a step no precision the engine offers certifies ends the run (0.1 deg
-    above it). In double precision only (controller.precision: double) the limit is lower;
-    results/soft-limits/soft-limits.md gives both, beside the thesis''s. The thesis''s MATLAB
-    solved in double precision (x6 up to 2.3e18, Fig. 6.45).'
+    6-state model grows ill-conditioned as |x6| passes Vmax (cond(P) about as x6^2). With
+    on_solver_failure: stop in double precision the limit is where a step has no solution
+    the acceptance rule accepts (control/care.py accepts), 0.1 deg above it: 12.7 deg from the
+    unperturbed start, from starts perturbed by 1e-12 relative and with 1 or 2 BLAS threads
+    alike (analysis/soft_limits.py). twrctl''s EKF here is the 4-state filter told phi(x6),
+    not the thesis''s 5-state filter of A.6.12 (issue 24, part 2). The limit with
+    on_solver_failure: hold and what ends its first failing run are in
+    results/soft-limits/soft-limits.md.'
