@@ -141,11 +141,34 @@ _SCHEMA = ("CREATE TABLE IF NOT EXISTS cells (key TEXT PRIMARY KEY, record TEXT 
            "pid INTEGER, host TEXT, heartbeat REAL NOT NULL)")
 
 
+#: SQLite's primary result codes of a machine that cannot write now, never of a damaged
+#: file: PERM, BUSY, LOCKED, READONLY, IOERR (e.g. ulimit -f), FULL, CANTOPEN
+_NOT_DAMAGE = {3: "permission denied", 5: "", 6: "", 8: "the cache is read-only",
+               10: "an I/O error: a file-size limit (ulimit -f) or a failing device",
+               13: "the disk is full", 14: "the file cannot be opened"}
+
+
 def _is_damage(exc: sqlite3.Error) -> bool:
-    """A database error that means the file is unusable (not a lock held by another run)."""
+    """A database error that means the file is unusable (not a lock held by another run,
+    not a full disk or a size limit: the file is whole, the machine cannot write now)."""
     text = str(exc).lower()
+    code = getattr(exc, "sqlite_errorcode", None)
+    if code is not None and code & 0xFF in _NOT_DAMAGE:
+        return False
     return isinstance(exc, sqlite3.DatabaseError) and not (
         "locked" in text or "busy" in text)
+
+
+def _machine_error(path: Path, exc: sqlite3.Error) -> Exception:
+    """A database error that is not damage, as the error the command reports: a write the
+    machine refused (exit 1, the cache unchanged) or another run's lock (CacheError)."""
+    why = _NOT_DAMAGE.get((getattr(exc, "sqlite_errorcode", None) or 0) & 0xFF)
+    if why:
+        from ..io.atomic import WriteError
+
+        return WriteError(0, f"cache {path}: cannot write: {why} ({clip(exc, 80)}); the "
+                             "cache is unchanged (every cell it held is kept)")
+    return CacheError(f"cache {path}: {exc}")
 
 
 class CellCache:
@@ -197,7 +220,7 @@ class CellCache:
             self._db = self._connect()
         except sqlite3.Error as exc:
             if not _is_damage(exc):
-                raise CacheError(f"cache {self.path}: {exc}") from None
+                raise _machine_error(self.path, exc) from None
             self._move_aside(exc)
             try:
                 self._db = self._connect()
@@ -238,7 +261,7 @@ class CellCache:
             return fn(self._db)
         except sqlite3.Error as exc:
             if not _is_damage(exc):
-                raise CacheError(f"cache {self.path}: {exc}") from None
+                raise _machine_error(self.path, exc) from None
             self._move_aside(exc)
             self._open()
             return fn(self._db)

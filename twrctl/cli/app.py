@@ -22,6 +22,7 @@ from .. import __version__
 from ..io import interrupts
 from ..io.atomic import WRITTEN, written_since
 from ..io.messages import InputError, one_line
+from ..io.targets import command_reads
 from .coercion import defer_coercion
 from .out import console, err_console, line  # noqa: F401 - the commands' consoles
 
@@ -145,7 +146,8 @@ def guarded(fn):
         interrupts.acknowledge()
         interrupts.set_mode("raise")
         try:
-            out = fn(*args, **kwargs)
+            with command_reads():  # no output may replace a file the command reads
+                out = fn(*args, **kwargs)
             interrupts.check()  # interrupted, but a library swallowed it: still say so
             return out
         except InputError as exc:

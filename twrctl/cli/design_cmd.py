@@ -70,6 +70,10 @@ def design_cmd(
     kw = parse_at(at)
     if output is not None and output.suffix.lower() not in (".json", ".mat"):
         raise UserError(f"-o {output}: expected a .json or .mat file")
+    if output is not None:
+        from ..io.targets import check_output
+
+        check_output(output, inputs=[scenario])
     sc = load_scenario(scenario, sets)
     problem = problem_from_scenario(sc, source=str(scenario))
     try:

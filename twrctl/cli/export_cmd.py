@@ -50,6 +50,9 @@ def export(
         raise UserError(f"-o {out}: expected a .mat file")
     if not source.exists():
         raise UserError(f"{source}: file not found")
+    from ..io.targets import check_output
+
+    check_output(out, inputs=[source])
     variables = _variables(source)
     save_mat(out, variables)
     data = {"input": str(source), "output": str(out), "format": "mat",

@@ -83,7 +83,8 @@ def lut(
     from ..io.targets import check_output
 
     suffix = formats.EXTENSIONS[fmt]
-    out = check_output(output or Path("results") / f"{scenario.stem}.lut.{suffix}")
+    out = check_output(output or Path("results") / f"{scenario.stem}.lut.{suffix}",
+                       inputs=[scenario])
     sc = load_scenario(scenario, sets)
     impl = sc.implementation
     g3, g4 = impl.grid.as_tuples() if impl is not None else sc.plant.registered.table_grid

@@ -206,10 +206,12 @@ def controllability_map(
     suffix = kind if spec.n_states == own else f"{kind}-{spec.n_states}state"
     from ..io.targets import check_output, check_outputs
 
-    out = check_output(output or Path("results") / f"{scenario.stem}.{suffix}.h5")
+    inputs = [scenario, overlay]
+    out = check_output(output or Path("results") / f"{scenario.stem}.{suffix}.h5",
+                       inputs=inputs)
     out_png = figure or out.with_suffix(".png")
 
-    check_outputs({"-o": out, "--figure": None if no_figure else out_png})
+    check_outputs({"-o": out, "--figure": None if no_figure else out_png}, inputs)
     with progress("map", quiet(as_json), "{task.percentage:>3.0f} %") as prog:
         task = prog.add_task("map", total=None)
         result = cm.compute_map(spec, axes,

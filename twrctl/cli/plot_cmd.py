@@ -42,7 +42,7 @@ def plot(
     from .options import check_figure
 
     check_figure(output, "-o")
-    out = check_output(output or default_output(files))
+    out = check_output(output or default_output(files), inputs=files)
     kinds = [expect_kind(p, ("trace", "map")) for p in files]
     if "map" in kinds:
         if len(files) > 1:

@@ -32,7 +32,8 @@ def simulate_cmd(
 
     if record_every is not None:
         sets = list(sets or []) + [f"simulation.record_every={record_every}"]
-    out = None if no_trace else check_output(output or Path("results") / f"{scenario.stem}.h5")
+    out = None if no_trace else check_output(
+        output or Path("results") / f"{scenario.stem}.h5", inputs=[scenario])
     sc = load_scenario(scenario, sets)
     check_run(resolved_dict(sc), record=not no_trace, force=force, source=str(scenario))
     problem = problem_from_scenario(sc, source=str(scenario))

@@ -132,7 +132,8 @@ def study(
     st = load_study(study_file, sets or [], force=force)
     if not dry_run:
         check_outputs({(f"-o ({k})" if k != "figure" or figure is None else "--figure"): p
-                       for k, p in output_paths(st, stem, figure).items()})
+                       for k, p in output_paths(st, stem, figure).items()},
+                      inputs=[study_file])
     bad = [c for c in st.cells if c.error and not (c.reference and c.reference.skip)]
     n = len(st.cells)
     dims = " x ".join(str(len(a.labels)) for a in st.axes)
@@ -257,9 +258,10 @@ def roa(
         check_run(resolved_dict(sc), record=False, force=force, source=str(path))
     from ..io.targets import check_output, check_outputs
 
-    out = check_output(output or Path("results") / f"{scenario.stem}.roa.h5")
+    inputs = [scenario, compare]
+    out = check_output(output or Path("results") / f"{scenario.stem}.roa.h5", inputs=inputs)
     png = figure or out.with_suffix(".png")
-    check_outputs({"-o": out, "--figure": png})
+    check_outputs({"-o": out, "--figure": png}, inputs)
     if executor == "local":  # compiled here, the pool's workers fork with the kernels
         from ..sim.setup import problem_from_scenario
         announce_compile(*(problem_from_scenario(sc, source=str(path)) for path, sc in scs))

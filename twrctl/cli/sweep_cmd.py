@@ -62,7 +62,7 @@ def sweep_angle_cmd(
 
     figure = check_figure(alias(figure, plot, "--plot", "--figure"))
     out = output or Path("results") / f"{scenario.stem}.sweep.json"
-    check_outputs({"-o": out, "--figure": figure})
+    check_outputs({"-o": out, "--figure": figure}, inputs=[scenario])
     sc = load_scenario(scenario, sets)
     sw = sc.sweep
     lo, hi, tol, coarse_step = check_sweep(

@@ -13,6 +13,7 @@ exactly what it wrote.
 from __future__ import annotations
 
 import contextlib
+import errno
 import functools
 import os
 import re
@@ -20,10 +21,29 @@ import stat
 from pathlib import Path
 
 from .interrupts import check, deferred, pending
-from .targets import TargetError
+from .targets import TargetError, check_not_read
 
 #: targets completed by this process, in order (see :func:`written_since`)
 WRITTEN: list[Path] = []
+
+#: what the machine said, in words, when an output could not be written
+_CAUSES = {errno.ENOSPC: "no space left on the device (the file system is full)",
+           errno.EFBIG: "the file would pass the file-size limit (ulimit -f)",
+           errno.EDQUOT: "the disk quota is exceeded",
+           errno.EROFS: "the file system is read-only",
+           errno.EIO: "an input/output error of the device"}
+
+
+class WriteError(OSError):
+    """An output that could not be written (a full disk, a file-size limit, an I/O error
+    of the device); no part of it was left behind. ``strerror`` is the message."""
+
+
+def write_failure(exc: OSError, target: Path) -> WriteError:
+    """``exc`` (raised while writing ``target``) as the one line a user reads."""
+    cause = _CAUSES.get(exc.errno, exc.strerror or str(exc))
+    return WriteError(exc.errno, f"{target}: cannot write: {cause}; nothing was written "
+                                 "(a previous file of that name is unchanged)")
 
 
 @functools.cache
@@ -85,13 +105,17 @@ def atomic_path(target: str | Path, suffix: str | None = None):
     if st is not None and not stat.S_ISREG(st.st_mode):
         raise TargetError(f"{target}: is not a regular file (a folder, device, pipe or "
                           "socket); it is never replaced")
+    check_not_read(target)
     target.parent.mkdir(parents=True, exist_ok=True)
     remove_stale(target)
     import tempfile
 
     with deferred():
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.{host_tag()}-{os.getpid()}.",
-                                   suffix=suffix or ".tmp", dir=target.parent)
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.{host_tag()}-{os.getpid()}.",
+                                       suffix=suffix or ".tmp", dir=target.parent)
+        except OSError as exc:
+            raise (write_failure(exc, target) if exc.errno in _CAUSES else exc) from None
         os.close(fd)
         tmp_path = Path(tmp)
         umask = os.umask(0)
@@ -106,9 +130,12 @@ def atomic_path(target: str | Path, suffix: str | None = None):
                 os.fsync(fh.fileno())
             os.replace(tmp_path, target)
             WRITTEN.append(target)
-        except BaseException:
+        except BaseException as exc:
             with contextlib.suppress(FileNotFoundError):
                 tmp_path.unlink()
+            if isinstance(exc, OSError) and not isinstance(exc, WriteError) and (
+                    exc.errno in _CAUSES):
+                raise write_failure(exc, target) from None
             raise
 
 

@@ -46,10 +46,10 @@ def kind_of(h5) -> str | None:
 def h5_kind(path) -> str | None:
     """The kind of the HDF5 file at ``path`` (None: HDF5 but not twrctl's); H5KindError
     when it is not an HDF5 file at all."""
-    import h5py
+    from .h5read import open_h5
 
     try:
-        with h5py.File(path, "r") as h5:
+        with open_h5(path) as h5:
             return kind_of(h5)
     except OSError:
         raise H5KindError(f"{path}: not an HDF5 file") from None

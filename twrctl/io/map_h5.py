@@ -15,8 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_path
-from .h5common import attach
+from .h5common import attach, h5_output
 from .messages import InputError
 
 #: the codes of the ``class`` dataset (why rank is lost), in order 0..4
@@ -76,7 +75,7 @@ def write_map(path, attrs: dict, grid: list[tuple[str, np.ndarray, str, str]],
     import h5py
 
     path = Path(path)
-    with atomic_path(path, suffix=".h5.tmp") as tmp, h5py.File(tmp, "w") as h5:
+    with h5_output(path) as h5:
         h5.attrs.update(attrs)
         g = h5.create_group("grid")
         scales = []
@@ -131,7 +130,9 @@ def read_map(path, fields=tuple(FIELD_UNITS)) -> dict:
 def _read(path, fields) -> dict:
     import h5py
 
-    with h5py.File(path, "r") as h5:
+    from .h5read import open_h5
+
+    with open_h5(path) as h5:
         attrs = {k: h5.attrs[k] for k in h5.attrs}
         names = [n for n in str(h5[_dataset(fields[0])].attrs.get("dims", "")).split(",") if n]
         if not names:  # written before the attribute: the grid in its usual order

@@ -57,9 +57,11 @@ def trace_variables(path: str | Path) -> dict:
     """A twrctl HDF5 trace as MATLAB variables (every signal with its units)."""
     import h5py
 
+    from .h5read import open_h5
+
     out: dict = {}
     units: dict = {}
-    with h5py.File(path, "r") as h5:
+    with open_h5(path) as h5:
         out["time"] = h5["time"][()]
         units["time"] = str(h5["time"].attrs.get("units", "s"))
         for gname in ("states", "measured", "estimated", "inputs", "gains", "iterations"):
@@ -141,7 +143,9 @@ def hdf5_variables(path: str | Path) -> dict:
             out["attrs"] = attrs
         return out
 
-    with h5py.File(path, "r") as h5:
+    from .h5read import open_h5
+
+    with open_h5(path) as h5:
         return walk(h5)
 
 

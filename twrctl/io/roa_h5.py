@@ -36,11 +36,10 @@ def write_roa(path, pitch_deg, rate_deg_s, maps: list[RoaMapData],
     """Write regions of attraction over one grid atomically (see the module's layout)."""
     import h5py
 
-    from .atomic import atomic_path
-    from .h5common import attach, scenario_attrs
+    from .h5common import attach, h5_output, scenario_attrs
 
     path = Path(path)
-    with atomic_path(path, suffix=".h5.tmp") as tmp, h5py.File(tmp, "w") as f:
+    with h5_output(path) as f:
         pitch = f.create_dataset("pitch_deg", data=pitch_deg)
         pitch.attrs.update(units="deg", description="initial body pitch x3(0), columns")
         rate = f.create_dataset("rate_deg_s", data=rate_deg_s)

@@ -55,11 +55,10 @@ def write_study(path, shape: tuple[int, ...], cells: dict[str, CellData],
     import h5py
     import numpy as np
 
-    from .atomic import atomic_path
-    from .h5common import describe, text_dataset
+    from .h5common import describe, h5_output, text_dataset
 
     path = Path(path)
-    with atomic_path(path, suffix=".h5.tmp") as tmp, h5py.File(tmp, "w") as f:
+    with h5_output(path) as f:
         for name, c in cells.items():
             if c.text:
                 d = text_dataset(f, name, c.values, shape)

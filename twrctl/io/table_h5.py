@@ -57,9 +57,9 @@ def h5_parts(data: bytes) -> dict:
     """The parts :func:`h5_bytes` wrote: ``x3_deg``, ``x4_deg_s``, ``gains`` (n3, n4, g),
     ``names``, ``attrs`` (strings as written). OSError / KeyError / ValueError when it is
     not such a file."""
-    import h5py
+    from .h5read import open_h5
 
-    with h5py.File(io.BytesIO(data), "r") as f:
+    with open_h5(io.BytesIO(data), "the table's HDF5") as f:
         attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
         names = json.loads(attrs["gain_names"])
         if not (isinstance(names, list) and names and all(isinstance(n, str) for n in names)):

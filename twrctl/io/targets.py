@@ -9,9 +9,11 @@ writes.
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import stat
 from pathlib import Path
+from typing import Iterable
 
 from .messages import InputError
 
@@ -29,6 +31,10 @@ def _nearest_existing(p: Path) -> Path:
             os.stat(q)
             return q
         except FileNotFoundError:
+            if os.path.islink(q):  # a dangling symlink: mkdir would say "File exists"
+                raise TargetError(f"{q}: a symbolic link to {os.readlink(q)}, which does "
+                                  "not exist; create its target or give another path"
+                                  ) from None
             if q.parent == q:
                 return q
             q = q.parent
@@ -38,7 +44,10 @@ def _nearest_existing(p: Path) -> Path:
 
 def _folder_ok(folder: Path, shown: str, option: str) -> None:
     """``folder`` (maybe missing) can be created and written in."""
-    base = _nearest_existing(folder)
+    try:
+        base = _nearest_existing(folder)
+    except TargetError as exc:
+        raise TargetError(f"{option} {shown}: {exc}") from None
     try:
         st = os.stat(base)
     except OSError as exc:
@@ -50,9 +59,73 @@ def _folder_ok(folder: Path, shown: str, option: str) -> None:
                           "(permission denied or a read-only file system)")
 
 
-def check_output(path: str | Path, option: str = "-o") -> Path:
-    """``path`` as a file this run may create or atomically replace; else
-    :class:`TargetError` naming the option and what is wrong."""
+def file_id(path: str | Path) -> tuple[int, int] | None:
+    """(device, inode) of the file at ``path`` (links followed), None if there is none."""
+    try:
+        st = os.stat(path)
+    except (OSError, ValueError):
+        return None
+    return st.st_dev, st.st_ino
+
+
+def check_not_inputs(outputs: dict[str, Path | None],
+                     inputs: Iterable[str | Path | None]) -> None:
+    """Refuse an output that is the same file as an input: compared by device and
+    inode, so another spelling, a symbolic or a hard link to the input is caught."""
+    ids: dict[tuple[int, int], str | Path] = {}
+    for src in inputs:
+        fid = None if src is None else file_id(src)
+        if fid is not None:
+            ids.setdefault(fid, src)
+    for option, p in outputs.items():
+        fid = None if p is None else file_id(p)
+        if fid in ids:
+            raise TargetError(f"{option} {p}: the same file as the input {ids[fid]}; writing "
+                              "it would destroy the input: give the output another name")
+
+
+class _Reads:
+    """The files a command has read (device, inode -> path), while a command runs."""
+
+    active = 0
+    seen: dict[tuple[int, int], str] = {}
+
+
+@contextlib.contextmanager
+def command_reads():
+    """While a command runs: every input noted by :func:`note_input` is a file no
+    output of the command may replace (:func:`check_not_read`, called by every
+    atomic write). Outside (library use) nothing is noted."""
+    _Reads.active += 1
+    if _Reads.active == 1:
+        _Reads.seen = {}
+    try:
+        yield
+    finally:
+        _Reads.active -= 1
+
+
+def note_input(path: str | Path) -> None:
+    """``path`` was read as an input of the running command (see :func:`command_reads`)."""
+    if _Reads.active:
+        fid = file_id(path)
+        if fid is not None:
+            _Reads.seen.setdefault(fid, os.fspath(path))
+
+
+def check_not_read(target: str | Path, option: str = "output") -> None:
+    """Refuse to replace ``target`` when the running command read it as an input."""
+    if _Reads.active and _Reads.seen:
+        src = _Reads.seen.get(file_id(target))
+        if src is not None:
+            raise TargetError(f"{option} {target}: the same file as the input {src}; writing "
+                              "it would destroy the input: give the output another name")
+
+
+def check_output(path: str | Path, option: str = "-o",
+                 inputs: Iterable[str | Path | None] = ()) -> Path:
+    """``path`` as a file this run may create or atomically replace, and none of
+    ``inputs``; else :class:`TargetError` naming the option and what is wrong."""
     text = os.fspath(path)
     shown = text if len(text) <= 200 else text[:199] + "…"
     if not text.strip():
@@ -78,16 +151,21 @@ def check_output(path: str | Path, option: str = "-o") -> Path:
             raise TargetError(f"{option} {shown}: is not a regular file (a device, pipe or "
                               "socket); it is never replaced: choose a file name")
     _folder_ok(p.parent, shown, option)
+    check_not_inputs({option: p}, inputs)
+    check_not_read(p, option)
     return p
 
 
-def check_outputs(paths: dict[str, Path | None]) -> None:
-    """Several outputs of one command: each checked, and no two the same file."""
+def check_outputs(paths: dict[str, Path | None],
+                  inputs: Iterable[str | Path | None] = ()) -> None:
+    """Several outputs of one command: each checked, none of ``inputs``, and no two
+    the same file."""
     seen: dict[str, str] = {}
+    inputs = list(inputs)
     for option, p in paths.items():
         if p is None:
             continue
-        check_output(p, option)
+        check_output(p, option, inputs)
         key = os.path.abspath(p)
         if key in seen:
             raise TargetError(f"{option} {p}: the same file as {seen[key]}; give each "
@@ -131,4 +209,5 @@ def check_input(path: str | Path, what: str = "file") -> os.stat_result:
     if not stat.S_ISREG(st.st_mode):
         raise TargetError(f"{src}: not a regular file (a device, pipe or socket); expected "
                           f"a {what}")
+    note_input(src)
     return st

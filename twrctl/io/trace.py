@@ -44,8 +44,7 @@ import numpy as np
 
 from .. import __version__
 from ..models import registry
-from .atomic import atomic_path
-from .h5common import attach, describe, scenario_attrs, text_dataset
+from .h5common import attach, describe, h5_output, scenario_attrs, text_dataset
 from .targets import check_input
 
 def state_table(system: str, n: int | None = None):
@@ -185,35 +184,34 @@ def write_trace(path: str | Path, result, scenario: dict | None = None,
     :func:`trace_layout`)."""
     path = Path(path)
     system = result.problem.system
-    with atomic_path(path, suffix=".h5.tmp") as tmp:
-        with h5py.File(tmp, "w") as h5:
-            h5.attrs["twrctl_version"] = __version__
-            h5.attrs["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat()
-            h5.attrs["system"] = system
-            h5.attrs["verdict"] = str(result.verdict.outcome)
-            h5.attrs["verdict_time"] = (np.nan if result.verdict.time is None
-                                        else float(result.verdict.time))
-            h5.attrs["verdict_reason"] = result.verdict.reason
-            h5.attrs["metrics"] = json.dumps(result.metrics)
-            h5.attrs["solver_stats"] = json.dumps(result.solver_stats)
-            if scenario is not None:
-                for k, v in scenario_attrs(scenario).items():
-                    h5.attrs[k] = v
-            h5.attrs["time_units"] = "s"
-            for k, v in (extra or {}).items():
+    with h5_output(path) as h5:
+        h5.attrs["twrctl_version"] = __version__
+        h5.attrs["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat()
+        h5.attrs["system"] = system
+        h5.attrs["verdict"] = str(result.verdict.outcome)
+        h5.attrs["verdict_time"] = (np.nan if result.verdict.time is None
+                                    else float(result.verdict.time))
+        h5.attrs["verdict_reason"] = result.verdict.reason
+        h5.attrs["metrics"] = json.dumps(result.metrics)
+        h5.attrs["solver_stats"] = json.dumps(result.solver_stats)
+        if scenario is not None:
+            for k, v in scenario_attrs(scenario).items():
                 h5.attrs[k] = v
-            time = _dataset(h5, "time", result.t, "s", "simulation time of each sample")
-            time.make_scale("time")
-            for name, (signals, labels) in trace_layout(result).items():
-                g = _group(h5, name, time)
-                scales = {"time": time, "sample": None}
-                for dim, (labs, desc) in labels.items():
-                    scales[dim] = _labels(g, dim, labs, desc)
-                for v in signals:
-                    ds = _dataset(g, v.name, v.data, v.units, v.description,
-                                  dims=tuple(scales[d] for d in v.dims))
-                    for k, val in v.extra.items():
-                        ds.attrs[k] = val
+        h5.attrs["time_units"] = "s"
+        for k, v in (extra or {}).items():
+            h5.attrs[k] = v
+        time = _dataset(h5, "time", result.t, "s", "simulation time of each sample")
+        time.make_scale("time")
+        for name, (signals, labels) in trace_layout(result).items():
+            g = _group(h5, name, time)
+            scales = {"time": time, "sample": None}
+            for dim, (labs, desc) in labels.items():
+                scales[dim] = _labels(g, dim, labs, desc)
+            for v in signals:
+                ds = _dataset(g, v.name, v.data, v.units, v.description,
+                              dims=tuple(scales[d] for d in v.dims))
+                for k, val in v.extra.items():
+                    ds.attrs[k] = val
     return path
 
 
@@ -239,11 +237,14 @@ def read_trace(path: str | Path) -> dict:
 def _read(path) -> dict:
     from .tracecheck import TraceError, check_file, stored_scenario
 
+    from .h5read import check_links
+
     try:
         h5 = h5py.File(path, "r")
     except OSError:
         raise TraceError(f"{path}: not an HDF5 file (damaged, or not written by twrctl)") from None
     with h5:
+        check_links(h5, str(path))
         check_file(h5, str(path))
         system = str(h5.attrs["system"])
         plant = registry.get(system)

@@ -94,7 +94,9 @@ def check_map_file(path, source: str) -> None:
                 bad.append(f"{name} ({obj.dtype})")
             total += int(np.prod(obj.shape, dtype=np.int64)) * max(1, obj.dtype.itemsize)
 
-    with h5py.File(path, "r") as h5:
+    from .h5read import open_h5
+
+    with open_h5(path, source) as h5:
         h5.visititems(visit)
     if bad:
         raise TraceError(f"{source}: dataset {bad[0]} does not hold numbers (not a twrctl map?)")

@@ -39,6 +39,7 @@ entries compiled with the old counter are never loaded (:data:`SALT` in the key)
 """
 from __future__ import annotations
 
+import errno
 import os
 
 import numba
@@ -133,11 +134,20 @@ def _locked(save):
     import fcntl
 
     def locked_save(self, key, data):
-        os.makedirs(self._cache_path, exist_ok=True)
-        with open(os.path.join(self._cache_path, "twrctl-numba-cache.lock"), "a") as fh:
-            fcntl.flock(fh, fcntl.LOCK_EX)  # (released when the file closes)
-            return save(self, key, data)
+        try:
+            os.makedirs(self._cache_path, exist_ok=True)
+            with open(os.path.join(self._cache_path, "twrctl-numba-cache.lock"), "a") as fh:
+                fcntl.flock(fh, fcntl.LOCK_EX)  # (released when the file closes)
+                return save(self, key, data)
+        except OSError as exc:  # a full disk, ulimit -f, a read-only cache: the kernel
+            if exc.errno not in _UNSAVED:  # is compiled in memory; the next run compiles
+                raise  # it again (numba removes its own temporary file)
+            return None
     return locked_save
+
+
+#: why a kernel may stay out of numba's cache without failing the run
+_UNSAVED = (errno.ENOSPC, errno.EFBIG, errno.EDQUOT, errno.EROFS)
 
 
 def in_cache(disp) -> bool:

@@ -439,10 +439,13 @@ def from_c(text: str, src: str = "<c>") -> LookupTable:
 
 
 def from_h5(data: bytes, src: str = "<h5>") -> LookupTable:
+    from ..io.h5read import H5LinkError
     from ..io.table_h5 import h5_parts
 
     try:
         parts = h5_parts(data)
+    except H5LinkError as exc:
+        raise LutError(str(exc).replace("the table's HDF5: ", "", 1), source=src) from None
     except (OSError, KeyError, ValueError, TypeError):
         raise LutError("not a readable twrctl table in HDF5 (expected the datasets x3_deg, "
                        "x4_deg_s and one per gain, and the attribute gain_names)",
