@@ -9,11 +9,18 @@ a trace. Before any value is built it refuses
 - aliases that expand the document beyond :data:`MAX_NODES` nodes (the
   "billion laughs" bomb is refused after reading its few hundred bytes), and
   recursive aliases;
-- a key given twice in one mapping (YAML would silently keep the last one).
+- a key given twice in one mapping (YAML would silently keep the last one);
+- a plain scalar that YAML 1.1 (PyYAML) reads as something other than what it looks
+  like: ``on``/``off``/``yes``/``no`` (booleans there, texts in YAML 1.2), a
+  sexagesimal ``1:30`` (90) and a leading-zero ``030`` (the octal 24); and an integer
+  beyond the range of a double (a 400-digit one). Each is refused with what it would
+  have been read as; quoted, it is a text.
 """
 from __future__ import annotations
 
 import math
+import re
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +50,34 @@ class _Refused(yaml.YAMLError):
         self.problem_mark = mark
 
 
+_SEXAGESIMAL = re.compile(r"^[-+]?[0-9][0-9_]*(?::[0-5]?[0-9])+(?:\.[0-9_]*)?$")
+_LEADING_ZERO = re.compile(r"^[-+]?0[0-9_]+$")
+_TAG = "tag:yaml.org,2002:"
+_CHECKED = {_TAG + t for t in ("bool", "int", "float", "str")}
+
+
+def ambiguous(node: yaml.ScalarNode, value: Any) -> str | None:
+    """Why a plain scalar is refused (what YAML 1.1 read it as), or None when it is fine."""
+    text = node.value
+    tag = node.tag.removeprefix(_TAG)
+    if tag == "bool" and text.lower() not in ("true", "false"):
+        return (f"{text} is read as the boolean {str(value).lower()} (YAML 1.1; a text in "
+                f"YAML 1.2): write true or false for a switch, a number as digits, or "
+                f"quote a text ('{text}')")
+    if tag in ("int", "float") and _SEXAGESIMAL.match(text):
+        return (f"{text} is read as the number {value:g} (YAML 1.1 reads a:b as base 60): "
+                f"write the number itself, or quote a text ('{text}')")
+    if tag in ("int", "str") and _LEADING_ZERO.match(text):
+        plain = text.replace("_", "").lstrip("+-").lstrip("0") or "0"
+        read = f"the octal number {value}" if tag == "int" else "a text"
+        return (f"{text} is read as {read} (YAML 1.1; {plain} in YAML 1.2): write it "
+                f"without the leading zero, or quote a text ('{text}')")
+    if tag == "int" and isinstance(value, int) and abs(value) > sys.float_info.max:
+        return (f"an integer of {len(str(abs(value)))} digits is beyond the range of a "
+                f"number (about {sys.float_info.max:.3g})")
+    return None
+
+
 class _Loader(yaml.SafeLoader):
     """PyYAML's safe loader with depth, alias-expansion and duplicate-key checks."""
 
@@ -69,6 +104,10 @@ class _Loader(yaml.SafeLoader):
             node = super().compose_node(parent, index)
         finally:
             self._depth -= 1
+        if isinstance(node, yaml.ScalarNode) and node.style is None and node.tag in _CHECKED:
+            why = ambiguous(node, self.construct_object(node))
+            if why:
+                raise _Refused(why, node.start_mark)
         if isinstance(node, yaml.SequenceNode):
             size = 1 + sum(self._size.get(id(c), 1) for c in node.value)
         elif isinstance(node, yaml.MappingNode):
@@ -142,8 +181,10 @@ def parse_value(text: str) -> Any:
     """A ``--set`` value: YAML if it parses, else the text itself; limits still refuse."""
     try:
         return yaml.load(text, Loader=_Loader)  # noqa: S506
-    except _Refused as exc:
-        raise YamlError(f"refused{_where(exc)}: {exc.problem}") from None
+    except _Refused as exc:  # (where in a one-line value: only when it is not the start)
+        mark = getattr(exc, "problem_mark", None)
+        where = _where(exc) if mark is not None and (mark.line or mark.column) else ""
+        raise YamlError(f"refused{where}: {exc.problem}") from None
     except yaml.YAMLError:
         return text
     except (RecursionError, ValueError, TypeError, OverflowError):
