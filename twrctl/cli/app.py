@@ -23,6 +23,7 @@ from ..io import interrupts
 from ..io.atomic import WRITTEN, written_since
 from ..io.messages import InputError, one_line
 from ..io.targets import command_reads
+from . import streams
 from .coercion import defer_coercion
 from .out import console, err_console, line  # noqa: F401 - the commands' consoles
 
@@ -157,6 +158,9 @@ def guarded(fn):
         except MemoryError:
             fail("out of memory (a limit of twrctl.io.limits was passed with --force?)", 1)
         except OSError as exc:  # disk full, file vanished, ...: not a traceback either
+            if streams.is_broken_pipe(exc):  # the reader of our output went away: quiet
+                streams.discard_output()
+                raise typer.Exit(streams.BROKEN_PIPE) from None
             where = f"{exc.filename}: " if exc.filename else ""
             fail(f"{where}{exc.strerror or exc}", 1)
     return wrapper
@@ -253,6 +257,7 @@ def run() -> None:
     """
     import os
 
+    streams.make_safe()
     try:
         try:
             code = run_app()
@@ -262,6 +267,11 @@ def run() -> None:
             interrupts.set_mode("exit", "interrupted while exiting (the command had ended)")
     except KeyboardInterrupt as exc:  # outside a command (option parsing): nothing written
         code = report_interrupt(exc, [])
+    except OSError as exc:  # a closed pipe met outside a command's own handling
+        if not streams.is_broken_pipe(exc):
+            raise
+        streams.discard_output()
+        code = streams.BROKEN_PIPE
     if interrupts.STATE.received is not None and code in (0, 1, None):
         code = interrupts.exit_code(interrupts.STATE.received)  # click's "Aborted!" is 1
     if code is not None and not isinstance(code, int):
@@ -270,7 +280,11 @@ def run() -> None:
     parallel = sys.modules.get("twrctl.analysis.parallel")  # a pool only if a command made one
     if parallel is not None:
         parallel.shutdown_pool(interrupted=interrupts.STATE.received is not None)
-    sys.stdout.flush()
-    sys.stderr.flush()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a pipe closed at the very end: nothing to say
+            if code in (0, None):
+                code = streams.BROKEN_PIPE
     os._exit(code or 0)
 

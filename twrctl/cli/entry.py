@@ -9,6 +9,9 @@ from __future__ import annotations
 
 
 def main() -> None:
+    from . import streams
+
+    streams.make_safe()  # closed descriptors on /dev/null before anything opens a file
     from ..io import interrupts
 
     interrupts.install("exit")
