@@ -90,9 +90,28 @@ def single_blas_thread() -> None:
     threadpool_limits(1)
 
 
-def _worker_init(warm: Callable[[], None] | None = None) -> None:
+def die_with_parent(parent: int) -> None:
+    """This (forked) process ends when ``parent`` does, however it ends (a signal the
+    parent handled, SIGHUP, SIGKILL): Linux's parent-death signal, and an exit at once
+    when the parent is already gone. Elsewhere nothing (the pool's own shutdown)."""
+    import signal
+
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux
+        return
+    if os.getppid() != parent:  # the parent died before the line above
+        os._exit(1)
+
+
+def _worker_init(warm: Callable[[], None] | None = None, parent: int | None = None) -> None:
     from ..io.interrupts import reset_in_child
 
+    if parent is not None:  # no worker outlives the command (twrctl.io.interrupts)
+        die_with_parent(parent)
     reset_in_child()  # Ctrl-C is the parent's: it stops the pool (no worker tracebacks)
     single_blas_thread()
     if warm is not None:  # a worker started ahead: its own start-up while the parent's runs
@@ -121,7 +140,7 @@ def shared_pool(jobs: int, *, warm: Callable[[], None] | None = None
         if _POOL is not None:
             _POOL.shutdown(cancel_futures=True)
         _POOL = ProcessPoolExecutor(max_workers=jobs, mp_context=_context(),
-                                    initializer=_worker_init, initargs=(warm,))
+                                    initializer=_worker_init, initargs=(warm, os.getpid()))
         _POOL_JOBS = jobs
     return _POOL
 

@@ -125,15 +125,14 @@ def fail(message: str, code: int = 2) -> None:
 
 def report_interrupt(exc: KeyboardInterrupt, written: list[Path]) -> int:
     """Say what an interrupted command left behind (exactly); the exit code."""
-    term = isinstance(exc, interrupts.Terminated)
-    what = "terminated (SIGTERM)" if term else "interrupted"
+    what = getattr(exc, "what", "interrupted")
     if written:
         files = ", ".join(str(p) for p in written)
         msg = f"{what}: these outputs were written completely: {files}; nothing else was written"
     else:
         msg = f"{what}: no output was written"
     line(one_line(msg), err=True)
-    return 143 if term else 130
+    return interrupts.exit_code(getattr(exc, "signum", 2))  # 130, 143 or 129 (SIGHUP)
 
 
 def guarded(fn):

@@ -17,11 +17,22 @@ import signal
 import sys
 import threading
 
-SIGNALS = (signal.SIGINT, signal.SIGTERM)
+#: the signals that end a command cleanly (SIGHUP: the terminal closed, ssh dropped)
+SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 class Terminated(KeyboardInterrupt):
     """Raised in the main thread on SIGTERM (exit code 143)."""
+
+    signum = signal.SIGTERM
+    what = "terminated (SIGTERM)"
+
+
+class HungUp(Terminated):
+    """Raised in the main thread on SIGHUP (exit code 129)."""
+
+    signum = signal.SIGHUP
+    what = "hung up (SIGHUP)"
 
 
 class _State:
@@ -42,7 +53,8 @@ def exit_code(signum: int) -> int:
 
 
 def _exception(signum: int) -> KeyboardInterrupt:
-    return Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+    return {signal.SIGTERM: Terminated, signal.SIGHUP: HungUp}.get(signum,
+                                                                   KeyboardInterrupt)()
 
 
 def _handler(signum, frame):  # noqa: ARG001
@@ -91,6 +103,7 @@ def reset_in_child() -> None:
     ends the worker quietly."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
     STATE.installed = False
     STATE.mode = "raise"
 
