@@ -12,6 +12,7 @@ User mistakes (bad scenario, bad option) print one message and exit with code 2.
 from __future__ import annotations
 
 import copy
+import os
 import sys
 from pathlib import Path
 
@@ -172,6 +173,17 @@ def load_scenario(path: Path, sets: list[str] | None):
     return load(path, sets or [])
 
 
+def scenario_inputs(path: Path, sc) -> list[Path]:
+    """The files a run of scenario ``sc`` (read from ``path``) reads: the scenario and the
+    table its ``implementation.table`` names (an output may be neither)."""
+    spec = sc.implementation.table.strip() if sc.implementation is not None else "build"
+    if spec in ("build", "exact"):
+        return [path]
+    from ..tables.source import table_path
+
+    return [path, table_path(spec, str(path))]
+
+
 def note(message: str) -> None:
     """An informational line on stderr (silenced by ``twrctl --quiet``)."""
     if not state["quiet"]:
@@ -226,9 +238,39 @@ def root(version: bool = typer.Option(False, "--version", callback=_version_cb,
     state["quiet"] = quiet
 
 
+#: options whose value is an output file (a trailing slash there names a folder)
+_FILE_OPTIONS = ("-o", "--output", "--figure", "--plot", "--png")
+
+
+def trailing_slash(args: list[str]) -> str | None:
+    """What is wrong with a path argument that ends in a slash: a file named as a folder
+    (``good.yaml/``, which pathlib would read as ``good.yaml``), or an output file named
+    as a folder (``-o out.h5/``); None when no argument does."""
+    prev = ""
+    for arg in args:
+        opt, eq, value = arg.partition("=") if arg.startswith("--") else ("", "", arg)
+        opt = opt if eq else prev
+        prev = arg
+        text = value if eq or not arg.startswith("-") or arg == "-" else ""
+        if len(text) < 2 or not text.endswith("/"):
+            continue
+        base = text.rstrip("/")
+        if base and os.path.exists(base) and not os.path.isdir(base):
+            return f"{text}: ends in a slash, which names a folder, but {base} is a file " \
+                   f"(write {base})"
+        if opt in _FILE_OPTIONS:
+            return f"{opt} {text}: names a folder; expected a file name"
+    return None
+
+
 def run_app(args: list[str] | None = None) -> int:
     """The app, with a usage mistake (unknown option, a value of the wrong type, a
-    missing argument) reported like every other bad input: one line, exit code 2."""
+    missing argument, a file named with a trailing slash) reported like every other bad
+    input: one line, exit code 2."""
+    why = trailing_slash(sys.argv[1:] if args is None else list(args))
+    if why:
+        line(("error:", "bold red"), " ", one_line(why), err=True)
+        return 2
     try:
         code = app(args=args, standalone_mode=False)
     except typer.Abort:

@@ -16,7 +16,7 @@ from .lut_cmd import axis_option  # --x3/--x4, shared with `twrctl lut`
 from .jsondoc import emit
 from .app import SetOpt, UserError, app, console, err_console, guarded
 from .out import escape
-from .options import GridOpt, alias, check_figure
+from .options import GridOpt, alias, check_figure, check_ssh_options
 
 deploy_app = typer.Typer(no_args_is_help=True, help="Deploy a controller to a robot.")
 app.add_typer(deploy_app, name="deploy")
@@ -183,6 +183,7 @@ def ev3(
         raise UserError("--probe measures the brick; deploy a table in a second command")
     if keep < 1:
         raise UserError("--keep must be >= 1")
+    check_ssh_options(host, user, port, identity)  # before anything connects
     from ..io.limits import finite
 
     for name, v in (("--timeout", timeout), ("--duration", duration),

@@ -107,3 +107,19 @@ def progress(label: str, disable: bool, counter: str = "{task.completed}/{task.t
     return Progress(TextColumn(f"[bold]{label}"), BarColumn(), TextColumn(counter),
                     TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(),
                     console=err_console.rich, transient=True)
+
+
+def check_ssh_options(host: str, user: str, port: int, identity=None) -> None:
+    """The connection options of ``deploy``, before anything connects: a TCP port, a host
+    name and a login that can be names (never empty, never spaces, never an option to
+    ssh), identity files that are readable files."""
+    if not 1 <= port <= 65535:
+        raise UserError(f"--port {port}: expected a TCP port from 1 to 65535 (SSH: 22)")
+    for option, value, bad in (("--host", host, " \t\r\n/@"), ("--user", user, " \t\r\n:@/")):
+        if not value or value.startswith("-") or any(c in bad or ord(c) < 32 for c in value):
+            raise UserError(f"{option} {value!r}: expected a {option[2:]} name (not empty, no "
+                            "spaces, not starting with '-')")
+    from ..io.targets import check_input
+
+    for key in identity or []:
+        check_input(Path(key).expanduser(), "private key file (--identity)")

@@ -7,7 +7,8 @@ from typing import List, Optional
 import typer
 
 from ..io.targets import check_output
-from .app import ForceOpt, SetOpt, announce_compile, app, console, guarded, load_scenario
+from .app import (ForceOpt, SetOpt, announce_compile, app, console, guarded, load_scenario,
+                  scenario_inputs)
 from .jsondoc import emit
 
 
@@ -36,6 +37,8 @@ def simulate_cmd(
         output or Path("results") / f"{scenario.stem}.h5", inputs=[scenario])
     sc = load_scenario(scenario, sets)
     check_run(resolved_dict(sc), record=not no_trace, force=force, source=str(scenario))
+    if out is not None:  # nor the table the scenario names, before any work
+        check_output(out, inputs=scenario_inputs(scenario, sc))
     problem = problem_from_scenario(sc, source=str(scenario))
     announce_compile(problem)
     result = engine.simulate(problem, record=not no_trace)

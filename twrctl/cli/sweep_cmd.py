@@ -8,7 +8,8 @@ import typer
 
 from ..io import interrupts
 from ..io.targets import check_outputs
-from .app import ForceOpt, SetOpt, announce_compile, app, guarded, load_scenario
+from .app import (ForceOpt, SetOpt, announce_compile, app, guarded, load_scenario,
+                  scenario_inputs)
 from .jsondoc import dumps, emit
 from .options import FigureOpt, HiddenAlias, alias, check_figure, progress, quiet
 from .out import line
@@ -70,6 +71,7 @@ def sweep_angle_cmd(
         sw.tol if tol is None else tol, sw.coarse_step if coarse_step is None else coarse_step,
         force=force)
     check_run(resolved_dict(sc), record=False, force=force, source=str(scenario))
+    check_outputs({"-o": out, "--figure": figure}, scenario_inputs(scenario, sc))  # its table
     problem = problem_from_scenario(sc, source=str(scenario))
     announce_compile(problem)
     with progress("sweep", quiet(as_json), "{task.completed} runs") as prog:
