@@ -503,7 +503,240 @@ def build(work: Path) -> list[Case]:
     for path in ("estimator.Qk", "estimator.Rk"):
         cases.append(Case("messages", f"ragged {path}",
                           ["simulate", str(ekf), "--set", f"{path}=[[1,2],[3]]", "-o", o]))
+    cases += build_edges(inp, out, f, trace, study)
     return cases
+
+
+#: plain YAML scalars that YAML 1.1 reads as something other than what they look like,
+#: and the numbers that are not numbers (issue 26)
+YAML11 = ["on", "off", "yes", "no", "On", "NO", "1:30", "-1:30.5", "030", "08",
+          "1" + "0" * 400, "true", "false"]
+
+
+def _hostile_links(p: Path, how: str) -> None:
+    """Give the HDF5 file ``p`` one hostile link or storage (``how``), replacing
+    /states/pitch where a link stands for a dataset."""
+    with h5py.File(p, "a") as h5:
+        parent = h5["states"] if "states" in h5 else h5
+        name = "pitch" if "states" in h5 else "x3_deg"
+        if how != "a cycle of soft links" and name in parent:
+            del parent[name]
+        if how == "a soft link to itself":
+            parent[name] = h5py.SoftLink(f"{parent.name.rstrip('/')}/{name}")
+        elif how == "a cycle of soft links":
+            h5["loop_a"] = h5py.SoftLink("/loop_b")
+            h5["loop_b"] = h5py.SoftLink("/loop_a")
+        elif how == "a dangling soft link":
+            parent[name] = h5py.SoftLink("/nowhere/at/all")
+        elif how == "an external link to a missing file":
+            parent[name] = h5py.ExternalLink("missing-file.h5", "/x")
+        elif how == "an external link to a real file":
+            parent[name] = h5py.ExternalLink(str(p.with_name("good.h5")), "/time")
+        elif how == "external storage":
+            raw = p.with_suffix(".raw")
+            raw.write_bytes(b"\0" * 400)
+            parent.create_dataset(name, shape=(50,), dtype="f8", external=[(str(raw), 0, 400)])
+        elif how == "a virtual dataset of another file":
+            lay = h5py.VirtualLayout(shape=(50,), dtype="f8")
+            lay[:] = h5py.VirtualSource(str(p.with_name("good.h5")), "time", shape=(50,))
+            parent.create_virtual_dataset(name, lay)
+
+
+HOSTILE_H5 = ("a soft link to itself", "a cycle of soft links", "a dangling soft link",
+              "an external link to a missing file", "an external link to a real file",
+              "external storage", "a virtual dataset of another file")
+
+
+def build_edges(inp: Path, out: Path, f, trace: Path, study: dict) -> list[Case]:
+    """The classes of issue 26: an output over an input, numbers that are not numbers,
+    hostile HDF5 links, and the remaining option and path checks."""
+    cases: list[Case] = []
+    o = str(out / "x.h5")
+
+    # ---- an output never destroys an input: same file by path, spelling, link
+    scen = Path(f("own.yaml", BASE.read_text()))
+    (inp / "own-symlink.yaml").unlink(missing_ok=True)
+    os.symlink(scen, inp / "own-symlink.yaml")
+    (inp / "own-hardlink.yaml").unlink(missing_ok=True)
+    os.link(scen, inp / "own-hardlink.yaml")
+    spellings = {"the same path": str(scen), "another spelling": f"{inp}/../in/./own.yaml",
+                 "a symlink to it": str(inp / "own-symlink.yaml"),
+                 "a hard link to it": str(inp / "own-hardlink.yaml")}
+    js = Path(f("own.json", json_text(BASE)))
+    for sname, t in spellings.items():
+        cases.append(Case("output over input", f"simulate -o {sname}",
+                          ["simulate", str(scen), "-o", t, *FAST]))
+        cases.append(Case("output over input", f"sweep-angle -o {sname}",
+                          ["sweep-angle", str(scen), "-o", t]))
+        cases.append(Case("output over input", f"sweep-angle --figure {sname}",
+                          ["sweep-angle", str(scen), "-o", str(out / "s.json"), "--figure",
+                           t]))
+        cases.append(Case("output over input", f"lut -o {sname}",
+                          ["lut", str(scen), "-o", t, "-f", "json"]))
+        cases.append(Case("output over input", f"roa -o {sname}",
+                          ["roa", str(scen), "--pitch", "0:0:1", "--rate", "0:0:1", "-o", t,
+                           "--cache", str(out / "c")]))
+        cases.append(Case("output over input", f"controllability-map -o {sname}",
+                          ["controllability-map", str(scen), "-o", t]))
+    cases.append(Case("output over input", "sweep-angle of a JSON scenario -o itself",
+                      ["sweep-angle", str(js), "-o", str(js)]))
+    cases.append(Case("output over input", "design of a JSON scenario -o itself",
+                      ["design", str(js), "-o", str(js)]))
+    png_trace = inp / "trace-named.png"
+    _write_trace_like(png_trace)
+    cases.append(Case("output over input", "plot -o the trace it reads",
+                      ["plot", str(png_trace), "-o", str(png_trace)]))
+    cases.append(Case("output over input", "plot -o the second trace it reads",
+                      ["plot", str(trace), str(png_trace), "-o", str(png_trace)]))
+    mat_trace = inp / "trace-named.mat"
+    _write_trace_like(mat_trace)
+    cases.append(Case("output over input", "export -o the file it reads",
+                      ["export", str(mat_trace), "-o", str(mat_trace)]))
+    cases.append(Case("output over input", "controllability-map -o its --overlay",
+                      ["controllability-map", str(BASE), "--overlay", str(trace),
+                       "--x3", "-10:10:5", "--x4", "-10:10:5", "-o", str(trace)]))
+    sp = Path(f("study-own.yaml", yaml.safe_dump(study)))
+    cases.append(Case("output over input", "study --figure its own study file",
+                      ["study", str(sp), "--figure", str(sp), "-o", str(out / "st"),
+                       "--cache", str(out / "c")]))
+    table = Path(f("own-table.json", "{}"))
+    cases.append(Case("output over input", "simulate -o the table its scenario names",
+                      ["simulate", str(ROBOT), "--set", f"implementation.table={table}",
+                       "-o", str(table), *FAST]))
+
+    # ---- numbers are numbers: YAML 1.1 forms and bools, in files and --set
+    fields = {"simulation.dt": None, "simulation.duration": None, "initial.pitch": None,
+              "saturation.vmax": None, "controller.Q": 5, "controller.R": 2,
+              "plant.params.M": None, "simulation.record_every": None,
+              "sweep.coarse_step": None}
+    for path, n in fields.items():
+        for v in YAML11:
+            val = f"[{v}" + ", 1" * (n - 1) + "]" if n else v
+            cases.append(Case("numbers", f"--set {path}={v[:12]}",
+                              ["simulate", str(BASE), "--set", f"{path}={val}", "-o", o]))
+    base = yaml.safe_load(BASE.read_text())
+    for path, n in (("simulation.dt", None), ("initial.pitch", None),
+                    ("saturation.vmax", None), ("controller.Q", 5)):
+        for v in ("on", "no", "1:30", "030", "1" + "0" * 400, "true"):
+            doc = copy_set(base, path, "__V__" if not n else ["__V__"] + [1] * (n - 1))
+            text = yaml.safe_dump(doc, sort_keys=False).replace("__V__", v)
+            p = f(f"num-{path}-{len(cases)}.yaml", text)
+            cases.append(Case("numbers", f"file {path}: {v[:12]}", ["simulate", p, "-o", o]))
+            cases.append(Case("numbers", f"sweep file {path}: {v[:12]}",
+                              ["sweep-angle", p, "-o", str(out / "s.json")]))
+    for where, doc in (("axis values", {**study, "axes": [{"path": "saturation.vmax",
+                                                           "values": ["__V__", 12]}]}),
+                       ("set", {**study, "set": {"simulation.duration": "__V__"}}),
+                       ("compute.coarse_step", {**study, "compute": {
+                           "kind": "max_angle", "coarse_step": "__V__"}})):
+        for v in ("yes", "1:30", "030", "true"):
+            text = yaml.safe_dump(doc, sort_keys=False).replace("'__V__'", "__V__").replace(
+                "__V__", v)
+            p = f(f"study-num-{where.replace(' ', '_')}-{len(cases)}.yaml", text)
+            # (an axis value true is a cell whose scenario is refused: recorded as an error)
+            cases.append(Case("numbers", f"study {where}: {v}",
+                              ["study", p, "--dry-run", "--cache", str(out / "c")],
+                              "any" if (where, v) == ("axis values", "true") else "refused"))
+    # (a number option given "on" or "1:30" is click's usage error: one line from the
+    # command line, tested in tests/test_edges.py; typer's runner here prints click's box)
+
+    # ---- hostile HDF5 structure, for every command that reads HDF5
+    good = inp / "good.h5"
+    for how in HOSTILE_H5:
+        p = inp / f"hostile-{how.replace(' ', '_')}.h5"
+        _write_trace_like(p)
+        _hostile_links(p, how)
+        cases.append(Case("hostile HDF5", f"plot: {how}", ["plot", str(p), "-o",
+                                                           str(out / "p.png")]))
+        cases.append(Case("hostile HDF5", f"plot overlaid: {how}",
+                          ["plot", str(good), str(p), "-o", str(out / "p.png")]))
+        cases.append(Case("hostile HDF5", f"--overlay: {how}",
+                          ["controllability-map", str(BASE), "--overlay", str(p),
+                           "--x3", "-10:10:5", "--x4", "-10:10:5", "-o", str(out / "m.h5")]))
+        cases.append(Case("hostile HDF5", f"export: {how}",
+                          ["export", str(p), "-o", str(out / "x.mat")]))
+        m = inp / f"hostile-map-{how.replace(' ', '_')}.h5"
+        with h5py.File(m, "w") as h5:
+            h5.attrs["kind"] = "ctrb"
+            g = h5.create_group("grid")
+            g.create_dataset("x3", data=np.zeros(3))
+            h5.create_group("states")
+        _hostile_links(m, how)
+        cases.append(Case("hostile HDF5", f"plot a map: {how}",
+                          ["plot", str(m), "-o", str(out / "p.png")]))
+        t = inp / f"hostile-table-{how.replace(' ', '_')}.h5"
+        from twrctl.io.table_h5 import h5_bytes
+
+        t.write_bytes(h5_bytes(np.linspace(-20, 20, 3), np.linspace(-100, 100, 3),
+                               np.zeros((3, 3, 4)), ["K1", "K2", "K3", "K4"], {}, {}))
+        _hostile_links(t, how)
+        cases.append(Case("hostile HDF5", f"implementation.table: {how}",
+                          ["simulate", str(ROBOT), "--set", f"implementation.table={t}",
+                           "-o", o, *FAST]))
+        cases.append(Case("hostile HDF5", f"deploy source: {how}",
+                          ["deploy", "ev3", str(t), "--dry-run"]))
+        cases.append(Case("hostile HDF5", f"export a table: {how}",
+                          ["export", str(t), "-o", str(out / "x.mat")]))
+
+    # ---- the remaining option and path checks: before anything starts
+    afile = inp / "a-file.txt"
+    for label, argv in (("scenario", ["simulate", f"{BASE}/", "-o", o]),
+                        ("scenario, two slashes", ["simulate", f"{BASE}//", "-o", o]),
+                        ("trace", ["plot", f"{good}/", "-o", str(out / "p.png")]),
+                        ("study", ["study", f"{sp}/", "--dry-run", "--cache", str(out / "c")]),
+                        ("--overlay", ["controllability-map", str(BASE), "--overlay",
+                                       f"{good}/", "-o", str(out / "m.h5")]),
+                        ("export source", ["export", f"{good}/", "-o", str(out / "x.mat")]),
+                        ("deploy source", ["deploy", "ev3", f"{ROBOT}/", "--dry-run"]),
+                        ("-o", ["simulate", str(BASE), "-o", str(out / "new.h5") + "/"]),
+                        ("--output=", ["simulate", str(BASE), f"--output={out}/new.h5/"]),
+                        ("--figure", ["sweep-angle", str(BASE), "-o", str(out / "s.json"),
+                                      "--figure", str(out / "s.png") + "/"])):
+        cases.append(Case("options and paths", f"trailing slash: {label}", argv))
+    dangling = out / "dangling"
+    if not os.path.lexists(dangling):
+        os.symlink(inp / "no-such-folder", dangling)
+    for cname, make in (("simulate", lambda t: ["simulate", str(BASE), "-o", t, *FAST]),
+                        ("sweep-angle", lambda t: ["sweep-angle", str(BASE), "-o", t]),
+                        ("lut", lambda t: ["lut", str(BASE), "-o", t, "-f", "json"]),
+                        ("plot", lambda t: ["plot", str(good), "-o", t + ".png"]),
+                        ("study --cache", lambda t: ["study", str(sp), "--cache", t,
+                                                     "-o", str(out / "st")])):
+        cases.append(Case("options and paths", f"{cname}: parent a dangling symlink",
+                          make(str(dangling / "x.h5"))))
+        cases.append(Case("options and paths", f"{cname}: a dangling symlink deeper",
+                          make(str(dangling / "sub" / "x.h5"))))
+    for args, label in ((["--port", "70000"], "port 70000"), (["--port", "0"], "port 0"),
+                        (["--port", "-22"], "port -22"), (["--port", "65536"], "port 65536"),
+                        (["--host", ""], "empty host"), (["--host", "a b"], "host with a space"),
+                        (["--host", "-oProxyCommand=x"], "host an ssh option"),
+                        (["--user", ""], "empty user"), (["--user", "a:b"], "user with a colon"),
+                        (["--identity", str(inp / "no-key")], "identity missing"),
+                        (["--identity", str(inp)], "identity a folder"),
+                        (["--keep", "0"], "keep 0")):
+        cases.append(Case("options and paths", f"deploy {label}",
+                          ["deploy", "ev3", "--status", "--timeout", "1", *args]))
+        cases.append(Case("options and paths", f"deploy --dry-run {label}",
+                          ["deploy", "ev3", str(ROBOT), "--dry-run", *args]))
+    return cases
+
+
+def json_text(path: Path) -> str:
+    import json
+
+    return json.dumps(yaml.safe_load(path.read_text()))
+
+
+def copy_set(doc: dict, dotted: str, value) -> dict:
+    import copy
+
+    out = copy.deepcopy(doc)
+    node = out
+    keys = dotted.split(".")
+    for k in keys[:-1]:
+        node = node.setdefault(k, {})
+    node[keys[-1]] = value
+    return out
 
 
 def check_line_names_what(case: Case, line: str) -> str | None:

@@ -53,6 +53,31 @@ def load_commands(*names: str) -> None:
         __import__(f"{__package__}.{COMMANDS[name]}")
 
 
+#: options whose value is an output file (a trailing slash there names a folder)
+_FILE_OPTIONS = ("-o", "--output", "--figure", "--plot", "--png")
+
+
+def trailing_slash(args: list[str]) -> str | None:
+    """What is wrong with a path argument that ends in a slash: a file named as a folder
+    (``good.yaml/``, which pathlib would read as ``good.yaml``), or an output file named
+    as a folder (``-o out.h5/``); None when no argument does."""
+    prev = ""
+    for arg in args:
+        opt, eq, value = arg.partition("=") if arg.startswith("--") else ("", "", arg)
+        opt = opt if eq else prev
+        prev = arg
+        text = value if eq or not arg.startswith("-") or arg == "-" else ""
+        if len(text) < 2 or not text.endswith("/"):
+            continue
+        base = text.rstrip("/")
+        if base and os.path.exists(base) and not os.path.isdir(base):
+            return f"{text}: ends in a slash, which names a folder, but {base} is a file " \
+                   f"(write {base})"
+        if opt in _FILE_OPTIONS:
+            return f"{opt} {text}: names a folder; expected a file name"
+    return None
+
+
 class LazyGroup(TyperGroup):
     """The top-level group: every command of :data:`COMMANDS` is listed, and its module
     is imported when the command is first looked up (to run it, or for its help)."""
@@ -64,6 +89,10 @@ class LazyGroup(TyperGroup):
         self._built = set(map(id, app.registered_commands + app.registered_groups))
 
     def parse_args(self, ctx, args):
+        why = trailing_slash(args)  # (the whole command line: before any command starts)
+        if why:
+            line(("error:", "bold red"), " ", one_line(why), err=True)
+            raise typer.Exit(2)
         # typer appends --install-completion after __init__; click makes --help on demand
         defer_coercion(self.get_params(ctx))
         return super().parse_args(ctx, args)
@@ -238,39 +267,10 @@ def root(version: bool = typer.Option(False, "--version", callback=_version_cb,
     state["quiet"] = quiet
 
 
-#: options whose value is an output file (a trailing slash there names a folder)
-_FILE_OPTIONS = ("-o", "--output", "--figure", "--plot", "--png")
-
-
-def trailing_slash(args: list[str]) -> str | None:
-    """What is wrong with a path argument that ends in a slash: a file named as a folder
-    (``good.yaml/``, which pathlib would read as ``good.yaml``), or an output file named
-    as a folder (``-o out.h5/``); None when no argument does."""
-    prev = ""
-    for arg in args:
-        opt, eq, value = arg.partition("=") if arg.startswith("--") else ("", "", arg)
-        opt = opt if eq else prev
-        prev = arg
-        text = value if eq or not arg.startswith("-") or arg == "-" else ""
-        if len(text) < 2 or not text.endswith("/"):
-            continue
-        base = text.rstrip("/")
-        if base and os.path.exists(base) and not os.path.isdir(base):
-            return f"{text}: ends in a slash, which names a folder, but {base} is a file " \
-                   f"(write {base})"
-        if opt in _FILE_OPTIONS:
-            return f"{opt} {text}: names a folder; expected a file name"
-    return None
-
-
 def run_app(args: list[str] | None = None) -> int:
     """The app, with a usage mistake (unknown option, a value of the wrong type, a
     missing argument, a file named with a trailing slash) reported like every other bad
     input: one line, exit code 2."""
-    why = trailing_slash(sys.argv[1:] if args is None else list(args))
-    if why:
-        line(("error:", "bold red"), " ", one_line(why), err=True)
-        return 2
     try:
         code = app(args=args, standalone_mode=False)
     except typer.Abort:
