@@ -568,9 +568,6 @@ def build_edges(inp: Path, out: Path, f, trace: Path, study: dict) -> list[Case]
                           ["simulate", str(scen), "-o", t, *FAST]))
         cases.append(Case("output over input", f"sweep-angle -o {sname}",
                           ["sweep-angle", str(scen), "-o", t]))
-        cases.append(Case("output over input", f"sweep-angle --figure {sname}",
-                          ["sweep-angle", str(scen), "-o", str(out / "s.json"), "--figure",
-                           t]))
         cases.append(Case("output over input", f"lut -o {sname}",
                           ["lut", str(scen), "-o", t, "-f", "json"]))
         cases.append(Case("output over input", f"roa -o {sname}",
@@ -595,9 +592,17 @@ def build_edges(inp: Path, out: Path, f, trace: Path, study: dict) -> list[Case]
     cases.append(Case("output over input", "controllability-map -o its --overlay",
                       ["controllability-map", str(BASE), "--overlay", str(trace),
                        "--x3", "-10:10:5", "--x4", "-10:10:5", "-o", str(trace)]))
+    scen_png = Path(f("scenario-named.png", BASE.read_text()))  # a picture's name
+    (inp / "scenario-link.svg").unlink(missing_ok=True)
+    os.symlink(scen_png, inp / "scenario-link.svg")
+    for t in (scen_png, inp / "scenario-link.svg"):
+        cases.append(Case("output over input", f"sweep-angle --figure its scenario ({t.name})",
+                          ["sweep-angle", str(scen_png), "-o", str(out / "s.json"),
+                           "--figure", str(t)]))
     sp = Path(f("study-own.yaml", yaml.safe_dump(study)))
+    sp_svg = Path(f("study-named.svg", yaml.safe_dump(study)))
     cases.append(Case("output over input", "study --figure its own study file",
-                      ["study", str(sp), "--figure", str(sp), "-o", str(out / "st"),
+                      ["study", str(sp_svg), "--figure", str(sp_svg), "-o", str(out / "st"),
                        "--cache", str(out / "c")]))
     table = Path(f("own-table.json", "{}"))
     cases.append(Case("output over input", "simulate -o the table its scenario names",
@@ -748,6 +753,15 @@ def check_line_names_what(case: Case, line: str) -> str | None:
             return f"the message lost the text {text!r}"
     if case.label.startswith("ragged") and case.label.split()[1] not in line:
         return "the message does not name the field"
+    if case.cls == "output over input" and "the same file as the input" not in line:
+        return "the message does not say the output is an input"
+    if case.cls == "numbers" and case.expect == "refused":
+        shown = case.label.rsplit(" ", 1)[-1].split("=")[-1]
+        if not any(s in line for s in (shown[:12], "boolean", "digits")):
+            return f"the message does not show what was read ({shown[:12]!r})"
+    if case.cls == "hostile HDF5" and not any(
+            n in line for n in ("/states/pitch", "/loop_", "/x3_deg", "/time")):
+        return "the message does not name the object"
     return None
 
 

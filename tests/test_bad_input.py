@@ -18,7 +18,9 @@ from twrctl.io.scenario import ScenarioError, load, read_raw
 from twrctl.io.targets import TargetError, check_folder, check_output
 
 CLASSES = ["YAML and encoding", "non-finite numbers", "resources", "output targets", "traces",
-           "messages"]
+           "messages",
+           # issue 26
+           "output over input", "numbers", "hostile HDF5", "options and paths"]
 
 
 @pytest.fixture(scope="module")

@@ -19,7 +19,7 @@ from pydantic import (BeforeValidator, ConfigDict, Field,
                       ValidationError,
                       field_validator, model_validator)
 
-from .fields import POSITIVE, Count, Positive, StrictModel, non_negative
+from .fields import POSITIVE, Count, Positive, StrictModel, non_negative, not_a_number
 from .limits import LimitError, check_sweep
 from .messages import InputError, brief, field_path, one_line
 from .yamlload import YamlError, load_file, parse_value
@@ -184,7 +184,10 @@ def _check_fields(section: str, values: dict, allowed: list[str],
             raise ValueError(f"{section}.{k}: unknown field (allowed: {', '.join(allowed)})")
         if v is None:
             continue
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
+        why = not_a_number(v, f"{section}.{k}")  # a bool, or an int beyond a double
+        if why:
+            raise ValueError(why)
+        if not isinstance(v, (int, float)):
             raise ValueError(f"{section}.{k}: expected a number, got {brief(v)}")
         if not math.isfinite(v):
             raise ValueError(f"{section}.{k}: expected a finite number, got {brief(v)}")
