@@ -816,3 +816,112 @@ def wait_for(cond, timeout: float = 120.0, what: str = "") -> None:
 def temporaries(folder: Path) -> list[Path]:
     """Hidden files next to the outputs (an atomic write's temporaries)."""
     return [p for p in folder.iterdir() if p.name.startswith(".")]
+
+
+# ------------------------------------------------------------------ faults of the machine
+# (issue 26: a full disk or a file-size limit, closed and odd streams; real processes)
+
+def run_cli(args, *, cwd: Path, fsize: int | None = None, env: dict | None = None,
+            stdin=None, stdout=None, stderr=None, timeout: float = 600):
+    """``python -m twrctl ARGS`` to its end: (exit code, stderr text). ``fsize``: the
+    file-size limit (RLIMIT_FSIZE, bytes; ``ulimit -f``); a stream given as ``"closed"``
+    is closed in the child (``>&-``), else it is a pipe (stderr) or /dev/null."""
+    import resource
+    import subprocess
+    import sys
+
+    closed = [fd for fd, s in ((0, stdin), (1, stdout), (2, stderr)) if s == "closed"]
+
+    def child():
+        if fsize is not None:
+            resource.setrlimit(resource.RLIMIT_FSIZE, (fsize, fsize))
+        for fd in closed:
+            os.close(fd)
+
+    full_env = dict(os.environ, PYTHONPATH=str(ROOT), **(env or {}))
+    err_file = cwd / ".." / f"stderr-{os.getpid()}.txt"
+    with open(err_file, "w+") as err:
+        p = subprocess.Popen([sys.executable, "-m", "twrctl", *map(str, args)], cwd=cwd,
+                             env=full_env, preexec_fn=child,
+                             stdin=subprocess.DEVNULL if stdin in (None, "closed") else stdin,
+                             stdout=subprocess.DEVNULL if stdout in (None, "closed") else stdout,
+                             stderr=err if stderr in (None, "closed") else stderr)
+        code = p.wait(timeout=timeout)
+        err.seek(0)
+        text = err.read()
+    err_file.unlink()
+    return code, text
+
+
+def fill(folder: Path) -> None:
+    """Fill the file system of ``folder`` (a small tmpfs) to the last byte."""
+    fd = os.open(folder / "filler", os.O_WRONLY | os.O_CREAT | os.O_APPEND)
+    try:
+        for size in (65536, 4096, 1):  # to the last byte
+            try:
+                while True:
+                    os.write(fd, b"\0" * size)
+            except OSError:
+                pass
+    finally:
+        os.close(fd)
+
+
+def write_fault_cases(work: Path) -> dict[str, tuple[list, str | None]]:
+    """Every writer of twrctl, as (argv with ``{D}`` for the faulty folder, the file whose
+    previous version must survive or None)."""
+    trace = work / "good-trace.h5"
+    if not trace.exists():
+        _write_trace_like(trace)
+    study = work / "fault-study.yaml"
+    study.write_text(yaml.safe_dump(
+        {"name": "fault study", "base": str(STUDY_BASE),
+         "set": {"controller.kind": "lqr", "simulation.duration": 1.5},
+         "compute": {"kind": "simulate", "value": "peak_pitch_deg"},
+         "axes": [{"path": "saturation.vmax", "values": [8.3, 12]}]}))
+    sweep = ["--coarse-step", "15", "--tol", "10", *FAST]
+    return {
+        "HDF5 trace (simulate)": (["simulate", BASE, "-o", "{D}/t.h5", *FAST], "t.h5"),
+        "JSON (sweep-angle)": (["sweep-angle", BASE, "-o", "{D}/s.json", *sweep], "s.json"),
+        "PNG (sweep-angle --figure)": (["sweep-angle", BASE, "-o", "{D}/s2.json",
+                                        "--figure", "{D}/s.png", *sweep], "s.png"),
+        "CSV (lut -f csv)": (["lut", BASE, "-o", "{D}/t.csv", "-f", "csv"], "t.csv"),
+        "HDF5 table (lut -f h5)": (["lut", BASE, "-o", "{D}/t.lut.h5", "-f", "h5"],
+                                   "t.lut.h5"),
+        "PNG (plot)": (["plot", trace, "-o", "{D}/p.png"], "p.png"),
+        "MAT (export)": (["export", trace, "-o", "{D}/t.mat"], "t.mat"),
+        "JSON (design -o)": (["design", BASE, "-o", "{D}/d.json"], "d.json"),
+        "HDF5 map (controllability-map)": (["controllability-map", BASE, "--x3", "-10:10:5",
+                                            "--x4", "-10:10:5", "-o", "{D}/m.h5",
+                                            "--no-figure"], "m.h5"),
+        "HDF5 region (roa) and its cache": (["roa", BASE, "--pitch", "0:10:2n", "--rate",
+                                             "0:0:1", "-j", "1", "-o", "{D}/r.h5",
+                                             "--cache", "{D}/c"], None),
+        "study cache and outputs (study)": (["study", study, "-j", "1", "-o", "{D}/st",
+                                             "--cache", "{D}/c"], None),
+    }
+
+
+def judge_write_fault(code: int, err: str, folder: Path, keep: str | None,
+                      before: bytes | None) -> str | None:
+    """The rule: exit 1, one line naming what could not be written and why, no
+    traceback or crash, no temporary file, a previous output unchanged."""
+    lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith(
+        ("compiling", "  ["))]  # (kernel compile notes of a first run)
+    if "Traceback" in err or "Segmentation" in err or code < 0 or code == 139:
+        return f"crash or traceback (exit {code}): {err[-300:]}"
+    if code != 1:
+        return f"exit code {code}: {err[-200:]}"
+    if len(lines) != 1 or not lines[0].startswith("error:"):
+        return f"{len(lines)} lines: {err[-300:]}"
+    if not any(w in lines[0] for w in ("no space left", "file-size limit", "disk is full",
+                                       "I/O error")):
+        return f"the line does not say why: {lines[0][:200]}"
+    if str(folder) not in lines[0]:
+        return f"the line does not name the target: {lines[0][:200]}"
+    left = [p.name for p in folder.rglob(".*") if p.is_file()]
+    if left:
+        return f"temporary files left: {left}"
+    if keep is not None and before is not None and (folder / keep).read_bytes() != before:
+        return "the previous output changed"
+    return None

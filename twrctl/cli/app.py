@@ -148,8 +148,14 @@ class UserError(InputError):
 
 
 def fail(message: str, code: int = 2) -> None:
-    """One line on stderr (never read as markup), then exit with ``code``."""
-    line(("error:", "bold red"), " ", one_line(message), err=True)
+    """One line on stderr (never read as markup), then exit with ``code`` (also when
+    stderr is a pipe its reader closed: the status still says the input was refused)."""
+    try:
+        line(("error:", "bold red"), " ", one_line(message), err=True)
+    except OSError as exc:
+        if not streams.is_broken_pipe(exc):
+            raise
+        streams.discard_output()
     raise typer.Exit(code)
 
 
