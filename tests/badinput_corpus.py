@@ -853,8 +853,9 @@ def run_cli(args, *, cwd: Path, fsize: int | None = None, env: dict | None = Non
     return code, text
 
 
-def fill(folder: Path) -> None:
-    """Fill the file system of ``folder`` (a small tmpfs) to the last byte."""
+def fill(folder: Path, leave: int = 0) -> None:
+    """Fill the file system of ``folder`` (a small tmpfs) to the last byte, then free
+    ``leave`` bytes (a write then starts, and fails part-way)."""
     fd = os.open(folder / "filler", os.O_WRONLY | os.O_CREAT | os.O_APPEND)
     try:
         for size in (65536, 4096, 1):  # to the last byte
@@ -865,6 +866,8 @@ def fill(folder: Path) -> None:
                 pass
     finally:
         os.close(fd)
+    if leave:
+        os.truncate(folder / "filler", max(0, os.path.getsize(folder / "filler") - leave))
 
 
 def write_fault_cases(work: Path) -> dict[str, tuple[list, str | None]]:

@@ -85,6 +85,20 @@ def test_full_disk_is_one_line(work, full_disk, writer):
     assert why is None, f"{writer}: {why}"
 
 
+NEARLY = ["HDF5 trace (simulate)", "HDF5 table (lut -f h5)", "CSV (lut -f csv)", "PNG (plot)"]
+
+
+@pytest.mark.parametrize("writer", NEARLY)
+def test_nearly_full_disk_is_one_line(work, full_disk, writer):
+    """The disk fills part-way through the write (the case that crashed HDF5: exit 139)."""
+    args, keep, before = _case(work, writer, full_disk)
+    bc.fill(full_disk, leave=24 * 1024)
+    code, err = bc.run_cli(args, cwd=work)
+    (full_disk / "filler").unlink()
+    why = bc.judge_write_fault(code, err, full_disk, keep, before)
+    assert why is None, f"{writer}: {why}"
+
+
 def test_a_full_disk_keeps_every_cached_cell(work, tmp_path):
     """The study cache under a full disk is not 'damaged': not moved aside, its cells kept."""
     cache = tmp_path / "c"
