@@ -2,9 +2,13 @@
 
 Runs the bad-input corpus (tests/badinput_corpus.py, every command, in process),
 a set of interrupts (Ctrl-C / SIGTERM / SIGKILL delivered to real ``twrctl``
-processes at start-up, mid-run, mid-write, in a parallel sweep and in a study)
-and a set of cache faults (damaged records and database files, claims of live
-and dead runs), checks each against its rule and prints one table:
+processes at start-up, mid-run, mid-write, in a parallel sweep and in a study),
+a set of cache faults (damaged records and database files, claims of live
+and dead runs), and the faults of issue 26 with real processes: every writer
+under a file-size limit (RLIMIT_FSIZE) and on a full tmpfs (as root), closed,
+ASCII and broken standard streams, and the process tree after each way a
+parallel command can end (tests/test_edges.py, tests/test_workers.py); checks each
+against its rule and prints one table:
 
     python benchmarks/bad_inputs.py            # everything (~2 minutes here)
     python benchmarks/bad_inputs.py --no-processes   # the in-process corpus only
@@ -158,25 +162,79 @@ def _cells(cache: Path) -> int:
 def cache_faults(work: Path) -> tuple[int, list[str]]:
     """(faults injected, failures): the fault cases of tests/test_cache_faults.py, each of
     which fails if a value differs from a fresh run's, or on any traceback."""
+    return process_tests(work, "test_cache_faults.py", "cache",
+                         "damaged or refused or waits or taken_over or command")
+
+
+def write_faults(work: Path) -> tuple[int, list[str]]:
+    """(faults injected, failures): every writer under a file-size limit, and on a full
+    and a nearly full tmpfs when this runs as root (tests/badinput_corpus.py's rule)."""
+    import subprocess
+
+    cases = bc.write_fault_cases(work)
+    n, failures = 0, []
+    modes = ["ulimit -f"]
+    mnt = work / "tmpfs"
+    if os.geteuid() == 0:
+        mnt.mkdir()
+        if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(mnt)],
+                          capture_output=True).returncode == 0:
+            modes += ["full disk", "nearly full disk"]
+    try:
+        for mode in modes:
+            for writer, (argv, keep) in cases.items():
+                if mode == "nearly full disk" and writer not in NEARLY:
+                    continue
+                folder = mnt if mode != "ulimit -f" else work / f"out-{n}"
+                folder.mkdir(exist_ok=True)
+                args = [str(a).replace("{D}", str(folder)) for a in argv]
+                before = None
+                if keep is not None:
+                    (folder / keep).write_bytes(b"previous\n")
+                    before = b"previous\n"
+                if mode != "ulimit -f":
+                    bc.fill(folder, leave=24 * 1024 if mode == "nearly full disk" else 0)
+                code, err = bc.run_cli(args, cwd=work,
+                                       fsize=600 if mode == "ulimit -f" else None)
+                if mode != "ulimit -f":
+                    (folder / "filler").unlink()
+                why = bc.judge_write_fault(code, err, folder, keep, before)
+                n += 1
+                failures += [f"{mode}, {writer}: {why}"] if why else []
+                if mode != "ulimit -f":
+                    for p in folder.iterdir():
+                        subprocess.run(["rm", "-rf", str(p)])
+    finally:
+        if len(modes) > 1:
+            subprocess.run(["umount", "-l", str(mnt)])
+    return n, failures
+
+
+#: the writers whose output outgrows a nearly full (24 KiB free) disk
+NEARLY = ("HDF5 trace (simulate)", "HDF5 table (lut -f h5)", "CSV (lut -f csv)", "PNG (plot)")
+
+
+def process_tests(work: Path, test_file: str, name: str, keyword: str | None = None
+                  ) -> tuple[int, list[str]]:
+    """(cases, failures) of one of the process-level test files, run by pytest."""
     import pytest
 
-    code = pytest.main(["-q", "-p", "no:cacheprovider",
-                        str(ROOT / "tests" / "test_cache_faults.py"),
-                        "-k", "damaged or refused or waits or taken_over or command", "--basetemp",
-                        str(work / "pt")], plugins=[_Count()])
-    return _Count.n, [f"{n}" for n in _Count.failed] + ([] if code == 0 else
-                                                        [f"pytest exit {code}"])
+    counter = _Counter()
+    args = ["-q", "-p", "no:cacheprovider", str(ROOT / "tests" / test_file),
+            "--basetemp", str(work / f"pt-{name}")]
+    code = pytest.main(args + (["-k", keyword] if keyword else []), plugins=[counter])
+    return counter.n, counter.failed + ([] if code == 0 else [f"pytest exit {code}"])
 
 
-class _Count:
-    n = 0
-    failed: list = []
+class _Counter:
+    def __init__(self):
+        self.n, self.failed = 0, []
 
     def pytest_runtest_logreport(self, report):
         if report.when == "call":
-            _Count.n += 1
+            self.n += 1
             if report.failed:
-                _Count.failed.append(report.nodeid)
+                self.failed.append(report.nodeid)
 
 
 def main() -> None:
@@ -198,6 +256,14 @@ def main() -> None:
             n_cache, f_cache = cache_faults(work)
             out.update(interrupts={"delivered": n_int, "failed": f_int, "outputs_lost": lost},
                        cache={"faults": n_cache, "failed": f_cache})
+            (work / "wf").mkdir()
+            n_wf, f_wf = write_faults(work / "wf")
+            n_st, f_st = process_tests(work, "test_edges.py", "streams",
+                                       "closed or ascii or pipe or usage")
+            n_wk, f_wk = process_tests(work, "test_workers.py", "workers", "outlives")
+            out.update(write_faults={"injected": n_wf, "failed": f_wf},
+                       streams={"cases": n_st, "failed": f_st},
+                       workers={"endings": n_wk, "failed": f_wk})
     tried = sum(r["tried"] for r in by.values())
     refused = sum(r["refused"] for r in by.values())
     print(f"{'class':22} {'tried':>6} {'refused':>8} {'failed':>7}")
@@ -212,7 +278,15 @@ def main() -> None:
               f"{i['outputs_lost']} outputs lost")
         print(f"cache faults: {c['faults']} injected, {len(c['failed'])} failed (a wrong value "
               "or a traceback)")
-        for f in i["failed"] + c["failed"]:
+        w, s, k = out["write_faults"], out["streams"], out["workers"]
+        print(f"write faults (full disk, ulimit -f): {w['injected']} injected, "
+              f"{len(w['failed'])} failed (a crash, a traceback, a temporary file left or a "
+              "previous output changed)")
+        print(f"streams (closed, ASCII, broken pipes): {s['cases']} cases, "
+              f"{len(s['failed'])} failed")
+        print(f"workers (TERM, INT, HUP, SIGKILL; process tree listed): {k['endings']} "
+              f"endings, {len(k['failed'])} left a process behind")
+        for f in i["failed"] + c["failed"] + w["failed"] + s["failed"] + k["failed"]:
             print("  FAILED", f)
     (ROOT / "results").mkdir(exist_ok=True)
     (ROOT / "results" / "bad_inputs.json").write_text(json.dumps(out, indent=2))
