@@ -104,9 +104,12 @@ def interrupts(work: Path) -> tuple[int, list[str], int]:
         p = bc.spawn("sweep-angle", BASE, "-j", "2", "-o", d / "s.json", "--set",
                      "controller.solver=scipy", "--set", "simulation.duration=3")
         bc.wait_for(lambda: bc.handlers_installed(p.pid))
-        time.sleep(4.0)
+        # a few verdicts in (CPU seconds of the command, not wall time: the machine is shared)
+        bc.wait_for(lambda: _cpu_seconds(p.pid) >= 5.0 or p.poll() is not None,
+                    timeout=300, what="the sweep's first verdicts")
         why = _check_interrupt(p, sig, d, d / "s.json", None)
-        if why is None and not json.loads((d / "s.json").read_text()).get("trials"):
+        if why is None and not ((d / "s.json").exists() and
+                                json.loads((d / "s.json").read_text()).get("trials")):
             why, lost = "no verdicts kept", lost + 1
         n += 1
         failures += [f"{name} parallel sweep: {why}"] if why else []
@@ -146,6 +149,15 @@ def interrupts(work: Path) -> tuple[int, list[str], int]:
     if not left or bc.temporaries(d) or q.returncode != 0:
         failures.append(f"SIGKILL: left {left}, after the next run {bc.temporaries(d)}")
     return n, failures, lost
+
+
+def _cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds of a running process (0 when it is gone)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _cells(cache: Path) -> int:

@@ -142,10 +142,11 @@ _SCHEMA = ("CREATE TABLE IF NOT EXISTS cells (key TEXT PRIMARY KEY, record TEXT 
 
 
 #: SQLite's primary result codes of a machine that cannot write now, never of a damaged
-#: file: PERM, BUSY, LOCKED, READONLY, IOERR (e.g. ulimit -f), FULL, CANTOPEN
+#: file: PERM, BUSY, LOCKED, READONLY, IOERR (e.g. ulimit -f), FULL (CANTOPEN is damage:
+#: a folder where the file should be)
 _NOT_DAMAGE = {3: "permission denied", 5: "", 6: "", 8: "the cache is read-only",
                10: "an I/O error: a file-size limit (ulimit -f) or a failing device",
-               13: "the disk is full", 14: "the file cannot be opened"}
+               13: "the disk is full"}
 
 
 def _is_damage(exc: sqlite3.Error) -> bool:
