@@ -12,6 +12,7 @@ User mistakes (bad scenario, bad option) print one message and exit with code 2.
 from __future__ import annotations
 
 import copy
+import os
 import sys
 from pathlib import Path
 
@@ -22,6 +23,8 @@ from .. import __version__
 from ..io import interrupts
 from ..io.atomic import WRITTEN, written_since
 from ..io.messages import InputError, one_line
+from ..io.targets import command_reads
+from . import streams
 from .coercion import defer_coercion
 from .out import console, err_console, line  # noqa: F401 - the commands' consoles
 
@@ -51,6 +54,31 @@ def load_commands(*names: str) -> None:
         __import__(f"{__package__}.{COMMANDS[name]}")
 
 
+#: options whose value is an output file (a trailing slash there names a folder)
+_FILE_OPTIONS = ("-o", "--output", "--figure", "--plot", "--png")
+
+
+def trailing_slash(args: list[str]) -> str | None:
+    """What is wrong with a path argument that ends in a slash: a file named as a folder
+    (``good.yaml/``, which pathlib would read as ``good.yaml``), or an output file named
+    as a folder (``-o out.h5/``); None when no argument does."""
+    prev = ""
+    for arg in args:
+        opt, eq, value = arg.partition("=") if arg.startswith("--") else ("", "", arg)
+        opt = opt if eq else prev
+        prev = arg
+        text = value if eq or not arg.startswith("-") or arg == "-" else ""
+        if len(text) < 2 or not text.endswith("/"):
+            continue
+        base = text.rstrip("/")
+        if base and os.path.exists(base) and not os.path.isdir(base):
+            return f"{text}: ends in a slash, which names a folder, but {base} is a file " \
+                   f"(write {base})"
+        if opt in _FILE_OPTIONS:
+            return f"{opt} {text}: names a folder; expected a file name"
+    return None
+
+
 class LazyGroup(TyperGroup):
     """The top-level group: every command of :data:`COMMANDS` is listed, and its module
     is imported when the command is first looked up (to run it, or for its help)."""
@@ -62,6 +90,10 @@ class LazyGroup(TyperGroup):
         self._built = set(map(id, app.registered_commands + app.registered_groups))
 
     def parse_args(self, ctx, args):
+        why = trailing_slash(args)  # (the whole command line: before any command starts)
+        if why:
+            line(("error:", "bold red"), " ", one_line(why), err=True)
+            raise typer.Exit(2)
         # typer appends --install-completion after __init__; click makes --help on demand
         defer_coercion(self.get_params(ctx))
         return super().parse_args(ctx, args)
@@ -117,22 +149,27 @@ class UserError(InputError):
 
 
 def fail(message: str, code: int = 2) -> None:
-    """One line on stderr (never read as markup), then exit with ``code``."""
-    line(("error:", "bold red"), " ", one_line(message), err=True)
+    """One line on stderr (never read as markup), then exit with ``code`` (also when
+    stderr is a pipe its reader closed: the status still says the input was refused)."""
+    try:
+        line(("error:", "bold red"), " ", one_line(message), err=True)
+    except OSError as exc:
+        if not streams.is_broken_pipe(exc):
+            raise
+        streams.discard_output()
     raise typer.Exit(code)
 
 
 def report_interrupt(exc: KeyboardInterrupt, written: list[Path]) -> int:
     """Say what an interrupted command left behind (exactly); the exit code."""
-    term = isinstance(exc, interrupts.Terminated)
-    what = "terminated (SIGTERM)" if term else "interrupted"
+    what = getattr(exc, "what", "interrupted")
     if written:
         files = ", ".join(str(p) for p in written)
         msg = f"{what}: these outputs were written completely: {files}; nothing else was written"
     else:
         msg = f"{what}: no output was written"
     line(one_line(msg), err=True)
-    return 143 if term else 130
+    return interrupts.exit_code(getattr(exc, "signum", 2))  # 130, 143 or 129 (SIGHUP)
 
 
 def guarded(fn):
@@ -146,7 +183,8 @@ def guarded(fn):
         interrupts.acknowledge()
         interrupts.set_mode("raise")
         try:
-            out = fn(*args, **kwargs)
+            with command_reads():  # no output may replace a file the command reads
+                out = fn(*args, **kwargs)
             interrupts.check()  # interrupted, but a library swallowed it: still say so
             return out
         except InputError as exc:
@@ -156,6 +194,9 @@ def guarded(fn):
         except MemoryError:
             fail("out of memory (a limit of twrctl.io.limits was passed with --force?)", 1)
         except OSError as exc:  # disk full, file vanished, ...: not a traceback either
+            if streams.is_broken_pipe(exc):  # the reader of our output went away: quiet
+                streams.discard_output()
+                raise typer.Exit(streams.BROKEN_PIPE) from None
             where = f"{exc.filename}: " if exc.filename else ""
             fail(f"{where}{exc.strerror or exc}", 1)
     return wrapper
@@ -166,6 +207,17 @@ def load_scenario(path: Path, sets: list[str] | None):
     from ..io.scenario import load
 
     return load(path, sets or [])
+
+
+def scenario_inputs(path: Path, sc) -> list[Path]:
+    """The files a run of scenario ``sc`` (read from ``path``) reads: the scenario and the
+    table its ``implementation.table`` names (an output may be neither)."""
+    spec = sc.implementation.table.strip() if sc.implementation is not None else "build"
+    if spec in ("build", "exact"):
+        return [path]
+    from ..tables.source import table_path
+
+    return [path, table_path(spec, str(path))]
 
 
 def note(message: str) -> None:
@@ -224,7 +276,8 @@ def root(version: bool = typer.Option(False, "--version", callback=_version_cb,
 
 def run_app(args: list[str] | None = None) -> int:
     """The app, with a usage mistake (unknown option, a value of the wrong type, a
-    missing argument) reported like every other bad input: one line, exit code 2."""
+    missing argument, a file named with a trailing slash) reported like every other bad
+    input: one line, exit code 2."""
     try:
         code = app(args=args, standalone_mode=False)
     except typer.Abort:
@@ -252,6 +305,7 @@ def run() -> None:
     """
     import os
 
+    streams.make_safe()
     try:
         try:
             code = run_app()
@@ -261,6 +315,11 @@ def run() -> None:
             interrupts.set_mode("exit", "interrupted while exiting (the command had ended)")
     except KeyboardInterrupt as exc:  # outside a command (option parsing): nothing written
         code = report_interrupt(exc, [])
+    except OSError as exc:  # a closed pipe met outside a command's own handling
+        if not streams.is_broken_pipe(exc):
+            raise
+        streams.discard_output()
+        code = streams.BROKEN_PIPE
     if interrupts.STATE.received is not None and code in (0, 1, None):
         code = interrupts.exit_code(interrupts.STATE.received)  # click's "Aborted!" is 1
     if code is not None and not isinstance(code, int):
@@ -269,7 +328,11 @@ def run() -> None:
     parallel = sys.modules.get("twrctl.analysis.parallel")  # a pool only if a command made one
     if parallel is not None:
         parallel.shutdown_pool(interrupted=interrupts.STATE.received is not None)
-    sys.stdout.flush()
-    sys.stderr.flush()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a pipe closed at the very end: nothing to say
+            if code in (0, None):
+                code = streams.BROKEN_PIPE
     os._exit(code or 0)
 
