@@ -20,7 +20,19 @@ time. It fails where a brick would:
 * the gyro: integer deg/s, clamped to +-440 deg/s, an offset (``bias``),
   noise, an offset step after calibration (``drift``), mounted reversed;
 * the battery in microvolts; the person's hand (``hold``: the pitch while
-  the motors are off) and lifted wheels (``lifted``: they spin free).
+  the robot is held) and lifted wheels (``lifted``: they spin free);
+* the tacho as ev3dev's driver makes it (``Tacho``): every encoder edge
+  timestamped at 24 MHz, ``position`` and ``speed`` copied to sysfs by a
+  500 Hz timer (so up to 2 ms old), ``speed`` the counts over the last 4, 8,
+  ... 64 edges, the first that span 20 ms, over their time; an idle entry
+  every 50 ms without an edge (the speed decays after a stop); never the
+  true rate;
+* the person lets go of the robot when its LEDs turn green with the motors
+  in run-direct (the balancing cue); ``beep`` is a program on the session's
+  PATH that records each tone (``FakeBrick.beeps()``);
+* a duty write costs the profile's write while its motor runs and
+  ``stopped_write_s`` while it is stopped (the driver skips the output
+  update: tacho_motor_class.c).
 """
 from __future__ import annotations
 
@@ -84,6 +96,59 @@ def lqr_table(x3=(-20, 20, 1), x4=(-130, 130, 5), period=PERIOD, vmax=8.3, looku
                                           float(K[0, 4]), meta)))
 
 
+# ------------------------------------------------------------------ the tacho driver
+
+PRU_HZ = 24e6  # the PRU's edge timestamps (ev3-pru0/main.c)
+COPY_S = 0.002  # the 500 Hz timer that copies position and speed to sysfs
+SPAN_S = 0.020  # speed: walk back until the edges span this long ...
+WALK = (4, 8, 16, 32, 64)  # ... over this many edges
+IDLE_S = 0.050  # no edge for this long: the firmware adds an entry
+
+
+class Tacho:
+    """One motor's encoder as ev3dev's driver reports it (written from ev3_pru.c,
+    legoev3_motor.c and ev3-pru0/main.c as ev3dev-notes.md describes them, independently
+    of twrctl.sim.tacho, which the tests compare it with).
+
+    ``move(t, a)``: the wheel (relative to the body) is at ``a`` counts (a float) at time
+    ``t``, linearly from the last call; ``read(t)``: (position, speed) as sysfs returns
+    them at ``t``: the values of the last 500 Hz copy."""
+
+    def __init__(self, t: float = 0.0, a: float = 0.0):
+        self.t, self.a = t, a
+        c = math.floor(a + 0.5)
+        self.entries = [(t, c)]  # (time, count): edges and idle entries
+
+    def _add(self, t, c):
+        while self.entries[-1][0] + IDLE_S <= t:  # idle: an entry every 50 ms
+            self.entries.append((self.entries[-1][0] + IDLE_S, self.entries[-1][1]))
+        self.entries.append((t, c))
+
+    def move(self, t: float, a: float) -> None:
+        t0, a0 = self.t, self.a
+        c0, c1 = math.floor(a0 + 0.5), math.floor(a + 0.5)
+        step = 1 if c1 > c0 else -1
+        for c in range(c0 + step, c1 + step, step) if c1 != c0 else ():
+            edge = c - 0.5 if step > 0 else c + 0.5  # where the count changes to c
+            te = t0 + (edge - a0) / (a - a0) * (t - t0)
+            self._add(math.floor(te * PRU_HZ + 0.5) / PRU_HZ, c)
+        while self.entries[-1][0] + IDLE_S <= t:
+            self.entries.append((self.entries[-1][0] + IDLE_S, self.entries[-1][1]))
+        del self.entries[:-200]
+        self.t, self.a = t, a
+
+    def read(self, t: float) -> tuple[int, int]:
+        ts = math.floor(t / COPY_S + 1e-9) * COPY_S  # the last copy
+        past = [e for e in self.entries if e[0] <= ts] or self.entries[:1]
+        th, ch = past[-1]
+        for n in WALK:
+            tt, ct = past[max(0, len(past) - 1 - n)]
+            if th - tt >= SPAN_S or len(past) - 1 <= n:
+                break
+        speed = int((ch - ct) / (th - tt)) if th > tt else 0
+        return ch, speed
+
+
 # ------------------------------------------------------------------ sysfs
 
 def _write(path: Path, text: str) -> None:
@@ -135,6 +200,14 @@ class FakeBrick:
             d = r / "leds" / f"led{k // 2}:{colour}:brick-status"
             _write(d / "brightness", "0")
             _write(d / "max_brightness", "255")
+            _write(d / "trigger", "none")
+            _write(d / "delay_on", "500")
+            _write(d / "delay_off", "500")
+        self.bin = r / "bin"  # ev3dev's beep, on the program's PATH: records each tone
+        _write(self.bin / "beep", "#!/bin/sh\n" 'g=$(cat "%s"/leds/led0:green:*/brightness)\n'
+               'r=$(cat "%s"/leds/led0:red:*/brightness)\n'
+               'echo "$g $r $*" >> "%s"' % (r, r, r / "beeps.log"))
+        (self.bin / "beep").chmod(0o755)
         _write(r / "power_supply" / "usb0" / "type", "USB")
         bat = r / "power_supply" / "lego-ev3-battery"
         _write(bat / "type", "Battery")
@@ -180,6 +253,32 @@ class FakeBrick:
         return all(int(self.read(p / "brightness") or 0) > 0 for p in
                    (Path(self.root) / "leds").glob(f"*:{colour}:*"))
 
+    def blinking(self, colour: str) -> bool:
+        return all(self.read(p / "trigger") == "timer" for p in
+                   (Path(self.root) / "leds").glob(f"*:{colour}:*"))
+
+    def colour(self) -> str:
+        """What the person sees: off, green, red, amber (both), with ' blinking'."""
+        g, r = self.led("green"), self.led("red")
+        c = {(0, 0): "off", (1, 0): "green", (0, 1): "red", (1, 1): "amber"}[(g, r)]
+        return c + (" blinking" if c != "off" and self.blinking(
+            "red" if r else "green") else "")
+
+    def beeps(self) -> list[tuple[str, list[str]]]:
+        """Each tone: (the LED colour when it sounded, beep's arguments)."""
+        log = Path(self.root) / "beeps.log"
+        out = []
+        for ln in (log.read_text().splitlines() if log.exists() else []):
+            g, r, *args = ln.split()
+            out.append(({(0, 0): "off", (1, 0): "green", (0, 1): "red",
+                         (1, 1): "amber"}[(int(g) > 0, int(r) > 0)], args))
+        return out
+
+    def env(self, env: dict) -> dict:
+        """A program's environment on this brick: its sysfs, ``beep`` on the PATH."""
+        return dict(env, TWRCTL_SYSFS_ROOT=str(self.root),
+                    PATH=os.pathsep.join([str(self.bin), env.get("PATH", os.defpath)]))
+
     def voltages(self) -> np.ndarray:
         """[v_left, v_right] on the wheels (model frame): outD, outA while in run-direct."""
         out = np.zeros(2)
@@ -190,14 +289,21 @@ class FakeBrick:
                 out[k] = self.sign(port) * duty / 100.0 * self.battery_v
         return out
 
-    def set_sensors(self, rate_reading: int, rel_deg: dict, speed_deg_s: dict) -> None:
-        """Gyro reading; per motor port the wheel angle and rate relative to the body."""
+    def counts(self, port: str, rel_deg: float) -> float:
+        """The raw encoder of ``port`` [counts, a float] for a wheel angle relative to the
+        body [deg] (360 counts a turn), as the mounting and a fault make it count."""
+        return ((-1 if port in self.mirrored else 1)
+                * (-1 if port in self.tacho_faulty else 1) * rel_deg)
+
+    def set_sensors(self, rate_reading: int, tachos: dict, t: float) -> None:
+        """Gyro reading; per motor port position and speed as the driver reports them."""
         if self.gyro_dir is not None:
             self.poke(self.gyro_dir / "value0", str(rate_reading))
         for port in ("outA", "outD"):
-            s = self.sign(port) * (-1 if port in self.tacho_faulty else 1)
-            self.poke(self.motors[port] / "position", str(int(round(s * rel_deg[port]))))
-            self.poke(self.motors[port] / "speed", str(int(round(s * speed_deg_s[port]))))
+            pos, speed = tachos[port].read(t)
+            pol = -1 if self.attr(port, "polarity") == "inversed" else 1  # flips both
+            self.poke(self.motors[port] / "position", str(pol * pos))
+            self.poke(self.motors[port] / "speed", str(pol * speed))
 
 
 # ------------------------------------------------------------------ counting sysfs access
@@ -212,31 +318,32 @@ class OpCounter:
     inotify merges an event identical to the one before it: two accesses of the same file
     with nothing between them (within one request) count once, as a truncate + write does."""
 
-    def __init__(self, reads: list[Path], writes: list[Path]):
+    def __init__(self, reads: list[Path], writes: dict[Path, str]):
+        """``writes``: each written file's label (``"write"``, or ``"duty outA"``...)."""
         self.fd = _libc.inotify_init1(IN_NONBLOCK | IN_CLOEXEC)
         if self.fd < 0:
             raise OSError(ctypes.get_errno(), "inotify_init1")
         self.kind = {}
-        for paths, mask, kind in ((reads, IN_ACCESS, 0), (writes, IN_MODIFY, 1)):
-            for p in paths:
+        for labels, mask in (({p: "read" for p in reads}, IN_ACCESS), (writes, IN_MODIFY)):
+            for p, label in labels.items():
                 wd = _libc.inotify_add_watch(self.fd, str(p).encode(), mask)
                 if wd < 0:
                     raise OSError(ctypes.get_errno(), f"inotify_add_watch {p}")
-                self.kind[wd] = kind
+                self.kind[wd] = label
 
-    def drain(self) -> tuple[int, int]:
-        n = [0, 0]
+    def drain(self) -> dict[str, int]:
+        n: dict[str, int] = {}
         while True:
             try:
                 data = os.read(self.fd, 65536)
             except BlockingIOError:
-                return n[0], n[1]
+                return n
             off = 0
             while off < len(data):
                 wd, _mask, _cookie, ln = struct.unpack_from("iIII", data, off)
                 off += 16 + ln
                 if wd in self.kind:
-                    n[self.kind[wd]] += 1
+                    n[self.kind[wd]] = n.get(self.kind[wd], 0) + 1
 
     def close(self):
         os.close(self.fd)
@@ -268,13 +375,16 @@ class LockstepSim:
     after start at which the encoder file gets garbage; ``stall``: (time after
     start, real seconds) the simulator stops answering, as a stuck read
     blocks the program; ``profile``: the timing profile (a TimingProfile,
-    ``"default"`` or None for free, instant I/O).
+    ``"default"`` or None for free, instant I/O); ``stopped_write_s``: a duty
+    write while its motor is stopped (default: half the profile's write, an
+    assumption: no EV3 figure); ``roll(t)`` [deg]: the wheels rolled (relative
+    to the body) while the robot is held, t from the start of the simulation.
     """
 
     def __init__(self, brick: FakeBrick, pitch_deg=10.0, bias=1.0, noise=0.3, shake=0.0,
                  push=None, late=None, corrupt_at=None, delay=5e-4, seed=1, c=EV3,
                  signal_at=None, profile="default", drift=None, hold=None, lifted=None,
-                 stall=None, load=None):
+                 stall=None, load=None, stopped_write_s=None, roll=None):
         from twrctl.io.timing import load_profile
 
         self.brick = brick
@@ -285,7 +395,10 @@ class LockstepSim:
         self.signal_at, self.drift, self.hold, self.lifted = signal_at, drift, hold, lifted
         self.stall, self.stall_stopped_after = stall, None
         self.load = load
+        self.roll, self.rolled = roll, 0.0
         self.profile = load_profile() if profile == "default" else profile
+        self.stopped_write_s = (stopped_write_s if stopped_write_s is not None or
+                                self.profile is None else 0.5 * self.profile.sysfs_write_s)
         self.rng = np.random.default_rng(seed)
         self.t = 0.0
         self.t_busy = 0.0  # when the program's current loop has done its work
@@ -297,6 +410,7 @@ class LockstepSim:
         self.xn = np.zeros(5)
         self.u_prev = np.zeros(2)
         self.free = {"outA": [0.0, 0.0], "outD": [0.0, 0.0]}  # lifted wheels: angle, rate
+        self.tachos = {p: Tacho(0.0, self._counts(p)) for p in self.free}
         self.rec_t, self.rec_x, self.rec_v, self.rec_run = [], [], [], []
         self.ops = None
         if self.profile is not None:
@@ -305,7 +419,8 @@ class LockstepSim:
             reads.append(Path(brick.root) / "power_supply" / "lego-ev3-battery" / "voltage_now")
             if brick.gyro_dir is not None:
                 reads.append(brick.gyro_dir / "value0")
-            writes = [m[p] / a for p in ("outA", "outD") for a in ("duty_cycle_sp", "command")]
+            writes = {m[p] / "command": "write" for p in ("outA", "outD")}
+            writes.update({m[p] / "duty_cycle_sp": "duty " + p for p in ("outA", "outD")})
             self.ops = OpCounter(reads, writes)
         self._sensors()
 
@@ -315,8 +430,11 @@ class LockstepSim:
         if self.ops is None:
             return
         p = self.profile
-        reads, writes = self.ops.drain()
-        cost = reads * p.sysfs_read_s + writes * p.sysfs_write_s
+        ops = self.ops.drain()
+        cost = ops.get("read", 0) * p.sysfs_read_s + ops.get("write", 0) * p.sysfs_write_s
+        for port in ("outA", "outD"):  # the driver updates the output only while running
+            cost += ops.get("duty " + port, 0) * (
+                p.sysfs_write_s if self.brick.running(port) else self.stopped_write_s)
         if not self._computed:  # the loop's arithmetic, once per wake-up
             cost += p.compute_s
             if self.load and self.t_start is not None and self.t - self.t_start >= self.load[0]:
@@ -340,10 +458,11 @@ class LockstepSim:
             return
         n = max(1, math.ceil(span / 1e-4 - 1e-9))
         h = span / n
-        for _ in range(n):
+        for k in range(n):
             step_plant(K_.PLANT_TWR, self.x, u, self.c, h, K_.INTEG_RK4, False, True,
                        self.work, self.xn)
             self.x[:] = self.xn
+            self._feed(self.t + (k + 1) * h)
 
     def _spin_free(self, span):
         """Lifted wheels: each motor's wheel, relative to the body, as a first-order motor
@@ -360,8 +479,22 @@ class LockstepSim:
             new = target + (rate - target) * a
             self.free[port] = [ang + 0.5 * (rate + new) * span, new]
 
+    def _counts(self, port):
+        rel = math.degrees(self.x[0] - self.x[2]) + math.degrees(self.free[port][0])
+        return self.brick.counts(port, rel + self.rolled)
+
+    def _feed(self, t):
+        """The wheels' encoders at time t (linear since the last feed)."""
+        for port, tacho in self.tachos.items():
+            tacho.move(t, self._counts(port))
+
+    def released(self) -> bool:
+        """The person lets go: the motors in run-direct and the LEDs green (the cue)."""
+        return (self.brick.running() and self.brick.led("green")
+                and not self.brick.led("red"))
+
     def _advance(self, t_new):
-        running = self.brick.running()
+        running = self.released()
         if running and self.t_start is None:
             # the hand lets go when the program, its motors on, starts its first loop
             self.t = max(self.t, self.t_release or self.t)
@@ -378,12 +511,18 @@ class LockstepSim:
             self._spin_free(t_new - self.t)
         if running and not lifted:  # released: the plant moves; the new duty acts late
             d = min(max(self.delay, self.t_busy - self.t), t_new - self.t)
+            t_was = self.t
             self._integrate(d, self.u_prev)
-            self._integrate(t_new - self.t - d, u)
+            self.t = t_was + d
+            self._integrate(t_new - t_was - d, u)
+            self.t = t_was
         elif self.hold is not None:  # in the hand: the pose it is given
             p0 = self.x[2]
             self.x[2] = math.radians(self.hold(t_new))
             self.x[3] = (self.x[2] - p0) / (t_new - self.t) if t_new > self.t else 0.0
+        if self.roll is not None and self.t_start is None:  # rolled while held
+            self.rolled = float(self.roll(t_new))
+        self._feed(t_new)
         self.u_prev = u
         self.t = t_new
         if self.push and self.t_start is not None and self.t - self.t_start >= self.push[0]:
@@ -400,11 +539,8 @@ class LockstepSim:
         if held and self.shake:
             rate += self.shake * math.sin(2 * math.pi * 3.0 * self.t)
         reading = int(round(max(-440.0, min(440.0, rate))))  # GYRO-RATE: integer, +-440
-        # the motors measure the wheel relative to the body
-        rel = math.degrees(self.x[0] - self.x[2])
-        rel_rate = math.degrees(self.x[1] - self.x[3])
-        self.brick.set_sensors(reading, {p: rel + math.degrees(self.free[p][0]) for p in self.free},
-                               {p: rel_rate + math.degrees(self.free[p][1]) for p in self.free})
+        # the motors measure the wheel relative to the body, as the driver reports it
+        self.brick.set_sensors(reading, self.tachos, self.t)
         if (self.corrupt_at is not None and self.t_start is not None
                 and self.t - self.t_start >= self.corrupt_at):
             self.brick.poke(self.brick.motors["outA"] / "position", "garbage")
@@ -415,7 +551,7 @@ class LockstepSim:
     def serve(self, cmd, env, timeout=60.0, cwd=None) -> Run:
         """Start ``cmd`` (a twrbalance) in lock-step with this simulation; wait for it."""
         srv, sock_path = self.listen()
-        env = dict(env, TWRCTL_SYSFS_ROOT=str(self.brick.root), TWRCTL_LOCKSTEP=sock_path)
+        env = dict(self.brick.env(env), TWRCTL_LOCKSTEP=sock_path)
         proc = subprocess.Popen(cmd, env=env, cwd=cwd, stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
         try:
@@ -481,7 +617,7 @@ class LockstepSim:
                     self._stall(self.stall[1])
             elif parts[0] == b"N":
                 now = max(self.t_busy, self.t)
-                if self.t_release is None and self.brick.running():
+                if self.t_release is None and self.released():
                     self.t_release = now
             try:
                 conn.sendall(b"T %.9f\n" % now)
@@ -504,7 +640,7 @@ class LockstepSim:
         self.rec_t.append(self.t)
         self.rec_x.append(self.x.copy())
         self.rec_v.append(self.brick.voltages())
-        self.rec_run.append(self.brick.running())
+        self.rec_run.append(self.released())
         self.brick.close()
         if self.ops is not None:
             self.ops.close()

@@ -61,14 +61,20 @@ class Estimator(object):
         self._hist = collections.deque(maxlen=int(window) + 1)
         self._t = None
         self._enc0 = 0.0
+        self._zero = True  # the next update takes the encoder zero
 
     def update(self, t, rate_raw_deg_s, enc_deg, speed_deg_s=0.0):
         """Advance to time t [s]; returns (x, dt)."""
         x = self.x
         rate = math.radians(self.sign * (rate_raw_deg_s - self.offset))
         first = self._t is None
-        if first:
+        zero = self._zero
+        if zero:  # the wheels' zero (the first tick, and when the motors start)
+            self._zero = False
             self._enc0 = enc_deg
+            self._hist.clear()
+            x[4] = 0.0
+        if first:
             dt = 0.0
         else:
             dt = t - self._t
@@ -81,7 +87,7 @@ class Estimator(object):
         self._t = t
         x[3] = rate
         theta = math.radians(enc_deg - self._enc0) + x[2]
-        if not first:
+        if not zero:
             x[4] += 0.5 * dt * (theta + x[0])  # x5 = integral of theta (trapezoid)
         hist = self._hist
         hist.append((t, theta))
@@ -94,5 +100,7 @@ class Estimator(object):
         return x, dt
 
     def restart_wheels(self):
-        """Zero the wheel integral x5 (the motors start now)."""
-        self.x[4] = 0.0
+        """The motors start now: the next update zeroes the wheels (its encoder reading is
+        the zero, so x1 = the pitch: the wheel relative to the body is 0), x5 and the
+        difference history; the pitch, the gyro offset and the tick clock go on."""
+        self._zero = True

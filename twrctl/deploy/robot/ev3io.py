@@ -246,14 +246,24 @@ class Stopper(object):
 
 
 class Cue(object):
-    """What the person holding the robot sees and hears: the brick's LEDs, a tone, the screen.
+    """What the person holding the robot sees and hears: the brick's LEDs and ``beep``.
 
-    LEDs are ``leds/*:green:brick-status`` and ``*:red:brick-status`` (ev3dev
-    stretch names); the tone is ev3dev's ``beep`` if it is installed. Every
-    step is best effort: a missing LED or speaker never stops the program.
+    LEDs are ``leds/*:green:*`` and ``leds/*:red:*`` (ev3dev stretch names
+    ``led0:green:brick-status`` ...; the Linux LED class: ``brightness`` up to
+    ``max_brightness``, ``trigger`` ``none`` or ``timer`` with ``delay_on`` /
+    ``delay_off`` [ms] to blink); the tone is ev3dev's ``beep`` (on PATH). A
+    program started with ``brickrun -r`` has no screen of its own (brickrun
+    clears the console; its output goes to SSH), so the state is shown by the
+    LEDs and said by tones (STATES). Every step is best effort: a missing LED
+    or speaker never stops the program.
     """
 
     COLOURS = {"off": (0, 0), "green": (1, 0), "red": (0, 1), "amber": (1, 1)}
+    # state: (LED colour, blink, tone Hz, tone ms); "fault" repeats its tone exit-code times
+    STATES = {"calibrating": ("red", False, 440, 100), "waiting": ("amber", False, 660, 150),
+              "countdown": ("amber", False, 880, 60), "balancing": ("green", False, 1320, 200),
+              "ended": ("off", False, 660, 100), "fault": ("red", True, 220, 150)}
+    BLINK_MS = 250
 
     def __init__(self, say):
         self.say = say
@@ -263,37 +273,65 @@ class Cue(object):
             for colour in ("green", "red"):
                 if ":%s:" % colour in name and os.path.exists(os.path.join(path, "brightness")):
                     self.leds[colour].append(path)
-        self.beeper = None
-        for d in ("/usr/bin", "/bin", "/usr/local/bin"):
-            if os.path.exists(os.path.join(d, "beep")):
-                self.beeper = os.path.join(d, "beep")
-                break
+        self.beeper = _which("beep")
 
-    def led(self, colour):
+    def state(self, name, code=0):
+        """Show a state of STATES (``code``: the exit code a fault's tones count)."""
+        colour, blink, hz, ms = self.STATES[name]
+        self.led(colour, blink)
+        if name == "fault":
+            self.tone(hz, ms, repeat=max(1, int(code)))
+        else:
+            self.tone(hz, ms)
+
+    def led(self, colour, blink=False):
         g, r = self.COLOURS[colour]
         for paths, on in ((self.leds["green"], g), (self.leds["red"], r)):
             for p in paths:
                 try:
-                    mx = read_attr(os.path.join(p, "max_brightness")) if os.path.exists(
-                        os.path.join(p, "max_brightness")) else "255"
-                    write_attr(os.path.join(p, "brightness"), mx if on else "0")
+                    _led(p, on, blink and on, self.BLINK_MS)
                 except (IOError, OSError):
                     pass
 
-    def tone(self, hz=880, ms=80):
+    def tone(self, hz=880, ms=80, repeat=1):
         if self.beeper is None:
             return
         import subprocess
+        argv = [self.beeper, "-f", str(int(hz)), "-l", str(int(ms))]
+        if repeat > 1:
+            argv += ["-r", str(int(repeat)), "-d", str(int(ms))]
         try:
-            subprocess.Popen([self.beeper, "-f", str(int(hz)), "-l", str(int(ms))],
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                             stdin=subprocess.DEVNULL)
         except OSError:
             self.beeper = None
 
     def show(self, msg):
-        """The screen: brickrun shows the program's stdout on the brick (or, with -r, here)."""
+        """A line for the person at the computer (stdout: SSH with ``brickrun -r``)."""
         try:
             sys.stdout.write(msg + "\n")
             sys.stdout.flush()
         except (IOError, OSError):
             pass
+
+
+def _led(path, on, blink, ms):
+    """One LED on (its max_brightness) or off; blinking by the timer trigger."""
+    mx_path = os.path.join(path, "max_brightness")
+    mx = read_attr(mx_path) if os.path.exists(mx_path) else "255"
+    trig = os.path.join(path, "trigger")
+    if os.path.exists(trig):
+        write_attr(trig, "timer" if blink else "none")
+        if blink:
+            for name in ("delay_on", "delay_off"):
+                if os.path.exists(os.path.join(path, name)):
+                    write_attr(os.path.join(path, name), str(int(ms)))
+    write_attr(os.path.join(path, "brightness"), mx if on else "0")
+
+
+def _which(name):
+    for d in os.environ.get("PATH", "").split(os.pathsep) + ["/usr/bin", "/bin"]:
+        p = os.path.join(d, name)
+        if d and os.path.isfile(p) and os.access(p, os.X_OK):
+            return p
+    return None

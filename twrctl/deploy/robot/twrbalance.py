@@ -5,21 +5,24 @@ Pure standard library, Python 3.5 (ev3dev stretch). ``twrctl deploy ev3``
 copies it to the brick with ``table.json`` and ``config.json``; start it
 with ``brickrun -r -- ./twrbalance.py``. Sequence: load and verify the
 table, find the motors (reset and stopped), gyro and battery in sysfs,
-calibrate the gyro while the robot is held still (refuse if it moves), say
-so (LEDs, a tone, the screen), run the loop with the motors off until the
-robot is held upright and still for a countdown, measuring the loop's own
-cost (refuse, naming the period it can hold, if the table's is shorter),
-then run ``u = -K(x) x`` at the table's period with the measured dt,
-tracking the gyro's drift, logging every loop to a CSV file.
+calibrate the gyro while the robot is held still (refuse if it moves), then
+put the motors in run-direct at duty 0 and run the whole loop (duty 0) until
+the robot is held upright and still for a countdown, timing the loop body as
+it will run (refuse, naming the period it can hold, if the table's is
+shorter); then zero the wheels and run ``u = -K(x) x`` at the table's period
+with the measured dt, tracking the gyro's drift, logging every loop to a CSV
+file. The LEDs and tones say each state (ev3io.Cue.STATES).
 
 The motors stop on a fall (pitch beyond ``fall_limit_deg``, or the duty
 saturated for ``saturation_fall_s``), on any error, on every catchable
 terminating signal (a second signal cannot interrupt the stop), when the
 loop has run late for ``overrun_limit_s`` or its mean period is more than
 ``period_stop`` off the table's, when a watchdog thread sees the loop
-blocked (a stuck sysfs read) for ``watchdog_s``, and (``--heartbeat``) when
-the host has not been heard from. brickrun's stop (back) button sends
-SIGKILL, which no program can catch: brickrun then resets the motors.
+blocked (a stuck sysfs read) for ``watchdog_s``, and (``--link-timeout S``)
+when the host has not been heard from for S seconds (``--detached``: no
+host to watch). brickrun's stop (back) button sends SIGKILL, which no
+program can catch: brickrun (1.0.0 and later) resets every tacho motor after
+every program end.
 
 Exit codes: 0 stopped on request or after the duration; 1 unexpected error;
 2 bad table or config; 3 device missing; 4 calibration or start refused;
@@ -48,7 +51,8 @@ else:  # run as a script on the brick
     import ev3io
     import lut
 
-PROGRAM_VERSION = 2  # 2: start cue, loop timing, watchdog, --heartbeat
+PROGRAM_VERSION = 3  # 3: whole-body start timing, wheels zeroed at the start,
+#                       --link-timeout / --detached, LED + tone states, log format 2
 HERE = os.path.dirname(os.path.realpath(__file__))
 LOCKSTEP_ENV = "TWRCTL_LOCKSTEP"
 
@@ -300,7 +304,22 @@ class Devices(object):
 # ------------------------------------------------------------------ log
 
 COLUMNS = ("t", "dt", "late", "busy", "pitch_deg", "rate_deg_s", "wheel_deg",
-           "wheel_rate_deg_s", "x5", "u_v", "duty", "battery_v", "gyro_raw", "gyro_offset")
+           "wheel_rate_deg_s", "x5", "u_v", "duty", "battery_v", "gyro_raw", "gyro_offset",
+           "body")
+LOG_FORMAT = 2  # 2: the body column (the previous loop's whole body [s])
+ROW_FORMAT = ",".join(["%.6f"] * 4 + ["%.4f"] * 4 + ["%.6g", "%.4f", "%d", "%.3f", "%.6g",
+                                                     "%.4f", "%.6f"]) + "\n"
+
+
+class NullLog(object):
+    """Where the waiting loop writes its rows: formatted as the log's, then dropped (the
+    loop is timed as it will run)."""
+
+    def __init__(self):
+        self.last = ""
+
+    def row(self, values):
+        self.last = ROW_FORMAT % values
 
 
 class Log(object):
@@ -312,16 +331,15 @@ class Log(object):
         stamp = time.strftime("%Y%m%d-%H%M%S")
         self.path = os.path.join(folder, "run-%s-%d.csv" % (stamp, os.getpid()))
         self._fh = open(self.path, "w")
-        self._fh.write("# twrctl-ev3-log 1 %s\n" % json.dumps(header, sort_keys=True))
+        self._fh.write("# twrctl-ev3-log %d %s\n" % (LOG_FORMAT,
+                                                     json.dumps(header, sort_keys=True)))
         self._fh.write(",".join(COLUMNS) + "\n")
         tmp = os.path.join(folder, ".latest.%d" % os.getpid())
         os.symlink(os.path.basename(self.path), tmp)
         os.replace(tmp, os.path.join(folder, "latest"))
-        self._fmt = ",".join(["%.6f"] * 4 + ["%.4f"] * 4 + ["%.6g", "%.4f", "%d", "%.3f",
-                                                             "%.6g", "%.4f"]) + "\n"
 
     def row(self, values):
-        self._fh.write(self._fmt % values)
+        self._fh.write(ROW_FORMAT % values)
 
     def note(self, doc):
         self._fh.write("# note %s\n" % json.dumps(doc, sort_keys=True))
@@ -409,14 +427,15 @@ class Watchdog(object):
     writes duty 0 and ``stop`` through its own file handles, then interrupts
     the main thread (SIGALRM, which breaks a blocking call) with the reason;
     if the main thread still does not return it ends the process. With a
-    heartbeat, every line the host sends on stdin counts as a sign of life;
-    silence for ``heartbeat`` s, or end of input, is a lost connection.
+    ``link_timeout`` (a host is watching), every byte the host sends on stdin
+    counts as a sign of life; silence for ``link_timeout`` s, or end of input,
+    is a lost link, from the start of the run on (wall clock).
     """
 
-    def __init__(self, heartbeat=None):
+    def __init__(self, link_timeout=None):
         self.limit = None
         self.stopper = None
-        self.heartbeat = heartbeat
+        self.heartbeat = link_timeout
         self.beat_t = self.host_t = time.monotonic()
         self.fired = None
         self.done = False
@@ -424,8 +443,8 @@ class Watchdog(object):
         self._thread = threading.Thread(target=self._run, name="watchdog")
         self._thread.daemon = True
         self._thread.start()
-        if heartbeat is not None:
-            reader = threading.Thread(target=self._listen, name="heartbeat")
+        if link_timeout is not None:
+            reader = threading.Thread(target=self._listen, name="link")
             reader.daemon = True
             reader.start()
 
@@ -508,44 +527,59 @@ def rebuild_hint(table, ms):
 
 
 def wait_for_start(table, dev, clock, cfg, est, cue, wd):
-    """The loop with the motors off until the robot is held upright and still for the
-    countdown; meanwhile its cost is measured (reads, arithmetic, real duty writes).
-    Returns (mean cost [s], mean period [s]) or raises Stop("period"/"calibration")."""
+    """The loop while the robot is held, until it is upright and still for the countdown.
+
+    The motors are in run-direct at duty 0 (so a duty write costs what it costs while
+    running: the driver updates the output), and every loop does the balancing loop's
+    whole body: the reads, the arithmetic, both duty writes (of 0), the log row (formatted,
+    dropped), the battery refresh and the status check. Its cost, wake-up to the end of the
+    body, is what the period is checked against. Returns (mean cost [s], mean period [s])
+    or raises Stop("period"/"calibration")."""
     period = table.period
     vbat = dev.battery.volts()
+    refresh = cfg["battery_refresh_s"]
     left, right = dev.motors
     within, still = cfg["start_within_deg"], cfg["start_still_deg_s"]
     countdown = cfg["start_countdown_s"]
     need = int(cfg["timing_loops"])
-    cue.led("amber")
-    cue.tone(660, 150)
+    for m in dev.motors:  # duty 0 first: run-direct acts on duty_cycle_sp at once
+        m.run_direct()
+    cue.state("waiting")
     cue.show("calibrated: hold the robot upright (within %g deg) and still; the motors start "
              "after a %g s countdown" % (within, countdown))
+    sink = NullLog()
     t = clock.now()
     t_end = t + cfg["start_wait_s"]
     deadline = t
     costs = []
     since = None
     shown = None
-    t_first = t_live = t
+    t_first = t_live = t_bat = t0 = t
+    body = late = 0.0
     while True:
         wd.beat()
         x, dt, pitch, rate, u, d, raw = _loop_io(dev, table, est, vbat, table.vmax, t)
-        left.duty(d, force=True)  # the motors are stopped: duty_cycle_sp acts in run-direct
-        right.duty(d, force=True)
-        costs.append(clock.now() - t)
+        left.duty(0, force=True)  # as the running loop writes a new duty
+        right.duty(0, force=True)
+        busy = clock.now() - t
+        sink.row((t - t0, dt, late, busy, pitch, rate, math.degrees(x[0]), math.degrees(x[1]),
+                  x[4], u, 0, vbat, raw, est.offset, body))
+        if t - t_bat >= refresh:
+            vbat = 0.8 * vbat + 0.2 * dev.battery.volts()
+            t_bat = t
         if abs(pitch) <= within and abs(rate) <= still:
             if since is None:
                 since = t
             left_s = countdown - (t - since)
             n = int(math.ceil(left_s)) if left_s > 0 else 0
             if n != shown and n > 0:
-                cue.tone(880, 60)
+                cue.state("countdown")
                 cue.show("starting in %d" % n)
                 shown = n
             if left_s <= 0 and len(costs) >= need:
                 break
         elif since is not None:
+            cue.state("waiting")
             cue.show("moved (pitch %.1f deg, rate %.0f deg/s): hold it upright and still"
                      % (pitch, rate))
             since = shown = None
@@ -557,19 +591,22 @@ def wait_for_start(table, dev, clock, cfg, est, cue, wd):
             raise Stop("calibration", "the robot was not held upright (within %g deg) and "
                        "still (%g deg/s) for %g s within %g s: not starting"
                        % (within, still, countdown, cfg["start_wait_s"]))
+        body = clock.now() - t  # the whole body, as the balancing loop's
+        costs.append(body)
         deadline += period
         woke = clock.sleep_until(deadline)
-        if woke - deadline > period:
+        late = woke - deadline
+        if late > period:
             deadline = woke
         t = woke
     n = min(len(costs), max(need, 10))
     cost = sum(costs[-n:]) / n
-    mean_period = (t - t_first) / max(1, len(costs) - 1)
+    mean_period = (t - t_first) / max(1, len(costs))
     if cost * cfg["period_margin"] > period:
         ms = holdable_ms(cost, cfg["period_margin"])
-        raise Stop("period", "the loop takes %.2f ms on this brick (mean of %d loops: reads, "
-                   "arithmetic, duty writes), so with a margin of %g it holds a period of "
-                   "%d ms, not the table's %g ms: not starting; %s"
+        raise Stop("period", "the loop takes %.2f ms on this brick (mean of %d loops: the "
+                   "whole loop body, motors in run-direct at duty 0), so with a margin of %g "
+                   "it holds a period of %d ms, not the table's %g ms: not starting; %s"
                    % (cost * 1e3, n, cfg["period_margin"], ms, period * 1e3,
                       rebuild_hint(table, ms)))
     return cost, mean_period
@@ -592,16 +629,16 @@ def balance(table, dev, clock, cfg, log, est, wd):
     battery = dev.battery
     left, right = dev.motors
     vbat = battery.volts()
-    est.restart_wheels()
+    est.restart_wheels()  # the wheels' zero: this first balancing tick
     est.track = cfg["gyro_drift_tau_s"] > 0
     for m in dev.motors:
-        m.run_direct()
+        m.run_direct()  # already in run-direct at duty 0 (wait_for_start): a no-op
     wd.arm(dev.stopper, cfg["watchdog_s"] or 0.8 * limit)  # stopped within the limit
     t = t0 = clock.sleep_until(clock.now())  # loop 0 starts like every other loop
     t_bat = t_live = t_win = t0
     deadline = t0
     late_since = sat_since = None
-    late = 0.0
+    late = body = 0.0
     k = 0
     while True:
         wd.beat()
@@ -625,7 +662,7 @@ def balance(table, dev, clock, cfg, log, est, wd):
         busy = clock.now() - t
         if k % every == 0 or fell:
             log.row((t - t0, dt, late, busy, pitch, rate, math.degrees(x[0]),
-                     math.degrees(x[1]), x[4], u, d, vbat, raw, est.offset))
+                     math.degrees(x[1]), x[4], u, d, vbat, raw, est.offset, body))
         if fell:
             raise Stop("fell", "fell over: %s at t = %.2f s" % (fell, t - t0))
         if t - t_bat >= refresh:
@@ -655,6 +692,7 @@ def balance(table, dev, clock, cfg, log, est, wd):
                 raise Stop("lost", "cannot write to the host (%s)" % exc)
         if duration is not None and t - t0 >= duration:
             raise Stop("duration", "ran for the requested %g s" % duration)
+        body = clock.now() - t  # wake-up to here: the whole body (logged in the next row)
         deadline += period
         woke = clock.sleep_until(deadline)
         late = woke - deadline
@@ -682,9 +720,12 @@ def parse_args(argv):
     ap.add_argument("--initial-pitch", type=float, dest="initial_pitch_deg",
                     help="pitch [deg] the robot is held at while calibrating")
     ap.add_argument("--log-dir", dest="log_dir")
-    ap.add_argument("--heartbeat", type=float, metavar="S",
-                    help="stop the motors when stdin has been silent for S seconds (the host "
-                         "sends a line every second)")
+    ap.add_argument("--link-timeout", type=float, metavar="S", dest="link_timeout",
+                    help="a host is watching: stop the motors when stdin has been silent for "
+                         "S seconds or closes (the host sends a line every S/4 s at most)")
+    ap.add_argument("--detached", action="store_true",
+                    help="no host: the run ends by the stop button, a signal, --duration or "
+                         "a fault (the default without --link-timeout)")
     ap.add_argument("--check", action="store_true",
                     help="verify the table and config, print a JSON summary, touch nothing")
     return ap.parse_args(argv)
@@ -718,8 +759,12 @@ def run(argv=None):
     try:
         cfg = load_config(args.config, overrides)
         table = lut.load(args.table)
-        if args.heartbeat is not None and not args.heartbeat > 0:
-            raise Stop("config", "--heartbeat must be > 0 seconds")
+        if args.link_timeout is not None and not (args.link_timeout > 0
+                                                  and math.isfinite(args.link_timeout)):
+            raise Stop("config", "--link-timeout must be > 0 seconds")
+        if args.detached and args.link_timeout is not None:
+            raise Stop("config", "--detached and --link-timeout exclude each other: a "
+                       "detached run has no host to watch")
     except lut.TableError as exc:
         say(str(exc))
         return EXIT["config"]
@@ -731,10 +776,10 @@ def run(argv=None):
                           "python": "%d.%d.%d" % sys.version_info[:3],
                           "table": table.summary(), "config": cfg}, sort_keys=True))
         return 0
-    return run_controller(table, cfg, args.heartbeat)
+    return run_controller(table, cfg, args.link_timeout)
 
 
-def run_controller(table, cfg, heartbeat=None):
+def run_controller(table, cfg, link_timeout=None):
     """The run; a signal landing in the stop itself is caught here and the stop redone."""
     state = {}
     _STATE["stopping"] = False
@@ -742,7 +787,7 @@ def run_controller(table, cfg, heartbeat=None):
     for sig in CATCH:
         signal.signal(sig, _on_signal)
     try:
-        return _run_controller(table, cfg, heartbeat, state)
+        return _run_controller(table, cfg, link_timeout, state)
     except Stop as exc:
         _STATE["stopping"] = True
         if state.get("wd") is not None:
@@ -761,19 +806,19 @@ def run_controller(table, cfg, heartbeat=None):
             signal.signal(sig, signal.SIG_IGN)
 
 
-def _run_controller(table, cfg, heartbeat, state):
+def _run_controller(table, cfg, link_timeout, state):
     log_dir = os.path.normpath(os.path.join(HERE, cfg["log_dir"]))  # relative: to HERE
     dev = clock = log = pid = wd = None
     outcome = Stop("error", "not started")
     t_start = time.monotonic()
     try:
-        wd = state["wd"] = Watchdog(heartbeat)
+        wd = state["wd"] = Watchdog(link_timeout)
         pid = PidFile(log_dir)
         lockstep = os.environ.get(LOCKSTEP_ENV)
         clock = LockstepClock(lockstep) if lockstep else RealClock()
         dev = state["dev"] = Devices(cfg)
         cue = ev3io.Cue(say)
-        cue.led("red")
+        cue.state("calibrating")
         say("table %s: %s, period %g s, vmax %g V, %s lookup"
             % (table.sha256[:12], table.meta.get("controller"), table.period, table.vmax,
                table.lookup))
@@ -799,11 +844,11 @@ def _run_controller(table, cfg, heartbeat, state):
                   "loop_cost_s": cost, "start_period_s": achieved,
                   "start_pitch_deg": math.degrees(est.x[2]),
                   "start_rate_deg_s": math.degrees(est.x[3]),
+                  "link_timeout_s": link_timeout, "wheel_rate": cfg["wheel_rate"],
                   "python": "%d.%d.%d" % sys.version_info[:3],
                   "program_version": PROGRAM_VERSION, "folder": HERE}
         log = Log(log_dir, header)
-        cue.led("green")
-        cue.tone(1320, 200)
+        cue.state("balancing")
         cue.show("balancing (loop %.1f ms of the %g ms period; log %s)"
                  % (cost * 1e3, table.period * 1e3, log.path))
         say("loop cost %.2f ms; balancing (log %s)" % (cost * 1e3, log.path))
@@ -838,7 +883,8 @@ def _run_controller(table, cfg, heartbeat, state):
         say("problem while stopping: %s" % p)
     say(outcome.message + (" (motors stopped)" if dev is not None else " (motors untouched)"))
     try:
-        ev3io.Cue(say).led("off" if outcome.reason in ("stopped", "duration") else "red")
+        code = EXIT[outcome.reason]
+        ev3io.Cue(say).state("ended" if code == 0 else "fault", code)
     except Exception:
         pass
     return EXIT[outcome.reason]
