@@ -21,9 +21,9 @@ from .messages import field_path
 from .paths import beside
 
 DEFAULT_PROFILE = "ev3dev-stretch-py35"
-# the robot's default controller period [s]: the default profile holds 9 ms with margin;
-# 15 ms leaves 2.6x the loop cost (Pybricks' Gyro Boy runs at 15 ms on ev3dev), and the
-# period study (results/period/) loses no stabilisable angle against 10 ms
+# the robot's default controller period [s]: the default profile holds 14 ms with margin
+# (`twrctl lut --timing ev3dev-stretch-py35` says so); Pybricks' Gyro Boy runs at 15 ms on
+# ev3dev; results/period/ compares periods
 DEFAULT_PERIOD_S = 0.015
 
 
@@ -43,6 +43,7 @@ class TimingProfile(BaseModel):
     spike_s: float = Field(0.0, ge=0, allow_inf_nan=False)
     reads_per_loop: int = Field(5, ge=0)
     writes_per_loop: int = Field(2, ge=0)
+    speed_reads: int = Field(0, ge=0)  # the tacho speed reads among reads_per_loop
     margin: float = Field(1.5, ge=1, allow_inf_nan=False)
     sources: dict[str, str] = {}
     # a brick profile's wiring and measured period (`deploy ev3 --probe`; checked by
@@ -54,6 +55,15 @@ class TimingProfile(BaseModel):
         r = self.reads_per_loop if reads is None else reads
         w = self.writes_per_loop if writes is None else writes
         return r * self.sysfs_read_s + w * self.sysfs_write_s + self.compute_s
+
+    def for_estimator(self, wheel_rate: str) -> "TimingProfile":
+        """The profile of a program whose wheel-rate estimator is ``wheel_rate``: only
+        ``speed`` reads the tacho speed."""
+        if wheel_rate == "speed" or not self.speed_reads:
+            return self
+        return self.model_copy(update={"reads_per_loop": max(0, self.reads_per_loop
+                                                             - self.speed_reads),
+                                       "speed_reads": 0})
 
     def holds(self, period_s: float) -> bool:
         """Whether a loop of this cost fits in ``period_s`` with the profile's margin."""

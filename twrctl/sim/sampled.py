@@ -9,12 +9,14 @@ after the tick. At a tick it sees what the EV3 sees:
 * gyro rate x4 rounded to ``quantisation.gyro`` deg/s (plus ``gyro_bias``);
 * pitch x3 integrated from that rate over the measured tick interval, from the
   true initial pitch (``pitch: exact`` uses the exact pitch instead);
-* the encoders measure the wheel relative to the body, x1 - x3, rounded to
-  ``quantisation.encoder`` deg; x1 = encoder + pitch estimate;
-* x2 = the motors' tacho speed (x2 - x4, rounded to ``quantisation.speed``
-  deg/s, as ev3dev's ``speed``) + the gyro rate; or (``wheel_rate:
-  difference``) the difference of x1 over the last ``wheel_rate_window``
-  ticks over their time; or the true rate (``exact``);
+* the encoders measure the wheel relative to the body, x1 - x3, in counts of
+  ``quantisation.encoder`` deg, as ev3dev's driver reports them
+  (:mod:`twrctl.sim.tacho`: edges timestamped, ``position`` and ``speed``
+  copied to sysfs at 500 Hz, so up to 2 ms old); x1 = encoder + pitch estimate;
+* x2 (``wheel_rate``, the robot's estimator): ``speed``, the driver's tacho
+  ``speed`` (its 20 ms-or-longer average over 4..64 edges, whole counts/s) +
+  the gyro rate; ``difference``, x1 differenced over the last
+  ``wheel_rate_window`` ticks over their time; or the true rate (``exact``);
 * x5 = trapezoid integral of the measured x1 over the ticks.
 
 Gains: the fixed LQR gain, a lookup table (nearest or bilinear, clamped to
@@ -51,6 +53,7 @@ from . import codes as C
 from .metrics import metrics_dict
 from .kernel import accept_step, update_metrics, new_metrics, plant_sdc, step_plant
 from .problem import Problem
+from .tacho import new_tacho, tacho_move, tacho_read
 from .result import Judgement, SimResult, Verdict, diverged_reason, judge, recorded
 
 MODE_FIXED = 0  # LQR: the fixed gain
@@ -74,8 +77,10 @@ def _quant(v, q):
 
 
 @njit(cache=True)
-def _measure(x, xm, cst, hist, i, dt, q_gyro, q_enc, q_speed, bias, pitch_true, rate_mode):
-    """What the controller reads at tick step i (EV3 sensors), into xm; see module doc."""
+def _measure(x, xm, cst, hist, i, dt, q_gyro, q_enc, q_speed, bias, pitch_true, rate_mode,
+             tst, tring):
+    """What the controller reads at tick step i (EV3 sensors), into xm; see module doc.
+    ``q_enc``: one encoder count [rad]; ``tst``, ``tring``: the tacho (sim.tacho)."""
     first = cst[CS_NTICK] == 0
     T = (i - cst[CS_LAST]) * dt
     rate = _quant(x[3] + bias, q_gyro)
@@ -85,7 +90,8 @@ def _measure(x, xm, cst, hist, i, dt, q_gyro, q_enc, q_speed, bias, pitch_true, 
         pitch = x[2]
     else:
         pitch = cst[CS_PITCH] + rate * T  # the robot integrates its gyro
-    theta = _quant(x[0] - x[2], q_enc) + pitch  # encoder: wheel relative to the body
+    pos, speed = tacho_read(tst, tring, i * dt)  # wheel relative to the body [counts]
+    theta = pos * q_enc + pitch
     k = int(cst[CS_NTICK])
     w = hist.shape[1]
     ref = (k - w if k >= w else 0) % w  # the tick `window` ticks ago (or the first)
@@ -97,8 +103,8 @@ def _measure(x, xm, cst, hist, i, dt, q_gyro, q_enc, q_speed, bias, pitch_true, 
         z = cst[CS_Z] + 0.5 * T * (theta + cst[CS_THETA])
     hist[0, k % w] = theta
     hist[1, k % w] = i
-    if rate_mode == RATE_SPEED:  # tacho speed: the wheel relative to the body
-        dtheta = _quant(x[1] - x[3], q_speed) + rate
+    if rate_mode == RATE_SPEED:  # the driver's speed: the wheel relative to the body
+        dtheta = speed * q_enc + rate
     elif rate_mode == RATE_EXACT:
         dtheta = x[1]
     xm[0] = theta
@@ -175,6 +181,7 @@ class Robot(NamedTuple):
     rate_mode: int  # RATE_*
     ticks: np.ndarray  # plant steps between ticks
     delay_steps: int  # sampling -> new duty [plant steps]
+    enc_unit: float  # one encoder count [rad] (the tacho's unit)
 
 
 class Loop(NamedTuple):
@@ -190,6 +197,8 @@ class Loop(NamedTuple):
     trk: care_mod.Tracker  # the CARE tracker (care.new_tracker)
     Abuf: np.ndarray  # the model handed to the driver's robust solver
     Bbuf: np.ndarray
+    tst: np.ndarray  # the tacho's state and edge ring (sim.tacho)
+    tring: np.ndarray
 
 
 class Record(NamedTuple):
@@ -230,8 +239,8 @@ def run_sampled(pl, g, rb, lp, rec, jd, i0):
     for i in range(i0, n_steps + 1):
         if i == int(cst[CS_NEXT]):
             if cst[CS_PENDING] == 0.0:
-                _measure(x, xm, cst, hist, i, pl.dt, rb.q_gyro, rb.q_enc, rb.q_speed, rb.bias,
-                         rb.pitch_true, rb.rate_mode)
+                _measure(x, xm, cst, hist, i, pl.dt, rb.q_gyro, rb.enc_unit, rb.q_speed,
+                         rb.bias, rb.pitch_true, rb.rate_mode, lp.tst, lp.tring)
                 cst[CS_PENDING] = 1.0
             if g.mode == MODE_FIXED:
                 K[:, :] = g.Kfix
@@ -292,10 +301,17 @@ def run_sampled(pl, g, rb, lp, rec, jd, i0):
         if not accept_step(xn, x, n, pl.bound):
             jd.metrics[0].diverged_step = i + 1
             return i + 1, C.ST_DIVERGED
+        tacho_move(lp.tst, lp.tring, (i + 1) * pl.dt, (x[0] - x[2]) / rb.enc_unit)
     return n_steps, C.ST_DONE
 
 
 # ------------------------------------------------------------------ the Python driver
+
+def encoder_unit(q_deg: float) -> float:
+    """One encoder count [rad]: ``quantisation.encoder`` deg, or the EV3's (360 counts a
+    turn) when it is 0."""
+    return math.radians(q_deg if q_deg > 0 else 1.0)
+
 
 def _steps(seconds: float, dt: float, what: str) -> int:
     k = seconds / dt
@@ -443,8 +459,10 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec,
     robot = Robot(C.SAT_HARD if p.saturation == "hard" else C.SAT_NONE, float(p.vmax),
                   float(impl.battery or 0.0), math.radians(q.gyro), math.radians(q.encoder),
                   float(q.duty), math.radians(q.speed), math.radians(impl.gyro_bias),
-                  impl.pitch == "exact", _RATE[impl.wheel_rate], ticks, int(delay))
-    loop = Loop(x, cst, hist, xm, K, u_cmd, u_hold, u_next, trk, Abuf, Bbuf)
+                  impl.pitch == "exact", _RATE[impl.wheel_rate], ticks, int(delay),
+                  encoder_unit(q.encoder))
+    tst, tring = new_tacho(0.0, (x[0] - x[2]) / robot.enc_unit)  # at rest until the start
+    loop = Loop(x, cst, hist, xm, K, u_cmd, u_hold, u_next, trk, Abuf, Bbuf, tst, tring)
     rec = Record(int(rec_k), t_rec, X_rec, Uc_rec, Ua_rec, K_rec, Y_rec)
     jd = Judge(int(n_steps), met, int(i_win), pitch_tol, rate_tol, bool(stop_early))
     i, verdict = 0, None
@@ -510,7 +528,7 @@ def timing_profile(impl: ImplementationSpec) -> TimingProfile | None:
     if not impl.has_timing:
         return None
     try:
-        return load_profile(impl.timing)
+        return load_profile(impl.timing).for_estimator(impl.wheel_rate)
     except TimingProfileError as exc:
         raise ScenarioError(str(exc), field="implementation.timing") from None
 
@@ -528,7 +546,7 @@ def resolve_timing(scenario, source: str | None = None):
         spec = str(path.resolve())
     impl = impl.model_copy(update={"timing": spec})
     try:
-        profile = load_profile(spec)
+        profile = load_profile(spec).for_estimator(impl.wheel_rate)
     except TimingProfileError as exc:
         raise ScenarioError(str(exc), source=source, field="implementation.timing") from None
     chk = profile.period_check(impl.period)
