@@ -7,8 +7,11 @@ description: >
   offers: ev3dev's tacho `speed` as its driver computes it (twrctl/sim/tacho.py: the
   counts over the last 4 to 64 encoder edges that span 20 ms, copied to sysfs at 500 Hz),
   the encoder position (2 ms old) differenced over 1 to 5 loops, and the true rate for
-  reference (no robot can read it). The robot program's default (`wheel_rate`,
-  `wheel_rate_window`) is the estimator with the largest angle for both controllers.
+  reference (no robot can read it). Judged two ways over the last second of 10 s: settled
+  (within 0.5 deg and 5 deg/s, the thesis's criterion) and upright (within 3 deg and
+  150 deg/s: it has not fallen, a limit cycle allowed). The robot program's default
+  (`wheel_rate`, `wheel_rate_window`) is the estimator with the largest upright angle for
+  both controllers.
 base: ../scenarios/robot/twr-ev3-lqr.yaml
 set:
   initial.pitch: 10
@@ -40,8 +43,16 @@ axes:
         set: {implementation.wheel_rate: difference, implementation.wheel_rate_window: 3}
       - label: difference 5
         set: {implementation.wheel_rate: difference, implementation.wheel_rate_window: 5}
+      - label: difference 8
+        set: {implementation.wheel_rate: difference, implementation.wheel_rate_window: 8}
       - label: true rate
         set: {implementation.wheel_rate: exact}
+  - name: judged
+    cases:
+      - label: settled
+        set: {criterion.pitch_tol: 0.5, criterion.rate_tol: 5}
+      - label: upright
+        set: {criterion.pitch_tol: 3, criterion.rate_tol: 150}
 table:
   columns: estimator
   digits: 1

@@ -57,7 +57,7 @@ from twrctl.sim.kernel import step_plant
 
 ROBOT_DIR = Path(__file__).resolve().parents[1] / "twrctl" / "deploy" / "robot"
 EV3 = twr.constants(TWRParams(), MOTORS["ev3-large"])
-PERIOD = 0.010  # s: what the default timing profile holds with margin (9 ms), rounded up
+PERIOD = 0.015  # s: the default period (the default timing profile holds 14 ms with margin)
 
 
 def ev3_constants(body_mass_scale: float = 1.0) -> np.ndarray:
@@ -117,7 +117,8 @@ class Tacho:
     def __init__(self, t: float = 0.0, a: float = 0.0):
         self.t, self.a = t, a
         c = math.floor(a + 0.5)
-        self.entries = [(t, c)]  # (time, count): edges and idle entries
+        # (time, count): edges and idle entries; at rest long before t
+        self.entries = [(t - (64 - k) * IDLE_S, c) for k in range(65)]
 
     def _add(self, t, c):
         while self.entries[-1][0] + IDLE_S <= t:  # idle: an entry every 50 ms
@@ -147,6 +148,24 @@ class Tacho:
                 break
         speed = int((ch - ct) / (th - tt)) if th > tt else 0
         return ch, speed
+
+
+class IdealTacho(Tacho):
+    """NOT what a brick does: ``position`` the count now and ``speed`` the true rate (the
+    last move's), rounded. Only for tests of the program's other logic (signals, the
+    watchdog, drift, overruns), which need a robot that balances: with the driver's speed
+    the scenarios' gains do not keep it up at 15 ms (studies/wheel-rate.yaml)."""
+
+    def move(self, t: float, a: float) -> None:
+        if t > self.t:
+            self.rate = (a - self.a) / (t - self.t)
+        self.t, self.a = t, a
+
+    def read(self, t: float) -> tuple[int, int]:
+        return math.floor(self.a + 0.5), int(round(getattr(self, "rate", 0.0)))
+
+
+TACHOS = {"driver": Tacho, "ideal": IdealTacho}
 
 
 # ------------------------------------------------------------------ sysfs
@@ -378,13 +397,14 @@ class LockstepSim:
     ``"default"`` or None for free, instant I/O); ``stopped_write_s``: a duty
     write while its motor is stopped (default: half the profile's write, an
     assumption: no EV3 figure); ``roll(t)`` [deg]: the wheels rolled (relative
-    to the body) while the robot is held, t from the start of the simulation.
+    to the body) while the robot is held, t from the start of the simulation;
+    ``tacho``: ``driver`` (ev3dev's, the default) or ``ideal`` (IdealTacho).
     """
 
     def __init__(self, brick: FakeBrick, pitch_deg=10.0, bias=1.0, noise=0.3, shake=0.0,
                  push=None, late=None, corrupt_at=None, delay=5e-4, seed=1, c=EV3,
                  signal_at=None, profile="default", drift=None, hold=None, lifted=None,
-                 stall=None, load=None, stopped_write_s=None, roll=None):
+                 stall=None, load=None, stopped_write_s=None, roll=None, tacho="driver"):
         from twrctl.io.timing import load_profile
 
         self.brick = brick
@@ -410,7 +430,7 @@ class LockstepSim:
         self.xn = np.zeros(5)
         self.u_prev = np.zeros(2)
         self.free = {"outA": [0.0, 0.0], "outD": [0.0, 0.0]}  # lifted wheels: angle, rate
-        self.tachos = {p: Tacho(0.0, self._counts(p)) for p in self.free}
+        self.tachos = {p: TACHOS[tacho](0.0, self._counts(p)) for p in self.free}
         self.rec_t, self.rec_x, self.rec_v, self.rec_run = [], [], [], []
         self.ops = None
         if self.profile is not None:

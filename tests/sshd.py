@@ -6,8 +6,9 @@ writes an sshd_config (free port, ``StrictModes no``, ``UsePAM no``,
 ``SetEnv``) and starts ``sshd -D -e``. A fake ``brickrun`` on the session's
 PATH stands in for ev3dev's launcher: it runs the program in the folder it
 is given, in its own process group, and models the brick's stop button
-(``BRICKRUN_STOP_BUTTON``). Tests skip when no sshd is installed (``.ci/run``
-installs it).
+(``BRICKRUN_STOP_BUTTON``) as ``BRICKRUN_VERSION`` does (default 1.2.1, see
+BRICKRUN). Tests skip when no sshd is installed, and fail instead in CI
+(``CI=true``: ``.ci/run`` installs it, so a missing sshd is a broken CI).
 """
 from __future__ import annotations
 
@@ -28,11 +29,23 @@ SSHD = shutil.which("sshd") or "/usr/sbin/sshd"
 
 BRICKRUN = """#!/usr/bin/env python3
 # stands in for ev3dev's brickrun: brickrun [-r] [--directory=DIR] [--] COMMAND [ARGS]
-# The program runs in its own process group, SIGINT/SIGTERM/SIGHUP are forwarded to it.
-# The stop (back) button, as brickrun 1.2 (src/brickrun.vala): when the file named by
-# $BRICKRUN_STOP_BUTTON appears, the group gets SIGKILL, "Program ended by stop button"
-# is printed, every tacho motor is set to reset, and brickrun exits 1.
+# (src/brickrun.vala). The program runs in its own process group; SIGINT/SIGTERM/SIGHUP
+# are forwarded to it. The stop (back) button: when the file named by
+# $BRICKRUN_STOP_BUTTON appears, the group gets SIGKILL (since 1.0.1). Since 1.2.1
+# (ad7c571) brickrun then prints "Program ended by stop button" and exits 0; before, it
+# printed "Remote process ended due to signal" and exited 1. Since 1.0.0 every tacho
+# motor is set to reset after every program end. $BRICKRUN_VERSION picks the version.
 import glob, os, signal, subprocess, sys, time
+version = tuple(int(v) for v in os.environ.get("BRICKRUN_VERSION", "1.2.1").split("."))
+
+
+def reset_motors():
+    root = os.environ.get("TWRCTL_SYSFS_ROOT", "/sys/class")
+    for cmd in glob.glob(os.path.join(root, "tacho-motor", "*", "command")):
+        with open(cmd, "w") as fh:
+            fh.write("reset")
+
+
 args, d = sys.argv[1:], "."
 while args:
     if args[0] in ("-r", "--redirect"):
@@ -53,14 +66,15 @@ while proc.poll() is None:
         os.remove(button)
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
-        sys.stderr.write("Program ended by stop button\\n")
+        if version >= (1, 2, 1):
+            sys.stderr.write("Program ended by stop button\\n")
+        else:
+            sys.stderr.write("Remote process ended due to signal\\n")
         sys.stderr.flush()
-        root = os.environ.get("TWRCTL_SYSFS_ROOT", "/sys/class")
-        for cmd in glob.glob(os.path.join(root, "tacho-motor", "*", "command")):
-            with open(cmd, "w") as fh:
-                fh.write("reset")
-        sys.exit(1)
+        reset_motors()
+        sys.exit(0 if version >= (1, 2, 1) else 1)
     time.sleep(0.02)
+reset_motors()
 sys.exit(proc.returncode if proc.returncode >= 0 else 128 - proc.returncode)
 """
 
@@ -135,7 +149,10 @@ class Sshd:
 def start_sshd(root: Path, env: dict[str, str] | None = None, log: bool = True) -> Sshd:
     """Start sshd in ``root`` (``log=False``: no log file, e.g. under a file-size limit)."""
     if not os.path.exists(SSHD):
-        pytest.skip("OpenSSH sshd is not installed (apt-get install openssh-server)")
+        why = "OpenSSH sshd is not installed (apt-get install openssh-server)"
+        if os.environ.get("CI", "").lower() == "true":  # CI installs it: missing is a failure
+            pytest.fail(f"{why}; CI=true, so a deploy test may not skip")
+        pytest.skip(why)
     root.mkdir(parents=True, exist_ok=True)
     host_key = keygen(root / "host_key")
     client_key = keygen(root / "client_key")

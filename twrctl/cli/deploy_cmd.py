@@ -5,6 +5,7 @@ import dataclasses
 import functools
 import getpass
 import json
+import math
 import os
 import sys
 from pathlib import Path
@@ -99,11 +100,19 @@ def ev3(
         help=f"Prompt for the password (else ${PASSWORD_ENV}, else keys and the agent)."),
     timeout: float = typer.Option(15.0, "--timeout",
                                   help="Timeout (s) of the connection and of every remote "
-                                       "operation; with --run, the robot stops its motors "
-                                       "when it has not heard from this computer for as "
-                                       "long."),
+                                       "operation; with --run, how long the brick may be "
+                                       "silent before this computer gives up."),
     run: bool = typer.Option(False, "--run", help="Start the deployed program with brickrun "
                                                   "and wait for it to stop."),
+    # issue 27: the link-loss stop, separate from --timeout; a detached run is explicit
+    link_timeout: float = typer.Option(1.0, "--link-timeout", metavar="S",
+                                       help="With --run: the robot stops its motors when it "
+                                            "has not heard from this computer for S seconds "
+                                            "(at most 1 s is wise)."),
+    detached: bool = typer.Option(False, "--detached",
+                                  help="With --run: start the program and return; it runs "
+                                       "without this computer until the brick's stop "
+                                       "button, its --duration or a fault."),
     probe: bool = typer.Option(False, "--probe",
                                help="Measure the brick (loop period, battery, motor "
                                     "polarity, gyro sign: follow the instructions) and keep "
@@ -179,6 +188,10 @@ def ev3(
         raise UserError("--replay needs --fetch-log")
     if not timeout > 0:
         raise UserError("--timeout must be > 0 seconds")
+    if not (link_timeout > 0 and math.isfinite(link_timeout)):
+        raise UserError("--link-timeout must be > 0 seconds")
+    if detached and not run:
+        raise UserError("--detached needs --run (it says how the run is started)")
     if probe and source is not None:
         raise UserError("--probe measures the brick; deploy a table in a second command")
     if keep < 1:
@@ -310,10 +323,18 @@ def ev3(
                           "killed, e.g. by the brick's stop button)",
                  "none": "no controller was running"}[state])
         if run:
-            outcome = _run(sess, layout, duration, quiet, dep, timeout)
-            rc = outcome.rc
-            summary.update(exit_code=rc, stop=outcome.meaning,
-                           stop_button=outcome.stop_button)
+            if detached:
+                dep.run_detached(sess, layout, ["--duration", f"{duration:g}"]
+                                 if duration else [])
+                summary.update(detached=True)
+                say("started detached: it runs until the brick's stop button"
+                    + (f" or {duration:g} s" if duration else "") + "; the log stays on the "
+                    "brick (--fetch-log later)")
+            else:
+                outcome = _run(sess, layout, duration, quiet, dep, timeout, link_timeout)
+                rc = 0 if outcome.ok else (outcome.rc or 1)
+                summary.update(exit_code=outcome.rc, stop=outcome.meaning,
+                               stop_button=outcome.stop_button or outcome.old_brickrun_signal)
         if fetch_log:
             from ..deploy.runlog import read_log
             from ..report.runlog import plot_log
@@ -407,8 +428,9 @@ def _probe(sess, layout, host, path, options, quiet, summary, dep) -> None:
                       highlight=False)
 
 
-def _run(sess, layout, duration, quiet, dep, timeout):
-    """Run with a heartbeat; live lines on one status line; Ctrl-C stops the robot."""
+def _run(sess, layout, duration, quiet, dep, timeout, link_timeout=1.0):
+    """Run watched (the robot stops when this computer is silent for ``link_timeout``);
+    live lines on one status line; Ctrl-C stops the robot."""
     args = ["--duration", f"{duration:g}"] if duration else []
     buf = [""]
     tty = err_console.is_terminal
@@ -436,13 +458,14 @@ def _run(sess, layout, duration, quiet, dep, timeout):
 
     wait = duration + 120 if duration else float("inf")
     try:
-        outcome = dep.run(sess, layout, args, on_output=out, timeout=wait, heartbeat=timeout)
+        outcome = dep.run(sess, layout, args, on_output=out, timeout=wait,
+                          link_timeout=link_timeout, silence=timeout)
     except KeyboardInterrupt:
         err_console.print("\ninterrupted: stopping the robot", highlight=False)
         dep.stop(sess, layout)  # the program stops its motors on SIGINT
         raise
     if not quiet:
-        colour = "green" if outcome.rc == 0 else "red"
+        colour = "green" if outcome.ok else "red"
         console.print(f"the program ended: [{colour}]{outcome.meaning}[/] (exit {outcome.rc})",
                       highlight=False)
     return outcome

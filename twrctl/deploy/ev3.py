@@ -37,7 +37,8 @@ PROGRAM = "twrbalance.py"
 MODULES = ("twrbalance.py", "controller.py", "ev3io.py", "lut.py")
 PROBE = "probe.py"  # sent by --probe with MODULES (it reuses them), not with a table
 PROFILE_NAME = "brick-profile.json"
-STOP_BUTTON_TEXT = "Program ended by stop button"  # brickrun's words (src/brickrun.vala)
+STOP_BUTTON_TEXT = "Program ended by stop button"  # brickrun >= 1.2.1 (src/brickrun.vala)
+OLD_SIGNAL_TEXT = "Remote process ended due to signal"  # brickrun < 1.2.1, exit 1
 SUMS = "SHA256SUMS"
 EV3_MAX_VOLTS = 10.0  # 6 AA cells or the 7.4 V pack: a higher vmax was not designed for it
 PLANT_MOTOR = "ev3-large"
@@ -392,27 +393,51 @@ class RunOutcome:
         return STOP_BUTTON_TEXT in self.output
 
     @property
+    def old_brickrun_signal(self) -> bool:
+        """brickrun before 1.2.1 says this (exit 1) for a program a signal ended: its stop
+        button, or a kill from elsewhere."""
+        return OLD_SIGNAL_TEXT in self.output
+
+    @property
     def meaning(self) -> str:
         if self.stop_button:
             return ("stopped by the brick's stop (back) button: brickrun killed the program "
                     "(SIGKILL: no handler runs, the log has no stop line) and reset the motors")
+        if self.old_brickrun_signal:
+            return ("killed by a signal, the brick's stop (back) button most likely (brickrun "
+                    "before 1.2.1 says 'Remote process ended due to signal' and exits 1): no "
+                    "handler ran, the log has no stop line; brickrun reset the motors")
         if self.rc in (137, -9):
             return "killed (SIGKILL): nothing stopped the motors"
         return exit_meaning(self.rc)
 
+    @property
+    def ok(self) -> bool:
+        """Ended as asked: on request, after its duration, or by the stop button (which
+        older brickruns report as a signal, exit 1)."""
+        return self.rc == 0 or self.stop_button or self.old_brickrun_signal
+
+
+def beat_interval(link_timeout: float) -> float:
+    """How often the host sends its sign of life [s]: four times per link timeout, at
+    least every 0.25 s."""
+    return min(0.25, link_timeout / 4.0)
+
 
 def run(sess, layout: Layout, args: list[str], on_output=None,
-        timeout: float = float("inf"), heartbeat: float | None = None) -> RunOutcome:
+        timeout: float = float("inf"), link_timeout: float | None = 1.0,
+        silence: float | None = None) -> RunOutcome:
     """Start the current version with brickrun and wait for it.
 
-    ``heartbeat`` [s]: the program stops its motors when the host is silent this long;
-    the host sends a line every second and gives up (DeployError) when the brick has
-    been silent as long (the program prints a live line every half second)."""
+    ``link_timeout`` [s]: the program stops its motors when it has not heard from the host
+    for this long (the host sends a line every :func:`beat_interval`); ``silence`` [s]:
+    the host gives up (DeployError) when the brick has been silent this long (the program
+    prints a live line every half second)."""
     cur = _vid(sess.readlink(layout.current))
     if not cur:
         raise DeployError(f"nothing deployed in {layout.root}: deploy a table first")
-    if heartbeat is not None:
-        args = list(args) + ["--heartbeat", f"{heartbeat:g}"]
+    if link_timeout is not None:
+        args = list(args) + ["--link-timeout", f"{link_timeout:g}"]
     seen = []
 
     def tee(stream, text):
@@ -422,10 +447,29 @@ def run(sess, layout: Layout, args: list[str], on_output=None,
 
     res = sess.run("command -v brickrun >/dev/null || exit 127; "
                    + run_command(layout, layout.version(cur), args), timeout=timeout,
-                   on_output=tee, heartbeat=1.0 if heartbeat else None, silence=heartbeat)
+                   on_output=tee, silence=silence,
+                   heartbeat=beat_interval(link_timeout) if link_timeout else None)
     if res.rc == 127:
         raise DeployError("brickrun not found on the brick (is this ev3dev stretch?)")
     return RunOutcome(res.rc, "".join(seen))
+
+
+def run_detached(sess, layout: Layout, args: list[str]) -> None:
+    """Start the current version with ``--detached`` and return: it runs with no host
+    (until the stop button, its --duration or a fault), its output to nothing (the log
+    on the brick keeps every loop)."""
+    cur = _vid(sess.readlink(layout.current))
+    if not cur:
+        raise DeployError(f"nothing deployed in {layout.root}: deploy a table first")
+    cmd = run_command(layout, layout.version(cur), list(args) + ["--detached"])
+    res = sess.run("command -v brickrun >/dev/null || exit 127; command -v setsid "
+                   ">/dev/null || exit 126; setsid nohup " + cmd
+                   + " </dev/null >/dev/null 2>&1 &", timeout=30)
+    if res.rc == 127:
+        raise DeployError("brickrun not found on the brick (is this ev3dev stretch?)")
+    if res.rc != 0:
+        raise DeployError(f"could not start the detached run (exit {res.rc}): "
+                          f"{(res.err or res.out).strip()[-300:]}")
 
 
 def stop(sess, layout: Layout) -> str:

@@ -29,10 +29,12 @@ COPY_S = 0.002  # the 500 Hz copy to sysfs
 SPAN_S = 0.020  # speed: the entries walked back must span this long
 IDLE_S = 0.050  # no edge for this long: an entry with the unchanged count
 RING = 128  # entries kept (the walk needs 65)
+REST = 64  # idle entries before the start (the robot was held still)
 
 
 def new_tacho(t: float = 0.0, a: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """A tacho at rest since ``t``, at ``a`` counts."""
+    """A tacho at ``a`` counts, at rest long before ``t`` (the robot was held): idle
+    entries every 50 ms up to ``t``."""
     st, ring = np.zeros(3), np.zeros((2, RING))
     tacho_reset(st, ring, t, a)
     return st, ring
@@ -40,11 +42,13 @@ def new_tacho(t: float = 0.0, a: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
 
 @njit(cache=True)
 def tacho_reset(st, ring, t, a):
-    st[0] = 1.0
+    c = math.floor(a + 0.5)
+    for k in range(REST + 1):  # idle entries at t - REST * IDLE_S ... t
+        ring[0, k] = t - (REST - k) * IDLE_S
+        ring[1, k] = c
+    st[0] = REST + 1.0
     st[1] = t
     st[2] = a
-    ring[0, 0] = t
-    ring[1, 0] = math.floor(a + 0.5)
 
 
 @njit(cache=True)
