@@ -225,7 +225,7 @@ class FakeBrick:
         self.bin = r / "bin"  # ev3dev's beep, on the program's PATH: records each tone
         _write(self.bin / "beep", "#!/bin/sh\n" 'g=$(cat "%s"/leds/led0:green:*/brightness)\n'
                'r=$(cat "%s"/leds/led0:red:*/brightness)\n'
-               'echo "$g $r $*" >> "%s"' % (r, r, r / "beeps.log"))
+               'echo "${g:-0} ${r:-0} $*" >> "%s"' % (r, r, r / "beeps.log"))
         (self.bin / "beep").chmod(0o755)
         _write(r / "power_supply" / "usb0" / "type", "USB")
         bat = r / "power_supply" / "lego-ev3-battery"
