@@ -160,8 +160,12 @@ class Session:
             while True:
                 busy = False
                 now = time.monotonic()
-                if heartbeat is not None and now - beat >= heartbeat and chan.send_ready():
-                    chan.send(b"\n")
+                if (heartbeat is not None and now - beat >= heartbeat and not chan.closed
+                        and chan.send_ready()):
+                    try:
+                        chan.send(b"\n")
+                    except OSError:  # the command ended meanwhile: its status follows
+                        pass
                     beat = now
                 for ready, recv, buf, name in ((chan.recv_ready, chan.recv, out, "out"),
                                                (chan.recv_stderr_ready, chan.recv_stderr,
