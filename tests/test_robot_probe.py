@@ -46,12 +46,13 @@ def test_probe_measures_the_timing_profile_of_the_brick(tmp_path):
     r, prof = probe(tmp_path)
     assert r.rc == 0, r.stdout + r.stderr
     # the fake brick charges the default profile: the probe measures it back
-    assert prof.sysfs_read_s == pytest.approx(61e-6, rel=0.05)
-    assert prof.sysfs_write_s == pytest.approx(1.5e-3, rel=0.05)
+    assert prof.sysfs_read_s == pytest.approx(0.87e-3, rel=0.05)
+    # the motors in run-direct at duty 0: a write costs what it costs while running
+    assert prof.sysfs_write_s == pytest.approx(1.12e-3, rel=0.05)
     assert prof.compute_s == pytest.approx(2.5e-3, rel=0.05)
     b = prof.brick
-    # 5.8 ms of work plus the wake-ups' jitter (0.4 ms on average), x 1.5, whole ms
-    assert b.loop_period_s == pytest.approx(6.2e-3, rel=0.05)
+    # 9.09 ms of work plus the wake-ups' jitter (0.4 ms on average), x 1.5, whole ms
+    assert b.loop_period_s == pytest.approx(9.5e-3, rel=0.05)
     assert b.period_s == pytest.approx(math.ceil(b.loop_period_s * 1.5e3) * 1e-3)
     assert (b.gyro_sign, b.left_polarity, b.right_polarity) == (1, "normal", "normal")
     assert b.battery_v == pytest.approx(8.0)

@@ -263,8 +263,8 @@ def test_run_log_reads_back(tmp_path):
     p = tmp_path / "run.csv"
     p.write_text("# twrctl-ev3-log 1 {\"period_s\": 0.004, \"table_sha256\": \"ab\"}\n"
                  + ",".join(twrbalance.COLUMNS) + "\n"
-                 + "0.0,0,0,0.001,1,2,3,4,0,0.5,6,8.1,3,1\n"
-                 + "0.004,0.004,0,0.002,1,2,3,4,0,0.5,6,8.1,3,1\n"
+                 + "0.0,0,0,0.001,1,2,3,4,0,0.5,6,8.1,3,1,0\n"
+                 + "0.004,0.004,0,0.002,1,2,3,4,0,0.5,6,8.1,3,1,0.003\n"
                  + "# note {\"off\": 0.15}\n# stop {\"reason\": \"fell\"}\n")
     log = read_log(p)
     s = log.summary()

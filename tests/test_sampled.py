@@ -24,9 +24,13 @@ IDEAL = ["implementation.quantisation={gyro: 0, encoder: 0, duty: 0, speed: 0}",
          "implementation.timing=none", "implementation.design=continuous",
          "implementation.pitch=exact", "implementation.wheel_rate=exact",
          "implementation.battery=null"]
-NO_TIMING = ["implementation.timing=none"]  # ideal ticks: no jitter, no computation delay
+# ideal ticks: no jitter, no computation delay; and the true wheel rate: with the driver's
+# tacho speed (the robot's estimator) the scenarios' gains do not keep the robot up
+# (studies/wheel-rate.yaml), and these tests are of the loop's other mechanics
+NO_TIMING = ["implementation.timing=none", "implementation.wheel_rate=exact"]
 # the thesis's period on ideal timing (the robot scenarios: 15 ms on the brick's profile)
 AT_4MS = ["implementation.period=4 ms", *NO_TIMING]
+TRUE_RATE = ["implementation.wheel_rate=exact"]
 
 
 def run(path, sets=(), **kw):
@@ -46,6 +50,9 @@ def test_lqr_at_the_robot_period_stabilises_15_deg(tmp_path):
     assert np.all(r.K[:, 0, :] == r.K[:, 1, :])  # both motors, one gain
     out = write_trace(tmp_path / "t.h5", r)  # the engine's trace writer takes it
     assert read_trace(out)["x"].shape == r.x.shape
+    # what the robot reads, the driver's tacho speed: the simulation predicts a fall
+    fell = run(LQR, ["implementation.timing=none"])
+    assert fell.verdict.outcome == "diverged", fell.verdict
 
 
 def test_sampled_ideal_matches_exact_engine():
@@ -64,10 +71,10 @@ def test_sampled_ideal_matches_exact_engine():
 def test_table_file_equals_build(tmp_path):
     sc = load(FRZ_A)
     path = tables.write(tmp_path / "a.lut.bin", build_table(sc))
-    a = run(FRZ_A, ["initial.pitch=18"])
-    b = run(FRZ_A, ["initial.pitch=18", f"implementation.table={path}"])
+    a = run(FRZ_A, ["initial.pitch=18", *TRUE_RATE])
+    b = run(FRZ_A, ["initial.pitch=18", f"implementation.table={path}", *TRUE_RATE])
     np.testing.assert_array_equal(a.x, b.x)
-    c = run(FRZ_A, ["initial.pitch=18", "implementation.lookup=bilinear"])
+    c = run(FRZ_A, ["initial.pitch=18", "implementation.lookup=bilinear", *TRUE_RATE])
     assert not np.array_equal(a.u_cmd, c.u_cmd) and c.verdict.stabilised
 
 
@@ -103,7 +110,7 @@ def test_wrong_gain_count_and_csv_without_checksum(tmp_path):
     t = build_table(sc)
     t2 = tables.LookupTable(t.x3_deg, t.x4_deg_s, np.round(t.gains, 2), t.gain_names)
     csv = tables.write(tmp_path / "thesis.csv", t2)  # two decimals, as the thesis printed it
-    assert run(FRZ_A, [f"implementation.table={csv}"]).verdict.stabilised
+    assert run(FRZ_A, [f"implementation.table={csv}", *TRUE_RATE]).verdict.stabilised
     other = tables.write(tmp_path / "other.csv",
                      build_table(load(FRZ_A, ["controller.R=[1, 1]"])))
     with pytest.raises(ScenarioError, match="upright cell"):
@@ -158,13 +165,12 @@ def test_sensors_the_controller_sees():
 
 
 def test_encoder_difference_at_4ms_destabilises():
-    """x2 from differencing the encoders over one 4 ms tick does not settle, even with
-    exact encoders (the motor pole is at -277 rad/s; the linearised sampled loop has
-    spectral radius 1.02); at 2 ms it does, and so does the tacho speed at 4 ms."""
-    diff = ["implementation.wheel_rate=difference", "implementation.wheel_rate_window=1",
-            "implementation.quantisation.encoder=0"]
-    assert run(LQR, AT_4MS + diff).verdict.outcome == "not settled"
-    assert run(LQR, NO_TIMING + diff + ["implementation.period=2 ms"]).verdict.stabilised
+    """x2 from differencing the encoders over one 4 ms tick does not settle (the motor
+    pole is at -277 rad/s; the linearised sampled loop has spectral radius 1.02); nor does
+    the driver's tacho speed at 4 ms (a 20 ms-or-longer average); the true rate does."""
+    diff = ["implementation.wheel_rate=difference", "implementation.wheel_rate_window=1"]
+    assert not run(LQR, AT_4MS + diff).verdict.stabilised
+    assert not run(LQR, AT_4MS + ["implementation.wheel_rate=speed"]).verdict.stabilised
     assert run(LQR, AT_4MS).verdict.stabilised
 
 

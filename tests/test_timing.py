@@ -21,18 +21,24 @@ LQR = ROOT / "scenarios" / "robot" / "twr-ev3-lqr.yaml"
 FRZ_A = ROOT / "scenarios" / "robot" / "twr-ev3-freezing-A.yaml"
 
 
-def test_default_profile_is_cited_and_holds_9_ms():
+def test_default_profile_is_cited_and_holds_14_ms():
     p = load_profile()
     numbers = [k for k, v in p.model_dump().items() if isinstance(v, (int, float))]
     assert set(numbers) <= set(p.sources), set(numbers) - set(p.sources)  # every figure cited
-    assert p.loop_cost_s() == pytest.approx(5 * 61e-6 + 2 * 1.5e-3 + 2.5e-3)
-    assert p.min_period_s() == pytest.approx(0.009)
+    # EV3 figures (issue 27): not PR #564's 61 us read, not #827's 42 ms lag
+    assert "#155" in p.sources["sysfs_read_s"] and "#732" in p.sources["sysfs_write_s"]
+    assert p.sysfs_read_s != 61e-6 and p.spike_s != 0.042
+    assert p.loop_cost_s() == pytest.approx(5 * 0.87e-3 + 2 * 1.12e-3 + 2.5e-3)
+    assert p.min_period_s() == pytest.approx(0.014)
     # computation delay: half the reads, the arithmetic, the mean of the two writes
-    assert p.actuation_delay_s() == pytest.approx(2.5 * 61e-6 + 2.5e-3 + 1.5 * 1.5e-3)
-    assert p.holds(DEFAULT_PERIOD_S) and DEFAULT_PERIOD_S >= 1.5 * p.min_period_s()
-    chk = [p.period_check(T) for T in (0.004, 0.006, 0.009)]
+    assert p.actuation_delay_s() == pytest.approx(2.5 * 0.87e-3 + 2.5e-3 + 1.5 * 1.12e-3)
+    assert p.holds(DEFAULT_PERIOD_S)
+    chk = [p.period_check(T) for T in (0.004, 0.010, 0.014)]
     assert [(c.runs, c.holds) for c in chk] == [(False, False), (True, False), (True, True)]
-    assert "cannot hold" in chk[0].describe() and "9 ms" in chk[0].describe()
+    assert "cannot hold" in chk[0].describe() and "14 ms" in chk[0].describe()
+    # the difference estimator does not read the tacho speed: two reads fewer
+    d = p.for_estimator("difference")
+    assert d.loop_cost_s() == pytest.approx(p.loop_cost_s() - 2 * 0.87e-3)
 
 
 def test_profile_errors_are_one_line(tmp_path):
@@ -52,11 +58,11 @@ def test_profile_errors_are_one_line(tmp_path):
 
 
 def test_a_period_the_brick_cannot_run_is_refused():
-    with pytest.raises(ScenarioError, match="period 4 ms .*cannot hold.*9 ms") as ei:
+    with pytest.raises(ScenarioError, match="period 4 ms .*cannot hold.*14 ms") as ei:
         problem_from_scenario(load(LQR, ["implementation.period=4 ms"]), str(LQR))
     assert ei.value.field == "implementation.period" and "\n" not in str(ei.value)
     with pytest.warns(TimingWarning, match="without the 1.5x margin"):
-        problem_from_scenario(load(LQR, ["implementation.period=6 ms"]))
+        problem_from_scenario(load(LQR, ["implementation.period=12 ms"]))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         problem_from_scenario(load(LQR))  # 15 ms: held, no warning
@@ -89,7 +95,7 @@ def test_the_scheduler_keeps_its_mean_period_and_spikes_at_the_profile_rate():
 
 
 def test_the_profiles_delay_and_ticks_drive_the_simulation(tmp_path):
-    """A profile without jitter: ticks every 150 steps, each new duty 49 steps (4.9 ms,
+    """A profile without jitter: ticks every 150 steps, each new duty 64 steps (6.4 ms,
     the loop's reads, arithmetic and writes) after its tick; a path beside the scenario."""
     quiet = load_profile().model_dump(by_alias=True) | {"name": "quiet", "jitter_sd_s": 0.0,
                                                          "spike_rate_hz": 0.0}
@@ -99,13 +105,14 @@ def test_the_profiles_delay_and_ticks_drive_the_simulation(tmp_path):
     sc = load(scen, ["simulation.duration=2"])
     r = simulate_implementation(sc, problem_from_scenario(sc, str(scen)), str(scen))
     steps = np.flatnonzero(np.any(np.diff(r.u, axis=0) != 0, axis=1)) + 1
-    assert len(steps) > 5 and np.all(steps % 150 == 49)
+    assert len(steps) > 5 and np.all(steps % 150 == 64)
     # the default profile's jitter and spikes: other tick times, same outcome at 15 ms
     sc = load(LQR, ["simulation.duration=2"])
     j = simulate_implementation(sc, problem_from_scenario(sc))
     steps_j = np.flatnonzero(np.any(np.diff(j.u, axis=0) != 0, axis=1)) + 1
-    assert not np.all(steps_j % 150 == 49)
-    sc = load(LQR, ["implementation.delay=0"])  # an explicit delay replaces the profile's
+    assert not np.all(steps_j % 150 == 64)
+    # an explicit delay replaces the profile's (the true wheel rate: see test_sampled)
+    sc = load(LQR, ["implementation.delay=0", "implementation.wheel_rate=exact"])
     d = simulate_implementation(sc, problem_from_scenario(sc))
     assert d.verdict.stabilised
 
@@ -120,12 +127,12 @@ def test_lut_reports_the_period_against_the_profile(tmp_path):
     assert "discrete design; period 15 ms against timing profile ev3dev-stretch-py35" in out
     assert "held with margin" in out and "SD card" in out and "64 MB RAM" in out
     assert "flash" not in out
-    with pytest.warns(TimingWarning, match="period 8 ms .*without the 1.5x margin"):
-        r = runner.invoke(app, ["lut", str(FRZ_A), "--set", "implementation.period=8 ms",
+    with pytest.warns(TimingWarning, match="period 12 ms .*without the 1.5x margin"):
+        r = runner.invoke(app, ["lut", str(FRZ_A), "--set", "implementation.period=12 ms",
                                 "-o", str(tmp_path / "b.json"), "--json"])
     assert r.exit_code == 0, r.output
     s = json.loads(r.stdout.splitlines()[-1])
-    assert s["period"]["runs"] and not s["period"]["holds"] and s["period"]["min_period_s"] == 0.009
+    assert s["period"]["runs"] and not s["period"]["holds"] and s["period"]["min_period_s"] == 0.014
     r = runner.invoke(app, ["lut", str(FRZ_A), "--set", "implementation.period=4 ms",
                             "-o", str(tmp_path / "c.json")])
     assert r.exit_code == 2 and not (tmp_path / "c.json").exists()

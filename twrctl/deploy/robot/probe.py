@@ -10,8 +10,10 @@ holds. Steps, with the person at the table:
 
 1. the motors are reset and stopped; the battery is read; the gyro is
    calibrated (hold the robot still);
-2. the loop is timed: reads, duty writes (the motors are stopped, so a duty
-   does nothing), the arithmetic, and the whole loop run flat out;
+2. the loop is timed as twrbalance.py's start check times it: the motors in
+   run-direct at duty 0 (a duty write then costs what it costs while running),
+   reads, duty writes of 0, the arithmetic, and the whole loop body (with its
+   log row and battery refresh) run flat out;
 3. wheels lifted: each motor in turn runs at a low duty for a moment; its
    tacho must follow the duty (a motor that does not turn, or whose tacho
    counts against its drive, is reported: no polarity setting fixes that);
@@ -37,7 +39,7 @@ else:  # run as a script on the brick
     import lut
     import twrbalance
 
-PROBE_VERSION = 1
+PROBE_VERSION = 2  # 2: the loop timed as it runs (run-direct at duty 0, the whole body)
 Stop = twrbalance.Stop
 
 
@@ -89,8 +91,11 @@ def _mean_sd(v):
 
 
 def time_loop(dev, clock, est, args):
-    """Costs [s] of one read, one write, the arithmetic; the flat-out loop's periods."""
+    """Costs [s] of one read, one write, the arithmetic; the flat-out loop's periods (the
+    motors in run-direct at duty 0, the whole loop body as twrbalance.py runs it)."""
     left, right = dev.motors[0], dev.motors[1]
+    for m in dev.motors:
+        m.run_direct()
     n = 100
     readers = [dev.gyro.rate, left.position_deg, right.position_deg, left.speed_deg_s,
                right.speed_deg_s]  # the loop's five reads, in turn
@@ -100,7 +105,7 @@ def time_loop(dev, clock, est, args):
     read_s = (clock.now() - t0) / n
     t0 = clock.now()
     for k in range(n):
-        (left, right)[k % 2].duty(k // 2 % 2, force=True)  # stopped: the duty does nothing
+        (left, right)[k % 2].duty(0, force=True)  # running at duty 0: the output updated
     write_s = (clock.now() - t0) / n
     left.duty(0, force=True)
     right.duty(0, force=True)
@@ -115,11 +120,19 @@ def time_loop(dev, clock, est, args):
         costs.append(clock.now() - t0)
     compute_s = sum(costs) / n
     periods = []
-    t_prev = clock.sleep_until(0.0)
+    sink = twrbalance.NullLog()
+    t_prev = t_bat = clock.sleep_until(0.0)
+    vbat = 8.0
     for k in range(args.loops):
-        x, dt, pitch, rate, u, d, raw = twrbalance._loop_io(dev, table, est, 8.0, 8.3, t_prev)
-        left.duty(d + k % 2, force=True)
-        right.duty(d + k % 2, force=True)
+        x, dt, pitch, rate, u, d, raw = twrbalance._loop_io(dev, table, est, vbat, 8.3, t_prev)
+        left.duty(0, force=True)
+        right.duty(0, force=True)
+        busy = clock.now() - t_prev
+        sink.row((0.0, dt, 0.0, busy, pitch, rate, x[0], x[1], x[4], u, 0, vbat, raw,
+                  est.offset, 0.0))
+        if t_prev - t_bat >= 0.5:  # the battery refresh, as twrbalance.py's
+            vbat = 0.8 * vbat + 0.2 * dev.battery.volts()
+            t_bat = t_prev
         t = clock.sleep_until(0.0)
         periods.append(t - t_prev)
         t_prev = t
@@ -253,7 +266,8 @@ def run(argv=None):
                "jitter_sd_s": sd_q,
                "spike_rate_hz": len(spikes) / span if span > 0 else 0.0,
                "spike_s": max(spikes) if spikes else 0.0,
-               "reads_per_loop": 5, "writes_per_loop": 2, "margin": args.margin,
+               "reads_per_loop": 5, "writes_per_loop": 2, "speed_reads": 2,
+               "margin": args.margin,
                "sources": {"all": "measured by probe.py: %d reads, %d writes, %d loops of "
                                   "arithmetic, %d loops flat out" % (100, 100, 100,
                                                                      args.loops)},
