@@ -5,11 +5,14 @@ description: >
   quantisation, hard 8.3 V), at controller periods from 4 to 80 ms, with gains designed
   for the continuous plant (the thesis) or for its zero-order hold at the period (dlqr,
   the DARE of every table cell), on ideal timing or on the default brick timing profile
-  (ev3dev stretch, CPython 3.5: the 5.8 ms loop cost delays every new duty by 4.9 ms,
-  0.5 ms normal jitter, a 42 ms spike every 10 s on average, seed 0). The profile cannot
-  run a loop shorter than its 5.8 ms cost, so its 4 ms cells are refused ("error"); 6 and
-  8 ms run without its 1.5x margin (9 ms). 60 and 80 ms are past the requested range, to
-  show where the two designs part.
+  (ev3dev stretch, CPython 3.5, from EV3 measurements: twrctl/data/timing/
+  ev3dev-stretch-py35.json, its loop cost delaying every new duty, its jitter and spikes,
+  seed 0), and with the wheel rate the robot reads (ev3dev's tacho `speed` as its driver
+  computes it, twrctl/sim/tacho.py) or the true rate for reference (studies/wheel-rate.yaml
+  compares the estimators). The profile cannot run a loop shorter than its cost, so its
+  shortest periods are refused ("error"); `twrctl lut --set implementation.period=...`
+  names the shortest period it holds with its margin. 60 and 80 ms are past the
+  requested range, to show where the two designs part.
 base: ../scenarios/robot/twr-ev3-lqr.yaml
 set:
   initial.pitch: 15
@@ -36,9 +39,15 @@ axes:
         set: {implementation.timing: none}
       - label: ev3dev-stretch-py35
         set: {implementation.timing: ev3dev-stretch-py35}
+  - name: wheel rate
+    cases:
+      - label: driver speed
+        set: {implementation.wheel_rate: speed}
+      - label: true rate
+        set: {implementation.wheel_rate: exact}
   - name: period
     path: implementation.period
-    values: [0.004, 0.006, 0.008, 0.010, 0.015, 0.020, 0.030, 0.040, 0.060, 0.080]
+    values: [0.004, 0.006, 0.008, 0.010, 0.014, 0.015, 0.020, 0.030, 0.040, 0.060, 0.080]
     unit: s
 table:
   columns: period

@@ -143,14 +143,15 @@ def test_lut_reports_the_period_against_the_profile(tmp_path):
 
 
 def test_the_period_study_file_and_a_small_copy_of_it(tmp_path):
-    """studies/period.yaml is valid (80 cells); a 3 s copy over three periods computes,
+    """studies/period.yaml is valid (176 cells); a 3 s copy over three periods computes,
     refuses the 4 ms cells on the brick's profile and draws one line per case."""
     import yaml
 
     from twrctl.analysis import study as st
 
     spec = ROOT / "studies" / "period.yaml"
-    assert int(np.prod(st.load_study(spec).shape)) == 80
+    assert int(np.prod(st.load_study(spec).shape)) == 2 * 2 * 2 * 2 * 11
+    assert "twrctl/sim/tacho.py" in spec.read_text()  # the driver's speed, issue 27
     doc = yaml.safe_load(spec.read_text())
     doc["base"] = str(LQR)
     doc["output"] = str(tmp_path / "out" / "p")
