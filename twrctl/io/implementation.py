@@ -152,9 +152,10 @@ class ImplementationSpec(StrictModel):
     # `period` (dlqr; tables from the DARE of each cell's sampled model)
     design: Literal["continuous", "discrete"] = "continuous"
     pitch: Literal["gyro", "exact"] = "gyro"  # pitch integrated from the gyro rate, or exact
-    # x2 from the motors' tacho speed (ev3dev `speed`, counts/s, relative to the body, plus
-    # the gyro rate), from differencing the encoders over `wheel_rate_window` ticks (at 4 ms
-    # this destabilises the thesis's LQR: the motor pole is at -277 rad/s), or exact
+    # the robot's wheel-rate estimator (its config key wheel_rate): ev3dev's tacho `speed`
+    # as the driver computes it (sim/tacho.py; relative to the body, plus the gyro rate),
+    # the encoder position differenced over `wheel_rate_window` ticks, or the true rate
+    # (no robot reads it); studies/wheel-rate.yaml compares them (the default: speed)
     wheel_rate: Literal["speed", "difference", "exact"] = "speed"
     wheel_rate_window: int = 5
     gyro_bias: float = 0.0  # constant gyro offset [deg/s] (drift of the integrated pitch)

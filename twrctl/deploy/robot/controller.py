@@ -6,13 +6,16 @@ wheel angle. This is the estimate ``twrctl.sim.sampled`` simulates, step for
 step: the gyro gives psi_dot, the pitch is its integral over the measured
 tick interval; the encoders measure the wheel relative to the body, so
 theta = encoder + psi; theta_dot = the motors' tacho ``speed`` (relative to
-the body) + psi_dot, or (``difference``) theta differenced over a window of
-ticks; x5 is the trapezoid integral of theta.
+the body; ev3dev's driver averages it over the last 4 to 64 encoder edges that
+span 20 ms: twrctl.sim.tacho) + psi_dot, or (``difference``) theta differenced
+over a window of ticks; x5 is the trapezoid integral of theta. The wheels
+(encoder zero, x5, the difference history) are zeroed when the motors start
+(``restart_wheels``).
 
-Differencing is there for comparison only: with the thesis's gains the
-positive feedback through K2 on the fast wheel mode (pole near -277 rad/s)
-must be cancelled by K4, which needs theta_dot as current as psi_dot, and a
-1-count encoder step is 250 deg/s at 4 ms.
+Neither estimator is as current as the thesis's gains need (the positive
+feedback through K2 on the fast wheel mode, pole near -277 rad/s, must be
+cancelled by K4 with a theta_dot as current as psi_dot): studies/wheel-rate.yaml
+simulates each on the brick's timing.
 """
 import collections
 import math
