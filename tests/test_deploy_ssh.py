@@ -709,3 +709,21 @@ def test_sessions_keep_alive_and_time_out_sftp(brick):
     with Session.open(target(brick, timeout=4.0, keepalive=3.0)) as s:
         assert s.client.get_transport().packetizer._Packetizer__keepalive_interval == 3
         assert s.sftp.get_channel().gettimeout() == 4.0
+
+
+def test_a_detached_run_needs_no_host(brick, tmp_path):
+    """--run --detached returns at once; the program runs on without the connection (no
+    link watch) until its duration."""
+    home = tmp_path / "home"
+    assert cli("deploy", "ev3", table_file(tmp_path), *brick.args(home),
+               *FAST_CAL).exit_code == 0
+    r = cli("deploy", "ev3", *brick.args(home), "--run", "--detached", "--duration", "1.5")
+    assert r.exit_code == 0 and "started detached" in r.output, r.output
+    latest = home / "logs" / "latest"
+    assert _wait_for(lambda: latest.exists() and "# stop " in latest.read_text(), 30)
+    lines = latest.read_text().splitlines()
+    header = json.loads(lines[0].split(" ", 3)[3])
+    stop = json.loads(lines[-1][len("# stop "):])
+    assert header["link_timeout_s"] is None and stop["reason"] == "duration", stop
+    bad = cli("deploy", "ev3", *brick.args(home), "--status", "--detached")
+    assert bad.exit_code == 2 and "--detached needs --run" in bad.output

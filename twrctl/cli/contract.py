@@ -431,7 +431,6 @@ class Deploy(Head):
     profile: Optional[str] = F(None, "the brick timing profile used", None)
     pid_file: Optional[str] = F(None, "--stop: stopped | stale | none", None)
     stop_button: Optional[Any] = F(None, "--run: the brick's stop button ended the run", None)
-    detached: Optional[bool] = F(None, "--run --detached: started without a host", None)
     replay: Optional[dict[str, Any]] = F(None, "--replay: the log replayed in simulation "
                                                "(log, loops, rms_*, simulated, plot)", None)
     probe: Optional[dict[str, Any]] = F(None, "--probe: the measured brick profile", None)

@@ -326,7 +326,6 @@ def ev3(
             if detached:
                 dep.run_detached(sess, layout, ["--duration", f"{duration:g}"]
                                  if duration else [])
-                summary.update(detached=True)
                 say("started detached: it runs until the brick's stop button"
                     + (f" or {duration:g} s" if duration else "") + "; the log stays on the "
                     "brick (--fetch-log later)")
