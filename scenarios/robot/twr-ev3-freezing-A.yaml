@@ -44,6 +44,7 @@ sweep:
 reference:
   max_angle_deg: 18
   # the thesis's robot ran its table at 4 ms on LEGO's firmware from Simulink (thesis 3.3);
-  # ev3dev's CPython 3.5 holds 9 ms at the shortest (twrctl/data/timing/ev3dev-stretch-py35.json),
+  # ev3dev's CPython 3.5 cannot go much shorter (`twrctl lut` names the shortest period
+  # the profile twrctl/data/timing/ev3dev-stretch-py35.json holds),
   # so this scenario runs at 15 ms (Pybricks' Gyro Boy period); results/period/ compares periods
   source: thesis Table 6.6, LEGO EV3 implementation at 4 ms (simulation with hard 8.3 V - 20.9 deg, soft - 16.8 deg)
