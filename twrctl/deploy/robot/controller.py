@@ -6,13 +6,16 @@ wheel angle. This is the estimate ``twrctl.sim.sampled`` simulates, step for
 step: the gyro gives psi_dot, the pitch is its integral over the measured
 tick interval; the encoders measure the wheel relative to the body, so
 theta = encoder + psi; theta_dot = the motors' tacho ``speed`` (relative to
-the body) + psi_dot, or (``difference``) theta differenced over a window of
-ticks; x5 is the trapezoid integral of theta.
+the body; ev3dev's driver averages it over the last 4 to 64 encoder edges that
+span 20 ms: twrctl.sim.tacho) + psi_dot, or (``difference``) theta differenced
+over a window of ticks; x5 is the trapezoid integral of theta. The wheels
+(encoder zero, x5, the difference history) are zeroed when the motors start
+(``restart_wheels``).
 
-Differencing is there for comparison only: with the thesis's gains the
-positive feedback through K2 on the fast wheel mode (pole near -277 rad/s)
-must be cancelled by K4, which needs theta_dot as current as psi_dot, and a
-1-count encoder step is 250 deg/s at 4 ms.
+Neither estimator is as current as the thesis's gains need (the positive
+feedback through K2 on the fast wheel mode, pole near -277 rad/s, must be
+cancelled by K4 with a theta_dot as current as psi_dot): studies/wheel-rate.yaml
+simulates each on the brick's timing.
 """
 import collections
 import math
@@ -61,14 +64,20 @@ class Estimator(object):
         self._hist = collections.deque(maxlen=int(window) + 1)
         self._t = None
         self._enc0 = 0.0
+        self._zero = True  # the next update takes the encoder zero
 
     def update(self, t, rate_raw_deg_s, enc_deg, speed_deg_s=0.0):
         """Advance to time t [s]; returns (x, dt)."""
         x = self.x
         rate = math.radians(self.sign * (rate_raw_deg_s - self.offset))
         first = self._t is None
-        if first:
+        zero = self._zero
+        if zero:  # the wheels' zero (the first tick, and when the motors start)
+            self._zero = False
             self._enc0 = enc_deg
+            self._hist.clear()
+            x[4] = 0.0
+        if first:
             dt = 0.0
         else:
             dt = t - self._t
@@ -81,7 +90,7 @@ class Estimator(object):
         self._t = t
         x[3] = rate
         theta = math.radians(enc_deg - self._enc0) + x[2]
-        if not first:
+        if not zero:
             x[4] += 0.5 * dt * (theta + x[0])  # x5 = integral of theta (trapezoid)
         hist = self._hist
         hist.append((t, theta))
@@ -94,5 +103,7 @@ class Estimator(object):
         return x, dt
 
     def restart_wheels(self):
-        """Zero the wheel integral x5 (the motors start now)."""
-        self.x[4] = 0.0
+        """The motors start now: the next update zeroes the wheels (its encoder reading is
+        the zero, so x1 = the pitch: the wheel relative to the body is 0), x5 and the
+        difference history; the pitch, the gyro offset and the tick clock go on."""
+        self._zero = True
