@@ -55,7 +55,8 @@ def load_scenario(path: PathLike, set: Overrides = None):
     Parameters
     ----------
     path : str or Path
-        The scenario YAML file.
+        The scenario YAML file, or ``"example:NAME"`` for a packaged example
+        (``"example:thesis/twr-ev3-lqr"``; ``twrctl examples`` lists them).
     set : list of str or dict, optional
         Field overrides by dotted path, as ``twrctl --set`` takes them:
         ``["initial.pitch=87.2", "model=AB"]`` (values are read as YAML) or
@@ -86,9 +87,10 @@ def load_scenario(path: PathLike, set: Overrides = None):
     >>> sc.initial.pitch
     20.0
     """
+    from ..io.examples import resolve
     from ..io.scenario import load
 
-    sc = load(path, assignments(set))
+    sc = load(resolve(path) if isinstance(path, str) else path, assignments(set))
     _remember(sc, str(path))
     return sc
 

@@ -138,7 +138,8 @@ def run_study(path: PathLike, *, set: Overrides = None, jobs: int | None = None,
     Parameters
     ----------
     path : str or Path
-        The study YAML file (a base scenario and axes over its fields).
+        The study YAML file (a base scenario and axes over its fields), or
+        ``"example:NAME"`` for a packaged one (``"example:table-6-5"``).
     set : list of str or dict, optional
         Overrides of the base scenario's fields, as ``--set``.
     jobs : int, optional
@@ -176,10 +177,12 @@ def run_study(path: PathLike, *, set: Overrides = None, jobs: int | None = None,
     from ..analysis.cache import open_cache
     from ..analysis.executors import make_executor
     from ..analysis.study import load_study, run_study as run
+    from ..io.examples import resolve
     from ..io.limits import check_jobs
 
     check_jobs(jobs, "jobs")
-    st = load_study(path, assignments(set), force=force)
+    st = load_study(resolve(path) if isinstance(path, str) else path, assignments(set),
+                    force=force)
     if isinstance(cache, bool) and cache:
         cache = None
     ex = make_executor(executor, jobs=jobs, scheduler=scheduler,

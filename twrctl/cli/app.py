@@ -39,6 +39,7 @@ COMMANDS = {
     "study": "study_cmd",
     "roa": "study_cmd",
     "deploy": "deploy_cmd",
+    "examples": "examples_cmd",
 }
 
 
@@ -48,6 +49,35 @@ def load_commands(*names: str) -> None:
         # __import__, not importlib.import_module: the import statement's path, which
         # `python -X importtime` reports
         __import__(f"{__package__}.{COMMANDS[name]}")
+
+
+#: the global options a user may also give after the subcommand (``twrctl simulate X -q``)
+GLOBAL_FLAGS = ("-q", "--quiet")
+
+
+def command_line(args: list[str], completing: bool = False) -> list[str]:
+    """The arguments as the commands read them: a global flag given after the subcommand
+    moved before it, and each ``example:NAME`` (:mod:`twrctl.io.examples`) replaced by
+    the path of that packaged file (an unknown name: one line, exit 2; left as it is
+    while ``completing`` a shell word)."""
+    from ..io.examples import PREFIX, resolve
+
+    args = list(args)
+    end = args.index("--") if "--" in args else len(args)
+    flags = [a for a in args[:end] if a in GLOBAL_FLAGS]
+    rest = [a for a in args[:end] if a not in GLOBAL_FLAGS]
+    def named(arg: str) -> str:
+        option, eq, value = arg.partition("=")  # --compare=example:roa/ev3-lqr
+        if eq and option.startswith("--") and value.startswith(PREFIX):
+            return f"{option}={resolve(value)}"
+        return resolve(arg) if arg.startswith(PREFIX) else arg
+    try:
+        rest = [named(a) for a in rest]
+    except InputError as exc:
+        if completing:
+            return args
+        fail(str(exc))
+    return [*flags, *rest, *args[end:]]
 
 
 class LazyGroup(TyperGroup):
@@ -63,7 +93,7 @@ class LazyGroup(TyperGroup):
     def parse_args(self, ctx, args):
         # typer appends --install-completion after __init__; click makes --help on demand
         defer_coercion(self.get_params(ctx))
-        return super().parse_args(ctx, args)
+        return super().parse_args(ctx, command_line(args, ctx.resilient_parsing))
 
     def list_commands(self, ctx) -> list[str]:
         return list(dict.fromkeys([*COMMANDS, *self.commands]))
