@@ -11,7 +11,7 @@ The public API (README, "From Python"; every function has a numpydoc docstring):
 use (PEP 562), so the command line, which imports this package on every
 command, pays nothing for them.
 """
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 _API = ("load_scenario", "simulate", "max_angle", "controllability_map", "build_table",
         "run_study", "Simulation", "AngleSearch", "ControllabilityMap", "GainTable",
