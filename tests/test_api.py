@@ -196,8 +196,13 @@ def test_build_table_gives_the_cli_table(tmp_path):
     ds = table.to_xarray()
     assert {n: ds[n].attrs["units"] for n in table.gain_names} == \
         {n: doc["gain_units"][n] for n in table.gain_names}
-    assert ds.x3.attrs["units"] == "deg" and ds.x4.attrs["units"] == "deg/s"
-    assert float(ds.K3.sel(x3=5, x4=-65)) == table["K3"][5, 1]
+    assert ds.x3_deg.attrs["units"] == "deg" and ds.x4_deg_s.attrs["units"] == "deg/s"
+    assert float(ds.K3.sel(x3_deg=5, x4_deg_s=-65)) == table["K3"][5, 1]
+    # the same dimension names as the table's HDF5 file, as xarray reads it
+    h5 = xr.open_dataset(table.write(tmp_path / "t.h5"), engine="h5netcdf")
+    assert h5.K3.dims == ds.K3.dims == ("x3_deg", "x4_deg_s")
+    xr.testing.assert_equal(h5.K3.reset_coords(drop=True).drop_attrs(),
+                            ds.K3.reset_coords(drop=True).drop_attrs())
     assert ds.attrs["K5"] == doc["K5_V_per_rad_s"]
     assert table.interpolation_error() == doc["interpolation_error"]
     tidy = pd.read_csv(table.write(tmp_path / "t.tidy.csv"))  # the format from the suffix

@@ -21,6 +21,7 @@ A mistake in the input (a misspelt field, a value out of range, a grid too
 large) raises :class:`twrctl.io.messages.InputError` (a ``ValueError``) whose
 message is the line the command prints.
 """
+from .design import Design, design, lqr
 from .inputs import load_scenario
 from .maps import ControllabilityMap, controllability_map
 from .simulation import GainTrace, Signals, Simulation, simulate
@@ -30,7 +31,7 @@ from .tables import GainTable, build_table
 
 __all__ = [
     "load_scenario", "simulate", "max_angle", "controllability_map", "build_table",
-    "run_study",
-    "Signals", "GainTrace", "Simulation", "AngleSearch", "ControllabilityMap", "GainTable",
+    "run_study", "lqr", "design",
+    "Signals", "Design", "GainTrace", "Simulation", "AngleSearch", "ControllabilityMap", "GainTable",
     "StudyResults",
 ]

@@ -154,6 +154,15 @@ class Simulation:
         self.metric_units = {k: metric_units(k) for k in raw.metrics}
 
     time = property(lambda self: self.raw.t, doc="Sample times [s].")
+    # as python-control's TimeResponseData: t, and (signals x time) arrays
+    t = property(lambda self: self.raw.t, doc="Sample times [s] (= ``time``).")
+    x = property(lambda self: self.states.values.T,
+                 doc="The states, (states x time), rows as ``states.names`` (SI units).")
+    u = property(lambda self: self.inputs.values.T,
+                 doc="The applied inputs, (inputs x time), rows as ``inputs.names``.")
+    y = property(lambda self: (self.measured or self.states).values.T,
+                 doc="What the controller measured, (outputs x time); the states when "
+                     "it measures them exactly.")
     verdict = property(lambda self: self.raw.verdict, doc="The run's verdict.")
     metrics = property(lambda self: self.raw.metrics, doc="Summary metrics (unit-suffixed).")
     solver_stats = property(lambda self: self.raw.solver_stats,
@@ -298,7 +307,9 @@ class Simulation:
 
 
 def simulate(scenario, *, set: Overrides = None, record: bool = True,
-             record_every: int | None = None, force: bool = False) -> Simulation:
+             record_every: int | None = None, force: bool = False,
+             x0: Sequence[float] | None = None, duration: float | None = None,
+             gain=None) -> Simulation:
     """Simulate one scenario: the closed loop from its initial state.
 
     The same run as ``twrctl simulate SCENARIO``: same engine, same numbers.
@@ -318,11 +329,24 @@ def simulate(scenario, *, set: Overrides = None, record: bool = True,
         Record every N-th step (``simulation.record_every``).
     force : bool, default False
         Run beyond the resource limits (steps, memory), as ``--force``.
+    x0 : array_like, optional
+        The initial state in SI units (rad, rad/s, m), in the order of
+        ``sim.states.names``, as ``control.initial_response`` takes ``X0``. The
+        engine starts the position (wheel angle, cart position), the pitch and the
+        pitch rate where they are given; every other state starts at 0.
+    duration : float, optional
+        Seconds to simulate (``simulation.duration``).
+    gain : array_like, Design or (K, S, E), optional
+        A fixed gain of your own, ``u = -K x`` (inputs x states, SI units; one row
+        is used for every input), for an ``lqr`` or ``lqg`` scenario: e.g. the
+        ``K`` of :func:`twrctl.lqr` or of ``control.lqr``.
 
     Returns
     -------
     Simulation
-        The labelled signals, the verdict and the metrics.
+        The labelled signals, the verdict and the metrics; ``sim.t`` and the
+        (signals x time) arrays ``sim.x``, ``sim.u``, ``sim.y`` as in
+        python-control's ``TimeResponseData``.
 
     Raises
     ------
@@ -367,6 +391,42 @@ def simulate(scenario, *, set: Overrides = None, record: bool = True,
         problem, sc, source = replace(scenario, record_every=int(record_every)), None, None
     else:
         problem, sc, source = resolve_problem(scenario, overrides)
+    problem = with_start(problem, x0, duration, gain)
     if sc is not None:
-        check_run(resolved_dict(sc), record=record, force=force, source=source)
+        raw = resolved_dict(sc)
+        if duration is not None:
+            raw["simulation"]["duration"] = float(duration)
+        check_run(raw, record=record, force=force, source=source)
     return Simulation(run(problem, record=record), sc, source)
+
+
+def with_start(problem, x0=None, duration=None, gain=None):
+    """``problem`` from the state ``x0`` (SI), for ``duration`` s, under ``gain``."""
+    import math
+
+    from ..io.messages import InputError
+    from .design import gain_matrix
+
+    if duration is not None:
+        if not (math.isfinite(duration) and duration > 0):
+            raise InputError(f"duration: expected a positive number of seconds, got "
+                             f"{duration!r}")
+        problem = replace(problem, duration=float(duration))
+    if gain is not None:
+        problem = replace(problem, K=gain_matrix(gain, problem))
+    if x0 is None:
+        return problem
+    pl = problem.plant
+    x = np.asarray(x0, float).ravel()
+    if x.shape != (problem.n_states,) or not np.all(np.isfinite(x)):
+        raise InputError(f"x0: expected {problem.n_states} finite numbers (SI units, the "
+                         f"order of the states), got {np.shape(x0)}")
+    free = {pl.pitch, pl.rate} | ({pl.position} if pl.position is not None else set())
+    bad = [i for i in range(len(x)) if i not in free and x[i] != 0]
+    if bad:
+        raise InputError(f"x0: only the position, pitch and pitch rate can start away from "
+                         f"0 (state {bad[0] + 1} is {x[bad[0]]:g})")
+    problem = replace(problem, pitch_deg=math.degrees(x[pl.pitch]),
+                      rate_deg_s=math.degrees(x[pl.rate]), wheel_follows_pitch=False,
+                      position0=float(x[pl.position]) if pl.position is not None else 0.0)
+    return problem

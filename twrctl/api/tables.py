@@ -10,6 +10,10 @@ from .inputs import (Overrides, PathLike, data_frame, grid_text, input_errors, n
 
 # ------------------------------------------------------------------ gain tables
 
+#: the grid's dimension names, as the table's HDF5 and .mat files name them
+DIMS = ("x3_deg", "x4_deg_s")
+
+
 class GainTable:
     """Gains tabulated over pitch x pitch rate, as the robot reads them.
 
@@ -82,7 +86,9 @@ class GainTable:
 
     def to_xarray(self):
         """The table as an :class:`xarray.Dataset`: one variable per gain over the
-        coordinates ``x3`` [deg] and ``x4`` [deg/s], each with its ``units``.
+        coordinates ``x3_deg`` [deg] and ``x4_deg_s`` [deg/s], each with its
+        ``units``: the names of the table's HDF5 file (``lut -f h5``, which
+        ``xarray.open_dataset(f, engine="h5netcdf")`` reads) and of its ``.mat``.
 
         Raises
         ------
@@ -97,15 +103,15 @@ class GainTable:
             attrs["K5_units"] = self.units.get("K5", "")
         attrs["sha256"] = self.sha256()
         return xr.Dataset(
-            {n: (("x3", "x4"), self[n], {"units": self.units.get(n, "")})
+            {n: (DIMS, self[n], {"units": self.units.get(n, "")})
              for n in self.gain_names},
-            coords={"x3": ("x3", self.x3_deg, {"units": "deg", "description": "pitch"}),
-                    "x4": ("x4", self.x4_deg_s, {"units": "deg/s",
-                                                 "description": "pitch rate"})},
+            coords={DIMS[0]: (DIMS[0], self.x3_deg, {"units": "deg", "description": "pitch"}),
+                    DIMS[1]: (DIMS[1], self.x4_deg_s, {"units": "deg/s",
+                                                       "description": "pitch rate"})},
             attrs=attrs)
 
     def to_pandas(self, units_in_names: bool = False):
-        """One row per cell (the tidy layout), indexed by (``x3``, ``x4``); units in
+        """One row per cell (the tidy layout), indexed by (``x3_deg``, ``x4_deg_s``); units in
         ``df.attrs["units"]`` or in the column names (``"K1 [V/rad]"``).
 
         Raises
@@ -114,10 +120,10 @@ class GainTable:
             If pandas is not installed.
         """
         pd = need_package("pandas", "GainTable.to_pandas()")
-        index = pd.MultiIndex.from_product([self.x3_deg, self.x4_deg_s], names=["x3", "x4"])
+        index = pd.MultiIndex.from_product([self.x3_deg, self.x4_deg_s], names=list(DIMS))
         return data_frame(pd, index, {n: self[n].ravel() for n in self.gain_names},
                           {n: self.units.get(n, "") for n in self.gain_names}, units_in_names,
-                          {"K5": self.K5}, {"x3": "deg", "x4": "deg/s"})
+                          {"K5": self.K5}, dict(zip(DIMS, ("deg", "deg/s"))))
 
 
 def build_table(scenario, *, set: Overrides = None, x3=None, x4=None, k5: bool = False,
@@ -163,7 +169,7 @@ def build_table(scenario, *, set: Overrides = None, x3=None, x4=None, k5: bool =
     --------
     >>> table = twrctl.build_table("scenarios/robot/twr-ev3-freezing-A.yaml",
     ...                            x3="-20:20:5", x4="-130:130:65")
-    >>> table.to_xarray().K3.sel(x3=0, x4=0).attrs["units"]
+    >>> table.to_xarray().K3.sel(x3_deg=0, x4_deg_s=0).attrs["units"]
     'V/rad'
     """
     from ..io.limits import MAX_TABLE_CELLS, check_cells
