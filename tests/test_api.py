@@ -70,17 +70,21 @@ def test_public_names_are_listed_and_loaded_on_use():
             assert part in doc, (name, part)
 
 
-def readme_example() -> str:
-    text = (ROOT / "README.md").read_text()
-    section = text.split("\n## From Python\n", 1)[1].split("\n## ", 1)[0]
-    return re.search(r"```python\n(.*?)```", section, re.S).group(1)
+#: the user guide's page of the Python API (README's "From Python" before issue 28)
+PYTHON_PAGE = ROOT / "docs" / "guide" / "python.md"
 
 
-def test_readme_example_runs_and_prints_what_it_says(monkeypatch):
+def docs_example() -> str:
+    """Every ``python`` block of the page with ``>>>`` in it, in order (one session)."""
+    text = PYTHON_PAGE.read_text()
+    return "".join(b for b in re.findall(r"```python\n(.*?)```", text, re.S) if ">>>" in b)
+
+
+def test_docs_example_runs_and_prints_what_it_says(monkeypatch):
     monkeypatch.chdir(ROOT)  # the example's paths are the repository's
-    test = doctest.DocTestParser().get_doctest(readme_example(), {}, "README: From Python",
-                                               "README.md", 0)
-    assert len(test.examples) >= 10
+    test = doctest.DocTestParser().get_doctest(docs_example(), {}, "docs: From Python",
+                                               str(PYTHON_PAGE), 0)
+    assert len(test.examples) >= 18
     runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS)
     out: list[str] = []
     runner.run(test, out=out.append)

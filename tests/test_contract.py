@@ -1,5 +1,5 @@
 """The --json contract: every command's document validates against its model, every
-numeric key names its unit, grids are {lo, hi, step}; the README documents every key;
+numeric key names its unit, grids are {lo, hi, step}; the docs document every key;
 and the command line's shared vocabulary (choices, completion, --quiet, ETA, aliases)."""
 from __future__ import annotations
 
@@ -139,9 +139,10 @@ def test_every_numeric_key_names_its_unit(command):
         assert leaf.endswith(contract.UNIT_SUFFIX[unit]), f"{command}: {key} is in {unit}"
 
 
-def test_readme_documents_every_key():
-    readme = (ROOT / "README.md").read_text()
-    assert contract.markdown_table() in readme
+def test_the_docs_document_every_key():
+    # the user guide's "Working with other tools" page (README's before issue 28)
+    page = (ROOT / "docs" / "guide" / "other-tools.md").read_text()
+    assert contract.markdown_table() in page
     r = runner.invoke(app, ["schema", "--markdown"])
     assert r.exit_code == 0 and r.stdout == contract.markdown_table()
     r = runner.invoke(app, ["schema", "roa"])
