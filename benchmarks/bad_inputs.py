@@ -1,4 +1,4 @@
-"""The figures of the README's "what bad input gets" table, reproducible.
+"""The figures of the table of docs/guide/bad-input.md, reproducible.
 
 Runs the bad-input corpus (tests/badinput_corpus.py, every command, in process),
 a set of interrupts (Ctrl-C / SIGTERM / SIGKILL delivered to real ``twrctl``

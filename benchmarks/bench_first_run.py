@@ -1,4 +1,4 @@
-"""The first run a newcomer meets: the README's main command from an empty numba cache.
+"""The first run a newcomer meets: the quick start's main command from an empty numba cache.
 
 Each trial points ``NUMBA_CACHE_DIR`` at a new folder (as after ``pip install``) and
 runs ``python -m twrctl sweep-angle scenarios/thesis/twr-ev3-freezing-A.yaml`` in a

@@ -1,6 +1,6 @@
 """The warm command against the import floor, measured in pairs (issue 16, item 2).
 
-The README's main command on a filled numba cache,
+The quick start's main command on a filled numba cache,
 ``python -m twrctl sweep-angle scenarios/thesis/twr-ev3-freezing-A.yaml``, and the
 import floor, ``python -c "import numpy, scipy.linalg, numba, h5py, pydantic"``, run
 alternately in fresh processes (the order swapped every round, so the machine's load

@@ -1,4 +1,4 @@
-"""The package's rooms and the direction of their imports (README "Layout").
+"""The package's rooms and the direction of their imports (docs/guide/extending.md, "Layout and extending").
 
 Every module of ``twrctl`` is in one room (its first folder under ``twrctl/``), and a
 room imports only the rooms below it: ``cli`` > ``api`` > ``deploy`` > ``analysis`` >
@@ -17,7 +17,7 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parent.parent / "twrctl"
 
-#: room -> the rooms it may import (besides itself); the order of README "Layout"
+#: room -> the rooms it may import (besides itself); the order of the docs' "Layout and extending"
 MAY_IMPORT = {
     "cli": {"api", "deploy", "analysis", "report", "sim", "tables", "io", "models",
             "control", "jit"},
@@ -104,7 +104,7 @@ def violations() -> list[str]:
         where = path.relative_to(PACKAGE.parent)
         if src is None:
             found.append(f"{where}: in no room of the layout (add its room to "
-                         "tests/test_layout.py and README 'Layout')")
+                         "tests/test_layout.py and docs/guide/extending.md)")
             continue
         for line, target, what in sorted(set(imports(name, path, mods)), key=str):
             dst = room(target)

@@ -241,7 +241,7 @@ def test_tidy_csv_reads_in_pandas_with_units_in_the_header(model_a, tmp_path):
     pd = pytest.importorskip("pandas")
     path = tables.write(tmp_path / "k.tidy.csv", model_a)  # the format from the suffix
     df = pd.read_csv(path)
-    assert df.shape == (41 * 53, 6) == (2173, 6)  # README: 2173 x 6
+    assert df.shape == (41 * 53, 6) == (2173, 6)  # docs/guide/tables.md: 2173 x 6
     assert list(df.columns) == ["pitch [deg]", "pitch_rate [deg/s]", "K1 [V/rad]",
                                 "K2 [V/(rad/s)]", "K3 [V/rad]", "K4 [V/(rad/s)]"]
     row = df[(df["pitch [deg]"] == 1) & (df["pitch_rate [deg/s]"] == 5)]

@@ -2,7 +2,7 @@
 the real CLI's simulate, sweep-angle, controllability-map and lut: the plant registry is
 the only place twrctl learns of a plant (no edit anywhere else).
 
-The CLI finds the plant through ``TWRCTL_PLANTS`` (README, "Adding a plant"). The
+The CLI finds the plant through ``TWRCTL_PLANTS`` (docs/guide/extending.md, "Adding a plant"). The
 numbers are checked against physics and scipy, not against twrctl's own output.
 """
 from __future__ import annotations

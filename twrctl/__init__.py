@@ -1,6 +1,7 @@
 """twrctl: design, simulate and deploy controllers for two-wheeled robots and cart-poles.
 
-The public API (README, "From Python"; every function has a numpydoc docstring)::
+The public API (docs/guide/python.md, "From Python"; every function has a numpydoc
+docstring, rendered in docs/api.md)::
 
     import twrctl
     sim = twrctl.simulate("scenarios/thesis/twr-ev3-freezing-A.yaml",

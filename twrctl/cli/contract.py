@@ -15,7 +15,7 @@ meaning or unit; added keys do not raise it) and ``command``. Rules:
 - paths of written files are strings: ``output`` the main product (``trace`` for
   ``simulate``, null with ``--no-trace``), ``figure`` the picture.
 
-``twrctl schema [COMMAND]`` prints the JSON Schema; ``README.md`` has the table
+``twrctl schema [COMMAND]`` prints the JSON Schema; ``docs/guide/other-tools.md`` has the table
 of keys (generated from these models by :func:`markdown_table`).
 """
 from __future__ import annotations
@@ -496,7 +496,7 @@ def fields(command: str):
 
 
 def markdown_table() -> str:
-    """The README's table: command, key, unit, meaning."""
+    """The table of docs/guide/other-tools.md: command, key, unit, meaning."""
     lines = ["| command | key | unit | meaning |", "|---|---|---|---|"]
     for cmd, model in MODELS.items():
         for key, unit, desc, _ in _fields(model):

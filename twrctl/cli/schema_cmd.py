@@ -15,8 +15,9 @@ def schema(
     command: Optional[str] = typer.Argument(None, help="A command with --json, e.g. "
                                                        "simulate, lut, 'deploy ev3' "
                                                        "(default: all)."),
-    markdown: bool = typer.Option(False, "--markdown", help="The table of keys with units "
-                                                            "(as in README.md) instead."),
+    markdown: bool = typer.Option(False, "--markdown",
+                                  help="The table of keys with units (as in the docs: "
+                                       "Working with other tools) instead."),
 ):
     """Print the JSON Schema of a command's --json output (the versioned contract)."""
     from .contract import MODELS, json_schema, markdown_table
