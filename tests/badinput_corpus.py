@@ -1,8 +1,9 @@
 """A corpus of bad inputs for every command, and the rule each must meet.
 
 Used by ``tests/test_bad_input.py`` (every case, in process) and by
-``benchmarks/bad_inputs.py`` (the figures of the table of docs/guide/bad-input.md). Each case is one command line, run in process with typer's runner in
-a fresh working folder; the rule for ``expect="refused"``: exit code 2, exactly
+``benchmarks/bad_inputs.py`` (the figures of the table of docs/guide/bad-input.md).
+Each case is one command line, run in process with typer's runner in a fresh working
+folder; the rule for ``expect="refused"``: exit code 2, exactly
 one line on stderr that starts with ``error:``, at most 700 characters, no
 traceback, and no file written anywhere in the working folder. For
 ``expect="any"`` (mutations that may well be valid) a normal run (exit 0) is

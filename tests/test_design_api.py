@@ -94,6 +94,8 @@ def test_simulate_from_a_state_with_a_gain_of_ones_own():
     same = twrctl.simulate(LQR, set={"initial.pitch": 20, "simulation.duration": 2})
     again = twrctl.simulate(LQR, duration=2, x0=same.x[:, 0])
     assert np.array_equal(same.x, again.x)
+    with pytest.raises(InputError, match="duration: expected seconds longer than"):
+        twrctl.simulate(LQR, duration=0.5)
     with pytest.raises(InputError, match="x0: only the position"):
         twrctl.simulate(LQR, x0=[0, 1, 0, 0, 0])
     with pytest.raises(InputError, match="gain: expected a finite 2 x 5"):

@@ -91,6 +91,12 @@ def test_copy_makes_the_repository_layout_and_refuses_to_overwrite(tmp_path):
         assert r.exit_code == 2 and r.output.startswith("error:"), r.output
 
 
+def test_one_prefix():
+    from twrctl.cli import app as cli_app
+
+    assert cli_app.PREFIX == examples.PREFIX
+
+
 def test_quiet_after_the_subcommand_is_the_global_flag():
     assert command_line(["design", "x.yaml", "-q"]) == ["-q", "design", "x.yaml"]
     assert command_line(["plot", "--", "-q"]) == ["plot", "--", "-q"]  # a file named -q

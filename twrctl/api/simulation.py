@@ -408,9 +408,10 @@ def with_start(problem, x0=None, duration=None, gain=None):
     from .design import gain_matrix
 
     if duration is not None:
-        if not (math.isfinite(duration) and duration > 0):
-            raise InputError(f"duration: expected a positive number of seconds, got "
-                             f"{duration!r}")
+        window = problem.criterion.window
+        if not (math.isfinite(duration) and duration > window):
+            raise InputError(f"duration: expected seconds longer than the settling window "
+                             f"criterion.window = {window:g} s, got {duration!r}")
         problem = replace(problem, duration=float(duration))
     if gain is not None:
         problem = replace(problem, K=gain_matrix(gain, problem))

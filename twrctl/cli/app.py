@@ -53,6 +53,8 @@ def load_commands(*names: str) -> None:
 
 #: the global options a user may also give after the subcommand (``twrctl simulate X -q``)
 GLOBAL_FLAGS = ("-q", "--quiet")
+#: a packaged example's name on the command line (twrctl.io.examples.PREFIX)
+PREFIX = "example:"
 
 
 def command_line(args: list[str], completing: bool = False) -> list[str]:
@@ -60,12 +62,14 @@ def command_line(args: list[str], completing: bool = False) -> list[str]:
     moved before it, and each ``example:NAME`` (:mod:`twrctl.io.examples`) replaced by
     the path of that packaged file (an unknown name: one line, exit 2; left as it is
     while ``completing`` a shell word)."""
-    from ..io.examples import PREFIX, resolve
-
     args = list(args)
     end = args.index("--") if "--" in args else len(args)
     flags = [a for a in args[:end] if a in GLOBAL_FLAGS]
     rest = [a for a in args[:end] if a not in GLOBAL_FLAGS]
+    if not any(PREFIX in a for a in rest):
+        return [*flags, *rest, *args[end:]]
+    from ..io.examples import resolve  # (only then: a command's start-up pays nothing)
+
     def named(arg: str) -> str:
         option, eq, value = arg.partition("=")  # --compare=example:roa/ev3-lqr
         if eq and option.startswith("--") and value.startswith(PREFIX):

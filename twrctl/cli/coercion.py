@@ -7,7 +7,10 @@ loads pydantic's schema machinery: for a completion, a ``--help`` or a command w
 options are mostly left out, that is most of what the parsing costs.
 :func:`defer_coercion` gives each parameter a stand-in that builds typer's own coercion
 on the first value that is not ``None`` and hands it over (same checks, same
-messages). With a typer that has no such layer it does nothing.
+messages). With a typer that has no such layer, or one of another shape (a newer typer
+whose ``RuntimeParam`` takes other fields, a parameter without ``type_descriptor``), it
+does nothing: typer then builds its coercions itself, as it always does
+(``tests/test_examples.py`` runs commands so).
 """
 from __future__ import annotations
 
@@ -21,14 +24,19 @@ except ImportError:  # pragma: no cover - a typer without the coercion layer
 
 def defer_coercion(params) -> None:
     """Give each of these click parameters of typer's a coercion built on first use."""
+    global Deferred
     if Deferred is None:
         return
     for param in params:
         if getattr(param, "_runtime_param", False) is None:  # typer's, not built yet
-            desc = param.type_descriptor
-            param._runtime_param = Deferred(annotation=desc.annotation,
-                                            parameter_info=desc.parameter_info,
-                                            descriptor=desc)
+            try:
+                desc = param.type_descriptor
+                deferred = Deferred(annotation=desc.annotation,
+                                    parameter_info=desc.parameter_info, descriptor=desc)
+            except (AttributeError, TypeError):  # typer's internals moved: leave them be
+                Deferred = None
+                return
+            param._runtime_param = deferred
 
 
 if RuntimeParam is not None:

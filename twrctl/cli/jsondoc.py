@@ -8,10 +8,19 @@ import math
 SCHEMA_VERSION = 1
 
 
+def short(x: float) -> float:
+    """``x`` as the shortest decimal within 4 units in the last place: a number on a
+    decimal grid reached by arithmetic (``571 * 1e-3`` = 0.5710000000000001, a verdict's
+    time, a sweep's angle) prints as the grid's value (0.571); any other number, one
+    that differs from every short decimal by more than that, is printed exactly."""
+    r = float(f"{x:.12g}")
+    return r if abs(r - x) <= 4 * math.ulp(x) else x
+
+
 def finite(obj):
-    """NaN and infinities -> None (JSON has no NaN), recursively."""
+    """NaN and infinities -> None (JSON has no NaN), recursively; floats :func:`short`."""
     if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
+        return short(obj) if math.isfinite(obj) else None
     if isinstance(obj, dict):
         return {k: finite(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):

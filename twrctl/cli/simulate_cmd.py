@@ -72,9 +72,9 @@ def simulate_cmd(
         t.add_row("peak input (commanded / applied)",
                   f"{result.metrics[keys['u_cmd']]:.3f} / {result.metrics[keys['u']]:.3f} "
                   f"{unit}")
-    cond = result.solver_stats.get("care_max_cond_P")
-    if cond is not None:
-        t.add_row("largest cond(P)", f"{cond:.3g}")
+    conds = cond_summary(result.solver_stats)
+    if conds:
+        t.add_row("largest cond(P)", conds)
     settle = result.metrics["settling_time_s"]  # the last time outside the settling band
     t.add_row("settling time", f"{settle:.3f} s" if result.verdict.stabilised else
               f"not settled (outside the band at {settle:.3f} s)")
@@ -87,3 +87,16 @@ def simulate_cmd(
     if out:
         t.add_row("trace", escape(str(out)))
     console.print(t)
+
+
+#: solver_stats prefix -> the Riccati equation it counts (twrctl.sim.engine)
+CARES = {"care": "control CARE", "k5_care": "K5 CARE", "kalman_care": "Kalman CARE",
+         "care_extended": "the extended-precision steps"}
+
+
+def cond_summary(stats: dict) -> str:
+    """The largest cond(P) of each Riccati equation the run solved, each named (the
+    verdict's "largest cond(P)" is that of its extended-precision steps, one of them)."""
+    parts = [f"{what} {stats[f'{key}_max_cond_P']:.3g}" for key, what in CARES.items()
+             if stats.get(f"{key}_max_cond_P") is not None]
+    return ", ".join(parts)
