@@ -87,8 +87,31 @@ def _state(problem: Problem, pitch_deg: float, rate_deg_s: float) -> np.ndarray:
 
 def design(problem: Problem, pitch_deg: float = 0.0, rate_deg_s: float = 0.0,
            x6_V: float | None = None) -> Design:
-    """The design of ``problem``'s controller at (pitch, rate[, x6]); DesignError if
-    the CARE has no stabilising solution there."""
+    """The design of a problem's controller at a state, as ``control.lqr`` reports it.
+
+    Parameters
+    ----------
+    problem : Problem
+        The numeric problem (:func:`twrctl.sim.setup.problem_from_scenario`).
+    pitch_deg : float, default 0
+        Pitch of the state [deg].
+    rate_deg_s : float, default 0
+        Pitch rate of the state [deg/s].
+    x6_V : float, optional
+        The soft constraint's x6 [V] (freezing control with ``saturation.kind: soft``).
+
+    Returns
+    -------
+    Design
+        The model (A, B), Q, R, the gain K, the CARE solution P and the closed-loop
+        poles eig(A - B K), with the state and input names and units.
+
+    Raises
+    ------
+    DesignError
+        If the CARE has no stabilising solution there, the model is not defined there,
+        or the controller kind has no single design.
+    """
     from ..models import soft
 
     at = {"pitch_deg": float(pitch_deg), "pitch_rate_deg_s": float(rate_deg_s)}

@@ -172,11 +172,38 @@ def care_certified(A, G, Q, P0=None, *, tol: float = FAST_TOL):
 
 
 def care_fast(A, B, Q, R) -> np.ndarray:
-    """Stabilising solution P of the CARE (eq. 5.5) without scipy when numpy certifies
-    it (:func:`care_certified`); otherwise scipy's :func:`care` (the reference: its
-    answer, or its CareError). The same answer whether or not scipy is loaded. (A
-    design is solved before any kernel runs: not by the compiled tracker, so a run that
-    tracks no CARE, the fixed-gain LQR's, compiles none.)"""
+    """Stabilising solution of the continuous algebraic Riccati equation (eq. 5.5).
+
+    Solves ``A'P + PA - P B R^-1 B' P + Q = 0`` without scipy when NumPy certifies the
+    answer (:func:`care_certified`), otherwise with scipy's :func:`care`, the reference.
+    The same answer whether or not scipy is loaded.
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+        State matrix.
+    B : ndarray, shape (n, m)
+        Input matrix.
+    Q : ndarray, shape (n, n)
+        State weight, positive semi-definite.
+    R : ndarray, shape (m, m)
+        Input weight, positive definite.
+
+    Returns
+    -------
+    P : ndarray, shape (n, n)
+        The stabilising solution (A - B R^-1 B' P is Hurwitz).
+
+    Raises
+    ------
+    CareError
+        If the reference finds no stabilising solution.
+
+    Notes
+    -----
+    A design is solved before any kernel runs, not by the compiled tracker, so a run
+    that tracks no CARE (the fixed-gain LQR's) compiles none.
+    """
     try:
         G = gram(B, R)
     except (np.linalg.LinAlgError, ValueError):
@@ -186,11 +213,31 @@ def care_fast(A, B, Q, R) -> np.ndarray:
 
 
 def lqr(A, B, Q, R):
-    """Continuous LQR: ``K = R^-1 B' P`` with P the stabilising CARE solution
-    (:func:`care_fast`).
+    """Continuous LQR gain and Riccati solution.
 
-    Returns ``(K, P)`` for the control law ``u = -K x`` (MATLAB/python-control
-    convention).
+    Parameters
+    ----------
+    A, B : ndarray
+        The model ``x' = A x + B u`` (n x n, n x m).
+    Q, R : ndarray
+        State and input weights (n x n, m x m).
+
+    Returns
+    -------
+    K : ndarray, shape (m, n)
+        ``K = R^-1 B' P``, for the law ``u = -K x`` (MATLAB / python-control
+        convention).
+    P : ndarray, shape (n, n)
+        The stabilising CARE solution (:func:`care_fast`).
+
+    Raises
+    ------
+    CareError
+        If there is no stabilising solution.
+
+    See Also
+    --------
+    twrctl.lqr : the public ``(K, S, E)`` triple, as ``control.lqr``.
     """
     P = care_fast(A, B, Q, R)
     K = np.linalg.solve(np.atleast_2d(R), B.T @ P)

@@ -23,10 +23,28 @@ class DareError(CareError):
 
 
 def zoh(A, B, T: float):
-    """Zero-order-hold discretisation ``(Ad, Bd)`` of ``x' = A x + B u`` at period T [s].
+    """Zero-order-hold discretisation of ``x' = A x + B u`` at a period.
 
-    A and B may carry leading batch dimensions (a grid of models): ``A (..., n, n)``,
-    ``B (..., n, m)``.
+    Parameters
+    ----------
+    A : array_like, shape (..., n, n)
+        State matrix; leading batch dimensions are a grid of models.
+    B : array_like, shape (..., n, m)
+        Input matrix, with the same batch dimensions.
+    T : float
+        The period [s], > 0.
+
+    Returns
+    -------
+    Ad : ndarray, shape (..., n, n)
+        ``expm(A T)``.
+    Bd : ndarray, shape (..., n, m)
+        ``integral_0^T expm(A s) ds B``.
+
+    Raises
+    ------
+    ValueError
+        If ``T`` is not positive.
     """
     A = np.asarray(A, dtype=float)
     B = np.asarray(B, dtype=float)
@@ -41,10 +59,31 @@ def zoh(A, B, T: float):
 
 
 def dare(Ad, Bd, Q, R) -> np.ndarray:
-    """Stabilising solution P of the discrete algebraic Riccati equation, verified: the
-    doubling algorithm (:func:`dare_doubling`) if it converges to a verified solution,
-    else scipy's ``solve_discrete_are``; finite, with the closed loop ``Ad - Bd K``
-    inside the unit circle."""
+    """Stabilising solution of the discrete algebraic Riccati equation, verified.
+
+    Parameters
+    ----------
+    Ad, Bd : ndarray
+        The sampled model ``x[k+1] = Ad x[k] + Bd u[k]`` (n x n, n x m).
+    Q, R : ndarray
+        State and input weights.
+
+    Returns
+    -------
+    P : ndarray, shape (n, n)
+        The solution: finite, with the closed loop ``Ad - Bd K`` inside the unit
+        circle.
+
+    Raises
+    ------
+    DareError
+        If neither solver finds a stabilising solution.
+
+    Notes
+    -----
+    The doubling algorithm (:func:`dare_doubling`) when it converges to a verified
+    solution, else scipy's ``solve_discrete_are``.
+    """
     Ad, Bd = np.asarray(Ad, dtype=float), np.asarray(Bd, dtype=float)
     with np.errstate(all="ignore"):
         P, conv = dare_doubling(Ad[None], Bd[None], Q, R)
@@ -70,7 +109,27 @@ def dgain(Ad, Bd, R, P) -> np.ndarray:
 
 
 def dlqr(Ad, Bd, Q, R):
-    """Discrete LQR: ``(K, P)`` for ``u[k] = -K x[k]`` minimising sum x'Qx + u'Ru."""
+    """Discrete LQR, as MATLAB's ``dlqr``.
+
+    Parameters
+    ----------
+    Ad, Bd : ndarray
+        The sampled model (n x n, n x m).
+    Q, R : ndarray
+        Weights of the cost ``sum x'Qx + u'Ru``.
+
+    Returns
+    -------
+    K : ndarray, shape (m, n)
+        The gain of ``u[k] = -K x[k]``.
+    P : ndarray, shape (n, n)
+        The DARE solution (:func:`dare`).
+
+    Raises
+    ------
+    DareError
+        If there is no stabilising solution.
+    """
     P = dare(Ad, Bd, Q, R)
     return dgain(Ad, Bd, R, P), P
 
