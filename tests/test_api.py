@@ -153,7 +153,11 @@ def test_max_angle_gives_the_cli_search(tmp_path):
     ours = res.as_dict()
     for key in ("schema_version", "command", "output"):
         doc.pop(key)
-    assert ours == doc
+    # the same numbers: JSON prints one within 4 ulp of a short decimal as that decimal
+    # (a verdict's time 571 * 1e-3 as 0.571: twrctl.cli.jsondoc.short)
+    from twrctl.cli.jsondoc import finite
+
+    assert finite(ours) == doc
     assert res.max_angle_deg == 20.9  # the thesis's Table 6.1 value
     df = res.to_pandas()
     assert df.index.name == "pitch" and df.attrs["index_units"] == {"pitch": "deg"}

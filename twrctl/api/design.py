@@ -80,6 +80,7 @@ def lqr(*args) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
     Examples
     --------
+    >>> import numpy as np
     >>> K, S, E = twrctl.lqr([[0, 1], [0, 0]], [[0], [1]], [[1, 0], [0, 1]], [[1]])
     >>> K.round(4)
     array([[1.    , 1.7321]])
@@ -243,6 +244,7 @@ def design(scenario, *, state: Mapping[str, float] | None = None,
 
     Examples
     --------
+    >>> import numpy as np
     >>> d = twrctl.design("scenarios/thesis/twr-ev3-lqr.yaml")
     >>> d.K[0].round(4)
     array([ -1.3908,  -1.4487, -59.8476,  -7.1681,  -0.5   ])
