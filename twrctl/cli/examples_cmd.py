@@ -17,10 +17,12 @@ from .app import UserError, app, guarded, line, note
 @app.command("examples")
 @guarded
 def examples(
-    action: Optional[str] = typer.Argument(None, metavar="[copy DIR]",
-                                           help="copy: copy scenarios/ and studies/ into DIR."),
-    folder: Optional[Path] = typer.Argument(None, metavar="", show_default=False,
-                                            help="The folder to copy into (made if missing)."),
+    action: Optional[str] = typer.Argument(None, metavar="copy",
+                                           help="copy: copy scenarios/ and studies/ into "
+                                                "DIR (without: list them)."),
+    folder: Optional[Path] = typer.Argument(None, metavar="DIR", show_default=False,
+                                            help="The folder to copy into (made if "
+                                                 "missing; no file in it is replaced)."),
 ):
     """List the packaged scenarios and studies (one line each: name, kind, title), or
     copy them into a folder. Any command takes example:NAME for such a file."""
