@@ -70,17 +70,21 @@ def test_public_names_are_listed_and_loaded_on_use():
             assert part in doc, (name, part)
 
 
-def readme_example() -> str:
-    text = (ROOT / "README.md").read_text()
-    section = text.split("\n## From Python\n", 1)[1].split("\n## ", 1)[0]
-    return re.search(r"```python\n(.*?)```", section, re.S).group(1)
+#: the user guide's page of the Python API (README's "From Python" before issue 28)
+PYTHON_PAGE = ROOT / "docs" / "guide" / "python.md"
 
 
-def test_readme_example_runs_and_prints_what_it_says(monkeypatch):
+def docs_example() -> str:
+    """Every ``python`` block of the page with ``>>>`` in it, in order (one session)."""
+    text = PYTHON_PAGE.read_text()
+    return "".join(b for b in re.findall(r"```python\n(.*?)```", text, re.S) if ">>>" in b)
+
+
+def test_docs_example_runs_and_prints_what_it_says(monkeypatch):
     monkeypatch.chdir(ROOT)  # the example's paths are the repository's
-    test = doctest.DocTestParser().get_doctest(readme_example(), {}, "README: From Python",
-                                               "README.md", 0)
-    assert len(test.examples) >= 10
+    test = doctest.DocTestParser().get_doctest(docs_example(), {}, "docs: From Python",
+                                               str(PYTHON_PAGE), 0)
+    assert len(test.examples) >= 18
     runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS)
     out: list[str] = []
     runner.run(test, out=out.append)
@@ -149,7 +153,11 @@ def test_max_angle_gives_the_cli_search(tmp_path):
     ours = res.as_dict()
     for key in ("schema_version", "command", "output"):
         doc.pop(key)
-    assert ours == doc
+    # the same numbers: JSON prints one within 4 ulp of a short decimal as that decimal
+    # (a verdict's time 571 * 1e-3 as 0.571: twrctl.cli.jsondoc.short)
+    from twrctl.cli.jsondoc import finite
+
+    assert finite(ours) == doc
     assert res.max_angle_deg == 20.9  # the thesis's Table 6.1 value
     df = res.to_pandas()
     assert df.index.name == "pitch" and df.attrs["index_units"] == {"pitch": "deg"}
@@ -196,8 +204,13 @@ def test_build_table_gives_the_cli_table(tmp_path):
     ds = table.to_xarray()
     assert {n: ds[n].attrs["units"] for n in table.gain_names} == \
         {n: doc["gain_units"][n] for n in table.gain_names}
-    assert ds.x3.attrs["units"] == "deg" and ds.x4.attrs["units"] == "deg/s"
-    assert float(ds.K3.sel(x3=5, x4=-65)) == table["K3"][5, 1]
+    assert ds.x3_deg.attrs["units"] == "deg" and ds.x4_deg_s.attrs["units"] == "deg/s"
+    assert float(ds.K3.sel(x3_deg=5, x4_deg_s=-65)) == table["K3"][5, 1]
+    # the same dimension names as the table's HDF5 file, as xarray reads it
+    h5 = xr.open_dataset(table.write(tmp_path / "t.h5"), engine="h5netcdf")
+    assert h5.K3.dims == ds.K3.dims == ("x3_deg", "x4_deg_s")
+    xr.testing.assert_equal(h5.K3.reset_coords(drop=True).drop_attrs(),
+                            ds.K3.reset_coords(drop=True).drop_attrs())
     assert ds.attrs["K5"] == doc["K5_V_per_rad_s"]
     assert table.interpolation_error() == doc["interpolation_error"]
     tidy = pd.read_csv(table.write(tmp_path / "t.tidy.csv"))  # the format from the suffix

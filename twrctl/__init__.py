@@ -1,6 +1,7 @@
 """twrctl: design, simulate and deploy controllers for two-wheeled robots and cart-poles.
 
-The public API (README, "From Python"; every function has a numpydoc docstring)::
+The public API (docs/guide/python.md, "From Python"; every function has a numpydoc
+docstring, rendered in docs/api.md)::
 
     import twrctl
     sim = twrctl.simulate("scenarios/thesis/twr-ev3-freezing-A.yaml",
@@ -11,11 +12,11 @@ The public API (README, "From Python"; every function has a numpydoc docstring):
 use (PEP 562), so the command line, which imports this package on every
 command, pays nothing for them.
 """
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 _API = ("load_scenario", "simulate", "max_angle", "controllability_map", "build_table",
         "run_study", "Simulation", "AngleSearch", "ControllabilityMap", "GainTable",
-        "StudyResults", "Signals", "GainTrace")
+        "StudyResults", "Signals", "GainTrace", "lqr", "design", "Design")
 #: where each public name lives
 _HOMES = {**dict.fromkeys(_API, "twrctl.api"),
           "Scenario": "twrctl.io.scenario", "Problem": "twrctl.sim.problem",

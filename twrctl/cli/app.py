@@ -43,6 +43,7 @@ COMMANDS = {
     "roa": "study_cmd",
     "deploy": "deploy_cmd",
     "reproduce": "reproduce_cmd",
+    "examples": "examples_cmd",
 }
 
 
@@ -79,6 +80,39 @@ def trailing_slash(args: list[str]) -> str | None:
     return None
 
 
+#: the global options a user may also give after the subcommand (``twrctl simulate X -q``)
+GLOBAL_FLAGS = ("-q", "--quiet")
+#: a packaged example's name on the command line (twrctl.io.examples.PREFIX)
+PREFIX = "example:"
+
+
+def command_line(args: list[str], completing: bool = False) -> list[str]:
+    """The arguments as the commands read them: a global flag given after the subcommand
+    moved before it, and each ``example:NAME`` (:mod:`twrctl.io.examples`) replaced by
+    the path of that packaged file (an unknown name: one line, exit 2; left as it is
+    while ``completing`` a shell word)."""
+    args = list(args)
+    end = args.index("--") if "--" in args else len(args)
+    flags = [a for a in args[:end] if a in GLOBAL_FLAGS]
+    rest = [a for a in args[:end] if a not in GLOBAL_FLAGS]
+    if not any(PREFIX in a for a in rest):
+        return [*flags, *rest, *args[end:]]
+    from ..io.examples import resolve  # (only then: a command's start-up pays nothing)
+
+    def named(arg: str) -> str:
+        option, eq, value = arg.partition("=")  # --compare=example:roa/ev3-lqr
+        if eq and option.startswith("--") and value.startswith(PREFIX):
+            return f"{option}={resolve(value)}"
+        return resolve(arg) if arg.startswith(PREFIX) else arg
+    try:
+        rest = [named(a) for a in rest]
+    except InputError as exc:
+        if completing:
+            return args
+        fail(str(exc))
+    return [*flags, *rest, *args[end:]]
+
+
 class LazyGroup(TyperGroup):
     """The top-level group: every command of :data:`COMMANDS` is listed, and its module
     is imported when the command is first looked up (to run it, or for its help)."""
@@ -96,7 +130,7 @@ class LazyGroup(TyperGroup):
             raise typer.Exit(2)
         # typer appends --install-completion after __init__; click makes --help on demand
         defer_coercion(self.get_params(ctx))
-        return super().parse_args(ctx, args)
+        return super().parse_args(ctx, command_line(args, ctx.resilient_parsing))
 
     def list_commands(self, ctx) -> list[str]:
         return list(dict.fromkeys([*COMMANDS, *self.commands]))
