@@ -520,4 +520,30 @@ def _lines(rx):
 
 
 def robot_cmd(folder: Path, *args: str) -> list[str]:
-    return [sys.executable, str(Path(folder) / "twrbalance.py"), *args]
+    """The command that runs the program installed in ``folder``: the Python program with
+    this interpreter, or the C runtime's ARM binary under ``qemu-arm -cpu arm926``."""
+    folder = Path(folder)
+    if (folder / "twrbalance.py").exists():
+        return [sys.executable, str(folder / "twrbalance.py"), *args]
+    from twrctl.deploy.cruntime import qemu_cmd
+
+    return qemu_cmd(folder / "twrbalance", *args)
+
+
+C_TOOLS = ("arm-linux-gnueabi-gcc", "arm-linux-gnueabi-objdump", "qemu-arm")
+
+
+def need_c_runtime():
+    """Skip a C-runtime test where the cross compiler or qemu-user is missing, except in CI
+    (CI=true), where that is a failure: CI installs them (.ci/run)."""
+    import pytest
+
+    from twrctl.deploy import cruntime
+
+    miss = cruntime.missing_tools(C_TOOLS)
+    if miss:
+        msg = (f"the C runtime's tools are missing: {', '.join(miss)} (apt-get install "
+               f"{cruntime.PACKAGES})")
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(msg + "; CI must install them (.ci/run)")
+        pytest.skip(msg)

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ev3_fakebrick import PERIOD, FakeBrick, LockstepSim, lqr_table, robot_cmd
+from ev3_fakebrick import PERIOD, FakeBrick, LockstepSim, lqr_table, need_c_runtime, robot_cmd
 
 from twrctl.deploy import ev3 as dep
 from twrctl.deploy.robot import twrbalance
@@ -31,11 +31,33 @@ FAST = {"calibration_s": 0.2, "calibration_settle_s": 0.02, "start_countdown_s":
         "start_within_deg": 15.0, "timing_loops": 20, "watchdog_s": 5.0}
 
 
+#: every test that runs the program as its own process runs each runtime: the Python
+#: program, and the C runtime's binary under qemu-arm (the same checks); these two test the
+#: Python program's own functions in this process
+PYTHON_ONLY = {"test_every_catchable_terminating_signal_is_handled",
+               "test_a_signal_inside_the_stop_cannot_skip_it"}
+RUNTIME = "python"  # the runtime install() ships (set per test by the fixture below)
+
+
+def pytest_generate_tests(metafunc):
+    if metafunc.function.__name__ not in PYTHON_ONLY and "runtime" in metafunc.fixturenames:
+        metafunc.parametrize("runtime", dep.RUNTIMES, indirect=True)
+
+
+@pytest.fixture(autouse=True)
+def runtime(request, monkeypatch):
+    rt = getattr(request, "param", "python")
+    if rt == "c":
+        need_c_runtime()
+    monkeypatch.setattr(sys.modules[__name__], "RUNTIME", rt)
+    return rt
+
+
 def install(folder: Path, table: dict | None = None, robot: Path | None = None,
             **settings) -> Path:
     """The bundle deploy would send, written to a folder (as on the brick); ``robot``: a
     folder whose program files replace the shipped ones (a mutated copy)."""
-    b = dep.make_bundle(table or lqr_table(), {**FAST, **settings}, "test")
+    b = dep.make_bundle(table or lqr_table(), {**FAST, **settings}, "test", runtime=RUNTIME)
     folder.mkdir(parents=True)
     for f in b.all_files:
         src = Path(robot) / f.name if robot and (Path(robot) / f.name).exists() else None

@@ -35,6 +35,11 @@ from . import DeployError
 
 PROGRAM = "twrbalance.py"
 MODULES = ("twrbalance.py", "controller.py", "ev3io.py", "lut.py")
+# the on-brick program's runtimes: the Python program (the default) or its C port (one
+# static ARM binary, built from twrctl/deploy/robot/c by twrctl.deploy.cruntime)
+RUNTIMES = ("python", "c")
+C_PROGRAM = "twrbalance"
+PROGRAMS = {"python": PROGRAM, "c": C_PROGRAM}
 PROBE = "probe.py"  # sent by --probe with MODULES (it reuses them), not with a table
 PROFILE_NAME = "brick-profile.json"
 STOP_BUTTON_TEXT = "Program ended by stop button"  # brickrun's words (src/brickrun.vala)
@@ -105,6 +110,11 @@ class Bundle:
     files: list[File]
     table: dict  # summary of the table (robot lut.Table.summary())
     content_sha256: str
+    runtime: str = "python"
+
+    @property
+    def program(self) -> str:
+        return PROGRAMS[self.runtime]
 
     @property
     def sums(self) -> File:
@@ -121,11 +131,25 @@ class Bundle:
         return sum(len(f.data) for f in self.all_files)
 
 
-def make_bundle(table_doc: dict, settings: dict, source: str, now: float | None = None) -> Bundle:
-    """Program + table + config (+ VERSION.json); the version id is UTC time (ms) + content hash."""
+def runtime_files(runtime: str = "python") -> list[File]:
+    """The program of a runtime: the Python modules, or the C binary (built if missing;
+    DeployError if there is no cross compiler)."""
+    if runtime not in RUNTIMES:
+        raise DeployError(f"--runtime: expected one of {', '.join(RUNTIMES)}, got {runtime!r}")
+    if runtime == "python":
+        return program_files()
+    from .cruntime import build
+
+    return [File(C_PROGRAM, build().data, 0o755)]
+
+
+def make_bundle(table_doc: dict, settings: dict, source: str, now: float | None = None,
+                runtime: str = "python") -> Bundle:
+    """Program + table + config (+ VERSION.json); the version id is UTC time (ms) + content
+    hash; ``runtime``: python (the modules) or c (the binary)."""
     table = robot_table(table_doc, source)
     cfg = check_config(settings)
-    files = program_files() + [
+    files = runtime_files(runtime) + [
         as_file("table.json", (json.dumps(table_doc, separators=(",", ":")) + "\n").encode()),
         as_file("config.json", (json.dumps(cfg, indent=1, sort_keys=True) + "\n").encode())]
     content = hashlib.sha256("".join(f"{f.sha256} {f.name}\n" for f in files).encode())
@@ -135,9 +159,10 @@ def make_bundle(table_doc: dict, settings: dict, source: str, now: float | None 
     stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime(now)) + ".%03dZ" % (int(now * 1000) % 1000)
     version = f"{stamp}-{content_sha[:8]}"
     meta = {"version": version, "created_utc": stamp, "twrctl_version": __version__,
-            "source": source, "table_sha256": table.sha256, "content_sha256": content_sha}
+            "source": source, "table_sha256": table.sha256, "content_sha256": content_sha,
+            "runtime": runtime, "program": PROGRAMS[runtime]}
     files.append(as_file("VERSION.json", (json.dumps(meta, indent=1) + "\n").encode()))
-    return Bundle(version, files, table.summary(), content_sha)
+    return Bundle(version, files, table.summary(), content_sha, runtime)
 
 
 # ------------------------------------------------------------------ where it goes
@@ -193,7 +218,7 @@ def plan(bundle: Bundle, layout: Layout, target: str) -> list[str]:
              f"upload {len(bundle.all_files)} files ({bundle.size:,} bytes) to {inc}:"]
     lines += [f"  {f.name:<14} {len(f.data):>8,} B  mode {f.mode:o}  sha256 {f.sha256[:16]}"
               for f in bundle.all_files]
-    lines += [f"verify on the brick: sha256sum -c {SUMS}; python3 {PROGRAM} --check",
+    lines += [f"verify on the brick: sha256sum -c {SUMS}; {check_command(bundle.program)}",
               f"rename to {layout.version(bundle.version)}",
               f"previous -> the version current points to now (kept for --rollback)",
               f"current -> {layout.link_target(bundle.version)} (atomic rename)"]
@@ -236,22 +261,34 @@ def read_version(sess, folder: str) -> dict | None:
 _CHECKED = "--- sums ok ---"
 
 
+def check_command(program: str) -> str:
+    return f"python3 {program} --check" if program.endswith(".py") else f"./{program} --check"
+
+
+def program_in(sess, folder: str) -> str:
+    """The program a version folder holds: twrbalance.py (Python) or twrbalance (C)."""
+    return C_PROGRAM if sess.mode(posixpath.join(folder, C_PROGRAM)) is not None else PROGRAM
+
+
 def verify(sess, folder: str, bundle: Bundle | None = None) -> dict:
     """Checksums and the program's own --check, run on the brick; returns its summary."""
+    program = bundle.program if bundle is not None else program_in(sess, folder)
     if bundle is not None:
-        mode = sess.mode(posixpath.join(folder, PROGRAM))
+        mode = sess.mode(posixpath.join(folder, program))
         if mode is None or mode & 0o777 != 0o755:
-            raise DeployError(f"{PROGRAM} on the brick has mode {oct((mode or 0) & 0o777)}, "
+            raise DeployError(f"{program} on the brick has mode {oct((mode or 0) & 0o777)}, "
                               "not 755")
     res = sess.run(f"cd {shlex.quote(folder)} && sha256sum -c --quiet {SUMS} && "
-                   f"echo '{_CHECKED}' && python3 {PROGRAM} --check", timeout=120)
+                   f"echo '{_CHECKED}' && {check_command(program)}", timeout=120)
     out = res.out.strip().splitlines()
     if _CHECKED not in out:
         bad = [ln for ln in (res.out + res.err).splitlines() if ln.strip()]
         raise DeployError(f"checksum check on the brick failed in {folder}: "
                           + ("; ".join(bad[:5]) or f"exit {res.rc}"))
     if res.rc == 127:
-        raise DeployError("python3 not found on the brick (is this ev3dev?)")
+        raise DeployError("python3 not found on the brick (is this ev3dev?)" if
+                          program.endswith(".py") else f"{program} could not be started on "
+                          "the brick (exit 127)")
     try:
         summary = json.loads(out[-1])
     except ValueError:
@@ -262,6 +299,13 @@ def verify(sess, folder: str, bundle: Bundle | None = None) -> dict:
                           f"({summary['table']['sha256'][:12]} vs "
                           f"{bundle.table['sha256'][:12]})")
     return summary
+
+
+def runtime_label(checked: dict) -> str:
+    """Which runtime answered a --check: "Python 3.5.3" or "C runtime 1"."""
+    if checked.get("runtime") == "c":
+        return f"C runtime {checked.get('c_runtime_version')}"
+    return f"Python {checked.get('python')}"
 
 
 def deploy(sess, bundle: Bundle, layout: Layout, keep: int = 5,
@@ -295,7 +339,7 @@ def deploy(sess, bundle: Bundle, layout: Layout, keep: int = 5,
             sess.put_bytes(f.data, posixpath.join(inc, f.name), f.mode)
             say(f"uploaded {f.name} ({len(f.data):,} B)")
         checked = verify(sess, inc, bundle)
-        say(f"verified on the brick (Python {checked['python']}, table "
+        say(f"verified on the brick ({runtime_label(checked)}, table "
             f"{checked['table']['sha256'][:12]})")
         sess.rename(inc, final)
     except BaseException:
@@ -356,7 +400,7 @@ def _pid_state(sess, layout: Layout) -> tuple[str, int | None]:
     q = shlex.quote(layout.pidfile)
     res = sess.run(f'p=$(cat {q} 2>/dev/null); case "$p" in ""|*[!0-9]*) echo none; exit;; '
                    f'esac; if tr "\\000" "\\n" < /proc/$p/cmdline 2>/dev/null | '
-                   f'grep -q "{PROGRAM}$"; then echo "running $p"; else echo "stale $p"; fi',
+                   f'grep -qE "(^|/){C_PROGRAM}(\\.py)?$"; then echo "running $p"; else echo "stale $p"; fi',
                    timeout=30)
     words = res.out.split()
     if len(words) == 2 and words[0] in ("running", "stale") and words[1].isdigit():
@@ -420,8 +464,10 @@ def run(sess, layout: Layout, args: list[str], on_output=None,
         if on_output:
             on_output(stream, text)
 
+    folder = layout.version(cur)
     res = sess.run("command -v brickrun >/dev/null || exit 127; "
-                   + run_command(layout, layout.version(cur), args), timeout=timeout,
+                   + run_command(layout, folder, args, program_in(sess, folder)),
+                   timeout=timeout,
                    on_output=tee, heartbeat=1.0 if heartbeat else None, silence=heartbeat)
     if res.rc == 127:
         raise DeployError("brickrun not found on the brick (is this ev3dev stretch?)")
