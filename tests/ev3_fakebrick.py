@@ -143,6 +143,7 @@ class FakeBrick:
                               if (d / "driver_name").read_text().strip() == "lego-ev3-gyro"),
                              None)
         self._fds = {}
+        self.poked = {}  # the sensor files' last text, by path under root (a run's tape)
 
     def _fd(self, path: Path) -> int:
         # kept open: on ext4 every truncating open costs milliseconds
@@ -157,6 +158,7 @@ class FakeBrick:
     def poke(self, path: Path, text: str) -> None:
         """Rewrite a sensor file in place, fixed width (int() ignores the padding)."""
         os.pwrite(self._fd(path), text.rjust(11).encode() + b"\n", 0)
+        self.poked[os.path.relpath(path, self.root)] = text
 
     def close(self):
         for fd in self._fds.values():
@@ -308,6 +310,10 @@ class LockstepSim:
             writes = [m[p] / a for p in ("outA", "outD") for a in ("duty_cycle_sp", "command")]
             self.ops = OpCounter(reads, writes)
         self._sensors()
+        # the run's tape: each request, the time answered, the sensor files after a sleep
+        # and the duties the program had written (TapeSim plays it back)
+        self.tape0 = dict(brick.poked)
+        self.tape = []
 
     # -- time
     def _charge(self):
@@ -483,11 +489,18 @@ class LockstepSim:
                 now = max(self.t_busy, self.t)
                 if self.t_release is None and self.brick.running():
                     self.t_release = now
+            self.tape.append((parts[0], now, dict(self.brick.poked) if parts[0] == b"S"
+                              else None, self._duties() if parts[0] == b"S" else None))
             try:
                 conn.sendall(b"T %.9f\n" % now)
             except (BrokenPipeError, ConnectionResetError):  # the program stopped meanwhile
                 break
         rx.close()
+
+    def _duties(self) -> tuple:
+        """(duty, command) of outD and outA as the program left them."""
+        return tuple(self.brick.attr(p, a) for p in ("outD", "outA")
+                     for a in ("duty_cycle_sp", "command"))
 
     def _stall(self, seconds):
         """Answer nothing for ``seconds`` (real time); note when the motors were stopped."""
@@ -510,6 +523,40 @@ class LockstepSim:
             self.ops.close()
         return Run(rc, err, np.array(self.rec_t), np.array(self.rec_x), np.array(self.rec_v),
                    np.array(self.rec_run))
+
+
+class TapeSim(LockstepSim):
+    """Play a recorded run (a LockstepSim's ``tape0`` and ``tape``) back to a program: the
+    same clock answers and the same sensor readings at each request, whatever duties the
+    program writes (open loop). Two programs fed one tape see the same inputs; ``tape``
+    then holds what this one did (its duties at every sleep), ``diverged`` the first
+    request that differs from the recording's (kind or count), if any."""
+
+    def __init__(self, brick: FakeBrick, tape0: dict, tape: list):
+        self.recorded = list(tape)
+        self.diverged = None
+        super().__init__(brick, pitch_deg=0.0, bias=0.0, noise=0.0, profile=None)
+        for path, text in tape0.items():  # the recording's, not this constructor's
+            brick.poke(Path(brick.root) / path, text)
+
+    def _loop(self, conn, proc):
+        rx = conn.makefile("rb")
+        k = 0
+        for line in _lines(rx):
+            kind = line.split()[0]
+            if k >= len(self.recorded) or self.recorded[k][0] != kind:
+                self.diverged = (k, line)
+                break
+            _, now, sensors, _ = self.recorded[k]
+            k += 1
+            self.tape.append((kind, now, None, self._duties() if kind == b"S" else None))
+            for path, text in (sensors or {}).items():
+                self.brick.poke(Path(self.brick.root) / path, text)
+            try:
+                conn.sendall(b"T %.9f\n" % now)
+            except (BrokenPipeError, ConnectionResetError):
+                break
+        rx.close()
 
 
 def _lines(rx):
@@ -547,3 +594,20 @@ def need_c_runtime():
         if os.environ.get("CI", "").lower() == "true":
             pytest.fail(msg + "; CI must install them (.ci/run)")
         pytest.skip(msg)
+
+
+def mutated_c(folder: Path, file: str, old: str, new: str) -> Path:
+    """A folder holding the C runtime built from a copy of its source with ``old`` (which
+    must occur once) replaced by ``new``: a broken copy for a HIL test to catch."""
+    from twrctl.deploy import cruntime
+
+    src = Path(folder) / "src"
+    src.mkdir(parents=True)
+    for name, data in cruntime.sources().items():
+        (src / name).write_bytes(data)
+    text = (src / file).read_text()
+    assert text.count(old) == 1, f"the mutation no longer matches {file}"
+    (src / file).write_text(text.replace(old, new))
+    robot = Path(folder) / "robot"
+    cruntime.compile_to(robot / cruntime.BINARY, src=src)
+    return robot

@@ -44,7 +44,14 @@ while args:
         break
     else:
         break
-proc = subprocess.Popen(args, cwd=d, start_new_session=True)
+# the C runtime's ARM binary on this x86 stand-in: under qemu-arm, as the brick's CPU runs it
+emu = os.environ.get("TWRCTL_BRICK_EXEC", "").split()
+try:
+    with open(os.path.join(d, args[0]), "rb") as fh:
+        elf = fh.read(4) == b"\x7fELF"
+except OSError:
+    elf = False
+proc = subprocess.Popen((emu if elf else []) + args, cwd=d, start_new_session=True)
 for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
     signal.signal(s, lambda sig, frame: proc.send_signal(sig))
 button = os.environ.get("BRICKRUN_STOP_BUTTON")

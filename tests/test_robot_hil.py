@@ -494,12 +494,18 @@ def test_without_the_start_check_a_4ms_table_overruns_on_the_fake_brick(tmp_path
 
     from ev3_fakebrick import ROBOT_DIR
 
-    robot = tmp_path / "robot"
-    shutil.copytree(ROBOT_DIR, robot, ignore=shutil.ignore_patterns("__pycache__"))
-    src = (robot / "twrbalance.py").read_text()
-    check = 'if cost * cfg["period_margin"] > period:'
-    assert src.count(check) == 1
-    (robot / "twrbalance.py").write_text(src.replace(check, "if False:"))
+    if RUNTIME == "c":
+        from ev3_fakebrick import mutated_c
+
+        robot = mutated_c(tmp_path / "m", "twrbalance.c",
+                          "if (cost * c->period_margin > period) {", "if (0) {")
+    else:
+        robot = tmp_path / "robot"
+        shutil.copytree(ROBOT_DIR, robot, ignore=shutil.ignore_patterns("__pycache__", "c"))
+        src = (robot / "twrbalance.py").read_text()
+        check = 'if cost * cfg["period_margin"] > period:'
+        assert src.count(check) == 1
+        (robot / "twrbalance.py").write_text(src.replace(check, "if False:"))
     r = run(tmp_path / "r", {"pitch_deg": 2.0}, table=lqr_table(period=0.004), robot=robot,
             initial_pitch_deg=2, duration_s=5)
     assert r.rc == 6 and "off the table's 4 ms" in r.stderr, r.stderr

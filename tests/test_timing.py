@@ -136,14 +136,15 @@ def test_lut_reports_the_period_against_the_profile(tmp_path):
 
 
 def test_the_period_study_file_and_a_small_copy_of_it(tmp_path):
-    """studies/period.yaml is valid (80 cells); a 3 s copy over three periods computes,
-    refuses the 4 ms cells on the brick's profile and draws one line per case."""
+    """studies/period.yaml is valid (132 cells: 2 controllers x 2 designs x 3 timings x
+    11 periods); a 3 s copy over three periods computes, refuses the 4 ms cells on the
+    Python runtime's profile, runs them on the C runtime's, and draws one line per case."""
     import yaml
 
     from twrctl.analysis import study as st
 
     spec = ROOT / "studies" / "period.yaml"
-    assert int(np.prod(st.load_study(spec).shape)) == 80
+    assert int(np.prod(st.load_study(spec).shape)) == 132
     doc = yaml.safe_load(spec.read_text())
     doc["base"] = str(LQR)
     doc["output"] = str(tmp_path / "out" / "p")
@@ -159,8 +160,9 @@ def test_the_period_study_file_and_a_small_copy_of_it(tmp_path):
     md = (tmp_path / "out" / "p.md").read_text()
     rows = [ln for ln in md.splitlines() if ln.startswith("| continuous") or
             ln.startswith("| discrete")]
-    assert len(rows) == 4
-    assert all(("error" in ln) == ("ev3dev" in ln) for ln in rows)  # 4 ms on the brick
+    assert len(rows) == 6
+    # 4 ms on the brick: refused with the Python runtime's loop, held with the C runtime's
+    assert all(("error" in ln) == ("py35" in ln) for ln in rows)
     assert "the brick cannot hold it" in md
     assert (tmp_path / "out" / "p.png").read_bytes()[:4] == b"\x89PNG"
 

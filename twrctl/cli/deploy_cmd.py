@@ -156,6 +156,11 @@ def ev3(
     setting: Optional[List[str]] = typer.Option(None, "--setting",
                                                 help="Any robot setting KEY=VALUE "
                                                      "(repeatable; see twrbalance.py)."),
+    runtime: str = typer.Option(
+        "python", "--runtime", metavar="python|c",
+        help="The program on the brick: python (twrbalance.py, the default) or c (its C "
+             "port, one static binary built here with arm-linux-gnueabi-gcc: holds the "
+             "thesis's 4 ms); --probe measures the runtime it will run."),
     as_json: bool = typer.Option(False, "--json", help="Print a machine-readable summary."),
 ):
     """Deploy a controller to an ev3dev brick over SSH, verify it, and optionally run it.
@@ -242,7 +247,7 @@ def ev3(
                                    "fall_limit_deg": fall_limit,
                                    "initial_pitch_deg": initial_pitch}, setting or []))
         settings.setdefault("log_dir", "../../logs")  # versions/<id>/ -> <dir>/logs
-        bundle = dep.make_bundle(src.doc, settings, src.label)
+        bundle = dep.make_bundle(src.doc, settings, src.label, runtime=runtime)
         t = bundle.table
         summary.update(version=bundle.version, table=_table_json(t), size_bytes=bundle.size)
         say(f"table {t['sha256'][:12]}: {t['controller']} on model {t['model']}, period "
@@ -257,7 +262,7 @@ def ev3(
                  (["switch current to previous"] if rollback else []) + \
                  ([f"stop the running controller"] if stop_program else []) + \
                  ([f"run: brickrun -r --directory={folder}/versions/<current> -- "
-                   f"./{dep.PROGRAM}"] if run else []) + \
+                   f"./{dep.PROGRAMS.get(runtime, dep.PROGRAM)}"] if run else []) + \
                  ([f"copy the latest log to {log_dir}"] if fetch_log else [])
         summary["plan"] = lines
         if as_json:
@@ -301,7 +306,8 @@ def ev3(
                 console.print("[green]rolled back[/] " + escape(f"to {now} (was {was})"),
                               highlight=False)
         if probe:
-            _probe(sess, layout, host, profile, probe_option or [], quiet, summary, dep)
+            _probe(sess, layout, host, profile, probe_option or [], quiet, summary, dep,
+                   runtime)
         if stop_program:
             state = dep.stop(sess, layout)
             summary.update(stopped=state == "stopped", pid_file=state)
@@ -380,7 +386,7 @@ def _brick_profile(host: str, path: Path | None, ignore: bool, probing: bool):
     return (p, read_profile(p)) if p.exists() else None
 
 
-def _probe(sess, layout, host, path, options, quiet, summary, dep) -> None:
+def _probe(sess, layout, host, path, options, quiet, summary, dep, runtime="python") -> None:
     from ..deploy.profile import default_path, parse
     from ..io.atomic import write_bytes
 
@@ -390,7 +396,7 @@ def _probe(sess, layout, host, path, options, quiet, summary, dep) -> None:
     out = (lambda stream, text: None) if quiet else (
         lambda stream, text: err_console.print(text.rstrip("\n"), highlight=False,
                                                markup=False))
-    data = dep.probe(sess, layout, args, on_output=out)
+    data = dep.probe(sess, layout, args, on_output=out, runtime=runtime)
     prof = parse(data.decode(), f"{host}:{layout.root}/{dep.PROFILE_NAME}")
     dest = path or default_path(host)
     write_bytes(Path(dest), data)

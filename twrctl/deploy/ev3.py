@@ -261,8 +261,15 @@ def read_version(sess, folder: str) -> dict | None:
 _CHECKED = "--- sums ok ---"
 
 
+# a stand-in brick's CPU emulator (the tests' loopback brick on x86 runs the ARM binary
+# under qemu-arm); unset on a brick, where the binary runs as it is
+BRICK_EXEC_ENV = "TWRCTL_BRICK_EXEC"
+
+
 def check_command(program: str) -> str:
-    return f"python3 {program} --check" if program.endswith(".py") else f"./{program} --check"
+    if program.endswith(".py"):
+        return f"python3 {program} --check"
+    return f"${{{BRICK_EXEC_ENV}-}} ./{program} --check"
 
 
 def program_in(sess, folder: str) -> str:
@@ -485,12 +492,17 @@ def stop(sess, layout: Layout) -> str:
 
 
 def probe(sess, layout: Layout, args: list[str], on_output=None,
-          timeout: float = 600.0) -> bytes:
+          timeout: float = 600.0, runtime: str = "python") -> bytes:
     """Upload the probe (with the program it reuses) to <dir>/probe, run it with brickrun,
-    return the brick profile it wrote."""
+    return the brick profile it wrote; ``runtime`` c: the loop timed is the C runtime's
+    (its binary is uploaded beside the probe, which runs its --time-loop)."""
     folder = layout.probe
     sess.mkdir_p(folder)
-    for f in program_files(MODULES + (PROBE,)):
+    files = program_files(MODULES + (PROBE,))
+    if runtime != "python":
+        files += runtime_files(runtime)
+        args = ["--runtime-binary", f"./{C_PROGRAM}"] + list(args)
+    for f in files:
         sess.put_bytes(f.data, posixpath.join(folder, f.name), f.mode)
     out = posixpath.join(layout.root, PROFILE_NAME)
     sess.remove(out)

@@ -65,6 +65,9 @@ def parse_args(argv):
     ap.add_argument("--tilt-deg", type=float, default=12.0, help="tilt that counts")
     ap.add_argument("--margin", type=float, default=1.5,
                     help="the period held: mean loop cost times this")
+    ap.add_argument("--runtime-binary", default=None, metavar="PATH",
+                    help="time the loop of this program instead (the C runtime's "
+                         "twrbalance, its --time-loop): the runtime the deploy will run")
     args = ap.parse_args(argv)
     if not (0 < args.spin_duty <= 50 and args.loops >= 20 and args.tilt_deg > 0
             and args.margin >= 1):
@@ -124,6 +127,29 @@ def time_loop(dev, clock, est, args):
         periods.append(t - t_prev)
         t_prev = t
     return read_s, write_s, compute_s, periods
+
+
+def time_binary(dev, args):
+    """time_loop's numbers measured by the C runtime's binary (``--time-loop``): its own
+    reads, writes and arithmetic, on this brick's devices (the motors stay stopped)."""
+    import subprocess
+
+    cfg = os.path.join(os.path.dirname(os.path.abspath(args.out)) or ".", "probe-c.json")
+    with open(cfg, "w") as fh:
+        fh.write(json.dumps({"left_motor": args.left_motor, "right_motor": args.right_motor,
+                             "gyro_port": args.gyro_port}))
+    emu = os.environ.get("TWRCTL_BRICK_EXEC", "").split()  # a stand-in brick's CPU only
+    res = subprocess.run(emu + [args.runtime_binary, "--config", cfg, "--time-loop",
+                          str(args.loops)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         universal_newlines=True, timeout=600)
+    os.remove(cfg)
+    for m in dev.motors:  # it reset them: set them up as this probe had them
+        m.stop()
+    if res.returncode != 0:
+        raise Stop("device" if res.returncode == 3 else "error", "the C runtime could not "
+                   "time its loop (exit %d): %s" % (res.returncode, res.stderr.strip()[-300:]))
+    got = json.loads(res.stdout.strip().splitlines()[-1])
+    return got["read_s"], got["write_s"], got["compute_s"], got["periods"]
 
 
 def countdown(clock, seconds, what):
@@ -214,8 +240,12 @@ def run(argv=None):
         say("battery %.2f V; calibrating the gyro: hold the robot still" % battery)
         offset, spread = twrbalance.calibrate(dev.gyro, clock, cfg)
         est = controller.Estimator(offset)
-        say("timing the loop (the motors stay off)")
-        read_s, write_s, compute_s, periods = time_loop(dev, clock, est, args)
+        runtime = "c" if args.runtime_binary else "python"
+        say("timing the loop of the %s runtime (the motors stay off)" % runtime)
+        if args.runtime_binary:
+            read_s, write_s, compute_s, periods = time_binary(dev, args)
+        else:
+            read_s, write_s, compute_s, periods = time_loop(dev, clock, est, args)
         period, sd = _mean_sd(periods)
         cut = period + max(5 * sd, 0.005)
         spikes = [p - period for p in periods if p > cut]
@@ -247,8 +277,8 @@ def run(argv=None):
                                                               pol["right"]))
         doc = {"schema": "twrctl-timing-profile/1",
                "name": "brick probed %s" % time.strftime("%Y-%m-%d %H:%M:%S"),
-               "description": "measured on this brick by probe.py %d (Python %s)"
-                              % (PROBE_VERSION, "%d.%d.%d" % sys.version_info[:3]),
+               "description": "measured on this brick by probe.py %d (%s runtime; Python %s)"
+                              % (PROBE_VERSION, runtime, "%d.%d.%d" % sys.version_info[:3]),
                "sysfs_read_s": read_s, "sysfs_write_s": write_s, "compute_s": compute_s,
                "jitter_sd_s": sd_q,
                "spike_rate_hz": len(spikes) / span if span > 0 else 0.0,
@@ -265,7 +295,7 @@ def run(argv=None):
                          "left_motor": dev.motors[0].address,
                          "right_motor": dev.motors[1].address,
                          "gyro": dev.gyro.address, "spin": spins,
-                         "python": "%d.%d.%d" % sys.version_info[:3],
+                         "python": "%d.%d.%d" % sys.version_info[:3], "runtime": runtime,
                          "probe_version": PROBE_VERSION}}
         tmp = args.out + ".tmp"
         with open(tmp, "w") as fh:

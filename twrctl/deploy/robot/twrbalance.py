@@ -49,6 +49,8 @@ else:  # run as a script on the brick
     import lut
 
 PROGRAM_VERSION = 2  # 2: start cue, loop timing, watchdog, --heartbeat
+RUNTIME = "python"  # the C runtime (deploy --runtime c) writes "c" where this writes this
+PROGRAM_NAMES = (b"twrbalance.py", b"twrbalance")  # this program, the C runtime's binary
 HERE = os.path.dirname(os.path.realpath(__file__))
 LOCKSTEP_ENV = "TWRCTL_LOCKSTEP"
 
@@ -359,13 +361,14 @@ class PidFile(object):
 
 
 def is_controller(pid):
-    """Whether ``pid`` is alive and is this program (its /proc/PID/cmdline names it)."""
+    """Whether ``pid`` is alive and is this program, in either runtime (its
+    /proc/PID/cmdline names twrbalance.py or the C runtime's twrbalance)."""
     try:
         with open("/proc/%d/cmdline" % pid, "rb") as fh:
             argv = fh.read().split(b"\0")
     except (IOError, OSError):
         return False
-    return any(os.path.basename(a) == b"twrbalance.py" for a in argv)
+    return any(os.path.basename(a) in PROGRAM_NAMES for a in argv)
 
 
 # ------------------------------------------------------------------ phases
@@ -727,7 +730,7 @@ def run(argv=None):
         say(exc.message)
         return EXIT[exc.reason]
     if args.check:
-        print(json.dumps({"ok": True, "program_version": PROGRAM_VERSION,
+        print(json.dumps({"ok": True, "program_version": PROGRAM_VERSION, "runtime": RUNTIME,
                           "python": "%d.%d.%d" % sys.version_info[:3],
                           "table": table.summary(), "config": cfg}, sort_keys=True))
         return 0
@@ -799,7 +802,7 @@ def _run_controller(table, cfg, heartbeat, state):
                   "loop_cost_s": cost, "start_period_s": achieved,
                   "start_pitch_deg": math.degrees(est.x[2]),
                   "start_rate_deg_s": math.degrees(est.x[3]),
-                  "python": "%d.%d.%d" % sys.version_info[:3],
+                  "python": "%d.%d.%d" % sys.version_info[:3], "runtime": RUNTIME,
                   "program_version": PROGRAM_VERSION, "folder": HERE}
         log = Log(log_dir, header)
         cue.led("green")

@@ -2335,7 +2335,7 @@ static void usage(FILE *out)
 {
     fputs("usage: twrbalance [-h] [--table TABLE] [--config CONFIG] [--duration DURATION_S]\n"
           "                  [--initial-pitch INITIAL_PITCH_DEG] [--log-dir LOG_DIR]\n"
-          "                  [--heartbeat S] [--check]\n", out);
+          "                  [--heartbeat S] [--check] [--time-loop N]\n", out);
 }
 
 static void bad_arg(const char *fmt, const char *arg)
@@ -2363,6 +2363,7 @@ typedef struct {
     const char *table, *config, *log_dir;
     double duration, pitch, heartbeat;
     int has_duration, has_pitch, has_heartbeat, check;
+    long time_loops;
 } Args;
 
 static void parse_args(int argc, char **argv, Args *a)
@@ -2403,6 +2404,10 @@ static void parse_args(int argc, char **argv, Args *a)
         } else if (!strcmp(opt, "--initial-pitch")) {
             a->pitch = float_arg(opt, VALUE());
             a->has_pitch = 1;
+        } else if (!strcmp(opt, "--time-loop")) {
+            a->time_loops = (long)float_arg(opt, VALUE());
+            if (a->time_loops < 1)
+                bad_arg("argument %s: expected a count >= 1", opt);
         } else if (!strcmp(opt, "--heartbeat")) {
             a->heartbeat = float_arg(opt, VALUE());
             a->has_heartbeat = 1;
@@ -2563,6 +2568,115 @@ static int run_controller(const Table *t, Config *c, const Args *a)
     return EXIT_CODE[outcome.reason];
 }
 
+/* --time-loop N (the probe's, for this runtime): the costs [s] of one read, one duty
+   write (the motors are stopped: a duty does nothing), the arithmetic on a table of the
+   thesis grid's size, and N loops flat out; one JSON line on stdout (probe.py's
+   time_loop, the same steps). */
+static volatile double g_sink;
+
+static int time_loop_mode(const Config *c, long loops)
+{
+    jmp_buf jb;
+    static Table t;
+    static Estimator est;
+    static double periods[100000];
+    double t0, t_prev, read_s, write_s, compute_s = 0.0, k5[5], *x, dt;
+    int i, j, k, n = 100;
+    LoopIO io;
+    Outcome outcome;
+    if (loops > 100000)
+        loops = 100000;
+    /* the probe's synthetic table (probe.py's synthetic_table) */
+    t.ng = 4; t.k5 = -0.5; t.period = 0.01; t.vmax = 8.3; t.bilinear = 0;
+    t.x3.lo = -20; t.x3.hi = 20; t.x3.step = 1; t.x3.n = 41;
+    t.x4.lo = -130; t.x4.hi = 130; t.x4.step = 5; t.x4.n = 53;
+    t.flat = (double *)malloc(sizeof(double) * 41 * 53 * 4);
+    for (i = 0; i < 41; i++)
+        for (j = 0; j < 53; j++) {
+            double *cell = t.flat + ((size_t)i * 53 + j) * 4;
+            cell[0] = -1.4; cell[1] = -1.5; cell[2] = -60.0 + 0.1 * i; cell[3] = -7.2 + 0.01 * j;
+        }
+    t.doc = json_new(J_OBJ);
+    set_handlers(on_signal);
+    g_jmp = &jb;
+    if (setjmp(jb) == 0) {
+        g_dev_setup = 1;
+        devices_open(&g_dev, c); /* the motors are reset and stopped here */
+        g_dev_setup = 0;
+        g_have_dev = 1;
+        g_dev.by_speed = 1;
+        est_init(&est, 0.0, 0.0, 1.0, 1, 5, 0.0);
+        t0 = mono();
+        for (k = 0; k < n; k++) {
+            switch (k % 5) { /* the loop's five reads, in turn */
+            case 0: g_sink = gyro_rate(&g_dev.gyro); break;
+            case 1: g_sink = motor_position_deg(&g_dev.m[0]); break;
+            case 2: g_sink = motor_position_deg(&g_dev.m[1]); break;
+            case 3: g_sink = motor_speed_deg_s(&g_dev.m[0]); break;
+            default: g_sink = motor_speed_deg_s(&g_dev.m[1]); break;
+            }
+        }
+        read_s = (mono() - t0) / n;
+        t0 = mono();
+        for (k = 0; k < n; k++)
+            motor_duty(&g_dev.m[k % 2], (k / 2) % 2, 1);
+        write_s = (mono() - t0) / n;
+        motor_duty(&g_dev.m[0], 0, 1);
+        motor_duty(&g_dev.m[1], 0, 1);
+        for (k = 0; k < n; k++) {
+            double u;
+            t0 = mono();
+            x = est_update(&est, t0, 0.0, 0.0, 0.0, &dt);
+            table_gains(&t, 0.1 * (k % 7), 2.0 * (k % 5), k5);
+            u = clampd(voltage(k5, x), 8.3);
+            g_sink = duty_of(u, 8.0);
+            compute_s += mono() - t0;
+        }
+        compute_s /= n;
+        t_prev = mono();
+        for (k = 0; k < loops; k++) {
+            double now;
+            loop_io(&g_dev, &t, &est, 8.0, 8.3, t_prev, &io);
+            motor_duty(&g_dev.m[0], io.d + k % 2, 1);
+            motor_duty(&g_dev.m[1], io.d + k % 2, 1);
+            now = mono();
+            periods[k] = now - t_prev;
+            t_prev = now;
+        }
+        printf("{\"compute_s\": ");
+        json_dump_num(stdout, compute_s);
+        printf(", \"periods\": [");
+        for (k = 0; k < loops; k++) {
+            if (k)
+                printf(", ");
+            json_dump_num(stdout, periods[k]);
+        }
+        printf("], \"read_s\": ");
+        json_dump_num(stdout, read_s);
+        printf(", \"runtime\": \"c\", \"write_s\": ");
+        json_dump_num(stdout, write_s);
+        printf("}\n");
+        fflush(stdout);
+        g_out.reason = R_STOPPED;
+        strcpy(g_out.msg, "timed");
+    }
+    g_stopping = 1;
+    g_in_stop = 1;
+    outcome = g_out;
+    {
+        char probs[MSG];
+        probs[0] = 0;
+        if (g_have_dev) {
+            devices_stop(&g_dev, probs, sizeof probs);
+            devices_close(&g_dev);
+        }
+    }
+    if (outcome.reason != R_STOPPED)
+        say("%s", outcome.msg);
+    set_handlers(SIG_IGN);
+    return EXIT_CODE[outcome.reason];
+}
+
 int main(int argc, char **argv)
 {
     jmp_buf jb;
@@ -2590,6 +2704,8 @@ int main(int argc, char **argv)
     table_load(a.table, &t);
     if (a.has_heartbeat && !(a.heartbeat > 0))
         stop_with(R_CONFIG, "--heartbeat must be > 0 seconds");
+    if (a.time_loops > 0)
+        return time_loop_mode(&c, a.time_loops);
     if (a.check) {
         printf("{\"c_runtime_version\": %d, \"config\": ", C_RUNTIME_VERSION);
         json_dump(stdout, c.doc);
