@@ -46,7 +46,8 @@ C_MUTANTS = {
     "reversed gyro sign": ("twrbalance.c", "double rate = (e->sign * (rate_raw - e->offset))",
                            "double rate = (-e->sign * (rate_raw - e->offset))",
                            [hil.test_balances_from_10_degrees]),
-    "wrong polarity": ("twrbalance.c", 'join(f, m->path, "polarity");\n    write_attr(f, polarity);',
+    "wrong polarity": ("twrbalance.c",
+                       'join(f, m->path, "polarity");\n    write_attr(f, polarity);',
                        'join(f, m->path, "polarity");\n    write_attr(f, strcmp(polarity, '
                        '"normal") ? "normal" : "inversed");',
                        [hil.test_balances_from_10_degrees]),

@@ -174,3 +174,88 @@ def test_both_runtimes_refuse_the_same_bad_input_with_the_same_line(tmp_path, c_
     assert good["c"]["runtime"] == "c" and good["c"]["ok"] is True
     assert good["c"]["table"] == good["python"]["table"]
     assert good["c"]["config"] == good["python"]["config"]
+
+
+def test_a_missing_tool_fails_in_ci_and_skips_elsewhere(monkeypatch, tmp_path):
+    monkeypatch.setenv("PATH", str(tmp_path))
+    monkeypatch.setenv("CI", "true")
+    with pytest.raises(pytest.fail.Exception, match="CI must install them"):
+        need_c_runtime()
+    monkeypatch.setenv("CI", "")
+    with pytest.raises(pytest.skip.Exception, match="apt-get install gcc-arm-linux-gnueabi"):
+        need_c_runtime()
+
+
+def test_deploy_with_the_c_runtime_runs_on_the_loopback_brick(tmp_path, c_tools):
+    """deploy --runtime c over real SSH: the binary goes up with its sha256, the brick's
+    sha256sum and the binary's own --check verify it, --run starts it with brickrun and
+    --fetch-log brings its log back (this x86 stand-in runs the ARM binary under qemu-arm,
+    as the brick's CPU runs it)."""
+    from typer.testing import CliRunner
+
+    from sshd import start_sshd
+    from twrctl.cli.main import app
+
+    fake = FakeBrick(tmp_path / "sys")
+    fake.close()
+    server = start_sshd(tmp_path / "sshd", env={
+        "TWRCTL_SYSFS_ROOT": str(fake.root),
+        "TWRCTL_BRICK_EXEC": " ".join(cruntime.qemu_cmd(Path("x"))[:-1])})
+    table = tmp_path / "t.json"
+    table.write_text(json.dumps(lqr_table()))
+    home = tmp_path / "home"
+    try:
+        r = CliRunner().invoke(app, [
+            "deploy", "ev3", str(table), *server.args(home), "--runtime", "c",
+            "--setting", "calibration_s=0.1", "--setting", "calibration_settle_s=0",
+            "--setting", "start_countdown_s=0.2", "--setting", "watchdog_s=3",
+            "--setting", "overrun_limit_s=2", "--run", "--duration", "0.3", "--fetch-log",
+            "--log-dir", str(tmp_path / "logs"), "--json"],
+            env={"TWRCTL_SSH_PASSWORD": ""})
+    finally:
+        server.stop()
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout.splitlines()[-1])
+    folder = home / os.readlink(home / "current")
+    assert sorted(p.name for p in folder.iterdir()) == sorted(
+        ["twrbalance", "table.json", "config.json", "VERSION.json", "SHA256SUMS"])
+    assert (folder / "twrbalance").stat().st_mode & 0o777 == 0o755
+    assert (folder / "twrbalance").read_bytes() == cruntime.build().data
+    meta = json.loads((folder / "VERSION.json").read_text())
+    assert meta["runtime"] == "c" and out["version"] == meta["version"]
+    assert out["exit_code"] == 0 and out["log"]["stop"]["reason"] == "duration"
+    assert out["log"]["loops"] > 10 and out["log"]["table_sha256"] == lqr_table()["sha256"]
+    header = json.loads(Path(out["log"]["log"]).read_text().splitlines()[0].split(" ", 3)[3])
+    assert header["runtime"] == "c"
+    assert (fake.motors["outA"] / "command").read_text().strip() == "stop"
+
+
+def test_the_probe_times_the_runtime_it_will_run(tmp_path, c_tools):
+    """--probe --runtime c uploads the binary beside probe.py, which times the binary's
+    own loop (its --time-loop: the same reads, writes and arithmetic): the fake brick
+    charges the Python program's costs to the probe's lock-step clock, so numbers that
+    are not those came from the binary (here the host's, under qemu; a brick's on a
+    brick)."""
+    import sys
+
+    from test_robot_probe import QUICK, tilt
+    from twrctl.deploy.profile import BrickProfile
+
+    prog = tmp_path / "probe"
+    prog.mkdir()
+    for f in dep.program_files(dep.MODULES + (dep.PROBE,)) + dep.runtime_files("c"):
+        (prog / f.name).write_bytes(f.data)
+        (prog / f.name).chmod(f.mode)
+    sim = LockstepSim(FakeBrick(tmp_path / "sys"), pitch_deg=0.0, hold=tilt,
+                      lifted=lambda t: t < 6.5)
+    out = tmp_path / "brick-profile.json"
+    env = dict(os.environ, TWRCTL_BRICK_EXEC=" ".join(cruntime.qemu_cmd(Path("x"))[:-1]))
+    r = sim.serve([sys.executable, str(prog / "probe.py"), "--out", str(out),
+                   "--runtime-binary", str(prog / "twrbalance"), *QUICK], env, timeout=120)
+    assert r.rc == 0, r.stdout + r.stderr
+    assert "timing the loop of the c runtime" in r.stdout
+    prof = BrickProfile.model_validate_json(out.read_text())
+    assert prof.brick.model_dump()["runtime"] == "c" and "c runtime" in prof.description
+    assert 0 < prof.sysfs_write_s < 1e-3 and prof.sysfs_write_s != pytest.approx(1.5e-3)
+    assert 0 < prof.brick.loop_period_s < 4e-3  # the fake brick's Python loop: 6.2 ms
+    assert (prof.brick.gyro_sign, prof.brick.left_polarity) == (1, "normal")  # wiring: as before

@@ -403,11 +403,12 @@ def rollback(sess, layout: Layout, progress: Progress | None = None) -> tuple[st
 
 def _pid_state(sess, layout: Layout) -> tuple[str, int | None]:
     """("running" | "stale" | "none", pid): a pid file counts only if its process is alive
-    and is twrbalance.py (its /proc/PID/cmdline says so)."""
+    and is twrbalance.py or the C runtime's twrbalance (its /proc/PID/cmdline says so)."""
     q = shlex.quote(layout.pidfile)
     res = sess.run(f'p=$(cat {q} 2>/dev/null); case "$p" in ""|*[!0-9]*) echo none; exit;; '
                    f'esac; if tr "\\000" "\\n" < /proc/$p/cmdline 2>/dev/null | '
-                   f'grep -qE "(^|/){C_PROGRAM}(\\.py)?$"; then echo "running $p"; else echo "stale $p"; fi',
+                   f'grep -qE "(^|/){C_PROGRAM}(\\.py)?$"; then echo "running $p"; '
+                   f'else echo "stale $p"; fi',
                    timeout=30)
     words = res.out.split()
     if len(words) == 2 and words[0] in ("running", "stale") and words[1].isdigit():
