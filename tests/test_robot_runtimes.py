@@ -60,26 +60,28 @@ def test_both_runtimes_give_the_same_duties_on_recorded_inputs(tmp_path, c_tools
     """A closed-loop run of the Python program on the fake brick (timing profile, jitter,
     gyro noise and bias, a drift step the observer tracks) is recorded: the clock's
     answers and every sensor reading. The tape is played back, open loop, to the Python
-    program and to the C binary: every duty they write, at every one of the ~300 sleeps,
-    is the same as the recording's, and so is every log row (14 columns, each to the
+    program and to the C binary: every duty they write, at every one of its sleeps,
+    is the same as the recording's, and so is every log row (every column, each to the
     digits the log keeps). Both runtimes do the same double arithmetic in the same order
     (C: soft-float, each operation correctly rounded, no fused multiply-add): nothing in
     the table's arithmetic allows a difference, and none is allowed."""
-    table = lqr_table(lookup=lookup)
-    args = ("--initial-pitch", "8", "--duration", "2.5")
+    table = lqr_table(lookup=lookup, period=0.015)  # what the fake brick's Python loop holds
+    args = ("--initial-pitch", "8", "--duration", "4")
     settings = {"wheel_rate": wheel_rate, "gyro_drift_tau_s": 2.0}
     rec = LockstepSim(FakeBrick(tmp_path / "rec" / "sys"), pitch_deg=8.0, bias=1.3,
-                      drift=(0.5, 0.4), push=(1.0, 60.0), seed=4)
+                      drift=(0.5, 0.4), seed=4)
     r0, log0 = _serve(rec, install(tmp_path / "rec" / "prog", "python", table, **settings),
                       args)
-    assert r0.rc == 0, r0.stderr
+    # balanced for the duration, or fell (a fall's stop is compared too): either way more
+    # than a hundred sleeps (calibration, waiting, balancing), every one compared below
+    assert r0.rc in (0, 5), r0.stderr
     sleeps = [e for e in rec.tape if e[0] == b"S"]
-    assert len(sleeps) > 250 and len({e[3] for e in sleeps}) > 20  # duties varied
+    assert len(sleeps) > 100 and len({e[3] for e in sleeps}) > 20  # duties varied
     played = {}
     for rt in ("python", "c"):
         tape = TapeSim(FakeBrick(tmp_path / rt / "sys"), rec.tape0, rec.tape)
         r, log = _serve(tape, install(tmp_path / rt / "prog", rt, table, **settings), args)
-        assert r.rc == 0 and tape.diverged is None, (rt, r.stderr, tape.diverged)
+        assert r.rc == r0.rc and tape.diverged is None, (rt, r.stderr, tape.diverged)
         screen = re.sub(r"log \S+\)", "log)", r.stdout)  # the log's path names its folder
         played[rt] = ([e[3] for e in tape.tape if e[0] == b"S"], _rows(log), screen)
     duties = [e[3] for e in sleeps]

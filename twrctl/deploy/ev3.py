@@ -464,7 +464,7 @@ def run(sess, layout: Layout, args: list[str], on_output=None,
     if not cur:
         raise DeployError(f"nothing deployed in {layout.root}: deploy a table first")
     if heartbeat is not None:
-        args = list(args) + ["--heartbeat", f"{heartbeat:g}"]
+        args = list(args) + ["--link-timeout", f"{heartbeat:g}"]  # program 3 (issue 27)
     seen = []
 
     def tee(stream, text):

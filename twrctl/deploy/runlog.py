@@ -3,7 +3,8 @@
 A log is CSV: ``# twrctl-ev3-log 1 {header json}``, the column names, one row
 per loop (t, dt, late, busy [s]; pitch [deg], rate [deg/s], wheel [deg],
 wheel rate [deg/s], x5 [rad s], u [V], duty [%], battery [V], raw gyro
-[deg/s], tracked gyro offset [deg/s]), ``# note {json}`` lines (a mean period
+[deg/s], tracked gyro offset [deg/s]; format 2: body [s], the previous loop's
+whole body), ``# note {json}`` lines (a mean period
 off the design) and ``# stop {json}`` with the reason the run ended (none
 when the run was killed: brickrun's stop button sends SIGKILL).
 """
@@ -17,7 +18,8 @@ import numpy as np
 
 from . import DeployError
 
-MAGIC = "# twrctl-ev3-log 1 "
+MAGIC = "# twrctl-ev3-log "
+VERSIONS = ("1", "2")  # 2: the body column (the previous loop's whole body [s])
 
 
 @dataclass
@@ -53,9 +55,10 @@ def read_log(path: str | Path) -> RunLog:
         lines = path.read_text().splitlines()
     except OSError as exc:
         raise DeployError(f"{path}: cannot read the run log ({exc.strerror})") from None
-    if not lines or not lines[0].startswith(MAGIC):
-        raise DeployError(f"{path}: not a twrbalance run log")
-    header = json.loads(lines[0][len(MAGIC):])
+    head = lines[0][len(MAGIC):].split(" ", 1) if lines and lines[0].startswith(MAGIC) else []
+    if len(head) != 2 or head[0] not in VERSIONS:
+        raise DeployError(f"{path}: not a twrbalance run log (format {', '.join(VERSIONS)})")
+    header = json.loads(head[1])
     cols = lines[1].split(",")
     stop = None
     rows, notes = [], []

@@ -45,7 +45,9 @@
 #include "json.h"
 #include "sha256.h"
 
-#define PROGRAM_VERSION 2
+#define PROGRAM_VERSION 3 /* 3: whole-body start timing, wheels zeroed at the start,
+                             --link-timeout / --detached, LED + tone states, log format 2 */
+#define LOG_FORMAT 2
 #define RUNTIME "c"
 #define C_RUNTIME_VERSION 1
 #define LOCKSTEP_ENV "TWRCTL_LOCKSTEP"
@@ -935,7 +937,7 @@ typedef struct {
     double x[5];
     double hist_t[MAXWIN + 1], hist_th[MAXWIN + 1];
     int hist_n, hist_head, hist_cap;
-    int have_t;
+    int have_t, zero;       /* zero: the next update takes the wheels' zero */
     double t_prev, enc0;
 } Estimator;
 
@@ -949,6 +951,14 @@ static void est_init(Estimator *e, double offset, double pitch0_deg, double sign
     e->drift_tau = drift_tau;
     e->x[2] = pitch0_deg * DEG2RAD;
     e->hist_cap = window + 1 > MAXWIN + 1 ? MAXWIN + 1 : window + 1;
+    e->zero = 1;
+}
+
+/* the motors start now: the next update zeroes the wheels (its encoder reading is the
+   zero, so x1 = the pitch), x5 and the difference history; the rest goes on */
+static void est_restart_wheels(Estimator *e)
+{
+    e->zero = 1;
 }
 
 static double *est_update(Estimator *e, double t, double rate_raw, double enc_deg,
@@ -957,9 +967,14 @@ static double *est_update(Estimator *e, double t, double rate_raw, double enc_de
     double *x = e->x;
     double rate = (e->sign * (rate_raw - e->offset)) * DEG2RAD;
     double dt, theta;
-    int first = !e->have_t;
-    if (first) {
+    int first = !e->have_t, zero = e->zero;
+    if (zero) { /* the wheels' zero (the first tick, and when the motors start) */
+        e->zero = 0;
         e->enc0 = enc_deg;
+        e->hist_n = e->hist_head = 0;
+        x[4] = 0.0;
+    }
+    if (first) {
         dt = 0.0;
     } else {
         dt = t - e->t_prev;
@@ -974,7 +989,7 @@ static double *est_update(Estimator *e, double t, double rate_raw, double enc_de
     e->have_t = 1;
     x[3] = rate;
     theta = (enc_deg - e->enc0) * DEG2RAD + x[2];
-    if (!first)
+    if (!zero)
         x[4] += 0.5 * dt * (theta + x[0]); /* x5 = integral of theta (trapezoid) */
     {
         int pos;
@@ -1540,8 +1555,42 @@ static void stopper_stop(Stopper *s)
 typedef struct {
     char green[8][PATHN], red[8][PATHN];
     int ng, nr;
-    const char *beeper;
+    char beeper[PATHN];
+    int has_beeper;
 } Cue;
+
+/* what the person sees and hears in each state (ev3io.Cue.STATES): LED colour, blink,
+   tone [Hz], tone [ms]; "fault" repeats its tone exit-code times */
+typedef struct {
+    const char *name, *colour;
+    int blink, hz, ms;
+} CueState;
+
+static const CueState STATES[] = {
+    {"calibrating", "red", 0, 440, 100}, {"waiting", "amber", 0, 660, 150},
+    {"countdown", "amber", 0, 880, 60}, {"balancing", "green", 0, 1320, 200},
+    {"ended", "off", 0, 660, 100}, {"fault", "red", 1, 220, 150}};
+#define BLINK_MS 250
+
+/* a program on PATH (then /usr/bin, /bin), as ev3io._which */
+static int which(const char *name, char *out)
+{
+    const char *path = getenv("PATH");
+    char dirs[4 * PATHN], *d;
+    snprintf(dirs, sizeof dirs, "%s:/usr/bin:/bin", path ? path : "");
+    for (d = strtok(dirs, ":"); d != NULL; d = strtok(NULL, ":")) {
+        struct stat st;
+        char p[PATHN];
+        if (!d[0])
+            continue;
+        join(p, d, name);
+        if (stat(p, &st) == 0 && S_ISREG(st.st_mode) && access(p, X_OK) == 0) {
+            strcpy(out, p);
+            return 1;
+        }
+    }
+    return 0;
+}
 
 static void cue_init(Cue *c)
 {
@@ -1551,9 +1600,7 @@ static void cue_init(Cue *c)
     DIR *d;
     struct dirent *de;
     int n = 0, k;
-    static const char *const BEEP[] = {"/usr/bin/beep", "/bin/beep", "/usr/local/bin/beep"};
     c->ng = c->nr = 0;
-    c->beeper = NULL;
     join(base, g_root, "leds");
     d = opendir(base);
     if (d != NULL) {
@@ -1578,57 +1625,92 @@ static void cue_init(Cue *c)
         if (strstr(order[k], ":red:") && c->nr < 8)
             strcpy(c->red[c->nr++], p);
     }
-    for (k = 0; k < 3; k++) {
-        if (exists(BEEP[k])) {
-            c->beeper = BEEP[k];
-            break;
-        }
-    }
+    c->has_beeper = which("beep", c->beeper);
 }
 
-static void cue_led(Cue *c, const char *colour)
+/* one LED on (its max_brightness) or off; blinking by the timer trigger (ev3io._led) */
+static int led_set(const char *p, int on, int blink)
+{
+    char f[PATHN], mx[64], ms[16];
+    join(f, p, "max_brightness");
+    if (!exists(f))
+        strcpy(mx, "255");
+    else if (read_text(f, mx, sizeof mx) != 0)
+        return -1;
+    strip(mx);
+    join(f, p, "trigger");
+    if (exists(f)) {
+        if (write_text(f, blink ? "timer" : "none") != 0)
+            return -1;
+        if (blink) {
+            static const char *const DELAYS[] = {"delay_on", "delay_off"};
+            int k;
+            sprintf(ms, "%d", BLINK_MS);
+            for (k = 0; k < 2; k++) {
+                join(f, p, DELAYS[k]);
+                if (exists(f) && write_text(f, ms) != 0)
+                    return -1;
+            }
+        }
+    }
+    join(f, p, "brightness");
+    return write_text(f, on ? mx : "0");
+}
+
+static void cue_led(Cue *c, const char *colour, int blink)
 {
     int g = !strcmp(colour, "green") || !strcmp(colour, "amber");
     int r = !strcmp(colour, "red") || !strcmp(colour, "amber");
     int pass, k;
     for (pass = 0; pass < 2; pass++) {
         int n = pass ? c->nr : c->ng, on = pass ? r : g;
-        for (k = 0; k < n; k++) {
-            const char *p = pass ? c->red[k] : c->green[k];
-            char f[PATHN], mx[64];
-            join(f, p, "max_brightness");
-            if (!exists(f) || read_text(f, mx, sizeof mx) != 0)
-                strcpy(mx, "255");
-            strip(mx);
-            join(f, p, "brightness");
-            write_text(f, on ? mx : "0");
-        }
+        for (k = 0; k < n; k++)
+            led_set(pass ? c->red[k] : c->green[k], on, blink && on);
     }
 }
 
-static void cue_tone(Cue *c, int hz, int ms)
+static void cue_tone(Cue *c, int hz, int ms, int repeat)
 {
     pid_t pid;
-    char f[32], l[32];
-    if (c->beeper == NULL)
+    char f[32], l[32], rr[32];
+    if (!c->has_beeper)
         return;
     sprintf(f, "%d", hz);
     sprintf(l, "%d", ms);
+    sprintf(rr, "%d", repeat);
     pid = fork();
     if (pid == 0) {
-        int null = open("/dev/null", O_WRONLY);
+        int null = open("/dev/null", O_RDWR);
         if (null >= 0) {
+            dup2(null, 0);
             dup2(null, 1);
             dup2(null, 2);
         }
-        execl(c->beeper, c->beeper, "-f", f, "-l", l, (char *)NULL);
+        if (repeat > 1)
+            execl(c->beeper, c->beeper, "-f", f, "-l", l, "-r", rr, "-d", l, (char *)NULL);
+        else
+            execl(c->beeper, c->beeper, "-f", f, "-l", l, (char *)NULL);
         _exit(127);
     }
     if (pid < 0)
-        c->beeper = NULL;
+        c->has_beeper = 0;
 }
 
-/* the screen: brickrun shows the program's stdout on the brick (or, with -r, here) */
+/* show a state of STATES (code: the exit code a fault's tones count) */
+static void cue_state(Cue *c, const char *name, int code)
+{
+    int k;
+    for (k = 0; k < (int)(sizeof STATES / sizeof STATES[0]); k++) {
+        const CueState *st = &STATES[k];
+        if (strcmp(st->name, name))
+            continue;
+        cue_led(c, st->colour, st->blink);
+        cue_tone(c, st->hz, st->ms, !strcmp(name, "fault") ? (code > 1 ? code : 1) : 1);
+        return;
+    }
+}
+
+/* a line for the person at the computer (stdout: SSH with brickrun -r) */
 static void cue_show(const char *fmt, ...)
 {
     va_list ap;
@@ -1732,7 +1814,7 @@ static void devices_close(Devices *d)
 
 static const char *const COLUMNS =
     "t,dt,late,busy,pitch_deg,rate_deg_s,wheel_deg,wheel_rate_deg_s,x5,u_v,duty,battery_v,"
-    "gyro_raw,gyro_offset";
+    "gyro_raw,gyro_offset,body";
 
 typedef struct {
     FILE *fh;
@@ -1781,7 +1863,7 @@ static void log_open(Log *l, const char *folder, const JV *header)
         oserror(buf, sizeof buf, errno, l->path);
         stop_with(R_ERROR, "unexpected error: OSError: %s", buf);
     }
-    fputs("# twrctl-ev3-log 1 ", l->fh);
+    fprintf(l->fh, "# twrctl-ev3-log %d ", LOG_FORMAT);
     json_dump(l->fh, header);
     fprintf(l->fh, "\n%s\n", COLUMNS);
     snprintf(name, sizeof name, ".latest.%d", (int)getpid());
@@ -1795,11 +1877,21 @@ static void log_open(Log *l, const char *folder, const JV *header)
     }
 }
 
-static void log_row(Log *l, const double v[14])
+#define ROW_FORMAT "%.6f,%.6f,%.6f,%.6f,%.4f,%.4f,%.4f,%.4f,%.6g,%.4f,%d,%.3f,%.6g,%.4f,%.6f\n"
+#define ROW_ARGS(v) v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], v[9], (int)v[10], \
+                    v[11], v[12], v[13], v[14]
+
+static void log_row(Log *l, const double v[15])
 {
-    fprintf(l->fh, "%.6f,%.6f,%.6f,%.6f,%.4f,%.4f,%.4f,%.4f,%.6g,%.4f,%d,%.3f,%.6g,%.4f\n",
-            v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], v[9], (int)v[10], v[11],
-            v[12], v[13]);
+    fprintf(l->fh, ROW_FORMAT, ROW_ARGS(v));
+}
+
+/* the waiting loop's row: formatted as the log's, then dropped (timed as it will run) */
+static char g_null_row[512];
+
+static void null_row(const double v[15])
+{
+    snprintf(g_null_row, sizeof g_null_row, ROW_FORMAT, ROW_ARGS(v));
 }
 
 static void log_note(Log *l, double t, double mean, double off, const char *msg)
@@ -2109,7 +2201,8 @@ static void wait_for_start(const Table *t, Devices *dev, const Config *c, Estima
     double period = t->period, vbat = battery_volts(&dev->battery);
     double within = c->start_within_deg, still = c->start_still_deg_s;
     double countdown = c->start_countdown_s, tt, t_end, deadline, since = 0.0;
-    double t_first, t_live, cost, woke, sum;
+    double t_first, t_live, t_bat, t0, cost, woke, sum, busy, body = 0.0, late = 0.0;
+    double refresh = c->battery_refresh_s, row[15];
     int has_since = 0, shown = 0, has_shown = 0;
     long need = (long)c->timing_loops, keep = need > 10 ? need : 10, count = 0, n, k;
     double *costs = (double *)malloc(sizeof(double) * (size_t)keep);
@@ -2117,21 +2210,30 @@ static void wait_for_start(const Table *t, Devices *dev, const Config *c, Estima
     char hint[512];
     if (costs == NULL)
         stop_with(R_ERROR, "unexpected error: MemoryError");
-    cue_led(cue, "amber");
-    cue_tone(cue, 660, 150);
+    motor_run_direct(&dev->m[0]); /* duty 0 first: run-direct acts on duty_cycle_sp at once */
+    motor_run_direct(&dev->m[1]);
+    cue_state(cue, "waiting", 0);
     cue_show("calibrated: hold the robot upright (within %g deg) and still; the motors start "
              "after a %g s countdown", within, countdown);
     tt = clock_now();
     t_end = tt + c->start_wait_s;
     deadline = tt;
-    t_first = t_live = tt;
+    t_first = t_live = t_bat = t0 = tt;
     for (;;) {
         wd_beat();
         loop_io(dev, t, est, vbat, t->vmax, tt, &io);
-        motor_duty(&dev->m[0], io.d, 1); /* the motors are stopped: the duty acts later */
-        motor_duty(&dev->m[1], io.d, 1);
-        costs[count % keep] = clock_now() - tt;
-        count++;
+        motor_duty(&dev->m[0], 0, 1); /* as the running loop writes a new duty */
+        motor_duty(&dev->m[1], 0, 1);
+        busy = clock_now() - tt;
+        row[0] = tt - t0; row[1] = io.dt; row[2] = late; row[3] = busy;
+        row[4] = io.pitch; row[5] = io.rate; row[6] = io.x[0] * RAD2DEG;
+        row[7] = io.x[1] * RAD2DEG; row[8] = io.x[4]; row[9] = io.u; row[10] = 0.0;
+        row[11] = vbat; row[12] = io.raw; row[13] = est->offset; row[14] = body;
+        null_row(row);
+        if (tt - t_bat >= refresh) {
+            vbat = 0.8 * vbat + 0.2 * battery_volts(&dev->battery);
+            t_bat = tt;
+        }
         if (fabs(io.pitch) <= within && fabs(io.rate) <= still) {
             double left_s;
             int cnt;
@@ -2142,7 +2244,7 @@ static void wait_for_start(const Table *t, Devices *dev, const Config *c, Estima
             left_s = countdown - (tt - since);
             cnt = left_s > 0 ? (int)ceil(left_s) : 0;
             if ((!has_shown || cnt != shown) && cnt > 0) {
-                cue_tone(cue, 880, 60);
+                cue_state(cue, "countdown", 0);
                 cue_show("starting in %d", cnt);
                 shown = cnt;
                 has_shown = 1;
@@ -2150,6 +2252,7 @@ static void wait_for_start(const Table *t, Devices *dev, const Config *c, Estima
             if (left_s <= 0 && count >= need)
                 break;
         } else if (has_since) {
+            cue_state(cue, "waiting", 0);
             cue_show("moved (pitch %.1f deg, rate %.0f deg/s): hold it upright and still",
                      io.pitch, io.rate);
             has_since = has_shown = 0;
@@ -2163,9 +2266,13 @@ static void wait_for_start(const Table *t, Devices *dev, const Config *c, Estima
             stop_with(R_CALIBRATION, "the robot was not held upright (within %g deg) and "
                       "still (%g deg/s) for %g s within %g s: not starting", within, still,
                       countdown, c->start_wait_s);
+        body = clock_now() - tt; /* the whole body, as the balancing loop's */
+        costs[count % keep] = body;
+        count++;
         deadline += period;
         woke = clock_sleep_until(deadline);
-        if (woke - deadline > period)
+        late = woke - deadline;
+        if (late > period)
             deadline = woke;
         tt = woke;
     }
@@ -2174,14 +2281,14 @@ static void wait_for_start(const Table *t, Devices *dev, const Config *c, Estima
     for (k = count - n; k < count; k++) /* the last n, oldest first (as Python's sum) */
         sum += costs[k % keep];
     cost = sum / n;
-    *period_out = (tt - t_first) / (count - 1 > 1 ? count - 1 : 1);
+    *period_out = (tt - t_first) / (count > 1 ? count : 1);
     free(costs);
     if (cost * c->period_margin > period) {
         int ms = holdable_ms(cost, c->period_margin);
         rebuild_hint(t, ms, hint, sizeof hint);
-        stop_with(R_PERIOD, "the loop takes %.2f ms on this brick (mean of %ld loops: reads, "
-                  "arithmetic, duty writes), so with a margin of %g it holds a period of "
-                  "%d ms, not the table's %g ms: not starting; %s", cost * 1e3, n,
+        stop_with(R_PERIOD, "the loop takes %.2f ms on this brick (mean of %ld loops: the "
+                  "whole loop body, motors in run-direct at duty 0), so with a margin of %g "
+                  "it holds a period of %d ms, not the table's %g ms: not starting; %s", cost * 1e3, n,
                   c->period_margin, ms, period * 1e3, hint);
     }
     *cost_out = cost;
@@ -2199,6 +2306,7 @@ static void balance(const Table *tb, Devices *dev, const Config *c, Estimator *e
     double limit = c->overrun_limit_s, live = c->live_every_s, tolerance = 0.5 * period;
     double warn = c->period_warn, stop_off = c->period_stop, vbat, t, t0, t_bat, t_live;
     double t_win, deadline, late_since = 0.0, sat_since = 0.0, late = 0.0, busy, woke;
+    double body = 0.0;
     int has_late = 0, has_sat = 0;
     LoopIO io;
     char fell[256], hint[512], msg[512];
@@ -2208,9 +2316,9 @@ static void balance(const Table *tb, Devices *dev, const Config *c, Estimator *e
     if (window < 10)
         window = 10;
     vbat = battery_volts(&dev->battery);
-    est->x[4] = 0.0; /* restart_wheels: the motors start now */
+    est_restart_wheels(est); /* the wheels' zero: this first balancing tick */
     est->track = c->gyro_drift_tau_s > 0;
-    motor_run_direct(&dev->m[0]);
+    motor_run_direct(&dev->m[0]); /* already in run-direct at duty 0: a no-op */
     motor_run_direct(&dev->m[1]);
     wd_arm(&dev->stopper, c->has_watchdog ? c->watchdog_s : 0.8 * limit);
     t = t0 = clock_sleep_until(clock_now()); /* loop 0 starts like every other loop */
@@ -2243,11 +2351,12 @@ static void balance(const Table *tb, Devices *dev, const Config *c, Estimator *e
         }
         busy = clock_now() - t;
         if (k % every == 0 || fell[0]) {
-            double row[14];
+            double row[15];
             row[0] = t - t0; row[1] = io.dt; row[2] = late; row[3] = busy;
             row[4] = io.pitch; row[5] = io.rate; row[6] = io.x[0] * RAD2DEG;
             row[7] = io.x[1] * RAD2DEG; row[8] = io.x[4]; row[9] = io.u;
             row[10] = (double)io.d; row[11] = vbat; row[12] = io.raw; row[13] = est->offset;
+            row[14] = body;
             log_row(&g_log, row);
         }
         if (fell[0])
@@ -2285,6 +2394,7 @@ static void balance(const Table *tb, Devices *dev, const Config *c, Estimator *e
         }
         if (c->has_duration && t - t0 >= c->duration_s)
             stop_with(R_DURATION, "ran for the requested %g s", c->duration_s);
+        body = clock_now() - t; /* wake-up to here: the whole body (logged in the next row) */
         deadline += period;
         woke = clock_sleep_until(deadline);
         late = woke - deadline;
@@ -2335,7 +2445,8 @@ static void usage(FILE *out)
 {
     fputs("usage: twrbalance [-h] [--table TABLE] [--config CONFIG] [--duration DURATION_S]\n"
           "                  [--initial-pitch INITIAL_PITCH_DEG] [--log-dir LOG_DIR]\n"
-          "                  [--heartbeat S] [--check] [--time-loop N]\n", out);
+          "                  [--link-timeout S] [--detached] [--check] [--time-loop N]\n",
+          out);
 }
 
 static void bad_arg(const char *fmt, const char *arg)
@@ -2361,8 +2472,8 @@ static double float_arg(const char *opt, const char *v)
 
 typedef struct {
     const char *table, *config, *log_dir;
-    double duration, pitch, heartbeat;
-    int has_duration, has_pitch, has_heartbeat, check;
+    double duration, pitch, link_timeout;
+    int has_duration, has_pitch, has_link_timeout, detached, check;
     long time_loops;
 } Args;
 
@@ -2408,9 +2519,11 @@ static void parse_args(int argc, char **argv, Args *a)
             a->time_loops = (long)float_arg(opt, VALUE());
             if (a->time_loops < 1)
                 bad_arg("argument %s: expected a count >= 1", opt);
-        } else if (!strcmp(opt, "--heartbeat")) {
-            a->heartbeat = float_arg(opt, VALUE());
-            a->has_heartbeat = 1;
+        } else if (!strcmp(opt, "--link-timeout")) {
+            a->link_timeout = float_arg(opt, VALUE());
+            a->has_link_timeout = 1;
+        } else if (!strcmp(opt, "--detached")) {
+            a->detached = 1;
         } else {
             bad_arg("unrecognized arguments: %s", argv[k]);
         }
@@ -2422,12 +2535,13 @@ static void parse_args(int argc, char **argv, Args *a)
 }
 
 static JV *header_doc(const Table *t, const Config *c, const Devices *dev, double spread,
-                      double v, double cost, double achieved, const Estimator *est)
+                      double v, double cost, double achieved, const Estimator *est,
+                      const Args *a)
 {
     JV *h = json_new(J_OBJ), *pv = json_num(PROGRAM_VERSION);
     JV *ctrl = json_get(t->doc, "controller"), *scen = json_get(t->doc, "scenario");
     pv->is_int = 1;
-    pv->str = "2";
+    pv->str = "3";
     json_set(h, "table_sha256", json_strv(t->sha256));
     json_set(h, "period_s", json_num(t->period));
     json_set(h, "vmax", json_num(t->vmax));
@@ -2442,6 +2556,9 @@ static JV *header_doc(const Table *t, const Config *c, const Devices *dev, doubl
     json_set(h, "start_period_s", json_num(achieved));
     json_set(h, "start_pitch_deg", json_num(est->x[2] * RAD2DEG));
     json_set(h, "start_rate_deg_s", json_num(est->x[3] * RAD2DEG));
+    json_set(h, "link_timeout_s", a->has_link_timeout ? json_num(a->link_timeout)
+                                                      : json_new(J_NULL));
+    json_set(h, "wheel_rate", json_strv(c->wheel_rate));
     json_set(h, "runtime", json_strv(RUNTIME));
     json_set(h, "program_version", pv);
     json_set(h, "folder", json_strv(g_here));
@@ -2470,7 +2587,7 @@ static int run_controller(const Table *t, Config *c, const Args *a)
     if (setjmp(jb) == 0) {
         const char *lockstep = getenv(LOCKSTEP_ENV);
         char buf[256];
-        wd_start(a->has_heartbeat, a->heartbeat);
+        wd_start(a->has_link_timeout, a->link_timeout);
         pidfile_take(log_dir, g_pid_path);
         g_have_pid = 1;
         if (lockstep && lockstep[0])
@@ -2481,7 +2598,7 @@ static int run_controller(const Table *t, Config *c, const Args *a)
         g_have_dev = 1;
         g_dev.by_speed = !strcmp(c->wheel_rate, "speed");
         cue_init(&cue);
-        cue_led(&cue, "red");
+        cue_state(&cue, "calibrating", 0);
         say("table %.12s: %s, period %g s, vmax %g V, %s lookup", t->sha256,
             meta_str(t, "controller", buf), t->period, t->vmax,
             t->bilinear ? "bilinear" : "nearest");
@@ -2496,10 +2613,9 @@ static int run_controller(const Table *t, Config *c, const Args *a)
         est_init(&est, g_dev.offset, c->initial_pitch_deg, c->gyro_sign, g_dev.by_speed,
                  (int)c->wheel_rate_window, c->gyro_drift_tau_s);
         wait_for_start(t, &g_dev, c, &est, &cue, &cost, &achieved);
-        log_open(&g_log, log_dir, header_doc(t, c, &g_dev, spread, v, cost, achieved, &est));
+        log_open(&g_log, log_dir, header_doc(t, c, &g_dev, spread, v, cost, achieved, &est, a));
         g_have_log = 1;
-        cue_led(&cue, "green");
-        cue_tone(&cue, 1320, 200);
+        cue_state(&cue, "balancing", 0);
         cue_show("balancing (loop %.1f ms of the %g ms period; log %s)", cost * 1e3,
                  t->period * 1e3, g_log.path);
         say("loop cost %.2f ms; balancing (log %s)", cost * 1e3, g_log.path);
@@ -2559,9 +2675,9 @@ static int run_controller(const Table *t, Config *c, const Args *a)
     say("%s%s", outcome.msg, g_have_dev ? " (motors stopped)" : " (motors untouched)");
     {
         Cue end;
+        int code = EXIT_CODE[outcome.reason];
         cue_init(&end);
-        cue_led(&end, outcome.reason == R_STOPPED || outcome.reason == R_DURATION ? "off"
-                                                                                  : "red");
+        cue_state(&end, code == 0 ? "ended" : "fault", code);
     }
     /* ignored, not handled: nothing after this may change the exit code */
     set_handlers(SIG_IGN);
@@ -2701,11 +2817,14 @@ int main(int argc, char **argv)
         return EXIT_CODE[g_out.reason];
     }
     load_config(a.config, over, &c);
-    table_load(a.table, &t);
-    if (a.has_heartbeat && !(a.heartbeat > 0))
-        stop_with(R_CONFIG, "--heartbeat must be > 0 seconds");
-    if (a.time_loops > 0)
+    if (a.time_loops > 0) /* the probe's: no table (it times a synthetic one) */
         return time_loop_mode(&c, a.time_loops);
+    table_load(a.table, &t);
+    if (a.has_link_timeout && !(a.link_timeout > 0 && is_finite(a.link_timeout)))
+        stop_with(R_CONFIG, "--link-timeout must be > 0 seconds");
+    if (a.detached && a.has_link_timeout)
+        stop_with(R_CONFIG, "--detached and --link-timeout exclude each other: a detached run "
+                  "has no host to watch");
     if (a.check) {
         printf("{\"c_runtime_version\": %d, \"config\": ", C_RUNTIME_VERSION);
         json_dump(stdout, c.doc);
