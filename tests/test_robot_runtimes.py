@@ -192,7 +192,7 @@ def test_deploy_with_the_c_runtime_runs_on_the_loopback_brick(tmp_path, c_tools)
     """deploy --runtime c over real SSH: the binary goes up with its sha256, the brick's
     sha256sum and the binary's own --check verify it, --run starts it with brickrun and
     --fetch-log brings its log back (this x86 stand-in runs the ARM binary under qemu-arm,
-    as the brick's CPU runs it)."""
+    as the brick's CPU runs it); --realtime asks for SCHED_FIFO and locked memory."""
     from typer.testing import CliRunner
 
     from sshd import start_sshd
@@ -211,7 +211,8 @@ def test_deploy_with_the_c_runtime_runs_on_the_loopback_brick(tmp_path, c_tools)
             "deploy", "ev3", str(table), *server.args(home), "--runtime", "c",
             "--setting", "calibration_s=0.1", "--setting", "calibration_settle_s=0",
             "--setting", "start_countdown_s=0.2", "--setting", "watchdog_s=3",
-            "--setting", "overrun_limit_s=2", "--run", "--duration", "0.3", "--fetch-log",
+            "--setting", "overrun_limit_s=2", "--run", "--realtime", "--duration", "0.3",
+            "--fetch-log",
             "--log-dir", str(tmp_path / "logs"), "--json"],
             env={"TWRCTL_SSH_PASSWORD": ""})
     finally:
@@ -229,6 +230,8 @@ def test_deploy_with_the_c_runtime_runs_on_the_loopback_brick(tmp_path, c_tools)
     assert out["log"]["loops"] > 10 and out["log"]["table_sha256"] == lqr_table()["sha256"]
     header = json.loads(Path(out["log"]["log"]).read_text().splitlines()[0].split(" ", 3)[3])
     assert header["runtime"] == "c"
+    # --realtime: SCHED_FIFO and mlockall as far as the brick allows (here: root)
+    assert header["realtime"] in ("fifo+mlock", "fifo", "mlock", "none")
     assert (fake.motors["outA"] / "command").read_text().strip() == "stop"
 
 

@@ -161,6 +161,10 @@ def ev3(
         help="The program on the brick: python (twrbalance.py, the default) or c (its C "
              "port, one static binary built here with arm-linux-gnueabi-gcc: holds the "
              "thesis's 4 ms); --probe measures the runtime it will run."),
+    realtime: bool = typer.Option(
+        False, "--realtime",
+        help="C runtime only, when the brick allows it (root, or an rtprio limit): run "
+             "(or --probe) the loop under SCHED_FIFO with its memory locked."),
     as_json: bool = typer.Option(False, "--json", help="Print a machine-readable summary."),
 ):
     """Deploy a controller to an ev3dev brick over SSH, verify it, and optionally run it.
@@ -307,7 +311,7 @@ def ev3(
                               highlight=False)
         if probe:
             _probe(sess, layout, host, profile, probe_option or [], quiet, summary, dep,
-                   runtime)
+                   runtime, realtime)
         if stop_program:
             state = dep.stop(sess, layout)
             summary.update(stopped=state == "stopped", pid_file=state)
@@ -316,7 +320,7 @@ def ev3(
                           "killed, e.g. by the brick's stop button)",
                  "none": "no controller was running"}[state])
         if run:
-            outcome = _run(sess, layout, duration, quiet, dep, timeout)
+            outcome = _run(sess, layout, duration, quiet, dep, timeout, realtime)
             rc = outcome.rc
             summary.update(exit_code=rc, stop=outcome.meaning,
                            stop_button=outcome.stop_button)
@@ -386,7 +390,8 @@ def _brick_profile(host: str, path: Path | None, ignore: bool, probing: bool):
     return (p, read_profile(p)) if p.exists() else None
 
 
-def _probe(sess, layout, host, path, options, quiet, summary, dep, runtime="python") -> None:
+def _probe(sess, layout, host, path, options, quiet, summary, dep, runtime="python",
+           realtime=False) -> None:
     from ..deploy.profile import default_path, parse
     from ..io.atomic import write_bytes
 
@@ -396,7 +401,7 @@ def _probe(sess, layout, host, path, options, quiet, summary, dep, runtime="pyth
     out = (lambda stream, text: None) if quiet else (
         lambda stream, text: err_console.print(text.rstrip("\n"), highlight=False,
                                                markup=False))
-    data = dep.probe(sess, layout, args, on_output=out, runtime=runtime)
+    data = dep.probe(sess, layout, args, on_output=out, runtime=runtime, realtime=realtime)
     prof = parse(data.decode(), f"{host}:{layout.root}/{dep.PROFILE_NAME}")
     dest = path or default_path(host)
     write_bytes(Path(dest), data)
@@ -413,7 +418,7 @@ def _probe(sess, layout, host, path, options, quiet, summary, dep, runtime="pyth
                       highlight=False)
 
 
-def _run(sess, layout, duration, quiet, dep, timeout):
+def _run(sess, layout, duration, quiet, dep, timeout, realtime=False):
     """Run with a heartbeat; live lines on one status line; Ctrl-C stops the robot."""
     args = ["--duration", f"{duration:g}"] if duration else []
     buf = [""]
@@ -442,7 +447,8 @@ def _run(sess, layout, duration, quiet, dep, timeout):
 
     wait = duration + 120 if duration else float("inf")
     try:
-        outcome = dep.run(sess, layout, args, on_output=out, timeout=wait, heartbeat=timeout)
+        outcome = dep.run(sess, layout, args, on_output=out, timeout=wait, heartbeat=timeout,
+                          realtime=realtime)
     except KeyboardInterrupt:
         err_console.print("\ninterrupted: stopping the robot", highlight=False)
         dep.stop(sess, layout)  # the program stops its motors on SIGINT

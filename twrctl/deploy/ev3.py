@@ -454,7 +454,8 @@ class RunOutcome:
 
 
 def run(sess, layout: Layout, args: list[str], on_output=None,
-        timeout: float = float("inf"), heartbeat: float | None = None) -> RunOutcome:
+        timeout: float = float("inf"), heartbeat: float | None = None,
+        realtime: bool = False) -> RunOutcome:
     """Start the current version with brickrun and wait for it.
 
     ``heartbeat`` [s]: the program stops its motors when the host is silent this long;
@@ -465,6 +466,14 @@ def run(sess, layout: Layout, args: list[str], on_output=None,
         raise DeployError(f"nothing deployed in {layout.root}: deploy a table first")
     if heartbeat is not None:
         args = list(args) + ["--link-timeout", f"{heartbeat:g}"]  # program 3 (issue 27)
+    folder = layout.version(cur)
+    program = program_in(sess, folder)
+    if realtime:  # SCHED_FIFO + mlockall: the C runtime's option
+        if program != C_PROGRAM:
+            raise DeployError("--realtime runs the C runtime's loop under SCHED_FIFO: the "
+                              f"current version ({cur}) is the Python program; deploy with "
+                              "--runtime c")
+        args = list(args) + ["--realtime"]
     seen = []
 
     def tee(stream, text):
@@ -472,9 +481,8 @@ def run(sess, layout: Layout, args: list[str], on_output=None,
         if on_output:
             on_output(stream, text)
 
-    folder = layout.version(cur)
     res = sess.run("command -v brickrun >/dev/null || exit 127; "
-                   + run_command(layout, folder, args, program_in(sess, folder)),
+                   + run_command(layout, folder, args, program),
                    timeout=timeout,
                    on_output=tee, heartbeat=1.0 if heartbeat else None, silence=heartbeat)
     if res.rc == 127:
@@ -493,7 +501,7 @@ def stop(sess, layout: Layout) -> str:
 
 
 def probe(sess, layout: Layout, args: list[str], on_output=None,
-          timeout: float = 600.0, runtime: str = "python") -> bytes:
+          timeout: float = 600.0, runtime: str = "python", realtime: bool = False) -> bytes:
     """Upload the probe (with the program it reuses) to <dir>/probe, run it with brickrun,
     return the brick profile it wrote; ``runtime`` c: the loop timed is the C runtime's
     (its binary is uploaded beside the probe, which runs its --time-loop)."""
@@ -502,7 +510,10 @@ def probe(sess, layout: Layout, args: list[str], on_output=None,
     files = program_files(MODULES + (PROBE,))
     if runtime != "python":
         files += runtime_files(runtime)
-        args = ["--runtime-binary", f"./{C_PROGRAM}"] + list(args)
+        args = ["--runtime-binary", f"./{C_PROGRAM}"] + (["--realtime"] if realtime else []) \
+            + list(args)
+    elif realtime:
+        raise DeployError("--realtime is the C runtime's: probe with --runtime c")
     for f in files:
         sess.put_bytes(f.data, posixpath.join(folder, f.name), f.mode)
     out = posixpath.join(layout.root, PROFILE_NAME)

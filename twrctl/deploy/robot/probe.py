@@ -68,7 +68,12 @@ def parse_args(argv):
     ap.add_argument("--runtime-binary", default=None, metavar="PATH",
                     help="time the loop of this program instead (the C runtime's "
                          "twrbalance, its --time-loop): the runtime the deploy will run")
+    ap.add_argument("--realtime", action="store_true",
+                    help="with --runtime-binary: time it under SCHED_FIFO with locked memory, "
+                         "as deploy --run --realtime runs it")
     args = ap.parse_args(argv)
+    if args.realtime and not args.runtime_binary:
+        ap.error("--realtime times the C runtime: give --runtime-binary")
     if not (0 < args.spin_duty <= 50 and args.loops >= 20 and args.tilt_deg > 0
             and args.margin >= 1):
         ap.error("need 0 < --spin-duty <= 50, --loops >= 20, --tilt-deg > 0, --margin >= 1")
@@ -140,7 +145,8 @@ def time_binary(dev, args):
                              "gyro_port": args.gyro_port}))
     emu = os.environ.get("TWRCTL_BRICK_EXEC", "").split()  # a stand-in brick's CPU only
     res = subprocess.run(emu + [args.runtime_binary, "--config", cfg, "--time-loop",
-                          str(args.loops)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                          str(args.loops)] + (["--realtime"] if args.realtime else []),
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          universal_newlines=True, timeout=600)
     os.remove(cfg)
     for m in dev.motors:  # it reset them: set them up as this probe had them
@@ -149,6 +155,8 @@ def time_binary(dev, args):
         raise Stop("device" if res.returncode == 3 else "error", "the C runtime could not "
                    "time its loop (exit %d): %s" % (res.returncode, res.stderr.strip()[-300:]))
     got = json.loads(res.stdout.strip().splitlines()[-1])
+    if args.realtime:
+        say("the C runtime's loop timed under %s" % got.get("realtime"))
     return got["read_s"], got["write_s"], got["compute_s"], got["periods"]
 
 

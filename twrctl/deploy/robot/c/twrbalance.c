@@ -266,6 +266,7 @@ static int parse_int(const char *s, long *out)
 }
 
 static int g_dev_setup = 0; /* finding and setting up the devices */
+static const char *g_realtime = NULL; /* --realtime: what was applied (go_realtime) */
 
 /* An OSError: Stop("device") while setting the devices up, else an unexpected error. */
 static void device_oserror(int e, const char *path)
@@ -1485,18 +1486,12 @@ static int cmp_str(const void *a, const void *b)
     return strcmp(*(char *const *)a, *(char *const *)b);
 }
 
-static void battery_init(Battery *b)
+/* the entries of a folder (not the hidden ones), sorted by name (as sorted(glob)) */
+static int sorted_names(const char *dir, char names[64][256], char *order[64])
 {
-    char base[PATHN], found[MSG];
-    static char names[64][256];
-    char *order[64];
-    DIR *d;
+    DIR *d = opendir(dir);
     struct dirent *de;
-    int n = 0, k;
-    b->v = -1;
-    join(base, g_root, "power_supply");
-    found[0] = 0;
-    d = opendir(base);
+    int n = 0;
     if (d != NULL) {
         while ((de = readdir(d)) != NULL && n < 64) {
             if (de->d_name[0] == '.')
@@ -1508,6 +1503,19 @@ static void battery_init(Battery *b)
         closedir(d);
     }
     qsort(order, (size_t)n, sizeof(char *), cmp_str);
+    return n;
+}
+
+static void battery_init(Battery *b)
+{
+    char base[PATHN], found[MSG];
+    static char names[64][256];
+    char *order[64];
+    int n, k;
+    b->v = -1;
+    join(base, g_root, "power_supply");
+    found[0] = 0;
+    n = sorted_names(base, names, order);
     for (k = 0; k < n; k++) {
         char p[PATHN], f[PATHN], kind[128];
         join(p, base, order[k]);
@@ -1597,23 +1605,10 @@ static void cue_init(Cue *c)
     char base[PATHN];
     static char names[64][256];
     char *order[64];
-    DIR *d;
-    struct dirent *de;
-    int n = 0, k;
+    int n, k;
     c->ng = c->nr = 0;
     join(base, g_root, "leds");
-    d = opendir(base);
-    if (d != NULL) {
-        while ((de = readdir(d)) != NULL && n < 64) {
-            if (de->d_name[0] == '.')
-                continue;
-            snprintf(names[n], sizeof names[n], "%s", de->d_name);
-            order[n] = names[n];
-            n++;
-        }
-        closedir(d);
-    }
-    qsort(order, (size_t)n, sizeof(char *), cmp_str);
+    n = sorted_names(base, names, order);
     for (k = 0; k < n; k++) {
         char p[PATHN], f[PATHN];
         join(p, base, order[k]);
@@ -2445,7 +2440,8 @@ static void usage(FILE *out)
 {
     fputs("usage: twrbalance [-h] [--table TABLE] [--config CONFIG] [--duration DURATION_S]\n"
           "                  [--initial-pitch INITIAL_PITCH_DEG] [--log-dir LOG_DIR]\n"
-          "                  [--link-timeout S] [--detached] [--check] [--time-loop N]\n",
+          "                  [--link-timeout S] [--detached] [--realtime] [--check]\n"
+          "                  [--time-loop N]\n",
           out);
 }
 
@@ -2473,7 +2469,7 @@ static double float_arg(const char *opt, const char *v)
 typedef struct {
     const char *table, *config, *log_dir;
     double duration, pitch, link_timeout;
-    int has_duration, has_pitch, has_link_timeout, detached, check;
+    int has_duration, has_pitch, has_link_timeout, detached, check, realtime;
     long time_loops;
 } Args;
 
@@ -2524,6 +2520,8 @@ static void parse_args(int argc, char **argv, Args *a)
             a->has_link_timeout = 1;
         } else if (!strcmp(opt, "--detached")) {
             a->detached = 1;
+        } else if (!strcmp(opt, "--realtime")) {
+            a->realtime = 1;
         } else {
             bad_arg("unrecognized arguments: %s", argv[k]);
         }
@@ -2560,6 +2558,7 @@ static JV *header_doc(const Table *t, const Config *c, const Devices *dev, doubl
                                                       : json_new(J_NULL));
     json_set(h, "wheel_rate", json_strv(c->wheel_rate));
     json_set(h, "runtime", json_strv(RUNTIME));
+    json_set(h, "realtime", json_strv(g_realtime ? g_realtime : "off"));
     json_set(h, "program_version", pv);
     json_set(h, "folder", json_strv(g_here));
     return h;
@@ -2684,6 +2683,25 @@ static int run_controller(const Table *t, Config *c, const Args *a)
     return EXIT_CODE[outcome.reason];
 }
 
+/* --realtime (the C runtime only, when the user allows it): the loop under SCHED_FIFO
+   (half the top priority: the kernel's own threads stay above it) with its memory locked
+   (no page fault in the loop); what could not be had is said, and the run goes on at
+   normal priority. Returns what was applied: "fifo+mlock", "fifo", "mlock" or "none". */
+static const char *go_realtime(void)
+{
+    struct sched_param sp;
+    int fifo, locked;
+    memset(&sp, 0, sizeof sp);
+    sp.sched_priority = sched_get_priority_max(SCHED_FIFO) / 2;
+    fifo = sched_setscheduler(0, SCHED_FIFO, &sp) == 0;
+    if (!fifo)
+        say("--realtime: cannot run under SCHED_FIFO (%s): normal priority", strerr(errno));
+    locked = mlockall(MCL_CURRENT | MCL_FUTURE) == 0;
+    if (!locked)
+        say("--realtime: cannot lock the memory (%s)", strerr(errno));
+    return fifo ? (locked ? "fifo+mlock" : "fifo") : (locked ? "mlock" : "none");
+}
+
 /* --time-loop N (the probe's, for this runtime): the costs [s] of one read, one duty
    write (the motors are stopped: a duty does nothing), the arithmetic on a table of the
    thesis grid's size, and N loops flat out; one JSON line on stdout (probe.py's
@@ -2769,7 +2787,8 @@ static int time_loop_mode(const Config *c, long loops)
         }
         printf("], \"read_s\": ");
         json_dump_num(stdout, read_s);
-        printf(", \"runtime\": \"c\", \"write_s\": ");
+        printf(", \"realtime\": \"%s\", \"runtime\": \"c\", \"write_s\": ",
+               g_realtime ? g_realtime : "off");
         json_dump_num(stdout, write_s);
         printf("}\n");
         fflush(stdout);
@@ -2817,6 +2836,8 @@ int main(int argc, char **argv)
         return EXIT_CODE[g_out.reason];
     }
     load_config(a.config, over, &c);
+    if (a.realtime && !a.check)
+        g_realtime = go_realtime();
     if (a.time_loops > 0) /* the probe's: no table (it times a synthetic one) */
         return time_loop_mode(&c, a.time_loops);
     table_load(a.table, &t);
