@@ -232,7 +232,9 @@ def test_deploy_with_the_c_runtime_runs_on_the_loopback_brick(tmp_path, c_tools)
     assert header["runtime"] == "c"
     # --realtime: SCHED_FIFO and mlockall as far as the brick allows (here: root)
     assert header["realtime"] in ("fifo+mlock", "fifo", "mlock", "none")
-    assert (fake.motors["outA"] / "command").read_text().strip() == "stop"
+    # the program stopped its motors; brickrun (>= 1.0.0) resets every motor after the end
+    assert (fake.motors["outA"] / "command").read_text().strip() == "reset"
+    assert int((fake.motors["outA"] / "duty_cycle_sp").read_text()) == 0
 
 
 def test_the_probe_times_the_runtime_it_will_run(tmp_path, c_tools):
@@ -264,3 +266,59 @@ def test_the_probe_times_the_runtime_it_will_run(tmp_path, c_tools):
     assert 0 < prof.sysfs_write_s < 1e-3 and prof.sysfs_write_s != pytest.approx(1.5e-3)
     assert 0 < prof.brick.loop_period_s < 4e-3  # the fake brick's Python loop: 6.2 ms
     assert (prof.brick.gyro_sign, prof.brick.left_polarity) == (1, "normal")  # wiring: as before
+
+
+# ------------------------------------------------------------------ issue 27 in the C runtime
+
+def _issue27():
+    import test_robot_issue27 as t27
+
+    return t27
+
+
+ISSUE27_CHECKS = ["test_the_start_check_times_the_loop_as_it_runs",
+                  "test_the_wheels_are_zeroed_when_the_motors_start",
+                  "test_a_frozen_host_stops_the_robot_within_the_link_timeout",
+                  "test_detached_and_a_link_timeout_exclude_each_other",
+                  "test_the_leds_and_tones_say_what_the_program_does"]
+
+
+@pytest.mark.parametrize("name", ISSUE27_CHECKS)
+def test_the_issue_27_behaviour_in_the_c_runtime(tmp_path, c_tools, name, monkeypatch):
+    """tests/test_robot_issue27.py's checks of program 3, run on the C runtime."""
+    import test_robot_hil as hil
+
+    monkeypatch.setattr(hil, "RUNTIME", "c")
+    getattr(_issue27(), name)(tmp_path)
+
+
+def test_the_issue_27_broken_copies_of_the_c_runtime_are_caught(tmp_path, c_tools,
+                                                                 monkeypatch):
+    """The broken copies of tests/test_robot_issue27.py, applied to the C source."""
+    import test_robot_hil as hil
+
+    from ev3_fakebrick import mutated_c
+
+    t27 = _issue27()
+    monkeypatch.setattr(hil, "RUNTIME", "c")
+    stopped_motors = mutated_c(
+        tmp_path / "m1", "twrbalance.c",
+        "    motor_run_direct(&dev->m[0]); /* duty 0 first: run-direct acts on duty_cycle_sp "
+        "at once */\n    motor_run_direct(&dev->m[1]);\n    cue_state(cue, \"waiting\", 0);",
+        '    cue_state(cue, "waiting", 0);')
+    assert t27.refused_at_13_ms(tmp_path / "r1", stopped_motors).rc != 8
+    early_zero = mutated_c(tmp_path / "m2", "twrbalance.c",
+                           "est_restart_wheels(Estimator *e)\n{\n    e->zero = 1;",
+                           "est_restart_wheels(Estimator *e)\n{\n    (void)e;")
+    rows, _ = hil.log_rows(t27.rolled(tmp_path / "r2", early_zero).logs[0])
+    assert abs(rows["wheel_deg"][0] - rows["pitch_deg"][0]) > 80
+    no_watch = mutated_c(tmp_path / "m3", "twrbalance.c",
+                         "wd_start(a->has_link_timeout, a->link_timeout);",
+                         "wd_start(0, a->link_timeout);")
+    rc, _, took = t27.frozen_host(tmp_path / "r3", no_watch)
+    assert rc != 9 and took is None
+    amber = mutated_c(tmp_path / "m4", "twrbalance.c", '{"balancing", "green", 0, 1320, 200}',
+                      '{"balancing", "amber", 0, 1320, 200}')
+    r = hil.run(tmp_path / "r4", {"pitch_deg": 0.0}, robot=amber, duration_s=1)
+    assert ("green", "1320") not in [(c, a[1]) for c, a in r.brick.beeps()]
+    assert not r.running.any()

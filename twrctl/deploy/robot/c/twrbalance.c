@@ -38,6 +38,7 @@
 #include <sys/stat.h>
 #include <sys/types.h>
 #include <sys/un.h>
+#include <sys/wait.h>
 #include <sched.h>
 #include <time.h>
 #include <unistd.h>
@@ -1664,6 +1665,8 @@ static void cue_led(Cue *c, const char *colour, int blink)
     }
 }
 
+static pid_t g_last_tone = 0; /* the last tone's process (the end waits a moment for it) */
+
 static void cue_tone(Cue *c, int hz, int ms, int repeat)
 {
     pid_t pid;
@@ -1689,6 +1692,8 @@ static void cue_tone(Cue *c, int hz, int ms, int repeat)
     }
     if (pid < 0)
         c->has_beeper = 0;
+    else
+        g_last_tone = pid;
 }
 
 /* show a state of STATES (code: the exit code a fault's tones count) */
@@ -2675,8 +2680,16 @@ static int run_controller(const Table *t, Config *c, const Args *a)
     {
         Cue end;
         int code = EXIT_CODE[outcome.reason];
+        int waited;
         cue_init(&end);
         cue_state(&end, code == 0 ? "ended" : "fault", code);
+        /* the last tone's process under way before this one ends (at most 0.3 s: the
+           motors are stopped already); it sounds on after the program's end */
+        for (waited = 0; g_last_tone > 0 && waited < 30; waited++) {
+            if (waitpid(g_last_tone, NULL, WNOHANG) != 0)
+                break;
+            nap(0.01);
+        }
     }
     /* ignored, not handled: nothing after this may change the exit code */
     set_handlers(SIG_IGN);
