@@ -2716,9 +2716,9 @@ static const char *go_realtime(void)
 }
 
 /* --time-loop N (the probe's, for this runtime): the costs [s] of one read, one duty
-   write (the motors are stopped: a duty does nothing), the arithmetic on a table of the
-   thesis grid's size, and N loops flat out; one JSON line on stdout (probe.py's
-   time_loop, the same steps). */
+   write (the motors in run-direct at duty 0), the arithmetic on a table of the thesis
+   grid's size, and N loops of the whole body flat out (row formatted and dropped,
+   battery refresh); one JSON line on stdout (probe.py's time_loop, the same steps). */
 static volatile double g_sink;
 
 static int time_loop_mode(const Config *c, long loops)
@@ -2727,7 +2727,7 @@ static int time_loop_mode(const Config *c, long loops)
     static Table t;
     static Estimator est;
     static double periods[100000];
-    double t0, t_prev, read_s, write_s, compute_s = 0.0, k5[5], *x, dt;
+    double t0, t_prev, t_bat, vbat = 8.0, read_s, write_s, compute_s = 0.0, k5[5], *x, dt;
     int i, j, k, n = 100;
     LoopIO io;
     Outcome outcome;
@@ -2753,6 +2753,8 @@ static int time_loop_mode(const Config *c, long loops)
         g_have_dev = 1;
         g_dev.by_speed = 1;
         est_init(&est, 0.0, 0.0, 1.0, 1, 5, 0.0);
+        motor_run_direct(&g_dev.m[0]); /* the motors in run-direct at duty 0 (probe 2) */
+        motor_run_direct(&g_dev.m[1]);
         t0 = mono();
         for (k = 0; k < n; k++) {
             switch (k % 5) { /* the loop's five reads, in turn */
@@ -2766,7 +2768,7 @@ static int time_loop_mode(const Config *c, long loops)
         read_s = (mono() - t0) / n;
         t0 = mono();
         for (k = 0; k < n; k++)
-            motor_duty(&g_dev.m[k % 2], (k / 2) % 2, 1);
+            motor_duty(&g_dev.m[k % 2], 0, 1); /* running at duty 0: the output updated */
         write_s = (mono() - t0) / n;
         motor_duty(&g_dev.m[0], 0, 1);
         motor_duty(&g_dev.m[1], 0, 1);
@@ -2780,12 +2782,21 @@ static int time_loop_mode(const Config *c, long loops)
             compute_s += mono() - t0;
         }
         compute_s /= n;
-        t_prev = mono();
+        t_prev = t_bat = mono();
         for (k = 0; k < loops; k++) {
-            double now;
-            loop_io(&g_dev, &t, &est, 8.0, 8.3, t_prev, &io);
-            motor_duty(&g_dev.m[0], io.d + k % 2, 1);
-            motor_duty(&g_dev.m[1], io.d + k % 2, 1);
+            double now, row[15];
+            loop_io(&g_dev, &t, &est, vbat, 8.3, t_prev, &io);
+            motor_duty(&g_dev.m[0], 0, 1);
+            motor_duty(&g_dev.m[1], 0, 1);
+            row[0] = 0.0; row[1] = io.dt; row[2] = 0.0; row[3] = mono() - t_prev;
+            row[4] = io.pitch; row[5] = io.rate; row[6] = io.x[0]; row[7] = io.x[1];
+            row[8] = io.x[4]; row[9] = io.u; row[10] = 0.0; row[11] = vbat;
+            row[12] = io.raw; row[13] = est.offset; row[14] = 0.0;
+            null_row(row); /* the row, formatted and dropped, as the waiting loop's */
+            if (t_prev - t_bat >= 0.5) { /* the battery refresh, as the loop's */
+                vbat = 0.8 * vbat + 0.2 * battery_volts(&g_dev.battery);
+                t_bat = t_prev;
+            }
             now = mono();
             periods[k] = now - t_prev;
             t_prev = now;
