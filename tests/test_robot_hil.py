@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ev3_fakebrick import PERIOD, FakeBrick, LockstepSim, lqr_table, robot_cmd
+from ev3_fakebrick import PERIOD, FakeBrick, LockstepSim, lqr_table, need_c_runtime, robot_cmd
 
 from twrctl.deploy import ev3 as dep
 from twrctl.deploy.robot import twrbalance
@@ -31,11 +31,33 @@ FAST = {"calibration_s": 0.2, "calibration_settle_s": 0.02, "start_countdown_s":
         "start_within_deg": 15.0, "timing_loops": 20, "watchdog_s": 5.0}
 
 
+#: every test that runs the program as its own process runs each runtime: the Python
+#: program, and the C runtime's binary under qemu-arm (the same checks); these two test the
+#: Python program's own functions in this process
+PYTHON_ONLY = {"test_every_catchable_terminating_signal_is_handled",
+               "test_a_signal_inside_the_stop_cannot_skip_it"}
+RUNTIME = "python"  # the runtime install() ships (set per test by the fixture below)
+
+
+def pytest_generate_tests(metafunc):
+    if metafunc.function.__name__ not in PYTHON_ONLY and "runtime" in metafunc.fixturenames:
+        metafunc.parametrize("runtime", dep.RUNTIMES, indirect=True)
+
+
+@pytest.fixture(autouse=True)
+def runtime(request, monkeypatch):
+    rt = getattr(request, "param", "python")
+    if rt == "c":
+        need_c_runtime()
+    monkeypatch.setattr(sys.modules[__name__], "RUNTIME", rt)
+    return rt
+
+
 def install(folder: Path, table: dict | None = None, robot: Path | None = None,
             **settings) -> Path:
     """The bundle deploy would send, written to a folder (as on the brick); ``robot``: a
     folder whose program files replace the shipped ones (a mutated copy)."""
-    b = dep.make_bundle(table or lqr_table(), {**FAST, **settings}, "test")
+    b = dep.make_bundle(table or lqr_table(), {**FAST, **settings}, "test", runtime=RUNTIME)
     folder.mkdir(parents=True)
     for f in b.all_files:
         src = Path(robot) / f.name if robot and (Path(robot) / f.name).exists() else None
@@ -485,12 +507,18 @@ def test_without_the_start_check_a_4ms_table_overruns_on_the_fake_brick(tmp_path
 
     from ev3_fakebrick import ROBOT_DIR
 
-    robot = tmp_path / "robot"
-    shutil.copytree(ROBOT_DIR, robot, ignore=shutil.ignore_patterns("__pycache__"))
-    src = (robot / "twrbalance.py").read_text()
-    check = 'if cost * cfg["period_margin"] > period:'
-    assert src.count(check) == 1
-    (robot / "twrbalance.py").write_text(src.replace(check, "if False:"))
+    if RUNTIME == "c":
+        from ev3_fakebrick import mutated_c
+
+        robot = mutated_c(tmp_path / "m", "twrbalance.c",
+                          "if (cost * c->period_margin > period) {", "if (0) {")
+    else:
+        robot = tmp_path / "robot"
+        shutil.copytree(ROBOT_DIR, robot, ignore=shutil.ignore_patterns("__pycache__", "c"))
+        src = (robot / "twrbalance.py").read_text()
+        check = 'if cost * cfg["period_margin"] > period:'
+        assert src.count(check) == 1
+        (robot / "twrbalance.py").write_text(src.replace(check, "if False:"))
     r = run(tmp_path / "r", {"pitch_deg": 2.0}, table=lqr_table(period=0.004), robot=robot,
             initial_pitch_deg=2, duration_s=5)
     assert r.rc == 6 and ("off the table's 4 ms" in r.stderr or "ran late" in r.stderr), \

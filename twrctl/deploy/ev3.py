@@ -35,6 +35,11 @@ from . import DeployError
 
 PROGRAM = "twrbalance.py"
 MODULES = ("twrbalance.py", "controller.py", "ev3io.py", "lut.py")
+# the on-brick program's runtimes: the Python program (the default) or its C port (one
+# static ARM binary, built from twrctl/deploy/robot/c by twrctl.deploy.cruntime)
+RUNTIMES = ("python", "c")
+C_PROGRAM = "twrbalance"
+PROGRAMS = {"python": PROGRAM, "c": C_PROGRAM}
 PROBE = "probe.py"  # sent by --probe with MODULES (it reuses them), not with a table
 PROFILE_NAME = "brick-profile.json"
 STOP_BUTTON_TEXT = "Program ended by stop button"  # brickrun >= 1.2.1 (src/brickrun.vala)
@@ -106,6 +111,11 @@ class Bundle:
     files: list[File]
     table: dict  # summary of the table (robot lut.Table.summary())
     content_sha256: str
+    runtime: str = "python"
+
+    @property
+    def program(self) -> str:
+        return PROGRAMS[self.runtime]
 
     @property
     def sums(self) -> File:
@@ -122,11 +132,25 @@ class Bundle:
         return sum(len(f.data) for f in self.all_files)
 
 
-def make_bundle(table_doc: dict, settings: dict, source: str, now: float | None = None) -> Bundle:
-    """Program + table + config (+ VERSION.json); the version id is UTC time (ms) + content hash."""
+def runtime_files(runtime: str = "python") -> list[File]:
+    """The program of a runtime: the Python modules, or the C binary (built if missing;
+    DeployError if there is no cross compiler)."""
+    if runtime not in RUNTIMES:
+        raise DeployError(f"--runtime: expected one of {', '.join(RUNTIMES)}, got {runtime!r}")
+    if runtime == "python":
+        return program_files()
+    from .cruntime import build
+
+    return [File(C_PROGRAM, build().data, 0o755)]
+
+
+def make_bundle(table_doc: dict, settings: dict, source: str, now: float | None = None,
+                runtime: str = "python") -> Bundle:
+    """Program + table + config (+ VERSION.json); the version id is UTC time (ms) + content
+    hash; ``runtime``: python (the modules) or c (the binary)."""
     table = robot_table(table_doc, source)
     cfg = check_config(settings)
-    files = program_files() + [
+    files = runtime_files(runtime) + [
         as_file("table.json", (json.dumps(table_doc, separators=(",", ":")) + "\n").encode()),
         as_file("config.json", (json.dumps(cfg, indent=1, sort_keys=True) + "\n").encode())]
     content = hashlib.sha256("".join(f"{f.sha256} {f.name}\n" for f in files).encode())
@@ -136,9 +160,10 @@ def make_bundle(table_doc: dict, settings: dict, source: str, now: float | None 
     stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime(now)) + ".%03dZ" % (int(now * 1000) % 1000)
     version = f"{stamp}-{content_sha[:8]}"
     meta = {"version": version, "created_utc": stamp, "twrctl_version": __version__,
-            "source": source, "table_sha256": table.sha256, "content_sha256": content_sha}
+            "source": source, "table_sha256": table.sha256, "content_sha256": content_sha,
+            "runtime": runtime, "program": PROGRAMS[runtime]}
     files.append(as_file("VERSION.json", (json.dumps(meta, indent=1) + "\n").encode()))
-    return Bundle(version, files, table.summary(), content_sha)
+    return Bundle(version, files, table.summary(), content_sha, runtime)
 
 
 # ------------------------------------------------------------------ where it goes
@@ -194,7 +219,7 @@ def plan(bundle: Bundle, layout: Layout, target: str) -> list[str]:
              f"upload {len(bundle.all_files)} files ({bundle.size:,} bytes) to {inc}:"]
     lines += [f"  {f.name:<14} {len(f.data):>8,} B  mode {f.mode:o}  sha256 {f.sha256[:16]}"
               for f in bundle.all_files]
-    lines += [f"verify on the brick: sha256sum -c {SUMS}; python3 {PROGRAM} --check",
+    lines += [f"verify on the brick: sha256sum -c {SUMS}; {check_command(bundle.program)}",
               f"rename to {layout.version(bundle.version)}",
               f"previous -> the version current points to now (kept for --rollback)",
               f"current -> {layout.link_target(bundle.version)} (atomic rename)"]
@@ -237,22 +262,41 @@ def read_version(sess, folder: str) -> dict | None:
 _CHECKED = "--- sums ok ---"
 
 
+# a stand-in brick's CPU emulator (the tests' loopback brick on x86 runs the ARM binary
+# under qemu-arm); unset on a brick, where the binary runs as it is
+BRICK_EXEC_ENV = "TWRCTL_BRICK_EXEC"
+
+
+def check_command(program: str) -> str:
+    if program.endswith(".py"):
+        return f"python3 {program} --check"
+    return f"${{{BRICK_EXEC_ENV}-}} ./{program} --check"
+
+
+def program_in(sess, folder: str) -> str:
+    """The program a version folder holds: twrbalance.py (Python) or twrbalance (C)."""
+    return C_PROGRAM if sess.mode(posixpath.join(folder, C_PROGRAM)) is not None else PROGRAM
+
+
 def verify(sess, folder: str, bundle: Bundle | None = None) -> dict:
     """Checksums and the program's own --check, run on the brick; returns its summary."""
+    program = bundle.program if bundle is not None else program_in(sess, folder)
     if bundle is not None:
-        mode = sess.mode(posixpath.join(folder, PROGRAM))
+        mode = sess.mode(posixpath.join(folder, program))
         if mode is None or mode & 0o777 != 0o755:
-            raise DeployError(f"{PROGRAM} on the brick has mode {oct((mode or 0) & 0o777)}, "
+            raise DeployError(f"{program} on the brick has mode {oct((mode or 0) & 0o777)}, "
                               "not 755")
     res = sess.run(f"cd {shlex.quote(folder)} && sha256sum -c --quiet {SUMS} && "
-                   f"echo '{_CHECKED}' && python3 {PROGRAM} --check", timeout=120)
+                   f"echo '{_CHECKED}' && {check_command(program)}", timeout=120)
     out = res.out.strip().splitlines()
     if _CHECKED not in out:
         bad = [ln for ln in (res.out + res.err).splitlines() if ln.strip()]
         raise DeployError(f"checksum check on the brick failed in {folder}: "
                           + ("; ".join(bad[:5]) or f"exit {res.rc}"))
     if res.rc == 127:
-        raise DeployError("python3 not found on the brick (is this ev3dev?)")
+        raise DeployError("python3 not found on the brick (is this ev3dev?)" if
+                          program.endswith(".py") else f"{program} could not be started on "
+                          "the brick (exit 127)")
     try:
         summary = json.loads(out[-1])
     except ValueError:
@@ -263,6 +307,13 @@ def verify(sess, folder: str, bundle: Bundle | None = None) -> dict:
                           f"({summary['table']['sha256'][:12]} vs "
                           f"{bundle.table['sha256'][:12]})")
     return summary
+
+
+def runtime_label(checked: dict) -> str:
+    """Which runtime answered a --check: "Python 3.5.3" or "C runtime 1"."""
+    if checked.get("runtime") == "c":
+        return f"C runtime {checked.get('c_runtime_version')}"
+    return f"Python {checked.get('python')}"
 
 
 def deploy(sess, bundle: Bundle, layout: Layout, keep: int = 5,
@@ -296,7 +347,7 @@ def deploy(sess, bundle: Bundle, layout: Layout, keep: int = 5,
             sess.put_bytes(f.data, posixpath.join(inc, f.name), f.mode)
             say(f"uploaded {f.name} ({len(f.data):,} B)")
         checked = verify(sess, inc, bundle)
-        say(f"verified on the brick (Python {checked['python']}, table "
+        say(f"verified on the brick ({runtime_label(checked)}, table "
             f"{checked['table']['sha256'][:12]})")
         sess.rename(inc, final)
     except BaseException:
@@ -353,11 +404,12 @@ def rollback(sess, layout: Layout, progress: Progress | None = None) -> tuple[st
 
 def _pid_state(sess, layout: Layout) -> tuple[str, int | None]:
     """("running" | "stale" | "none", pid): a pid file counts only if its process is alive
-    and is twrbalance.py (its /proc/PID/cmdline says so)."""
+    and is twrbalance.py or the C runtime's twrbalance (its /proc/PID/cmdline says so)."""
     q = shlex.quote(layout.pidfile)
     res = sess.run(f'p=$(cat {q} 2>/dev/null); case "$p" in ""|*[!0-9]*) echo none; exit;; '
                    f'esac; if tr "\\000" "\\n" < /proc/$p/cmdline 2>/dev/null | '
-                   f'grep -q "{PROGRAM}$"; then echo "running $p"; else echo "stale $p"; fi',
+                   f'grep -qE "(^|/){C_PROGRAM}(\\.py)?$"; then echo "running $p"; '
+                   f'else echo "stale $p"; fi',
                    timeout=30)
     words = res.out.split()
     if len(words) == 2 and words[0] in ("running", "stale") and words[1].isdigit():
@@ -426,7 +478,7 @@ def beat_interval(link_timeout: float) -> float:
 
 def run(sess, layout: Layout, args: list[str], on_output=None,
         timeout: float = float("inf"), link_timeout: float | None = 1.0,
-        silence: float | None = None) -> RunOutcome:
+        silence: float | None = None, realtime: bool = False) -> RunOutcome:
     """Start the current version with brickrun and wait for it.
 
     ``link_timeout`` [s]: the program stops its motors when it has not heard from the host
@@ -438,6 +490,14 @@ def run(sess, layout: Layout, args: list[str], on_output=None,
         raise DeployError(f"nothing deployed in {layout.root}: deploy a table first")
     if link_timeout is not None:
         args = list(args) + ["--link-timeout", f"{link_timeout:g}"]
+    folder = layout.version(cur)
+    program = program_in(sess, folder)
+    if realtime:  # SCHED_FIFO + mlockall: the C runtime's option
+        if program != C_PROGRAM:
+            raise DeployError("--realtime runs the C runtime's loop under SCHED_FIFO: the "
+                              f"current version ({cur}) is the Python program; deploy with "
+                              "--runtime c")
+        args = list(args) + ["--realtime"]
     seen = []
 
     def tee(stream, text):
@@ -446,7 +506,7 @@ def run(sess, layout: Layout, args: list[str], on_output=None,
             on_output(stream, text)
 
     res = sess.run("command -v brickrun >/dev/null || exit 127; "
-                   + run_command(layout, layout.version(cur), args), timeout=timeout,
+                   + run_command(layout, folder, args, program), timeout=timeout,
                    on_output=tee, silence=silence,
                    heartbeat=beat_interval(link_timeout) if link_timeout else None)
     if res.rc == 127:
@@ -461,7 +521,8 @@ def run_detached(sess, layout: Layout, args: list[str]) -> None:
     cur = _vid(sess.readlink(layout.current))
     if not cur:
         raise DeployError(f"nothing deployed in {layout.root}: deploy a table first")
-    cmd = run_command(layout, layout.version(cur), list(args) + ["--detached"])
+    folder = layout.version(cur)
+    cmd = run_command(layout, folder, list(args) + ["--detached"], program_in(sess, folder))
     res = sess.run("command -v brickrun >/dev/null || exit 127; command -v setsid "
                    ">/dev/null || exit 126; setsid nohup " + cmd
                    + " </dev/null >/dev/null 2>&1 &", timeout=30)
@@ -483,12 +544,20 @@ def stop(sess, layout: Layout) -> str:
 
 
 def probe(sess, layout: Layout, args: list[str], on_output=None,
-          timeout: float = 600.0) -> bytes:
+          timeout: float = 600.0, runtime: str = "python", realtime: bool = False) -> bytes:
     """Upload the probe (with the program it reuses) to <dir>/probe, run it with brickrun,
-    return the brick profile it wrote."""
+    return the brick profile it wrote; ``runtime`` c: the loop timed is the C runtime's
+    (its binary is uploaded beside the probe, which runs its --time-loop)."""
     folder = layout.probe
     sess.mkdir_p(folder)
-    for f in program_files(MODULES + (PROBE,)):
+    files = program_files(MODULES + (PROBE,))
+    if runtime != "python":
+        files += runtime_files(runtime)
+        args = ["--runtime-binary", f"./{C_PROGRAM}"] + (["--realtime"] if realtime else []) \
+            + list(args)
+    elif realtime:
+        raise DeployError("--realtime is the C runtime's: probe with --runtime c")
+    for f in files:
         sess.put_bytes(f.data, posixpath.join(folder, f.name), f.mode)
     out = posixpath.join(layout.root, PROFILE_NAME)
     sess.remove(out)
