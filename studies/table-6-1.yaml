@@ -17,19 +17,19 @@ axes:
       - label: Freezing, hard, Model A
         set: {controller.kind: freezing, saturation.kind: hard, model: A}
       - label: Freezing with EKF, hard, Model A
-        set: {controller.kind: freezing-ekf, saturation.kind: hard, model: A}
+        set: {controller.kind: freezing-ekf, estimator.form: thesis, saturation.kind: hard, model: A}
       - label: Freezing, soft, Model A
         set: {controller.kind: freezing, saturation.kind: soft, model: A}
       - label: Freezing with EKF, soft, Model A
-        set: {controller.kind: freezing-ekf, saturation.kind: soft, model: A}
+        set: {controller.kind: freezing-ekf, estimator.form: thesis, saturation.kind: soft, model: A}
       - label: Freezing with EKF, hard, Model B
-        set: {controller.kind: freezing-ekf, saturation.kind: hard, model: B}
+        set: {controller.kind: freezing-ekf, estimator.form: thesis, saturation.kind: hard, model: B}
       - label: Freezing with EKF, hard, Model AB
-        set: {controller.kind: freezing-ekf, saturation.kind: hard, model: AB}
+        set: {controller.kind: freezing-ekf, estimator.form: thesis, saturation.kind: hard, model: AB}
       - label: Freezing with EKF, soft, Model B
-        set: {controller.kind: freezing-ekf, saturation.kind: soft, model: B}
+        set: {controller.kind: freezing-ekf, estimator.form: thesis, saturation.kind: soft, model: B}
       - label: Freezing with EKF, soft, Model AB
-        set: {controller.kind: freezing-ekf, saturation.kind: soft, model: AB}
+        set: {controller.kind: freezing-ekf, estimator.form: thesis, saturation.kind: soft, model: AB}
   - name: supply
     path: saturation.vmax
     values: [8.3, 12]

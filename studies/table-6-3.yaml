@@ -26,11 +26,11 @@ axes:
       - label: Freezing, hard
         set: {controller.kind: freezing, saturation.kind: hard}
       - label: Freezing with EKF, hard
-        set: {controller.kind: freezing-ekf, saturation.kind: hard}
+        set: {controller.kind: freezing-ekf, estimator.form: thesis, saturation.kind: hard}
       - label: Freezing, soft
         set: {controller.kind: freezing, saturation.kind: soft}
       - label: Freezing with EKF, soft
-        set: {controller.kind: freezing-ekf, saturation.kind: soft}
+        set: {controller.kind: freezing-ekf, estimator.form: thesis, saturation.kind: soft}
   - name: motor
     path: plant.motor
     values: [maxon-ec32-12v, maxon-ec32-24v, maxon-ec32-48v]

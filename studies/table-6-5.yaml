@@ -20,11 +20,11 @@ axes:
       - label: Freezing, hard
         set: {controller.kind: freezing, saturation.kind: hard}
       - label: Freezing with EKF, hard
-        set: {controller.kind: freezing-ekf, saturation.kind: hard}
+        set: {controller.kind: freezing-ekf, estimator.form: thesis, saturation.kind: hard}
       - label: Freezing, soft
         set: {controller.kind: freezing, saturation.kind: soft}
       - label: Freezing with EKF, soft
-        set: {controller.kind: freezing-ekf, saturation.kind: soft}
+        set: {controller.kind: freezing-ekf, estimator.form: thesis, saturation.kind: soft}
 reference:
   source: thesis Table 6.5 (section 6.5.2)
   unit: deg

@@ -20,26 +20,26 @@ axes:
       - label: Freezing (Model A)
         set: {controller.kind: freezing, model: A}
       - label: Freezing with EKF (Model A)
-        set: {controller.kind: freezing-ekf, model: A}
+        set: {controller.kind: freezing-ekf, estimator.form: thesis, model: A}
       - label: Freezing (Model B)
         set: {controller.kind: freezing, model: B}
       - label: Freezing with EKF (Model B)
-        set: {controller.kind: freezing-ekf, model: B}
+        set: {controller.kind: freezing-ekf, estimator.form: thesis, model: B}
       - label: Freezing (Model AB)
         set: {controller.kind: freezing, model: AB}
       - label: Freezing with EKF (Model AB)
-        set: {controller.kind: freezing-ekf, model: AB}
+        set: {controller.kind: freezing-ekf, estimator.form: thesis, model: AB}
       - label: "+10% M, H: LQG"
         set: {controller.kind: lqg, model: A, plant.params: {preset: ev3, M: 0.70, H: 0.23},
               design.params: ev3}
       - label: "+10% M, H: Freezing with EKF (Model A)"
-        set: {controller.kind: freezing-ekf, model: A,
+        set: {controller.kind: freezing-ekf, estimator.form: thesis, model: A,
               plant.params: {preset: ev3, M: 0.70, H: 0.23}, design.params: ev3}
       - label: "+10% M, H: Freezing with EKF (Model B)"
-        set: {controller.kind: freezing-ekf, model: B,
+        set: {controller.kind: freezing-ekf, estimator.form: thesis, model: B,
               plant.params: {preset: ev3, M: 0.70, H: 0.23}, design.params: ev3}
       - label: "+10% M, H: Freezing with EKF (Model AB)"
-        set: {controller.kind: freezing-ekf, model: AB,
+        set: {controller.kind: freezing-ekf, estimator.form: thesis, model: AB,
               plant.params: {preset: ev3, M: 0.70, H: 0.23}, design.params: ev3}
       - label: "+10% M, H: LQR (not in the thesis)"
         set: {controller.kind: lqr, model: A, plant.params: {preset: ev3, M: 0.70, H: 0.23},

@@ -292,6 +292,12 @@ class EstimatorSpec(StrictModel):
     # thesis: Pk from lqr(A4, C', Qk, Rk) as the thesis code does (it reproduces the
     # printed Pk); dual: the textbook filter Riccati equation A P + P A' - ...
     riccati: Literal["thesis", "dual"] = "thesis"
+    # physical: the filter on x1..x4, driven by the applied voltage (phi(x6) when soft);
+    # thesis: as the thesis's listings build it, the same without the soft constraint
+    # (A.6.10), with it the 5-state filter on [x1..x4, x6] driven by w (A.6.12)
+    form: Literal["physical", "thesis"] = "physical"
+    Qk_x6: Annotated[float, non_negative()] = 1.0  # W[x6, x6] of the 5-state filter (A.6.12)
+    Rk_x6: Positive = 0.2  # V[x6, x6]
 
 
 class InitialSpec(StrictModel):

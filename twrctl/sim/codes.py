@@ -28,4 +28,6 @@ ST_NEED_DARE = 7  # the sampled loop asks its driver for a tick's discrete gain
 EST_NONE = 0
 EST_KALMAN = 1  # fixed gain from the linearised model (LQG, eq. 5.11-5.16)
 EST_EKF = 2  # gain re-solved for A4(x) at every step (eq. 6.19-6.24)
+# the EKF of the soft constraint as A.6.12 builds it: 5 states [x1..x4, x6], input w
+EST_EKF_X6 = 3
 EST = {"none": EST_NONE, "kalman": EST_KALMAN, "ekf": EST_EKF}

@@ -112,7 +112,7 @@ def config(p: Problem, *, record: bool = True, stop_early: bool = False) -> Conf
     n_steps = p.n_steps
     return Config(
         plant=registry.code(p.system), ctrl=C.CTRL[p.controller],
-        soft=bool(p.is_soft), est=C.EST[est.kind],
+        soft=bool(p.is_soft), est=C.EST_EKF_X6 if p.filter_x6 else C.EST[est.kind],
         form=int(pl.forms.get(p.form, 0)),
         sat=C.SAT_HARD if p.saturation == "hard" else C.SAT_NONE,
         integ=C.INTEG_EULER if p.integrator == "euler" else C.INTEG_RK4,
@@ -167,16 +167,17 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     x[:len(p.x0)] = p.x0
     merr = measurement_errors(p)
     v = x[:nv] + merr[0]
-    xhat = x[:nv].copy()
+    ne = nv + 1 if p.filter_x6 else nv  # the filter's states (A.6.12's: and x6)
+    xhat = np.append(x[:nv], x[pl.n_states:pl.n_states + ne - nv])
     fbmask = np.zeros(nv, dtype=np.int64)
     if est.kind != "none":
         fbmask[list(est.replace)] = 1
-        v[fbmask == 1] = xhat[fbmask == 1]
-    state = State(x=x, cs=np.zeros(2), Klag=np.zeros((mc, nx)), v=v, xhat=xhat, dxh=np.zeros(nv))
+        v[fbmask == 1] = xhat[:nv][fbmask == 1]
+    state = State(x=x, cs=np.zeros(2), Klag=np.zeros((mc, nx)), v=v, xhat=xhat, dxh=np.zeros(ne))
     Q = np.ascontiguousarray(p.Q, dtype=float)
     R = np.atleast_2d(p.R)
-    has_est = est.kind != "none"  # (a filter's weights are 4x4; the loop's are nv x nv)
-    Qk = est.Qk if has_est else np.eye(nv)
+    has_est = est.kind != "none"  # (the loop's filter weights are ne x ne)
+    Qk, Rk = p.filter_weights() if has_est else (np.eye(ne), np.eye(ne))
     nk = 6 if p.is_soft else len(p.x0)
     # steps the tracker cannot certify and double precision does not resolve are solved
     # in extended precision (the soft constraint's CARE: cond(P) far beyond 1e16)
@@ -187,13 +188,12 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     trks = Trackers(ctrl=care_mod.new_tracker(nk, Q=None if p.is_soft else Q,
                                               rescue=not p.is_soft),
                     k5=care_mod.new_tracker(6, rescue=False),
-                    kalman=care_mod.new_tracker(nv, Q=Qk))
+                    kalman=care_mod.new_tracker(ne, Q=Qk))
     mreq = 1 if p.is_soft else R.shape[0]
-    Rk = est.Rk if has_est else np.eye(nv)
     Ra = [[float(p.soft.Ra)]]
     req = Requests(ctrl=_request(nk, mreq, Ra if p.is_soft else R), k5=_request(6, 1, Ra),
-                   kalman=_request(nv, nv, Rk))
-    Kf_fix = np.zeros((nv, nv)) if est.Kf is None else np.ascontiguousarray(est.Kf, float)
+                   kalman=_request(ne, ne, Rk))
+    Kf_fix = np.zeros((ne, ne)) if est.Kf is None else np.ascontiguousarray(est.Kf, float)
     mod = Model(cp=p.plant_const, cd=p.design_const,
                 ce=p.plant_const if est.model_const is None else est.model_const,
                 Kfix=(np.ascontiguousarray(p.K, float) if kinds.LAWS[p.controller].fixed_gain
@@ -208,7 +208,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
              C.ST_NEED_KALMAN: (trks.kalman, req.kalman, "Kalman-filter",
                                 Verdict.ESTIMATOR_FAILURE)}
 
-    ws = workspace(nx, pl.n_states, mp, mc, Kf_fix, nv, soft_Q=Q if p.is_soft else None,
+    ws = workspace(nx, pl.n_states, mp, mc, Kf_fix, nv, ne, soft_Q=Q if p.is_soft else None,
                    Ra=float(p.soft.Ra))
     run = kernel(Spec.of(cfg))  # the loop compiled for this plant / controller / estimator
     robust_only = cfg.robust_only

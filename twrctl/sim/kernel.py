@@ -188,9 +188,9 @@ class Model(NamedTuple):
     Plin: np.ndarray  # P of the linearised model (lqr-sdc-b)
     Q: np.ndarray
     Rinv: np.ndarray
-    Kf_fix: np.ndarray  # (4, 4) fixed filter gain (LQG)
-    Wk: np.ndarray  # (4, 4) filter weight Qk
-    Vinv: np.ndarray  # (4, 4) inverse of the filter weight Rk
+    Kf_fix: np.ndarray  # (ne, ne) fixed filter gain (LQG; ne = 4, 5 for A.6.12's EKF)
+    Wk: np.ndarray  # (ne, ne) filter weight Qk
+    Vinv: np.ndarray  # (ne, ne) inverse of the filter weight Rk
     fbmask: np.ndarray  # (4,) int: 1 where the estimate replaces the measurement
     merr: np.ndarray  # (n_steps + 1, 4) additive measurement error per step
 
@@ -201,8 +201,8 @@ class State(NamedTuple):
     cs: np.ndarray  # (2,) integral of -x1 (thesis), previous -x1 (CS_*)
     Klag: np.ndarray  # (mc, nx) the previous step's gain
     v: np.ndarray  # (4,) the physical states as the controller sees them
-    xhat: np.ndarray  # (4,) estimator state
-    dxh: np.ndarray  # (4,) its last derivative
+    xhat: np.ndarray  # (ne,) estimator state (A.6.12's EKF: x1..x4, x6)
+    dxh: np.ndarray  # (ne,) its last derivative
 
 
 CS_X1_INT, CS_X1_PREV = range(2)  # State.cs
@@ -255,33 +255,38 @@ class Workspace(NamedTuple):
     u: np.ndarray  # (mc,) commanded input
     ua: np.ndarray  # (mp,) applied input
     xn: np.ndarray  # (nx,) the next state
-    y: np.ndarray  # (4,) the measurement
+    y: np.ndarray  # (ne,) the measurement (A.6.12's EKF: and x6)
     work: np.ndarray  # (5, npl) the integrator's stages
-    A4t: np.ndarray  # (4, 4) the filter CARE's A
+    A4t: np.ndarray  # (ne, ne) the filter CARE's A
     Ae: np.ndarray  # (npl, npl) the estimator's A(x)
     Be: np.ndarray  # (npl, mp) its B(x)
-    Kf: np.ndarray  # (4, 4) the filter gain (LQG: fixed; the EKF overwrites it every step)
-    I4: np.ndarray  # (4, 4) identity (C' of the filter CARE)
-    dxn: np.ndarray  # (4,) the estimate's derivative
+    Kf: np.ndarray  # (ne, ne) the filter gain (LQG: fixed; the EKF overwrites it every step)
+    I4: np.ndarray  # (ne, ne) identity (C' of the filter CARE)
+    dxn: np.ndarray  # (ne,) the estimate's derivative
     rinv: np.ndarray  # (1, 1) R_a^-1
+    Ab: np.ndarray  # (ne, ne) A.6.12's filter model Ab(x)
 
 
 def workspace(nx: int, npl: int, mp: int, mc: int, Kf_fix: np.ndarray,
-              nv: int = 4, soft_Q: np.ndarray | None = None, Ra: float = 1.0) -> Workspace:
+              nv: int = 4, ne: int | None = None, soft_Q: np.ndarray | None = None,
+              Ra: float = 1.0) -> Workspace:
     """The loop's scratch arrays, allocated once per run outside compiled code (the loop
     is compiled without reference counting, which costs more than an LQR step); ``npl``
-    the plant's states, ``nv`` its measured ones. With the soft constraint (``soft_Q``,
+    the plant's states, ``nv`` its measured ones, ``ne`` the filter's (default ``nv``;
+    A.6.12's soft-constraint EKF: ``nv + 1``). With the soft constraint (``soft_Q``,
     its Q), the constant parts of its CARE are filled here, not at every step: Q_a's
     5 x 5 block Q and R_a^-1."""
     z = np.zeros
+    ne = nv if ne is None else ne
     Qa = z((6, 6))
     if soft_Q is not None:
         Qa[:5, :5] = soft_Q[:5, :5]
     return Workspace(A=z((npl, npl)), B=z((npl, mp)), Aa=z((6, 6)), Ba=z((6, 1)),
                      Qa=Qa, G=z((npl, npl)), Ga=z((6, 6)), K=z((mc, nx)), K5=z(mc),
-                     u=z(mc), ua=z(mp), xn=z(nx), y=z(nv), work=z((5, npl)),
-                     A4t=z((nv, nv)), Ae=z((npl, npl)), Be=z((npl, mp)), Kf=Kf_fix.copy(),
-                     I4=np.eye(nv), dxn=z(nv), rinv=np.full((1, 1), 1.0 / Ra))
+                     u=z(mc), ua=z(mp), xn=z(nx), y=z(ne), work=z((5, npl)),
+                     A4t=z((ne, ne)), Ae=z((npl, npl)), Be=z((npl, mp)), Kf=Kf_fix.copy(),
+                     I4=np.eye(ne), dxn=z(ne), rinv=np.full((1, 1), 1.0 / Ra),
+                     Ab=z((ne, ne)))
 
 
 class Spec(NamedTuple):
@@ -330,13 +335,15 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
     SDC_B = ctrl == K_.CTRL_LQR_SDC_B
     SOFT = bool(soft) and pl.has(_registry.SOFT)
     EST = est != K_.EST_NONE
-    EKF = est == K_.EST_EKF
+    EKF_X6 = SOFT and est == K_.EST_EKF_X6  # the soft constraint's EKF of A.6.12
+    EKF = est == K_.EST_EKF or EKF_X6
+    NE = NV + 1 if EKF_X6 else NV  # the filter's states (A.6.12: x1..x4 and x6)
     plant_f, plant_sdc, step_plant = plant_functions(plant)
     update_metrics = _metrics_updater(PI, RI, -1 if pl.position is None else pl.position, NP)
     track_c = _care.tracker(NP + 1 if SOFT else NP)
     gram_c, gain_c = _care.gram_gain(NP, MP)
     gram_s, gain_s = _care.gram_gain(6, 1)
-    track4 = _care.tracker(NV)
+    track_f = _care.tracker(NE)
     track6 = _care.tracker(6)
 
 
@@ -424,6 +431,7 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
         mp = MP  # plant inputs
         A, B, G, K, K5, u, ua, xn, y = ws.A, ws.B, ws.G, ws.K, ws.K5, ws.u, ws.ua, ws.xn, ws.y
         work, A4t, Ae, Be, Kf, I4, dxn = ws.work, ws.A4t, ws.Ae, ws.Be, ws.Kf, ws.I4, ws.dxn
+        Ab = ws.Ab
         for i in range(i0, n_steps + 1):
             # ---- gain at x_i (true state, as the thesis code does, or the controller's view)
             x3g = x[PI] if at_true else v[PI]
@@ -465,25 +473,38 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                 x3e = x[PI] if est_at_true else xhat[PI]
                 x4e = x[RI] if est_at_true else xhat[RI]
                 plant_sdc(plant, x3e, x4e, ce, form, switch, Ae, Be)
-                if EKF:  # Kalman CARE for A4(x) (eq. 6.19-6.24)
+                if EKF_X6:  # A.6.12: Ab = [[A4, B4 [phi, phi]' / x6], [0 ... 0]], Bb = e5
+                    x6e = x[NP] if est_at_true else xhat[NV]
+                    r6 = _soft.phi_over_x6(x6e, vmax, cfg.phi_var)
+                    for r_ in range(NV):
+                        s = 0.0
+                        for a in range(mp):
+                            s += Be[r_, a]
+                        for c_ in range(NV):
+                            Ab[r_, c_] = Ae[r_, c_]
+                        Ab[r_, NV] = s * r6
+                    for c_ in range(NE):
+                        Ab[NV, c_] = 0.0
+                if EKF:  # Kalman CARE for A4(x) (eq. 6.19-6.24), A.6.12: for Ab(x)
                     # the filter CARE is A P + P A' - P V^-1 P + W = 0 (dual); the thesis code
                     # calls lqr(A4, C', W, V), i.e. A' P + P A - ...: both are offered
                     dual = cfg.est_dual
-                    for r_ in range(NV):
-                        for c_ in range(NV):
-                            A4t[r_, c_] = Ae[c_, r_] if dual else Ae[r_, c_]
+                    Am = Ab if EKF_X6 else Ae
+                    for r_ in range(NE):
+                        for c_ in range(NE):
+                            A4t[r_, c_] = Am[c_, r_] if dual else Am[r_, c_]
                     if robust_only and trkf.meta[_care.M_READY] == 0:
                         stf = _care.NEED_ROBUST
                     else:
-                        stf = track4(A4t, Vinv, Wk, trkf, tol, maxit)
+                        stf = track_f(A4t, Vinv, Wk, trkf, tol, maxit)
                     if stf != _care.OK:
                         _fill_req(req.kalman, A4t, I4, Wk)  # B = C' = I, R = V
                         return i, K_.ST_NEED_KALMAN
                     Pk = trkf.P
-                    for r_ in range(NV):  # Kf = Pk C' V^-1 (C = I)
-                        for c_ in range(NV):
+                    for r_ in range(NE):  # Kf = Pk C' V^-1 (C = I)
+                        for c_ in range(NE):
                             s = 0.0
-                            for k in range(NV):
+                            for k in range(NE):
                                 s += Pk[r_, k] * Vinv[k, c_]
                             Kf[r_, c_] = s
             # ---- control law
@@ -573,7 +594,16 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
             # ---- measurement of x_{i+1}, estimator update, the controller's view
             for j in range(NV):
                 y[j] = x[j] + merr[i + 1, j]
-            if EST:
+            if EKF_X6:  # A.6.12: dXhat = Bb w + Lk y + (Ab - Lk Cb) Xhat, Cb = I5
+                y[NV] = x[NP]  # (y = [x1..x4, x6]: x6 is the controller's own state)
+                for r_ in range(NE):
+                    ly = 0.0
+                    alc = 0.0
+                    for c_ in range(NE):
+                        ly += Kf[r_, c_] * y[c_]
+                        alc += (Ab[r_, c_] - Kf[r_, c_]) * xhat[c_]
+                    dxn[r_] = ((u[0] if r_ == NV else 0.0) + ly) + alc
+            elif EST:
                 for r_ in range(NV):  # xhat_dot = A xhat + B u + Kf (y - C xhat) (eq. 5.11)
                     s = 0.0
                     for c_ in range(NV):
@@ -581,7 +611,8 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                     for a in range(mp):
                         s += Be[r_, a] * ua[a]
                     dxn[r_] = s
-                for r_ in range(NV):
+            if EST:
+                for r_ in range(NE):
                     if thesis_int:  # trapezoid on xhat_dot as the thesis code integrates it
                         xhat[r_] += 0.5 * dt * (dxh[r_] + dxn[r_])
                     else:

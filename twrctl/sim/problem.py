@@ -78,6 +78,11 @@ class Estimator:
     riccati: str = "thesis"
     model_const: np.ndarray | None = None  # constants of the filter's model (None: plant's)
     Kf: np.ndarray | None = None  # fixed filter gain (kind "kalman")
+    # "physical": on the measured states; "thesis": with the soft constraint, A.6.12's
+    # 5-state filter on [x1..x4, x6] driven by w, weights diag(Qk, Qk_x6), diag(Rk, Rk_x6)
+    form: str = "physical"
+    Qk_x6: float = 1.0
+    Rk_x6: float = 0.2
 
 
 @dataclass(frozen=True)
@@ -162,6 +167,24 @@ class Problem:
         """States simulated: the plant's (5 for the TWR, 4 cart-pole), plus the soft
         constraint's x6."""
         return self.plant.n_states + (1 if self.is_soft else 0)
+
+    @property
+    def filter_x6(self) -> bool:
+        """The EKF is the thesis's soft-constraint filter (A.6.12): its states are the
+        measured ones and x6, its input the controller's w."""
+        est = self.estimator
+        return est.kind == "ekf" and est.form == "thesis" and self.is_soft
+
+    def filter_weights(self) -> tuple[np.ndarray, np.ndarray]:
+        """The filter's (W, V) = (Qk, Rk), with x6's entries for :attr:`filter_x6`."""
+        est = self.estimator
+        if not self.filter_x6:
+            return est.Qk, est.Rk
+        n = est.Qk.shape[0] + 1
+        W, V = np.zeros((n, n)), np.zeros((n, n))
+        W[:-1, :-1], V[:-1, :-1] = est.Qk, est.Rk
+        W[-1, -1], V[-1, -1] = est.Qk_x6, est.Rk_x6
+        return W, V
 
     @property
     def n_plant_inputs(self) -> int:

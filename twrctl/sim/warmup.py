@@ -115,8 +115,8 @@ def plan(problems: list[Problem]) -> list[Job]:
         sizes = []
         if spec.ctrl == C.CTRL_FREEZING:
             sizes.append(spec.n_care)
-        if spec.est == C.EST_EKF:
-            sizes.append(p.plant.measured)
+        if spec.est in (C.EST_EKF, C.EST_EKF_X6):  # (A.6.12's filter: and x6)
+            sizes.append(p.plant.measured + (spec.est == C.EST_EKF_X6))
         for n in sizes:
             name = f"tracker-{n}"
             if name not in jobs and not in_cache(care_mod.tracker(n)):
@@ -129,7 +129,8 @@ def plan(problems: list[Problem]) -> list[Job]:
             short = _short(p)
             jobs[name] = Job(name, f"closed loop ({what})",
                              scale * rec.get(name, REFERENCE["loop"] + 4.0 * spec.soft
-                                             + 2.0 * (spec.est == C.EST_EKF)),
+                                             + 2.0 * (spec.est in (C.EST_EKF,
+                                                                   C.EST_EKF_X6))),
                              lambda short=short: _quietly(simulate, short, record=False))
     return sorted(jobs.values(), key=lambda j: not j.name.startswith("tracker"))
 
