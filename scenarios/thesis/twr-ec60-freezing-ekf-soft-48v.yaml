@@ -19,6 +19,8 @@ controller:
 saturation:
   kind: soft
   vmax: 48
+estimator:
+  form: thesis
 initial:
   pitch: 10
 simulation:

@@ -23,6 +23,8 @@ controller:
 saturation:
   kind: soft
   vmax: 8.3
+estimator:
+  form: thesis
 initial:
   pitch: 10
 simulation:

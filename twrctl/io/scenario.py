@@ -298,6 +298,10 @@ class EstimatorSpec(StrictModel):
     form: Literal["physical", "thesis"] = "physical"
     Qk_x6: Annotated[float, non_negative()] = 1.0  # W[x6, x6] of the 5-state filter (A.6.12)
     Rk_x6: Positive = 0.2  # V[x6, x6]
+    # thesis: the rate from the new measurement and the old estimate, integrated as
+    # conventions.thesis_integral says (the listings); plant: the rate at the estimate and
+    # measurement of the same step, explicit Euler, as the plant is stepped
+    step: Literal["thesis", "plant"] = "thesis"
 
 
 class InitialSpec(StrictModel):

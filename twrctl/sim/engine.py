@@ -122,7 +122,7 @@ def config(p: Problem, *, record: bool = True, stop_early: bool = False) -> Conf
         robust_only=p.solver == "scipy", stop_early=bool(stop_early),
         phi_var=_soft.PHI_CLAMP if p.soft.phi == "clamp" else _soft.PHI_SINE,
         k5_thesis=p.soft.k5 == "thesis", est_at_true=est.linearise_at == "true",
-        est_dual=est.riccati == "dual",
+        est_dual=est.riccati == "dual", est_plant_step=est.step == "plant",
         n_steps=int(n_steps),
         rec_every=int(max(1, int(p.record_every)) if record else n_steps + 1),
         i_win=p.window_start, maxit=8,

@@ -163,6 +163,7 @@ class Config(NamedTuple):
     k5_thesis: bool  # K5 from the thesis's helper CARE with phi = clamp(x6)
     est_at_true: bool  # the estimator's model at the true state
     est_dual: bool  # the textbook filter CARE (A P + P A' ...), not the thesis's
+    est_plant_step: bool  # the filter stepped as the plant: rate at (xhat_i, y_i), Euler
     n_steps: int
     rec_every: int  # record every n-th step (n_steps + 1: nothing recorded)
     i_win: int  # first step of the judged window
@@ -346,6 +347,34 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
     track_f = _care.tracker(NE)
     track6 = _care.tracker(6)
 
+    @njit(cache=True, error_model="numpy", inline="always")
+    def filter_rate(Ab, Ae, Be, Kf, xhat, y, ua, w, dxn):
+        """The estimate's rate into ``dxn`` from the measurement ``y``."""
+        if EKF_X6:  # A.6.12: dXhat = Bb w + Lk y + (Ab - Lk Cb) Xhat, Cb = I5, Bb = e5
+            for r_ in range(NE):
+                ly = 0.0
+                alc = 0.0
+                for c_ in range(NE):
+                    ly += Kf[r_, c_] * y[c_]
+                    alc += (Ab[r_, c_] - Kf[r_, c_]) * xhat[c_]
+                dxn[r_] = ((w if r_ == NV else 0.0) + ly) + alc
+        else:
+            for r_ in range(NV):  # xhat_dot = A xhat + B u + Kf (y - C xhat) (eq. 5.11)
+                s = 0.0
+                for c_ in range(NV):
+                    s += Ae[r_, c_] * xhat[c_] + Kf[r_, c_] * (y[c_] - xhat[c_])
+                for a in range(Be.shape[1]):
+                    s += Be[r_, a] * ua[a]
+                dxn[r_] = s
+
+    @njit(cache=True, error_model="numpy", inline="always")
+    def measure(x, merr, i, y):
+        """What the filter is told of x_i: x1..x4 with their errors (A.6.12's: and x6)."""
+        for j in range(NV):
+            y[j] = x[j] + merr[i, j]
+        if EKF_X6:
+            y[NV] = x[NP]  # x6, the controller's own state
+
 
     @njit(cache=True, error_model="numpy", _nrt=False)
     def soft_gain(cfg, x3, x4, x6, cd, trks, req, ws):
@@ -432,6 +461,9 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
         A, B, G, K, K5, u, ua, xn, y = ws.A, ws.B, ws.G, ws.K, ws.K5, ws.u, ws.ua, ws.xn, ws.y
         work, A4t, Ae, Be, Kf, I4, dxn = ws.work, ws.A4t, ws.Ae, ws.Be, ws.Kf, ws.I4, ws.dxn
         Ab = ws.Ab
+        plant_step = EST and cfg.est_plant_step
+        if plant_step and i0 == 0:
+            measure(x, merr, 0, y)
         for i in range(i0, n_steps + 1):
             # ---- gain at x_i (true state, as the thesis code does, or the controller's view)
             x3g = x[PI] if at_true else v[PI]
@@ -592,28 +624,14 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                 metrics[0].diverged_step = i + 1
                 return i + 1, K_.ST_DIVERGED
             # ---- measurement of x_{i+1}, estimator update, the controller's view
-            for j in range(NV):
-                y[j] = x[j] + merr[i + 1, j]
-            if EKF_X6:  # A.6.12: dXhat = Bb w + Lk y + (Ab - Lk Cb) Xhat, Cb = I5
-                y[NV] = x[NP]  # (y = [x1..x4, x6]: x6 is the controller's own state)
-                for r_ in range(NE):
-                    ly = 0.0
-                    alc = 0.0
-                    for c_ in range(NE):
-                        ly += Kf[r_, c_] * y[c_]
-                        alc += (Ab[r_, c_] - Kf[r_, c_]) * xhat[c_]
-                    dxn[r_] = ((u[0] if r_ == NV else 0.0) + ly) + alc
-            elif EST:
-                for r_ in range(NV):  # xhat_dot = A xhat + B u + Kf (y - C xhat) (eq. 5.11)
-                    s = 0.0
-                    for c_ in range(NV):
-                        s += Ae[r_, c_] * xhat[c_] + Kf[r_, c_] * (y[c_] - xhat[c_])
-                    for a in range(mp):
-                        s += Be[r_, a] * ua[a]
-                    dxn[r_] = s
+            if plant_step:  # the rate at (xhat_i, y_i, u_i), explicit Euler as the plant
+                filter_rate(Ab, Ae, Be, Kf, xhat, y, ua, u[0], dxn)
+            measure(x, merr, i + 1, y)
+            if EST and not plant_step:  # the thesis's: y_{i+1} with xhat_i
+                filter_rate(Ab, Ae, Be, Kf, xhat, y, ua, u[0], dxn)
             if EST:
                 for r_ in range(NE):
-                    if thesis_int:  # trapezoid on xhat_dot as the thesis code integrates it
+                    if thesis_int and not plant_step:  # trapezoid as the thesis code has it
                         xhat[r_] += 0.5 * dt * (dxh[r_] + dxn[r_])
                     else:
                         xhat[r_] += dt * dxn[r_]
@@ -631,6 +649,8 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
 
     tag = Spec(plant, ctrl, SOFT, est).tag
     _care.stable_name(soft_gain, f"kernel.soft_gain.{tag}")
+    _care.stable_name(filter_rate, f"kernel.filter_rate.{tag}")
+    _care.stable_name(measure, f"kernel.measure.{tag}")
     return _care.stable_name(run, f"kernel.run.{tag}")
 
 

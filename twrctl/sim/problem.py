@@ -83,6 +83,9 @@ class Estimator:
     form: str = "physical"
     Qk_x6: float = 1.0
     Rk_x6: float = 0.2
+    # "thesis": the rate from y_{i+1} and xhat_i, trapezoid (the listings); "plant": the
+    # rate at (xhat_i, y_i, u_i), explicit Euler, as the plant is stepped
+    step: str = "thesis"
 
 
 @dataclass(frozen=True)

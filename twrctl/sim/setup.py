@@ -207,4 +207,4 @@ def _estimator(sc: Scenario, A0, cd, source) -> Estimator:
                      replace=tuple(plant.state_names().index(s) for s in spec.replace),
                      linearise_at=spec.linearise_at, riccati=spec.riccati,
                      model_const=cd if spec.model == "design" else None, Kf=Kf,
-                     form=spec.form, Qk_x6=spec.Qk_x6, Rk_x6=spec.Rk_x6)
+                     form=spec.form, Qk_x6=spec.Qk_x6, Rk_x6=spec.Rk_x6, step=spec.step)
