@@ -61,18 +61,32 @@ reference:
     - {at: {controller: "Freezing, soft, Model A", supply: 12}, value: 22.8,
        note: *soft}
     - {at: {controller: "Freezing with EKF, soft, Model A", supply: 8.3}, value: 14.1,
-       note: *soft}
+       note: &ekfsoft "soft constraint with the thesis's EKF for it (A.6.12,
+         estimator.form: thesis): the filter on x1..x4 and x6, driven by w and stepped as
+         the listing steps it, lags the state while x6 grows by orders of magnitude, and
+         its estimated pitch in the feedback drives x6 away: at the first failing angle x6
+         runs away and the 6-state CARE has no solution (controller failure). Stepped as
+         the plant (estimator.step: plant) the same filter changes nothing against the run
+         without it (docs/notes/issue-24b.md)"}
     - {at: {controller: "Freezing with EKF, soft, Model A", supply: 12}, value: 19.3,
-       note: *soft}
+       note: *ekfsoft}
     - {at: {controller: "Freezing with EKF, hard, Model B", supply: 8.3}, value: 20.8}
     - {at: {controller: "Freezing with EKF, hard, Model B", supply: 12}, value: 29.1}
     - {at: {controller: "Freezing with EKF, hard, Model AB", supply: 8.3}, value: 20.8}
     - {at: {controller: "Freezing with EKF, hard, Model AB", supply: 12}, value: 29.1}
     - {at: {controller: "Freezing with EKF, soft, Model B", supply: 8.3}, value: 14.1,
-       note: *soft}
+       note: *ekfsoft}
     - {at: {controller: "Freezing with EKF, soft, Model B", supply: 12}, value: 19.5,
-       note: *soft}
+       note: *ekfsoft}
     - {at: {controller: "Freezing with EKF, soft, Model AB", supply: 8.3}, value: 14.3,
-       note: *soft}
+       note: &ekfsoftab "soft constraint with the thesis's EKF for it (A.6.12,
+         estimator.form: thesis), Model AB switched as the printed Gyroboy_Nonlinear_Model_5s
+         does (Model A for |x3| <= 10 deg, else B): 14.6 deg, 0.3 above the thesis's 14.3
+         (also in its text, 6.5.2); 14.7 deg ends as the other EKF-soft cells do (x6 runs
+         away, controller failure at 0.33 s), and in double precision the limit is 14.6 too.
+         The same switch gives the thesis's 19.7 deg at 12 V and 13.0 deg with the +10 % mass
+         and height (Table 6.6); a 7 deg switch (model.switch_angle: 7, the 'Model AB7' named
+         in the model function of A.6.3) gives 14.3 here but 19.5 and 12.9 there, 5 deg gives
+         14.2 here. The cause is not found"}
     - {at: {controller: "Freezing with EKF, soft, Model AB", supply: 12}, value: 19.7,
-       note: *soft}
+       note: *ekfsoft}

@@ -68,8 +68,20 @@ reference:
     - {at: {controller: "Freezing, soft", motor: EC32 48V}, value: 20.7,
        note: *soft}
     - {at: {controller: "Freezing with EKF, soft", motor: EC32 12V}, value: 20.0,
-       note: *soft}
+       note: &ekfsoft "soft constraint with the thesis's EKF for it (A.6.12,
+         estimator.form: thesis): the filter on x1..x4 and x6, driven by w and stepped as
+         the listing steps it, lags the state while x6 grows by orders of magnitude, and
+         its estimated pitch in the feedback drives x6 away: at the first failing angle x6
+         runs away and the 6-state CARE has no solution (controller failure). Stepped as
+         the plant (estimator.step: plant) the same filter changes nothing against the run
+         without it (docs/notes/issue-24b.md)"}
     - {at: {controller: "Freezing with EKF, soft", motor: EC32 24V}, value: 19.6,
-       note: *soft}
+       note: *ekfsoft}
     - {at: {controller: "Freezing with EKF, soft", motor: EC32 48V}, value: 18.9,
-       note: *soft}
+       note: "soft constraint with the thesis's EKF for it (A.6.12, estimator.form:
+         thesis): 18.7 deg, 0.2 below the thesis's 18.9. Unlike the EV3's cells, the first
+         failing angle, 18.8 deg, does not end in the first 0.4 s: the robot is at -8 deg
+         when x6 passes 1e19 V at 1.14 s and no precision the engine offers solves the
+         6-state CARE (controller failure; in double precision at 1.08 s, the same limit).
+         The thesis's MATLAB solved that CARE with x6 up to 2.3e18 V (Fig. 6.45), so this
+         limit is the solver's, not the robot's (docs/notes/issue-24b.md)"}

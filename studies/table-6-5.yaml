@@ -44,4 +44,10 @@ reference:
          failing angle). The thesis's MATLAB solved in double precision (x6 up to 2.3e18,
          Fig. 6.45), so its soft-constraint numbers are not reproducible to 0.1 deg"}
     - {at: {controller: "Freezing with EKF, soft"}, value: 86.2,
-       note: *soft}
+       note: &ekfsoft "soft constraint with the thesis's EKF for it (A.6.12,
+         estimator.form: thesis): the filter on x1..x4 and x6, driven by w and stepped as
+         the listing steps it, lags the state while x6 grows by orders of magnitude, and
+         its estimated pitch in the feedback drives x6 away: at the first failing angle x6
+         runs away and the 6-state CARE has no solution (controller failure). Stepped as
+         the plant (estimator.step: plant) the same filter changes nothing against the run
+         without it (docs/notes/issue-24b.md)"}

@@ -89,27 +89,41 @@ reference:
     - {at: {controller: Freezing with EKF (Model A), constraint: unconstrained}, value: 87.2}
     - {at: {controller: Freezing with EKF (Model A), constraint: hard 8.3 V}, value: 20.9}
     - {at: {controller: Freezing with EKF (Model A), constraint: soft 8.3 V}, value: 14.1,
-       note: *soft}
+       note: &ekfsoft "soft constraint with the thesis's EKF for it (A.6.12,
+         estimator.form: thesis): the filter on x1..x4 and x6, driven by w and stepped as
+         the listing steps it, lags the state while x6 grows by orders of magnitude, and
+         its estimated pitch in the feedback drives x6 away: at the first failing angle x6
+         runs away and the 6-state CARE has no solution (controller failure). Stepped as
+         the plant (estimator.step: plant) the same filter changes nothing against the run
+         without it (docs/notes/issue-24b.md)"}
     - {at: {controller: Freezing (Model B), constraint: unconstrained}, value: 90}
     - {at: {controller: Freezing (Model B), constraint: hard 8.3 V}, value: 20.8}
     - {at: {controller: Freezing with EKF (Model B), constraint: unconstrained}, value: 90}
     - {at: {controller: Freezing with EKF (Model B), constraint: hard 8.3 V}, value: 20.8}
     - {at: {controller: Freezing with EKF (Model B), constraint: soft 8.3 V}, value: 14.1,
-       note: *soft}
+       note: *ekfsoft}
     - {at: {controller: Freezing (Model AB), constraint: unconstrained}, value: 90}
     - {at: {controller: Freezing (Model AB), constraint: hard 8.3 V}, value: 20.8}
     - {at: {controller: Freezing with EKF (Model AB), constraint: unconstrained}, value: 90}
     - {at: {controller: Freezing with EKF (Model AB), constraint: hard 8.3 V}, value: 20.8}
     - {at: {controller: Freezing with EKF (Model AB), constraint: soft 8.3 V}, value: 14.3,
-       note: *soft}
+       note: &ekfsoftab "soft constraint with the thesis's EKF for it (A.6.12,
+         estimator.form: thesis), Model AB switched as the printed Gyroboy_Nonlinear_Model_5s
+         does (Model A for |x3| <= 10 deg, else B): 14.6 deg, 0.3 above the thesis's 14.3
+         (also in its text, 6.5.2); 14.7 deg ends as the other EKF-soft cells do (x6 runs
+         away, controller failure at 0.33 s), and in double precision the limit is 14.6 too.
+         The same switch gives the thesis's 19.7 deg at 12 V and 13.0 deg with the +10 % mass
+         and height (Table 6.6); a 7 deg switch (model.switch_angle: 7, the 'Model AB7' named
+         in the model function of A.6.3) gives 14.3 here but 19.5 and 12.9 there, 5 deg gives
+         14.2 here. The cause is not found"}
     - {at: {controller: "+10% M, H: LQG", constraint: hard 8.3 V}, value: 19.7}
     - {at: {controller: "+10% M, H: LQG", constraint: soft 8.3 V}, text: Incapable,
        skip: true, note: *incapable}
     - {at: {controller: "+10% M, H: Freezing with EKF (Model A)", constraint: soft 8.3 V},
-       value: 12.5, note: *soft}
+       value: 12.5, note: *ekfsoft}
     - {at: {controller: "+10% M, H: Freezing with EKF (Model B)", constraint: soft 8.3 V},
-       value: 12.5, note: *soft}
+       value: 12.5, note: *ekfsoft}
     - {at: {controller: "+10% M, H: Freezing with EKF (Model AB)", constraint: soft 8.3 V},
-       value: 13.0, note: *soft}
+       value: 13.0, note: *ekfsoft}
     - {at: {controller: "+10% M, H: LQR (not in the thesis)", constraint: soft 8.3 V},
        text: "—", skip: true, note: *incapable}

@@ -37,11 +37,6 @@ design:
 reference:
   max_angle_deg: 13.0
   source: thesis Table 6.6 (model uncertainty)
-  twrctl_deg: 16.5
-  note: 'The soft constraint (see twr-ev3-freezing-A-soft-8v3.yaml): the CARE of the augmented
-    6-state model grows ill-conditioned as |x6| passes Vmax (cond(P) about as x6^2). twrctl
-    solves and certifies the steps double precision cannot decide in extended precision; the
-    limit is where a step no precision the engine offers certifies ends the run (0.1 deg
-    above it). In double precision only (controller.precision: double) the limit is lower;
-    results/soft-limits/soft-limits.md gives both, beside the thesis''s. The thesis''s MATLAB
-    solved in double precision (x6 up to 2.3e18, Fig. 6.45).'
+  note: 'The soft constraint with the thesis''s EKF for it (A.6.12, estimator.form: thesis);
+    see docs/notes/issue-24b.md. The first failing angle ends when x6 runs away behind
+    the filter''s lag and the 6-state CARE has no solution (controller failure).'
