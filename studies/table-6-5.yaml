@@ -21,11 +21,11 @@ axes:
       - label: Freezing, hard
         set: {controller.kind: freezing, saturation.kind: hard}
       - label: Freezing with EKF, hard
-        set: {controller.kind: freezing-ekf, saturation.kind: hard}
+        set: {controller.kind: freezing-ekf, estimator.form: thesis, saturation.kind: hard}
       - label: Freezing, soft
         set: {controller.kind: freezing, saturation.kind: soft}
       - label: Freezing with EKF, soft
-        set: {controller.kind: freezing-ekf, saturation.kind: soft}
+        set: {controller.kind: freezing-ekf, estimator.form: thesis, saturation.kind: soft}
 reference:
   source: thesis Table 6.5 (section 6.5.2)
   unit: deg
@@ -45,4 +45,10 @@ reference:
          what ends its first failing run. The thesis's MATLAB accepted steps past ours, so
          its soft-constraint numbers are not reproduced to 0.1 deg"}
     - {at: {controller: "Freezing with EKF, soft"}, value: 86.2,
-       note: *soft}
+       note: &ekfsoft "soft constraint with the thesis's EKF for it (A.6.12,
+         estimator.form: thesis): the filter on x1..x4 and x6, driven by w and stepped as
+         the listing steps it, lags the state while x6 grows by orders of magnitude, and
+         its estimated pitch in the feedback drives x6 away: at the first failing angle x6
+         runs away and the 6-state CARE has no solution (controller failure). Stepped as
+         the plant (estimator.step: plant) the same filter changes nothing against the run
+         without it (docs/notes/issue-24b.md)"}

@@ -24,6 +24,8 @@ controller:
 saturation:
   kind: soft
   vmax: 8.3
+estimator:
+  form: thesis
 initial:
   pitch: 10
 simulation:
@@ -36,13 +38,6 @@ design:
 reference:
   max_angle_deg: 13.0
   source: thesis Table 6.6 (model uncertainty)
-  twrctl_deg: 13.1
-  note: 'The soft constraint (see twr-ev3-freezing-A-soft-8v3.yaml): the CARE of the augmented
-    6-state model grows ill-conditioned as |x6| passes Vmax (cond(P) about as x6^2). With
-    on_solver_failure: stop in double precision the limit is where a step has no solution
-    the acceptance rule accepts (control/care.py accepts), 0.1 deg above it: 13.1 deg from the
-    unperturbed start, from starts perturbed by 1e-12 relative and with 1 or 2 BLAS threads
-    alike (analysis/soft_limits.py). twrctl''s EKF here is the 4-state filter told phi(x6),
-    not the thesis''s 5-state filter of A.6.12 (issue 24, part 2). The limit with
-    on_solver_failure: hold and what ends its first failing run are in
-    results/soft-limits/soft-limits.md.'
+  note: 'The soft constraint with the thesis''s EKF for it (A.6.12, estimator.form: thesis);
+    see docs/notes/issue-24b.md. The first failing angle ends when x6 runs away behind
+    the filter''s lag and the 6-state CARE has no solution (controller failure).'

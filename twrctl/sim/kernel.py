@@ -163,6 +163,7 @@ class Config(NamedTuple):
     k5_thesis: bool  # K5 from the thesis's helper CARE with phi = clamp(x6)
     est_at_true: bool  # the estimator's model at the true state
     est_dual: bool  # the textbook filter CARE (A P + P A' ...), not the thesis's
+    est_plant_step: bool  # the filter stepped as the plant: rate at (xhat_i, y_i), Euler
     n_steps: int
     rec_every: int  # record every n-th step (n_steps + 1: nothing recorded)
     i_win: int  # first step of the judged window
@@ -188,9 +189,9 @@ class Model(NamedTuple):
     Plin: np.ndarray  # P of the linearised model (lqr-sdc-b)
     Q: np.ndarray
     Rinv: np.ndarray
-    Kf_fix: np.ndarray  # (4, 4) fixed filter gain (LQG)
-    Wk: np.ndarray  # (4, 4) filter weight Qk
-    Vinv: np.ndarray  # (4, 4) inverse of the filter weight Rk
+    Kf_fix: np.ndarray  # (ne, ne) fixed filter gain (LQG; ne = 4, 5 for A.6.12's EKF)
+    Wk: np.ndarray  # (ne, ne) filter weight Qk
+    Vinv: np.ndarray  # (ne, ne) inverse of the filter weight Rk
     fbmask: np.ndarray  # (4,) int: 1 where the estimate replaces the measurement
     merr: np.ndarray  # (n_steps + 1, 4) additive measurement error per step
 
@@ -201,8 +202,8 @@ class State(NamedTuple):
     cs: np.ndarray  # (2,) integral of -x1 (thesis), previous -x1 (CS_*)
     Klag: np.ndarray  # (mc, nx) the previous step's gain
     v: np.ndarray  # (4,) the physical states as the controller sees them
-    xhat: np.ndarray  # (4,) estimator state
-    dxh: np.ndarray  # (4,) its last derivative
+    xhat: np.ndarray  # (ne,) estimator state (A.6.12's EKF: x1..x4, x6)
+    dxh: np.ndarray  # (ne,) its last derivative
     # (3,) int: steps left that keep the last accepted gain of the controller's CARE, the
     # K5 helper's, the Kalman filter's (HOLD_*; on_solver_failure: hold, set by the driver)
     held: np.ndarray
@@ -260,33 +261,38 @@ class Workspace(NamedTuple):
     u: np.ndarray  # (mc,) commanded input
     ua: np.ndarray  # (mp,) applied input
     xn: np.ndarray  # (nx,) the next state
-    y: np.ndarray  # (4,) the measurement
+    y: np.ndarray  # (ne,) the measurement (A.6.12's EKF: and x6)
     work: np.ndarray  # (5, npl) the integrator's stages
-    A4t: np.ndarray  # (4, 4) the filter CARE's A
+    A4t: np.ndarray  # (ne, ne) the filter CARE's A
     Ae: np.ndarray  # (npl, npl) the estimator's A(x)
     Be: np.ndarray  # (npl, mp) its B(x)
-    Kf: np.ndarray  # (4, 4) the filter gain (LQG: fixed; the EKF overwrites it every step)
-    I4: np.ndarray  # (4, 4) identity (C' of the filter CARE)
-    dxn: np.ndarray  # (4,) the estimate's derivative
+    Kf: np.ndarray  # (ne, ne) the filter gain (LQG: fixed; the EKF overwrites it every step)
+    I4: np.ndarray  # (ne, ne) identity (C' of the filter CARE)
+    dxn: np.ndarray  # (ne,) the estimate's derivative
     rinv: np.ndarray  # (1, 1) R_a^-1
+    Ab: np.ndarray  # (ne, ne) A.6.12's filter model Ab(x)
 
 
 def workspace(nx: int, npl: int, mp: int, mc: int, Kf_fix: np.ndarray,
-              nv: int = 4, soft_Q: np.ndarray | None = None, Ra: float = 1.0) -> Workspace:
+              nv: int = 4, ne: int | None = None, soft_Q: np.ndarray | None = None,
+              Ra: float = 1.0) -> Workspace:
     """The loop's scratch arrays, allocated once per run outside compiled code (the loop
     is compiled without reference counting, which costs more than an LQR step); ``npl``
-    the plant's states, ``nv`` its measured ones. With the soft constraint (``soft_Q``,
+    the plant's states, ``nv`` its measured ones, ``ne`` the filter's (default ``nv``;
+    A.6.12's soft-constraint EKF: ``nv + 1``). With the soft constraint (``soft_Q``,
     its Q), the constant parts of its CARE are filled here, not at every step: Q_a's
     5 x 5 block Q and R_a^-1."""
     z = np.zeros
+    ne = nv if ne is None else ne
     Qa = z((6, 6))
     if soft_Q is not None:
         Qa[:5, :5] = soft_Q[:5, :5]
     return Workspace(A=z((npl, npl)), B=z((npl, mp)), Aa=z((6, 6)), Ba=z((6, 1)),
                      Qa=Qa, G=z((npl, npl)), Ga=z((6, 6)), K=z((mc, nx)), K5=z(mc),
-                     u=z(mc), ua=z(mp), xn=z(nx), y=z(nv), work=z((5, npl)),
-                     A4t=z((nv, nv)), Ae=z((npl, npl)), Be=z((npl, mp)), Kf=Kf_fix.copy(),
-                     I4=np.eye(nv), dxn=z(nv), rinv=np.full((1, 1), 1.0 / Ra))
+                     u=z(mc), ua=z(mp), xn=z(nx), y=z(ne), work=z((5, npl)),
+                     A4t=z((ne, ne)), Ae=z((npl, npl)), Be=z((npl, mp)), Kf=Kf_fix.copy(),
+                     I4=np.eye(ne), dxn=z(ne), rinv=np.full((1, 1), 1.0 / Ra),
+                     Ab=z((ne, ne)))
 
 
 class Spec(NamedTuple):
@@ -335,14 +341,44 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
     SDC_B = ctrl == K_.CTRL_LQR_SDC_B
     SOFT = bool(soft) and pl.has(_registry.SOFT)
     EST = est != K_.EST_NONE
-    EKF = est == K_.EST_EKF
+    EKF_X6 = SOFT and est == K_.EST_EKF_X6  # the soft constraint's EKF of A.6.12
+    EKF = est == K_.EST_EKF or EKF_X6
+    NE = NV + 1 if EKF_X6 else NV  # the filter's states (A.6.12: x1..x4 and x6)
     plant_f, plant_sdc, step_plant = plant_functions(plant)
     update_metrics = _metrics_updater(PI, RI, -1 if pl.position is None else pl.position, NP)
     track_c = _care.tracker(NP + 1 if SOFT else NP)
     gram_c, gain_c = _care.gram_gain(NP, MP)
     gram_s, gain_s = _care.gram_gain(6, 1)
-    track4 = _care.tracker(NV)
+    track_f = _care.tracker(NE)
     track6 = _care.tracker(6)
+
+    @njit(cache=True, error_model="numpy", inline="always")
+    def filter_rate(Ab, Ae, Be, Kf, xhat, y, ua, w, dxn):
+        """The estimate's rate into ``dxn`` from the measurement ``y``."""
+        if EKF_X6:  # A.6.12: dXhat = Bb w + Lk y + (Ab - Lk Cb) Xhat, Cb = I5, Bb = e5
+            for r_ in range(NE):
+                ly = 0.0
+                alc = 0.0
+                for c_ in range(NE):
+                    ly += Kf[r_, c_] * y[c_]
+                    alc += (Ab[r_, c_] - Kf[r_, c_]) * xhat[c_]
+                dxn[r_] = ((w if r_ == NV else 0.0) + ly) + alc
+        else:
+            for r_ in range(NV):  # xhat_dot = A xhat + B u + Kf (y - C xhat) (eq. 5.11)
+                s = 0.0
+                for c_ in range(NV):
+                    s += Ae[r_, c_] * xhat[c_] + Kf[r_, c_] * (y[c_] - xhat[c_])
+                for a in range(Be.shape[1]):
+                    s += Be[r_, a] * ua[a]
+                dxn[r_] = s
+
+    @njit(cache=True, error_model="numpy", inline="always")
+    def measure(x, merr, i, y):
+        """What the filter is told of x_i: x1..x4 with their errors (A.6.12's: and x6)."""
+        for j in range(NV):
+            y[j] = x[j] + merr[i, j]
+        if EKF_X6:
+            y[NV] = x[NP]  # x6, the controller's own state
 
 
     @njit(cache=True, error_model="numpy", _nrt=False)
@@ -433,6 +469,10 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
         mp = MP  # plant inputs
         A, B, G, K, K5, u, ua, xn, y = ws.A, ws.B, ws.G, ws.K, ws.K5, ws.u, ws.ua, ws.xn, ws.y
         work, A4t, Ae, Be, Kf, I4, dxn = ws.work, ws.A4t, ws.Ae, ws.Be, ws.Kf, ws.I4, ws.dxn
+        Ab = ws.Ab
+        plant_step = EST and cfg.est_plant_step
+        if plant_step and i0 == 0:
+            measure(x, merr, 0, y)
         for i in range(i0, n_steps + 1):
             # ---- gain at x_i (true state, as the thesis code does, or the controller's view)
             x3g = x[PI] if at_true else v[PI]
@@ -478,28 +518,41 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                 x3e = x[PI] if est_at_true else xhat[PI]
                 x4e = x[RI] if est_at_true else xhat[RI]
                 plant_sdc(plant, x3e, x4e, ce, form, switch, Ae, Be)
-                if EKF:  # Kalman CARE for A4(x) (eq. 6.19-6.24)
+                if EKF_X6:  # A.6.12: Ab = [[A4, B4 [phi, phi]' / x6], [0 ... 0]], Bb = e5
+                    x6e = x[NP] if est_at_true else xhat[NV]
+                    r6 = _soft.phi_over_x6(x6e, vmax, cfg.phi_var)
+                    for r_ in range(NV):
+                        s = 0.0
+                        for a in range(mp):
+                            s += Be[r_, a]
+                        for c_ in range(NV):
+                            Ab[r_, c_] = Ae[r_, c_]
+                        Ab[r_, NV] = s * r6
+                    for c_ in range(NE):
+                        Ab[NV, c_] = 0.0
+                if EKF:  # Kalman CARE for A4(x) (eq. 6.19-6.24), A.6.12: for Ab(x)
                     # the filter CARE is A P + P A' - P V^-1 P + W = 0 (dual); the thesis code
                     # calls lqr(A4, C', W, V), i.e. A' P + P A - ...: both are offered
                     dual = cfg.est_dual
-                    for r_ in range(NV):
-                        for c_ in range(NV):
-                            A4t[r_, c_] = Ae[c_, r_] if dual else Ae[r_, c_]
+                    Am = Ab if EKF_X6 else Ae
+                    for r_ in range(NE):
+                        for c_ in range(NE):
+                            A4t[r_, c_] = Am[c_, r_] if dual else Am[r_, c_]
                     if held[HOLD_KALMAN] > 0:
                         stf = -1  # on_solver_failure: hold, the last filter gain stays
                     elif robust_only and trkf.meta[_care.M_READY] == 0:
                         stf = _care.NEED_ROBUST
                     else:
-                        stf = track4(A4t, Vinv, Wk, trkf, tol, maxit)
+                        stf = track_f(A4t, Vinv, Wk, trkf, tol, maxit)
                     if stf != _care.OK and stf != -1:
                         _fill_req(req.kalman, A4t, I4, Wk)  # B = C' = I, R = V
                         return i, K_.ST_NEED_KALMAN
                     if stf == _care.OK:
                         Pk = trkf.P
-                        for r_ in range(NV):  # Kf = Pk C' V^-1 (C = I)
-                            for c_ in range(NV):
+                        for r_ in range(NE):  # Kf = Pk C' V^-1 (C = I)
+                            for c_ in range(NE):
                                 s = 0.0
-                                for k in range(NV):
+                                for k in range(NE):
                                     s += Pk[r_, k] * Vinv[k, c_]
                                 Kf[r_, c_] = s
             # ---- the held steps (on_solver_failure: hold), counted once the step's gains
@@ -595,18 +648,14 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                 metrics[0].diverged_step = i + 1
                 return i + 1, K_.ST_DIVERGED
             # ---- measurement of x_{i+1}, estimator update, the controller's view
-            for j in range(NV):
-                y[j] = x[j] + merr[i + 1, j]
+            if plant_step:  # the rate at (xhat_i, y_i, u_i), explicit Euler as the plant
+                filter_rate(Ab, Ae, Be, Kf, xhat, y, ua, u[0], dxn)
+            measure(x, merr, i + 1, y)
+            if EST and not plant_step:  # the thesis's: y_{i+1} with xhat_i
+                filter_rate(Ab, Ae, Be, Kf, xhat, y, ua, u[0], dxn)
             if EST:
-                for r_ in range(NV):  # xhat_dot = A xhat + B u + Kf (y - C xhat) (eq. 5.11)
-                    s = 0.0
-                    for c_ in range(NV):
-                        s += Ae[r_, c_] * xhat[c_] + Kf[r_, c_] * (y[c_] - xhat[c_])
-                    for a in range(mp):
-                        s += Be[r_, a] * ua[a]
-                    dxn[r_] = s
-                for r_ in range(NV):
-                    if thesis_int:  # trapezoid on xhat_dot as the thesis code integrates it
+                for r_ in range(NE):
+                    if thesis_int and not plant_step:  # trapezoid as the thesis code has it
                         xhat[r_] += 0.5 * dt * (dxh[r_] + dxn[r_])
                     else:
                         xhat[r_] += dt * dxn[r_]
@@ -624,6 +673,8 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
 
     tag = Spec(plant, ctrl, SOFT, est).tag
     _care.stable_name(soft_gain, f"kernel.soft_gain.{tag}")
+    _care.stable_name(filter_rate, f"kernel.filter_rate.{tag}")
+    _care.stable_name(measure, f"kernel.measure.{tag}")
     return _care.stable_name(run, f"kernel.run.{tag}")
 
 
