@@ -47,6 +47,11 @@ items:
     sources: [studies/period.yaml]
     outputs: [results/period/period.h5, results/period/period.md,
               results/period/period.csv, results/period/period.png]
+  - name: wheel-rate
+    kind: study
+    sources: [studies/wheel-rate.yaml]
+    outputs: [results/wheel-rate/wheel-rate.h5, results/wheel-rate/wheel-rate.md,
+              results/wheel-rate/wheel-rate.csv, results/wheel-rate/wheel-rate.png]
   - name: ev3-torque-voltage
     kind: study
     sources: [studies/ev3-torque-voltage.yaml]
