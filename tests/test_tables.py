@@ -51,7 +51,9 @@ def test_the_simulator_and_deploy_read_the_same_file_for_a_relative_table_path(
     decoy.write_text("not a table")
     monkeypatch.chdir(decoy.parent.parent)
 
-    problem = problem_from_scenario(load(scen), source=str(scen))
+    # the true wheel rate: with the driver's speed the robot falls (studies/wheel-rate.yaml)
+    problem = problem_from_scenario(load(scen, ["implementation.wheel_rate=exact"]),
+                                    source=str(scen))
     handle = problem.implementation[1]
     assert handle.get().sha256() == table.sha256()  # the simulator's table
     assert simulate(problem, record=False).verdict.stabilised  # (pitch 15 deg)
