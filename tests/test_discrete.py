@@ -106,7 +106,8 @@ def test_a_table_of_another_period_is_refused(tmp_path):
 def test_exact_discrete_gains_are_each_ticks_dlqr():
     """table: exact with the discrete design solves the DARE of the measured state's frozen
     model at every tick: its gains are that model's dlqr, and the run follows the table's."""
-    sets = ["simulation.duration=2", "initial.pitch=12", "implementation.timing=none"]
+    sets = ["simulation.duration=2", "initial.pitch=12", "implementation.timing=none",
+            "implementation.wheel_rate=exact"]  # the driver's speed falls (issue 27)
     sc = load(FRZ_A, sets + ["implementation.table=exact"])
     pr = problem_from_scenario(sc)
     r = simulate_implementation(sc, pr)
