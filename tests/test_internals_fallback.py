@@ -59,7 +59,7 @@ def test_the_numba_fast_load_is_off_for_an_untested_numba(monkeypatch):
 def test_a_run_with_numbas_standard_load_is_the_same():
     """TWRCTL_NUMBA_FAST_LOAD=0: what an untested numba gets; the same numbers."""
     code = ("import json, twrctl; s = twrctl.simulate('scenarios/thesis/twr-ev3-lqr.yaml',"
-            " duration=1); print(json.dumps([s.x[:, -1].tolist(), twrctl.jit.FAST]))")
+            " duration=2); print(json.dumps([s.x[:, -1].tolist(), twrctl.jit.FAST]))")
     import os
 
     out = {}
