@@ -48,7 +48,7 @@ reference:
        note: &ekfsoft "soft constraint with the thesis's EKF for it (A.6.12,
          estimator.form: thesis): the filter on x1..x4 and x6, driven by w and stepped as
          the listing steps it, lags the state while x6 grows by orders of magnitude, and
-         its estimated pitch in the feedback drives x6 away: at the first failing angle x6
-         runs away and the 6-state CARE has no solution (controller failure). Stepped as
+         its estimated pitch in the feedback drives x6 away (what ends the first failing run
+         is in the next note). Stepped as
          the plant (estimator.step: plant) the same filter changes nothing against the run
          without it (docs/notes/issue-24b.md)"}

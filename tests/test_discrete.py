@@ -120,31 +120,36 @@ def test_exact_discrete_gains_are_each_ticks_dlqr():
     assert np.abs(np.degrees(r.x[:, 2] - tab.x[:, 2])).max() < 0.5  # table error only
 
 
-def test_past_40_ms_only_the_discrete_design_settles():
-    """results/period/: up to 40 ms both designs reach about 20 deg; at 60 ms the
-    continuous design leaves a wobble above the settling band (|rate| 6.3 deg/s from
-    1.7 deg) where the discrete one settles (2.6 deg/s)."""
-    base = ["implementation.timing=none", "implementation.period=60 ms", "initial.pitch=1.7"]
-    out = {}
-    for design in ("continuous", "discrete"):
-        sc = load(LQR, base + [f"implementation.design={design}"])
-        out[design] = simulate_implementation(sc, problem_from_scenario(sc))
-    assert out["continuous"].verdict.outcome == "not settled"
-    assert out["continuous"].metrics["final_window_peak_rate_deg_s"] > 5
-    assert out["discrete"].verdict.stabilised
-    assert out["discrete"].metrics["final_window_peak_rate_deg_s"] < 4
+def test_past_60_ms_only_the_discrete_design_settles():
+    """The design's period alone (no brick timing, the true wheel rate: with the driver's
+    speed no estimator settles at these gains, studies/wheel-rate.yaml): at 60 ms both
+    designs settle from 1.7 deg, the discrete one with half the continuous one's wobble; at
+    80 ms the continuous design leaves a wobble above the settling band where the discrete
+    one settles."""
+    def run(period, design):
+        sc = load(LQR, ["implementation.timing=none", f"implementation.period={period}",
+                        "initial.pitch=1.7", "implementation.wheel_rate=exact",
+                        f"implementation.design={design}"])
+        return simulate_implementation(sc, problem_from_scenario(sc))
+    wobble = {d: run("60 ms", d).metrics["final_window_peak_rate_deg_s"]
+              for d in ("continuous", "discrete")}
+    assert wobble["discrete"] < 0.7 * wobble["continuous"]
+    cont, disc = run("80 ms", "continuous"), run("80 ms", "discrete")
+    assert cont.verdict.outcome == "not settled"
+    assert cont.metrics["final_window_peak_rate_deg_s"] > 5
+    assert disc.verdict.stabilised and disc.metrics["final_window_peak_rate_deg_s"] < 4
 
 
-def test_at_30_ms_on_the_brick_the_discrete_design_holds_20_2_deg():
-    """results/period/, LQR at 30 ms on the ev3dev profile (seed 0): the continuous
-    design's maximum is 20.1 deg, the discrete design's 20.2 (the difference is small:
-    the 8.3 V limit sets the angle)."""
-    out = {}
+def test_at_30_ms_on_the_brick_the_8_3_V_limit_sets_the_angle():
+    """LQR at 30 ms on the ev3dev profile (seed 0, the true wheel rate): both designs hold
+    20.0 deg and lose 20.2 deg; the 8.3 V limit, not the design, sets the angle."""
     for design in ("continuous", "discrete"):
-        sc = load(LQR, ["implementation.period=30 ms", f"implementation.design={design}",
-                        "initial.pitch=20.2"])
-        out[design] = simulate_implementation(sc, problem_from_scenario(sc)).verdict
-    assert out["continuous"].outcome == "diverged" and out["discrete"].stabilised
+        verdicts = {}
+        for pitch in (20.0, 20.2):
+            sc = load(LQR, ["implementation.period=30 ms", f"implementation.design={design}",
+                            f"initial.pitch={pitch}", "implementation.wheel_rate=exact"])
+            verdicts[pitch] = simulate_implementation(sc, problem_from_scenario(sc)).verdict
+        assert verdicts[20.0].stabilised and verdicts[20.2].outcome == "diverged", design
 
 
 def test_an_older_continuous_table_is_named_as_such(tmp_path):

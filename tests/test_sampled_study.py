@@ -18,11 +18,15 @@ ROBOT = Path(__file__).resolve().parents[1] / "scenarios" / "robot"
 # thesis Table 6.1 / 6.6: simulations with hard 8.3 V saturation, exact gains, 0.1 ms
 THESIS_SIM = {"twr-ev3-lqr": 20.9, "twr-ev3-freezing-A": 20.9, "twr-ev3-freezing-AB": 20.8}
 SWEEP = ["sweep.lo=12", "sweep.hi=28", "sweep.coarse_step=4"]  # brackets every case
+# the period, the table and the brick's timing, with the true wheel rate: with the driver's
+# `speed` (the default) no estimator settles at these gains (studies/wheel-rate.yaml)
+EXACT_RATE = ["implementation.wheel_rate=exact"]
 
 
 @pytest.mark.slow
 def test_max_angle_exact_vs_robot_table():
-    rows = {stem: compare_exact_sampled(ROBOT / f"{stem}.yaml", overrides=SWEEP, jobs=1)
+    rows = {stem: compare_exact_sampled(ROBOT / f"{stem}.yaml", overrides=SWEEP + EXACT_RATE,
+                                       jobs=1)
             for stem in THESIS_SIM}
     print("\n%-22s %8s %10s %6s %10s" % ("scenario", "exact", "15 ms LUT", "drop", "hardware"))
     for stem, r in rows.items():

@@ -68,7 +68,10 @@ def render_rows(study: Study, run: StudyRun) -> list[Row]:
         elif status == "ok" and rec.get("note"):
             auto.append(rec["note"])
         need = status != "ok" or matches is False
-        if need and status == "ok" and rec.get("first_unstable_deg") is not None:
+        # what ended the first failing run: wherever the cell is noted, so a note need not
+        # say it (a typed claim could go stale)
+        if (need or (ref and ref.note)) and status == "ok" \
+                and rec.get("first_unstable_deg") is not None:
             first = rec["first_unstable_deg"]
             how = next((o for a, o in rec.get("trials", []) if a == first), "failed")
             auto.append(f"twrctl's first failing pitch, {first:g} deg, ended in {how}")
