@@ -36,8 +36,7 @@ source_suffix = {".md": "markdown", ".rst": "restructuredtext"}
 exclude_patterns = ["_build", "examples"]  # examples/: sphinx-gallery reads them
 myst_heading_anchors = 3  # page.md#a-heading links
 myst_enable_extensions = ["dollarmath"]
-# docs/notes/ holds the engineers' notes until they are moved into the guide: a page
-# whose first heading is not level 1 there is no error
+# a heading-level jump inside a page (a page's sections are moved in whole) is no error
 suppress_warnings = ["myst.header"]
 highlight_language = "none"  # blocks without a language are shown as typed
 
@@ -64,14 +63,3 @@ html_theme = "pydata_sphinx_theme"
 html_title = f"twrctl {version}"
 html_theme_options = {"navigation_depth": 2, "show_toc_level": 2}
 html_static_path: list[str] = []
-
-
-def drop_empty_notes(app, docname, source):
-    """engineering-notes.md lists docs/notes/issue-*.md; with none there, no toctree
-    (an empty glob is a warning Sphinx cannot be told to suppress)."""
-    if docname == "engineering-notes" and not list(Path(app.srcdir, "notes").glob("issue-*.md")):
-        source[0] = source[0].split("```{toctree}")[0] + "There are none at the moment.\n"
-
-
-def setup(app):
-    app.connect("source-read", drop_empty_notes)

@@ -192,8 +192,9 @@ def test_the_documented_output_is_what_the_command_prints(block, tmp_path):
 
 
 def test_the_scanner_finds_the_documented_commands():
-    """docs/notes/issue-24c.md shows real console blocks (README's come with issue 28)."""
-    notes = [b for b in BLOCKS if b.path.name == "issue-24c.md"]
+    """docs/guide/thesis-numbers.md shows real console blocks (its section "Reproducing
+    every published number")."""
+    notes = [b for b in BLOCKS if b.path.name == "thesis-numbers.md"]
     assert len(notes) >= 2 and all(b.commands and not b.opt_out for b in notes)
     assert all(b.opt_out for b in BLOCKS if b.opt_out)  # an opt-out gives a reason
 
