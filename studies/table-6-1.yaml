@@ -69,7 +69,7 @@ reference:
          its estimated pitch in the feedback drives x6 away (what ends the first failing run
          is in the next note). Stepped as
          the plant (estimator.step: plant) the same filter changes nothing against the run
-         without it (docs/notes/issue-24b.md)"}
+         without it (docs/guide/thesis-numbers.md)"}
     - {at: {controller: "Freezing with EKF, soft, Model A", supply: 12}, value: 19.3,
        note: *ekfsoft}
     - {at: {controller: "Freezing with EKF, hard, Model B", supply: 8.3}, value: 20.8}

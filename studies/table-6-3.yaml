@@ -75,7 +75,7 @@ reference:
          its estimated pitch in the feedback drives x6 away (what ends the first failing run
          is in the next note). Stepped as
          the plant (estimator.step: plant) the same filter changes nothing against the run
-         without it (docs/notes/issue-24b.md)"}
+         without it (docs/guide/thesis-numbers.md)"}
     - {at: {controller: "Freezing with EKF, soft", motor: EC32 24V}, value: 19.6,
        note: *ekfsoft}
     - {at: {controller: "Freezing with EKF, soft", motor: EC32 48V}, value: 18.9,
@@ -85,4 +85,4 @@ reference:
          when x6 passes 1e19 V at 1.14 s and no precision the engine offers solves the
          6-state CARE (controller failure; in double precision at 1.08 s, the same limit).
          The thesis's MATLAB solved that CARE with x6 up to 2.3e18 V (Fig. 6.45), so this
-         limit is the solver's, not the robot's (docs/notes/issue-24b.md)"}
+         limit is the solver's, not the robot's (docs/guide/thesis-numbers.md)"}

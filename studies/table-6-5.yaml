@@ -51,4 +51,4 @@ reference:
          its estimated pitch in the feedback drives x6 away (what ends the first failing run
          is in the next note). Stepped as
          the plant (estimator.step: plant) the same filter changes nothing against the run
-         without it (docs/notes/issue-24b.md)"}
+         without it (docs/guide/thesis-numbers.md)"}

@@ -97,7 +97,7 @@ reference:
          its estimated pitch in the feedback drives x6 away (what ends the first failing run
          is in the next note). Stepped as
          the plant (estimator.step: plant) the same filter changes nothing against the run
-         without it (docs/notes/issue-24b.md)"}
+         without it (docs/guide/thesis-numbers.md)"}
     - {at: {controller: Freezing (Model B), constraint: unconstrained}, value: 90}
     - {at: {controller: Freezing (Model B), constraint: hard 8.3 V}, value: 20.8}
     - {at: {controller: Freezing with EKF (Model B), constraint: unconstrained}, value: 90}

@@ -33,6 +33,6 @@ reference:
   max_angle_deg: 86.2
   source: thesis Table 6.5
   note: 'The soft constraint with the thesis''s EKF for it (A.6.12, estimator.form: thesis);
-    see docs/notes/issue-24b.md. The first failing angle, 86.3 deg, ends in controller
+    see docs/guide/thesis-numbers.md. The first failing angle, 86.3 deg, ends in controller
     failure at 0.16 s: x6 runs away behind the filter''s lag and the 6-state CARE has no
     solution.'

@@ -39,5 +39,5 @@ reference:
   max_angle_deg: 12.5
   source: thesis Table 6.6 (model uncertainty)
   note: 'The soft constraint with the thesis''s EKF for it (A.6.12, estimator.form: thesis);
-    see docs/notes/issue-24b.md. The first failing angle ends when x6 runs away behind
+    see docs/guide/thesis-numbers.md. The first failing angle ends when x6 runs away behind
     the filter''s lag and the 6-state CARE has no solution (controller failure).'
