@@ -34,14 +34,13 @@ items:
     sources: [studies/table-6-1.yaml, studies/table-6-3.yaml, studies/table-6-5.yaml,
               studies/table-6-6.yaml]
     outputs: [results/soft-limits/soft-limits.md, results/soft-limits/soft-limits.csv]
-    # --check compares the CSV: rows by `key`, `angles` within the angle tolerance (a
-    # cell "a .. b" is a range), `exact` as text
+    # --check compares the CSV: rows by `key`, `angles` within the angle tolerance (the
+    # stop limit's probes span stop_lo_deg .. stop_hi_deg), `exact` as text
     check:
       file: results/soft-limits/soft-limits.csv
       key: [table, cell]
-      angles: [thesis_deg, twrctl_deg, double_deg, first_failing_deg,
-               double_first_failing_deg]
-      exact: [decided_by, double_decided_by]
+      angles: [thesis_deg, stop_lo_deg, stop_hi_deg, hold_deg, hold_first_failing_deg]
+      exact: [hold_first_failure]
   - name: period
     kind: study
     sources: [studies/period.yaml]

@@ -16,6 +16,14 @@ double precision:
 * the ``hold`` limit (the last accepted gain kept: the robot's states decide), and what
   ends its first failing run (its verdict and reason, and how long the gain was held).
 
+What is exactly known already is not run again: the unperturbed 1-thread ``stop`` search
+IS the table's cell (its record, taken from the cell cache when a table computed it in
+the same run, else computed and cached as the table would); a ``hold`` run is the
+``stop`` run until the first step whose CARE no solver answers, so every angle the
+``stop`` search saw stabilised is stabilised under ``hold`` (the same trajectory,
+nothing held) and the ``hold`` search takes those verdicts instead of running them
+(:class:`Seeded`); its first failing run's reason comes from the run the search judged.
+
     python -m twrctl.analysis.soft_limits -o results/soft-limits   # -> soft-limits.{md,csv}
 
 :func:`compute` and :func:`write` (or :func:`soft_limits`, both) are the library entry
@@ -101,6 +109,8 @@ class Cell:
     hold_held_steps: int | None = None
     hold_longest_s: float | None = None
     extra: dict = field(default_factory=dict)
+    key: str | None = None  # the table cell's cache key (its stop search's record)
+    compute: dict | None = None  # the table cell's search bounds
 
 
 def soft_cells(studies=STUDIES) -> list[Cell]:
@@ -116,7 +126,8 @@ def soft_cells(studies=STUDIES) -> list[Cell]:
             if c.reference is not None and c.reference.skip:
                 continue
             out.append(Cell(table, tuple(c.labels),
-                            None if c.reference is None else c.reference.value, c.resolved))
+                            None if c.reference is None else c.reference.value, c.resolved,
+                            key=c.key, compute=c.compute))
     return out
 
 
@@ -126,16 +137,17 @@ def _physics(resolved: dict) -> str:
 
 
 def probe(resolved: dict, policy: str, perturbation: float, threads: int,
-          start: float | None = None) -> dict:
+          start: float | None = None, stable: tuple = ()) -> dict:
     """One maximum-angle search of a cell: ``policy`` (on_solver_failure), the initial
     state scaled by 1 + ``perturbation``, ``threads`` BLAS threads; from ``start`` (a
-    limit found by a full search) a walk on the grid (:func:`walk`). With ``policy`` hold,
-    the first failing angle is run again for its verdict's reason and held steps."""
+    limit found by a full search) a walk on the grid (:func:`walk`). ``stable``: angles
+    known to stabilise this very problem (under ``hold``: those the ``stop`` search saw
+    stabilised), taken as judged (:class:`Seeded`). With ``policy`` hold, the first
+    failing angle's verdict, reason and held steps are those of the run judged there."""
     from dataclasses import replace
 
     from threadpoolctl import threadpool_limits
 
-    from ..sim.engine import simulate
     from ..sim.setup import problem_from_scenario
     from .sweep import max_angle
     sc = validate(resolved, source="soft cell")
@@ -148,17 +160,53 @@ def probe(resolved: dict, policy: str, perturbation: float, threads: int,
             out = {"value": walk(p, start, sw.lo, sw.hi, sw.tol)}
             out["seconds"] = time.perf_counter() - t0
             return out
+        ex = Seeded(stable)
         res = max_angle(p, lo=sw.lo, hi=sw.hi, tol=sw.tol, coarse_step=sw.coarse_step,
-                        jobs=1)
+                        executor=ex)
         out = {"value": res.max_angle_deg, "first_failing": res.first_unstable_deg,
-               "monotone": res.monotone}
+               "monotone": res.monotone, "runs": ex.ran, "seeded": ex.seeded}
         if policy == "hold" and res.first_unstable_deg is not None:
-            r = simulate(p.with_pitch(res.first_unstable_deg), record=False, stop_early=True)
+            r = ex.results[res.first_unstable_deg]
             out.update(verdict=str(r.verdict.outcome), reason=r.verdict.reason,
                        held_steps=r.metrics.get("held_steps"),
                        longest_hold_s=r.metrics.get("longest_hold_s"))
     out["seconds"] = time.perf_counter() - t0
     return out
+
+
+class Seeded:
+    """A one-slot, in-process executor for :func:`~.sweep.max_angle`: an angle in
+    ``stable`` is answered at once as stabilised; any other is judged here, as
+    :func:`~.sweep.judge` does (the same early-stopped run), its result kept in
+    ``results`` (the first failing run's reason without running it again). The search's
+    answer rests only on verdicts, so it is the one an unseeded search gives."""
+
+    _max_workers = 1
+
+    def __init__(self, stable=()):
+        self.stable = {round(float(a), 9) for a in stable}
+        self.results: dict[float, object] = {}
+        self.ran = self.seeded = 0
+
+    def submit(self, fn, problem, angle_deg: float):
+        from concurrent.futures import Future
+
+        from ..sim.engine import simulate
+        from .sweep import STABLE
+        fut: Future = Future()
+        if round(angle_deg, 9) in self.stable:
+            self.seeded += 1
+            fut.set_result((angle_deg, STABLE, None))
+            return fut
+        try:
+            r = simulate(problem.with_pitch(angle_deg), record=False, stop_early=True)
+        except Exception as exc:  # noqa: BLE001 - raised again by the search's result()
+            fut.set_exception(exc)
+            return fut
+        self.ran += 1
+        self.results[angle_deg] = r
+        fut.set_result((angle_deg, r.verdict.outcome, r.verdict.time))
+        return fut
 
 
 def walk(p, start: float, lo: float, hi: float, tol: float) -> float | None:
@@ -182,28 +230,42 @@ def walk(p, start: float, lo: float, hi: float, tol: float) -> float | None:
 
 
 def compute(studies=STUDIES, jobs: int = 2, log: Callable[[str], None] = print,
-            probes=PROBES, hold: bool = True) -> list[Cell]:
+            probes=PROBES, hold: bool = True, executor=None, cache=None) -> list[Cell]:
     """Measure every soft cell (each distinct physics once): the ``stop`` limit under
-    ``probes`` and, with ``hold``, the ``hold`` limit and its first failing run."""
+    ``probes`` and, with ``hold``, the ``hold`` limit and its first failing run.
+
+    ``probes[0]`` must be the unperturbed 1-thread start: that search is the table's cell,
+    taken from ``cache`` (the tables' records, when a run computed them on it) or computed
+    as the table computes it and put there. ``executor`` (else a local pool of ``jobs``)
+    runs the searches; the hold searches take the stop searches' stabilised angles."""
+    from .cache import NoCache
     from .executors import LocalExecutor
+    if probes[0] != (0.0, 1):
+        raise ValueError("the first probe is the table's own search: (0.0, 1)")
     cells = soft_cells(studies)
-    unique: dict[str, dict] = {}
+    unique: dict[str, Cell] = {}
     for c in cells:
-        unique.setdefault(_physics(c.resolved), c.resolved)
+        unique.setdefault(_physics(c.resolved), c)
     keys = list(unique)
-    full, walks = probes[0], probes[1:]  # the full search, then walks from its limit
+    cache = NoCache() if cache is None else cache
     results: dict[tuple, dict] = {}
     t0 = time.perf_counter()
-    ex = LocalExecutor(jobs=jobs)
-    first = ([(k, "hold", 0.0, 1) for k in keys] if hold else []) + \
-        [(k, "stop", *full) for k in keys]  # (the longer searches first)
+    ex = executor or LocalExecutor(jobs=jobs)
     try:
-        _run(ex, first, unique, {}, results, log, t0)
-        second = [(k, "stop", pert, th) for k in keys for pert, th in walks]
-        _run(ex, second, unique, {k: results[(k, "stop", *full)]["value"] for k in keys},
-             results, log, t0)
+        tables = _table_records(ex, cache, [unique[k] for k in keys], log)
+        for k in keys:
+            r = tables[unique[k].key]
+            results[(k, "stop", 0.0, 1)] = {"value": r.get("value"), "seconds": 0.0,
+                                            "table": True}
+        stable = {k: tuple(a for a, v in tables[unique[k].key].get("trials", [])
+                           if v == "stabilised") for k in keys}
+        tasks = ([(k, "hold", 0.0, 1) for k in keys] if hold else []) + \
+            [(k, "stop", pert, th) for k in keys for pert, th in probes[1:]]
+        starts = {k: results[(k, "stop", 0.0, 1)]["value"] for k in keys}
+        _run(ex, tasks, unique, starts, stable, results, log, t0)
     finally:
-        ex.close()
+        if executor is None:
+            ex.close()
     for c in cells:
         k = _physics(c.resolved)
         c.stop = Limit(tuple(results[(k, "stop", pert, th)]["value"] for pert, th in probes))
@@ -215,22 +277,45 @@ def compute(studies=STUDIES, jobs: int = 2, log: Callable[[str], None] = print,
     return cells
 
 
-def _run(ex, tasks, unique, starts, results, log, t0) -> None:
-    """Run the probe ``tasks`` (key, policy, perturbation, threads) into ``results``."""
+def _table_records(ex, cache, cells: list[Cell], log) -> dict[str, dict]:
+    """The table cells' records (their ``stop`` searches) by cache key: from ``cache``,
+    else computed as the table does (:func:`~.study.run.compute_cell`) and cached."""
     from .executors import TaskFailure
-    args = [(unique[k], pol, pert, th, starts.get(k) if starts else None)
-            for k, pol, pert, th in tasks]
-    if starts:  # a cell whose full search found no limit has nothing to walk from
-        keep = [i for i, a in enumerate(args) if a[-1] is not None]
-        for i in set(range(len(tasks))) - set(keep):
-            results[tasks[i]] = {"value": None, "seconds": 0.0}
-        tasks, args = [tasks[i] for i in keep], [args[i] for i in keep]
+    from .study.run import compute_cell, record_problem
+    check = record_problem("max_angle")
+    hit = cache.get_many((c.key for c in cells), check)
+    todo = list({c.key: c for c in cells if c.key not in hit}.values())
+    if hit:
+        log(f"soft limits: {len(hit)} stop searches are the tables' cells (cached)")
+    for i, rec in ex.run(compute_cell, [(c.resolved, c.compute) for c in todo]):
+        if isinstance(rec, TaskFailure) or rec.get("status") != "ok":
+            msg = rec.error if isinstance(rec, TaskFailure) else rec.get("message")
+            raise RuntimeError(f"soft limit of a cell ({', '.join(todo[i].labels)}): {msg}")
+        hit[todo[i].key] = rec
+        cache.put(todo[i].key, rec)
+        log(f"[table cell {', '.join(todo[i].labels)}] stop: {rec['value']} deg "
+            f"({rec['elapsed_s']:.1f} s)")
+    return hit
+
+
+def _run(ex, tasks, unique, starts, stable, results, log, t0) -> None:
+    """Run the probe ``tasks`` (key, policy, perturbation, threads) into ``results``:
+    a hold search seeded with ``stable`` angles, a stop probe a walk from ``starts``."""
+    from .executors import TaskFailure
+    args = [(unique[k].resolved, pol, pert, th, None, stable[k]) if pol == "hold" else
+            (unique[k].resolved, pol, pert, th, starts[k]) for k, pol, pert, th in tasks]
+    keep = [i for i, (k, pol, *_) in enumerate(tasks) if pol == "hold" or starts[k] is not None]
+    for i in set(range(len(tasks))) - set(keep):  # no limit to walk from
+        results[tasks[i]] = {"value": None, "seconds": 0.0}
+    tasks, args = [tasks[i] for i in keep], [args[i] for i in keep]
     for n, (i, res) in enumerate(ex.run(probe, args), 1):
         if isinstance(res, TaskFailure):
             raise RuntimeError(f"soft limit of a cell ({tasks[i][1:]}): {res.error}")
         results[tasks[i]] = res
+        seeded = f", {res['seeded']} of {res['seeded'] + res['runs']} runs seeded" \
+            if "seeded" in res else ""
         log(f"[{n}/{len(tasks)} {time.perf_counter() - t0:.0f} s] {tasks[i][1:]}: "
-            f"{res['value']} deg ({res['seconds']:.1f} s)")
+            f"{res['value']} deg ({res['seconds']:.1f} s{seeded})")
 
 
 def _f(v) -> str:
@@ -320,10 +405,12 @@ def write(cells: list[Cell], out: Path, seconds: float | None = None) -> list[Pa
 
 
 def soft_limits(out: Path | str = "results/soft-limits", studies=STUDIES, jobs: int = 2,
-                log: Callable[[str], None] = print) -> list[Cell]:
-    """Compute every soft cell and write the page and its CSV into ``out``."""
+                log: Callable[[str], None] = print, executor=None,
+                cache=None) -> list[Cell]:
+    """Compute every soft cell and write the page and its CSV into ``out`` (``executor``
+    and ``cache``: see :func:`compute`)."""
     t0 = time.perf_counter()
-    cells = compute(studies, jobs=jobs, log=log)
+    cells = compute(studies, jobs=jobs, log=log, executor=executor, cache=cache)
     write(cells, Path(out), time.perf_counter() - t0)
     return cells
 
@@ -335,7 +422,9 @@ def main(argv=None) -> int:
     ap.add_argument("-o", "--out", default="results/soft-limits")
     ap.add_argument("-j", "--jobs", type=int, default=2)
     a = ap.parse_args(argv)
-    soft_limits(a.out, a.studies, a.jobs)
+    from .cache import open_cache
+    with open_cache() as cache:  # the tables' cells: their stop searches
+        soft_limits(a.out, a.studies, a.jobs, cache=cache)
     return 0
 
 

@@ -178,9 +178,15 @@ def _soft_limits(manifest: Manifest, item: Item, out_dir: Path, ex, cache, tick,
     t0 = time.perf_counter()
     studies = [str(manifest.source(s)) for s in item.sources]
     folder = output_path(item.outputs[0], out_dir).parent
-    rows = soft_limits._rows(studies, ex, cache, False, log)
-    soft_limits.write_outputs(rows, folder, time.perf_counter() - t0)
-    return ItemRun(item.name, 0.0, [output_path(o, out_dir) for o in item.outputs])
+    names = {output_path(o, out_dir) for o in item.outputs}
+    if names != {folder / "soft-limits.md", folder / "soft-limits.csv"}:
+        raise InputError(f"{manifest.path}: item {item.name!r}: its outputs are not the "
+                         f"soft limits' ({folder / 'soft-limits.md'}, "
+                         f"{folder / 'soft-limits.csv'})")
+    cells = soft_limits.compute(studies, log=log, executor=ex, cache=cache)
+    soft_limits.write(cells, folder, time.perf_counter() - t0)
+    return ItemRun(item.name, 0.0, [output_path(o, out_dir) for o in item.outputs],
+                   cached=len({c.key for c in cells}))
 
 
 RUNNERS = {"study": _study, "roa": _roa, "soft-limits": _soft_limits}
