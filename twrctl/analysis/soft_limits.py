@@ -192,8 +192,11 @@ class Seeded:
         from concurrent.futures import Future
 
         from ..sim.engine import simulate
-        from .sweep import STABLE
+        from .sweep import STABLE, judge
         fut: Future = Future()
+        if fn is not judge:  # not the search's judgement: run as asked
+            fut.set_result(fn(problem, angle_deg))
+            return fut
         if round(angle_deg, 9) in self.stable:
             self.seeded += 1
             fut.set_result((angle_deg, STABLE, None))

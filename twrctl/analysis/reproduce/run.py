@@ -186,7 +186,7 @@ def _soft_limits(manifest: Manifest, item: Item, out_dir: Path, ex, cache, tick,
     cells = soft_limits.compute(studies, log=log, executor=ex, cache=cache)
     soft_limits.write(cells, folder, time.perf_counter() - t0)
     return ItemRun(item.name, 0.0, [output_path(o, out_dir) for o in item.outputs],
-                   cached=len({c.key for c in cells}))
+                   cached=len({c.key for c in cells if c.key}))  # the tables' searches
 
 
 RUNNERS = {"study": _study, "roa": _roa, "soft-limits": _soft_limits}
