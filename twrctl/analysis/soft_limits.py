@@ -367,7 +367,9 @@ def write(cells: list[Cell], out: Path, seconds: float | None = None) -> list[Pa
     lines = [
         "# The soft constraint's limits, under both solver-failure policies",
         "",
-        "Regenerate with: `python -m twrctl.analysis.soft_limits -o results/soft-limits`.",
+        "Regenerate with: `twrctl reproduce --only soft-limits` (it reuses the tables' cells "
+        "when they are in the cell cache; also `python -m twrctl.analysis.soft_limits -o "
+        "results/soft-limits`).",
         "",
         f"twrctl {code_version()}; {len(cells)} soft-constraint cells"
         + (f"; {seconds:.0f} s" if seconds is not None else "") + ". Double precision "
