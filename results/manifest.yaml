@@ -56,13 +56,6 @@ items:
     sources: [studies/ev3-torque-voltage.yaml]
     outputs: [results/studies/ev3-torque-voltage.h5, results/studies/ev3-torque-voltage.md,
               results/studies/ev3-torque-voltage.csv, results/studies/ev3-torque-voltage.png]
-  # (added at the merge of issue 24: the wheel-rate study of the sampled loop; its folder
-  # is not un-ignored in .gitignore yet: `!results/wheel-rate/` to commit its outputs)
-  - name: wheel-rate
-    kind: study
-    sources: [studies/wheel-rate.yaml]
-    outputs: [results/wheel-rate/wheel-rate.h5, results/wheel-rate/wheel-rate.md,
-              results/wheel-rate/wheel-rate.csv, results/wheel-rate/wheel-rate.png]
   - name: roa-ev3-hard-8.3V
     kind: roa
     sources: [studies/roa/roa-ev3-hard-8.3V.yaml]
