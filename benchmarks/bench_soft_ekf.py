@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 import warnings
 from pathlib import Path
 
@@ -29,6 +28,8 @@ sys.path.insert(0, str(ROOT))
 from twrctl.io.scenario import load  # noqa: E402
 from twrctl.sim.engine import simulate  # noqa: E402
 from twrctl.sim.setup import problem_from_scenario  # noqa: E402
+
+from bench_sampled import best  # noqa: E402 - one best-of-N timer for the loop benchmarks
 
 SCENARIO = ROOT / "scenarios" / "thesis" / "twr-ev3-freezing-ekf-A-soft-8v3.yaml"
 COMMON = ["initial.pitch=14.1", "controller.precision=double"]
@@ -40,16 +41,6 @@ LOOPS = {  # name: --set overrides (the first is the baseline)
     # the filter's own cost
     "5-state EKF, stepped as the plant (step: plant)": ["estimator.step=plant"],
 }
-
-
-def best(fn, repeat: int) -> float:
-    fn()  # compiled (numba's cache) and warm
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def main() -> None:
