@@ -108,7 +108,9 @@ def test_simulate_overlay_reports_fraction_in_deficient_cells(tmp_path):
     bad = cli_json("controllability-map", TWR_A, *SMALL, "--simulate", "--set",
                    "initial.pitch=87.3", "-o", tmp_path / "bad.h5")
     tr = bad["trajectory"]
-    assert "diverged" in tr["label"]
+    # the run fails (since the acceptance rule judges scipy's answers in the diverging tail,
+    # the thesis scenario's run ends in controller failure there: on_solver_failure stop)
+    assert "diverged" in tr["label"] or "controller failure" in tr["label"]
     # how many samples of the diverging tail land in deficient cells depends on rounding
     # (the last milliseconds are chaotic); that some do, and only numerically, does not
     assert tr["fraction_deficient"] > 0.005 and tr["cells_by_class"]["numerical"] > 0

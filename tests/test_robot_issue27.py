@@ -99,7 +99,9 @@ def frozen_host(tmp_path, robot=None, link=1.0):
     """The program watched by a host that sends a line every 0.2 s and is frozen (SIGSTOP)
     once the robot balances: its pipe stays open. Returns (rc, stderr, seconds from the
     freeze to the motors' stop or None)."""
-    prog = hil.install(tmp_path / "prog", robot=robot, initial_pitch_deg=2, duration_s=60)
+    # no duration: a lock-step run on a quiet machine outpaces the wall clock, and a
+    # broken copy must still be balancing 8 s (wall) after the freeze, not ended by its time
+    prog = hil.install(tmp_path / "prog", robot=robot, initial_pitch_deg=2, duration_s=None)
     brick = FakeBrick(tmp_path / "sys")
     sim = LockstepSim(brick, pitch_deg=2.0, tacho="ideal")
     srv, sock = sim.listen()
