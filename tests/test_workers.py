@@ -72,7 +72,13 @@ def start(*args, cwd: Path) -> subprocess.Popen:
     with open(cwd / "stderr.txt", "w") as err:
         return subprocess.Popen([sys.executable, "-m", "twrctl", *map(str, args)], cwd=cwd,
                                 env=env, stdout=subprocess.DEVNULL, stderr=err,
-                                start_new_session=True)
+                                start_new_session=True, preexec_fn=_hangup_default)
+
+
+def _hangup_default() -> None:
+    """SIGHUP as a terminal's command gets it: a suite run under nohup (SIG_IGN, inherited)
+    would otherwise start commands that ignore it, as twrctl rightly keeps nohup's choice."""
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
 
 
 def wait_for_workers(p: subprocess.Popen, n: int = 1, timeout: float = 240.0) -> None:
