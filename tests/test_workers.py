@@ -134,7 +134,9 @@ def _study_file(tmp: Path) -> Path:
     sp = tmp / "study.yaml"
     sp.write_text(json.dumps({
         "name": "workers", "base": str(STUDY_BASE),
-        "set": {"controller.kind": "lqr", "simulation.duration": 3,
+        # freezing control with scipy's CARE at every step: seconds a run, so the study is
+        # still at work when the signal comes (an LQR study ended first on a quiet machine)
+        "set": {"controller.kind": "freezing", "simulation.duration": 3,
                 "controller.solver": "scipy"},
         "compute": {"kind": "max_angle", "coarse_step": 5},
         "axes": [{"path": "saturation.vmax", "values": [6, 7, 8.3, 9, 10, 11, 12, 14]}]}))
