@@ -199,6 +199,24 @@ static char *parse_string(Parser *ps)
 
 static JV *parse_value(Parser *ps, int depth);
 
+/* After an object's or an array's item: 0 at ',' (another item follows), 1 at the
+ * closing character, -1 (the error set) at anything else. */
+static int after_item(Parser *ps, char close)
+{
+    skip_ws(ps);
+    if (*ps->p == ',') {
+        ps->p++;
+        return 0;
+    }
+    if (*ps->p == close) {
+        ps->p++;
+        return 1;
+    }
+    fail(ps, "Expecting ',' delimiter");
+    return -1;
+}
+
+
 static JV *parse_number(Parser *ps)
 {
     const char *p = ps->p, *start = p;
@@ -288,17 +306,11 @@ static JV *parse_value(Parser *ps, int depth)
             if (item == NULL)
                 return NULL;
             push(v, item, key);
-            skip_ws(ps);
-            if (*ps->p == ',') {
-                ps->p++;
-                continue;
+            switch (after_item(ps, '}')) {
+            case 0: continue;
+            case 1: return v;
+            default: return NULL;
             }
-            if (*ps->p == '}') {
-                ps->p++;
-                return v;
-            }
-            fail(ps, "Expecting ',' delimiter");
-            return NULL;
         }
     case '[':
         v = json_new(J_ARR);
@@ -313,17 +325,11 @@ static JV *parse_value(Parser *ps, int depth)
             if (item == NULL)
                 return NULL;
             push(v, item, NULL);
-            skip_ws(ps);
-            if (*ps->p == ',') {
-                ps->p++;
-                continue;
+            switch (after_item(ps, ']')) {
+            case 0: continue;
+            case 1: return v;
+            default: return NULL;
             }
-            if (*ps->p == ']') {
-                ps->p++;
-                return v;
-            }
-            fail(ps, "Expecting ',' delimiter");
-            return NULL;
         }
     case '"':
         v = json_new(J_STR);
