@@ -199,11 +199,7 @@ def write_faults(work: Path) -> tuple[int, list[str]]:
                     continue
                 folder = mnt if mode != "ulimit -f" else work / f"out-{n}"
                 folder.mkdir(exist_ok=True)
-                args = [str(a).replace("{D}", str(folder)) for a in argv]
-                before = None
-                if keep is not None:
-                    (folder / keep).write_bytes(b"previous\n")
-                    before = b"previous\n"
+                args, before = bc.aim_write_case(argv, keep, folder)
                 if mode != "ulimit -f":
                     bc.fill(folder, leave=24 * 1024 if mode == "nearly full disk" else 0)
                 code, err = bc.run_cli(args, cwd=work,

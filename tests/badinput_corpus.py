@@ -870,6 +870,16 @@ def fill(folder: Path, leave: int = 0) -> None:
         os.truncate(folder / "filler", max(0, os.path.getsize(folder / "filler") - leave))
 
 
+def aim_write_case(argv: list, keep: str | None, folder: Path) -> tuple[list[str], bytes | None]:
+    """A write-fault case's command line aimed at ``folder`` and, when the case keeps a
+    previous output, that output put in place: (args, its bytes or None)."""
+    args = [str(a).replace("{D}", str(folder)) for a in argv]
+    if keep is None:
+        return args, None
+    (folder / keep).write_bytes(b"previous\n")
+    return args, b"previous\n"
+
+
 def write_fault_cases(work: Path) -> dict[str, tuple[list, str | None]]:
     """Every writer of twrctl, as (argv with ``{D}`` for the faulty folder, the file whose
     previous version must survive or None)."""

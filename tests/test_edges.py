@@ -40,11 +40,7 @@ def work(tmp_path_factory):
 
 def _case(work: Path, writer: str, folder: Path):
     argv, keep = bc.write_fault_cases(work)[writer]
-    args = [str(a).replace("{D}", str(folder)) for a in argv]
-    before = None
-    if keep is not None:
-        (folder / keep).write_bytes(b"previous\n")
-        before = b"previous\n"
+    args, before = bc.aim_write_case(argv, keep, folder)
     return args, keep, before
 
 
