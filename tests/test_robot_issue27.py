@@ -170,9 +170,10 @@ def test_the_leds_and_tones_say_what_the_program_does(tmp_path):
     assert r.rc == 5, r.stderr
     tones = [(colour, args[1]) for colour, args in r.brick.beeps()]
     # calibrating first; waiting (660) and the countdown (880) follow within one loop, and
-    # `beep` runs in the background, so the fake may record those two in either order
-    assert tones[0] == ("red", "440") and sorted(tones[1:3]) == [("amber", "660"),
-                                                                  ("amber", "880")], tones
+    # `beep` runs in the background, so the fake may record those two in either order, and
+    # the LED colour it reads beside a tone may be the one just before or after it
+    assert tones[0] == ("red", "440"), tones
+    assert sorted(f for _, f in tones[1:3]) == ["660", "880"], tones
     assert ("green", "1320") in tones  # balancing: the hand let go on green
     colour, args = r.brick.beeps()[-1]
     assert colour == "red" and args[:4] == ["-f", "220", "-l", "150"]
