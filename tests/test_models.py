@@ -169,12 +169,14 @@ def test_a_plant_whose_indices_do_not_fit_is_refused():
 def test_every_controller_kind_runs_a_law_the_loop_knows():
     """The table of kinds is the one place a kind is defined: its law exists, a law that
     runs in the compiled loop has the loop's code, and what it needs is a capability."""
-    from twrctl.models.kinds import KINDS, LAWS, law_of
+    from twrctl.models.kinds import GAINS, KINDS, LAWS, OWN_LOOP, law_of
     from twrctl.sim import codes
 
     caps = {registry.SOFT, registry.ESTIMATOR, registry.ITERATION, registry.SDC_GAIN,
             registry.EV3}
-    assert {n for n, law in LAWS.items() if law.engine} == set(codes.CTRL)
+    # every gain the compiled loop runs has its code (the one place codes are derived)
+    assert set(codes.CTRL) == set(GAINS) - {OWN_LOOP}
+    assert {law.gain for law in LAWS.values() if law.engine} <= set(codes.CTRL)
     for name, kind in KINDS.items():
         assert kind.law in LAWS and kind.needs <= caps, name
         assert law_of(name, "sdc") in LAWS

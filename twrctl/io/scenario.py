@@ -25,7 +25,7 @@ from .messages import InputError, brief, field_path, one_line
 from .yamlload import YamlError, load_file, parse_value
 from .implementation import ImplementationSpec
 from ..models import registry
-from ..models.kinds import ESTIMATED, KINDS
+from ..models import kinds
 from ..models.params import MOTORS, field_names
 
 
@@ -238,14 +238,14 @@ class IterationSpec(StrictModel):
 
 
 class ControllerSpec(StrictModel):
-    kind: Literal[tuple(KINDS)]  # type: ignore[valid-type]  # models/kinds.py
+    kind: str  # a registered controller kind (models/kinds.py: the built-in, TWRCTL_CONTROLLERS)
     Q: Matrix
     R: Matrix
     solver: Literal["fast", "scipy"] = "fast"
     # "double": every CARE in double precision (the thesis's MATLAB); "extended": a step
     # the double-precision solvers cannot accept is solved and certified in extended
     # precision too (control/care_ext.py; opt-in: slow, and it moves the limit only where
-    # rounding decides it). docs/notes/issue-24a.md
+    # rounding decides it). docs/guide/thesis-numbers.md
     precision: Literal["double", "extended"] = "double"
     # a step whose CARE no solver answers with an accepted solution (care.accepts):
     # "stop" ends the run as 'controller failure' (the thesis's MATLAB ends where `lqr`
@@ -255,6 +255,16 @@ class ControllerSpec(StrictModel):
     # cart-pole LQR: the thesis's closed loop uses the state-dependent B(x) in the gain
     gain_input_matrix: Literal["linear", "sdc"] = "linear"
     iteration: IterationSpec | None = None  # options of kind: iteration
+    # a registered kind's own options (checked by the kind: models/kinds.py Kind.options)
+    options: dict[str, Any] = {}
+
+    @field_validator("kind")
+    @classmethod
+    def _known(cls, v: str) -> str:
+        if v not in kinds.names():
+            raise ValueError(f"expected one of {', '.join(map(repr, kinds.names()))}, "
+                             f"got {brief(v)}")
+        return v
 
 
 class SaturationSpec(StrictModel):
@@ -442,7 +452,7 @@ class Scenario(StrictModel):
         if self.simulation.dt * 10 > self.simulation.duration:
             raise ValueError("simulation.dt: must be far smaller than the duration")
         kind = self.controller.kind
-        spec = KINDS[kind]
+        spec = kinds.KINDS[kind]
         if self.controller.gain_input_matrix == "sdc" and not (
                 plant.has(registry.SDC_GAIN) and spec.sdc_law):
             raise ValueError("controller.gain_input_matrix: 'sdc' applies to the cart-pole "
@@ -453,7 +463,7 @@ class Scenario(StrictModel):
         if registry.ESTIMATOR in spec.needs and not plant.has(registry.ESTIMATOR):
             raise ValueError(f"controller.kind: '{kind}' needs a measurement model; the "
                              f"{plant.short} has none here (use lqr or freezing)")
-        if self.estimator is not None and kind not in ESTIMATED:
+        if self.estimator is not None and spec.estimator == "none":
             raise ValueError("estimator: only the lqg and freezing-ekf controllers use a "
                              "filter")
         if registry.ITERATION in spec.needs and not plant.has(registry.ITERATION):
@@ -463,6 +473,10 @@ class Scenario(StrictModel):
             raise ValueError("saturation.kind: the iteration scheme runs unconstrained")
         if self.controller.iteration is not None and kind != "iteration":
             raise ValueError("controller.iteration: only for kind: iteration")
+        try:
+            kinds.check_options(kind, self.controller.options)
+        except ValueError as exc:
+            raise ValueError(f"controller.options: {exc}") from None
         if self.controller.iteration is not None:
             _square("controller.iteration.F", self.controller.iteration.F, plant.measured,
                     psd=True)

@@ -244,23 +244,33 @@ def load_plugins() -> None:
         return
     _loaded = True
     _builtins()
-    extra = [m.strip() for m in os.environ.get(ENV, "").split(",") if m.strip()]
-    for mod in extra:
+    try:
+        import_plugins(ENV, ENTRY_POINTS, "plant")
+    except PlantError:
+        _loaded = False
+        raise
+
+
+def import_plugins(env: str, group: str, what: str) -> None:
+    """Import the modules the environment variable ``env`` names (comma-separated import
+    paths or ``.py`` files) and the entry points of ``group``: how plants and controller
+    kinds (:mod:`.kinds`) come from outside the package. PlantError names a module that
+    does not import."""
+    for mod in [m.strip() for m in os.environ.get(env, "").split(",") if m.strip()]:
         try:
-            _import(mod)
+            _import(mod, f"twrctl_{what}_")
         except (ImportError, OSError) as exc:
-            _loaded = False
-            raise PlantError(f"cannot import the plant module {mod!r} that {ENV} "
+            raise PlantError(f"cannot import the {what} module {mod!r} that {env} "
                              f"names ({exc})") from None
     try:
         from importlib.metadata import entry_points
-        for ep in entry_points(group=ENTRY_POINTS):
+        for ep in entry_points(group=group):
             ep.load()
-    except Exception:  # a broken third-party package must not stop the built-in plants
+    except Exception:  # a broken third-party package must not stop the built-in ones
         pass
 
 
-def _import(mod: str) -> None:
+def _import(mod: str, prefix: str = "twrctl_plant_") -> None:
     """Import a module by its dotted path, or a ``.py`` file by its path."""
     if not mod.endswith(".py"):
         importlib.import_module(mod)
@@ -268,7 +278,7 @@ def _import(mod: str) -> None:
     import sys
     from importlib import util
     path = os.path.abspath(mod)
-    name = "twrctl_plant_" + os.path.splitext(os.path.basename(path))[0]
+    name = prefix + os.path.splitext(os.path.basename(path))[0]
     if name in sys.modules:
         return
     spec = util.spec_from_file_location(name, path)
@@ -283,12 +293,17 @@ def _import(mod: str) -> None:
         raise
 
 
+#: the environment variables naming plugin modules (plants, controller kinds)
+PLUGIN_ENVS = (ENV, "TWRCTL_CONTROLLERS")
+
+
 def plugin_files() -> list[str]:
-    """The source files of the plant modules ``TWRCTL_PLANTS`` names (found, not
-    imported): what a cache of computed numbers must also be keyed by."""
+    """The source files of the plant and controller modules ``TWRCTL_PLANTS`` and
+    ``TWRCTL_CONTROLLERS`` name (found, not imported): what a cache of computed numbers
+    must also be keyed by."""
     from importlib import util
     out = []
-    for mod in (m.strip() for m in os.environ.get(ENV, "").split(",")):
+    for mod in (m.strip() for env in PLUGIN_ENVS for m in os.environ.get(env, "").split(",")):
         if not mod:
             continue
         if mod.endswith(".py"):

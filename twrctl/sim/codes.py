@@ -1,13 +1,21 @@
-"""Integer codes shared by the compiled kernel and its Python driver."""
+"""Integer codes shared by the compiled loops and their Python drivers.
+
+The control law's codes are derived here, in one place, from its description
+(:class:`twrctl.sim.law.ControlLaw`): :func:`kernel_codes` for the exact loop's kernel,
+:func:`tick_mode` for the sampled loop.
+"""
+from ..models import kinds
 
 # the built-in plants' codes in the registry (models/registry.py: registry.code(name))
 PLANT_TWR = 0
 PLANT_CARTPOLE = 1
 
+# how the exact loop has its gain at each step (kinds.GAINS; the numbers name the
+# compiled kernels' cache entries, so they stay)
 CTRL_LQR = 0  # fixed gain
 CTRL_LQR_SDC_B = 1  # K(x) = R^-1 B(x)' P_lin (the thesis's cart-pole LQR closed loop)
 CTRL_FREEZING = 2  # SDRE: CARE for A(x), B(x) at every step
-CTRL = {"lqr": CTRL_LQR, "lqr-sdc-b": CTRL_LQR_SDC_B, "freezing": CTRL_FREEZING}
+CTRL = {kinds.FIXED: CTRL_LQR, kinds.SDC_B: CTRL_LQR_SDC_B, kinds.CARE: CTRL_FREEZING}
 
 SAT_NONE = 0
 SAT_HARD = 1
@@ -30,4 +38,28 @@ EST_KALMAN = 1  # fixed gain from the linearised model (LQG, eq. 5.11-5.16)
 EST_EKF = 2  # gain re-solved for A4(x) at every step (eq. 6.19-6.24)
 # the EKF of the soft constraint as A.6.12 builds it: 5 states [x1..x4, x6], input w
 EST_EKF_X6 = 3
-EST = {"none": EST_NONE, "kalman": EST_KALMAN, "ekf": EST_EKF}
+EST = {"none": EST_NONE, "kalman": EST_KALMAN, "ekf": EST_EKF, "ekf-x6": EST_EKF_X6}
+
+# where the sampled loop's gain comes from at a tick
+MODE_FIXED = 0  # the fixed gain
+MODE_TABLE = 1  # gains from a lookup table
+MODE_EXACT = 2  # frozen-model CARE solved at every tick
+MODE_EXACT_DISCRETE = 3  # the DARE of the frozen model's zero-order hold, every tick
+
+
+def kernel_codes(law) -> tuple[int, bool, int]:
+    """(ctrl, soft, est) of the exact loop's kernel for a
+    :class:`~twrctl.sim.law.ControlLaw`."""
+    return CTRL[law.gain], bool(law.soft), EST[law.estimator]
+
+
+def tick_mode(law) -> int | None:
+    """The sampled loop's ``MODE_*`` for a :class:`~twrctl.sim.law.ControlLaw` (None:
+    the law does not run there)."""
+    if law.table:
+        return MODE_TABLE
+    if law.gain == kinds.FIXED:
+        return MODE_FIXED
+    if law.gain == kinds.CARE:
+        return MODE_EXACT_DISCRETE if law.discrete else MODE_EXACT
+    return None

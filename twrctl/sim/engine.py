@@ -11,15 +11,18 @@ from __future__ import annotations
 
 import math
 import time
+from typing import NamedTuple
 
 import numpy as np
 
 from ..control import care as care_mod
 from ..models import soft as _soft
-from ..models import kinds, registry
+from ..models import registry
 from . import codes as C
 from .kernel import (HOLD_CTRL, HOLD_K5, HOLD_KALMAN, Config, Model, Record, Request,
-                     Requests, Spec, State, Trackers, kernel, new_metrics, workspace)
+                     Requests, Spec, State, Trackers, Workspace, kernel, new_metrics,
+                     workspace)
+from .law import ITERATION, SAMPLED
 from .problem import Problem
 from .metrics import held_metrics, metrics_dict
 from .result import Judgement, SimResult, Verdict, diverged_reason, judge, recorded
@@ -165,9 +168,9 @@ def config(p: Problem, *, record: bool = True, stop_early: bool = False) -> Conf
     est = p.estimator
     crit = p.criterion
     n_steps = p.n_steps
+    ctrl, soft, est_code = C.kernel_codes(p.law)  # (the law's codes: one place)
     return Config(
-        plant=registry.code(p.system), ctrl=C.CTRL[p.controller],
-        soft=bool(p.is_soft), est=C.EST_EKF_X6 if p.filter_x6 else C.EST[est.kind],
+        plant=registry.code(p.system), ctrl=ctrl, soft=soft, est=est_code,
         form=int(pl.forms.get(p.form, 0)),
         sat=C.SAT_HARD if p.saturation == "hard" else C.SAT_NONE,
         integ=C.INTEG_EULER if p.integrator == "euler" else C.INTEG_RK4,
@@ -193,32 +196,35 @@ def _bits_for(cond: float) -> int:
     return care_ext.bits_for(cond)
 
 
-def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False) -> SimResult:
-    """Simulate one problem. ``stop_early`` ends the run as soon as the verdict
-    can no longer be "stabilised" (used by sweeps; the trace is then partial)."""
-    p = problem
-    if p.implementation is not None:  # sampled, table-driven: the robot's controller
-        from .sampled import simulate_sampled
-        impl, table = p.implementation
-        if isinstance(table, Exception):
-            raise table
-        return simulate_sampled(p, impl, table, record=record, stop_early=stop_early)
-    if not kinds.LAWS[p.controller].engine:  # the iteration scheme runs its own loop
-        from .iteration import simulate_iteration
-        return simulate_iteration(p, record=record, stop_early=stop_early)
+class _Run(NamedTuple):
+    """The kernel's arguments for one run (besides its Config and start step)."""
+    mod: Model
+    state: State
+    trks: Trackers
+    req: Requests
+    rec: Record
+    met: np.ndarray
+    ws: Workspace
+
+
+def _record(p: Problem, cfg: Config, record: bool) -> Record:
+    """The trace buffers: one row every ``cfg.rec_every`` steps (none unrecorded)."""
+    nx, mc, mp, nv = p.n_states, p.n_inputs, p.n_plant_inputs, p.plant.measured
+    n_rec = (p.n_steps // cfg.rec_every + 1) if record else 0
+    return Record(t=np.zeros(n_rec), X=np.zeros((n_rec, nx)), Uc=np.zeros((n_rec, mc)),
+                  Ua=np.zeros((n_rec, mp)), K=np.zeros((n_rec, mc, nx)),
+                  Xh=np.zeros((n_rec, nv)), Y=np.zeros((n_rec, nv)),
+                  C=np.full(n_rec, np.nan), H=np.zeros(n_rec))
+
+
+def _arguments(p: Problem, cfg: Config, record: bool) -> _Run:
+    """The kernel's arguments of a problem: its numbers, initial state, trackers, the
+    requests they hand back, the trace buffers, the metrics record, scratch arrays."""
     nx, mc, mp = p.n_states, p.n_inputs, p.n_plant_inputs
     pl = p.plant
     nv = pl.measured  # the states measured and fed back
-    n_steps = p.n_steps
-    crit = p.criterion
-    cfg = config(p, record=record, stop_early=stop_early)
-    n_rec = (n_steps // cfg.rec_every + 1) if record else 0
-    rec = Record(t=np.zeros(n_rec), X=np.zeros((n_rec, nx)), Uc=np.zeros((n_rec, mc)),
-                 Ua=np.zeros((n_rec, mp)), K=np.zeros((n_rec, mc, nx)),
-                 Xh=np.zeros((n_rec, nv)), Y=np.zeros((n_rec, nv)), C=np.full(n_rec, np.nan),
-                 H=np.zeros(n_rec))
+    law = p.law
     est = p.estimator
-
     x = np.zeros(nx)
     x[:len(p.x0)] = np.asarray(p.x0) * (1.0 + p.x0_perturbation)
     merr = measurement_errors(p)
@@ -226,39 +232,43 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     ne = nv + 1 if p.filter_x6 else nv  # the filter's states (A.6.12's: and x6)
     xhat = np.append(x[:nv], x[pl.n_states:pl.n_states + ne - nv])
     fbmask = np.zeros(nv, dtype=np.int64)
-    if est.kind != "none":
+    if law.filtered:
         fbmask[list(est.replace)] = 1
         v[fbmask == 1] = xhat[:nv][fbmask == 1]
     state = State(x=x, cs=np.zeros(2), Klag=np.zeros((mc, nx)), v=v, xhat=xhat, dxh=np.zeros(ne),
                   held=np.zeros(3, dtype=np.int64))
     Q = np.ascontiguousarray(p.Q, dtype=float)
     R = np.atleast_2d(p.R)
-    has_est = est.kind != "none"  # (the loop's filter weights are ne x ne)
-    Qk, Rk = p.filter_weights() if has_est else (np.eye(ne), np.eye(ne))
-    nk = 6 if p.is_soft else len(p.x0)
-    # steps the tracker cannot certify and double precision does not resolve are solved
-    # in extended precision (the soft constraint's CARE: cond(P) far beyond 1e16)
-    extended = p.precision == "extended"
+    # (the loop's filter weights are ne x ne)
+    Qk, Rk = p.filter_weights() if law.filtered else (np.eye(ne), np.eye(ne))
+    nk = 6 if law.soft else len(p.x0)
     # (the tracker keeps certifying in double wherever its Cholesky certificate holds;
     # cond_cap=True would send every step with cond(P) >= 1e13 to extended precision,
     # about 15x more extended steps near the soft limit: measured, not the default)
-    trks = Trackers(ctrl=care_mod.new_tracker(nk, Q=None if p.is_soft else Q,
-                                              rescue=not p.is_soft),
+    trks = Trackers(ctrl=care_mod.new_tracker(nk, Q=None if law.soft else Q,
+                                              rescue=not law.soft),
                     k5=care_mod.new_tracker(6, rescue=False),
                     kalman=care_mod.new_tracker(ne, Q=Qk))
-    mreq = 1 if p.is_soft else R.shape[0]
+    mreq = 1 if law.soft else R.shape[0]
     Ra = [[float(p.soft.Ra)]]
-    req = Requests(ctrl=_request(nk, mreq, Ra if p.is_soft else R), k5=_request(6, 1, Ra),
+    req = Requests(ctrl=_request(nk, mreq, Ra if law.soft else R), k5=_request(6, 1, Ra),
                    kalman=_request(ne, ne, Rk))
     Kf_fix = np.zeros((ne, ne)) if est.Kf is None else np.ascontiguousarray(est.Kf, float)
     mod = Model(cp=p.plant_const, cd=p.design_const,
                 ce=p.plant_const if est.model_const is None else est.model_const,
-                Kfix=(np.ascontiguousarray(p.K, float) if kinds.LAWS[p.controller].fixed_gain
-                      else np.zeros((mc, nk))),
+                Kfix=(np.ascontiguousarray(p.K, float) if law.fixed else np.zeros((mc, nk))),
                 Plin=np.ascontiguousarray(p.P_lin, float), Q=Q, Rinv=np.linalg.inv(R),
                 Kf_fix=Kf_fix, Wk=np.ascontiguousarray(Qk, float),
                 Vinv=np.linalg.inv(Rk), fbmask=fbmask, merr=merr)
-    met = new_metrics()
+    ws = workspace(nx, pl.n_states, mp, mc, Kf_fix, nv, ne, soft_Q=Q if law.soft else None,
+                   Ra=float(p.soft.Ra))
+    return _Run(mod, state, trks, req, _record(p, cfg, record), new_metrics(), ws)
+
+
+def _drive(p: Problem, cfg: Config, a: _Run, ext: _Extended, holds: _Holds):
+    """Run the kernel to its end, answering each CARE it hands back: (step, status,
+    Judgement of a solver failure or None)."""
+    state, trks, req, x = a.state, a.trks, a.req, a.state.x
     # the tracker and request each "needs the robust solver" status names, and what fails
     needs = {C.ST_NEED_CARE: (trks.ctrl, req.ctrl, "controller", Verdict.CONTROLLER_FAILURE),
              C.ST_NEED_K5: (trks.k5, req.k5, "K5-helper", Verdict.CONTROLLER_FAILURE),
@@ -266,18 +276,16 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
                                 Verdict.ESTIMATOR_FAILURE)}
     slots = {C.ST_NEED_CARE: HOLD_CTRL, C.ST_NEED_K5: HOLD_K5, C.ST_NEED_KALMAN: HOLD_KALMAN}
     hold = p.on_solver_failure == "hold"
-    holds = _Holds(p.dt)
-
-    ws = workspace(nx, pl.n_states, mp, mc, Kf_fix, nv, ne, soft_Q=Q if p.is_soft else None,
-                   Ra=float(p.soft.Ra))
+    # steps the tracker cannot certify and double precision does not resolve are solved
+    # in extended precision (the soft constraint's CARE: cond(P) far beyond 1e16)
+    extended = p.precision == "extended"
     run = kernel(Spec.of(cfg))  # the loop compiled for this plant / controller / estimator
     robust_only = cfg.robust_only
-    ext = _Extended()
     offered: dict[int, int] = {}  # status -> step of its tracker's last fast candidate
     i = 0
     verdict = None
     while True:
-        i, status = run(cfg, mod, state, trks, req, rec, met, ws, i)
+        i, status = run(cfg, a.mod, state, trks, req, a.rec, a.met, a.ws, i)
         if status in needs:
             t, r, what, failure = needs[status]
             k = status
@@ -328,7 +336,35 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
             care_mod.place(t, P)
             continue
         break
+    return i, status, verdict
 
+
+def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False) -> SimResult:
+    """Simulate one problem. ``stop_early`` ends the run as soon as the verdict
+    can no longer be "stabilised" (used by sweeps; the trace is then partial)."""
+    p = problem
+    if p.law.loop == SAMPLED:  # sampled, table-driven: the robot's controller
+        from .sampled import simulate_sampled
+        impl, table = p.implementation
+        if isinstance(table, Exception):
+            raise table
+        return simulate_sampled(p, impl, table, record=record, stop_early=stop_early)
+    if p.law.loop == ITERATION:  # the iteration scheme runs its own loop
+        from .iteration import simulate_iteration
+        return simulate_iteration(p, record=record, stop_early=stop_early)
+    cfg = config(p, record=record, stop_early=stop_early)
+    a = _arguments(p, cfg, record)
+    ext, holds = _Extended(), _Holds(p.dt)
+    i, status, verdict = _drive(p, cfg, a, ext, holds)
+    return _result(p, cfg, a, i, status, verdict, ext, holds)
+
+
+def _result(p: Problem, cfg: Config, a: _Run, i: int, status: int, verdict, ext: _Extended,
+            holds: _Holds) -> SimResult:
+    """The run's result: its verdict (a solver failure's, else judged), metrics, solver
+    statistics and the recorded trace."""
+    x, met, rec, trks = a.state.x, a.met, a.rec, a.trks
+    crit = p.criterion
     metrics = metrics_dict(met, p.dt, p)
     if verdict is None:
         why = ""
@@ -342,7 +378,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
         verdict = judge(status, metrics, crit, time_s=i * p.dt, duration_s=p.duration,
                         window_rad=(met[0]["win_pitch"], met[0]["win_rate"]), reason=why,
                         state=x.tolist() if status == C.ST_DIVERGED else None)
-    n_done = recorded(status, i, cfg.rec_every, n_rec)
+    n_done = recorded(status, i, cfg.rec_every, rec.t.shape[0])
     stats = {}
     for name, t in (("care", trks.ctrl), ("k5_care", trks.k5), ("kalman_care", trks.kalman)):
         st = care_mod.stats(t)
@@ -363,7 +399,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     if p.is_soft:
         res.cond_P = rec.C[:n_done]
     res.held = rec.H[:n_done].astype(bool)
-    if est.kind != "none" or p.sensors:
+    if p.law.filtered or p.sensors:
         res.xhat = rec.Xh[:n_done]
         res.y = rec.Y[:n_done]
     return res

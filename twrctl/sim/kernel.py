@@ -19,6 +19,7 @@ import numpy as np
 from ..jit import njit
 
 from ..control import care as _care
+from ..models import kinds as _kinds
 from ..models import registry as _registry
 from ..models import soft as _soft
 from . import codes as K_
@@ -185,7 +186,7 @@ class Model(NamedTuple):
     cp: np.ndarray  # the plant's constants
     cd: np.ndarray  # the constants the controller is designed on
     ce: np.ndarray  # the estimator model's constants
-    Kfix: np.ndarray  # (mc, nk) fixed gain (LQR)
+    Kfix: np.ndarray  # (mc, nk) fixed gain (the law's FIXED gain: LQR, a registered kind's)
     Plin: np.ndarray  # P of the linearised model (lqr-sdc-b)
     Q: np.ndarray
     Rinv: np.ndarray
@@ -297,7 +298,8 @@ def workspace(nx: int, npl: int, mp: int, mc: int, Kf_fix: np.ndarray,
 
 class Spec(NamedTuple):
     """What selects the compiled code of a run: plant, controller, soft constraint,
-    estimator (codes of :mod:`.codes`). One kernel per spec, compiled when first needed:
+    estimator (codes of :mod:`.codes`, from the law's description:
+    :func:`~.codes.kernel_codes`). One kernel per spec, compiled when first needed:
     freezing Model A never compiles the soft constraint's, the EKF's or the cart-pole's
     code (each kernel also names only the tracker sizes it calls)."""
     plant: int
@@ -326,6 +328,7 @@ def kernel(spec: Spec):
 
 
 def _build(plant: int, ctrl: int, soft: bool, est: int):
+    # (long by design: the compiled loop is one body so numba prunes the other laws' code)
     """``run`` with the spec as compile-time constants: numba prunes the branches of
     the other controllers, estimators and plants before typing, so their code (and the
     trackers they call) is never compiled."""
@@ -337,8 +340,9 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
     PI, RI = pl.pitch, pl.rate  # the gain-scheduling (and judged) pitch and rate
     HAS_INT = pl.integral is not None
     INTEG = pl.integral if HAS_INT else 0  # the integral state (TWR x5), gain K[:, INTEG]
-    LQR = ctrl == K_.CTRL_LQR
-    SDC_B = ctrl == K_.CTRL_LQR_SDC_B
+    # the law's gain, as its description says (sim/law.py ControlLaw.gain -> codes.CTRL)
+    FIXED = ctrl == K_.CTRL[_kinds.FIXED]  # one gain designed once (LQR, a registered kind's)
+    SDC_B = ctrl == K_.CTRL[_kinds.SDC_B]
     SOFT = bool(soft) and pl.has(_registry.SOFT)
     EST = est != K_.EST_NONE
     EKF_X6 = SOFT and est == K_.EST_EKF_X6  # the soft constraint's EKF of A.6.12
@@ -423,6 +427,7 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
 
     @njit(cache=True, error_model="numpy", _nrt=False, nogil=True)
     def run(cfg, mod, state, trks, req, rec, metrics, ws, i0):
+        # (long by design: one compiled step, inline; a call per stage costs more than it)
         """Advance the closed loop from step i0; returns (step, status code ``ST_*``).
 
         ``cfg``: :class:`Config`; ``mod``: :class:`Model` (``merr[i]``: additive
@@ -481,7 +486,7 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
             # (kept inline: a call passing the trackers' arrays costs more than the LQR step)
             st = K_.ST_CONTINUE
             hold_now = held[HOLD_CTRL] > 0 or held[HOLD_K5] > 0 or held[HOLD_KALMAN] > 0
-            if LQR:
+            if FIXED:
                 if i == i0:
                     for a in range(mc):
                         for j in range(nx):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -114,10 +115,11 @@ class Problem:
     form: str  # model form for the controller (A, B, C, AB; SDC for the cart-pole)
     switch_deg: float  # Model AB switch angle
     controller: str  # the control law, a key of models/kinds.LAWS (lqr, lqr-sdc-b, freezing,
-    # iteration); the scenario's kind (lqg, freezing-ekf ...) is the law + the estimator
+    # iteration); the scenario's kind (lqg, freezing-ekf ...) is the law + the estimator;
+    # the loops read :attr:`law`, its description
     Q: np.ndarray
     R: np.ndarray
-    K: np.ndarray  # fixed gain (LQR); zeros otherwise
+    K: np.ndarray  # fixed gain (LQR, or a registered kind's design); zeros otherwise
     P_lin: np.ndarray  # CARE solution of the linearised design model
     saturation: str  # "none" | "hard" | "soft"
     vmax: float
@@ -150,6 +152,15 @@ class Problem:
     design_period_s: float = 0.0
     record_every: int = 1
     care_tol: float = 1e-10
+    # controller.options as the kind checked them (what a registered kind's design reads)
+    controller_options: dict = field(default_factory=dict)
+
+    @cached_property
+    def law(self):
+        """The control law as every loop reads it (:class:`~twrctl.sim.law.ControlLaw`),
+        built once."""
+        from .law import ControlLaw
+        return ControlLaw.of(self)
 
     @property
     def n_steps(self) -> int:

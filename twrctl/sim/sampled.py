@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from dataclasses import replace
 from typing import NamedTuple
 
 import numpy as np
@@ -44,7 +45,6 @@ from ..io.paths import beside
 from ..io.scenario import ScenarioError
 from ..io.timing import TimingProfile, TimingProfileError, load_profile
 from ..models import registry
-from ..models.kinds import LAWS
 from ..tables.design import linear_gain
 from ..tables.lookups import lookup_bilinear, lookup_nearest
 from ..tables.source import TableHandle
@@ -56,10 +56,9 @@ from .problem import Problem
 from .tacho import new_tacho, tacho_move, tacho_read
 from .result import Judgement, SimResult, Verdict, diverged_reason, judge, recorded
 
-MODE_FIXED = 0  # LQR: the fixed gain
-MODE_TABLE = 1  # gains from a lookup table
-MODE_EXACT = 2  # frozen-model CARE solved at every tick
-MODE_EXACT_DISCRETE = 3  # the DARE of the frozen model's zero-order hold, every tick
+# where a tick's gain comes from: codes.MODE_*, from the law's description (codes.tick_mode)
+MODE_FIXED, MODE_TABLE = C.MODE_FIXED, C.MODE_TABLE
+MODE_EXACT, MODE_EXACT_DISCRETE = C.MODE_EXACT, C.MODE_EXACT_DISCRETE
 RATE_DIFFERENCE, RATE_SPEED, RATE_EXACT = 0, 1, 2  # where the wheel rate x2 comes from
 _RATE = {"difference": RATE_DIFFERENCE, "speed": RATE_SPEED, "exact": RATE_EXACT}
 
@@ -380,16 +379,9 @@ def tick_steps(impl: ImplementationSpec, dt: float, n_steps: int,
     return np.maximum(1, np.round((impl.period + e) / dt)).astype(np.int64)
 
 
-def simulate_sampled(problem: Problem, impl: ImplementationSpec,
-                     table: LookupTable | TableHandle | None, *, record: bool = True,
-                     stop_early: bool = False, ticks: np.ndarray | None = None) -> SimResult:
-    """Simulate the sampled controller; ``table=None`` means fixed (LQR) or exact gains
-    (a :class:`~twrctl.tables.source.TableHandle` is resolved first); ``ticks``: plant
-    steps between the controller's ticks (e.g. a run log's), instead of the period and
-    jitter of ``impl``."""
-    p = problem
-    if isinstance(table, TableHandle):
-        table = table.get()
+def _check_supported(p: Problem) -> None:
+    """The implementation mode models the EV3 robot's hardware, without an estimator,
+    sensor effects or the soft constraint (ScenarioError naming the first)."""
     if not p.plant.has(registry.EV3):
         raise ScenarioError("the implementation mode models the EV3 robot's sensors and "
                             "motors: it needs plant.system twr", field="implementation")
@@ -401,24 +393,21 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec,
     if unsupported:
         raise ScenarioError(f"the implementation mode does not model {unsupported[0]} yet",
                             field="implementation")
-    if LAWS[p.controller].fixed_gain and table is None:
-        mode = MODE_FIXED
-    elif LAWS[p.controller].sdre or table is not None:
-        mode = MODE_TABLE if table is not None else MODE_EXACT
-        if mode == MODE_EXACT and p.design == "discrete":
-            mode = MODE_EXACT_DISCRETE
-    else:
+
+
+def _tick_mode(p: Problem, table) -> int:
+    """Where a tick's gain comes from (codes.MODE_*), from the law's description."""
+    mode = C.tick_mode(replace(p.law, sampled=True, table=table is not None))
+    if mode is None:
         raise ScenarioError(f"controller kind {p.controller!r} is not supported in the "
                             "implementation mode", field="controller.kind")
-    n, m = p.n_states, p.n_inputs
-    n_steps = p.n_steps
-    crit = p.criterion
-    rec_every = max(1, int(p.record_every))
-    n_rec = (n_steps // rec_every + 1) if record else 0
-    t_rec, X_rec = np.zeros(n_rec), np.zeros((n_rec, n))
-    Uc_rec, Ua_rec, K_rec = np.zeros((n_rec, m)), np.zeros((n_rec, m)), np.zeros((n_rec, m, n))
-    Y_rec = np.zeros((n_rec, 4))  # x1..x4 as the controller measured them at its last tick
-    rec_k = rec_every if record else n_steps + 1
+    return mode
+
+
+def _gains(p: Problem, impl: ImplementationSpec, table: LookupTable | None,
+           mode: int) -> Gains:
+    """The gains' source: the fixed gain, the table (K5 fixed: the table's, else the
+    linear design's) or the frozen model's CARE."""
     if table is not None:
         tab = np.ascontiguousarray(table.gains, dtype=float)
         lo3, _, st3 = table.axis("x3")
@@ -426,88 +415,149 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec,
         k5 = table.K5 if table.K5 is not None else float(linear_gain(p)[0, 4])
     else:
         tab, lo3, st3, lo4, st4, k5 = np.zeros((1, 1, 4)), 0.0, 1.0, 0.0, 1.0, 0.0
+    Q = np.ascontiguousarray(p.Q, dtype=float)
+    Rinv = np.linalg.inv(np.atleast_2d(p.R))
+    return Gains(mode, np.ascontiguousarray(p.K, float), p.design_const, p.plant.forms[p.form],
+                 math.radians(p.switch_deg), Q, Rinv, float(p.care_tol), 8, tab, float(lo3),
+                 float(st3 or 1.0), float(lo4), float(st4 or 1.0), impl.lookup == "bilinear",
+                 float(k5))
+
+
+def _robot(p: Problem, impl: ImplementationSpec, ticks: np.ndarray | None) -> Robot:
+    """What the EV3 does to the signals: quantisation, the duty cycle, the ticks (of the
+    period, jitter or timing profile, unless given) and the delay."""
     q = impl.quantisation
     profile = timing_profile(impl)
     if profile is not None and not profile.period_check(impl.period).runs:
         raise ScenarioError(profile.period_check(impl.period).describe(),
                             field="implementation.period")
-    ticks = (tick_steps(impl, p.dt, n_steps, profile) if ticks is None
+    ticks = (tick_steps(impl, p.dt, p.n_steps, profile) if ticks is None
              else np.maximum(1, np.asarray(ticks, dtype=np.int64)))
     if impl.delay is not None:
         delay = _steps(impl.delay, p.dt, "delay")
     else:  # the profile's computation delay, on the plant's step grid
         delay = int(round(profile.actuation_delay_s() / p.dt)) if profile is not None else 0
+    return Robot(C.SAT_HARD if p.saturation == "hard" else C.SAT_NONE, float(p.vmax),
+                 float(impl.battery or 0.0), math.radians(q.gyro), math.radians(q.encoder),
+                 float(q.duty), math.radians(q.speed), math.radians(impl.gyro_bias),
+                 impl.pitch == "exact", _RATE[impl.wheel_rate], ticks, int(delay),
+                 encoder_unit(q.encoder))
+
+
+def _loop(p: Problem, impl: ImplementationSpec, robot: Robot) -> Loop:
+    """The loop's state at the start: the plant at x0, the controller before its first
+    tick, the tacho at rest."""
+    n, m = p.n_states, p.n_inputs
     x = p.x0.astype(float).copy()
     cst = np.zeros(N_CST)
     cst[CS_APPLY] = -1
     hist = np.zeros((2, impl.wheel_rate_window))  # measured x1 and step of recent ticks
-    xm, K = np.zeros(n), np.zeros((m, n))
-    u_cmd, u_hold, u_next = np.zeros(m), np.zeros(m), np.zeros(m)
+    trk = care_mod.new_tracker(n, np.ascontiguousarray(p.Q, dtype=float))
+    tst, tring = new_tacho(0.0, (x[0] - x[2]) / robot.enc_unit)  # at rest until the start
+    return Loop(x, cst, hist, np.zeros(n), np.zeros((m, n)), np.zeros(m), np.zeros(m),
+                np.zeros(m), trk, np.zeros((n, n)), np.zeros((n, m)), tst, tring)
+
+
+def _record(p: Problem, record: bool) -> Record:
+    """Trace buffers, every ``record_every`` plant steps (none unrecorded)."""
+    n, m = p.n_states, p.n_inputs
+    rec_every = max(1, int(p.record_every))
+    n_rec = (p.n_steps // rec_every + 1) if record else 0
+    # Y: x1..x4 as the controller measured them at its last tick
+    return Record(int(rec_every if record else p.n_steps + 1), np.zeros(n_rec),
+                  np.zeros((n_rec, n)), np.zeros((n_rec, m)), np.zeros((n_rec, m)),
+                  np.zeros((n_rec, m, n)), np.zeros((n_rec, 4)))
+
+
+def _judge(p: Problem, stop_early: bool) -> Judge:
+    crit = p.criterion
+    return Judge(int(p.n_steps), new_metrics(), int(p.window_start),
+                 math.radians(crit.pitch_tol_deg), math.radians(crit.rate_tol_deg_s),
+                 bool(stop_early))
+
+
+def _solve_care(p: Problem, loop: Loop, held: "_HeldTicks", hold: bool, i: int):
+    """A tick's CARE the tracker handed back, by scipy: placed (None), the last gain held
+    (None), or the run's failure (a Judgement)."""
+    R = np.atleast_2d(p.R)
     Q = np.ascontiguousarray(p.Q, dtype=float)
-    trk = care_mod.new_tracker(n, Q)
-    Abuf, Bbuf = np.zeros((n, n)), np.zeros((n, m))
-    met = new_metrics()
-    i_win = p.window_start
-    Rinv = np.linalg.inv(np.atleast_2d(p.R))
-    pitch_tol, rate_tol = math.radians(crit.pitch_tol_deg), math.radians(crit.rate_tol_deg_s)
+    A, B = loop.Abuf, loop.Bbuf
+    try:
+        P = care_mod.care(A, B, Q, R)
+        if not care_mod.accepts(A, care_mod.gram(B, R), P):
+            raise care_mod.CareError("its solution is not accepted (care.accepts)")
+    except care_mod.CareError as exc:
+        if hold and loop.K.any():  # the last accepted gain stays for this tick
+            held.tick(int(loop.cst[CS_NTICK]), i)
+            loop.cst[CS_KREADY] = 1.0
+            return None
+        return Judgement(Verdict.CONTROLLER_FAILURE, i * p.dt,
+                         f"CARE has no stabilising solution: {exc}", loop.x.tolist())
+    held.solved()
+    care_mod.place(loop.trk, P)
+    return None
+
+
+def _solve_dare(p: Problem, impl: ImplementationSpec, loop: Loop, held: "_HeldTicks",
+                hold: bool, i: int):
+    """A tick's discrete gain (the DARE of the frozen model's zero-order hold) into the
+    loop's K, or the last gain held; a Judgement when the run fails."""
+    Q = np.ascontiguousarray(p.Q, dtype=float)
+    try:
+        with np.errstate(all="ignore"):
+            Ad, Bd = discrete.zoh(loop.Abuf, loop.Bbuf, impl.period)
+        loop.K[:, :] = discrete.same_rows(discrete.dlqr(Ad, Bd, Q, p.R)[0])
+        held.solved()
+    except (discrete.DareError, ValueError) as exc:
+        if hold and loop.K.any():  # K still holds the last tick's gain
+            held.tick(int(loop.cst[CS_NTICK]), i)
+        else:
+            return Judgement(Verdict.CONTROLLER_FAILURE, i * p.dt,
+                             f"DARE has no stabilising solution: {exc}", loop.x.tolist())
+    loop.cst[CS_KREADY] = 1.0
+    return None
+
+
+def simulate_sampled(problem: Problem, impl: ImplementationSpec,
+                     table: LookupTable | TableHandle | None, *, record: bool = True,
+                     stop_early: bool = False, ticks: np.ndarray | None = None) -> SimResult:
+    """Simulate the sampled controller; ``table=None`` means fixed (LQR) or exact gains
+    (a :class:`~twrctl.tables.source.TableHandle` is resolved first); ``ticks``: plant
+    steps between the controller's ticks (e.g. a run log's), instead of the period and
+    jitter of ``impl``."""
+    p = problem
+    if isinstance(table, TableHandle):
+        table = table.get()
+    _check_supported(p)
+    gains = _gains(p, impl, table, _tick_mode(p, table))
+    robot = _robot(p, impl, ticks)
+    loop = _loop(p, impl, robot)
+    rec = _record(p, record)
+    jd = _judge(p, stop_early)
     plant = Plant(C.PLANT_TWR, p.plant_const, float(p.dt),
                   C.INTEG_EULER if p.integrator == "euler" else C.INTEG_RK4,
                   bool(p.conventions.thesis_integral), bool(p.conventions.clamp_pitch),
-                  float(crit.bound))
-    gains = Gains(mode, np.ascontiguousarray(p.K, float), p.design_const, p.plant.forms[p.form],
-                  math.radians(p.switch_deg), Q, Rinv, float(p.care_tol), 8, tab, float(lo3),
-                  float(st3 or 1.0), float(lo4), float(st4 or 1.0), impl.lookup == "bilinear",
-                  float(k5))
-    robot = Robot(C.SAT_HARD if p.saturation == "hard" else C.SAT_NONE, float(p.vmax),
-                  float(impl.battery or 0.0), math.radians(q.gyro), math.radians(q.encoder),
-                  float(q.duty), math.radians(q.speed), math.radians(impl.gyro_bias),
-                  impl.pitch == "exact", _RATE[impl.wheel_rate], ticks, int(delay),
-                  encoder_unit(q.encoder))
-    tst, tring = new_tacho(0.0, (x[0] - x[2]) / robot.enc_unit)  # at rest until the start
-    loop = Loop(x, cst, hist, xm, K, u_cmd, u_hold, u_next, trk, Abuf, Bbuf, tst, tring)
-    rec = Record(int(rec_k), t_rec, X_rec, Uc_rec, Ua_rec, K_rec, Y_rec)
-    jd = Judge(int(n_steps), met, int(i_win), pitch_tol, rate_tol, bool(stop_early))
+                  float(p.criterion.bound))
     i, verdict = 0, None
     held = _HeldTicks()
     hold = p.on_solver_failure == "hold"
-    while True:
+    while verdict is None:
         i, status = run_sampled(plant, gains, robot, loop, rec, jd, i)
         if status == C.ST_NEED_CARE:
-            R = np.atleast_2d(p.R)
-            try:
-                P = care_mod.care(Abuf, Bbuf, Q, R)
-                if not care_mod.accepts(Abuf, care_mod.gram(Bbuf, R), P):
-                    raise care_mod.CareError("its solution is not accepted (care.accepts)")
-            except care_mod.CareError as exc:
-                if hold and K.any():  # the last accepted gain stays for this tick
-                    held.tick(int(cst[CS_NTICK]), i)
-                    cst[CS_KREADY] = 1.0
-                    continue
-                verdict = Judgement(Verdict.CONTROLLER_FAILURE, i * p.dt,
-                                    f"CARE has no stabilising solution: {exc}", x.tolist())
-                break
-            held.solved()
-            care_mod.place(trk, P)
-            continue
-        if status == C.ST_NEED_DARE:
-            try:
-                with np.errstate(all="ignore"):
-                    Ad, Bd = discrete.zoh(Abuf, Bbuf, impl.period)
-                K[:, :] = discrete.same_rows(discrete.dlqr(Ad, Bd, Q, p.R)[0])
-                held.solved()
-            except (discrete.DareError, ValueError) as exc:
-                if hold and K.any():  # K still holds the last tick's gain
-                    held.tick(int(cst[CS_NTICK]), i)
-                else:
-                    verdict = Judgement(Verdict.CONTROLLER_FAILURE, i * p.dt,
-                                        f"DARE has no stabilising solution: {exc}",
-                                        x.tolist())
-                    break
-            cst[CS_KREADY] = 1.0
-            continue
-        break
+            verdict = _solve_care(p, loop, held, hold, i)
+        elif status == C.ST_NEED_DARE:
+            verdict = _solve_dare(p, impl, loop, held, hold, i)
+        else:
+            break
+    return _result(p, loop, rec, jd, held, i, status, verdict)
+
+
+def _result(p: Problem, loop: Loop, rec: Record, jd: Judge, held: "_HeldTicks", i: int,
+            status: int, verdict) -> SimResult:
+    """The run's verdict (a solver failure's, else judged), metrics and trace."""
+    x, met, crit = loop.x, jd.metrics, p.criterion
     metrics = metrics_dict(met, p.dt, p)
-    metrics["controller_ticks"] = int(cst[CS_NTICK])
+    metrics["controller_ticks"] = int(loop.cst[CS_NTICK])
     metrics.update(held.metrics(p.dt))
     diverged = status == C.ST_DIVERGED
     verdict = verdict or judge(
@@ -515,12 +565,12 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec,
         window_rad=(met[0]["win_pitch"], met[0]["win_rate"]),
         reason=diverged_reason(p.plant, x, crit.bound, p.conventions.clamp_pitch) if diverged
         else "", state=x.tolist() if diverged else None)
-    n_done = recorded(status, i, rec_k, n_rec)
-    st = care_mod.stats(trk)
+    n_done = recorded(status, i, rec.every, rec.t.shape[0])
+    st = care_mod.stats(loop.trk)
     stats = {"care_calls": st["calls"], "care_robust_solves": st["robust_solves"]}
-    res = SimResult(p, t_rec[:n_done], X_rec[:n_done], Uc_rec[:n_done], Ua_rec[:n_done],
-                    K_rec[:n_done], verdict, metrics, stats)
-    res.y = Y_rec[:n_done]  # SimResult.y: the states as the controller saw them
+    res = SimResult(p, rec.t[:n_done], rec.X[:n_done], rec.Uc[:n_done], rec.Ua[:n_done],
+                    rec.K[:n_done], verdict, metrics, stats)
+    res.y = rec.Y[:n_done]  # SimResult.y: the states as the controller saw them
     return res
 
 

@@ -11,7 +11,7 @@ from ..control.care import CareError, care_fast, lqr
 from ..control.discrete import DareError, lqr_sampled, same_rows
 from ..io.scenario import EstimatorSpec, MotorSpec, ParamsSpec, Scenario, ScenarioError, as_matrix
 from ..models import registry
-from ..models.kinds import KINDS, LAWS, law_of
+from ..models.kinds import KINDS, LAWS, check_options, law_of
 from ..models.params import MOTORS, Motor
 from .problem import (Conventions, Criterion, Estimator, IterationOptions, Problem,
                       SensorEffect, SoftConstraint)
@@ -82,6 +82,11 @@ def problem_from_scenario(sc: Scenario, source: str | None = None) -> Problem:
     if KINDS[sc.controller.kind].estimator != "none":
         est = _estimator(sc, A0, cd, source)
     kind = law_of(sc.controller.kind, sc.controller.gain_input_matrix)
+    options = _options(sc, source)
+    own = _own_gain(kind, A0, B0, Q, R, design_T if design == "discrete" else None, options,
+                    source)
+    if own is not None:  # a registered kind's fixed gain (models/kinds.py Law.design)
+        K = own
     if not LAWS[kind].linear_K:
         K = np.zeros_like(K)
     itopt = IterationOptions()
@@ -126,6 +131,7 @@ def problem_from_scenario(sc: Scenario, source: str | None = None) -> Problem:
         record_every=sc.simulation.record_every,
         estimator=est, sensors=sensors, soft=soft, gain_at_true_state=cv.gain_at_true_state,
         iteration=itopt, design=design, design_period_s=design_T,
+        controller_options=options,
     )
     if sc.implementation is not None:
         from .sampled import resolve_timing
@@ -136,6 +142,24 @@ def problem_from_scenario(sc: Scenario, source: str | None = None) -> Problem:
         table = TableHandle.of(prob, sc.implementation, sc.name, source)
         prob = replace(prob, implementation=(sc.implementation, table))
     return prob
+
+
+def _options(sc: Scenario, source: str | None) -> dict:
+    """``controller.options`` as the kind checks them."""
+    try:
+        return check_options(sc.controller.kind, sc.controller.options)
+    except ValueError as exc:
+        raise ScenarioError(str(exc), source=source, field="controller.options") from None
+
+
+def _own_gain(law: str, A0, B0, Q, R, period_s, options: dict, source: str | None):
+    """The fixed gain of a law with a design of its own, or None (LQR)."""
+    from ..tables.design import own_gain
+    try:
+        return own_gain(law, A0, B0, Q, R, period_s, options)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise ScenarioError(f"the {law} design found no gain for this scenario ({exc})",
+                            source=source, field="controller") from None
 
 
 def build_table(scenario: Scenario, x3=None, x4=None, include_k5: bool = False,

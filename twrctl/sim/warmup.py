@@ -23,7 +23,6 @@ import numpy as np
 
 from ..control import care as care_mod
 from ..jit import in_cache, typeof
-from ..models.kinds import LAWS
 from . import codes as C
 from .kernel import Spec, kernel
 from .problem import Problem
@@ -88,7 +87,8 @@ def _quietly(fn, *args, **kwargs):
 
 
 def _uses_engine(problem: Problem) -> bool:
-    return problem.implementation is None and LAWS[problem.controller].engine
+    from .law import ENGINE
+    return problem.law.loop == ENGINE
 
 
 def spec_of(problem: Problem) -> Spec:
@@ -113,24 +113,23 @@ def plan(problems: list[Problem]) -> list[Job]:
         if rec is None:  # something to compile: the times to estimate it by
             rec, scale = _records()
         sizes = []
-        if spec.ctrl == C.CTRL_FREEZING:
+        if p.law.care:
             sizes.append(spec.n_care)
-        if spec.est in (C.EST_EKF, C.EST_EKF_X6):  # (A.6.12's filter: and x6)
-            sizes.append(p.plant.measured + (spec.est == C.EST_EKF_X6))
+        if p.law.ekf:  # (A.6.12's filter: and x6)
+            sizes.append(p.plant.measured + (p.law.estimator == "ekf-x6"))
         for n in sizes:
             name = f"tracker-{n}"
             if name not in jobs and not in_cache(care_mod.tracker(n)):
                 jobs[name] = _tracker_job(n, f"CARE tracker, {n} states",
                                           scale * rec.get(name, REFERENCE.get(name, REFERENCE["tracker-4"])))
         what = (f"{p.system}, {p.controller}" + (", soft constraint" if spec.soft else "")
-                + (f", {p.estimator.kind}" if spec.est != C.EST_NONE else ""))
+                + (f", {p.estimator.kind}" if p.law.filtered else ""))
         name = f"loop-{spec.tag}"
         if name not in jobs:
             short = _short(p)
             jobs[name] = Job(name, f"closed loop ({what})",
                              scale * rec.get(name, REFERENCE["loop"] + 4.0 * spec.soft
-                                             + 2.0 * (spec.est in (C.EST_EKF,
-                                                                   C.EST_EKF_X6))),
+                                             + 2.0 * p.law.ekf),
                              lambda short=short: _quietly(simulate, short, record=False))
     return sorted(jobs.values(), key=lambda j: not j.name.startswith("tracker"))
 

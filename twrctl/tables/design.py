@@ -17,7 +17,7 @@ import numpy as np
 
 from ..control import care as care_mod
 from ..control import discrete
-from ..models import registry
+from ..models import kinds, registry
 from ..models.kinds import LAWS
 from .table import LutError
 
@@ -36,6 +36,7 @@ class Design(Protocol):
     design: str  # "continuous" | "discrete"
     design_period_s: float  # the discrete design's period [s]
     vmax: float  # hard saturation [V or N]
+    # (optional) controller_options: dict, what a registered kind's own design reads
 
 
 def plant_of(problem: Design) -> registry.Plant:
@@ -43,9 +44,33 @@ def plant_of(problem: Design) -> registry.Plant:
     return registry.get(problem.system)
 
 
+def own_gain(law: str, A0, B0, Q, R, period_s: float | None = None,
+             options: dict | None = None) -> np.ndarray | None:
+    """The fixed gain of a law with a design of its own (a registered kind's:
+    :attr:`twrctl.models.kinds.Law.design`) for the linearised model, checked to be a
+    finite (inputs x states) array; None for a law without one (LQR). ValueError names
+    what is wrong."""
+    design = kinds.design_of(law)
+    if design is None:
+        return None
+    K = np.asarray(design(kinds.LinearDesign(np.asarray(A0), np.asarray(B0), np.asarray(Q),
+                                             np.asarray(R), period_s, dict(options or {}))),
+                   dtype=float)
+    if K.shape != (B0.shape[1], A0.shape[0]) or not np.all(np.isfinite(K)):
+        raise ValueError(f"the {law} design returned a gain of shape {K.shape} "
+                         f"(expected {B0.shape[1]} x {A0.shape[0]}, finite)")
+    return K
+
+
 def linear_gain(problem: Design) -> np.ndarray:
-    """K of the linearised design model (the fixed LQR gain; its K5 is the table's K5)."""
+    """K of the linearised design model (the fixed gain: the law's own design, else LQR;
+    its K5 is the table's K5)."""
     A0, B0 = plant_of(problem).linearised(problem.design_const)
+    discrete_T = problem.design_period_s if problem.design == "discrete" else None
+    K = own_gain(problem.controller, A0, B0, problem.Q, problem.R, discrete_T,
+                 getattr(problem, "controller_options", None))
+    if K is not None:
+        return K
     if problem.design == "discrete":  # dlqr on the zero-order hold at the period
         return discrete.same_rows(
             discrete.lqr_sampled(A0, B0, problem.Q, problem.R, problem.design_period_s)[0])
@@ -55,7 +80,10 @@ def linear_gain(problem: Design) -> np.ndarray:
 def gain_kind(problem: Design) -> str:
     """What a table of the design's control law holds: fixed | sdc-b | freezing."""
     k = problem.controller
-    law = LAWS.get(k)
+    try:
+        law = LAWS[k]
+    except KeyError:
+        law = None
     if law is None or law.table is None:
         raise LutError(f"controller kind {k!r} has no state-dependent gain to tabulate "
                        "(lqr, lqg and freezing kinds do)")
@@ -80,4 +108,7 @@ def design_sha256(problem: Design, what: str = "gains") -> str:
         doc["R"] = np.asarray(problem.R, float).round(12).tolist()
         if problem.design == "discrete":  # (continuous tables keep their old checksum)
             doc["design"] = {"discrete_period_s": float(f"{problem.design_period_s:.12g}")}
+        if kinds.design_of(problem.controller) is not None:  # a registered kind's own gain
+            doc["law"] = problem.controller
+            doc["options"] = getattr(problem, "controller_options", None) or {}
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
