@@ -142,7 +142,9 @@ def design(problem: Problem, pitch_deg: float = 0.0, rate_deg_s: float = 0.0,
             raise DesignError(f"no stabilising CARE solution at {where}: {exc}") from None
     elif linear:
         K, P = np.asarray(problem.K, float), np.asarray(problem.P_lin, float)
-        what = ("linearised model at the upright (eq. 4.66), the fixed LQR gain"
+        own = LAWS[problem.controller].design is not None  # a registered kind's own gain
+        what = ("linearised model at the upright (eq. 4.66), the fixed "
+                + (f"{problem.controller} gain (P: the LQR's)" if own else "LQR gain")
                 + ("" if upright else f"; A, B and the poles: SDC model {problem.form} at "
                                       f"{where}"))
         if LAWS[problem.controller].sdc_b:  # u = -R^-1 B(x)' P x (the thesis script)

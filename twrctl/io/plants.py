@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ..models import registry
-from ..models.kinds import KINDS, fixed_gain
+from ..models.kinds import fixed_gain, names
 
 
 @dataclass(frozen=True)
@@ -38,4 +38,4 @@ def input_unit(system: str | None, default: str = "") -> str:
 
 def is_fixed_gain(kind: str) -> bool:
     """A scenario's controller kind with one fixed gain (lqr, lqg: drawn dashed)."""
-    return kind in KINDS and fixed_gain(kind)
+    return kind in names() and fixed_gain(kind)

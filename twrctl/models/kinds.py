@@ -30,6 +30,9 @@ from .registry import ESTIMATOR, ITERATION
 ENV = "TWRCTL_CONTROLLERS"
 #: entry-point group of controller modules in installed packages
 ENTRY_POINTS = "twrctl.controllers"
+#: the package's modules with a kind of their own (each calls register), imported as
+#: the plugins are: a new kind in the package is its module, a line here, its test
+BUILTIN: tuple[str, ...] = ()
 
 # what a law computes at each step (the loops' dispatch; sim/codes.py gives the codes)
 FIXED = "fixed"  # one gain K of the linearised model, designed once (u = -K x)
@@ -175,6 +178,9 @@ def load_plugins() -> None:
     if _loaded:
         return
     _loaded = True
+    import importlib
+    for mod in BUILTIN:
+        importlib.import_module(mod)
     from . import registry
     try:
         registry.import_plugins(ENV, ENTRY_POINTS, "controller")
