@@ -12,9 +12,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import h5py
@@ -23,14 +20,12 @@ import pytest
 import scipy.linalg
 import yaml
 
-import twrctl
-from twrctl.cli import contract
+import plugin_cli
 
 HERE = Path(__file__).parent
 KIND_FILE = HERE / "controllers" / "pole_placement.py"
 PLANT_FILE = HERE / "plants" / "pivot_pendulum.py"
-ROOT = Path(twrctl.__file__).resolve().parents[1]  # the twrctl this test imports
-ROBOT = ROOT / "scenarios" / "robot" / "twr-ev3-lqr.yaml"
+ROBOT = plugin_cli.ROOT / "scenarios" / "robot" / "twr-ev3-lqr.yaml"
 M, L, B, G = 0.4, 0.35, 0.03, 9.81  # the pendulum's parameters (overriding the preset's)
 TAU_MAX = 0.5  # N m
 POLES = [-4.0, -6.0]  # 1/s
@@ -48,22 +43,11 @@ sweep: {{lo: 0, hi: 90, tol: 0.1, coarse_step: 10}}
 
 
 def _run(cwd: Path, *args: str, kinds: str | None = str(KIND_FILE)):
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [str(ROOT)] + [p for p in [os.environ.get("PYTHONPATH")] if p]))
-    env.pop("TWRCTL_CONTROLLERS", None)
-    env["TWRCTL_PLANTS"] = str(PLANT_FILE)
-    if kinds is not None:
-        env["TWRCTL_CONTROLLERS"] = kinds
-    return subprocess.run([sys.executable, "-m", "twrctl", *args], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=900)
+    return plugin_cli.run(cwd, *args, plants=str(PLANT_FILE), controllers=kinds)
 
 
 def _json(cwd: Path, *args: str) -> dict:
-    r = _run(cwd, *args, "--json")
-    assert r.returncode == 0, r.stderr
-    doc = json.loads(r.stdout.strip().splitlines()[-1])
-    contract.validate(doc)
-    return doc
+    return plugin_cli.run_json(cwd, *args, plants=str(PLANT_FILE), controllers=str(KIND_FILE))
 
 
 @pytest.fixture(scope="module")

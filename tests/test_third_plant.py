@@ -9,9 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import h5py
@@ -19,11 +16,9 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-import twrctl
-from twrctl.cli import contract
+import plugin_cli
 
 PLANT_FILE = Path(__file__).parent / "plants" / "pivot_pendulum.py"
-ROOT = Path(twrctl.__file__).resolve().parents[1]  # the twrctl this test imports
 M, L, B, G = 0.4, 0.35, 0.03, 9.81  # the scenario's parameters (overriding the preset's)
 TAU_MAX = 0.5  # N m
 Q, R = [10.0, 1.0], 2.0
@@ -41,21 +36,11 @@ sweep: {{lo: 0, hi: 90, tol: 0.1, coarse_step: 10}}
 
 
 def _run(cwd: Path, *args: str, plants: str | None = str(PLANT_FILE)):
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [str(ROOT)] + [p for p in [os.environ.get("PYTHONPATH")] if p]))
-    env.pop("TWRCTL_PLANTS", None)
-    if plants is not None:
-        env["TWRCTL_PLANTS"] = plants
-    return subprocess.run([sys.executable, "-m", "twrctl", *args], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=900)
+    return plugin_cli.run(cwd, *args, plants=plants)
 
 
 def _json(cwd: Path, *args: str) -> dict:
-    r = _run(cwd, *args, "--json")
-    assert r.returncode == 0, r.stderr
-    doc = json.loads(r.stdout.strip().splitlines()[-1])
-    contract.validate(doc)  # the plant's own units name its keys (peak_u_N_m), documented
-    return doc
+    return plugin_cli.run_json(cwd, *args, plants=str(PLANT_FILE))
 
 
 @pytest.fixture(scope="module")
