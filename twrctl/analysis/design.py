@@ -28,8 +28,45 @@ class DesignError(ValueError):
     """No stabilising design at this state (the message says why)."""
 
 
-@dataclass
+@dataclass(frozen=True)
 class Design:
+    """A controller's design at one state, as ``control.lqr`` would report it (the one
+    result of ``twrctl design`` and :func:`twrctl.design`).
+
+    Attributes
+    ----------
+    linearisation : str
+        What the model is, in words (the command's first line).
+    at : dict
+        The state it is designed at (``pitch_deg``, ``pitch_rate_deg_s``, ``x6_V``).
+    states, inputs : list of str
+        Names of the columns of K (rows of A) and of its rows (columns of B).
+    state_units : list of str
+        Unit of each state.
+    input_units : str
+        Unit of the inputs.
+    A, B : ndarray
+        The model the design is made on: the linearisation at the upright (LQR,
+        LQG) or the state-dependent coefficients A(x), B(x) at the state
+        (freezing control, eq. 5.5; with the soft constraint augmented by x6).
+    Q, R : ndarray
+        The weights.
+    K : ndarray
+        Gain (inputs x states), ``u = -K x`` in SI units (rad, rad/s, V).
+    P : ndarray
+        The Riccati solution (states x states); ``S`` is the same array.
+    poles : ndarray
+        Closed-loop poles ``eig(A - B K)`` [1/s], sorted by real then imaginary
+        part; ``E`` is the same array.
+    estimator : dict or None
+        The LQG's Kalman filter (``L_si``, ``Pk_si``, ``poles``), as
+        ``control.lqe`` reports it; None without one.
+    system : str
+        The plant (a registered plant's name).
+    controller, scenario : str or None
+        The scenario's controller kind and name (None for a design of a Problem).
+    """
+
     linearisation: str
     at: dict
     states: list[str]
@@ -44,14 +81,69 @@ class Design:
     P: np.ndarray
     poles: np.ndarray
     estimator: dict | None = None  # LQG: the Kalman filter, as control.lqe reports it
+    system: str = ""
+    controller: str | None = None
+    scenario: str | None = None
+
+    #: the command whose ``--json`` is :meth:`document`
+    command = "design"
+    S = property(lambda self: self.P, doc="The Riccati solution (control.lqr's name).")
+    E = property(lambda self: self.poles, doc="The closed-loop poles (control.lqr's name).")
+
+    def __iter__(self):
+        """``K, S, E = twrctl.design(...)``, as ``control.lqr``."""
+        return iter((self.K, self.P, self.poles))
 
     def as_dict(self) -> dict:
+        """The design as ``twrctl design --json`` reports it: every matrix as nested
+        lists in SI units (``A_si`` ... ``P_si``), the poles as ``real_per_s`` /
+        ``imag_rad_s``, the names, units and the state."""
         return {"linearisation": self.linearisation, "at": self.at, "states": self.states,
                 "state_units": self.state_units, "inputs": self.inputs,
                 "input_units": self.input_units,
                 **{f"{k}_si": np.asarray(getattr(self, k), float).tolist()
                    for k in ("A", "B", "Q", "R", "K", "P")},
                 "closed_loop_poles": _poles(self.poles), "estimator": self.estimator}
+
+    def document(self, output=None) -> dict:
+        """``twrctl design --json`` (schema ``design``): the scenario, the plant, the
+        controller kind, :meth:`as_dict`, and the file written with ``-o``."""
+        out = {"scenario": self.scenario, "system": self.system,
+               "controller": self.controller, **self.as_dict()}
+        if output is not None:
+            out["output"] = str(output)
+        return out
+
+    def to_statespace(self, closed_loop: bool = False):
+        """The model as a ``control.StateSpace`` with C = I, D = 0.
+
+        Parameters
+        ----------
+        closed_loop : bool, default False
+            False: ``(A, B)``, the plant the design is made on (``control.lqr(sys,
+            Q, R)`` of it gives this design). True: ``(A - B K, B)``.
+
+        Returns
+        -------
+        control.StateSpace
+            With the states and inputs named as twrctl names them.
+
+        Raises
+        ------
+        ImportError
+            If python-control is not installed (``pip install "twrctl[control]"``).
+        """
+        try:
+            import control as ct
+        except ImportError as exc:
+            raise ImportError("Design.to_statespace() needs the 'control' package, which "
+                              "is not installed (pip install control, or pip install "
+                              "\"twrctl[control]\")") from exc
+        A = self.A - self.B @ self.K if closed_loop else self.A
+        n, m = self.B.shape
+        names = [s.replace(" ", "_") for s in self.states]
+        return ct.ss(A, self.B, np.eye(n), np.zeros((n, m)), states=names,
+                     inputs=[s.replace(" ", "_") for s in self.inputs], outputs=names)
 
 
 def _poles(p: np.ndarray) -> list[dict]:
@@ -163,7 +255,7 @@ def design(problem: Problem, pitch_deg: float = 0.0, rate_deg_s: float = 0.0,
     inputs = ["w (x6 rate)"] if soft_on else input_labels(problem.system, B.shape[1])
     return Design(what, at, [n for n, _, _ in table], [u for _, u, _ in table], inputs,
                   "V/s" if soft_on else input_units(problem.system), A, B, Q, R, K, P, poles,
-                  est)
+                  est, problem.system, problem.controller)
 
 
 def linearised(problem: Problem):

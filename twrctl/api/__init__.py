@@ -21,13 +21,17 @@ A mistake in the input (a misspelt field, a value out of range, a grid too
 large) raises :class:`twrctl.io.messages.InputError` (a ``ValueError``) whose
 message is the line the command prints.
 """
-from .design import Design, design, lqr
-from .inputs import load_scenario
-from .maps import ControllabilityMap, controllability_map
-from .simulation import GainTrace, Signals, Simulation, simulate
-from .studies import StudyResults, run_study
-from .sweep import AngleSearch, max_angle
-from .tables import GainTable, build_table
+#: public name -> the module of this package that defines it; each is imported on first
+#: use (PEP 562), so a command that needs one result (``twrctl sweep-angle``) or only the
+#: JSON contract (``--help``) loads nothing of the others
+_HOMES = {"Design": "designs", "design": "designs", "lqr": "designs",
+          "load_scenario": "inputs",
+          "ControllabilityMap": "maps", "controllability_map": "maps",
+          "GainTrace": "simulation", "Signals": "simulation", "Simulation": "simulation",
+          "simulate": "simulation",
+          "StudyResults": "studies", "run_study": "studies",
+          "AngleSearch": "sweep", "max_angle": "sweep",
+          "GainTable": "tables", "build_table": "tables"}
 
 __all__ = [
     "load_scenario", "simulate", "max_angle", "controllability_map", "build_table",
@@ -35,3 +39,18 @@ __all__ = [
     "Signals", "Design", "GainTrace", "Simulation", "AngleSearch", "ControllabilityMap", "GainTable",
     "StudyResults",
 ]
+
+
+def __getattr__(name: str):
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module 'twrctl.api' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(f"{__name__}.{home}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

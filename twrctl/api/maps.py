@@ -2,8 +2,10 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 from ..io.messages import InputError
 from .inputs import (Overrides, PathLike, data_frame, grid_text, input_errors, need_package,
@@ -28,6 +30,9 @@ class ControllabilityMap:
         ``class`` (0 full, 1 numerical, 2 structural, 3 exact, 4 undefined).
     spec : MapSpec
         Which matrices were tested (``spec.describe()``).
+    trajectory : dict or None
+        The statistics of the last :meth:`overlay` (``trajectory`` of the
+        ``--json`` document).
     raw : twrctl.analysis.ctrb.MapResult
     """
 
@@ -38,6 +43,10 @@ class ControllabilityMap:
         self.spec = raw.spec
         self.axes = list(raw.axes)
         self.data = {_MAP_NAMES.get(k, k): v for k, v in raw.data.items()}
+        self.trajectory: dict | None = None  # the last overlay's statistics
+
+    #: the command whose ``--json`` is :meth:`document`
+    command = "controllability-map"
 
     def __repr__(self) -> str:
         grid = " x ".join(f"{a.name} {a.n}" for a in self.axes)
@@ -142,10 +151,55 @@ class ControllabilityMap:
         label = f"{getattr(run.scenario, 'name', run.problem.system)}, " \
                 f"{run.problem.pitch_deg:g} deg ({run.verdict.outcome})"
         with input_errors():
-            x6 = x[:, plant.n_states] if x.shape[1] > plant.n_states else None
-            stats = cm.overlay_stats(self.raw, run.time, np.degrees(x[:, plant.pitch]),
-                                     np.degrees(x[:, plant.rate]), x6, label=label)
-        return {k: v for k, v in stats.items() if k not in ("t", "coords", "deficient")}
+            return self._overlay(run.time, x, plant, label)
+
+    def overlay_trace(self, path: PathLike) -> dict:
+        """Where the trajectory of an HDF5 trace (``twrctl simulate -o``) of the map's
+        scenario runs through the map (``--overlay``); as :meth:`overlay`.
+
+        Raises
+        ------
+        InputError
+            If the trace is not one of this map's scenario, or has no x6 for a
+            6-state map.
+        """
+        return self.overlay_points(*trace_trajectory(path, self.scenario), name=str(path))
+
+    def overlay_points(self, t, x, label: str, name: str = "overlay") -> dict:
+        """As :meth:`overlay`, for a trajectory ``x`` (samples x states, SI units, the
+        TWR's order) at times ``t`` [s]; a mistake is an InputError naming ``name``."""
+        try:
+            return self._overlay(t, x, None, label)
+        except InputError:
+            raise
+        except ValueError as exc:
+            raise InputError(f"{name}: {exc}") from None
+
+    def _overlay(self, t, x, plant, label: str) -> dict:
+        """The trajectory's statistics (kept whole for the file and the figure, and
+        as :attr:`trajectory`)."""
+        import numpy as np
+
+        from ..analysis import ctrb as cm
+
+        pitch, rate, n = (2, 3, 5) if plant is None else (plant.pitch, plant.rate,
+                                                         plant.n_states)
+        x6 = x[:, n] if x.shape[1] > n else None
+        stats = cm.overlay_stats(self.raw, t, np.degrees(x[:, pitch]), np.degrees(x[:, rate]),
+                                 x6, label=label)
+        self.raw.overlay = stats
+        self.trajectory = {k: v for k, v in stats.items()
+                           if k not in ("t", "coords", "deficient")}
+        return self.trajectory
+
+    def document(self, output: PathLike, figure: PathLike | None = None) -> dict:
+        """``twrctl controllability-map --json`` (schema ``controllability-map``): the
+        :meth:`summary`, the files written, the trajectory of an overlay."""
+        doc = {**self.summary(), "output": str(output),
+               "figure": None if figure is None else str(figure)}
+        if self.trajectory is not None:
+            doc["trajectory"] = self.trajectory
+        return doc
 
     def save(self, path: PathLike) -> Path:
         """Write the HDF5 map ``controllability-map -o`` writes (atomically)."""
@@ -163,6 +217,130 @@ class ControllabilityMap:
                      "scenario_name": self.scenario.name,
                      "scenario_file": self.source or ""}
         return cm.write_map(path, self.raw, attrs=attrs)
+
+
+def trace_trajectory(path: PathLike, scenario=None) -> tuple:
+    """(t, x, label) of an HDF5 trace, checked to be one of ``scenario`` (when given)."""
+    from ..io.trace import read_trace
+    from ..io.tracecheck import check_trace_matches
+
+    path = Path(path)
+    tr = read_trace(path)
+    if scenario is not None:
+        check_trace_matches(tr, scenario, path)
+    return tr["time"], tr["x"], (tr.get("scenario") or {}).get("name") or path.stem
+
+
+#: the words a message uses for each parameter (the command line passes its flags)
+NAMES = {"x3": "x3", "x4": "x4", "x6": "x6", "states": "states", "outputs": "outputs",
+         "rtol": "rtol", "observability": "observability=True"}
+
+
+def _outputs(outputs: Sequence[int] | None, words: Mapping[str, str]) -> tuple | None:
+    """Measured states numbered like the thesis (1..n) -> indices, each once."""
+    if outputs is None:
+        return None
+    out = tuple(int(i) - 1 for i in outputs)
+    if len(set(out)) != len(out):  # (the builtin: this function has no set= parameter)
+        raise InputError(f"{words['outputs']}: a state is listed twice in "
+                         f"{[i + 1 for i in out]}")
+    return out
+
+
+def _spec(problem, words, observability: bool, states, outputs, rtol):
+    """The matrices to test, every mistake in ``words``."""
+    from ..analysis import ctrb as cm
+
+    chosen = _outputs(outputs, words)
+    try:
+        return cm.spec_from_problem(problem, kind="obsv" if observability else "ctrb",
+                                    n_states=states, outputs=chosen, rtol=rtol)
+    except cm.MapSpecError as exc:  # the library names its parameter; we, ours
+        name = {"n_states": "states"}.get(exc.parameter, exc.parameter)
+        raise InputError(f"{words.get(name, name)}: {exc.message}") from None
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+
+
+def _axes(spec, words, grids: Mapping) -> list:
+    """The grid: each axis given (text or (lo, hi, step)) or the plant's default."""
+    from ..analysis import ctrb as cm
+
+    with input_errors():
+        if grids.get("x6") is not None and spec.dims != 3:
+            raise InputError(f"{words['x6']}: applies to the 6-state soft-constrained "
+                             f"system ({words['states']} 6)")
+        axes = [cm.parse_axis(grid_text(grids[a.name]), a.name, a.units, words[a.name])
+                if grids.get(a.name) is not None else a
+                for a in cm.default_axes(spec.system, spec.n_states, spec.kind)]
+        cm.check_size(spec, axes)
+    return axes
+
+
+@dataclass
+class MapPlan:
+    """A map set up and checked, not yet computed (:func:`plan_map`).
+
+    Attributes
+    ----------
+    spec : MapSpec
+        Which matrices are tested.
+    axes : list of GridAxis
+        The grid.
+    problem : Problem
+    scenario : Scenario or None
+    source : str or None
+        The scenario's file.
+    own_states : int
+        The size of the scenario's own system (a map of another size is named for it).
+    """
+
+    spec: Any
+    axes: list
+    problem: Any
+    scenario: Any
+    source: str | None
+    own_states: int
+
+    @property
+    def suffix(self) -> str:
+        """``ctrb`` / ``obsv``, or ``ctrb-6state`` for a size other than the scenario's."""
+        kind = self.spec.kind
+        return kind if self.spec.n_states == self.own_states else \
+            f"{kind}-{self.spec.n_states}state"
+
+    def compute(self, progress=None) -> ControllabilityMap:
+        """Compute the map (``progress(done, total)`` cells)."""
+        from ..analysis import ctrb as cm
+
+        return ControllabilityMap(cm.compute_map(self.spec, self.axes, progress=progress),
+                                  self.scenario, self.source)
+
+
+def plan_map(scenario, *, set: Overrides = None, observability: bool = False,
+             states: int | None = None, outputs: Sequence[int] | None = None,
+             x3=None, x4=None, x6=None, rtol: float | None = None, force: bool = False,
+             names: Mapping[str, str] | None = None) -> MapPlan:
+    """Set up and check the map of :func:`controllability_map` without computing it
+    (same parameters); ``names`` are the words its messages use for the parameters
+    (``twrctl controllability-map`` passes its flags: ``{"x3": "--x3", ...}``)."""
+    from ..analysis import ctrb as cm
+    from ..io.limits import MAX_MAP_CELLS, check_cells
+
+    words = {**NAMES, **(names or {})}
+    if rtol is not None and not 0 < rtol < 1:
+        raise InputError(f"{words['rtol']}: must be in (0, 1), got {rtol:g}")
+    problem, sc, source = resolve_problem(scenario, set)
+    if x6 is not None and states is None:  # x6: the soft constraint's augmented system
+        states = problem.plant.n_states + 1
+    if outputs is not None and not observability:
+        raise InputError(f"{words['outputs']}: applies to {words['observability']} "
+                         "maps only")
+    spec = _spec(problem, words, observability, states, outputs, rtol)
+    axes = _axes(spec, words, {"x3": x3, "x4": x4, "x6": x6})
+    check_cells([a.n for a in axes], " x ".join(words[a.name] for a in axes), MAX_MAP_CELLS,
+                force=force)
+    return MapPlan(spec, axes, problem, sc, source, cm.spec_from_problem(problem).n_states)
 
 
 def controllability_map(scenario, *, set: Overrides = None, observability: bool = False,
@@ -216,6 +394,10 @@ def controllability_map(scenario, *, set: Overrides = None, observability: bool 
     LimitError
         If the grid is beyond the cell limit and ``force`` is False.
 
+    See Also
+    --------
+    plan_map : the same checks, without computing.
+
     Examples
     --------
     >>> m = twrctl.controllability_map("scenarios/thesis/twr-ev3-freezing-B.yaml",
@@ -223,36 +405,6 @@ def controllability_map(scenario, *, set: Overrides = None, observability: bool 
     >>> m.summary()["upright_rank"]
     5
     """
-    from ..analysis import ctrb as cm
-    from ..io.limits import MAX_MAP_CELLS, check_cells
-
-    if rtol is not None and not 0 < rtol < 1:
-        raise InputError(f"rtol: must be in (0, 1), got {rtol:g}")
-    problem, sc, source = resolve_problem(scenario, set)
-    if x6 is not None and states is None:  # x6: the soft constraint's augmented system
-        states = problem.plant.n_states + 1
-    if outputs is not None:
-        if not observability:
-            raise InputError("outputs: applies to observability maps only "
-                             "(observability=True)")
-        outputs = tuple(int(i) - 1 for i in outputs)
-        if len(set(outputs)) != len(outputs):
-            raise InputError(f"outputs: a state is listed twice in {[i + 1 for i in outputs]}")
-    try:
-        spec = cm.spec_from_problem(problem, kind="obsv" if observability else "ctrb",
-                                    n_states=states, outputs=outputs, rtol=rtol)
-    except cm.MapSpecError as exc:  # in this function's words
-        raise InputError(f"{ {'n_states': 'states'}.get(exc.parameter, exc.parameter)}: "
-                         f"{exc.message}") from None
-    with input_errors():
-        given = {"x3": x3, "x4": x4, "x6": x6}
-        if x6 is not None and spec.dims != 3:
-            raise InputError(f"x6: applies to the soft-constrained system of "
-                             f"{problem.plant.n_states + 1} states")
-        axes = [cm.parse_axis(grid_text(given[a.name]), a.name, a.units)
-                if given[a.name] is not None else a
-                for a in cm.default_axes(spec.system, spec.n_states, spec.kind)]
-        cm.check_size(spec, axes)
-    check_cells([a.n for a in axes], " x ".join(a.name for a in axes), MAX_MAP_CELLS,
-                force=force)
-    return ControllabilityMap(cm.compute_map(spec, axes, progress=progress), sc, source)
+    return plan_map(scenario, set=set, observability=observability, states=states,
+                    outputs=outputs, x3=x3, x4=x4, x6=x6, rtol=rtol,
+                    force=force).compute(progress)

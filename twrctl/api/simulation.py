@@ -405,7 +405,7 @@ def with_start(problem, x0=None, duration=None, gain=None):
     import math
 
     from ..io.messages import InputError
-    from .design import gain_matrix
+    from .designs import gain_matrix
 
     if duration is not None:
         window = problem.criterion.window

@@ -9,13 +9,14 @@ from typing import List, Optional
 import typer
 
 from .jsondoc import dumps, emit
-from .app import SetOpt, UserError, app, console, guarded, load_scenario
+from .app import SetOpt, UserError, app, console, guarded
 
-_AT_KEYS = {"pitch": "pitch_deg", "rate": "rate_deg_s", "x6": "x6_V"}
+_AT_KEYS = {"pitch": "pitch", "rate": "pitch_rate", "x6": "x6"}  # twrctl.design(state=)
 
 
 def parse_at(text: str | None) -> dict[str, float]:
-    """``"pitch=10,rate=-30"`` (deg, deg/s; ``x6=`` in V) -> keyword arguments."""
+    """``"pitch=10,rate=-30"`` (deg, deg/s; ``x6=`` in V) -> the ``state=`` of
+    :func:`twrctl.design`."""
     out: dict[str, float] = {}
     for item in (text or "").replace(" ", "").split(","):
         if not item:
@@ -46,6 +47,23 @@ def _poles(z) -> str:
                                         if p.imag else "") for p in z)
 
 
+def _write(output: Path, d, data: dict) -> None:
+    """The design as ``-o`` names it: the --json document, or a MATLAB .mat file."""
+    if output.suffix.lower() == ".mat":
+        from ..io.matlab import save_mat
+
+        mat = {k: v for k, v in data.items()
+               if k not in ("closed_loop_poles", "output", "estimator")}
+        if d.estimator is not None:
+            mat["estimator"] = {k: v for k, v in d.estimator.items() if k != "poles"}
+        mat["closed_loop_poles"] = d.poles.astype(complex)
+        save_mat(output, mat)
+    else:
+        from ..io.atomic import write_text
+
+        write_text(output, dumps(d.command, data, indent=2) + "\n")
+
+
 @app.command("design")
 @guarded
 def design_cmd(
@@ -63,43 +81,23 @@ def design_cmd(
     """Print K, P, the closed-loop poles and the model (A, B) of the LQR design.
 
     As control.lqr reports it: u = -K x, x in SI units (rad, rad/s, m, m/s)."""
-    from ..analysis.design import DesignError, design
-    from ..io.atomic import write_text
-    from ..sim.setup import problem_from_scenario
+    from ..api.designs import design
 
-    kw = parse_at(at)
+    state = parse_at(at)
     if output is not None and output.suffix.lower() not in (".json", ".mat"):
         raise UserError(f"-o {output}: expected a .json or .mat file")
     if output is not None:
         from ..io.targets import check_output
 
         check_output(output, inputs=[scenario])
-    sc = load_scenario(scenario, sets)
-    problem = problem_from_scenario(sc, source=str(scenario))
-    try:
-        d = design(problem, kw.get("pitch_deg", 0.0), kw.get("rate_deg_s", 0.0),
-                   kw.get("x6_V"))
-    except DesignError as exc:
-        raise UserError(f"{scenario}: {exc}") from None
-    data = {"scenario": sc.name, "system": problem.system,
-            "controller": sc.controller.kind, **d.as_dict()}
+    d = design(scenario, set=sets, state=state)
+    data = d.document(output)
     if output is not None:
-        data["output"] = str(output)
-        if output.suffix.lower() == ".mat":
-            from ..io.matlab import save_mat
-
-            mat = {k: v for k, v in data.items()
-                   if k not in ("closed_loop_poles", "output", "estimator")}
-            if d.estimator is not None:
-                mat["estimator"] = {k: v for k, v in d.estimator.items() if k != "poles"}
-            mat["closed_loop_poles"] = d.poles.astype(complex)
-            save_mat(output, mat)
-        else:
-            write_text(output, dumps("design", data, indent=2) + "\n")
+        _write(output, d, data)
     if as_json:
-        emit("design", data)
+        emit(d.command, data)
         return
-    console.print(f"[bold]{sc.name}[/] ({sc.controller.kind})", highlight=False)
+    console.print(f"[bold]{d.scenario}[/] ({d.controller})", highlight=False)
     console.print(f"linearisation: {d.linearisation}", highlight=False)
     console.print(f"states: {', '.join(f'{n} [{u}]' for n, u in zip(d.states, d.state_units))}"
                   f"; inputs: {', '.join(d.inputs)} [{d.input_units}]", highlight=False)

@@ -1,7 +1,6 @@
 """``twrctl controllability-map``: rank maps of a scenario's SDC model (thesis 6.4)."""
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import List, Optional
@@ -9,10 +8,9 @@ from typing import List, Optional
 import typer
 
 from .jsondoc import emit
-from .app import ForceOpt, SetOpt, UserError, app, console, guarded, load_scenario
+from .app import ForceOpt, SetOpt, UserError, app, console, guarded
 from .out import escape
-from .options import (FigureOpt, GridOpt, HiddenAlias, alias, check_figure,
-                      progress, quiet)
+from .options import FigureOpt, GridOpt, HiddenAlias, alias, check_figure, progress, quiet
 
 
 def parse_outputs(text: str | None) -> tuple[int, ...] | None:
@@ -28,40 +26,18 @@ def parse_outputs(text: str | None) -> tuple[int, ...] | None:
     return out
 
 
-def _trajectory_from_trace(path: Path, sc) -> tuple:
-    from ..io.trace import read_trace
-    from ..io.tracecheck import check_trace_matches
-
-    tr = read_trace(path)
-    check_trace_matches(tr, sc, path)
-    label = (tr.get("scenario") or {}).get("name") or path.stem
-    return tr["time"], tr["x"], label
+#: the words of the map's messages: this command's flags (twrctl.api.maps.plan_map)
+FLAGS = {"x3": "--x3", "x4": "--x4", "x6": "--x6", "states": "--states",
+         "outputs": "--outputs", "rtol": "--rtol", "observability": "--observability"}
 
 
-def _trajectory_from_simulation(problem, sc) -> tuple:
+def _simulated(plan) -> tuple:
+    """(t, x, label) of the scenario's own run (``--simulate``)."""
     from ..sim.engine import simulate
 
-    res = simulate(problem)
-    label = f"{sc.name}, {problem.pitch_deg:g} deg ({res.verdict.outcome})"
+    res = simulate(plan.problem)
+    label = f"{plan.scenario.name}, {plan.problem.pitch_deg:g} deg ({res.verdict.outcome})"
     return res.t, res.x, label
-
-
-def _axes(spec, x3, x4, x6):
-    from ..analysis import ctrb as cm
-
-    axes = cm.default_axes(spec.system, spec.n_states, spec.kind)
-    given = {"x3": (x3, "deg"), "x4": (x4, "deg/s"), "x6": (x6, "V")}
-    if x6 is not None and spec.dims != 3:
-        raise UserError("--x6: applies to the 6-state soft-constrained system (--states 6)")
-    out = []
-    for ax in axes:
-        text, units = given[ax.name]
-        try:
-            out.append(cm.parse_axis(text, ax.name, units, f"--{ax.name}") if text is not None
-                       else ax)
-        except ValueError as exc:
-            raise UserError(str(exc)) from None
-    return out
 
 
 def _pct(k: int, n: int) -> str:
@@ -160,10 +136,8 @@ def controllability_map(
     exact rank and the rank the zero pattern allows, so a loss of rank is told
     apart as numerical (tolerance swamped by the size of A(x)) or structural.
     """
-    from ..analysis import ctrb as cm
-    from ..io.scenario import resolved_dict
-    from ..report.maps import plot_map
-    from ..sim.setup import problem_from_scenario
+    from ..api.inputs import load_scenario
+    from ..api.maps import plan_map, trace_trajectory
 
     figure = check_figure(alias(figure, png, "--png", "--figure"))
     no_figure = alias(no_figure, no_png, "--no-png", "--no-figure")
@@ -171,83 +145,37 @@ def controllability_map(
         raise UserError("--overlay and --simulate: give one trajectory, not both")
     if rtol is not None and not 0 < rtol < 1:
         raise UserError(f"--rtol: must be in (0, 1), got {rtol:g}")
-    sc = load_scenario(scenario, sets)
+    sc = load_scenario(scenario, sets)  # (remembers its file, for the messages)
     if simulate:
         from ..io.limits import check_run
+        from ..io.scenario import resolved_dict
 
         check_run(resolved_dict(sc), record=True, force=force, source=str(scenario))
-    problem = problem_from_scenario(sc, source=str(scenario))
-    if x6 is not None and states is None:  # x6: the soft constraint's augmented system
-        states = problem.plant.n_states + 1
-    kind = "obsv" if observability else "ctrb"
-    if outputs is not None and not observability:
-        raise UserError("--outputs: applies to --observability maps only")
-    try:
-        spec = cm.spec_from_problem(problem, kind=kind, n_states=states,
-                                    outputs=parse_outputs(outputs), rtol=rtol)
-    except cm.MapSpecError as exc:  # the library names its parameter; the user, a flag
-        flag = {"n_states": "--states", "outputs": "--outputs"}.get(exc.parameter)
-        raise UserError(f"{flag}: {exc.message}" if flag else str(exc)) from None
-    except ValueError as exc:
-        raise UserError(str(exc)) from None
-    axes = _axes(spec, x3, x4, x6)
-    from ..io.limits import MAX_MAP_CELLS, check_cells
-
-    try:
-        cm.check_size(spec, axes)
-    except ValueError as exc:
-        raise UserError(str(exc)) from None
-    check_cells([a.n for a in axes], " x ".join(f"--{a.name}" for a in axes), MAX_MAP_CELLS,
-                force=force)
-    traj = None
-    if overlay is not None:
-        traj = _trajectory_from_trace(overlay, sc)
-    own = cm.spec_from_problem(problem).n_states  # the scenario's own system size
-    suffix = kind if spec.n_states == own else f"{kind}-{spec.n_states}state"
+    chosen = parse_outputs(outputs)
+    plan = plan_map(sc, observability=observability, states=states, x3=x3, x4=x4, x6=x6,
+                    outputs=None if chosen is None else [i + 1 for i in chosen], rtol=rtol,
+                    force=force, names=FLAGS)
+    traj = None if overlay is None else trace_trajectory(overlay, sc)
     from ..io.targets import check_output, check_outputs
 
     inputs = [scenario, overlay]
-    out = check_output(output or Path("results") / f"{scenario.stem}.{suffix}.h5",
+    out = check_output(output or Path("results") / f"{scenario.stem}.{plan.suffix}.h5",
                        inputs=inputs)
-    out_png = figure or out.with_suffix(".png")
-
-    check_outputs({"-o": out, "--figure": None if no_figure else out_png}, inputs)
+    out_png = None if no_figure else figure or out.with_suffix(".png")
+    check_outputs({"-o": out, "--figure": out_png}, inputs)
     with progress("map", quiet(as_json), "{task.percentage:>3.0f} %") as prog:
         task = prog.add_task("map", total=None)
-        result = cm.compute_map(spec, axes,
-                                progress=lambda d, tot: prog.update(task, completed=d,
-                                                                    total=tot))
+        m = plan.compute(lambda d, tot: prog.update(task, completed=d, total=tot))
     if simulate:
-        traj = _trajectory_from_simulation(problem, sc)
-    stats = None
+        traj = _simulated(plan)
     if traj is not None:
-        import numpy as np
+        m.overlay_points(*traj, name=str(overlay or "simulation"))
+    m.save(out)
+    if out_png is not None:
+        from ..report.maps import plot_map
 
-        t, x, label = traj
-        x6v = x[:, 5] if x.shape[1] >= 6 else None
-        try:
-            stats = cm.overlay_stats(result, t, np.degrees(x[:, 2]), np.degrees(x[:, 3]), x6v,
-                                     label=label)
-        except ValueError as exc:
-            raise UserError(f"{overlay or 'simulation'}: {exc}") from None
-        result.overlay = stats
-    import yaml
-
-    resolved = resolved_dict(sc)
-    cm.write_map(out, result, attrs={"scenario": yaml.safe_dump(resolved, sort_keys=False),
-                                "scenario_json": json.dumps(resolved, default=str),
-                                "scenario_name": sc.name, "scenario_file": str(scenario)})
-    files = [out]
-    if not no_figure:
-        plot_map(result, out_png, title=f"{sc.name}: {spec.describe()}")
-        files.append(out_png)
+        plot_map(m.raw, out_png, title=f"{sc.name}: {plan.spec.describe()}")
     if as_json:
-        summary = result.summary()
-        summary["output"] = str(out)
-        summary["figure"] = None if no_figure else str(out_png)
-        if stats is not None:
-            summary["trajectory"] = {k: v for k, v in stats.items()
-                                     if k not in ("t", "coords", "deficient")}
-        emit("controllability-map", summary)
+        emit(m.command, m.document(out, out_png))
         return
-    _print(result, files, stats)
+    _print(m.raw, [f for f in (out, out_png) if f is not None], m.raw.overlay)

@@ -5,12 +5,15 @@ and from ``control.StateSpace`` when python-control is installed."""
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
-from .inputs import Overrides, need_package, resolve_problem
+from ..analysis.design import Design
+from .inputs import Overrides, resolve_problem
+
+__all__ = ["Design", "design", "lqr", "gain_matrix"]
 
 
 def _system_matrices(args: tuple) -> tuple[np.ndarray, ...]:
@@ -101,97 +104,6 @@ def lqr(*args) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return K, S, E
 
 
-@dataclass(frozen=True)
-class Design:
-    """A scenario's controller at one state, as ``control.lqr`` would report it.
-
-    Attributes
-    ----------
-    K : ndarray
-        Gain (inputs x states), ``u = -K x`` in SI units (rad, rad/s, V).
-    S : ndarray
-        The Riccati solution (states x states); ``P`` is the same array.
-    E : ndarray
-        Closed-loop poles ``eig(A - B K)`` [1/s], sorted by real then imaginary part.
-    A, B : ndarray
-        The model the design is made on: the linearisation at the upright (LQR,
-        LQG) or the state-dependent coefficients A(x), B(x) at the state
-        (freezing control, eq. 5.5; with the soft constraint augmented by x6).
-    Q, R : ndarray
-        The weights.
-    states, inputs : list of str
-        Names of the columns of K (rows of A) and of its rows (columns of B).
-    state_units : list of str
-        Unit of each state.
-    input_units : str
-        Unit of the inputs.
-    at : dict
-        The state it is designed at (``pitch_deg``, ``pitch_rate_deg_s``,
-        ``x6_V``).
-    linearisation : str
-        What the model is, in words (the command's first line).
-    estimator : dict or None
-        The LQG's Kalman filter (``L_si``, ``Pk_si``, ``poles``), as
-        ``control.lqe`` reports it; None without one.
-    """
-
-    K: np.ndarray
-    S: np.ndarray
-    E: np.ndarray
-    A: np.ndarray
-    B: np.ndarray
-    Q: np.ndarray
-    R: np.ndarray
-    states: list
-    state_units: list
-    inputs: list
-    input_units: str
-    at: dict
-    linearisation: str
-    estimator: dict | None = None
-
-    P = property(lambda self: self.S, doc="The Riccati solution (the CLI's name).")
-
-    def __iter__(self):
-        """``K, S, E = twrctl.design(...)``, as ``control.lqr``."""
-        return iter((self.K, self.S, self.E))
-
-    def as_dict(self) -> dict:
-        """Every matrix as nested lists (SI units), the names and the state."""
-        return {"at": self.at, "linearisation": self.linearisation, "states": self.states,
-                "state_units": self.state_units, "inputs": self.inputs,
-                "input_units": self.input_units,
-                **{k: np.asarray(getattr(self, k), float).tolist()
-                   for k in ("A", "B", "Q", "R", "K", "S")},
-                "E": [complex(z) for z in self.E], "estimator": self.estimator}
-
-    def to_statespace(self, closed_loop: bool = False):
-        """The model as a ``control.StateSpace`` with C = I, D = 0.
-
-        Parameters
-        ----------
-        closed_loop : bool, default False
-            False: ``(A, B)``, the plant the design is made on (``control.lqr(sys,
-            Q, R)`` of it gives this design). True: ``(A - B K, B)``.
-
-        Returns
-        -------
-        control.StateSpace
-            With the states and inputs named as twrctl names them.
-
-        Raises
-        ------
-        ImportError
-            If python-control is not installed (``pip install "twrctl[control]"``).
-        """
-        ct = need_package("control", "Design.to_statespace()")
-        A = self.A - self.B @ self.K if closed_loop else self.A
-        n, m = self.B.shape
-        names = [s.replace(" ", "_") for s in self.states]
-        return ct.ss(A, self.B, np.eye(n), np.zeros((n, m)), states=names,
-                     inputs=[s.replace(" ", "_") for s in self.inputs], outputs=names)
-
-
 def _at(state: Mapping[str, float] | None) -> dict[str, float]:
     """``state=`` as the CLI's ``--at`` keys: pitch [deg], rate [deg/s], x6 [V]."""
     from ..io.messages import InputError
@@ -256,15 +168,15 @@ def design(scenario, *, state: Mapping[str, float] | None = None,
     from ..analysis.design import DesignError, design as run
     from ..io.messages import InputError
 
-    problem, _, _ = resolve_problem(scenario, set)
+    problem, sc, source = resolve_problem(scenario, set)
     at = _at(state)
     try:
         d = run(problem, at.get("pitch", 0.0), at.get("rate", 0.0), at.get("x6"))
     except DesignError as exc:
-        raise InputError(f"design: {exc}") from None
-    return Design(K=d.K, S=d.P, E=d.poles, A=d.A, B=d.B, Q=d.Q, R=d.R, states=d.states,
-                  state_units=d.state_units, inputs=d.inputs, input_units=d.input_units,
-                  at=d.at, linearisation=d.linearisation, estimator=d.estimator)
+        raise InputError(f"{source or 'design'}: {exc}") from None
+    if sc is None:
+        return d
+    return replace(d, scenario=sc.name, controller=sc.controller.kind)
 
 
 def gain_matrix(gain: Any, problem) -> np.ndarray:
