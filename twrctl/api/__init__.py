@@ -31,13 +31,15 @@ _HOMES = {"Design": "designs", "design": "designs", "lqr": "designs",
           "simulate": "simulation",
           "StudyResults": "studies", "run_study": "studies",
           "AngleSearch": "sweep", "max_angle": "sweep",
-          "GainTable": "tables", "build_table": "tables"}
+          "GainTable": "tables", "build_table": "tables",
+          "RegionOfAttraction": "roa", "region_of_attraction": "roa",
+          "Export": "exports", "export_mat": "exports"}
 
 __all__ = [
     "load_scenario", "simulate", "max_angle", "controllability_map", "build_table",
-    "run_study", "lqr", "design",
+    "run_study", "lqr", "design", "region_of_attraction", "export_mat",
     "Signals", "Design", "GainTrace", "Simulation", "AngleSearch", "ControllabilityMap", "GainTable",
-    "StudyResults",
+    "StudyResults", "RegionOfAttraction", "Export",
 ]
 
 

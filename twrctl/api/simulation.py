@@ -1,6 +1,7 @@
 """``simulate``: one run, its signals by name with their units (the HDF5 trace's names)."""
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
@@ -9,7 +10,8 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from .inputs import Overrides, PathLike, assignments, data_frame, need_package, resolve_problem
+from .inputs import (Overrides, PathLike, assignments, data_frame, need_package,
+                     resolve_problem, resolve_scenario)
 
 # ------------------------------------------------------------------ named signals
 
@@ -129,29 +131,46 @@ class Simulation:
         self.scenario = scenario
         self.source = source
         self.problem = raw.problem
+        self.metric_units = {k: metric_units(k) for k in raw.metrics}
+
+    # the signals are made on first use (the command line only prints the summary)
+    @functools.cached_property
+    def _layout(self) -> dict:
+        """group -> (signals, label dims), as in the trace"""
         from ..io.trace import trace_layout
 
-        self._layout = trace_layout(raw)  # group -> (signals, label dims), as in the trace
-        groups = {g: vs for g, (vs, _) in self._layout.items()}
-        self._groups = groups
+        return trace_layout(self.raw)
 
-        def signals(group):
-            vs = groups.get(group)
-            if vs is None:
-                return None
-            return Signals([v.name for v in vs], np.column_stack([v.data for v in vs]),
-                           [v.units for v in vs], [v.description for v in vs])
-        self.states = signals("states")
-        self.measured = signals("measured")
-        self.estimated = signals("estimated")
-        (cmd, app), labels = self._layout["inputs"]
-        self.commanded = Signals(labels[cmd.dims[1]][0], cmd.data,
-                                 [cmd.units] * cmd.data.shape[1])
-        self.inputs = Signals(labels["input"][0], app.data, [app.units] * app.data.shape[1])
+    @property
+    def _groups(self) -> dict:
+        return {g: vs for g, (vs, _) in self._layout.items()}
+
+    def _signals(self, group: str) -> Signals | None:
+        vs = self._groups.get(group)
+        if vs is None:
+            return None
+        return Signals([v.name for v in vs], np.column_stack([v.data for v in vs]),
+                       [v.units for v in vs], [v.description for v in vs])
+
+    states = functools.cached_property(lambda self: self._signals("states"))
+    measured = functools.cached_property(lambda self: self._signals("measured"))
+    estimated = functools.cached_property(lambda self: self._signals("estimated"))
+
+    @functools.cached_property
+    def commanded(self) -> Signals:
+        (cmd, _), labels = self._layout["inputs"]
+        return Signals(labels[cmd.dims[1]][0], cmd.data, [cmd.units] * cmd.data.shape[1])
+
+    @functools.cached_property
+    def inputs(self) -> Signals:
+        (_, app), labels = self._layout["inputs"]
+        return Signals(labels["input"][0], app.data, [app.units] * app.data.shape[1])
+
+    @functools.cached_property
+    def gains(self) -> GainTrace:
         (K, *_), labels = self._layout["gains"]
-        self.gains = GainTrace(K.data, list(labels[K.dims[1]][0]), list(labels["state"][0]),
-                               dict(zip(labels["state"][0], K.extra["units_by_state"])))
-        self.metric_units = {k: metric_units(k) for k in raw.metrics}
+        return GainTrace(K.data, list(labels[K.dims[1]][0]), list(labels["state"][0]),
+                         dict(zip(labels["state"][0], K.extra["units_by_state"])))
 
     time = property(lambda self: self.raw.t, doc="Sample times [s].")
     # as python-control's TimeResponseData: t, and (signals x time) arrays
@@ -180,12 +199,20 @@ class Simulation:
         return (f"<Simulation {name!r}: {v.outcome}{at}; {len(self.time)} samples, "
                 f"states {', '.join(self.states.names)}>")
 
+    #: the command whose ``--json`` is :meth:`document`
+    command = "simulate"
+
     def summary(self) -> dict:
         """The document ``twrctl simulate --json`` prints (without its trace path)."""
         v = self.raw.verdict
         return {"scenario": self.scenario.name if self.scenario is not None else None,
                 "verdict": v.outcome, "verdict_time_s": v.time, "reason": v.reason,
                 **self.raw.metrics, "solver": self.raw.solver_stats}
+
+    def document(self, trace: PathLike | None = None) -> dict:
+        """``twrctl simulate --json`` (schema ``simulate``): the :meth:`summary` and the
+        trace written (None: none)."""
+        return {**self.summary(), "trace": None if trace is None else str(trace)}
 
     def to_xarray(self, group: str | None = None):
         """The run as an :class:`xarray.Dataset` with ``time`` as coordinate.
@@ -309,7 +336,7 @@ class Simulation:
 def simulate(scenario, *, set: Overrides = None, record: bool = True,
              record_every: int | None = None, force: bool = False,
              x0: Sequence[float] | None = None, duration: float | None = None,
-             gain=None) -> Simulation:
+             gain=None, prepare=None) -> Simulation:
     """Simulate one scenario: the closed loop from its initial state.
 
     The same run as ``twrctl simulate SCENARIO``: same engine, same numbers.
@@ -340,6 +367,9 @@ def simulate(scenario, *, set: Overrides = None, record: bool = True,
         A fixed gain of your own, ``u = -K x`` (inputs x states, SI units; one row
         is used for every input), for an ``lqr`` or ``lqg`` scenario: e.g. the
         ``K`` of :func:`twrctl.lqr` or of ``control.lqr``.
+    prepare : callable, optional
+        ``prepare(problem, scenario)``, called once everything is checked, before
+        the run (the command line compiles the kernels there, saying so).
 
     Returns
     -------
@@ -375,29 +405,56 @@ def simulate(scenario, *, set: Overrides = None, record: bool = True,
     >>> round(float(sim.states["pitch"][0]), 6), sim.states.units["pitch"]
     (0.366519, 'rad')
     """
-    from dataclasses import replace
-
-    from ..io.limits import check_run
-    from ..io.scenario import resolved_dict
     from ..sim.engine import simulate as run
-
-    if record_every is not None:
-        overrides = assignments(set) + [f"simulation.record_every={int(record_every)}"]
-    else:
-        overrides = set
     from ..sim.problem import Problem
 
-    if isinstance(scenario, Problem) and record_every is not None:
-        problem, sc, source = replace(scenario, record_every=int(record_every)), None, None
+    if isinstance(scenario, Problem):
+        if set:
+            resolve_problem(scenario, set)  # (refused: set= applies to a scenario)
+        if record_every is not None:
+            scenario = replace(scenario, record_every=int(record_every))
+        problem, sc, source = with_start(scenario, x0, duration, gain), None, None
     else:
-        problem, sc, source = resolve_problem(scenario, overrides)
-    problem = with_start(problem, x0, duration, gain)
-    if sc is not None:
-        raw = resolved_dict(sc)
-        if duration is not None:
-            raw["simulation"]["duration"] = float(duration)
-        check_run(raw, record=record, force=force, source=source)
+        overrides = assignments(set) + ([] if record_every is None else
+                                        [f"simulation.record_every={int(record_every)}"])
+        problem, sc, source = checked_problem(scenario, overrides, record, force, x0,
+                                              duration, gain)
+    if prepare is not None:
+        prepare(problem, sc)
     return Simulation(run(problem, record=record), sc, source)
+
+
+def checked_problem(scenario, overrides: Overrides, record: bool, force: bool, x0=None,
+                    duration=None, gain=None) -> tuple:
+    """(Problem, Scenario, source) of a scenario, its run checked against the resource
+    limits before anything is built (a table the scenario builds is one)."""
+    from ..io.limits import check_run
+    from ..io.scenario import resolved_dict
+    from ..sim.setup import problem_from_scenario
+
+    sc, source = resolve_scenario(scenario, overrides)
+    raw = resolved_dict(sc)
+    if duration is not None:
+        check_duration(duration, sc.criterion.window)
+        raw["simulation"]["duration"] = float(duration)
+    check_run(raw, record=record, force=force, source=source)
+    problem = problem_from_scenario(sc, source=source)
+    return with_start(problem, x0, duration, gain), sc, source
+
+
+def check_duration(duration, window: float) -> None:
+    """A run's length: seconds, longer than the judged window."""
+    import math
+
+    from ..io.messages import InputError
+
+    try:
+        ok = math.isfinite(float(duration)) and float(duration) > window
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise InputError(f"duration: expected seconds longer than the settling window "
+                         f"criterion.window = {window:g} s, got {duration!r}")
 
 
 def with_start(problem, x0=None, duration=None, gain=None):
@@ -408,10 +465,7 @@ def with_start(problem, x0=None, duration=None, gain=None):
     from .designs import gain_matrix
 
     if duration is not None:
-        window = problem.criterion.window
-        if not (math.isfinite(duration) and duration > window):
-            raise InputError(f"duration: expected seconds longer than the settling window "
-                             f"criterion.window = {window:g} s, got {duration!r}")
+        check_duration(duration, problem.criterion.window)
         problem = replace(problem, duration=float(duration))
     if gain is not None:
         problem = replace(problem, K=gain_matrix(gain, problem))

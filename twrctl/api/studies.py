@@ -1,6 +1,7 @@
 """``run_study``: every cell of a study file, one row per cell."""
 from __future__ import annotations
 
+import contextlib
 import math
 from pathlib import Path
 
@@ -42,6 +43,29 @@ class StudyResults:
         self.value_units = value_units(study)
 
     name = property(lambda self: self.study.spec.name)
+    #: the command whose ``--json`` is :meth:`document`
+    command = "study"
+
+    def document(self, files: dict) -> dict:
+        """``twrctl study --json`` (schema ``study``): the counts, every row, and the
+        ``files`` :meth:`write` wrote."""
+        from ..analysis.study import tally
+
+        st, run = self.study, self.run
+        counts = tally(self.rows)
+        compute = st.spec.compute
+        return {
+            "study": self.name,
+            "quantity": compute.kind if compute.kind == "max_angle" else compute.value,
+            "value_units": self.value_units, "cells": len(st.cells),
+            "computed": run.computed, "cached": run.cached, "errors": counts["errors"],
+            "compared": counts["compared"], "matching": counts["matching"],
+            "tolerance": st.spec.reference.tolerance if counts["compared"] else None,
+            "workers": run.workers, "executor": run.executor,
+            "wall_time_s": round(run.wall_s, 3), "rows": [row_document(st, r)
+                                                          for r in self.rows],
+            "output": str(files["hdf5"]), "markdown": str(files["markdown"]),
+            "csv": str(files["csv"]), "figure": str(files["figure"])}
 
     def __repr__(self) -> str:
         shape = " x ".join(str(len(a.labels)) for a in self.axes)
@@ -119,6 +143,107 @@ class StudyResults:
         return write_outputs(self.study, self.run, _stem(output), figure)
 
 
+def labels_of(study, labels) -> dict:
+    """A cell's labels by axis name."""
+    return {a.name: lab for a, lab in zip(study.axes, labels)}
+
+
+def row_document(study, r) -> dict:
+    """One row of the ``study`` document."""
+    return {"labels": labels_of(study, r.labels), "status": r.status, "value": r.value,
+            "reference": r.reference, "difference": r.difference, "matches": r.matches,
+            "notes": list(r.notes)}
+
+
+class StudySetup:
+    """A study file read, expanded and checked, not yet run (:func:`plan_study`).
+
+    Attributes
+    ----------
+    study : Study
+        The expanded study: ``spec``, ``axes``, ``cells`` (each with its
+        ``labels``, ``error`` and cache ``key``).
+    """
+
+    #: the command whose ``--json`` is :meth:`document`
+    command = "study --dry-run"
+
+    def __init__(self, study):
+        self.study = study
+
+    name = property(lambda self: self.study.spec.name)
+
+    def invalid_cells(self) -> list:
+        """The cells that do not validate (recorded as errors), those skipped aside."""
+        return [c for c in self.study.cells
+                if c.error and not (c.reference and c.reference.skip)]
+
+    def states(self, cache) -> list[str]:
+        """What a run would do with each cell (``cached``, ``to compute``, ``error``)."""
+        from ..analysis.study import cell_states
+
+        return cell_states(self.study, cache)
+
+    def document(self, states: list[str]) -> dict:
+        """``twrctl study --dry-run --json`` (schema ``study --dry-run``)."""
+        st = self.study
+        return {"study": self.name, "cells": len(st.cells),
+                "rows": [{"labels": labels_of(st, c.labels), "status": state,
+                          "error": c.error or None} for c, state in zip(st.cells, states)]}
+
+    def problems_to_compute(self, cache) -> list:
+        """The problems of the cells the cache does not hold (to compile beforehand)."""
+        from ..sim.warmup import problems_of
+
+        cells = self.study.cells
+        hit = cache.get_many(c.key for c in cells if c.key)
+        return problems_of(c.resolved for c in cells
+                           if c.key and c.resolved and c.key not in hit)
+
+    def run(self, executor, cache, progress=None) -> StudyResults:
+        """Run every cell on ``executor`` with ``cache`` (``progress(done, total,
+        cached)``)."""
+        from ..analysis.study import run_study as run
+
+        return StudyResults(self.study, run(self.study, executor, cache, progress=progress))
+
+
+def plan_study(path: PathLike, *, set: Overrides = None, force: bool = False) -> StudySetup:
+    """Read, expand and check a study file (as :func:`run_study`) without running it."""
+    from ..analysis.study import load_study
+    from ..io.examples import resolve
+
+    return StudySetup(load_study(resolve(path) if isinstance(path, str) else path,
+                                 assignments(set), force=force))
+
+
+@contextlib.contextmanager
+def study_resources(executor: str = "local", *, jobs: int | None = None,
+                    scheduler: str | None = None, scheduler_file: str | None = None,
+                    cache: PathLike | bool | None = None, announce=None, report=None):
+    """(executor, cell cache) for running studies, both closed afterwards: ``cache``
+    as :func:`run_study` takes it; ``announce`` and ``report`` receive the
+    executor's and the cache's notes."""
+    from ..analysis.cache import open_cache
+    from ..analysis.executors import make_executor
+
+    if isinstance(cache, bool) and cache:
+        cache = None
+    ex = make_executor(executor, jobs=jobs, scheduler=scheduler,
+                       scheduler_file=None if scheduler_file is None else str(scheduler_file),
+                       announce=announce)
+    try:
+        store = open_cache(cache or None, enabled=cache is not False, report=report)
+    except BaseException:
+        ex.close()
+        raise
+    try:
+        yield ex, store
+    finally:
+        store.close()
+        ex.close()
+
+
 def _stem(output: PathLike | None) -> Path | None:
     if output is None:
         return None
@@ -174,25 +299,10 @@ def run_study(path: PathLike, *, set: Overrides = None, jobs: int | None = None,
     >>> res = twrctl.run_study("studies/period.yaml", jobs=2)  # doctest: +SKIP
     >>> res.to_pandas().head()  # doctest: +SKIP
     """
-    from ..analysis.cache import open_cache
-    from ..analysis.executors import make_executor
-    from ..analysis.study import load_study, run_study as run
-    from ..io.examples import resolve
     from ..io.limits import check_jobs
 
     check_jobs(jobs, "jobs")
-    st = load_study(resolve(path) if isinstance(path, str) else path, assignments(set),
-                    force=force)
-    if isinstance(cache, bool) and cache:
-        cache = None
-    ex = make_executor(executor, jobs=jobs, scheduler=scheduler,
-                       scheduler_file=scheduler_file)
-    try:
-        store = open_cache(cache or None, enabled=cache is not False)
-        try:
-            result = run(st, ex, store, progress=progress)
-        finally:
-            store.close()
-    finally:
-        ex.close()
-    return StudyResults(st, result)
+    setup = plan_study(path, set=set, force=force)
+    with study_resources(executor, jobs=jobs, scheduler=scheduler,
+                         scheduler_file=scheduler_file, cache=cache) as (ex, store):
+        return setup.run(ex, store, progress)

@@ -3,7 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .inputs import Overrides, data_frame, need_package, resolve_problem
+from dataclasses import dataclass
+from typing import Any
+
+from .inputs import Overrides, PathLike, data_frame, need_package, resolve_scenario
 
 # ------------------------------------------------------------------ maximum angle
 
@@ -38,6 +41,17 @@ class AngleSearch:
     def __repr__(self) -> str:
         ans = "none" if self.max_angle_deg is None else f"{self.max_angle_deg:g} deg"
         return f"<AngleSearch: maximum {ans}, {len(self.trials)} runs>"
+
+    #: the command whose ``--json`` is :meth:`document`
+    command = "sweep-angle"
+
+    def document(self, output: PathLike, figure: PathLike | None = None) -> dict:
+        """``twrctl sweep-angle --json`` (schema ``sweep-angle``), also the file it
+        writes: :meth:`as_dict` and the files written."""
+        out = {**self.as_dict(), "output": str(output)}
+        if figure is not None:
+            out["figure"] = str(figure)
+        return out
 
     def as_dict(self) -> dict:
         """The search as ``twrctl sweep-angle --json`` reports it (without file paths)."""
@@ -92,6 +106,77 @@ class AngleSearch:
             attrs=attrs)
 
 
+@dataclass
+class SweepPlan:
+    """A maximum-angle search set up and checked, not yet run (:func:`plan_sweep`):
+    the ``problem``, its ``scenario`` (None for a Problem) and the checked bounds
+    ``lo``, ``hi``, ``tol``, ``coarse_step`` [deg]."""
+
+    problem: Any
+    scenario: Any
+    lo: float
+    hi: float
+    tol: float
+    coarse_step: float
+    jobs: int | None = None
+
+    def run(self, progress=None, trials: list | None = None) -> AngleSearch:
+        """Search (``progress(done, estimated_total)`` after each verdict; each verdict
+        is also appended to ``trials`` as it comes, for an interrupted search)."""
+        from ..analysis.sweep import max_angle as search
+
+        res = search(self.problem, lo=self.lo, hi=self.hi, tol=self.tol,
+                     coarse_step=self.coarse_step, jobs=self.jobs, progress=progress,
+                     trials=trials)
+        return AngleSearch(res, self.scenario)
+
+    def interrupted(self, trials: list, output: PathLike) -> dict:
+        """The ``sweep-angle`` document of a search stopped before its answer: the
+        verdicts so far (``trials`` of :meth:`run`), no answer."""
+        name = self.scenario.name if self.scenario is not None else None
+        return {"scenario": name, "interrupted": True, "max_angle_deg": None,
+                "first_unstable_deg": None, "lo_deg": self.lo, "hi_deg": self.hi,
+                "tol_deg": self.tol, "monotone": True,
+                "note": "interrupted before the search ended",
+                "trials": [t.as_dict() for t in sorted(trials, key=lambda t: t.angle_deg)],
+                "output": str(output)}
+
+
+def plan_sweep(scenario, *, set: Overrides = None, lo: float | None = None,
+               hi: float | None = None, tol: float | None = None,
+               coarse_step: float | None = None, jobs: int | None = None,
+               force: bool = False, names: tuple[str, str, str, str] | None = None,
+               ) -> SweepPlan:
+    """Set up and check the search of :func:`max_angle` without running it (same
+    parameters); ``names`` are the words its messages use for lo, hi, tol and
+    coarse_step (``twrctl sweep-angle`` passes its flags; the messages then name no
+    file). The run's limits are checked before the problem is built (a table the
+    scenario builds is part of it)."""
+    from ..io.limits import check_jobs, check_run, check_sweep
+    from ..io.scenario import SweepSpec, resolved_dict
+    from ..sim.problem import Problem
+    from ..sim.setup import problem_from_scenario
+
+    if isinstance(scenario, Problem):
+        if set:
+            raise TypeError("set= applies to a scenario, not to a Problem (use "
+                            "dataclasses.replace on the Problem)")
+        sc, source = None, None
+    else:
+        sc, source = resolve_scenario(scenario, set)
+    sw = sc.sweep if sc is not None else SweepSpec()
+    lo, hi, tol, coarse_step = check_sweep(
+        sw.lo if lo is None else lo, sw.hi if hi is None else hi,
+        sw.tol if tol is None else tol, sw.coarse_step if coarse_step is None else coarse_step,
+        force=force, names=names or ("lo", "hi", "tol", "coarse_step"),
+        source=None if names else source)
+    if sc is not None:
+        check_run(resolved_dict(sc), record=False, force=force, source=source)
+    check_jobs(jobs, "--jobs" if names else "jobs")
+    problem = scenario if sc is None else problem_from_scenario(sc, source=source)
+    return SweepPlan(problem, sc, lo, hi, tol, coarse_step, jobs)
+
+
 def max_angle(scenario, *, set: Overrides = None, lo: float | None = None,
               hi: float | None = None, tol: float | None = None,
               coarse_step: float | None = None, jobs: int | None = None,
@@ -140,19 +225,5 @@ def max_angle(scenario, *, set: Overrides = None, lo: float | None = None,
     >>> res.max_angle_deg
     20.9
     """
-    from ..analysis.sweep import max_angle as search
-    from ..io.limits import check_jobs, check_run, check_sweep
-    from ..io.scenario import SweepSpec, resolved_dict
-
-    problem, sc, source = resolve_problem(scenario, set)
-    sw = sc.sweep if sc is not None else SweepSpec()
-    lo, hi, tol, coarse_step = check_sweep(
-        sw.lo if lo is None else lo, sw.hi if hi is None else hi,
-        sw.tol if tol is None else tol, sw.coarse_step if coarse_step is None else coarse_step,
-        force=force, names=("lo", "hi", "tol", "coarse_step"), source=source)
-    if sc is not None:
-        check_run(resolved_dict(sc), record=False, force=force, source=source)
-    check_jobs(jobs, "jobs")
-    res = search(problem, lo=lo, hi=hi, tol=tol, coarse_step=coarse_step, jobs=jobs,
-                 progress=progress)
-    return AngleSearch(res, sc)
+    return plan_sweep(scenario, set=set, lo=lo, hi=hi, tol=tol, coarse_step=coarse_step,
+                      jobs=jobs, force=force).run(progress)

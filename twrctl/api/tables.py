@@ -34,13 +34,18 @@ class GainTable:
     raw : twrctl.tables.table.LookupTable
     """
 
-    def __init__(self, raw, scenario=None, problem=None):
+    def __init__(self, raw, scenario=None, problem=None, source: str | None = None):
         from ..tables.table import gain_units
 
         self.raw = raw
         self.scenario = scenario
         self.problem = problem
+        self.source = source
         self.units = gain_units(raw)
+        self._budgets: dict = {}
+
+    #: the command whose ``--json`` is :meth:`document`
+    command = "lut"
 
     x3_deg = property(lambda self: self.raw.x3_deg)
     x4_deg_s = property(lambda self: self.raw.x4_deg_s)
@@ -83,6 +88,55 @@ class GainTable:
         from ..tables.check import interpolation_error
 
         return interpolation_error(self.raw, self.problem, self.raw.meta.get("what", "gains"))
+
+    def budget(self, dtype: str = "float64"):
+        """What the table costs on the brick (``storage``, ``ram_python_bytes``,
+        ``sizes_by_format_bytes``, ...) stored at ``dtype``."""
+        from ..tables.budget import brick_budget
+
+        if dtype not in self._budgets:
+            self._budgets[dtype] = brick_budget(self.raw, dtype)
+        return self._budgets[dtype]
+
+    def period(self):
+        """Can the brick hold the controller's period (the scenario's
+        ``implementation.timing`` profile, else the default one).
+
+        Raises
+        ------
+        InputError
+            If the timing profile cannot be read.
+        """
+        from ..io.messages import InputError
+        from ..io.timing import TimingProfileError, period_report
+
+        impl = self.scenario.implementation if self.scenario is not None else None
+        try:
+            return period_report(self.raw.meta.get("period_s"),
+                                 impl.timing if impl is not None else "none", self.source)
+        except TimingProfileError as exc:
+            raise InputError(f"{self.source}: implementation.timing: {exc}") from None
+
+    def document(self, output: PathLike, fmt: str, dtype: str = "float64",
+                 interpolation_error: dict | None = None) -> dict:
+        """``twrctl lut --json`` (schema ``lut``) of the table written to ``output`` in
+        format ``fmt`` at ``dtype``: grid, gains and units, size, the brick's budget,
+        the period, the worst lookup errors (computed unless given)."""
+        from ..tables.table import grid_dict
+
+        t, budget = self.raw, self.budget(dtype)
+        err = self.interpolation_error() if interpolation_error is None else \
+            interpolation_error
+        return {"scenario": self.scenario.name if self.scenario is not None else None,
+                "output": str(output), "format": fmt,
+                "shape": list(t.shape), "gains": t.gain_names,
+                "gain_units": self.units, "K5_V_per_rad_s": t.K5, "grid": grid_dict(t),
+                "design": t.meta.get("design"), "period": self.period().as_dict(),
+                "size_bytes": Path(output).stat().st_size, "storage": budget.storage,
+                "ram_python_bytes": budget.ram_python_bytes,
+                "ram_budget_bytes": budget.ram_budget_bytes,
+                "sizes_by_format_bytes": budget.sizes_by_format_bytes, "sha256": t.sha256(),
+                "interpolation_error": err}
 
     def to_xarray(self):
         """The table as an :class:`xarray.Dataset`: one variable per gain over the
@@ -127,7 +181,8 @@ class GainTable:
 
 
 def build_table(scenario, *, set: Overrides = None, x3=None, x4=None, k5: bool = False,
-                what: str = "gains", force: bool = False) -> GainTable:
+                what: str = "gains", force: bool = False,
+                names: tuple[str, str] | None = None) -> GainTable:
     """Tabulate a scenario's gains (or the EKF's P row) for the robot.
 
     The table of ``twrctl lut`` (thesis appendix A.6.14-15): the CARE of the
@@ -149,6 +204,9 @@ def build_table(scenario, *, set: Overrides = None, x3=None, x4=None, k5: bool =
         K1..K4, or the third row of the EKF's P (P31..P34).
     force : bool, default False
         Build beyond the cell limit.
+    names : (str, str), optional
+        The words messages use for ``x3`` and ``x4`` (``twrctl lut`` passes its
+        flags).
 
     Returns
     -------
@@ -176,16 +234,18 @@ def build_table(scenario, *, set: Overrides = None, x3=None, x4=None, k5: bool =
     from ..sim.setup import problem_from_scenario, table_of
     from ..tables.table import LutError, parse_axis
 
+    n3, n4 = names or ("x3", "x4")
     if k5 and what != "gains":
         raise LutError("k5: applies to what='gains'")
     sc, source = resolve_scenario(scenario, set)
     impl = sc.implementation
     g3, g4 = impl.grid.as_tuples() if impl is not None else sc.plant.registered.table_grid
     with input_errors():
-        g3 = parse_axis(grid_text(x3), "x3") if x3 is not None else g3
-        g4 = parse_axis(grid_text(x4), "x4") if x4 is not None else g4
-    check_cells([round((g[1] - g[0]) / g[2]) + 1 for g in (g3, g4)], "x3 x x4",
+        g3 = parse_axis(grid_text(x3), n3) if x3 is not None else g3
+        g4 = parse_axis(grid_text(x4), n4) if x4 is not None else g4
+    check_cells([round((g[1] - g[0]) / g[2]) + 1 for g in (g3, g4)], f"{n3} x {n4}",
                 MAX_TABLE_CELLS, force=force)
     problem = problem_from_scenario(sc, source=source)
     # as lut: the problem's own table when it is the one asked for (one build)
-    return GainTable(table_of(problem, sc, g3, g4, include_k5=k5, what=what), sc, problem)
+    return GainTable(table_of(problem, sc, g3, g4, include_k5=k5, what=what), sc, problem,
+                     source)

@@ -10,27 +10,6 @@ from .jsondoc import emit
 from .app import UserError, app, console, guarded
 
 
-def _variables(path: Path) -> dict:
-    from ..io.matlab import hdf5_variables, table_variables, trace_variables
-
-    if path.suffix.lower() in (".h5", ".hdf5"):
-        from ..io.h5kind import h5_kind
-
-        kind = h5_kind(path)
-        is_trace = kind == "trace"
-        if kind == "table":  # `lut -f h5`: the table's variables, as from any table file
-            from ..tables.formats import read
-
-            return table_variables(read(path))
-        try:
-            return trace_variables(path) if is_trace else hdf5_variables(path)
-        except (OSError, KeyError) as exc:
-            raise UserError(f"{path}: cannot read this HDF5 file ({exc})") from None
-    from ..tables.formats import read
-
-    return table_variables(read(path))  # LutError is a user error: one line
-
-
 @app.command("export")
 @guarded
 def export(
@@ -43,21 +22,12 @@ def export(
                                                        "schema export)."),
 ):
     """Write a trace, a table, a map or a study as a MATLAB .mat file (scipy.io, v5)."""
-    from ..io.matlab import save_mat
+    from ..api.exports import export_mat
 
-    out = output or source.with_suffix(".mat")
-    if out.suffix.lower() != ".mat":
-        raise UserError(f"-o {out}: expected a .mat file")
-    if not source.exists():
-        raise UserError(f"{source}: file not found")
-    from ..io.targets import check_output
-
-    check_output(out, inputs=[source])
-    variables = _variables(source)
-    save_mat(out, variables)
-    data = {"input": str(source), "output": str(out), "format": "mat",
-            "variables": list(variables)}
+    if output is not None and output.suffix.lower() != ".mat":
+        raise UserError(f"-o {output}: expected a .mat file")
+    done = export_mat(source, output)
     if as_json:
-        emit("export", data)
+        emit(done.command, done.document())
         return
-    console.print(f"wrote {out}: {', '.join(variables)}", highlight=False)
+    console.print(f"wrote {done.output}: {', '.join(done.variables)}", highlight=False)

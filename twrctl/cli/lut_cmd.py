@@ -7,7 +7,7 @@ from typing import List, Optional
 import typer
 
 from .jsondoc import emit
-from .app import ForceOpt, SetOpt, UserError, app, console, guarded, load_scenario
+from .app import ForceOpt, SetOpt, UserError, app, console, guarded
 from .out import escape
 from .options import Dtype, GridOpt, LutFormat, LutWhat
 
@@ -56,14 +56,9 @@ def lut(
     force: bool = ForceOpt,
 ):
     """Tabulate K1..K4 (or K5, or the EKF's P row) over a pitch x pitch-rate grid."""
-    from rich.table import Table
-
-    from ..io.timing import TimingProfileError, period_report
-    from ..sim.setup import problem_from_scenario, table_of
+    from ..api.tables import build_table
     from ..tables import formats
-    from ..tables.budget import brick_budget
-    from ..tables.check import interpolation_error
-    from ..tables.table import LutError, gain_units, grid_dict
+    from ..tables.table import LutError
 
     fmt = fmt.value if fmt is not None else None
     what, dtype = what.value, dtype.value
@@ -79,52 +74,38 @@ def lut(
         except LutError as exc:
             raise UserError(str(exc)) from None
     fmt = fmt or "json"
-    from ..io.limits import MAX_TABLE_CELLS, check_cells
     from ..io.targets import check_output
 
     suffix = formats.EXTENSIONS[fmt]
     out = check_output(output or Path("results") / f"{scenario.stem}.lut.{suffix}",
                        inputs=[scenario])
-    sc = load_scenario(scenario, sets)
-    impl = sc.implementation
-    g3, g4 = impl.grid.as_tuples() if impl is not None else sc.plant.registered.table_grid
-    g3, g4 = axis_option(x3, "x3", g3), axis_option(x4, "x4", g4)
-    check_cells([round((g[1] - g[0]) / g[2]) + 1 for g in (g3, g4)], "--x3 x --x4",
-                MAX_TABLE_CELLS, force=force)
-    problem = problem_from_scenario(sc, source=str(scenario))
     try:  # the problem's own table when it is the one asked for: one build per command
-        table = table_of(problem, sc, g3, g4, include_k5=k5, what=what)
+        table = build_table(scenario, set=sets, x3=x3, x4=x4, k5=k5, what=what, force=force,
+                            names=("--x3", "--x4"))
     except LutError as exc:
         raise UserError(f"{scenario}: {exc}") from None
-    formats.write(out, table, fmt, dtype=dtype, prefix=prefix)
-    size = out.stat().st_size
-    budget = brick_budget(table, dtype)
-    err = interpolation_error(table, problem, what)
-    try:
-        period = period_report(table.meta.get("period_s"),
-                               impl.timing if impl is not None else "none", scenario)
-    except TimingProfileError as exc:
-        raise UserError(f"{scenario}: implementation.timing: {exc}") from None
-    summary = {"scenario": sc.name, "output": str(out), "format": fmt,
-               "shape": list(table.shape), "gains": table.gain_names,
-               "gain_units": gain_units(table), "K5_V_per_rad_s": table.K5,
-               "grid": grid_dict(table),
-               "design": table.meta.get("design"), "period": period.as_dict(),
-               "size_bytes": size, "storage": budget.storage,
-               "ram_python_bytes": budget.ram_python_bytes,
-               "ram_budget_bytes": budget.ram_budget_bytes,
-               "sizes_by_format_bytes": budget.sizes_by_format_bytes, "sha256": table.sha256(),
-               "interpolation_error": err}
+    table.write(out, fmt, dtype=dtype, prefix=prefix)
+    summary = table.document(out, fmt, dtype)
     if as_json:
-        emit("lut", summary)
+        emit(table.command, summary)
         return
-    n3, n4, g = table.shape
-    console.print(f"[bold]{escape(sc.name)}[/]: {what} of {table.meta['controller']} on model "
+    _print(table, summary, dtype, what)
+
+
+def _print(table, summary: dict, dtype: str, what: str) -> None:
+    """What was written, its cost on the brick, the worst lookup errors."""
+    from rich.table import Table
+
+    out, fmt, size, err = (summary[k] for k in ("output", "format", "size_bytes",
+                                                "interpolation_error"))
+    budget, period = table.budget(dtype), table.period()
+    n3, n4, g = table.raw.shape
+    console.print(f"[bold]{escape(table.scenario.name)}[/]: {what} of {table.meta['controller']} on model "
                   f"{table.meta['model']}, {n3} pitches x {n4} rates x {g} "
                   f"({', '.join(table.gain_names)})"
                   + (f", K5 fixed at {table.K5:.6g} V/(rad s)" if table.K5 is not None else ""),
                   highlight=False)
-    console.print(f"wrote {escape(str(out))} ({fmt}, {size:,} bytes; {budget.storage}; as "
+    console.print(f"wrote {escape(out)} ({fmt}, {size:,} bytes; {budget.storage}; as "
                   f"Python lists about {budget.ram_python_bytes / 1024:,.0f} KiB = "
                   f"{budget.ram_pct:.2f} % of the brick's 64 MB RAM)", highlight=False)
     console.print(f"{table.meta.get('design') or 'continuous'} design; {period.describe()}",

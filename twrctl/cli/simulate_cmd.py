@@ -7,8 +7,7 @@ from typing import List, Optional
 import typer
 
 from ..io.targets import check_output
-from .app import (ForceOpt, SetOpt, announce_compile, app, console, guarded, load_scenario,
-                  scenario_inputs)
+from .app import ForceOpt, SetOpt, announce_compile, app, console, guarded, scenario_inputs
 from .jsondoc import emit
 
 
@@ -26,39 +25,34 @@ def simulate_cmd(
     force: bool = ForceOpt,
 ):
     """Simulate one scenario, print a summary and write an HDF5 trace."""
-    from ..io.limits import check_run
-    from ..io.scenario import resolved_dict
-    from ..sim import engine
-    from ..sim.setup import problem_from_scenario
+    from ..api.simulation import simulate
 
-    if record_every is not None:
-        sets = list(sets or []) + [f"simulation.record_every={record_every}"]
     out = None if no_trace else check_output(
         output or Path("results") / f"{scenario.stem}.h5", inputs=[scenario])
-    sc = load_scenario(scenario, sets)
-    check_run(resolved_dict(sc), record=not no_trace, force=force, source=str(scenario))
-    if out is not None:  # nor the table the scenario names, before any work
-        check_output(out, inputs=scenario_inputs(scenario, sc))
-    problem = problem_from_scenario(sc, source=str(scenario))
-    announce_compile(problem)
-    result = engine.simulate(problem, record=not no_trace)
-    if out is not None:  # h5py only for a trace
-        from ..io.trace import write_trace
 
-        write_trace(out, result, resolved_dict(sc))
-    summary = {"scenario": sc.name, "verdict": result.verdict.outcome,
-               "verdict_time_s": result.verdict.time, "reason": result.verdict.reason,
-               **result.metrics, "solver": result.solver_stats,
-               "trace": str(out) if out else None}
+    def prepare(problem, sc):
+        if out is not None:  # nor the table the scenario names, before any work
+            check_output(out, inputs=scenario_inputs(scenario, sc))
+        announce_compile(problem)
+    sim = simulate(scenario, set=sets, record=not no_trace, record_every=record_every,
+                   force=force, prepare=prepare)
+    if out is not None:  # h5py only for a trace
+        sim.write_trace(out)
     if as_json:
-        emit("simulate", summary)
+        emit(sim.command, sim.document(out))
         return
+    _print(sim, out)
+
+
+def _print(sim, out) -> None:
+    """The run's summary as a table."""
     from rich.markup import escape
     from rich.table import Table
 
+    result, problem = sim.raw, sim.problem
     plant = problem.plant
     unit = plant.input_unit
-    t = Table(title=escape(sc.name), show_header=False)
+    t = Table(title=escape(sim.scenario.name), show_header=False)
     colour = "green" if result.verdict.stabilised else "red"
     t.add_row("verdict", f"[{colour}]{result.verdict.outcome}[/] "
               f"(t = {result.verdict.time:.4g} s)" if result.verdict.time is not None

@@ -46,28 +46,23 @@ def check_cache(cache_dir, no_cache: bool) -> None:
 
 @contextlib.contextmanager
 def resources(executor, jobs, scheduler, scheduler_file, cache_dir, no_cache):
-    from ..analysis.cache import open_cache
-    from ..analysis.executors import ExecutorError, make_executor
+    """The executor and the cell cache of the options (twrctl.api.studies.study_resources)."""
+    from ..analysis.executors import ExecutorError
+    from ..api.studies import study_resources
     from ..io.limits import check_jobs
 
     check_jobs(jobs)
     check_cache(cache_dir, no_cache)
+    stack = contextlib.ExitStack()
     try:
-        ex = make_executor(Executor(executor).value, jobs=jobs, scheduler=scheduler,
-                           scheduler_file=str(scheduler_file) if scheduler_file else None,
-                           announce=note)
+        res = stack.enter_context(study_resources(
+            Executor(executor).value, jobs=jobs, scheduler=scheduler,
+            scheduler_file=scheduler_file, cache=False if no_cache else cache_dir,
+            announce=note, report=warn))
     except ExecutorError as exc:
         raise UserError(str(exc)) from None
-    try:
-        cache = open_cache(cache_dir, enabled=not no_cache, report=warn)
-    except BaseException:
-        ex.close()
-        raise
-    try:
-        yield ex, cache
-    finally:
-        cache.close()
-        ex.close()
+    with stack:
+        yield res
 
 
 def _progress(label: str, disable: bool):
@@ -85,16 +80,6 @@ def _study_stem(output: Path | None) -> Path | None:
         raise UserError(f"-o {output}: -o is the study's HDF5 file (X.h5; X.md and X.csv go "
                         "beside it, the picture is --figure)")
     return output  # a bare stem (the older form) still works
-
-
-def _labels(st, labels) -> dict:
-    return {a.name: lab for a, lab in zip(st.axes, labels)}
-
-
-def _row_json(st, r) -> dict:
-    return {"labels": _labels(st, r.labels),
-            "status": r.status, "value": r.value, "reference": r.reference,
-            "difference": r.difference, "matches": r.matches, "notes": list(r.notes)}
 
 
 @app.command("study")
@@ -118,22 +103,22 @@ def study(
                                                        "schema study)."),
 ):
     """Run a study: every cell of the product of its axes, then a table and a picture."""
-    from ..analysis.study import (cell_states, load_study, output_paths, render_rows,
-                                  run_study, tally, value_units, write_outputs)
-    from ..io.targets import check_outputs
-
+    from ..analysis.study import output_paths, tally
+    from ..api.studies import plan_study
     from ..io.limits import check_jobs
+    from ..io.targets import check_outputs
 
     check_jobs(jobs)
     check_figure(figure)
     stem = _study_stem(output)
     check_cache(cache_dir, no_cache)
-    st = load_study(study_file, sets or [], force=force)
+    setup = plan_study(study_file, set=sets, force=force)
+    st = setup.study
     if not dry_run:
         check_outputs({(f"-o ({k})" if k != "figure" or figure is None else "--figure"): p
                        for k, p in output_paths(st, stem, figure).items()},
                       inputs=[study_file])
-    bad = [c for c in st.cells if c.error and not (c.reference and c.reference.skip)]
+    bad = setup.invalid_cells()
     n = len(st.cells)
     dims = " x ".join(str(len(a.labels)) for a in st.axes)
     if not as_json:
@@ -144,49 +129,24 @@ def study(
         warn(f"{len(bad)} of {n} cells do not validate and will be recorded as errors; "
              f"first: {bad[0].labels}: {bad[0].error}")
     if dry_run:
-        with resources("local", 1, None, None, cache_dir, no_cache) as (_, cache):
-            states = cell_states(st, cache)
-        if as_json:
-            emit("study --dry-run", {
-                "study": st.spec.name, "cells": n,
-                "rows": [{"labels": _labels(st, c.labels),
-                          "status": state, "error": c.error or None}
-                         for c, state in zip(st.cells, states)]})
-            return
-        for c, state in zip(st.cells, states):
-            console.print(escape(f"  {', '.join(c.labels)}: {state}"), highlight=False)
+        _dry_run(setup, cache_dir, no_cache, as_json)
         return
     with resources(executor, jobs, scheduler, scheduler_file, cache_dir, no_cache) as (ex, cache):
-        if executor == "local":  # compiled here, the pool's workers fork with the kernels
-            from ..sim.warmup import problems_of
-            hit = cache.get_many(c.key for c in st.cells if c.key)
-            announce_compile(*problems_of(c.resolved for c in st.cells
-                                          if c.key and c.resolved and c.key not in hit))
-        else:
-            announce_compile()
+        # local: compiled here, the pool's workers fork with the kernels
+        announce_compile(*(setup.problems_to_compute(cache) if executor == "local" else ()))
         with _progress("study", quiet(as_json)) as prog:
             task = prog.add_task("cells", total=n)
 
             def progress(done, total, cached):
                 prog.update(task, completed=done + cached, total=n,
                             description=f"cells ({cached} cached)")
-            run = run_study(st, ex, cache, progress=progress)
-    out = write_outputs(st, run, stem, figure)
-    rows = render_rows(st, run)
-    counts = tally(rows)
-    n_err, n_cmp, n_ok = counts["errors"], counts["compared"], counts["matching"]
+            res = setup.run(ex, cache, progress)
+    out = res.write(stem, figure)
     if as_json:
-        emit("study", {
-            "study": st.spec.name, "quantity": st.spec.compute.kind if
-            st.spec.compute.kind == "max_angle" else st.spec.compute.value,
-            "value_units": value_units(st), "cells": n, "computed": run.computed,
-            "cached": run.cached, "errors": n_err, "compared": n_cmp, "matching": n_ok,
-            "tolerance": st.spec.reference.tolerance if n_cmp else None,
-            "workers": run.workers, "executor": run.executor,
-            "wall_time_s": round(run.wall_s, 3), "rows": [_row_json(st, r) for r in rows],
-            "output": str(out["hdf5"]), "markdown": str(out["markdown"]),
-            "csv": str(out["csv"]), "figure": str(out["figure"])})
+        emit(res.command, res.document(out))
         return
+    run, counts = res.run, tally(res.rows)
+    n_err, n_cmp, n_ok = counts["errors"], counts["compared"], counts["matching"]
     shared = f", {run.shared} computed by another run on the same cache" if run.shared else ""
     if run.repaired:
         shared += f" ({run.repaired} damaged cache records recomputed)"
@@ -201,13 +161,15 @@ def study(
                          f"figure: {out['figure']}"), highlight=False)
 
 
-def _grid(text: str, option: str):
-    from ..io.ranges import parse_range
-
-    try:
-        return parse_range(text, option)
-    except ValueError as exc:
-        raise UserError(str(exc)) from None
+def _dry_run(setup, cache_dir, no_cache: bool, as_json: bool) -> None:
+    """What a run would do with each cell."""
+    with resources("local", 1, None, None, cache_dir, no_cache) as (_, cache):
+        states = setup.states(cache)
+    if as_json:
+        emit(setup.command, setup.document(states))
+        return
+    for c, state in zip(setup.study.cells, states):
+        console.print(escape(f"  {', '.join(c.labels)}: {state}"), highlight=False)
 
 
 @app.command("roa")
@@ -233,60 +195,47 @@ def roa(
     force: bool = ForceOpt,
 ):
     """Region of attraction: the verdict over a grid of initial pitch and pitch rate."""
-    import numpy as np
-
-    from ..analysis.roa import command_line, grid_cells_ok, roa_map, save_maps
-
+    from ..analysis.roa import command_line
+    from ..api.roa import plan_roa
     from ..io.limits import check_jobs
 
     check_jobs(jobs)
     figure = check_figure(alias(figure, plot, "--plot", "--figure"))
     check_cache(cache_dir, no_cache)
-    pitch_grid, rate_grid = _grid(pitch, "--pitch"), _grid(rate, "--rate")
-    pitches, rates = pitch_grid.values(), rate_grid.values()
-    why = grid_cells_ok(np.array(pitches), np.array(rates), force=force)
-    if why:
-        raise UserError(why)
-    from ..io.limits import check_run
-    from ..io.scenario import resolved_dict
-
-    scs = [(scenario, load_scenario(scenario, sets))]
-    if compare is not None:
-        scs.append((compare, load_scenario(compare, sets)))
-    for path, sc in scs:
-        check_run(resolved_dict(sc), record=False, force=force, source=str(path))
+    setup = plan_roa(scenario, pitch=pitch, rate=rate, compare=compare, set=sets, force=force,
+                     names={"pitch": "--pitch", "rate": "--rate"})
     from ..io.targets import check_output, check_outputs
 
     inputs = [scenario, compare]
     out = check_output(output or Path("results") / f"{scenario.stem}.roa.h5", inputs=inputs)
     png = figure or out.with_suffix(".png")
     check_outputs({"-o": out, "--figure": png}, inputs)
-    if executor == "local":  # compiled here, the pool's workers fork with the kernels
-        from ..sim.setup import problem_from_scenario
-        announce_compile(*(problem_from_scenario(sc, source=str(path)) for path, sc in scs))
-    else:
-        announce_compile()
+    # local: compiled here, the pool's workers fork with the kernels
+    announce_compile(*(setup.problems() if executor == "local" else ()))
     maps = []
     with resources(executor, jobs, scheduler, scheduler_file, cache_dir, no_cache) as (ex, cache):
-        for path, sc in scs:
-            with _progress(f"roa {path.stem}", quiet(as_json)) as prog:
-                task = prog.add_task("cells", total=len(pitches) * len(rates))
-                maps.append(roa_map(sc, pitches, rates, ex, cache, source=str(path),
-                                    progress=lambda d, t: prog.update(task, completed=d,
-                                                                      total=t)))
-    save_maps(out, png, maps, command_line(str(scenario), compare and str(compare), sets,
-                                           pitch, rate, str(out)),
-              compare.stem if compare else "")
+        for k, (src, _) in enumerate(setup.scenarios):
+            with _progress(f"roa {Path(src).stem}", quiet(as_json)) as prog:
+                task = prog.add_task("cells", total=setup.cells)
+                maps.append(setup.map_of(k, ex, cache, lambda d, t: prog.update(
+                    task, completed=d, total=t)))
+    res = setup.result(maps)
+    res.save(out, png, command_line(str(scenario), compare and str(compare), sets, pitch, rate,
+                                    str(out)), compare.stem if compare else "")
     for m in maps:
         if m.failed:
             warn(f"{m.failed} cells of {m.name} could not be computed (shown as 'error'): "
                  f"{m.failure}")
     if as_json:
-        emit("roa", {"grid": {"pitch_deg": pitch_grid.as_dict(),
-                              "rate_deg_s": rate_grid.as_dict()},
-                     "maps": [_roa_json(m, p) for m, (p, _) in zip(maps, scs)],
-                     "output": str(out), "figure": str(png)})
+        emit(res.command, res.document(out, png))
         return
+    _print_roa(maps, out, png)
+
+
+def _print_roa(maps, out: Path, png: Path) -> None:
+    """Each map's stabilised share and band at the smallest rate."""
+    import numpy as np
+
     for m in maps:
         lo, hi = m.boundary()
         i0 = int(np.argmin(np.abs(m.rate_deg_s)))
@@ -296,17 +245,3 @@ def roa(
                       f"the stabilised pitches are {at0} ({m.computed} computed, "
                       f"{m.cached} cached, {m.wall_s:.1f} s)", highlight=False)
     console.print(escape(f"map: {out}  picture: {png}"), highlight=False)
-
-
-def _roa_json(m, path: Path) -> dict:
-    import math
-
-    lo, hi = m.boundary()
-    none = [math.isnan(v) for v in hi]
-    return {"name": m.name, "scenario_file": str(path), "cells": int(m.verdict.size),
-            "stabilised": int(m.stabilised.sum()),
-            "stabilised_fraction": float(m.stabilised.mean()), "computed": m.computed,
-            "cached": m.cached, "failed": m.failed, "wall_time_s": round(m.wall_s, 3),
-            "boundary": [{"rate_deg_s": float(r), "pitch_lo_deg": None if n else float(a),
-                          "pitch_hi_deg": None if n else float(b)}
-                         for r, a, b, n in zip(m.rate_deg_s, lo, hi, none)]}

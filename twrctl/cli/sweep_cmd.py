@@ -8,8 +8,7 @@ import typer
 
 from ..io import interrupts
 from ..io.targets import check_outputs
-from .app import (ForceOpt, SetOpt, announce_compile, app, guarded, load_scenario,
-                  scenario_inputs)
+from .app import ForceOpt, SetOpt, announce_compile, app, guarded, scenario_inputs
 from .jsondoc import dumps, emit
 from .options import FigureOpt, HiddenAlias, alias, check_figure, progress, quiet
 from .out import line
@@ -54,56 +53,42 @@ def sweep_angle_cmd(
             from ..sim.warmup import preload
             preload(problem_from_scenario(load(scenario, sets or []), source=str(scenario)))
         prestart(jobs, warm)
-    from ..analysis.sweep import max_angle
+    from ..api.sweep import AngleSearch, plan_sweep
     from ..io.atomic import write_text
-    from ..io.limits import check_run, check_sweep
-    from ..io.scenario import resolved_dict
-    from ..sim.result import Verdict
-    from ..sim.setup import problem_from_scenario
 
     figure = check_figure(alias(figure, plot, "--plot", "--figure"))
     out = output or Path("results") / f"{scenario.stem}.sweep.json"
     check_outputs({"-o": out, "--figure": figure}, inputs=[scenario])
-    sc = load_scenario(scenario, sets)
-    sw = sc.sweep
-    lo, hi, tol, coarse_step = check_sweep(
-        sw.lo if lo is None else lo, sw.hi if hi is None else hi,
-        sw.tol if tol is None else tol, sw.coarse_step if coarse_step is None else coarse_step,
-        force=force)
-    check_run(resolved_dict(sc), record=False, force=force, source=str(scenario))
+    plan = plan_sweep(scenario, set=sets, lo=lo, hi=hi, tol=tol, coarse_step=coarse_step,
+                      jobs=jobs, force=force, names=("--lo", "--hi", "--tol", "--coarse-step"))
+    sc = plan.scenario
     check_outputs({"-o": out, "--figure": figure}, scenario_inputs(scenario, sc))  # its table
-    problem = problem_from_scenario(sc, source=str(scenario))
-    announce_compile(problem)
+    announce_compile(plan.problem)
     with progress("sweep", quiet(as_json), "{task.completed} runs") as prog:
         task = prog.add_task("sweep", total=None)
         tried: list = []
         try:
-            res = max_angle(problem, lo=lo, hi=hi, tol=tol, coarse_step=coarse_step,
-                            jobs=jobs, trials=tried,
-                            progress=lambda d, tot: prog.update(task, completed=d, total=tot))
+            res = plan.run(lambda d, tot: prog.update(task, completed=d, total=tot), tried)
         except KeyboardInterrupt:  # keep the verdicts already paid for
             interrupts.acknowledge()
-            partial = {"scenario": sc.name, "interrupted": True, "max_angle_deg": None,
-                       "first_unstable_deg": None, "lo_deg": lo, "hi_deg": hi, "tol_deg": tol,
-                       "monotone": True, "note": "interrupted before the search ended",
-                       "trials": [t.as_dict() for t in sorted(tried,
-                                                             key=lambda t: t.angle_deg)],
-                       "output": str(out)}
-            write_text(out, dumps("sweep-angle", partial, indent=2))
+            write_text(out, dumps(AngleSearch.command, plan.interrupted(tried, out), indent=2))
             line(f"the {len(tried)} verdicts so far are in {out}", err=True)
             raise
-    data = {"scenario": sc.name, **res.as_dict()}
-    if sc.reference.max_angle_deg is not None:
-        data["thesis_max_angle_deg"] = sc.reference.max_angle_deg
-    data["output"] = str(out)
     if figure is not None:
         from ..report.sweep import plot_sweep
-        plot_sweep(res, figure, title=sc.name)
-        data["figure"] = str(figure)
-    write_text(out, dumps("sweep-angle", data, indent=2))
+        plot_sweep(res.raw, figure, title=sc.name)
+    data = res.document(out, figure)
+    write_text(out, dumps(res.command, data, indent=2))
     if as_json:
-        emit("sweep-angle", data)
+        emit(res.command, data)
         return
+    _print(res, sc, out, figure)
+
+
+def _print(res, sc, out, figure) -> None:
+    """Every tried angle, the note, the answer."""
+    from ..sim.result import Verdict
+
     for tr in sorted(res.trials, key=lambda t: t.angle_deg):
         ok = tr.outcome == Verdict.STABILISED
         line(f"  {tr.angle_deg:7.2f} deg  ", ("ok", "green") if ok else (str(tr.outcome), "red"))
