@@ -298,3 +298,42 @@ def test_no_function_with_a_set_parameter_calls_set():
     broken = ("def controllability_map(scenario, *, set=None, outputs=None):\n"
               "    if len(set(outputs)) != len(outputs):\n        pass\n")
     assert _set_shadowing(ast.parse(broken)) == ["controllability_map:2"]
+
+
+# ------------------------------------------------------------------ one design, short functions
+
+def test_one_design_class():
+    """``twrctl.Design`` is the design ``twrctl design`` prints (one class, control.lqr's
+    names beside the command's)."""
+    import numpy as np
+
+    import twrctl
+    from twrctl.analysis.design import Design
+
+    assert twrctl.Design is api.Design is Design
+    d = twrctl.design(THESIS / "twr-ev3-lqr.yaml")
+    K, S, E = d
+    assert S is d.P and E is d.poles and K is d.K
+    doc = d.document()
+    assert doc["P_si"] == np.asarray(d.S).tolist() and doc["scenario"] and doc["controller"]
+    assert len(doc["closed_loop_poles"]) == len(E)
+
+
+#: functions that may be longer (each is someone's part of issue 25)
+LONG_OK = {"twrctl/cli/deploy_cmd.py": "split into actions in issue 25 part 4"}
+
+
+def test_no_function_of_the_cli_or_the_api_is_over_120_lines():
+    import ast
+
+    long = []
+    for room in ("cli", "api"):
+        for p in sorted((ROOT / "twrctl" / room).glob("*.py")):
+            if str(p.relative_to(ROOT)) in LONG_OK:
+                continue
+            for fn in ast.walk(ast.parse(p.read_text(encoding="utf-8"))):
+                if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    n = fn.end_lineno - fn.lineno + 1
+                    if n > 120:
+                        long.append(f"{p.relative_to(ROOT)}: {fn.name} {n} lines")
+    assert not long, long

@@ -462,12 +462,13 @@ def with_start(problem, x0=None, duration=None, gain=None):
     import math
 
     from ..io.messages import InputError
-    from .designs import gain_matrix
 
     if duration is not None:
         check_duration(duration, problem.criterion.window)
         problem = replace(problem, duration=float(duration))
-    if gain is not None:
+    if gain is not None:  # (a design's module loads h5py's trace names: only then)
+        from .designs import gain_matrix
+
         problem = replace(problem, K=gain_matrix(gain, problem))
     if x0 is None:
         return problem
