@@ -15,7 +15,6 @@ from pathlib import Path
 import click
 import pytest
 import typer
-import yaml
 from typer.testing import CliRunner
 
 from twrctl import api
@@ -23,10 +22,11 @@ from twrctl.api.contract import validate
 from twrctl.api.jsondoc import dumps
 from twrctl.cli.app import app, load_commands
 
+from test_contract import _study  # the contract's two-cell study  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 THESIS = ROOT / "scenarios" / "thesis"
 ROBOT_A = ROOT / "scenarios" / "robot" / "twr-ev3-freezing-A.yaml"
-BASE = ROOT / "studies" / "bases" / "twr-ev3.yaml"
 runner = CliRunner()
 
 #: commands whose --json is not (yet) an API result, and why
@@ -51,18 +51,6 @@ def json_commands() -> list[str]:
             walk(sub, f"{path} {name}".strip())
     walk(typer.main.get_group(app), "")
     return found
-
-
-def _study(folder: Path) -> Path:
-    p = folder / "s.yaml"
-    p.write_text(yaml.safe_dump({
-        "name": "json study", "base": str(BASE),
-        "set": {"controller.kind": "lqr", "simulation.duration": 2, "initial.pitch": 5},
-        "compute": {"kind": "simulate", "value": "peak_u_V"},
-        "axes": [{"name": "supply", "path": "saturation.vmax", "values": [8.3, 12],
-                  "unit": "V"}],
-        "reference": {"unit": "V", "cells": [{"at": {"supply": "8.3"}, "value": 1.0}]}}))
-    return p
 
 
 # ------------------------------------------------------------------ the cases

@@ -17,7 +17,7 @@ __version__ = "0.2.0"
 _API = ("load_scenario", "simulate", "max_angle", "controllability_map", "build_table",
         "run_study", "Simulation", "AngleSearch", "ControllabilityMap", "GainTable",
         "StudyResults", "Signals", "GainTrace", "lqr", "design", "Design",
-        "region_of_attraction", "RegionOfAttraction", "export_mat", "Export")
+        "region_of_attraction", "RegionOfAttraction", "export_mat", "Export", "plot_files")
 #: where each public name lives
 _HOMES = {**dict.fromkeys(_API, "twrctl.api"),
           "Scenario": "twrctl.io.scenario", "Problem": "twrctl.sim.problem",

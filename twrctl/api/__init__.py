@@ -33,11 +33,12 @@ _HOMES = {"Design": "designs", "design": "designs", "lqr": "designs",
           "AngleSearch": "sweep", "max_angle": "sweep",
           "GainTable": "tables", "build_table": "tables",
           "RegionOfAttraction": "roa", "region_of_attraction": "roa",
-          "Export": "exports", "export_mat": "exports"}
+          "Export": "exports", "export_mat": "exports", "plot_files": "plots"}
 
 __all__ = [
     "load_scenario", "simulate", "max_angle", "controllability_map", "build_table",
     "run_study", "lqr", "design", "region_of_attraction", "export_mat",
+    "plot_files",
     "Signals", "Design", "GainTrace", "Simulation", "AngleSearch", "ControllabilityMap", "GainTable",
     "StudyResults", "RegionOfAttraction", "Export",
 ]

@@ -1,5 +1,5 @@
 """Writing ``--json`` documents (light: no models imported; the models that define
-them are in :mod:`twrctl.cli.contract`)."""
+them are in :mod:`twrctl.api.contract`)."""
 from __future__ import annotations
 
 import json

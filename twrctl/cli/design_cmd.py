@@ -8,7 +8,7 @@ from typing import List, Optional
 
 import typer
 
-from .jsondoc import dumps, emit
+from ..api.jsondoc import dumps, emit
 from .app import SetOpt, UserError, app, console, guarded
 
 _AT_KEYS = {"pitch": "pitch", "rate": "pitch_rate", "x6": "x6"}  # twrctl.design(state=)

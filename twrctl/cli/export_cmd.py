@@ -6,7 +6,7 @@ from typing import Optional
 
 import typer
 
-from .jsondoc import emit
+from ..api.jsondoc import emit
 from .app import UserError, app, console, guarded
 
 

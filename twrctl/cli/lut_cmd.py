@@ -6,7 +6,7 @@ from typing import List, Optional
 
 import typer
 
-from .jsondoc import emit
+from ..api.jsondoc import emit
 from .app import ForceOpt, SetOpt, UserError, app, console, guarded
 from .out import escape
 from .options import Dtype, GridOpt, LutFormat, LutWhat

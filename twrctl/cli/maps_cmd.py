@@ -7,7 +7,7 @@ from typing import List, Optional
 
 import typer
 
-from .jsondoc import emit
+from ..api.jsondoc import emit
 from .app import ForceOpt, SetOpt, UserError, app, console, guarded
 from .out import escape
 from .options import FigureOpt, GridOpt, HiddenAlias, alias, check_figure, progress, quiet

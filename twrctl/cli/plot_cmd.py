@@ -7,7 +7,7 @@ from typing import List, Optional
 import typer
 
 
-from .app import UserError, app, console, guarded
+from .app import app, console, guarded
 from .out import escape
 
 
@@ -37,29 +37,13 @@ def plot(
     (linear controllers dashed, as in thesis Figs. 6.34-6.37); x6 of a soft
     constraint appears on a symmetric-log axis.
     """
-    from ..io.h5kind import expect_kind
+    from ..api.plots import plot_files
     from ..io.targets import check_output
     from .options import check_figure
 
     check_figure(output, "-o")
     out = check_output(output or default_output(files), inputs=files)
-    kinds = [expect_kind(p, ("trace", "map")) for p in files]
-    if "map" in kinds:
-        if len(files) > 1:
-            raise UserError("a map is plotted on its own: give one map file, or traces only")
-        from ..analysis.ctrb import read_map
-        from ..report.maps import plot_map
-
-        plot_map(read_map(files[0]), out, title=title)
+    if plot_files(files, out, labels=labels, title=title, names={"labels": "--label"}) == "map":
         console.print(f"map drawn to {escape(str(out))}", highlight=False)
         return
-    if labels and len(labels) != len(files):
-        raise UserError(f"--label: {len(labels)} labels for {len(files)} traces")
-    from ..io.trace import read_trace
-    from ..io.tracecheck import check_same_plant
-    from ..report.traces import plot_traces
-
-    traces = [read_trace(p) for p in files]
-    check_same_plant(traces, files)
-    plot_traces(traces, out, labels=labels or None, title=title)
-    console.print(f"{len(traces)} trace(s) plotted to {escape(str(out))}", highlight=False)
+    console.print(f"{len(files)} trace(s) plotted to {escape(str(out))}", highlight=False)

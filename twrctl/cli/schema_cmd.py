@@ -20,7 +20,7 @@ def schema(
                                        "Working with other tools) instead."),
 ):
     """Print the JSON Schema of a command's --json output (the versioned contract)."""
-    from .contract import MODELS, json_schema, markdown_table
+    from ..api.contract import MODELS, json_schema, markdown_table
 
     if markdown:
         print(markdown_table(), end="")

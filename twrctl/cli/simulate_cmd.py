@@ -8,7 +8,7 @@ import typer
 
 from ..io.targets import check_output
 from .app import ForceOpt, SetOpt, announce_compile, app, console, guarded, scenario_inputs
-from .jsondoc import emit
+from ..api.jsondoc import emit
 
 
 @app.command("simulate")

@@ -8,7 +8,7 @@ from typing import List, Optional
 
 import typer
 
-from .jsondoc import emit
+from ..api.jsondoc import emit
 from .app import (ForceOpt, SetOpt, UserError, announce_compile, app, console, guarded,
                    load_scenario, note, warn)
 from .out import escape

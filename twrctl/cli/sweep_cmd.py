@@ -9,7 +9,7 @@ import typer
 from ..io import interrupts
 from ..io.targets import check_outputs
 from .app import ForceOpt, SetOpt, announce_compile, app, guarded, scenario_inputs
-from .jsondoc import dumps, emit
+from ..api.jsondoc import dumps, emit
 from .options import FigureOpt, HiddenAlias, alias, check_figure, progress, quiet
 from .out import line
 
