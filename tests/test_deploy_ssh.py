@@ -75,7 +75,7 @@ def current(home: Path) -> str:
 
 def test_deploy_uploads_verifies_and_switches_current(brick, tmp_path):
     home = tmp_path / "home"
-    res = cli("deploy", "ev3", table_file(tmp_path), *brick.args(home), "--json")
+    res = cli("deploy", "ev3", "push", table_file(tmp_path), *brick.args(home), "--json")
     assert res.exit_code == 0, res.output
     out = json.loads(res.stdout.strip().splitlines()[-1])
     contract.validate(out)  # the --json contract
@@ -106,37 +106,39 @@ def test_deploy_uploads_verifies_and_switches_current(brick, tmp_path):
 
 def test_redeploy_keeps_previous_and_rollback_restores_it(brick, tmp_path):
     home = tmp_path / "home"
-    a = cli("deploy", "ev3", table_file(tmp_path, "a.json"), *brick.args(home), "--json")
+    a = cli("deploy", "ev3", "push", table_file(tmp_path, "a.json"), *brick.args(home), "--json")
     va = json.loads(a.stdout.splitlines()[-1])["version"]
-    same = cli("deploy", "ev3", table_file(tmp_path, "a.json"), *brick.args(home), "--json")
+    same = cli("deploy", "ev3", "push", table_file(tmp_path, "a.json"), *brick.args(home), "--json")
     assert json.loads(same.stdout.splitlines()[-1])["unchanged"] is True
-    b = cli("deploy", "ev3", table_file(tmp_path, "b.json", lookup="bilinear"),
-            *brick.args(home), "--fall-limit", "30", "--json")
+    b = cli("deploy", "ev3", "push", table_file(tmp_path, "b.json", lookup="bilinear"),
+            *brick.args(home), "--setting", "fall_limit_deg=30", "--json")
     assert b.exit_code == 0, b.output
     vb = json.loads(b.stdout.splitlines()[-1])["version"]
     assert vb != va
     assert current(home) == f"versions/{vb}" and os.readlink(home / "previous") == \
         f"versions/{va}"
     assert json.loads((home / "current" / "config.json").read_text())["fall_limit_deg"] == 30
-    r = cli("deploy", "ev3", *brick.args(home), "--rollback", "--status", "--json")
+    r = cli("deploy", "ev3", "rollback", *brick.args(home), "--json")
     assert r.exit_code == 0, r.output
     doc = contract.validate(json.loads(r.stdout.splitlines()[-1]))
-    assert doc.current == va and doc.status.current == va and va in doc.status.versions
+    st = contract.validate(json.loads(cli("deploy", "ev3", "status", *brick.args(home),
+                                          "--json").stdout.splitlines()[-1])).status
+    assert doc.current == va and st.current == va and va in st.versions
     assert current(home) == f"versions/{va}" and not (home / "previous").exists()
     assert json.loads((home / "current" / "table.json").read_text())["lookup"] == "nearest"
-    again = cli("deploy", "ev3", *brick.args(home), "--rollback")
+    again = cli("deploy", "ev3", "rollback", *brick.args(home))
     assert again.exit_code == 2 and "no previous version" in again.output
     assert current(home) == f"versions/{va}"
 
 
 def test_rollback_refuses_a_damaged_previous_version(brick, tmp_path):
     home = tmp_path / "home"
-    cli("deploy", "ev3", table_file(tmp_path, "a.json"), *brick.args(home))
-    cli("deploy", "ev3", table_file(tmp_path, "b.json", period=0.005), *brick.args(home))
+    cli("deploy", "ev3", "push", table_file(tmp_path, "a.json"), *brick.args(home))
+    cli("deploy", "ev3", "push", table_file(tmp_path, "b.json", period=0.005), *brick.args(home))
     cur = current(home)
     prev = home / os.readlink(home / "previous")
     (prev / "lut.py").write_text("# tampered\n")
-    r = cli("deploy", "ev3", *brick.args(home), "--rollback")
+    r = cli("deploy", "ev3", "rollback", *brick.args(home))
     assert r.exit_code == 2 and "checksum" in r.output and "lut.py" in r.output
     assert current(home) == cur
 
@@ -145,7 +147,7 @@ def test_prune_keeps_current_previous_and_the_newest(brick, tmp_path):
     home = tmp_path / "home"
     made = []
     for k in range(3):
-        r = cli("deploy", "ev3", table_file(tmp_path, f"{k}.json", period=0.004 + k * 1e-3),
+        r = cli("deploy", "ev3", "push", table_file(tmp_path, f"{k}.json", period=0.004 + k * 1e-3),
                 *brick.args(home), "--keep", "1", "--json")
         assert r.exit_code == 0, r.output
         made.append(json.loads(r.stdout.splitlines()[-1])["version"])
@@ -155,7 +157,7 @@ def test_prune_keeps_current_previous_and_the_newest(brick, tmp_path):
 
 
 def test_dry_run_lists_the_files_and_connects_to_nothing(tmp_path):
-    res = cli("deploy", "ev3", table_file(tmp_path), "--host", "127.0.0.1", "--port", "1",
+    res = cli("deploy", "ev3", "push", table_file(tmp_path), "--host", "127.0.0.1", "--port", "1",
               "--dir", str(tmp_path / "never"), "--dry-run")
     assert res.exit_code == 0, res.output
     for name in ("twrbalance.py", "table.json", "config.json", "SHA256SUMS", "mode 755",
@@ -172,25 +174,25 @@ def test_a_table_for_another_robot_is_refused_before_connecting(tmp_path):
     bad = tmp_path / "cp.json"
     bad.write_text(json.dumps(doc))
     args = ["--host", "127.0.0.1", "--port", "1", "--dir", str(home)]
-    r = cli("deploy", "ev3", bad, *args)
+    r = cli("deploy", "ev3", "push", bad, *args)
     assert r.exit_code == 2 and "system" in r.output and "cartpole" in r.output
     hot = tmp_path / "hot.json"
     hot.write_text(json.dumps(lqr_table(vmax=48.0)))
-    r = cli("deploy", "ev3", hot, *args)
+    r = cli("deploy", "ev3", "push", hot, *args)
     assert r.exit_code == 2 and "48 V" in r.output
     nogrid = tmp_path / "g.json"
     doc = lqr_table()
     doc["table"][3][4][2] += 1.0  # edited after writing: the checksum no longer matches
     nogrid.write_text(json.dumps(doc))
-    r = cli("deploy", "ev3", nogrid, *args)
+    r = cli("deploy", "ev3", "push", nogrid, *args)
     assert r.exit_code == 2 and "sha256" in r.output and "checksum" in r.output
     upright = tmp_path / "up.json"
     upright.write_text(json.dumps(lqr_table(x3=(2, 20, 1))))
-    r = cli("deploy", "ev3", upright, *args)
+    r = cli("deploy", "ev3", "push", upright, *args)
     assert r.exit_code == 2 and "grid.x3_deg" in r.output and "upright" in r.output
-    r = cli("deploy", "ev3", "scenarios/thesis/cartpole-lqr.yaml", *args)
+    r = cli("deploy", "ev3", "push", "scenarios/thesis/cartpole-lqr.yaml", *args)
     assert r.exit_code == 2 and "two-wheeled" in r.output
-    r = cli("deploy", "ev3", "scenarios/thesis/twr-ec60-lqr-hard-48v.yaml", *args)
+    r = cli("deploy", "ev3", "push", "scenarios/thesis/twr-ec60-lqr-hard-48v.yaml", *args)
     assert r.exit_code == 2 and "ev3-large" in r.output
     assert not home.exists()
 
@@ -200,18 +202,18 @@ def test_unknown_host_key_is_refused_unless_explicitly_accepted(brick, tmp_path)
     kh = tmp_path / "known_hosts"
     kh.write_text("")
     t = table_file(tmp_path)
-    r = cli("deploy", "ev3", t, *brick.args(home, known_hosts=kh))
+    r = cli("deploy", "ev3", "push", t, *brick.args(home, known_hosts=kh))
     assert r.exit_code == 2
     assert "--accept-new-host-key" in r.output and "SHA256:" in r.output
     assert "same host keys" in r.output and not home.exists()
-    r = cli("deploy", "ev3", t, *brick.args(home, known_hosts=kh), "--accept-new-host-key")
+    r = cli("deploy", "ev3", "push", t, *brick.args(home, known_hosts=kh), "--accept-new-host-key")
     assert r.exit_code == 0, r.output
     assert kh.read_text().split()[:2] == [f"[127.0.0.1]:{brick.port}",
                                           brick.host_pub.split()[0]]
     # a key that differs from the recorded one is refused, even with the flag
     other = keygen(tmp_path / "other")
     brick.known_hosts(kh, pub=" ".join(Path(f"{other}.pub").read_text().split()[:2]))
-    r = cli("deploy", "ev3", t, *brick.args(home, known_hosts=kh), "--accept-new-host-key")
+    r = cli("deploy", "ev3", "push", t, *brick.args(home, known_hosts=kh), "--accept-new-host-key")
     assert r.exit_code == 2 and "does not match" in r.output and "ssh-keygen -R" in r.output
 
 
@@ -220,10 +222,10 @@ def test_wrong_key_and_wrong_password_are_refused_clearly(brick, tmp_path):
     args = brick.args(tmp_path / "home")
     i = args.index("--identity")
     args[i + 1] = str(stranger)
-    r = cli("deploy", "ev3", "--status", *args, env={"HOME": str(tmp_path)})
+    r = cli("deploy", "ev3", "status", *args, env={"HOME": str(tmp_path)})
     assert r.exit_code == 2 and "authentication" in r.output and "no key was accepted" in \
         r.output
-    r = cli("deploy", "ev3", "--status", *args,
+    r = cli("deploy", "ev3", "status", *args,
             env={"HOME": str(tmp_path), "TWRCTL_SSH_PASSWORD": "not-the-password"})
     assert r.exit_code == 2 and "the password was wrong" in r.output
     assert "not-the-password" not in r.output
@@ -232,9 +234,9 @@ def test_wrong_key_and_wrong_password_are_refused_clearly(brick, tmp_path):
 def test_unreachable_hosts_give_one_clear_message(tmp_path):
     from sshd import free_port
 
-    r = cli("deploy", "ev3", "--status", "--host", "127.0.0.1", "--port", free_port())
+    r = cli("deploy", "ev3", "status", "--host", "127.0.0.1", "--port", free_port())
     assert r.exit_code == 2 and "refused the connection" in r.output
-    r = cli("deploy", "ev3", "--status", "--host", "brick.invalid")
+    r = cli("deploy", "ev3", "status", "--host", "brick.invalid")
     assert r.exit_code == 2 and "cannot resolve" in r.output
     assert "Traceback" not in r.output
     with socket.socket() as srv:  # something that is not an SSH server hangs up at once
@@ -244,7 +246,7 @@ def test_unreachable_hosts_give_one_clear_message(tmp_path):
         th.start()
         # a real process: pytest's log capture would hide paramiko's own tracebacks
         code = "from twrctl.cli.main import app; app()"
-        p = subprocess.run([sys.executable, "-c", code, "deploy", "ev3", "--status", "--host",
+        p = subprocess.run([sys.executable, "-c", code, "deploy", "ev3", "status", "--host",
                             "127.0.0.1", "--port", str(srv.getsockname()[1])],
                            capture_output=True, text=True, timeout=60)
         th.join(10)
@@ -318,7 +320,7 @@ def test_a_full_disk_leaves_the_previous_version(brick, tmp_path):
 
 def test_a_deploy_folder_that_is_a_file_is_refused(brick, tmp_path):
     (tmp_path / "home").write_text("not a folder")
-    r = cli("deploy", "ev3", table_file(tmp_path), *brick.args(tmp_path / "home"))
+    r = cli("deploy", "ev3", "push", table_file(tmp_path), *brick.args(tmp_path / "home"))
     assert r.exit_code == 2 and "not a folder" in r.output
 
 
@@ -327,14 +329,19 @@ def test_a_deploy_folder_that_is_a_file_is_refused(brick, tmp_path):
 def test_run_and_fetch_log_over_ssh(brick, tmp_path):
     home = tmp_path / "home"
     logs = tmp_path / "logs"
-    r = cli("deploy", "ev3", table_file(tmp_path), *brick.args(home), *FAST_CAL, "--run",
-            "--duration", "0.3", "--fetch-log", "--log-dir", logs, "--figure", tmp_path / "r.png",
-            "--json")
+    r = cli("deploy", "ev3", "push", table_file(tmp_path), *brick.args(home), *FAST_CAL)
+    assert r.exit_code == 0, r.output
+    r = cli("deploy", "ev3", "run", *brick.args(home), "--duration", "0.3", "--json")
     assert r.exit_code == 0, r.output
     out = json.loads(r.stdout.splitlines()[-1])
     contract.validate(out)
     assert out["exit_code"] == 0 and out["stop"] == "ended normally"
     assert not out["stop_button"]
+    r = cli("deploy", "ev3", "log", *brick.args(home), "--log-dir", logs, "--figure",
+            tmp_path / "r.png", "--json")
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout.splitlines()[-1])
+    contract.validate(out)
     log = out["log"]
     assert log["stop"]["reason"] == "duration" and log["loops"] > 20
     assert log["table_sha256"] == lqr_table()["sha256"]
@@ -351,7 +358,7 @@ def test_run_and_fetch_log_over_ssh(brick, tmp_path):
 
 def test_stop_interrupts_a_running_controller(brick, tmp_path):
     home = tmp_path / "home"
-    assert cli("deploy", "ev3", table_file(tmp_path), *brick.args(home),
+    assert cli("deploy", "ev3", "push", table_file(tmp_path), *brick.args(home),
                *FAST_CAL).exit_code == 0
     done = {}
 
@@ -367,11 +374,12 @@ def test_stop_interrupts_a_running_controller(brick, tmp_path):
             time.monotonic() < deadline:
         time.sleep(0.05)
     time.sleep(0.2)
-    r = cli("deploy", "ev3", *brick.args(home), "--stop", "--fetch-log", "--log-dir",
-            tmp_path / "logs", "--json")
+    r = cli("deploy", "ev3", "stop", *brick.args(home), "--json")
     th.join(30)
     assert r.exit_code == 0, r.output
     assert contract.validate(json.loads(r.stdout.splitlines()[-1])).stopped is True
+    got = cli("deploy", "ev3", "log", *brick.args(home), "--log-dir", tmp_path / "logs")
+    assert got.exit_code == 0 and "stop: stopped" in got.output, got.output
     assert done["rc"] == 0
     text = (home / "logs" / os.readlink(home / "logs" / "latest")).read_text()
     assert '"reason": "stopped"' in text and "SIGINT" in text
@@ -382,8 +390,10 @@ def test_a_missing_gyro_is_reported_from_the_brick(tmp_path):
     fake.close()
     server = start_sshd(tmp_path / "sshd", env={"TWRCTL_SYSFS_ROOT": str(fake.root)})
     try:
-        r = cli("deploy", "ev3", table_file(tmp_path), *server.args(tmp_path / "home"),
-                "--run", "--duration", "1")
+        home = tmp_path / "home"
+        r = cli("deploy", "ev3", "push", table_file(tmp_path), *server.args(home))
+        assert r.exit_code == 0, r.output
+        r = cli("deploy", "ev3", "run", *server.args(home), "--duration", "1")
     finally:
         server.stop()
     assert r.exit_code == 1
@@ -408,12 +418,15 @@ def test_balance_end_to_end_over_ssh_in_lock_step(tmp_path):
         th = threading.Thread(target=sim.serve_one, args=(srv,), kwargs={"timeout": 60})
         th.start()
         home = tmp_path / "home"
-        r = cli("deploy", "ev3", "scenarios/robot/twr-ev3-lqr.yaml", *server.args(home),
-                "--initial-pitch", "10", "--setting", "start_within_deg=15", "--setting",
-                "start_countdown_s=0.2", "--setting", "watchdog_s=5", "--run", "--duration",
-                "3", "--fetch-log",
-                "--replay", "--log-dir", tmp_path / "logs", "--json")
+        r = cli("deploy", "ev3", "push", "scenarios/robot/twr-ev3-lqr.yaml", *server.args(home),
+                "--setting", "initial_pitch_deg=10", "--setting", "start_within_deg=15",
+                "--setting", "start_countdown_s=0.2", "--setting", "watchdog_s=5")
+        assert r.exit_code == 0, r.output
+        r = cli("deploy", "ev3", "run", *server.args(home), "--duration", "3")
+        assert r.exit_code == 0, r.output
         th.join(60)
+        r = cli("deploy", "ev3", "replay", *server.args(home), "--log-dir", tmp_path / "logs",
+                "--json")
     finally:
         server.stop()
         srv.close()
@@ -461,11 +474,11 @@ def test_the_stop_button_is_reported_as_such(tmp_path, version, rc):
     brick.sys, brick.button = tmp_path / "sys", tmp_path / "b"
     try:
         home = tmp_path / "home"
-        assert cli("deploy", "ev3", table_file(tmp_path), *brick.args(home),
+        assert cli("deploy", "ev3", "push", table_file(tmp_path), *brick.args(home),
                    *FAST_CAL).exit_code == 0
         res = {}
         th = threading.Thread(target=lambda: res.update(r=cli(
-            "deploy", "ev3", *brick.args(home), "--run", "--json")))
+            "deploy", "ev3", "run", *brick.args(home), "--json")))
         th.start()
         assert _wait_for(lambda: _balancing(home))
         brick.button.write_text("")  # the person presses the back button
@@ -479,10 +492,10 @@ def test_the_stop_button_is_reported_as_such(tmp_path, version, rc):
         assert _motors(brick.sys) == {"reset"}  # brickrun reset them; the program could not
         log = (home / "logs" / os.readlink(home / "logs" / "latest")).read_text()
         assert "# stop " not in log  # killed: no handler ran
-        st = cli("deploy", "ev3", *brick.args(home), "--status")
+        st = cli("deploy", "ev3", "status", *brick.args(home))
         assert "no controller is running" in st.output and "stale" not in st.output.split(
             "running_pid")[0]
-        stop = cli("deploy", "ev3", *brick.args(home), "--stop", "--json")
+        stop = cli("deploy", "ev3", "stop", *brick.args(home), "--json")
         out = json.loads(stop.stdout.splitlines()[-1])
         assert out["stopped"] is False and out["pid_file"] == "stale"
     finally:
@@ -491,9 +504,9 @@ def test_the_stop_button_is_reported_as_such(tmp_path, version, rc):
 
 def test_brickrun_resets_the_motors_after_every_end(brick, tmp_path):
     home = tmp_path / "home"
-    assert cli("deploy", "ev3", table_file(tmp_path), *brick.args(home),
+    assert cli("deploy", "ev3", "push", table_file(tmp_path), *brick.args(home),
                *FAST_CAL).exit_code == 0
-    r = cli("deploy", "ev3", *brick.args(home), "--run", "--duration", "0.5", "--json")
+    r = cli("deploy", "ev3", "run", *brick.args(home), "--duration", "0.5", "--json")
     assert r.exit_code == 0, r.output
     assert json.loads(r.stdout.splitlines()[-1])["stop"] == "ended normally"
     assert _motors(brick.sys) == {"reset"}  # the program stopped them, brickrun reset them
@@ -503,10 +516,10 @@ def test_a_frozen_laptop_stops_the_robot_within_the_link_timeout(brick, tmp_path
     """The host process frozen (SIGSTOP) with its SSH connection open: no FIN, no more
     heartbeats. The robot stops within --link-timeout (1 s), not --timeout (15 s)."""
     home = tmp_path / "home"
-    assert cli("deploy", "ev3", table_file(tmp_path), *brick.args(home),
+    assert cli("deploy", "ev3", "push", table_file(tmp_path), *brick.args(home),
                *FAST_CAL).exit_code == 0
-    host = subprocess.Popen([sys.executable, "-m", "twrctl", "deploy", "ev3",
-                             *map(str, brick.args(home)), "--run", "--timeout", "15"],
+    host = subprocess.Popen([sys.executable, "-m", "twrctl", "deploy", "ev3", "run",
+                             *map(str, brick.args(home)), "--timeout", "15"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             env=dict(os.environ, TWRCTL_SSH_PASSWORD=""))
     try:
@@ -576,7 +589,7 @@ class Proxy:
 
 def test_a_dropped_connection_is_reported_in_time_and_stops_the_robot(brick, tmp_path):
     home = tmp_path / "home"
-    assert cli("deploy", "ev3", table_file(tmp_path), *brick.args(home),
+    assert cli("deploy", "ev3", "push", table_file(tmp_path), *brick.args(home),
                *FAST_CAL).exit_code == 0
     proxy = Proxy(brick.port)
     args = brick.args(home)
@@ -586,7 +599,7 @@ def test_a_dropped_connection_is_reported_in_time_and_stops_the_robot(brick, tmp
     args[args.index("--known-hosts") + 1] = str(kh)
     res = {}
     th = threading.Thread(target=lambda: res.update(r=cli(
-        "deploy", "ev3", *args, "--run", "--timeout", "3")))
+        "deploy", "ev3", "run", *args, "--timeout", "3")))
     try:
         th.start()
         assert _wait_for(lambda: _balancing(home))
@@ -621,11 +634,11 @@ def test_probe_over_ssh_keeps_the_profile_and_later_deploys_use_it(tmp_path):
                                                  "TWRCTL_LOCKSTEP": sock})
     home, prof = tmp_path / "home", tmp_path / "config" / "bricks" / "b.json"
     opts = [x for k, v in zip(QUICK[::2], QUICK[1::2])
-            for x in ("--probe-option", f"{k[2:]}={v}")]
+            for x in ("--option", f"{k[2:]}={v}")]
     try:
         th = threading.Thread(target=sim.serve_one, args=(srv,), kwargs={"timeout": 60})
         th.start()
-        r = cli("deploy", "ev3", *server.args(home), "--probe", *opts, "--profile", prof,
+        r = cli("deploy", "ev3", "probe", *server.args(home), *opts, "--profile", prof,
                 "--json")
         th.join(60)
     finally:
@@ -639,12 +652,12 @@ def test_probe_over_ssh_keeps_the_profile_and_later_deploys_use_it(tmp_path):
     assert json.loads(prof.read_text())["brick"]["gyro_sign"] == -1
     # a later deploy: the wiring goes into the robot's settings, a faster table is refused
     args = ["--host", "127.0.0.1", "--port", "1", "--profile", prof, "--dry-run"]
-    r = cli("deploy", "ev3", table_file(tmp_path, period=0.004), *args)
+    r = cli("deploy", "ev3", "push", table_file(tmp_path, period=0.004), *args)
     assert r.exit_code == 2 and "holds" in r.output and "implementation.period=" in r.output
     b = dep.make_bundle(lqr_table(), {"gyro_sign": -1, "left_polarity": "inversed"}, "t")
     cfg = json.loads([f for f in b.files if f.name == "config.json"][0].data)
     assert cfg["left_polarity"] == "inversed" and cfg["right_polarity"] is None
-    r = cli("deploy", "ev3", table_file(tmp_path, "ok.json"), *args, "--json")
+    r = cli("deploy", "ev3", "push", table_file(tmp_path, "ok.json"), *args, "--json")
     assert r.exit_code == 0, r.output
     assert json.loads(r.stdout.splitlines()[-1])["profile"] == str(prof)
 
@@ -654,11 +667,11 @@ def test_ctrl_c_on_the_laptop_stops_the_robot(brick, tmp_path):
     import signal
 
     home = tmp_path / "home"
-    assert cli("deploy", "ev3", table_file(tmp_path), *brick.args(home),
+    assert cli("deploy", "ev3", "push", table_file(tmp_path), *brick.args(home),
                *FAST_CAL).exit_code == 0
     code = "from twrctl.cli.main import app; app()"
-    p = subprocess.Popen([sys.executable, "-c", code, "deploy", "ev3", *brick.args(home),
-                          "--run"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen([sys.executable, "-c", code, "deploy", "ev3", "run",
+                          *brick.args(home)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert _wait_for(lambda: _balancing(home))
         p.send_signal(signal.SIGINT)
@@ -715,9 +728,9 @@ def test_a_detached_run_needs_no_host(brick, tmp_path):
     """--run --detached returns at once; the program runs on without the connection (no
     link watch) until its duration."""
     home = tmp_path / "home"
-    assert cli("deploy", "ev3", table_file(tmp_path), *brick.args(home),
+    assert cli("deploy", "ev3", "push", table_file(tmp_path), *brick.args(home),
                *FAST_CAL).exit_code == 0
-    r = cli("deploy", "ev3", *brick.args(home), "--run", "--detached", "--duration", "1.5")
+    r = cli("deploy", "ev3", "run", *brick.args(home), "--detached", "--duration", "1.5")
     assert r.exit_code == 0 and "started detached" in r.output, r.output
     latest = home / "logs" / "latest"
     assert _wait_for(lambda: latest.exists() and "# stop " in latest.read_text(), 30)
@@ -725,5 +738,5 @@ def test_a_detached_run_needs_no_host(brick, tmp_path):
     header = json.loads(lines[0].split(" ", 3)[3])
     stop = json.loads(lines[-1][len("# stop "):])
     assert header["link_timeout_s"] is None and stop["reason"] == "duration", stop
-    bad = cli("deploy", "ev3", *brick.args(home), "--status", "--detached")
-    assert bad.exit_code == 2 and "--detached needs --run" in bad.output
+    bad = cli("deploy", "ev3", "run", *brick.args(home), "--detached", "--realtime")
+    assert bad.exit_code == 2 and "--realtime is for a watched run" in bad.output

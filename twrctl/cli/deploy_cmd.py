@@ -1,49 +1,76 @@
-"""``twrctl deploy ev3``: the table-driven controller onto an ev3dev brick over SSH."""
+"""``twrctl deploy ev3 VERB``: the table-driven controller onto an ev3dev brick over SSH.
+
+One verb per action (push, run, stop, probe, status, log, replay, rollback, brick), each
+a small function over :mod:`twrctl.deploy.actions` and :mod:`twrctl.deploy.ev3`: it
+parses, the library works, it prints. The connection options belong to the ``ev3``
+group (:func:`ev3`) and may come before or after the verb (:mod:`.deploy_args`);
+``twrctl deploy ev3 SOURCE [options]`` (the spelling from before the verbs) pushes.
+"""
 from __future__ import annotations
 
-import dataclasses
+import contextlib
 import functools
 import getpass
 import json
-import math
 import os
 import sys
 from pathlib import Path
 from typing import List, Optional
 
 import typer
+from typer.core import TyperGroup
 
+from ..io.messages import InputError
 from .lut_cmd import axis_option  # --x3/--x4, shared with `twrctl lut`
 from .jsondoc import emit
-from .app import SetOpt, UserError, app, console, err_console, guarded
+from .app import SetOpt, UserError, app, console, err_console, fail, guarded, warn
 from .out import escape
-from .options import GridOpt, alias, check_figure, check_ssh_options
+from .options import GridOpt, check_figure, check_ssh_options
+
+PASSWORD_ENV = "TWRCTL_SSH_PASSWORD"
+CONNECTION = ("Connection: the options of `twrctl deploy ev3 --help` (--brick, or --host, "
+              "--user, --port, --dir, -i ...), before or after the verb.")
+
+
+class Ev3Group(TyperGroup):
+    """The ``ev3`` verbs: connection options anywhere, the old spelling pushes."""
+
+    def parse_args(self, ctx, args):
+        from .deploy_args import verb_args
+
+        if not ctx.resilient_parsing:
+            names = {o: not p.is_flag for p in self.get_params(ctx)
+                     if p.param_type_name == "option" and p.name != "help"
+                     for o in p.opts + p.secondary_opts}
+            try:
+                args, said = verb_args(list(args), set(self.commands), names,
+                                       ctx.help_option_names)
+            except InputError as exc:  # one line, exit 2
+                fail(str(exc))
+            for msg in said:
+                warn(msg)
+        return super().parse_args(ctx, args)
+
+    def list_commands(self, ctx):
+        return list(self.commands)  # in the order registered, push first
+
 
 deploy_app = typer.Typer(no_args_is_help=True, help="Deploy a controller to a robot.")
 app.add_typer(deploy_app, name="deploy")
+ev3_app = typer.Typer(cls=Ev3Group, no_args_is_help=True)  # help: ev3's docstring
+deploy_app.add_typer(ev3_app, name="ev3")
+brick_app = typer.Typer(no_args_is_help=True,
+                        help="Keep connection options under a name, for --brick NAME.")
+ev3_app.add_typer(brick_app, name="brick")
 
-PASSWORD_ENV = "TWRCTL_SSH_PASSWORD"
-
-
-def _key_values(items: list[str], option: str, expected: str = "KEY=VALUE"):
-    """``KEY=VALUE`` option values -> (key, value) pairs; a malformed one is a UserError."""
-    for item in items:
-        key, sep, val = item.partition("=")
-        if not sep or not key.strip():
-            raise UserError(f"{option} expects {expected}, got {item!r}")
-        yield key.strip(), val
-
-
-def _settings(options: dict, raw: list[str]) -> dict:
-    out = {k: v for k, v in options.items() if v is not None}
-    for key, val in _key_values(raw, "--setting", "KEY=VALUE (VALUE in JSON)"):
-        try:
-            out[key] = json.loads(val)
-        except ValueError:
-            out[key] = val
-    if out.get("gyro_port") == "auto":
-        out["gyro_port"] = None
-    return out
+JsonOpt = typer.Option(False, "--json", help="Print a machine-readable summary.")
+RuntimeOpt = typer.Option(
+    "python", "--runtime", metavar="python|c",
+    help="The program on the brick: python (twrbalance.py) or c (its C port, one static "
+         "binary built here with arm-linux-gnueabi-gcc: holds the thesis's 4 ms).")
+RealtimeOpt = typer.Option(False, "--realtime",
+                           help="C runtime only, when the brick allows it (root, or an "
+                                "rtprio limit): the loop under SCHED_FIFO, memory locked.")
 
 
 def _user_errors(fn):
@@ -58,15 +85,31 @@ def _user_errors(fn):
     return wrapper
 
 
-def _table_json(t: dict) -> dict:
-    """The brick table's summary in the --json contract's terms (units in the keys, the
-    grid as {lo, hi, step})."""
-    (lo3, hi3, st3), (lo4, hi4, st4) = t["grid"]
-    return {"sha256": t["sha256"], "period_s": t["period_s"], "vmax_V": t["vmax"],
-            "lookup": t["lookup"], "gain_count": t["gains"], "K5_V_per_rad_s": t["K5"],
-            "grid": {"x3_deg": {"lo": lo3, "hi": hi3, "step": st3},
-                     "x4_deg_s": {"lo": lo4, "hi": hi4, "step": st4}},
-            "controller": t["controller"], "model": t["model"], "scenario": t["scenario"]}
+def verb(name: str, group=ev3_app):
+    """Register a verb: its errors one line each, the connection options in its epilog."""
+    def register(fn):
+        return group.command(name, epilog=CONNECTION)(guarded(_user_errors(fn)))
+    return register
+
+
+def _key_values(items: list[str], option: str, expected: str = "KEY=VALUE"):
+    """``KEY=VALUE`` option values -> (key, value) pairs; a malformed one is a UserError."""
+    for item in items:
+        key, sep, val = item.partition("=")
+        if not sep or not key.strip():
+            raise UserError(f"{option} expects {expected}, got {item!r}")
+        yield key.strip(), val
+
+
+def _settings(raw: list[str]) -> dict:
+    """``--setting KEY=VALUE`` (VALUE in JSON, else a string) -> settings."""
+    out = {}
+    for key, val in _key_values(raw, "--setting", "KEY=VALUE (VALUE in JSON)"):
+        try:
+            out[key] = json.loads(val)
+        except ValueError:
+            out[key] = val
+    return out
 
 
 def _password(ask: bool) -> str | None:
@@ -75,22 +118,38 @@ def _password(ask: bool) -> str | None:
     return os.environ.get(PASSWORD_ENV) or None
 
 
-@deploy_app.command("ev3")
-@guarded
-@_user_errors
+def _say(quiet: bool):
+    return (lambda msg: None) if quiet else (lambda msg: err_console.print(msg,
+                                                                           highlight=False))
+
+
+def _positive(value: float | None, option: str) -> None:
+    from ..io.limits import finite
+
+    if value is not None and not (finite(value, option) > 0):
+        raise UserError(f"{option} must be > 0 seconds")
+
+
+# ------------------------------------------------------------------ the connection
+
+@ev3_app.callback()
 def ev3(
-    source: Optional[Path] = typer.Argument(
-        None, help="Scenario YAML (its table is built) or a table written by `twrctl lut`. "
-                   "Omit it to --run, --rollback, --fetch-log or --status what is deployed."),
-    host: str = typer.Option("ev3dev.local", "--host", help="The brick's host name or IP."),
-    user: str = typer.Option("robot", "--user", help="Login on the brick."),
-    port: int = typer.Option(22, "--port", help="SSH port."),
-    folder: str = typer.Option("twrctl", "--dir",
-                               help="Deploy folder on the brick (relative: under the home)."),
+    ctx: typer.Context,
+    brick: Optional[str] = typer.Option(
+        None, "--brick", envvar="TWRCTL_BRICK", metavar="NAME",
+        help="Connection options kept by `brick save NAME`; the ones given win over them."),
+    host: Optional[str] = typer.Option(None, "--host",
+                                       help="The brick's host name or IP (default: ev3dev.local)."),
+    user: Optional[str] = typer.Option(None, "--user", help="Login on the brick (default: robot)."),
+    port: Optional[int] = typer.Option(None, "--port", help="SSH port (default: 22)."),
+    folder: Optional[str] = typer.Option(None, "--dir", help="Deploy folder on the brick "
+                                                             "(relative: under the home; "
+                                                             "default: twrctl)."),
     identity: Optional[List[Path]] = typer.Option(None, "--identity", "-i",
                                                   help="Private key file (repeatable)."),
-    known_hosts: Path = typer.Option(Path("~/.ssh/known_hosts"), "--known-hosts",
-                                     help="known_hosts file the host key is checked against."),
+    known_hosts: Optional[Path] = typer.Option(
+        None, "--known-hosts", help="known_hosts file the host key is checked against "
+                                    "(default: ~/.ssh/known_hosts)."),
     accept_new_host_key: bool = typer.Option(
         False, "--accept-new-host-key",
         help="Trust and record a host key known_hosts does not hold yet (a changed key is "
@@ -98,130 +157,63 @@ def ev3(
     ask_password: bool = typer.Option(
         False, "--ask-password",
         help=f"Prompt for the password (else ${PASSWORD_ENV}, else keys and the agent)."),
-    timeout: float = typer.Option(15.0, "--timeout",
-                                  help="Timeout (s) of the connection and of every remote "
-                                       "operation; with --run, how long the brick may be "
-                                       "silent before this computer gives up."),
-    run: bool = typer.Option(False, "--run", help="Start the deployed program with brickrun "
-                                                  "and wait for it to stop."),
-    # issue 27: the link-loss stop, separate from --timeout; a detached run is explicit
-    link_timeout: float = typer.Option(1.0, "--link-timeout", metavar="S",
-                                       help="With --run: the robot stops its motors when it "
-                                            "has not heard from this computer for S seconds "
-                                            "(at most 1 s is wise)."),
-    detached: bool = typer.Option(False, "--detached",
-                                  help="With --run: start the program and return; it runs "
-                                       "without this computer until the brick's stop "
-                                       "button, its --duration or a fault."),
-    probe: bool = typer.Option(False, "--probe",
-                               help="Measure the brick (loop period, battery, motor "
-                                    "polarity, gyro sign: follow the instructions) and keep "
-                                    "its profile for later deploys."),
-    probe_option: Optional[List[str]] = typer.Option(
-        None, "--probe-option", help="A probe.py option KEY=VALUE, e.g. tilt-wait=60 "
-                                     "(repeatable)."),
-    profile: Optional[Path] = typer.Option(
-        None, "--profile", help="Brick profile to use (default: the one --probe kept for "
-                                "this host, if any)."),
-    no_profile: bool = typer.Option(False, "--no-profile",
-                                    help="Ignore the brick profile kept for this host."),
-    duration: Optional[float] = typer.Option(None, "--duration",
-                                             help="With --run: stop after this many seconds."),
-    fetch_log: bool = typer.Option(False, "--fetch-log", help="Copy the latest run log here."),
-    replay: bool = typer.Option(False, "--replay",
-                                help="With --fetch-log: re-simulate the run and compare "
-                                     "(see `twrctl replay`)."),
-    log_dir: Path = typer.Option(Path("results/ev3"), "--log-dir",
-                                 help="Where --fetch-log puts logs."),
-    figure: Optional[Path] = typer.Option(None, "--figure", metavar="PATH",
-                                          help="With --fetch-log: also a picture (.png, "
-                                               ".pdf or .svg)."),
-    plot: Optional[Path] = typer.Option(None, "--plot", hidden=True),
-    rollback: bool = typer.Option(False, "--rollback",
-                                  help="Switch back to the previous version."),
-    show_status: bool = typer.Option(False, "--status", help="Show the versions on the brick."),
-    stop_program: bool = typer.Option(False, "--stop", help="Stop a running controller."),
-    dry_run: bool = typer.Option(False, "--dry-run",
-                                 help="List what would be sent; connect to nothing."),
-    keep: int = typer.Option(5, "--keep", help="Versions to keep on the brick."),
-    x3: Optional[str] = GridOpt("--x3", "Pitch grid in deg (scenario source)."),
-    x4: Optional[str] = GridOpt("--x4", "Pitch-rate grid in deg/s (scenario source)."),
-    sets: Optional[List[str]] = SetOpt,
-    left: Optional[str] = typer.Option(None, "--left-port", help="Left motor (default outD)."),
-    right: Optional[str] = typer.Option(None, "--right-port",
-                                        help="Right motor (default outA)."),
-    gyro: Optional[str] = typer.Option(None, "--gyro-port",
-                                       help="Gyro port, e.g. in2 (default: the only gyro)."),
-    gyro_sign: Optional[int] = typer.Option(None, "--gyro-sign",
-                                            help="+1 or -1: the gyro's axis vs the pitch."),
-    polarity: Optional[str] = typer.Option(None, "--polarity",
-                                           help="Motor polarity: normal | inversed."),
-    fall_limit: Optional[float] = typer.Option(None, "--fall-limit",
-                                               help="Stop the motors beyond this pitch in "
-                                                    "deg (default 40)."),
-    initial_pitch: Optional[float] = typer.Option(None, "--initial-pitch",
-                                                  help="Pitch in deg the robot is held at "
-                                                       "while calibrating (default 0)."),
-    setting: Optional[List[str]] = typer.Option(None, "--setting",
-                                                help="Any robot setting KEY=VALUE "
-                                                     "(repeatable; see twrbalance.py)."),
-    runtime: str = typer.Option(
-        "python", "--runtime", metavar="python|c",
-        help="The program on the brick: python (twrbalance.py, the default) or c (its C "
-             "port, one static binary built here with arm-linux-gnueabi-gcc: holds the "
-             "thesis's 4 ms); --probe measures the runtime it will run."),
-    realtime: bool = typer.Option(
-        False, "--realtime",
-        help="C runtime only, when the brick allows it (root, or an rtprio limit): run "
-             "(or --probe) the loop under SCHED_FIFO with its memory locked."),
-    as_json: bool = typer.Option(False, "--json", help="Print a machine-readable summary."),
+    timeout: Optional[float] = typer.Option(
+        None, "--timeout", help="Timeout (s) of the connection and of every remote "
+                                "operation; for `run`, how long the brick may be silent "
+                                "before this computer gives up (default: 15)."),
 ):
-    """Deploy a controller to an ev3dev brick over SSH, verify it, and optionally run it.
+    """Push a controller to an ev3dev brick over SSH, run it, probe the brick, read logs.
 
-    The program and table go to a new versioned folder, are checked by sha256 and by
-    the program's own self-check on the brick, and only then become `current`; the
-    version before stays as `previous` for --rollback.
+    One verb each (`twrctl deploy ev3 VERB --help`). The connection options (these) go
+    before or after the verb; `brick save NAME` keeps them for `--brick NAME`.
+    `twrctl deploy ev3 SOURCE OPTIONS...` (the spelling before the verbs) is `push`.
     """
-    from ..deploy import AuthError
+    ctx.obj = {"brick": brick, "accept_new_host_key": accept_new_host_key,
+               "ask_password": ask_password,
+               "given": {"host": host, "user": user, "port": port, "dir": folder,
+                         "identity": [str(p) for p in identity or []],
+                         "known_hosts": None if known_hosts is None else str(known_hosts),
+                         "timeout": timeout}}
+
+
+def _connection(ctx: typer.Context):
+    """The connection the options (and --brick) give, checked before anything connects."""
+    from ..deploy.connection import resolve
+
+    conn = resolve(ctx.obj["brick"], ctx.obj["given"])
+    check_ssh_options(conn.host, conn.user, conn.port, conn.identity)
+    _positive(conn.timeout, "--timeout")
+    return conn
+
+
+@contextlib.contextmanager
+def _session(ctx: typer.Context, quiet: bool):
+    """(session, layout, connection) of the brick, logged in (a password asked for when
+    the keys are refused and a person is there)."""
     from ..deploy import ev3 as dep
-    from ..deploy.ssh import Session, Target
+    from ..deploy.connection import open_session
 
-    plot = check_figure(alias(figure, plot, "--plot", "--figure"))
-    if source is not None and rollback:
-        raise UserError("give either a table/scenario to deploy or --rollback, not both")
-    if source is None and not (run or rollback or fetch_log or show_status or stop_program
-                               or probe):
-        raise UserError("nothing to do: give a scenario or table, or --probe, --run, "
-                        "--rollback, --fetch-log, --status or --stop")
-    if replay and not fetch_log:
-        raise UserError("--replay needs --fetch-log")
-    if not timeout > 0:
-        raise UserError("--timeout must be > 0 seconds")
-    if not (link_timeout > 0 and math.isfinite(link_timeout)):
-        raise UserError("--link-timeout must be > 0 seconds")
-    if detached and not run:
-        raise UserError("--detached needs --run (it says how the run is started)")
-    if probe and source is not None:
-        raise UserError("--probe measures the brick; deploy a table in a second command")
-    if keep < 1:
-        raise UserError("--keep must be >= 1")
-    check_ssh_options(host, user, port, identity)  # before anything connects
-    from ..io.limits import finite
+    conn = _connection(ctx)
+    target = conn.target(_password(ctx.obj["ask_password"]), ctx.obj["accept_new_host_key"])
+    _say(quiet)(escape(f"connecting to {target.where} ..."))
 
-    for name, v in (("--timeout", timeout), ("--duration", duration),
-                    ("--fall-limit", fall_limit), ("--initial-pitch", initial_pitch)):
-        if v is not None:
-            finite(v, name)
-    if duration is not None and not duration > 0:
-        raise UserError("--duration must be > 0 seconds")
-    if plot is not None and not fetch_log:
-        raise UserError("--figure needs --fetch-log")
-    if fetch_log:
-        from ..io.targets import check_folder, check_output
+    def ask():
+        err_console.print("[yellow]key authentication failed[/]")
+        return _password(True)
 
-        check_folder(log_dir, "--log-dir")
-        if plot is not None:
-            check_output(plot, "--figure")
+    with open_session(target, ask if sys.stdin.isatty() and not quiet else None) as sess:
+        yield sess, dep.Layout(dep.resolve_root(sess.sftp.normalize("."), conn.dir)), conn
+
+
+def _emit(as_json: bool, conn, root: str, data: dict) -> None:
+    if as_json:
+        emit("deploy ev3", {"host": conn.host, "dir": root, **data})
+
+
+# ------------------------------------------------------------------ push
+
+def _grid(x3: str | None, x4: str | None):
+    """The --x3/--x4 axes (None: the scenario's), their cells checked."""
     if x3 is not None or x4 is not None:
         from ..tables.build import THESIS_X3, THESIS_X4
         from ..io.limits import MAX_TABLE_CELLS, check_cells
@@ -229,224 +221,122 @@ def ev3(
         g3, g4 = axis_option(x3, "x3", THESIS_X3), axis_option(x4, "x4", THESIS_X4)
         check_cells([round((g[1] - g[0]) / g[2]) + 1 for g in (g3, g4)], "--x3 x --x4",
                     MAX_TABLE_CELLS, overridable=False)
-    quiet = as_json
-    say = (lambda msg: None) if quiet else (lambda msg: err_console.print(msg, highlight=False))
-    summary: dict = {"host": host, "dir": folder}
-    bundle = None
-    brick = _brick_profile(host, profile, no_profile, probe)
-    if brick is not None:
-        summary["profile"] = str(brick[0])
-    if source is not None:
-        from ..deploy.source import load_source
+    return axis_option(x3, "x3"), axis_option(x4, "x4")
 
-        src = load_source(source, sets, axis_option(x3, "x3"), axis_option(x4, "x4"))
-        for note in src.notes:
-            say(f"[yellow]note:[/] {escape(note)}")
-        settings = dict(src.settings)
-        period = src.doc.get("period_s")
-        if brick is None:
-            if isinstance(period, (int, float)) and period > 0:
-                _note_default_timing(float(period), say)
-        else:
-            from ..deploy.profile import check_period
 
-            check_period(brick[1], float(period or 0), str(brick[0]), src.label)
-            settings.update(brick[1].settings())
-            if gyro_sign is None and polarity is None:
-                say(f"brick profile {brick[0]}: gyro sign {brick[1].brick.gyro_sign:+d}, "
-                    f"polarity left {brick[1].brick.left_polarity}, right "
-                    f"{brick[1].brick.right_polarity}; holds {brick[1].brick.period_s * 1e3:g}"
-                    " ms")
-            if polarity is not None:  # an explicit --polarity is for both motors
-                settings.pop("left_polarity")
-                settings.pop("right_polarity")
-        settings.update(_settings({"left_motor": left, "right_motor": right, "gyro_port": gyro,
-                                   "gyro_sign": gyro_sign, "polarity": polarity,
-                                   "fall_limit_deg": fall_limit,
-                                   "initial_pitch_deg": initial_pitch}, setting or []))
-        settings.setdefault("log_dir", "../../logs")  # versions/<id>/ -> <dir>/logs
-        bundle = dep.make_bundle(src.doc, settings, src.label, runtime=runtime)
-        t = bundle.table
-        summary.update(version=bundle.version, table=_table_json(t), size_bytes=bundle.size)
-        say(f"table {t['sha256'][:12]}: {t['controller']} on model {t['model']}, period "
-            f"{t['period_s'] * 1e3:g} ms, vmax {t['vmax']:g} V, {t['lookup']} lookup")
+@verb("push")
+def push(
+    ctx: typer.Context,
+    source: Path = typer.Argument(..., help="Scenario YAML (its table is built) or a table "
+                                            "written by `twrctl lut`."),
+    runtime: str = RuntimeOpt,
+    profile: Optional[str] = typer.Option(
+        None, "--profile", metavar="PATH|none",
+        help="Brick profile whose wiring and period to use (default: the one `probe` kept "
+             "for this host, if any; none: no profile)."),
+    keep: int = typer.Option(5, "--keep", help="Versions to keep on the brick."),
+    dry_run: bool = typer.Option(False, "--dry-run",
+                                 help="List what would be sent; connect to nothing."),
+    x3: Optional[str] = GridOpt("--x3", "Pitch grid in deg (scenario source)."),
+    x4: Optional[str] = GridOpt("--x4", "Pitch-rate grid in deg/s (scenario source)."),
+    sets: Optional[List[str]] = SetOpt,
+    setting: Optional[List[str]] = typer.Option(
+        None, "--setting", metavar="KEY=VALUE",
+        help="A robot setting (repeatable; see twrbalance.py): left_motor, right_motor "
+             "(outD, outA), gyro_port (auto), gyro_sign (+1/-1), polarity (normal | "
+             "inversed), fall_limit_deg (40), initial_pitch_deg (0), ..."),
+    as_json: bool = JsonOpt,
+):
+    """Send the program and table to the brick, check them there, make them current.
+
+    They go to a new version folder, are checked by sha256 and by the program's own
+    self-check on the brick, and only then become `current`; the version before stays
+    `previous` (for `rollback`)."""
+    from ..deploy import actions
+    from ..deploy import ev3 as dep
+
+    if keep < 1:
+        raise UserError("--keep must be >= 1")
+    conn, say = _connection(ctx), _say(as_json)
+    p = actions.prepare_push(source, conn.host, _settings(setting or []), sets, *_grid(x3, x4),
+                             profile=None if profile in (None, "none") else Path(profile),
+                             use_profile=profile != "none", runtime=runtime)
+    for note in p.notes:
+        say(f"[yellow]note:[/] {escape(note)}")
+    t = p.bundle.table
+    out = {"profile": str(p.profile)} if p.profile else {}
+    out.update(version=p.bundle.version, table=actions.table_summary(t),
+               size_bytes=p.bundle.size)
+    say(escape(actions.table_line(t)))
     if dry_run:
-        where = f"{user}@{host}:{port}"
-        shown = dep.Layout(folder if folder.startswith("/") else f"~/{folder}")
-        lines = (dep.plan(bundle, shown, where) if bundle is not None else
-                 [f"connect to {where}"])
-        lines += ([f"upload probe.py (with the program) to {folder}/probe and run it: "
-                   "follow its instructions"] if probe else []) + \
-                 (["switch current to previous"] if rollback else []) + \
-                 ([f"stop the running controller"] if stop_program else []) + \
-                 ([f"run: brickrun -r --directory={folder}/versions/<current> -- "
-                   f"./{dep.PROGRAMS.get(runtime, dep.PROGRAM)}"] if run else []) + \
-                 ([f"copy the latest log to {log_dir}"] if fetch_log else [])
-        summary["plan"] = lines
-        if as_json:
-            emit("deploy ev3", summary)
-        else:
-            console.print("[bold]dry run[/]: nothing is sent", highlight=False)
-            for ln in lines:
-                console.print(ln, highlight=False, soft_wrap=True)
-        return
-    target = Target(host=host, port=port, user=user, known_hosts=known_hosts,
-                    accept_new_host_key=accept_new_host_key, identities=tuple(identity or ()),
-                    password=_password(ask_password), timeout=timeout)
-    say(escape(f"connecting to {target.where} ..."))
-    try:
-        sess = Session.open(target)
-    except AuthError:
-        if target.password is None and sys.stdin.isatty() and not quiet:
-            err_console.print("[yellow]key authentication failed[/]")
-            target = dataclasses.replace(target, password=_password(True))
-            sess = Session.open(target)
-        else:
-            raise
-    rc = 0
-    with sess:
-        home = sess.sftp.normalize(".")
-        layout = dep.Layout(dep.resolve_root(home, folder))
-        summary["dir"] = layout.root
-        if bundle is not None:
-            rep = dep.deploy(sess, bundle, layout, keep=keep, progress=say)
-            summary.update(version=rep.version, previous=rep.previous, unchanged=rep.unchanged,
-                           removed=rep.removed)
-            if not quiet:
-                console.print("[green]deployed[/] " + escape(
-                    f"{rep.version} to {target.where}:{layout.root}"
-                    + (" (unchanged)" if rep.unchanged else "")
-                    + (f"; previous: {rep.previous}" if rep.previous else "")), highlight=False)
-        if rollback:
-            was, now = dep.rollback(sess, layout, progress=say)
-            summary.update(rolled_back_from=was, current=now)
-            if not quiet:
-                console.print("[green]rolled back[/] " + escape(f"to {now} (was {was})"),
-                              highlight=False)
-        if probe:
-            _probe(sess, layout, host, profile, probe_option or [], quiet, summary, dep,
-                   runtime, realtime)
-        if stop_program:
-            state = dep.stop(sess, layout)
-            summary.update(stopped=state == "stopped", pid_file=state)
-            say({"stopped": "sent SIGINT to the controller (it stops its motors)",
-                 "stale": "no controller is running (a stale pid file: the last run was "
-                          "killed, e.g. by the brick's stop button)",
-                 "none": "no controller was running"}[state])
-        if run:
-            if detached:
-                dep.run_detached(sess, layout, ["--duration", f"{duration:g}"]
-                                 if duration else [])
-                say("started detached: it runs until the brick's stop button"
-                    + (f" or {duration:g} s" if duration else "") + "; the log stays on the "
-                    "brick (--fetch-log later)")
-            else:
-                outcome = _run(sess, layout, duration, quiet, dep, timeout, link_timeout,
-                               realtime)
-                rc = 0 if outcome.ok else (outcome.rc or 1)
-                summary.update(exit_code=outcome.rc, stop=outcome.meaning,
-                               stop_button=outcome.stop_button or outcome.old_brickrun_signal)
-        if fetch_log:
-            from ..deploy.runlog import read_log
-            from ..report.runlog import plot_log
+        return _dry_run(actions.dry_run(p, conn.dir, conn.where), conn, out, as_json)
+    with _session(ctx, as_json) as (sess, layout, conn):
+        rep = dep.deploy(sess, p.bundle, layout, keep=keep, progress=say)
+    out.update(version=rep.version, previous=rep.previous, unchanged=rep.unchanged,
+               removed=rep.removed)
+    if not as_json:
+        console.print("[green]deployed[/] " + escape(
+            f"{rep.version} to {conn.where}:{layout.root}"
+            + (" (unchanged)" if rep.unchanged else "")
+            + (f"; previous: {rep.previous}" if rep.previous else "")), highlight=False)
+    _emit(as_json, conn, layout.root, out)
 
-            path = dep.fetch_log(sess, layout, log_dir)
-            log = read_log(path)
-            summary["log"] = log.summary()
-            if plot is not None:
-                summary["figure"] = str(plot_log(log, plot))
-            if replay:
-                from ..deploy.replay import replay_log
 
-                table_path = dep.fetch_table(sess, layout, log, path)
-                rep = replay_log(log, table_path, png=path.with_suffix(".replay.png"))
-                summary["replay"] = rep.summary()
-                if not quiet:
-                    console.print(rep.line(), highlight=False)
-            if not quiet:
-                s = log.summary()
-                console.print(escape(f"log {path}: {s['loops']} loops over "
-                                     f"{s['duration_s']:.2f} s, "
-                              f"dt mean {s['dt_mean_ms'] or 0:.2f} ms (max "
-                              f"{s['dt_max_ms'] or 0:.2f}), busy mean "
-                              f"{s['busy_mean_ms'] or 0:.2f} ms; stop: {log.reason}"
-                              + (f"; the mean period was off the design "
-                                 f"{s['period_warnings']} time(s)" if s["period_warnings"]
-                                 else "")), highlight=False)
-        if show_status:
-            st = dep.status(sess, layout)
-            summary["status"] = st
-            if not quiet:
-                for k, v in st.items():
-                    console.print(escape(f"{k:>12}: {v}"), highlight=False)
-                if st["stale_pid"]:
-                    console.print(f"no controller is running: pid {st['stale_pid']} in the pid "
-                                  "file is gone or not twrbalance (the last run was killed, "
-                                  "e.g. by the brick's stop button)", highlight=False)
-    if as_json:
-        emit("deploy ev3", summary)
-    if rc != 0:
+def _dry_run(lines: list[str], conn, out: dict, as_json: bool) -> None:
+    _emit(as_json, conn, conn.dir, {**out, "plan": lines})
+    if not as_json:
+        console.print("[bold]dry run[/]: nothing is sent", highlight=False)
+        for ln in lines:
+            console.print(ln, highlight=False, soft_wrap=True, markup=False)
+
+
+# ------------------------------------------------------------------ run, stop
+
+@verb("run")
+def run(
+    ctx: typer.Context,
+    duration: Optional[float] = typer.Option(None, "--duration", metavar="S",
+                                             help="Stop after S seconds."),
+    link_timeout: float = typer.Option(1.0, "--link-timeout", metavar="S",
+                                       help="The robot stops its motors when it has not "
+                                            "heard from this computer for S seconds (at "
+                                            "most 1 s is wise)."),
+    detached: bool = typer.Option(False, "--detached",
+                                  help="Start the program and return; it runs without this "
+                                       "computer until the brick's stop button, its "
+                                       "--duration or a fault."),
+    realtime: bool = RealtimeOpt,
+    as_json: bool = JsonOpt,
+):
+    """Start the current version with brickrun and watch it until it stops.
+
+    A live line shows the run; Ctrl-C stops the robot; exit 1 when it ended by a fault."""
+    from ..deploy import actions
+    from ..deploy import ev3 as dep
+
+    _positive(duration, "--duration")
+    _positive(link_timeout, "--link-timeout")
+    if detached and realtime:
+        raise UserError("--realtime is for a watched run: give --detached or --realtime")
+    out = {}
+    with _session(ctx, as_json) as (sess, layout, conn):
+        if detached:
+            dep.run_detached(sess, layout, actions.run_args(duration))
+            _say(as_json)("started detached: it runs until the brick's stop button"
+                          + (f" or {duration:g} s" if duration else "")
+                          + "; the log stays on the brick (`log` later)")
+        else:
+            outcome = _watch(sess, layout, duration, as_json, conn.timeout, link_timeout,
+                             realtime)
+            out = actions.run_summary(outcome)
+    _emit(as_json, conn, layout.root, out)
+    if not detached and not outcome.ok:
         raise typer.Exit(1)
 
 
-def _note_default_timing(period_s: float, say) -> None:
-    """No brick profile: say when the default timing profile does not hold the period."""
-    from ..io.timing import load_profile
-
-    prof = load_profile()
-    check = prof.period_check(period_s)
-    if not check.holds:
-        say(f"[yellow]note:[/] {check.describe()}: on such a brick the program refuses to "
-            "start it (it times its own loop first); `--probe` the brick to know")
-
-
-def _brick_profile(host: str, path: Path | None, ignore: bool, probing: bool):
-    """(path, BrickProfile) to use, or None."""
-    from ..deploy.profile import default_path, read_profile
-
-    if probing or ignore:
-        return None
-    if path is not None:
-        return path, read_profile(path)
-    p = default_path(host)
-    return (p, read_profile(p)) if p.exists() else None
-
-
-def _probe(sess, layout, host, path, options, quiet, summary, dep, runtime="python",
-           realtime=False) -> None:
-    from ..deploy.profile import default_path, parse
-    from ..io.atomic import write_bytes
-
-    args = []
-    for key, val in _key_values(options, "--probe-option"):
-        args += [f"--{key.lstrip('-')}", val]
-    out = (lambda stream, text: None) if quiet else (
-        lambda stream, text: err_console.print(text.rstrip("\n"), highlight=False,
-                                               markup=False))
-    data = dep.probe(sess, layout, args, on_output=out, runtime=runtime, realtime=realtime)
-    prof = parse(data.decode(), f"{host}:{layout.root}/{dep.PROFILE_NAME}")
-    dest = path or default_path(host)
-    write_bytes(Path(dest), data)
-    b = prof.brick
-    summary["probe"] = {"profile": str(dest), "period_s": b.period_s,
-                        "loop_period_s": b.loop_period_s, "gyro_sign": b.gyro_sign,
-                        "left_polarity": b.left_polarity, "right_polarity": b.right_polarity,
-                        "battery_v": b.battery_v}
-    if not quiet:
-        console.print(f"[green]probed[/] {host}: loop {b.loop_period_s * 1e3:.2f} ms, holds "
-                      f"{b.period_s * 1e3:g} ms; battery {b.battery_v:.2f} V; gyro sign "
-                      f"{b.gyro_sign:+d}; polarity left {b.left_polarity}, right "
-                      f"{b.right_polarity}; kept in {dest} (later deploys to {host} use it)",
-                      highlight=False)
-
-
-def _run(sess, layout, duration, quiet, dep, timeout, link_timeout=1.0, realtime=False):
-    """Run watched (the robot stops when this computer is silent for ``link_timeout``);
-    live lines on one status line; Ctrl-C stops the robot."""
-    args = ["--duration", f"{duration:g}"] if duration else []
-    buf = [""]
-    tty = err_console.is_terminal
-    count = [0]
+def _live_printer(quiet: bool):
+    """on_output for a run: live lines on one status line (a terminal), else every 10th."""
+    buf, count, tty = [""], [0], err_console.is_terminal
 
     def out(stream, text):
         if quiet:
@@ -467,10 +357,19 @@ def _run(sess, layout, duration, quiet, dep, timeout, link_timeout=1.0, realtime
             elif ln:
                 err_console.print(("\n" if tty and count[0] else "") + ln, highlight=False,
                                   markup=False)
+    return out
+
+
+def _watch(sess, layout, duration, quiet, timeout, link_timeout, realtime):
+    """Run watched (the robot stops when this computer is silent for ``link_timeout``);
+    Ctrl-C stops the robot."""
+    from ..deploy import actions
+    from ..deploy import ev3 as dep
 
     wait = duration + 120 if duration else float("inf")
     try:
-        outcome = dep.run(sess, layout, args, on_output=out, timeout=wait,
+        outcome = dep.run(sess, layout, actions.run_args(duration),
+                          on_output=_live_printer(quiet), timeout=wait,
                           link_timeout=link_timeout, silence=timeout, realtime=realtime)
     except KeyboardInterrupt:
         err_console.print("\ninterrupted: stopping the robot", highlight=False)
@@ -483,12 +382,162 @@ def _run(sess, layout, duration, quiet, dep, timeout, link_timeout=1.0, realtime
     return outcome
 
 
+@verb("stop")
+def stop(ctx: typer.Context, as_json: bool = JsonOpt):
+    """Stop a running controller (SIGINT: it stops its motors and writes its log)."""
+    from ..deploy import actions
+    from ..deploy import ev3 as dep
+
+    with _session(ctx, as_json) as (sess, layout, conn):
+        state = dep.stop(sess, layout)
+    _say(as_json)(actions.STOP_WORDS[state])
+    _emit(as_json, conn, layout.root, {"stopped": state == "stopped", "pid_file": state})
+
+
+# ------------------------------------------------------------------ probe, status, rollback
+
+@verb("probe")
+def probe(
+    ctx: typer.Context,
+    option: Optional[List[str]] = typer.Option(
+        None, "--option", metavar="KEY=VALUE",
+        help="A probe.py option, e.g. tilt-wait=60 (repeatable)."),
+    profile: Optional[Path] = typer.Option(
+        None, "--profile", metavar="PATH",
+        help="Where to keep the profile (default: the one for this host, which later "
+             "pushes use)."),
+    runtime: str = RuntimeOpt,
+    realtime: bool = RealtimeOpt,
+    as_json: bool = JsonOpt,
+):
+    """Measure the brick and keep its profile for later pushes.
+
+    The loop period of the runtime it will run, the battery, the motors' polarity and the
+    gyro's sign: follow the instructions."""
+    from ..deploy import actions
+
+    opts = list(_key_values(option or [], "--option"))
+    out = None if as_json else (lambda stream, text: err_console.print(
+        text.rstrip("\n"), highlight=False, markup=False))
+    with _session(ctx, as_json) as (sess, layout, conn):
+        dest, prof = actions.probe(sess, layout, conn.host, profile, opts, runtime, realtime,
+                                   on_output=out)
+    if not as_json:
+        console.print("[green]probed[/] " + escape(actions.probe_line(conn.host, dest, prof)),
+                      highlight=False)
+    _emit(as_json, conn, layout.root, {"probe": actions.probe_summary(dest, prof)})
+
+
+@verb("status")
+def status(ctx: typer.Context, as_json: bool = JsonOpt):
+    """Show the versions on the brick, its latest log and whether a controller runs."""
+    from ..deploy import ev3 as dep
+
+    with _session(ctx, as_json) as (sess, layout, conn):
+        st = dep.status(sess, layout)
+    _emit(as_json, conn, layout.root, {"status": st})
+    if as_json:
+        return
+    for k, v in st.items():
+        console.print(escape(f"{k:>12}: {v}"), highlight=False)
+    if st["stale_pid"]:
+        console.print(f"no controller is running: pid {st['stale_pid']} in the pid file is "
+                      "gone or not twrbalance (the last run was killed, e.g. by the brick's "
+                      "stop button)", highlight=False)
+
+
+@verb("rollback")
+def rollback(ctx: typer.Context, as_json: bool = JsonOpt):
+    """Switch `current` back to the previous version (checked on the brick first)."""
+    from ..deploy import ev3 as dep
+
+    with _session(ctx, as_json) as (sess, layout, conn):
+        was, now = dep.rollback(sess, layout, progress=_say(as_json))
+    if not as_json:
+        console.print("[green]rolled back[/] " + escape(f"to {now} (was {was})"),
+                      highlight=False)
+    _emit(as_json, conn, layout.root, {"rolled_back_from": was, "current": now})
+
+
+# ------------------------------------------------------------------ logs, replay
+
+LogDirOpt = typer.Option(Path("results/ev3"), "--log-dir", help="Where the log is put.")
+FigureOpt = typer.Option(None, "--figure", metavar="PATH",
+                         help="Also a picture of the log (.png, .pdf or .svg).")
+
+
+def _fetch(ctx, log_dir: Path, figure: Path | None, replay: bool, as_json: bool) -> None:
+    from ..deploy import actions
+    from ..io.targets import check_folder, check_output
+
+    check_folder(log_dir, "--log-dir")
+    if check_figure(figure) is not None:
+        check_output(figure, "--figure")
+    with _session(ctx, as_json) as (sess, layout, conn):
+        got = actions.fetch(sess, layout, log_dir, figure, replay)
+    if not as_json:
+        if got.replay is not None:
+            console.print(got.replay.line(), highlight=False)
+        console.print(escape(got.line()), highlight=False)
+    _emit(as_json, conn, layout.root, got.summary())
+
+
+@verb("log")
+def log(ctx: typer.Context, log_dir: Path = LogDirOpt, figure: Optional[Path] = FigureOpt,
+        as_json: bool = JsonOpt):
+    """Copy the latest run log here and summarise it (loops, loop period, stop)."""
+    _fetch(ctx, log_dir, figure, False, as_json)
+
+
+@verb("replay")
+def replay_latest(ctx: typer.Context, log_dir: Path = LogDirOpt,
+                  figure: Optional[Path] = FigureOpt, as_json: bool = JsonOpt):
+    """Copy the latest run log and its table here, re-simulate the run and compare.
+
+    As `twrctl replay LOG` does; the plot is <log>.replay.png."""
+    _fetch(ctx, log_dir, figure, True, as_json)
+
+
+# ------------------------------------------------------------------ kept connections
+
+@verb("save", brick_app)
+def brick_save(ctx: typer.Context, name: str = typer.Argument(..., help="e.g. lab")):
+    """Keep the connection options given (over --brick's) as NAME."""
+    from ..deploy import connection
+
+    path = connection.save(name, _connection(ctx))
+    console.print(escape(f"kept {name} in {path}: use --brick {name} (or "
+                         f"${connection.BRICK_ENV}={name})"), highlight=False)
+
+
+@verb("list", brick_app)
+def brick_list(ctx: typer.Context):
+    """List the kept connections."""
+    from ..deploy import connection
+
+    for name in connection.names():
+        c = connection.load(name)
+        console.print(escape(f"{name:>12}: {c.where} {c.dir}"
+                             + "".join(f" -i {k}" for k in c.identity)), highlight=False)
+
+
+@verb("forget", brick_app)
+def brick_forget(ctx: typer.Context, name: str = typer.Argument(...)):
+    """Remove the connection kept as NAME."""
+    from ..deploy import connection
+
+    if not connection.forget(name):
+        raise UserError(f"no brick connection named {name} ({connection.path_of(name)})")
+    console.print(escape(f"forgot {name}"), highlight=False)
+
+
+# ------------------------------------------------------------------ twrctl replay LOG
+
 @app.command("replay")
 @guarded
 @_user_errors
 def replay_cmd(
-    log: Path = typer.Argument(..., help="A run log fetched with `twrctl deploy ev3 "
-                                          "--fetch-log`."),
+    log: Path = typer.Argument(..., help="A run log fetched with `twrctl deploy ev3 log`."),
     table: Optional[Path] = typer.Option(None, "--table",
                                          help="The table the run used (default: "
                                               "<log>.table.json beside the log)."),

@@ -1,0 +1,220 @@
+"""The actions of ``twrctl deploy ev3`` (push, probe, log, replay, ...) as functions that
+return what they did; the command line (:mod:`twrctl.cli.deploy_cmd`) parses and prints.
+
+The remote steps themselves are :mod:`twrctl.deploy.ev3`'s; these put them together
+with the sources, brick profiles, logs and replays of the host side.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from . import ev3 as dep
+
+#: robot settings the deploy folder layout needs (versions/<id>/ -> <dir>/logs)
+LOG_DIR_SETTING = "../../logs"
+#: settings of the robot's wiring that an explicit polarity replaces
+POLARITIES = ("left_polarity", "right_polarity")
+
+
+# ------------------------------------------------------------------ push
+
+@dataclass
+class Push:
+    """A bundle ready to send, and what the host has to say about it."""
+
+    bundle: dep.Bundle
+    notes: list[str] = field(default_factory=list)
+    profile: Path | None = None  # the brick profile whose wiring it uses
+
+
+def brick_profile(host: str, path: Path | None, use: bool = True):
+    """(path, BrickProfile) of the brick profile to use (``path``, else the one kept for
+    ``host`` by a probe, if any), or None (``use`` False: none)."""
+    from .profile import default_path, read_profile
+
+    if not use:
+        return None
+    if path is not None:
+        return path, read_profile(path)
+    p = default_path(host)
+    return (p, read_profile(p)) if p.exists() else None
+
+
+def timing_note(period_s: float) -> str | None:
+    """No brick profile: what to say when the default timing profile does not hold the
+    period."""
+    from ..io.timing import load_profile
+
+    check = load_profile().period_check(period_s)
+    if check.holds:
+        return None
+    return (f"{check.describe()}: on such a brick the program refuses to start it (it times "
+            "its own loop first); `twrctl deploy ev3 probe` the brick to know")
+
+
+def profile_note(path: Path, prof) -> str:
+    b = prof.brick
+    return (f"brick profile {path}: gyro sign {b.gyro_sign:+d}, polarity left "
+            f"{b.left_polarity}, right {b.right_polarity}; holds {b.period_s * 1e3:g} ms")
+
+
+def robot_settings(src_settings: dict, given: dict, brick=None) -> dict:
+    """The robot's settings: the source's, the brick profile's wiring (its period
+    checked against the table's first), then the ones ``given``."""
+    settings = dict(src_settings)
+    if brick is not None:
+        settings.update(brick[1].settings())
+        if "polarity" in given:  # an explicit polarity is for both motors
+            for key in POLARITIES:
+                settings.pop(key)
+    settings.update(given)
+    if settings.get("gyro_port") == "auto":
+        settings["gyro_port"] = None
+    settings.setdefault("log_dir", LOG_DIR_SETTING)
+    return settings
+
+
+def prepare_push(source: Path, host: str, given: dict, sets=None, x3=None, x4=None,
+                 profile: Path | None = None, use_profile: bool = True,
+                 runtime: str = "python") -> Push:
+    """The bundle of a scenario or table for the brick at ``host`` with the robot
+    settings ``given`` (over the brick profile's wiring, over the source's)."""
+    from .source import load_source
+
+    src = load_source(source, sets, x3, x4)
+    notes = list(src.notes)
+    brick = brick_profile(host, profile, use_profile)
+    period = src.doc.get("period_s")
+    if brick is None:
+        if isinstance(period, (int, float)) and period > 0:
+            notes += [n for n in [timing_note(float(period))] if n]
+    else:
+        from .profile import check_period
+
+        check_period(brick[1], float(period or 0), str(brick[0]), src.label)
+        if "gyro_sign" not in given and "polarity" not in given:
+            notes.append(profile_note(*brick))
+    settings = robot_settings(src.settings, given, brick)
+    bundle = dep.make_bundle(src.doc, settings, src.label, runtime=runtime)
+    return Push(bundle, notes, brick[0] if brick else None)
+
+
+def table_summary(t: dict) -> dict:
+    """The brick table's summary in the --json contract's terms (units in the keys, the
+    grid as {lo, hi, step})."""
+    (lo3, hi3, st3), (lo4, hi4, st4) = t["grid"]
+    return {"sha256": t["sha256"], "period_s": t["period_s"], "vmax_V": t["vmax"],
+            "lookup": t["lookup"], "gain_count": t["gains"], "K5_V_per_rad_s": t["K5"],
+            "grid": {"x3_deg": {"lo": lo3, "hi": hi3, "step": st3},
+                     "x4_deg_s": {"lo": lo4, "hi": hi4, "step": st4}},
+            "controller": t["controller"], "model": t["model"], "scenario": t["scenario"]}
+
+
+def table_line(t: dict) -> str:
+    return (f"table {t['sha256'][:12]}: {t['controller']} on model {t['model']}, period "
+            f"{t['period_s'] * 1e3:g} ms, vmax {t['vmax']:g} V, {t['lookup']} lookup")
+
+
+def dry_run(push: Push, folder: str, where: str) -> list[str]:
+    """What a push would do, line by line; nothing connects."""
+    shown = dep.Layout(folder if folder.startswith("/") else f"~/{folder}")
+    return dep.plan(push.bundle, shown, where)
+
+
+# ------------------------------------------------------------------ run
+
+def run_args(duration: float | None) -> list[str]:
+    return ["--duration", f"{duration:g}"] if duration else []
+
+
+def run_summary(outcome: dep.RunOutcome) -> dict:
+    return {"exit_code": outcome.rc, "stop": outcome.meaning,
+            "stop_button": outcome.stop_button or outcome.old_brickrun_signal}
+
+
+# ------------------------------------------------------------------ probe
+
+def probe(sess, layout: dep.Layout, host: str, dest: Path | None, options: list[tuple],
+          runtime: str = "python", realtime: bool = False, on_output=None):
+    """Run the probe on the brick and keep the profile it measured at ``dest`` (default:
+    the one for ``host`` that later pushes use); (path, BrickProfile)."""
+    from ..io.atomic import write_bytes
+    from .profile import default_path, parse
+
+    args = [a for key, val in options for a in (f"--{key.lstrip('-')}", val)]
+    data = dep.probe(sess, layout, args, on_output=on_output, runtime=runtime,
+                     realtime=realtime)
+    prof = parse(data.decode(), f"{host}:{layout.root}/{dep.PROFILE_NAME}")
+    dest = Path(dest or default_path(host))
+    write_bytes(dest, data)
+    return dest, prof
+
+
+def probe_summary(dest: Path, prof) -> dict:
+    b = prof.brick
+    return {"profile": str(dest), "period_s": b.period_s, "loop_period_s": b.loop_period_s,
+            "gyro_sign": b.gyro_sign, "left_polarity": b.left_polarity,
+            "right_polarity": b.right_polarity, "battery_v": b.battery_v}
+
+
+def probe_line(host: str, dest: Path, prof) -> str:
+    b = prof.brick
+    return (f"{host}: loop {b.loop_period_s * 1e3:.2f} ms, holds {b.period_s * 1e3:g} ms; "
+            f"battery {b.battery_v:.2f} V; gyro sign {b.gyro_sign:+d}; polarity left "
+            f"{b.left_polarity}, right {b.right_polarity}; kept in {dest} (later pushes to "
+            f"{host} use it)")
+
+
+# ------------------------------------------------------------------ logs, replay
+
+@dataclass
+class Fetched:
+    """A run log copied from the brick, with its picture and its replay if asked for."""
+
+    path: Path
+    log: object  # twrctl.deploy.runlog.RunLog
+    figure: Path | None = None
+    replay: object | None = None  # twrctl.deploy.replay.Replay
+
+    def summary(self) -> dict:
+        out = {"log": self.log.summary()}
+        if self.figure is not None:
+            out["figure"] = str(self.figure)
+        if self.replay is not None:
+            out["replay"] = self.replay.summary()
+        return out
+
+    def line(self) -> str:
+        s = self.log.summary()
+        return (f"log {self.path}: {s['loops']} loops over {s['duration_s']:.2f} s, dt mean "
+                f"{s['dt_mean_ms'] or 0:.2f} ms (max {s['dt_max_ms'] or 0:.2f}), busy mean "
+                f"{s['busy_mean_ms'] or 0:.2f} ms; stop: {self.log.reason}"
+                + (f"; the mean period was off the design {s['period_warnings']} time(s)"
+                   if s["period_warnings"] else ""))
+
+
+def fetch(sess, layout: dep.Layout, log_dir: Path, figure: Path | None = None,
+          replay: bool = False) -> Fetched:
+    """Copy the latest run log into ``log_dir``; with ``figure`` also its picture; with
+    ``replay`` also the run's table, and the run re-simulated (``<log>.replay.png``)."""
+    from .runlog import read_log
+
+    path = dep.fetch_log(sess, layout, log_dir)
+    got = Fetched(path, read_log(path))
+    if figure is not None:
+        from ..report.runlog import plot_log
+
+        got.figure = plot_log(got.log, figure)
+    if replay:
+        from .replay import replay_log
+
+        table = dep.fetch_table(sess, layout, got.log, path)
+        got.replay = replay_log(got.log, table, png=path.with_suffix(".replay.png"))
+    return got
+
+
+STOP_WORDS = {"stopped": "sent SIGINT to the controller (it stops its motors)",
+              "stale": "no controller is running (a stale pid file: the last run was killed, "
+                       "e.g. by the brick's stop button)",
+              "none": "no controller was running"}
