@@ -243,7 +243,7 @@ def build(work: Path) -> list[Case]:
                           ["simulate", str(ROBOT), "--set", f"implementation.table={t}",
                            "-o", o]))
         cases.append(Case("YAML and encoding", f"deploy source {tname}",
-                          ["deploy", "ev3", t, "--dry-run"]))
+                          ["deploy", "ev3", "push", t, "--dry-run"]))
 
     # ---- non-finite numbers wherever a float is meant: every float field of three scenarios
     for scen in (BASE, ROBOT, THESIS / "twr-ev3-freezing-ekf-A-hard-8v3.yaml"):
@@ -282,9 +282,19 @@ def build(work: Path) -> list[Case]:
         {**study, "reference": {"tolerance": float("nan")}}))
     cases.append(Case("non-finite numbers", "study reference.tolerance .nan",
                       ["study", sp, "--dry-run", "--cache", str(out / "c")]))
-    for opt in ("--fall-limit", "--initial-pitch", "--duration", "--timeout"):
+    for opt in ("--fall-limit", "--initial-pitch"):  # the spelling before the verbs
         cases.append(Case("non-finite numbers", f"deploy {opt} inf",
                           ["deploy", "ev3", str(ROBOT), "--dry-run", opt, "inf"]))
+    for key in ("fall_limit_deg", "initial_pitch_deg"):
+        cases.append(Case("non-finite numbers", f"deploy push --setting {key}=Infinity",
+                          ["deploy", "ev3", "push", str(ROBOT), "--dry-run", "--setting",
+                           f"{key}=Infinity"]))
+    cases.append(Case("non-finite numbers", "deploy --timeout inf",
+                      ["deploy", "ev3", "--timeout", "inf", "push", str(ROBOT), "--dry-run"]))
+    for opt in ("--duration", "--link-timeout"):
+        cases.append(Case("non-finite numbers", f"deploy run {opt} inf",
+                          ["deploy", "ev3", "run", "--host", "127.0.0.1", "--port", "1", opt,
+                           "inf"]))
     for opt, val in (("--x3", "-20:inf:1"), ("--x4", "nan:130:5")):
         cases.append(Case("non-finite numbers", f"lut {opt} {val}",
                           ["lut", str(BASE), opt, val, "-o", str(out / "t.json")]))
@@ -679,7 +689,7 @@ def build_edges(inp: Path, out: Path, f, trace: Path, study: dict) -> list[Case]
                           ["simulate", str(ROBOT), "--set", f"implementation.table={t}",
                            "-o", o, *FAST]))
         cases.append(Case("hostile HDF5", f"deploy source: {how}",
-                          ["deploy", "ev3", str(t), "--dry-run"]))
+                          ["deploy", "ev3", "push", str(t), "--dry-run"]))
         cases.append(Case("hostile HDF5", f"export a table: {how}",
                           ["export", str(t), "-o", str(out / "x.mat")]))
 
@@ -692,7 +702,7 @@ def build_edges(inp: Path, out: Path, f, trace: Path, study: dict) -> list[Case]
                         ("--overlay", ["controllability-map", str(BASE), "--overlay",
                                        f"{good}/", "-o", str(out / "m.h5")]),
                         ("export source", ["export", f"{good}/", "-o", str(out / "x.mat")]),
-                        ("deploy source", ["deploy", "ev3", f"{ROBOT}/", "--dry-run"]),
+                        ("deploy source", ["deploy", "ev3", "push", f"{ROBOT}/", "--dry-run"]),
                         ("-o", ["simulate", str(BASE), "-o", str(out / "new.h5") + "/"]),
                         ("--output=", ["simulate", str(BASE), f"--output={out}/new.h5/"]),
                         ("--figure", ["sweep-angle", str(BASE), "-o", str(out / "s.json"),
@@ -719,10 +729,11 @@ def build_edges(inp: Path, out: Path, f, trace: Path, study: dict) -> list[Case]
                         (["--identity", str(inp / "no-key")], "identity missing"),
                         (["--identity", str(inp)], "identity a folder"),
                         (["--keep", "0"], "keep 0")):
-        cases.append(Case("options and paths", f"deploy {label}",
-                          ["deploy", "ev3", "--status", "--timeout", "1", *args]))
+        if "--keep" not in args:  # (push's)
+            cases.append(Case("options and paths", f"deploy {label}",
+                              ["deploy", "ev3", "status", "--timeout", "1", *args]))
         cases.append(Case("options and paths", f"deploy --dry-run {label}",
-                          ["deploy", "ev3", str(ROBOT), "--dry-run", *args]))
+                          ["deploy", "ev3", "push", str(ROBOT), "--dry-run", *args]))
     return cases
 
 

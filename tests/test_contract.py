@@ -60,7 +60,7 @@ def _commands(tmp: Path):
                 "-o", tmp / "r.h5"],
         "design": ["design", THESIS / "twr-ev3-freezing-A.yaml", "--at", "pitch=10,rate=30"],
         "export": ["export", tmp / "c.h5", "-o", tmp / "c.mat"],
-        "deploy ev3": ["deploy", "ev3", ROBOT_A, "--dry-run"],
+        "deploy ev3": ["deploy", "ev3", "push", ROBOT_A, "--dry-run"],
     }
 
 

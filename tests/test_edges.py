@@ -216,7 +216,7 @@ def test_a_closed_pipe_ends_quietly(tmp_path, what):
 
 @pytest.mark.parametrize("args", [["sweep-angle", str(bc.BASE), "--lo", "on"],
                                   ["sweep-angle", str(bc.BASE), "--tol", "1:30"],
-                                  ["deploy", "ev3", "--status", "--port", "ssh"],
+                                  ["deploy", "ev3", "status", "--port", "ssh"],
                                   ["simulate", str(bc.BASE), "--record-every", "true"]])
 def test_usage_mistakes_are_one_line(tmp_path, args):
     code, err = bc.run_cli(args, cwd=tmp_path)

@@ -136,7 +136,7 @@ def test_a_bad_brick_profile_is_one_clear_line(tmp_path):
                                          "right_polarity": "normal"}}), "brick.gyro_sign")):
         bad = tmp_path / "bad.json"
         bad.write_text(text)
-        r = CliRunner().invoke(app, ["deploy", "ev3", str(table), "--profile", str(bad),
+        r = CliRunner().invoke(app, ["deploy", "ev3", "push", str(table), "--profile", str(bad),
                                      "--dry-run"])
         assert r.exit_code == 2 and words in r.output and str(bad) in r.output, r.output
         assert "Traceback" not in r.output

@@ -207,18 +207,20 @@ def test_deploy_with_the_c_runtime_runs_on_the_loopback_brick(tmp_path, c_tools)
     table.write_text(json.dumps(lqr_table()))
     home = tmp_path / "home"
     try:
-        r = CliRunner().invoke(app, [
-            "deploy", "ev3", str(table), *server.args(home), "--runtime", "c",
-            "--setting", "calibration_s=0.1", "--setting", "calibration_settle_s=0",
-            "--setting", "start_countdown_s=0.2", "--setting", "watchdog_s=3",
-            "--setting", "overrun_limit_s=2", "--run", "--realtime", "--duration", "0.3",
-            "--fetch-log",
-            "--log-dir", str(tmp_path / "logs"), "--json"],
-            env={"TWRCTL_SSH_PASSWORD": ""})
+        def ev3(*args):
+            r = CliRunner().invoke(app, ["deploy", "ev3", *args, *server.args(home), "--json"],
+                                   env={"TWRCTL_SSH_PASSWORD": ""})
+            assert r.exit_code == 0, r.output
+            return json.loads(r.stdout.splitlines()[-1])
+
+        out = ev3("push", str(table), "--runtime", "c",
+                  "--setting", "calibration_s=0.1", "--setting", "calibration_settle_s=0",
+                  "--setting", "start_countdown_s=0.2", "--setting", "watchdog_s=3",
+                  "--setting", "overrun_limit_s=2")
+        out.update(ev3("run", "--realtime", "--duration", "0.3"))
+        out.update(ev3("log", "--log-dir", str(tmp_path / "logs")))
     finally:
         server.stop()
-    assert r.exit_code == 0, r.output
-    out = json.loads(r.stdout.splitlines()[-1])
     folder = home / os.readlink(home / "current")
     assert sorted(p.name for p in folder.iterdir()) == sorted(
         ["twrbalance", "table.json", "config.json", "VERSION.json", "SHA256SUMS"])

@@ -70,43 +70,39 @@ def old_action_error(flags: list[str], source: str | None) -> str:
             + " (the connection options go with each)")
 
 
-def old_settings(rest: list[str]) -> tuple[list[str], list[str]]:
-    """(the arguments with each old robot-setting option as ``--setting KEY=VALUE``,
-    what was replaced: one line each)."""
-    out, said = [], []
+def old_settings(rest: list[str]) -> list[str]:
+    """The arguments with each old robot-setting option as ``--setting KEY=VALUE``."""
+    out = []
     i = 0
     while i < len(rest):
         hit = _option(rest[i], dict.fromkeys(OLD_SETTINGS, True))
         if hit is None or rest[i] == "--":
             out.append(rest[i])
             if rest[i] == "--":
-                return out + rest[i + 1:], said
+                return out + rest[i + 1:]
             i += 1
             continue
         name, value = hit
         if value is None:
             if i + 1 == len(rest):  # no value: click says so, under the new name
-                return out + ["--setting"], said
+                return out + ["--setting"]
             value, i = rest[i + 1], i + 1
         value = value[1:] if value[:1] == "+" and value[1:].isdigit() else value  # +1
         out += ["--setting", f"{OLD_SETTINGS[name]}={value}"]
-        said.append(f"{name} {value} is `--setting {OLD_SETTINGS[name]}={value}` now")
         i += 1
-    return out, said
+    return out
 
 
 def verb_args(args: list[str], verbs: set[str], connection: dict[str, bool],
-              help_names=("--help",)) -> tuple[list[str], list[str]]:
-    """The arguments as the ``ev3`` group reads them (its options first, then the verb
-    and the verb's arguments), and notes on the old spellings translated; InputError for
-    an old action flag."""
+              help_names=("--help",)) -> list[str]:
+    """The arguments as the ``ev3`` group reads them: its options first, then the verb
+    and the verb's arguments (InputError for an old action flag)."""
     mine, rest = split_options(args, connection)
     if not rest or rest[0] in verbs or rest[0] in help_names:
-        return mine + rest, []
+        return mine + rest
     flags = old_actions(rest)
     if flags:
         source = rest[0] if not rest[0].startswith("-") else None
         raise InputError(old_action_error(flags, source))
     rest = [x for t in rest for x in (["--profile", "none"] if t == "--no-profile" else [t])]
-    rest, said = old_settings(rest)
-    return mine + ["push"] + rest, said
+    return mine + ["push"] + old_settings(rest)

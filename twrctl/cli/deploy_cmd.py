@@ -23,7 +23,7 @@ from typer.core import TyperGroup
 from ..io.messages import InputError
 from .lut_cmd import axis_option  # --x3/--x4, shared with `twrctl lut`
 from .jsondoc import emit
-from .app import SetOpt, UserError, app, console, err_console, fail, guarded, warn
+from .app import SetOpt, UserError, app, console, err_console, fail, guarded
 from .out import escape
 from .options import GridOpt, check_figure, check_ssh_options
 
@@ -43,12 +43,9 @@ class Ev3Group(TyperGroup):
                      if p.param_type_name == "option" and p.name != "help"
                      for o in p.opts + p.secondary_opts}
             try:
-                args, said = verb_args(list(args), set(self.commands), names,
-                                       ctx.help_option_names)
+                args = verb_args(list(args), set(self.commands), names, ctx.help_option_names)
             except InputError as exc:  # one line, exit 2
                 fail(str(exc))
-            for msg in said:
-                warn(msg)
         return super().parse_args(ctx, args)
 
     def list_commands(self, ctx):
