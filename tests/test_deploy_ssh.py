@@ -2,8 +2,9 @@
 
 The brick's home is a temp folder (``--dir``); its /sys/class is a fake ev3dev
 tree (``TWRCTL_SYSFS_ROOT`` set by the server); a fake ``brickrun`` runs the
-program. Upload, checksums, the ``current`` switch, rollback, --run and
---fetch-log, host keys, authentication and failures half-way are tested.
+program. Upload (``push``, and the spelling from before the verbs), checksums, the
+``current`` switch, ``rollback``, ``run``, ``stop``, ``log``, ``replay``, ``probe``, kept
+connections, host keys, authentication and failures half-way are tested.
 """
 from __future__ import annotations
 
@@ -102,6 +103,25 @@ def test_deploy_uploads_verifies_and_switches_current(brick, tmp_path):
     cfg = json.loads((folder / "config.json").read_text())
     assert cfg["log_dir"] == "../../logs" and cfg["left_motor"] == "outD"
     assert not [p for p in (home / "versions").iterdir() if p.name.startswith(".")]
+
+
+def test_the_old_spelling_pushes_and_a_kept_brick_reaches_it(brick, tmp_path):
+    """`deploy ev3 SOURCE [options]` (before the verbs) pushes, its robot options kept;
+    `brick save` keeps the connection, `--brick` uses it."""
+    home = tmp_path / "home"
+    env = {"TWRCTL_SSH_PASSWORD": "", "XDG_CONFIG_HOME": str(tmp_path / "cfg")}
+    args = brick.args(home)
+    r = cli("deploy", "ev3", *args[:4], table_file(tmp_path), *args[4:], "--fall-limit", "30",
+            "--left-port", "outB", "--json", env=env)
+    assert r.exit_code == 0, r.output
+    vid = json.loads(r.stdout.splitlines()[-1])["version"]
+    assert current(home) == f"versions/{vid}"
+    cfg = json.loads((home / "current" / "config.json").read_text())
+    assert cfg["fall_limit_deg"] == 30 and cfg["left_motor"] == "outB"
+    assert cli("deploy", "ev3", "brick", "save", "b", *args, env=env).exit_code == 0
+    r = cli("deploy", "ev3", "--brick", "b", "status", "--json", env=env)
+    assert r.exit_code == 0, r.output
+    assert contract.validate(json.loads(r.stdout.splitlines()[-1])).status.current == vid
 
 
 def test_redeploy_keeps_previous_and_rollback_restores_it(brick, tmp_path):
@@ -671,7 +691,8 @@ def test_ctrl_c_on_the_laptop_stops_the_robot(brick, tmp_path):
                *FAST_CAL).exit_code == 0
     code = "from twrctl.cli.main import app; app()"
     p = subprocess.Popen([sys.executable, "-c", code, "deploy", "ev3", "run",
-                          *brick.args(home)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                          *brick.args(home)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
     try:
         assert _wait_for(lambda: _balancing(home))
         p.send_signal(signal.SIGINT)

@@ -415,7 +415,7 @@ class DeployStatus(_Doc):
 
 
 class Deploy(Head):
-    """``deploy ev3 --json``: the keys present depend on the actions asked for."""
+    """``deploy ev3 VERB --json``: the keys present depend on the verb."""
 
     command: Literal["deploy ev3"]
     host: str = F(None, "the brick")
@@ -423,24 +423,24 @@ class Deploy(Head):
     version: Optional[str] = F(None, "the version deployed", None)
     table: Optional[DeployTable] = F(None, "the table sent", None)
     size_bytes: Optional[int] = F("bytes", "bytes sent", None)
-    plan: Optional[list[str]] = F(None, "--dry-run: what would be done", None)
+    plan: Optional[list[str]] = F(None, "push --dry-run: what would be done", None)
     previous: Optional[str] = F(None, "the version before", None)
     unchanged: Optional[bool] = F(None, "the same bundle was already current", None)
     removed: Optional[list[str]] = F(None, "old versions pruned (--keep)", None)
-    rolled_back_from: Optional[str] = F(None, "--rollback: the version left", None)
-    current: Optional[str] = F(None, "--rollback: the version now current", None)
-    stopped: Optional[bool] = F(None, "--stop: a controller was running", None)
-    exit_code: Optional[int] = F(DIMENSIONLESS, "--run: the program's exit code", None)
-    stop: Optional[str] = F(None, "--run: what the exit code means", None)
-    log: Optional[DeployLog] = F(None, "--fetch-log: the log's summary", None)
-    figure: Optional[str] = F(None, "--figure: the picture of the log", None)
-    status: Optional[DeployStatus] = F(None, "--status", None)
+    rolled_back_from: Optional[str] = F(None, "rollback: the version left", None)
+    current: Optional[str] = F(None, "rollback: the version now current", None)
+    stopped: Optional[bool] = F(None, "stop: a controller was running", None)
+    exit_code: Optional[int] = F(DIMENSIONLESS, "run: the program's exit code", None)
+    stop: Optional[str] = F(None, "run: what the exit code means", None)
+    log: Optional[DeployLog] = F(None, "log, replay: the log's summary", None)
+    figure: Optional[str] = F(None, "log --figure: the picture of the log", None)
+    status: Optional[DeployStatus] = F(None, "status", None)
     profile: Optional[str] = F(None, "the brick timing profile used", None)
-    pid_file: Optional[str] = F(None, "--stop: stopped | stale | none", None)
-    stop_button: Optional[Any] = F(None, "--run: the brick's stop button ended the run", None)
-    replay: Optional[dict[str, Any]] = F(None, "--replay: the log replayed in simulation "
+    pid_file: Optional[str] = F(None, "stop: stopped | stale | none", None)
+    stop_button: Optional[Any] = F(None, "run: the brick's stop button ended the run", None)
+    replay: Optional[dict[str, Any]] = F(None, "replay: the log replayed in simulation "
                                                "(log, loops, rms_*, simulated, plot)", None)
-    probe: Optional[dict[str, Any]] = F(None, "--probe: the measured brick profile", None)
+    probe: Optional[dict[str, Any]] = F(None, "probe: the measured brick profile", None)
 
 
 MODELS: dict[str, type[Head]] = {m.model_fields["command"].annotation.__args__[0]: m

@@ -1,13 +1,13 @@
-"""``twrctl deploy ev3``: a gain table and the on-robot program to an ev3dev brick.
+"""``twrctl deploy ev3 VERB``: a gain table and the on-robot program to an ev3dev brick.
 
 On the brick, under the deploy folder (default ``~/twrctl``)::
 
     versions/<UTC time>-<sha8>/  twrbalance.py (755), controller.py, ev3io.py, lut.py,
                                  table.json, config.json, VERSION.json, SHA256SUMS
-    current  -> versions/<id>    what ``--run`` starts
-    previous -> versions/<id>    what ``--rollback`` returns to
+    current  -> versions/<id>    what ``run`` starts
+    previous -> versions/<id>    what ``rollback`` returns to
     logs/                        run logs (``latest`` -> the newest), twrbalance.pid
-    probe/                       probe.py with the modules it reuses (``--probe``)
+    probe/                       probe.py with the modules it reuses (``probe``)
     brick-profile.json           what the probe measured (copied to the host)
 
 A deploy uploads into ``versions/.incoming-<id>``, checks every file by
@@ -40,7 +40,7 @@ MODULES = ("twrbalance.py", "controller.py", "ev3io.py", "lut.py")
 RUNTIMES = ("python", "c")
 C_PROGRAM = "twrbalance"
 PROGRAMS = {"python": PROGRAM, "c": C_PROGRAM}
-PROBE = "probe.py"  # sent by --probe with MODULES (it reuses them), not with a table
+PROBE = "probe.py"  # sent by `probe` with MODULES (it reuses them), not with a table
 PROFILE_NAME = "brick-profile.json"
 STOP_BUTTON_TEXT = "Program ended by stop button"  # brickrun >= 1.2.1 (src/brickrun.vala)
 OLD_SIGNAL_TEXT = "Remote process ended due to signal"  # brickrun < 1.2.1, exit 1
@@ -213,7 +213,7 @@ def resolve_root(home: str, folder: str) -> str:
 
 
 def plan(bundle: Bundle, layout: Layout, target: str) -> list[str]:
-    """What a deploy would do, line by line (for --dry-run)."""
+    """What a deploy would do, line by line (for push --dry-run)."""
     inc = layout.incoming(bundle.version)
     lines = [f"connect to {target}", f"create {layout.versions} and {layout.logs} if missing",
              f"upload {len(bundle.all_files)} files ({bundle.size:,} bytes) to {inc}:"]
@@ -221,7 +221,7 @@ def plan(bundle: Bundle, layout: Layout, target: str) -> list[str]:
               for f in bundle.all_files]
     lines += [f"verify on the brick: sha256sum -c {SUMS}; {check_command(bundle.program)}",
               f"rename to {layout.version(bundle.version)}",
-              f"previous -> the version current points to now (kept for --rollback)",
+              f"previous -> the version current points to now (kept for rollback)",
               f"current -> {layout.link_target(bundle.version)} (atomic rename)"]
     return lines
 
@@ -592,7 +592,7 @@ def fetch_log(sess, layout: Layout, dest: Path, name: str | None = None) -> Path
 
     name = name or sess.readlink(posixpath.join(layout.logs, "latest"))
     if not name:
-        raise DeployError(f"no run log in {layout.logs} yet: run the program first (--run)")
+        raise DeployError(f"no run log in {layout.logs} yet: run the program first (`run`)")
     local = Path(dest) / posixpath.basename(name)
     write_bytes(local, sess.read_bytes(posixpath.join(layout.logs, posixpath.basename(name))))
     return local

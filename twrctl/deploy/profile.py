@@ -1,4 +1,4 @@
-"""Brick profiles: what ``twrctl deploy ev3 --probe`` measured on one brick.
+"""Brick profiles: what ``twrctl deploy ev3 probe`` measured on one brick.
 
 A brick profile is a timing profile (:class:`twrctl.io.timing.TimingProfile`:
 read, write and arithmetic costs, jitter, spikes, measured) plus a ``brick``
@@ -67,7 +67,7 @@ def parse(text: str, source: str) -> BrickProfile:
             err = exc.errors()[0]
             where = field_path(err["loc"])
             raise DeployError(f"{source}: {where}: {err['msg']} (a brick profile written by "
-                              "`twrctl deploy ev3 --probe`)") from None
+                              "`twrctl deploy ev3 probe`)") from None
         raise DeployError(f"{source}: not a brick profile (not valid JSON: {exc})") from None
 
 
@@ -89,4 +89,4 @@ def check_period(profile: BrickProfile, period_s: float, source: str, label: str
             f"{label}: period_s: the table runs every {period_s * 1e3:g} ms, but this brick "
             f"holds {ms} ms (loop {profile.brick.loop_period_s * 1e3:.2f} ms x margin "
             f"{profile.margin:g}, probed: {source}); rebuild the table for {ms} ms or more: "
-            f"twrctl deploy ev3 SCENARIO.yaml --set \"implementation.period={ms} ms\"")
+            f"twrctl deploy ev3 push SCENARIO.yaml --set \"implementation.period={ms} ms\"")
