@@ -22,6 +22,7 @@ from twrctl.cli.app import app, load_commands
 
 ROOT = Path(__file__).resolve().parents[1]
 MAX_OPTIONS = 12  # the issue's bound: a verb's --help fits one screen
+MAX_HELP_LINES = 50  # one screen, at the test runner's 80 columns
 MAX_LINES = 120  # no function of the deploy CLI or library longer
 #: an option's row in --help: rich's box ("│ --host") or click's plain layout ("  --host")
 OPTION_ROW = re.compile(r"^(?:│ |  )(--?[A-Za-z][\w-]*)")
@@ -55,11 +56,15 @@ def ev3_commands(root=None) -> dict[tuple[str, ...], object]:
     return found
 
 
+def help_text(path) -> str:
+    r = CliRunner().invoke(app, [*path, "--help"])
+    assert r.exit_code == 0, r.output
+    return r.output
+
+
 def help_options(path) -> list[str]:
     """The options the --help of ``path`` lists (the first name of each row)."""
-    r = CliRunner().invoke(app, [*path, "--help"], terminal_width=100)
-    assert r.exit_code == 0, r.output
-    return [m.group(1) for ln in r.output.splitlines() if (m := OPTION_ROW.match(ln))]
+    return [m.group(1) for ln in help_text(path).splitlines() if (m := OPTION_ROW.match(ln))]
 
 
 def offending(group) -> dict[str, int]:
@@ -82,6 +87,7 @@ def test_every_verb_help_lists_at_most_12_options():
                if p.param_type_name == "option" and not p.hidden]
         assert sorted(listed) == sorted(own), (path, listed, own)
         assert len(listed) <= MAX_OPTIONS, (path, listed)
+        assert len(help_text(path).splitlines()) <= MAX_HELP_LINES, path
     assert not offending(group)
 
 

@@ -28,8 +28,8 @@ from .out import escape
 from .options import GridOpt, check_figure, check_ssh_options
 
 PASSWORD_ENV = "TWRCTL_SSH_PASSWORD"
-CONNECTION = ("Connection: the options of `twrctl deploy ev3 --help` (--brick, or --host, "
-              "--user, --port, --dir, -i ...), before or after the verb.")
+CONNECTION = ("Connection: --brick NAME, or --host, --user, --port, --dir, -i ... "
+              "(`twrctl deploy ev3 --help`), before or after the verb.")
 
 
 class Ev3Group(TyperGroup):
@@ -57,17 +57,17 @@ app.add_typer(deploy_app, name="deploy")
 ev3_app = typer.Typer(cls=Ev3Group, no_args_is_help=True)  # help: ev3's docstring
 deploy_app.add_typer(ev3_app, name="ev3")
 brick_app = typer.Typer(no_args_is_help=True,
-                        help="Keep connection options under a name, for --brick NAME.")
+                        help="Keep connection options under a name (for --brick NAME).")
 ev3_app.add_typer(brick_app, name="brick")
 
 JsonOpt = typer.Option(False, "--json", help="Print a machine-readable summary.")
 RuntimeOpt = typer.Option(
     "python", "--runtime", metavar="python|c",
-    help="The program on the brick: python (twrbalance.py) or c (its C port, one static "
-         "binary built here with arm-linux-gnueabi-gcc: holds the thesis's 4 ms).")
+    help="The program on the brick: python (twrbalance.py) or c (its port to C, a static "
+         "ARM binary built here: holds the thesis's 4 ms).")
 RealtimeOpt = typer.Option(False, "--realtime",
-                           help="C runtime only, when the brick allows it (root, or an "
-                                "rtprio limit): the loop under SCHED_FIFO, memory locked.")
+                           help="C runtime, where the brick allows it: the loop under "
+                                "SCHED_FIFO, its memory locked.")
 
 
 def _user_errors(fn):
@@ -134,36 +134,33 @@ def ev3(
     ctx: typer.Context,
     brick: Optional[str] = typer.Option(
         None, "--brick", envvar="TWRCTL_BRICK", metavar="NAME",
-        help="Connection options kept by `brick save NAME`; the ones given win over them."),
+        help="A connection kept by `brick save NAME` (the options given win)."),
     host: Optional[str] = typer.Option(None, "--host",
                                        help="The brick's host name or IP (default: ev3dev.local)."),
     user: Optional[str] = typer.Option(None, "--user", help="Login on the brick (default: robot)."),
     port: Optional[int] = typer.Option(None, "--port", help="SSH port (default: 22)."),
-    folder: Optional[str] = typer.Option(None, "--dir", help="Deploy folder on the brick "
-                                                             "(relative: under the home; "
-                                                             "default: twrctl)."),
-    identity: Optional[List[Path]] = typer.Option(None, "--identity", "-i",
+    folder: Optional[str] = typer.Option(None, "--dir", help="Deploy folder on the brick, "
+                                                             "under the home if relative "
+                                                             "(default: twrctl)."),
+    identity: Optional[List[Path]] = typer.Option(None, "--identity", "-i", metavar="KEY",
                                                   help="Private key file (repeatable)."),
     known_hosts: Optional[Path] = typer.Option(
-        None, "--known-hosts", help="known_hosts file the host key is checked against "
-                                    "(default: ~/.ssh/known_hosts)."),
+        None, "--known-hosts", metavar="FILE", help="Where the host key is checked (default: "
+                                    "~/.ssh/known_hosts)."),
     accept_new_host_key: bool = typer.Option(
         False, "--accept-new-host-key",
-        help="Trust and record a host key known_hosts does not hold yet (a changed key is "
-             "always refused)."),
+        help="Trust and record a host key not known yet (a changed key: never)."),
     ask_password: bool = typer.Option(
         False, "--ask-password",
-        help=f"Prompt for the password (else ${PASSWORD_ENV}, else keys and the agent)."),
+        help=f"Prompt for the password (else ${PASSWORD_ENV}, keys, the agent)."),
     timeout: Optional[float] = typer.Option(
-        None, "--timeout", help="Timeout (s) of the connection and of every remote "
-                                "operation; for `run`, how long the brick may be silent "
-                                "before this computer gives up (default: 15)."),
+        None, "--timeout", help="Seconds for the connection and each remote step; for "
+                                "`run`, the brick's longest silence (default: 15)."),
 ):
-    """Push a controller to an ev3dev brick over SSH, run it, probe the brick, read logs.
+    """Push a controller to an ev3dev brick over SSH, run it, probe it, read logs.
 
-    One verb each (`twrctl deploy ev3 VERB --help`). The connection options (these) go
-    before or after the verb; `brick save NAME` keeps them for `--brick NAME`.
-    `twrctl deploy ev3 SOURCE OPTIONS...` (the spelling before the verbs) is `push`.
+    The connection options go before or after the verb; `brick save NAME` keeps them.
+    `deploy ev3 SOURCE OPTIONS...` (the spelling before the verbs) is `push SOURCE ...`.
     """
     ctx.obj = {"brick": brick, "accept_new_host_key": accept_new_host_key,
                "ask_password": ask_password,
@@ -229,8 +226,8 @@ def push(
     runtime: str = RuntimeOpt,
     profile: Optional[str] = typer.Option(
         None, "--profile", metavar="PATH|none",
-        help="Brick profile whose wiring and period to use (default: the one `probe` kept "
-             "for this host, if any; none: no profile)."),
+        help="Brick profile to use (default: the one `probe` kept for this host; none: "
+             "no profile)."),
     keep: int = typer.Option(5, "--keep", help="Versions to keep on the brick."),
     dry_run: bool = typer.Option(False, "--dry-run",
                                  help="List what would be sent; connect to nothing."),
@@ -239,16 +236,14 @@ def push(
     sets: Optional[List[str]] = SetOpt,
     setting: Optional[List[str]] = typer.Option(
         None, "--setting", metavar="KEY=VALUE",
-        help="A robot setting (repeatable; see twrbalance.py): left_motor, right_motor "
-             "(outD, outA), gyro_port (auto), gyro_sign (+1/-1), polarity (normal | "
-             "inversed), fall_limit_deg (40), initial_pitch_deg (0), ..."),
+        help="A robot setting, repeatable: left_motor, right_motor, gyro_port, gyro_sign, "
+             "polarity, fall_limit_deg, initial_pitch_deg, ... (twrbalance.py)."),
     as_json: bool = JsonOpt,
 ):
-    """Send the program and table to the brick, check them there, make them current.
+    """Send a table and the program, check them on the brick, make them current.
 
-    They go to a new version folder, are checked by sha256 and by the program's own
-    self-check on the brick, and only then become `current`; the version before stays
-    `previous` (for `rollback`)."""
+    A new version folder, checked by sha256 and by the program's own self-check on the
+    brick, becomes `current`; the version before stays `previous` (for `rollback`)."""
     from ..deploy import actions
     from ..deploy import ev3 as dep
 
@@ -305,7 +300,7 @@ def run(
     realtime: bool = RealtimeOpt,
     as_json: bool = JsonOpt,
 ):
-    """Start the current version with brickrun and watch it until it stops.
+    """Start the current version and watch it until it stops.
 
     A live line shows the run; Ctrl-C stops the robot; exit 1 when it ended by a fault."""
     from ..deploy import actions
@@ -381,7 +376,7 @@ def _watch(sess, layout, duration, quiet, timeout, link_timeout, realtime):
 
 @verb("stop")
 def stop(ctx: typer.Context, as_json: bool = JsonOpt):
-    """Stop a running controller (SIGINT: it stops its motors and writes its log)."""
+    """Stop a running controller (SIGINT: it stops its motors)."""
     from ..deploy import actions
     from ..deploy import ev3 as dep
 
@@ -407,7 +402,7 @@ def probe(
     realtime: bool = RealtimeOpt,
     as_json: bool = JsonOpt,
 ):
-    """Measure the brick and keep its profile for later pushes.
+    """Measure the brick; keep its profile for later pushes.
 
     The loop period of the runtime it will run, the battery, the motors' polarity and the
     gyro's sign: follow the instructions."""
@@ -427,7 +422,7 @@ def probe(
 
 @verb("status")
 def status(ctx: typer.Context, as_json: bool = JsonOpt):
-    """Show the versions on the brick, its latest log and whether a controller runs."""
+    """The versions on the brick, its latest log, a running controller."""
     from ..deploy import ev3 as dep
 
     with _session(ctx, as_json) as (sess, layout, conn):
@@ -445,7 +440,7 @@ def status(ctx: typer.Context, as_json: bool = JsonOpt):
 
 @verb("rollback")
 def rollback(ctx: typer.Context, as_json: bool = JsonOpt):
-    """Switch `current` back to the previous version (checked on the brick first)."""
+    """Make the previous version current again (checked first)."""
     from ..deploy import ev3 as dep
 
     with _session(ctx, as_json) as (sess, layout, conn):
@@ -482,14 +477,14 @@ def _fetch(ctx, log_dir: Path, figure: Path | None, replay: bool, as_json: bool)
 @verb("log")
 def log(ctx: typer.Context, log_dir: Path = LogDirOpt, figure: Optional[Path] = FigureOpt,
         as_json: bool = JsonOpt):
-    """Copy the latest run log here and summarise it (loops, loop period, stop)."""
+    """Copy the latest run log here and summarise it."""
     _fetch(ctx, log_dir, figure, False, as_json)
 
 
 @verb("replay")
 def replay_latest(ctx: typer.Context, log_dir: Path = LogDirOpt,
                   figure: Optional[Path] = FigureOpt, as_json: bool = JsonOpt):
-    """Copy the latest run log and its table here, re-simulate the run and compare.
+    """Fetch the latest run log and its table; replay the run and compare.
 
     As `twrctl replay LOG` does; the plot is <log>.replay.png."""
     _fetch(ctx, log_dir, figure, True, as_json)
