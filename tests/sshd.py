@@ -117,7 +117,8 @@ class Sshd:
         return path
 
     def args(self, folder: Path, known_hosts: Path | None = None) -> list[str]:
-        """CLI options for ``twrctl deploy ev3`` against this server."""
+        """The connection options of ``twrctl deploy ev3`` for this server (they go before
+        or after the verb)."""
         return ["--host", self.host, "--port", str(self.port), "--user", self.user,
                 "--identity", str(self.client_key), "--dir", str(folder),
                 "--known-hosts", str(known_hosts or self.known_hosts())]
