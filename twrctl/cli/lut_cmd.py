@@ -100,7 +100,8 @@ def _print(table, summary: dict, dtype: str, what: str) -> None:
                                                 "interpolation_error"))
     budget, period = table.budget(dtype), table.period()
     n3, n4, g = table.raw.shape
-    console.print(f"[bold]{escape(table.scenario.name)}[/]: {what} of {table.meta['controller']} on model "
+    console.print(f"[bold]{escape(table.scenario.name)}[/]: {what} of "
+                  f"{table.meta['controller']} on model "
                   f"{table.meta['model']}, {n3} pitches x {n4} rates x {g} "
                   f"({', '.join(table.gain_names)})"
                   + (f", K5 fixed at {table.K5:.6g} V/(rad s)" if table.K5 is not None else ""),

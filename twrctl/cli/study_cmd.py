@@ -9,8 +9,8 @@ from typing import List, Optional
 import typer
 
 from ..api.jsondoc import emit
-from .app import (ForceOpt, SetOpt, UserError, announce_compile, app, console, guarded,
-                   load_scenario, note, warn)
+from .app import (ForceOpt, SetOpt, UserError, announce_compile, app, console, guarded, note,
+                  warn)
 from .out import escape
 from .options import (Executor, FigureOpt, GridOpt, HiddenAlias, alias, check_figure,
                       progress, quiet)
