@@ -23,7 +23,8 @@ import scipy.linalg
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from twrctl.control import care_ext  # noqa: E402
-from twrctl.control.care import care, lyap_operator  # noqa: E402
+from twrctl.control.care import care  # noqa: E402
+from twrctl.control.dense import lyap_operator  # noqa: E402
 from twrctl.models import soft, twr  # noqa: E402
 from twrctl.models.params import MOTORS, TWRParams  # noqa: E402
 

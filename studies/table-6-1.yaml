@@ -55,7 +55,7 @@ reference:
        note: &soft "soft constraint, on_solver_failure: stop, double precision (the thesis's
          MATLAB's): the limit is where a step of the 6-state augmented CARE (cond(P) grows
          about as x6^2, past 1e20) has no solution the acceptance rule accepts
-         (control/care.py accepts); results/soft-limits/soft-limits.md gives, per cell, this
+         (control/acceptance.py accepts); results/soft-limits/soft-limits.md gives, per cell, this
          limit measured from perturbed starts and with 1 and 2 BLAS threads (a range where
          they differ), the limit with on_solver_failure: hold (the robot's: it falls) and
          what ends its first failing run. The thesis's MATLAB accepted steps past ours, so

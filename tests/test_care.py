@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from twrctl.control import care as C
+from twrctl.control import care as C, tracker as T
 from twrctl.models import twr
 from twrctl.models.params import MOTORS, TWRParams
 
@@ -14,16 +14,16 @@ RINV = np.linalg.inv(R)
 
 def _advance(trk, A, B):
     G = B @ RINV @ B.T
-    st = C.track(A, G, Q, trk, 1e-10, 8)
-    if st != C.OK:
-        C.place(trk, C.care(A, B, Q, R))
-        assert C.track(A, G, Q, trk, 1e-10, 8) == C.OK
+    st = T.track(A, G, Q, trk, 1e-10, 8)
+    if st != T.OK:
+        T.place(trk, C.care(A, B, Q, R))
+        assert T.track(A, G, Q, trk, 1e-10, 8) == T.OK
     return st
 
 
 @pytest.mark.parametrize("form", ["A", "B", "AB"])
 def test_tracker_follows_scipy_along_a_path(form):
-    trk = C.new_tracker(5, Q)
+    trk = T.new_tracker(5, Q)
     path = [(np.radians(40 - 0.004 * i), np.radians(-300 + 0.5 * i)) for i in range(3000)]
     worst = 0.0
     for i, (x3, x4) in enumerate(path):
@@ -35,30 +35,30 @@ def test_tracker_follows_scipy_along_a_path(form):
             K = RINV @ B.T @ trk.P
             worst = max(worst, np.abs(K - K_ref).max() / np.abs(K_ref).max())
     assert worst < 1e-8
-    st = C.stats(trk)
+    st = T.stats(trk)
     assert st["robust_solves"] < 10  # the tracker, not scipy, did the work
     assert st["calls"] - st["robust_solves"] > 2900
 
 
 def test_tracker_asks_for_the_robust_solver_without_history():
-    trk = C.new_tracker(5, Q)
+    trk = T.new_tracker(5, Q)
     A, B = twr.sdc_matrices([0, 0, 0.3, 0.1, 0], C_EV3, "A")
-    assert C.track(A, B @ RINV @ B.T, Q, trk, 1e-10, 8) == C.NEED_ROBUST
+    assert T.track(A, B @ RINV @ B.T, Q, trk, 1e-10, 8) == T.NEED_ROBUST
 
 
 def test_tracker_refuses_a_jump_it_cannot_certify():
     """From the solution at one state, a distant state with another structure must not
     silently return a gain: either it converges to the true stabilising solution or it
     asks for the robust solver."""
-    trk = C.new_tracker(5, Q)
+    trk = T.new_tracker(5, Q)
     A, B = twr.sdc_matrices([0, 0, 0.05, 0.0, 0], C_EV3, "A")
     _advance(trk, A, B)
     A2, B2 = twr.sdc_matrices([0, 0, 1.5, 60.0, 0], C_EV3, "B")
-    st = C.track(A2, B2 @ RINV @ B2.T, Q, trk, 1e-10, 8)
-    if st == C.OK:
+    st = T.track(A2, B2 @ RINV @ B2.T, Q, trk, 1e-10, 8)
+    if st == T.OK:
         np.testing.assert_allclose(trk.P, C.care(A2, B2, Q, R), rtol=1e-7)
     else:
-        assert st == C.NEED_ROBUST
+        assert st == T.NEED_ROBUST
 
 
 def test_care_without_stabilising_solution_raises():
@@ -82,10 +82,10 @@ def test_a_numpy_candidate_is_refined_and_certified():
     G = B @ RINV @ B.T
     P = C.care_eig(A, G, Q)
     np.testing.assert_allclose(P, C.care(A, B, Q, R), rtol=1e-10)
-    trk = C.new_tracker(5, Q)
-    C.offer(trk, P)
-    assert C.track(A, G, Q, trk, 1e-10, 8) == C.OK
-    assert C.stats(trk)["candidate_solves"] == 1 and C.stats(trk)["robust_solves"] == 0
+    trk = T.new_tracker(5, Q)
+    T.offer(trk, P)
+    assert T.track(A, G, Q, trk, 1e-10, 8) == T.OK
+    assert T.stats(trk)["candidate_solves"] == 1 and T.stats(trk)["robust_solves"] == 0
     np.testing.assert_allclose(trk.P, C.care(A, B, Q, R), rtol=1e-10)
 
 
@@ -95,13 +95,13 @@ def test_a_non_stabilising_candidate_is_refused():
     G = B @ RINV @ B.T
     bad = _anti_stabilising(A, G, Q)
     assert np.abs(A.T @ bad + bad @ A - bad @ G @ bad + Q).max() < 1e-6 * np.abs(bad).max()
-    trk = C.new_tracker(5, Q, rescue=False)
-    C.offer(trk, bad)
-    st = C.track(A, G, Q, trk, 1e-10, 8)
-    if st == C.OK:  # refined from there, it may only have reached the stabilising one
+    trk = T.new_tracker(5, Q, rescue=False)
+    T.offer(trk, bad)
+    st = T.track(A, G, Q, trk, 1e-10, 8)
+    if st == T.OK:  # refined from there, it may only have reached the stabilising one
         np.testing.assert_allclose(trk.P, C.care(A, B, Q, R), rtol=1e-8)
     else:
-        assert st == C.NEED_ROBUST
+        assert st == T.NEED_ROBUST
 
 
 def test_rescue_recovers_a_jump_and_can_be_declined():
@@ -111,29 +111,29 @@ def test_rescue_recovers_a_jump_and_can_be_declined():
     A1, B1 = twr.sdc_matrices([0, 0, 0.02, 0.0, 0], C_EV3, "A")
     A2, B2 = twr.sdc_matrices([0, 0, 0.15, 1.0, 0], C_EV3, "A")
     for rescue in (True, False):
-        trk = C.new_tracker(5, Q, rescue=rescue)
+        trk = T.new_tracker(5, Q, rescue=rescue)
         for _ in range(3):
             _advance(trk, A1, B1)
-        st = C.track(A2, B2 @ RINV @ B2.T, Q, trk, 1e-10, 1)  # one chord step only
+        st = T.track(A2, B2 @ RINV @ B2.T, Q, trk, 1e-10, 1)  # one chord step only
         if rescue:
-            assert st == C.OK and C.stats(trk)["rescues"] >= 1
+            assert st == T.OK and T.stats(trk)["rescues"] >= 1
             np.testing.assert_allclose(trk.P, C.care(A2, B2, Q, R), rtol=1e-9)
         else:
-            assert st == C.NEED_ROBUST and C.stats(trk)["rescues"] == 0
+            assert st == T.NEED_ROBUST and T.stats(trk)["rescues"] == 0
 
 
 def test_every_compiled_size_follows_scipy():
     rng = np.random.default_rng(3)
-    for n in C.SIZES:
+    for n in T.SIZES:
         A = rng.normal(size=(n, n))
         B = rng.normal(size=(n, 1))
         Qn, Rn = np.eye(n), np.eye(1)
-        trk = C.new_tracker(n, Qn)
-        C.place(trk, C.care(A, B, Qn, Rn))
-        assert C.track(A, B @ B.T, Qn, trk, 1e-10, 8) == C.OK
+        trk = T.new_tracker(n, Qn)
+        T.place(trk, C.care(A, B, Qn, Rn))
+        assert T.track(A, B @ B.T, Qn, trk, 1e-10, 8) == T.OK
         for k in range(1, 20):  # a slowly varying A
             Ak = A + 1e-3 * k * np.eye(n)
-            assert C.track(Ak, B @ B.T, Qn, trk, 1e-10, 8) == C.OK
+            assert T.track(Ak, B @ B.T, Qn, trk, 1e-10, 8) == T.OK
         np.testing.assert_allclose(trk.P, C.care(Ak, B, Qn, Rn), rtol=1e-9)
 
 
@@ -142,7 +142,7 @@ def test_every_compiled_size_follows_scipy():
 def test_the_tracker_reports_the_true_cond_of_its_solutions():
     """cond(P) in the statistics is lambda_max / lambda_min of the accepted solutions (the
     largest over them), not the Cholesky-diagonal lower bound."""
-    trk = C.new_tracker(5, Q)
+    trk = T.new_tracker(5, Q)
     conds = []
     for i in range(400):
         A, B = twr.sdc_matrices([0, 0, np.radians(60 - 0.1 * i), np.radians(-200 + i), 0],
@@ -150,10 +150,10 @@ def test_the_tracker_reports_the_true_cond_of_its_solutions():
         _advance(trk, A, B)
         ev = np.linalg.eigvalsh(trk.P)
         conds.append(ev[-1] / ev[0])
-        assert C.cond_now(trk) == pytest.approx(conds[-1], rel=1e-8)
-        assert C.last_cond(trk) == pytest.approx(conds[-1], rel=1e-8)
-    assert C.max_cond(trk) == pytest.approx(max(conds), rel=1e-8)
-    assert trk.stat[C.S_LB_MAX] < 0.5 * max(conds)  # the old figure was a bound below
+        assert T.cond_now(trk) == pytest.approx(conds[-1], rel=1e-8)
+        assert T.last_cond(trk) == pytest.approx(conds[-1], rel=1e-8)
+    assert T.max_cond(trk) == pytest.approx(max(conds), rel=1e-8)
+    assert trk.stat[T.S_LB_MAX] < 0.5 * max(conds)  # the old figure was a bound below
 
 
 def _soft_care(x6, pitch_deg=14.0, rate_deg_s=-200.0):
@@ -216,13 +216,13 @@ def test_p_positive_by_weyl_rests_on_a_proven_anchor():
     Cholesky factor of P_a - s I. Along such a path the anchor's bound holds, every
     accepted P is within the margin of its anchor (or is the anchor) and > 0, and new
     anchors are the exception."""
-    trk = C.new_tracker(5, Q)
+    trk = T.new_tracker(5, Q)
     anchors, last = 0, None
     for i in range(2000):
         A, B = twr.sdc_matrices([0, 0, np.radians(2 - 1e-5 * i), np.radians(-0.2 + 1e-4 * i), 0],
                                 C_EV3, "A")
         _advance(trk, A, B)
-        s = trk.stat[C.S_MU]
+        s = trk.stat[T.S_MU]
         if i < 2:
             continue
         assert 0 < s < np.linalg.eigvalsh(trk.anc)[0]

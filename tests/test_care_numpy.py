@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twrctl.control import care as C
+from twrctl.control import acceptance, care as C, tracker as T
 from twrctl.io.scenario import load
 from twrctl.sim.setup import problem_from_scenario
 
@@ -49,14 +49,14 @@ def test_the_numpy_candidate_certified_equals_scipy(scenario, states):
         ref = C.care(A, B, prob.Q, prob.R)
         P0 = C.care_eig(A, G, prob.Q)
         assert P0 is not None and _rel(P0, ref) < 1e-6
-        trk = C.new_tracker(len(A), prob.Q)
-        C.offer(trk, P0)
-        assert C.track(A, G, prob.Q, trk, 1e-10, 8) == C.OK
-        assert C.stats(trk)["candidate_solves"] == 1
+        trk = T.new_tracker(len(A), prob.Q)
+        T.offer(trk, P0)
+        assert T.track(A, G, prob.Q, trk, 1e-10, 8) == T.OK
+        assert T.stats(trk)["candidate_solves"] == 1
         assert _rel(trk.P, ref) < 1e-10, (pitch, rate)
         P, cnd = C.care_certified(A, G, prob.Q)
         assert _rel(P, ref) < 1e-10, (pitch, rate)
-        assert cnd == pytest.approx(C.cond(ref), rel=1e-6)
+        assert cnd == pytest.approx(acceptance.cond(ref), rel=1e-6)
         assert _rel(C.care_fast(A, B, prob.Q, prob.R), ref) < 1e-10
 
 

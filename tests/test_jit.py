@@ -126,17 +126,17 @@ def test_concurrent_cache_saves_keep_every_entry_with_its_own_data(tmp_path):
 TRACKERS = r"""
 import json, sys
 import numpy as np
-from twrctl.control import care as C
+from twrctl.control import care as C, tracker as T
 out = {}
 for n in map(int, sys.argv[1:]):
     rng = np.random.default_rng(n)
     A, B, Q, R = rng.normal(size=(n, n)), rng.normal(size=(n, 1)), np.eye(n), np.eye(1)
-    trk = C.new_tracker(n, Q)
-    C.place(trk, C.care(A, B, Q, R))
-    track = C.tracker(n)  # this size's closure alone (C.track compiles all three)
+    trk = T.new_tracker(n, Q)
+    T.place(trk, C.care(A, B, Q, R))
+    track = T.tracker(n)  # this size's closure alone (T.track compiles all three)
     status = [int(track(A + 1e-3 * k * np.eye(n), B @ B.T, Q, trk, 1e-10, 8))
               for k in range(20)]
-    out[n] = [status, trk.P.tolist(), C.stats(trk)]
+    out[n] = [status, trk.P.tolist(), T.stats(trk)]
 print(json.dumps(out))
 """
 

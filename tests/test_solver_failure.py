@@ -11,7 +11,7 @@ import yaml
 
 from twrctl.analysis.soft_limits import Limit
 from twrctl.analysis.study import load_study
-from twrctl.control import care
+from twrctl.control import acceptance, care
 from twrctl.io.scenario import load
 from twrctl.io.trace import write_trace
 from twrctl.sim.engine import simulate
@@ -38,9 +38,9 @@ def test_the_rule_accepts_the_stabilising_solution_and_refuses_others():
     Q, R = np.eye(2), np.eye(1)
     G = care.gram(B, R)
     P = care.care(A, B, Q, R)
-    assert care.accepts(A, G, P)
-    assert not care.accepts(A, G, np.zeros((2, 2)))  # A itself is unstable
-    assert not care.accepts(A, G, np.full((2, 2), np.nan))
+    assert acceptance.accepts(A, G, P)
+    assert not acceptance.accepts(A, G, np.zeros((2, 2)))  # A itself is unstable
+    assert not acceptance.accepts(A, G, np.full((2, 2), np.nan))
 
 
 def test_the_rule_wants_a_margin_over_the_rounding_not_just_a_negative_sign():
@@ -50,9 +50,9 @@ def test_the_rule_wants_a_margin_over_the_rounding_not_just_a_negative_sign():
     big = 1e11
     for slow, ok in ((-1e-7, False), (-1e-3, True)):
         Acl = np.array([[slow, 0.0, 0.0], [0.0, -1.0, big], [0.0, 0.0, -2.0]])
-        ab, rounding = care.hurwitz_margin(Acl, np.zeros((3, 3)), np.zeros((3, 3)))
+        ab, rounding = acceptance.hurwitz_margin(Acl, np.zeros((3, 3)), np.zeros((3, 3)))
         assert ab < 0 and 1e-6 < rounding < 1e-4
-        assert care.accepts(Acl, np.zeros((3, 3)), np.zeros((3, 3))) is ok, slow
+        assert acceptance.accepts(Acl, np.zeros((3, 3)), np.zeros((3, 3))) is ok, slow
 
 
 # ------------------------------------------------------------------ the policies

@@ -34,7 +34,7 @@ reference:
   note: 'The soft-constrained CARE loses stabilisability as |x6| grows past Vmax (the coupling
     phi(x6)/x6 ~ Vmax/|x6|; cond(P) grows about as x6^2). With on_solver_failure: stop in
     double precision the limit is where a step has no solution the acceptance rule accepts
-    (control/care.py accepts), 0.1 deg above it: 86.7 deg from the unperturbed start, from
+    (control/acceptance.py accepts), 0.1 deg above it: 86.7 deg from the unperturbed start, from
     starts perturbed by 1e-12 relative and with 1 or 2 BLAS threads alike
     (analysis/soft_limits.py). The scipy-only reference path (solver: scipy) gives 86.3
     deg: from 86.4 deg scipy''s balanced QZ reordering fails after 0.02 s (x6 ~ 1.2e4 V) at

@@ -36,7 +36,7 @@ reference:
     phi(x6)/x6 ~ Vmax/|x6|): cond(P) grows about as x6^2 (4e19 at 14.7 deg, 3e31 at 16.0
     deg). With on_solver_failure: stop (the thesis''s convention) in double precision (the
     thesis''s MATLAB''s) the limit is where a step''s CARE has no solution the acceptance
-    rule accepts (control/care.py accepts: the closed loop Hurwitz by 10 roundings of its
+    rule accepts (control/acceptance.py accepts: the closed loop Hurwitz by 10 roundings of its
     eigenvalues): 14.8 deg, the same from starts perturbed by 1e-12 relative and with 1 or 2
     BLAS threads (analysis/soft_limits.py); at 14.9 deg neither the Newton rescue nor scipy
     gives an accepted solution at 0.0585 s (x6 = 1.4e7 V). With on_solver_failure: hold the

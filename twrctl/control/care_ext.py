@@ -32,7 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .care import lyap_operator, scipy_linalg
+from .care import scipy_linalg
+from .dense import lyap_operator
 
 FRAC_BITS = 256  # fractional bits of the fixed-point arithmetic, at least (~77 digits)
 MAXIT = 40

@@ -247,7 +247,7 @@ class ControllerSpec(StrictModel):
     # precision too (control/care_ext.py; opt-in: slow, and it moves the limit only where
     # rounding decides it). docs/notes/issue-24a.md
     precision: Literal["double", "extended"] = "double"
-    # a step whose CARE no solver answers with an accepted solution (care.accepts):
+    # a step whose CARE no solver answers with an accepted solution (acceptance.accepts):
     # "stop" ends the run as 'controller failure' (the thesis's MATLAB ends where `lqr`
     # fails); "hold" keeps the last accepted gain and goes on (an embedded SDRE
     # controller), so the robot's states decide the verdict

@@ -196,3 +196,23 @@ def unique_symbols() -> bool:
 
 UNIQUE = unique_symbols()
 FAST = install()
+
+
+# ---------------------------------------------------------------- cache identity
+
+def stable_name(disp, name: str):
+    """Give a dispatcher made in a factory a fixed identity. numba's on-disk cache keys a
+    closure by its cell contents, and a dispatcher pickles with a random per-process id:
+    without this, every new process misses the cache of a closure that calls another
+    one (and writes one more entry). ``name`` must be unique to the dispatcher."""
+    disp._set_uuid(f"twrctl:{name}")
+    return disp
+
+
+def stable_names(namespace: dict, prefix: str) -> None:
+    """:func:`stable_name` for every dispatcher of a module not named yet (a closure
+    that calls a module-level dispatcher pickles it too)."""
+    from numba.core.dispatcher import Dispatcher
+    for name, obj in list(namespace.items()):
+        if isinstance(obj, Dispatcher) and getattr(obj, "_MemoMixin__uuid", None) is None:
+            stable_name(obj, f"{prefix}.{name}")

@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from ..control import care as care_mod
+from ..control import acceptance, care as care_mod, tracker as tracking
 from ..models import soft as _soft
 from ..models import kinds, registry
 from . import codes as C
@@ -71,11 +71,11 @@ class _Extended:
         step, hist = self.hist.get(k, (-2, []))
         if step != i - 1:  # not consecutive: start from the tracker's last solution
             hist = []
-        start = hist if hist else trk.H[trk.meta[care_mod.M_HEAD]]
-        hint = self.last_cond.get(k, 0.0) if hist else care_mod.last_cond(trk)
+        start = hist if hist else trk.H[trk.meta[tracking.M_HEAD]]
+        hint = self.last_cond.get(k, 0.0) if hist else tracking.last_cond(trk)
         if not math.isfinite(hint):  # not resolved in double: the last extended solve's
             hint = self.last_cond.get(k, 0.0)
-        hint = max(hint, care_mod.COND_DOUBLE)
+        hint = max(hint, acceptance.COND_DOUBLE)
         from ..control import care_ext  # (extended precision: the soft constraint's CAREs)
         sol = care_ext.solve(A, B, Q, R, start, cond_hint=hint)
         if sol is None and len(hist) > 1:  # the extrapolation misled: from the last one
@@ -87,7 +87,7 @@ class _Extended:
             return False
         self.hist[k] = (i, (hist + [sol.P_fx])[-3:])
         self.last_cond[k] = sol.cond
-        care_mod.place(trk, sol.P, sol.cond)
+        tracking.place(trk, sol.P, sol.cond)
         self.steps += 1
         self.first = i if self.first is None else self.first
         self.max_cond = max(self.max_cond, sol.cond)
@@ -130,8 +130,8 @@ class _Holds:
 
 
 def _accepted(A, B, R, P) -> bool:
-    """The acceptance rule (:func:`twrctl.control.care.accepts`) for a request's P."""
-    return care_mod.accepts(A, care_mod.gram(B, R), P)
+    """The acceptance rule (:func:`twrctl.control.acceptance.accepts`) for a request's P."""
+    return acceptance.accepts(A, care_mod.gram(B, R), P)
 
 
 #: the driver's rescue (:func:`_rescue`): Newton-Kleinman steps, and the relative size of
@@ -142,18 +142,18 @@ RESCUE_TOL = 1e-12
 
 def _rescue(trk, r) -> bool:
     """Exact Newton-Kleinman from the tracker's last accepted solution, placed when it
-    converges to a P the acceptance rule accepts (:func:`twrctl.control.care.accepts`).
+    converges to a P the acceptance rule accepts (:func:`twrctl.control.acceptance.accepts`).
     For the trackers that do not rescue in compiled code (the soft constraint's CAREs):
     their certificate needs a Cholesky factor of P, which fails once cond(P) passes 1e16,
     where the closed loop can still be Hurwitz by a wide margin."""
-    P0 = trk.H[trk.meta[care_mod.M_HEAD]]
+    P0 = trk.H[trk.meta[tracking.M_HEAD]]
     if not P0.any():
         return False
     G = care_mod.gram(r.B, r.R)
     P = care_mod.newton(r.A, G, r.Q, P0, RESCUE_TOL, RESCUE_IT, give_up=True)
-    if P is None or not care_mod.accepts(r.A, G, P):
+    if P is None or not acceptance.accepts(r.A, G, P):
         return False
-    care_mod.place(trk, P)
+    tracking.place(trk, P)
     return True
 
 
@@ -242,10 +242,10 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     # (the tracker keeps certifying in double wherever its Cholesky certificate holds;
     # cond_cap=True would send every step with cond(P) >= 1e13 to extended precision,
     # about 15x more extended steps near the soft limit: measured, not the default)
-    trks = Trackers(ctrl=care_mod.new_tracker(nk, Q=None if p.is_soft else Q,
+    trks = Trackers(ctrl=tracking.new_tracker(nk, Q=None if p.is_soft else Q,
                                               rescue=not p.is_soft),
-                    k5=care_mod.new_tracker(6, rescue=False),
-                    kalman=care_mod.new_tracker(ne, Q=Qk))
+                    k5=tracking.new_tracker(6, rescue=False),
+                    kalman=tracking.new_tracker(ne, Q=Qk))
     mreq = 1 if p.is_soft else R.shape[0]
     Ra = [[float(p.soft.Ra)]]
     req = Requests(ctrl=_request(nk, mreq, Ra if p.is_soft else R), k5=_request(6, 1, Ra),
@@ -284,33 +284,33 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
             # where double precision does not resolve the last solution, extended
             # precision first; otherwise numpy's candidate for the tracker to refine and
             # certify, then the reference (scipy, imported only then)
-            beyond = extended and care_mod.last_cond(t) >= care_mod.COND_DOUBLE
+            beyond = extended and tracking.last_cond(t) >= acceptance.COND_DOUBLE
             if beyond and ext.solve(t, k, i, r.A, r.B, r.Q, r.R):
                 continue
             if offered.get(k) != i and not robust_only:
                 offered[k] = i
                 P = care_mod.care_eig(r.A, care_mod.gram(r.B, r.R), r.Q)
                 if P is not None:
-                    care_mod.offer(t, P)
+                    tracking.offer(t, P)
                     continue
-            if not robust_only and t.meta[care_mod.M_NO_RESCUE] and _rescue(t, r):  # (soft)
+            if not robust_only and t.meta[tracking.M_NO_RESCUE] and _rescue(t, r):  # (soft)
                 continue
             try:
                 P = care_mod.care(r.A, r.B, r.Q, r.R)
                 if not _accepted(r.A, r.B, r.R, P):
-                    ab, rnd = care_mod.hurwitz_margin(r.A, care_mod.gram(r.B, r.R), P)
+                    ab, rnd = acceptance.hurwitz_margin(r.A, care_mod.gram(r.B, r.R), P)
                     raise care_mod.CareError(
                         f"its solution is not accepted: the closed loop's largest Re(eig) "
-                        f"{ab:.3g} is not below -{care_mod.HURWITZ_MARGIN:g} x its rounding "
+                        f"{ab:.3g} is not below -{acceptance.HURWITZ_MARGIN:g} x its rounding "
                         f"{rnd:.2g}")
             except care_mod.CareError as exc:
                 if extended and ext.solve(t, k, i, r.A, r.B, r.Q, r.R):
                     continue
-                if hold and t.H[t.meta[care_mod.M_HEAD]].any():  # a gain to keep
+                if hold and t.H[t.meta[tracking.M_HEAD]].any():  # a gain to keep
                     holds.hold(state.held, slots[status], i)
                     continue
                 extra = f"; x6 = {x[5]:.3g} V" if p.is_soft else ""
-                cond = care_mod.last_cond(t)
+                cond = tracking.last_cond(t)
                 how = (f"neither scipy's Schur solver ({exc}) nor extended precision "
                        f"(fixed point, {_bits_for(cond)} bits, "
                        f"with the Newton correction in double) found a certified "
@@ -322,10 +322,10 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
                                     f"solution and {how}; cond(P) of the last accepted "
                                     f"solution {cond:.2g}{extra}", x.tolist())
                 break
-            if extended and care_mod.cond(0.5 * (P + P.T)) >= care_mod.COND_DOUBLE \
+            if extended and acceptance.cond(0.5 * (P + P.T)) >= acceptance.COND_DOUBLE \
                     and ext.solve(t, k, i, r.A, r.B, r.Q, r.R):  # scipy's P is not resolved
                 continue
-            care_mod.place(t, P)
+            tracking.place(t, P)
             continue
         break
 
@@ -345,7 +345,7 @@ def simulate(problem: Problem, *, record: bool = True, stop_early: bool = False)
     n_done = recorded(status, i, cfg.rec_every, n_rec)
     stats = {}
     for name, t in (("care", trks.ctrl), ("k5_care", trks.k5), ("kalman_care", trks.kalman)):
-        st = care_mod.stats(t)
+        st = tracking.stats(t)
         if st["calls"]:
             stats.update({f"{name}_{k}": v for k, v in st.items()})
     stats.update(ext.stats())

@@ -16,9 +16,10 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from ..jit import njit
+from ..jit import njit, stable_name, stable_names
 
-from ..control import care as _care
+from ..control import tracker as _tracking
+from ..control.gain import gram_gain
 from ..models import registry as _registry
 from ..models import soft as _soft
 from . import codes as K_
@@ -83,19 +84,19 @@ def _plant_functions(plant):
             xn[PITCH] = clamp_pitch(xn[PITCH])
 
     for fn in (plant_f, plant_sdc, step_plant):
-        _care.stable_name(fn, f"kernel.{fn.py_func.__name__}.{tag}")
+        stable_name(fn, f"kernel.{fn.py_func.__name__}.{tag}")
     return plant_f, plant_sdc, step_plant
 
 
 def _stable_tree(disp) -> None:
     """A fixed identity (its module and name) for a plant's compiled function and every
     compiled function it calls: the closures below hold it as a constant, and numba's
-    cache key pickles a constant dispatcher with its globals (see care.stable_name)."""
+    cache key pickles a constant dispatcher with its globals (see jit.stable_name)."""
     from numba.core.dispatcher import Dispatcher
     if not isinstance(disp, Dispatcher) or getattr(disp, "_MemoMixin__uuid", None) is not None:
         return
     fn = disp.py_func
-    _care.stable_name(disp, f"{fn.__module__}.{fn.__qualname__}")
+    stable_name(disp, f"{fn.__module__}.{fn.__qualname__}")
     for name in fn.__code__.co_names:
         _stable_tree(fn.__globals__.get(name))
 
@@ -214,10 +215,10 @@ HOLD_CTRL, HOLD_K5, HOLD_KALMAN = range(3)  # State.held
 
 
 class Trackers(NamedTuple):
-    """The tracked CAREs (:class:`twrctl.control.care.Tracker`)."""
-    ctrl: _care.Tracker  # the controller's
-    k5: _care.Tracker  # the soft constraint's K5 helper
-    kalman: _care.Tracker  # the Kalman filter's (EKF)
+    """The tracked CAREs (:class:`twrctl.control.tracker.Tracker`)."""
+    ctrl: _tracking.Tracker  # the controller's
+    k5: _tracking.Tracker  # the soft constraint's K5 helper
+    kalman: _tracking.Tracker  # the Kalman filter's (EKF)
 
 
 class Request(NamedTuple):
@@ -346,11 +347,11 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
     NE = NV + 1 if EKF_X6 else NV  # the filter's states (A.6.12: x1..x4 and x6)
     plant_f, plant_sdc, step_plant = plant_functions(plant)
     update_metrics = _metrics_updater(PI, RI, -1 if pl.position is None else pl.position, NP)
-    track_c = _care.tracker(NP + 1 if SOFT else NP)
-    gram_c, gain_c = _care.gram_gain(NP, MP)
-    gram_s, gain_s = _care.gram_gain(6, 1)
-    track_f = _care.tracker(NE)
-    track6 = _care.tracker(6)
+    track_c = _tracking.tracker(NP + 1 if SOFT else NP)
+    gram_c, gain_c = gram_gain(NP, MP)
+    gram_s, gain_s = gram_gain(6, 1)
+    track_f = _tracking.tracker(NE)
+    track6 = _tracking.tracker(6)
 
     @njit(cache=True, error_model="numpy", inline="always")
     def filter_rate(Ab, Ae, Be, Kf, xhat, y, ua, w, dxn):
@@ -405,11 +406,11 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
             Qa[5, 5] = 2.0 * ph * ph * cfg.R11  # Q_a = diag(Q, 2 phi^2 R11), Q from workspace()
             gram_s(Ba, rinv, Ga)
             t = trks.ctrl if variant == 0 else trks.k5
-            if cfg.robust_only and t.meta[_care.M_READY] == 0:
-                st = _care.NEED_ROBUST
+            if cfg.robust_only and t.meta[_tracking.M_READY] == 0:
+                st = _tracking.NEED_ROBUST
             else:
                 st = track6(Aa, Ga, Qa, t, cfg.tol, cfg.maxit)
-            if st != _care.OK:
+            if st != _tracking.OK:
                 if variant == 0:
                     _fill_req(req.ctrl, Aa, Ba, Qa)
                     return K_.ST_NEED_CARE
@@ -494,11 +495,11 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
             elif not SOFT:  # freezing: CARE for the frozen A(x), B(x) (eq. 6.4)
                 plant_sdc(plant, x3g, x4g, cd, form, switch, A, B)
                 gram_c(B, Rinv, G)
-                if robust_only and trk.meta[_care.M_READY] == 0:
-                    stc = _care.NEED_ROBUST
+                if robust_only and trk.meta[_tracking.M_READY] == 0:
+                    stc = _tracking.NEED_ROBUST
                 else:
                     stc = track_c(A, G, Q, trk, tol, maxit)
-                if stc != _care.OK:
+                if stc != _tracking.OK:
                     _fill_req(req.ctrl, A, B, Q)
                     st = K_.ST_NEED_CARE
                 else:
@@ -506,8 +507,8 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
             else:
                 st = soft_gain(cfg, x3g, x4g, x6, cd, trks, req, ws, held)
                 if st == K_.ST_CONTINUE and held[HOLD_CTRL] == 0 and \
-                        np.isnan(trk.stat[_care.S_COND]):
-                    _care.cond_now(trk)  # the true cond(P) of every accepted soft solution
+                        np.isnan(trk.stat[_tracking.S_COND]):
+                    _tracking.cond_now(trk)  # the true cond(P) of every accepted soft solution
             if HAS_INT and not (SOFT and cfg.k5_thesis):
                 for a in range(mc):
                     K5[a] = K[a, INTEG]
@@ -540,14 +541,14 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                             A4t[r_, c_] = Am[c_, r_] if dual else Am[r_, c_]
                     if held[HOLD_KALMAN] > 0:
                         stf = -1  # on_solver_failure: hold, the last filter gain stays
-                    elif robust_only and trkf.meta[_care.M_READY] == 0:
-                        stf = _care.NEED_ROBUST
+                    elif robust_only and trkf.meta[_tracking.M_READY] == 0:
+                        stf = _tracking.NEED_ROBUST
                     else:
                         stf = track_f(A4t, Vinv, Wk, trkf, tol, maxit)
-                    if stf != _care.OK and stf != -1:
+                    if stf != _tracking.OK and stf != -1:
                         _fill_req(req.kalman, A4t, I4, Wk)  # B = C' = I, R = V
                         return i, K_.ST_NEED_KALMAN
-                    if stf == _care.OK:
+                    if stf == _tracking.OK:
                         Pk = trkf.P
                         for r_ in range(NE):  # Kf = Pk C' V^-1 (C = I)
                             for c_ in range(NE):
@@ -625,7 +626,7 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                     for j in range(NV):
                         rec.Xh[r, j] = xhat[j]
                         rec.Y[r, j] = v[j]
-                    rec.C[r] = trk.stat[_care.S_COND] if SOFT else np.nan
+                    rec.C[r] = trk.stat[_tracking.S_COND] if SOFT else np.nan
                     rec.H[r] = 1.0 if hold_now else 0.0
             update_metrics(metrics, i, x, u, ua, i_win, pitch_tol, rate_tol)
             if stop_early and i >= i_win and (abs(x[PI]) >= pitch_tol or abs(x[RI]) >= rate_tol):
@@ -672,10 +673,10 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
 
 
     tag = Spec(plant, ctrl, SOFT, est).tag
-    _care.stable_name(soft_gain, f"kernel.soft_gain.{tag}")
-    _care.stable_name(filter_rate, f"kernel.filter_rate.{tag}")
-    _care.stable_name(measure, f"kernel.measure.{tag}")
-    return _care.stable_name(run, f"kernel.run.{tag}")
+    stable_name(soft_gain, f"kernel.soft_gain.{tag}")
+    stable_name(filter_rate, f"kernel.filter_rate.{tag}")
+    stable_name(measure, f"kernel.measure.{tag}")
+    return stable_name(run, f"kernel.run.{tag}")
 
 
 #: the run's summary as the loops accumulate it (one record; angles in rad, steps as
@@ -749,11 +750,11 @@ def _metrics_updater(PI: int, RI: int, POS: int, X6: int):
         if x.shape[0] > X6 and abs(x[X6]) > m.peak_x6:
             m.peak_x6 = abs(x[X6])
 
-    return _care.stable_name(update_metrics, f"kernel.update_metrics.{PI}{RI}{POS}{X6}")
+    return stable_name(update_metrics, f"kernel.update_metrics.{PI}{RI}{POS}{X6}")
 
 
 #: the two-wheeled robot's (the sampled EV3 loop in sampled.py)
 update_metrics = _metrics_updater(2, 3, 0, 5)
 
 
-_care.stable_names(globals(), "kernel")
+stable_names(globals(), "kernel")

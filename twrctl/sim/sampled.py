@@ -37,7 +37,8 @@ from typing import NamedTuple
 import numpy as np
 from ..jit import njit
 
-from ..control import care as care_mod
+from ..control import acceptance, care as care_mod, tracker as tracking
+from ..control.gain import gram_gain
 from ..control import discrete
 from ..io.implementation import ImplementationSpec
 from ..io.paths import beside
@@ -132,8 +133,8 @@ def _table_gain(tab, lo3, st3, lo4, st4, bilinear, k5, xm, gk, K):
 
 
 # the robot's controller is a 5-state CARE: only that size's tracker is compiled (issue 16)
-_track5 = care_mod.tracker(5)
-_gram52, _gain52 = care_mod.gram_gain(5, 2)
+_track5 = tracking.tracker(5)
+_gram52, _gain52 = gram_gain(5, 2)
 
 
 class Plant(NamedTuple):
@@ -194,7 +195,7 @@ class Loop(NamedTuple):
     u_cmd: np.ndarray
     u_hold: np.ndarray
     u_next: np.ndarray
-    trk: care_mod.Tracker  # the CARE tracker (care.new_tracker)
+    trk: tracking.Tracker  # the CARE tracker (care.new_tracker)
     Abuf: np.ndarray  # the model handed to the driver's robust solver
     Bbuf: np.ndarray
     tst: np.ndarray  # the tacho's state and edge ring (sim.tacho)
@@ -256,7 +257,7 @@ def run_sampled(pl, g, rb, lp, rec, jd, i0):
             else:
                 plant_sdc(pl.plant, xm[2], xm[3], g.cd, g.form, g.switch, A, B)
                 _gram52(B, g.Rinv, G)
-                if _track5(A, G, g.Q, lp.trk, g.tol, g.maxit) != care_mod.OK:
+                if _track5(A, G, g.Q, lp.trk, g.tol, g.maxit) != tracking.OK:
                     lp.Abuf[:, :] = A
                     lp.Bbuf[:, :] = B
                     return i, C.ST_NEED_CARE
@@ -444,7 +445,7 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec,
     xm, K = np.zeros(n), np.zeros((m, n))
     u_cmd, u_hold, u_next = np.zeros(m), np.zeros(m), np.zeros(m)
     Q = np.ascontiguousarray(p.Q, dtype=float)
-    trk = care_mod.new_tracker(n, Q)
+    trk = tracking.new_tracker(n, Q)
     Abuf, Bbuf = np.zeros((n, n)), np.zeros((n, m))
     met = new_metrics()
     i_win = p.window_start
@@ -476,8 +477,8 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec,
             R = np.atleast_2d(p.R)
             try:
                 P = care_mod.care(Abuf, Bbuf, Q, R)
-                if not care_mod.accepts(Abuf, care_mod.gram(Bbuf, R), P):
-                    raise care_mod.CareError("its solution is not accepted (care.accepts)")
+                if not acceptance.accepts(Abuf, care_mod.gram(Bbuf, R), P):
+                    raise care_mod.CareError("its solution is not accepted (acceptance.accepts)")
             except care_mod.CareError as exc:
                 if hold and K.any():  # the last accepted gain stays for this tick
                     held.tick(int(cst[CS_NTICK]), i)
@@ -487,7 +488,7 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec,
                                     f"CARE has no stabilising solution: {exc}", x.tolist())
                 break
             held.solved()
-            care_mod.place(trk, P)
+            tracking.place(trk, P)
             continue
         if status == C.ST_NEED_DARE:
             try:
@@ -516,7 +517,7 @@ def simulate_sampled(problem: Problem, impl: ImplementationSpec,
         reason=diverged_reason(p.plant, x, crit.bound, p.conventions.clamp_pitch) if diverged
         else "", state=x.tolist() if diverged else None)
     n_done = recorded(status, i, rec_k, n_rec)
-    st = care_mod.stats(trk)
+    st = tracking.stats(trk)
     stats = {"care_calls": st["calls"], "care_robust_solves": st["robust_solves"]}
     res = SimResult(p, t_rec[:n_done], X_rec[:n_done], Uc_rec[:n_done], Ua_rec[:n_done],
                     K_rec[:n_done], verdict, metrics, stats)

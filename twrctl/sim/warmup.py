@@ -21,7 +21,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..control import care as care_mod
+from ..control import tracker as tracking
 from ..jit import in_cache, typeof
 from ..models.kinds import LAWS
 from . import codes as C
@@ -70,7 +70,7 @@ def _record_path() -> Path:
 def _tracker_job(n: int, label: str, est: float) -> Job:
     def go():
         a = typeof(np.zeros((n, n)))
-        care_mod.tracker(n).compile((a, a, a, typeof(care_mod.new_tracker(n)), typeof(1e-10),
+        tracking.tracker(n).compile((a, a, a, typeof(tracking.new_tracker(n)), typeof(1e-10),
                                      typeof(8)))
     return Job(f"tracker-{n}", label, est, go)
 
@@ -119,7 +119,7 @@ def plan(problems: list[Problem]) -> list[Job]:
             sizes.append(p.plant.measured + (spec.est == C.EST_EKF_X6))
         for n in sizes:
             name = f"tracker-{n}"
-            if name not in jobs and not in_cache(care_mod.tracker(n)):
+            if name not in jobs and not in_cache(tracking.tracker(n)):
                 jobs[name] = _tracker_job(n, f"CARE tracker, {n} states",
                                           scale * rec.get(name, REFERENCE.get(name, REFERENCE["tracker-4"])))
         what = (f"{p.system}, {p.controller}" + (", soft constraint" if spec.soft else "")

@@ -5,7 +5,7 @@ gains K1..K4 over pitch x3 = -20..20 deg (1 deg) by pitch rate x4 =
 -130..130 deg/s (5 deg/s), read them by nearest neighbour and kept K5 fixed
 (appendix A.6.14); for the EKF it tabulated the third row of P on the same
 grid (A.6.15). :func:`build_table` does the same for any scenario: the CARE
-of every cell is solved by the compiled tracker of :mod:`twrctl.control.care`
+of every cell is solved by the compiled tracker of :mod:`twrctl.control.tracker`
 marching along the grid in a snake order, with scipy's solver where the
 tracker asks for it; a cell without a stabilising solution is reported with
 the reason (e.g. Model B at pitch 0, where eq. 6.34 divides by x3).
@@ -27,9 +27,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from ..jit import njit
+from ..jit import njit, stable_name
 
-from ..control import care as care_mod
+from ..control import care as care_mod, tracker as tracking
 from ..control import discrete
 from .design import (Design, check_one_row, design_sha256, gain_kind, linear_gain,
                      plant_of)
@@ -64,16 +64,16 @@ class TableBuildError(LutError):
 
 def _untracked(A, G, Q, trk, tol, maxit, *rest):
     """A size without a compiled tracker: every cell goes to scipy."""
-    return rest[-1] if rest else care_mod.NEED_ROBUST
+    return rest[-1] if rest else tracking.NEED_ROBUST
 
 
 @functools.lru_cache(maxsize=None)
 def _marcher(n: int):
     """(march, track) for CAREs of size n: only that size's tracker is compiled
-    (:func:`twrctl.control.care.tracker`); sizes without one go to scipy cell by cell."""
-    if n not in care_mod.SIZES:
+    (:func:`twrctl.control.tracker.tracker`); sizes without one go to scipy cell by cell."""
+    if n not in tracking.SIZES:
         return _untracked, _untracked
-    track_n = care_mod.tracker(n)
+    track_n = tracking.tracker(n)
 
     @njit(cache=True)
     def march(A, G, Q, order, trk, tol, maxit, P_out, start):
@@ -86,7 +86,7 @@ def _marcher(n: int):
             P_out[c] = trk.P
         return order.shape[0]
 
-    return care_mod.stable_name(march, f"tables.march.{n}"), track_n
+    return stable_name(march, f"tables.march.{n}"), track_n
 
 
 def _snake(n3: int, n4: int) -> np.ndarray:
@@ -138,7 +138,7 @@ def solve_grid(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
     Q = np.ascontiguousarray(Q, dtype=float)
     P = np.full((n3 * n4, n, n), np.nan)
     order = _snake(n3, n4)
-    trk = care_mod.new_tracker(n, Q)
+    trk = tracking.new_tracker(n, Q)
     march, track_n = _marcher(n)
     failed: dict[int, str] = {}
     s = 0
@@ -150,9 +150,9 @@ def solve_grid(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
         Pc, why = _robust(Af[c], Bf[c], Q, R, form)
         if Pc is None:
             failed[c] = why
-            care_mod.forget(trk)
+            tracking.forget(trk)
         else:
-            care_mod.place(trk, Pc)
+            tracking.place(trk, Pc)
             track_n(Af[c], G[c], Q, trk, tol, maxit)  # accepts and restarts history
             P[c] = Pc
         s += 1
