@@ -471,6 +471,10 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
         A, B, G, K, K5, u, ua, xn, y = ws.A, ws.B, ws.G, ws.K, ws.K5, ws.u, ws.ua, ws.xn, ws.y
         work, A4t, Ae, Be, Kf, I4, dxn = ws.work, ws.A4t, ws.Ae, ws.Be, ws.Kf, ws.I4, ws.dxn
         Ab = ws.Ab
+        # cond(P) of the soft solutions is recorded (rec.C) and summarised (solver_stats);
+        # a sweep's run (no record, stopped early: only its verdict is used) skips it,
+        # which changes nothing else (cond_now writes only the stat and its scratch)
+        want_cond = SOFT and (rec.t.shape[0] > 0 or not stop_early)
         plant_step = EST and cfg.est_plant_step
         if plant_step and i0 == 0:
             measure(x, merr, 0, y)
@@ -506,7 +510,7 @@ def _build(plant: int, ctrl: int, soft: bool, est: int):
                     gain_c(Rinv, B, trk.P, K)
             else:
                 st = soft_gain(cfg, x3g, x4g, x6, cd, trks, req, ws, held)
-                if st == K_.ST_CONTINUE and held[HOLD_CTRL] == 0 and \
+                if st == K_.ST_CONTINUE and held[HOLD_CTRL] == 0 and want_cond and \
                         np.isnan(trk.stat[_tracking.S_COND]):
                     _tracking.cond_now(trk)  # the true cond(P) of every accepted soft solution
             if HAS_INT and not (SOFT and cfg.k5_thesis):
