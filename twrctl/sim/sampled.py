@@ -195,7 +195,7 @@ class Loop(NamedTuple):
     u_cmd: np.ndarray
     u_hold: np.ndarray
     u_next: np.ndarray
-    trk: tracking.Tracker  # the CARE tracker (care.new_tracker)
+    trk: tracking.Tracker  # the CARE tracker (tracker.new_tracker)
     Abuf: np.ndarray  # the model handed to the driver's robust solver
     Bbuf: np.ndarray
     tst: np.ndarray  # the tacho's state and edge ring (sim.tacho)
