@@ -38,7 +38,8 @@ from typing import NamedTuple
 import numpy as np
 from ..jit import njit
 
-from ..control import care as care_mod
+from ..control import acceptance, care as care_mod, tracker as tracking
+from ..control.gain import gram_gain
 from ..control import discrete
 from ..io.implementation import ImplementationSpec
 from ..io.paths import beside
@@ -131,8 +132,8 @@ def _table_gain(tab, lo3, st3, lo4, st4, bilinear, k5, xm, gk, K):
 
 
 # the robot's controller is a 5-state CARE: only that size's tracker is compiled (issue 16)
-_track5 = care_mod.tracker(5)
-_gram52, _gain52 = care_mod.gram_gain(5, 2)
+_track5 = tracking.tracker(5)
+_gram52, _gain52 = gram_gain(5, 2)
 
 
 class Plant(NamedTuple):
@@ -193,7 +194,7 @@ class Loop(NamedTuple):
     u_cmd: np.ndarray
     u_hold: np.ndarray
     u_next: np.ndarray
-    trk: care_mod.Tracker  # the CARE tracker (care.new_tracker)
+    trk: tracking.Tracker  # the CARE tracker (tracker.new_tracker)
     Abuf: np.ndarray  # the model handed to the driver's robust solver
     Bbuf: np.ndarray
     tst: np.ndarray  # the tacho's state and edge ring (sim.tacho)
@@ -255,7 +256,7 @@ def run_sampled(pl, g, rb, lp, rec, jd, i0):
             else:
                 plant_sdc(pl.plant, xm[2], xm[3], g.cd, g.form, g.switch, A, B)
                 _gram52(B, g.Rinv, G)
-                if _track5(A, G, g.Q, lp.trk, g.tol, g.maxit) != care_mod.OK:
+                if _track5(A, G, g.Q, lp.trk, g.tol, g.maxit) != tracking.OK:
                     lp.Abuf[:, :] = A
                     lp.Bbuf[:, :] = B
                     return i, C.ST_NEED_CARE
@@ -452,7 +453,7 @@ def _loop(p: Problem, impl: ImplementationSpec, robot: Robot) -> Loop:
     cst = np.zeros(N_CST)
     cst[CS_APPLY] = -1
     hist = np.zeros((2, impl.wheel_rate_window))  # measured x1 and step of recent ticks
-    trk = care_mod.new_tracker(n, np.ascontiguousarray(p.Q, dtype=float))
+    trk = tracking.new_tracker(n, np.ascontiguousarray(p.Q, dtype=float))
     tst, tring = new_tacho(0.0, (x[0] - x[2]) / robot.enc_unit)  # at rest until the start
     return Loop(x, cst, hist, np.zeros(n), np.zeros((m, n)), np.zeros(m), np.zeros(m),
                 np.zeros(m), trk, np.zeros((n, n)), np.zeros((n, m)), tst, tring)
@@ -484,8 +485,8 @@ def _solve_care(p: Problem, loop: Loop, held: "_HeldTicks", hold: bool, i: int):
     A, B = loop.Abuf, loop.Bbuf
     try:
         P = care_mod.care(A, B, Q, R)
-        if not care_mod.accepts(A, care_mod.gram(B, R), P):
-            raise care_mod.CareError("its solution is not accepted (care.accepts)")
+        if not acceptance.accepts(A, care_mod.gram(B, R), P):
+            raise care_mod.CareError("its solution is not accepted (acceptance.accepts)")
     except care_mod.CareError as exc:
         if hold and loop.K.any():  # the last accepted gain stays for this tick
             held.tick(int(loop.cst[CS_NTICK]), i)
@@ -494,7 +495,7 @@ def _solve_care(p: Problem, loop: Loop, held: "_HeldTicks", hold: bool, i: int):
         return Judgement(Verdict.CONTROLLER_FAILURE, i * p.dt,
                          f"CARE has no stabilising solution: {exc}", loop.x.tolist())
     held.solved()
-    care_mod.place(loop.trk, P)
+    tracking.place(loop.trk, P)
     return None
 
 
@@ -566,7 +567,7 @@ def _result(p: Problem, loop: Loop, rec: Record, jd: Judge, held: "_HeldTicks", 
         reason=diverged_reason(p.plant, x, crit.bound, p.conventions.clamp_pitch) if diverged
         else "", state=x.tolist() if diverged else None)
     n_done = recorded(status, i, rec.every, rec.t.shape[0])
-    st = care_mod.stats(loop.trk)
+    st = tracking.stats(loop.trk)
     stats = {"care_calls": st["calls"], "care_robust_solves": st["robust_solves"]}
     res = SimResult(p, rec.t[:n_done], rec.X[:n_done], rec.Uc[:n_done], rec.Ua[:n_done],
                     rec.K[:n_done], verdict, metrics, stats)
