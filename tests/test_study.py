@@ -304,7 +304,8 @@ def test_code_version_names_the_numeric_source(tmp_path, monkeypatch):
     cache_mod.code_version.cache_clear()
     try:
         assert cache_mod.code_version() == v
-        (copy / "models" / "twr.py").write_text((copy / "models" / "twr.py").read_text() + "\n#")
+        (copy / "models" / "twr.py").write_text((copy / "models" / "twr.py").read_text()
+                                               + "\n_X = 1\n")  # code (a comment: same)
         cache_mod.code_version.cache_clear()
         assert cache_mod.code_version() != v
     finally:

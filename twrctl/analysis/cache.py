@@ -51,24 +51,107 @@ NUMERIC_SOURCES = ("models", "control", "sim", "tables", "io/scenario.py",
                    "jit")  # which compiled code a process runs (its symbols, its loads)
 
 
-@functools.lru_cache(maxsize=1)
-def code_version() -> str:
-    """``<version>+<sha256 of the numeric source, 12 hex>``: part of every cell key, so a
-    changed model, controller or simulator never serves a stale cached number (and a
-    Dask worker running other code is detected)."""
-    root = Path(__file__).resolve().parents[1]
+def _python_text(source: str) -> str:
+    """Python source as the tokens the interpreter runs: no comments, no docstrings, no
+    layout (one space between tokens, a line per statement, indentation as markers);
+    every other token exactly as written (a string literal's text included). Python
+    3.12's f-string tokens are joined back into one, so the text is the same on every
+    Python version."""
+    import ast
+    import io
+    import tokenize
+
+    lines = source.splitlines(keepends=True)
+
+    def pos(line: int, col: int) -> tuple[int, int]:  # the parser counts UTF-8 bytes
+        return line, len(lines[line - 1].encode()[:col].decode(errors="ignore"))
+
+    docs = {}  # start -> end of each docstring
+    for node in ast.walk(ast.parse(source)):
+        body = getattr(node, "body", None)
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef,
+                             ast.AsyncFunctionDef)) and body \
+                and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant) \
+                and isinstance(body[0].value.value, str):
+            d = body[0]
+            docs[pos(d.lineno, d.col_offset)] = pos(d.end_lineno, d.end_col_offset)
+
+    def text(start, end) -> str:  # the source between two token positions
+        (l0, c0), (l1, c1) = start, end
+        if l0 == l1:
+            return lines[l0 - 1][c0:c1]
+        return lines[l0 - 1][c0:] + "".join(lines[l0:l1 - 1]) + lines[l1 - 1][:c1]
+
+    fstring = [getattr(tokenize, n, -1) for n in ("FSTRING_START", "FSTRING_END")]
+    skip = {tokenize.COMMENT, tokenize.NL, tokenize.ENDMARKER}
+    marks = {tokenize.NEWLINE: "\n", tokenize.INDENT: "<indent>", tokenize.DEDENT: "<dedent>"}
+    out: list[str] = []
+    depth, opened, doc_end = 0, None, None
+    for tok in tokenize.generate_tokens(io.StringIO(source).readline):
+        kind = tok.type
+        if kind == fstring[0]:
+            depth, opened = depth + 1, opened if depth else tok.start
+            continue
+        if depth:
+            if kind == fstring[1]:
+                depth -= 1
+                if not depth:
+                    out.append(text(opened, tok.end))
+            continue
+        if kind in skip:
+            continue
+        if kind == tokenize.STRING:
+            doc_end = docs.get(tok.start, doc_end)
+            if doc_end is not None and tok.start < doc_end:  # (a docstring's strings)
+                continue
+        doc_end = None
+        out.append(marks.get(kind, tok.string))
+    return " ".join(out)
+
+
+def source_bytes(path: Path) -> bytes:
+    """What of a numeric source file decides the code version: a Python file's code
+    without comments and docstrings (:func:`_python_text`; a comment edit keeps the
+    version, any code edit changes it), any other file (timing tables) byte for byte."""
+    import tokenize
+
+    data = path.read_bytes()
+    if path.suffix != ".py":
+        return data
+    try:
+        return _python_text(data.decode("utf-8")).encode()
+    except (SyntaxError, UnicodeDecodeError, ValueError, tokenize.TokenError):
+        return data  # not parsable: every byte counts
+
+
+def source_hash(root: Path, parts=NUMERIC_SOURCES, extra=()) -> str:
+    """SHA-256 (hex) of the numeric sources ``parts`` under ``root`` (each file's
+    :func:`source_bytes`, by its path) and of the files ``extra``."""
     h = hashlib.sha256()
-    for part in NUMERIC_SOURCES:
+    for part in parts:
         p = root / part
         for f in sorted([*p.rglob("*.py"), *p.rglob("*.json")]) if p.is_dir() else [p]:
             if f.exists() and "__pycache__" not in f.parts:  # (sources, not caches)
                 h.update(f.relative_to(root).as_posix().encode())
-                h.update(f.read_bytes())
-    from ..models.registry import plugin_files
-    for f in plugin_files():  # plants registered from outside the package (TWRCTL_PLANTS)
+                h.update(source_bytes(f))
+    for f in extra:
         if os.path.isfile(f):
-            h.update(Path(f).read_bytes())
-    return f"{__version__}+{h.hexdigest()[:12]}"
+            h.update(source_bytes(Path(f)))
+    return h.hexdigest()
+
+
+@functools.lru_cache(maxsize=1)
+def code_version() -> str:
+    """``<version>+<sha256 of the numeric source, 12 hex>``: part of every cell key, so a
+    changed model, controller or simulator never serves a stale cached number (and a
+    Dask worker running other code is detected). Comments and docstrings do not count
+    (:func:`source_bytes`)."""
+    from ..models.registry import plugin_files
+    root = Path(__file__).resolve().parents[1]
+    # plants registered from outside the package (TWRCTL_PLANTS) count too
+    return f"{__version__}+{source_hash(root, NUMERIC_SOURCES, plugin_files())[:12]}"
+
+
 #: top-level scenario fields that never change a computed number
 NON_COMPUTATIONAL = ("name", "description", "reference")
 
