@@ -265,6 +265,11 @@ def compute(studies=STUDIES, jobs: int = 2, log: Callable[[str], None] = print,
         tasks = ([(k, "hold", 0.0, 1) for k in keys] if hold else []) + \
             [(k, "stop", pert, th) for k in keys for pert, th in probes[1:]]
         starts = {k: results[(k, "stop", 0.0, 1)]["value"] for k in keys}
+        # longest first, so no long search runs alone at the end: the hold searches (the
+        # angles above the stop limit are theirs to run), then the probes, each by the
+        # table search's time (its runs are the same problem's)
+        cost = {k: float(tables[unique[k].key].get("elapsed_s") or 0.0) for k in keys}
+        tasks.sort(key=lambda t: (t[1] != "hold", -cost[t[0]]))
         _run(ex, tasks, unique, starts, stable, results, log, t0)
     finally:
         if executor is None:

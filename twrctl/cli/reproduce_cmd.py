@@ -136,11 +136,12 @@ def reproduce_cmd(
                                             lines.log),
                             prepare=lambda problems: announce_compile(*problems),
                             command=command)
+        times = ", ".join(f"{r.item} {duration(r.seconds)}" for r in run.items)
         if not check:
             line(f"reproduced {len(run.items)} item(s) in {duration(run.wall_s)} into "
-                 f"{out_dir}: " + ", ".join(f"{r.item} {duration(r.seconds)}"
-                                            for r in run.items))
+                 f"{out_dir}: {times}")
             return
+        note(f"computed {len(run.items)} item(s) in {duration(run.wall_s)}: {times}")
         res = compare(manifest, items, out_dir)
     for d in res.differences:
         line(d.line())

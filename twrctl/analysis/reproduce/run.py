@@ -129,6 +129,28 @@ def check_targets(items: list[Item], out_dir: Path) -> None:
                    for o in it.outputs})
 
 
+def committed_costs(manifest: Manifest, item: Item, study) -> dict[str, float]:
+    """Each cell's compute seconds in the committed file of a study item, by the cell's
+    key (empty when nothing is committed)."""
+    import json
+
+    import h5py
+    import numpy as np
+
+    from .compare import _text
+    try:
+        with h5py.File(manifest.committed(item.outputs[0]), "r") as f:
+            axes = [f["axes"][str(i)] for i in range(len(f["axes"]))]
+            labels = [[_text(x) for x in a["labels"][()]] for a in axes]
+            recs = [json.loads(_text(r)) or {} for r in np.asarray(f["record"][()]).ravel()]
+    except (OSError, KeyError, ValueError):
+        return {}
+    seconds = {tuple(labels[a][i] for a, i in enumerate(idx)): rec.get("elapsed_s")
+               for rec, idx in zip(recs, np.ndindex(*[len(x) for x in labels]))}
+    return {c.key: float(seconds[tuple(c.labels)]) for c in study.cells
+            if c.key and isinstance(seconds.get(tuple(c.labels)), (int, float))}
+
+
 def _study(manifest: Manifest, item: Item, out_dir: Path, ex, cache, tick, log,
            prepare) -> ItemRun:
     from ..study import load_study, output_paths, run_study, write_outputs
@@ -145,7 +167,12 @@ def _study(manifest: Manifest, item: Item, out_dir: Path, ex, cache, tick, log,
     hit = cache.get_many(c.key for c in st.cells if c.key)
     prepare(problems_of(c.resolved for c in st.cells if c.key and c.resolved
                         and c.key not in hit))
-    run = run_study(st, ex, cache, progress=lambda d, t, c: tick(d + c, len(st.cells)))
+    # the costliest searches first, all submitted at once: a 30 s soft cell started last,
+    # or one batch waiting for its slowest cell, leaves a worker idle (records unchanged)
+    search = st.spec.compute.kind == "max_angle"
+    run = run_study(st, ex, cache, progress=lambda d, t, c: tick(d + c, len(st.cells)),
+                    cost=committed_costs(manifest, item, st),
+                    batch=len(st.cells) if search else None)
     write_outputs(st, run, stem)
     return ItemRun(item.name, 0.0, list(paths.values()), run.computed,
                    run.cached + run.shared)

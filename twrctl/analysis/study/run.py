@@ -114,11 +114,16 @@ def cell_states(study: Study, cache) -> list[str]:
 
 
 def run_study(study: Study, executor, cache, *,
-              progress: Callable[[int, int, int], None] | None = None) -> StudyRun:
+              progress: Callable[[int, int, int], None] | None = None,
+              cost: dict[str, float] | None = None, batch: int | None = None) -> StudyRun:
     """Compute every cell not in ``cache``; results are cached as they arrive, and runs
     sharing the cache share the work (:func:`twrctl.analysis.cache.share`).
 
-    ``progress(done, total, cached)`` is called after each finished task."""
+    ``progress(done, total, cached)`` is called after each finished task. ``cost``
+    (expected seconds by cell key) starts the costliest cells first, so that a long one
+    does not run alone at the end; ``batch``: cells claimed and submitted at once
+    (default: a few per worker, leaving the rest to a concurrent run on the cache; a
+    larger batch waits less for a batch's slowest cell). Neither changes a record."""
     from ..cache import share
 
     t0 = time.perf_counter()
@@ -181,8 +186,11 @@ def run_study(study: Study, executor, cache, *,
 
     # a batch of claims keeps the pool busy and leaves the rest to a concurrent run
     per_task = 1 if study.spec.compute.kind == "max_angle" else 32
-    share(cache, list(todo), compute, found, check=check,
-          batch=max(2, 2 * executor.workers) * per_task)
+    keys = list(todo)
+    if cost:  # longest first (a stable sort: the study's order among equals)
+        keys.sort(key=lambda k: -cost.get(k, 0.0))
+    share(cache, keys, compute, found, check=check,
+          batch=batch or max(2, 2 * executor.workers) * per_task)
     run.repaired = cache.damaged
     run.wall_s = time.perf_counter() - t0
     return run
