@@ -35,8 +35,9 @@ class Candidate:
     item: str
     name: str  # "table-6-1: Freezing, soft, Model A | 8.3 V"
     cost_s: float
-    kind: str  # study | roa
-    where: tuple  # study: the cell's labels; roa: (map index, rate index, pitch index)
+    kind: str  # study | roa | soft
+    where: tuple  # study: the cell's labels; roa: (map index, rate index, pitch index);
+    # soft: (table, cell) of a soft-limits row
 
 
 @dataclass
@@ -72,37 +73,77 @@ def _text(v) -> str:
     return v.decode() if isinstance(v, bytes) else str(v)
 
 
-def candidates(manifest: Manifest) -> list[Candidate]:
-    """Every committed study and map cell, with its cost."""
+def study_records(path: Path) -> dict[tuple, dict]:
+    """A committed study file's records by their cells' labels."""
     import h5py
     import numpy as np
 
+    with h5py.File(path, "r") as f:
+        axes = [f["axes"][str(i)] for i in range(len(f["axes"]))]
+        labels = [[_text(x) for x in a["labels"][()]] for a in axes]
+        recs = [json.loads(_text(r)) or {} for r in np.asarray(f["record"][()]).ravel()]
+    return {tuple(labels[a][i] for a, i in enumerate(idx)): rec
+            for rec, idx in zip(recs, np.ndindex(*[len(x) for x in labels]))}
+
+
+def candidates(manifest: Manifest) -> list[Candidate]:
+    """Every committed study and map cell and soft-limits row, with its cost."""
+    import h5py
+
     out: list[Candidate] = []
+    records: dict[tuple, dict] = {}  # (study item, labels) -> committed record
     for it in manifest.items:
         path = manifest.committed(it.outputs[0])
+        if it.kind == "soft-limits":
+            out += _soft_candidates(manifest, it, records)
+            continue
         if it.kind not in ("study", "roa") or not path.exists():
             continue
-        with h5py.File(path, "r") as f:
-            if it.kind == "study":
-                axes = [f["axes"][str(i)] for i in range(len(f["axes"]))]
-                labels = [[_text(x) for x in a["labels"][()]] for a in axes]
-                recs = [json.loads(_text(r)) or {} for r in np.asarray(f["record"][()]).ravel()]
-                for rec, idx in zip(recs, np.ndindex(*[len(x) for x in labels])):
-                    labs = tuple(labels[a][i] for a, i in enumerate(idx))
-                    if rec.get("status") == "skipped":
-                        continue
-                    out.append(Candidate(it.name, f"{it.name}: {' | '.join(labs)}",
-                                         float(rec.get("elapsed_s") or SMALL_S), "study",
-                                         labs))
-            else:
-                pitch, rate = f["pitch_deg"][()], f["rate_deg_s"][()]
-                for k in sorted(f["maps"], key=int):
-                    name = _text(f["maps"][k].attrs["name"])
-                    for i, r in enumerate(rate):
-                        for j, p in enumerate(pitch):
-                            out.append(Candidate(it.name, f"{it.name}: {name} | rate {r:g} "
-                                                 f"deg/s | pitch {p:g} deg", ROA_CELL_S,
-                                                 "roa", (int(k), i, j)))
+        if it.kind == "study":
+            for labs, rec in study_records(path).items():
+                records[(it.name, labs)] = rec
+                if rec.get("status") == "skipped":
+                    continue
+                out.append(Candidate(it.name, f"{it.name}: {' | '.join(labs)}",
+                                     float(rec.get("elapsed_s") or SMALL_S), "study", labs))
+            continue
+        with h5py.File(path, "r") as f:  # a map's cells
+            pitch, rate = f["pitch_deg"][()], f["rate_deg_s"][()]
+            for k in sorted(f["maps"], key=int):
+                name = _text(f["maps"][k].attrs["name"])
+                for i, r in enumerate(rate):
+                    for j, p in enumerate(pitch):
+                        out.append(Candidate(it.name, f"{it.name}: {name} | rate {r:g} "
+                                             f"deg/s | pitch {p:g} deg", ROA_CELL_S,
+                                             "roa", (int(k), i, j)))
+    return out
+
+
+def _table_item(table: str) -> str:
+    return "table-" + table.replace(".", "-")  # "6.1" -> "table-6-1"
+
+
+def _ending(rec: dict | None) -> str | None:
+    """A maximum-angle record's verdict at its first failing angle."""
+    first = (rec or {}).get("first_unstable_deg")
+    return next((o for a, o in (rec or {}).get("trials", []) if first is not None
+                 and abs(a - first) < 1e-9), None)
+
+
+def _soft_candidates(manifest: Manifest, item, records: dict) -> list[Candidate]:
+    """Every committed soft-limits row (its check: :mod:`.soft_check`), its cost from the
+    table search of its cell (the soft-limits item comes after the tables)."""
+    from ..soft_limits import PROBES
+    from .soft_check import read_rows, row_cost
+    if item.check is None or not manifest.committed(item.check.file).exists():
+        return []
+    out = []
+    for row in read_rows(manifest.committed(item.check.file)):
+        rec = next((r for (name, labs), r in records.items() if name ==
+                    _table_item(row.table) and ", ".join(labs) == row.cell), None)
+        # (the CSV names a cell by its labels joined, as soft_limits.rows writes it)
+        out.append(Candidate(item.name, f"{item.name}: {row.table} | {row.cell}",
+                             row_cost(row, rec, len(PROBES)), "soft", (row.table, row.cell)))
     return out
 
 
@@ -168,9 +209,16 @@ def recompute(manifest: Manifest, chosen: list[Candidate],
     for c in chosen:
         it = manifest.item(c.item)
         path = manifest.committed(it.outputs[0])
+        t0 = time.perf_counter()
+        if c.kind == "soft":
+            found, n = _soft_row(manifest, c, studies)
+            compared += n
+            diffs += found
+            log(f"{c.name}: {'differs' if found else 'same'} ({n} runs and checks, "
+                f"{time.perf_counter() - t0:.1f} s, estimated {c.cost_s:.1f} s)")
+            continue
         if c.item not in committed:
             committed[c.item] = (study_cells if c.kind == "study" else roa_cells)(path, c.item)
-        t0 = time.perf_counter()
         if c.kind == "study":
             cell = _study_cell(manifest, c.item, c.where, studies)
             if cell is None:
@@ -199,3 +247,32 @@ def recompute(manifest: Manifest, chosen: list[Candidate],
             f"committed {c.cost_s:.1f} s)")
     return diffs, compared
 
+
+
+def _soft_row(manifest: Manifest, c: Candidate, memo: dict) -> tuple[list[Difference], int]:
+    """A committed soft-limits row checked at its brackets (:func:`.soft_check.check_row`);
+    (differences, runs and checks made). ``memo`` keeps the rows, the cells and the runs
+    for the next rows."""
+    from ..soft_limits import PROBES
+    from .soft_check import Runs, check_row, read_rows, soft_row_cells
+    it = manifest.item(c.item)
+    if ("soft", it.name) not in memo:
+        memo[("soft", it.name)] = (
+            {(r.table, r.cell): r for r in read_rows(manifest.committed(it.check.file))},
+            soft_row_cells([str(manifest.source(s)) for s in it.sources]), Runs())
+    rows, cells, runs = memo[("soft", it.name)]
+    row, cell = rows.get(c.where), cells.get(c.where)
+    if row is None or cell is None:
+        return [Difference(it.name, ", ".join(c.where), "", "row", "committed" if row else
+                           "no committed row", "not a soft cell of the studies any more"
+                           if cell is None else "computed")], 0
+    table = _table_item(row.table)
+    ending = None
+    if table in manifest.names():  # the committed table's verdict at its first failure
+        if ("records", table) not in memo:
+            memo[("records", table)] = study_records(
+                manifest.committed(manifest.item(table).outputs[0]))
+        ending = _ending(memo[("records", table)].get(tuple(cell.labels)))
+    n0 = runs.count
+    found = check_row(row, cell, runs, ending, PROBES)
+    return found, runs.count - n0 + 1
