@@ -205,6 +205,19 @@ def record_cells(layout: StudyLayout, table: str, labels, rec: dict,
     return [Cell(table, row, column, what, v, k) for what, v, k in cells]
 
 
+def study_records(path: Path) -> dict[tuple, dict]:
+    """A committed study file's records by their cells' labels."""
+    import h5py
+    import numpy as np
+
+    with h5py.File(path, "r") as f:
+        axes = [f["axes"][str(i)] for i in range(len(f["axes"]))]
+        labels = [[_text(x) for x in a["labels"][()]] for a in axes]
+        recs = [json.loads(_text(r)) or {} for r in np.asarray(f["record"][()]).ravel()]
+    return {tuple(labels[a][i] for a, i in enumerate(idx)): rec
+            for rec, idx in zip(recs, np.ndindex(*[len(x) for x in labels]))}
+
+
 def study_cells(path: Path, table: str) -> list[Cell]:
     """A study's HDF5 file as cells (:func:`record_cells` of each cell's record)."""
     import h5py

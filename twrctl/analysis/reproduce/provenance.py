@@ -164,6 +164,11 @@ def page(manifest: Manifest, rows: list[Stamp], versions: dict[str, str]) -> str
         cmd = f"`{s.command}`" if s.command else "not recorded"
         secs = "" if s.seconds is None else f"{s.seconds:.0f} s"
         lines.append(f"| {s.item} | {outs} | {cmd} | {version} | {secs} |")
+    secs = [s.seconds for s in rows if s.present and s.seconds is not None]
+    if secs:
+        lines += ["", f"Wall time of these items together: {sum(secs):.0f} s "
+                      f"({sum(secs) / 60:.1f} min; `python benchmarks/bench_reproduce.py` "
+                      "times the whole `twrctl reproduce --check --no-cache` here)."]
     lines += ["", f"Libraries of the run that wrote this page: {libs}" + (
         f" (not the pinned versions of {CONSTRAINTS} for: {', '.join(off)})" if off else
         (f" (as pinned in {CONSTRAINTS})" if pins else "") + "."), ""]

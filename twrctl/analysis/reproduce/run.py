@@ -132,21 +132,12 @@ def check_targets(items: list[Item], out_dir: Path) -> None:
 def committed_costs(manifest: Manifest, item: Item, study) -> dict[str, float]:
     """Each cell's compute seconds in the committed file of a study item, by the cell's
     key (empty when nothing is committed)."""
-    import json
-
-    import h5py
-    import numpy as np
-
-    from .compare import _text
+    from .compare import study_records
     try:
-        with h5py.File(manifest.committed(item.outputs[0]), "r") as f:
-            axes = [f["axes"][str(i)] for i in range(len(f["axes"]))]
-            labels = [[_text(x) for x in a["labels"][()]] for a in axes]
-            recs = [json.loads(_text(r)) or {} for r in np.asarray(f["record"][()]).ravel()]
+        seconds = {labs: rec.get("elapsed_s") for labs, rec in
+                   study_records(manifest.committed(item.outputs[0])).items()}
     except (OSError, KeyError, ValueError):
         return {}
-    seconds = {tuple(labels[a][i] for a, i in enumerate(idx)): rec.get("elapsed_s")
-               for rec, idx in zip(recs, np.ndindex(*[len(x) for x in labels]))}
     return {c.key: float(seconds[tuple(c.labels)]) for c in study.cells
             if c.key and isinstance(seconds.get(tuple(c.labels)), (int, float))}
 

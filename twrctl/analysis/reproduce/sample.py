@@ -1,7 +1,9 @@
 """A rotating sample of committed cells, recomputed without any cache (CI, every run).
 
 Every committed study cell and map cell is a candidate, with its cost: the compute
-time its committed record says (a map cell: a fixed estimate). The candidates, in an
+time its committed record says (a map cell: a fixed estimate); so is every bracket of
+every committed soft-limits row (:mod:`.soft_check`: each stop probe's, the hold
+limit's), its cost a multiple of its cell's committed table search. The candidates, in an
 order fixed by a hash of their names, are packed into chunks of at most ``budget_s``
 seconds; run ``k`` recomputes chunk ``k mod chunks``, where ``k`` is the rotation key
 (the commit count of the checkout, so each commit takes the next chunk and every cell
@@ -15,13 +17,12 @@ compared with the committed cell by :mod:`.compare`'s rules.
 from __future__ import annotations
 
 import hashlib
-import json
 import subprocess
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .compare import Cell, Difference, differences
+from .compare import Cell, Difference, differences, study_records
 from .manifest import Manifest
 
 #: wall seconds of one region-of-attraction cell (a 10 s run to its verdict) here
@@ -37,7 +38,7 @@ class Candidate:
     cost_s: float
     kind: str  # study | roa | soft
     where: tuple  # study: the cell's labels; roa: (map index, rate index, pitch index);
-    # soft: (table, cell) of a soft-limits row
+    # soft: (table, cell, bracket) of a soft-limits row
 
 
 @dataclass
@@ -71,19 +72,6 @@ def rotation_key(root: Path, override: str | None = None) -> int:
 
 def _text(v) -> str:
     return v.decode() if isinstance(v, bytes) else str(v)
-
-
-def study_records(path: Path) -> dict[tuple, dict]:
-    """A committed study file's records by their cells' labels."""
-    import h5py
-    import numpy as np
-
-    with h5py.File(path, "r") as f:
-        axes = [f["axes"][str(i)] for i in range(len(f["axes"]))]
-        labels = [[_text(x) for x in a["labels"][()]] for a in axes]
-        recs = [json.loads(_text(r)) or {} for r in np.asarray(f["record"][()]).ravel()]
-    return {tuple(labels[a][i] for a, i in enumerate(idx)): rec
-            for rec, idx in zip(recs, np.ndindex(*[len(x) for x in labels]))}
 
 
 def candidates(manifest: Manifest) -> list[Candidate]:
@@ -131,19 +119,20 @@ def _ending(rec: dict | None) -> str | None:
 
 
 def _soft_candidates(manifest: Manifest, item, records: dict) -> list[Candidate]:
-    """Every committed soft-limits row (its check: :mod:`.soft_check`), its cost from the
-    table search of its cell (the soft-limits item comes after the tables)."""
-    from ..soft_limits import PROBES
-    from .soft_check import read_rows, row_cost
+    """Every bracket of every committed soft-limits row (:mod:`.soft_check`), its cost
+    from the committed table search of its cell (the soft-limits item follows the
+    tables in the manifest)."""
+    from .soft_check import part_cost, parts, read_rows
     if item.check is None or not manifest.committed(item.check.file).exists():
         return []
     out = []
     for row in read_rows(manifest.committed(item.check.file)):
+        # (the CSV names a cell by its labels joined, as soft_limits.rows writes it)
         rec = next((r for (name, labs), r in records.items() if name ==
                     _table_item(row.table) and ", ".join(labs) == row.cell), None)
-        # (the CSV names a cell by its labels joined, as soft_limits.rows writes it)
-        out.append(Candidate(item.name, f"{item.name}: {row.table} | {row.cell}",
-                             row_cost(row, rec, len(PROBES)), "soft", (row.table, row.cell)))
+        out += [Candidate(item.name, f"{item.name}: {row.table} | {row.cell} | {part}",
+                          part_cost(part, rec), "soft", (row.table, row.cell, part))
+                for part in parts()]
     return out
 
 
@@ -261,9 +250,9 @@ def _soft_row(manifest: Manifest, c: Candidate, memo: dict) -> tuple[list[Differ
             {(r.table, r.cell): r for r in read_rows(manifest.committed(it.check.file))},
             soft_row_cells([str(manifest.source(s)) for s in it.sources]), Runs())
     rows, cells, runs = memo[("soft", it.name)]
-    row, cell = rows.get(c.where), cells.get(c.where)
+    row, cell = rows.get(c.where[:2]), cells.get(c.where[:2])
     if row is None or cell is None:
-        return [Difference(it.name, ", ".join(c.where), "", "row", "committed" if row else
+        return [Difference(it.name, ", ".join(c.where[:2]), "", "row", "committed" if row else
                            "no committed row", "not a soft cell of the studies any more"
                            if cell is None else "computed")], 0
     table = _table_item(row.table)
@@ -274,5 +263,5 @@ def _soft_row(manifest: Manifest, c: Candidate, memo: dict) -> tuple[list[Differ
                 manifest.committed(manifest.item(table).outputs[0]))
         ending = _ending(memo[("records", table)].get(tuple(cell.labels)))
     n0 = runs.count
-    found = check_row(row, cell, runs, ending, PROBES)
+    found = check_row(row, cell, runs, ending, PROBES, only=[c.where[2]])
     return found, runs.count - n0 + 1

@@ -93,32 +93,48 @@ def _num(v) -> float | None:
 
 def expectations(row: Row, lo: float, hi: float, tol: float, probes,
                  table_ending: str | None = None) -> list[tuple]:
-    """The runs a row's numbers imply: (column, policy, perturbation, threads, angle,
-    expected outcome: ``"stabilised"``, ``"fails"`` or a verdict). ``table_ending``:
-    the verdict the unperturbed 1-thread probe's failing run must end with."""
+    """The runs a row's numbers imply: (part, column, policy, perturbation, threads,
+    angle, expected outcome: ``"stabilised"``, ``"fails"`` or a verdict); the part is
+    :func:`parts`'s name of the bracket. ``table_ending``: the verdict the unperturbed
+    1-thread probe's failing run must end with."""
     from ..sweep import STABLE
     ok = str(STABLE)
     v = row.values
     out = []
     vals = [parse_value(x) for x in (v.get("stop_probes_deg") or "").split()]
     for (pert, threads), val in zip(probes, vals):
-        col = f"stop_probes_deg ({pert:+g}, {threads} thread{'s' if threads > 1 else ''})"
+        part = f"stop {probe_name(pert, threads)}"
+        col = f"stop_probes_deg ({probe_name(pert, threads)})"
         if not isinstance(val, float):  # no angle stabilises: the lowest fails
-            out.append((col, "stop", pert, threads, lo, "fails"))
+            out.append((part, col, "stop", pert, threads, lo, "fails"))
             continue
-        out.append((col, "stop", pert, threads, val, ok))
+        out.append((part, col, "stop", pert, threads, val, ok))
         if round(val + tol, 9) <= hi:
             end = table_ending if (pert, threads) == (0.0, 1) and table_ending else "fails"
-            out.append((col, "stop", pert, threads, round(val + tol, 9), end))
+            out.append((part, col, "stop", pert, threads, round(val + tol, 9), end))
     hold, first = _num(v.get("hold_deg")), _num(v.get("hold_first_failing_deg"))
     if hold is not None:
-        out.append(("hold_deg", "hold", 0.0, 1, hold, ok))
+        out.append(("hold", "hold_deg", "hold", 0.0, 1, hold, ok))
     elif first is None:
-        out.append(("hold_deg", "hold", 0.0, 1, lo, "fails"))
+        out.append(("hold", "hold_deg", "hold", 0.0, 1, lo, "fails"))
     if first is not None:
-        out.append(("hold_first_failing_deg", "hold", 0.0, 1, first,
+        out.append(("hold", "hold_first_failing_deg", "hold", 0.0, 1, first,
                     (v.get("hold_first_failure") or "").strip() or "fails"))
     return out
+
+
+def probe_name(perturbation: float, threads: int) -> str:
+    """``+0, 1 thread``, ``-1e-12, 1 thread``, ``+0, 2 threads``."""
+    return f"{perturbation:+g}, {threads} thread{'s' if threads > 1 else ''}"
+
+
+def parts(probes=None) -> list[str]:
+    """A row's brackets, each checked on its own (a CI sample may take any of them):
+    one per ``stop`` probe, and the ``hold`` limit. The numbers' consistency (no run)
+    comes with the first."""
+    from ..soft_limits import PROBES
+    return [f"stop {probe_name(p, t)}" for p, t in (PROBES if probes is None else probes)] \
+        + ["hold"]
 
 
 def consistency(row: Row, thesis: float | None, hi: float, tol: float,
@@ -160,20 +176,25 @@ def consistency(row: Row, thesis: float | None, hi: float, tol: float,
 
 
 def check_row(row: Row, cell, runs: Runs, table_ending: str | None = None,
-              probes=None) -> list[Difference]:
+              probes=None, only: list[str] | None = None) -> list[Difference]:
     """Every difference between a committed row and what the code computes at its
-    bracket (:mod:`this module <.soft_check>`'s rules); ``cell`` is its
+    brackets (:mod:`this module <.soft_check>`'s rules); ``cell`` is its
     :class:`~twrctl.analysis.soft_limits.Cell` (the study's resolved scenario),
-    ``table_ending`` the committed table cell's verdict at its first failing angle."""
+    ``table_ending`` the committed table cell's verdict at its first failing angle;
+    ``only``: these :func:`parts` (default all)."""
+    from ...io.scenario import validate
     from ..soft_limits import PROBES
     from ..sweep import STABLE
     probes = PROBES if probes is None else probes
-    from ...io.scenario import validate
+    names = parts(probes)
+    only = names if only is None else only
     sw = validate(cell.resolved, source="soft cell").sweep  # the soft limits' bounds
     lo, hi, tol = float(sw.lo), float(sw.hi), float(sw.tol)
-    diffs = consistency(row, cell.thesis, hi, tol, len(probes))
-    for column, policy, pert, threads, angle, want in expectations(row, lo, hi, tol, probes,
-                                                                    table_ending):
+    diffs = consistency(row, cell.thesis, hi, tol, len(probes)) if names[0] in only else []
+    for part, column, policy, pert, threads, angle, want in expectations(
+            row, lo, hi, tol, probes, table_ending):
+        if part not in only:
+            continue
         got = runs.outcome(cell.resolved, policy, pert, threads, angle)
         bad = (got == str(STABLE)) if want == "fails" else (got != want)
         if bad:
@@ -189,14 +210,18 @@ def soft_row_cells(studies) -> dict[tuple[str, str], object]:
     return {(c.table, ", ".join(c.labels)): c for c in soft_cells(studies)}
 
 
-def expected_runs(n_probes: int) -> int:
-    """How many runs :func:`check_row` makes for a row (at most)."""
-    return 2 * n_probes + 2
+#: a bracket's cost in units of the table search of its cell (its committed compute
+#: time): one run at the limit, which stabilises over the whole judged window, and
+#: one above it; a ``hold`` run above the limit keeps going on the held gain until the
+#: robot falls. Measured on Table 6.1 "Freezing with EKF, soft, Model AB, 12" (search
+#: 38 s; a stop bracket 10.8 + 2.6 s, the hold one 10.6 + 31.6 s, the same load),
+#: rounded up.
+COST_STOP, COST_HOLD = 0.5, 1.5
 
 
-def row_cost(row: Row, table_record: dict | None, n_probes: int) -> float:
-    """A row check's expected seconds: its runs at the table search's mean run time."""
-    rec = table_record or {}
-    runs = rec.get("runs") or len(rec.get("trials") or []) or 0
-    per_run = (rec.get("elapsed_s") or 0.0) / runs if runs else 5.0
-    return expected_runs(n_probes) * per_run if math.isfinite(per_run) else 60.0
+def part_cost(part: str, table_record: dict | None) -> float:
+    """A bracket's expected seconds, from the committed table search of its cell."""
+    t = float((table_record or {}).get("elapsed_s") or 0.0)
+    if not math.isfinite(t) or t <= 0:
+        t = 20.0  # no committed search to go by: a typical soft cell's
+    return t * (COST_HOLD if part == "hold" else COST_STOP)
