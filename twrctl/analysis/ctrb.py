@@ -42,6 +42,7 @@ from ..jit import njit
 from ..io import map_h5
 from ..io.map_h5 import CLASS_NAMES
 from ..models import registry, soft
+from ..models.params import EV3_BATTERY_V
 
 FULL, NUMERICAL, STRUCTURAL, EXACT, UNDEFINED = range(5)  # the codes of map_h5.CLASS_NAMES
 CLASS_HELP = {
@@ -131,7 +132,7 @@ class MapSpec:
     n_states: int = 5  # the plant's, fewer (TWR 4: no x5), or one more (soft constraint)
     kind: str = "ctrb"  # "ctrb" | "obsv"
     outputs: tuple[int, ...] | None = None  # measured states (0-based) for obsv; None: C = I
-    vmax: float = 8.3  # soft constraint: phi saturates at +-vmax [V]
+    vmax: float = EV3_BATTERY_V  # soft constraint: phi saturates at +-vmax [V]
     phi_variant: str = "sine"  # "sine" (eq. 6.7) | "clamp" (the thesis's K5 helper)
     rtol: float | None = None  # None: MATLAB's max(size) * eps(sigma_max)
 
@@ -221,7 +222,7 @@ def spec_from_problem(problem, *, kind: str = "ctrb", n_states: int | None = Non
                              f"{', '.join(map(str, bad)) or 'none'}")
         if kind != "obsv":
             raise MapSpecError("outputs", "apply to observability maps only (kind='obsv')")
-    vmax = problem.vmax if math.isfinite(problem.vmax) else 8.3
+    vmax = problem.vmax if math.isfinite(problem.vmax) else EV3_BATTERY_V
     return MapSpec(system=problem.system, const=np.asarray(problem.design_const, float),
                    form=problem.form, switch_deg=problem.switch_deg, n_states=n_states,
                    kind=kind, outputs=outputs, vmax=vmax,

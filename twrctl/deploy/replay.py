@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..models.params import EV3_BATTERY_V
 from . import DeployError
 from .runlog import RunLog
 
@@ -66,7 +67,7 @@ def robot_scenario(log: RunLog, table_meta: dict) -> dict:
         "plant": {"system": "twr", "params": "ev3", "motor": "ev3-large"},
         "model": table_meta.get("model") or "A",
         "controller": {"kind": "lqr", "Q": [20, 1, 1, 1, 5], "R": [10, 10]},
-        "saturation": {"kind": "hard", "vmax": float(h.get("vmax") or 8.3)},
+        "saturation": {"kind": "hard", "vmax": float(h.get("vmax") or EV3_BATTERY_V)},
         # held still until the start (the start cue makes sure): at rest, at the pitch the
         # program estimated (its gyro noise at the first tick is not a motion)
         "initial": {"pitch": float(d["pitch_deg"][0]), "pitch_rate": 0.0},

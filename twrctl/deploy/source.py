@@ -14,9 +14,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..io.timing import DEFAULT_PERIOD_S
+from ..models.params import EV3_BATTERY_V
 from . import DeployError
 
-THESIS_PERIOD_S = 0.004  # appendix A.6.14 (the robot's default is DEFAULT_PERIOD_S)
 SCENARIO_SUFFIXES = (".yaml", ".yml")
 
 
@@ -107,10 +107,10 @@ def from_scenario(path: Path, sets: list[str], x3=None, x4=None) -> Source:
     if table.meta.get("period_s") is None:
         table.meta["period_s"] = DEFAULT_PERIOD_S
     if table.meta.get("vmax") is None:
-        table.meta["vmax"] = problem.vmax if sc.saturation.kind == "hard" else 8.3
+        table.meta["vmax"] = problem.vmax if sc.saturation.kind == "hard" else EV3_BATTERY_V
         if sc.saturation.kind != "hard":
-            notes.append("the scenario has no hard saturation: the robot clamps at 8.3 V "
-                         "(and at its battery voltage)")
+            notes.append("the scenario has no hard saturation: the robot clamps at "
+                         f"{EV3_BATTERY_V:g} V (and at its battery voltage)")
     return Source(_doc(table), src, settings, notes)
 
 

@@ -22,8 +22,10 @@ import math
 import re
 from typing import Annotated, Any, Literal
 
+from ..models.params import EV3_BATTERY_V
 from .fields import StrictModel, non_negative
 from .messages import brief
+from .timing import DEFAULT_PERIOD_S
 from pydantic import BeforeValidator, field_validator, model_validator
 
 
@@ -135,12 +137,14 @@ class JitterSpec(StrictModel):
 
 
 class ImplementationSpec(StrictModel):
-    period: Seconds = 0.004  # controller period [s] (thesis EV3: 4 ms)
+    # controller period [s]: the robot's (io/timing.py: what the default brick profile holds;
+    # the thesis's LEGO firmware ran 4 ms: `period: 4 ms`)
+    period: Seconds = DEFAULT_PERIOD_S
     table: str = "build"  # "build" | "exact" | path of a table written by `twrctl lut`
     grid: GridSpec = GridSpec()
     lookup: Literal["nearest", "bilinear"] = "nearest"
     quantisation: QuantisationSpec = QuantisationSpec()
-    battery: float | None = 8.3  # V: duty % = 100 V / battery; null = ideal voltage source
+    battery: float | None = EV3_BATTERY_V  # V: duty % = 100 V / battery; null = ideal voltage source
     jitter: JitterSpec = JitterSpec()
     # from sampling the sensors to the new duty cycle [s]; null: the timing profile's
     # (its reads, arithmetic and writes; 0 without a profile)

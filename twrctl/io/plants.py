@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 from ..models import registry
 from ..models.kinds import KINDS, fixed_gain
+from ..models.params import EV3_BATTERY_V  # noqa: F401 (for the report room: a vmax to draw)
 
 
 @dataclass(frozen=True)

@@ -21,9 +21,10 @@ from .messages import field_path
 from .paths import beside
 
 DEFAULT_PROFILE = "ev3dev-stretch-py35"
-# the robot's default controller period [s]: the default profile holds 14 ms with margin
+# the one default controller period [s]: `implementation.period`'s, and the robot's for a
+# table or scenario that names none. The default profile holds 14 ms with margin
 # (`twrctl lut --timing ev3dev-stretch-py35` says so); Pybricks' Gyro Boy runs at 15 ms on
-# ev3dev; results/period/ compares periods
+# ev3dev (the thesis's 4 ms ran on LEGO's firmware); results/period/ compares periods
 DEFAULT_PERIOD_S = 0.015
 
 

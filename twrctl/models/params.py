@@ -57,9 +57,14 @@ class Motor:
         )
 
 
+#: the EV3's battery [V]: the ev3-large motor's supply and saturation voltage (thesis
+#: Table 4.1), the robot scenarios' battery and hard limit; the one literal of it in
+#: twrctl/ (the robot's program, deploy/robot/, reads it from its config)
+EV3_BATTERY_V = 8.3
+
 MOTORS: dict[str, Motor] = {
     # Thesis Table 4.1 / Gyroboy_Nonlinear_Model_4s.m
-    "ev3-large": Motor("ev3-large", Jm=1e-5, Rm=6.69, Kb=0.468, Kt=0.317, vmax=8.3,
+    "ev3-large": Motor("ev3-large", Jm=1e-5, Rm=6.69, Kb=0.468, Kt=0.317, vmax=EV3_BATTERY_V,
                        source="thesis Table 4.1"),
     # MaxonDCmotor_Ec60flat_100W_48V.m (appendix A.5.4): Rm = 1.1 in the code (table: 1.11)
     "maxon-ec60-48v": Motor("maxon-ec60-48v", Jm=8.35e-5, Rm=1.1, Kb=0.113, Kt=0.113,

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io.plants import figure_facts, is_fixed_gain
+from ..io.plants import EV3_BATTERY_V, figure_facts, is_fixed_gain
 from .figures import new_figure, save_figure, suptitle
 
 #: points per line in trace plots (min/max decimation keeps every peak)
@@ -172,4 +172,4 @@ def _trace_vmax(traces) -> float:
         sat = (tr.get("scenario") or {}).get("saturation") or {}
         if sat.get("vmax"):
             return float(sat["vmax"])
-    return 8.3
+    return EV3_BATTERY_V
