@@ -152,3 +152,87 @@ def test_the_committed_robot_inputs_name_their_period():
         impl = (load_file(path) or {}).get("implementation")
         if impl is not None:
             assert "period" in impl, f"{path}: implementation without a period"
+
+
+# ------------------------------------------------------------------ the formats and defaults
+
+def formats_table() -> str:
+    """The table of ``lut`` formats, as README.md and docs/guide/tables.md show it."""
+    from twrctl.tables.catalog import CATALOG
+    from twrctl.tables.formats import REGISTRY
+
+    rows = ["| `lut -f` | file | reads back | what it is |", "|---|---|---|---|"]
+    rows += [f"| `{f.name}` | `.{f.suffix}` | {'yes' if REGISTRY[f.name].reader else 'no'} "
+             f"| {f.about} |" for f in CATALOG]
+    return "\n".join(rows) + "\n"
+
+
+def _axis(lo, hi, step) -> str:
+    return f"{lo:g}:{hi:g}:{step:g}"
+
+
+def defaults_table() -> str:
+    """The table of defaults, as README.md shows it."""
+    from twrctl.models.registry import get
+    from twrctl.tables.catalog import DEFAULT_FORMAT
+
+    g3, g4 = get("twr").table_grid
+    rows = ["| default | value |", "|---|---|",
+            f"| the EV3 battery (`implementation.battery`, the `ev3-large` motor's limit) "
+            f"| {params.EV3_BATTERY_V:g} V |",
+            f"| controller period (`implementation.period`; `deploy` of a scenario without "
+            f"one) | {timing.DEFAULT_PERIOD_S * 1e3:g} ms |",
+            f"| table format (`lut` without `-f` or `-o`) | {DEFAULT_FORMAT} |",
+            f"| table grid (`implementation.grid`, `lut`) | pitch {_axis(*g3)} deg x pitch "
+            f"rate {_axis(*g4)} deg/s |"]
+    return "\n".join(rows) + "\n"
+
+
+@pytest.mark.parametrize("page", ["README.md", "docs/guide/tables.md"])
+def test_the_formats_table_is_the_catalog(page):
+    text = (ROOT / page).read_text(encoding="utf-8")
+    assert formats_table() in text, f"{page}: the formats table should read:\n{formats_table()}"
+
+
+def test_the_defaults_table_is_the_definitions():
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert defaults_table() in text, f"README.md: the defaults table should read:\n" \
+                                     f"{defaults_table()}"
+    # the schema's grid is the TWR plant's table grid (two spellings of one default)
+    from twrctl.models.registry import get
+
+    grid = implementation.GridSpec().as_tuples()
+    assert grid == tuple(tuple(a) for a in get("twr").table_grid)
+
+
+def test_every_list_of_formats_is_the_catalog():
+    """The command table's ``-f`` list (README, getting started), the CLI's choices and
+    the --json contract's ``format`` are the catalog's, in its order."""
+    import typing
+
+    from twrctl.cli import contract
+    from twrctl.cli.options import LutFormat
+    from twrctl.tables.budget import SIZED
+    from twrctl.tables.catalog import CATALOG, FORMATS
+    from twrctl.tables.formats import REGISTRY
+
+    for page in ("README.md", "docs/getting-started.md"):
+        assert f"[-f {'/'.join(FORMATS)}]" in (ROOT / page).read_text(encoding="utf-8"), page
+    other = (ROOT / "docs" / "guide" / "other-tools.md").read_text(encoding="utf-8")
+    assert f"lut -f <{'|'.join(FORMATS)}>" in other
+    assert [m.value for m in LutFormat] == list(FORMATS) == list(REGISTRY)
+    assert typing.get_args(contract.Lut.model_fields["format"].annotation) == FORMATS
+    assert SIZED == tuple(f.name for f in CATALOG if f.on_brick)
+
+
+def test_the_table_checks_see_a_format_left_out(monkeypatch):
+    """A format added to the catalog and missing from the docs, or another battery, fails
+    the checks."""
+    from twrctl.tables import catalog, formats
+
+    extra = catalog.FormatInfo("npy", ("npy",), "NumPy", False)
+    monkeypatch.setattr(catalog, "CATALOG", catalog.CATALOG + (extra,))
+    monkeypatch.setitem(formats.REGISTRY, "npy", formats.REGISTRY["mat"])
+    assert formats_table() not in (ROOT / "README.md").read_text(encoding="utf-8")
+    monkeypatch.setattr(params, "EV3_BATTERY_V", 9.0)
+    assert defaults_table() not in (ROOT / "README.md").read_text(encoding="utf-8")

@@ -71,7 +71,7 @@ class GainTable:
 
     def write(self, path: PathLike, fmt: str | None = None, **kw) -> Path:
         """Write the table as ``twrctl lut -o`` does (format from the suffix, or ``fmt``:
-        csv, tidy, json, bin, c, mat, h5; ``dtype=``, ``prefix=`` for bin/c)."""
+        :data:`twrctl.tables.catalog.FORMATS`; ``dtype=``, ``prefix=`` for bin/c)."""
         from ..tables import formats
 
         return formats.write(path, self.raw, fmt, **kw)

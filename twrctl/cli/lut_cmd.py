@@ -6,6 +6,7 @@ from typing import List, Optional
 
 import typer
 
+from ..tables.catalog import DEFAULT_FORMAT, help_text as format_help
 from .jsondoc import emit
 from .app import ForceOpt, SetOpt, UserError, app, console, guarded, load_scenario
 from .out import escape
@@ -33,11 +34,7 @@ def lut(
     x4: Optional[str] = GridOpt("--x4", "Pitch-rate grid in deg/s (default: "
                                         "implementation.grid, else -130:130:5)."),
     fmt: Optional[LutFormat] = typer.Option(None, "--format", "-f",
-                                            help="csv: the thesis's 165 x 54 layout; tidy: "
-                                                 "one row per cell; json; bin; c (C89 "
-                                                 "header); mat (MATLAB); h5 (HDF5, one "
-                                                 "dataset per gain). Default: from -o, "
-                                                 "else json."),
+                                            help=format_help()),
     output: Optional[Path] = typer.Option(None, "-o", "--output",
                                           help="Table file (default results/<scenario>.lut."
                                                "<ext>)."),
@@ -78,7 +75,7 @@ def lut(
             fmt = formats.format_from_suffix(output)
         except LutError as exc:
             raise UserError(str(exc)) from None
-    fmt = fmt or "json"
+    fmt = fmt or DEFAULT_FORMAT
     from ..io.limits import MAX_TABLE_CELLS, check_cells
     from ..io.targets import check_output
 

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import typer
 
+from ..tables.catalog import FORMATS
 from .app import UserError, err_console, state, warn
 
 RANGE_METAVAR = "LO:HI:STEP|LO:HI:Nn"
@@ -31,7 +32,7 @@ def choices(name: str, *values: str) -> type[enum.Enum]:
 
 
 Executor = choices("Executor", "local", "dask")
-LutFormat = choices("LutFormat", "csv", "tidy", "json", "bin", "c", "mat", "h5")
+LutFormat = choices("LutFormat", *FORMATS)
 LutWhat = choices("LutWhat", "gains", "ekf-row")
 Dtype = choices("Dtype", "float64", "float32")
 

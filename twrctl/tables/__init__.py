@@ -11,7 +11,8 @@ the CLI):
 ``check``   :func:`check_table` (is a table made for this design and grid),
             :func:`interpolation_error`
 ``lookups`` compiled nearest / bilinear lookups, :func:`lookup` at arrays of points
-``formats`` csv, tidy, json, bin, c, mat behind one registry; :func:`read`, :func:`write`
+``catalog`` the one list of formats (names, suffixes; light: the CLI's choices)
+``formats`` every format's writer, reader and recogniser; :func:`read`, :func:`write`
 ``source``  the table a scenario names (build, exact or a file beside it), got once
 ``budget``  what a table costs on the EV3 brick
 

@@ -10,11 +10,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ..io.timing import BRICK_RAM_BYTES, STORAGE_NOTE
+from .catalog import CATALOG
 from .formats import encode
 from .table import LookupTable
 
 #: the formats whose sizes ``lut`` reports (the text and binary ones a program reads)
-SIZED = ("csv", "tidy", "json", "bin", "c")
+SIZED = tuple(f.name for f in CATALOG if f.on_brick)
 
 
 def ram_bytes_python(table: LookupTable) -> int:

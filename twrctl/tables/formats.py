@@ -1,6 +1,7 @@
 """Gain tables on disk: one registry of formats (name, suffixes, writer, reader).
 
-:data:`REGISTRY` holds every format: its name, its file suffixes, how to write
+:data:`REGISTRY` holds every format of the one list of them
+(:data:`twrctl.tables.catalog.CATALOG`: its name and file suffixes): how to write
 it and (all but ``mat``) how to read it back and how to recognise its content.
 ``write(path, table, fmt)`` (``fmt`` from the suffix when omitted) and
 ``read(path)`` (the format detected from the content) dispatch through it.
@@ -53,6 +54,7 @@ import numpy as np
 from .. import __version__
 from ..io.atomic import write_bytes
 from ..io.table_h5 import MAGIC as H5_MAGIC
+from .catalog import CATALOG, FORMATS
 from .table import (FORMAT, GAIN_UNITS, VERSION, LookupTable, LutError, check_axis,
                     check_finite, default_meta, gain_units, grid_axis, grid_dict, meta_out)
 
@@ -502,23 +504,25 @@ def _utf8(s: str) -> bytes:
     return s.encode("utf-8")
 
 
-#: every format, in the order ``read`` tries to recognise them (csv, numbers only, last)
-REGISTRY: dict[str, Format] = {f.name: f for f in (
-    Format("bin", ("bin",), lambda t, d, p: to_bin(t, d), from_bin,
-           lambda data, text: data.startswith(_MAGIC[:6])),
-    Format("h5", ("h5",), lambda t, d, p: to_h5(t, d), from_h5,
+#: name -> (writer, reader, sniff) of every format of :data:`~twrctl.tables.catalog.CATALOG`
+#: (csv, numbers only, has no sniff: the fallback for a text nothing else recognises)
+_CODECS = {
+    "csv": (lambda t, d, p: _utf8(to_csv(t)), _text(from_csv), None),
+    "tidy": (lambda t, d, p: _utf8(to_tidy(t)), _text(from_tidy),
+             lambda data, text: text is not None and text.lstrip()[:5] == "pitch"),
+    "json": (lambda t, d, p: _utf8(to_json(t)), _text(from_json),
+             lambda data, text: text is not None and text.lstrip()[:1] == "{"),
+    "bin": (lambda t, d, p: to_bin(t, d), from_bin,
+            lambda data, text: data.startswith(_MAGIC[:6])),
+    "c": (lambda t, d, p: _utf8(to_c(t, d, prefix=p)), _text(from_c),
+          lambda data, text: text is not None and "twrctl-lut-meta:" in text[:4096]),
+    "mat": (lambda t, d, p: to_mat(t), None, None),
+    "h5": (lambda t, d, p: to_h5(t, d), from_h5,
            lambda data, text: data.startswith(H5_MAGIC)),
-    Format("json", ("json",), lambda t, d, p: _utf8(to_json(t)), _text(from_json),
-           lambda data, text: text is not None and text.lstrip()[:1] == "{"),
-    Format("c", ("h",), lambda t, d, p: _utf8(to_c(t, d, prefix=p)), _text(from_c),
-           lambda data, text: text is not None and "twrctl-lut-meta:" in text[:4096]),
-    Format("tidy", ("tidy.csv",), lambda t, d, p: _utf8(to_tidy(t)), _text(from_tidy),
-           lambda data, text: text is not None and text.lstrip()[:5] == "pitch"),
-    Format("csv", ("csv",), lambda t, d, p: _utf8(to_csv(t)), _text(from_csv)),
-    Format("mat", ("mat",), lambda t, d, p: to_mat(t)),
-)}
-#: the names, in the CLI's order
-FORMATS = ("csv", "tidy", "json", "bin", "c", "mat", "h5")
+}
+#: every format, in the command line's order (the catalog's)
+REGISTRY: dict[str, Format] = {f.name: Format(f.name, f.suffixes, *_CODECS[f.name])
+                               for f in CATALOG}
 EXTENSIONS = {name: REGISTRY[name].suffix for name in FORMATS}
 READABLE = tuple(n for n in FORMATS if REGISTRY[n].reader is not None)
 
@@ -569,15 +573,13 @@ def parse(data: bytes, src: str = "<table>") -> LookupTable:
         text = data.decode("utf-8")
     except UnicodeDecodeError:
         text = None
-    for fmt in REGISTRY.values():
-        if fmt.reader is None:
-            continue
-        if fmt.sniff is None:  # the fallback: a text format
-            if text is None:
-                break
+    readers = [f for f in REGISTRY.values() if f.reader is not None]
+    for fmt in readers:
+        if fmt.sniff is not None and fmt.sniff(data, text):
             return fmt.reader(data, src)
-        if fmt.sniff(data, text):
-            return fmt.reader(data, src)
+    fallback = [f for f in readers if f.sniff is None]  # a text nothing else recognised
+    if text is not None and fallback:
+        return fallback[0].reader(data, src)
     raise LutError("not a twrctl table (neither text nor the TWRLUT binary)", source=src)
 
 
