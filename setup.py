@@ -3,7 +3,7 @@
 
 Everything else is in pyproject.toml. The example files stay where the repository keeps
 them (tests, studies and docs name them there); the wheel gets a copy. An editable
-install needs none: :mod:`twrctl.io.examples` finds the checkout's own folders.
+install needs none: :mod:`twrctl.io.schema.examples` finds the checkout's own folders.
 """
 import shutil
 from pathlib import Path

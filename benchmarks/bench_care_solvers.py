@@ -29,7 +29,7 @@ sys.path.insert(0, str(ROOT))
 
 from twrctl.analysis.parallel import single_blas_thread  # noqa: E402
 from twrctl.control import care as C  # noqa: E402
-from twrctl.io.scenario import load  # noqa: E402
+from twrctl.io.schema.scenario import load  # noqa: E402
 from twrctl.sim.setup import problem_from_scenario  # noqa: E402
 
 THESIS = ROOT / "scenarios" / "thesis"

@@ -41,7 +41,7 @@ sys.path.insert(0, str(ROOT))
 
 from twrctl.analysis.parallel import default_jobs, shutdown_pool, single_blas_thread  # noqa: E402
 from twrctl.analysis.sweep import max_angle  # noqa: E402
-from twrctl.io.scenario import load  # noqa: E402
+from twrctl.io.schema.scenario import load  # noqa: E402
 from twrctl.models import cartpole, soft, twr  # noqa: E402
 from twrctl.sim.engine import simulate  # noqa: E402
 from twrctl.sim.iteration import simulate_iteration  # noqa: E402

@@ -74,7 +74,7 @@ def step_times() -> dict:
     tree): equal hashes mean the two trees compute the same numbers, bit for bit."""
 
     from twrctl.analysis.parallel import single_blas_thread
-    from twrctl.io.scenario import load
+    from twrctl.io.schema.scenario import load
     from twrctl.sim.engine import simulate
     from twrctl.sim.setup import problem_from_scenario
     single_blas_thread()
@@ -171,7 +171,7 @@ def _speed(args, rounds: int, res: dict) -> None:
     sys.path.insert(0, str(ROOT))
     from bench_engine import naive_freezing_steps, single_blas_thread
 
-    from twrctl.io.scenario import load
+    from twrctl.io.schema.scenario import load
     from twrctl.sim.setup import problem_from_scenario
     single_blas_thread()
     frz = problem_from_scenario(load(ROOT / SCENARIO)).with_pitch(30)

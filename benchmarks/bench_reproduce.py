@@ -63,7 +63,7 @@ def warm_numba() -> float:
     from twrctl.analysis.reproduce.run import default_prepare
     from twrctl.analysis.roa import load_recipe
     from twrctl.analysis.study import load_study
-    from twrctl.io.scenario import load
+    from twrctl.io.schema.scenario import load
     from twrctl.sim.setup import problem_from_scenario
     from twrctl.sim.warmup import problems_of
 

@@ -28,7 +28,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from twrctl.io.scenario import load  # noqa: E402
+from twrctl.io.schema.scenario import load  # noqa: E402
 from twrctl.sim.engine import simulate  # noqa: E402
 from twrctl.sim.sampled import simulate_sampled  # noqa: E402
 from twrctl.sim.setup import problem_from_scenario  # noqa: E402

@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from twrctl.analysis.sweep import max_angle  # noqa: E402
-from twrctl.io.scenario import apply_override, load, resolved_dict, validate  # noqa: E402
+from twrctl.io.schema.scenario import apply_override, load, resolved_dict, validate  # noqa: E402
 from twrctl.sim.setup import problem_from_scenario  # noqa: E402
 
 TARGET = 3.0

@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT))
 from twrctl.analysis import soft_limits  # noqa: E402
 from twrctl.analysis.study.run import compute_cell  # noqa: E402
 from twrctl.analysis.sweep import max_angle  # noqa: E402
-from twrctl.io.scenario import validate  # noqa: E402
+from twrctl.io.schema.scenario import validate  # noqa: E402
 from twrctl.sim.engine import simulate  # noqa: E402
 from twrctl.sim.setup import problem_from_scenario  # noqa: E402
 

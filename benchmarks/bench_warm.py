@@ -57,7 +57,7 @@ import numpy, numba, pydantic
 out = {"numpy_numba_pydantic_imports_s": lap()}
 import twrctl.cli.app, twrctl.cli.sweep_cmd
 from twrctl.analysis.sweep import max_angle
-from twrctl.io.scenario import load
+from twrctl.io.schema.scenario import load
 from twrctl.sim.setup import problem_from_scenario
 out["twrctl_imports_s"] = lap()
 sc = load(sys.argv[1], [])

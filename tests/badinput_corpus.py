@@ -159,7 +159,7 @@ def _write_trace_like(p: Path, *, system="twr", n=50, lengths=None, string=False
 def build(work: Path) -> list[Case]:
     """Create the input files under ``work/in`` and return every case (outputs would go to
     ``work/out``, which must stay empty)."""
-    from twrctl.io.scenario import load, resolved_dict
+    from twrctl.io.schema.scenario import load, resolved_dict
 
     inp = work / "in"
     inp.mkdir(parents=True, exist_ok=True)
@@ -680,7 +680,7 @@ def build_edges(inp: Path, out: Path, f, trace: Path, study: dict) -> list[Case]
         cases.append(Case("hostile HDF5", f"plot a map: {how}",
                           ["plot", str(m), "-o", str(out / "p.png")]))
         t = inp / f"hostile-table-{how.replace(' ', '_')}.h5"
-        from twrctl.io.table_h5 import h5_bytes
+        from twrctl.io.hdf5.table import h5_bytes
 
         t.write_bytes(h5_bytes(np.linspace(-20, 20, 3), np.linspace(-100, 100, 3),
                                np.zeros((3, 3, 4)), ["K1", "K2", "K3", "K4"], {}, {}))

@@ -407,7 +407,7 @@ class LockstepSim:
                  push=None, late=None, corrupt_at=None, delay=5e-4, seed=1, c=EV3,
                  signal_at=None, profile="default", drift=None, hold=None, lifted=None,
                  stall=None, load=None, stopped_write_s=None, roll=None, tacho="driver"):
-        from twrctl.io.timing import load_profile
+        from twrctl.io.schema.timing import load_profile
 
         self.brick = brick
         self.c = c

@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 import twrctl
-from twrctl.io.messages import InputError
+from twrctl.io.guard.messages import InputError
 
 ROOT = Path(__file__).resolve().parents[1]
 THESIS = ROOT / "scenarios" / "thesis"

@@ -12,10 +12,11 @@ from pathlib import Path
 import pytest
 
 import badinput_corpus as bc
-from twrctl.io import limits, yamlload
-from twrctl.io.messages import brief, one_line
-from twrctl.io.scenario import ScenarioError, load, read_raw
-from twrctl.io.targets import TargetError, check_folder, check_output
+from twrctl.io.guard import limits
+from twrctl.io.schema import yamlload
+from twrctl.io.guard.messages import brief, one_line
+from twrctl.io.schema.scenario import ScenarioError, load, read_raw
+from twrctl.io.guard.targets import TargetError, check_folder, check_output
 
 CLASSES = ["YAML and encoding", "non-finite numbers", "resources", "output targets", "traces",
            "messages",
@@ -113,7 +114,7 @@ def test_user_text_is_never_markup(tmp_path):
 # ------------------------------------------------------------------ resources
 
 def test_limits_have_an_override(tmp_path):
-    from twrctl.io.scenario import resolved_dict
+    from twrctl.io.schema.scenario import resolved_dict
 
     res = resolved_dict(load(bc.BASE, ["simulation.duration=500"]))
     with pytest.raises(limits.LimitError, match="--force"):
@@ -175,7 +176,7 @@ def test_unwritable_folder_as_a_user(tmp_path):
 
 
 def test_device_is_never_replaced_by_the_writer(tmp_path):
-    from twrctl.io.atomic import write_text
+    from twrctl.io.guard.atomic import write_text
 
     link = tmp_path / "null.h5"
     link.symlink_to("/dev/null")
@@ -201,7 +202,7 @@ def test_the_memory_estimate_matches_what_a_run_allocates(record):
     """The limit is on an estimate: it must be the engine's real peak (tracemalloc)."""
     import tracemalloc
 
-    from twrctl.io.scenario import resolved_dict
+    from twrctl.io.schema.scenario import resolved_dict
     from twrctl.sim.engine import simulate
     from twrctl.sim.setup import problem_from_scenario
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from twrctl.control import acceptance, care as C, tracker as T
-from twrctl.io.scenario import load
+from twrctl.io.schema.scenario import load
 from twrctl.sim.setup import problem_from_scenario
 
 THESIS = Path(__file__).resolve().parents[1] / "scenarios" / "thesis"

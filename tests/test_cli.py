@@ -97,7 +97,7 @@ def test_ctrl_c_leaves_no_partial_file(tmp_path):
 
 
 def test_atomic_write_keeps_the_old_file_on_interrupt(tmp_path):
-    from twrctl.io.atomic import atomic_path
+    from twrctl.io.guard.atomic import atomic_path
     target = tmp_path / "f.txt"
     target.write_text("old")
     with pytest.raises(KeyboardInterrupt):

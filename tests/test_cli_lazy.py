@@ -23,7 +23,7 @@ HEAVY = ("matplotlib", "paramiko", "dask", "distributed", "h5py", "threadpoolctl
          "twrctl.analysis.plots", "twrctl.report", "rich", "typer.rich_utils")
 #: what --help and shell completion need none of
 NUMERICS = ("numpy", "scipy", "numba", "h5py", "pydantic", "yaml", "twrctl.sim",
-            "twrctl.io.scenario")
+            "twrctl.io.schema.scenario")
 
 
 def heavy(mods: set[str], names=HEAVY) -> list[str]:

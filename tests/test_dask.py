@@ -22,7 +22,7 @@ from twrctl.analysis.cache import CellCache  # noqa: E402
 from twrctl.analysis.executors import (DaskExecutor, ExecutorError, LocalExecutor,  # noqa: E402
                                        TaskFailure)
 from twrctl.cli.main import app  # noqa: E402
-from twrctl.io.scenario import load  # noqa: E402
+from twrctl.io.schema.scenario import load  # noqa: E402
 
 # the helpers below travel to the workers by value (this module is not importable there)
 cloudpickle.register_pickle_by_value(sys.modules[__name__])

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import twrctl
-from twrctl.io.messages import InputError
+from twrctl.io.guard.messages import InputError
 
 ROOT = Path(__file__).resolve().parents[1]
 LQR = ROOT / "scenarios" / "thesis" / "twr-ev3-lqr.yaml"

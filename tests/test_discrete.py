@@ -10,7 +10,7 @@ import scipy.signal
 
 from twrctl import tables
 from twrctl.control import care, discrete
-from twrctl.io.scenario import ScenarioError, load
+from twrctl.io.schema.scenario import ScenarioError, load
 from twrctl.models import twr
 from twrctl.sim.engine import simulate
 from twrctl.sim.sampled import simulate_implementation

@@ -8,7 +8,7 @@
 - usage mistakes of the real command line (a number option given ``on``): one line.
 
 Broken copies (see the report of issue 26): writing HDF5 through the library to disk
-again (``h5py.File(tmp, "w")`` in :func:`twrctl.io.h5common.h5_output`) makes the
+again (``h5py.File(tmp, "w")`` in :func:`twrctl.io.hdf5.common.h5_output`) makes the
 HDF5 cases crash (exit 139, the ~100-line HDF5 stack); :func:`twrctl.cli.streams.make_safe`
 emptied makes the closed-stream cases fail.
 """

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twrctl.io.scenario import load, validate
+from twrctl.io.schema.scenario import load, validate
 from twrctl.sim.engine import simulate
 from twrctl.sim.problem import Conventions
 from twrctl.sim.setup import problem_from_scenario
@@ -275,7 +275,7 @@ def test_a_full_rate_10_s_run_holds_arrays_not_python_objects(tmp_path):
 
     import h5py
 
-    from twrctl.io.trace import write_trace
+    from twrctl.io.hdf5.trace import write_trace
     prob = problem_from_scenario(load(THESIS / "twr-ev3-freezing-A.yaml")).with_pitch(30)
     simulate(prob.with_pitch(5))  # compile and warm up first
     gc.collect()
@@ -330,7 +330,7 @@ def test_the_trace_carries_the_true_cond_of_the_soft_constraints_care(tmp_path):
     import h5py
 
     from twrctl.control.care import care
-    from twrctl.io.trace import write_trace
+    from twrctl.io.hdf5.trace import write_trace
     from twrctl.models import soft
     prob = problem_from_scenario(load(THESIS / "twr-ev3-freezing-A-soft-8v3.yaml"))
     res = simulate(_short(prob.with_pitch(10.0), 2000))

@@ -4,7 +4,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twrctl.io.scenario import ScenarioError, load
+from twrctl.io.schema.scenario import ScenarioError, load
 from twrctl.models import twr
 from twrctl.models.params import MOTORS, TWRParams
 from twrctl.sim.engine import measurement_errors, simulate

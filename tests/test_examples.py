@@ -11,8 +11,8 @@ from typer.testing import CliRunner
 import twrctl
 from twrctl.cli.app import command_line
 from twrctl.cli.main import app
-from twrctl.io import examples
-from twrctl.io.messages import InputError
+from twrctl.io.schema import examples
+from twrctl.io.guard.messages import InputError
 
 ROOT = Path(__file__).resolve().parents[1]
 runner = CliRunner()

@@ -17,8 +17,8 @@ from twrctl.analysis.cache import open_cache
 from twrctl.analysis.executors import LocalExecutor
 from twrctl.analysis.sweep import SweepResult, Trial
 from twrctl.cli.main import app
-from twrctl.io.scenario import load, resolved_dict
-from twrctl.io.trace import write_trace
+from twrctl.io.schema.scenario import load, resolved_dict
+from twrctl.io.hdf5.trace import write_trace
 from twrctl.sim.engine import simulate
 from twrctl.sim.setup import problem_from_scenario
 

@@ -14,9 +14,9 @@ from pathlib import Path
 import yaml
 from hypothesis import HealthCheck, given, settings, strategies as hs
 
-from twrctl.io.limits import check_run
-from twrctl.io.messages import InputError
-from twrctl.io.scenario import load, resolved_dict
+from twrctl.io.guard.limits import check_run
+from twrctl.io.guard.messages import InputError
+from twrctl.io.schema.scenario import load, resolved_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = [ROOT / "scenarios" / "thesis" / n for n in
@@ -115,7 +115,7 @@ def test_mutated_scenarios_load_and_set_up_or_refuse_in_one_line(tmp_path_factor
        value=values)
 def test_set_overrides_refuse_in_one_line(key, value):
     """--set with any YAML value, on a valid scenario file."""
-    from twrctl.io.scenario import apply_override, validate
+    from twrctl.io.schema.scenario import apply_override, validate
 
     raw = copy.deepcopy(RAW[0])
     text = yaml.safe_dump(value, default_flow_style=True, allow_unicode=True).strip()

@@ -150,7 +150,7 @@ def test_study_interrupted_while_writing_says_which_outputs_exist(tmp_path, monk
 def test_library_write_holds_a_signal_then_raises_keeping_the_old_file(tmp_path):
     import os
 
-    from twrctl.io.atomic import atomic_path, write_text
+    from twrctl.io.guard.atomic import atomic_path, write_text
 
     target = tmp_path / "f.txt"
     target.write_text("old")

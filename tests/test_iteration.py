@@ -4,7 +4,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twrctl.io.scenario import load
+from twrctl.io.schema.scenario import load
 from twrctl.sim.engine import simulate
 from twrctl.sim.setup import problem_from_scenario
 

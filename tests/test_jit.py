@@ -21,7 +21,7 @@ CHILD = r"""
 import hashlib, json, sys
 import numpy as np
 from twrctl import jit
-from twrctl.io.scenario import load
+from twrctl.io.schema.scenario import load
 from twrctl.sim.setup import problem_from_scenario
 from twrctl.sim.engine import simulate
 
@@ -77,7 +77,7 @@ def test_a_cached_load_skips_numbas_registry_start_up():
     """What the fast load saves, seen from outside: a warm run that loads its kernels
     from the cache never imports the registries a compile needs (numba's random
     generators, its cffi support); numba's standard load imports them all."""
-    code = ("import sys\nfrom twrctl.io.scenario import load\n"
+    code = ("import sys\nfrom twrctl.io.schema.scenario import load\n"
             "from twrctl.sim.setup import problem_from_scenario\n"
             "from twrctl.sim.engine import simulate\n"
             "p = 'scenarios/thesis/twr-ev3-lqr.yaml'\n"

@@ -224,3 +224,64 @@ def test_the_checker_sees_a_wrong_arrow(tmp_path):
         == [["a", "b", "c"], ["e"]]
     assert circles({"a": ["b"], "b": []}) == []
     assert room("twrctl.deploy.robot.lut") == "deploy.robot" and room("twrctl.foo") is None
+
+
+# --- the io room's folders (written by tools/split_io.py; edit it there) ---
+#: the io room's folders, by format (a reader finds a format by its folder), and the
+#: folders each may import besides itself (docs/guide/extending.md)
+IO_FOLDERS = {
+    "export": {"hdf5", "schema", "guard"},
+    "hdf5": {"schema", "guard"},
+    "schema": {"guard"},
+    "guard": set(),
+}
+
+
+def io_folder_violations() -> list[str]:
+    """Every io module in a folder of :data:`IO_FOLDERS`, importing only the folders
+    its folder may (any import: in a function, relative, ``from twrctl.io import x``)."""
+    mods = modules()
+    found = []
+    for name, path in mods.items():
+        parts = name.split(".")
+        if parts[:2] != ["twrctl", "io"] or len(parts) == 2:
+            continue
+        where = path.relative_to(PACKAGE.parent)
+        src = parts[2]
+        if src not in IO_FOLDERS or len(parts) == 3 and path.name != "__init__.py":
+            found.append(f"{where}: in no folder of io (one of {', '.join(IO_FOLDERS)})")
+            continue
+        for line, target, _ in sorted(set(imports(name, path, mods)), key=str):
+            t = target.split(".")
+            if t[:2] != ["twrctl", "io"] or len(t) < 3:
+                continue
+            if t[2] != src and t[2] not in IO_FOLDERS[src]:
+                found.append(f"{where}:{line}: io/{src} imports io/{t[2]} ({target}): "
+                             f"io/{src} may import only "
+                             f"{', '.join(sorted(IO_FOLDERS[src])) or 'no other io folder'}")
+    return list(dict.fromkeys(found))
+
+
+def test_io_modules_sit_in_folders_that_import_only_folders_below():
+    found = io_folder_violations()
+    assert not found, (f"{len(found)} io module(s) against the io folders:\n  "
+                       + "\n  ".join(found))
+
+
+def test_the_io_checker_sees_a_wrong_arrow(tmp_path, monkeypatch):
+    """A guard module importing the schema, and a module left directly in io/, are caught."""
+    pkg = tmp_path / "twrctl"
+    (pkg / "io" / "guard").mkdir(parents=True)
+    (pkg / "io" / "schema").mkdir()
+    for f in ("__init__.py", "io/__init__.py", "io/guard/__init__.py", "io/schema/__init__.py",
+              "io/schema/scenario.py", "io/loose.py"):
+        (pkg / f).write_text("")
+    (pkg / "io" / "guard" / "messages.py").write_text(
+        "def f():\n    from ..schema.scenario import load\n")
+    import sys
+    monkeypatch.setattr(sys.modules[__name__], "PACKAGE", pkg)
+    found = io_folder_violations()
+    assert any("io/guard/messages.py:2: io/guard imports io/schema" in f for f in found), found
+    assert any("io/loose.py: in no folder of io" in f for f in found), found
+    assert len(found) == 2, found
+# --- end of the io room's folders ---

@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 
 from twrctl import tables
 from twrctl.cli.main import app
-from twrctl.io.scenario import load
+from twrctl.io.schema.scenario import load
 from twrctl.sim.setup import build_table, problem_from_scenario
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -345,7 +345,7 @@ def test_save_and_load_round_trip(tmp_path):
         assert h5.attrs["relative_tolerance"] == pytest.approx(10 * np.finfo(float).eps)
         assert h5.attrs["model_form"] == "B" and h5.attrs["n_states"] == 5
         assert h5["overlay/x4"][1] == 5e4
-    from twrctl.io.h5kind import h5_kind
+    from twrctl.io.hdf5.kind import h5_kind
 
     assert h5_kind(path) == "map"
     back = cm.read_map(path)

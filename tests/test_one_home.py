@@ -15,8 +15,8 @@ from pathlib import Path
 
 import pytest
 
-import twrctl.io.implementation as implementation
-import twrctl.io.timing as timing
+import twrctl.io.schema.implementation as implementation
+import twrctl.io.schema.timing as timing
 import twrctl.models.params as params
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -146,7 +146,7 @@ def test_the_period_scanner_sees_a_second_default(tmp_path):
 def test_the_committed_robot_inputs_name_their_period():
     """No committed scenario or study leaves ``implementation.period`` to the default
     (the default moved from 4 ms to the robot's 15 ms; each names its own)."""
-    from twrctl.io.yamlload import load_file
+    from twrctl.io.schema.yamlload import load_file
 
     for path in sorted([*(ROOT / "scenarios").rglob("*.yaml")]):
         impl = (load_file(path) or {}).get("implementation")

@@ -8,8 +8,8 @@ from PIL import Image
 from twrctl.analysis import ctrb as cm
 from twrctl.report import maps, sweep, traces
 from twrctl.analysis.sweep import max_angle
-from twrctl.io.scenario import load, resolved_dict
-from twrctl.io.trace import read_trace, write_trace
+from twrctl.io.schema.scenario import load, resolved_dict
+from twrctl.io.hdf5.trace import read_trace, write_trace
 from twrctl.models import twr
 from twrctl.models.params import MOTORS, TWR_PRESETS
 from twrctl.sim.engine import simulate

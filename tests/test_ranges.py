@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from twrctl.io.ranges import Range, parse_range
+from twrctl.io.schema.ranges import Range, parse_range
 
 
 @settings(max_examples=200, deadline=None)

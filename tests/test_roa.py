@@ -15,7 +15,7 @@ from twrctl.analysis.cache import CellCache
 from twrctl.analysis.executors import LocalExecutor
 from twrctl.analysis.study import linspace_spec
 from twrctl.cli.main import app
-from twrctl.io.scenario import load
+from twrctl.io.schema.scenario import load
 from twrctl.sim.engine import simulate
 from twrctl.sim.setup import problem_from_scenario
 
@@ -80,7 +80,7 @@ def test_cli_roa_compare_writes_map_and_picture(tmp_path):
     res = runner.invoke(app, args)
     assert res.exit_code == 0, res.output
     assert "stabilised" in res.output
-    from twrctl.io.h5kind import h5_kind
+    from twrctl.io.hdf5.kind import h5_kind
 
     assert h5_kind(out) == "roa"
     with h5py.File(out) as f:

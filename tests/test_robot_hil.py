@@ -130,7 +130,7 @@ def test_same_trajectory_as_the_sampled_simulation(tmp_path):
     """The program on the brick is the one twrctl simulates (twrctl.sim.sampled): with the
     driver's tacho speed, both fall the same way from 12 deg (the simulation predicts it)."""
     from twrctl.tables.formats import to_json
-    from twrctl.io.scenario import load
+    from twrctl.io.schema.scenario import load
     from twrctl.sim.sampled import simulate_sampled
     from twrctl.sim.setup import build_table, problem_from_scenario
 

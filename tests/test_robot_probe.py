@@ -58,7 +58,7 @@ def test_probe_measures_the_timing_profile_of_the_brick(tmp_path):
     assert b.battery_v == pytest.approx(8.0)
     assert "tilt it FORWARD" in r.stdout and "LIFT the robot" in r.stdout
     # the file is a timing profile: the sampled simulation can run on it (by path)
-    from twrctl.io.timing import load_profile
+    from twrctl.io.schema.timing import load_profile
 
     assert load_profile(tmp_path / "brick-profile.json").loop_cost_s() == pytest.approx(
         prof.timing().loop_cost_s())

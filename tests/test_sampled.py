@@ -9,9 +9,9 @@ import pytest
 
 from twrctl import tables
 from twrctl.tables.design import linear_gain
-from twrctl.io.scenario import ScenarioError, load
-from twrctl.io.timing import DEFAULT_PERIOD_S, load_profile
-from twrctl.io.trace import read_trace, write_trace
+from twrctl.io.schema.scenario import ScenarioError, load
+from twrctl.io.schema.timing import DEFAULT_PERIOD_S, load_profile
+from twrctl.io.hdf5.trace import read_trace, write_trace
 from twrctl.sim.engine import simulate
 from twrctl.sim.sampled import simulate_implementation, tick_steps
 from twrctl.sim.setup import build_table, problem_from_scenario

@@ -3,7 +3,7 @@ import textwrap
 
 import pytest
 
-from twrctl.io.scenario import ScenarioError, apply_override, load, read_raw, validate
+from twrctl.io.schema.scenario import ScenarioError, apply_override, load, read_raw, validate
 
 EXAMPLE = textwrap.dedent("""\
     name: TWR EV3, freezing control, Model A, no saturation

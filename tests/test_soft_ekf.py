@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import soft_ekf_reference as ref
-from twrctl.io.scenario import ScenarioError, load
+from twrctl.io.schema.scenario import ScenarioError, load
 from twrctl.sim.engine import simulate
 from twrctl.sim.setup import problem_from_scenario
 

@@ -14,7 +14,7 @@ from twrctl.analysis.executors import LocalExecutor
 from twrctl.analysis.study import load_study
 from twrctl.analysis.study.run import compute_cell
 from twrctl.analysis.sweep import max_angle
-from twrctl.io.scenario import load
+from twrctl.io.schema.scenario import load
 from twrctl.sim.engine import simulate
 from twrctl.sim.setup import problem_from_scenario
 

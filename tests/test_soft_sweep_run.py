@@ -4,7 +4,7 @@ nothing else: the same verdict, metrics and solver counters as the run that comp
 from dataclasses import replace
 from pathlib import Path
 
-from twrctl.io.scenario import load
+from twrctl.io.schema.scenario import load
 from twrctl.sim.engine import simulate
 from twrctl.sim.setup import problem_from_scenario
 

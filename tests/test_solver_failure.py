@@ -12,8 +12,8 @@ import yaml
 from twrctl.analysis.soft_limits import Limit
 from twrctl.analysis.study import load_study
 from twrctl.control import acceptance, care
-from twrctl.io.scenario import load
-from twrctl.io.trace import write_trace
+from twrctl.io.schema.scenario import load
+from twrctl.io.hdf5.trace import write_trace
 from twrctl.sim.engine import simulate
 from twrctl.sim.setup import problem_from_scenario
 

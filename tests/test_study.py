@@ -15,7 +15,7 @@ from twrctl.analysis import study as st
 from twrctl.analysis.cache import CellCache, cell_key
 from twrctl.analysis.executors import LocalExecutor
 from twrctl.cli.main import app
-from twrctl.io.scenario import ScenarioError
+from twrctl.io.schema.scenario import ScenarioError
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = ROOT / "studies" / "bases" / "twr-ev3.yaml"
@@ -237,7 +237,7 @@ def test_outputs_table_csv_hdf5_png(tmp_path):
         assert float(ds["reference"].sel({"saturation.vmax": "8.3"})) == 1.0
     png = (tmp_path / "out" / "t.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
-    from twrctl.io.h5kind import h5_kind
+    from twrctl.io.hdf5.kind import h5_kind
 
     assert h5_kind(tmp_path / "out" / "t.h5") == "study"
     res = runner.invoke(app, ["study", str(p), "--cache", str(tmp_path / "c")])

@@ -12,8 +12,8 @@ from typer.testing import CliRunner
 from twrctl.analysis.sweep import max_angle
 from twrctl.cli.main import app
 from twrctl.deploy.source import load_source
-from twrctl.io.h5kind import h5_kind
-from twrctl.io.scenario import load
+from twrctl.io.hdf5.kind import h5_kind
+from twrctl.io.schema.scenario import load
 from twrctl.sim.engine import simulate
 from twrctl.sim.setup import build_table, problem_from_scenario
 from twrctl.tables import build, formats

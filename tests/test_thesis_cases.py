@@ -14,7 +14,7 @@ from twrctl.analysis.soft_limits import PERTURBATION
 from twrctl.analysis.study import IGNORED, load_study
 from twrctl.analysis.sweep import judge, max_angle
 from twrctl.control.care import care
-from twrctl.io.scenario import load, resolved_dict
+from twrctl.io.schema.scenario import load, resolved_dict
 from twrctl.sim.engine import simulate
 from twrctl.sim.setup import problem_from_scenario
 

@@ -114,7 +114,7 @@ def test_the_sampled_loop_places_the_discrete_poles_of_the_robot(tmp_path):
     sc["implementation"].update(period=T, timing="none", wheel_rate="exact")  # it holds
     sc["simulation"]["duration"] = 3
     sc["initial"]["pitch"] = 8
-    from twrctl.io.scenario import load
+    from twrctl.io.schema.scenario import load
     spec = load(ROBOT)
     c = plant_constants("twr", spec.plant.params, spec.plant.motor)
     A0, B0 = registry.get("twr").linearised(c)

@@ -11,8 +11,8 @@ import pytest
 from typer.testing import CliRunner
 
 from twrctl.cli.main import app
-from twrctl.io.scenario import ScenarioError, load
-from twrctl.io.timing import DEFAULT_PERIOD_S, TimingProfileError, load_profile, period_report
+from twrctl.io.schema.scenario import ScenarioError, load
+from twrctl.io.schema.timing import DEFAULT_PERIOD_S, TimingProfileError, load_profile, period_report
 from twrctl.sim.sampled import TimingWarning, deadline_ticks, simulate_implementation
 from twrctl.sim.setup import problem_from_scenario
 

@@ -15,8 +15,8 @@ from typer.testing import CliRunner
 
 from twrctl.report.traces import traces_figure
 from twrctl.cli.main import app
-from twrctl.io.scenario import load, resolved_dict
-from twrctl.io.trace import read_trace, write_trace
+from twrctl.io.schema.scenario import load, resolved_dict
+from twrctl.io.hdf5.trace import read_trace, write_trace
 from twrctl.sim.engine import simulate
 from twrctl.sim.setup import problem_from_scenario
 
@@ -188,7 +188,7 @@ def test_export_a_map_to_mat(tmp_path):
 
 
 def test_h5_kind_tells_a_trace_from_other_hdf5_and_from_text(traces, tmp_path):
-    from twrctl.io.h5kind import H5KindError, expect_kind, h5_kind
+    from twrctl.io.hdf5.kind import H5KindError, expect_kind, h5_kind
 
     assert h5_kind(traces["lqg"]) == "trace"
     other = tmp_path / "other.h5"

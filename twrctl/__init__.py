@@ -20,9 +20,9 @@ _API = ("load_scenario", "simulate", "max_angle", "controllability_map", "build_
         "region_of_attraction", "RegionOfAttraction", "export_mat", "Export", "plot_files")
 #: where each public name lives
 _HOMES = {**dict.fromkeys(_API, "twrctl.api"),
-          "Scenario": "twrctl.io.scenario", "Problem": "twrctl.sim.problem",
+          "Scenario": "twrctl.io.schema.scenario", "Problem": "twrctl.sim.problem",
           "Verdict": "twrctl.sim.result", "Judgement": "twrctl.sim.result",
-          "InputError": "twrctl.io.messages"}
+          "InputError": "twrctl.io.guard.messages"}
 __all__ = list(_HOMES)
 
 

@@ -2,7 +2,7 @@
 
 A cell's key is the SHA-256 of the canonical JSON of what determines its
 result: the *resolved* scenario (every default filled in, see
-:func:`twrctl.io.scenario.resolved_dict`) without the fields that cannot change
+:func:`twrctl.io.schema.scenario.resolved_dict`) without the fields that cannot change
 a number (``name``, ``description``, ``reference``), what is computed, and the
 twrctl version (with a hash of the numeric source, :func:`code_version`). The store is one SQLite file (``results/.cache/cells.sqlite`` by
 default): each record is committed as it arrives, so an interrupted study keeps
@@ -38,15 +38,15 @@ import uuid
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
-from ..io.atomic import pid_alive
-from ..io.messages import InputError, clip
+from ..io.guard.atomic import pid_alive
+from ..io.guard.messages import InputError, clip
 
 from .. import __version__
 
 DEFAULT_DIR = Path("results") / ".cache"
 #: the parts of the package whose source decides a computed number
-NUMERIC_SOURCES = ("models", "control", "sim", "tables", "io/scenario.py",
-                   "io/implementation.py", "io/paths.py", "io/timing.py", "data/timing",
+NUMERIC_SOURCES = ("models", "control", "sim", "tables", "io/schema/scenario.py",
+                   "io/schema/implementation.py", "io/schema/paths.py", "io/schema/timing.py", "data/timing",
                    "analysis/sweep.py",
                    "jit")  # which compiled code a process runs (its symbols, its loads)
 
@@ -248,7 +248,7 @@ def _machine_error(path: Path, exc: sqlite3.Error) -> Exception:
     machine refused (exit 1, the cache unchanged) or another run's lock (CacheError)."""
     why = _NOT_DAMAGE.get((getattr(exc, "sqlite_errorcode", None) or 0) & 0xFF)
     if why:
-        from ..io.atomic import WriteError
+        from ..io.guard.atomic import WriteError
 
         return WriteError(0, f"cache {path}: cannot write: {why} ({clip(exc, 80)}); the "
                              "cache is unchanged (every cell it held is kept)")

@@ -39,8 +39,8 @@ from pathlib import Path
 import numpy as np
 from ..jit import njit
 
-from ..io import map_h5
-from ..io.map_h5 import CLASS_NAMES
+from ..io.hdf5 import maps as map_h5
+from ..io.hdf5.maps import CLASS_NAMES
 from ..models import registry, soft
 from ..models.params import EV3_BATTERY_V
 
@@ -95,10 +95,10 @@ def axis_key(a: "GridAxis") -> str:
 
 
 def parse_axis(text: str, name: str, units: str, label: str | None = None) -> GridAxis:
-    """``"lo:hi:step"`` or ``"lo:hi:Nn"`` (:mod:`twrctl.io.ranges`) -> :class:`GridAxis`;
+    """``"lo:hi:step"`` or ``"lo:hi:Nn"`` (:mod:`twrctl.io.schema.ranges`) -> :class:`GridAxis`;
     ValueError with a message for the user, naming the axis as ``label`` (default
     ``name``; the CLI's flag)."""
-    from ..io.ranges import parse_range
+    from ..io.schema.ranges import parse_range
 
     r = parse_range(text, label or name, units)
     return GridAxis(name, r.lo, r.hi, r.n, units)
@@ -706,7 +706,7 @@ def overlay_stats(result: MapResult, t, x3_deg, x4_deg, x6=None, label: str = ""
 # ------------------------------------------------------------------ files
 
 def write_map(path, result: MapResult, attrs: dict | None = None) -> Path:
-    """Write a map to HDF5 atomically (:mod:`twrctl.io.map_h5`): what was mapped and how,
+    """Write a map to HDF5 atomically (:mod:`twrctl.io.hdf5.maps`): what was mapped and how,
     the grid, one dataset per field, the overlay; ``attrs`` are added to the file's."""
     from .. import __version__
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..control.care import CareError, lqr
-from ..io.trace import input_labels, input_units, state_table
+from ..io.hdf5.trace import input_labels, input_units, state_table
 from ..models.kinds import LAWS
 from ..sim.problem import Problem
 

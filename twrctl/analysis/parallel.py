@@ -108,9 +108,9 @@ def die_with_parent(parent: int) -> None:
 
 
 def _worker_init(warm: Callable[[], None] | None = None, parent: int | None = None) -> None:
-    from ..io.interrupts import reset_in_child
+    from ..io.guard.interrupts import reset_in_child
 
-    if parent is not None:  # no worker outlives the command (twrctl.io.interrupts)
+    if parent is not None:  # no worker outlives the command (twrctl.io.guard.interrupts)
         die_with_parent(parent)
     reset_in_child()  # Ctrl-C is the parent's: it stops the pool (no worker tracebacks)
     single_blas_thread()

@@ -18,8 +18,8 @@ from typing import Callable
 
 import numpy as np
 
-from ..io.fields import StrictModel
-from ..io.scenario import Scenario, resolved_dict
+from ..io.schema.fields import StrictModel
+from ..io.schema.scenario import Scenario, resolved_dict
 from ..sim.result import VERDICT_CODES, Verdict
 from .cache import cell_key, code_version, share
 from .executors import TaskFailure, blocks
@@ -202,11 +202,11 @@ def contour_lines(pitches, rates, stab) -> list[np.ndarray]:
 
 
 def write_roa(path: Path, maps: list[RoaMap], command: str = "") -> None:
-    """HDF5 (:mod:`twrctl.io.roa_h5`): the grid (with units), one group per map: verdict
+    """HDF5 (:mod:`twrctl.io.hdf5.roa`): the grid (with units), one group per map: verdict
     codes, decision times, the boundary per rate and the contour polylines."""
     import datetime as _dt
 
-    from ..io.roa_h5 import RoaMapData, write_roa as write
+    from ..io.hdf5.roa import RoaMapData, write_roa as write
 
     m0 = maps[0]
     data = []
@@ -266,7 +266,7 @@ def load_recipe(path: str | Path) -> RoaRecipe:
     """Read and check a recipe file (one line naming the file and field when it is wrong)."""
     from pydantic import ValidationError
 
-    from ..io.scenario import ScenarioError, explain, read_raw
+    from ..io.schema.scenario import ScenarioError, explain, read_raw
 
     raw = read_raw(path, what="region-of-attraction recipe")
     try:
@@ -299,8 +299,8 @@ def run_recipe(path: str | Path, executor, cache, out: Path, *, root: Path | Non
                progress: Callable[[int, int], None] | None = None) -> list[RoaMap]:
     """Compute a recipe's maps and write them to ``out`` (.h5) and its .png; paths in the
     stored command are relative to ``root`` (the repository) when given."""
-    from ..io.ranges import parse_range
-    from ..io.scenario import ScenarioError, load
+    from ..io.schema.ranges import parse_range
+    from ..io.schema.scenario import ScenarioError, load
 
     path = Path(path)
     rec = load_recipe(path)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..io.scenario import ScenarioError, load
+from ..io.schema.scenario import ScenarioError, load
 from ..sim.setup import problem_from_scenario
 from .sweep import max_angle
 

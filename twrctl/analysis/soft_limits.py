@@ -40,8 +40,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from ..io.atomic import write_text
-from ..io.scenario import validate
+from ..io.guard.atomic import write_text
+from ..io.schema.scenario import validate
 from .cache import canonical_json, code_version, scenario_part
 
 STUDIES = ("studies/table-6-1.yaml", "studies/table-6-3.yaml", "studies/table-6-5.yaml",

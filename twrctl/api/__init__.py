@@ -18,7 +18,7 @@ overrides scenario fields by their dotted path, as ``--set`` does: a list of
 ``"path=value"`` strings (values read as YAML) or a mapping ``{path: value}``.
 
 A mistake in the input (a misspelt field, a value out of range, a grid too
-large) raises :class:`twrctl.io.messages.InputError` (a ``ValueError``) whose
+large) raises :class:`twrctl.io.guard.messages.InputError` (a ``ValueError``) whose
 message is the line the command prints.
 """
 #: public name -> the module of this package that defines it; each is imported on first

@@ -106,7 +106,7 @@ def lqr(*args) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def _at(state: Mapping[str, float] | None) -> dict[str, float]:
     """``state=`` as the CLI's ``--at`` keys: pitch [deg], rate [deg/s], x6 [V]."""
-    from ..io.messages import InputError
+    from ..io.guard.messages import InputError
 
     if state is None:
         return {}
@@ -166,7 +166,7 @@ def design(scenario, *, state: Mapping[str, float] | None = None,
     True
     """
     from ..analysis.design import DesignError, design as run
-    from ..io.messages import InputError
+    from ..io.guard.messages import InputError
 
     problem, sc, source = resolve_problem(scenario, set)
     at = _at(state)
@@ -182,7 +182,7 @@ def design(scenario, *, state: Mapping[str, float] | None = None,
 def gain_matrix(gain: Any, problem) -> np.ndarray:
     """A user's gain for ``simulate(gain=...)``: an array (inputs x states, or one
     row for every input), a :class:`Design`, or a ``(K, S, E)`` triple."""
-    from ..io.messages import InputError
+    from ..io.guard.messages import InputError
     from ..models.kinds import LAWS
 
     if not LAWS[problem.controller].fixed_gain:

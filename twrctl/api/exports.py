@@ -28,12 +28,12 @@ class Export:
 def mat_variables(path: Path) -> dict:
     """The variables of a twrctl file (trace, table in any format, map, region of
     attraction or study) as MATLAB gets them."""
-    from ..io.matlab import hdf5_variables, table_variables, trace_variables
-    from ..io.messages import InputError
+    from ..io.export.matlab import hdf5_variables, table_variables, trace_variables
+    from ..io.guard.messages import InputError
     from ..tables.formats import read
 
     if path.suffix.lower() in (".h5", ".hdf5"):
-        from ..io.h5kind import h5_kind
+        from ..io.hdf5.kind import h5_kind
 
         kind = h5_kind(path)
         if kind == "table":  # `lut -f h5`: the table's variables, as from any table file
@@ -67,9 +67,9 @@ def export_mat(source: PathLike, output: PathLike | None = None) -> Export:
         If ``output`` is not a .mat file, ``source`` is missing or not a twrctl
         file, or ``output`` would replace ``source``.
     """
-    from ..io.matlab import save_mat
-    from ..io.messages import InputError
-    from ..io.targets import check_output
+    from ..io.export.matlab import save_mat
+    from ..io.guard.messages import InputError
+    from ..io.guard.targets import check_output
 
     source = Path(source)
     out = Path(output) if output is not None else source.with_suffix(".mat")

@@ -66,7 +66,7 @@ def load_scenario(path: PathLike, set: Overrides = None):
     Returns
     -------
     scenario : Scenario
-        The validated scenario (:class:`twrctl.io.scenario.Scenario`, a
+        The validated scenario (:class:`twrctl.io.schema.scenario.Scenario`, a
         pydantic model; ``scenario.model_dump()`` is every field with its
         default filled in).
 
@@ -87,8 +87,8 @@ def load_scenario(path: PathLike, set: Overrides = None):
     >>> sc.initial.pitch
     20.0
     """
-    from ..io.examples import resolve
-    from ..io.scenario import load
+    from ..io.schema.examples import resolve
+    from ..io.schema.scenario import load
 
     sc = load(resolve(path) if isinstance(path, str) else path, assignments(set))
     _remember(sc, str(path))
@@ -103,7 +103,7 @@ def _remember(sc, source: str) -> None:
 
 def resolve_scenario(scenario, overrides: Overrides = None):
     """(Scenario, source) from a path or a Scenario, with the overrides applied."""
-    from ..io.scenario import Scenario, apply_override, resolved_dict, validate
+    from ..io.schema.scenario import Scenario, apply_override, resolved_dict, validate
 
     sets = assignments(overrides)
     if isinstance(scenario, (str, Path)):
@@ -140,7 +140,7 @@ def resolve_problem(scenario, overrides: Overrides = None):
 def input_errors():
     """A library ``ValueError`` about an argument (a grid, a state count) as the
     :class:`InputError` the command reports in the same words."""
-    from ..io.messages import InputError
+    from ..io.guard.messages import InputError
 
     try:
         yield

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
-from ..io.messages import InputError
+from ..io.guard.messages import InputError
 from .inputs import (Overrides, PathLike, data_frame, grid_text, input_errors, need_package,
                      resolve_problem)
 
@@ -58,7 +58,7 @@ class ControllabilityMap:
         return self.raw.summary()
 
     def _fields(self):
-        from ..io.map_h5 import FIELD_DESCRIPTIONS, FIELD_UNITS
+        from ..io.hdf5.maps import FIELD_DESCRIPTIONS, FIELD_UNITS
 
         return [(_MAP_NAMES.get(k, k), self.raw.data[k], FIELD_UNITS[k], FIELD_DESCRIPTIONS[k])
                 for k in self.raw.data]
@@ -84,7 +84,7 @@ class ControllabilityMap:
         >>> int(ds["rank"].sel(x3=0, x4=0)), ds.x4.attrs["units"]
         (5, 'deg/s')
         """
-        from ..io.map_h5 import axis_label
+        from ..io.hdf5.maps import axis_label
 
         xr = need_package("xarray", "ControllabilityMap.to_xarray()")
         dims = [a.name for a in self.axes]
@@ -209,7 +209,7 @@ class ControllabilityMap:
         if self.scenario is not None:
             import yaml
 
-            from ..io.scenario import resolved_dict
+            from ..io.schema.scenario import resolved_dict
 
             resolved = resolved_dict(self.scenario)
             attrs = {"scenario": yaml.safe_dump(resolved, sort_keys=False),
@@ -221,8 +221,8 @@ class ControllabilityMap:
 
 def trace_trajectory(path: PathLike, scenario=None) -> tuple:
     """(t, x, label) of an HDF5 trace, checked to be one of ``scenario`` (when given)."""
-    from ..io.trace import read_trace
-    from ..io.tracecheck import check_trace_matches
+    from ..io.hdf5.trace import read_trace
+    from ..io.hdf5.tracecheck import check_trace_matches
 
     path = Path(path)
     tr = read_trace(path)
@@ -325,7 +325,7 @@ def plan_map(scenario, *, set: Overrides = None, observability: bool = False,
     (same parameters); ``names`` are the words its messages use for the parameters
     (``twrctl controllability-map`` passes its flags: ``{"x3": "--x3", ...}``)."""
     from ..analysis import ctrb as cm
-    from ..io.limits import MAX_MAP_CELLS, check_cells
+    from ..io.guard.limits import MAX_MAP_CELLS, check_cells
 
     words = {**NAMES, **(names or {})}
     if rtol is not None and not 0 < rtol < 1:

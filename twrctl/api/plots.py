@@ -39,8 +39,8 @@ def plot_files(files: Sequence[PathLike], output: PathLike, *,
         If a file is neither a trace nor a map, a map is given with other files,
         the labels do not match the traces, or the traces are of different plants.
     """
-    from ..io.h5kind import expect_kind
-    from ..io.messages import InputError
+    from ..io.hdf5.kind import expect_kind
+    from ..io.guard.messages import InputError
 
     files, out = [Path(f) for f in files], Path(output)
     kinds = [expect_kind(p, ("trace", "map")) for p in files]
@@ -55,8 +55,8 @@ def plot_files(files: Sequence[PathLike], output: PathLike, *,
     if labels and len(labels) != len(files):
         word = (names or {}).get("labels", "labels")
         raise InputError(f"{word}: {len(labels)} labels for {len(files)} traces")
-    from ..io.trace import read_trace
-    from ..io.tracecheck import check_same_plant
+    from ..io.hdf5.trace import read_trace
+    from ..io.hdf5.tracecheck import check_same_plant
     from ..report.traces import plot_traces
 
     traces = [read_trace(p) for p in files]

@@ -109,10 +109,10 @@ def plan_roa(scenario, *, pitch, rate, compare=None, set: Overrides = None,
     import numpy as np
 
     from ..analysis.roa import grid_cells_ok
-    from ..io.limits import check_run
-    from ..io.messages import InputError
-    from ..io.ranges import parse_range
-    from ..io.scenario import resolved_dict
+    from ..io.guard.limits import check_run
+    from ..io.guard.messages import InputError
+    from ..io.schema.ranges import parse_range
+    from ..io.schema.scenario import resolved_dict
 
     words = {**NAMES, **(names or {})}
     with input_errors():
@@ -165,7 +165,7 @@ def region_of_attraction(scenario, *, pitch, rate, compare=None, set: Overrides 
         If a grid is invalid or beyond the cell limit (``force``), or a scenario
         is invalid or its run beyond the limits.
     """
-    from ..io.limits import check_jobs
+    from ..io.guard.limits import check_jobs
     from .studies import study_resources
 
     check_jobs(jobs, "jobs")

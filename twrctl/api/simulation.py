@@ -137,7 +137,7 @@ class Simulation:
     @functools.cached_property
     def _layout(self) -> dict:
         """group -> (signals, label dims), as in the trace"""
-        from ..io.trace import trace_layout
+        from ..io.hdf5.trace import trace_layout
 
         return trace_layout(self.raw)
 
@@ -326,8 +326,8 @@ class Simulation:
 
     def write_trace(self, path: PathLike) -> Path:
         """Write the HDF5 trace ``twrctl simulate -o`` writes (atomically); its path."""
-        from ..io.scenario import resolved_dict
-        from ..io.trace import write_trace
+        from ..io.schema.scenario import resolved_dict
+        from ..io.hdf5.trace import write_trace
 
         return write_trace(path, self.raw,
                            resolved_dict(self.scenario) if self.scenario is not None else None)
@@ -428,8 +428,8 @@ def checked_problem(scenario, overrides: Overrides, record: bool, force: bool, x
                     duration=None, gain=None) -> tuple:
     """(Problem, Scenario, source) of a scenario, its run checked against the resource
     limits before anything is built (a table the scenario builds is one)."""
-    from ..io.limits import check_run
-    from ..io.scenario import resolved_dict
+    from ..io.guard.limits import check_run
+    from ..io.schema.scenario import resolved_dict
     from ..sim.setup import problem_from_scenario
 
     sc, source = resolve_scenario(scenario, overrides)
@@ -446,7 +446,7 @@ def check_duration(duration, window: float) -> None:
     """A run's length: seconds, longer than the judged window."""
     import math
 
-    from ..io.messages import InputError
+    from ..io.guard.messages import InputError
 
     try:
         ok = math.isfinite(float(duration)) and float(duration) > window
@@ -461,7 +461,7 @@ def with_start(problem, x0=None, duration=None, gain=None):
     """``problem`` from the state ``x0`` (SI), for ``duration`` s, under ``gain``."""
     import math
 
-    from ..io.messages import InputError
+    from ..io.guard.messages import InputError
 
     if duration is not None:
         check_duration(duration, problem.criterion.window)

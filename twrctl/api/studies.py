@@ -11,7 +11,7 @@ from .inputs import Overrides, PathLike, assignments, data_frame, need_package
 
 # ------------------------------------------------------------------ studies
 
-#: the per-cell datasets of the study's HDF5 file (io/study_h5.py, analysis/study/report.py)
+#: the per-cell datasets of the study's HDF5 file (io/hdf5/study.py, analysis/study/report.py)
 _FILE_CELLS = ("value", "reference", "difference", "status", "note", "record")
 
 
@@ -88,7 +88,7 @@ class StudyResults:
 
     def _dims(self) -> list[str]:
         """Axis names as the study's HDF5 file names its label scales."""
-        from ..io.study_h5 import StudyAxisData, scale_names
+        from ..io.hdf5.study import StudyAxisData, scale_names
 
         return scale_names([StudyAxisData(a.name, a.path or "", a.unit, a.labels)
                             for a in self.axes], set(_FILE_CELLS) | {"axes"})
@@ -211,7 +211,7 @@ class StudySetup:
 def plan_study(path: PathLike, *, set: Overrides = None, force: bool = False) -> StudySetup:
     """Read, expand and check a study file (as :func:`run_study`) without running it."""
     from ..analysis.study import load_study
-    from ..io.examples import resolve
+    from ..io.schema.examples import resolve
 
     return StudySetup(load_study(resolve(path) if isinstance(path, str) else path,
                                  assignments(set), force=force))
@@ -299,7 +299,7 @@ def run_study(path: PathLike, *, set: Overrides = None, jobs: int | None = None,
     >>> res = twrctl.run_study("studies/period.yaml", jobs=2)  # doctest: +SKIP
     >>> res.to_pandas().head()  # doctest: +SKIP
     """
-    from ..io.limits import check_jobs
+    from ..io.guard.limits import check_jobs
 
     check_jobs(jobs, "jobs")
     setup = plan_study(path, set=set, force=force)

@@ -152,8 +152,8 @@ def plan_sweep(scenario, *, set: Overrides = None, lo: float | None = None,
     coarse_step (``twrctl sweep-angle`` passes its flags; the messages then name no
     file). The run's limits are checked before the problem is built (a table the
     scenario builds is part of it)."""
-    from ..io.limits import check_jobs, check_run, check_sweep
-    from ..io.scenario import SweepSpec, resolved_dict
+    from ..io.guard.limits import check_jobs, check_run, check_sweep
+    from ..io.schema.scenario import SweepSpec, resolved_dict
     from ..sim.problem import Problem
     from ..sim.setup import problem_from_scenario
 

@@ -107,8 +107,8 @@ class GainTable:
         InputError
             If the timing profile cannot be read.
         """
-        from ..io.messages import InputError
-        from ..io.timing import TimingProfileError, period_report
+        from ..io.guard.messages import InputError
+        from ..io.schema.timing import TimingProfileError, period_report
 
         impl = self.scenario.implementation if self.scenario is not None else None
         try:
@@ -230,7 +230,7 @@ def build_table(scenario, *, set: Overrides = None, x3=None, x4=None, k5: bool =
     >>> table.to_xarray().K3.sel(x3_deg=0, x4_deg_s=0).attrs["units"]
     'V/rad'
     """
-    from ..io.limits import MAX_TABLE_CELLS, check_cells
+    from ..io.guard.limits import MAX_TABLE_CELLS, check_cells
     from ..sim.setup import problem_from_scenario, table_of
     from ..tables.table import LutError, parse_axis
 

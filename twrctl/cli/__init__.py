@@ -20,6 +20,6 @@ _os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "__all__")
 import sys as _sys
 
 if _os.path.basename(_sys.argv[0] if _sys.argv else "") == "twrctl":
-    from ..io import interrupts as _interrupts
+    from ..io.guard import interrupts as _interrupts
 
     _interrupts.install("exit")

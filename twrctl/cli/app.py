@@ -20,10 +20,10 @@ import typer
 from typer.core import TyperGroup
 
 from .. import __version__
-from ..io import interrupts
-from ..io.atomic import WRITTEN, written_since
-from ..io.messages import InputError, one_line
-from ..io.targets import command_reads
+from ..io.guard import interrupts
+from ..io.guard.atomic import WRITTEN, written_since
+from ..io.guard.messages import InputError, one_line
+from ..io.guard.targets import command_reads
 from . import streams
 from .coercion import defer_coercion
 from .out import console, err_console, line  # noqa: F401 - the commands' consoles
@@ -82,13 +82,13 @@ def trailing_slash(args: list[str]) -> str | None:
 
 #: the global options a user may also give after the subcommand (``twrctl simulate X -q``)
 GLOBAL_FLAGS = ("-q", "--quiet")
-#: a packaged example's name on the command line (twrctl.io.examples.PREFIX)
+#: a packaged example's name on the command line (twrctl.io.schema.examples.PREFIX)
 PREFIX = "example:"
 
 
 def command_line(args: list[str], completing: bool = False) -> list[str]:
     """The arguments as the commands read them: a global flag given after the subcommand
-    moved before it, and each ``example:NAME`` (:mod:`twrctl.io.examples`) replaced by
+    moved before it, and each ``example:NAME`` (:mod:`twrctl.io.schema.examples`) replaced by
     the path of that packaged file (an unknown name: one line, exit 2; left as it is
     while ``completing`` a shell word)."""
     args = list(args)
@@ -97,7 +97,7 @@ def command_line(args: list[str], completing: bool = False) -> list[str]:
     rest = [a for a in args[:end] if a not in GLOBAL_FLAGS]
     if not any(PREFIX in a for a in rest):
         return [*flags, *rest, *args[end:]]
-    from ..io.examples import resolve  # (only then: a command's start-up pays nothing)
+    from ..io.schema.examples import resolve  # (only then: a command's start-up pays nothing)
 
     def named(arg: str) -> str:
         option, eq, value = arg.partition("=")  # --compare=example:roa/ev3-lqr
@@ -168,7 +168,7 @@ app = typer.Typer(cls=LazyGroup, add_completion=True, no_args_is_help=True,
                        "the versioned contract (twrctl schema COMMAND). Grids are "
                        "LO:HI:STEP (a step, e.g. -20:20:1) or LO:HI:Nn (N values, e.g. "
                        "-90:90:401n).")
-#: what a force-able limit says (see twrctl.io.limits)
+#: what a force-able limit says (see twrctl.io.guard.limits)
 ForceOpt = typer.Option(False, "--force", help="Run beyond the resource limits "
                                                "(steps, memory, grid cells, sweep runs).")
 #: set by ``twrctl --quiet`` (the app callback)
@@ -226,7 +226,7 @@ def guarded(fn):
         except KeyboardInterrupt as exc:
             raise typer.Exit(report_interrupt(exc, written_since(mark))) from None
         except MemoryError:
-            fail("out of memory (a limit of twrctl.io.limits was passed with --force?)", 1)
+            fail("out of memory (a limit of twrctl.io.guard.limits was passed with --force?)", 1)
         except OSError as exc:  # disk full, file vanished, ...: not a traceback either
             if streams.is_broken_pipe(exc):  # the reader of our output went away: quiet
                 streams.discard_output()
@@ -238,7 +238,7 @@ def guarded(fn):
 
 def load_scenario(path: Path, sets: list[str] | None):
     """The scenario at ``path`` with the ``--set`` overrides."""
-    from ..io.scenario import load
+    from ..io.schema.scenario import load
 
     return load(path, sets or [])
 

@@ -9,7 +9,7 @@ verb that does it now.
 """
 from __future__ import annotations
 
-from ..io.messages import InputError
+from ..io.guard.messages import InputError
 
 #: an old action flag -> the verb (and option) that does it now
 OLD_ACTIONS = {

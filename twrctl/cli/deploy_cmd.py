@@ -20,7 +20,7 @@ from typing import List, Optional
 import typer
 from typer.core import TyperGroup
 
-from ..io.messages import InputError
+from ..io.guard.messages import InputError
 from .lut_cmd import axis_option  # --x3/--x4, shared with `twrctl lut`
 from .jsondoc import emit
 from .app import SetOpt, UserError, app, console, err_console, fail, guarded
@@ -121,7 +121,7 @@ def _say(quiet: bool):
 
 
 def _positive(value: float | None, option: str) -> None:
-    from ..io.limits import finite
+    from ..io.guard.limits import finite
 
     if value is not None and not (finite(value, option) > 0):
         raise UserError(f"{option} must be > 0 seconds")
@@ -210,7 +210,7 @@ def _grid(x3: str | None, x4: str | None):
     """The --x3/--x4 axes (None: the scenario's), their cells checked."""
     if x3 is not None or x4 is not None:
         from ..tables.build import THESIS_X3, THESIS_X4
-        from ..io.limits import MAX_TABLE_CELLS, check_cells
+        from ..io.guard.limits import MAX_TABLE_CELLS, check_cells
 
         g3, g4 = axis_option(x3, "x3", THESIS_X3), axis_option(x4, "x4", THESIS_X4)
         check_cells([round((g[1] - g[0]) / g[2]) + 1 for g in (g3, g4)], "--x3 x --x4",
@@ -460,7 +460,7 @@ FigureOpt = typer.Option(None, "--figure", metavar="PATH",
 
 def _fetch(ctx, log_dir: Path, figure: Path | None, replay: bool, as_json: bool) -> None:
     from ..deploy import actions
-    from ..io.targets import check_folder, check_output
+    from ..io.guard.targets import check_folder, check_output
 
     check_folder(log_dir, "--log-dir")
     if check_figure(figure) is not None:

@@ -50,7 +50,7 @@ def _poles(z) -> str:
 def _write(output: Path, d, data: dict) -> None:
     """The design as ``-o`` names it: the --json document, or a MATLAB .mat file."""
     if output.suffix.lower() == ".mat":
-        from ..io.matlab import save_mat
+        from ..io.export.matlab import save_mat
 
         mat = {k: v for k, v in data.items()
                if k not in ("closed_loop_poles", "output", "estimator")}
@@ -59,7 +59,7 @@ def _write(output: Path, d, data: dict) -> None:
         mat["closed_loop_poles"] = d.poles.astype(complex)
         save_mat(output, mat)
     else:
-        from ..io.atomic import write_text
+        from ..io.guard.atomic import write_text
 
         write_text(output, dumps(d.command, data, indent=2) + "\n")
 
@@ -87,7 +87,7 @@ def design_cmd(
     if output is not None and output.suffix.lower() not in (".json", ".mat"):
         raise UserError(f"-o {output}: expected a .json or .mat file")
     if output is not None:
-        from ..io.targets import check_output
+        from ..io.guard.targets import check_output
 
         check_output(output, inputs=[scenario])
     d = design(scenario, set=sets, state=state)

@@ -2,7 +2,7 @@
 
 Every command takes ``example:NAME`` where it takes a scenario or study file
 (``twrctl sweep-angle example:thesis/twr-ev3-freezing-A``): see
-:mod:`twrctl.io.examples`.
+:mod:`twrctl.io.schema.examples`.
 """
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ def examples(
 ):
     """List the packaged scenarios and studies (one line each: name, kind, title), or
     copy them into a folder. Any command takes example:NAME for such a file."""
-    from ..io.examples import PREFIX, catalogue, copy_to, root
+    from ..io.schema.examples import PREFIX, catalogue, copy_to, root
 
     if action is None:
         if folder is not None:  # pragma: no cover - click fills action first

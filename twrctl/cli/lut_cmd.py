@@ -71,7 +71,7 @@ def lut(
         except LutError as exc:
             raise UserError(str(exc)) from None
     fmt = fmt or DEFAULT_FORMAT
-    from ..io.targets import check_output
+    from ..io.guard.targets import check_output
 
     suffix = formats.EXTENSIONS[fmt]
     out = check_output(output or Path("results") / f"{scenario.stem}.lut.{suffix}",

@@ -147,8 +147,8 @@ def controllability_map(
         raise UserError(f"--rtol: must be in (0, 1), got {rtol:g}")
     sc = load_scenario(scenario, sets)  # (remembers its file, for the messages)
     if simulate:
-        from ..io.limits import check_run
-        from ..io.scenario import resolved_dict
+        from ..io.guard.limits import check_run
+        from ..io.schema.scenario import resolved_dict
 
         check_run(resolved_dict(sc), record=True, force=force, source=str(scenario))
     chosen = parse_outputs(outputs)
@@ -156,7 +156,7 @@ def controllability_map(
                     outputs=None if chosen is None else [i + 1 for i in chosen], rtol=rtol,
                     force=force, names=FLAGS)
     traj = None if overlay is None else trace_trajectory(overlay, sc)
-    from ..io.targets import check_output, check_outputs
+    from ..io.guard.targets import check_output, check_outputs
 
     inputs = [scenario, overlay]
     out = check_output(output or Path("results") / f"{scenario.stem}.{plan.suffix}.h5",

@@ -7,7 +7,7 @@ Every command follows the same rules:
   .svg); the older names (``--png``, ``--plot``) still work, hidden, with a
   deprecation warning;
 - grids are ``LO:HI:STEP`` (a step) or ``LO:HI:Nn`` (N values), see
-  :mod:`twrctl.io.ranges`;
+  :mod:`twrctl.io.schema.ranges`;
 - choices are enums (shown as ``[a|b|c]`` in ``--help``, anything else refused
   before any work);
 - progress bars show the elapsed and the remaining time; ``twrctl --quiet``
@@ -120,7 +120,7 @@ def check_ssh_options(host: str, user: str, port: int, identity=None) -> None:
         if not value or value.startswith("-") or any(c in bad or ord(c) < 32 for c in value):
             raise UserError(f"{option} {value!r}: expected a {option[2:]} name (not empty, no "
                             "spaces, not starting with '-')")
-    from ..io.targets import check_input
+    from ..io.guard.targets import check_input
 
     for key in identity or []:
         check_input(Path(key).expanduser(), "private key file (--identity)")

@@ -38,7 +38,7 @@ def plot(
     constraint appears on a symmetric-log axis.
     """
     from ..api.plots import plot_files
-    from ..io.targets import check_output
+    from ..io.guard.targets import check_output
     from .options import check_figure
 
     check_figure(output, "-o")

@@ -6,7 +6,7 @@ from typing import List, Optional
 
 import typer
 
-from ..io.targets import check_output
+from ..io.guard.targets import check_output
 from .app import ForceOpt, SetOpt, announce_compile, app, console, guarded, scenario_inputs
 from ..api.jsondoc import emit
 

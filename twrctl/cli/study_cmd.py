@@ -37,7 +37,7 @@ def check_cache(cache_dir, no_cache: bool) -> None:
     import os
 
     from ..analysis.cache import DEFAULT_DIR
-    from ..io.targets import check_folder
+    from ..io.guard.targets import check_folder
 
     env = os.environ.get("TWRCTL_CACHE")
     check_folder(cache_dir or env or DEFAULT_DIR,
@@ -49,7 +49,7 @@ def resources(executor, jobs, scheduler, scheduler_file, cache_dir, no_cache):
     """The executor and the cell cache of the options (twrctl.api.studies.study_resources)."""
     from ..analysis.executors import ExecutorError
     from ..api.studies import study_resources
-    from ..io.limits import check_jobs
+    from ..io.guard.limits import check_jobs
 
     check_jobs(jobs)
     check_cache(cache_dir, no_cache)
@@ -105,8 +105,8 @@ def study(
     """Run a study: every cell of the product of its axes, then a table and a picture."""
     from ..analysis.study import output_paths, tally
     from ..api.studies import plan_study
-    from ..io.limits import check_jobs
-    from ..io.targets import check_outputs
+    from ..io.guard.limits import check_jobs
+    from ..io.guard.targets import check_outputs
 
     check_jobs(jobs)
     check_figure(figure)
@@ -197,14 +197,14 @@ def roa(
     """Region of attraction: the verdict over a grid of initial pitch and pitch rate."""
     from ..analysis.roa import command_line
     from ..api.roa import plan_roa
-    from ..io.limits import check_jobs
+    from ..io.guard.limits import check_jobs
 
     check_jobs(jobs)
     figure = check_figure(alias(figure, plot, "--plot", "--figure"))
     check_cache(cache_dir, no_cache)
     setup = plan_roa(scenario, pitch=pitch, rate=rate, compare=compare, set=sets, force=force,
                      names={"pitch": "--pitch", "rate": "--rate"})
-    from ..io.targets import check_output, check_outputs
+    from ..io.guard.targets import check_output, check_outputs
 
     inputs = [scenario, compare]
     out = check_output(output or Path("results") / f"{scenario.stem}.roa.h5", inputs=inputs)

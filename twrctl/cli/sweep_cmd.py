@@ -6,8 +6,8 @@ from typing import List, Optional
 
 import typer
 
-from ..io import interrupts
-from ..io.targets import check_outputs
+from ..io.guard import interrupts
+from ..io.guard.targets import check_outputs
 from .app import ForceOpt, SetOpt, announce_compile, app, guarded, scenario_inputs
 from ..api.jsondoc import dumps, emit
 from .options import FigureOpt, HiddenAlias, alias, check_figure, progress, quiet
@@ -39,7 +39,7 @@ def sweep_angle_cmd(
 ):
     """Find the maximum stabilisable initial pitch (coarse scan, then bisection)."""
     from ..analysis.parallel import prestart
-    from ..io.limits import check_jobs
+    from ..io.guard.limits import check_jobs
     check_jobs(jobs)
 
     if jobs is not None and jobs > 1:
@@ -48,13 +48,13 @@ def sweep_angle_cmd(
         # for it: measured, workers started ahead for every sweep gained nothing on the
         # main command and cost a short search its worker's start-up)
         def warm():  # in a worker: the kernel of this scenario, if cached
-            from ..io.scenario import load
+            from ..io.schema.scenario import load
             from ..sim.setup import problem_from_scenario
             from ..sim.warmup import preload
             preload(problem_from_scenario(load(scenario, sets or []), source=str(scenario)))
         prestart(jobs, warm)
     from ..api.sweep import AngleSearch, plan_sweep
-    from ..io.atomic import write_text
+    from ..io.guard.atomic import write_text
 
     figure = check_figure(alias(figure, plot, "--plot", "--figure"))
     out = output or Path("results") / f"{scenario.stem}.sweep.json"

@@ -44,7 +44,7 @@ def brick_profile(host: str, path: Path | None, use: bool = True):
 def timing_note(period_s: float) -> str | None:
     """No brick profile: what to say when the default timing profile does not hold the
     period."""
-    from ..io.timing import load_profile
+    from ..io.schema.timing import load_profile
 
     check = load_profile().period_check(period_s)
     if check.holds:
@@ -139,7 +139,7 @@ def probe(sess, layout: dep.Layout, host: str, dest: Path | None, options: list[
           runtime: str = "python", realtime: bool = False, on_output=None):
     """Run the probe on the brick and keep the profile it measured at ``dest`` (default:
     the one for ``host`` that later pushes use); (path, BrickProfile)."""
-    from ..io.atomic import write_bytes
+    from ..io.guard.atomic import write_bytes
     from .profile import default_path, parse
 
     args = [a for key, val in options for a in (f"--{key.lstrip('-')}", val)]

@@ -16,7 +16,7 @@ from typing import Callable, Optional
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from ..io.messages import field_path
+from ..io.guard.messages import field_path
 from . import AuthError, DeployError
 
 NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
@@ -97,7 +97,7 @@ def resolve(name: str | None, given: dict) -> Connection:
 
 def save(name: str, conn: Connection) -> Path:
     """Keep ``conn`` as ``name`` (written whole or not at all); its path."""
-    from ..io.atomic import write_text
+    from ..io.guard.atomic import write_text
 
     path = path_of(name)
     write_text(path, json.dumps(conn.model_dump(), indent=1) + "\n")

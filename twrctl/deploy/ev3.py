@@ -576,7 +576,7 @@ def probe(sess, layout: Layout, args: list[str], on_output=None,
 def fetch_table(sess, layout: Layout, log, local_log: Path) -> Path:
     """The table the logged run used (its version folder on the brick), saved beside the
     local log as ``<log>.table.json``."""
-    from ..io.atomic import write_bytes
+    from ..io.guard.atomic import write_bytes
 
     folder = log.header.get("folder")
     if not folder:
@@ -588,7 +588,7 @@ def fetch_table(sess, layout: Layout, log, local_log: Path) -> Path:
 
 def fetch_log(sess, layout: Layout, dest: Path, name: str | None = None) -> Path:
     """Copy a run log (default: the latest) to ``dest`` (a folder); returns the local path."""
-    from ..io.atomic import write_bytes
+    from ..io.guard.atomic import write_bytes
 
     name = name or sess.readlink(posixpath.join(layout.logs, "latest"))
     if not name:

@@ -1,6 +1,6 @@
 """Brick profiles: what ``twrctl deploy ev3 probe`` measured on one brick.
 
-A brick profile is a timing profile (:class:`twrctl.io.timing.TimingProfile`:
+A brick profile is a timing profile (:class:`twrctl.io.schema.timing.TimingProfile`:
 read, write and arithmetic costs, jitter, spikes, measured) plus a ``brick``
 section: the period it holds, its wiring (each motor's polarity, the gyro's
 sign) and the battery when probed. It is kept on the host per brick
@@ -18,8 +18,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from ..io.messages import field_path
-from ..io.timing import TimingProfile
+from ..io.guard.messages import field_path
+from ..io.schema.timing import TimingProfile
 from . import DeployError
 
 Polarity = Literal["normal", "inversed"]

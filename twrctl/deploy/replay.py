@@ -89,7 +89,7 @@ def log_ticks(t: np.ndarray) -> np.ndarray:
 
 
 def replay_log(log: RunLog, table_path: str | Path, png: str | Path | None = None) -> Replay:
-    from ..io.scenario import ScenarioError, validate
+    from ..io.schema.scenario import ScenarioError, validate
     from ..sim.sampled import simulate_sampled
     from ..sim.setup import problem_from_scenario
     from ..tables.formats import read as read_table

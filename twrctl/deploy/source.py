@@ -13,7 +13,7 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..io.timing import DEFAULT_PERIOD_S
+from ..io.schema.timing import DEFAULT_PERIOD_S
 from ..models.params import EV3_BATTERY_V
 from . import DeployError
 
@@ -56,7 +56,7 @@ def from_table_file(path: Path) -> Source:
 def from_scenario(path: Path, sets: list[str], x3=None, x4=None) -> Source:
     """The table of a scenario: the one its simulation uses (built, or read from the file
     ``implementation.table`` names, beside the scenario), on the ``--x3``/``--x4`` grid."""
-    from ..io.scenario import load
+    from ..io.schema.scenario import load
     from ..models.registry import EV3
     from ..sim.setup import problem_from_scenario
     from ..tables.build import THESIS_X3, THESIS_X4, table_from_problem

@@ -13,7 +13,7 @@ from __future__ import annotations
 import textwrap
 from pathlib import Path
 
-from ..io.atomic import atomic_path
+from ..io.guard.atomic import atomic_path
 
 DPI = 110
 

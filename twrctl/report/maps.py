@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io.map_h5 import CLASS_NAMES, axis_label
+from ..io.hdf5.maps import CLASS_NAMES, axis_label
 from .figures import footnote, legend_below, new_figure, save_figure, suptitle
 
 #: longest axis drawn cell by cell; finer maps are shown by blocks (worst cell wins)

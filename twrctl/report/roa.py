@@ -16,7 +16,7 @@ def saturation_text(scenario: dict) -> str:
     sat = scenario.get("saturation") or {}
     if sat.get("kind", "none") == "none":
         return "no input constraint"
-    from ..io.plants import input_unit
+    from ..io.schema.plants import input_unit
     unit = input_unit(scenario.get("plant", {}).get("system"))
     vmax = sat.get("vmax")
     return f"{sat['kind']} {vmax:g} {unit}" if vmax is not None else f"{sat['kind']} (motor's limit)"

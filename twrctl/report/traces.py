@@ -1,6 +1,6 @@
 """Traces: the thesis's 2x3 panel (Figs. 6.34-6.37) of one or several simulations.
 
-Takes trace paths, dicts as :func:`twrctl.io.trace.read_trace` returns them, or
+Takes trace paths, dicts as :func:`twrctl.io.hdf5.trace.read_trace` returns them, or
 simulation results (``problem.system``, ``t``, ``x``, ``u_cmd``, ``u``, ``verdict``).
 """
 from __future__ import annotations
@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io.plants import EV3_BATTERY_V, figure_facts, is_fixed_gain
+from ..io.schema.plants import EV3_BATTERY_V, figure_facts, is_fixed_gain
 from .figures import new_figure, save_figure, suptitle
 
 #: points per line in trace plots (min/max decimation keeps every peak)
@@ -19,9 +19,9 @@ MAX_POINTS = 6000
 
 
 def _as_trace(item) -> dict:
-    """A trace dict (as :func:`twrctl.io.trace.read_trace` returns) from a path or result."""
+    """A trace dict (as :func:`twrctl.io.hdf5.trace.read_trace` returns) from a path or result."""
     if isinstance(item, (str, Path)):
-        from ..io.trace import read_trace
+        from ..io.hdf5.trace import read_trace
 
         tr = read_trace(item)
         tr.setdefault("path", str(item))

@@ -41,10 +41,10 @@ from ..jit import njit
 from ..control import acceptance, care as care_mod, tracker as tracking
 from ..control.gain import gram_gain
 from ..control import discrete
-from ..io.implementation import ImplementationSpec
-from ..io.paths import beside
-from ..io.scenario import ScenarioError
-from ..io.timing import TimingProfile, TimingProfileError, load_profile
+from ..io.schema.implementation import ImplementationSpec
+from ..io.schema.paths import beside
+from ..io.schema.scenario import ScenarioError
+from ..io.schema.timing import TimingProfile, TimingProfileError, load_profile
 from ..models import registry
 from ..tables.design import linear_gain
 from ..tables.lookups import lookup_bilinear, lookup_nearest

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..control.care import CareError, care_fast, lqr
 from ..control.discrete import DareError, lqr_sampled, same_rows
-from ..io.scenario import EstimatorSpec, MotorSpec, ParamsSpec, Scenario, ScenarioError, as_matrix
+from ..io.schema.scenario import EstimatorSpec, MotorSpec, ParamsSpec, Scenario, ScenarioError, as_matrix
 from ..models import registry
 from ..models.kinds import KINDS, LAWS, check_options, law_of
 from ..models.params import MOTORS, Motor

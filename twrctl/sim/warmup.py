@@ -137,7 +137,7 @@ def plan(problems: list[Problem]) -> list[Job]:
 def problems_of(resolved) -> list[Problem]:
     """One problem per distinct kernel among scenario dicts (a study's cells): the first
     cell that validates for each plant / controller / saturation / estimator."""
-    from ..io.scenario import ScenarioError, validate
+    from ..io.schema.scenario import ScenarioError, validate
     from .setup import problem_from_scenario
     seen: dict[str, Problem | None] = {}
     for r in resolved:

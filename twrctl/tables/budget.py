@@ -1,15 +1,15 @@
 """What a table costs on the EV3 brick: its file, and its RAM as the robot program holds it.
 
 ev3dev runs from the SD card, so storage is not the constraint
-(:data:`twrctl.io.timing.STORAGE_NOTE`); the program holds the table as nested
+(:data:`twrctl.io.schema.timing.STORAGE_NOTE`); the program holds the table as nested
 Python lists, which :func:`ram_bytes_python` estimates against the brick's
-64 MB (:data:`twrctl.io.timing.BRICK_RAM_BYTES`).
+64 MB (:data:`twrctl.io.schema.timing.BRICK_RAM_BYTES`).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..io.timing import BRICK_RAM_BYTES, STORAGE_NOTE
+from ..io.schema.timing import BRICK_RAM_BYTES, STORAGE_NOTE
 from .catalog import CATALOG
 from .formats import encode
 from .table import LookupTable

@@ -35,7 +35,7 @@ The table type is :class:`twrctl.tables.table.LookupTable`. Formats:
     comment so that it reads back.
 ``mat`` -- MATLAB v5 (scipy.io.savemat): ``gains`` (n3 x n4 x g), ``x3_deg``,
     ``x4_deg_s``, ``gain_names``, ``units``, ``sha256``; written, not read.
-``h5`` -- HDF5 (:mod:`twrctl.io.table_h5`): one dataset per gain with its units over
+``h5`` -- HDF5 (:mod:`twrctl.io.hdf5.table`): one dataset per gain with its units over
     the grid's dimension scales (xarray opens it with ``engine="h5netcdf"``), the
     metadata and sha256 as attributes; reads back.
 """
@@ -52,8 +52,8 @@ from typing import Callable
 import numpy as np
 
 from .. import __version__
-from ..io.atomic import write_bytes
-from ..io.table_h5 import MAGIC as H5_MAGIC
+from ..io.guard.atomic import write_bytes
+from ..io.hdf5.table import MAGIC as H5_MAGIC
 from .catalog import CATALOG, FORMATS
 from .table import (FORMAT, GAIN_UNITS, VERSION, LookupTable, LutError, check_axis,
                     check_finite, default_meta, gain_units, grid_axis, grid_dict, meta_out)
@@ -258,14 +258,14 @@ void PFX_bilinear(double x3, double x4, REAL *out) {
 
 
 def to_mat(table: LookupTable) -> bytes:
-    """MATLAB v5 (scipy.io.savemat) bytes of :func:`twrctl.io.matlab.table_variables`."""
-    from ..io.matlab import mat_bytes, table_variables
+    """MATLAB v5 (scipy.io.savemat) bytes of :func:`twrctl.io.export.matlab.table_variables`."""
+    from ..io.export.matlab import mat_bytes, table_variables
 
     return mat_bytes(table_variables(table))
 
 
 def to_h5(table: LookupTable, dtype: str = "float64") -> bytes:
-    from ..io.table_h5 import h5_bytes
+    from ..io.hdf5.table import h5_bytes
 
     meta = meta_out(table)
     attrs = {"format": FORMAT, "version": VERSION, "gain_names": list(table.gain_names),
@@ -441,8 +441,8 @@ def from_c(text: str, src: str = "<c>") -> LookupTable:
 
 
 def from_h5(data: bytes, src: str = "<h5>") -> LookupTable:
-    from ..io.h5read import H5LinkError
-    from ..io.table_h5 import h5_parts
+    from ..io.hdf5.read import H5LinkError
+    from ..io.hdf5.table import h5_parts
 
     try:
         parts = h5_parts(data)
@@ -585,7 +585,7 @@ def parse(data: bytes, src: str = "<table>") -> LookupTable:
 
 def read(path: str | Path) -> LookupTable:
     """Read a table in any readable format (detected from the content)."""
-    from ..io.targets import TargetError, check_input
+    from ..io.guard.targets import TargetError, check_input
 
     path = Path(path)
     src = str(path)

@@ -3,7 +3,7 @@
 ``implementation.table`` is ``build`` (tabulate the design over
 ``implementation.grid``), ``exact`` (no table: the Riccati equation at every
 tick) or the path of a table written by ``twrctl lut``, relative to the scenario
-file (:func:`twrctl.io.paths.beside`, the one rule for paths in a scenario). A
+file (:func:`twrctl.io.schema.paths.beside`, the one rule for paths in a scenario). A
 read table is checked against the design and the grid (:func:`check_table`).
 
 :class:`TableHandle` gets that table once, when first needed, and keeps it: the
@@ -15,8 +15,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..io.paths import beside
-from ..io.scenario import ScenarioError
+from ..io.schema.paths import beside
+from ..io.schema.scenario import ScenarioError
 from .build import table_from_problem
 from .check import check_table
 from ..models.kinds import LAWS

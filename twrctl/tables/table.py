@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import __version__
-from ..io.implementation import check_axis
-from ..io.scenario import ScenarioError
+from ..io.schema.implementation import check_axis
+from ..io.schema.scenario import ScenarioError
 
 FORMAT = "twrctl-lut"
 VERSION = 1
@@ -64,9 +64,9 @@ def grid_axis(lo: float, hi: float, step: float) -> np.ndarray:
 
 
 def parse_axis(text: str, name: str = "axis") -> tuple[float, float, float]:
-    """``"lo:hi:step"`` or ``"lo:hi:Nn"`` (:mod:`twrctl.io.ranges`) -> (lo, hi, step),
+    """``"lo:hi:step"`` or ``"lo:hi:Nn"`` (:mod:`twrctl.io.schema.ranges`) -> (lo, hi, step),
     checked with :func:`check_axis`."""
-    from ..io.ranges import parse_range
+    from ..io.schema.ranges import parse_range
 
     r = parse_range(text, name)
     lo, hi, step = r.lo, r.hi, round(r.step, 12)

@@ -165,7 +165,7 @@ class StudyLayout:
 
 
 def study_layout(f) -> StudyLayout:
-    """The layout of an open study file (:mod:`twrctl.io.study_h5`)."""
+    """The layout of an open study file (:mod:`twrctl.io.hdf5.study`)."""
     import yaml
 
     axes = [f["axes"][str(i)] for i in range(len(f["axes"]))]
@@ -235,7 +235,7 @@ def study_cells(path: Path, table: str) -> list[Cell]:
 
 
 def roa_cells(path: Path, table: str) -> list[Cell]:
-    """A region-of-attraction file (:mod:`twrctl.io.roa_h5`) as cells: every map's
+    """A region-of-attraction file (:mod:`twrctl.io.hdf5.roa`) as cells: every map's
     verdict per (pitch rate, pitch), and the grid."""
     import h5py
     import numpy as np

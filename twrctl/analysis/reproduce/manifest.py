@@ -14,9 +14,9 @@ from typing import Literal
 
 from pydantic import Field, ValidationError, model_validator
 
-from ...io.fields import StrictModel
-from ...io.messages import InputError, brief
-from ...io.scenario import ScenarioError, explain, read_raw
+from ...io.schema.fields import StrictModel
+from ...io.guard.messages import InputError, brief
+from ...io.schema.scenario import ScenarioError, explain, read_raw
 
 #: the manifest's place in a repository
 MANIFEST = PurePosixPath("results/manifest.yaml")

@@ -183,7 +183,7 @@ def write_page(manifest: Manifest, item: Item, out_dir: Path,
                ran: dict[str, Stamp]) -> Path:
     """Write the provenance page of ``out_dir`` (the previous page's records kept for
     the items this run did not compute)."""
-    from ...io.atomic import write_text
+    from ...io.guard.atomic import write_text
 
     target = output_path(item.outputs[0], out_dir)
     before = previous(target)

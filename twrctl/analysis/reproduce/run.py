@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
-from ...io.messages import InputError
+from ...io.guard.messages import InputError
 from .manifest import Item, Manifest, output_path
 from .provenance import Stamp, expected_seconds, write_page
 
@@ -122,7 +122,7 @@ def estimate(manifest: Manifest, item: Item, workers: int) -> float | None:
 
 def check_targets(items: list[Item], out_dir: Path) -> None:
     """Every output of these items can be written, before any work (exit 2 otherwise)."""
-    from ...io.targets import check_folder, check_outputs
+    from ...io.guard.targets import check_folder, check_outputs
 
     check_folder(out_dir, "-o")
     check_outputs({f"-o ({it.name})": output_path(o, out_dir) for it in items
@@ -171,7 +171,7 @@ def _study(manifest: Manifest, item: Item, out_dir: Path, ex, cache, tick, log,
 
 def _roa(manifest: Manifest, item: Item, out_dir: Path, ex, cache, tick, log,
          prepare) -> ItemRun:
-    from ...io.scenario import load
+    from ...io.schema.scenario import load
     from ...sim.setup import problem_from_scenario
     from ..roa import load_recipe, run_recipe
 

@@ -169,7 +169,7 @@ def _study_cell(manifest: Manifest, item: str, labels: tuple, cache: dict):
 
 def _roa_problem(manifest: Manifest, item: str, k: int, cache: dict):
     """The problem of map ``k`` of a recipe item, from the recipe and scenario files."""
-    from ...io.scenario import load
+    from ...io.schema.scenario import load
     from ...sim.setup import problem_from_scenario
     from ..roa import load_recipe
 

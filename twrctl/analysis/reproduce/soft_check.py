@@ -67,7 +67,7 @@ class Runs:
         judges it (:func:`~twrctl.analysis.sweep.judge`)."""
         from threadpoolctl import threadpool_limits
 
-        from ...io.scenario import validate
+        from ...io.schema.scenario import validate
         from ...sim.setup import problem_from_scenario
         from ..cache import canonical_json
         from ..sweep import judge
@@ -182,7 +182,7 @@ def check_row(row: Row, cell, runs: Runs, table_ending: str | None = None,
     :class:`~twrctl.analysis.soft_limits.Cell` (the study's resolved scenario),
     ``table_ending`` the committed table cell's verdict at its first failing angle;
     ``only``: these :func:`parts` (default all)."""
-    from ...io.scenario import validate
+    from ...io.schema.scenario import validate
     from ..soft_limits import PROBES
     from ..sweep import STABLE
     probes = PROBES if probes is None else probes

@@ -17,11 +17,11 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from ...io.limits import LimitError, check_run, check_sweep
-from ...io.messages import brief
-from ...io.scenario import (MotorSpec, ParamsSpec, Scenario, ScenarioError, read_raw,
+from ...io.guard.limits import LimitError, check_run, check_sweep
+from ...io.guard.messages import brief
+from ...io.schema.scenario import (MotorSpec, ParamsSpec, Scenario, ScenarioError, read_raw,
                             resolved_dict, set_path, validate)
-from ...io.yamlload import YamlError, first_non_finite, read_text as _read_text
+from ...io.schema.yamlload import YamlError, first_non_finite, read_text as _read_text
 from ...models import registry
 from ...models.params import Motor, field_names
 from ..cache import cell_key
@@ -234,7 +234,7 @@ def read_text(path: Path, what: str) -> str:
 def load_study(path: str | Path, sets: list[str] | tuple[str, ...] = (), *,
                force: bool = False, max_cells: int = MAX_CELLS) -> Study:
     """Read, check and expand a study file; no simulation runs here."""
-    from ...io.scenario import apply_override
+    from ...io.schema.scenario import apply_override
 
     source = str(path)
     p = Path(path)

@@ -3,7 +3,7 @@
 :func:`render_rows` turns the run's records into rows (twrctl's value as printed,
 the reference, the difference, the notes explaining a difference);
 :func:`write_outputs` writes the four outputs next to each other, each atomically
-(the HDF5 layout is :mod:`twrctl.io.study_h5`'s, the figure :mod:`twrctl.report.study`'s).
+(the HDF5 layout is :mod:`twrctl.io.hdf5.study`'s, the figure :mod:`twrctl.report.study`'s).
 """
 from __future__ import annotations
 
@@ -194,13 +194,13 @@ def value_units(study: Study) -> str:
 
 
 def write_hdf5(path: Path, study: Study, run: StudyRun, rows: list[Row]) -> None:
-    """The study's HDF5 file (:mod:`twrctl.io.study_h5`): value, reference, difference,
+    """The study's HDF5 file (:mod:`twrctl.io.hdf5.study`): value, reference, difference,
     status, note and the cell's record per cell; the axes; the study and its base."""
     import datetime as _dt
 
     import yaml
 
-    from ...io.study_h5 import CellData, StudyAxisData, write_study
+    from ...io.hdf5.study import CellData, StudyAxisData, write_study
 
     nan = float("nan")
     spec = study.spec
@@ -251,7 +251,7 @@ def output_paths(study: Study, stem: Path | None = None,
     ``figure`` names another path) next to each other."""
     stem = Path(stem) if stem is not None else study.output_stem
     if not stem.name or stem.name in (".", ".."):
-        from ...io.targets import TargetError
+        from ...io.guard.targets import TargetError
         raise TargetError(f"-o {stem}: expected a path stem such as results/studies/name")
     out = {k: stem.with_name(stem.name + ext) for k, ext in
            (("hdf5", ".h5"), ("markdown", ".md"), ("csv", ".csv"), ("figure", ".png"))}
@@ -263,7 +263,7 @@ def output_paths(study: Study, stem: Path | None = None,
 def write_outputs(study: Study, run: StudyRun, stem: Path | None = None,
                   figure: Path | None = None) -> dict[str, Path]:
     """HDF5, Markdown, CSV and the picture next to each other (each written atomically)."""
-    from ...io.atomic import write_text
+    from ...io.guard.atomic import write_text
 
     rows = render_rows(study, run)
     out = output_paths(study, stem, figure)

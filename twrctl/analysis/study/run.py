@@ -10,8 +10,8 @@ import time
 from dataclasses import dataclass
 from typing import Callable
 
-from ...io.messages import brief
-from ...io.scenario import ScenarioError, validate
+from ...io.guard.messages import brief
+from ...io.schema.scenario import ScenarioError, validate
 from ..cache import code_version
 from ..executors import TaskFailure, blocks
 from .expand import Study

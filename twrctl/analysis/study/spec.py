@@ -14,9 +14,9 @@ from typing import Any, Literal, Union
 
 from pydantic import Field, ValidationError, field_validator, model_validator
 
-from ...io.fields import StrictModel
-from ...io.messages import brief
-from ...io.scenario import ScenarioError, explain
+from ...io.schema.fields import StrictModel
+from ...io.guard.messages import brief
+from ...io.schema.scenario import ScenarioError, explain
 
 #: product of axes allowed without ``--force``
 MAX_CELLS = 10_000
@@ -25,8 +25,8 @@ MAX_AXIS_VALUES = 1_000_000
 
 
 def linspace_spec(text: str, what: str = "range") -> list[float]:
-    """``"lo:hi:step"`` or ``"lo:hi:Nn"`` (:mod:`twrctl.io.ranges`) -> the values."""
-    from ...io.ranges import parse_range
+    """``"lo:hi:step"`` or ``"lo:hi:Nn"`` (:mod:`twrctl.io.schema.ranges`) -> the values."""
+    from ...io.schema.ranges import parse_range
 
     r = parse_range(text, what)
     if r.n > MAX_AXIS_VALUES:

@@ -30,7 +30,7 @@ def h5_bytes(x3_deg: np.ndarray, x4_deg_s: np.ndarray, gains: np.ndarray, names:
     (dict and list values as JSON)."""
     import h5py
 
-    from .h5common import attach
+    from .common import attach
 
     buf = io.BytesIO()
     with h5py.File(buf, "w") as f:
@@ -57,7 +57,7 @@ def h5_parts(data: bytes) -> dict:
     """The parts :func:`h5_bytes` wrote: ``x3_deg``, ``x4_deg_s``, ``gains`` (n3, n4, g),
     ``names``, ``attrs`` (strings as written). OSError / KeyError / ValueError when it is
     not such a file."""
-    from .h5read import open_h5
+    from .read import open_h5
 
     with open_h5(io.BytesIO(data), "the table's HDF5") as f:
         attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}

@@ -16,8 +16,8 @@ import difflib
 from dataclasses import dataclass
 from pathlib import Path
 
-from .atomic import write_bytes
-from .messages import InputError
+from ..guard.atomic import write_bytes
+from ..guard.messages import InputError
 
 #: what marks a packaged example's name on the command line or in the API
 PREFIX = "example:"
@@ -55,7 +55,7 @@ class Example:
 def root() -> Path:
     """The folder holding ``scenarios/`` and ``studies/``: the package's copy when it has
     one (an installed wheel), else the source checkout's."""
-    package = Path(__file__).resolve().parents[1]
+    package = Path(__file__).resolve().parents[2]
     packaged = package / "examples"
     if (packaged / "scenarios").is_dir():
         return packaged

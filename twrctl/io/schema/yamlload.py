@@ -26,8 +26,8 @@ from typing import Any
 
 import yaml
 
-from .messages import InputError, brief, clip
-from .targets import TargetError, check_input
+from ..guard.messages import InputError, brief, clip
+from ..guard.targets import TargetError, check_input
 
 #: largest YAML file read (a scenario is ~2 kB, the largest study ~20 kB)
 MAX_FILE_BYTES = 4 * 1024 * 1024

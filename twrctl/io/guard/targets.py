@@ -4,7 +4,7 @@ A command computes for seconds to hours; finding out afterwards that ``-o``
 names a folder, a path under a file, an unwritable folder or a device would
 waste that work (and a device must never be replaced by a regular file). The
 commands call :func:`check_output` (and :func:`check_folder` for ``--cache``)
-as their first step; :func:`twrctl.io.atomic.atomic_path` checks again when it
+as their first step; :func:`twrctl.io.guard.atomic.atomic_path` checks again when it
 writes.
 """
 from __future__ import annotations

@@ -17,7 +17,7 @@ from typing import Optional
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from .messages import field_path
+from ..guard.messages import field_path
 from .paths import beside
 
 DEFAULT_PROFILE = "ev3dev-stretch-py35"

@@ -7,9 +7,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..models import registry
-from ..models.kinds import fixed_gain, names
-from ..models.params import EV3_BATTERY_V  # noqa: F401 (for the report room: a vmax to draw)
+from ...models import registry
+from ...models.kinds import fixed_gain, names
+from ...models.params import EV3_BATTERY_V  # noqa: F401 (for the report room: a vmax to draw)
 
 
 @dataclass(frozen=True)

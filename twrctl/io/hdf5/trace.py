@@ -45,10 +45,10 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from .. import __version__
-from ..models import registry
-from .h5common import attach, describe, h5_output, scenario_attrs, text_dataset
-from .targets import check_input
+from ... import __version__
+from ...models import registry
+from .common import attach, describe, h5_output, scenario_attrs, text_dataset
+from ..guard.targets import check_input
 
 def state_table(system: str, n: int | None = None):
     """(name, units, description) of each simulated state of a registered plant (with the
@@ -226,8 +226,8 @@ def write_trace(path: str | Path, result, scenario: dict | None = None,
 def read_trace(path: str | Path) -> dict:
     """Read a trace back as plain arrays (``time``, ``x``, ``u``, ``u_cmd``, ``K``, attrs,
     ``path``). Every way a file can fail (missing, not HDF5, not a trace, damaged) is an
-    InputError naming the file (:class:`twrctl.io.tracecheck.TraceError` for the last three)."""
-    from .messages import InputError
+    InputError naming the file (:class:`twrctl.io.hdf5.tracecheck.TraceError` for the last three)."""
+    from ..guard.messages import InputError
     from .tracecheck import TraceError
 
     check_input(path, "trace (HDF5)")
@@ -245,7 +245,7 @@ def read_trace(path: str | Path) -> dict:
 def _read(path) -> dict:
     from .tracecheck import TraceError, check_file, stored_scenario
 
-    from .h5read import check_links
+    from .read import check_links
 
     try:
         h5 = h5py.File(path, "r")

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_path
+from ..guard.atomic import atomic_path
 
 
 def _clean(obj):
@@ -57,7 +57,7 @@ def trace_variables(path: str | Path) -> dict:
     """A twrctl HDF5 trace as MATLAB variables (every signal with its units)."""
     import h5py
 
-    from .h5read import open_h5
+    from ..hdf5.read import open_h5
 
     out: dict = {}
     units: dict = {}
@@ -143,7 +143,7 @@ def hdf5_variables(path: str | Path) -> dict:
             out["attrs"] = attrs
         return out
 
-    from .h5read import open_h5
+    from ..hdf5.read import open_h5
 
     with open_h5(path) as h5:
         return walk(h5)

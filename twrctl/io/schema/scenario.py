@@ -20,13 +20,13 @@ from pydantic import (BeforeValidator, ConfigDict, Field,
                       field_validator, model_validator)
 
 from .fields import POSITIVE, Count, Positive, StrictModel, non_negative, not_a_number
-from .limits import LimitError, check_sweep
-from .messages import InputError, brief, field_path, one_line
+from ..guard.limits import LimitError, check_sweep
+from ..guard.messages import InputError, brief, field_path, one_line
 from .yamlload import YamlError, load_file, parse_value
 from .implementation import ImplementationSpec
-from ..models import registry
-from ..models import kinds
-from ..models.params import MOTORS, field_names
+from ...models import registry
+from ...models import kinds
+from ...models.params import MOTORS, field_names
 
 
 class ScenarioError(InputError):
@@ -573,7 +573,7 @@ def validate(raw: Any, source: str = "<scenario>") -> Scenario:
 
 
 def read_raw(path: str | Path, what: str = "scenario") -> dict:
-    """A YAML file as a mapping, with the checks of :mod:`twrctl.io.yamlload` (UTF-8 text,
+    """A YAML file as a mapping, with the checks of :mod:`twrctl.io.schema.yamlload` (UTF-8 text,
     bounded size, depth and aliases, no duplicate keys)."""
     p = Path(path)
     try:

@@ -36,7 +36,7 @@ def write_roa(path, pitch_deg, rate_deg_s, maps: list[RoaMapData],
     """Write regions of attraction over one grid atomically (see the module's layout)."""
     import h5py
 
-    from .h5common import attach, h5_output, scenario_attrs
+    from .common import attach, h5_output, scenario_attrs
 
     path = Path(path)
     with h5_output(path) as f:

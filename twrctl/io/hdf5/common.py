@@ -50,7 +50,7 @@ def scenario_attrs(scenario: dict) -> dict[str, str]:
 @contextlib.contextmanager
 def h5_output(path, suffix: str = ".h5.tmp"):
     """An ``h5py.File`` built in memory (HDF5's core driver, no backing store); when the
-    block ends its bytes replace ``path`` atomically (:func:`twrctl.io.atomic.atomic_path`).
+    block ends its bytes replace ``path`` atomically (:func:`twrctl.io.guard.atomic.atomic_path`).
 
     HDF5's C library never writes to disk here: a full disk or a file-size limit
     (``ulimit -f``) is one ``OSError`` from Python's own write of the bytes (no HDF5
@@ -58,7 +58,7 @@ def h5_output(path, suffix: str = ".h5.tmp"):
     temporary file is removed."""
     import h5py
 
-    from .atomic import atomic_path
+    from ..guard.atomic import atomic_path
 
     with atomic_path(path, suffix=suffix) as tmp:
         h5 = h5py.File(f"{tmp}.in-memory", "w", driver="core", backing_store=False)

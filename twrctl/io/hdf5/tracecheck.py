@@ -8,8 +8,8 @@ or a stored scenario that is not a YAML mapping.
 """
 from __future__ import annotations
 
-from .messages import InputError, brief
-from .yamlload import YamlError, parse
+from ..guard.messages import InputError, brief
+from ..schema.yamlload import YamlError, parse
 
 #: groups whose datasets are signals over the samples of /time
 SIGNAL_GROUPS = ("states", "measured", "estimated", "inputs", "gains")
@@ -24,7 +24,7 @@ class TraceError(InputError):
 
 
 def _is_scale(ds) -> bool:
-    """A dimension scale (``time`` in a group, the label datasets of io/trace.py)."""
+    """A dimension scale (``time`` in a group, the label datasets of io/hdf5/trace.py)."""
     return ds.attrs.get("CLASS") in (b"DIMENSION_SCALE", "DIMENSION_SCALE")
 
 
@@ -36,7 +36,7 @@ def check_file(h5, source: str) -> None:
     system = h5.attrs.get("system")
     if isinstance(system, bytes):
         system = system.decode("utf-8", "replace")
-    from ..models import registry
+    from ...models import registry
     try:
         systems = registry.names()
     except registry.PlantError as exc:
@@ -94,7 +94,7 @@ def check_map_file(path, source: str) -> None:
                 bad.append(f"{name} ({obj.dtype})")
             total += int(np.prod(obj.shape, dtype=np.int64)) * max(1, obj.dtype.itemsize)
 
-    from .h5read import open_h5
+    from .read import open_h5
 
     with open_h5(path, source) as h5:
         h5.visititems(visit)
@@ -146,7 +146,7 @@ def check_trace_matches(trace: dict, sc, path) -> None:
     the trajectory drawn on a map must be of the system mapped)."""
     import json
 
-    from .scenario import ScenarioError, resolved_dict, validate
+    from ..schema.scenario import ScenarioError, resolved_dict, validate
 
     if trace["system"] != sc.plant.system:
         raise TraceError(f"{path}: the trace is of the {trace['system']} but the map is of the "

@@ -62,7 +62,7 @@ def run_cost(resolved: dict, record: bool = True) -> tuple[int, int]:
     what the engine will allocate, estimated from the schema alone."""
     sim = resolved["simulation"]
     steps = int(round(float(sim["duration"]) / float(sim["dt"])))
-    from ..models import registry
+    from ...models import registry
     plant = registry.get(resolved["plant"]["system"])
     nx = plant.n_states + (1 if resolved["saturation"]["kind"] == "soft" else 0)
     m = plant.n_inputs
@@ -73,7 +73,7 @@ def run_cost(resolved: dict, record: bool = True) -> tuple[int, int]:
     noisy = sum(1 for s in resolved.get("sensors") or [] if (s or {}).get("noise"))
     per_step = 0 if resolved.get("implementation") else 40 + 40 * noisy
     total = steps
-    from ..models.kinds import KINDS, LAWS
+    from ...models.kinds import KINDS, LAWS
     if not LAWS[KINDS[ctrl["kind"]].law].engine:  # the iteration scheme's own loop
         it = ctrl.get("iteration") or {}
         n_iter = int(it.get("iterations", 40))

@@ -9,7 +9,7 @@ equation, continuous or discrete, at every tick); it sees quantised sensors
 (gyro rate, encoders), a pitch integrated from the gyro, a wheel rate
 differenced from the encoders, and drives the motors with a duty cycle
 quantised in steps of the battery voltage; its ticks can jitter. ``timing`` names the brick's timing profile
-(:mod:`twrctl.io.timing`): it then gives the jitter (its deadline scheduler,
+(:mod:`twrctl.io.schema.timing`): it then gives the jitter (its deadline scheduler,
 normal jitter, Poisson spikes) and the delay from sampling to the new duty (the
 loop's reads, arithmetic and writes), and a period the brick cannot hold is
 refused. ``design`` chooses gains for the continuous plant or for its
@@ -22,9 +22,9 @@ import math
 import re
 from typing import Annotated, Any, Literal
 
-from ..models.params import EV3_BATTERY_V
+from ...models.params import EV3_BATTERY_V
 from .fields import StrictModel, non_negative
-from .messages import brief
+from ..guard.messages import brief
 from .timing import DEFAULT_PERIOD_S
 from pydantic import BeforeValidator, field_validator, model_validator
 
@@ -137,7 +137,7 @@ class JitterSpec(StrictModel):
 
 
 class ImplementationSpec(StrictModel):
-    # controller period [s]: the robot's (io/timing.py: what the default brick profile holds;
+    # controller period [s]: the robot's (io/schema/timing.py: what the default brick profile holds;
     # the thesis's LEGO firmware ran 4 ms: `period: 4 ms`)
     period: Seconds = DEFAULT_PERIOD_S
     table: str = "build"  # "build" | "exact" | path of a table written by `twrctl lut`

@@ -1,7 +1,7 @@
 """User-facing error messages: one line, bounded, never markup.
 
 Every mistake a user can fix is an :class:`InputError` (or a subclass such as
-:class:`twrctl.io.scenario.ScenarioError`); the command line prints ``str()`` of
+:class:`twrctl.io.schema.scenario.ScenarioError`); the command line prints ``str()`` of
 it on one line and exits with code 2. Values quoted back to the user go
 through :func:`brief`, so a huge value (an alias bomb, a megabyte string) is
 shown as its first ~200 characters, never whole.

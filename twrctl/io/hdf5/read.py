@@ -20,7 +20,7 @@ from __future__ import annotations
 import contextlib
 from pathlib import Path
 
-from .messages import InputError, clip
+from ..guard.messages import InputError, clip
 
 #: links walked before a file is refused as too complex (a trace has ~20)
 MAX_LINKS = 100_000

@@ -1,7 +1,7 @@
 """Atomic output files: write to a temporary sibling, then rename over the target.
 
 A reader never sees a half-written file. The write is a deferred-signal block
-(:func:`twrctl.io.interrupts.deferred`): Ctrl-C or SIGTERM during it discards
+(:func:`twrctl.io.guard.interrupts.deferred`): Ctrl-C or SIGTERM during it discards
 the temporary file, leaves the target as it was (absent or whole) and is raised
 once the block ends. Temporary files are named
 ``.<target>.<host>-<pid>.<random><suffix>``; a later write next to the same

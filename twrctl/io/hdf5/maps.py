@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .h5common import attach, h5_output
-from .messages import InputError
+from .common import attach, h5_output
+from ..guard.messages import InputError
 
 #: the codes of the ``class`` dataset (why rank is lost), in order 0..4
 CLASS_NAMES = ("full", "numerical", "structural", "exact", "undefined")
@@ -28,7 +28,7 @@ def axis_label(system: str | None, name: str) -> str:
     """What a map axis is for a plant: the axes x3 / x4 are its pitch and rate states
     (the plant registry; "x3 pitch" for the TWR and the cart-pole), x6 the soft
     constraint's state."""
-    from ..models import registry
+    from ...models import registry
     try:
         pl = registry.get(system)
     except (KeyError, registry.PlantError):
@@ -116,7 +116,7 @@ def read_map(path, fields=tuple(FIELD_UNITS)) -> dict:
     """A map file as plain data: ``attrs`` (dict), ``grid`` (per axis ``(name, values,
     units)`` in index order), ``fields`` (name -> array) and ``overlay`` (dict or None).
     Refused with one line (:class:`MapFileError`, or TraceError from the bounded check of
-    :func:`twrctl.io.tracecheck.check_map_file`) when it is not a complete map."""
+    :func:`twrctl.io.hdf5.tracecheck.check_map_file`) when it is not a complete map."""
     from .tracecheck import check_map_file
 
     check_map_file(path, str(path))
@@ -130,7 +130,7 @@ def read_map(path, fields=tuple(FIELD_UNITS)) -> dict:
 def _read(path, fields) -> dict:
     import h5py
 
-    from .h5read import open_h5
+    from .read import open_h5
 
     with open_h5(path) as h5:
         attrs = {k: h5.attrs[k] for k in h5.attrs}

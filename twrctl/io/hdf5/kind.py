@@ -1,20 +1,20 @@
 """Which twrctl file an HDF5 file is, from its attributes and top-level names (no data read).
 
-* ``trace``: ``twrctl simulate`` (:mod:`twrctl.io.trace`): attribute ``system``,
+* ``trace``: ``twrctl simulate`` (:mod:`twrctl.io.hdf5.trace`): attribute ``system``,
   groups ``states`` and ``time``;
-* ``map``: ``twrctl controllability-map`` (:mod:`twrctl.io.map_h5`): attribute
+* ``map``: ``twrctl controllability-map`` (:mod:`twrctl.io.hdf5.maps`): attribute
   ``kind`` ``ctrb`` or ``obsv`` and the group ``grid``;
-* ``roa``: ``twrctl roa`` (:mod:`twrctl.io.roa_h5`): ``pitch_deg``, ``rate_deg_s``, ``maps``;
-* ``study``: ``twrctl study`` (:mod:`twrctl.io.study_h5`): attribute ``study``, ``value``
+* ``roa``: ``twrctl roa`` (:mod:`twrctl.io.hdf5.roa`): ``pitch_deg``, ``rate_deg_s``, ``maps``;
+* ``study``: ``twrctl study`` (:mod:`twrctl.io.hdf5.study`): attribute ``study``, ``value``
   and ``axes``;
-* ``table``: ``twrctl lut -f h5`` (:mod:`twrctl.io.table_h5`): attributes ``format``
+* ``table``: ``twrctl lut -f h5`` (:mod:`twrctl.io.hdf5.table`): attributes ``format``
   ``twrctl-lut`` and ``gain_names``, the grids ``x3_deg`` and ``x4_deg_s``.
 """
 from __future__ import annotations
 
 from pathlib import Path
 
-from .messages import InputError
+from ..guard.messages import InputError
 
 KINDS = ("trace", "map", "roa", "study", "table")
 #: what makes each a twrctl file: attributes, top-level names
@@ -46,7 +46,7 @@ def kind_of(h5) -> str | None:
 def h5_kind(path) -> str | None:
     """The kind of the HDF5 file at ``path`` (None: HDF5 but not twrctl's); H5KindError
     when it is not an HDF5 file at all."""
-    from .h5read import open_h5
+    from .read import open_h5
 
     try:
         with open_h5(path) as h5:
@@ -58,7 +58,7 @@ def h5_kind(path) -> str | None:
 def expect_kind(path: Path, kinds: tuple[str, ...]) -> str:
     """The kind of ``path`` when it is one of ``kinds``; H5KindError (naming the commands
     that write them) otherwise. The file must exist and be readable."""
-    from .targets import check_input
+    from ..guard.targets import check_input
 
     what = " or ".join(kinds)
     check_input(path, f"{what} (HDF5)")

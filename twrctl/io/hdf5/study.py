@@ -55,7 +55,7 @@ def write_study(path, shape: tuple[int, ...], cells: dict[str, CellData],
     import h5py
     import numpy as np
 
-    from .h5common import describe, h5_output, text_dataset
+    from .common import describe, h5_output, text_dataset
 
     path = Path(path)
     with h5_output(path) as f:

@@ -1,0 +1,2 @@
+"""Other tools' formats: MATLAB ``.mat`` files of traces, tables, maps and
+studies (``matlab``)."""
