@@ -12,7 +12,7 @@ docstring, rendered in docs/api.md)::
 use (PEP 562), so the command line, which imports this package on every
 command, pays nothing for them.
 """
-__version__ = "0.2.0"
+__version__ = "0.3.0"
 
 _API = ("load_scenario", "simulate", "max_angle", "controllability_map", "build_table",
         "run_study", "Simulation", "AngleSearch", "ControllabilityMap", "GainTable",
