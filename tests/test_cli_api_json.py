@@ -31,9 +31,10 @@ runner = CliRunner()
 
 #: commands whose --json is not (yet) an API result, and why
 EXEMPT = {
-    "deploy": "cli/deploy_cmd.py is split into actions in issue 25 part 4; its documents "
-              "come from twrctl.deploy with that split",
-    "replay": "cli/deploy_cmd.py (as deploy); prints the replay's summary",
+    "deploy": "not yet: each verb's document is put together in cli/deploy_cmd.py from "
+              "twrctl.deploy.actions' summaries (a follow-up gives twrctl.deploy result "
+              "models); the contract test validates them against the Deploy model",
+    "replay": "not yet, as deploy: prints the replay's summary (no contract model)",
 }
 #: keys that measure time (the two runs differ there and only there)
 TIMING = {"wall_time_s"}
@@ -308,7 +309,7 @@ def test_one_design_class():
 
 
 #: functions that may be longer (each is someone's part of issue 25)
-LONG_OK = {"twrctl/cli/deploy_cmd.py": "split into actions in issue 25 part 4"}
+LONG_OK: dict[str, str] = {}  # file -> why a function there may be longer
 
 
 def test_no_function_of_the_cli_or_the_api_is_over_120_lines():
