@@ -10,6 +10,7 @@ names its own folder) and the keys that measure time.
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import click
@@ -29,15 +30,18 @@ THESIS = ROOT / "scenarios" / "thesis"
 ROBOT_A = ROOT / "scenarios" / "robot" / "twr-ev3-freezing-A.yaml"
 runner = CliRunner()
 
-#: commands whose --json is not (yet) an API result, and why
+#: commands whose --json is not compared here, and why (one line each)
 EXEMPT = {
-    "deploy": "not yet: each verb's document is put together in cli/deploy_cmd.py from "
-              "twrctl.deploy.actions' summaries (a follow-up gives twrctl.deploy result "
-              "models); the contract test validates them against the Deploy model",
-    "replay": "not yet, as deploy: prints the replay's summary (no contract model)",
+    "deploy ev3 probe": "probe.py waits for a person to tilt the robot (test_deploy_ssh "
+                        "drives one over a lock-step sshd of its own); its Probed result "
+                        "is the library's, as every verb's",
 }
 #: keys that measure time (the two runs differ there and only there)
 TIMING = {"wall_time_s"}
+#: a deploy version's UTC stamp (``20261224T051200.123Z-<content>``): the time it was made
+STAMP = re.compile(r"\d{8}T\d{6}\.\d{3}Z")
+#: a plan's checksums of the two files that record the stamp (VERSION.json, SHA256SUMS)
+STAMPED = re.compile(r"((?:VERSION\.json|SHA256SUMS) .* sha256 )[0-9a-f]+")
 
 
 def json_commands() -> list[str]:
@@ -163,6 +167,23 @@ def export_case(d: Path):
     return ["export", table, "-o", d / "k.mat"], ours
 
 
+def push_dry_run_case(d: Path):
+    from ev3_fakebrick import lqr_table
+
+    from twrctl.deploy import actions
+
+    table = d / "t.json"
+    table.write_text(json.dumps(lqr_table()))
+    args = ["deploy", "ev3", "push", table, "--dry-run", "--host", "ev3.test", "--dir", "twrctl",
+            "--profile", "none"]
+
+    def ours():
+        p = actions.prepare_push(table, "ev3.test", {}, None, None, None, use_profile=False)
+        res = actions.dry_run(p, "ev3.test", "twrctl", "robot@ev3.test:22")
+        return res, res.document()
+    return args, ours
+
+
 #: command path -> its cases (a command with several documents has several)
 CASES = {
     "simulate": [simulate_case],
@@ -173,17 +194,18 @@ CASES = {
     "study": [study_case, study_plan_case],
     "roa": [roa_case],
     "export": [export_case],
+    "deploy ev3 push": [push_dry_run_case],
 }
 
 
 def test_every_json_command_has_a_case():
     commands = json_commands()
     assert {"simulate", "sweep-angle", "lut", "study"} <= set(commands)  # the walk works
-    missing = [c for c in commands
-               if c not in CASES and c.split()[0] not in EXEMPT]
+    covered = set(CASES) | set(BRICK_CASES) | set(LOG_CASES) | set(EXEMPT)
+    missing = [c for c in commands if c not in covered]
     assert not missing, (f"commands with --json but no check that it is the API result's "
                          f"serialisation (add a case to {__name__}.CASES): {missing}")
-    assert not set(CASES) - set(commands), "a case for a command without --json"
+    assert not covered - set(commands), "a case for a command without --json"
 
 
 def _same_paths(doc, api_dir: Path, cli_dir: Path):
@@ -198,7 +220,10 @@ def _same_paths(doc, api_dir: Path, cli_dir: Path):
 
 
 def _timeless(doc):
-    """Without the keys that measure time (``wall_time_s``, the solver's seconds)."""
+    """Without the keys that measure time (``wall_time_s``, the solver's seconds; a
+    deploy version's stamp)."""
+    if isinstance(doc, str):
+        return STAMPED.sub(r"\1<stamped>", STAMP.sub("<stamp>", doc))
     if isinstance(doc, dict):
         return {k: _timeless(v) for k, v in doc.items()
                 if k not in TIMING and not k.endswith("_seconds")}
@@ -232,6 +257,195 @@ def test_the_cli_json_is_the_api_result_serialised(tmp_path, case):
     assert doc["command"] == result.command
     validate(doc)  # the one schema: the documented models of twrctl.api.contract
     assert _timeless(doc) == _timeless(_same_paths(theirs, api_dir, cli_dir))
+
+
+# ------------------------------------------------------------------ the brick's verbs
+# over a real sshd on 127.0.0.1 (tests/sshd.py) with a fake ev3dev tree
+# (tests/ev3_fakebrick.py), as tests/test_deploy_ssh.py; each case: (home, the command
+# line, the library's result) with a session to the brick, after the case's setup in
+# that home (``shared``: one home for both, else one each)
+
+def _session(brick):
+    from test_deploy_ssh import target
+
+    from twrctl.deploy.ssh import Session
+
+    return Session.open(target(brick))
+
+
+def _push(brick, home: Path, table: Path, *settings: str) -> None:
+    from test_deploy_ssh import cli
+
+    r = cli("deploy", "ev3", "push", table, *brick.args(home), *settings)
+    assert r.exit_code == 0, r.output
+
+
+def _ran(brick, home: Path, table: Path) -> None:
+    from test_deploy_ssh import FAST_CAL, cli
+
+    _push(brick, home, table, *FAST_CAL)
+    r = cli("deploy", "ev3", "run", *brick.args(home), "--duration", "0.3")
+    assert r.exit_code == 0, r.output
+
+
+def status_case(brick, home, d, table):
+    from twrctl.deploy import actions
+
+    _push(brick, home, table)
+    return ["status"], lambda sess, layout: actions.status(sess, layout, brick.host)
+
+
+def stop_case(brick, home, d, table):
+    from twrctl.deploy import actions
+
+    return ["stop"], lambda sess, layout: actions.stop(sess, layout, brick.host)
+
+
+def rollback_case(brick, home, d, table):
+    from twrctl.deploy import actions
+
+    _push(brick, home, table)
+    _push(brick, home, table, "--setting", "fall_limit_deg=30")
+    return ["rollback"], lambda sess, layout: actions.rollback(sess, layout, brick.host)
+
+
+def brick_push_case(brick, home, d, table):
+    from twrctl.deploy import actions
+
+    def ours(sess, layout):
+        p = actions.prepare_push(table, brick.host, {}, use_profile=False)
+        return actions.push(sess, p, layout, brick.host)
+    return ["push", table, "--profile", "none"], ours
+
+
+def run_case(brick, home, d, table):
+    from test_deploy_ssh import FAST_CAL
+
+    from twrctl.deploy import actions
+
+    _push(brick, home, table, *FAST_CAL)
+    return (["run", "--duration", "0.3"],
+            lambda sess, layout: actions.run(sess, layout, brick.host, 0.3, timeout=120.3,
+                                             silence=15))
+
+
+def log_case(brick, home, d, table):
+    from twrctl.deploy import actions
+
+    return (["log", "--log-dir", d / "logs", "--figure", d / "log.png"],
+            lambda sess, layout: actions.fetch(sess, layout, d / "logs", d / "log.png",
+                                               host=brick.host))
+
+
+def replay_verb_case(brick, home, d, table):
+    from twrctl.deploy import actions
+
+    return (["replay", "--log-dir", d / "logs"],
+            lambda sess, layout: actions.fetch(sess, layout, d / "logs", replay=True,
+                                               host=brick.host))
+
+
+#: command path -> (its case, the case's setup in a home shared by both sides or None)
+BRICK_CASES = {
+    "deploy ev3 push": (brick_push_case, None),  # and its --dry-run in CASES
+    "deploy ev3 status": (status_case, None),
+    "deploy ev3 stop": (stop_case, None),
+    "deploy ev3 rollback": (rollback_case, None),
+    "deploy ev3 run": (run_case, None),
+    "deploy ev3 log": (log_case, _ran),
+    "deploy ev3 replay": (replay_verb_case, _ran),
+}
+
+
+@pytest.fixture(scope="module")
+def brick(tmp_path_factory):
+    """An sshd brick, as test_deploy_ssh's."""
+    from ev3_fakebrick import FakeBrick
+    from sshd import start_sshd
+
+    root = tmp_path_factory.mktemp("brick")
+    FakeBrick(root / "sys").close()
+    server = start_sshd(root / "sshd", env={"TWRCTL_SYSFS_ROOT": str(root / "sys"),
+                                             "BRICKRUN_STOP_BUTTON": str(root / "button")})
+    yield server
+    server.stop()
+
+
+def _brick_docs(brick, tmp_path, name):
+    from ev3_fakebrick import lqr_table
+    from test_deploy_ssh import cli
+
+    from twrctl.deploy import ev3 as dep
+
+    case, shared = BRICK_CASES[name]
+    table = tmp_path / "t.json"
+    table.write_text(json.dumps(lqr_table()))
+    cli_dir, api_dir = tmp_path / "cli", tmp_path / "api"
+    if shared:
+        shared(brick, tmp_path / "home", table)
+    docs = []
+    for d in (cli_dir, api_dir):
+        d.mkdir()
+        home = tmp_path / "home" if shared else d / "home"
+        args, ours = case(brick, home, d, table)
+        if d is cli_dir:
+            r = cli("deploy", "ev3", *args, *brick.args(home), "--json")
+            assert r.exit_code == 0, r.output
+            lines = r.stdout.strip().splitlines()
+            docs.append(json.loads(lines[-1]))
+        else:
+            with _session(brick) as sess:
+                result = ours(sess, dep.Layout(str(home)))
+            docs.append(json.loads(dumps(result.command, result.document())))
+    doc, theirs = docs
+    if not shared:  # each side's own home
+        theirs = _same_paths(theirs, api_dir / "home", cli_dir / "home")
+    return doc, result, _same_paths(theirs, api_dir, cli_dir)
+
+
+@pytest.mark.parametrize("name", list(BRICK_CASES))
+def test_the_brick_verbs_json_is_the_library_result_serialised(brick, tmp_path, name):
+    doc, result, theirs = _brick_docs(brick, tmp_path, name)
+    assert doc["command"] == result.command == "deploy ev3"
+    validate(doc)
+    assert set(doc) - {"schema_version", "command", "host", "dir"}, doc  # the verb's keys
+    assert _timeless(doc) == _timeless(theirs)
+
+
+def replay_case(d: Path, log: Path, table: Path):
+    from twrctl.deploy.replay import replay_log
+    from twrctl.deploy.runlog import read_log
+
+    def ours():
+        res = replay_log(read_log(log), table, png=d / "r.png")
+        return res, res.document()
+    return ["replay", log, "--table", table, "-o", d / "r.png"], ours
+
+
+#: commands over a run log (test_replay_json_is_the_replay_serialised)
+LOG_CASES = {"replay": replay_case}
+
+
+def test_replay_json_is_the_replay_serialised(brick, tmp_path):
+    """``twrctl replay LOG --json`` on a log the sshd brick ran and ``log`` fetched."""
+    from ev3_fakebrick import lqr_table
+    from test_deploy_ssh import cli
+
+    table = tmp_path / "t.json"
+    table.write_text(json.dumps(lqr_table()))
+    _ran(brick, tmp_path / "home", table)
+    r = cli("deploy", "ev3", "log", *brick.args(tmp_path / "home"), "--log-dir",
+            tmp_path / "logs", "--json")
+    assert r.exit_code == 0, r.output
+    log = Path(json.loads(r.stdout.splitlines()[-1])["log"]["log"])
+    cli_dir, api_dir = tmp_path / "cli", tmp_path / "api"
+    for d in (cli_dir, api_dir):
+        d.mkdir()
+    doc = _cli_json(replay_case(cli_dir, log, table)[0])
+    result, data = replay_case(api_dir, log, table)[1]()
+    assert doc["command"] == result.command == "replay"
+    assert validate(doc).loops == data["loops"] > 20
+    assert doc == _same_paths(json.loads(dumps(result.command, data)), api_dir, cli_dir)
 
 
 def test_the_comparison_sees_a_difference(tmp_path):

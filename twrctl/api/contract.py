@@ -415,6 +415,16 @@ class DeployStatus(_Doc):
     stale_pid: Optional[int] = F(DIMENSIONLESS, "pid in a stale pid file", None)
 
 
+class ReplayRun(_Doc):
+    log: str = F(None, "the run log replayed")
+    loops: int = F(DIMENSIONLESS, "control loops compared")
+    rms_pitch_deg: float = F("deg", "RMS of measured - predicted pitch")
+    rms_wheel_deg: float = F("deg", "RMS of measured - predicted wheel angle")
+    rms_duty_pct: float = F("%", "RMS of measured - predicted duty")
+    simulated: Outcome = F(None, "the simulation's verdict on the replayed run")
+    plot: Optional[str] = F(None, "measured against predicted (PNG)")
+
+
 class Deploy(Head):
     """``deploy ev3 VERB --json``: the keys present depend on the verb."""
 
@@ -439,14 +449,21 @@ class Deploy(Head):
     profile: Optional[str] = F(None, "the brick timing profile used", None)
     pid_file: Optional[str] = F(None, "stop: stopped | stale | none", None)
     stop_button: Optional[Any] = F(None, "run: the brick's stop button ended the run", None)
-    replay: Optional[dict[str, Any]] = F(None, "replay: the log replayed in simulation "
-                                               "(log, loops, rms_*, simulated, plot)", None)
+    replay: Optional[ReplayRun] = F(None, "replay: the log replayed in simulation "
+                                          "(log, loops, rms_*, simulated, plot)", None)
     probe: Optional[dict[str, Any]] = F(None, "probe: the measured brick profile", None)
+
+
+class Replay(ReplayRun, Head):
+    """``replay LOG --json``: a robot run re-simulated as logged, compared."""
+
+    command: Literal["replay"]
 
 
 MODELS: dict[str, type[Head]] = {m.model_fields["command"].annotation.__args__[0]: m
                                  for m in (Simulate, SweepAngle, ControllabilityMap, Lut,
-                                           Study, StudyPlan, Roa, Design, Export, Deploy)}
+                                           Study, StudyPlan, Roa, Design, Export, Deploy,
+                                           Replay)}
 
 
 def validate(doc: dict) -> Head:

@@ -199,9 +199,10 @@ def _session(ctx: typer.Context, quiet: bool):
         yield sess, dep.Layout(dep.resolve_root(sess.sftp.normalize("."), conn.dir)), conn
 
 
-def _emit(as_json: bool, conn, root: str, data: dict) -> None:
+def _emit(as_json: bool, result) -> None:
+    """The result's own document on stdout (``--json``)."""
     if as_json:
-        emit("deploy ev3", {"host": conn.host, "dir": root, **data})
+        emit(result.command, result.document())
 
 
 # ------------------------------------------------------------------ push
@@ -245,7 +246,6 @@ def push(
     A new version folder, checked by sha256 and by the program's own self-check on the
     brick, becomes `current`; the version before stays `previous` (for `rollback`)."""
     from ..deploy import actions
-    from ..deploy import ev3 as dep
 
     if keep < 1:
         raise UserError("--keep must be >= 1")
@@ -255,30 +255,25 @@ def push(
                              use_profile=profile != "none", runtime=runtime)
     for note in p.notes:
         say(f"[yellow]note:[/] {escape(note)}")
-    t = p.bundle.table
-    out = {"profile": str(p.profile)} if p.profile else {}
-    out.update(version=p.bundle.version, table=actions.table_summary(t),
-               size_bytes=p.bundle.size)
-    say(escape(actions.table_line(t)))
+    say(escape(actions.table_line(p.bundle.table)))
     if dry_run:
-        return _dry_run(actions.dry_run(p, conn.dir, conn.where), conn, out, as_json)
+        return _dry_run(actions.dry_run(p, conn.host, conn.dir, conn.where), as_json)
     with _session(ctx, as_json) as (sess, layout, conn):
-        rep = dep.deploy(sess, p.bundle, layout, keep=keep, progress=say)
-    out.update(version=rep.version, previous=rep.previous, unchanged=rep.unchanged,
-               removed=rep.removed)
+        done = actions.push(sess, p, layout, conn.host, keep=keep, progress=say)
+    rep = done.report
     if not as_json:
         console.print("[green]deployed[/] " + escape(
             f"{rep.version} to {conn.where}:{layout.root}"
             + (" (unchanged)" if rep.unchanged else "")
             + (f"; previous: {rep.previous}" if rep.previous else "")), highlight=False)
-    _emit(as_json, conn, layout.root, out)
+    _emit(as_json, done)
 
 
-def _dry_run(lines: list[str], conn, out: dict, as_json: bool) -> None:
-    _emit(as_json, conn, conn.dir, {**out, "plan": lines})
+def _dry_run(planned, as_json: bool) -> None:
+    _emit(as_json, planned)
     if not as_json:
         console.print("[bold]dry run[/]: nothing is sent", highlight=False)
-        for ln in lines:
+        for ln in planned.plan:
             console.print(ln, highlight=False, soft_wrap=True, markup=False)
 
 
@@ -304,25 +299,21 @@ def run(
 
     A live line shows the run; Ctrl-C stops the robot; exit 1 when it ended by a fault."""
     from ..deploy import actions
-    from ..deploy import ev3 as dep
 
     _positive(duration, "--duration")
     _positive(link_timeout, "--link-timeout")
     if detached and realtime:
         raise UserError("--realtime is for a watched run: give --detached or --realtime")
-    out = {}
     with _session(ctx, as_json) as (sess, layout, conn):
         if detached:
-            dep.run_detached(sess, layout, actions.run_args(duration))
+            ran = actions.run(sess, layout, conn.host, duration, detached=True)
             _say(as_json)("started detached: it runs until the brick's stop button"
                           + (f" or {duration:g} s" if duration else "")
                           + "; the log stays on the brick (`log` later)")
         else:
-            outcome = _watch(sess, layout, duration, as_json, conn.timeout, link_timeout,
-                             realtime)
-            out = actions.run_summary(outcome)
-    _emit(as_json, conn, layout.root, out)
-    if not detached and not outcome.ok:
+            ran = _watch(sess, layout, conn, duration, as_json, link_timeout, realtime)
+    _emit(as_json, ran)
+    if not detached and not ran.outcome.ok:
         raise typer.Exit(1)
 
 
@@ -352,7 +343,7 @@ def _live_printer(quiet: bool):
     return out
 
 
-def _watch(sess, layout, duration, quiet, timeout, link_timeout, realtime):
+def _watch(sess, layout, conn, duration, quiet, link_timeout, realtime):
     """Run watched (the robot stops when this computer is silent for ``link_timeout``);
     Ctrl-C stops the robot."""
     from ..deploy import actions
@@ -360,30 +351,30 @@ def _watch(sess, layout, duration, quiet, timeout, link_timeout, realtime):
 
     wait = duration + 120 if duration else float("inf")
     try:
-        outcome = dep.run(sess, layout, actions.run_args(duration),
-                          on_output=_live_printer(quiet), timeout=wait,
-                          link_timeout=link_timeout, silence=timeout, realtime=realtime)
+        ran = actions.run(sess, layout, conn.host, duration, on_output=_live_printer(quiet),
+                          timeout=wait, link_timeout=link_timeout, silence=conn.timeout,
+                          realtime=realtime)
     except KeyboardInterrupt:
         err_console.print("\ninterrupted: stopping the robot", highlight=False)
         dep.stop(sess, layout)  # the program stops its motors on SIGINT
         raise
     if not quiet:
-        colour = "green" if outcome.ok else "red"
-        console.print(f"the program ended: [{colour}]{outcome.meaning}[/] (exit {outcome.rc})",
+        o = ran.outcome
+        colour = "green" if o.ok else "red"
+        console.print(f"the program ended: [{colour}]{o.meaning}[/] (exit {o.rc})",
                       highlight=False)
-    return outcome
+    return ran
 
 
 @verb("stop")
 def stop(ctx: typer.Context, as_json: bool = JsonOpt):
     """Stop a running controller (SIGINT: it stops its motors)."""
     from ..deploy import actions
-    from ..deploy import ev3 as dep
 
     with _session(ctx, as_json) as (sess, layout, conn):
-        state = dep.stop(sess, layout)
-    _say(as_json)(actions.STOP_WORDS[state])
-    _emit(as_json, conn, layout.root, {"stopped": state == "stopped", "pid_file": state})
+        done = actions.stop(sess, layout, conn.host)
+    _say(as_json)(actions.STOP_WORDS[done.state])
+    _emit(as_json, done)
 
 
 # ------------------------------------------------------------------ probe, status, rollback
@@ -412,24 +403,26 @@ def probe(
     out = None if as_json else (lambda stream, text: err_console.print(
         text.rstrip("\n"), highlight=False, markup=False))
     with _session(ctx, as_json) as (sess, layout, conn):
-        dest, prof = actions.probe(sess, layout, conn.host, profile, opts, runtime, realtime,
-                                   on_output=out)
+        got = actions.probe(sess, layout, conn.host, profile, opts, runtime, realtime,
+                            on_output=out)
     if not as_json:
-        console.print("[green]probed[/] " + escape(actions.probe_line(conn.host, dest, prof)),
+        console.print("[green]probed[/] " + escape(actions.probe_line(conn.host, got.path,
+                                                                      got.profile)),
                       highlight=False)
-    _emit(as_json, conn, layout.root, {"probe": actions.probe_summary(dest, prof)})
+    _emit(as_json, got)
 
 
 @verb("status")
 def status(ctx: typer.Context, as_json: bool = JsonOpt):
     """The versions on the brick, its latest log, a running controller."""
-    from ..deploy import ev3 as dep
+    from ..deploy import actions
 
     with _session(ctx, as_json) as (sess, layout, conn):
-        st = dep.status(sess, layout)
-    _emit(as_json, conn, layout.root, {"status": st})
+        got = actions.status(sess, layout, conn.host)
+    _emit(as_json, got)
     if as_json:
         return
+    st = got.status
     for k, v in st.items():
         console.print(escape(f"{k:>12}: {v}"), highlight=False)
     if st["stale_pid"]:
@@ -441,14 +434,14 @@ def status(ctx: typer.Context, as_json: bool = JsonOpt):
 @verb("rollback")
 def rollback(ctx: typer.Context, as_json: bool = JsonOpt):
     """Make the previous version current again (checked first)."""
-    from ..deploy import ev3 as dep
+    from ..deploy import actions
 
     with _session(ctx, as_json) as (sess, layout, conn):
-        was, now = dep.rollback(sess, layout, progress=_say(as_json))
+        done = actions.rollback(sess, layout, conn.host, progress=_say(as_json))
     if not as_json:
-        console.print("[green]rolled back[/] " + escape(f"to {now} (was {was})"),
+        console.print("[green]rolled back[/] " + escape(f"to {done.now} (was {done.was})"),
                       highlight=False)
-    _emit(as_json, conn, layout.root, {"rolled_back_from": was, "current": now})
+    _emit(as_json, done)
 
 
 # ------------------------------------------------------------------ logs, replay
@@ -466,12 +459,12 @@ def _fetch(ctx, log_dir: Path, figure: Path | None, replay: bool, as_json: bool)
     if check_figure(figure) is not None:
         check_output(figure, "--figure")
     with _session(ctx, as_json) as (sess, layout, conn):
-        got = actions.fetch(sess, layout, log_dir, figure, replay)
+        got = actions.fetch(sess, layout, log_dir, figure, replay, host=conn.host)
     if not as_json:
         if got.replay is not None:
             console.print(got.replay.line(), highlight=False)
         console.print(escape(got.line()), highlight=False)
-    _emit(as_json, conn, layout.root, got.summary())
+    _emit(as_json, got)
 
 
 @verb("log")
@@ -548,6 +541,6 @@ def replay_cmd(
         raise UserError(f"{table}: no such table (give the run's table with --table)")
     rep = replay_log(run_log, table, png=output or log.with_suffix(".replay.png"))
     if as_json:
-        print(json.dumps(rep.summary()))
+        emit(rep.command, rep.document())
     else:
         console.print(rep.line(), highlight=False)

@@ -10,6 +10,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import ev3 as dep
+from .results import (Fetched, Probed, Pushed, Ran, RolledBack, Status, Stopped,
+                      table_summary)
+
+__all__ = ["Fetched", "table_summary"]  # kept here for the callers of before
 
 #: robot settings the deploy folder layout needs (versions/<id>/ -> <dir>/logs)
 LOG_DIR_SETTING = "../../logs"
@@ -100,26 +104,23 @@ def prepare_push(source: Path, host: str, given: dict, sets=None, x3=None, x4=No
     return Push(bundle, notes, brick[0] if brick else None)
 
 
-def table_summary(t: dict) -> dict:
-    """The brick table's summary in the --json contract's terms (units in the keys, the
-    grid as {lo, hi, step})."""
-    (lo3, hi3, st3), (lo4, hi4, st4) = t["grid"]
-    return {"sha256": t["sha256"], "period_s": t["period_s"], "vmax_V": t["vmax"],
-            "lookup": t["lookup"], "gain_count": t["gains"], "K5_V_per_rad_s": t["K5"],
-            "grid": {"x3_deg": {"lo": lo3, "hi": hi3, "step": st3},
-                     "x4_deg_s": {"lo": lo4, "hi": hi4, "step": st4}},
-            "controller": t["controller"], "model": t["model"], "scenario": t["scenario"]}
-
-
 def table_line(t: dict) -> str:
     return (f"table {t['sha256'][:12]}: {t['controller']} on model {t['model']}, period "
             f"{t['period_s'] * 1e3:g} ms, vmax {t['vmax']:g} V, {t['lookup']} lookup")
 
 
-def dry_run(push: Push, folder: str, where: str) -> list[str]:
-    """What a push would do, line by line; nothing connects."""
+def dry_run(push: Push, host: str, folder: str, where: str) -> Pushed:
+    """What a push would do, line by line (its ``plan``); nothing connects."""
     shown = dep.Layout(folder if folder.startswith("/") else f"~/{folder}")
-    return dep.plan(push.bundle, shown, where)
+    return Pushed(host, folder, push.bundle, push.profile,
+                  plan=dep.plan(push.bundle, shown, where))
+
+
+def push(sess, ready: Push, layout: dep.Layout, host: str, keep: int = 5,
+         progress=None) -> Pushed:
+    """Send the bundle, check it on the brick, make it current."""
+    rep = dep.deploy(sess, ready.bundle, layout, keep=keep, progress=progress)
+    return Pushed(host, layout.root, ready.bundle, ready.profile, report=rep)
 
 
 # ------------------------------------------------------------------ run
@@ -128,17 +129,36 @@ def run_args(duration: float | None) -> list[str]:
     return ["--duration", f"{duration:g}"] if duration else []
 
 
-def run_summary(outcome: dep.RunOutcome) -> dict:
-    return {"exit_code": outcome.rc, "stop": outcome.meaning,
-            "stop_button": outcome.stop_button or outcome.old_brickrun_signal}
+def run(sess, layout: dep.Layout, host: str, duration: float | None = None,
+        detached: bool = False, **watch) -> Ran:
+    """Start the current version: watched until it stops (``watch``: :func:`ev3.run`'s
+    options), or ``detached``."""
+    if detached:
+        dep.run_detached(sess, layout, run_args(duration))
+        return Ran(host, layout.root)
+    return Ran(host, layout.root, dep.run(sess, layout, run_args(duration), **watch))
+
+
+def stop(sess, layout: dep.Layout, host: str) -> Stopped:
+    """SIGINT to a running controller (it stops its motors)."""
+    return Stopped(host, layout.root, dep.stop(sess, layout))
+
+
+def status(sess, layout: dep.Layout, host: str) -> Status:
+    return Status(host, layout.root, dep.status(sess, layout))
+
+
+def rollback(sess, layout: dep.Layout, host: str, progress=None) -> RolledBack:
+    """Make the previous version current again (checked first)."""
+    return RolledBack(host, layout.root, *dep.rollback(sess, layout, progress=progress))
 
 
 # ------------------------------------------------------------------ probe
 
 def probe(sess, layout: dep.Layout, host: str, dest: Path | None, options: list[tuple],
-          runtime: str = "python", realtime: bool = False, on_output=None):
+          runtime: str = "python", realtime: bool = False, on_output=None) -> Probed:
     """Run the probe on the brick and keep the profile it measured at ``dest`` (default:
-    the one for ``host`` that later pushes use); (path, BrickProfile)."""
+    the one for ``host`` that later pushes use)."""
     from ..io.guard.atomic import write_bytes
     from .profile import default_path, parse
 
@@ -148,14 +168,7 @@ def probe(sess, layout: dep.Layout, host: str, dest: Path | None, options: list[
     prof = parse(data.decode(), f"{host}:{layout.root}/{dep.PROFILE_NAME}")
     dest = Path(dest or default_path(host))
     write_bytes(dest, data)
-    return dest, prof
-
-
-def probe_summary(dest: Path, prof) -> dict:
-    b = prof.brick
-    return {"profile": str(dest), "period_s": b.period_s, "loop_period_s": b.loop_period_s,
-            "gyro_sign": b.gyro_sign, "left_polarity": b.left_polarity,
-            "right_polarity": b.right_polarity, "battery_v": b.battery_v}
+    return Probed(host, layout.root, dest, prof)
 
 
 def probe_line(host: str, dest: Path, prof) -> str:
@@ -168,40 +181,14 @@ def probe_line(host: str, dest: Path, prof) -> str:
 
 # ------------------------------------------------------------------ logs, replay
 
-@dataclass
-class Fetched:
-    """A run log copied from the brick, with its picture and its replay if asked for."""
-
-    path: Path
-    log: object  # twrctl.deploy.runlog.RunLog
-    figure: Path | None = None
-    replay: object | None = None  # twrctl.deploy.replay.Replay
-
-    def summary(self) -> dict:
-        out = {"log": self.log.summary()}
-        if self.figure is not None:
-            out["figure"] = str(self.figure)
-        if self.replay is not None:
-            out["replay"] = self.replay.summary()
-        return out
-
-    def line(self) -> str:
-        s = self.log.summary()
-        return (f"log {self.path}: {s['loops']} loops over {s['duration_s']:.2f} s, dt mean "
-                f"{s['dt_mean_ms'] or 0:.2f} ms (max {s['dt_max_ms'] or 0:.2f}), busy mean "
-                f"{s['busy_mean_ms'] or 0:.2f} ms; stop: {self.log.reason}"
-                + (f"; the mean period was off the design {s['period_warnings']} time(s)"
-                   if s["period_warnings"] else ""))
-
-
 def fetch(sess, layout: dep.Layout, log_dir: Path, figure: Path | None = None,
-          replay: bool = False) -> Fetched:
+          replay: bool = False, host: str = "") -> Fetched:
     """Copy the latest run log into ``log_dir``; with ``figure`` also its picture; with
     ``replay`` also the run's table, and the run re-simulated (``<log>.replay.png``)."""
     from .runlog import read_log
 
     path = dep.fetch_log(sess, layout, log_dir)
-    got = Fetched(path, read_log(path))
+    got = Fetched(host, layout.root, path, read_log(path))
     if figure is not None:
         from ..report.runlog import plot_log
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
@@ -37,12 +38,17 @@ class Replay:
     rms: dict[str, float]  # RMS(measured - predicted), keyed as COMPARED, with units
     verdict: str  # the simulation's own verdict on the replayed run
     png: Path | None = None
+    command: ClassVar[str] = "replay"
 
     def summary(self) -> dict:
         return {"log": str(self.log.path), "loops": int(self.t.size),
                 "rms_pitch_deg": self.rms["pitch_deg"], "rms_wheel_deg": self.rms["wheel_deg"],
                 "rms_duty_pct": self.rms["duty"], "simulated": self.verdict,
                 "plot": str(self.png) if self.png else None}
+
+    def document(self) -> dict:
+        """The ``twrctl replay LOG --json`` document's data (the contract's ``Replay``)."""
+        return self.summary()
 
     def line(self) -> str:
         return (f"replay of {self.log.path.name} ({self.t.size} loops): RMS measured - "
