@@ -77,8 +77,12 @@ def documents(tmp_path_factory):
     return docs
 
 
+#: models whose document needs more than a file here, and where it is validated
+ELSEWHERE = {"replay": "a run log: test_cli_api_json.test_replay_json_is_the_replay_serialised"}
+
+
 def test_every_command_has_a_model_and_a_document(documents):
-    assert {d["command"] for d in documents.values()} == set(contract.MODELS)
+    assert {d["command"] for d in documents.values()} == set(contract.MODELS) - set(ELSEWHERE)
 
 
 @pytest.mark.parametrize("name", ["simulate", "simulate soft", "sweep-angle",
