@@ -24,6 +24,7 @@ from twrctl.api.jsondoc import dumps
 from twrctl.cli.app import app, load_commands
 
 from test_contract import _study  # the contract's two-cell study  # noqa: E402
+from test_deploy_ssh import brick  # noqa: E402,F401 - its sshd brick fixture
 
 ROOT = Path(__file__).resolve().parents[1]
 THESIS = ROOT / "scenarios" / "thesis"
@@ -355,20 +356,6 @@ BRICK_CASES = {
     "deploy ev3 log": (log_case, _ran),
     "deploy ev3 replay": (replay_verb_case, _ran),
 }
-
-
-@pytest.fixture(scope="module")
-def brick(tmp_path_factory):
-    """An sshd brick, as test_deploy_ssh's."""
-    from ev3_fakebrick import FakeBrick
-    from sshd import start_sshd
-
-    root = tmp_path_factory.mktemp("brick")
-    FakeBrick(root / "sys").close()
-    server = start_sshd(root / "sshd", env={"TWRCTL_SYSFS_ROOT": str(root / "sys"),
-                                             "BRICKRUN_STOP_BUTTON": str(root / "button")})
-    yield server
-    server.stop()
 
 
 def _brick_docs(brick, tmp_path, name):

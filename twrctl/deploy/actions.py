@@ -11,9 +11,7 @@ from pathlib import Path
 
 from . import ev3 as dep
 from .results import (Fetched, Probed, Pushed, Ran, RolledBack, Status, Stopped,
-                      table_summary)
-
-__all__ = ["Fetched", "table_summary"]  # kept here for the callers of before
+                      table_summary)  # noqa: F401 - table_summary: its name here before
 
 #: robot settings the deploy folder layout needs (versions/<id>/ -> <dir>/logs)
 LOG_DIR_SETTING = "../../logs"
