@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 import twrctl
-from twrctl.cli import contract
+from twrctl.api import contract
 
 ROOT = Path(twrctl.__file__).resolve().parents[1]  # the twrctl the tests import
 

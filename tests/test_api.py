@@ -154,8 +154,8 @@ def test_max_angle_gives_the_cli_search(tmp_path):
     for key in ("schema_version", "command", "output"):
         doc.pop(key)
     # the same numbers: JSON prints one within 4 ulp of a short decimal as that decimal
-    # (a verdict's time 571 * 1e-3 as 0.571: twrctl.cli.jsondoc.short)
-    from twrctl.cli.jsondoc import finite
+    # (a verdict's time 571 * 1e-3 as 0.571: twrctl.api.jsondoc.short)
+    from twrctl.api.jsondoc import finite
 
     assert finite(ours) == doc
     assert res.max_angle_deg == 20.9  # the thesis's Table 6.1 value

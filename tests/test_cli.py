@@ -121,6 +121,6 @@ def test_ctrl_c_during_a_sweep_keeps_the_verdicts_so_far(tmp_path):
                 "--set", "criterion.window=0.1", after=25)
     data = json.loads(out.read_text())
     assert data["interrupted"] is True
-    from twrctl.cli import contract
+    from twrctl.api import contract
     contract.validate(data)  # the same contract as a finished sweep's file
     assert len([t for t in data["trials"] if t["phase"] == "coarse"]) >= 1

@@ -10,7 +10,7 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from twrctl.cli import contract
+from twrctl.api import contract
 from twrctl.cli.main import app
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -16,7 +16,8 @@ from typer.testing import CliRunner
 
 from ev3_fakebrick import lqr_table
 
-from twrctl.cli import contract, deploy_args
+from twrctl.api import contract
+from twrctl.cli import deploy_args
 from twrctl.cli import deploy_cmd
 from twrctl.cli.app import app, load_commands
 

@@ -26,7 +26,7 @@ from typer.testing import CliRunner
 from ev3_fakebrick import FakeBrick, LockstepSim, lqr_table
 from sshd import keygen, start_sshd
 
-from twrctl.cli import contract
+from twrctl.api import contract
 from twrctl.cli.main import app
 from twrctl.deploy import DeployError
 from twrctl.deploy import ev3 as dep

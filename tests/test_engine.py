@@ -42,7 +42,7 @@ def test_one_judge_for_every_loop():
     tolerance, or no window at all, is not settled); the loop's status decides the rest."""
     import math
 
-    from twrctl.cli.contract import Outcome
+    from twrctl.api.contract import Outcome
     from twrctl.sim import codes as C
     from twrctl.sim.result import Verdict, judge
     crit = problem_from_scenario(load(THESIS / "twr-ev3-lqr.yaml")).criterion

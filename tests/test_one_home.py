@@ -210,7 +210,7 @@ def test_every_list_of_formats_is_the_catalog():
     the --json contract's ``format`` are the catalog's, in its order."""
     import typing
 
-    from twrctl.cli import contract
+    from twrctl.api import contract
     from twrctl.cli.options import LutFormat
     from twrctl.tables.budget import SIZED
     from twrctl.tables.catalog import CATALOG, FORMATS

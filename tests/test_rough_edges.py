@@ -9,7 +9,7 @@ from pathlib import Path
 from typer.testing import CliRunner
 
 import twrctl
-from twrctl.cli.jsondoc import dumps, short
+from twrctl.api.jsondoc import dumps, short
 from twrctl.cli.main import app
 from twrctl.cli.simulate_cmd import cond_summary
 

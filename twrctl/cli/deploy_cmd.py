@@ -22,7 +22,7 @@ from typer.core import TyperGroup
 
 from ..io.guard.messages import InputError
 from .lut_cmd import axis_option  # --x3/--x4, shared with `twrctl lut`
-from .jsondoc import emit
+from ..api.jsondoc import emit
 from .app import SetOpt, UserError, app, console, err_console, fail, guarded
 from .out import escape
 from .options import GridOpt, check_figure, check_ssh_options
